@@ -1,0 +1,106 @@
+"""Bake-time accuracy: how far the decoded texture moves vertices from the exact deltas.
+
+Three skins of the same encoded vertices at every sampled frame, split by cause:
+
+* exact: float64 matrices D_j with the stored (quantised) weights;
+* fit: the mode's texels in float64 (what translation+quaternion cannot hold);
+* stored: the texels rounded to the texture's format and decoded in float32 (precision drift).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonevat.decode import skin_lbs, skin_matrices
+
+
+@dataclass
+class VertexSet:
+    """Every encoded vertex of a bake, as the GPU decodes it.
+
+    positions : (V, 3) float64; bones : (V, 4) int64; weights : (V, 4) float64 (decoded UNORM8)
+    mesh_of_vertex : (V,) int index into the bake's meshes, non-decreasing
+    """
+
+    positions: np.ndarray
+    bones: np.ndarray
+    weights: np.ndarray
+    mesh_of_vertex: np.ndarray
+
+
+@dataclass
+class ClipError:
+    """Per-vertex worst error over a clip's frames, scene units. (V,) float64 each."""
+
+    fit: np.ndarray
+    stored: np.ndarray
+    bounds_min: np.ndarray
+    bounds_max: np.ndarray
+    loop_gap: float
+
+
+def clip_errors(
+    vs: VertexSet,
+    deltas: np.ndarray,
+    texels: np.ndarray,
+    stored: np.ndarray,
+    pivots: np.ndarray,
+    stored_pivots: np.ndarray,
+    mesh_offsets: np.ndarray,
+    chunk: int = 16,
+) -> ClipError:
+    """Worst error per vertex over a clip's frames.
+
+    deltas : (F, B, 4, 4); texels : (F, B, T, 4) float64; stored : the same texels in the
+    texture's dtype; mesh_offsets : (M + 1,) first vertex of each mesh (vertices are grouped by mesh).
+    """
+    v = len(vs.positions)
+    fit = np.zeros(v)
+    drift = np.zeros(v)
+    m = len(mesh_offsets) - 1
+    lo = np.full((m, 3), np.inf)
+    hi = np.full((m, 3), -np.inf)
+    pos32 = vs.positions.astype(np.float32)
+    w32 = vs.weights.astype(np.float32)
+    piv32 = stored_pivots.astype(np.float32)
+    first = last = None
+    for f0 in range(0, len(deltas), chunk):
+        sl = slice(f0, f0 + chunk)
+        exact = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[sl])
+        approx, _ = skin_lbs(vs.positions, None, vs.bones, vs.weights, texels[sl], pivots)
+        gpu, _ = skin_lbs(pos32, None, vs.bones, w32, stored[sl].astype(np.float32), piv32)
+        gpu = gpu.astype(np.float64)
+        fit = np.maximum(fit, np.linalg.norm(approx - exact, axis=-1).max(axis=0))
+        drift = np.maximum(drift, np.linalg.norm(gpu - approx, axis=-1).max(axis=0))
+        for k in range(m):
+            part = gpu[:, mesh_offsets[k] : mesh_offsets[k + 1]]
+            if part.shape[1]:
+                lo[k] = np.minimum(lo[k], part.min(axis=(0, 1)))
+                hi[k] = np.maximum(hi[k], part.max(axis=(0, 1)))
+        if first is None:
+            first = exact[0]
+        last = exact[-1]
+    gap = float(np.linalg.norm(last - first, axis=1).max()) if v else 0.0
+    return ClipError(fit, drift, lo, hi, gap)
+
+
+def diagonals(vs: VertexSet, rest_deltas: np.ndarray, mesh_count: int) -> np.ndarray:
+    """(M,) bounding-box diagonal of each mesh in the scene's rest pose, in scene units.
+
+    rest_deltas : (B, 4, 4) deltas of the rest pose. Measured after skinning because the deltas
+    may scale (a rig whose inverse bind matrices undo a 0.01 root scale, say).
+    """
+    world = skin_matrices(vs.positions, vs.bones, vs.weights, rest_deltas)
+    out = np.zeros(mesh_count)
+    for m in range(mesh_count):
+        p = world[vs.mesh_of_vertex == m]
+        if len(p):
+            out[m] = np.linalg.norm(p.max(axis=0) - p.min(axis=0))
+    return out
+
+
+def mesh_offsets(vs: VertexSet, mesh_count: int) -> np.ndarray:
+    """(M + 1,) index of each mesh's first vertex, then the vertex count."""
+    return np.searchsorted(vs.mesh_of_vertex, np.arange(mesh_count + 1))

@@ -1,0 +1,1 @@
+"""Evaluating animation: transform algebra, keyframe curves, node hierarchies."""

@@ -1,0 +1,122 @@
+"""Transform algebra on stacks of arrays: quaternions (x, y, z, w), TRS, 4×4 matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """q : (..., 4) → unit quaternions (zero-length input stays zero)."""
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / np.where(n > 0.0, n, 1.0)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """q : (..., 4) unit xyzw → (..., 3, 3) rotation matrices."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    m = np.empty((*q.shape[:-1], 3, 3), dtype=q.dtype)
+    m[..., 0, 0] = 1 - 2 * (yy + zz)
+    m[..., 0, 1] = 2 * (xy - wz)
+    m[..., 0, 2] = 2 * (xz + wy)
+    m[..., 1, 0] = 2 * (xy + wz)
+    m[..., 1, 1] = 1 - 2 * (xx + zz)
+    m[..., 1, 2] = 2 * (yz - wx)
+    m[..., 2, 0] = 2 * (xz - wy)
+    m[..., 2, 1] = 2 * (yz + wx)
+    m[..., 2, 2] = 1 - 2 * (xx + yy)
+    return m
+
+
+def matrix_to_quat(m: np.ndarray) -> np.ndarray:
+    """m : (..., 3, 3) rotation matrices → (..., 4) unit xyzw, w ≥ 0.
+
+    Picks the numerically largest of w, x, y, z as the pivot (Shepperd), so no branch divides by
+    a small number.
+    """
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    trace = m00 + m11 + m22
+    cands = np.stack([trace, m00, m11, m22], axis=-1)
+    pick = np.argmax(cands, axis=-1)
+    q = np.empty((*m.shape[:-2], 4), dtype=np.float64)
+
+    def fill(mask, comps):
+        if np.any(mask):
+            q[mask] = np.stack(comps, axis=-1)[mask]
+
+    s = np.sqrt(np.maximum(1.0 + trace, 1e-300)) * 2.0
+    fill(
+        pick == 0,
+        [(m[..., 2, 1] - m[..., 1, 2]) / s, (m[..., 0, 2] - m[..., 2, 0]) / s,
+         (m[..., 1, 0] - m[..., 0, 1]) / s, 0.25 * s],
+    )
+    s = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-300)) * 2.0
+    fill(
+        pick == 1,
+        [0.25 * s, (m[..., 0, 1] + m[..., 1, 0]) / s, (m[..., 0, 2] + m[..., 2, 0]) / s,
+         (m[..., 2, 1] - m[..., 1, 2]) / s],
+    )
+    s = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 1e-300)) * 2.0
+    fill(
+        pick == 2,
+        [(m[..., 0, 1] + m[..., 1, 0]) / s, 0.25 * s, (m[..., 1, 2] + m[..., 2, 1]) / s,
+         (m[..., 0, 2] - m[..., 2, 0]) / s],
+    )
+    s = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 1e-300)) * 2.0
+    fill(
+        pick == 3,
+        [(m[..., 0, 2] + m[..., 2, 0]) / s, (m[..., 1, 2] + m[..., 2, 1]) / s, 0.25 * s,
+         (m[..., 1, 0] - m[..., 0, 1]) / s],
+    )
+    q = quat_normalize(q)
+    return np.where(q[..., 3:4] < 0.0, -q, q)
+
+
+def compose_trs(t: np.ndarray, r: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """t : (..., 3), r : (..., 4) xyzw, s : (..., 3) → (..., 4, 4) matrices T · R · S."""
+    shape = np.broadcast_shapes(t.shape[:-1], r.shape[:-1], s.shape[:-1])
+    m = np.zeros((*shape, 4, 4), dtype=np.float64)
+    m[..., :3, :3] = quat_to_matrix(quat_normalize(r)) * s[..., None, :]
+    m[..., :3, 3] = t
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def decompose_trs(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """m : (4, 4) affine without shear → translation (3,), rotation xyzw (4,), scale (3,)."""
+    a = m[:3, :3]
+    s = np.linalg.norm(a, axis=0)
+    if np.linalg.det(a) < 0:
+        s[0] = -s[0]
+    r = a / np.where(s == 0.0, 1.0, s)
+    return m[:3, 3].copy(), matrix_to_quat(r), s
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Spherical interpolation along the short arc. q0, q1 : (..., 4); u : (...,)."""
+    d = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(d[..., None] < 0.0, -q1, q1)
+    d = np.abs(d)
+    theta = np.arccos(np.clip(d, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    safe = np.where(near, 1.0, sin_theta)
+    a = np.where(near, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+    b = np.where(near, u, np.sin(u * theta) / safe)
+    return quat_normalize(a[..., None] * q0 + b[..., None] * q1)
+
+
+def continuous_signs(q: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Flip quaternions along ``axis`` so each lies in the hemisphere of its predecessor.
+
+    q : (..., 4) with the sequence on ``axis``; returns a copy. Interpolating neighbours then takes
+    the short path, which is what shaders that lerp or nlerp frames rely on.
+    """
+    q = np.moveaxis(np.array(q, dtype=np.float64), axis, 0)
+    if len(q) > 1:
+        dots = np.sum(q[1:] * q[:-1], axis=-1)
+        flips = np.cumsum(dots < 0.0, axis=0) % 2
+        q[1:] = np.where(flips[..., None] == 1, -q[1:], q[1:])
+    return np.moveaxis(q, 0, axis)

@@ -1,0 +1,353 @@
+"""The bake: a source file in, a bone texture, encoded meshes and their metadata out (in memory).
+
+:func:`bake` is pure apart from reading the source; :mod:`bonevat.output` writes the result.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bonevat.accuracy import ClipError, VertexSet, clip_errors, diagonals, mesh_offsets
+from bonevat.decode import skin_matrices, unpack_influences
+from bonevat.encode.bones import ENCODERS
+from bonevat.encode.layout import (
+    FIRST_FRAME_ROW,
+    IMPLEMENTED_MODES,
+    PIVOT_ROW,
+    InfluenceLayout,
+    influence_layout_for,
+)
+from bonevat.encode.skin import InfluenceStats, encode_skin, strongest_influences
+from bonevat.encode.texture import TextureLayout, TextureTooLarge, assemble, plan_texture
+from bonevat.errors import BakeWarning, InputError
+from bonevat.io.gltf_reader import read_gltf
+from bonevat.rig import Character, build_character
+from bonevat.sample import frame_grid, rest_deltas, sample_deltas
+from bonevat.tolerances import DEFAULT, Tolerances
+
+PRECISIONS = ("half", "float", "auto")
+HALF_MAX = float(np.finfo(np.float16).max)
+
+
+@dataclass(frozen=True)
+class BakeOptions:
+    """What to bake and how. Defaults are what ``bonevat bake`` uses."""
+
+    mode: str = "lbs"
+    fps: float = 30.0
+    clips: tuple[str, ...] | None = None
+    precision: str = "auto"
+    max_size: int = 8192
+    name: str | None = None
+    progress: bool = False
+    tolerances: Tolerances = DEFAULT
+
+
+@dataclass
+class EncodedPrimitive:
+    """A static primitive ready to write: arrays in output dtypes.
+
+    positions, normals : (V, 3) float32; tangents : (V, 4) float32; uv0 : (V, 2) float32
+    attributes : packed skin, {"COLOR_0": (V, 4) uint8, "TEXCOORD_1": (V, 2) float32, ...}
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray | None
+    tangents: np.ndarray | None
+    uv0: np.ndarray | None
+    attributes: dict[str, np.ndarray]
+    indices: np.ndarray | None
+    material: int | None
+    mode: int
+
+
+@dataclass
+class EncodedMesh:
+    name: str
+    rigid: bool
+    primitives: list[EncodedPrimitive]
+
+    @property
+    def vertex_count(self) -> int:
+        return sum(len(p.positions) for p in self.primitives)
+
+
+@dataclass
+class BakedClip:
+    """A clip in the texture. first_row : texture row of frame 0; start : source time of frame 0."""
+
+    name: str
+    first_row: int
+    frames: int
+    rate: float
+    duration: float
+    start: float
+    loop: bool
+    bounds_min: np.ndarray
+    bounds_max: np.ndarray
+    mesh_bounds: list[tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass
+class BakeResult:
+    name: str
+    options: BakeOptions
+    character: Character
+    layout: TextureLayout
+    image: np.ndarray
+    precision: str
+    influences: InfluenceLayout
+    clips: list[BakedClip]
+    meshes: list[EncodedMesh]
+    diagonals: np.ndarray
+    influence_stats: InfluenceStats
+    texture_drift: float
+    fit_error: float
+    warnings: list[BakeWarning] = field(default_factory=list)
+
+    @property
+    def texture_bytes(self) -> int:
+        return int(self.image.nbytes)
+
+    @property
+    def vertex_attribute_bytes(self) -> int:
+        return int(sum(a.nbytes for m in self.meshes for p in m.primitives for a in p.attributes.values()))
+
+
+def _progress(options: BakeOptions, total: int, desc: str):
+    from tqdm import tqdm
+
+    enabled = options.progress and sys.stderr.isatty()
+    return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, disable=not enabled, leave=False)
+
+
+def _select_clips(character: Character, options: BakeOptions):
+    clips = character.scene.clips
+    path = character.scene.path
+    if not clips:
+        raise InputError(path, "has no animation to bake", "bonevat bakes skinned meshes with clips")
+    if options.clips is None:
+        return clips
+    by_name = {c.name: c for c in clips}
+    missing = [n for n in options.clips if n not in by_name]
+    if missing:
+        raise InputError(path, f"has no clip named {', '.join(map(repr, missing))}",
+                         f"clips are: {', '.join(by_name)}")
+    return [by_name[n] for n in dict.fromkeys(options.clips)]
+
+
+def _encode_meshes(character: Character, layout: InfluenceLayout):
+    meshes, bones, weights, pos, owner = [], [], [], [], []
+    hist, lost, unnorm = None, [], []
+    for mi, mesh in enumerate(character.meshes):
+        prims = []
+        for bp in mesh.primitives:
+            b, w, stats = strongest_influences(bp.bones, bp.weights)
+            attrs = encode_skin(b, w, layout)
+            db, dw = unpack_influences(attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"),
+                                       layout.name)
+            src = bp.source
+            prims.append(EncodedPrimitive(
+                positions=bp.positions.astype(np.float32),
+                normals=None if bp.normals is None else bp.normals.astype(np.float32),
+                tangents=None if bp.tangents is None else bp.tangents.astype(np.float32),
+                uv0=None if src.uv0 is None else src.uv0.astype(np.float32),
+                attributes=attrs, indices=src.indices, material=src.material, mode=src.mode,
+            ))
+            bones.append(db)
+            weights.append(dw.astype(np.float64))
+            pos.append(bp.positions)
+            owner.append(np.full(len(bp.positions), mi))
+            h = stats.histogram
+            hist = h if hist is None else np.pad(hist, (0, max(0, len(h) - len(hist)))) + np.pad(
+                h, (0, max(0, len(hist) - len(h))))
+            if not mesh.rigid:
+                lost.append(stats.lost)
+                unnorm.append(stats.unnormalised)
+        meshes.append(EncodedMesh(mesh.name, mesh.rigid, prims))
+    vs = VertexSet(np.concatenate(pos), np.concatenate(bones), np.concatenate(weights),
+                   np.concatenate(owner))
+    stats = InfluenceStats(hist, np.concatenate(lost) if lost else np.zeros(0),
+                           np.concatenate(unnorm) if unnorm else np.zeros(0))
+    return meshes, vs, stats
+
+
+def _round_to(image: np.ndarray, precision: str) -> np.ndarray:
+    return image.astype(np.float16 if precision == "half" else np.float32)
+
+
+def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult:
+    """Bake ``source`` (a .glb/.gltf) with ``options``. Raises InputError for unbakeable input."""
+    if options.mode not in IMPLEMENTED_MODES:
+        raise InputError(source, f"mode '{options.mode}' is not available yet",
+                         f"modes: {', '.join(IMPLEMENTED_MODES)}")
+    if options.precision not in PRECISIONS:
+        raise InputError(source, f"unknown precision '{options.precision}'", "use half, float or auto")
+    if not options.fps > 0:
+        raise InputError(source, f"fps must be positive, not {options.fps}")
+    tol = options.tolerances
+    character = build_character(read_gltf(source), tol)
+    path = character.scene.path
+    sk = character.skeleton
+    warnings = list(character.warnings)
+    clips = _select_clips(character, options)
+    try:
+        influences = influence_layout_for(sk.count)
+    except ValueError as exc:
+        raise InputError(path, str(exc)) from None
+    meshes, vs, stats = _encode_meshes(character, influences)
+    rest = rest_deltas(character)
+    diag = diagonals(vs, rest, len(meshes))
+    rest_world = skin_matrices(vs.positions, vs.bones, vs.weights, rest)
+    scene_diag = float(np.linalg.norm(rest_world.max(0) - rest_world.min(0)))
+
+    offsets = mesh_offsets(vs, len(meshes))
+    grids = [frame_grid(c, options.fps) for c in clips]
+    total_frames = sum(g.count for g in grids)
+    try:
+        layout = plan_texture(options.mode, sk.count, total_frames, options.max_size)
+    except TextureTooLarge as exc:
+        raise InputError(path, str(exc), "raise --max-size, lower --fps or bake fewer clips") from None
+
+    pivots = sk.pivots
+    encode = ENCODERS[options.mode]
+    all_texels, all_deltas, fits = [], [], []
+    with _progress(options, total_frames, "sampling") as bar:
+        for clip, grid in zip(clips, grids, strict=True):
+            deltas = sample_deltas(character, clip, grid.times)
+            texels, fit = encode(deltas, pivots)
+            all_deltas.append(deltas)
+            all_texels.append(texels)
+            fits.append(fit)
+            bar.update(grid.count)
+    image64 = assemble(layout, pivots, np.concatenate(all_texels))
+
+    # Which precision: measure the drift of half, fall back to float when it is over tolerance.
+    overflow = not np.all(np.abs(image64) <= HALF_MAX)
+    candidates = ["half", "float"] if options.precision == "auto" else [options.precision]
+    if options.precision == "half" and overflow:
+        raise InputError(path, f"bone transforms reach {np.abs(image64).max():.6g}, beyond float16's "
+                         f"{HALF_MAX:g}", "bake with --precision float")
+    if overflow and "half" in candidates:
+        candidates.remove("half")
+    for precision in candidates:
+        stored_image = _round_to(image64, precision)
+        px, py = layout.address(PIVOT_ROW, np.arange(sk.count))
+        stored_pivots = stored_image[py, px, :3]
+        errors: list[ClipError] = []
+        row = FIRST_FRAME_ROW
+        with _progress(options, total_frames, f"measuring {precision}") as bar:
+            for grid, deltas, texels in zip(grids, all_deltas, all_texels, strict=True):
+                rows = np.arange(row, row + grid.count)
+                stored = _gather(stored_image, layout, rows)
+                errors.append(
+                    clip_errors(vs, deltas, texels, stored, pivots, stored_pivots, offsets)
+                )
+                row += grid.count
+                bar.update(grid.count)
+        drift_rel = max((float(e.stored.max()) for e in errors), default=0.0) / max(scene_diag, 1e-30)
+        if precision == "half" and options.precision == "auto" and drift_rel > tol.texture_drift_rel:
+            warnings.append(BakeWarning(
+                "precision-auto",
+                f"float16 would move vertices by up to {drift_rel:.2e} of the character's diagonal "
+                f"(over {tol.texture_drift_rel:.0e}); baked as float32",
+                drift_rel,
+            ))
+            continue
+        break
+    if overflow and options.precision == "auto":
+        warnings.append(BakeWarning("precision-auto", "bone transforms exceed float16's range; "
+                                    "baked as float32", float(np.abs(image64).max())))
+
+    drift = max((float(e.stored.max()) for e in errors), default=0.0)
+    fit_err = max((float(e.fit.max()) for e in errors), default=0.0)
+    if precision == "half" and drift_rel > tol.texture_drift_rel:
+        warnings.append(BakeWarning(
+            "precision-drift",
+            f"float16 texels move vertices by up to {drift:.3g} scene units ({drift_rel:.2e} of the "
+            f"character's diagonal, over {tol.texture_drift_rel:.0e}); --precision float removes it",
+            drift,
+        ))
+    warnings.extend(_fit_warnings(fits, errors, sk.names, tol, scene_diag))
+    warnings.extend(_influence_warnings(stats, tol))
+
+    baked_clips = []
+    row = FIRST_FRAME_ROW
+    for clip, grid, err in zip(clips, grids, errors, strict=True):
+        loop = grid.count > 1 and err.loop_gap <= tol.texture_drift_rel * scene_diag * 0.1
+        baked_clips.append(BakedClip(
+            clip.name, row, grid.count, grid.rate, clip.duration, clip.start, loop,
+            err.bounds_min.min(axis=0), err.bounds_max.max(axis=0),
+            list(zip(err.bounds_min, err.bounds_max, strict=True)),
+        ))
+        row += grid.count
+
+    return BakeResult(
+        name=options.name or Path(path).stem,
+        options=options,
+        character=character,
+        layout=layout,
+        image=stored_image,
+        precision=precision,
+        influences=influences,
+        clips=baked_clips,
+        meshes=meshes,
+        diagonals=diag,
+        influence_stats=stats,
+        texture_drift=drift,
+        fit_error=fit_err,
+        warnings=warnings,
+    )
+
+
+def _gather(image: np.ndarray, layout: TextureLayout, rows: np.ndarray) -> np.ndarray:
+    """(R, B, T, 4) texels of ``rows`` from a texture image."""
+    bone = np.arange(layout.bones)
+    k = np.arange(layout.texels_per_bone)
+    x, y = layout.address(rows[:, None, None], bone[None, :, None], k[None, None, :])
+    return image[y, x]
+
+
+def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> list[BakeWarning]:
+    residual = np.max(np.concatenate([f.residual for f in fits]), axis=0)
+    mirrored = np.any(np.concatenate([f.mirrored for f in fits]), axis=0)
+    bad = np.flatnonzero((residual > tol.transform_fit) | mirrored)
+    if not len(bad):
+        return []
+    worst = max(float(e.fit.max()) for e in errors)
+    listed = ", ".join(names[b] for b in bad[:8]) + (f" and {len(bad) - 8} more" if len(bad) > 8 else "")
+    kinds = "mirroring" if mirrored.any() else "non-uniform scale or shear"
+    return [BakeWarning(
+        "transform-fit",
+        f"{len(bad)} bones hold {kinds} that translation+quaternion cannot ({listed}); largest "
+        f"resulting vertex error {worst:.3g} scene units ({worst / max(scene_diag, 1e-30):.2e} of "
+        "the diagonal); --mode matrix holds it exactly",
+        worst,
+        {"bones": [names[b] for b in bad]},
+    )]
+
+
+def _influence_warnings(stats: InfluenceStats, tol: Tolerances) -> list[BakeWarning]:
+    out = []
+    dropped = stats.lost > 0
+    if dropped.any():
+        out.append(BakeWarning(
+            "dropped-influences",
+            f"{int(dropped.sum())} vertices have more than 4 influences; keeping the strongest 4 "
+            f"dropped up to {stats.lost.max():.3g} of a vertex's weight (mean "
+            f"{stats.lost[dropped].mean():.3g} where dropped)",
+            float(stats.lost.max()),
+        ))
+    off = stats.unnormalised > tol.weight_sum
+    if off.any():
+        out.append(BakeWarning(
+            "unnormalised-weights",
+            f"{int(off.sum())} vertices have weights that do not sum to 1 (up to "
+            f"{stats.unnormalised.max():.3g} off); renormalised",
+            float(stats.unnormalised.max()),
+        ))
+    return out

@@ -1,0 +1,172 @@
+"""The numpy decoder: the executable specification of what every shader computes.
+
+It reads only what a bake wrote (texture texels, packed vertex attributes, metadata) and does the
+shader's arithmetic in the dtype it is given: float32 inputs reproduce a GPU, float64 inputs
+isolate the encoding from rounding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonevat.encode.layout import PIVOT_ROW, TEXEL_LAYOUTS
+from bonevat.encode.texture import TextureLayout
+
+
+def unpack_influences(
+    color: np.ndarray, uv1: np.ndarray, uv2: np.ndarray | None, layout: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Packed attributes → bones (V, 4) int64 and weights (V, 4) float32, as a shader decodes them.
+
+    color : (V, 4) uint8 COLOR_0 (the GPU reads byte / 255); uv1, uv2 : (V, 2) float TEXCOORD_n.
+    """
+    c = color.astype(np.float32) / np.float32(255.0)
+    w = np.empty((len(color), 4), dtype=np.float32)
+    w[:, :3] = c[:, :3]
+    w[:, 3] = np.float32(1.0) - (c[:, 0] + c[:, 1] + c[:, 2])
+    uv1 = uv1.astype(np.float32)
+    if layout == "compact7":
+        i0 = np.rint(c[:, 3] * np.float32(255.0))
+        x, y = uv1[:, 0], uv1[:, 1]
+        hx, hy = np.floor(x / 128.0), np.floor(y / 128.0)
+        bones = np.stack([i0, x - 128.0 * hx, y - 128.0 * hy, 16.0 * hx + hy], axis=1)
+    elif layout == "wide11":
+        bones = np.concatenate([uv1, uv2.astype(np.float32)], axis=1)
+    else:
+        raise ValueError(f"unknown influence layout {layout}")
+    return bones.astype(np.int64), w
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (np.cross is slow on small trailing axes)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate v : (..., 3) by unit quaternions q : (..., 4): v + 2w(q×v) + 2q×(q×v)."""
+    qv = q[..., :3]
+    t = 2.0 * _cross(qv, v)
+    return v + q[..., 3:4] * t + _cross(qv, t)
+
+
+@dataclass(frozen=True)
+class ClipRows:
+    """Where a clip's frames sit: first_row (texture row of frame 0), frames, rate (frames/s)."""
+
+
+    first_row: int
+    frames: int
+    rate: float
+    duration: float
+
+
+def frame_position(clip: ClipRows, t, loop: bool):
+    """Time t (seconds from the clip's start) → (frame a, frame b, fraction) as a shader does.
+
+    loop: t wraps modulo the duration, the last frame blends into the first; otherwise t clamps.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if clip.frames < 2 or clip.duration <= 0.0:
+        zero = np.zeros(t.shape, dtype=np.int64)
+        return zero, zero, np.zeros(t.shape)
+    last = clip.frames - 1
+    if loop:
+        t = np.mod(t, clip.duration)
+    else:
+        t = np.clip(t, 0.0, clip.duration)
+    f = np.minimum(t * clip.rate, float(last))
+    a = np.floor(f).astype(np.int64)
+    u = f - a
+    b = np.where(a >= last, 0 if loop else last, a + 1)
+    a = np.minimum(a, last)
+    return a, b, u
+
+
+class BoneTexture:
+    """A bone texture with its layout, decoded on the CPU exactly as a shader would."""
+
+    def __init__(self, image: np.ndarray, layout: TextureLayout, clips: list[ClipRows]):
+        self.image = image
+        self.layout = layout
+        self.clips = clips
+        self.spec = TEXEL_LAYOUTS[layout.mode]
+        bones = np.arange(layout.bones)
+        if self.spec.pivot:
+            x, y = layout.address(PIVOT_ROW, bones)
+            self.pivots = image[y, x, :3]
+        else:
+            self.pivots = np.zeros((layout.bones, 3), dtype=image.dtype)
+
+    def row_texels(self, row: int) -> np.ndarray:
+        """(B, T, 4) texels of every bone in texture row ``row``."""
+        bones = np.arange(self.layout.bones)
+        ks = np.arange(self.layout.texels_per_bone)
+        x, y = self.layout.address(row, bones[:, None], ks[None, :])
+        return self.image[y, x]
+
+    def frame_texels(self, clip: int, frame: int) -> np.ndarray:
+        return self.row_texels(self.clips[clip].first_row + frame)
+
+    def pose(self, clip: int, t: float, loop: bool = True, interpolate: bool = True) -> np.ndarray:
+        """(B, T, 4) texels of every bone at time t, blended between frames like the shader."""
+        a, b, u = frame_position(self.clips[clip], t, loop)
+        ta = self.frame_texels(clip, int(a))
+        if not interpolate:
+            return ta
+        tb = self.frame_texels(clip, int(b))
+        return blend(self.layout.mode, ta, tb, ta.dtype.type(u))
+
+
+def blend(mode: str, a: np.ndarray, b: np.ndarray, u) -> np.ndarray:
+    """Blend two frames' texels (B, T, 4) at fraction u per the mode's interpolation rule."""
+    if mode != "lbs":
+        raise NotImplementedError(f"mode {mode} is not decoded yet")
+    out = a + (b - a) * u
+    return out
+
+
+def skin_lbs(
+    positions: np.ndarray,
+    normals: np.ndarray | None,
+    bones: np.ndarray,
+    weights: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Skin with translation+quaternion texels.
+
+    positions : (V, 3); normals : (V, 3) or None; bones : (V, 4) int; weights : (V, 4)
+    texels : (..., B, 2, 4) (D(p).xyz, s), (q.xyzw) per bone, optionally for several frames
+    pivots : (B, 3) → positions (..., V, 3) and normals (..., V, 3), the latter rotated by the
+    influences' rotations, blended and normalised. Quaternions are normalised first: the nlerp of
+    interpolation and the rounding of storage both leave them slightly off unit length.
+    """
+    dt = texels.dtype
+    q = texels[..., 1, :]
+    q = q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+    qi = q[..., bones, :]  # (..., V, 4, 4)
+    t0 = texels[..., 0, :][..., bones, :]  # (..., V, 4, 4): D(p).xyz, s
+    local = positions.astype(dt)[:, None, :] - pivots.astype(dt)[bones]
+    w = weights.astype(dt)[..., None]
+    moved = t0[..., 3:4] * quat_rotate(qi, local) + t0[..., :3]
+    pos = np.sum(w * moved, axis=-2)
+    nrm = None
+    if normals is not None:
+        n = np.sum(w * quat_rotate(qi, normals.astype(dt)[:, None, :]), axis=-2)
+        nrm = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), dt.type(1e-30))
+    return pos, nrm
+
+
+def skin_matrices(
+    positions: np.ndarray, bones: np.ndarray, weights: np.ndarray, mats: np.ndarray
+) -> np.ndarray:
+    """Reference linear blend skinning. mats : (..., B, 4, 4) → positions (..., V, 3).
+
+    The influences' matrices are blended first, then applied once.
+    """
+    m = np.sum(weights[:, :, None, None] * mats[..., bones, :3, :], axis=-3)  # (..., V, 3, 4)
+    return np.einsum("...ij,...j->...i", m[..., :3], positions) + m[..., 3]

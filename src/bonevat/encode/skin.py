@@ -1,0 +1,113 @@
+"""Skin weights and bone indices into vertex attributes (COLOR_0, TEXCOORD_1[, TEXCOORD_2])."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonevat.encode.layout import InfluenceLayout
+
+INFLUENCES = 4
+
+
+@dataclass(frozen=True)
+class InfluenceStats:
+    """What keeping the strongest four influences cost.
+
+    histogram : (N + 1,) vertex counts by number of non-zero influences (index = count)
+    lost : (V,) float64 weight dropped per vertex (before renormalising)
+    unnormalised : (V,) float64 |Σw - 1| of the source weights
+    """
+
+    histogram: np.ndarray
+    lost: np.ndarray
+    unnormalised: np.ndarray
+
+
+def merge_duplicates(bones: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sum the weights of a bone listed twice for one vertex; the repeats get weight 0."""
+    bones = bones.copy()
+    weights = weights.copy()
+    n = bones.shape[1]
+    for a in range(n):
+        for b in range(a + 1, n):
+            same = (bones[:, a] == bones[:, b]) & (weights[:, b] > 0)
+            weights[same, a] += weights[same, b]
+            weights[same, b] = 0.0
+    return bones, weights
+
+
+def strongest_influences(
+    bones: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, InfluenceStats]:
+    """Keep the 4 largest weights per vertex, strongest first, renormalised to sum 1.
+
+    bones : (V, N) int64; weights : (V, N) float64, non-negative, not all zero per vertex
+    → bones (V, 4) int64, weights (V, 4) float64, stats. Unused slots repeat the first bone with
+    weight 0, so they fetch texels the vertex fetches anyway.
+    """
+    bones, weights = merge_duplicates(bones, np.maximum(weights, 0.0))
+    total = weights.sum(axis=1)
+    histogram = np.bincount((weights > 0).sum(axis=1), minlength=bones.shape[1] + 1)
+    order = np.argsort(-weights, axis=1, kind="stable")
+    pad = max(0, INFLUENCES - bones.shape[1])
+    b = np.take_along_axis(bones, order, axis=1)
+    w = np.take_along_axis(weights, order, axis=1)
+    if pad:
+        b = np.concatenate([b, np.repeat(b[:, :1], pad, axis=1)], axis=1)
+        w = np.concatenate([w, np.zeros((len(w), pad))], axis=1)
+    lost = w[:, INFLUENCES:].sum(axis=1) / total
+    b, w = b[:, :INFLUENCES], w[:, :INFLUENCES]
+    w = w / w.sum(axis=1, keepdims=True)
+    b = np.where(w > 0, b, b[:, :1])
+    return b, w, InfluenceStats(histogram, lost, np.abs(total - 1.0))
+
+
+def quantize_weights(weights: np.ndarray) -> np.ndarray:
+    """(V, 4) weights summing to 1 → (V, 4) uint8 counts summing to exactly 255.
+
+    Largest-remainder rounding: floor every weight·255, then give the missing units to the largest
+    remainders. Each stored weight is within one 8-bit step of the exact value, the stored three
+    never sum above 255, and no other integer split has a smaller largest error.
+    """
+    scaled = weights * 255.0
+    base = np.floor(scaled)
+    missing = (255 - base.sum(axis=1)).astype(np.int64)
+    rank = np.argsort(np.argsort(-(scaled - base), axis=1, kind="stable"), axis=1)
+    base += rank < missing[:, None]
+    return base.astype(np.uint8)
+
+
+def pack_bone_indices(bones: np.ndarray, layout: InfluenceLayout) -> dict[str, np.ndarray]:
+    """(V, 4) bone indices → {"alpha": (V,) uint8, "TEXCOORD_1": (V, 2) float32, ...}.
+
+    Every float written is an integer ≤ 2047, which float16 (the usual UV format) holds exactly.
+    """
+    b = bones.astype(np.int64)
+    if b.size and (b.min() < 0 or b.max() >= layout.max_bones):
+        raise ValueError(f"bone index outside 0..{layout.max_bones - 1} for layout {layout.name}")
+    if layout.name == "compact7":
+        return {
+            "alpha": b[:, 0].astype(np.uint8),
+            "TEXCOORD_1": np.stack([b[:, 1] + 128 * (b[:, 3] >> 4), b[:, 2] + 128 * (b[:, 3] & 15)],
+                                   axis=1).astype(np.float32),
+        }
+    if layout.name == "wide11":
+        return {
+            "alpha": np.full(len(b), 255, np.uint8),
+            "TEXCOORD_1": b[:, :2].astype(np.float32),
+            "TEXCOORD_2": b[:, 2:].astype(np.float32),
+        }
+    raise ValueError(f"unknown influence layout {layout.name}")
+
+
+def encode_skin(bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout) -> dict[str, np.ndarray]:
+    """(V, 4) strongest-first influences → the vertex attributes that carry them.
+
+    COLOR_0 : (V, 4) uint8, normalized on the GPU; TEXCOORD_1 (and TEXCOORD_2) : (V, 2) float32.
+    """
+    q = quantize_weights(weights)
+    packed = pack_bone_indices(bones, layout)
+    color = np.concatenate([q[:, :3], packed.pop("alpha")[:, None]], axis=1)
+    return {"COLOR_0": color, **packed}

@@ -1,0 +1,40 @@
+"""One exception root; the CLI turns :class:`InputError` into one line and exit status 2."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+class BonevatError(Exception):
+    """Root of every error bonevat raises on purpose."""
+
+
+class InputError(BonevatError):
+    """An input that cannot be baked: names the file and the problem (and the fix, if any)."""
+
+    def __init__(self, path: object, problem: str, fix: str | None = None):
+        self.path = str(path)
+        self.problem = problem
+        self.fix = fix
+        text = f"{self.path}: {problem}"
+        if fix:
+            text += f" ({fix})"
+        super().__init__(text)
+
+
+@dataclass(frozen=True)
+class BakeWarning:
+    """A loss that was tolerated, with the quantity that was lost.
+
+    code : short stable identifier, e.g. ``"dropped-influences"``
+    message : one human sentence that states how much was lost
+    amount : the headline quantity (scene units, weight, count), for JSON consumers
+    """
+
+    code: str
+    message: str
+    amount: float = 0.0
+    details: dict = field(default_factory=dict, compare=False)
+
+    def __str__(self) -> str:
+        return self.message

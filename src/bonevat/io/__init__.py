@@ -1,0 +1,1 @@
+"""Reading and writing files: glTF in and out, EXR textures, bonevat.json metadata."""

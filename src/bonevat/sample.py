@@ -1,0 +1,53 @@
+"""Sampling clips into per-frame delta transforms D_j(t) = G_j(t) · IBM_j.
+
+Frames are spaced evenly from a clip's first keyframe to its last: ``frames = round(duration ·
+fps) + 1``, so the first frame is the first pose and the last frame the last pose, exactly. The
+effective rate ``(frames - 1) / duration`` is stored per clip; it differs from the requested fps by
+less than half a frame over the clip. Looping playback wraps from the last frame to the first, so a
+clip whose last pose repeats its first loops seamlessly without an extra wrap row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonevat.anim.pose import rest_world_matrices, world_matrices
+from bonevat.model import Clip
+from bonevat.rig import Character
+
+
+@dataclass(frozen=True)
+class FrameGrid:
+    """Where a clip is sampled. times : (F,) float64 seconds, clip-absolute; rate : frames per second."""
+
+    times: np.ndarray
+    rate: float
+
+    @property
+    def count(self) -> int:
+        return len(self.times)
+
+
+def frame_grid(clip: Clip, fps: float) -> FrameGrid:
+    """The evenly spaced frames of ``clip`` at about ``fps`` frames per second."""
+    duration = clip.duration
+    if duration <= 0.0:
+        return FrameGrid(np.array([clip.start]), 0.0)
+    intervals = max(1, round(duration * fps))
+    times = clip.start + duration * np.arange(intervals + 1) / intervals
+    return FrameGrid(times, intervals / duration)
+
+
+def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.ndarray:
+    """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds)."""
+    sk = character.skeleton
+    world = world_matrices(character.scene, clip, times, nodes=[int(n) for n in sk.nodes])
+    return world[:, sk.nodes] @ sk.inverse_binds[None]
+
+
+def rest_deltas(character: Character) -> np.ndarray:
+    """(B, 4, 4) deltas of the scene's rest pose (every node at its default transform)."""
+    sk = character.skeleton
+    return rest_world_matrices(character.scene)[sk.nodes] @ sk.inverse_binds

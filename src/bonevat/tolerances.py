@@ -1,0 +1,46 @@
+"""Every tolerance bonevat uses, named after what it bounds, with its derivation.
+
+Relative figures are fractions of a mesh's bounding-box diagonal in the bind pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Spacing of float16 values in [1, 2): 2**-10. A value v rounds to within 2**-11 * 2**floor(log2 v).
+HALF_EPS = float(np.finfo(np.float16).eps)
+#: Spacing of float32 values in [1, 2).
+FLOAT_EPS = float(np.finfo(np.float32).eps)
+#: One step of an 8-bit UNORM channel.
+UNORM8_STEP = 1.0 / 255.0
+#: Largest integer every value up to which a float16 represents exactly.
+HALF_EXACT_INT = 2048
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Thresholds the bake decides and warns by.
+
+    weight_sum : a vertex's weights summing further than this from 1 are reported as unnormalised.
+        glTF asks exporters to normalise within "the precision of the component type"; an 8-bit
+        normalised accessor has a step of 1/255, so half a step covers honest rounding.
+    texture_drift_rel : the largest vertex movement, relative to the mesh diagonal, that texture
+        precision alone may cause before ``--precision auto`` chooses float32. It is half of the
+        whole-chain budget (2e-3 of the diagonal, max, at sampled frames); the rest is left to
+        weight quantisation and frame interpolation.
+    transform_fit : a delta whose linear part differs from s·R by more than this (max abs element,
+        relative to s) is reported as holding scale or shear that translation+quaternion cannot hold.
+        Float32 rounding of a composed hierarchy sits near 1e-6; 1e-4 is two decades above that.
+    bind_match : joints shared by several skins must agree on their inverse bind matrices to this
+        (max abs element), about 100 float32 ulps at unit scale.
+    """
+
+    weight_sum: float = 0.5 * UNORM8_STEP
+    texture_drift_rel: float = 1.0e-3
+    transform_fit: float = 1.0e-4
+    bind_match: float = 1.0e-5
+
+
+DEFAULT = Tolerances()
