@@ -21,7 +21,13 @@ from bonevat.encode.layout import (
     InfluenceLayout,
     influence_layout_for,
 )
-from bonevat.encode.skin import InfluenceStats, encode_skin, strongest_influences
+from bonevat.encode.skin import (
+    InfluenceStats,
+    encode_skin,
+    influence_warnings,
+    merge_stats,
+    strongest_influences,
+)
 from bonevat.encode.texture import TextureLayout, TextureTooLarge, assemble, plan_texture
 from bonevat.errors import BakeWarning, InputError
 from bonevat.io.gltf_reader import read_gltf
@@ -78,7 +84,11 @@ class EncodedMesh:
 
 @dataclass
 class BakedClip:
-    """A clip in the texture. first_row : texture row of frame 0; start : source time of frame 0."""
+    """A clip in the texture. first_row : texture row of frame 0; start : source time of frame 0.
+
+    closed : the last pose repeats the first, so a loop period is the duration; an open clip loops
+    with one more frame interval that blends its last pose into its first.
+    """
 
     name: str
     first_row: int
@@ -86,10 +96,17 @@ class BakedClip:
     rate: float
     duration: float
     start: float
-    loop: bool
+    closed: bool
     bounds_min: np.ndarray
     bounds_max: np.ndarray
     mesh_bounds: list[tuple[np.ndarray, np.ndarray]]
+
+    @property
+    def period(self) -> float:
+        """Seconds of one loop (see :class:`bonevat.decode.ClipRows`)."""
+        if self.frames < 2:
+            return 0.0
+        return self.duration if self.closed else self.duration + 1.0 / self.rate
 
 
 @dataclass
@@ -141,12 +158,11 @@ def _select_clips(character: Character, options: BakeOptions):
 
 
 def _encode_meshes(character: Character, layout: InfluenceLayout):
-    meshes, bones, weights, pos, owner = [], [], [], [], []
-    hist, lost, unnorm = None, [], []
+    meshes, bones, weights, pos, owner, stats = [], [], [], [], [], []
     for mi, mesh in enumerate(character.meshes):
         prims = []
         for bp in mesh.primitives:
-            b, w, stats = strongest_influences(bp.bones, bp.weights)
+            b, w, st = strongest_influences(bp.bones, bp.weights)
             attrs = encode_skin(b, w, layout)
             db, dw = unpack_influences(attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"),
                                        layout.name)
@@ -162,18 +178,11 @@ def _encode_meshes(character: Character, layout: InfluenceLayout):
             weights.append(dw.astype(np.float64))
             pos.append(bp.positions)
             owner.append(np.full(len(bp.positions), mi))
-            h = stats.histogram
-            hist = h if hist is None else np.pad(hist, (0, max(0, len(h) - len(hist)))) + np.pad(
-                h, (0, max(0, len(hist) - len(h))))
-            if not mesh.rigid:
-                lost.append(stats.lost)
-                unnorm.append(stats.unnormalised)
+            stats.append((st, mesh.rigid))
         meshes.append(EncodedMesh(mesh.name, mesh.rigid, prims))
     vs = VertexSet(np.concatenate(pos), np.concatenate(bones), np.concatenate(weights),
                    np.concatenate(owner))
-    stats = InfluenceStats(hist, np.concatenate(lost) if lost else np.zeros(0),
-                           np.concatenate(unnorm) if unnorm else np.zeros(0))
-    return meshes, vs, stats
+    return meshes, vs, merge_stats(stats)
 
 
 def _round_to(image: np.ndarray, precision: str) -> np.ndarray:
@@ -273,14 +282,14 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
             drift,
         ))
     warnings.extend(_fit_warnings(fits, errors, sk.names, tol, scene_diag))
-    warnings.extend(_influence_warnings(stats, tol))
+    warnings.extend(influence_warnings(stats, tol))
 
     baked_clips = []
     row = FIRST_FRAME_ROW
     for clip, grid, err in zip(clips, grids, errors, strict=True):
-        loop = grid.count > 1 and err.loop_gap <= tol.texture_drift_rel * scene_diag * 0.1
+        closed = grid.count > 1 and err.loop_gap <= tol.loop_gap_rel * scene_diag
         baked_clips.append(BakedClip(
-            clip.name, row, grid.count, grid.rate, clip.duration, clip.start, loop,
+            clip.name, row, grid.count, grid.rate, clip.duration, clip.start, closed,
             err.bounds_min.min(axis=0), err.bounds_max.max(axis=0),
             list(zip(err.bounds_min, err.bounds_max, strict=True)),
         ))
@@ -329,25 +338,3 @@ def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> li
         worst,
         {"bones": [names[b] for b in bad]},
     )]
-
-
-def _influence_warnings(stats: InfluenceStats, tol: Tolerances) -> list[BakeWarning]:
-    out = []
-    dropped = stats.lost > 0
-    if dropped.any():
-        out.append(BakeWarning(
-            "dropped-influences",
-            f"{int(dropped.sum())} vertices have more than 4 influences; keeping the strongest 4 "
-            f"dropped up to {stats.lost.max():.3g} of a vertex's weight (mean "
-            f"{stats.lost[dropped].mean():.3g} where dropped)",
-            float(stats.lost.max()),
-        ))
-    off = stats.unnormalised > tol.weight_sum
-    if off.any():
-        out.append(BakeWarning(
-            "unnormalised-weights",
-            f"{int(off.sum())} vertices have weights that do not sum to 1 (up to "
-            f"{stats.unnormalised.max():.3g} off); renormalised",
-            float(stats.unnormalised.max()),
-        ))
-    return out

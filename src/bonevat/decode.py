@@ -55,34 +55,37 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ClipRows:
-    """Where a clip's frames sit: first_row (texture row of frame 0), frames, rate (frames/s)."""
+    """Where a clip's frames sit and how it plays.
 
+    first_row : texture row of frame 0; frames : count; rate : frames per second
+    duration : seconds from the first frame to the last
+    period : seconds of one loop: the duration when the last pose repeats the first (a closed
+        clip), else one frame longer, the extra interval blending the last frame into the first
+    """
 
     first_row: int
     frames: int
     rate: float
     duration: float
+    period: float
 
 
 def frame_position(clip: ClipRows, t, loop: bool):
-    """Time t (seconds from the clip's start) → (frame a, frame b, fraction) as a shader does.
+    """Time t (seconds from the clip's start) → (frame a, frame b, fraction u) as a shader does.
 
-    loop: t wraps modulo the duration, the last frame blends into the first; otherwise t clamps.
+    loop: t wraps modulo the period and the last frame blends into the first; otherwise t clamps
+    to [0, duration].
     """
     t = np.asarray(t, dtype=np.float64)
-    if clip.frames < 2 or clip.duration <= 0.0:
+    if clip.frames < 2 or clip.period <= 0.0:
         zero = np.zeros(t.shape, dtype=np.int64)
         return zero, zero, np.zeros(t.shape)
     last = clip.frames - 1
-    if loop:
-        t = np.mod(t, clip.duration)
-    else:
-        t = np.clip(t, 0.0, clip.duration)
-    f = np.minimum(t * clip.rate, float(last))
-    a = np.floor(f).astype(np.int64)
-    u = f - a
-    b = np.where(a >= last, 0 if loop else last, a + 1)
-    a = np.minimum(a, last)
+    t = np.mod(t, clip.period) if loop else np.clip(t, 0.0, clip.duration)
+    f = t * clip.rate
+    a = np.minimum(np.floor(f), last).astype(np.int64)
+    u = np.minimum(f - a, 1.0)
+    b = np.where(a < last, a + 1, 0 if loop else last)
     return a, b, u
 
 

@@ -41,8 +41,12 @@ class Skeleton:
 
     @property
     def pivots(self) -> np.ndarray:
-        """(B, 3) each bone's origin in mesh space at the bind pose."""
-        return self.bind_matrices[:, :3, 3]
+        """(B, 3) each bone's origin in mesh space at the bind pose, rounded to float16.
+
+        Rounded so the pivot row holds it exactly in either texture precision: the encoder and
+        every decoder then use the very same pivot, and its rounding cancels out.
+        """
+        return self.bind_matrices[:, :3, 3].astype(np.float16).astype(np.float64)
 
 
 @dataclass

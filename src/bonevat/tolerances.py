@@ -33,6 +33,9 @@ class Tolerances:
     transform_fit : a delta whose linear part differs from s·R by more than this (max abs element,
         relative to s) is reported as holding scale or shear that translation+quaternion cannot hold.
         Float32 rounding of a composed hierarchy sits near 1e-6; 1e-4 is two decades above that.
+    loop_gap_rel : a clip whose last pose moves no vertex further than this (relative to the
+        character's diagonal) from its first pose is closed: it loops with no extra interval. A
+        tenth of texture_drift_rel, so a closed clip's seam is below what the texture can show.
     bind_match : joints shared by several skins must agree on their inverse bind matrices to this
         (max abs element), about 100 float32 ulps at unit scale.
     """
@@ -40,6 +43,7 @@ class Tolerances:
     weight_sum: float = 0.5 * UNORM8_STEP
     texture_drift_rel: float = 1.0e-3
     transform_fit: float = 1.0e-4
+    loop_gap_rel: float = 1.0e-4
     bind_match: float = 1.0e-5
 
 

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonevat.encode.layout import InfluenceLayout
+from bonevat.errors import BakeWarning
+from bonevat.tolerances import Tolerances
 
 INFLUENCES = 4
 
@@ -111,3 +113,38 @@ def encode_skin(bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout)
     packed = pack_bone_indices(bones, layout)
     color = np.concatenate([q[:, :3], packed.pop("alpha")[:, None]], axis=1)
     return {"COLOR_0": color, **packed}
+
+
+def merge_stats(parts: list[tuple[InfluenceStats, bool]]) -> InfluenceStats:
+    """One InfluenceStats for many primitives; ``(stats, rigid)`` pairs, rigid parts count only
+    in the histogram (their single influence is by construction, not from the source)."""
+    width = max((len(st.histogram) for st, _ in parts), default=1)
+    hist = np.zeros(width, dtype=np.int64)
+    for st, _ in parts:
+        hist[: len(st.histogram)] += st.histogram
+    skinned = [st for st, rigid in parts if not rigid]
+    lost = np.concatenate([st.lost for st in skinned]) if skinned else np.zeros(0)
+    off = np.concatenate([st.unnormalised for st in skinned]) if skinned else np.zeros(0)
+    return InfluenceStats(hist, lost, off)
+
+
+def influence_warnings(stats: InfluenceStats, tol: Tolerances) -> list[BakeWarning]:
+    out = []
+    dropped = stats.lost > 0
+    if dropped.any():
+        out.append(BakeWarning(
+            "dropped-influences",
+            f"{int(dropped.sum())} vertices have more than 4 influences; keeping the strongest 4 "
+            f"dropped up to {stats.lost.max():.3g} of a vertex's weight (mean "
+            f"{stats.lost[dropped].mean():.3g} where dropped)",
+            float(stats.lost.max()),
+        ))
+    off = stats.unnormalised > tol.weight_sum
+    if off.any():
+        out.append(BakeWarning(
+            "unnormalised-weights",
+            f"{int(off.sum())} vertices have weights that do not sum to 1 (up to "
+            f"{stats.unnormalised.max():.3g} off); renormalised",
+            float(stats.unnormalised.max()),
+        ))
+    return out

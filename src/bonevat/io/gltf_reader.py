@@ -35,8 +35,12 @@ class GltfMaterials:
         self.samplers = list(gltf.samplers or [])
         self.images = list(gltf.images or [])
         self.image_bytes = image_bytes
+        # Extensions of materials and textures travel with them; mesh- and scene-level ones do not.
         self.extensions_used = [
-            e for e in (gltf.extensionsUsed or []) if e.startswith(("KHR_materials", "KHR_texture"))
+            e
+            for e in (gltf.extensionsUsed or [])
+            if e.startswith(("KHR_materials", "KHR_texture", "EXT_texture"))
+            and e != "KHR_materials_variants"
         ]
 
 

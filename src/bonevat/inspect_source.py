@@ -1,0 +1,50 @@
+"""``bonevat inspect``: what a source holds and what baking it would lose, without writing."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from bonevat.encode.skin import InfluenceStats, influence_warnings, merge_stats, strongest_influences
+from bonevat.errors import BakeWarning
+from bonevat.io.gltf_reader import read_gltf
+from bonevat.report import influence_lines, skeleton_tree
+from bonevat.rig import Character, build_character
+from bonevat.tolerances import DEFAULT
+
+
+@dataclass
+class Inspection:
+    character: Character
+    stats: InfluenceStats
+    warnings: list[BakeWarning]
+
+
+def inspect_file(path: str | Path) -> Inspection:
+    """Read ``path`` and gather what ``bonevat inspect`` prints."""
+    character = build_character(read_gltf(path))
+    stats = merge_stats([
+        (strongest_influences(bp.bones, bp.weights)[2], mesh.rigid)
+        for mesh in character.meshes
+        for bp in mesh.primitives
+    ])
+    return Inspection(character, stats, list(character.warnings) + influence_warnings(stats, DEFAULT))
+
+
+def inspection_text(ins: Inspection) -> str:
+    ch = ins.character
+    sk = ch.skeleton
+    lines = [f"{ch.scene.path}", f"skeleton: {sk.count} bones"]
+    lines += ["  " + s for s in skeleton_tree(sk.names, sk.parents)]
+    lines.append(f"clips: {len(ch.scene.clips)}")
+    for c in ch.scene.clips:
+        kinds = sorted({x.interpolation for x in c.channels})
+        lines.append(f"  {c.name:<20} {c.duration:7.3f} s  {len(c.channels)} channels  {'/'.join(kinds)}")
+    lines.append(f"meshes: {len(ch.meshes)}, {sum(m.vertex_count for m in ch.meshes):,} vertices")
+    for m in ch.meshes:
+        lines.append(f"  {m.name:<20} {m.vertex_count:>7,} vertices  {len(m.primitives)} primitives"
+                     f"{'  rigid' if m.rigid else ''}")
+    lines += influence_lines(ins.stats)
+    lines.append(f"warnings: {len(ins.warnings)}")
+    lines += [f"  {w.message}" for w in ins.warnings]
+    return "\n".join(lines)

@@ -1,0 +1,115 @@
+"""``bonevat.json``: the versioned entry point of a bake. The schema is documented in docs/metadata.md."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from bonevat import __version__
+from bonevat.encode.layout import FIRST_FRAME_ROW, INFLUENCE_LAYOUTS, TEXEL_LAYOUTS
+
+SCHEMA = "bonevat/1"
+TEXTURE_FORMATS = {"half": "RGBA16F", "float": "RGBA32F"}
+
+
+def _vec(a) -> list[float]:
+    return [float(x) for x in np.asarray(a)]
+
+
+def build_metadata(result, files: dict[str, str]) -> dict:
+    """The metadata dict of a :class:`bonevat.bake.BakeResult`; ``files`` names the written files."""
+    sk = result.character.skeleton
+    scene = result.character.scene
+    spec = TEXEL_LAYOUTS[result.layout.mode]
+    infl = INFLUENCE_LAYOUTS[result.influences.name]
+    from pathlib import Path
+
+    return {
+        "schema": SCHEMA,
+        "tool": {"name": "bonevat", "version": __version__},
+        "name": result.name,
+        "source": {
+            "file": Path(scene.path).name,
+            "path": str(Path(scene.path).resolve()),
+            "sha256": scene.sha256,
+        },
+        "mode": result.layout.mode,
+        "precision": result.precision,
+        "fps": result.options.fps,
+        "texture": {
+            "file": files["texture"],
+            "width": result.layout.width,
+            "height": result.layout.height,
+            "format": TEXTURE_FORMATS[result.precision],
+            "bytes": result.texture_bytes,
+            "sampling": {"filter": "nearest", "mipmaps": False, "srgb": False, "compression": "none"},
+            "layout": {
+                **result.layout.to_dict(),
+                "texels": list(spec.texels),
+                "pivot": spec.pivot,
+                "first_frame_row": FIRST_FRAME_ROW,
+                "interpolation": spec.interpolation,
+            },
+        },
+        "bones": [
+            {"name": n, "parent": int(p), "pivot": _vec(pv)}
+            for n, p, pv in zip(sk.names, sk.parents, sk.pivots, strict=True)
+        ],
+        "clips": [
+            {
+                "name": c.name,
+                "first_row": c.first_row,
+                "frames": c.frames,
+                "rate": c.rate,
+                "duration": c.duration,
+                "source_start": c.start,
+                "closed": c.closed,
+                "loop_period": c.period,
+                "bounds": {"min": _vec(c.bounds_min), "max": _vec(c.bounds_max)},
+            }
+            for c in result.clips
+        ],
+        "meshes": {
+            "file": files["meshes"],
+            "influences": {
+                "layout": infl.name,
+                "max_bones": infl.max_bones,
+                "per_vertex": 4,
+                "channels": [
+                    {"attribute": ch.attribute, "channel": ch.channel, "storage": ch.storage,
+                     "value": ch.formula}
+                    for ch in infl.channels
+                ],
+                "decode": list(infl.decode),
+            },
+            "items": [
+                {
+                    "name": m.name,
+                    "vertices": m.vertex_count,
+                    "primitives": len(m.primitives),
+                    "rigid": m.rigid,
+                    "diagonal": float(result.diagonals[i]),
+                    "bounds": [
+                        {"clip": c.name, "min": _vec(c.mesh_bounds[i][0]), "max": _vec(c.mesh_bounds[i][1])}
+                        for c in result.clips
+                    ],
+                }
+                for i, m in enumerate(result.meshes)
+            ],
+        },
+        "memory": {
+            "texture_bytes": result.texture_bytes,
+            "vertex_attribute_bytes": result.vertex_attribute_bytes,
+        },
+        "accuracy": {
+            "texture_drift": result.texture_drift,
+            "transform_fit_error": result.fit_error,
+            "units": "scene units, worst vertex over every sampled frame",
+        },
+        "warnings": [{"code": w.code, "message": w.message, "amount": w.amount} for w in result.warnings],
+    }
+
+
+def dumps(meta: dict) -> str:
+    return json.dumps(meta, indent=2) + "\n"

@@ -1,0 +1,49 @@
+"""Writing a bake to disk, all or nothing: into a temporary folder, renamed when complete."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from bonevat.errors import InputError
+from bonevat.io.exr import write_exr
+from bonevat.io.glb_writer import encode_glb
+from bonevat.io.metadata import build_metadata, dumps
+
+METADATA_FILE = "bonevat.json"
+
+
+def write_bake(result, out_dir: str | Path) -> Path:
+    """Write ``result`` into ``out_dir`` (bonevat.json, <name>.exr, <name>.glb); returns the folder.
+
+    An existing ``out_dir`` is replaced only if it is empty or holds an earlier bake.
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / METADATA_FILE).exists())):
+        raise InputError(out, "exists and is not a bonevat output folder", "choose another -o")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    files = {"texture": f"{result.name}.exr", "meshes": f"{result.name}.glb"}
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    try:
+        write_exr(tmp / files["texture"], result.image)
+        meta = build_metadata(result, files)
+        glb = encode_glb(result.meshes, result.character.scene.materials,
+                         extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}})
+        (tmp / files["meshes"]).write_bytes(glb)
+        (tmp / METADATA_FILE).write_text(dumps(meta))
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out

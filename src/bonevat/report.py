@@ -1,0 +1,73 @@
+"""Terminal summaries of a bake and of an inspected source. Plain text, one fact per line."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonevat.encode.skin import InfluenceStats
+
+
+def _bytes(n: int) -> str:
+    return f"{n:,} bytes ({n / 1024:.1f} KiB)" if n >= 1024 else f"{n} bytes"
+
+
+def influence_lines(stats: InfluenceStats) -> list[str]:
+    hist = stats.histogram
+    parts = [f"{k}: {int(c)}" for k, c in enumerate(hist) if k > 0 and c > 0]
+    lines = ["influences per vertex  " + ", ".join(parts)]
+    if len(stats.lost):
+        dropped = stats.lost > 0
+        lines.append(
+            f"weight lost keeping 4  max {stats.lost.max():.4g}, mean {stats.lost.mean():.3g}, "
+            f"{int(dropped.sum())} vertices affected"
+        )
+    return lines
+
+
+def bake_summary(result, out_dir) -> str:
+    sk = result.character.skeleton
+    lines = [f"baked {result.character.scene.path} → {out_dir}"]
+    lines.append(f"  skeleton    {sk.count} bones, index layout {result.influences.name}")
+    lines.append(f"  clips       {len(result.clips)}, {sum(c.frames for c in result.clips)} frames in all")
+    for c in result.clips:
+        lines.append(
+            f"    {c.name:<20} {c.frames:>5} frames  {c.rate:6.2f} fps  {c.duration:7.3f} s"
+            f"  {'closed loop' if c.closed else 'open (loop adds a wrap interval)'}"
+        )
+    total = sum(m.vertex_count for m in result.meshes)
+    lines.append(f"  meshes      {len(result.meshes)}, {total:,} vertices in all")
+    for m in result.meshes[:12]:
+        lines.append(f"    {m.name:<20} {m.vertex_count:>7,} vertices{'  (rigid)' if m.rigid else ''}")
+    if len(result.meshes) > 12:
+        lines.append(f"    ... and {len(result.meshes) - 12} more")
+    fmt = "RGBA16F" if result.precision == "half" else "RGBA32F"
+    lines.append(
+        f"  texture     {result.layout.width}×{result.layout.height} {fmt} ({result.layout.mode}), "
+        f"{_bytes(result.texture_bytes)}"
+    )
+    lines.append(f"  vertex data {_bytes(result.vertex_attribute_bytes)} of packed skin attributes")
+    lines += ["  " + s for s in influence_lines(result.influence_stats)]
+    scene_diag = float(np.max(result.diagonals)) if len(result.diagonals) else 1.0
+    lines.append(
+        f"  accuracy    texture precision moves vertices ≤ {result.texture_drift:.3g} "
+        f"({result.texture_drift / scene_diag:.2e} of the largest mesh diagonal); "
+        f"transform fit ≤ {result.fit_error:.3g}"
+    )
+    lines.append(f"  warnings    {len(result.warnings)}")
+    return "\n".join(lines)
+
+
+def skeleton_tree(names: list[str], parents: np.ndarray) -> list[str]:
+    children: dict[int, list[int]] = {}
+    for b, p in enumerate(parents):
+        children.setdefault(int(p), []).append(b)
+    out: list[str] = []
+
+    def walk(b: int, depth: int) -> None:
+        out.append(f"{'  ' * depth}{b:>4} {names[b]}")
+        for c in children.get(b, []):
+            walk(c, depth + 1)
+
+    for root in children.get(-1, []):
+        walk(root, 0)
+    return out
