@@ -1,0 +1,56 @@
+"""Shared fixtures: the shared assets, the glTF validator, and the CI rule for missing tools."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ASSETS = ROOT.parent / "shared" / "assets"
+ASSET_NAMES = ["RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive"]
+IN_CI = os.environ.get("CI", "").lower() == "true"
+
+
+def need_tool(available: bool, what: str) -> None:
+    """Skip when a tool is missing on a developer machine; fail under CI=true."""
+    if not available:
+        if IN_CI:
+            pytest.fail(f"{what} is required under CI=true but is missing")
+        pytest.skip(f"{what} not available")
+
+
+def asset(name: str) -> Path:
+    path = ASSETS / f"{name}.glb"
+    need_tool(path.exists(), f"shared asset {path}")
+    return path
+
+
+def validate_gltf(*files: Path) -> list[dict]:
+    """Run Khronos glTF-Validator (npm gltf-validator) on files; one report dict per file."""
+    node = shutil.which("node")
+    module = ROOT / "node_modules" / "gltf-validator"
+    need_tool(node is not None and module.exists(), "node + gltf-validator (npm ci)")
+    out = subprocess.run(
+        [node, str(ROOT / "tools" / "validate_gltf.mjs"), *map(str, files)],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    )
+    return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="session")
+def baked_assets(tmp_path_factory):
+    """Every shared asset baked once with default options: {name: (BakeResult, out_dir)}."""
+    from bonevat.bake import bake
+    from bonevat.output import write_bake
+
+    root = tmp_path_factory.mktemp("baked")
+    out = {}
+    for name in ASSET_NAMES:
+        result = bake(asset(name))
+        out[name] = (result, write_bake(result, root / name.lower()))
+    return out

@@ -1,0 +1,105 @@
+"""Skin packing: strongest-4 selection, UNORM8 weights, bone indices through float16 UVs."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from bonevat.decode import unpack_influences
+from bonevat.encode.layout import INFLUENCE_LAYOUTS, influence_layout_for
+from bonevat.encode.skin import encode_skin, pack_bone_indices, quantize_weights, strongest_influences
+from bonevat.tolerances import HALF_EXACT_INT, UNORM8_STEP
+
+
+def _through_half(attrs: dict) -> dict:
+    """What an engine that stores UVs as float16 hands the shader."""
+    return {k: (v.astype(np.float16).astype(np.float32) if k.startswith("TEXCOORD") else v)
+            for k, v in attrs.items()}
+
+
+def test_every_index_round_trips_in_every_slot_through_float16():
+    idx = np.arange(128)
+    for slot in range(4):
+        bones = np.zeros((128, 4), np.int64)
+        bones[:, slot] = idx
+        # the other slots sweep too, so every combination of high and low bits of i3 appears
+        bones[:, (slot + 1) % 4] = idx[::-1]
+        packed = _through_half(encode_skin(bones, np.full((128, 4), 0.25), INFLUENCE_LAYOUTS["compact7"]))
+        assert packed["TEXCOORD_1"].max() <= HALF_EXACT_INT - 1
+        assert np.all(packed["TEXCOORD_1"] == np.rint(packed["TEXCOORD_1"]))
+        got, _ = unpack_influences(packed["COLOR_0"], packed["TEXCOORD_1"], None, "compact7")
+        np.testing.assert_array_equal(got, bones)
+
+
+def test_all_i3_values_with_all_i1_i2_extremes():
+    i3 = np.arange(128)
+    for i1, i2 in itertools.product([0, 127], [0, 127]):
+        bones = np.stack([np.full(128, 5), np.full(128, i1), np.full(128, i2), i3], 1)
+        packed = _through_half(encode_skin(bones, np.full((128, 4), 0.25), INFLUENCE_LAYOUTS["compact7"]))
+        got, _ = unpack_influences(packed["COLOR_0"], packed["TEXCOORD_1"], None, "compact7")
+        np.testing.assert_array_equal(got, bones)
+
+
+def test_wide_layout_for_large_skeletons_round_trips_through_float16():
+    assert influence_layout_for(128).name == "compact7"
+    layout = influence_layout_for(129)
+    assert layout.name == "wide11"
+    bones = np.stack([np.arange(2048), np.arange(2048)[::-1], np.arange(2048) // 2, np.full(2048, 2047)], 1)
+    packed = _through_half(encode_skin(bones, np.full((2048, 4), 0.25), layout))
+    got, _ = unpack_influences(packed["COLOR_0"], packed["TEXCOORD_1"], packed["TEXCOORD_2"], "wide11")
+    np.testing.assert_array_equal(got, bones)
+    with pytest.raises(ValueError):
+        influence_layout_for(2049)
+    with pytest.raises(ValueError):
+        pack_bone_indices(np.full((1, 4), 128), INFLUENCE_LAYOUTS["compact7"])
+
+
+def test_quantized_weights_sum_exactly_and_stay_within_one_step():
+    rng = np.random.default_rng(7)
+    w = rng.dirichlet(np.full(4, 0.6), size=20000)
+    w = -np.sort(-w, axis=1)
+    q = quantize_weights(w)
+    assert np.all(q.astype(int).sum(1) == 255)
+    assert np.all(q[:, :3].astype(int).sum(1) <= 255)
+    err = np.abs(q / 255.0 - w)
+    assert err.max() < UNORM8_STEP
+    # decoded as the GPU does, w3 = 1 - (w0 + w1 + w2) reproduces the fourth stored weight
+    _, dec = unpack_influences(np.concatenate([q[:, :3], np.zeros((len(q), 1), np.uint8)], 1),
+                               np.zeros((len(q), 2), np.float32), None, "compact7")
+    assert np.abs(dec - w).max() < UNORM8_STEP + 1e-6
+    assert np.all(dec >= -1e-6)
+
+
+def test_largest_remainder_minimises_the_largest_error():
+    """Brute force over every split of 255 near the exact values, on random weights."""
+    rng = np.random.default_rng(3)
+    for w in rng.dirichlet(np.ones(4), size=200):
+        q = quantize_weights(w[None])[0].astype(int)
+        base = np.floor(w * 255).astype(int)
+        best = min(
+            np.abs(np.array(c) / 255 - w).max()
+            for c in itertools.product(*[(b, b + 1) for b in base])
+            if sum(c) == 255
+        )
+        assert np.abs(q / 255 - w).max() <= best + 1e-12
+
+
+def test_strongest_four_are_kept_sorted_and_renormalised():
+    bones = np.array([[3, 1, 4, 1, 5, 9, 2, 6]])
+    weights = np.array([[0.05, 0.1, 0.3, 0.05, 0.2, 0.15, 0.1, 0.05]])
+    b, w, stats = strongest_influences(bones, weights)
+    # bone 1 is listed twice (0.1 + 0.05 = 0.15) and merges before ranking
+    assert b[0].tolist()[:2] == [4, 5]
+    assert set(b[0].tolist()[2:]) == {1, 9}
+    np.testing.assert_allclose(w.sum(1), 1.0, atol=1e-15)
+    kept = 0.3 + 0.2 + 0.15 + 0.15
+    np.testing.assert_allclose(stats.lost, [1.0 - kept], atol=1e-12)
+    assert np.all(np.diff(w[0]) <= 0)
+
+
+def test_unused_slots_repeat_the_first_bone_with_zero_weight():
+    b, w, _ = strongest_influences(np.array([[7, 2]]), np.array([[1.0, 0.0]]))
+    assert b[0].tolist() == [7, 7, 7, 7]
+    assert w[0].tolist() == [1.0, 0.0, 0.0, 0.0]
