@@ -1,0 +1,43 @@
+"""Package hygiene: a light import, and the metadata schema document kept in step with the code."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+from conftest import ROOT
+
+
+def test_import_bonevat_loads_nothing_heavy():
+    code = ("import sys, bonevat; heavy = [m for m in ('wgpu', 'bpy', 'OpenEXR', 'pygltflib', 'tqdm', 'click')"
+            " if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def _keys(obj, prefix=""):
+    """Dotted key paths of a JSON object; list items contribute their keys under ``name[]``."""
+    out = set()
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            path = f"{prefix}.{k}" if prefix else k
+            out.add(path)
+            out |= _keys(v, path)
+    elif isinstance(obj, list):
+        for item in obj:
+            out |= _keys(item, prefix + "[]")
+    return out
+
+
+def test_metadata_schema_document_lists_every_key(tmp_path):
+    from bonevat.cli import main
+
+    assert main(["demo", "-o", str(tmp_path / "demo")]) == 0
+    meta = json.loads((tmp_path / "demo" / "bonevat.json").read_text())
+    doc = (ROOT / "docs" / "metadata.md").read_text()
+    documented = set(re.findall(r"^\| `([^`]+)` \|", doc, flags=re.M))
+    emitted = _keys(meta)
+    assert emitted - documented == set(), "keys written but not documented in docs/metadata.md"
+    assert documented - emitted == set(), "keys documented but no longer written"
