@@ -37,7 +37,10 @@ def validate_gltf(*files: Path) -> list[dict]:
     need_tool(node is not None and module.exists(), "node + gltf-validator (npm ci)")
     out = subprocess.run(
         [node, str(ROOT / "tools" / "validate_gltf.mjs"), *map(str, files)],
-        capture_output=True, text=True, check=True, cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
     )
     return json.loads(out.stdout)
 

@@ -35,11 +35,13 @@ def _glb_arrays(path):
             raw_color = g.accessors[a.COLOR_0]
             assert raw_color.componentType == 5121 and raw_color.normalized
             color = np.rint(read_accessor(g, a.COLOR_0, view) * 255).astype(np.uint8)
-            prims.append({
-                "POSITION": read_accessor(g, a.POSITION, view),
-                "COLOR_0": color,
-                "TEXCOORD_1": read_accessor(g, a.TEXCOORD_1, view),
-            })
+            prims.append(
+                {
+                    "POSITION": read_accessor(g, a.POSITION, view),
+                    "COLOR_0": color,
+                    "TEXCOORD_1": read_accessor(g, a.TEXCOORD_1, view),
+                }
+            )
         out.append((mesh.name, prims))
     return g, out
 
@@ -94,8 +96,10 @@ def test_decoder_reproduces_the_rig_at_sampled_frames(baked_assets, name):
     tex = BoneTexture(
         read_exr(out / meta["texture"]["file"]).astype(np.float32),
         TextureLayout(meta["mode"], len(meta["bones"]), lay["rows"], lay["height"], lay["blocks"]),
-        [ClipRows(c["first_row"], c["frames"], c["rate"], c["duration"], c["loop_period"])
-         for c in meta["clips"]],
+        [
+            ClipRows(c["first_row"], c["frames"], c["rate"], c["duration"], c["loop_period"])
+            for c in meta["clips"]
+        ],
     )
     _, meshes = _glb_arrays(out / f"{result.name}.glb")
     ch = result.character
@@ -110,13 +114,18 @@ def test_decoder_reproduces_the_rig_at_sampled_frames(baked_assets, name):
             texels = tex.frame_texels(ci, int(f))
             for bound, (_, prims) in zip(ch.meshes, meshes, strict=True):
                 for bp, written in zip(bound.primitives, prims, strict=True):
-                    bones, w = unpack_influences(written["COLOR_0"], written["TEXCOORD_1"], None,
-                                                 result.influences.name)
-                    gpu, _ = skin_lbs(written["POSITION"].astype(np.float32), None, bones, w, texels,
-                                      tex.pivots)
-                    exact = np.einsum("vk,vkij,vj->vi", w.astype(np.float64),
-                                      deltas[fi][bones][..., :3, :],
-                                      np.c_[bp.positions, np.ones(len(bp.positions))])
+                    bones, w = unpack_influences(
+                        written["COLOR_0"], written["TEXCOORD_1"], None, result.influences.name
+                    )
+                    gpu, _ = skin_lbs(
+                        written["POSITION"].astype(np.float32), None, bones, w, texels, tex.pivots
+                    )
+                    exact = np.einsum(
+                        "vk,vkij,vj->vi",
+                        w.astype(np.float64),
+                        deltas[fi][bones][..., :3, :],
+                        np.c_[bp.positions, np.ones(len(bp.positions))],
+                    )
                     err = np.linalg.norm(gpu - exact, axis=1).max() / diag
                     assert err <= DEFAULT.texture_drift_rel, (clip_meta["name"], int(f), bound.name, err)
 

@@ -48,7 +48,9 @@ def _huge(tmp_path):
 
 def _nan_keys(tmp_path):
     b, nodes = chain_rig(2, clip=False)
-    b.animation("nan", [(nodes[0], "translation", "LINEAR", np.array([0.0, 1.0]), [[0, 0, 0], [np.nan, 0, 0]])])
+    b.animation(
+        "nan", [(nodes[0], "translation", "LINEAR", np.array([0.0, 1.0]), [[0, 0, 0], [np.nan, 0, 0]])]
+    )
     return _glb(tmp_path, b, "nan.glb")
 
 
@@ -68,6 +70,7 @@ def _text(name, data):
         p = tmp_path / name
         p.write_bytes(data)
         return p
+
     return make
 
 
@@ -99,7 +102,7 @@ def test_bad_source_exits_2_with_one_line_and_no_output(tmp_path, capsys, case):
     make, pattern = BAD_SOURCES[case]
     src = make(tmp_path)
     out_dir = tmp_path / "out" / "bake"
-    code, out, err = run(capsys, "bake", src, "-o", out_dir)
+    code, _out, err = run(capsys, "bake", src, "-o", out_dir)
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
@@ -132,7 +135,7 @@ def test_bad_options_exit_2_with_one_line(tmp_path, capsys, case):
 
 
 def test_auto_precision_moves_to_float_and_says_why(tmp_path, capsys):
-    code, out, err = run(capsys, "bake", _huge(tmp_path), "-o", tmp_path / "out")
+    code, _out, err = run(capsys, "bake", _huge(tmp_path), "-o", tmp_path / "out")
     assert code == 0
     meta = json.loads((tmp_path / "out" / "bonevat.json").read_text())
     assert meta["precision"] == "float" and meta["texture"]["format"] == "RGBA32F"
@@ -158,8 +161,9 @@ def test_rebake_replaces_an_earlier_bake(tmp_path, capsys):
 
 
 def test_bake_soldier_prints_the_summary(tmp_path, capsys):
-    code, out, err = run(capsys, "bake", asset("Soldier"), "-o", tmp_path / "soldier", "--clips", "Run,Walk",
-                         "--fps", "24")
+    code, out, err = run(
+        capsys, "bake", asset("Soldier"), "-o", tmp_path / "soldier", "--clips", "Run,Walk", "--fps", "24"
+    )
     assert code == 0, err
     assert "49 bones" in out and "Run" in out and "Walk" in out and "Idle" not in out
     meta = json.loads((tmp_path / "soldier" / "bonevat.json").read_text())
@@ -176,7 +180,7 @@ def test_inspect_writes_nothing_and_lists_what_baking_loses(tmp_path, capsys, mo
 
 
 def test_demo_needs_no_files(tmp_path, capsys):
-    code, out, err = run(capsys, "demo", "-o", tmp_path / "demo")
+    code, _out, err = run(capsys, "demo", "-o", tmp_path / "demo")
     assert code == 0, err
     meta = json.loads((tmp_path / "demo" / "bonevat.json").read_text())
     assert len(meta["clips"]) >= 2
@@ -185,7 +189,10 @@ def test_demo_needs_no_files(tmp_path, capsys):
 
 
 def test_console_script_has_no_traceback_on_bad_input(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "bonevat.cli", "bake", tmp_path / "x.glb", "-o", tmp_path / "o"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "bonevat.cli", "bake", tmp_path / "x.glb", "-o", tmp_path / "o"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"bonevat: error: {tmp_path / 'x.glb'}: file not found"]

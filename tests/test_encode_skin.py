@@ -15,8 +15,10 @@ from bonevat.tolerances import HALF_EXACT_INT, UNORM8_STEP
 
 def _through_half(attrs: dict) -> dict:
     """What an engine that stores UVs as float16 hands the shader."""
-    return {k: (v.astype(np.float16).astype(np.float32) if k.startswith("TEXCOORD") else v)
-            for k, v in attrs.items()}
+    return {
+        k: (v.astype(np.float16).astype(np.float32) if k.startswith("TEXCOORD") else v)
+        for k, v in attrs.items()
+    }
 
 
 def test_every_index_round_trips_in_every_slot_through_float16():
@@ -66,8 +68,12 @@ def test_quantized_weights_sum_exactly_and_stay_within_one_step():
     err = np.abs(q / 255.0 - w)
     assert err.max() < UNORM8_STEP
     # decoded as the GPU does, w3 = 1 - (w0 + w1 + w2) reproduces the fourth stored weight
-    _, dec = unpack_influences(np.concatenate([q[:, :3], np.zeros((len(q), 1), np.uint8)], 1),
-                               np.zeros((len(q), 2), np.float32), None, "compact7")
+    _, dec = unpack_influences(
+        np.concatenate([q[:, :3], np.zeros((len(q), 1), np.uint8)], 1),
+        np.zeros((len(q), 2), np.float32),
+        None,
+        "compact7",
+    )
     assert np.abs(dec - w).max() < UNORM8_STEP + 1e-6
     assert np.all(dec >= -1e-6)
 

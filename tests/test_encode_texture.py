@@ -70,7 +70,8 @@ def test_quaternion_signs_are_continuous_along_every_bone(tmp_path):
     p = tmp_path / "r.glb"
     p.write_bytes(b.glb())
     r = bake(p, BakeOptions(precision="float"))
-    tex = BoneTexture(r.image, r.layout, [ClipRows(c.first_row, c.frames, c.rate, c.duration, c.period)
-                                          for c in r.clips])
+    tex = BoneTexture(
+        r.image, r.layout, [ClipRows(c.first_row, c.frames, c.rate, c.duration, c.period) for c in r.clips]
+    )
     q = np.stack([tex.frame_texels(0, f)[:, 1] for f in range(r.clips[0].frames)])
     assert np.all(np.sum(q[1:] * q[:-1], axis=-1) > 0)

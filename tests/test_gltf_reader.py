@@ -31,16 +31,24 @@ def test_assets_read(name):
 def test_normalized_integer_rotations_and_weights(tmp_path):
     b, nodes = chain_rig(2, clip=False)
     q = axis_angle([0, 0, 1], [0.0, 1.0])
-    b.animation("n", [(nodes[1], "rotation", "LINEAR", np.array([0.0, 1.0]), np.rint(q * 32767))],
-                output_dtype=np.int16, normalized=True)
+    b.animation(
+        "n",
+        [(nodes[1], "rotation", "LINEAR", np.array([0.0, 1.0]), np.rint(q * 32767))],
+        output_dtype=np.int16,
+        normalized=True,
+    )
     scene = read_gltf(_write(tmp_path, b))
     got = scene.clips[0].channels[0].values
     np.testing.assert_allclose(got, np.rint(q * 32767) / 32767, atol=0)
     # -32768 clamps to -1 per the spec
     b, nodes = chain_rig(1, clip=False)
     keys = np.array([[0, 0, 0, -32768], [0, 0, 0, 32767]])
-    b.animation("c", [(nodes[0], "rotation", "STEP", np.array([0.0, 1.0]), keys)],
-                output_dtype=np.int16, normalized=True)
+    b.animation(
+        "c",
+        [(nodes[0], "rotation", "STEP", np.array([0.0, 1.0]), keys)],
+        output_dtype=np.int16,
+        normalized=True,
+    )
     got = read_gltf(_write(tmp_path, b, "clamp.glb")).clips[0].channels[0].values
     np.testing.assert_array_equal(got[:, 3], [-1.0, 1.0])
 
@@ -88,8 +96,9 @@ def test_gltf_with_data_uri_and_with_external_buffer(tmp_path):
     (tmp_path / "rig data.bin").write_bytes(blob)
     for name in ("embedded.gltf", "external.gltf"):
         other = read_gltf(tmp_path / name)
-        np.testing.assert_array_equal(other.meshes[0].primitives[0].positions,
-                                      glb.meshes[0].primitives[0].positions)
+        np.testing.assert_array_equal(
+            other.meshes[0].primitives[0].positions, glb.meshes[0].primitives[0].positions
+        )
         np.testing.assert_array_equal(other.skins[0].inverse_binds, glb.skins[0].inverse_binds)
 
 
@@ -117,5 +126,5 @@ def test_draco_is_refused_with_the_fix(tmp_path):
     b, _ = chain_rig(1)
     b.doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
     b.doc["extensionsUsed"] = ["KHR_draco_mesh_compression"]
-    with pytest.raises(InputError, match="KHR_draco_mesh_compression.*gltf-transform"):
+    with pytest.raises(InputError, match=r"KHR_draco_mesh_compression.*gltf-transform"):
         read_gltf(_write(tmp_path, b))

@@ -11,8 +11,10 @@ from conftest import ROOT
 
 
 def test_import_bonevat_loads_nothing_heavy():
-    code = ("import sys, bonevat; heavy = [m for m in ('wgpu', 'bpy', 'OpenEXR', 'pygltflib', 'tqdm', 'click')"
-            " if m in sys.modules]; print(heavy)")
+    code = (
+        "import sys, bonevat; heavy = [m for m in ('wgpu', 'bpy', 'OpenEXR', 'pygltflib', 'tqdm', 'click')"
+        " if m in sys.modules]; print(heavy)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 
@@ -40,4 +42,16 @@ def test_metadata_schema_document_lists_every_key(tmp_path):
     documented = set(re.findall(r"^\| `([^`]+)` \|", doc, flags=re.M))
     emitted = _keys(meta)
     assert emitted - documented == set(), "keys written but not documented in docs/metadata.md"
-    assert documented - emitted == set(), "keys documented but no longer written"
+    # keys under a list the demo leaves empty (it bakes without warnings) cannot appear
+    empty_lists = {k for k in emitted if isinstance(_get(meta, k), list) and not _get(meta, k)}
+    stale = {k for k in documented - emitted if k.split("[]")[0] not in empty_lists}
+    assert stale == set(), "keys documented but no longer written"
+
+
+def _get(meta, dotted):
+    node = meta
+    for part in dotted.split("."):
+        if not isinstance(node, dict):
+            return None
+        node = node.get(part.removesuffix("[]"))
+    return node

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from rigs import axis_angle, chain_rig, strip_mesh
 
+from bonevat.anim.pose import world_matrices
 from bonevat.bake import BakeOptions, bake
 from bonevat.errors import InputError
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.io.gltf_reader import read_gltf
 from bonevat.rig import build_character
-from bonevat.anim.pose import world_matrices
 from bonevat.sample import sample_deltas
 
 
@@ -22,8 +22,10 @@ def _path(tmp_path, b, name="rig.glb"):
 
 
 def _prop(b: GltfBuilder, parent: int, name: str, **fields) -> int:
-    mesh = b.mesh(name, [{"attributes": {"POSITION": b.accessor(np.array([[0.2, 0.0, 0.0], [0.0, 0.3, 0.0]]),
-                                                               bounds=True)}}])
+    mesh = b.mesh(
+        name,
+        [{"attributes": {"POSITION": b.accessor(np.array([[0.2, 0.0, 0.0], [0.0, 0.3, 0.0]]), bounds=True)}}],
+    )
     return b.node(name, parent, mesh=mesh, **fields)
 
 

@@ -26,8 +26,9 @@ def _load(tmp_path, builder: GltfBuilder):
 
 
 def test_step_holds_each_key_until_the_next():
-    ch = Channel(0, "translation", "STEP", np.array([0.0, 1.0, 2.0]),
-                 np.array([[0.0, 0, 0], [1.0, 0, 0], [5.0, 0, 0]]))
+    ch = Channel(
+        0, "translation", "STEP", np.array([0.0, 1.0, 2.0]), np.array([[0.0, 0, 0], [1.0, 0, 0], [5.0, 0, 0]])
+    )
     got = evaluate(ch, np.array([-1.0, 0.0, 0.5, 1.0, 1.999, 2.0, 3.0]))[:, 0]
     np.testing.assert_array_equal(got, [0, 0, 0, 1, 1, 5, 5])
 

@@ -152,8 +152,9 @@ def _select_clips(character: Character, options: BakeOptions):
     by_name = {c.name: c for c in clips}
     missing = [n for n in options.clips if n not in by_name]
     if missing:
-        raise InputError(path, f"has no clip named {', '.join(map(repr, missing))}",
-                         f"clips are: {', '.join(by_name)}")
+        raise InputError(
+            path, f"has no clip named {', '.join(map(repr, missing))}", f"clips are: {', '.join(by_name)}"
+        )
     return [by_name[n] for n in dict.fromkeys(options.clips)]
 
 
@@ -164,24 +165,29 @@ def _encode_meshes(character: Character, layout: InfluenceLayout):
         for bp in mesh.primitives:
             b, w, st = strongest_influences(bp.bones, bp.weights)
             attrs = encode_skin(b, w, layout)
-            db, dw = unpack_influences(attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"),
-                                       layout.name)
+            db, dw = unpack_influences(
+                attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"), layout.name
+            )
             src = bp.source
-            prims.append(EncodedPrimitive(
-                positions=bp.positions.astype(np.float32),
-                normals=None if bp.normals is None else bp.normals.astype(np.float32),
-                tangents=None if bp.tangents is None else bp.tangents.astype(np.float32),
-                uv0=None if src.uv0 is None else src.uv0.astype(np.float32),
-                attributes=attrs, indices=src.indices, material=src.material, mode=src.mode,
-            ))
+            prims.append(
+                EncodedPrimitive(
+                    positions=bp.positions.astype(np.float32),
+                    normals=None if bp.normals is None else bp.normals.astype(np.float32),
+                    tangents=None if bp.tangents is None else bp.tangents.astype(np.float32),
+                    uv0=None if src.uv0 is None else src.uv0.astype(np.float32),
+                    attributes=attrs,
+                    indices=src.indices,
+                    material=src.material,
+                    mode=src.mode,
+                )
+            )
             bones.append(db)
             weights.append(dw.astype(np.float64))
             pos.append(bp.positions)
             owner.append(np.full(len(bp.positions), mi))
             stats.append((st, mesh.rigid))
         meshes.append(EncodedMesh(mesh.name, mesh.rigid, prims))
-    vs = VertexSet(np.concatenate(pos), np.concatenate(bones), np.concatenate(weights),
-                   np.concatenate(owner))
+    vs = VertexSet(np.concatenate(pos), np.concatenate(bones), np.concatenate(weights), np.concatenate(owner))
     return meshes, vs, merge_stats(stats)
 
 
@@ -192,8 +198,9 @@ def _round_to(image: np.ndarray, precision: str) -> np.ndarray:
 def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult:
     """Bake ``source`` (a .glb/.gltf) with ``options``. Raises InputError for unbakeable input."""
     if options.mode not in IMPLEMENTED_MODES:
-        raise InputError(source, f"mode '{options.mode}' is not available yet",
-                         f"modes: {', '.join(IMPLEMENTED_MODES)}")
+        raise InputError(
+            source, f"mode '{options.mode}' is not available yet", f"modes: {', '.join(IMPLEMENTED_MODES)}"
+        )
     if options.precision not in PRECISIONS:
         raise InputError(source, f"unknown precision '{options.precision}'", "use half, float or auto")
     if not options.fps > 0:
@@ -239,8 +246,11 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
     overflow = not np.all(np.abs(image64) <= HALF_MAX)
     candidates = ["half", "float"] if options.precision == "auto" else [options.precision]
     if options.precision == "half" and overflow:
-        raise InputError(path, f"bone transforms reach {np.abs(image64).max():.6g}, beyond float16's "
-                         f"{HALF_MAX:g}", "bake with --precision float")
+        raise InputError(
+            path,
+            f"bone transforms reach {np.abs(image64).max():.6g}, beyond float16's {HALF_MAX:g}",
+            "bake with --precision float",
+        )
     if overflow and "half" in candidates:
         candidates.remove("half")
     for precision in candidates:
@@ -253,34 +263,41 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
             for grid, deltas, texels in zip(grids, all_deltas, all_texels, strict=True):
                 rows = np.arange(row, row + grid.count)
                 stored = _gather(stored_image, layout, rows)
-                errors.append(
-                    clip_errors(vs, deltas, texels, stored, pivots, stored_pivots, offsets)
-                )
+                errors.append(clip_errors(vs, deltas, texels, stored, pivots, stored_pivots, offsets))
                 row += grid.count
                 bar.update(grid.count)
         drift_rel = max((float(e.stored.max()) for e in errors), default=0.0) / max(scene_diag, 1e-30)
         if precision == "half" and options.precision == "auto" and drift_rel > tol.texture_drift_rel:
-            warnings.append(BakeWarning(
-                "precision-auto",
-                f"float16 would move vertices by up to {drift_rel:.2e} of the character's diagonal "
-                f"(over {tol.texture_drift_rel:.0e}); baked as float32",
-                drift_rel,
-            ))
+            warnings.append(
+                BakeWarning(
+                    "precision-auto",
+                    f"float16 would move vertices by up to {drift_rel:.2e} of the character's diagonal "
+                    f"(over {tol.texture_drift_rel:.0e}); baked as float32",
+                    drift_rel,
+                )
+            )
             continue
         break
     if overflow and options.precision == "auto":
-        warnings.append(BakeWarning("precision-auto", "bone transforms exceed float16's range; "
-                                    "baked as float32", float(np.abs(image64).max())))
+        warnings.append(
+            BakeWarning(
+                "precision-auto",
+                "bone transforms exceed float16's range; baked as float32",
+                float(np.abs(image64).max()),
+            )
+        )
 
     drift = max((float(e.stored.max()) for e in errors), default=0.0)
     fit_err = max((float(e.fit.max()) for e in errors), default=0.0)
     if precision == "half" and drift_rel > tol.texture_drift_rel:
-        warnings.append(BakeWarning(
-            "precision-drift",
-            f"float16 texels move vertices by up to {drift:.3g} scene units ({drift_rel:.2e} of the "
-            f"character's diagonal, over {tol.texture_drift_rel:.0e}); --precision float removes it",
-            drift,
-        ))
+        warnings.append(
+            BakeWarning(
+                "precision-drift",
+                f"float16 texels move vertices by up to {drift:.3g} scene units ({drift_rel:.2e} of the "
+                f"character's diagonal, over {tol.texture_drift_rel:.0e}); --precision float removes it",
+                drift,
+            )
+        )
     warnings.extend(_fit_warnings(fits, errors, sk.names, tol, scene_diag))
     warnings.extend(influence_warnings(stats, tol))
 
@@ -288,11 +305,20 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
     row = FIRST_FRAME_ROW
     for clip, grid, err in zip(clips, grids, errors, strict=True):
         closed = grid.count > 1 and err.loop_gap <= tol.loop_gap_rel * scene_diag
-        baked_clips.append(BakedClip(
-            clip.name, row, grid.count, grid.rate, clip.duration, clip.start, closed,
-            err.bounds_min.min(axis=0), err.bounds_max.max(axis=0),
-            list(zip(err.bounds_min, err.bounds_max, strict=True)),
-        ))
+        baked_clips.append(
+            BakedClip(
+                clip.name,
+                row,
+                grid.count,
+                grid.rate,
+                clip.duration,
+                clip.start,
+                closed,
+                err.bounds_min.min(axis=0),
+                err.bounds_max.max(axis=0),
+                list(zip(err.bounds_min, err.bounds_max, strict=True)),
+            )
+        )
         row += grid.count
 
     return BakeResult(
@@ -330,11 +356,13 @@ def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> li
     worst = max(float(e.fit.max()) for e in errors)
     listed = ", ".join(names[b] for b in bad[:8]) + (f" and {len(bad) - 8} more" if len(bad) > 8 else "")
     kinds = "mirroring" if mirrored.any() else "non-uniform scale or shear"
-    return [BakeWarning(
-        "transform-fit",
-        f"{len(bad)} bones hold {kinds} that translation+quaternion cannot ({listed}); largest "
-        f"resulting vertex error {worst:.3g} scene units ({worst / max(scene_diag, 1e-30):.2e} of "
-        "the diagonal); --mode matrix holds it exactly",
-        worst,
-        {"bones": [names[b] for b in bad]},
-    )]
+    return [
+        BakeWarning(
+            "transform-fit",
+            f"{len(bad)} bones hold {kinds} that translation+quaternion cannot ({listed}); largest "
+            f"resulting vertex error {worst:.3g} scene units ({worst / max(scene_diag, 1e-30):.2e} of "
+            "the diagonal); --mode matrix holds it exactly",
+            worst,
+            {"bones": [names[b] for b in bad]},
+        )
+    ]

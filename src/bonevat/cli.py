@@ -37,22 +37,51 @@ def _bake_options(fps, clips, precision, max_size, name, mode):
 
 def bake_options(f):
     """The options every baking command shares."""
-    for deco in reversed([
-        click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False),
-                     help="Output folder (replaced if it holds an earlier bake)."),
-        click.option("--mode", type=click.Choice(["lbs"]), default="lbs", show_default=True,
-                     help="Texel encoding: lbs = translation + quaternion, 2 texels per bone per frame."),
-        click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=30.0, show_default=True,
-                     help="Sampling rate of every clip."),
-        click.option("--clips", default=None, help="Comma-separated clip names to bake (default: all)."),
-        click.option("--precision", type=click.Choice(["half", "float", "auto"]), default="auto",
-                     show_default=True,
-                     help="Texture format: half = RGBA16F, float = RGBA32F, auto = half unless its drift "
-                          "is over tolerance."),
-        click.option("--max-size", type=click.IntRange(min=2), default=8192, show_default=True,
-                     help="Largest texture dimension; rows beyond it wrap into column blocks."),
-        click.option("--name", default=None, help="Base name of the written files (default: source stem)."),
-    ]):
+    for deco in reversed(
+        [
+            click.option(
+                "-o",
+                "--output",
+                "output",
+                required=True,
+                type=click.Path(file_okay=False),
+                help="Output folder (replaced if it holds an earlier bake).",
+            ),
+            click.option(
+                "--mode",
+                type=click.Choice(["lbs"]),
+                default="lbs",
+                show_default=True,
+                help="Texel encoding: lbs = translation + quaternion, 2 texels per bone per frame.",
+            ),
+            click.option(
+                "--fps",
+                type=click.FloatRange(min=0, min_open=True),
+                default=30.0,
+                show_default=True,
+                help="Sampling rate of every clip.",
+            ),
+            click.option("--clips", default=None, help="Comma-separated clip names to bake (default: all)."),
+            click.option(
+                "--precision",
+                type=click.Choice(["half", "float", "auto"]),
+                default="auto",
+                show_default=True,
+                help="Texture format: half = RGBA16F, float = RGBA32F, auto = half unless its drift "
+                "is over tolerance.",
+            ),
+            click.option(
+                "--max-size",
+                type=click.IntRange(min=2),
+                default=8192,
+                show_default=True,
+                help="Largest texture dimension; rows beyond it wrap into column blocks.",
+            ),
+            click.option(
+                "--name", default=None, help="Base name of the written files (default: source stem)."
+            ),
+        ]
+    ):
         f = deco(f)
     return f
 

@@ -36,8 +36,10 @@ def _tube():
     slope = 0.18 * 0.55 / height
     nrm = np.stack([np.tile(ca, (rings, 1)), np.full((rings, RING), slope), np.tile(sa, (rings, 1))], -1)
     nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
-    tan = np.stack([-np.tile(sa, (rings, 1)), np.zeros((rings, RING)), np.tile(ca, (rings, 1)),
-                    np.ones((rings, RING))], -1)
+    tan = np.stack(
+        [-np.tile(sa, (rings, 1)), np.zeros((rings, RING)), np.tile(ca, (rings, 1)), np.ones((rings, RING))],
+        -1,
+    )
     uv = np.stack(np.meshgrid(np.arange(RING) / RING, h / height), -1)
     idx = []
     for r in range(rings - 1):
@@ -45,15 +47,27 @@ def _tube():
             i0, i1 = r * RING + k, r * RING + (k + 1) % RING
             j0, j1 = i0 + RING, i1 + RING
             idx += [i0, j0, i1, i1, j0, j1]
-    return (pos.reshape(-1, 3), nrm.reshape(-1, 3), tan.reshape(-1, 4), uv.reshape(-1, 2),
-            np.array(idx, np.uint32), np.repeat(h, RING))
+    return (
+        pos.reshape(-1, 3),
+        nrm.reshape(-1, 3),
+        tan.reshape(-1, 4),
+        uv.reshape(-1, 2),
+        np.array(idx, np.uint32),
+        np.repeat(h, RING),
+    )
 
 
 def _sphere(radius: float, n: int = 8):
     lat = np.linspace(0, np.pi, n + 1)
     lon = np.linspace(0, 2 * np.pi, 2 * n, endpoint=False)
-    d = np.stack([np.outer(np.sin(lat), np.cos(lon)), np.outer(np.cos(lat), np.ones_like(lon)),
-                  np.outer(np.sin(lat), np.sin(lon))], -1).reshape(-1, 3)
+    d = np.stack(
+        [
+            np.outer(np.sin(lat), np.cos(lon)),
+            np.outer(np.cos(lat), np.ones_like(lon)),
+            np.outer(np.sin(lat), np.sin(lon)),
+        ],
+        -1,
+    ).reshape(-1, 3)
     idx = []
     m = 2 * n
     for r in range(n):
@@ -81,10 +95,22 @@ def creature_glb() -> bytes:
     """The demo creature as GLB bytes."""
     b = GltfBuilder()
     b.doc["materials"] = [
-        {"name": "skin", "pbrMetallicRoughness": {"baseColorFactor": [0.35, 0.62, 0.3, 1.0],
-                                                  "metallicFactor": 0.0, "roughnessFactor": 0.7}},
-        {"name": "eye", "pbrMetallicRoughness": {"baseColorFactor": [0.95, 0.95, 0.9, 1.0],
-                                                 "metallicFactor": 0.0, "roughnessFactor": 0.3}},
+        {
+            "name": "skin",
+            "pbrMetallicRoughness": {
+                "baseColorFactor": [0.35, 0.62, 0.3, 1.0],
+                "metallicFactor": 0.0,
+                "roughnessFactor": 0.7,
+            },
+        },
+        {
+            "name": "eye",
+            "pbrMetallicRoughness": {
+                "baseColorFactor": [0.95, 0.95, 0.9, 1.0],
+                "metallicFactor": 0.0,
+                "roughnessFactor": 0.3,
+            },
+        },
     ]
     root = b.node("creature")
     bones = []
@@ -115,12 +141,23 @@ def creature_glb() -> bytes:
     b.skin(bones, np.linalg.inv(bind_world), name="creature")
 
     epos, enrm, eidx = _sphere(0.045)
-    eye_mesh = b.mesh("eye", [{
-        "attributes": {"POSITION": b.accessor(epos, bounds=True, target=34962),
-                       "NORMAL": b.accessor(enrm, target=34962)},
-        "indices": b.accessor(eidx, np.uint32, target=34963), "material": 1}])
-    eyes = [b.node(f"eye_{side}", head, mesh=eye_mesh, translation=[x, 0.12, 0.08])
-            for side, x in (("L", -0.06), ("R", 0.06))]
+    eye_mesh = b.mesh(
+        "eye",
+        [
+            {
+                "attributes": {
+                    "POSITION": b.accessor(epos, bounds=True, target=34962),
+                    "NORMAL": b.accessor(enrm, target=34962),
+                },
+                "indices": b.accessor(eidx, np.uint32, target=34963),
+                "material": 1,
+            }
+        ],
+    )
+    eyes = [
+        b.node(f"eye_{side}", head, mesh=eye_mesh, translation=[x, 0.12, 0.08])
+        for side, x in (("L", -0.06), ("R", 0.06))
+    ]
 
     # sway: a travelling wave along the spine, closed (the last key repeats the first).
     t = np.linspace(0.0, 2.0, 17)

@@ -23,11 +23,13 @@ class Inspection:
 def inspect_file(path: str | Path) -> Inspection:
     """Read ``path`` and gather what ``bonevat inspect`` prints."""
     character = build_character(read_gltf(path))
-    stats = merge_stats([
-        (strongest_influences(bp.bones, bp.weights)[2], mesh.rigid)
-        for mesh in character.meshes
-        for bp in mesh.primitives
-    ])
+    stats = merge_stats(
+        [
+            (strongest_influences(bp.bones, bp.weights)[2], mesh.rigid)
+            for mesh in character.meshes
+            for bp in mesh.primitives
+        ]
+    )
     return Inspection(character, stats, list(character.warnings) + influence_warnings(stats, DEFAULT))
 
 
@@ -42,8 +44,10 @@ def inspection_text(ins: Inspection) -> str:
         lines.append(f"  {c.name:<20} {c.duration:7.3f} s  {len(c.channels)} channels  {'/'.join(kinds)}")
     lines.append(f"meshes: {len(ch.meshes)}, {sum(m.vertex_count for m in ch.meshes):,} vertices")
     for m in ch.meshes:
-        lines.append(f"  {m.name:<20} {m.vertex_count:>7,} vertices  {len(m.primitives)} primitives"
-                     f"{'  rigid' if m.rigid else ''}")
+        lines.append(
+            f"  {m.name:<20} {m.vertex_count:>7,} vertices  {len(m.primitives)} primitives"
+            f"{'  rigid' if m.rigid else ''}"
+        )
     lines += influence_lines(ins.stats)
     lines.append(f"warnings: {len(ins.warnings)}")
     lines += [f"  {w.message}" for w in ins.warnings]

@@ -32,8 +32,11 @@ def write_bake(result, out_dir: str | Path) -> Path:
     try:
         write_exr(tmp / files["texture"], result.image)
         meta = build_metadata(result, files)
-        glb = encode_glb(result.meshes, result.character.scene.materials,
-                         extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}})
+        glb = encode_glb(
+            result.meshes,
+            result.character.scene.materials,
+            extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}},
+        )
         (tmp / files["meshes"]).write_bytes(glb)
         (tmp / METADATA_FILE).write_text(dumps(meta))
         if out.exists():

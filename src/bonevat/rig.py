@@ -118,8 +118,11 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
     in_scene = _scene_nodes(scene)
     skinned = [i for i in in_scene if scene.nodes[i].mesh is not None and scene.nodes[i].skin is not None]
     if not skinned:
-        raise InputError(path, "no skinned mesh in the default scene: nothing to bake",
-                         "bonevat bakes meshes bound to a skin")
+        raise InputError(
+            path,
+            "no skinned mesh in the default scene: nothing to bake",
+            "bonevat bakes meshes bound to a skin",
+        )
     warnings: list[BakeWarning] = []
 
     # Bones: the joints of every skin in use, in order of first appearance.
@@ -158,11 +161,13 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
     for n in rigid_nodes:
         j = nearest_bone(n)
         if j is None:
-            warnings.append(BakeWarning(
-                "unbound-mesh",
-                f"mesh node '{scene.nodes[n].name}' is neither skinned nor below a joint; not baked",
-                1.0,
-            ))
+            warnings.append(
+                BakeWarning(
+                    "unbound-mesh",
+                    f"mesh node '{scene.nodes[n].name}' is neither skinned nor below a joint; not baked",
+                    1.0,
+                )
+            )
             continue
         k, chain_animated = n, False
         while k != j:
@@ -189,21 +194,28 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
         skin = scene.skins[node.skin]
         to_bone = np.array([bone_of_node[int(j)] for j in skin.joints], dtype=np.int64)
         fallback_node = nearest_bone(n)
-        fallback = bone_of_node[fallback_node] if fallback_node is not None else int(
-            np.flatnonzero(parents < 0)[0])
+        fallback = (
+            bone_of_node[fallback_node] if fallback_node is not None else int(np.flatnonzero(parents < 0)[0])
+        )
         prims = []
         for pi, prim in enumerate(scene.meshes[node.mesh].primitives):
             if prim.joints is None:
-                raise InputError(path, f"mesh '{scene.meshes[node.mesh].name}' primitive {pi} is "
-                                 "on a skin but has no JOINTS_0/WEIGHTS_0")
+                raise InputError(
+                    path,
+                    f"mesh '{scene.meshes[node.mesh].name}' primitive {pi} is "
+                    "on a skin but has no JOINTS_0/WEIGHTS_0",
+                )
             w = prim.weights.copy()
             if not np.all(np.isfinite(w)):
                 raise InputError(path, f"mesh '{scene.meshes[node.mesh].name}' has non-finite weights")
             j = prim.joints
             live = w > 0
             if np.any(live & ((j < 0) | (j >= len(to_bone)))):
-                raise InputError(path, f"mesh '{scene.meshes[node.mesh].name}' uses joint indices "
-                                 f"beyond its skin's {len(to_bone)} joints")
+                raise InputError(
+                    path,
+                    f"mesh '{scene.meshes[node.mesh].name}' uses joint indices "
+                    f"beyond its skin's {len(to_bone)} joints",
+                )
             bones = to_bone[np.clip(j, 0, len(to_bone) - 1)]
             w = np.where(live, w, 0.0)
             empty = ~live.any(axis=1)
@@ -214,11 +226,13 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
             prims.append(BoundPrimitive(prim, prim.positions, prim.normals, prim.tangents, bones, w))
         meshes.append(BoundMesh(node.name, n, False, prims))
     if unweighted:
-        warnings.append(BakeWarning(
-            "unweighted-vertices",
-            f"{unweighted} vertices have no weight; bound to their node's joint or the root",
-            float(unweighted),
-        ))
+        warnings.append(
+            BakeWarning(
+                "unweighted-vertices",
+                f"{unweighted} vertices have no weight; bound to their node's joint or the root",
+                float(unweighted),
+            )
+        )
 
     for n, j in rigid_plan:
         b = bone_of_node[j]
@@ -231,8 +245,11 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
         meshes.append(BoundMesh(scene.nodes[n].name, n, True, prims))
 
     if skeleton.count > 2048:
-        raise InputError(path, f"the skeleton has {skeleton.count} bones; bonevat packs at most 2048",
-                         "split the character into several skeletons")
+        raise InputError(
+            path,
+            f"the skeleton has {skeleton.count} bones; bonevat packs at most 2048",
+            "split the character into several skeletons",
+        )
     for note in dict.fromkeys(scene.notes):
         warnings.append(BakeWarning("ignored", note, 0.0))
     return Character(scene, skeleton, meshes, warnings)

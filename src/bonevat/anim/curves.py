@@ -37,12 +37,7 @@ def evaluate(channel: Channel, t: np.ndarray) -> np.ndarray:
         m1 = channel.values[k + 1, 0] * dt[:, None]  # in-tangent of key k+1
         u1 = u[:, None]
         u2, u3 = u1 * u1, u1 * u1 * u1
-        out = (
-            (2 * u3 - 3 * u2 + 1) * p0
-            + (u3 - 2 * u2 + u1) * m0
-            + (-2 * u3 + 3 * u2) * p1
-            + (u3 - u2) * m1
-        )
+        out = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u1) * m0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1
         return quat_normalize(out) if rotation else out
     v = channel.values
     if len(times) == 1:

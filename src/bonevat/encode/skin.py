@@ -92,8 +92,9 @@ def pack_bone_indices(bones: np.ndarray, layout: InfluenceLayout) -> dict[str, n
     if layout.name == "compact7":
         return {
             "alpha": b[:, 0].astype(np.uint8),
-            "TEXCOORD_1": np.stack([b[:, 1] + 128 * (b[:, 3] >> 4), b[:, 2] + 128 * (b[:, 3] & 15)],
-                                   axis=1).astype(np.float32),
+            "TEXCOORD_1": np.stack(
+                [b[:, 1] + 128 * (b[:, 3] >> 4), b[:, 2] + 128 * (b[:, 3] & 15)], axis=1
+            ).astype(np.float32),
         }
     if layout.name == "wide11":
         return {
@@ -132,19 +133,23 @@ def influence_warnings(stats: InfluenceStats, tol: Tolerances) -> list[BakeWarni
     out = []
     dropped = stats.lost > 0
     if dropped.any():
-        out.append(BakeWarning(
-            "dropped-influences",
-            f"{int(dropped.sum())} vertices have more than 4 influences; keeping the strongest 4 "
-            f"dropped up to {stats.lost.max():.3g} of a vertex's weight (mean "
-            f"{stats.lost[dropped].mean():.3g} where dropped)",
-            float(stats.lost.max()),
-        ))
+        out.append(
+            BakeWarning(
+                "dropped-influences",
+                f"{int(dropped.sum())} vertices have more than 4 influences; keeping the strongest 4 "
+                f"dropped up to {stats.lost.max():.3g} of a vertex's weight (mean "
+                f"{stats.lost[dropped].mean():.3g} where dropped)",
+                float(stats.lost.max()),
+            )
+        )
     off = stats.unnormalised > tol.weight_sum
     if off.any():
-        out.append(BakeWarning(
-            "unnormalised-weights",
-            f"{int(off.sum())} vertices have weights that do not sum to 1 (up to "
-            f"{stats.unnormalised.max():.3g} off); renormalised",
-            float(stats.unnormalised.max()),
-        ))
+        out.append(
+            BakeWarning(
+                "unnormalised-weights",
+                f"{int(off.sum())} vertices have weights that do not sum to 1 (up to "
+                f"{stats.unnormalised.max():.3g} off); renormalised",
+                float(stats.unnormalised.max()),
+            )
+        )
     return out

@@ -40,8 +40,9 @@ class _Blob:
         self.size += len(data)
         return len(self.gltf.bufferViews) - 1
 
-    def accessor(self, array: np.ndarray, target: int | None, normalized: bool = False,
-                 bounds: bool = False) -> int:
+    def accessor(
+        self, array: np.ndarray, target: int | None, normalized: bool = False, bounds: bool = False
+    ) -> int:
         import pygltflib
 
         a = np.ascontiguousarray(array)
@@ -92,8 +93,9 @@ def encode_glb(meshes, materials, extras: dict | None = None) -> bytes:
             indices = None
             if p.indices is not None:
                 indices = blob.accessor(p.indices.astype(np.uint32), ELEMENT_ARRAY_BUFFER)
-            prims.append(pygltflib.Primitive(attributes=attrs, indices=indices, material=p.material,
-                                             mode=p.mode))
+            prims.append(
+                pygltflib.Primitive(attributes=attrs, indices=indices, material=p.material, mode=p.mode)
+            )
         gltf.meshes.append(pygltflib.Mesh(name=mesh.name, primitives=prims))
         gltf.nodes.append(pygltflib.Node(name=mesh.name, mesh=len(gltf.meshes) - 1))
         gltf.scenes[0].nodes.append(len(gltf.nodes) - 1)
@@ -103,9 +105,13 @@ def encode_glb(meshes, materials, extras: dict | None = None) -> bytes:
         gltf.textures = [copy.deepcopy(t) for t in materials.textures]
         gltf.samplers = [copy.deepcopy(s) for s in materials.samplers]
         for img, (data, mime) in zip(materials.images, materials.image_bytes, strict=True):
-            gltf.images.append(pygltflib.Image(
-                name=img.name, mimeType=mime or _sniff_mime(data), bufferView=blob.view(data, None),
-            ))
+            gltf.images.append(
+                pygltflib.Image(
+                    name=img.name,
+                    mimeType=mime or _sniff_mime(data),
+                    bufferView=blob.view(data, None),
+                )
+            )
         if materials.extensions_used:
             gltf.extensionsUsed = list(materials.extensions_used)
     if extras:

@@ -27,9 +27,16 @@ class GltfBuilder:
     """A glTF 2.0 document under construction: ``doc`` is its JSON, ``blob`` its one buffer."""
 
     def __init__(self) -> None:
-        self.doc: dict = {"asset": {"version": "2.0", "generator": "bonevat builder"},
-                          "scene": 0, "scenes": [{"nodes": []}], "nodes": [], "meshes": [],
-                          "accessors": [], "bufferViews": [], "buffers": []}
+        self.doc: dict = {
+            "asset": {"version": "2.0", "generator": "bonevat builder"},
+            "scene": 0,
+            "scenes": [{"nodes": []}],
+            "nodes": [],
+            "meshes": [],
+            "accessors": [],
+            "bufferViews": [],
+            "buffers": [],
+        }
         self.blob = bytearray()
 
     def _view(self, data: bytes, target: int | None = None) -> int:
@@ -41,9 +48,17 @@ class GltfBuilder:
         self.doc["bufferViews"].append(view)
         return len(self.doc["bufferViews"]) - 1
 
-    def accessor(self, array, dtype=np.float32, normalized: bool = False, bounds: bool = False,
-                 target: int | None = None, sparse: dict | None = None, mat4: bool = False,
-                 count: int | None = None) -> int:
+    def accessor(
+        self,
+        array,
+        dtype=np.float32,
+        normalized: bool = False,
+        bounds: bool = False,
+        target: int | None = None,
+        sparse: dict | None = None,
+        mat4: bool = False,
+        count: int | None = None,
+    ) -> int:
         """Add ``array`` (count, width) as an accessor of ``dtype``; returns its index.
 
         normalized : integers stand for [0, 1] (or [-1, 1]) per the glTF spec; the caller passes
@@ -82,8 +97,11 @@ class GltfBuilder:
         """Add a node; fields are glTF node properties (translation, rotation, matrix, mesh, ...)."""
         node = {"name": name}
         for k, v in fields.items():
-            node[k] = np.asarray(v, dtype=float).ravel().tolist() if k in (
-                "translation", "rotation", "scale", "matrix") else v
+            node[k] = (
+                np.asarray(v, dtype=float).ravel().tolist()
+                if k in ("translation", "rotation", "scale", "matrix")
+                else v
+            )
         self.doc["nodes"].append(node)
         index = len(self.doc["nodes"]) - 1
         if parent is None:
@@ -103,16 +121,22 @@ class GltfBuilder:
         self.doc.setdefault("skins", []).append(skin)
         return len(self.doc["skins"]) - 1
 
-    def animation(self, name: str, channels: list[tuple[int, str, str, np.ndarray, np.ndarray]],
-                  output_dtype=np.float32, normalized: bool = False) -> int:
+    def animation(
+        self,
+        name: str,
+        channels: list[tuple[int, str, str, np.ndarray, np.ndarray]],
+        output_dtype=np.float32,
+        normalized: bool = False,
+    ) -> int:
         """channels : (node, path, interpolation, times (K,), values (K·n, C)) each."""
         anim: dict = {"name": name, "channels": [], "samplers": []}
         for node, path, interp, times, values in channels:
             t = self.accessor(np.asarray(times, dtype=np.float32), bounds=True)
             v = self.accessor(values, dtype=output_dtype, normalized=normalized)
             anim["samplers"].append({"input": t, "output": v, "interpolation": interp})
-            anim["channels"].append({"sampler": len(anim["samplers"]) - 1,
-                                     "target": {"node": node, "path": path}})
+            anim["channels"].append(
+                {"sampler": len(anim["samplers"]) - 1, "target": {"node": node, "path": path}}
+            )
         self.doc.setdefault("animations", []).append(anim)
         return len(self.doc["animations"]) - 1
 
@@ -143,6 +167,7 @@ class GltfBuilder:
             if external:
                 doc["buffers"][0]["uri"] = external
             else:
-                doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(
-                    bytes(self.blob)).decode()
+                doc["buffers"][0]["uri"] = (
+                    "data:application/octet-stream;base64," + base64.b64encode(bytes(self.blob)).decode()
+                )
         return json.dumps(doc, indent=1), bytes(self.blob)

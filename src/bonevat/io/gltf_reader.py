@@ -39,8 +39,7 @@ class GltfMaterials:
         self.extensions_used = [
             e
             for e in (gltf.extensionsUsed or [])
-            if e.startswith(("KHR_materials", "KHR_texture", "EXT_texture"))
-            and e != "KHR_materials_variants"
+            if e.startswith(("KHR_materials", "KHR_texture", "EXT_texture")) and e != "KHR_materials_variants"
         ]
 
 
@@ -137,7 +136,9 @@ def read_gltf(path: str | Path) -> Scene:
         else:
             flat = acc(s.inverseBindMatrices, f"skin {i} inverseBindMatrices")
             if flat.shape != (len(joints), 16):
-                raise InputError(path, f"skin {i} has {len(flat)} inverse bind matrices for {len(joints)} joints")
+                raise InputError(
+                    path, f"skin {i} has {len(flat)} inverse bind matrices for {len(joints)} joints"
+                )
             ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)  # glTF stores columns
         skins.append(Skin(s.name or f"skin{i}", joints, ibm))
     for n in nodes:
@@ -201,8 +202,17 @@ def _read_nodes(gltf, path: Path) -> list[Node]:
             s = np.asarray(n.scale if n.scale is not None else [1, 1, 1], np.float64)
             m = compose_trs(t, r, s)
         nodes.append(
-            Node(n.name or f"node{i}", -1, m, t, r, s, mesh=n.mesh, skin=n.skin,
-                 children=list(n.children or []))
+            Node(
+                n.name or f"node{i}",
+                -1,
+                m,
+                t,
+                r,
+                s,
+                mesh=n.mesh,
+                skin=n.skin,
+                children=list(n.children or []),
+            )
         )
     for i, n in enumerate(nodes):
         for c in n.children:
@@ -240,9 +250,7 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
             joints.append(acc(j, f"{what} JOINTS_{n}").astype(np.int64))
             weights.append(acc(w, f"{what} WEIGHTS_{n}").astype(np.float64))
         kept = {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0"}
-        dropped = sorted(
-            k for k in extra if k not in kept and not k.startswith(("JOINTS_", "WEIGHTS_"))
-        )
+        dropped = sorted(k for k in extra if k not in kept and not k.startswith(("JOINTS_", "WEIGHTS_")))
         prims.append(
             Primitive(
                 positions=pos,
@@ -284,14 +292,18 @@ def _read_animations(gltf, nodes: list[Node], acc, path: Path) -> tuple[list[Cli
             values = acc(sampler.output, f"clip '{name}' channel {ci} output")
             width = widths[target.path]
             if values.shape[1] != width:
-                raise InputError(path, f"clip '{name}' channel {ci} has {values.shape[1]}-wide values for {target.path}")
+                raise InputError(
+                    path, f"clip '{name}' channel {ci} has {values.shape[1]}-wide values for {target.path}"
+                )
             if len(times) == 0:
                 continue
             if np.any(np.diff(times) <= 0) or not np.all(np.isfinite(times)):
                 raise InputError(path, f"clip '{name}' channel {ci} has keyframe times that do not increase")
             per_key = 3 if interp == "CUBICSPLINE" else 1
             if len(values) != per_key * len(times):
-                raise InputError(path, f"clip '{name}' channel {ci} has {len(values)} values for {len(times)} keys")
+                raise InputError(
+                    path, f"clip '{name}' channel {ci} has {len(values)} values for {len(times)} keys"
+                )
             if not np.all(np.isfinite(values)):
                 raise InputError(path, f"clip '{name}' channel {ci} has non-finite values")
             if per_key == 3:

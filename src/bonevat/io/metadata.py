@@ -77,8 +77,12 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "max_bones": infl.max_bones,
                 "per_vertex": 4,
                 "channels": [
-                    {"attribute": ch.attribute, "channel": ch.channel, "storage": ch.storage,
-                     "value": ch.formula}
+                    {
+                        "attribute": ch.attribute,
+                        "channel": ch.channel,
+                        "storage": ch.storage,
+                        "value": ch.formula,
+                    }
                     for ch in infl.channels
                 ],
                 "decode": list(infl.decode),
