@@ -256,6 +256,10 @@ def _s(seconds: float) -> str:
     return f"{seconds:.3f}" if seconds < 10 else f"{seconds:.2f}"
 
 
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} minutes"
+
+
 def _rate(x: float) -> str:
     return f"{x:,.0f}"
 
@@ -303,6 +307,20 @@ def phase_table(ms: list[Measurement]) -> str:
     return _table(head, rows)
 
 
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process so far (MiB); 0 where the platform cannot say."""
+    try:
+        import resource
+    except ImportError:
+        return 0.0
+    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kib / (2**20 if sys.platform == "darwin" else 2**10)
+
+
+def _runs(n: int) -> str:
+    return f"{n} run" + ("" if n == 1 else "s")
+
+
 def machine_info() -> list[str]:
     cpu = platform.processor() or platform.machine()
     try:
@@ -332,6 +350,7 @@ def machine_info() -> list[str]:
 def document(command: str, assets: list[Measurement], skipped: list[str], lib: Measurement,
              spec: LibrarySpec, glb_bytes: int, build_s: float, repeat: int, repeat_lib: int,
              quick: bool, total_s: float) -> str:
+    quick_sizes = ", ".join(f"{k} {v}" for k, v in QUICK.items())
     parts = [
         "# Bake benchmarks",
         "",
@@ -351,8 +370,8 @@ def document(command: str, assets: list[Measurement], skipped: list[str], lib: M
         "",
     ]
     if quick:
-        parts += ["**This is a `--quick` smoke run with a reduced library; it is not the reference run.**", ""]
-    parts += [f"## Sample assets ({repeat} runs each)", ""]
+        parts += ["**This is a `--quick` smoke run with a reduced library, not the reference run.**", ""]
+    parts += [f"## Sample assets ({_runs(repeat)} each)", ""]
     if assets:
         parts += [asset_table(assets), ""]
         parts += ["Vertices are those bonevat encodes (every skinned and rigidly attached mesh), "
@@ -360,7 +379,7 @@ def document(command: str, assets: list[Measurement], skipped: list[str], lib: M
     for note in skipped:
         parts += [f"- {note}", ""]
     parts += [
-        f"## Synthetic library ({repeat_lib} runs)",
+        f"## Synthetic library ({_runs(repeat_lib)})",
         "",
         f"A glTF built in code with `bonevat.io.gltf_builder.GltfBuilder` (see `library_glb` in the "
         f"script): {spec.bones} joints in a binary tree (joint i below joint (i − 1) // 2), {spec.clips} "
@@ -395,9 +414,9 @@ def document(command: str, assets: list[Measurement], skipped: list[str], lib: M
         command,
         "```",
         "",
-        f"This run took {total_s / 60:.1f} minutes in all, including building the library and the "
-        "phase runs. `--quick` shrinks the library (" + ", ".join(f"{k} {v}" for k, v in QUICK.items())
-        + ") for a smoke run; `--bones`, `--clips`, `--frames`, `--vertices`, `--repeat` and "
+        f"This run took {_duration(total_s)} in all, including building the library and the phase "
+        f"runs; the process peaked at {peak_rss_mib():,.0f} MiB resident. `--quick` shrinks the "
+        f"library ({quick_sizes}) and runs everything once, for a smoke run; `--bones`, `--clips`, `--frames`, `--vertices`, `--repeat` and "
         "`--repeat-library` set the sizes and run counts.",
         "",
     ]
@@ -417,7 +436,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--clips", type=int, default=None, help=f"library clips (default {FULL['clips']})")
     p.add_argument("--frames", type=int, default=None,
                    help=f"frame intervals per clip at --fps (default {FULL['frames']})")
-    p.add_argument("--vertices", type=int, default=None, help=f"library vertices (default {FULL['vertices']})")
+    p.add_argument("--vertices", type=int, default=None,
+                   help=f"library vertices (default {FULL['vertices']})")
     p.add_argument("--fps", type=float, default=30.0, help="library key time base (the bake uses 30 fps)")
     p.add_argument("--key-interval", type=float, default=0.5, help="seconds between library keyframes")
     p.add_argument("--quick", action="store_true",
@@ -464,7 +484,8 @@ def main(argv: list[str] | None = None) -> int:
         log(note)
 
     spec = LibrarySpec(args.bones, args.clips, args.frames, args.vertices, args.fps, args.key_interval)
-    log(f"build library: {spec.bones} bones, {spec.clips} clips × {spec.frames} frames, {spec.vertices} vertices")
+    log(f"build library: {spec.bones} bones, {spec.clips} clips × {spec.frames} frames, "
+        f"{spec.vertices} vertices")
     t0 = time.perf_counter()
     glb = library_glb(spec)
     build_s = time.perf_counter() - t0
@@ -484,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     print(library_table(lib, spec, len(glb), build_s))
     print("\n## Phases (median seconds, share of bake())\n")
     print(phase_table([*assets, lib]))
-    print(f"\n{'; '.join(machine_info()[1:3])}; total {total_s:.0f} s")
+    print("\n" + "\n".join(machine_info()) + f"\n- peak RSS {peak_rss_mib():.0f} MiB; total {total_s:.0f} s")
     if args.write:
         text = document(command, assets, skipped, lib, spec, len(glb), build_s, args.repeat,
                         args.repeat_library, args.quick, total_s)

@@ -121,6 +121,7 @@ class BakeResult:
     clips: list[BakedClip]
     meshes: list[EncodedMesh]
     diagonals: np.ndarray
+    scene_diagonal: float
     influence_stats: InfluenceStats
     texture_drift: float
     fit_error: float
@@ -300,6 +301,7 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
         )
     warnings.extend(_fit_warnings(fits, errors, sk.names, tol, scene_diag))
     warnings.extend(influence_warnings(stats, tol))
+    warnings.extend(_attribute_warnings(character))
 
     baked_clips = []
     row = FIRST_FRAME_ROW
@@ -332,6 +334,7 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
         clips=baked_clips,
         meshes=meshes,
         diagonals=diag,
+        scene_diagonal=scene_diag,
         influence_stats=stats,
         texture_drift=drift,
         fit_error=fit_err,
@@ -366,3 +369,47 @@ def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> li
             {"bones": [names[b] for b in bad]},
         )
     ]
+
+
+def _attribute_warnings(character: Character) -> list[BakeWarning]:
+    """Source vertex attributes the encoded mesh cannot keep, and materials that needed them."""
+    dropped: dict[str, int] = {}
+    for mesh in character.meshes:
+        for bp in mesh.primitives:
+            for name in bp.source.dropped_attributes:
+                dropped[name] = dropped.get(name, 0) + 1
+    out = []
+    if dropped:
+        names = ", ".join(f"{k} ({n} primitives)" for k, n in sorted(dropped.items()))
+        out.append(
+            BakeWarning(
+                "dropped-attributes",
+                f"vertex attributes not carried to the encoded mesh: {names}; COLOR_0 and TEXCOORD_1 "
+                "hold the packed skin",
+                float(sum(dropped.values())),
+                {"attributes": sorted(dropped)},
+            )
+        )
+    mats = character.scene.materials
+    used = {bp.source.material for m in character.meshes for bp in m.primitives}
+    for i, mat in enumerate(getattr(mats, "materials", []) or []):
+        sets = _texcoord_sets(mat)
+        if i in used and sets - {0}:
+            out.append(
+                BakeWarning(
+                    "material-texcoord",
+                    f"material '{mat.name or i}' samples TEXCOORD_{max(sets)}, which now holds "
+                    "bone indices; its textures will read the wrong UVs",
+                    1.0,
+                )
+            )
+    return out
+
+
+def _texcoord_sets(material) -> set[int]:
+    """Every texCoord index the material's texture references use."""
+    refs = [material.normalTexture, material.occlusionTexture, material.emissiveTexture]
+    pbr = material.pbrMetallicRoughness
+    if pbr is not None:
+        refs += [pbr.baseColorTexture, pbr.metallicRoughnessTexture]
+    return {r.texCoord or 0 for r in refs if r is not None}

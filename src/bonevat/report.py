@@ -47,10 +47,10 @@ def bake_summary(result, out_dir) -> str:
     )
     lines.append(f"  vertex data {_bytes(result.vertex_attribute_bytes)} of packed skin attributes")
     lines += ["  " + s for s in influence_lines(result.influence_stats)]
-    scene_diag = float(np.max(result.diagonals)) if len(result.diagonals) else 1.0
+    diag = max(result.scene_diagonal, 1e-30)
     lines.append(
         f"  accuracy    texture precision moves vertices ≤ {result.texture_drift:.3g} "
-        f"({result.texture_drift / scene_diag:.2e} of the largest mesh diagonal); "
+        f"({result.texture_drift / diag:.2e} of the character's {diag:.3g} diagonal); "
         f"transform fit ≤ {result.fit_error:.3g}"
     )
     lines.append(f"  warnings    {len(result.warnings)}")

@@ -109,6 +109,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
         "accuracy": {
             "texture_drift": result.texture_drift,
             "transform_fit_error": result.fit_error,
+            "diagonal": result.scene_diagonal,
             "units": "scene units, worst vertex over every sampled frame",
         },
         "warnings": [{"code": w.code, "message": w.message, "amount": w.amount} for w in result.warnings],
