@@ -150,8 +150,9 @@ def library_glb(spec: LibrarySpec) -> bytes:
         cycles = rng.integers(1, 4, spec.bones)
         phase = rng.uniform(0.0, 2 * np.pi, spec.bones)
         angle = amp[:, None] * np.sin(2 * np.pi * cycles[:, None] * t[None] / spec.duration + phase[:, None])
-        channels = [(nodes[j], "rotation", "LINEAR", t, _axis_angle(axes[j], angle[j]))
-                    for j in range(spec.bones)]
+        channels = [
+            (nodes[j], "rotation", "LINEAR", t, _axis_angle(axes[j], angle[j])) for j in range(spec.bones)
+        ]
         sway = 0.2 * np.sin(2 * np.pi * t / spec.duration)[:, None] * np.array([1.0, 0.0, 0.5])
         channels.append((nodes[0], "translation", "LINEAR", t, sway))
         b.animation(f"clip{c:03d}", channels)
@@ -265,11 +266,35 @@ def _rate(x: float) -> str:
 
 
 def asset_table(ms: list[Measurement]) -> str:
-    head = ["asset", "bones", "clips", "frames", "vertices", "median s", "min s", "max s",
-            "bone-frames/s", "texture", "precision"]
-    rows = [[m.name, str(m.bones), str(len(m.result.clips)), str(m.frames), str(m.vertices),
-             _s(m.median), _s(min(m.times)), _s(max(m.times)), _rate(m.bone_frames_per_s),
-             f"{m.result.layout.width}×{m.result.layout.height}", m.result.precision] for m in ms]
+    head = [
+        "asset",
+        "bones",
+        "clips",
+        "frames",
+        "vertices",
+        "median s",
+        "min s",
+        "max s",
+        "bone-frames/s",
+        "texture",
+        "precision",
+    ]
+    rows = [
+        [
+            m.name,
+            str(m.bones),
+            str(len(m.result.clips)),
+            str(m.frames),
+            str(m.vertices),
+            _s(m.median),
+            _s(min(m.times)),
+            _s(max(m.times)),
+            _rate(m.bone_frames_per_s),
+            f"{m.result.layout.width}×{m.result.layout.height}",
+            m.result.precision,
+        ]
+        for m in ms
+    ]
     return _table(head, rows, right=set(range(1, 9)))
 
 
@@ -278,8 +303,11 @@ def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: fl
     head = ["quantity", "value"]
     rows = [
         ["bones (binary tree)", str(m.bones)],
-        ["clips × frames per clip", f"{len(m.result.clips)} × {m.result.clips[0].frames}"
-         f" ({spec.duration:g} s at {spec.fps:g} fps, keys every {spec.key_interval:g} s)"],
+        [
+            "clips × frames per clip",
+            f"{len(m.result.clips)} × {m.result.clips[0].frames}"
+            f" ({spec.duration:g} s at {spec.fps:g} fps, keys every {spec.key_interval:g} s)",
+        ],
         ["total frames", f"{m.frames:,}"],
         ["vertices (4 influences each)", f"{m.vertices:,}"],
         ["source .glb", f"{glb_bytes / 2**20:.1f} MiB (built in {build_s:.2f} s, not timed below)"],
@@ -296,8 +324,16 @@ def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: fl
 
 
 def phase_table(ms: list[Measurement]) -> str:
-    head = ["input", "read_gltf", "build_character", "sample_deltas", "encode", "sample+encode",
-            "rest", "bake() total"]
+    head = [
+        "input",
+        "read_gltf",
+        "build_character",
+        "sample_deltas",
+        "encode",
+        "sample+encode",
+        "rest",
+        "bake() total",
+    ]
     rows = []
     for m in ms:
         p = m.phase_medians()
@@ -336,8 +372,11 @@ def machine_info() -> list[str]:
         mem = f", {kb / 2**20:.0f} GiB RAM"
     except (OSError, ValueError, IndexError):
         pass
-    threads = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-               if k in os.environ}
+    threads = {
+        k: os.environ[k]
+        for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+        if k in os.environ
+    }
     return [
         f"- platform: {platform.platform()}",
         f"- CPU: {cpu}, {os.cpu_count()} logical cores{mem}",
@@ -347,9 +386,19 @@ def machine_info() -> list[str]:
     ]
 
 
-def document(command: str, assets: list[Measurement], skipped: list[str], lib: Measurement,
-             spec: LibrarySpec, glb_bytes: int, build_s: float, repeat: int, repeat_lib: int,
-             quick: bool, total_s: float) -> str:
+def document(
+    command: str,
+    assets: list[Measurement],
+    skipped: list[str],
+    lib: Measurement,
+    spec: LibrarySpec,
+    glb_bytes: int,
+    build_s: float,
+    repeat: int,
+    repeat_lib: int,
+    quick: bool,
+    total_s: float,
+) -> str:
     quick_sizes = ", ".join(f"{k} {v}" for k, v in QUICK.items())
     parts = [
         "# Bake benchmarks",
@@ -374,8 +423,11 @@ def document(command: str, assets: list[Measurement], skipped: list[str], lib: M
     parts += [f"## Sample assets ({_runs(repeat)} each)", ""]
     if assets:
         parts += [asset_table(assets), ""]
-        parts += ["Vertices are those bonevat encodes (every skinned and rigidly attached mesh), "
-                  "frames the sum over clips of round(duration × 30) + 1.", ""]
+        parts += [
+            "Vertices are those bonevat encodes (every skinned and rigidly attached mesh), "
+            "frames the sum over clips of round(duration × 30) + 1.",
+            "",
+        ]
     for note in skipped:
         parts += [f"- {note}", ""]
     parts += [
@@ -416,8 +468,8 @@ def document(command: str, assets: list[Measurement], skipped: list[str], lib: M
         "",
         f"This run took {_duration(total_s)} in all, including building the library and the phase "
         f"runs; the process peaked at {peak_rss_mib():,.0f} MiB resident. `--quick` shrinks the "
-        f"library ({quick_sizes}) and runs everything once, for a smoke run; `--bones`, `--clips`, `--frames`, `--vertices`, `--repeat` and "
-        "`--repeat-library` set the sizes and run counts.",
+        f"library ({quick_sizes}) and runs everything once, for a smoke run; `--bones`, `--clips`, "
+        "`--frames`, `--vertices`, `--repeat` and `--repeat-library` set the sizes and run counts.",
         "",
     ]
     return "\n".join(parts)
@@ -427,21 +479,31 @@ def document(command: str, assets: list[Measurement], skipped: list[str], lib: M
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--repeat", type=int, default=None, help="bake() runs per sample asset (default 5)")
-    p.add_argument("--repeat-library", type=int, default=None,
-                   help="bake() runs of the synthetic library (default 3)")
+    p.add_argument(
+        "--repeat-library", type=int, default=None, help="bake() runs of the synthetic library (default 3)"
+    )
     p.add_argument("--bones", type=int, default=None, help=f"library joints (default {FULL['bones']})")
     p.add_argument("--clips", type=int, default=None, help=f"library clips (default {FULL['clips']})")
-    p.add_argument("--frames", type=int, default=None,
-                   help=f"frame intervals per clip at --fps (default {FULL['frames']})")
-    p.add_argument("--vertices", type=int, default=None,
-                   help=f"library vertices (default {FULL['vertices']})")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help=f"frame intervals per clip at --fps (default {FULL['frames']})",
+    )
+    p.add_argument(
+        "--vertices", type=int, default=None, help=f"library vertices (default {FULL['vertices']})"
+    )
     p.add_argument("--fps", type=float, default=30.0, help="library key time base (the bake uses 30 fps)")
     p.add_argument("--key-interval", type=float, default=0.5, help="seconds between library keyframes")
-    p.add_argument("--quick", action="store_true",
-                   help="smoke run: " + ", ".join(f"{k} {v}" for k, v in QUICK.items()) + ", 1 run each")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke run: " + ", ".join(f"{k} {v}" for k, v in QUICK.items()) + ", 1 run each",
+    )
     p.add_argument("--assets", type=Path, default=ASSET_DIR, help="folder of the sample .glb files")
     p.add_argument("--no-assets", action="store_true", help="skip the sample assets")
     p.add_argument("--write", type=Path, default=None, help="write the Markdown document here")
@@ -484,8 +546,10 @@ def main(argv: list[str] | None = None) -> int:
         log(note)
 
     spec = LibrarySpec(args.bones, args.clips, args.frames, args.vertices, args.fps, args.key_interval)
-    log(f"build library: {spec.bones} bones, {spec.clips} clips × {spec.frames} frames, "
-        f"{spec.vertices} vertices")
+    log(
+        f"build library: {spec.bones} bones, {spec.clips} clips × {spec.frames} frames, "
+        f"{spec.vertices} vertices"
+    )
     t0 = time.perf_counter()
     glb = library_glb(spec)
     build_s = time.perf_counter() - t0
@@ -498,7 +562,8 @@ def main(argv: list[str] | None = None) -> int:
     total_s = time.perf_counter() - start
 
     command = "python bench/bench_bake.py" + "".join(
-        " " + shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+        " " + shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)
+    )
     print("## Sample assets\n")
     print(asset_table(assets) if assets else "(none)")
     print("\n## Synthetic library\n")
@@ -507,8 +572,19 @@ def main(argv: list[str] | None = None) -> int:
     print(phase_table([*assets, lib]))
     print("\n" + "\n".join(machine_info()) + f"\n- peak RSS {peak_rss_mib():.0f} MiB; total {total_s:.0f} s")
     if args.write:
-        text = document(command, assets, skipped, lib, spec, len(glb), build_s, args.repeat,
-                        args.repeat_library, args.quick, total_s)
+        text = document(
+            command,
+            assets,
+            skipped,
+            lib,
+            spec,
+            len(glb),
+            build_s,
+            args.repeat,
+            args.repeat_library,
+            args.quick,
+            total_s,
+        )
         args.write.parent.mkdir(parents=True, exist_ok=True)
         args.write.write_text(text, encoding="utf-8")
         log(f"wrote {args.write}")

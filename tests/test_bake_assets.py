@@ -150,3 +150,32 @@ def test_robot_bakes_its_four_skins_and_rigid_parts_into_one_skeleton(baked_asse
     assert len(rigid) == 15 and len(result.meshes) == 19
     assert len(result.clips) == len(read_gltf(result.character.scene.path).clips)
     assert any(w.code == "ignored" and "morph" in w.message for w in result.warnings)
+
+
+def test_demo_and_wide_layout_glbs_pass_the_validator(tmp_path):
+    from rigs import chain_rig
+
+    from bonevat.bake import bake
+    from bonevat.demo import creature_glb
+    from bonevat.output import write_bake
+
+    demo = tmp_path / "creature.glb"
+    demo.write_bytes(creature_glb())
+    wide = tmp_path / "wide.glb"
+    wide.write_bytes(chain_rig(130, length=0.01)[0].glb())
+    outs = []
+    for src in (demo, wide):
+        result = bake(src)
+        outs.append(write_bake(result, tmp_path / src.stem) / f"{result.name}.glb")
+    assert bake(wide).influences.name == "wide11"
+    reports = validate_gltf(demo, *outs)
+    for rep in reports:
+        assert rep["errors"] == 0, rep["messages"]
+    # the demo source and its bake are clean; the synthetic strip is a point list, not triangles
+    assert reports[0]["warnings"] == reports[1]["warnings"] == 0, reports[:2]
+
+
+def test_soldier_reports_the_uv_sets_it_drops(baked_assets):
+    result, _ = baked_assets["Soldier"]
+    w = next(x for x in result.warnings if x.code == "dropped-attributes")
+    assert w.details["attributes"] == [f"TEXCOORD_{i}" for i in range(1, 7)]
