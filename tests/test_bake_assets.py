@@ -130,10 +130,18 @@ def test_decoder_reproduces_the_rig_at_sampled_frames(baked_assets, name):
                     assert err <= DEFAULT.texture_drift_rel, (clip_meta["name"], int(f), bound.name, err)
 
 
-def test_auto_precision_keeps_half_for_the_shared_assets(baked_assets):
-    for result, _ in baked_assets.values():
-        assert result.precision == "half"
-        assert result.texture_drift <= DEFAULT.texture_drift_rel * max(result.diagonals) * 1.0001
+def test_auto_precision_chooses_half_only_within_tolerance(baked_assets):
+    from bonevat.bake import BakeOptions, bake
+
+    for name, (result, _) in baked_assets.items():
+        half = bake(result.character.scene.path, BakeOptions(precision="half"))
+        over = [w for w in half.warnings if w.code == "precision-drift"]
+        if result.precision == "half":
+            assert not over, name
+        else:
+            # auto went to float32 exactly when a forced float16 bake reports drift over tolerance
+            assert over and any(w.code == "precision-auto" for w in result.warnings), name
+            assert result.texture_drift < half.texture_drift
 
 
 def test_soldier_has_two_meshes_and_four_clips(baked_assets):

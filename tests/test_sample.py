@@ -96,8 +96,14 @@ def test_matrix_nodes_and_missing_inverse_binds(tmp_path):
     np.testing.assert_allclose(scene.nodes[group].matrix, rest, atol=1e-6)
     d = sample_deltas(ch, scene.clips[0], np.array([0.5]))[0, 0]
     local = compose_trs(np.array([0.0, 1, 0]), axis_angle([0, 0, 1], 0.5), np.ones(3))
-    # no inverseBindMatrices: IBM = identity, so D = G
-    np.testing.assert_allclose(d, rest @ local, atol=10 * F32)
+    # no inverseBindMatrices: IBM = identity, so the vertex moves by G alone
+    v = ch.meshes[0].primitives[0].positions[0]  # in the scene frame chosen by the rig
+    want = (rest @ local @ np.array([0.5, 0.0, 0.0, 1.0]))[:3]
+    np.testing.assert_allclose(d[:3, :3] @ v + d[:3, 3], want, atol=10 * F32)
+    # the scene frame is the root bone at rest, so the root's rest delta is the identity
+    from bonevat.sample import rest_deltas
+
+    np.testing.assert_allclose(rest_deltas(ch)[0], np.eye(4), atol=10 * F32)
 
 
 def test_frame_grid_spans_the_clip_evenly():

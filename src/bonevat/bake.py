@@ -267,16 +267,10 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
                 errors.append(clip_errors(vs, deltas, texels, stored, pivots, stored_pivots, offsets))
                 row += grid.count
                 bar.update(grid.count)
-        drift_rel = max((float(e.stored.max()) for e in errors), default=0.0) / max(scene_diag, 1e-30)
-        if precision == "half" and options.precision == "auto" and drift_rel > tol.texture_drift_rel:
-            warnings.append(
-                BakeWarning(
-                    "precision-auto",
-                    f"float16 would move vertices by up to {drift_rel:.2e} of the character's diagonal "
-                    f"(over {tol.texture_drift_rel:.0e}); baked as float32",
-                    drift_rel,
-                )
-            )
+        over = _drift_over(errors, offsets, diag, [m.name for m in meshes], tol)
+        if precision == "half" and options.precision == "auto" and over:
+            message = f"float16 would move {over}; baked as float32"
+            warnings.append(BakeWarning("precision-auto", message, 1.0, loss=False))
             continue
         break
     if overflow and options.precision == "auto":
@@ -285,17 +279,17 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
                 "precision-auto",
                 "bone transforms exceed float16's range; baked as float32",
                 float(np.abs(image64).max()),
+                loss=False,
             )
         )
 
     drift = max((float(e.stored.max()) for e in errors), default=0.0)
     fit_err = max((float(e.fit.max()) for e in errors), default=0.0)
-    if precision == "half" and drift_rel > tol.texture_drift_rel:
+    if precision == "half" and over:
         warnings.append(
             BakeWarning(
                 "precision-drift",
-                f"float16 texels move vertices by up to {drift:.3g} scene units ({drift_rel:.2e} of the "
-                f"character's diagonal, over {tol.texture_drift_rel:.0e}); --precision float removes it",
+                f"float16 texels move {over} (up to {drift:.3g} scene units); --precision float removes it",
                 drift,
             )
         )
@@ -348,6 +342,28 @@ def _gather(image: np.ndarray, layout: TextureLayout, rows: np.ndarray) -> np.nd
     k = np.arange(layout.texels_per_bone)
     x, y = layout.address(rows[:, None, None], bone[None, :, None], k[None, None, :])
     return image[y, x]
+
+
+def _drift_over(
+    errors: list[ClipError], offsets: np.ndarray, diag: np.ndarray, names: list[str], tol: Tolerances
+) -> str:
+    """'' when texture drift is within tolerance for every mesh, else what is over, in words.
+
+    Per mesh: each vertex's worst drift over every clip, relative to the mesh's diagonal; its max
+    and its 99th percentile must meet ``texture_drift_rel`` and ``texture_drift_p99_rel``.
+    """
+    worst = np.max(np.stack([e.stored for e in errors]), axis=0)
+    for m, name in enumerate(names):
+        rel = worst[offsets[m] : offsets[m + 1]] / max(diag[m], 1e-30)
+        if not len(rel):
+            continue
+        mx, p99 = float(rel.max()), float(np.percentile(rel, 99))
+        if mx > tol.texture_drift_rel or p99 > tol.texture_drift_p99_rel:
+            return (
+                f"vertices of '{name}' by up to {mx:.2e} of its diagonal, p99 {p99:.2e} (tolerance "
+                f"{tol.texture_drift_rel:.0e}, p99 {tol.texture_drift_p99_rel:.1e})"
+            )
+    return ""
 
 
 def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> list[BakeWarning]:

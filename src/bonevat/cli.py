@@ -12,7 +12,7 @@ from bonevat.errors import InputError
 
 def _warn(warnings) -> None:
     for w in warnings:
-        click.echo(f"warning: {w.message}", err=True)
+        click.echo(f"{'warning' if w.loss else 'note'}: {w.message}", err=True)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

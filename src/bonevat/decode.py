@@ -140,10 +140,10 @@ def skin_lbs(
     texels: np.ndarray,
     pivots: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Skin with translation+quaternion texels.
+    """Skin with translation+quaternion texels: v' = Σ w · (s · rotate(q, v − p) + p + (D(p) − p)).
 
     positions : (V, 3); normals : (V, 3) or None; bones : (V, 4) int; weights : (V, 4)
-    texels : (..., B, 2, 4) (D(p).xyz, s), (q.xyzw) per bone, optionally for several frames
+    texels : (..., B, 2, 4) (D(p) − p, s), (q.xyzw) per bone, optionally for several frames
     pivots : (B, 3) → positions (..., V, 3) and normals (..., V, 3), the latter rotated by the
     influences' rotations, blended and normalised. Quaternions are normalised first: the nlerp of
     interpolation and the rounding of storage both leave them slightly off unit length.
@@ -152,10 +152,11 @@ def skin_lbs(
     q = texels[..., 1, :]
     q = q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
     qi = q[..., bones, :]  # (..., V, 4, 4)
-    t0 = texels[..., 0, :][..., bones, :]  # (..., V, 4, 4): D(p).xyz, s
-    local = positions.astype(dt)[:, None, :] - pivots.astype(dt)[bones]
+    t0 = texels[..., 0, :][..., bones, :]  # (..., V, 4, 4): D(p) − p, s
+    piv = pivots.astype(dt)[bones]
+    local = positions.astype(dt)[:, None, :] - piv
     w = weights.astype(dt)[..., None]
-    moved = t0[..., 3:4] * quat_rotate(qi, local) + t0[..., :3]
+    moved = t0[..., 3:4] * quat_rotate(qi, local) + (piv + t0[..., :3])
     pos = np.sum(w * moved, axis=-2)
     nrm = None
     if normals is not None:
@@ -173,3 +174,29 @@ def skin_matrices(
     """
     m = np.sum(weights[:, :, None, None] * mats[..., bones, :3, :], axis=-3)  # (..., V, 3, 4)
     return np.einsum("...ij,...j->...i", m[..., :3], positions) + m[..., 3]
+
+
+def evaluate(
+    files, clip: int, t: float, loop: bool = True, interpolate: bool = True, normals: bool = False
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Skinned positions (V, 3) float32 of every encoded vertex, meshes in metadata order, at
+    time t (seconds from the clip's start), and the normals (V, 3) when asked.
+
+    ``files`` is a :class:`bonevat.io.bake_reader.BakeFiles`: the decoder reads only the bake.
+    """
+    tex = files.texture
+    layout = files.meta["meshes"]["influences"]["layout"]
+    texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
+    pos_out, nrm_out = [], []
+    for _, prims in files.meshes:
+        for p in prims:
+            bones, w = unpack_influences(p.color, p.uv1, p.uv2, layout)
+            nrm_in = p.normals if normals else None
+            if normals and nrm_in is None:
+                nrm_in = np.zeros_like(p.positions)
+            pos, nrm = skin_lbs(p.positions, nrm_in, bones, w, texels, tex.pivots)
+            pos_out.append(pos)
+            if normals:
+                nrm_out.append(nrm)
+    pos = np.concatenate(pos_out).astype(np.float32)
+    return pos, (np.concatenate(nrm_out).astype(np.float32) if normals else None)

@@ -24,7 +24,7 @@ class InputError(BonevatError):
 
 @dataclass(frozen=True)
 class BakeWarning:
-    """A loss that was tolerated, with the quantity that was lost.
+    """A loss that was tolerated, with the quantity that was lost (or, with ``loss=False``, a note).
 
     code : short stable identifier, e.g. ``"dropped-influences"``
     message : one human sentence that states how much was lost
@@ -35,6 +35,8 @@ class BakeWarning:
     message: str
     amount: float = 0.0
     details: dict = field(default_factory=dict, compare=False)
+    #: False for a note: a choice made for the user (such as float32 over float16) that lost nothing
+    loss: bool = True
 
     def __str__(self) -> str:
         return self.message

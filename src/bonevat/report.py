@@ -53,7 +53,7 @@ def bake_summary(result, out_dir) -> str:
         f"({result.texture_drift / diag:.2e} of the character's {diag:.3g} diagonal); "
         f"transform fit ≤ {result.fit_error:.3g}"
     )
-    lines.append(f"  warnings    {len(result.warnings)}")
+    lines.append(f"  warnings    {sum(w.loss for w in result.warnings)}")
     return "\n".join(lines)
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bonevat.anim.pose import animated_nodes, rest_world_matrices
+from bonevat.anim.transforms import compose_trs, decompose_trs
 from bonevat.errors import BakeWarning, InputError
 from bonevat.model import Primitive, Scene
 from bonevat.tolerances import DEFAULT, Tolerances
@@ -51,7 +52,7 @@ class Skeleton:
 
 @dataclass
 class BoundPrimitive:
-    """A primitive in bind-pose mesh space with its influences on skeleton bones.
+    """A primitive in the bind pose, in the scene frame, with its influences on skeleton bones.
 
     positions : (V, 3) float64; normals : (V, 3) or None; tangents : (V, 4) or None
     bones : (V, N) int64 skeleton bone indices; weights : (V, N) float64
@@ -85,6 +86,8 @@ class Character:
     skeleton: Skeleton
     meshes: list[BoundMesh]
     warnings: list[BakeWarning] = field(default_factory=list)
+    #: (4, 4) the similarity M that carried the source's bind space into the scene frame
+    bind_to_scene: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 def _scene_nodes(scene: Scene) -> list[int]:
@@ -96,16 +99,16 @@ def _scene_nodes(scene: Scene) -> list[int]:
     return out
 
 
-def _transform_frame(m: np.ndarray, prim: Primitive):
-    """Positions, normals and tangents of ``prim`` carried through the affine ``m`` (4, 4)."""
+def _transform_frame(m: np.ndarray, positions, normals, tangents):
+    """Positions, normals and tangents carried through the affine ``m`` (4, 4)."""
     a = m[:3, :3]
-    pos = prim.positions @ a.T + m[:3, 3]
+    pos = positions @ a.T + m[:3, 3]
     nrm = tan = None
-    if prim.normals is not None:
-        nrm = prim.normals @ np.linalg.inv(a)
+    if normals is not None:
+        nrm = normals @ np.linalg.inv(a)
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
-    if prim.tangents is not None:
-        tan = prim.tangents.copy()
+    if tangents is not None:
+        tan = tangents.copy()
         xyz = tan[:, :3] @ a.T
         tan[:, :3] = xyz / np.maximum(np.linalg.norm(xyz, axis=1, keepdims=True), 1e-30)
         tan[:, 3] *= np.sign(np.linalg.det(a)) or 1.0
@@ -239,7 +242,7 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
         m = skeleton.bind_matrices[b] @ np.linalg.inv(rest_world[j]) @ rest_world[n]
         prims = []
         for prim in scene.meshes[scene.nodes[n].mesh].primitives:
-            pos, nrm, tan = _transform_frame(m, prim)
+            pos, nrm, tan = _transform_frame(m, prim.positions, prim.normals, prim.tangents)
             v = len(pos)
             prims.append(BoundPrimitive(prim, pos, nrm, tan, np.full((v, 1), b, np.int64), np.ones((v, 1))))
         meshes.append(BoundMesh(scene.nodes[n].name, n, True, prims))
@@ -252,4 +255,40 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
         )
     for note in dict.fromkeys(scene.notes):
         warnings.append(BakeWarning("ignored", note, 0.0))
-    return Character(scene, skeleton, meshes, warnings)
+    frame = scene_frame(skeleton, rest_world)
+    return Character(
+        scene, to_frame(skeleton, frame), [_mesh_to_frame(m, frame) for m in meshes], warnings, frame
+    )
+
+
+def scene_frame(skeleton: Skeleton, rest_world: np.ndarray) -> np.ndarray:
+    """(4, 4) similarity carrying bind space into the scene frame of the first root bone at rest.
+
+    Bind space is wherever the exporter put the mesh (often the scene itself; sometimes 100× larger
+    under a 0.01 armature scale, or Z-up under a rotated armature). Expressing the encoded mesh,
+    the pivots and the deltas in the scene frame instead changes no skinned result (D·v =
+    (D·M⁻¹)·(M·v)), but makes the stored translations small for in-place clips, so float16 holds
+    them finely, and gives engines a static mesh at the size and orientation the scene shows.
+    """
+    root = int(np.flatnonzero(skeleton.parents < 0)[0])
+    rest = rest_world[skeleton.nodes[root]] @ skeleton.inverse_binds[root]
+    t, q, s = decompose_trs(rest)
+    scale = float(np.abs(s).mean())
+    if not np.isfinite(scale) or scale <= 0:
+        return np.eye(4)
+    return compose_trs(t, q, np.full(3, scale))
+
+
+def to_frame(skeleton: Skeleton, frame: np.ndarray) -> Skeleton:
+    """The skeleton with its inverse binds taking ``frame``-space points (IBM · M⁻¹)."""
+    return Skeleton(
+        skeleton.names, skeleton.parents, skeleton.nodes, skeleton.inverse_binds @ np.linalg.inv(frame)
+    )
+
+
+def _mesh_to_frame(mesh: BoundMesh, frame: np.ndarray) -> BoundMesh:
+    prims = []
+    for bp in mesh.primitives:
+        pos, nrm, tan = _transform_frame(frame, bp.positions, bp.normals, bp.tangents)
+        prims.append(BoundPrimitive(bp.source, pos, nrm, tan, bp.bones, bp.weights))
+    return BoundMesh(mesh.name, mesh.node, mesh.rigid, prims)

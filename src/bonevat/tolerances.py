@@ -26,10 +26,11 @@ class Tolerances:
     weight_sum : a vertex's weights summing further than this from 1 are reported as unnormalised.
         glTF asks exporters to normalise within "the precision of the component type"; an 8-bit
         normalised accessor has a step of 1/255, so half a step covers honest rounding.
-    texture_drift_rel : the largest vertex movement, relative to the mesh diagonal, that texture
-        precision alone may cause before ``--precision auto`` chooses float32. It is half of the
-        whole-chain budget (2e-3 of the diagonal, max, at sampled frames); the rest is left to
-        weight quantisation and frame interpolation.
+    texture_drift_rel, texture_drift_p99_rel : the largest vertex movement, and its 99th
+        percentile over a mesh's vertices, relative to the mesh's diagonal, that texture precision
+        alone may cause before ``--precision auto`` chooses float32. Each is half of the whole-chain
+        budget that ``bonevat verify`` holds a bake to (max 2e-3, p99 5e-4 of the diagonal at the
+        sampled frames); the other half is left to weight quantisation and frame interpolation.
     transform_fit : a delta whose linear part differs from s·R by more than this (max abs element,
         relative to s) is reported as holding scale or shear that translation+quaternion cannot hold.
         Float32 rounding of a composed hierarchy sits near 1e-6; 1e-4 is two decades above that.
@@ -42,6 +43,7 @@ class Tolerances:
 
     weight_sum: float = 0.5 * UNORM8_STEP
     texture_drift_rel: float = 1.0e-3
+    texture_drift_p99_rel: float = 2.5e-4
     transform_fit: float = 1.0e-4
     loop_gap_rel: float = 1.0e-4
     bind_match: float = 1.0e-5

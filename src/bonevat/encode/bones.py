@@ -40,14 +40,15 @@ def split_uniform_scale(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, FitRepor
 def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
     """deltas : (F, B, 4, 4) float64 of one clip, pivots : (B, 3) → texels (F, B, 2, 4), fit.
 
-    texel 0 = (D(p).xyz, s), texel 1 = unit quaternion xyzw, signs continuous along frames.
+    texel 0 = (D(p) − p, s): how far the bone's pivot has moved, small for in-place motion, so
+    float16 holds it finely; texel 1 = unit quaternion xyzw, signs continuous along frames.
     """
     a = deltas[..., :3, :3]
     s, r, fit = split_uniform_scale(a)
     q = continuous_signs(matrix_to_quat(r), axis=0)
-    at_pivot = np.einsum("fbij,bj->fbi", a, pivots) + deltas[..., :3, 3]
+    moved = np.einsum("fbij,bj->fbi", a, pivots) + deltas[..., :3, 3] - pivots
     texels = np.empty((*deltas.shape[:2], 2, 4))
-    texels[..., 0, :3] = at_pivot
+    texels[..., 0, :3] = moved
     texels[..., 0, 3] = s
     texels[..., 1, :] = q
     return texels, fit

@@ -15,8 +15,9 @@ class TexelLayout:
 
     texels : what each RGBA texel holds, in order
     pivot : the transform is stored about the bone's bind-pose origin p (a constant pivot row
-        holds p), so the shader computes D(v) = A (v - p) + D(p); rounding of the rotation then
-        moves a vertex in proportion to its distance from its bone, not from the mesh origin
+        holds p), so the shader computes D(v) = A (v - p) + p + (D(p) - p); rounding of the
+        rotation then moves a vertex in proportion to its distance from its bone, not from the
+        mesh origin, and the stored motion D(p) - p is small for in-place clips
     interpolation : how the shader blends the current and the next frame
     """
 
@@ -34,14 +35,14 @@ class TexelLayout:
 TEXEL_LAYOUTS: dict[str, TexelLayout] = {
     "lbs": TexelLayout(
         mode="lbs",
-        texels=("translation D(p).xyz, uniform scale s", "rotation quaternion x, y, z, w"),
+        texels=("pivot motion D(p) - p (x, y, z), uniform scale s", "rotation quaternion x, y, z, w"),
         pivot=True,
         interpolation="lerp translation and scale; nlerp quaternion (signs continuous per bone)",
         holds="rotation, translation, uniform scale",
     ),
     "matrix": TexelLayout(
         mode="matrix",
-        texels=("row 0 of [A | D(p)]", "row 1 of [A | D(p)]", "row 2 of [A | D(p)]"),
+        texels=("row 0 of [A | D(p) - p]", "row 1 of [A | D(p) - p]", "row 2 of [A | D(p) - p]"),
         pivot=True,
         interpolation="lerp rows",
         holds="any affine transform",

@@ -72,6 +72,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
         ],
         "meshes": {
             "file": files["meshes"],
+            "bind_to_scene": np.asarray(result.character.bind_to_scene).tolist(),
             "influences": {
                 "layout": infl.name,
                 "max_bones": infl.max_bones,
@@ -112,7 +113,10 @@ def build_metadata(result, files: dict[str, str]) -> dict:
             "diagonal": result.scene_diagonal,
             "units": "scene units, worst vertex over every sampled frame",
         },
-        "warnings": [{"code": w.code, "message": w.message, "amount": w.amount} for w in result.warnings],
+        "warnings": [
+            {"code": w.code, "message": w.message, "amount": w.amount} for w in result.warnings if w.loss
+        ],
+        "notes": [{"code": w.code, "message": w.message} for w in result.warnings if not w.loss],
     }
 
 

@@ -1,0 +1,1 @@
+"""Independent references that bonevat's results are checked against."""

@@ -1,0 +1,364 @@
+"""``bonevat verify``: how far the GPU result is from the rig, split into its causes.
+
+The rig (reference) is the source skinned in float64 per the glTF spec, from the animation curves
+themselves, at every sampled frame and at the midpoints between frames. The decoded result is what
+the shaders compute from the bake's files alone. Between them lie five approximations, measured as
+successive steps from the rig to the GPU, each step switching one more of them on:
+
+1. ``influences``     keep the strongest 4 influences, renormalised
+2. ``weights``        quantise the weights to UNORM8
+3. ``transform_fit``  hold each delta as the mode's texels (translation + quaternion + uniform scale)
+4. ``interpolation``  blend the texels of the neighbouring frames instead of evaluating at t
+5. ``precision``      round the texels to the texture format and decode in float32
+
+A step's figure is the distance between the results before and after it, per vertex.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bonevat.decode import blend, frame_position, skin_lbs, skin_matrices, unpack_influences
+from bonevat.encode.bones import encode_lbs
+from bonevat.encode.skin import strongest_influences
+from bonevat.errors import InputError
+from bonevat.io.bake_reader import BakeFiles, read_bake
+from bonevat.io.gltf_reader import read_gltf
+from bonevat.rig import build_character
+from bonevat.sample import frame_grid, sample_deltas
+
+SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
+#: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
+#: a quarter of it. Both at the sampled frames; midpoints are reported beside them.
+DEFAULT_TOLERANCE = 2e-3
+P99_SHARE = 0.25
+WORST = 5
+
+
+@dataclass
+class MeshVertices:
+    """A mesh's vertices in the chain's inputs. Arrays are (V, ·)."""
+
+    name: str
+    diagonal: float
+    positions64: np.ndarray
+    positions32: np.ndarray
+    normals64: np.ndarray | None
+    normals32: np.ndarray | None
+    src_bones: np.ndarray
+    src_weights: np.ndarray
+    top_bones: np.ndarray
+    top_weights: np.ndarray
+    bones: np.ndarray
+    weights32: np.ndarray
+
+
+@dataclass
+class Figures:
+    """Error statistics of one mesh (or all) over a set of times."""
+
+    max_error: float
+    p99_error: float
+    mean_error: float
+    max_rel_error: float
+    p99_rel_error: float
+    mean_rel_error: float
+    normal_max_deg: float
+    normal_p99_deg: float
+    normal_mean_deg: float
+    sources: dict[str, float]
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items()}
+
+
+@dataclass
+class MeshReport:
+    name: str
+    diagonal: float
+    frames: Figures
+    midpoints: Figures | None
+    worst: list[dict]
+    per_frame_rel: np.ndarray  # (F,) worst relative error at each sampled frame
+    errors_at_worst: np.ndarray  # (V,) errors at the worst frame
+
+
+@dataclass
+class ClipReport:
+    name: str
+    frames: int
+    meshes: list[MeshReport]
+
+    def combined(self, which: str) -> dict:
+        figs = [getattr(m, which) for m in self.meshes if getattr(m, which) is not None]
+        if not figs:
+            return {}
+        return {
+            "max_rel_error": max(f.max_rel_error for f in figs),
+            "p99_rel_error": max(f.p99_rel_error for f in figs),
+            "mean_rel_error": float(np.mean([f.mean_rel_error for f in figs])),
+            "max_error": max(f.max_error for f in figs),
+            "normal_max_deg": max(f.normal_max_deg for f in figs),
+            "sources": {s: max(f.sources[s] for f in figs) for s in SOURCES},
+        }
+
+
+@dataclass
+class VerifyReport:
+    folder: str
+    source: str
+    tolerance: float
+    clips: list[ClipReport] = field(default_factory=list)
+
+    def overall(self, which: str = "frames") -> dict:
+        parts = [c.combined(which) for c in self.clips]
+        parts = [p for p in parts if p]
+        if not parts:
+            return {"max_rel_error": 0.0, "p99_rel_error": 0.0}
+        return {
+            "max_rel_error": max(p["max_rel_error"] for p in parts),
+            "p99_rel_error": max(p["p99_rel_error"] for p in parts),
+            "sources": {s: max(p["sources"][s] for p in parts) for s in SOURCES},
+        }
+
+    @property
+    def passed(self) -> bool:
+        o = self.overall()
+        return o["max_rel_error"] <= self.tolerance and o["p99_rel_error"] <= self.tolerance * P99_SHARE
+
+    def to_dict(self) -> dict:
+        o = self.overall()
+        return {
+            "pass": self.passed,
+            "tolerance": self.tolerance,
+            "p99_tolerance": self.tolerance * P99_SHARE,
+            "folder": self.folder,
+            "source": self.source,
+            "max_rel_error": o["max_rel_error"],
+            "p99_rel_error": o["p99_rel_error"],
+            "sources": o.get("sources", {}),
+            "midpoints": self.overall("midpoints"),
+            "clips": [
+                {
+                    "name": c.name,
+                    "frames": c.frames,
+                    **c.combined("frames"),
+                    "midpoints": c.combined("midpoints"),
+                    "meshes": [
+                        {
+                            "name": m.name,
+                            "diagonal": m.diagonal,
+                            **m.frames.to_dict(),
+                            "midpoints": m.midpoints.to_dict() if m.midpoints else None,
+                            "worst": m.worst,
+                        }
+                        for m in c.meshes
+                    ],
+                }
+                for c in self.clips
+            ],
+        }
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-30)
+    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-30)
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+
+
+def _reference_normals(normals: np.ndarray, bones, weights, deltas: np.ndarray) -> np.ndarray:
+    """Normals skinned by the inverse transpose of each influence's linear part: (T, V, 3)."""
+    lin = deltas[..., :3, :3]
+    cof = np.linalg.inv(lin).swapaxes(-1, -2)  # (T, B, 3, 3)
+    m = np.sum(weights[:, :, None, None] * cof[:, bones], axis=-3)  # (T, V, 3, 3)
+    return np.einsum("tvij,vj->tvi", m, normals)
+
+
+def _figures(err: np.ndarray, diag: float, nerr: np.ndarray | None, steps: dict) -> Figures:
+    flat = err.ravel()
+    rel = flat / max(diag, 1e-30)
+    n = nerr.ravel() if nerr is not None and nerr.size else np.zeros(1)
+    return Figures(
+        max_error=float(flat.max()),
+        p99_error=float(np.percentile(flat, 99)),
+        mean_error=float(flat.mean()),
+        max_rel_error=float(rel.max()),
+        p99_rel_error=float(np.percentile(rel, 99)),
+        mean_rel_error=float(rel.mean()),
+        normal_max_deg=float(n.max()),
+        normal_p99_deg=float(np.percentile(n, 99)),
+        normal_mean_deg=float(n.mean()),
+        sources={s: float(steps[s].max()) / max(diag, 1e-30) for s in SOURCES},
+    )
+
+
+def _chain(mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32):
+    """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3) and normals."""
+    s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+    s1 = skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
+    w64 = mv.weights32.astype(np.float64)
+    s2 = skin_matrices(mv.positions64, mv.bones, w64, deltas)
+    s3, _ = skin_lbs(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
+    s4, _ = skin_lbs(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
+    s5, n5 = skin_lbs(mv.positions32, mv.normals32, mv.bones, mv.weights32, texels_interp32, pivots32)
+    return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5
+
+
+def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
+    items = files.meta["meshes"]["items"]
+    layout = files.meta["meshes"]["influences"]["layout"]
+    if [m.name for m in character.meshes] != [i["name"] for i in items]:
+        raise InputError(files.folder, "its meshes do not match the source's (was the source re-exported?)")
+    out = []
+    for bound, item, (_, prims) in zip(character.meshes, items, files.meshes, strict=True):
+        if len(prims) != len(bound.primitives):
+            raise InputError(
+                files.folder, f"mesh '{bound.name}' has a different primitive count than the source"
+            )
+        cols = {k: [] for k in MeshVertices.__dataclass_fields__ if k not in ("name", "diagonal")}
+        width = max(bp.bones.shape[1] for bp in bound.primitives)
+        for bp, ev in zip(bound.primitives, prims, strict=True):
+            if len(ev.positions) != len(bp.positions):
+                raise InputError(
+                    files.folder, f"mesh '{bound.name}' has a different vertex count than the source"
+                )
+            pad = width - bp.bones.shape[1]
+            tb, tw, _ = strongest_influences(bp.bones, bp.weights)
+            b, w = unpack_influences(ev.color, ev.uv1, ev.uv2, layout)
+            nrm = bp.normals if bp.normals is not None else np.zeros_like(bp.positions)
+            cols["positions64"].append(bp.positions)
+            cols["positions32"].append(ev.positions)
+            cols["normals64"].append(nrm)
+            cols["normals32"].append(ev.normals if ev.normals is not None else nrm.astype(np.float32))
+            cols["src_bones"].append(np.pad(bp.bones, ((0, 0), (0, pad))))
+            cols["src_weights"].append(np.pad(bp.weights, ((0, 0), (0, pad))))
+            cols["top_bones"].append(tb)
+            cols["top_weights"].append(tw)
+            cols["bones"].append(b)
+            cols["weights32"].append(w)
+        out.append(
+            MeshVertices(bound.name, item["diagonal"], **{k: np.concatenate(v) for k, v in cols.items()})
+        )
+    return out
+
+
+def verify(
+    folder: str | Path,
+    source: str | Path | None = None,
+    tolerance: float = DEFAULT_TOLERANCE,
+    midpoints: bool = True,
+    chunk: int = 8,
+) -> VerifyReport:
+    """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input."""
+    files = read_bake(folder)
+    meta = files.meta
+    if meta["mode"] != "lbs":
+        raise InputError(folder, f"mode '{meta['mode']}' is not verified yet")
+    src = Path(source) if source is not None else Path(meta["source"]["path"])
+    scene = read_gltf(src)
+    if source is None and scene.sha256 != meta["source"]["sha256"]:
+        raise InputError(src, "has changed since the bake (sha256 differs)", "re-bake, or pass --source")
+    character = build_character(scene)
+    if character.skeleton.names != [b["name"] for b in meta["bones"]]:
+        raise InputError(src, "has a different skeleton than the bake")
+    meshes = _mesh_vertices(files, character)
+    tex = files.texture
+    pivots32 = tex.pivots
+    pivots64 = pivots32.astype(np.float64)
+    report = VerifyReport(str(folder), str(src), tolerance)
+    by_name = {c.name: c for c in scene.clips}
+    for ci, cm in enumerate(meta["clips"]):
+        clip = by_name.get(cm["name"])
+        if clip is None:
+            raise InputError(src, f"has no clip '{cm['name']}' any more")
+        rows = tex.clips[ci]
+        # texels of the frames, unrounded, re-encoded from the rig exactly as the bake did
+        grid = frame_grid(clip, meta["fps"])
+        if grid.count != rows.frames:
+            raise InputError(
+                folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"
+            )
+        frame_texels64, _ = encode_lbs(sample_deltas(character, clip, grid.times), pivots64)
+        frame_texels32 = np.stack([tex.frame_texels(ci, f) for f in range(rows.frames)])
+        t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
+        t_mid = (
+            (np.arange(rows.frames - 1) + 0.5) / rows.rate if midpoints and rows.frames > 1 else np.zeros(0)
+        )
+        results = {}
+        for label, times in (("frames", t_frames), ("midpoints", t_mid)):
+            if not len(times):
+                continue
+            per_mesh = [{"err": [], "steps": {s: [] for s in SOURCES}, "nerr": []} for _ in meshes]
+            for t0 in range(0, len(times), chunk):
+                tt = times[t0 : t0 + chunk]
+                deltas = sample_deltas(character, clip, clip.start + np.minimum(tt, clip.duration))
+                texels_t, _ = encode_lbs(deltas, pivots64)
+                a, b, u = frame_position(rows, tt, loop=False)
+                interp64 = blend("lbs", frame_texels64[a], frame_texels64[b], u[:, None, None, None])
+                interp32 = blend(
+                    "lbs", frame_texels32[a], frame_texels32[b], u[:, None, None, None].astype(np.float32)
+                )
+                for mi, mv in enumerate(meshes):
+                    states, n5 = _chain(mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
+                    acc = per_mesh[mi]
+                    acc["err"].append(np.linalg.norm(states[5] - states[0], axis=-1))
+                    for k, s in enumerate(SOURCES):
+                        acc["steps"][s].append(np.linalg.norm(states[k + 1] - states[k], axis=-1))
+                    if mv.normals64 is not None and np.any(mv.normals64):
+                        nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, deltas)
+                        acc["nerr"].append(_angle_deg(n5.astype(np.float64), nref))
+            results[label] = [
+                {
+                    "err": np.concatenate(a["err"]),
+                    "steps": {s: np.concatenate(v) for s, v in a["steps"].items()},
+                    "nerr": np.concatenate(a["nerr"]) if a["nerr"] else None,
+                    "times": times,
+                }
+                for a in per_mesh
+            ]
+        mesh_reports = []
+        for mi, mv in enumerate(meshes):
+            fr = results["frames"][mi]
+            mid = results.get("midpoints", [None] * len(meshes))[mi]
+            err = fr["err"]
+            worst_frame = int(np.argmax(err.max(axis=1)))
+            mesh_reports.append(
+                MeshReport(
+                    name=mv.name,
+                    diagonal=mv.diagonal,
+                    frames=_figures(err, mv.diagonal, fr["nerr"], fr["steps"]),
+                    midpoints=_figures(mid["err"], mv.diagonal, mid["nerr"], mid["steps"]) if mid else None,
+                    worst=_worst(mv, err, fr["times"], character.skeleton.names),
+                    per_frame_rel=err.max(axis=1) / max(mv.diagonal, 1e-30),
+                    errors_at_worst=err[worst_frame],
+                )
+            )
+        report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
+    return report
+
+
+def _worst(mv: MeshVertices, err: np.ndarray, times: np.ndarray, names: list[str]) -> list[dict]:
+    per_vertex = err.max(axis=0)
+    order = np.argsort(-per_vertex)[:WORST]
+    out = []
+    for v in order:
+        f = int(np.argmax(err[:, v]))
+        infl = [
+            (names[int(b)], float(w))
+            for b, w in zip(mv.src_bones[v], mv.src_weights[v], strict=True)
+            if w > 0
+        ]
+        infl.sort(key=lambda x: -x[1])
+        out.append(
+            {
+                "vertex": int(v),
+                "error": float(per_vertex[v]),
+                "rel_error": float(per_vertex[v] / max(mv.diagonal, 1e-30)),
+                "time": float(times[f]),
+                "bones": [{"name": n, "weight": w} for n, w in infl],
+            }
+        )
+    return out
