@@ -129,10 +129,95 @@ def inspect_cmd(source):
     click.echo(inspection_text(inspect_file(source)))
 
 
+@cli.command("verify")
+@click.argument("folder", type=click.Path(file_okay=False))
+@click.option(
+    "--source",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="The source rig (default: the path recorded in bonevat.json).",
+)
+@click.option(
+    "--tolerance",
+    type=click.FloatRange(min=0, min_open=True),
+    default=2e-3,
+    show_default=True,
+    help="Largest error allowed, relative to each mesh's diagonal; the p99 must meet a quarter of it.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
+@click.option(
+    "--report",
+    "report_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Write an HTML report with plots into this folder.",
+)
+@click.option(
+    "--midpoints/--no-midpoints",
+    default=True,
+    show_default=True,
+    help="Also evaluate halfway between frames (frame interpolation error).",
+)
+def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints):
+    """Measure the bake in FOLDER against its source rig. Exit 0 within tolerance, 1 if not."""
+    import json
+
+    from bonevat.verify import report_text, verify
+
+    report = verify(folder, source=source, tolerance=tolerance, midpoints=midpoints)
+    if report_dir:
+        from bonevat.verify_report import write_report
+
+        write_report(report, report_dir)
+    if as_json:
+        click.echo(json.dumps(report.to_dict(), indent=2))
+    else:
+        click.echo(report_text(report))
+        if report_dir:
+            click.echo(f"report: {report_dir}/index.html")
+    raise click.exceptions.Exit(0 if report.passed else 1)
+
+
+@cli.command("eval")
+@click.argument("folder", type=click.Path(file_okay=False))
+@click.option("--clip", required=True, help="Clip name.")
+@click.option("--time", "t", type=float, required=True, help="Seconds from the clip's start.")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Where to write the .npy array: (V, 3) float32 positions, (V, 6) with --normals.",
+)
+@click.option("--normals", is_flag=True, help="Append the skinned normals: columns 3..5.")
+@click.option("--clamp", is_flag=True, help="Clamp time to the clip instead of looping.")
+@click.option(
+    "--interpolate/--no-interpolate",
+    default=True,
+    show_default=True,
+    help="Blend the neighbouring frames, as the shaders do by default.",
+)
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
+    """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
+    import numpy as np
+
+    from bonevat.decode import evaluate
+    from bonevat.io.bake_reader import read_bake
+
+    files = read_bake(folder)
+    pos, nrm = evaluate(
+        files, files.clip_index(clip), t, loop=not clamp, interpolate=interpolate, normals=normals
+    )
+    out = np.concatenate([pos, nrm], axis=1) if normals else pos
+    np.save(output, out.astype(np.float32))
+    click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: exit 0 on success, 2 on bad input or usage with one line on stderr."""
     try:
-        cli.main(args=argv, prog_name="bonevat", standalone_mode=False)
+        # without standalone mode click returns a command's Exit code instead of raising it
+        code = cli.main(args=argv, prog_name="bonevat", standalone_mode=False)
     except InputError as exc:
         click.echo(f"bonevat: error: {exc}", err=True)
         return 2
@@ -147,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except BrokenPipeError:
         return 0
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

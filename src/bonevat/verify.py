@@ -83,7 +83,10 @@ class MeshReport:
     midpoints: Figures | None
     worst: list[dict]
     per_frame_rel: np.ndarray  # (F,) worst relative error at each sampled frame
-    errors_at_worst: np.ndarray  # (V,) errors at the worst frame
+    per_vertex_rel: np.ndarray  # (V,) each vertex's worst relative error over the sampled frames
+    worst_time: float  # seconds from the clip start of the frame with the largest error
+    errors_at_worst: np.ndarray  # (V,) errors at that frame
+    positions_at_worst: np.ndarray  # (V, 3) decoded positions at that frame
 
 
 @dataclass
@@ -305,6 +308,7 @@ def verify(
                     states, n5 = _chain(mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
                     acc = per_mesh[mi]
                     acc["err"].append(np.linalg.norm(states[5] - states[0], axis=-1))
+                    acc.setdefault("pos", []).append(states[5].astype(np.float32))
                     for k, s in enumerate(SOURCES):
                         acc["steps"][s].append(np.linalg.norm(states[k + 1] - states[k], axis=-1))
                     if mv.normals64 is not None and np.any(mv.normals64):
@@ -313,6 +317,7 @@ def verify(
             results[label] = [
                 {
                     "err": np.concatenate(a["err"]),
+                    "pos": np.concatenate(a["pos"]),
                     "steps": {s: np.concatenate(v) for s, v in a["steps"].items()},
                     "nerr": np.concatenate(a["nerr"]) if a["nerr"] else None,
                     "times": times,
@@ -333,7 +338,10 @@ def verify(
                     midpoints=_figures(mid["err"], mv.diagonal, mid["nerr"], mid["steps"]) if mid else None,
                     worst=_worst(mv, err, fr["times"], character.skeleton.names),
                     per_frame_rel=err.max(axis=1) / max(mv.diagonal, 1e-30),
+                    per_vertex_rel=err.max(axis=0) / max(mv.diagonal, 1e-30),
+                    worst_time=float(fr["times"][worst_frame]),
                     errors_at_worst=err[worst_frame],
+                    positions_at_worst=fr["pos"][worst_frame],
                 )
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
@@ -362,3 +370,83 @@ def _worst(mv: MeshVertices, err: np.ndarray, times: np.ndarray, names: list[str
             }
         )
     return out
+
+
+#: Why each source grows, and what shrinks it: the report's explanation of a source over budget.
+REMEDIES = {
+    "influences": "vertices have more than 4 influences and the dropped ones carried weight; "
+    "re-skin with at most 4 influences in the DCC",
+    "weights": "8-bit weights (UNORM8 vertex colour) round each weight by up to half a step of 1/255; "
+    "the error is that step times how far apart the vertex's bones place it, largest "
+    "on small meshes driven by bones that separate",
+    "transform_fit": "bones hold non-uniform scale or shear that translation + quaternion cannot; "
+    "--mode matrix holds them",
+    "interpolation": "the motion between two frames is not a straight blend; raise --fps",
+    "precision": "float16 rounding of the stored pivot motion and rotation; bake with --precision float",
+}
+
+
+def explain(report: VerifyReport) -> list[str]:
+    """One sentence per error source that alone exceeds the budget, naming where it is worst."""
+    out = []
+    max_budget = report.tolerance
+    for clip in report.clips:
+        for m in clip.meshes:
+            for label, figs in (("frames", m.frames), ("midpoints", m.midpoints)):
+                if figs is None:
+                    continue
+                for s in SOURCES:
+                    if figs.sources[s] > max_budget * P99_SHARE:
+                        out.append(
+                            f"{clip.name} / {m.name} ({label}): {s} reaches {figs.sources[s]:.2e} of the "
+                            f"diagonal: {REMEDIES[s]}"
+                        )
+    # one line per (source, remedy), worst first, so a long clip list stays readable
+    seen, lines = set(), []
+    for line in sorted(out, key=lambda x: -float(x.split(" reaches ")[1].split(" ")[0])):
+        key = (line.split(": ")[1].split(" reaches")[0], line.split(" (")[1].split(")")[0])
+        if key not in seen:
+            seen.add(key)
+            lines.append(line)
+    return lines
+
+
+def report_text(report: VerifyReport) -> str:
+    """The terminal table of ``bonevat verify``."""
+    d = report.to_dict()
+    lines = [f"verify {report.folder} against {report.source}"]
+    head = (
+        f"  {'clip':<14} {'mesh':<18} {'max':>9} {'p99':>9} {'mean':>9} {'max rel':>9} {'p99 rel':>9} "
+        f"{'normal°':>8} {'mid max rel':>11}"
+    )
+    lines.append(head)
+    for c in report.clips:
+        for m in c.meshes:
+            f = m.frames
+            mid = f"{m.midpoints.max_rel_error:11.2e}" if m.midpoints else f"{'-':>11}"
+            lines.append(
+                f"  {c.name[:14]:<14} {m.name[:18]:<18} {f.max_error:9.2e} {f.p99_error:9.2e} {f.mean_error:9.2e} "
+                f"{f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} {f.normal_max_deg:8.3f} {mid}"
+            )
+    src = d["sources"]
+    lines.append(
+        "  error by source (max, relative, sampled frames): "
+        + ", ".join(f"{s} {src[s]:.1e}" for s in SOURCES)
+    )
+    worst_clip = max(report.clips, key=lambda c: c.combined("frames")["max_rel_error"])
+    worst_mesh = max(worst_clip.meshes, key=lambda m: m.frames.max_rel_error)
+    lines.append(f"  worst vertices ({worst_clip.name} / {worst_mesh.name}):")
+    for w in worst_mesh.worst:
+        bones = ", ".join(f"{b['name']} {b['weight']:.2f}" for b in w["bones"][:4])
+        lines.append(
+            f"    #{w['vertex']:<6} {w['error']:.3g} ({w['rel_error']:.2e}) at t={w['time']:.3f} s  [{bones}]"
+        )
+    for line in explain(report):
+        lines.append(f"  over budget: {line}")
+    verdict = "PASS" if report.passed else "FAIL"
+    lines.append(
+        f"{verdict}: max {d['max_rel_error']:.2e} (tolerance {report.tolerance:.1e}), p99 "
+        f"{d['p99_rel_error']:.2e} (tolerance {report.tolerance * P99_SHARE:.1e}) of the mesh diagonal "
+        "at the sampled frames"
+    )
+    return "\n".join(lines)

@@ -30,6 +30,7 @@ class EncodedVertices:
     color: np.ndarray
     uv1: np.ndarray
     uv2: np.ndarray | None
+    indices: np.ndarray | None = None
 
 
 @dataclass
@@ -53,6 +54,15 @@ def clip_rows(meta: dict) -> list[ClipRows]:
         ClipRows(c["first_row"], c["frames"], c["rate"], c["duration"], c["loop_period"])
         for c in meta["clips"]
     ]
+
+
+def _triangles(prim, get) -> np.ndarray | None:
+    """(I,) vertex indices of a TRIANGLES primitive (generated for a non-indexed one), else None."""
+    if (4 if prim.mode is None else prim.mode) != 4:
+        return None
+    if prim.indices is None:
+        return None
+    return get(prim.indices)[:, 0].astype(np.int64)
 
 
 def _read_glb(path: Path) -> list[tuple[str, list[EncodedVertices]]]:
@@ -96,6 +106,7 @@ def _read_glb(path: Path) -> list[tuple[str, list[EncodedVertices]]]:
                     uv2=None
                     if getattr(a, "TEXCOORD_2", None) is None
                     else get(a.TEXCOORD_2).astype(np.float32),
+                    indices=_triangles(p, get),
                 )
             )
         out.append((node.name, prims))
