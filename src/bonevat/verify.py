@@ -387,27 +387,28 @@ REMEDIES = {
 
 
 def explain(report: VerifyReport) -> list[str]:
-    """One sentence per error source that alone exceeds the budget, naming where it is worst."""
-    out = []
-    max_budget = report.tolerance
+    """One sentence per error source that alone exceeds the p99 budget, at the sampled frames or at
+    the midpoints: where it is worst, every clip / mesh it affects, and what reduces it."""
+    budget = report.tolerance * P99_SHARE
+    groups: dict[tuple[str, str], list[tuple[float, str]]] = {}
     for clip in report.clips:
         for m in clip.meshes:
-            for label, figs in (("frames", m.frames), ("midpoints", m.midpoints)):
+            for label, figs in (("the sampled frames", m.frames), ("the midpoints", m.midpoints)):
                 if figs is None:
                     continue
                 for s in SOURCES:
-                    if figs.sources[s] > max_budget * P99_SHARE:
-                        out.append(
-                            f"{clip.name} / {m.name} ({label}): {s} reaches {figs.sources[s]:.2e} of the "
-                            f"diagonal: {REMEDIES[s]}"
-                        )
-    # one line per (source, remedy), worst first, so a long clip list stays readable
-    seen, lines = set(), []
-    for line in sorted(out, key=lambda x: -float(x.split(" reaches ")[1].split(" ")[0])):
-        key = (line.split(": ")[1].split(" reaches")[0], line.split(" (")[1].split(")")[0])
-        if key not in seen:
-            seen.add(key)
-            lines.append(line)
+                    if figs.sources[s] > budget:
+                        groups.setdefault((s, label), []).append((figs.sources[s], f"{clip.name} / {m.name}"))
+    lines = []
+    for (source, label), hits in sorted(groups.items(), key=lambda kv: -max(kv[1])[0]):
+        hits.sort(reverse=True)
+        worst, where = hits[0]
+        others = ", ".join(w for _, w in hits[1:])
+        lines.append(
+            f"{source} reaches {worst:.2e} of the diagonal at {label} in {where}"
+            + (f" (also {others})" if others else "")
+            + f": {REMEDIES[source]}"
+        )
     return lines
 
 
@@ -425,8 +426,8 @@ def report_text(report: VerifyReport) -> str:
             f = m.frames
             mid = f"{m.midpoints.max_rel_error:11.2e}" if m.midpoints else f"{'-':>11}"
             lines.append(
-                f"  {c.name[:14]:<14} {m.name[:18]:<18} {f.max_error:9.2e} {f.p99_error:9.2e} {f.mean_error:9.2e} "
-                f"{f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} {f.normal_max_deg:8.3f} {mid}"
+                f"  {c.name[:14]:<14} {m.name[:18]:<18} {f.max_error:9.2e} {f.p99_error:9.2e} "
+                f"{f.mean_error:9.2e} {f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} {f.normal_max_deg:8.3f} {mid}"
             )
     src = d["sources"]
     lines.append(

@@ -1,0 +1,113 @@
+"""verify and eval: the decoder against the rig, from the bake's files alone."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import ASSET_NAMES, asset
+from rigs import chain_rig
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.cli import main
+from bonevat.decode import evaluate
+from bonevat.io.bake_reader import read_bake
+from bonevat.output import write_bake
+from bonevat.verify import P99_SHARE, SOURCES, explain, verify
+
+#: Float32 decoding of a float32 texture, with the weights it was baked with, reproduces the rig to
+#: float32 rounding: a few ulps of the largest coordinate; 1e-5 of the diagonal bounds it for
+#: every shared asset (the largest coordinate is within a few diagonals of the origin).
+FLOAT32_REL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def float_bakes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("float")
+    return {n: write_bake(bake(asset(n), BakeOptions(precision="float")), root / n) for n in ASSET_NAMES}
+
+
+@pytest.mark.parametrize("name", ASSET_NAMES)
+def test_without_quantisation_the_decoder_matches_the_rig_to_float32(float_bakes, name):
+    report = verify(float_bakes[name], midpoints=False)
+    for clip in report.clips:
+        for m in clip.meshes:
+            s = m.frames.sources
+            # at the sampled frames interpolation is exact; fit and precision are float32 rounding
+            assert s["interpolation"] <= FLOAT32_REL, (clip.name, m.name)
+            assert s["precision"] <= FLOAT32_REL, (clip.name, m.name, s)
+            assert s["transform_fit"] <= FLOAT32_REL, (clip.name, m.name, s)
+
+
+@pytest.mark.parametrize("name", ASSET_NAMES)
+def test_default_bakes_meet_the_budget_or_name_the_source_over_it(baked_assets, name):
+    _, out = baked_assets[name]
+    report = verify(out, midpoints=False)
+    lines = explain(report)
+    for clip in report.clips:
+        for m in clip.meshes:
+            f = m.frames
+            if f.max_rel_error > report.tolerance or f.p99_rel_error > report.tolerance * P99_SHARE:
+                over = [s for s in SOURCES if f.sources[s] > report.tolerance * P99_SHARE]
+                assert over, (clip.name, m.name, f)
+                pair = f"{clip.name} / {m.name}"
+                assert any(line.startswith(over[0]) and pair in line for line in lines), (pair, lines)
+
+
+def test_verify_cli_json_and_exit_codes(baked_assets, capsys):
+    _, out = baked_assets["CesiumMan"]
+    assert main(["verify", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["pass"] is True
+    for key in ("max_rel_error", "p99_rel_error", "clips"):
+        assert key in d
+    clip = d["clips"][0]
+    assert {"max_rel_error", "p99_rel_error", "midpoints", "meshes"} <= set(clip)
+    assert set(clip["meshes"][0]["sources"]) == set(SOURCES)
+    assert len(clip["meshes"][0]["worst"]) == 5
+    # an impossible tolerance fails with status 1
+    assert main(["verify", str(out), "--tolerance", "1e-9", "--no-midpoints"]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+
+def test_verify_refuses_a_changed_source_and_accepts_an_explicit_one(tmp_path, capsys):
+    b, _ = chain_rig(3)
+    src = tmp_path / "rig.glb"
+    src.write_bytes(b.glb())
+    out = write_bake(bake(src), tmp_path / "out")
+    moved = tmp_path / "copy.glb"
+    moved.write_bytes(src.read_bytes())
+    src.write_bytes(src.read_bytes() + b"    ")  # a different file at the recorded path
+    code = main(["verify", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "sha256 differs" in err
+    assert main(["verify", str(out), "--source", str(moved)]) == 0
+
+
+def test_eval_writes_what_the_decoder_computes(baked_assets, tmp_path, capsys):
+    result, out = baked_assets["Soldier"]
+    npy = tmp_path / "pos.npy"
+    assert main(["eval", str(out), "--clip", "Run", "--time", "0.37", "-o", str(npy)]) == 0
+    pos = np.load(npy)
+    assert pos.shape == (sum(m.vertex_count for m in result.meshes), 3) and pos.dtype == np.float32
+    files = read_bake(out)
+    np.testing.assert_array_equal(pos, evaluate(files, files.clip_index("Run"), 0.37)[0])
+    assert main(["eval", str(out), "--clip", "Run", "--time", "0.37", "-o", str(npy), "--normals"]) == 0
+    both = np.load(npy)
+    assert both.shape == (len(pos), 6)
+    np.testing.assert_allclose(np.linalg.norm(both[:, 3:], axis=1), 1.0, atol=1e-5)
+    # within a clip's range the result is the rig's, to the bake's verified accuracy
+    report = verify(out, midpoints=True)
+    run = next(c for c in report.clips if c.name == "Run")
+    assert run.combined("midpoints")["max_rel_error"] < 0.05
+
+
+def test_report_writes_html_and_plots(baked_assets, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    _, out = baked_assets["RiggedSimple"]
+    code = main(["verify", str(out), "--report", str(tmp_path / "rep")])
+    assert code == 0
+    names = sorted(p.name for p in (tmp_path / "rep").iterdir())
+    assert names == ["error_histogram.png", "error_per_frame.png", "index.html", "worst_frame.png"]
+    assert "PASS" in (tmp_path / "rep" / "index.html").read_text()
