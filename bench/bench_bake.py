@@ -16,10 +16,12 @@ bookkeeping.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import platform
 import shlex
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -42,6 +44,7 @@ REPO = Path(__file__).resolve().parents[1]
 ASSET_DIR = REPO.parent / "shared" / "assets"
 ASSETS = ("RiggedSimple.glb", "CesiumMan.glb", "Soldier.glb", "RobotExpressive.glb")
 PHASES = ("read", "rig", "sample", "encode")
+HALF_MAX = float(np.finfo(np.float16).max)
 
 FULL = {"bones": 128, "clips": 100, "frames": 300, "vertices": 1500}
 QUICK = {"bones": 32, "clips": 10, "frames": 60, "vertices": 300}
@@ -190,6 +193,15 @@ class Measurement:
     def bone_frames_per_s(self) -> float:
         return self.bones * self.frames / self.median
 
+    @property
+    def accuracy_passes(self) -> int:
+        """How often bake() measured the accuracy of the whole texture: under precision auto it
+        measures float16 first and, when float16 drifts too far (and did not overflow), again in
+        float32."""
+        r = self.result
+        overflow = bool(np.abs(r.image.astype(np.float64)).max() > HALF_MAX)
+        return 2 if r.options.precision == "auto" and r.precision == "float" and not overflow else 1
+
     def phase_medians(self) -> dict[str, float]:
         out = {k: statistics.median(v) for k, v in self.phases.items()}
         out["rest"] = self.median - sum(out.values())
@@ -278,6 +290,7 @@ def asset_table(ms: list[Measurement]) -> str:
         "bone-frames/s",
         "texture",
         "precision",
+        "accuracy passes",
     ]
     rows = [
         [
@@ -292,10 +305,11 @@ def asset_table(ms: list[Measurement]) -> str:
             _rate(m.bone_frames_per_s),
             f"{m.result.layout.width}×{m.result.layout.height}",
             m.result.precision,
+            str(m.accuracy_passes),
         ]
         for m in ms
     ]
-    return _table(head, rows, right=set(range(1, 9)))
+    return _table(head, rows, right={*range(1, 9), 11})
 
 
 def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: float) -> str:
@@ -314,7 +328,7 @@ def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: fl
         ["texture rows", f"{lay.rows:,}"],
         ["texture width × height", f"{lay.width} × {lay.height}"],
         ["column blocks", str(lay.blocks)],
-        ["precision chosen", m.result.precision],
+        ["precision chosen (accuracy passes)", f"{m.result.precision} ({m.accuracy_passes})"],
         ["texture bytes", f"{m.result.texture_bytes / 2**20:.1f} MiB"],
         ["bake() runs", str(len(m.times))],
         ["bake() median", f"{_s(m.median)} s (min {_s(min(m.times))}, max {_s(max(m.times))})"],
@@ -357,6 +371,32 @@ def _runs(n: int) -> str:
     return f"{n} run" + ("" if n == 1 else "s")
 
 
+def source_state() -> tuple[str, str]:
+    """(a line naming the bonevat source that was measured, a digest of its .py files).
+
+    The digest is taken again at the end of the run: an edit to src/ mid-run is then reported
+    (the running process keeps the modules it imported at the start).
+    """
+    src = Path(bonevat.__file__).resolve().parent
+    digest = hashlib.sha256()
+    for f in sorted(src.rglob("*.py")):
+        digest.update(f.relative_to(src).as_posix().encode() + b"\0" + f.read_bytes())
+    line = f"bonevat {bonevat.__version__} from `{src}`"
+    try:
+        run = lambda *a: subprocess.run(  # noqa: E731
+            ["git", "-C", str(src), *a], capture_output=True, text=True, check=True, timeout=30
+        ).stdout.strip()
+        head = run("rev-parse", "--short", "HEAD")
+        dirty = [x for x in run("status", "--porcelain", "--", ".").splitlines() if x.strip()]
+        line += f", git commit {head}"
+        line += (
+            f" with {len(dirty)} uncommitted change(s) under src/" if dirty else ", no uncommitted changes"
+        )
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return line + f" (sources digest {digest.hexdigest()[:12]})", digest.hexdigest()
+
+
 def machine_info() -> list[str]:
     cpu = platform.processor() or platform.machine()
     try:
@@ -380,8 +420,7 @@ def machine_info() -> list[str]:
     return [
         f"- platform: {platform.platform()}",
         f"- CPU: {cpu}, {os.cpu_count()} logical cores{mem}",
-        f"- Python {platform.python_version()} ({platform.python_implementation()}), numpy {np.__version__}, "
-        f"bonevat {bonevat.__version__}",
+        f"- Python {platform.python_version()} ({platform.python_implementation()}), numpy {np.__version__}",
         f"- thread settings: {threads or 'none set (numpy/BLAS defaults)'}",
     ]
 
@@ -398,6 +437,7 @@ def document(
     repeat_lib: int,
     quick: bool,
     total_s: float,
+    source: list[str],
 ) -> str:
     quick_sizes = ", ".join(f"{k} {v}" for k, v in QUICK.items())
     parts = [
@@ -411,6 +451,7 @@ def document(
         "Measured on:",
         "",
         *machine_info(),
+        *source,
         "",
         "The machine is a shared 2-core virtual machine, so timings are noisy: every figure is the "
         "median of repeated runs (`time.perf_counter`), with the fastest and slowest run shown where "
@@ -425,6 +466,8 @@ def document(
         parts += [asset_table(assets), ""]
         parts += [
             "Vertices are those bonevat encodes (every skinned and rigidly attached mesh), "
+            "accuracy passes how many times bake() measured the vertex error of the whole texture "
+            "(2: precision `auto` measured float16, found it over tolerance and measured float32), "
             "frames the sum over clips of round(duration × 30) + 1.",
             "",
         ]
@@ -524,6 +567,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     start = time.perf_counter()
+    source_line, digest = source_state()
     options = BakeOptions()
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
 
@@ -560,6 +604,13 @@ def main(argv: list[str] | None = None) -> int:
         lib = measure("library", path, options, args.repeat_library)
     log(f"  median {lib.median:.2f} s")
     total_s = time.perf_counter() - start
+    source = [f"- source: {source_line}"]
+    if source_state()[1] != digest:
+        source.append(
+            "- note: files under src/ changed while this ran; the figures are for the modules the "
+            "process imported at its start (the digest above)"
+        )
+        log(source[-1][2:])
 
     command = "python bench/bench_bake.py" + "".join(
         " " + shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)
@@ -570,7 +621,11 @@ def main(argv: list[str] | None = None) -> int:
     print(library_table(lib, spec, len(glb), build_s))
     print("\n## Phases (median seconds, share of bake())\n")
     print(phase_table([*assets, lib]))
-    print("\n" + "\n".join(machine_info()) + f"\n- peak RSS {peak_rss_mib():.0f} MiB; total {total_s:.0f} s")
+    print(
+        "\n"
+        + "\n".join([*machine_info(), *source])
+        + f"\n- peak RSS {peak_rss_mib():.0f} MiB; total {total_s:.0f} s"
+    )
     if args.write:
         text = document(
             command,
@@ -584,6 +639,7 @@ def main(argv: list[str] | None = None) -> int:
             args.repeat_library,
             args.quick,
             total_s,
+            source,
         )
         args.write.parent.mkdir(parents=True, exist_ok=True)
         args.write.write_text(text, encoding="utf-8")

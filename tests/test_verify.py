@@ -111,3 +111,20 @@ def test_report_writes_html_and_plots(baked_assets, tmp_path, capsys):
     names = sorted(p.name for p in (tmp_path / "rep").iterdir())
     assert names == ["error_histogram.png", "error_per_frame.png", "index.html", "worst_frame.png"]
     assert "PASS" in (tmp_path / "rep" / "index.html").read_text()
+
+
+@pytest.mark.parametrize("name", ASSET_NAMES)
+def test_reference_agrees_with_blender_on_every_clip(baked_assets, name):
+    from conftest import need_tool
+
+    from bonevat.reference.blender import blender_available
+    from bonevat.verify import BLENDER_TOLERANCE
+
+    need_tool(blender_available(), "Blender's Python module (pip install bpy==5.0.1)")
+    _, out = baked_assets[name]
+    report = verify(out, midpoints=False, reference="blender")
+    b = report.blender
+    assert b["max_rel_error"] <= BLENDER_TOLERANCE, b
+    assert {c["name"] for c in b["clips"]} == {c.name for c in report.clips}
+    # every clip is compared at one frame at least (its keyframes, where both curves agree)
+    assert all(c["times_compared"] >= 1 for c in b["clips"]), b["clips"]

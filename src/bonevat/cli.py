@@ -158,13 +158,20 @@ def inspect_cmd(source):
     show_default=True,
     help="Also evaluate halfway between frames (frame interpolation error).",
 )
-def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints):
+@click.option(
+    "--reference",
+    type=click.Choice(["spec", "blender"]),
+    default="spec",
+    show_default=True,
+    help="blender: also check the reference against Blender's importer and deformation (needs bpy).",
+)
+def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference):
     """Measure the bake in FOLDER against its source rig. Exit 0 within tolerance, 1 if not."""
     import json
 
     from bonevat.verify import report_text, verify
 
-    report = verify(folder, source=source, tolerance=tolerance, midpoints=midpoints)
+    report = verify(folder, source=source, tolerance=tolerance, midpoints=midpoints, reference=reference)
     if report_dir:
         from bonevat.verify_report import write_report
 

@@ -115,6 +115,7 @@ class VerifyReport:
     source: str
     tolerance: float
     clips: list[ClipReport] = field(default_factory=list)
+    blender: dict | None = None
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -130,7 +131,8 @@ class VerifyReport:
     @property
     def passed(self) -> bool:
         o = self.overall()
-        return o["max_rel_error"] <= self.tolerance and o["p99_rel_error"] <= self.tolerance * P99_SHARE
+        ok = o["max_rel_error"] <= self.tolerance and o["p99_rel_error"] <= self.tolerance * P99_SHARE
+        return ok and (self.blender is None or self.blender["pass"])
 
     def to_dict(self) -> dict:
         o = self.overall()
@@ -144,6 +146,7 @@ class VerifyReport:
             "p99_rel_error": o["p99_rel_error"],
             "sources": o.get("sources", {}),
             "midpoints": self.overall("midpoints"),
+            "blender": self.blender,
             "clips": [
                 {
                     "name": c.name,
@@ -254,8 +257,16 @@ def verify(
     tolerance: float = DEFAULT_TOLERANCE,
     midpoints: bool = True,
     chunk: int = 8,
+    reference: str = "spec",
 ) -> VerifyReport:
-    """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input."""
+    """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input.
+
+    reference : "spec" (bonevat's float64 glTF evaluation) or "blender", which also checks that
+    reference against Blender's importer and armature deformation at every sampled frame where the
+    two define the curves alike (see :mod:`bonevat.reference.blender`).
+    """
+    if reference not in ("spec", "blender"):
+        raise InputError("--reference", f"unknown reference '{reference}'", "use spec or blender")
     files = read_bake(folder)
     meta = files.meta
     if meta["mode"] != "lbs":
@@ -273,6 +284,8 @@ def verify(
     pivots64 = pivots32.astype(np.float64)
     report = VerifyReport(str(folder), str(src), tolerance)
     by_name = {c.name: c for c in scene.clips}
+    spec_frames: list = []
+    results_ref: list = []
     for ci, cm in enumerate(meta["clips"]):
         clip = by_name.get(cm["name"])
         if clip is None:
@@ -309,11 +322,14 @@ def verify(
                     acc = per_mesh[mi]
                     acc["err"].append(np.linalg.norm(states[5] - states[0], axis=-1))
                     acc.setdefault("pos", []).append(states[5].astype(np.float32))
+                    if label == "frames" and reference == "blender":
+                        acc.setdefault("ref", []).append(states[0])
                     for k, s in enumerate(SOURCES):
                         acc["steps"][s].append(np.linalg.norm(states[k + 1] - states[k], axis=-1))
                     if mv.normals64 is not None and np.any(mv.normals64):
                         nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, deltas)
                         acc["nerr"].append(_angle_deg(n5.astype(np.float64), nref))
+            results_ref = per_mesh if label == "frames" else results_ref
             results[label] = [
                 {
                     "err": np.concatenate(a["err"]),
@@ -345,7 +361,57 @@ def verify(
                 )
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
+        if reference == "blender":
+            spec_frames.append((clip, t_frames, [np.concatenate(a["ref"]) for a in results_ref]))
+    if reference == "blender":
+        report.blender = _against_blender(src, spec_frames, meshes)
     return report
+
+
+#: Agreement required between bonevat's reference and Blender's, relative to each mesh's diagonal:
+#: ten times the float32 rounding both carry, far below any encoding error.
+BLENDER_TOLERANCE = 1e-4
+#: Blender and the spec interpolate rotations alike (nlerp vs slerp) where they differ by less.
+BLENDER_SAME_CURVE_RAD = 1e-6
+
+
+def _against_blender(src: Path, spec_frames, meshes: list[MeshVertices]) -> dict:
+    from bonevat.reference.blender import blender_available, blender_positions, interpolation_gap
+
+    if not blender_available():
+        raise InputError("--reference blender", "needs Blender's Python module", "pip install bpy==5.0.1")
+    got = blender_positions(src, [(clip.name, [float(t) for t in times]) for clip, times, _ in spec_frames])
+    offset, clips, worst = 0, [], 0.0
+    compared = total = 0
+    for clip, times, refs in spec_frames:
+        same = interpolation_gap(clip, clip.start + times) <= BLENDER_SAME_CURVE_RAD
+        rows = []
+        for mv, ref in zip(meshes, refs, strict=True):
+            theirs = got[mv.name][offset : offset + len(times)]
+            err = np.linalg.norm(theirs - ref, axis=-1)[same]
+            rel = float(np.nanmax(err)) / max(mv.diagonal, 1e-30) if err.size else 0.0
+            rows.append({"name": mv.name, "max_rel_error": rel})
+            worst = max(worst, rel)
+        compared += int(same.sum())
+        total += len(times)
+        offset += len(times)
+        clips.append(
+            {
+                "name": clip.name,
+                "times_compared": int(same.sum()),
+                "times": len(times),
+                "max_rel_error": max((r["max_rel_error"] for r in rows), default=0.0),
+                "meshes": rows,
+            }
+        )
+    return {
+        "max_rel_error": worst,
+        "tolerance": BLENDER_TOLERANCE,
+        "pass": worst <= BLENDER_TOLERANCE,
+        "times_compared": compared,
+        "times": total,
+        "clips": clips,
+    }
 
 
 def _worst(mv: MeshVertices, err: np.ndarray, times: np.ndarray, names: list[str]) -> list[dict]:
@@ -427,7 +493,8 @@ def report_text(report: VerifyReport) -> str:
             mid = f"{m.midpoints.max_rel_error:11.2e}" if m.midpoints else f"{'-':>11}"
             lines.append(
                 f"  {c.name[:14]:<14} {m.name[:18]:<18} {f.max_error:9.2e} {f.p99_error:9.2e} "
-                f"{f.mean_error:9.2e} {f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} {f.normal_max_deg:8.3f} {mid}"
+                f"{f.mean_error:9.2e} {f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} "
+                f"{f.normal_max_deg:8.3f} {mid}"
             )
     src = d["sources"]
     lines.append(
@@ -444,6 +511,13 @@ def report_text(report: VerifyReport) -> str:
         )
     for line in explain(report):
         lines.append(f"  over budget: {line}")
+    if report.blender is not None:
+        b = report.blender
+        lines.append(
+            f"  reference vs Blender: max {b['max_rel_error']:.2e} of the diagonal (tolerance "
+            f"{b['tolerance']:.0e}) over {b['times_compared']} of {b['times']} sampled frames "
+            "(the others fall between rotation keys, where Blender's nlerp departs from the spec's slerp)"
+        )
     verdict = "PASS" if report.passed else "FAIL"
     lines.append(
         f"{verdict}: max {d['max_rel_error']:.2e} (tolerance {report.tolerance:.1e}), p99 "

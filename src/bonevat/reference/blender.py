@@ -10,20 +10,31 @@ separate in some poses. The source side of that match is the glTF-spec pose of
 :mod:`bonevat.anim.pose`; it only picks the correspondence, within ``match_tolerance`` of the
 mesh's diagonal, and every position returned is Blender's own.
 
-Where Blender and the glTF 2.0 spec differ (measured on the shared assets, bpy 5.0.1):
+Blender against the glTF 2.0 spec (bpy 5.0.1, measured on the shared assets and on variants of
+RiggedSimple with sparse, CUBICSPLINE, STEP and unnormalised keys):
 
-* Rotation keys: the importer writes quaternion components as separate LINEAR F-curves and Blender
-  normalises the interpolated quaternion (nlerp); the spec interpolates along the arc (slerp).
-  They agree at keyframes and differ between them by an amount that grows with the cube of the angle
-  between neighbouring keys. The spec is right; Blender's error is unavoidable with its F-curves.
+* Rotation keys: the importer writes the quaternion components as separate LINEAR F-curves and
+  Blender normalises the interpolated quaternion (nlerp); the spec interpolates along the arc
+  (slerp). Both agree at keyframes and exactly halfway between them, and differ elsewhere by
+  O(θ³) for keys θ apart: up to 3.4e-2 of the diagonal on RobotExpressive's Punch, 1.5e-4 on
+  Soldier's Run, 4.8e-5 on CesiumMan. The spec is right; with quaternion F-curves Blender cannot do
+  otherwise. :func:`interpolation_gap` gives the angle by which they differ at any time; with nlerp
+  in place of slerp the spec pose matches Blender everywhere to float32 rounding (≤ 1.2e-5).
 * CUBICSPLINE: the importer drops the glTF tangents and lets Blender pick AUTO Bézier handles
   (``values[1::3]``, "TODO manage tangent"), so between keys the curve is not the spec's Hermite
-  spline. The spec is right. At keyframes both pass through the key values.
-* Weights: Blender divides each vertex's blend by the sum of its weights; the spec uses the weights
-  as stored (which it requires to sum to 1). They differ only for weights that do not sum to 1.
+  spline (0.18 of the diagonal on a test file). The spec is right. At keyframes both pass through
+  the key values. (None of the shared assets uses CUBICSPLINE.)
+* Weights: Blender divides each vertex's blend by the sum of its weights; the spec formula uses
+  them as stored, and the spec requires them to sum to 1 (Khronos glTF PR #1352). They differ only
+  for files that break that rule; the shared assets' sums are within 4.3e-8 of 1.
+* The same on both sides: STEP keys (Blender CONSTANT; the worker rounds each frame to float32 as
+  the importer rounds key frames, so a time exactly at a key lands on it), times before the first
+  and after the last key (both hold the end values), key times (written as ``t · fps`` frames, not
+  rounded to whole frames), joint-parented meshes and a skinned mesh's ignored node transform.
 * Morph targets are not baked by bonevat; by default Blender's shape keys are held at 0 here too.
 
-So a strict comparison belongs at keyframe times (or for clips whose rotation keys are dense).
+So a strict comparison with the spec belongs at times where :func:`interpolation_gap` is ~0:
+every keyframe, and anywhere in clips whose rotation keys are dense enough.
 """
 
 from __future__ import annotations
@@ -108,6 +119,34 @@ def spec_positions(scene: Scene, node: int, clip: Clip | None, times: np.ndarray
     return np.concatenate(parts, axis=1)
 
 
+def interpolation_gap(clip: Clip, times: np.ndarray) -> np.ndarray:
+    """(T,) the largest rotation angle (radians) by which Blender's curves differ from the spec's at
+    clip-absolute ``times``, over the clip's channels: nlerp vs slerp on LINEAR rotation keys
+    (exact, since both lie on the same arc), ``inf`` between the keys of any CUBICSPLINE channel
+    (Blender ignores its tangents). 0 at keyframes, on STEP channels and on translation / scale.
+    """
+    times = np.atleast_1d(np.asarray(times, dtype=np.float64))
+    gap = np.zeros(len(times))
+    for ch in clip.channels:
+        if len(ch.times) < 2 or ch.interpolation == "STEP":
+            continue
+        if ch.interpolation == "LINEAR" and ch.path != "rotation":
+            continue
+        k = np.clip(np.searchsorted(ch.times, times, side="right") - 1, 0, len(ch.times) - 2)
+        t0, t1 = ch.times[k], ch.times[k + 1]
+        u = np.clip((times - t0) / (t1 - t0), 0.0, 1.0)
+        at_key = (np.abs(times - t0) <= 1e-9) | (np.abs(times - t1) <= 1e-9) | (u <= 0.0) | (u >= 1.0)
+        if ch.interpolation == "CUBICSPLINE":
+            gap = np.where(at_key, gap, np.inf)
+            continue
+        q = ch.values / np.linalg.norm(ch.values, axis=1, keepdims=True)
+        theta = np.arccos(np.clip(np.abs(np.sum(q[k] * q[k + 1], axis=1)), 0.0, 1.0))
+        nlerp = np.arctan2(u * np.sin(theta), 1.0 - u + u * np.cos(theta))
+        err = np.where(at_key, 0.0, 2.0 * np.abs(u * theta - nlerp))
+        gap = np.maximum(gap, err)
+    return gap
+
+
 def _referenced(scene: Scene, node: int) -> np.ndarray:
     """(V,) bool: the vertices some index of their primitive uses (Blender imports only those)."""
     masks = []
@@ -122,15 +161,15 @@ def _referenced(scene: Scene, node: int) -> np.ndarray:
     return np.concatenate(masks)
 
 
-def _animation_index(source: Path, clip_name: str) -> int:
-    """Index of the glTF animation that bonevat's reader calls ``clip_name``."""
+def _animation_indices(source: Path) -> dict[str, int]:
+    """glTF animation index of each clip name as bonevat's reader names them (first one wins)."""
     import pygltflib
 
     gltf = pygltflib.GLTF2().load(str(source))
+    out: dict[str, int] = {}
     for i, anim in enumerate(gltf.animations or []):
-        if (anim.name or f"clip{i}") == clip_name:
-            return i
-    raise BlenderError(f"{source}: no animation named '{clip_name}'")
+        out.setdefault(anim.name or f"clip{i}", i)
+    return out
 
 
 def _matching_times(clip: Clip, count: int) -> list[float]:
@@ -187,7 +226,9 @@ def blender_positions(
     if not blender_available():
         raise BlenderError("Blender's Python module is not installed (pip install bpy==5.0.1)")
     scene = read_gltf(source)
-    clips = {c.name: c for c in scene.clips}
+    clips: dict[str, Clip] = {}
+    for c in scene.clips:
+        clips.setdefault(c.name, c)  # the first of a name, as _animation_indices
     nodes = reference_meshes(scene)
     if not nodes:
         raise BlenderError(f"{source} has no skinned or joint-parented mesh")
@@ -198,19 +239,19 @@ def blender_positions(
     samples.append({"animation": None, "time": 0.0, "morphs": False})
     sample_clips.append((None, 0.0))
     requested = list(dict.fromkeys(name for name, _ in requests))
+    anim_index = _animation_indices(source)
     for name in requested:
-        if name not in clips:
+        if name not in clips or name not in anim_index:
             raise BlenderError(f"{source} has no clip named '{name}' (it has {sorted(clips)})")
     per_clip = 3 if len(requested) == 1 else 2
     for name in requested[:3]:
         clip = clips[name]
-        index = _animation_index(source, name)
         for t in _matching_times(clip, per_clip):
-            samples.append({"animation": index, "time": t, "morphs": False})
+            samples.append({"animation": anim_index[name], "time": t, "morphs": False})
             sample_clips.append((clip, t))
     n_match = len(samples)
     for name, times in requests:
-        clip, index = clips[name], _animation_index(source, name)
+        clip, index = clips[name], anim_index[name]
         for t in times:
             samples.append({"animation": index, "time": clip.start + float(t), "morphs": morph_targets})
 
@@ -232,7 +273,7 @@ def blender_positions(
         )  # (V, 3 * n_match)
         feats_bl = got[:n_match].transpose(1, 0, 2).reshape(got.shape[1], -1)
         keep = _referenced(scene, node)
-        index = _match(feats_src[keep], feats_bl, match_tolerance, name, source)
+        index = _match(feats_src, keep, feats_bl, match_tolerance, name, source)
         result = np.full((len(samples) - n_match, len(keep), 3), np.nan)
         result[:, keep] = got[n_match:][:, index]
         if name in out:
@@ -241,12 +282,16 @@ def blender_positions(
     return out
 
 
-def _match(src: np.ndarray, bl: np.ndarray, tolerance: float, name: str, source: Path) -> np.ndarray:
-    """For each row of ``src`` (V, 3P) the nearest row of ``bl``; raise if any is too far."""
+def _match(
+    src: np.ndarray, keep: np.ndarray, bl: np.ndarray, tolerance: float, name: str, source: Path
+) -> np.ndarray:
+    """For each kept row of ``src`` (V, 3P) the nearest row of ``bl``; raise if any is too far."""
     if len(bl) == 0:
         raise BlenderError(f"{source}: Blender's mesh '{name}' has no vertices")
-    pts = src.reshape(len(src), -1, 3)
-    diag = float(np.linalg.norm(pts[:, 0].max(axis=0) - pts[:, 0].min(axis=0))) or 1.0
+    rest = src[:, :3]
+    diag = float(np.linalg.norm(rest.max(axis=0) - rest.min(axis=0))) or 1.0
+    ids = np.flatnonzero(keep)
+    src = src[ids]
     try:
         from scipy.spatial import cKDTree
 
@@ -254,15 +299,14 @@ def _match(src: np.ndarray, bl: np.ndarray, tolerance: float, name: str, source:
     except ImportError:
         index = np.empty(len(src), dtype=np.int64)
         b2 = np.einsum("ij,ij->i", bl, bl)
-        for lo in range(0, len(src), 512):
-            s = src[lo : lo + 512]
-            d2 = b2[None, :] - 2.0 * s @ bl.T
-            index[lo : lo + 512] = np.argmin(d2, axis=1)
+        for lo in range(0, len(src), 256):
+            index[lo : lo + 256] = np.argmin(b2[None, :] - 2.0 * src[lo : lo + 256] @ bl.T, axis=1)
     per_pose = np.linalg.norm((bl[index] - src).reshape(len(src), -1, 3), axis=2).max(axis=1)
     worst = int(np.argmax(per_pose)) if len(per_pose) else 0
     if len(per_pose) and per_pose[worst] > tolerance * diag:
         raise BlenderError(
-            f"{source}: mesh '{name}' vertex {worst} has no Blender vertex within "
-            f"{tolerance:g} of the diagonal (nearest is {per_pose[worst] / diag:.3g} away)"
+            f"{source}: vertex {ids[worst]} of mesh '{name}' has no Blender vertex within "
+            f"{tolerance:g} of the mesh's diagonal in every matching pose (the nearest is "
+            f"{per_pose[worst] / diag:.3g} of it away)"
         )
     return index

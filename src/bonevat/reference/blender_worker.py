@@ -18,12 +18,16 @@ Importer options, chosen to keep the deformation faithful to the glTF spec:
   mesh by ``pose · rest⁻¹`` of each bone, and the importer first "pre-skins" the vertices into the
   edit-bone pose (``Σ w·B_j·IBM_j·v``). That composition equals the glTF skinning only when every
   ``B_j·IBM_j`` is the same matrix, i.e. when the edit bones sit at the pose the inverse bind matrices
-  were made from. With the option off, the edit bones are the nodes' default pose, which is not the
-  bind pose in general (CesiumMan, Soldier), and a vertex with several influences is then deformed
-  wrongly (cross terms of the two sums).
-* ``bone_heuristic="BLENDER"``: every edit bone gets the same fixed axis rotation (an exact signed
-  permutation); the other heuristics aim bones at their children with arbitrary rotations, which
-  change nothing but rounding.
+  were made from. With the option off the edit bones are the nodes' default pose, which need not be
+  the bind pose: Soldier's is not, and it then differs by 9e-4 of its diagonal (cross terms of the
+  two sums at vertices with several influences).
+* ``bone_heuristic="TEMPERANCE"``: edit bones as long as the distance to their children. The
+  default "BLENDER" divides every bone length by the armature object's scale, while the offset that
+  the importer gives bone-parented objects (Blender puts them at the bone's tail) uses the undivided
+  length: RobotExpressive (armature scale 100) then has its joint-parented meshes off by up to 0.58
+  of their diagonal. It also makes Soldier's bones 840 times too long (armature scale 0.0012), which
+  costs 4e-5 of the diagonal in Blender's float32 bone matrices. With "TEMPERANCE" both are at
+  float32 rounding (1e-6..1e-5 of the diagonal).
 * ``merge_vertices=False``: the importer keeps one Blender vertex per referenced glTF vertex
   (merging would weld seams, which is harmless for positions but loses the one-to-one mapping).
 * ``disable_bone_shape=True``: no helper icosphere mesh (whose name could shadow a node's).
@@ -47,9 +51,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import traceback
-
 
 #: Blender glTF importer options (see the module docstring); a request may override them.
 IMPORT_OPTIONS = {
@@ -184,6 +188,8 @@ def run(request: dict) -> None:
     import bpy
     import numpy as np
 
+    if not os.path.isfile(request["source"]):
+        _fail(f"{request['source']} does not exist")
     captured: dict = {}
     bpy.ops.wm.read_factory_settings(use_empty=True)
     try:
@@ -228,7 +234,10 @@ def run(request: dict) -> None:
             _activate(track, morphs)
             _restore(state, morphs)
             current = (anim, morphs)
-        frame = float(sample["time"]) * fps
+        # Rounded to float32 first, the frame is what the importer stored for a key at this very
+        # time (float32(key · fps)); Blender's float32 scene time (frame + subframe) then is exactly
+        # that value, and a STEP key is not missed by an ulp.
+        frame = float(np.float32(float(sample["time"]) * fps))
         whole = math.floor(frame)
         scene.frame_set(int(whole), subframe=frame - whole)
         depsgraph = bpy.context.evaluated_depsgraph_get()

@@ -1,0 +1,74 @@
+"""Throughput of the numpy decoder and of the float64 reference, in vertex-influence evaluations/s.
+
+    python bench/bench_verify.py [--vertices 20000] [--frames 64] [--repeat 5]
+
+Both skin the same random vertices (4 influences each) over the same frames of a 64-bone rig, side
+by side in one run; medians of the repeats. Decoder: float32 translation+quaternion texels, the
+shaders' arithmetic. Reference: float64 4×4 matrices blended per vertex (what verify compares to).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+
+import numpy as np
+
+from bonevat.anim.transforms import compose_trs
+from bonevat.decode import skin_lbs, skin_matrices
+from bonevat.encode.bones import encode_lbs
+
+
+def run(vertices: int, frames: int, bones: int, repeat: int) -> dict:
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(frames, bones, 4))
+    deltas = compose_trs(rng.normal(size=(frames, bones, 3)), q, np.ones((frames, bones, 3)))
+    pivots = rng.normal(size=(bones, 3))
+    texels, _ = encode_lbs(deltas, pivots)
+    t32, p32 = texels.astype(np.float32), pivots.astype(np.float32)
+    pos = rng.normal(size=(vertices, 3))
+    nrm = pos / np.linalg.norm(pos, axis=1, keepdims=True)
+    b = rng.integers(0, bones, size=(vertices, 4))
+    w = rng.dirichlet(np.ones(4), size=vertices)
+    pos32, nrm32, w32 = pos.astype(np.float32), nrm.astype(np.float32), w.astype(np.float32)
+    chunk = 8
+    out = {}
+    for label, fn in (
+        ("decoder (float32, positions + normals)", lambda s: skin_lbs(pos32, nrm32, b, w32, t32[s], p32)),
+        ("reference (float64 matrices, positions)", lambda s: skin_matrices(pos, b, w, deltas[s])),
+    ):
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for f0 in range(0, frames, chunk):
+                fn(slice(f0, f0 + chunk))
+            times.append(time.perf_counter() - t0)
+        med = statistics.median(times)
+        out[label] = (med, vertices * 4 * frames / med)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vertices", type=int, default=20000)
+    ap.add_argument("--frames", type=int, default=64)
+    ap.add_argument("--bones", type=int, default=64)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    res = run(args.vertices, args.frames, args.bones, args.repeat)
+    print(
+        f"{args.vertices} vertices × 4 influences × {args.frames} frames, {args.bones} bones; "
+        f"numpy {np.__version__}, {platform.processor() or platform.machine()}"
+    )
+    print("| path | median s | vertex-influence evaluations / s |")
+    print("|---|---:|---:|")
+    base = None
+    for label, (med, rate) in res.items():
+        base = base or rate
+        print(f"| {label} | {med:.3f} | {rate:,.0f} ({rate / base:.2f}×) |")
+
+
+if __name__ == "__main__":
+    main()
