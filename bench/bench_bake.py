@@ -522,9 +522,7 @@ def document(
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeat", type=int, default=None, help="bake() runs per sample asset (default 5)")
     p.add_argument(
         "--repeat-library", type=int, default=None, help="bake() runs of the synthetic library (default 3)"
@@ -540,14 +538,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--vertices", type=int, default=None, help=f"library vertices (default {FULL['vertices']})"
     )
-    p.add_argument("--fps", type=float, default=30.0, help="library key time base (the bake uses 30 fps)")
-    p.add_argument("--key-interval", type=float, default=0.5, help="seconds between library keyframes")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        help="rate --frames counts in: a clip lasts frames / fps seconds (default 30; "
+        "the bake itself always samples at BakeOptions' 30 fps)",
+    )
+    p.add_argument(
+        "--key-interval", type=float, default=0.5, help="seconds between library keyframes (default 0.5)"
+    )
     p.add_argument(
         "--quick",
         action="store_true",
         help="smoke run: " + ", ".join(f"{k} {v}" for k, v in QUICK.items()) + ", 1 run each",
     )
-    p.add_argument("--assets", type=Path, default=ASSET_DIR, help="folder of the sample .glb files")
+    p.add_argument(
+        "--assets",
+        type=Path,
+        default=ASSET_DIR,
+        help="folder of the sample .glb files (default ../shared/assets)",
+    )
     p.add_argument("--no-assets", action="store_true", help="skip the sample assets")
     p.add_argument("--write", type=Path, default=None, help="write the Markdown document here")
     args = p.parse_args(argv)

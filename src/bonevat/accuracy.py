@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.decode import skin_lbs, skin_matrices
+from bonevat.decode import SKINNERS, skin_matrices
 
 
 @dataclass
@@ -45,45 +45,49 @@ def clip_errors(
     vs: VertexSet,
     deltas: np.ndarray,
     texels: np.ndarray,
-    stored: np.ndarray,
     pivots: np.ndarray,
-    stored_pivots: np.ndarray,
+    stored: dict[str, tuple[np.ndarray, np.ndarray]],
     mesh_offsets: np.ndarray,
+    mode: str = "lbs",
     chunk: int = 16,
-) -> ClipError:
-    """Worst error per vertex over a clip's frames.
+) -> dict[str, ClipError]:
+    """Worst error per vertex over a clip's frames, for each stored precision at once.
 
-    deltas : (F, B, 4, 4); texels : (F, B, T, 4) float64; stored : the same texels in the
-    texture's dtype; mesh_offsets : (M + 1,) first vertex of each mesh (vertices are grouped by mesh).
+    deltas : (F, B, 4, 4); texels : (F, B, T, 4) float64; stored : {precision: (texels in the
+    texture's dtype, pivots as stored)}; mesh_offsets : (M + 1,) first vertex of each mesh
+    (vertices are grouped by mesh). The exact and fitted skins are computed once for all.
     """
     v = len(vs.positions)
-    fit = np.zeros(v)
-    drift = np.zeros(v)
     m = len(mesh_offsets) - 1
-    lo = np.full((m, 3), np.inf)
-    hi = np.full((m, 3), -np.inf)
+    skin = SKINNERS[mode]
+    fit = np.zeros(v)
+    drift = {p: np.zeros(v) for p in stored}
+    lo = {p: np.full((m, 3), np.inf) for p in stored}
+    hi = {p: np.full((m, 3), -np.inf) for p in stored}
     pos32 = vs.positions.astype(np.float32)
     w32 = vs.weights.astype(np.float32)
-    piv32 = stored_pivots.astype(np.float32)
     first = last = None
     for f0 in range(0, len(deltas), chunk):
         sl = slice(f0, f0 + chunk)
         exact = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[sl])
-        approx, _ = skin_lbs(vs.positions, None, vs.bones, vs.weights, texels[sl], pivots)
-        gpu, _ = skin_lbs(pos32, None, vs.bones, w32, stored[sl].astype(np.float32), piv32)
-        gpu = gpu.astype(np.float64)
+        approx, _ = skin(vs.positions, None, vs.bones, vs.weights, texels[sl], pivots)
         fit = np.maximum(fit, np.linalg.norm(approx - exact, axis=-1).max(axis=0))
-        drift = np.maximum(drift, np.linalg.norm(gpu - approx, axis=-1).max(axis=0))
-        for k in range(m):
-            part = gpu[:, mesh_offsets[k] : mesh_offsets[k + 1]]
-            if part.shape[1]:
-                lo[k] = np.minimum(lo[k], part.min(axis=(0, 1)))
-                hi[k] = np.maximum(hi[k], part.max(axis=(0, 1)))
+        for p, (texels_p, pivots_p) in stored.items():
+            gpu, _ = skin(
+                pos32, None, vs.bones, w32, texels_p[sl].astype(np.float32), pivots_p.astype(np.float32)
+            )
+            gpu = gpu.astype(np.float64)
+            drift[p] = np.maximum(drift[p], np.linalg.norm(gpu - approx, axis=-1).max(axis=0))
+            for k in range(m):
+                part = gpu[:, mesh_offsets[k] : mesh_offsets[k + 1]]
+                if part.shape[1]:
+                    lo[p][k] = np.minimum(lo[p][k], part.min(axis=(0, 1)))
+                    hi[p][k] = np.maximum(hi[p][k], part.max(axis=(0, 1)))
         if first is None:
             first = exact[0]
         last = exact[-1]
     gap = float(np.linalg.norm(last - first, axis=1).max()) if v else 0.0
-    return ClipError(fit, drift, lo, hi, gap)
+    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap) for p in stored}
 
 
 def diagonals(vs: VertexSet, rest_deltas: np.ndarray, mesh_count: int) -> np.ndarray:

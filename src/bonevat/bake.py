@@ -18,6 +18,7 @@ from bonevat.encode.layout import (
     FIRST_FRAME_ROW,
     IMPLEMENTED_MODES,
     PIVOT_ROW,
+    TEXEL_LAYOUTS,
     InfluenceLayout,
     influence_layout_for,
 )
@@ -254,25 +255,30 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
         )
     if overflow and "half" in candidates:
         candidates.remove("half")
-    for precision in candidates:
-        stored_image = _round_to(image64, precision)
-        px, py = layout.address(PIVOT_ROW, np.arange(sk.count))
-        stored_pivots = stored_image[py, px, :3]
-        errors: list[ClipError] = []
-        row = FIRST_FRAME_ROW
-        with _progress(options, total_frames, f"measuring {precision}") as bar:
-            for grid, deltas, texels in zip(grids, all_deltas, all_texels, strict=True):
-                rows = np.arange(row, row + grid.count)
-                stored = _gather(stored_image, layout, rows)
-                errors.append(clip_errors(vs, deltas, texels, stored, pivots, stored_pivots, offsets))
-                row += grid.count
-                bar.update(grid.count)
-        over = _drift_over(errors, offsets, diag, [m.name for m in meshes], tol)
-        if precision == "half" and options.precision == "auto" and over:
-            message = f"float16 would move {over}; baked as float32"
-            warnings.append(BakeWarning("precision-auto", message, 1.0, loss=False))
-            continue
-        break
+    stored_images = {p: _round_to(image64, p) for p in candidates}
+    px, py = layout.address(PIVOT_ROW, np.arange(sk.count))
+    stored_pivots = {p: img[py, px, :3] for p, img in stored_images.items()}
+    # every candidate precision is measured in one pass: the exact and fitted skins are shared
+    errors_by: dict[str, list[ClipError]] = {p: [] for p in candidates}
+    row = FIRST_FRAME_ROW
+    with _progress(options, total_frames, "measuring") as bar:
+        for grid, deltas, texels in zip(grids, all_deltas, all_texels, strict=True):
+            rows = np.arange(row, row + grid.count)
+            stored = {p: (_gather(img, layout, rows), stored_pivots[p]) for p, img in stored_images.items()}
+            for p, err in clip_errors(vs, deltas, texels, pivots, stored, offsets, options.mode).items():
+                errors_by[p].append(err)
+            row += grid.count
+            bar.update(grid.count)
+    names = [m.name for m in meshes]
+    precision = candidates[0]
+    over = _drift_over(errors_by[precision], offsets, diag, names, tol)
+    if options.precision == "auto" and precision == "half" and over:
+        message = f"float16 would move {over}; baked as float32"
+        warnings.append(BakeWarning("precision-auto", message, 1.0, loss=False))
+        precision = "float"
+        over = ""
+    errors = errors_by[precision]
+    stored_image = stored_images[precision]
     if overflow and options.precision == "auto":
         warnings.append(
             BakeWarning(
@@ -293,7 +299,7 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
                 drift,
             )
         )
-    warnings.extend(_fit_warnings(fits, errors, sk.names, tol, scene_diag))
+    warnings.extend(_fit_warnings(fits, errors, sk.names, tol, scene_diag, options.mode))
     warnings.extend(influence_warnings(stats, tol))
     warnings.extend(_attribute_warnings(character))
 
@@ -366,7 +372,7 @@ def _drift_over(
     return ""
 
 
-def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> list[BakeWarning]:
+def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float, mode: str) -> list[BakeWarning]:
     residual = np.max(np.concatenate([f.residual for f in fits]), axis=0)
     mirrored = np.any(np.concatenate([f.mirrored for f in fits]), axis=0)
     bad = np.flatnonzero((residual > tol.transform_fit) | mirrored)
@@ -378,9 +384,10 @@ def _fit_warnings(fits, errors, names, tol: Tolerances, scene_diag: float) -> li
     return [
         BakeWarning(
             "transform-fit",
-            f"{len(bad)} bones hold {kinds} that translation+quaternion cannot ({listed}); largest "
-            f"resulting vertex error {worst:.3g} scene units ({worst / max(scene_diag, 1e-30):.2e} of "
-            "the diagonal); --mode matrix holds it exactly",
+            f"{len(bad)} bones hold {kinds} that {TEXEL_LAYOUTS[mode].holds_name} cannot ({listed}); "
+            f"largest resulting vertex error {worst:.3g} scene units ({worst / max(scene_diag, 1e-30):.2e} "
+            f"of the diagonal{', DQS deformation included' if mode == 'dqs' else ''}); --mode matrix "
+            "holds it exactly",
             worst,
             {"bones": [names[b] for b in bad]},
         )

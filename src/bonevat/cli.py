@@ -49,7 +49,7 @@ def bake_options(f):
             ),
             click.option(
                 "--mode",
-                type=click.Choice(["lbs"]),
+                type=click.Choice(["lbs", "matrix", "dqs"]),
                 default="lbs",
                 show_default=True,
                 help="Texel encoding: lbs = translation + quaternion, 2 texels per bone per frame.",

@@ -125,11 +125,13 @@ class BoneTexture:
 
 
 def blend(mode: str, a: np.ndarray, b: np.ndarray, u) -> np.ndarray:
-    """Blend two frames' texels (B, T, 4) at fraction u per the mode's interpolation rule."""
-    if mode != "lbs":
-        raise NotImplementedError(f"mode {mode} is not decoded yet")
-    out = a + (b - a) * u
-    return out
+    """Blend two frames' texels (..., B, T, 4) at fraction u per the mode's interpolation rule.
+
+    Every mode lerps its texels: lbs renormalises the quaternion afterwards (nlerp), dqs the dual
+    quaternion after blending influences, matrix needs nothing more. Signs are continuous along
+    frames, so the lerp takes the short arc.
+    """
+    return a + (b - a) * u
 
 
 def skin_lbs(
@@ -165,6 +167,69 @@ def skin_lbs(
     return pos, nrm
 
 
+def skin_matrix(
+    positions: np.ndarray,
+    normals: np.ndarray | None,
+    bones: np.ndarray,
+    weights: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Skin with pre-baked 3×4 rows [A | D(p) − p]: v' = Σ w · (A (v − p) + p + (D(p) − p)).
+
+    texels : (..., B, 3, 4). Normals are A n blended and normalised (exact for rotation and
+    uniform scale, the mode's common case).
+    """
+    dt = texels.dtype
+    m = texels[..., bones, :, :]  # (..., V, 4, 3, 4)
+    piv = pivots.astype(dt)[bones]
+    local = positions.astype(dt)[:, None, :] - piv
+    w = weights.astype(dt)[..., None]
+    moved = np.einsum("...kij,...kj->...ki", m[..., :3], local) + piv + m[..., 3]
+    pos = np.sum(w * moved, axis=-2)
+    nrm = None
+    if normals is not None:
+        n = np.sum(w * np.einsum("...kij,...j->...ki", m[..., :3], normals.astype(dt)), axis=-2)
+        nrm = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), dt.type(1e-30))
+    return pos, nrm
+
+
+def skin_dqs(
+    positions: np.ndarray,
+    normals: np.ndarray | None,
+    bones: np.ndarray,
+    weights: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Dual quaternion skinning. texels : (..., B, 2, 4) real, dual (about the origin).
+
+    Influences blend with the antipodality fix against the first influence, the blend is divided
+    by the norm of its real part, the position is moved by the resulting rigid transform and the
+    normal rotated by its real part.
+    """
+    dt = texels.dtype
+    real = texels[..., 0, :][..., bones, :]  # (..., V, 4, 4)
+    dual = texels[..., 1, :][..., bones, :]
+    sign = np.where(np.sum(real * real[..., :1, :], axis=-1, keepdims=True) < 0, -1.0, 1.0).astype(dt)
+    w = weights.astype(dt)[..., None] * sign
+    br = np.sum(w * real, axis=-2)
+    bd = np.sum(w * dual, axis=-2)
+    inv = 1.0 / np.sqrt(np.sum(br * br, axis=-1, keepdims=True))
+    br, bd = br * inv, bd * inv
+    rv, rw, dv, dw = br[..., :3], br[..., 3:4], bd[..., :3], bd[..., 3:4]
+    trans = 2.0 * (rw * dv - dw * rv + _cross(rv, dv))
+    pos = quat_rotate(br, positions.astype(dt)) + trans
+    nrm = None
+    if normals is not None:
+        nrm = quat_rotate(br, normals.astype(dt))
+    return pos, nrm
+
+
+#: The skinning function of each mode, all with the signature of :func:`skin_lbs`.
+SKINNERS = {"lbs": skin_lbs, "matrix": skin_matrix, "dqs": skin_dqs}
+
+
 def skin_matrices(
     positions: np.ndarray, bones: np.ndarray, weights: np.ndarray, mats: np.ndarray
 ) -> np.ndarray:
@@ -194,7 +259,7 @@ def evaluate(
             nrm_in = p.normals if normals else None
             if normals and nrm_in is None:
                 nrm_in = np.zeros_like(p.positions)
-            pos, nrm = skin_lbs(p.positions, nrm_in, bones, w, texels, tex.pivots)
+            pos, nrm = SKINNERS[tex.layout.mode](p.positions, nrm_in, bones, w, texels, tex.pivots)
             pos_out.append(pos)
             if normals:
                 nrm_out.append(nrm)

@@ -45,9 +45,14 @@ class Skeleton:
         """(B, 3) each bone's origin in mesh space at the bind pose, rounded to float16.
 
         Rounded so the pivot row holds it exactly in either texture precision: the encoder and
-        every decoder then use the very same pivot, and its rounding cancels out.
+        every decoder then use the very same pivot, and its rounding cancels out. A pivot beyond
+        float16's range stays as it is (such a rig bakes as float32).
         """
-        return self.bind_matrices[:, :3, 3].astype(np.float16).astype(np.float64)
+        p = self.bind_matrices[:, :3, 3]
+        with np.errstate(over="ignore"):
+            half = p.astype(np.float16).astype(np.float64)
+        # beyond float16's range the pivot stays exact; such a bake overflows float16 and is float32
+        return np.where(np.isfinite(half), half, p)
 
 
 @dataclass

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bonevat.decode import blend, frame_position, skin_lbs, skin_matrices, unpack_influences
-from bonevat.encode.bones import encode_lbs
+from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
+from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
@@ -116,6 +116,7 @@ class VerifyReport:
     tolerance: float
     clips: list[ClipReport] = field(default_factory=list)
     blender: dict | None = None
+    mode: str = "lbs"
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -138,6 +139,7 @@ class VerifyReport:
         o = self.overall()
         return {
             "pass": self.passed,
+            "mode": self.mode,
             "tolerance": self.tolerance,
             "p99_tolerance": self.tolerance * P99_SHARE,
             "folder": self.folder,
@@ -201,15 +203,16 @@ def _figures(err: np.ndarray, diag: float, nerr: np.ndarray | None, steps: dict)
     )
 
 
-def _chain(mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32):
+def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32):
     """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3) and normals."""
+    skin = SKINNERS[mode]
     s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
     s1 = skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
     w64 = mv.weights32.astype(np.float64)
     s2 = skin_matrices(mv.positions64, mv.bones, w64, deltas)
-    s3, _ = skin_lbs(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
-    s4, _ = skin_lbs(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
-    s5, n5 = skin_lbs(mv.positions32, mv.normals32, mv.bones, mv.weights32, texels_interp32, pivots32)
+    s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
+    s4, _ = skin(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
+    s5, n5 = skin(mv.positions32, mv.normals32, mv.bones, mv.weights32, texels_interp32, pivots32)
     return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5
 
 
@@ -269,8 +272,8 @@ def verify(
         raise InputError("--reference", f"unknown reference '{reference}'", "use spec or blender")
     files = read_bake(folder)
     meta = files.meta
-    if meta["mode"] != "lbs":
-        raise InputError(folder, f"mode '{meta['mode']}' is not verified yet")
+    mode = meta["mode"]
+    encode = ENCODERS[mode]
     src = Path(source) if source is not None else Path(meta["source"]["path"])
     scene = read_gltf(src)
     if source is None and scene.sha256 != meta["source"]["sha256"]:
@@ -282,7 +285,7 @@ def verify(
     tex = files.texture
     pivots32 = tex.pivots
     pivots64 = pivots32.astype(np.float64)
-    report = VerifyReport(str(folder), str(src), tolerance)
+    report = VerifyReport(str(folder), str(src), tolerance, mode=mode)
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
     results_ref: list = []
@@ -297,7 +300,7 @@ def verify(
             raise InputError(
                 folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"
             )
-        frame_texels64, _ = encode_lbs(sample_deltas(character, clip, grid.times), pivots64)
+        frame_texels64, _ = encode(sample_deltas(character, clip, grid.times), pivots64)
         frame_texels32 = np.stack([tex.frame_texels(ci, f) for f in range(rows.frames)])
         t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
         t_mid = (
@@ -311,16 +314,24 @@ def verify(
             for t0 in range(0, len(times), chunk):
                 tt = times[t0 : t0 + chunk]
                 deltas = sample_deltas(character, clip, clip.start + np.minimum(tt, clip.duration))
-                texels_t, _ = encode_lbs(deltas, pivots64)
+                texels_t, _ = encode(deltas, pivots64)
                 a, b, u = frame_position(rows, tt, loop=False)
-                interp64 = blend("lbs", frame_texels64[a], frame_texels64[b], u[:, None, None, None])
+                interp64 = blend(mode, frame_texels64[a], frame_texels64[b], u[:, None, None, None])
                 interp32 = blend(
-                    "lbs", frame_texels32[a], frame_texels32[b], u[:, None, None, None].astype(np.float32)
+                    mode, frame_texels32[a], frame_texels32[b], u[:, None, None, None].astype(np.float32)
                 )
                 for mi, mv in enumerate(meshes):
-                    states, n5 = _chain(mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
+                    states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
                     acc = per_mesh[mi]
-                    acc["err"].append(np.linalg.norm(states[5] - states[0], axis=-1))
+                    if mode == "dqs":
+                        # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
+                        # (step 3, "bulging") is reported as transform_fit but not held against it
+                        err = np.linalg.norm(states[5] - states[3], axis=-1) + np.linalg.norm(
+                            states[2] - states[0], axis=-1
+                        )
+                    else:
+                        err = np.linalg.norm(states[5] - states[0], axis=-1)
+                    acc["err"].append(err)
                     acc.setdefault("pos", []).append(states[5].astype(np.float32))
                     if label == "frames" and reference == "blender":
                         acc.setdefault("ref", []).append(states[0])
@@ -463,6 +474,8 @@ def explain(report: VerifyReport) -> list[str]:
                 if figs is None:
                     continue
                 for s in SOURCES:
+                    if s == "transform_fit" and report.mode == "dqs":
+                        continue  # DQS deviates from an LBS rig by design; reported apart
                     if figs.sources[s] > budget:
                         groups.setdefault((s, label), []).append((figs.sources[s], f"{clip.name} / {m.name}"))
     lines = []
@@ -511,6 +524,13 @@ def report_text(report: VerifyReport) -> str:
         )
     for line in explain(report):
         lines.append(f"  over budget: {line}")
+    if report.mode == "dqs":
+        dev = d["sources"]["transform_fit"]
+        lines.append(
+            f"  dqs: figures are parity with dual quaternion skinning of the rig; DQS departs from the "
+            f"LBS-authored rig by up to {dev:.2e} of the diagonal (no candy-wrapper collapse, some "
+            "bulging at bent joints)"
+        )
     if report.blender is not None:
         b = report.blender
         lines.append(

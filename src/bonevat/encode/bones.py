@@ -54,4 +54,53 @@ def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     return texels, fit
 
 
-ENCODERS = {"lbs": encode_lbs}
+def encode_matrix(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
+    """deltas : (F, B, 4, 4), pivots : (B, 3) → texels (F, B, 3, 4): rows of [A | D(p) − p].
+
+    Holds any affine delta exactly; the shader computes A (v − p) + p + (D(p) − p).
+    """
+    a = deltas[..., :3, :3]
+    moved = np.einsum("fbij,bj->fbi", a, pivots) + deltas[..., :3, 3] - pivots
+    texels = np.concatenate([a, moved[..., None]], axis=-1)  # (F, B, 3, 4)
+    exact = np.zeros(deltas.shape[:2])
+    return texels, FitReport(exact, np.zeros(deltas.shape[:2], dtype=bool))
+
+
+def dual_quaternions(deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray, FitReport]:
+    """Rigid part of each delta as a unit dual quaternion: real (..., 4), dual (..., 4), fit.
+
+    dual = ½ (t, 0) ⊗ real. Scale is not held: the fit report states A − R relative to 1.
+    """
+    a = deltas[..., :3, :3]
+    _, r, fit = split_uniform_scale(a)
+    real = matrix_to_quat(r)
+    t = deltas[..., :3, 3]
+    x, y, z, w = np.moveaxis(real, -1, 0)
+    tx, ty, tz = np.moveaxis(t, -1, 0)
+    dual = 0.5 * np.stack(
+        [
+            tx * w + ty * z - tz * y,
+            -tx * z + ty * w + tz * x,
+            tx * y - ty * x + tz * w,
+            -tx * x - ty * y - tz * z,
+        ],
+        axis=-1,
+    )
+    rigid = np.abs(a - r).max(axis=(-2, -1))
+    return real, dual, FitReport(np.maximum(rigid, fit.residual), fit.mirrored)
+
+
+def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
+    """deltas : (F, B, 4, 4) → texels (F, B, 2, 4): real and dual quaternion, about the origin.
+
+    Both parts flip together so the real part's sign is continuous along each bone's frames.
+    (Dual quaternions of different bones blend about one common origin, so no per-bone pivot.)
+    """
+    real, dual, fit = dual_quaternions(deltas)
+    flipped = continuous_signs(real, axis=0)
+    sign = np.sign(np.sum(flipped * real, axis=-1, keepdims=True))
+    texels = np.stack([flipped, dual * sign], axis=-2)
+    return texels, fit
+
+
+ENCODERS = {"lbs": encode_lbs, "matrix": encode_matrix, "dqs": encode_dqs}

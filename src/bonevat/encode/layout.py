@@ -26,6 +26,7 @@ class TexelLayout:
     pivot: bool
     interpolation: str
     holds: str
+    holds_name: str
 
     @property
     def texels_per_bone(self) -> int:
@@ -39,6 +40,7 @@ TEXEL_LAYOUTS: dict[str, TexelLayout] = {
         pivot=True,
         interpolation="lerp translation and scale; nlerp quaternion (signs continuous per bone)",
         holds="rotation, translation, uniform scale",
+        holds_name="translation + quaternion",
     ),
     "matrix": TexelLayout(
         mode="matrix",
@@ -46,6 +48,7 @@ TEXEL_LAYOUTS: dict[str, TexelLayout] = {
         pivot=True,
         interpolation="lerp rows",
         holds="any affine transform",
+        holds_name="a 3×4 matrix",
     ),
     "dqs": TexelLayout(
         mode="dqs",
@@ -53,11 +56,12 @@ TEXEL_LAYOUTS: dict[str, TexelLayout] = {
         pivot=False,
         interpolation="lerp both parts (signs continuous per bone), normalise by the real norm",
         holds="rotation, translation",
+        holds_name="a dual quaternion",
     ),
 }
 
-#: Modes the baker writes today; the others are specified here so the layout is settled.
-IMPLEMENTED_MODES = ("lbs",)
+#: Modes the baker writes.
+IMPLEMENTED_MODES = ("lbs", "matrix", "dqs")
 
 #: The pivot row: texel 0 of each bone's slot holds (p.xyz, 1); the others are zero.
 PIVOT_ROW = 0

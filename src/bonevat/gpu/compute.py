@@ -43,11 +43,23 @@ picks an adapter by its summary.
 
 SPIR-V
 ------
-wgpu-native does not pass SPIR-V to the driver as it is: naga parses it (its SPIR-V frontend),
-validates it and writes it out again for the backend. What that frontend accepts from glslang is
-written down in :mod:`bonevat.gpu.spirv`. wgpu-native's raw SPIR-V path
+wgpu-native does not hand SPIR-V to the driver as it is: naga parses it (its SPIR-V frontend),
+validates it and writes it out again for the backend, so SPIR-V meets naga's limits, not the driver's.
+Compile with :mod:`bonevat.gpu.spirv` (SPIR-V 1.0 by default, which is what naga reads correctly);
+what to avoid in GLSL / HLSL is listed there. wgpu-native's raw path
 (``wgpuDeviceCreateShaderModuleSpirV``, Rust wgpu's passthrough shaders) needs a native feature that
-wgpu-py 0.32 does not expose, so it cannot be used from here.
+wgpu-py 0.32 does not expose (``WGPUNativeFeature_PassthroughShaders`` is commented out in its
+``wgpu.h``, and the adapter lists no such feature), so it cannot be used from here.
+
+Errors and cost
+---------------
+Bad arguments raise ``ValueError`` / ``TypeError`` before wgpu is touched; whatever wgpu rejects (a
+shader that does not parse or validate, a binding the shader declares with another type or access
+than the layout above, a missing entry point, a dispatch over 65535 groups) raises :class:`GpuError`
+with wgpu's message and the list of bindings that were passed. On lavapipe the first call in a
+process costs about 1.5 s (0.7 s for adapter and device, the rest LLVM's first pipeline); later
+dispatches of a small shader take 3-70 ms, most of it compiling the pipeline. Mesa may print
+"XDG_RUNTIME_DIR is invalid or not set" on stderr while adapters are enumerated: harmless.
 """
 
 from __future__ import annotations
@@ -145,6 +157,18 @@ def _padded(data: bytes, multiple: int) -> bytes:
     return data + bytes(size - len(data))
 
 
+def _kind(layout_entry: dict) -> str:
+    if "texture" in layout_entry:
+        return "texture"
+    return {"uniform": "uniform", "read-only-storage": "read-only storage"}.get(
+        layout_entry["buffer"]["type"], "read-write storage"
+    )
+
+
+def _shape(shape: int | Sequence[int]) -> tuple[int, ...]:
+    return (int(shape),) if isinstance(shape, int | np.integer) else tuple(int(n) for n in shape)
+
+
 def _workgroups(workgroups: int | Sequence[int]) -> tuple[int, int, int]:
     counts = (workgroups,) if isinstance(workgroups, int | np.integer) else tuple(workgroups)
     if not 1 <= len(counts) <= 3 or any(int(c) < 0 for c in counts):
@@ -177,7 +201,7 @@ def run_compute(
     Raises :class:`GpuError` when there is no adapter or wgpu rejects the shader or the pipeline.
     """
     counts = _workgroups(workgroups)
-    outputs = [(tuple(np.atleast_1d(shape).tolist()), np.dtype(dtype)) for shape, dtype in storage_out]
+    outputs = [(_shape(shape), np.dtype(dtype)) for shape, dtype in storage_out]
     if texture is not None:
         texture = np.asarray(texture)
         if texture.ndim != 3 or texture.shape[2] != 4 or 0 in texture.shape:
@@ -254,7 +278,9 @@ def run_compute(
         raw = [device.queue.read_buffer(buffer) for buffer, _ in out_buffers]
     except wgpu.GPUError as exc:
         kind = "SPIR-V" if isinstance(code, bytes) else "WGSL"
-        raise GpuError(f"wgpu rejected the {kind} compute shader {entry!r}: {exc}") from exc
+        bound = ", ".join(f"{e['binding']}: {_kind(e)}" for e in layout_entries) or "none"
+        message = f"wgpu rejected {kind} compute entry {entry!r} (bindings passed: {bound}): {exc}"
+        raise GpuError(message) from exc
     return [
         np.frombuffer(bytes(data)[:nbytes], dtype=dtype).reshape(shape).copy()
         for data, (_, nbytes), (shape, dtype) in zip(raw, out_buffers, outputs, strict=True)

@@ -1,33 +1,55 @@
 """Compile GLSL and HLSL to SPIR-V with glslang, and measure SPIR-V with SPIRV-Tools.
 
-Needs ``glslangValidator`` (Debian: glslang-tools) and, for :func:`spirv_instruction_count` with
-``optimize=True``, ``spirv-opt`` (spirv-tools). Both are looked up on PATH when called.
+Needs ``glslangValidator`` (Debian: glslang-tools) and, for :func:`optimize_spirv` and
+:func:`spirv_instruction_count` with ``optimize=True``, ``spirv-opt`` (spirv-tools); both are looked
+up on PATH when called.
 
-Target: SPIR-V 1.0 (``--target-env vulkan1.0``) by default, because the SPIR-V is executed through
-wgpu, whose shader translator naga re-reads it (see :mod:`bonevat.gpu.compute`). What naga's SPIR-V
-frontend (wgpu-native 27 / wgpu-py 0.32) does with glslang's output, found by running it on lavapipe:
+SPIR-V that wgpu can run
+------------------------
+The SPIR-V is executed through wgpu (:mod:`bonevat.gpu.compute`), whose translator naga re-reads it;
+the target is therefore SPIR-V 1.0 (``--target-env vulkan1.0``) unless ``target_env`` says otherwise.
+What naga's SPIR-V frontend (in wgpu-native 27, wgpu-py 0.32) made of glslang 12's output on lavapipe:
 
-* GLSL at ``vulkan1.1`` / ``vulkan1.2`` (SPIR-V 1.3 / 1.5) puts buffers in the ``StorageBuffer``
-  storage class, and naga then ignores glslang's per-member ``NonWritable``: a ``readonly buffer`` is
-  taken as read-write and the pipeline fails with "Storage class Storage { access: StorageAccess(LOAD) }
-  doesn't match the shader Storage { access: StorageAccess(LOAD | STORE) }" (gfx-rs/wgpu#4916, open).
-  At ``vulkan1.0`` glslang writes ``Uniform`` + ``BufferBlock`` and naga keeps them read-only.
-  HLSL through glslang writes ``BufferBlock`` at every target and is unaffected.
-* ``vulkan1.3`` (SPIR-V 1.6) is rejected for GLSL and HLSL alike: glslang declares the workgroup size
-  with ``OpExecutionModeId`` and naga answers "unsupported instruction ExecutionModeId at EntryPoint".
+* ``vulkan1.1`` (SPIR-V 1.3), GLSL: buffers go to the ``StorageBuffer`` storage class and naga drops
+  glslang's per-member ``NonWritable``, so a ``readonly buffer`` becomes read-write and the pipeline
+  fails: "Storage class Storage { access: StorageAccess(LOAD) } doesn't match the shader
+  Storage { access: StorageAccess(LOAD | STORE) }" (gfx-rs/wgpu#4916, open). At ``vulkan1.0``
+  glslang writes ``Uniform`` + ``BufferBlock`` and naga keeps the buffer read-only. HLSL through
+  glslang writes ``BufferBlock`` at every target and works at ``vulkan1.1``.
+* ``vulkan1.2`` (SPIR-V 1.5): copying a struct out of a buffer (``Vert v = verts[i];``) becomes
+  ``OpCopyLogical``: "unsupported instruction CopyLogical at Function" (GLSL and HLSL); HLSL's
+  ``BufferBlock`` is not even valid SPIR-V 1.5 there (spirv-opt refuses it).
+* ``vulkan1.3`` (SPIR-V 1.6): the workgroup size is declared with ``OpExecutionModeId``:
+  "unsupported instruction ExecutionModeId at EntryPoint".
 
-Shader authors must also (each checked by the tests or found on lavapipe):
+Shader authors must avoid, in either language:
 
-* GLSL: read the texture as ``uniform texture2D`` with ``texelFetch`` under
-  ``#extension GL_EXT_samplerless_texture_functions : require`` (WebGPU has no combined
-  image-samplers, so ``sampler2D`` cannot be bound); declare ``set = 0`` explicitly.
-* HLSL: ``register(bN)`` / ``register(tN)`` / ``register(uN)`` map straight to binding N of set 0
-  (space N = set N), so ``register(b0)`` (uniform), ``register(t1)`` (texture), ``register(t2)``...
-  (inputs), ``register(uK)`` (outputs) match the harness; ``[[vk::binding(N, 0)]]`` works as well.
-  glslang lays out cbuffers with HLSL packing (a float2 after a float sits at offset 4, where WGSL
-  and std140 put it at 8): keep uniform members 16-byte aligned so every language agrees.
+* combined image-samplers: GLSL ``sampler2D`` fails to parse ("invalid id %18"). Declare
+  ``uniform texture2D`` and read it with ``texelFetch`` under
+  ``#extension GL_EXT_samplerless_texture_functions : require``; HLSL ``Texture2D<float4>`` +
+  ``.Load(int3(x, y, 0))`` is fine.
+* specialization constants in constant expressions (``layout(constant_id = 0) const uint K``,
+  ``[[vk::constant_id(0)]]``, then ``K * 1000u``): "unsupported instruction SpecConstantOp at Type";
+  ``local_size_x_id``: "Initializer must be a const-expression". Use ``defines`` instead (a spec
+  constant read only at run time works, with its default value: the harness sets no overrides).
+* push constants: "Capability Capabilities(IMMEDIATES) is not supported" (WebGPU has none).
+* debug info (``glslangValidator -g``, ``OpLine``): "unsupported instruction Line at Type"; these
+  functions never pass ``-g``.
 
-The GLSL/HLSL entry point keeps its name in the SPIR-V: ``main`` for GLSL, ``entry`` for HLSL.
+Checked to work: row_major and column_major matrices in uniform and storage buffers (naga honours
+``RowMajor`` / ``MatrixStride``), structs in storage buffers, functions with ``out`` parameters,
+constant arrays, loops with ``continue``, ``switch``, ``groupshared`` / ``shared`` memory with
+barriers, ``unpackHalf2x16`` / ``f16tof32``, ``unpackUnorm4x8``, bit counting, ``textureSize`` /
+``GetDimensions``, ``arrayLength`` / ``GetDimensions`` on buffers, and ``spirv-opt -O`` output.
+
+Bindings: declare ``set = 0`` explicitly in GLSL. In HLSL, ``register(bN)`` / ``register(tN)`` /
+``register(uN)`` become binding N of set 0 (``spaceM`` = set M) as they are, so ``register(b0)``
+(uniform), ``register(t1)`` (texture), ``register(t2)``... (inputs), ``register(uK)`` (outputs) match
+the harness's layout; ``[[vk::binding(N, 0)]]`` works as well. glslang lays out cbuffers with HLSL
+packing (a float2 after a float sits at offset 4, where WGSL and std140 put it at 8): keep uniform
+members 16-byte aligned, or at least vectors on their own alignment, so all languages agree.
+
+The entry point keeps its name in the SPIR-V: ``main`` for GLSL, ``entry`` for HLSL.
 """
 
 from __future__ import annotations
@@ -46,6 +68,7 @@ __all__ = [
     "compile_glsl",
     "compile_hlsl",
     "glslang_available",
+    "optimize_spirv",
     "spirv_instruction_count",
 ]
 
@@ -150,7 +173,8 @@ def _words(spirv: bytes) -> tuple[int, ...]:
     raise ValueError("not a SPIR-V binary: bad magic number")
 
 
-def _optimize(spirv: bytes) -> bytes:
+def optimize_spirv(spirv: bytes) -> bytes:
+    """``spirv-opt -O`` of a SPIR-V binary (wgpu accepts the result as well as glslang's own output)."""
     spirv_opt = _tool("spirv-opt")
     with tempfile.TemporaryDirectory(prefix="bonevat-spirv-opt-") as tmp:
         src, dst = Path(tmp) / "in.spv", Path(tmp) / "out.spv"
@@ -169,7 +193,7 @@ def spirv_instruction_count(spirv: bytes, optimize: bool = True, *, body_only: b
     instruction after the 5-word header, debug names, decorations and types included; with
     ``body_only``, only those from ``OpFunction`` to ``OpFunctionEnd``. A size measure, not a cycle count.
     """
-    words = _words(_optimize(spirv) if optimize else bytes(spirv))
+    words = _words(optimize_spirv(spirv) if optimize else bytes(spirv))
     count, i, in_function = 0, 5, False
     while i < len(words):
         length, opcode = words[i] >> 16, words[i] & 0xFFFF
