@@ -11,12 +11,15 @@ from bonevat.errors import InputError
 from bonevat.io.exr import write_exr
 from bonevat.io.glb_writer import encode_glb
 from bonevat.io.metadata import build_metadata, dumps
+from bonevat.shaders import emit_shaders
 
 METADATA_FILE = "bonevat.json"
+SHADER_FOLDER = "shaders"
 
 
 def write_bake(result, out_dir: str | Path) -> Path:
-    """Write ``result`` into ``out_dir`` (bonevat.json, <name>.exr, <name>.glb); returns the folder.
+    """Write ``result`` into ``out_dir`` (bonevat.json, <name>.exr, <name>.glb and shaders/ with the
+    skinning shaders specialised for this bake); returns the folder.
 
     An existing ``out_dir`` is replaced only if it is empty or holds an earlier bake.
     """
@@ -38,6 +41,7 @@ def write_bake(result, out_dir: str | Path) -> Path:
             extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}},
         )
         (tmp / files["meshes"]).write_bytes(glb)
+        meta["shaders"] = {"folder": SHADER_FOLDER, **emit_shaders(meta, tmp / SHADER_FOLDER)}
         (tmp / METADATA_FILE).write_text(dumps(meta))
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")

@@ -1,0 +1,83 @@
+"""Skinning shaders: one template per language, specialised for a bake.
+
+A template holds every mode and index layout; ``//#if NAME`` … ``//#endif`` lines keep the block
+when NAME is the bake's mode or influence layout, and ``@KEY@`` placeholders take the texture
+layout and the clip table. Frame interpolation stays a switch of the language itself
+(``BV_INTERPOLATE``), so users can turn it off without re-baking.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from bonevat import __version__
+
+#: language → (template file, emitted file name, profile note)
+LANGUAGES = {
+    "wgsl": ("bonevat.wgsl", "bonevat.wgsl", "WebGPU"),
+    "glsl": ("bonevat.glsl", "bonevat.glsl", "GLSL 4.50 / GLSL ES 3.00"),
+    "hlsl": ("bonevat.hlsl", "bonevat.hlsl", "HLSL"),
+}
+
+
+def template(name: str) -> str:
+    return resources.files("bonevat.shaders").joinpath("templates", name).read_text()
+
+
+def _float(x: float) -> str:
+    text = f"{float(x):.9g}"
+    return text if any(c in text for c in ".en") else text + ".0"
+
+
+def _keep(lines: list[str], active: set[str]) -> list[str]:
+    out, keep = [], True
+    for line in lines:
+        tag = line.strip()
+        if tag.startswith("//#if "):
+            keep = tag[6:].strip() in active
+        elif tag == "//#endif":
+            keep = True
+        elif keep:
+            out.append(line)
+    return out
+
+
+def specialize(language: str, meta: dict) -> str:
+    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json)."""
+    if language not in LANGUAGES:
+        raise ValueError(f"unknown shader language {language!r}")
+    src, _, profile = LANGUAGES[language]
+    lay = meta["texture"]["layout"]
+    clips = meta["clips"]
+    values = {
+        "VERSION": __version__,
+        "PROFILE": profile,
+        "NAME": meta["name"],
+        "MODE": meta["mode"],
+        "HEIGHT": str(lay["height"]),
+        "BLOCK_WIDTH": str(lay["block_width"]),
+        "TEXELS_PER_BONE": str(lay["texels_per_bone"]),
+        "CLIPS": str(len(clips)),
+        "FIRST_ROW": ", ".join(str(c["first_row"]) for c in clips),
+        "FRAMES": ", ".join(str(c["frames"]) for c in clips),
+        "RATE": ", ".join(_float(c["rate"]) for c in clips),
+        "DURATION": ", ".join(_float(c["duration"]) for c in clips),
+        "PERIOD": ", ".join(_float(c["loop_period"]) for c in clips),
+    }
+    active = {meta["mode"], meta["meshes"]["influences"]["layout"]}
+    text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
+    for key, value in values.items():
+        text = text.replace(f"@{key}@", value)
+    return text
+
+
+def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
+    """Write every language's shader into ``folder``; returns {language: file name}."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for language, (_, name, _) in LANGUAGES.items():
+        (folder / name).write_text(specialize(language, meta))
+        out[language] = name
+    return out

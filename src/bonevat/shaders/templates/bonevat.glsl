@@ -1,0 +1,139 @@
+// bonevat @VERSION@ bone-texture skinning, GLSL (@PROFILE@). Generated for bake "@NAME@", mode @MODE@.
+//
+// The host declares the bone texture, non-sRGB, no mipmaps, read with integer texel fetches:
+//   OpenGL / WebGL2:           uniform highp sampler2D bv_bones;
+//   Vulkan GLSL:               layout(set = 0, binding = 1) uniform texture2D bv_bones;
+//                              (with #extension GL_EXT_samplerless_texture_functions : require)
+// and calls bv_skin() with the vertex attributes of the encoded mesh:
+//   COLOR_0 (UNORM8, linear, not sRGB) = weights w0..w2 and packed index i0,
+//   TEXCOORD_1 (and TEXCOORD_2 for large skeletons) = packed bone indices, stored as float.
+// Set BV_INTERPOLATE to 0 before including this file to fetch one frame instead of blending two.
+
+#ifndef BV_INTERPOLATE
+#define BV_INTERPOLATE 1
+#endif
+
+const int BV_HEIGHT = @HEIGHT@;
+const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
+const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
+const int BV_PIVOT_ROW = 0;
+const int BV_CLIPS = @CLIPS@;
+const int BV_FIRST_ROW[BV_CLIPS] = int[BV_CLIPS](@FIRST_ROW@);
+const int BV_FRAMES[BV_CLIPS] = int[BV_CLIPS](@FRAMES@);
+const float BV_RATE[BV_CLIPS] = float[BV_CLIPS](@RATE@);
+const float BV_DURATION[BV_CLIPS] = float[BV_CLIPS](@DURATION@);
+const float BV_PERIOD[BV_CLIPS] = float[BV_CLIPS](@PERIOD@);
+
+vec4 bv_fetch(int row, int bone, int k) {
+    int block = row / BV_HEIGHT;
+    return texelFetch(bv_bones, ivec2(block * BV_BLOCK_WIDTH + BV_TEXELS_PER_BONE * bone + k,
+                                      row - block * BV_HEIGHT), 0);
+}
+
+// Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
+void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out float u) {
+    int first = BV_FIRST_ROW[clip];
+    int last = BV_FRAMES[clip] - 1;
+    float period = BV_PERIOD[clip];
+    row_a = first;
+    row_b = first;
+    u = 0.0;
+    if (last < 1 || period <= 0.0) return;
+    float local = loop ? t - period * floor(t / period) : clamp(t, 0.0, BV_DURATION[clip]);
+    float f = local * BV_RATE[clip];
+    int a = min(int(floor(f)), last);
+    u = min(f - float(a), 1.0);
+    int b = a < last ? a + 1 : (loop ? 0 : last);
+    row_a = first + a;
+    row_b = first + b;
+}
+
+// Per-instance playback: the clip's local time from the scene time, computed on the GPU.
+float bv_clip_time(float time, float start, float speed) {
+    return (time - start) * speed;
+}
+
+void bv_influences(vec4 color, vec2 uv1, vec2 uv2, out ivec4 bones, out vec4 weights) {
+    weights = vec4(color.rgb, 1.0 - (color.r + color.g + color.b));
+//#if compact7
+    int x = int(uv1.x + 0.5);
+    int y = int(uv1.y + 0.5);
+    bones = ivec4(int(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7) << 4) | (y >> 7));
+//#endif
+//#if wide11
+    bones = ivec4(int(uv1.x + 0.5), int(uv1.y + 0.5), int(uv2.x + 0.5), int(uv2.y + 0.5));
+//#endif
+}
+
+vec3 bv_rotate(vec4 q, vec3 v) {
+    vec3 t = 2.0 * cross(q.xyz, v);
+    return v + q.w * t + cross(q.xyz, t);
+}
+
+vec4 bv_texel(int row_a, int row_b, float u, int bone, int k) {
+#if BV_INTERPOLATE
+    return mix(bv_fetch(row_a, bone, k), bv_fetch(row_b, bone, k), u);
+#else
+    return bv_fetch(row_a, bone, k);
+#endif
+}
+
+// Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
+void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
+             int clip, float t, bool loop,
+             out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    ivec4 bones;
+    vec4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+    int row_a, row_b;
+    float u;
+    bv_frame(clip, t, loop, row_a, row_b, u);
+    vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
+//#if lbs
+    for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        float w = weights[i];
+        vec4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
+        vec4 q = bv_texel(row_a, row_b, u, bone, 1);
+        q *= inversesqrt(dot(q, q));
+        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += w * bv_rotate(q, normal);
+        tg += w * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        float w = weights[i];
+        vec4 r0 = bv_texel(row_a, row_b, u, bone, 0);
+        vec4 r1 = bv_texel(row_a, row_b, u, bone, 1);
+        vec4 r2 = bv_texel(row_a, row_b, u, bone, 2);
+        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        vec3 l = position - pivot;
+        p += w * (vec3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3(r0.w, r1.w, r2.w));
+        n += w * vec3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += w * vec3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    vec4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
+    vec4 br = vec4(0.0), bd = vec4(0.0);
+    for (int i = 0; i < 4; ++i) {
+        vec4 real = bv_texel(row_a, row_b, u, bones[i], 0);
+        vec4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
+        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix
+        br += w * real;
+        bd += w * dual;
+    }
+    float inv = inversesqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    out_position = p;
+    out_normal = normalize(n);
+    out_tangent = normalize(tg);
+}

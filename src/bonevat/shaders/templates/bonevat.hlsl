@@ -1,0 +1,147 @@
+// bonevat @VERSION@ bone-texture skinning, HLSL (Unity include, Unreal Custom node, D3D/Vulkan).
+// Generated for bake "@NAME@", mode @MODE@.
+//
+// Declare the bone texture before including this file (non-sRGB, no mipmaps, no compression;
+// it is read with Load, so filtering does not matter):
+//   Texture2D<float4> bv_bones;            // Unity: e.g. bind _BoneTex to it
+// and call bv_skin() with the encoded mesh's attributes: COLOR_0 (linear, not sRGB) = weights
+// w0..w2 and packed index i0; TEXCOORD_1 (and TEXCOORD_2 for large skeletons) = packed indices.
+// Define BV_INTERPOLATE 0 before including to fetch one frame instead of blending two.
+
+#ifndef BV_INTERPOLATE
+#define BV_INTERPOLATE 1
+#endif
+
+static const int BV_HEIGHT = @HEIGHT@;
+static const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
+static const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
+static const int BV_PIVOT_ROW = 0;
+static const int BV_FIRST_ROW[@CLIPS@] = {@FIRST_ROW@};
+static const int BV_FRAMES[@CLIPS@] = {@FRAMES@};
+static const float BV_RATE[@CLIPS@] = {@RATE@};
+static const float BV_DURATION[@CLIPS@] = {@DURATION@};
+static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
+
+float4 bv_fetch(int row, int bone, int k)
+{
+    int block = row / BV_HEIGHT;
+    return bv_bones.Load(int3(block * BV_BLOCK_WIDTH + BV_TEXELS_PER_BONE * bone + k, row - block * BV_HEIGHT, 0));
+}
+
+// Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
+void bv_frame(int clip, float t, bool do_loop, out int row_a, out int row_b, out float u)
+{
+    int first = BV_FIRST_ROW[clip];
+    int last = BV_FRAMES[clip] - 1;
+    float period = BV_PERIOD[clip];
+    row_a = first;
+    row_b = first;
+    u = 0.0;
+    if (last < 1 || period <= 0.0)
+        return;
+    float local = do_loop ? t - period * floor(t / period) : clamp(t, 0.0, BV_DURATION[clip]);
+    float f = local * BV_RATE[clip];
+    int a = min((int)floor(f), last);
+    u = min(f - (float)a, 1.0);
+    int b = a < last ? a + 1 : (do_loop ? 0 : last);
+    row_a = first + a;
+    row_b = first + b;
+}
+
+// Per-instance playback: the clip's local time from the scene time, computed on the GPU.
+float bv_clip_time(float time, float start, float speed)
+{
+    return (time - start) * speed;
+}
+
+void bv_influences(float4 color, float2 uv1, float2 uv2, out int4 bones, out float4 weights)
+{
+    weights = float4(color.rgb, 1.0 - (color.r + color.g + color.b));
+//#if compact7
+    int x = (int)(uv1.x + 0.5);
+    int y = (int)(uv1.y + 0.5);
+    bones = int4((int)(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7) << 4) | (y >> 7));
+//#endif
+//#if wide11
+    bones = int4((int)(uv1.x + 0.5), (int)(uv1.y + 0.5), (int)(uv2.x + 0.5), (int)(uv2.y + 0.5));
+//#endif
+}
+
+float3 bv_rotate(float4 q, float3 v)
+{
+    float3 t = 2.0 * cross(q.xyz, v);
+    return v + q.w * t + cross(q.xyz, t);
+}
+
+float4 bv_texel(int row_a, int row_b, float u, int bone, int k)
+{
+#if BV_INTERPOLATE
+    return lerp(bv_fetch(row_a, bone, k), bv_fetch(row_b, bone, k), u);
+#else
+    return bv_fetch(row_a, bone, k);
+#endif
+}
+
+// Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
+void bv_skin(float3 position, float3 normal, float3 tangent, float4 color, float2 uv1, float2 uv2,
+             int clip, float t, bool do_loop,
+             out float3 out_position, out float3 out_normal, out float3 out_tangent)
+{
+    int4 bones;
+    float4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+    int row_a, row_b;
+    float u;
+    bv_frame(clip, t, do_loop, row_a, row_b, u);
+    float3 p = 0.0, n = 0.0, tg = 0.0;
+//#if lbs
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float w = weights[i];
+        float4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
+        float4 q = bv_texel(row_a, row_b, u, bone, 1);
+        q *= rsqrt(dot(q, q));
+        float3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += w * bv_rotate(q, normal);
+        tg += w * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float w = weights[i];
+        float4 r0 = bv_texel(row_a, row_b, u, bone, 0);
+        float4 r1 = bv_texel(row_a, row_b, u, bone, 1);
+        float4 r2 = bv_texel(row_a, row_b, u, bone, 2);
+        float3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        float3 l = position - pivot;
+        p += w * (float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w));
+        n += w * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += w * float3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    float4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
+    float4 br = 0.0, bd = 0.0;
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        float4 real = bv_texel(row_a, row_b, u, bones[i], 0);
+        float4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
+        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix
+        br += w * real;
+        bd += w * dual;
+    }
+    float inv = rsqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    out_position = p;
+    out_normal = normalize(n);
+    out_tangent = normalize(tg);
+}

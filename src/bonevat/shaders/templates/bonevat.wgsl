@@ -1,0 +1,144 @@
+// bonevat @VERSION@ bone-texture skinning, WGSL. Generated for bake "@NAME@", mode @MODE@.
+//
+// The host declares the bone texture (rgba16float or rgba32float, read with textureLoad, no sampler):
+//   @group(0) @binding(1) var bv_bones: texture_2d<f32>;
+// and calls bv_skin() with the encoded mesh's attributes: COLOR_0 (unorm8x4, linear) = weights
+// w0..w2 and packed index i0; TEXCOORD_1 (and TEXCOORD_2 for large skeletons) = packed indices.
+// Set BV_INTERPOLATE to false to fetch one frame instead of blending two.
+
+const BV_INTERPOLATE: bool = true;
+const BV_HEIGHT: i32 = @HEIGHT@;
+const BV_BLOCK_WIDTH: i32 = @BLOCK_WIDTH@;
+const BV_TEXELS_PER_BONE: i32 = @TEXELS_PER_BONE@;
+const BV_PIVOT_ROW: i32 = 0;
+const BV_FIRST_ROW = array<i32, @CLIPS@>(@FIRST_ROW@);
+const BV_FRAMES = array<i32, @CLIPS@>(@FRAMES@);
+const BV_RATE = array<f32, @CLIPS@>(@RATE@);
+const BV_DURATION = array<f32, @CLIPS@>(@DURATION@);
+const BV_PERIOD = array<f32, @CLIPS@>(@PERIOD@);
+
+struct BvSkinned {
+    position: vec3<f32>,
+    normal: vec3<f32>,
+    tangent: vec3<f32>,
+}
+
+struct BvFrame {
+    row_a: i32,
+    row_b: i32,
+    u: f32,
+}
+
+fn bv_fetch(row: i32, bone: i32, k: i32) -> vec4<f32> {
+    let block = row / BV_HEIGHT;
+    let xy = vec2<i32>(block * BV_BLOCK_WIDTH + BV_TEXELS_PER_BONE * bone + k, row - block * BV_HEIGHT);
+    return textureLoad(bv_bones, xy, 0);
+}
+
+// Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
+fn bv_frame(clip: i32, t: f32, do_loop: bool) -> BvFrame {
+    let first = BV_FIRST_ROW[clip];
+    let last = BV_FRAMES[clip] - 1;
+    let period = BV_PERIOD[clip];
+    if (last < 1 || period <= 0.0) {
+        return BvFrame(first, first, 0.0);
+    }
+    var local = clamp(t, 0.0, BV_DURATION[clip]);
+    if (do_loop) {
+        local = t - period * floor(t / period);
+    }
+    let f = local * BV_RATE[clip];
+    let a = min(i32(floor(f)), last);
+    let u = min(f - f32(a), 1.0);
+    var b = a + 1;
+    if (a >= last) {
+        b = select(last, 0, do_loop);
+    }
+    return BvFrame(first + a, first + b, u);
+}
+
+// Per-instance playback: the clip's local time from the scene time, computed on the GPU.
+fn bv_clip_time(time: f32, start: f32, speed: f32) -> f32 {
+    return (time - start) * speed;
+}
+
+fn bv_bones_of(color: vec4<f32>, uv1: vec2<f32>, uv2: vec2<f32>) -> vec4<i32> {
+//#if compact7
+    let x = i32(uv1.x + 0.5);
+    let y = i32(uv1.y + 0.5);
+    return vec4<i32>(i32(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7u) << 4u) | (y >> 7u));
+//#endif
+//#if wide11
+    return vec4<i32>(i32(uv1.x + 0.5), i32(uv1.y + 0.5), i32(uv2.x + 0.5), i32(uv2.y + 0.5));
+//#endif
+}
+
+fn bv_rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
+    let t = 2.0 * cross(q.xyz, v);
+    return v + q.w * t + cross(q.xyz, t);
+}
+
+fn bv_texel(fr: BvFrame, bone: i32, k: i32) -> vec4<f32> {
+    let a = bv_fetch(fr.row_a, bone, k);
+    if (!BV_INTERPOLATE) {
+        return a;
+    }
+    return mix(a, bv_fetch(fr.row_b, bone, k), fr.u);
+}
+
+// Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
+fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
+           uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, do_loop: bool) -> BvSkinned {
+    let bones = bv_bones_of(color, uv1, uv2);
+    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    let fr = bv_frame(clip, t, do_loop);
+    var p = vec3<f32>(0.0);
+    var n = vec3<f32>(0.0);
+    var tg = vec3<f32>(0.0);
+//#if lbs
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let w = weights[i];
+        let motion = bv_texel(fr, bone, 0);  // D(pivot) - pivot, uniform scale
+        var q = bv_texel(fr, bone, 1);
+        q = q * inverseSqrt(dot(q, q));
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += w * bv_rotate(q, normal);
+        tg += w * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let w = weights[i];
+        let r0 = bv_texel(fr, bone, 0);
+        let r1 = bv_texel(fr, bone, 1);
+        let r2 = bv_texel(fr, bone, 2);
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        let l = position - pivot;
+        p += w * (vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w));
+        n += w * vec3<f32>(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += w * vec3<f32>(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    let real0 = bv_texel(fr, bones[0], 0);
+    var br = vec4<f32>(0.0);
+    var bd = vec4<f32>(0.0);
+    for (var i = 0; i < 4; i++) {
+        let real = bv_texel(fr, bones[i], 0);
+        let dual = bv_texel(fr, bones[i], 1);
+        let w = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix
+        br += w * real;
+        bd += w * dual;
+    }
+    let inv = inverseSqrt(dot(br, br));
+    br = br * inv;
+    bd = bd * inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    return BvSkinned(p, normalize(n), normalize(tg));
+}
