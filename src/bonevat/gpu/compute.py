@@ -143,6 +143,15 @@ def _device():
     return adapter, device
 
 
+def compile_wgsl(code: str) -> None:
+    """Compile and validate WGSL with wgpu's own compiler (naga); raises GpuError with its message."""
+    _, device = _device()
+    try:
+        device.create_shader_module(code=code)
+    except Exception as exc:
+        raise GpuError(f"WGSL does not compile: {exc}") from exc
+
+
 def gpu_available() -> tuple[bool, str]:
     """``(True, adapter description)`` if compute shaders can be run here, else ``(False, reason)``."""
     try:

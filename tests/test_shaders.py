@@ -1,0 +1,218 @@
+"""Every emitted shader compiles and, run on a real Vulkan driver (lavapipe through wgpu), skins
+every vertex of each shared asset as the numpy decoder does."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import ASSET_NAMES, asset, need_tool
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import SKINNERS, evaluate, unpack_influences
+from bonevat.io.bake_reader import read_bake
+from bonevat.output import write_bake
+from bonevat.shaders.compute import WORKGROUP, glsl_kernel, hlsl_kernel, wgsl_kernel
+
+MODES = ("lbs", "matrix", "dqs")
+LANGUAGES = ("wgsl", "glsl", "hlsl")
+#: The GPU and the decoder do the same float32 arithmetic in a different order (and with fused
+#: multiply-adds): positions agree to a few float32 ulps of the largest coordinate, which 1e-5 of
+#: the diagonal bounds on every shared asset (as for the decoder against the rig).
+POSITION_REL = 1e-5
+#: Unit normals: ~30 float32 operations of ≤ ½ ulp each before the normalisation, which may
+#: amplify by the inverse of the blend's length (≥ 0.05 wherever skinning is sane): ≤ 4e-5.
+NORMAL_ABS = 1e-4
+
+
+def _gpu():
+    from bonevat.gpu.compute import gpu_available
+    from bonevat.gpu.spirv import glslang_available
+
+    ok, why = gpu_available()
+    need_tool(ok, f"a wgpu adapter (Mesa lavapipe: apt install mesa-vulkan-drivers): {why}")
+    ok, why = glslang_available()
+    need_tool(ok, f"glslangValidator (apt install glslang-tools): {why}")
+
+
+@pytest.fixture(scope="module")
+def bakes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("shader-bakes")
+    out = {}
+    for name in ASSET_NAMES:
+        for mode in MODES:
+            out[name, mode] = write_bake(bake(asset(name), BakeOptions(mode=mode)), root / f"{name}-{mode}")
+    return out
+
+
+def _inputs(files):
+    """Every encoded vertex as the GPU reads it: vec4 arrays (UVs through float16, colours unorm8)."""
+    cols = {k: [] for k in ("pos", "nrm", "tan", "col", "uv")}
+    for _, prims in files.meshes:
+        for p in prims:
+            v = len(p.positions)
+            one = np.ones((v, 1), np.float32)
+            zero = np.zeros((v, 1), np.float32)
+            nrm = p.normals if p.normals is not None else np.zeros((v, 3), np.float32)
+            tan = p.tangents if p.tangents is not None else np.zeros((v, 4), np.float32)
+            uv2 = p.uv2 if p.uv2 is not None else np.zeros((v, 2), np.float32)
+            cols["pos"].append(np.hstack([p.positions, one]))
+            cols["nrm"].append(np.hstack([nrm, zero]))
+            cols["tan"].append(tan)
+            cols["col"].append(p.color.astype(np.float32) / np.float32(255.0))
+            cols["uv"].append(np.hstack([p.uv1, uv2]).astype(np.float16).astype(np.float32))
+    return [np.ascontiguousarray(np.concatenate(cols[k]), dtype=np.float32) for k in cols]
+
+
+def _expected_tangents(files, clip, t, loop, interpolate):
+    tex = files.texture
+    texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
+    layout = files.meta["meshes"]["influences"]["layout"]
+    out = []
+    for _, prims in files.meshes:
+        for p in prims:
+            tan = p.tangents if p.tangents is not None else np.zeros((len(p.positions), 4), np.float32)
+            bones, w = unpack_influences(p.color, p.uv1, p.uv2, layout)
+            _, t_out = SKINNERS[tex.layout.mode](p.positions, tan[:, :3], bones, w, texels, tex.pivots)
+            out.append(t_out)
+    return np.concatenate(out)
+
+
+def _max_abs(a: np.ndarray) -> float:
+    return float(np.abs(a).max()) if a.size else 0.0
+
+
+def _compile(language, meta, interpolate):
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    if language == "wgsl":
+        return wgsl_kernel(meta, interpolate)
+    if language == "glsl":
+        return compile_glsl(glsl_kernel(meta, interpolate))
+    return compile_hlsl(hlsl_kernel(meta, interpolate), "main")
+
+
+@pytest.mark.parametrize("interpolate", [True, False], ids=["interp", "nointerp"])
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", ASSET_NAMES)
+def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
+    _gpu()
+    from bonevat.gpu.compute import run_compute
+
+    files = read_bake(bakes[name, mode])
+    meta = files.meta
+    inputs = _inputs(files)
+    count = len(inputs[0])
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
+    has_tangent = np.linalg.norm(inputs[2][:, :3], axis=1) > 0.5
+    has_normal = np.linalg.norm(inputs[1][:, :3], axis=1) > 0.5
+    for language in LANGUAGES:
+        code = _compile(language, meta, interpolate)
+        for ci, clip in enumerate(meta["clips"]):
+            # the start, a fraction inside, and past the end (looping wraps, clamping holds)
+            for t, loop in (
+                (0.0, True),
+                (0.37 * clip["duration"], True),
+                (1.3 * clip["duration"] + 0.01, True),
+                (1.3 * clip["duration"] + 0.01, False),
+            ):
+                uniform = np.array([t, ci, float(loop), count], np.float32).tobytes()
+                pos, nrm, tan = run_compute(
+                    code,
+                    "main",
+                    storage_in=inputs,
+                    storage_out=[((count, 4), np.float32)] * 3,
+                    uniform=uniform,
+                    texture=image,
+                    workgroups=-(-count // WORKGROUP),
+                )
+                want_p, want_n = evaluate(files, ci, t, loop=loop, interpolate=interpolate, normals=True)
+                where = f"{language} {clip['name']} t={t:.3f} loop={loop}"
+                rel = np.linalg.norm(pos[:, :3] - want_p, axis=1) / diag
+                assert rel.max() <= POSITION_REL, (where, rel.max())
+                assert _max_abs(nrm[has_normal, :3] - want_n[has_normal]) <= NORMAL_ABS, where
+                if has_tangent.any():
+                    want_t = _expected_tangents(files, ci, t, loop, interpolate)
+                    assert _max_abs(tan[has_tangent, :3] - want_t[has_tangent]) <= NORMAL_ABS, where
+
+
+def test_emitted_shaders_compile_as_engines_use_them(bakes):
+    """The files in shaders/ as shipped: GLSL 4.50 and GLSL ES 3.00 vertex stages, HLSL vertex
+    stage, WGSL through wgpu's compiler."""
+    _gpu()
+    from bonevat.gpu.compute import compile_wgsl
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    for (name, mode), out in bakes.items():
+        if name != "Soldier":
+            continue
+        meta = json.loads((out / "bonevat.json").read_text())
+        folder = out / meta["shaders"]["folder"]
+        glsl = (folder / meta["shaders"]["glsl"]).read_text()
+        vert = """
+layout(location = 0) in vec3 position; layout(location = 1) in vec3 normal;
+layout(location = 2) in vec4 tangent; layout(location = 3) in vec4 color;
+layout(location = 4) in vec2 uv1; layout(location = 5) in vec2 uv2;
+layout(location = 0) out vec3 v_normal;
+void main() {
+    vec3 p, n, t;
+    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, 1, 0.25, true, p, n, t);
+    v_normal = n;
+    gl_Position = vec4(p, 1.0);
+}
+"""
+        compile_glsl(
+            "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+            "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n" + glsl + vert,
+            stage="vert",
+        )
+        es = (
+            "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
+            + glsl
+            + vert.replace("layout(location = 0) out", "out")
+            .replace("layout(location = 1) in", "in")
+            .replace("layout(location = 2) in", "in")
+            .replace("layout(location = 3) in", "in")
+            .replace("layout(location = 4) in", "in")
+            .replace("layout(location = 5) in", "in")
+            .replace("layout(location = 0) in", "in")
+        )
+        validator = shutil.which("glslangValidator")
+        es_file = out / "check_es300.vert"
+        es_file.write_text(es)
+        proc = subprocess.run([validator, str(es_file)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        hlsl = (folder / meta["shaders"]["hlsl"]).read_text()
+        compile_hlsl(
+            "Texture2D<float4> bv_bones : register(t1);\n"
+            + hlsl
+            + """
+float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
+            float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2) : SV_Position
+{
+    float3 p, n, t;
+    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, 1, 0.25, true, p, n, t);
+    return float4(p + 0.0 * n, 1.0);
+}
+""",
+            "main",
+            stage="vert",
+        )
+        wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
+        module = (
+            "@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n"
+            + wgsl
+            + """
+@vertex fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) tangent: vec4<f32>,
+              @location(3) color: vec4<f32>, @location(4) uv1: vec2<f32>, @location(5) uv2: vec2<f32>)
+              -> @builtin(position) vec4<f32> {
+    let s = bv_skin(position, normal, tangent.xyz, color, uv1, uv2, 1, 0.25, true);
+    return vec4<f32>(s.position, 1.0);
+}
+"""
+        )
+        compile_wgsl(module)
