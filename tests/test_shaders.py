@@ -140,57 +140,24 @@ def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
                     assert _max_abs(tan[has_tangent, :3] - want_t[has_tangent]) <= NORMAL_ABS, where
 
 
-def test_emitted_shaders_compile_as_engines_use_them(bakes):
-    """The files in shaders/ as shipped: GLSL 4.50 and GLSL ES 3.00 vertex stages, HLSL vertex
-    stage, WGSL through wgpu's compiler."""
-    _gpu()
-    from bonevat.gpu.compute import compile_wgsl
-    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
-
-    for (name, mode), out in bakes.items():
-        if name != "Soldier":
-            continue
-        meta = json.loads((out / "bonevat.json").read_text())
-        folder = out / meta["shaders"]["folder"]
-        glsl = (folder / meta["shaders"]["glsl"]).read_text()
-        vert = """
-layout(location = 0) in vec3 position; layout(location = 1) in vec3 normal;
-layout(location = 2) in vec4 tangent; layout(location = 3) in vec4 color;
-layout(location = 4) in vec2 uv1; layout(location = 5) in vec2 uv2;
-layout(location = 0) out vec3 v_normal;
-void main() {
+def _glsl_vertex(es: bool) -> str:
+    """A vertex stage calling bv_skin, with (GLSL 4.50) or without (ES 3.00) explicit locations."""
+    names = ["vec3 position", "vec3 normal", "vec4 tangent", "vec4 color", "vec2 uv1", "vec2 uv2"]
+    ins = "\n".join(f"{'' if es else f'layout(location = {i}) '}in {n};" for i, n in enumerate(names))
+    out = "out vec3 v_normal;" if es else "layout(location = 0) out vec3 v_normal;"
+    return f"""
+{ins}
+{out}
+void main() {{
     vec3 p, n, t;
     bv_skin(position, normal, tangent.xyz, color, uv1, uv2, 1, 0.25, true, p, n, t);
     v_normal = n;
     gl_Position = vec4(p, 1.0);
-}
+}}
 """
-        compile_glsl(
-            "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
-            "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n" + glsl + vert,
-            stage="vert",
-        )
-        es = (
-            "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
-            + glsl
-            + vert.replace("layout(location = 0) out", "out")
-            .replace("layout(location = 1) in", "in")
-            .replace("layout(location = 2) in", "in")
-            .replace("layout(location = 3) in", "in")
-            .replace("layout(location = 4) in", "in")
-            .replace("layout(location = 5) in", "in")
-            .replace("layout(location = 0) in", "in")
-        )
-        validator = shutil.which("glslangValidator")
-        es_file = out / "check_es300.vert"
-        es_file.write_text(es)
-        proc = subprocess.run([validator, str(es_file)], capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        hlsl = (folder / meta["shaders"]["hlsl"]).read_text()
-        compile_hlsl(
-            "Texture2D<float4> bv_bones : register(t1);\n"
-            + hlsl
-            + """
+
+
+HLSL_VERTEX = """
 float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
             float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2) : SV_Position
 {
@@ -198,21 +165,40 @@ float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent :
     bv_skin(position, normal, tangent.xyz, color, uv1, uv2, 1, 0.25, true, p, n, t);
     return float4(p + 0.0 * n, 1.0);
 }
-""",
-            "main",
-            stage="vert",
-        )
-        wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
-        module = (
-            "@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n"
-            + wgsl
-            + """
-@vertex fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) tangent: vec4<f32>,
-              @location(3) color: vec4<f32>, @location(4) uv1: vec2<f32>, @location(5) uv2: vec2<f32>)
-              -> @builtin(position) vec4<f32> {
+"""
+
+WGSL_VERTEX = """
+@vertex
+fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) tangent: vec4<f32>,
+      @location(3) color: vec4<f32>, @location(4) uv1: vec2<f32>, @location(5) uv2: vec2<f32>)
+      -> @builtin(position) vec4<f32> {
     let s = bv_skin(position, normal, tangent.xyz, color, uv1, uv2, 1, 0.25, true);
     return vec4<f32>(s.position, 1.0);
 }
 """
-        )
-        compile_wgsl(module)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_emitted_shaders_compile_as_engines_use_them(bakes, tmp_path, mode):
+    """The files in shaders/ as shipped: GLSL 4.50 and GLSL ES 3.00 vertex stages, an HLSL vertex
+    stage, and WGSL through wgpu's own compiler."""
+    _gpu()
+    from bonevat.gpu.compute import compile_wgsl
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    out = bakes["Soldier", mode]
+    meta = json.loads((out / "bonevat.json").read_text())
+    folder = out / meta["shaders"]["folder"]
+    glsl = (folder / meta["shaders"]["glsl"]).read_text()
+    vulkan = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+    vulkan += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+    compile_glsl(vulkan + glsl + _glsl_vertex(es=False), stage="vert")
+    es = "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
+    es_file = tmp_path / "bonevat_es300.vert"
+    es_file.write_text(es + glsl + _glsl_vertex(es=True))
+    proc = subprocess.run([shutil.which("glslangValidator"), str(es_file)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    hlsl = (folder / meta["shaders"]["hlsl"]).read_text()
+    compile_hlsl("Texture2D<float4> bv_bones : register(t1);\n" + hlsl + HLSL_VERTEX, "main", stage="vert")
+    wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
+    compile_wgsl("@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + wgsl + WGSL_VERTEX)
