@@ -220,6 +220,37 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
     click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
 
 
+@cli.command("shader-stats")
+@click.option(
+    "--write",
+    "write_to",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the table as Markdown to this file.",
+)
+def shader_stats_cmd(write_to):
+    """Texel fetches and SPIR-V instructions per vertex for each mode, beside two baselines."""
+    import tempfile
+    from pathlib import Path
+
+    from bonevat.bake import BakeOptions, bake
+    from bonevat.demo import creature_glb
+    from bonevat.io.metadata import build_metadata
+    from bonevat.shaders.stats import shader_stats, stats_table
+
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "creature.glb"
+        src.write_bytes(creature_glb())
+        metas = {
+            m: build_metadata(bake(src, BakeOptions(mode=m)), {"texture": "", "meshes": ""})
+            for m in ("lbs", "matrix", "dqs")
+        }
+    table = stats_table(shader_stats(metas))
+    click.echo(table)
+    if write_to:
+        Path(write_to).write_text(table + "\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: exit 0 on success, 2 on bad input or usage with one line on stderr."""
     try:

@@ -173,13 +173,17 @@ def _words(spirv: bytes) -> tuple[int, ...]:
     raise ValueError("not a SPIR-V binary: bad magic number")
 
 
-def optimize_spirv(spirv: bytes) -> bytes:
-    """``spirv-opt -O`` of a SPIR-V binary (wgpu accepts the result as well as glslang's own output)."""
+def optimize_spirv(spirv: bytes, unroll: bool = False) -> bytes:
+    """``spirv-opt -O`` of a SPIR-V binary (wgpu accepts the result as well as glslang's own output).
+
+    unroll : run ``--loop-unroll`` first, so loops with constant trip counts (the 4 influences) are
+    counted as the GPU executes them.
+    """
     spirv_opt = _tool("spirv-opt")
     with tempfile.TemporaryDirectory(prefix="bonevat-spirv-opt-") as tmp:
         src, dst = Path(tmp) / "in.spv", Path(tmp) / "out.spv"
         src.write_bytes(spirv)
-        cmd = [spirv_opt, "-O", str(src), "-o", str(dst)]
+        cmd = [spirv_opt, *(["--loop-unroll"] if unroll else []), "-O", str(src), "-o", str(dst)]
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if out.returncode != 0 or not dst.exists():
             raise ShaderCompileError(f"spirv-opt -O failed:\n{(out.stdout + out.stderr).strip()}")
@@ -204,3 +208,20 @@ def spirv_instruction_count(spirv: bytes, optimize: bool = True, *, body_only: b
         in_function = in_function and opcode != _OP_FUNCTION_END
         i += length
     return count
+
+
+def opcode_counts(spirv: bytes) -> dict[int, int]:
+    """How many times each opcode occurs in the module's function bodies."""
+    words = _words(spirv)
+    counts: dict[int, int] = {}
+    i, in_function = 5, False
+    while i < len(words):
+        length, opcode = words[i] >> 16, words[i] & 0xFFFF
+        if length == 0 or i + length > len(words):
+            raise ValueError(f"malformed SPIR-V: instruction at word {i} has word count {length}")
+        in_function = in_function or opcode == _OP_FUNCTION
+        if in_function:
+            counts[opcode] = counts.get(opcode, 0) + 1
+        in_function = in_function and opcode != _OP_FUNCTION_END
+        i += length
+    return counts

@@ -12,6 +12,11 @@
 #ifndef BV_INTERPOLATE
 #define BV_INTERPOLATE 1
 #endif
+// Define BV_UNROLL as [[unroll]] (with GL_EXT_control_flow_attributes enabled) to unroll the
+// four-influence loop for compilers that do not do it themselves.
+#ifndef BV_UNROLL
+#define BV_UNROLL
+#endif
 
 const int BV_HEIGHT = @HEIGHT@;
 const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
@@ -90,7 +95,7 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     bv_frame(clip, t, loop, row_a, row_b, u);
     vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
@@ -103,7 +108,7 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     }
 //#endif
 //#if matrix
-    for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 r0 = bv_texel(row_a, row_b, u, bone, 0);
@@ -118,11 +123,12 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
 //#endif
 //#if dqs
     vec4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
-    vec4 br = vec4(0.0), bd = vec4(0.0);
-    for (int i = 0; i < 4; ++i) {
+    vec4 br = weights[0] * real0;
+    vec4 bd = weights[0] * bv_texel(row_a, row_b, u, bones[0], 1);
+    BV_UNROLL for (int i = 1; i < 4; ++i) {
         vec4 real = bv_texel(row_a, row_b, u, bones[i], 0);
         vec4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
-        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix
+        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
         br += w * real;
         bd += w * dual;
     }

@@ -125,12 +125,13 @@ void bv_skin(float3 position, float3 normal, float3 tangent, float4 color, float
 //#endif
 //#if dqs
     float4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
-    float4 br = 0.0, bd = 0.0;
-    [unroll] for (int i = 0; i < 4; ++i)
+    float4 br = weights[0] * real0;
+    float4 bd = weights[0] * bv_texel(row_a, row_b, u, bones[0], 1);
+    [unroll] for (int i = 1; i < 4; ++i)
     {
         float4 real = bv_texel(row_a, row_b, u, bones[i], 0);
         float4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
-        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix
+        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
         br += w * real;
         bd += w * dual;
     }

@@ -124,12 +124,12 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
 //#endif
 //#if dqs
     let real0 = bv_texel(fr, bones[0], 0);
-    var br = vec4<f32>(0.0);
-    var bd = vec4<f32>(0.0);
-    for (var i = 0; i < 4; i++) {
+    var br = weights[0] * real0;
+    var bd = weights[0] * bv_texel(fr, bones[0], 1);
+    for (var i = 1; i < 4; i++) {
         let real = bv_texel(fr, bones[i], 0);
         let dual = bv_texel(fr, bones[i], 1);
-        let w = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix
+        let w = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
         br += w * real;
         bd += w * dual;
     }

@@ -1,0 +1,129 @@
+"""``bonevat shader-stats``: what each mode costs a vertex shader, measured on compiled SPIR-V.
+
+Each mode's GLSL and HLSL vertex stage (the shipped library plus a minimal ``main``) is compiled
+with glslang, loops unrolled and optimised with ``spirv-opt --loop-unroll -O``; then the texel
+fetches (``OpImageFetch``) and the instructions of the function bodies are counted. Two baselines
+compiled the same way stand beside them: matrix-palette skinning (engines' skinned meshes, 4 texels
+per bone, no frame interpolation) and a classic vertex VAT with interpolation.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from bonevat.shaders import specialize
+
+OP_IMAGE_FETCH = 95
+
+GLSL_MAIN = """
+layout(location = 0) in vec3 position; layout(location = 1) in vec3 normal;
+layout(location = 2) in vec4 tangent; layout(location = 3) in vec4 color;
+layout(location = 4) in vec2 uv1; layout(location = 5) in vec2 uv2;
+layout(set = 0, binding = 0) uniform Play { vec4 play; };  // time, start, speed, clip
+layout(location = 0) out vec3 v_normal;
+layout(location = 1) out vec3 v_tangent;
+void main() {
+    vec3 p, n, t;
+    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, int(play.w),
+            bv_clip_time(play.x, play.y, play.z), true, p, n, t);
+    v_normal = n;
+    v_tangent = t;
+    gl_Position = vec4(p, 1.0);
+}
+"""
+
+HLSL_MAIN = """
+cbuffer Play : register(b0) { float4 play; };
+struct Out { float4 position : SV_Position; float3 normal : NORMAL; float3 tangent : TANGENT; };
+Out main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
+         float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2)
+{
+    Out o;
+    float3 p, n, t;
+    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, (int)play.w,
+            bv_clip_time(play.x, play.y, play.z), true, p, n, t);
+    o.position = float4(p, 1.0);
+    o.normal = n;
+    o.tangent = t;
+    return o;
+}
+"""
+
+
+def _measure(spirv: bytes) -> tuple[int, int]:
+    from bonevat.gpu.spirv import opcode_counts, optimize_spirv
+
+    counts = opcode_counts(optimize_spirv(spirv, unroll=True))
+    return counts.get(OP_IMAGE_FETCH, 0), sum(counts.values())
+
+
+def _glsl(meta: dict, interpolate: bool) -> bytes:
+    from bonevat.gpu.spirv import compile_glsl
+
+    head = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+    head += "#extension GL_EXT_control_flow_attributes : require\n#define BV_UNROLL [[unroll]]\n"
+    head += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+    head += f"#define BV_INTERPOLATE {int(interpolate)}\n"
+    return compile_glsl(head + specialize("glsl", meta) + GLSL_MAIN, stage="vert")
+
+
+def _hlsl(meta: dict, interpolate: bool) -> bytes:
+    from bonevat.gpu.spirv import compile_hlsl
+
+    head = f"Texture2D<float4> bv_bones : register(t1);\n#define BV_INTERPOLATE {int(interpolate)}\n"
+    return compile_hlsl(head + specialize("hlsl", meta) + HLSL_MAIN, "main", stage="vert")
+
+
+def _baseline(name: str) -> bytes:
+    from bonevat.gpu.spirv import compile_glsl
+
+    src = resources.files("bonevat.shaders").joinpath("baselines", name).read_text()
+    return compile_glsl(
+        "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n" + src, stage="vert"
+    )
+
+
+def shader_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
+    """Rows of the cost table: {shader, language, interpolation, fetches, instructions}."""
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        for interpolate in (True, False):
+            for language, build in (("GLSL", _glsl), ("HLSL", _hlsl)):
+                fetches, instructions = _measure(build(meta, interpolate))
+                rows.append(
+                    {
+                        "shader": f"bonevat {mode}",
+                        "language": language,
+                        "interpolation": interpolate,
+                        "fetches": fetches,
+                        "instructions": instructions,
+                    }
+                )
+    for label, name, interpolate in (
+        ("matrix-palette skinning (engine skinned mesh)", "palette_skinning.glsl", False),
+        ("classic vertex VAT", "vertex_vat.glsl", True),
+    ):
+        fetches, instructions = _measure(_baseline(name))
+        rows.append(
+            {
+                "shader": label,
+                "language": "GLSL",
+                "interpolation": interpolate,
+                "fetches": fetches,
+                "instructions": instructions,
+            }
+        )
+    return rows
+
+
+def stats_table(rows: list[dict]) -> str:
+    lines = [
+        "| shader | language | frame interpolation | texel fetches / vertex | SPIR-V instructions |",
+        "|---|---|---|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | "
+            f"{r['fetches']} | {r['instructions']} |"
+        )
+    return "\n".join(lines)
