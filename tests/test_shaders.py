@@ -9,7 +9,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import ASSET_NAMES, asset, need_tool
+from conftest import ASSET_NAMES, ROOT, asset, need_tool
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import SKINNERS, evaluate, unpack_influences
@@ -202,3 +202,29 @@ def test_emitted_shaders_compile_as_engines_use_them(bakes, tmp_path, mode):
     compile_hlsl("Texture2D<float4> bv_bones : register(t1);\n" + hlsl + HLSL_VERTEX, "main", stage="vert")
     wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
     compile_wgsl("@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + wgsl + WGSL_VERTEX)
+
+
+def test_shader_stats_fetch_counts_follow_the_texel_layouts(bakes):
+    """Fetches per vertex, from compiled SPIR-V, are what each layout implies: per influence, its
+    texels once per blended frame, plus the pivot row where the mode uses one."""
+    _gpu()
+    from bonevat.encode.layout import TEXEL_LAYOUTS
+    from bonevat.shaders.stats import shader_stats
+
+    metas = {m: json.loads((bakes["CesiumMan", m] / "bonevat.json").read_text()) for m in MODES}
+    rows = shader_stats(metas)
+    for r in rows:
+        if not r["shader"].startswith("bonevat "):
+            continue
+        spec = TEXEL_LAYOUTS[r["shader"].split()[1]]
+        frames = 2 if r["interpolation"] else 1
+        assert r["fetches"] == 4 * (spec.texels_per_bone * frames + spec.pivot), r
+        assert r["instructions"] > 0
+    baselines = {r["shader"]: r["fetches"] for r in rows if not r["shader"].startswith("bonevat ")}
+    assert list(baselines.values()) == [16, 4]
+    committed = (ROOT / "docs" / "shader-stats.md").read_text()
+    for r in rows:
+        assert (
+            f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | {r['fetches']} |"
+            in committed
+        )
