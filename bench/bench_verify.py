@@ -10,15 +10,19 @@ shaders' arithmetic. Reference: float64 4×4 matrices blended per vertex (what v
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
 from bonevat.anim.transforms import compose_trs
 from bonevat.decode import skin_lbs, skin_matrices
 from bonevat.encode.bones import encode_lbs
+
+SECTION = "## Decoder and reference throughput (verify)"
 
 
 def run(vertices: int, frames: int, bones: int, repeat: int) -> dict:
@@ -56,18 +60,29 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=64)
     ap.add_argument("--bones", type=int, default=64)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
     args = ap.parse_args()
     res = run(args.vertices, args.frames, args.bones, args.repeat)
-    print(
-        f"{args.vertices} vertices × 4 influences × {args.frames} frames, {args.bones} bones; "
-        f"numpy {np.__version__}, {platform.processor() or platform.machine()}"
-    )
-    print("| path | median s | vertex-influence evaluations / s |")
-    print("|---|---:|---:|")
+    lines = [
+        SECTION,
+        "",
+        f"`python bench/bench_verify.py --write docs/benchmarks.md`: {args.vertices} vertices × 4 influences "
+        f"× {args.frames} frames of a {args.bones}-bone rig, both paths side by side in one run, medians of "
+        f"{args.repeat}; numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} logical cores.",
+        "",
+        "| path | median s | vertex-influence evaluations / s | ratio |",
+        "|---|---:|---:|---:|",
+    ]
     base = None
     for label, (med, rate) in res.items():
         base = base or rate
-        print(f"| {label} | {med:.3f} | {rate:,.0f} ({rate / base:.2f}×) |")
+        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.write:
+        old = args.write.read_text() if args.write.exists() else ""
+        head = old.split(SECTION)[0].rstrip()
+        args.write.write_text((head + "\n\n" if head else "") + text)
 
 
 if __name__ == "__main__":

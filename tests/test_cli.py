@@ -156,7 +156,12 @@ def test_rebake_replaces_an_earlier_bake(tmp_path, capsys):
     out_dir = tmp_path / "out"
     assert run(capsys, "bake", src, "-o", out_dir, "--name", "first")[0] == 0
     assert run(capsys, "bake", src, "-o", out_dir, "--name", "second")[0] == 0
-    assert sorted(p.name for p in out_dir.iterdir()) == ["bonevat.json", "second.exr", "second.glb", "shaders"]
+    assert sorted(p.name for p in out_dir.iterdir()) == [
+        "bonevat.json",
+        "second.exr",
+        "second.glb",
+        "shaders",
+    ]
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 

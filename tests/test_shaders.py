@@ -4,6 +4,7 @@ every vertex of each shared asset as the numpy decoder does."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 
@@ -202,6 +203,29 @@ def test_emitted_shaders_compile_as_engines_use_them(bakes, tmp_path, mode):
     compile_hlsl("Texture2D<float4> bv_bones : register(t1);\n" + hlsl + HLSL_VERTEX, "main", stage="vert")
     wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
     compile_wgsl("@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + wgsl + WGSL_VERTEX)
+    # three.js: its module's GLSL, assembled the way applyBonevat patches a material
+    js = (folder / meta["shaders"]["threejs"]).read_text()
+    chunks = dict(re.findall(r"export const (\w+) = /\* glsl \*/ `(.*?)`;", js, flags=re.S))
+    three = f"""#version 300 es
+precision highp float;
+precision highp int;
+#define attribute in
+in vec3 position;
+in vec3 normal;
+in vec4 color;
+{chunks["bonevatParsVertex"]}
+void main() {{
+    vec3 objectNormal = normal;
+    {chunks["bonevatSkinNormalVertex"]}
+    vec3 transformed = position;
+    {chunks["bonevatSkinningVertex"]}
+    gl_Position = vec4(transformed + 0.0 * objectNormal, 1.0);
+}}
+"""
+    three_file = tmp_path / "bonevat_three.vert"
+    three_file.write_text(three)
+    proc = subprocess.run([shutil.which("glslangValidator"), str(three_file)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 def test_shader_stats_fetch_counts_follow_the_texel_layouts(bakes):

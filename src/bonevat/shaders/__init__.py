@@ -72,12 +72,28 @@ def specialize(language: str, meta: dict) -> str:
     return text
 
 
+THREE_JS = "bonevat_three.js"
+
+
+def three_js(meta: dict) -> str:
+    """The three.js integration module: the GLSL library and the chunks that replace three.js's
+    skinning, with an ``applyBonevat(material, texture)`` helper."""
+    glsl = specialize("glsl", meta).replace("`", "'").replace("\\", "\\\\")
+    text = template(THREE_JS).replace("@GLSL@", glsl)
+    for key, value in (("VERSION", __version__), ("NAME", meta["name"]), ("MODE", meta["mode"])):
+        text = text.replace(f"@{key}@", value)
+    return text
+
+
 def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
-    """Write every language's shader into ``folder``; returns {language: file name}."""
+    """Write every language's shader and the three.js module into ``folder``; returns
+    {language: file name}."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = {}
     for language, (_, name, _) in LANGUAGES.items():
         (folder / name).write_text(specialize(language, meta))
         out[language] = name
+    (folder / THREE_JS).write_text(three_js(meta))
+    out["threejs"] = THREE_JS
     return out
