@@ -16,6 +16,10 @@ ASSET_NAMES = ["RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive"]
 IN_CI = os.environ.get("CI", "").lower() == "true"
 
 
+def pytest_addoption(parser):
+    parser.addoption("--regen-golden", action="store_true", help="rewrite the golden images in tests/golden")
+
+
 def need_tool(available: bool, what: str) -> None:
     """Skip when a tool is missing on a developer machine; fail under CI=true."""
     if not available:

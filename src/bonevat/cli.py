@@ -220,6 +220,51 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
     click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
 
 
+@cli.command("preview")
+@click.argument("folder", type=click.Path(file_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="A .png for one frame, a .gif for --frames > 1.",
+)
+@click.option("--count", type=click.IntRange(min=1), default=400, show_default=True, help="Instances.")
+@click.option(
+    "--time", "t", type=float, default=0.0, show_default=True, help="Scene time of the first frame."
+)
+@click.option("--frames", type=click.IntRange(min=1), default=1, show_default=True, help="Frames to render.")
+@click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=15.0, show_default=True)
+@click.option("--size", default="1280x720", show_default=True, help="WIDTHxHEIGHT in pixels.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Varies clips' start and speed.")
+def preview_cmd(folder, output, count, t, frames, fps, size, seed):
+    """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
+    import sys
+
+    from tqdm import tqdm
+
+    from bonevat.render.preview import PreviewOptions, render, save
+
+    try:
+        width, height = (int(x) for x in size.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"{size!r} is not WIDTHxHEIGHT", param_hint="--size") from None
+    options = PreviewOptions(
+        count=count, width=width, height=height, time=t, frames=frames, fps=fps, seed=seed
+    )
+    with tqdm(
+        total=frames,
+        desc="rendering",
+        unit="frame",
+        file=sys.stderr,
+        disable=frames < 2 or not sys.stderr.isatty(),
+        leave=False,
+    ) as bar:
+        images = render(folder, options, progress=bar.update)
+    save(images, output, fps)
+    click.echo(f"wrote {output}: {count} instances, {frames} frame(s) of {width}×{height}")
+
+
 @cli.command("shader-stats")
 @click.option(
     "--write",

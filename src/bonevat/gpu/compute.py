@@ -143,6 +143,11 @@ def _device():
     return adapter, device
 
 
+def device_and_adapter():
+    """(adapter, device) shared by every GPU use in the process (see :func:`gpu_available`)."""
+    return _device()
+
+
 def compile_wgsl(code: str) -> None:
     """Compile and validate WGSL with wgpu's own compiler (naga); raises GpuError with its message."""
     _, device = _device()

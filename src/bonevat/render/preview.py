@@ -1,0 +1,266 @@
+"""``bonevat preview``: a crowd of instances of a bake, rendered headless through wgpu.
+
+Each instance plays its own clip, start time and speed from instance data; the vertex stage is the
+bake's own WGSL (``bonevat.shaders.specialize("wgsl", meta)``), not a copy. The camera frames the
+crowd from the clips' bounds. On a machine with no GPU wgpu renders on Mesa's lavapipe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from bonevat.errors import InputError
+from bonevat.io.bake_reader import BakeFiles, read_bake
+from bonevat.shaders import specialize
+
+COLOR_FORMAT = "rgba8unorm-srgb"
+DEPTH_FORMAT = "depth32float"
+
+
+@dataclass(frozen=True)
+class PreviewOptions:
+    """count : instances on a square grid; time : scene seconds of the (first) frame;
+    frames, fps : an animation of that many frames; seed : the instances' clips and timing."""
+
+    count: int = 400
+    width: int = 1280
+    height: int = 720
+    time: float = 0.0
+    frames: int = 1
+    fps: float = 15.0
+    seed: int = 0
+
+
+def preview_wgsl(meta: dict) -> str:
+    """The preview module: the bake's WGSL library followed by the preview's own stages."""
+    own = resources.files("bonevat.render").joinpath("preview.wgsl").read_text()
+    return specialize("wgsl", meta) + "\n" + own
+
+
+def crowd(meta: dict, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Instance data: offsets (N, 4) float32 (grid origin xyz, tint) and playback (N, 4) float32
+    (clip, start, speed, loop). Clips cycle over the instances; start and speed vary by ``seed``."""
+    rng = np.random.default_rng(seed)
+    lo = np.min([c["bounds"]["min"] for c in meta["clips"]], axis=0)
+    hi = np.max([c["bounds"]["max"] for c in meta["clips"]], axis=0)
+    spacing = 1.25 * max(hi[0] - lo[0], hi[2] - lo[2], 1e-6)
+    side = math.ceil(math.sqrt(count))
+    i = np.arange(count)
+    gx, gz = i % side - (side - 1) / 2, i // side - (side - 1) / 2
+    offsets = np.stack([gx * spacing, np.zeros(count), gz * spacing, i % 4], axis=1).astype(np.float32)
+    clips = len(meta["clips"])
+    periods = np.array([max(c["loop_period"], 1e-6) for c in meta["clips"]])
+    clip = i % clips
+    playback = np.stack(
+        [clip, -rng.uniform(0, 1, count) * periods[clip], rng.uniform(0.8, 1.2, count), np.ones(count)],
+        axis=1,
+    ).astype(np.float32)
+    return offsets, playback
+
+
+def look_at_crowd(meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float = 40.0) -> np.ndarray:
+    """(4, 4) view-projection (row-major, column vectors) framing every instance's clip bounds."""
+    lo = np.min([c["bounds"]["min"] for c in meta["clips"]], axis=0) + offsets[:, :3].min(axis=0)
+    hi = np.max([c["bounds"]["max"] for c in meta["clips"]], axis=0) + offsets[:, :3].max(axis=0)
+    center = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
+    fov = math.radians(fov_deg)
+    # the bounding sphere seen from 30° above the horizon; a crowd is flat, so 0.8 of it fills the view
+    fit = 0.8 * radius / math.tan(fov / 2) / min(1.0, aspect)
+    eye = center + fit * np.array([0.0, 0.55, 1.0]) / np.linalg.norm([0.0, 0.55, 1.0])
+    f = (center - eye) / np.linalg.norm(center - eye)
+    s = np.cross(f, [0.0, 1.0, 0.0])
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
+    view[:3, 3] = -view[:3, :3] @ eye
+    near, far = max(fit - 2 * radius, fit * 0.01), fit + 2 * radius
+    t = 1.0 / math.tan(fov / 2)
+    proj = np.zeros((4, 4))
+    proj[0, 0], proj[1, 1] = t / aspect, t
+    proj[2, 2], proj[2, 3] = far / (near - far), near * far / (near - far)  # depth in [0, 1]
+    proj[3, 2] = -1.0
+    return proj @ view
+
+
+def mesh_buffers(files: BakeFiles) -> dict[str, np.ndarray]:
+    """Every encoded mesh in one vertex and one index array, attributes as the GPU reads them."""
+    cols = {k: [] for k in ("position", "normal", "color", "uv1", "uv2")}
+    indices, base = [], 0
+    for _, prims in files.meshes:
+        for p in prims:
+            v = len(p.positions)
+            cols["position"].append(p.positions)
+            cols["normal"].append(p.normals if p.normals is not None else np.zeros((v, 3), np.float32))
+            cols["color"].append(p.color)
+            cols["uv1"].append(p.uv1.astype(np.float16))  # engines store UVs as half floats
+            cols["uv2"].append((p.uv2 if p.uv2 is not None else np.zeros((v, 2))).astype(np.float16))
+            idx = p.indices if p.indices is not None else np.arange(v - v % 3)
+            indices.append(idx.astype(np.uint32) + base)
+            base += v
+    out = {k: np.ascontiguousarray(np.concatenate(v)) for k, v in cols.items()}
+    out["indices"] = np.ascontiguousarray(np.concatenate(indices))
+    return out
+
+
+VERTEX_LAYOUT = [
+    ("position", "float32x3"),
+    ("normal", "float32x3"),
+    ("color", "unorm8x4"),
+    ("uv1", "float16x2"),
+    ("uv2", "float16x2"),
+]
+
+
+def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progress=None) -> list[np.ndarray]:
+    """Render ``options.frames`` frames of the crowd → list of (height, width, 4) uint8 images."""
+    import wgpu
+
+    from bonevat.gpu.compute import device_and_adapter
+
+    files = read_bake(folder)
+    meta = files.meta
+    if meta["mode"] not in ("lbs", "matrix", "dqs"):
+        raise InputError(folder, f"mode '{meta['mode']}' has no preview")
+    _, device = device_and_adapter()
+    mesh = mesh_buffers(files)
+    offsets, playback = crowd(meta, options.count, options.seed)
+    usage = wgpu.BufferUsage
+
+    def buffer(array, use):
+        return device.create_buffer_with_data(data=np.ascontiguousarray(array).tobytes(), usage=use)
+
+    vbufs = [buffer(mesh[name], usage.VERTEX) for name, _ in VERTEX_LAYOUT]
+    ibuf = buffer(mesh["indices"], usage.INDEX)
+    inst = buffer(np.concatenate([offsets, playback], axis=1), usage.VERTEX)
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    fmt = "rgba16float" if image.dtype == np.float16 else "rgba32float"
+    tex = device.create_texture(
+        size=(image.shape[1], image.shape[0], 1),
+        format=fmt,
+        usage=wgpu.TextureUsage.TEXTURE_BINDING | wgpu.TextureUsage.COPY_DST,
+    )
+    device.queue.write_texture(
+        {"texture": tex, "mip_level": 0, "origin": (0, 0, 0)},
+        image.tobytes(),
+        {"offset": 0, "bytes_per_row": image.shape[1] * 4 * image.itemsize, "rows_per_image": image.shape[0]},
+        (image.shape[1], image.shape[0], 1),
+    )
+    ubuf = device.create_buffer(size=96, usage=usage.UNIFORM | usage.COPY_DST)
+    layout = device.create_bind_group_layout(
+        entries=[
+            {
+                "binding": 0,
+                "visibility": wgpu.ShaderStage.VERTEX | wgpu.ShaderStage.FRAGMENT,
+                "buffer": {"type": "uniform"},
+            },
+            {
+                "binding": 1,
+                "visibility": wgpu.ShaderStage.VERTEX,
+                "texture": {"sample_type": "unfilterable-float", "view_dimension": "2d"},
+            },
+        ]
+    )
+    group = device.create_bind_group(
+        layout=layout,
+        entries=[
+            {"binding": 0, "resource": {"buffer": ubuf, "offset": 0, "size": 96}},
+            {"binding": 1, "resource": tex.create_view()},
+        ],
+    )
+    module = device.create_shader_module(code=preview_wgsl(meta))
+    buffers = [
+        {
+            "array_stride": np.dtype(mesh[name].dtype).itemsize * mesh[name].shape[1],
+            "step_mode": "vertex",
+            "attributes": [{"format": f, "offset": 0, "shader_location": i}],
+        }
+        for i, (name, f) in enumerate(VERTEX_LAYOUT)
+    ]
+    buffers.append(
+        {
+            "array_stride": 32,
+            "step_mode": "instance",
+            "attributes": [
+                {"format": "float32x4", "offset": 0, "shader_location": 5},
+                {"format": "float32x4", "offset": 16, "shader_location": 6},
+            ],
+        }
+    )
+    pipeline = device.create_render_pipeline(
+        layout=device.create_pipeline_layout(bind_group_layouts=[layout]),
+        vertex={"module": module, "entry_point": "vs_main", "buffers": buffers},
+        fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
+        primitive={"topology": "triangle-list", "cull_mode": "none"},
+        depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
+    )
+    size = (options.width, options.height, 1)
+    color = device.create_texture(
+        size=size, format=COLOR_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT | wgpu.TextureUsage.COPY_SRC
+    )
+    depth = device.create_texture(size=size, format=DEPTH_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT)
+    view_proj = look_at_crowd(meta, offsets, options.width / options.height)
+    frames = []
+    for k in range(options.frames):
+        t = options.time + k / options.fps
+        uniform = np.zeros(24, np.float32)
+        uniform[:16] = view_proj.T.ravel()  # WGSL matrices are column-major
+        uniform[16:20] = [0.4, 0.9, 0.5, 0.25]
+        uniform[20] = t
+        device.queue.write_buffer(ubuf, 0, uniform.tobytes())
+        encoder = device.create_command_encoder()
+        rp = encoder.begin_render_pass(
+            color_attachments=[
+                {
+                    "view": color.create_view(),
+                    "load_op": "clear",
+                    "store_op": "store",
+                    "clear_value": (0.93, 0.94, 0.96, 1.0),
+                }
+            ],
+            depth_stencil_attachment={
+                "view": depth.create_view(),
+                "depth_load_op": "clear",
+                "depth_store_op": "store",
+                "depth_clear_value": 1.0,
+            },
+        )
+        rp.set_pipeline(pipeline)
+        rp.set_bind_group(0, group)
+        for i, vb in enumerate(vbufs):
+            rp.set_vertex_buffer(i, vb)
+        rp.set_vertex_buffer(len(vbufs), inst)
+        rp.set_index_buffer(ibuf, "uint32")
+        rp.draw_indexed(len(mesh["indices"]), options.count)
+        rp.end()
+        device.queue.submit([encoder.finish()])
+        data = device.queue.read_texture(
+            {"texture": color, "mip_level": 0, "origin": (0, 0, 0)},
+            {"offset": 0, "bytes_per_row": options.width * 4},
+            size,
+        )
+        frames.append(np.frombuffer(data, np.uint8).reshape(options.height, options.width, 4).copy())
+        if progress:
+            progress(1)
+    return frames
+
+
+def save(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
+    """PNG for one frame, animated GIF for several (Pillow)."""
+    from PIL import Image
+
+    path = Path(path)
+    images = [Image.fromarray(f[..., :3]) for f in frames]
+    if path.suffix.lower() == ".gif":
+        images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    elif len(images) == 1 and path.suffix.lower() == ".png":
+        images[0].save(path)
+    else:
+        raise InputError(path, "unsupported output", "write one frame to .png or several to .gif")
+    return path

@@ -1,0 +1,140 @@
+"""The crowd preview: a golden image on lavapipe, and a probe instance against the decoder."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT, need_tool
+
+from bonevat.cli import main
+from bonevat.decode import evaluate
+from bonevat.io.bake_reader import read_bake
+
+GOLDEN = ROOT / "tests" / "golden" / "demo_crowd.png"
+#: Rasterisers may differ on edge pixels and in the last bit of shading: the mean over the image
+#: stays within one 8-bit step, and at most 0.5% of pixels (silhouette edges) differ by more than
+#: an eighth of the range.
+MEAN_STEP = 1.0
+EDGE_SHARE = 0.005
+EDGE_STEP = 32
+
+
+def _gpu():
+    from bonevat.gpu.compute import gpu_available
+
+    ok, why = gpu_available()
+    need_tool(ok, f"a wgpu adapter (Mesa lavapipe: apt install mesa-vulkan-drivers): {why}")
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    assert main(["demo", "-o", str(out)]) == 0
+    return out
+
+
+def test_preview_matches_the_golden_image(demo, tmp_path, request):
+    _gpu()
+    from PIL import Image
+
+    from bonevat.render.preview import PreviewOptions, render
+
+    frame = render(demo, PreviewOptions(count=9, width=192, height=128, time=0.4))[0][..., :3]
+    if request.config.getoption("--regen-golden"):
+        Image.fromarray(frame).save(GOLDEN)
+        pytest.skip("golden image rewritten")
+    golden = np.asarray(Image.open(GOLDEN).convert("RGB"))
+    diff = np.abs(frame.astype(int) - golden.astype(int))
+    if diff.mean() > MEAN_STEP or (diff.max(axis=2) > EDGE_STEP).mean() > EDGE_SHARE:
+        Image.fromarray(np.clip(diff * 4, 0, 255).astype(np.uint8)).save(tmp_path / "diff.png")
+        Image.fromarray(frame).save(tmp_path / "render.png")
+        pytest.fail(f"preview differs from {GOLDEN.name}: mean {diff.mean():.2f}, see {tmp_path}/diff.png")
+    # and the crowd is actually there: the image is not just the background
+    assert (np.abs(frame.astype(int) - frame[0, 0].astype(int)).max(axis=2) > EDGE_STEP).mean() > 0.02
+
+
+PROBE = """
+@group(0) @binding(2) var<storage, read> p_pos: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> p_nrm: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> p_col: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> p_uv: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> p_inst: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> p_out: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= arrayLength(&p_pos)) {
+        return;
+    }
+    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
+    p_out[i] = vec4<f32>(preview_world(v, view.params.x).position, 1.0);
+}
+"""
+
+
+def test_probe_instance_vertices_match_the_decoder(demo):
+    """The preview's own vertex function, for one instance, against the decoder plus its offset."""
+    _gpu()
+    from bonevat.gpu.compute import run_compute
+    from bonevat.render.preview import crowd, mesh_buffers, preview_wgsl
+
+    files = read_bake(demo)
+    meta = files.meta
+    m = mesh_buffers(files)
+    offsets, playback = crowd(meta, 9, seed=0)
+    k, scene_time = 7, 1.3
+    count = len(m["position"])
+    pad = np.zeros((count, 1), np.float32)
+    inputs = [
+        np.hstack([m["position"], pad + 1]),
+        np.hstack([m["normal"], pad]),
+        m["color"].astype(np.float32) / np.float32(255.0),
+        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
+        np.stack([offsets[k], playback[k]]),
+    ]
+    uniform = np.zeros(24, np.float32)
+    uniform[20] = scene_time
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    (got,) = run_compute(
+        preview_wgsl(meta) + PROBE,
+        "probe",
+        storage_in=inputs,
+        storage_out=[((count, 4), np.float32)],
+        uniform=uniform.tobytes(),
+        texture=image,
+        workgroups=-(-count // 64),
+    )
+    clip, start, speed = int(playback[k, 0]), float(playback[k, 1]), float(playback[k, 2])
+    want, _ = evaluate(files, clip, (scene_time - start) * speed, loop=True)
+    want = want + offsets[k, :3]
+    diag = max(item["diagonal"] for item in meta["meshes"]["items"])
+    # float32 on both sides, the same arithmetic: as for the shaders against the decoder
+    assert np.abs(got[:, :3] - want).max() / diag <= 1e-5
+
+
+def test_preview_cli_writes_png_and_gif(demo, tmp_path):
+    _gpu()
+    from PIL import Image
+
+    assert main(["preview", str(demo), "-o", str(tmp_path / "c.png"), "--count", "4", "--size", "96x64"]) == 0
+    assert Image.open(tmp_path / "c.png").size == (96, 64)
+    assert (
+        main(
+            [
+                "preview",
+                str(demo),
+                "-o",
+                str(tmp_path / "c.gif"),
+                "--count",
+                "4",
+                "--size",
+                "96x64",
+                "--frames",
+                "3",
+            ]
+        )
+        == 0
+    )
+    assert Image.open(tmp_path / "c.gif").n_frames == 3
+    assert main(["preview", str(demo), "-o", str(tmp_path / "c.png"), "--size", "big"]) == 2
