@@ -1,0 +1,423 @@
+"""The side-by-side crowd benchmark: bone VAT (every mode, interpolation on and off), classic
+vertex VAT and CPU-posed skeletal skinning, on the same scene, in one run.
+
+    python bench/bench_crowd.py [--asset CesiumMan] [--counts 100,1000,5000] [--write docs/benchmarks.md]
+
+Each contender draws N instances of the asset's encoded mesh, each playing its own clip, start and
+speed, into a 640×360 target. Per frame: CPU time (pose evaluation and upload, for skeletal, plus
+command encoding and submission), frame time (until the device reports the work done), their
+difference as GPU time, and bytes uploaded; memory is what the contender keeps on the GPU. Medians
+over the measured frames after warm-up. Which device produced them is printed: on Mesa lavapipe the
+"GPU" is the CPU, so ratios speak of shader cost, not of memory bandwidth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import evaluate
+from bonevat.io.bake_reader import read_bake
+from bonevat.io.gltf_reader import read_gltf
+from bonevat.output import write_bake
+from bonevat.render.preview import (
+    COLOR_FORMAT,
+    DEPTH_FORMAT,
+    VERTEX_LAYOUT,
+    crowd,
+    look_at_crowd,
+    mesh_buffers,
+)
+from bonevat.render.preview import preview_wgsl
+from bonevat.rig import build_character
+from bonevat.sample import sample_deltas
+from bonevat.shaders import specialize
+
+ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
+SECTION = "## Crowd rendering: bone VAT against vertex VAT and skeletal skinning"
+WIDTH, HEIGHT = 640, 360
+
+COMMON = """
+struct View { view_proj: mat4x4<f32>, light: vec4<f32>, params: vec4<f32> }
+@group(0) @binding(0) var<uniform> view: View;
+struct VertexIn {
+    @builtin(vertex_index) index: u32,
+    @location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) color: vec4<f32>,
+    @location(3) uv1: vec2<f32>, @location(4) uv2: vec2<f32>,
+    @location(5) offset: vec4<f32>, @location(6) playback: vec4<f32>,
+    @builtin(instance_index) instance: u32,
+}
+struct VertexOut { @builtin(position) clip_position: vec4<f32>, @location(0) normal: vec3<f32> }
+@fragment
+fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+    let lambert = max(dot(normalize(in.normal), normalize(view.light.xyz)), 0.0);
+    return vec4<f32>(vec3<f32>(0.7) * (0.25 + 0.75 * lambert), 1.0);
+}
+"""
+
+VERTEX_VAT = """
+@group(0) @binding(1) var vat_pos: texture_2d<f32>;
+@group(0) @binding(2) var vat_nrm: texture_2d<f32>;
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    let fr = bv_frame(i32(v.playback.x), bv_clip_time(view.params.x, v.playback.y, v.playback.z), true);
+    let x = i32(v.index);
+    let p = mix(textureLoad(vat_pos, vec2<i32>(x, fr.row_a - 1), 0), textureLoad(vat_pos, vec2<i32>(x, fr.row_b - 1), 0), fr.u);
+    let n = mix(textureLoad(vat_nrm, vec2<i32>(x, fr.row_a - 1), 0), textureLoad(vat_nrm, vec2<i32>(x, fr.row_b - 1), 0), fr.u);
+    var out: VertexOut;
+    out.clip_position = view.view_proj * vec4<f32>(p.xyz + v.offset.xyz, 1.0);
+    out.normal = n.xyz;
+    return out;
+}
+"""
+
+SKELETAL = """
+@group(0) @binding(1) var<storage, read> palette: array<vec4<f32>>;  // per instance, per bone: 3 rows
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    let bones = bv_bones_of(v.color, v.uv1, v.uv2);
+    let w = vec4<f32>(v.color.rgb, 1.0 - (v.color.r + v.color.g + v.color.b));
+    let base = i32(v.instance) * @BONES@ * 3;
+    var r0 = vec4<f32>(0.0);
+    var r1 = vec4<f32>(0.0);
+    var r2 = vec4<f32>(0.0);
+    for (var i = 0; i < 4; i++) {
+        let k = base + bones[i] * 3;
+        r0 += w[i] * palette[k];
+        r1 += w[i] * palette[k + 1];
+        r2 += w[i] * palette[k + 2];
+    }
+    let p4 = vec4<f32>(v.position, 1.0);
+    let p = vec3<f32>(dot(r0, p4), dot(r1, p4), dot(r2, p4));
+    let n = vec3<f32>(dot(r0.xyz, v.normal), dot(r1.xyz, v.normal), dot(r2.xyz, v.normal));
+    var out: VertexOut;
+    out.clip_position = view.view_proj * vec4<f32>(p + v.offset.xyz, 1.0);
+    out.normal = n;
+    return out;
+}
+"""
+
+
+class Scene:
+    """GPU state shared by the contenders: mesh, instances, targets."""
+
+    def __init__(self, files, count):
+        import wgpu
+
+        from bonevat.gpu.compute import device_and_adapter
+
+        self.adapter, self.device = device_and_adapter()
+        self.files, self.meta = files, files.meta
+        self.mesh = mesh_buffers(files)
+        self.offsets, self.playback = crowd(self.meta, count, seed=0)
+        self.count = count
+        d, usage = self.device, wgpu.BufferUsage
+        self.vbufs = [
+            d.create_buffer_with_data(data=self.mesh[n].tobytes(), usage=usage.VERTEX)
+            for n, _ in VERTEX_LAYOUT
+        ]
+        self.ibuf = d.create_buffer_with_data(data=self.mesh["indices"].tobytes(), usage=usage.INDEX)
+        self.inst = d.create_buffer_with_data(
+            data=np.concatenate([self.offsets, self.playback], axis=1).tobytes(), usage=usage.VERTEX
+        )
+        self.ubuf = d.create_buffer(size=96, usage=usage.UNIFORM | usage.COPY_DST | usage.COPY_SRC)
+        size = (WIDTH, HEIGHT, 1)
+        self.color = d.create_texture(
+            size=size, format=COLOR_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT
+        )
+        self.depth = d.create_texture(
+            size=size, format=DEPTH_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT
+        )
+        self.view_proj = look_at_crowd(self.meta, self.offsets, WIDTH / HEIGHT)
+        self.base_bytes = sum(self.mesh[n].nbytes for n in self.mesh) + self.count * 32 + 96
+
+    def texture(self, image):
+        import wgpu
+
+        fmt = "rgba16float" if image.dtype == np.float16 else "rgba32float"
+        tex = self.device.create_texture(
+            size=(image.shape[1], image.shape[0], 1),
+            format=fmt,
+            usage=wgpu.TextureUsage.TEXTURE_BINDING | wgpu.TextureUsage.COPY_DST,
+        )
+        self.device.queue.write_texture(
+            {"texture": tex, "mip_level": 0, "origin": (0, 0, 0)},
+            image.tobytes(),
+            {
+                "offset": 0,
+                "bytes_per_row": image.shape[1] * 8 if fmt == "rgba16float" else image.shape[1] * 16,
+                "rows_per_image": image.shape[0],
+            },
+            (image.shape[1], image.shape[0], 1),
+        )
+        return tex
+
+    def pipeline(self, code, resources):
+        """resources: list of (binding, layout entry, resource)."""
+        import wgpu
+
+        d = self.device
+        vis = wgpu.ShaderStage.VERTEX | wgpu.ShaderStage.FRAGMENT
+        entries = [{"binding": 0, "visibility": vis, "buffer": {"type": "uniform"}}]
+        entries += [{"binding": b, "visibility": wgpu.ShaderStage.VERTEX, **lay} for b, lay, _ in resources]
+        layout = d.create_bind_group_layout(entries=entries)
+        group = d.create_bind_group(
+            layout=layout,
+            entries=[
+                {"binding": 0, "resource": {"buffer": self.ubuf, "offset": 0, "size": 96}},
+                *({"binding": b, "resource": r} for b, _, r in resources),
+            ],
+        )
+        module = d.create_shader_module(code=code)
+        buffers = [
+            {
+                "array_stride": self.mesh[n].dtype.itemsize * self.mesh[n].shape[1],
+                "step_mode": "vertex",
+                "attributes": [{"format": f, "offset": 0, "shader_location": i}],
+            }
+            for i, (n, f) in enumerate(VERTEX_LAYOUT)
+        ]
+        buffers.append(
+            {
+                "array_stride": 32,
+                "step_mode": "instance",
+                "attributes": [
+                    {"format": "float32x4", "offset": 0, "shader_location": 5},
+                    {"format": "float32x4", "offset": 16, "shader_location": 6},
+                ],
+            }
+        )
+        pipe = d.create_render_pipeline(
+            layout=d.create_pipeline_layout(bind_group_layouts=[layout]),
+            vertex={"module": module, "entry_point": "vs_main", "buffers": buffers},
+            fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
+            primitive={"topology": "triangle-list", "cull_mode": "none"},
+            depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
+        )
+        return pipe, group
+
+    def frame(self, pipe, group, t, before=None):
+        """Draw one frame at time t; returns (cpu seconds, frame seconds, bytes uploaded)."""
+        t0 = time.perf_counter()
+        uploaded = before(t) if before else 0
+        uniform = np.zeros(24, np.float32)
+        uniform[:16] = self.view_proj.T.ravel()
+        uniform[16:20] = [0.4, 0.9, 0.5, 0.25]
+        uniform[20] = t
+        self.device.queue.write_buffer(self.ubuf, 0, uniform.tobytes())
+        enc = self.device.create_command_encoder()
+        rp = enc.begin_render_pass(
+            color_attachments=[
+                {
+                    "view": self.color.create_view(),
+                    "load_op": "clear",
+                    "store_op": "store",
+                    "clear_value": (1, 1, 1, 1),
+                }
+            ],
+            depth_stencil_attachment={
+                "view": self.depth.create_view(),
+                "depth_load_op": "clear",
+                "depth_store_op": "store",
+                "depth_clear_value": 1.0,
+            },
+        )
+        rp.set_pipeline(pipe)
+        rp.set_bind_group(0, group)
+        for i, vb in enumerate(self.vbufs):
+            rp.set_vertex_buffer(i, vb)
+        rp.set_vertex_buffer(len(self.vbufs), self.inst)
+        rp.set_index_buffer(self.ibuf, "uint32")
+        rp.draw_indexed(len(self.mesh["indices"]), self.count)
+        rp.end()
+        self.device.queue.submit([enc.finish()])
+        t1 = time.perf_counter()
+        # waits for the queue to finish (wgpu-py 0.32's on_submitted_work_done_sync fails in cffi)
+        self.device.queue.read_buffer(self.ubuf, 0, 4)
+        return t1 - t0, time.perf_counter() - t0, uploaded + 96
+
+
+def bone_vat(scene, interpolate):
+    code = preview_wgsl(scene.meta)
+    if not interpolate:
+        code = code.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    image = scene.files.texture.image.astype(np.float16 if scene.meta["precision"] == "half" else np.float32)
+    tex = scene.texture(image)
+    lay = {"texture": {"sample_type": "unfilterable-float", "view_dimension": "2d"}}
+    return scene.pipeline(code, [(1, lay, tex.create_view())]), None, image.nbytes
+
+
+def vertex_vat(scene):
+    """Classic vertex VAT: every vertex's position and normal at every frame (decoded from the bake
+    itself, so both VATs show the same animation), RGBA16F, one row per frame."""
+    files, meta = scene.files, scene.meta
+    pos, nrm = [], []
+    for ci, clip in enumerate(meta["clips"]):
+        for f in range(clip["frames"]):
+            t = f / clip["rate"] if clip["rate"] else 0.0
+            p, n = evaluate(files, ci, t, loop=False, interpolate=False, normals=True)
+            pos.append(np.hstack([p, np.ones((len(p), 1), np.float32)]))
+            nrm.append(np.hstack([n, np.zeros((len(n), 1), np.float32)]))
+    pos = np.stack(pos).astype(np.float16)
+    nrm = np.stack(nrm).astype(np.float16)
+    lib = specialize("wgsl", meta).split("fn bv_fetch")[0]  # constants only: the clip table
+    frame_fns = specialize("wgsl", meta)
+    code = (
+        COMMON
+        + lib
+        + "\n"
+        + frame_fns[frame_fns.index("// Clip-local time") : frame_fns.index("fn bv_bones_of")]
+    )
+    code += VERTEX_VAT
+    lay = {"texture": {"sample_type": "unfilterable-float", "view_dimension": "2d"}}
+    tp, tn = scene.texture(pos), scene.texture(nrm)
+    return (
+        scene.pipeline(code, [(1, lay, tp.create_view()), (2, lay, tn.create_view())]),
+        None,
+        pos.nbytes + nrm.nbytes,
+    )
+
+
+def skeletal(scene, character, source_clips):
+    """Engines' skinned meshes: the CPU poses every instance every frame and uploads 3×4 bone
+    matrices; the GPU blends them (matrix-palette skinning)."""
+    import wgpu
+
+    meta, bones = scene.meta, character.skeleton.count
+    palette = scene.device.create_buffer(
+        size=scene.count * bones * 48, usage=wgpu.BufferUsage.STORAGE | wgpu.BufferUsage.COPY_DST
+    )
+    wgsl = specialize("wgsl", meta)
+    code = (
+        COMMON
+        + wgsl[: wgsl.index("fn bv_fetch")]
+        + wgsl[wgsl.index("fn bv_bones_of") : wgsl.index("fn bv_rotate")]
+    )
+    code += SKELETAL.replace("@BONES@", str(bones))
+    lay = {"buffer": {"type": "read-only-storage"}}
+    pipe = scene.pipeline(code, [(1, lay, {"buffer": palette, "offset": 0, "size": palette.size})])
+    clips = [next(c for c in source_clips if c.name == m["name"]) for m in meta["clips"]]
+    periods = np.array([max(c["loop_period"], 1e-6) for c in meta["clips"]])
+    clip_of = scene.playback[:, 0].astype(int)
+
+    def pose(t):
+        local = np.mod((t - scene.playback[:, 1]) * scene.playback[:, 2], periods[clip_of])
+        mats = np.empty((scene.count, bones, 3, 4), np.float32)
+        for ci, clip in enumerate(clips):
+            sel = np.flatnonzero(clip_of == ci)
+            if len(sel):
+                times = clip.start + np.minimum(local[sel], clip.duration)
+                mats[sel] = sample_deltas(character, clip, times)[:, :, :3, :]
+        scene.device.queue.write_buffer(palette, 0, mats.tobytes())
+        return mats.nbytes
+
+    return pipe, pose, palette.size
+
+
+def measure(scene, pipe, group, before, frames, warmup=2):
+    rows = []
+    for k in range(warmup + frames):
+        r = scene.frame(pipe, group, 0.5 + k / 30.0, before)
+        if k >= warmup:
+            rows.append(r)
+    cpu = statistics.median(r[0] for r in rows)
+    frame = statistics.median(r[1] for r in rows)
+    return {
+        "cpu_ms": 1e3 * cpu,
+        "frame_ms": 1e3 * frame,
+        "gpu_ms": 1e3 * max(frame - cpu, 0.0),
+        "upload": int(statistics.median(r[2] for r in rows)),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--asset", default="CesiumMan")
+    ap.add_argument("--counts", default="100,1000,5000")
+    ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--write", type=Path)
+    args = ap.parse_args()
+    src = ASSETS / f"{args.asset}.glb"
+    character = build_character(read_gltf(src))
+    source_clips = character.scene.clips
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        bakes = {
+            m: read_bake(write_bake(bake(src, BakeOptions(mode=m)), Path(tmp) / m))
+            for m in ("lbs", "matrix", "dqs")
+        }
+        for n in (int(x) for x in args.counts.split(",")):
+            for mode, files in bakes.items():
+                for interp in (True, False):
+                    scene = Scene(files, n)
+                    (pipe, group), before, mem = bone_vat(scene, interp)
+                    r = measure(scene, pipe, group, before, args.frames)
+                    results.append(
+                        {
+                            "N": n,
+                            "contender": f"bone VAT {mode}" + ("" if interp else ", no interpolation"),
+                            "memory": mem + scene.base_bytes,
+                            **r,
+                        }
+                    )
+                    print(results[-1], flush=True)
+            scene = Scene(bakes["lbs"], n)
+            (pipe, group), before, mem = vertex_vat(scene)
+            results.append(
+                {
+                    "N": n,
+                    "contender": "vertex VAT",
+                    "memory": mem + scene.base_bytes,
+                    **measure(scene, pipe, group, before, args.frames),
+                }
+            )
+            print(results[-1], flush=True)
+            (pipe, group), before, mem = skeletal(scene, character, source_clips)
+            results.append(
+                {
+                    "N": n,
+                    "contender": "skeletal (CPU pose + upload)",
+                    "memory": mem + scene.base_bytes,
+                    **measure(scene, pipe, group, before, args.frames),
+                }
+            )
+            print(results[-1], flush=True)
+    from bonevat.gpu.compute import gpu_available
+
+    device = gpu_available()[1]
+    lines = [
+        SECTION,
+        "",
+        f"`python bench/bench_crowd.py --asset {args.asset} --counts {args.counts} --write "
+        f"docs/benchmarks.md` on **{device}**, {WIDTH}×{HEIGHT}, medians of {args.frames} frames after 2 of "
+        "warm-up. On lavapipe the GPU is the CPU: GPU and frame times measure shader and rasteriser cost on "
+        "CPU cores, not a GPU's bandwidth; rerun the same command on a machine with a GPU for those.",
+        "",
+        "| N | contender | CPU ms/frame | GPU ms/frame | frame ms | × skeletal frame | uploaded B/frame | GPU memory B |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for n in sorted({r["N"] for r in results}):
+        group = [r for r in results if r["N"] == n]
+        skel = next(r for r in group if r["contender"].startswith("skeletal"))
+        for r in group:
+            lines.append(
+                f"| {n} | {r['contender']} | {r['cpu_ms']:.2f} | {r['gpu_ms']:.1f} | {r['frame_ms']:.1f} | "
+                f"{r['frame_ms'] / skel['frame_ms']:.2f} | {r['upload']:,} | {r['memory']:,} |"
+            )
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.write:
+        old = args.write.read_text() if args.write.exists() else ""
+        head, _, tail = old.partition(SECTION)
+        rest = tail[tail.find("\n## ", 1) :] if "\n## " in tail else ""
+        args.write.write_text(head.rstrip() + "\n\n" + text + rest)
+
+
+if __name__ == "__main__":
+    main()
