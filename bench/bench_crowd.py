@@ -33,8 +33,8 @@ from bonevat.render.preview import (
     crowd,
     look_at_crowd,
     mesh_buffers,
+    preview_wgsl,
 )
-from bonevat.render.preview import preview_wgsl
 from bonevat.rig import build_character
 from bonevat.sample import sample_deltas
 from bonevat.shaders import specialize
@@ -67,9 +67,10 @@ VERTEX_VAT = """
 @vertex
 fn vs_main(v: VertexIn) -> VertexOut {
     let fr = bv_frame(i32(v.playback.x), bv_clip_time(view.params.x, v.playback.y, v.playback.z), true);
-    let x = i32(v.index);
-    let p = mix(textureLoad(vat_pos, vec2<i32>(x, fr.row_a - 1), 0), textureLoad(vat_pos, vec2<i32>(x, fr.row_b - 1), 0), fr.u);
-    let n = mix(textureLoad(vat_nrm, vec2<i32>(x, fr.row_a - 1), 0), textureLoad(vat_nrm, vec2<i32>(x, fr.row_b - 1), 0), fr.u);
+    let a = vec2<i32>(i32(v.index), fr.row_a - 1);  // the vertex VAT has no pivot row
+    let b = vec2<i32>(i32(v.index), fr.row_b - 1);
+    let p = mix(textureLoad(vat_pos, a, 0), textureLoad(vat_pos, b, 0), fr.u);
+    let n = mix(textureLoad(vat_nrm, a, 0), textureLoad(vat_nrm, b, 0), fr.u);
     var out: VertexOut;
     out.clip_position = view.view_proj * vec4<f32>(p.xyz + v.offset.xyz, 1.0);
     out.normal = n.xyz;
@@ -399,7 +400,8 @@ def main() -> None:
         "warm-up. On lavapipe the GPU is the CPU: GPU and frame times measure shader and rasteriser cost on "
         "CPU cores, not a GPU's bandwidth; rerun the same command on a machine with a GPU for those.",
         "",
-        "| N | contender | CPU ms/frame | GPU ms/frame | frame ms | × skeletal frame | uploaded B/frame | GPU memory B |",
+        "| N | contender | CPU ms/frame | GPU ms/frame | frame ms | × skeletal frame | uploaded B/frame "
+        "| GPU memory B |",
         "|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for n in sorted({r["N"] for r in results}):
