@@ -138,3 +138,24 @@ def test_preview_cli_writes_png_and_gif(demo, tmp_path):
     )
     assert Image.open(tmp_path / "c.gif").n_frames == 3
     assert main(["preview", str(demo), "-o", str(tmp_path / "c.png"), "--size", "big"]) == 2
+
+
+def test_compare_shows_rig_vat_and_error_panels(demo, tmp_path):
+    _gpu()
+    from PIL import Image
+
+    from bonevat.render.compare import reference_crowd
+    from bonevat.render.preview import PreviewOptions
+
+    out = tmp_path / "cmp.png"
+    assert main(["preview", str(demo), "-o", str(out), "--count", "4", "--size", "96x64", "--compare"]) == 0
+    assert Image.open(out).size == (3 * 96, 64)
+    # the tint's figures: the rig against the decoder, within what verify measures between frames
+    from bonevat.verify import verify
+
+    report = verify(demo)
+    bound = max(report.overall("frames")["max_rel_error"], report.overall("midpoints")["max_rel_error"])
+    _, _, err, _, _ = reference_crowd(demo, PreviewOptions(count=4, time=0.0))
+    # at t = 0 every instance sits at its own offset into its clip: between frames, where the
+    # error is frame interpolation's, at most a few times the midpoint figure
+    assert np.isfinite(err).all() and err.max() <= 4 * bound

@@ -237,7 +237,12 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=15.0, show_default=True)
 @click.option("--size", default="1280x720", show_default=True, help="WIDTHxHEIGHT in pixels.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Varies clips' start and speed.")
-def preview_cmd(folder, output, count, t, frames, fps, size, seed):
+@click.option(
+    "--compare",
+    is_flag=True,
+    help="Three panels: the CPU-skinned rig, the bone VAT, and the rig tinted by their distance.",
+)
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -252,6 +257,16 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed):
     options = PreviewOptions(
         count=count, width=width, height=height, time=t, frames=frames, fps=fps, seed=seed
     )
+    if compare:
+        from bonevat.render.compare import render_compare
+
+        images = [
+            render_compare(folder, PreviewOptions(**{**options.__dict__, "time": t + k / fps}))
+            for k in range(frames)
+        ]
+        save(images, output, fps)
+        click.echo(f"wrote {output}: reference | bone VAT | error, {count} instances, {frames} frame(s)")
+        return
     with tqdm(
         total=frames,
         desc="rendering",

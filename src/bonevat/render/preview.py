@@ -200,55 +200,78 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
         primitive={"topology": "triangle-list", "cull_mode": "none"},
         depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
     )
-    size = (options.width, options.height, 1)
-    color = device.create_texture(
-        size=size, format=COLOR_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT | wgpu.TextureUsage.COPY_SRC
-    )
-    depth = device.create_texture(size=size, format=DEPTH_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT)
+    target = Target(device, options.width, options.height)
     view_proj = look_at_crowd(meta, offsets, options.width / options.height)
     frames = []
     for k in range(options.frames):
-        t = options.time + k / options.fps
-        uniform = np.zeros(24, np.float32)
-        uniform[:16] = view_proj.T.ravel()  # WGSL matrices are column-major
-        uniform[16:20] = [0.4, 0.9, 0.5, 0.25]
-        uniform[20] = t
-        device.queue.write_buffer(ubuf, 0, uniform.tobytes())
-        encoder = device.create_command_encoder()
+        device.queue.write_buffer(ubuf, 0, view_uniform(view_proj, options.time + k / options.fps))
+
+        def draw(rp):
+            rp.set_pipeline(pipeline)
+            rp.set_bind_group(0, group)
+            for i, vb in enumerate(vbufs):
+                rp.set_vertex_buffer(i, vb)
+            rp.set_vertex_buffer(len(vbufs), inst)
+            rp.set_index_buffer(ibuf, "uint32")
+            rp.draw_indexed(len(mesh["indices"]), options.count)
+
+        frames.append(target.render(draw))
+        if progress:
+            progress(1)
+    return frames
+
+
+def view_uniform(view_proj: np.ndarray, t: float) -> bytes:
+    """The View uniform of the preview's shaders: matrix (column-major, as WGSL reads it), light, time."""
+    uniform = np.zeros(24, np.float32)
+    uniform[:16] = view_proj.T.ravel()
+    uniform[16:20] = [0.4, 0.9, 0.5, 0.25]  # direction to the light, ambient share
+    uniform[20] = t
+    return uniform.tobytes()
+
+
+class Target:
+    """An offscreen colour + depth target that renders one frame and reads it back."""
+
+    def __init__(self, device, width: int, height: int):
+        import wgpu
+
+        self.device, self.size = device, (width, height, 1)
+        usage = wgpu.TextureUsage
+        self.color = device.create_texture(
+            size=self.size, format=COLOR_FORMAT, usage=usage.RENDER_ATTACHMENT | usage.COPY_SRC
+        )
+        self.depth = device.create_texture(size=self.size, format=DEPTH_FORMAT, usage=usage.RENDER_ATTACHMENT)
+
+    def render(self, draw) -> np.ndarray:
+        """Clear, call ``draw(render_pass)``, submit and read back → (height, width, 4) uint8."""
+        encoder = self.device.create_command_encoder()
         rp = encoder.begin_render_pass(
             color_attachments=[
                 {
-                    "view": color.create_view(),
+                    "view": self.color.create_view(),
                     "load_op": "clear",
                     "store_op": "store",
                     "clear_value": (0.93, 0.94, 0.96, 1.0),
                 }
             ],
             depth_stencil_attachment={
-                "view": depth.create_view(),
+                "view": self.depth.create_view(),
                 "depth_load_op": "clear",
                 "depth_store_op": "store",
                 "depth_clear_value": 1.0,
             },
         )
-        rp.set_pipeline(pipeline)
-        rp.set_bind_group(0, group)
-        for i, vb in enumerate(vbufs):
-            rp.set_vertex_buffer(i, vb)
-        rp.set_vertex_buffer(len(vbufs), inst)
-        rp.set_index_buffer(ibuf, "uint32")
-        rp.draw_indexed(len(mesh["indices"]), options.count)
+        draw(rp)
         rp.end()
-        device.queue.submit([encoder.finish()])
-        data = device.queue.read_texture(
-            {"texture": color, "mip_level": 0, "origin": (0, 0, 0)},
-            {"offset": 0, "bytes_per_row": options.width * 4},
-            size,
+        self.device.queue.submit([encoder.finish()])
+        width, height, _ = self.size
+        data = self.device.queue.read_texture(
+            {"texture": self.color, "mip_level": 0, "origin": (0, 0, 0)},
+            {"offset": 0, "bytes_per_row": width * 4},
+            self.size,
         )
-        frames.append(np.frombuffer(data, np.uint8).reshape(options.height, options.width, 4).copy())
-        if progress:
-            progress(1)
-    return frames
+        return np.frombuffer(data, np.uint8).reshape(height, width, 4).copy()
 
 
 def save(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
