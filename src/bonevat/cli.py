@@ -86,13 +86,13 @@ def bake_options(f):
     return f
 
 
-def _run_bake(source, output, **opts):
+def _run_bake(source, output, include_source=False, **opts):
     from bonevat.bake import bake
     from bonevat.output import write_bake
     from bonevat.report import bake_summary
 
     result = bake(source, _bake_options(**opts))
-    out = write_bake(result, output)
+    out = write_bake(result, output, include_source=include_source)
     click.echo(bake_summary(result, out))
     _warn(result.warnings)
 
@@ -117,7 +117,7 @@ def demo_cmd(output, **opts):
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "creature.glb"
         src.write_bytes(creature_glb())
-        _run_bake(src, output, **opts)
+        _run_bake(src, output, include_source=True, **opts)
 
 
 @cli.command("inspect")

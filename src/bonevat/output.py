@@ -15,12 +15,15 @@ from bonevat.shaders import emit_shaders
 
 METADATA_FILE = "bonevat.json"
 SHADER_FOLDER = "shaders"
+SOURCE_FOLDER = "source"
 
 
-def write_bake(result, out_dir: str | Path) -> Path:
+def write_bake(result, out_dir: str | Path, include_source: bool = False) -> Path:
     """Write ``result`` into ``out_dir`` (bonevat.json, <name>.exr, <name>.glb and shaders/ with the
     skinning shaders specialised for this bake); returns the folder.
 
+    include_source : copy the source file into the folder and record it by a relative path (the
+    demo does, since its source exists only while it bakes).
     An existing ``out_dir`` is replaced only if it is empty or holds an earlier bake.
     """
     out = Path(out_dir)
@@ -42,6 +45,11 @@ def write_bake(result, out_dir: str | Path) -> Path:
         )
         (tmp / files["meshes"]).write_bytes(glb)
         meta["shaders"] = {"folder": SHADER_FOLDER, **emit_shaders(meta, tmp / SHADER_FOLDER)}
+        if include_source:
+            src = Path(result.character.scene.path)
+            (tmp / SOURCE_FOLDER).mkdir()
+            shutil.copyfile(src, tmp / SOURCE_FOLDER / src.name)
+            meta["source"]["path"] = f"{SOURCE_FOLDER}/{src.name}"
         (tmp / METADATA_FILE).write_text(dumps(meta))
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")
@@ -54,3 +62,9 @@ def write_bake(result, out_dir: str | Path) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def source_path(folder: str | Path, meta: dict) -> Path:
+    """The recorded source of a bake: absolute, or relative to the bake folder."""
+    path = Path(meta["source"]["path"])
+    return path if path.is_absolute() else Path(folder) / path

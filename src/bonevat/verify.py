@@ -27,6 +27,7 @@ from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.io.gltf_reader import read_gltf
+from bonevat.output import source_path
 from bonevat.rig import build_character
 from bonevat.sample import frame_grid, sample_deltas
 
@@ -274,7 +275,7 @@ def verify(
     meta = files.meta
     mode = meta["mode"]
     encode = ENCODERS[mode]
-    src = Path(source) if source is not None else Path(meta["source"]["path"])
+    src = Path(source) if source is not None else source_path(folder, meta)
     scene = read_gltf(src)
     if source is None and scene.sha256 != meta["source"]["sha256"]:
         raise InputError(src, "has changed since the bake (sha256 differs)", "re-bake, or pass --source")

@@ -15,6 +15,7 @@ import numpy as np
 from bonevat.decode import evaluate
 from bonevat.io.bake_reader import read_bake
 from bonevat.io.gltf_reader import read_gltf
+from bonevat.output import source_path
 from bonevat.render.preview import PreviewOptions, Target, crowd, look_at_crowd, render, view_uniform
 from bonevat.rig import build_character
 from bonevat.sample import sample_deltas
@@ -43,7 +44,7 @@ def reference_crowd(folder, options: PreviewOptions, source: str | Path | None =
     """
     files = read_bake(folder)
     meta = files.meta
-    character = build_character(read_gltf(source or meta["source"]["path"]))
+    character = build_character(read_gltf(source or source_path(folder, meta)))
     offsets, playback = crowd(meta, options.count, options.seed)
     clips = {c.name: c for c in character.scene.clips}
     diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
