@@ -31,6 +31,8 @@ from bonevat.render.preview import (
     DEPTH_FORMAT,
     VERTEX_LAYOUT,
     crowd,
+    crowd_vertex_buffers,
+    lit_pipeline,
     look_at_crowd,
     mesh_buffers,
     preview_wgsl,
@@ -176,31 +178,7 @@ class Scene:
             ],
         )
         module = d.create_shader_module(code=code)
-        buffers = [
-            {
-                "array_stride": self.mesh[n].dtype.itemsize * self.mesh[n].shape[1],
-                "step_mode": "vertex",
-                "attributes": [{"format": f, "offset": 0, "shader_location": i}],
-            }
-            for i, (n, f) in enumerate(VERTEX_LAYOUT)
-        ]
-        buffers.append(
-            {
-                "array_stride": 32,
-                "step_mode": "instance",
-                "attributes": [
-                    {"format": "float32x4", "offset": 0, "shader_location": 5},
-                    {"format": "float32x4", "offset": 16, "shader_location": 6},
-                ],
-            }
-        )
-        pipe = d.create_render_pipeline(
-            layout=d.create_pipeline_layout(bind_group_layouts=[layout]),
-            vertex={"module": module, "entry_point": "vs_main", "buffers": buffers},
-            fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
-            primitive={"topology": "triangle-list", "cull_mode": "none"},
-            depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
-        )
+        pipe = lit_pipeline(d, module, layout, crowd_vertex_buffers(self.mesh))
         return pipe, group
 
     def frame(self, pipe, group, t, before=None):

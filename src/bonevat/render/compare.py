@@ -16,7 +16,15 @@ from bonevat.decode import evaluate
 from bonevat.io.bake_reader import read_bake
 from bonevat.io.gltf_reader import read_gltf
 from bonevat.output import source_path
-from bonevat.render.preview import PreviewOptions, Target, crowd, look_at_crowd, render, view_uniform
+from bonevat.render.preview import (
+    PreviewOptions,
+    Target,
+    crowd,
+    lit_pipeline,
+    look_at_crowd,
+    render,
+    view_uniform,
+)
 from bonevat.rig import build_character
 from bonevat.sample import sample_deltas
 from bonevat.verify import DEFAULT_TOLERANCE
@@ -92,7 +100,7 @@ def render_compare(folder, options: PreviewOptions, source=None, tolerance: floa
     import wgpu
 
     from bonevat.gpu.compute import device_and_adapter
-    from bonevat.render.preview import COLOR_FORMAT, DEPTH_FORMAT, mesh_buffers
+    from bonevat.render.preview import mesh_buffers
 
     positions, normals, errors, files, offsets = reference_crowd(folder, options, source)
     _, device = device_and_adapter()
@@ -128,13 +136,7 @@ def render_compare(folder, options: PreviewOptions, source=None, tolerance: floa
         }
         for i in range(3)
     ]
-    pipeline = device.create_render_pipeline(
-        layout=device.create_pipeline_layout(bind_group_layouts=[layout]),
-        vertex={"module": module, "entry_point": "vs_main", "buffers": attr},
-        fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
-        primitive={"topology": "triangle-list", "cull_mode": "none"},
-        depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
-    )
+    pipeline = lit_pipeline(device, module, layout, attr)
 
     def static(colors):
         bufs = [

@@ -175,31 +175,7 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
         ],
     )
     module = device.create_shader_module(code=preview_wgsl(meta))
-    buffers = [
-        {
-            "array_stride": np.dtype(mesh[name].dtype).itemsize * mesh[name].shape[1],
-            "step_mode": "vertex",
-            "attributes": [{"format": f, "offset": 0, "shader_location": i}],
-        }
-        for i, (name, f) in enumerate(VERTEX_LAYOUT)
-    ]
-    buffers.append(
-        {
-            "array_stride": 32,
-            "step_mode": "instance",
-            "attributes": [
-                {"format": "float32x4", "offset": 0, "shader_location": 5},
-                {"format": "float32x4", "offset": 16, "shader_location": 6},
-            ],
-        }
-    )
-    pipeline = device.create_render_pipeline(
-        layout=device.create_pipeline_layout(bind_group_layouts=[layout]),
-        vertex={"module": module, "entry_point": "vs_main", "buffers": buffers},
-        fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
-        primitive={"topology": "triangle-list", "cull_mode": "none"},
-        depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
-    )
+    pipeline = lit_pipeline(device, module, layout, crowd_vertex_buffers(mesh))
     target = Target(device, options.width, options.height)
     view_proj = look_at_crowd(meta, offsets, options.width / options.height)
     frames = []
@@ -219,6 +195,41 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
         if progress:
             progress(1)
     return frames
+
+
+def crowd_vertex_buffers(mesh: dict[str, np.ndarray]) -> list[dict]:
+    """Vertex buffer layouts of :data:`VERTEX_LAYOUT` (locations 0-4), then the instance buffer:
+    offset and playback, two vec4 at locations 5 and 6."""
+    buffers = [
+        {
+            "array_stride": mesh[name].dtype.itemsize * mesh[name].shape[1],
+            "step_mode": "vertex",
+            "attributes": [{"format": fmt, "offset": 0, "shader_location": i}],
+        }
+        for i, (name, fmt) in enumerate(VERTEX_LAYOUT)
+    ]
+    buffers.append(
+        {
+            "array_stride": 32,
+            "step_mode": "instance",
+            "attributes": [
+                {"format": "float32x4", "offset": 0, "shader_location": 5},
+                {"format": "float32x4", "offset": 16, "shader_location": 6},
+            ],
+        }
+    )
+    return buffers
+
+
+def lit_pipeline(device, module, bind_group_layout, buffers):
+    """A render pipeline onto :class:`Target`: ``vs_main`` / ``fs_main``, triangles, depth test."""
+    return device.create_render_pipeline(
+        layout=device.create_pipeline_layout(bind_group_layouts=[bind_group_layout]),
+        vertex={"module": module, "entry_point": "vs_main", "buffers": buffers},
+        fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
+        primitive={"topology": "triangle-list", "cull_mode": "none"},
+        depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
+    )
 
 
 def view_uniform(view_proj: np.ndarray, t: float) -> bytes:
