@@ -289,7 +289,6 @@ def verify(
     report = VerifyReport(str(folder), str(src), tolerance, mode=mode)
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
-    results_ref: list = []
     for ci, cm in enumerate(meta["clips"]):
         clip = by_name.get(cm["name"])
         if clip is None:
@@ -341,11 +340,11 @@ def verify(
                     if mv.normals64 is not None and np.any(mv.normals64):
                         nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, deltas)
                         acc["nerr"].append(_angle_deg(n5.astype(np.float64), nref))
-            results_ref = per_mesh if label == "frames" else results_ref
             results[label] = [
                 {
                     "err": np.concatenate(a["err"]),
                     "pos": np.concatenate(a["pos"]),
+                    "ref": np.concatenate(a["ref"]) if "ref" in a else None,
                     "steps": {s: np.concatenate(v) for s, v in a["steps"].items()},
                     "nerr": np.concatenate(a["nerr"]) if a["nerr"] else None,
                     "times": times,
@@ -374,7 +373,7 @@ def verify(
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
         if reference == "blender":
-            spec_frames.append((clip, t_frames, [np.concatenate(a["ref"]) for a in results_ref]))
+            spec_frames.append((clip, t_frames, [r["ref"] for r in results["frames"]]))
     if reference == "blender":
         report.blender = _against_blender(src, spec_frames, meshes)
     return report
