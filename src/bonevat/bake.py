@@ -6,12 +6,14 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from bonevat.accuracy import ClipError, VertexSet, clip_errors, diagonals, mesh_offsets
+from bonevat.combine import combine
 from bonevat.decode import skin_matrices, unpack_influences
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.layout import (
@@ -31,8 +33,7 @@ from bonevat.encode.skin import (
 )
 from bonevat.encode.texture import TextureLayout, TextureTooLarge, assemble, plan_texture
 from bonevat.errors import BakeWarning, InputError
-from bonevat.io.gltf_reader import read_gltf
-from bonevat.rig import Character, build_character
+from bonevat.rig import Character
 from bonevat.sample import frame_grid, rest_deltas, sample_deltas
 from bonevat.tolerances import DEFAULT, Tolerances
 
@@ -50,6 +51,7 @@ class BakeOptions:
     precision: str = "auto"
     max_size: int = 8192
     name: str | None = None
+    rebind: bool = False
     progress: bool = False
     tolerances: Tolerances = DEFAULT
 
@@ -133,8 +135,23 @@ class BakeResult:
         return int(self.image.nbytes)
 
     @property
+    def vertex_vat_bytes(self) -> int:
+        """What classic vertex VAT needs for the same meshes and frames (see :func:`vertex_vat_bytes`)."""
+        return vertex_vat_bytes(sum(m.vertex_count for m in self.meshes), sum(c.frames for c in self.clips))
+
+    @property
     def vertex_attribute_bytes(self) -> int:
         return int(sum(a.nbytes for m in self.meshes for p in m.primitives for a in p.attributes.values()))
+
+
+#: Classic vertex VAT (the SideFX soft-body layout): per vertex per frame, an RGBA16F position
+#: texel and an RGBA16F normal texel.
+VERTEX_VAT_BYTES_PER_VERTEX_FRAME = 2 * 4 * 2
+
+
+def vertex_vat_bytes(vertices: int, frames: int) -> int:
+    """Bytes of vertex-VAT textures for ``vertices`` over ``frames``: V × F × (8 + 8)."""
+    return vertices * frames * VERTEX_VAT_BYTES_PER_VERTEX_FRAME
 
 
 def _progress(options: BakeOptions, total: int, desc: str):
@@ -197,8 +214,13 @@ def _round_to(image: np.ndarray, precision: str) -> np.ndarray:
     return image.astype(np.float16 if precision == "half" else np.float32)
 
 
-def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult:
-    """Bake ``source`` (a .glb/.gltf) with ``options``. Raises InputError for unbakeable input."""
+def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeOptions()) -> BakeResult:
+    """Bake ``source`` (a .glb/.gltf, or several sharing one skeleton: meshes and animation-only
+    files, see :mod:`bonevat.combine`) with ``options``. Raises InputError for unbakeable input."""
+    sources = [source] if isinstance(source, str | Path) else list(source)
+    if not sources:
+        raise InputError("bake", "no source given")
+    source = sources[0]
     if options.mode not in IMPLEMENTED_MODES:
         raise InputError(
             source, f"mode '{options.mode}' is not available yet", f"modes: {', '.join(IMPLEMENTED_MODES)}"
@@ -208,7 +230,7 @@ def bake(source: str | Path, options: BakeOptions = BakeOptions()) -> BakeResult
     if not options.fps > 0:
         raise InputError(source, f"fps must be positive, not {options.fps}")
     tol = options.tolerances
-    character = build_character(read_gltf(source), tol)
+    character = combine(sources, rebind=options.rebind, tol=tol)
     path = character.scene.path
     sk = character.skeleton
     warnings = list(character.warnings)

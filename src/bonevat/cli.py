@@ -21,10 +21,11 @@ def cli() -> None:
     """Bone-level vertex animation textures: bake once per skeleton, skin every mesh on the GPU."""
 
 
-def _bake_options(fps, clips, precision, max_size, name, mode):
+def _bake_options(fps, clips, precision, max_size, name, mode, rebind=False):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
+        rebind=rebind,
         mode=mode,
         fps=fps,
         clips=tuple(c.strip() for c in clips.split(",") if c.strip()) if clips else None,
@@ -98,11 +99,18 @@ def _run_bake(source, output, include_source=False, **opts):
 
 
 @cli.command("bake")
-@click.argument("source", type=click.Path(dir_okay=False))
+@click.argument("sources", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @bake_options
-def bake_cmd(source, output, **opts):
-    """Bake SOURCE (.glb/.gltf) into a bone texture, an encoded GLB and bonevat.json."""
-    _run_bake(source, output, **opts)
+@click.option(
+    "--rebind", is_flag=True, help="Carry meshes bound at another bind pose into the first source's skeleton."
+)
+def bake_cmd(sources, output, **opts):
+    """Bake SOURCES (.glb/.gltf) into a bone texture, an encoded GLB and bonevat.json.
+
+    Several sources share the first skinned one's skeleton: meshes bound to it (bodies, outfits,
+    props) and animation-only files, matched by joint name; one texture holds every clip.
+    """
+    _run_bake(list(sources), output, **opts)
 
 
 @cli.command("demo")

@@ -49,7 +49,7 @@ def write_bake(result, out_dir: str | Path, include_source: bool = False) -> Pat
             src = Path(result.character.scene.path)
             (tmp / SOURCE_FOLDER).mkdir()
             shutil.copyfile(src, tmp / SOURCE_FOLDER / src.name)
-            meta["source"]["path"] = f"{SOURCE_FOLDER}/{src.name}"
+            meta["source"]["path"] = meta["sources"][0]["path"] = f"{SOURCE_FOLDER}/{src.name}"
         (tmp / METADATA_FILE).write_text(dumps(meta))
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")
@@ -64,7 +64,8 @@ def write_bake(result, out_dir: str | Path, include_source: bool = False) -> Pat
     return out
 
 
-def source_path(folder: str | Path, meta: dict) -> Path:
-    """The recorded source of a bake: absolute, or relative to the bake folder."""
-    path = Path(meta["source"]["path"])
+def source_path(folder: str | Path, record: dict) -> Path:
+    """A recorded source of a bake (``meta["source"]`` or an entry of ``meta["sources"]``):
+    absolute, or relative to the bake folder."""
+    path = Path(record["path"])
     return path if path.is_absolute() else Path(folder) / path

@@ -8,6 +8,8 @@ from bonevat.encode.skin import InfluenceStats
 
 
 def _bytes(n: int) -> str:
+    if n >= 1024 * 1024:
+        return f"{n:,} bytes ({n / 2**20:.1f} MiB)"
     return f"{n:,} bytes ({n / 1024:.1f} KiB)" if n >= 1024 else f"{n} bytes"
 
 
@@ -46,6 +48,11 @@ def bake_summary(result, out_dir) -> str:
         f"{_bytes(result.texture_bytes)}"
     )
     lines.append(f"  vertex data {_bytes(result.vertex_attribute_bytes)} of packed skin attributes")
+    vat = result.vertex_vat_bytes
+    ratio = vat / max(result.texture_bytes, 1)
+    lines.append(
+        f"  vertex VAT  would need {_bytes(vat)} for these meshes and frames ({ratio:.0f}× the texture)"
+    )
     lines += ["  " + s for s in influence_lines(result.influence_stats)]
     diag = max(result.scene_diagonal, 1e-30)
     lines.append(

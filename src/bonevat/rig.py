@@ -93,6 +93,8 @@ class Character:
     warnings: list[BakeWarning] = field(default_factory=list)
     #: (4, 4) the similarity M that carried the source's bind space into the scene frame
     bind_to_scene: np.ndarray = field(default_factory=lambda: np.eye(4))
+    #: every source scene when several were combined (the first is ``scene``); empty for one
+    sources: list[Scene] = field(default_factory=list)
 
 
 def _scene_nodes(scene: Scene) -> list[int]:

@@ -37,6 +37,9 @@ class Tolerances:
     loop_gap_rel : a clip whose last pose moves no vertex further than this (relative to the
         character's diagonal) from its first pose is closed: it loops with no extra interval. A
         tenth of texture_drift_rel, so a closed clip's seam is below what the texture can show.
+    rebind_distance_rel, rebind_angle_deg : a source whose joint origins sit further than this from
+        the skeleton's (relative to its diagonal), or turn by more, is bound at another bind pose.
+        Float32 inverse bind matrices carry about 1e-7 relative error; these are two decades above.
     bind_match : joints shared by several skins must agree on their inverse bind matrices to this
         (max abs element), about 100 float32 ulps at unit scale.
     """
@@ -46,6 +49,8 @@ class Tolerances:
     texture_drift_p99_rel: float = 2.5e-4
     transform_fit: float = 1.0e-4
     loop_gap_rel: float = 1.0e-4
+    rebind_distance_rel: float = 1.0e-5
+    rebind_angle_deg: float = 1.0e-3
     bind_match: float = 1.0e-5
 
 

@@ -16,19 +16,19 @@ A step's figure is the distance between the results before and after it, per ver
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from bonevat.combine import combine
 from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
-from bonevat.io.gltf_reader import read_gltf
 from bonevat.output import source_path
-from bonevat.rig import build_character
 from bonevat.sample import frame_grid, sample_deltas
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
@@ -275,11 +275,19 @@ def verify(
     meta = files.meta
     mode = meta["mode"]
     encode = ENCODERS[mode]
-    src = Path(source) if source is not None else source_path(folder, meta)
-    scene = read_gltf(src)
-    if source is None and scene.sha256 != meta["source"]["sha256"]:
-        raise InputError(src, "has changed since the bake (sha256 differs)", "re-bake, or pass --source")
-    character = build_character(scene)
+    recorded = meta.get("sources") or [meta["source"]]
+    paths = [source_path(folder, r) for r in recorded]
+    if source is not None:
+        paths[0] = Path(source)
+    for i, (path, record) in enumerate(zip(paths, recorded, strict=True)):
+        if i == 0 and source is not None:
+            continue
+        if not path.exists() or hashlib.sha256(path.read_bytes()).hexdigest() != record["sha256"]:
+            what = "is missing" if not path.exists() else "has changed since the bake (sha256 differs)"
+            raise InputError(path, what, "re-bake, or pass --source")
+    src = paths[0]
+    character = combine(paths, rebind=meta.get("rebind", False))
+    scene = character.scene
     if character.skeleton.names != [b["name"] for b in meta["bones"]]:
         raise InputError(src, "has a different skeleton than the bake")
     meshes = _mesh_vertices(files, character)

@@ -34,6 +34,11 @@ def build_metadata(result, files: dict[str, str]) -> dict:
             "path": str(Path(scene.path).resolve()),
             "sha256": scene.sha256,
         },
+        "sources": [
+            {"file": Path(sc.path).name, "path": str(Path(sc.path).resolve()), "sha256": sc.sha256}
+            for sc in (result.character.sources or [scene])
+        ],
+        "rebind": result.options.rebind,
         "mode": result.layout.mode,
         "precision": result.precision,
         "fps": result.options.fps,
@@ -95,6 +100,9 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                     "primitives": len(m.primitives),
                     "rigid": m.rigid,
                     "diagonal": float(result.diagonals[i]),
+                    "vertex_attribute_bytes": int(
+                        sum(a.nbytes for p in m.primitives for a in p.attributes.values())
+                    ),
                     "bounds": [
                         {"clip": c.name, "min": _vec(c.mesh_bounds[i][0]), "max": _vec(c.mesh_bounds[i][1])}
                         for c in result.clips
@@ -106,6 +114,8 @@ def build_metadata(result, files: dict[str, str]) -> dict:
         "memory": {
             "texture_bytes": result.texture_bytes,
             "vertex_attribute_bytes": result.vertex_attribute_bytes,
+            "vertex_vat_bytes": result.vertex_vat_bytes,
+            "vertex_vat_formula": "vertices × frames × 16 (RGBA16F position + RGBA16F normal)",
         },
         "accuracy": {
             "texture_drift": result.texture_drift,

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bonevat.combine import combine
 from bonevat.decode import evaluate
 from bonevat.io.bake_reader import read_bake
-from bonevat.io.gltf_reader import read_gltf
 from bonevat.output import source_path
 from bonevat.render.preview import (
     PreviewOptions,
@@ -25,7 +25,6 @@ from bonevat.render.preview import (
     render,
     view_uniform,
 )
-from bonevat.rig import build_character
 from bonevat.sample import sample_deltas
 from bonevat.verify import DEFAULT_TOLERANCE
 
@@ -52,7 +51,10 @@ def reference_crowd(folder, options: PreviewOptions, source: str | Path | None =
     """
     files = read_bake(folder)
     meta = files.meta
-    character = build_character(read_gltf(source or source_path(folder, meta)))
+    paths = [source_path(folder, r) for r in meta.get("sources") or [meta["source"]]]
+    if source is not None:
+        paths[0] = Path(source)
+    character = combine(paths, rebind=meta.get("rebind", False))
     offsets, playback = crowd(meta, options.count, options.seed)
     clips = {c.name: c for c in character.scene.clips}
     diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
