@@ -15,13 +15,25 @@ from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.verify import verify
 
 
-def family_member(bend: float = 0.0, names=("hip", "knee", "ankle"), parents=(None, 0, 1), clip=True,
-                  mesh=True, extra_node: str | None = None) -> bytes:
+def family_member(
+    bend: float = 0.0,
+    names=("hip", "knee", "ankle"),
+    parents=(None, 0, 1),
+    clip=True,
+    mesh=True,
+    extra_node: str | None = None,
+) -> bytes:
     """A three-joint leg bound with the knee bent by ``bend`` radians at the bind pose; one vertex
     per joint plus one halfway, weighted between neighbours; clip 'kick' swings the hip."""
     b = GltfBuilder()
-    rest = [compose_trs(np.array([0.0, -0.0 if i == 0 else -0.5, 0.0]),
-                        axis_angle([0, 0, 1], bend if i == 1 else 0.0), np.ones(3)) for i in range(3)]
+    rest = [
+        compose_trs(
+            np.array([0.0, -0.0 if i == 0 else -0.5, 0.0]),
+            axis_angle([0, 0, 1], bend if i == 1 else 0.0),
+            np.ones(3),
+        )
+        for i in range(3)
+    ]
     nodes = []
     for i, name in enumerate(names):
         parent = None if parents[i] is None else nodes[parents[i]]
@@ -33,9 +45,15 @@ def family_member(bend: float = 0.0, names=("hip", "knee", "ankle"), parents=(No
         world.append(world[i - 1] @ rest[i])
     if mesh:
         local = np.array([[0.1, 0.0, 0.0, 1.0]])
-        pos = np.concatenate([(w @ local.T).T[:, :3] for w in world]
-                             + [((world[0] @ compose_trs(np.array([0, -0.25, 0]), np.array([0, 0, 0, 1.0]),
-                                                          np.ones(3))) @ local.T).T[:, :3]])
+        pos = np.concatenate(
+            [(w @ local.T).T[:, :3] for w in world]
+            + [
+                (
+                    (world[0] @ compose_trs(np.array([0, -0.25, 0]), np.array([0, 0, 0, 1.0]), np.ones(3)))
+                    @ local.T
+                ).T[:, :3]
+            ]
+        )
         joints = [[0, 0, 0, 0], [1, 0, 0, 0], [2, 0, 0, 0], [0, 1, 0, 0]]
         weights = [[1, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [0.5, 0.5, 0, 0]]
         m = b.mesh("leg", [strip_mesh(b, joints, weights, pos)])

@@ -288,6 +288,33 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare):
     click.echo(f"wrote {output}: {count} instances, {frames} frame(s) of {width}×{height}")
 
 
+@cli.command("batch")
+@click.argument("manifest", type=click.Path(dir_okay=False))
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True)
+@click.option("--scheduler", default=None, help="Dask scheduler address (with --executor dask).")
+def batch_cmd(manifest, jobs, executor, scheduler):
+    """Bake every skeleton of a TOML MANIFEST; skip outputs that are up to date. Exit 2 if any failed."""
+    import sys
+
+    from tqdm import tqdm
+
+    from bonevat.batch import batch_table, read_manifest, run_batch
+
+    items = read_manifest(manifest)
+    with tqdm(
+        total=len(items),
+        desc="baking",
+        unit="item",
+        file=sys.stderr,
+        disable=not sys.stderr.isatty(),
+        leave=False,
+    ) as bar:
+        outcomes = run_batch(items, jobs=jobs, executor=executor, scheduler=scheduler, progress=bar.update)
+    click.echo(batch_table(outcomes))
+    raise click.exceptions.Exit(2 if any(o.status == "failed" for o in outcomes) else 0)
+
+
 @cli.command("shader-stats")
 @click.option(
     "--write",

@@ -18,12 +18,15 @@ SHADER_FOLDER = "shaders"
 SOURCE_FOLDER = "source"
 
 
-def write_bake(result, out_dir: str | Path, include_source: bool = False) -> Path:
+def write_bake(
+    result, out_dir: str | Path, include_source: bool = False, build_hash: str | None = None
+) -> Path:
     """Write ``result`` into ``out_dir`` (bonevat.json, <name>.exr, <name>.glb and shaders/ with the
     skinning shaders specialised for this bake); returns the folder.
 
     include_source : copy the source file into the folder and record it by a relative path (the
     demo does, since its source exists only while it bakes).
+    build_hash : recorded as ``build_hash`` for ``bonevat batch`` to tell an up-to-date output.
     An existing ``out_dir`` is replaced only if it is empty or holds an earlier bake.
     """
     out = Path(out_dir)
@@ -45,6 +48,8 @@ def write_bake(result, out_dir: str | Path, include_source: bool = False) -> Pat
         )
         (tmp / files["meshes"]).write_bytes(glb)
         meta["shaders"] = {"folder": SHADER_FOLDER, **emit_shaders(meta, tmp / SHADER_FOLDER)}
+        if build_hash:
+            meta["build_hash"] = build_hash
         if include_source:
             src = Path(result.character.scene.path)
             (tmp / SOURCE_FOLDER).mkdir()
