@@ -40,11 +40,13 @@ def test_metadata_schema_document_lists_every_key(tmp_path):
     meta = json.loads((tmp_path / "demo" / "bonevat.json").read_text())
     doc = (ROOT / "docs" / "metadata.md").read_text()
     documented = set(re.findall(r"^\| `([^`]+)` \|", doc, flags=re.M))
+    # keys only some bakes write say so: "(batch bakes only)"
+    optional = set(re.findall(r"^\| `([^`]+)` \| \([^)]* only\)", doc, flags=re.M))
     emitted = _keys(meta)
     assert emitted - documented == set(), "keys written but not documented in docs/metadata.md"
     # keys under a list the demo leaves empty (it bakes without warnings) cannot appear
     empty_lists = {k for k in emitted if isinstance(_get(meta, k), list) and not _get(meta, k)}
-    stale = {k for k in documented - emitted if k.split("[]")[0] not in empty_lists}
+    stale = {k for k in documented - emitted - optional if k.split("[]")[0] not in empty_lists}
     assert stale == set(), "keys documented but no longer written"
 
 
