@@ -128,3 +128,25 @@ def test_reference_agrees_with_blender_on_every_clip(baked_assets, name):
     assert {c["name"] for c in b["clips"]} == {c.name for c in report.clips}
     # every clip is compared at one frame at least (its keyframes, where both curves agree)
     assert all(c["times_compared"] >= 1 for c in b["clips"]), b["clips"]
+
+
+def test_vertex_vat_baseline_is_decoded_and_verified_the_same_way(tmp_path, capsys):
+    """--mode vertex: the classic per-vertex VAT, through the same decoder and the same verify."""
+    from bonevat.bake import vertex_vat_bytes
+
+    result = bake(asset("CesiumMan"), BakeOptions(mode="vertex", precision="half"))
+    out = write_bake(result, tmp_path / "vat")
+    verts, frames = result.meshes[0].vertex_count, result.clips[0].frames
+    # one slot per vertex, 2 RGBA16F texels: the vertex-VAT formula plus the reserved first row
+    assert result.texture_bytes == vertex_vat_bytes(verts, frames + 1)
+    report = verify(out, midpoints=False)
+    s = report.overall()["sources"]
+    # the texels are the rig's own skinned result: nothing is fitted, weighted or dropped
+    assert s["influences"] == s["weights"] == s["transform_fit"] == 0.0
+    assert 0.0 < s["precision"] <= 1e-3  # float16 positions, about 2**-11 of the coordinates
+    files = read_bake(out)
+    pos, nrm = evaluate(files, 0, 0.5, normals=True)
+    assert pos.shape == (verts, 3)
+    np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-3)
+    assert main(["preview", str(out), "-o", str(tmp_path / "p.png")]) == 2
+    assert "has no preview" in capsys.readouterr().err

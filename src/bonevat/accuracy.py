@@ -71,6 +71,8 @@ def clip_errors(
         sl = slice(f0, f0 + chunk)
         exact = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[sl])
         approx, _ = skin(vs.positions, None, vs.bones, vs.weights, texels[sl], pivots)
+        if mode == "vertex":  # the texels are the rig's own result: nothing is fitted
+            exact = approx
         fit = np.maximum(fit, np.linalg.norm(approx - exact, axis=-1).max(axis=0))
         for p, (texels_p, pivots_p) in stored.items():
             gpu, _ = skin(

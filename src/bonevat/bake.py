@@ -249,12 +249,13 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     grids = [frame_grid(c, options.fps) for c in clips]
     total_frames = sum(g.count for g in grids)
     try:
-        layout = plan_texture(options.mode, sk.count, total_frames, options.max_size)
+        slots = len(vs.positions) if options.mode == "vertex" else sk.count
+        layout = plan_texture(options.mode, slots, total_frames, options.max_size)
     except TextureTooLarge as exc:
         raise InputError(path, str(exc), "raise --max-size, lower --fps or bake fewer clips") from None
 
     pivots = sk.pivots
-    encode = ENCODERS[options.mode]
+    encode = ENCODERS[options.mode] if options.mode != "vertex" else rig_vertices(character).encoder()
     all_texels, all_deltas, fits = [], [], []
     with _progress(options, total_frames, "sampling") as bar:
         for clip, grid in zip(clips, grids, strict=True):
@@ -278,7 +279,7 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     if overflow and "half" in candidates:
         candidates.remove("half")
     stored_images = {p: _round_to(image64, p) for p in candidates}
-    px, py = layout.address(PIVOT_ROW, np.arange(sk.count))
+    px, py = layout.address(PIVOT_ROW, np.arange(min(sk.count, layout.bones)))
     stored_pivots = {p: img[py, px, :3] for p, img in stored_images.items()}
     # every candidate precision is measured in one pass: the exact and fitted skins are shared
     errors_by: dict[str, list[ClipError]] = {p: [] for p in candidates}
@@ -361,6 +362,37 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
         texture_drift=drift,
         fit_error=fit_err,
         warnings=warnings,
+    )
+
+
+@dataclass(frozen=True)
+class RigVertices:
+    """Every bound vertex as the rig skins it (all influences, weights as given), in bake order:
+    what ``--mode vertex`` bakes per frame. positions, normals : (V, 3); bones, weights : (V, N)."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    bones: np.ndarray
+    weights: np.ndarray
+
+    def encoder(self):
+        from bonevat.encode.bones import encode_vertex
+
+        return lambda deltas, pivots: encode_vertex(
+            deltas, self.positions, self.normals, self.bones, self.weights
+        )
+
+
+def rig_vertices(character: Character) -> RigVertices:
+    prims = [bp for m in character.meshes for bp in m.primitives]
+    width = max(bp.bones.shape[1] for bp in prims)
+    return RigVertices(
+        np.concatenate([bp.positions for bp in prims]),
+        np.concatenate(
+            [bp.normals if bp.normals is not None else np.zeros_like(bp.positions) for bp in prims]
+        ),
+        np.concatenate([np.pad(bp.bones, ((0, 0), (0, width - bp.bones.shape[1]))) for bp in prims]),
+        np.concatenate([np.pad(bp.weights, ((0, 0), (0, width - bp.weights.shape[1]))) for bp in prims]),
     )
 
 

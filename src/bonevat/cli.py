@@ -50,10 +50,11 @@ def bake_options(f):
             ),
             click.option(
                 "--mode",
-                type=click.Choice(["lbs", "matrix", "dqs"]),
+                type=click.Choice(["lbs", "matrix", "dqs", "vertex"]),
                 default="lbs",
                 show_default=True,
-                help="Texel encoding: lbs = translation + quaternion, 2 texels per bone per frame.",
+                help="Texel encoding: lbs = translation + quaternion (2 texels per bone per frame), "
+                "matrix = 3×4 rows (3), dqs = dual quaternion (2); vertex = classic vertex VAT baseline.",
             ),
             click.option(
                 "--fps",

@@ -226,8 +226,26 @@ def skin_dqs(
     return pos, nrm
 
 
+def skin_vertex(
+    positions: np.ndarray,
+    normals: np.ndarray | None,
+    bones: np.ndarray,
+    weights: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Classic vertex VAT: the texels are the vertices. texels : (..., V, 2, 4) for exactly the V
+    vertices given, in order; positions, bones and weights only set V."""
+    pos = texels[..., : len(positions), 0, :3]
+    nrm = None
+    if normals is not None:
+        n = texels[..., : len(positions), 1, :3]
+        nrm = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), texels.dtype.type(1e-30))
+    return pos, nrm
+
+
 #: The skinning function of each mode, all with the signature of :func:`skin_lbs`.
-SKINNERS = {"lbs": skin_lbs, "matrix": skin_matrix, "dqs": skin_dqs}
+SKINNERS = {"lbs": skin_lbs, "matrix": skin_matrix, "dqs": skin_dqs, "vertex": skin_vertex}
 
 
 def skin_matrices(
@@ -253,8 +271,17 @@ def evaluate(
     layout = files.meta["meshes"]["influences"]["layout"]
     texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
     pos_out, nrm_out = [], []
+    first = 0
     for _, prims in files.meshes:
         for p in prims:
+            if tex.layout.mode == "vertex":  # this primitive's slots of the per-vertex texture
+                count = len(p.positions)
+                pos, nrm = skin_vertex(p.positions, p.normals, None, None, texels[first : first + count])
+                first += count
+                pos_out.append(pos)
+                if normals:
+                    nrm_out.append(nrm if nrm is not None else np.zeros_like(pos))
+                continue
             bones, w = unpack_influences(p.color, p.uv1, p.uv2, layout)
             nrm_in = p.normals if normals else None
             if normals and nrm_in is None:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bonevat.bake import rig_vertices
 from bonevat.combine import combine
 from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
 from bonevat.encode.bones import ENCODERS
@@ -45,6 +46,7 @@ class MeshVertices:
 
     name: str
     diagonal: float
+    first: int  # index of the mesh's first vertex among every encoded vertex
     positions64: np.ndarray
     positions32: np.ndarray
     normals64: np.ndarray | None
@@ -208,6 +210,15 @@ def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_int
     """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3) and normals."""
     skin = SKINNERS[mode]
     s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+    if mode == "vertex":  # the rig's own result, per vertex: no influence or weight step
+        v = slice(mv.first, mv.first + len(mv.positions64))
+        texels_t, texels_interp64, texels_interp32 = (
+            t[..., v, :, :] for t in (texels_t, texels_interp64, texels_interp32)
+        )
+        s3, _ = skin(mv.positions64, None, None, None, texels_t)
+        s4, _ = skin(mv.positions64, None, None, None, texels_interp64)
+        s5, n5 = skin(mv.positions32, mv.normals32, None, None, texels_interp32)
+        return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5
     s1 = skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
     w64 = mv.weights32.astype(np.float64)
     s2 = skin_matrices(mv.positions64, mv.bones, w64, deltas)
@@ -222,13 +233,13 @@ def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
     layout = files.meta["meshes"]["influences"]["layout"]
     if [m.name for m in character.meshes] != [i["name"] for i in items]:
         raise InputError(files.folder, "its meshes do not match the source's (was the source re-exported?)")
-    out = []
+    out, first = [], 0
     for bound, item, (_, prims) in zip(character.meshes, items, files.meshes, strict=True):
         if len(prims) != len(bound.primitives):
             raise InputError(
                 files.folder, f"mesh '{bound.name}' has a different primitive count than the source"
             )
-        cols = {k: [] for k in MeshVertices.__dataclass_fields__ if k not in ("name", "diagonal")}
+        cols = {k: [] for k in MeshVertices.__dataclass_fields__ if k not in ("name", "diagonal", "first")}
         width = max(bp.bones.shape[1] for bp in bound.primitives)
         for bp, ev in zip(bound.primitives, prims, strict=True):
             if len(ev.positions) != len(bp.positions):
@@ -249,9 +260,9 @@ def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
             cols["top_weights"].append(tw)
             cols["bones"].append(b)
             cols["weights32"].append(w)
-        out.append(
-            MeshVertices(bound.name, item["diagonal"], **{k: np.concatenate(v) for k, v in cols.items()})
-        )
+        arrays = {k: np.concatenate(v) for k, v in cols.items()}
+        out.append(MeshVertices(bound.name, item["diagonal"], first, **arrays))
+        first += bound.vertex_count
     return out
 
 
@@ -274,7 +285,6 @@ def verify(
     files = read_bake(folder)
     meta = files.meta
     mode = meta["mode"]
-    encode = ENCODERS[mode]
     recorded = meta.get("sources") or [meta["source"]]
     paths = [source_path(folder, r) for r in recorded]
     if source is not None:
@@ -287,6 +297,7 @@ def verify(
             raise InputError(path, what, "re-bake, or pass --source")
     src = paths[0]
     character = combine(paths, rebind=meta.get("rebind", False))
+    encode = ENCODERS[mode] if mode != "vertex" else rig_vertices(character).encoder()
     scene = character.scene
     if character.skeleton.names != [b["name"] for b in meta["bones"]]:
         raise InputError(src, "has a different skeleton than the bake")

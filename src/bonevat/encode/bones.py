@@ -103,4 +103,20 @@ def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     return texels, fit
 
 
+def encode_vertex(
+    deltas: np.ndarray, positions: np.ndarray, normals: np.ndarray, bones: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, FitReport]:
+    """The classic vertex VAT of one clip: every vertex skinned by the rig (all its influences,
+    weights as given) at every frame → texels (F, V, 2, 4): (position, 1), (unit normal, 0)."""
+    m = np.sum(weights[:, :, None, None] * deltas[:, bones, :3, :], axis=-3)  # (F, V, 3, 4)
+    pos = np.einsum("fvij,vj->fvi", m[..., :3], positions) + m[..., 3]
+    nrm = np.einsum("fvij,vj->fvi", np.linalg.inv(m[..., :3]).swapaxes(-1, -2), normals)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
+    texels = np.zeros((*pos.shape[:2], 2, 4))
+    texels[..., 0, :3], texels[..., 0, 3] = pos, 1.0
+    texels[..., 1, :3] = nrm
+    exact = np.zeros(deltas.shape[:2])
+    return texels, FitReport(exact, exact.astype(bool))
+
+
 ENCODERS = {"lbs": encode_lbs, "matrix": encode_matrix, "dqs": encode_dqs}

@@ -58,10 +58,20 @@ TEXEL_LAYOUTS: dict[str, TexelLayout] = {
         holds="rotation, translation",
         holds_name="a dual quaternion",
     ),
+    # The classic vertex VAT baseline: one slot per vertex instead of per bone.
+    "vertex": TexelLayout(
+        mode="vertex",
+        texels=("vertex position x, y, z, 1", "vertex normal x, y, z, 0"),
+        pivot=False,
+        interpolation="lerp positions and normals (normals renormalised)",
+        holds="any deformation, per vertex",
+        holds_name="per-vertex positions",
+    ),
 }
 
-#: Modes the baker writes.
-IMPLEMENTED_MODES = ("lbs", "matrix", "dqs")
+#: Modes the baker writes; ``vertex`` is the classic vertex-VAT baseline (bones are vertices).
+IMPLEMENTED_MODES = ("lbs", "matrix", "dqs", "vertex")
+BONE_MODES = ("lbs", "matrix", "dqs")
 
 #: The pivot row: texel 0 of each bone's slot holds (p.xyz, 1); the others are zero.
 PIVOT_ROW = 0

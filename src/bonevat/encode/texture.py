@@ -68,8 +68,9 @@ def plan_texture(mode: str, bones: int, frames: int, max_size: int) -> TextureLa
     blocks = -(-rows // height)
     layout = TextureLayout(mode, bones, rows, height, blocks)
     if layout.width > max_size:
+        slots = "vertices" if mode == "vertex" else "bones"
         raise TextureTooLarge(
-            f"{bones} bones × {rows} rows need a {layout.width}×{height} texture, over the "
+            f"{bones} {slots} × {rows} rows need a {layout.width}×{height} texture, over the "
             f"largest dimension {max_size}"
         )
     return layout

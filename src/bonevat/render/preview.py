@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bonevat.encode.layout import BONE_MODES
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.shaders import specialize
@@ -126,8 +127,8 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
 
     files = read_bake(folder)
     meta = files.meta
-    if meta["mode"] not in ("lbs", "matrix", "dqs"):
-        raise InputError(folder, f"mode '{meta['mode']}' has no preview")
+    if meta["mode"] not in BONE_MODES:
+        raise InputError(folder, f"mode '{meta['mode']}' has no preview", "preview a bone-VAT bake")
     _, device = device_and_adapter()
     mesh = mesh_buffers(files)
     offsets, playback = crowd(meta, options.count, options.seed)

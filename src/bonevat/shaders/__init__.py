@@ -12,6 +12,7 @@ from importlib import resources
 from pathlib import Path
 
 from bonevat import __version__
+from bonevat.encode.layout import BONE_MODES
 
 #: language → (template file, emitted file name, profile note)
 LANGUAGES = {
@@ -88,9 +89,11 @@ def three_js(meta: dict) -> str:
 def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
     """Write every language's shader and the three.js module into ``folder``; returns
     {language: file name}."""
+    out: dict[str, str] = {}
+    if meta["mode"] not in BONE_MODES:
+        return out  # the vertex-VAT baseline ships no skinning shaders
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    out = {}
     for language, (_, name, _) in LANGUAGES.items():
         (folder / name).write_text(specialize(language, meta))
         out[language] = name
