@@ -195,12 +195,11 @@ class Measurement:
 
     @property
     def accuracy_passes(self) -> int:
-        """How often bake() measured the accuracy of the whole texture: under precision auto it
-        measures float16 first and, when float16 drifts too far (and did not overflow), again in
-        float32."""
+        """How many texture precisions bake() measured (in one pass over the frames): under
+        precision auto both float16 and float32, unless float16 overflows."""
         r = self.result
         overflow = bool(np.abs(r.image.astype(np.float64)).max() > HALF_MAX)
-        return 2 if r.options.precision == "auto" and r.precision == "float" and not overflow else 1
+        return 2 if r.options.precision == "auto" and not overflow else 1
 
     def phase_medians(self) -> dict[str, float]:
         out = {k: statistics.median(v) for k, v in self.phases.items()}
@@ -290,7 +289,7 @@ def asset_table(ms: list[Measurement]) -> str:
         "bone-frames/s",
         "texture",
         "precision",
-        "accuracy passes",
+        "precisions measured",
     ]
     rows = [
         [
@@ -328,7 +327,7 @@ def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: fl
         ["texture rows", f"{lay.rows:,}"],
         ["texture width × height", f"{lay.width} × {lay.height}"],
         ["column blocks", str(lay.blocks)],
-        ["precision chosen (accuracy passes)", f"{m.result.precision} ({m.accuracy_passes})"],
+        ["precision chosen (precisions measured)", f"{m.result.precision} ({m.accuracy_passes})"],
         ["texture bytes", f"{m.result.texture_bytes / 2**20:.1f} MiB"],
         ["bake() runs", str(len(m.times))],
         ["bake() median", f"{_s(m.median)} s (min {_s(min(m.times))}, max {_s(max(m.times))})"],
@@ -466,8 +465,9 @@ def document(
         parts += [asset_table(assets), ""]
         parts += [
             "Vertices are those bonevat encodes (every skinned and rigidly attached mesh), "
-            "accuracy passes how many times bake() measured the vertex error of the whole texture "
-            "(2: precision `auto` measured float16, found it over tolerance and measured float32), "
+            "precisions measured how many texture precisions bake() measured the vertex error of, in one "
+            "pass over the frames (2: precision `auto` measures float16 and float32 and keeps float16 "
+            "only within tolerance), "
             "frames the sum over clips of round(duration × 30) + 1.",
             "",
         ]
