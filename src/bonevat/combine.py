@@ -83,6 +83,7 @@ def combine(paths: list[str | Path], rebind: bool = False, tol: Tolerances = DEF
         for n, p in zip(ref.skeleton.names, ref.skeleton.parents, strict=True)
     }
     scale = float(np.cbrt(abs(np.linalg.det(ref.bind_to_scene[:3, :3]))))
+    diagonal = _diagonal(ref)
     warnings = list(ref.warnings)
     meshes = [_prefixed(m, scenes[first].path) for m in ref.meshes]
     names, parents = list(ref.skeleton.names), [int(p) for p in ref.skeleton.parents]
@@ -124,7 +125,7 @@ def combine(paths: list[str | Path], rebind: bool = False, tol: Tolerances = DEF
         off = [
             (ch.skeleton.names[common[k]], dist[k], angle[k])
             for k in range(len(common))
-            if dist[k] > tol.rebind_distance_rel * _diagonal(ref) or angle[k] > tol.rebind_angle_deg
+            if dist[k] > tol.rebind_distance_rel * diagonal or angle[k] > tol.rebind_angle_deg
         ]
         count_before = len(names)
         if off and not rebind:
