@@ -123,14 +123,14 @@ def combine(paths: list[str | Path], rebind: bool = False, tol: Tolerances = DEF
         dist = scale * np.linalg.norm(binds[common, :3, 3] - ref_binds[to_ref[common], :3, 3], axis=1)
         angle = _angle_deg(binds[common], ref_binds[to_ref[common]])
         off = [
-            (ch.skeleton.names[common[k]], dist[k], angle[k])
+            (common[k], ch.skeleton.names[common[k]], dist[k], angle[k])
             for k in range(len(common))
             if dist[k] > tol.rebind_distance_rel * diagonal or angle[k] > tol.rebind_angle_deg
         ]
         count_before = len(names)
         if off and not rebind:
-            worst = sorted(off, key=lambda x: -x[1])[:4]
-            listed = ", ".join(f"{n} ({d:.3g} units, {a:.2f}°)" for n, d, a in worst)
+            worst = sorted(off, key=lambda x: -x[2])[:4]
+            listed = ", ".join(f"{n} ({d:.3g} units, {a:.2f}°)" for _, n, d, a in worst)
             raise InputError(
                 path,
                 f"is bound at another bind pose: {len(off)} joints differ, e.g. {listed}",
@@ -142,11 +142,9 @@ def combine(paths: list[str | Path], rebind: bool = False, tol: Tolerances = DEF
         # such joints holds in every pose (measured on a knee bound 34° apart: 3.5e-2 of the
         # diagonal when the knee bends); the texture grows by 2 texels per variant per frame.
         to_mesh = to_ref.copy()
-        differing = [
-            common[k] for k in range(len(common)) if ch.skeleton.names[common[k]] in {n for n, _, _ in off}
-        ]
-        for b in differing:
-            if b not in used_bones(ch):
+        used_here = used_bones(ch)
+        for b, *_ in off:
+            if b not in used_here:
                 continue
             to_mesh[b] = len(names)
             names.append(f"{ch.skeleton.names[b]}@{Path(path).stem}")
@@ -154,7 +152,7 @@ def combine(paths: list[str | Path], rebind: bool = False, tol: Tolerances = DEF
             nodes.append(int(ref.skeleton.nodes[to_ref[b]]))
             ibms.append(np.linalg.inv(binds[b]) @ np.linalg.inv(ref.bind_to_scene))
         if off:
-            far, turn = max(d for _, d, _ in off), max(a for _, _, a in off)
+            far, turn = max(d for _, _, d, _ in off), max(a for _, _, _, a in off)
             message = f"{Path(path).name}: bound at another bind pose ({len(off)} joints differ by up to "
             warnings.append(
                 BakeWarning(
