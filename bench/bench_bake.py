@@ -493,8 +493,8 @@ def document(
         "`sample_deltas` (pose every clip at every frame: G_j(t) · IBM_j) and `encode_lbs` "
         "(translation + quaternion texels, polar decomposition per bone and frame). `rest` is the "
         "bake() median minus those four: influence packing, texture planning and assembly, the "
-        "accuracy measurement (every vertex skinned three ways at every frame, once per precision "
-        "tried; `auto` tries float16 first and measures again in float32 when float16 drifts too far) "
+        "accuracy measurement (every vertex skinned at every frame exactly, as the mode's texels, and "
+        "as each candidate precision decodes them; under `auto` float16 and float32 in the same pass) "
         "and the remaining bookkeeping. A stage's median and the bake() median come from different "
         "runs, so `rest` carries their noise.",
         "",
