@@ -109,3 +109,22 @@ def test_unused_slots_repeat_the_first_bone_with_zero_weight():
     b, w, _ = strongest_influences(np.array([[7, 2]]), np.array([[1.0, 0.0]]))
     assert b[0].tolist() == [7, 7, 7, 7]
     assert w[0].tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_sixteen_bit_weights_sum_exactly_and_keep_the_alpha_index_decodable():
+    rng = np.random.default_rng(11)
+    w = -np.sort(-rng.dirichlet(np.full(4, 0.6), size=5000), axis=1)
+    q = quantize_weights(w, bits=16)
+    assert q.dtype == np.uint16 and np.all(q.astype(np.int64).sum(1) == 65535)
+    assert np.abs(q / 65535.0 - w).max() < 1.0 / 65535.0
+    bones = np.stack([np.arange(128), np.arange(128)[::-1], np.zeros(128, int), np.full(128, 77)], 1)
+    packed = _through_half(
+        encode_skin(bones, np.full((128, 4), 0.25), INFLUENCE_LAYOUTS["compact7"], bits=16)
+    )
+    assert packed["COLOR_0"].dtype == np.uint16
+    got, dec = unpack_influences(packed["COLOR_0"], packed["TEXCOORD_1"], None, "compact7")
+    np.testing.assert_array_equal(got, bones)
+    # the shaders' own alpha decode, i0 = round(a · 255), holds for a = i0 · 257 / 65535
+    a = packed["COLOR_0"][:, 3].astype(np.float32) / np.float32(65535)
+    np.testing.assert_array_equal(np.floor(a * np.float32(255) + np.float32(0.5)), bones[:, 0])
+    np.testing.assert_allclose(dec, 0.25, atol=1.0 / 65535.0)

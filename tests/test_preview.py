@@ -89,7 +89,7 @@ def test_probe_instance_vertices_match_the_decoder(demo):
     inputs = [
         np.hstack([m["position"], pad + 1]),
         np.hstack([m["normal"], pad]),
-        m["color"].astype(np.float32) / np.float32(255.0),
+        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
         np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
         np.stack([offsets[k], playback[k]]),
     ]

@@ -63,7 +63,7 @@ def _inputs(files):
             cols["pos"].append(np.hstack([p.positions, one]))
             cols["nrm"].append(np.hstack([nrm, zero]))
             cols["tan"].append(tan)
-            cols["col"].append(p.color.astype(np.float32) / np.float32(255.0))
+            cols["col"].append(p.color.astype(np.float32) / np.float32(np.iinfo(p.color.dtype).max))
             cols["uv"].append(np.hstack([p.uv1, uv2]).astype(np.float16).astype(np.float32))
     return [np.ascontiguousarray(np.concatenate(cols[k]), dtype=np.float32) for k in cols]
 
@@ -252,3 +252,28 @@ def test_shader_stats_fetch_counts_follow_the_texel_layouts(bakes):
             f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | {r['fetches']} |"
             in committed
         )
+
+
+def test_shaders_read_sixteen_bit_weights_with_the_same_code(tmp_path):
+    """UNORM16 COLOR_0: the same shader decodes it (i0 stored as i0 · 257); WGSL and HLSL on lavapipe."""
+    _gpu()
+    from bonevat.gpu.compute import run_compute
+
+    files = read_bake(write_bake(bake(asset("CesiumMan"), BakeOptions(weight_bits=16)), tmp_path / "c16"))
+    meta = files.meta
+    inputs = _inputs(files)
+    count = len(inputs[0])
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    diag = meta["meshes"]["items"][0]["diagonal"]
+    want, _ = evaluate(files, 0, 0.61, loop=True, normals=True)
+    for language in ("wgsl", "hlsl"):
+        pos, _, _ = run_compute(
+            _compile(language, meta, True),
+            "main",
+            storage_in=inputs,
+            storage_out=[((count, 4), np.float32)] * 3,
+            uniform=np.array([0.61, 0, 1, count], np.float32).tobytes(),
+            texture=image,
+            workgroups=-(-count // WORKGROUP),
+        )
+        assert np.linalg.norm(pos[:, :3] - want, axis=1).max() / diag <= POSITION_REL, language

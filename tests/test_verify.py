@@ -150,3 +150,15 @@ def test_vertex_vat_baseline_is_decoded_and_verified_the_same_way(tmp_path, caps
     np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-3)
     assert main(["preview", str(out), "-o", str(tmp_path / "p.png")]) == 2
     assert "has no preview" in capsys.readouterr().err
+
+
+def test_sixteen_bit_weights_bring_soldier_within_the_budget(tmp_path):
+    """Soldier's visor is over the p99 budget with UNORM8 weights (docs/accuracy.md); UNORM16
+    vertex colours, where an engine keeps them, remove that source."""
+    from conftest import validate_gltf
+
+    out = write_bake(bake(asset("Soldier"), BakeOptions(weight_bits=16)), tmp_path / "soldier16")
+    report = verify(out, midpoints=False)
+    assert report.passed, report.to_dict()
+    assert report.overall()["sources"]["weights"] < 1e-5
+    assert validate_gltf(out / "Soldier.glb")[0]["errors"] == 0

@@ -52,6 +52,7 @@ class BakeOptions:
     max_size: int = 8192
     name: str | None = None
     rebind: bool = False
+    weight_bits: int = 8
     progress: bool = False
     tolerances: Tolerances = DEFAULT
 
@@ -177,13 +178,13 @@ def _select_clips(character: Character, options: BakeOptions):
     return [by_name[n] for n in dict.fromkeys(options.clips)]
 
 
-def _encode_meshes(character: Character, layout: InfluenceLayout):
+def _encode_meshes(character: Character, layout: InfluenceLayout, bits: int = 8):
     meshes, bones, weights, pos, owner, stats = [], [], [], [], [], []
     for mi, mesh in enumerate(character.meshes):
         prims = []
         for bp in mesh.primitives:
             b, w, st = strongest_influences(bp.bones, bp.weights)
-            attrs = encode_skin(b, w, layout)
+            attrs = encode_skin(b, w, layout, bits)
             db, dw = unpack_influences(
                 attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"), layout.name
             )
@@ -239,7 +240,9 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
         influences = influence_layout_for(sk.count)
     except ValueError as exc:
         raise InputError(path, str(exc)) from None
-    meshes, vs, stats = _encode_meshes(character, influences)
+    if options.weight_bits not in (8, 16):
+        raise InputError(source, f"weights are stored in 8 or 16 bits, not {options.weight_bits}")
+    meshes, vs, stats = _encode_meshes(character, influences, options.weight_bits)
     rest = rest_deltas(character)
     diag = diagonals(vs, rest, len(meshes))
     rest_world = skin_matrices(vs.positions, vs.bones, vs.weights, rest)

@@ -32,7 +32,7 @@ from pathlib import Path
 from bonevat import __version__
 from bonevat.errors import InputError
 
-OPTION_KEYS = {"mode", "fps", "clips", "precision", "max_size", "rebind"}
+OPTION_KEYS = {"mode", "fps", "clips", "precision", "max_size", "rebind", "weight_bits"}
 
 
 @dataclass(frozen=True)

@@ -21,11 +21,12 @@ def cli() -> None:
     """Bone-level vertex animation textures: bake once per skeleton, skin every mesh on the GPU."""
 
 
-def _bake_options(fps, clips, precision, max_size, name, mode, rebind=False):
+def _bake_options(fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
         rebind=rebind,
+        weight_bits=weight_bits,
         mode=mode,
         fps=fps,
         clips=tuple(c.strip() for c in clips.split(",") if c.strip()) if clips else None,
@@ -81,6 +82,14 @@ def bake_options(f):
             ),
             click.option(
                 "--name", default=None, help="Base name of the written files (default: source stem)."
+            ),
+            click.option(
+                "--weight-bits",
+                type=click.Choice(["8", "16"]),
+                default="8",
+                show_default=True,
+                callback=lambda ctx, param, value: int(value),
+                help="COLOR_0 weights as UNORM8 (every engine) or UNORM16 (engines keeping 16-bit colours).",
             ),
         ]
     ):

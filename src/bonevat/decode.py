@@ -20,9 +20,10 @@ def unpack_influences(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Packed attributes → bones (V, 4) int64 and weights (V, 4) float32, as a shader decodes them.
 
-    color : (V, 4) uint8 COLOR_0 (the GPU reads byte / 255); uv1, uv2 : (V, 2) float TEXCOORD_n.
+    color : (V, 4) uint8 or uint16 COLOR_0 (the GPU reads value / 255 or / 65535);
+    uv1, uv2 : (V, 2) float TEXCOORD_n.
     """
-    c = color.astype(np.float32) / np.float32(255.0)
+    c = color.astype(np.float32) / np.float32(np.iinfo(color.dtype).max)
     w = np.empty((len(color), 4), dtype=np.float32)
     w[:, :3] = c[:, :3]
     w[:, 3] = np.float32(1.0) - (c[:, 0] + c[:, 1] + c[:, 2])

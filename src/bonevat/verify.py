@@ -474,7 +474,8 @@ REMEDIES = {
     "re-skin with at most 4 influences in the DCC",
     "weights": "8-bit weights (UNORM8 vertex colour) round each weight by up to half a step of 1/255; "
     "the error is that step times how far apart the vertex's bones place it, largest "
-    "on small meshes driven by bones that separate",
+    "on small meshes driven by bones that separate; --weight-bits 16 removes it where the engine "
+    "keeps 16-bit vertex colours",
     "transform_fit": "bones hold non-uniform scale or shear that translation + quaternion cannot; "
     "--mode matrix holds them",
     "interpolation": "the motion between two frames is not a straight blend; raise --fps",

@@ -66,19 +66,24 @@ def strongest_influences(
     return b, w, InfluenceStats(histogram, lost, np.abs(total - 1.0))
 
 
-def quantize_weights(weights: np.ndarray) -> np.ndarray:
-    """(V, 4) weights summing to 1 → (V, 4) uint8 counts summing to exactly 255.
+#: Vertex-colour channel types for the weights: UNORM8 (every engine) or UNORM16 (where supported).
+WEIGHT_DTYPES = {8: np.uint8, 16: np.uint16}
 
-    Largest-remainder rounding: floor every weight·255, then give the missing units to the largest
-    remainders. Each stored weight is within one 8-bit step of the exact value, the stored three
-    never sum above 255, and no other integer split has a smaller largest error.
+
+def quantize_weights(weights: np.ndarray, bits: int = 8) -> np.ndarray:
+    """(V, 4) weights summing to 1 → (V, 4) UNORM counts summing to exactly 2**bits − 1.
+
+    Largest-remainder rounding: floor every weight·(2**bits − 1), then give the missing units to the
+    largest remainders. Each stored weight is within one step of the exact value, the stored three
+    never sum above the maximum, and no other integer split has a smaller largest error.
     """
-    scaled = weights * 255.0
+    top = float(2**bits - 1)
+    scaled = weights * top
     base = np.floor(scaled)
-    missing = (255 - base.sum(axis=1)).astype(np.int64)
+    missing = (top - base.sum(axis=1)).astype(np.int64)
     rank = np.argsort(np.argsort(-(scaled - base), axis=1, kind="stable"), axis=1)
     base += rank < missing[:, None]
-    return base.astype(np.uint8)
+    return base.astype(WEIGHT_DTYPES[bits])
 
 
 def pack_bone_indices(bones: np.ndarray, layout: InfluenceLayout) -> dict[str, np.ndarray]:
@@ -105,14 +110,19 @@ def pack_bone_indices(bones: np.ndarray, layout: InfluenceLayout) -> dict[str, n
     raise ValueError(f"unknown influence layout {layout.name}")
 
 
-def encode_skin(bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout) -> dict[str, np.ndarray]:
+def encode_skin(
+    bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout, bits: int = 8
+) -> dict[str, np.ndarray]:
     """(V, 4) strongest-first influences → the vertex attributes that carry them.
 
-    COLOR_0 : (V, 4) uint8, normalized on the GPU; TEXCOORD_1 (and TEXCOORD_2) : (V, 2) float32.
+    COLOR_0 : (V, 4) uint8 (or uint16 with ``bits=16``), normalized on the GPU; TEXCOORD_1 (and
+    TEXCOORD_2) : (V, 2) float32. With 16 bits the alpha index is stored as i0 · 257, which a GPU
+    reads as i0 · 257 / 65535 = i0 / 255: shaders decode both widths with the same code.
     """
-    q = quantize_weights(weights)
+    q = quantize_weights(weights, bits)
     packed = pack_bone_indices(bones, layout)
-    color = np.concatenate([q[:, :3], packed.pop("alpha")[:, None]], axis=1)
+    alpha = packed.pop("alpha").astype(np.uint32) * (257 if bits == 16 else 1)
+    color = np.concatenate([q[:, :3], alpha.astype(q.dtype)[:, None]], axis=1)
     return {"COLOR_0": color, **packed}
 
 

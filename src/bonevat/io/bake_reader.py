@@ -95,7 +95,10 @@ def _read_glb(path: Path) -> list[tuple[str, list[EncodedVertices]]]:
             a = p.attributes
             if a.COLOR_0 is None or a.TEXCOORD_1 is None:
                 raise InputError(path, f"mesh '{node.name}' lacks the packed skin (COLOR_0, TEXCOORD_1)")
-            color = np.rint(get(a.COLOR_0) * 255.0).astype(np.uint8)
+            wide = g.accessors[a.COLOR_0].componentType == 5123  # UNORM16 weights
+            color = np.rint(get(a.COLOR_0) * (65535.0 if wide else 255.0)).astype(
+                np.uint16 if wide else np.uint8
+            )
             prims.append(
                 EncodedVertices(
                     positions=get(a.POSITION).astype(np.float32),

@@ -14,7 +14,7 @@ from bonevat import __version__
 
 ARRAY_BUFFER = 34962
 ELEMENT_ARRAY_BUFFER = 34963
-FLOAT, UNSIGNED_BYTE, UNSIGNED_INT = 5126, 5121, 5125
+FLOAT, UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT = 5126, 5121, 5123, 5125
 TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
 
 
@@ -47,7 +47,12 @@ class _Blob:
 
         a = np.ascontiguousarray(array)
         width = 1 if a.ndim == 1 else a.shape[1]
-        ctype = {np.float32: FLOAT, np.uint8: UNSIGNED_BYTE, np.uint32: UNSIGNED_INT}[a.dtype.type]
+        ctype = {
+            np.float32: FLOAT,
+            np.uint8: UNSIGNED_BYTE,
+            np.uint16: UNSIGNED_SHORT,
+            np.uint32: UNSIGNED_INT,
+        }[a.dtype.type]
         acc = pygltflib.Accessor(
             bufferView=self.view(a.tobytes(), target),
             componentType=ctype,

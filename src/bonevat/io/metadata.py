@@ -80,6 +80,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
             "bind_to_scene": np.asarray(result.character.bind_to_scene).tolist(),
             "influences": {
                 "layout": infl.name,
+                "weight_bits": result.options.weight_bits,
                 "max_bones": infl.max_bones,
                 "per_vertex": 4,
                 "channels": [

@@ -198,6 +198,12 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     return frames
 
 
+def _layout(mesh: dict[str, np.ndarray]) -> list[tuple[str, str]]:
+    """VERTEX_LAYOUT with the colour format of this mesh's weights (UNORM8 or UNORM16)."""
+    wide = mesh["color"].dtype == np.uint16
+    return [(n, "unorm16x4" if n == "color" and wide else f) for n, f in VERTEX_LAYOUT]
+
+
 def crowd_vertex_buffers(mesh: dict[str, np.ndarray]) -> list[dict]:
     """Vertex buffer layouts of :data:`VERTEX_LAYOUT` (locations 0-4), then the instance buffer:
     offset and playback, two vec4 at locations 5 and 6."""
@@ -207,7 +213,7 @@ def crowd_vertex_buffers(mesh: dict[str, np.ndarray]) -> list[dict]:
             "step_mode": "vertex",
             "attributes": [{"format": fmt, "offset": 0, "shader_location": i}],
         }
-        for i, (name, fmt) in enumerate(VERTEX_LAYOUT)
+        for i, (name, fmt) in enumerate(_layout(mesh))
     ]
     buffers.append(
         {
