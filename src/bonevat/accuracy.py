@@ -1,10 +1,12 @@
 """Bake-time accuracy: how far the decoded texture moves vertices from the exact deltas.
 
-Three skins of the same encoded vertices at every sampled frame, split by cause:
+Skins of the same encoded vertices at every sampled frame, split by cause:
 
 * exact: float64 matrices D_j with the stored (quantised) weights;
-* fit: the mode's texels in float64 (what translation+quaternion cannot hold);
-* stored: the texels rounded to the texture's format and decoded in float32 (precision drift).
+* fit: the mode's texels in float64 (what the mode cannot hold, e.g. shear for translation +
+  quaternion);
+* stored: the texels rounded to each candidate texture format and decoded in float32 (precision
+  drift), one skin per candidate, so ``--precision auto`` measures float16 and float32 in one pass.
 """
 
 from __future__ import annotations
