@@ -60,7 +60,10 @@ def _histogram(plt, report: VerifyReport, out: Path) -> str:
 def _render(plt, report: VerifyReport, triangles: dict[str, np.ndarray], out: Path) -> tuple[str, str]:
     """Every mesh at the worst frame of the worst clip, front view, triangles coloured by error."""
     from matplotlib.collections import PolyCollection
+    from matplotlib.colors import LinearSegmentedColormap
 
+    # light grey at no error, so the silhouette reads against the white page; red at the tolerance
+    cmap = LinearSegmentedColormap.from_list("bonevat_error", ["#d9d9d9", "#f4a261", "#c1121f"])
     clip = max(report.clips, key=lambda c: c.combined("frames")["max_rel_error"])
     fig, ax = plt.subplots(figsize=(6, 7))
     polys, values, depth = [], [], []
@@ -69,7 +72,7 @@ def _render(plt, report: VerifyReport, triangles: dict[str, np.ndarray], out: Pa
         err = m.errors_at_worst / max(m.diagonal, 1e-30)
         tri = triangles.get(m.name)
         if tri is None or not len(tri):
-            ax.scatter(pos[:, 0], pos[:, 1], c=err, s=2, cmap="magma", vmin=0, vmax=report.tolerance)
+            ax.scatter(pos[:, 0], pos[:, 1], c=err, s=2, cmap=cmap, vmin=0, vmax=report.tolerance)
             continue
         polys.append(pos[tri][:, :, :2])
         values.append(err[tri].mean(axis=1))
@@ -77,7 +80,7 @@ def _render(plt, report: VerifyReport, triangles: dict[str, np.ndarray], out: Pa
     if polys:
         p, v, z = np.concatenate(polys), np.concatenate(values), np.concatenate(depth)
         order = np.argsort(z)  # painter's order, far to near, for a +z camera
-        coll = PolyCollection(p[order], array=v[order], cmap="magma", edgecolors="none")
+        coll = PolyCollection(p[order], array=v[order], cmap=cmap, edgecolors="face", linewidths=0.1)
         coll.set_clim(0, report.tolerance)
         ax.add_collection(coll)
         fig.colorbar(coll, ax=ax, label="error / mesh diagonal", shrink=0.7)
