@@ -27,15 +27,15 @@ from bonevat.io.bake_reader import read_bake
 from bonevat.io.gltf_reader import read_gltf
 from bonevat.output import write_bake
 from bonevat.render.preview import (
-    COLOR_FORMAT,
-    DEPTH_FORMAT,
     VERTEX_LAYOUT,
+    Target,
     crowd,
     crowd_vertex_buffers,
     lit_pipeline,
     look_at_crowd,
     mesh_buffers,
     preview_wgsl,
+    view_uniform,
 )
 from bonevat.rig import build_character
 from bonevat.sample import sample_deltas
@@ -130,13 +130,7 @@ class Scene:
             data=np.concatenate([self.offsets, self.playback], axis=1).tobytes(), usage=usage.VERTEX
         )
         self.ubuf = d.create_buffer(size=96, usage=usage.UNIFORM | usage.COPY_DST | usage.COPY_SRC)
-        size = (WIDTH, HEIGHT, 1)
-        self.color = d.create_texture(
-            size=size, format=COLOR_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT
-        )
-        self.depth = d.create_texture(
-            size=size, format=DEPTH_FORMAT, usage=wgpu.TextureUsage.RENDER_ATTACHMENT
-        )
+        self.target = Target(d, WIDTH, HEIGHT)
         self.view_proj = look_at_crowd(self.meta, self.offsets, WIDTH / HEIGHT)
         self.base_bytes = sum(self.mesh[n].nbytes for n in self.mesh) + self.count * 32 + 96
 
@@ -185,37 +179,18 @@ class Scene:
         """Draw one frame at time t; returns (cpu seconds, frame seconds, bytes uploaded)."""
         t0 = time.perf_counter()
         uploaded = before(t) if before else 0
-        uniform = np.zeros(24, np.float32)
-        uniform[:16] = self.view_proj.T.ravel()
-        uniform[16:20] = [0.4, 0.9, 0.5, 0.25]
-        uniform[20] = t
-        self.device.queue.write_buffer(self.ubuf, 0, uniform.tobytes())
-        enc = self.device.create_command_encoder()
-        rp = enc.begin_render_pass(
-            color_attachments=[
-                {
-                    "view": self.color.create_view(),
-                    "load_op": "clear",
-                    "store_op": "store",
-                    "clear_value": (1, 1, 1, 1),
-                }
-            ],
-            depth_stencil_attachment={
-                "view": self.depth.create_view(),
-                "depth_load_op": "clear",
-                "depth_store_op": "store",
-                "depth_clear_value": 1.0,
-            },
-        )
-        rp.set_pipeline(pipe)
-        rp.set_bind_group(0, group)
-        for i, vb in enumerate(self.vbufs):
-            rp.set_vertex_buffer(i, vb)
-        rp.set_vertex_buffer(len(self.vbufs), self.inst)
-        rp.set_index_buffer(self.ibuf, "uint32")
-        rp.draw_indexed(len(self.mesh["indices"]), self.count)
-        rp.end()
-        self.device.queue.submit([enc.finish()])
+        self.device.queue.write_buffer(self.ubuf, 0, view_uniform(self.view_proj, t))
+
+        def draw(rp):
+            rp.set_pipeline(pipe)
+            rp.set_bind_group(0, group)
+            for i, vb in enumerate(self.vbufs):
+                rp.set_vertex_buffer(i, vb)
+            rp.set_vertex_buffer(len(self.vbufs), self.inst)
+            rp.set_index_buffer(self.ibuf, "uint32")
+            rp.draw_indexed(len(self.mesh["indices"]), self.count)
+
+        self.target.submit(draw)
         t1 = time.perf_counter()
         # waits for the queue to finish (wgpu-py 0.32's on_submitted_work_done_sync fails in cffi)
         self.device.queue.read_buffer(self.ubuf, 0, 4)

@@ -40,6 +40,11 @@ def unpack_influences(
     return bones.astype(np.int64), w
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    """Vectors over the last axis scaled to unit length (zero vectors stay zero)."""
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), v.dtype.type(1e-30))
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis (np.cross is slow on small trailing axes)."""
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
@@ -164,7 +169,7 @@ def skin_lbs(
     nrm = None
     if normals is not None:
         n = np.sum(w * quat_rotate(qi, normals.astype(dt)[:, None, :]), axis=-2)
-        nrm = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), dt.type(1e-30))
+        nrm = _unit(n)
     return pos, nrm
 
 
@@ -191,7 +196,7 @@ def skin_matrix(
     nrm = None
     if normals is not None:
         n = np.sum(w * np.einsum("...kij,...j->...ki", m[..., :3], normals.astype(dt)), axis=-2)
-        nrm = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), dt.type(1e-30))
+        nrm = _unit(n)
     return pos, nrm
 
 
@@ -241,7 +246,7 @@ def skin_vertex(
     nrm = None
     if normals is not None:
         n = texels[..., : len(positions), 1, :3]
-        nrm = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), texels.dtype.type(1e-30))
+        nrm = _unit(n)
     return pos, nrm
 
 

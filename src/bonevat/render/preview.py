@@ -261,8 +261,8 @@ class Target:
         )
         self.depth = device.create_texture(size=self.size, format=DEPTH_FORMAT, usage=usage.RENDER_ATTACHMENT)
 
-    def render(self, draw) -> np.ndarray:
-        """Clear, call ``draw(render_pass)``, submit and read back → (height, width, 4) uint8."""
+    def submit(self, draw) -> None:
+        """Clear, call ``draw(render_pass)`` and submit, without waiting for the result."""
         encoder = self.device.create_command_encoder()
         rp = encoder.begin_render_pass(
             color_attachments=[
@@ -283,6 +283,10 @@ class Target:
         draw(rp)
         rp.end()
         self.device.queue.submit([encoder.finish()])
+
+    def render(self, draw) -> np.ndarray:
+        """:meth:`submit`, then read back → (height, width, 4) uint8."""
+        self.submit(draw)
         width, height, _ = self.size
         data = self.device.queue.read_texture(
             {"texture": self.color, "mip_level": 0, "origin": (0, 0, 0)},
