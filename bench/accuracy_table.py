@@ -19,7 +19,7 @@ from bonevat.bake import BakeOptions, bake
 from bonevat.output import write_bake
 from bonevat.verify import P99_SHARE, SOURCES, explain, verify
 
-ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
+ASSETS = Path(__file__).resolve().parents[1] / "tests" / "assets"
 NAMES = ["RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive"]
 
 

@@ -41,7 +41,7 @@ from bonevat.rig import build_character
 from bonevat.sample import frame_grid, sample_deltas
 
 REPO = Path(__file__).resolve().parents[1]
-ASSET_DIR = REPO.parent / "shared" / "assets"
+ASSET_DIR = REPO / "tests" / "assets"
 ASSETS = ("RiggedSimple.glb", "CesiumMan.glb", "Soldier.glb", "RobotExpressive.glb")
 PHASES = ("read", "rig", "sample", "encode")
 HALF_MAX = float(np.finfo(np.float16).max)
@@ -502,7 +502,7 @@ def document(
         "",
         "## Regenerate",
         "",
-        "From the repository root (the assets are read from `../shared/assets/`; a missing folder "
+        "From the repository root (the assets are read from `tests/assets/`; a missing folder "
         "skips them with a note):",
         "",
         "```sh",
@@ -557,7 +557,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--assets",
         type=Path,
         default=ASSET_DIR,
-        help="folder of the sample .glb files (default ../shared/assets)",
+        help="folder of the sample .glb files (default tests/assets)",
     )
     p.add_argument("--no-assets", action="store_true", help="skip the sample assets")
     p.add_argument("--write", type=Path, default=None, help="write the Markdown document here")

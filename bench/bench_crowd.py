@@ -41,7 +41,7 @@ from bonevat.rig import build_character
 from bonevat.sample import sample_deltas
 from bonevat.shaders import specialize
 
-ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
+ASSETS = Path(__file__).resolve().parents[1] / "tests" / "assets"
 SECTION = "## Crowd rendering: bone VAT against vertex VAT and skeletal skinning"
 WIDTH, HEIGHT = 640, 360
 

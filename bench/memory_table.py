@@ -14,7 +14,7 @@ from pathlib import Path
 from bonevat.bake import VERTEX_VAT_BYTES_PER_VERTEX_FRAME, BakeOptions, bake, vertex_vat_bytes
 from bonevat.encode.layout import FIRST_FRAME_ROW, TEXEL_LAYOUTS
 
-ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
+ASSETS = Path(__file__).resolve().parents[1] / "tests" / "assets"
 NAMES = ["RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive"]
 TEXEL_BYTES = {"half": 8, "float": 16}
 ATTRIBUTE_BYTES = 4 + 8  # COLOR_0 (4 × UNORM8) + TEXCOORD_1 (2 × float32) per vertex

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ASSETS = ROOT.parent / "shared" / "assets"
+ASSETS = ROOT / "tests" / "assets"
 ASSET_NAMES = ["RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive"]
 IN_CI = os.environ.get("CI", "").lower() == "true"
 
@@ -30,7 +30,7 @@ def need_tool(available: bool, what: str) -> None:
 
 def asset(name: str) -> Path:
     path = ASSETS / f"{name}.glb"
-    need_tool(path.exists(), f"shared asset {path}")
+    need_tool(path.exists(), f"test asset {path}")
     return path
 
 
