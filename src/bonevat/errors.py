@@ -5,6 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other control characters escaped, so that an error naming
+    a file or an object from the file is always one line on the terminal."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+
+
 class BonevatError(Exception):
     """Root of every error bonevat raises on purpose."""
 
@@ -13,10 +21,10 @@ class InputError(BonevatError):
     """An input that cannot be baked: names the file and the problem (and the fix, if any)."""
 
     def __init__(self, path: object, problem: str, fix: str | None = None):
-        self.path = str(path)
-        self.problem = problem
-        self.fix = fix
-        text = f"{self.path}: {problem}"
+        self.path = one_line(str(path))
+        self.problem = one_line(problem)
+        self.fix = None if fix is None else one_line(fix)
+        text = f"{self.path}: {self.problem}"
         if fix:
             text += f" ({fix})"
         super().__init__(text)

@@ -56,6 +56,8 @@ class Clip:
     channels: list[Channel]
     start: float
     end: float
+    #: the file the clip was read from (named by errors about it)
+    source: str = ""
 
     @property
     def duration(self) -> float:

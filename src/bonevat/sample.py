@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonevat.anim.pose import rest_world_matrices, world_matrices
+from bonevat.errors import InputError
 from bonevat.model import Clip
 from bonevat.rig import Character
 
@@ -30,12 +31,34 @@ class FrameGrid:
         return len(self.times)
 
 
+#: A clip may be sampled into at most this many frames, or ``KEYED_FRAMES_FACTOR`` times its
+#: densest channel's key count if that is more: 10 minutes at 30 fps is longer than any crowd
+#: clip, and a clip keyed more densely than that earns its frames with keys the file holds. Beyond
+#: both, a key time is almost surely wrong (a last key at 1e4 s, a first at -1e9 s).
+MAX_CLIP_FRAMES = 18_000
+KEYED_FRAMES_FACTOR = 4
+
+
 def frame_grid(clip: Clip, fps: float) -> FrameGrid:
-    """The evenly spaced frames of ``clip`` at about ``fps`` frames per second."""
+    """The evenly spaced frames of ``clip`` at about ``fps`` frames per second.
+
+    Raises InputError, before allocating anything, when the clip would need more frames than
+    :data:`MAX_CLIP_FRAMES` allows (see there).
+    """
     duration = clip.duration
     if duration <= 0.0:
         return FrameGrid(np.array([clip.start]), 0.0)
-    intervals = max(1, round(duration * fps))
+    wanted = duration * fps
+    keys = max((len(c.times) for c in clip.channels), default=0)
+    limit = max(MAX_CLIP_FRAMES, KEYED_FRAMES_FACTOR * keys)
+    if not wanted < limit:
+        raise InputError(
+            clip.source or clip.name,
+            f"clip '{clip.name}' runs from {clip.start:.6g} s to {clip.end:.6g} s: {wanted:,.0f} frames at "
+            f"{fps:g} fps, more than the {limit:,} allowed for a clip with {keys} keys per channel",
+            "check its key times, or bake it at a lower --fps",
+        )
+    intervals = max(1, round(wanted))
     times = clip.start + duration * np.arange(intervals + 1) / intervals
     return FrameGrid(times, intervals / duration)
 

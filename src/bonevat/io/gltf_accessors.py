@@ -33,7 +33,7 @@ def _strided(data: bytes, offset: int, count: int, dtype, width: int, stride: in
     if count == 0:
         return np.zeros((0, width), dtype=dtype)
     end = offset + stride * (count - 1) + elem
-    if offset < 0 or end > len(data):
+    if offset < 0 or stride < elem or end > len(data):
         raise AccessorError(f"reads bytes {offset}..{end} of a {len(data)}-byte buffer view")
     if stride % item:
         # Rare misaligned stride: gather element by element through a byte view.
@@ -47,11 +47,13 @@ def _strided(data: bytes, offset: int, count: int, dtype, width: int, stride: in
     ).copy()
 
 
-def read_accessor(gltf, index: int, view_bytes) -> np.ndarray:
+def read_accessor(gltf, index: int, view_bytes, virtual_budget: int = 1 << 30) -> np.ndarray:
     """Accessor ``index`` → (count, width) array (float64 when normalized or float, else ints).
 
     ``view_bytes(view_index)`` returns the bytes of a buffer view (and its byteStride).
     Matrices come back flat in glTF's column-major order; callers reshape.
+    virtual_budget : most bytes an accessor without a buffer view may describe (it is allocated
+    as zeros before sparse values land in it); every other accessor is bounded by its view.
     """
     acc = gltf.accessors[index]
     dtype = COMPONENT_DTYPES.get(acc.componentType)
@@ -63,10 +65,22 @@ def read_accessor(gltf, index: int, view_bytes) -> np.ndarray:
         data, stride = view_bytes(acc.bufferView)
         out = _strided(data, acc.byteOffset or 0, count, dtype, width, stride or 0)
     else:
+        size = count * width * np.dtype(dtype).itemsize
+        if size > virtual_budget:
+            raise AccessorError(
+                f"describes {size:,} bytes with no buffer view, more than the {virtual_budget:,} "
+                "this file can justify"
+            )
         out = np.zeros((count, width), dtype=dtype)
     sparse = acc.sparse
     if sparse is not None and sparse.count:
-        idx_dtype = COMPONENT_DTYPES[sparse.indices.componentType]
+        if sparse.count > count:
+            raise AccessorError(f"accessor {index} has {sparse.count} sparse values for {count} elements")
+        idx_dtype = COMPONENT_DTYPES.get(sparse.indices.componentType)
+        if idx_dtype not in (np.uint8, np.uint16, np.uint32):
+            raise AccessorError(
+                f"accessor {index} has sparse indices of componentType {sparse.indices.componentType}"
+            )
         data, _ = view_bytes(sparse.indices.bufferView)
         idx = _strided(data, sparse.indices.byteOffset or 0, sparse.count, idx_dtype, 1, 0)[:, 0]
         data, _ = view_bytes(sparse.values.bufferView)

@@ -1,14 +1,14 @@
 """Read a skinned, animated glTF 2.0 file (.glb or .gltf) into a :class:`~bonevat.model.Scene`.
 
-pygltflib parses the container; this module turns accessors into arrays and the document into the
-model, and rejects what cannot be baked with an :class:`~bonevat.errors.InputError`.
+:mod:`bonevat.io.gltf_container` parses the container and checks the JSON against the schema; this
+module turns accessors into arrays and the document into the model, checking every value the bake
+will use (finite, in range, invertible where it must be), and rejects what cannot be baked with an
+:class:`~bonevat.errors.InputError` that names the file, the object and the problem.
 """
 
 from __future__ import annotations
 
-import base64
 import hashlib
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,14 +16,28 @@ import numpy as np
 from bonevat.anim.transforms import compose_trs, decompose_trs
 from bonevat.errors import InputError
 from bonevat.io.gltf_accessors import AccessorError, read_accessor
+from bonevat.io.gltf_container import Resources, load_document, to_pygltflib
 from bonevat.model import TRS_PATHS, Channel, Clip, Mesh, Node, Primitive, Scene, Skin
 
-#: Extensions that change how geometry or animation must be read; bonevat cannot read them.
-UNREADABLE_EXTENSIONS = {
+#: Extensions a file may require: they change only what bonevat carries through unchanged
+#: (materials, textures) or are plain accessors (quantized attributes). Every other required
+#: extension is refused by name.
+READABLE_EXTENSIONS = ("KHR_mesh_quantization", "KHR_texture_", "KHR_materials_", "EXT_texture_")
+#: Required extensions that compress geometry, with the way out.
+COMPRESSION_EXTENSIONS = {
     "KHR_draco_mesh_compression": "decompress it first, e.g. `gltf-transform copy in.glb out.glb`",
     "EXT_meshopt_compression": "decompress it first, e.g. `gltf-transform copy in.glb out.glb`",
-    "KHR_mesh_quantization": None,  # readable: quantized attributes are ordinary accessors
+    "KHR_meshopt_compression": "decompress it first, e.g. `gltf-transform copy in.glb out.glb`",
 }
+#: Largest coordinate or translation bonevat accepts, in scene units. Beyond it squared distances
+#: and products of transforms lose every digit that skinning needs (float32 on the GPU holds 7).
+MAX_COORDINATE = 1e12
+#: A glTF inverse bind matrix (and a node matrix) must be affine: its last row (0, 0, 0, 1) to
+#: this tolerance, relative to the matrix's largest entry.
+AFFINE_TOLERANCE = 1e-6
+#: A 3×3 linear part whose determinant is below this fraction of its largest entry cubed cannot be
+#: inverted to float64 precision: the bind pose (or rest pose) it describes is singular.
+SINGULAR_TOLERANCE = 1e-12
 
 
 class GltfMaterials:
@@ -43,109 +57,51 @@ class GltfMaterials:
         ]
 
 
-def _load_container(path: Path):
-    import pygltflib
-
-    if not path.exists():
-        raise InputError(path, "file not found")
-    if path.suffix.lower() not in (".glb", ".gltf"):
-        raise InputError(path, f"unsupported file type '{path.suffix}'", "bonevat reads .glb and .gltf")
-    raw = path.read_bytes()
-    if path.suffix.lower() == ".glb" and raw[:4] != b"glTF":
-        raise InputError(path, "not a GLB file (missing 'glTF' magic)")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            gltf = pygltflib.GLTF2().load(str(path))
-    except Exception as exc:  # pygltflib raises many kinds on malformed files
-        raise InputError(path, f"cannot parse glTF: {exc.__class__.__name__}: {exc}") from None
-    if gltf is None:
-        raise InputError(path, "cannot parse glTF")
-    version = getattr(gltf.asset, "version", None) if gltf.asset else None
-    if not version or not str(version).startswith("2."):
-        raise InputError(path, f"glTF version {version!r} is not 2.x")
-    return gltf, raw
-
-
-class _Buffers:
-    """Buffer and buffer-view bytes for GLB, data URIs and external files."""
-
-    def __init__(self, gltf, path: Path):
-        self.gltf = gltf
-        self.path = path
-        self._cache: dict[int, bytes] = {}
-
-    def buffer(self, i: int) -> bytes:
-        if i in self._cache:
-            return self._cache[i]
-        buf = self.gltf.buffers[i]
-        uri = buf.uri
-        if uri is None:
-            data = self.gltf.binary_blob() or b""
-        elif uri.startswith("data:"):
-            try:
-                data = base64.b64decode(uri.split(",", 1)[1])
-            except Exception:
-                raise InputError(self.path, f"buffer {i} has a malformed data URI") from None
-        else:
-            from urllib.parse import unquote
-
-            ext = self.path.parent / unquote(uri)
-            if not ext.exists():
-                raise InputError(self.path, f"buffer {i} refers to '{uri}', which does not exist")
-            data = ext.read_bytes()
-        if len(data) < buf.byteLength:
-            raise InputError(self.path, f"buffer {i} holds {len(data)} bytes, declares {buf.byteLength}")
-        self._cache[i] = data
-        return data
-
-    def view(self, i: int) -> tuple[bytes, int | None]:
-        bv = self.gltf.bufferViews[i]
-        data = self.buffer(bv.buffer)
-        start = bv.byteOffset or 0
-        return memoryview(data)[start : start + bv.byteLength].tobytes(), bv.byteStride
+def label(kind: str, index: int, name: str | None) -> str:
+    """How an error names a glTF object: ``node 4 'Hips'`` (names escaped and shortened)."""
+    if not name:
+        return f"{kind} {index}"
+    shown = name.encode("unicode_escape").decode("ascii")
+    return f"{kind} {index} '{shown if len(shown) <= 40 else shown[:37] + '...'}'"
 
 
 def read_gltf(path: str | Path) -> Scene:
     """Read ``path`` into a Scene. Raises InputError naming the file for anything unreadable."""
     path = Path(path)
-    gltf, raw = _load_container(path)
-    for ext in gltf.extensionsRequired or []:
-        fix = UNREADABLE_EXTENSIONS.get(ext, "")
-        if fix is not None:
-            raise InputError(path, f"requires extension {ext}, which bonevat cannot read", fix or None)
-    buffers = _Buffers(gltf, path)
+    doc, blob, raw = load_document(path)
+    for ext in doc.get("extensionsRequired") or []:
+        if ext in COMPRESSION_EXTENSIONS:
+            raise InputError(
+                path, f"requires extension {ext}, which bonevat cannot read", COMPRESSION_EXTENSIONS[ext]
+            )
+        if not ext.startswith(READABLE_EXTENSIONS):
+            raise InputError(path, f"requires extension {label('', 0, ext)[4:]}, which bonevat does not know")
+    gltf = to_pygltflib(doc, blob)
+    res = Resources(doc, blob, path, len(raw))
 
-    def acc(index: int, what: str) -> np.ndarray:
+    def acc(index: int, what: str, kind: str = "any") -> np.ndarray:
+        """Accessor ``index`` as an array; ``kind`` "float" requires floating or normalized data
+        and finite values, "int" an integer component type."""
         if index is None or not 0 <= index < len(gltf.accessors or []):
             raise InputError(path, f"{what} refers to accessor {index}, which does not exist")
+        a = gltf.accessors[index]
+        if kind == "int" and (a.componentType == 5126 or a.normalized):
+            held = "normalized" if a.normalized else "float"
+            raise InputError(path, f"{what}: accessor {index} holds {held} values where integers belong")
         try:
-            return read_accessor(gltf, index, buffers.view)
-        except (AccessorError, IndexError, ValueError) as exc:
+            out = read_accessor(gltf, index, res.view, res.virtual_budget)
+        except (AccessorError, ValueError) as exc:
             raise InputError(path, f"{what}: accessor {index} is malformed ({exc})") from None
+        if kind == "float":
+            out = out.astype(np.float64)
+            if not np.all(np.isfinite(out)):
+                bad = int(np.count_nonzero(~np.isfinite(out).all(axis=1)))
+                raise InputError(path, f"{what}: accessor {index} holds NaN or infinity ({bad} elements)")
+        return out
 
     nodes = _read_nodes(gltf, path)
     meshes = [_read_mesh(m, i, acc, path) for i, m in enumerate(gltf.meshes or [])]
-    skins = []
-    for i, s in enumerate(gltf.skins or []):
-        joints = np.asarray(s.joints or [], dtype=np.int64)
-        if len(joints) == 0 or joints.min() < 0 or joints.max() >= len(nodes):
-            raise InputError(path, f"skin {i} has joints outside the node list")
-        if s.inverseBindMatrices is None:
-            ibm = np.repeat(np.eye(4)[None], len(joints), axis=0)
-        else:
-            flat = acc(s.inverseBindMatrices, f"skin {i} inverseBindMatrices")
-            if flat.shape != (len(joints), 16):
-                raise InputError(
-                    path, f"skin {i} has {len(flat)} inverse bind matrices for {len(joints)} joints"
-                )
-            ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)  # glTF stores columns
-        skins.append(Skin(s.name or f"skin{i}", joints, ibm))
-    for n in nodes:
-        if n.mesh is not None and not 0 <= n.mesh < len(meshes):
-            raise InputError(path, f"node '{n.name}' refers to mesh {n.mesh}, which does not exist")
-        if n.skin is not None and not 0 <= n.skin < len(skins):
-            raise InputError(path, f"node '{n.name}' refers to skin {n.skin}, which does not exist")
+    skins = [_read_skin(s, i, acc, path) for i, s in enumerate(gltf.skins or [])]
     clips, notes = _read_animations(gltf, nodes, acc, path)
 
     scene_index = gltf.scene if gltf.scene is not None else 0
@@ -153,25 +109,14 @@ def read_gltf(path: str | Path) -> Scene:
         if not 0 <= scene_index < len(gltf.scenes):
             raise InputError(path, f"default scene {scene_index} does not exist")
         roots = list(gltf.scenes[scene_index].nodes or [])
+        for r in roots:
+            if nodes[r].parent >= 0:
+                raise InputError(path, f"scene {scene_index} lists {label('node', r, nodes[r].name)}, "
+                                 "which is not a root node")  # fmt: skip
     else:
         roots = [i for i, n in enumerate(nodes) if n.parent < 0]
 
-    images = []
-    for i, img in enumerate(gltf.images or []):
-        if img.bufferView is not None:
-            images.append((buffers.view(img.bufferView)[0], img.mimeType))
-        elif img.uri and img.uri.startswith("data:"):
-            head, _, body = img.uri.partition(",")
-            images.append((base64.b64decode(body), head[5:].split(";")[0] or None))
-        elif img.uri:
-            from urllib.parse import unquote
-
-            f = path.parent / unquote(img.uri)
-            if not f.exists():
-                raise InputError(path, f"image {i} refers to '{img.uri}', which does not exist")
-            images.append((f.read_bytes(), img.mimeType))
-        else:
-            images.append((b"", img.mimeType))
+    images = [res.image(i) for i in range(len(gltf.images or []))]
     for m in meshes:
         for p in m.primitives:
             if p.morph_targets:
@@ -190,16 +135,55 @@ def read_gltf(path: str | Path) -> Scene:
     )
 
 
+def _check_affine(m: np.ndarray, what: str, path: Path, invertible: bool) -> None:
+    """``m`` (4, 4): affine (last row 0 0 0 1) and, if ``invertible``, non-singular."""
+    scale = max(float(np.abs(m).max()), 1.0)
+    if np.abs(m[3] - (0.0, 0.0, 0.0, 1.0)).max() > AFFINE_TOLERANCE * scale:
+        raise InputError(path, f"{what} is not affine (last row {np.round(m[3], 6).tolist()})")
+    a = m[:3, :3]
+    if invertible and abs(np.linalg.det(a)) <= SINGULAR_TOLERANCE * float(np.abs(a).max()) ** 3:
+        raise InputError(path, f"{what} is singular (a zero scale, or a degenerate axis)")
+    if np.abs(m[:3, 3]).max() > MAX_COORDINATE:
+        raise InputError(
+            path, f"{what} translates by {np.abs(m[:3, 3]).max():.3g}, beyond ±{MAX_COORDINATE:g}"
+        )
+
+
+def _read_skin(s, i: int, acc, path: Path) -> Skin:
+    joints = np.asarray(s.joints, dtype=np.int64)
+    what = label("skin", i, s.name)
+    if s.inverseBindMatrices is None:
+        ibm = np.repeat(np.eye(4)[None], len(joints), axis=0)
+    else:
+        flat = acc(s.inverseBindMatrices, f"{what} inverseBindMatrices", "float")
+        if flat.shape != (len(joints), 16):
+            raise InputError(
+                path,
+                f"{what} has {len(flat)} inverse bind matrices ({flat.shape[1]} wide) "
+                f"for {len(joints)} joints",
+            )
+        ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)  # glTF stores columns
+        for j, m in enumerate(ibm):
+            _check_affine(m, f"{what} inverse bind matrix {j}", path, invertible=True)
+    return Skin(s.name or f"skin{i}", joints, ibm)
+
+
 def _read_nodes(gltf, path: Path) -> list[Node]:
     nodes = []
     for i, n in enumerate(gltf.nodes or []):
+        what = label("node", i, n.name)
         if n.matrix is not None:
             m = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T
+            _check_affine(m, f"{what} matrix", path, invertible=False)
             t, r, s = decompose_trs(m)
         else:
             t = np.asarray(n.translation if n.translation is not None else [0, 0, 0], np.float64)
             r = np.asarray(n.rotation if n.rotation is not None else [0, 0, 0, 1], np.float64)
             s = np.asarray(n.scale if n.scale is not None else [1, 1, 1], np.float64)
+            if not 1e-6 < np.linalg.norm(r) < 1e6:
+                raise InputError(path, f"{what} rotation {r.tolist()} is not a unit quaternion")
+            if np.abs(t).max() > MAX_COORDINATE or np.abs(s).max() > MAX_COORDINATE:
+                raise InputError(path, f"{what} translation or scale is beyond ±{MAX_COORDINATE:g}")
             m = compose_trs(t, r, s)
         nodes.append(
             Node(
@@ -214,12 +198,10 @@ def _read_nodes(gltf, path: Path) -> list[Node]:
                 children=list(n.children or []),
             )
         )
+    # The schema check gave every node at most one parent; a cycle leaves nodes unreachable from a root.
     for i, n in enumerate(nodes):
         for c in n.children:
-            if not 0 <= c < len(nodes) or nodes[c].parent >= 0 or c == i:
-                raise InputError(path, f"node '{n.name}' has an invalid child {c} (a node has one parent)")
             nodes[c].parent = i
-    # A cycle leaves nodes unreachable from any root.
     seen, stack = set(), [i for i, n in enumerate(nodes) if n.parent < 0]
     while stack:
         i = stack.pop()
@@ -235,10 +217,16 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
     prims = []
     for pi, p in enumerate(mesh.primitives):
         a = p.attributes
-        what = f"mesh '{name}' primitive {pi}"
+        what = f"{label('mesh', index, mesh.name)} primitive {pi}"
         if a.POSITION is None:
             raise InputError(path, f"{what} has no POSITION")
-        pos = acc(a.POSITION, f"{what} POSITION")
+        pos = _vectors(acc(a.POSITION, f"{what} POSITION", "float"), 3, f"{what} POSITION", path)
+        if len(pos) and np.abs(pos).max() > MAX_COORDINATE:
+            raise InputError(
+                path, f"{what} POSITION reaches {np.abs(pos).max():.3g}, beyond ±{MAX_COORDINATE:g}"
+            )
+        count = len(pos)
+
         extra = {k: v for k, v in vars(a).items() if v is not None}
         joints, weights = [], []
         for n in range(0, 16):
@@ -247,21 +235,31 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
                 break
             if j is None or w is None:
                 raise InputError(path, f"{what} has JOINTS_{n} or WEIGHTS_{n} without the other")
-            joints.append(acc(j, f"{what} JOINTS_{n}").astype(np.int64))
-            weights.append(acc(w, f"{what} WEIGHTS_{n}").astype(np.float64))
+            jn = _per_vertex(acc, j, f"{what} JOINTS_{n}", 4, count, path, "int").astype(np.int64)
+            wn = _per_vertex(acc, w, f"{what} WEIGHTS_{n}", 4, count, path)
+            if np.any(wn < 0):
+                raise InputError(path, f"{what} WEIGHTS_{n} holds negative weights ({int((wn < 0).sum())})")
+            joints.append(jn)
+            weights.append(wn)
+        indices = None
+        if p.indices is not None:
+            idx = acc(p.indices, f"{what} indices", "int")
+            if idx.shape[1] != 1:
+                raise InputError(path, f"{what} indices are not SCALAR")
+            if len(idx) and (idx.min() < 0 or idx.max() >= count):
+                raise InputError(path, f"{what} indices reach vertex {int(idx.max())} of {count}")
+            indices = idx[:, 0].astype(np.uint32)
         kept = {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0"}
         dropped = sorted(k for k in extra if k not in kept and not k.startswith(("JOINTS_", "WEIGHTS_")))
         prims.append(
             Primitive(
                 positions=pos,
-                normals=acc(a.NORMAL, f"{what} NORMAL") if a.NORMAL is not None else None,
-                tangents=acc(a.TANGENT, f"{what} TANGENT") if a.TANGENT is not None else None,
-                uv0=acc(a.TEXCOORD_0, f"{what} TEXCOORD_0") if a.TEXCOORD_0 is not None else None,
+                normals=_per_vertex(acc, a.NORMAL, f"{what} NORMAL", 3, count, path),
+                tangents=_per_vertex(acc, a.TANGENT, f"{what} TANGENT", 4, count, path),
+                uv0=_per_vertex(acc, a.TEXCOORD_0, f"{what} TEXCOORD_0", 2, count, path),
                 joints=np.concatenate(joints, axis=1) if joints else None,
                 weights=np.concatenate(weights, axis=1) if weights else None,
-                indices=acc(p.indices, f"{what} indices")[:, 0].astype(np.uint32)
-                if p.indices is not None
-                else None,
+                indices=indices,
                 mode=4 if p.mode is None else p.mode,
                 material=p.material,
                 morph_targets=len(p.targets or []),
@@ -269,6 +267,22 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
             )
         )
     return Mesh(name, prims)
+
+
+def _vectors(values: np.ndarray, width: int, what: str, path: Path) -> np.ndarray:
+    if values.shape[1] != width:
+        raise InputError(path, f"{what} has {values.shape[1]}-wide elements, not {width}")
+    return values
+
+
+def _per_vertex(acc, index, what: str, width: int, count: int, path: Path, kind: str = "float"):
+    """A vertex attribute: ``width`` wide, one element per position (None when absent)."""
+    if index is None:
+        return None
+    out = _vectors(acc(index, what, kind), width, what, path)
+    if len(out) != count:
+        raise InputError(path, f"{what} has {len(out)} elements for {count} positions")
+    return out
 
 
 def _read_animations(gltf, nodes: list[Node], acc, path: Path) -> tuple[list[Clip], list[str]]:
@@ -279,40 +293,40 @@ def _read_animations(gltf, nodes: list[Node], acc, path: Path) -> tuple[list[Cli
         channels, morph_channels = [], 0
         for ci, ch in enumerate(anim.channels):
             target = ch.target
+            what = f"{label('animation', ai, anim.name)} channel {ci}"
             if target.path not in TRS_PATHS:
                 morph_channels += target.path == "weights"
                 continue
-            if target.node is None or not 0 <= target.node < len(nodes):
+            if target.node is None:
                 continue
             sampler = anim.samplers[ch.sampler]
             interp = sampler.interpolation or "LINEAR"
-            if interp not in ("STEP", "LINEAR", "CUBICSPLINE"):
-                raise InputError(path, f"clip '{name}' channel {ci} has interpolation '{interp}'")
-            times = acc(sampler.input, f"clip '{name}' channel {ci} input")[:, 0]
-            values = acc(sampler.output, f"clip '{name}' channel {ci} output")
+            times = acc(sampler.input, f"{what} input", "float")
+            values = acc(sampler.output, f"{what} output", "float")
+            if times.shape[1] != 1:
+                raise InputError(path, f"{what} input is not SCALAR")
+            times = times[:, 0]
             width = widths[target.path]
             if values.shape[1] != width:
-                raise InputError(
-                    path, f"clip '{name}' channel {ci} has {values.shape[1]}-wide values for {target.path}"
-                )
-            if len(times) == 0:
-                continue
-            if np.any(np.diff(times) <= 0) or not np.all(np.isfinite(times)):
-                raise InputError(path, f"clip '{name}' channel {ci} has keyframe times that do not increase")
+                raise InputError(path, f"{what} has {values.shape[1]}-wide values for {target.path}")
+            if np.any(np.diff(times) <= 0):
+                raise InputError(path, f"{what} has keyframe times that do not increase")
             per_key = 3 if interp == "CUBICSPLINE" else 1
             if len(values) != per_key * len(times):
-                raise InputError(
-                    path, f"clip '{name}' channel {ci} has {len(values)} values for {len(times)} keys"
-                )
-            if not np.all(np.isfinite(values)):
-                raise InputError(path, f"clip '{name}' channel {ci} has non-finite values")
+                raise InputError(path, f"{what} has {len(values)} values for {len(times)} keys ({interp})")
+            limit = 1e6 if target.path == "rotation" else MAX_COORDINATE
+            if np.abs(values).max() > limit:
+                raise InputError(path, f"{what} {target.path} values reach {np.abs(values).max():.3g}")
             if per_key == 3:
                 values = values.reshape(len(times), 3, width)
+            keys = values[:, 1] if per_key == 3 else values
+            if target.path == "rotation" and np.any(np.linalg.norm(keys, axis=-1) < 1e-6):
+                raise InputError(path, f"{what} has a zero-length rotation key")
             channels.append(Channel(target.node, target.path, interp, times, values))
         if morph_channels:
             notes.append(f"clip '{name}' animates morph weights on {morph_channels} channels, not baked")
         if channels:
             start = min(float(c.times[0]) for c in channels)
             end = max(float(c.times[-1]) for c in channels)
-            clips.append(Clip(name, channels, start, end))
+            clips.append(Clip(name, channels, start, end, source=str(path)))
     return clips, notes
