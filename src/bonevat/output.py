@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import ctypes
+import glob
+import json
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from bonevat.errors import InputError
 from bonevat.io.exr import write_exr
@@ -18,6 +24,10 @@ SHADER_FOLDER = "shaders"
 SOURCE_FOLDER = "source"
 
 
+#: Temporary folders a bake is written into beside its output: ``.<name>.bonevat-<pid>-<random>``.
+TEMP_MARK = ".bonevat-"
+
+
 def write_bake(
     result, out_dir: str | Path, include_source: bool = False, build_hash: str | None = None
 ) -> Path:
@@ -28,45 +38,132 @@ def write_bake(
     demo does, since its source exists only while it bakes).
     build_hash : recorded as ``build_hash`` for ``bonevat batch`` to tell an up-to-date output.
     An existing ``out_dir`` is replaced only if it is empty or holds an earlier bake.
+
+    All or nothing: the bake is written into a temporary folder beside ``out_dir`` and swapped in
+    by one atomic exchange of the two folders, so a process killed at any moment leaves
+    ``out_dir`` holding the complete earlier bake or the complete new one. Temporary folders left
+    by a killed bake are removed by the next bake of the same folder. Nothing is written when the
+    bake holds NaN or infinity anywhere (:func:`check_finite`).
     """
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / METADATA_FILE).exists())):
         raise InputError(out, "exists and is not a bonevat output folder", "choose another -o")
-    out.parent.mkdir(parents=True, exist_ok=True)
     files = {"texture": f"{result.name}.exr", "meshes": f"{result.name}.glb"}
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    meta = build_metadata(result, files)
+    check_finite(result, meta)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}{TEMP_MARK}{os.getpid()}-", dir=out.parent))
     umask = os.umask(0)
     os.umask(umask)
     tmp.chmod(0o777 & ~umask)
     try:
-        write_exr(tmp / files["texture"], result.image)
-        meta = build_metadata(result, files)
-        glb = encode_glb(
-            result.meshes,
-            result.character.scene.materials,
-            extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}},
-        )
-        (tmp / files["meshes"]).write_bytes(glb)
-        meta["shaders"] = {"folder": SHADER_FOLDER, **emit_shaders(meta, tmp / SHADER_FOLDER)}
-        if build_hash:
-            meta["build_hash"] = build_hash
-        if include_source:
-            src = Path(result.character.scene.path)
-            (tmp / SOURCE_FOLDER).mkdir()
-            shutil.copyfile(src, tmp / SOURCE_FOLDER / src.name)
-            meta["source"]["path"] = meta["sources"][0]["path"] = f"{SOURCE_FOLDER}/{src.name}"
-        (tmp / METADATA_FILE).write_text(dumps(meta))
+        _write_files(result, meta, files, tmp, include_source, build_hash)
         if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
+            exchange(tmp, out)  # tmp now holds the earlier bake
+            shutil.rmtree(tmp, ignore_errors=True)
         else:
             tmp.rename(out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def _write_files(result, meta: dict, files: dict, folder: Path, include_source: bool, build_hash) -> None:
+    write_exr(folder / files["texture"], result.image)
+    glb = encode_glb(
+        result.meshes,
+        result.character.scene.materials,
+        extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}},
+    )
+    (folder / files["meshes"]).write_bytes(glb)
+    meta["shaders"] = {"folder": SHADER_FOLDER, **emit_shaders(meta, folder / SHADER_FOLDER)}
+    if build_hash:
+        meta["build_hash"] = build_hash
+    if include_source:
+        src = Path(result.character.scene.path)
+        (folder / SOURCE_FOLDER).mkdir()
+        shutil.copyfile(src, folder / SOURCE_FOLDER / src.name)
+        meta["source"]["path"] = meta["sources"][0]["path"] = f"{SOURCE_FOLDER}/{src.name}"
+    (folder / METADATA_FILE).write_text(dumps(meta))
+
+
+def check_finite(result, meta: dict) -> None:
+    """Raise InputError if the texture, an encoded mesh or the metadata holds NaN or infinity.
+
+    The reader refuses non-finite input, so this is the last guard: a value that overflowed on
+    the way (a transform chain that multiplies past float64) never reaches a file.
+    """
+    path = result.character.scene.path
+    if not np.all(np.isfinite(result.image)):
+        bad = int(np.count_nonzero(~np.isfinite(result.image).all(axis=-1)))
+        raise InputError(
+            path, f"the bone texture would hold NaN or infinity in {bad} texels (a transform overflows)"
+        )
+    for mesh in result.meshes:
+        for p in mesh.primitives:
+            arrays = [p.positions, p.normals, p.tangents, p.uv0, *p.attributes.values()]
+            if any(a is not None and a.dtype.kind == "f" and not np.all(np.isfinite(a)) for a in arrays):
+                raise InputError(
+                    path, f"mesh '{mesh.name}' would hold NaN or infinity (a transform overflows)"
+                )
+    try:
+        json.dumps(meta, allow_nan=False)
+    except ValueError:
+        raise InputError(
+            path, "the bake's figures would hold NaN or infinity (a transform overflows)"
+        ) from None
+
+
+def exchange(a: Path, b: Path) -> None:
+    """Swap two folders atomically (Linux renameat2 RENAME_EXCHANGE). Where the system cannot,
+    fall back to two renames with the earlier folder parked beside, restored if the second fails."""
+    if _renameat2 is not None:
+        if _renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+            return
+    parked = b.with_name(f".{b.name}{TEMP_MARK}{os.getpid()}-parked")
+    b.rename(parked)
+    try:
+        a.rename(b)
+    except BaseException:
+        parked.rename(b)
+        raise
+    parked.rename(a)
+
+
+def remove_stale_temporaries(out: Path) -> None:
+    """Remove temporary folders of ``out`` left by bakes whose process is gone."""
+    for tmp in out.parent.glob(f".{glob.escape(out.name)}{TEMP_MARK}*"):
+        pid = tmp.name[len(out.name) + 1 + len(TEMP_MARK) :].split("-", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def _load_renameat2():
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+_renameat2 = _load_renameat2() if sys.platform.startswith("linux") else None
 
 
 def source_path(folder: str | Path, record: dict) -> Path:

@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bonevat.anim.pose import animated_nodes, rest_world_matrices
-from bonevat.anim.transforms import compose_trs, decompose_trs
+from bonevat.anim.transforms import compose_trs, decompose_trs, normal_matrix
 from bonevat.errors import BakeWarning, InputError
 from bonevat.model import Primitive, Scene
-from bonevat.tolerances import DEFAULT, Tolerances
+from bonevat.tolerances import DEFAULT, SINGULAR_TOLERANCE, Tolerances
 
 
 @dataclass
@@ -112,7 +112,7 @@ def _transform_frame(m: np.ndarray, positions, normals, tangents):
     pos = positions @ a.T + m[:3, 3]
     nrm = tan = None
     if normals is not None:
-        nrm = normals @ np.linalg.inv(a)
+        nrm = normals @ normal_matrix(a).T
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
     if tangents is not None:
         tan = tangents.copy()
@@ -120,6 +120,17 @@ def _transform_frame(m: np.ndarray, positions, normals, tangents):
         tan[:, :3] = xyz / np.maximum(np.linalg.norm(xyz, axis=1, keepdims=True), 1e-30)
         tan[:, 3] *= np.sign(np.linalg.det(a)) or 1.0
     return pos, nrm, tan
+
+
+def _require_invertible(m: np.ndarray, scene: Scene, node: int, path: str) -> None:
+    """A rigid mesh is bound through its node's rest transform, which must be invertible."""
+    a = m[:3, :3]
+    if not abs(np.linalg.det(a)) > SINGULAR_TOLERANCE * float(np.abs(a).max()) ** 3:
+        raise InputError(
+            path,
+            f"node {node} '{scene.nodes[node].name}' has a singular rest transform (a zero scale), "
+            "so the rigid mesh below it cannot be bound",
+        )
 
 
 def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
@@ -183,7 +194,9 @@ def build_character(scene: Scene, tol: Tolerances = DEFAULT) -> Character:
         while k != j:
             chain_animated |= k in animated
             k = scene.nodes[k].parent
+        _require_invertible(rest_world[j], scene, j, path)
         if chain_animated:
+            _require_invertible(rest_world[n], scene, n, path)
             bone_of_node[n] = len(ibms)
             ibms.append(np.linalg.inv(rest_world[n]))
             j = n

@@ -17,6 +17,10 @@ FLOAT_EPS = float(np.finfo(np.float32).eps)
 UNORM8_STEP = 1.0 / 255.0
 #: Largest integer every value up to which a float16 represents exactly.
 HALF_EXACT_INT = 2048
+#: A 3×3 linear part (of an inverse bind matrix, or a rest transform the bake inverts) whose
+#: determinant is below this fraction of its largest entry cubed is singular for the bake: its
+#: inverse would keep at most 4 of float64's 16 digits, and the GPU computes in float32 (7).
+SINGULAR_TOLERANCE = 1e-12
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,19 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     return np.where(q[..., 3:4] < 0.0, -q, q)
 
 
+def normal_matrix(a: np.ndarray) -> np.ndarray:
+    """a : (..., 3, 3) linear parts → (..., 3, 3) matrices that carry normals (column vectors).
+
+    The cofactor matrix, det(a) · a⁻ᵀ, signed like a⁻ᵀ: it is what a⁻ᵀ is up to a positive scale
+    (normals are renormalised anyway), and it exists when ``a`` is singular, as under a bone
+    animated to zero scale, where a⁻ᵀ does not.
+    """
+    c0, c1, c2 = a[..., :, 0], a[..., :, 1], a[..., :, 2]
+    cof = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-1)
+    sign = np.where(np.linalg.det(a) < 0.0, -1.0, 1.0)
+    return cof * sign[..., None, None]
+
+
 def compose_trs(t: np.ndarray, r: np.ndarray, s: np.ndarray) -> np.ndarray:
     """t : (..., 3), r : (..., 4) xyzw, s : (..., 3) → (..., 4, 4) matrices T · R · S."""
     shape = np.broadcast_shapes(t.shape[:-1], r.shape[:-1], s.shape[:-1])

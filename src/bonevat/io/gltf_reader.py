@@ -18,6 +18,7 @@ from bonevat.errors import InputError
 from bonevat.io.gltf_accessors import AccessorError, read_accessor
 from bonevat.io.gltf_container import Resources, load_document, to_pygltflib
 from bonevat.model import TRS_PATHS, Channel, Clip, Mesh, Node, Primitive, Scene, Skin
+from bonevat.tolerances import SINGULAR_TOLERANCE
 
 #: Extensions a file may require: they change only what bonevat carries through unchanged
 #: (materials, textures) or are plain accessors (quantized attributes). Every other required
@@ -35,9 +36,6 @@ MAX_COORDINATE = 1e12
 #: A glTF inverse bind matrix (and a node matrix) must be affine: its last row (0, 0, 0, 1) to
 #: this tolerance, relative to the matrix's largest entry.
 AFFINE_TOLERANCE = 1e-6
-#: A 3×3 linear part whose determinant is below this fraction of its largest entry cubed cannot be
-#: inverted to float64 precision: the bind pose (or rest pose) it describes is singular.
-SINGULAR_TOLERANCE = 1e-12
 
 
 class GltfMaterials:
