@@ -1,0 +1,63 @@
+// Open a page in headless Chromium (the system's, never a downloaded one) through playwright-core,
+// wait for the page to set window.__bonevat (a value, or a promise of one) and print one JSON line:
+// { result, console: [{ type, text, url }], errors: [text] }.
+//
+//   node run_page.mjs --chromium /usr/bin/chromium --url http://127.0.0.1:8000/page.html
+//        [--timeout 120000] [--screenshot out.png] [--width 960 --height 540] [--arg --flag ...]
+//
+// playwright-core is resolved from $BONEVAT_NODE_ROOT (a folder with node_modules), else the cwd.
+import { createRequire } from "node:module";
+import path from "node:path";
+
+const args = process.argv.slice(2);
+const opt = { timeout: 120000, width: 960, height: 540, extra: [] };
+for (let i = 0; i < args.length; i++) {
+  const a = args[i];
+  if (a === "--arg") opt.extra.push(args[++i]);
+  else opt[a.replace(/^--/, "")] = args[++i];
+}
+const require = createRequire(path.join(process.env.BONEVAT_NODE_ROOT || process.cwd(), "package.json"));
+const { chromium } = require("playwright-core");
+
+const FLAGS = [
+  "--headless=new",
+  "--no-sandbox",
+  "--use-angle=swiftshader",
+  "--enable-unsafe-swiftshader",
+  "--disable-background-networking",
+  "--disable-component-update",
+  "--disable-sync",
+  "--no-first-run",
+];
+
+const browser = await chromium.launch({
+  executablePath: opt.chromium,
+  headless: true,
+  args: [...FLAGS, ...opt.extra],
+  timeout: 60000,
+});
+const out = { result: null, console: [], errors: [] };
+try {
+  const page = await browser.newPage({ viewport: { width: Number(opt.width), height: Number(opt.height) } });
+  page.on("console", (m) => out.console.push({ type: m.type(), text: m.text(), url: m.location()?.url ?? "" }));
+  page.on("pageerror", (e) => out.errors.push(String(e?.stack ?? e)));
+  page.on("requestfailed", (r) => out.errors.push(`request failed: ${r.url()} ${r.failure()?.errorText ?? ""}`));
+  page.on("response", (r) => {
+    if (r.status() >= 400) out.errors.push(`HTTP ${r.status()}: ${r.url()}`);
+  });
+  await page.goto(opt.url, { waitUntil: "load", timeout: Number(opt.timeout) });
+  await page.waitForFunction(() => window.__bonevat !== undefined, null, { timeout: Number(opt.timeout), polling: 100 });
+  out.result = await page.evaluate(async () => {
+    try {
+      return await window.__bonevat;
+    } catch (e) {
+      return { error: String(e?.stack ?? e) };
+    }
+  });
+  if (opt.screenshot) await page.screenshot({ path: opt.screenshot });
+} catch (e) {
+  out.errors.push(String(e?.stack ?? e));
+} finally {
+  await browser.close();
+}
+process.stdout.write(JSON.stringify(out) + "\n");
