@@ -201,3 +201,17 @@ def test_console_script_has_no_traceback_on_bad_input(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"bonevat: error: {tmp_path / 'x.glb'}: file not found"]
+
+
+def test_an_unexpected_exception_is_one_line_and_exit_70(tmp_path, capsys, monkeypatch):
+    import bonevat.bake
+
+    def broken(*args, **kwargs):
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(bonevat.bake, "bake", broken)
+    monkeypatch.delenv("BONEVAT_DEBUG", raising=False)
+    code, _, err = run(capsys, "bake", _glb(tmp_path, chain_rig(2)[0]), "-o", tmp_path / "out")
+    assert code == 70
+    assert err.count("\n") == 1 and "internal error (KeyError: 'a bug' at test_cli.py:" in err
+    assert not (tmp_path / "out").exists()

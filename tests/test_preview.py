@@ -159,3 +159,24 @@ def test_compare_shows_rig_vat_and_error_panels(demo, tmp_path):
     # at t = 0 every instance sits at its own offset into its clip: between frames, where the
     # error is frame interpolation's, at most a few times the midpoint figure
     assert np.isfinite(err).all() and err.max() <= 4 * bound
+
+
+def test_preview_is_quiet_on_a_machine_without_a_desktop_session(demo, tmp_path):
+    """No driver or loader chatter on stderr when XDG_RUNTIME_DIR is unset (a CI runner, a server)."""
+    _gpu()
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    out = tmp_path / "crowd.png"
+    run = subprocess.run(
+        [sys.executable, "-m", "bonevat.cli", "preview", str(demo), "-o", str(out), "--count", "4"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stderr == ""
+    assert out.exists()

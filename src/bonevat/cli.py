@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import sys
+import traceback
+import warnings
+from pathlib import Path
 
 import click
+import numpy as np
 
 from bonevat import __version__
-from bonevat.errors import InputError
+from bonevat.errors import BonevatError, one_line
 
 
 def _warn(warnings) -> None:
@@ -356,12 +361,24 @@ def shader_stats_cmd(write_to):
         Path(write_to).write_text(table + "\n")
 
 
+#: Exit status for a failure that is bonevat's fault, not the input's (sysexits' EX_SOFTWARE).
+EXIT_INTERNAL = 70
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: exit 0 on success, 2 on bad input or usage with one line on stderr."""
+    """Entry point: exit 0 on success, 2 on bad input or usage with one line on stderr.
+
+    Numpy's floating-point warnings are silenced: what they would flag (an overflow, a NaN) is
+    caught where it matters, since the reader refuses non-finite input and nothing non-finite is
+    ever written. An exception that is not bonevat's own is a bug: one line says so and the exit
+    status is 70 (``BONEVAT_DEBUG=1`` shows the traceback).
+    """
     try:
-        # without standalone mode click returns a command's Exit code instead of raising it
-        code = cli.main(args=argv, prog_name="bonevat", standalone_mode=False)
-    except InputError as exc:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            # without standalone mode click returns a command's Exit code instead of raising it
+            code = cli.main(args=argv, prog_name="bonevat", standalone_mode=False)
+    except BonevatError as exc:
         click.echo(f"bonevat: error: {exc}", err=True)
         return 2
     except click.exceptions.Exit as exc:
@@ -371,10 +388,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except click.ClickException as exc:
         cmd = exc.ctx.command_path if getattr(exc, "ctx", None) else "bonevat"
-        click.echo(f"{cmd}: error: {exc.format_message()} (see --help)", err=True)
+        click.echo(f"{cmd}: error: {one_line(exc.format_message())} (see --help)", err=True)
         return 2
     except BrokenPipeError:
         return 0
+    except MemoryError:
+        click.echo("bonevat: error: out of memory (the input needs more than this machine has)", err=True)
+        return 2
+    except Exception as exc:
+        if os.environ.get("BONEVAT_DEBUG"):
+            raise
+        frame = traceback.extract_tb(exc.__traceback__)[-1]
+        where = f"{Path(frame.filename).name}:{frame.lineno}"
+        message = one_line(f"{exc.__class__.__name__}: {exc}")[:200]
+        click.echo(f"bonevat: internal error ({message} at {where}); please report it", err=True)
+        return EXIT_INTERNAL
     return code if isinstance(code, int) else 0
 
 

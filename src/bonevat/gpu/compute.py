@@ -58,8 +58,10 @@ shader that does not parse or validate, a binding the shader declares with anoth
 than the layout above, a missing entry point, a dispatch over 65535 groups) raises :class:`GpuError`
 with wgpu's message and the list of bindings that were passed. On lavapipe the first call in a
 process costs about 1.5 s (0.7 s for adapter and device, the rest LLVM's first pipeline); later
-dispatches of a small shader take 3-70 ms, most of it compiling the pipeline. Mesa may print
-"XDG_RUNTIME_DIR is invalid or not set" on stderr while adapters are enumerated: harmless.
+dispatches of a small shader take 3-70 ms, most of it compiling the pipeline. On a machine with no
+desktop session Mesa's window-system probe would print "XDG_RUNTIME_DIR is invalid or not set" once
+per adapter; :func:`quiet_headless` gives the process a private runtime folder first, so nothing
+reaches stderr that the user needs to ignore.
 """
 
 from __future__ import annotations
@@ -107,7 +109,23 @@ def _describe(adapter) -> str:
     return f"{text} [{info.get('backend_type', '?')}, {info.get('adapter_type', '?')}]"
 
 
+def quiet_headless() -> None:
+    """Give a headless process (no usable ``XDG_RUNTIME_DIR``) a private runtime folder before the
+    Vulkan drivers load, so their window-system probes stay silent. Changes nothing otherwise."""
+    current = os.environ.get("XDG_RUNTIME_DIR", "")
+    if current and os.path.isdir(current) and os.access(current, os.W_OK):
+        return
+    import atexit
+    import shutil
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix="bonevat-runtime-")  # created 0700, as the spec asks
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    os.environ["XDG_RUNTIME_DIR"] = folder
+
+
 def _pick_adapter():
+    quiet_headless()
     import wgpu
 
     if os.environ.get("WGPU_BACKEND_TYPE") or os.environ.get("WGPUPY_WGPU_ADAPTER_NAME"):
