@@ -73,7 +73,7 @@ def read_gltf(path: str | Path) -> Scene:
                 path, f"requires extension {ext}, which bonevat cannot read", COMPRESSION_EXTENSIONS[ext]
             )
         if not ext.startswith(READABLE_EXTENSIONS):
-            raise InputError(path, f"requires extension {label('', 0, ext)[4:]}, which bonevat does not know")
+            raise InputError(path, f"requires extension {ext[:60]}, which bonevat does not know")
     gltf = to_pygltflib(doc, blob)
     res = Resources(doc, blob, path, len(raw))
 
