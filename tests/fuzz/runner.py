@@ -25,6 +25,9 @@ from fuzz.oracle import DEFAULT_MEMORY, DEFAULT_TIMEOUT, Outcome, cleanup, prepa
 
 #: A worker's resident memory above this after a mutant means the mutant needed absurd memory.
 RSS_LIMIT = 1536 << 20
+#: Bases whose unmutated bake alone takes seconds (RobotExpressive ≈ 11 s on one free core) get
+#: their time limit multiplied, so that a slow machine is not reported as a hang.
+SLOW_BASES = {"Soldier": 2.0, "RobotExpressive": 4.0}
 #: Workers are replaced after this many mutants, so that slow leaks do not add up.
 TASKS_PER_WORKER = 150
 
@@ -47,6 +50,8 @@ class Task:
 def run_task(task: Task, timeout: float = DEFAULT_TIMEOUT, memory: int = DEFAULT_MEMORY) -> Outcome:
     """Run one task in this process (a worker's body)."""
     source = task.source()
+    if isinstance(source, Mutant):
+        timeout *= SLOW_BASES.get(source.base, 1.0)
     root = Path(tempfile.mkdtemp(prefix=f"bvfuzz-{task.seed}-"))
     try:
         if task.mode == "cli":
@@ -124,6 +129,7 @@ def run_tasks(
     busy ``grace`` seconds later is killed and the task reported as a timeout.
     """
     ctx = mp.get_context("fork")
+    hard_limit = timeout * max(SLOW_BASES.values()) + grace
     pending = list(tasks)[::-1]
     slots = [_Slot(ctx, timeout, memory) for _ in range(max(1, min(jobs, len(pending))))]
     try:
@@ -145,8 +151,8 @@ def run_tasks(
                     except (EOFError, OSError):
                         s.proc.join(1)
                         outcome = _lost(s.task, "crash", f"the worker died (exit code {s.proc.exitcode})")
-                elif now - s.started > timeout + grace:
-                    outcome = _lost(s.task, "timeout", f"still running after {timeout + grace:g} s; killed")
+                elif now - s.started > hard_limit:
+                    outcome = _lost(s.task, "timeout", f"still running after {hard_limit:g} s; killed")
                     s.stop(kill=True)
                     s.done = TASKS_PER_WORKER
                 if outcome is None:
