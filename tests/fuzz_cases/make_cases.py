@@ -240,7 +240,7 @@ def _():
     return _glb(doc, blob)
 
 
-@case("byte-offset-none", "accessor 0's byteOffset is null (TypeError in view reading)", "clean")
+@case("byte-offset-none", "buffer view 0's byteOffset is null (read as absent)", "either")
 def _():
     doc, blob = _rig()
     doc["bufferViews"][0]["byteOffset"] = None

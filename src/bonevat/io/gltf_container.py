@@ -145,7 +145,8 @@ class Resources:
             )
         rel = unquote(parts.path)
         pure = PurePosixPath(rel.replace("\\", "/"))
-        if not rel or "\x00" in rel or pure.is_absolute() or ".." in pure.parts or ":" in pure.parts[0]:
+        escapes = pure.is_absolute() or ".." in pure.parts or ":" in "".join(pure.parts[:1])
+        if not pure.parts or "\x00" in rel or escapes:
             raise InputError(
                 self.path, f"{what} has URI '{_clip(uri)}', which names a file outside the source's folder"
             )

@@ -111,10 +111,12 @@ class Obj:
         if not isinstance(v, dict):
             _fail(where, f"is {_show(v)}, not an object")
         for key in self.required:
-            if key not in v:
+            if v.get(key) is None:
                 _fail(where, f"has no '{key}'")
         for key, check in self.fields.items():
-            if key in v and v[key] is not None:
+            if key in v and v[key] is None:
+                del v[key]  # JSON null where a value belongs: read as absent, as pygltflib does
+            if key in v:
                 check(v[key], f"{where}.{key}", doc)
 
 
