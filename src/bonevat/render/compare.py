@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bonevat.anim.transforms import normal_matrix
 from bonevat.combine import combine
 from bonevat.decode import evaluate
 from bonevat.io.bake_reader import read_bake
@@ -83,7 +84,7 @@ def reference_crowd(folder, options: PreviewOptions, source: str | Path | None =
         d = sample_deltas(character, clip, np.array([clip.start + local]))[0]
         m = np.sum(weights[:, :, None, None] * d[bones, :3, :], axis=1)
         p = np.einsum("vij,vj->vi", m[..., :3], pos) + m[..., 3]
-        n = np.einsum("vij,vj->vi", np.linalg.inv(m[..., :3]).swapaxes(1, 2), nrm)
+        n = np.einsum("vij,vj->vi", normal_matrix(m[..., :3]), nrm)
         gpu, _ = evaluate(files, ci, local, loop=False)
         out_p.append(p + offsets[k, :3])
         out_n.append(n)
