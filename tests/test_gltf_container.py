@@ -231,3 +231,24 @@ def test_quantized_positions_are_read(tmp_path):
 
     scene = read_gltf(_rig_with(tmp_path, change))
     np.testing.assert_array_equal(scene.meshes[0].primitives[0].positions, [[0, 0, 0], [0, 1, 0], [0, 2, 0]])
+
+
+def test_texture_transform_travels_with_the_material(tmp_path):
+    """KHR_texture_transform (required by the source) is carried into the output GLB, still required."""
+
+    def change(b, nodes):
+        b.doc["images"] = [{"uri": "data:image/png;base64,iVBORw0KGgo=", "mimeType": "image/png"}]
+        b.doc["textures"] = [{"source": 0}]
+        transform = {"KHR_texture_transform": {"scale": [2, 2], "offset": [0.5, 0]}}
+        b.doc["materials"] = [
+            {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0, "extensions": transform}}}
+        ]
+        b.doc["meshes"][0]["primitives"][0]["material"] = 0
+        b.doc["extensionsUsed"] = b.doc["extensionsRequired"] = ["KHR_texture_transform"]
+
+    out = write_bake(bake(_rig_with(tmp_path, change)), tmp_path / "out")
+    raw = (out / "rig.glb").read_bytes()
+    doc = json.loads(raw[20 : 20 + int.from_bytes(raw[12:16], "little")])
+    info = doc["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]
+    assert info["extensions"]["KHR_texture_transform"] == {"scale": [2, 2], "offset": [0.5, 0]}
+    assert doc["extensionsRequired"] == doc["extensionsUsed"] == ["KHR_texture_transform"]

@@ -119,6 +119,8 @@ def encode_glb(meshes, materials, extras: dict | None = None) -> bytes:
             )
         if materials.extensions_used:
             gltf.extensionsUsed = list(materials.extensions_used)
+        if getattr(materials, "extensions_required", None):
+            gltf.extensionsRequired = list(materials.extensions_required)
     if extras:
         gltf.asset.extras = extras
     binary = b"".join(blob.chunks)

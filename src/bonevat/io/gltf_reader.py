@@ -53,6 +53,8 @@ class GltfMaterials:
             for e in (gltf.extensionsUsed or [])
             if e.startswith(("KHR_materials", "KHR_texture", "EXT_texture")) and e != "KHR_materials_variants"
         ]
+        #: what the source requires of those: a reader of the output must support it too
+        self.extensions_required = [e for e in (gltf.extensionsRequired or []) if e in self.extensions_used]
 
 
 def label(kind: str, index: int, name: str | None) -> str:
