@@ -365,6 +365,39 @@ def shader_stats_cmd(write_to):
 EXIT_INTERNAL = 70
 
 
+@cli.command("view")
+@click.argument("folder", type=click.Path(file_okay=False))
+@click.option(
+    "--port", type=click.IntRange(0, 65535), default=8000, show_default=True, help="0: any free port."
+)
+@click.option(
+    "--three",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="The three.js npm package folder (default: node_modules/three here or above, or $BONEVAT_THREE).",
+)
+def view_cmd(folder, port, three):
+    """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three); Ctrl-C stops."""
+    from bonevat.web.server import StaticServer
+    from bonevat.web.view import view_routes
+
+    routes = view_routes(folder, three)
+    try:
+        server = StaticServer(routes, port=port)
+    except OSError as exc:
+        raise click.BadParameter(
+            f"cannot listen on 127.0.0.1:{port} ({exc.strerror})", param_hint="--port"
+        ) from None
+    click.echo(f"bonevat view: {server.url} (Ctrl-C to stop)")
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    click.echo("bonevat view: stopped")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: exit 0 on success, 2 on bad input or usage with one line on stderr.
 

@@ -20,15 +20,24 @@ import {
   Group,
   HalfFloatType,
   InstancedBufferAttribute,
+  InstancedBufferGeometry,
   InstancedMesh,
   Matrix4,
+  MeshBasicMaterial,
   MeshDepthMaterial,
   MeshDistanceMaterial,
   NearestFilter,
+  NoBlending,
   NoColorSpace,
+  OrthographicCamera,
+  Points,
+  PointLight,
   RGBADepthPacking,
+  RGBAFormat,
+  Scene,
   Sphere,
   Vector3,
+  WebGLRenderTarget,
 } from "three";
 import { EXRLoader } from "three/addons/loaders/EXRLoader.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
@@ -95,6 +104,21 @@ function detectRowOriginTop(meta, texture) {
     return Math.max(...want.map((w, k) => Math.abs(w - v[k])));
   };
   return err(0) < err(texture.image.height - 1);
+}
+
+// Reverse the stored rows of an RGBA data texture in place.
+function flipRows(texture) {
+  const { data, width, height } = texture.image;
+  const line = 4 * width;
+  const tmp = data.slice(0, line);
+  for (let y = 0; y < height >> 1; y++) {
+    const a = y * line;
+    const b = (height - 1 - y) * line;
+    tmp.set(data.subarray(a, a + line));
+    data.copyWithin(a, b, b + line);
+    data.set(tmp, b);
+  }
+  texture.needsUpdate = true;
 }
 
 /** The skin's attributes under this module's names; the bake's culling bounds (every clip). */
@@ -385,7 +409,12 @@ export async function loadBake(url, { interpolate = true, rowOriginTop = "auto",
   if (texture.image.width !== meta.texture.width || texture.image.height !== meta.texture.height) {
     throw new Error(`bonevat: ${meta.texture.file} is ${texture.image.width}×${texture.image.height}, the metadata says ${meta.texture.width}×${meta.texture.height}`);
   }
-  const top = rowOriginTop === "auto" ? detectRowOriginTop(meta, texture) : Boolean(rowOriginTop);
+  let top = rowOriginTop === "auto" ? detectRowOriginTop(meta, texture) : Boolean(rowOriginTop);
+  if (!top && !glsl.includes("BV_ROW_ORIGIN_TOP")) {
+    // a bake from a bonevat whose shaders read rows top-down only: turn the texture over instead
+    flipRows(texture);
+    top = true;
+  }
   const parts = [];
   const nodes = gltf.parser.json.nodes ?? [];
   const items = meta.meshes.items;
@@ -411,4 +440,102 @@ export async function loadBonevat(url, options = {}) {
   const { count = 1, capacity, material, castShadow, receiveShadow, ...loadOptions } = options;
   const bake = await loadBake(url, loadOptions);
   return bake.createCrowd(count, { capacity, material, castShadow, receiveShadow });
+}
+
+const CAPTURE_WIDTH = 1024;
+
+// A patched material rewritten to write each vertex's skinned object-space position (three.js's
+// `transformed`, after bonevat) into one texel of a float target: vertex v of case c at texel
+// (v mod W, c * rows + v div W). The material's own shading is kept in the program but unused.
+function captureMaterial(material, rows, cases) {
+  const base = material.onBeforeCompile;
+  const baseKey = material.customProgramCacheKey;
+  material.onBeforeCompile = (shader, renderer) => {
+    base.call(material, shader, renderer);
+    const vs = shader.vertexShader;
+    const main = vs.indexOf("void main() {");
+    const end = vs.lastIndexOf("}");
+    shader.vertexShader =
+      vs.slice(0, main) +
+      "out vec3 bv_capture;\n" +
+      vs.slice(main, end) +
+      `  bv_capture = transformed;
+  vec2 bv_px = vec2(float(gl_VertexID % ${CAPTURE_WIDTH}), float(gl_InstanceID * ${rows} + gl_VertexID / ${CAPTURE_WIDTH})) + 0.5;
+  gl_Position = vec4(bv_px / vec2(${CAPTURE_WIDTH}.0, ${rows * cases}.0) * 2.0 - 1.0, 0.0, 1.0);
+  gl_PointSize = 1.0;
+}
+`;
+    const fs = shader.fragmentShader;
+    const fmain = fs.indexOf("void main() {");
+    const fend = fs.lastIndexOf("}");
+    shader.fragmentShader =
+      fs.slice(0, fmain) + "in vec3 bv_capture;\n" + fs.slice(fmain, fend) + "  gl_FragColor = vec4(bv_capture, 1.0);\n}\n";
+  };
+  material.customProgramCacheKey = () => `${baseKey.call(material)}|capture:${rows}:${cases}`;
+  material.depthTest = false;
+  material.depthWrite = false;
+  material.blending = NoBlending;
+  material.needsUpdate = true;
+  return material;
+}
+
+/**
+ * Read back what the GPU computes: the skinned object-space positions of every vertex of every
+ * part, for each case {clip, t, loop} (t: clip-local seconds), drawn through a material patched
+ * for this bake (`makeMaterial`, default MeshBasicMaterial) as one point per vertex into a float
+ * render target. Returns [{ name, count, positions: Float32Array(cases × count × 3) }] in
+ * `bonevat eval`'s vertex order; compare with `bonevat eval OUT --clip C --time t`.
+ */
+export function readSkinnedPositions(renderer, bake, cases, makeMaterial = () => new MeshBasicMaterial()) {
+  const scene = new Scene();
+  const camera = new OrthographicCamera();
+  const out = [];
+  const previousTarget = renderer.getRenderTarget();
+  const previousTime = bake.time;
+  for (const part of bake.parts) {
+    const count = part.geometry.attributes.position.count;
+    const rows = Math.ceil(count / CAPTURE_WIDTH);
+    const geometry = new InstancedBufferGeometry();
+    for (const [name, attr] of Object.entries(part.geometry.attributes)) geometry.setAttribute(name, attr);
+    const playback = new Float32Array(4 * cases.length);
+    cases.forEach((c, i) => playback.set([bake.clipIndex(c.clip ?? 0), -(c.t ?? 0), 1, c.loop === false ? 0 : 1], 4 * i));
+    geometry.setAttribute("bv_playback", new InstancedBufferAttribute(playback, 4));
+    geometry.instanceCount = cases.length;
+    const material = captureMaterial(bake.patchMaterial(makeMaterial()), rows, cases.length);
+    if (material.isMeshDistanceMaterial) {
+      // three.js binds a distance material's light in its shadow pass only: give it one here
+      renderer.properties.get(material).light = new PointLight();
+    }
+    const points = new Points(geometry, material);
+    points.frustumCulled = false;
+    scene.add(points);
+    const target = new WebGLRenderTarget(CAPTURE_WIDTH, rows * cases.length, {
+      type: FloatType,
+      format: RGBAFormat,
+      minFilter: NearestFilter,
+      magFilter: NearestFilter,
+      depthBuffer: false,
+    });
+    bake.time = 0; // each case's start is -t: clip time = (0 - start) * 1 = t
+    renderer.setRenderTarget(target);
+    renderer.clear();
+    renderer.render(scene, camera);
+    const pixels = new Float32Array(4 * CAPTURE_WIDTH * rows * cases.length);
+    renderer.readRenderTargetPixels(target, 0, 0, CAPTURE_WIDTH, rows * cases.length, pixels);
+    scene.remove(points);
+    const positions = new Float32Array(cases.length * count * 3);
+    for (let c = 0; c < cases.length; c++) {
+      for (let v = 0; v < count; v++) {
+        const src = 4 * (c * rows * CAPTURE_WIDTH + v);
+        positions.set(pixels.subarray(src, src + 3), 3 * (c * count + v));
+      }
+    }
+    out.push({ name: part.name, count, positions });
+    target.dispose();
+    geometry.dispose();
+    material.dispose();
+  }
+  renderer.setRenderTarget(previousTarget);
+  bake.time = previousTime;
+  return out;
 }
