@@ -80,12 +80,12 @@ def _cases(meta):
     return [{"clip": n, "t": t, "loop": loop} for n, t, loop in out]
 
 
-def _run(site, runs, tmp_path, name="job"):
+def _run(site, runs, tmp_path, name="job", page="parity.html", flags=()):
     from bonevat.web.browser import run_page
 
     server, root = site
     (root / f"{name}.json").write_text(json.dumps({"runs": runs}))
-    out = run_page(f"{server.url}pages/parity.html?job=/bakes/{name}.json", root=ROOT, timeout_s=240)
+    out = run_page(f"{server.url}pages/{page}?job=/bakes/{name}.json", root=ROOT, timeout_s=240, flags=flags)
     assert not out["errors"] or all("ERR_ABORTED" in e for e in out["errors"]), out["errors"]
     noisy = [
         c
@@ -182,3 +182,29 @@ def test_two_bakes_in_one_page_keep_their_own_programs(browser, site, tmp_path):
     assert result["runs"][0]["cacheKey"] != result["runs"][1]["cacheKey"]
     for run, got, folder in zip(runs, result["runs"], (a, b, a), strict=True):
         _check(folder, run, got)
+
+
+@pytest.mark.parametrize("name", ["CesiumMan", "Soldier"])
+def test_webgpu_runs_the_emitted_wgsl_like_eval(browser, site, tmp_path, name):
+    """The bake's shaders/bonevat.wgsl in Chromium's WebGPU (SwiftShader's Vulkan here), every mode,
+    half and float, interpolation on and off, through a compute pass, against the decoder."""
+    from bonevat.web.browser import WEBGPU_FLAGS
+
+    _, root = site
+    runs, folders = [], {}
+    for mode in MODES:
+        for precision in PRECISIONS:
+            folder = _bake(root, name, mode, precision)
+            cases = _cases(read_bake(folder).meta)
+            for interpolate in (True, False):
+                rid = f"webgpu-{name}-{mode}-{precision}-{'interp' if interpolate else 'nointerp'}"
+                folders[rid] = folder
+                runs.append(
+                    {"id": rid, "url": f"/bakes/{folder.name}/", "interpolate": interpolate, "cases": cases}
+                )
+    result = _run(site, runs, tmp_path, f"webgpu-{name}", page="webgpu.html", flags=WEBGPU_FLAGS)
+    assert not result["errors"], result["errors"]
+    worst = {}
+    for run, got in zip(runs, result["runs"], strict=True):
+        worst[run["id"]] = _check(folders[run["id"]], run, got)
+    print(json.dumps({"adapter": result["adapter"], "max_rel": worst}))

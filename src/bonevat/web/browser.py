@@ -12,7 +12,7 @@ from pathlib import Path
 from bonevat.web import web_dir
 
 #: Extra flags for WebGPU in headless Chromium on a CPU-only machine (SwiftShader's Vulkan).
-WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan", "--use-webgpu-adapter=swiftshader")
+WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan")
 
 
 def chromium_path() -> str | None:

@@ -457,7 +457,7 @@ function captureMaterial(material, rows, cases) {
     const end = vs.lastIndexOf("}");
     shader.vertexShader =
       vs.slice(0, main) +
-      "out vec3 bv_capture;\n" +
+      "flat out vec3 bv_capture;\n" +
       vs.slice(main, end) +
       `  bv_capture = transformed;
   vec2 bv_px = vec2(float(gl_VertexID % ${CAPTURE_WIDTH}), float(gl_InstanceID * ${rows} + gl_VertexID / ${CAPTURE_WIDTH})) + 0.5;
@@ -469,7 +469,7 @@ function captureMaterial(material, rows, cases) {
     const fmain = fs.indexOf("void main() {");
     const fend = fs.lastIndexOf("}");
     shader.fragmentShader =
-      fs.slice(0, fmain) + "in vec3 bv_capture;\n" + fs.slice(fmain, fend) + "  gl_FragColor = vec4(bv_capture, 1.0);\n}\n";
+      fs.slice(0, fmain) + "flat in vec3 bv_capture;\n" + fs.slice(fmain, fend) + "  gl_FragColor = vec4(bv_capture, 1.0);\n}\n";
   };
   material.customProgramCacheKey = () => `${baseKey.call(material)}|capture:${rows}:${cases}`;
   material.depthTest = false;
