@@ -17,6 +17,18 @@ import numpy as np
 
 from bonevat.decode import SKINNERS, skin_matrices
 
+#: Vertex-frames skinned at once when measuring (bake and verify): a chunk of frames holds at most
+#: this many vertices × frames (one frame at least). The skinning temporaries (each vertex's 4
+#: gathered influence transforms and their weighted copies, float64) take 1 to 2 KiB per
+#: vertex-frame, so a chunk works in a few hundred MiB whatever the clip length. Smaller chunks
+#: cost time: every skinning call also pays per-vertex work that does not depend on the frames.
+VERTEX_FRAME_BUDGET = 1 << 17
+
+
+def frames_per_chunk(vertices: int, budget: int = VERTEX_FRAME_BUDGET) -> int:
+    """Frames per chunk for ``vertices`` vertices: budget // vertices, at least 1."""
+    return max(1, budget // max(vertices, 1))
+
 
 @dataclass
 class VertexSet:
@@ -51,15 +63,18 @@ def clip_errors(
     stored: dict[str, tuple[np.ndarray, np.ndarray]],
     mesh_offsets: np.ndarray,
     mode: str = "lbs",
-    chunk: int = 16,
+    budget: int = VERTEX_FRAME_BUDGET,
 ) -> dict[str, ClipError]:
     """Worst error per vertex over a clip's frames, for each stored precision at once.
 
     deltas : (F, B, 4, 4); texels : (F, B, T, 4) float64; stored : {precision: (texels in the
     texture's dtype, pivots as stored)}; mesh_offsets : (M + 1,) first vertex of each mesh
-    (vertices are grouped by mesh). The exact and fitted skins are computed once for all.
+    (vertices are grouped by mesh). The exact and fitted skins are computed once for all, a chunk
+    of frames at a time (``budget`` vertex-frames, see :func:`frames_per_chunk`), reduced to
+    per-vertex maxima and per-mesh bounds as they go: memory grows with V + B × F, not V × F.
     """
     v = len(vs.positions)
+    chunk = frames_per_chunk(v, budget)
     m = len(mesh_offsets) - 1
     skin = SKINNERS[mode]
     fit = np.zeros(v)

@@ -12,6 +12,13 @@ successive steps from the rig to the GPU, each step switching one more of them o
 5. ``precision``      round the texels to the texture format and decode in float32
 
 A step's figure is the distance between the results before and after it, per vertex.
+
+Memory: the times are measured a chunk at a time (as many as :func:`bonevat.accuracy.frames_per_chunk`
+allows for the largest mesh) and every figure is reduced as the chunks go (see
+:mod:`bonevat.streaming`), so what verify holds grows with vertices + bones × frames. The one part
+that grows with vertices × times is the exact 99th percentile's store of the largest 1% of the
+samples (8 bytes each); ``--reference blender`` also keeps the reference positions at every frame,
+since Blender's are compared with them at the end.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
 from bonevat.bake import rig_vertices
 from bonevat.combine import combine
 from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
@@ -31,6 +39,7 @@ from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas
+from bonevat.streaming import SampleStats
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -180,30 +189,77 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
 
 
-def _reference_normals(normals: np.ndarray, bones, weights, deltas: np.ndarray) -> np.ndarray:
-    """Normals skinned by the inverse transpose of each influence's linear part: (T, V, 3)."""
-    lin = deltas[..., :3, :3]
-    cof = np.linalg.inv(lin).swapaxes(-1, -2)  # (T, B, 3, 3)
+def _normal_matrices(deltas: np.ndarray) -> np.ndarray:
+    """(T, B, 3, 3) inverse transpose of each delta's linear part, what normals are skinned by."""
+    return np.linalg.inv(deltas[..., :3, :3]).swapaxes(-1, -2)
+
+
+def _reference_normals(normals: np.ndarray, bones, weights, cof: np.ndarray) -> np.ndarray:
+    """Normals skinned by the blend of the influences' ``cof`` (see :func:`_normal_matrices`): (T, V, 3)."""
     m = np.sum(weights[:, :, None, None] * cof[:, bones], axis=-3)  # (T, V, 3, 3)
     return np.einsum("tvij,vj->tvi", m, normals)
 
 
-def _figures(err: np.ndarray, diag: float, nerr: np.ndarray | None, steps: dict) -> Figures:
-    flat = err.ravel()
-    rel = flat / max(diag, 1e-30)
-    n = nerr.ravel() if nerr is not None and nerr.size else np.zeros(1)
-    return Figures(
-        max_error=float(flat.max()),
-        p99_error=float(np.percentile(flat, 99)),
-        mean_error=float(flat.mean()),
-        max_rel_error=float(rel.max()),
-        p99_rel_error=float(np.percentile(rel, 99)),
-        mean_rel_error=float(rel.mean()),
-        normal_max_deg=float(n.max()),
-        normal_p99_deg=float(np.percentile(n, 99)),
-        normal_mean_deg=float(n.mean()),
-        sources={s: float(steps[s].max()) / max(diag, 1e-30) for s in SOURCES},
-    )
+class _MeshStream:
+    """One mesh's errors over a set of times, reduced chunk by chunk.
+
+    Keeps what the report reads: the statistics of every (vertex, time) sample (max, mean, exact
+    p99; relative ones are these over the diagonal), each step's maximum, each time's worst error
+    (T,), each vertex's worst error and the first time it occurs (V,), and the errors and decoded
+    positions at the first time with the largest error (V,), (V, 3).
+    """
+
+    def __init__(self, times: np.ndarray, vertices: int, diag: float, normals: bool, keep_reference: bool):
+        self.times = times
+        self.diag = diag
+        self.err = SampleStats(len(times) * vertices, divisor=max(diag, 1e-30))
+        self.nerr = SampleStats(len(times) * vertices) if normals else None
+        self.steps = dict.fromkeys(SOURCES, -np.inf)
+        self.per_frame: list[np.ndarray] = []
+        self.per_vertex = np.full(vertices, -np.inf)
+        self.vertex_time = np.zeros(vertices, dtype=np.int64)
+        self.worst = -np.inf
+        self.worst_index = 0
+        self.errors_at_worst = np.zeros(vertices)
+        self.positions_at_worst = np.zeros((vertices, 3), dtype=np.float32)
+        self.reference: list[np.ndarray] | None = [] if keep_reference else None
+
+    def add(self, first: int, err: np.ndarray, steps: list[np.ndarray], gpu, ref, nerr) -> None:
+        """Errors err : (T, V) of times first.. first + T, the steps' (T, V), decoded positions gpu
+        and reference positions ref : (T, V, 3), normal errors nerr : (T, V) degrees or None."""
+        self.err.add(err)
+        if self.nerr is not None:
+            self.nerr.add(nerr)
+        for s, d in zip(SOURCES, steps, strict=True):
+            self.steps[s] = max(self.steps[s], float(d.max()))
+        frame_max = err.max(axis=1)
+        self.per_frame.append(frame_max)
+        k = int(np.argmax(frame_max))
+        if frame_max[k] > self.worst:  # strictly: the first time with the largest error, as argmax
+            self.worst, self.worst_index = float(frame_max[k]), first + k
+            self.errors_at_worst = err[k].copy()
+            self.positions_at_worst = gpu[k].astype(np.float32)
+        vertex_max = err.max(axis=0)
+        later = vertex_max > self.per_vertex
+        self.per_vertex[later] = vertex_max[later]
+        self.vertex_time[later] = first + np.argmax(err, axis=0)[later]
+        if self.reference is not None:
+            self.reference.append(ref)
+
+    def figures(self) -> Figures:
+        e, n = self.err, self.nerr
+        return Figures(
+            max_error=e.maximum(),
+            p99_error=e.percentile(),
+            mean_error=e.mean(),
+            max_rel_error=e.maximum(scaled=True),
+            p99_rel_error=e.percentile(scaled=True),
+            mean_rel_error=e.mean(scaled=True),
+            normal_max_deg=n.maximum() if n else 0.0,
+            normal_p99_deg=n.percentile() if n else 0.0,
+            normal_mean_deg=n.mean() if n else 0.0,
+            sources={s: self.steps[s] / max(self.diag, 1e-30) for s in SOURCES},
+        )
 
 
 def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32):
@@ -219,7 +275,12 @@ def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_int
         s4, _ = skin(mv.positions64, None, None, None, texels_interp64)
         s5, n5 = skin(mv.positions32, mv.normals32, None, None, texels_interp32)
         return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5
-    s1 = skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
+    # a skin of at most 4 influences whose weights sum to 1 keeps them all: the same inputs, so
+    # the same result, bit for bit
+    same = mv.src_bones.shape == mv.top_bones.shape and (
+        np.array_equal(mv.src_bones, mv.top_bones) and np.array_equal(mv.src_weights, mv.top_weights)
+    )
+    s1 = s0 if same else skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
     w64 = mv.weights32.astype(np.float64)
     s2 = skin_matrices(mv.positions64, mv.bones, w64, deltas)
     s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
@@ -271,10 +332,13 @@ def verify(
     source: str | Path | None = None,
     tolerance: float = DEFAULT_TOLERANCE,
     midpoints: bool = True,
-    chunk: int = 8,
+    budget: int = VERTEX_FRAME_BUDGET,
     reference: str = "spec",
 ) -> VerifyReport:
     """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input.
+
+    budget : vertex-times skinned at once (the largest mesh's vertices × times per chunk, at least
+    one time per chunk); it bounds the working memory and changes no figure.
 
     reference : "spec" (bonevat's float64 glTF evaluation) or "blender", which also checks that
     reference against Blender's importer and armature deformation at every sampled frame where the
@@ -305,6 +369,8 @@ def verify(
     tex = files.texture
     pivots32 = tex.pivots
     pivots64 = pivots32.astype(np.float64)
+    has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
+    chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
     report = VerifyReport(str(folder), str(src), tolerance, mode=mode)
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
@@ -325,11 +391,15 @@ def verify(
         t_mid = (
             (np.arange(rows.frames - 1) + 0.5) / rows.rate if midpoints and rows.frames > 1 else np.zeros(0)
         )
-        results = {}
+        results: dict[str, list[_MeshStream]] = {}
         for label, times in (("frames", t_frames), ("midpoints", t_mid)):
             if not len(times):
                 continue
-            per_mesh = [{"err": [], "steps": {s: [] for s in SOURCES}, "nerr": []} for _ in meshes]
+            keep_ref = label == "frames" and reference == "blender"
+            streams = [
+                _MeshStream(times, len(mv.positions64), mv.diagonal, has_normals[mi], keep_ref)
+                for mi, mv in enumerate(meshes)
+            ]
             for t0 in range(0, len(times), chunk):
                 tt = times[t0 : t0 + chunk]
                 deltas = sample_deltas(character, clip, clip.start + np.minimum(tt, clip.duration))
@@ -339,9 +409,9 @@ def verify(
                 interp32 = blend(
                     mode, frame_texels32[a], frame_texels32[b], u[:, None, None, None].astype(np.float32)
                 )
+                cof = _normal_matrices(deltas) if any(has_normals) else None
                 for mi, mv in enumerate(meshes):
                     states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
-                    acc = per_mesh[mi]
                     if mode == "dqs":
                         # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
                         # (step 3, "bulging") is reported as transform_fit but not held against it
@@ -350,49 +420,35 @@ def verify(
                         )
                     else:
                         err = np.linalg.norm(states[5] - states[0], axis=-1)
-                    acc["err"].append(err)
-                    acc.setdefault("pos", []).append(states[5].astype(np.float32))
-                    if label == "frames" and reference == "blender":
-                        acc.setdefault("ref", []).append(states[0])
-                    for k, s in enumerate(SOURCES):
-                        acc["steps"][s].append(np.linalg.norm(states[k + 1] - states[k], axis=-1))
-                    if mv.normals64 is not None and np.any(mv.normals64):
-                        nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, deltas)
-                        acc["nerr"].append(_angle_deg(n5.astype(np.float64), nref))
-            results[label] = [
-                {
-                    "err": np.concatenate(a["err"]),
-                    "pos": np.concatenate(a["pos"]),
-                    "ref": np.concatenate(a["ref"]) if "ref" in a else None,
-                    "steps": {s: np.concatenate(v) for s, v in a["steps"].items()},
-                    "nerr": np.concatenate(a["nerr"]) if a["nerr"] else None,
-                    "times": times,
-                }
-                for a in per_mesh
-            ]
+                    steps = [np.linalg.norm(states[k + 1] - states[k], axis=-1) for k in range(len(SOURCES))]
+                    nerr = None
+                    if has_normals[mi]:
+                        nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, cof)
+                        nerr = _angle_deg(n5.astype(np.float64), nref)
+                    streams[mi].add(t0, err, steps, states[5], states[0], nerr)
+            results[label] = streams
         mesh_reports = []
         for mi, mv in enumerate(meshes):
             fr = results["frames"][mi]
-            mid = results.get("midpoints", [None] * len(meshes))[mi]
-            err = fr["err"]
-            worst_frame = int(np.argmax(err.max(axis=1)))
+            mid = results["midpoints"][mi] if "midpoints" in results else None
+            d = max(mv.diagonal, 1e-30)
             mesh_reports.append(
                 MeshReport(
                     name=mv.name,
                     diagonal=mv.diagonal,
-                    frames=_figures(err, mv.diagonal, fr["nerr"], fr["steps"]),
-                    midpoints=_figures(mid["err"], mv.diagonal, mid["nerr"], mid["steps"]) if mid else None,
-                    worst=_worst(mv, err, fr["times"], character.skeleton.names),
-                    per_frame_rel=err.max(axis=1) / max(mv.diagonal, 1e-30),
-                    per_vertex_rel=err.max(axis=0) / max(mv.diagonal, 1e-30),
-                    worst_time=float(fr["times"][worst_frame]),
-                    errors_at_worst=err[worst_frame],
-                    positions_at_worst=fr["pos"][worst_frame],
+                    frames=fr.figures(),
+                    midpoints=mid.figures() if mid else None,
+                    worst=_worst(mv, fr.per_vertex, fr.vertex_time, fr.times, character.skeleton.names),
+                    per_frame_rel=np.concatenate(fr.per_frame) / d,
+                    per_vertex_rel=fr.per_vertex / d,
+                    worst_time=float(fr.times[fr.worst_index]),
+                    errors_at_worst=fr.errors_at_worst,
+                    positions_at_worst=fr.positions_at_worst,
                 )
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
         if reference == "blender":
-            spec_frames.append((clip, t_frames, [r["ref"] for r in results["frames"]]))
+            spec_frames.append((clip, t_frames, [np.concatenate(r.reference) for r in results["frames"]]))
     if reference == "blender":
         report.blender = _against_blender(src, spec_frames, meshes)
     return report
@@ -444,12 +500,14 @@ def _against_blender(src: Path, spec_frames, meshes: list[MeshVertices]) -> dict
     }
 
 
-def _worst(mv: MeshVertices, err: np.ndarray, times: np.ndarray, names: list[str]) -> list[dict]:
-    per_vertex = err.max(axis=0)
+def _worst(
+    mv: MeshVertices, per_vertex: np.ndarray, vertex_time: np.ndarray, times: np.ndarray, names: list[str]
+) -> list[dict]:
+    """The WORST vertices by their largest error (V,), with the time index (V,) where it occurs."""
     order = np.argsort(-per_vertex)[:WORST]
     out = []
     for v in order:
-        f = int(np.argmax(err[:, v]))
+        f = int(vertex_time[v])
         infl = [
             (names[int(b)], float(w))
             for b, w in zip(mv.src_bones[v], mv.src_weights[v], strict=True)

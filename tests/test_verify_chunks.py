@@ -1,0 +1,126 @@
+"""verify measures a chunk of times at a time: the figures do not depend on the chunks, and the
+memory it holds does not grow with vertices × times."""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+from rigs import axis_angle
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.io.gltf_builder import GltfBuilder
+from bonevat.output import write_bake
+from bonevat.verify import verify
+
+#: Means are sums of non-negative float64 samples, pairwise within a chunk and exactly across
+#: chunks: each within log2(n) + 1 rounding steps of the true mean (n ≤ 2**20 here), so two
+#: chunkings agree within twice that, relative. Every other figure is an order statistic or a
+#: maximum: equal.
+MEAN_REL = 2 * 21 * np.finfo(np.float64).eps
+
+
+def blob_rig(vertices: int, bones: int = 6, seconds: float = 2.0, meshes: int = 2) -> bytes:
+    """A chain of ``bones`` joints along +y and ``meshes`` meshes of ``vertices`` vertices
+    scattered along it, each bound to its 4 nearest joints, with normals; one clip 'sway' of
+    ``seconds`` with LINEAR rotation keys every 0.1 s on every joint."""
+    rng = np.random.default_rng(3)
+    b = GltfBuilder()
+    nodes, parent = [], None
+    for i in range(bones):
+        parent = b.node(f"j{i}", parent, translation=[0, 0 if i == 0 else 0.5, 0])
+        nodes.append(parent)
+    heights = 0.5 * np.arange(bones)
+    for m in range(meshes):
+        pos = np.stack(
+            [
+                rng.normal(0, 0.2, vertices),
+                rng.uniform(0, heights[-1], vertices),
+                rng.normal(0, 0.2, vertices),
+            ],
+            1,
+        )
+        near = np.argsort(np.abs(pos[:, 1:2] - heights[None]), axis=1)[:, :4]
+        w = rng.dirichlet([4.0, 2.0, 1.0, 1.0], vertices)
+        nrm = pos * [1, 0, 1]
+        attrs = {
+            "POSITION": b.accessor(pos, bounds=True),
+            "NORMAL": b.accessor(nrm / np.linalg.norm(nrm, axis=1, keepdims=True)),
+            "JOINTS_0": b.accessor(near, np.uint16),
+            "WEIGHTS_0": b.accessor(w),
+        }
+        b.node(f"body{m}", mesh=b.mesh(f"body{m}", [{"attributes": attrs}]), skin=0)
+    bind = np.repeat(np.eye(4)[None], bones, 0)
+    bind[:, 1, 3] = heights
+    b.skin(nodes, np.linalg.inv(bind))
+    t = np.linspace(0.0, seconds, round(seconds * 10) + 1)
+    axes = rng.normal(size=(bones, 3))
+    b.animation(
+        "sway",
+        [
+            (n, "rotation", "LINEAR", t, axis_angle(axes[i], 0.4 * np.sin(3 * t + i)))
+            for i, n in enumerate(nodes)
+        ],
+    )
+    return b.glb()
+
+
+def _bake(tmp_path, name: str, glb: bytes):
+    src = tmp_path / f"{name}.glb"
+    src.write_bytes(glb)
+    return write_bake(bake(src, BakeOptions()), tmp_path / name)
+
+
+def _same_figures(a: dict, b: dict, path: str = "") -> None:
+    assert type(a) is type(b), path
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            if k != "folder":
+                _same_figures(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same_figures(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and "mean" in path.rsplit(".", 1)[-1]:
+        assert math.isclose(a, b, rel_tol=MEAN_REL), (path, a, b)
+    else:
+        assert a == b, (path, a, b)
+
+
+def test_one_time_per_chunk_gives_the_figures_of_one_chunk_for_all(tmp_path):
+    out = _bake(tmp_path, "blob", blob_rig(300, seconds=1.5))
+    small = verify(out, budget=1)  # one time per chunk
+    whole = verify(out, budget=10**9)  # every time in one chunk
+    _same_figures(small.to_dict(), whole.to_dict())
+    for cs, cw in zip(small.clips, whole.clips, strict=True):
+        for ms, mw in zip(cs.meshes, cw.meshes, strict=True):
+            for k in ("per_frame_rel", "per_vertex_rel", "errors_at_worst", "positions_at_worst"):
+                np.testing.assert_array_equal(getattr(ms, k), getattr(mw, k))
+            assert ms.worst_time == mw.worst_time
+
+
+def _peak_bytes(folder, budget: int) -> int:
+    tracemalloc.start()
+    try:
+        verify(folder, midpoints=False, budget=budget)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.mark.parametrize("vertices", [1000])
+def test_held_memory_grows_with_bones_times_frames_not_vertices_times_frames(tmp_path, vertices):
+    """The same character with a 4× longer clip, measured with the same chunks (4 frames of every
+    mesh's vertices): what verify allocates at its peak (numpy reports to tracemalloc) may grow
+    with the frames only by what bones × frames and the exact p99's largest 1% of the samples need,
+    far below one float64 per vertex-frame, which holding any per-vertex array over all the
+    frames would cost."""
+    short, long_ = (_bake(tmp_path, f"blob{s}", blob_rig(vertices, seconds=s)) for s in (2.0, 8.0))
+    budget = 4 * vertices
+    grown = _peak_bytes(long_, budget) - _peak_bytes(short, budget)
+    added_frames = round(8.0 * 30) - round(2.0 * 30)
+    vertex_frames = 2 * vertices * added_frames  # two meshes
+    assert grown < 8 * vertex_frames, (grown, 8 * vertex_frames)
