@@ -16,12 +16,8 @@ bookkeeping.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import os
-import platform
 import shlex
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,8 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from _harness import machine_info, markdown_table, peak_rss_mib, source_state
 
-import bonevat
 from bonevat.bake import BakeOptions, BakeResult, bake
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import quantize_weights
@@ -68,6 +64,7 @@ class LibrarySpec:
     fps: float = 30.0
     key_interval: float = 0.5
     seed: int = 1
+    normals: bool = False  # a NORMAL per vertex, pointing away from its main bone
 
     @property
     def duration(self) -> float:
@@ -137,6 +134,11 @@ def library_glb(spec: LibrarySpec) -> bytes:
         },
         "indices": b.accessor(np.arange(v), np.uint32, target=34963),
     }
+    if spec.normals:
+        out = pos - world[main]
+        prim["attributes"]["NORMAL"] = b.accessor(
+            out / np.linalg.norm(out, axis=1, keepdims=True), target=34962
+        )
     b.node("body", mesh=b.mesh("body", [prim]), skin=0)
     bind = np.repeat(np.eye(4)[None], spec.bones, 0)
     bind[:, :3, 3] = world
@@ -257,13 +259,6 @@ def measure(name: str, path: Path, options: BakeOptions, repeat: int) -> Measure
 # Reporting
 
 
-def _table(head: list[str], rows: list[list[str]], right: set[int] | None = None) -> str:
-    right = set(range(1, len(head))) if right is None else right
-    rule = ["---:" if i in right else "---" for i in range(len(head))]
-    lines = [head, rule, *rows]
-    return "\n".join("| " + " | ".join(r) + " |" for r in lines)
-
-
 def _s(seconds: float) -> str:
     return f"{seconds:.3f}" if seconds < 10 else f"{seconds:.2f}"
 
@@ -308,7 +303,7 @@ def asset_table(ms: list[Measurement]) -> str:
         ]
         for m in ms
     ]
-    return _table(head, rows, right={*range(1, 9), 11})
+    return markdown_table(head, rows, right={*range(1, 9), 11})
 
 
 def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: float) -> str:
@@ -333,7 +328,7 @@ def library_table(m: Measurement, spec: LibrarySpec, glb_bytes: int, build_s: fl
         ["bake() median", f"{_s(m.median)} s (min {_s(min(m.times))}, max {_s(max(m.times))})"],
         ["bone-frames per second", _rate(m.bone_frames_per_s)],
     ]
-    return _table(head, rows, right=set())
+    return markdown_table(head, rows, right=set())
 
 
 def phase_table(ms: list[Measurement]) -> str:
@@ -353,75 +348,11 @@ def phase_table(ms: list[Measurement]) -> str:
         cells = [p["read"], p["rig"], p["sample"], p["encode"], p["sample"] + p["encode"], p["rest"]]
         share = [f"{_s(x)} ({100 * x / m.median:.0f}%)" for x in cells]
         rows.append([m.name, *share, _s(m.median)])
-    return _table(head, rows)
-
-
-def peak_rss_mib() -> float:
-    """Peak resident memory of this process so far (MiB); 0 where the platform cannot say."""
-    try:
-        import resource
-    except ImportError:
-        return 0.0
-    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return kib / (2**20 if sys.platform == "darwin" else 2**10)
+    return markdown_table(head, rows)
 
 
 def _runs(n: int) -> str:
     return f"{n} run" + ("" if n == 1 else "s")
-
-
-def source_state() -> tuple[str, str]:
-    """(a line naming the bonevat source that was measured, a digest of its .py files).
-
-    The digest is taken again at the end of the run: an edit to src/ mid-run is then reported
-    (the running process keeps the modules it imported at the start).
-    """
-    src = Path(bonevat.__file__).resolve().parent
-    digest = hashlib.sha256()
-    for f in sorted(src.rglob("*.py")):
-        digest.update(f.relative_to(src).as_posix().encode() + b"\0" + f.read_bytes())
-    line = f"bonevat {bonevat.__version__} from `{src}`"
-    try:
-        run = lambda *a: subprocess.run(  # noqa: E731
-            ["git", "-C", str(src), *a], capture_output=True, text=True, check=True, timeout=30
-        ).stdout.strip()
-        head = run("rev-parse", "--short", "HEAD")
-        dirty = [x for x in run("status", "--porcelain", "--", ".").splitlines() if x.strip()]
-        line += f", git commit {head}"
-        line += (
-            f" with {len(dirty)} uncommitted change(s) under src/" if dirty else ", no uncommitted changes"
-        )
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return line + f" (sources digest {digest.hexdigest()[:12]})", digest.hexdigest()
-
-
-def machine_info() -> list[str]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    mem = ""
-    try:
-        kb = int(Path("/proc/meminfo").read_text().split()[1])
-        mem = f", {kb / 2**20:.0f} GiB RAM"
-    except (OSError, ValueError, IndexError):
-        pass
-    threads = {
-        k: os.environ[k]
-        for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-        if k in os.environ
-    }
-    return [
-        f"- platform: {platform.platform()}",
-        f"- CPU: {cpu}, {os.cpu_count()} logical cores{mem}",
-        f"- Python {platform.python_version()} ({platform.python_implementation()}), numpy {np.__version__}",
-        f"- thread settings: {threads or 'none set (numpy/BLAS defaults)'}",
-    ]
 
 
 def document(
@@ -446,6 +377,9 @@ def document(
         "all clips, precision `auto`, max size 8192), from reading the source file to the finished "
         "`BakeResult` in memory; writing the outputs (`bonevat.output.write_bake`) is not included. "
         "Bone-frames per second is bones × total sampled frames / median wall time.",
+        "",
+        "Peak memory of `bonevat bake` and `bonevat verify` against clip length is measured apart, "
+        "in fresh processes: [memory-scaling.md](memory-scaling.md) (`bench/bench_memory.py`).",
         "",
         "Measured on:",
         "",
