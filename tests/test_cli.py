@@ -116,7 +116,7 @@ def test_bad_source_exits_2_with_one_line_and_no_output(tmp_path, capsys, case):
 BAD_OPTIONS = {
     "unknown-clip": (["--clips", "Nope"], "no clip named 'Nope'.*clips are: bend"),
     "half-overflow": (["--precision", "half"], "beyond float16"),
-    "too-large": (["--max-size", "4"], "over the largest dimension 4"),
+    "too-large": (["--max-size", "4"], "need 192 texels; a 4×4 texture holds 16 .*--max-size 16"),
     "bad-fps": (["--fps", "0"], "--fps"),
     "bad-precision": (["--precision", "double"], "--precision"),
 }

@@ -96,14 +96,11 @@ def _compile(language, meta, interpolate):
     return compile_hlsl(hlsl_kernel(meta, interpolate), "main")
 
 
-@pytest.mark.parametrize("interpolate", [True, False], ids=["interp", "nointerp"])
-@pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("name", ASSET_NAMES)
-def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
-    _gpu()
+def _check_on_gpu(files, interpolate: bool, times=(0.0, 0.37, 1.3)) -> None:
+    """Every language's kernel on lavapipe against the decoder, for every clip at fractions
+    ``times`` of its duration (1.3: past the end, where looping wraps and clamping holds)."""
     from bonevat.gpu.compute import run_compute
 
-    files = read_bake(bakes[name, mode])
     meta = files.meta
     inputs = _inputs(files)
     count = len(inputs[0])
@@ -114,13 +111,9 @@ def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
     for language in LANGUAGES:
         code = _compile(language, meta, interpolate)
         for ci, clip in enumerate(meta["clips"]):
-            # the start, a fraction inside, and past the end (looping wraps, clamping holds)
-            for t, loop in (
-                (0.0, True),
-                (0.37 * clip["duration"], True),
-                (1.3 * clip["duration"] + 0.01, True),
-                (1.3 * clip["duration"] + 0.01, False),
-            ):
+            cases = [(f * clip["duration"] + (0.01 if f > 1 else 0.0), True) for f in times]
+            cases += [(t, False) for t, _ in cases if t > clip["duration"]]
+            for t, loop in cases:
                 uniform = np.array([t, ci, float(loop), count], np.float32).tobytes()
                 pos, nrm, tan = run_compute(
                     code,
@@ -139,6 +132,34 @@ def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
                 if has_tangent.any():
                     want_t = _expected_tangents(files, ci, t, loop, interpolate)
                     assert _max_abs(tan[has_tangent, :3] - want_t[has_tangent]) <= NORMAL_ABS, where
+
+
+@pytest.mark.parametrize("interpolate", [True, False], ids=["interp", "nointerp"])
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", ASSET_NAMES)
+def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
+    _gpu()
+    _check_on_gpu(read_bake(bakes[name, mode]), interpolate)
+
+
+#: Soldier's Walk (31 frames) at --max-size 76: a frame of 98 (lbs, dqs) or 147 (matrix) texels
+#: spans 7 texture rows of 7 bones, and its 224 rows wrap into 3 column blocks, some frames
+#: straddling two blocks (76 is not a multiple of 7).
+SPLIT_OPTIONS = {"clips": ("Walk",), "max_size": 76}
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_shaders_address_frames_that_span_several_texture_rows(tmp_path, mode):
+    """The split addressing (texture.layout.address) in every language, on lavapipe, against the
+    decoder; and the emitted files still compile as engines use them."""
+    _gpu()
+    out = write_bake(bake(asset("Soldier"), BakeOptions(mode=mode, **SPLIT_OPTIONS)), tmp_path / mode)
+    files = read_bake(out)
+    lay = files.texture.layout
+    assert lay.rows_per_frame > 1 and lay.blocks > 1 and lay.height % lay.rows_per_frame
+    assert max(files.meta["texture"]["width"], files.meta["texture"]["height"]) <= 76
+    _check_on_gpu(files, interpolate=True, times=(0.37, 1.3))
+    _compile_emitted(out, tmp_path)
 
 
 def _glsl_vertex(es: bool) -> str:
@@ -184,10 +205,13 @@ def test_emitted_shaders_compile_as_engines_use_them(bakes, tmp_path, mode):
     """The files in shaders/ as shipped: GLSL 4.50 and GLSL ES 3.00 vertex stages, an HLSL vertex
     stage, and WGSL through wgpu's own compiler."""
     _gpu()
+    _compile_emitted(bakes["Soldier", mode], tmp_path)
+
+
+def _compile_emitted(out, tmp_path) -> None:
     from bonevat.gpu.compute import compile_wgsl
     from bonevat.gpu.spirv import compile_glsl, compile_hlsl
 
-    out = bakes["Soldier", mode]
     meta = json.loads((out / "bonevat.json").read_text())
     folder = out / meta["shaders"]["folder"]
     glsl = (folder / meta["shaders"]["glsl"]).read_text()

@@ -11,9 +11,10 @@ from rigs import chain_rig
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.cli import main
-from bonevat.decode import evaluate
+from bonevat.decode import BoneTexture, evaluate
 from bonevat.io.bake_reader import read_bake
 from bonevat.output import write_bake
+from bonevat.tolerances import HALF_EPS
 from bonevat.verify import P99_SHARE, SOURCES, explain, verify
 
 #: Float32 decoding of a float32 texture, with the weights it was baked with, reproduces the rig to
@@ -150,6 +151,48 @@ def test_vertex_vat_baseline_is_decoded_and_verified_the_same_way(tmp_path, caps
     np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-3)
     assert main(["preview", str(out), "-o", str(tmp_path / "p.png")]) == 2
     assert "has no preview" in capsys.readouterr().err
+
+
+#: A unit normal stored in float16 (the coarser precision) and renormalised: each component of
+#: magnitude below 1 rounds by at most half a float16 step of [0.5, 1), HALF_EPS / 4, so the normal
+#: turns by at most √3 · HALF_EPS / 4 radians.
+VERTEX_VAT_NORMAL_DEG = float(np.degrees(np.sqrt(3.0) * HALF_EPS / 4))
+
+
+def test_soldier_bakes_as_a_vertex_vat_at_the_default_size_and_meets_the_budget(tmp_path):
+    """7434 vertices × 2 texels = 14868 texels a frame, wider than 8192: every frame spans two
+    texture rows of 3717 vertices, and the decoder and verify read them back."""
+    result = bake(asset("Soldier"), BakeOptions(mode="vertex"))
+    lay = result.layout
+    assert (lay.rows_per_frame, lay.slots_per_row, lay.blocks) == (2, 3717, 1)
+    assert (lay.width, lay.height) == (7434, 2 * (1 + sum(c.frames for c in result.clips)))
+    report = verify(write_bake(result, tmp_path / "vat"), midpoints=False)
+    assert report.passed, report.to_dict()
+    s = report.overall()["sources"]
+    assert s["influences"] == s["weights"] == s["transform_fit"] == 0.0
+    # the texels are the rig's own normals (the influences' normal transforms, blended)
+    normal_deg = max(c.combined("frames")["normal_max_deg"] for c in report.clips)
+    assert normal_deg <= VERTEX_VAT_NORMAL_DEG, normal_deg
+
+
+def test_a_vertex_vat_over_a_small_max_size_holds_the_same_texels(tmp_path):
+    """At --max-size 700 Soldier's Walk (32 rows × 7434 vertices, 97% of the 700 × 350 vertex
+    slots a 700² texture holds: a frame spans 1487 texture rows of 5 vertices, wrapped into 68
+    column blocks): the same texels, decoded and verified the same way."""
+    options = {"mode": "vertex", "clips": ("Walk",)}
+    one = bake(asset("Soldier"), BakeOptions(**options))
+    small = bake(asset("Soldier"), BakeOptions(max_size=700, **options))
+    lay = small.layout
+    assert lay.rows_per_frame > 1 and lay.blocks > 1 and max(lay.width, lay.height) <= 700
+    t1, t2 = (BoneTexture(r.image, r.layout, []) for r in (one, small))
+    for row in range(one.layout.rows):
+        np.testing.assert_array_equal(t1.row_texels(row), t2.row_texels(row))
+    out = write_bake(small, tmp_path / "small")
+    files = read_bake(out)
+    pos, _ = evaluate(files, 0, 0.42)
+    want, _ = evaluate(read_bake(write_bake(one, tmp_path / "one")), 0, 0.42)
+    np.testing.assert_array_equal(pos, want)
+    assert verify(out, midpoints=False).passed
 
 
 def test_sixteen_bit_weights_bring_soldier_within_the_budget(tmp_path):

@@ -107,10 +107,18 @@ def encode_vertex(
     deltas: np.ndarray, positions: np.ndarray, normals: np.ndarray, bones: np.ndarray, weights: np.ndarray
 ) -> tuple[np.ndarray, FitReport]:
     """The classic vertex VAT of one clip: every vertex skinned by the rig (all its influences,
-    weights as given) at every frame → texels (F, V, 2, 4): (position, 1), (unit normal, 0)."""
+    weights as given) at every frame → texels (F, V, 2, 4): (position, 1), (unit normal, 0).
+
+    Normals blend each influence's normal transform (inverse transpose), as the rig that verify
+    measures against and the bone modes' shaders do; the inverse transpose of the blended matrix
+    would differ by tens of degrees where two bones bend far apart (a 50/50 elbow)."""
     m = np.sum(weights[:, :, None, None] * deltas[:, bones, :3, :], axis=-3)  # (F, V, 3, 4)
     pos = np.einsum("fvij,vj->fvi", m[..., :3], positions) + m[..., 3]
-    nrm = np.einsum("fvij,vj->fvi", np.linalg.inv(m[..., :3]).swapaxes(-1, -2), normals)
+    cof = np.linalg.inv(deltas[..., :3, :3]).swapaxes(-1, -2)  # (F, B, 3, 3)
+    nrm = sum(
+        weights[:, i, None] * np.einsum("fvij,vj->fvi", cof[:, bones[:, i]], normals)
+        for i in range(bones.shape[1])
+    )
     nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
     texels = np.zeros((*pos.shape[:2], 2, 4))
     texels[..., 0, :3], texels[..., 0, 3] = pos, 1.0

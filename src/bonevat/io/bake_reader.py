@@ -136,8 +136,7 @@ def read_bake(folder: str | Path) -> BakeFiles:
             folder / tex["file"],
             f"is {image.shape[1]}×{image.shape[0]}, the metadata says {tex['width']}×{tex['height']}",
         )
-    slots = lay["block_width"] // lay["texels_per_bone"]  # bones, or vertices for the vertex VAT
-    layout = TextureLayout(meta["mode"], slots, lay["rows"], lay["height"], lay["blocks"])
+    layout = TextureLayout.from_dict(meta["mode"], lay)
     # a GPU samples float16 texels into float32 registers: exact, so decode in float32
     texture = BoneTexture(image.astype(np.float32), layout, clip_rows(meta))
     meshes = _read_glb(folder / meta["meshes"]["file"])

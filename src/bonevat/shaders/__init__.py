@@ -8,11 +8,13 @@ layout and the clip table. Frame interpolation stays a switch of the language it
 
 from __future__ import annotations
 
+import re
 from importlib import resources
 from pathlib import Path
 
 from bonevat import __version__
 from bonevat.encode.layout import BONE_MODES
+from bonevat.encode.texture import ADDRESS_CONSTANTS, TextureLayout
 
 #: language → (template file, emitted file name, profile note)
 LANGUAGES = {
@@ -44,12 +46,29 @@ def _keep(lines: list[str], active: set[str]) -> list[str]:
     return out
 
 
+#: How each language declares an integer local.
+_INT_LOCAL = {"wgsl": "let {} = {};", "glsl": "int {} = {};", "hlsl": "int {} = {};"}
+
+
+def address_code(language: str, layout: TextureLayout) -> str:
+    """The body of ``bv_fetch`` up to the load: the layout's :data:`ADDRESSING` statements in
+    ``language``, ending with locals ``x`` and ``y`` (integer division of non-negative ints is
+    the same in WGSL, GLSL and HLSL)."""
+    consts = re.compile(r"\b(" + "|".join(ADDRESS_CONSTANTS) + r")\b")
+    lines = [f"// texture.layout.address ({layout.addressing}), evaluated as bonevat.decode does"]
+    for target, expr in layout.statements:
+        expr = consts.sub(lambda m: "BV_" + m.group(1).upper(), expr.replace("//", "/"))
+        lines.append(_INT_LOCAL[language].format(target, expr))
+    return "\n    ".join(lines)
+
+
 def specialize(language: str, meta: dict) -> str:
     """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json)."""
     if language not in LANGUAGES:
         raise ValueError(f"unknown shader language {language!r}")
     src, _, profile = LANGUAGES[language]
     lay = meta["texture"]["layout"]
+    layout = TextureLayout.from_dict(meta["mode"], lay)
     clips = meta["clips"]
     values = {
         "VERSION": __version__,
@@ -59,6 +78,9 @@ def specialize(language: str, meta: dict) -> str:
         "HEIGHT": str(lay["height"]),
         "BLOCK_WIDTH": str(lay["block_width"]),
         "TEXELS_PER_BONE": str(lay["texels_per_bone"]),
+        "SLOTS_PER_ROW": str(layout.slots_per_row),
+        "ROWS_PER_FRAME": str(layout.rows_per_frame),
+        "ADDRESS": address_code(language, layout),
         "CLIPS": str(len(clips)),
         "FIRST_ROW": ", ".join(str(c["first_row"]) for c in clips),
         "FRAMES": ", ".join(str(c["frames"]) for c in clips),

@@ -21,6 +21,8 @@
 const int BV_HEIGHT = @HEIGHT@;
 const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
 const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
+const int BV_SLOTS_PER_ROW = @SLOTS_PER_ROW@;  // bones in one texture line
+const int BV_ROWS_PER_FRAME = @ROWS_PER_FRAME@;  // texture lines one frame spans
 const int BV_PIVOT_ROW = 0;
 const int BV_CLIPS = @CLIPS@;
 const int BV_FIRST_ROW[BV_CLIPS] = int[BV_CLIPS](@FIRST_ROW@);
@@ -30,9 +32,8 @@ const float BV_DURATION[BV_CLIPS] = float[BV_CLIPS](@DURATION@);
 const float BV_PERIOD[BV_CLIPS] = float[BV_CLIPS](@PERIOD@);
 
 vec4 bv_fetch(int row, int bone, int k) {
-    int block = row / BV_HEIGHT;
-    return texelFetch(bv_bones, ivec2(block * BV_BLOCK_WIDTH + BV_TEXELS_PER_BONE * bone + k,
-                                      row - block * BV_HEIGHT), 0);
+    @ADDRESS@
+    return texelFetch(bv_bones, ivec2(x, y), 0);
 }
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.

@@ -15,6 +15,8 @@
 static const int BV_HEIGHT = @HEIGHT@;
 static const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
 static const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
+static const int BV_SLOTS_PER_ROW = @SLOTS_PER_ROW@;  // bones in one texture line
+static const int BV_ROWS_PER_FRAME = @ROWS_PER_FRAME@;  // texture lines one frame spans
 static const int BV_PIVOT_ROW = 0;
 static const int BV_FIRST_ROW[@CLIPS@] = {@FIRST_ROW@};
 static const int BV_FRAMES[@CLIPS@] = {@FRAMES@};
@@ -24,8 +26,8 @@ static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 
 float4 bv_fetch(int row, int bone, int k)
 {
-    int block = row / BV_HEIGHT;
-    return bv_bones.Load(int3(block * BV_BLOCK_WIDTH + BV_TEXELS_PER_BONE * bone + k, row - block * BV_HEIGHT, 0));
+    @ADDRESS@
+    return bv_bones.Load(int3(x, y, 0));
 }
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.

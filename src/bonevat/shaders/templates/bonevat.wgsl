@@ -10,6 +10,8 @@ const BV_INTERPOLATE: bool = true;
 const BV_HEIGHT: i32 = @HEIGHT@;
 const BV_BLOCK_WIDTH: i32 = @BLOCK_WIDTH@;
 const BV_TEXELS_PER_BONE: i32 = @TEXELS_PER_BONE@;
+const BV_SLOTS_PER_ROW: i32 = @SLOTS_PER_ROW@;  // bones in one texture line
+const BV_ROWS_PER_FRAME: i32 = @ROWS_PER_FRAME@;  // texture lines one frame spans
 const BV_PIVOT_ROW: i32 = 0;
 const BV_FIRST_ROW = array<i32, @CLIPS@>(@FIRST_ROW@);
 const BV_FRAMES = array<i32, @CLIPS@>(@FRAMES@);
@@ -30,9 +32,8 @@ struct BvFrame {
 }
 
 fn bv_fetch(row: i32, bone: i32, k: i32) -> vec4<f32> {
-    let block = row / BV_HEIGHT;
-    let xy = vec2<i32>(block * BV_BLOCK_WIDTH + BV_TEXELS_PER_BONE * bone + k, row - block * BV_HEIGHT);
-    return textureLoad(bv_bones, xy, 0);
+    @ADDRESS@
+    return textureLoad(bv_bones, vec2<i32>(x, y), 0);
 }
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
