@@ -83,7 +83,8 @@ def bake_options(f):
                 type=click.IntRange(min=2),
                 default=8192,
                 show_default=True,
-                help="Largest texture dimension; rows beyond it wrap into column blocks.",
+                help="Largest texture dimension; a wider frame spans several rows, more rows wrap into "
+                "column blocks: whatever fits in max-size² texels bakes.",
             ),
             click.option(
                 "--name", default=None, help="Base name of the written files (default: source stem)."
