@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
+from bonevat.anim.transforms import inverse_transpose
 from bonevat.bake import rig_vertices
 from bonevat.combine import combine
 from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
@@ -191,7 +192,7 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _normal_matrices(deltas: np.ndarray) -> np.ndarray:
     """(T, B, 3, 3) inverse transpose of each delta's linear part, what normals are skinned by."""
-    return np.linalg.inv(deltas[..., :3, :3]).swapaxes(-1, -2)
+    return inverse_transpose(deltas[..., :3, :3])
 
 
 def _reference_normals(normals: np.ndarray, bones, weights, cof: np.ndarray) -> np.ndarray:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bonevat.tolerances import SINGULAR_TOLERANCE
+
 
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """q : (..., 4) → unit quaternions (zero-length input stays zero)."""
@@ -101,6 +103,20 @@ def normal_matrix(a: np.ndarray) -> np.ndarray:
     cof = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-1)
     sign = np.where(np.linalg.det(a) < 0.0, -1.0, 1.0)
     return cof * sign[..., None, None]
+
+
+def inverse_transpose(a: np.ndarray) -> np.ndarray:
+    """a : (..., 3, 3) → (..., 3, 3) a⁻ᵀ, the normal transform to blend between influences.
+
+    Where ``a`` is singular (a bone animated to zero scale) a⁻ᵀ does not exist; the signed
+    cofactor matrix (:func:`normal_matrix`) stands in, which still carries the normal of a part
+    flattened to a plane and carries nothing for a part collapsed to a point.
+    """
+    cof = normal_matrix(a)
+    det = np.abs(np.linalg.det(a))
+    scale = np.abs(a).max(axis=(-2, -1))
+    regular = det > SINGULAR_TOLERANCE * scale**3
+    return cof / np.where(regular, det, 1.0)[..., None, None]
 
 
 def compose_trs(t: np.ndarray, r: np.ndarray, s: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.transforms import continuous_signs, matrix_to_quat
+from bonevat.anim.transforms import continuous_signs, inverse_transpose, matrix_to_quat
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ def encode_vertex(
     would differ by tens of degrees where two bones bend far apart (a 50/50 elbow)."""
     m = np.sum(weights[:, :, None, None] * deltas[:, bones, :3, :], axis=-3)  # (F, V, 3, 4)
     pos = np.einsum("fvij,vj->fvi", m[..., :3], positions) + m[..., 3]
-    cof = np.linalg.inv(deltas[..., :3, :3]).swapaxes(-1, -2)  # (F, B, 3, 3)
+    cof = inverse_transpose(deltas[..., :3, :3])  # (F, B, 3, 3)
     nrm = sum(
         weights[:, i, None] * np.einsum("fvij,vj->fvi", cof[:, bones[:, i]], normals)
         for i in range(bones.shape[1])
