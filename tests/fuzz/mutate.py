@@ -1240,7 +1240,10 @@ def make_mutant(seed: int, bases: tuple[str, ...] | None = None) -> Mutant:
     for _ in range(count if not byte_level else max(0, count - 1)):
         for _attempt in range(20):
             name = _pick(rng, MUTATIONS)
-            what = MUTATIONS[name][0](rng, m)
+            try:
+                what = MUTATIONS[name][0](rng, m)
+            except (AttributeError, KeyError, IndexError, TypeError, ValueError, struct.error):
+                what = None  # an earlier mutation broke the structure this one expects
             if what:
                 m.mutations.append(f"{name}: {what}")
                 break

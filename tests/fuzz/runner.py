@@ -71,7 +71,11 @@ def _worker(conn, timeout: float, memory: int) -> None:
         task = conn.recv()
         if task is None:
             break
-        outcome = run_task(task, timeout, memory)
+        try:
+            outcome = run_task(task, timeout, memory)
+        except Exception as exc:  # the harness's own fault: reported, never fatal to the run
+            outcome = Outcome(task.seed, "?", task.mode, [])
+            outcome.fail("harness", f"{type(exc).__name__}: {exc}")
         rss = _rss()
         if rss > RSS_LIMIT:
             outcome.fail("memory", f"the worker's resident memory reached {rss >> 20} MiB")
@@ -107,7 +111,12 @@ class _Slot:
 
 
 def _lost(task: Task, kind: str, detail: str) -> Outcome:
-    m = task.source()
+    try:
+        m = task.source()
+    except Exception as exc:
+        o = Outcome(task.seed, "?", task.mode, [])
+        o.fail("harness", f"cannot draw the mutant: {type(exc).__name__}: {exc}")
+        return o
     if isinstance(m, Mutant):
         o = Outcome(task.seed, m.base, task.mode, list(m.mutations))
     else:
@@ -205,7 +214,7 @@ def run_and_collect(
         path = None
         if outcome.failures and save_to is not None:
             key = outcome.failures[0].key
-            if per_group is None or saved_per_key.get(key, 0) < per_group:
+            if key != "harness" and (per_group is None or saved_per_key.get(key, 0) < per_group):
                 saved_per_key[key] = saved_per_key.get(key, 0) + 1
                 path = save_mutant(task, outcome, save_to)
         results.append((task, outcome, path))
