@@ -92,5 +92,6 @@ def read_accessor(gltf, index: int, view_bytes, virtual_budget: int = 1 << 30) -
     if acc.normalized and np.issubdtype(out.dtype, np.integer):
         return _normalize(out)
     if out.dtype == np.float32:
-        return out.astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling NaN; callers refuse non-finite values
+            return out.astype(np.float64)
     return out

@@ -129,10 +129,10 @@ class Resources:
         self.folder = path.resolve().parent
         self._buffers: dict[int, bytes] = {}
         external = 0
-        for buf in doc.get("buffers") or []:
+        for i, buf in enumerate(doc.get("buffers") or []):
             uri = buf.get("uri")
             if uri and not uri.startswith("data:"):
-                external += buf["byteLength"]
+                external += min(buf["byteLength"], self.local_file(uri, f"buffer {i}").stat().st_size)
         #: bytes an accessor with no buffer view may describe (see VIRTUAL_ACCESSOR_FACTOR)
         self.virtual_budget = VIRTUAL_ACCESSOR_FACTOR * (raw_size + external) + VIRTUAL_ACCESSOR_FLOOR
 
@@ -188,6 +188,9 @@ class Resources:
             data = self._data_uri(uri, what)[0]
         else:
             f = self.local_file(uri, what)
+            size = f.stat().st_size
+            if size < length:  # checked before reading: byteLength may claim a terabyte
+                raise InputError(self.path, f"{what} '{_clip(uri)}' holds {size} bytes, declares {length}")
             with open(f, "rb") as fh:
                 data = fh.read(length)
         if len(data) < length:
