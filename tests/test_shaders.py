@@ -4,7 +4,6 @@ every vertex of each shared asset as the numpy decoder does."""
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import subprocess
 
@@ -227,28 +226,14 @@ def _compile_emitted(out, tmp_path) -> None:
     compile_hlsl("Texture2D<float4> bv_bones : register(t1);\n" + hlsl + HLSL_VERTEX, "main", stage="vert")
     wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
     compile_wgsl("@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + wgsl + WGSL_VERTEX)
-    # three.js: its module's GLSL, assembled the way applyBonevat patches a material
-    js = (folder / meta["shaders"]["threejs"]).read_text()
-    chunks = dict(re.findall(r"export const (\w+) = /\* glsl \*/ `(.*?)`;", js, flags=re.S))
-    three = f"""#version 300 es
-precision highp float;
-precision highp int;
-#define attribute in
-in vec3 position;
-in vec3 normal;
-in vec4 color;
-{chunks["bonevatParsVertex"]}
-void main() {{
-    vec3 objectNormal = normal;
-    {chunks["bonevatSkinNormalVertex"]}
-    vec3 transformed = position;
-    {chunks["bonevatSkinningVertex"]}
-    gl_Position = vec4(transformed + 0.0 * objectNormal, 1.0);
-}}
-"""
-    three_file = tmp_path / "bonevat_three.vert"
-    three_file.write_text(three)
-    proc = subprocess.run([shutil.which("glslangValidator"), str(three_file)], capture_output=True, text=True)
+    # three.js: the bake carries bonevat-three as shipped, which splices this GLSL into three.js's
+    # materials with the row origin of EXRLoader's texture (bottom-up); it runs in Chromium in
+    # tests/test_browser.py. Here: the same ES 3.00 source with that define compiles.
+    from bonevat.web import three_module_text
+
+    assert (folder / meta["shaders"]["threejs"]).read_text() == three_module_text()
+    es_file.write_text(es + "#define BV_ROW_ORIGIN_TOP 0\n" + glsl + _glsl_vertex(es=True))
+    proc = subprocess.run([shutil.which("glslangValidator"), str(es_file)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 

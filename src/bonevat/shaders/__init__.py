@@ -81,6 +81,7 @@ def specialize(language: str, meta: dict) -> str:
         "SLOTS_PER_ROW": str(layout.slots_per_row),
         "ROWS_PER_FRAME": str(layout.rows_per_frame),
         "ADDRESS": address_code(language, layout),
+        "TEXTURE_ROWS": str(meta["texture"]["height"]),
         "CLIPS": str(len(clips)),
         "FIRST_ROW": ", ".join(str(c["first_row"]) for c in clips),
         "FRAMES": ", ".join(str(c["frames"]) for c in clips),
@@ -99,13 +100,12 @@ THREE_JS = "bonevat_three.js"
 
 
 def three_js(meta: dict) -> str:
-    """The three.js integration module: the GLSL library and the chunks that replace three.js's
-    skinning, with an ``applyBonevat(material, texture)`` helper."""
-    glsl = specialize("glsl", meta).replace("`", "'").replace("\\", "\\\\")
-    text = template(THREE_JS).replace("@GLSL@", glsl)
-    for key, value in (("VERSION", __version__), ("NAME", meta["name"]), ("MODE", meta["mode"])):
-        text = text.replace(f"@{key}@", value)
-    return text
+    """The three.js module written beside a bake's shaders: bonevat-three (``bonevat/web``) as
+    shipped, so a bake folder plays on its own. It carries no skinning math: it loads the bake's
+    ``bonevat.glsl`` and splices it into three.js's materials (``meta`` is not needed)."""
+    from bonevat.web import three_module_text
+
+    return three_module_text()
 
 
 def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:

@@ -15,8 +15,10 @@ OUTPUTS = ("out_pos", "out_nrm", "out_tan")
 WORKGROUP = 64
 
 
-def wgsl_kernel(meta: dict, interpolate: bool = True) -> str:
+def wgsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
     lib = specialize("wgsl", meta)
+    if not row_origin_top:  # the texture as an engine that stores images bottom-up holds it
+        lib = lib.replace("const BV_ROW_ORIGIN_TOP: bool = true;", "const BV_ROW_ORIGIN_TOP: bool = false;")
     if not interpolate:
         lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
     decl = "\n".join(
@@ -51,7 +53,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
     return decl + "\n" + lib + main
 
 
-def glsl_kernel(meta: dict, interpolate: bool = True) -> str:
+def glsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
     decl = "\n".join(
         [
             "#version 450",
@@ -68,7 +70,7 @@ def glsl_kernel(meta: dict, interpolate: bool = True) -> str:
             f"layout(set = 0, binding = {7 + i}, std430) buffer O{i} {{ vec4 {n}[]; }};"
             for i, n in enumerate(OUTPUTS)
         ]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}"]
+        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
     )
     main = """
 void main() {
@@ -85,7 +87,7 @@ void main() {
     return decl + "\n" + specialize("glsl", meta) + main
 
 
-def hlsl_kernel(meta: dict, interpolate: bool = True) -> str:
+def hlsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
     decl = "\n".join(
         [
             "cbuffer Params : register(b0) { float4 params; };",
@@ -93,7 +95,7 @@ def hlsl_kernel(meta: dict, interpolate: bool = True) -> str:
         ]
         + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
         + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(OUTPUTS)]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}"]
+        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
     )
     main = f"""
 [numthreads({WORKGROUP}, 1, 1)]

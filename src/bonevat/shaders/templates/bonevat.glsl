@@ -12,6 +12,12 @@
 #ifndef BV_INTERPOLATE
 #define BV_INTERPOLATE 1
 #endif
+// Row origin of the bone texture as the engine stores it: 1 (default) when texel row 0 is the EXR's
+// first scanline (top-down: wgpu/WebGPU, Vulkan, D3D, Unreal, Godot); 0 when the engine stored the
+// image bottom-up (three.js's EXRLoader, Unity, OpenGL uploads of bottom-first images).
+#ifndef BV_ROW_ORIGIN_TOP
+#define BV_ROW_ORIGIN_TOP 1
+#endif
 // Define BV_UNROLL as [[unroll]] (with GL_EXT_control_flow_attributes enabled) to unroll the
 // four-influence loop for compilers that do not do it themselves.
 #ifndef BV_UNROLL
@@ -24,6 +30,16 @@ const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
 const int BV_SLOTS_PER_ROW = @SLOTS_PER_ROW@;  // bones in one texture line
 const int BV_ROWS_PER_FRAME = @ROWS_PER_FRAME@;  // texture lines one frame spans
 const int BV_PIVOT_ROW = 0;
+const int BV_TEXTURE_ROWS = @TEXTURE_ROWS@;
+
+// An EXR texel address (row 0 = first scanline) → the engine's texel address.
+ivec2 bv_row_origin(ivec2 xy) {
+#if BV_ROW_ORIGIN_TOP
+    return xy;
+#else
+    return ivec2(xy.x, BV_TEXTURE_ROWS - 1 - xy.y);
+#endif
+}
 const int BV_CLIPS = @CLIPS@;
 const int BV_FIRST_ROW[BV_CLIPS] = int[BV_CLIPS](@FIRST_ROW@);
 const int BV_FRAMES[BV_CLIPS] = int[BV_CLIPS](@FRAMES@);
@@ -33,7 +49,7 @@ const float BV_PERIOD[BV_CLIPS] = float[BV_CLIPS](@PERIOD@);
 
 vec4 bv_fetch(int row, int bone, int k) {
     @ADDRESS@
-    return texelFetch(bv_bones, ivec2(x, y), 0);
+    return texelFetch(bv_bones, bv_row_origin(ivec2(x, y)), 0);
 }
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.

@@ -11,6 +11,11 @@
 #ifndef BV_INTERPOLATE
 #define BV_INTERPOLATE 1
 #endif
+// Row origin of the bone texture as the engine stores it: 1 (default) when texel row 0 is the EXR's
+// first scanline (top-down: D3D, Unreal); 0 when the engine stored the image bottom-up (Unity).
+#ifndef BV_ROW_ORIGIN_TOP
+#define BV_ROW_ORIGIN_TOP 1
+#endif
 
 static const int BV_HEIGHT = @HEIGHT@;
 static const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
@@ -18,6 +23,7 @@ static const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
 static const int BV_SLOTS_PER_ROW = @SLOTS_PER_ROW@;  // bones in one texture line
 static const int BV_ROWS_PER_FRAME = @ROWS_PER_FRAME@;  // texture lines one frame spans
 static const int BV_PIVOT_ROW = 0;
+static const int BV_TEXTURE_ROWS = @TEXTURE_ROWS@;
 static const int BV_FIRST_ROW[@CLIPS@] = {@FIRST_ROW@};
 static const int BV_FRAMES[@CLIPS@] = {@FRAMES@};
 static const float BV_RATE[@CLIPS@] = {@RATE@};
@@ -27,6 +33,9 @@ static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 float4 bv_fetch(int row, int bone, int k)
 {
     @ADDRESS@
+#if !BV_ROW_ORIGIN_TOP
+    y = BV_TEXTURE_ROWS - 1 - y;  // an EXR scanline → the engine's bottom-up row
+#endif
     return bv_bones.Load(int3(x, y, 0));
 }
 

@@ -5,14 +5,19 @@
 // and calls bv_skin() with the encoded mesh's attributes: COLOR_0 (unorm8x4, linear) = weights
 // w0..w2 and packed index i0; TEXCOORD_1 (and TEXCOORD_2 for large skeletons) = packed indices.
 // Set BV_INTERPOLATE to false to fetch one frame instead of blending two.
+// BV_ROW_ORIGIN_TOP: true (default) when texel row 0 is the EXR's first scanline (wgpu/WebGPU,
+// Vulkan, D3D, Unreal, Godot); false when the engine stored the image bottom-up (three.js's
+// EXRLoader, Unity).
 
 const BV_INTERPOLATE: bool = true;
+const BV_ROW_ORIGIN_TOP: bool = true;
 const BV_HEIGHT: i32 = @HEIGHT@;
 const BV_BLOCK_WIDTH: i32 = @BLOCK_WIDTH@;
 const BV_TEXELS_PER_BONE: i32 = @TEXELS_PER_BONE@;
 const BV_SLOTS_PER_ROW: i32 = @SLOTS_PER_ROW@;  // bones in one texture line
 const BV_ROWS_PER_FRAME: i32 = @ROWS_PER_FRAME@;  // texture lines one frame spans
 const BV_PIVOT_ROW: i32 = 0;
+const BV_TEXTURE_ROWS: i32 = @TEXTURE_ROWS@;
 const BV_FIRST_ROW = array<i32, @CLIPS@>(@FIRST_ROW@);
 const BV_FRAMES = array<i32, @CLIPS@>(@FRAMES@);
 const BV_RATE = array<f32, @CLIPS@>(@RATE@);
@@ -31,9 +36,17 @@ struct BvFrame {
     u: f32,
 }
 
+// An EXR texel address (row 0 = first scanline) → the engine's texel address.
+fn bv_row_origin(xy: vec2<i32>) -> vec2<i32> {
+    if (BV_ROW_ORIGIN_TOP) {
+        return xy;
+    }
+    return vec2<i32>(xy.x, BV_TEXTURE_ROWS - 1 - xy.y);
+}
+
 fn bv_fetch(row: i32, bone: i32, k: i32) -> vec4<f32> {
     @ADDRESS@
-    return textureLoad(bv_bones, vec2<i32>(x, y), 0);
+    return textureLoad(bv_bones, bv_row_origin(vec2<i32>(x, y)), 0);
 }
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
