@@ -45,7 +45,8 @@ try {
   page.on("response", (r) => {
     if (r.status() >= 400) out.errors.push(`HTTP ${r.status()}: ${r.url()}`);
   });
-  await page.goto(opt.url, { waitUntil: "load", timeout: Number(opt.timeout) });
+  const response = await page.goto(opt.url, { waitUntil: "load", timeout: Number(opt.timeout) });
+  if (!response || response.status() >= 400) throw new Error(`${opt.url}: HTTP ${response?.status()}`);
   await page.waitForFunction(() => window.__bonevat !== undefined, null, { timeout: Number(opt.timeout), polling: 100 });
   out.result = await page.evaluate(async () => {
     try {
