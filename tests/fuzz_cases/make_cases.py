@@ -445,6 +445,41 @@ def _():
     return _gltf(doc, blob, infinity="token")
 
 
+@case("sampler-null", "a channel's sampler is null (TypeError in the schema's sampler check)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["animations"][0]["channels"][0]["sampler"] = None
+    return _glb(doc, blob)
+
+
+@case("signalling-nan-weights", "a signalling NaN in the weights (RuntimeWarning in the float cast)", "clean")
+def _():
+    doc, blob = _rig()
+    weights = doc["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_0"]
+    struct.pack_into("<I", blob, _floats(doc, blob, weights)[0], 0x7F800001)
+    return _glb(doc, blob)
+
+
+@case("buffer-byte-length-1e12", "an external buffer declares 1e12 bytes (MemoryError reading it)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["buffers"][0]["byteLength"] = 10**12
+    return _gltf(doc, blob, uri="buffer-byte-length-1e12.gltf")  # a file that exists: the case itself
+
+
+@case("buffer-byte-length-null", "a buffer's byteLength is null (TypeError comparing sizes)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["buffers"][0]["byteLength"] = None
+    return _glb(doc, blob)
+
+
+@case("buffer-uri-dot", "buffer URI '.' names the source's folder (IndexError on its path parts)", "clean")
+def _():
+    doc, blob = _rig()
+    return _gltf(doc, blob, uri=".")
+
+
 def main() -> None:
     for old in HERE.glob("*.gl*"):
         old.unlink()

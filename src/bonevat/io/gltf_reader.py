@@ -96,7 +96,9 @@ def read_gltf(path: str | Path) -> Scene:
             out = out.astype(np.float64)
             if not np.all(np.isfinite(out)):
                 bad = int(np.count_nonzero(~np.isfinite(out).all(axis=1)))
-                raise InputError(path, f"{what}: accessor {index} holds NaN or infinity ({bad} elements)")
+                raise InputError(
+                    path, f"{what}: accessor {index} holds NaN or infinity ({bad} of {len(out)} elements)"
+                )
         return out
 
     nodes = _read_nodes(gltf, path)

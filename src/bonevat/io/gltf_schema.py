@@ -35,7 +35,11 @@ Check = Callable[[object, str, dict], None]
 
 
 def _fail(where: str, problem: str):
-    raise SchemaError(where, problem)
+    raise SchemaError(where or "the document", problem)
+
+
+def _join(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
 
 
 def integer(lo: int = 0, hi: int = MAX_INT) -> Check:
@@ -117,7 +121,7 @@ class Obj:
             if key in v and v[key] is None:
                 del v[key]  # JSON null where a value belongs: read as absent, as pygltflib does
             if key in v:
-                check(v[key], f"{where}.{key}", doc)
+                check(v[key], _join(where, key), doc)
 
 
 def mapping(value: Check) -> Check:
@@ -127,7 +131,7 @@ def mapping(value: Check) -> Check:
         if not isinstance(v, dict):
             _fail(where, f"is {_show(v)}, not an object")
         for key, x in v.items():
-            value(x, f"{where}.{key}", doc)
+            value(x, _join(where, key), doc)
 
     return check
 
@@ -319,7 +323,7 @@ def check_document(doc: object) -> None:
     """Raise :class:`SchemaError` for the first property of ``doc`` that breaks :data:`SCHEMA`,
     and for the structural rules the schema alone cannot state (a node with two parents, a
     channel's sampler index within its animation, a componentType outside the enum)."""
-    SCHEMA(doc, "the document", doc)
+    SCHEMA(doc, "", doc)
     for i, acc in enumerate(doc.get("accessors") or []):
         if acc["componentType"] not in COMPONENT_TYPES:
             _fail(f"accessors[{i}].componentType", f"is {acc['componentType']}, not a glTF component type")
