@@ -49,10 +49,12 @@ def bake_summary(result, out_dir) -> str:
     )
     lines.append(f"  vertex data {_bytes(result.vertex_attribute_bytes)} of packed skin attributes")
     vat = result.vertex_vat_bytes
-    ratio = vat / max(result.texture_bytes, 1)
-    lines.append(
-        f"  vertex VAT  would need {_bytes(vat)} for these meshes and frames ({ratio:.0f}× the texture)"
-    )
+    if result.layout.mode == "vertex":
+        # this bake is vertex VAT; the figure is the RGBA16F classic layout, for comparison
+        compare = "the RGBA16F layout"
+    else:
+        compare = f"{vat / max(result.texture_bytes, 1):.0f}× the texture"
+    lines.append(f"  vertex VAT  would need {_bytes(vat)} for these meshes and frames ({compare})")
     lines += ["  " + s for s in influence_lines(result.influence_stats)]
     diag = max(result.scene_diagonal, 1e-30)
     lines.append(
