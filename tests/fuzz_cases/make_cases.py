@@ -480,6 +480,20 @@ def _():
     return _gltf(doc, blob, uri=".")
 
 
+@case("accessor-max-wrong-type", "accessor max holds a list, not a number (pygltflib TypeError)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["accessors"][0]["max"] = [[None], 1, 0]
+    return _glb(doc, blob)
+
+
+@case("accessors-not-an-array", "accessors is a number (TypeError taking its length)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["accessors"] = 1e308
+    return _glb(doc, blob)
+
+
 def main() -> None:
     for old in HERE.glob("*.gl*"):
         old.unlink()

@@ -105,14 +105,20 @@ def _parse_json(path: Path, text: bytes) -> dict:
     return doc
 
 
-def to_pygltflib(doc: dict, blob: bytes | None):
+def to_pygltflib(doc: dict, blob: bytes | None, path: Path):
     """The checked document as a ``pygltflib.GLTF2`` (what the material carry-over and the GLB
     writer use)."""
     import pygltflib
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # pygltflib warns about optional fields it calls required
-        gltf = pygltflib.GLTF2.gltf_from_json(json.dumps(doc))
+        try:
+            gltf = pygltflib.GLTF2.gltf_from_json(json.dumps(doc))
+        except (TypeError, ValueError, AttributeError, KeyError) as exc:
+            # a property bonevat does not read but pygltflib types (a camera's, an extension's)
+            raise InputError(
+                path, f"is not valid glTF: a property has the wrong type ({str(exc)[:80]})"
+            ) from None
     if blob is not None:
         gltf.set_binary_blob(blob)
     return gltf

@@ -76,7 +76,7 @@ def read_gltf(path: str | Path) -> Scene:
             )
         if not ext.startswith(READABLE_EXTENSIONS):
             raise InputError(path, f"requires extension {ext[:60]}, which bonevat does not know")
-    gltf = to_pygltflib(doc, blob)
+    gltf = to_pygltflib(doc, blob, path)
     res = Resources(doc, blob, path, len(raw))
 
     def acc(index: int, what: str, kind: str = "any") -> np.ndarray:

@@ -81,7 +81,10 @@ def index(array: str) -> Check:
     """An index into the top-level array ``array`` (``nodes``, ``accessors``, ...)."""
 
     def check(v, where, doc):
-        size = len(doc.get(array) or [])
+        target = doc.get(array, [])
+        if not isinstance(target, list):
+            _fail(array, f"is {_show(target)}, not an array")
+        size = len(target)
         if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < size:
             _fail(where, f"is {_show(v)}, not an index into {array} (which has {size})")
 
@@ -165,6 +168,7 @@ SCHEMA = Obj(
                     "translation": array(number(), 3),
                     "rotation": array(number(), 4),
                     "scale": array(number(), 3),
+                    "weights": array(number(float("inf"))),
                 }
             )
         ),
@@ -172,6 +176,7 @@ SCHEMA = Obj(
             Obj(
                 {
                     "name": NAME,
+                    "weights": array(number(float("inf"))),
                     "primitives": array(
                         Obj(
                             {
@@ -240,6 +245,8 @@ SCHEMA = Obj(
                     "normalized": boolean,
                     "count": integer(1),
                     "type": string(ACCESSOR_TYPES),
+                    "min": array(number(float("inf"))),
+                    "max": array(number(float("inf"))),
                     "sparse": Obj(
                         {
                             "count": integer(1),
