@@ -121,7 +121,8 @@ def _run_bake(source, output, include_source=False, **opts):
     "--rebind", is_flag=True, help="Carry meshes bound at another bind pose into the first source's skeleton."
 )
 def bake_cmd(sources, output, **opts):
-    """Bake SOURCES (.glb/.gltf) into a bone texture, an encoded GLB and bonevat.json.
+    """Bake SOURCES (.glb/.gltf, .usd/.usda/.usdc/.usdz) into a bone texture, an encoded GLB and
+    bonevat.json.
 
     Several sources share the first skinned one's skeleton: meshes bound to it (bodies, outfits,
     props) and animation-only files, matched by joint name; one texture holds every clip.
@@ -184,10 +185,11 @@ def inspect_cmd(source):
 )
 @click.option(
     "--reference",
-    type=click.Choice(["spec", "blender"]),
+    type=click.Choice(["spec", "blender", "usd"]),
     default="spec",
     show_default=True,
-    help="blender: also check the reference against Blender's importer and deformation (needs bpy).",
+    help="blender: also check the reference against Blender's importer and deformation (needs bpy); "
+    "usd: against UsdSkel's own skinning of a USD source (needs usd-core).",
 )
 def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference):
     """Measure the bake in FOLDER against its source rig. Exit 0 within tolerance, 1 if not."""

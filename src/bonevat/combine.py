@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bonevat.errors import BakeWarning, InputError
-from bonevat.io.gltf_reader import read_gltf
+from bonevat.io.sources import read_source
 from bonevat.model import Clip, Scene
 from bonevat.rig import BoundMesh, BoundPrimitive, Character, Skeleton, _transform_frame, build_character
 from bonevat.tolerances import DEFAULT, Tolerances
@@ -65,7 +65,7 @@ def _retarget(clip: Clip, scene: Scene, ref: Scene, path: str, notes: list[BakeW
 def combine(paths: list[str | Path], rebind: bool = False, tol: Tolerances = DEFAULT) -> Character:
     """One character from several sources sharing a skeleton. Raises InputError naming the file,
     the joints and the mismatch when they do not share it."""
-    scenes = [read_gltf(p) for p in paths]
+    scenes = [read_source(p) for p in paths]
     if len(scenes) == 1:
         return build_character(scenes[0], tol)
     characters: list[Character | None] = []

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from bonevat.encode.skin import InfluenceStats, influence_warnings, merge_stats, strongest_influences
 from bonevat.errors import BakeWarning
-from bonevat.io.gltf_reader import read_gltf
+from bonevat.io.sources import read_source
 from bonevat.report import influence_lines, skeleton_tree
 from bonevat.rig import Character, build_character
 from bonevat.tolerances import DEFAULT
@@ -22,7 +22,7 @@ class Inspection:
 
 def inspect_file(path: str | Path) -> Inspection:
     """Read ``path`` and gather what ``bonevat inspect`` prints."""
-    character = build_character(read_gltf(path))
+    character = build_character(read_source(path))
     stats = merge_stats(
         [
             (strongest_influences(bp.bones, bp.weights)[2], mesh.rigid)

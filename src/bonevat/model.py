@@ -116,6 +116,8 @@ class Scene:
     roots : node indices of the scene that is baked (the default scene)
     materials : opaque material data that writers carry through unchanged
     notes : things the reader ignored, for the warnings of the bake
+    source_info : what the reader records about a non-glTF source's conventions (format, units,
+        up axis, time codes), written into bonevat.json's source record
     """
 
     path: str
@@ -127,3 +129,4 @@ class Scene:
     roots: list[int]
     materials: Any = None
     notes: list[str] = field(default_factory=list)
+    source_info: dict[str, Any] = field(default_factory=dict)

@@ -130,6 +130,8 @@ class VerifyReport:
     clips: list[ClipReport] = field(default_factory=list)
     blender: dict | None = None
     mode: str = "lbs"
+    #: the rig checked against UsdSkel's own skinning (``reference="usd"``)
+    usd: dict | None = None
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -146,6 +148,7 @@ class VerifyReport:
     def passed(self) -> bool:
         o = self.overall()
         ok = o["max_rel_error"] <= self.tolerance and o["p99_rel_error"] <= self.tolerance * P99_SHARE
+        ok = ok and (self.usd is None or self.usd["pass"])
         return ok and (self.blender is None or self.blender["pass"])
 
     def to_dict(self) -> dict:
@@ -162,6 +165,7 @@ class VerifyReport:
             "sources": o.get("sources", {}),
             "midpoints": self.overall("midpoints"),
             "blender": self.blender,
+            "usd": self.usd,
             "clips": [
                 {
                     "name": c.name,
@@ -343,10 +347,11 @@ def verify(
 
     reference : "spec" (bonevat's float64 glTF evaluation) or "blender", which also checks that
     reference against Blender's importer and armature deformation at every sampled frame where the
-    two define the curves alike (see :mod:`bonevat.reference.blender`).
+    two define the curves alike (see :mod:`bonevat.reference.blender`); "usd" checks it against
+    UsdSkel's own skinning of a USD source at every sampled frame (:mod:`bonevat.reference.usd`).
     """
-    if reference not in ("spec", "blender"):
-        raise InputError("--reference", f"unknown reference '{reference}'", "use spec or blender")
+    if reference not in ("spec", "blender", "usd"):
+        raise InputError("--reference", f"unknown reference '{reference}'", "use spec, blender or usd")
     files = read_bake(folder)
     meta = files.meta
     mode = meta["mode"]
@@ -396,7 +401,7 @@ def verify(
         for label, times in (("frames", t_frames), ("midpoints", t_mid)):
             if not len(times):
                 continue
-            keep_ref = label == "frames" and reference == "blender"
+            keep_ref = label == "frames" and reference in ("blender", "usd")
             streams = [
                 _MeshStream(times, len(mv.positions64), mv.diagonal, has_normals[mi], keep_ref)
                 for mi, mv in enumerate(meshes)
@@ -448,10 +453,14 @@ def verify(
                 )
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
-        if reference == "blender":
+        if reference in ("blender", "usd"):
             spec_frames.append((clip, t_frames, [np.concatenate(r.reference) for r in results["frames"]]))
     if reference == "blender":
         report.blender = _against_blender(src, spec_frames, meshes)
+    if reference == "usd":
+        from bonevat.reference.usd import against_usd
+
+        report.usd = against_usd(src, spec_frames, meshes, BLENDER_TOLERANCE)
     return report
 
 
@@ -616,6 +625,12 @@ def report_text(report: VerifyReport) -> str:
             f"  reference vs Blender: max {b['max_rel_error']:.2e} of the diagonal (tolerance "
             f"{b['tolerance']:.0e}) over {b['times_compared']} of {b['times']} sampled frames "
             "(the others fall between rotation keys, where Blender's nlerp departs from the spec's slerp)"
+        )
+    if report.usd is not None:
+        u = report.usd
+        lines.append(
+            f"  reference vs UsdSkel: max {u['max_rel_error']:.2e} of the diagonal (tolerance "
+            f"{u['tolerance']:.0e}) over {u['times']} sampled frames"
         )
     verdict = "PASS" if report.passed else "FAIL"
     lines.append(

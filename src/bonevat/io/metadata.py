@@ -33,9 +33,15 @@ def build_metadata(result, files: dict[str, str]) -> dict:
             "file": Path(scene.path).name,
             "path": str(Path(scene.path).resolve()),
             "sha256": scene.sha256,
+            **scene.source_info,
         },
         "sources": [
-            {"file": Path(sc.path).name, "path": str(Path(sc.path).resolve()), "sha256": sc.sha256}
+            {
+                "file": Path(sc.path).name,
+                "path": str(Path(sc.path).resolve()),
+                "sha256": sc.sha256,
+                **sc.source_info,
+            }
             for sc in (result.character.sources or [scene])
         ],
         "rebind": result.options.rebind,
