@@ -208,3 +208,63 @@ def test_webgpu_runs_the_emitted_wgsl_like_eval(browser, site, tmp_path, name):
     for run, got in zip(runs, result["runs"], strict=True):
         worst[run["id"]] = _check(folders[run["id"]], run, got)
     print(json.dumps({"adapter": result["adapter"], "max_rel": worst}))
+
+
+def test_the_documented_three_js_page_works_as_written(browser, tmp_path):
+    """docs/shaders.md's three.js steps, as written: `bonevat bake` into site/bakes/soldier, three
+    from npm beside it, the page from the doc, served over HTTP: it loads with no console error
+    or warning and draws a crowd that moves."""
+    import re
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    from bonevat.web.browser import run_page
+    from bonevat.web.server import StaticServer
+
+    doc = (ROOT / "docs" / "shaders.md").read_text()
+    section = doc[doc.index("## three.js (bonevat-three)") :]
+    page = re.search(r"```html\n(.*?)```", section, flags=re.S).group(1)
+    site = tmp_path / "site"
+    (site / "bakes").mkdir(parents=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "bonevat.cli",
+        "bake",
+        str(asset("Soldier")),
+        "-o",
+        str(site / "bakes" / "soldier"),
+    ]
+    subprocess.run(cmd, check=True, capture_output=True)
+    # the doc's page, and a probe that reports once the canvas is in the page
+    probe = (
+        "<script>window.__bonevat = new Promise((ok) => { const poll = () => "
+        "document.querySelector('canvas') ? setTimeout(() => ok({ canvas: true }), 6000) "
+        ": setTimeout(poll, 100); poll(); });</script>"
+    )
+    # SwiftShader draws on the CPU: a frame every 400 ms leaves the page time to answer the driver
+    throttle = (
+        "<script>const bvRaf = window.requestAnimationFrame.bind(window); "
+        "window.requestAnimationFrame = (cb) => setTimeout(() => bvRaf(cb), 400);</script>"
+    )
+    page = page.replace("<head>", "<head>\n" + throttle).replace("</body>", probe + "\n</body>")
+    (site / "index.html").write_text(page)
+    routes = {"/": site, "/node_modules/three/": ROOT / "node_modules" / "three"}
+    with StaticServer(routes) as server:
+        out = run_page(
+            server.url,
+            screenshot=tmp_path / "a.png",
+            screenshot2=(tmp_path / "b.png", 1500),
+            size=(480, 270),
+            root=ROOT,
+        )
+    assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
+    # the browser asks every site for /favicon.ico; the doc's page has none, which is not an error of it
+    noisy = [c for c in out["console"] if c["type"] in ("error", "warning") and "favicon.ico" not in c["url"]]
+    assert not noisy, noisy
+    a = np.asarray(Image.open(tmp_path / "a.png").convert("RGB"), dtype=np.float32)
+    b = np.asarray(Image.open(tmp_path / "b.png").convert("RGB"), dtype=np.float32)
+    assert a.std() > 10, "the page drew nothing"
+    assert (np.abs(a - b).max(axis=2) > 32).mean() > 0.001, "the crowd did not move"

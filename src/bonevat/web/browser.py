@@ -43,11 +43,13 @@ def run_page(
     *,
     timeout_s: float = 120,
     screenshot: Path | None = None,
+    screenshot2: tuple[Path, int] | None = None,
     size: tuple[int, int] = (960, 540),
     flags: tuple[str, ...] = (),
     root: Path | None = None,
 ) -> dict:
-    """Open ``url``, wait for ``window.__bonevat`` and return {result, console, errors}."""
+    """Open ``url``, wait for ``window.__bonevat`` and return {result, console, errors}; optionally
+    a screenshot then, and a second one ``screenshot2[1]`` ms later."""
     node_root = playwright_root(root)
     if node_root is None:
         raise RuntimeError("npm playwright-core is not installed (npm ci)")
@@ -67,6 +69,8 @@ def run_page(
     ]
     if screenshot is not None:
         cmd += ["--screenshot", str(screenshot)]
+    if screenshot2 is not None:  # (path, milliseconds after the first)
+        cmd += ["--screenshot2", str(screenshot2[0]), "--wait2", str(screenshot2[1])]
     for f in flags:
         cmd += ["--arg", f]
     env = {**os.environ, "BONEVAT_NODE_ROOT": str(node_root)}

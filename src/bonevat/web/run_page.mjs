@@ -3,7 +3,8 @@
 // { result, console: [{ type, text, url }], errors: [text] }.
 //
 //   node run_page.mjs --chromium /usr/bin/chromium --url http://127.0.0.1:8000/page.html
-//        [--timeout 120000] [--screenshot out.png] [--width 960 --height 540] [--arg --flag ...]
+//        [--timeout 120000] [--screenshot out.png] [--screenshot2 later.png --wait2 MS]
+//        [--width 960 --height 540] [--arg --flag ...]
 //
 // playwright-core is resolved from $BONEVAT_NODE_ROOT (a folder with node_modules), else the cwd.
 import { createRequire } from "node:module";
@@ -48,14 +49,19 @@ try {
   const response = await page.goto(opt.url, { waitUntil: "load", timeout: Number(opt.timeout) });
   if (!response || response.status() >= 400) throw new Error(`${opt.url}: HTTP ${response?.status()}`);
   await page.waitForFunction(() => window.__bonevat !== undefined, null, { timeout: Number(opt.timeout), polling: 100 });
-  out.result = await page.evaluate(async () => {
+  out.result = await page.evaluate(async (ms) => {
+    const late = new Promise((_, no) => setTimeout(() => no(new Error(`no result after ${ms} ms`)), ms));
     try {
-      return await window.__bonevat;
+      return await Promise.race([window.__bonevat, late]);
     } catch (e) {
       return { error: String(e?.stack ?? e) };
     }
-  });
+  }, Number(opt.timeout));
   if (opt.screenshot) await page.screenshot({ path: opt.screenshot });
+  if (opt.screenshot2) {
+    await page.waitForTimeout(Number(opt.wait2 ?? 1000));
+    await page.screenshot({ path: opt.screenshot2 });
+  }
 } catch (e) {
   out.errors.push(String(e?.stack ?? e));
 } finally {
