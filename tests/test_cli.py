@@ -84,7 +84,7 @@ def _truncated(tmp_path):
 
 BAD_SOURCES = {
     "missing": (lambda tmp: tmp / "nope.glb", "file not found"),
-    "fbx": (_text("rig.fbx", b"Kaydara FBX Binary"), "unsupported file type"),
+    "obj": (_text("rig.obj", b"v 0 0 0"), "unsupported file type"),
     "not-glb": (_text("junk.glb", b"\x00" * 64), "not a GLB file"),
     "truncated": (_truncated, "truncated|holds|malformed|runs .* past"),
     "bad-json": (_text("bad.gltf", b"{ not json"), "glTF JSON does not parse"),

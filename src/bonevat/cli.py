@@ -121,8 +121,8 @@ def _run_bake(source, output, include_source=False, **opts):
     "--rebind", is_flag=True, help="Carry meshes bound at another bind pose into the first source's skeleton."
 )
 def bake_cmd(sources, output, **opts):
-    """Bake SOURCES (.glb/.gltf, .usd/.usda/.usdc/.usdz) into a bone texture, an encoded GLB and
-    bonevat.json.
+    """Bake SOURCES (.glb/.gltf, .usd/.usda/.usdc/.usdz, .fbx/.blend through Blender) into a bone
+    texture, an encoded GLB and bonevat.json.
 
     Several sources share the first skinned one's skeleton: meshes bound to it (bodies, outfits,
     props) and animation-only files, matched by joint name; one texture holds every clip.

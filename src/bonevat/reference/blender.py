@@ -184,8 +184,12 @@ def _matching_times(clip: Clip, count: int) -> list[float]:
     return [float(keys[p]) + _AFTER_KEY for p in picks]
 
 
-def _run_worker(request: dict, timeout: float) -> dict[str, np.ndarray]:
-    cmd = [sys.executable, "-m", "bonevat.reference.blender_worker"]
+def _run_worker(
+    request: dict, timeout: float, module: str = "bonevat.reference.blender_worker"
+) -> dict[str, np.ndarray]:
+    """Run ``module`` (a bpy worker) on ``request`` in a subprocess; its .npz output, or {} for a
+    request that writes none (``request["output"]`` not an .npz)."""
+    cmd = [sys.executable, "-m", module]
     try:
         proc = subprocess.run(
             cmd, input=json.dumps(request), capture_output=True, text=True, timeout=timeout, check=False
@@ -196,6 +200,8 @@ def _run_worker(request: dict, timeout: float) -> dict[str, np.ndarray]:
         lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
         last = lines[-1].strip() if lines else f"exit status {proc.returncode}, no message"
         raise BlenderError(f"Blender failed on {request['source']}: {last}")
+    if not str(request["output"]).endswith(".npz"):
+        return {}
     with np.load(request["output"]) as data:
         return {k: data[k] for k in data.files}
 
@@ -223,6 +229,10 @@ def blender_positions(
     from bonevat.io.gltf_reader import read_gltf
 
     source = Path(source)
+    if source.suffix.lower() in (".fbx", ".blend"):
+        from bonevat.reference.blender_source import blender_source_positions
+
+        return blender_source_positions(source, requests, match_tolerance=match_tolerance, timeout=timeout)
     if not blender_available():
         raise BlenderError("Blender's Python module is not installed (pip install bpy==5.0.1)")
     scene = read_gltf(source)

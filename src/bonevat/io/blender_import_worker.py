@@ -1,0 +1,296 @@
+"""The Blender side of :mod:`bonevat.io.blender_reader`; runs only in its own subprocess.
+
+``python -m bonevat.io.blender_import_worker`` reads one JSON request on stdin::
+
+    {"task": "convert", "source": path.fbx | path.blend, "output": path.glb, "meta": path.json}
+    {"task": "evaluate", "source": ..., "output": path.npz,
+     "samples": [{"action": name, "time": seconds}, ...]}
+
+``convert`` imports the source with Blender's own FBX importer (or opens the .blend) and writes
+it as GLB with Blender's own glTF exporter: every action (those on NLA strips included) as an
+animation sampled at every frame, skins, no morph targets, Y up. ``evaluate`` imports it the same
+way and writes, for every sample, each mesh object's vertices as Blender's armature deformation
+places them, in the exporter's glTF world frame (Blender (x, y, z) → glTF (x, z, −y)): one
+(S, V, 3) float64 array per object name. A time is ``seconds · fps`` frames, the exporter's own
+mapping. On failure it exits non-zero with one line on stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import traceback
+
+#: Blender's FBX importer options: the file's own axes and unit scale, its own key times (no frame
+#: offset), no image search outside the file's folder (what bonevat reads stays in it).
+FBX_IMPORT = {"use_image_search": False, "use_anim": True, "ignore_leaf_bones": False, "anim_offset": 0.0}
+#: Blender's glTF exporter options (see docs/sources.md).
+GLTF_EXPORT = {
+    "export_format": "GLB",
+    "export_animations": True,
+    "export_animation_mode": "ACTIONS",
+    "export_force_sampling": True,
+    "export_frame_step": 1,
+    "export_skins": True,
+    "export_morph": False,
+    "export_yup": True,
+    "export_apply": False,
+    "export_def_bones": False,
+    "use_selection": False,
+}
+
+
+def _fail(message: str) -> None:
+    sys.stderr.write(f"\n{message}\n")
+    sys.stderr.flush()
+    sys.exit(1)
+
+
+def _fbx_settings(path: str) -> dict:
+    """Units, axes and frame rate from the FBX's GlobalSettings, read with Blender's FBX parser."""
+    from io_scene_fbx import import_fbx, parse_fbx
+    from io_scene_fbx.fbx_utils import RIGHT_HAND_AXES
+
+    try:
+        root, version = parse_fbx.parse(path)
+    except Exception as exc:
+        _fail(f"not an FBX file Blender can read ({exc.__class__.__name__}: {str(exc)[:120]})")
+    if version < 7100:
+        _fail(f"FBX version {version} is older than Blender's importer reads (7100)")
+    settings = import_fbx.elem_find_first(root, b"GlobalSettings")
+    props = import_fbx.elem_find_first(settings, b"Properties70") if settings is not None else None
+    if props is None:
+        _fail("the FBX has no GlobalSettings")
+
+    def integer(name, default):
+        return import_fbx.elem_props_get_integer(props, name, default)
+
+    key = (
+        (integer(b"UpAxis", 2), integer(b"UpAxisSign", 1)),
+        (integer(b"FrontAxis", 1), integer(b"FrontAxisSign", 1)),
+        (integer(b"CoordAxis", 0), integer(b"CoordAxisSign", 1)),
+    )
+    up, forward = {v: k for k, v in RIGHT_HAND_AXES.items()}.get(key, ("Z", "Y"))
+    unit = float(import_fbx.elem_props_get_number(props, b"UnitScaleFactor", 1.0))
+    return {"fbx_version": version, "unit_scale_cm": unit, "up_axis": up, "forward_axis": forward}
+
+
+def _load(source: str) -> dict:
+    """Import ``source`` into an empty scene; returns what is recorded about it."""
+    import bpy
+
+    if not os.path.isfile(source):
+        _fail(f"{source} does not exist")
+    info: dict = {}
+    if source.lower().endswith(".blend"):
+        with open(source, "rb") as f:
+            head = f.read(12)
+        # plain, zstd-compressed (Blender's default since 3.0) or gzip-compressed (older files)
+        if not head.startswith((b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")):
+            _fail("not a .blend file (neither a BLENDER header nor a compressed one)")
+        try:
+            bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+        except RuntimeError as exc:
+            _fail(f"Blender cannot open it ({str(exc).strip().splitlines()[-1][:160]})")
+        folder = os.path.dirname(os.path.abspath(source))
+        for lib in bpy.data.libraries:
+            path = os.path.abspath(bpy.path.abspath(lib.filepath))
+            if os.path.commonpath([folder, path]) != folder:
+                _fail(
+                    f"links the library '{lib.filepath}' from outside its folder, which bonevat does not read"
+                )
+        info["format"] = "blend"
+    else:
+        info.update(_fbx_settings(source))
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        try:
+            result = bpy.ops.import_scene.fbx(filepath=source, **FBX_IMPORT)
+        except RuntimeError as exc:
+            _fail(f"Blender's FBX importer refused it ({str(exc).strip().splitlines()[-1][:160]})")
+        if "FINISHED" not in result:
+            _fail(f"Blender's FBX importer did not import it ({sorted(result)})")
+        info["format"] = "fbx"
+        info["meters_per_unit"] = info["unit_scale_cm"] / 100.0
+    _rename_actions()
+    scene = bpy.context.scene
+    info["blender"] = bpy.app.version_string
+    info["fps"] = scene.render.fps / scene.render.fps_base
+    info["unit_scale_length"] = scene.unit_settings.scale_length
+    armatures = [o for o in scene.objects if o.type == "ARMATURE"]
+    if not armatures:
+        _fail("has no armature: nothing skinned to bake")
+    skinned = [
+        o.name
+        for o in scene.objects
+        if o.type == "MESH" and any(m.type == "ARMATURE" and m.object is not None for m in o.modifiers)
+    ]
+    if not skinned:
+        _fail("has no mesh deformed by an armature: nothing to bake")
+    info["armatures"] = [
+        {"name": a.name, "scale": list(a.matrix_world.to_scale()), "actions": _actions_of(a)}
+        for a in armatures
+    ]
+    return info
+
+
+def _rename_actions() -> None:
+    """Drop the ``<object>|`` prefix Blender's FBX importer gives each take's action, so a clip
+    is named after the FBX take (where that name is still unique)."""
+    import bpy
+
+    objects = {o.name for o in bpy.data.objects}
+    wanted = {}
+    for action in bpy.data.actions:
+        name = action.name
+        while True:  # an FBX written by Blender names its takes "<object>|<action>" too
+            head, sep, rest = name.partition("|")
+            if not (sep and head in objects and rest):
+                break
+            name = rest
+        if name != action.name:
+            wanted[action.name] = name
+    taken = {a.name for a in bpy.data.actions} - set(wanted)
+    for old, new in wanted.items():
+        if new not in taken and list(wanted.values()).count(new) == 1:
+            bpy.data.actions[old].name = new
+            taken.add(new)
+
+
+def _actions_of(obj) -> list[str]:
+    import bpy
+
+    names = []
+    for action in bpy.data.actions:
+        if any(fc.data_path.startswith("pose.bones") for fc in _fcurves(action)):
+            names.append(action.name)
+    return names
+
+
+def _fcurves(action):
+    """Every F-curve of ``action`` (Blender 5 keeps them in layers / strips / channelbags)."""
+    if hasattr(action, "layers") and len(action.layers):
+        for layer in action.layers:
+            for strip in layer.strips:
+                for bag in getattr(strip, "channelbags", []):
+                    yield from bag.fcurves
+    else:
+        yield from getattr(action, "fcurves", [])
+
+
+def _outside_images(source: str) -> list[str]:
+    """Drop images that are not packed and lie outside the source's folder (never read them)."""
+    import bpy
+
+    folder = os.path.dirname(os.path.abspath(source))
+    dropped = []
+    for img in list(bpy.data.images):
+        if img.packed_file is not None or img.source not in ("FILE", "SEQUENCE", "TILED"):
+            continue
+        path = os.path.abspath(bpy.path.abspath(img.filepath))
+        if os.path.commonpath([folder, path]) != folder or not os.path.isfile(path):
+            dropped.append(img.name)
+            bpy.data.images.remove(img)
+    return dropped
+
+
+def convert(request: dict) -> None:
+    import bpy
+
+    info = _load(request["source"])
+    info["images_dropped"] = _outside_images(request["source"])
+    try:
+        result = bpy.ops.export_scene.gltf(filepath=request["output"], **GLTF_EXPORT)
+    except RuntimeError as exc:
+        _fail(f"Blender's glTF exporter failed ({str(exc).strip().splitlines()[-1][:160]})")
+    if "FINISHED" not in result or not os.path.isfile(request["output"]):
+        _fail(f"Blender's glTF exporter wrote nothing ({sorted(result)})")
+    with open(request["meta"], "w") as f:
+        json.dump(info, f)
+
+
+def _assign(action_name: str | None) -> None:
+    import bpy
+
+    action = bpy.data.actions.get(action_name) if action_name else None
+    if action_name and action is None:
+        _fail(f"has no action '{action_name}'")
+    for obj in bpy.context.scene.objects:
+        if obj.type != "ARMATURE":
+            continue
+        if obj.animation_data is None:
+            obj.animation_data_create()
+        ad = obj.animation_data
+        for track in ad.nla_tracks:
+            track.mute = True  # the action alone, as the exporter samples it
+        ad.action = action
+        if (
+            action is not None
+            and getattr(ad, "action_slot", None) is None
+            and len(getattr(action, "slots", []))
+        ):
+            ad.action_slot = action.slots[0]
+        if action is None:
+            from mathutils import Matrix
+
+            for pb in obj.pose.bones:
+                pb.matrix_basis = Matrix.Identity(4)
+
+
+def evaluate(request: dict) -> None:
+    import bpy
+    import numpy as np
+
+    info = _load(request["source"])
+    scene = bpy.context.scene
+    fps = info["fps"]
+    meshes = [o for o in scene.objects if o.type == "MESH"]
+    out: dict = {}
+    current = ("unset",)
+    samples = request["samples"]
+    for s, sample in enumerate(samples):
+        if sample["action"] != current:
+            _assign(sample["action"])
+            current = sample["action"]
+        frame = float(sample["time"]) * fps
+        whole = math.floor(frame)
+        scene.frame_set(int(whole), subframe=frame - whole)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for obj in meshes:
+            ev = obj.evaluated_get(depsgraph)
+            mesh = ev.to_mesh()
+            try:
+                co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+                mesh.vertices.foreach_get("co", co)
+            finally:
+                ev.to_mesh_clear()
+            m = np.array(ev.matrix_world, dtype=np.float64)
+            world = co.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+            if obj.name not in out:
+                out[obj.name] = np.empty((len(samples), len(world), 3))
+            out[obj.name][s] = np.stack([world[:, 0], world[:, 2], -world[:, 1]], axis=1)
+    names = {f"m{k}": name for k, name in enumerate(out)}
+    np.savez(
+        request["output"],
+        meta=np.array(json.dumps({"info": info, "names": names})),
+        **{k: out[n] for k, n in names.items()},
+    )
+
+
+def main() -> None:
+    try:
+        request = json.loads(sys.stdin.read())
+    except ValueError as exc:
+        _fail(f"the request on stdin is not JSON ({exc})")
+    try:
+        {"convert": convert, "evaluate": evaluate}[request["task"]](request)
+    except SystemExit:
+        raise
+    except BaseException as exc:
+        traceback.print_exc(file=sys.stderr)
+        _fail(f"Blender failed: {exc.__class__.__name__}: {str(exc)[:200]}")
+
+
+if __name__ == "__main__":
+    main()
