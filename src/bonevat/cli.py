@@ -154,6 +154,28 @@ def inspect_cmd(source):
     click.echo(inspection_text(inspect_file(source)))
 
 
+@cli.command("blender-addon")
+@click.option(
+    "--zip",
+    "zip_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the add-on as a zip for Edit > Preferences > Add-ons > Install from Disk.",
+)
+def blender_addon_cmd(zip_path):
+    """Print where bonevat's Blender add-on (File > Export > bonevat) lives, or write it as a zip."""
+    from bonevat.blender_export import addon_folder, write_addon_zip
+
+    if zip_path is None:
+        click.echo(addon_folder())
+        return
+    write_addon_zip(zip_path)
+    click.echo(
+        f"wrote {zip_path}: install it in Blender (Edit > Preferences > Add-ons > Install from Disk); "
+        "bonevat must be importable by Blender's Python"
+    )
+
+
 @cli.command("verify")
 @click.argument("folder", type=click.Path(file_okay=False))
 @click.option(

@@ -1,0 +1,135 @@
+"""bonevat's Blender add-on: File > Export > bonevat (bone VAT).
+
+Bakes the active armature (or the armature of the active mesh) with every mesh it deforms and the
+chosen actions, with the options of ``bonevat bake``, into a folder, then verifies the bake and
+shows the figures in Blender (the operator's report and the bonevat tab of the 3D view's sidebar).
+
+The add-on runs inside Blender, and bonevat must be importable by Blender's Python (``pip
+install bonevat`` into it, or Blender as the ``bpy`` module in bonevat's environment). Install
+it with Edit > Preferences > Add-ons > Install from Disk on the zip that ``bonevat blender-addon
+--zip bonevat_addon.zip`` writes, or enable ``bonevat.blender_addon`` where bonevat is importable.
+The baking itself is :func:`bonevat.blender_export.export_armature`.
+"""
+
+bl_info = {
+    "name": "bonevat (bone VAT)",
+    "author": "bonevat",
+    "version": (0, 1, 0),
+    "blender": (4, 2, 0),
+    "location": "File > Export > bonevat (bone VAT)",
+    "description": "Bake an armature's meshes and actions into a bone-level vertex animation texture",
+    "category": "Import-Export",
+}
+
+import bpy  # noqa: E402
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty  # noqa: E402
+
+#: The scene property holding the last export's verify figures (a JSON string).
+RESULT_PROPERTY = "bonevat_last_export"
+
+
+class BONEVAT_OT_export(bpy.types.Operator):
+    """Bake the armature's meshes and actions into a bone texture, encoded GLB and bonevat.json"""
+
+    bl_idname = "export_scene.bonevat"
+    bl_label = "Export bonevat"
+    bl_options = {"REGISTER"}  # noqa: RUF012 (Blender reads a set here)
+
+    directory: StringProperty(name="Output folder", subtype="DIR_PATH")
+    mode: EnumProperty(
+        name="Mode",
+        items=[
+            ("lbs", "LBS (T + Q)", "Translation + quaternion, 2 texels per bone per frame"),
+            ("matrix", "Matrix", "3×4 matrix rows, 3 texels per bone per frame"),
+            ("dqs", "Dual quaternion", "Dual quaternion skinning, 2 texels per bone per frame"),
+            ("vertex", "Vertex VAT", "Classic per-vertex animation texture (baseline)"),
+        ],
+        default="lbs",
+    )
+    fps: FloatProperty(name="FPS", default=30.0, min=0.001, description="Sampling rate of every clip")
+    precision: EnumProperty(
+        name="Precision",
+        items=[
+            ("auto", "Auto", "Half unless its drift is over tolerance"),
+            ("half", "Half", "RGBA16F"),
+            ("float", "Float", "RGBA32F"),
+        ],
+        default="auto",
+    )
+    weight_bits: EnumProperty(
+        name="Weight bits", items=[("8", "8", "UNORM8 weights"), ("16", "16", "UNORM16 weights")], default="8"
+    )
+    max_size: IntProperty(name="Max texture size", default=8192, min=2)
+    actions: StringProperty(name="Actions", description="Comma-separated action names (empty: every action)")
+    verify: BoolProperty(name="Verify", default=True, description="Measure the bake against the rig")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        import json
+
+        from bonevat.blender_export import export_armature
+        from bonevat.errors import BonevatError
+
+        try:
+            summary = export_armature(
+                context,
+                self.directory,
+                mode=self.mode,
+                fps=self.fps,
+                precision=self.precision,
+                weight_bits=int(self.weight_bits),
+                max_size=self.max_size,
+                actions=[a.strip() for a in self.actions.split(",") if a.strip()] or None,
+                verify=self.verify,
+            )
+        except BonevatError as exc:
+            self.report({"ERROR"}, f"bonevat: {exc}")
+            return {"CANCELLED"}
+        context.scene[RESULT_PROPERTY] = json.dumps(summary)
+        self.report({"INFO"}, summary["text"])
+        return {"FINISHED"}
+
+
+class BONEVAT_PT_last_export(bpy.types.Panel):
+    """The last bonevat export's verify figures, in the 3D view's sidebar."""
+
+    bl_label = "bonevat"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "bonevat"
+
+    def draw(self, context):
+        import json
+
+        layout = self.layout
+        layout.operator(BONEVAT_OT_export.bl_idname, text="Export bonevat…")
+        raw = context.scene.get(RESULT_PROPERTY)
+        if not raw:
+            layout.label(text="No export yet")
+            return
+        summary = json.loads(raw)
+        layout.label(text=summary["folder"])
+        for line in summary["lines"]:
+            layout.label(text=line)
+
+
+def menu_func(self, context):
+    self.layout.operator(BONEVAT_OT_export.bl_idname, text="bonevat (bone VAT)")
+
+
+CLASSES = (BONEVAT_OT_export, BONEVAT_PT_last_export)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_file_export.append(menu_func)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(menu_func)
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
