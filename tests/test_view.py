@@ -52,13 +52,17 @@ def served(tmp_path_factory):
 def _shot(url, path, t):
     from PIL import Image
 
-    from bonevat.web.browser import run_page
+    from bonevat.web.browser import BROWSER_NOTES, run_page
 
     out = run_page(
         f"{url}?frames=2&count=100&time={t}&pause=1&panel=0", screenshot=path, size=SIZE, root=ROOT
     )
     assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
-    assert not [c for c in out["console"] if c["type"] in ("error", "warning")], out["console"]
+    # the viewer's WebGPU probe asks for an adapter; without one Chromium warns, and the panel says so
+    noisy = [
+        c for c in out["console"] if c["type"] in ("error", "warning") and c["text"] not in BROWSER_NOTES
+    ]
+    assert not noisy, out["console"]
     assert "error" not in out["result"], out["result"]
     return out["result"], np.asarray(Image.open(path).convert("RGB"), dtype=np.float32)
 

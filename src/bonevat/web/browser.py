@@ -13,6 +13,9 @@ from bonevat.web import web_dir
 
 #: Extra flags for WebGPU in headless Chromium on a CPU-only machine (SwiftShader's Vulkan).
 WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan")
+#: Console lines Chromium itself prints, not a page: navigator.gpu without an adapter (headless
+#: Chromium without WEBGPU_FLAGS) answers requestAdapter() with null and warns once per call.
+BROWSER_NOTES = ("No available adapters.",)
 
 
 def chromium_path() -> str | None:
