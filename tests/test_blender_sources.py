@@ -54,6 +54,12 @@ WRITE_FILES = textwrap.dedent(
         bpy.ops.export_scene.fbx(filepath=f"{out}/{name}.fbx", add_leaf_bones=False, bake_anim=True,
                                  bake_anim_use_all_actions=True, bake_anim_simplify_factor=0.0,
                                  object_types={"ARMATURE", "MESH"})
+    load("Soldier")  # the body without animation, and the armature with its actions alone
+    bpy.ops.export_scene.fbx(filepath=f"{out}/SoldierBody.fbx", add_leaf_bones=False, bake_anim=False,
+                             object_types={"ARMATURE", "MESH"})
+    bpy.ops.export_scene.fbx(filepath=f"{out}/SoldierMoves.fbx", add_leaf_bones=False, bake_anim=True,
+                             bake_anim_use_all_actions=True, bake_anim_simplify_factor=0.0,
+                             object_types={"ARMATURE"})
     load("CesiumMan")
     bpy.ops.wm.save_as_mainfile(filepath=f"{out}/CesiumMan.blend")
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -139,7 +145,7 @@ def test_fbx_of_a_scaled_armature_with_four_actions_matches_the_gltf(blender_fil
         keys = np.unique(np.concatenate([c.times for c in clip_g.channels]))
         fps = fbx.source_info["fps"]
         # keys on Blender's frame grid: there both curves are the glTF's own values
-        on_grid = keys[np.abs(keys * fps - np.round(keys * fps)) < 1e-4][:6]
+        on_grid = keys[np.abs(keys * fps - np.round(keys * fps)) < 1e-4][:: max(1, len(keys) // 3)]
         for node_g in (i for i, n in enumerate(gltf.nodes) if n.skin is not None):
             name = gltf.nodes[node_g].name
             node_f = next(i for i, n in enumerate(fbx.nodes) if n.name == name and n.skin is not None)
@@ -150,6 +156,18 @@ def test_fbx_of_a_scaled_armature_with_four_actions_matches_the_gltf(blender_fil
             diag = float(np.linalg.norm(pos_g[0].max(axis=0) - pos_g[0].min(axis=0)))
             gap = np.linalg.norm(pos_f[:, index] - pos_g, axis=-1).max() / diag
             assert gap <= BLENDER_TOLERANCE, (clip_g.name, name, gap)
+
+
+def test_fbx_body_takes_its_clips_from_an_animation_only_fbx(blender_files, tmp_path):
+    out = tmp_path / "bake"
+    body, moves = blender_files / "SoldierBody.fbx", blender_files / "SoldierMoves.fbx"
+    # 16-bit weights: Soldier's visor is over the p99 budget with 8-bit ones, in glTF as in FBX
+    args = ["--weight-bits", "16", "--clips", "Run,TPose", "--fps", "10"]  # two clips keep it quick
+    assert main(["bake", str(body), str(moves), "-o", str(out), *args]) == 0
+    meta = read_bake(out).meta
+    assert [c["name"] for c in meta["clips"]] == ["Run", "TPose"]
+    assert [s["file"] for s in meta["sources"]] == ["SoldierBody.fbx", "SoldierMoves.fbx"]
+    assert main(["verify", str(out), "--no-midpoints"]) == 0
 
 
 def test_blend_file_bakes_and_verifies_against_blender(blender_files, tmp_path, capsys):

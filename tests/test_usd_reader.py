@@ -130,6 +130,27 @@ def test_usdz_bakes_and_inspects_through_the_command(usd_bakes, tmp_path, capsys
     assert "reference vs UsdSkel" in capsys.readouterr().out
 
 
+def test_usd_body_takes_gltf_clips_and_a_usd_animation_file_lends_its_clips(tmp_path, capsys):
+    """Shared-skeleton rules across formats: joints matched by name, bind poses compared."""
+    body = author_usdskel(asset("CesiumMan"), tmp_path / "body.usdc", geom_bind=np.eye(4))
+    anims = author_usdskel(asset("CesiumMan"), tmp_path / "moves.usda", with_mesh=False)
+    out = tmp_path / "crowd"
+    assert main(["bake", str(body), str(asset("CesiumMan")), "-o", str(out), "--fps", "10"]) == 0
+    meta = json.loads((out / "bonevat.json").read_text())
+    assert [c["name"] for c in meta["clips"]] == ["Walk", "Reverse", "Anim_0"]
+    assert [s["format"] if "format" in s else "gltf" for s in meta["sources"]] == ["usd", "gltf"]
+    assert main(["verify", str(out), "--no-midpoints", "--reference", "usd"]) == 0
+    # a USD holding only a Skeleton and SkelAnimations lends its clips to a glTF body
+    out2 = tmp_path / "lent"
+    assert main(["bake", str(asset("CesiumMan")), str(anims), "-o", str(out2), "--fps", "10"]) == 0
+    clips = [c["name"] for c in json.loads((out2 / "bonevat.json").read_text())["clips"]]
+    assert clips == ["Anim_0", "Walk", "Reverse"]
+    assert main(["verify", str(out2), "--no-midpoints"]) == 0
+    # alone it has nothing to bake
+    assert main(["bake", str(anims), "-o", str(tmp_path / "alone")]) == 2
+    assert "no skinned mesh" in capsys.readouterr().err
+
+
 def _stage(tmp_path, name, build):
     from pxr import Usd
 

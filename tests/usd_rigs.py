@@ -46,8 +46,11 @@ def author_usdskel(
     up_axis: str = "Y",
     face_varying_uv: bool = False,
     unanimated_joint: int | None = -1,
+    geom_bind: np.ndarray = GEOM_BIND,
+    with_mesh: bool = True,
 ) -> Path:
-    """Write ``source`` (.glb) as a UsdSkel stage at ``out``; returns ``out``."""
+    """Write ``source`` (.glb) as a UsdSkel stage at ``out``; returns ``out``. ``with_mesh=False``
+    writes the skeleton and its animations only."""
     from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
     scene = read_gltf(source)
@@ -90,44 +93,45 @@ def author_usdskel(
     skel.CreateJointsAttr([joint_path(n) for n in topo])
     ibm = {n: skin.inverse_binds[k] for k, n in enumerate(joint_nodes)}
     # bind_j = G · IBM_j⁻¹ in skeleton space, so that B_j⁻¹ · G = IBM_j: the glTF skinning.
-    skel.CreateBindTransformsAttr(Vt.Matrix4dArray([_row(GEOM_BIND @ np.linalg.inv(ibm[n])) for n in topo]))
+    skel.CreateBindTransformsAttr(Vt.Matrix4dArray([_row(geom_bind @ np.linalg.inv(ibm[n])) for n in topo]))
     skel.CreateRestTransformsAttr(Vt.Matrix4dArray([_row(scene.nodes[n].matrix) for n in topo]))
 
-    mesh = UsdGeom.Mesh.Define(stage, "/Character/Body")
-    mesh.CreatePointsAttr(
-        Vt.Vec3fArray.FromNumpy(
-            np.linalg.inv(GEOM_BIND)[:3, :3].dot(prim.positions.T).T.astype(np.float32)
-            + np.linalg.inv(GEOM_BIND)[:3, 3].astype(np.float32)
+    if with_mesh:
+        mesh = UsdGeom.Mesh.Define(stage, "/Character/Body")
+        mesh.CreatePointsAttr(
+            Vt.Vec3fArray.FromNumpy(
+                np.linalg.inv(geom_bind)[:3, :3].dot(prim.positions.T).T.astype(np.float32)
+                + np.linalg.inv(geom_bind)[:3, 3].astype(np.float32)
+            )
         )
-    )
-    tris = prim.indices.reshape(-1, 3)
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(tris)))
-    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray(tris.reshape(-1).astype(int).tolist()))
-    if prim.normals is not None:
-        n = prim.normals @ GEOM_BIND[:3, :3]  # inverse transpose of G⁻¹'s linear part, up to scale
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(n.astype(np.float32)))
-        mesh.SetNormalsInterpolation("vertex")
-    if prim.uv0 is not None:
-        st = np.stack([prim.uv0[:, 0], 1.0 - prim.uv0[:, 1]], axis=1).astype(np.float32)
-        pv = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray)
-        if face_varying_uv:
-            pv.SetInterpolation("faceVarying")
-            pv.Set(Vt.Vec2fArray.FromNumpy(st[tris.reshape(-1)]))
-        else:
-            pv.SetInterpolation("vertex")
-            pv.Set(Vt.Vec2fArray.FromNumpy(st))
-    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
-    binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
-    binding.CreateJointsAttr([joint_path(n) for n in joint_nodes])  # the glTF skin's order
-    width = prim.joints.shape[1]
-    binding.CreateJointIndicesPrimvar(False, width).Set(
-        Vt.IntArray(prim.joints.reshape(-1).astype(int).tolist())
-    )
-    binding.CreateJointWeightsPrimvar(False, width).Set(
-        Vt.FloatArray(prim.weights.reshape(-1).astype(np.float32).tolist())
-    )
-    binding.CreateGeomBindTransformAttr(_row(GEOM_BIND))
+        tris = prim.indices.reshape(-1, 3)
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(tris)))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray(tris.reshape(-1).astype(int).tolist()))
+        if prim.normals is not None:
+            n = prim.normals @ geom_bind[:3, :3]  # inverse transpose of G⁻¹'s linear part, up to scale
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(n.astype(np.float32)))
+            mesh.SetNormalsInterpolation("vertex")
+        if prim.uv0 is not None:
+            st = np.stack([prim.uv0[:, 0], 1.0 - prim.uv0[:, 1]], axis=1).astype(np.float32)
+            pv = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray)
+            if face_varying_uv:
+                pv.SetInterpolation("faceVarying")
+                pv.Set(Vt.Vec2fArray.FromNumpy(st[tris.reshape(-1)]))
+            else:
+                pv.SetInterpolation("vertex")
+                pv.Set(Vt.Vec2fArray.FromNumpy(st))
+        binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+        binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+        binding.CreateJointsAttr([joint_path(n) for n in joint_nodes])  # the glTF skin's order
+        width = prim.joints.shape[1]
+        binding.CreateJointIndicesPrimvar(False, width).Set(
+            Vt.IntArray(prim.joints.reshape(-1).astype(int).tolist())
+        )
+        binding.CreateJointWeightsPrimvar(False, width).Set(
+            Vt.FloatArray(prim.weights.reshape(-1).astype(np.float32).tolist())
+        )
+        binding.CreateGeomBindTransformAttr(_row(geom_bind))
 
     clip = scene.clips[0]
     codes = np.arange(int(np.floor(clip.start * tcps)), int(np.ceil(clip.end * tcps)) + 1)

@@ -121,13 +121,8 @@ def _load(source: str) -> dict:
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
     if not armatures:
         _fail("has no armature: nothing skinned to bake")
-    skinned = [
-        o.name
-        for o in scene.objects
-        if o.type == "MESH" and any(m.type == "ARMATURE" and m.object is not None for m in o.modifiers)
-    ]
-    if not skinned:
-        _fail("has no mesh deformed by an armature: nothing to bake")
+    # An armature without meshes is an animation-only source (its clips join another source's
+    # skeleton); a lone source without a skinned mesh is refused when the character is built.
     info["armatures"] = [
         {"name": a.name, "scale": list(a.matrix_world.to_scale()), "actions": _actions_of(a)}
         for a in armatures

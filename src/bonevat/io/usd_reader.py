@@ -24,6 +24,8 @@ The model this becomes, so that bonevat's glTF-spec evaluation is UsdSkel's skin
 
 Face-varying normals and texture coordinates split points into render vertices as a glTF exporter
 would; :func:`mesh_vertices` says which point each vertex comes from (the USD reference uses it).
+A Skeleton under a SkelRoot that skins no mesh makes an animation-only source: its clips join
+another source's skeleton (:mod:`bonevat.combine`).
 ``metersPerUnit``, ``upAxis`` and ``timeCodesPerSecond`` are recorded in ``Scene.source_info``;
 positions stay in the stage's units and axes. What is not baked (blend shapes, other skeletons,
 meshes outside a binding, animated skeleton transforms) is named in the scene's notes.
@@ -143,7 +145,8 @@ class SkelBinding:
 
 
 def find_binding(pxr, stage, path: Path) -> SkelBinding:
-    """The first SkelRoot's first Skeleton that skins a mesh. Raises InputError."""
+    """The first SkelRoot's first Skeleton that skins a mesh (else its first Skeleton, with no
+    meshes: an animation-only source). Raises InputError."""
     UsdSkel, Usd = pxr.UsdSkel, pxr.Usd
     roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
     if not roots:
@@ -168,9 +171,15 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
                     "(bonevat bakes one skeleton per source)"
                 )
     if chosen is None:
-        skels = [p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
-        what = "no Skeleton" if not skels else "no mesh bound to a Skeleton with jointIndices/jointWeights"
-        raise InputError(path, f"has {what} under its SkelRoot: nothing to bake")
+        # No bound mesh: a Skeleton under a SkelRoot is an animation-only source (its clips join
+        # another source's skeleton); a lone source is refused when the character is built.
+        for prim in roots:
+            skels = [p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)]
+            if skels:
+                chosen = (prim, UsdSkel.Skeleton(skels[0]), [])
+                break
+    if chosen is None:
+        raise InputError(path, "has no Skeleton under its SkelRoot: nothing to bake")
     prim, skeleton, targets = chosen
     query = cache.GetSkelQuery(skeleton)
     if not query:

@@ -121,13 +121,18 @@ def _animation_prims(pxr, stage, binding, names: list[str]) -> dict:
 
 def against_usd(src: Path, spec_frames, meshes, tolerance: float) -> dict:
     """bonevat's reference positions (per clip: clip, times, one (T, V, 3) array per mesh) against
-    UsdSkel's at the same times: the largest distance relative to each mesh's diagonal."""
+    UsdSkel's at the same times: the largest distance relative to each mesh's diagonal. Only the
+    USD's own clips and meshes are compared when the bake combined several sources."""
     from bonevat.io.sources import source_format
 
     if source_format(src) != "usd":
         raise InputError(src, "--reference usd needs a USD source", "use --reference spec or blender")
     if not usd_available():
         raise InputError("--reference usd", "needs Pixar's usd-core", "pip install 'bonevat[usd]'")
+    from bonevat.io.usd_reader import read_usd
+
+    own = {c.name for c in read_usd(src).clips}
+    spec_frames = [f for f in spec_frames if f[0].name in own]  # clips of other sources: not UsdSkel's
     got = usd_positions(src, [(clip.name, [float(t) for t in times]) for clip, times, _ in spec_frames])
     offset, clips, worst, total = 0, [], 0.0, 0
     for clip, times, refs in spec_frames:
