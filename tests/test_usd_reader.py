@@ -151,6 +151,41 @@ def test_usd_body_takes_gltf_clips_and_a_usd_animation_file_lends_its_clips(tmp_
     assert "no skinned mesh" in capsys.readouterr().err
 
 
+def test_quads_face_varying_primvars_left_handed_and_rigid_binding(tmp_path):
+    """A rig as DCCs export it: quads, leftHanded winding, face-varying normals and UVs (points
+    split into render vertices), a rigidly bound mesh with its own skel:joints."""
+    from usd_rigs import box_rig
+
+    src = box_rig(tmp_path / "box.usda")
+    scene = read_usd(src)
+    box, hat = (m.primitives[0] for m in scene.meshes)
+    assert box.vertex_count == 24 and len(box.indices) == 6 * 2 * 3  # 6 quads → 12 triangles
+    assert hat.vertex_count == 3 and np.all(hat.joints[:, 0] == 1) and np.all(hat.weights[:, 0] == 1)
+    # after the winding flip, right-handed triangle normals point along the authored normals
+    tri = box.positions[box.indices.reshape(-1, 3)]
+    geometric = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    assert np.all(np.sum(geometric * box.normals[box.indices.reshape(-1, 3)[:, 0]], axis=1) > 0)
+    assert scene.source_info["up_axis"] == "Z" and scene.clips[0].end == pytest.approx(1.0)
+    folder = write_bake(bake(src), tmp_path / "bake")
+    files = read_bake(folder)
+    clip = files.meta["clips"][0]
+    times = list(np.arange(clip["frames"]) / clip["rate"])
+    ref = usd_positions(src, [(clip["name"], times)])
+    decoded = [evaluate(files, 0, t, loop=False)[0] for t in times]
+    first = 0
+    for name in ("Box", "Hat"):
+        theirs = ref[name]
+        count = theirs.shape[1]
+        diag = float(np.linalg.norm(theirs[0].max(axis=0) - theirs[0].min(axis=0)))
+        err = np.stack(
+            [np.linalg.norm(d[first : first + count] - theirs[k], axis=1) for k, d in enumerate(decoded)]
+        )
+        assert err.max() / diag <= DEFAULT_TOLERANCE, (name, err.max() / diag)
+        first += count
+    report = verify(folder, midpoints=False, reference="usd")
+    assert report.usd["max_rel_error"] <= BLENDER_TOLERANCE and report.passed
+
+
 def _stage(tmp_path, name, build):
     from pxr import Usd
 

@@ -188,3 +188,73 @@ def author_usdskel(
     stage.SetDefaultPrim(root.GetPrim())
     stage.GetRootLayer().Save()
     return out
+
+
+def box_rig(out: Path) -> Path:
+    """A small rig built directly in UsdSkel, the way DCC exports often are: a quad box wound
+    ``leftHanded`` with face-varying normals and UVs, skinned by two joints (elementSize 2), and a
+    rigidly bound "hat" (constant jointIndices), Z up, 24 time codes per second; one SkelAnimation
+    bends the tip joint 90° about X while the root slides."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+    stage = Usd.Stage.CreateNew(str(out))
+    stage.SetTimeCodesPerSecond(24.0)
+    UsdGeom.SetStageUpAxis(stage, "Z")
+    UsdSkel.Root.Define(stage, "/Rig")
+    skel = UsdSkel.Skeleton.Define(stage, "/Rig/Skel")
+    skel.CreateJointsAttr(["root", "root/tip"])
+    bind = [Gf.Matrix4d(1), Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(0, 0, 1))]
+    skel.CreateBindTransformsAttr(Vt.Matrix4dArray(bind))
+    skel.CreateRestTransformsAttr(Vt.Matrix4dArray(bind))
+
+    x, y = np.meshgrid([-0.25, 0.25], [-0.25, 0.25], indexing="ij")
+    levels = [np.stack([x.ravel(), y.ravel(), np.full(4, z)], axis=1) for z in (0.0, 2.0)]
+    points = np.concatenate(levels)  # 0..3 at z=0, 4..7 at z=2: index = 4·k + 2·i + j
+    # outward quads, listed clockwise seen from outside (leftHanded)
+    quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
+    normals = [(0, 0, -1), (0, 0, 1), (-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0)]
+    box = UsdGeom.Mesh.Define(stage, "/Rig/Box")
+    box.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
+    box.CreateFaceVertexCountsAttr([4] * 6)
+    box.CreateFaceVertexIndicesAttr([int(i) for q in quads for i in q])
+    box.CreateOrientationAttr("leftHanded")
+    box.CreateNormalsAttr(Vt.Vec3fArray([Gf.Vec3f(*n) for n in normals for _ in range(4)]))
+    box.SetNormalsInterpolation("faceVarying")
+    st = UsdGeom.PrimvarsAPI(box).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, "faceVarying")
+    st.Set(Vt.Vec2fArray([Gf.Vec2f(u, v) for _ in quads for u, v in ((0, 0), (1, 0), (1, 1), (0, 1))]))
+    binding = UsdSkel.BindingAPI.Apply(box.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+    w_tip = np.clip(points[:, 2] / 2.0, 0.0, 1.0)
+    binding.CreateJointIndicesPrimvar(False, 2).Set(Vt.IntArray([0, 1] * len(points)))
+    binding.CreateJointWeightsPrimvar(False, 2).Set(
+        Vt.FloatArray([float(v) for w in w_tip for v in (1.0 - w, w)])
+    )
+
+    hat = UsdGeom.Mesh.Define(stage, "/Rig/Hat")
+    hat.CreatePointsAttr(
+        Vt.Vec3fArray([Gf.Vec3f(-0.2, -0.2, 2.1), Gf.Vec3f(0.2, -0.2, 2.1), Gf.Vec3f(0, 0.3, 2.4)])
+    )
+    hat.CreateFaceVertexCountsAttr([3])
+    hat.CreateFaceVertexIndicesAttr([0, 1, 2])
+    hat_binding = UsdSkel.BindingAPI.Apply(hat.GetPrim())
+    hat_binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+    hat_binding.CreateJointsAttr(["root/tip"])  # its own joint order: index 0 is the tip
+    hat_binding.CreateJointIndicesPrimvar(True, 1).Set(Vt.IntArray([0]))
+    hat_binding.CreateJointWeightsPrimvar(True, 1).Set(Vt.FloatArray([1.0]))
+
+    anim = UsdSkel.Animation.Define(stage, "/Rig/Bend")
+    anim.CreateJointsAttr(["root", "root/tip"])
+    t_attr, r_attr, s_attr = (
+        anim.CreateTranslationsAttr(),
+        anim.CreateRotationsAttr(),
+        anim.CreateScalesAttr(),
+    )
+    for code in range(0, 25, 4):
+        a = np.radians(90.0) * code / 24.0
+        t_attr.Set(Vt.Vec3fArray([Gf.Vec3f(0.5 * code / 24.0, 0, 0), Gf.Vec3f(0, 0, 1)]), code)
+        half = Gf.Quatf(float(np.cos(a / 2)), float(np.sin(a / 2)), 0.0, 0.0)
+        r_attr.Set(Vt.QuatfArray([Gf.Quatf(1, 0, 0, 0), half]), code)
+        s_attr.Set(Vt.Vec3hArray([Gf.Vec3h(1, 1, 1), Gf.Vec3h(1, 1, 1)]), code)
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    stage.GetRootLayer().Save()
+    return out
