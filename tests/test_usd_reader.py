@@ -125,6 +125,7 @@ def test_usdz_bakes_and_inspects_through_the_command(usd_bakes, tmp_path, capsys
     assert main(["inspect", str(package)]) == 0
     out = capsys.readouterr().out
     assert "skeleton: 19 bones" in out and "Walk" in out and "Reverse" in out
+    assert "source: format usd, meters_per_unit 0.01, up_axis Y" in out
     assert main(["bake", str(package), "-o", str(tmp_path / "bake"), "--clips", "Walk"]) == 0
     assert main(["verify", str(tmp_path / "bake"), "--reference", "usd", "--no-midpoints"]) == 0
     assert "reference vs UsdSkel" in capsys.readouterr().out

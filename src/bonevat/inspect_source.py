@@ -36,7 +36,10 @@ def inspect_file(path: str | Path) -> Inspection:
 def inspection_text(ins: Inspection) -> str:
     ch = ins.character
     sk = ch.skeleton
-    lines = [f"{ch.scene.path}", f"skeleton: {sk.count} bones"]
+    lines = [f"{ch.scene.path}"]
+    if ch.scene.source_info:  # what a USD / FBX / .blend reader recorded: format, units, axes
+        lines.append("source: " + ", ".join(f"{k} {v}" for k, v in ch.scene.source_info.items()))
+    lines.append(f"skeleton: {sk.count} bones")
     lines += ["  " + s for s in skeleton_tree(sk.names, sk.parents)]
     lines.append(f"clips: {len(ch.scene.clips)}")
     for c in ch.scene.clips:
