@@ -1,9 +1,13 @@
 """`bonevat view`: the page loads in headless Chromium with no console error or warning, draws a
 crowd (pixel statistics against a golden image, with a tolerance), moves between two times, and
-its rig-vs-bone-VAT comparison measures the bake against three.js's own SkinnedMesh."""
+its rig-vs-bone-VAT comparison measures the bake against three.js's own SkinnedMesh, with nothing
+fitted: what it reports for Soldier lies within what `bonevat verify` reports for the same bake."""
 
 from __future__ import annotations
 
+import contextlib
+import json
+import math
 import socket
 import subprocess
 import sys
@@ -25,13 +29,9 @@ MEAN_DIFF = 4.0
 FAR_SHARE = 0.03
 
 
-@pytest.fixture(scope="module")
-def served(tmp_path_factory):
-    from bonevat.web.browser import browser_available
-
-    ok, why = browser_available(ROOT)
-    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
-    folder = write_bake(bake(asset("CesiumMan")), tmp_path_factory.mktemp("view") / "cesium")
+@contextlib.contextmanager
+def _serve(folder):
+    """`bonevat view FOLDER` on a free port, for the block; gives its address."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -44,27 +44,42 @@ def served(tmp_path_factory):
     )
     line = proc.stdout.readline()
     assert line.startswith(f"bonevat view: http://127.0.0.1:{port}/"), line + proc.stderr.read()
-    yield f"http://127.0.0.1:{port}/"
-    proc.terminate()
-    proc.wait(timeout=10)
+    try:
+        yield f"http://127.0.0.1:{port}/"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def _need_browser():
+    from bonevat.web.browser import browser_available
+
+    ok, why = browser_available(ROOT)
+    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    _need_browser()
+    with _serve(write_bake(bake(asset("CesiumMan")), tmp_path_factory.mktemp("view") / "cesium")) as url:
+        yield url
+
+
+def _page(url, query, path=None):
+    from bonevat.web.browser import run_page
+
+    out = run_page(f"{url}?{query}", screenshot=path, size=SIZE, root=ROOT)
+    assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
+    assert not [c for c in out["console"] if c["type"] in ("error", "warning")], out["console"]
+    assert "error" not in out["result"], out["result"]
+    return out["result"]
 
 
 def _shot(url, path, t):
     from PIL import Image
 
-    from bonevat.web.browser import BROWSER_NOTES, run_page
-
-    out = run_page(
-        f"{url}?frames=2&count=100&time={t}&pause=1&panel=0", screenshot=path, size=SIZE, root=ROOT
-    )
-    assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
-    # the viewer's WebGPU probe asks for an adapter; without one Chromium warns, and the panel says so
-    noisy = [
-        c for c in out["console"] if c["type"] in ("error", "warning") and c["text"] not in BROWSER_NOTES
-    ]
-    assert not noisy, out["console"]
-    assert "error" not in out["result"], out["result"]
-    return out["result"], np.asarray(Image.open(path).convert("RGB"), dtype=np.float32)
+    result = _page(url, f"frames=2&count=100&time={t}&pause=1&panel=0", path)
+    return result, np.asarray(Image.open(path).convert("RGB"), dtype=np.float32)
 
 
 def test_view_draws_a_moving_crowd_and_measures_it(served, tmp_path, request):
@@ -74,7 +89,7 @@ def test_view_draws_a_moving_crowd_and_measures_it(served, tmp_path, request):
     _, b = _shot(served, tmp_path / "b.png", 0.9)
     assert result["count"] == 100 and result["frames"] == 2
     # the comparison panel: the bone VAT against three.js's SkinnedMesh of the source, within
-    # the bake's own accuracy budget (verify's default tolerance, 1e-3 of the diagonal)
+    # the bake's own accuracy budget (1e-3 of the mesh's diagonal) at a sampled frame (t = 0.5)
     assert isinstance(result["compareError"], float) and result["compareError"] < 1e-3, result
     # the crowd moved between the two times (the crowd's half of the picture)
     crowd = slice(0, int(SIZE[0] * 0.6))
@@ -105,3 +120,84 @@ def test_view_refuses_a_folder_that_is_not_a_bake(tmp_path):
     assert proc.returncode == 2
     assert "is not a bake folder" in proc.stderr and "Traceback" not in proc.stderr
     time.sleep(0)
+
+
+#: readSkinnedPositions against bonevat's decoder (tests/test_browser.py), of each mesh's diagonal
+GPU_VS_DECODER = 1e-5
+EPS32 = 2.0**-24
+
+
+def _depth(bones):
+    """Bones on the longest chain from a root."""
+
+    def depth(b):
+        return 0 if b < 0 else 1 + depth(bones[b]["parent"])
+
+    return max(depth(b) for b in range(len(bones)))
+
+
+def test_view_measures_soldier_as_verify_does(tmp_path):
+    """The viewer's rig-vs-bone-VAT figure for Soldier (0.01 root scale, a rotated root: a bind
+    frame M far from identity) against `bonevat verify --json` of the same default bake.
+
+    The viewer reports V(t) = max_v |gpu_v(t) − three_v(t)| / d_mesh; verify, at its sampled
+    frames and midpoints, E(t) = max_v |dec_v(t) − ref_v(t)| / d_mesh, where dec is bonevat's
+    float32 decoder and ref the source skinned per the glTF spec in float64. Both sides are in
+    the source's glTF scene space (the viewer takes the placement of the rig back out, exactly),
+    so by the triangle inequality |V(t) − E(t)| ≤ max|gpu − dec| / d + max|three − ref| / d:
+
+    * gpu − dec: the shaders against the decoder, GPU_VS_DECODER (tests/test_browser.py);
+    * three − ref: three.js evaluates the same spec from the same float32 inputs (positions,
+      inverse binds, keyframes) in doubles, except that its interpolants return each animated
+      local translation, rotation and scale in a Float32Array (relative rounding ≤ 2⁻²⁴ per
+      component) and it renormalises the weights (their float32 sum is 1 within 4·2⁻²⁴). With
+      R the largest coordinate of any posed vertex (the clip bounds, which hold the joints they
+      skin), a rounded quaternion turns its subtree by ≤ 4·2⁻²⁴ rad, moving a vertex ≤ 8·2⁻²⁴·R
+      away, a rounded translation or scale moves it ≤ 2·2⁻²⁴·R each: ≤ 12·2⁻²⁴·R per animated
+      level, over the chain's depth (+2 for animated nodes above the root bone), + 4·2⁻²⁴·R.
+
+    So at the frame where verify found its largest error, V must equal that error within the
+    slack (a fitted offset would not change that, but a wrong frame, scale or vertex order
+    would), and at a midpoint V must stay under verify's midpoint maximum plus the slack.
+    """
+    _need_browser()
+    folder = write_bake(bake(asset("Soldier")), tmp_path / "soldier")
+    proc = subprocess.run(
+        [sys.executable, "-m", "bonevat.cli", "verify", str(folder), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert proc.returncode in (0, 1), proc.stderr
+    report = json.loads(proc.stdout)
+    meta = json.loads((folder / "bonevat.json").read_text())
+    clip = next(c for c in report["clips"] if c["name"] == "Run")
+    rows = next(c for c in meta["clips"] if c["name"] == "Run")
+    worst = max(clip["meshes"], key=lambda m: m["max_rel_error"])
+    frame = round(worst["worst"][0]["time"] * rows["rate"])  # verify's worst time, as a frame
+    bounds = rows["bounds"]
+    r = max(abs(x) for x in bounds["min"] + bounds["max"])
+    three = (12 * (_depth(meta["bones"]) + 2) + 4) * EPS32 * r
+    slack = {m["name"]: GPU_VS_DECODER + three / m["diagonal"] for m in meta["meshes"]["items"]}
+
+    with _serve(folder) as url:
+        at_frame = _page(url, f"frames=1&count=1&clip=Run&time={frame / rows['rate']!r}&pause=1&offsets=0")
+        mid = (frame + 0.5) / rows["rate"] if frame + 1 < rows["frames"] else 0.5 / rows["rate"]
+        at_mid = _page(url, f"frames=1&count=1&clip=Run&time={mid!r}&pause=1&offsets=0")
+
+    got = at_frame["compare"]
+    assert got["clip"] == "Run" and not got["wrap"], got
+    shown = f"{at_frame['compareError']:.2e}".replace("e-0", "e-")  # as JavaScript's toExponential(2)
+    assert f"rig vs bone VAT: max {shown} of the mesh's diagonal" in at_frame["stats"], at_frame["stats"]
+    # the worst mesh at verify's worst frame: verify's figure, within the slack
+    v = got["perMesh"][worst["name"]]
+    assert math.isclose(v, worst["max_rel_error"], abs_tol=slack[worst["name"]]), (v, worst, slack)
+    # every mesh at that frame: no more than verify's largest over the frames
+    for m in clip["meshes"]:
+        assert got["perMesh"][m["name"]] <= m["max_rel_error"] + slack[m["name"]], (m["name"], got)
+    # at a midpoint: no more than verify's largest over the midpoints, and no fitted zero
+    got = at_mid["compare"]
+    for m in clip["meshes"]:
+        e = got["perMesh"][m["name"]]
+        assert slack[m["name"]] < e <= m["midpoints"]["max_rel_error"] + slack[m["name"]], (m["name"], got)

@@ -20,8 +20,83 @@ function mulberry32(seed) {
   };
 }
 
+/** Break a sentence into lines of at most about `width` characters, for the panel's monospace. */
+function wrapText(text, width) {
+  const lines = [""];
+  for (const word of String(text).split(" ")) {
+    const last = lines[lines.length - 1];
+    if (last && last.length + 1 + word.length > width) lines.push(`  ${word}`);
+    else lines[lines.length - 1] = last ? `${last} ${word}` : word;
+  }
+  return lines.join("\n");
+}
+
 function bytes(n) {
   return n >= 1 << 20 ? `${(n / (1 << 20)).toFixed(2)} MiB` : `${(n / 1024).toFixed(1)} KiB`;
+}
+
+// The source's meshes as three.js loaded them, in the bake's order, or a sentence saying why they
+// cannot be compared. bonevat's order (meshes.items; `bonevat eval` and readSkinnedPositions keep
+// it): the skinned mesh nodes of the default scene depth-first, then the meshes rigidly below a
+// joint, each node's primitives in order, each primitive's vertices as the file stores them.
+// GLTFLoader keeps vertex order too; parser.associations names each object's node and primitive.
+// Also the clips by bonevat's names (an unnamed animation k is bonevat's clipk, GLTFLoader's
+// animation_k).
+function matchSource(gltf, meta, parts) {
+  const json = gltf.parser.json;
+  const nodes = json.nodes ?? [];
+  const roots = json.scenes?.[json.scene ?? 0]?.nodes ?? [];
+  if ((meta.sources?.length ?? 1) > 1) return `the bake combines ${meta.sources.length} files; the viewer plays only ${meta.source.file}`;
+  const parent = new Map();
+  nodes.forEach((n, i) => (n.children ?? []).forEach((c) => parent.set(c, i)));
+  const order = [];
+  const stack = [...roots].reverse();
+  while (stack.length) {
+    const i = stack.pop();
+    order.push(i);
+    stack.push(...[...(nodes[i].children ?? [])].reverse());
+  }
+  const skinned = order.filter((i) => nodes[i].mesh !== undefined && nodes[i].skin !== undefined);
+  const joints = new Set(skinned.flatMap((i) => json.skins?.[nodes[i].skin]?.joints ?? []));
+  const belowJoint = (i) => {
+    for (let k = i; k !== undefined; k = parent.get(k)) if (joints.has(k)) return true;
+    return false;
+  };
+  const rigid = order.filter((i) => nodes[i].mesh !== undefined && nodes[i].skin === undefined && belowJoint(i));
+  const meshNodes = [...skinned, ...rigid];
+  const items = meta.meshes.items;
+  const names = meshNodes.map((i) => nodes[i].name ?? `node${i}`);
+  if (names.length !== items.length || names.some((n, k) => n !== items[k].name)) {
+    return `the source's meshes (${names.join(", ")}) are not the bake's (${items.map((i) => i.name).join(", ")})`;
+  }
+  const assoc = (o) => gltf.parser.associations.get(o);
+  const objectOf = new Map();
+  gltf.scene.traverse((o) => {
+    const a = assoc(o);
+    if (a?.nodes !== undefined && !objectOf.has(a.nodes)) objectOf.set(a.nodes, o);
+  });
+  const rigParts = [];
+  for (const [k, i] of meshNodes.entries()) {
+    const object = objectOf.get(i);
+    const mesh = nodes[i].mesh;
+    const prims = !object
+      ? []
+      : assoc(object)?.primitives !== undefined
+        ? [object]
+        : object.children
+            .filter((c) => assoc(c)?.meshes === mesh && assoc(c)?.primitives !== undefined)
+            .sort((a, b) => assoc(a).primitives - assoc(b).primitives);
+    const ours = parts.filter((p) => p.item === items[k]).map((p) => p.geometry.attributes.position.count);
+    const theirs = prims.map((p) => p.geometry?.attributes.position?.count ?? 0);
+    if (ours.length !== theirs.length || ours.some((n, j) => n !== theirs[j])) {
+      return `mesh '${items[k].name}': the bake has ${ours.join("+")} vertices, three.js loaded ${theirs.join("+") || "none"}`;
+    }
+    if (prims.some((p) => !p.isMesh)) return `mesh '${items[k].name}' is not drawn as triangles by three.js`;
+    rigParts.push(...prims);
+  }
+  const clips = new Map();
+  (json.animations ?? []).forEach((a, k) => gltf.animations[k] && clips.set(a.name || `clip${k}`, gltf.animations[k]));
+  return { parts: rigParts, clips };
 }
 
 async function main() {
@@ -125,21 +200,25 @@ async function main() {
   const single = bake.createCrowd(1, { castShadow: false, receiveShadow: false });
   single.setMatrixAt(0, matrix.makeTranslation(0, 0, 0));
   compare.scene.add(single);
+  // the compared instance plays the crowd's first instance's clip, from scene time 0 at speed 1
+  const follow = () => single.setPlayback(0, { clip: crowd.getPlayback(0).clip, start: 0, speed: 1, loop: true });
+  follow();
+  clipSelect.addEventListener("change", follow);
+  $("offsets").addEventListener("change", follow);
   const tintParts = [];
+  // The source as three.js plays it, part for part beside the bake's (see matchSource).
   let rig = null;
   let rigError = "source not available";
   const sourceFile = meta.source?.file;
   if (sourceFile) {
     try {
       const gltf = await new GLTFLoader().loadAsync(`/source/${encodeURIComponent(sourceFile)}`);
-      const mixer = new THREE.AnimationMixer(gltf.scene);
-      const skinned = [];
-      gltf.scene.traverse((o) => o.isSkinnedMesh && skinned.push(o));
-      rig = { root: gltf.scene, mixer, clips: gltf.animations, skinned, action: null, clipName: null };
       const box = new THREE.Box3().setFromObject(gltf.scene);
-      gltf.scene.position.x -= diag * 0.55 + (box.min.x + box.max.x) / 2;
+      gltf.scene.position.x -= diag * 0.55 + (box.min.x + box.max.x) / 2; // where it is shown
       compare.scene.add(gltf.scene);
-      rigError = "";
+      const match = matchSource(gltf, meta, bake.parts);
+      if (typeof match === "string") rigError = `not compared: ${match}`;
+      else rig = { root: gltf.scene, mixer: new THREE.AnimationMixer(gltf.scene), ...match, action: null, clipName: null };
     } catch (e) {
       rigError = `source not loaded: ${e.message}`;
     }
@@ -168,29 +247,49 @@ async function main() {
     compare.camera.lookAt(0, diag * 0.35, 0);
   };
 
+  // The frames. bonevat's skinned positions (bonevat eval, the decoder, the shaders' `transformed`)
+  // are in the source's glTF scene space: a delta is G(t)·IBM·M⁻¹ and the encoded vertex M·v, so
+  // the bake's frame change M (meshes.bind_to_scene) cancels, leaving the glTF spec's G(t)·IBM·v
+  // (joint world matrices; the skinned mesh node's own transform ignored). three.js's GLTFLoader
+  // binds every SkinnedMesh with an identity bind matrix (attached mode), so getVertexPosition then
+  // matrixWorld gives Σ w·boneWorld·IBM·v in three.js world space: the same, carried by the
+  // matrixWorld of gltf.scene, which here is only the translation that places the rig on the left.
+  // A rigid mesh under a joint is a plain Mesh, its node's world · v on both sides. So the rig's
+  // positions come back into the bake's frame through the inverse of gltf.scene.matrixWorld,
+  // exactly: nothing is fitted, and a constant offset in the bake is an error that shows.
+  const toBake = new THREE.Matrix4();
+  const partMatrix = new THREE.Matrix4();
   let compareError = null;
-  let align = null; // the rig's world frame ← the bake's mesh frame, fitted once
+  let compareDetail = null;
   const rigPositions = (t, clipName) => {
     if (!rig) return null;
     if (rig.clipName !== clipName) {
       rig.mixer.stopAllAction();
-      const clip = rig.clips.find((c) => c.name === clipName) ?? rig.clips[0];
+      const clip = rig.clips.get(clipName);
       rig.action = clip ? rig.mixer.clipAction(clip).play() : null;
       rig.clipName = clipName;
     }
+    if (!rig.action) return null;
     const source = bake.meta.clips.find((c) => c.name === clipName);
-    if (rig.action) rig.action.time = (source?.source_start ?? 0) + t;
+    rig.action.time = (source?.source_start ?? 0) + t;
     rig.mixer.update(0);
     rig.root.updateMatrixWorld(true);
+    toBake.copy(rig.root.matrixWorld).invert();
     const out = [];
     const v = new THREE.Vector3();
-    for (const m of rig.skinned) {
+    rig.morphed = [];
+    for (const [k, m] of rig.parts.entries()) {
+      // morph targets are not baked (bake warns): a rig part whose morphs are on differs by them
+      if (m.morphTargetInfluences?.some((w) => w !== 0)) rig.morphed.push(bake.parts[k].name);
+      partMatrix.multiplyMatrices(toBake, m.matrixWorld);
       const n = m.geometry.attributes.position.count;
       const arr = new Float32Array(3 * n);
       for (let i = 0; i < n; i++) {
-        m.getVertexPosition(i, v);
-        v.applyMatrix4(m.matrixWorld);
-        arr.set([v.x, v.y, v.z], 3 * i);
+        m.getVertexPosition(i, v); // skinned (and morphed) in the mesh's space, as three.js draws it
+        v.applyMatrix4(partMatrix);
+        arr[3 * i] = v.x;
+        arr[3 * i + 1] = v.y;
+        arr[3 * i + 2] = v.z;
       }
       out.push(arr);
     }
@@ -199,56 +298,51 @@ async function main() {
   const measure = (sceneTime) => {
     const p = single.getPlayback(0);
     const t = (sceneTime - p.start) * p.speed;
-    const clipName = bake.clips[p.clip].name;
-    const period = bake.clips[p.clip].period || 1;
+    const c = bake.clips[p.clip];
+    const period = c.period || 1;
     const local = ((t % period) + period) % period;
-    const gpu = readSkinnedPositions(renderer, bake, [{ clip: p.clip, t: local, loop: true }]);
-    const ref = rigPositions(local, clipName);
-    const ours = new Float32Array(gpu.reduce((n, g) => n + g.positions.length, 0));
-    let o = 0;
-    for (const g of gpu) {
-      ours.set(g.positions, o);
-      o += g.positions.length;
-    }
-    let theirs = null;
-    if (ref) {
-      theirs = new Float32Array(ref.reduce((n, r) => n + r.length, 0));
-      let q = 0;
-      for (const r of ref) {
-        theirs.set(r, q);
-        q += r.length;
-      }
-    }
-    if (!theirs || theirs.length !== ours.length) {
-      compareError = theirs ? "vertex counts differ between the source and the bake" : rigError;
+    if (!rig) {
+      compareError = rigError;
+      compareDetail = null;
       return;
     }
-    if (!align) align = fitTranslation(ours, theirs);
+    if (!rig.clips.has(c.name)) {
+      compareError = `not compared: clip '${c.name}' is not in ${sourceFile}`;
+      compareDetail = null;
+      return;
+    }
+    const gpu = readSkinnedPositions(renderer, bake, [{ clip: p.clip, t: local, loop: true }]);
+    const ref = rigPositions(local, c.name);
+    // errors relative to each mesh's own diagonal, as bonevat verify reports them
     let worst = 0;
-    let o2 = 0;
+    let worstMesh = null;
+    const perMesh = {};
     for (let k = 0; k < gpu.length; k++) {
+      const ours = gpu[k].positions;
+      const theirs = ref[k];
+      const d = bake.parts[k].item.diagonal || diag;
       const colors = tintParts[k];
-      for (let i = 0; i < gpu[k].count; i++, o2++) {
-        const dx = ours[3 * o2] + align[0] - theirs[3 * o2];
-        const dy = ours[3 * o2 + 1] + align[1] - theirs[3 * o2 + 1];
-        const dz = ours[3 * o2 + 2] + align[2] - theirs[3 * o2 + 2];
-        const e = Math.sqrt(dx * dx + dy * dy + dz * dz) / diag;
-        worst = Math.max(worst, e);
-        const s = Math.min(1, e / 1e-3); // red at 1e-3 of the diagonal
+      let partWorst = 0;
+      for (let i = 0; i < gpu[k].count; i++) {
+        const dx = ours[3 * i] - theirs[3 * i];
+        const dy = ours[3 * i + 1] - theirs[3 * i + 1];
+        const dz = ours[3 * i + 2] - theirs[3 * i + 2];
+        const e = Math.sqrt(dx * dx + dy * dy + dz * dz) / d;
+        partWorst = Math.max(partWorst, e);
+        const s = Math.min(1, e / 1e-3); // red at 1e-3 of the mesh's diagonal
         colors.setXYZ(i, 0.55 + 0.45 * s, 0.55 * (1 - s), 0.55 * (1 - s));
       }
       colors.needsUpdate = true;
+      const name = bake.parts[k].name;
+      perMesh[name] = Math.max(perMesh[name] ?? 0, partWorst);
+      if (partWorst >= worst) [worst, worstMesh] = [partWorst, name];
     }
+    // an open clip's last interval: the bake blends its last frame into its first (the loop),
+    // while the rig holds its last pose there; the error then measures that seam, not the bake
+    const wrap = !c.closed && c.frames > 1 && local > c.duration;
     compareError = worst;
+    compareDetail = { clip: c.name, time: local, mesh: worstMesh, perMesh, wrap, morphed: [...new Set(rig.morphed)] };
   };
-  // The bake's mesh frame and the rig's world frame differ by where the source put its root:
-  // one translation, fitted once from the mean offset at the first measurement.
-  function fitTranslation(ours, theirs) {
-    const n = ours.length / 3;
-    const d = [0, 0, 0];
-    for (let i = 0; i < n; i++) for (let k = 0; k < 3; k++) d[k] += (theirs[3 * i + k] - ours[3 * i + k]) / n;
-    return d;
-  }
 
   // time, FPS and CPU figures
   let sceneTime = Number(query.get("time") ?? 0);
@@ -302,7 +396,12 @@ async function main() {
     cpuTimes.push(cpu);
     if (frameTimes.length > 60) frameTimes.shift(), cpuTimes.shift();
     const mean = (a) => a.reduce((s, x) => s + x, 0) / Math.max(1, a.length);
-    const err = typeof compareError === "number" ? `max ${compareError.toExponential(2)} of the diagonal` : compareError ?? "—";
+    const err =
+      typeof compareError === "number"
+        ? `max ${compareError.toExponential(2)} of the mesh's diagonal\n  ${compareDetail.mesh} · ${compareDetail.clip} ${compareDetail.time.toFixed(3)} s` +
+          (compareDetail.wrap ? "\n  loop wrap: the bake blends the last\n  frame into the first; the rig holds\n  its last pose" : "") +
+          (compareDetail.morphed.length ? `\n${wrapText(`  rig morph targets on (not baked): ${compareDetail.morphed.join(", ")}`, 36)}` : "")
+        : wrapText(compareError ?? "—", 36);
     $("stats").textContent = `${figures}\ninstances ${crowd.count}\nFPS ${(1000 / Math.max(1e-3, mean(frameTimes))).toFixed(1)} · CPU ${mean(cpuTimes).toFixed(2)} ms/frame\nrig vs bone VAT: ${err}`;
     frames++;
   }
@@ -317,6 +416,7 @@ async function main() {
       count: crowd.count,
       time: sceneTime,
       compareError,
+      compare: compareDetail,
       programs: renderer.info.programs.length,
       stats: $("stats").textContent,
     };
