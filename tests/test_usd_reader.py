@@ -187,6 +187,23 @@ def test_quads_face_varying_primvars_left_handed_and_rigid_binding(tmp_path):
     assert report.usd["max_rel_error"] <= BLENDER_TOLERANCE and report.passed
 
 
+def test_usdz_of_several_layers_reads_inside_its_package(usd_bakes, tmp_path):
+    import shutil
+
+    from pxr import Usd, UsdUtils
+
+    (tmp_path / "pkg").mkdir()
+    shutil.copy(usd_bakes["RiggedSimple"][0], tmp_path / "pkg" / "inner.usdc")
+    top = Usd.Stage.CreateNew(str(tmp_path / "pkg" / "top.usda"))
+    top.GetRootLayer().subLayerPaths.append("inner.usdc")
+    top.GetRootLayer().Save()
+    package = tmp_path / "rig.usdz"
+    assert UsdUtils.CreateNewUsdzPackage(str(tmp_path / "pkg" / "top.usda"), str(package))
+    scene = read_usd(package)
+    assert [c.name for c in scene.clips] == ["Walk", "Reverse"]  # stage metadata: the root layer's
+    assert scene.source_info["skeleton"] == "/Character/Skel" and len(scene.meshes) == 1
+
+
 def _stage(tmp_path, name, build):
     from pxr import Usd
 

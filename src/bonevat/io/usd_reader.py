@@ -98,8 +98,13 @@ def _check_layers(pxr, path: Path) -> None:
             raise InputError(path, f"is not a readable USD file ({_usd_message(exc)})") from None
         if layer is None:
             raise InputError(path, f"cannot open layer {Path(current).name}")
+        in_package = "[" in current or current.lower().endswith(".usdz")
         for dep in layer.GetCompositionAssetDependencies():
-            if not dep or "[" in current:  # inside a .usdz package every path is the package's
+            if not dep:
+                continue
+            if in_package:  # a relative path inside a .usdz resolves inside the package
+                if Path(dep).is_absolute() or ".." in Path(dep).parts or ":" in dep.split("[")[0]:
+                    raise InputError(path, f"composes the layer '{dep}' from outside its package")
                 continue
             target = Path(dep) if Path(dep).is_absolute() else Path(current).parent / dep
             target = target.resolve()
