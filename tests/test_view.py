@@ -66,11 +66,15 @@ def served(tmp_path_factory):
 
 
 def _page(url, query, path=None):
-    from bonevat.web.browser import run_page
+    from bonevat.web.browser import BROWSER_NOTES, run_page
 
     out = run_page(f"{url}?{query}", screenshot=path, size=SIZE, root=ROOT)
     assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
-    assert not [c for c in out["console"] if c["type"] in ("error", "warning")], out["console"]
+    # the viewer's WebGPU probe asks for an adapter; without one Chromium warns, and the panel says so
+    noisy = [
+        c for c in out["console"] if c["type"] in ("error", "warning") and c["text"] not in BROWSER_NOTES
+    ]
+    assert not noisy, out["console"]
     assert "error" not in out["result"], out["result"]
     return out["result"]
 

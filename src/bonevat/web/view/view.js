@@ -5,6 +5,7 @@ import * as THREE from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { loadBake, readSkinnedPositions } from "bonevat-three";
+import { createWebGPUProbe } from "./webgpu_probe.js";
 
 const CAPACITY = 10000;
 const query = new URLSearchParams(location.search);
@@ -344,6 +345,9 @@ async function main() {
     compareDetail = { clip: c.name, time: local, mesh: worstMesh, perMesh, wrap, morphed: [...new Set(rig.morphed)] };
   };
 
+  // WebGPU: the bake's WGSL for the same instance, against WebGL2 and the rig (webgpu_probe.js)
+  const webgpu = createWebGPUProbe({ bake, renderer, instance: single, diag, element: $("webgpu"), rig: rigPositions });
+
   // time, FPS and CPU figures
   let sceneTime = Number(query.get("time") ?? 0);
   let last = performance.now();
@@ -378,6 +382,7 @@ async function main() {
     const split = $("compare").checked ? Math.round(w * 0.6) : w;
     $("compare-label").style.display = $("compare").checked ? "" : "none";
     if ($("compare").checked && (frames % 15 === 0 || $("pause").checked)) measure(sceneTime);
+    if ($("compare").checked && (frames % 15 === 0 || $("pause").checked)) webgpu.update(sceneTime);
     renderer.setViewport(0, 0, split, h);
     renderer.setScissor(0, 0, split, h);
     camera.aspect = split / h;
@@ -419,6 +424,8 @@ async function main() {
       compare: compareDetail,
       programs: renderer.info.programs.length,
       stats: $("stats").textContent,
+      webgpu: await webgpu.settle(sceneTime),
+      webgpuText: $("webgpu").textContent,
     };
     return;
   }
