@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import shutil
 import socket
 import subprocess
 import sys
@@ -59,9 +60,14 @@ def _need_browser():
 
 
 @pytest.fixture(scope="module")
-def served(tmp_path_factory):
+def cesium(tmp_path_factory):
     _need_browser()
-    with _serve(write_bake(bake(asset("CesiumMan")), tmp_path_factory.mktemp("view") / "cesium")) as url:
+    return write_bake(bake(asset("CesiumMan")), tmp_path_factory.mktemp("view") / "cesium")
+
+
+@pytest.fixture(scope="module")
+def served(cesium):
+    with _serve(cesium) as url:
         yield url
 
 
@@ -114,6 +120,21 @@ def test_view_draws_a_moving_crowd_and_measures_it(served, tmp_path, request):
         )
 
 
+def test_view_says_when_the_source_is_not_the_bake(cesium, tmp_path):
+    """Meshes that are not the bake's (here the metadata names another, as a source re-exported
+    since the bake would): the panel says which, and nothing is measured or tinted."""
+    folder = tmp_path / "renamed"
+    shutil.copytree(cesium, folder)
+    meta = json.loads((folder / "bonevat.json").read_text())
+    meta["meshes"]["items"][0]["name"] = "Renamed"
+    (folder / "bonevat.json").write_text(json.dumps(meta))
+    with _serve(folder) as url:
+        result = _page(url, "frames=1&count=1&time=0.5&pause=1")
+    why = "not compared: the source's meshes (Cesium_Man) are not the bake's (Renamed)"
+    assert result["compareError"] == why and result["compare"] is None, result
+    assert "rig vs bone VAT: not compared" in result["stats"], result["stats"]
+
+
 def test_view_refuses_a_folder_that_is_not_a_bake(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "bonevat.cli", "view", str(tmp_path), "--port", "0"],
@@ -155,40 +176,49 @@ def test_view_measures_soldier_as_verify_does(tmp_path):
       inverse binds, keyframes) in doubles, except that its interpolants return each animated
       local translation, rotation and scale in a Float32Array (relative rounding ≤ 2⁻²⁴ per
       component) and it renormalises the weights (their float32 sum is 1 within 4·2⁻²⁴). With
-      R the largest coordinate of any posed vertex (the clip bounds, which hold the joints they
-      skin), a rounded quaternion turns its subtree by ≤ 4·2⁻²⁴ rad, moving a vertex ≤ 8·2⁻²⁴·R
-      away, a rounded translation or scale moves it ≤ 2·2⁻²⁴·R each: ≤ 12·2⁻²⁴·R per animated
-      level, over the chain's depth (+2 for animated nodes above the root bone), + 4·2⁻²⁴·R.
+      R the largest distance from the origin of any posed vertex or joint (√3 × the largest
+      coordinate of the clip's bounds and of the bone pivots), a rounded quaternion turns its
+      subtree by ≤ 4·2⁻²⁴ rad, moving a vertex by ≤ 4·2⁻²⁴·2R, a rounded translation or scale
+      moves it by ≤ 2⁻²⁴·2R each: ≤ 12·2⁻²⁴·R per animated level, over the chain's depth (+2
+      for animated nodes above the root bone), + 4·2⁻²⁴·R for the weights.
 
-    So at the frame where verify found its largest error, V must equal that error within the
-    slack (a fitted offset would not change that, but a wrong frame, scale or vertex order
-    would), and at a midpoint V must stay under verify's midpoint maximum plus the slack.
+    So at the frame where verify found its largest error V must be that error within the slack
+    (a mistake of frame, scale, time or vertex order moves it far more), and at a midpoint V must
+    stay under verify's largest midpoint error plus the slack, and above the slack (nothing
+    fitted it away). verify runs while the page measures the midpoint.
     """
     _need_browser()
     folder = write_bake(bake(asset("Soldier")), tmp_path / "soldier")
-    proc = subprocess.run(
+    verify = subprocess.Popen(
         [sys.executable, "-m", "bonevat.cli", "verify", str(folder), "--json"],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=60,
         cwd=ROOT,
     )
-    assert proc.returncode in (0, 1), proc.stderr
-    report = json.loads(proc.stdout)
     meta = json.loads((folder / "bonevat.json").read_text())
-    clip = next(c for c in report["clips"] if c["name"] == "Run")
     rows = next(c for c in meta["clips"] if c["name"] == "Run")
-    worst = max(clip["meshes"], key=lambda m: m["max_rel_error"])
-    frame = round(worst["worst"][0]["time"] * rows["rate"])  # verify's worst time, as a frame
-    bounds = rows["bounds"]
-    r = max(abs(x) for x in bounds["min"] + bounds["max"])
+    query = "frames=1&count=1&clip=Run&pause=1&offsets=0&time="
+    try:
+        with _serve(folder) as url:
+            mid = (rows["frames"] // 3 + 0.5) / rows["rate"]
+            at_mid = _page(url, f"{query}{mid!r}")
+            out, err = verify.communicate(timeout=90)
+            assert verify.returncode in (0, 1), err
+            report = json.loads(out)
+            clip = next(c for c in report["clips"] if c["name"] == "Run")
+            worst = max(clip["meshes"], key=lambda m: m["max_rel_error"])
+            frame = round(worst["worst"][0]["time"] * rows["rate"])  # verify's worst time, as a frame
+            at_frame = _page(url, f"{query}{frame / rows['rate']!r}")
+    finally:
+        if verify.poll() is None:
+            verify.kill()
+            verify.wait()
+
+    coords = rows["bounds"]["min"] + rows["bounds"]["max"] + [x for b in meta["bones"] for x in b["pivot"]]
+    r = math.sqrt(3) * max(abs(x) for x in coords)
     three = (12 * (_depth(meta["bones"]) + 2) + 4) * EPS32 * r
     slack = {m["name"]: GPU_VS_DECODER + three / m["diagonal"] for m in meta["meshes"]["items"]}
-
-    with _serve(folder) as url:
-        at_frame = _page(url, f"frames=1&count=1&clip=Run&time={frame / rows['rate']!r}&pause=1&offsets=0")
-        mid = (frame + 0.5) / rows["rate"] if frame + 1 < rows["frames"] else 0.5 / rows["rate"]
-        at_mid = _page(url, f"frames=1&count=1&clip=Run&time={mid!r}&pause=1&offsets=0")
 
     got = at_frame["compare"]
     assert got["clip"] == "Run" and not got["wrap"], got
@@ -200,8 +230,9 @@ def test_view_measures_soldier_as_verify_does(tmp_path):
     # every mesh at that frame: no more than verify's largest over the frames
     for m in clip["meshes"]:
         assert got["perMesh"][m["name"]] <= m["max_rel_error"] + slack[m["name"]], (m["name"], got)
-    # at a midpoint: no more than verify's largest over the midpoints, and no fitted zero
+    # at the midpoint: no more than verify's largest over the midpoints, and not fitted away
     got = at_mid["compare"]
+    assert got["clip"] == "Run" and not got["wrap"], got
     for m in clip["meshes"]:
         e = got["perMesh"][m["name"]]
         assert slack[m["name"]] < e <= m["midpoints"]["max_rel_error"] + slack[m["name"]], (m["name"], got)

@@ -77,6 +77,7 @@ function matchSource(gltf, meta, parts) {
     if (a?.nodes !== undefined && !objectOf.has(a.nodes)) objectOf.set(a.nodes, o);
   });
   const rigParts = [];
+  const fourOnly = [];
   for (const [k, i] of meshNodes.entries()) {
     const object = objectOf.get(i);
     const mesh = nodes[i].mesh;
@@ -94,10 +95,12 @@ function matchSource(gltf, meta, parts) {
     }
     if (prims.some((p) => !p.isMesh)) return `mesh '${items[k].name}' is not drawn as triangles by three.js`;
     rigParts.push(...prims);
+    // SkinnedMesh skins with JOINTS_0/WEIGHTS_0 only; verify's rig keeps every influence
+    if ((json.meshes?.[mesh]?.primitives ?? []).some((p) => p.attributes?.JOINTS_1 !== undefined)) fourOnly.push(items[k].name);
   }
   const clips = new Map();
   (json.animations ?? []).forEach((a, k) => gltf.animations[k] && clips.set(a.name || `clip${k}`, gltf.animations[k]));
-  return { parts: rigParts, clips };
+  return { parts: rigParts, clips, fourOnly };
 }
 
 async function main() {
@@ -342,7 +345,7 @@ async function main() {
     // while the rig holds its last pose there; the error then measures that seam, not the bake
     const wrap = !c.closed && c.frames > 1 && local > c.duration;
     compareError = worst;
-    compareDetail = { clip: c.name, time: local, mesh: worstMesh, perMesh, wrap, morphed: [...new Set(rig.morphed)] };
+    compareDetail = { clip: c.name, time: local, mesh: worstMesh, perMesh, wrap, morphed: [...new Set(rig.morphed)], fourOnly: rig.fourOnly };
   };
 
   // WebGPU: the bake's WGSL for the same instance, against WebGL2 and the rig (webgpu_probe.js)
@@ -405,7 +408,8 @@ async function main() {
       typeof compareError === "number"
         ? `max ${compareError.toExponential(2)} of the mesh's diagonal\n  ${compareDetail.mesh} · ${compareDetail.clip} ${compareDetail.time.toFixed(3)} s` +
           (compareDetail.wrap ? "\n  loop wrap: the bake blends the last\n  frame into the first; the rig holds\n  its last pose" : "") +
-          (compareDetail.morphed.length ? `\n${wrapText(`  rig morph targets on (not baked): ${compareDetail.morphed.join(", ")}`, 36)}` : "")
+          (compareDetail.morphed.length ? `\n${wrapText(`  rig morph targets on (not baked): ${compareDetail.morphed.join(", ")}`, 36)}` : "") +
+          (compareDetail.fourOnly.length ? `\n${wrapText(`  three.js skins ${compareDetail.fourOnly.join(", ")} with its first 4 influences only`, 36)}` : "")
         : wrapText(compareError ?? "—", 36);
     $("stats").textContent = `${figures}\ninstances ${crowd.count}\nFPS ${(1000 / Math.max(1e-3, mean(frameTimes))).toFixed(1)} · CPU ${mean(cpuTimes).toFixed(2)} ms/frame\nrig vs bone VAT: ${err}`;
     frames++;
