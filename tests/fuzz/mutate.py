@@ -449,7 +449,9 @@ def _accessor_slots(m: Mutant, index: int) -> tuple[list[int], str, int] | None:
         item = struct.calcsize(code)
         stride = bv.get("byteStride") or item * width
         start = bv.get("byteOffset", 0) + acc.get("byteOffset", 0)
-        slots = [start + e * stride + c * item for e in range(int(acc["count"])) for c in range(width)]
+        # only the elements the BIN can hold: an earlier mutation may have made the count huge
+        count = min(int(acc["count"]), max(0, len(m.blob) - start) // max(stride, 1) + 1)
+        slots = [start + e * stride + c * item for e in range(count) for c in range(width)]
     except (KeyError, IndexError, TypeError, ValueError):
         return None
     slots = [s for s in slots if s + item <= len(m.blob)]
