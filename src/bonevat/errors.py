@@ -13,6 +13,18 @@ def one_line(text: str) -> str:
     return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
 
 
+#: Longest problem an error states; a name from the file can be any length.
+MAX_PROBLEM = 400
+
+
+def shorten(text: str, limit: int = MAX_PROBLEM) -> str:
+    """``text`` cut to ``limit`` characters, keeping its start and end (where the problem is)."""
+    if len(text) <= limit:
+        return text
+    keep = (limit - 5) // 2
+    return f"{text[:keep]} ... {text[-keep:]}"
+
+
 class BonevatError(Exception):
     """Root of every error bonevat raises on purpose."""
 
@@ -22,7 +34,7 @@ class InputError(BonevatError):
 
     def __init__(self, path: object, problem: str, fix: str | None = None):
         self.path = one_line(str(path))
-        self.problem = one_line(problem)
+        self.problem = shorten(one_line(problem))
         self.fix = None if fix is None else one_line(fix)
         text = f"{self.path}: {self.problem}"
         if fix:

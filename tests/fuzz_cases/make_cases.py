@@ -494,6 +494,24 @@ def _():
     return _glb(doc, blob)
 
 
+@case("long-name-bad-joint", "a 12,000-character mesh name in an error (a 20,098-character line once)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["meshes"][0]["name"] = "x" * 12000
+    joints = doc["meshes"][0]["primitives"][0]["attributes"]["JOINTS_0"]
+    acc = doc["accessors"][joints]
+    start = doc["bufferViews"][acc["bufferView"]].get("byteOffset", 0) + acc.get("byteOffset", 0)
+    struct.pack_into("<H", blob, start, 127)  # a joint past the skin's 2
+    return _glb(doc, blob)
+
+
+@case("attributes-empty", "a primitive's attributes are {} (AttributeError reading POSITION)", "clean")
+def _():
+    doc, blob = _rig()
+    doc["meshes"][0]["primitives"][0]["attributes"] = {}
+    return _glb(doc, blob)
+
+
 def main() -> None:
     for old in HERE.glob("*.gl*"):
         old.unlink()

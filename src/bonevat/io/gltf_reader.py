@@ -218,18 +218,19 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
     name = mesh.name or f"mesh{index}"
     prims = []
     for pi, p in enumerate(mesh.primitives):
-        a = p.attributes
+        # pygltflib leaves an attributes object it cannot type as a plain dict
+        attrs = p.attributes if isinstance(p.attributes, dict) else vars(p.attributes)
+        extra = {k: v for k, v in attrs.items() if v is not None}
         what = f"{label('mesh', index, mesh.name)} primitive {pi}"
-        if a.POSITION is None:
+        if extra.get("POSITION") is None:
             raise InputError(path, f"{what} has no POSITION")
-        pos = _vectors(acc(a.POSITION, f"{what} POSITION", "float"), 3, f"{what} POSITION", path)
+        pos = _vectors(acc(extra["POSITION"], f"{what} POSITION", "float"), 3, f"{what} POSITION", path)
         if len(pos) and np.abs(pos).max() > MAX_COORDINATE:
             raise InputError(
                 path, f"{what} POSITION reaches {np.abs(pos).max():.3g}, beyond ±{MAX_COORDINATE:g}"
             )
         count = len(pos)
 
-        extra = {k: v for k, v in vars(a).items() if v is not None}
         joints, weights = [], []
         for n in range(0, 16):
             j, w = extra.get(f"JOINTS_{n}"), extra.get(f"WEIGHTS_{n}")
@@ -256,9 +257,9 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
         prims.append(
             Primitive(
                 positions=pos,
-                normals=_per_vertex(acc, a.NORMAL, f"{what} NORMAL", 3, count, path),
-                tangents=_per_vertex(acc, a.TANGENT, f"{what} TANGENT", 4, count, path),
-                uv0=_per_vertex(acc, a.TEXCOORD_0, f"{what} TEXCOORD_0", 2, count, path),
+                normals=_per_vertex(acc, extra.get("NORMAL"), f"{what} NORMAL", 3, count, path),
+                tangents=_per_vertex(acc, extra.get("TANGENT"), f"{what} TANGENT", 4, count, path),
+                uv0=_per_vertex(acc, extra.get("TEXCOORD_0"), f"{what} TEXCOORD_0", 2, count, path),
                 joints=np.concatenate(joints, axis=1) if joints else None,
                 weights=np.concatenate(weights, axis=1) if weights else None,
                 indices=indices,
