@@ -494,7 +494,7 @@ def _():
     return _glb(doc, blob)
 
 
-@case("long-name-bad-joint", "a 12,000-character mesh name in an error (a 20,098-character line once)", "clean")
+@case("long-name-bad-joint", "a 12,000-character mesh name in an error line", "clean")
 def _():
     doc, blob = _rig()
     doc["meshes"][0]["name"] = "x" * 12000
