@@ -32,6 +32,7 @@ from bonevat.encode.skin import (
     strongest_influences,
 )
 from bonevat.encode.texture import TextureLayout, TextureTooLarge, assemble, plan_texture
+from bonevat.engines import check_engines
 from bonevat.errors import BakeWarning, InputError
 from bonevat.rig import Character
 from bonevat.sample import frame_grid, rest_deltas, sample_deltas
@@ -53,6 +54,9 @@ class BakeOptions:
     name: str | None = None
     rebind: bool = False
     weight_bits: int = 8
+    #: engine profiles to write (``bonevat.engines``): None = every engine that can hold the bake;
+    #: a tuple = these, each of which must hold it
+    engines: tuple[str, ...] | None = None
     progress: bool = False
     tolerances: Tolerances = DEFAULT
 
@@ -242,6 +246,7 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
         raise InputError(path, str(exc)) from None
     if options.weight_bits not in (8, 16):
         raise InputError(source, f"weights are stored in 8 or 16 bits, not {options.weight_bits}")
+    warnings += check_engines(options.engines, influences.name, options.weight_bits, options.mode, path)
     meshes, vs, stats = _encode_meshes(character, influences, options.weight_bits)
     rest = rest_deltas(character)
     diag = diagonals(vs, rest, len(meshes))

@@ -26,10 +26,11 @@ def cli() -> None:
     """Bone-level vertex animation textures: bake once per skeleton, skin every mesh on the GPU."""
 
 
-def _bake_options(fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False):
+def _bake_options(fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=()):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
+        engines=tuple(dict.fromkeys(e.strip() for e in ",".join(engines).split(",") if e.strip())) or None,
         rebind=rebind,
         weight_bits=weight_bits,
         mode=mode,
@@ -96,6 +97,15 @@ def bake_options(f):
                 show_default=True,
                 callback=lambda ctx, param, value: int(value),
                 help="COLOR_0 weights as UNORM8 (every engine) or UNORM16 (engines keeping 16-bit colours).",
+            ),
+            click.option(
+                "--engine",
+                "engines",
+                multiple=True,
+                metavar="NAME[,NAME]",
+                help="Engines the bake is for: unreal, unity, godot, three, wgpu. Each must be able to hold "
+                "the bake, and gets its shaders in shaders/<engine>/ and its import settings printed. "
+                "Default: every engine that can hold it.",
             ),
         ]
     ):

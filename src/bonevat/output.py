@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import glob
 import json
 import os
@@ -13,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bonevat.encode.layout import BONE_MODES
+from bonevat.engines import emit_engines
 from bonevat.errors import InputError
 from bonevat.io.exr import write_exr
 from bonevat.io.glb_writer import encode_glb
@@ -72,13 +75,16 @@ def write_bake(
 
 def _write_files(result, meta: dict, files: dict, folder: Path, include_source: bool, build_hash) -> None:
     write_exr(folder / files["texture"], result.image)
-    glb = encode_glb(
-        result.meshes,
-        result.character.scene.materials,
-        extras={"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}},
-    )
-    (folder / files["meshes"]).write_bytes(glb)
+    extras = {"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}}
+    materials = result.character.scene.materials
+    (folder / files["meshes"]).write_bytes(encode_glb(result.meshes, materials, extras=extras))
+
+    def write_mesh(path: Path, colors) -> None:  # an engine's own copy of the GLB (bonevat.engines)
+        path.write_bytes(encode_glb(recolored(result.meshes, colors), materials, extras=extras))
+
     meta["shaders"] = {"folder": SHADER_FOLDER, **emit_shaders(meta, folder / SHADER_FOLDER)}
+    if meta["mode"] in BONE_MODES:
+        meta["engines"] = emit_engines(meta, folder / SHADER_FOLDER, result.options.engines, write_mesh)
     if build_hash:
         meta["build_hash"] = build_hash
     if include_source:
@@ -87,6 +93,15 @@ def _write_files(result, meta: dict, files: dict, folder: Path, include_source: 
         shutil.copyfile(src, folder / SOURCE_FOLDER / src.name)
         meta["source"]["path"] = meta["sources"][0]["path"] = f"{SOURCE_FOLDER}/{src.name}"
     (folder / METADATA_FILE).write_text(dumps(meta))
+
+
+def recolored(meshes, colors) -> list:
+    """Copies of encoded meshes with COLOR_0 mapped by ``colors`` (the rest shared, not copied)."""
+
+    def primitive(p):
+        return dataclasses.replace(p, attributes={**p.attributes, "COLOR_0": colors(p.attributes["COLOR_0"])})
+
+    return [dataclasses.replace(m, primitives=[primitive(p) for p in m.primitives]) for m in meshes]
 
 
 def check_finite(result, meta: dict) -> None:

@@ -3,8 +3,10 @@
 //
 // Declare the bone texture before including this file (non-sRGB, no mipmaps, no compression;
 // it is read with Load, so filtering does not matter):
-//   Texture2D<float4> bv_bones;            // Unity: e.g. bind _BoneTex to it
-// and call bv_skin() with the encoded mesh's attributes: COLOR_0 (linear, not sRGB) = weights
+//   Texture2D<float4> bv_bones;
+// or define BV_TEXTURE_PARAMETER 1 to pass it as the first argument of bv_skin() instead (Unreal's
+// Custom node and Unity's Custom Function node hand textures to functions, not to globals).
+// Call bv_skin() with the encoded mesh's attributes: COLOR_0 (linear, not sRGB) = weights
 // w0..w2 and packed index i0; TEXCOORD_1 (and TEXCOORD_2 for large skeletons) = packed indices.
 // Define BV_INTERPOLATE 0 before including to fetch one frame instead of blending two.
 
@@ -15,6 +17,22 @@
 // first scanline (top-down: D3D, Unreal); 0 when the engine stored the image bottom-up (Unity).
 #ifndef BV_ROW_ORIGIN_TOP
 #define BV_ROW_ORIGIN_TOP 1
+#endif
+
+// 1 when the engine's mesh importer wrote 1 − v for every TEXCOORD_n (Unity's glTF importers):
+// the packed indices are read back as 1 − v.
+#ifndef BV_UV_FLIP_V
+#define BV_UV_FLIP_V 0
+#endif
+#ifndef BV_TEXTURE_PARAMETER
+#define BV_TEXTURE_PARAMETER 0
+#endif
+#if BV_TEXTURE_PARAMETER
+#define BV_TEXTURE_IN Texture2D<float4> bv_bones,
+#define BV_TEXTURE bv_bones,
+#else
+#define BV_TEXTURE_IN
+#define BV_TEXTURE
 #endif
 
 static const int BV_HEIGHT = @HEIGHT@;
@@ -30,7 +48,7 @@ static const float BV_RATE[@CLIPS@] = {@RATE@};
 static const float BV_DURATION[@CLIPS@] = {@DURATION@};
 static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 
-float4 bv_fetch(int row, int bone, int k)
+float4 bv_fetch(BV_TEXTURE_IN int row, int bone, int k)
 {
     @ADDRESS@
 #if !BV_ROW_ORIGIN_TOP
@@ -68,6 +86,10 @@ float bv_clip_time(float time, float start, float speed)
 void bv_influences(float4 color, float2 uv1, float2 uv2, out int4 bones, out float4 weights)
 {
     weights = float4(color.rgb, 1.0 - (color.r + color.g + color.b));
+#if BV_UV_FLIP_V
+    uv1.y = 1.0 - uv1.y;
+    uv2.y = 1.0 - uv2.y;
+#endif
 //#if compact7
     int x = (int)(uv1.x + 0.5);
     int y = (int)(uv1.y + 0.5);
@@ -84,17 +106,17 @@ float3 bv_rotate(float4 q, float3 v)
     return v + q.w * t + cross(q.xyz, t);
 }
 
-float4 bv_texel(int row_a, int row_b, float u, int bone, int k)
+float4 bv_texel(BV_TEXTURE_IN int row_a, int row_b, float u, int bone, int k)
 {
 #if BV_INTERPOLATE
-    return lerp(bv_fetch(row_a, bone, k), bv_fetch(row_b, bone, k), u);
+    return lerp(bv_fetch(BV_TEXTURE row_a, bone, k), bv_fetch(BV_TEXTURE row_b, bone, k), u);
 #else
-    return bv_fetch(row_a, bone, k);
+    return bv_fetch(BV_TEXTURE row_a, bone, k);
 #endif
 }
 
 // Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
-void bv_skin(float3 position, float3 normal, float3 tangent, float4 color, float2 uv1, float2 uv2,
+void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float4 color, float2 uv1, float2 uv2,
              int clip, float t, bool do_loop,
              out float3 out_position, out float3 out_normal, out float3 out_tangent)
 {
@@ -110,10 +132,10 @@ void bv_skin(float3 position, float3 normal, float3 tangent, float4 color, float
     {
         int bone = bones[i];
         float w = weights[i];
-        float4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
-        float4 q = bv_texel(row_a, row_b, u, bone, 1);
+        float4 motion = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
+        float4 q = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1);
         q *= rsqrt(dot(q, q));
-        float3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
         p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
         n += w * bv_rotate(q, normal);
         tg += w * bv_rotate(q, tangent);
@@ -124,10 +146,10 @@ void bv_skin(float3 position, float3 normal, float3 tangent, float4 color, float
     {
         int bone = bones[i];
         float w = weights[i];
-        float4 r0 = bv_texel(row_a, row_b, u, bone, 0);
-        float4 r1 = bv_texel(row_a, row_b, u, bone, 1);
-        float4 r2 = bv_texel(row_a, row_b, u, bone, 2);
-        float3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        float4 r0 = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0);
+        float4 r1 = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1);
+        float4 r2 = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 2);
+        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
         float3 l = position - pivot;
         p += w * (float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w));
         n += w * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
@@ -135,13 +157,13 @@ void bv_skin(float3 position, float3 normal, float3 tangent, float4 color, float
     }
 //#endif
 //#if dqs
-    float4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
+    float4 real0 = bv_texel(BV_TEXTURE row_a, row_b, u, bones[0], 0);
     float4 br = weights[0] * real0;
-    float4 bd = weights[0] * bv_texel(row_a, row_b, u, bones[0], 1);
+    float4 bd = weights[0] * bv_texel(BV_TEXTURE row_a, row_b, u, bones[0], 1);
     [unroll] for (int i = 1; i < 4; ++i)
     {
-        float4 real = bv_texel(row_a, row_b, u, bones[i], 0);
-        float4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
+        float4 real = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], 0);
+        float4 dual = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], 1);
         float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
         br += w * real;
         bd += w * dual;

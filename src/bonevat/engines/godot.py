@@ -1,0 +1,69 @@
+"""Godot 4: a ``.gdshader`` (spatial) that skins in ``vertex()``, with MultiMesh ``INSTANCE_CUSTOM``
+playback and its time from ``TIME``.
+
+The skinning library is the bake's GLSL library carried into Godot's shading language by
+:data:`RULES` (Godot's language is GLSL ES 3.00 with its own declarations), so the math is the one
+the lavapipe parity tests run. What Godot's import does, as the profile assumes (docs/engines/godot.md
+cites each): the EXR's first scanline is texel row 0; TEXCOORD_1 becomes UV2 and TEXCOORD_2 CUSTOM0;
+vertex colours are RGBA8; UVs are 32-bit floats only with the mesh compression disabled.
+"""
+
+from __future__ import annotations
+
+import re
+
+from bonevat.engines import Engine
+from bonevat.engines.templates_text import render
+from bonevat.shaders import specialize
+
+SHADER = "bonevat.gdshader"
+
+#: GLSL library → Godot shading language: (pattern, replacement, why), applied in order.
+RULES = (
+    (
+        r"\A(?://[^\n]*\n)+\n",
+        "",
+        "the GLSL header tells a GLSL host how to declare the texture; the .gdshader declares it itself",
+    ),
+    (
+        r"#ifndef BV_ROW_ORIGIN_TOP\n#define BV_ROW_ORIGIN_TOP 1\n#endif\n",
+        "",
+        "the profile defines the row origin once, above the library",
+    ),
+)
+
+
+def to_godot(glsl_library: str) -> str:
+    """The GLSL library in Godot's shading language (:data:`RULES`)."""
+    text = glsl_library
+    for pattern, replacement, _ in RULES:
+        text = re.sub(pattern, replacement, text)
+    return text
+
+
+def files(meta: dict) -> dict[str, str]:
+    wide = meta["meshes"]["influences"]["layout"] == "wide11"
+    library = to_godot(specialize("glsl", meta))
+    return {
+        SHADER: render(
+            "godot_spatial.gdshader", meta, library, UV2_WIDE="CUSTOM0.xy" if wide else "vec2(0.0)"
+        )
+    }
+
+
+ENGINE = Engine(
+    name="godot",
+    title="Godot",
+    row_origin="top",
+    uv_v="kept",
+    color_bits=8,
+    uv_storage="32-bit float with Force Disable Compression (compressed: 16-bit, indices destroyed)",
+    second_index_set="CUSTOM0",
+    texture_format={"half": "Lossless (RGBAH)", "float": "Lossless (RGBAF)"},
+    import_rules=(
+        "the GLB with Meshes > Force Disable Compression on (the default compression stores UV2 in "
+        "16 bits and destroys the packed bone indices)",
+        "the bone texture with Compress > Mode Lossless and Mipmaps off (VRAM Compressed is BC6H)",
+    ),
+    files=files,
+)
