@@ -1,0 +1,111 @@
+"""Unity's import of a bake: the glTF through glTFast (com.unity.cloud.gltfast, Unity's glTF package),
+the EXR as a texture asset.
+
+Steps, as the sources do them:
+- Texture: Unity addresses textures from the lower-left corner (Texture2D.GetPixel: "The lower left
+  corner is (0, 0)") and shows imported images upright, so the EXR's first scanline is texel row
+  H − 1; Format RGBA Half / RGBA Float with Compression None keeps the texels.
+- glTFast (Runtime/Scripts/Jobs.cs): positions and normals x → −x (ConvertVector3FloatToFloat*Job),
+  tangents z → −z (ConvertTangentsFloatToFloatInterleavedJob), every TEXCOORD_n (u, 1 − v)
+  (ConvertUVsFloatToFloatInterleavedJob, run for each UV set by VertexBufferTexCoords), stored as
+  Float32; COLOR_0 UNORM8 → float b / 255 (ConvertColorsRgbaUInt8ToRGBAFloatJob), kept linear.
+- UnityGLTF (KhronosGroup/UnityGLTF, ImporterMeshes.cs) in a project whose colour space is Gamma
+  converts COLOR_0 with Color.gamma (linear → sRGB of R, G, B): the destructive case simulated here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engine_import import Imported, linear_to_srgb, stored_vertices, texture_as_stored
+
+MIRROR = np.array([-1.0, 1.0, 1.0], np.float32)
+TANGENT_MIRROR = np.array([1.0, 1.0, -1.0, 1.0], np.float32)
+
+
+def import_bake(files, gamma_colour_space_unitygltf: bool = False) -> Imported:
+    verts, _ = stored_vertices(files)
+    tex = np.ascontiguousarray(texture_as_stored(files)[::-1])
+    flip = np.array([0.0, 1.0], np.float32)
+    color = verts.color
+    steps = ["texture rows bottom-up", "glTFast: x mirrored, (u, 1 − v), colours b / 255"]
+    if gamma_colour_space_unitygltf:
+        color = np.hstack([linear_to_srgb(color[:, :3]), color[:, 3:]])
+        steps.append("UnityGLTF in a Gamma project: COLOR_0 RGB through Color.gamma")
+    v = verts.replace(
+        position=verts.position * MIRROR,
+        normal=verts.normal * MIRROR,
+        tangent=verts.tangent * TANGENT_MIRROR,
+        color=color,
+        uv1=flip - verts.uv1 * np.array([-1.0, 1.0], np.float32),
+        uv2=flip - verts.uv2 * np.array([-1.0, 1.0], np.float32),
+    )
+    return Imported(tex, v, lambda p: np.asarray(p) * MIRROR, steps)
+
+
+def kernel(include: str) -> str:
+    """HLSL compute entry around the Unity include, as a URP vertex function calls the Shader Graph
+    entry. Stand-ins for what the render pipeline's Core.hlsl brings: TEXTURE2D / SAMPLER as
+    com.unity.render-pipelines.core's API/D3D11.hlsl defines them, UnityTexture2D as its
+    ShaderLibrary/Texture.hlsl declares it."""
+    return f"""
+#define TEXTURE2D(textureName) Texture2D textureName
+#define SAMPLER(samplerName) SamplerState samplerName
+struct UnityTexture2D {{
+    TEXTURE2D(tex);
+    SAMPLER(samplerstate);
+    float4 texelSize;
+    float4 scaleTranslate;
+    float4 hdrDecode;
+}};
+// params: (time, count); playback: (clip, start, speed, loop)
+cbuffer Params : register(b0) {{ float4 params; float4 playback; }};
+TEXTURE2D(_BonevatBones) : register(t1);
+SAMPLER(sampler_BonevatBones) : register(s10);
+StructuredBuffer<float4> in_pos : register(t2);
+StructuredBuffer<float4> in_nrm : register(t3);
+StructuredBuffer<float4> in_tan : register(t4);
+StructuredBuffer<float4> in_col : register(t5);
+StructuredBuffer<float4> in_uv : register(t6);
+RWStructuredBuffer<float4> out_pos : register(u7);
+RWStructuredBuffer<float4> out_nrm : register(u8);
+RWStructuredBuffer<float4> out_tan : register(u9);
+{include}
+struct Attributes {{
+    float3 positionOS; float3 normalOS; float4 tangentOS; float4 color; float2 uv1; float2 uv2;
+}};
+struct Varyings {{ float3 positionOS; float3 normalOS; float3 tangentOS; }};
+
+Varyings vert(Attributes input)
+{{
+    UnityTexture2D bones;
+    bones.tex = _BonevatBones;
+    bones.samplerstate = sampler_BonevatBones;
+    bones.texelSize = 0.0;
+    bones.scaleTranslate = float4(1.0, 1.0, 0.0, 0.0);
+    bones.hdrDecode = 0.0;
+    Varyings output;
+    BonevatSkin_float(bones, input.positionOS, input.normalOS, input.tangentOS.xyz, input.color, input.uv1,
+                      input.uv2, playback, params.x, output.positionOS, output.normalOS, output.tangentOS);
+    return output;
+}}
+
+[numthreads(64, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint)params.y)
+        return;
+    Attributes input;
+    input.positionOS = in_pos[i].xyz;
+    input.normalOS = in_nrm[i].xyz;
+    input.tangentOS = in_tan[i];
+    input.color = in_col[i];
+    input.uv1 = in_uv[i].xy;
+    input.uv2 = in_uv[i].zw;
+    Varyings output = vert(input);
+    out_pos[i] = float4(output.positionOS, 1.0);
+    out_nrm[i] = float4(output.normalOS, 0.0);
+    out_tan[i] = float4(output.tangentOS, in_tan[i].w);
+}}
+"""

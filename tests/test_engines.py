@@ -1,0 +1,257 @@
+"""Engine profiles on a real driver: each engine's import simulated (tests/engine_import), the shader
+that engine consumes run on lavapipe as the engine would call it, and the result compared with the
+decoder. Where an import keeps the data exact, within the shaders' 1e-5 of the diagonal; where it
+quantises, within the bound derived from that quantisation; where a setting destroys the bake, a
+failure this test proves."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import asset
+from engine_import import godot, unity, unreal
+from test_shaders import NORMAL_ABS, POSITION_REL, _gpu
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.cli import main
+from bonevat.decode import evaluate
+from bonevat.engines import engine_names
+from bonevat.io.bake_reader import _read_glb, read_bake
+from bonevat.output import write_bake
+
+MODES = ("lbs", "matrix", "dqs")
+#: per-instance playback the engines pass (clip, start, speed, loop): start and speed not 0 and 1,
+#: so the shader's bv_clip_time is exercised; the engine time is start + t / speed.
+START, SPEED = 0.75, 1.25
+
+
+@pytest.fixture(scope="module")
+def cesium(tmp_path_factory):
+    root = tmp_path_factory.mktemp("engine-bakes")
+    return {m: write_bake(bake(asset("CesiumMan"), BakeOptions(mode=m)), root / m) for m in MODES}
+
+
+def _compile(engine: str, folder) -> bytes | str:
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    shaders = folder / "shaders" / engine
+    if engine == "unreal":
+        body = (shaders / "BonevatSkin.custom.hlsl").read_text()
+        code = unreal.kernel((shaders / "Bonevat.ush").read_text(), body)
+        return compile_hlsl(code, "main")
+    if engine == "unity":
+        return compile_hlsl(unity.kernel((shaders / "Bonevat.hlsl").read_text()), "main")
+    return compile_glsl(godot.kernel((shaders / "bonevat.gdshader").read_text()))
+
+
+def _run(code, imported, clip: int, t: float, loop: bool, outputs: int) -> list[np.ndarray]:
+    from bonevat.gpu.compute import run_compute
+
+    v = imported.vertices
+    count = len(v.position)
+    one, zero = np.ones((count, 1), np.float32), np.zeros((count, 1), np.float32)
+    inputs = [
+        np.hstack([v.position, one]),
+        np.hstack([v.normal, zero]),
+        v.tangent,
+        v.color,
+        np.hstack([v.uv1, v.uv2]),
+    ]
+    time = START + t / SPEED
+    uniform = np.array([time, count, 0, 0, clip, START, SPEED, float(loop)], np.float32).tobytes()
+    return run_compute(
+        code,
+        "main",
+        storage_in=[np.ascontiguousarray(a, np.float32) for a in inputs],
+        storage_out=[((count, 4), np.float32)] * outputs,
+        uniform=uniform,
+        texture=imported.texture,
+        workgroups=-(-count // 64),
+    )
+
+
+def _worst(files, code, imported, outputs: int = 3, normals: bool = True) -> tuple[float, float]:
+    """Largest position error (relative to each mesh's diagonal) and normal error, in glTF space,
+    over every clip at the start, inside, and past the end looping and clamped."""
+    meta = files.meta
+    diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
+    worst_p = worst_n = 0.0
+    for ci, clip in enumerate(meta["clips"]):
+        d = clip["duration"]
+        for t, loop in ((0.0, True), (0.37 * d, True), (1.3 * d + 0.01, True), (1.3 * d + 0.01, False)):
+            got = _run(code, imported, ci, t, loop, outputs)
+            want_p, want_n = evaluate(files, ci, t, loop=loop, normals=True)
+            pos = imported.to_gltf(got[0][:, :3])
+            worst_p = max(worst_p, _largest(np.linalg.norm(pos - want_p, axis=1) / diag))
+            if normals:
+                nrm = imported.directions_to_gltf(got[1][:, :3])
+                has = np.linalg.norm(want_n, axis=1) > 0.5
+                worst_n = max(worst_n, _largest(np.abs(nrm[has] - want_n[has])))
+    return worst_p, worst_n
+
+
+def _largest(err: np.ndarray) -> float:
+    """The largest error, infinite where the GPU produced NaN or infinity."""
+    return float(err.max()) if np.all(np.isfinite(err)) else float("inf")
+
+
+def _unreal_glb(folder):
+    return _read_glb(folder / "shaders" / "unreal" / f"{read_bake(folder).meta['name']}.glb")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_unreal_custom_node_on_unreals_import_matches_the_decoder(cesium, mode):
+    _gpu()
+    files = read_bake(cesium[mode])
+    imported = unreal.import_bake(files, glb_meshes=_unreal_glb(cesium[mode]))
+    pos, nrm = _worst(files, _compile("unreal", cesium[mode]), imported, outputs=2)
+    assert pos <= POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
+
+
+def test_unreal_needs_its_own_glb_and_an_hdr_texture(cesium):
+    """The bake's own GLB through Unreal's sRGB colour build merges weights (183 of 256 bytes stay
+    distinct): the positions move by far more than the bound, which is why the profile writes a
+    pre-linearised copy. An 8-bit texture (VectorDisplacementmap) destroys the transforms."""
+    _gpu()
+    files = read_bake(cesium["lbs"])
+    code = _compile("unreal", cesium["lbs"])
+    plain, _ = _worst(files, code, unreal.import_bake(files), outputs=2, normals=False)
+    assert plain > 100 * POSITION_REL, plain
+    eight_bit = unreal.import_bake(files, _unreal_glb(cesium["lbs"]), compression="VectorDisplacementmap")
+    assert _worst(files, code, eight_bit, outputs=2, normals=False)[0] > 0.01
+
+
+def test_unreals_colour_build_returns_every_prelinearised_byte():
+    """Every UNORM8 weight survives the pre-linearised copy: the sRGB encode of the UNORM16 value
+    lands 0.023 of a byte from the intended byte at most (far inside the 0.5 - 0.28 margin that
+    Unreal's table converter leaves), and the alpha index is untouched."""
+    from bonevat.engines.unreal import prelinearized_colors
+
+    b = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 4, axis=1)
+    got = unreal._vertex_color(prelinearized_colors(b))
+    assert np.array_equal(np.round(got * 255.0), b.astype(np.float32))
+    plain = unreal._vertex_color(b)
+    assert len(np.unique(np.round(plain[:, 0] * 255.0))) < 256  # the bake's own bytes collide
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_unity_include_on_gltfasts_import_matches_the_decoder(cesium, mode):
+    _gpu()
+    files = read_bake(cesium[mode])
+    pos, nrm = _worst(files, _compile("unity", cesium[mode]), unity.import_bake(files))
+    assert pos <= POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
+
+
+def test_unity_without_the_profile_or_in_a_gamma_project_fails(cesium, tmp_path):
+    """The same import read by the generic HLSL library (rows top-down, v as stored, glTF axes) is
+    wrong; UnityGLTF in a Gamma colour-space project converts COLOR_0 and destroys the weights."""
+    _gpu()
+    files = read_bake(cesium["lbs"])
+    generic = (cesium["lbs"] / "shaders" / "bonevat.hlsl").read_text()
+    as_include = (
+        "#define BV_TEXTURE_PARAMETER 1\n"
+        + generic
+        + "\nvoid BonevatSkin_float(UnityTexture2D b, float3 p, float3 n, float3 t, float4 c, float2 u1,"
+        " float2 u2, float4 play, float time, out float3 sp, out float3 sn, out float3 st)\n"
+        "{ bv_skin(b.tex, p, n, t, c, u1, u2, (int)(play.x + 0.5), bv_clip_time(time, play.y, play.z),"
+        " play.w > 0.5, sp, sn, st); }\n"
+    )
+    from bonevat.gpu.spirv import compile_hlsl
+
+    plain = compile_hlsl(unity.kernel(as_include), "main")
+    assert _worst(files, plain, unity.import_bake(files), normals=False)[0] > 0.01
+    gamma = unity.import_bake(files, gamma_colour_space_unitygltf=True)
+    assert _worst(files, _compile("unity", cesium["lbs"]), gamma, normals=False)[0] > 100 * POSITION_REL
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_godot_shader_on_godots_import_matches_the_decoder(cesium, mode):
+    _gpu()
+    files = read_bake(cesium[mode])
+    pos, nrm = _worst(files, _compile("godot", cesium[mode]), godot.import_bake(files))
+    assert pos <= POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
+
+
+def test_godot_mesh_compression_keeps_the_indices_and_costs_one_position_step(cesium):
+    """Godot's default mesh compression: UV2 in 16 bits (the indices come back within 0.0625 and the
+    shader rounds them), positions in 16-bit fractions of each surface's box, so a vertex moves by
+    less than box / 65535 before skinning, which the bones' rotation keeps and their scale s
+    stretches: the skinned error stays within s · 1/65535 of the diagonal, plus the GPU's 1e-5."""
+    _gpu()
+    files = read_bake(cesium["lbs"])
+    code = _compile("godot", cesium["lbs"])
+    assert np.abs(files.meshes[0][1][0].uv1).max() > 1.0  # the scaled packing is the one taken
+    scale = float(np.abs(files.texture.image[..., 3]).max())  # lbs: texel 0's w is the bone's scale
+    pos, _ = _worst(files, code, godot.import_bake(files, compression=True), normals=False)
+    assert pos <= max(scale, 1.0) / 65535.0 + POSITION_REL, pos
+    destroyed, _ = _worst(files, code, godot.import_bake(files, hdr_as_srgb=True), normals=False)
+    assert destroyed > 0.01, destroyed
+
+
+def test_godot_rule_set_translates_the_whole_emitted_shader(cesium):
+    """Every rule of the .gdshader → GLSL rule set applies to the emitted shader, and nothing that
+    only Godot's language has is left for glslang to see."""
+    text = (cesium["lbs"] / "shaders" / "godot" / "bonevat.gdshader").read_text()
+    glsl, hits = godot.to_glsl(text)
+    assert all(hits), list(zip([r[2] for r in godot.RULES], hits, strict=True))
+    assert not [token for token in godot.GODOT_ONLY if token in glsl]
+
+
+def test_every_profile_is_recorded_with_the_conventions_its_shader_uses(cesium):
+    meta = json.loads((cesium["lbs"] / "bonevat.json").read_text())
+    by_name = {e["name"]: e for e in meta["engines"]}
+    assert tuple(by_name) == engine_names()
+    for engine in by_name.values():
+        for f in engine["files"]:
+            assert (cesium["lbs"] / f).is_file(), f
+    defines = {
+        "unreal": "shaders/unreal/Bonevat.ush",
+        "unity": "shaders/unity/Bonevat.hlsl",
+        "godot": "shaders/godot/bonevat.gdshader",
+    }
+    for name, path in defines.items():
+        text = (cesium["lbs"] / path).read_text()
+        top = by_name[name]["row_origin"] == "top"
+        assert f"#define BV_ROW_ORIGIN_TOP {int(top)}" in text, name
+        flipped = by_name[name]["uv_v"] == "flipped"
+        assert (f"#define BV_UV_FLIP_V {int(flipped)}" in text) or (not flipped and name == "godot"), name
+    assert by_name["unreal"]["files"][-1].endswith("CesiumMan.glb")
+    assert by_name["three"]["files"] == ["shaders/bonevat.glsl", "shaders/bonevat_three.js"]
+
+
+def test_bake_refuses_in_one_line_what_a_named_engine_cannot_hold(tmp_path, capsys):
+    out = tmp_path / "u16"
+    args = ["bake", str(asset("CesiumMan")), "-o", str(out), "--weight-bits", "16"]
+    assert main([*args, "--engine", "unreal"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "8-bit vertex colours" in err[0] and "CesiumMan.glb" in err[0], err
+    assert not out.exists()
+    assert main([*args, "--engine", "nosuch"]) == 2
+    assert "unknown engine 'nosuch'" in capsys.readouterr().err
+    assert main([*args, "--engine", "unity,three"]) == 0  # these keep 16-bit colours
+    notes = capsys.readouterr().err
+    assert "Unity import:" in notes and "Unreal" not in notes
+    meta = json.loads((out / "bonevat.json").read_text())
+    assert [e["name"] for e in meta["engines"]] == ["unity", "three"]
+    assert not (out / "shaders" / "unreal").exists()
+
+
+def test_a_default_bake_leaves_out_the_engines_that_cannot_hold_it(tmp_path, capsys):
+    from bonevat.engines import check_engines
+    from bonevat.errors import InputError
+
+    assert main(["bake", str(asset("CesiumMan")), "-o", str(tmp_path / "b"), "--weight-bits", "16"]) == 0
+    err = capsys.readouterr().err
+    assert "no Unreal Engine shaders" in err and "no Godot shaders" in err
+    meta = json.loads((tmp_path / "b" / "bonevat.json").read_text())
+    refused = {e["name"] for e in meta["engines"] if e.get("refused")}
+    assert refused == {"unreal", "godot"}
+    # a skeleton over 128 bones needs TEXCOORD_2, which Unreal's glTF reader drops
+    with pytest.raises(InputError, match="TEXCOORD_2"):
+        check_engines(("unreal",), "wide11", 8, "lbs", "big.glb")
+    notes = check_engines(("godot", "unity"), "wide11", 8, "lbs", "big.glb")
+    assert notes and all(n.code == "engine-import" and not n.loss for n in notes)
+    with pytest.raises(InputError, match="no engine profile"):
+        check_engines(("unity",), "compact7", 8, "vertex", "big.glb")
