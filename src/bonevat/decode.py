@@ -298,3 +298,22 @@ def evaluate(
                 nrm_out.append(nrm)
     pos = np.concatenate(pos_out).astype(np.float32)
     return pos, (np.concatenate(nrm_out).astype(np.float32) if normals else None)
+
+
+# --- motionvectors ---
+
+
+def evaluate_motion(
+    files, clip: int, t: float, dt: float, loop: bool = True, interpolate: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (V, 3) float32 at time t and at the previous frame's time t − dt, for motion
+    vectors (TAA, TSR, motion blur): the decoder at each time, nothing else.
+
+    The previous time plays like any other: looping wraps it modulo the period (t − dt < 0 lands
+    at the end of the loop), clamping holds it at the clip's ends. The shaders' bv_skin_motion
+    shares the influence unpacking, the pivots and, when both times fall in the same frame
+    interval, the texel fetches; the result is this.
+    """
+    now, _ = evaluate(files, clip, t, loop=loop, interpolate=interpolate)
+    previous, _ = evaluate(files, clip, t - dt, loop=loop, interpolate=interpolate)
+    return now, previous

@@ -113,3 +113,111 @@ void main(uint3 id : SV_DispatchThreadID)
 }}
 """
     return decl + "\n" + specialize("hlsl", meta) + main
+
+
+# --- motionvectors ---
+#: Motion kernels (bv_skin_motion): the uniform is two vec4s, ``(time, clip, loop, count)`` and
+#: ``(dt, 0, 0, 0)`` (each member 16-byte aligned, so every language lays it out alike); bindings 7..10
+#: are the position, previous position, normal and tangent outputs.
+MOTION_OUTPUTS = ("out_pos", "out_prev", "out_nrm", "out_tan")
+
+
+def wgsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
+    lib = specialize("wgsl", meta)
+    if not interpolate:
+        lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    decl = "\n".join(
+        [
+            "struct Params { time: f32, clip: f32, do_loop: f32, count: f32, dt: vec4<f32> }",
+            "@group(0) @binding(0) var<uniform> params: Params;",
+            "@group(0) @binding(1) var bv_bones: texture_2d<f32>;",
+        ]
+        + [
+            f"@group(0) @binding({2 + i}) var<storage, read> {n}: array<vec4<f32>>;"
+            for i, n in enumerate(INPUTS)
+        ]
+        + [
+            f"@group(0) @binding({7 + i}) var<storage, read_write> {n}: array<vec4<f32>>;"
+            for i, n in enumerate(MOTION_OUTPUTS)
+        ]
+    )
+    main = f"""
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let i = gid.x;
+    if (i >= u32(params.count)) {{
+        return;
+    }}
+    let s = bv_skin_motion(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+                           i32(params.clip), params.time, params.dt.x, params.do_loop > 0.5);
+    out_pos[i] = vec4<f32>(s.position, 1.0);
+    out_prev[i] = vec4<f32>(s.previous_position, 1.0);
+    out_nrm[i] = vec4<f32>(s.normal, 0.0);
+    out_tan[i] = vec4<f32>(s.tangent, in_tan[i].w);
+}}
+"""
+    return decl + "\n" + lib + main
+
+
+def glsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
+    decl = "\n".join(
+        [
+            "#version 450",
+            "#extension GL_EXT_samplerless_texture_functions : require",
+            f"layout(local_size_x = {WORKGROUP}) in;",
+            "layout(set = 0, binding = 0) uniform Params { vec4 params; vec4 motion; };",
+            "layout(set = 0, binding = 1) uniform texture2D bv_bones;",
+        ]
+        + [
+            f"layout(set = 0, binding = {2 + i}, std430) readonly buffer B{i} {{ vec4 {n}[]; }};"
+            for i, n in enumerate(INPUTS)
+        ]
+        + [
+            f"layout(set = 0, binding = {7 + i}, std430) buffer O{i} {{ vec4 {n}[]; }};"
+            for i, n in enumerate(MOTION_OUTPUTS)
+        ]
+        + [f"#define BV_INTERPOLATE {int(interpolate)}"]
+    )
+    main = """
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= uint(params.w)) return;
+    vec3 p, pp, n, t;
+    bv_skin_motion(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+                   int(params.y), params.x, motion.x, params.z > 0.5, p, pp, n, t);
+    out_pos[i] = vec4(p, 1.0);
+    out_prev[i] = vec4(pp, 1.0);
+    out_nrm[i] = vec4(n, 0.0);
+    out_tan[i] = vec4(t, in_tan[i].w);
+}
+"""
+    return decl + "\n" + specialize("glsl", meta) + main
+
+
+def hlsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
+    decl = "\n".join(
+        [
+            "cbuffer Params : register(b0) { float4 params; float4 motion; };",
+            "Texture2D<float4> bv_bones : register(t1);",
+        ]
+        + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
+        + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(MOTION_OUTPUTS)]
+        + [f"#define BV_INTERPOLATE {int(interpolate)}"]
+    )
+    main = f"""
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint)params.w)
+        return;
+    float3 p, pp, n, t;
+    bv_skin_motion(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+                   (int)params.y, params.x, motion.x, params.z > 0.5, p, pp, n, t);
+    out_pos[i] = float4(p, 1.0);
+    out_prev[i] = float4(pp, 1.0);
+    out_nrm[i] = float4(n, 0.0);
+    out_tan[i] = float4(t, in_tan[i].w);
+}}
+"""
+    return decl + "\n" + specialize("hlsl", meta) + main

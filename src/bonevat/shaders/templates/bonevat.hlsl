@@ -179,3 +179,133 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
     out_normal = normalize(n);
     out_tangent = normalize(tg);
 }
+
+// --- motionvectors ---
+// Motion vectors (TAA, TSR, motion blur): the vertex skinned at t and at the previous frame's time
+// t - dt, in one call. The influences and the pivots are read once; when both times fall in the
+// same frame interval (the same rows: dt uniform, so every vertex takes the same branch) one pair
+// of fetches serves both times with their two blend fractions, else the previous rows are fetched.
+
+// One texel of a bone at both times: rows (row_a, row_b) at u now, (prev_a, prev_b) at prev_u before.
+void bv_texel_motion(BV_TEXTURE_IN int row_a, int row_b, float u, int prev_a, int prev_b, float prev_u,
+                     int bone, int k, out float4 now, out float4 prev)
+{
+    float4 a = bv_fetch(BV_TEXTURE row_a, bone, k);
+    float4 pa = a;
+    if (prev_a != row_a)
+        pa = bv_fetch(BV_TEXTURE prev_a, bone, k);
+#if BV_INTERPOLATE
+    float4 b = bv_fetch(BV_TEXTURE row_b, bone, k);
+    float4 pb = b;
+    if (prev_a != row_a)
+        pb = bv_fetch(BV_TEXTURE prev_b, bone, k);
+    now = lerp(a, b, u);
+    prev = lerp(pa, pb, prev_u);
+#else
+    now = a;
+    prev = pa;
+#endif
+}
+
+// The per-influence point of each mode, as bv_skin computes it.
+//#if lbs
+float3 bv_lbs_point(float4 motion, float4 q, float3 pivot, float3 position)
+{
+    return motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz;
+}
+//#endif
+//#if matrix
+float3 bv_matrix_point(float4 r0, float4 r1, float4 r2, float3 pivot, float3 position)
+{
+    float3 l = position - pivot;
+    return float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w);
+}
+//#endif
+//#if dqs
+float3 bv_dqs_point(float4 br, float4 bd, float3 position)
+{
+    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+}
+//#endif
+
+// bv_skin at clip-local time t, plus the position at t - dt (the previous frame's clip time).
+void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float4 color, float2 uv1,
+                    float2 uv2, int clip, float t, float dt, bool do_loop,
+                    out float3 out_position, out float3 out_previous_position, out float3 out_normal,
+                    out float3 out_tangent)
+{
+    int4 bones;
+    float4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+    int row_a, row_b, prev_a, prev_b;
+    float u, prev_u;
+    bv_frame(clip, t, do_loop, row_a, row_b, u);
+    bv_frame(clip, t - dt, do_loop, prev_a, prev_b, prev_u);
+    float3 p = 0.0, pp = 0.0, n = 0.0, tg = 0.0;
+//#if lbs
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float w = weights[i];
+        float4 motion, prev_motion, q, prev_q;
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 0, motion, prev_motion);
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 1, q, prev_q);
+        q *= rsqrt(dot(q, q));
+        prev_q *= rsqrt(dot(prev_q, prev_q));
+        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * bv_lbs_point(motion, q, pivot, position);
+        pp += w * bv_lbs_point(prev_motion, prev_q, pivot, position);
+        n += w * bv_rotate(q, normal);
+        tg += w * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float w = weights[i];
+        float4 r0, r1, r2, s0, s1, s2;
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 0, r0, s0);
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 1, r1, s1);
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 2, r2, s2);
+        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * bv_matrix_point(r0, r1, r2, pivot, position);
+        pp += w * bv_matrix_point(s0, s1, s2, pivot, position);
+        n += w * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += w * float3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    float4 real0, prev_real0, dual0, prev_dual0;
+    bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 0, real0, prev_real0);
+    bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 1, dual0, prev_dual0);
+    float4 br = weights[0] * real0, bd = weights[0] * dual0;
+    float4 pbr = weights[0] * prev_real0, pbd = weights[0] * prev_dual0;
+    [unroll] for (int i = 1; i < 4; ++i)
+    {
+        float4 real, prev_real, dual, prev_dual;
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 0, real, prev_real);
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 1, dual, prev_dual);
+        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
+        float pw = dot(prev_real, prev_real0) < 0.0 ? -weights[i] : weights[i];
+        br += w * real;
+        bd += w * dual;
+        pbr += pw * prev_real;
+        pbd += pw * prev_dual;
+    }
+    float inv = rsqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+    float pinv = rsqrt(dot(pbr, pbr));
+    pbr *= pinv;
+    pbd *= pinv;
+    p = bv_dqs_point(br, bd, position);
+    pp = bv_dqs_point(pbr, pbd, position);
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    out_position = p;
+    out_previous_position = pp;
+    out_normal = normalize(n);
+    out_tangent = normalize(tg);
+}

@@ -156,3 +156,128 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
 //#endif
     return BvSkinned(p, normalize(n), normalize(tg));
 }
+
+// --- motionvectors ---
+// Motion vectors (TAA, TSR, motion blur): the vertex skinned at t and at the previous frame's time
+// t - dt, in one call. The influences and the pivots are read once; when both times fall in the
+// same frame interval (the same rows: dt uniform, so every vertex takes the same branch) one pair
+// of fetches serves both times with their two blend fractions, else the previous rows are fetched.
+
+struct BvSkinnedMotion {
+    position: vec3<f32>,
+    previous_position: vec3<f32>,
+    normal: vec3<f32>,
+    tangent: vec3<f32>,
+}
+
+struct BvTexelMotion {
+    now: vec4<f32>,
+    prev: vec4<f32>,
+}
+
+// One texel of a bone at both times: frame fr now, frame pf before.
+fn bv_texel_motion(fr: BvFrame, pf: BvFrame, bone: i32, k: i32) -> BvTexelMotion {
+    let a = bv_fetch(fr.row_a, bone, k);
+    var pa = a;
+    if (pf.row_a != fr.row_a) {
+        pa = bv_fetch(pf.row_a, bone, k);
+    }
+    if (!BV_INTERPOLATE) {
+        return BvTexelMotion(a, pa);
+    }
+    let b = bv_fetch(fr.row_b, bone, k);
+    var pb = b;
+    if (pf.row_a != fr.row_a) {
+        pb = bv_fetch(pf.row_b, bone, k);
+    }
+    return BvTexelMotion(mix(a, b, fr.u), mix(pa, pb, pf.u));
+}
+
+// The per-influence point of each mode, as bv_skin computes it.
+//#if lbs
+fn bv_lbs_point(motion: vec4<f32>, q: vec4<f32>, pivot: vec3<f32>, position: vec3<f32>) -> vec3<f32> {
+    return motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz;
+}
+//#endif
+//#if matrix
+fn bv_matrix_point(r0: vec4<f32>, r1: vec4<f32>, r2: vec4<f32>, pivot: vec3<f32>, position: vec3<f32>) -> vec3<f32> {
+    let l = position - pivot;
+    return vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w);
+}
+//#endif
+//#if dqs
+fn bv_dqs_point(br: vec4<f32>, bd: vec4<f32>, position: vec3<f32>) -> vec3<f32> {
+    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+}
+//#endif
+
+// bv_skin at clip-local time t, plus the position at t - dt (the previous frame's clip time).
+fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
+                  uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, dt: f32, do_loop: bool) -> BvSkinnedMotion {
+    let bones = bv_bones_of(color, uv1, uv2);
+    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    let fr = bv_frame(clip, t, do_loop);
+    let pf = bv_frame(clip, t - dt, do_loop);
+    var p = vec3<f32>(0.0);
+    var pp = vec3<f32>(0.0);
+    var n = vec3<f32>(0.0);
+    var tg = vec3<f32>(0.0);
+//#if lbs
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let w = weights[i];
+        let motion = bv_texel_motion(fr, pf, bone, 0);
+        let qs = bv_texel_motion(fr, pf, bone, 1);
+        let q = qs.now * inverseSqrt(dot(qs.now, qs.now));
+        let prev_q = qs.prev * inverseSqrt(dot(qs.prev, qs.prev));
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * bv_lbs_point(motion.now, q, pivot, position);
+        pp += w * bv_lbs_point(motion.prev, prev_q, pivot, position);
+        n += w * bv_rotate(q, normal);
+        tg += w * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let w = weights[i];
+        let r0 = bv_texel_motion(fr, pf, bone, 0);
+        let r1 = bv_texel_motion(fr, pf, bone, 1);
+        let r2 = bv_texel_motion(fr, pf, bone, 2);
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += w * bv_matrix_point(r0.now, r1.now, r2.now, pivot, position);
+        pp += w * bv_matrix_point(r0.prev, r1.prev, r2.prev, pivot, position);
+        n += w * vec3<f32>(dot(r0.now.xyz, normal), dot(r1.now.xyz, normal), dot(r2.now.xyz, normal));
+        tg += w * vec3<f32>(dot(r0.now.xyz, tangent), dot(r1.now.xyz, tangent), dot(r2.now.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    let real0 = bv_texel_motion(fr, pf, bones[0], 0);
+    let dual0 = bv_texel_motion(fr, pf, bones[0], 1);
+    var br = weights[0] * real0.now;
+    var bd = weights[0] * dual0.now;
+    var pbr = weights[0] * real0.prev;
+    var pbd = weights[0] * dual0.prev;
+    for (var i = 1; i < 4; i++) {
+        let real = bv_texel_motion(fr, pf, bones[i], 0);
+        let dual = bv_texel_motion(fr, pf, bones[i], 1);
+        let w = select(weights[i], -weights[i], dot(real.now, real0.now) < 0.0);  // antipodality fix vs the first
+        let pw = select(weights[i], -weights[i], dot(real.prev, real0.prev) < 0.0);
+        br += w * real.now;
+        bd += w * dual.now;
+        pbr += pw * real.prev;
+        pbd += pw * dual.prev;
+    }
+    let inv = inverseSqrt(dot(br, br));
+    br = br * inv;
+    bd = bd * inv;
+    let pinv = inverseSqrt(dot(pbr, pbr));
+    pbr = pbr * pinv;
+    pbd = pbd * pinv;
+    p = bv_dqs_point(br, bd, position);
+    pp = bv_dqs_point(pbr, pbd, position);
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    return BvSkinnedMotion(p, pp, normalize(n), normalize(tg));
+}

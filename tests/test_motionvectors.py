@@ -1,0 +1,150 @@
+"""Motion vectors: bv_skin_motion returns the vertex at t and at the previous frame's time t − dt.
+
+The decoder's evaluate_motion is the decoder at both times; every language's bv_skin_motion runs on
+lavapipe against it, on both paths of the shared fetches (both times in one frame interval: one pair
+of fetches; in two intervals: two pairs), across loop wraps and clip ends, interpolation on and off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import asset
+from test_shaders import LANGUAGES, MODES, NORMAL_ABS, POSITION_REL, _expected_tangents, _gpu, _inputs
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import evaluate, evaluate_motion, frame_position
+from bonevat.io.bake_reader import read_bake
+from bonevat.output import write_bake
+from bonevat.shaders.compute import WORKGROUP, glsl_motion_kernel, hlsl_motion_kernel, wgsl_motion_kernel
+
+ASSETS = ("CesiumMan", "Soldier")
+
+
+@pytest.fixture(scope="module")
+def motion_bakes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("motion-bakes")
+    return {
+        (name, mode): write_bake(bake(asset(name), BakeOptions(mode=mode)), root / f"{name}-{mode}")
+        for name in ASSETS
+        for mode in MODES
+    }
+
+
+def motion_cases(rows) -> list[tuple[str, float, float, bool]]:
+    """(label, t, dt, loop) in frame units of the clip, every fraction ≥ 0.1 frame away from a frame
+    so that float32 time arithmetic cannot move a sample to the neighbouring frame."""
+    r = rows.rate
+    k = max(int(0.37 * (rows.frames - 1)), 1)
+    return [
+        ("same interval", (k + 0.7) / r, 0.4 / r, True),
+        ("two intervals", (k + 0.2) / r, 0.5 / r, True),
+        ("several frames back", (k + 0.6) / r, 2.3 / r, True),
+        ("loop wrap below 0", 0.2 / r, 0.5 / r, True),
+        ("clamped below 0", 0.2 / r, 0.5 / r, False),
+        ("loop wrap past the period", rows.period + 0.1 / r, 0.3 / r, True),
+        ("clamped past the end", rows.duration + 0.3 / r, 0.5 / r, False),
+        ("clamped past the end, same frame", rows.duration + 0.6 / r, 0.2 / r, False),
+    ]
+
+
+def _shared_rows(rows, t, dt, loop) -> bool:
+    """Whether both times fall in the same frame interval (the shaders' one-pair path)."""
+    a, _, _ = frame_position(rows, t, loop)
+    pa, _, _ = frame_position(rows, t - dt, loop)
+    return int(a) == int(pa)
+
+
+def test_motion_cases_reach_both_paths_and_both_wraps(motion_bakes):
+    """The cases are what their labels say, on every clip with frames to move between."""
+    for name in ASSETS:
+        files = read_bake(motion_bakes[name, "lbs"])
+        for rows in files.texture.clips:
+            if rows.frames < 4:
+                continue
+            cases = {label: (t, dt, loop) for label, t, dt, loop in motion_cases(rows)}
+            shared = {label: _shared_rows(rows, *c) for label, c in cases.items()}
+            assert shared["same interval"] and shared["clamped below 0"], shared
+            assert shared["clamped past the end, same frame"], shared
+            assert not shared["two intervals"] and not shared["several frames back"], shared
+            assert not shared["loop wrap below 0"] and not shared["loop wrap past the period"], shared
+            assert not shared["clamped past the end"], shared
+            t, dt, _ = cases["loop wrap below 0"]
+            assert t - dt < 0 < t
+            a, _, _ = frame_position(rows, t - dt, True)
+            assert int(a) >= rows.frames - 2  # wrapped to the end of the loop
+
+
+def test_evaluate_motion_is_the_decoder_at_the_previous_time(motion_bakes):
+    files = read_bake(motion_bakes["CesiumMan", "lbs"])
+    rows = files.texture.clips[0]
+    r = rows.rate
+    for loop in (True, False):
+        for interpolate in (True, False):
+            now, prev = evaluate_motion(files, 0, 0.2 / r, 0.5 / r, loop=loop, interpolate=interpolate)
+            assert np.array_equal(now, evaluate(files, 0, 0.2 / r, loop=loop, interpolate=interpolate)[0])
+            at = rows.period - 0.3 / r if loop else 0.0
+            want, _ = evaluate(files, 0, at, loop=loop, interpolate=interpolate)
+            diag = files.meta["meshes"]["items"][0]["diagonal"]
+            # the wrapped time differs from t − dt mod period by float64 rounding only
+            assert np.abs(prev - want).max() <= 1e-6 * diag
+            if loop:  # (clamped: CesiumMan holds its first pose over frames 0 and 1)
+                assert np.abs(prev - now).max() > 1e-3 * diag  # the figure is a real motion
+
+
+def _compile(language, meta, interpolate):
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    if language == "wgsl":
+        return wgsl_motion_kernel(meta, interpolate)
+    if language == "glsl":
+        return compile_glsl(glsl_motion_kernel(meta, interpolate))
+    return compile_hlsl(hlsl_motion_kernel(meta, interpolate), "main")
+
+
+@pytest.mark.parametrize("interpolate", [True, False], ids=["interp", "nointerp"])
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", ASSETS)
+def test_motion_shaders_match_the_decoder_on_lavapipe(motion_bakes, name, mode, interpolate):
+    """Position, previous position, normal and tangent of bv_skin_motion, every language, against
+    the decoder at t and t − dt, within the tolerances of bv_skin's own parity test."""
+    _gpu()
+    from bonevat.gpu.compute import run_compute
+
+    files = read_bake(motion_bakes[name, mode])
+    meta = files.meta
+    inputs = _inputs(files)
+    count = len(inputs[0])
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
+    has_normal = np.linalg.norm(inputs[1][:, :3], axis=1) > 0.5
+    has_tangent = np.linalg.norm(inputs[2][:, :3], axis=1) > 0.5
+    moved = 0.0
+    for language in LANGUAGES:
+        code = _compile(language, meta, interpolate)
+        for ci, rows in enumerate(files.texture.clips):
+            for label, t, dt, loop in motion_cases(rows):
+                uniform = np.array([t, ci, float(loop), count, dt, 0, 0, 0], np.float32).tobytes()
+                pos, prev, nrm, tan = run_compute(
+                    code,
+                    "main",
+                    storage_in=inputs,
+                    storage_out=[((count, 4), np.float32)] * 4,
+                    uniform=uniform,
+                    texture=image,
+                    workgroups=-(-count // WORKGROUP),
+                )
+                want_p, want_prev = evaluate_motion(files, ci, t, dt, loop=loop, interpolate=interpolate)
+                _, want_n = evaluate(files, ci, t, loop=loop, interpolate=interpolate, normals=True)
+                where = f"{language} {meta['clips'][ci]['name']} {label} t={t:.4f} dt={dt:.4f}"
+                rel = np.linalg.norm(pos[:, :3] - want_p, axis=1) / diag
+                assert rel.max() <= POSITION_REL, (where, "position", rel.max())
+                rel = np.linalg.norm(prev[:, :3] - want_prev, axis=1) / diag
+                assert rel.max() <= POSITION_REL, (where, "previous position", rel.max())
+                assert np.abs(nrm[has_normal, :3] - want_n[has_normal]).max() <= NORMAL_ABS, where
+                if has_tangent.any():
+                    want_t = _expected_tangents(files, ci, t, loop, interpolate)
+                    assert np.abs(tan[has_tangent, :3] - want_t[has_tangent]).max() <= NORMAL_ABS, where
+                moved = max(moved, float((np.linalg.norm(want_prev - want_p, axis=1) / diag).max()))
+    # the previous positions are not the current ones: a kernel returning p(t) twice fails above
+    assert moved > 1000 * POSITION_REL
