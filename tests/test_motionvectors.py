@@ -34,7 +34,7 @@ def motion_bakes(tmp_path_factory):
 def motion_cases(rows) -> list[tuple[str, float, float, bool]]:
     """(label, t, dt, loop) in frame units of the clip, every fraction ≥ 0.1 frame away from a frame
     so that float32 time arithmetic cannot move a sample to the neighbouring frame."""
-    r = rows.rate
+    r = rows.rate if rows.rate > 0 else 30.0  # a one-frame clip (Soldier's TPose) shows its pose at any time
     k = max(int(0.37 * (rows.frames - 1)), 1)
     return [
         ("same interval", (k + 0.7) / r, 0.4 / r, True),
@@ -148,3 +148,51 @@ def test_motion_shaders_match_the_decoder_on_lavapipe(motion_bakes, name, mode, 
                 moved = max(moved, float((np.linalg.norm(want_prev - want_p, axis=1) / diag).max()))
     # the previous positions are not the current ones: a kernel returning p(t) twice fails above
     assert moved > 1000 * POSITION_REL
+
+
+def test_shader_stats_motion_fetches_share_one_pair_within_an_interval(motion_bakes):
+    """From compiled SPIR-V, fetches along the cheapest and the dearest path of bv_skin_motion: in
+    one frame interval exactly bv_skin's (one pair of frames and the pivots serve both times), in
+    two the previous frames' texels on top (pivots still once); and the committed table shows them."""
+    _gpu()
+    import json
+
+    from conftest import ROOT
+
+    from bonevat.encode.layout import TEXEL_LAYOUTS
+    from bonevat.shaders.stats import motion_stats, shader_stats
+
+    metas = {m: json.loads((motion_bakes["CesiumMan", m] / "bonevat.json").read_text()) for m in MODES}
+    skin = {(r["shader"], r["language"], r["interpolation"]): r["fetches"] for r in shader_stats(metas)}
+    committed = (ROOT / "docs" / "shader-stats.md").read_text()
+    rows = motion_stats(metas)
+    assert len(rows) == 2 * 2 * len(MODES)
+    for r in rows:
+        mode = r["shader"].split()[1]
+        spec = TEXEL_LAYOUTS[mode]
+        frames = 2 if r["interpolation"] else 1
+        assert r["fetches_shared"] == skin[f"bonevat {mode}", r["language"], r["interpolation"]], r
+        assert r["fetches_shared"] == 4 * (spec.texels_per_bone * frames + spec.pivot), r
+        assert r["fetches_two"] == 4 * (2 * spec.texels_per_bone * frames + spec.pivot), r
+        line = f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | "
+        assert line + f"{r['fetches_shared']} | {r['fetches_two']} |" in committed, r
+
+
+def test_path_fetches_sees_a_branch(tmp_path):
+    """path_fetches counts per path, not per module: a fetch behind a branch is on one path only."""
+    _gpu()
+    from bonevat.gpu.spirv import compile_glsl
+    from bonevat.shaders.stats import path_fetches
+
+    src = """#version 450
+#extension GL_EXT_samplerless_texture_functions : require
+layout(set = 0, binding = 1) uniform texture2D tex;
+layout(set = 0, binding = 0) uniform U { vec4 u; };
+layout(location = 0) out vec4 o;
+void main() {
+    vec4 a = texelFetch(tex, ivec2(0, 0), 0);
+    if (u.x > 0.5) a += texelFetch(tex, ivec2(int(u.y), 1), 0) * texelFetch(tex, ivec2(int(u.z), 2), 0);
+    o = a;
+}
+"""
+    assert path_fetches(compile_glsl(src, stage="frag")) == (1, 3)

@@ -391,6 +391,10 @@ def shader_stats_cmd(write_to):
             for m in ("lbs", "matrix", "dqs")
         }
     table = stats_table(shader_stats(metas))
+    from bonevat.shaders.stats import motion_stats, motion_table
+
+    table += "\n\nMotion vectors (bv_skin_motion: the vertex at t and at t − dt):\n\n"
+    table += motion_table(motion_stats(metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")

@@ -127,3 +127,150 @@ def stats_table(rows: list[dict]) -> str:
             f"{r['fetches']} | {r['instructions']} |"
         )
     return "\n".join(lines)
+
+
+# --- motionvectors ---
+GLSL_MOTION_MAIN = """
+layout(location = 0) in vec3 position; layout(location = 1) in vec3 normal;
+layout(location = 2) in vec4 tangent; layout(location = 3) in vec4 color;
+layout(location = 4) in vec2 uv1; layout(location = 5) in vec2 uv2;
+layout(set = 0, binding = 0) uniform Play { vec4 play; vec4 motion; };  // time, start, speed, clip; dt
+layout(location = 0) out vec3 v_normal;
+layout(location = 1) out vec3 v_tangent;
+layout(location = 2) out vec3 v_previous;
+void main() {
+    vec3 p, pp, n, t;
+    bv_skin_motion(position, normal, tangent.xyz, color, uv1, uv2, int(play.w),
+                   bv_clip_time(play.x, play.y, play.z), motion.x, true, p, pp, n, t);
+    v_normal = n;
+    v_tangent = t;
+    v_previous = pp;
+    gl_Position = vec4(p, 1.0);
+}
+"""
+
+HLSL_MOTION_MAIN = """
+cbuffer Play : register(b0) { float4 play; float4 motion; };
+struct Out { float4 position : SV_Position; float3 normal : NORMAL; float3 tangent : TANGENT;
+             float3 previous : TEXCOORD0; };
+Out main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
+         float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2)
+{
+    Out o;
+    float3 p, pp, n, t;
+    bv_skin_motion(position, normal, tangent.xyz, color, uv1, uv2, (int)play.w,
+                   bv_clip_time(play.x, play.y, play.z), motion.x, true, p, pp, n, t);
+    o.position = float4(p, 1.0);
+    o.normal = n;
+    o.tangent = t;
+    o.previous = pp;
+    return o;
+}
+"""
+
+_OP_LABEL, _OP_BRANCH, _OP_BRANCH_CONDITIONAL, _OP_SWITCH = 248, 249, 250, 251
+_OP_EXITS = {252, 253, 254, 255, 4416}  # Kill, Return, ReturnValue, Unreachable, TerminateInvocation
+
+
+def path_fetches(spirv: bytes) -> tuple[int, int]:
+    """(fewest, most) texel fetches along the paths through a module's one function, after
+    inlining and unrolling (``spirv-opt --loop-unroll -O``): the fetches a vertex executes on its
+    cheapest and on its dearest branch. Raises ValueError for a module whose control flow is not a
+    single loop-free function."""
+    from bonevat.gpu.spirv import _words, optimize_spirv
+
+    words = _words(optimize_spirv(spirv, unroll=True))
+    fetches: dict[int, int] = {}
+    succ: dict[int, list[int]] = {}
+    order: list[int] = []
+    functions, block, i = 0, None, 5
+    while i < len(words):
+        length, opcode = words[i] >> 16, words[i] & 0xFFFF
+        functions += opcode == 54
+        if opcode == _OP_LABEL:
+            block = words[i + 1]
+            order.append(block)
+            fetches[block], succ[block] = 0, []
+        elif block is not None:
+            if opcode == OP_IMAGE_FETCH:
+                fetches[block] += 1
+            elif opcode == _OP_BRANCH:
+                succ[block] = [words[i + 1]]
+            elif opcode == _OP_BRANCH_CONDITIONAL:
+                succ[block] = [words[i + 2], words[i + 3]]
+            elif opcode == _OP_SWITCH:
+                succ[block] = [words[i + 2], *words[i + 4 : i + length : 2]]
+            if opcode in (_OP_BRANCH, _OP_BRANCH_CONDITIONAL, _OP_SWITCH) or opcode in _OP_EXITS:
+                block = None
+        i += length
+    if functions != 1:
+        raise ValueError(f"expected one function after inlining, found {functions}")
+    memo: dict[int, tuple[int, int]] = {}
+    visiting: set[int] = set()
+
+    def walk(b: int) -> tuple[int, int]:
+        if b in memo:
+            return memo[b]
+        if b in visiting:
+            raise ValueError("the control flow has a loop left after unrolling")
+        visiting.add(b)
+        ends = [walk(s) for s in succ[b]] or [(0, 0)]
+        visiting.discard(b)
+        memo[b] = (fetches[b] + min(e[0] for e in ends), fetches[b] + max(e[1] for e in ends))
+        return memo[b]
+
+    return walk(order[0])
+
+
+def _glsl_motion(meta: dict, interpolate: bool) -> bytes:
+    from bonevat.gpu.spirv import compile_glsl
+
+    head = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+    head += "#extension GL_EXT_control_flow_attributes : require\n#define BV_UNROLL [[unroll]]\n"
+    head += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+    head += f"#define BV_INTERPOLATE {int(interpolate)}\n"
+    return compile_glsl(head + specialize("glsl", meta) + GLSL_MOTION_MAIN, stage="vert")
+
+
+def _hlsl_motion(meta: dict, interpolate: bool) -> bytes:
+    from bonevat.gpu.spirv import compile_hlsl
+
+    head = f"Texture2D<float4> bv_bones : register(t1);\n#define BV_INTERPOLATE {int(interpolate)}\n"
+    return compile_hlsl(head + specialize("hlsl", meta) + HLSL_MOTION_MAIN, "main", stage="vert")
+
+
+def motion_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
+    """Rows of the motion-vector cost table (bv_skin_motion): {shader, language, interpolation,
+    fetches_shared (both times in one frame interval), fetches_two (in two), instructions}."""
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        for interpolate in (True, False):
+            for language, build in (("GLSL", _glsl_motion), ("HLSL", _hlsl_motion)):
+                spirv = build(meta, interpolate)
+                shared, two = path_fetches(spirv)
+                _, instructions = _measure(spirv)
+                rows.append(
+                    {
+                        "shader": f"bonevat {mode} motion",
+                        "language": language,
+                        "interpolation": interpolate,
+                        "fetches_shared": shared,
+                        "fetches_two": two,
+                        "instructions": instructions,
+                    }
+                )
+    return rows
+
+
+def motion_table(rows: list[dict]) -> str:
+    lines = [
+        "| shader | language | frame interpolation | fetches / vertex, t and t − dt in one frame interval "
+        "| fetches / vertex, in two | SPIR-V instructions |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | "
+            f"{r['fetches_shared']} | {r['fetches_two']} | {r['instructions']} |"
+        )
+    return "\n".join(lines)
