@@ -196,3 +196,25 @@ void main() {
 }
 """
     assert path_fetches(compile_glsl(src, stage="frag")) == (1, 3)
+
+
+def test_eval_cli_writes_the_previous_positions(motion_bakes, tmp_path):
+    """``bonevat eval --previous DT``: the last three columns are the decoder at t − dt."""
+    from click.testing import CliRunner
+
+    from bonevat.cli import cli
+
+    folder = motion_bakes["CesiumMan", "lbs"]
+    files = read_bake(folder)
+    name = files.meta["clips"][0]["name"]
+    for extra, loop in (([], True), (["--clamp"], False)):
+        out = tmp_path / f"e{len(extra)}.npy"
+        args = ["eval", str(folder), "--clip", name, "--time", "0.01", "--previous", "0.02", "--normals"]
+        res = CliRunner().invoke(cli, args + extra + ["-o", str(out)])
+        assert res.exit_code == 0, res.output
+        got = np.load(out)
+        now, prev = evaluate_motion(files, 0, 0.01, 0.02, loop=loop)
+        assert got.shape == (len(now), 9)
+        assert np.array_equal(got[:, :3], now) and np.array_equal(got[:, 6:], prev)
+        _, nrm = evaluate(files, 0, 0.01, loop=loop, normals=True)
+        assert np.array_equal(got[:, 3:6], nrm)

@@ -252,7 +252,8 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
     "--output",
     required=True,
     type=click.Path(dir_okay=False),
-    help="Where to write the .npy array: (V, 3) float32 positions, (V, 6) with --normals.",
+    help="Where to write the .npy array: (V, 3) float32 positions, (V, 6) with --normals; --previous "
+    "appends 3 columns.",
 )
 @click.option("--normals", is_flag=True, help="Append the skinned normals: columns 3..5.")
 @click.option("--clamp", is_flag=True, help="Clamp time to the clip instead of looping.")
@@ -262,7 +263,15 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
     show_default=True,
     help="Blend the neighbouring frames, as the shaders do by default.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
+@click.option(
+    "--previous",
+    "dt",
+    type=float,
+    default=None,
+    help="Also the positions at TIME − DT, the previous frame's time (motion vectors; looping wraps, "
+    "--clamp clamps): the last 3 columns.",
+)
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, dt):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
@@ -274,6 +283,11 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
         files, files.clip_index(clip), t, loop=not clamp, interpolate=interpolate, normals=normals
     )
     out = np.concatenate([pos, nrm], axis=1) if normals else pos
+    if dt is not None:
+        from bonevat.decode import evaluate_motion
+
+        _, previous = evaluate_motion(files, files.clip_index(clip), t, dt, not clamp, interpolate)
+        out = np.concatenate([out, previous], axis=1)
     np.save(output, out.astype(np.float32))
     click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
 
