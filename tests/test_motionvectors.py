@@ -218,3 +218,40 @@ def test_eval_cli_writes_the_previous_positions(motion_bakes, tmp_path):
         assert np.array_equal(got[:, :3], now) and np.array_equal(got[:, 6:], prev)
         _, nrm = evaluate(files, 0, 0.01, loop=loop, normals=True)
         assert np.array_equal(got[:, 3:6], nrm)
+
+
+def test_verify_reports_the_velocity_error_against_the_rig(motion_bakes):
+    """verify's velocity figure, recomputed from the public pieces: the decoder's evaluate_motion
+    (clamped, as verify plays) against the rig skinned per the glTF spec at t and t − dt."""
+    from bonevat.combine import combine
+    from bonevat.decode import skin_matrices
+    from bonevat.sample import sample_deltas
+    from bonevat.verify import VELOCITY_DT, _mesh_vertices, report_text, verify
+
+    folder = motion_bakes["CesiumMan", "lbs"]
+    report = verify(folder, midpoints=False)
+    d = report.to_dict()
+    assert d["velocity"]["dt"] == VELOCITY_DT and d["velocity"]["unit"] == "mesh diagonals per second"
+    assert "velocity (motion vectors, dt = 1/60 s)" in report_text(report)
+    files = read_bake(folder)
+    character = combine([asset("CesiumMan")])
+    (mv,) = _mesh_vertices(files, character)
+    clip = character.scene.clips[0]
+    rows = files.texture.clips[0]
+    times = np.arange(rows.frames) / rows.rate
+    prev_times = np.clip(times - VELOCITY_DT, 0.0, clip.duration)
+    rig = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, sample_deltas(character, clip, times))
+    rig_prev = skin_matrices(
+        mv.positions64, mv.src_bones, mv.src_weights, sample_deltas(character, clip, prev_times)
+    )
+    err = []
+    for k, t in enumerate(times):
+        now, prev = evaluate_motion(files, 0, t, VELOCITY_DT, loop=False)
+        err.append(np.linalg.norm((now - prev) - (rig[k] - rig_prev[k]), axis=-1) / VELOCITY_DT)
+    rel = np.concatenate(err) / mv.diagonal
+    # both sides are float32 decodes of the same texels (≤ a few ulps, 1e-6 of the diagonal), the
+    # difference of two of them divided by dt
+    slack = 2 * 1e-6 / VELOCITY_DT
+    assert abs(d["velocity"]["velocity_max_rel"] - rel.max()) <= slack
+    assert abs(d["velocity"]["velocity_p99_rel"] - np.percentile(rel, 99)) <= slack
+    assert rel.max() > 100 * slack  # the figure measures something: the bake's interpolation at t − dt

@@ -48,6 +48,9 @@ SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision
 DEFAULT_TOLERANCE = 2e-3
 P99_SHARE = 0.25
 WORST = 5
+#: Motion vectors: the velocity (p(t) − p(t − dt)) / dt of the bake against the rig's at the sampled
+#: frames, dt one frame at 60 Hz; its error is reported in mesh diagonals per second (informative).
+VELOCITY_DT = 1.0 / 60.0
 
 
 @dataclass
@@ -83,6 +86,9 @@ class Figures:
     normal_p99_deg: float
     normal_mean_deg: float
     sources: dict[str, float]
+    #: velocity error, mesh diagonals per second (sampled frames only; see VELOCITY_DT)
+    velocity_max_rel: float | None = None
+    velocity_p99_rel: float | None = None
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items()}
@@ -119,6 +125,7 @@ class ClipReport:
             "max_error": max(f.max_error for f in figs),
             "normal_max_deg": max(f.normal_max_deg for f in figs),
             "sources": {s: max(f.sources[s] for f in figs) for s in SOURCES},
+            **_velocity(figs),
         }
 
 
@@ -164,6 +171,11 @@ class VerifyReport:
             "p99_rel_error": o["p99_rel_error"],
             "sources": o.get("sources", {}),
             "midpoints": self.overall("midpoints"),
+            "velocity": {
+                "dt": VELOCITY_DT,
+                "unit": "mesh diagonals per second",
+                **_velocity([m.frames for c in self.clips for m in c.meshes]),
+            },
             "blender": self.blender,
             "usd": self.usd,
             "clips": [
@@ -186,6 +198,17 @@ class VerifyReport:
                 for c in self.clips
             ],
         }
+
+
+def _velocity(figs) -> dict:
+    """The largest velocity figures of ``figs``: {velocity_max_rel, velocity_p99_rel} or {}."""
+    figs = [f for f in figs if f.velocity_max_rel is not None]
+    if not figs:
+        return {}
+    return {
+        "velocity_max_rel": max(f.velocity_max_rel for f in figs),
+        "velocity_p99_rel": max(f.velocity_p99_rel for f in figs),
+    }
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -228,6 +251,7 @@ class _MeshStream:
         self.errors_at_worst = np.zeros(vertices)
         self.positions_at_worst = np.zeros((vertices, 3), dtype=np.float32)
         self.reference: list[np.ndarray] | None = [] if keep_reference else None
+        self.verr: SampleStats | None = None  # velocity errors, at the sampled frames only
 
     def add(self, first: int, err: np.ndarray, steps: list[np.ndarray], gpu, ref, nerr) -> None:
         """Errors err : (T, V) of times first.. first + T, the steps' (T, V), decoded positions gpu
@@ -264,6 +288,8 @@ class _MeshStream:
             normal_p99_deg=n.percentile() if n else 0.0,
             normal_mean_deg=n.mean() if n else 0.0,
             sources={s: self.steps[s] / max(self.diag, 1e-30) for s in SOURCES},
+            velocity_max_rel=self.verr.maximum(scaled=True) if self.verr else None,
+            velocity_p99_rel=self.verr.percentile(scaled=True) if self.verr else None,
         )
 
 
@@ -416,6 +442,21 @@ def verify(
                     mode, frame_texels32[a], frame_texels32[b], u[:, None, None, None].astype(np.float32)
                 )
                 cof = _normal_matrices(deltas) if any(has_normals) else None
+                if label == "frames":  # the same chain at t − dt (clamped to the clip, as verify plays)
+                    tp = np.clip(tt - VELOCITY_DT, 0.0, clip.duration)
+                    deltas_p = sample_deltas(character, clip, clip.start + tp)
+                    pa, pb, pu = frame_position(rows, tp, loop=False)
+                    prev_args = (
+                        deltas_p,
+                        encode(deltas_p, pivots64)[0],
+                        blend(mode, frame_texels64[pa], frame_texels64[pb], pu[:, None, None, None]),
+                        blend(
+                            mode,
+                            frame_texels32[pa],
+                            frame_texels32[pb],
+                            pu[:, None, None, None].astype(np.float32),
+                        ),
+                    )
                 for mi, mv in enumerate(meshes):
                     states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
                     if mode == "dqs":
@@ -432,6 +473,18 @@ def verify(
                         nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, cof)
                         nerr = _angle_deg(n5.astype(np.float64), nref)
                     streams[mi].add(t0, err, steps, states[5], states[0], nerr)
+                    if label == "frames":
+                        prev, _ = _chain(mode, mv, *prev_args, pivots64, pivots32)
+                        ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
+                        verr = (
+                            np.linalg.norm((states[5] - prev[5]) - (states[ref] - prev[ref]), axis=-1)
+                            / VELOCITY_DT
+                        )
+                        if streams[mi].verr is None:
+                            streams[mi].verr = SampleStats(
+                                verr.shape[1] * len(times), divisor=max(streams[mi].diag, 1e-30)
+                            )
+                        streams[mi].verr.add(verr)
             results[label] = streams
         mesh_reports = []
         for mi, mv in enumerate(meshes):
@@ -631,6 +684,13 @@ def report_text(report: VerifyReport) -> str:
         lines.append(
             f"  reference vs UsdSkel: max {u['max_rel_error']:.2e} of the diagonal (tolerance "
             f"{u['tolerance']:.0e}) over {u['times']} sampled frames"
+        )
+    v = d["velocity"]
+    if "velocity_max_rel" in v:
+        lines.append(
+            f"  velocity (motion vectors, dt = 1/{1 / v['dt']:.0f} s): error max "
+            f"{v['velocity_max_rel']:.2e}, "
+            f"p99 {v['velocity_p99_rel']:.2e} mesh diagonals per second at the sampled frames (informative)"
         )
     verdict = "PASS" if report.passed else "FAIL"
     lines.append(
