@@ -255,3 +255,85 @@ def test_verify_reports_the_velocity_error_against_the_rig(motion_bakes):
     assert abs(d["velocity"]["velocity_max_rel"] - rel.max()) <= slack
     assert abs(d["velocity"]["velocity_p99_rel"] - np.percentile(rel, 99)) <= slack
     assert rel.max() > 100 * slack  # the figure measures something: the bake's interpolation at t − dt
+
+
+GLSL_MOTION_VERTEX = """
+{ins}
+{out}
+void main() {{
+    vec3 p, pp, n, t;
+    bv_skin_motion(position, normal, tangent.xyz, color, uv1, uv2, 0, 0.25, 1.0 / 60.0, true, p, pp, n, t);
+    v_previous = pp + 0.0 * (n + t);
+    gl_Position = vec4(p, 1.0);
+}}
+"""
+
+HLSL_MOTION_VERTEX = """
+float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
+            float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2,
+            out float3 previous : TEXCOORD0) : SV_Position
+{
+    float3 p, n, t;
+    bv_skin_motion(BV_TEXTURE position, normal, tangent.xyz, color, uv1, uv2, 0, 0.25, 1.0 / 60.0, true,
+                   p, previous, n, t);
+    return float4(p + 0.0 * (n + t), 1.0);
+}
+"""
+
+WGSL_MOTION_VERTEX = """
+struct VsOut { @builtin(position) position: vec4<f32>, @location(0) previous: vec3<f32> }
+@vertex
+fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) tangent: vec4<f32>,
+      @location(3) color: vec4<f32>, @location(4) uv1: vec2<f32>, @location(5) uv2: vec2<f32>) -> VsOut {
+    let s = bv_skin_motion(position, normal, tangent.xyz, color, uv1, uv2, 0, 0.25, 1.0 / 60.0, true);
+    return VsOut(vec4<f32>(s.position, 1.0), s.previous_position);
+}
+"""
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_emitted_motion_shaders_compile_as_engines_use_them(motion_bakes, tmp_path, mode):
+    """bv_skin_motion in the shipped files: GLSL 4.50 and GLSL ES 3.00 vertex stages, HLSL with the
+    texture global and as a parameter (BV_TEXTURE_PARAMETER, as the engine profiles include it),
+    and WGSL through wgpu's compiler."""
+    _gpu()
+    import json
+    import shutil
+    import subprocess
+
+    from bonevat.gpu.compute import compile_wgsl
+    from bonevat.gpu.spirv import compile_hlsl
+
+    out = motion_bakes["Soldier", mode]
+    meta = json.loads((out / "bonevat.json").read_text())
+    folder = out / meta["shaders"]["folder"]
+    glsl = (folder / meta["shaders"]["glsl"]).read_text()
+    names = ["vec3 position", "vec3 normal", "vec4 tangent", "vec4 color", "vec2 uv1", "vec2 uv2"]
+    heads = {
+        "450": "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+        "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n",
+        "es300": "#version 300 es\nprecision highp float;\nprecision highp int;\n"
+        "uniform highp sampler2D bv_bones;\n",
+    }
+    for version, head in heads.items():
+        es = version == "es300"
+        ins = "\n".join(f"{'' if es else f'layout(location = {i}) '}in {n};" for i, n in enumerate(names))
+        vout = "out vec3 v_previous;" if es else "layout(location = 0) out vec3 v_previous;"
+        path = tmp_path / f"motion_{version}.vert"
+        path.write_text(head + glsl + GLSL_MOTION_VERTEX.format(ins=ins, out=vout))
+        cmd = [
+            shutil.which("glslangValidator"),
+            *([] if es else ["-V", "-o", str(tmp_path / "m.spv")]),
+            str(path),
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, (version, proc.stdout + proc.stderr)
+    hlsl = (folder / meta["shaders"]["hlsl"]).read_text()
+    compile_hlsl(
+        "Texture2D<float4> bv_bones : register(t1);\n" + hlsl + HLSL_MOTION_VERTEX, "main", stage="vert"
+    )
+    param = "#define BV_TEXTURE_PARAMETER 1\nTexture2D<float4> tex : register(t1);\n" + hlsl
+    param += HLSL_MOTION_VERTEX.replace("bv_skin_motion(BV_TEXTURE ", "bv_skin_motion(tex, ")
+    compile_hlsl(param, "main", stage="vert")
+    wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
+    compile_wgsl("@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + wgsl + WGSL_MOTION_VERTEX)
