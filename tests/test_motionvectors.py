@@ -337,3 +337,39 @@ def test_emitted_motion_shaders_compile_as_engines_use_them(motion_bakes, tmp_pa
     compile_hlsl(param, "main", stage="vert")
     wgsl = (folder / meta["shaders"]["wgsl"]).read_text()
     compile_wgsl("@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + wgsl + WGSL_MOTION_VERTEX)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_motion_position_is_bv_skins_bit_for_bit_on_lavapipe(motion_bakes, mode):
+    """bv_skin_motion's current position, normal and tangent are bv_skin's: the same expressions in
+    the same order on the same texels (the helpers are inlined), so lavapipe's compiler emits the
+    same arithmetic; bv_skin is left as it was."""
+    _gpu()
+    from test_shaders import _compile as skin_compile
+
+    from bonevat.gpu.compute import run_compute
+
+    files = read_bake(motion_bakes["Soldier", mode])
+    meta = files.meta
+    inputs = _inputs(files)
+    n = len(inputs[0])
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    for language in LANGUAGES:
+        for interpolate in (True, False):
+            kw = dict(storage_in=inputs, texture=image, workgroups=-(-n // WORKGROUP))
+            skin = run_compute(
+                skin_compile(language, meta, interpolate),
+                "main",
+                storage_out=[((n, 4), np.float32)] * 3,
+                uniform=np.array([0.41, 1, 1, n], np.float32).tobytes(),
+                **kw,
+            )
+            motion = run_compute(
+                _compile(language, meta, interpolate),
+                "main",
+                storage_out=[((n, 4), np.float32)] * 4,
+                uniform=np.array([0.41, 1, 1, n, 1 / 60, 0, 0, 0], np.float32).tobytes(),
+                **kw,
+            )
+            for a, b in zip(skin, (motion[0], motion[2], motion[3]), strict=True):
+                assert np.array_equal(a, b, equal_nan=True), (language, interpolate)  # no tangents: NaN
