@@ -320,6 +320,22 @@ def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_int
     return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5
 
 
+def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pivots64, pivots32):
+    """The two states of :func:`_chain` that the velocity figure reads, (T, V, 3) each: the decoded
+    positions (S5) and the reference (the rig S0; for dqs S3, dual quaternion skinning of the rig)."""
+    skin = SKINNERS[mode]
+    if mode == "vertex":
+        v = slice(mv.first, mv.first + len(mv.positions64))
+        s5, _ = skin(mv.positions32, None, None, None, texels_interp32[..., v, :, :])
+    else:
+        s5, _ = skin(mv.positions32, None, mv.bones, mv.weights32, texels_interp32, pivots32)
+    if mode == "dqs":
+        ref, _ = skin(mv.positions64, None, mv.bones, mv.weights32.astype(np.float64), texels_t, pivots64)
+    else:
+        ref = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+    return s5.astype(np.float64), ref
+
+
 def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
     items = files.meta["meshes"]["items"]
     layout = files.meta["meshes"]["influences"]["layout"]
@@ -442,14 +458,13 @@ def verify(
                     mode, frame_texels32[a], frame_texels32[b], u[:, None, None, None].astype(np.float32)
                 )
                 cof = _normal_matrices(deltas) if any(has_normals) else None
-                if label == "frames":  # the same chain at t − dt (clamped to the clip, as verify plays)
+                if label == "frames":  # the bake and the rig at t − dt (clamped to the clip, as verify plays)
                     tp = np.clip(tt - VELOCITY_DT, 0.0, clip.duration)
                     deltas_p = sample_deltas(character, clip, clip.start + tp)
                     pa, pb, pu = frame_position(rows, tp, loop=False)
                     prev_args = (
                         deltas_p,
-                        encode(deltas_p, pivots64)[0],
-                        blend(mode, frame_texels64[pa], frame_texels64[pb], pu[:, None, None, None]),
+                        encode(deltas_p, pivots64)[0] if mode == "dqs" else None,
                         blend(
                             mode,
                             frame_texels32[pa],
@@ -474,10 +489,10 @@ def verify(
                         nerr = _angle_deg(n5.astype(np.float64), nref)
                     streams[mi].add(t0, err, steps, states[5], states[0], nerr)
                     if label == "frames":
-                        prev, _ = _chain(mode, mv, *prev_args, pivots64, pivots32)
+                        bake_p, ref_p = _previous_pair(mode, mv, *prev_args, pivots64, pivots32)
                         ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
                         verr = (
-                            np.linalg.norm((states[5] - prev[5]) - (states[ref] - prev[ref]), axis=-1)
+                            np.linalg.norm((states[5] - bake_p) - (states[ref] - ref_p), axis=-1)
                             / VELOCITY_DT
                         )
                         if streams[mi].verr is None:
