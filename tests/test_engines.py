@@ -113,7 +113,8 @@ def test_unreal_custom_node_on_unreals_import_matches_the_decoder(cesium, mode):
 def test_unreal_needs_its_own_glb_and_an_hdr_texture(cesium):
     """The bake's own GLB through Unreal's sRGB colour build merges weights (183 of 256 bytes stay
     distinct): the positions move by far more than the bound, which is why the profile writes a
-    pre-linearised copy. An 8-bit texture (VectorDisplacementmap) destroys the transforms."""
+    pre-linearised copy. An 8-bit texture (VectorDisplacementmap) destroys the transforms, and so do
+    lightmap UVs generated into channel 1."""
     _gpu()
     files = read_bake(cesium["lbs"])
     code = _compile("unreal", cesium["lbs"])
@@ -121,6 +122,8 @@ def test_unreal_needs_its_own_glb_and_an_hdr_texture(cesium):
     assert plain > 100 * POSITION_REL, plain
     eight_bit = unreal.import_bake(files, _unreal_glb(cesium["lbs"]), compression="VectorDisplacementmap")
     assert _worst(files, code, eight_bit, outputs=2, normals=False)[0] > 0.01
+    lightmap = unreal.import_bake(files, _unreal_glb(cesium["lbs"]), generate_lightmap_uvs=True)
+    assert _worst(files, code, lightmap, outputs=2, normals=False)[0] > 0.01
 
 
 def test_unreals_colour_build_returns_every_prelinearised_byte():

@@ -18,6 +18,8 @@ Steps, as Epic's source does them:
   lies more than 0.28 of a byte from a rounding boundary (every pre-linearised colour: 0.023 at most).
 - UVs: FAccessor::GetVec2Array copies (no V flip); only TEXCOORD_0 and TEXCOORD_1 are read
   (GLTFPrimitive); the static mesh stores UVs as FVector2DHalf unless Use Full Precision UVs.
+  Generate Lightmap UVs (on by default in the static mesh build settings) writes an unwrap into
+  UV channel 1, where TEXCOORD_1 landed: simulated as fractions in 0..1 (the destructive case).
 """
 
 from __future__ import annotations
@@ -44,7 +46,11 @@ def _vertex_color(color_int: np.ndarray) -> np.ndarray:
 
 
 def import_bake(
-    files, glb_meshes=None, compression: str | None = None, full_precision_uvs: bool = False
+    files,
+    glb_meshes=None,
+    compression: str | None = None,
+    full_precision_uvs: bool = False,
+    generate_lightmap_uvs: bool = False,
 ) -> Imported:
     """``files`` (read_bake) as Unreal holds it; ``glb_meshes``: the meshes of the GLB imported (the
     profile's ``shaders/unreal/<name>.glb``), default the bake's own; ``compression``: the texture's
@@ -72,6 +78,10 @@ def import_bake(
         uv2=np.zeros_like(verts.uv2),  # TEXCOORD_2 is not read
     )
     steps += ["positions (x, z, y) × 100", "COLOR_0 → FColor (sRGB RGB)", "UVs as half floats"]
+    if generate_lightmap_uvs:  # the build's lightmap unwrap, written to UV channel 1: fractions of 0..1
+        rng = np.random.default_rng(1)
+        v = v.replace(uv1=rng.random(v.uv1.shape, dtype=np.float32))
+        steps.append("Generate Lightmap UVs into channel 1")
     return Imported(tex, v, lambda p: _swap(np.asarray(p)) / SCALE, steps, lambda d: _swap(np.asarray(d)))
 
 

@@ -5,7 +5,9 @@ The skinning library is the bake's GLSL library carried into Godot's shading lan
 :data:`RULES` (Godot's language is GLSL ES 3.00 with its own declarations), so the math is the one
 the lavapipe parity tests run. What Godot's import does, as the profile assumes (docs/engines/godot.md
 cites each): the EXR's first scanline is texel row 0; TEXCOORD_1 becomes UV2 and TEXCOORD_2 CUSTOM0;
-vertex colours are RGBA8; UVs are 32-bit floats only with the mesh compression disabled.
+vertex colours are RGBA8 (UNORM8 weights survive exactly); the default mesh compression stores UV2 in
+16 bits (the packed integers come back within 0.0625, which the shader's rounding absorbs) and
+positions in 16-bit fractions of each surface's box.
 """
 
 from __future__ import annotations
@@ -57,13 +59,17 @@ ENGINE = Engine(
     row_origin="top",
     uv_v="kept",
     color_bits=8,
-    uv_storage="32-bit float with Force Disable Compression (compressed: 16-bit, indices destroyed)",
+    uv_storage="32-bit float with Force Disable Compression; compressed, 16 bits scaled by 2·max|v|, "
+    "within 0.0625 of the packed integers, which the shader rounds",
     second_index_set="CUSTOM0",
     texture_format={"half": "Lossless (RGBAH)", "float": "Lossless (RGBAF)"},
     import_rules=(
-        "the GLB with Meshes > Force Disable Compression on (the default compression stores UV2 in "
-        "16 bits and destroys the packed bone indices)",
-        "the bone texture with Compress > Mode Lossless and Mipmaps off (VRAM Compressed is BC6H)",
+        "the GLB with Meshes > Light Baking other than Static Lightmaps (it unwraps a new UV2 over the "
+        "packed bone indices); Force Disable Compression keeps the positions exact (the default "
+        "compression moves them by up to 1/65535 of each surface's box)",
+        "the bone texture with Compress > Mode Lossless, Mipmaps off, Detect 3D > Compress To "
+        "Disabled (else the first 3D material using it re-imports it VRAM Compressed, BC6H), "
+        "HDR as sRGB off",
     ),
     files=files,
 )

@@ -63,7 +63,10 @@ ENGINE = Engine(
         "the bone texture with Compression Settings HDR (or HDR F32 for float bakes), sRGB off, "
         "Mip Gen Settings NoMipmaps (HDR Compressed is BC6H, VectorDisplacementmap 8-bit: both destroy "
         "the transforms)",
-        "the GLB with Nanite's Lerp UVs off (it filters the packed bone indices)",
+        "shaders/unreal/<name>.glb, not the bake's own GLB (its COLOR_0 is pre-linearised for the "
+        "static-mesh build's sRGB colour conversion)",
+        "the mesh with Generate Lightmap UVs off, or a Destination Lightmap Index other than 1 (the "
+        "generated lightmap UVs overwrite UV channel 1, the packed bone indices)",
     ),
     files=files,
     mesh_colors=prelinearized_colors,
