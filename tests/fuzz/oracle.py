@@ -302,11 +302,12 @@ def output_failures(out: Path) -> list[Failure]:
                 )
         except bonevat.BonevatError as exc:
             fails.append(Failure("partial-output", f"{exr.name} unreadable: {exc}"))
-    for glb in out.glob("*.glb"):
+    for glb in out.rglob("*.glb"):  # the bake's GLB and an engine profile's own copy (shaders/unreal/)
         bad = glb_nonfinite(glb.read_bytes())
         if bad:
             fails.append(Failure("nonfinite", f"{glb.name}: " + "; ".join(bad[:5]), "meshes.glb"))
-    for shader in (out / "shaders").glob("*") if (out / "shaders").is_dir() else ():
+    shaders = (out / "shaders").rglob("*") if (out / "shaders").is_dir() else ()
+    for shader in (f for f in shaders if f.is_file() and f.suffix != ".glb"):
         hit = NONFINITE_WORD.search(shader.read_text(errors="replace"))
         if hit:
             fails.append(Failure("nonfinite", f"{shader.name}: {hit.group()!r}", f"shaders/{shader.suffix}"))
