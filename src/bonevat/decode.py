@@ -266,16 +266,24 @@ def skin_matrices(
 
 
 def evaluate(
-    files, clip: int, t: float, loop: bool = True, interpolate: bool = True, normals: bool = False
+    files,
+    clip: int,
+    t: float,
+    loop: bool = True,
+    interpolate: bool = True,
+    normals: bool = False,
+    texels: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Skinned positions (V, 3) float32 of every encoded vertex, meshes in metadata order, at
     time t (seconds from the clip's start), and the normals (V, 3) when asked.
 
     ``files`` is a :class:`bonevat.io.bake_reader.BakeFiles`: the decoder reads only the bake.
+    ``texels`` : the pose to skin with instead of the clip's at t (see :func:`evaluate_blend`).
     """
     tex = files.texture
     layout = files.meta["meshes"]["influences"]["layout"]
-    texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
+    if texels is None:
+        texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
     pos_out, nrm_out = [], []
     first = 0
     for _, prims in files.meshes:
@@ -298,3 +306,68 @@ def evaluate(
                 nrm_out.append(nrm)
     pos = np.concatenate(pos_out).astype(np.float32)
     return pos, (np.concatenate(nrm_out).astype(np.float32) if normals else None)
+
+
+# --- crossfade ---
+
+
+def blend_poses(mode: str, a: np.ndarray, b: np.ndarray, w) -> np.ndarray:
+    """Cross-fade two poses' texels (..., B, T, 4): A at w = 0, B at w = 1, per bone.
+
+    lbs: the quaternion of B is sign-aligned to A's (q and −q are one rotation), then both texels
+    lerp: the rotation is the nlerp along the short arc (normalised where it is skinned), the pivot
+    motion and the uniform scale lerp. dqs: the dual quaternion of B (real and dual part) is
+    sign-aligned by its real part, then both lerp (dual quaternion linear blending of the two
+    poses). matrix: the 3×4 rows lerp; the blended linear part is not a rotation (it shrinks by
+    cos(θ/2) at w = ½ between rotations θ apart), see docs/shaders.md, "Cross-fades".
+    The poses are blended as stored (frame interpolation leaves them within 1 − cos(Δθ/2) of unit
+    length for a frame step Δθ), so w = 0 gives A's texels exactly.
+    """
+    dt = a.dtype
+    w = dt.type(w)
+    if mode in ("lbs", "dqs"):
+        k = 1 if mode == "lbs" else 0
+        flip = np.sum(a[..., k, :] * b[..., k, :], axis=-1) < 0  # (..., B)
+        b = b.copy()
+        if mode == "lbs":
+            b[..., 1, :] = np.where(flip[..., None], -b[..., 1, :], b[..., 1, :])
+        else:
+            b = np.where(flip[..., None, None], -b, b)
+    return a + (b - a) * w
+
+
+def pose_blend(
+    texture: BoneTexture,
+    clip_a: int,
+    t_a: float,
+    clip_b: int,
+    t_b: float,
+    w: float,
+    loop: bool = True,
+    interpolate: bool = True,
+) -> np.ndarray:
+    """(B, T, 4) texels of every bone cross-faded from clip_a at t_a (w = 0) to clip_b at t_b
+    (w = 1), as ``bv_skin_blend`` computes them: each pose as :meth:`BoneTexture.pose`, then
+    :func:`blend_poses`."""
+    a = texture.pose(clip_a, t_a, loop=loop, interpolate=interpolate)
+    b = texture.pose(clip_b, t_b, loop=loop, interpolate=interpolate)
+    return blend_poses(texture.layout.mode, a, b, w)
+
+
+def evaluate_blend(
+    files,
+    clip_a: int,
+    t_a: float,
+    clip_b: int,
+    t_b: float,
+    w: float,
+    loop: bool = True,
+    interpolate: bool = True,
+    normals: bool = False,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Skinned positions (and normals) of every encoded vertex cross-faded from clip_a at t_a to
+    clip_b at t_b by w, as :func:`evaluate` (bone modes only: the vertex baseline has no bones)."""
+    if files.texture.layout.mode not in ("lbs", "matrix", "dqs"):
+        raise ValueError("cross-fades need a bone mode (lbs, matrix, dqs)")
+    texels = pose_blend(files.texture, clip_a, t_a, clip_b, t_b, w, loop=loop, interpolate=interpolate)
+    return evaluate(files, clip_a, t_a, loop=loop, interpolate=interpolate, normals=normals, texels=texels)

@@ -113,3 +113,52 @@ void main(uint3 id : SV_DispatchThreadID)
 }}
 """
     return decl + "\n" + specialize("hlsl", meta) + main
+
+
+# --- crossfade ---
+# Kernels around bv_skin_blend: the uniform gains a second vec4 (t_b, clip_b, w, 0) after
+# (time, clip, loop, count), each member 16-byte aligned so WGSL, std140 and HLSL packing agree.
+
+
+def _swap(text: str, old: str, new: str) -> str:
+    if old not in text:
+        raise AssertionError(f"kernel text changed: {old!r} not found")
+    return text.replace(old, new)
+
+
+def wgsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+    text = wgsl_kernel(meta, interpolate, row_origin_top)
+    text = _swap(
+        text,
+        "struct Params { time: f32, clip: f32, do_loop: f32, count: f32 }",
+        "struct Params { time: f32, clip: f32, do_loop: f32, count: f32,\n"
+        "                t_b: f32, clip_b: f32, w: f32, pad: f32 }",
+    )
+    return _swap(
+        text,
+        "i32(params.clip), params.time, params.do_loop > 0.5);",
+        "i32(params.clip), params.time, i32(params.clip_b), params.t_b, params.w,\n"
+        "                    params.do_loop > 0.5);",
+    ).replace("let s = bv_skin(", "let s = bv_skin_blend(")
+
+
+def glsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+    text = glsl_kernel(meta, interpolate, row_origin_top)
+    text = _swap(text, "uniform Params { vec4 params; };", "uniform Params { vec4 params; vec4 blend; };")
+    text = _swap(text, "    bv_skin(in_pos", "    bv_skin_blend(in_pos")
+    return _swap(
+        text,
+        "int(params.y), params.x, params.z > 0.5,",
+        "int(params.y), params.x, int(blend.y), blend.x, blend.z, params.z > 0.5,",
+    )
+
+
+def hlsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+    text = hlsl_kernel(meta, interpolate, row_origin_top)
+    text = _swap(text, "{ float4 params; };", "{ float4 params; float4 blend; };")
+    text = _swap(text, "    bv_skin(in_pos", "    bv_skin_blend(in_pos")
+    return _swap(
+        text,
+        "(int)params.y, params.x, params.z > 0.5,",
+        "(int)params.y, params.x, (int)blend.y, blend.x, blend.z, params.z > 0.5,",
+    )

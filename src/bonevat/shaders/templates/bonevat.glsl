@@ -160,3 +160,84 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     out_normal = normalize(n);
     out_tangent = normalize(tg);
 }
+
+// --- crossfade ---
+// Cross-fade between two clips: pose A (clip_a at t_a) and pose B (clip_b at t_b) are blended per
+// bone with weight w (0: A, 1: B) before skinning, as bonevat.decode.pose_blend does.
+// lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
+// dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
+// matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
+vec4 bv_pose_mix(int a0, int a1, float ua, int b0, int b1, float ub, float w, int bone, int k) {
+    return mix(bv_texel(a0, a1, ua, bone, k), bv_texel(b0, b1, ub, bone, k), w);
+}
+
+void bv_skin_blend(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
+                   int clip_a, float t_a, int clip_b, float t_b, float w, bool loop,
+                   out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    ivec4 bones;
+    vec4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+    int a0, a1, b0, b1;
+    float ua, ub;
+    bv_frame(clip_a, t_a, loop, a0, a1, ua);
+    bv_frame(clip_b, t_b, loop, b0, b1, ub);
+    vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
+//#if lbs
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        float wi = weights[i];
+        vec4 motion = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 0);  // D(pivot) - pivot, uniform scale
+        vec4 qa = bv_texel(a0, a1, ua, bone, 1);
+        vec4 qb = bv_texel(b0, b1, ub, bone, 1);
+        if (dot(qa, qb) < 0.0) qb = -qb;  // the short arc
+        vec4 q = mix(qa, qb, w);
+        q *= inversesqrt(dot(q, q));
+        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += wi * bv_rotate(q, normal);
+        tg += wi * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        float wi = weights[i];
+        vec4 r0 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 0);
+        vec4 r1 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 1);
+        vec4 r2 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 2);
+        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        vec3 l = position - pivot;
+        p += wi * (vec3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3(r0.w, r1.w, r2.w));
+        n += wi * vec3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += wi * vec3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    vec4 br = vec4(0.0), bd = vec4(0.0), real0 = vec4(0.0);
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        vec4 ra = bv_texel(a0, a1, ua, bone, 0);
+        vec4 rb = bv_texel(b0, b1, ub, bone, 0);
+        vec4 db = bv_texel(b0, b1, ub, bone, 1);
+        if (dot(ra, rb) < 0.0) {  // the short arc: B sign-aligned to A
+            rb = -rb;
+            db = -db;
+        }
+        vec4 real = mix(ra, rb, w);
+        vec4 dual = mix(bv_texel(a0, a1, ua, bone, 1), db, w);
+        if (i == 0) real0 = real;
+        float wi = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
+        br += wi * real;
+        bd += wi * dual;
+    }
+    float inv = inversesqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    out_position = p;
+    out_normal = normalize(n);
+    out_tangent = normalize(tg);
+}

@@ -179,3 +179,92 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
     out_normal = normalize(n);
     out_tangent = normalize(tg);
 }
+
+// --- crossfade ---
+// Cross-fade between two clips: pose A (clip_a at t_a) and pose B (clip_b at t_b) are blended per
+// bone with weight w (0: A, 1: B) before skinning, as bonevat.decode.pose_blend does.
+// lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
+// dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
+// matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
+float4 bv_pose_mix(BV_TEXTURE_IN int a0, int a1, float ua, int b0, int b1, float ub, float w, int bone, int k)
+{
+    return lerp(bv_texel(BV_TEXTURE a0, a1, ua, bone, k), bv_texel(BV_TEXTURE b0, b1, ub, bone, k), w);
+}
+
+void bv_skin_blend(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float4 color, float2 uv1,
+                   float2 uv2, int clip_a, float t_a, int clip_b, float t_b, float w, bool do_loop,
+                   out float3 out_position, out float3 out_normal, out float3 out_tangent)
+{
+    int4 bones;
+    float4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+    int a0, a1, b0, b1;
+    float ua, ub;
+    bv_frame(clip_a, t_a, do_loop, a0, a1, ua);
+    bv_frame(clip_b, t_b, do_loop, b0, b1, ub);
+    float3 p = 0.0, n = 0.0, tg = 0.0;
+//#if lbs
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float wi = weights[i];
+        float4 motion = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 0);  // D(pivot) - pivot, scale
+        float4 qa = bv_texel(BV_TEXTURE a0, a1, ua, bone, 1);
+        float4 qb = bv_texel(BV_TEXTURE b0, b1, ub, bone, 1);
+        if (dot(qa, qb) < 0.0)
+            qb = -qb;  // the short arc
+        float4 q = lerp(qa, qb, w);
+        q *= rsqrt(dot(q, q));
+        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
+        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += wi * bv_rotate(q, normal);
+        tg += wi * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float wi = weights[i];
+        float4 r0 = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 0);
+        float4 r1 = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 1);
+        float4 r2 = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 2);
+        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
+        float3 l = position - pivot;
+        p += wi * (float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w));
+        n += wi * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += wi * float3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    float4 br = 0.0, bd = 0.0, real0 = 0.0;
+    [unroll] for (int i = 0; i < 4; ++i)
+    {
+        int bone = bones[i];
+        float4 ra = bv_texel(BV_TEXTURE a0, a1, ua, bone, 0);
+        float4 rb = bv_texel(BV_TEXTURE b0, b1, ub, bone, 0);
+        float4 db = bv_texel(BV_TEXTURE b0, b1, ub, bone, 1);
+        if (dot(ra, rb) < 0.0)  // the short arc: B sign-aligned to A
+        {
+            rb = -rb;
+            db = -db;
+        }
+        float4 real = lerp(ra, rb, w);
+        float4 dual = lerp(bv_texel(BV_TEXTURE a0, a1, ua, bone, 1), db, w);
+        if (i == 0)
+            real0 = real;
+        float wi = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
+        br += wi * real;
+        bd += wi * dual;
+    }
+    float inv = rsqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    out_position = p;
+    out_normal = normalize(n);
+    out_tangent = normalize(tg);
+}

@@ -156,3 +156,82 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
 //#endif
     return BvSkinned(p, normalize(n), normalize(tg));
 }
+
+// --- crossfade ---
+// Cross-fade between two clips: pose A (clip_a at t_a) and pose B (clip_b at t_b) are blended per
+// bone with weight w (0: A, 1: B) before skinning, as bonevat.decode.pose_blend does.
+// lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
+// dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
+// matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
+fn bv_pose_mix(fa: BvFrame, fb: BvFrame, w: f32, bone: i32, k: i32) -> vec4<f32> {
+    return mix(bv_texel(fa, bone, k), bv_texel(fb, bone, k), w);
+}
+
+fn bv_skin_blend(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
+                 uv1: vec2<f32>, uv2: vec2<f32>, clip_a: i32, t_a: f32, clip_b: i32, t_b: f32, w: f32,
+                 do_loop: bool) -> BvSkinned {
+    let bones = bv_bones_of(color, uv1, uv2);
+    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    let fa = bv_frame(clip_a, t_a, do_loop);
+    let fb = bv_frame(clip_b, t_b, do_loop);
+    var p = vec3<f32>(0.0);
+    var n = vec3<f32>(0.0);
+    var tg = vec3<f32>(0.0);
+//#if lbs
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let wi = weights[i];
+        let motion = bv_pose_mix(fa, fb, w, bone, 0);  // D(pivot) - pivot, uniform scale
+        let qa = bv_texel(fa, bone, 1);
+        var qb = bv_texel(fb, bone, 1);
+        qb = select(qb, -qb, dot(qa, qb) < 0.0);  // the short arc
+        var q = mix(qa, qb, w);
+        q = q * inverseSqrt(dot(q, q));
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += wi * bv_rotate(q, normal);
+        tg += wi * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let wi = weights[i];
+        let r0 = bv_pose_mix(fa, fb, w, bone, 0);
+        let r1 = bv_pose_mix(fa, fb, w, bone, 1);
+        let r2 = bv_pose_mix(fa, fb, w, bone, 2);
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        let l = position - pivot;
+        p += wi * (vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w));
+        n += wi * vec3<f32>(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += wi * vec3<f32>(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    var br = vec4<f32>(0.0);
+    var bd = vec4<f32>(0.0);
+    var real0 = vec4<f32>(0.0);
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let ra = bv_texel(fa, bone, 0);
+        let rb = bv_texel(fb, bone, 0);
+        let db = bv_texel(fb, bone, 1);
+        let flip = dot(ra, rb) < 0.0;  // the short arc: B sign-aligned to A
+        let real = mix(ra, select(rb, -rb, flip), w);
+        let dual = mix(bv_texel(fa, bone, 1), select(db, -db, flip), w);
+        if (i == 0) {
+            real0 = real;
+        }
+        let wi = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
+        br += wi * real;
+        bd += wi * dual;
+    }
+    let inv = inverseSqrt(dot(br, br));
+    br = br * inv;
+    bd = bd * inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    return BvSkinned(p, normalize(n), normalize(tg));
+}
