@@ -243,3 +243,24 @@ def test_emitted_blend_compiles_as_engines_use_it(bakes, tmp_path, mode):
     compile_wgsl(
         "@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n" + specialize("wgsl", meta) + WGSL_VERTEX
     )
+
+
+def test_eval_blend_writes_the_decoder_cross_fade(bakes, tmp_path, capsys):
+    """``bonevat eval --blend B:tb:w`` writes evaluate_blend's positions; bad specs exit 2."""
+    from bonevat.cli import main
+
+    folder = bakes["Soldier", "lbs"]
+    files = read_bake(folder)
+    out = tmp_path / "blend.npy"
+    code = main(
+        ["eval", str(folder), "--clip", "Idle", "--time", "0.4", "--blend", "Run:1.1:0.25", "-o", str(out)]
+    )
+    assert code == 0, capsys.readouterr()
+    want, _ = evaluate_blend(files, files.clip_index("Idle"), 0.4, files.clip_index("Run"), 1.1, 0.25)
+    assert np.array_equal(np.load(out), want)
+    plain, _ = evaluate(files, files.clip_index("Idle"), 0.4)
+    assert not np.array_equal(np.load(out), plain)
+    for bad in ("Run:1.1", "Run:x:0.5", "Run:0.5:1.5", "Jump:0.5:0.5"):
+        code = main(["eval", str(folder), "--clip", "Idle", "--time", "0.4", "--blend", bad, "-o", str(out)])
+        assert code == 2, bad
+    capsys.readouterr()

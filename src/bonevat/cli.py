@@ -243,6 +243,18 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
     raise click.exceptions.Exit(0 if report.passed else 1)
 
 
+def _parse_blend(text: str) -> tuple[str, float, float]:
+    """``--blend CLIP:TIME:W`` → (clip, time, w); the clip name may itself hold colons."""
+    parts = text.rsplit(":", 2)
+    try:
+        clip, t_b, w = parts[0], float(parts[1]), float(parts[2])
+    except (IndexError, ValueError):
+        raise click.BadParameter(f"'{text}' is not CLIP:TIME:W", param_hint="--blend") from None
+    if not 0.0 <= w <= 1.0:
+        raise click.BadParameter(f"the weight {w:g} is outside 0..1", param_hint="--blend")
+    return clip, t_b, w
+
+
 @cli.command("eval")
 @click.argument("folder", type=click.Path(file_okay=False))
 @click.option("--clip", required=True, help="Clip name.")
@@ -262,17 +274,28 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
     show_default=True,
     help="Blend the neighbouring frames, as the shaders do by default.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
+@click.option(
+    "--blend",
+    default=None,
+    metavar="CLIP:TIME:W",
+    help="Cross-fade to CLIP at TIME by weight W (0: --clip, 1: CLIP), as bv_skin_blend does.",
+)
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
-    from bonevat.decode import evaluate
+    from bonevat.decode import evaluate, evaluate_blend
     from bonevat.io.bake_reader import read_bake
 
     files = read_bake(folder)
-    pos, nrm = evaluate(
-        files, files.clip_index(clip), t, loop=not clamp, interpolate=interpolate, normals=normals
-    )
+    opts = {"loop": not clamp, "interpolate": interpolate, "normals": normals}
+    if blend:
+        clip_b, t_b, w = _parse_blend(blend)
+        if files.meta["mode"] == "vertex":
+            raise click.BadParameter("a vertex-VAT bake has no bones to cross-fade", param_hint="--blend")
+        pos, nrm = evaluate_blend(files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, **opts)
+    else:
+        pos, nrm = evaluate(files, files.clip_index(clip), t, **opts)
     out = np.concatenate([pos, nrm], axis=1) if normals else pos
     np.save(output, out.astype(np.float32))
     click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
