@@ -264,3 +264,42 @@ def test_eval_blend_writes_the_decoder_cross_fade(bakes, tmp_path, capsys):
         code = main(["eval", str(folder), "--clip", "Idle", "--time", "0.4", "--blend", bad, "-o", str(out)])
         assert code == 2, bad
     capsys.readouterr()
+
+
+def _two_clip_chain(tmp_path, theta: float):
+    """Two joints along +y (1 apart), a vertex at x = 0.1 beside each, bound fully to it; clip
+    'rest' holds every joint still, clip 'bent' holds the root rotated by theta about z."""
+    from rigs import axis_angle, chain_rig
+
+    b, nodes = chain_rig(2, clip=False)
+    t = np.array([0.0, 1.0])
+    b.animation("rest", [(nodes[0], "rotation", "LINEAR", t, axis_angle([0, 0, 1], [0.0, 0.0]))])
+    b.animation("bent", [(nodes[0], "rotation", "LINEAR", t, axis_angle([0, 0, 1], [theta, theta]))])
+    path = tmp_path / "two_clips.glb"
+    path.write_bytes(b.glb())
+    return path
+
+
+#: The chain's figures in float32 (--precision float): a few ulps of coordinates ≤ 1.
+CHAIN_ABS = 1e-5
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_verify_crossfade_measures_the_known_departure_of_a_mesh_space_blend(tmp_path, mode):
+    """Halfway between the root at rest and rotated by θ, the rig (local slerp, composed) turns the
+    whole chain by θ/2. The bake blends each bone in mesh space: lbs lerps the child's pivot along
+    the chord, L(1 − cos θ/2) short of the arc; dqs blends the child's rotation about the root
+    (a dual quaternion screw) and is exact; matrix lerps the rows, cos(θ/2)·R(θ/2), which shrinks
+    each vertex v towards the origin by (1 − cos θ/2)|v|. The ends are exact."""
+    from bonevat.verify import report_text, verify
+
+    theta = 1.0
+    src = _two_clip_chain(tmp_path, theta)
+    out = write_bake(bake(src, BakeOptions(mode=mode, precision="float")), tmp_path / "bake")
+    report = verify(out, crossfade=True)
+    (pair,) = report.crossfade["pairs"]
+    chord = 1.0 - np.cos(theta / 2)
+    want = {"lbs": chord, "dqs": 0.0, "matrix": chord * np.hypot(1.0, 0.1)}[mode]  # diagonal = 1
+    assert abs(pair["weights"]["0.5"]["max_rel_error"] - want) <= CHAIN_ABS, pair
+    assert pair["ends"]["max_rel_error"] <= CHAIN_ABS
+    assert "cross-fades" in report_text(report)

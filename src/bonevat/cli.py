@@ -223,13 +223,26 @@ def blender_addon_cmd(zip_path):
     help="blender: also check the reference against Blender's importer and deformation (needs bpy); "
     "usd: against UsdSkel's own skinning of a USD source (needs usd-core).",
 )
-def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference):
+@click.option(
+    "--crossfade",
+    is_flag=True,
+    help="Also measure cross-fades (w = 0.25, 0.5, 0.75) of every pair of clips against the rig "
+    "blended joint by joint; reported, not judged.",
+)
+def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference, crossfade):
     """Measure the bake in FOLDER against its source rig. Exit 0 within tolerance, 1 if not."""
     import json
 
     from bonevat.verify import report_text, verify
 
-    report = verify(folder, source=source, tolerance=tolerance, midpoints=midpoints, reference=reference)
+    report = verify(
+        folder,
+        source=source,
+        tolerance=tolerance,
+        midpoints=midpoints,
+        reference=reference,
+        crossfade=crossfade,
+    )
     if report_dir:
         from bonevat.verify_report import write_report
 

@@ -132,6 +132,8 @@ class VerifyReport:
     mode: str = "lbs"
     #: the rig checked against UsdSkel's own skinning (``reference="usd"``)
     usd: dict | None = None
+    #: cross-fade figures (``crossfade=True``, :mod:`bonevat.verify_crossfade`); reported, not judged
+    crossfade: dict | None = None
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -166,6 +168,7 @@ class VerifyReport:
             "midpoints": self.overall("midpoints"),
             "blender": self.blender,
             "usd": self.usd,
+            **({"crossfade": self.crossfade} if self.crossfade is not None else {}),
             "clips": [
                 {
                     "name": c.name,
@@ -339,6 +342,7 @@ def verify(
     midpoints: bool = True,
     budget: int = VERTEX_FRAME_BUDGET,
     reference: str = "spec",
+    crossfade: bool = False,
 ) -> VerifyReport:
     """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input.
 
@@ -349,6 +353,8 @@ def verify(
     reference against Blender's importer and armature deformation at every sampled frame where the
     two define the curves alike (see :mod:`bonevat.reference.blender`); "usd" checks it against
     UsdSkel's own skinning of a USD source at every sampled frame (:mod:`bonevat.reference.usd`).
+
+    crossfade : also measure cross-fades between every pair of clips (:mod:`bonevat.verify_crossfade`).
     """
     if reference not in ("spec", "blender", "usd"):
         raise InputError("--reference", f"unknown reference '{reference}'", "use spec, blender or usd")
@@ -461,6 +467,12 @@ def verify(
         from bonevat.reference.usd import against_usd
 
         report.usd = against_usd(src, spec_frames, meshes, BLENDER_TOLERANCE)
+    if crossfade:
+        from bonevat.verify_crossfade import crossfade_figures
+
+        if mode == "vertex":
+            raise InputError("--crossfade", "a vertex-VAT bake has no bones to cross-fade")
+        report.crossfade = crossfade_figures(files, character, meshes, by_name)
     return report
 
 
@@ -632,6 +644,10 @@ def report_text(report: VerifyReport) -> str:
             f"  reference vs UsdSkel: max {u['max_rel_error']:.2e} of the diagonal (tolerance "
             f"{u['tolerance']:.0e}) over {u['times']} sampled frames"
         )
+    if report.crossfade is not None:
+        from bonevat.verify_crossfade import crossfade_text
+
+        lines.extend(crossfade_text(report.crossfade))
     verdict = "PASS" if report.passed else "FAIL"
     lines.append(
         f"{verdict}: max {d['max_rel_error']:.2e} (tolerance {report.tolerance:.1e}), p99 "
