@@ -303,3 +303,26 @@ def test_verify_crossfade_measures_the_known_departure_of_a_mesh_space_blend(tmp
     assert abs(pair["weights"]["0.5"]["max_rel_error"] - want) <= CHAIN_ABS, pair
     assert pair["ends"]["max_rel_error"] <= CHAIN_ABS
     assert "cross-fades" in report_text(report)
+
+
+def test_shader_stats_count_both_poses_fetches(bakes):
+    """bv_skin_blend fetches, from compiled SPIR-V, each influence's texels once per blended frame of
+    each of the two poses, plus the pivot row once; docs/shader-stats.md holds the rows."""
+    _gpu()
+    from conftest import ROOT
+
+    from bonevat.encode.layout import TEXEL_LAYOUTS
+    from bonevat.shaders.stats import crossfade_stats
+
+    metas = {m: json.loads((bakes["CesiumMan", m] / "bonevat.json").read_text()) for m in MODES}
+    rows = crossfade_stats(metas)
+    committed = (ROOT / "docs" / "shader-stats.md").read_text()
+    assert len(rows) == 12
+    for r in rows:
+        spec = TEXEL_LAYOUTS[r["shader"].split()[1]]
+        frames = 2 if r["interpolation"] else 1
+        assert r["fetches"] == 4 * (2 * spec.texels_per_bone * frames + spec.pivot), r
+        line = (
+            f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | {r['fetches']} |"
+        )
+        assert line in committed

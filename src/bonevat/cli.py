@@ -417,7 +417,7 @@ def shader_stats_cmd(write_to):
     from bonevat.bake import BakeOptions, bake
     from bonevat.demo import creature_glb
     from bonevat.io.metadata import build_metadata
-    from bonevat.shaders.stats import shader_stats, stats_table
+    from bonevat.shaders.stats import crossfade_stats, shader_stats, stats_table
 
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "creature.glb"
@@ -426,7 +426,7 @@ def shader_stats_cmd(write_to):
             m: build_metadata(bake(src, BakeOptions(mode=m)), {"texture": "", "meshes": ""})
             for m in ("lbs", "matrix", "dqs")
         }
-    table = stats_table(shader_stats(metas))
+    table = stats_table(shader_stats(metas) + crossfade_stats(metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")

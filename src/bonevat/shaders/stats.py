@@ -127,3 +127,58 @@ def stats_table(rows: list[dict]) -> str:
             f"{r['fetches']} | {r['instructions']} |"
         )
     return "\n".join(lines)
+
+
+# --- crossfade ---
+
+GLSL_BLEND_MAIN = GLSL_MAIN.replace(
+    "uniform Play { vec4 play; };  // time, start, speed, clip",
+    "uniform Play { vec4 play; vec4 fade; };  // time, start, speed, clip; start_b, speed_b, clip_b, w",
+).replace(
+    """    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, int(play.w),
+            bv_clip_time(play.x, play.y, play.z), true, p, n, t);""",
+    """    bv_skin_blend(position, normal, tangent.xyz, color, uv1, uv2, int(play.w),
+                  bv_clip_time(play.x, play.y, play.z), int(fade.z), bv_clip_time(play.x, fade.x, fade.y),
+                  fade.w, true, p, n, t);""",
+)
+HLSL_BLEND_MAIN = HLSL_MAIN.replace(
+    "cbuffer Play : register(b0) { float4 play; };",
+    "cbuffer Play : register(b0) { float4 play; float4 fade; };",
+).replace(
+    """    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, (int)play.w,
+            bv_clip_time(play.x, play.y, play.z), true, p, n, t);""",
+    """    bv_skin_blend(position, normal, tangent.xyz, color, uv1, uv2, (int)play.w,
+                  bv_clip_time(play.x, play.y, play.z), (int)fade.z, bv_clip_time(play.x, fade.x, fade.y),
+                  fade.w, true, p, n, t);""",
+)
+
+
+def crossfade_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
+    """Rows of the cost table for ``bv_skin_blend`` (shader "bonevat MODE cross-fade"), GLSL and
+    HLSL, compiled and measured as :func:`shader_stats` does."""
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    if "bv_skin_blend(" not in GLSL_BLEND_MAIN or "bv_skin_blend(" not in HLSL_BLEND_MAIN:
+        raise AssertionError("the cross-fade stats' vertex stages no longer call bv_skin_blend")
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        for interpolate in (True, False):
+            head = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+            head += "#extension GL_EXT_control_flow_attributes : require\n#define BV_UNROLL [[unroll]]\n"
+            head += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+            head += f"#define BV_INTERPOLATE {int(interpolate)}\n"
+            glsl = compile_glsl(head + specialize("glsl", meta) + GLSL_BLEND_MAIN, stage="vert")
+            head = f"Texture2D<float4> bv_bones : register(t1);\n#define BV_INTERPOLATE {int(interpolate)}\n"
+            hlsl = compile_hlsl(head + specialize("hlsl", meta) + HLSL_BLEND_MAIN, "main", stage="vert")
+            for language, spirv in (("GLSL", glsl), ("HLSL", hlsl)):
+                fetches, instructions = _measure(spirv)
+                rows.append(
+                    {
+                        "shader": f"bonevat {mode} cross-fade",
+                        "language": language,
+                        "interpolation": interpolate,
+                        "fetches": fetches,
+                        "instructions": instructions,
+                    }
+                )
+    return rows
