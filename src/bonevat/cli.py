@@ -268,6 +268,20 @@ def _parse_blend(text: str) -> tuple[str, float, float]:
     return clip, t_b, w
 
 
+def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
+    """``--fade A:B:START:LENGTH`` → (a, b, start, length); clip A's name may hold colons."""
+    if text is None:
+        return None
+    parts = text.rsplit(":", 3)
+    try:
+        a, b, start, length = parts[0], parts[1], float(parts[2]), float(parts[3])
+    except (IndexError, ValueError):
+        raise click.BadParameter(f"'{text}' is not A:B:START:LENGTH", param_hint="--fade") from None
+    if not length >= 0.0:
+        raise click.BadParameter(f"the fade length {length:g} is negative", param_hint="--fade")
+    return a, b, start, length
+
+
 @cli.command("eval")
 @click.argument("folder", type=click.Path(file_okay=False))
 @click.option("--clip", required=True, help="Clip name.")
@@ -336,7 +350,13 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend):
     is_flag=True,
     help="Three panels: the CPU-skinned rig, the bone VAT, and the rig tinted by their distance.",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare):
+@click.option(
+    "--fade",
+    default=None,
+    metavar="A:B:START:LENGTH",
+    help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
+)
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -349,8 +369,17 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare):
     except ValueError:
         raise click.BadParameter(f"{size!r} is not WIDTHxHEIGHT", param_hint="--size") from None
     options = PreviewOptions(
-        count=count, width=width, height=height, time=t, frames=frames, fps=fps, seed=seed
+        count=count,
+        width=width,
+        height=height,
+        time=t,
+        frames=frames,
+        fps=fps,
+        seed=seed,
+        fade=_parse_fade(fade),
     )
+    if compare and fade:
+        raise click.BadParameter("--fade does not combine with --compare", param_hint="--fade")
     if compare:
         from bonevat.render.compare import render_compare
 

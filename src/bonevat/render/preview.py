@@ -35,6 +35,8 @@ class PreviewOptions:
     frames: int = 1
     fps: float = 15.0
     seed: int = 0
+    #: (clip A, clip B, fade start, fade length): every instance plays A, then fades into B
+    fade: tuple[str, str, float, float] | None = None
 
 
 def preview_wgsl(meta: dict) -> str:
@@ -132,6 +134,9 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     _, device = device_and_adapter()
     mesh = mesh_buffers(files)
     offsets, playback = crowd(meta, options.count, options.seed)
+    instances = (
+        [offsets, playback] if options.fade is None else [offsets, *fade_crowd(meta, playback, options.fade)]
+    )
     usage = wgpu.BufferUsage
 
     def buffer(array, use):
@@ -139,7 +144,7 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
 
     vbufs = [buffer(mesh[name], usage.VERTEX) for name, _ in VERTEX_LAYOUT]
     ibuf = buffer(mesh["indices"], usage.INDEX)
-    inst = buffer(np.concatenate([offsets, playback], axis=1), usage.VERTEX)
+    inst = buffer(np.concatenate(instances, axis=1), usage.VERTEX)
     image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
     fmt = "rgba16float" if image.dtype == np.float16 else "rgba32float"
     tex = device.create_texture(
@@ -176,7 +181,10 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
         ],
     )
     module = device.create_shader_module(code=preview_wgsl(meta))
-    pipeline = lit_pipeline(device, module, layout, crowd_vertex_buffers(mesh))
+    buffers = crowd_vertex_buffers(mesh)
+    if options.fade is not None:
+        buffers = fade_vertex_buffers(buffers)
+    pipeline = lit_pipeline(device, module, layout, buffers, "vs_main" if options.fade is None else "vs_fade")
     target = Target(device, options.width, options.height)
     view_proj = look_at_crowd(meta, offsets, options.width / options.height)
     frames = []
@@ -228,11 +236,11 @@ def crowd_vertex_buffers(mesh: dict[str, np.ndarray]) -> list[dict]:
     return buffers
 
 
-def lit_pipeline(device, module, bind_group_layout, buffers):
+def lit_pipeline(device, module, bind_group_layout, buffers, vertex_entry: str = "vs_main"):
     """A render pipeline onto :class:`Target`: ``vs_main`` / ``fs_main``, triangles, depth test."""
     return device.create_render_pipeline(
         layout=device.create_pipeline_layout(bind_group_layouts=[bind_group_layout]),
-        vertex={"module": module, "entry_point": "vs_main", "buffers": buffers},
+        vertex={"module": module, "entry_point": vertex_entry, "buffers": buffers},
         fragment={"module": module, "entry_point": "fs_main", "targets": [{"format": COLOR_FORMAT}]},
         primitive={"topology": "triangle-list", "cull_mode": "none"},
         depth_stencil={"format": DEPTH_FORMAT, "depth_write_enabled": True, "depth_compare": "less"},
@@ -309,3 +317,33 @@ def save(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
     else:
         raise InputError(path, "unsupported output", "write one frame to .png or several to .gif")
     return path
+
+
+# --- crossfade ---
+
+
+def fade_crowd(meta: dict, playback: np.ndarray, fade: tuple[str, str, float, float]):
+    """Playback (N, 4) with every instance on clip A (start and speed kept), and its fade (N, 4)
+    float32: clip B, B's start (the instance's own), fade start and length in scene seconds."""
+    names = [c["name"] for c in meta["clips"]]
+    for name in fade[:2]:
+        if name not in names:
+            raise InputError("--fade", f"the bake has no clip '{name}'", f"clips are: {', '.join(names)}")
+    if meta["mode"] not in BONE_MODES:
+        raise InputError("--fade", f"mode '{meta['mode']}' has no bones to cross-fade")
+    playback = playback.copy()
+    playback[:, 0] = names.index(fade[0])
+    out = np.empty_like(playback)
+    out[:, 0] = names.index(fade[1])
+    out[:, 1] = playback[:, 1]
+    out[:, 2] = fade[2]
+    out[:, 3] = fade[3]
+    return playback, out
+
+
+def fade_vertex_buffers(buffers: list[dict]) -> list[dict]:
+    """:func:`crowd_vertex_buffers` with the fade vec4 at location 7 of the instance buffer."""
+    inst = dict(buffers[-1])
+    inst["array_stride"] = 48
+    inst["attributes"] = [*inst["attributes"], {"format": "float32x4", "offset": 32, "shader_location": 7}]
+    return [*buffers[:-1], inst]

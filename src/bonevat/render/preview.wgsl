@@ -52,3 +52,26 @@ fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     let lambert = max(dot(normalize(in.normal), normalize(view.light.xyz)), 0.0);
     return vec4<f32>(base * (view.light.w + (1.0 - view.light.w) * lambert), 1.0);
 }
+
+// --- crossfade ---
+// With --fade, each instance carries a third vec4 (clip_b, start_b, fade_start, fade_length): it
+// plays its clip, then fades into clip_b over [fade_start, fade_start + fade_length] of scene time;
+// the weight ramps in the shader, so the CPU writes nothing per frame.
+fn preview_fade_world(v: VertexIn, fade: vec4<f32>, t: f32) -> BvSkinned {
+    let w = clamp((t - fade.z) / max(fade.w, 1e-6), 0.0, 1.0);
+    var s = bv_skin_blend(v.position, v.normal, vec3<f32>(1.0, 0.0, 0.0), v.color, v.uv1, v.uv2,
+                          i32(v.playback.x), bv_clip_time(t, v.playback.y, v.playback.z),
+                          i32(fade.x), bv_clip_time(t, fade.y, v.playback.z), w, v.playback.w > 0.5);
+    s.position = s.position + v.offset.xyz;
+    return s;
+}
+
+@vertex
+fn vs_fade(v: VertexIn, @location(7) fade: vec4<f32>) -> VertexOut {
+    let s = preview_fade_world(v, fade, view.params.x);
+    var out: VertexOut;
+    out.clip_position = view.view_proj * vec4<f32>(s.position, 1.0);
+    out.normal = s.normal;
+    out.tint = v.offset.w;
+    return out;
+}
