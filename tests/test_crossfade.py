@@ -285,7 +285,7 @@ CHAIN_ABS = 1e-5
 
 
 @pytest.mark.parametrize("mode", MODES)
-def test_verify_crossfade_measures_the_known_departure_of_a_mesh_space_blend(tmp_path, mode):
+def test_verify_crossfade_measures_the_known_departure_of_a_mesh_space_blend(tmp_path, capsys, mode):
     """Halfway between the root at rest and rotated by θ, the rig (local slerp, composed) turns the
     whole chain by θ/2. The bake blends each bone in mesh space: lbs lerps the child's pivot along
     the chord, L(1 − cos θ/2) short of the arc; dqs blends the child's rotation about the root
@@ -303,6 +303,14 @@ def test_verify_crossfade_measures_the_known_departure_of_a_mesh_space_blend(tmp
     assert abs(pair["weights"]["0.5"]["max_rel_error"] - want) <= CHAIN_ABS, pair
     assert pair["ends"]["max_rel_error"] <= CHAIN_ABS
     assert "cross-fades" in report_text(report)
+    # the command line: --crossfade adds the figures to --json, which verify leaves out otherwise
+    from bonevat.cli import main
+
+    assert main(["verify", str(out), "--crossfade", "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["crossfade"]["pairs"][0]["weights"]["0.5"] == pair["weights"]["0.5"]
+    assert main(["verify", str(out), "--json"]) == 0
+    assert "crossfade" not in json.loads(capsys.readouterr().out)
 
 
 def test_shader_stats_count_both_poses_fetches(bakes):
