@@ -223,13 +223,26 @@ def blender_addon_cmd(zip_path):
     help="blender: also check the reference against Blender's importer and deformation (needs bpy); "
     "usd: against UsdSkel's own skinning of a USD source (needs usd-core).",
 )
-def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference):
+@click.option(
+    "--crossfade",
+    is_flag=True,
+    help="Also measure cross-fades (w = 0.25, 0.5, 0.75) of every pair of clips against the rig "
+    "blended joint by joint; reported, not judged.",
+)
+def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference, crossfade):
     """Measure the bake in FOLDER against its source rig. Exit 0 within tolerance, 1 if not."""
     import json
 
     from bonevat.verify import report_text, verify
 
-    report = verify(folder, source=source, tolerance=tolerance, midpoints=midpoints, reference=reference)
+    report = verify(
+        folder,
+        source=source,
+        tolerance=tolerance,
+        midpoints=midpoints,
+        reference=reference,
+        crossfade=crossfade,
+    )
     if report_dir:
         from bonevat.verify_report import write_report
 
@@ -241,6 +254,32 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
         if report_dir:
             click.echo(f"report: {report_dir}/index.html")
     raise click.exceptions.Exit(0 if report.passed else 1)
+
+
+def _parse_blend(text: str) -> tuple[str, float, float]:
+    """``--blend CLIP:TIME:W`` → (clip, time, w); the clip name may itself hold colons."""
+    parts = text.rsplit(":", 2)
+    try:
+        clip, t_b, w = parts[0], float(parts[1]), float(parts[2])
+    except (IndexError, ValueError):
+        raise click.BadParameter(f"'{text}' is not CLIP:TIME:W", param_hint="--blend") from None
+    if not 0.0 <= w <= 1.0:
+        raise click.BadParameter(f"the weight {w:g} is outside 0..1", param_hint="--blend")
+    return clip, t_b, w
+
+
+def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
+    """``--fade A:B:START:LENGTH`` → (a, b, start, length); clip A's name may hold colons."""
+    if text is None:
+        return None
+    parts = text.rsplit(":", 3)
+    try:
+        a, b, start, length = parts[0], parts[1], float(parts[2]), float(parts[3])
+    except (IndexError, ValueError):
+        raise click.BadParameter(f"'{text}' is not A:B:START:LENGTH", param_hint="--fade") from None
+    if not length >= 0.0:
+        raise click.BadParameter(f"the fade length {length:g} is negative", param_hint="--fade")
+    return a, b, start, length
 
 
 @cli.command("eval")
@@ -262,17 +301,28 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
     show_default=True,
     help="Blend the neighbouring frames, as the shaders do by default.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
+@click.option(
+    "--blend",
+    default=None,
+    metavar="CLIP:TIME:W",
+    help="Cross-fade to CLIP at TIME by weight W (0: --clip, 1: CLIP), as bv_skin_blend does.",
+)
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
-    from bonevat.decode import evaluate
+    from bonevat.decode import evaluate, evaluate_blend
     from bonevat.io.bake_reader import read_bake
 
     files = read_bake(folder)
-    pos, nrm = evaluate(
-        files, files.clip_index(clip), t, loop=not clamp, interpolate=interpolate, normals=normals
-    )
+    opts = {"loop": not clamp, "interpolate": interpolate, "normals": normals}
+    if blend:
+        clip_b, t_b, w = _parse_blend(blend)
+        if files.meta["mode"] == "vertex":
+            raise click.BadParameter("a vertex-VAT bake has no bones to cross-fade", param_hint="--blend")
+        pos, nrm = evaluate_blend(files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, **opts)
+    else:
+        pos, nrm = evaluate(files, files.clip_index(clip), t, **opts)
     out = np.concatenate([pos, nrm], axis=1) if normals else pos
     np.save(output, out.astype(np.float32))
     click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
@@ -300,7 +350,13 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
     is_flag=True,
     help="Three panels: the CPU-skinned rig, the bone VAT, and the rig tinted by their distance.",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare):
+@click.option(
+    "--fade",
+    default=None,
+    metavar="A:B:START:LENGTH",
+    help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
+)
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -313,8 +369,17 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare):
     except ValueError:
         raise click.BadParameter(f"{size!r} is not WIDTHxHEIGHT", param_hint="--size") from None
     options = PreviewOptions(
-        count=count, width=width, height=height, time=t, frames=frames, fps=fps, seed=seed
+        count=count,
+        width=width,
+        height=height,
+        time=t,
+        frames=frames,
+        fps=fps,
+        seed=seed,
+        fade=_parse_fade(fade),
     )
+    if compare and fade:
+        raise click.BadParameter("--fade does not combine with --compare", param_hint="--fade")
     if compare:
         from bonevat.render.compare import render_compare
 
@@ -381,7 +446,7 @@ def shader_stats_cmd(write_to):
     from bonevat.bake import BakeOptions, bake
     from bonevat.demo import creature_glb
     from bonevat.io.metadata import build_metadata
-    from bonevat.shaders.stats import shader_stats, stats_table
+    from bonevat.shaders.stats import crossfade_stats, shader_stats, stats_table
 
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "creature.glb"
@@ -390,7 +455,7 @@ def shader_stats_cmd(write_to):
             m: build_metadata(bake(src, BakeOptions(mode=m)), {"texture": "", "meshes": ""})
             for m in ("lbs", "matrix", "dqs")
         }
-    table = stats_table(shader_stats(metas))
+    table = stats_table(shader_stats(metas) + crossfade_stats(metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")
