@@ -35,6 +35,16 @@ from bonevat.encode.texture import TextureLayout, TextureTooLarge, assemble, pla
 from bonevat.engines import check_engines
 from bonevat.errors import BakeWarning, InputError
 from bonevat.rig import Character
+from bonevat.rootmotion import (
+    ROOT_MOTION_MODES,
+    in_place,
+    residual_drift,
+    root_bone,
+    root_curve,
+    root_params,
+    slot_texels,
+    travels,
+)
 from bonevat.sample import frame_grid, rest_deltas, sample_deltas
 from bonevat.tolerances import DEFAULT, Tolerances
 
@@ -57,6 +67,8 @@ class BakeOptions:
     #: engine profiles to write (``bonevat.engines``): None = every engine that can hold the bake;
     #: a tuple = these, each of which must hold it
     engines: tuple[str, ...] | None = None
+    #: auto | keep | extract (``bonevat.rootmotion``): auto extracts when some clip travels
+    root_motion: str = "auto"
     progress: bool = False
     tolerances: Tolerances = DEFAULT
 
@@ -108,6 +120,8 @@ class BakedClip:
     bounds_min: np.ndarray
     bounds_max: np.ndarray
     mesh_bounds: list[tuple[np.ndarray, np.ndarray]]
+    #: (x, z, yaw) over one loop when the bake extracts root motion, else None
+    root_displacement: np.ndarray | None = None
 
     @property
     def period(self) -> float:
@@ -134,6 +148,9 @@ class BakeResult:
     texture_drift: float
     fit_error: float
     warnings: list[BakeWarning] = field(default_factory=list)
+    #: index of the root-motion bone when the bake extracts root motion (its curve is the slot
+    #: after the last bone), else None
+    root_bone: int | None = None
 
     @property
     def texture_bytes(self) -> int:
@@ -234,6 +251,8 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
         raise InputError(source, f"unknown precision '{options.precision}'", "use half, float or auto")
     if not options.fps > 0:
         raise InputError(source, f"fps must be positive, not {options.fps}")
+    if options.root_motion not in ROOT_MOTION_MODES:
+        raise InputError(source, f"unknown root motion '{options.root_motion}'", "use auto, keep or extract")
     tol = options.tolerances
     character = combine(sources, rebind=options.rebind, tol=tol)
     path = character.scene.path
@@ -256,24 +275,31 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     offsets = mesh_offsets(vs, len(meshes))
     grids = [frame_grid(c, options.fps) for c in clips]
     total_frames = sum(g.count for g in grids)
+    sampled = [sample_deltas(character, clip, grid.times) for clip, grid in zip(clips, grids, strict=True)]
+    root = _root_motion_bone(options, sk, sampled, scene_diag)
     try:
-        slots = len(vs.positions) if options.mode == "vertex" else sk.count
+        slots = len(vs.positions) if options.mode == "vertex" else sk.count + (root is not None)
         layout = plan_texture(options.mode, slots, total_frames, options.max_size)
     except TextureTooLarge as exc:
         raise InputError(path, str(exc), "raise --max-size, lower --fps or bake fewer clips") from None
 
     pivots = sk.pivots
     encode = ENCODERS[options.mode] if options.mode != "vertex" else rig_vertices(character).encoder()
-    all_texels, all_deltas, fits = [], [], []
+    all_texels, all_deltas, fits, curves = [], [], [], []
     with _progress(options, total_frames, "sampling") as bar:
-        for clip, grid in zip(clips, grids, strict=True):
-            deltas = sample_deltas(character, clip, grid.times)
+        for grid, deltas in zip(grids, sampled, strict=True):
+            if root is not None:
+                deltas, curve = _extract_root(deltas, root, pivots, vs, tol.loop_gap_rel * scene_diag)
+                curves.append(curve)
             texels, fit = encode(deltas, pivots)
+            if root is not None:
+                texels = np.concatenate([texels, slot_texels(curve.residual, texels.shape[2])], axis=1)
             all_deltas.append(deltas)
             all_texels.append(texels)
             fits.append(fit)
             bar.update(grid.count)
-    image64 = assemble(layout, pivots, np.concatenate(all_texels))
+    slot_pivots = np.vstack([pivots, np.zeros((layout.bones - len(pivots), 3))]) if root is not None else pivots
+    image64 = assemble(layout, slot_pivots, np.concatenate(all_texels))
 
     # Which precision: measure the drift of half, fall back to float when it is over tolerance.
     overflow = not np.all(np.abs(image64) <= HALF_MAX)
@@ -303,6 +329,8 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     names = [m.name for m in meshes]
     precision = candidates[0]
     over = _drift_over(errors_by[precision], offsets, diag, names, tol)
+    if root is not None and not over:
+        over = _root_drift_over(stored_images[precision], layout, curves, rest_world, diag, tol)
     if options.precision == "auto" and precision == "half" and over:
         message = f"float16 would move {over}; baked as float32"
         warnings.append(BakeWarning("precision-auto", message, 1.0, loss=False))
@@ -338,6 +366,9 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     row = FIRST_FRAME_ROW
     for clip, grid, err in zip(clips, grids, errors, strict=True):
         closed = grid.count > 1 and err.loop_gap <= tol.loop_gap_rel * scene_diag
+        curve = curves[len(baked_clips)] if root is not None else None
+        if curve is not None:  # the curve's ramp was cut for this closedness: keep the two in step
+            closed = curve.closed
         baked_clips.append(
             BakedClip(
                 clip.name,
@@ -350,6 +381,7 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
                 err.bounds_min.min(axis=0),
                 err.bounds_max.max(axis=0),
                 list(zip(err.bounds_min, err.bounds_max, strict=True)),
+                None if curve is None else curve.displacement,
             )
         )
         row += grid.count
@@ -370,7 +402,48 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
         texture_drift=drift,
         fit_error=fit_err,
         warnings=warnings,
+        root_bone=root,
     )
+
+
+def _root_motion_bone(options: BakeOptions, sk, sampled: list[np.ndarray], scene_diag: float) -> int | None:
+    """The bone whose ground motion is extracted, or None to keep root motion in the bones: keep,
+    the vertex baseline, or auto where no clip travels (:func:`bonevat.rootmotion.travels`)."""
+    if options.root_motion == "keep" or options.mode == "vertex":
+        return None
+    root = root_bone(sk.parents)
+    if options.root_motion == "auto" and not any(
+        travels(root_params(d[:, root], sk.pivots[root]), scene_diag) for d in sampled
+    ):
+        return None
+    return root
+
+
+def _extract_root(deltas, root: int, pivots, vs: VertexSet, gap_tolerance: float):
+    """In-place deltas of a clip and its root curve; closed as the bake judges it (the loop gap of
+    the exact skins of the first and last in-place frames)."""
+    params = root_params(deltas[:, root], pivots[root])
+    moved = in_place(deltas, params)
+    ends = skin_matrices(vs.positions, vs.bones, vs.weights, moved[[0, -1]])
+    gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max()) if len(vs.positions) else 0.0
+    closed = len(deltas) > 1 and gap <= gap_tolerance
+    return moved, root_curve(params, closed)
+
+
+def _root_drift_over(image, layout: TextureLayout, curves, rest_world, diag, tol: Tolerances) -> str:
+    """'' when the stored root curve moves vertices within ``texture_drift_rel`` of the smallest
+    mesh diagonal, else what is over, in words (vertices within the rest pose's ground radius)."""
+    radius = float(np.hypot(rest_world[:, 0], rest_world[:, 2]).max(initial=0.0))
+    row, worst = FIRST_FRAME_ROW, 0.0
+    for curve in curves:
+        rows = np.arange(row, row + len(curve.residual))
+        x, y = layout.address(rows, layout.bones - 1, 0)
+        worst = max(worst, residual_drift(curve.residual, image[y, x, :3], radius))
+        row += len(rows)
+    limit = tol.texture_drift_rel * float(np.min(diag[diag > 0], initial=np.inf))
+    if worst <= limit:
+        return ""
+    return f"the root motion curve by up to {worst:.3g} scene units (tolerance {limit:.3g})"
 
 
 @dataclass(frozen=True)

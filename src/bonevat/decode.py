@@ -298,3 +298,96 @@ def evaluate(
                 nrm_out.append(nrm)
     pos = np.concatenate(pos_out).astype(np.float32)
     return pos, (np.concatenate(nrm_out).astype(np.float32) if normals else None)
+
+
+# --- rootmotion ---
+# A bake made with ``--root-motion extract`` holds every bone's delta as R(t)⁻¹ · D(t): the
+# character in place. R(t), the root motion, is a rigid motion of the ground plane (glTF is Y-up):
+# a yaw ψ about +Y through the mesh origin, then a translation (x, 0, z). It is stored as
+#   R(τ) = e(τ) + Δ · τ / period      (per component of (x, z, ψ))
+# where Δ (metadata ``clips[].root_motion.displacement``) is the motion over one loop and e, the
+# residual from that constant-velocity ramp, is texel 0 of slot ``root_motion.slot`` in every
+# frame row, blended between frames like the bones' texels. e stays small even when a clip travels
+# far, so float16 holds it finely.
+
+
+def root_ramp_phase(clip: ClipRows, t, loop: bool, interpolate: bool = True):
+    """(frame a, frame b, fraction u, phase τ / period) of the root curve at time t, as a shader
+    computes them: the phase is (a + u) / (rate · period), a / (rate · period) without interpolation."""
+    a, b, u = frame_position(clip, t, loop)
+    if clip.frames < 2 or clip.period <= 0.0:
+        return a, b, u, np.zeros(np.shape(a))
+    f = a + (u if interpolate else 0.0)
+    return a, b, u, f / (clip.rate * clip.period)
+
+
+def root_motion(tex: BoneTexture, slot: int, displacement, clip: int, t, loop: bool = True, interpolate=True):
+    """(x, z, yaw) of the root motion of ``clip`` at time t within its loop, in the texture's dtype.
+
+    slot : ``root_motion.slot``; displacement : (3,) ``clips[clip].root_motion.displacement``.
+    Looping: in the interval past an open clip's last frame the residual blends into frame 0's
+    while the ramp reaches Δ, so the curve ends a loop at Δ with no snap back.
+    """
+    rows = tex.clips[clip]
+    a, b, u, phase = root_ramp_phase(rows, t, loop, interpolate)
+    dt = tex.image.dtype
+    ea = tex.row_texels(rows.first_row + int(a))[slot, 0, :3]
+    e = ea
+    if interpolate:
+        eb = tex.row_texels(rows.first_row + int(b))[slot, 0, :3]
+        e = blend(tex.layout.mode, ea, eb, dt.type(u))
+    return e + dt.type(phase) * np.asarray(displacement, dtype=dt)
+
+
+def root_compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The root motion ``a ∘ b`` (b first, then a) of two (x, z, yaw) motions."""
+    c, s = np.cos(a[2]), np.sin(a[2])
+    return np.array([a[0] + c * b[0] + s * b[1], a[1] - s * b[0] + c * b[1], a[2] + b[2]], dtype=a.dtype)
+
+
+def root_loops(displacement, loops: int) -> np.ndarray:
+    """Δ composed ``loops`` times (``loops`` ≥ 0): where loop number ``loops`` starts. Without
+    yaw this is ``loops × Δ``; with yaw the loops walk a circle."""
+    out = np.zeros(3)
+    step = np.asarray(displacement, dtype=np.float64)
+    n = int(loops)
+    while n > 0:  # by squaring: exact for yaw-free motion, log2(loops) compositions otherwise
+        if n & 1:
+            out = root_compose(out, step)
+        step = root_compose(step, step)
+        n >>= 1
+    return out
+
+
+def root_apply(motion: np.ndarray, points: np.ndarray, translate: bool = True) -> np.ndarray:
+    """Points (..., 3) moved by the root motion (x, z, yaw): Ry(yaw) p + (x, 0, z) (directions
+    with translate=False)."""
+    c, s = np.cos(motion[2]), np.sin(motion[2])
+    px, py, pz = points[..., 0], points[..., 1], points[..., 2]
+    out = np.stack([c * px + s * pz, py, -s * px + c * pz], axis=-1)
+    if translate:
+        out[..., 0] += motion[0]
+        out[..., 2] += motion[1]
+    return out.astype(points.dtype)
+
+
+def evaluate_root_motion(
+    files, clip: int, t: float, loop: bool = True, interpolate: bool = True, normals: bool = False
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`evaluate` with the extracted root motion added back: what an engine draws when it
+    moves the instance by the curve. Looping adds Δ once per completed loop (:func:`root_loops`),
+    so a walker keeps walking; a bake without extracted root motion is returned as evaluate gives it.
+    """
+    pos, nrm = evaluate(files, clip, t, loop=loop, interpolate=interpolate, normals=normals)
+    rm = files.meta.get("root_motion") or {}
+    if rm.get("mode") != "extract":
+        return pos, nrm
+    disp = files.meta["clips"][clip]["root_motion"]["displacement"]
+    motion = root_motion(files.texture, rm["slot"], disp, clip, t, loop, interpolate).astype(np.float64)
+    rows = files.texture.clips[clip]
+    if loop and rows.frames > 1 and rows.period > 0.0:
+        motion = root_compose(root_loops(disp, int(np.floor(t / rows.period))), motion)
+    pos = root_apply(motion, pos.astype(np.float64)).astype(np.float32)
+    if nrm is not None:
+        nrm = root_apply(motion, nrm.astype(np.float64), translate=False).astype(np.float32)
+    return pos, nrm

@@ -63,6 +63,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "interpolation": spec.interpolation,
             },
         },
+        "root_motion": root_motion_meta(result),
         "bones": [
             {"name": n, "parent": int(p), "pivot": _vec(pv)}
             for n, p, pv in zip(sk.names, sk.parents, sk.pivots, strict=True)
@@ -78,6 +79,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "closed": c.closed,
                 "loop_period": c.period,
                 "bounds": {"min": _vec(c.bounds_min), "max": _vec(c.bounds_max)},
+                **({} if c.root_displacement is None else {"root_motion": root_clip(c)}),
             }
             for c in result.clips
         ],
@@ -135,6 +137,25 @@ def build_metadata(result, files: dict[str, str]) -> dict:
         ],
         "notes": [{"code": w.code, "message": w.message} for w in result.warnings if not w.loss],
     }
+
+
+def root_motion_meta(result) -> dict:
+    """``root_motion``: whether the bake extracted the root's ground motion, and where its curve is."""
+    if result.root_bone is None:
+        return {"mode": "keep", "bone": None, "slot": None}
+    return {
+        "mode": "extract",
+        "bone": result.character.skeleton.names[result.root_bone],
+        "slot": result.layout.bones - 1,
+        "texel": 0,
+        "value": "(x, z, yaw) − displacement · phase, 0; phase = τ / loop_period",
+        "axes": "x, z: the ground plane (glTF is Y-up); yaw: radians about +Y, applied first",
+    }
+
+
+def root_clip(clip) -> dict:
+    d = clip.root_displacement
+    return {"displacement": _vec(d), "distance": float(np.hypot(d[0], d[1]))}
 
 
 def dumps(meta: dict) -> str:
