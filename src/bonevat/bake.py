@@ -298,7 +298,9 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
             all_texels.append(texels)
             fits.append(fit)
             bar.update(grid.count)
-    slot_pivots = np.vstack([pivots, np.zeros((layout.bones - len(pivots), 3))]) if root is not None else pivots
+    slot_pivots = (
+        np.vstack([pivots, np.zeros((layout.bones - len(pivots), 3))]) if root is not None else pivots
+    )
     image64 = assemble(layout, slot_pivots, np.concatenate(all_texels))
 
     # Which precision: measure the drift of half, fall back to float when it is over tolerance.

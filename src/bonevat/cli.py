@@ -26,10 +26,13 @@ def cli() -> None:
     """Bone-level vertex animation textures: bake once per skeleton, skin every mesh on the GPU."""
 
 
-def _bake_options(fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=()):
+def _bake_options(
+    fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=(), root_motion="auto"
+):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
+        root_motion=root_motion,
         engines=tuple(dict.fromkeys(e.strip() for e in ",".join(engines).split(",") if e.strip())) or None,
         rebind=rebind,
         weight_bits=weight_bits,
@@ -97,6 +100,15 @@ def bake_options(f):
                 show_default=True,
                 callback=lambda ctx, param, value: int(value),
                 help="COLOR_0 weights as UNORM8 (every engine) or UNORM16 (engines keeping 16-bit colours).",
+            ),
+            click.option(
+                "--root-motion",
+                type=click.Choice(["auto", "keep", "extract"]),
+                default="auto",
+                show_default=True,
+                help="extract = take the root's ground travel and yaw out of the bones into a per-clip "
+                "curve (walk cycles loop in place; engines move instances by it), keep = leave it in the "
+                "bones, auto = extract when some clip travels (docs/shaders.md, Root motion).",
             ),
             click.option(
                 "--engine",
@@ -262,15 +274,21 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
     show_default=True,
     help="Blend the neighbouring frames, as the shaders do by default.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate):
+@click.option(
+    "--root-motion",
+    "add_root",
+    is_flag=True,
+    help="Add the extracted root motion back (loops accumulate): where the engine draws the instance.",
+)
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, add_root):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
-    from bonevat.decode import evaluate
+    from bonevat.decode import evaluate, evaluate_root_motion
     from bonevat.io.bake_reader import read_bake
 
     files = read_bake(folder)
-    pos, nrm = evaluate(
+    pos, nrm = (evaluate_root_motion if add_root else evaluate)(
         files, files.clip_index(clip), t, loop=not clamp, interpolate=interpolate, normals=normals
     )
     out = np.concatenate([pos, nrm], axis=1) if normals else pos

@@ -373,13 +373,14 @@ def verify(
         raise InputError(src, "has a different skeleton than the bake")
     meshes = _mesh_vertices(files, character)
     tex = files.texture
-    pivots32 = tex.pivots
+    pivots32 = tex.pivots if mode == "vertex" else tex.pivots[: character.skeleton.count]  # no root slot
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
     chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
     report = VerifyReport(str(folder), str(src), tolerance, mode=mode)
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
+    extracted = (meta.get("root_motion") or {}).get("mode") == "extract"
     for ci, cm in enumerate(meta["clips"]):
         clip = by_name.get(cm["name"])
         if clip is None:
@@ -391,7 +392,9 @@ def verify(
             raise InputError(
                 folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"
             )
-        frame_texels64, _ = encode(sample_deltas(character, clip, grid.times), pivots64)
+        frame_deltas = sample_deltas(character, clip, grid.times)
+        roots = _RootMotion(meta, ci, character, frame_deltas) if extracted else None
+        frame_texels64, _ = encode(roots.in_place if roots else frame_deltas, pivots64)
         frame_texels32 = np.stack([tex.frame_texels(ci, f) for f in range(rows.frames)])
         t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
         t_mid = (
@@ -418,6 +421,8 @@ def verify(
                 cof = _normal_matrices(deltas) if any(has_normals) else None
                 for mi, mv in enumerate(meshes):
                     states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
+                    if roots:  # the in-place skins moved by the root motion, as an engine does
+                        states[4], states[5], n5 = roots.add_back(tex, tt, a, b, u, states[4], states[5], n5)
                     if mode == "dqs":
                         # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
                         # (step 3, "bulging") is reported as transform_fit but not held against it
@@ -462,6 +467,37 @@ def verify(
 
         report.usd = against_usd(src, spec_frames, meshes, BLENDER_TOLERANCE)
     return report
+
+
+class _RootMotion:
+    """A clip of a bake with extracted root motion: its frames' in-place deltas re-derived from the
+    rig as the bake did, and the curve added back to the decoded (and the float64) results."""
+
+    def __init__(self, meta: dict, clip: int, character, frame_deltas: np.ndarray):
+        from bonevat.rootmotion import in_place, root_params
+
+        sk = character.skeleton
+        self.meta, self.clip = meta, clip
+        self.slot = meta["root_motion"]["slot"]
+        self.disp = np.asarray(meta["clips"][clip]["root_motion"]["displacement"])
+        root = sk.names.index(meta["root_motion"]["bone"])
+        self.params = root_params(frame_deltas[:, root], sk.pivots[root])
+        self.in_place = in_place(frame_deltas, self.params)
+
+    def add_back(self, tex, tt, a, b, u, s4, s5, n5):
+        from bonevat.decode import root_apply, root_motion
+
+        r64 = self.params[a] + (self.params[b] - self.params[a]) * u[:, None]
+        s4 = np.stack([root_apply(r64[i], s4[i]) for i in range(len(tt))])
+        r32 = [
+            root_motion(tex, self.slot, self.disp, self.clip, t, loop=False).astype(np.float64) for t in tt
+        ]
+        s5 = np.stack([root_apply(r32[i], s5[i]) for i in range(len(tt))])
+        if n5 is not None:
+            n5 = np.stack(
+                [root_apply(r32[i], n5[i].astype(np.float64), translate=False) for i in range(len(tt))]
+            )
+        return s4, s5, n5
 
 
 #: Agreement required between bonevat's reference and Blender's, relative to each mesh's diagonal:

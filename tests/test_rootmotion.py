@@ -1,0 +1,218 @@
+"""Root motion: ``--root-motion extract`` takes the root's ground travel and heading out of the
+bones into a per-clip curve; the decoder adds it back; every shader language reads it as the
+decoder does; a walker travelling 100 m bakes at float16 once its travel is extracted."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import asset
+from rigs import axis_angle, strip_mesh
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import evaluate, evaluate_root_motion, root_loops
+from bonevat.io.bake_reader import read_bake
+from bonevat.io.gltf_builder import GltfBuilder
+from bonevat.output import write_bake
+
+#: the walker: 4 s, one stride cycle a second, 25 m/s forward (+z) so the hips end 100 m away,
+#: swaying 5 cm sideways and ±0.1 rad in heading within each cycle
+WALK_SECONDS, WALK_SPEED = 4.0, 25.0
+
+
+def walker_rig(speed: float = WALK_SPEED, turn: float = 0.0) -> GltfBuilder:
+    """Hips (the root, 1 m up) with two legs swinging ±0.5 rad about x and a torso strip above.
+    The hips travel ``speed`` m/s along +z and turn ``turn`` rad/s about +y, keyed at 30 fps."""
+    b = GltfBuilder()
+    hips = b.node("hips", None, translation=[0, 1, 0])
+    legs = [b.node(f"leg{i}", hips, translation=[x, 0, 0]) for i, x in enumerate((-0.15, 0.15))]
+    torso = b.node("torso", hips, translation=[0, 0.1, 0])
+    joints = [hips, *legs, torso]
+    # vertices: each leg a strip from the hip down 0.9 m, the torso from 1.1 m up 0.7 m, 8 each
+    pos, jnt = [], []
+    s = np.linspace(0.0, 1.0, 8)
+    for j, x in ((1, -0.15), (2, 0.15)):
+        pos += [np.stack([np.full(8, x), 1.0 - 0.9 * s, 0.05 * s], 1)]
+        jnt += [np.full(8, j)]
+    pos += [np.stack([0.1 * np.sin(6 * s), 1.1 + 0.7 * s, 0.05 * np.cos(6 * s)], 1)]
+    jnt += [np.full(8, 3)]
+    pos, jnt = np.concatenate(pos), np.concatenate(jnt)
+    joints4 = np.zeros((len(pos), 4), int)
+    joints4[:, 0] = jnt
+    weights4 = np.zeros((len(pos), 4))
+    weights4[:, 0] = 1.0
+    mesh = b.mesh("walker", [strip_mesh(b, joints4, weights4, pos)])
+    b.node("walker", mesh=mesh, skin=0)
+    bind = np.repeat(np.eye(4)[None], 4, 0)
+    bind[0, :3, 3] = [0, 1, 0]
+    bind[1, :3, 3] = [-0.15, 1, 0]
+    bind[2, :3, 3] = [0.15, 1, 0]
+    bind[3, :3, 3] = [0, 1.1, 0]
+    b.skin(joints, np.linalg.inv(bind))
+    t = np.linspace(0.0, WALK_SECONDS, int(30 * WALK_SECONDS) + 1)
+    phase = 2 * np.pi * t
+    hips_t = np.stack([0.05 * np.sin(phase), 1.0 + 0.03 * np.cos(2 * phase), speed * t], 1)
+    hips_r = axis_angle([0, 1, 0], 0.1 * np.sin(phase) + turn * t)
+    swing = 0.5 * np.sin(phase)
+    b.animation(
+        "walk",
+        [
+            (hips, "translation", "LINEAR", t, hips_t),
+            (hips, "rotation", "LINEAR", t, hips_r),
+            (legs[0], "rotation", "LINEAR", t, axis_angle([1, 0, 0], swing)),
+            (legs[1], "rotation", "LINEAR", t, axis_angle([1, 0, 0], -swing)),
+        ],
+    )
+    return b
+
+
+@pytest.fixture(scope="module")
+def walker(tmp_path_factory):
+    path = tmp_path_factory.mktemp("walker") / "walker.glb"
+    path.write_bytes(walker_rig().glb())
+    return path
+
+
+def _bake(tmp_path, source, name, **opts):
+    return read_bake(write_bake(bake(source, BakeOptions(**opts)), tmp_path / name))
+
+
+def test_a_walker_travelling_100_m_bakes_at_float16_once_its_travel_is_extracted(walker):
+    """--precision auto: with keep the hips' translations reach 100 m, where float16's step is
+    1/16 m, so auto falls back to float32; with extract the texels hold the walker in place and the
+    curve only its residual from the constant-velocity ramp, so float16 is within tolerance."""
+    keep = bake(walker, BakeOptions(root_motion="keep"))
+    extract = bake(walker, BakeOptions(root_motion="extract"))
+    default = bake(walker, BakeOptions())
+    assert keep.precision == "float" and any(w.code == "precision-auto" for w in keep.warnings)
+    assert extract.precision == "half" and not extract.warnings
+    assert default.precision == "half" and default.root_bone == extract.root_bone == 0
+    (clip,) = extract.clips
+    np.testing.assert_allclose(clip.root_displacement, [0.0, 100.0, 0.0], atol=1e-9)
+    assert clip.closed  # in place, the last pose repeats the first: the loop has no extra interval
+    assert not keep.clips[0].closed and keep.clips[0].root_displacement is None
+    # what float16 does to the in-place texels is within the bake's budget: 1e-3 of the diagonal
+    assert extract.texture_drift <= 1e-3 * extract.diagonals.min()
+
+
+def test_extract_leaves_a_clip_without_travel_unchanged(tmp_path):
+    """The chain rig bends about z with its root fixed: R ≡ identity, so extract's bone texels are
+    keep's bit for bit, the curve is zero, and auto keeps (no slot). A planted travel breaks it."""
+    from rigs import chain_rig
+
+    src = tmp_path / "chain.glb"
+    src.write_bytes(chain_rig(3)[0].glb())
+    keep = bake(src, BakeOptions(root_motion="keep"))
+    ext = bake(src, BakeOptions(root_motion="extract"))
+    auto = bake(src, BakeOptions())
+    assert auto.root_bone is None and auto.layout.bones == keep.layout.bones == 3
+    assert ext.layout.bones == 4
+    bones = np.arange(3)
+    for row in range(keep.layout.rows):
+        for k in range(keep.layout.texels_per_bone):
+            xk, yk = keep.layout.address(row, bones, k)
+            xe, ye = ext.layout.address(row, bones, k)
+            assert np.array_equal(keep.image[yk, xk], ext.image[ye, xe])
+    np.testing.assert_array_equal(ext.clips[0].root_displacement, 0.0)
+    # the same rig with its root sliding 1 m along x: the bones change, the curve carries it
+    b, nodes = chain_rig(3)
+    b.animation(
+        "slide", [(nodes[0], "translation", "LINEAR", np.array([0.0, 1.0]), np.array([[0, 0, 0], [1, 0, 0]]))]
+    )
+    src.write_bytes(b.glb())
+    slid = bake(src, BakeOptions(root_motion="extract", clips=("slide",)))
+    np.testing.assert_allclose(slid.clips[0].root_displacement, [1.0, 0.0, 0.0], atol=1e-6)
+    assert bake(src, BakeOptions(clips=("slide",))).root_bone == 0
+
+
+def test_the_shared_assets_are_in_place_so_auto_keeps_their_bakes():
+    """No clip of tests/assets travels (their roots end within 2 mm and 0.6° of where they start), so
+    the default leaves every existing bake's texels and layout as they were."""
+    from bonevat.combine import combine
+    from bonevat.rootmotion import root_bone, root_params, travels
+    from bonevat.sample import frame_grid, sample_deltas
+
+    for name in ("CesiumMan", "Soldier", "RobotExpressive", "RiggedSimple"):
+        ch = combine([asset(name)])
+        sk = ch.skeleton
+        root = root_bone(sk.parents)
+        for clip in ch.scene.clips:
+            d = sample_deltas(ch, clip, frame_grid(clip, 30.0).times)
+            params = root_params(d[:, root], sk.pivots[root])
+            assert not travels(params, 1.0), (name, clip.name, params[-1])
+
+
+def test_the_decoder_adds_the_curve_back_to_the_motion_keep_bakes(tmp_path, walker):
+    """At every sampled frame the extract bake with its curve added back is the keep bake's motion:
+    they differ by what each texture's rounding moves (the bakes' texture_drift), the float16 curve
+    residual, and float32's rounding of coordinates near 100 m."""
+    keep = _bake(tmp_path, walker, "keep", root_motion="keep")
+    ext = _bake(tmp_path, walker, "extract", root_motion="extract")
+    rows = ext.texture.clips[0]
+    # float16 rounding of the residual: half a step of its largest value, turned over the walker's
+    # 1 m radius; float32: a few ulps of the largest coordinate (100 m)
+    slot = ext.meta["root_motion"]["slot"]
+    e = np.stack([ext.texture.frame_texels(0, f)[slot, 0, :3] for f in range(rows.frames)])
+    half = float(np.abs(e).max()) * 2.0**-11
+    budget = (
+        keep.meta["accuracy"]["texture_drift"]
+        + ext.meta["accuracy"]["texture_drift"]
+        + 2 * half * (1 + 1.0)
+        + 8 * float(np.spacing(np.float32(100.0)))
+    )
+    worst = 0.0
+    for f in range(rows.frames):
+        t = f / rows.rate
+        a, _ = evaluate(keep, 0, t, loop=False)
+        b, _ = evaluate_root_motion(ext, 0, t, loop=False)
+        worst = max(worst, float(np.linalg.norm(a - b, axis=1).max()))
+        if f == rows.frames // 2:  # the in-place texels alone are 50 m behind
+            c, _ = evaluate(ext, 0, t, loop=False)
+            assert np.linalg.norm(a - c, axis=1).max() > 49.0
+    assert worst <= budget, (worst, budget)
+
+
+def test_a_looping_walker_keeps_walking_without_a_snap(tmp_path, walker):
+    """Looping, the curve ends a loop at the displacement and the next loop starts there: the
+    vertices move on at the walking speed across the seam. The keep bake snaps 100 m back."""
+    ext = _bake(tmp_path, walker, "extract", root_motion="extract")
+    keep = _bake(tmp_path, walker, "keep", root_motion="keep")
+    period = ext.texture.clips[0].period
+    dt = 0.25 / 30.0
+    before, _ = evaluate_root_motion(ext, 0, period - dt, loop=True)
+    after, _ = evaluate_root_motion(ext, 0, period + dt, loop=True)
+    step = np.linalg.norm(after - before, axis=1).max()
+    # 2 dt at 25 m/s, plus the legs' swing (≤ 0.5 rad·2π/s over 0.9 m), plus rounding near 100 m
+    assert step <= 2 * dt * (WALK_SPEED + 0.5 * 2 * np.pi * 0.9) + 1e-3, step
+    assert np.allclose(root_loops([0.0, 100.0, 0.0], 3), [0.0, 300.0, 0.0])
+    far, _ = evaluate_root_motion(ext, 0, 3 * period + 0.5, loop=True)
+    near, _ = evaluate_root_motion(ext, 0, 0.5, loop=True)
+    np.testing.assert_allclose(far - near, np.tile([0.0, 0.0, 300.0], (len(far), 1)), atol=1e-3)
+    kp = keep.texture.clips[0].period
+    a, _ = evaluate(keep, 0, kp - dt, loop=True)
+    b, _ = evaluate(keep, 0, kp + dt, loop=True)
+    # keep: the wrap interval blends 100 m back in 1/30 s; its last quarter, before the seam, is 25 m
+    assert np.linalg.norm(b - a, axis=1).max() > 20.0
+
+
+def test_root_loops_compose_turns():
+    """A loop that walks 1 m forward turning 90° returns to its start after four loops."""
+    quarter = [0.0, 1.0, np.pi / 2]
+    np.testing.assert_allclose(root_loops(quarter, 4), [0.0, 0.0, 2 * np.pi], atol=1e-12)
+    np.testing.assert_allclose(root_loops(quarter, 2)[:2], [1.0, 1.0], atol=1e-12)
+
+
+def test_verify_adds_the_curve_back_and_stays_within_budget(tmp_path, walker):
+    """verify of an extract bake measures the engine's result (in-place skin moved by the curve)
+    against the rig; the figures stay within verify's 2e-3 of the diagonal, float16 included."""
+    from bonevat.verify import verify
+
+    folder = write_bake(bake(walker, BakeOptions(root_motion="extract")), tmp_path / "extract")
+    report = verify(folder)
+    from bonevat.tolerances import DEFAULT
+
+    assert report.passed
+    fig = report.clips[0].meshes[0]
+    # the one approximation left is float16's, which the bake held within texture_drift_rel
+    limit = DEFAULT.texture_drift_rel
+    assert fig.frames.max_rel_error <= limit and fig.midpoints.max_rel_error <= limit, fig
