@@ -88,12 +88,28 @@ def specialize(language: str, meta: dict) -> str:
         "RATE": ", ".join(_float(c["rate"]) for c in clips),
         "DURATION": ", ".join(_float(c["duration"]) for c in clips),
         "PERIOD": ", ".join(_float(c["loop_period"]) for c in clips),
+        **_root_values(meta),
     }
     active = {meta["mode"], meta["meshes"]["influences"]["layout"]}
+    if (meta.get("root_motion") or {}).get("mode") == "extract":
+        active.add("root-extract")
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)
     return text
+
+
+def _root_values(meta: dict) -> dict[str, str]:
+    """Placeholders of the templates' rootmotion section: the curve's slot and each clip's
+    displacement per loop (x, z, yaw), or nothing where the bake keeps root motion in the bones."""
+    rm = meta.get("root_motion") or {}
+    if rm.get("mode") != "extract":
+        return {}
+    disp = [c["root_motion"]["displacement"] for c in meta["clips"]]
+    return {
+        "ROOT_SLOT": str(rm["slot"]),
+        **{f"ROOT_{k}": ", ".join(_float(d[i]) for d in disp) for i, k in enumerate(("DX", "DZ", "DYAW"))},
+    }
 
 
 THREE_JS = "bonevat_three.js"

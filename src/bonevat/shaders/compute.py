@@ -113,3 +113,66 @@ void main(uint3 id : SV_DispatchThreadID)
 }}
 """
     return decl + "\n" + specialize("hlsl", meta) + main
+
+
+# --- rootmotion ---
+#: Root-motion kernels: binding 0 uniform ``(clip, loop, count, 0)`` as four floats, 1 the bone
+#: texture, 2 the times (one per invocation, in x of a vec4), 3 the output (x, z, yaw, 0) per time:
+#: ``bv_root_motion`` of a bake made with ``--root-motion extract``.
+
+
+def root_motion_kernel(language: str, meta: dict, interpolate: bool = True) -> str:
+    """Source of a compute kernel writing ``bv_root_motion(clip, times[i], loop)`` for every i."""
+    flag = int(interpolate)
+    if language == "wgsl":
+        lib = specialize("wgsl", meta)
+        if not interpolate:
+            lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+        return f"""struct Params {{ clip: f32, do_loop: f32, count: f32, pad: f32 }}
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var bv_bones: texture_2d<f32>;
+@group(0) @binding(2) var<storage, read> in_time: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> out_root: array<vec4<f32>>;
+{lib}
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let i = gid.x;
+    if (i >= u32(params.count)) {{
+        return;
+    }}
+    out_root[i] = vec4<f32>(bv_root_motion(i32(params.clip), in_time[i].x, params.do_loop > 0.5), 0.0);
+}}
+"""
+    if language == "glsl":
+        return f"""#version 450
+#extension GL_EXT_samplerless_texture_functions : require
+layout(local_size_x = {WORKGROUP}) in;
+layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
+layout(set = 0, binding = 1) uniform texture2D bv_bones;
+layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_time[]; }};
+layout(set = 0, binding = 3, std430) buffer O0 {{ vec4 out_root[]; }};
+#define BV_INTERPOLATE {flag}
+{specialize("glsl", meta)}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= uint(params.z)) return;
+    out_root[i] = vec4(bv_root_motion(int(params.x), in_time[i].x, params.y > 0.5), 0.0);
+}}
+"""
+    if language == "hlsl":
+        return f"""cbuffer Params : register(b0) {{ float4 params; }};
+Texture2D<float4> bv_bones : register(t1);
+StructuredBuffer<float4> in_time : register(t2);
+RWStructuredBuffer<float4> out_root : register(u3);
+#define BV_INTERPOLATE {flag}
+{specialize("hlsl", meta)}
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint)params.z)
+        return;
+    out_root[i] = float4(bv_root_motion((int)params.x, in_time[i].x, params.y > 0.5), 0.0);
+}}
+"""
+    raise ValueError(f"unknown shader language {language!r}")

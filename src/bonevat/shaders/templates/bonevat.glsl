@@ -160,3 +160,31 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     out_normal = normalize(n);
     out_tangent = normalize(tg);
 }
+
+// --- rootmotion ---
+//#if root-extract
+// Root motion (bake --root-motion extract): the bones hold the character in place; the clip's travel
+// on the ground is a curve the engine moves the instance by (docs/shaders.md, "Root motion").
+const int BV_ROOT_SLOT = @ROOT_SLOT@;
+const float BV_ROOT_DX[BV_CLIPS] = float[BV_CLIPS](@ROOT_DX@);
+const float BV_ROOT_DZ[BV_CLIPS] = float[BV_CLIPS](@ROOT_DZ@);
+const float BV_ROOT_DYAW[BV_CLIPS] = float[BV_CLIPS](@ROOT_DYAW@);
+
+// Root motion of a clip at clip-local time t within the current loop: (x, z, yaw). Apply it as
+// p' = Ry(yaw) p + (x, 0, z) in model space (yaw in radians about +Y). Looping, a loop ends at the
+// clip's displacement per loop: compose floor(t / period) of those before it (docs/shaders.md).
+vec3 bv_root_motion(int clip, float t, bool loop) {
+    int row_a, row_b;
+    float u;
+    bv_frame(clip, t, loop, row_a, row_b, u);
+    float span = BV_RATE[clip] * BV_PERIOD[clip];
+#if BV_INTERPOLATE
+    float f = float(row_a - BV_FIRST_ROW[clip]) + u;
+#else
+    float f = float(row_a - BV_FIRST_ROW[clip]);
+#endif
+    float phase = (BV_FRAMES[clip] > 1 && span > 0.0) ? f / span : 0.0;
+    vec3 e = bv_texel(row_a, row_b, u, BV_ROOT_SLOT, 0).xyz;
+    return e + phase * vec3(BV_ROOT_DX[clip], BV_ROOT_DZ[clip], BV_ROOT_DYAW[clip]);
+}
+//#endif

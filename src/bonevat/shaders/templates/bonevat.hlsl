@@ -179,3 +179,32 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
     out_normal = normalize(n);
     out_tangent = normalize(tg);
 }
+
+// --- rootmotion ---
+//#if root-extract
+// Root motion (bake --root-motion extract): the bones hold the character in place; the clip's travel
+// on the ground is a curve the engine moves the instance by (docs/shaders.md, "Root motion").
+static const int BV_ROOT_SLOT = @ROOT_SLOT@;
+static const float BV_ROOT_DX[@CLIPS@] = {@ROOT_DX@};
+static const float BV_ROOT_DZ[@CLIPS@] = {@ROOT_DZ@};
+static const float BV_ROOT_DYAW[@CLIPS@] = {@ROOT_DYAW@};
+
+// Root motion of a clip at clip-local time t within the current loop: (x, z, yaw). Apply it as
+// p' = Ry(yaw) p + (x, 0, z) in model space (yaw in radians about +Y). Looping, a loop ends at the
+// clip's displacement per loop: compose floor(t / period) of those before it (docs/shaders.md).
+float3 bv_root_motion(BV_TEXTURE_IN int clip, float t, bool do_loop)
+{
+    int row_a, row_b;
+    float u;
+    bv_frame(clip, t, do_loop, row_a, row_b, u);
+    float span = BV_RATE[clip] * BV_PERIOD[clip];
+#if BV_INTERPOLATE
+    float f = (float)(row_a - BV_FIRST_ROW[clip]) + u;
+#else
+    float f = (float)(row_a - BV_FIRST_ROW[clip]);
+#endif
+    float phase = (BV_FRAMES[clip] > 1 && span > 0.0) ? f / span : 0.0;
+    float3 e = bv_texel(BV_TEXTURE row_a, row_b, u, BV_ROOT_SLOT, 0).xyz;
+    return e + phase * float3(BV_ROOT_DX[clip], BV_ROOT_DZ[clip], BV_ROOT_DYAW[clip]);
+}
+//#endif

@@ -156,3 +156,31 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
 //#endif
     return BvSkinned(p, normalize(n), normalize(tg));
 }
+
+// --- rootmotion ---
+//#if root-extract
+// Root motion (bake --root-motion extract): the bones hold the character in place; the clip's travel
+// on the ground is a curve the engine moves the instance by (docs/shaders.md, "Root motion").
+const BV_ROOT_SLOT: i32 = @ROOT_SLOT@;
+const BV_ROOT_DX = array<f32, @CLIPS@>(@ROOT_DX@);
+const BV_ROOT_DZ = array<f32, @CLIPS@>(@ROOT_DZ@);
+const BV_ROOT_DYAW = array<f32, @CLIPS@>(@ROOT_DYAW@);
+
+// Root motion of a clip at clip-local time t within the current loop: (x, z, yaw). Apply it as
+// p' = Ry(yaw) p + (x, 0, z) in model space (yaw in radians about +Y). Looping, a loop ends at the
+// clip's displacement per loop: compose floor(t / period) of those before it (docs/shaders.md).
+fn bv_root_motion(clip: i32, t: f32, do_loop: bool) -> vec3<f32> {
+    let fr = bv_frame(clip, t, do_loop);
+    let span = BV_RATE[clip] * BV_PERIOD[clip];
+    var f = f32(fr.row_a - BV_FIRST_ROW[clip]);
+    if (BV_INTERPOLATE) {
+        f += fr.u;
+    }
+    var phase = 0.0;
+    if (BV_FRAMES[clip] > 1 && span > 0.0) {
+        phase = f / span;
+    }
+    let e = bv_texel(fr, BV_ROOT_SLOT, 0).xyz;
+    return e + phase * vec3<f32>(BV_ROOT_DX[clip], BV_ROOT_DZ[clip], BV_ROOT_DYAW[clip]);
+}
+//#endif
