@@ -10,7 +10,7 @@ from conftest import asset
 from rigs import axis_angle, strip_mesh
 
 from bonevat.bake import BakeOptions, bake
-from bonevat.decode import evaluate, evaluate_root_motion, root_loops
+from bonevat.decode import evaluate, evaluate_root_motion, root_loops, root_motion
 from bonevat.io.bake_reader import read_bake
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.output import write_bake
@@ -216,3 +216,116 @@ def test_verify_adds_the_curve_back_and_stays_within_budget(tmp_path, walker):
     # the one approximation left is float16's, which the bake held within texture_drift_rel
     limit = DEFAULT.texture_drift_rel
     assert fig.frames.max_rel_error <= limit and fig.midpoints.max_rel_error <= limit, fig
+
+
+MODES = ("lbs", "matrix", "dqs")
+LANGUAGES = ("wgsl", "glsl", "hlsl")
+
+
+@pytest.fixture(scope="module")
+def extract_bakes(tmp_path_factory, walker):
+    root = tmp_path_factory.mktemp("rm-bakes")
+    out = {}
+    for mode in MODES:
+        opts = BakeOptions(mode=mode, root_motion="extract")
+        out["walker", mode] = write_bake(bake(walker, opts), root / f"walker-{mode}")
+        opts = BakeOptions(mode=mode, root_motion="extract", clips=("Walk", "Run"))
+        out["Soldier", mode] = write_bake(bake(asset("Soldier"), opts), root / f"soldier-{mode}")
+    return out
+
+
+def _root_tolerance(files, clip: int, times: np.ndarray) -> np.ndarray:
+    """Per component (x, z, yaw), how far the GPU's float32 bv_root_motion may be from the
+    decoder's. The decoder finds the frame and fraction in float64, the GPU in float32: wrapping
+    and scaling t by the rate err by a few ulps of the frame position f ≤ F_max, so the fraction
+    is off by δ = 4 ε F_max; that moves the blend by δ |e_b − e_a| ≤ 2 δ max|e| and the ramp by
+    δ |Δ| / N (phase = f / N), and the last multiply-adds round by 2 ulps of the result."""
+    eps = float(np.finfo(np.float32).eps)
+    rows = files.texture.clips[clip]
+    slot = files.meta["root_motion"]["slot"]
+    e = np.stack([files.texture.frame_texels(clip, f)[slot, 0, :3] for f in range(rows.frames)])
+    disp = np.abs(files.meta["clips"][clip]["root_motion"]["displacement"])
+    fmax = max(float(np.abs(times).max()) * rows.rate, rows.frames)
+    delta = 4 * eps * fmax
+    span = max(rows.rate * rows.period, 1.0)
+    return delta * (2 * np.abs(e).max(axis=0) + disp / span) + 2 * eps * (np.abs(e).max(axis=0) + disp)
+
+
+@pytest.mark.parametrize("interpolate", [True, False], ids=["interp", "nointerp"])
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", ["walker", "Soldier"])
+def test_bv_root_motion_matches_the_decoder_on_lavapipe(extract_bakes, name, mode, interpolate):
+    """bv_root_motion in every language, run on lavapipe, against decode.root_motion: looping past
+    the end (the open clips' wrap interval included) and clamped."""
+    from test_shaders import _gpu
+
+    from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders.compute import WORKGROUP, root_motion_kernel
+
+    _gpu()
+    files = read_bake(extract_bakes[name, mode])
+    meta = files.meta
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    slot = meta["root_motion"]["slot"]
+    for language in LANGUAGES:
+        src = root_motion_kernel(language, meta, interpolate)
+        code = {"wgsl": lambda s: s, "glsl": compile_glsl, "hlsl": lambda s: compile_hlsl(s, "main")}[
+            language
+        ](src)
+        for ci, clip in enumerate(meta["clips"]):
+            rows = files.texture.clips[ci]
+            # a third of the way into each frame interval (never on a frame, where the no-blend
+            # fetch switches rows), over 1.3 loops, and t = 0
+            times = np.concatenate([[0.0], (np.arange(int(1.3 * rows.frames)) + 0.37) / rows.rate])
+            tin = np.zeros((len(times), 4), np.float32)
+            tin[:, 0] = times
+            for loop in (True, False):
+                (out,) = run_compute(
+                    code,
+                    "main",
+                    storage_in=[tin],
+                    storage_out=[((len(times), 4), np.float32)],
+                    uniform=np.array([ci, float(loop), len(times), 0], np.float32).tobytes(),
+                    texture=image,
+                    workgroups=-(-len(times) // WORKGROUP),
+                )
+                disp = clip["root_motion"]["displacement"]
+                want = np.stack(
+                    [root_motion(files.texture, slot, disp, ci, float(t), loop, interpolate) for t in times]
+                )
+                err = np.abs(out[:, :3] - want).max(axis=0)
+                tol = _root_tolerance(files, ci, times)
+                assert np.all(err <= tol), (language, clip["name"], loop, err, tol)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_skinning_shaders_are_unchanged_by_the_root_slot(extract_bakes, tmp_path, mode):
+    """bv_skin on an extract bake (one slot more per frame) still matches the decoder on lavapipe,
+    and the emitted files, bv_root_motion included, compile as engines use them (GLSL 4.50 and ES
+    3.00, HLSL with the texture as a global and as a parameter, WGSL)."""
+    from test_shaders import _check_on_gpu, _compile_emitted, _gpu
+
+    from bonevat.gpu.spirv import compile_hlsl
+
+    _gpu()
+    folder = extract_bakes["walker", mode]
+    _check_on_gpu(read_bake(folder), interpolate=True)
+    _compile_emitted(folder, tmp_path)
+    hlsl = (folder / "shaders" / "bonevat.hlsl").read_text()
+    assert "bv_root_motion" in hlsl
+    call = """
+[numthreads(1, 1, 1)]
+void main() { out_root[0] = float4(bv_root_motion(bv_bones, 0, 0.5, true), 0.0); }
+"""
+    head = "#define BV_TEXTURE_PARAMETER 1\nTexture2D<float4> bv_bones : register(t1);\n"
+    head += "RWStructuredBuffer<float4> out_root : register(u3);\n"
+    compile_hlsl(head + hlsl + call, "main")
+
+
+def test_keep_bakes_emit_no_root_motion_code(tmp_path, walker):
+    """A keep bake's shaders are what they were: no rootmotion section, no placeholder left."""
+    folder = write_bake(bake(walker, BakeOptions(root_motion="keep")), tmp_path / "keep")
+    for name in ("bonevat.wgsl", "bonevat.glsl", "bonevat.hlsl"):
+        text = (folder / "shaders" / name).read_text()
+        assert "bv_root_motion" not in text and "@ROOT" not in text, name
