@@ -115,7 +115,8 @@ def test_bad_source_exits_2_with_one_line_and_no_output(tmp_path, capsys, case):
 
 BAD_OPTIONS = {
     "unknown-clip": (["--clips", "Nope"], "no clip named 'Nope'.*clips are: bend"),
-    "half-overflow": (["--precision", "half"], "beyond float16"),
+    # the root travels 1e6 m: kept in the bones (extracted, the in-place texels would fit float16)
+    "half-overflow": (["--precision", "half", "--root-motion", "keep"], "beyond float16"),
     "too-large": (["--max-size", "4"], "need 192 texels; a 4×4 texture holds 16 .*--max-size 16"),
     "bad-fps": (["--fps", "0"], "--fps"),
     "bad-precision": (["--precision", "double"], "--precision"),
@@ -135,7 +136,8 @@ def test_bad_options_exit_2_with_one_line(tmp_path, capsys, case):
 
 
 def test_auto_precision_moves_to_float_and_says_why(tmp_path, capsys):
-    code, _out, err = run(capsys, "bake", _huge(tmp_path), "-o", tmp_path / "out")
+    # root motion kept in the bones: 1e6 m of translation in the texels (extracted, see test_rootmotion)
+    code, _out, err = run(capsys, "bake", _huge(tmp_path), "-o", tmp_path / "out", "--root-motion", "keep")
     assert code == 0
     meta = json.loads((tmp_path / "out" / "bonevat.json").read_text())
     assert meta["precision"] == "float" and meta["texture"]["format"] == "RGBA32F"

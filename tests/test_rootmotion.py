@@ -329,3 +329,25 @@ def test_keep_bakes_emit_no_root_motion_code(tmp_path, walker):
     for name in ("bonevat.wgsl", "bonevat.glsl", "bonevat.hlsl"):
         text = (folder / "shaders" / name).read_text()
         assert "bv_root_motion" not in text and "@ROOT" not in text, name
+
+
+def test_a_loop_beyond_float32s_reach_is_flagged(tmp_path):
+    """A root sliding 1e6 m in a loop: in place the texels fit float16, but the shaders' float32 ramp
+    Δ · phase rounds by ~2 ulps of 1e6 (0.12 m), far over 1e-3 of the diagonal: the bake says so."""
+    from rigs import chain_rig
+
+    b, nodes = chain_rig(2, clip=False)
+    keys = np.array([[0, 0, 0], [1e6, 0, 0]])
+    b.animation("far", [(nodes[0], "translation", "LINEAR", np.array([0.0, 1.0]), keys)])
+    src = tmp_path / "far.glb"
+    src.write_bytes(b.glb())
+    result = bake(src, BakeOptions())
+    assert result.root_bone == 0 and result.precision == "half"
+    assert [w.code for w in result.warnings] == ["root-motion-range"]
+    assert not bake(walker_rig_path(tmp_path), BakeOptions()).warnings  # 100 m: 2 ulps = 1.5e-5 m
+
+
+def walker_rig_path(tmp_path):
+    path = tmp_path / "walker.glb"
+    path.write_bytes(walker_rig().glb())
+    return path

@@ -333,6 +333,8 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     over = _drift_over(errors_by[precision], offsets, diag, names, tol)
     if root is not None and not over:
         over = _root_drift_over(stored_images[precision], layout, curves, rest_world, diag, tol)
+    if root is not None:
+        warnings.extend(_root_range_warnings(curves, clips, rest_world, diag, tol))
     if options.precision == "auto" and precision == "half" and over:
         message = f"float16 would move {over}; baked as float32"
         warnings.append(BakeWarning("precision-auto", message, 1.0, loss=False))
@@ -446,6 +448,30 @@ def _root_drift_over(image, layout: TextureLayout, curves, rest_world, diag, tol
     if worst <= limit:
         return ""
     return f"the root motion curve by up to {worst:.3g} scene units (tolerance {limit:.3g})"
+
+
+def _root_range_warnings(curves, clips, rest_world, diag, tol: Tolerances) -> list[BakeWarning]:
+    """The shaders add the ramp Δ · phase in float32 (a few ulps of Δ): a loop travelling so far
+    that this moves vertices beyond ``texture_drift_rel`` is flagged (keep would store the same
+    distance in the texels, float32 at best: move the instance by Δ on the CPU instead)."""
+    eps = float(np.finfo(np.float32).eps)
+    radius = float(np.hypot(rest_world[:, 0], rest_world[:, 2]).max(initial=0.0))
+    limit = tol.texture_drift_rel * float(np.min(diag[diag > 0], initial=np.inf))
+    out = []
+    for clip, curve in zip(clips, curves, strict=True):
+        d = curve.displacement
+        err = 2 * eps * (np.hypot(d[0], d[1]) + abs(d[2]) * radius)
+        if err > limit:
+            out.append(
+                BakeWarning(
+                    "root-motion-range",
+                    f"clip '{clip.name}' travels {np.hypot(d[0], d[1]):.6g} scene units per loop: the "
+                    f"shaders' float32 root motion is within {err:.3g} of it (tolerance {limit:.3g}); "
+                    "move the instance by the displacement per loop on the CPU",
+                    err,
+                )
+            )
+    return out
 
 
 @dataclass(frozen=True)
