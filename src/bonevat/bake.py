@@ -275,11 +275,13 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     offsets = mesh_offsets(vs, len(meshes))
     grids = [frame_grid(c, options.fps) for c in clips]
     total_frames = sum(g.count for g in grids)
-    sampled = [sample_deltas(character, clip, grid.times) for clip, grid in zip(clips, grids, strict=True)]
-    root = _root_motion_bone(options, sk, sampled, scene_diag)
     try:
-        slots = len(vs.positions) if options.mode == "vertex" else sk.count + (root is not None)
+        slots = len(vs.positions) if options.mode == "vertex" else sk.count
         layout = plan_texture(options.mode, slots, total_frames, options.max_size)
+        sampled = [sample_deltas(character, c, g.times) for c, g in zip(clips, grids, strict=True)]
+        root = _root_motion_bone(options, sk, sampled, scene_diag)
+        if root is not None:  # the root curve's slot after the last bone
+            layout = plan_texture(options.mode, slots + 1, total_frames, options.max_size)
     except TextureTooLarge as exc:
         raise InputError(path, str(exc), "raise --max-size, lower --fps or bake fewer clips") from None
 
