@@ -351,3 +351,20 @@ def walker_rig_path(tmp_path):
     path = tmp_path / "walker.glb"
     path.write_bytes(walker_rig().glb())
     return path
+
+
+def test_cli_bakes_extracted_root_motion_and_eval_adds_it_back(tmp_path, walker):
+    """bake --root-motion extract records it; eval --root-motion writes the moved vertices, eval
+    alone the in-place ones (2.5 s into the walk: 62.5 m apart along z)."""
+    from bonevat.cli import main
+
+    out = tmp_path / "walk"
+    assert main(["bake", str(walker), "-o", str(out), "--root-motion", "extract"]) == 0
+    files = read_bake(out)
+    assert files.meta["root_motion"]["mode"] == "extract" and files.meta["root_motion"]["slot"] == 4
+    args = ["eval", str(out), "--clip", "walk", "--time", "2.5"]
+    assert main([*args, "-o", str(tmp_path / "moved.npy"), "--root-motion"]) == 0
+    assert main([*args, "-o", str(tmp_path / "still.npy")]) == 0
+    moved, still = np.load(tmp_path / "moved.npy"), np.load(tmp_path / "still.npy")
+    np.testing.assert_array_equal(moved, evaluate_root_motion(files, 0, 2.5)[0])
+    np.testing.assert_allclose(moved[:, 2] - still[:, 2], 62.5, atol=0.1)
