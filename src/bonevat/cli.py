@@ -26,10 +26,13 @@ def cli() -> None:
     """Bone-level vertex animation textures: bake once per skeleton, skin every mesh on the GPU."""
 
 
-def _bake_options(fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=()):
+def _bake_options(
+    fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=(), root_motion="auto"
+):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
+        root_motion=root_motion,
         engines=tuple(dict.fromkeys(e.strip() for e in ",".join(engines).split(",") if e.strip())) or None,
         rebind=rebind,
         weight_bits=weight_bits,
@@ -97,6 +100,15 @@ def bake_options(f):
                 show_default=True,
                 callback=lambda ctx, param, value: int(value),
                 help="COLOR_0 weights as UNORM8 (every engine) or UNORM16 (engines keeping 16-bit colours).",
+            ),
+            click.option(
+                "--root-motion",
+                type=click.Choice(["auto", "keep", "extract"]),
+                default="auto",
+                show_default=True,
+                help="extract = take the root's ground travel and yaw out of the bones into a per-clip "
+                "curve (walk cycles loop in place; engines move instances by it), keep = leave it in the "
+                "bones, auto = extract when some clip travels (docs/shaders.md, Root motion).",
             ),
             click.option(
                 "--engine",
@@ -307,11 +319,17 @@ def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
     metavar="CLIP:TIME:W",
     help="Cross-fade to CLIP at TIME by weight W (0: --clip, 1: CLIP), as bv_skin_blend does.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend):
+@click.option(
+    "--root-motion",
+    "add_root",
+    is_flag=True,
+    help="Add the extracted root motion back (loops accumulate): where the engine draws the instance.",
+)
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_root):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
-    from bonevat.decode import evaluate, evaluate_blend
+    from bonevat.decode import evaluate, evaluate_blend, evaluate_root_motion
     from bonevat.io.bake_reader import read_bake
 
     files = read_bake(folder)
@@ -320,9 +338,11 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend):
         clip_b, t_b, w = _parse_blend(blend)
         if files.meta["mode"] == "vertex":
             raise click.BadParameter("a vertex-VAT bake has no bones to cross-fade", param_hint="--blend")
+        if add_root:
+            raise click.BadParameter("a cross-fade has no single root motion", param_hint="--root-motion")
         pos, nrm = evaluate_blend(files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, **opts)
     else:
-        pos, nrm = evaluate(files, files.clip_index(clip), t, **opts)
+        pos, nrm = (evaluate_root_motion if add_root else evaluate)(files, files.clip_index(clip), t, **opts)
     out = np.concatenate([pos, nrm], axis=1) if normals else pos
     np.save(output, out.astype(np.float32))
     click.echo(f"wrote {output}: {out.shape[0]} vertices × {out.shape[1]} float32")
