@@ -372,6 +372,7 @@ def evaluate_blend(
     texels = pose_blend(files.texture, clip_a, t_a, clip_b, t_b, w, loop=loop, interpolate=interpolate)
     return evaluate(files, clip_a, t_a, loop=loop, interpolate=interpolate, normals=normals, texels=texels)
 
+
 # --- rootmotion ---
 # A bake made with ``--root-motion extract`` holds every bone's delta as R(t)⁻¹ · D(t): the
 # character in place. R(t), the root motion, is a rigid motion of the ground plane (glTF is Y-up):

@@ -163,6 +163,7 @@ def hlsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool
         "(int)params.y, params.x, (int)blend.y, blend.x, blend.z, params.z > 0.5,",
     )
 
+
 # --- rootmotion ---
 #: Root-motion kernels: binding 0 uniform ``(clip, loop, count, 0)`` as four floats, 1 the bone
 #: texture, 2 the times (one per invocation, in x of a vec4), 3 the output (x, z, yaw, 0) per time:
