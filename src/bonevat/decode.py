@@ -273,9 +273,12 @@ def evaluate(
     interpolate: bool = True,
     normals: bool = False,
     texels: np.ndarray | None = None,
+    influences: int = 4,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Skinned positions (V, 3) float32 of every encoded vertex, meshes in metadata order, at
     time t (seconds from the clip's start), and the normals (V, 3) when asked.
+
+    influences : 4, 2 or 1, the shaders' ``BV_INFLUENCES`` (see :func:`keep_influences`).
 
     ``files`` is a :class:`bonevat.io.bake_reader.BakeFiles`: the decoder reads only the bake.
     ``texels`` : the pose to skin with instead of the clip's at t (see :func:`evaluate_blend`).
@@ -296,7 +299,7 @@ def evaluate(
                 if normals:
                     nrm_out.append(nrm if nrm is not None else np.zeros_like(pos))
                 continue
-            bones, w = unpack_influences(p.color, p.uv1, p.uv2, layout)
+            bones, w = keep_influences(*unpack_influences(p.color, p.uv1, p.uv2, layout), influences)
             nrm_in = p.normals if normals else None
             if normals and nrm_in is None:
                 nrm_in = np.zeros_like(p.positions)
@@ -464,3 +467,29 @@ def evaluate_root_motion(
     if nrm is not None:
         nrm = root_apply(motion, nrm.astype(np.float64), translate=False).astype(np.float32)
     return pos, nrm
+
+
+# --- influencelod ---
+
+#: The influence counts a shader can be built for (``BV_INFLUENCES``).
+INFLUENCE_LODS = (4, 2, 1)
+
+
+def keep_influences(bones: np.ndarray, weights: np.ndarray, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Influence LOD: the strongest ``k`` of the unpacked influences, renormalised to sum 1, as the
+    shaders built with ``BV_INFLUENCES k`` do.
+
+    bones, weights : (V, 4) from :func:`unpack_influences` → (V, k) each. The bake stores the
+    influences strongest first (the quantised weights are non-increasing), so the strongest k are
+    the first k. Renormalising divides by their sum accumulated left to right in the weights' dtype
+    (w0 + w1 + …), as a shader's loop does; k = 4 keeps the decoded weights untouched (they sum to 1
+    by construction of w3).
+    """
+    if k not in INFLUENCE_LODS:
+        raise ValueError(f"influences must be one of {INFLUENCE_LODS}, not {k}")
+    if k == 4:
+        return bones, weights
+    kept = weights[:, 0].copy()
+    for i in range(1, k):
+        kept += weights[:, i]
+    return bones[:, :k], weights[:, :k] / kept[:, None]

@@ -15,12 +15,15 @@ OUTPUTS = ("out_pos", "out_nrm", "out_tan")
 WORKGROUP = 64
 
 
-def wgsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+def wgsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
     lib = specialize("wgsl", meta)
     if not row_origin_top:  # the texture as an engine that stores images bottom-up holds it
         lib = lib.replace("const BV_ROW_ORIGIN_TOP: bool = true;", "const BV_ROW_ORIGIN_TOP: bool = false;")
     if not interpolate:
         lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    lib = lib.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
     decl = "\n".join(
         [
             "struct Params { time: f32, clip: f32, do_loop: f32, count: f32 }",
@@ -53,7 +56,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
     return decl + "\n" + lib + main
 
 
-def glsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+def glsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
     decl = "\n".join(
         [
             "#version 450",
@@ -71,6 +76,7 @@ def glsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = Tru
             for i, n in enumerate(OUTPUTS)
         ]
         + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
+        + [f"#define BV_INFLUENCES {influences}"]
     )
     main = """
 void main() {
@@ -87,7 +93,9 @@ void main() {
     return decl + "\n" + specialize("glsl", meta) + main
 
 
-def hlsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+def hlsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
     decl = "\n".join(
         [
             "cbuffer Params : register(b0) { float4 params; };",
@@ -96,6 +104,7 @@ def hlsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = Tru
         + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
         + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(OUTPUTS)]
         + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
+        + [f"#define BV_INFLUENCES {influences}"]
     )
     main = f"""
 [numthreads({WORKGROUP}, 1, 1)]

@@ -12,6 +12,11 @@
 #ifndef BV_INTERPOLATE
 #define BV_INTERPOLATE 1
 #endif
+// Influence LOD: define BV_INFLUENCES as 2 or 1 to skin with the strongest 2 or 1 influences of each
+// vertex (stored strongest first), renormalised; bonevat.json gives each mesh's error per count.
+#ifndef BV_INFLUENCES
+#define BV_INFLUENCES 4
+#endif
 // Row origin of the bone texture as the engine stores it: 1 (default) when texel row 0 is the EXR's
 // first scanline (top-down: wgpu/WebGPU, Vulkan, D3D, Unreal, Godot); 0 when the engine stored the
 // image bottom-up (three.js's EXRLoader, Unity, OpenGL uploads of bottom-first images).
@@ -107,12 +112,17 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     ivec4 bones;
     vec4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
+#if BV_INFLUENCES < 4
+    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) kept += weights[i];
+    weights /= kept;
+#endif
     int row_a, row_b;
     float u;
     bv_frame(clip, t, loop, row_a, row_b, u);
     vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
@@ -125,7 +135,7 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     }
 //#endif
 //#if matrix
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 r0 = bv_texel(row_a, row_b, u, bone, 0);
@@ -142,7 +152,7 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     vec4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
     vec4 br = weights[0] * real0;
     vec4 bd = weights[0] * bv_texel(row_a, row_b, u, bones[0], 1);
-    BV_UNROLL for (int i = 1; i < 4; ++i) {
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) {
         vec4 real = bv_texel(row_a, row_b, u, bones[i], 0);
         vec4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
         float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first

@@ -13,6 +13,11 @@
 #ifndef BV_INTERPOLATE
 #define BV_INTERPOLATE 1
 #endif
+// Influence LOD: define BV_INFLUENCES as 2 or 1 to skin with the strongest 2 or 1 influences of each
+// vertex (stored strongest first), renormalised; bonevat.json gives each mesh's error per count.
+#ifndef BV_INFLUENCES
+#define BV_INFLUENCES 4
+#endif
 // Row origin of the bone texture as the engine stores it: 1 (default) when texel row 0 is the EXR's
 // first scanline (top-down: D3D, Unreal); 0 when the engine stored the image bottom-up (Unity).
 #ifndef BV_ROW_ORIGIN_TOP
@@ -123,12 +128,18 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
     int4 bones;
     float4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
+#if BV_INFLUENCES < 4
+    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+    [unroll] for (int j = 1; j < BV_INFLUENCES; ++j)
+        kept += weights[j];
+    weights /= kept;
+#endif
     int row_a, row_b;
     float u;
     bv_frame(clip, t, do_loop, row_a, row_b, u);
     float3 p = 0.0, n = 0.0, tg = 0.0;
 //#if lbs
-    [unroll] for (int i = 0; i < 4; ++i)
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
     {
         int bone = bones[i];
         float w = weights[i];
@@ -142,7 +153,7 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
     }
 //#endif
 //#if matrix
-    [unroll] for (int i = 0; i < 4; ++i)
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
     {
         int bone = bones[i];
         float w = weights[i];
@@ -160,7 +171,7 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
     float4 real0 = bv_texel(BV_TEXTURE row_a, row_b, u, bones[0], 0);
     float4 br = weights[0] * real0;
     float4 bd = weights[0] * bv_texel(BV_TEXTURE row_a, row_b, u, bones[0], 1);
-    [unroll] for (int i = 1; i < 4; ++i)
+    [unroll] for (int i = 1; i < BV_INFLUENCES; ++i)
     {
         float4 real = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], 0);
         float4 dual = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], 1);

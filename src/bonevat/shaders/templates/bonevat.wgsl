@@ -10,6 +10,9 @@
 // EXRLoader, Unity).
 
 const BV_INTERPOLATE: bool = true;
+// Influence LOD: 2 or 1 skins with the strongest 2 or 1 influences of each vertex (stored strongest
+// first), renormalised; bonevat.json gives each mesh's error per count.
+const BV_INFLUENCES: i32 = 4;
 const BV_ROW_ORIGIN_TOP: bool = true;
 const BV_HEIGHT: i32 = @HEIGHT@;
 const BV_BLOCK_WIDTH: i32 = @BLOCK_WIDTH@;
@@ -104,13 +107,20 @@ fn bv_texel(fr: BvFrame, bone: i32, k: i32) -> vec4<f32> {
 fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
            uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, do_loop: bool) -> BvSkinned {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    var weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    if (BV_INFLUENCES < 4) {
+        var kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+        for (var i = 1; i < BV_INFLUENCES; i++) {
+            kept += weights[i];
+        }
+        weights = weights / kept;
+    }
     let fr = bv_frame(clip, t, do_loop);
     var p = vec3<f32>(0.0);
     var n = vec3<f32>(0.0);
     var tg = vec3<f32>(0.0);
 //#if lbs
-    for (var i = 0; i < 4; i++) {
+    for (var i = 0; i < BV_INFLUENCES; i++) {
         let bone = bones[i];
         let w = weights[i];
         let motion = bv_texel(fr, bone, 0);  // D(pivot) - pivot, uniform scale
@@ -123,7 +133,7 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
     }
 //#endif
 //#if matrix
-    for (var i = 0; i < 4; i++) {
+    for (var i = 0; i < BV_INFLUENCES; i++) {
         let bone = bones[i];
         let w = weights[i];
         let r0 = bv_texel(fr, bone, 0);
@@ -140,7 +150,7 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
     let real0 = bv_texel(fr, bones[0], 0);
     var br = weights[0] * real0;
     var bd = weights[0] * bv_texel(fr, bones[0], 1);
-    for (var i = 1; i < 4; i++) {
+    for (var i = 1; i < BV_INFLUENCES; i++) {
         let real = bv_texel(fr, bones[i], 0);
         let dual = bv_texel(fr, bones[i], 1);
         let w = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
