@@ -151,3 +151,33 @@ def test_influence_lods_match_the_decoder_on_lavapipe(lod_bakes, name, mode):
             assert rel.max() <= POSITION_REL, (language, k, rel.max())
             n_err = np.abs(nrm[has_normal, :3] - want[k][1][has_normal]).max()
             assert n_err <= NORMAL_ABS, (language, k, n_err)
+
+
+# --- shader-stats: fewer influences fetch fewer texels ---------------------------------------------
+
+
+def test_lod_shaders_fetch_only_the_kept_influences(lod_bakes):
+    """From compiled, unrolled SPIR-V: BV_INFLUENCES k fetches k influences' texels (once per
+    blended frame, plus the pivot where the mode has one) and fewer instructions than k + 1; the
+    rows are those committed in docs/shader-stats.md."""
+    _gpu()
+    from conftest import ROOT
+
+    from bonevat.encode.layout import TEXEL_LAYOUTS
+    from bonevat.shaders.stats import lod_stats
+
+    metas = {m: json.loads((lod_bakes["CesiumMan", m] / "bonevat.json").read_text()) for m in MODES}
+    rows = lod_stats(metas)
+    committed = (ROOT / "docs" / "shader-stats.md").read_text()
+    by = {(r["shader"], r["language"], r["interpolation"], r["influences"]): r for r in rows}
+    for r in rows:
+        spec = TEXEL_LAYOUTS[r["shader"].split()[1]]
+        frames = 2 if r["interpolation"] else 1
+        assert r["fetches"] == r["influences"] * (spec.texels_per_bone * frames + spec.pivot), r
+        if r["influences"] < 4:
+            more = by[r["shader"], r["language"], r["interpolation"], 2 * r["influences"]]
+            assert r["instructions"] < more["instructions"], (r, more)
+        assert (
+            f"| {r['shader']} | {r['language']} | {r['influences']} | "
+            f"{'yes' if r['interpolation'] else 'no'} | {r['fetches']} |" in committed
+        ), r

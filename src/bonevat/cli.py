@@ -466,7 +466,7 @@ def shader_stats_cmd(write_to):
     from bonevat.bake import BakeOptions, bake
     from bonevat.demo import creature_glb
     from bonevat.io.metadata import build_metadata
-    from bonevat.shaders.stats import crossfade_stats, shader_stats, stats_table
+    from bonevat.shaders.stats import crossfade_stats, lod_stats, lod_table, shader_stats, stats_table
 
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "creature.glb"
@@ -476,6 +476,7 @@ def shader_stats_cmd(write_to):
             for m in ("lbs", "matrix", "dqs")
         }
     table = stats_table(shader_stats(metas) + crossfade_stats(metas))
+    table += "\n\n" + lod_table(lod_stats(metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")

@@ -57,20 +57,21 @@ def _measure(spirv: bytes) -> tuple[int, int]:
     return counts.get(OP_IMAGE_FETCH, 0), sum(counts.values())
 
 
-def _glsl(meta: dict, interpolate: bool) -> bytes:
+def _glsl(meta: dict, interpolate: bool, influences: int = 4) -> bytes:
     from bonevat.gpu.spirv import compile_glsl
 
     head = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
     head += "#extension GL_EXT_control_flow_attributes : require\n#define BV_UNROLL [[unroll]]\n"
     head += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
-    head += f"#define BV_INTERPOLATE {int(interpolate)}\n"
+    head += f"#define BV_INTERPOLATE {int(interpolate)}\n#define BV_INFLUENCES {influences}\n"
     return compile_glsl(head + specialize("glsl", meta) + GLSL_MAIN, stage="vert")
 
 
-def _hlsl(meta: dict, interpolate: bool) -> bytes:
+def _hlsl(meta: dict, interpolate: bool, influences: int = 4) -> bytes:
     from bonevat.gpu.spirv import compile_hlsl
 
     head = f"Texture2D<float4> bv_bones : register(t1);\n#define BV_INTERPOLATE {int(interpolate)}\n"
+    head += f"#define BV_INFLUENCES {influences}\n"
     return compile_hlsl(head + specialize("hlsl", meta) + HLSL_MAIN, "main", stage="vert")
 
 
@@ -182,3 +183,44 @@ def crossfade_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
                     }
                 )
     return rows
+
+
+# --- influencelod ---
+
+
+def lod_stats(meta_by_mode: dict[str, dict], lods=(4, 2, 1)) -> list[dict]:
+    """Rows of the influence-LOD table: {shader, language, influences, interpolation, fetches,
+    instructions}, the library built with ``BV_INFLUENCES`` = each of ``lods``."""
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        for interpolate in (True, False):
+            for language, build in (("GLSL", _glsl), ("HLSL", _hlsl)):
+                for k in lods:
+                    fetches, instructions = _measure(build(meta, interpolate, k))
+                    rows.append(
+                        {
+                            "shader": f"bonevat {mode}",
+                            "language": language,
+                            "influences": k,
+                            "interpolation": interpolate,
+                            "fetches": fetches,
+                            "instructions": instructions,
+                        }
+                    )
+    return rows
+
+
+def lod_table(rows: list[dict]) -> str:
+    lines = [
+        "Influence LOD (`BV_INFLUENCES`):",
+        "",
+        "| shader | language | influences | frame interpolation | texel fetches / vertex "
+        "| SPIR-V instructions |",
+        "|---|---|---:|---|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['shader']} | {r['language']} | {r['influences']} | "
+            f"{'yes' if r['interpolation'] else 'no'} | {r['fetches']} | {r['instructions']} |"
+        )
+    return "\n".join(lines)
