@@ -11,11 +11,11 @@ Skins of the same encoded vertices at every sampled frame, split by cause:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from bonevat.decode import SKINNERS, skin_matrices
+from bonevat.decode import SKINNERS, keep_influences, skin_matrices
 
 #: Vertex-frames skinned at once when measuring (bake and verify): a chunk of frames holds at most
 #: this many vertices × frames (one frame at least). The skinning temporaries (each vertex's 4
@@ -53,6 +53,9 @@ class ClipError:
     bounds_min: np.ndarray
     bounds_max: np.ndarray
     loop_gap: float
+    #: influence LOD k → (V,) worst distance of the k-influence skin of the fitted texels from the
+    #: exact one (see :func:`lod_errors`); empty for the vertex mode
+    lod: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 def clip_errors(
@@ -84,6 +87,8 @@ def clip_errors(
     pos32 = vs.positions.astype(np.float32)
     w32 = vs.weights.astype(np.float32)
     first = last = None
+    lods = lod_inputs(vs, mode)
+    lod = {k: np.zeros(v) for k in lods}
     for f0 in range(0, len(deltas), chunk):
         sl = slice(f0, f0 + chunk)
         exact = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[sl])
@@ -91,6 +96,9 @@ def clip_errors(
         if mode == "vertex":  # the texels are the rig's own result: nothing is fitted
             exact = approx
         fit = np.maximum(fit, np.linalg.norm(approx - exact, axis=-1).max(axis=0))
+        for k, (bk, wk) in lods.items():
+            lod_k, _ = skin(vs.positions, None, bk, wk, texels[sl], pivots)
+            lod[k] = np.maximum(lod[k], np.linalg.norm(lod_k - exact, axis=-1).max(axis=0))
         for p, (texels_p, pivots_p) in stored.items():
             gpu, _ = skin(
                 pos32, None, vs.bones, w32, texels_p[sl].astype(np.float32), pivots_p.astype(np.float32)
@@ -106,7 +114,7 @@ def clip_errors(
             first = exact[0]
         last = exact[-1]
     gap = float(np.linalg.norm(last - first, axis=1).max()) if v else 0.0
-    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap) for p in stored}
+    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, lod) for p in stored}
 
 
 def diagonals(vs: VertexSet, rest_deltas: np.ndarray, mesh_count: int) -> np.ndarray:
@@ -127,3 +135,41 @@ def diagonals(vs: VertexSet, rest_deltas: np.ndarray, mesh_count: int) -> np.nda
 def mesh_offsets(vs: VertexSet, mesh_count: int) -> np.ndarray:
     """(M + 1,) index of each mesh's first vertex, then the vertex count."""
     return np.searchsorted(vs.mesh_of_vertex, np.arange(mesh_count + 1))
+
+
+# --- influencelod ---
+
+#: The reduced influence counts whose error the bake measures (the full skin's is ``fit``).
+LOD_COUNTS = (2, 1)
+
+
+def lod_inputs(vs: VertexSet, mode: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{k: (bones (V, k), weights (V, k))} of every reduced LOD, as :func:`bonevat.decode.keep_influences`
+    keeps them (float64); empty for the vertex mode, which has no influences."""
+    if mode == "vertex":
+        return {}
+    return {k: keep_influences(vs.bones, vs.weights, k) for k in LOD_COUNTS}
+
+
+def lod_errors(errors: list[ClipError], offsets: np.ndarray, diag: np.ndarray) -> list[dict]:
+    """Per mesh, {"4" | "2" | "1": {"max", "p99"}}: each vertex's worst distance over every sampled
+    frame of every clip between the skin with that many influences and the rig's exact skin (its
+    float64 transforms, the stored weights), relative to the mesh's diagonal; its largest value and
+    99th percentile over the mesh's vertices. "4" is the full skin's (the fit error). Empty dicts
+    for the vertex mode."""
+    if not errors or not errors[0].lod:
+        return [{} for _ in range(len(offsets) - 1)]
+    worst = {4: np.max(np.stack([e.fit for e in errors]), axis=0)}
+    for k in errors[0].lod:
+        worst[k] = np.max(np.stack([e.lod[k] for e in errors]), axis=0)
+    out = []
+    for m in range(len(offsets) - 1):
+        d = max(float(diag[m]), 1e-30)
+        entry = {}
+        for k, w in worst.items():
+            rel = w[offsets[m] : offsets[m + 1]] / d
+            mx = float(rel.max()) if len(rel) else 0.0
+            p99 = float(np.percentile(rel, 99)) if len(rel) else 0.0
+            entry[str(k)] = {"max": mx, "p99": p99}
+        out.append(entry)
+    return out

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bonevat.accuracy import ClipError, VertexSet, clip_errors, diagonals, mesh_offsets
+from bonevat.accuracy import ClipError, VertexSet, clip_errors, diagonals, lod_errors, mesh_offsets
 from bonevat.combine import combine
 from bonevat.decode import skin_matrices, unpack_influences
 from bonevat.encode.bones import ENCODERS
@@ -151,6 +151,8 @@ class BakeResult:
     #: index of the root-motion bone when the bake extracts root motion (its curve is the slot
     #: after the last bone), else None
     root_bone: int | None = None
+    #: per mesh, the influence LODs' errors (:func:`bonevat.accuracy.lod_errors`)
+    lod_error: list[dict] = field(default_factory=list)
 
     @property
     def texture_bytes(self) -> int:
@@ -409,6 +411,7 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
         fit_error=fit_err,
         warnings=warnings,
         root_bone=root,
+        lod_error=lod_errors(errors, offsets, diag),
     )
 
 

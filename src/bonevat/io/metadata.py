@@ -116,6 +116,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                         {"clip": c.name, "min": _vec(c.mesh_bounds[i][0]), "max": _vec(c.mesh_bounds[i][1])}
                         for c in result.clips
                     ],
+                    **_lod_error(result, i),
                 }
                 for i, m in enumerate(result.meshes)
             ],
@@ -160,3 +161,12 @@ def root_clip(clip) -> dict:
 
 def dumps(meta: dict) -> str:
     return json.dumps(meta, indent=2) + "\n"
+
+
+# --- influencelod ---
+
+
+def _lod_error(result, i: int) -> dict:
+    """{"lod_error": …} of mesh ``i`` where the bake measured it (not for the vertex mode)."""
+    lods = getattr(result, "lod_error", None)
+    return {"lod_error": lods[i]} if lods and lods[i] else {}
