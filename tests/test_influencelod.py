@@ -181,3 +181,63 @@ def test_lod_shaders_fetch_only_the_kept_influences(lod_bakes):
             f"| {r['shader']} | {r['language']} | {r['influences']} | "
             f"{'yes' if r['interpolation'] else 'no'} | {r['fetches']} |" in committed
         ), r
+
+
+# --- the bake's figures and verify --influences ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cesium_lbs(lod_bakes):
+    return lod_bakes["CesiumMan", "lbs"]
+
+
+def test_bake_records_each_mesh_lod_error(cesium_lbs):
+    """meshes.items[].lod_error: the full skin's is its fit error (tiny for lbs on CesiumMan), and
+    fewer influences err more."""
+    meta = json.loads((cesium_lbs / "bonevat.json").read_text())
+    for item in meta["meshes"]["items"]:
+        lod = item["lod_error"]
+        assert set(lod) == {"4", "2", "1"}
+        for k in lod:
+            assert 0.0 <= lod[k]["p99"] <= lod[k]["max"]
+        assert lod["4"]["max"] <= lod["2"]["max"] <= lod["1"]["max"]
+        assert lod["1"]["max"] > 100 * max(lod["4"]["max"], 1e-9)
+
+
+@pytest.mark.parametrize("k", [2, 1])
+def test_verify_with_fewer_influences_agrees_with_the_bake(cesium_lbs, k):
+    """verify --influences k measures the LOD against the rig (all source influences, float64); the
+    bake measured it against the rig's transforms with the stored weights, from the unrounded
+    texels. Per mesh the two maxima differ by at most what separates the references (verify's
+    influences and weights steps of the full skin) plus the texture's rounding and frame blending
+    (precision and interpolation steps, the latter nil at the sampled frames)."""
+    from bonevat.verify import verify
+
+    full = verify(cesium_lbs, midpoints=False).to_dict()
+    lod = verify(cesium_lbs, midpoints=False, influences=k).to_dict()
+    assert lod["influences"] == k and full["influences"] == 4
+    meta = json.loads((cesium_lbs / "bonevat.json").read_text())
+
+    def per_mesh(d, key):
+        return {
+            m["name"]: max(key(c_m) for c in d["clips"] for c_m in c["meshes"] if c_m["name"] == m["name"])
+            for m in d["clips"][0]["meshes"]
+        }
+
+    v_k = per_mesh(lod, lambda m: m["max_rel_error"])
+    gap = per_mesh(full, lambda m: m["sources"]["influences"] + m["sources"]["weights"])
+    prec = per_mesh(lod, lambda m: m["sources"]["precision"] + m["sources"]["interpolation"])
+    for item in meta["meshes"]["items"]:
+        name, baked = item["name"], item["lod_error"][str(k)]["max"]
+        slack = gap[name] + prec[name]
+        print(f"{name} k={k}: verify {v_k[name]:.4e} bake {baked:.4e} slack {slack:.2e}")
+        assert abs(v_k[name] - baked) <= slack, (name, v_k[name], baked, slack)
+        assert v_k[name] > full["max_rel_error"]  # the LOD is what verify reports
+
+
+def test_verify_refuses_other_influence_counts(cesium_lbs):
+    from bonevat.errors import InputError
+    from bonevat.verify import verify
+
+    with pytest.raises(InputError):
+        verify(cesium_lbs, midpoints=False, influences=3)

@@ -241,7 +241,14 @@ def blender_addon_cmd(zip_path):
     help="Also measure cross-fades (w = 0.25, 0.5, 0.75) of every pair of clips against the rig "
     "blended joint by joint; reported, not judged.",
 )
-def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference, crossfade):
+@click.option(
+    "--influences",
+    type=click.Choice(["4", "2", "1"]),
+    default="4",
+    show_default=True,
+    help="Skin with the strongest N influences, renormalised (the shaders' BV_INFLUENCES LOD).",
+)
+def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, reference, crossfade, influences):
     """Measure the bake in FOLDER against its source rig. Exit 0 within tolerance, 1 if not."""
     import json
 
@@ -254,6 +261,7 @@ def verify_cmd(folder, source, tolerance, as_json, report_dir, midpoints, refere
         midpoints=midpoints,
         reference=reference,
         crossfade=crossfade,
+        influences=int(influences),
     )
     if report_dir:
         from bonevat.verify_report import write_report

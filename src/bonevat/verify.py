@@ -6,7 +6,8 @@ the shaders compute from the bake's files alone. Between them lie five approxima
 successive steps from the rig to the GPU, each step switching one more of them on:
 
 1. ``influences``     keep the strongest 4 influences, renormalised
-2. ``weights``        quantise the weights to UNORM8
+2. ``weights``        quantise the weights to UNORM8 (and with ``influences`` < 4, keep the strongest
+                      2 or 1 of them, renormalised: the shaders' influence LOD)
 3. ``transform_fit``  hold each delta as the mode's texels (translation + quaternion + uniform scale)
 4. ``interpolation``  blend the texels of the neighbouring frames instead of evaluating at t
 5. ``precision``      round the texels to the texture format and decode in float32
@@ -33,7 +34,7 @@ from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
 from bonevat.anim.transforms import inverse_transpose
 from bonevat.bake import rig_vertices
 from bonevat.combine import combine
-from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
+from bonevat.decode import SKINNERS, blend, frame_position, keep_influences, skin_matrices, unpack_influences
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
@@ -134,6 +135,8 @@ class VerifyReport:
     usd: dict | None = None
     #: cross-fade figures (``crossfade=True``, :mod:`bonevat.verify_crossfade`); reported, not judged
     crossfade: dict | None = None
+    #: influences per vertex the figures skin with (the shaders' BV_INFLUENCES)
+    influences: int = 4
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -158,6 +161,7 @@ class VerifyReport:
         return {
             "pass": self.passed,
             "mode": self.mode,
+            "influences": self.influences,
             "tolerance": self.tolerance,
             "p99_tolerance": self.tolerance * P99_SHARE,
             "folder": self.folder,
@@ -297,7 +301,7 @@ def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_int
     return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5
 
 
-def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
+def _mesh_vertices(files: BakeFiles, character, influences: int = 4) -> list[MeshVertices]:
     items = files.meta["meshes"]["items"]
     layout = files.meta["meshes"]["influences"]["layout"]
     if [m.name for m in character.meshes] != [i["name"] for i in items]:
@@ -317,7 +321,7 @@ def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
                 )
             pad = width - bp.bones.shape[1]
             tb, tw, _ = strongest_influences(bp.bones, bp.weights)
-            b, w = unpack_influences(ev.color, ev.uv1, ev.uv2, layout)
+            b, w = keep_influences(*unpack_influences(ev.color, ev.uv1, ev.uv2, layout), influences)
             nrm = bp.normals if bp.normals is not None else np.zeros_like(bp.positions)
             cols["positions64"].append(bp.positions)
             cols["positions32"].append(ev.positions)
@@ -343,6 +347,7 @@ def verify(
     budget: int = VERTEX_FRAME_BUDGET,
     reference: str = "spec",
     crossfade: bool = False,
+    influences: int = 4,
 ) -> VerifyReport:
     """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input.
 
@@ -355,6 +360,8 @@ def verify(
     UsdSkel's own skinning of a USD source at every sampled frame (:mod:`bonevat.reference.usd`).
 
     crossfade : also measure cross-fades between every pair of clips (:mod:`bonevat.verify_crossfade`).
+    influences : 4, 2 or 1: the figures of the shaders built with that ``BV_INFLUENCES`` (the LOD's
+    departure lands in the ``weights`` step).
     """
     if reference not in ("spec", "blender", "usd"):
         raise InputError("--reference", f"unknown reference '{reference}'", "use spec, blender or usd")
@@ -377,13 +384,15 @@ def verify(
     scene = character.scene
     if character.skeleton.names != [b["name"] for b in meta["bones"]]:
         raise InputError(src, "has a different skeleton than the bake")
-    meshes = _mesh_vertices(files, character)
+    if influences not in (4, 2, 1):
+        raise InputError("--influences", f"{influences} influences", "use 4, 2 or 1")
+    meshes = _mesh_vertices(files, character, influences)
     tex = files.texture
     pivots32 = tex.pivots if mode == "vertex" else tex.pivots[: character.skeleton.count]  # no root slot
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
     chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
-    report = VerifyReport(str(folder), str(src), tolerance, mode=mode)
+    report = VerifyReport(str(folder), str(src), tolerance, mode=mode, influences=influences)
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
     extracted = (meta.get("root_motion") or {}).get("mode") == "extract"
@@ -631,6 +640,8 @@ def report_text(report: VerifyReport) -> str:
     """The terminal table of ``bonevat verify``."""
     d = report.to_dict()
     lines = [f"verify {report.folder} against {report.source}"]
+    if report.influences != 4:
+        lines[0] += f" with {report.influences} influence{'s' if report.influences > 1 else ''} per vertex"
     head = (
         f"  {'clip':<14} {'mesh':<18} {'max':>9} {'p99':>9} {'mean':>9} {'max rel':>9} {'p99 rel':>9} "
         f"{'normal°':>8} {'mid max rel':>11}"
@@ -650,6 +661,11 @@ def report_text(report: VerifyReport) -> str:
         "  error by source (max, relative, sampled frames): "
         + ", ".join(f"{s} {src[s]:.1e}" for s in SOURCES)
     )
+    if report.influences != 4:
+        lines.append(
+            f"  influence LOD: the weights step includes keeping the strongest {report.influences} "
+            "influences, renormalised (BV_INFLUENCES)"
+        )
     worst_clip = max(report.clips, key=lambda c: c.combined("frames")["max_rel_error"])
     worst_mesh = max(worst_clip.meshes, key=lambda m: m.frames.max_rel_error)
     lines.append(f"  worst vertices ({worst_clip.name} / {worst_mesh.name}):")
