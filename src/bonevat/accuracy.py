@@ -88,7 +88,7 @@ def clip_errors(
     w32 = vs.weights.astype(np.float32)
     first = last = None
     lods = lod_inputs(vs, mode)
-    lod = {k: np.zeros(v) for k in lods}
+    lod = {k: np.zeros(len(sel)) for k, (sel, _, _) in lods.items()}
     for f0 in range(0, len(deltas), chunk):
         sl = slice(f0, f0 + chunk)
         exact = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[sl])
@@ -96,9 +96,9 @@ def clip_errors(
         if mode == "vertex":  # the texels are the rig's own result: nothing is fitted
             exact = approx
         fit = np.maximum(fit, np.linalg.norm(approx - exact, axis=-1).max(axis=0))
-        for k, (bk, wk) in lods.items():
-            lod_k, _ = skin(vs.positions, None, bk, wk, texels[sl], pivots)
-            lod[k] = np.maximum(lod[k], np.linalg.norm(lod_k - exact, axis=-1).max(axis=0))
+        for k, (sel, bk, wk) in lods.items():
+            lod_k, _ = skin(vs.positions[sel], None, bk, wk, texels[sl], pivots)
+            lod[k] = np.maximum(lod[k], np.linalg.norm(lod_k - exact[:, sel], axis=-1).max(axis=0))
         for p, (texels_p, pivots_p) in stored.items():
             gpu, _ = skin(
                 pos32, None, vs.bones, w32, texels_p[sl].astype(np.float32), pivots_p.astype(np.float32)
@@ -114,6 +114,7 @@ def clip_errors(
             first = exact[0]
         last = exact[-1]
     gap = float(np.linalg.norm(last - first, axis=1).max()) if v else 0.0
+    lod = {k: _lod_per_vertex(fit, sel, lod[k]) for k, (sel, _, _) in lods.items()}
     return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, lod) for p in stored}
 
 
@@ -143,12 +144,26 @@ def mesh_offsets(vs: VertexSet, mesh_count: int) -> np.ndarray:
 LOD_COUNTS = (2, 1)
 
 
-def lod_inputs(vs: VertexSet, mode: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """{k: (bones (V, k), weights (V, k))} of every reduced LOD, as :func:`bonevat.decode.keep_influences`
-    keeps them (float64); empty for the vertex mode, which has no influences."""
+def lod_inputs(vs: VertexSet, mode: str) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """{k: (vertices (S,), bones (S, k), weights (S, k))} of every reduced LOD, as
+    :func:`bonevat.decode.keep_influences` keeps them (float64), for the S vertices that lose weight
+    at k influences: the others skin as the full skin does (up to the float64 rounding of dividing
+    by a sum of 1), so their error is the fit's and they are not skinned again. Empty for the
+    vertex mode, which has no influences."""
     if mode == "vertex":
         return {}
-    return {k: keep_influences(vs.bones, vs.weights, k) for k in LOD_COUNTS}
+    out = {}
+    for k in LOD_COUNTS:
+        sel = np.flatnonzero(np.any(vs.weights[:, k:] > 0, axis=1))
+        bk, wk = keep_influences(vs.bones[sel], vs.weights[sel], k)
+        out[k] = (sel, bk, wk)
+    return out
+
+
+def _lod_per_vertex(fit: np.ndarray, sel: np.ndarray, lod_sel: np.ndarray) -> np.ndarray:
+    out = fit.copy()
+    out[sel] = lod_sel
+    return out
 
 
 def lod_errors(errors: list[ClipError], offsets: np.ndarray, diag: np.ndarray) -> list[dict]:
