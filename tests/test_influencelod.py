@@ -241,3 +241,29 @@ def test_verify_refuses_other_influence_counts(cesium_lbs):
 
     with pytest.raises(InputError):
         verify(cesium_lbs, midpoints=False, influences=3)
+
+
+@pytest.mark.parametrize("k", [2, 1])
+def test_lod_shaders_compile_as_engines_use_them(lod_bakes, tmp_path, k):
+    """The shipped GLSL as a GLSL ES 3.00 (WebGL2) vertex stage and an HLSL vertex stage, with
+    BV_INFLUENCES defined ahead of the library as the docs tell engines to."""
+    _gpu()
+    import shutil
+    import subprocess
+
+    from test_shaders import HLSL_VERTEX, _glsl_vertex
+
+    from bonevat.gpu.spirv import compile_hlsl
+
+    out = lod_bakes["Soldier", "lbs"]
+    meta = json.loads((out / "bonevat.json").read_text())
+    folder = out / meta["shaders"]["folder"]
+    glsl = (folder / meta["shaders"]["glsl"]).read_text()
+    es = "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
+    es_file = tmp_path / "lod_es300.vert"
+    es_file.write_text(es + f"#define BV_INFLUENCES {k}\n" + glsl + _glsl_vertex(es=True))
+    proc = subprocess.run([shutil.which("glslangValidator"), str(es_file)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    hlsl = (folder / meta["shaders"]["hlsl"]).read_text()
+    head = f"Texture2D<float4> bv_bones : register(t1);\n#define BV_INFLUENCES {k}\n"
+    compile_hlsl(head + hlsl + HLSL_VERTEX, "main", stage="vert")
