@@ -197,10 +197,11 @@ class Scene:
         return t1 - t0, time.perf_counter() - t0, uploaded + 96
 
 
-def bone_vat(scene, interpolate):
+def bone_vat(scene, interpolate, influences=4):
     code = preview_wgsl(scene.meta)
     if not interpolate:
         code = code.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    code = code.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
     image = scene.files.texture.image.astype(np.float16 if scene.meta["precision"] == "half" else np.float32)
     tex = scene.texture(image)
     lay = {"texture": {"sample_type": "unfilterable-float", "view_dimension": "2d"}}
@@ -296,6 +297,9 @@ def main() -> None:
     ap.add_argument("--counts", default="100,1000,5000")
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--write", type=Path)
+    ap.add_argument(
+        "--lods", default="4", help="influence counts (BV_INFLUENCES) to draw bone VAT with, e.g. 4,2,1"
+    )
     args = ap.parse_args()
     src = ASSETS / f"{args.asset}.glb"
     character = build_character(read_gltf(src))
@@ -308,14 +312,17 @@ def main() -> None:
         }
         for n in (int(x) for x in args.counts.split(",")):
             for mode, files in bakes.items():
-                for interp in (True, False):
+                lods = [int(k) for k in args.lods.split(",")]
+                for interp, k in [(i, k) for i in (True, False) for k in lods]:
                     scene = Scene(files, n)
-                    (pipe, group), before, mem = bone_vat(scene, interp)
+                    (pipe, group), before, mem = bone_vat(scene, interp, k)
                     r = measure(scene, pipe, group, before, args.frames)
                     results.append(
                         {
                             "N": n,
-                            "contender": f"bone VAT {mode}" + ("" if interp else ", no interpolation"),
+                            "contender": f"bone VAT {mode}"
+                            + ("" if interp else ", no interpolation")
+                            + ("" if k == 4 else f", {k} influence{'s' if k > 1 else ''}"),
                             "memory": mem + scene.base_bytes,
                             **r,
                         }
