@@ -663,8 +663,9 @@ def report_text(report: VerifyReport) -> str:
     )
     if report.influences != 4:
         lines.append(
-            f"  influence LOD: the weights step includes keeping the strongest {report.influences} "
-            "influences, renormalised (BV_INFLUENCES)"
+            "  influence LOD: the weights step includes keeping the strongest "
+            + ("influence" if report.influences == 1 else f"{report.influences} influences")
+            + ", renormalised (BV_INFLUENCES)"
         )
     worst_clip = max(report.clips, key=lambda c: c.combined("frames")["max_rel_error"])
     worst_mesh = max(worst_clip.meshes, key=lambda m: m.frames.max_rel_error)
