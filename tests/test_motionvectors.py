@@ -92,14 +92,14 @@ def test_evaluate_motion_is_the_decoder_at_the_previous_time(motion_bakes):
                 assert np.abs(prev - now).max() > 1e-3 * diag  # the figure is a real motion
 
 
-def _compile(language, meta, interpolate):
+def _compile(language, meta, interpolate, influences=4):
     from bonevat.gpu.spirv import compile_glsl, compile_hlsl
 
     if language == "wgsl":
-        return wgsl_motion_kernel(meta, interpolate)
+        return wgsl_motion_kernel(meta, interpolate, influences)
     if language == "glsl":
-        return compile_glsl(glsl_motion_kernel(meta, interpolate))
-    return compile_hlsl(hlsl_motion_kernel(meta, interpolate), "main")
+        return compile_glsl(glsl_motion_kernel(meta, interpolate, influences))
+    return compile_hlsl(hlsl_motion_kernel(meta, interpolate, influences), "main")
 
 
 @pytest.mark.parametrize("interpolate", [True, False], ids=["interp", "nointerp"])
@@ -341,35 +341,43 @@ def test_emitted_motion_shaders_compile_as_engines_use_them(motion_bakes, tmp_pa
 
 @pytest.mark.parametrize("mode", MODES)
 def test_motion_position_is_bv_skins_bit_for_bit_on_lavapipe(motion_bakes, mode):
-    """bv_skin_motion's current position, normal and tangent are bv_skin's: the same expressions in
-    the same order on the same texels (the helpers are inlined), so lavapipe's compiler emits the
-    same arithmetic; bv_skin is left as it was."""
+    """bv_skin_motion's current position, normal and tangent are bv_skin's, with every influence
+    LOD (BV_INFLUENCES 4, 2, 1): the same expressions in the same order on the same texels (the
+    helpers are inlined), so lavapipe's compiler emits the same arithmetic; bv_skin is left as it was."""
     _gpu()
-    from test_shaders import _compile as skin_compile
-
     from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders.compute import glsl_kernel, hlsl_kernel, wgsl_kernel
+
+    def skin_kernel(language, meta, interpolate, influences):
+        if language == "wgsl":
+            return wgsl_kernel(meta, interpolate, influences=influences)
+        if language == "glsl":
+            return compile_glsl(glsl_kernel(meta, interpolate, influences=influences))
+        return compile_hlsl(hlsl_kernel(meta, interpolate, influences=influences), "main")
 
     files = read_bake(motion_bakes["Soldier", mode])
     meta = files.meta
     inputs = _inputs(files)
     n = len(inputs[0])
     image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    kw = dict(storage_in=inputs, texture=image, workgroups=-(-n // WORKGROUP))
     for language in LANGUAGES:
-        for interpolate in (True, False):
-            kw = dict(storage_in=inputs, texture=image, workgroups=-(-n // WORKGROUP))
+        for interpolate, influences in ((True, 4), (False, 4), (True, 2), (True, 1)):
             skin = run_compute(
-                skin_compile(language, meta, interpolate),
+                skin_kernel(language, meta, interpolate, influences),
                 "main",
                 storage_out=[((n, 4), np.float32)] * 3,
                 uniform=np.array([0.41, 1, 1, n], np.float32).tobytes(),
                 **kw,
             )
             motion = run_compute(
-                _compile(language, meta, interpolate),
+                _compile(language, meta, interpolate, influences),
                 "main",
                 storage_out=[((n, 4), np.float32)] * 4,
                 uniform=np.array([0.41, 1, 1, n, 1 / 60, 0, 0, 0], np.float32).tobytes(),
                 **kw,
             )
             for a, b in zip(skin, (motion[0], motion[2], motion[3]), strict=True):
-                assert np.array_equal(a, b, equal_nan=True), (language, interpolate)  # no tangents: NaN
+                # (Soldier has no tangents: both normalise a zero vector to NaN)
+                assert np.array_equal(a, b, equal_nan=True), (language, interpolate, influences)

@@ -266,16 +266,27 @@ def skin_matrices(
 
 
 def evaluate(
-    files, clip: int, t: float, loop: bool = True, interpolate: bool = True, normals: bool = False
+    files,
+    clip: int,
+    t: float,
+    loop: bool = True,
+    interpolate: bool = True,
+    normals: bool = False,
+    texels: np.ndarray | None = None,
+    influences: int = 4,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Skinned positions (V, 3) float32 of every encoded vertex, meshes in metadata order, at
     time t (seconds from the clip's start), and the normals (V, 3) when asked.
 
+    influences : 4, 2 or 1, the shaders' ``BV_INFLUENCES`` (see :func:`keep_influences`).
+
     ``files`` is a :class:`bonevat.io.bake_reader.BakeFiles`: the decoder reads only the bake.
+    ``texels`` : the pose to skin with instead of the clip's at t (see :func:`evaluate_blend`).
     """
     tex = files.texture
     layout = files.meta["meshes"]["influences"]["layout"]
-    texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
+    if texels is None:
+        texels = tex.pose(clip, t, loop=loop, interpolate=interpolate)
     pos_out, nrm_out = [], []
     first = 0
     for _, prims in files.meshes:
@@ -288,7 +299,7 @@ def evaluate(
                 if normals:
                     nrm_out.append(nrm if nrm is not None else np.zeros_like(pos))
                 continue
-            bones, w = unpack_influences(p.color, p.uv1, p.uv2, layout)
+            bones, w = keep_influences(*unpack_influences(p.color, p.uv1, p.uv2, layout), influences)
             nrm_in = p.normals if normals else None
             if normals and nrm_in is None:
                 nrm_in = np.zeros_like(p.positions)
@@ -298,6 +309,190 @@ def evaluate(
                 nrm_out.append(nrm)
     pos = np.concatenate(pos_out).astype(np.float32)
     return pos, (np.concatenate(nrm_out).astype(np.float32) if normals else None)
+
+
+# --- crossfade ---
+
+
+def blend_poses(mode: str, a: np.ndarray, b: np.ndarray, w) -> np.ndarray:
+    """Cross-fade two poses' texels (..., B, T, 4): A at w = 0, B at w = 1, per bone.
+
+    lbs: the quaternion of B is sign-aligned to A's (q and −q are one rotation), then both texels
+    lerp: the rotation is the nlerp along the short arc (normalised where it is skinned), the pivot
+    motion and the uniform scale lerp. dqs: the dual quaternion of B (real and dual part) is
+    sign-aligned by its real part, then both lerp (dual quaternion linear blending of the two
+    poses). matrix: the 3×4 rows lerp; the blended linear part is not a rotation (it shrinks by
+    cos(θ/2) at w = ½ between rotations θ apart), see docs/shaders.md, "Cross-fades".
+    The poses are blended as stored (frame interpolation leaves them within 1 − cos(Δθ/2) of unit
+    length for a frame step Δθ), so w = 0 gives A's texels exactly.
+    """
+    dt = a.dtype
+    w = dt.type(w)
+    if mode in ("lbs", "dqs"):
+        k = 1 if mode == "lbs" else 0
+        flip = np.sum(a[..., k, :] * b[..., k, :], axis=-1) < 0  # (..., B)
+        b = b.copy()
+        if mode == "lbs":
+            b[..., 1, :] = np.where(flip[..., None], -b[..., 1, :], b[..., 1, :])
+        else:
+            b = np.where(flip[..., None, None], -b, b)
+    return a + (b - a) * w
+
+
+def pose_blend(
+    texture: BoneTexture,
+    clip_a: int,
+    t_a: float,
+    clip_b: int,
+    t_b: float,
+    w: float,
+    loop: bool = True,
+    interpolate: bool = True,
+) -> np.ndarray:
+    """(B, T, 4) texels of every bone cross-faded from clip_a at t_a (w = 0) to clip_b at t_b
+    (w = 1), as ``bv_skin_blend`` computes them: each pose as :meth:`BoneTexture.pose`, then
+    :func:`blend_poses`."""
+    a = texture.pose(clip_a, t_a, loop=loop, interpolate=interpolate)
+    b = texture.pose(clip_b, t_b, loop=loop, interpolate=interpolate)
+    return blend_poses(texture.layout.mode, a, b, w)
+
+
+def evaluate_blend(
+    files,
+    clip_a: int,
+    t_a: float,
+    clip_b: int,
+    t_b: float,
+    w: float,
+    loop: bool = True,
+    interpolate: bool = True,
+    normals: bool = False,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Skinned positions (and normals) of every encoded vertex cross-faded from clip_a at t_a to
+    clip_b at t_b by w, as :func:`evaluate` (bone modes only: the vertex baseline has no bones)."""
+    if files.texture.layout.mode not in ("lbs", "matrix", "dqs"):
+        raise ValueError("cross-fades need a bone mode (lbs, matrix, dqs)")
+    texels = pose_blend(files.texture, clip_a, t_a, clip_b, t_b, w, loop=loop, interpolate=interpolate)
+    return evaluate(files, clip_a, t_a, loop=loop, interpolate=interpolate, normals=normals, texels=texels)
+
+
+# --- rootmotion ---
+# A bake made with ``--root-motion extract`` holds every bone's delta as R(t)⁻¹ · D(t): the
+# character in place. R(t), the root motion, is a rigid motion of the ground plane (glTF is Y-up):
+# a yaw ψ about +Y through the mesh origin, then a translation (x, 0, z). It is stored as
+#   R(τ) = e(τ) + Δ · τ / period      (per component of (x, z, ψ))
+# where Δ (metadata ``clips[].root_motion.displacement``) is the motion over one loop and e, the
+# residual from that constant-velocity ramp, is texel 0 of slot ``root_motion.slot`` in every
+# frame row, blended between frames like the bones' texels. e stays small even when a clip travels
+# far, so float16 holds it finely.
+
+
+def root_ramp_phase(clip: ClipRows, t, loop: bool, interpolate: bool = True):
+    """(frame a, frame b, fraction u, phase τ / period) of the root curve at time t, as a shader
+    computes them: the phase is (a + u) / (rate · period), a / (rate · period) without interpolation."""
+    a, b, u = frame_position(clip, t, loop)
+    if clip.frames < 2 or clip.period <= 0.0:
+        return a, b, u, np.zeros(np.shape(a))
+    f = a + (u if interpolate else 0.0)
+    return a, b, u, f / (clip.rate * clip.period)
+
+
+def root_motion(tex: BoneTexture, slot: int, displacement, clip: int, t, loop: bool = True, interpolate=True):
+    """(x, z, yaw) of the root motion of ``clip`` at time t within its loop, in the texture's dtype.
+
+    slot : ``root_motion.slot``; displacement : (3,) ``clips[clip].root_motion.displacement``.
+    Looping: in the interval past an open clip's last frame the residual blends into frame 0's
+    while the ramp reaches Δ, so the curve ends a loop at Δ with no snap back.
+    """
+    rows = tex.clips[clip]
+    a, b, u, phase = root_ramp_phase(rows, t, loop, interpolate)
+    dt = tex.image.dtype
+    ea = tex.row_texels(rows.first_row + int(a))[slot, 0, :3]
+    e = ea
+    if interpolate:
+        eb = tex.row_texels(rows.first_row + int(b))[slot, 0, :3]
+        e = blend(tex.layout.mode, ea, eb, dt.type(u))
+    return e + dt.type(phase) * np.asarray(displacement, dtype=dt)
+
+
+def root_compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The root motion ``a ∘ b`` (b first, then a) of two (x, z, yaw) motions."""
+    c, s = np.cos(a[2]), np.sin(a[2])
+    return np.array([a[0] + c * b[0] + s * b[1], a[1] - s * b[0] + c * b[1], a[2] + b[2]], dtype=a.dtype)
+
+
+def root_loops(displacement, loops: int) -> np.ndarray:
+    """Δ composed ``loops`` times (``loops`` ≥ 0): where loop number ``loops`` starts. Without
+    yaw this is ``loops × Δ``; with yaw the loops walk a circle."""
+    out = np.zeros(3)
+    step = np.asarray(displacement, dtype=np.float64)
+    n = int(loops)
+    while n > 0:  # by squaring: exact for yaw-free motion, log2(loops) compositions otherwise
+        if n & 1:
+            out = root_compose(out, step)
+        step = root_compose(step, step)
+        n >>= 1
+    return out
+
+
+def root_apply(motion: np.ndarray, points: np.ndarray, translate: bool = True) -> np.ndarray:
+    """Points (..., 3) moved by the root motion (x, z, yaw): Ry(yaw) p + (x, 0, z) (directions
+    with translate=False)."""
+    c, s = np.cos(motion[2]), np.sin(motion[2])
+    px, py, pz = points[..., 0], points[..., 1], points[..., 2]
+    out = np.stack([c * px + s * pz, py, -s * px + c * pz], axis=-1)
+    if translate:
+        out[..., 0] += motion[0]
+        out[..., 2] += motion[1]
+    return out.astype(points.dtype)
+
+
+def evaluate_root_motion(
+    files, clip: int, t: float, loop: bool = True, interpolate: bool = True, normals: bool = False
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`evaluate` with the extracted root motion added back: what an engine draws when it
+    moves the instance by the curve. Looping adds Δ once per completed loop (:func:`root_loops`),
+    so a walker keeps walking; a bake without extracted root motion is returned as evaluate gives it.
+    """
+    pos, nrm = evaluate(files, clip, t, loop=loop, interpolate=interpolate, normals=normals)
+    rm = files.meta.get("root_motion") or {}
+    if rm.get("mode") != "extract":
+        return pos, nrm
+    disp = files.meta["clips"][clip]["root_motion"]["displacement"]
+    motion = root_motion(files.texture, rm["slot"], disp, clip, t, loop, interpolate).astype(np.float64)
+    rows = files.texture.clips[clip]
+    if loop and rows.frames > 1 and rows.period > 0.0:
+        motion = root_compose(root_loops(disp, int(np.floor(t / rows.period))), motion)
+    pos = root_apply(motion, pos.astype(np.float64)).astype(np.float32)
+    if nrm is not None:
+        nrm = root_apply(motion, nrm.astype(np.float64), translate=False).astype(np.float32)
+    return pos, nrm
+
+
+# --- influencelod ---
+
+#: The influence counts a shader can be built for (``BV_INFLUENCES``).
+INFLUENCE_LODS = (4, 2, 1)
+
+
+def keep_influences(bones: np.ndarray, weights: np.ndarray, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Influence LOD: the strongest ``k`` of the unpacked influences, renormalised to sum 1, as the
+    shaders built with ``BV_INFLUENCES k`` do.
+
+    bones, weights : (V, 4) from :func:`unpack_influences` → (V, k) each. The bake stores the
+    influences strongest first (the quantised weights are non-increasing), so the strongest k are
+    the first k. Renormalising divides by their sum accumulated left to right in the weights' dtype
+    (w0 + w1 + …), as a shader's loop does; k = 4 keeps the decoded weights untouched (they sum to 1
+    by construction of w3).
+    """
+    if k not in INFLUENCE_LODS:
+        raise ValueError(f"influences must be one of {INFLUENCE_LODS}, not {k}")
+    if k == 4:
+        return bones, weights
+    kept = weights[:, 0].copy()
+    for i in range(1, k):
+        kept += weights[:, i]
+    return bones[:, :k], weights[:, :k] / kept[:, None]
 
 
 # --- motionvectors ---

@@ -6,7 +6,8 @@ the shaders compute from the bake's files alone. Between them lie five approxima
 successive steps from the rig to the GPU, each step switching one more of them on:
 
 1. ``influences``     keep the strongest 4 influences, renormalised
-2. ``weights``        quantise the weights to UNORM8
+2. ``weights``        quantise the weights to UNORM8 (and with ``influences`` < 4, keep the strongest
+                      2 or 1 of them, renormalised: the shaders' influence LOD)
 3. ``transform_fit``  hold each delta as the mode's texels (translation + quaternion + uniform scale)
 4. ``interpolation``  blend the texels of the neighbouring frames instead of evaluating at t
 5. ``precision``      round the texels to the texture format and decode in float32
@@ -33,7 +34,7 @@ from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
 from bonevat.anim.transforms import inverse_transpose
 from bonevat.bake import rig_vertices
 from bonevat.combine import combine
-from bonevat.decode import SKINNERS, blend, frame_position, skin_matrices, unpack_influences
+from bonevat.decode import SKINNERS, blend, frame_position, keep_influences, skin_matrices, unpack_influences
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
@@ -139,6 +140,10 @@ class VerifyReport:
     mode: str = "lbs"
     #: the rig checked against UsdSkel's own skinning (``reference="usd"``)
     usd: dict | None = None
+    #: cross-fade figures (``crossfade=True``, :mod:`bonevat.verify_crossfade`); reported, not judged
+    crossfade: dict | None = None
+    #: influences per vertex the figures skin with (the shaders' BV_INFLUENCES)
+    influences: int = 4
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -163,6 +168,7 @@ class VerifyReport:
         return {
             "pass": self.passed,
             "mode": self.mode,
+            "influences": self.influences,
             "tolerance": self.tolerance,
             "p99_tolerance": self.tolerance * P99_SHARE,
             "folder": self.folder,
@@ -178,6 +184,7 @@ class VerifyReport:
             },
             "blender": self.blender,
             "usd": self.usd,
+            **({"crossfade": self.crossfade} if self.crossfade is not None else {}),
             "clips": [
                 {
                     "name": c.name,
@@ -336,7 +343,7 @@ def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pi
     return s5.astype(np.float64), ref
 
 
-def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
+def _mesh_vertices(files: BakeFiles, character, influences: int = 4) -> list[MeshVertices]:
     items = files.meta["meshes"]["items"]
     layout = files.meta["meshes"]["influences"]["layout"]
     if [m.name for m in character.meshes] != [i["name"] for i in items]:
@@ -356,7 +363,7 @@ def _mesh_vertices(files: BakeFiles, character) -> list[MeshVertices]:
                 )
             pad = width - bp.bones.shape[1]
             tb, tw, _ = strongest_influences(bp.bones, bp.weights)
-            b, w = unpack_influences(ev.color, ev.uv1, ev.uv2, layout)
+            b, w = keep_influences(*unpack_influences(ev.color, ev.uv1, ev.uv2, layout), influences)
             nrm = bp.normals if bp.normals is not None else np.zeros_like(bp.positions)
             cols["positions64"].append(bp.positions)
             cols["positions32"].append(ev.positions)
@@ -381,6 +388,8 @@ def verify(
     midpoints: bool = True,
     budget: int = VERTEX_FRAME_BUDGET,
     reference: str = "spec",
+    crossfade: bool = False,
+    influences: int = 4,
 ) -> VerifyReport:
     """Measure a bake against its source rig. Raises InputError for unreadable or mismatched input.
 
@@ -391,6 +400,10 @@ def verify(
     reference against Blender's importer and armature deformation at every sampled frame where the
     two define the curves alike (see :mod:`bonevat.reference.blender`); "usd" checks it against
     UsdSkel's own skinning of a USD source at every sampled frame (:mod:`bonevat.reference.usd`).
+
+    crossfade : also measure cross-fades between every pair of clips (:mod:`bonevat.verify_crossfade`).
+    influences : 4, 2 or 1: the figures of the shaders built with that ``BV_INFLUENCES`` (the LOD's
+    departure lands in the ``weights`` step).
     """
     if reference not in ("spec", "blender", "usd"):
         raise InputError("--reference", f"unknown reference '{reference}'", "use spec, blender or usd")
@@ -413,15 +426,18 @@ def verify(
     scene = character.scene
     if character.skeleton.names != [b["name"] for b in meta["bones"]]:
         raise InputError(src, "has a different skeleton than the bake")
-    meshes = _mesh_vertices(files, character)
+    if influences not in (4, 2, 1):
+        raise InputError("--influences", f"{influences} influences", "use 4, 2 or 1")
+    meshes = _mesh_vertices(files, character, influences)
     tex = files.texture
-    pivots32 = tex.pivots
+    pivots32 = tex.pivots if mode == "vertex" else tex.pivots[: character.skeleton.count]  # no root slot
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
     chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
-    report = VerifyReport(str(folder), str(src), tolerance, mode=mode)
+    report = VerifyReport(str(folder), str(src), tolerance, mode=mode, influences=influences)
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
+    extracted = (meta.get("root_motion") or {}).get("mode") == "extract"
     for ci, cm in enumerate(meta["clips"]):
         clip = by_name.get(cm["name"])
         if clip is None:
@@ -433,7 +449,9 @@ def verify(
             raise InputError(
                 folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"
             )
-        frame_texels64, _ = encode(sample_deltas(character, clip, grid.times), pivots64)
+        frame_deltas = sample_deltas(character, clip, grid.times)
+        roots = _RootMotion(meta, ci, character, frame_deltas) if extracted else None
+        frame_texels64, _ = encode(roots.in_place if roots else frame_deltas, pivots64)
         frame_texels32 = np.stack([tex.frame_texels(ci, f) for f in range(rows.frames)])
         t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
         t_mid = (
@@ -474,6 +492,8 @@ def verify(
                     )
                 for mi, mv in enumerate(meshes):
                     states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
+                    if roots:  # the in-place skins moved by the root motion, as an engine does
+                        states[4], states[5], n5 = roots.add_back(tex, tt, a, b, u, states[4], states[5], n5)
                     if mode == "dqs":
                         # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
                         # (step 3, "bulging") is reported as transform_fit but not held against it
@@ -490,6 +510,8 @@ def verify(
                     streams[mi].add(t0, err, steps, states[5], states[0], nerr)
                     if label == "frames":
                         bake_p, ref_p = _previous_pair(mode, mv, *prev_args, pivots64, pivots32)
+                        if roots:  # the decoded skin at t − dt moved by its root motion too
+                            _, bake_p, _ = roots.add_back(tex, tp, pa, pb, pu, bake_p, bake_p, None)
                         ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
                         verr = (
                             np.linalg.norm((states[5] - bake_p) - (states[ref] - ref_p), axis=-1)
@@ -529,7 +551,44 @@ def verify(
         from bonevat.reference.usd import against_usd
 
         report.usd = against_usd(src, spec_frames, meshes, BLENDER_TOLERANCE)
+    if crossfade:
+        from bonevat.verify_crossfade import crossfade_figures
+
+        if mode == "vertex":
+            raise InputError("--crossfade", "a vertex-VAT bake has no bones to cross-fade")
+        report.crossfade = crossfade_figures(files, character, meshes, by_name)
     return report
+
+
+class _RootMotion:
+    """A clip of a bake with extracted root motion: its frames' in-place deltas re-derived from the
+    rig as the bake did, and the curve added back to the decoded (and the float64) results."""
+
+    def __init__(self, meta: dict, clip: int, character, frame_deltas: np.ndarray):
+        from bonevat.rootmotion import in_place, root_params
+
+        sk = character.skeleton
+        self.meta, self.clip = meta, clip
+        self.slot = meta["root_motion"]["slot"]
+        self.disp = np.asarray(meta["clips"][clip]["root_motion"]["displacement"])
+        root = sk.names.index(meta["root_motion"]["bone"])
+        self.params = root_params(frame_deltas[:, root], sk.pivots[root])
+        self.in_place = in_place(frame_deltas, self.params)
+
+    def add_back(self, tex, tt, a, b, u, s4, s5, n5):
+        from bonevat.decode import root_apply, root_motion
+
+        r64 = self.params[a] + (self.params[b] - self.params[a]) * u[:, None]
+        s4 = np.stack([root_apply(r64[i], s4[i]) for i in range(len(tt))])
+        r32 = [
+            root_motion(tex, self.slot, self.disp, self.clip, t, loop=False).astype(np.float64) for t in tt
+        ]
+        s5 = np.stack([root_apply(r32[i], s5[i]) for i in range(len(tt))])
+        if n5 is not None:
+            n5 = np.stack(
+                [root_apply(r32[i], n5[i].astype(np.float64), translate=False) for i in range(len(tt))]
+            )
+        return s4, s5, n5
 
 
 #: Agreement required between bonevat's reference and Blender's, relative to each mesh's diagonal:
@@ -651,6 +710,8 @@ def report_text(report: VerifyReport) -> str:
     """The terminal table of ``bonevat verify``."""
     d = report.to_dict()
     lines = [f"verify {report.folder} against {report.source}"]
+    if report.influences != 4:
+        lines[0] += f" with {report.influences} influence{'s' if report.influences > 1 else ''} per vertex"
     head = (
         f"  {'clip':<14} {'mesh':<18} {'max':>9} {'p99':>9} {'mean':>9} {'max rel':>9} {'p99 rel':>9} "
         f"{'normal°':>8} {'mid max rel':>11}"
@@ -670,6 +731,12 @@ def report_text(report: VerifyReport) -> str:
         "  error by source (max, relative, sampled frames): "
         + ", ".join(f"{s} {src[s]:.1e}" for s in SOURCES)
     )
+    if report.influences != 4:
+        lines.append(
+            "  influence LOD: the weights step includes keeping the strongest "
+            + ("influence" if report.influences == 1 else f"{report.influences} influences")
+            + ", renormalised (BV_INFLUENCES)"
+        )
     worst_clip = max(report.clips, key=lambda c: c.combined("frames")["max_rel_error"])
     worst_mesh = max(worst_clip.meshes, key=lambda m: m.frames.max_rel_error)
     lines.append(f"  worst vertices ({worst_clip.name} / {worst_mesh.name}):")
@@ -700,6 +767,10 @@ def report_text(report: VerifyReport) -> str:
             f"  reference vs UsdSkel: max {u['max_rel_error']:.2e} of the diagonal (tolerance "
             f"{u['tolerance']:.0e}) over {u['times']} sampled frames"
         )
+    if report.crossfade is not None:
+        from bonevat.verify_crossfade import crossfade_text
+
+        lines.extend(crossfade_text(report.crossfade))
     v = d["velocity"]
     if "velocity_max_rel" in v:
         lines.append(

@@ -15,12 +15,15 @@ OUTPUTS = ("out_pos", "out_nrm", "out_tan")
 WORKGROUP = 64
 
 
-def wgsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+def wgsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
     lib = specialize("wgsl", meta)
     if not row_origin_top:  # the texture as an engine that stores images bottom-up holds it
         lib = lib.replace("const BV_ROW_ORIGIN_TOP: bool = true;", "const BV_ROW_ORIGIN_TOP: bool = false;")
     if not interpolate:
         lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    lib = lib.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
     decl = "\n".join(
         [
             "struct Params { time: f32, clip: f32, do_loop: f32, count: f32 }",
@@ -53,7 +56,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
     return decl + "\n" + lib + main
 
 
-def glsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+def glsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
     decl = "\n".join(
         [
             "#version 450",
@@ -71,6 +76,7 @@ def glsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = Tru
             for i, n in enumerate(OUTPUTS)
         ]
         + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
+        + [f"#define BV_INFLUENCES {influences}"]
     )
     main = """
 void main() {
@@ -87,7 +93,9 @@ void main() {
     return decl + "\n" + specialize("glsl", meta) + main
 
 
-def hlsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+def hlsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
     decl = "\n".join(
         [
             "cbuffer Params : register(b0) { float4 params; };",
@@ -96,6 +104,7 @@ def hlsl_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = Tru
         + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
         + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(OUTPUTS)]
         + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
+        + [f"#define BV_INFLUENCES {influences}"]
     )
     main = f"""
 [numthreads({WORKGROUP}, 1, 1)]
@@ -115,6 +124,118 @@ void main(uint3 id : SV_DispatchThreadID)
     return decl + "\n" + specialize("hlsl", meta) + main
 
 
+# --- crossfade ---
+# Kernels around bv_skin_blend: the uniform gains a second vec4 (t_b, clip_b, w, 0) after
+# (time, clip, loop, count), each member 16-byte aligned so WGSL, std140 and HLSL packing agree.
+
+
+def _swap(text: str, old: str, new: str) -> str:
+    if old not in text:
+        raise AssertionError(f"kernel text changed: {old!r} not found")
+    return text.replace(old, new)
+
+
+def wgsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+    text = wgsl_kernel(meta, interpolate, row_origin_top)
+    text = _swap(
+        text,
+        "struct Params { time: f32, clip: f32, do_loop: f32, count: f32 }",
+        "struct Params { time: f32, clip: f32, do_loop: f32, count: f32,\n"
+        "                t_b: f32, clip_b: f32, w: f32, pad: f32 }",
+    )
+    return _swap(
+        text,
+        "i32(params.clip), params.time, params.do_loop > 0.5);",
+        "i32(params.clip), params.time, i32(params.clip_b), params.t_b, params.w,\n"
+        "                    params.do_loop > 0.5);",
+    ).replace("let s = bv_skin(", "let s = bv_skin_blend(")
+
+
+def glsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+    text = glsl_kernel(meta, interpolate, row_origin_top)
+    text = _swap(text, "uniform Params { vec4 params; };", "uniform Params { vec4 params; vec4 blend; };")
+    text = _swap(text, "    bv_skin(in_pos", "    bv_skin_blend(in_pos")
+    return _swap(
+        text,
+        "int(params.y), params.x, params.z > 0.5,",
+        "int(params.y), params.x, int(blend.y), blend.x, blend.z, params.z > 0.5,",
+    )
+
+
+def hlsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool = True) -> str:
+    text = hlsl_kernel(meta, interpolate, row_origin_top)
+    text = _swap(text, "{ float4 params; };", "{ float4 params; float4 blend; };")
+    text = _swap(text, "    bv_skin(in_pos", "    bv_skin_blend(in_pos")
+    return _swap(
+        text,
+        "(int)params.y, params.x, params.z > 0.5,",
+        "(int)params.y, params.x, (int)blend.y, blend.x, blend.z, params.z > 0.5,",
+    )
+
+
+# --- rootmotion ---
+#: Root-motion kernels: binding 0 uniform ``(clip, loop, count, 0)`` as four floats, 1 the bone
+#: texture, 2 the times (one per invocation, in x of a vec4), 3 the output (x, z, yaw, 0) per time:
+#: ``bv_root_motion`` of a bake made with ``--root-motion extract``.
+
+
+def root_motion_kernel(language: str, meta: dict, interpolate: bool = True) -> str:
+    """Source of a compute kernel writing ``bv_root_motion(clip, times[i], loop)`` for every i."""
+    flag = int(interpolate)
+    if language == "wgsl":
+        lib = specialize("wgsl", meta)
+        if not interpolate:
+            lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+        return f"""struct Params {{ clip: f32, do_loop: f32, count: f32, pad: f32 }}
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var bv_bones: texture_2d<f32>;
+@group(0) @binding(2) var<storage, read> in_time: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> out_root: array<vec4<f32>>;
+{lib}
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let i = gid.x;
+    if (i >= u32(params.count)) {{
+        return;
+    }}
+    out_root[i] = vec4<f32>(bv_root_motion(i32(params.clip), in_time[i].x, params.do_loop > 0.5), 0.0);
+}}
+"""
+    if language == "glsl":
+        return f"""#version 450
+#extension GL_EXT_samplerless_texture_functions : require
+layout(local_size_x = {WORKGROUP}) in;
+layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
+layout(set = 0, binding = 1) uniform texture2D bv_bones;
+layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_time[]; }};
+layout(set = 0, binding = 3, std430) buffer O0 {{ vec4 out_root[]; }};
+#define BV_INTERPOLATE {flag}
+{specialize("glsl", meta)}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= uint(params.z)) return;
+    out_root[i] = vec4(bv_root_motion(int(params.x), in_time[i].x, params.y > 0.5), 0.0);
+}}
+"""
+    if language == "hlsl":
+        return f"""cbuffer Params : register(b0) {{ float4 params; }};
+Texture2D<float4> bv_bones : register(t1);
+StructuredBuffer<float4> in_time : register(t2);
+RWStructuredBuffer<float4> out_root : register(u3);
+#define BV_INTERPOLATE {flag}
+{specialize("hlsl", meta)}
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint)params.z)
+        return;
+    out_root[i] = float4(bv_root_motion((int)params.x, in_time[i].x, params.y > 0.5), 0.0);
+}}
+"""
+    raise ValueError(f"unknown shader language {language!r}")
+
+
 # --- motionvectors ---
 #: Motion kernels (bv_skin_motion): the uniform is two vec4s, ``(time, clip, loop, count)`` and
 #: ``(dt, 0, 0, 0)`` (each member 16-byte aligned, so every language lays it out alike); bindings 7..10
@@ -122,10 +243,11 @@ void main(uint3 id : SV_DispatchThreadID)
 MOTION_OUTPUTS = ("out_pos", "out_prev", "out_nrm", "out_tan")
 
 
-def wgsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
+def wgsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
     lib = specialize("wgsl", meta)
     if not interpolate:
         lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    lib = lib.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
     decl = "\n".join(
         [
             "struct Params { time: f32, clip: f32, do_loop: f32, count: f32, dt: vec4<f32> }",
@@ -159,7 +281,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
     return decl + "\n" + lib + main
 
 
-def glsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
+def glsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
     decl = "\n".join(
         [
             "#version 450",
@@ -176,7 +298,7 @@ def glsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
             f"layout(set = 0, binding = {7 + i}, std430) buffer O{i} {{ vec4 {n}[]; }};"
             for i, n in enumerate(MOTION_OUTPUTS)
         ]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}"]
+        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_INFLUENCES {influences}"]
     )
     main = """
 void main() {
@@ -194,7 +316,7 @@ void main() {
     return decl + "\n" + specialize("glsl", meta) + main
 
 
-def hlsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
+def hlsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
     decl = "\n".join(
         [
             "cbuffer Params : register(b0) { float4 params; float4 motion; };",
@@ -202,7 +324,7 @@ def hlsl_motion_kernel(meta: dict, interpolate: bool = True) -> str:
         ]
         + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
         + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(MOTION_OUTPUTS)]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}"]
+        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_INFLUENCES {influences}"]
     )
     main = f"""
 [numthreads({WORKGROUP}, 1, 1)]

@@ -12,6 +12,11 @@
 #ifndef BV_INTERPOLATE
 #define BV_INTERPOLATE 1
 #endif
+// Influence LOD: define BV_INFLUENCES as 2 or 1 to skin with the strongest 2 or 1 influences of each
+// vertex (stored strongest first), renormalised; bonevat.json gives each mesh's error per count.
+#ifndef BV_INFLUENCES
+#define BV_INFLUENCES 4
+#endif
 // Row origin of the bone texture as the engine stores it: 1 (default) when texel row 0 is the EXR's
 // first scanline (top-down: wgpu/WebGPU, Vulkan, D3D, Unreal, Godot); 0 when the engine stored the
 // image bottom-up (three.js's EXRLoader, Unity, OpenGL uploads of bottom-first images).
@@ -107,12 +112,17 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     ivec4 bones;
     vec4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
+#if BV_INFLUENCES < 4
+    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) kept += weights[i];
+    weights /= kept;
+#endif
     int row_a, row_b;
     float u;
     bv_frame(clip, t, loop, row_a, row_b, u);
     vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
@@ -125,7 +135,7 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     }
 //#endif
 //#if matrix
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 r0 = bv_texel(row_a, row_b, u, bone, 0);
@@ -142,7 +152,7 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     vec4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
     vec4 br = weights[0] * real0;
     vec4 bd = weights[0] * bv_texel(row_a, row_b, u, bones[0], 1);
-    BV_UNROLL for (int i = 1; i < 4; ++i) {
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) {
         vec4 real = bv_texel(row_a, row_b, u, bones[i], 0);
         vec4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
         float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
@@ -160,6 +170,115 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     out_normal = normalize(n);
     out_tangent = normalize(tg);
 }
+
+// --- crossfade ---
+// Cross-fade between two clips: pose A (clip_a at t_a) and pose B (clip_b at t_b) are blended per
+// bone with weight w (0: A, 1: B) before skinning, as bonevat.decode.pose_blend does.
+// lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
+// dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
+// matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
+vec4 bv_pose_mix(int a0, int a1, float ua, int b0, int b1, float ub, float w, int bone, int k) {
+    return mix(bv_texel(a0, a1, ua, bone, k), bv_texel(b0, b1, ub, bone, k), w);
+}
+
+void bv_skin_blend(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
+                   int clip_a, float t_a, int clip_b, float t_b, float w, bool loop,
+                   out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    ivec4 bones;
+    vec4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+    int a0, a1, b0, b1;
+    float ua, ub;
+    bv_frame(clip_a, t_a, loop, a0, a1, ua);
+    bv_frame(clip_b, t_b, loop, b0, b1, ub);
+    vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
+//#if lbs
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        float wi = weights[i];
+        vec4 motion = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 0);  // D(pivot) - pivot, uniform scale
+        vec4 qa = bv_texel(a0, a1, ua, bone, 1);
+        vec4 qb = bv_texel(b0, b1, ub, bone, 1);
+        if (dot(qa, qb) < 0.0) qb = -qb;  // the short arc
+        vec4 q = mix(qa, qb, w);
+        q *= inversesqrt(dot(q, q));
+        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += wi * bv_rotate(q, normal);
+        tg += wi * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        float wi = weights[i];
+        vec4 r0 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 0);
+        vec4 r1 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 1);
+        vec4 r2 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 2);
+        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        vec3 l = position - pivot;
+        p += wi * (vec3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3(r0.w, r1.w, r2.w));
+        n += wi * vec3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += wi * vec3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    vec4 br = vec4(0.0), bd = vec4(0.0), real0 = vec4(0.0);
+    BV_UNROLL for (int i = 0; i < 4; ++i) {
+        int bone = bones[i];
+        vec4 ra = bv_texel(a0, a1, ua, bone, 0);
+        vec4 rb = bv_texel(b0, b1, ub, bone, 0);
+        vec4 db = bv_texel(b0, b1, ub, bone, 1);
+        if (dot(ra, rb) < 0.0) {  // the short arc: B sign-aligned to A
+            rb = -rb;
+            db = -db;
+        }
+        vec4 real = mix(ra, rb, w);
+        vec4 dual = mix(bv_texel(a0, a1, ua, bone, 1), db, w);
+        if (i == 0) real0 = real;
+        float wi = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
+        br += wi * real;
+        bd += wi * dual;
+    }
+    float inv = inversesqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    out_position = p;
+    out_normal = normalize(n);
+    out_tangent = normalize(tg);
+}
+
+// --- rootmotion ---
+//#if root-extract
+// Root motion (bake --root-motion extract): the bones hold the character in place; the clip's travel
+// on the ground is a curve the engine moves the instance by (docs/shaders.md, "Root motion").
+const int BV_ROOT_SLOT = @ROOT_SLOT@;
+const float BV_ROOT_DX[BV_CLIPS] = float[BV_CLIPS](@ROOT_DX@);
+const float BV_ROOT_DZ[BV_CLIPS] = float[BV_CLIPS](@ROOT_DZ@);
+const float BV_ROOT_DYAW[BV_CLIPS] = float[BV_CLIPS](@ROOT_DYAW@);
+
+// Root motion of a clip at clip-local time t within the current loop: (x, z, yaw). Apply it as
+// p' = Ry(yaw) p + (x, 0, z) in model space (yaw in radians about +Y). Looping, a loop ends at the
+// clip's displacement per loop: compose floor(t / period) of those before it (docs/shaders.md).
+vec3 bv_root_motion(int clip, float t, bool loop) {
+    int row_a, row_b;
+    float u;
+    bv_frame(clip, t, loop, row_a, row_b, u);
+    float span = BV_RATE[clip] * BV_PERIOD[clip];
+#if BV_INTERPOLATE
+    float f = float(row_a - BV_FIRST_ROW[clip]) + u;
+#else
+    float f = float(row_a - BV_FIRST_ROW[clip]);
+#endif
+    float phase = (BV_FRAMES[clip] > 1 && span > 0.0) ? f / span : 0.0;
+    vec3 e = bv_texel(row_a, row_b, u, BV_ROOT_SLOT, 0).xyz;
+    return e + phase * vec3(BV_ROOT_DX[clip], BV_ROOT_DZ[clip], BV_ROOT_DYAW[clip]);
+}
+//#endif
 
 // --- motionvectors ---
 // Motion vectors (TAA, TSR, motion blur): the vertex skinned at t and at the previous frame's time
@@ -211,13 +330,18 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     ivec4 bones;
     vec4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
+#if BV_INFLUENCES < 4
+    float kept = weights[0];  // influence LOD, as bv_skin
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) kept += weights[i];
+    weights /= kept;
+#endif
     int row_a, row_b, prev_a, prev_b;
     float u, prev_u;
     bv_frame(clip, t, loop, row_a, row_b, u);
     bv_frame(clip, t - dt, loop, prev_a, prev_b, prev_u);
     vec3 p = vec3(0.0), pp = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 motion, prev_motion, q, prev_q;
@@ -233,7 +357,7 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     }
 //#endif
 //#if matrix
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
         int bone = bones[i];
         float w = weights[i];
         vec4 r0, r1, r2, s0, s1, s2;
@@ -253,7 +377,7 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 1, dual0, prev_dual0);
     vec4 br = weights[0] * real0, bd = weights[0] * dual0;
     vec4 pbr = weights[0] * prev_real0, pbd = weights[0] * prev_dual0;
-    BV_UNROLL for (int i = 1; i < 4; ++i) {
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) {
         vec4 real, prev_real, dual, prev_dual;
         bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 0, real, prev_real);
         bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 1, dual, prev_dual);

@@ -10,6 +10,9 @@
 // EXRLoader, Unity).
 
 const BV_INTERPOLATE: bool = true;
+// Influence LOD: 2 or 1 skins with the strongest 2 or 1 influences of each vertex (stored strongest
+// first), renormalised; bonevat.json gives each mesh's error per count.
+const BV_INFLUENCES: i32 = 4;
 const BV_ROW_ORIGIN_TOP: bool = true;
 const BV_HEIGHT: i32 = @HEIGHT@;
 const BV_BLOCK_WIDTH: i32 = @BLOCK_WIDTH@;
@@ -104,13 +107,20 @@ fn bv_texel(fr: BvFrame, bone: i32, k: i32) -> vec4<f32> {
 fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
            uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, do_loop: bool) -> BvSkinned {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    var weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    if (BV_INFLUENCES < 4) {
+        var kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+        for (var i = 1; i < BV_INFLUENCES; i++) {
+            kept += weights[i];
+        }
+        weights = weights / kept;
+    }
     let fr = bv_frame(clip, t, do_loop);
     var p = vec3<f32>(0.0);
     var n = vec3<f32>(0.0);
     var tg = vec3<f32>(0.0);
 //#if lbs
-    for (var i = 0; i < 4; i++) {
+    for (var i = 0; i < BV_INFLUENCES; i++) {
         let bone = bones[i];
         let w = weights[i];
         let motion = bv_texel(fr, bone, 0);  // D(pivot) - pivot, uniform scale
@@ -123,7 +133,7 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
     }
 //#endif
 //#if matrix
-    for (var i = 0; i < 4; i++) {
+    for (var i = 0; i < BV_INFLUENCES; i++) {
         let bone = bones[i];
         let w = weights[i];
         let r0 = bv_texel(fr, bone, 0);
@@ -140,7 +150,7 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
     let real0 = bv_texel(fr, bones[0], 0);
     var br = weights[0] * real0;
     var bd = weights[0] * bv_texel(fr, bones[0], 1);
-    for (var i = 1; i < 4; i++) {
+    for (var i = 1; i < BV_INFLUENCES; i++) {
         let real = bv_texel(fr, bones[i], 0);
         let dual = bv_texel(fr, bones[i], 1);
         let w = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
@@ -156,6 +166,113 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
 //#endif
     return BvSkinned(p, normalize(n), normalize(tg));
 }
+
+// --- crossfade ---
+// Cross-fade between two clips: pose A (clip_a at t_a) and pose B (clip_b at t_b) are blended per
+// bone with weight w (0: A, 1: B) before skinning, as bonevat.decode.pose_blend does.
+// lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
+// dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
+// matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
+fn bv_pose_mix(fa: BvFrame, fb: BvFrame, w: f32, bone: i32, k: i32) -> vec4<f32> {
+    return mix(bv_texel(fa, bone, k), bv_texel(fb, bone, k), w);
+}
+
+fn bv_skin_blend(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
+                 uv1: vec2<f32>, uv2: vec2<f32>, clip_a: i32, t_a: f32, clip_b: i32, t_b: f32, w: f32,
+                 do_loop: bool) -> BvSkinned {
+    let bones = bv_bones_of(color, uv1, uv2);
+    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    let fa = bv_frame(clip_a, t_a, do_loop);
+    let fb = bv_frame(clip_b, t_b, do_loop);
+    var p = vec3<f32>(0.0);
+    var n = vec3<f32>(0.0);
+    var tg = vec3<f32>(0.0);
+//#if lbs
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let wi = weights[i];
+        let motion = bv_pose_mix(fa, fb, w, bone, 0);  // D(pivot) - pivot, uniform scale
+        let qa = bv_texel(fa, bone, 1);
+        var qb = bv_texel(fb, bone, 1);
+        qb = select(qb, -qb, dot(qa, qb) < 0.0);  // the short arc
+        var q = mix(qa, qb, w);
+        q = q * inverseSqrt(dot(q, q));
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
+        n += wi * bv_rotate(q, normal);
+        tg += wi * bv_rotate(q, tangent);
+    }
+//#endif
+//#if matrix
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let wi = weights[i];
+        let r0 = bv_pose_mix(fa, fb, w, bone, 0);
+        let r1 = bv_pose_mix(fa, fb, w, bone, 1);
+        let r2 = bv_pose_mix(fa, fb, w, bone, 2);
+        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+        let l = position - pivot;
+        p += wi * (vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w));
+        n += wi * vec3<f32>(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
+        tg += wi * vec3<f32>(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
+    }
+//#endif
+//#if dqs
+    var br = vec4<f32>(0.0);
+    var bd = vec4<f32>(0.0);
+    var real0 = vec4<f32>(0.0);
+    for (var i = 0; i < 4; i++) {
+        let bone = bones[i];
+        let ra = bv_texel(fa, bone, 0);
+        let rb = bv_texel(fb, bone, 0);
+        let db = bv_texel(fb, bone, 1);
+        let flip = dot(ra, rb) < 0.0;  // the short arc: B sign-aligned to A
+        let real = mix(ra, select(rb, -rb, flip), w);
+        let dual = mix(bv_texel(fa, bone, 1), select(db, -db, flip), w);
+        if (i == 0) {
+            real0 = real;
+        }
+        let wi = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
+        br += wi * real;
+        bd += wi * dual;
+    }
+    let inv = inverseSqrt(dot(br, br));
+    br = br * inv;
+    bd = bd * inv;
+    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+    n = bv_rotate(br, normal);
+    tg = bv_rotate(br, tangent);
+//#endif
+    return BvSkinned(p, normalize(n), normalize(tg));
+}
+
+// --- rootmotion ---
+//#if root-extract
+// Root motion (bake --root-motion extract): the bones hold the character in place; the clip's travel
+// on the ground is a curve the engine moves the instance by (docs/shaders.md, "Root motion").
+const BV_ROOT_SLOT: i32 = @ROOT_SLOT@;
+const BV_ROOT_DX = array<f32, @CLIPS@>(@ROOT_DX@);
+const BV_ROOT_DZ = array<f32, @CLIPS@>(@ROOT_DZ@);
+const BV_ROOT_DYAW = array<f32, @CLIPS@>(@ROOT_DYAW@);
+
+// Root motion of a clip at clip-local time t within the current loop: (x, z, yaw). Apply it as
+// p' = Ry(yaw) p + (x, 0, z) in model space (yaw in radians about +Y). Looping, a loop ends at the
+// clip's displacement per loop: compose floor(t / period) of those before it (docs/shaders.md).
+fn bv_root_motion(clip: i32, t: f32, do_loop: bool) -> vec3<f32> {
+    let fr = bv_frame(clip, t, do_loop);
+    let span = BV_RATE[clip] * BV_PERIOD[clip];
+    var f = f32(fr.row_a - BV_FIRST_ROW[clip]);
+    if (BV_INTERPOLATE) {
+        f += fr.u;
+    }
+    var phase = 0.0;
+    if (BV_FRAMES[clip] > 1 && span > 0.0) {
+        phase = f / span;
+    }
+    let e = bv_texel(fr, BV_ROOT_SLOT, 0).xyz;
+    return e + phase * vec3<f32>(BV_ROOT_DX[clip], BV_ROOT_DZ[clip], BV_ROOT_DYAW[clip]);
+}
+//#endif
 
 // --- motionvectors ---
 // Motion vectors (TAA, TSR, motion blur): the vertex skinned at t and at the previous frame's time
@@ -215,7 +332,14 @@ fn bv_dqs_point(br: vec4<f32>, bd: vec4<f32>, position: vec3<f32>) -> vec3<f32> 
 fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
                   uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, dt: f32, do_loop: bool) -> BvSkinnedMotion {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    var weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    if (BV_INFLUENCES < 4) {
+        var kept = weights[0];  // influence LOD, as bv_skin
+        for (var i = 1; i < BV_INFLUENCES; i++) {
+            kept += weights[i];
+        }
+        weights = weights / kept;
+    }
     let fr = bv_frame(clip, t, do_loop);
     let pf = bv_frame(clip, t - dt, do_loop);
     var p = vec3<f32>(0.0);
@@ -223,7 +347,7 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
     var n = vec3<f32>(0.0);
     var tg = vec3<f32>(0.0);
 //#if lbs
-    for (var i = 0; i < 4; i++) {
+    for (var i = 0; i < BV_INFLUENCES; i++) {
         let bone = bones[i];
         let w = weights[i];
         let motion = bv_texel_motion(fr, pf, bone, 0);
@@ -238,7 +362,7 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
     }
 //#endif
 //#if matrix
-    for (var i = 0; i < 4; i++) {
+    for (var i = 0; i < BV_INFLUENCES; i++) {
         let bone = bones[i];
         let w = weights[i];
         let r0 = bv_texel_motion(fr, pf, bone, 0);
@@ -258,7 +382,7 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
     var bd = weights[0] * dual0.now;
     var pbr = weights[0] * real0.prev;
     var pbd = weights[0] * dual0.prev;
-    for (var i = 1; i < 4; i++) {
+    for (var i = 1; i < BV_INFLUENCES; i++) {
         let real = bv_texel_motion(fr, pf, bones[i], 0);
         let dual = bv_texel_motion(fr, pf, bones[i], 1);
         let w = select(weights[i], -weights[i], dot(real.now, real0.now) < 0.0);  // antipodality fix vs the first
