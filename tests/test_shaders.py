@@ -246,10 +246,13 @@ def test_shader_stats_fetch_counts_follow_the_texel_layouts(bakes):
 
     metas = {m: json.loads((bakes["CesiumMan", m] / "bonevat.json").read_text()) for m in MODES}
     rows = shader_stats(metas)
-    for r in rows:
-        if not r["shader"].startswith("bonevat "):
-            continue
-        spec = TEXEL_LAYOUTS[r["shader"].split()[1]]
+    # a mode's row is named exactly "bonevat MODE"; rows of other tables ("bonevat MODE cross-fade",
+    # "bonevat MODE root motion") or any new row must not be parsed as one
+    by_name = {f"bonevat {m}": m for m in MODES}
+    modes = [r for r in rows if r["shader"] in by_name]
+    assert len(modes) == len(MODES) * 2 * 2, rows  # interpolation on and off, GLSL and HLSL
+    for r in modes:
+        spec = TEXEL_LAYOUTS[by_name[r["shader"]]]
         frames = 2 if r["interpolation"] else 1
         assert r["fetches"] == 4 * (spec.texels_per_bone * frames + spec.pivot), r
         assert r["instructions"] > 0

@@ -475,6 +475,8 @@ def shader_stats_cmd(write_to):
     from bonevat.demo import creature_glb
     from bonevat.io.metadata import build_metadata
     from bonevat.shaders.stats import crossfade_stats, lod_stats, lod_table, shader_stats, stats_table
+    from bonevat.shaders.stats import root_motion_stats as root_stats
+    from bonevat.shaders.stats import root_motion_table as root_table
 
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "creature.glb"
@@ -483,8 +485,13 @@ def shader_stats_cmd(write_to):
             m: build_metadata(bake(src, BakeOptions(mode=m)), {"texture": "", "meshes": ""})
             for m in ("lbs", "matrix", "dqs")
         }
+        extract = {m: BakeOptions(mode=m, root_motion="extract") for m in ("lbs", "matrix", "dqs")}
+        root_metas = {
+            m: build_metadata(bake(src, o), {"texture": "", "meshes": ""}) for m, o in extract.items()
+        }
     table = stats_table(shader_stats(metas) + crossfade_stats(metas))
     table += "\n\n" + lod_table(lod_stats(metas))
+    table += "\n\n" + root_table(root_stats(root_metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")

@@ -224,3 +224,69 @@ def lod_table(rows: list[dict]) -> str:
             f"{'yes' if r['interpolation'] else 'no'} | {r['fetches']} | {r['instructions']} |"
         )
     return "\n".join(lines)
+
+
+# --- rootpreview ---
+
+GLSL_ROOT_MAIN = """
+layout(set = 0, binding = 0) uniform Play { vec4 play; };  // time, start, speed, clip
+void main() {
+    gl_Position = vec4(bv_root_motion(int(play.w), bv_clip_time(play.x, play.y, play.z), true), 1.0);
+}
+"""
+
+HLSL_ROOT_MAIN = """
+cbuffer Play : register(b0) { float4 play; };
+float4 main() : SV_Position
+{
+    return float4(bv_root_motion(BV_TEXTURE (int)play.w, bv_clip_time(play.x, play.y, play.z), true), 1.0);
+}
+"""
+
+
+def root_motion_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
+    """Rows of the root-motion table: ``bv_root_motion`` alone (the curve an engine moves an
+    instance by, once per vertex where it is evaluated in the vertex stage) for bakes made with
+    ``--root-motion extract``, GLSL and HLSL, compiled and measured as :func:`shader_stats` does.
+    {shader, language, interpolation, fetches, instructions}; shader "bonevat MODE root motion"."""
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        if (meta.get("root_motion") or {}).get("mode") != "extract":
+            raise ValueError(f"the {mode} bake has no extracted root motion to measure")
+        for interpolate in (True, False):
+            head = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+            head += "#extension GL_EXT_control_flow_attributes : require\n#define BV_UNROLL [[unroll]]\n"
+            head += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+            head += f"#define BV_INTERPOLATE {int(interpolate)}\n"
+            glsl = compile_glsl(head + specialize("glsl", meta) + GLSL_ROOT_MAIN, stage="vert")
+            head = f"Texture2D<float4> bv_bones : register(t1);\n#define BV_INTERPOLATE {int(interpolate)}\n"
+            hlsl = compile_hlsl(head + specialize("hlsl", meta) + HLSL_ROOT_MAIN, "main", stage="vert")
+            for language, spirv in (("GLSL", glsl), ("HLSL", hlsl)):
+                fetches, instructions = _measure(spirv)
+                rows.append(
+                    {
+                        "shader": f"bonevat {mode} root motion",
+                        "language": language,
+                        "interpolation": interpolate,
+                        "fetches": fetches,
+                        "instructions": instructions,
+                    }
+                )
+    return rows
+
+
+def root_motion_table(rows: list[dict]) -> str:
+    lines = [
+        "Root motion (`bv_root_motion`, bakes with `--root-motion extract`):",
+        "",
+        "| shader | language | frame interpolation | texel fetches / vertex | SPIR-V instructions |",
+        "|---|---|---|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | "
+            f"{r['fetches']} | {r['instructions']} |"
+        )
+    return "\n".join(lines)
