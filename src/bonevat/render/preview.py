@@ -42,6 +42,8 @@ class PreviewOptions:
 def preview_wgsl(meta: dict) -> str:
     """The preview module: the bake's WGSL library followed by the preview's own stages."""
     own = resources.files("bonevat.render").joinpath("preview.wgsl").read_text()
+    if walks(meta):
+        own += "\n" + resources.files("bonevat.render").joinpath("preview_root.wgsl").read_text()
     return specialize("wgsl", meta) + "\n" + own
 
 
@@ -66,8 +68,11 @@ def crowd(meta: dict, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     return offsets, playback
 
 
-def look_at_crowd(meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float = 40.0) -> np.ndarray:
-    """(4, 4) view-projection (row-major, column vectors) framing every instance's clip bounds."""
+def look_at_crowd(
+    meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float = 40.0, enclose: bool = False
+) -> np.ndarray:
+    """(4, 4) view-projection (row-major, column vectors) framing every instance's clip bounds
+    (``enclose``: the whole bounding sphere inside the view, for a crowd spread in depth)."""
     lo = np.min([c["bounds"]["min"] for c in meta["clips"]], axis=0) + offsets[:, :3].min(axis=0)
     hi = np.max([c["bounds"]["max"] for c in meta["clips"]], axis=0) + offsets[:, :3].max(axis=0)
     center = (lo + hi) / 2
@@ -75,6 +80,8 @@ def look_at_crowd(meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float
     fov = math.radians(fov_deg)
     # the bounding sphere seen from 30° above the horizon; a crowd is flat, so 0.8 of it fills the view
     fit = 0.8 * radius / math.tan(fov / 2) / min(1.0, aspect)
+    if enclose:  # the sphere inside the cone of half-angle fov / 2
+        fit = radius / math.sin(fov / 2) / min(1.0, aspect)
     eye = center + fit * np.array([0.0, 0.55, 1.0]) / np.linalg.norm([0.0, 0.55, 1.0])
     f = (center - eye) / np.linalg.norm(center - eye)
     s = np.cross(f, [0.0, 1.0, 0.0])
@@ -184,9 +191,16 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     buffers = crowd_vertex_buffers(mesh)
     if options.fade is not None:
         buffers = fade_vertex_buffers(buffers)
-    pipeline = lit_pipeline(device, module, layout, buffers, "vs_main" if options.fade is None else "vs_fade")
+    entry = "vs_main" if options.fade is None else "vs_fade"
+    if options.fade is None and walks(meta):
+        entry = "vs_walk"
+    pipeline = lit_pipeline(device, module, layout, buffers, entry)
     target = Target(device, options.width, options.height)
-    view_proj = look_at_crowd(meta, offsets, options.width / options.height)
+    framed = offsets
+    if entry == "vs_walk":  # frame where the walkers are at the first and the last frame
+        times = (options.time, options.time + (options.frames - 1) / options.fps)
+        framed = np.concatenate([offsets] + [walk_offsets(files, offsets, playback, t) for t in times])
+    view_proj = look_at_crowd(meta, framed, options.width / options.height, enclose=entry == "vs_walk")
     frames = []
     for k in range(options.frames):
         device.queue.write_buffer(ubuf, 0, view_uniform(view_proj, options.time + k / options.fps))
@@ -347,3 +361,30 @@ def fade_vertex_buffers(buffers: list[dict]) -> list[dict]:
     inst["array_stride"] = 48
     inst["attributes"] = [*inst["attributes"], {"format": "float32x4", "offset": 32, "shader_location": 7}]
     return [*buffers[:-1], inst]
+
+
+# --- rootpreview ---
+
+
+def walks(meta: dict) -> bool:
+    """Whether the preview walks the instances: the bake holds extracted root motion."""
+    return (meta.get("root_motion") or {}).get("mode") == "extract"
+
+
+def walk_offsets(files: BakeFiles, offsets: np.ndarray, playback: np.ndarray, t: float) -> np.ndarray:
+    """Offsets (N, 4) moved by each instance's root motion at scene time t (the decoder's curve and
+    loops, as ``vs_walk`` computes them): where the walkers' origins are, for framing the camera."""
+    from bonevat.decode import root_compose, root_loops, root_motion
+
+    slot = files.meta["root_motion"]["slot"]
+    out = offsets.copy()
+    for i, (clip, start, speed, loop) in enumerate(playback):
+        ci, local = int(clip), (t - float(start)) * float(speed)
+        disp = files.meta["clips"][ci]["root_motion"]["displacement"]
+        m = root_motion(files.texture, slot, disp, ci, local, bool(loop > 0.5)).astype(np.float64)
+        rows = files.texture.clips[ci]
+        if loop > 0.5 and rows.frames > 1 and rows.period > 0.0:
+            m = root_compose(root_loops(disp, max(int(np.floor(local / rows.period)), 0)), m)
+        out[i, 0] += m[0]
+        out[i, 2] += m[1]
+    return out
