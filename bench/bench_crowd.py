@@ -2,6 +2,7 @@
 vertex VAT and CPU-posed skeletal skinning, on the same scene, in one run.
 
     python bench/bench_crowd.py [--asset CesiumMan] [--counts 100,1000,5000] [--write docs/benchmarks.md]
+    python bench/bench_crowd.py --interleave --asset Soldier --fade Idle:Run:0.3 --lods 4,2,1 [--write ...]
 
 Each contender draws N instances of the asset's encoded mesh, each playing its own clip, start and
 speed, into a 640×360 target. Per frame: CPU time (pose evaluation and upload, for skeletal, plus
@@ -9,6 +10,12 @@ command encoding and submission), frame time (until the device reports the work 
 difference as GPU time, and bytes uploaded; memory is what the contender keeps on the GPU. Medians
 over the measured frames after warm-up. Which device produced them is printed: on Mesa lavapipe the
 "GPU" is the CPU, so ratios speak of shader cost, not of memory bandwidth.
+
+``--interleave`` draws, instead, the plain single-clip bone-VAT crowd (every instance on clip A, 4
+influences), the same crowd cross-fading A → B (``--fade``, the preview's ``vs_fade`` entry) and each
+influence LOD of ``--lods``, one frame of each per round, the order rotated every round, so that the
+machine's noise falls on all of them alike; it reports medians and the median of each round's ratio
+to the plain draw.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _harness import markdown_table
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import evaluate
@@ -31,6 +39,8 @@ from bonevat.render.preview import (
     Target,
     crowd,
     crowd_vertex_buffers,
+    fade_crowd,
+    fade_vertex_buffers,
     lit_pipeline,
     look_at_crowd,
     mesh_buffers,
@@ -43,6 +53,8 @@ from bonevat.shaders import specialize
 
 ASSETS = Path(__file__).resolve().parents[1] / "tests" / "assets"
 SECTION = "## Crowd rendering: bone VAT against vertex VAT and skeletal skinning"
+SECTION_FADE = "## Crowd cross-fades: clip transitions against the single-clip draw"
+SECTION_LOD = "## Influence LOD: the crowd drawn with 4, 2 and 1 influences"
 WIDTH, HEIGHT = 640, 360
 
 COMMON = """
@@ -155,8 +167,9 @@ class Scene:
         )
         return tex
 
-    def pipeline(self, code, resources):
-        """resources: list of (binding, layout entry, resource)."""
+    def pipeline(self, code, resources, buffers=None, entry="vs_main"):
+        """resources: list of (binding, layout entry, resource); buffers: the vertex buffer layouts
+        (default: the crowd's, instances of 32 bytes)."""
         import wgpu
 
         d = self.device
@@ -172,11 +185,12 @@ class Scene:
             ],
         )
         module = d.create_shader_module(code=code)
-        pipe = lit_pipeline(d, module, layout, crowd_vertex_buffers(self.mesh))
+        pipe = lit_pipeline(d, module, layout, buffers or crowd_vertex_buffers(self.mesh), entry)
         return pipe, group
 
-    def frame(self, pipe, group, t, before=None):
-        """Draw one frame at time t; returns (cpu seconds, frame seconds, bytes uploaded)."""
+    def frame(self, pipe, group, t, before=None, inst=None):
+        """Draw one frame at time t (instances from ``inst``, default the crowd's); returns (cpu
+        seconds, frame seconds, bytes uploaded)."""
         t0 = time.perf_counter()
         uploaded = before(t) if before else 0
         self.device.queue.write_buffer(self.ubuf, 0, view_uniform(self.view_proj, t))
@@ -186,7 +200,7 @@ class Scene:
             rp.set_bind_group(0, group)
             for i, vb in enumerate(self.vbufs):
                 rp.set_vertex_buffer(i, vb)
-            rp.set_vertex_buffer(len(self.vbufs), self.inst)
+            rp.set_vertex_buffer(len(self.vbufs), inst or self.inst)
             rp.set_index_buffer(self.ibuf, "uint32")
             rp.draw_indexed(len(self.mesh["indices"]), self.count)
 
@@ -197,7 +211,7 @@ class Scene:
         return t1 - t0, time.perf_counter() - t0, uploaded + 96
 
 
-def bone_vat(scene, interpolate, influences=4):
+def bone_vat(scene, interpolate, influences=4, fade=False):
     code = preview_wgsl(scene.meta)
     if not interpolate:
         code = code.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
@@ -205,7 +219,11 @@ def bone_vat(scene, interpolate, influences=4):
     image = scene.files.texture.image.astype(np.float16 if scene.meta["precision"] == "half" else np.float32)
     tex = scene.texture(image)
     lay = {"texture": {"sample_type": "unfilterable-float", "view_dimension": "2d"}}
-    return scene.pipeline(code, [(1, lay, tex.create_view())]), None, image.nbytes
+    res = [(1, lay, tex.create_view())]
+    if fade:  # the preview's cross-fade entry: a third instance vec4 (clip B, start B, fade start, length)
+        pipe = scene.pipeline(code, res, fade_vertex_buffers(crowd_vertex_buffers(scene.mesh)), "vs_fade")
+        return pipe, None, image.nbytes
+    return scene.pipeline(code, res), None, image.nbytes
 
 
 def vertex_vat(scene):
@@ -291,6 +309,75 @@ def measure(scene, pipe, group, before, frames, warmup=2):
     }
 
 
+def influences(k):
+    return f"{k} influence{'s' if k > 1 else ''}"
+
+
+def interleaved(files, count, fade, lods, rounds, warmup=2, start=0.5):
+    """The plain bone-VAT crowd (4 influences), each other influence count of ``lods`` and, with
+    ``fade`` = (clip A, clip B, length), the crowd cross-fading A → B from scene time ``start``: one
+    frame of each per round, the order rotated every round; the measured rounds are spread over the
+    fade, every instance mid-transition. With a fade, every draw plays clip A. → list of rows as
+    measure()'s, plus ``ratio``: each round's GPU time over the plain draw's, median, min and max."""
+    import wgpu
+
+    scene = Scene(files, count)
+    length = fade[2] if fade else 0.3
+    fade_inst = None
+    if fade:
+        playback, fades = fade_crowd(scene.meta, scene.playback, (fade[0], fade[1], start, length))
+
+        def buffer(*columns):
+            data = np.concatenate(columns, axis=1).astype(np.float32).tobytes()
+            return scene.device.create_buffer_with_data(data=data, usage=wgpu.BufferUsage.VERTEX)
+
+        scene.inst, fade_inst = buffer(scene.offsets, playback), buffer(scene.offsets, playback, fades)
+    contenders = {}  # name -> (pipeline, bind group, instance buffer, GPU memory)
+    for k in [4] + [k for k in lods if k != 4]:
+        (pipe, group), _, mem = bone_vat(scene, True, k)
+        contenders[influences(k)] = (pipe, group, None, mem + scene.base_bytes)
+    if fade:
+        (pipe, group), _, mem = bone_vat(scene, True, 4, fade=True)
+        mem += scene.base_bytes + count * 16  # the fade vec4 of every instance
+        contenders[f"cross-fade {fade[0]} → {fade[1]}"] = (pipe, group, fade_inst, mem)
+    names, samples = list(contenders), {name: [] for name in contenders}
+    for k in range(warmup + rounds):
+        t = start + length * (k - warmup + 0.5) / rounds if k >= warmup else start
+        for name in names[k % len(names) :] + names[: k % len(names)]:
+            pipe, group, inst, _ = contenders[name]
+            r = scene.frame(pipe, group, t, inst=inst)
+            if k >= warmup:
+                samples[name].append((r[0], r[1], r[1] - r[0]))
+    plain = [g for _, _, g in samples[names[0]]]
+    rows = []
+    for name in names:
+        cpu, frame, gpu = (list(x) for x in zip(*samples[name], strict=True))
+        ratio = [g / p for g, p in zip(gpu, plain, strict=True)]
+        rows.append(
+            {
+                "N": count,
+                "mode": scene.meta["mode"],
+                "contender": name,
+                "cpu_ms": 1e3 * statistics.median(cpu),
+                "frame_ms": 1e3 * statistics.median(frame),
+                "gpu_ms": 1e3 * statistics.median(gpu),
+                "ratio": (statistics.median(ratio), min(ratio), max(ratio)),
+                "instance": 48 if contenders[name][2] else 32,
+                "memory": contenders[name][3],
+            }
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
+def write_section(path, title, text):
+    """Replace the section headed ``title`` (up to the next ``## ``) in ``path``, or append it."""
+    old = path.read_text() if path.exists() else ""
+    head, _, tail = old.partition(title)
+    rest = tail[tail.find("\n## ", 1) :] if "\n## " in tail else ""
+    path.write_text(head.rstrip() + "\n\n" + text + rest)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--asset", default="CesiumMan")
@@ -300,6 +387,14 @@ def main() -> None:
     ap.add_argument(
         "--lods", default="4", help="influence counts (BV_INFLUENCES) to draw bone VAT with, e.g. 4,2,1"
     )
+    ap.add_argument("--modes", default="lbs,matrix,dqs")
+    ap.add_argument(
+        "--interleave",
+        action="store_true",
+        help="instead of the full table: the plain crowd, --fade and --lods side by side, frame by frame",
+    )
+    ap.add_argument("--fade", metavar="A:B:LENGTH", help="with --interleave: cross-fade clip A into B")
+    ap.add_argument("--rounds", type=int, default=9, help="with --interleave: measured rounds")
     args = ap.parse_args()
     src = ASSETS / f"{args.asset}.glb"
     character = build_character(read_gltf(src))
@@ -308,8 +403,19 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         bakes = {
             m: read_bake(write_bake(bake(src, BakeOptions(mode=m)), Path(tmp) / m))
-            for m in ("lbs", "matrix", "dqs")
+            for m in args.modes.split(",")
         }
+        if args.interleave:
+            fade = args.fade.split(":") if args.fade else None
+            fade = fade and (fade[0], fade[1], float(fade[2]))
+            lods = [int(k) for k in args.lods.split(",")]
+            rows = [
+                r
+                for n in (int(x) for x in args.counts.split(","))
+                for files in bakes.values()
+                for r in interleaved(files, n, fade, lods, args.rounds)
+            ]
+            return report_interleaved(args, rows)
         for n in (int(x) for x in args.counts.split(",")):
             for mode, files in bakes.items():
                 lods = [int(k) for k in args.lods.split(",")]
@@ -328,7 +434,7 @@ def main() -> None:
                         }
                     )
                     print(results[-1], flush=True)
-            scene = Scene(bakes["lbs"], n)
+            scene = Scene(next(iter(bakes.values())), n)
             (pipe, group), before, mem = vertex_vat(scene)
             results.append(
                 {
@@ -375,10 +481,75 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
-        old = args.write.read_text() if args.write.exists() else ""
-        head, _, tail = old.partition(SECTION)
-        rest = tail[tail.find("\n## ", 1) :] if "\n## " in tail else ""
-        args.write.write_text(head.rstrip() + "\n\n" + text + rest)
+        write_section(args.write, SECTION, text)
+
+
+def report_interleaved(args, rows):
+    from bonevat.gpu.compute import gpu_available
+
+    command = (
+        f"python bench/bench_crowd.py --interleave --asset {args.asset} --counts {args.counts} --modes "
+        f"{args.modes}" + (f" --fade {args.fade}" if args.fade else "") + f" --lods {args.lods} --rounds "
+        f"{args.rounds} --write docs/benchmarks.md"
+    )
+    about = (
+        f"`{command}` on **{gpu_available()[1]}**, {WIDTH}×{HEIGHT}, {args.asset}: {args.rounds} rounds "
+        "after 2 of warm-up, each round one frame of every contender of an (N, mode), the order rotated "
+        "every round; medians of the rounds, and the median (min–max) of each round's GPU time over the "
+        "plain draw's of the same round. On lavapipe the GPU is the CPU: these are a CPU rasteriser's "
+        "figures, on a shared 2-core machine; rerun the same command on a machine with a GPU."
+    )
+    head = ["N", "mode", "contender", "CPU ms", "GPU ms", "frame ms", "× plain GPU (min–max)"]
+    head += ["instance B", "GPU memory B"]
+
+    def table(keep):
+        return markdown_table(
+            head,
+            [
+                [
+                    str(r["N"]),
+                    r["mode"],
+                    r["contender"],
+                    f"{r['cpu_ms']:.2f}",
+                    f"{r['gpu_ms']:.1f}",
+                    f"{r['frame_ms']:.1f}",
+                    "{:.2f} ({:.2f}–{:.2f})".format(*r["ratio"]),
+                    str(r["instance"]),
+                    f"{r['memory']:,}",
+                ]
+                for r in rows
+                if keep(r)
+            ],
+            right=set(range(3, len(head))),
+        )
+
+    sections = []
+    if args.fade:
+        a, b, length = args.fade.split(":")
+        sections.append(
+            (
+                SECTION_FADE,
+                f"Every instance plays {a} and cross-fades into {b} over {length} s (the preview's `vs_fade` "
+                "entry, `bv_skin_blend`: both clips' frames fetched and blended per influence), against the "
+                f"plain single-clip draw of the same instances on {a} (`vs_main`, `bv_skin`). The measured "
+                "frames lie inside the fade. " + about,
+                table(lambda r: r["contender"] == influences(4) or r["contender"].startswith("cross-fade")),
+            )
+        )
+    sections.append(
+        (
+            SECTION_LOD,
+            "The plain crowd drawn with `BV_INFLUENCES` 4, 2 and 1 (the strongest influences, renormalised)"
+            + (f", every instance on {args.fade.split(':')[0]}. " if args.fade else ". ")
+            + about,
+            table(lambda r: not r["contender"].startswith("cross-fade")),
+        )
+    )
+    for title, prose, tab in sections:
+        text = f"{title}\n\n{prose}\n\n{tab}\n"
+        print(text)
+        if args.write:
+            write_section(args.write, title, text)
 
 
 if __name__ == "__main__":
