@@ -502,14 +502,14 @@ def report_interleaved(args, rows):
     head = ["N", "mode", "contender", "CPU ms", "GPU ms", "frame ms", "× plain GPU (min–max)"]
     head += ["instance B", "GPU memory B"]
 
-    def table(keep):
+    def table(keep, plain="4 influences"):
         return markdown_table(
             head,
             [
                 [
                     str(r["N"]),
                     r["mode"],
-                    r["contender"],
+                    plain if r["contender"] == influences(4) else r["contender"],
                     f"{r['cpu_ms']:.2f}",
                     f"{r['gpu_ms']:.1f}",
                     f"{r['frame_ms']:.1f}",
@@ -533,7 +533,10 @@ def report_interleaved(args, rows):
                 "entry, `bv_skin_blend`: both clips' frames fetched and blended per influence), against the "
                 f"plain single-clip draw of the same instances on {a} (`vs_main`, `bv_skin`). The measured "
                 "frames lie inside the fade. " + about,
-                table(lambda r: r["contender"] == influences(4) or r["contender"].startswith("cross-fade")),
+                table(
+                    lambda r: r["contender"] == influences(4) or r["contender"].startswith("cross-fade"),
+                    f"single clip {a}",
+                ),
             )
         )
     sections.append(

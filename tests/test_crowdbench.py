@@ -69,8 +69,8 @@ def test_bench_crowd_interleave_writes_both_sections(tmp_path):
     assert "stale" not in text and "\n## Other\n\nkept\n" in text
     fade, _, lod = text.partition("## Influence LOD")
     assert text.count("## Crowd cross-fades") == 1 and lod
-    assert "| 10 | lbs | 4 influences |" in fade and "| 10 | lbs | cross-fade Idle → Run |" in fade
+    assert "| 10 | lbs | single clip Idle |" in fade and "| 10 | lbs | cross-fade Idle → Run |" in fade
     assert "| 10 | lbs | 1 influence |" in lod and "lbs | cross-fade" not in lod
     rows = {line.split(" | ")[2]: line for line in fade.splitlines() if line.startswith("| 10 | lbs |")}
-    assert "| 1.00 (1.00–1.00) |" in rows["4 influences"]  # each round's plain draw over itself
+    assert "| 1.00 (1.00–1.00) |" in rows["single clip Idle"]  # each round's plain draw over itself
     assert "| 1.00 (1.00–1.00) |" not in rows["cross-fade Idle → Run"]
