@@ -15,18 +15,11 @@ OUTPUTS = ("out_pos", "out_nrm", "out_tan")
 WORKGROUP = 64
 
 
-def wgsl_kernel(
-    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
-) -> str:
-    lib = specialize("wgsl", meta)
-    if not row_origin_top:  # the texture as an engine that stores images bottom-up holds it
-        lib = lib.replace("const BV_ROW_ORIGIN_TOP: bool = true;", "const BV_ROW_ORIGIN_TOP: bool = false;")
-    if not interpolate:
-        lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
-    lib = lib.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
-    decl = "\n".join(
+def _wgsl_bindings(params: str, outputs=OUTPUTS) -> str:
+    """WGSL declarations of the harness's bindings, the uniform being ``struct Params { params }``."""
+    return "\n".join(
         [
-            "struct Params { time: f32, clip: f32, do_loop: f32, count: f32 }",
+            f"struct Params {{ {params} }}",
             "@group(0) @binding(0) var<uniform> params: Params;",
             "@group(0) @binding(1) var bv_bones: texture_2d<f32>;",
         ]
@@ -36,9 +29,68 @@ def wgsl_kernel(
         ]
         + [
             f"@group(0) @binding({7 + i}) var<storage, read_write> {n}: array<vec4<f32>>;"
-            for i, n in enumerate(OUTPUTS)
+            for i, n in enumerate(outputs)
         ]
     )
+
+
+def _glsl_bindings(uniform: str, defines: dict, outputs=OUTPUTS) -> str:
+    """GLSL 4.50 declarations of the harness's bindings (``uniform Params { uniform }``) and defines."""
+    return "\n".join(
+        [
+            "#version 450",
+            "#extension GL_EXT_samplerless_texture_functions : require",
+            f"layout(local_size_x = {WORKGROUP}) in;",
+            f"layout(set = 0, binding = 0) uniform Params {{ {uniform} }};",
+            "layout(set = 0, binding = 1) uniform texture2D bv_bones;",
+        ]
+        + [
+            f"layout(set = 0, binding = {2 + i}, std430) readonly buffer B{i} {{ vec4 {n}[]; }};"
+            for i, n in enumerate(INPUTS)
+        ]
+        + [
+            f"layout(set = 0, binding = {7 + i}, std430) buffer O{i} {{ vec4 {n}[]; }};"
+            for i, n in enumerate(outputs)
+        ]
+        + [f"#define {k} {v}" for k, v in defines.items()]
+    )
+
+
+def _hlsl_bindings(uniform: str, defines: dict, outputs=OUTPUTS) -> str:
+    """HLSL declarations of the harness's bindings (``cbuffer Params { uniform }``) and defines."""
+    return "\n".join(
+        [
+            f"cbuffer Params : register(b0) {{ {uniform} }};",
+            "Texture2D<float4> bv_bones : register(t1);",
+        ]
+        + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
+        + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(outputs)]
+        + [f"#define {k} {v}" for k, v in defines.items()]
+    )
+
+
+def _wgsl_library(meta: dict, interpolate: bool, influences: int, row_origin_top: bool = True) -> str:
+    """The bake's WGSL library with its switches (WGSL constants, not defines) set."""
+    lib = specialize("wgsl", meta)
+    if not row_origin_top:  # the texture as an engine that stores images bottom-up holds it
+        lib = lib.replace("const BV_ROW_ORIGIN_TOP: bool = true;", "const BV_ROW_ORIGIN_TOP: bool = false;")
+    if not interpolate:
+        lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+    return lib.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
+
+
+def _defines(interpolate: bool, influences: int, row_origin_top: bool | None = None) -> dict:
+    out = {"BV_INTERPOLATE": int(interpolate)}
+    if row_origin_top is not None:
+        out["BV_ROW_ORIGIN_TOP"] = int(row_origin_top)
+    return {**out, "BV_INFLUENCES": influences}
+
+
+def wgsl_kernel(
+    meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
+) -> str:
+    lib = _wgsl_library(meta, interpolate, influences, row_origin_top)
+    decl = _wgsl_bindings("time: f32, clip: f32, do_loop: f32, count: f32")
     main = f"""
 @compute @workgroup_size({WORKGROUP})
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
@@ -59,25 +111,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
 def glsl_kernel(
     meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
 ) -> str:
-    decl = "\n".join(
-        [
-            "#version 450",
-            "#extension GL_EXT_samplerless_texture_functions : require",
-            f"layout(local_size_x = {WORKGROUP}) in;",
-            "layout(set = 0, binding = 0) uniform Params { vec4 params; };",
-            "layout(set = 0, binding = 1) uniform texture2D bv_bones;",
-        ]
-        + [
-            f"layout(set = 0, binding = {2 + i}, std430) readonly buffer B{i} {{ vec4 {n}[]; }};"
-            for i, n in enumerate(INPUTS)
-        ]
-        + [
-            f"layout(set = 0, binding = {7 + i}, std430) buffer O{i} {{ vec4 {n}[]; }};"
-            for i, n in enumerate(OUTPUTS)
-        ]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
-        + [f"#define BV_INFLUENCES {influences}"]
-    )
+    decl = _glsl_bindings("vec4 params;", _defines(interpolate, influences, row_origin_top))
     main = """
 void main() {
     uint i = gl_GlobalInvocationID.x;
@@ -96,16 +130,7 @@ void main() {
 def hlsl_kernel(
     meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
 ) -> str:
-    decl = "\n".join(
-        [
-            "cbuffer Params : register(b0) { float4 params; };",
-            "Texture2D<float4> bv_bones : register(t1);",
-        ]
-        + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
-        + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(OUTPUTS)]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_ROW_ORIGIN_TOP {int(row_origin_top)}"]
-        + [f"#define BV_INFLUENCES {influences}"]
-    )
+    decl = _hlsl_bindings("float4 params;", _defines(interpolate, influences, row_origin_top))
     main = f"""
 [numthreads({WORKGROUP}, 1, 1)]
 void main(uint3 id : SV_DispatchThreadID)
@@ -183,9 +208,7 @@ def root_motion_kernel(language: str, meta: dict, interpolate: bool = True) -> s
     """Source of a compute kernel writing ``bv_root_motion(clip, times[i], loop)`` for every i."""
     flag = int(interpolate)
     if language == "wgsl":
-        lib = specialize("wgsl", meta)
-        if not interpolate:
-            lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
+        lib = _wgsl_library(meta, interpolate, 4)
         return f"""struct Params {{ clip: f32, do_loop: f32, count: f32, pad: f32 }}
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var bv_bones: texture_2d<f32>;
@@ -244,25 +267,8 @@ MOTION_OUTPUTS = ("out_pos", "out_prev", "out_nrm", "out_tan")
 
 
 def wgsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
-    lib = specialize("wgsl", meta)
-    if not interpolate:
-        lib = lib.replace("const BV_INTERPOLATE: bool = true;", "const BV_INTERPOLATE: bool = false;")
-    lib = lib.replace("const BV_INFLUENCES: i32 = 4;", f"const BV_INFLUENCES: i32 = {influences};")
-    decl = "\n".join(
-        [
-            "struct Params { time: f32, clip: f32, do_loop: f32, count: f32, dt: vec4<f32> }",
-            "@group(0) @binding(0) var<uniform> params: Params;",
-            "@group(0) @binding(1) var bv_bones: texture_2d<f32>;",
-        ]
-        + [
-            f"@group(0) @binding({2 + i}) var<storage, read> {n}: array<vec4<f32>>;"
-            for i, n in enumerate(INPUTS)
-        ]
-        + [
-            f"@group(0) @binding({7 + i}) var<storage, read_write> {n}: array<vec4<f32>>;"
-            for i, n in enumerate(MOTION_OUTPUTS)
-        ]
-    )
+    lib = _wgsl_library(meta, interpolate, influences)
+    decl = _wgsl_bindings("time: f32, clip: f32, do_loop: f32, count: f32, dt: vec4<f32>", MOTION_OUTPUTS)
     main = f"""
 @compute @workgroup_size({WORKGROUP})
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
@@ -282,24 +288,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
 
 
 def glsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
-    decl = "\n".join(
-        [
-            "#version 450",
-            "#extension GL_EXT_samplerless_texture_functions : require",
-            f"layout(local_size_x = {WORKGROUP}) in;",
-            "layout(set = 0, binding = 0) uniform Params { vec4 params; vec4 motion; };",
-            "layout(set = 0, binding = 1) uniform texture2D bv_bones;",
-        ]
-        + [
-            f"layout(set = 0, binding = {2 + i}, std430) readonly buffer B{i} {{ vec4 {n}[]; }};"
-            for i, n in enumerate(INPUTS)
-        ]
-        + [
-            f"layout(set = 0, binding = {7 + i}, std430) buffer O{i} {{ vec4 {n}[]; }};"
-            for i, n in enumerate(MOTION_OUTPUTS)
-        ]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_INFLUENCES {influences}"]
-    )
+    decl = _glsl_bindings("vec4 params; vec4 motion;", _defines(interpolate, influences), MOTION_OUTPUTS)
     main = """
 void main() {
     uint i = gl_GlobalInvocationID.x;
@@ -317,15 +306,7 @@ void main() {
 
 
 def hlsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
-    decl = "\n".join(
-        [
-            "cbuffer Params : register(b0) { float4 params; float4 motion; };",
-            "Texture2D<float4> bv_bones : register(t1);",
-        ]
-        + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(INPUTS)]
-        + [f"RWStructuredBuffer<float4> {n} : register(u{7 + i});" for i, n in enumerate(MOTION_OUTPUTS)]
-        + [f"#define BV_INTERPOLATE {int(interpolate)}", f"#define BV_INFLUENCES {influences}"]
-    )
+    decl = _hlsl_bindings("float4 params; float4 motion;", _defines(interpolate, influences), MOTION_OUTPUTS)
     main = f"""
 [numthreads({WORKGROUP}, 1, 1)]
 void main(uint3 id : SV_DispatchThreadID)
