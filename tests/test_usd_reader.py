@@ -26,7 +26,7 @@ need_tool(importlib.util.find_spec("pxr") is not None, "Pixar's usd-core (pxr)")
 from usd_rigs import author_usdskel  # noqa: E402
 
 from bonevat.bake import BakeOptions, bake  # noqa: E402
-from bonevat.decode import evaluate  # noqa: E402
+from bonevat.decode import evaluate, evaluate_root_motion  # noqa: E402
 from bonevat.io.bake_reader import read_bake  # noqa: E402
 from bonevat.io.usd_reader import read_usd  # noqa: E402
 from bonevat.output import write_bake  # noqa: E402
@@ -172,7 +172,9 @@ def test_quads_face_varying_primvars_left_handed_and_rigid_binding(tmp_path):
     clip = files.meta["clips"][0]
     times = list(np.arange(clip["frames"]) / clip["rate"])
     ref = usd_positions(src, [(clip["name"], times)])
-    decoded = [evaluate(files, 0, t, loop=False)[0] for t in times]
+    # the box's root travels, so the bake extracts it (--root-motion auto): add it back as engines do
+    assert files.meta["root_motion"]["mode"] == "extract"
+    decoded = [evaluate_root_motion(files, 0, t, loop=False)[0] for t in times]
     first = 0
     for name in ("Box", "Hat"):
         theirs = ref[name]
