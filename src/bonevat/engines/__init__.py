@@ -2,9 +2,11 @@
 importers do to a bake built into the shader and recorded in ``bonevat.json``.
 
 One bake serves every engine. The texture and the encoded GLB are the same bytes for all of them;
-what an importer changes (the EXR stored bottom-up, v written as 1 − v, colours through 8 bits) is
-undone by that engine's shader, never by a second bake. :func:`emit_engines` writes
-``shaders/<engine>/`` for every engine that can hold the bake and says why it skipped the others;
+what an importer changes (the EXR stored bottom-up, v written as 1 − v, axes converted) is undone by
+that engine's shader, never by a second bake. The one change no shader can undo, Unreal's sRGB
+colour build merging weight bytes, gets that engine its own copy of the GLB
+(:attr:`Engine.mesh_colors`). :func:`emit_engines` writes ``shaders/<engine>/`` for every engine
+that can hold the bake and says why it skipped the others;
 :func:`check_engines` refuses, before anything is written, a bake that an engine the user named
 (``bonevat bake --engine``) cannot hold. docs/engines/ has each engine's import settings.
 """
