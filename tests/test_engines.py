@@ -46,7 +46,7 @@ def _compile(engine: str, folder) -> bytes | str:
     return compile_glsl(godot.kernel((shaders / "bonevat.gdshader").read_text()))
 
 
-def _run(code, imported, clip: int, t: float, loop: bool, outputs: int) -> list[np.ndarray]:
+def _run(code, imported, clip: int, t: float, loop: bool, outputs: int, dt: float = 0.0) -> list[np.ndarray]:
     from bonevat.gpu.compute import run_compute
 
     v = imported.vertices
@@ -60,7 +60,7 @@ def _run(code, imported, clip: int, t: float, loop: bool, outputs: int) -> list[
         np.hstack([v.uv1, v.uv2]),
     ]
     time = START + t / SPEED
-    uniform = np.array([time, count, 0, 0, clip, START, SPEED, float(loop)], np.float32).tobytes()
+    uniform = np.array([time, count, dt, 0, clip, START, SPEED, float(loop)], np.float32).tobytes()
     return run_compute(
         code,
         "main",
@@ -167,6 +167,29 @@ def test_unity_without_the_profile_or_in_a_gamma_project_fails(cesium, tmp_path)
     assert _worst(files, plain, unity.import_bake(files), normals=False)[0] > 0.01
     gamma = unity.import_bake(files, gamma_colour_space_unitygltf=True)
     assert _worst(files, _compile("unity", cesium["lbs"]), gamma, normals=False)[0] > 100 * POSITION_REL
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_unity_motion_vector_entry_gives_the_previous_frames_vertex(cesium, mode):
+    """BonevatSkinMotion_float on glTFast's import: the vertex at Time − DeltaTime is the decoder at
+    clip time t − DeltaTime · speed, across the loop wrap (t < DeltaTime · speed) and clamped."""
+    _gpu()
+    from bonevat.decode import evaluate_motion
+    from bonevat.gpu.spirv import compile_hlsl
+
+    files = read_bake(cesium[mode])
+    include = (cesium[mode] / "shaders" / "unity" / "Bonevat.hlsl").read_text()
+    code = compile_hlsl(unity.kernel(include, motion=True), "main")
+    imported = unity.import_bake(files)
+    diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in files.meta["meshes"]["items"]])
+    delta = 1.0 / 60.0
+    d = files.meta["clips"][0]["duration"]
+    for t, loop in ((0.005, True), (0.005, False), (0.37 * d, True), (1.3 * d + 0.01, False)):
+        pos, _, _, prev = _run(code, imported, 0, t, loop, outputs=4, dt=delta)
+        want, want_prev = evaluate_motion(files, 0, t, delta * SPEED, loop=loop)
+        for got, expected in ((pos, want), (prev, want_prev)):
+            err = np.linalg.norm(imported.to_gltf(got[:, :3]) - expected, axis=1) / diag
+            assert _largest(err) <= POSITION_REL, (t, loop, _largest(err))
 
 
 @pytest.mark.parametrize("mode", MODES)

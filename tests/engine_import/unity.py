@@ -43,11 +43,26 @@ def import_bake(files, gamma_colour_space_unitygltf: bool = False) -> Imported:
     return Imported(tex, v, lambda p: np.asarray(p) * MIRROR, steps)
 
 
-def kernel(include: str) -> str:
+_CALL = (
+    "BonevatSkin_float(bones, input.positionOS, input.normalOS, input.tangentOS.xyz, input.color,\n"
+    "                      input.uv1, input.uv2, playback, params.x,\n"
+    "                      output.positionOS, output.normalOS, output.tangentOS);"
+)
+_MOTION_CALL = (
+    "float3 motion;\n"
+    "    BonevatSkinMotion_float(bones, input.positionOS, input.normalOS, input.tangentOS.xyz, input.color,\n"
+    "                            input.uv1, input.uv2, playback, params.x, params.z, output.positionOS,\n"
+    "                            output.previousOS, motion, output.normalOS, output.tangentOS);"
+)
+
+
+def kernel(include: str, motion: bool = False) -> str:
     """HLSL compute entry around the Unity include, as a URP vertex function calls the Shader Graph
     entry. Stand-ins for what the render pipeline's Core.hlsl brings: TEXTURE2D / SAMPLER as
     com.unity.render-pipelines.core's API/D3D11.hlsl defines them, UnityTexture2D as its
-    ShaderLibrary/Texture.hlsl declares it."""
+    ShaderLibrary/Texture.hlsl declares it. ``motion``: the vertex function calls the motion-vector
+    entry instead (delta time in the uniform's z) and writes the previous position to binding 10."""
+    call = _MOTION_CALL if motion else _CALL
     return f"""
 #define TEXTURE2D(textureName) Texture2D textureName
 #define SAMPLER(samplerName) SamplerState samplerName
@@ -70,11 +85,12 @@ StructuredBuffer<float4> in_uv : register(t6);
 RWStructuredBuffer<float4> out_pos : register(u7);
 RWStructuredBuffer<float4> out_nrm : register(u8);
 RWStructuredBuffer<float4> out_tan : register(u9);
+{"RWStructuredBuffer<float4> out_prev : register(u10);" if motion else ""}
 {include}
 struct Attributes {{
     float3 positionOS; float3 normalOS; float4 tangentOS; float4 color; float2 uv1; float2 uv2;
 }};
-struct Varyings {{ float3 positionOS; float3 normalOS; float3 tangentOS; }};
+struct Varyings {{ float3 positionOS; float3 normalOS; float3 tangentOS; float3 previousOS; }};
 
 Varyings vert(Attributes input)
 {{
@@ -85,8 +101,8 @@ Varyings vert(Attributes input)
     bones.scaleTranslate = float4(1.0, 1.0, 0.0, 0.0);
     bones.hdrDecode = 0.0;
     Varyings output;
-    BonevatSkin_float(bones, input.positionOS, input.normalOS, input.tangentOS.xyz, input.color, input.uv1,
-                      input.uv2, playback, params.x, output.positionOS, output.normalOS, output.tangentOS);
+    output.previousOS = 0.0;
+    {call}
     return output;
 }}
 
@@ -107,5 +123,6 @@ void main(uint3 id : SV_DispatchThreadID)
     out_pos[i] = float4(output.positionOS, 1.0);
     out_nrm[i] = float4(output.normalOS, 0.0);
     out_tan[i] = float4(output.tangentOS, in_tan[i].w);
+    {"out_prev[i] = float4(output.previousOS, 1.0);" if motion else ""}
 }}
 """

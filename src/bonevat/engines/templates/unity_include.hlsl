@@ -33,4 +33,23 @@ void BonevatSkin_float(UnityTexture2D Bones, float3 Position, float3 Normal, flo
     SkinnedNormal *= BV_UNITY_MIRROR;
     SkinnedTangent *= BV_UNITY_TANGENT_MIRROR;
 }
+
+// Shader Graph entry with motion vectors: also the vertex at Time − DeltaTime (clip time
+// (Time − DeltaTime − start) · speed) and MotionVector = SkinnedPosition − PreviousPosition, the
+// object-space offset URP's "Additional Motion Vectors: Custom" takes.
+void BonevatSkinMotion_float(UnityTexture2D Bones, float3 Position, float3 Normal, float3 Tangent, float4 Color,
+                             float2 UV1, float2 UV2, float4 Playback, float Time, float DeltaTime,
+                             out float3 SkinnedPosition, out float3 PreviousPosition, out float3 MotionVector,
+                             out float3 SkinnedNormal, out float3 SkinnedTangent)
+{
+    bv_skin_motion(Bones.tex, Position * BV_UNITY_MIRROR, Normal * BV_UNITY_MIRROR,
+                   Tangent * BV_UNITY_TANGENT_MIRROR, Color, UV1, UV2, (int)(Playback.x + 0.5),
+                   bv_clip_time(Time, Playback.y, Playback.z), DeltaTime * Playback.z, Playback.w > 0.5,
+                   SkinnedPosition, PreviousPosition, SkinnedNormal, SkinnedTangent);
+    SkinnedPosition *= BV_UNITY_MIRROR;
+    PreviousPosition *= BV_UNITY_MIRROR;
+    MotionVector = SkinnedPosition - PreviousPosition;
+    SkinnedNormal *= BV_UNITY_MIRROR;
+    SkinnedTangent *= BV_UNITY_TANGENT_MIRROR;
+}
 #endif
