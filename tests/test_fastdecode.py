@@ -1,0 +1,106 @@
+"""The fast skinners compute what the specification's do, bit for bit.
+
+decode.py's skin_lbs, skin_matrix and skin_dqs are the executable specification; skin_*_fast (what
+SKINNERS, hence evaluate and verify, call) rearrange the same float operations in memory only:
+gathers per component, vertex blocks, frames FAST_FRAMES at a time. Same operations in the same
+order on the same dtype give the same bits, so the comparisons are exact (np.array_equal), with no
+tolerance, in float32 (the GPU's arithmetic) and float64 (verify's encoding-only states).
+
+One exception, float64 matrix: the specification's ``np.einsum`` sums the three products of a row
+of A (v − p) as (a0 + a2) + a1 in float64 (numpy's float64 kernel pairs them so; in float32 it
+goes left to right, as the fast path and the shaders do). The fast path keeps (a0 + a1) + a2 in
+both dtypes, so in float64 the two differ by the rounding of that one sum: at most 2 ulps of the
+products' magnitude Σ_j |A_ij (v − p)_j| (or |A_ij n_j|) per influence, carried through the
+weights (Σ w = 1); the bound below allows that plus the later additions' ulp each.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bonevat import decode
+from bonevat.decode import FAST_SKINNERS, SKINNERS, SPEC_SKINNERS
+
+TEXELS = {"lbs": 2, "matrix": 3, "dqs": 2}
+
+
+def _rig(mode, dtype, lead, vertices=3001, bones=23, influences=4, seed=0):
+    """Random inputs of the skinners' shapes: V not a multiple of any block, frames past FAST_FRAMES."""
+    rng = np.random.default_rng(seed)
+    texels = rng.normal(size=(*lead, bones, TEXELS[mode], 4)).astype(dtype)
+    pos = rng.normal(size=(vertices, 3)).astype(dtype)
+    nrm = (pos / np.linalg.norm(pos, axis=1, keepdims=True)).astype(dtype)
+    b = rng.integers(0, bones, size=(vertices, influences))
+    w = rng.dirichlet(np.ones(influences), size=vertices).astype(np.float32)
+    pivots = rng.normal(size=(bones, 3)).astype(dtype)
+    return pos, nrm, b, w, texels, pivots
+
+
+@pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("lead", [(), (3,), (19,), (2, 5)])
+@pytest.mark.parametrize("influences", [4, 2, 1])
+def test_fast_skinners_equal_the_specification_bit_for_bit(mode, dtype, lead, influences):
+    pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)
+    exact = not (mode == "matrix" and dtype == np.float64)
+    for normals in (nrm, None):
+        want = SPEC_SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        got = FAST_SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        assert got[0].dtype == want[0].dtype and got[0].shape == want[0].shape == (*lead, len(pos), 3)
+        if normals is None:
+            assert got[1] is None and want[1] is None
+        else:
+            assert got[1].shape == want[1].shape
+        if exact:
+            assert np.array_equal(got[0], want[0])
+            assert normals is None or np.array_equal(got[1], want[1])
+            continue
+        eps = np.finfo(np.float64).eps
+        m = texels[..., b, :, :]  # (..., V, K, 3, 4)
+        local = pos[:, None, :] - pivots[b]
+        terms = np.abs(m[..., :3]) * np.abs(local)[..., None, :]  # |A_ij (v − p)_j|
+        scale = np.sum(w[..., None] * (terms.sum(-1) + np.abs(pivots[b]) + np.abs(m[..., 3])), axis=-2)
+        assert np.all(np.abs(got[0] - want[0]) <= 4 * eps * scale)
+        assert not np.array_equal(got[0], want[0])  # the one order that differs shows
+        if normals is not None:  # unit vectors of sums of A n: the same bound relative to |Σ w A n|
+            n_terms = np.sum(
+                w[..., None] * (np.abs(m[..., :3]) * np.abs(normals)[:, None, None, :]).sum(-1), -2
+            )
+            raw = np.linalg.norm(
+                np.sum(w[..., None] * np.einsum("...kij,...j->...ki", m[..., :3], normals), -2), axis=-1
+            )
+            assert np.all(np.abs(got[1] - want[1]) <= 8 * eps * (1 + n_terms / raw[..., None]))
+
+
+def test_dqs_antipodal_influences_take_the_same_sign_fix():
+    """Negated dual quaternions (the same rigid motion) on some influences: the fix flips them."""
+    pos, nrm, b, w, texels, pivots = _rig("dqs", np.float32, (4,), seed=3)
+    texels[:, ::2] *= -1.0
+    want = SPEC_SKINNERS["dqs"](pos, nrm, b, w, texels, pivots)
+    got = FAST_SKINNERS["dqs"](pos, nrm, b, w, texels, pivots)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def test_skinners_used_by_evaluate_and_verify_are_the_fast_ones():
+    assert SKINNERS["lbs"] is decode.skin_lbs_fast and SPEC_SKINNERS["lbs"] is decode.skin_lbs
+    assert SKINNERS["matrix"] is decode.skin_matrix_fast and SKINNERS["dqs"] is decode.skin_dqs_fast
+
+
+def test_bit_for_bit_can_fail_on_another_summation_order():
+    """The exact comparison has teeth: the same influences summed right to left (a legitimate
+    reordering in real arithmetic) differ from the specification in float32."""
+    pos, _nrm, b, w, texels, pivots = _rig("lbs", np.float32, (3,))
+    want, _ = SPEC_SKINNERS["lbs"](pos, None, b, w, texels, pivots)
+    reversed_, _ = SPEC_SKINNERS["lbs"](pos, None, b[:, ::-1], w[:, ::-1], texels, pivots)
+    assert np.allclose(reversed_, want, rtol=0, atol=1e-5)
+    assert not np.array_equal(reversed_, want)
+
+
+def test_out_of_range_bones_are_refused():
+    pos, nrm, b, w, texels, pivots = _rig("lbs", np.float32, ())
+    b[7, 2] = texels.shape[-3]
+    with pytest.raises(IndexError):
+        FAST_SKINNERS["lbs"](pos, nrm, b, w, texels, pivots)
+    with pytest.raises(IndexError):
+        SPEC_SKINNERS["lbs"](pos, nrm, b, w, texels, pivots)
