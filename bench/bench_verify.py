@@ -2,9 +2,11 @@
 
     python bench/bench_verify.py [--vertices 20000] [--frames 64] [--repeat 5]
 
-Both skin the same random vertices (4 influences each) over the same frames of a 64-bone rig, side
-by side in one run; medians of the repeats. Decoder: float32 translation+quaternion texels, the
-shaders' arithmetic. Reference: float64 4×4 matrices blended per vertex (what verify compares to).
+All skin the same random vertices (4 influences each) over the same frames of a 64-bone rig, side
+by side in one run; medians of the repeats. Decoder: float32 texels, the shaders' arithmetic, as the
+specification's skin_lbs / skin_matrix / skin_dqs compute it and as their fast equivalents (what
+SKINNERS, hence evaluate and verify, call: the same numbers bit for bit) do. Reference: float64 4×4
+matrices blended per vertex (what verify compares to).
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from bonevat.anim.transforms import compose_trs
-from bonevat.decode import skin_lbs, skin_matrices
-from bonevat.encode.bones import encode_lbs
+from bonevat.decode import FAST_SKINNERS, SPEC_SKINNERS, skin_matrices
+from bonevat.encode.bones import encode_dqs, encode_lbs, encode_matrix
 
 SECTION = "## Decoder and reference throughput (verify)"
+ENCODERS = {"lbs": encode_lbs, "matrix": encode_matrix, "dqs": encode_dqs}
 
 
 def run(vertices: int, frames: int, bones: int, repeat: int) -> dict:
@@ -30,8 +33,8 @@ def run(vertices: int, frames: int, bones: int, repeat: int) -> dict:
     q = rng.normal(size=(frames, bones, 4))
     deltas = compose_trs(rng.normal(size=(frames, bones, 3)), q, np.ones((frames, bones, 3)))
     pivots = rng.normal(size=(bones, 3))
-    texels, _ = encode_lbs(deltas, pivots)
-    t32, p32 = texels.astype(np.float32), pivots.astype(np.float32)
+    p32 = pivots.astype(np.float32)
+    t32 = {m: enc(deltas, pivots)[0].astype(np.float32) for m, enc in ENCODERS.items()}
     pos = rng.normal(size=(vertices, 3))
     nrm = pos / np.linalg.norm(pos, axis=1, keepdims=True)
     b = rng.integers(0, bones, size=(vertices, 4))
@@ -39,10 +42,14 @@ def run(vertices: int, frames: int, bones: int, repeat: int) -> dict:
     pos32, nrm32, w32 = pos.astype(np.float32), nrm.astype(np.float32), w.astype(np.float32)
     chunk = 8
     out = {}
-    for label, fn in (
-        ("decoder (float32, positions + normals)", lambda s: skin_lbs(pos32, nrm32, b, w32, t32[s], p32)),
-        ("reference (float64 matrices, positions)", lambda s: skin_matrices(pos, b, w, deltas[s])),
-    ):
+    paths = []
+    for mode in ENCODERS:
+        for kind, skinners in (("specification", SPEC_SKINNERS), ("fast", FAST_SKINNERS)):
+            label = f"decoder {mode}, {kind} (float32, positions + normals)"
+            fn = skinners[mode]
+            paths.append((label, lambda s, fn=fn, t=t32[mode]: fn(pos32, nrm32, b, w32, t[s], p32)))
+    paths.append(("reference (float64 matrices, positions)", lambda s: skin_matrices(pos, b, w, deltas[s])))
+    for label, fn in paths:
         times = []
         for _ in range(repeat):
             t0 = time.perf_counter()
@@ -70,19 +77,23 @@ def main() -> None:
         f"× {args.frames} frames of a {args.bones}-bone rig, both paths side by side in one run, medians of "
         f"{args.repeat}; numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} logical cores.",
         "",
-        "| path | median s | vertex-influence evaluations / s | ratio |",
-        "|---|---:|---:|---:|",
+        "| path | median s | vertex-influence evaluations / s | ratio | × its mode's specification |",
+        "|---|---:|---:|---:|---:|",
     ]
-    base = None
+    base, spec = None, {}
     for label, (med, rate) in res.items():
         base = base or rate
-        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× |")
+        mode = label.split(",")[0]
+        spec.setdefault(mode, rate)  # the specification's row comes first in each mode
+        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {rate / spec[mode]:.2f}× |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
         old = args.write.read_text() if args.write.exists() else ""
-        head = old.split(SECTION)[0].rstrip()
-        args.write.write_text((head + "\n\n" if head else "") + text)
+        head, _, rest = old.partition(SECTION)
+        tail = rest[rest.find("\n## ") + 1 :] if "\n## " in rest else ""  # the sections after it stay
+        head = head.rstrip()
+        args.write.write_text((head + "\n\n" if head else "") + text + ("\n" + tail if tail else ""))
 
 
 if __name__ == "__main__":

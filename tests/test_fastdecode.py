@@ -97,6 +97,17 @@ def test_bit_for_bit_can_fail_on_another_summation_order():
     assert not np.array_equal(reversed_, want)
 
 
+def test_texture_slots_past_the_pivots_are_allowed():
+    """A texture may hold more slots than the rig's bones (the root-motion slot): the pivots cover
+    the bones only, and skinning never reads the extra slots."""
+    for mode in ("lbs", "matrix", "dqs"):
+        pos, nrm, b, w, texels, pivots = _rig(mode, np.float32, (9,))
+        b %= 20  # the rig's bones 0..19 of the texture's 23 slots
+        want = SPEC_SKINNERS[mode](pos, nrm, b, w, texels, pivots[:20])
+        got = FAST_SKINNERS[mode](pos, nrm, b, w, texels, pivots[:20])
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
 def test_out_of_range_bones_are_refused():
     pos, nrm, b, w, texels, pivots = _rig("lbs", np.float32, ())
     b[7, 2] = texels.shape[-3]

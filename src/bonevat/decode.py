@@ -582,15 +582,28 @@ class _Gather:
 
 def _cross3(ax, ay, az, bx, by, bz):
     """a × b by components: (ay bz − az by, az bx − ax bz, ax by − ay bx), as :func:`_cross`."""
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    x = ay * bz
+    x -= az * by
+    y = az * bx
+    y -= ax * bz
+    z = ax * by
+    z -= ay * bx
+    return x, y, z
 
 
 def _rotate3(qx, qy, qz, qw, vx, vy, vz):
-    """:func:`quat_rotate` by components: t = 2 (q.xyz × v), v' = v + w t + q.xyz × t."""
-    tx, ty, tz = _cross3(qx, qy, qz, vx, vy, vz)
-    tx, ty, tz = 2.0 * tx, 2.0 * ty, 2.0 * tz
-    cx, cy, cz = _cross3(qx, qy, qz, tx, ty, tz)
-    return vx + qw * tx + cx, vy + qw * ty + cy, vz + qw * tz + cz
+    """:func:`quat_rotate` by components: t = 2 (q.xyz × v), v' = (v + w t) + q.xyz × t (in place
+    where it can: a + b = b + a exactly, so w t + v is v + w t)."""
+    t = _cross3(qx, qy, qz, vx, vy, vz)
+    for c in t:
+        c *= 2.0
+    out = []
+    for tc, vc, cc in zip(t, (vx, vy, vz), _cross3(qx, qy, qz, *t), strict=True):
+        r = qw * tc
+        r += vc
+        r += cc
+        out.append(r)
+    return out
 
 
 def _weighted_sum(w: np.ndarray, m: np.ndarray) -> np.ndarray:
@@ -612,7 +625,9 @@ def _lbs_core(positions, normals, bones, weights, tx, pivots, block):
     q = tx[:, :, 1, :]
     q = q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
     piv = pivots.astype(dt)
-    moved = piv + tx[:, :, 0, :3]  # p + (D(p) − p) per bone, as the spec adds them per influence
+    slots = np.zeros((tx.shape[1], 3), dt)  # texture slots past the pivots' (root motion) get 0:
+    slots[: len(piv)] = piv[: tx.shape[1]]  # skinning never reads them (piv[bt] below checks)
+    moved = slots + tx[:, :, 0, :3]  # p + (D(p) − p) per bone, as the spec adds them per influence
     table = _bone_table([q[..., i] for i in range(4)] + [moved[..., i] for i in range(3)] + [tx[:, :, 0, 3]])
     gather = _Gather(table, len(tx), bones, block)
     pos_in, w_in = positions.astype(dt), weights.astype(dt)
@@ -626,7 +641,10 @@ def _lbs_core(positions, normals, bones, weights, tx, pivots, block):
         local = [p[:, i] - piv[bt, i] for i in range(3)]  # v − p, (K, n): the same in every frame
         rot = _rotate3(qx, qy, qz, qw, *local)
         for i, m in enumerate((mx, my, mz)):
-            pos[:, vs, i] = _weighted_sum(w, s * rot[i] + m)
+            r = rot[i]
+            r *= s  # s · rotate(q, v − p), then + (p + D(p) − p)
+            r += m
+            pos[:, vs, i] = _weighted_sum(w, r)
         if nrm is not None:
             n = nrm_in[vs]
             rot = _rotate3(qx, qy, qz, qw, n[:, 0], n[:, 1], n[:, 2])
