@@ -74,8 +74,11 @@ def main() -> None:
         SECTION,
         "",
         f"`python bench/bench_verify.py --write docs/benchmarks.md`: {args.vertices} vertices × 4 influences "
-        f"× {args.frames} frames of a {args.bones}-bone rig, both paths side by side in one run, medians of "
+        f"× {args.frames} frames of a {args.bones}-bone rig, all paths side by side in one run, medians of "
         f"{args.repeat}; numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} logical cores.",
+        "",
+        "The specification is decode.py's skin_lbs / skin_matrix / skin_dqs; fast is skin_*_fast, what "
+        "SKINNERS (evaluate, verify) calls: the same numbers bit for bit (tests/test_fastdecode.py).",
         "",
         "| path | median s | vertex-influence evaluations / s | ratio | × its mode's specification |",
         "|---|---:|---:|---:|---:|",
@@ -85,7 +88,8 @@ def main() -> None:
         base = base or rate
         mode = label.split(",")[0]
         spec.setdefault(mode, rate)  # the specification's row comes first in each mode
-        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {rate / spec[mode]:.2f}× |")
+        own = f"{rate / spec[mode]:.2f}×" if label.startswith("decoder") else "—"
+        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {own} |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
