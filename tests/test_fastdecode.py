@@ -6,12 +6,8 @@ gathers per component, vertex blocks, frames FAST_FRAMES at a time. Same operati
 order on the same dtype give the same bits, so the comparisons are exact (np.array_equal), with no
 tolerance, in float32 (the GPU's arithmetic) and float64 (verify's encoding-only states).
 
-One exception, float64 matrix: the specification's ``np.einsum`` sums the three products of a row
-of A (v − p) as (a0 + a2) + a1 in float64 (numpy's float64 kernel pairs them so; in float32 it
-goes left to right, as the fast path and the shaders do). The fast path keeps (a0 + a1) + a2 in
-both dtypes, so in float64 the two differ by the rounding of that one sum: at most 2 ulps of the
-products' magnitude Σ_j |A_ij (v − p)_j| (or |A_ij n_j|) per influence, carried through the
-weights (Σ w = 1); the bound below allows that plus the later additions' ulp each.
+float64 matrix is the specification's own skin_matrix (numpy's float64 einsum sums a row's three
+products in another order than its float32 one): the same bits trivially.
 """
 
 from __future__ import annotations
@@ -43,34 +39,15 @@ def _rig(mode, dtype, lead, vertices=3001, bones=23, influences=4, seed=0):
 @pytest.mark.parametrize("influences", [4, 2, 1])
 def test_fast_skinners_equal_the_specification_bit_for_bit(mode, dtype, lead, influences):
     pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)
-    exact = not (mode == "matrix" and dtype == np.float64)
     for normals in (nrm, None):
         want = SPEC_SKINNERS[mode](pos, normals, b, w, texels, pivots)
         got = FAST_SKINNERS[mode](pos, normals, b, w, texels, pivots)
         assert got[0].dtype == want[0].dtype and got[0].shape == want[0].shape == (*lead, len(pos), 3)
+        assert np.array_equal(got[0], want[0])
         if normals is None:
             assert got[1] is None and want[1] is None
         else:
-            assert got[1].shape == want[1].shape
-        if exact:
-            assert np.array_equal(got[0], want[0])
-            assert normals is None or np.array_equal(got[1], want[1])
-            continue
-        eps = np.finfo(np.float64).eps
-        m = texels[..., b, :, :]  # (..., V, K, 3, 4)
-        local = pos[:, None, :] - pivots[b]
-        terms = np.abs(m[..., :3]) * np.abs(local)[..., None, :]  # |A_ij (v − p)_j|
-        scale = np.sum(w[..., None] * (terms.sum(-1) + np.abs(pivots[b]) + np.abs(m[..., 3])), axis=-2)
-        assert np.all(np.abs(got[0] - want[0]) <= 4 * eps * scale)
-        assert not np.array_equal(got[0], want[0])  # the one order that differs shows
-        if normals is not None:  # unit vectors of sums of A n: the same bound relative to |Σ w A n|
-            n_terms = np.sum(
-                w[..., None] * (np.abs(m[..., :3]) * np.abs(normals)[:, None, None, :]).sum(-1), -2
-            )
-            raw = np.linalg.norm(
-                np.sum(w[..., None] * np.einsum("...kij,...j->...ki", m[..., :3], normals), -2), axis=-1
-            )
-            assert np.all(np.abs(got[1] - want[1]) <= 8 * eps * (1 + n_terms / raw[..., None]))
+            assert got[1].shape == want[1].shape and np.array_equal(got[1], want[1])
 
 
 def test_dqs_antipodal_influences_take_the_same_sign_fix():

@@ -711,7 +711,19 @@ def _dqs_core(positions, normals, bones, weights, tx, pivots, block):
 
 
 skin_lbs_fast = _fast(_lbs_core)
-skin_matrix_fast = _fast(_matrix_core)
+_matrix_fast32 = _fast(_matrix_core)
+
+
+def skin_matrix_fast(positions, normals, bones, weights, texels, pivots):
+    """:func:`skin_matrix`, the same numbers, faster in float32. In float64 it is skin_matrix:
+    numpy's float64 einsum sums a row's three products as (a0 + a2) + a1, where its float32 one,
+    the shaders and the fast path go left to right, so only the spec itself gives its bits there
+    (verify's float64 states stay the same to the last digit)."""
+    if texels.dtype != np.float32:
+        return skin_matrix(positions, normals, bones, weights, texels, pivots)
+    return _matrix_fast32(positions, normals, bones, weights, texels, pivots)
+
+
 skin_dqs_fast = _fast(_dqs_core)
 
 #: The specification's skinners by mode (skin_lbs, skin_matrix, skin_dqs, skin_vertex) and the fast
