@@ -35,7 +35,7 @@ def _rig(mode, dtype, lead, vertices=3001, bones=23, influences=4, seed=0):
 
 @pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("lead", [(), (3,), (19,), (2, 5)])
+@pytest.mark.parametrize("lead", [(), (3,), (19,), (2, 5), (0,)])
 @pytest.mark.parametrize("influences", [4, 2, 1])
 def test_fast_skinners_equal_the_specification_bit_for_bit(mode, dtype, lead, influences):
     pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)

@@ -517,7 +517,7 @@ def evaluate_motion(
 
 # --- fastdecode ---
 # The skinners above are the specification, written for clarity. Those below compute the same
-# numbers, bit for bit (tests/test_fastdecode.py), about ten times faster, for the same arguments:
+# numbers, bit for bit (tests/test_fastdecode.py), 2–4× faster (docs/benchmarks.md), for the same arguments:
 # the same operations in the same order on the same dtype, rearranged only in memory. Each bone's
 # per-frame values are gathered once per (vertex, influence) from a table of the bones' rows, every
 # component is a contiguous (frames, influences, vertices) array, vectors are handled component by
@@ -540,11 +540,11 @@ def _fast(core):
     def skin(positions, normals, bones, weights, texels, pivots=None):
         lead = texels.shape[:-3]
         tx = texels.reshape((-1, *texels.shape[-3:]))
-        block = max(256, FAST_ELEMENTS // (min(len(tx), FAST_FRAMES) * max(bones.shape[1], 1)))
+        block = max(256, FAST_ELEMENTS // max(min(len(tx), FAST_FRAMES) * bones.shape[1], 1))
         parts = [
             core(positions, normals, bones, weights, tx[f : f + FAST_FRAMES], pivots, block)
             for f in range(0, len(tx), FAST_FRAMES)
-        ]
+        ] or [(np.empty((0, len(positions), 3), texels.dtype),) * 2]  # no frames at all
         shape = (*lead, len(positions), 3)
         pos = np.concatenate([p for p, _ in parts]).reshape(shape)
         nrm = None if normals is None else np.concatenate([n for _, n in parts]).reshape(shape)
