@@ -24,6 +24,7 @@ from bonevat.encode.layout import (
     InfluenceLayout,
     influence_layout_for,
 )
+from bonevat.encode.optweights import choose_roundings
 from bonevat.encode.skin import (
     InfluenceStats,
     encode_skin,
@@ -201,13 +202,17 @@ def _select_clips(character: Character, options: BakeOptions):
     return [by_name[n] for n in dict.fromkeys(options.clips)]
 
 
-def _encode_meshes(character: Character, layout: InfluenceLayout, bits: int = 8):
+def _encode_meshes(character: Character, layout: InfluenceLayout, bits: int = 8, deltas=None):
+    """Encoded meshes, their VertexSet and influence stats. deltas : (F, B, 4, 4) sampled poses, or
+    None: with them 8-bit weights are rounded for the least position error over those poses
+    (:mod:`bonevat.encode.optweights`), else by largest remainder."""
     meshes, bones, weights, pos, owner, stats = [], [], [], [], [], []
     for mi, mesh in enumerate(character.meshes):
         prims = []
         for bp in mesh.primitives:
             b, w, st = strongest_influences(bp.bones, bp.weights)
-            attrs = encode_skin(b, w, layout, bits)
+            q = None if deltas is None or bits != 8 else choose_roundings(bp.positions, b, w, deltas, bits)
+            attrs = encode_skin(b, w, layout, bits, q)
             db, dw = unpack_influences(
                 attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"), layout.name
             )
@@ -268,19 +273,21 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions = BakeO
     if options.weight_bits not in (8, 16):
         raise InputError(source, f"weights are stored in 8 or 16 bits, not {options.weight_bits}")
     warnings += check_engines(options.engines, influences.name, options.weight_bits, options.mode, path)
-    meshes, vs, stats = _encode_meshes(character, influences, options.weight_bits)
-    rest = rest_deltas(character)
-    diag = diagonals(vs, rest, len(meshes))
-    rest_world = skin_matrices(vs.positions, vs.bones, vs.weights, rest)
-    scene_diag = float(np.linalg.norm(rest_world.max(0) - rest_world.min(0)))
-
-    offsets = mesh_offsets(vs, len(meshes))
     grids = [frame_grid(c, options.fps) for c in clips]
     total_frames = sum(g.count for g in grids)
     try:
-        slots = len(vs.positions) if options.mode == "vertex" else sk.count
+        vertices = sum(len(bp.positions) for m in character.meshes for bp in m.primitives)
+        slots = vertices if options.mode == "vertex" else sk.count
         layout = plan_texture(options.mode, slots, total_frames, options.max_size)
         sampled = [sample_deltas(character, c, g.times) for c, g in zip(clips, grids, strict=True)]
+        # the weights are rounded for the sampled poses (the vertex mode skins without them)
+        poses = np.concatenate(sampled) if options.mode != "vertex" else None
+        meshes, vs, stats = _encode_meshes(character, influences, options.weight_bits, poses)
+        rest = rest_deltas(character)
+        diag = diagonals(vs, rest, len(meshes))
+        rest_world = skin_matrices(vs.positions, vs.bones, vs.weights, rest)
+        scene_diag = float(np.linalg.norm(rest_world.max(0) - rest_world.min(0)))
+        offsets = mesh_offsets(vs, len(meshes))
         root = _root_motion_bone(options, sk, sampled, scene_diag)
         if root is not None:  # the root curve's slot after the last bone
             layout = plan_texture(options.mode, slots + 1, total_frames, options.max_size)

@@ -111,15 +111,17 @@ def pack_bone_indices(bones: np.ndarray, layout: InfluenceLayout) -> dict[str, n
 
 
 def encode_skin(
-    bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout, bits: int = 8
+    bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout, bits: int = 8, counts=None
 ) -> dict[str, np.ndarray]:
     """(V, 4) strongest-first influences → the vertex attributes that carry them.
 
     COLOR_0 : (V, 4) uint8 (or uint16 with ``bits=16``), normalized on the GPU; TEXCOORD_1 (and
     TEXCOORD_2) : (V, 2) float32. With 16 bits the alpha index is stored as i0 · 257, which a GPU
-    reads as i0 · 257 / 65535 = i0 / 255: shaders decode both widths with the same code.
+    reads as i0 · 257 / 65535 = i0 / 255: shaders decode both widths with the same code. counts :
+    (V, 4) UNORM counts already chosen for the weights (:mod:`bonevat.encode.optweights`), or None
+    for largest-remainder rounding.
     """
-    q = quantize_weights(weights, bits)
+    q = quantize_weights(weights, bits) if counts is None else counts
     packed = pack_bone_indices(bones, layout)
     alpha = packed.pop("alpha").astype(np.uint32) * (257 if bits == 16 else 1)
     color = np.concatenate([q[:, :3], alpha.astype(q.dtype)[:, None]], axis=1)
