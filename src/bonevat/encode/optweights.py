@@ -66,10 +66,11 @@ def rounding_errors(
     step = counts / float(2**bits - 1) - weights[:, None, :]  # (V, C, 4), each row sums to 0
     worst = np.zeros((v, c))
     chunk = frames_per_chunk(v, budget)
+    x = np.concatenate([positions, np.ones((v, 1))], axis=1)[None, :, None, :, None]
     for f0 in range(0, len(deltas), chunk):
-        m = deltas[f0 : f0 + chunk][:, bones, :3, :]  # (Fc, V, 4, 3, 4)
-        pts = np.einsum("fvjik,vk->fvji", m[..., :3], positions) + m[..., 3]  # (Fc, V, 4, 3)
-        err = np.einsum("vcj,fvji->fvci", step, pts)  # (Fc, V, C, 3)
+        m = deltas[f0 : f0 + chunk, :, :3, :][:, bones]  # (Fc, V, 4, 3, 4)
+        pts = np.matmul(m, x)[..., 0]  # (Fc, V, 4, 3): each influence's D_j · x
+        err = np.matmul(step[None], pts)  # (Fc, V, C, 3)
         worst = np.maximum(worst, np.sqrt(np.einsum("fvci,fvci->fvc", err, err).max(axis=0)))
     return worst
 
@@ -86,9 +87,12 @@ def choose_roundings(
     (:func:`candidate_roundings`) with the smallest worst error over ``deltas``' frames; the
     largest-remainder rounding on ties. deltas : (F, B, 4, 4) the poses the bake samples."""
     counts, valid = candidate_roundings(weights, bits)
-    if not len(deltas) or not len(weights):
-        return counts[:, 0].astype(WEIGHT_DTYPES[bits])
-    err = rounding_errors(positions, bones, weights, counts, deltas, bits, budget)
-    err[~valid] = np.inf
+    out = counts[:, 0].copy()
+    sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
+    if not len(deltas) or not len(sel):
+        return out.astype(WEIGHT_DTYPES[bits])
+    err = rounding_errors(positions[sel], bones[sel], weights[sel], counts[sel], deltas, bits, budget)
+    err[~valid[sel]] = np.inf
     best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless another is strictly better
-    return np.take_along_axis(counts, best[:, None, None], axis=1)[:, 0].astype(WEIGHT_DTYPES[bits])
+    out[sel] = np.take_along_axis(counts[sel], best[:, None, None], axis=1)[:, 0]
+    return out.astype(WEIGHT_DTYPES[bits])
