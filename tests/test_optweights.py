@@ -96,11 +96,11 @@ def test_the_chosen_rounding_never_moves_a_vertex_further_than_largest_remainder
 @pytest.mark.parametrize("name", ASSET_NAMES)
 def test_the_chosen_rounding_is_a_valid_encoding(encodings, name):
     """Σ of the three stored ≤ 255 (w3 ≥ 0), the four counts non-increasing (strongest first, what
-    the influence LOD keeps), each stored weight within one 8-bit step of the exact one."""
+    the influence LOD keeps), each weight, the implied w3 too, within one 8-bit step of the exact one."""
     for mesh, _, _, w, _, q, _ in _primitives(encodings, name):
         assert np.all(q[:, 3] >= 0), mesh
         assert np.all(np.diff(q, axis=1) <= 0), mesh
-        assert np.all(np.abs(q[:, :3] - 255.0 * w[:, :3]) < 1.0), mesh
+        assert np.all(np.abs(q - 255.0 * w) < 1.0), mesh
 
 
 def test_random_weights_and_poses_keep_a_valid_encoding_and_never_lose():
@@ -121,7 +121,7 @@ def test_random_weights_and_poses_keep_a_valid_encoding_and_never_lose():
     q = np.concatenate([q[:, :3], 255 - q[:, :3].sum(axis=1, keepdims=True)], axis=1)
     lr = quantize_weights(w).astype(np.int64)
     assert np.all(q[:, 3] >= 0) and np.all(np.diff(q, axis=1) <= 0)
-    assert np.all(np.abs(q[:, :3] - 255.0 * w[:, :3]) < 1.0)
+    assert np.all(np.abs(q - 255.0 * w) < 1.0)
     e_ch, e_lr = _worst(pos, b, q / 255.0, w, deltas), _worst(pos, b, lr / 255.0, w, deltas)
     slack = SKIN_ULPS * EPS64 * 10.0
     assert np.all(e_ch <= e_lr + slack)

@@ -8,8 +8,9 @@ w3 = 1 − Σ), the skin moves by
     e(t) = Σ_j (q_j / (2**bits − 1) − w_j) · D_j(t) · x
 
 (linear blend skinning is linear in the weights; D_j(t) the delta of influence j). The candidates
-are every choice of rounding each of the three stored weights down or up that keeps q3 ≥ 0 and the
-counts non-increasing (strongest first, what the influence LOD keeps); the largest-remainder
+are every choice of rounding each of the three stored weights down or up that keeps q3 ≥ 0 and
+within one step of the exact w3 (as largest remainder does: every decoded weight within one step)
+and the counts non-increasing (strongest first, what the influence LOD keeps); the largest-remainder
 rounding is one of them and wins ties, so no vertex's worst error over the poses grows.
 """
 
@@ -28,8 +29,9 @@ def candidate_roundings(weights: np.ndarray, bits: int = 8) -> tuple[np.ndarray,
     """(V, 4) strongest-first weights summing to 1 → counts (V, 9, 4) int64 and valid (V, 9) bool.
 
     Candidate 0 is the largest-remainder rounding (always valid); candidates 1..8 round w0, w1, w2
-    down or up (bit k of the index − 1 for weight k), valid when q3 = top − Σ ≥ 0, the four counts
-    are non-increasing and the candidate differs from candidate 0; an exact weight (floor = ceil) is
+    down or up (bit k of the index − 1 for weight k), valid when q3 = top − Σ ≥ 0 is within one step
+    of the exact w3 as well (so every decoded weight is), the four counts are non-increasing and the
+    candidate differs from candidate 0; an exact weight (floor = ceil) is
     rounded down only, so each rounding counts once.
     """
     top = 2**bits - 1
@@ -40,6 +42,7 @@ def candidate_roundings(weights: np.ndarray, bits: int = 8) -> tuple[np.ndarray,
     lr = quantize_weights(weights, bits).astype(np.int64)
     counts = np.concatenate([lr[:, None], rounded], axis=1)
     valid = (counts[..., 3] >= 0) & np.all(np.diff(counts, axis=2) <= 0, axis=2)
+    valid &= np.abs(counts[..., 3] - top * weights[:, None, 3]) < 1.0  # w3 = 1 − Σ within a step too
     valid[:, 1:] &= ~np.all(rounded == lr[:, None], axis=2)
     valid[:, 1:] &= ~np.any(_CHOICES[None].astype(bool) & (lo == hi)[:, None], axis=2)  # ceil = floor
     valid[:, 0] = True
