@@ -72,14 +72,12 @@ def served(cesium):
 
 
 def _page(url, query, path=None):
-    from bonevat.web.browser import BROWSER_NOTES, run_page
+    from bonevat.web.browser import browser_note, run_page
 
     out = run_page(f"{url}?{query}", screenshot=path, size=SIZE, root=ROOT)
     assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
     # the viewer's WebGPU probe asks for an adapter; without one Chromium warns, and the panel says so
-    noisy = [
-        c for c in out["console"] if c["type"] in ("error", "warning") and c["text"] not in BROWSER_NOTES
-    ]
+    noisy = [c for c in out["console"] if c["type"] in ("error", "warning") and not browser_note(c["text"])]
     assert not noisy, out["console"]
     assert "error" not in out["result"], out["result"]
     return out["result"]

@@ -71,7 +71,7 @@ def viewer(tmp_path_factory):
 
 
 def _open(url, flags=()):
-    from bonevat.web.browser import BROWSER_NOTES, run_page
+    from bonevat.web.browser import browser_note, run_page
 
     out = run_page(
         f"{url}?frames=2&count=16&time=0.5&pause=1", size=(480, 270), flags=flags, root=ROOT, timeout_s=45
@@ -80,7 +80,7 @@ def _open(url, flags=()):
     noisy = [
         c
         for c in out["console"]
-        if c["type"] == "error" or (c["type"] == "warning" and c["text"] not in BROWSER_NOTES)
+        if c["type"] == "error" or (c["type"] == "warning" and not browser_note(c["text"]))
     ]
     assert not noisy, noisy
     assert "error" not in out["result"], out["result"]

@@ -16,6 +16,14 @@ WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan")
 #: Console lines Chromium itself prints, not a page: navigator.gpu without an adapter (headless
 #: Chromium without WEBGPU_FLAGS) answers requestAdapter() with null and warns once per call.
 BROWSER_NOTES = ("No available adapters.",)
+#: ... and the GL driver's performance hints, which ANGLE forwards as warnings when it happens to
+#: stall (e.g. "GPU stall due to ReadPixels" while a page reads pixels back): timing, not a fault.
+DRIVER_PERFORMANCE_NOTE = "GL Driver Message (OpenGL, Performance"
+
+
+def browser_note(text: str) -> bool:
+    """Whether a console line is Chromium's own (:data:`BROWSER_NOTES`, driver performance hints)."""
+    return text in BROWSER_NOTES or DRIVER_PERFORMANCE_NOTE in text
 
 
 def chromium_path() -> str | None:
