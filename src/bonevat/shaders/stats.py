@@ -84,6 +84,16 @@ def _baseline(name: str) -> bytes:
     )
 
 
+def _row(shader: str, language: str, interpolate: bool, fetches: int, instructions: int) -> dict:
+    return {
+        "shader": shader,
+        "language": language,
+        "interpolation": interpolate,
+        "fetches": fetches,
+        "instructions": instructions,
+    }
+
+
 def shader_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
     """Rows of the cost table: {shader, language, interpolation, fetches, instructions}."""
     rows = []
@@ -91,15 +101,7 @@ def shader_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
         for interpolate in (True, False):
             for language, build in (("GLSL", _glsl), ("HLSL", _hlsl)):
                 fetches, instructions = _measure(build(meta, interpolate))
-                rows.append(
-                    {
-                        "shader": f"bonevat {mode}",
-                        "language": language,
-                        "interpolation": interpolate,
-                        "fetches": fetches,
-                        "instructions": instructions,
-                    }
-                )
+                rows.append(_row(f"bonevat {mode}", language, interpolate, fetches, instructions))
     for label, name, interpolate in (
         ("matrix-palette skinning (engine skinned mesh)", "palette_skinning.glsl", False),
         ("classic vertex VAT", "vertex_vat.glsl", True),
@@ -173,15 +175,7 @@ def crossfade_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
             hlsl = compile_hlsl(head + specialize("hlsl", meta) + HLSL_BLEND_MAIN, "main", stage="vert")
             for language, spirv in (("GLSL", glsl), ("HLSL", hlsl)):
                 fetches, instructions = _measure(spirv)
-                rows.append(
-                    {
-                        "shader": f"bonevat {mode} cross-fade",
-                        "language": language,
-                        "interpolation": interpolate,
-                        "fetches": fetches,
-                        "instructions": instructions,
-                    }
-                )
+                rows.append(_row(f"bonevat {mode} cross-fade", language, interpolate, fetches, instructions))
     return rows
 
 
@@ -265,31 +259,12 @@ def root_motion_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
             hlsl = compile_hlsl(head + specialize("hlsl", meta) + HLSL_ROOT_MAIN, "main", stage="vert")
             for language, spirv in (("GLSL", glsl), ("HLSL", hlsl)):
                 fetches, instructions = _measure(spirv)
-                rows.append(
-                    {
-                        "shader": f"bonevat {mode} root motion",
-                        "language": language,
-                        "interpolation": interpolate,
-                        "fetches": fetches,
-                        "instructions": instructions,
-                    }
-                )
+                rows.append(_row(f"bonevat {mode} root motion", language, interpolate, fetches, instructions))
     return rows
 
 
 def root_motion_table(rows: list[dict]) -> str:
-    lines = [
-        "Root motion (`bv_root_motion`, bakes with `--root-motion extract`):",
-        "",
-        "| shader | language | frame interpolation | texel fetches / vertex | SPIR-V instructions |",
-        "|---|---|---|---:|---:|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | "
-            f"{r['fetches']} | {r['instructions']} |"
-        )
-    return "\n".join(lines)
+    return "Root motion (`bv_root_motion`, bakes with `--root-motion extract`):\n\n" + stats_table(rows)
 
 
 # --- motionvectors ---
