@@ -6,8 +6,8 @@ importing the working tree's ``src/`` and one importing a baseline commit's ``sr
 machine's noise falls on both alike. The ratio of the medians is what the documents quote.
 
 The measurement itself is the bench script run with ``--worker ...``: it prints one JSON object as
-its last line of standard output. The default baseline is the tag :data:`DEFAULT_BASELINE`, the
-commit before the speed and accuracy work of the bake stages began.
+its last line of standard output. The default baseline, :data:`DEFAULT_BASELINE`, is the commit
+before the bake was split into stages and sped up (tagged ``bench-base-stages`` where tags travel).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 #: the commit the current figures are compared against unless ``--against`` names another
-DEFAULT_BASELINE = "bench-base-stages"
+DEFAULT_BASELINE = "01e4191"
 
 
 def resolve(rev: str) -> str:
@@ -70,13 +70,12 @@ def run_worker(src: Path, script: Path, args: list[str], timeout: float = 3600) 
         cwd=REPO,
     )
     if proc.returncode != 0:
-        raise RuntimeError(f"{script.name} --worker {' '.join(args)} under {src}: {proc.stderr.strip()[-2000:]}")
+        cmd = f"{script.name} --worker {' '.join(args)}"
+        raise RuntimeError(f"{cmd} under {src}: {proc.stderr.strip()[-2000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def interleaved(
-    srcs: dict[str, Path], script: Path, args: list[str], rounds: int
-) -> dict[str, list[dict]]:
+def interleaved(srcs: dict[str, Path], script: Path, args: list[str], rounds: int) -> dict[str, list[dict]]:
     """Each source's worker results over ``rounds`` rounds, the order of the sources alternating."""
     results: dict[str, list[dict]] = {label: [] for label in srcs}
     labels = list(srcs)
