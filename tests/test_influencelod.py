@@ -11,7 +11,7 @@ import pytest
 from conftest import ASSET_NAMES, asset
 from test_shaders import NORMAL_ABS, POSITION_REL, _gpu, _inputs
 
-from bonevat.bake import BakeOptions, _encode_meshes, bake
+from bonevat.bake import BakeOptions, bake
 from bonevat.combine import combine
 from bonevat.decode import INFLUENCE_LODS, evaluate, keep_influences, unpack_influences
 from bonevat.encode.layout import influence_layout_for
@@ -19,6 +19,7 @@ from bonevat.encode.skin import quantize_weights
 from bonevat.io.bake_reader import read_bake
 from bonevat.output import write_bake
 from bonevat.shaders.compute import WORKGROUP, glsl_kernel, hlsl_kernel, wgsl_kernel
+from bonevat.stages.skins import encode_meshes
 
 MODES = ("lbs", "matrix", "dqs")
 LANGUAGES = ("wgsl", "glsl", "hlsl")
@@ -53,7 +54,7 @@ def test_every_shared_asset_stores_its_influences_strongest_first(name):
     the strongest k influences are the first k (what the shaders and the decoder keep)."""
     character = combine([asset(name)])
     layout = influence_layout_for(character.skeleton.count)
-    meshes, _, _ = _encode_meshes(character, layout)
+    meshes, _, _ = encode_meshes(character, layout)
     for mesh in meshes:
         for p in mesh.primitives:
             c = p.attributes["COLOR_0"].astype(np.int64)

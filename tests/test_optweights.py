@@ -8,7 +8,7 @@ import pytest
 from conftest import ASSET_NAMES, asset
 
 from bonevat.accuracy import frames_per_chunk
-from bonevat.bake import _encode_meshes, bake
+from bonevat.bake import bake
 from bonevat.combine import combine
 from bonevat.decode import skin_matrices
 from bonevat.encode.layout import influence_layout_for
@@ -16,6 +16,7 @@ from bonevat.encode.optweights import choose_roundings
 from bonevat.encode.skin import quantize_weights, strongest_influences
 from bonevat.output import write_bake
 from bonevat.sample import frame_grid, sample_deltas
+from bonevat.stages.skins import encode_meshes
 from bonevat.verify import DEFAULT_TOLERANCE, P99_SHARE, verify
 
 EPS64 = float(np.finfo(np.float64).eps)
@@ -52,8 +53,8 @@ def encodings():
             [sample_deltas(character, c, frame_grid(c, 30.0).times) for c in character.scene.clips]
         )
         layout = influence_layout_for(character.skeleton.count)
-        lr, _, _ = _encode_meshes(character, layout)
-        chosen, _, _ = _encode_meshes(character, layout, 8, deltas)
+        lr, _, _ = encode_meshes(character, layout)
+        chosen, _, _ = encode_meshes(character, layout, 8, deltas)
         out[name] = (character, deltas, lr, chosen)
     return out
 
