@@ -25,13 +25,13 @@ from bonevat.baked import (
     vertex_vat_bytes,
 )
 from bonevat.rig import Character
-from bonevat.stages.grids import forced_grids
+from bonevat.stages.grids import forced_grids, measured_grids
 from bonevat.stages.inputs import read_inputs
 from bonevat.stages.poses import extract_root_motion, sample
 from bonevat.stages.precision import choose_precision
 from bonevat.stages.report import bake_warnings
 from bonevat.stages.result import bake_result
-from bonevat.stages.skins import encode_skins
+from bonevat.stages.skins import encode_skins, rig_influences
 from bonevat.stages.texels import encode_texels, plan
 
 __all__ = [
@@ -58,7 +58,10 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     sources = [source] if isinstance(source, str | Path) else list(source)
     inputs = read_inputs(sources, options)
     character = inputs.character
-    grids = forced_grids(inputs.clips, options.fps)
+    if options.fps is None:
+        grids = measured_grids(options, character, inputs.clips, rig_influences(character))
+    else:
+        grids = forced_grids(inputs.clips, options.fps)
     plan(options, character, sum(g.grid.count for g in grids))  # too large: refused before sampling
     sampled = sample(character, inputs.clips, grids)
     # 8-bit weights are rounded for the sampled poses (the vertex mode skins without them)

@@ -25,7 +25,9 @@ class BakeOptions:
     """What to bake and how. Defaults are what ``bonevat bake`` uses."""
 
     mode: str = "lbs"
-    fps: float = 30.0
+    #: frames per second of every clip, or None: each clip's own, chosen by measurement
+    #: (:mod:`bonevat.stages.grids`)
+    fps: float | None = None
     clips: tuple[str, ...] | None = None
     precision: str = "auto"
     max_size: int = 8192
@@ -127,6 +129,12 @@ class BakeResult:
     @property
     def texture_bytes(self) -> int:
         return int(self.image.nbytes)
+
+    def clip_bytes(self, clip: BakedClip) -> int:
+        """Bytes of the texels holding ``clip``'s frames (every slot, every texel; the texture's
+        padding aside)."""
+        texel = 4 * self.image.dtype.itemsize
+        return clip.frames * self.layout.bones * self.layout.texels_per_bone * texel
 
     @property
     def vertex_vat_bytes(self) -> int:

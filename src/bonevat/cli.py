@@ -69,9 +69,9 @@ def bake_options(f):
             click.option(
                 "--fps",
                 type=click.FloatRange(min=0, min_open=True),
-                default=30.0,
-                show_default=True,
-                help="Sampling rate of every clip.",
+                default=None,
+                help="Sampling rate of every clip (default: each clip's own, a multiple of its key "
+                "rate chosen so that the error halfway between frames stays within budget).",
             ),
             click.option("--clips", default=None, help="Comma-separated clip names to bake (default: all)."),
             click.option(

@@ -36,6 +36,8 @@ def bake_summary(result, out_dir) -> str:
             f"    {c.name:<20} {c.frames:>5} frames  {c.rate:6.2f} fps  {c.duration:7.3f} s"
             f"  {'closed loop' if c.closed else 'open (loop adds a wrap interval)'}"
         )
+        if c.grid is not None and c.grid.how != "forced" and c.frames > 1:
+            lines.append(f"      rate: {c.grid.reason}; {_bytes(result.clip_bytes(c))}")
     total = sum(m.vertex_count for m in result.meshes)
     lines.append(f"  meshes      {len(result.meshes)}, {total:,} vertices in all")
     for m in result.meshes[:12]:

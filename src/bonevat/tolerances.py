@@ -38,6 +38,12 @@ class Tolerances:
     transform_fit : a delta whose linear part differs from s·R by more than this (max abs element,
         relative to s) is reported as holding scale or shear that translation+quaternion cannot hold.
         Float32 rounding of a composed hierarchy sits near 1e-6; 1e-4 is two decades above that.
+    interpolation_rel, interpolation_p99_rel : the largest vertex movement, and its 99th percentile
+        over a mesh's vertices, relative to the mesh's diagonal, that blending two frames may cause
+        halfway between them before the default frame grid of a clip gets more frames
+        (:mod:`bonevat.stages.grids`). The other half of verify's budget: at a midpoint the error
+        is at most the error of the frames it blends (weights, precision, fit: held to their own
+        halves) plus the blend's, so the midpoints stay within the budget the frames meet.
     loop_gap_rel : a clip whose last pose moves no vertex further than this (relative to the
         character's diagonal) from its first pose is closed: it loops with no extra interval. A
         tenth of texture_drift_rel, so a closed clip's seam is below what the texture can show.
@@ -52,6 +58,8 @@ class Tolerances:
     texture_drift_rel: float = 1.0e-3
     texture_drift_p99_rel: float = 2.5e-4
     transform_fit: float = 1.0e-4
+    interpolation_rel: float = 1.0e-3
+    interpolation_p99_rel: float = 2.5e-4
     loop_gap_rel: float = 1.0e-4
     rebind_distance_rel: float = 1.0e-5
     rebind_angle_deg: float = 1.0e-3

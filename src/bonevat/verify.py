@@ -444,7 +444,7 @@ def verify(
             raise InputError(src, f"has no clip '{cm['name']}' any more")
         rows = tex.clips[ci]
         # texels of the frames, unrounded, re-encoded from the rig exactly as the bake did
-        grid = frame_grid(clip, meta["fps"])
+        grid = frame_grid(clip, rows.rate) if rows.rate > 0 else frame_grid(clip, 1.0)
         if grid.count != rows.frames:
             raise InputError(
                 folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"

@@ -46,7 +46,12 @@ class BONEVAT_OT_export(bpy.types.Operator):
         ],
         default="lbs",
     )
-    fps: FloatProperty(name="FPS", default=30.0, min=0.001, description="Sampling rate of every clip")
+    fps: FloatProperty(
+        name="FPS",
+        default=0.0,
+        min=0.0,
+        description="Sampling rate of every clip; 0: each clip's own, chosen by measurement",
+    )
     precision: EnumProperty(
         name="Precision",
         items=[
@@ -78,7 +83,7 @@ class BONEVAT_OT_export(bpy.types.Operator):
                 context,
                 self.directory,
                 mode=self.mode,
-                fps=self.fps,
+                fps=self.fps or None,
                 precision=self.precision,
                 weight_bits=int(self.weight_bits),
                 max_size=self.max_size,

@@ -80,6 +80,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "loop_period": c.period,
                 "bounds": {"min": _vec(c.bounds_min), "max": _vec(c.bounds_max)},
                 **({} if c.root_displacement is None else {"root_motion": root_clip(c)}),
+                "sampling": sampling_meta(result, c),
             }
             for c in result.clips
         ],
@@ -170,3 +171,20 @@ def _lod_error(result, i: int) -> dict:
     """{"lod_error": …} of mesh ``i`` where the bake measured it (not for the vertex mode)."""
     lods = getattr(result, "lod_error", None)
     return {"lod_error": lods[i]} if lods and lods[i] else {}
+
+
+def sampling_meta(result, clip) -> dict:
+    """How the clip's rate was chosen (:class:`bonevat.stages.grids.ClipGrid`) and what it costs."""
+    g = clip.grid
+    out = {"bytes": result.clip_bytes(clip)}
+    if g is None:
+        return out
+    return {
+        "how": g.how,
+        "base_rate": g.base_rate,
+        "multiple": g.multiple,
+        "capped": g.capped,
+        "midpoint": g.midpoint,
+        "reason": g.reason,
+        **out,
+    }

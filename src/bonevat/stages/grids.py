@@ -1,31 +1,71 @@
-"""Stage 2: each clip's frame grid.
+"""Stage 2: each clip's frame grid, its rate chosen by measurement.
+
+A shader blends two stored frames; halfway between them it is furthest from the rig, because the
+rig's hierarchy does not move on the straight line between two samples and because a key the grid
+misses leaves a corner the blend cuts. So the default rate of a clip is chosen where that error is
+measured:
+
+* the **base rate** is the source's key rate when its keys are evenly spaced (one key per frame of
+  a DCC's 24, 25, 30 or 60 fps timeline: frames on the keys never miss a corner), else
+  :data:`UNEVEN_BASE_RATE`;
+* the **multiple** is the smallest whose midpoint error fits the interpolation budget for every
+  mesh (``Tolerances.interpolation_rel`` on the largest vertex, ``interpolation_p99_rel`` on the
+  99th percentile, each relative to the mesh's diagonal), found by measuring at 1, then where the
+  error's fall with the square of the frame interval says it fits, then one more at a time; it is
+  capped at :data:`MAX_MULTIPLE` and :data:`MAX_RATE`, and a clip whose cap binds is reported.
+
+The error measured is the interpolation alone: at each midpoint, the mode's blend of the two
+frames' texels against the mode's texels of the rig's pose at that instant, each bone's decoded
+transform applied to the vertices it moves with their four strongest unrounded weights. What the
+mode cannot hold at all (shear in ``lbs``), weight rounding and texture precision are measured by
+the later stages and by ``bonevat verify``, which reports the whole chain at the midpoints.
 
 ``--fps N`` forces one rate on every clip (:func:`forced_grids`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
+from bonevat.baked import BakeOptions
+from bonevat.decode import blend
+from bonevat.encode.bones import ENCODERS
 from bonevat.model import Clip
-from bonevat.sample import FrameGrid, frame_grid
+from bonevat.rig import Character
+from bonevat.sample import FrameGrid, frame_grid, rest_deltas, sample_deltas
+
+#: The base rate of a clip whose keys are not evenly spaced (or that has fewer than two).
+UNEVEN_BASE_RATE = 30.0
+#: At most this many frames per base frame interval...
+MAX_MULTIPLE = 8
+#: ...and at most this many frames per second (a source keyed faster keeps its key rate).
+MAX_RATE = 240.0
+#: Key times within this fraction of a key interval of the even grid count as on it (float32 key
+#: times of a 35 s clip at 60 fps are off by up to 4e-6 s, 2.4e-4 of an interval).
+KEY_GRID_SLACK = 1.0e-3
+#: Midpoint errors are computed for this many vertex × frame × coordinate values at a time.
+CHUNK_VALUES = 1 << 22
 
 
 @dataclass(frozen=True)
 class ClipGrid:
     """Where one clip is sampled and why at that rate.
 
-    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate) or "even" (the
-    keys are not evenly spaced: a multiple of :data:`UNEVEN_BASE_RATE`); key_rate : keys per second
-    when evenly spaced, else None; multiple : the grid's rate over its base rate; capped : the
-    multiple the midpoint budget asked for was beyond the cap; midpoint : the measured
-    interpolation error halfway between frames at the chosen rate ({"max", "p99"} of the worst
-    mesh, relative to its diagonal), None when not measured; reason : the choice in words.
+    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate) or "uneven" (the
+    keys are not evenly spaced: a multiple of :data:`UNEVEN_BASE_RATE`); base_rate : the rate the
+    multiple multiplies (the key rate for "keys"); multiple : the grid's frames per base interval;
+    capped : the midpoint budget asked for more than the cap allows; midpoint : {"max", "p99"} of
+    the interpolation error at the chosen rate, the worst mesh's relative to its diagonal, and
+    "mesh" naming it (None when not measured); reason : the choice in words.
     """
 
     grid: FrameGrid
     how: str
-    key_rate: float | None = None
+    base_rate: float | None = None
     multiple: int = 1
     capped: bool = False
     midpoint: dict | None = field(default=None)
@@ -35,3 +75,181 @@ class ClipGrid:
 def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
     """Every clip at ``fps``."""
     return [ClipGrid(frame_grid(c, fps), "forced", reason=f"--fps {fps:g}") for c in clips]
+
+
+def key_rate(clip: Clip) -> float | None:
+    """Keys per second when every key of every channel lies on one even grid from the clip's start,
+    else None (fewer than two distinct key times, or keys off the grid)."""
+    times = np.unique(np.concatenate([c.times for c in clip.channels] or [np.zeros(0)]))
+    if len(times) < 2:
+        return None
+    span = float(times[-1] - times[0])
+    step = float(np.min(np.diff(times)))
+    if not (span > 0 and step > 0):
+        return None
+    intervals = round(span / step)
+    step = span / intervals
+    k = (times - times[0]) / step
+    if np.max(np.abs(k - np.round(k))) > KEY_GRID_SLACK:
+        return None
+    return 1.0 / step
+
+
+def measured_grids(
+    options: BakeOptions, character: Character, clips: list[Clip], probe: VertexSet
+) -> list[ClipGrid]:
+    """Each clip's grid at the smallest multiple of its base rate whose midpoint error is within
+    budget (see the module's docstring). probe : every vertex with its rig weights."""
+    meshes = len(character.meshes)
+    sizes = (diagonals(probe, rest_deltas(character), meshes), mesh_offsets(probe, meshes))
+    names = [m.name for m in character.meshes]
+    return [_choose(options, character, clip, probe, sizes, names) for clip in clips]
+
+
+def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
+    keys = key_rate(clip)
+    base = keys if keys is not None else UNEVEN_BASE_RATE
+    how = "keys" if keys is not None else "uneven"
+    if clip.duration <= 0.0:
+        return ClipGrid(frame_grid(clip, base), how, base, 1, False, None, "a single pose")
+    cap = max(1, min(MAX_MULTIPLE, math.floor(MAX_RATE / base + 1e-9)))
+    tol = options.tolerances
+    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    tried: dict[int, tuple[float, dict]] = {}
+
+    def over(m: int) -> float:
+        """How far over budget the worst mesh's midpoints are at multiple m (≤ 1: within)."""
+        if m not in tried:
+            per_mesh = midpoint_error(options.mode, character, clip, base * m, probe, sizes, names)
+            ratio, worst = max(
+                ((max(f["max"] / limits[0], f["p99"] / limits[1]), f) for f in per_mesh),
+                key=lambda rf: rf[0],
+                default=(0.0, {"max": 0.0, "p99": 0.0, "mesh": ""}),
+            )
+            tried[m] = (ratio, worst)
+        return tried[m][0]
+
+    m = 1
+    if over(1) > 1.0:
+        # interpolation error falls as the square of the frame interval: aim there, then step
+        m = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
+        while over(m) > 1.0 and m < cap:
+            m += 1
+        while m > 2 and m - 1 not in tried and over(m - 1) <= 1.0:  # the aim overshot
+            m -= 1
+    capped = over(m) > 1.0
+    figures = tried[m][1]
+    grid = frame_grid(clip, base * m)
+    what = f"keys at {base:g}/s" if keys is not None else f"keys not evenly spaced, base {base:g}/s"
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    if capped:
+        reason = f"{what}, capped at ×{m} ({grid.rate:g} fps): {fit}, over budget"
+    elif m == 1:
+        reason = f"{what}, ×1: {fit}"
+    else:
+        reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
+    return ClipGrid(grid, how, base, m, capped, figures, reason)
+
+
+def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, probe: VertexSet, sizes, names):
+    """[{"mesh", "max", "p99"}] per mesh: the interpolation error halfway between the frames of
+    ``clip`` at ``fps``, per vertex its worst over the midpoints, relative to the mesh's diagonal.
+    sizes : (diagonals (M,), offsets (M + 1,))."""
+    grid = frame_grid(clip, fps)
+    n = grid.count - 1
+    times = clip.start + clip.duration * np.arange(2 * n + 1) / max(2 * n, 1)  # midpoints at odd indices
+    worst = _worst_per_vertex(mode, character, clip, times, probe)
+    diag, offsets = sizes
+    out = []
+    for k, name in enumerate(names):
+        rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
+        if len(rel):
+            out.append({"mesh": name, "max": float(rel.max()), "p99": float(np.percentile(rel, 99))})
+    return out
+
+
+def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet):
+    """(V,) each vertex's largest interpolation error over the midpoints of ``times`` (frames at
+    even indices, midpoints at odd)."""
+    v = len(probe.positions)
+    if len(times) < 3 or not v:
+        return np.zeros(v)
+    sk = character.skeleton
+    deltas = sample_deltas(character, clip, times)
+    if mode == "vertex":
+        from bonevat.bake import rig_vertices
+
+        texels, _ = rig_vertices(character).encoder()(deltas, sk.pivots)
+        mid = blend(mode, texels[0:-1:2], texels[2::2], 0.5)[..., 0, :3]
+        return np.linalg.norm(mid - texels[1::2, :, 0, :3], axis=-1).max(axis=0)
+    texels, _ = ENCODERS[mode](deltas, sk.pivots)
+    blended = bone_affines(mode, blend(mode, texels[0:-1:2], texels[2::2], 0.5), sk.pivots)
+    exact = bone_affines(mode, texels[1::2], sk.pivots)
+    return linear_skin_norms(probe, blended - exact)
+
+
+def bone_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """(F, B, 3, 4) float64: each bone's transform as its texels decode, acting on (x, y, z, 1).
+
+    lbs: s·R(q̂) about the pivot plus the pivot's motion; matrix: [A | D(p) − p] about the pivot;
+    dqs: the rigid motion of the unit dual quaternion (each bone alone: the per-vertex blend of
+    several bones' dual quaternions is a rigid motion close to their linear blend).
+    """
+    f, b = texels.shape[:2]
+    out = np.zeros((f, b, 3, 4))
+    if mode == "matrix":
+        a = texels[..., :3]
+        out[..., :3] = a
+        out[..., 3] = pivots + texels[..., 3] - np.einsum("fbij,bj->fbi", a, pivots)
+        return out
+    if mode == "lbs":
+        q = texels[..., 1, :]
+        a = texels[..., 0, 3, None, None] * _quat_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        out[..., :3] = a
+        out[..., 3] = pivots + texels[..., 0, :3] - np.einsum("fbij,bj->fbi", a, pivots)
+        return out
+    real, dual = texels[..., 0, :], texels[..., 1, :]
+    norm = np.linalg.norm(real, axis=-1, keepdims=True)
+    real, dual = real / norm, dual / norm
+    rv, rw, dv, dw = real[..., :3], real[..., 3:], dual[..., :3], dual[..., 3:]
+    out[..., :3] = _quat_matrix(real)
+    out[..., 3] = 2.0 * (rw * dv - dw * rv + np.cross(rv, dv))
+    return out
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (x, y, z, w) → (..., 3, 3) rotation matrices."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
+    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4).
+
+    Linear blend skinning is linear in the bones' transforms, so the difference of two skins is the
+    skin of the transforms' difference: one product of each vertex's weights ⊗ (x, y, z, 1) row
+    (V × 4B, four non-zero blocks) with the differences laid out (4B × 3F), dense, a block of
+    vertices at a time.
+    """
+    f, b = delta.shape[:2]
+    v = len(vs.positions)
+    stacked = np.ascontiguousarray(delta.transpose(1, 3, 0, 2).reshape(b * 4, f * 3))  # (4B, 3F)
+    homo = np.concatenate([vs.positions, np.ones((v, 1))], axis=1)
+    out = np.zeros(v)
+    block = max(1, CHUNK_VALUES // max(f * 3 + b * 4, 1))
+    for v0 in range(0, v, block):
+        sl = slice(v0, v0 + block)
+        n = len(homo[sl])
+        rows = np.zeros((n, b, 4))
+        idx = np.arange(n)[:, None]
+        np.add.at(rows, (idx, vs.bones[sl]), vs.weights[sl][..., None] * homo[sl][:, None, :])
+        moved = (rows.reshape(n, b * 4) @ stacked).reshape(n, f, 3)
+        out[sl] = np.sqrt(np.einsum("vfi,vfi->vf", moved, moved)).max(axis=1)
+    return out
