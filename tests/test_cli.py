@@ -117,7 +117,10 @@ BAD_OPTIONS = {
     "unknown-clip": (["--clips", "Nope"], "no clip named 'Nope'.*clips are: bend"),
     # the root travels 1e6 m: kept in the bones (extracted, the in-place texels would fit float16)
     "half-overflow": (["--precision", "half", "--root-motion", "keep"], "beyond float16"),
-    "too-large": (["--max-size", "4", "--fps", "30"], "need 192 texels; a 4×4 texture holds 16 .*--max-size 16"),
+    "too-large": (
+        ["--max-size", "4", "--fps", "30"],
+        "need 192 texels; a 4×4 texture holds 16 .*--max-size 16",
+    ),
     "bad-fps": (["--fps", "0"], "--fps"),
     "bad-precision": (["--precision", "double"], "--precision"),
 }

@@ -70,7 +70,7 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     poses = extract_root_motion(options, character, sampled, skins)
     texels = encode_texels(options, character, poses)
     measured = choose_precision(options, character.skeleton, skins, poses, texels, inputs.path)
-    warnings = bake_warnings(inputs, skins, poses, texels, measured, options)
+    warnings = bake_warnings(inputs, grids, skins, poses, texels, measured, options)
     return bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
 
 

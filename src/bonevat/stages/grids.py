@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
+from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
 from bonevat.decode import blend
 from bonevat.encode.bones import ENCODERS
@@ -204,7 +205,7 @@ def bone_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarra
         return out
     if mode == "lbs":
         q = texels[..., 1, :]
-        a = texels[..., 0, 3, None, None] * _quat_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        a = texels[..., 0, 3, None, None] * quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
         out[..., :3] = a
         out[..., 3] = pivots + texels[..., 0, :3] - np.einsum("fbij,bj->fbi", a, pivots)
         return out
@@ -212,22 +213,9 @@ def bone_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarra
     norm = np.linalg.norm(real, axis=-1, keepdims=True)
     real, dual = real / norm, dual / norm
     rv, rw, dv, dw = real[..., :3], real[..., 3:], dual[..., :3], dual[..., 3:]
-    out[..., :3] = _quat_matrix(real)
+    out[..., :3] = quat_to_matrix(real)
     out[..., 3] = 2.0 * (rw * dv - dw * rv + np.cross(rv, dv))
     return out
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (x, y, z, w) → (..., 3, 3) rotation matrices."""
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:

@@ -16,11 +16,12 @@ from bonevat.rig import Character
 from bonevat.tolerances import Tolerances
 
 
-def bake_warnings(inputs, skins, poses, texels, measured, options) -> list[BakeWarning]:
+def bake_warnings(inputs, grids, skins, poses, texels, measured, options) -> list[BakeWarning]:
     """Every warning of the bake, in the order the stages raised them."""
     tol = options.tolerances
     sk = inputs.character.skeleton
     out = list(inputs.warnings)
+    out += rate_cap_warnings(inputs.clips, grids)
     if poses.root is not None:
         out += root_range_warnings(poses.curves, inputs.clips, skins.rest_world, skins.diagonals, tol)
     out += measured.warnings
@@ -28,6 +29,21 @@ def bake_warnings(inputs, skins, poses, texels, measured, options) -> list[BakeW
     out += influence_warnings(skins.stats, tol)
     out += attribute_warnings(inputs.character)
     return out
+
+
+def rate_cap_warnings(clips, grids) -> list[BakeWarning]:
+    """Clips whose midpoints stay over the interpolation budget at the capped frame rate."""
+    return [
+        BakeWarning(
+            "frame-rate-cap",
+            f"clip '{clip.name}': {g.reason} (what the cap leaves between frames; a STEP key or a "
+            "jump in the source is not smoothed by more frames)",
+            g.midpoint["max"],
+            {"clip": clip.name, "multiple": g.multiple, "rate": g.grid.rate},
+        )
+        for clip, g in zip(clips, grids, strict=True)
+        if g.capped
+    ]
 
 
 def root_range_warnings(curves, clips, rest_world, diag, tol: Tolerances) -> list[BakeWarning]:

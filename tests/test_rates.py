@@ -1,0 +1,200 @@
+"""Frame rates chosen per clip by measurement (bonevat.stages.grids).
+
+The rig of most tests here has an analytic midpoint error: joint j0 at the origin turns about z at
+ω rad/s (LINEAR keys every 1/24 s, so the source slerps at constant speed), and its child j1, a
+length L up, holds one vertex at its own origin. j1's delta is the rotation R(ωt) about the
+origin, so lbs and matrix, which blend j1's pivot motion on the chord between two frames, miss the
+arc by L·(1 − cos(ωh/2)) at the midpoint, h the frame interval; dqs blends the rotation itself and
+misses nothing. A second vertex at j0's origin never moves, so the mesh's diagonal is L.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import asset
+from rigs import axis_angle, strip_mesh
+
+from bonevat.accuracy import VertexSet
+from bonevat.anim.transforms import quat_to_matrix
+from bonevat.bake import BakeOptions, bake
+from bonevat.cli import main
+from bonevat.decode import SPEC_SKINNERS
+from bonevat.encode.bones import ENCODERS
+from bonevat.io.gltf_builder import GltfBuilder
+from bonevat.model import Channel, Clip
+from bonevat.stages.grids import (
+    MAX_MULTIPLE,
+    MAX_RATE,
+    UNEVEN_BASE_RATE,
+    bone_affines,
+    key_rate,
+    linear_skin_norms,
+)
+from bonevat.tolerances import DEFAULT, FLOAT_EPS
+
+KEYS_PER_SECOND = 24
+LENGTH = 2.0
+
+
+def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, interpolation="LINEAR"):
+    """The two-joint rig above with one clip per entry of ``speeds`` (clip name → ω, rad/s)."""
+    b = GltfBuilder()
+    j0 = b.node("j0", None)
+    j1 = b.node("j1", j0, translation=[0, LENGTH, 0])
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, LENGTH, 0.0]])
+    joints = np.array([[0, 0, 0, 0], [1, 0, 0, 0]])
+    weights = np.array([[1.0, 0, 0, 0], [1.0, 0, 0, 0]])
+    mesh = b.mesh("strip", [strip_mesh(b, joints, weights, pos)])
+    b.node("strip", mesh=mesh, skin=0)
+    bind = np.repeat(np.eye(4)[None], 2, 0)
+    bind[1, 1, 3] = LENGTH
+    b.skin([j0, j1], np.linalg.inv(bind))
+    t = np.arange(round(seconds * KEYS_PER_SECOND) + 1) / KEYS_PER_SECOND
+    for name, omega in speeds.items():
+        b.animation(name, [(j0, "rotation", interpolation, t, axis_angle([0, 0, 1], omega * t))])
+    path = tmp_path / "turning.glb"
+    path.write_bytes(b.glb())
+    return path
+
+
+def _expected_multiple(omega: float) -> int:
+    """The smallest m whose chord error L(1 − cos(ω / (2 · 24 m))) meets the interpolation budget:
+    both vertices' errors are 0 and e, so the mesh's p99 (numpy's linear percentile) is 0.99 e."""
+    for m in range(1, MAX_MULTIPLE + 1):
+        e = 1.0 - math.cos(omega / (2 * KEYS_PER_SECOND * m))
+        if e <= DEFAULT.interpolation_rel and 0.99 * e <= DEFAULT.interpolation_p99_rel:
+            return m
+    return MAX_MULTIPLE
+
+
+@pytest.mark.parametrize("omega", [0.05, 2.0, 4.0, 7.0])
+def test_the_multiple_is_the_smallest_within_budget(tmp_path, omega):
+    result = bake(_turning_rig(tmp_path, {"turn": omega}), BakeOptions(mode="lbs"))
+    (clip,) = result.clips
+    m = _expected_multiple(omega)
+    assert clip.grid.how == "keys" and clip.grid.base_rate == pytest.approx(KEYS_PER_SECOND, rel=1e-6)
+    assert clip.grid.multiple == m and not clip.grid.capped
+    assert clip.frames == KEYS_PER_SECOND * m + 1 and clip.rate == pytest.approx(KEYS_PER_SECOND * m)
+    step = omega / (KEYS_PER_SECOND * m)
+    e = 1.0 - math.cos(step / 2)
+    # the file's float32 quaternions put each key's angle within ~2 float32 ulps; e grows as step²
+    assert clip.grid.midpoint["max"] == pytest.approx(e, rel=8 * FLOAT_EPS / step, abs=1e-12)
+
+
+def test_slow_clips_stay_at_the_key_rate_and_fast_ones_get_more_frames(tmp_path):
+    result = bake(_turning_rig(tmp_path, {"idle": 0.05, "run": 7.0}), BakeOptions(mode="matrix"))
+    idle, run = result.clips
+    assert idle.grid.multiple == 1 and idle.frames == KEYS_PER_SECOND + 1
+    assert run.grid.multiple == _expected_multiple(7.0) > 1
+    meta = result.clip_bytes(run)
+    assert (
+        meta == run.frames * result.layout.bones * result.layout.texels_per_bone * 4 * result.image.itemsize
+    )
+
+
+def test_dual_quaternions_follow_the_arc_and_stay_at_the_key_rate(tmp_path):
+    """dqs blends j1's rotation about the origin itself: no chord, no error, no extra frames."""
+    (clip,) = bake(_turning_rig(tmp_path, {"turn": 7.0}), BakeOptions(mode="dqs")).clips
+    # what is left is the float32 rounding of the file's quaternions, a few ulps
+    assert clip.grid.multiple == 1 and clip.grid.midpoint["max"] < 8 * FLOAT_EPS
+
+
+def test_a_step_key_cannot_be_blended_away_and_the_cap_is_reported(tmp_path):
+    """STEP keys jump at every key: the midpoint of the interval holding the jump stays off by
+    about half the jump whatever the rate, so the cap binds, and the bake says so."""
+    result = bake(_turning_rig(tmp_path, {"snap": 7.0}, interpolation="STEP"), BakeOptions(mode="lbs"))
+    (clip,) = result.clips
+    cap = min(MAX_MULTIPLE, math.floor(MAX_RATE / KEYS_PER_SECOND))
+    assert clip.grid.capped and clip.grid.multiple == cap and "capped" in clip.grid.reason
+    (warning,) = [w for w in result.warnings if w.code == "frame-rate-cap"]
+    assert "snap" in warning.message and warning.amount == pytest.approx(clip.grid.midpoint["max"])
+
+
+def test_fps_forces_one_rate(tmp_path):
+    result = bake(_turning_rig(tmp_path, {"idle": 0.05, "run": 7.0}), BakeOptions(fps=30.0))
+    assert [c.frames for c in result.clips] == [31, 31]
+    assert all(c.grid.how == "forced" and c.grid.midpoint is None for c in result.clips)
+
+
+def _clip(times_per_channel) -> Clip:
+    channels = [
+        Channel(0, "rotation", "LINEAR", np.asarray(t, float), np.zeros((len(t), 4)))
+        for t in times_per_channel
+    ]
+    start = min(float(t[0]) for t in times_per_channel)
+    end = max(float(t[-1]) for t in times_per_channel)
+    return Clip("c", channels, start, end)
+
+
+def test_key_rate_of_even_uneven_and_float32_keys():
+    t24 = np.arange(49) / 24.0
+    assert key_rate(_clip([t24, t24[::4]])) == pytest.approx(24.0, rel=1e-12)
+    # float32 key times (what a glTF file stores): off the grid by an ulp, still on it
+    assert key_rate(_clip([(t24 + 30.0).astype(np.float32).astype(float)])) == pytest.approx(24.0, rel=1e-5)
+    assert key_rate(_clip([[0.0, 0.1, 0.25]])) is None
+    assert key_rate(_clip([[0.5]])) is None
+
+
+def test_uneven_keys_use_the_fallback_base_rate(tmp_path):
+    b = GltfBuilder()
+    j0 = b.node("j0", None)
+    mesh = b.mesh("strip", [strip_mesh(b, [[0, 0, 0, 0]] * 2, [[1.0, 0, 0, 0]] * 2)])
+    b.node("strip", mesh=mesh, skin=0)
+    b.skin([j0], None)
+    t = np.array([0.0, 0.3, 0.37, 1.0])
+    b.animation("odd", [(j0, "rotation", "LINEAR", t, axis_angle([0, 0, 1], 0.01 * t))])
+    path = tmp_path / "odd.glb"
+    path.write_bytes(b.glb())
+    (clip,) = bake(path).clips
+    assert clip.grid.how == "uneven" and clip.grid.base_rate == UNEVEN_BASE_RATE and clip.grid.multiple == 1
+
+
+@pytest.mark.parametrize("mode", ["lbs", "matrix"])
+def test_the_linear_measure_is_the_difference_of_two_spec_skins(mode):
+    """linear_skin_norms on bone_affines differences = |skin_a − skin_b| from the decoder spec, to
+    float64 rounding: lbs and matrix skins are linear in the bones' transforms."""
+    rng = np.random.default_rng(3)
+    bones, frames, v = 6, 5, 40
+    deltas = np.repeat(np.eye(4)[None, None], frames, 0).repeat(bones, 1)
+    for f in range(frames):
+        for j in range(bones):
+            q = rng.normal(size=4)
+            q /= np.linalg.norm(q)
+            deltas[f, j, :3, :3] = quat_to_matrix(q) * (1.0 + 0.1 * rng.random())
+            deltas[f, j, :3, 3] = rng.normal(size=3)
+    pivots = rng.normal(size=(bones, 3))
+    tx, _ = ENCODERS[mode](deltas, pivots)
+    w = rng.random((v, 4))
+    vs = VertexSet(
+        rng.normal(size=(v, 3)), rng.integers(0, bones, (v, 4)), w / w.sum(1, keepdims=True), np.zeros(v, int)
+    )
+    a, b = tx[:-1], tx[1:]
+    got = linear_skin_norms(vs, bone_affines(mode, a, pivots) - bone_affines(mode, b, pivots))
+    skin = SPEC_SKINNERS[mode]
+    pa, _ = skin(vs.positions, None, vs.bones, vs.weights, a, pivots)
+    pb, _ = skin(vs.positions, None, vs.bones, vs.weights, b, pivots)
+    want = np.linalg.norm(pa - pb, axis=-1).max(axis=0)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["bake", str(asset("CesiumMan")), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    meta = json.loads((out / "bonevat.json").read_text())
+    (clip,) = meta["clips"]
+    s = clip["sampling"]
+    assert meta["fps"] is None and s["how"] == "keys" and s["base_rate"] == pytest.approx(24.0, rel=1e-5)
+    assert clip["rate"] == pytest.approx(s["base_rate"] * s["multiple"], rel=1e-5)
+    assert (
+        s["midpoint"]["p99"] <= DEFAULT.interpolation_p99_rel
+        and s["midpoint"]["max"] <= DEFAULT.interpolation_rel
+    )
+    assert s["bytes"] == clip["frames"] * meta["texture"]["layout"]["slots"] * 2 * 4 * (
+        2 if meta["precision"] == "half" else 4
+    )
+    assert f"×{s['multiple']}" in text and "rate: keys at 24/s" in text
