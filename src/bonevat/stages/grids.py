@@ -12,7 +12,8 @@ measured:
   mesh (``Tolerances.interpolation_rel`` on the largest vertex, ``interpolation_p99_rel`` on the
   99th percentile, each relative to the mesh's diagonal), found by measuring at 1, then where the
   error's fall with the square of the frame interval says it fits, then one more at a time; it is
-  capped at :data:`MAX_MULTIPLE` and :data:`MAX_RATE`, and a clip whose cap binds is reported.
+  capped at :data:`MAX_MULTIPLE`, :data:`MAX_RATE` and the frames a clip may have
+  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported.
 
 The error measured is the interpolation alone: at each midpoint, the mode's blend of the two
 frames' texels against the mode's texels of the rig's pose at that instant, each bone's decoded
@@ -37,7 +38,14 @@ from bonevat.decode import blend
 from bonevat.encode.bones import ENCODERS
 from bonevat.model import Clip
 from bonevat.rig import Character
-from bonevat.sample import FrameGrid, frame_grid, rest_deltas, sample_deltas
+from bonevat.sample import (
+    KEYED_FRAMES_FACTOR,
+    MAX_CLIP_FRAMES,
+    FrameGrid,
+    frame_grid,
+    rest_deltas,
+    sample_deltas,
+)
 
 #: The base rate of a clip whose keys are not evenly spaced (or that has fewer than two).
 UNEVEN_BASE_RATE = 30.0
@@ -113,7 +121,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     how = "keys" if keys is not None else "uneven"
     if clip.duration <= 0.0:
         return ClipGrid(frame_grid(clip, base), how, base, 1, False, None, "a single pose")
-    cap = max(1, min(MAX_MULTIPLE, math.floor(MAX_RATE / base + 1e-9)))
+    cap = max(1, min(MAX_MULTIPLE, math.floor(MAX_RATE / base + 1e-9), _frame_cap(clip, base)))
     tol = options.tolerances
     limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
     tried: dict[int, tuple[float, dict]] = {}
@@ -150,6 +158,14 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
     return ClipGrid(grid, how, base, m, capped, figures, reason)
+
+
+def _frame_cap(clip: Clip, base: float) -> int:
+    """The largest multiple of ``base`` whose grid :func:`bonevat.sample.frame_grid` still allows
+    for ``clip`` (at least 1: the base rate's own grid is checked, and refused, there)."""
+    keys = max((len(c.times) for c in clip.channels), default=0)
+    limit = max(MAX_CLIP_FRAMES, KEYED_FRAMES_FACTOR * keys)
+    return max(1, math.floor((limit - 1) / max(clip.duration * base, 1e-300)))
 
 
 def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, probe: VertexSet, sizes, names):
