@@ -95,7 +95,7 @@ def document(measured: dict[str, dict], runs: int, source: str) -> str:
         "key rate (keys evenly spaced) or of 30/s, the smallest whose interpolation error halfway "
         f"between frames is within max {DEFAULT.interpolation_rel:.0e} and p99 "
         f"{DEFAULT.interpolation_p99_rel:.1e} of every mesh's diagonal (half of verify's budget: the "
-        "other half is the frames' own error), capped at 8 × the base rate and 240 fps "
+        "other half is the frames' own error), capped at 240 fps "
         "(`bonevat.stages.grids`).",
         "",
         "Midpoint figures are verify's: the whole chain (weights, precision, interpolation) halfway "

@@ -128,8 +128,8 @@ def test_a_small_max_size_bakes_the_same_texels(tmp_path, mode):
     b, _ = chain_rig(30)
     p = tmp_path / "r.glb"
     p.write_bytes(b.glb())
-    one = bake(p, BakeOptions(precision="float", mode=mode))
-    wrapped = bake(p, BakeOptions(precision="float", mode=mode, max_size=56))
+    one = bake(p, BakeOptions(precision="float", mode=mode, fps=30.0))
+    wrapped = bake(p, BakeOptions(precision="float", mode=mode, max_size=56, fps=30.0))
     assert one.layout.blocks == 1 and one.layout.rows_per_frame == 1
     # 60 or 90 texels a row, 32 rows: rows split over lines, lines over column blocks
     assert wrapped.layout.blocks > 1 and wrapped.layout.rows_per_frame > 1

@@ -27,7 +27,6 @@ from bonevat.encode.bones import ENCODERS
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.model import Channel, Clip
 from bonevat.stages.grids import (
-    MAX_MULTIPLE,
     MAX_RATE,
     UNEVEN_BASE_RATE,
     bone_affines,
@@ -64,11 +63,12 @@ def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, inter
 def _expected_multiple(omega: float) -> int:
     """The smallest m whose chord error L(1 − cos(ω / (2 · 24 m))) meets the interpolation budget:
     both vertices' errors are 0 and e, so the mesh's p99 (numpy's linear percentile) is 0.99 e."""
-    for m in range(1, MAX_MULTIPLE + 1):
+    cap = math.floor(MAX_RATE / KEYS_PER_SECOND)
+    for m in range(1, cap + 1):
         e = 1.0 - math.cos(omega / (2 * KEYS_PER_SECOND * m))
         if e <= DEFAULT.interpolation_rel and 0.99 * e <= DEFAULT.interpolation_p99_rel:
             return m
-    return MAX_MULTIPLE
+    return cap
 
 
 @pytest.mark.parametrize("omega", [0.05, 2.0, 4.0, 7.0])
@@ -108,7 +108,7 @@ def test_a_step_key_cannot_be_blended_away_and_the_cap_is_reported(tmp_path):
     about half the jump whatever the rate, so the cap binds, and the bake says so."""
     result = bake(_turning_rig(tmp_path, {"snap": 7.0}, interpolation="STEP"), BakeOptions(mode="lbs"))
     (clip,) = result.clips
-    cap = min(MAX_MULTIPLE, math.floor(MAX_RATE / KEYS_PER_SECOND))
+    cap = math.floor(MAX_RATE / KEYS_PER_SECOND)
     assert clip.grid.capped and clip.grid.multiple == cap and "capped" in clip.grid.reason
     (warning,) = [w for w in result.warnings if w.code == "frame-rate-cap"]
     assert "snap" in warning.message and warning.amount == pytest.approx(clip.grid.midpoint["max"])
@@ -136,7 +136,7 @@ def test_key_rate_of_even_uneven_and_float32_keys():
     # float32 key times (what a glTF file stores): off the grid by an ulp, still on it
     assert key_rate(_clip([(t24 + 30.0).astype(np.float32).astype(float)])) == pytest.approx(24.0, rel=1e-5)
     assert key_rate(_clip([[0.0, 0.1, 0.25]])) is None
-    assert key_rate(_clip([[0.5]])) is None
+    assert key_rate(_clip([[0.5]])) is None and key_rate(_clip([[0.0, 1e4]])) is None
 
 
 def test_uneven_keys_use_the_fallback_base_rate(tmp_path):

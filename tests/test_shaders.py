@@ -141,10 +141,10 @@ def test_shaders_match_the_decoder_on_lavapipe(bakes, name, mode, interpolate):
     _check_on_gpu(read_bake(bakes[name, mode]), interpolate)
 
 
-#: Soldier's Walk (31 frames) at --max-size 76: a frame of 98 (lbs, dqs) or 147 (matrix) texels
+#: Soldier's Walk (31 frames at --fps 30) at --max-size 76: a frame of 98 (lbs, dqs) or 147 (matrix) texels
 #: spans 7 texture rows of 7 bones, and its 224 rows wrap into 3 column blocks, some frames
 #: straddling two blocks (76 is not a multiple of 7).
-SPLIT_OPTIONS = {"clips": ("Walk",), "max_size": 76}
+SPLIT_OPTIONS = {"clips": ("Walk",), "max_size": 76, "fps": 30.0}
 
 
 @pytest.mark.parametrize("mode", MODES)

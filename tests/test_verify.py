@@ -176,10 +176,10 @@ def test_soldier_bakes_as_a_vertex_vat_at_the_default_size_and_meets_the_budget(
 
 
 def test_a_vertex_vat_over_a_small_max_size_holds_the_same_texels(tmp_path):
-    """At --max-size 700 Soldier's Walk (32 rows × 7434 vertices, 97% of the 700 × 350 vertex
+    """At --max-size 700 and --fps 30 Soldier's Walk (32 rows × 7434 vertices, 97% of the 700 × 350 vertex
     slots a 700² texture holds: a frame spans 1487 texture rows of 5 vertices, wrapped into 68
     column blocks): the same texels, decoded and verified the same way."""
-    options = {"mode": "vertex", "clips": ("Walk",)}
+    options = {"mode": "vertex", "clips": ("Walk",), "fps": 30.0}
     one = bake(asset("Soldier"), BakeOptions(**options))
     small = bake(asset("Soldier"), BakeOptions(max_size=700, **options))
     lay = small.layout

@@ -12,7 +12,7 @@ measured:
   mesh (``Tolerances.interpolation_rel`` on the largest vertex, ``interpolation_p99_rel`` on the
   99th percentile, each relative to the mesh's diagonal), found by measuring at 1, then where the
   error's fall with the square of the frame interval says it fits, then one more at a time; it is
-  capped at :data:`MAX_MULTIPLE`, :data:`MAX_RATE` and the frames a clip may have
+  capped at :data:`MAX_RATE` and at the frames a clip may have
   (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported.
 
 The error measured is the interpolation alone: at each midpoint, the mode's blend of the two
@@ -47,11 +47,10 @@ from bonevat.sample import (
     sample_deltas,
 )
 
-#: The base rate of a clip whose keys are not evenly spaced (or that has fewer than two).
+#: The base rate of a clip without an even key rate (:func:`key_rate`).
 UNEVEN_BASE_RATE = 30.0
-#: At most this many frames per base frame interval...
-MAX_MULTIPLE = 8
-#: ...and at most this many frames per second (a source keyed faster keeps its key rate).
+#: At most this many frames per second (a source keyed faster keeps its key rate): four times a
+#: 60 Hz display's, ten frames per key of a 24 fps source.
 MAX_RATE = 240.0
 #: Key times within this fraction of a key interval of the even grid count as on it (float32 key
 #: times of a 35 s clip at 60 fps are off by up to 4e-6 s, 2.4e-4 of an interval).
@@ -64,8 +63,8 @@ CHUNK_VALUES = 1 << 22
 class ClipGrid:
     """Where one clip is sampled and why at that rate.
 
-    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate) or "uneven" (the
-    keys are not evenly spaced: a multiple of :data:`UNEVEN_BASE_RATE`); base_rate : the rate the
+    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate) or "uneven" (no
+    even key rate, see :func:`key_rate`: a multiple of :data:`UNEVEN_BASE_RATE`); base_rate : the rate the
     multiple multiplies (the key rate for "keys"); multiple : the grid's frames per base interval;
     capped : the midpoint budget asked for more than the cap allows; midpoint : {"max", "p99"} of
     the interpolation error at the chosen rate, the worst mesh's relative to its diagonal, and
@@ -88,9 +87,10 @@ def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
 
 def key_rate(clip: Clip) -> float | None:
     """Keys per second when every key of every channel lies on one even grid from the clip's start,
-    else None (fewer than two distinct key times, or keys off the grid)."""
+    else None: keys off the grid, or fewer than three distinct key times (two keys span one
+    interval, which says nothing of a rate: a clip keyed at 0 s and 1e4 s is not a 1e-4/s source)."""
     times = np.unique(np.concatenate([c.times for c in clip.channels] or [np.zeros(0)]))
-    if len(times) < 2:
+    if len(times) < 3:
         return None
     span = float(times[-1] - times[0])
     step = float(np.min(np.diff(times)))
@@ -121,7 +121,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     how = "keys" if keys is not None else "uneven"
     if clip.duration <= 0.0:
         return ClipGrid(frame_grid(clip, base), how, base, 1, False, None, "a single pose")
-    cap = max(1, min(MAX_MULTIPLE, math.floor(MAX_RATE / base + 1e-9), _frame_cap(clip, base)))
+    cap = max(1, min(math.floor(MAX_RATE / base + 1e-9), _frame_cap(clip, base)))
     tol = options.tolerances
     limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
     tried: dict[int, tuple[float, dict]] = {}
@@ -149,7 +149,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     capped = over(m) > 1.0
     figures = tried[m][1]
     grid = frame_grid(clip, base * m)
-    what = f"keys at {base:g}/s" if keys is not None else f"keys not evenly spaced, base {base:g}/s"
+    what = f"keys at {base:g}/s" if keys is not None else f"no even key rate, base {base:g}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     if capped:
         reason = f"{what}, capped at ×{m} ({grid.rate:g} fps): {fit}, over budget"
