@@ -254,7 +254,9 @@ def test_verify_reports_the_velocity_error_against_the_rig(motion_bakes):
     slack = 2 * 1e-6 / VELOCITY_DT
     assert abs(d["velocity"]["velocity_max_rel"] - rel.max()) <= slack
     assert abs(d["velocity"]["velocity_p99_rel"] - np.percentile(rel, 99)) <= slack
-    assert rel.max() > 100 * slack  # the figure measures something: the bake's interpolation at t − dt
+    # the figure measures something: the bake's interpolation at t − dt, an order of magnitude above
+    # the decodes' rounding (CesiumMan's 72 fps default grid leaves about 50× it)
+    assert rel.max() > 10 * slack
 
 
 GLSL_MOTION_VERTEX = """

@@ -87,8 +87,10 @@ def frame_position(clip: ClipRows, t, loop: bool):
         zero = np.zeros(t.shape, dtype=np.int64)
         return zero, zero, np.zeros(t.shape)
     last = clip.frames - 1
-    t = np.mod(t, clip.period) if loop else np.clip(t, 0.0, clip.duration)
-    f = t * clip.rate
+    local = np.mod(t, clip.period) if loop else np.clip(t, 0.0, clip.duration)
+    f = local * clip.rate
+    if not loop:  # held at the end: the last frame itself, not duration × rate rounded below it
+        f = np.where(t < clip.duration, f, float(last))
     a = np.minimum(np.floor(f), last).astype(np.int64)
     u = np.minimum(f - a, 1.0)
     b = np.where(a < last, a + 1, 0 if loop else last)

@@ -67,7 +67,8 @@ void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out fl
     u = 0.0;
     if (last < 1 || period <= 0.0) return;
     float local = loop ? t - period * floor(t / period) : clamp(t, 0.0, BV_DURATION[clip]);
-    float f = local * BV_RATE[clip];
+    // held at the end: the last frame itself, not duration × rate rounded a hair below it
+    float f = (loop || t < BV_DURATION[clip]) ? local * BV_RATE[clip] : float(last);
     int a = min(int(floor(f)), last);
     u = min(f - float(a), 1.0);
     int b = a < last ? a + 1 : (loop ? 0 : last);

@@ -64,7 +64,8 @@ fn bv_frame(clip: i32, t: f32, do_loop: bool) -> BvFrame {
     if (do_loop) {
         local = t - period * floor(t / period);
     }
-    let f = local * BV_RATE[clip];
+    // held at the end: the last frame itself, not duration × rate rounded a hair below it
+    let f = select(f32(last), local * BV_RATE[clip], do_loop || t < BV_DURATION[clip]);
     let a = min(i32(floor(f)), last);
     let u = min(f - f32(a), 1.0);
     var b = a + 1;
