@@ -20,7 +20,7 @@ from pathlib import Path, PurePosixPath
 from urllib.parse import unquote, urlsplit
 
 from bonevat.errors import InputError
-from bonevat.io.gltf_schema import SchemaError, check_document
+from bonevat.io.gltf_schema import SCHEMA, Arr, Obj, SchemaError, check_document, undeclared
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -105,23 +105,39 @@ def _parse_json(path: Path, text: bytes) -> dict:
     return doc
 
 
-def to_pygltflib(doc: dict, blob: bytes | None, path: Path):
-    """The checked document as a ``pygltflib.GLTF2`` (what the material carry-over and the GLB
-    writer use)."""
+#: Top-level arrays whose objects bonevat carries into its output as pygltflib objects, whole.
+CARRIED = ("materials", "textures", "samplers", "images")
+
+
+def to_pygltflib(doc: dict, path: Path):
+    """The materials, textures, samplers and images of the checked document as a
+    ``pygltflib.GLTF2`` (what the material carry-over and the GLB writer use).
+
+    Every other object goes through pygltflib only if it holds a property the schema does not
+    declare (``extras``, ``extensions``, ...): those are what pygltflib types but the schema check
+    did not see, and a wrong type there is refused here as before. The objects that hold only
+    declared properties passed the schema check already and are not parsed twice; they are also
+    most of a large file (an animation library's thousands of accessors and channels), which
+    bonevat reads straight from the JSON.
+    """
     import pygltflib
 
+    probe = {}
+    for key, value in doc.items():
+        check = SCHEMA.fields.get(key)
+        if key in CARRIED or not isinstance(check, Arr) or not isinstance(check.item, Obj):
+            probe[key] = value
+        else:
+            probe[key] = [x for x in value if undeclared(x, check.item)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # pygltflib warns about optional fields it calls required
         try:
-            gltf = pygltflib.GLTF2.gltf_from_json(json.dumps(doc))
+            return pygltflib.GLTF2.gltf_from_json(json.dumps(probe))
         except (TypeError, ValueError, AttributeError, KeyError) as exc:
             # a property bonevat does not read but pygltflib types (a camera's, an extension's)
             raise InputError(
                 path, f"is not valid glTF: a property has the wrong type ({str(exc)[:80]})"
             ) from None
-    if blob is not None:
-        gltf.set_binary_blob(blob)
-    return gltf
 
 
 class Resources:
@@ -204,7 +220,8 @@ class Resources:
         self._buffers[i] = data
         return data
 
-    def view(self, i: int) -> tuple[bytes, int | None]:
+    def view(self, i: int) -> tuple[memoryview, int | None]:
+        """The bytes of buffer view ``i`` (a view into its buffer, not a copy) and its byteStride."""
         bv = self.doc["bufferViews"][i]
         data = self.buffer(bv["buffer"])
         start, length = bv.get("byteOffset", 0), bv["byteLength"]
@@ -214,13 +231,13 @@ class Resources:
                 f"buffer view {i} spans bytes {start}..{start + length} of buffer {bv['buffer']}, "
                 f"which holds {len(data)}",
             )
-        return memoryview(data)[start : start + length].tobytes(), bv.get("byteStride")
+        return memoryview(data)[start : start + length], bv.get("byteStride")
 
     def image(self, i: int) -> tuple[bytes, str | None]:
         img = self.doc["images"][i]
         what = f"image {i}"
         if img.get("bufferView") is not None:
-            return self.view(img["bufferView"])[0], img.get("mimeType")
+            return bytes(self.view(img["bufferView"])[0]), img.get("mimeType")
         uri = img.get("uri")
         if not uri:
             return b"", img.get("mimeType")

@@ -15,7 +15,7 @@ import numpy as np
 
 from bonevat.anim.transforms import compose_trs, decompose_trs
 from bonevat.errors import InputError
-from bonevat.io.gltf_accessors import AccessorError, read_accessor
+from bonevat.io.gltf_accessors import AccessorError, accessor_array
 from bonevat.io.gltf_container import Resources, load_document, to_pygltflib
 from bonevat.model import TRS_PATHS, Channel, Clip, Mesh, Node, Primitive, Scene, Skin
 from bonevat.tolerances import SINGULAR_TOLERANCE
@@ -39,7 +39,10 @@ AFFINE_TOLERANCE = 1e-6
 
 
 class GltfMaterials:
-    """Materials, textures, samplers and images of the source, carried through to the output."""
+    """Materials, textures, samplers and images of the source, carried through to the output.
+
+    gltf : the ``pygltflib.GLTF2`` that :func:`~bonevat.io.gltf_container.to_pygltflib` made
+    """
 
     def __init__(self, gltf, image_bytes: list[tuple[bytes, str | None]]):
         self.materials = list(gltf.materials or [])
@@ -68,6 +71,13 @@ def label(kind: str, index: int, name: str | None) -> str:
 def read_gltf(path: str | Path) -> Scene:
     """Read ``path`` into a Scene. Raises InputError naming the file for anything unreadable."""
     path = Path(path)
+    # Every value read is checked explicitly (finite, in range); numpy's "invalid" warning, which
+    # a signalling NaN raises when float32 data is cast to float64, says nothing more.
+    with np.errstate(invalid="ignore"):
+        return _read_gltf(path)
+
+
+def _read_gltf(path: Path) -> Scene:
     doc, blob, raw = load_document(path)
     for ext in doc.get("extensionsRequired") or []:
         if ext in COMPRESSION_EXTENSIONS:
@@ -76,24 +86,26 @@ def read_gltf(path: str | Path) -> Scene:
             )
         if not ext.startswith(READABLE_EXTENSIONS):
             raise InputError(path, f"requires extension {ext[:60]}, which bonevat does not know")
-    gltf = to_pygltflib(doc, blob, path)
+    gltf = to_pygltflib(doc, path)
     res = Resources(doc, blob, path, len(raw))
+    accessors = doc.get("accessors") or []
 
     def acc(index: int, what: str, kind: str = "any") -> np.ndarray:
         """Accessor ``index`` as an array; ``kind`` "float" requires floating or normalized data
         and finite values, "int" an integer component type."""
-        if index is None or not 0 <= index < len(gltf.accessors or []):
+        if index is None or not 0 <= index < len(accessors):
             raise InputError(path, f"{what} refers to accessor {index}, which does not exist")
-        a = gltf.accessors[index]
-        if kind == "int" and (a.componentType == 5126 or a.normalized):
-            held = "normalized" if a.normalized else "float"
+        a = accessors[index]
+        normalized = bool(a.get("normalized"))
+        if kind == "int" and (a["componentType"] == 5126 or normalized):
+            held = "normalized" if normalized else "float"
             raise InputError(path, f"{what}: accessor {index} holds {held} values where integers belong")
         try:
-            out = read_accessor(gltf, index, res.view, res.virtual_budget)
+            out = accessor_array(a, index, res.view, res.virtual_budget)
         except (AccessorError, ValueError) as exc:
             raise InputError(path, f"{what}: accessor {index} is malformed ({exc})") from None
         if kind == "float":
-            out = out.astype(np.float64)
+            out = out.astype(np.float64, copy=False)
             if not np.all(np.isfinite(out)):
                 bad = int(np.count_nonzero(~np.isfinite(out).all(axis=1)))
                 raise InputError(
@@ -101,16 +113,17 @@ def read_gltf(path: str | Path) -> Scene:
                 )
         return out
 
-    nodes = _read_nodes(gltf, path)
-    meshes = [_read_mesh(m, i, acc, path) for i, m in enumerate(gltf.meshes or [])]
-    skins = [_read_skin(s, i, acc, path) for i, s in enumerate(gltf.skins or [])]
-    clips, notes = _read_animations(gltf, nodes, acc, path)
+    nodes = _read_nodes(doc, path)
+    meshes = [_read_mesh(m, i, acc, path) for i, m in enumerate(doc.get("meshes") or [])]
+    skins = [_read_skin(s, i, acc, path) for i, s in enumerate(doc.get("skins") or [])]
+    clips, notes = _read_animations(doc, acc, path)
 
-    scene_index = gltf.scene if gltf.scene is not None else 0
-    if gltf.scenes:
-        if not 0 <= scene_index < len(gltf.scenes):
+    scenes = doc.get("scenes") or []
+    scene_index = doc.get("scene", 0)
+    if scenes:
+        if not 0 <= scene_index < len(scenes):
             raise InputError(path, f"default scene {scene_index} does not exist")
-        roots = list(gltf.scenes[scene_index].nodes or [])
+        roots = list(scenes[scene_index].get("nodes") or [])
         for r in roots:
             if nodes[r].parent >= 0:
                 raise InputError(path, f"scene {scene_index} lists {label('node', r, nodes[r].name)}, "
@@ -118,7 +131,7 @@ def read_gltf(path: str | Path) -> Scene:
     else:
         roots = [i for i, n in enumerate(nodes) if n.parent < 0]
 
-    images = [res.image(i) for i in range(len(gltf.images or []))]
+    images = [res.image(i) for i in range(len(doc.get("images") or []))]
     for m in meshes:
         for p in m.primitives:
             if p.morph_targets:
@@ -152,12 +165,13 @@ def _check_affine(m: np.ndarray, what: str, path: Path, invertible: bool) -> Non
 
 
 def _read_skin(s, i: int, acc, path: Path) -> Skin:
-    joints = np.asarray(s.joints, dtype=np.int64)
-    what = label("skin", i, s.name)
-    if s.inverseBindMatrices is None:
+    joints = np.asarray(s["joints"], dtype=np.int64)
+    name = s.get("name")
+    what = label("skin", i, name)
+    if s.get("inverseBindMatrices") is None:
         ibm = np.repeat(np.eye(4)[None], len(joints), axis=0)
     else:
-        flat = acc(s.inverseBindMatrices, f"{what} inverseBindMatrices", "float")
+        flat = acc(s["inverseBindMatrices"], f"{what} inverseBindMatrices", "float")
         if flat.shape != (len(joints), 16):
             raise InputError(
                 path,
@@ -167,21 +181,22 @@ def _read_skin(s, i: int, acc, path: Path) -> Skin:
         ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)  # glTF stores columns
         for j, m in enumerate(ibm):
             _check_affine(m, f"{what} inverse bind matrix {j}", path, invertible=True)
-    return Skin(s.name or f"skin{i}", joints, ibm)
+    return Skin(name or f"skin{i}", joints, ibm)
 
 
-def _read_nodes(gltf, path: Path) -> list[Node]:
+def _read_nodes(doc: dict, path: Path) -> list[Node]:
     nodes = []
-    for i, n in enumerate(gltf.nodes or []):
-        what = label("node", i, n.name)
-        if n.matrix is not None:
-            m = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T
+    for i, n in enumerate(doc.get("nodes") or []):
+        name = n.get("name")
+        what = label("node", i, name)
+        if n.get("matrix") is not None:
+            m = np.asarray(n["matrix"], dtype=np.float64).reshape(4, 4).T
             _check_affine(m, f"{what} matrix", path, invertible=False)
             t, r, s = decompose_trs(m)
         else:
-            t = np.asarray(n.translation if n.translation is not None else [0, 0, 0], np.float64)
-            r = np.asarray(n.rotation if n.rotation is not None else [0, 0, 0, 1], np.float64)
-            s = np.asarray(n.scale if n.scale is not None else [1, 1, 1], np.float64)
+            t = np.asarray(n.get("translation", [0, 0, 0]), np.float64)
+            r = np.asarray(n.get("rotation", [0, 0, 0, 1]), np.float64)
+            s = np.asarray(n.get("scale", [1, 1, 1]), np.float64)
             if not 1e-6 < np.linalg.norm(r) < 1e6:
                 raise InputError(path, f"{what} rotation {r.tolist()} is not a unit quaternion")
             if np.abs(t).max() > MAX_COORDINATE or np.abs(s).max() > MAX_COORDINATE:
@@ -189,15 +204,15 @@ def _read_nodes(gltf, path: Path) -> list[Node]:
             m = compose_trs(t, r, s)
         nodes.append(
             Node(
-                n.name or f"node{i}",
+                name or f"node{i}",
                 -1,
                 m,
                 t,
                 r,
                 s,
-                mesh=n.mesh,
-                skin=n.skin,
-                children=list(n.children or []),
+                mesh=n.get("mesh"),
+                skin=n.get("skin"),
+                children=list(n.get("children") or []),
             )
         )
     # The schema check gave every node at most one parent; a cycle leaves nodes unreachable from a root.
@@ -214,14 +229,13 @@ def _read_nodes(gltf, path: Path) -> list[Node]:
     return nodes
 
 
-def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
-    name = mesh.name or f"mesh{index}"
+def _read_mesh(mesh: dict, index: int, acc, path: Path) -> Mesh:
+    mesh_name = mesh.get("name")
+    name = mesh_name or f"mesh{index}"
     prims = []
-    for pi, p in enumerate(mesh.primitives):
-        # pygltflib leaves an attributes object it cannot type as a plain dict
-        attrs = p.attributes if isinstance(p.attributes, dict) else vars(p.attributes)
-        extra = {k: v for k, v in attrs.items() if v is not None}
-        what = f"{label('mesh', index, mesh.name)} primitive {pi}"
+    for pi, p in enumerate(mesh["primitives"]):
+        extra = {k: v for k, v in p["attributes"].items() if v is not None}
+        what = f"{label('mesh', index, mesh_name)} primitive {pi}"
         if extra.get("POSITION") is None:
             raise InputError(path, f"{what} has no POSITION")
         pos = _vectors(acc(extra["POSITION"], f"{what} POSITION", "float"), 3, f"{what} POSITION", path)
@@ -245,8 +259,8 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
             joints.append(jn)
             weights.append(wn)
         indices = None
-        if p.indices is not None:
-            idx = acc(p.indices, f"{what} indices", "int")
+        if p.get("indices") is not None:
+            idx = acc(p["indices"], f"{what} indices", "int")
             if idx.shape[1] != 1:
                 raise InputError(path, f"{what} indices are not SCALAR")
             if len(idx) and (idx.min() < 0 or idx.max() >= count):
@@ -263,9 +277,9 @@ def _read_mesh(mesh, index: int, acc, path: Path) -> Mesh:
                 joints=np.concatenate(joints, axis=1) if joints else None,
                 weights=np.concatenate(weights, axis=1) if weights else None,
                 indices=indices,
-                mode=4 if p.mode is None else p.mode,
-                material=p.material,
-                morph_targets=len(p.targets or []),
+                mode=p.get("mode", 4),
+                material=p.get("material"),
+                morph_targets=len(p.get("targets") or []),
                 dropped_attributes=dropped,
             )
         )
@@ -288,44 +302,52 @@ def _per_vertex(acc, index, what: str, width: int, count: int, path: Path, kind:
     return out
 
 
-def _read_animations(gltf, nodes: list[Node], acc, path: Path) -> tuple[list[Clip], list[str]]:
+def _read_animations(doc: dict, acc, path: Path) -> tuple[list[Clip], list[str]]:
     clips, notes = [], []
     widths = {"translation": 3, "rotation": 4, "scale": 3}
-    for ai, anim in enumerate(gltf.animations or []):
-        name = anim.name or f"clip{ai}"
+    #: key times already read, by their bytes: channels keyed alike share one array
+    shared_times: dict[bytes, np.ndarray] = {}
+    for ai, anim in enumerate(doc.get("animations") or []):
+        anim_name = anim.get("name")
+        name = anim_name or f"clip{ai}"
         channels, morph_channels = [], 0
-        for ci, ch in enumerate(anim.channels):
-            target = ch.target
-            what = f"{label('animation', ai, anim.name)} channel {ci}"
-            if target.path not in TRS_PATHS:
-                morph_channels += target.path == "weights"
+        samplers = anim["samplers"]
+        anim_label = label("animation", ai, anim_name)
+        for ci, ch in enumerate(anim["channels"]):
+            target = ch["target"]
+            target_path = target["path"]
+            if target_path not in TRS_PATHS:
+                morph_channels += target_path == "weights"
                 continue
-            if target.node is None:
+            if target.get("node") is None:
                 continue
-            sampler = anim.samplers[ch.sampler]
-            interp = sampler.interpolation or "LINEAR"
-            times = acc(sampler.input, f"{what} input", "float")
-            values = acc(sampler.output, f"{what} output", "float")
+            what = f"{anim_label} channel {ci}"
+            sampler = samplers[ch["sampler"]]
+            interp = sampler.get("interpolation", "LINEAR")
+            times = acc(sampler["input"], f"{what} input", "float")
+            values = acc(sampler["output"], f"{what} output", "float")
             if times.shape[1] != 1:
                 raise InputError(path, f"{what} input is not SCALAR")
             times = times[:, 0]
-            width = widths[target.path]
+            width = widths[target_path]
             if values.shape[1] != width:
-                raise InputError(path, f"{what} has {values.shape[1]}-wide values for {target.path}")
-            if np.any(np.diff(times) <= 0):
+                raise InputError(path, f"{what} has {values.shape[1]}-wide values for {target_path}")
+            if len(times) > 1 and not (times[1:] > times[:-1]).all():
                 raise InputError(path, f"{what} has keyframe times that do not increase")
             per_key = 3 if interp == "CUBICSPLINE" else 1
             if len(values) != per_key * len(times):
                 raise InputError(path, f"{what} has {len(values)} values for {len(times)} keys ({interp})")
-            limit = 1e6 if target.path == "rotation" else MAX_COORDINATE
-            if np.abs(values).max() > limit:
-                raise InputError(path, f"{what} {target.path} values reach {np.abs(values).max():.3g}")
+            limit = 1e6 if target_path == "rotation" else MAX_COORDINATE
+            reach = max(values.max(), -values.min())
+            if reach > limit:
+                raise InputError(path, f"{what} {target_path} values reach {reach:.3g}")
             if per_key == 3:
                 values = values.reshape(len(times), 3, width)
             keys = values[:, 1] if per_key == 3 else values
-            if target.path == "rotation" and np.any(np.linalg.norm(keys, axis=-1) < 1e-6):
+            if target_path == "rotation" and np.any(np.einsum("ki,ki->k", keys, keys) < 1e-12):
                 raise InputError(path, f"{what} has a zero-length rotation key")
-            channels.append(Channel(target.node, target.path, interp, times, values))
+            times = shared_times.setdefault(times.tobytes(), times)
+            channels.append(Channel(target["node"], target_path, interp, times, values))
         if morph_channels:
             notes.append(f"clip '{name}' animates morph weights on {morph_channels} channels, not baked")
         if channels:

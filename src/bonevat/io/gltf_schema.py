@@ -31,21 +31,51 @@ class SchemaError(ValueError):
         super().__init__(f"{where} {problem}")
 
 
-Check = Callable[[object, str, dict], None]
+class _Bad(Exception):
+    """A check's failure on its way up: each container it passes adds its key or index to
+    ``parts`` (innermost first), so no path string is built while a document checks clean."""
+
+    def __init__(self, problem: str, parts: list):
+        self.problem = problem
+        self.parts = parts
 
 
-def _fail(where: str, problem: str):
-    raise SchemaError(where or "the document", problem)
+class _Context:
+    """The document being checked and the sizes of its top-level arrays, looked up once."""
+
+    def __init__(self, doc: dict):
+        self.doc = doc
+        self._sizes: dict[str, int] = {}
+
+    def size(self, array: str) -> int:
+        size = self._sizes.get(array)
+        if size is None:
+            target = self.doc.get(array, [])
+            if not isinstance(target, list):
+                raise SchemaError(array, f"is {_show(target)}, not an array")
+            size = self._sizes[array] = len(target)
+        return size
 
 
-def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
+Check = Callable[[object, _Context], None]
+
+
+def _fail(problem: str):
+    raise _Bad(problem, [])
+
+
+def _where(parts: list) -> str:
+    """The JSON path of ``parts`` (outermost last): ``accessors[3].count``."""
+    out = ""
+    for p in reversed(parts):
+        out = f"{out}[{p}]" if isinstance(p, int) else (f"{out}.{p}" if out else p)
+    return out
 
 
 def integer(lo: int = 0, hi: int = MAX_INT) -> Check:
-    def check(v, where, doc):
+    def check(v, ctx):
         if isinstance(v, bool) or not isinstance(v, int | float) or v != v or v % 1 or not lo <= v <= hi:
-            _fail(where, f"is {_show(v)}, not an integer in {lo}..{hi}")
+            _fail(f"is {_show(v)}, not an integer in {lo}..{hi}")
 
     return check
 
@@ -53,58 +83,72 @@ def integer(lo: int = 0, hi: int = MAX_INT) -> Check:
 def number(finite_max: float = 1e30) -> Check:
     """A finite JSON number, at most ``finite_max`` in size (beyond, products overflow float64)."""
 
-    def check(v, where, doc):
+    def check(v, ctx):
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            _fail(where, f"is {_show(v)}, not a finite number")
+            _fail(f"is {_show(v)}, not a finite number")
         if abs(v) > finite_max:
-            _fail(where, f"is {v:g}, beyond ±{finite_max:g}")
+            _fail(f"is {v:g}, beyond ±{finite_max:g}")
 
     return check
 
 
 def string(choices: tuple[str, ...] | None = None) -> Check:
-    def check(v, where, doc):
+    def check(v, ctx):
         if not isinstance(v, str):
-            _fail(where, f"is {_show(v)}, not a string")
+            _fail(f"is {_show(v)}, not a string")
         if choices is not None and v not in choices:
-            _fail(where, f"is {_show(v)}, not one of {', '.join(choices)}")
+            _fail(f"is {_show(v)}, not one of {', '.join(choices)}")
 
     return check
 
 
-def boolean(v, where, doc):
+def boolean(v, ctx):
     if not isinstance(v, bool):
-        _fail(where, f"is {_show(v)}, not true or false")
+        _fail(f"is {_show(v)}, not true or false")
 
 
 def index(array: str) -> Check:
     """An index into the top-level array ``array`` (``nodes``, ``accessors``, ...)."""
 
-    def check(v, where, doc):
-        target = doc.get(array, [])
-        if not isinstance(target, list):
-            _fail(array, f"is {_show(target)}, not an array")
-        size = len(target)
+    def check(v, ctx):
+        size = ctx.size(array)
         if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < size:
-            _fail(where, f"is {_show(v)}, not an index into {array} (which has {size})")
+            _fail(f"is {_show(v)}, not an index into {array} (which has {size})")
 
     return check
+
+
+@dataclass(frozen=True)
+class Arr:
+    """A JSON array of ``item``, optionally of a fixed ``length``, at least ``min_length`` long,
+    with no element twice (``unique``)."""
+
+    item: Check
+    length: int | None = None
+    min_length: int = 0
+    unique: bool = False
+
+    def __call__(self, v, ctx):
+        if not isinstance(v, list):
+            _fail(f"is {_show(v)}, not an array")
+        if self.length is not None and len(v) != self.length:
+            _fail(f"has {len(v)} elements, not {self.length}")
+        if len(v) < self.min_length:
+            _fail(f"has {len(v)} elements, fewer than {self.min_length}")
+        item = self.item
+        i = 0
+        try:
+            for i, x in enumerate(v):  # noqa: B007 (i names the element that failed)
+                item(x, ctx)
+        except _Bad as bad:
+            bad.parts.append(i)
+            raise
+        if self.unique and len(set(map(repr, v))) != len(v):
+            _fail("lists an element twice")
 
 
 def array(item: Check, length: int | None = None, min_length: int = 0, unique: bool = False) -> Check:
-    def check(v, where, doc):
-        if not isinstance(v, list):
-            _fail(where, f"is {_show(v)}, not an array")
-        if length is not None and len(v) != length:
-            _fail(where, f"has {len(v)} elements, not {length}")
-        if len(v) < min_length:
-            _fail(where, f"has {len(v)} elements, fewer than {min_length}")
-        for i, x in enumerate(v):
-            item(x, f"{where}[{i}]", doc)
-        if unique and len(set(map(repr, v))) != len(v):
-            _fail(where, "lists an element twice")
-
-    return check
+    return Arr(item, length, min_length, unique)
 
 
 @dataclass(frozen=True)
@@ -114,29 +158,73 @@ class Obj:
     fields: dict[str, Check]
     required: tuple[str, ...] = ()
 
-    def __call__(self, v, where, doc):
+    def __post_init__(self):
+        # what :func:`undeclared` walks: the declared keys, and the fields that hold objects
+        object.__setattr__(self, "declared", frozenset(self.fields))
+        object.__setattr__(self, "nested", tuple((k, c) for k, c in self.fields.items() if _nests(c)))
+
+    def __call__(self, v, ctx):
         if not isinstance(v, dict):
-            _fail(where, f"is {_show(v)}, not an object")
+            _fail(f"is {_show(v)}, not an object")
         for key in self.required:
             if v.get(key) is None:
-                _fail(where, f"has no '{key}'")
-        for key, check in self.fields.items():
-            if key in v and v[key] is None:
-                del v[key]  # JSON null where a value belongs: read as absent, as pygltflib does
-            if key in v:
-                check(v[key], _join(where, key), doc)
+                _fail(f"has no '{key}'")
+        key = None
+        try:
+            for key, check in self.fields.items():
+                if key in v:
+                    if v[key] is None:
+                        del v[key]  # JSON null where a value belongs: read as absent, as pygltflib does
+                    else:
+                        check(v[key], ctx)
+        except _Bad as bad:
+            bad.parts.append(key)
+            raise
+
+
+@dataclass(frozen=True)
+class Map:
+    """A JSON object whose every property holds ``value`` (a primitive's attributes)."""
+
+    value: Check
+
+    def __call__(self, v, ctx):
+        if not isinstance(v, dict):
+            _fail(f"is {_show(v)}, not an object")
+        key = None
+        try:
+            for key, x in v.items():  # noqa: B007 (key names the property that failed)
+                self.value(x, ctx)
+        except _Bad as bad:
+            bad.parts.append(key)
+            raise
 
 
 def mapping(value: Check) -> Check:
-    """An object whose every property holds ``value`` (a primitive's attributes)."""
+    return Map(value)
 
-    def check(v, where, doc):
-        if not isinstance(v, dict):
-            _fail(where, f"is {_show(v)}, not an object")
-        for key, x in v.items():
-            value(x, _join(where, key), doc)
 
-    return check
+def undeclared(v: object, check: Check) -> bool:
+    """Whether ``v`` (already checked against ``check``) holds a property that the schema does not
+    declare, at any depth: ``extras``, ``extensions``, or one that bonevat never reads."""
+    kind = type(check)
+    if kind is Obj:
+        if not check.declared.issuperset(v):
+            return True
+        for key, c in check.nested:
+            x = v.get(key)
+            if x is not None and undeclared(x, c):
+                return True
+        return False
+    if kind is Arr and _nests(check.item):
+        return any(undeclared(x, check.item) for x in v)
+    if kind is Map and _nests(check.value):
+        return any(undeclared(x, check.value) for x in v.values())
+    return False
+
+
+def _nests(check: Check) -> bool:
+    return type(check) in (Obj, Arr, Map)
 
 
 def _show(v) -> str:
@@ -330,20 +418,27 @@ def check_document(doc: object) -> None:
     """Raise :class:`SchemaError` for the first property of ``doc`` that breaks :data:`SCHEMA`,
     and for the structural rules the schema alone cannot state (a node with two parents, a
     channel's sampler index within its animation, a componentType outside the enum)."""
-    SCHEMA(doc, "", doc)
+    try:
+        SCHEMA(doc, _Context(doc if isinstance(doc, dict) else {}))
+    except _Bad as bad:
+        raise SchemaError(_where(bad.parts) or "the document", bad.problem) from None
     for i, acc in enumerate(doc.get("accessors") or []):
         if acc["componentType"] not in COMPONENT_TYPES:
-            _fail(f"accessors[{i}].componentType", f"is {acc['componentType']}, not a glTF component type")
+            raise SchemaError(
+                f"accessors[{i}].componentType", f"is {acc['componentType']}, not a glTF component type"
+            )
     parent: dict[int, int] = {}
     for i, node in enumerate(doc.get("nodes") or []):
         for c in node.get("children") or []:
             if c == i or c in parent:
-                _fail(f"nodes[{i}].children", f"names node {c}, which already has a parent (or is itself)")
+                raise SchemaError(
+                    f"nodes[{i}].children", f"names node {c}, which already has a parent (or is itself)"
+                )
             parent[c] = i
     for a, anim in enumerate(doc.get("animations") or []):
         for c, ch in enumerate(anim["channels"]):
             if ch["sampler"] >= len(anim["samplers"]):
-                _fail(
+                raise SchemaError(
                     f"animations[{a}].channels[{c}].sampler",
                     f"is {ch['sampler']}, past the animation's samplers",
                 )
