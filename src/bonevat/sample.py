@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.pose import rest_world_matrices, world_matrices
+from bonevat.anim.pose import affine_product, pose_levels, pose_plan, rest_world_matrices, to_components
 from bonevat.errors import InputError
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -64,10 +64,44 @@ def frame_grid(clip: Clip, fps: float) -> FrameGrid:
 
 
 def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.ndarray:
-    """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds)."""
+    """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds).
+
+    D_j(t) = G_j(t) · IBM_j, the hierarchy posed level by level for every frame at once
+    (:func:`~bonevat.anim.pose.pose_levels`); equal to posing node by node with
+    :func:`~bonevat.anim.pose.world_matrices` to float64 rounding.
+    """
     sk = character.skeleton
-    world = world_matrices(character.scene, clip, times, nodes=[int(n) for n in sk.nodes])
-    return world[:, sk.nodes] @ sk.inverse_binds[None]
+    times = np.asarray(times, dtype=np.float64)
+    plan = pose_plan(character.scene, sk.nodes)
+    world = pose_levels(character.scene, clip, times, plan)
+    out = np.empty((len(times), sk.count, 4, 4))
+    for level, bones, positions, ibm in _bones_by_level(character, plan):
+        d = affine_product(world[level][:, :, positions], ibm)  # (R, 4, n, T or 1)
+        rows = len(d)
+        # (R, 4, n, T) → (T, n, R, 4)
+        out[:, bones, :rows] = np.moveaxis(d, (0, 1, 2, 3), (2, 3, 1, 0))
+        if rows == 3:
+            out[:, bones, 3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+def _bones_by_level(character: Character, plan) -> list:
+    """[(level, bone indices, their positions in the level, their inverse binds (R, 4, n, 1))],
+    made once per skeleton and kept with the plan."""
+    sk = character.skeleton
+    cached = plan.cache.get("bones")
+    if cached is not None and cached[0] is sk.inverse_binds:
+        return cached[1]
+    at = [plan.position[int(n)] for n in sk.nodes]
+    out = []
+    for level in sorted({d for d, _ in at}):
+        bones = np.array([b for b, (d, _) in enumerate(at) if d == level], dtype=np.int64)
+        positions = np.array([at[b][1] for b in bones], dtype=np.int64)
+        if len(bones) and np.array_equal(bones, np.arange(bones[0], bones[0] + len(bones))):
+            bones = slice(int(bones[0]), int(bones[0]) + len(bones))  # a plain slice writes faster
+        out.append((level, bones, positions, to_components(sk.inverse_binds[bones])[..., None]))
+    plan.cache["bones"] = (sk.inverse_binds, out)
+    return out
 
 
 def rest_deltas(character: Character) -> np.ndarray:

@@ -49,3 +49,86 @@ def evaluate(channel: Channel, t: np.ndarray) -> np.ndarray:
     if rotation:
         return slerp(v[k], v[k + 1], u)
     return v[k] + (v[k + 1] - v[k]) * u[:, None]
+
+
+def evaluate_channels(channels: list[Channel], t: np.ndarray) -> list[tuple[list[int], np.ndarray]]:
+    """Many channels at times t : (T,) at once → [(indices into ``channels``, values (C, W, T))].
+
+    The same values as :func:`evaluate` per channel, to float64 rounding, computed per group of
+    channels that share an interpolation, a path and their key times (what exporters write: one
+    key per frame on every channel of a clip), so one ``searchsorted`` and one pass of numpy over
+    the group serve every channel in it. Values come component-major (C, W, T), W the width.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    groups: dict[tuple, list[int]] = {}
+    for i, ch in enumerate(channels):
+        key = (ch.interpolation, ch.path == "rotation", ch.values.shape[1:], ch.times.tobytes())
+        groups.setdefault(key, []).append(i)
+    out = []
+    for (interp, rotation, _, _), members in groups.items():
+        times = channels[members[0]].times
+        values = np.stack([channels[i].values for i in members])  # (C, K, W) or (C, K, 3, W)
+        out.append((members, _evaluate_group(interp, rotation, times, values, t)))
+    return out
+
+
+def _evaluate_group(interp: str, rotation: bool, times: np.ndarray, values: np.ndarray, t: np.ndarray):
+    """Channels keyed at the same ``times``: values (C, K, W) (CUBICSPLINE (C, K, 3, W)) → (C, W, T)."""
+    count = len(t)
+    if len(times) == 1:
+        v = values[:, 0, 1] if interp == "CUBICSPLINE" else values[:, 0]
+        return np.repeat(v[:, :, None], count, axis=2)
+    k, u, dt = _segments(times, t)
+    if interp == "CUBICSPLINE":
+        v = np.moveaxis(values, -1, 1)  # (C, W, K, 3)
+        p0, p1 = v[:, :, k, 1], v[:, :, k + 1, 1]
+        m0 = v[:, :, k, 2] * dt  # out-tangent of key k
+        m1 = v[:, :, k + 1, 0] * dt  # in-tangent of key k+1
+        u2, u3 = u * u, u * u * u
+        out = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1
+        return _normalize_rows(out) if rotation else out
+    v = np.moveaxis(values, -1, 1)  # (C, W, K)
+    if interp == "STEP":
+        # The last key is reached exactly at its time, not before.
+        idx = np.where(t >= times[-1], len(times) - 1, k)
+        return v[:, :, idx]
+    if rotation:
+        return _slerp_keys(v, k, u)
+    v0 = v[:, :, k]
+    return v0 + (v[:, :, k + 1] - v0) * u
+
+
+def _dot4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Σ a_i b_i over axis 1 (4 components), summed in the order numpy's reduction over a last
+    axis of 4 uses (a0b0 + ((a1b1 + a2b2) + a3b3)), so it rounds like ``np.sum(a * b, axis=-1)``."""
+    return a[:, 0] * b[:, 0] + ((a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]) + a[:, 3] * b[:, 3])
+
+
+def _normalize_rows(q: np.ndarray) -> np.ndarray:
+    """q : (C, 4, T) → unit quaternions along axis 1, as :func:`quat_normalize` (zero stays zero)."""
+    n = np.sqrt(_dot4(q, q))
+    return q / np.where(n > 0.0, n, 1.0)[:, None]
+
+
+def _slerp_keys(v: np.ndarray, k: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Slerp between keys k and k+1 of quaternion keys v : (C, 4, K) at fractions u → (C, 4, T).
+
+    The arc of each key interval (its angle, its sine, the sign that takes the short path) is
+    computed once per interval, not once per frame; per frame remain the two sines of the blend.
+    """
+    q0, q1 = v[:, :, :-1], v[:, :, 1:]
+    d = _dot4(q0, q1)  # (C, K-1)
+    q1 = np.where((d < 0.0)[:, None], -q1, q1)
+    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    safe = np.where(near, 1.0, sin_theta)
+    theta_k, safe_k = theta[:, k], safe[:, k]  # (C, T)
+    a = np.sin((1.0 - u) * theta_k) / safe_k
+    b = np.sin(u * theta_k) / safe_k
+    if near.any():
+        near_k = near[:, k]
+        a = np.where(near_k, 1.0 - u, a)
+        b = np.where(near_k, u, b)
+    q = a[:, None] * q0[:, :, k] + b[:, None] * q1[:, :, k]
+    return _normalize_rows(q)

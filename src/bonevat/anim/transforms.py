@@ -165,3 +165,83 @@ def continuous_signs(q: np.ndarray, axis: int = 0) -> np.ndarray:
         flips = np.cumsum(dots < 0.0, axis=0) % 2
         q[1:] = np.where(flips[..., None] == 1, -q[1:], q[1:])
     return np.moveaxis(q, 0, axis)
+
+
+# --------------------------------------------------------------------------------------------
+# Component-major forms: a (3, 3, ...) array holds matrices element [i, j] first, so that each
+# operation below runs over long contiguous rows of numbers (what the encoders use).
+
+
+def det3(a: np.ndarray) -> np.ndarray:
+    """Determinants of component-major 3×3 matrices a (3, 3, ...) → (...)."""
+    return (
+        a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+        - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+        + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0])
+    )
+
+
+def cofactors3(a: np.ndarray) -> np.ndarray:
+    """Cofactor matrices of component-major a (3, 3, ...): det(a) · a⁻ᵀ, element for element."""
+    c = np.empty_like(a)
+    c[0, 0] = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c[0, 1] = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c[0, 2] = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    c[1, 0] = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
+    c[1, 1] = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
+    c[1, 2] = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
+    c[2, 0] = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    c[2, 1] = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    c[2, 2] = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    return c
+
+
+def rotation_to_quat(r: np.ndarray) -> np.ndarray:
+    """Component-major rotation matrices r (3, 3, ...) → (4, ...) unit xyzw, w ≥ 0: the same
+    values as :func:`matrix_to_quat`, element for element (Shepperd's pivot, then normalised),
+    each branch computed only where it is the pivot."""
+    m00, m11, m22 = r[0, 0], r[1, 1], r[2, 2]
+    trace = m00 + m11 + m22
+    pick = np.argmax(np.stack([trace, m00, m11, m22]), axis=0)
+    q = np.empty((4, *r.shape[2:]))
+    # Pivot w, where the trace is largest (every rotation by less than 90° or so): all elements
+    # at once, the others overwritten below.
+    s = np.sqrt(np.maximum(1.0 + trace, 1e-300)) * 2.0
+    q[0] = (r[2, 1] - r[1, 2]) / s
+    q[1] = (r[0, 2] - r[2, 0]) / s
+    q[2] = (r[1, 0] - r[0, 1]) / s
+    q[3] = 0.25 * s
+    for axis in (1, 2, 3):
+        where = pick == axis
+        if not where.any():
+            continue
+        m = r[:, :, where]
+        a, b, c = axis - 1, axis % 3, (axis + 1) % 3  # the pivot's axis and the two after it
+        # summed in matrix_to_quat's order, so that the two round alike
+        if axis == 1:
+            s = 1.0 + m[0, 0] - m[1, 1] - m[2, 2]
+        elif axis == 2:
+            s = 1.0 - m[0, 0] + m[1, 1] - m[2, 2]
+        else:
+            s = 1.0 - m[0, 0] - m[1, 1] + m[2, 2]
+        s = np.sqrt(np.maximum(s, 1e-300)) * 2.0
+        part = np.empty((4, len(s)))
+        part[a] = 0.25 * s
+        part[b] = (m[a, b] + m[b, a]) / s
+        part[c] = (m[a, c] + m[c, a]) / s
+        part[3] = (m[c, b] - m[b, c]) / s
+        q[:, where] = part
+    n = np.sqrt(q[0] * q[0] + ((q[1] * q[1] + q[2] * q[2]) + q[3] * q[3]))
+    q /= np.where(n > 0.0, n, 1.0)
+    return np.where(q[3] < 0.0, -q, q)
+
+
+def continuous_sign_flips(q: np.ndarray) -> np.ndarray:
+    """Component-major quaternions q (4, F, ...) with the sequence on axis 1 → (F, ...) bool, where
+    :func:`continuous_signs` flips them."""
+    flips = np.zeros(q.shape[1:], dtype=bool)
+    if q.shape[1] > 1:
+        a, b = q[:, 1:], q[:, :-1]
+        dots = a[0] * b[0] + ((a[1] * b[1] + a[2] * b[2]) + a[3] * b[3])
+        flips[1:] = np.cumsum(dots < 0.0, axis=0) % 2 == 1
+    return flips

@@ -6,7 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.transforms import continuous_signs, inverse_transpose, matrix_to_quat
+from bonevat.anim.transforms import (
+    cofactors3,
+    continuous_sign_flips,
+    det3,
+    inverse_transpose,
+    rotation_to_quat,
+)
+from bonevat.tolerances import SINGULAR_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -37,21 +44,106 @@ def split_uniform_scale(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, FitRepor
     return s, r, FitReport(fit, d < 0)
 
 
+#: Newton's iteration for the polar factor stops for a matrix once a step moves it by at most
+#: this (max abs element): the iteration converges quadratically, so the next step would move it
+#: by about this squared, below float64's rounding.
+POLAR_STEP_DONE = 2.0**-28
+#: ...and gives up after this many steps (a matrix far from any s·R: strong non-uniform scale or
+#: shear), leaving the matrix to the SVD.
+POLAR_MAX_STEPS = 8
+
+
+def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`split_uniform_scale` of component-major linear parts a (3, 3, ...), to float64
+    rounding → s (...), R (3, 3, ...), residual (...), mirrored (...).
+
+    R is the orthogonal polar factor, by Newton's iteration X ← (X + X⁻ᵀ) / 2 from X = a / ∛det a,
+    which reaches float64 rounding in one step for a rotation times a uniform scale and in two or
+    three for the nearly orthogonal matrices that float32 source data gives; s = trace(Rᵀa) / 3 is
+    the mean of a's singular values. Matrices that are mirrored, singular or far from any s·R
+    (the iteration still moving after :data:`POLAR_MAX_STEPS` steps) are decomposed by the SVD,
+    as :func:`split_uniform_scale` does for all.
+    """
+    shape = a.shape[2:]
+    flat = a.reshape(3, 3, -1)
+    n = flat.shape[2]
+    det = det3(flat)
+    big = np.abs(flat).reshape(9, n).max(axis=0)
+    regular = det > SINGULAR_TOLERANCE * big**3
+    mirrored = np.zeros(n, dtype=bool)
+    todo = np.arange(n) if regular.all() else np.flatnonzero(regular)
+    x = flat / np.cbrt(det) if len(todo) == n else flat[:, :, todo] / np.cbrt(det[todo])
+    r = x if len(todo) == n else np.empty((3, 3, n))
+    for _ in range(POLAR_MAX_STEPS):
+        if not len(todo):
+            break
+        cof = cofactors3(x)
+        step = cof / ((x[0, 0] * cof[0, 0] + x[0, 1] * cof[0, 1]) + x[0, 2] * cof[0, 2])
+        step -= x
+        step *= 0.5
+        x += step
+        np.abs(step, out=step)
+        done = step.reshape(9, -1).max(axis=0) <= POLAR_STEP_DONE
+        if done.all():
+            if x is not r:
+                r[:, :, todo] = x
+            todo = todo[:0]
+            break
+        if r is x:  # the first partial step: from here on r is filled element by element
+            r = x.copy()
+        r[:, :, todo[done]] = x[:, :, done]
+        todo, x = todo[~done], x[:, :, ~done]
+    rest = np.concatenate([np.flatnonzero(~regular), todo])
+    if len(rest):
+        s_rest, r_rest, fit = split_uniform_scale(np.moveaxis(flat[:, :, rest], (0, 1), (1, 2)))
+        r[:, :, rest] = np.moveaxis(r_rest, (1, 2), (0, 1))
+        mirrored[rest] = fit.mirrored
+    # mean singular value: trace(Rᵀ a) / 3 (the SVD's, |σ| for a mirrored matrix)
+    s = (
+        np.abs(
+            ((flat[0, 0] * r[0, 0] + flat[1, 0] * r[1, 0]) + flat[2, 0] * r[2, 0])
+            + ((flat[0, 1] * r[0, 1] + flat[1, 1] * r[1, 1]) + flat[2, 1] * r[2, 1])
+            + ((flat[0, 2] * r[0, 2] + flat[1, 2] * r[1, 2]) + flat[2, 2] * r[2, 2])
+        )
+        / 3.0
+    )
+    if len(rest):
+        s[rest] = s_rest
+    fit = np.abs(flat - s * r).reshape(9, n).max(axis=0) / np.maximum(s, 1e-30)
+    return (
+        s.reshape(shape),
+        r.reshape(3, 3, *shape),
+        fit.reshape(shape),
+        mirrored.reshape(shape),
+    )
+
+
+def _components(deltas: np.ndarray) -> np.ndarray:
+    """(F, B, 4, 4) deltas → their top three rows, component-major (3, 4, F, B)."""
+    return np.ascontiguousarray(np.moveaxis(deltas[..., :3, :], (-2, -1), (0, 1)))
+
+
+def _moved(c: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """D(p) − p per bone and frame from component-major rows c (3, 4, F, B) → (3, F, B)."""
+    p = pivots.T[:, None]  # (3, 1, B)
+    return ((c[:, 0] * p[0] + c[:, 1] * p[1]) + c[:, 2] * p[2]) + c[:, 3] - p
+
+
 def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
     """deltas : (F, B, 4, 4) float64 of one clip, pivots : (B, 3) → texels (F, B, 2, 4), fit.
 
     texel 0 = (D(p) − p, s): how far the bone's pivot has moved, small for in-place motion, so
     float16 holds it finely; texel 1 = unit quaternion xyzw, signs continuous along frames.
     """
-    a = deltas[..., :3, :3]
-    s, r, fit = split_uniform_scale(a)
-    q = continuous_signs(matrix_to_quat(r), axis=0)
-    moved = np.einsum("fbij,bj->fbi", a, pivots) + deltas[..., :3, 3] - pivots
+    c = _components(deltas)
+    s, r, residual, mirrored = split_uniform_scale_components(c[:, :3])
+    q = rotation_to_quat(r)
+    q = np.where(continuous_sign_flips(q), -q, q)
     texels = np.empty((*deltas.shape[:2], 2, 4))
-    texels[..., 0, :3] = moved
+    texels[..., 0, :3] = np.moveaxis(_moved(c, pivots), 0, -1)
     texels[..., 0, 3] = s
-    texels[..., 1, :] = q
-    return texels, fit
+    texels[..., 1, :] = np.moveaxis(q, 0, -1)
+    return texels, FitReport(residual, mirrored)
 
 
 def encode_matrix(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
@@ -59,11 +151,29 @@ def encode_matrix(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, F
 
     Holds any affine delta exactly; the shader computes A (v − p) + p + (D(p) − p).
     """
-    a = deltas[..., :3, :3]
-    moved = np.einsum("fbij,bj->fbi", a, pivots) + deltas[..., :3, 3] - pivots
-    texels = np.concatenate([a, moved[..., None]], axis=-1)  # (F, B, 3, 4)
+    c = _components(deltas)
+    texels = np.empty((*deltas.shape[:2], 3, 4))
+    texels[..., :3] = deltas[..., :3, :3]
+    texels[..., 3] = np.moveaxis(_moved(c, pivots), 0, -1)
     exact = np.zeros(deltas.shape[:2])
     return texels, FitReport(exact, np.zeros(deltas.shape[:2], dtype=bool))
+
+
+def _dual_components(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Component-major rows c (3, 4, ...) → real (4, ...), dual (4, ...), residual, mirrored
+    (see :func:`dual_quaternions`)."""
+    a = c[:, :3]
+    _, r, residual, mirrored = split_uniform_scale_components(a)
+    real = rotation_to_quat(r)
+    x, y, z, w = real
+    tx, ty, tz = c[:, 3]
+    dual = np.empty_like(real)
+    dual[0] = 0.5 * (tx * w + ty * z - tz * y)
+    dual[1] = 0.5 * (-tx * z + ty * w + tz * x)
+    dual[2] = 0.5 * (tx * y - ty * x + tz * w)
+    dual[3] = 0.5 * (-tx * x - ty * y - tz * z)
+    rigid = np.abs(a - r).max(axis=(0, 1))
+    return real, dual, np.maximum(rigid, residual), mirrored
 
 
 def dual_quaternions(deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray, FitReport]:
@@ -71,23 +181,9 @@ def dual_quaternions(deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray, FitRep
 
     dual = ½ (t, 0) ⊗ real. Scale is not held: the fit report states A − R relative to 1.
     """
-    a = deltas[..., :3, :3]
-    _, r, fit = split_uniform_scale(a)
-    real = matrix_to_quat(r)
-    t = deltas[..., :3, 3]
-    x, y, z, w = np.moveaxis(real, -1, 0)
-    tx, ty, tz = np.moveaxis(t, -1, 0)
-    dual = 0.5 * np.stack(
-        [
-            tx * w + ty * z - tz * y,
-            -tx * z + ty * w + tz * x,
-            tx * y - ty * x + tz * w,
-            -tx * x - ty * y - tz * z,
-        ],
-        axis=-1,
-    )
-    rigid = np.abs(a - r).max(axis=(-2, -1))
-    return real, dual, FitReport(np.maximum(rigid, fit.residual), fit.mirrored)
+    c = np.moveaxis(deltas[..., :3, :], (-2, -1), (0, 1))
+    real, dual, residual, mirrored = _dual_components(c)
+    return np.moveaxis(real, 0, -1), np.moveaxis(dual, 0, -1), FitReport(residual, mirrored)
 
 
 def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
@@ -96,11 +192,12 @@ def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     Both parts flip together so the real part's sign is continuous along each bone's frames.
     (Dual quaternions of different bones blend about one common origin, so no per-bone pivot.)
     """
-    real, dual, fit = dual_quaternions(deltas)
-    flipped = continuous_signs(real, axis=0)
-    sign = np.sign(np.sum(flipped * real, axis=-1, keepdims=True))
-    texels = np.stack([flipped, dual * sign], axis=-2)
-    return texels, fit
+    real, dual, residual, mirrored = _dual_components(_components(deltas))
+    flips = continuous_sign_flips(real)
+    texels = np.empty((*deltas.shape[:2], 2, 4))
+    texels[..., 0, :] = np.moveaxis(np.where(flips, -real, real), 0, -1)
+    texels[..., 1, :] = np.moveaxis(np.where(flips, -dual, dual), 0, -1)
+    return texels, FitReport(residual, mirrored)
 
 
 def encode_vertex(
