@@ -100,8 +100,8 @@ def _evaluate_group(interp: str, rotation: bool, times: np.ndarray, values: np.n
 
 def _dot4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Σ a_i b_i over axis 1 (4 components), summed in the order numpy's reduction over a last
-    axis of 4 uses (a0b0 + ((a1b1 + a2b2) + a3b3)), so it rounds like ``np.sum(a * b, axis=-1)``."""
-    return a[:, 0] * b[:, 0] + ((a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]) + a[:, 3] * b[:, 3])
+    axis of 4 uses (((a0b0 + a1b1) + a2b2) + a3b3), so it rounds like ``np.sum(a * b, axis=-1)``."""
+    return ((a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]) + a[:, 2] * b[:, 2]) + a[:, 3] * b[:, 3]
 
 
 def _normalize_rows(q: np.ndarray) -> np.ndarray:

@@ -118,7 +118,7 @@ def to_components(m: np.ndarray) -> np.ndarray:
 def compose_components(t: np.ndarray, r: np.ndarray, s: np.ndarray | None) -> np.ndarray:
     """t (3, ...), r (4, ...) xyzw, s (3, ...) or None for unit scale → (3, 4, ...) T · R · S,
     as :func:`~bonevat.anim.transforms.compose_trs` computes it (rotation normalised first)."""
-    n = np.sqrt(r[0] * r[0] + ((r[1] * r[1] + r[2] * r[2]) + r[3] * r[3]))
+    n = np.sqrt(((r[0] * r[0] + r[1] * r[1]) + r[2] * r[2]) + r[3] * r[3])  # np.linalg.norm's order
     x, y, z, w = r / np.where(n > 0.0, n, 1.0)
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z

@@ -231,7 +231,7 @@ def rotation_to_quat(r: np.ndarray) -> np.ndarray:
         part[c] = (m[a, c] + m[c, a]) / s
         part[3] = (m[c, b] - m[b, c]) / s
         q[:, where] = part
-    n = np.sqrt(q[0] * q[0] + ((q[1] * q[1] + q[2] * q[2]) + q[3] * q[3]))
+    n = np.sqrt(((q[0] * q[0] + q[1] * q[1]) + q[2] * q[2]) + q[3] * q[3])  # np.linalg.norm's order
     q /= np.where(n > 0.0, n, 1.0)
     return np.where(q[3] < 0.0, -q, q)
 
@@ -242,6 +242,6 @@ def continuous_sign_flips(q: np.ndarray) -> np.ndarray:
     flips = np.zeros(q.shape[1:], dtype=bool)
     if q.shape[1] > 1:
         a, b = q[:, 1:], q[:, :-1]
-        dots = a[0] * b[0] + ((a[1] * b[1] + a[2] * b[2]) + a[3] * b[3])
+        dots = ((a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]) + a[3] * b[3]  # np.sum's order
         flips[1:] = np.cumsum(dots < 0.0, axis=0) % 2 == 1
     return flips
