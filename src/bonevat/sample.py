@@ -13,7 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.pose import affine_product, pose_levels, pose_plan, rest_world_matrices, to_components
+from bonevat.anim.pose import (
+    affine_product,
+    local_levels,
+    pose_plan,
+    rest_world_matrices,
+    to_components,
+    world_levels,
+)
 from bonevat.errors import InputError
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -67,15 +74,16 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds).
 
     D_j(t) = G_j(t) · IBM_j, the hierarchy posed level by level for every frame at once
-    (:func:`~bonevat.anim.pose.pose_levels`); equal to posing node by node with
-    :func:`~bonevat.anim.pose.world_matrices` to float64 rounding.
+    (:func:`~bonevat.anim.pose.local_levels`, :func:`~bonevat.anim.pose.world_levels`); equal to
+    posing node by node with :func:`~bonevat.anim.pose.world_matrices` to float64 rounding.
     """
     sk = character.skeleton
     times = np.asarray(times, dtype=np.float64)
     plan = pose_plan(character.scene, sk.nodes)
-    world = pose_levels(character.scene, clip, times, plan)
+    levels = _bones_by_level(character, plan)
     out = np.empty((len(times), sk.count, 4, 4))
-    for level, bones, positions, ibm in _bones_by_level(character, plan):
+    world = world_levels(local_levels(character.scene, clip, times, plan), plan)
+    for level, bones, positions, ibm in levels:
         d = affine_product(world[level][:, :, positions], ibm)  # (R, 4, n, T or 1)
         rows = len(d)
         # (R, 4, n, T) → (T, n, R, 4)

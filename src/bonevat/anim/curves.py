@@ -54,7 +54,7 @@ def evaluate(channel: Channel, t: np.ndarray) -> np.ndarray:
 def evaluate_channels(channels: list[Channel], t: np.ndarray) -> list[tuple[list[int], np.ndarray]]:
     """Many channels at times t : (T,) at once → [(indices into ``channels``, values (C, W, T))].
 
-    The same values as :func:`evaluate` per channel, to float64 rounding, computed per group of
+    The same values as :func:`evaluate` per channel, bit for bit, computed per group of
     channels that share an interpolation, a path and their key times (what exporters write: one
     key per frame on every channel of a clip), so one ``searchsorted`` and one pass of numpy over
     the group serve every channel in it. Values come component-major (C, W, T), W the width.
@@ -62,13 +62,13 @@ def evaluate_channels(channels: list[Channel], t: np.ndarray) -> list[tuple[list
     t = np.asarray(t, dtype=np.float64)
     groups: dict[tuple, list[int]] = {}
     for i, ch in enumerate(channels):
-        key = (ch.interpolation, ch.path == "rotation", ch.values.shape[1:], ch.times.tobytes())
+        key = (ch.interpolation, ch.path, ch.values.shape[1:], ch.times.tobytes())
         groups.setdefault(key, []).append(i)
     out = []
-    for (interp, rotation, _, _), members in groups.items():
+    for (interp, path, _, _), members in groups.items():
         times = channels[members[0]].times
         values = np.stack([channels[i].values for i in members])  # (C, K, W) or (C, K, 3, W)
-        out.append((members, _evaluate_group(interp, rotation, times, values, t)))
+        out.append((members, _evaluate_group(interp, path == "rotation", times, values, t)))
     return out
 
 

@@ -200,10 +200,16 @@ def pose_levels(scene: Scene, clip: Clip | None, times: np.ndarray, plan: PosePl
     """World matrices of the plan's nodes posed by ``clip`` at ``times``: per level (R, 4, n, T)
     (or (R, 4, n, 1) where a level is not animated at all), as :func:`world_matrices` computes them
     to float64 rounding."""
+    return world_levels(local_levels(scene, clip, times, plan), plan)
+
+
+def local_levels(scene: Scene, clip: Clip | None, times: np.ndarray, plan: PosePlan) -> list[np.ndarray]:
+    """Local matrices of the plan's nodes posed by ``clip`` at ``times``, per level (R, 4, n, T)
+    (or the rest matrices (R, 4, n, 1) of a level with no animated node)."""
     times = np.asarray(times, dtype=np.float64)
     count = len(times)
     local = _animated_locals(scene, clip, times, plan)
-    world: list[np.ndarray] = []
+    out: list[np.ndarray] = []
     for d, nodes in enumerate(plan.levels):
         rest = plan.rest[d]
         animated = local.get(d)
@@ -219,10 +225,16 @@ def pose_levels(scene: Scene, clip: Clip | None, times: np.ndarray, plan: PosePl
                 lvl[:3, :, rows] = matrices
                 if len(rest) == 4:  # an animated node's matrix is affine exactly
                     lvl[3, :, rows] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
-        if d == 0:
-            world.append(lvl)
-        else:
-            world.append(affine_product(world[d - 1][:, :, plan.parents[d]], lvl))
+        out.append(lvl)
+    return out
+
+
+def world_levels(local: list[np.ndarray], plan: PosePlan, frames: slice = slice(None)) -> list[np.ndarray]:
+    """World matrices per level from :func:`local_levels`' output, at ``frames`` of its times."""
+    world: list[np.ndarray] = []
+    for d, lvl in enumerate(local):
+        lvl = lvl if lvl.shape[-1] == 1 else lvl[..., frames]
+        world.append(lvl if d == 0 else affine_product(world[d - 1][:, :, plan.parents[d]], lvl))
     return world
 
 
@@ -243,10 +255,10 @@ def _animated_locals(scene: Scene, clip: Clip | None, times: np.ndarray, plan: P
     }
     have = {path: np.zeros(n, dtype=bool) for path in trs}
     for members, values in evaluate_channels(channels, times):
-        for c, v in zip(members, values, strict=True):
-            ch = channels[c]
-            trs[ch.path][:, slot[ch.node]] = v
-            have[ch.path][slot[ch.node]] = True
+        path = channels[members[0]].path
+        slots = np.array([slot[channels[c].node] for c in members])
+        trs[path][:, slots] = np.moveaxis(values, 1, 0)
+        have[path][slots] = True
     index = np.array([plan.index[i] for i in nodes])
     for path, values in trs.items():
         missing = np.flatnonzero(~have[path])
@@ -254,10 +266,11 @@ def _animated_locals(scene: Scene, clip: Clip | None, times: np.ndarray, plan: P
             values[:, missing] = plan.rest_trs[path][:, index[missing], None]
     unit = np.all(trs["scale"] == 1.0)
     local = compose_components(trs["translation"], trs["rotation"], None if unit else trs["scale"])
+    # nodes are sorted by level: each level's animated nodes are one run of them
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     levels = np.array([plan.position[i][0] for i in nodes])
     where = np.array([plan.position[i][1] for i in nodes])
-    for d in np.unique(levels):
-        sel = np.flatnonzero(levels == d)
-        out[int(d)] = (where[sel], local[:, :, sel] if len(sel) < n else local)
+    starts = np.flatnonzero(np.r_[True, levels[1:] != levels[:-1]])
+    for a, b in zip(starts, [*starts[1:], n], strict=True):
+        out[int(levels[a])] = (where[a:b], local[:, :, a:b])
     return out

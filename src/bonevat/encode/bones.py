@@ -57,7 +57,7 @@ def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """:func:`split_uniform_scale` of component-major linear parts a (3, 3, ...), to float64
     rounding → s (...), R (3, 3, ...), residual (...), mirrored (...).
 
-    R is the orthogonal polar factor, by Newton's iteration X ← (X + X⁻ᵀ) / 2 from X = a / ∛det a,
+    R is the orthogonal polar factor, by Newton's iteration X ← (X + X⁻ᵀ) / 2 from X = a / rms(σ),
     which reaches float64 rounding in one step for a rotation times a uniform scale and in two or
     three for the nearly orthogonal matrices that float32 source data gives; s = trace(Rᵀa) / 3 is
     the mean of a's singular values. Matrices that are mirrored, singular or far from any s·R
@@ -72,7 +72,10 @@ def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarra
     regular = det > SINGULAR_TOLERANCE * big**3
     mirrored = np.zeros(n, dtype=bool)
     todo = np.arange(n) if regular.all() else np.flatnonzero(regular)
-    x = flat / np.cbrt(det) if len(todo) == n else flat[:, :, todo] / np.cbrt(det[todo])
+    # start from a / s, s the root mean square of a's singular values: orthogonal already for a
+    # rotation times a uniform scale
+    x = flat if len(todo) == n else flat[:, :, todo]
+    x = x * (1.0 / np.sqrt(np.einsum("ijn,ijn->n", x, x) / 3.0))
     r = x if len(todo) == n else np.empty((3, 3, n))
     for _ in range(POLAR_MAX_STEPS):
         if not len(todo):
@@ -118,6 +121,17 @@ def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarra
     )
 
 
+#: The encoders work through a clip this many bone-frames at a time (whole frames): the arrays of
+#: one step then stay in the processor's cache, where numpy runs several times faster than on
+#: arrays that spill to memory.
+CHUNK_BONE_FRAMES = 8192
+
+
+def _chunks(frames: int, bones: int):
+    step = max(1, CHUNK_BONE_FRAMES // max(bones, 1))
+    return [slice(f, min(f + step, frames)) for f in range(0, frames, step)]
+
+
 def _components(deltas: np.ndarray) -> np.ndarray:
     """(F, B, 4, 4) deltas → their top three rows, component-major (3, 4, F, B)."""
     return np.ascontiguousarray(np.moveaxis(deltas[..., :3, :], (-2, -1), (0, 1)))
@@ -135,14 +149,17 @@ def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     texel 0 = (D(p) − p, s): how far the bone's pivot has moved, small for in-place motion, so
     float16 holds it finely; texel 1 = unit quaternion xyzw, signs continuous along frames.
     """
-    c = _components(deltas)
-    s, r, residual, mirrored = split_uniform_scale_components(c[:, :3])
-    q = rotation_to_quat(r)
-    q = np.where(continuous_sign_flips(q), -q, q)
-    texels = np.empty((*deltas.shape[:2], 2, 4))
-    texels[..., 0, :3] = np.moveaxis(_moved(c, pivots), 0, -1)
-    texels[..., 0, 3] = s
-    texels[..., 1, :] = np.moveaxis(q, 0, -1)
+    frames, bones = deltas.shape[:2]
+    texels = np.empty((frames, bones, 2, 4))
+    q = np.empty((4, frames, bones))
+    residual, mirrored = np.empty((frames, bones)), np.empty((frames, bones), dtype=bool)
+    for f in _chunks(frames, bones):
+        c = _components(deltas[f])
+        s, r, residual[f], mirrored[f] = split_uniform_scale_components(c[:, :3])
+        q[:, f] = rotation_to_quat(r)
+        texels[f, :, 0, :3] = np.moveaxis(_moved(c, pivots), 0, -1)
+        texels[f, :, 0, 3] = s
+    texels[..., 1, :] = np.moveaxis(np.where(continuous_sign_flips(q), -q, q), 0, -1)
     return texels, FitReport(residual, mirrored)
 
 
@@ -151,10 +168,12 @@ def encode_matrix(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, F
 
     Holds any affine delta exactly; the shader computes A (v − p) + p + (D(p) − p).
     """
-    c = _components(deltas)
-    texels = np.empty((*deltas.shape[:2], 3, 4))
-    texels[..., :3] = deltas[..., :3, :3]
-    texels[..., 3] = np.moveaxis(_moved(c, pivots), 0, -1)
+    texels = deltas[..., :3, :].copy()
+    a, p = texels[..., :3], pivots.T[:, None, :]  # p (3, 1, B)
+    texels[..., 3] += (a[..., 0] * p[0, ..., None] + a[..., 1] * p[1, ..., None]) + a[..., 2] * p[
+        2, ..., None
+    ]
+    texels[..., 3] -= pivots
     exact = np.zeros(deltas.shape[:2])
     return texels, FitReport(exact, np.zeros(deltas.shape[:2], dtype=bool))
 
@@ -192,12 +211,13 @@ def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     Both parts flip together so the real part's sign is continuous along each bone's frames.
     (Dual quaternions of different bones blend about one common origin, so no per-bone pivot.)
     """
-    real, dual, residual, mirrored = _dual_components(_components(deltas))
-    flips = continuous_sign_flips(real)
-    texels = np.empty((*deltas.shape[:2], 2, 4))
-    texels[..., 0, :] = np.moveaxis(np.where(flips, -real, real), 0, -1)
-    texels[..., 1, :] = np.moveaxis(np.where(flips, -dual, dual), 0, -1)
-    return texels, FitReport(residual, mirrored)
+    frames, bones = deltas.shape[:2]
+    parts = np.empty((2, 4, frames, bones))
+    residual, mirrored = np.empty((frames, bones)), np.empty((frames, bones), dtype=bool)
+    for f in _chunks(frames, bones):
+        parts[0, :, f], parts[1, :, f], residual[f], mirrored[f] = _dual_components(_components(deltas[f]))
+    parts = np.where(continuous_sign_flips(parts[0]), -parts, parts)
+    return np.moveaxis(parts, (0, 1), (2, 3)).copy(), FitReport(residual, mirrored)
 
 
 def encode_vertex(
