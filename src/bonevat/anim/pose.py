@@ -124,15 +124,26 @@ def compose_components(t: np.ndarray, r: np.ndarray, s: np.ndarray | None) -> np
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
     m = np.empty((3, 4, *np.broadcast_shapes(t.shape[1:], r.shape[1:])))
-    m[0, 0] = 1 - 2 * (yy + zz)
-    m[0, 1] = 2 * (xy - wz)
-    m[0, 2] = 2 * (xz + wy)
-    m[1, 0] = 2 * (xy + wz)
-    m[1, 1] = 1 - 2 * (xx + zz)
-    m[1, 2] = 2 * (yz - wx)
-    m[2, 0] = 2 * (xz - wy)
-    m[2, 1] = 2 * (yz + wx)
-    m[2, 2] = 1 - 2 * (xx + yy)
+    # written in place: 1 − 2 (a + b) as −2 (a + b) + 1 and 2 (a ± b), the same roundings
+    for (i, j), (a, b, op) in {
+        (0, 0): (yy, zz, None),
+        (1, 1): (xx, zz, None),
+        (2, 2): (xx, yy, None),
+        (0, 1): (xy, wz, np.subtract),
+        (0, 2): (xz, wy, np.add),
+        (1, 0): (xy, wz, np.add),
+        (1, 2): (yz, wx, np.subtract),
+        (2, 0): (xz, wy, np.subtract),
+        (2, 1): (yz, wx, np.add),
+    }.items():
+        e = m[i, j]
+        if op is None:
+            np.add(a, b, out=e)
+            e *= -2.0
+            e += 1.0
+        else:
+            op(a, b, out=e)
+            e *= 2.0
     if s is not None:
         m[:, :3] *= s[None]
     m[:, 3] = t
