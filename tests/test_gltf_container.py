@@ -160,6 +160,10 @@ BAD = {
     "long-clip": (_key_times([0.0, 1e4]), r"300,000 frames at 30 fps, more than the 18,000 allowed"),
     "early-clip": (_key_times([-1e9, 0.0]), "frames at 30 fps, more than"),
     "newline-name": (_set(("skins", 0, "joints"), [0, 1, "x\ny"]), r"is 'x\\ny'"),
+    # properties the schema does not declare, in objects the reader takes straight from the JSON
+    "node-extras-string": (_set(("nodes", 0, "extras"), "x"), "a property has the wrong type"),
+    "accessor-extensions-list": (_set(("accessors", 0, "extensions"), [1]), "a property has the wrong type"),
+    "channel-extras-number": (_set(("animations", 0, "channels", 0, "extras"), 3), "has the wrong type"),
 }  # fmt: skip
 
 
