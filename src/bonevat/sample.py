@@ -80,36 +80,68 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     sk = character.skeleton
     times = np.asarray(times, dtype=np.float64)
     plan = pose_plan(character.scene, sk.nodes)
-    levels = _bones_by_level(character, plan)
-    out = np.empty((len(times), sk.count, 4, 4))
     world = world_levels(local_levels(character.scene, clip, times, plan), plan)
-    for level, bones, positions, ibm in levels:
-        d = affine_product(world[level][:, :, positions], ibm)  # (R, 4, n, T or 1)
-        rows = len(d)
-        # (R, 4, n, T) → (T, n, R, 4)
-        out[:, bones, :rows] = np.moveaxis(d, (0, 1, 2, 3), (2, 3, 1, 0))
-        if rows == 3:
+    count = len(times)
+    out = np.empty((count, sk.count, 4, 4))
+    for parts, bones, ibm in _bone_batches(character, plan, count):
+        # the world matrices of a batch of levels' bones in one array, then one product with
+        # their inverse binds
+        rows = max(len(world[level]) for level, _ in parts)
+        if len(parts) == 1:
+            level, positions = parts[0]
+            w = world[level][:, :, positions]
+        else:
+            w = np.empty((rows, 4, sum(len(p) for _, p in parts), count))
+        at = 0
+        for level, positions in parts if len(parts) > 1 else ():
+            part = world[level][:, :, positions]
+            n = len(positions)
+            w[: len(part), :, at : at + n] = part
+            if len(part) < rows:  # a level stored without its last row (0, 0, 0, 1)
+                w[3, :, at : at + n] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
+            at += n
+        d = affine_product(w, ibm)  # (R, 4, n, T)
+        out[:, bones, : len(d)] = np.moveaxis(d, (0, 1, 2, 3), (2, 3, 1, 0))  # → (T, n, R, 4)
+        if len(d) == 3:
             out[:, bones, 3] = (0.0, 0.0, 0.0, 1.0)
     return out
 
 
-def _bones_by_level(character: Character, plan) -> list:
-    """[(level, bone indices, their positions in the level, their inverse binds (R, 4, n, 1))],
-    made once per skeleton and kept with the plan."""
+#: sample_deltas multiplies the world matrices of consecutive levels' bones by their inverse
+#: binds in one step while the step holds at most this many bone-frames: fewer numpy calls for
+#: the small levels near the root, arrays that stay in cache for the large ones.
+BATCH_BONE_FRAMES = 8192
+
+
+def _bone_batches(character: Character, plan, frames: int) -> list:
+    """[([(level, positions of its bones in the level)], bone indices (a slice where they run
+    in order), their inverse binds (R, 4, n, 1))], made once per skeleton and frame count and
+    kept with the plan."""
     sk = character.skeleton
-    cached = plan.cache.get("bones")
+    key = ("bones", frames)
+    cached = plan.cache.get(key)
     if cached is not None and cached[0] is sk.inverse_binds:
         return cached[1]
     at = [plan.position[int(n)] for n in sk.nodes]
-    out = []
+    batches, parts, bones = [], [], []
     for level in sorted({d for d, _ in at}):
-        bones = np.array([b for b, (d, _) in enumerate(at) if d == level], dtype=np.int64)
-        positions = np.array([at[b][1] for b in bones], dtype=np.int64)
-        if len(bones) and np.array_equal(bones, np.arange(bones[0], bones[0] + len(bones))):
-            bones = slice(int(bones[0]), int(bones[0]) + len(bones))  # a plain slice writes faster
-        out.append((level, bones, positions, to_components(sk.inverse_binds[bones])[..., None]))
-    plan.cache["bones"] = (sk.inverse_binds, out)
-    return out
+        members = [b for b, (d, _) in enumerate(at) if d == level]
+        if parts and (len(bones) + len(members)) * frames > BATCH_BONE_FRAMES:
+            batches.append((parts, bones))
+            parts, bones = [], []
+        parts.append((level, np.array([at[b][1] for b in members], dtype=np.int64)))
+        bones += members
+    if parts:
+        batches.append((parts, bones))
+    result = []
+    for parts, bones in batches:
+        index = np.array(bones, dtype=np.int64)
+        ibm = to_components(sk.inverse_binds[index])[..., None]
+        if np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+            index = slice(int(index[0]), int(index[0]) + len(index))  # a plain slice writes faster
+        result.append((parts, index, ibm))
+    plan.cache[key] = (sk.inverse_binds, result)
+    return result
 
 
 def rest_deltas(character: Character) -> np.ndarray:
