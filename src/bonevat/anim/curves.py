@@ -123,12 +123,22 @@ def _slerp_keys(v: np.ndarray, k: np.ndarray, u: np.ndarray) -> np.ndarray:
     sin_theta = np.sin(theta)
     near = sin_theta < 1e-9
     safe = np.where(near, 1.0, sin_theta)
-    theta_k, safe_k = theta[:, k], safe[:, k]  # (C, T)
-    a = np.sin((1.0 - u) * theta_k) / safe_k
-    b = np.sin(u * theta_k) / safe_k
+    theta_k, safe_k = np.take(theta, k, axis=1), np.take(safe, k, axis=1)  # (C, T)
+    a = np.multiply(1.0 - u, theta_k)
+    np.sin(a, out=a)
+    a /= safe_k
+    b = np.multiply(u, theta_k)
+    np.sin(b, out=b)
+    b /= safe_k
     if near.any():
-        near_k = near[:, k]
+        near_k = np.take(near, k, axis=1)
         a = np.where(near_k, 1.0 - u, a)
         b = np.where(near_k, u, b)
-    q = a[:, None] * q0[:, :, k] + b[:, None] * q1[:, :, k]
-    return _normalize_rows(q)
+    q = np.take(q0, k, axis=2)
+    q *= a[:, None]
+    q1 = np.take(q1, k, axis=2)
+    q1 *= b[:, None]
+    q += q1
+    n = np.sqrt(_dot4(q, q))
+    q /= np.where(n > 0.0, n, 1.0)[:, None]
+    return q
