@@ -45,7 +45,7 @@ def split_uniform_scale(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, FitRepor
 
 
 #: Newton's iteration for the polar factor stops for a matrix once a step moves it by at most
-#: this (max abs element): the iteration converges quadratically, so the next step would move it
+#: this (Frobenius norm): the iteration converges quadratically, so the next step would move it
 #: by about this squared, below float64's rounding.
 POLAR_STEP_DONE = 2.0**-28
 #: ...and gives up after this many steps (a matrix far from any s·R: strong non-uniform scale or
@@ -68,14 +68,13 @@ def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarra
     flat = a.reshape(3, 3, -1)
     n = flat.shape[2]
     det = det3(flat)
-    big = np.abs(flat).reshape(9, n).max(axis=0)
-    regular = det > SINGULAR_TOLERANCE * big**3
+    # the root mean square of a's singular values: a / rms is orthogonal already for a rotation
+    # times a uniform scale
+    rms = np.sqrt(np.einsum("ijn,ijn->n", flat, flat) / 3.0)
+    regular = det > SINGULAR_TOLERANCE * rms**3
     mirrored = np.zeros(n, dtype=bool)
     todo = np.arange(n) if regular.all() else np.flatnonzero(regular)
-    # start from a / s, s the root mean square of a's singular values: orthogonal already for a
-    # rotation times a uniform scale
-    x = flat if len(todo) == n else flat[:, :, todo]
-    x = x * (1.0 / np.sqrt(np.einsum("ijn,ijn->n", x, x) / 3.0))
+    x = flat * (1.0 / rms) if len(todo) == n else flat[:, :, todo] * (1.0 / rms[todo])
     r = x if len(todo) == n else np.empty((3, 3, n))
     for _ in range(POLAR_MAX_STEPS):
         if not len(todo):
@@ -85,8 +84,8 @@ def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarra
         step -= x
         step *= 0.5
         x += step
-        np.abs(step, out=step)
-        done = step.reshape(9, -1).max(axis=0) <= POLAR_STEP_DONE
+        # the step's Frobenius norm, which bounds its largest element
+        done = np.einsum("ijn,ijn->n", step, step) <= POLAR_STEP_DONE**2
         if done.all():
             if x is not r:
                 r[:, :, todo] = x
@@ -102,17 +101,13 @@ def split_uniform_scale_components(a: np.ndarray) -> tuple[np.ndarray, np.ndarra
         r[:, :, rest] = np.moveaxis(r_rest, (1, 2), (0, 1))
         mirrored[rest] = fit.mirrored
     # mean singular value: trace(Rᵀ a) / 3 (the SVD's, |σ| for a mirrored matrix)
-    s = (
-        np.abs(
-            ((flat[0, 0] * r[0, 0] + flat[1, 0] * r[1, 0]) + flat[2, 0] * r[2, 0])
-            + ((flat[0, 1] * r[0, 1] + flat[1, 1] * r[1, 1]) + flat[2, 1] * r[2, 1])
-            + ((flat[0, 2] * r[0, 2] + flat[1, 2] * r[1, 2]) + flat[2, 2] * r[2, 2])
-        )
-        / 3.0
-    )
+    s = np.abs(np.einsum("ijn,ijn->n", flat, r)) / 3.0
     if len(rest):
         s[rest] = s_rest
-    fit = np.abs(flat - s * r).reshape(9, n).max(axis=0) / np.maximum(s, 1e-30)
+    fit = s * r
+    np.subtract(flat, fit, out=fit)
+    np.abs(fit, out=fit)
+    fit = fit.reshape(9, n).max(axis=0) / np.maximum(s, 1e-30)
     return (
         s.reshape(shape),
         r.reshape(3, 3, *shape),
