@@ -137,8 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         SECTION,
         "",
         f"`{cmd}` ({total / 60:.1f} minutes). Each stage of the bake on its own, in child processes "
-        f"that import the commit before ({before}) or the working tree, alternating round by round "
-        f"(`bench/_baseline.py`); medians of {rounds} round{'s' if rounds != 1 else ''}, wall time. "
+        f"that import the commit before the change ({before}) or the working tree, alternating "
+        f"round by round (`bench/_baseline.py`); medians of {rounds} round"
+        f"{'s' if rounds != 1 else ''}, wall time. "
         f"The library is bench_bake.py's ({spec.bones} bones in a binary tree, {spec.clips} clips of "
         f"{spec.frames + 1} frames at 30 fps, {lib_mib:.1f} MiB .glb, {bf:,.0f} bone-frames); the "
         "assets are tests/assets/'s. `read_gltf` parses and checks the file into a Scene; "
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         "at once in component-major arrays; the encoders take the polar factor by Newton's "
         "iteration (the SVD only for mirrored, singular or strongly sheared bones) and the "
         "quaternion in closed form, over all frames and bones at once. The texels are those of "
-        f"{before} to float64 rounding (tests/test_fast_bake.py).",
+        "the commit before to float64 rounding (tests/test_fast_bake.py).",
         "",
     ]
     text = "\n".join(lines)
