@@ -13,7 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.pose import rest_world_matrices, world_matrices
+from bonevat.anim.pose import (
+    affine_product,
+    local_levels,
+    pose_plan,
+    rest_world_matrices,
+    to_components,
+    world_levels,
+)
 from bonevat.errors import InputError
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -64,10 +71,77 @@ def frame_grid(clip: Clip, fps: float) -> FrameGrid:
 
 
 def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.ndarray:
-    """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds)."""
+    """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds).
+
+    D_j(t) = G_j(t) · IBM_j, the hierarchy posed level by level for every frame at once
+    (:func:`~bonevat.anim.pose.local_levels`, :func:`~bonevat.anim.pose.world_levels`); equal to
+    posing node by node with :func:`~bonevat.anim.pose.world_matrices` to float64 rounding.
+    """
     sk = character.skeleton
-    world = world_matrices(character.scene, clip, times, nodes=[int(n) for n in sk.nodes])
-    return world[:, sk.nodes] @ sk.inverse_binds[None]
+    times = np.asarray(times, dtype=np.float64)
+    plan = pose_plan(character.scene, sk.nodes)
+    world = world_levels(local_levels(character.scene, clip, times, plan), plan)
+    count = len(times)
+    out = np.empty((count, sk.count, 4, 4))
+    for parts, bones, ibm in _bone_batches(character, plan, count):
+        # the world matrices of a batch of levels' bones in one array, then one product with
+        # their inverse binds
+        rows = max(len(world[level]) for level, _ in parts)
+        if len(parts) == 1:
+            level, positions = parts[0]
+            w = world[level][:, :, positions]
+        else:
+            w = np.empty((rows, 4, sum(len(p) for _, p in parts), count))
+        at = 0
+        for level, positions in parts if len(parts) > 1 else ():
+            part = world[level][:, :, positions]
+            n = len(positions)
+            w[: len(part), :, at : at + n] = part
+            if len(part) < rows:  # a level stored without its last row (0, 0, 0, 1)
+                w[3, :, at : at + n] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
+            at += n
+        d = affine_product(w, ibm)  # (R, 4, n, T)
+        out[:, bones, : len(d)] = np.moveaxis(d, (0, 1, 2, 3), (2, 3, 1, 0))  # → (T, n, R, 4)
+        if len(d) == 3:
+            out[:, bones, 3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+#: sample_deltas multiplies the world matrices of consecutive levels' bones by their inverse
+#: binds in one step while the step holds at most this many bone-frames: fewer numpy calls for
+#: the small levels near the root, arrays that stay in cache for the large ones.
+BATCH_BONE_FRAMES = 8192
+
+
+def _bone_batches(character: Character, plan, frames: int) -> list:
+    """[([(level, positions of its bones in the level)], bone indices (a slice where they run
+    in order), their inverse binds (R, 4, n, 1))], made once per skeleton and frame count and
+    kept with the plan."""
+    sk = character.skeleton
+    key = ("bones", frames)
+    cached = plan.cache.get(key)
+    if cached is not None and cached[0] is sk.inverse_binds:
+        return cached[1]
+    at = [plan.position[int(n)] for n in sk.nodes]
+    batches, parts, bones = [], [], []
+    for level in sorted({d for d, _ in at}):
+        members = [b for b, (d, _) in enumerate(at) if d == level]
+        if parts and (len(bones) + len(members)) * frames > BATCH_BONE_FRAMES:
+            batches.append((parts, bones))
+            parts, bones = [], []
+        parts.append((level, np.array([at[b][1] for b in members], dtype=np.int64)))
+        bones += members
+    if parts:
+        batches.append((parts, bones))
+    result = []
+    for parts, bones in batches:
+        index = np.array(bones, dtype=np.int64)
+        ibm = to_components(sk.inverse_binds[index])[..., None]
+        if np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+            index = slice(int(index[0]), int(index[0]) + len(index))  # a plain slice writes faster
+        result.append((parts, index, ibm))
+    plan.cache[key] = (sk.inverse_binds, result)
+    return result
 
 
 def rest_deltas(character: Character) -> np.ndarray:
