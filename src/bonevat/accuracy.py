@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bonevat.decode import SKINNERS, keep_influences, skin_matrices
+from bonevat.decode import SKINNERS, affine_components, keep_influences, skin_matrices
 
 #: Vertex-frames skinned at once when measuring (bake and verify): a chunk of frames holds at most
 #: this many vertices × frames (one frame at least). The skinning temporaries (each vertex's 4
@@ -69,6 +69,220 @@ def clip_errors(
     budget: int = VERTEX_FRAME_BUDGET,
 ) -> dict[str, ClipError]:
     """Worst error per vertex over a clip's frames, for each stored precision at once.
+
+    deltas : (F, B, 4, 4); texels : (F, B, T, 4) float64; stored : {precision: (texels in the
+    texture's dtype, pivots as stored)}; mesh_offsets : (M + 1,) first vertex of each mesh
+    (vertices are grouped by mesh). Memory grows with V + B × F, not V × F: the frames go a chunk
+    at a time (``budget`` vertex-frames of a block of vertices) and are reduced as they go.
+
+    lbs and matrix skins are linear in per-bone 3×4 matrices (:func:`bonevat.decode.bone_affines`),
+    so each figure is one product of the vertices' weight ⊗ [v; 1] rows with per-bone-frame
+    matrices formed once in float64 (B × F work): the fit error multiplies D_fit − D, a
+    precision's drift D_stored − D_fit (the stored texels and pivots decoded exactly), see
+    :func:`linear_clip_errors`. dqs and the vertex mode skin every vertex
+    (:func:`clip_errors_per_vertex`).
+    """
+    if mode in ("lbs", "matrix"):
+        return linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
+    return clip_errors_per_vertex(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
+
+
+#: Bones per block of vertices in the linear measurement: a block's product has 4 columns per bone
+#: of the union of its vertices' bones, so a cap keeps the dense product near the sparse work (16
+#: weighted terms per vertex) while blocks stay large enough for BLAS to pay.
+BLOCK_BONES = 16
+#: Vertices per block at most (a block's product holds rows × kinds × frames × 3 values).
+BLOCK_ROWS = 512
+
+
+def vertex_blocks(bones: np.ndarray, weights: np.ndarray, cap: int = BLOCK_BONES, rows: int = BLOCK_ROWS):
+    """Blocks of vertices that share few bones: [(vertex indices (n,), bones (U,))], every vertex in
+    exactly one. Vertices are grouped by their first (strongest) bone, and consecutive groups merge
+    while the union of their bones with weight stays within ``cap`` bones and ``rows`` vertices (one
+    group over the cap is a block of its own)."""
+    order = np.lexsort(bones.T[::-1])
+    first = bones[order, 0]
+    cuts = np.flatnonzero(np.diff(first)) + 1
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    cur: list[np.ndarray] = []
+    union = np.empty(0, dtype=bones.dtype)
+    for group in np.split(order, cuts) if len(order) else []:
+        used = np.unique(bones[group][weights[group] != 0])
+        merged = np.union1d(union, used)
+        size = sum(len(g) for g in cur) + len(group)
+        if cur and (len(merged) > cap or size > rows):
+            out.append((np.concatenate(cur), union))
+            cur, merged = [], used
+        cur.append(group)
+        union = merged
+    if cur:
+        out.append((np.concatenate(cur), union))
+    return out
+
+
+def weight_rows(
+    positions: np.ndarray, bones: np.ndarray, weights: np.ndarray, used: np.ndarray
+) -> np.ndarray:
+    """(n, 4U) rows X with X[v, 4u + j] = Σ_k [bones[v, k] = used[u]] weights[v, k] · (v, 1)_j: the
+    skin of these vertices by per-bone 3×4 matrices M is X @ M[used] (each bone's M^T stacked).
+    Influences of zero weight add nothing (their bone need not be in ``used``)."""
+    n = len(positions)
+    x = np.zeros((n, len(used), 4))
+    hom = np.concatenate([positions, np.ones((n, 1))], axis=1)
+    slot = np.searchsorted(used, bones)
+    slot = np.minimum(slot, max(len(used) - 1, 0))
+    for k in range(bones.shape[1]):
+        w = weights[:, k]
+        live = w != 0
+        np.add.at(x, (np.flatnonzero(live), slot[live, k]), w[live, None] * hom[live])
+    return x.reshape(n, 4 * len(used))
+
+
+def _bone_columns(mats: list[np.ndarray], dtype=np.float32) -> np.ndarray:
+    """Per-bone matrices, kinds × (3, 4, F, B) component-major → (B, 4, kinds · 3 · F) in ``dtype``:
+    bone b's rows on the [v; 1] side, columns by kind, coordinate, frame (each coordinate's frames
+    contiguous), so that weight_rows(...) @ table[used].reshape(4U, -1) skins every kind at once."""
+    k, (_, _, f, b) = len(mats), mats[0].shape
+    out = np.empty((b, 4, k, 3, f), dtype)
+    for n, m in enumerate(mats):
+        out[:, :, n] = m.transpose(3, 1, 0, 2)
+    return out.reshape(b, 4, -1)
+
+
+def _norm_max(y: np.ndarray) -> np.ndarray:
+    """y : (..., 3, F) → (...) the largest Euclidean norm over the frames, as float64."""
+    return np.sqrt(np.einsum("...cf,...cf->...f", y, y).max(axis=-1).astype(np.float64))
+
+
+#: the last vertex set's (positions, bones, weights) copied, its mode, and its blocks: every clip of
+#: a bake measures the same vertices
+_BLOCKS: list = [None, None, None]
+
+
+def _weight_blocks(vs: VertexSet, mode: str) -> list:
+    """[(rows, used bones, X (n, 4U) float32, {k: (rows of X_k in the block, their index among the
+    LOD's vertices, X_k − X, X_k)})] of every block (:func:`vertex_blocks`, :func:`weight_rows`),
+    built once for consecutive calls with equal vertices (every clip of a bake)."""
+    key = (vs.positions, vs.bones, vs.weights)
+    last = _BLOCKS[0]
+    same = last is not None and all(np.array_equal(a, b) for a, b in zip(last, key, strict=True))
+    if same and _BLOCKS[1] == mode:
+        return _BLOCKS[2]
+    lods = lod_inputs(vs, mode)
+    lod_slot = {k: np.full(len(vs.positions), -1) for k in lods}
+    for k, (sel, _, _) in lods.items():
+        lod_slot[k][sel] = np.arange(len(sel))
+    blocks = []
+    for rows, used in vertex_blocks(vs.bones, vs.weights):
+        x = weight_rows(vs.positions[rows], vs.bones[rows], vs.weights[rows], used)
+        xl = {}
+        for k, (_, bk, wk) in lods.items():
+            at = lod_slot[k][rows]
+            inside = np.flatnonzero(at >= 0)
+            if len(inside):
+                xk = weight_rows(vs.positions[rows[inside]], bk[at[inside]], wk[at[inside]], used)
+                # (X_k − X) D + X_k (D_fit − D): the k-influence fitted skin less the exact one
+                xl[k] = (inside, at[inside], (xk - x[inside]).astype(np.float32), xk.astype(np.float32))
+        blocks.append((rows, used, x.astype(np.float32), xl))
+    _BLOCKS[:] = [tuple(a.copy() for a in key), mode, blocks]
+    return blocks
+
+
+def linear_clip_errors(
+    vs: VertexSet,
+    deltas: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray,
+    stored: dict[str, tuple[np.ndarray, np.ndarray]],
+    mesh_offsets: np.ndarray,
+    mode: str = "lbs",
+    budget: int = VERTEX_FRAME_BUDGET,
+) -> dict[str, ClipError]:
+    """:func:`clip_errors` for the linear modes (lbs, matrix), by products of differences.
+
+    Per bone and frame, in float64: D (the exact delta's 3×4 rows), D_fit (the fitted texels as the
+    skinner applies them), and per precision D_p (its stored texels and pivots, decoded exactly).
+    For a block of vertices sharing few bones (:func:`vertex_blocks`) one float64 product of their
+    weight rows (:func:`weight_rows`) with the stacked [D, D_fit − D, D_p − D_fit, …] gives every
+    vertex's exact position, fit error and drift at every frame. The influence LODs' errors are
+    (X_k − X) D + X_k (D_fit − D) of their renormalised weights X_k.
+
+    What this measures of a precision is the rounding of its texels and pivots, propagated exactly
+    (float64) through the skin; the float32 arithmetic the GPU then adds (a few float32 ulps of the
+    vertex's coordinates, ~1e-7 of them, far below the texture_drift tolerances) is not in it:
+    ``bonevat verify`` measures it against the float32 decoder. The per-mesh bounds are those of
+    these positions (D_p applied exactly) rather than of a float32 decode.
+    """
+    v = len(vs.positions)
+    m = len(mesh_offsets) - 1
+    nb = len(pivots)
+    names = list(stored)
+    fit = np.zeros(v)
+    drift = {p: np.zeros(v) for p in names}
+    vlo = {p: np.full((v, 3), np.inf) for p in names}
+    vhi = {p: np.full((v, 3), -np.inf) for p in names}
+    lods = lod_inputs(vs, mode)
+    lod = {k: np.zeros(len(sel)) for k, (sel, _, _) in lods.items()}
+    blocks = _weight_blocks(vs, mode)
+    kinds = 2 + len(names)
+    largest = max((len(r) for r, _, _, _ in blocks), default=1)
+    chunk = max(1, min(budget // largest, (budget * 8) // max(nb * kinds * 12, 1)))
+    for f0 in range(0, len(deltas), chunk):
+        sl = slice(f0, f0 + chunk)
+        fc = len(deltas[sl])
+        exact = np.moveaxis(deltas[sl, :nb, :3, :], (2, 3), (0, 1))
+        fitted = affine_components(mode, texels[sl], pivots)
+        mats = [exact, fitted - exact]
+        for p in names:
+            texels_p, pivots_p = stored[p]
+            mats.append(affine_components(mode, texels_p[sl], pivots_p[:nb]) - fitted)
+        table = _bone_columns(mats)
+        width = 3 * fc
+        for rows, used, x, xl in blocks:
+            cols = table[used].reshape(4 * len(used), kinds * width)
+            y = (x @ cols).reshape(len(rows), kinds, 3, fc)
+            worst = _norm_max(y[:, 1:])  # (n, 1 + precisions)
+            fit[rows] = np.maximum(fit[rows], worst[:, 0])
+            fitted_pos = y[:, 0] + y[:, 1]
+            for i, p in enumerate(names):
+                drift[p][rows] = np.maximum(drift[p][rows], worst[:, 1 + i])
+                gpu = fitted_pos + y[:, 2 + i]
+                vlo[p][rows] = np.minimum(vlo[p][rows], gpu.min(axis=2))
+                vhi[p][rows] = np.maximum(vhi[p][rows], gpu.max(axis=2))
+            for k, (inside, at, dk, xk) in xl.items():
+                e = dk @ cols[:, :width]
+                e += xk @ cols[:, width : 2 * width]
+                lod[k][at] = np.maximum(lod[k][at], _norm_max(e.reshape(len(inside), 3, fc)))
+    gap = 0.0
+    if v and len(deltas):
+        ends = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
+        gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max())
+    lo = {p: np.full((m, 3), np.inf) for p in names}
+    hi = {p: np.full((m, 3), -np.inf) for p in names}
+    for p in names:
+        for k in range(m):
+            a, b = mesh_offsets[k], mesh_offsets[k + 1]
+            if b > a:
+                lo[p][k] = vlo[p][a:b].min(axis=0)
+                hi[p][k] = vhi[p][a:b].max(axis=0)
+    lod = {k: _lod_per_vertex(fit, sel, lod[k]) for k, (sel, _, _) in lods.items()}
+    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, lod) for p in names}
+
+
+def clip_errors_per_vertex(
+    vs: VertexSet,
+    deltas: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray,
+    stored: dict[str, tuple[np.ndarray, np.ndarray]],
+    mesh_offsets: np.ndarray,
+    mode: str = "lbs",
+    budget: int = VERTEX_FRAME_BUDGET,
+) -> dict[str, ClipError]:
+    """:func:`clip_errors` by skinning every vertex at every frame (what it computed before the
+    linear path; still the path of dqs and the vertex mode, and the cross-check of the tests).
+
+    Worst error per vertex over a clip's frames, for each stored precision at once.
 
     deltas : (F, B, 4, 4); texels : (F, B, T, 4) float64; stored : {precision: (texels in the
     texture's dtype, pivots as stored)}; mesh_offsets : (M + 1,) first vertex of each mesh

@@ -255,6 +255,49 @@ def skin_vertex(
 SKINNERS = {"lbs": skin_lbs, "matrix": skin_matrix, "dqs": skin_dqs, "vertex": skin_vertex}
 
 
+def bone_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """The 3×4 matrix [A | c] per bone and frame that the mode's skinner applies to a vertex, in
+    float64: v' = Σ w · (A v + c) for lbs and matrix, whose skin is linear in these (dqs normalises
+    each vertex's blend, so it has none). texels : (..., B, T, 4) of any float dtype, decoded as
+    the skinners read them (the lbs quaternion normalised first); pivots : (B, 3) → (..., B, 3, 4).
+
+    lbs: A = s R(q / |q|), c = p + (D(p) − p) − A p; matrix: A the stored rows, c = p + (D(p) − p)
+    − A p. Texture slots past the pivots (root motion) are dropped: skinning never reads them.
+    """
+    return np.moveaxis(affine_components(mode, texels, pivots), (0, 1), (-2, -1))
+
+
+def affine_components(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """:func:`bone_affines` component-major: (3, 4, ..., B) float64, [i, j] the entry of row i,
+    column j (column 3 the translation c) of every bone and frame."""
+    if mode not in ("lbs", "matrix"):
+        raise ValueError(f"the {mode} mode's skin is not linear in per-bone matrices")
+    p = np.asarray(pivots, dtype=np.float64)
+    t = np.moveaxis(np.asarray(texels[..., : len(p), :, :], dtype=np.float64), (-2, -1), (0, 1))
+    out = np.empty((3, 4, *t.shape[2:]))
+    if mode == "lbs":
+        x, y, z, w = t[1]
+        s = t[0, 3] * 2.0 / (x * x + y * y + z * z + w * w)  # 2 s / |q|²: R(q / |q|) scaled by s
+        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+        out[0, 0] = t[0, 3] - s * (yy + zz)
+        out[0, 1] = s * (xy - wz)
+        out[0, 2] = s * (xz + wy)
+        out[1, 0] = s * (xy + wz)
+        out[1, 1] = t[0, 3] - s * (xx + zz)
+        out[1, 2] = s * (yz - wx)
+        out[2, 0] = s * (xz - wy)
+        out[2, 1] = s * (yz + wx)
+        out[2, 2] = t[0, 3] - s * (xx + yy)
+        moved = t[0, :3]
+    else:
+        out[:, :3] = t[:3, :3]
+        moved = t[:3, 3]
+    px, py, pz = p[:, 0], p[:, 1], p[:, 2]
+    for i in range(3):
+        out[i, 3] = p[:, i] + moved[i] - (out[i, 0] * px + out[i, 1] * py + out[i, 2] * pz)
+    return out
+
+
 def skin_matrices(
     positions: np.ndarray, bones: np.ndarray, weights: np.ndarray, mats: np.ndarray
 ) -> np.ndarray:
