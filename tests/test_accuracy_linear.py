@@ -74,28 +74,33 @@ def test_linear_measurement_equals_the_per_vertex_one(mode):
     coords = max(np.abs(e.bounds_max).max() for e in old.values())
     for p in stored:
         a, b = new[p], old[p]
-        tol_fit = 40 * EPS32 * 4 * dfit * hom
+        # the per-vertex path subtracts two float64 skins: its own rounding, a few ulps of coords
+        noise64 = 64 * np.finfo(np.float64).eps * coords
+        tol_fit = 40 * EPS32 * 4 * dfit * hom + noise64
         assert np.abs(a.fit - b.fit).max() <= tol_fit
-        assert b.fit.max() > 100 * tol_fit  # the figure is a real one, not noise
+        if mode == "lbs":  # non-uniform scale: translation + quaternion cannot hold it
+            assert b.fit.max() > 100 * tol_fit
         assert np.abs(a.stored - b.stored).max() <= 64 * EPS32 * coords
         assert a.loop_gap == b.loop_gap
         for k in b.lod:
             dlod = np.abs(deltas[..., :3, :]).max()  # (X_k − X) multiplies D itself
-            assert np.abs(a.lod[k] - b.lod[k]).max() <= 40 * EPS32 * 4 * (dfit + dlod) * hom
+            assert np.abs(a.lod[k] - b.lod[k]).max() <= 40 * EPS32 * 4 * (dfit + dlod) * hom + noise64
         assert np.all(np.abs(a.bounds_min - b.bounds_min) <= 64 * EPS32 * coords)
         assert np.all(np.abs(a.bounds_max - b.bounds_max) <= 64 * EPS32 * coords)
     # half moves vertices far more than float32 arithmetic: the comparison above has teeth
     assert new["half"].stored.max() > 20 * 64 * EPS32 * coords
 
 
-def test_frame_chunks_change_nothing():
+def test_frame_chunks_change_no_figure_beyond_float32_rounding():
+    """One frame per chunk against all at once: the same terms, summed by BLAS in products of
+    another width (its float32 blocking may differ), so within the products' rounding."""
     args = _rig("lbs", frames=9)
     whole = linear_clip_errors(*args, mode="lbs")
-    parts = linear_clip_errors(*args, mode="lbs", budget=1)  # one frame per chunk
+    parts = linear_clip_errors(*args, mode="lbs", budget=1)
     for p in whole:
-        assert np.array_equal(whole[p].fit, parts[p].fit)
-        assert np.array_equal(whole[p].stored, parts[p].stored)
-        assert np.array_equal(whole[p].bounds_min, parts[p].bounds_min)
+        for f in ("fit", "stored", "bounds_min", "bounds_max"):
+            a, b = getattr(whole[p], f), getattr(parts[p], f)
+            assert np.abs(a - b).max() <= 40 * EPS32 * 4 * np.abs(b).max(), (p, f)
 
 
 def test_vertex_blocks_cover_every_vertex_once():
