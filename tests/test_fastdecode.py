@@ -1,4 +1,5 @@
-"""The fast skinners compute what the specification's do, bit for bit.
+"""The fast skinners compute what the specification's do: the gathers bit for bit, the linear
+skinners (what SKINNERS calls for lbs and matrix) within a derived float rounding bound.
 
 decode.py's skin_lbs, skin_matrix and skin_dqs are the executable specification; skin_*_fast (what
 SKINNERS, hence evaluate and verify, call) rearrange the same float operations in memory only:
@@ -8,6 +9,16 @@ tolerance, in float32 (the GPU's arithmetic) and float64 (verify's encoding-only
 
 float64 matrix is the specification's own skin_matrix (numpy's float64 einsum sums a row's three
 products in another order than its float32 one): the same bits trivially.
+
+The linear skinners (skin_lbs_linear, skin_matrix_linear) evaluate the same expression in another
+order: every bone's [A | c] (A = s R(q / |q|) or the stored rows, c = p + (D(p) − p) − A p) once per
+frame in the texels' dtype, then Σ_k w_k (A_k v + c_k) as a BLAS product. Both orders round every
+intermediate of a vertex's influence k, each bounded by S_k = ‖A_k‖ (‖v‖ + ‖p_k‖) + ‖p_k‖ +
+‖D(p_k) − p_k‖ (rows of A have norm ≤ ‖A‖; R's are unit), at most ~20 times in sequence, so they
+differ by at most 2 · 20 · eps · Σ_k w_k S_k < 64 eps Σ_k w_k S_k (eps the dtype's). Normals:
+Σ_k w_k R_k n (unit n) is off by at most 64 eps Σ_k w_k ‖R_k‖ before normalising, and
+normalising divides that by the blend's length. These bounds are far below the GPU parity budget
+(1e-5 of the diagonal, tests/test_shaders*.py), which the linear skinners meet unchanged.
 """
 
 from __future__ import annotations
@@ -59,9 +70,78 @@ def test_dqs_antipodal_influences_take_the_same_sign_fix():
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
-def test_skinners_used_by_evaluate_and_verify_are_the_fast_ones():
-    assert SKINNERS["lbs"] is decode.skin_lbs_fast and SPEC_SKINNERS["lbs"] is decode.skin_lbs
-    assert SKINNERS["matrix"] is decode.skin_matrix_fast and SKINNERS["dqs"] is decode.skin_dqs_fast
+def test_skinners_used_by_evaluate_and_verify():
+    assert SKINNERS["lbs"] is decode.skin_lbs_linear and SPEC_SKINNERS["lbs"] is decode.skin_lbs
+    assert SKINNERS["matrix"] is decode.skin_matrix_linear and SKINNERS["dqs"] is decode.skin_dqs_fast
+
+
+def _scale(mode, pos, b, w, texels, pivots):
+    """(..., V) Σ_k w_k S_k of the module docstring, and (..., V) Σ_k w_k ‖A_k‖ for normals."""
+    t = texels.astype(np.float64)
+    p = pivots.astype(np.float64)[b]  # (V, K, 3)
+    if mode == "lbs":
+        lin = np.abs(t[..., 0, 3])[..., b]  # |s|: R's rows are unit
+        moved = np.linalg.norm(t[..., 0, :3], axis=-1)[..., b]
+        rot = np.ones_like(lin)
+    else:
+        lin = np.linalg.norm(t[..., :3, :3], axis=(-2, -1))[..., b]  # Frobenius ≥ the rows' norms
+        moved = np.linalg.norm(t[..., :3, 3], axis=-1)[..., b]
+        rot = lin
+    pn = np.linalg.norm(p, axis=-1)
+    vn = np.linalg.norm(pos.astype(np.float64), axis=-1)[:, None]
+    s = lin * (vn + pn) + pn + moved
+    w64 = w.astype(np.float64)
+    return np.sum(w64 * s, axis=-1), np.sum(w64 * rot, axis=-1)
+
+
+@pytest.mark.parametrize("mode", ["lbs", "matrix"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("lead", [(), (19,), (2, 5), (0,)])
+@pytest.mark.parametrize("influences", [4, 1])
+def test_linear_skinners_equal_the_specification_within_the_rounding_bound(mode, dtype, lead, influences):
+    pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)
+    eps = float(np.finfo(dtype).eps)
+    scale, rot = _scale(mode, pos, b, w, texels, pivots)
+    for normals in (nrm, None):
+        want = SPEC_SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        got = SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        assert got[0].dtype == want[0].dtype and got[0].shape == want[0].shape == (*lead, len(pos), 3)
+        err = np.abs(got[0].astype(np.float64) - want[0]).max(axis=-1)
+        assert np.all(err <= 64 * eps * scale)
+        if normals is None:
+            assert got[1] is None and want[1] is None
+            continue
+        assert got[1].shape == want[1].shape
+        # the blend's length before normalising
+        length = np.linalg.norm(_unnormalised_normals(mode, normals, b, w, texels), axis=-1)
+        nerr = np.abs(got[1].astype(np.float64) - want[1]).max(axis=-1)
+        assert np.all(nerr <= 2 * 64 * eps * rot / np.maximum(length, 1e-30))
+
+
+def _unnormalised_normals(mode, normals, b, w, texels):
+    """Σ_k w_k R_k n (lbs: the unit rotation; matrix: A) in float64."""
+    t = texels.astype(np.float64)
+    if mode == "lbs":
+        from bonevat.decode import rotation_components
+
+        lin = np.moveaxis(rotation_components(np.moveaxis(t[..., 1, :], -1, 0)), (0, 1), (-2, -1))
+    else:
+        lin = t[..., :3, :3]
+    m = np.sum(w.astype(np.float64)[:, :, None, None] * lin[..., b, :, :], axis=-3)
+    return np.einsum("...ij,...j->...i", m, normals.astype(np.float64))
+
+
+def test_linear_skinners_bound_has_teeth():
+    """One bone's translation moved by 1000× the bound's scale in float32 is caught."""
+    pos, _nrm, b, w, texels, pivots = _rig("lbs", np.float32, (3,))
+    eps = float(np.finfo(np.float32).eps)
+    scale, _ = _scale("lbs", pos, b, w, texels, pivots)
+    moved = texels.copy()
+    moved[..., 5, 0, 0] += np.float32(1000 * 64 * eps * scale.max())
+    want, _ = SPEC_SKINNERS["lbs"](pos, None, b, w, texels, pivots)
+    got, _ = SKINNERS["lbs"](pos, None, b, w, moved, pivots)
+    err = np.abs(got.astype(np.float64) - want).max(axis=-1)
+    assert not np.all(err <= 64 * eps * scale)
 
 
 def test_bit_for_bit_can_fail_on_another_summation_order():

@@ -15,7 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bonevat.decode import SKINNERS, affine_components, keep_influences, skin_matrices
+from bonevat.decode import (
+    SKINNERS,
+    affine_components,
+    keep_influences,
+    skin_matrices,
+    vertex_blocks,
+    weight_rows,
+)
 
 #: Vertex-frames skinned at once when measuring (bake and verify): a chunk of frames holds at most
 #: this many vertices × frames (one frame at least). The skinning temporaries (each vertex's 4
@@ -85,57 +92,6 @@ def clip_errors(
     if mode in ("lbs", "matrix"):
         return linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
     return clip_errors_per_vertex(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
-
-
-#: Bones per block of vertices in the linear measurement: a block's product has 4 columns per bone
-#: of the union of its vertices' bones, so a cap keeps the dense product near the sparse work (16
-#: weighted terms per vertex) while blocks stay large enough for BLAS to pay.
-BLOCK_BONES = 16
-#: Vertices per block at most (a block's product holds rows × kinds × frames × 3 values).
-BLOCK_ROWS = 512
-
-
-def vertex_blocks(bones: np.ndarray, weights: np.ndarray, cap: int = BLOCK_BONES, rows: int = BLOCK_ROWS):
-    """Blocks of vertices that share few bones: [(vertex indices (n,), bones (U,))], every vertex in
-    exactly one. Vertices are grouped by their first (strongest) bone, and consecutive groups merge
-    while the union of their bones with weight stays within ``cap`` bones and ``rows`` vertices (one
-    group over the cap is a block of its own)."""
-    order = np.lexsort(bones.T[::-1])
-    first = bones[order, 0]
-    cuts = np.flatnonzero(np.diff(first)) + 1
-    out: list[tuple[np.ndarray, np.ndarray]] = []
-    cur: list[np.ndarray] = []
-    union = np.empty(0, dtype=bones.dtype)
-    for group in np.split(order, cuts) if len(order) else []:
-        used = np.unique(bones[group][weights[group] != 0])
-        merged = np.union1d(union, used)
-        size = sum(len(g) for g in cur) + len(group)
-        if cur and (len(merged) > cap or size > rows):
-            out.append((np.concatenate(cur), union))
-            cur, merged = [], used
-        cur.append(group)
-        union = merged
-    if cur:
-        out.append((np.concatenate(cur), union))
-    return out
-
-
-def weight_rows(
-    positions: np.ndarray, bones: np.ndarray, weights: np.ndarray, used: np.ndarray
-) -> np.ndarray:
-    """(n, 4U) rows X with X[v, 4u + j] = Σ_k [bones[v, k] = used[u]] weights[v, k] · (v, 1)_j: the
-    skin of these vertices by per-bone 3×4 matrices M is X @ M[used] (each bone's M^T stacked).
-    Influences of zero weight add nothing (their bone need not be in ``used``)."""
-    n = len(positions)
-    x = np.zeros((n, len(used), 4))
-    hom = np.concatenate([positions, np.ones((n, 1))], axis=1)
-    slot = np.searchsorted(used, bones)
-    slot = np.minimum(slot, max(len(used) - 1, 0))
-    for k in range(bones.shape[1]):
-        w = weights[:, k]
-        live = w != 0
-        np.add.at(x, (np.flatnonzero(live), slot[live, k]), w[live, None] * hom[live])
-    return x.reshape(n, 4 * len(used))
 
 
 def _bone_columns(mats: list[np.ndarray], dtype=np.float32) -> np.ndarray:

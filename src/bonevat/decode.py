@@ -267,27 +267,17 @@ def bone_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarra
     return np.moveaxis(affine_components(mode, texels, pivots), (0, 1), (-2, -1))
 
 
-def affine_components(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
-    """:func:`bone_affines` component-major: (3, 4, ..., B) float64, [i, j] the entry of row i,
-    column j (column 3 the translation c) of every bone and frame."""
+def affine_components(mode: str, texels: np.ndarray, pivots: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """:func:`bone_affines` component-major: (3, 4, ..., B) in ``dtype`` (and computed in it), [i, j]
+    the entry of row i, column j (column 3 the translation c) of every bone and frame."""
     if mode not in ("lbs", "matrix"):
         raise ValueError(f"the {mode} mode's skin is not linear in per-bone matrices")
-    p = np.asarray(pivots, dtype=np.float64)
-    t = np.moveaxis(np.asarray(texels[..., : len(p), :, :], dtype=np.float64), (-2, -1), (0, 1))
-    out = np.empty((3, 4, *t.shape[2:]))
+    p = np.asarray(pivots, dtype=dtype)
+    t = np.moveaxis(np.asarray(texels[..., : len(p), :, :], dtype=dtype), (-2, -1), (0, 1))
+    out = np.empty((3, 4, *t.shape[2:]), dtype)
     if mode == "lbs":
-        x, y, z, w = t[1]
-        s = t[0, 3] * 2.0 / (x * x + y * y + z * z + w * w)  # 2 s / |q|²: R(q / |q|) scaled by s
-        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-        out[0, 0] = t[0, 3] - s * (yy + zz)
-        out[0, 1] = s * (xy - wz)
-        out[0, 2] = s * (xz + wy)
-        out[1, 0] = s * (xy + wz)
-        out[1, 1] = t[0, 3] - s * (xx + zz)
-        out[1, 2] = s * (yz - wx)
-        out[2, 0] = s * (xz - wy)
-        out[2, 1] = s * (yz + wx)
-        out[2, 2] = t[0, 3] - s * (xx + yy)
+        out[:, :3] = rotation_components(t[1])
+        out[:, :3] *= t[0, 3]
         moved = t[0, :3]
     else:
         out[:, :3] = t[:3, :3]
@@ -295,6 +285,24 @@ def affine_components(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.n
     px, py, pz = p[:, 0], p[:, 1], p[:, 2]
     for i in range(3):
         out[i, 3] = p[:, i] + moved[i] - (out[i, 0] * px + out[i, 1] * py + out[i, 2] * pz)
+    return out
+
+
+def rotation_components(q: np.ndarray) -> np.ndarray:
+    """q : (4, ...) quaternion components xyzw, any length → (3, 3, ...) R(q / |q|) in q's dtype."""
+    x, y, z, w = q
+    r = 2.0 / (x * x + y * y + z * z + w * w)
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    out = np.empty((3, 3, *x.shape), q.dtype)
+    out[0, 0] = 1.0 - r * (yy + zz)
+    out[0, 1] = r * (xy - wz)
+    out[0, 2] = r * (xz + wy)
+    out[1, 0] = r * (xy + wz)
+    out[1, 1] = 1.0 - r * (xx + zz)
+    out[1, 2] = r * (yz - wx)
+    out[2, 0] = r * (xz - wy)
+    out[2, 1] = r * (yz + wx)
+    out[2, 2] = 1.0 - r * (xx + yy)
     return out
 
 
@@ -780,3 +788,165 @@ FAST_SKINNERS = {
     "vertex": skin_vertex,
 }
 SKINNERS.update(FAST_SKINNERS)
+
+
+# --- linear skinners ---
+# lbs and matrix skins are linear in one 3×4 matrix [A | c] per bone and frame (bone_affines): the
+# vertex's position is Σ_k w_k (A_k v + c_k). The skinners below decode every bone's matrix once per
+# frame (B × F work, in the texels' dtype: float32 texels give float32 arithmetic, as on a GPU),
+# then blend all vertices and frames in BLAS products of the vertices' weight ⊗ [v; 1] rows
+# (weight_rows) with the stacked matrices of the bones they use (vertex_blocks). They evaluate the
+# specification's expression in another order, so they equal it within float rounding, not bit for
+# bit: the bound is derived in tests/test_fastdecode.py.
+
+#: Bones per block of vertices: a block's product has 4 columns per bone of the union of its
+#: vertices' bones, so a cap keeps the dense product near the sparse work (16 weighted terms per
+#: vertex) while blocks stay large enough for BLAS to pay.
+BLOCK_BONES = 16
+#: Vertices per block at most (a block's product holds rows × 3 × frames values per kind).
+BLOCK_ROWS = 512
+
+
+def vertex_blocks(bones: np.ndarray, weights: np.ndarray, cap: int = BLOCK_BONES, rows: int = BLOCK_ROWS):
+    """Blocks of vertices that share few bones: [(vertex indices (n,), bones (U,) sorted)], every
+    vertex in exactly one. Vertices are grouped by their first (strongest) bone, and consecutive
+    groups merge while the union of their bones with weight stays within ``cap`` bones and ``rows``
+    vertices (one group over the cap is a block of its own)."""
+    order = np.lexsort(bones.T[::-1]) if bones.size else np.arange(len(bones))
+    first = bones[order, 0] if bones.size else np.zeros(len(bones), dtype=np.int64)
+    cuts = np.flatnonzero(np.diff(first)) + 1
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    cur: list[np.ndarray] = []
+    union = np.empty(0, dtype=np.int64)
+    for group in np.split(order, cuts) if len(order) else []:
+        used = np.unique(bones[group][weights[group] != 0]).astype(np.int64)
+        merged = np.union1d(union, used)
+        size = sum(len(g) for g in cur) + len(group)
+        if cur and (len(merged) > cap or size > rows):
+            out.append((np.concatenate(cur), union))
+            cur, merged = [], used
+        cur.append(group)
+        union = merged
+    if cur:
+        out.append((np.concatenate(cur), union))
+    return out
+
+
+def weight_rows(
+    vectors: np.ndarray, bones: np.ndarray, weights: np.ndarray, used: np.ndarray, homogeneous: bool = True
+) -> np.ndarray:
+    """(n, 4U) rows X with X[v, 4u + j] = Σ_k [bones[v, k] = used[u]] weights[v, k] · (v, 1)_j, in
+    the dtype of ``vectors``: the skin of these vertices by per-bone 3×4 matrices M is X @ M[used]
+    (each bone's M^T stacked). homogeneous=False: (n, 3U) rows of w · n for directions (3×3 parts).
+    Influences of zero weight add nothing (their bone need not be in ``used``)."""
+    n, dt = len(vectors), vectors.dtype
+    width = 4 if homogeneous else 3
+    x = np.zeros((n, len(used), width), dt)
+    vec = np.concatenate([vectors, np.ones((n, 1), dt)], axis=1) if homogeneous else vectors
+    slot = np.minimum(np.searchsorted(used, bones), max(len(used) - 1, 0))
+    w = weights.astype(dt)
+    for k in range(bones.shape[1]):
+        live = np.flatnonzero(w[:, k] != 0)
+        np.add.at(x, (live, slot[live, k]), w[live, k, None] * vec[live])
+    return x.reshape(n, width * len(used))
+
+
+class _BlockCache:
+    """The blocks and weight rows of the last few vertex sets skinned (verify skins each mesh many
+    times, a chunk of times at a time): recomputed only when the arrays' contents change."""
+
+    def __init__(self, size: int = 8):
+        self.size = size
+        self.entries: list[tuple[tuple, list]] = []
+
+    def get(self, positions, normals, bones, weights, dtype) -> list:
+        key = (positions, normals, bones, weights)
+        for ent_key, ent_dtype, blocks in self.entries:
+            if ent_dtype == dtype and all(
+                (a is None and b is None)
+                or (a is not None and b is not None and a.shape == b.shape and np.array_equal(a, b))
+                for a, b in zip(ent_key, key, strict=True)
+            ):
+                return blocks
+        pos = positions.astype(dtype)
+        nrm = None if normals is None else normals.astype(dtype)
+        blocks = []
+        for rows, used in vertex_blocks(bones, weights):
+            x = weight_rows(pos[rows], bones[rows], weights[rows], used)
+            xn = None if nrm is None else weight_rows(nrm[rows], bones[rows], weights[rows], used, False)
+            blocks.append((rows, used, x, xn))
+        copies = tuple(None if a is None else np.array(a, copy=True) for a in key)
+        self.entries = [(copies, dtype, blocks), *self.entries][: self.size]
+        return blocks
+
+
+_BLOCKS = _BlockCache()
+
+
+def _affine_table(parts: np.ndarray) -> np.ndarray:
+    """Per-bone components (R, C, F, B) → (B, C, R · F): bone b's rows on the vector side, columns
+    by output coordinate then frame."""
+    r, c, f, b = parts.shape
+    return np.ascontiguousarray(parts.transpose(3, 1, 0, 2)).reshape(b, c, r * f)
+
+
+def _blend_linear(blocks, table: np.ndarray, which: int, out: np.ndarray) -> None:
+    """out (F, V, 3) ← every block's product with the table: which 2 is the weight rows of
+    positions, 3 of normals."""
+    f = out.shape[0]
+    for blk in blocks:
+        rows, used, x = blk[0], blk[1], blk[which]
+        if not len(used):
+            out[:, rows] = 0.0
+            continue
+        cols = table[used].reshape(x.shape[1], 3 * f)
+        out[:, rows] = (x @ cols).reshape(len(rows), 3, f).transpose(2, 0, 1)
+
+
+def _linear(mode: str):
+    def skin(positions, normals, bones, weights, texels, pivots):
+        dt = texels.dtype
+        lead = texels.shape[:-3]
+        tx = texels.reshape((-1, *texels.shape[-3:]))
+        piv = np.asarray(pivots)
+        limit = min(tx.shape[1], len(piv))
+        if bones.size and (bones.min() < 0 or bones.max() >= limit):
+            raise IndexError(f"bone indices must lie in [0, {limit})")
+        shape = (*lead, len(positions), 3)
+        pos = np.empty((len(tx), len(positions), 3), dt)
+        nrm = None if normals is None else np.empty_like(pos)
+        if len(tx) and len(positions):
+            blocks = _BLOCKS.get(positions, normals, bones, weights, dt)
+            comps = affine_components(mode, tx[:, :limit], piv[:limit], dtype=dt)  # (3, 4, F, B)
+            _blend_linear(blocks, _affine_table(comps), 2, pos)
+            if nrm is not None:
+                if mode == "lbs":  # normals turn by the rotation alone
+                    lin = rotation_components(np.moveaxis(tx[:, :limit, 1, :], -1, 0))
+                else:
+                    lin = comps[:, :3]
+                _blend_linear(blocks, _affine_table(lin), 3, nrm)
+                x, y, z = nrm[..., 0], nrm[..., 1], nrm[..., 2]
+                length = np.sqrt(x * x + y * y + z * z)  # _unit's, without np.linalg.norm's passes
+                nrm /= np.maximum(length, dt.type(1e-30))[..., None]
+        return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))
+
+    spec = {"lbs": skin_lbs, "matrix": skin_matrix}[mode]
+    skin.__name__ = f"skin_{mode}_linear"
+    skin.__doc__ = (
+        f":func:`{spec.__name__}` as products of per-bone matrices (see the section's head): the same"
+        " result within float rounding."
+    )
+    return skin
+
+
+skin_lbs_linear = _linear("lbs")
+skin_matrix_linear = _linear("matrix")
+#: What SKINNERS (evaluate, verify) call: the linear skinners for lbs and matrix, the fast gathers
+#: for dqs (its blend is normalised per vertex, so it is not linear in per-bone matrices).
+LINEAR_SKINNERS = {
+    "lbs": skin_lbs_linear,
+    "matrix": skin_matrix_linear,
+    "dqs": skin_dqs_fast,
+    "vertex": skin_vertex,
+}
+SKINNERS.update(LINEAR_SKINNERS)
