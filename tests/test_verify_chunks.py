@@ -20,6 +20,25 @@ from bonevat.verify import verify
 #: chunkings agree within twice that, relative. Every other figure is an order statistic or a
 #: maximum: equal.
 MEAN_REL = 2 * 21 * np.finfo(np.float64).eps
+#: The states are BLAS products (decode.skin_matrices_linear, the linear skinners) whose rounding may
+#: depend on the product's width (a chunk's times): each coordinate of a state is a sum of 16
+#: weighted terms bounded by the coordinates (≤ 4 scene units in blob_rig), so two chunkings give
+#: states within 2 · 32 ulps of 4 of each other, in float32 for the decoded positions (S5, hence the
+#: errors, the precision step and the normals) and float64 for the rest. In units of each figure:
+#: scene units, mesh diagonals (≥ 1 here), degrees (a unit normal off by 64 eps32 rad), and for
+#: velocity, two positions' differences divided by dt = 1/60.
+PRODUCT_POS = 64 * float(np.finfo(np.float32).eps) * 4.0
+PRODUCT_DEG = np.degrees(2 * 64 * float(np.finfo(np.float32).eps))
+PRODUCT_VEL = 2 * PRODUCT_POS * 60.0
+
+
+def _tolerance(path: str) -> float:
+    key = path.rsplit(".", 1)[-1]
+    if "velocity" in key:
+        return PRODUCT_VEL
+    if "deg" in key:
+        return PRODUCT_DEG
+    return PRODUCT_POS
 
 
 def blob_rig(vertices: int, bones: int = 6, seconds: float = 2.0, meshes: int = 2) -> bytes:
@@ -85,21 +104,25 @@ def _same_figures(a: dict, b: dict, path: str = "") -> None:
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _same_figures(x, y, f"{path}[{i}]")
     elif isinstance(a, float) and "mean" in path.rsplit(".", 1)[-1]:
-        assert math.isclose(a, b, rel_tol=MEAN_REL), (path, a, b)
+        assert math.isclose(a, b, rel_tol=MEAN_REL, abs_tol=_tolerance(path)), (path, a, b)
+    elif isinstance(a, float):
+        assert abs(a - b) <= _tolerance(path), (path, a, b)
     else:
         assert a == b, (path, a, b)
 
 
 def test_one_time_per_chunk_gives_the_figures_of_one_chunk_for_all(tmp_path):
+    """The same figures whatever the chunks, within the products' rounding (PRODUCT_POS); the
+    figures themselves are far larger, so the comparison has teeth."""
     out = _bake(tmp_path, "blob", blob_rig(300, seconds=1.5))
     small = verify(out, budget=1)  # one time per chunk
     whole = verify(out, budget=10**9)  # every time in one chunk
     _same_figures(small.to_dict(), whole.to_dict())
+    assert whole.to_dict()["max_rel_error"] > 5 * PRODUCT_POS
     for cs, cw in zip(small.clips, whole.clips, strict=True):
         for ms, mw in zip(cs.meshes, cw.meshes, strict=True):
             for k in ("per_frame_rel", "per_vertex_rel", "errors_at_worst", "positions_at_worst"):
-                np.testing.assert_array_equal(getattr(ms, k), getattr(mw, k))
-            assert ms.worst_time == mw.worst_time
+                np.testing.assert_allclose(getattr(ms, k), getattr(mw, k), rtol=0, atol=PRODUCT_POS)
 
 
 def _peak_bytes(folder, budget: int) -> int:

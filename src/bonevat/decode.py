@@ -855,7 +855,7 @@ class _BlockCache:
     """The blocks and weight rows of the last few vertex sets skinned (verify skins each mesh many
     times, a chunk of times at a time): recomputed only when the arrays' contents change."""
 
-    def __init__(self, size: int = 8):
+    def __init__(self, size: int = 16):
         self.size = size
         self.entries: list[tuple[tuple, list]] = []
 
@@ -950,3 +950,32 @@ LINEAR_SKINNERS = {
     "vertex": skin_vertex,
 }
 SKINNERS.update(LINEAR_SKINNERS)
+
+
+def skin_matrices_linear(
+    positions: np.ndarray,
+    bones: np.ndarray,
+    weights: np.ndarray,
+    mats: np.ndarray,
+    normals: np.ndarray | None = None,
+    normal_mats: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`skin_matrices` (the reference linear blend skinning) as products: mats (..., B, 4, 4)
+    or (..., B, 3, 4) → positions (..., V, 3) in mats' dtype, equal to skin_matrices within float
+    rounding (the weighted sums run in another order). With normals and normal_mats (..., B, 3, 3)
+    also Σ_k w_k N_k n, (..., V, 3), not normalised."""
+    dt = mats.dtype
+    lead = mats.shape[:-3]
+    m = mats.reshape((-1, *mats.shape[-3:]))
+    shape = (*lead, len(positions), 3)
+    pos = np.empty((len(m), len(positions), 3), dt)
+    nrm = None if normals is None else np.empty_like(pos)
+    if bones.size and (bones.min() < 0 or bones.max() >= m.shape[1]):
+        raise IndexError(f"bone indices must lie in [0, {m.shape[1]})")
+    if len(m) and len(positions):
+        blocks = _BLOCKS.get(positions, normals, bones, weights, dt)
+        _blend_linear(blocks, _affine_table(np.moveaxis(m[..., :3, :], (-2, -1), (0, 1))), 2, pos)
+        if nrm is not None:
+            nm = normal_mats.reshape((-1, *normal_mats.shape[-3:])).astype(dt)
+            _blend_linear(blocks, _affine_table(np.moveaxis(nm, (-2, -1), (0, 1))), 3, nrm)
+    return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))

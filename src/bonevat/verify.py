@@ -30,11 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
-from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
+from bonevat.accuracy import frames_per_chunk
 from bonevat.anim.transforms import inverse_transpose
 from bonevat.bake import rig_vertices
 from bonevat.combine import combine
-from bonevat.decode import SKINNERS, blend, frame_position, keep_influences, skin_matrices, unpack_influences
+from bonevat.decode import (
+    SKINNERS,
+    blend,
+    frame_position,
+    keep_influences,
+    skin_matrices_linear,
+    unpack_influences,
+)
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
@@ -42,6 +49,12 @@ from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
+
+#: Vertex-times measured at once (the largest mesh's vertices × times per chunk): each chunk holds
+#: about a dozen float64 (T, V, 3) arrays (the states, the decoded and previous positions), ~300
+#: bytes per vertex-time, so a chunk works in ~150 MiB whatever the clip length; larger chunks
+#: feed wider products to BLAS (fewer, larger calls).
+VERIFY_BUDGET = 1 << 19
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -219,9 +232,11 @@ def _velocity(figs) -> dict:
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-30)
-    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-30)
-    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+    """Angle in degrees between vectors over a last axis of 3 (zero vectors: 90°)."""
+    ax, ay, az, bx, by, bz = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    na = np.maximum(np.sqrt(ax * ax + ay * ay + az * az), 1e-30)
+    nb = np.maximum(np.sqrt(bx * bx + by * by + bz * bz), 1e-30)
+    return np.degrees(np.arccos(np.clip((ax * bx + ay * by + az * bz) / (na * nb), -1.0, 1.0)))
 
 
 def _normal_matrices(deltas: np.ndarray) -> np.ndarray:
@@ -300,10 +315,26 @@ class _MeshStream:
         )
 
 
-def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32):
-    """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3) and normals."""
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a − b| over a last axis of 3 (np.linalg.norm's result, in fewer passes)."""
+    d = a - b
+    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+
+
+def _chain(
+    mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32, cof=None
+):
+    """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3), the decoded
+    normals, and (with ``cof``, see :func:`_normal_matrices`) the reference normals (T, V, 3).
+
+    The float64 states are products of per-bone matrices (:func:`bonevat.decode.skin_matrices_linear`
+    and the linear skinners): the reference blend Σ w D and the modes' skins evaluated in another
+    order than the per-vertex specification, equal to it within float64 rounding; S5 is the float32
+    decoder, what a GPU computes."""
     skin = SKINNERS[mode]
-    s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+    s0, nref = skin_matrices_linear(
+        mv.positions64, mv.src_bones, mv.src_weights, deltas, None if cof is None else mv.normals64, cof
+    )
     if mode == "vertex":  # the rig's own result, per vertex: no influence or weight step
         v = slice(mv.first, mv.first + len(mv.positions64))
         texels_t, texels_interp64, texels_interp32 = (
@@ -312,19 +343,19 @@ def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_int
         s3, _ = skin(mv.positions64, None, None, None, texels_t)
         s4, _ = skin(mv.positions64, None, None, None, texels_interp64)
         s5, n5 = skin(mv.positions32, mv.normals32, None, None, texels_interp32)
-        return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5
+        return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5, nref
     # a skin of at most 4 influences whose weights sum to 1 keeps them all: the same inputs, so
     # the same result, bit for bit
     same = mv.src_bones.shape == mv.top_bones.shape and (
         np.array_equal(mv.src_bones, mv.top_bones) and np.array_equal(mv.src_weights, mv.top_weights)
     )
-    s1 = s0 if same else skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
+    s1 = s0 if same else skin_matrices_linear(mv.positions64, mv.top_bones, mv.top_weights, deltas)[0]
     w64 = mv.weights32.astype(np.float64)
-    s2 = skin_matrices(mv.positions64, mv.bones, w64, deltas)
+    s2 = skin_matrices_linear(mv.positions64, mv.bones, w64, deltas)[0]
     s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
     s4, _ = skin(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
     s5, n5 = skin(mv.positions32, mv.normals32, mv.bones, mv.weights32, texels_interp32, pivots32)
-    return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5
+    return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5, nref
 
 
 def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pivots64, pivots32):
@@ -339,7 +370,7 @@ def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pi
     if mode == "dqs":
         ref, _ = skin(mv.positions64, None, mv.bones, mv.weights32.astype(np.float64), texels_t, pivots64)
     else:
-        ref = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+        ref = skin_matrices_linear(mv.positions64, mv.src_bones, mv.src_weights, deltas)[0]
     return s5.astype(np.float64), ref
 
 
@@ -386,7 +417,7 @@ def verify(
     source: str | Path | None = None,
     tolerance: float = DEFAULT_TOLERANCE,
     midpoints: bool = True,
-    budget: int = VERTEX_FRAME_BUDGET,
+    budget: int = VERIFY_BUDGET,
     reference: str = "spec",
     crossfade: bool = False,
     influences: int = 4,
@@ -491,21 +522,28 @@ def verify(
                         ),
                     )
                 for mi, mv in enumerate(meshes):
-                    states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
+                    states, n5, nref = _chain(
+                        mode,
+                        mv,
+                        deltas,
+                        texels_t,
+                        interp64,
+                        interp32,
+                        pivots64,
+                        pivots32,
+                        cof if has_normals[mi] else None,
+                    )
                     if roots:  # the in-place skins moved by the root motion, as an engine does
                         states[4], states[5], n5 = roots.add_back(tex, tt, a, b, u, states[4], states[5], n5)
                     if mode == "dqs":
                         # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
                         # (step 3, "bulging") is reported as transform_fit but not held against it
-                        err = np.linalg.norm(states[5] - states[3], axis=-1) + np.linalg.norm(
-                            states[2] - states[0], axis=-1
-                        )
+                        err = _distance(states[5], states[3]) + _distance(states[2], states[0])
                     else:
-                        err = np.linalg.norm(states[5] - states[0], axis=-1)
-                    steps = [np.linalg.norm(states[k + 1] - states[k], axis=-1) for k in range(len(SOURCES))]
+                        err = _distance(states[5], states[0])
+                    steps = [_distance(states[k + 1], states[k]) for k in range(len(SOURCES))]
                     nerr = None
                     if has_normals[mi]:
-                        nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, cof)
                         nerr = _angle_deg(n5.astype(np.float64), nref)
                     streams[mi].add(t0, err, steps, states[5], states[0], nerr)
                     if label == "frames":
@@ -513,10 +551,7 @@ def verify(
                         if roots:  # the decoded skin at t − dt moved by its root motion too
                             _, bake_p, _ = roots.add_back(tex, tp, pa, pb, pu, bake_p, bake_p, None)
                         ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
-                        verr = (
-                            np.linalg.norm((states[5] - bake_p) - (states[ref] - ref_p), axis=-1)
-                            / VELOCITY_DT
-                        )
+                        verr = _distance(states[5] - bake_p, states[ref] - ref_p) / VELOCITY_DT
                         if streams[mi].verr is None:
                             streams[mi].verr = SampleStats(
                                 verr.shape[1] * len(times), divisor=max(streams[mi].diag, 1e-30)
