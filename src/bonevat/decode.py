@@ -804,7 +804,7 @@ SKINNERS.update(FAST_SKINNERS)
 #: vertex) while blocks stay large enough for BLAS to pay.
 BLOCK_BONES = 16
 #: Vertices per block at most (a block's product holds rows × 3 × frames values per kind).
-BLOCK_ROWS = 512
+BLOCK_ROWS = 4096
 
 
 def vertex_blocks(bones: np.ndarray, weights: np.ndarray, cap: int = BLOCK_BONES, rows: int = BLOCK_ROWS):
@@ -890,17 +890,59 @@ def _affine_table(parts: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(parts.transpose(3, 1, 0, 2)).reshape(b, c, r * f)
 
 
-def _blend_linear(blocks, table: np.ndarray, which: int, out: np.ndarray) -> None:
-    """out (F, V, 3) ← every block's product with the table: which 2 is the weight rows of
-    positions, 3 of normals."""
-    f = out.shape[0]
+def _blend_linear(blocks, tables: list[np.ndarray], which: int, outs: list[np.ndarray]) -> None:
+    """outs[k] (F, V, 3) ← every block's product with tables[k] (B, C, 3F), all tables in one
+    product per block: which 2 is the weight rows of positions, 3 of normals. The blocks' vertices
+    are written in block order into contiguous ranges, then put back in vertex order once."""
+    f = outs[0].shape[0]
+    width = 3 * f
+    perm = np.concatenate([blk[0] for blk in blocks]) if blocks else np.zeros(0, dtype=np.int64)
+    ordered = bool(np.all(perm[1:] > perm[:-1]))  # a permutation in order: the identity
+    dest = outs if ordered else [np.empty_like(o) for o in outs]
+    start = 0
     for blk in blocks:
         rows, used, x = blk[0], blk[1], blk[which]
+        n = len(rows)
+        at = slice(start, start + n)
         if not len(used):
-            out[:, rows] = 0.0
+            for o in dest:
+                o[:, at] = 0.0
+            start += n
             continue
-        cols = table[used].reshape(x.shape[1], 3 * f)
-        out[:, rows] = (x @ cols).reshape(len(rows), 3, f).transpose(2, 0, 1)
+        cols = [t[used].reshape(x.shape[1], width) for t in tables]
+        y = x @ (cols[0] if len(cols) == 1 else np.concatenate(cols, axis=1))
+        for k, o in enumerate(dest):
+            o[:, at] = y[:, k * width : (k + 1) * width].reshape(n, 3, f).transpose(2, 0, 1)
+        start += n
+    if not ordered:
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))
+        for o, d in zip(outs, dest, strict=True):
+            np.take(d, inv, axis=1, out=o)
+
+
+def blend_components(
+    positions: np.ndarray,
+    bones: np.ndarray,
+    weights: np.ndarray,
+    comps: list[np.ndarray],
+    normals: np.ndarray | None = None,
+    normal_comps: np.ndarray | None = None,
+) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """Σ_k w_k (A_k v + c_k) for several sets of per-bone matrices at once, in one product per
+    block of vertices: comps [(3, 4, F, B)] component-major (see :func:`affine_components`), all in
+    one dtype → [(F, V, 3)]; with normals and normal_comps (3, 3, F, B), Σ_k w_k N_k n (F, V, 3),
+    not normalised."""
+    dt = comps[0].dtype
+    f = comps[0].shape[2]
+    outs = [np.empty((f, len(positions), 3), dt) for _ in comps]
+    nrm = None if normals is None else np.empty((f, len(positions), 3), dt)
+    if f and len(positions):
+        blocks = _BLOCKS.get(positions, normals, bones, weights, dt)
+        _blend_linear(blocks, [_affine_table(c) for c in comps], 2, outs)
+        if nrm is not None:
+            _blend_linear(blocks, [_affine_table(normal_comps)], 3, [nrm])
+    return outs, nrm
 
 
 def _linear(mode: str):
@@ -918,13 +960,13 @@ def _linear(mode: str):
         if len(tx) and len(positions):
             blocks = _BLOCKS.get(positions, normals, bones, weights, dt)
             comps = affine_components(mode, tx[:, :limit], piv[:limit], dtype=dt)  # (3, 4, F, B)
-            _blend_linear(blocks, _affine_table(comps), 2, pos)
+            _blend_linear(blocks, [_affine_table(comps)], 2, [pos])
             if nrm is not None:
                 if mode == "lbs":  # normals turn by the rotation alone
                     lin = rotation_components(np.moveaxis(tx[:, :limit, 1, :], -1, 0))
                 else:
                     lin = comps[:, :3]
-                _blend_linear(blocks, _affine_table(lin), 3, nrm)
+                _blend_linear(blocks, [_affine_table(lin)], 3, [nrm])
                 x, y, z = nrm[..., 0], nrm[..., 1], nrm[..., 2]
                 length = np.sqrt(x * x + y * y + z * z)  # _unit's, without np.linalg.norm's passes
                 nrm /= np.maximum(length, dt.type(1e-30))[..., None]
@@ -974,8 +1016,8 @@ def skin_matrices_linear(
         raise IndexError(f"bone indices must lie in [0, {m.shape[1]})")
     if len(m) and len(positions):
         blocks = _BLOCKS.get(positions, normals, bones, weights, dt)
-        _blend_linear(blocks, _affine_table(np.moveaxis(m[..., :3, :], (-2, -1), (0, 1))), 2, pos)
+        _blend_linear(blocks, [_affine_table(np.moveaxis(m[..., :3, :], (-2, -1), (0, 1)))], 2, [pos])
         if nrm is not None:
             nm = normal_mats.reshape((-1, *normal_mats.shape[-3:])).astype(dt)
-            _blend_linear(blocks, _affine_table(np.moveaxis(nm, (-2, -1), (0, 1))), 3, nrm)
+            _blend_linear(blocks, [_affine_table(np.moveaxis(nm, (-2, -1), (0, 1)))], 3, [nrm])
     return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))

@@ -36,9 +36,12 @@ from bonevat.bake import rig_vertices
 from bonevat.combine import combine
 from bonevat.decode import (
     SKINNERS,
+    affine_components,
     blend,
+    blend_components,
     frame_position,
     keep_influences,
+    skin_matrices,
     skin_matrices_linear,
     unpack_influences,
 )
@@ -332,10 +335,10 @@ def _chain(
     order than the per-vertex specification, equal to it within float64 rounding; S5 is the float32
     decoder, what a GPU computes."""
     skin = SKINNERS[mode]
-    s0, nref = skin_matrices_linear(
-        mv.positions64, mv.src_bones, mv.src_weights, deltas, None if cof is None else mv.normals64, cof
-    )
     if mode == "vertex":  # the rig's own result, per vertex: no influence or weight step
+        # the reference as the bake's vertex encoder computes it (the same function, the same bits)
+        s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+        nref = None if cof is None else _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, cof)
         v = slice(mv.first, mv.first + len(mv.positions64))
         texels_t, texels_interp64, texels_interp32 = (
             t[..., v, :, :] for t in (texels_t, texels_interp64, texels_interp32)
@@ -344,6 +347,9 @@ def _chain(
         s4, _ = skin(mv.positions64, None, None, None, texels_interp64)
         s5, n5 = skin(mv.positions32, mv.normals32, None, None, texels_interp32)
         return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5, nref
+    s0, nref = skin_matrices_linear(
+        mv.positions64, mv.src_bones, mv.src_weights, deltas, None if cof is None else mv.normals64, cof
+    )
     # a skin of at most 4 influences whose weights sum to 1 keeps them all: the same inputs, so
     # the same result, bit for bit
     same = mv.src_bones.shape == mv.top_bones.shape and (
@@ -351,9 +357,17 @@ def _chain(
     )
     s1 = s0 if same else skin_matrices_linear(mv.positions64, mv.top_bones, mv.top_weights, deltas)[0]
     w64 = mv.weights32.astype(np.float64)
-    s2 = skin_matrices_linear(mv.positions64, mv.bones, w64, deltas)[0]
-    s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
-    s4, _ = skin(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
+    if mode in ("lbs", "matrix"):  # S2, S3 and S4 blend the same weights: one product for the three
+        mats = [
+            np.moveaxis(deltas[..., :3, :], (-2, -1), (0, 1)),
+            affine_components(mode, texels_t, pivots64),
+            affine_components(mode, texels_interp64, pivots64),
+        ]
+        (s2, s3, s4), _ = blend_components(mv.positions64, mv.bones, w64, mats)
+    else:
+        s2 = skin_matrices_linear(mv.positions64, mv.bones, w64, deltas)[0]
+        s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
+        s4, _ = skin(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
     s5, n5 = skin(mv.positions32, mv.normals32, mv.bones, mv.weights32, texels_interp32, pivots32)
     return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5, nref
 
