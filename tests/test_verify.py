@@ -111,7 +111,8 @@ def test_report_writes_html_and_plots(baked_assets, tmp_path, capsys):
     assert code == 0
     names = sorted(p.name for p in (tmp_path / "rep").iterdir())
     assert names == ["error_histogram.png", "error_per_frame.png", "index.html", "worst_frame.png"]
-    assert "PASS" in (tmp_path / "rep" / "index.html").read_text()
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "PASS" in page and "midpoint max (character)" in page
 
 
 @pytest.mark.parametrize("name", ASSET_NAMES)

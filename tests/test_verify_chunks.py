@@ -147,3 +147,31 @@ def test_held_memory_grows_with_bones_times_frames_not_vertices_times_frames(tmp
     added_frames = round(8.0 * 30) - round(2.0 * 30)
     vertex_frames = 2 * vertices * added_frames  # two meshes
     assert grown < 8 * vertex_frames, (grown, 8 * vertex_frames)
+
+
+def test_midpoints_are_reported_against_the_character_diagonal_too(tmp_path, capsys):
+    """Between-frames figures relative to each mesh's diagonal and to the character's (the scene
+    diagonal the bake records): the same errors over another length, in --json and the text."""
+    import json
+
+    from bonevat.cli import main
+    from bonevat.io.bake_reader import read_bake
+
+    out = _bake(tmp_path, "blob", blob_rig(200, seconds=1.0))
+    scene = read_bake(out).meta["accuracy"]["diagonal"]
+    report = verify(out)
+    d = report.to_dict()
+    assert d["scene_diagonal"] == scene
+    mids = []
+    for clip in report.clips:
+        for m in clip.meshes:
+            f = m.midpoints
+            assert f.max_scene_rel == f.max_error / scene and f.p99_scene_rel == f.p99_error / scene
+            assert math.isclose(f.max_rel_error * m.diagonal / scene, f.max_scene_rel, rel_tol=1e-12)
+            mids.append(f.max_scene_rel)
+    assert d["midpoints"]["max_scene_rel"] == max(mids) > 0.0
+    assert main(["verify", str(out), "--json"]) in (0, 1)
+    assert json.loads(capsys.readouterr().out)["clips"][0]["midpoints"]["max_scene_rel"] == max(mids)
+    main(["verify", str(out)])
+    text = capsys.readouterr().out
+    assert f"max {max(mids):.2e}, p99" in text and "of the character's" in text and "mid scene" in text

@@ -106,6 +106,10 @@ class Figures:
     #: velocity error, mesh diagonals per second (sampled frames only; see VELOCITY_DT)
     velocity_max_rel: float | None = None
     velocity_p99_rel: float | None = None
+    #: the largest error and its 99th percentile relative to the character's (scene) diagonal, the
+    #: rest-pose bounding box of every mesh together (None when the bake does not record it)
+    max_scene_rel: float | None = None
+    p99_scene_rel: float | None = None
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items()}
@@ -143,6 +147,7 @@ class ClipReport:
             "normal_max_deg": max(f.normal_max_deg for f in figs),
             "sources": {s: max(f.sources[s] for f in figs) for s in SOURCES},
             **_velocity(figs),
+            **_scene(figs),
         }
 
 
@@ -160,17 +165,23 @@ class VerifyReport:
     crossfade: dict | None = None
     #: influences per vertex the figures skin with (the shaders' BV_INFLUENCES)
     influences: int = 4
+    #: the character's (scene) rest-pose diagonal as the bake recorded it, scene units
+    scene_diagonal: float | None = None
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
         parts = [p for p in parts if p]
         if not parts:
             return {"max_rel_error": 0.0, "p99_rel_error": 0.0}
-        return {
+        out = {
             "max_rel_error": max(p["max_rel_error"] for p in parts),
             "p99_rel_error": max(p["p99_rel_error"] for p in parts),
             "sources": {s: max(p["sources"][s] for p in parts) for s in SOURCES},
         }
+        if all("max_scene_rel" in p for p in parts):
+            out["max_scene_rel"] = max(p["max_scene_rel"] for p in parts)
+            out["p99_scene_rel"] = max(p["p99_scene_rel"] for p in parts)
+        return out
 
     @property
     def passed(self) -> bool:
@@ -187,6 +198,7 @@ class VerifyReport:
             "influences": self.influences,
             "tolerance": self.tolerance,
             "p99_tolerance": self.tolerance * P99_SHARE,
+            "scene_diagonal": self.scene_diagonal,
             "folder": self.folder,
             "source": self.source,
             "max_rel_error": o["max_rel_error"],
@@ -221,6 +233,18 @@ class VerifyReport:
                 for c in self.clips
             ],
         }
+
+
+def _scene(figs) -> dict:
+    """The largest figures of ``figs`` relative to the character's diagonal: {max_scene_rel,
+    p99_scene_rel} or {} when not recorded."""
+    figs = [f for f in figs if f.max_scene_rel is not None]
+    if not figs:
+        return {}
+    return {
+        "max_scene_rel": max(f.max_scene_rel for f in figs),
+        "p99_scene_rel": max(f.p99_scene_rel for f in figs),
+    }
 
 
 def _velocity(figs) -> dict:
@@ -300,8 +324,10 @@ class _MeshStream:
         if self.reference is not None:
             self.reference.append(ref)
 
-    def figures(self) -> Figures:
+    def figures(self, scene_diagonal: float | None = None) -> Figures:
+        """The figures; with the character's diagonal also max and p99 relative to it."""
         e, n = self.err, self.nerr
+        scene = None if not scene_diagonal else float(scene_diagonal)
         return Figures(
             max_error=e.maximum(),
             p99_error=e.percentile(),
@@ -315,6 +341,8 @@ class _MeshStream:
             sources={s: self.steps[s] / max(self.diag, 1e-30) for s in SOURCES},
             velocity_max_rel=self.verr.maximum(scaled=True) if self.verr else None,
             velocity_p99_rel=self.verr.percentile(scaled=True) if self.verr else None,
+            max_scene_rel=None if scene is None else e.maximum() / scene,
+            p99_scene_rel=None if scene is None else e.percentile() / scene,
         )
 
 
@@ -479,7 +507,10 @@ def verify(
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
     chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
-    report = VerifyReport(str(folder), str(src), tolerance, mode=mode, influences=influences)
+    scene_diag = (meta.get("accuracy") or {}).get("diagonal")
+    report = VerifyReport(
+        str(folder), str(src), tolerance, mode=mode, influences=influences, scene_diagonal=scene_diag
+    )
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
     extracted = (meta.get("root_motion") or {}).get("mode") == "extract"
@@ -581,8 +612,8 @@ def verify(
                 MeshReport(
                     name=mv.name,
                     diagonal=mv.diagonal,
-                    frames=fr.figures(),
-                    midpoints=mid.figures() if mid else None,
+                    frames=fr.figures(scene_diag),
+                    midpoints=mid.figures(scene_diag) if mid else None,
                     worst=_worst(mv, fr.per_vertex, fr.vertex_time, fr.times, character.skeleton.names),
                     per_frame_rel=np.concatenate(fr.per_frame) / d,
                     per_vertex_rel=fr.per_vertex / d,
@@ -763,19 +794,28 @@ def report_text(report: VerifyReport) -> str:
         lines[0] += f" with {report.influences} influence{'s' if report.influences > 1 else ''} per vertex"
     head = (
         f"  {'clip':<14} {'mesh':<18} {'max':>9} {'p99':>9} {'mean':>9} {'max rel':>9} {'p99 rel':>9} "
-        f"{'normal°':>8} {'mid max rel':>11}"
+        f"{'normal°':>8} {'mid max rel':>11} {'mid scene':>9}"
     )
     lines.append(head)
     for c in report.clips:
         for m in c.meshes:
             f = m.frames
             mid = f"{m.midpoints.max_rel_error:11.2e}" if m.midpoints else f"{'-':>11}"
+            scene = m.midpoints.max_scene_rel if m.midpoints else None
+            mid += f" {scene:9.2e}" if scene is not None else f" {'-':>9}"
             lines.append(
                 f"  {c.name[:14]:<14} {m.name[:18]:<18} {f.max_error:9.2e} {f.p99_error:9.2e} "
                 f"{f.mean_error:9.2e} {f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} "
                 f"{f.normal_max_deg:8.3f} {mid}"
             )
     src = d["sources"]
+    mids = d["midpoints"]
+    if "max_scene_rel" in mids:
+        lines.append(
+            f"  between frames (midpoints): max {mids['max_rel_error']:.2e}, "
+            f"p99 {mids['p99_rel_error']:.2e} of each mesh's diagonal; max {mids['max_scene_rel']:.2e}, "
+            f"p99 {mids['p99_scene_rel']:.2e} of the character's {report.scene_diagonal:.3g} diagonal"
+        )
     lines.append(
         "  error by source (max, relative, sampled frames): "
         + ", ".join(f"{s} {src[s]:.1e}" for s in SOURCES)

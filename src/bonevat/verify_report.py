@@ -119,15 +119,24 @@ def write_report(report: VerifyReport, out_dir: str | Path, triangles: dict | No
     for c in d["clips"]:
         for m in c["meshes"]:
             mid = m["midpoints"]["max_rel_error"] if m["midpoints"] else float("nan")
+            scene = (m["midpoints"] or {}).get("max_scene_rel")
+            scene = float("nan") if scene is None else scene
             rows.append(
                 f"<tr><td>{html.escape(c['name'])}</td><td>{html.escape(m['name'])}</td>"
                 f"<td>{m['max_rel_error']:.2e}</td><td>{m['p99_rel_error']:.2e}</td>"
-                f"<td>{m['mean_rel_error']:.2e}</td><td>{m['normal_max_deg']:.3f}</td><td>{mid:.2e}</td>"
+                f"<td>{m['mean_rel_error']:.2e}</td><td>{m['normal_max_deg']:.3f}</td><td>{mid:.2e}</td><td>{scene:.2e}</td>"
                 + "".join(f"<td>{m['sources'][s]:.1e}</td>" for s in SOURCES)
                 + "</tr>"
             )
     notes = "".join(f"<li>{html.escape(x)}</li>" for x in explain(report)) or "<li>none</li>"
     verdict = "PASS" if d["pass"] else "FAIL"
+    scene_text = f" {d['scene_diagonal']:.3g}" if d.get("scene_diagonal") else ""
+    mids = d["midpoints"]
+    if "max_scene_rel" in mids:
+        scene_text += (
+            f"; overall max {mids['max_rel_error']:.2e} of the meshes' diagonals, "
+            f"{mids['max_scene_rel']:.2e} of the character's"
+        )
     page = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>bonevat verify: {html.escape(Path(report.folder).name)}</title>
 <style>body{{font:14px system-ui,sans-serif;margin:2em;max-width:1100px}} table{{border-collapse:collapse}}
@@ -136,13 +145,14 @@ td,th{{border:1px solid #ccc;padding:2px 6px;text-align:right}} td:nth-child(-n+
 <h1>bonevat verify — <span class="{verdict}">{verdict}</span></h1>
 <p>Bake <code>{html.escape(report.folder)}</code> against <code>{html.escape(report.source)}</code>.
 Errors are distances between the decoded GPU result and the source rig skinned in float64, relative to
-each mesh's bounding-box diagonal, at every sampled frame (and, in the last column, halfway between
-frames). Tolerance: max ≤ {report.tolerance:.1e}, p99 ≤ {d["p99_tolerance"]:.1e}.</p>
+each mesh's bounding-box diagonal, at every sampled frame (and, in the midpoint columns, halfway between
+frames, relative to the mesh's diagonal and to the character's{scene_text}).
+Tolerance: max ≤ {report.tolerance:.1e}, p99 ≤ {d["p99_tolerance"]:.1e}.</p>
 <p>Overall: max {d["max_rel_error"]:.2e}, p99 {d["p99_rel_error"]:.2e}.</p>
 <h2>Over budget</h2><ul>{notes}</ul>
 <h2>Figures</h2>
 <table><tr><th>clip</th><th>mesh</th><th>max</th><th>p99</th><th>mean</th><th>normal max °</th>
-<th>midpoint max</th>{"".join(f"<th>{s}</th>" for s in SOURCES)}</tr>
+<th>midpoint max</th><th>midpoint max (character)</th>{"".join(f"<th>{s}</th>" for s in SOURCES)}</tr>
 {"".join(rows)}</table>
 <h2>Error per frame</h2><img src="{frames_png}" alt="error per frame">
 <h2>Error histogram</h2><img src="{hist_png}" alt="error histogram">
