@@ -98,7 +98,10 @@ def _scale(mode, pos, b, w, texels, pivots):
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("lead", [(), (19,), (2, 5), (0,)])
 @pytest.mark.parametrize("influences", [4, 1])
-def test_linear_skinners_equal_the_specification_within_the_rounding_bound(mode, dtype, lead, influences):
+def test_linear_skinners_equal_the_specification_within_the_rounding_bound(
+    mode, dtype, lead, influences, monkeypatch
+):
+    monkeypatch.setattr(decode, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
     pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)
     eps = float(np.finfo(dtype).eps)
     scale, rot = _scale(mode, pos, b, w, texels, pivots)
@@ -131,8 +134,18 @@ def _unnormalised_normals(mode, normals, b, w, texels):
     return np.einsum("...ij,...j->...i", m, normals.astype(np.float64))
 
 
-def test_linear_skinners_bound_has_teeth():
+def test_rigs_whose_vertices_share_few_bones_go_to_the_gathers():
+    """Influences drawn at random from 23 bones: the blocks' products would cost more than the
+    gathers, so SKINNERS hands the call to them (bit for bit the specification's numbers)."""
+    pos, nrm, b, w, texels, pivots = _rig("lbs", np.float32, (3,))
+    want = SPEC_SKINNERS["lbs"](pos, nrm, b, w, texels, pivots)
+    got = SKINNERS["lbs"](pos, nrm, b, w, texels, pivots)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def test_linear_skinners_bound_has_teeth(monkeypatch):
     """One bone's translation moved by 1000× the bound's scale in float32 is caught."""
+    monkeypatch.setattr(decode, "LINEAR_DENSITY_LIMIT", np.inf)
     pos, _nrm, b, w, texels, pivots = _rig("lbs", np.float32, (3,))
     eps = float(np.finfo(np.float32).eps)
     scale, _ = _scale("lbs", pos, b, w, texels, pivots)

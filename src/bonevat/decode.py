@@ -945,6 +945,12 @@ def blend_components(
     return outs, nrm
 
 
+#: The linear skinners' products cost Σ over blocks of vertices × bones used, the gathers vertices ×
+#: influences: past this ratio (vertices that share few bones, e.g. influences drawn at random from
+#: a large skeleton) SKINNERS hands the call to the fast gathers, which then do less work.
+LINEAR_DENSITY_LIMIT = 4.5
+
+
 def _linear(mode: str):
     def skin(positions, normals, bones, weights, texels, pivots):
         dt = texels.dtype
@@ -959,6 +965,9 @@ def _linear(mode: str):
         nrm = None if normals is None else np.empty_like(pos)
         if len(tx) and len(positions):
             blocks = _BLOCKS.get(positions, normals, bones, weights, dt)
+            dense = sum(len(blk[0]) * len(blk[1]) for blk in blocks) / max(bones.size, 1)
+            if dense > LINEAR_DENSITY_LIMIT:  # vertices share few bones: the gathers do less work
+                return FAST_SKINNERS[mode](positions, normals, bones, weights, texels, pivots)
             comps = affine_components(mode, tx[:, :limit], piv[:limit], dtype=dt)  # (3, 4, F, B)
             _blend_linear(blocks, [_affine_table(comps)], 2, [pos])
             if nrm is not None:
