@@ -154,15 +154,18 @@ def document(args, command: str, rows: list[Row], glb_mib: float, total_s: float
     parts += [
         "## How to read it",
         "",
-        "Bake and verify skin every vertex at every frame (verify also at every midpoint between "
-        "frames), a chunk of frames at a time: `bonevat.accuracy.frames_per_chunk` gives each chunk "
-        "at most `VERTEX_FRAME_BUDGET` vertices × frames (one frame at least), and every reported "
-        "figure is reduced as the chunks go (`bonevat.streaming.SampleStats`: running maxima, sums, "
-        "and for the exact 99th percentile the largest 1% of the samples). What stays grows with "
-        "the vertices (per-vertex worst errors, the mesh) plus bones × frames (the sampled deltas, "
+        "Bake and verify measure every vertex at every frame (verify also at every midpoint between "
+        "frames), a chunk of frames at a time, and every reported figure is reduced as the chunks go "
+        "(`bonevat.streaming.SampleStats`: running maxima, sums, and for the exact 99th percentile "
+        "the largest 1% of the samples). The bake's accuracy pass (`bonevat.accuracy.clip_errors`, "
+        "for lbs and matrix) multiplies blocks of vertices' weight rows with per-bone-frame matrix "
+        "differences, at most `VERTEX_FRAME_BUDGET` vertices of a block × frames at once; verify "
+        "skins chunks of `bonevat.verify.VERIFY_BUDGET` vertices × times (about a dozen float64 "
+        "arrays of that size at once: ~150 MiB). What stays grows with the vertices (per-vertex "
+        "worst errors, the mesh, the cached weight rows) plus bones × frames (the sampled deltas, "
         "the texels, the texture); the only vertices × frames term is that 1% store, 8 bytes per "
         "kept sample, for the error and the normal error of the times being measured. The peak is "
-        "then a constant (Python, numpy, the source file and the chunk's skinning temporaries) plus "
+        "then a constant (Python, numpy, the source file and the chunk's temporaries) plus "
         "a slope in the frames, which the growth line above measures.",
         "",
         "`--mode vertex` is the exception by design: its texture holds every vertex at every frame, "
