@@ -853,11 +853,14 @@ def weight_rows(
 
 class _BlockCache:
     """The blocks and weight rows of the last few vertex sets skinned (verify skins each mesh many
-    times, a chunk of times at a time): recomputed only when the arrays' contents change."""
+    times, a chunk of times at a time): recomputed only when the arrays' contents change. At most
+    ``size`` entries and ``max_bytes`` of arrays (the newest entry always stays). The entry list is
+    replaced, never changed in place, so threads may share it: a race only builds an entry twice."""
 
-    def __init__(self, size: int = 16):
+    def __init__(self, size: int = 16, max_bytes: int = 256 << 20):
         self.size = size
-        self.entries: list[tuple[tuple, list]] = []
+        self.max_bytes = max_bytes  # the newest entry stays whatever its size
+        self.entries: list[tuple[tuple, np.dtype, list]] = []
 
     def get(self, positions, normals, bones, weights, dtype) -> list:
         key = (positions, normals, bones, weights)
@@ -876,7 +879,14 @@ class _BlockCache:
             xn = None if nrm is None else weight_rows(nrm[rows], bones[rows], weights[rows], used, False)
             blocks.append((rows, used, x, xn))
         copies = tuple(None if a is None else np.array(a, copy=True) for a in key)
-        self.entries = [(copies, dtype, blocks), *self.entries][: self.size]
+        kept, total = [], 0
+        for entry in [(copies, dtype, blocks), *self.entries][: self.size]:
+            total += sum(a.nbytes for a in entry[0] if a is not None)
+            total += sum(x.nbytes + (0 if xn is None else xn.nbytes) for _, _, x, xn in entry[2])
+            if kept and total > self.max_bytes:
+                break
+            kept.append(entry)
+        self.entries = kept
         return blocks
 
 
