@@ -161,7 +161,7 @@ def document(args, command: str, rows: list[Row], glb_mib: float, total_s: float
         "for lbs and matrix) multiplies blocks of vertices' weight rows with per-bone-frame matrix "
         "differences, at most `VERTEX_FRAME_BUDGET` vertices of a block × frames at once; verify "
         "skins chunks of `bonevat.verify.VERIFY_BUDGET` vertices × times (about a dozen float64 "
-        "arrays of that size at once: ~150 MiB). What stays grows with the vertices (per-vertex "
+        "arrays of that size at once: ~200–250 MiB). What stays grows with the vertices (per-vertex "
         "worst errors, the mesh, the cached weight rows) plus bones × frames (the sampled deltas, "
         "the texels, the texture); the only vertices × frames term is that 1% store, 8 bytes per "
         "kept sample, for the error and the normal error of the times being measured. The peak is "

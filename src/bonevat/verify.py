@@ -54,9 +54,9 @@ from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
 
 #: Vertex-times measured at once (the largest mesh's vertices × times per chunk): each chunk holds
-#: about a dozen float64 (T, V, 3) arrays (the states, the decoded and previous positions), ~300
-#: bytes per vertex-time, so a chunk works in ~150 MiB whatever the clip length; larger chunks
-#: feed wider products to BLAS (fewer, larger calls).
+#: a dozen or more float64 (T, V, 3) arrays (the states, the decoded and previous positions, their
+#: differences), ~400 bytes per vertex-time, so a chunk works in ~200–250 MiB whatever the clip
+#: length (docs/memory-scaling.md); larger chunks feed wider products to BLAS.
 VERIFY_BUDGET = 1 << 19
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
