@@ -190,7 +190,7 @@ def side_by_side(against: str, rounds: int, write: Path | None, quick: bool) -> 
         "(now), interleaved round by round (`bench/_baseline.py`), medians; the ratio is the speed-up."
     )
     lines += ["", *machine_info(), ""]
-    lines += ["| measurement | quantity | before | now | before / now |", "|---|---|---:|---:|---:|"]
+    lines += ["| measurement | quantity | before | now | speed-up |", "|---|---|---:|---:|---:|"]
 
     def row(label, key, unit, faster_is_larger):
         b, a = results[label][before][key], results[label][now][key]
