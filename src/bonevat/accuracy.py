@@ -5,8 +5,14 @@ Skins of the same encoded vertices at every sampled frame, split by cause:
 * exact: float64 matrices D_j with the stored (quantised) weights;
 * fit: the mode's texels in float64 (what the mode cannot hold, e.g. shear for translation +
   quaternion);
-* stored: the texels rounded to each candidate texture format and decoded in float32 (precision
-  drift), one skin per candidate, so ``--precision auto`` measures float16 and float32 in one pass.
+* stored: the texels rounded to each candidate texture format (precision drift), every candidate
+  in the same pass, so ``--precision auto`` measures float16 and float32 at once. For lbs and
+  matrix this is the rounding of the texels and pivots propagated exactly through the skin (the
+  float32 arithmetic a GPU adds, ~1e-7 of the coordinates, is verify's to measure); dqs and the
+  vertex mode decode each candidate in float32 per vertex.
+
+lbs and matrix are measured as products of per-bone matrix differences (:func:`linear_clip_errors`),
+the other modes by skinning every vertex at every frame (:func:`clip_errors_per_vertex`).
 """
 
 from __future__ import annotations
@@ -53,7 +59,11 @@ class VertexSet:
 
 @dataclass
 class ClipError:
-    """Per-vertex worst error over a clip's frames, scene units. (V,) float64 each."""
+    """Per-vertex worst error over a clip's frames, scene units. (V,) float64 each.
+
+    fit: the mode's texels against the exact deltas; stored: the candidate precision's texels
+    against the unrounded ones (see the module's head for what each mode's figure includes);
+    bounds_min / bounds_max : (M, 3) per mesh, of the positions the candidate decodes."""
 
     fit: np.ndarray
     stored: np.ndarray
