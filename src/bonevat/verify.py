@@ -30,11 +30,21 @@ from pathlib import Path
 
 import numpy as np
 
-from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
+from bonevat.accuracy import frames_per_chunk
 from bonevat.anim.transforms import inverse_transpose
 from bonevat.bake import rig_vertices
 from bonevat.combine import combine
-from bonevat.decode import SKINNERS, blend, frame_position, keep_influences, skin_matrices, unpack_influences
+from bonevat.decode import (
+    SKINNERS,
+    affine_components,
+    blend,
+    blend_components,
+    frame_position,
+    keep_influences,
+    skin_matrices,
+    skin_matrices_linear,
+    unpack_influences,
+)
 from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
@@ -42,6 +52,12 @@ from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
+
+#: Vertex-times measured at once (the largest mesh's vertices × times per chunk): each chunk holds
+#: a dozen or more float64 (T, V, 3) arrays (the states, the decoded and previous positions, their
+#: differences), ~400 bytes per vertex-time, so a chunk works in ~200–250 MiB whatever the clip
+#: length (docs/memory-scaling.md); larger chunks feed wider products to BLAS.
+VERIFY_BUDGET = 1 << 19
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -90,6 +106,10 @@ class Figures:
     #: velocity error, mesh diagonals per second (sampled frames only; see VELOCITY_DT)
     velocity_max_rel: float | None = None
     velocity_p99_rel: float | None = None
+    #: the largest error and its 99th percentile relative to the character's (scene) diagonal, the
+    #: rest-pose bounding box of every mesh together (None when the bake does not record it)
+    max_scene_rel: float | None = None
+    p99_scene_rel: float | None = None
 
     def to_dict(self) -> dict:
         return {k: v for k, v in self.__dict__.items()}
@@ -127,6 +147,7 @@ class ClipReport:
             "normal_max_deg": max(f.normal_max_deg for f in figs),
             "sources": {s: max(f.sources[s] for f in figs) for s in SOURCES},
             **_velocity(figs),
+            **_scene(figs),
         }
 
 
@@ -144,17 +165,23 @@ class VerifyReport:
     crossfade: dict | None = None
     #: influences per vertex the figures skin with (the shaders' BV_INFLUENCES)
     influences: int = 4
+    #: the character's (scene) rest-pose diagonal as the bake recorded it, scene units
+    scene_diagonal: float | None = None
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
         parts = [p for p in parts if p]
         if not parts:
             return {"max_rel_error": 0.0, "p99_rel_error": 0.0}
-        return {
+        out = {
             "max_rel_error": max(p["max_rel_error"] for p in parts),
             "p99_rel_error": max(p["p99_rel_error"] for p in parts),
             "sources": {s: max(p["sources"][s] for p in parts) for s in SOURCES},
         }
+        if all("max_scene_rel" in p for p in parts):
+            out["max_scene_rel"] = max(p["max_scene_rel"] for p in parts)
+            out["p99_scene_rel"] = max(p["p99_scene_rel"] for p in parts)
+        return out
 
     @property
     def passed(self) -> bool:
@@ -171,6 +198,7 @@ class VerifyReport:
             "influences": self.influences,
             "tolerance": self.tolerance,
             "p99_tolerance": self.tolerance * P99_SHARE,
+            "scene_diagonal": self.scene_diagonal,
             "folder": self.folder,
             "source": self.source,
             "max_rel_error": o["max_rel_error"],
@@ -207,6 +235,18 @@ class VerifyReport:
         }
 
 
+def _scene(figs) -> dict:
+    """The largest figures of ``figs`` relative to the character's diagonal: {max_scene_rel,
+    p99_scene_rel} or {} when not recorded."""
+    figs = [f for f in figs if f.max_scene_rel is not None]
+    if not figs:
+        return {}
+    return {
+        "max_scene_rel": max(f.max_scene_rel for f in figs),
+        "p99_scene_rel": max(f.p99_scene_rel for f in figs),
+    }
+
+
 def _velocity(figs) -> dict:
     """The largest velocity figures of ``figs``: {velocity_max_rel, velocity_p99_rel} or {}."""
     figs = [f for f in figs if f.velocity_max_rel is not None]
@@ -219,9 +259,11 @@ def _velocity(figs) -> dict:
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-30)
-    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-30)
-    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+    """Angle in degrees between vectors over a last axis of 3 (zero vectors: 90°)."""
+    ax, ay, az, bx, by, bz = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    na = np.maximum(np.sqrt(ax * ax + ay * ay + az * az), 1e-30)
+    nb = np.maximum(np.sqrt(bx * bx + by * by + bz * bz), 1e-30)
+    return np.degrees(np.arccos(np.clip((ax * bx + ay * by + az * bz) / (na * nb), -1.0, 1.0)))
 
 
 def _normal_matrices(deltas: np.ndarray) -> np.ndarray:
@@ -282,8 +324,10 @@ class _MeshStream:
         if self.reference is not None:
             self.reference.append(ref)
 
-    def figures(self) -> Figures:
+    def figures(self, scene_diagonal: float | None = None) -> Figures:
+        """The figures; with the character's diagonal also max and p99 relative to it."""
         e, n = self.err, self.nerr
+        scene = None if not scene_diagonal else float(scene_diagonal)
         return Figures(
             max_error=e.maximum(),
             p99_error=e.percentile(),
@@ -297,14 +341,32 @@ class _MeshStream:
             sources={s: self.steps[s] / max(self.diag, 1e-30) for s in SOURCES},
             velocity_max_rel=self.verr.maximum(scaled=True) if self.verr else None,
             velocity_p99_rel=self.verr.percentile(scaled=True) if self.verr else None,
+            max_scene_rel=None if scene is None else e.maximum() / scene,
+            p99_scene_rel=None if scene is None else e.percentile() / scene,
         )
 
 
-def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32):
-    """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3) and normals."""
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a − b| over a last axis of 3 (np.linalg.norm's result, in fewer passes)."""
+    d = a - b
+    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+
+
+def _chain(
+    mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_interp32, pivots64, pivots32, cof=None
+):
+    """Positions of the six states S0..S5 for times (T, ...) → list of (T, V, 3), the decoded
+    normals, and (with ``cof``, see :func:`_normal_matrices`) the reference normals (T, V, 3).
+
+    The float64 states are products of per-bone matrices (:func:`bonevat.decode.skin_matrices_linear`
+    and the linear skinners): the reference blend Σ w D and the modes' skins evaluated in another
+    order than the per-vertex specification, equal to it within float64 rounding; S5 is the float32
+    decoder, what a GPU computes."""
     skin = SKINNERS[mode]
-    s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
     if mode == "vertex":  # the rig's own result, per vertex: no influence or weight step
+        # the reference as the bake's vertex encoder computes it (the same function, the same bits)
+        s0 = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+        nref = None if cof is None else _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, cof)
         v = slice(mv.first, mv.first + len(mv.positions64))
         texels_t, texels_interp64, texels_interp32 = (
             t[..., v, :, :] for t in (texels_t, texels_interp64, texels_interp32)
@@ -312,19 +374,30 @@ def _chain(mode, mv: MeshVertices, deltas, texels_t, texels_interp64, texels_int
         s3, _ = skin(mv.positions64, None, None, None, texels_t)
         s4, _ = skin(mv.positions64, None, None, None, texels_interp64)
         s5, n5 = skin(mv.positions32, mv.normals32, None, None, texels_interp32)
-        return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5
+        return [s0, s0, s0, s3, s4, s5.astype(np.float64)], n5, nref
+    s0, nref = skin_matrices_linear(
+        mv.positions64, mv.src_bones, mv.src_weights, deltas, None if cof is None else mv.normals64, cof
+    )
     # a skin of at most 4 influences whose weights sum to 1 keeps them all: the same inputs, so
     # the same result, bit for bit
     same = mv.src_bones.shape == mv.top_bones.shape and (
         np.array_equal(mv.src_bones, mv.top_bones) and np.array_equal(mv.src_weights, mv.top_weights)
     )
-    s1 = s0 if same else skin_matrices(mv.positions64, mv.top_bones, mv.top_weights, deltas)
+    s1 = s0 if same else skin_matrices_linear(mv.positions64, mv.top_bones, mv.top_weights, deltas)[0]
     w64 = mv.weights32.astype(np.float64)
-    s2 = skin_matrices(mv.positions64, mv.bones, w64, deltas)
-    s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
-    s4, _ = skin(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
+    if mode in ("lbs", "matrix"):  # S2, S3 and S4 blend the same weights: one product for the three
+        mats = [
+            np.moveaxis(deltas[..., :3, :], (-2, -1), (0, 1)),
+            affine_components(mode, texels_t, pivots64),
+            affine_components(mode, texels_interp64, pivots64),
+        ]
+        (s2, s3, s4), _ = blend_components(mv.positions64, mv.bones, w64, mats)
+    else:
+        s2 = skin_matrices_linear(mv.positions64, mv.bones, w64, deltas)[0]
+        s3, _ = skin(mv.positions64, None, mv.bones, w64, texels_t, pivots64)
+        s4, _ = skin(mv.positions64, None, mv.bones, w64, texels_interp64, pivots64)
     s5, n5 = skin(mv.positions32, mv.normals32, mv.bones, mv.weights32, texels_interp32, pivots32)
-    return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5
+    return [s0, s1, s2, s3, s4, s5.astype(np.float64)], n5, nref
 
 
 def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pivots64, pivots32):
@@ -339,7 +412,7 @@ def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pi
     if mode == "dqs":
         ref, _ = skin(mv.positions64, None, mv.bones, mv.weights32.astype(np.float64), texels_t, pivots64)
     else:
-        ref = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
+        ref = skin_matrices_linear(mv.positions64, mv.src_bones, mv.src_weights, deltas)[0]
     return s5.astype(np.float64), ref
 
 
@@ -386,7 +459,7 @@ def verify(
     source: str | Path | None = None,
     tolerance: float = DEFAULT_TOLERANCE,
     midpoints: bool = True,
-    budget: int = VERTEX_FRAME_BUDGET,
+    budget: int = VERIFY_BUDGET,
     reference: str = "spec",
     crossfade: bool = False,
     influences: int = 4,
@@ -434,7 +507,10 @@ def verify(
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
     chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
-    report = VerifyReport(str(folder), str(src), tolerance, mode=mode, influences=influences)
+    scene_diag = (meta.get("accuracy") or {}).get("diagonal")
+    report = VerifyReport(
+        str(folder), str(src), tolerance, mode=mode, influences=influences, scene_diagonal=scene_diag
+    )
     by_name = {c.name: c for c in scene.clips}
     spec_frames: list = []
     extracted = (meta.get("root_motion") or {}).get("mode") == "extract"
@@ -491,21 +567,28 @@ def verify(
                         ),
                     )
                 for mi, mv in enumerate(meshes):
-                    states, n5 = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32)
+                    states, n5, nref = _chain(
+                        mode,
+                        mv,
+                        deltas,
+                        texels_t,
+                        interp64,
+                        interp32,
+                        pivots64,
+                        pivots32,
+                        cof if has_normals[mi] else None,
+                    )
                     if roots:  # the in-place skins moved by the root motion, as an engine does
                         states[4], states[5], n5 = roots.add_back(tex, tt, a, b, u, states[4], states[5], n5)
                     if mode == "dqs":
                         # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
                         # (step 3, "bulging") is reported as transform_fit but not held against it
-                        err = np.linalg.norm(states[5] - states[3], axis=-1) + np.linalg.norm(
-                            states[2] - states[0], axis=-1
-                        )
+                        err = _distance(states[5], states[3]) + _distance(states[2], states[0])
                     else:
-                        err = np.linalg.norm(states[5] - states[0], axis=-1)
-                    steps = [np.linalg.norm(states[k + 1] - states[k], axis=-1) for k in range(len(SOURCES))]
+                        err = _distance(states[5], states[0])
+                    steps = [_distance(states[k + 1], states[k]) for k in range(len(SOURCES))]
                     nerr = None
                     if has_normals[mi]:
-                        nref = _reference_normals(mv.normals64, mv.src_bones, mv.src_weights, cof)
                         nerr = _angle_deg(n5.astype(np.float64), nref)
                     streams[mi].add(t0, err, steps, states[5], states[0], nerr)
                     if label == "frames":
@@ -513,10 +596,7 @@ def verify(
                         if roots:  # the decoded skin at t − dt moved by its root motion too
                             _, bake_p, _ = roots.add_back(tex, tp, pa, pb, pu, bake_p, bake_p, None)
                         ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
-                        verr = (
-                            np.linalg.norm((states[5] - bake_p) - (states[ref] - ref_p), axis=-1)
-                            / VELOCITY_DT
-                        )
+                        verr = _distance(states[5] - bake_p, states[ref] - ref_p) / VELOCITY_DT
                         if streams[mi].verr is None:
                             streams[mi].verr = SampleStats(
                                 verr.shape[1] * len(times), divisor=max(streams[mi].diag, 1e-30)
@@ -532,8 +612,8 @@ def verify(
                 MeshReport(
                     name=mv.name,
                     diagonal=mv.diagonal,
-                    frames=fr.figures(),
-                    midpoints=mid.figures() if mid else None,
+                    frames=fr.figures(scene_diag),
+                    midpoints=mid.figures(scene_diag) if mid else None,
                     worst=_worst(mv, fr.per_vertex, fr.vertex_time, fr.times, character.skeleton.names),
                     per_frame_rel=np.concatenate(fr.per_frame) / d,
                     per_vertex_rel=fr.per_vertex / d,
@@ -714,19 +794,28 @@ def report_text(report: VerifyReport) -> str:
         lines[0] += f" with {report.influences} influence{'s' if report.influences > 1 else ''} per vertex"
     head = (
         f"  {'clip':<14} {'mesh':<18} {'max':>9} {'p99':>9} {'mean':>9} {'max rel':>9} {'p99 rel':>9} "
-        f"{'normal°':>8} {'mid max rel':>11}"
+        f"{'normal°':>8} {'mid max rel':>11} {'mid scene':>9}"
     )
     lines.append(head)
     for c in report.clips:
         for m in c.meshes:
             f = m.frames
             mid = f"{m.midpoints.max_rel_error:11.2e}" if m.midpoints else f"{'-':>11}"
+            scene = m.midpoints.max_scene_rel if m.midpoints else None
+            mid += f" {scene:9.2e}" if scene is not None else f" {'-':>9}"
             lines.append(
                 f"  {c.name[:14]:<14} {m.name[:18]:<18} {f.max_error:9.2e} {f.p99_error:9.2e} "
                 f"{f.mean_error:9.2e} {f.max_rel_error:9.2e} {f.p99_rel_error:9.2e} "
                 f"{f.normal_max_deg:8.3f} {mid}"
             )
     src = d["sources"]
+    mids = d["midpoints"]
+    if "max_scene_rel" in mids:
+        lines.append(
+            f"  between frames (midpoints): max {mids['max_rel_error']:.2e}, "
+            f"p99 {mids['p99_rel_error']:.2e} of each mesh's diagonal; max {mids['max_scene_rel']:.2e}, "
+            f"p99 {mids['p99_scene_rel']:.2e} of the character's {report.scene_diagonal:.3g} diagonal"
+        )
     lines.append(
         "  error by source (max, relative, sampled frames): "
         + ", ".join(f"{s} {src[s]:.1e}" for s in SOURCES)
