@@ -29,9 +29,9 @@ from bonevat.model import Channel, Clip
 from bonevat.stages.grids import (
     MAX_RATE,
     UNEVEN_BASE_RATE,
-    bone_affines,
     key_rate,
     linear_skin_norms,
+    mode_affines,
 )
 from bonevat.tolerances import DEFAULT, FLOAT_EPS
 
@@ -153,10 +153,12 @@ def test_uneven_keys_use_the_fallback_base_rate(tmp_path):
     assert clip.grid.how == "uneven" and clip.grid.base_rate == UNEVEN_BASE_RATE and clip.grid.multiple == 1
 
 
-@pytest.mark.parametrize("mode", ["lbs", "matrix"])
+@pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
 def test_the_linear_measure_is_the_difference_of_two_spec_skins(mode):
-    """linear_skin_norms on bone_affines differences = |skin_a − skin_b| from the decoder spec, to
-    float64 rounding: lbs and matrix skins are linear in the bones' transforms."""
+    """linear_skin_norms on mode_affines differences = |skin_a − skin_b| from the decoder spec, to
+    float64 rounding: lbs and matrix skins are linear in the bones' transforms; a dqs vertex of one
+    influence moves by its bone's rigid motion alone (several blend their dual quaternions, which
+    the measure approximates by blending the motions)."""
     rng = np.random.default_rng(3)
     bones, frames, v = 6, 5, 40
     deltas = np.repeat(np.eye(4)[None, None], frames, 0).repeat(bones, 1)
@@ -164,16 +166,16 @@ def test_the_linear_measure_is_the_difference_of_two_spec_skins(mode):
         for j in range(bones):
             q = rng.normal(size=4)
             q /= np.linalg.norm(q)
-            deltas[f, j, :3, :3] = quat_to_matrix(q) * (1.0 + 0.1 * rng.random())
+            scale = 1.0 if mode == "dqs" else 1.0 + 0.1 * rng.random()  # dqs holds rigid motion
+            deltas[f, j, :3, :3] = quat_to_matrix(q) * scale
             deltas[f, j, :3, 3] = rng.normal(size=3)
     pivots = rng.normal(size=(bones, 3))
     tx, _ = ENCODERS[mode](deltas, pivots)
-    w = rng.random((v, 4))
-    vs = VertexSet(
-        rng.normal(size=(v, 3)), rng.integers(0, bones, (v, 4)), w / w.sum(1, keepdims=True), np.zeros(v, int)
-    )
+    w = rng.random((v, 4)) if mode != "dqs" else np.tile([1.0, 0.0, 0.0, 0.0], (v, 1))
+    w /= w.sum(1, keepdims=True)
+    vs = VertexSet(rng.normal(size=(v, 3)), rng.integers(0, bones, (v, 4)), w, np.zeros(v, int))
     a, b = tx[:-1], tx[1:]
-    got = linear_skin_norms(vs, bone_affines(mode, a, pivots) - bone_affines(mode, b, pivots))
+    got = linear_skin_norms(vs, mode_affines(mode, a, pivots) - mode_affines(mode, b, pivots))
     skin = SPEC_SKINNERS[mode]
     pa, _ = skin(vs.positions, None, vs.bones, vs.weights, a, pivots)
     pb, _ = skin(vs.positions, None, vs.bones, vs.weights, b, pivots)

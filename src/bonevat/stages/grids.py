@@ -34,7 +34,7 @@ import numpy as np
 from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
 from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
-from bonevat.decode import blend
+from bonevat.decode import blend, bone_affines
 from bonevat.encode.bones import ENCODERS
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -200,35 +200,24 @@ def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.nda
         mid = blend(mode, texels[0:-1:2], texels[2::2], 0.5)[..., 0, :3]
         return np.linalg.norm(mid - texels[1::2, :, 0, :3], axis=-1).max(axis=0)
     texels, _ = ENCODERS[mode](deltas, sk.pivots)
-    blended = bone_affines(mode, blend(mode, texels[0:-1:2], texels[2::2], 0.5), sk.pivots)
-    exact = bone_affines(mode, texels[1::2], sk.pivots)
+    blended = mode_affines(mode, blend(mode, texels[0:-1:2], texels[2::2], 0.5), sk.pivots)
+    exact = mode_affines(mode, texels[1::2], sk.pivots)
     return linear_skin_norms(probe, blended - exact)
 
 
-def bone_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
-    """(F, B, 3, 4) float64: each bone's transform as its texels decode, acting on (x, y, z, 1).
-
-    lbs: s·R(q̂) about the pivot plus the pivot's motion; matrix: [A | D(p) − p] about the pivot;
-    dqs: the rigid motion of the unit dual quaternion (each bone alone: the per-vertex blend of
-    several bones' dual quaternions is a rigid motion close to their linear blend).
+def mode_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """(F, B, 3, 4) float64: each bone's transform as its texels decode, acting on (x, y, z, 1):
+    :func:`bonevat.decode.bone_affines` for lbs and matrix; for dqs the rigid motion of each bone's
+    unit dual quaternion alone (the per-vertex blend of several bones' dual quaternions is a rigid
+    motion close to their linear blend, so this measures each bone's interpolation, not the blend's).
     """
-    f, b = texels.shape[:2]
-    out = np.zeros((f, b, 3, 4))
-    if mode == "matrix":
-        a = texels[..., :3]
-        out[..., :3] = a
-        out[..., 3] = pivots + texels[..., 3] - np.einsum("fbij,bj->fbi", a, pivots)
-        return out
-    if mode == "lbs":
-        q = texels[..., 1, :]
-        a = texels[..., 0, 3, None, None] * quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
-        out[..., :3] = a
-        out[..., 3] = pivots + texels[..., 0, :3] - np.einsum("fbij,bj->fbi", a, pivots)
-        return out
+    if mode != "dqs":
+        return bone_affines(mode, texels, pivots)
     real, dual = texels[..., 0, :], texels[..., 1, :]
     norm = np.linalg.norm(real, axis=-1, keepdims=True)
     real, dual = real / norm, dual / norm
     rv, rw, dv, dw = real[..., :3], real[..., 3:], dual[..., :3], dual[..., 3:]
+    out = np.zeros((*texels.shape[:-2], 3, 4))
     out[..., :3] = quat_to_matrix(real)
     out[..., 3] = 2.0 * (rw * dv - dw * rv + np.cross(rv, dv))
     return out
