@@ -34,6 +34,7 @@ from bonevat.stages.grids import (
     mode_affines,
 )
 from bonevat.tolerances import DEFAULT, FLOAT_EPS
+from bonevat.verify import report_text, verify
 
 KEYS_PER_SECOND = 24
 LENGTH = 2.0
@@ -200,3 +201,6 @@ def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
         2 if meta["precision"] == "half" else 4
     )
     assert f"×{s['multiple']}" in text and "rate: keys at 24/s" in text
+    report = verify(out, midpoints=False)
+    assert report.to_dict()["clips"][0]["sampling"] == s
+    assert f"{clip['frames']} frames at" in report_text(report) and s["reason"] in report_text(report)

@@ -134,6 +134,9 @@ class ClipReport:
     name: str
     frames: int
     meshes: list[MeshReport]
+    #: the clip's frame rate and how the bake chose it (bonevat.json ``clips[].sampling``)
+    rate: float = 0.0
+    sampling: dict | None = None
 
     def combined(self, which: str) -> dict:
         figs = [getattr(m, which) for m in self.meshes if getattr(m, which) is not None]
@@ -217,6 +220,8 @@ class VerifyReport:
                 {
                     "name": c.name,
                     "frames": c.frames,
+                    "rate": c.rate,
+                    "sampling": c.sampling,
                     **c.combined("frames"),
                     "midpoints": c.combined("midpoints"),
                     "meshes": [
@@ -622,7 +627,7 @@ def verify(
                     positions_at_worst=fr.positions_at_worst,
                 )
             )
-        report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports))
+        report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports, rows.rate, cm.get("sampling")))
         if reference in ("blender", "usd"):
             spec_frames.append((clip, t_frames, [np.concatenate(r.reference) for r in results["frames"]]))
     if reference == "blender":
@@ -786,6 +791,17 @@ def explain(report: VerifyReport) -> list[str]:
     return lines
 
 
+def rate_lines(report: VerifyReport) -> list[str]:
+    """Each clip's frame rate, why the bake chose it and what its frames cost."""
+    lines = ["  frame rates:"]
+    for c in report.clips:
+        s = c.sampling or {}
+        why = s.get("reason") or ("--fps" if s.get("how") == "forced" else "")
+        cost = f", {s['bytes']:,} bytes" if "bytes" in s else ""
+        lines.append(f"    {c.name[:20]:<20} {c.frames:>5} frames at {c.rate:7.2f} fps{cost}  {why}".rstrip())
+    return lines
+
+
 def report_text(report: VerifyReport) -> str:
     """The terminal table of ``bonevat verify``."""
     d = report.to_dict()
@@ -816,6 +832,7 @@ def report_text(report: VerifyReport) -> str:
             f"p99 {mids['p99_rel_error']:.2e} of each mesh's diagonal; max {mids['max_scene_rel']:.2e}, "
             f"p99 {mids['p99_scene_rel']:.2e} of the character's {report.scene_diagonal:.3g} diagonal"
         )
+    lines += rate_lines(report)
     lines.append(
         "  error by source (max, relative, sampled frames): "
         + ", ".join(f"{s} {src[s]:.1e}" for s in SOURCES)
