@@ -373,7 +373,8 @@ def document(
     parts = [
         "# Bake benchmarks",
         "",
-        "Wall time of `bonevat.bake.bake(path, BakeOptions())` (default options: mode `lbs`, 30 fps, "
+        "Wall time of `bonevat.bake.bake(path, BakeOptions(fps=30.0))` (default options but every clip at "
+        "30 fps, as before rates were chosen per clip (docs/frame-rates.md): mode `lbs`, "
         "all clips, precision `auto`, max size 8192), from reading the source file to the finished "
         "`BakeResult` in memory; writing the outputs (`bonevat.output.write_bake`) is not included. "
         "Bone-frames per second is bones × total sampled frames / median wall time.",
@@ -513,7 +514,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     start = time.perf_counter()
     source_line, digest = source_state()
-    options = BakeOptions()
+    options = BakeOptions(fps=30.0)  # every clip at 30 fps, as before rates were chosen per clip
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
 
     assets: list[Measurement] = []

@@ -108,10 +108,17 @@ def worker(args: list[str]) -> dict:
             out[f"{mode}_per_s"] = vertices * 4 * frames / (time.perf_counter() - t0)
         return out
     if what == "accuracy":  # the bake with its accuracy pass timed apart
+        import importlib
+
         import bonevat.bake as bake_module
 
+        # bake() calls clip_errors from its precision stage (before the stages, from bake.py)
+        try:
+            caller = importlib.import_module("bonevat.stages.precision")
+        except ImportError:
+            caller = bake_module
         spent = [0.0]
-        inner = bake_module.clip_errors
+        inner = caller.clip_errors
 
         def timed(*a, **k):
             t0 = time.perf_counter()
@@ -119,9 +126,10 @@ def worker(args: list[str]) -> dict:
             spent[0] += time.perf_counter() - t0
             return r
 
-        bake_module.clip_errors = timed
+        caller.clip_errors = timed
         t0 = time.perf_counter()
-        result = bake_module.bake(args[1], bake_module.BakeOptions())
+        # 30 fps forced: the same frames before and after per-clip rates
+        result = bake_module.bake(args[1], bake_module.BakeOptions(fps=30.0))
         return {
             "bake_s": time.perf_counter() - t0,
             "accuracy_s": spent[0],
