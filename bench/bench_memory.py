@@ -64,7 +64,7 @@ def measure(
         src.write_bytes(library_glb(spec))
     out = tmp / f"bake-{label}-{spec.frames}"
     log(f"{label} {scale:g}×: bake {spec.frames + 1} frames ...")
-    bake_s, bake_mib = _bonevat(["bake", str(src), "-o", str(out)], python_path)
+    bake_s, bake_mib = _bonevat(["bake", str(src), "-o", str(out), "--fps", "30"], python_path)
     log(f"  {bake_s:.1f} s, {bake_mib:,.0f} MiB; verify ...")
     verify_s, verify_mib = _bonevat(["verify", str(out), "--json"], python_path)
     log(f"  {verify_s:.1f} s, {verify_mib:,.0f} MiB")
