@@ -61,21 +61,25 @@ def rounding_errors(
     """Each candidate's worst distance over the frames from the exact-weight skin, (V, C) float64.
 
     positions : (V, 3); bones : (V, 4); weights : (V, 4) exact; counts : (V, C, 4) stored counts;
-    deltas : (F, B, 4, 4). Frames are taken a chunk at a time: each chunk's temporaries are the
-    influences' gathered deltas and transformed points and the candidates' errors, about 600 bytes
-    per vertex-frame (``budget`` vertex-frames, :func:`bonevat.accuracy.frames_per_chunk`).
+    deltas : (F, B, 4, 4). Every candidate's offsets s = q / (2**bits − 1) − w sum to zero, so its
+    error is Σ_{k<3} s_k (D_k − D_3) x: the three differences of the influences' points are shared by
+    all candidates. Frames are taken a chunk at a time: each chunk's temporaries are the influences'
+    gathered deltas and points and the candidates' errors, about 600 bytes per vertex-frame
+    (``budget`` vertex-frames, :func:`bonevat.accuracy.frames_per_chunk`).
     """
     v, c = counts.shape[:2]
-    step = counts / float(2**bits - 1) - weights[:, None, :]  # (V, C, 4), each row sums to 0
+    s = (counts / float(2**bits - 1) - weights[:, None, :])[..., :3]  # (V, C, 3)
     worst = np.zeros((v, c))
     chunk = frames_per_chunk(v, budget)
-    x = np.concatenate([positions, np.ones((v, 1))], axis=1)[None, :, None, :, None]
+    x = np.concatenate([positions, np.ones((v, 1))], axis=1)
+    rows = np.ascontiguousarray(deltas[:, :, :3, :])  # (F, B, 3, 4): the gather reads whole rows
     for f0 in range(0, len(deltas), chunk):
-        m = deltas[f0 : f0 + chunk, :, :3, :][:, bones]  # (Fc, V, 4, 3, 4)
-        pts = np.matmul(m, x)[..., 0]  # (Fc, V, 4, 3): each influence's D_j · x
-        err = np.matmul(step[None], pts)  # (Fc, V, C, 3)
-        worst = np.maximum(worst, np.sqrt(np.einsum("fvci,fvci->fvc", err, err).max(axis=0)))
-    return worst
+        m = rows[f0 : f0 + chunk][:, bones]  # (Fc, V, 4, 3, 4)
+        pts = np.einsum("fvkij,vj->fvki", m, x, optimize=True)  # each influence's D_k · x
+        diff = pts[:, :, :3] - pts[:, :, 3:]  # (Fc, V, 3, 3)
+        err = np.einsum("vck,fvki->fvci", s, diff)  # (Fc, V, C, 3)
+        worst = np.maximum(worst, np.einsum("fvci,fvci->fvc", err, err).max(axis=0))
+    return np.sqrt(worst)
 
 
 def choose_roundings(
@@ -94,8 +98,15 @@ def choose_roundings(
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if not len(deltas) or not len(sel):
         return out.astype(WEIGHT_DTYPES[bits])
-    err = rounding_errors(positions[sel], bones[sel], weights[sel], counts[sel], deltas, bits, budget)
-    err[~valid[sel]] = np.inf
-    best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless another is strictly better
-    out[sel] = np.take_along_axis(counts[sel], best[:, None, None], axis=1)[:, 0]
+    # only the valid candidates are measured, vertices grouped by how many they have, each vertex's
+    # in their order (candidate 0 first, so the first minimum is still largest remainder's on ties)
+    ok = valid[sel]
+    order = np.argsort(~ok, axis=1, kind="stable")
+    many = ok.sum(axis=1)
+    for n in np.unique(many):
+        g = sel[many == n]
+        cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
+        err = rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, budget)
+        best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless another is strictly better
+        out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
     return out.astype(WEIGHT_DTYPES[bits])
