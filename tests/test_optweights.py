@@ -12,7 +12,7 @@ from bonevat.bake import bake
 from bonevat.combine import combine
 from bonevat.decode import skin_matrices
 from bonevat.encode.layout import influence_layout_for
-from bonevat.encode.optweights import choose_roundings
+from bonevat.encode.optweights import candidate_roundings, choose_roundings, rounding_errors
 from bonevat.encode.skin import quantize_weights, strongest_influences
 from bonevat.output import write_bake
 from bonevat.sample import frame_grid, sample_deltas
@@ -129,6 +129,41 @@ def test_random_weights_and_poses_keep_a_valid_encoding_and_never_lose():
     assert np.sum(e_ch < e_lr - slack) > v // 10  # the check can fail: largest remainder often loses
 
 
+def test_rounding_errors_are_the_distances_of_the_decoded_skins():
+    """Every candidate's worst error, taken from the differences of the influences' points to the
+    fourth's, is the worst distance of the float64 skin with its decoded weights from the exact one."""
+    rng = np.random.default_rng(5)
+    v, bones_count, frames = 300, 5, 40  # 40 frames: several chunks at a small budget
+    w = -np.sort(-rng.dirichlet(np.ones(4), size=v), axis=1)
+    b = np.stack([rng.permutation(bones_count)[:4] for _ in range(v)])
+    pos = rng.normal(size=(v, 3))
+    deltas = np.tile(np.eye(4), (frames, bones_count, 1, 1))
+    deltas[..., :3, :] += 0.3 * rng.normal(size=(frames, bones_count, 3, 4))
+    counts, _ = candidate_roundings(w)
+    err = rounding_errors(pos, b, w, counts, deltas, budget=v * 7)
+    for c in range(counts.shape[1]):
+        direct = _worst(pos, b, counts[:, c] / 255.0, w, deltas)
+        assert np.allclose(err[:, c], direct, rtol=0, atol=SKIN_ULPS * EPS64 * 10.0), c
+
+
+def test_no_8_bit_count_moves_a_visor_vertex_less_at_any_frame(encodings):
+    """What the xfail below rests on: Soldier's visor vertices all have two influences (Head and
+    Neck), so the skin's error is |q0/255 − w0| · |(D_0 − D_1) x| at every frame, and the stored
+    count is, at every sampled frame, the best of all 256."""
+    for mesh, pos, b, w, _, q, deltas in _primitives(encodings, "Soldier"):
+        if mesh != "vanguard_visor":
+            continue
+        assert np.all(np.sum(w > 0, axis=1) == 2)
+        x = np.concatenate([pos, np.ones((len(pos), 1))], axis=1)
+        apart = np.einsum("fvij,vj->fvi", deltas[:, b[:, 0], :3] - deltas[:, b[:, 1], :3], x)
+        dist = np.linalg.norm(apart, axis=-1)  # (F, V)
+        stored = np.abs(q[:, 0] / 255.0 - w[:, 0])[None] * dist
+        every = np.abs(np.arange(256)[:, None] / 255.0 - w[None, :, 0])  # (256, V)
+        best = every.min(axis=0)[None] * dist
+        assert np.all(stored <= best + SKIN_ULPS * EPS64 * (dist + 1.0))
+        assert np.array_equal(q[:, 1], 255 - q[:, 0])  # nothing given to a third influence
+
+
 @pytest.fixture(scope="module")
 def soldier_report(tmp_path_factory):
     out = write_bake(bake(asset("Soldier")), tmp_path_factory.mktemp("optweights") / "s")
@@ -147,8 +182,9 @@ def test_soldier_body_meets_the_budget_with_8_bit_weights(soldier_report):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 13: vanguard_visor's vertices all have two influences, whose only free weight "
-    "largest remainder already rounds to the nearest 1/255: no rounding within one step meets p99 5e-4",
+    reason="issue 13: vanguard_visor's vertices all have two influences (Head, Neck); their one free "
+    "weight is already the nearest 1/255 at every frame (test above), and no third bone's counts help "
+    "(bench/bench_weights.py): its p99 stays 8.0e-4 in Run. One more bit for w0 gives 4.5e-4",
 )
 def test_soldier_verify_p99_meets_the_budget_with_8_bit_weights(soldier_report):
     o = soldier_report.overall()
