@@ -286,22 +286,31 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
         "is at the foot of the section). `chosen` is what the bake stores; "
         f"`within {WIDE} steps` is the best worst-case rounding with every count within {WIDE} steps "
         "of the exact weight (the one-step bound relaxed); `w0 on 1/510` and `1/1020` round the one "
-        "free weight of two-influence meshes with one and two more bits than UNORM8.",
+        "free weight of two-influence meshes with one and two more bits than UNORM8 (the compact7 layout "
+        "leaves one bit unused in the vertex alpha, i0 ≤ 127 of 255, and one in TEXCOORD_1.x, ≤ 1023 "
+        "of the 2047 a half float holds exactly; spending them on w0 would change the decoder and "
+        "every shader, which this bench does not do). Each figure is the largest of any clip, as "
+        "verify reports it.",
         "",
     ]
     labels_acc = [k for k in accuracy_rows[0] if isinstance(accuracy_rows[0][k], tuple)]
     finer = ["w0 on 1/510", "w0 on 1/1020"]
-    head = ["asset", "mesh", "clip", *labels_acc, *finer]
+    head = ["asset", "mesh", "vertices", "clip of the worst p99", *labels_acc, *finer]
     rows = []
-    for r in accuracy_rows:
-        if r["clip"] in ("TPose",) and r.get("largest remainder", (0, 0))[0] < 1e-5:
-            continue  # the rest pose: nothing to round against
+    meshes = dict.fromkeys((r["asset"], r["mesh"]) for r in accuracy_rows)
+    for asset, mesh in meshes:
+        mine = [r for r in accuracy_rows if (r["asset"], r["mesh"]) == (asset, mesh)]
+        worst = max(mine, key=lambda r: r["chosen"][1])
+
+        def over_clips(key, mine=mine):  # verify's figures: the largest max and p99 of any clip
+            return max(r[key][0] for r in mine), max(r[key][1] for r in mine)
+
         rows.append(
-            [r["asset"], r["mesh"], r["clip"]]
-            + [_pair(r[k]) for k in labels_acc]
-            + [_pair(r[k]) if k in r else "—" for k in finer]
+            [asset, mesh, f"{mine[0]['vertices']:,}", worst["clip"]]
+            + [_pair(over_clips(k)) for k in labels_acc]
+            + [_pair(over_clips(k)) if k in mine[0] else "—" for k in finer]
         )
-    lines += [markdown_table(head, rows, right=set(range(3, len(head)))), ""]
+    lines += [markdown_table(head, rows, right={2, *range(4, len(head))}), ""]
     for r in accuracy_rows:
         if "extra" in r:
             e = r["extra"]

@@ -64,8 +64,9 @@ def rounding_errors(
     deltas : (F, B, 4, 4). Every candidate's offsets s = q / (2**bits − 1) − w sum to zero, so its
     error is Σ_{k<3} s_k (D_k − D_3) x: the three differences of the influences' points are shared by
     all candidates. Frames are taken a chunk at a time: each chunk's temporaries are the influences'
-    gathered deltas and points and the candidates' errors, about 600 bytes per vertex-frame
-    (``budget`` vertex-frames, :func:`bonevat.accuracy.frames_per_chunk`).
+    gathered deltas and points and the candidates' errors, about 750 bytes per vertex-frame for the
+    at most six valid candidates a vertex has (``budget`` vertex-frames,
+    :func:`bonevat.accuracy.frames_per_chunk`).
     """
     v, c = counts.shape[:2]
     s = (counts / float(2**bits - 1) - weights[:, None, :])[..., :3]  # (V, C, 3)
