@@ -8,12 +8,12 @@ Run from the repository root::
 
 Two parts:
 
-- **Time.** ``--worker time ASSET...`` samples each asset's clips at 30 fps and times
-  ``choose_roundings`` (every primitive), largest-remainder rounding alone, and a whole ``bake()``,
-  medians of ``--repeat`` runs inside the worker. The workers run in child processes importing
-  either the baseline commit's ``src/`` (``--against``, default :data:`_baseline.DEFAULT_BASELINE`)
-  or the working tree's, interleaved round by round (``bench/_baseline.py``); the document quotes
-  ratios of the medians.
+- **Time.** ``--worker time REPEAT ASSET...`` bakes each asset with the defaults, samples its
+  clips on the grids that bake chose, and times ``choose_roundings`` over every primitive for
+  those poses, largest-remainder rounding alone, and the whole ``bake()``: medians of REPEAT runs
+  inside the worker. The workers run in child processes importing either the baseline commit's
+  ``src/`` (``--against``, default :data:`_baseline.DEFAULT_BASELINE`) or the working tree's,
+  interleaved round by round (``bench/_baseline.py``); the document quotes ratios of the medians.
 - **Accuracy** (working tree only). Per mesh and clip, the weights' own error (the float64 skin
   with the decoded weights against the one with the exact weights, the rest of the chain exact),
   relative to the mesh's rest-pose diagonal as verify measures it: largest remainder, the chooser,
@@ -40,16 +40,25 @@ REPO = Path(__file__).resolve().parents[1]
 ASSET_DIR = REPO / "tests" / "assets"
 ASSETS = ("RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive")
 SECTION = "## 8-bit weights rounded for positions"
-FPS = 30.0
+#: the rate of a one-frame clip's grid (any rate gives its one frame)
+ONE_FRAME_FPS = 30.0
 #: the wider search's reach around the exact count (steps), and an extra bone's largest count
 WIDE = 2
 EXTRA_COUNTS = 3
 
 
-def _poses(character):
+def _poses(character, result) -> list[np.ndarray]:
+    """Each baked clip's sampled deltas, on the grid the default bake ``result`` chose for it."""
     from bonevat.sample import frame_grid, sample_deltas
 
-    return [sample_deltas(character, c, frame_grid(c, FPS).times) for c in character.scene.clips]
+    by_name = {c.name: c for c in character.scene.clips}
+    out = []
+    for baked in result.clips:
+        clip = by_name[baked.name]
+        grid = frame_grid(clip, baked.rate if baked.rate > 0 else ONE_FRAME_FPS)
+        assert grid.count == baked.frames, (baked.name, grid.count, baked.frames)
+        out.append(sample_deltas(character, clip, grid.times))
+    return out
 
 
 def _median_time(fn, repeat: int) -> float:
@@ -72,7 +81,7 @@ def worker_time(assets: list[str], repeat: int) -> dict:
     for name in assets:
         src = ASSET_DIR / f"{name}.glb"
         character = combine([src])
-        deltas = np.concatenate(_poses(character))
+        deltas = np.concatenate(_poses(character, bake(src)))
         prims = []
         for mesh in character.meshes:
             for bp in mesh.primitives:
@@ -156,6 +165,7 @@ def _extra_bone(x, bones, w, deltas, bone_count) -> np.ndarray:
 def accuracy(assets: list[str]) -> list[dict]:
     """One row per asset, mesh and clip: max and p99 of each rounding's error, relative."""
     from bonevat.accuracy import VertexSet, diagonals
+    from bonevat.bake import bake
     from bonevat.combine import combine
     from bonevat.encode.optweights import choose_roundings
     from bonevat.encode.skin import quantize_weights, strongest_influences
@@ -164,7 +174,7 @@ def accuracy(assets: list[str]) -> list[dict]:
     rows = []
     for name in assets:
         character = combine([ASSET_DIR / f"{name}.glb"])
-        clips = _poses(character)
+        clips = _poses(character, bake(ASSET_DIR / f"{name}.glb"))
         deltas = np.concatenate(clips)
         rest = rest_deltas(character)
         for mesh in character.meshes:
@@ -253,7 +263,7 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
     lines = [
         SECTION,
         "",
-        f"`{command}`. Bake time: each asset's clips sampled at {FPS:g} fps, medians of "
+        f"`{command}`. Bake time: each asset's clips sampled on the default bake's grids, medians of "
         f"{timing['repeat']} runs inside each of {timing['rounds']} rounds, the two sources' workers "
         f"interleaved (`bench/_baseline.py`); **{before}** is the commit before this change, **{now}** "
         "the working tree. The chooser's choices are the same in both (tests/test_optweights.py holds "
