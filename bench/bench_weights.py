@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import sys
 import tempfile
 import time
@@ -290,6 +291,13 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
             ]
         )
     lines += [markdown_table(head, rows), ""]
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    lines += [
+        "The chooser's columns are this change; `bake()` carries the machine's noise as well (a shared "
+        f"2-core machine, load averages {load} at the end of the run): the chooser's share bounds what "
+        "this change can move a bake by, so a `bake()` ratio beyond 1 / (1 − share) is noise.",
+        "",
+    ]
     lines += [
         "The weights' own error, max / p99 over each clip's sampled frames, relative to the mesh's "
         "rest-pose diagonal (budget: max ≤ 2e-3, p99 ≤ 5e-4; what `verify` adds to it on these bakes "
