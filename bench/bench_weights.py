@@ -280,7 +280,9 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
             [
                 name,
                 f"{int(n[f'{name}.vertices']):,}",
-                f"{int(n[f'{name}.frames'])}",
+                f"{int(n[f'{name}.frames'])}"
+                if b[f"{name}.frames"] == n[f"{name}.frames"]  # each side samples its own bake's grids
+                else f"{int(b[f'{name}.frames'])} before, {int(n[f'{name}.frames'])} now",
                 f"{b[f'{name}.choose_s']:.3f}",
                 f"{n[f'{name}.choose_s']:.3f}",
                 f"{b[f'{name}.choose_s'] / n[f'{name}.choose_s']:.2f}×",
