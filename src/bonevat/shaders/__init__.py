@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 
 from bonevat import __version__
-from bonevat.encode.layout import BONE_MODES
+from bonevat.encode.layout import BONE_MODES, TEXEL_LAYOUTS
 from bonevat.encode.texture import ADDRESS_CONSTANTS, TextureLayout
 
 #: language → (template file, emitted file name, profile note)
@@ -46,17 +46,24 @@ def _keep(lines: list[str], active: set[str]) -> list[str]:
     return out
 
 
-#: How each language declares an integer local.
-_INT_LOCAL = {"wgsl": "let {} = {};", "glsl": "int {} = {};", "hlsl": "int {} = {};"}
+#: How each language declares an integer local (HLSL: unsigned, as its texel index is).
+_INT_LOCAL = {"wgsl": "let {} = {};", "glsl": "int {} = {};", "hlsl": "uint {} = {};"}
 
 
-def address_code(language: str, layout: TextureLayout) -> str:
+def address_code(language: str, layout: TextureLayout, k_outside: bool = True) -> str:
     """The body of ``bv_fetch`` up to the load: the layout's :data:`ADDRESSING` statements in
     ``language``, ending with locals ``x`` and ``y`` (integer division of non-negative ints is
     the same in WGSL, GLSL and HLSL)."""
     consts = re.compile(r"\b(" + "|".join(ADDRESS_CONSTANTS) + r")\b")
-    lines = [f"// texture.layout.address ({layout.addressing}), evaluated as bonevat.decode does"]
+    lines = [f"// texture.layout.address ({layout.addressing}) at k = 0, evaluated as bonevat.decode does"]
     for target, expr in layout.statements:
+        if layout.blocks == 1:
+            # one column block: every line is above ``height``, so ``block`` is 0 and drops out
+            if target == "block":
+                lines.append("// (one column block: block = 0)")
+                continue
+            expr = re.sub(r"^block \* \w+ \+ | - block \* \w+$", "", expr)
+        expr = re.sub(r" \+ k$", "", expr) if k_outside else expr
         expr = consts.sub(lambda m: "BV_" + m.group(1).upper(), expr.replace("//", "/"))
         lines.append(_INT_LOCAL[language].format(target, expr))
     return "\n    ".join(lines)
@@ -85,18 +92,54 @@ def specialize(language: str, meta: dict) -> str:
         "CLIPS": str(len(clips)),
         "FIRST_ROW": ", ".join(str(c["first_row"]) for c in clips),
         "FRAMES": ", ".join(str(c["frames"]) for c in clips),
-        "RATE": ", ".join(_float(c["rate"]) for c in clips),
+        # a clip of one frame, or with no period to loop over, holds its first frame: rate 0, period 1
+        "RATE": ", ".join(_float(c["rate"] if _plays(c) else 0.0) for c in clips),
         "DURATION": ", ".join(_float(c["duration"]) for c in clips),
-        "PERIOD": ", ".join(_float(c["loop_period"]) for c in clips),
+        "PERIOD": ", ".join(_float(c["loop_period"] if _plays(c) else 1.0) for c in clips),
+        "CLIP_TABLE": ", ".join(
+            _VEC4[language].format(
+                ", ".join(
+                    _float(x)
+                    for x in (
+                        c["first_row"],
+                        c["frames"] - 1,
+                        c["rate"] if _plays(c) else 0.0,
+                        c["loop_period"] if _plays(c) else 1.0,
+                    )
+                )
+            )
+            for c in clips
+        ),
+        **_pivot_values(language, meta, layout),
         **_root_values(meta),
     }
     active = {meta["mode"], meta["meshes"]["influences"]["layout"]}
+    if TEXEL_LAYOUTS[meta["mode"]].pivot:
+        active.add("pivot")
     if (meta.get("root_motion") or {}).get("mode") == "extract":
         active.add("root-extract")
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)
     return text
+
+
+def _plays(clip: dict) -> bool:
+    """Whether a clip has two frames or more and a period to loop over (else it holds one frame)."""
+    return clip["frames"] > 1 and clip["loop_period"] > 0
+
+
+#: How each language writes a vec4 constant.
+_VEC4 = {"wgsl": "vec4<f32>({})", "glsl": "vec4({})", "hlsl": "float4({})"}
+
+
+def _pivot_values(language: str, meta: dict, layout: TextureLayout) -> dict[str, str]:
+    """``SLOTS`` and ``PIVOTS``: every slot's pivot (x, y, z, 0) as the pivot row stores it
+    (bonevat.json's bones[i].pivot; slots past the bones, e.g. a root-motion curve, get 0)."""
+    pivots = [b["pivot"] for b in meta["bones"]]
+    pivots += [[0.0, 0.0, 0.0]] * (layout.bones - len(pivots))
+    text = ", ".join(_VEC4[language].format(", ".join(_float(c) for c in (*p, 0.0))) for p in pivots)
+    return {"SLOTS": str(layout.bones), "PIVOTS": text}
 
 
 def _root_values(meta: dict) -> dict[str, str]:

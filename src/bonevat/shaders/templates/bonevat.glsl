@@ -52,27 +52,50 @@ const float BV_RATE[BV_CLIPS] = float[BV_CLIPS](@RATE@);
 const float BV_DURATION[BV_CLIPS] = float[BV_CLIPS](@DURATION@);
 const float BV_PERIOD[BV_CLIPS] = float[BV_CLIPS](@PERIOD@);
 
+// Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
+// texels never straddle two lines).
 vec4 bv_fetch(int row, int bone, int k) {
     @ADDRESS@
-    return texelFetch(bv_bones, bv_row_origin(ivec2(x, y)), 0);
+    return texelFetch(bv_bones, bv_row_origin(ivec2(x, y)) + ivec2(k, 0), 0);
 }
+//#if pivot
+
+// Each bone's pivot p (xyz; w = 0), as the texture's pivot row holds it: constants of the shader,
+// so that skinning fetches no texel for them. Define BV_PIVOT_FETCH 1 to read the pivot row instead.
+#ifndef BV_PIVOT_FETCH
+#define BV_PIVOT_FETCH 0
+#endif
+const int BV_SLOTS = @SLOTS@;
+const vec4 BV_PIVOT[BV_SLOTS] = vec4[BV_SLOTS](@PIVOTS@);
+
+// The pivots of the four influences' bones: column i is influence i's (0 past BV_INFLUENCES).
+mat4 bv_pivots(ivec4 bones) {
+    mat4 p = mat4(0.0);
+#if BV_PIVOT_FETCH
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) p[i] = vec4(bv_fetch(BV_PIVOT_ROW, bones[i], 0).xyz, 0.0);
+#else
+    vec4 pivots[BV_SLOTS] = BV_PIVOT;  // one copy of the table, indexed four times
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) p[i] = pivots[bones[i]];
+#endif
+    return p;
+}
+//#endif
+
+// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
+// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
+// Frame numbers are exact in float (< 2^24).
 void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out float u) {
-    int first = BV_FIRST_ROW[clip];
-    int last = BV_FRAMES[clip] - 1;
-    float period = BV_PERIOD[clip];
-    row_a = first;
-    row_b = first;
-    u = 0.0;
-    if (last < 1 || period <= 0.0) return;
-    float local = loop ? t - period * floor(t / period) : clamp(t, 0.0, BV_DURATION[clip]);
-    float f = local * BV_RATE[clip];
-    int a = min(int(floor(f)), last);
-    u = min(f - float(a), 1.0);
-    int b = a < last ? a + 1 : (loop ? 0 : last);
-    row_a = first + a;
-    row_b = first + b;
+    vec4 c = BV_CLIP[clip];
+    float local = loop ? mod(t, c.w) : clamp(t, 0.0, BV_DURATION[clip]);  // mod: t - c.w floor(t / c.w)
+    float f = local * c.z;
+    float a = min(floor(f), c.y);
+    u = min(f - a, 1.0);
+    float b = mix(mix(c.y, 0.0, loop), a + 1.0, a < c.y);
+    row_a = int(c.x + a);
+    row_b = int(c.x + b);
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -81,7 +104,8 @@ float bv_clip_time(float time, float start, float speed) {
 }
 
 void bv_influences(vec4 color, vec2 uv1, vec2 uv2, out ivec4 bones, out vec4 weights) {
-    weights = vec4(color.rgb, 1.0 - (color.r + color.g + color.b));
+    weights = color;
+    weights.w = 1.0 - dot(color, vec4(1.0, 1.0, 1.0, 0.0));
 //#if compact7
     int x = int(uv1.x + 0.5);
     int y = int(uv1.y + 0.5);
@@ -90,6 +114,12 @@ void bv_influences(vec4 color, vec2 uv1, vec2 uv2, out ivec4 bones, out vec4 wei
 //#if wide11
     bones = ivec4(int(uv1.x + 0.5), int(uv1.y + 0.5), int(uv2.x + 0.5), int(uv2.y + 0.5));
 //#endif
+#if BV_INFLUENCES < 4
+    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) kept += weights[i];
+    weights /= kept;
+    BV_UNROLL for (int i = BV_INFLUENCES; i < 4; ++i) weights[i] = 0.0;
+#endif
 }
 
 vec3 bv_rotate(vec4 q, vec3 v) {
@@ -105,6 +135,102 @@ vec4 bv_texel(int row_a, int row_b, float u, int bone, int k) {
 #endif
 }
 
+// Texel k of the four influences' bones, blended between the two frames: column i is influence i's
+// (`none` past BV_INFLUENCES, where the weight is 0).
+mat4 bv_texels(int row_a, int row_b, float u, ivec4 bones, int k, vec4 none) {
+    mat4 m = mat4(none, none, none, none);
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) m[i] = bv_texel(row_a, row_b, u, bones[i], k);
+    return m;
+}
+
+// The four influences are skinned together: column i of each mat4 below is influence i's texel,
+// and a sum over the influences weighted by a vec4 is one matrix-vector product.
+//#if lbs
+// Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
+// s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
+// and its rotation, from the quaternion q as blended (not normalised), is
+//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
+// so that the weighted sum of R over the influences applied to a direction is formed at once.
+vec4 bv_lbs_k(mat4 q4) {
+    mat4 tq = transpose(q4);
+    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+}
+
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s and R as above, the terms in x are formed
+// once and those in p_i four at a time (rows of the transposed matrices: one component of every
+// influence):
+//   Σ g_i R_i (x - p_i) = (Σ g_i c_i) x - Σ g_i c_i p_i + (Σ b_i q_i.xyz) × x - Σ b_i (q_i.xyz × p_i)
+//                         + Σ g_i k_i q_i.xyz (q_i.xyz · (x - p_i)),  b = g k q.w.
+vec3 bv_lbs_point(mat4 q4, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
+    mat4 tq = transpose(q4);
+    mat4 tp = transpose(p4);
+    vec4 g = w * transpose(m4)[3];  // w_i s_i
+    vec4 gk = g * k;
+    vec4 gc = g * (k * tq[3] * tq[3] - 1.0);
+    vec4 b = gk * tq[3];
+    vec3 qp = vec3(dot(b, tq[1] * tp[2] - tq[2] * tp[1]), dot(b, tq[2] * tp[0] - tq[0] * tp[2]),
+                   dot(b, tq[0] * tp[1] - tq[1] * tp[0]));  // Σ b_i (q_i.xyz × p_i)
+    vec4 ql = (x.xyzz * vec4(1.0, 1.0, 1.0, 0.0)) * q4 - (tq[0] * tp[0] + tq[1] * tp[1] + tq[2] * tp[2]);
+    vec3 p = (p4 * (w - gc) + m4 * w + q4 * (gk * ql)).xyz;
+    return p + dot(gc, vec4(1.0)) * x + cross((q4 * b).xyz, x) - qp;
+}
+
+// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
+vec3 bv_lbs_direction(mat4 q4, vec4 wk, float c, vec3 a, vec3 d) {
+    return c * d + cross(a, d) + (q4 * (wk * ((d.xyzz * vec4(1.0, 1.0, 1.0, 0.0)) * q4))).xyz;
+}
+
+void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 tangent,
+            out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    vec4 k = bv_lbs_k(q4);
+    vec4 qw = transpose(q4)[3];
+    vec4 wk = w * k;
+    float c = dot(w, k * qw * qw - 1.0);
+    vec3 a = (q4 * (wk * qw)).xyz;
+    out_position = bv_lbs_point(q4, m4, p4, k, w, position);
+    out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
+    out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+}
+//#endif
+//#if matrix
+// Bone i moves x to A (x - p) + p + t, [A | t] its stored rows (columns of r0, r1, r2: row 0, 1, 2 of
+// each influence). The rows blended over the influences skin the directions, and x - p_i is
+// split into x, shared, and p_i, per influence.
+vec3 bv_matrix_point(mat4 r0, mat4 r1, mat4 r2, mat4 p4, vec4 w, vec3 x) {
+    mat4 blend = mat4(r0 * w, r1 * w, r2 * w, vec4(0.0));
+    mat4 ap = mat4(0.0);  // column i: A_i p_i - p_i
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
+        ap[i] = p4[i] * mat4(r0[i], r1[i], r2[i], vec4(0.0)) - p4[i];
+    }
+    return (vec4(x, 1.0) * blend - ap * w).xyz;
+}
+
+void bv_matrix(mat4 r0, mat4 r1, mat4 r2, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 tangent,
+               out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    mat4 blend = mat4(r0 * w, r1 * w, r2 * w, vec4(0.0));
+    out_position = bv_matrix_point(r0, r1, r2, p4, w, position);
+    out_normal = normalize((vec4(normal, 0.0) * blend).xyz);
+    out_tangent = normalize((vec4(tangent, 0.0) * blend).xyz);
+}
+//#endif
+//#if dqs
+// Dual quaternion skinning: the real (r4) and dual (d4) parts blended with the weights, each
+// influence's sign flipped where its real part is antipodal to the first's; normalised by the real
+// norm. Returns the blended (real, dual).
+void bv_dqs_blend(mat4 r4, mat4 d4, vec4 w, out vec4 br, out vec4 bd) {
+    vec4 sw = mix(w, -w, lessThan(r4[0] * r4, vec4(0.0)));  // antipodality fix vs the first
+    br = r4 * sw;
+    bd = d4 * sw;
+    float inv = inversesqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+}
+
+vec3 bv_dqs_point(vec4 br, vec4 bd, vec3 position) {
+    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+}
+//#endif
+
 // Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
 void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
              int clip, float t, bool loop,
@@ -112,63 +238,30 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
     ivec4 bones;
     vec4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
-#if BV_INFLUENCES < 4
-    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
-    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) kept += weights[i];
-    weights /= kept;
-#endif
     int row_a, row_b;
     float u;
     bv_frame(clip, t, loop, row_a, row_b, u);
-    vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
-        int bone = bones[i];
-        float w = weights[i];
-        vec4 motion = bv_texel(row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
-        vec4 q = bv_texel(row_a, row_b, u, bone, 1);
-        q *= inversesqrt(dot(q, q));
-        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
-        n += w * bv_rotate(q, normal);
-        tg += w * bv_rotate(q, tangent);
-    }
+    mat4 m4 = bv_texels(row_a, row_b, u, bones, 0, vec4(0.0));  // D(pivot) - pivot, uniform scale
+    mat4 q4 = bv_texels(row_a, row_b, u, bones, 1, vec4(0.0, 0.0, 0.0, 1.0));
+    bv_lbs(q4, m4, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
 //#endif
 //#if matrix
-    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
-        int bone = bones[i];
-        float w = weights[i];
-        vec4 r0 = bv_texel(row_a, row_b, u, bone, 0);
-        vec4 r1 = bv_texel(row_a, row_b, u, bone, 1);
-        vec4 r2 = bv_texel(row_a, row_b, u, bone, 2);
-        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        vec3 l = position - pivot;
-        p += w * (vec3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3(r0.w, r1.w, r2.w));
-        n += w * vec3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += w * vec3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    mat4 r0 = bv_texels(row_a, row_b, u, bones, 0, vec4(0.0));
+    mat4 r1 = bv_texels(row_a, row_b, u, bones, 1, vec4(0.0));
+    mat4 r2 = bv_texels(row_a, row_b, u, bones, 2, vec4(0.0));
+    bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+              out_tangent);
 //#endif
 //#if dqs
-    vec4 real0 = bv_texel(row_a, row_b, u, bones[0], 0);
-    vec4 br = weights[0] * real0;
-    vec4 bd = weights[0] * bv_texel(row_a, row_b, u, bones[0], 1);
-    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) {
-        vec4 real = bv_texel(row_a, row_b, u, bones[i], 0);
-        vec4 dual = bv_texel(row_a, row_b, u, bones[i], 1);
-        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
-        br += w * real;
-        bd += w * dual;
-    }
-    float inv = inversesqrt(dot(br, br));
-    br *= inv;
-    bd *= inv;
-    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    vec4 br, bd;
+    bv_dqs_blend(bv_texels(row_a, row_b, u, bones, 0, vec4(0.0, 0.0, 0.0, 1.0)),
+                 bv_texels(row_a, row_b, u, bones, 1, vec4(0.0)), weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
-    out_position = p;
-    out_normal = normalize(n);
-    out_tangent = normalize(tg);
 }
 
 // --- crossfade ---
@@ -177,8 +270,15 @@ void bv_skin(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec
 // lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
 // dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
 // matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
-vec4 bv_pose_mix(int a0, int a1, float ua, int b0, int b1, float ub, float w, int bone, int k) {
-    return mix(bv_texel(a0, a1, ua, bone, k), bv_texel(b0, b1, ub, bone, k), w);
+mat4 bv_pose_mix(mat4 a, mat4 b, float w) {
+    return mat4(mix(a[0], b[0], w), mix(a[1], b[1], w), mix(a[2], b[2], w), mix(a[3], b[3], w));
+}
+
+// B's columns negated where their dot product with A's (of `sa`, `sb`) is negative: the short arc.
+mat4 bv_short_arc(mat4 sa, mat4 sb, mat4 b) {
+    vec4 d = vec4(dot(sa[0], sb[0]), dot(sa[1], sb[1]), dot(sa[2], sb[2]), dot(sa[3], sb[3]));
+    vec4 s = mix(vec4(1.0), vec4(-1.0), lessThan(d, vec4(0.0)));
+    return mat4(s.x * b[0], s.y * b[1], s.z * b[2], s.w * b[3]);
 }
 
 void bv_skin_blend(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
@@ -191,65 +291,34 @@ void bv_skin_blend(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv
     float ua, ub;
     bv_frame(clip_a, t_a, loop, a0, a1, ua);
     bv_frame(clip_b, t_b, loop, b0, b1, ub);
-    vec3 p = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
-        int bone = bones[i];
-        float wi = weights[i];
-        vec4 motion = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 0);  // D(pivot) - pivot, uniform scale
-        vec4 qa = bv_texel(a0, a1, ua, bone, 1);
-        vec4 qb = bv_texel(b0, b1, ub, bone, 1);
-        if (dot(qa, qb) < 0.0) qb = -qb;  // the short arc
-        vec4 q = mix(qa, qb, w);
-        q *= inversesqrt(dot(q, q));
-        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
-        n += wi * bv_rotate(q, normal);
-        tg += wi * bv_rotate(q, tangent);
-    }
+    mat4 m4 = bv_pose_mix(bv_texels(a0, a1, ua, bones, 0, vec4(0.0)), bv_texels(b0, b1, ub, bones, 0, vec4(0.0)),
+                          w);  // D(pivot) - pivot, uniform scale
+    mat4 qa = bv_texels(a0, a1, ua, bones, 1, vec4(0.0, 0.0, 0.0, 1.0));
+    mat4 qb = bv_texels(b0, b1, ub, bones, 1, vec4(0.0, 0.0, 0.0, 1.0));
+    mat4 q4 = bv_pose_mix(qa, bv_short_arc(qa, qb, qb), w);
+    bv_lbs(q4, m4, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
 //#endif
 //#if matrix
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
-        int bone = bones[i];
-        float wi = weights[i];
-        vec4 r0 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 0);
-        vec4 r1 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 1);
-        vec4 r2 = bv_pose_mix(a0, a1, ua, b0, b1, ub, w, bone, 2);
-        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        vec3 l = position - pivot;
-        p += wi * (vec3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3(r0.w, r1.w, r2.w));
-        n += wi * vec3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += wi * vec3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    mat4 r0 = bv_pose_mix(bv_texels(a0, a1, ua, bones, 0, vec4(0.0)), bv_texels(b0, b1, ub, bones, 0, vec4(0.0)), w);
+    mat4 r1 = bv_pose_mix(bv_texels(a0, a1, ua, bones, 1, vec4(0.0)), bv_texels(b0, b1, ub, bones, 1, vec4(0.0)), w);
+    mat4 r2 = bv_pose_mix(bv_texels(a0, a1, ua, bones, 2, vec4(0.0)), bv_texels(b0, b1, ub, bones, 2, vec4(0.0)), w);
+    bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+              out_tangent);
 //#endif
 //#if dqs
-    vec4 br = vec4(0.0), bd = vec4(0.0), real0 = vec4(0.0);
-    BV_UNROLL for (int i = 0; i < 4; ++i) {
-        int bone = bones[i];
-        vec4 ra = bv_texel(a0, a1, ua, bone, 0);
-        vec4 rb = bv_texel(b0, b1, ub, bone, 0);
-        vec4 db = bv_texel(b0, b1, ub, bone, 1);
-        if (dot(ra, rb) < 0.0) {  // the short arc: B sign-aligned to A
-            rb = -rb;
-            db = -db;
-        }
-        vec4 real = mix(ra, rb, w);
-        vec4 dual = mix(bv_texel(a0, a1, ua, bone, 1), db, w);
-        if (i == 0) real0 = real;
-        float wi = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
-        br += wi * real;
-        bd += wi * dual;
-    }
-    float inv = inversesqrt(dot(br, br));
-    br *= inv;
-    bd *= inv;
-    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    mat4 ra = bv_texels(a0, a1, ua, bones, 0, vec4(0.0, 0.0, 0.0, 1.0));
+    mat4 rb = bv_texels(b0, b1, ub, bones, 0, vec4(0.0, 0.0, 0.0, 1.0));
+    mat4 da = bv_texels(a0, a1, ua, bones, 1, vec4(0.0));
+    mat4 db = bv_texels(b0, b1, ub, bones, 1, vec4(0.0));
+    vec4 br, bd;
+    bv_dqs_blend(bv_pose_mix(ra, bv_short_arc(ra, rb, rb), w), bv_pose_mix(da, bv_short_arc(ra, rb, db), w),
+                 weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
-    out_position = p;
-    out_normal = normalize(n);
-    out_tangent = normalize(tg);
 }
 
 // --- rootmotion ---
@@ -304,23 +373,18 @@ void bv_texel_motion(int row_a, int row_b, float u, int prev_a, int prev_b, floa
 #endif
 }
 
-// The per-influence point of each mode, as bv_skin computes it.
-//#if lbs
-vec3 bv_lbs_point(vec4 motion, vec4 q, vec3 pivot, vec3 position) {
-    return motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz;
+// bv_texels at both times.
+void bv_texels_motion(int row_a, int row_b, float u, int prev_a, int prev_b, float prev_u, ivec4 bones,
+                      int k, vec4 none, out mat4 now, out mat4 prev) {
+    now = mat4(none, none, none, none);
+    prev = now;
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
+        vec4 a, b;
+        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], k, a, b);
+        now[i] = a;
+        prev[i] = b;
+    }
 }
-//#endif
-//#if matrix
-vec3 bv_matrix_point(vec4 r0, vec4 r1, vec4 r2, vec3 pivot, vec3 position) {
-    vec3 l = position - pivot;
-    return vec3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3(r0.w, r1.w, r2.w);
-}
-//#endif
-//#if dqs
-vec3 bv_dqs_point(vec4 br, vec4 bd, vec3 position) {
-    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-}
-//#endif
 
 // bv_skin at clip-local time t, plus the position at t - dt (the previous frame's clip time).
 void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
@@ -330,77 +394,37 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     ivec4 bones;
     vec4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
-#if BV_INFLUENCES < 4
-    float kept = weights[0];  // influence LOD, as bv_skin
-    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) kept += weights[i];
-    weights /= kept;
-#endif
     int row_a, row_b, prev_a, prev_b;
     float u, prev_u;
     bv_frame(clip, t, loop, row_a, row_b, u);
     bv_frame(clip, t - dt, loop, prev_a, prev_b, prev_u);
-    vec3 p = vec3(0.0), pp = vec3(0.0), n = vec3(0.0), tg = vec3(0.0);
 //#if lbs
-    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
-        int bone = bones[i];
-        float w = weights[i];
-        vec4 motion, prev_motion, q, prev_q;
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bone, 0, motion, prev_motion);
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bone, 1, q, prev_q);
-        q *= inversesqrt(dot(q, q));
-        prev_q *= inversesqrt(dot(prev_q, prev_q));
-        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * bv_lbs_point(motion, q, pivot, position);
-        pp += w * bv_lbs_point(prev_motion, prev_q, pivot, position);
-        n += w * bv_rotate(q, normal);
-        tg += w * bv_rotate(q, tangent);
-    }
+    mat4 m4, pm4, q4, pq4;
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 0, vec4(0.0), m4, pm4);
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, vec4(0.0, 0.0, 0.0, 1.0), q4, pq4);
+    mat4 p4 = bv_pivots(bones);
+    bv_lbs(q4, m4, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
+    out_previous_position = bv_lbs_point(pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
 //#endif
 //#if matrix
-    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) {
-        int bone = bones[i];
-        float w = weights[i];
-        vec4 r0, r1, r2, s0, s1, s2;
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bone, 0, r0, s0);
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bone, 1, r1, s1);
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bone, 2, r2, s2);
-        vec3 pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * bv_matrix_point(r0, r1, r2, pivot, position);
-        pp += w * bv_matrix_point(s0, s1, s2, pivot, position);
-        n += w * vec3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += w * vec3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    mat4 r0, r1, r2, s0, s1, s2;
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 0, vec4(0.0), r0, s0);
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, vec4(0.0), r1, s1);
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 2, vec4(0.0), r2, s2);
+    mat4 p4 = bv_pivots(bones);
+    bv_matrix(r0, r1, r2, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
+    out_previous_position = bv_matrix_point(s0, s1, s2, p4, weights, position);
 //#endif
 //#if dqs
-    vec4 real0, prev_real0, dual0, prev_dual0;
-    bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 0, real0, prev_real0);
-    bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 1, dual0, prev_dual0);
-    vec4 br = weights[0] * real0, bd = weights[0] * dual0;
-    vec4 pbr = weights[0] * prev_real0, pbd = weights[0] * prev_dual0;
-    BV_UNROLL for (int i = 1; i < BV_INFLUENCES; ++i) {
-        vec4 real, prev_real, dual, prev_dual;
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 0, real, prev_real);
-        bv_texel_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 1, dual, prev_dual);
-        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
-        float pw = dot(prev_real, prev_real0) < 0.0 ? -weights[i] : weights[i];
-        br += w * real;
-        bd += w * dual;
-        pbr += pw * prev_real;
-        pbd += pw * prev_dual;
-    }
-    float inv = inversesqrt(dot(br, br));
-    br *= inv;
-    bd *= inv;
-    float pinv = inversesqrt(dot(pbr, pbr));
-    pbr *= pinv;
-    pbd *= pinv;
-    p = bv_dqs_point(br, bd, position);
-    pp = bv_dqs_point(pbr, pbd, position);
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    mat4 r4, pr4, d4, pd4;
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 0, vec4(0.0, 0.0, 0.0, 1.0), r4, pr4);
+    bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, vec4(0.0), d4, pd4);
+    vec4 br, bd, pbr, pbd;
+    bv_dqs_blend(r4, d4, weights, br, bd);
+    bv_dqs_blend(pr4, pd4, weights, pbr, pbd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_previous_position = bv_dqs_point(pbr, pbd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
-    out_position = p;
-    out_previous_position = pp;
-    out_normal = normalize(n);
-    out_tangent = normalize(tg);
 }

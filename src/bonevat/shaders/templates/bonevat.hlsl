@@ -53,33 +53,56 @@ static const float BV_RATE[@CLIPS@] = {@RATE@};
 static const float BV_DURATION[@CLIPS@] = {@DURATION@};
 static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 
-float4 bv_fetch(BV_TEXTURE_IN int row, int bone, int k)
+// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
+// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+static const float4 BV_CLIP[@CLIPS@] = {@CLIP_TABLE@};
+
+// Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
+// texels never straddle two lines).
+float4 bv_fetch(BV_TEXTURE_IN uint row, uint bone, int k)
 {
     @ADDRESS@
 #if !BV_ROW_ORIGIN_TOP
     y = BV_TEXTURE_ROWS - 1 - y;  // an EXR scanline → the engine's bottom-up row
 #endif
-    return bv_bones.Load(int3(x, y, 0));
+    return bv_bones[uint2(x, y) + uint2(k, 0)];
 }
+//#if pivot
+
+// Each bone's pivot p (xyz; w = 0), as the texture's pivot row holds it: constants of the shader,
+// so that skinning fetches no texel for them. Define BV_PIVOT_FETCH 1 to read the pivot row instead.
+#ifndef BV_PIVOT_FETCH
+#define BV_PIVOT_FETCH 0
+#endif
+static const int BV_SLOTS = @SLOTS@;
+static const float4 BV_PIVOT[@SLOTS@] = {@PIVOTS@};
+
+// The pivots of the four influences' bones: row i is influence i's (0 past BV_INFLUENCES).
+float4x4 bv_pivots(BV_TEXTURE_IN uint4 bones)
+{
+    float4x4 p = 0.0;
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
+#if BV_PIVOT_FETCH
+        p[i] = float4(bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bones[i], 0).xyz, 0.0);
+#else
+        p[i] = BV_PIVOT[bones[i]];
+#endif
+    return p;
+}
+//#endif
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
-void bv_frame(int clip, float t, bool do_loop, out int row_a, out int row_b, out float u)
+// Frame numbers are exact in float (< 2^24).
+void bv_frame(int clip, float t, bool do_loop, out uint row_a, out uint row_b, out float u)
 {
-    int first = BV_FIRST_ROW[clip];
-    int last = BV_FRAMES[clip] - 1;
-    float period = BV_PERIOD[clip];
-    row_a = first;
-    row_b = first;
-    u = 0.0;
-    if (last < 1 || period <= 0.0)
-        return;
-    float local = do_loop ? t - period * floor(t / period) : clamp(t, 0.0, BV_DURATION[clip]);
-    float f = local * BV_RATE[clip];
-    int a = min((int)floor(f), last);
-    u = min(f - (float)a, 1.0);
-    int b = a < last ? a + 1 : (do_loop ? 0 : last);
-    row_a = first + a;
-    row_b = first + b;
+    float4 c = BV_CLIP[clip];
+    float local = do_loop ? t - c.w * floor(t / c.w) : clamp(t, 0.0, BV_DURATION[clip]);
+    float f = local * c.z;
+    float a = min(floor(f), c.y);
+    u = min(f - a, 1.0);
+    float b = a < c.y ? a + 1.0 : (do_loop ? 0.0 : c.y);
+    row_a = (uint)(c.x + a);
+    row_b = (uint)(c.x + b);
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -88,21 +111,30 @@ float bv_clip_time(float time, float start, float speed)
     return (time - start) * speed;
 }
 
-void bv_influences(float4 color, float2 uv1, float2 uv2, out int4 bones, out float4 weights)
+void bv_influences(float4 color, float2 uv1, float2 uv2, out uint4 bones, out float4 weights)
 {
-    weights = float4(color.rgb, 1.0 - (color.r + color.g + color.b));
+    weights = color;
+    weights.w = 1.0 - dot(color, float4(1.0, 1.0, 1.0, 0.0));
 #if BV_UV_FLIP_V
     uv1.y = 1.0 - uv1.y;
     uv2.y = 1.0 - uv2.y;
 #endif
 //#if compact7
-    int x = (int)(uv1.x + 0.5);
-    int y = (int)(uv1.y + 0.5);
-    bones = int4((int)(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7) << 4) | (y >> 7));
+    uint x = (uint)(uv1.x + 0.5);
+    uint y = (uint)(uv1.y + 0.5);
+    bones = uint4((uint)(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7) << 4) | (y >> 7));
 //#endif
 //#if wide11
-    bones = int4((int)(uv1.x + 0.5), (int)(uv1.y + 0.5), (int)(uv2.x + 0.5), (int)(uv2.y + 0.5));
+    bones = uint4((uint)(uv1.x + 0.5), (uint)(uv1.y + 0.5), (uint)(uv2.x + 0.5), (uint)(uv2.y + 0.5));
 //#endif
+#if BV_INFLUENCES < 4
+    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+    [unroll] for (int j = 1; j < BV_INFLUENCES; ++j)
+        kept += weights[j];
+    weights /= kept;
+    [unroll] for (int z = BV_INFLUENCES; z < 4; ++z)
+        weights[z] = 0.0;
+#endif
 }
 
 float3 bv_rotate(float4 q, float3 v)
@@ -111,7 +143,7 @@ float3 bv_rotate(float4 q, float3 v)
     return v + q.w * t + cross(q.xyz, t);
 }
 
-float4 bv_texel(BV_TEXTURE_IN int row_a, int row_b, float u, int bone, int k)
+float4 bv_texel(BV_TEXTURE_IN uint row_a, uint row_b, float u, uint bone, int k)
 {
 #if BV_INTERPOLATE
     return lerp(bv_fetch(BV_TEXTURE row_a, bone, k), bv_fetch(BV_TEXTURE row_b, bone, k), u);
@@ -120,75 +152,142 @@ float4 bv_texel(BV_TEXTURE_IN int row_a, int row_b, float u, int bone, int k)
 #endif
 }
 
+// Texel k of the four influences' bones, blended between the two frames: row i is influence i's
+// (`none` past BV_INFLUENCES, where the weight is 0).
+float4x4 bv_texels(BV_TEXTURE_IN uint row_a, uint row_b, float u, uint4 bones, int k, float4 none)
+{
+    float4x4 m = float4x4(none, none, none, none);
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
+        m[i] = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], k);
+    return m;
+}
+
+// The four influences are skinned together: row i of each float4x4 below is influence i's texel,
+// and a sum over the influences weighted by a float4 w is one product, mul(w, m).
+//#if lbs
+// Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
+// s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
+// and its rotation, from the quaternion q as blended (not normalised), is
+//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
+// so that the weighted sum of R over the influences applied to a direction is formed at once.
+float4 bv_lbs_k(float4x4 q4)
+{
+    float4x4 tq = transpose(q4);
+    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+}
+
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s and R as above, the terms in x are formed
+// once and those in p_i four at a time (columns of the matrices: one component of every influence):
+//   Σ g_i R_i (x - p_i) = (Σ g_i c_i) x - Σ g_i c_i p_i + (Σ b_i q_i.xyz) × x - Σ b_i (q_i.xyz × p_i)
+//                         + Σ g_i k_i q_i.xyz (q_i.xyz · (x - p_i)),  b = g k q.w.
+float3 bv_lbs_point(float4x4 q4, float4x4 m4, float4x4 p4, float4 k, float4 w, float3 x)
+{
+    float4x4 tq = transpose(q4);
+    float4x4 tp = transpose(p4);
+    float4 g = w * transpose(m4)[3];  // w_i s_i
+    float4 gk = g * k;
+    float4 gc = g * (k * tq[3] * tq[3] - 1.0);
+    float4 b = gk * tq[3];
+    float3 qp = float3(dot(b, tq[1] * tp[2] - tq[2] * tp[1]), dot(b, tq[2] * tp[0] - tq[0] * tp[2]),
+                       dot(b, tq[0] * tp[1] - tq[1] * tp[0]));  // Σ b_i (q_i.xyz × p_i)
+    float4 ql = mul(q4, x.xyzz * float4(1.0, 1.0, 1.0, 0.0)) - (tq[0] * tp[0] + tq[1] * tp[1] + tq[2] * tp[2]);
+    float3 p = (mul(w - gc, p4) + mul(w, m4) + mul(gk * ql, q4)).xyz;
+    return p + dot(gc, 1.0) * x + cross(mul(b, q4).xyz, x) - qp;
+}
+
+// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
+float3 bv_lbs_direction(float4x4 q4, float4 wk, float c, float3 a, float3 d)
+{
+    return c * d + cross(a, d) + mul(wk * mul(q4, d.xyzz * float4(1.0, 1.0, 1.0, 0.0)), q4).xyz;
+}
+
+void bv_lbs(float4x4 q4, float4x4 m4, float4x4 p4, float4 w, float3 position, float3 normal, float3 tangent,
+            out float3 out_position, out float3 out_normal, out float3 out_tangent)
+{
+    float4 k = bv_lbs_k(q4);
+    float4 qw = transpose(q4)[3];
+    float4 wk = w * k;
+    float c = dot(w, k * qw * qw - 1.0);
+    float3 a = mul(wk * qw, q4).xyz;
+    out_position = bv_lbs_point(q4, m4, p4, k, w, position);
+    out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
+    out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+}
+//#endif
+//#if matrix
+// Bone i moves x to A (x - p) + p + t, [A | t] its stored rows (r0, r1, r2: row 0, 1, 2 of each
+// influence, in the influence's row). The rows blended over the influences skin the directions, and
+// x - p_i is split into x, shared, and p_i, per influence.
+float3 bv_matrix_point(float4x4 r0, float4x4 r1, float4x4 r2, float4x4 p4, float4 w, float3 x)
+{
+    float4x4 blend = float4x4(mul(w, r0), mul(w, r1), mul(w, r2), float4(0.0, 0.0, 0.0, 0.0));
+    float4x4 ap = 0.0;  // row i: A_i p_i - p_i
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
+        ap[i] = mul(float4x4(r0[i], r1[i], r2[i], float4(0.0, 0.0, 0.0, 0.0)), p4[i]) - p4[i];
+    return (mul(blend, float4(x, 1.0)) - mul(w, ap)).xyz;
+}
+
+void bv_matrix(float4x4 r0, float4x4 r1, float4x4 r2, float4x4 p4, float4 w, float3 position, float3 normal,
+               float3 tangent, out float3 out_position, out float3 out_normal, out float3 out_tangent)
+{
+    float4x4 blend = float4x4(mul(w, r0), mul(w, r1), mul(w, r2), float4(0.0, 0.0, 0.0, 0.0));
+    out_position = bv_matrix_point(r0, r1, r2, p4, w, position);
+    out_normal = normalize(mul(blend, normal.xyzz * float4(1.0, 1.0, 1.0, 0.0)).xyz);
+    out_tangent = normalize(mul(blend, tangent.xyzz * float4(1.0, 1.0, 1.0, 0.0)).xyz);
+}
+//#endif
+//#if dqs
+// Dual quaternion skinning: the real (r4) and dual (d4) parts blended with the weights, each
+// influence's sign flipped where its real part is antipodal to the first's; normalised by the real
+// norm. Returns the blended (real, dual).
+void bv_dqs_blend(float4x4 r4, float4x4 d4, float4 w, out float4 br, out float4 bd)
+{
+    float4 sw = mul(r4, r4[0]) < 0.0 ? -w : w;  // antipodality fix vs the first
+    br = mul(sw, r4);
+    bd = mul(sw, d4);
+    float inv = rsqrt(dot(br, br));
+    br *= inv;
+    bd *= inv;
+}
+
+float3 bv_dqs_point(float4 br, float4 bd, float3 position)
+{
+    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+}
+//#endif
+
 // Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
 void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float4 color, float2 uv1, float2 uv2,
              int clip, float t, bool do_loop,
              out float3 out_position, out float3 out_normal, out float3 out_tangent)
 {
-    int4 bones;
+    uint4 bones;
     float4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
-#if BV_INFLUENCES < 4
-    float kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
-    [unroll] for (int j = 1; j < BV_INFLUENCES; ++j)
-        kept += weights[j];
-    weights /= kept;
-#endif
-    int row_a, row_b;
+    uint row_a, row_b;
     float u;
     bv_frame(clip, t, do_loop, row_a, row_b, u);
-    float3 p = 0.0, n = 0.0, tg = 0.0;
 //#if lbs
-    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
-    {
-        int bone = bones[i];
-        float w = weights[i];
-        float4 motion = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0);  // D(pivot) - pivot, uniform scale
-        float4 q = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1);
-        q *= rsqrt(dot(q, q));
-        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
-        n += w * bv_rotate(q, normal);
-        tg += w * bv_rotate(q, tangent);
-    }
+    float4x4 m4 = bv_texels(BV_TEXTURE row_a, row_b, u, bones, 0, 0.0);  // D(pivot) - pivot, uniform scale
+    float4x4 q4 = bv_texels(BV_TEXTURE row_a, row_b, u, bones, 1, float4(0.0, 0.0, 0.0, 1.0));
+    bv_lbs(q4, m4, bv_pivots(BV_TEXTURE bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
 //#endif
 //#if matrix
-    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
-    {
-        int bone = bones[i];
-        float w = weights[i];
-        float4 r0 = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0);
-        float4 r1 = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1);
-        float4 r2 = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 2);
-        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
-        float3 l = position - pivot;
-        p += w * (float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w));
-        n += w * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += w * float3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    float4x4 r0 = bv_texels(BV_TEXTURE row_a, row_b, u, bones, 0, 0.0);
+    float4x4 r1 = bv_texels(BV_TEXTURE row_a, row_b, u, bones, 1, 0.0);
+    float4x4 r2 = bv_texels(BV_TEXTURE row_a, row_b, u, bones, 2, 0.0);
+    bv_matrix(r0, r1, r2, bv_pivots(BV_TEXTURE bones), weights, position, normal, tangent, out_position,
+              out_normal, out_tangent);
 //#endif
 //#if dqs
-    float4 real0 = bv_texel(BV_TEXTURE row_a, row_b, u, bones[0], 0);
-    float4 br = weights[0] * real0;
-    float4 bd = weights[0] * bv_texel(BV_TEXTURE row_a, row_b, u, bones[0], 1);
-    [unroll] for (int i = 1; i < BV_INFLUENCES; ++i)
-    {
-        float4 real = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], 0);
-        float4 dual = bv_texel(BV_TEXTURE row_a, row_b, u, bones[i], 1);
-        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
-        br += w * real;
-        bd += w * dual;
-    }
-    float inv = rsqrt(dot(br, br));
-    br *= inv;
-    bd *= inv;
-    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    float4 br, bd;
+    bv_dqs_blend(bv_texels(BV_TEXTURE row_a, row_b, u, bones, 0, float4(0.0, 0.0, 0.0, 1.0)),
+                 bv_texels(BV_TEXTURE row_a, row_b, u, bones, 1, 0.0), weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
-    out_position = p;
-    out_normal = normalize(n);
-    out_tangent = normalize(tg);
 }
 
 // --- crossfade ---
@@ -197,87 +296,61 @@ void bv_skin(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float
 // lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
 // dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
 // matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
-float4 bv_pose_mix(BV_TEXTURE_IN int a0, int a1, float ua, int b0, int b1, float ub, float w, int bone, int k)
+float4x4 bv_pose_mix(float4x4 a, float4x4 b, float w)
 {
-    return lerp(bv_texel(BV_TEXTURE a0, a1, ua, bone, k), bv_texel(BV_TEXTURE b0, b1, ub, bone, k), w);
+    return float4x4(lerp(a[0], b[0], w), lerp(a[1], b[1], w), lerp(a[2], b[2], w), lerp(a[3], b[3], w));
+}
+
+// B's rows negated where their dot product with A's (of `sa`, `sb`) is negative: the short arc.
+float4x4 bv_short_arc(float4x4 sa, float4x4 sb, float4x4 b)
+{
+    float4 d = float4(dot(sa[0], sb[0]), dot(sa[1], sb[1]), dot(sa[2], sb[2]), dot(sa[3], sb[3]));
+    float4 s = d < 0.0 ? -1.0 : 1.0;
+    return float4x4(s.x * b[0], s.y * b[1], s.z * b[2], s.w * b[3]);
 }
 
 void bv_skin_blend(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float4 color, float2 uv1,
                    float2 uv2, int clip_a, float t_a, int clip_b, float t_b, float w, bool do_loop,
                    out float3 out_position, out float3 out_normal, out float3 out_tangent)
 {
-    int4 bones;
+    uint4 bones;
     float4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
-    int a0, a1, b0, b1;
+    uint a0, a1, b0, b1;
     float ua, ub;
     bv_frame(clip_a, t_a, do_loop, a0, a1, ua);
     bv_frame(clip_b, t_b, do_loop, b0, b1, ub);
-    float3 p = 0.0, n = 0.0, tg = 0.0;
 //#if lbs
-    [unroll] for (int i = 0; i < 4; ++i)
-    {
-        int bone = bones[i];
-        float wi = weights[i];
-        float4 motion = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 0);  // D(pivot) - pivot, scale
-        float4 qa = bv_texel(BV_TEXTURE a0, a1, ua, bone, 1);
-        float4 qb = bv_texel(BV_TEXTURE b0, b1, ub, bone, 1);
-        if (dot(qa, qb) < 0.0)
-            qb = -qb;  // the short arc
-        float4 q = lerp(qa, qb, w);
-        q *= rsqrt(dot(q, q));
-        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
-        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
-        n += wi * bv_rotate(q, normal);
-        tg += wi * bv_rotate(q, tangent);
-    }
+    float4x4 m4 = bv_pose_mix(bv_texels(BV_TEXTURE a0, a1, ua, bones, 0, 0.0),
+                              bv_texels(BV_TEXTURE b0, b1, ub, bones, 0, 0.0), w);  // D(pivot) - pivot, scale
+    float4x4 qa = bv_texels(BV_TEXTURE a0, a1, ua, bones, 1, float4(0.0, 0.0, 0.0, 1.0));
+    float4x4 qb = bv_texels(BV_TEXTURE b0, b1, ub, bones, 1, float4(0.0, 0.0, 0.0, 1.0));
+    float4x4 q4 = bv_pose_mix(qa, bv_short_arc(qa, qb, qb), w);
+    bv_lbs(q4, m4, bv_pivots(BV_TEXTURE bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
 //#endif
 //#if matrix
-    [unroll] for (int i = 0; i < 4; ++i)
-    {
-        int bone = bones[i];
-        float wi = weights[i];
-        float4 r0 = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 0);
-        float4 r1 = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 1);
-        float4 r2 = bv_pose_mix(BV_TEXTURE a0, a1, ua, b0, b1, ub, w, bone, 2);
-        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
-        float3 l = position - pivot;
-        p += wi * (float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w));
-        n += wi * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += wi * float3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    float4x4 r0 = bv_pose_mix(bv_texels(BV_TEXTURE a0, a1, ua, bones, 0, 0.0),
+                              bv_texels(BV_TEXTURE b0, b1, ub, bones, 0, 0.0), w);
+    float4x4 r1 = bv_pose_mix(bv_texels(BV_TEXTURE a0, a1, ua, bones, 1, 0.0),
+                              bv_texels(BV_TEXTURE b0, b1, ub, bones, 1, 0.0), w);
+    float4x4 r2 = bv_pose_mix(bv_texels(BV_TEXTURE a0, a1, ua, bones, 2, 0.0),
+                              bv_texels(BV_TEXTURE b0, b1, ub, bones, 2, 0.0), w);
+    bv_matrix(r0, r1, r2, bv_pivots(BV_TEXTURE bones), weights, position, normal, tangent, out_position,
+              out_normal, out_tangent);
 //#endif
 //#if dqs
-    float4 br = 0.0, bd = 0.0, real0 = 0.0;
-    [unroll] for (int i = 0; i < 4; ++i)
-    {
-        int bone = bones[i];
-        float4 ra = bv_texel(BV_TEXTURE a0, a1, ua, bone, 0);
-        float4 rb = bv_texel(BV_TEXTURE b0, b1, ub, bone, 0);
-        float4 db = bv_texel(BV_TEXTURE b0, b1, ub, bone, 1);
-        if (dot(ra, rb) < 0.0)  // the short arc: B sign-aligned to A
-        {
-            rb = -rb;
-            db = -db;
-        }
-        float4 real = lerp(ra, rb, w);
-        float4 dual = lerp(bv_texel(BV_TEXTURE a0, a1, ua, bone, 1), db, w);
-        if (i == 0)
-            real0 = real;
-        float wi = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
-        br += wi * real;
-        bd += wi * dual;
-    }
-    float inv = rsqrt(dot(br, br));
-    br *= inv;
-    bd *= inv;
-    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    float4x4 ra = bv_texels(BV_TEXTURE a0, a1, ua, bones, 0, float4(0.0, 0.0, 0.0, 1.0));
+    float4x4 rb = bv_texels(BV_TEXTURE b0, b1, ub, bones, 0, float4(0.0, 0.0, 0.0, 1.0));
+    float4x4 da = bv_texels(BV_TEXTURE a0, a1, ua, bones, 1, 0.0);
+    float4x4 db = bv_texels(BV_TEXTURE b0, b1, ub, bones, 1, 0.0);
+    float4 br, bd;
+    bv_dqs_blend(bv_pose_mix(ra, bv_short_arc(ra, rb, rb), w), bv_pose_mix(da, bv_short_arc(ra, rb, db), w),
+                 weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
-    out_position = p;
-    out_normal = normalize(n);
-    out_tangent = normalize(tg);
 }
 
 // --- rootmotion ---
@@ -294,14 +367,14 @@ static const float BV_ROOT_DYAW[@CLIPS@] = {@ROOT_DYAW@};
 // clip's displacement per loop: compose floor(t / period) of those before it (docs/shaders.md).
 float3 bv_root_motion(BV_TEXTURE_IN int clip, float t, bool do_loop)
 {
-    int row_a, row_b;
+    uint row_a, row_b;
     float u;
     bv_frame(clip, t, do_loop, row_a, row_b, u);
     float span = BV_RATE[clip] * BV_PERIOD[clip];
 #if BV_INTERPOLATE
-    float f = (float)(row_a - BV_FIRST_ROW[clip]) + u;
+    float f = (float)((int)row_a - BV_FIRST_ROW[clip]) + u;
 #else
-    float f = (float)(row_a - BV_FIRST_ROW[clip]);
+    float f = (float)((int)row_a - BV_FIRST_ROW[clip]);
 #endif
     float phase = (BV_FRAMES[clip] > 1 && span > 0.0) ? f / span : 0.0;
     float3 e = bv_texel(BV_TEXTURE row_a, row_b, u, BV_ROOT_SLOT, 0).xyz;
@@ -316,8 +389,8 @@ float3 bv_root_motion(BV_TEXTURE_IN int clip, float t, bool do_loop)
 // of fetches serves both times with their two blend fractions, else the previous rows are fetched.
 
 // One texel of a bone at both times: rows (row_a, row_b) at u now, (prev_a, prev_b) at prev_u before.
-void bv_texel_motion(BV_TEXTURE_IN int row_a, int row_b, float u, int prev_a, int prev_b, float prev_u,
-                     int bone, int k, out float4 now, out float4 prev)
+void bv_texel_motion(BV_TEXTURE_IN uint row_a, uint row_b, float u, uint prev_a, uint prev_b, float prev_u,
+                     uint bone, int k, out float4 now, out float4 prev)
 {
     float4 a = bv_fetch(BV_TEXTURE row_a, bone, k);
     float4 pa = a;
@@ -336,26 +409,20 @@ void bv_texel_motion(BV_TEXTURE_IN int row_a, int row_b, float u, int prev_a, in
 #endif
 }
 
-// The per-influence point of each mode, as bv_skin computes it.
-//#if lbs
-float3 bv_lbs_point(float4 motion, float4 q, float3 pivot, float3 position)
+// bv_texels at both times.
+void bv_texels_motion(BV_TEXTURE_IN uint row_a, uint row_b, float u, uint prev_a, uint prev_b, float prev_u,
+                      uint4 bones, int k, float4 none, out float4x4 now, out float4x4 prev)
 {
-    return motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz;
+    now = float4x4(none, none, none, none);
+    prev = now;
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
+    {
+        float4 a, b;
+        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], k, a, b);
+        now[i] = a;
+        prev[i] = b;
+    }
 }
-//#endif
-//#if matrix
-float3 bv_matrix_point(float4 r0, float4 r1, float4 r2, float3 pivot, float3 position)
-{
-    float3 l = position - pivot;
-    return float3(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + float3(r0.w, r1.w, r2.w);
-}
-//#endif
-//#if dqs
-float3 bv_dqs_point(float4 br, float4 bd, float3 position)
-{
-    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-}
-//#endif
 
 // bv_skin at clip-local time t, plus the position at t - dt (the previous frame's clip time).
 void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent, float4 color, float2 uv1,
@@ -363,84 +430,42 @@ void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent
                     out float3 out_position, out float3 out_previous_position, out float3 out_normal,
                     out float3 out_tangent)
 {
-    int4 bones;
+    uint4 bones;
     float4 weights;
     bv_influences(color, uv1, uv2, bones, weights);
-#if BV_INFLUENCES < 4
-    float kept = weights[0];  // influence LOD, as bv_skin
-    [unroll] for (int j = 1; j < BV_INFLUENCES; ++j)
-        kept += weights[j];
-    weights /= kept;
-#endif
-    int row_a, row_b, prev_a, prev_b;
+    uint row_a, row_b, prev_a, prev_b;
     float u, prev_u;
     bv_frame(clip, t, do_loop, row_a, row_b, u);
     bv_frame(clip, t - dt, do_loop, prev_a, prev_b, prev_u);
-    float3 p = 0.0, pp = 0.0, n = 0.0, tg = 0.0;
 //#if lbs
-    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
-    {
-        int bone = bones[i];
-        float w = weights[i];
-        float4 motion, prev_motion, q, prev_q;
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 0, motion, prev_motion);
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 1, q, prev_q);
-        q *= rsqrt(dot(q, q));
-        prev_q *= rsqrt(dot(prev_q, prev_q));
-        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * bv_lbs_point(motion, q, pivot, position);
-        pp += w * bv_lbs_point(prev_motion, prev_q, pivot, position);
-        n += w * bv_rotate(q, normal);
-        tg += w * bv_rotate(q, tangent);
-    }
+    float4x4 m4, pm4, q4, pq4;
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 0, 0.0, m4, pm4);
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, float4(0.0, 0.0, 0.0, 1.0),
+                     q4, pq4);
+    float4x4 p4 = bv_pivots(BV_TEXTURE bones);
+    bv_lbs(q4, m4, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
+    out_previous_position = bv_lbs_point(pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
 //#endif
 //#if matrix
-    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
-    {
-        int bone = bones[i];
-        float w = weights[i];
-        float4 r0, r1, r2, s0, s1, s2;
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 0, r0, s0);
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 1, r1, s1);
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bone, 2, r2, s2);
-        float3 pivot = bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * bv_matrix_point(r0, r1, r2, pivot, position);
-        pp += w * bv_matrix_point(s0, s1, s2, pivot, position);
-        n += w * float3(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += w * float3(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    float4x4 r0, r1, r2, s0, s1, s2;
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 0, 0.0, r0, s0);
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, 0.0, r1, s1);
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 2, 0.0, r2, s2);
+    float4x4 p4 = bv_pivots(BV_TEXTURE bones);
+    bv_matrix(r0, r1, r2, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
+    out_previous_position = bv_matrix_point(s0, s1, s2, p4, weights, position);
 //#endif
 //#if dqs
-    float4 real0, prev_real0, dual0, prev_dual0;
-    bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 0, real0, prev_real0);
-    bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[0], 1, dual0, prev_dual0);
-    float4 br = weights[0] * real0, bd = weights[0] * dual0;
-    float4 pbr = weights[0] * prev_real0, pbd = weights[0] * prev_dual0;
-    [unroll] for (int i = 1; i < BV_INFLUENCES; ++i)
-    {
-        float4 real, prev_real, dual, prev_dual;
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 0, real, prev_real);
-        bv_texel_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones[i], 1, dual, prev_dual);
-        float w = dot(real, real0) < 0.0 ? -weights[i] : weights[i];  // antipodality fix vs the first
-        float pw = dot(prev_real, prev_real0) < 0.0 ? -weights[i] : weights[i];
-        br += w * real;
-        bd += w * dual;
-        pbr += pw * prev_real;
-        pbd += pw * prev_dual;
-    }
-    float inv = rsqrt(dot(br, br));
-    br *= inv;
-    bd *= inv;
-    float pinv = rsqrt(dot(pbr, pbr));
-    pbr *= pinv;
-    pbd *= pinv;
-    p = bv_dqs_point(br, bd, position);
-    pp = bv_dqs_point(pbr, pbd, position);
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    float4x4 r4, pr4, d4, pd4;
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 0, float4(0.0, 0.0, 0.0, 1.0),
+                     r4, pr4);
+    bv_texels_motion(BV_TEXTURE row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, 0.0, d4, pd4);
+    float4 br, bd, pbr, pbd;
+    bv_dqs_blend(r4, d4, weights, br, bd);
+    bv_dqs_blend(pr4, pd4, weights, pbr, pbd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_previous_position = bv_dqs_point(pbr, pbd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
-    out_position = p;
-    out_previous_position = pp;
-    out_normal = normalize(n);
-    out_tangent = normalize(tg);
 }

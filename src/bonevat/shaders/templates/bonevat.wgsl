@@ -47,31 +47,48 @@ fn bv_row_origin(xy: vec2<i32>) -> vec2<i32> {
     return vec2<i32>(xy.x, BV_TEXTURE_ROWS - 1 - xy.y);
 }
 
+// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
+// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+const BV_CLIP = array<vec4<f32>, @CLIPS@>(@CLIP_TABLE@);
+
+// Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
+// texels never straddle two lines).
 fn bv_fetch(row: i32, bone: i32, k: i32) -> vec4<f32> {
     @ADDRESS@
-    return textureLoad(bv_bones, bv_row_origin(vec2<i32>(x, y)), 0);
+    return textureLoad(bv_bones, bv_row_origin(vec2<i32>(x, y)) + vec2<i32>(k, 0), 0);
 }
+//#if pivot
+
+// Each bone's pivot p (xyz; w = 0), as the texture's pivot row holds it: constants of the shader,
+// so that skinning fetches no texel for them. Set BV_PIVOT_FETCH to true to read the pivot row instead.
+const BV_PIVOT_FETCH: bool = false;
+const BV_SLOTS: i32 = @SLOTS@;
+const BV_PIVOT = array<vec4<f32>, @SLOTS@>(@PIVOTS@);
+
+// The pivots of the four influences' bones: column i is influence i's (0 past BV_INFLUENCES).
+fn bv_pivots(bones: vec4<i32>) -> mat4x4<f32> {
+    var p = mat4x4<f32>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    for (var i = 0; i < BV_INFLUENCES; i++) {
+        if (BV_PIVOT_FETCH) {
+            p[i] = vec4<f32>(bv_fetch(BV_PIVOT_ROW, bones[i], 0).xyz, 0.0);
+        } else {
+            p[i] = BV_PIVOT[bones[i]];
+        }
+    }
+    return p;
+}
+//#endif
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
+// Frame numbers are exact in f32 (< 2^24).
 fn bv_frame(clip: i32, t: f32, do_loop: bool) -> BvFrame {
-    let first = BV_FIRST_ROW[clip];
-    let last = BV_FRAMES[clip] - 1;
-    let period = BV_PERIOD[clip];
-    if (last < 1 || period <= 0.0) {
-        return BvFrame(first, first, 0.0);
-    }
-    var local = clamp(t, 0.0, BV_DURATION[clip]);
-    if (do_loop) {
-        local = t - period * floor(t / period);
-    }
-    let f = local * BV_RATE[clip];
-    let a = min(i32(floor(f)), last);
-    let u = min(f - f32(a), 1.0);
-    var b = a + 1;
-    if (a >= last) {
-        b = select(last, 0, do_loop);
-    }
-    return BvFrame(first + a, first + b, u);
+    let c = BV_CLIP[clip];
+    let local = select(clamp(t, 0.0, BV_DURATION[clip]), t - c.w * floor(t / c.w), do_loop);
+    let f = local * c.z;
+    let a = min(floor(f), c.y);
+    let u = min(f - a, 1.0);
+    let b = select(select(c.y, 0.0, do_loop), a + 1.0, a < c.y);
+    return BvFrame(i32(c.x + a), i32(c.x + b), u);
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -90,6 +107,23 @@ fn bv_bones_of(color: vec4<f32>, uv1: vec2<f32>, uv2: vec2<f32>) -> vec4<i32> {
 //#endif
 }
 
+// The weights w0..w3 (w3 = 1 - w0 - w1 - w2); with influence LOD the strongest BV_INFLUENCES,
+// renormalised, and 0 past them.
+fn bv_weights_of(color: vec4<f32>) -> vec4<f32> {
+    var weights = vec4<f32>(color.xyz, 1.0 - dot(color, vec4<f32>(1.0, 1.0, 1.0, 0.0)));
+    if (BV_INFLUENCES < 4) {
+        var kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
+        for (var i = 1; i < BV_INFLUENCES; i++) {
+            kept += weights[i];
+        }
+        weights = weights / kept;
+        for (var i = BV_INFLUENCES; i < 4; i++) {
+            weights[i] = 0.0;
+        }
+    }
+    return weights;
+}
+
 fn bv_rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
     let t = 2.0 * cross(q.xyz, v);
     return v + q.w * t + cross(q.xyz, t);
@@ -103,68 +137,139 @@ fn bv_texel(fr: BvFrame, bone: i32, k: i32) -> vec4<f32> {
     return mix(a, bv_fetch(fr.row_b, bone, k), fr.u);
 }
 
+// Texel k of the four influences' bones, blended between the two frames: column i is influence i's
+// (`none` past BV_INFLUENCES, where the weight is 0).
+fn bv_texels(fr: BvFrame, bones: vec4<i32>, k: i32, none: vec4<f32>) -> mat4x4<f32> {
+    var m = mat4x4<f32>(none, none, none, none);
+    for (var i = 0; i < BV_INFLUENCES; i++) {
+        m[i] = bv_texel(fr, bones[i], k);
+    }
+    return m;
+}
+
+const BV_ZERO = vec4<f32>(0.0, 0.0, 0.0, 0.0);
+const BV_UNIT = vec4<f32>(0.0, 0.0, 0.0, 1.0);
+const BV_XYZ = vec4<f32>(1.0, 1.0, 1.0, 0.0);
+
+// The four influences are skinned together: column i of each matrix below is influence i's texel,
+// and a sum over the influences weighted by a vec4 is one matrix-vector product.
+//#if lbs
+// Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
+// s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
+// and its rotation, from the quaternion q as blended (not normalised), is
+//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
+// so that the weighted sum of R over the influences applied to a direction is formed at once.
+fn bv_lbs_k(q4: mat4x4<f32>) -> vec4<f32> {
+    let tq = transpose(q4);
+    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+}
+
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s and R as above, the terms in x are formed
+// once and those in p_i four at a time (rows of the transposed matrices: one component of every
+// influence):
+//   Σ g_i R_i (x - p_i) = (Σ g_i c_i) x - Σ g_i c_i p_i + (Σ b_i q_i.xyz) × x - Σ b_i (q_i.xyz × p_i)
+//                         + Σ g_i k_i q_i.xyz (q_i.xyz · (x - p_i)),  b = g k q.w.
+fn bv_lbs_point(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, k: vec4<f32>, w: vec4<f32>,
+                x: vec3<f32>) -> vec3<f32> {
+    let tq = transpose(q4);
+    let tp = transpose(p4);
+    let g = w * transpose(m4)[3];  // w_i s_i
+    let gk = g * k;
+    let gc = g * (k * tq[3] * tq[3] - 1.0);
+    let b = gk * tq[3];
+    let qp = vec3<f32>(dot(b, tq[1] * tp[2] - tq[2] * tp[1]), dot(b, tq[2] * tp[0] - tq[0] * tp[2]),
+                       dot(b, tq[0] * tp[1] - tq[1] * tp[0]));  // Σ b_i (q_i.xyz × p_i)
+    let ql = (x.xyzz * BV_XYZ) * q4 - (tq[0] * tp[0] + tq[1] * tp[1] + tq[2] * tp[2]);
+    let p = (p4 * (w - gc) + m4 * w + q4 * (gk * ql)).xyz;
+    return p + dot(gc, vec4<f32>(1.0)) * x + cross((q4 * b).xyz, x) - qp;
+}
+
+// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
+fn bv_lbs_direction(q4: mat4x4<f32>, wk: vec4<f32>, c: f32, a: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
+    return c * d + cross(a, d) + (q4 * (wk * ((d.xyzz * BV_XYZ) * q4))).xyz;
+}
+
+fn bv_lbs(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>, position: vec3<f32>,
+          normal: vec3<f32>, tangent: vec3<f32>) -> BvSkinned {
+    let k = bv_lbs_k(q4);
+    let qw = transpose(q4)[3];
+    let wk = w * k;
+    let c = dot(w, k * qw * qw - 1.0);
+    let a = (q4 * (wk * qw)).xyz;
+    return BvSkinned(bv_lbs_point(q4, m4, p4, k, w, position), normalize(bv_lbs_direction(q4, wk, c, a, normal)),
+                     normalize(bv_lbs_direction(q4, wk, c, a, tangent)));
+}
+//#endif
+//#if matrix
+// Bone i moves x to A (x - p) + p + t, [A | t] its stored rows (columns of r0, r1, r2: row 0, 1, 2 of
+// each influence). The rows blended over the influences skin the directions, and x - p_i is
+// split into x, shared, and p_i, per influence.
+fn bv_matrix_point(r0: mat4x4<f32>, r1: mat4x4<f32>, r2: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>,
+                   x: vec3<f32>) -> vec3<f32> {
+    let blend = mat4x4<f32>(r0 * w, r1 * w, r2 * w, BV_ZERO);
+    var ap = mat4x4<f32>(BV_ZERO, BV_ZERO, BV_ZERO, BV_ZERO);  // column i: A_i p_i - p_i
+    for (var i = 0; i < BV_INFLUENCES; i++) {
+        ap[i] = p4[i] * mat4x4<f32>(r0[i], r1[i], r2[i], BV_ZERO) - p4[i];
+    }
+    return (vec4<f32>(x, 1.0) * blend - ap * w).xyz;
+}
+
+fn bv_matrix(r0: mat4x4<f32>, r1: mat4x4<f32>, r2: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>,
+             position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>) -> BvSkinned {
+    let blend = mat4x4<f32>(r0 * w, r1 * w, r2 * w, BV_ZERO);
+    return BvSkinned(bv_matrix_point(r0, r1, r2, p4, w, position),
+                     normalize((vec4<f32>(normal, 0.0) * blend).xyz), normalize((vec4<f32>(tangent, 0.0) * blend).xyz));
+}
+//#endif
+//#if dqs
+struct BvDual {
+    real: vec4<f32>,
+    dual: vec4<f32>,
+}
+
+// Dual quaternion skinning: the real (r4) and dual (d4) parts blended with the weights, each
+// influence's sign flipped where its real part is antipodal to the first's; normalised by the real
+// norm.
+fn bv_dqs_blend(r4: mat4x4<f32>, d4: mat4x4<f32>, w: vec4<f32>) -> BvDual {
+    let sw = select(w, -w, r4[0] * r4 < vec4<f32>(0.0));  // antipodality fix vs the first
+    let br = r4 * sw;
+    let inv = inverseSqrt(dot(br, br));
+    return BvDual(br * inv, (d4 * sw) * inv);
+}
+
+fn bv_dqs_point(dq: BvDual, position: vec3<f32>) -> vec3<f32> {
+    let br = dq.real;
+    let bd = dq.dual;
+    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
+}
+
+fn bv_dqs(dq: BvDual, position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>) -> BvSkinned {
+    return BvSkinned(bv_dqs_point(dq, position), normalize(bv_rotate(dq.real, normal)),
+                     normalize(bv_rotate(dq.real, tangent)));
+}
+//#endif
+
 // Skin one vertex at clip-local time t. Normal and tangent (xyz) are rotated, not translated.
 fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
            uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, do_loop: bool) -> BvSkinned {
     let bones = bv_bones_of(color, uv1, uv2);
-    var weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
-    if (BV_INFLUENCES < 4) {
-        var kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
-        for (var i = 1; i < BV_INFLUENCES; i++) {
-            kept += weights[i];
-        }
-        weights = weights / kept;
-    }
+    let weights = bv_weights_of(color);
     let fr = bv_frame(clip, t, do_loop);
-    var p = vec3<f32>(0.0);
-    var n = vec3<f32>(0.0);
-    var tg = vec3<f32>(0.0);
 //#if lbs
-    for (var i = 0; i < BV_INFLUENCES; i++) {
-        let bone = bones[i];
-        let w = weights[i];
-        let motion = bv_texel(fr, bone, 0);  // D(pivot) - pivot, uniform scale
-        var q = bv_texel(fr, bone, 1);
-        q = q * inverseSqrt(dot(q, q));
-        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
-        n += w * bv_rotate(q, normal);
-        tg += w * bv_rotate(q, tangent);
-    }
+    let m4 = bv_texels(fr, bones, 0, BV_ZERO);  // D(pivot) - pivot, uniform scale
+    let q4 = bv_texels(fr, bones, 1, BV_UNIT);
+    return bv_lbs(q4, m4, bv_pivots(bones), weights, position, normal, tangent);
 //#endif
 //#if matrix
-    for (var i = 0; i < BV_INFLUENCES; i++) {
-        let bone = bones[i];
-        let w = weights[i];
-        let r0 = bv_texel(fr, bone, 0);
-        let r1 = bv_texel(fr, bone, 1);
-        let r2 = bv_texel(fr, bone, 2);
-        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        let l = position - pivot;
-        p += w * (vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w));
-        n += w * vec3<f32>(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += w * vec3<f32>(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    let r0 = bv_texels(fr, bones, 0, BV_ZERO);
+    let r1 = bv_texels(fr, bones, 1, BV_ZERO);
+    let r2 = bv_texels(fr, bones, 2, BV_ZERO);
+    return bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent);
 //#endif
 //#if dqs
-    let real0 = bv_texel(fr, bones[0], 0);
-    var br = weights[0] * real0;
-    var bd = weights[0] * bv_texel(fr, bones[0], 1);
-    for (var i = 1; i < BV_INFLUENCES; i++) {
-        let real = bv_texel(fr, bones[i], 0);
-        let dual = bv_texel(fr, bones[i], 1);
-        let w = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
-        br += w * real;
-        bd += w * dual;
-    }
-    let inv = inverseSqrt(dot(br, br));
-    br = br * inv;
-    bd = bd * inv;
-    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    let dq = bv_dqs_blend(bv_texels(fr, bones, 0, BV_UNIT), bv_texels(fr, bones, 1, BV_ZERO), weights);
+    return bv_dqs(dq, position, normal, tangent);
 //#endif
-    return BvSkinned(p, normalize(n), normalize(tg));
 }
 
 // --- crossfade ---
@@ -173,77 +278,46 @@ fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: ve
 // lbs: nlerp of the quaternions, B's sign-aligned to A's (the short arc), lerp of motion and scale.
 // dqs: B's dual quaternion sign-aligned by its real part, then both parts lerp.
 // matrix: the 3x4 rows lerp; the blended matrix is not rigid (see docs/shaders.md, "Cross-fades").
-fn bv_pose_mix(fa: BvFrame, fb: BvFrame, w: f32, bone: i32, k: i32) -> vec4<f32> {
-    return mix(bv_texel(fa, bone, k), bv_texel(fb, bone, k), w);
+fn bv_pose_mix(a: mat4x4<f32>, b: mat4x4<f32>, w: f32) -> mat4x4<f32> {
+    return mat4x4<f32>(mix(a[0], b[0], w), mix(a[1], b[1], w), mix(a[2], b[2], w), mix(a[3], b[3], w));
+}
+
+// B's columns negated where their dot product with A's (of `sa`, `sb`) is negative: the short arc.
+fn bv_short_arc(sa: mat4x4<f32>, sb: mat4x4<f32>, b: mat4x4<f32>) -> mat4x4<f32> {
+    let d = vec4<f32>(dot(sa[0], sb[0]), dot(sa[1], sb[1]), dot(sa[2], sb[2]), dot(sa[3], sb[3]));
+    let s = select(vec4<f32>(1.0), vec4<f32>(-1.0), d < vec4<f32>(0.0));
+    return mat4x4<f32>(s.x * b[0], s.y * b[1], s.z * b[2], s.w * b[3]);
 }
 
 fn bv_skin_blend(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
                  uv1: vec2<f32>, uv2: vec2<f32>, clip_a: i32, t_a: f32, clip_b: i32, t_b: f32, w: f32,
                  do_loop: bool) -> BvSkinned {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
+    let weights = bv_weights_of(color);
     let fa = bv_frame(clip_a, t_a, do_loop);
     let fb = bv_frame(clip_b, t_b, do_loop);
-    var p = vec3<f32>(0.0);
-    var n = vec3<f32>(0.0);
-    var tg = vec3<f32>(0.0);
 //#if lbs
-    for (var i = 0; i < 4; i++) {
-        let bone = bones[i];
-        let wi = weights[i];
-        let motion = bv_pose_mix(fa, fb, w, bone, 0);  // D(pivot) - pivot, uniform scale
-        let qa = bv_texel(fa, bone, 1);
-        var qb = bv_texel(fb, bone, 1);
-        qb = select(qb, -qb, dot(qa, qb) < 0.0);  // the short arc
-        var q = mix(qa, qb, w);
-        q = q * inverseSqrt(dot(q, q));
-        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += wi * (motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz);
-        n += wi * bv_rotate(q, normal);
-        tg += wi * bv_rotate(q, tangent);
-    }
+    let m4 = bv_pose_mix(bv_texels(fa, bones, 0, BV_ZERO), bv_texels(fb, bones, 0, BV_ZERO), w);  // D(p) - p, s
+    let qa = bv_texels(fa, bones, 1, BV_UNIT);
+    let qb = bv_texels(fb, bones, 1, BV_UNIT);
+    return bv_lbs(bv_pose_mix(qa, bv_short_arc(qa, qb, qb), w), m4, bv_pivots(bones), weights, position, normal,
+                  tangent);
 //#endif
 //#if matrix
-    for (var i = 0; i < 4; i++) {
-        let bone = bones[i];
-        let wi = weights[i];
-        let r0 = bv_pose_mix(fa, fb, w, bone, 0);
-        let r1 = bv_pose_mix(fa, fb, w, bone, 1);
-        let r2 = bv_pose_mix(fa, fb, w, bone, 2);
-        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        let l = position - pivot;
-        p += wi * (vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w));
-        n += wi * vec3<f32>(dot(r0.xyz, normal), dot(r1.xyz, normal), dot(r2.xyz, normal));
-        tg += wi * vec3<f32>(dot(r0.xyz, tangent), dot(r1.xyz, tangent), dot(r2.xyz, tangent));
-    }
+    let r0 = bv_pose_mix(bv_texels(fa, bones, 0, BV_ZERO), bv_texels(fb, bones, 0, BV_ZERO), w);
+    let r1 = bv_pose_mix(bv_texels(fa, bones, 1, BV_ZERO), bv_texels(fb, bones, 1, BV_ZERO), w);
+    let r2 = bv_pose_mix(bv_texels(fa, bones, 2, BV_ZERO), bv_texels(fb, bones, 2, BV_ZERO), w);
+    return bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent);
 //#endif
 //#if dqs
-    var br = vec4<f32>(0.0);
-    var bd = vec4<f32>(0.0);
-    var real0 = vec4<f32>(0.0);
-    for (var i = 0; i < 4; i++) {
-        let bone = bones[i];
-        let ra = bv_texel(fa, bone, 0);
-        let rb = bv_texel(fb, bone, 0);
-        let db = bv_texel(fb, bone, 1);
-        let flip = dot(ra, rb) < 0.0;  // the short arc: B sign-aligned to A
-        let real = mix(ra, select(rb, -rb, flip), w);
-        let dual = mix(bv_texel(fa, bone, 1), select(db, -db, flip), w);
-        if (i == 0) {
-            real0 = real;
-        }
-        let wi = select(weights[i], -weights[i], dot(real, real0) < 0.0);  // antipodality fix vs the first
-        br += wi * real;
-        bd += wi * dual;
-    }
-    let inv = inverseSqrt(dot(br, br));
-    br = br * inv;
-    bd = bd * inv;
-    p = bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    let ra = bv_texels(fa, bones, 0, BV_UNIT);
+    let rb = bv_texels(fb, bones, 0, BV_UNIT);
+    let da = bv_texels(fa, bones, 1, BV_ZERO);
+    let db = bv_texels(fb, bones, 1, BV_ZERO);
+    let dq = bv_dqs_blend(bv_pose_mix(ra, bv_short_arc(ra, rb, rb), w), bv_pose_mix(da, bv_short_arc(ra, rb, db), w),
+                          weights);
+    return bv_dqs(dq, position, normal, tangent);
 //#endif
-    return BvSkinned(p, normalize(n), normalize(tg));
 }
 
 // --- rootmotion ---
@@ -310,98 +384,50 @@ fn bv_texel_motion(fr: BvFrame, pf: BvFrame, bone: i32, k: i32) -> BvTexelMotion
     return BvTexelMotion(mix(a, b, fr.u), mix(pa, pb, pf.u));
 }
 
-// The per-influence point of each mode, as bv_skin computes it.
-//#if lbs
-fn bv_lbs_point(motion: vec4<f32>, q: vec4<f32>, pivot: vec3<f32>, position: vec3<f32>) -> vec3<f32> {
-    return motion.w * bv_rotate(q, position - pivot) + pivot + motion.xyz;
+struct BvTexelsMotion {
+    now: mat4x4<f32>,
+    prev: mat4x4<f32>,
 }
-//#endif
-//#if matrix
-fn bv_matrix_point(r0: vec4<f32>, r1: vec4<f32>, r2: vec4<f32>, pivot: vec3<f32>, position: vec3<f32>) -> vec3<f32> {
-    let l = position - pivot;
-    return vec3<f32>(dot(r0.xyz, l), dot(r1.xyz, l), dot(r2.xyz, l)) + pivot + vec3<f32>(r0.w, r1.w, r2.w);
+
+// bv_texels at both times.
+fn bv_texels_motion(fr: BvFrame, pf: BvFrame, bones: vec4<i32>, k: i32, none: vec4<f32>) -> BvTexelsMotion {
+    var now = mat4x4<f32>(none, none, none, none);
+    var prev = now;
+    for (var i = 0; i < BV_INFLUENCES; i++) {
+        let m = bv_texel_motion(fr, pf, bones[i], k);
+        now[i] = m.now;
+        prev[i] = m.prev;
+    }
+    return BvTexelsMotion(now, prev);
 }
-//#endif
-//#if dqs
-fn bv_dqs_point(br: vec4<f32>, bd: vec4<f32>, position: vec3<f32>) -> vec3<f32> {
-    return bv_rotate(br, position) + 2.0 * (br.w * bd.xyz - bd.w * br.xyz + cross(br.xyz, bd.xyz));
-}
-//#endif
 
 // bv_skin at clip-local time t, plus the position at t - dt (the previous frame's clip time).
 fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
                   uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, dt: f32, do_loop: bool) -> BvSkinnedMotion {
     let bones = bv_bones_of(color, uv1, uv2);
-    var weights = vec4<f32>(color.rgb, 1.0 - (color.r + color.g + color.b));
-    if (BV_INFLUENCES < 4) {
-        var kept = weights[0];  // influence LOD, as bv_skin
-        for (var i = 1; i < BV_INFLUENCES; i++) {
-            kept += weights[i];
-        }
-        weights = weights / kept;
-    }
+    let weights = bv_weights_of(color);
     let fr = bv_frame(clip, t, do_loop);
     let pf = bv_frame(clip, t - dt, do_loop);
-    var p = vec3<f32>(0.0);
-    var pp = vec3<f32>(0.0);
-    var n = vec3<f32>(0.0);
-    var tg = vec3<f32>(0.0);
 //#if lbs
-    for (var i = 0; i < BV_INFLUENCES; i++) {
-        let bone = bones[i];
-        let w = weights[i];
-        let motion = bv_texel_motion(fr, pf, bone, 0);
-        let qs = bv_texel_motion(fr, pf, bone, 1);
-        let q = qs.now * inverseSqrt(dot(qs.now, qs.now));
-        let prev_q = qs.prev * inverseSqrt(dot(qs.prev, qs.prev));
-        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * bv_lbs_point(motion.now, q, pivot, position);
-        pp += w * bv_lbs_point(motion.prev, prev_q, pivot, position);
-        n += w * bv_rotate(q, normal);
-        tg += w * bv_rotate(q, tangent);
-    }
+    let m4 = bv_texels_motion(fr, pf, bones, 0, BV_ZERO);
+    let q4 = bv_texels_motion(fr, pf, bones, 1, BV_UNIT);
+    let p4 = bv_pivots(bones);
+    let s = bv_lbs(q4.now, m4.now, p4, weights, position, normal, tangent);
+    let pp = bv_lbs_point(q4.prev, m4.prev, p4, bv_lbs_k(q4.prev), weights, position);
 //#endif
 //#if matrix
-    for (var i = 0; i < BV_INFLUENCES; i++) {
-        let bone = bones[i];
-        let w = weights[i];
-        let r0 = bv_texel_motion(fr, pf, bone, 0);
-        let r1 = bv_texel_motion(fr, pf, bone, 1);
-        let r2 = bv_texel_motion(fr, pf, bone, 2);
-        let pivot = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
-        p += w * bv_matrix_point(r0.now, r1.now, r2.now, pivot, position);
-        pp += w * bv_matrix_point(r0.prev, r1.prev, r2.prev, pivot, position);
-        n += w * vec3<f32>(dot(r0.now.xyz, normal), dot(r1.now.xyz, normal), dot(r2.now.xyz, normal));
-        tg += w * vec3<f32>(dot(r0.now.xyz, tangent), dot(r1.now.xyz, tangent), dot(r2.now.xyz, tangent));
-    }
+    let r0 = bv_texels_motion(fr, pf, bones, 0, BV_ZERO);
+    let r1 = bv_texels_motion(fr, pf, bones, 1, BV_ZERO);
+    let r2 = bv_texels_motion(fr, pf, bones, 2, BV_ZERO);
+    let p4 = bv_pivots(bones);
+    let s = bv_matrix(r0.now, r1.now, r2.now, p4, weights, position, normal, tangent);
+    let pp = bv_matrix_point(r0.prev, r1.prev, r2.prev, p4, weights, position);
 //#endif
 //#if dqs
-    let real0 = bv_texel_motion(fr, pf, bones[0], 0);
-    let dual0 = bv_texel_motion(fr, pf, bones[0], 1);
-    var br = weights[0] * real0.now;
-    var bd = weights[0] * dual0.now;
-    var pbr = weights[0] * real0.prev;
-    var pbd = weights[0] * dual0.prev;
-    for (var i = 1; i < BV_INFLUENCES; i++) {
-        let real = bv_texel_motion(fr, pf, bones[i], 0);
-        let dual = bv_texel_motion(fr, pf, bones[i], 1);
-        let w = select(weights[i], -weights[i], dot(real.now, real0.now) < 0.0);  // antipodality fix vs the first
-        let pw = select(weights[i], -weights[i], dot(real.prev, real0.prev) < 0.0);
-        br += w * real.now;
-        bd += w * dual.now;
-        pbr += pw * real.prev;
-        pbd += pw * dual.prev;
-    }
-    let inv = inverseSqrt(dot(br, br));
-    br = br * inv;
-    bd = bd * inv;
-    let pinv = inverseSqrt(dot(pbr, pbr));
-    pbr = pbr * pinv;
-    pbd = pbd * pinv;
-    p = bv_dqs_point(br, bd, position);
-    pp = bv_dqs_point(pbr, pbd, position);
-    n = bv_rotate(br, normal);
-    tg = bv_rotate(br, tangent);
+    let r4 = bv_texels_motion(fr, pf, bones, 0, BV_UNIT);
+    let d4 = bv_texels_motion(fr, pf, bones, 1, BV_ZERO);
+    let s = bv_dqs(bv_dqs_blend(r4.now, d4.now, weights), position, normal, tangent);
+    let pp = bv_dqs_point(bv_dqs_blend(r4.prev, d4.prev, weights), position);
 //#endif
-    return BvSkinnedMotion(p, pp, normalize(n), normalize(tg));
+    return BvSkinnedMotion(s.position, pp, s.normal, s.tangent);
 }
