@@ -11,6 +11,12 @@ difference as GPU time, and bytes uploaded; memory is what the contender keeps o
 over the measured frames after warm-up. Which device produced them is printed: on Mesa lavapipe the
 "GPU" is the CPU, so ratios speak of shader cost, not of memory bandwidth.
 
+``--against REV`` measures the working tree against commit REV side by side: each round runs a
+``--worker`` child per version (bench/_baseline.py, the order alternating), which bakes the asset with
+that version, draws the interpolated 4-influence bone-VAT crowd of each mode and the skeletal crowd at
+one N, and reports their GPU times; the section quotes the medians and each version's median ratio
+to skeletal skinning.
+
 ``--interleave`` draws, instead, the plain single-clip bone-VAT crowd (every instance on clip A, 4
 influences), the same crowd cross-fading A → B (``--fade``, the preview's ``vs_fade`` entry) and each
 influence LOD of ``--lods``, one frame of each per round, the order rotated every round, so that the
@@ -370,6 +376,112 @@ def interleaved(files, count, fade, lods, rounds, warmup=2, start=0.5):
     return rows
 
 
+SECTION_AGAINST = "## The leaner shader: crowd GPU time against skeletal skinning, before and after"
+
+
+def worker(args) -> None:
+    """One measurement for ``--against``: at N = the one count, each mode's interpolated bone-VAT
+    crowd (4 influences) and the skeletal crowd; one JSON line of GPU and frame times."""
+    import json
+
+    n = int(args.counts)
+    src = ASSETS / f"{args.asset}.glb"
+    character = build_character(read_gltf(src))
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in args.modes.split(","):
+            files = read_bake(write_bake(bake(src, BakeOptions(mode=m)), Path(tmp) / m))
+            scene = Scene(files, n)
+            (pipe, group), before, _ = bone_vat(scene, True, 4)
+            r = measure(scene, pipe, group, before, args.frames)
+            out[f"{m}_gpu_ms"], out[f"{m}_frame_ms"] = r["gpu_ms"], r["frame_ms"]
+        (pipe, group), before, _ = skeletal(scene, character, character.scene.clips)
+        r = measure(scene, pipe, group, before, args.frames)
+        out["skeletal_gpu_ms"], out["skeletal_frame_ms"] = r["gpu_ms"], r["frame_ms"]
+    for m in args.modes.split(","):
+        out[f"{m}_ratio"] = out[f"{m}_gpu_ms"] / out["skeletal_gpu_ms"]
+    print(json.dumps(out))
+
+
+def against(args) -> None:
+    """``--against REV``: the working tree and REV interleaved, round by round (bench/_baseline.py)."""
+    import statistics
+
+    from _baseline import interleaved as alternate
+    from _baseline import medians, sources
+
+    from bonevat.gpu.compute import gpu_available
+
+    srcs = sources(args.against)
+    wargs = [
+        "--asset",
+        args.asset,
+        "--counts",
+        args.counts,
+        "--modes",
+        args.modes,
+        "--frames",
+        str(args.frames),
+    ]
+    runs = alternate(srcs, Path(__file__).resolve(), wargs, args.rounds)
+    modes = args.modes.split(",")
+    med = {label: medians(r) for label, r in runs.items()}
+    (before, now) = list(srcs)
+    rows = []
+    for m in modes:
+        ratios = {lab: [r[f"{m}_ratio"] for r in runs[lab]] for lab in srcs}
+        rows.append(
+            [
+                f"bone VAT {m}, interpolated",
+                *(f"{med[lab][f'{m}_gpu_ms']:.1f}" for lab in (before, now)),
+                *(
+                    f"{statistics.median(ratios[lab]):.2f} ({min(ratios[lab]):.2f}–{max(ratios[lab]):.2f})"
+                    for lab in (before, now)
+                ),
+                f"{med[now][f'{m}_gpu_ms'] / med[before][f'{m}_gpu_ms']:.2f}",
+            ]
+        )
+    rows.append(
+        [
+            "skeletal (CPU pose + upload)",
+            *(f"{med[lab]['skeletal_gpu_ms']:.1f}" for lab in (before, now)),
+            "1",
+            "1",
+            f"{med[now]['skeletal_gpu_ms'] / med[before]['skeletal_gpu_ms']:.2f}",
+        ]
+    )
+    head = [
+        "contender",
+        f"GPU ms/frame, {before}",
+        "GPU ms/frame, now",
+        f"× skeletal GPU time, {before}",
+        "× skeletal GPU time, now",
+        "now / before",
+    ]
+    cmd = (
+        f"python bench/bench_crowd.py --against {args.against} --asset {args.asset} --counts {args.counts} "
+        f"--rounds {args.rounds} --frames {args.frames} --write docs/benchmarks.md"
+    )
+    text = "\n".join(
+        [
+            SECTION_AGAINST,
+            "",
+            f"`{cmd}` on **{gpu_available()[1]}**, {WIDTH}×{HEIGHT}, N = {args.counts} instances. Each of "
+            f"{args.rounds} rounds runs one child process per version ({before}: the commit before the "
+            "leaner shader; now: the working tree), the order alternating, each baking the asset with its "
+            f"own version and drawing every contender for {args.frames} frames after 2 of warm-up (medians). GPU "
+            "time = frame time − CPU time. The × skeletal columns are the medians of each round's ratio "
+            "(range over the rounds); GPU ms are medians over the rounds.",
+            "",
+            markdown_table(head, rows),
+            "",
+        ]
+    )
+    print(text)
+    if args.write:
+        write_section(args.write, SECTION_AGAINST, text)
+
+
 def write_section(path, title, text):
     """Replace the section headed ``title`` (up to the next ``## ``) in ``path``, or append it."""
     old = path.read_text() if path.exists() else ""
@@ -394,8 +506,14 @@ def main() -> None:
         help="instead of the full table: the plain crowd, --fade and --lods side by side, frame by frame",
     )
     ap.add_argument("--fade", metavar="A:B:LENGTH", help="with --interleave: cross-fade clip A into B")
-    ap.add_argument("--rounds", type=int, default=9, help="with --interleave: measured rounds")
+    ap.add_argument("--rounds", type=int, default=9, help="with --interleave or --against: measured rounds")
+    ap.add_argument("--against", metavar="REV", help="the working tree against commit REV (one N, see above)")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        return worker(args)
+    if args.against:
+        return against(args)
     src = ASSETS / f"{args.asset}.glb"
     character = build_character(read_gltf(src))
     source_clips = character.scene.clips

@@ -239,7 +239,7 @@ def _compile_emitted(out, tmp_path) -> None:
 
 def test_shader_stats_fetch_counts_follow_the_texel_layouts(bakes):
     """Fetches per vertex, from compiled SPIR-V, are what each layout implies: per influence, its
-    texels once per blended frame, plus the pivot row where the mode uses one."""
+    texels once per blended frame (the pivots are constants of the shader, not fetched)."""
     _gpu()
     from bonevat.encode.layout import TEXEL_LAYOUTS
     from bonevat.shaders.stats import shader_stats
@@ -254,7 +254,7 @@ def test_shader_stats_fetch_counts_follow_the_texel_layouts(bakes):
     for r in modes:
         spec = TEXEL_LAYOUTS[by_name[r["shader"]]]
         frames = 2 if r["interpolation"] else 1
-        assert r["fetches"] == 4 * (spec.texels_per_bone * frames + spec.pivot), r
+        assert r["fetches"] == 4 * spec.texels_per_bone * frames, r
         assert r["instructions"] > 0
     baselines = {r["shader"]: r["fetches"] for r in rows if not r["shader"].startswith("bonevat ")}
     assert list(baselines.values()) == [16, 4]
@@ -289,3 +289,52 @@ def test_shaders_read_sixteen_bit_weights_with_the_same_code(tmp_path):
             workgroups=-(-count // WORKGROUP),
         )
         assert np.linalg.norm(pos[:, :3] - want, axis=1).max() / diag <= POSITION_REL, language
+
+
+def test_shader_pivots_are_the_texture_pivot_row(bakes, tmp_path):
+    """The pivot table each shader carries holds exactly the pivot row's texels (float32 text
+    round-trips), and the shader that reads the row instead (BV_PIVOT_FETCH 1) skins the same on
+    lavapipe."""
+    _gpu()
+    import re
+
+    from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_glsl
+
+    files = read_bake(bakes["RiggedSimple", "lbs"])
+    folder = bakes["RiggedSimple", "lbs"] / files.meta["shaders"]["folder"]
+    want = files.texture.pivots.astype(np.float32)
+    for name, pattern in (
+        ("glsl", r"vec4\(([^()]*)\)"),
+        ("hlsl", r"float4\(([^()]*)\)"),
+        ("wgsl", r"vec4<f32>\(([^()]*)\)"),
+    ):
+        text = (folder / files.meta["shaders"][name]).read_text()
+        table = re.search(r"BV_PIVOT\b[^=]*=([^;]*);", text).group(1)
+        got = np.array([[float(v) for v in m.split(",")] for m in re.findall(pattern, table)], np.float32)
+        assert got.shape == (len(want), 4) and np.array_equal(got[:, :3], want) and not got[:, 3].any(), name
+    inputs = _inputs(files)
+    count = len(inputs[0])
+    image = files.texture.image.astype(np.float16 if files.meta["precision"] == "half" else np.float32)
+    uniform = np.array([0.37, 0, 1, count], np.float32).tobytes()
+    out = []
+    for fetch in (0, 1):
+        code = compile_glsl(
+            glsl_kernel(files.meta, True).replace(
+                "#define BV_INTERPOLATE", f"#define BV_PIVOT_FETCH {fetch}\n#define BV_INTERPOLATE", 1
+            )
+        )
+        pos, _, _ = run_compute(
+            code,
+            "main",
+            storage_in=inputs,
+            storage_out=[((count, 4), np.float32)] * 3,
+            uniform=uniform,
+            texture=image,
+            workgroups=-(-count // WORKGROUP),
+        )
+        out.append(pos)
+    want_p, _ = evaluate(files, 0, 0.37, loop=True, normals=True)
+    diag = files.meta["meshes"]["items"][0]["diagonal"]
+    for pos in out:
+        assert np.linalg.norm(pos[:, :3] - want_p, axis=1).max() / diag <= POSITION_REL

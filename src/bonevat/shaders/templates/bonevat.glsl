@@ -107,9 +107,9 @@ void bv_influences(vec4 color, vec2 uv1, vec2 uv2, out ivec4 bones, out vec4 wei
     weights = color;
     weights.w = 1.0 - dot(color, vec4(1.0, 1.0, 1.0, 0.0));
 //#if compact7
-    int x = int(uv1.x + 0.5);
-    int y = int(uv1.y + 0.5);
-    bones = ivec4(int(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7) << 4) | (y >> 7));
+    ivec2 xy = ivec2(uv1 + 0.5);
+    ivec2 high = xy >> 7;
+    bones = ivec4(int(color.a * 255.0 + 0.5), xy & 127, (high.x << 4) | high.y);
 //#endif
 //#if wide11
     bones = ivec4(int(uv1.x + 0.5), int(uv1.y + 0.5), int(uv2.x + 0.5), int(uv2.y + 0.5));
@@ -156,23 +156,23 @@ vec4 bv_lbs_k(mat4 q4) {
     return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s and R as above, the terms in x are formed
-// once and those in p_i four at a time (rows of the transposed matrices: one component of every
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
+// are formed four influences at a time (rows of the transposed matrices: one component of every
 // influence):
-//   Σ g_i R_i (x - p_i) = (Σ g_i c_i) x - Σ g_i c_i p_i + (Σ b_i q_i.xyz) × x - Σ b_i (q_i.xyz × p_i)
-//                         + Σ g_i k_i q_i.xyz (q_i.xyz · (x - p_i)),  b = g k q.w.
+//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
 vec3 bv_lbs_point(mat4 q4, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
+    vec4 x4 = x.xyzz;  // l4's w is not read
+    mat4 l4 = mat4(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
     mat4 tq = transpose(q4);
-    mat4 tp = transpose(p4);
+    mat4 tl = transpose(l4);
     vec4 g = w * transpose(m4)[3];  // w_i s_i
     vec4 gk = g * k;
-    vec4 gc = g * (k * tq[3] * tq[3] - 1.0);
     vec4 b = gk * tq[3];
-    vec3 qp = vec3(dot(b, tq[1] * tp[2] - tq[2] * tp[1]), dot(b, tq[2] * tp[0] - tq[0] * tp[2]),
-                   dot(b, tq[0] * tp[1] - tq[1] * tp[0]));  // Σ b_i (q_i.xyz × p_i)
-    vec4 ql = (x.xyzz * vec4(1.0, 1.0, 1.0, 0.0)) * q4 - (tq[0] * tp[0] + tq[1] * tp[1] + tq[2] * tp[2]);
-    vec3 p = (p4 * (w - gc) + m4 * w + q4 * (gk * ql)).xyz;
-    return p + dot(gc, vec4(1.0)) * x + cross((q4 * b).xyz, x) - qp;
+    vec4 ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
+    vec4 bx = b * tq[0], by = b * tq[1], bz = b * tq[2];  // Σ b_i (q_i.xyz × l_i) below
+    vec3 ql_cross = vec3(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
+                    - vec3(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
+    return (l4 * (g * (k * tq[3] * tq[3] - 1.0)) + p4 * w + m4 * w + q4 * (gk * ql)).xyz + ql_cross;
 }
 
 // Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
@@ -182,6 +182,12 @@ vec3 bv_lbs_direction(mat4 q4, vec4 wk, float c, vec3 a, vec3 d) {
 
 void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 tangent,
             out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+#if BV_INFLUENCES == 1
+    vec4 q = q4[0] * inversesqrt(dot(q4[0], q4[0]));  // one influence, weight 1: its bone alone
+    out_position = m4[0].w * bv_rotate(q, position - p4[0].xyz) + p4[0].xyz + m4[0].xyz;
+    out_normal = normalize(bv_rotate(q, normal));
+    out_tangent = normalize(bv_rotate(q, tangent));
+#else
     vec4 k = bv_lbs_k(q4);
     vec4 qw = transpose(q4)[3];
     vec4 wk = w * k;
@@ -190,6 +196,7 @@ void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 
     out_position = bv_lbs_point(q4, m4, p4, k, w, position);
     out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
     out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+#endif
 }
 //#endif
 //#if matrix

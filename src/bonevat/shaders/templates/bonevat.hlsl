@@ -120,9 +120,9 @@ void bv_influences(float4 color, float2 uv1, float2 uv2, out uint4 bones, out fl
     uv2.y = 1.0 - uv2.y;
 #endif
 //#if compact7
-    uint x = (uint)(uv1.x + 0.5);
-    uint y = (uint)(uv1.y + 0.5);
-    bones = uint4((uint)(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7) << 4) | (y >> 7));
+    uint2 xy = (uint2)(uv1 + 0.5);
+    uint2 high = xy >> 7;
+    bones = uint4((uint)(color.a * 255.0 + 0.5), xy & 127, (high.x << 4) | high.y);
 //#endif
 //#if wide11
     bones = uint4((uint)(uv1.x + 0.5), (uint)(uv1.y + 0.5), (uint)(uv2.x + 0.5), (uint)(uv2.y + 0.5));
@@ -176,23 +176,23 @@ float4 bv_lbs_k(float4x4 q4)
     return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s and R as above, the terms in x are formed
-// once and those in p_i four at a time (columns of the matrices: one component of every influence):
-//   Σ g_i R_i (x - p_i) = (Σ g_i c_i) x - Σ g_i c_i p_i + (Σ b_i q_i.xyz) × x - Σ b_i (q_i.xyz × p_i)
-//                         + Σ g_i k_i q_i.xyz (q_i.xyz · (x - p_i)),  b = g k q.w.
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
+// are formed four influences at a time (columns of the matrices: one component of every influence):
+//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
 float3 bv_lbs_point(float4x4 q4, float4x4 m4, float4x4 p4, float4 k, float4 w, float3 x)
 {
+    float4 x4 = x.xyzz;  // l4's w is not read
+    float4x4 l4 = float4x4(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
     float4x4 tq = transpose(q4);
-    float4x4 tp = transpose(p4);
+    float4x4 tl = transpose(l4);
     float4 g = w * transpose(m4)[3];  // w_i s_i
     float4 gk = g * k;
-    float4 gc = g * (k * tq[3] * tq[3] - 1.0);
     float4 b = gk * tq[3];
-    float3 qp = float3(dot(b, tq[1] * tp[2] - tq[2] * tp[1]), dot(b, tq[2] * tp[0] - tq[0] * tp[2]),
-                       dot(b, tq[0] * tp[1] - tq[1] * tp[0]));  // Σ b_i (q_i.xyz × p_i)
-    float4 ql = mul(q4, x.xyzz * float4(1.0, 1.0, 1.0, 0.0)) - (tq[0] * tp[0] + tq[1] * tp[1] + tq[2] * tp[2]);
-    float3 p = (mul(w - gc, p4) + mul(w, m4) + mul(gk * ql, q4)).xyz;
-    return p + dot(gc, 1.0) * x + cross(mul(b, q4).xyz, x) - qp;
+    float4 ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
+    float4 bx = b * tq[0], by = b * tq[1], bz = b * tq[2];  // Σ b_i (q_i.xyz × l_i) below
+    float3 ql_cross = float3(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
+                      - float3(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
+    return (mul(g * (k * tq[3] * tq[3] - 1.0), l4) + mul(w, p4) + mul(w, m4) + mul(gk * ql, q4)).xyz + ql_cross;
 }
 
 // Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
@@ -204,6 +204,12 @@ float3 bv_lbs_direction(float4x4 q4, float4 wk, float c, float3 a, float3 d)
 void bv_lbs(float4x4 q4, float4x4 m4, float4x4 p4, float4 w, float3 position, float3 normal, float3 tangent,
             out float3 out_position, out float3 out_normal, out float3 out_tangent)
 {
+#if BV_INFLUENCES == 1
+    float4 q = q4[0] * rsqrt(dot(q4[0], q4[0]));  // one influence, weight 1: its bone alone
+    out_position = m4[0].w * bv_rotate(q, position - p4[0].xyz) + p4[0].xyz + m4[0].xyz;
+    out_normal = normalize(bv_rotate(q, normal));
+    out_tangent = normalize(bv_rotate(q, tangent));
+#else
     float4 k = bv_lbs_k(q4);
     float4 qw = transpose(q4)[3];
     float4 wk = w * k;
@@ -212,6 +218,7 @@ void bv_lbs(float4x4 q4, float4x4 m4, float4x4 p4, float4 w, float3 position, fl
     out_position = bv_lbs_point(q4, m4, p4, k, w, position);
     out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
     out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+#endif
 }
 //#endif
 //#if matrix

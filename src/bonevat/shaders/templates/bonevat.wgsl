@@ -98,9 +98,9 @@ fn bv_clip_time(time: f32, start: f32, speed: f32) -> f32 {
 
 fn bv_bones_of(color: vec4<f32>, uv1: vec2<f32>, uv2: vec2<f32>) -> vec4<i32> {
 //#if compact7
-    let x = i32(uv1.x + 0.5);
-    let y = i32(uv1.y + 0.5);
-    return vec4<i32>(i32(color.a * 255.0 + 0.5), x & 127, y & 127, ((x >> 7u) << 4u) | (y >> 7u));
+    let xy = vec2<i32>(uv1 + 0.5);
+    let high = xy >> vec2<u32>(7u);
+    return vec4<i32>(i32(color.a * 255.0 + 0.5), xy & vec2<i32>(127), (high.x << 4u) | high.y);
 //#endif
 //#if wide11
     return vec4<i32>(i32(uv1.x + 0.5), i32(uv1.y + 0.5), i32(uv2.x + 0.5), i32(uv2.y + 0.5));
@@ -164,24 +164,26 @@ fn bv_lbs_k(q4: mat4x4<f32>) -> vec4<f32> {
     return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s and R as above, the terms in x are formed
-// once and those in p_i four at a time (rows of the transposed matrices: one component of every
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
+// are formed four influences at a time (rows of the transposed matrices: one component of every
 // influence):
-//   Σ g_i R_i (x - p_i) = (Σ g_i c_i) x - Σ g_i c_i p_i + (Σ b_i q_i.xyz) × x - Σ b_i (q_i.xyz × p_i)
-//                         + Σ g_i k_i q_i.xyz (q_i.xyz · (x - p_i)),  b = g k q.w.
+//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
 fn bv_lbs_point(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, k: vec4<f32>, w: vec4<f32>,
                 x: vec3<f32>) -> vec3<f32> {
+    let x4 = x.xyzz;  // l4's w is not read
+    let l4 = mat4x4<f32>(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
     let tq = transpose(q4);
-    let tp = transpose(p4);
+    let tl = transpose(l4);
     let g = w * transpose(m4)[3];  // w_i s_i
     let gk = g * k;
-    let gc = g * (k * tq[3] * tq[3] - 1.0);
     let b = gk * tq[3];
-    let qp = vec3<f32>(dot(b, tq[1] * tp[2] - tq[2] * tp[1]), dot(b, tq[2] * tp[0] - tq[0] * tp[2]),
-                       dot(b, tq[0] * tp[1] - tq[1] * tp[0]));  // Σ b_i (q_i.xyz × p_i)
-    let ql = (x.xyzz * BV_XYZ) * q4 - (tq[0] * tp[0] + tq[1] * tp[1] + tq[2] * tp[2]);
-    let p = (p4 * (w - gc) + m4 * w + q4 * (gk * ql)).xyz;
-    return p + dot(gc, vec4<f32>(1.0)) * x + cross((q4 * b).xyz, x) - qp;
+    let ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
+    let bx = b * tq[0];  // Σ b_i (q_i.xyz × l_i) below
+    let by = b * tq[1];
+    let bz = b * tq[2];
+    let ql_cross = vec3<f32>(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
+                   - vec3<f32>(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
+    return (l4 * (g * (k * tq[3] * tq[3] - 1.0)) + p4 * w + m4 * w + q4 * (gk * ql)).xyz + ql_cross;
 }
 
 // Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
@@ -191,6 +193,11 @@ fn bv_lbs_direction(q4: mat4x4<f32>, wk: vec4<f32>, c: f32, a: vec3<f32>, d: vec
 
 fn bv_lbs(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>, position: vec3<f32>,
           normal: vec3<f32>, tangent: vec3<f32>) -> BvSkinned {
+    if (BV_INFLUENCES == 1) {
+        let q = q4[0] * inverseSqrt(dot(q4[0], q4[0]));  // one influence, weight 1: its bone alone
+        return BvSkinned(m4[0].w * bv_rotate(q, position - p4[0].xyz) + p4[0].xyz + m4[0].xyz,
+                         normalize(bv_rotate(q, normal)), normalize(bv_rotate(q, tangent)));
+    }
     let k = bv_lbs_k(q4);
     let qw = transpose(q4)[3];
     let wk = w * k;
