@@ -469,8 +469,8 @@ def against(args) -> None:
             f"`{cmd}` on **{gpu_available()[1]}**, {WIDTH}×{HEIGHT}, N = {args.counts} instances. Each of "
             f"{args.rounds} rounds runs one child process per version ({before}: the commit before the "
             "leaner shader; now: the working tree), the order alternating, each baking the asset with its "
-            f"own version and drawing every contender for {args.frames} frames after 2 of warm-up (medians). GPU "
-            "time = frame time − CPU time. The × skeletal columns are the medians of each round's ratio "
+            f"own version and drawing every contender for {args.frames} frames after 2 of warm-up "
+            "(medians). GPU time = frame time − CPU time. The × skeletal columns are the medians of each round's ratio "
             "(range over the rounds); GPU ms are medians over the rounds.",
             "",
             markdown_table(head, rows),
