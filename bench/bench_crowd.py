@@ -470,8 +470,8 @@ def against(args) -> None:
             f"{args.rounds} rounds runs one child process per version ({before}: the commit before the "
             "leaner shader; now: the working tree), the order alternating, each baking the asset with its "
             f"own version and drawing every contender for {args.frames} frames after 2 of warm-up "
-            "(medians). GPU time = frame time − CPU time. The × skeletal columns are the medians of each round's ratio "
-            "(range over the rounds); GPU ms are medians over the rounds.",
+            "(medians). GPU time = frame time − CPU time. The × skeletal columns are the medians of "
+            "each round's ratio (range over the rounds); GPU ms are medians over the rounds.",
             "",
             markdown_table(head, rows),
             "",
