@@ -81,11 +81,13 @@ static const float4 BV_PIVOT[@SLOTS@] = {@PIVOTS@};
 float4x4 bv_pivots(BV_TEXTURE_IN uint4 bones)
 {
     float4x4 p = 0.0;
-    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
 #if BV_PIVOT_FETCH
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
         p[i] = float4(bv_fetch(BV_TEXTURE BV_PIVOT_ROW, bones[i], 0).xyz, 0.0);
 #else
-        p[i] = BV_PIVOT[bones[i]];
+    float4 pivots[BV_SLOTS] = BV_PIVOT;  // one copy of the table, indexed four times
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
+        p[i] = pivots[bones[i]];
 #endif
     return p;
 }
@@ -96,7 +98,8 @@ float4x4 bv_pivots(BV_TEXTURE_IN uint4 bones)
 void bv_frame(int clip, float t, bool do_loop, out uint row_a, out uint row_b, out float u)
 {
     float4 c = BV_CLIP[clip];
-    float local = do_loop ? t - c.w * floor(t / c.w) : clamp(t, 0.0, BV_DURATION[clip]);
+    float local = fmod(t, c.w);  // t - c.w trunc(t / c.w), exact; + c.w below 0: t mod c.w
+    local = do_loop ? (local < 0.0 ? local + c.w : local) : clamp(t, 0.0, BV_DURATION[clip]);
     float f = local * c.z;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
