@@ -460,7 +460,7 @@ def against(args) -> None:
     ]
     cmd = (
         f"python bench/bench_crowd.py --against {args.against} --asset {args.asset} --counts {args.counts} "
-        f"--rounds {args.rounds} --frames {args.frames} --write docs/benchmarks.md"
+        f"--modes {args.modes} --rounds {args.rounds} --frames {args.frames} --write docs/benchmarks.md"
     )
     text = "\n".join(
         [

@@ -108,8 +108,8 @@ void bv_influences(vec4 color, vec2 uv1, vec2 uv2, out ivec4 bones, out vec4 wei
     weights.w = 1.0 - dot(color, vec4(1.0, 1.0, 1.0, 0.0));
 //#if compact7
     ivec2 xy = ivec2(uv1 + 0.5);
-    ivec2 high = xy >> 7;
-    bones = ivec4(int(color.a * 255.0 + 0.5), xy & 127, (high.x << 4) | high.y);
+    ivec2 high = xy >> ivec2(7);
+    bones = ivec4(int(color.a * 255.0 + 0.5), xy & ivec2(127), (high.x << 4) | high.y);
 //#endif
 //#if wide11
     bones = ivec4(int(uv1.x + 0.5), int(uv1.y + 0.5), int(uv2.x + 0.5), int(uv2.y + 0.5));
