@@ -1,6 +1,6 @@
 """What hardware filtering along the frame axis would cost in precision (not implemented).
 
-    python bench/filter_precision.py [--bits 8] [--samples 64]
+    python bench/filter_precision.py [--bits 8] [--samples 64] [--modes lbs,matrix,dqs]
 
 A bilinear sampler could blend the two frame rows of a texel in one fetch, halving the frame
 fetches, but it blends with the fraction u rounded to the sampler's sub-texel precision
@@ -47,6 +47,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bits", type=int, default=8)
     ap.add_argument("--samples", type=int, default=64, help="sampled times per clip")
+    ap.add_argument("--modes", default="lbs,matrix,dqs")
     args = ap.parse_args()
     import tempfile
 
@@ -58,7 +59,7 @@ def main() -> None:
     print("|---|---|---:|---:|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in NAMES:
-            for mode in ("lbs", "matrix", "dqs"):
+            for mode in args.modes.split(","):
                 baked = bake(ASSETS / f"{name}.glb", BakeOptions(mode=mode))
                 files = read_bake(write_bake(baked, Path(tmp) / f"{name}-{mode}"))
                 p99, mx = error(files, args.bits, args.samples, rng)
