@@ -27,7 +27,7 @@ class TextureTooLarge(ValueError):
 #: general layout; ``one_row`` is its arithmetic where a whole row fits one texture line
 #: (rows_per_frame = 1, so part = 0), as in most bakes: one division per row, shared by every bone,
 #: and two multiply-adds per texel. ``split`` divides per bone and per (bone, row) instead: the same
-#: fetches, about 50 more SPIR-V instructions per vertex (docs/shaders.md).
+#: fetches, about 60 more SPIR-V instructions per vertex (docs/shaders.md).
 ADDRESSING: dict[str, tuple[tuple[str, str], ...]] = {
     "one_row": (
         ("block", "row // height"),
