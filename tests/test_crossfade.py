@@ -315,7 +315,7 @@ def test_verify_crossfade_measures_the_known_departure_of_a_mesh_space_blend(tmp
 
 def test_shader_stats_count_both_poses_fetches(bakes):
     """bv_skin_blend fetches, from compiled SPIR-V, each influence's texels once per blended frame of
-    each of the two poses, plus the pivot row once; docs/shader-stats.md holds the rows."""
+    each of the two poses (the pivots are shader constants); docs/shader-stats.md holds the rows."""
     _gpu()
     from conftest import ROOT
 
@@ -329,7 +329,7 @@ def test_shader_stats_count_both_poses_fetches(bakes):
     for r in rows:
         spec = TEXEL_LAYOUTS[r["shader"].split()[1]]
         frames = 2 if r["interpolation"] else 1
-        assert r["fetches"] == 4 * (2 * spec.texels_per_bone * frames + spec.pivot), r
+        assert r["fetches"] == 4 * 2 * spec.texels_per_bone * frames, r
         line = (
             f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | {r['fetches']} |"
         )

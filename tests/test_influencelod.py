@@ -158,7 +158,7 @@ def test_influence_lods_match_the_decoder_on_lavapipe(lod_bakes, name, mode):
 
 def test_lod_shaders_fetch_only_the_kept_influences(lod_bakes):
     """From compiled, unrolled SPIR-V: BV_INFLUENCES k fetches k influences' texels (once per
-    blended frame, plus the pivot where the mode has one) and fewer instructions than k + 1; the
+    blended frame; the pivots are shader constants) and fewer instructions than 2k; the
     rows are those committed in docs/shader-stats.md."""
     _gpu()
     from conftest import ROOT
@@ -173,7 +173,7 @@ def test_lod_shaders_fetch_only_the_kept_influences(lod_bakes):
     for r in rows:
         spec = TEXEL_LAYOUTS[r["shader"].split()[1]]
         frames = 2 if r["interpolation"] else 1
-        assert r["fetches"] == r["influences"] * (spec.texels_per_bone * frames + spec.pivot), r
+        assert r["fetches"] == r["influences"] * spec.texels_per_bone * frames, r
         if r["influences"] < 4:
             more = by[r["shader"], r["language"], r["interpolation"], 2 * r["influences"]]
             assert r["instructions"] < more["instructions"], (r, more)

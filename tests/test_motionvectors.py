@@ -152,8 +152,9 @@ def test_motion_shaders_match_the_decoder_on_lavapipe(motion_bakes, name, mode, 
 
 def test_shader_stats_motion_fetches_share_one_pair_within_an_interval(motion_bakes):
     """From compiled SPIR-V, fetches along the cheapest and the dearest path of bv_skin_motion: in
-    one frame interval exactly bv_skin's (one pair of frames and the pivots serve both times), in
-    two the previous frames' texels on top (pivots still once); and the committed table shows them."""
+    one frame interval exactly bv_skin's (one pair of frames serves both times; the pivots are
+    shader constants), in two the previous frames' texels on top; and the committed table shows
+    them."""
     _gpu()
     import json
 
@@ -172,8 +173,8 @@ def test_shader_stats_motion_fetches_share_one_pair_within_an_interval(motion_ba
         spec = TEXEL_LAYOUTS[mode]
         frames = 2 if r["interpolation"] else 1
         assert r["fetches_shared"] == skin[f"bonevat {mode}", r["language"], r["interpolation"]], r
-        assert r["fetches_shared"] == 4 * (spec.texels_per_bone * frames + spec.pivot), r
-        assert r["fetches_two"] == 4 * (2 * spec.texels_per_bone * frames + spec.pivot), r
+        assert r["fetches_shared"] == 4 * spec.texels_per_bone * frames, r
+        assert r["fetches_two"] == 4 * 2 * spec.texels_per_bone * frames, r
         line = f"| {r['shader']} | {r['language']} | {'yes' if r['interpolation'] else 'no'} | "
         assert line + f"{r['fetches_shared']} | {r['fetches_two']} |" in committed, r
 

@@ -93,7 +93,7 @@ void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out fl
     float f = local * c.z;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
-    float b = mix(mix(c.y, 0.0, loop), a + 1.0, a < c.y);
+    float b = loop ? mod(a + 1.0, c.y + 1.0) : min(a + 1.0, c.y);  // the next frame, or the first / last
     row_a = int(c.x + a);
     row_b = int(c.x + b);
 }
