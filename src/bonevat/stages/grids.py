@@ -121,7 +121,8 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     how = "keys" if keys is not None else "uneven"
     if clip.duration <= 0.0:
         return ClipGrid(frame_grid(clip, base), how, base, 1, False, None, "a single pose")
-    cap = max(1, min(math.floor(MAX_RATE / base + 1e-9), _frame_cap(clip, base)))
+    # a float32 key rate of 24.0000006/s still gets ten frames per key under 240 fps
+    cap = max(1, min(math.floor(MAX_RATE / base * (1 + 1e-6)), _frame_cap(clip, base)))
     tol = options.tolerances
     limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
     tried: dict[int, tuple[float, dict]] = {}
