@@ -26,6 +26,7 @@ from bonevat.decode import SPEC_SKINNERS
 from bonevat.encode.bones import ENCODERS
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.model import Channel, Clip
+from bonevat.output import write_bake
 from bonevat.stages.grids import (
     MAX_RATE,
     UNEVEN_BASE_RATE,
@@ -104,15 +105,28 @@ def test_dual_quaternions_follow_the_arc_and_stay_at_the_key_rate(tmp_path):
     assert clip.grid.multiple == 1 and clip.grid.midpoint["max"] < 8 * FLOAT_EPS
 
 
-def test_a_step_key_cannot_be_blended_away_and_the_cap_is_reported(tmp_path):
-    """STEP keys jump at every key: the midpoint of the interval holding the jump stays off by
-    about half the jump whatever the rate, so the cap binds, and the bake says so."""
-    result = bake(_turning_rig(tmp_path, {"snap": 7.0}, interpolation="STEP"), BakeOptions(mode="lbs"))
+def test_step_jumps_do_not_choose_the_rate(tmp_path):
+    """STEP keys jump: the midpoint of an interval holding a jump stays half the jump off whatever
+    the rate, so those intervals are left out of the rate's measure and the clip stays at its key
+    rate (between its keys it holds still); verify still measures the jumps at the midpoints."""
+    out = write_bake(bake(_turning_rig(tmp_path, {"snap": 7.0}, interpolation="STEP")), tmp_path / "b")
+    meta = json.loads((out / "bonevat.json").read_text())
+    (clip,) = meta["clips"]
+    assert clip["sampling"]["multiple"] == 1 and clip["sampling"]["midpoint"]["max"] == 0.0
+    assert not any(w["code"] == "frame-rate-cap" for w in meta["warnings"])
+    jump = 2.0 * math.sin(7.0 / KEYS_PER_SECOND / 2)  # the chord one key's jump moves the tip by
+    assert verify(out).to_dict()["midpoints"]["max_rel_error"] == pytest.approx(jump / 2, rel=1e-3)
+
+
+def test_motion_too_fast_for_the_cap_is_reported(tmp_path):
+    omega = 60.0  # 2.5 rad per key: the budget asks for about 55 frames per key
+    result = bake(_turning_rig(tmp_path, {"spin": omega}), BakeOptions(mode="lbs"))
     (clip,) = result.clips
     cap = math.floor(MAX_RATE / KEYS_PER_SECOND)
     assert clip.grid.capped and clip.grid.multiple == cap and "capped" in clip.grid.reason
     (warning,) = [w for w in result.warnings if w.code == "frame-rate-cap"]
-    assert "snap" in warning.message and warning.amount == pytest.approx(clip.grid.midpoint["max"])
+    assert "spin" in warning.message and warning.amount == pytest.approx(clip.grid.midpoint["max"])
+    assert warning.amount == pytest.approx(1.0 - math.cos(omega / (2 * KEYS_PER_SECOND * cap)), rel=1e-4)
 
 
 def test_fps_forces_one_rate(tmp_path):

@@ -193,17 +193,39 @@ def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.nda
     if len(times) < 3 or not v:
         return np.zeros(v)
     sk = character.skeleton
+    keep = ~step_intervals(clip, times[0::2])
+    if not keep.any():
+        return np.zeros(v)
     deltas = sample_deltas(character, clip, times)
+    a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     if mode == "vertex":
         from bonevat.bake import rig_vertices
 
         texels, _ = rig_vertices(character).encoder()(deltas, sk.pivots)
-        mid = blend(mode, texels[0:-1:2], texels[2::2], 0.5)[..., 0, :3]
-        return np.linalg.norm(mid - texels[1::2, :, 0, :3], axis=-1).max(axis=0)
+        blended = blend(mode, texels[a][keep], texels[b][keep], 0.5)[..., 0, :3]
+        return np.linalg.norm(blended - texels[mid][keep][..., 0, :3], axis=-1).max(axis=0)
     texels, _ = ENCODERS[mode](deltas, sk.pivots)
-    blended = mode_affines(mode, blend(mode, texels[0:-1:2], texels[2::2], 0.5), sk.pivots)
-    exact = mode_affines(mode, texels[1::2], sk.pivots)
+    blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
+    exact = mode_affines(mode, texels[mid][keep], sk.pivots)
     return linear_skin_norms(probe, blended - exact)
+
+
+def step_intervals(clip: Clip, frames: np.ndarray) -> np.ndarray:
+    """(F − 1,) True for the frame intervals in which a STEP channel jumps: its value changes at a
+    key time inside the interval, or within a thousandth of an interval of either end. No rate
+    blends a jump away (the midpoint stays half the jump off), so these intervals do not choose
+    the rate; verify still measures them."""
+    out = np.zeros(max(len(frames) - 1, 0), dtype=bool)
+    if not len(out):
+        return out
+    slack = KEY_GRID_SLACK * float(np.min(np.diff(frames)))
+    for ch in clip.channels:
+        if ch.interpolation != "STEP" or len(ch.times) < 2:
+            continue
+        changes = np.any(ch.values[1:] != ch.values[:-1], axis=tuple(range(1, ch.values.ndim)))
+        for t in ch.times[1:][changes]:
+            out |= (frames[:-1] <= t + slack) & (frames[1:] >= t - slack)
+    return out
 
 
 def mode_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
