@@ -218,3 +218,18 @@ def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
     report = verify(out, midpoints=False)
     assert report.to_dict()["clips"][0]["sampling"] == s
     assert f"{clip['frames']} frames at" in report_text(report) and s["reason"] in report_text(report)
+
+
+@pytest.mark.parametrize("intervals", [3, 6, 12, 96, 144])
+def test_a_clamped_clip_ends_on_its_last_frame_at_any_rate(intervals):
+    """Played without looping, t at or past the end shows the last frame itself: duration × rate
+    can round a hair below the last frame's index (float32(2/3) s of 3, 6 or 12 intervals does in
+    float64, other grids in float32), and a floor would show the frame before. (The shaders do the
+    same: the parity tests play clips past their end.)"""
+    from bonevat.decode import ClipRows, frame_position
+
+    duration = float(np.float32(2.0 / 3.0))
+    rows = ClipRows(1, intervals + 1, intervals / duration, duration, duration)
+    for t in (duration, duration * 1.3):
+        a, b, u = frame_position(rows, t, loop=False)
+        assert (int(a), int(b), float(u)) == (intervals, intervals, 0.0)

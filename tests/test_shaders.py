@@ -42,9 +42,12 @@ def _gpu():
 def bakes(tmp_path_factory):
     root = tmp_path_factory.mktemp("shader-bakes")
     out = {}
+    # parity is checked at chosen times, so the frame grid does not matter: 30 fps keeps the
+    # textures small (the chosen rates give RobotExpressive 4.5 times the frames)
     for name in ASSET_NAMES:
         for mode in MODES:
-            out[name, mode] = write_bake(bake(asset(name), BakeOptions(mode=mode)), root / f"{name}-{mode}")
+            options = BakeOptions(mode=mode, fps=30.0)
+            out[name, mode] = write_bake(bake(asset(name), options), root / f"{name}-{mode}")
     return out
 
 

@@ -26,7 +26,9 @@ FLOAT32_REL = 1e-5
 @pytest.fixture(scope="module")
 def float_bakes(tmp_path_factory):
     root = tmp_path_factory.mktemp("float")
-    return {n: write_bake(bake(asset(n), BakeOptions(precision="float")), root / n) for n in ASSET_NAMES}
+    # the decoder against the rig at the sampled frames: any grid will do, 30 fps is the cheapest
+    options = BakeOptions(precision="float", fps=30.0)
+    return {n: write_bake(bake(asset(n), options), root / n) for n in ASSET_NAMES}
 
 
 @pytest.mark.parametrize("name", ASSET_NAMES)

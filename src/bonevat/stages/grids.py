@@ -15,6 +15,9 @@ measured:
   capped at :data:`MAX_RATE` and at the frames a clip may have
   (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported.
 
+Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
+rate blends a jump away, so they would only buy frames for nothing; verify still reports them.
+
 The error measured is the interpolation alone: at each midpoint, the mode's blend of the two
 frames' texels against the mode's texels of the rig's pose at that instant, each bone's decoded
 transform applied to the vertices it moves with their four strongest unrounded weights. What the
