@@ -233,3 +233,26 @@ def test_a_clamped_clip_ends_on_its_last_frame_at_any_rate(intervals):
     for t in (duration, duration * 1.3):
         a, b, u = frame_position(rows, t, loop=False)
         assert (int(a), int(b), float(u)) == (intervals, intervals, 0.0)
+
+
+def test_chosen_rates_are_lowered_to_fit_the_texture(tmp_path):
+    """ω = 7 asks for ×7 (169 frames), more than a 16 × 16 texture holds: at --max-size 16 the
+    multiple steps down to the largest whose frames fit (room kept for a root-motion slot), the
+    clip is marked capped and the bake warns, naming --max-size."""
+    path = _turning_rig(tmp_path, {"turn": 7.0})
+    full = bake(path, BakeOptions(mode="lbs"))
+    small = bake(path, BakeOptions(mode="lbs", max_size=16))
+    (chosen,), (fitted,) = full.clips, small.clips
+    assert chosen.grid.multiple == _expected_multiple(7.0) and not chosen.grid.capped
+    assert fitted.grid.capped and fitted.grid.multiple < chosen.grid.multiple
+    assert "to fit the texture" in fitted.grid.reason
+    # the largest multiple that fits: one more would not (a root slot's room kept)
+    from bonevat.combine import combine
+    from bonevat.stages.texels import fits
+
+    character = combine([path])
+    options = BakeOptions(mode="lbs", max_size=16)
+    assert fits(options, character, fitted.frames)
+    assert not fits(options, character, KEYS_PER_SECOND * (fitted.grid.multiple + 1) + 1)
+    (warning,) = [w for w in small.warnings if w.code == "frame-rate-cap"]
+    assert "--max-size" in warning.message

@@ -25,14 +25,14 @@ from bonevat.baked import (
     vertex_vat_bytes,
 )
 from bonevat.rig import Character
-from bonevat.stages.grids import forced_grids, measured_grids
+from bonevat.stages.grids import fit_texture, forced_grids, measured_grids
 from bonevat.stages.inputs import read_inputs
 from bonevat.stages.poses import extract_root_motion, sample
 from bonevat.stages.precision import choose_precision
 from bonevat.stages.report import bake_warnings
 from bonevat.stages.result import bake_result
 from bonevat.stages.skins import encode_skins, rig_influences
-from bonevat.stages.texels import encode_texels, plan
+from bonevat.stages.texels import encode_texels, fits, plan
 
 __all__ = [
     "HALF_MAX",
@@ -60,6 +60,7 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     character = inputs.character
     if options.fps is None:
         grids = measured_grids(options, character, inputs.clips, rig_influences(character))
+        grids = fit_texture(grids, inputs.clips, lambda frames: fits(options, character, frames))
     else:
         grids = forced_grids(inputs.clips, options.fps)
     plan(options, character, sum(g.grid.count for g in grids))  # too large: refused before sampling

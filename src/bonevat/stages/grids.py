@@ -164,6 +164,25 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     return ClipGrid(grid, how, base, m, capped, figures, reason)
 
 
+def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid]:
+    """The chosen grids, or, where their frames do not fit the texture (``fits(frames)`` False),
+    the largest multiples lowered one step at a time until they do; each lowered clip is marked
+    capped, its reason saying so. Unchanged when the base rates alone do not fit either (the plan
+    then refuses the bake as before)."""
+    grids = list(grids)
+    total = lambda: sum(g.grid.count for g in grids)  # noqa: E731
+    while not fits(total()):
+        i = max(range(len(grids)), key=lambda k: grids[k].multiple)
+        g = grids[i]
+        if g.multiple <= 1:
+            return grids
+        m = g.multiple - 1
+        grid = frame_grid(clips[i], g.base_rate * m)
+        reason = f"×{m} ({grid.rate:g} fps) to fit the texture (--max-size), chosen ×{g.multiple}"
+        grids[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, reason)
+    return grids
+
+
 def _frame_cap(clip: Clip, base: float) -> int:
     """The largest multiple of ``base`` whose grid :func:`bonevat.sample.frame_grid` still allows
     for ``clip`` (at least 1: the base rate's own grid is checked, and refused, there)."""

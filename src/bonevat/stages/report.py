@@ -32,18 +32,25 @@ def bake_warnings(inputs, grids, skins, poses, texels, measured, options) -> lis
 
 
 def rate_cap_warnings(clips, grids) -> list[BakeWarning]:
-    """Clips whose midpoints stay over the interpolation budget at the capped frame rate."""
-    return [
-        BakeWarning(
-            "frame-rate-cap",
-            f"clip '{clip.name}': {g.reason} (what the cap leaves between frames; a STEP key or a "
-            "jump in the source is not smoothed by more frames)",
-            g.midpoint["max"],
-            {"clip": clip.name, "multiple": g.multiple, "rate": g.grid.rate},
+    """Clips whose midpoints stay over the interpolation budget at the capped frame rate, or whose
+    rate was lowered to fit the texture (no midpoint figure: the texture, not the budget, chose)."""
+    out = []
+    for clip, g in zip(clips, grids, strict=True):
+        if not g.capped:
+            continue
+        if g.midpoint is None:
+            note = "between-frame error above budget; raise --max-size or bake fewer clips"
+        else:
+            note = "what the cap leaves between frames; more frames do not reach it"
+        out.append(
+            BakeWarning(
+                "frame-rate-cap",
+                f"clip '{clip.name}': {g.reason} ({note})",
+                g.midpoint["max"] if g.midpoint else 0.0,
+                {"clip": clip.name, "multiple": g.multiple, "rate": g.grid.rate},
+            )
         )
-        for clip, g in zip(clips, grids, strict=True)
-        if g.capped
-    ]
+    return out
 
 
 def root_range_warnings(curves, clips, rest_world, diag, tol: Tolerances) -> list[BakeWarning]:

@@ -40,6 +40,16 @@ def plan(options: BakeOptions, character: Character, frames: int, extra_slots: i
         ) from None
 
 
+def fits(options: BakeOptions, character: Character, frames: int, extra_slots: int = 1) -> bool:
+    """Whether ``frames`` rows fit ``--max-size`` (with room for a root-motion slot by default,
+    which the bake may add later)."""
+    try:
+        plan(options, character, frames, extra_slots)
+    except InputError:
+        return False
+    return True
+
+
 def encode_texels(options: BakeOptions, character: Character, poses: Poses) -> Texels:
     """Every clip's texels, the root curve in its slot, assembled with the pivots."""
     frames = sum(len(d) for d in poses.deltas)
