@@ -13,7 +13,9 @@ measured:
   99th percentile, each relative to the mesh's diagonal), found by measuring at 1, then where the
   error's fall with the square of the frame interval says it fits, then one more at a time; it is
   capped at :data:`MAX_RATE` and at the frames a clip may have
-  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported.
+  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported; where the
+  chosen frames do not fit ``--max-size`` the largest multiples step down until they do
+  (:func:`fit_texture`), reported the same way.
 
 Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
 rate blends a jump away, so they would only buy frames for nothing; verify still reports them.
