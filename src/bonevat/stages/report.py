@@ -41,7 +41,7 @@ def rate_cap_warnings(clips, grids) -> list[BakeWarning]:
         if g.midpoint is None:
             note = "between-frame error above budget; raise --max-size or bake fewer clips"
         else:
-            note = "what the cap leaves between frames; more frames do not reach it"
+            note = "what the frame-rate cap leaves between frames"
         out.append(
             BakeWarning(
                 "frame-rate-cap",
