@@ -125,6 +125,60 @@ def test_one_time_per_chunk_gives_the_figures_of_one_chunk_for_all(tmp_path):
                 np.testing.assert_allclose(getattr(ms, k), getattr(mw, k), rtol=0, atol=PRODUCT_POS)
 
 
+#: The block path (bonevat.verify_blocks) and the whole-mesh path compute S5 by the same float32
+#: products (bit for bit) and the float64 states in another order of their 16-term sums: within
+#: 2 · 32 float64 ulps of 4 scene units of each other. Normal angles come from arccos of a cosine
+#: within a few ulps of itself, which near 0° moves the angle by up to √(2 · 64 eps64) rad.
+BLOCK_POS = 64 * float(np.finfo(np.float64).eps) * 4.0
+BLOCK_DEG = float(np.degrees(np.sqrt(2 * 64 * np.finfo(np.float64).eps)))
+
+
+def test_block_path_gives_the_figures_of_the_whole_mesh_path(tmp_path, monkeypatch):
+    """verify's lbs and matrix figures, measured a block of vertices at a time, against the
+    whole-mesh states of _chain: two meshes with normals, weights that the top-4 step renormalises,
+    frames (with the velocity pair) and midpoints."""
+    import bonevat.verify as verify_module
+    from bonevat.verify_blocks import MeshBlocks
+
+    class WholeMesh(MeshBlocks):
+        def __init__(self, mv, normals):
+            super().__init__(mv, normals)
+            self.linear = False
+
+    for mode in ("lbs", "matrix"):
+        src = tmp_path / "blob.glb"
+        src.write_bytes(blob_rig(300, seconds=1.0))
+        out = write_bake(bake(src, BakeOptions(mode=mode, fps=30)), tmp_path / mode)
+        blocks = verify(out)
+        with monkeypatch.context() as m:
+            m.setattr(verify_module, "MeshBlocks", WholeMesh)
+            whole = verify(out)
+        a, b = blocks.to_dict(), whole.to_dict()
+        assert a["max_rel_error"] > 1e6 * BLOCK_POS  # figures far above the bound: the test has teeth
+        flat_a, flat_b = _floats(a), _floats(b)
+        assert flat_a.keys() == flat_b.keys()
+        for key, x in flat_a.items():
+            tol = BLOCK_DEG if "deg" in key else 2 * BLOCK_POS * 60.0 if "velocity" in key else BLOCK_POS
+            assert abs(x - flat_b[key]) <= tol * (1 + 2 * 21 * abs(x) if "mean" in key else 1), (mode, key)
+        for cs, cw in zip(blocks.clips, whole.clips, strict=True):
+            for ms, mw in zip(cs.meshes, cw.meshes, strict=True):
+                where = [[(w["vertex"], w["time"]) for w in m.worst] for m in (ms, mw)]
+                assert where[0] == where[1]
+                assert ms.worst_time == mw.worst_time
+                np.testing.assert_array_equal(ms.positions_at_worst, mw.positions_at_worst)
+                for k in ("per_frame_rel", "per_vertex_rel", "errors_at_worst"):
+                    np.testing.assert_allclose(getattr(ms, k), getattr(mw, k), rtol=0, atol=BLOCK_POS)
+
+
+def _floats(d, path: str = "") -> dict:
+    """Every float of a report's dict by its path (the folder left out)."""
+    if isinstance(d, dict):
+        return {k2: v for k, x in d.items() if k != "folder" for k2, v in _floats(x, f"{path}.{k}").items()}
+    if isinstance(d, list):
+        return {k2: v for i, x in enumerate(d) for k2, v in _floats(x, f"{path}[{i}]").items()}
+    return {path: d} if isinstance(d, float) else {}
+
+
 def _peak_bytes(folder, budget: int) -> int:
     tracemalloc.start()
     try:

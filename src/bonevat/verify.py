@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,7 @@ from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
+from bonevat.verify_blocks import ChunkErrors, MeshBlocks, angle_deg, chain_errors, distance, tables
 
 #: Vertex-times measured at once (the largest mesh's vertices × times per chunk): each chunk holds
 #: a dozen or more float64 (T, V, 3) arrays (the states, the decoded and previous positions, their
@@ -263,14 +265,6 @@ def _velocity(figs) -> dict:
     }
 
 
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angle in degrees between vectors over a last axis of 3 (zero vectors: 90°)."""
-    ax, ay, az, bx, by, bz = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
-    na = np.maximum(np.sqrt(ax * ax + ay * ay + az * az), 1e-30)
-    nb = np.maximum(np.sqrt(bx * bx + by * by + bz * bz), 1e-30)
-    return np.degrees(np.arccos(np.clip((ax * bx + ay * by + az * bz) / (na * nb), -1.0, 1.0)))
-
-
 def _normal_matrices(deltas: np.ndarray) -> np.ndarray:
     """(T, B, 3, 3) inverse transpose of each delta's linear part, what normals are skinned by."""
     return inverse_transpose(deltas[..., :3, :3])
@@ -307,27 +301,31 @@ class _MeshStream:
         self.reference: list[np.ndarray] | None = [] if keep_reference else None
         self.verr: SampleStats | None = None  # velocity errors, at the sampled frames only
 
-    def add(self, first: int, err: np.ndarray, steps: list[np.ndarray], gpu, ref, nerr) -> None:
-        """Errors err : (T, V) of times first.. first + T, the steps' (T, V), decoded positions gpu
-        and reference positions ref : (T, V, 3), normal errors nerr : (T, V) degrees or None."""
+    def add(self, first: int, out: ChunkErrors) -> None:
+        """The figures of times first.. first + T (see :class:`ChunkErrors`)."""
+        err = out.err
         self.err.add(err)
         if self.nerr is not None:
-            self.nerr.add(nerr)
-        for s, d in zip(SOURCES, steps, strict=True):
-            self.steps[s] = max(self.steps[s], float(d.max()))
+            self.nerr.add(out.nerr)
+        if out.verr is not None:
+            if self.verr is None:
+                self.verr = SampleStats(len(self.times) * len(self.per_vertex), divisor=max(self.diag, 1e-30))
+            self.verr.add(out.verr)
+        for s, d in zip(SOURCES, out.step_max, strict=True):
+            self.steps[s] = max(self.steps[s], d)
         frame_max = err.max(axis=1)
         self.per_frame.append(frame_max)
         k = int(np.argmax(frame_max))
         if frame_max[k] > self.worst:  # strictly: the first time with the largest error, as argmax
             self.worst, self.worst_index = float(frame_max[k]), first + k
-            self.errors_at_worst = err[k].copy()
-            self.positions_at_worst = gpu[k].astype(np.float32)
-        vertex_max = err.max(axis=0)
+            self.errors_at_worst = out.in_vertex_order(err[k])
+            self.positions_at_worst = out.positions(k)
+        vertex_max = out.in_vertex_order(err.max(axis=0))
         later = vertex_max > self.per_vertex
         self.per_vertex[later] = vertex_max[later]
-        self.vertex_time[later] = first + np.argmax(err, axis=0)[later]
+        self.vertex_time[later] = first + out.in_vertex_order(np.argmax(err, axis=0))[later]
         if self.reference is not None:
-            self.reference.append(ref)
+            self.reference.append(out.ref)
 
     def figures(self, scene_diagonal: float | None = None) -> Figures:
         """The figures; with the character's diagonal also max and p99 relative to it."""
@@ -349,12 +347,6 @@ class _MeshStream:
             max_scene_rel=None if scene is None else e.maximum() / scene,
             p99_scene_rel=None if scene is None else e.percentile() / scene,
         )
-
-
-def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|a − b| over a last axis of 3 (np.linalg.norm's result, in fewer passes)."""
-    d = a - b
-    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
 
 
 def _chain(
@@ -419,6 +411,34 @@ def _previous_pair(mode, mv: MeshVertices, deltas, texels_t, texels_interp32, pi
     else:
         ref = skin_matrices_linear(mv.positions64, mv.src_bones, mv.src_weights, deltas)[0]
     return s5.astype(np.float64), ref
+
+
+def _whole_mesh(mode, mv: MeshVertices, chunk, cof, prev, move, move_prev) -> ChunkErrors:
+    """One mesh's figures over a chunk of times from its whole (T, V, 3) states (:func:`_chain`):
+    the path of dqs, vertex, root motion and references kept for Blender or USD. chunk = (deltas,
+    texels at t, interpolated texels float64 and float32, pivots float64 and float32); prev: the
+    velocity's (deltas, dqs texels, float32 interpolated texels) at t − dt, or None; move, move_prev:
+    the root motion's add_back at the chunk's times and at t − dt, or None."""
+    deltas, texels_t, interp64, interp32, pivots64, pivots32 = chunk
+    states, n5, nref = _chain(mode, mv, deltas, texels_t, interp64, interp32, pivots64, pivots32, cof)
+    if move is not None:
+        states[4], states[5], n5 = move(states[4], states[5], n5)
+    if mode == "dqs":
+        # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
+        # (step 3, "bulging") is reported as transform_fit but not held against it
+        err = distance(states[5], states[3]) + distance(states[2], states[0])
+    else:
+        err = distance(states[5], states[0])
+    steps = [float(distance(states[k + 1], states[k]).max()) for k in range(len(SOURCES))]
+    nerr = None if cof is None else angle_deg(n5.astype(np.float64), nref)
+    verr = None
+    if prev is not None:
+        bake_p, ref_p = _previous_pair(mode, mv, *prev, pivots64, pivots32)
+        if move_prev is not None:  # the decoded skin at t − dt moved by its root motion too
+            bake_p = move_prev(bake_p, bake_p, None)[1]
+        ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
+        verr = distance(states[5] - bake_p, states[ref] - ref_p) / VELOCITY_DT
+    return ChunkErrors(err, steps, states[5], nerr, verr, states[0])
 
 
 def _mesh_vertices(files: BakeFiles, character, influences: int = 4) -> list[MeshVertices]:
@@ -511,6 +531,8 @@ def verify(
     pivots32 = tex.pivots if mode == "vertex" else tex.pivots[: character.skeleton.count]  # no root slot
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
+    linear = mode in ("lbs", "matrix")  # measured a block of vertices at a time (verify_blocks)
+    blocks = [MeshBlocks(mv, has_normals[mi]) for mi, mv in enumerate(meshes)] if linear else []
     chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
     scene_diag = (meta.get("accuracy") or {}).get("diagonal")
     report = VerifyReport(
@@ -571,42 +593,38 @@ def verify(
                             pu[:, None, None, None].astype(np.float32),
                         ),
                     )
-                for mi, mv in enumerate(meshes):
-                    states, n5, nref = _chain(
+                fused = linear and not roots and not keep_ref
+                tabs = None
+                if fused and any(blocks[mi].linear for mi in range(len(meshes))):
+                    tabs = tables(
                         mode,
-                        mv,
                         deltas,
                         texels_t,
                         interp64,
                         interp32,
                         pivots64,
                         pivots32,
-                        cof if has_normals[mi] else None,
+                        cof,
+                        (prev_args[0], prev_args[2]) if label == "frames" else None,
                     )
-                    if roots:  # the in-place skins moved by the root motion, as an engine does
-                        states[4], states[5], n5 = roots.add_back(tex, tt, a, b, u, states[4], states[5], n5)
-                    if mode == "dqs":
-                        # parity with dual quaternion skinning of the rig: the DQS-vs-LBS deviation
-                        # (step 3, "bulging") is reported as transform_fit but not held against it
-                        err = _distance(states[5], states[3]) + _distance(states[2], states[0])
+                for mi, mv in enumerate(meshes):
+                    if tabs is not None and blocks[mi].linear:
+                        out = chain_errors(blocks[mi], tabs, VELOCITY_DT if label == "frames" else None)
                     else:
-                        err = _distance(states[5], states[0])
-                    steps = [_distance(states[k + 1], states[k]) for k in range(len(SOURCES))]
-                    nerr = None
-                    if has_normals[mi]:
-                        nerr = _angle_deg(n5.astype(np.float64), nref)
-                    streams[mi].add(t0, err, steps, states[5], states[0], nerr)
-                    if label == "frames":
-                        bake_p, ref_p = _previous_pair(mode, mv, *prev_args, pivots64, pivots32)
-                        if roots:  # the decoded skin at t − dt moved by its root motion too
-                            _, bake_p, _ = roots.add_back(tex, tp, pa, pb, pu, bake_p, bake_p, None)
-                        ref = 3 if mode == "dqs" else 0  # dqs: against dual quaternion skinning of the rig
-                        verr = _distance(states[5] - bake_p, states[ref] - ref_p) / VELOCITY_DT
-                        if streams[mi].verr is None:
-                            streams[mi].verr = SampleStats(
-                                verr.shape[1] * len(times), divisor=max(streams[mi].diag, 1e-30)
-                            )
-                        streams[mi].verr.add(verr)
+                        move = move_prev = None
+                        if roots:  # the in-place skins moved by the root motion, as an engine does
+                            move = partial(roots.add_back, tex, tt, a, b, u)
+                            move_prev = partial(roots.add_back, tex, tp, pa, pb, pu)
+                        out = _whole_mesh(
+                            mode,
+                            mv,
+                            (deltas, texels_t, interp64, interp32, pivots64, pivots32),
+                            cof if has_normals[mi] else None,
+                            prev_args if label == "frames" else None,
+                            move,
+                            move_prev,
+                        )
+                    streams[mi].add(t0, out)
             results[label] = streams
         mesh_reports = []
         for mi, mv in enumerate(meshes):
