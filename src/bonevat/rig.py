@@ -8,6 +8,7 @@ between it and that joint is animated, that node becomes a bone of its own so th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -35,12 +36,16 @@ class Skeleton:
     def count(self) -> int:
         return len(self.names)
 
-    @property
+    @cached_property
     def bind_matrices(self) -> np.ndarray:
-        """(B, 4, 4) bone → mesh space at the bind pose."""
-        return np.linalg.inv(self.inverse_binds)
+        """(B, 4, 4) bone → mesh space at the bind pose (computed once: a bake reads it for every
+        clip and measurement, and a batched 4×4 inverse costs far more than its arithmetic where
+        a multithreaded LAPACK shares its cores with other work)."""
+        out = np.linalg.inv(self.inverse_binds)
+        out.flags.writeable = False
+        return out
 
-    @property
+    @cached_property
     def pivots(self) -> np.ndarray:
         """(B, 3) each bone's origin in mesh space at the bind pose, rounded to float16.
 
@@ -52,7 +57,9 @@ class Skeleton:
         with np.errstate(over="ignore"):
             half = p.astype(np.float16).astype(np.float64)
         # beyond float16's range the pivot stays exact; such a bake overflows float16 and is float32
-        return np.where(np.isfinite(half), half, p)
+        out = np.where(np.isfinite(half), half, p)
+        out.flags.writeable = False
+        return out
 
 
 @dataclass
