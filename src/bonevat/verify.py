@@ -55,10 +55,11 @@ from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
 from bonevat.verify_blocks import ChunkErrors, MeshBlocks, angle_deg, chain_errors, distance, tables
 
-#: Vertex-times measured at once (the largest mesh's vertices × times per chunk): each chunk holds
-#: a dozen or more float64 (T, V, 3) arrays (the states, the decoded and previous positions, their
-#: differences), ~400 bytes per vertex-time, so a chunk works in ~200–250 MiB whatever the clip
-#: length (docs/memory-scaling.md); larger chunks feed wider products to BLAS.
+#: Vertex-times measured at once (the largest mesh's vertices × times per chunk). lbs and matrix
+#: measure a chunk a block of vertices at a time (verify_blocks), holding its (T, V) figures and
+#: decoded positions; dqs and vertex bakes hold a dozen or more float64 (T, V, 3) arrays (the
+#: states, the decoded and previous positions, their differences), ~400 bytes per vertex-time, so a
+#: chunk works in ~200–250 MiB whatever the clip length (docs/memory-scaling.md).
 VERIFY_BUDGET = 1 << 19
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
