@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _docs import write_sections
 
 from bonevat import __version__
 from bonevat.bake import BakeOptions, bake
@@ -112,7 +113,7 @@ def main() -> None:
         rows = measure(Path(tmp))
     text = document(rows)
     if args.write:
-        args.write.write_text(text)
+        write_sections(args.write, text)  # the sections other benches wrote there stay
         print(f"wrote {args.write}")
     else:
         print(text)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from _docs import write_sections
 from _harness import machine_info, markdown_table, peak_rss_mib, source_state
 
 from bonevat.bake import BakeOptions, BakeResult, bake
@@ -587,8 +588,7 @@ def main(argv: list[str] | None = None) -> int:
             total_s,
             source,
         )
-        args.write.parent.mkdir(parents=True, exist_ok=True)
-        args.write.write_text(text, encoding="utf-8")
+        write_sections(args.write, text)  # the sections other benches wrote there stay
         log(f"wrote {args.write}")
     return 0
 

@@ -16,6 +16,8 @@ import platform
 import tempfile
 from pathlib import Path
 
+from _docs import write_sections
+
 from bonevat.bake import bake
 from bonevat.output import write_bake
 from bonevat.web import find_three, web_dir
@@ -94,10 +96,7 @@ def main() -> None:
     text = document(measure(args.asset, args.counts, args.frames), args)
     print(text)
     if args.write:
-        old = args.write.read_text() if args.write.exists() else ""
-        head, found, tail = old.partition(SECTION)
-        rest = tail[tail.find("\n## ", 1) :] if found and "\n## " in tail else ""
-        args.write.write_text(head.rstrip() + "\n\n" + text + rest)
+        write_sections(args.write, text)
 
 
 if __name__ == "__main__":

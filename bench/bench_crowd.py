@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _docs import write_sections
 from _harness import markdown_table
 
 from bonevat.bake import BakeOptions, bake
@@ -479,15 +480,7 @@ def against(args) -> None:
     )
     print(text)
     if args.write:
-        write_section(args.write, SECTION_AGAINST, text)
-
-
-def write_section(path, title, text):
-    """Replace the section headed ``title`` (up to the next ``## ``) in ``path``, or append it."""
-    old = path.read_text() if path.exists() else ""
-    head, _, tail = old.partition(title)
-    rest = tail[tail.find("\n## ", 1) :] if "\n## " in tail else ""
-    path.write_text(head.rstrip() + "\n\n" + text + rest)
+        write_sections(args.write, text)
 
 
 def main() -> None:
@@ -599,7 +592,7 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
-        write_section(args.write, SECTION, text)
+        write_sections(args.write, text)
 
 
 def report_interleaved(args, rows):
@@ -670,7 +663,7 @@ def report_interleaved(args, rows):
         text = f"{title}\n\n{prose}\n\n{tab}\n"
         print(text)
         if args.write:
-            write_section(args.write, title, text)
+            write_sections(args.write, text)
 
 
 if __name__ == "__main__":
