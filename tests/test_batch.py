@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import pytest
@@ -89,3 +90,27 @@ def test_bad_manifests_name_the_problem(tmp_path, text, problem):
     path.write_text(text)
     with pytest.raises(InputError, match=problem.replace("[", r"\[")):
         read_manifest(path)
+
+
+def _worker_blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+def test_workers_share_the_cores_among_their_blas_pools():
+    """Each pool worker's BLAS threads are those the initializer sets (the machine's cores shared
+    out by default): jobs × threads never oversubscribes the cores."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bonevat.batch import _limit_blas, worker_blas_threads
+
+    assert worker_blas_threads(4, cores=16) == 4
+    assert worker_blas_threads(3, cores=2) == 1 and worker_blas_threads(1, cores=8) == 8
+    with ProcessPoolExecutor(max_workers=1, initializer=_limit_blas, initargs=(1,)) as pool:
+        limited = pool.submit(_worker_blas_threads).result()
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        default = pool.submit(_worker_blas_threads).result()
+    assert limited and all(n == 1 for n in limited)
+    if (os.cpu_count() or 1) > 1:  # the limit changed something: unlimited, the pool is larger
+        assert max(default) > 1

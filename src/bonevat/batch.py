@@ -23,6 +23,7 @@ from __future__ import annotations
 import glob
 import hashlib
 import json
+import os
 import time
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
@@ -144,10 +145,32 @@ def _summary(meta: dict) -> dict:
     }
 
 
+def worker_blas_threads(jobs: int, cores: int | None = None) -> int:
+    """BLAS threads for each of ``jobs`` workers so that together they use the machine's cores
+    once: more than that and the workers' BLAS thread pools contend for the cores, which costs
+    a multithreaded OpenBLAS far more than the threads gain (docs/benchmarks.md, batch section)."""
+    return max(1, (cores or os.cpu_count() or 1) // max(jobs, 1))
+
+
+def _limit_blas(threads: int) -> None:
+    """A pool worker's initializer: its BLAS and OpenMP pools at ``threads`` for its life."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(threads)
+
+
 def run_batch(
-    items: list[Item], jobs: int = 1, executor: str = "local", scheduler: str | None = None, progress=None
+    items: list[Item],
+    jobs: int = 1,
+    executor: str = "local",
+    scheduler: str | None = None,
+    progress=None,
+    blas_threads: int | None = None,
 ) -> list[Outcome]:
-    """Every item through a process pool (``jobs`` workers) or a Dask cluster at ``scheduler``."""
+    """Every item through a process pool (``jobs`` workers) or a Dask cluster at ``scheduler``.
+
+    blas_threads : BLAS threads of each local worker (None: :func:`worker_blas_threads`; 0: left
+    as the libraries set them, every worker with a pool the size of the machine)."""
     if executor == "dask":
         if not scheduler:
             raise InputError("--scheduler", "the dask executor needs a scheduler address")
@@ -172,7 +195,9 @@ def run_batch(
             if progress:
                 progress(1)
         return outcomes
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    threads = worker_blas_threads(jobs) if blas_threads is None else blas_threads
+    limit = {"initializer": _limit_blas, "initargs": (threads,)} if threads else {}
+    with ProcessPoolExecutor(max_workers=jobs, **limit) as pool:
         outcomes = []
         for outcome in pool.map(run_item, items):
             outcomes.append(outcome)

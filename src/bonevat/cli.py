@@ -452,7 +452,13 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True)
 @click.option("--scheduler", default=None, help="Dask scheduler address (with --executor dask).")
-def batch_cmd(manifest, jobs, executor, scheduler):
+@click.option(
+    "--blas-threads",
+    type=click.IntRange(min=0),
+    default=None,
+    help="BLAS threads per worker (default: the cores shared out among the jobs; 0: the libraries' own).",
+)
+def batch_cmd(manifest, jobs, executor, scheduler, blas_threads):
     """Bake every skeleton of a TOML MANIFEST; skip outputs that are up to date. Exit 2 if any failed."""
     import sys
 
@@ -469,7 +475,14 @@ def batch_cmd(manifest, jobs, executor, scheduler):
         disable=not sys.stderr.isatty(),
         leave=False,
     ) as bar:
-        outcomes = run_batch(items, jobs=jobs, executor=executor, scheduler=scheduler, progress=bar.update)
+        outcomes = run_batch(
+            items,
+            jobs=jobs,
+            executor=executor,
+            scheduler=scheduler,
+            progress=bar.update,
+            blas_threads=blas_threads,
+        )
     click.echo(batch_table(outcomes))
     raise click.exceptions.Exit(2 if any(o.status == "failed" for o in outcomes) else 0)
 
