@@ -37,11 +37,14 @@ def peak_rss_mib() -> float:
     return kib / (2**20 if sys.platform == "darwin" else 2**10)
 
 
-def run_measured(cmd: list[str], **popen) -> tuple[int, float, float]:
-    """Run ``cmd`` as a fresh child process → (exit status, wall seconds, peak resident MiB).
+def run_measured(cmd: list[str], **popen) -> tuple[int, float, float, float]:
+    """Run ``cmd`` as a fresh child process → (exit status, wall seconds, peak resident MiB, CPU
+    seconds).
 
-    The peak is the kernel's ru_maxrss of that one child (os.wait4), so each command is measured
-    alone, with nothing of this process or earlier children in it. Linux and macOS only.
+    The peak and the CPU time (user + system, every thread) are the kernel's ru_maxrss and
+    ru_utime + ru_stime of that one child (os.wait4), so each command is measured alone, with
+    nothing of this process or earlier children in it. On a shared machine the CPU time moves far
+    less with the load than the wall time does. Linux and macOS only.
     """
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, **popen)
@@ -49,7 +52,7 @@ def run_measured(cmd: list[str], **popen) -> tuple[int, float, float]:
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
     kib = usage.ru_maxrss / (1024 if sys.platform == "darwin" else 1)
-    return proc.returncode, wall, kib / 1024
+    return proc.returncode, wall, kib / 1024, usage.ru_utime + usage.ru_stime
 
 
 def source_state() -> tuple[str, str]:

@@ -44,16 +44,19 @@ class Row:
     bake_mib: float
     verify_s: float
     verify_mib: float
+    bake_cpu: float
+    verify_cpu: float
 
 
-def _bonevat(args: list[str], python_path: str | None) -> tuple[float, float]:
+def _bonevat(args: list[str], python_path: str | None) -> tuple[float, float, float]:
     env = dict(os.environ)
     if python_path:
         env["PYTHONPATH"] = python_path + os.pathsep + env.get("PYTHONPATH", "")
-    code, wall, mib = run_measured([sys.executable, "-c", CLI, *args], env=env, stdout=subprocess.DEVNULL)
+    cmd = [sys.executable, "-c", CLI, *args]
+    code, wall, mib, cpu = run_measured(cmd, env=env, stdout=subprocess.DEVNULL)
     if code not in (0, 1):  # verify exits 1 when over its tolerance, which is still a measurement
         raise RuntimeError(f"bonevat {' '.join(args)} exited with status {code}")
-    return wall, mib
+    return wall, mib, cpu
 
 
 def measure(
@@ -64,12 +67,13 @@ def measure(
         src.write_bytes(library_glb(spec))
     out = tmp / f"bake-{label}-{spec.frames}"
     log(f"{label} {scale:g}×: bake {spec.frames + 1} frames ...")
-    bake_s, bake_mib = _bonevat(["bake", str(src), "-o", str(out), "--fps", "30"], python_path)
-    log(f"  {bake_s:.1f} s, {bake_mib:,.0f} MiB; verify ...")
-    verify_s, verify_mib = _bonevat(["verify", str(out), "--json"], python_path)
-    log(f"  {verify_s:.1f} s, {verify_mib:,.0f} MiB")
+    bake_s, bake_mib, bake_cpu = _bonevat(["bake", str(src), "-o", str(out), "--fps", "30"], python_path)
+    log(f"  {bake_s:.1f} s ({bake_cpu:.1f} s CPU), {bake_mib:,.0f} MiB; verify ...")
+    verify_s, verify_mib, verify_cpu = _bonevat(["verify", str(out), "--json"], python_path)
+    log(f"  {verify_s:.1f} s ({verify_cpu:.1f} s CPU), {verify_mib:,.0f} MiB")
     v = spec.vertices - spec.vertices % 3  # what library_glb builds
-    return Row(label, scale, spec.frames + 1, v, bake_s, bake_mib, verify_s, verify_mib), src.stat().st_size
+    row = Row(label, scale, spec.frames + 1, v, bake_s, bake_mib, verify_s, verify_mib, bake_cpu, verify_cpu)
+    return row, src.stat().st_size
 
 
 def _growth(rows: list[Row], attr: str) -> str:
@@ -87,8 +91,10 @@ def table(rows: list[Row]) -> str:
         "frames",
         "vertex-frames",
         "bake s",
+        "bake CPU s",
         "bake peak MiB",
         "verify s",
+        "verify CPU s",
         "verify peak MiB",
     ]
     body = [
@@ -98,8 +104,10 @@ def table(rows: list[Row]) -> str:
             f"{r.frames:,}",
             f"{r.vertices * r.frames / 1e6:,.1f} M",
             f"{r.bake_s:.1f}",
+            f"{r.bake_cpu:.1f}",
             f"{r.bake_mib:,.0f}",
             f"{r.verify_s:.1f}",
+            f"{r.verify_cpu:.1f}",
             f"{r.verify_mib:,.0f}",
         ]
         for r in rows
@@ -116,7 +124,9 @@ def document(args, command: str, rows: list[Row], glb_mib: float, total_s: float
         "# Memory against clip length",
         "",
         "Peak resident memory (the kernel's `ru_maxrss` of each command, run alone in a fresh "
-        "process) and wall time of `bonevat bake CHARACTER -o OUT` and `bonevat verify OUT --json` "
+        "process), wall time and CPU time (user + system of every thread, which a shared machine's "
+        "load moves far less than the wall time) of `bonevat bake CHARACTER -o OUT` and "
+        "`bonevat verify OUT --json` "
         "(frames and midpoints) on one synthetic character at several clip lengths.",
         "",
         f"The character is built in code by `library_glb` in `bench/bench_bake.py`: {args.bones} "
