@@ -24,17 +24,38 @@ def unpack_influences(
     uv1, uv2 : (V, 2) float TEXCOORD_n.
     """
     c = color.astype(np.float32) / np.float32(np.iinfo(color.dtype).max)
-    w = np.empty((len(color), 4), dtype=np.float32)
+    return influences_of(c, uv1, uv2, layout)
+
+
+#: compact7's two low bits of w0 (bit 7 of the alpha byte, bit 10 of TEXCOORD_1.x) count steps of
+#: 1/1020, a quarter of an 8-bit step, moved from w1 to w0.
+W0_LOW_STEP = np.float32(1.0 / 1020.0)
+
+
+def influences_of(
+    c: np.ndarray, uv1: np.ndarray, uv2: np.ndarray | None, layout: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`unpack_influences` from COLOR_0 as the vertex shader reads it, (V, 4) float in 0..1.
+
+    compact7 (``INFLUENCE_LAYOUTS``): the alpha byte a = i0 + 128·b and TEXCOORD_1.x =
+    i1 + 128·(i3 >> 4) + 1024·c carry w0's low bits e = b + 2c, which move e / 1020 from w1 to w0:
+    w0 = r + e / 1020, w1 = g − e / 1020, w2 = b, w3 = 1 − (r + g + b) as before. A bake that leaves
+    them zero (16-bit weights, bakes before them) decodes exactly as without them.
+    """
+    c = np.asarray(c, np.float32)
+    w = np.empty((len(c), 4), dtype=np.float32)
     w[:, :3] = c[:, :3]
     w[:, 3] = np.float32(1.0) - (c[:, 0] + c[:, 1] + c[:, 2])
-    uv1 = uv1.astype(np.float32)
+    uv1 = np.asarray(uv1, np.float32)
     if layout == "compact7":
-        i0 = np.rint(c[:, 3] * np.float32(255.0))
-        x, y = uv1[:, 0], uv1[:, 1]
-        hx, hy = np.floor(x / 128.0), np.floor(y / 128.0)
-        bones = np.stack([i0, x - 128.0 * hx, y - 128.0 * hy, 16.0 * hx + hy], axis=1)
+        a = np.floor(c[:, 3] * np.float32(255.0) + np.float32(0.5)).astype(np.int64)
+        x, y = np.floor(uv1 + np.float32(0.5)).astype(np.int64).T  # integers an import kept within 0.5
+        bones = np.stack([a & 127, x & 127, y & 127, ((x >> 3) & 0x70) | (y >> 7)], axis=1)
+        moved = ((a >> 7) + 2 * (x >> 10)).astype(np.float32) * W0_LOW_STEP
+        w[:, 0] += moved
+        w[:, 1] -= moved
     elif layout == "wide11":
-        bones = np.concatenate([uv1, uv2.astype(np.float32)], axis=1)
+        bones = np.floor(np.concatenate([uv1, np.asarray(uv2, np.float32)], axis=1) + np.float32(0.5))
     else:
         raise ValueError(f"unknown influence layout {layout}")
     return bones.astype(np.int64), w

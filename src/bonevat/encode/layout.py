@@ -95,12 +95,24 @@ class AttributeChannel:
 
 @dataclass(frozen=True)
 class InfluenceLayout:
-    """How 4 bone indices and weights are packed into vertex attributes."""
+    """How 4 bone indices and weights are packed into vertex attributes.
+
+    w0_low_bits : bits of w0 stored below COLOR_0.r's eight, in channels the indices leave unused:
+        they move e / (255 · 2**w0_low_bits) from w1 to w0, so w0 (and w1) lie on that finer grid
+        while w0 + w1, w2 and w3 keep the 8-bit one (8-bit weights only; 16-bit bakes write them
+        zero, and zero bits decode exactly as a layout without them)
+    """
 
     name: str
     max_bones: int
     channels: tuple[AttributeChannel, ...]
     decode: tuple[str, ...]
+    w0_low_bits: int = 0
+
+    @property
+    def w0_steps(self) -> int:
+        """Steps of w0's grid per 8-bit step (1 when w0 has no low bits)."""
+        return 2**self.w0_low_bits
 
 
 INFLUENCE_LAYOUTS: dict[str, InfluenceLayout] = {
@@ -108,20 +120,24 @@ INFLUENCE_LAYOUTS: dict[str, InfluenceLayout] = {
         name="compact7",
         max_bones=128,
         channels=(
-            AttributeChannel("COLOR_0", 0, "unorm8", "w0"),
-            AttributeChannel("COLOR_0", 1, "unorm8", "w1"),
+            AttributeChannel("COLOR_0", 0, "unorm8", "w0 - e / 1020 (w0's high 8 bits)"),
+            AttributeChannel("COLOR_0", 1, "unorm8", "w1 + e / 1020"),
             AttributeChannel("COLOR_0", 2, "unorm8", "w2"),
-            AttributeChannel("COLOR_0", 3, "unorm8", "i0"),
-            AttributeChannel("TEXCOORD_1", 0, "float", "i1 + 128 * (i3 >> 4)"),
+            AttributeChannel("COLOR_0", 3, "unorm8", "i0 + 128 * (e & 1), e = (1020 * w0) mod 4"),
+            AttributeChannel("TEXCOORD_1", 0, "float", "i1 + 128 * (i3 >> 4) + 1024 * (e >> 1)"),
             AttributeChannel("TEXCOORD_1", 1, "float", "i2 + 128 * (i3 & 15)"),
         ),
         decode=(
-            "i0 = round(COLOR_0.a * 255)",
-            "i1 = TEXCOORD_1.x mod 128",
-            "i2 = TEXCOORD_1.y mod 128",
-            "i3 = 16 * floor(TEXCOORD_1.x / 128) + floor(TEXCOORD_1.y / 128)",
-            "w0, w1, w2 = COLOR_0.rgb (UNORM8); w3 = 1 - (w0 + w1 + w2)",
+            "a = round(COLOR_0.a * 255); x = TEXCOORD_1.x; y = TEXCOORD_1.y",
+            "i0 = a mod 128",
+            "i1 = x mod 128",
+            "i2 = y mod 128",
+            "i3 = 16 * (floor(x / 128) mod 8) + floor(y / 128)",
+            "e = floor(a / 128) + 2 * floor(x / 1024) (w0's low 2 bits; 0 in 16-bit bakes and older bakes)",
+            "w0 = COLOR_0.r + e / 1020; w1 = COLOR_0.g - e / 1020; w2 = COLOR_0.b (UNORM8)",
+            "w3 = 1 - (COLOR_0.r + COLOR_0.g + COLOR_0.b) = 1 - (w0 + w1 + w2)",
         ),
+        w0_low_bits=2,
     ),
     "wide11": InfluenceLayout(
         name="wide11",

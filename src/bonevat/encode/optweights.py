@@ -2,16 +2,20 @@
 
 Largest-remainder rounding (:func:`bonevat.encode.skin.quantize_weights`) picks each vertex's counts
 from its weights alone. The position a rounding moves a vertex by depends on the poses as well:
-with exact weights w and stored counts q (q3 = 2**bits − 1 − q0 − q1 − q2, the decoder's
-w3 = 1 − Σ), the skin moves by
+with exact weights w and decoded weights w + s (s summing to zero: the decoder's w3 = 1 − Σ), the
+skin moves by
 
-    e(t) = Σ_j (q_j / (2**bits − 1) − w_j) · D_j(t) · x
+    e(t) = Σ_j s_j · D_j(t) · x
 
 (linear blend skinning is linear in the weights; D_j(t) the delta of influence j). The candidates
-are every choice of rounding each of the three stored weights down or up that keeps q3 ≥ 0 and
-within one step of the exact w3 (as largest remainder does: every decoded weight within one step)
-and the counts non-increasing (strongest first, what the influence LOD keeps); the largest-remainder
-rounding is one of them and wins ties, so no vertex's worst error over the poses grows.
+are every choice of rounding w2 and w3 down or up on the 8-bit grid and w0 to any count of its own
+grid within one 8-bit step of the exact w0, w1 taking the rest, kept when w1 lies within one 8-bit
+step of its exact value too (every decoded weight does, as with largest remainder), w1 ≥ 0 and the
+decoded weights non-increasing (strongest first, what the influence LOD keeps). w0's grid is the
+8-bit one, or with ``steps`` > 1 (the compact7 layout's two low bits of w0, steps = 4) a grid of
+1 / (255 · steps): the low bits move e / 1020 from w1 to w0, so w0 + w1 stays on the 8-bit grid and
+a two-influence vertex's one free weight gets the finer grid. The largest-remainder rounding is one
+of the candidates and wins ties, so no vertex's worst error over the poses grows.
 """
 
 from __future__ import annotations
@@ -21,30 +25,42 @@ import numpy as np
 from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
 from bonevat.encode.skin import WEIGHT_DTYPES, quantize_weights
 
-#: Every down (0) / up (1) choice for the three stored weights.
-_CHOICES = np.array([[(c >> k) & 1 for k in range(3)] for c in range(8)], dtype=np.int64)
+#: Every down (0) / up (1) choice for w2 and w3.
+_CHOICES = np.array([[(c >> k) & 1 for k in range(2)] for c in range(4)], dtype=np.int64)
 
 
-def candidate_roundings(weights: np.ndarray, bits: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """(V, 4) strongest-first weights summing to 1 → counts (V, 9, 4) int64 and valid (V, 9) bool.
+def candidate_roundings(weights: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 4) strongest-first weights summing to 1 → counts (V, C, 4) int64 and valid (V, C) bool.
 
-    Candidate 0 is the largest-remainder rounding (always valid); candidates 1..8 round w0, w1, w2
-    down or up (bit k of the index − 1 for weight k), valid when q3 = top − Σ ≥ 0 is within one step
-    of the exact w3 as well (so every decoded weight is), the four counts are non-increasing and the
-    candidate differs from candidate 0; an exact weight (floor = ceil) is
+    Counts are in units of 1 / T, T = steps · (2**bits − 1): the 8-bit grid's counts are multiples
+    of ``steps``. Candidate 0 is the largest-remainder rounding (always valid); candidates
+    1 + 4·j + c give w0 the count n − steps + 1 + j (j < 2·steps, n = floor(T·w0)), w2 and w3 the
+    down / up choice c (bit 0 for w2, bit 1 for w3) and w1 the rest; valid when every decoded weight
+    is within one 8-bit step of its exact value (|q − T·w| < steps), w1 ≥ 0, the four counts are
+    non-increasing and the candidate differs from candidate 0. An exact w2 or w3 (floor = ceil) is
     rounded down only, so each rounding counts once.
     """
     top = 2**bits - 1
-    scaled = weights[:, :3] * top
-    lo, hi = np.floor(scaled), np.ceil(scaled)
-    q3 = np.where(_CHOICES[None].astype(bool), hi[:, None], lo[:, None]).astype(np.int64)  # (V, 8, 3)
-    rounded = np.concatenate([q3, top - q3.sum(axis=2, keepdims=True)], axis=2)
-    lr = quantize_weights(weights, bits).astype(np.int64)
+    big = steps * top
+    scaled = weights * big
+    n = np.floor(scaled[:, 0]).astype(np.int64)
+    q0 = n[:, None] + np.arange(1 - steps, steps + 1)[None]  # (V, 2·steps)
+    lo = steps * np.floor(weights[:, 2:] * top).astype(np.int64)  # (V, 2): w2, w3 on the 8-bit grid
+    hi = steps * np.ceil(weights[:, 2:] * top).astype(np.int64)
+    q23 = np.where(_CHOICES[None].astype(bool), hi[:, None], lo[:, None])  # (V, 4, 2)
+    v, j = len(weights), q0.shape[1]
+    rounded = np.empty((v, j, 4, 4), np.int64)
+    rounded[..., 0] = q0[:, :, None]
+    rounded[..., 2:] = q23[:, None]
+    rounded[..., 1] = big - rounded[..., 0] - rounded[..., 2] - rounded[..., 3]
+    rounded = rounded.reshape(v, 4 * j, 4)
+    lr = steps * quantize_weights(weights, bits).astype(np.int64)
     counts = np.concatenate([lr[:, None], rounded], axis=1)
-    valid = (counts[..., 3] >= 0) & np.all(np.diff(counts, axis=2) <= 0, axis=2)
-    valid &= np.abs(counts[..., 3] - top * weights[:, None, 3]) < 1.0  # w3 = 1 − Σ within a step too
+    valid = (counts[..., 1] >= 0) & np.all(np.diff(counts, axis=2) <= 0, axis=2)
+    valid &= np.all(np.abs(counts - scaled[:, None]) < steps, axis=2)  # every weight within a step
     valid[:, 1:] &= ~np.all(rounded == lr[:, None], axis=2)
-    valid[:, 1:] &= ~np.any(_CHOICES[None].astype(bool) & (lo == hi)[:, None], axis=2)  # ceil = floor
+    exact = np.tile(_CHOICES[None].astype(bool) & (lo == hi)[:, None], (1, j, 1))  # (V, 4·j, 2)
+    valid[:, 1:] &= ~np.any(exact, axis=2)
     valid[:, 0] = True
     return counts, valid
 
@@ -57,21 +73,22 @@ def rounding_errors(
     deltas: np.ndarray,
     bits: int = 8,
     budget: int = VERTEX_FRAME_BUDGET,
+    steps: int = 1,
 ) -> np.ndarray:
     """Each candidate's worst distance over the frames from the exact-weight skin, (V, C) float64.
 
-    positions : (V, 3); bones : (V, 4); weights : (V, 4) exact; counts : (V, C, 4) stored counts;
-    deltas : (F, B, 4, 4). Every candidate's offsets s = q / (2**bits − 1) − w sum to zero, so its
-    error is Σ_{k<3} s_k (D_k − D_3) x: the three differences of the influences' points are shared by
-    all candidates. Frames are taken a chunk at a time: each chunk's temporaries are the influences'
-    gathered deltas and points and the candidates' errors, about 750 bytes per vertex-frame for the
-    at most six valid candidates a vertex has (``budget`` vertex-frames,
-    :func:`bonevat.accuracy.frames_per_chunk`).
+    positions : (V, 3); bones : (V, 4); weights : (V, 4) exact; counts : (V, C, 4) decoded counts in
+    units of 1 / (steps · (2**bits − 1)) (:func:`candidate_roundings`); deltas : (F, B, 4, 4). Every
+    candidate's offsets s = q / T − w sum to zero, so its error is Σ_{k<3} s_k (D_k − D_3) x: the
+    three differences of the influences' points are shared by all candidates. Frames are taken a
+    chunk at a time: each chunk's temporaries are the influences' gathered deltas and points and the
+    candidates' errors, about 550 + 32·C bytes per vertex-frame: ``budget`` vertex-frames
+    (:func:`bonevat.accuracy.frames_per_chunk`) of six candidates' 750 bytes, fewer with more.
     """
     v, c = counts.shape[:2]
-    s = (counts / float(2**bits - 1) - weights[:, None, :])[..., :3]  # (V, C, 3)
+    s = (counts / float(steps * (2**bits - 1)) - weights[:, None, :])[..., :3]  # (V, C, 3)
     worst = np.zeros((v, c))
-    chunk = frames_per_chunk(v, budget)
+    chunk = frames_per_chunk(v, budget * 750 // (550 + 32 * c))
     x = np.concatenate([positions, np.ones((v, 1))], axis=1)
     rows = np.ascontiguousarray(deltas[:, :, :3, :])  # (F, B, 3, 4): the gather reads whole rows
     for f0 in range(0, len(deltas), chunk):
@@ -83,6 +100,19 @@ def rounding_errors(
     return np.sqrt(worst)
 
 
+def stored_counts(counts: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 4) counts in units of 1 / (steps · (2**bits − 1)) (w0 on its own grid, w0 + w1, w2, w3 on
+    the 8-bit one) → the stored (V, 4) UNORM counts (q3 = 2**bits − 1 − Σ) and w0's low bits
+    e = q0 mod steps, (V,) uint8: w0 = (steps·r + e) / T and w1 = (steps·g − e) / T decode them."""
+    counts = np.asarray(counts, np.int64)
+    low = counts[:, 0] % steps
+    out = np.empty(counts.shape, np.int64)
+    out[:, 0] = counts[:, 0] // steps
+    out[:, 1] = (counts[:, 1] + low) // steps
+    out[:, 2:] = counts[:, 2:] // steps
+    return out.astype(WEIGHT_DTYPES[bits]), low.astype(np.uint8)
+
+
 def choose_roundings(
     positions: np.ndarray,
     bones: np.ndarray,
@@ -90,24 +120,26 @@ def choose_roundings(
     deltas: np.ndarray,
     bits: int = 8,
     budget: int = VERTEX_FRAME_BUDGET,
-) -> np.ndarray:
-    """(V, 4) counts in the weights' UNORM dtype: per vertex, the valid candidate rounding
-    (:func:`candidate_roundings`) with the smallest worst error over ``deltas``' frames; the
-    largest-remainder rounding on ties. deltas : (F, B, 4, 4) the poses the bake samples."""
-    counts, valid = candidate_roundings(weights, bits)
+    steps: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per vertex, the valid candidate rounding (:func:`candidate_roundings`) with the smallest worst
+    error over ``deltas``' frames, the largest-remainder rounding on ties: (V, 4) stored counts in the
+    weights' UNORM dtype and (V,) w0's low bits (:func:`stored_counts`; zero with ``steps`` 1).
+    deltas : (F, B, 4, 4) the poses the bake samples; steps : w0's grid steps per 8-bit step."""
+    counts, valid = candidate_roundings(weights, bits, steps)
     out = counts[:, 0].copy()
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
-    if not len(deltas) or not len(sel):
-        return out.astype(WEIGHT_DTYPES[bits])
-    # only the valid candidates are measured, vertices grouped by how many they have, each vertex's
-    # in their order (candidate 0 first, so the first minimum is still largest remainder's on ties)
-    ok = valid[sel]
-    order = np.argsort(~ok, axis=1, kind="stable")
-    many = ok.sum(axis=1)
-    for n in np.unique(many):
-        g = sel[many == n]
-        cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
-        err = rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, budget)
-        best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless another is strictly better
-        out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
-    return out.astype(WEIGHT_DTYPES[bits])
+    if len(deltas) and len(sel):
+        # only the valid candidates are measured, vertices grouped by how many they have, each
+        # vertex's in their order (candidate 0 first, so the first minimum is still largest
+        # remainder's on ties)
+        ok = valid[sel]
+        order = np.argsort(~ok, axis=1, kind="stable")
+        many = ok.sum(axis=1)
+        for n in np.unique(many):
+            g = sel[many == n]
+            cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
+            err = rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, budget, steps)
+            best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless one is strictly better
+            out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
+    return stored_counts(out, bits, steps)

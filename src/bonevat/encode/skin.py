@@ -111,7 +111,7 @@ def pack_bone_indices(bones: np.ndarray, layout: InfluenceLayout) -> dict[str, n
 
 
 def encode_skin(
-    bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout, bits: int = 8, counts=None
+    bones: np.ndarray, weights: np.ndarray, layout: InfluenceLayout, bits: int = 8, counts=None, low=None
 ) -> dict[str, np.ndarray]:
     """(V, 4) strongest-first influences → the vertex attributes that carry them.
 
@@ -119,11 +119,24 @@ def encode_skin(
     TEXCOORD_2) : (V, 2) float32. With 16 bits the alpha index is stored as i0 · 257, which a GPU
     reads as i0 · 257 / 65535 = i0 / 255: shaders decode both widths with the same code. counts :
     (V, 4) UNORM counts already chosen for the weights (:mod:`bonevat.encode.optweights`), or None
-    for largest-remainder rounding.
+    for largest-remainder rounding. low : (V,) w0's low bits e < 2**layout.w0_low_bits, or None
+    for zero: they move e / 1020 from w1 to w0 (w0 = r + e / 1020, w1 = g − e / 1020, so the stored
+    three still sum to r + g + b ≤ 1 and w3 = 1 − Σ keeps its 8-bit value); compact7 stores e & 1 in
+    bit 7 of the alpha byte and e >> 1 in bit 10 of TEXCOORD_1.x, which its indices leave unused
+    (i0 ≤ 127; i1 + 128 · (i3 >> 4) ≤ 1023, and a half float holds integers to 2048).
     """
     q = quantize_weights(weights, bits) if counts is None else counts
     packed = pack_bone_indices(bones, layout)
-    alpha = packed.pop("alpha").astype(np.uint32) * (257 if bits == 16 else 1)
+    alpha = packed.pop("alpha").astype(np.uint32)
+    if low is not None and np.any(low):
+        e = np.asarray(low, np.int64)
+        if bits != 8 or layout.w0_low_bits != 2 or e.min() < 0 or e.max() > 3:
+            raise ValueError(f"w0's low bits need 8-bit weights in a layout that has two ({layout.name})")
+        alpha = alpha | ((e & 1) << 7).astype(np.uint32)
+        packed["TEXCOORD_1"][:, 0] += np.float32(1024.0) * (e >> 1)
+        if np.any((e > 0) & (q[:, 1] == 0)):
+            raise ValueError("w0's low bits move weight from w1, which is 0")
+    alpha = alpha * (257 if bits == 16 else 1)
     color = np.concatenate([q[:, :3], alpha.astype(q.dtype)[:, None]], axis=1)
     return {"COLOR_0": color, **packed}
 

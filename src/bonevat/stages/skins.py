@@ -55,14 +55,17 @@ def encode_skins(character: Character, layout: InfluenceLayout, bits: int, poses
 def encode_meshes(character: Character, layout: InfluenceLayout, bits: int = 8, deltas=None):
     """Encoded meshes, their VertexSet and influence stats. deltas : (F, B, 4, 4) sampled poses, or
     None: with them 8-bit weights are rounded for the least position error over those poses
-    (:mod:`bonevat.encode.optweights`), else by largest remainder."""
+    (:mod:`bonevat.encode.optweights`, w0 on its finer grid where the layout stores w0's low bits),
+    else by largest remainder."""
     meshes, bones, weights, pos, owner, stats = [], [], [], [], [], []
     for mi, mesh in enumerate(character.meshes):
         prims = []
         for bp in mesh.primitives:
             b, w, st = strongest_influences(bp.bones, bp.weights)
-            q = None if deltas is None or bits != 8 else choose_roundings(bp.positions, b, w, deltas, bits)
-            attrs = encode_skin(b, w, layout, bits, q)
+            q, low = None, None
+            if deltas is not None and bits == 8:
+                q, low = choose_roundings(bp.positions, b, w, deltas, bits, steps=layout.w0_steps)
+            attrs = encode_skin(b, w, layout, bits, q, low)
             db, dw = unpack_influences(
                 attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"), layout.name
             )

@@ -101,7 +101,8 @@ fn bv_bones_of(color: vec4<f32>, uv1: vec2<f32>, uv2: vec2<f32>) -> vec4<i32> {
 //#if compact7
     let xy = vec2<i32>(uv1 + 0.5);
     let high = xy >> vec2<u32>(7u);
-    return vec4<i32>(i32(color.a * 255.0 + 0.5), xy & vec2<i32>(127), (high.x << 4u) | high.y);
+    let a = i32(color.a * 255.0 + 0.5);
+    return vec4<i32>(a & 127, xy & vec2<i32>(127), ((high.x << 4u) | high.y) & 127);
 //#endif
 //#if wide11
     return vec4<i32>(i32(uv1.x + 0.5), i32(uv1.y + 0.5), i32(uv2.x + 0.5), i32(uv2.y + 0.5));
@@ -110,8 +111,13 @@ fn bv_bones_of(color: vec4<f32>, uv1: vec2<f32>, uv2: vec2<f32>) -> vec4<i32> {
 
 // The weights w0..w3 (w3 = 1 - w0 - w1 - w2); with influence LOD the strongest BV_INFLUENCES,
 // renormalised, and 0 past them.
-fn bv_weights_of(color: vec4<f32>) -> vec4<f32> {
+fn bv_weights_of(color: vec4<f32>, uv1: vec2<f32>) -> vec4<f32> {
     var weights = vec4<f32>(color.xyz, 1.0 - dot(color, vec4<f32>(1.0, 1.0, 1.0, 0.0)));
+//#if compact7
+    // w0's low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x) move e / 1020 from w1 to w0
+    weights += dot(step(vec2<f32>(127.5 / 255.0, 1023.5), vec2<f32>(color.a, uv1.x)),
+                   vec2<f32>(1.0 / 1020.0, 2.0 / 1020.0)) * vec4<f32>(1.0, -1.0, 0.0, 0.0);
+//#endif
     if (BV_INFLUENCES < 4) {
         var kept = weights[0];  // influence LOD: renormalise the strongest BV_INFLUENCES
         for (var i = 1; i < BV_INFLUENCES; i++) {
@@ -261,7 +267,7 @@ fn bv_dqs(dq: BvDual, position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>
 fn bv_skin(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
            uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, do_loop: bool) -> BvSkinned {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = bv_weights_of(color);
+    let weights = bv_weights_of(color, uv1);
     let fr = bv_frame(clip, t, do_loop);
 //#if lbs
     let m4 = bv_texels(fr, bones, 0, BV_ZERO);  // D(pivot) - pivot, uniform scale
@@ -301,7 +307,7 @@ fn bv_skin_blend(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, col
                  uv1: vec2<f32>, uv2: vec2<f32>, clip_a: i32, t_a: f32, clip_b: i32, t_b: f32, w: f32,
                  do_loop: bool) -> BvSkinned {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = bv_weights_of(color);
+    let weights = bv_weights_of(color, uv1);
     let fa = bv_frame(clip_a, t_a, do_loop);
     let fb = bv_frame(clip_b, t_b, do_loop);
 //#if lbs
@@ -413,7 +419,7 @@ fn bv_texels_motion(fr: BvFrame, pf: BvFrame, bones: vec4<i32>, k: i32, none: ve
 fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
                   uv1: vec2<f32>, uv2: vec2<f32>, clip: i32, t: f32, dt: f32, do_loop: bool) -> BvSkinnedMotion {
     let bones = bv_bones_of(color, uv1, uv2);
-    let weights = bv_weights_of(color);
+    let weights = bv_weights_of(color, uv1);
     let fr = bv_frame(clip, t, do_loop);
     let pf = bv_frame(clip, t - dt, do_loop);
 //#if lbs
