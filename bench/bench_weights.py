@@ -10,18 +10,22 @@ Two parts:
 
 - **Time.** ``--worker time REPEAT ASSET...`` bakes each asset with the defaults, samples its
   clips on the grids that bake chose, and times ``choose_roundings`` over every primitive for
-  those poses, largest-remainder rounding alone, and the whole ``bake()``: medians of REPEAT runs
-  inside the worker. The workers run in child processes importing either the baseline commit's
-  ``src/`` (``--against``, default :data:`_baseline.DEFAULT_BASELINE`) or the working tree's,
-  interleaved round by round (``bench/_baseline.py``); the document quotes ratios of the medians.
+  those poses (with the grid of w0 the asset's layout gives, where the source has one), largest-
+  remainder rounding alone, and the whole ``bake()``: medians of REPEAT runs inside the worker. The
+  workers run in child processes importing either the baseline commit's ``src/`` (``--against``,
+  default :data:`_baseline.DEFAULT_BASELINE`) or the working tree's, interleaved round by round
+  (``bench/_baseline.py``); the document quotes ratios of the medians.
 - **Accuracy** (working tree only). Per mesh and clip, the weights' own error (the float64 skin
   with the decoded weights against the one with the exact weights, the rest of the chain exact),
-  relative to the mesh's rest-pose diagonal as verify measures it: largest remainder, the chooser,
-  and a wider integer search (every count within ``WIDE`` steps of the exact weight, the one-step
-  bound relaxed; w3 ≥ 0 and the counts non-increasing kept). For the meshes whose vertices all
-  have two influences, the rounding of their one free weight on a grid of 1/510 and 1/1020 (one
-  and two more bits than UNORM8 gives) and the best that an extra influence on any other bone
-  reaches. Then ``bonevat verify``'s error sources for Soldier's default bake.
+  relative to the mesh's rest-pose diagonal as verify measures it: largest remainder, the chooser on
+  the 8-bit grid alone (what bakes stored before w0's low bits), the chooser with w0 on the layout's
+  grid (compact7: 1/1020, what the bake stores), and a wider integer search on the 8-bit grid
+  (every count within ``WIDE`` steps of the exact weight, the one-step bound relaxed; w3 ≥ 0 and
+  the counts non-increasing kept). For the meshes whose vertices all have two influences, the
+  nearest rounding of their one free weight on a grid of 1/510 and 1/1020 and the best that an
+  extra influence on any other bone reaches on the 8-bit grid.
+- **Verify.** ``--worker verify``: ``bonevat verify``'s figures and error sources for Soldier's
+  default bake, once with each source (before / now side by side).
 """
 
 from __future__ import annotations
@@ -46,6 +50,8 @@ ONE_FRAME_FPS = 30.0
 #: the wider search's reach around the exact count (steps), and an extra bone's largest count
 WIDE = 2
 EXTRA_COUNTS = 3
+#: the column of what the bake stores: the chooser with w0 on its layout's grid
+CHOSEN = "chosen, w0 on 1/1020 (now)"
 
 
 def _poses(character, result) -> list[np.ndarray]:
@@ -75,6 +81,7 @@ def worker_time(assets: list[str], repeat: int) -> dict:
     """Seconds (medians): choose_roundings and quantize_weights over every primitive, and bake()."""
     from bonevat.bake import bake
     from bonevat.combine import combine
+    from bonevat.encode.layout import influence_layout_for
     from bonevat.encode.optweights import choose_roundings
     from bonevat.encode.skin import quantize_weights, strongest_influences
 
@@ -83,15 +90,18 @@ def worker_time(assets: list[str], repeat: int) -> dict:
         src = ASSET_DIR / f"{name}.glb"
         character = combine([src])
         deltas = np.concatenate(_poses(character, bake(src)))
+        # what the bake passes: w0's grid where the source's layout has low bits of w0
+        steps = getattr(influence_layout_for(character.skeleton.count), "w0_steps", 1)
+        grid = {"steps": steps} if steps > 1 else {}
         prims = []
         for mesh in character.meshes:
             for bp in mesh.primitives:
                 b, w, _ = strongest_influences(bp.bones, bp.weights)
                 prims.append((bp.positions, b, w))
 
-        def chooser(prims=prims, deltas=deltas):
+        def chooser(prims=prims, deltas=deltas, grid=grid):
             for p, b, w in prims:
-                choose_roundings(p, b, w, deltas)
+                choose_roundings(p, b, w, deltas, **grid)
 
         def largest(prims=prims):
             for _, _, w in prims:
@@ -124,7 +134,7 @@ def _wide_counts(x, bones, w, deltas) -> np.ndarray:
     base = np.floor(255.0 * w[:, :3]).astype(np.int64)
     cand = base[:, None, :] + offs[None]
     cand = np.concatenate([cand, 255 - cand.sum(axis=2, keepdims=True)], axis=2)
-    chosen = choose_roundings(x[:, :3], bones, w, deltas).astype(np.int64)
+    chosen = choose_roundings(x[:, :3], bones, w, deltas)[0].astype(np.int64)
     chosen[:, 3] = 255 - chosen[:, :3].sum(axis=1)
     cand = np.concatenate([chosen[:, None], cand], axis=1)
     ok = np.all(cand >= 0, axis=2) & np.all(np.diff(cand, axis=2) <= 0, axis=2)
@@ -163,11 +173,22 @@ def _extra_bone(x, bones, w, deltas, bone_count) -> np.ndarray:
     return best
 
 
+def _decoded(stored: np.ndarray, low: np.ndarray, steps: int) -> np.ndarray:
+    """Stored UNORM8 counts and w0's low bits → (V, 4) float64 weights as the decoder reads them:
+    w0 = (steps·r + e) / T, w1 = (steps·g − e) / T, w2 = b / 255, w3 = 1 − Σ (T = 255·steps)."""
+    q = steps * stored[:, :3].astype(np.int64)
+    q[:, 0] += low
+    q[:, 1] -= low
+    w = q / (255.0 * steps)
+    return np.concatenate([w, 1.0 - w.sum(axis=1, keepdims=True)], axis=1)
+
+
 def accuracy(assets: list[str]) -> list[dict]:
     """One row per asset, mesh and clip: max and p99 of each rounding's error, relative."""
     from bonevat.accuracy import VertexSet, diagonals
     from bonevat.bake import bake
     from bonevat.combine import combine
+    from bonevat.encode.layout import influence_layout_for
     from bonevat.encode.optweights import choose_roundings
     from bonevat.encode.skin import quantize_weights, strongest_influences
     from bonevat.sample import rest_deltas
@@ -175,6 +196,7 @@ def accuracy(assets: list[str]) -> list[dict]:
     rows = []
     for name in assets:
         character = combine([ASSET_DIR / f"{name}.glb"])
+        steps = influence_layout_for(character.skeleton.count).w0_steps
         clips = _poses(character, bake(ASSET_DIR / f"{name}.glb"))
         deltas = np.concatenate(clips)
         rest = rest_deltas(character)
@@ -188,14 +210,12 @@ def accuracy(assets: list[str]) -> list[dict]:
             diag = float(diagonals(VertexSet(pos, b, w, np.zeros(len(pos), int)), rest, 1)[0])
             x = np.concatenate([pos, np.ones((len(pos), 1))], axis=1)
             t = time.perf_counter()
+            lr = quantize_weights(w)
             decoded = {
-                "largest remainder": quantize_weights(w) / 255.0,
-                "chosen": choose_roundings(pos, b, w, deltas) / 255.0,
+                "largest remainder": _decoded(lr, np.zeros(len(w), np.int64), 1),
+                "chosen, 8-bit w0 (before)": _decoded(*choose_roundings(pos, b, w, deltas), 1),
+                CHOSEN: _decoded(*choose_roundings(pos, b, w, deltas, steps=steps), steps),
             }
-            for k in decoded:
-                decoded[k] = np.concatenate(
-                    [decoded[k][:, :3], 1.0 - decoded[k][:, :3].sum(1, keepdims=True)], 1
-                )
             decoded[f"within {WIDE} steps"] = _wide_counts(x, b, w, deltas) / 255.0
             two = bool(np.all(np.sum(w > 0, axis=1) == 2))
             if two:  # one free weight: the nearest on a finer grid is the best at every frame
@@ -204,7 +224,11 @@ def accuracy(assets: list[str]) -> list[dict]:
                     decoded[f"w0 on 1/{top}"] = np.stack([w0, 1.0 - w0, 0 * w0, 0 * w0], axis=1)
                 extra = _extra_bone(x, b, w, deltas, character.skeleton.count) / diag
                 chosen_worst = np.max(
-                    [_frame_errors(x, b, w, decoded["chosen"], c).max(axis=0) for c in clips], axis=0
+                    [
+                        _frame_errors(x, b, w, decoded["chosen, 8-bit w0 (before)"], c).max(axis=0)
+                        for c in clips
+                    ],
+                    axis=0,
                 )
             for clip, d in zip(character.scene.clips, clips, strict=True):
                 row = {"asset": name, "mesh": mesh.name, "clip": clip.name, "vertices": len(pos)}
@@ -224,7 +248,8 @@ def accuracy(assets: list[str]) -> list[dict]:
 
 
 def verify_sources() -> list[dict]:
-    """Soldier's default bake measured by verify: each mesh's error sources in its worst clip."""
+    """Soldier's default bake measured by verify (the importing source's bonevat): per clip and
+    mesh, max, p99 and each error source's largest step."""
     from bonevat.bake import bake
     from bonevat.output import write_bake
     from bonevat.verify import SOURCES, verify
@@ -254,7 +279,7 @@ def _pair(v: tuple[float, float]) -> str:
     return f"{v[0]:.2e} / {v[1]:.2e}"
 
 
-def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], command: str) -> str:
+def document(timing: dict, accuracy_rows: list[dict], sources: dict[str, list[dict]], command: str) -> str:
     from _harness import machine_info, markdown_table
 
     from bonevat.verify import SOURCES
@@ -267,12 +292,15 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
         f"`{command}`. Bake time: each asset's clips sampled on the default bake's grids, medians of "
         f"{timing['repeat']} runs inside each of {timing['rounds']} rounds, the two sources' workers "
         f"interleaved (`bench/_baseline.py`); **{before}** is the commit before this change, **{now}** "
-        "the working tree. The chooser's choices are the same in both (tests/test_optweights.py holds "
-        "them to the exact skins).",
+        "the working tree. Before, the chooser searched the 8-bit grid; now, in the compact7 layout "
+        "(every asset here), w0 has two more bits (bit 7 of the alpha byte and bit 10 of TEXCOORD_1.x, "
+        "which the indices leave unused; they move e / 1020 from w1 to w0) and the chooser searches w0's "
+        "grid of 1/1020 jointly with w2 and w3 rounded down or up (tests/test_optweights.py holds its "
+        "choices to the exact skins).",
         "",
     ]
-    head = ["asset", "vertices", "frames", "chooser before s", "chooser now s", "before / now"]
-    head += ["largest remainder s", "bake() now s", "chooser share of bake()", "bake() before / now"]
+    head = ["asset", "vertices", "frames", "chooser before s", "chooser now s", "now / before"]
+    head += ["largest remainder s", "bake() now s", "chooser share of bake()", "bake() now / before"]
     rows = []
     for name in timing["assets"]:
         b, n = runs[before], runs[now]
@@ -285,32 +313,31 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
                 else f"{int(b[f'{name}.frames'])} before, {int(n[f'{name}.frames'])} now",
                 f"{b[f'{name}.choose_s']:.3f}",
                 f"{n[f'{name}.choose_s']:.3f}",
-                f"{b[f'{name}.choose_s'] / n[f'{name}.choose_s']:.2f}×",
+                f"{n[f'{name}.choose_s'] / b[f'{name}.choose_s']:.2f}×",
                 f"{n[f'{name}.largest_s']:.4f}",
                 f"{n[f'{name}.bake_s']:.3f}",
                 f"{n[f'{name}.choose_s'] / n[f'{name}.bake_s']:.0%}",
-                f"{b[f'{name}.bake_s'] / n[f'{name}.bake_s']:.2f}×",
+                f"{n[f'{name}.bake_s'] / b[f'{name}.bake_s']:.2f}×",
             ]
         )
     lines += [markdown_table(head, rows), ""]
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
     lines += [
-        "The chooser's columns are this change; `bake()` carries the machine's noise as well (a shared "
-        f"2-core machine, load averages {load} at the end of the run): the chooser's share bounds what "
-        "this change can move a bake by, so a `bake()` ratio beyond 1 / (1 − share) is noise.",
+        "The chooser's columns are this change (now / before: above 1 is slower); `bake()` carries the "
+        f"machine's noise as well (a shared 2-core machine, load averages {load} at the end of the "
+        "run): the chooser's share bounds what this change can move a bake by.",
         "",
     ]
     lines += [
         "The weights' own error, max / p99 over each clip's sampled frames, relative to the mesh's "
         "rest-pose diagonal (budget: max ≤ 2e-3, p99 ≤ 5e-4; what `verify` adds to it on these bakes "
-        "is at the foot of the section). `chosen` is what the bake stores; "
-        f"`within {WIDE} steps` is the best worst-case rounding with every count within {WIDE} steps "
-        "of the exact weight (the one-step bound relaxed); `w0 on 1/510` and `1/1020` round the one "
-        "free weight of two-influence meshes with one and two more bits than UNORM8 (the compact7 layout "
-        "leaves one bit unused in the vertex alpha, i0 ≤ 127 of 255, and one in TEXCOORD_1.x, ≤ 1023 "
-        "of the 2047 a half float holds exactly; spending them on w0 would change the decoder and "
-        "every shader, which this bench does not do). Each figure is the largest of any clip, as "
-        "verify reports it.",
+        "is at the foot of the section). `chosen, 8-bit w0 (before)` is what bakes stored before w0's "
+        f"low bits, `{CHOSEN}` what the bake stores now; `within {WIDE} steps` is the best worst-case "
+        f"rounding on the 8-bit grid with every count within {WIDE} steps of the exact weight (the "
+        "one-step bound relaxed); `w0 on 1/510` and `1/1020` round the one free weight of "
+        "two-influence meshes to the nearest count of a grid with one and two more bits than UNORM8 "
+        "(the nearest is the best at every frame: the chooser's pick for them, now). Each figure is the "
+        "largest of any clip, as verify reports it.",
         "",
     ]
     labels_acc = [k for k in accuracy_rows[0] if isinstance(accuracy_rows[0][k], tuple)]
@@ -320,7 +347,7 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
     meshes = dict.fromkeys((r["asset"], r["mesh"]) for r in accuracy_rows)
     for asset, mesh in meshes:
         mine = [r for r in accuracy_rows if (r["asset"], r["mesh"]) == (asset, mesh)]
-        worst = max(mine, key=lambda r: r["chosen"][1])
+        worst = max(mine, key=lambda r: r[CHOSEN][1])
 
         def over_clips(key, mine=mine):  # verify's figures: the largest max and p99 of any clip
             return max(r[key][0] for r in mine), max(r[key][1] for r in mine)
@@ -336,23 +363,38 @@ def document(timing: dict, accuracy_rows: list[dict], sources: list[dict], comma
             e = r["extra"]
             lines.append(
                 f"- {r['asset']} / {r['mesh']}: every vertex has two influences, so its one free weight "
-                "has one nearest count, the best at every frame at once. Adding up to "
+                "has one nearest count, the best at every frame at once. On the 8-bit grid, adding up to "
                 f"{EXTRA_COUNTS} counts of any third bone of the skeleton (the first weight anywhere "
                 "within 3 steps) brings the median vertex's worst error from "
                 f"{e['median worst, chosen']:.2e} "
                 f"to {e['median worst']:.2e} and the worst vertex's from {e['max worst, chosen']:.2e} to "
-                f"{e['max worst']:.2e}: no other bone moves along the two bones' difference."
+                f"{e['max worst']:.2e}: no other bone moves along the two bones' difference, which is why "
+                "w0 got a finer grid instead."
             )
+    (b_label, b_rows), (n_label, n_rows) = sources.items()
     lines += [
         "",
-        "`bonevat verify` of Soldier's default bake, each error source's largest step (relative):",
+        f"`bonevat verify` of Soldier's default bake with each source, max, p99 and the weights' step "
+        f"side by side (**{b_label}** / **{n_label}**), the other error sources' largest steps now "
+        "(relative to each mesh's diagonal):",
         "",
     ]
-    head = ["clip", "mesh", "max", "p99", *SOURCES]
-    rows = [
-        [s["clip"], s["mesh"], f"{s['max']:.2e}", f"{s['p99']:.2e}", *[f"{s[k]:.1e}" for k in SOURCES]]
-        for s in sources
-    ]
+    others = [k for k in SOURCES if k != "weights"]
+    head = ["clip", "mesh", "max before", "max now", "p99 before", "p99 now", "weights before"]
+    head += ["weights now", *others]
+    before_at = {(s["clip"], s["mesh"]): s for s in b_rows}
+    rows = []
+    for s in n_rows:
+        b = before_at.get((s["clip"], s["mesh"]), {})
+
+        def fig(row, key, fmt=".2e"):
+            return format(row[key], fmt) if key in row else "—"
+
+        rows.append(
+            [s["clip"], s["mesh"], fig(b, "max"), fig(s, "max"), fig(b, "p99"), fig(s, "p99")]
+            + [fig(b, "weights", ".1e"), fig(s, "weights", ".1e")]
+            + [fig(s, k, ".1e") for k in others]
+        )
     lines += [markdown_table(head, rows, right=set(range(2, len(head)))), ""]
     lines += [f"{line}" for line in machine_info()]
     return "\n".join(lines) + "\n"
@@ -369,8 +411,12 @@ def write_section(path: Path, text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--worker":
-        kind, repeat, *assets = argv[1:]
+        kind, *rest = argv[1:]
+        if kind == "verify":
+            print(json.dumps({"rows": verify_sources()}))
+            return 0
         assert kind == "time"
+        repeat, *assets = rest
         print(json.dumps(worker_time(assets, int(repeat))))
         return 0
     from _baseline import DEFAULT_BASELINE, interleaved, medians, sources
@@ -394,7 +440,8 @@ def main(argv: list[str] | None = None) -> int:
         "repeat": repeat,
     }
     acc = accuracy(assets)
-    src_rows = verify_sources()
+    checked = interleaved(srcs, Path(__file__).resolve(), ["verify"], 1)
+    src_rows = {label: got[0]["rows"] for label, got in checked.items()}
     command = "python bench/bench_weights.py" + "".join(f" {a}" for a in argv)
     text = document(timing, acc, src_rows, command)
     print(text)

@@ -128,3 +128,75 @@ def test_sixteen_bit_weights_sum_exactly_and_keep_the_alpha_index_decodable():
     a = packed["COLOR_0"][:, 3].astype(np.float32) / np.float32(65535)
     np.testing.assert_array_equal(np.floor(a * np.float32(255) + np.float32(0.5)), bones[:, 0])
     np.testing.assert_allclose(dec, 0.25, atol=1.0 / 65535.0)
+
+
+def _compact7_before(color: np.ndarray, uv1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """compact7's decode before w0's low bits, as it was written then (the reference old bakes keep)."""
+    c = color.astype(np.float32) / np.float32(np.iinfo(color.dtype).max)
+    w = np.empty((len(color), 4), dtype=np.float32)
+    w[:, :3] = c[:, :3]
+    w[:, 3] = np.float32(1.0) - (c[:, 0] + c[:, 1] + c[:, 2])
+    x, y = uv1[:, 0].astype(np.float32), uv1[:, 1].astype(np.float32)
+    hx, hy = np.floor(x / 128.0), np.floor(y / 128.0)
+    i0 = np.rint(c[:, 3] * np.float32(255.0))
+    bones = np.stack([i0, x - 128.0 * hx, y - 128.0 * hy, 16.0 * hx + hy], axis=1)
+    return bones.astype(np.int64), w
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_bakes_without_w0s_low_bits_decode_exactly_as_before(bits):
+    """Alpha ≤ 127 and TEXCOORD_1.x < 1024 (every bake before the low bits, and every 16-bit bake):
+    the same bones and bit-for-bit the same float32 weights as the decode of before."""
+    rng = np.random.default_rng(17)
+    v = 20000
+    bones = rng.integers(0, 128, size=(v, 4))
+    top = 2**bits - 1
+    q = rng.integers(0, top // 3 + 1, size=(v, 3))
+    alpha = bones[:, 0] * (257 if bits == 16 else 1)
+    dtype = np.uint8 if bits == 8 else np.uint16
+    color = np.concatenate([q, alpha[:, None]], axis=1).astype(dtype)
+    uv1 = pack_bone_indices(bones, INFLUENCE_LAYOUTS["compact7"])["TEXCOORD_1"]
+    assert uv1[:, 0].max() < 1024
+    got_b, got_w = unpack_influences(color, uv1, None, "compact7")
+    want_b, want_w = _compact7_before(color, uv1)
+    np.testing.assert_array_equal(got_b, want_b)
+    np.testing.assert_array_equal(got_w, want_w)
+    if bits == 16:  # a 16-bit bake writes no low bits
+        packed = encode_skin(bones, np.full((v, 4), 0.25), INFLUENCE_LAYOUTS["compact7"], bits=16)
+        assert packed["TEXCOORD_1"][:, 0].max() < 1024 and packed["COLOR_0"][:, 3].max() <= 127 * 257
+
+
+def test_w0s_low_bits_round_trip_with_every_index_through_float16():
+    """Every low-bit value e with every index in every slot (i3's high bits beside bit 10 of x):
+    the indices come back exact and w0 = r + e / 1020, w1 = g − e / 1020 within float32 rounding
+    (one rounding of e / 1020 and one of the sum: 2 ulps of 1), w3 = 1 − (r + g + b) unchanged."""
+    layout = INFLUENCE_LAYOUTS["compact7"]
+    assert layout.w0_low_bits == 2 and layout.w0_steps == 4
+    idx = np.arange(128)
+    eps = float(np.finfo(np.float32).eps)
+    for e, slot in itertools.product(range(4), range(4)):
+        bones = np.zeros((128, 4), np.int64)
+        bones[:, slot] = idx
+        bones[:, (slot + 1) % 4] = idx[::-1]
+        counts = np.tile(np.array([[100, 90, 40, 25]], np.uint8), (128, 1))
+        low = np.full(128, e)
+        packed = _through_half(encode_skin(bones, None, layout, 8, counts, low))
+        assert packed["TEXCOORD_1"].max() <= HALF_EXACT_INT - 1
+        got, w = unpack_influences(packed["COLOR_0"], packed["TEXCOORD_1"], None, "compact7")
+        np.testing.assert_array_equal(got, bones)
+        want = np.array([(400 + e) / 1020, (360 - e) / 1020, 40 / 255, 25 / 255])
+        np.testing.assert_allclose(w, np.broadcast_to(want, w.shape), rtol=0, atol=2 * eps)
+        assert np.all((packed["COLOR_0"][:, 3] >> 7) == (e & 1))
+        assert np.all((packed["TEXCOORD_1"][:, 0].astype(np.int64) >> 10) == (e >> 1))
+
+
+def test_w0s_low_bits_are_refused_where_they_cannot_be_stored():
+    bones = np.zeros((2, 4), np.int64)
+    counts = np.array([[200, 55, 0, 0], [255, 0, 0, 0]], np.uint8)
+    compact = INFLUENCE_LAYOUTS["compact7"]
+    with pytest.raises(ValueError, match="w1, which is 0"):  # w1 = g − e / 1020 would be negative
+        encode_skin(bones, None, compact, 8, counts, np.array([1, 1]))
+    with pytest.raises(ValueError, match="low bits"):
+        encode_skin(bones, None, INFLUENCE_LAYOUTS["wide11"], 8, counts, np.array([1, 0]))
+    with pytest.raises(ValueError, match="low bits"):
+        encode_skin(bones, None, compact, 8, counts, np.array([4, 0]))

@@ -216,6 +216,42 @@ def test_godot_mesh_compression_keeps_the_indices_and_costs_one_position_step(ce
     assert destroyed > 0.01, destroyed
 
 
+def test_every_engines_import_keeps_w0s_low_bits(cesium):
+    """w0's two low bits (bit 7 of the alpha byte, bit 10 of TEXCOORD_1.x) survive every profile's
+    import: what each engine's vertex shader reads (Unreal: sRGB colour build of its pre-linearised
+    copy, A as (int)(A · 255 + 0.5), half-float UVs; Unity: b / 255, float UVs with v flipped, which
+    its shader undoes; Godot: RGBA8 truncation, and UV2 compressed to 16 bits within 0.0625)
+    decodes, by the decoder's arithmetic, to the bake's own bones and low bits exactly, and its
+    weights to the bake's within two float32 ulps (a byte / 255 formed in float64 and then rounded to
+    float32 may differ from the float32 quotient by one ulp, summed into w3 once more). The bake
+    uses every value of the low bits, so each bit is exercised."""
+    from bonevat.decode import W0_LOW_STEP, influences_of, unpack_influences
+
+    files = read_bake(cesium["lbs"])
+    prims = [p for _, ps in files.meshes for p in ps]
+    color = np.concatenate([p.color for p in prims])
+    uv1 = np.concatenate([p.uv1 for p in prims])
+    want_b, want_w = unpack_influences(color, uv1, None, "compact7")
+    low = (color[:, 3].astype(np.int64) >> 7) + 2 * (uv1[:, 0].astype(np.int64) >> 10)
+    assert set(np.unique(low)) == {0, 1, 2, 3}
+    imports = {
+        "unreal": (unreal.import_bake(files, glb_meshes=_unreal_glb(cesium["lbs"])), False),
+        "unity": (unity.import_bake(files), True),
+        "godot": (godot.import_bake(files), False),
+        "godot, compressed": (godot.import_bake(files, compression=True), False),
+    }
+    for name, (imported, flipped) in imports.items():
+        v = imported.vertices
+        read_uv1 = v.uv1.copy()
+        if flipped:  # Unity's shader undoes the import's v flip: uv1.y = 1 − uv1.y
+            read_uv1[:, 1] = np.float32(1.0) - read_uv1[:, 1]
+        got_b, got_w = influences_of(v.color, read_uv1, None, "compact7")
+        assert np.array_equal(got_b, want_b), name
+        moved = got_w[:, 0] - v.color[:, 0]
+        assert np.array_equal(np.rint(moved / W0_LOW_STEP).astype(np.int64), low), name
+        assert np.allclose(got_w, want_w, rtol=0, atol=2 * np.finfo(np.float32).eps), name
+
+
 def test_godot_rule_set_translates_the_whole_emitted_shader(cesium):
     """Every rule of the .gdshader → GLSL rule set applies to the emitted shader, and nothing that
     only Godot's language has is left for glslang to see."""

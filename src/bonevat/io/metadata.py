@@ -91,6 +91,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "layout": infl.name,
                 "weight_bits": result.options.weight_bits,
                 "max_bones": infl.max_bones,
+                "w0_low_bits": infl.w0_low_bits if result.options.weight_bits == 8 else 0,
                 "per_vertex": 4,
                 "channels": [
                     {
