@@ -752,10 +752,10 @@ def _worst(
 REMEDIES = {
     "influences": "vertices have more than 4 influences and the dropped ones carried weight; "
     "re-skin with at most 4 influences in the DCC",
-    "weights": "8-bit weights (UNORM8 vertex colour) round each weight by up to half a step of 1/255; "
-    "the error is that step times how far apart the vertex's bones place it, largest "
-    "on small meshes driven by bones that separate; --weight-bits 16 removes it where the engine "
-    "keeps 16-bit vertex colours",
+    "weights": "8-bit weights (UNORM8 vertex colour) round each weight by up to half a step of 1/255 "
+    "(w0 of 1/1020 in the compact7 layout, which stores two more bits of it); the error "
+    "is that step times how far apart the vertex's bones place it, largest on small meshes driven by "
+    "bones that separate; --weight-bits 16 removes it where the engine keeps 16-bit vertex colours",
     "transform_fit": "bones hold non-uniform scale or shear that translation + quaternion cannot; "
     "--mode matrix holds them",
     "interpolation": "the motion between two frames is not a straight blend; raise --fps",
