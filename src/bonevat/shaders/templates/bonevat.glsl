@@ -112,9 +112,10 @@ void bv_influences(vec4 color, vec2 uv1, vec2 uv2, out ivec4 bones, out vec4 wei
     ivec2 high = xy >> ivec2(7);
     int a = int(color.a * 255.0 + 0.5);
     bones = ivec4(a & 127, xy & ivec2(127), ((high.x << 4) | high.y) & 127);
-    // w0's low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x) move e / 1020 from w1 to w0
-    weights += dot(step(vec2(127.5 / 255.0, 1023.5), vec2(color.a, uv1.x)), vec2(1.0 / 1020.0, 2.0 / 1020.0))
-        * vec4(1.0, -1.0, 0.0, 0.0);
+    // w0's two low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x, both unused
+    // by the indices) move e / 1020 from w1 to w0
+    weights += dot(step(vec2(127.5 / 255.0, 1023.5), vec2(color.a, uv1.x)),
+                   vec2(1.0 / 1020.0, 2.0 / 1020.0)) * vec4(1.0, -1.0, 0.0, 0.0);
 //#endif
 //#if wide11
     bones = ivec4(int(uv1.x + 0.5), int(uv1.y + 0.5), int(uv2.x + 0.5), int(uv2.y + 0.5));

@@ -128,9 +128,10 @@ void bv_influences(float4 color, float2 uv1, float2 uv2, out uint4 bones, out fl
     uint2 high = xy >> 7;
     uint a = (uint)(color.a * 255.0 + 0.5);
     bones = uint4(a & 127, xy & 127, ((high.x << 4) | high.y) & 127);
-    // w0's low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x) move e / 1020 from w1 to w0
-    weights += dot(step(float2(127.5 / 255.0, 1023.5), float2(color.a, uv1.x)), float2(1.0 / 1020.0, 2.0 / 1020.0))
-        * float4(1.0, -1.0, 0.0, 0.0);
+    // w0's two low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x, both unused
+    // by the indices) move e / 1020 from w1 to w0
+    weights += dot(step(float2(127.5 / 255.0, 1023.5), float2(color.a, uv1.x)),
+                   float2(1.0 / 1020.0, 2.0 / 1020.0)) * float4(1.0, -1.0, 0.0, 0.0);
 //#endif
 //#if wide11
     bones = uint4((uint)(uv1.x + 0.5), (uint)(uv1.y + 0.5), (uint)(uv2.x + 0.5), (uint)(uv2.y + 0.5));

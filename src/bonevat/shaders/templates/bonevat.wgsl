@@ -114,7 +114,8 @@ fn bv_bones_of(color: vec4<f32>, uv1: vec2<f32>, uv2: vec2<f32>) -> vec4<i32> {
 fn bv_weights_of(color: vec4<f32>, uv1: vec2<f32>) -> vec4<f32> {
     var weights = vec4<f32>(color.xyz, 1.0 - dot(color, vec4<f32>(1.0, 1.0, 1.0, 0.0)));
 //#if compact7
-    // w0's low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x) move e / 1020 from w1 to w0
+    // w0's two low bits e = b + 2c (b: bit 7 of the alpha byte, c: bit 10 of uv1.x, both unused
+    // by the indices) move e / 1020 from w1 to w0
     weights += dot(step(vec2<f32>(127.5 / 255.0, 1023.5), vec2<f32>(color.a, uv1.x)),
                    vec2<f32>(1.0 / 1020.0, 2.0 / 1020.0)) * vec4<f32>(1.0, -1.0, 0.0, 0.0);
 //#endif
