@@ -36,9 +36,10 @@ def candidate_roundings(weights: np.ndarray, bits: int = 8, steps: int = 1) -> t
     of ``steps``. Candidate 0 is the largest-remainder rounding (always valid); candidates
     1 + 4·j + c give w0 the count n − steps + 1 + j (j < 2·steps, n = floor(T·w0)), w2 and w3 the
     down / up choice c (bit 0 for w2, bit 1 for w3) and w1 the rest; valid when every decoded weight
-    is within one 8-bit step of its exact value (|q − T·w| < steps), w1 ≥ 0, the four counts are
-    non-increasing and the candidate differs from candidate 0. An exact w2 or w3 (floor = ceil) is
-    rounded down only, so each rounding counts once.
+    is within one 8-bit step of its exact value (|q − T·w| < steps), w1 ≥ 0, a weight that is 0
+    stays 0 (its slot repeats the first bone: weight there would only move back to that bone), the
+    four counts are non-increasing and the candidate differs from candidate 0. An exact w2 or w3
+    (floor = ceil) is rounded down only, so each rounding counts once.
     """
     top = 2**bits - 1
     big = steps * top
@@ -58,6 +59,7 @@ def candidate_roundings(weights: np.ndarray, bits: int = 8, steps: int = 1) -> t
     counts = np.concatenate([lr[:, None], rounded], axis=1)
     valid = (counts[..., 1] >= 0) & np.all(np.diff(counts, axis=2) <= 0, axis=2)
     valid &= np.all(np.abs(counts - scaled[:, None]) < steps, axis=2)  # every weight within a step
+    valid &= np.all((weights[:, None] > 0) | (counts == 0), axis=2)  # an unused slot stays unused
     valid[:, 1:] &= ~np.all(rounded == lr[:, None], axis=2)
     exact = np.tile(_CHOICES[None].astype(bool) & (lo == hi)[:, None], (1, j, 1))  # (V, 4·j, 2)
     valid[:, 1:] &= ~np.any(exact, axis=2)
