@@ -182,7 +182,7 @@ def test_view_measures_soldier_as_verify_does(tmp_path):
 
     So at the frame where verify found its largest error V must be that error within the slack
     (a mistake of frame, scale, time or vertex order moves it far more), and at a midpoint V must
-    stay under verify's largest midpoint error plus the slack, and above the slack (nothing
+    stay under verify's largest midpoint error plus the slack, and above the slack on some mesh (nothing
     fitted it away). verify runs while the page measures the midpoint.
     """
     _need_browser()
@@ -228,9 +228,12 @@ def test_view_measures_soldier_as_verify_does(tmp_path):
     # every mesh at that frame: no more than verify's largest over the frames
     for m in clip["meshes"]:
         assert got["perMesh"][m["name"]] <= m["max_rel_error"] + slack[m["name"]], (m["name"], got)
-    # at the midpoint: no more than verify's largest over the midpoints, and not fitted away
+    # at the midpoint: no more than verify's largest over the midpoints, and not fitted away (above
+    # the slack on some mesh: the visor, whose weights now sit on w0's 1/1020 grid, may fall below
+    # its own, which its small diagonal makes large)
     got = at_mid["compare"]
     assert got["clip"] == "Run" and not got["wrap"], got
     for m in clip["meshes"]:
         e = got["perMesh"][m["name"]]
-        assert slack[m["name"]] < e <= m["midpoints"]["max_rel_error"] + slack[m["name"]], (m["name"], got)
+        assert e <= m["midpoints"]["max_rel_error"] + slack[m["name"]], (m["name"], got)
+    assert any(got["perMesh"][m["name"]] > slack[m["name"]] for m in clip["meshes"]), (got, slack)
