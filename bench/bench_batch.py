@@ -48,6 +48,7 @@ def main() -> None:
     shared = worker_blas_threads(args.jobs)
     variants = {"left as the libraries set them": 0, f"shared out: {shared} per worker": None}
     times: dict[str, list[float]] = {k: [] for k in variants}
+    load_start = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bonevat-batch-") as tmp:
         for r in range(args.rounds):
             order = list(variants) if r % 2 == 0 else list(variants)[::-1]
@@ -73,7 +74,9 @@ def main() -> None:
             f"`python bench/bench_batch.py --jobs {args.jobs} --rounds {args.rounds} --copies {args.copies}"
             f" --write docs/benchmarks.md`: {len(NAMES) * args.copies} bakes ({', '.join(NAMES)}, each "
             f"{args.copies}×, 30 fps) through `run_batch` with {args.jobs} workers on {os.cpu_count()} "
-            "cores, the two settings alternating round by round; medians of the rounds' wall times.",
+            "cores, the two settings alternating round by round; medians of the rounds' wall times. "
+            f"Load average (1 min) at the start {load_start:.1f}, at the end {os.getloadavg()[0]:.1f}: "
+            "other work on the machine adds to the contention this measures.",
             "",
             *machine_info(),
             "",
