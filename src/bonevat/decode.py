@@ -859,10 +859,12 @@ class _BlockCache:
     ``size`` entries and ``max_bytes`` of arrays (the newest entry always stays). The entry list is
     replaced, never changed in place, so threads may share it: a race only builds an entry twice."""
 
-    def __init__(self, size: int = 16, max_bytes: int = 256 << 20):
+    def __init__(self, size: int = 16, max_bytes: int = 256 << 20, build=None):
         self.size = size
         self.max_bytes = max_bytes  # the newest entry stays whatever its size
-        self.entries: list[tuple[tuple, np.dtype, list]] = []
+        #: (positions, normals, bones, weights, dtype) → the entry's value (the linear blocks by default)
+        self.build = build or _linear_blocks
+        self.entries: list[tuple[tuple, np.dtype, object]] = []
 
     def get(self, positions, normals, bones, weights, dtype) -> list:
         key = (positions, normals, bones, weights)
@@ -873,23 +875,39 @@ class _BlockCache:
                 for a, b in zip(ent_key, key, strict=True)
             ):
                 return blocks
-        pos = positions.astype(dtype)
-        nrm = None if normals is None else normals.astype(dtype)
-        blocks = []
-        for rows, used in vertex_blocks(bones, weights):
-            x = weight_rows(pos[rows], bones[rows], weights[rows], used)
-            xn = None if nrm is None else weight_rows(nrm[rows], bones[rows], weights[rows], used, False)
-            blocks.append((rows, used, x, xn))
+        blocks = self.build(positions, normals, bones, weights, dtype)
         copies = tuple(None if a is None else np.array(a, copy=True) for a in key)
         kept, total = [], 0
         for entry in [(copies, dtype, blocks), *self.entries][: self.size]:
-            total += sum(a.nbytes for a in entry[0] if a is not None)
-            total += sum(x.nbytes + (0 if xn is None else xn.nbytes) for _, _, x, xn in entry[2])
+            total += sum(a.nbytes for a in entry[0] if a is not None) + _nbytes(entry[2])
             if kept and total > self.max_bytes:
                 break
             kept.append(entry)
         self.entries = kept
         return blocks
+
+
+def _linear_blocks(positions, normals, bones, weights, dtype) -> list:
+    """[(rows, used bones, weight rows of positions, of normals or None)] of every vertex block."""
+    pos = positions.astype(dtype)
+    nrm = None if normals is None else normals.astype(dtype)
+    blocks = []
+    for rows, used in vertex_blocks(bones, weights):
+        x = weight_rows(pos[rows], bones[rows], weights[rows], used)
+        xn = None if nrm is None else weight_rows(nrm[rows], bones[rows], weights[rows], used, False)
+        blocks.append((rows, used, x, xn))
+    return blocks
+
+
+def _nbytes(value) -> int:
+    """Bytes of the arrays in a cache entry's value (arrays, lists, tuples, dataclasses of them)."""
+    if isinstance(value, np.ndarray):
+        return value.nbytes
+    if isinstance(value, (list, tuple)):
+        return sum(_nbytes(v) for v in value)
+    if hasattr(value, "__dataclass_fields__"):
+        return sum(_nbytes(getattr(value, k)) for k in value.__dataclass_fields__)
+    return 0
 
 
 _BLOCKS = _BlockCache()
@@ -1004,12 +1022,193 @@ def _linear(mode: str):
 
 skin_lbs_linear = _linear("lbs")
 skin_matrix_linear = _linear("matrix")
-#: What SKINNERS (evaluate, verify) call: the linear skinners for lbs and matrix, the fast gathers
-#: for dqs (its blend is normalised per vertex, so it is not linear in per-bone matrices).
+
+
+# --- linear dqs ---
+# The dqs blend Σ_k s_k w_k (r_k, d_k) is linear in each bone's dual quaternion (8 numbers) but for
+# the antipodality sign s_k = −1 where r_k · r_first < 0 (r_first the real part of the vertex's first
+# influence, whatever its weight), else 1: a sign per frame of the pair (first bone, bone). Vertices
+# grouped by their first bone (dqs_blocks) share it, so a block's blend is one BLAS product of its
+# weight columns with the bones' dual quaternions, each column flipped per frame by its pair's sign.
+# The sign is decided on the same dot product, formed in the same order in the texels' dtype, as the
+# specification's (x·x + y·y + z·z + w·w left to right), so every vertex takes the specification's
+# signs bit for bit; the rest is the same expression in another order: normalisation folded into
+# one factor 2 / |r|² (see _dqs_apply). The result equals skin_dqs within the float rounding bound
+# derived in tests/test_fastdecode.py.
+
+#: Vertices per dqs block at most; the blend and the per-vertex tail run over tiles of consecutive
+#: blocks of about DQS_TILE_ELEMENTS frames × vertices, which stay in the CPU's cache.
+DQS_BLOCK_ROWS = 1024
+DQS_TILE_ELEMENTS = 32768
+#: Frames a linear dqs call blends at once (its signed table and tiles scale with them).
+DQS_FRAMES = 16
+
+
+@dataclass
+class DqsBlocks:
+    """Vertices grouped by their first bone, for :func:`skin_dqs_linear`.
+
+    perm : (V,) vertex indices in block order; pair_ref, pair_bone : (P,) the (first bone, bone)
+    pair of every weight column, blocks' columns consecutive; blocks : [(first vertex in block
+    order, vertex count, first column, column count, weights (U, n))], weights[u, j] the summed
+    weight that block vertex j gives bone pair_bone[first column + u]; positions, normals : (3, V)
+    by component in block order (normals None); density : Σ block vertices × columns over
+    vertices × influences (the products' work over the gathers')."""
+
+    perm: np.ndarray
+    identity: bool
+    pair_ref: np.ndarray
+    pair_bone: np.ndarray
+    blocks: list
+    positions: np.ndarray
+    normals: np.ndarray | None
+    density: float
+
+
+def dqs_blocks(positions, normals, bones, weights, dtype, rows: int = DQS_BLOCK_ROWS) -> DqsBlocks:
+    """:class:`DqsBlocks` of these vertices: one block per first bone (split every ``rows``
+    vertices), its columns the bones its vertices weight (zero weights add nothing)."""
+    n = len(bones)
+    first = bones[:, 0] if bones.size else np.zeros(n, dtype=np.int64)
+    perm = np.argsort(first, kind="stable")
+    cuts = np.flatnonzero(np.diff(first[perm])) + 1
+    w = weights.astype(dtype)
+    refs, cols, blocks = [], [], []
+    start = ncol = 0
+    for group in np.split(perm, cuts) if n else []:
+        for at in range(0, len(group), rows):
+            sel = group[at : at + rows]
+            b, ws = bones[sel], w[sel]
+            used = np.unique(b[ws != 0]).astype(np.int64)
+            x = np.zeros((len(used), len(sel)), dtype)
+            slot = np.minimum(np.searchsorted(used, b), max(len(used) - 1, 0))
+            for k in range(b.shape[1]):
+                live = np.flatnonzero(ws[:, k] != 0)
+                np.add.at(x, (slot[live, k], live), ws[live, k])
+            refs.append(np.full(len(used), first[sel[0]], dtype=np.int64))
+            cols.append(used)
+            blocks.append((start, len(sel), ncol, len(used), x))
+            start += len(sel)
+            ncol += len(used)
+    empty = np.zeros(0, dtype=np.int64)
+    pos = np.ascontiguousarray(positions.astype(dtype)[perm].T)
+    nrm = None if normals is None else np.ascontiguousarray(normals.astype(dtype)[perm].T)
+    work = sum(cnt * u for _, cnt, _, u, _ in blocks)
+    return DqsBlocks(
+        perm,
+        bool(np.all(perm[1:] > perm[:-1])),
+        np.concatenate(refs) if refs else empty,
+        np.concatenate(cols) if cols else empty,
+        blocks,
+        pos,
+        nrm,
+        work / max(bones.size, 1),
+    )
+
+
+_DQS_BLOCKS = _BlockCache(build=dqs_blocks)
+
+
+def _dqs_apply(b: np.ndarray, v: np.ndarray, n: np.ndarray | None, pos: np.ndarray, nrm) -> None:
+    """The rigid motion of unnormalised blended dual quaternions b (8, F, m) (real xyzw, dual xyzw)
+    applied to positions v (3, m) into pos (F, m, 3), and normals n (3, m) into nrm.
+
+    With r̂ = r / |r|, d̂ = d / |r| and s = 2 / |r|²: R(r̂) v = v + s (r_w (r⃗ × v) + r⃗ × (r⃗ × v)) and
+    the translation 2 (r̂_w d̂⃗ − d̂_w r̂⃗ + r̂⃗ × d̂⃗) = s (r_w d⃗ − d_w r⃗ + r⃗ × d⃗), so with c = r⃗ × v and
+    a = c + d⃗: v' = v + s (r⃗ × a + r_w a − d_w r⃗), n' = n + s (r⃗ × (r⃗ × n) + r_w (r⃗ × n))."""
+    rx, ry, rz, rw, dx, dy, dz, dw = b
+    s = rx * rx
+    s += ry * ry
+    s += rz * rz
+    s += rw * rw
+    np.divide(2.0, s, out=s)
+    for vec, out, moves in ((v, pos, True), (n, nrm, False)):
+        if vec is None:
+            continue
+        vx, vy, vz = vec
+        c = _cross3(rx, ry, rz, vx, vy, vz)
+        if moves:
+            for ci, di in zip(c, (dx, dy, dz), strict=True):
+                ci += di
+        g = _cross3(rx, ry, rz, *c)
+        for i, (gi, ci) in enumerate(zip(g, c, strict=True)):
+            ci *= rw
+            gi += ci
+            if moves:
+                gi -= dw * (rx, ry, rz)[i]
+            gi *= s
+            gi += vec[i]
+            out[..., i] = gi
+
+
+def skin_dqs_linear(positions, normals, bones, weights, texels, pivots=None):
+    """:func:`skin_dqs` as products of per-bone dual quaternions (see the section's head): the same
+    signs, the same result within float rounding. Rigs whose vertices share few bones (past
+    LINEAR_DENSITY_LIMIT) go to the fast gathers, as the lbs and matrix linear skinners do."""
+    dt = texels.dtype
+    lead = texels.shape[:-3]
+    tx = texels.reshape((-1, *texels.shape[-3:]))
+    nb = tx.shape[1]
+    if bones.size and (bones.min() < 0 or bones.max() >= nb):
+        raise IndexError(f"bone indices must lie in [0, {nb})")
+    shape = (*lead, len(positions), 3)
+    pos = np.empty((len(tx), len(positions), 3), dt)
+    nrm = None if normals is None else np.empty_like(pos)
+    if not (len(tx) and len(positions)):
+        return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))
+    plan = _DQS_BLOCKS.get(positions, normals, bones, weights, dt)
+    if plan.density > LINEAR_DENSITY_LIMIT:
+        return skin_dqs_fast(positions, normals, bones, weights, texels, pivots)
+    dest_pos = pos if plan.identity else np.empty_like(pos)
+    dest_nrm = nrm if plan.identity or nrm is None else np.empty_like(nrm)
+    for f0 in range(0, len(tx), DQS_FRAMES):
+        t = tx[f0 : f0 + DQS_FRAMES]
+        f = len(t)
+        qr, qb = t[:, plan.pair_ref, 0, :], t[:, plan.pair_bone, 0, :]  # (F, P, 4)
+        dot = qb[..., 0] * qr[..., 0]  # r_k · r_first as the specification sums it
+        for c in range(1, 4):
+            dot += qb[..., c] * qr[..., c]
+        signed = t[:, plan.pair_bone].reshape(f, -1, 8).transpose(2, 0, 1)  # (8, F, P)
+        table = np.where(dot < 0, -signed, signed).reshape(8 * f, -1)
+        tile = max(DQS_BLOCK_ROWS, DQS_TILE_ELEMENTS // f)
+        i = 0
+        while i < len(plan.blocks):
+            v0 = plan.blocks[i][0]
+            j, m = i, 0
+            while j < len(plan.blocks) and (j == i or m + plan.blocks[j][1] <= tile):
+                m += plan.blocks[j][1]
+                j += 1
+            buf = np.empty((8 * f, m), dt)
+            for start, cnt, c0, u, x in plan.blocks[i:j]:
+                at = slice(start - v0, start - v0 + cnt)
+                if u:
+                    buf[:, at] = table[:, c0 : c0 + u] @ x
+                else:
+                    buf[:, at] = 0.0
+            vs = slice(v0, v0 + m)
+            _dqs_apply(
+                buf.reshape(8, f, m),
+                plan.positions[:, vs],
+                None if nrm is None else plan.normals[:, vs],
+                dest_pos[f0 : f0 + f, vs],
+                None if nrm is None else dest_nrm[f0 : f0 + f, vs],
+            )
+            i = j
+    if not plan.identity:
+        inv = np.empty_like(plan.perm)
+        inv[plan.perm] = np.arange(len(plan.perm))
+        np.take(dest_pos, inv, axis=1, out=pos)
+        if nrm is not None:
+            np.take(dest_nrm, inv, axis=1, out=nrm)
+    return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))
+
+
+#: What SKINNERS (evaluate, verify, the bake's accuracy pass) call: the linear skinners (lbs and
+#: matrix blend per-bone matrices, dqs per-bone dual quaternions, sign-flipped per first bone).
 LINEAR_SKINNERS = {
     "lbs": skin_lbs_linear,
     "matrix": skin_matrix_linear,
-    "dqs": skin_dqs_fast,
+    "dqs": skin_dqs_linear,
     "vertex": skin_vertex,
 }
 SKINNERS.update(LINEAR_SKINNERS)
