@@ -26,6 +26,7 @@ from bonevat.decode import (
     affine_components,
     keep_influences,
     skin_matrices,
+    skin_matrices_linear,
     vertex_blocks,
     weight_rows,
 )
@@ -262,8 +263,8 @@ def clip_errors_per_vertex(
     skin = SKINNERS[mode]
     fit = np.zeros(v)
     drift = {p: np.zeros(v) for p in stored}
-    lo = {p: np.full((m, 3), np.inf) for p in stored}
-    hi = {p: np.full((m, 3), -np.inf) for p in stored}
+    vlo = {p: np.full((v, 3), np.inf) for p in stored}  # per vertex over the frames, then per mesh
+    vhi = {p: np.full((v, 3), -np.inf) for p in stored}
     pos32 = vs.positions.astype(np.float32)
     w32 = vs.weights.astype(np.float32)
     first = last = None
@@ -271,31 +272,45 @@ def clip_errors_per_vertex(
     lod = {k: np.zeros(len(sel)) for k, (sel, _, _) in lods.items()}
     for f0 in range(0, len(deltas), chunk):
         sl = slice(f0, f0 + chunk)
-        exact = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[sl])
         approx, _ = skin(vs.positions, None, vs.bones, vs.weights, texels[sl], pivots)
         if mode == "vertex":  # the texels are the rig's own result: nothing is fitted
             exact = approx
-        fit = np.maximum(fit, np.linalg.norm(approx - exact, axis=-1).max(axis=0))
+        else:  # Σ w D as products of per-bone matrices, equal to skin_matrices within float64 rounding
+            exact, _ = skin_matrices_linear(vs.positions, vs.bones, vs.weights, deltas[sl])
+        fit = np.maximum(fit, _distance(approx, exact).max(axis=0))
         for k, (sel, bk, wk) in lods.items():
             lod_k, _ = skin(vs.positions[sel], None, bk, wk, texels[sl], pivots)
-            lod[k] = np.maximum(lod[k], np.linalg.norm(lod_k - exact[:, sel], axis=-1).max(axis=0))
+            lod[k] = np.maximum(lod[k], _distance(lod_k, exact[:, sel]).max(axis=0))
         for p, (texels_p, pivots_p) in stored.items():
             gpu, _ = skin(
                 pos32, None, vs.bones, w32, texels_p[sl].astype(np.float32), pivots_p.astype(np.float32)
             )
             gpu = gpu.astype(np.float64)
-            drift[p] = np.maximum(drift[p], np.linalg.norm(gpu - approx, axis=-1).max(axis=0))
-            for k in range(m):
-                part = gpu[:, mesh_offsets[k] : mesh_offsets[k + 1]]
-                if part.shape[1]:
-                    lo[p][k] = np.minimum(lo[p][k], part.min(axis=(0, 1)))
-                    hi[p][k] = np.maximum(hi[p][k], part.max(axis=(0, 1)))
+            drift[p] = np.maximum(drift[p], _distance(gpu, approx).max(axis=0))
+            np.minimum(vlo[p], gpu.min(axis=0), out=vlo[p])
+            np.maximum(vhi[p], gpu.max(axis=0), out=vhi[p])
         if first is None:
             first = exact[0]
         last = exact[-1]
     gap = float(np.linalg.norm(last - first, axis=1).max()) if v else 0.0
+    lo = {p: np.full((m, 3), np.inf) for p in stored}
+    hi = {p: np.full((m, 3), -np.inf) for p in stored}
+    for p in stored:
+        for k in range(m):
+            a, b = mesh_offsets[k], mesh_offsets[k + 1]
+            if b > a:
+                lo[p][k] = vlo[p][a:b].min(axis=0)
+                hi[p][k] = vhi[p][a:b].max(axis=0)
     lod = {k: _lod_per_vertex(fit, sel, lod[k]) for k, (sel, _, _) in lods.items()}
     return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, lod) for p in stored}
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a − b| over a last axis of 3: np.linalg.norm's sum of squares, left to right, without its
+    reduction over a short axis (the same bits, fewer passes)."""
+    d = a - b
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    return np.sqrt(x * x + y * y + z * z)
 
 
 def diagonals(vs: VertexSet, rest_deltas: np.ndarray, mesh_count: int) -> np.ndarray:
