@@ -11,20 +11,28 @@ same quantities; the tolerances are what each one's arithmetic leaves:
 * the per-vertex path decodes the stored texels in float32 arithmetic (the GPU's), the linear one
   propagates the texels' rounding exactly: their drifts differ by that arithmetic, a few float32
   ulps (≤ 64 here) of the skinned coordinates.
+
+dqs keeps the per-vertex pass, through SKINNERS' linear dqs skinner (per-bone dual quaternion
+products, decode.skin_dqs_linear) and the exact blend as products (skin_matrices_linear): its
+figures equal those of the specification's per-vertex skins (skin_dqs, skin_matrices) within the
+skins' rounding bounds (tests/test_fastdecode.py), carried through the distances and maxima:
+| max_f |a_f| − max_f |b_f| | ≤ max_f |a_f − b_f| ≤ √3 × the per-coordinate bound.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_fastdecode import _dqs_bound
 
-from bonevat.accuracy import VertexSet, clip_errors_per_vertex, linear_clip_errors, vertex_blocks
+from bonevat import accuracy, decode
+from bonevat.accuracy import VertexSet, clip_errors_per_vertex, linear_clip_errors, lod_inputs, vertex_blocks
 from bonevat.anim.transforms import compose_trs
-from bonevat.decode import bone_affines, skin_lbs, skin_matrix
-from bonevat.encode.bones import encode_lbs, encode_matrix
+from bonevat.decode import bone_affines, skin_dqs, skin_lbs, skin_matrices, skin_matrix
+from bonevat.encode.bones import encode_dqs, encode_lbs, encode_matrix
 
 EPS32 = float(np.finfo(np.float32).eps)
-ENCODERS = {"lbs": encode_lbs, "matrix": encode_matrix}
+ENCODERS = {"lbs": encode_lbs, "matrix": encode_matrix, "dqs": encode_dqs}
 
 
 def _rig(mode, frames=13, bones=21, vertices=700, seed=0):
@@ -111,3 +119,41 @@ def test_vertex_blocks_cover_every_vertex_once():
     for r, used in blocks:
         live = vs.bones[r][vs.weights[r] != 0]
         assert np.all(np.isin(live, used))
+
+
+def test_dqs_measurement_equals_the_specifications_per_vertex_one(monkeypatch):
+    monkeypatch.setattr(decode, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
+    args = _rig("dqs")
+    vs, deltas, texels, _pivots, stored, _offsets = args
+    new = clip_errors_per_vertex(*args, mode="dqs")
+    monkeypatch.setattr(accuracy, "SKINNERS", {"dqs": skin_dqs})
+    per_vertex = lambda p, b, w, m: (skin_matrices(p, b, w, m), None)  # noqa: E731
+    monkeypatch.setattr(accuracy, "skin_matrices_linear", per_vertex)
+    old = clip_errors_per_vertex(*args, mode="dqs")
+    eps64 = np.finfo(np.float64).eps
+    # Σ w D v by products against per vertex: 64 eps Σ_k w_k ‖D_k‖ (|v| + 1), as tests/test_fastdecode.py
+    dn = np.linalg.norm(deltas[..., :3, :], axis=(-2, -1))[:, vs.bones]  # (F, V, 4)
+    vn = np.linalg.norm(vs.positions, axis=1) + 1.0
+    exact = 64 * eps64 * np.sum(vs.weights * dn, axis=-1) * vn  # (F, V)
+
+    def skin_bound(bones, weights, tx, rows=slice(None)):  # (V,) over the frames, √3 for distances
+        pb, _ = _dqs_bound(vs.positions[rows], vs.positions[rows], bones, weights, tx)
+        return np.sqrt(3) * pb
+
+    fit_bound = (skin_bound(vs.bones, vs.weights, texels) + np.sqrt(3) * exact).max(axis=0)
+    for p, (texels_p, _) in stored.items():
+        a, b = new[p], old[p]
+        assert np.all(np.abs(a.fit - b.fit) <= fit_bound)
+        drift32 = skin_bound(vs.bones, vs.weights.astype(np.float32), texels_p.astype(np.float32))
+        drift_bound = (drift32 + skin_bound(vs.bones, vs.weights, texels)).max(axis=0)
+        assert np.all(np.abs(a.stored - b.stored) <= drift_bound)
+        assert np.all(np.abs(a.bounds_min - b.bounds_min) <= drift32.max() / np.sqrt(3))
+        assert np.all(np.abs(a.bounds_max - b.bounds_max) <= drift32.max() / np.sqrt(3))
+        assert abs(a.loop_gap - b.loop_gap) <= 2 * np.sqrt(3) * exact.max()
+        for k, (sel, bk, wk) in lod_inputs(vs, "dqs").items():
+            lod_bound = (skin_bound(bk, wk, texels, sel) + np.sqrt(3) * exact[:, sel]).max(axis=0)
+            assert np.all(np.abs(a.lod[k][sel] - b.lod[k][sel]) <= lod_bound)
+    # the comparisons have teeth: the figures themselves are far above their bounds, and the float
+    # bound does not hold between half's drift and float's (precisions mixed up would fail)
+    assert np.all(old["float"].fit > 100 * fit_bound)
+    assert not np.all(np.abs(new["half"].stored - old["float"].stored) <= drift_bound)
