@@ -6,9 +6,10 @@ and, against the commit before a change, the decoder, the bake's accuracy pass a
 
 All skin the same random vertices (4 influences each) over the same frames of a 64-bone rig, side
 by side in one run; medians of the repeats. Decoder: float32 texels, the shaders' arithmetic, as the
-specification's skin_lbs / skin_matrix / skin_dqs compute it and as their fast equivalents (what
-SKINNERS, hence evaluate and verify, call: the same numbers bit for bit) do. Reference: float64 4×4
-matrices blended per vertex (what verify compares to).
+specification's skin_lbs / skin_matrix / skin_dqs compute it, as their fast gathers (the same numbers
+bit for bit) do, and as SKINNERS (what evaluate, verify and the bake's accuracy pass call: the linear
+skinners, equal to the specification within a derived float rounding bound) does. Reference: float64
+4×4 matrices blended per vertex (what verify compares to).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def run(vertices: int, frames: int, bones: int, repeat: int, layout: str = "rand
     for mode in ENCODERS:
         kinds = [("specification", SPEC_SKINNERS), ("fast gathers", FAST_SKINNERS)]
         if SKINNERS[mode] is not FAST_SKINNERS[mode]:
-            kinds.append(("SKINNERS: linear" if mode != "dqs" else "SKINNERS", SKINNERS))
+            kinds.append(("SKINNERS: linear", SKINNERS))
         for kind, skinners in kinds:
             label = f"decoder {mode}, {kind} (float32, positions + normals)"
             fn = skinners[mode]
@@ -253,21 +254,28 @@ def main() -> None:
         f"{args.repeat}; numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} logical cores.",
         "",
         "The specification is decode.py's skin_lbs / skin_matrix / skin_dqs; fast gathers are skin_*_fast, "
-        "the same numbers bit for bit; SKINNERS (what evaluate and verify call) is skin_lbs_linear / "
-        "skin_matrix_linear (per-bone matrices blended by BLAS products, equal to the specification within "
-        "a derived float32 bound) and the fast gathers for dqs (tests/test_fastdecode.py). "
+        "the same numbers bit for bit; SKINNERS (what evaluate, verify and the bake's accuracy pass call) "
+        "is skin_lbs_linear / skin_matrix_linear (per-bone matrices blended by BLAS products) and "
+        "skin_dqs_linear (per-bone dual quaternions, sign-flipped per frame for each vertex's first bone, "
+        "blended by BLAS products, then normalised and applied per vertex), each equal to the "
+        "specification within a derived float32 bound (tests/test_fastdecode.py); rigs whose vertices "
+        "share few bones go to the fast gathers instead. "
         f"Bones per vertex: {args.layout}.",
         "",
-        "| path | median s | vertex-influence evaluations / s | ratio | × its mode's specification |",
-        "|---|---:|---:|---:|---:|",
+        "| path | median s | vertex-influence evaluations / s | ratio | × its mode's specification "
+        "| × its mode's fast gathers |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
-    base, spec = None, {}
+    base, spec, gathers = None, {}, {}
     for label, (med, rate) in res.items():
         base = base or rate
         mode = label.split(",")[0]
         spec.setdefault(mode, rate)  # the specification's row comes first in each mode
+        if "fast gathers" in label:
+            gathers[mode] = rate
         own = f"{rate / spec[mode]:.2f}×" if label.startswith("decoder") else "—"
-        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {own} |")
+        fast = f"{rate / gathers[mode]:.2f}×" if mode in gathers else "—"
+        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {own} | {fast} |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:

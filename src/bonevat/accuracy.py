@@ -12,7 +12,9 @@ Skins of the same encoded vertices at every sampled frame, split by cause:
   vertex mode decode each candidate in float32 per vertex.
 
 lbs and matrix are measured as products of per-bone matrix differences (:func:`linear_clip_errors`),
-the other modes by skinning every vertex at every frame (:func:`clip_errors_per_vertex`).
+the other modes by skinning every vertex at every frame (:func:`clip_errors_per_vertex`): dqs
+through the decoder's linear dqs skinner (per-bone dual quaternions blended by BLAS products, then
+normalised per vertex) and the exact blend as products of per-bone matrices.
 """
 
 from __future__ import annotations
@@ -98,7 +100,8 @@ def clip_errors(
     matrices formed once in float64 (B × F work): the fit error multiplies D_fit − D, a
     precision's drift D_stored − D_fit (the stored texels and pivots decoded exactly), see
     :func:`linear_clip_errors`. dqs and the vertex mode skin every vertex
-    (:func:`clip_errors_per_vertex`).
+    (:func:`clip_errors_per_vertex`; dqs blends its dual quaternions by products, see
+    :func:`bonevat.decode.skin_dqs_linear`).
     """
     if mode in ("lbs", "matrix"):
         return linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
@@ -247,7 +250,9 @@ def clip_errors_per_vertex(
     budget: int = VERTEX_FRAME_BUDGET,
 ) -> dict[str, ClipError]:
     """:func:`clip_errors` by skinning every vertex at every frame (what it computed before the
-    linear path; still the path of dqs and the vertex mode, and the cross-check of the tests).
+    linear path; still the path of dqs and the vertex mode, and the cross-check of the tests),
+    through SKINNERS (for dqs the linear skinner, equal to skin_dqs within float rounding) against
+    the exact blend Σ w D as products (:func:`bonevat.decode.skin_matrices_linear`).
 
     Worst error per vertex over a clip's frames, for each stored precision at once.
 
