@@ -1,7 +1,7 @@
 """Throughput of the numpy decoder and of the float64 reference, in vertex-influence evaluations/s;
 and, against the commit before a change, the decoder, the bake's accuracy pass and verify.
 
-    python bench/bench_verify.py [--vertices 20000] [--frames 64] [--repeat 5]
+    python bench/bench_verify.py [--vertices 20000] [--frames 64] [--repeat 5] [--layout both]
     python bench/bench_verify.py --against 01e4191 --write docs/benchmarks.md   # before / after
 
 All skin the same random vertices (4 influences each) over the same frames of a 64-bone rig, side
@@ -239,19 +239,22 @@ def main() -> None:
     ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
     ap.add_argument("--against", help="a baseline commit: measure before / after side by side instead")
     ap.add_argument("--rounds", type=int, default=2, help="rounds of each before / after measurement")
-    ap.add_argument("--layout", default="random", choices=["random", "neighbours"], help="bones of a vertex")
+    layouts = ["random", "neighbours", "both"]
+    ap.add_argument("--layout", default="random", choices=layouts, help="bones of a vertex")
     ap.add_argument("--quick", action="store_true", help="smaller inputs for --against (a smoke run)")
     args = ap.parse_args()
     if args.against:
         side_by_side(args.against, args.rounds, args.write, args.quick)
         return
-    res = run(args.vertices, args.frames, args.bones, args.repeat, args.layout)
+    layouts = ["random", "neighbours"] if args.layout == "both" else [args.layout]
+    flag = "" if args.layout == "random" else f" --layout {args.layout}"
     lines = [
         SECTION,
         "",
-        f"`python bench/bench_verify.py --write docs/benchmarks.md`: {args.vertices} vertices × 4 influences "
-        f"× {args.frames} frames of a {args.bones}-bone rig, all paths side by side in one run, medians of "
-        f"{args.repeat}; numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} logical cores.",
+        f"`python bench/bench_verify.py{flag} --write docs/benchmarks.md`: {args.vertices} vertices × 4 "
+        f"influences × {args.frames} frames of a {args.bones}-bone rig, all paths side by side in one run "
+        f"(one run per layout of the bones per vertex), medians of {args.repeat}; numpy {np.__version__}, "
+        f"{platform.machine()}, {os.cpu_count()} logical cores.",
         "",
         "The specification is decode.py's skin_lbs / skin_matrix / skin_dqs; fast gathers are skin_*_fast, "
         "the same numbers bit for bit; SKINNERS (what evaluate, verify and the bake's accuracy pass call) "
@@ -259,23 +262,30 @@ def main() -> None:
         "skin_dqs_linear (per-bone dual quaternions, sign-flipped per frame for each vertex's first bone, "
         "blended by BLAS products, then normalised and applied per vertex), each equal to the "
         "specification within a derived float32 bound (tests/test_fastdecode.py); rigs whose vertices "
-        "share few bones go to the fast gathers instead. "
-        f"Bones per vertex: {args.layout}.",
-        "",
-        "| path | median s | vertex-influence evaluations / s | ratio | × its mode's specification "
-        "| × its mode's fast gathers |",
-        "|---|---:|---:|---:|---:|---:|",
+        "share few bones go to the fast gathers instead (random: 4 of the 64 bones drawn per vertex, the "
+        "linear skinners' worst case; neighbours: a bone and its three neighbours along a chain, as a "
+        "skin weights a vertex to the bones near it).",
     ]
-    base, spec, gathers = None, {}, {}
-    for label, (med, rate) in res.items():
-        base = base or rate
-        mode = label.split(",")[0]
-        spec.setdefault(mode, rate)  # the specification's row comes first in each mode
-        if "fast gathers" in label:
-            gathers[mode] = rate
-        own = f"{rate / spec[mode]:.2f}×" if label.startswith("decoder") else "—"
-        fast = f"{rate / gathers[mode]:.2f}×" if mode in gathers else "—"
-        lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {own} | {fast} |")
+    for layout in layouts:
+        res = run(args.vertices, args.frames, args.bones, args.repeat, layout)
+        lines += [
+            "",
+            f"Bones per vertex: {layout}.",
+            "",
+            "| path | median s | vertex-influence evaluations / s | ratio | × its mode's specification "
+            "| × its mode's fast gathers |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        base, spec, gathers = None, {}, {}
+        for label, (med, rate) in res.items():
+            base = base or rate
+            mode = label.split(",")[0]
+            spec.setdefault(mode, rate)  # the specification's row comes first in each mode
+            if "fast gathers" in label:
+                gathers[mode] = rate
+            own = f"{rate / spec[mode]:.2f}×" if label.startswith("decoder") else "—"
+            fast = f"{rate / gathers[mode]:.2f}×" if mode in gathers else "—"
+            lines.append(f"| {label} | {med:.3f} | {rate:,.0f} | {rate / base:.2f}× | {own} | {fast} |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:

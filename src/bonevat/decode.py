@@ -1082,9 +1082,9 @@ def dqs_blocks(positions, normals, bones, weights, dtype, rows: int = DQS_BLOCK_
             used = np.unique(b[ws != 0]).astype(np.int64)
             x = np.zeros((len(used), len(sel)), dtype)
             slot = np.minimum(np.searchsorted(used, b), max(len(used) - 1, 0))
-            for k in range(b.shape[1]):
+            for k in range(b.shape[1]):  # one entry per vertex for each k: no repeated index
                 live = np.flatnonzero(ws[:, k] != 0)
-                np.add.at(x, (slot[live, k], live), ws[live, k])
+                x[slot[live, k], live] += ws[live, k]
             refs.append(np.full(len(used), first[sel[0]], dtype=np.int64))
             cols.append(used)
             blocks.append((start, len(sel), ncol, len(used), x))
