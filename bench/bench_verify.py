@@ -129,8 +129,9 @@ def worker(args: list[str]) -> dict:
 
         caller.clip_errors = timed
         t0 = time.perf_counter()
-        # 30 fps forced: the same frames before and after per-clip rates
-        result = bake_module.bake(args[1], bake_module.BakeOptions(fps=30.0))
+        # 30 fps forced: the same frames before and after per-clip rates; args[2]: the mode (lbs)
+        mode = args[2] if len(args) > 2 else "lbs"
+        result = bake_module.bake(args[1], bake_module.BakeOptions(fps=30.0, mode=mode))
         return {
             "bake_s": time.perf_counter() - t0,
             "accuracy_s": spent[0],

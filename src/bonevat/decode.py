@@ -1039,7 +1039,7 @@ skin_matrix_linear = _linear("matrix")
 #: Vertices per dqs block at most; the blend and the per-vertex tail run over tiles of consecutive
 #: blocks of about DQS_TILE_ELEMENTS frames × vertices, which stay in the CPU's cache.
 DQS_BLOCK_ROWS = 1024
-DQS_TILE_ELEMENTS = 32768
+DQS_TILE_ELEMENTS = 65536
 #: Frames a linear dqs call blends at once (its signed table and tiles scale with them).
 DQS_FRAMES = 16
 
