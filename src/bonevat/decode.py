@@ -1182,7 +1182,7 @@ def skin_dqs_linear(positions, normals, bones, weights, texels, pivots=None):
             for start, cnt, c0, u, x in plan.blocks[i:j]:
                 at = slice(start - v0, start - v0 + cnt)
                 if u:
-                    buf[:, at] = table[:, c0 : c0 + u] @ x
+                    np.matmul(table[:, c0 : c0 + u], x, out=buf[:, at])
                 else:
                     buf[:, at] = 0.0
             vs = slice(v0, v0 + m)
