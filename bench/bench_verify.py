@@ -255,7 +255,8 @@ def main() -> None:
         f"`python bench/bench_verify.py{flag} --write docs/benchmarks.md`: {args.vertices} vertices × 4 "
         f"influences × {args.frames} frames of a {args.bones}-bone rig, all paths side by side in one run "
         f"(one run per layout of the bones per vertex), medians of {args.repeat}; numpy {np.__version__}, "
-        f"{platform.machine()}, {os.cpu_count()} logical cores.",
+        f"{platform.machine()}, {os.cpu_count()} logical cores, load average {os.getloadavg()[0]:.1f} "
+        "at the start (the machine is shared: compare paths within a table, as ratios).",
         "",
         "The specification is decode.py's skin_lbs / skin_matrix / skin_dqs; fast gathers are skin_*_fast, "
         "the same numbers bit for bit; SKINNERS (what evaluate, verify and the bake's accuracy pass call) "
