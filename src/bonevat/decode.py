@@ -1048,15 +1048,17 @@ DQS_FRAMES = 16
 class DqsBlocks:
     """Vertices grouped by their first bone, for :func:`skin_dqs_linear`.
 
-    perm : (V,) vertex indices in block order; pair_ref, pair_bone : (P,) the (first bone, bone)
-    pair of every weight column, blocks' columns consecutive; blocks : [(first vertex in block
-    order, vertex count, first column, column count, weights (U, n))], weights[u, j] the summed
-    weight that block vertex j gives bone pair_bone[first column + u]; positions, normals : (3, V)
-    by component in block order (normals None); density : Σ block vertices × columns over
-    vertices × influences (the products' work over the gathers')."""
+    perm : (V,) vertex indices in block order (identity: it is 0, 1, …; inverse undoes it);
+    pair_ref, pair_bone : (P,) the (first bone, bone) pair of every weight column, blocks' columns
+    consecutive; blocks : [(first vertex in block order, vertex count, first column, column count,
+    weights (U, n))], weights[u, j] the summed weight that block vertex j gives bone
+    pair_bone[first column + u]; positions, normals : (3, V) by component in block order (normals
+    None); density : Σ block vertices × columns over vertices × influences (the products' work
+    over the gathers')."""
 
     perm: np.ndarray
     identity: bool
+    inverse: np.ndarray
     pair_ref: np.ndarray
     pair_bone: np.ndarray
     blocks: list
@@ -1094,9 +1096,12 @@ def dqs_blocks(positions, normals, bones, weights, dtype, rows: int = DQS_BLOCK_
     pos = np.ascontiguousarray(positions.astype(dtype)[perm].T)
     nrm = None if normals is None else np.ascontiguousarray(normals.astype(dtype)[perm].T)
     work = sum(cnt * u for _, cnt, _, u, _ in blocks)
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(n)
     return DqsBlocks(
         perm,
         bool(np.all(perm[1:] > perm[:-1])),
+        inverse,
         np.concatenate(refs) if refs else empty,
         np.concatenate(cols) if cols else empty,
         blocks,
@@ -1195,11 +1200,9 @@ def skin_dqs_linear(positions, normals, bones, weights, texels, pivots=None):
             )
             i = j
     if not plan.identity:
-        inv = np.empty_like(plan.perm)
-        inv[plan.perm] = np.arange(len(plan.perm))
-        np.take(dest_pos, inv, axis=1, out=pos)
+        np.take(dest_pos, plan.inverse, axis=1, out=pos)
         if nrm is not None:
-            np.take(dest_nrm, inv, axis=1, out=nrm)
+            np.take(dest_nrm, plan.inverse, axis=1, out=nrm)
     return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))
 
 
