@@ -855,7 +855,8 @@ def weight_rows(
 
 class _BlockCache:
     """The blocks and weight rows of the last few vertex sets skinned (verify skins each mesh many
-    times, a chunk of times at a time): recomputed only when the arrays' contents change. At most
+    times, a chunk of times at a time), as ``build`` makes them (the linear skinners' blocks, or
+    the dqs skinner's :class:`DqsBlocks`): recomputed only when the arrays' contents change. At most
     ``size`` entries and ``max_bytes`` of arrays (the newest entry always stays). The entry list is
     replaced, never changed in place, so threads may share it: a race only builds an entry twice."""
 
