@@ -1117,7 +1117,7 @@ _DQS_BLOCKS = _BlockCache(build=dqs_blocks)
 
 def _dqs_apply(b: np.ndarray, v: np.ndarray, n: np.ndarray | None, pos: np.ndarray, nrm) -> None:
     """The rigid motion of unnormalised blended dual quaternions b (8, F, m) (real xyzw, dual xyzw)
-    applied to positions v (3, m) into pos (F, m, 3), and normals n (3, m) into nrm.
+    applied to positions v (3, m) into pos (3, F, m) by component, and normals n (3, m) into nrm.
 
     With r̂ = r / |r|, d̂ = d / |r| and s = 2 / |r|²: R(r̂) v = v + s (r_w (r⃗ × v) + r⃗ × (r⃗ × v)) and
     the translation 2 (r̂_w d̂⃗ − d̂_w r̂⃗ + r̂⃗ × d̂⃗) = s (r_w d⃗ − d_w r⃗ + r⃗ × d⃗), so with c = r⃗ × v and
@@ -1143,8 +1143,7 @@ def _dqs_apply(b: np.ndarray, v: np.ndarray, n: np.ndarray | None, pos: np.ndarr
             if moves:
                 gi -= dw * (rx, ry, rz)[i]
             gi *= s
-            gi += vec[i]
-            out[..., i] = gi
+            np.add(gi, vec[i], out=out[i])
 
 
 def skin_dqs_linear(positions, normals, bones, weights, texels, pivots=None):
@@ -1165,8 +1164,9 @@ def skin_dqs_linear(positions, normals, bones, weights, texels, pivots=None):
     plan = _DQS_BLOCKS.get(positions, normals, bones, weights, dt)
     if plan.density > LINEAR_DENSITY_LIMIT:
         return skin_dqs_fast(positions, normals, bones, weights, texels, pivots)
-    dest_pos = pos if plan.identity else np.empty_like(pos)
-    dest_nrm = nrm if plan.identity or nrm is None else np.empty_like(nrm)
+    # by component in block order, then interleaved into vertex order once
+    dest_pos = np.empty((3, len(tx), len(positions)), dt)
+    dest_nrm = None if nrm is None else np.empty_like(dest_pos)
     for f0 in range(0, len(tx), DQS_FRAMES):
         t = tx[f0 : f0 + DQS_FRAMES]
         f = len(t)
@@ -1196,14 +1196,13 @@ def skin_dqs_linear(positions, normals, bones, weights, texels, pivots=None):
                 buf.reshape(8, f, m),
                 plan.positions[:, vs],
                 None if nrm is None else plan.normals[:, vs],
-                dest_pos[f0 : f0 + f, vs],
-                None if nrm is None else dest_nrm[f0 : f0 + f, vs],
+                dest_pos[:, f0 : f0 + f, vs],
+                None if nrm is None else dest_nrm[:, f0 : f0 + f, vs],
             )
             i = j
-    if not plan.identity:
-        np.take(dest_pos, plan.inverse, axis=1, out=pos)
-        if nrm is not None:
-            np.take(dest_nrm, plan.inverse, axis=1, out=nrm)
+    for out, dest in ((pos, dest_pos), (nrm, dest_nrm)):
+        for c in range(3 if out is not None else 0):
+            out[..., c] = dest[c] if plan.identity else np.take(dest[c], plan.inverse, axis=1)
     return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))
 
 
