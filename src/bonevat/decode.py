@@ -1032,8 +1032,8 @@ skin_matrix_linear = _linear("matrix")
 # grouped by their first bone (dqs_blocks) share it, so a block's blend is one BLAS product of its
 # weight columns with the bones' dual quaternions, each column flipped per frame by its pair's sign.
 # The sign is decided on the same dot product, formed in the same order in the texels' dtype, as the
-# specification's (x·x + y·y + z·z + w·w left to right), so every vertex takes the specification's
-# signs bit for bit; the rest is the same expression in another order: normalisation folded into
+# specification's (x_k x_first + y_k y_first + z_k z_first + w_k w_first, left to right, as its np.sum
+# over the 4 components adds them), so every vertex takes the specification's signs bit for bit; the rest is the same expression in another order: normalisation folded into
 # one factor 2 / |r|² (see _dqs_apply). The result equals skin_dqs within the float rounding bound
 # derived in tests/test_fastdecode.py.
 
