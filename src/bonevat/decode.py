@@ -1033,9 +1033,10 @@ skin_matrix_linear = _linear("matrix")
 # weight columns with the bones' dual quaternions, each column flipped per frame by its pair's sign.
 # The sign is decided on the same dot product, formed in the same order in the texels' dtype, as the
 # specification's (x_k x_first + y_k y_first + z_k z_first + w_k w_first, left to right, as its np.sum
-# over the 4 components adds them), so every vertex takes the specification's signs bit for bit; the rest is the same expression in another order: normalisation folded into
-# one factor 2 / |r|² (see _dqs_apply). The result equals skin_dqs within the float rounding bound
-# derived in tests/test_fastdecode.py.
+# over the 4 components adds them), so every vertex takes the specification's signs bit for bit;
+# the rest is the same expression in another order, normalisation folded into one factor 2 / |r|²
+# (see _dqs_apply). The result equals skin_dqs within the float rounding bound derived in
+# tests/test_fastdecode.py.
 
 #: Vertices per dqs block at most; the blend and the per-vertex tail run over tiles of consecutive
 #: blocks of about DQS_TILE_ELEMENTS frames × vertices, which stay in the CPU's cache.
