@@ -824,8 +824,12 @@ SKINNERS.update(FAST_SKINNERS)
 
 #: Bones per block of vertices: a block's product has 4 columns per bone of the union of its
 #: vertices' bones, so a cap keeps the dense product near the sparse work (16 weighted terms per
-#: vertex) while blocks stay large enough for BLAS to pay.
-BLOCK_BONES = 16
+#: vertex) while blocks stay large enough for BLAS to pay. Measured against 16 (CPU time, one BLAS
+#: thread, medians of 3): the lbs and matrix decoders 1.18–1.19× faster on bench_verify's
+#: neighbouring bones, verify 1.14–1.16× (BrainStem-sized, Soldier), the bake's accuracy pass the
+#: same (Soldier 1.04×): Soldier's blocks are then 22 instead of 6, at 1.55 columns per used
+#: column instead of 3.4.
+BLOCK_BONES = 6
 #: Vertices per block at most (a block's product holds rows × 3 × frames values per kind).
 BLOCK_ROWS = 4096
 
