@@ -21,6 +21,7 @@ from bonevat.anim.pose import (
     to_components,
     world_levels,
 )
+from bonevat.anim.rigid import clip_is_rigid, remember, rigid_plan, rigid_pose
 from bonevat.errors import InputError
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -76,10 +77,20 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     D_j(t) = G_j(t) · IBM_j, the hierarchy posed level by level for every frame at once
     (:func:`~bonevat.anim.pose.local_levels`, :func:`~bonevat.anim.pose.world_levels`); equal to
     posing node by node with :func:`~bonevat.anim.pose.world_matrices` to float64 rounding.
+
+    A rig without shear (:mod:`bonevat.anim.rigid`) is posed as rotations, translations and
+    scales instead; its deltas are then a read-only view of component-major (4, 4, B, F) storage
+    that carries its rotations and scales to the encoders (:func:`~bonevat.anim.rigid.rigid_parts`).
     """
     sk = character.skeleton
     times = np.asarray(times, dtype=np.float64)
     plan = pose_plan(character.scene, sk.nodes)
+    rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
+    if rigid is not None and clip_is_rigid(clip, rigid.slot):
+        pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count)
+        deltas = pose.comp.transpose(3, 2, 0, 1)  # (F, B, 4, 4)
+        remember(deltas, pose)
+        return deltas
     world = world_levels(local_levels(character.scene, clip, times, plan), plan)
     count = len(times)
     out = np.empty((count, sk.count, 4, 4))

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bonevat.anim.rigid import RigidPose, qmatrix, rigid_parts
 from bonevat.anim.transforms import (
     cofactors3,
     continuous_sign_flips,
@@ -144,6 +145,9 @@ def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     texel 0 = (D(p) − p, s): how far the bone's pivot has moved, small for in-place motion, so
     float16 holds it finely; texel 1 = unit quaternion xyzw, signs continuous along frames.
     """
+    pose = rigid_parts(deltas)
+    if pose is not None:
+        return _lbs_rigid(pose, pivots)
     frames, bones = deltas.shape[:2]
     texels = np.empty((frames, bones, 2, 4))
     q = np.empty((4, frames, bones))
@@ -163,6 +167,15 @@ def encode_matrix(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, F
 
     Holds any affine delta exactly; the shader computes A (v − p) + p + (D(p) − p).
     """
+    pose = rigid_parts(deltas)
+    if pose is not None:
+        frames, bones = deltas.shape[:2]
+        texels = np.empty((frames, bones, 3, 4))
+        view = texels.transpose(2, 3, 1, 0)  # (3, 4, B, F)
+        view[:, :3] = pose.comp[:3, :3]
+        view[:, 3] = _moved_bf(pose.comp, pivots)
+        exact = np.zeros((frames, bones))
+        return texels, FitReport(exact, np.zeros((frames, bones), dtype=bool))
     texels = deltas[..., :3, :].copy()
     a, p = texels[..., :3], pivots.T[:, None, :]  # p (3, 1, B)
     texels[..., 3] += (a[..., 0] * p[0, ..., None] + a[..., 1] * p[1, ..., None]) + a[..., 2] * p[
@@ -206,6 +219,9 @@ def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     Both parts flip together so the real part's sign is continuous along each bone's frames.
     (Dual quaternions of different bones blend about one common origin, so no per-bone pivot.)
     """
+    pose = rigid_parts(deltas)
+    if pose is not None:
+        return _dqs_rigid(pose)
     frames, bones = deltas.shape[:2]
     parts = np.empty((2, 4, frames, bones))
     residual, mirrored = np.empty((frames, bones)), np.empty((frames, bones), dtype=bool)
@@ -213,6 +229,69 @@ def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
         parts[0, :, f], parts[1, :, f], residual[f], mirrored[f] = _dual_components(_components(deltas[f]))
     parts = np.where(continuous_sign_flips(parts[0]), -parts, parts)
     return np.moveaxis(parts, (0, 1), (2, 3)).copy(), FitReport(residual, mirrored)
+
+
+# --------------------------------------------------------------------------------------------
+# Deltas that came with their rigid parts (bonevat.anim.rigid): rotation and scale as composed,
+# no polar decomposition; arrays (C, B, F), bones by frames.
+
+
+def _moved_bf(c: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """:func:`_moved` of component-major deltas c (4, 4, B, F) → (3, B, F)."""
+    p = pivots.T[:, :, None]  # (3, B, 1)
+    return ((c[:3, 0] * p[0] + c[:3, 1] * p[1]) + c[:3, 2] * p[2]) + c[:3, 3] - p
+
+
+def _continuous_bf(q: np.ndarray) -> np.ndarray:
+    """Quaternions q (4, B, F) made w ≥ 0 (as :func:`~bonevat.anim.transforms.rotation_to_quat`
+    gives them) and then sign-continuous along frames (:func:`continuous_sign_flips`) → (B, F) ±1."""
+    sign = np.where(q[3] < 0.0, -1.0, 1.0)
+    if q.shape[2] > 1:
+        a, b = q[:, :, 1:], q[:, :, :-1]
+        dots = ((a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]) + a[3] * b[3]
+        dots *= sign[:, 1:]
+        dots *= sign[:, :-1]
+        flips = np.cumsum(dots < 0.0, axis=1) % 2 == 1
+        sign[:, 1:] = np.where(flips, -sign[:, 1:], sign[:, 1:])
+    return sign
+
+
+def _lbs_rigid(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
+    c = pose.comp
+    bones, frames = c.shape[2:]
+    texels = np.empty((frames, bones, 2, 4))
+    view = texels.transpose(2, 3, 1, 0)  # (2, 4, B, F)
+    view[0, :3] = _moved_bf(c, pivots)
+    view[0, 3] = pose.s
+    np.multiply(pose.q, _continuous_bf(pose.q), out=view[1])
+    residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
+    return texels, FitReport(residual, np.zeros((frames, bones), dtype=bool))
+
+
+def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:
+    c = pose.comp
+    bones, frames = c.shape[2:]
+    texels = np.empty((frames, bones, 2, 4))
+    view = texels.transpose(2, 3, 1, 0)  # (2, 4, B, F)
+    real = view[0]
+    np.multiply(pose.q, _continuous_bf(pose.q), out=real)
+    x, y, z, w = real
+    tx, ty, tz = c[:3, 3]
+    dual = view[1]
+    dual[0] = 0.5 * (tx * w + ty * z - tz * y)
+    dual[1] = 0.5 * (-tx * z + ty * w + tz * x)
+    dual[2] = 0.5 * (tx * y - ty * x + tz * w)
+    dual[3] = 0.5 * (-tx * x - ty * y - tz * z)
+    if pose.residual is None and np.all(pose.s == 1.0):
+        residual = np.zeros((frames, bones))  # A is R itself
+    else:
+        # A − R: the scale and whatever of the inverse binds no s·R holds
+        diff = np.abs(c[:3, :3] - qmatrix(pose.q))
+        residual = diff.reshape(9, bones, frames).max(axis=0)
+        if pose.residual is not None:
+            np.maximum(residual, pose.residual, out=residual)
+        residual = residual.T.copy()
+    return texels, FitReport(residual, np.zeros((frames, bones), dtype=bool))
 
 
 def encode_vertex(

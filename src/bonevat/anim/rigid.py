@@ -1,0 +1,446 @@
+"""Poses of rigs whose joints carry no shear, composed as (rotation, translation, scale) triples.
+
+When every node that a skeleton's pose needs has a uniform, positive scale (at rest and in the
+clip) and every inverse bind matrix is affine with a positive determinant, each world transform is
+exactly ``s · R`` plus a translation, and so is each delta D = G · IBM up to the inverse bind's own
+departure from ``σ · P`` (its polar factor P and mean singular value σ). Such a pose is composed
+here down the hierarchy as quaternions, translations and scales:
+
+    q_w = q_parent ⊗ q_local,   t_w = t_parent + s_parent · R(q_parent) t_local,   s_w = s_parent · s_local
+
+and the delta's rotation is ``q_w ⊗ q(P)``, its mean singular value ``s_w · σ``: in exact arithmetic
+the polar factor and scale that the encoders take from D's matrix (polar(s R M) = R · polar(M)), so
+``lbs`` and ``dqs`` texels need no polar decomposition and no matrix → quaternion conversion. The
+matrices are still produced, for every other user of the deltas; both agree with the matrix path
+(:func:`bonevat.anim.pose.local_levels` / :func:`~bonevat.anim.pose.world_levels`) to float64
+rounding. Rigs outside these conditions take the matrix path.
+
+Arrays are component-major throughout: (C, n, T), C the components, n the nodes of a level of the
+hierarchy, T the frames (T = 1 for what a clip does not move).
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonevat.anim.curves import evaluate_channels
+from bonevat.anim.transforms import compose_trs, matrix_to_quat
+from bonevat.model import Clip, Scene
+
+#: A node's rest matrix counts as its TRS composed when they agree to this many ulps of
+#: max(1, |element|): what composing the same TRS twice in another order can differ by.
+TRS_MATCH_ULPS = 8
+#: An inverse bind's linear part M counts as σ · P (its departure E = M − σ P dropped) when E's
+#: largest element is at most this many ulps of σ: below the rounding of the product G · IBM.
+IBM_EXACT_ULPS = 4
+EPS = float(np.finfo(np.float64).eps)
+
+
+def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products a ⊗ b of component-major xyzw quaternions (4, ...) (R(a ⊗ b) = R(a) R(b))."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    out = np.empty((4, *np.broadcast_shapes(a.shape[1:], b.shape[1:])))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R(q) v for unit quaternions q (4, ...) and vectors v (3, ...): v + w t + u × t, t = 2 u × v."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty((3, *np.broadcast_shapes(q.shape[1:], v.shape[1:])))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def qmatrix(q: np.ndarray, out: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+    """Rotation matrices (3, 3, ...) of unit quaternions q (4, ...), times ``scale`` (...) if given,
+    rounded as :func:`~bonevat.anim.pose.compose_components` rounds them."""
+    x, y, z, w = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    m = np.empty((3, 3, *q.shape[1:])) if out is None else out
+    m[0, 0] = 1.0 - 2.0 * (yy + zz)
+    m[1, 1] = 1.0 - 2.0 * (xx + zz)
+    m[2, 2] = 1.0 - 2.0 * (xx + yy)
+    m[0, 1] = 2.0 * (xy - wz)
+    m[0, 2] = 2.0 * (xz + wy)
+    m[1, 0] = 2.0 * (xy + wz)
+    m[1, 2] = 2.0 * (yz - wx)
+    m[2, 0] = 2.0 * (xz - wy)
+    m[2, 1] = 2.0 * (yz + wx)
+    if scale is not None:
+        m *= scale
+    return m
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions along axis 0 (zero stays zero), summed in np.linalg.norm's order."""
+    n = np.sqrt(((q[0] * q[0] + q[1] * q[1]) + q[2] * q[2]) + q[3] * q[3])
+    return q / np.where(n > 0.0, n, 1.0)
+
+
+@dataclass(frozen=True)
+class RigidPose:
+    """The rigid parts of the deltas of every bone at T frames, component-major (bones, frames):
+
+    q (4, B, T) unit xyzw, the polar factor of each delta's linear part (any sign); s (B, T) its mean
+    singular value; residual (B, T) max abs element of A − s·R relative to s, or None where every
+    inverse bind is exactly σ · P (then 0 to rounding); comp (4, 4, B, T) the deltas themselves."""
+
+    q: np.ndarray
+    s: np.ndarray
+    residual: np.ndarray | None
+    comp: np.ndarray
+
+
+@dataclass(frozen=True)
+class RigidPlan:
+    """What every clip's rigid pose of one skeleton shares (see :func:`rigid_plan`)."""
+
+    order: np.ndarray  # plan nodes level by level: node indices
+    offsets: list[int]  # level d is order[offsets[d]:offsets[d + 1]]
+    rest_t: np.ndarray  # (3, N, 1) rest translations in ``order``
+    rest_q: np.ndarray  # (4, N, 1) unit rest rotations
+    rest_s: np.ndarray | None  # (N, 1) rest uniform scales, None when all are 1
+    slot: dict  # node index → position in ``order``
+    bones: list  # per level: (skeleton bone indices, positions in the level) or None
+    q_ibm: np.ndarray | None  # (4, B, 1) q(P) of each inverse bind, None when every P is I
+    sigma: np.ndarray  # (B, 1) mean singular value of each inverse bind's linear part
+    t_ibm: np.ndarray  # (3, B, 1) each inverse bind's translation
+    m_ibm: np.ndarray | None  # (3, 3, B, 1) the linear parts where some E is not negligible, else None
+    e_ibm: np.ndarray | None  # (3, 3, B, 1) E = M − σ P, with m_ibm
+
+
+def rigid_plan(scene: Scene, plan, bone_nodes, inverse_binds: np.ndarray) -> RigidPlan | None:
+    """The :class:`RigidPlan` of a :class:`~bonevat.anim.pose.PosePlan` made for a skeleton's
+    ``bone_nodes`` (B,) and its inverse binds (B, 4, 4), or None when the rig needs the matrix
+    path: a node of non-uniform, zero or negative rest scale, a rest matrix that is not its TRS
+    composed, an inverse bind that is not affine or not of positive determinant. Kept in the plan's cache."""
+    key = "rigid"
+    hit = plan.cache.get(key)
+    if hit is not None and hit[0]() is inverse_binds:
+        return hit[1]
+    result = _make_rigid_plan(scene, plan, bone_nodes, inverse_binds)
+    plan.cache[key] = (weakref.ref(inverse_binds), result)
+    return result
+
+
+def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPlan | None:
+    order = [i for level in plan.levels for i in level]
+    if not order:
+        return None
+    nodes = [scene.nodes[i] for i in order]
+    t = np.array([n.translation for n in nodes], dtype=np.float64)
+    r = np.array([n.rotation for n in nodes], dtype=np.float64)
+    s = np.array([n.scale for n in nodes], dtype=np.float64)
+    if not (np.all(s[:, 0] > 0.0) and np.all(s == s[:, :1])):
+        return None
+    mats = np.array([n.matrix for n in nodes], dtype=np.float64)
+    composed = compose_trs(t, r, s)
+    if np.any(mats[:, 3] != (0.0, 0.0, 0.0, 1.0)) or np.any(
+        np.abs(mats - composed) > TRS_MATCH_ULPS * EPS * np.maximum(1.0, np.abs(mats))
+    ):
+        return None
+    if len(ibm) == 0 or np.any(ibm[:, 3] != (0.0, 0.0, 0.0, 1.0)):
+        return None
+    m = ibm[:, :3, :3]
+    if np.any(np.linalg.det(m) <= 0.0):
+        return None
+    u, sv, vt = np.linalg.svd(m)
+    p = u @ vt
+    if np.any(np.linalg.det(p) <= 0.0):
+        return None
+    sigma = sv.mean(axis=-1)
+    e = m - sigma[:, None, None] * p
+    exact = np.abs(e).max(axis=(1, 2)) <= IBM_EXACT_ULPS * EPS * sigma
+    q_p = matrix_to_quat(p)
+    identity = np.all(q_p == (0.0, 0.0, 0.0, 1.0))
+    offsets = np.cumsum([0, *(len(level) for level in plan.levels)]).tolist()
+    slot = {int(n): k for k, n in enumerate(order)}
+    at = [slot[int(n)] for n in bone_nodes]
+    bones = []
+    for d in range(len(plan.levels)):
+        members = [b for b, k in enumerate(at) if offsets[d] <= k < offsets[d + 1]]
+        positions = np.array([at[b] - offsets[d] for b in members], dtype=np.int64)
+        bones.append((np.array(members, dtype=np.int64), positions) if members else None)
+    unit = np.all(s[:, 0] == 1.0)
+    return RigidPlan(
+        order=np.array(order, dtype=np.int64),
+        offsets=offsets,
+        rest_t=t.T[:, :, None].copy(),
+        rest_q=normalize(r.T)[:, :, None].copy(),
+        rest_s=None if unit else s[:, :1].copy(),
+        slot=slot,
+        bones=bones,
+        q_ibm=None if identity else q_p.T[:, :, None].copy(),
+        sigma=sigma[:, None],
+        t_ibm=ibm[:, :3, 3].T[:, :, None].copy(),
+        m_ibm=None if exact.all() else np.moveaxis(m, 0, -1)[..., None].copy(),
+        e_ibm=None if exact.all() else np.moveaxis(e, 0, -1)[..., None].copy(),
+    )
+
+
+def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
+    """Whether every scale channel of ``clip`` on the plan's nodes keeps the scale uniform and positive
+    (LINEAR and STEP keys that are: what lies between keys is then too)."""
+    if clip is None:
+        return True
+    for ch in clip.channels:
+        if ch.path != "scale" or ch.node not in slot:
+            continue
+        if ch.interpolation == "CUBICSPLINE":
+            return False
+        v = ch.values
+        if not (np.all(v[:, 0] > 0.0) and np.all(v == v[:, :1])):
+            return False
+    return True
+
+
+def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
+    """Local (translation (3, N, T|1), rotation (4, N, T|1), scale (N, T|1) or None) of the plan's
+    nodes in ``rp.order``, the unanimated components at rest."""
+    t, q, s = rp.rest_t, rp.rest_q, rp.rest_s
+    channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
+    if not channels:
+        return t, q, s
+    count, n = len(times), len(rp.order)
+    full = {}
+    for members, values in evaluate_channels(channels, times):
+        first = channels[members[0]]
+        path = first.path
+        if path not in full:
+            rest = {"translation": t, "rotation": q, "scale": s}[path]
+            if path == "scale":
+                arr = np.empty((n, count))
+                arr[...] = 1.0 if rest is None else rest
+            else:
+                arr = np.empty((len(rest), n, count))
+                arr[...] = rest
+            full[path] = arr
+        slots = np.array([rp.slot[channels[c].node] for c in members])
+        if path == "rotation":
+            if first.interpolation == "STEP" or len(first.times) == 1:
+                values = normalize(np.moveaxis(values, 1, 0))  # slerp and cubic come normalised
+                full[path][:, slots] = values
+            else:
+                full[path][:, slots] = np.moveaxis(values, 1, 0)
+        elif path == "scale":
+            full[path][slots] = values[:, 0]
+        else:
+            full[path][:, slots] = np.moveaxis(values, 1, 0)
+    t = full.get("translation", t)
+    q = full.get("rotation", q)
+    if "scale" in full:
+        s = None if np.all(full["scale"] == 1.0) else full["scale"]
+    return t, q, s
+
+
+class _Scratch(threading.local):
+    """Reused float64 buffers, one set per thread: numpy's fresh arrays of more than 128 KiB come
+    from the system page by page, which costs more than the arithmetic on them."""
+
+    def __init__(self):
+        self.pool: dict[tuple, list[np.ndarray]] = {}
+
+    def arrays(self, shape: tuple, count: int, tag: str) -> list[np.ndarray]:
+        key = (tag, shape)
+        have = self.pool.get(key)
+        if have is None or len(have) < count:
+            have = [np.empty(shape) for _ in range(count)]
+            if len(self.pool) > 64:
+                self.pool.clear()
+            self.pool[key] = have
+        return have
+
+
+_SCRATCH = _Scratch()
+
+
+def _qmul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """out (4, ...) = a ⊗ b (see :func:`qmul`); tmp a scratch array of one component's shape."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    for o, terms in (
+        (out[0], ((aw, bx, 1), (ax, bw, 1), (ay, bz, 1), (az, by, -1))),
+        (out[1], ((aw, by, 1), (ax, bz, -1), (ay, bw, 1), (az, bx, 1))),
+        (out[2], ((aw, bz, 1), (ax, by, 1), (ay, bx, -1), (az, bw, 1))),
+        (out[3], ((aw, bw, 1), (ax, bx, -1), (ay, by, -1), (az, bz, -1))),
+    ):
+        (p, q, _), *rest = terms
+        np.multiply(p, q, out=o)
+        for p, q, sign in rest:
+            np.multiply(p, q, out=tmp)
+            (np.add if sign > 0 else np.subtract)(o, tmp, out=o)
+    return out
+
+
+def _qmatrix_into(q: np.ndarray, out: np.ndarray, tmp: list[np.ndarray]) -> np.ndarray:
+    """out (3, 3, ...) = R(q) of unit quaternions q (4, ...); tmp 12 scratch arrays."""
+    x, y, z, w = q
+    x2, y2, z2, xx, yy, zz, xy, xz, yz, wx, wy, wz = tmp[:12]
+    np.add(x, x, out=x2)
+    np.add(y, y, out=y2)
+    np.add(z, z, out=z2)
+    for o, a, b in ((xx, x, x2), (yy, y, y2), (zz, z, z2), (xy, x, y2), (xz, x, z2), (yz, y, z2)):
+        np.multiply(a, b, out=o)
+    for o, b in ((wx, x2), (wy, y2), (wz, z2)):
+        np.multiply(w, b, out=o)
+    for (i, j), (a, b) in (((0, 0), (yy, zz)), ((1, 1), (xx, zz)), ((2, 2), (xx, yy))):
+        np.add(a, b, out=out[i, j])
+        np.subtract(1.0, out[i, j], out=out[i, j])
+    for (i, j), (a, b, op) in (
+        ((0, 1), (xy, wz, np.subtract)),
+        ((0, 2), (xz, wy, np.add)),
+        ((1, 0), (xy, wz, np.add)),
+        ((1, 2), (yz, wx, np.subtract)),
+        ((2, 0), (xz, wy, np.subtract)),
+        ((2, 1), (yz, wx, np.add)),
+    ):
+        op(a, b, out=out[i, j])
+    return out
+
+
+def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """out (3, ...) = m v for matrices m (3, 3, ...) and vectors v (3, ...)."""
+    for i in range(3):
+        o = out[i]
+        np.multiply(m[i, 0], v[0], out=o)
+        np.multiply(m[i, 1], v[1], out=tmp)
+        o += tmp
+        np.multiply(m[i, 2], v[2], out=tmp)
+        o += tmp
+    return out
+
+
+def _runs(index: np.ndarray):
+    """``index`` as a slice where it is a run of consecutive integers (a plain slice copies faster)."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
+
+
+def rigid_pose(
+    scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
+) -> RigidPose:
+    """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms."""
+    count = len(times)
+    lt, lq, ls = _locals(clip, times, rp)
+    comp = np.empty((4, 4, bones, count))
+    comp[3] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
+    q_out = np.empty((4, bones, count))
+    scaled = ls is not None or rp.rest_s is not None or np.any(rp.sigma != 1.0)
+    s_out = np.empty((bones, count)) if scaled else np.ones((bones, count))
+    residual = None if rp.m_ibm is None else np.empty((bones, count))
+    prev = None
+    for d in range(len(plan.levels)):
+        a, b = rp.offsets[d], rp.offsets[d + 1]
+        n = b - a
+        t_l, q_l = lt[:, a:b], lq[:, a:b]
+        s_l = None if ls is None else ls[a:b]
+        frames = max(t_l.shape[-1], q_l.shape[-1], 1 if s_l is None else s_l.shape[-1])
+        if prev is not None:
+            frames = max(frames, prev[0].shape[-1])
+        shape = (n, frames)
+        store = _SCRATCH.arrays((17, *shape), 2, "level")[d % 2]  # ping-pong with the level above
+        tmp = _SCRATCH.arrays(shape, 14, "tmp")
+        q, r, t, s = store[0:4], store[4:13].reshape(3, 3, *shape), store[13:16], None
+        if prev is None:
+            q[...] = q_l
+            t[...] = t_l
+            if s_l is not None:
+                s = store[16]
+                s[...] = s_l
+        else:
+            pq, pr, pt, ps = prev
+            par = plan.parents[d]
+            gather = _SCRATCH.arrays((16, *shape), 1, "gather")[0]
+            gq, gr, gt = gather[0:4], gather[4:13].reshape(3, 3, *shape), gather[13:16]
+            for src, dst in ((pq, gq), (pr, gr), (pt, gt)):
+                np.take(np.broadcast_to(src, (*src.shape[:-1], frames)), par, axis=-2, out=dst)
+            _qmul_into(gq, q_l, q, tmp[0])
+            _matvec_into(gr, t_l, t, tmp[0])
+            if ps is not None or s_l is not None:
+                s = store[16]
+                if ps is None:
+                    s[...] = s_l
+                else:
+                    np.take(np.broadcast_to(ps, (ps.shape[0], frames)), par, axis=0, out=s)
+                    t *= s
+                    if s_l is not None:
+                        s *= s_l
+            t += gt
+        _qmatrix_into(q, r, tmp)
+        prev = (q, r, t, s)
+        if rp.bones[d] is None:
+            continue
+        idx, pos = rp.bones[d]
+        idx, pos = _runs(idx), _runs(pos)
+        whole = isinstance(pos, slice) and pos == slice(0, n)
+        bq, br, bt = (q, r, t) if whole else (q[:, pos], r[:, :, pos], t[:, pos])
+        bs = None if s is None else (s if whole else s[pos])
+        sigma, t_ibm = rp.sigma[idx], rp.t_ibm[:, idx]
+        k = bq.shape[1]
+        moved = _matvec_into(br, t_ibm, _SCRATCH.arrays((3, *shape), 1, "moved")[0][:, :k], tmp[13][:k])
+        if bs is not None:
+            moved *= bs
+        moved += bt
+        if rp.q_ibm is None:
+            dq = bq
+            dr = br
+        else:
+            dq = qmul(bq, rp.q_ibm[:, idx])
+            dr = qmatrix(dq)
+        ds = sigma if bs is None else bs * sigma
+        if rp.m_ibm is None:
+            lin = dr if not scaled else dr * ds
+        else:
+            m, e = rp.m_ibm[:, :, idx], rp.e_ibm[:, :, idx]
+            lin = np.einsum("ikn...,kjn...->ijn...", br, m)
+            if bs is not None:
+                lin *= bs
+            re = np.abs(np.einsum("ikn...,kjn...->ijn...", br, e))
+            residual[idx] = re.reshape(9, *re.shape[2:]).max(axis=0) / sigma
+        comp[:3, :3, idx] = lin
+        comp[:3, 3, idx] = moved
+        q_out[:, idx] = dq
+        if scaled:
+            s_out[idx] = ds
+    return RigidPose(q_out, s_out, residual, comp)
+
+
+#: The rigid parts of recent deltas, by id(deltas): (a weak reference to the deltas, RigidPose)
+_POSES: dict[int, tuple] = {}
+
+
+def remember(deltas: np.ndarray, pose: RigidPose) -> None:
+    """Keep ``pose`` as the rigid parts of ``deltas`` (read-only from here on) while it lives."""
+    deltas.flags.writeable = False
+    key = id(deltas)
+
+    def forget(ref, key=key):
+        if _POSES.get(key, (None,))[0] is ref:
+            del _POSES[key]
+
+    _POSES[key] = (weakref.ref(deltas, forget), pose)
+
+
+def rigid_parts(deltas) -> RigidPose | None:
+    """The :class:`RigidPose` that ``deltas`` (the very array :func:`remember` was given) came with,
+    or None."""
+    hit = _POSES.get(id(deltas))
+    return hit[1] if hit is not None and hit[0]() is deltas else None
