@@ -118,12 +118,20 @@ class RigidPlan:
     rest_q: np.ndarray  # (4, N, 1) unit rest rotations
     rest_s: np.ndarray | None  # (N, 1) rest uniform scales, None when all are 1
     slot: dict  # node index → position in ``order``
-    bones: list  # per level: (skeleton bone indices, positions in the level) or None
+    bones: list  # per level: (skeleton bone indices, positions in the level, whether all in order) or None
+    parents: list  # per level, the positions of its nodes' parents in the level above
     q_ibm: np.ndarray | None  # (4, B, 1) q(P) of each inverse bind, None when every P is I
     sigma: np.ndarray  # (B, 1) mean singular value of each inverse bind's linear part
     t_ibm: np.ndarray  # (3, B, 1) each inverse bind's translation
     m_ibm: np.ndarray | None  # (3, 3, B, 1) the linear parts where some E is not negligible, else None
     e_ibm: np.ndarray | None  # (3, 3, B, 1) E = M − σ P, with m_ibm
+
+
+def _runs(index: np.ndarray):
+    """``index`` as a slice where it is a run of consecutive integers (a plain slice copies faster)."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
 
 
 def rigid_plan(scene: Scene, plan, bone_nodes, inverse_binds: np.ndarray) -> RigidPlan | None:
@@ -177,7 +185,13 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
     for d in range(len(plan.levels)):
         members = [b for b, k in enumerate(at) if offsets[d] <= k < offsets[d + 1]]
         positions = np.array([at[b] - offsets[d] for b in members], dtype=np.int64)
-        bones.append((np.array(members, dtype=np.int64), positions) if members else None)
+        if members:
+            whole = len(members) == offsets[d + 1] - offsets[d] and np.array_equal(
+                positions, np.arange(len(positions))
+            )
+            bones.append((_runs(np.array(members, dtype=np.int64)), _runs(positions), whole))
+        else:
+            bones.append(None)
     unit = np.all(s[:, 0] == 1.0)
     return RigidPlan(
         order=np.array(order, dtype=np.int64),
@@ -187,6 +201,7 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         rest_s=None if unit else s[:, :1].copy(),
         slot=slot,
         bones=bones,
+        parents=[np.asarray(p, dtype=np.intp) for p in plan.parents],
         q_ibm=None if identity else q_p.T[:, :, None].copy(),
         sigma=sigma[:, None],
         t_ibm=ibm[:, :3, 3].T[:, :, None].copy(),
@@ -327,13 +342,6 @@ def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, tmp: np.ndarray)
     return out
 
 
-def _runs(index: np.ndarray):
-    """``index`` as a slice where it is a run of consecutive integers (a plain slice copies faster)."""
-    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
-        return slice(int(index[0]), int(index[0]) + len(index))
-    return index
-
-
 def rigid_pose(
     scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
 ) -> RigidPose:
@@ -359,6 +367,14 @@ def rigid_pose(
         store = _SCRATCH.arrays((17, *shape), 2, "level")[d % 2]  # ping-pong with the level above
         tmp = _SCRATCH.arrays(shape, 14, "tmp")
         q, r, t, s = store[0:4], store[4:13].reshape(3, 3, *shape), store[13:16], None
+        bones_here = rp.bones[d]
+        if bones_here is not None and bones_here[2] and frames == count and isinstance(bones_here[0], slice):
+            # the level is these bones in order: its rotations are their deltas' (an inverse bind
+            # without rotation or scale), composed straight into the outputs
+            if rp.q_ibm is None:
+                q = q_out[:, bones_here[0]]
+                if not scaled and rp.m_ibm is None:
+                    r = comp[:3, :3, bones_here[0]]
         if prev is None:
             q[...] = q_l
             t[...] = t_l
@@ -367,11 +383,11 @@ def rigid_pose(
                 s[...] = s_l
         else:
             pq, pr, pt, ps = prev
-            par = plan.parents[d]
+            par = rp.parents[d]
             gather = _SCRATCH.arrays((16, *shape), 1, "gather")[0]
             gq, gr, gt = gather[0:4], gather[4:13].reshape(3, 3, *shape), gather[13:16]
             for src, dst in ((pq, gq), (pr, gr), (pt, gt)):
-                np.take(np.broadcast_to(src, (*src.shape[:-1], frames)), par, axis=-2, out=dst)
+                np.take(np.broadcast_to(src, (*src.shape[:-1], frames)), par, axis=-2, out=dst, mode="clip")
             _qmul_into(gq, q_l, q, tmp[0])
             _matvec_into(gr, t_l, t, tmp[0])
             if ps is not None or s_l is not None:
@@ -379,18 +395,16 @@ def rigid_pose(
                 if ps is None:
                     s[...] = s_l
                 else:
-                    np.take(np.broadcast_to(ps, (ps.shape[0], frames)), par, axis=0, out=s)
+                    np.take(np.broadcast_to(ps, (ps.shape[0], frames)), par, axis=0, out=s, mode="clip")
                     t *= s
                     if s_l is not None:
                         s *= s_l
             t += gt
         _qmatrix_into(q, r, tmp)
         prev = (q, r, t, s)
-        if rp.bones[d] is None:
+        if bones_here is None:
             continue
-        idx, pos = rp.bones[d]
-        idx, pos = _runs(idx), _runs(pos)
-        whole = isinstance(pos, slice) and pos == slice(0, n)
+        idx, pos, whole = bones_here
         bq, br, bt = (q, r, t) if whole else (q[:, pos], r[:, :, pos], t[:, pos])
         bs = None if s is None else (s if whole else s[pos])
         sigma, t_ibm = rp.sigma[idx], rp.t_ibm[:, idx]
@@ -400,8 +414,7 @@ def rigid_pose(
             moved *= bs
         moved += bt
         if rp.q_ibm is None:
-            dq = bq
-            dr = br
+            dq, dr = bq, br
         else:
             dq = qmul(bq, rp.q_ibm[:, idx])
             dr = qmatrix(dq)
@@ -415,9 +428,11 @@ def rigid_pose(
                 lin *= bs
             re = np.abs(np.einsum("ikn...,kjn...->ijn...", br, e))
             residual[idx] = re.reshape(9, *re.shape[2:]).max(axis=0) / sigma
-        comp[:3, :3, idx] = lin
         comp[:3, 3, idx] = moved
-        q_out[:, idx] = dq
+        if lin is not r:
+            comp[:3, :3, idx] = lin
+        if dq is not q:
+            q_out[:, idx] = dq
         if scaled:
             s_out[idx] = ds
     return RigidPose(q_out, s_out, residual, comp)
