@@ -60,16 +60,24 @@ def evaluate_channels(channels: list[Channel], t: np.ndarray) -> list[tuple[list
     the group serve every channel in it. Values come component-major (C, W, T), W the width.
     """
     t = np.asarray(t, dtype=np.float64)
+    out = []
+    for members, values in channel_groups(channels):
+        first = channels[members[0]]
+        out.append(
+            (members, _evaluate_group(first.interpolation, first.path == "rotation", first.times, values, t))
+        )
+    return out
+
+
+def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]]:
+    """The groups :func:`evaluate_channels` evaluates together: [(indices into ``channels``, their
+    values stacked (C, K, W) or (C, K, 3, W))], channels of one group sharing an interpolation, a
+    path and their key times."""
     groups: dict[tuple, list[int]] = {}
     for i, ch in enumerate(channels):
         key = (ch.interpolation, ch.path, ch.values.shape[1:], ch.times.tobytes())
         groups.setdefault(key, []).append(i)
-    out = []
-    for (interp, path, _, _), members in groups.items():
-        times = channels[members[0]].times
-        values = np.stack([channels[i].values for i in members])  # (C, K, W) or (C, K, 3, W)
-        out.append((members, _evaluate_group(interp, path == "rotation", times, values, t)))
-    return out
+    return [(members, np.stack([channels[i].values for i in members])) for members in groups.values()]
 
 
 def _evaluate_group(interp: str, rotation: bool, times: np.ndarray, values: np.ndarray, t: np.ndarray):

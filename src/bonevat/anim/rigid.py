@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.curves import evaluate_channels
+from bonevat.anim.curves import _evaluate_group, _segments, channel_groups
 from bonevat.anim.transforms import compose_trs, matrix_to_quat
 from bonevat.model import Clip, Scene
 
@@ -235,7 +235,7 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
         return t, q, s
     count, n = len(times), len(rp.order)
     full = {}
-    for members, values in evaluate_channels(channels, times):
+    for members, values in channel_groups(channels):
         first = channels[members[0]]
         path = first.path
         if path not in full:
@@ -245,9 +245,15 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
                 arr[...] = 1.0 if rest is None else rest
             else:
                 arr = np.empty((len(rest), n, count))
-                arr[...] = rest
+                animated = len({rp.slot[c.node] for c in channels if c.path == path})
+                if animated < n:  # every node's component is overwritten below otherwise
+                    arr[...] = rest
             full[path] = arr
-        slots = np.array([rp.slot[channels[c].node] for c in members])
+        slots = _runs(np.array([rp.slot[channels[c].node] for c in members]))
+        if path == "rotation" and first.interpolation == "LINEAR" and len(first.times) > 1:
+            _slerp_into(full[path][:, slots], values, first.times, times)
+            continue
+        values = _evaluate_group(first.interpolation, path == "rotation", first.times, values, times)
         if path == "rotation":
             if first.interpolation == "STEP" or len(first.times) == 1:
                 values = normalize(np.moveaxis(values, 1, 0))  # slerp and cubic come normalised
@@ -263,6 +269,51 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
     if "scale" in full:
         s = None if np.all(full["scale"] == 1.0) else full["scale"]
     return t, q, s
+
+
+def _slerp_into(out: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.ndarray) -> None:
+    """out (4, C, T) = the LINEAR rotation channels ``values`` (C, K, 4) keyed at ``times`` at t (T,):
+    :func:`~bonevat.anim.curves.evaluate`'s slerp to float64 rounding, the arc of each key
+    interval taken once and the frames written in place."""
+    chans, count = values.shape[0], len(t)
+    k, u, _ = _segments(times, t)
+    v = np.moveaxis(values, -1, 0)  # (4, C, K)
+    q0, q1 = v[:, :, :-1], v[:, :, 1:]
+    d = ((q0[0] * q1[0] + q0[1] * q1[1]) + q0[2] * q1[2]) + q0[3] * q1[3]  # (C, K-1)
+    q1 = np.where(d < 0.0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    inv = 1.0 / np.where(near, 1.0, sin_theta)
+    a, b, g, h = _SCRATCH.arrays((chans, count), 4, "slerp")
+    np.take(theta, k, axis=1, out=g, mode="clip")
+    np.take(inv, k, axis=1, out=h, mode="clip")
+    np.multiply(g, 1.0 - u, out=a)
+    np.sin(a, out=a)
+    a *= h
+    np.multiply(g, u, out=b)
+    np.sin(b, out=b)
+    b *= h
+    if near.any():
+        near_k = np.take(near, k, axis=1)
+        np.copyto(a, np.broadcast_to(1.0 - u, a.shape), where=near_k)
+        np.copyto(b, np.broadcast_to(u, b.shape), where=near_k)
+    q1 = np.ascontiguousarray(q1)
+    for c in range(4):
+        o = out[c]
+        np.take(q0[c], k, axis=1, out=o, mode="clip")
+        o *= a
+        np.take(q1[c], k, axis=1, out=g, mode="clip")
+        g *= b
+        o += g
+    np.multiply(out[0], out[0], out=g)
+    for c in (1, 2, 3):
+        np.multiply(out[c], out[c], out=h)
+        g += h
+    np.sqrt(g, out=g)
+    g[g == 0.0] = 1.0
+    np.divide(1.0, g, out=g)
+    out *= g
 
 
 class _Scratch(threading.local):
