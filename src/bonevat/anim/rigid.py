@@ -337,6 +337,12 @@ class _Scratch(threading.local):
 _SCRATCH = _Scratch()
 
 
+def scratch(shape: tuple, count: int, tag: str) -> list[np.ndarray]:
+    """``count`` reused float64 arrays of ``shape`` under ``tag`` (this thread's; their contents are
+    whatever the last user left, and the next call with the same tag and shape hands them out again)."""
+    return _SCRATCH.arrays(shape, count, tag)
+
+
 def _qmul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     """out (4, ...) = a ⊗ b (see :func:`qmul`); tmp a scratch array of one component's shape."""
     ax, ay, az, aw = a

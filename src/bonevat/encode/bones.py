@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.anim.rigid import RigidPose, qmatrix, rigid_parts
+from bonevat.anim.rigid import RigidPose, qmatrix, rigid_parts, scratch
 from bonevat.anim.transforms import (
     cofactors3,
     continuous_sign_flips,
@@ -173,7 +173,8 @@ def encode_matrix(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, F
         texels = np.empty((frames, bones, 3, 4))
         view = texels.transpose(2, 3, 1, 0)  # (3, 4, B, F)
         view[:, :3] = pose.comp[:3, :3]
-        view[:, 3] = _moved_bf(pose.comp, pivots)
+        tmp = scratch((bones, frames), 1, "texel-tmp")[0]
+        view[:, 3] = _moved_bf(pose.comp, pivots, scratch((3, bones, frames), 1, "moved")[0], tmp)
         exact = np.zeros((frames, bones))
         return texels, FitReport(exact, np.zeros((frames, bones), dtype=bool))
     texels = deltas[..., :3, :].copy()
@@ -236,52 +237,83 @@ def encode_dqs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
 # no polar decomposition; arrays (C, B, F), bones by frames.
 
 
-def _moved_bf(c: np.ndarray, pivots: np.ndarray) -> np.ndarray:
-    """:func:`_moved` of component-major deltas c (4, 4, B, F) → (3, B, F)."""
+def _moved_bf(c: np.ndarray, pivots: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """:func:`_moved` of component-major deltas c (4, 4, B, F) into out (3, B, F), summed in its
+    order; tmp a (B, F) scratch array."""
     p = pivots.T[:, :, None]  # (3, B, 1)
-    return ((c[:3, 0] * p[0] + c[:3, 1] * p[1]) + c[:3, 2] * p[2]) + c[:3, 3] - p
+    for i in range(3):
+        o = out[i]
+        np.multiply(c[i, 0], p[0], out=o)
+        for j in (1, 2):
+            np.multiply(c[i, j], p[j], out=tmp)
+            o += tmp
+        o += c[i, 3]
+        o -= p[i]
+    return out
 
 
-def _continuous_bf(q: np.ndarray) -> np.ndarray:
-    """Quaternions q (4, B, F) made w ≥ 0 (as :func:`~bonevat.anim.transforms.rotation_to_quat`
-    gives them) and then sign-continuous along frames (:func:`continuous_sign_flips`) → (B, F) ±1."""
+def _continuous_bf(q: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """out (4, B, F) = quaternions q (4, B, F) made w ≥ 0 (as
+    :func:`~bonevat.anim.transforms.rotation_to_quat` gives them) and then sign-continuous along
+    frames (:func:`continuous_sign_flips`); tmp a (B, F) scratch array."""
     sign = np.where(q[3] < 0.0, -1.0, 1.0)
     if q.shape[2] > 1:
         a, b = q[:, :, 1:], q[:, :, :-1]
-        dots = ((a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]) + a[3] * b[3]
+        dots = tmp[:, 1:]
+        np.multiply(a[0], b[0], out=dots)
+        for c in (1, 2, 3):
+            dots += a[c] * b[c]
         dots *= sign[:, 1:]
         dots *= sign[:, :-1]
-        flips = np.cumsum(dots < 0.0, axis=1) % 2 == 1
-        sign[:, 1:] = np.where(flips, -sign[:, 1:], sign[:, 1:])
-    return sign
+        flips = np.cumsum(dots < 0.0, axis=1, dtype=np.int32) & 1
+        sign[:, 1:] *= 1.0 - 2.0 * flips
+    np.multiply(q, sign, out=out)
+    return out
+
+
+def _texels_bf(parts: np.ndarray) -> np.ndarray:
+    """Components (8, B, F) → texels (F, B, 2, 4), one transposing copy."""
+    _, bones, frames = parts.shape
+    texels = np.empty((frames, bones, 2, 4))
+    texels.reshape(frames, bones, 8)[...] = parts.transpose(2, 1, 0)
+    return texels
 
 
 def _lbs_rigid(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
     c = pose.comp
     bones, frames = c.shape[2:]
-    texels = np.empty((frames, bones, 2, 4))
-    view = texels.transpose(2, 3, 1, 0)  # (2, 4, B, F)
-    view[0, :3] = _moved_bf(c, pivots)
-    view[0, 3] = pose.s
-    np.multiply(pose.q, _continuous_bf(pose.q), out=view[1])
+    parts = scratch((8, bones, frames), 1, "texels")[0]
+    tmp = scratch((bones, frames), 1, "texel-tmp")[0]
+    _moved_bf(c, pivots, parts[:3], tmp)
+    parts[3] = pose.s
+    _continuous_bf(pose.q, parts[4:], tmp)
     residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
-    return texels, FitReport(residual, np.zeros((frames, bones), dtype=bool))
+    return _texels_bf(parts), FitReport(residual, np.zeros((frames, bones), dtype=bool))
 
 
 def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:
     c = pose.comp
     bones, frames = c.shape[2:]
-    texels = np.empty((frames, bones, 2, 4))
-    view = texels.transpose(2, 3, 1, 0)  # (2, 4, B, F)
-    real = view[0]
-    np.multiply(pose.q, _continuous_bf(pose.q), out=real)
+    parts = scratch((8, bones, frames), 1, "texels")[0]
+    tmp = scratch((bones, frames), 1, "texel-tmp")[0]
+    real = _continuous_bf(pose.q, parts[:4], tmp)
     x, y, z, w = real
     tx, ty, tz = c[:3, 3]
-    dual = view[1]
-    dual[0] = 0.5 * (tx * w + ty * z - tz * y)
-    dual[1] = 0.5 * (-tx * z + ty * w + tz * x)
-    dual[2] = 0.5 * (tx * y - ty * x + tz * w)
-    dual[3] = 0.5 * (-tx * x - ty * y - tz * z)
+    # ½ (t, 0) ⊗ real, each sum in the order of _dual_components
+    for o, terms in (
+        (parts[4], ((tx, w, 1), (ty, z, 1), (tz, y, -1))),
+        (parts[5], ((tx, z, -1), (ty, w, 1), (tz, x, 1))),
+        (parts[6], ((tx, y, 1), (ty, x, -1), (tz, w, 1))),
+        (parts[7], ((tx, x, -1), (ty, y, -1), (tz, z, -1))),
+    ):
+        (p, q, sign), *rest = terms
+        np.multiply(p, q, out=o)
+        if sign < 0:
+            np.negative(o, out=o)
+        for p, q, sign in rest:
+            np.multiply(p, q, out=tmp)
+            (np.add if sign > 0 else np.subtract)(o, tmp, out=o)
+        o *= 0.5
     if pose.residual is None and np.all(pose.s == 1.0):
         residual = np.zeros((frames, bones))  # A is R itself
     else:
@@ -291,7 +323,7 @@ def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:
         if pose.residual is not None:
             np.maximum(residual, pose.residual, out=residual)
         residual = residual.T.copy()
-    return texels, FitReport(residual, np.zeros((frames, bones), dtype=bool))
+    return _texels_bf(parts), FitReport(residual, np.zeros((frames, bones), dtype=bool))
 
 
 def encode_vertex(
