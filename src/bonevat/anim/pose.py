@@ -196,11 +196,11 @@ _PLANS: dict[int, tuple] = {}
 def pose_plan(scene: Scene, nodes) -> PosePlan:
     """The :class:`PosePlan` of ``nodes`` in ``scene``, made once per scene and node list (a scene
     is not changed once read)."""
-    key = tuple(int(n) for n in nodes)
+    key = np.asarray(nodes, dtype=np.int64).tobytes()
     hit = _PLANS.get(id(scene))
     if hit is not None and hit[0]() is scene and hit[1] == key:
         return hit[2]
-    plan = PosePlan(scene, list(key))
+    plan = PosePlan(scene, [int(n) for n in nodes])
     if len(_PLANS) > 16:
         _PLANS.clear()
     _PLANS[id(scene)] = (weakref.ref(scene), key, plan)

@@ -119,7 +119,7 @@ class RigidPlan:
     rest_s: np.ndarray | None  # (N, 1) rest uniform scales, None when all are 1
     slot: dict  # node index → position in ``order``
     bones: list  # per level: (skeleton bone indices, positions in the level, whether all in order) or None
-    parents: list  # per level, the positions of its nodes' parents in the level above
+    links: list  # per level below the first: how its nodes' parents are found (see _link)
     q_ibm: np.ndarray | None  # (4, B, 1) q(P) of each inverse bind, None when every P is I
     sigma: np.ndarray  # (B, 1) mean singular value of each inverse bind's linear part
     t_ibm: np.ndarray  # (3, B, 1) each inverse bind's translation
@@ -132,6 +132,28 @@ def _runs(index: np.ndarray):
     if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
         return slice(int(index[0]), int(index[0]) + len(index))
     return index
+
+
+def _link(parents: np.ndarray, above: int):
+    """How a level's nodes find their parents among the ``above`` nodes of the level above: None
+    when node i's parent is node i, m when each parent has m children in a row (in order), else
+    the parents' positions to gather."""
+    if above == 0:
+        return None
+    if len(parents) % above == 0:
+        m = len(parents) // above
+        if np.array_equal(parents, np.repeat(np.arange(above), m)):
+            return None if m == 1 else m
+    return parents
+
+
+def _split(x: np.ndarray, m: int) -> np.ndarray:
+    """A view of x (..., n, T) as (..., n / m, m, T), never a copy (the caller writes through it)."""
+    if x.shape[-2] == 1 and m > 1:  # a rest value shared by all: broadcast
+        return x[..., None, :]
+    v = x.view()
+    v.shape = (*x.shape[:-2], x.shape[-2] // m, m, x.shape[-1])
+    return v
 
 
 def rigid_plan(scene: Scene, plan, bone_nodes, inverse_binds: np.ndarray) -> RigidPlan | None:
@@ -201,7 +223,10 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         rest_s=None if unit else s[:, :1].copy(),
         slot=slot,
         bones=bones,
-        parents=[np.asarray(p, dtype=np.intp) for p in plan.parents],
+        links=[
+            _link(np.asarray(p, dtype=np.intp), len(above))
+            for p, above in zip(plan.parents, [[], *plan.levels[:-1]], strict=True)
+        ],
         q_ibm=None if identity else q_p.T[:, :, None].copy(),
         sigma=sigma[:, None],
         t_ibm=ibm[:, :3, 3].T[:, :, None].copy(),
@@ -343,59 +368,52 @@ def scratch(shape: tuple, count: int, tag: str) -> list[np.ndarray]:
     return _SCRATCH.arrays(shape, count, tag)
 
 
-def _qmul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """out (4, ...) = a ⊗ b (see :func:`qmul`); tmp a scratch array of one component's shape."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    for o, terms in (
-        (out[0], ((aw, bx, 1), (ax, bw, 1), (ay, bz, 1), (az, by, -1))),
-        (out[1], ((aw, by, 1), (ax, bz, -1), (ay, bw, 1), (az, bx, 1))),
-        (out[2], ((aw, bz, 1), (ax, by, 1), (ay, bx, -1), (az, bw, 1))),
-        (out[3], ((aw, bw, 1), (ax, bx, -1), (ay, by, -1), (az, bz, -1))),
+def _qmul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray, prod: np.ndarray) -> np.ndarray:
+    """out (4, ...) = a ⊗ b (see :func:`qmul`); prod a (4, 4, ...) scratch array for the products."""
+    np.multiply(a[:, None], b[None, :], out=prod)  # prod[i, j] = a_i b_j
+    for o, (first, *rest) in zip(
+        out,
+        (
+            ((3, 0), (0, 3, 1), (1, 2, 1), (2, 1, -1)),
+            ((3, 1), (0, 2, -1), (1, 3, 1), (2, 0, 1)),
+            ((3, 2), (0, 1, 1), (1, 0, -1), (2, 3, 1)),
+            ((3, 3), (0, 0, -1), (1, 1, -1), (2, 2, -1)),
+        ),
+        strict=True,
     ):
-        (p, q, _), *rest = terms
-        np.multiply(p, q, out=o)
-        for p, q, sign in rest:
-            np.multiply(p, q, out=tmp)
-            (np.add if sign > 0 else np.subtract)(o, tmp, out=o)
+        i, j, sign = rest[0]
+        (np.add if sign > 0 else np.subtract)(prod[first], prod[i, j], out=o)
+        for i, j, sign in rest[1:]:
+            (np.add if sign > 0 else np.subtract)(o, prod[i, j], out=o)
     return out
 
 
-def _qmatrix_into(q: np.ndarray, out: np.ndarray, tmp: list[np.ndarray]) -> np.ndarray:
-    """out (3, 3, ...) = R(q) of unit quaternions q (4, ...); tmp 12 scratch arrays."""
-    x, y, z, w = q
-    x2, y2, z2, xx, yy, zz, xy, xz, yz, wx, wy, wz = tmp[:12]
-    np.add(x, x, out=x2)
-    np.add(y, y, out=y2)
-    np.add(z, z, out=z2)
-    for o, a, b in ((xx, x, x2), (yy, y, y2), (zz, z, z2), (xy, x, y2), (xz, x, z2), (yz, y, z2)):
-        np.multiply(a, b, out=o)
-    for o, b in ((wx, x2), (wy, y2), (wz, z2)):
-        np.multiply(w, b, out=o)
-    for (i, j), (a, b) in (((0, 0), (yy, zz)), ((1, 1), (xx, zz)), ((2, 2), (xx, yy))):
-        np.add(a, b, out=out[i, j])
-        np.subtract(1.0, out[i, j], out=out[i, j])
+def _qmatrix_into(q: np.ndarray, out: np.ndarray, twice: np.ndarray, prod: np.ndarray) -> np.ndarray:
+    """out (3, 3, ...) = R(q) of unit quaternions q (4, ...); twice (3, ...) and prod (4, 3, ...)
+    scratch arrays."""
+    np.add(q[:3], q[:3], out=twice)
+    np.multiply(q[:, None], twice[None], out=prod)  # prod[i, j] = 2 q_i q_j
+    for i, (a, b) in enumerate(((1, 2), (0, 2), (0, 1))):  # 1 − 2 (a² + b²)
+        np.add(prod[a, a], prod[b, b], out=out[i, i])
+        np.subtract(1.0, out[i, i], out=out[i, i])
     for (i, j), (a, b, op) in (
-        ((0, 1), (xy, wz, np.subtract)),
-        ((0, 2), (xz, wy, np.add)),
-        ((1, 0), (xy, wz, np.add)),
-        ((1, 2), (yz, wx, np.subtract)),
-        ((2, 0), (xz, wy, np.subtract)),
-        ((2, 1), (yz, wx, np.add)),
+        ((0, 1), ((0, 1), (3, 2), np.subtract)),
+        ((0, 2), ((0, 2), (3, 1), np.add)),
+        ((1, 0), ((0, 1), (3, 2), np.add)),
+        ((1, 2), ((1, 2), (3, 0), np.subtract)),
+        ((2, 0), ((0, 2), (3, 1), np.subtract)),
+        ((2, 1), ((1, 2), (3, 0), np.add)),
     ):
-        op(a, b, out=out[i, j])
+        op(prod[a], prod[b], out=out[i, j])
     return out
 
 
-def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """out (3, ...) = m v for matrices m (3, 3, ...) and vectors v (3, ...)."""
-    for i in range(3):
-        o = out[i]
-        np.multiply(m[i, 0], v[0], out=o)
-        np.multiply(m[i, 1], v[1], out=tmp)
-        o += tmp
-        np.multiply(m[i, 2], v[2], out=tmp)
-        o += tmp
+def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, prod: np.ndarray) -> np.ndarray:
+    """out (3, ...) = m v for matrices m (3, 3, ...) and vectors v (3, ...); prod a (3, 3, ...)
+    scratch array."""
+    np.multiply(m, v[None], out=prod)
+    np.add(prod[:, 0], prod[:, 1], out=out)
+    out += prod[:, 2]
     return out
 
 
@@ -422,7 +440,8 @@ def rigid_pose(
             frames = max(frames, prev[0].shape[-1])
         shape = (n, frames)
         store = _SCRATCH.arrays((17, *shape), 2, "level")[d % 2]  # ping-pong with the level above
-        tmp = _SCRATCH.arrays(shape, 14, "tmp")
+        work = _SCRATCH.arrays((19, *shape), 1, "work")[0]
+        prod, twice = work[:16].reshape(4, 4, *shape), work[16:19]
         q, r, t, s = store[0:4], store[4:13].reshape(3, 3, *shape), store[13:16], None
         bones_here = rp.bones[d]
         if bones_here is not None and bones_here[2] and frames == count and isinstance(bones_here[0], slice):
@@ -440,24 +459,39 @@ def rigid_pose(
                 s[...] = s_l
         else:
             pq, pr, pt, ps = prev
-            par = rp.parents[d]
-            gather = _SCRATCH.arrays((16, *shape), 1, "gather")[0]
-            gq, gr, gt = gather[0:4], gather[4:13].reshape(3, 3, *shape), gather[13:16]
-            for src, dst in ((pq, gq), (pr, gr), (pt, gt)):
-                np.take(np.broadcast_to(src, (*src.shape[:-1], frames)), par, axis=-2, out=dst, mode="clip")
-            _qmul_into(gq, q_l, q, tmp[0])
-            _matvec_into(gr, t_l, t, tmp[0])
-            if ps is not None or s_l is not None:
+            link = rp.links[d]
+            if link is None:  # each node below the one at its position in the level above
+                gq, gr, gt, gs = pq, pr, pt, ps
+                vq, vt, vprod, lq_, lt_, ls_ = q, t, prod, q_l, t_l, s_l
+            elif isinstance(link, int):  # each node of the level above has ``link`` in a row
+                gq, gr, gt = pq[..., None, :], pr[..., None, :], pt[..., None, :]
+                gs = None if ps is None else ps[..., None, :]
+                vq, vt, vprod = _split(q, link), _split(t, link), _split(prod, link)
+                lq_, lt_ = _split(q_l, link), _split(t_l, link)
+                ls_ = None if s_l is None else _split(s_l, link)
+            else:
+                gather = _SCRATCH.arrays((16, *shape), 1, "gather")[0]
+                gq, gr, gt = gather[0:4], gather[4:13].reshape(3, 3, *shape), gather[13:16]
+                for src, dst in ((pq, gq), (pr, gr), (pt, gt)):
+                    if src.shape[-1] != frames:
+                        src = np.broadcast_to(src, (*src.shape[:-1], frames))
+                    np.take(src, link, axis=-2, out=dst, mode="clip")
+                gs = None if ps is None else np.take(np.broadcast_to(ps, (len(ps), frames)), link, axis=0)
+                vq, vt, vprod, lq_, lt_, ls_ = q, t, prod, q_l, t_l, s_l
+            _qmul_into(gq, lq_, vq, vprod)
+            _matvec_into(gr, lt_, vt, vprod[:3, :3])
+            if gs is not None or ls_ is not None:
                 s = store[16]
-                if ps is None:
-                    s[...] = s_l
+                vs = s if link is None or not isinstance(link, int) else _split(s, link)
+                if gs is None:
+                    vs[...] = ls_
                 else:
-                    np.take(np.broadcast_to(ps, (ps.shape[0], frames)), par, axis=0, out=s, mode="clip")
-                    t *= s
-                    if s_l is not None:
-                        s *= s_l
-            t += gt
-        _qmatrix_into(q, r, tmp)
+                    vs[...] = gs
+                    vt *= vs
+                    if ls_ is not None:
+                        vs *= ls_
+            vt += gt
+        _qmatrix_into(q, r, twice, prod[:, :3])
         prev = (q, r, t, s)
         if bones_here is None:
             continue
@@ -466,7 +500,7 @@ def rigid_pose(
         bs = None if s is None else (s if whole else s[pos])
         sigma, t_ibm = rp.sigma[idx], rp.t_ibm[:, idx]
         k = bq.shape[1]
-        moved = _matvec_into(br, t_ibm, _SCRATCH.arrays((3, *shape), 1, "moved")[0][:, :k], tmp[13][:k])
+        moved = _matvec_into(br, t_ibm, twice[:, :k], prod[:3, :3, :k])
         if bs is not None:
             moved *= bs
         moved += bt
