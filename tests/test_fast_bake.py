@@ -16,7 +16,8 @@ import pytest
 from rigs import axis_angle, strip_mesh
 
 from bonevat.anim.curves import evaluate, evaluate_channels
-from bonevat.anim.pose import world_matrices
+from bonevat.anim.pose import pose_plan, world_matrices
+from bonevat.anim.rigid import rigid_parts
 from bonevat.anim.transforms import (
     compose_trs,
     continuous_sign_flips,
@@ -39,6 +40,12 @@ ASSETS = __import__("pathlib").Path(__file__).resolve().parent / "assets"
 #: matrix by Newton's iteration and by the SVD agree to a few ulps times its condition number
 #: (≤ 4 here): 256 ulps of 1 covers both with room, and is 10⁹ times finer than float16's step.
 TOL = 256 * float(np.finfo(np.float64).eps)
+# The rigid path (bonevat.anim.rigid) composes unit quaternions down the hierarchy instead: each
+# component of a product a ⊗ b is a sum of four products whose magnitudes sum to at most |a||b| = 1,
+# so a level adds at most 4 ulps of 1 to the rotation's error, and R(q) at most quadruples that and
+# adds 3: 16·D + 32 ulps at depth D (slerp's few ulps included), against the reference's 6·D for its
+# D matrix products. Together within TOL up to depth 10, which every rig below keeps to.
+RIGID_DEPTH = 10
 
 
 def _close(new, ref, what):
@@ -224,7 +231,7 @@ def test_encoders_equal_the_svd_reference(awkward, mode):
     assert all(kinds.values()), f"the rig no longer reaches every branch: {kinds}"
 
 
-@pytest.mark.parametrize("asset", ["CesiumMan.glb", "RobotExpressive.glb"])
+@pytest.mark.parametrize("asset", ["CesiumMan.glb", "RobotExpressive.glb", "RiggedSimple.glb"])
 def test_an_asset_bakes_the_same_texels(asset):
     scene = read_gltf(ASSETS / asset)
     character = build_character(scene)
@@ -268,3 +275,110 @@ def test_affine_product_is_the_matrix_product(rows):
     if len(got) == 3:
         full[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
     _close(full, want, f"{rows} product")
+
+
+# --------------------------------------------------------------------------------------------
+# Rigs without shear: posed as quaternions, translations and scales (bonevat.anim.rigid)
+
+
+def _rigid_rig(factory, rest_rotation: bool):
+    """Uniform scales only, every branch of the rigid path: an unanimated, scaled, rotated armature
+    above the joints (a level that does not move); a level of one child per parent, one of two
+    children each, one that must gather (a parent with one child beside a parent with none);
+    joints listed out of hierarchy order; uniform scale animated; LINEAR (with an interval of no
+    arc and keys in opposite hemispheres), STEP and CUBICSPLINE rotations, a single-key channel,
+    STEP translation. With ``rest_rotation`` the bind pose is rotated, so the float32 inverse binds
+    are σ·P only to float32's rounding (the path that measures their departure); without, they
+    are a scale and a translation exactly."""
+    b = GltfBuilder()
+
+    def rot(axis, angle):
+        return axis_angle(axis, angle) if rest_rotation else np.array([0.0, 0.0, 0.0, 1.0])
+
+    x, y, z = [1, 0, 0], [0, 1, 0], [0, 0, 1]
+    root = b.node("armature", translation=[0.1, 0, 0], rotation=rot(x, 0.4), scale=[2.0, 2.0, 2.0])
+    world = {root: compose_trs(np.array([0.1, 0, 0]), rot(x, 0.4), np.full(3, 2.0))}
+
+    def joint(name, parent, t, r=None, sc=1.0):
+        r = np.array([0, 0, 0, 1.0]) if r is None else r
+        i = b.node(name, parent, translation=t, rotation=r, scale=[sc, sc, sc])
+        world[i] = world[parent] @ compose_trs(np.array(t, float), np.array(r, float), np.full(3, sc))
+        return i
+
+    j0 = joint("hips", root, [0, 1, 0], rot(z, 0.2))
+    j1 = joint("spine", j0, [0, 0.5, 0], rot(y, 0.3), 1.5)
+    j2 = joint("arm_l", j1, [0.4, 0.2, 0], rot(z, -0.5))
+    j3 = joint("arm_r", j1, [-0.4, 0.2, 0], rot(z, 0.5))
+    j4 = joint("hand_l", j2, [0.5, 0, 0])
+    j5 = joint("hand_r", j3, [-0.5, 0, 0], rot(x, 0.1), 0.8)
+    j6 = joint("finger", j4, [0.1, 0, 0])  # hand_r has no child: this level gathers
+    joints = [j3, j0, j5, j1, j6, j2, j4]  # not the hierarchy's order
+    n = len(joints)
+    jw = np.zeros((n, 4), int)
+    jw[:, 0] = np.arange(n)
+    w = np.zeros((n, 4))
+    w[:, 0] = 1.0
+    b.node("strip", mesh=b.mesh("strip", [strip_mesh(b, jw, w)]), skin=0)
+    b.skin(joints, np.linalg.inv(np.array([world[j] for j in joints])))
+
+    t3, t4 = np.array([0.0, 0.5, 1.0]), np.array([0.0, 0.3, 0.6, 1.0])
+    q_flip = np.stack([axis_angle(x, 0.2), -axis_angle(x, 1.1), axis_angle(x, 0.4), axis_angle(x, 2.9)])
+    cubic = np.stack([axis_angle(z, a) for a in (0.0, 0.8, -0.5)])
+    tangents = np.stack([cubic, cubic, cubic], axis=1) * np.array([0.3, 1.0, -0.2])[None, :, None]
+    b.animation(
+        "wave",
+        [
+            (j0, "translation", "LINEAR", t3, [[0, 1, 0], [0.3, 1.1, 0], [0, 0.9, -0.2]]),
+            (j0, "rotation", "LINEAR", t3, axis_angle(z, [0.2, 0.6, 0.1])),
+            (j1, "scale", "LINEAR", t3, [[1.5] * 3, [1.9] * 3, [1.2] * 3]),
+            (j1, "rotation", "LINEAR", t4, q_flip),
+            (j2, "rotation", "STEP", t4, np.stack([axis_angle(z, a) for a in (-0.5, 0.1, 0.7, -0.2)])),
+            (j3, "rotation", "CUBICSPLINE", t3, tangents.reshape(-1, 4)),
+            (j4, "rotation", "LINEAR", t3, np.repeat(axis_angle(y, 0.7)[None], 3, 0)),  # no arc
+            (j5, "translation", "STEP", t4, [[-0.5, 0, 0], [-0.6, 0, 0], [-0.5, 0.1, 0], [-0.5, 0, 0]]),
+            (j6, "rotation", "LINEAR", np.array([0.4]), axis_angle(x, [0.9])),  # a single key
+        ],
+    )
+    b.animation("rest", [(j5, "scale", "LINEAR", t3, [[0.8] * 3, [0.8] * 3, [0.8] * 3])])
+    b.animation("stretch", [(j2, "scale", "LINEAR", t3, [[1, 1, 1], [1, 1.4, 1], [1, 1, 1]])])  # not uniform
+    scene = _read(factory, b, f"rigid-{rest_rotation}")
+    return scene, build_character(scene)
+
+
+@pytest.mark.parametrize("rest_rotation", [False, True])
+def test_a_rig_without_shear_is_posed_rigidly_and_bakes_the_same_texels(tmp_path_factory, rest_rotation):
+    scene, character = _rigid_rig(tmp_path_factory, rest_rotation)
+    pivots = character.skeleton.pivots
+    depth = len(pose_plan(scene, character.skeleton.nodes).levels) - 1
+    assert depth <= RIGID_DEPTH
+    for clip in scene.clips:
+        t = _times(clip)
+        deltas = sample_deltas(character, clip, t)
+        rigid = rigid_parts(deltas) is not None
+        assert rigid == (clip.name != "stretch"), f"{clip.name}: the rigid path {'not ' * rigid}taken"
+        reference = ref_deltas(character, clip, t)
+        _close(deltas, reference, f"deltas of {clip.name}")
+        for mode, encode in ENCODERS.items():
+            texels, fit = encode(deltas, pivots)
+            want, want_fit = REFERENCE[mode](reference, pivots)
+            _close(texels, want, f"{mode} texels of {clip.name}")
+            _close(fit.residual, want_fit.residual, f"{mode} fit of {clip.name}")
+            np.testing.assert_array_equal(fit.mirrored, want_fit.mirrored)
+    # the float32 inverse binds of a rotated bind pose depart from σ·P by float32's rounding, which
+    # the fit reports (and which stays below any tolerance of the bake)
+    wave = scene.clips[0]
+    _, fit = ENCODERS["lbs"](sample_deltas(character, wave, _times(wave)), pivots)
+    assert (fit.residual.max() > 1e-12) == rest_rotation
+
+
+def test_sampled_rigid_deltas_are_read_only_and_their_parts_go_with_them_alone(awkward, tmp_path_factory):
+    scene, character = _rigid_rig(tmp_path_factory, True)
+    clip = scene.clips[0]
+    deltas = sample_deltas(character, clip, _times(clip))
+    with pytest.raises(ValueError):
+        deltas[0, 0, 0, 0] = 1.0
+    assert rigid_parts(deltas.copy()) is None and rigid_parts(deltas[1:]) is None
+    # the awkward rig (non-uniform scale, a mirrored bone, an affine-to-a-tolerance armature) never
+    # takes the rigid path
+    scene, character = awkward
+    assert all(rigid_parts(sample_deltas(character, c, _times(c))) is None for c in scene.clips)

@@ -276,7 +276,12 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
             full[path] = arr
         slots = _runs(np.array([rp.slot[channels[c].node] for c in members]))
         if path == "rotation" and first.interpolation == "LINEAR" and len(first.times) > 1:
-            _slerp_into(full[path][:, slots], values, first.times, times)
+            if isinstance(slots, slice):
+                _slerp_into(full[path][:, slots], values, first.times, times)
+            else:  # a fancy index would write into a copy
+                out = np.empty((4, len(members), count))
+                _slerp_into(out, values, first.times, times)
+                full[path][:, slots] = out
             continue
         values = _evaluate_group(first.interpolation, path == "rotation", first.times, values, times)
         if path == "rotation":
