@@ -5,26 +5,29 @@ Run from the repository root::
     python bench/bench_stages.py                              # prints the Markdown section
     python bench/bench_stages.py --write docs/benchmarks.md   # ... and replaces it there
     python bench/bench_stages.py --quick                      # a smoke run (small library, 1 round)
+    python bench/bench_stages.py --against 01e4191 --against 321655e   # several commits before
 
 Each input (the synthetic library of bench_bake.py, built once into a temporary folder, and the
-sample assets) is measured in child processes that import either the baseline commit's ``src/``
-(``--against``, default the commit before the bake was sped up) or the working tree's, alternating
-round by round (bench/_baseline.py). A child reads the file with ``read_gltf``, builds the
+sample assets) is measured in child processes that import either a baseline commit's ``src/``
+(``--against``, repeatable, default the commit before the bake was sped up) or the working tree's,
+alternating round by round (bench/_baseline.py). A child reads the file with ``read_gltf``, builds the
 character, and then for every clip at 30 fps samples the deltas (``sample_deltas``) and runs each
 mode's encoder (``ENCODERS``) on them, timing each stage with ``time.perf_counter``; pygltflib is
-imported before the read is timed. The tables give the medians over rounds and their ratio.
+imported before the read is timed, and each stage's process CPU time is kept beside its wall
+time. The tables give the medians over rounds and their ratios.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from _baseline import DEFAULT_BASELINE, interleaved, medians, sources
+from _baseline import DEFAULT_BASELINE, checkout, interleaved, medians, resolve
 from _harness import machine_info, markdown_table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,22 +46,27 @@ def worker(path: str, fps: float) -> dict:
     from bonevat.rig import build_character
     from bonevat.sample import frame_grid, sample_deltas
 
-    t0 = time.perf_counter()
+    clock = time.perf_counter
+    cpu = time.process_time
+    t0 = clock()
     scene = read_gltf(path)
-    out = {"read_s": time.perf_counter() - t0}
+    out = {"read_s": clock() - t0}
     character = build_character(scene)
     pivots = character.skeleton.pivots
-    spent = dict.fromkeys(["sample_s", *(f"{m}_s" for m in MODES)], 0.0)
+    stages = ["sample", *MODES]
+    spent = dict.fromkeys([*(f"{m}_s" for m in stages), *(f"{m}_cpu_s" for m in stages)], 0.0)
     bone_frames = 0
     for clip in scene.clips:
         times = frame_grid(clip, fps).times
-        t0 = time.perf_counter()
+        t0, c0 = clock(), cpu()
         deltas = sample_deltas(character, clip, times)
-        spent["sample_s"] += time.perf_counter() - t0
+        spent["sample_s"] += clock() - t0
+        spent["sample_cpu_s"] += cpu() - c0
         for m in MODES:
-            t0 = time.perf_counter()
+            t0, c0 = clock(), cpu()
             ENCODERS[m](deltas, pivots)
-            spent[f"{m}_s"] += time.perf_counter() - t0
+            spent[f"{m}_s"] += clock() - t0
+            spent[f"{m}_cpu_s"] += cpu() - c0
         bone_frames += deltas.shape[0] * deltas.shape[1]
     out.update(spent)
     out["bone_frames"] = bone_frames
@@ -73,34 +81,53 @@ def _s(x: float) -> str:
     return f"{x:.3f}" if x < 10 else f"{x:.2f}"
 
 
-def tables(results: dict[str, dict[str, list[dict]]], before: str) -> list[str]:
-    """Markdown: per input the read time, and per stage the seconds and bone-frames per second."""
-    head = ["input", "stage", f"{before} s", "now s", "speed-up"]
-    head += [f"{before} bone-frames/s", "now bone-frames/s"]
+def tables(results: dict[str, dict[str, list[dict]]], befores: list[str]) -> list[str]:
+    """Markdown: per input the read time, and per stage the seconds of every source, the speed-up
+    over each commit before, and bone-frames per second (wall time, and the working tree's from
+    its process CPU time too, which other work on a shared machine does not inflate)."""
+    head = ["input", "stage", *(f"{b} s" for b in befores), "now s"]
+    head += [f"speed-up over {b.split()[-1].strip('()')}" for b in befores]
+    head += [*(f"{b} bone-frames/s" for b in befores), "now bone-frames/s", "now bone-frames/s (CPU)"]
     rows = []
 
-    def row(name: str, label: str, b: float, n: float, bf: float | None) -> list[str]:
-        rates = [_rate(bf, b), _rate(bf, n)] if bf else ["", ""]
-        return [name, label, _s(b), _s(n), f"{b / n:.1f}×", *rates]
+    def row(name: str, label: str, before: list[float], now: float, cpu: float, bf: float | None):
+        cells = [name, label, *(_s(b) for b in before), _s(now), *(f"{b / now:.1f}×" for b in before)]
+        if bf:
+            cells += [*(_rate(bf, b) for b in before), _rate(bf, now), _rate(bf, cpu)]
+        else:
+            cells += [""] * (len(before) + 2)
+        return cells
 
     for name, runs in results.items():
-        b, n = medians(runs[before]), medians(runs["now"])
+        b = [medians(runs[label]) for label in befores]
+        n = medians(runs["now"])
         bf = n["bone_frames"]
-        rows.append(row(name, "read_gltf", b["read_s"], n["read_s"], None))
-        rows.append(row("", "sample_deltas", b["sample_s"], n["sample_s"], bf))
-        for m in MODES:
-            rows.append(row("", f"encode_{m}", b[f"{m}_s"], n[f"{m}_s"], bf))
-        for m in MODES:
-            bs, ns = b["sample_s"] + b[f"{m}_s"], n["sample_s"] + n[f"{m}_s"]
-            rows.append(row("", f"sample + encode_{m}", bs, ns, bf))
-    return [markdown_table(head, rows, right={2, 3, 4, 5, 6})]
+        rows.append(row(name, "read_gltf", [x["read_s"] for x in b], n["read_s"], n["read_s"], None))
+        stages = [("sample_deltas", ["sample"])]
+        stages += [(f"encode_{m}", [m]) for m in MODES]
+        stages += [(f"sample + encode_{m}", ["sample", m]) for m in MODES]
+        for label, keys in stages:
+            rows.append(
+                row(
+                    "",
+                    label,
+                    [sum(x[f"{k}_s"] for k in keys) for x in b],
+                    sum(n[f"{k}_s"] for k in keys),
+                    sum(n.get(f"{k}_cpu_s", n[f"{k}_s"]) for k in keys),
+                    bf,
+                )
+            )
+    right = set(range(2, len(head)))
+    return [markdown_table(head, rows, right=right)]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--worker", nargs=2, metavar=("PATH", "FPS"), help=argparse.SUPPRESS)
     ap.add_argument(
-        "--against", default=DEFAULT_BASELINE, help=f"baseline commit (default {DEFAULT_BASELINE})"
+        "--against",
+        action="append",
+        help=f"a baseline commit; repeat for several (default {DEFAULT_BASELINE})",
     )
     ap.add_argument("--rounds", type=int, default=None, help="rounds per input and source (default 3)")
     ap.add_argument("--quick", action="store_true", help="a small library, the assets, 1 round")
@@ -114,8 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     from bench_bake import FULL, QUICK, LibrarySpec, library_glb
 
     spec = LibrarySpec(**(QUICK if args.quick else FULL))
-    srcs = sources(args.against)
-    before = next(k for k in srcs if k != "now")
+    srcs = {f"before ({resolve(rev)[:7]})": checkout(rev) for rev in args.against or [DEFAULT_BASELINE]}
+    befores = list(srcs)
+    srcs["now"] = REPO / "src"
+    load = [os.getloadavg()[0]]
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     script = Path(__file__).resolve()
     results: dict[str, dict[str, list[dict]]] = {}
@@ -129,17 +158,20 @@ def main(argv: list[str] | None = None) -> int:
         for name, path in inputs:
             log(f"{name}: {rounds} rounds × {len(srcs)} sources ...")
             results[name] = interleaved(srcs, script, [str(path), "30"], rounds)
+            load.append(os.getloadavg()[0])
         lib_mib = lib.stat().st_size / 2**20
     total = time.perf_counter() - started
     bf = medians(results["library"]["now"])["bone_frames"]
     cmd = "python bench/bench_stages.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
+    named = " and ".join(b.split()[-1].strip("()") for b in befores)
     lines = [
         SECTION,
         "",
         f"`{cmd}` ({total / 60:.1f} minutes). Each stage of the bake on its own, in child processes "
-        f"that import the commit before the change ({before}) or the working tree, alternating "
-        f"round by round (`bench/_baseline.py`); medians of {rounds} round"
-        f"{'s' if rounds != 1 else ''}, wall time. "
+        f"that import the commit{'s' if len(befores) > 1 else ''} before the change ({named}) or the "
+        f"working tree, alternating round by round (`bench/_baseline.py`); medians of {rounds} round"
+        f"{'s' if rounds != 1 else ''}, wall time, and for the working tree also its process CPU "
+        "time (what other work on a shared machine does not inflate). "
         f"The library is bench_bake.py's ({spec.bones} bones in a binary tree, {spec.clips} clips of "
         f"{spec.frames + 1} frames at 30 fps, {lib_mib:.1f} MiB .glb, {bf:,.0f} bone-frames); the "
         "assets are tests/assets/'s. `read_gltf` parses and checks the file into a Scene; "
@@ -147,17 +179,29 @@ def main(argv: list[str] | None = None) -> int:
         "deltas into the mode's texels. Bone-frames per second is bones × frames / seconds.",
         "",
         *machine_info(),
+        f"- load average (1 min) before and after each input: {', '.join(f'{x:.1f}' for x in load)}",
         "",
-        *tables(results, before),
+        *tables(results, befores),
         "",
-        "What changed: `read_gltf` reads the JSON itself (pygltflib types only the carried materials "
-        "and objects with properties the schema check does not declare) and accessors from views "
-        "of their buffer; `sample_deltas` evaluates the channels that share key times together, "
+        "What changed by 321655e: `read_gltf` reads the JSON itself (pygltflib types only the carried "
+        "materials and objects with properties the schema check does not declare) and accessors from "
+        "views of their buffer; `sample_deltas` evaluates the channels that share key times together, "
         "slerp's arc once per key interval, and poses each level of the hierarchy for every frame "
         "at once in component-major arrays; the encoders take the polar factor by Newton's "
         "iteration (the SVD only for mirrored, singular or strongly sheared bones) and the "
-        "quaternion in closed form, over all frames and bones at once. The texels are those of "
-        "the commit before to float64 rounding (tests/test_fast_bake.py).",
+        "quaternion in closed form, over all frames and bones at once.",
+        "",
+        "What changed after it: a rig whose posed nodes all have uniform positive scales, whose rest "
+        "matrices are their TRS and whose inverse binds are affine with positive determinant "
+        "(`bonevat.anim.rigid`) is posed as quaternions, translations and scales down the hierarchy, "
+        "each level's products in a few broadcast numpy calls into reused buffers, and its deltas "
+        "come as a read-only view of component-major (4, 4, B, F) storage that carries their "
+        "rotations and scales to the encoders: `lbs` and `dqs` texels then need no polar "
+        "decomposition and no matrix → quaternion conversion. Every other rig takes the matrix path "
+        "of 321655e unchanged: the sample assets but RiggedSimple hold float32-rounded scales "
+        "such as (0.99999994, 1, 0.99999994), whose shear the polar factor of the matrix path "
+        "sees. The texels are those of the commits before to float64 rounding "
+        "(tests/test_fast_bake.py).",
         "",
     ]
     text = "\n".join(lines)

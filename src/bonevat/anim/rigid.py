@@ -432,7 +432,7 @@ def rigid_pose(
     comp[3] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
     q_out = np.empty((4, bones, count))
     scaled = ls is not None or rp.rest_s is not None or np.any(rp.sigma != 1.0)
-    s_out = np.empty((bones, count)) if scaled else np.ones((bones, count))
+    s_out = np.empty((bones, count)) if scaled else np.broadcast_to(1.0, (bones, count))
     residual = None if rp.m_ibm is None else np.empty((bones, count))
     prev = None
     for d in range(len(plan.levels)):
