@@ -315,31 +315,33 @@ def _slerp_into(out: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.nd
     sin_theta = np.sin(theta)
     near = sin_theta < 1e-9
     inv = 1.0 / np.where(near, 1.0, sin_theta)
-    a, b, g, h = _SCRATCH.arrays((chans, count), 4, "slerp")
-    np.take(theta, k, axis=1, out=g, mode="clip")
-    np.take(inv, k, axis=1, out=h, mode="clip")
-    np.multiply(g, 1.0 - u, out=a)
+    # per interval: q0 (4), q1 on q0's side (4), the arc and 1 / its sine, expanded to the frames
+    # in one step (a repeat where the frames run in order, which copies fastest)
+    per = np.empty((10, chans, len(times) - 1))
+    per[:4], per[4:8], per[8], per[9] = q0, q1, theta, inv
+    if count > 1 and np.all(k[1:] >= k[:-1]):
+        at = np.repeat(per, np.bincount(k, minlength=per.shape[2]), axis=2)
+    else:
+        at = np.take(per, k, axis=2)
+    a, b = _SCRATCH.arrays((chans, count), 2, "slerp")
+    np.multiply(at[8], 1.0 - u, out=a)
     np.sin(a, out=a)
-    a *= h
-    np.multiply(g, u, out=b)
+    a *= at[9]
+    np.multiply(at[8], u, out=b)
     np.sin(b, out=b)
-    b *= h
+    b *= at[9]
     if near.any():
         near_k = np.take(near, k, axis=1)
         np.copyto(a, np.broadcast_to(1.0 - u, a.shape), where=near_k)
         np.copyto(b, np.broadcast_to(u, b.shape), where=near_k)
-    q1 = np.ascontiguousarray(q1)
-    for c in range(4):
-        o = out[c]
-        np.take(q0[c], k, axis=1, out=o, mode="clip")
-        o *= a
-        np.take(q1[c], k, axis=1, out=g, mode="clip")
-        g *= b
-        o += g
-    np.multiply(out[0], out[0], out=g)
-    for c in (1, 2, 3):
-        np.multiply(out[c], out[c], out=h)
-        g += h
+    np.multiply(at[:4], a, out=out)
+    at[4:8] *= b
+    out += at[4:8]
+    squares, g = at[:4], at[8]  # free now
+    np.multiply(out, out, out=squares)
+    np.add(squares[0], squares[1], out=g)  # np.linalg.norm's order
+    g += squares[2]
+    g += squares[3]
     np.sqrt(g, out=g)
     g[g == 0.0] = 1.0
     np.divide(1.0, g, out=g)
