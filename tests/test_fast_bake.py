@@ -30,6 +30,7 @@ from bonevat.anim.transforms import (
 from bonevat.encode.bones import ENCODERS, split_uniform_scale
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.io.gltf_reader import read_gltf
+from bonevat.model import Channel, Clip
 from bonevat.rig import build_character
 from bonevat.sample import frame_grid, sample_deltas
 
@@ -351,11 +352,17 @@ def test_a_rig_without_shear_is_posed_rigidly_and_bakes_the_same_texels(tmp_path
     pivots = character.skeleton.pivots
     depth = len(pose_plan(scene, character.skeleton.nodes).levels) - 1
     assert depth <= RIGID_DEPTH
-    for clip in scene.clips:
+    # a rotation key of no length (which glTF files may not hold, other sources might): the
+    # matrix path poses it as no rotation, which no quaternion product does
+    spine = int(character.skeleton.nodes[3])
+    zero = np.array([[0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 1]], float)
+    void = Clip("void", [Channel(spine, "rotation", "STEP", np.array([0.0, 0.5, 1.0]), zero)], 0.0, 1.0)
+    for clip in [*scene.clips, void]:
         t = _times(clip)
         deltas = sample_deltas(character, clip, t)
         rigid = rigid_parts(deltas) is not None
-        assert rigid == (clip.name != "stretch"), f"{clip.name}: the rigid path {'not ' * rigid}taken"
+        expected = clip.name not in ("stretch", "void")
+        assert rigid == expected, f"{clip.name}: the rigid path {'not ' * rigid}taken"
         reference = ref_deltas(character, clip, t)
         _close(deltas, reference, f"deltas of {clip.name}")
         for mode, encode in ENCODERS.items():

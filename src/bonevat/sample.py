@@ -21,7 +21,7 @@ from bonevat.anim.pose import (
     to_components,
     world_levels,
 )
-from bonevat.anim.rigid import clip_is_rigid, remember, rigid_plan, rigid_pose
+from bonevat.anim.rigid import NotRigid, clip_is_rigid, remember, rigid_plan, rigid_pose
 from bonevat.errors import InputError
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -87,10 +87,14 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     plan = pose_plan(character.scene, sk.nodes)
     rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
     if rigid is not None and clip_is_rigid(clip, rigid.slot):
-        pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count)
-        deltas = pose.comp.transpose(3, 2, 0, 1)  # (F, B, 4, 4)
-        remember(deltas, pose)
-        return deltas
+        try:
+            pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count)
+        except NotRigid:
+            pose = None
+        if pose is not None:
+            deltas = pose.comp.transpose(3, 2, 0, 1)  # (F, B, 4, 4)
+            remember(deltas, pose)
+            return deltas
     world = world_levels(local_levels(character.scene, clip, times, plan), plan)
     count = len(times)
     out = np.empty((count, sk.count, 4, 4))

@@ -178,7 +178,7 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
     t = np.array([n.translation for n in nodes], dtype=np.float64)
     r = np.array([n.rotation for n in nodes], dtype=np.float64)
     s = np.array([n.scale for n in nodes], dtype=np.float64)
-    if not (np.all(s[:, 0] > 0.0) and np.all(s == s[:, :1])):
+    if not (np.all(s[:, 0] > 0.0) and np.all(s == s[:, :1])) or np.any(np.all(r == 0.0, axis=1)):
         return None
     mats = np.array([n.matrix for n in nodes], dtype=np.float64)
     composed = compose_trs(t, r, s)
@@ -235,19 +235,28 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
     )
 
 
+class NotRigid(Exception):
+    """Raised by :func:`rigid_pose` for a pose the matrix path must take after all."""
+
+
 def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
-    """Whether every scale channel of ``clip`` on the plan's nodes keeps the scale uniform and positive
-    (LINEAR and STEP keys that are: what lies between keys is then too)."""
+    """Whether ``clip`` keeps the plan's nodes rigid: every scale channel uniform and positive (LINEAR
+    and STEP keys that are: what lies between keys is then too), and no rotation key of zero length
+    (which the matrix path poses as no rotation, and no quaternion product can)."""
     if clip is None:
         return True
     for ch in clip.channels:
-        if ch.path != "scale" or ch.node not in slot:
+        if ch.node not in slot:
             continue
-        if ch.interpolation == "CUBICSPLINE":
-            return False
         v = ch.values
-        if not (np.all(v[:, 0] > 0.0) and np.all(v == v[:, :1])):
-            return False
+        if ch.path == "rotation":
+            if np.any(np.all(v == 0.0, axis=-1)):
+                return False
+        elif ch.path == "scale":
+            if ch.interpolation == "CUBICSPLINE":
+                return False
+            if not (np.all(v[:, 0] > 0.0) and np.all(v == v[:, :1])):
+                return False
     return True
 
 
@@ -284,6 +293,8 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
                 full[path][:, slots] = out
             continue
         values = _evaluate_group(first.interpolation, path == "rotation", first.times, values, times)
+        if path == "rotation" and np.any(np.all(values == 0.0, axis=1)):
+            raise NotRigid("a cubic rotation passes through zero length")
         if path == "rotation":
             if first.interpolation == "STEP" or len(first.times) == 1:
                 values = normalize(np.moveaxis(values, 1, 0))  # slerp and cubic come normalised
@@ -348,6 +359,10 @@ def _slerp_into(out: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.nd
     out *= g
 
 
+#: Scratch arrays larger than this (all of one request together) are not kept between calls.
+SCRATCH_KEEP_BYTES = 32 * 2**20
+
+
 class _Scratch(threading.local):
     """Reused float64 buffers, one set per thread: numpy's fresh arrays of more than 128 KiB come
     from the system page by page, which costs more than the arithmetic on them."""
@@ -360,6 +375,8 @@ class _Scratch(threading.local):
         have = self.pool.get(key)
         if have is None or len(have) < count:
             have = [np.empty(shape) for _ in range(count)]
+            if count * have[0].nbytes > SCRATCH_KEEP_BYTES:
+                return have  # too large to keep between calls
             if len(self.pool) > 64:
                 self.pool.clear()
             self.pool[key] = have
