@@ -356,7 +356,7 @@ def test_a_rig_without_shear_is_posed_rigidly_and_bakes_the_same_texels(tmp_path
     # matrix path poses it as no rotation, which no quaternion product does
     spine = int(character.skeleton.nodes[3])
     zero = np.array([[0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 1]], float)
-    void = Clip("void", [Channel(spine, "rotation", "STEP", np.array([0.0, 0.5, 1.0]), zero)], 0.0, 1.0)
+    void = Clip("void", [Channel(spine, "rotation", "LINEAR", np.array([0.0, 0.5, 1.0]), zero)], 0.0, 1.0)
     for clip in [*scene.clips, void]:
         t = _times(clip)
         deltas = sample_deltas(character, clip, t)
