@@ -52,20 +52,6 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """R(q) v for unit quaternions q (4, ...) and vectors v (3, ...): v + w t + u × t, t = 2 u × v."""
-    x, y, z, w = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    out = np.empty((3, *np.broadcast_shapes(q.shape[1:], v.shape[1:])))
-    out[0] = vx + w * tx + (y * tz - z * ty)
-    out[1] = vy + w * ty + (z * tx - x * tz)
-    out[2] = vz + w * tz + (x * ty - y * tx)
-    return out
-
-
 def qmatrix(q: np.ndarray, out: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
     """Rotation matrices (3, 3, ...) of unit quaternions q (4, ...), times ``scale`` (...) if given,
     rounded as :func:`~bonevat.anim.pose.compose_components` rounds them."""
