@@ -232,8 +232,16 @@ def test_encoders_equal_the_svd_reference(awkward, mode):
     assert all(kinds.values()), f"the rig no longer reaches every branch: {kinds}"
 
 
+@pytest.fixture
+def rigid_always(monkeypatch):
+    """The rigid path for poses of any size (the small rigs here are below its threshold)."""
+    import bonevat.sample
+
+    monkeypatch.setattr(bonevat.sample, "RIGID_MIN_BONE_FRAMES", 0)
+
+
 @pytest.mark.parametrize("asset", ["CesiumMan.glb", "RobotExpressive.glb", "RiggedSimple.glb"])
-def test_an_asset_bakes_the_same_texels(asset):
+def test_an_asset_bakes_the_same_texels(asset, rigid_always):
     scene = read_gltf(ASSETS / asset)
     character = build_character(scene)
     pivots = character.skeleton.pivots
@@ -347,7 +355,9 @@ def _rigid_rig(factory, rest_rotation: bool):
 
 
 @pytest.mark.parametrize("rest_rotation", [False, True])
-def test_a_rig_without_shear_is_posed_rigidly_and_bakes_the_same_texels(tmp_path_factory, rest_rotation):
+def test_a_rig_without_shear_is_posed_rigidly_and_bakes_the_same_texels(
+    tmp_path_factory, rest_rotation, rigid_always
+):
     scene, character = _rigid_rig(tmp_path_factory, rest_rotation)
     pivots = character.skeleton.pivots
     depth = len(pose_plan(scene, character.skeleton.nodes).levels) - 1
@@ -378,7 +388,9 @@ def test_a_rig_without_shear_is_posed_rigidly_and_bakes_the_same_texels(tmp_path
     assert (fit.residual.max() > 1e-12) == rest_rotation
 
 
-def test_sampled_rigid_deltas_are_read_only_and_their_parts_go_with_them_alone(awkward, tmp_path_factory):
+def test_sampled_rigid_deltas_are_read_only_and_their_parts_go_with_them_alone(
+    awkward, tmp_path_factory, rigid_always
+):
     scene, character = _rigid_rig(tmp_path_factory, True)
     clip = scene.clips[0]
     deltas = sample_deltas(character, clip, _times(clip))

@@ -71,6 +71,12 @@ def frame_grid(clip: Clip, fps: float) -> FrameGrid:
     return FrameGrid(times, intervals / duration)
 
 
+#: sample_deltas poses a rig without shear as rotations, translations and scales (bonevat.anim.rigid)
+#: from this many bone-frames on: below, its one-time setup and per-level numpy calls cost more than
+#: the encoders save (a 4-bone rig's clip, a single frame posed for a preview).
+RIGID_MIN_BONE_FRAMES = 4096
+
+
 def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.ndarray:
     """(F, B, 4, 4) float64 mesh-space deltas of every bone at ``times`` (seconds).
 
@@ -85,7 +91,9 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     sk = character.skeleton
     times = np.asarray(times, dtype=np.float64)
     plan = pose_plan(character.scene, sk.nodes)
-    rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
+    rigid = None
+    if sk.count * len(times) >= RIGID_MIN_BONE_FRAMES:
+        rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
     if rigid is not None and clip_is_rigid(clip, rigid.slot):
         try:
             pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count)
