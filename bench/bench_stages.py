@@ -83,40 +83,34 @@ def _s(x: float) -> str:
 
 def tables(results: dict[str, dict[str, list[dict]]], befores: list[str]) -> list[str]:
     """Markdown: per input the read time, and per stage the seconds of every source, the speed-up
-    over each commit before, and bone-frames per second (wall time, and the working tree's from
-    its process CPU time too, which other work on a shared machine does not inflate)."""
+    over each commit before by wall time and by process CPU time (which other work on a shared
+    machine does not inflate), and the working tree's bone-frames per second by either."""
+    short = [b.split()[-1].strip("()") for b in befores]
     head = ["input", "stage", *(f"{b} s" for b in befores), "now s"]
-    head += [f"speed-up over {b.split()[-1].strip('()')}" for b in befores]
-    head += [*(f"{b} bone-frames/s" for b in befores), "now bone-frames/s", "now bone-frames/s (CPU)"]
+    head += [f"speed-up over {b}" for b in short] + [f"CPU speed-up over {b}" for b in short]
+    head += ["now bone-frames/s", "now bone-frames/s (CPU)"]
     rows = []
 
-    def row(name: str, label: str, before: list[float], now: float, cpu: float, bf: float | None):
-        cells = [name, label, *(_s(b) for b in before), _s(now), *(f"{b / now:.1f}×" for b in before)]
-        if bf:
-            cells += [*(_rate(bf, b) for b in before), _rate(bf, now), _rate(bf, cpu)]
-        else:
-            cells += [""] * (len(before) + 2)
-        return cells
+    def cpu(x: dict, keys: list[str]) -> float:
+        return sum(x.get(f"{k}_cpu_s", x[f"{k}_s"]) for k in keys)
 
     for name, runs in results.items():
         b = [medians(runs[label]) for label in befores]
         n = medians(runs["now"])
         bf = n["bone_frames"]
-        rows.append(row(name, "read_gltf", [x["read_s"] for x in b], n["read_s"], n["read_s"], None))
+        cells = [name, "read_gltf", *(_s(x["read_s"]) for x in b), _s(n["read_s"])]
+        cells += [f"{x['read_s'] / n['read_s']:.1f}×" for x in b] + [""] * (len(b) + 2)
+        rows.append(cells)
         stages = [("sample_deltas", ["sample"])]
         stages += [(f"encode_{m}", [m]) for m in MODES]
         stages += [(f"sample + encode_{m}", ["sample", m]) for m in MODES]
         for label, keys in stages:
-            rows.append(
-                row(
-                    "",
-                    label,
-                    [sum(x[f"{k}_s"] for k in keys) for x in b],
-                    sum(n[f"{k}_s"] for k in keys),
-                    sum(n.get(f"{k}_cpu_s", n[f"{k}_s"]) for k in keys),
-                    bf,
-                )
-            )
+            wall = [sum(x[f"{k}_s"] for k in keys) for x in b]
+            now = sum(n[f"{k}_s"] for k in keys)
+            cells = ["", label, *(_s(w) for w in wall), _s(now), *(f"{w / now:.1f}×" for w in wall)]
+            cells += [f"{cpu(x, keys) / cpu(n, keys):.1f}×" for x in b]
+            cells += [_rate(bf, now), _rate(bf, cpu(n, keys))]
+            rows.append(cells)
     right = set(range(2, len(head)))
     return [markdown_table(head, rows, right=right)]
 
@@ -132,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=None, help="rounds per input and source (default 3)")
     ap.add_argument("--quick", action="store_true", help="a small library, the assets, 1 round")
     ap.add_argument("--no-assets", action="store_true", help="the library only")
+    ap.add_argument("--json", type=Path, help="also write every round's figures to this JSON file")
     ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
     args = ap.parse_args(argv)
     if args.worker:
@@ -205,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
     ]
     text = "\n".join(lines)
+    if args.json:
+        args.json.write_text(json.dumps(results))
     print(text)
     if args.write:
         old = args.write.read_text() if args.write.exists() else ""
