@@ -223,3 +223,28 @@ def test_soldier_verify_meets_the_budget_on_every_mesh_with_8_bit_weights(soldie
     o = soldier_report.overall()
     assert o["p99_rel_error"] <= DEFAULT_TOLERANCE * P99_SHARE
     assert o["max_rel_error"] <= DEFAULT_TOLERANCE
+
+
+def test_screening_long_clips_keeps_never_losing_on_every_pose():
+    """More poses than SCREEN_POSES: the candidates are screened on some of them and the finalists
+    measured on all, so the pick is still at most largest remainder's worst error over every pose,
+    and still beats it on many vertices."""
+    from bonevat.encode import optweights
+
+    rng = np.random.default_rng(12)
+    v, bones_count, frames = 1500, 6, 3 * optweights.SCREEN_POSES
+    w = -np.sort(-rng.dirichlet(np.ones(4) * 0.6, size=v), axis=1)
+    b = np.stack([rng.permutation(bones_count)[:4] for _ in range(v)])
+    pos = rng.normal(size=(v, 3))
+    deltas = np.tile(np.eye(4), (frames, bones_count, 1, 1))
+    deltas[..., :3, :] += 0.3 * rng.normal(size=(frames, bones_count, 3, 4))
+    stored, low = choose_roundings(pos, b, w, deltas, steps=FINE)
+    q = FINE * stored[:, :3].astype(np.int64)
+    q[:, 0] += low
+    q[:, 1] -= low
+    q = np.concatenate([q, 255 * FINE - q.sum(axis=1, keepdims=True)], axis=1)
+    lr = quantize_weights(w).astype(np.int64)
+    e_ch, e_lr = _worst(pos, b, q / (255.0 * FINE), w, deltas), _worst(pos, b, lr / 255.0, w, deltas)
+    slack = SKIN_ULPS * EPS64 * 10.0
+    assert np.all(e_ch <= e_lr + slack)
+    assert np.sum(e_ch < e_lr - slack) > v // 10

@@ -88,17 +88,19 @@ def rounding_errors(
     (:func:`bonevat.accuracy.frames_per_chunk`) of six candidates' 750 bytes, fewer with more.
     """
     v, c = counts.shape[:2]
-    s = (counts / float(steps * (2**bits - 1)) - weights[:, None, :])[..., :3]  # (V, C, 3)
+    s = np.ascontiguousarray((counts / float(steps * (2**bits - 1)) - weights[:, None, :])[..., :3])
     worst = np.zeros((v, c))
     chunk = frames_per_chunk(v, budget * 750 // (550 + 32 * c))
     x = np.concatenate([positions, np.ones((v, 1))], axis=1)
     rows = np.ascontiguousarray(deltas[:, :, :3, :])  # (F, B, 3, 4): the gather reads whole rows
     for f0 in range(0, len(deltas), chunk):
         m = rows[f0 : f0 + chunk][:, bones]  # (Fc, V, 4, 3, 4)
-        pts = np.einsum("fvkij,vj->fvki", m, x, optimize=True)  # each influence's D_k · x
-        diff = pts[:, :, :3] - pts[:, :, 3:]  # (Fc, V, 3, 3)
-        err = np.einsum("vck,fvki->fvci", s, diff)  # (Fc, V, C, 3)
-        worst = np.maximum(worst, np.einsum("fvci,fvci->fvc", err, err).max(axis=0))
+        fc = len(m)
+        pts = np.einsum("fvkij,vj->vkif", m, x, optimize=True)  # each influence's D_k · x, (V, 4, 3, Fc)
+        diff = (pts[:, :3] - pts[:, 3:]).reshape(v, 3, 3 * fc)
+        err = np.matmul(s, diff).reshape(v, c, 3, fc)  # per vertex (C, 3) @ (3, 3 · Fc): one BLAS batch
+        np.multiply(err, err, out=err)
+        worst = np.maximum(worst, (err[:, :, 0] + err[:, :, 1] + err[:, :, 2]).max(axis=2))
     return np.sqrt(worst)
 
 
@@ -115,6 +117,14 @@ def stored_counts(counts: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np
     return out.astype(WEIGHT_DTYPES[bits]), low.astype(np.uint8)
 
 
+#: Past this many poses the candidates are first measured on this many of them, evenly spread, and
+#: only each vertex's FINALISTS best there (largest remainder's always among them) on every pose:
+#: a long clip on a dense mesh otherwise spends most of its bake here (33 candidates of compact7's
+#: finer w0 × every frame: 22 of a 27 s bake for 34,158 vertices × 1,047 frames).
+SCREEN_POSES = 64
+FINALISTS = 4
+
+
 def choose_roundings(
     positions: np.ndarray,
     bones: np.ndarray,
@@ -127,11 +137,19 @@ def choose_roundings(
     """Per vertex, the valid candidate rounding (:func:`candidate_roundings`) with the smallest worst
     error over ``deltas``' frames, the largest-remainder rounding on ties: (V, 4) stored counts in the
     weights' UNORM dtype and (V,) w0's low bits (:func:`stored_counts`; zero with ``steps`` 1).
-    deltas : (F, B, 4, 4) the poses the bake samples; steps : w0's grid steps per 8-bit step."""
+    deltas : (F, B, 4, 4) the poses the bake samples; steps : w0's grid steps per 8-bit step.
+
+    With more than SCREEN_POSES poses the choice is among each vertex's FINALISTS candidates best on
+    SCREEN_POSES of them, evenly spread, measured again on every pose: the largest-remainder rounding
+    is always a finalist, so no vertex's worst error over the poses grows; a candidate better on every
+    pose but not on the screened ones can be missed."""
     counts, valid = candidate_roundings(weights, bits, steps)
     out = counts[:, 0].copy()
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):
+        screen = None
+        if len(deltas) > SCREEN_POSES:
+            screen = deltas[np.unique(np.linspace(0, len(deltas) - 1, SCREEN_POSES).round().astype(np.int64))]
         # only the valid candidates are measured, vertices grouped by how many they have, each
         # vertex's in their order (candidate 0 first, so the first minimum is still largest
         # remainder's on ties)
@@ -141,6 +159,12 @@ def choose_roundings(
         for n in np.unique(many):
             g = sel[many == n]
             cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
+            if screen is not None and n > FINALISTS:
+                err = rounding_errors(positions[g], bones[g], weights[g], cand, screen, bits, budget, steps)
+                # candidate 0 and the best others, kept in their order (ties still go to the first)
+                rank = np.argsort(err[:, 1:], axis=1, kind="stable")[:, : FINALISTS - 1] + 1
+                keep = np.sort(np.concatenate([np.zeros((len(g), 1), np.int64), rank], axis=1), axis=1)
+                cand = np.take_along_axis(cand, keep[:, :, None], axis=1)
             err = rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, budget, steps)
             best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless one is strictly better
             out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
