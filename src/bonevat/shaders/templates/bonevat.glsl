@@ -94,9 +94,9 @@ void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out fl
     float f = (loop || t < BV_DURATION[clip]) ? local * c.z : c.y;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
-    float b = loop ? mod(a + 1.0, c.y + 1.0) : min(a + 1.0, c.y);  // the next frame, or the first / last
-    row_a = int(c.x + a);
-    row_b = int(c.x + b);
+    float row = c.x + a;
+    row_a = int(row);
+    row_b = int(mix(loop ? c.x : row, row + 1.0, a < c.y));  // the next frame, or the first / last
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -149,36 +149,29 @@ mat4 bv_texels(int row_a, int row_b, float u, ivec4 bones, int k, vec4 none) {
 //#if lbs
 // Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
 // s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
-// and its rotation, from the quaternion q as blended (not normalised), is
-//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
-// so that the weighted sum of R over the influences applied to a direction is formed at once.
+// and its rotation, from the quaternion q = (v, q.w) as blended (not normalised), is
+//   R l = l + k (q.w t + v × t),  t = v × l,  k = 2 / |q|²,
+// so that, with Σ w = 1, the point is x + Σ (g - w) l + Σ g k (q.w t + v × t) + Σ w m (g = w s,
+// l = x - p): a weighted sum over the influences of per-influence vectors, one matrix-vector product
+// each.
 vec4 bv_lbs_k(mat4 q4) {
-    mat4 tq = transpose(q4);
-    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+    return 2.0 / vec4(dot(q4[0], q4[0]), dot(q4[1], q4[1]), dot(q4[2], q4[2]), dot(q4[3], q4[3]));
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
-// are formed four influences at a time (rows of the transposed matrices: one component of every
-// influence):
-//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
-vec3 bv_lbs_point(mat4 q4, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
-    vec4 x4 = x.xyzz;  // l4's w is not read
-    mat4 l4 = mat4(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
-    mat4 tq = transpose(q4);
-    mat4 tl = transpose(l4);
-    vec4 g = w * transpose(m4)[3];  // w_i s_i
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above (v: columns v_i = q_i.xyz).
+vec3 bv_lbs_point(mat4 q4, mat4x3 v, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
+    mat4x3 l = mat4x3(x - p4[0].xyz, x - p4[1].xyz, x - p4[2].xyz, x - p4[3].xyz);
+    mat4x3 t = mat4x3(cross(v[0], l[0]), cross(v[1], l[1]), cross(v[2], l[2]), cross(v[3], l[3]));
+    mat4x3 vt = mat4x3(cross(v[0], t[0]), cross(v[1], t[1]), cross(v[2], t[2]), cross(v[3], t[3]));
+    vec4 g = w * (vec4(0.0, 0.0, 0.0, 1.0) * m4);  // w_i s_i
     vec4 gk = g * k;
-    vec4 b = gk * tq[3];
-    vec4 ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
-    vec4 bx = b * tq[0], by = b * tq[1], bz = b * tq[2];  // Σ b_i (q_i.xyz × l_i) below
-    vec3 ql_cross = vec3(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
-                    - vec3(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
-    return (l4 * (g * (k * tq[3] * tq[3] - 1.0)) + p4 * w + m4 * w + q4 * (gk * ql)).xyz + ql_cross;
+    return x + l * (g - w) + t * (gk * (vec4(0.0, 0.0, 0.0, 1.0) * q4)) + vt * gk + (m4 * w).xyz;
 }
 
-// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
-vec3 bv_lbs_direction(mat4 q4, vec4 wk, float c, vec3 a, vec3 d) {
-    return c * d + cross(a, d) + (q4 * (wk * ((d.xyzz * vec4(1.0, 1.0, 1.0, 0.0)) * q4))).xyz;
+// Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
+// Σ w R d = c d + a × d + Σ w k v (v · d) with c = Σ w c_i and a = Σ w k q.w v.
+vec3 bv_lbs_direction(mat4x3 v, vec4 wk, float c, vec3 a, vec3 d) {
+    return c * d + cross(a, d) + v * (wk * (d * v));
 }
 
 void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 tangent,
@@ -190,13 +183,15 @@ void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 
     out_tangent = normalize(bv_rotate(q, tangent));
 #else
     vec4 k = bv_lbs_k(q4);
-    vec4 qw = transpose(q4)[3];
+    vec4 qw = vec4(0.0, 0.0, 0.0, 1.0) * q4;  // q_i.w
+    mat4x3 v = mat4x3(q4);
     vec4 wk = w * k;
-    float c = dot(w, k * qw * qw - 1.0);
-    vec3 a = (q4 * (wk * qw)).xyz;
-    out_position = bv_lbs_point(q4, m4, p4, k, w, position);
-    out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
-    out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+    vec4 b = wk * qw;
+    float c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
+    vec3 a = v * b;
+    out_position = bv_lbs_point(q4, v, m4, p4, k, w, position);
+    out_normal = normalize(bv_lbs_direction(v, wk, c, a, normal));
+    out_tangent = normalize(bv_lbs_direction(v, wk, c, a, tangent));
 #endif
 }
 //#endif
@@ -412,7 +407,8 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, vec4(0.0, 0.0, 0.0, 1.0), q4, pq4);
     mat4 p4 = bv_pivots(bones);
     bv_lbs(q4, m4, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
-    out_previous_position = bv_lbs_point(pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
+    out_previous_position = bv_lbs_point(pq4, mat4x3(pq4[0].xyz, pq4[1].xyz, pq4[2].xyz, pq4[3].xyz), pm4, p4,
+                                         bv_lbs_k(pq4), weights, position);
 //#endif
 //#if matrix
     mat4 r0, r1, r2, s0, s1, s2;

@@ -104,9 +104,9 @@ void bv_frame(int clip, float t, bool do_loop, out uint row_a, out uint row_b, o
     float f = (do_loop || t < BV_DURATION[clip]) ? local * c.z : c.y;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
-    float b = a < c.y ? a + 1.0 : (do_loop ? 0.0 : c.y);
-    row_a = (uint)(c.x + a);
-    row_b = (uint)(c.x + b);
+    float row = c.x + a;
+    row_a = (uint)row;
+    row_b = (uint)(a < c.y ? row + 1.0 : (do_loop ? c.x : row));  // the next frame, or the first / last
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -171,38 +171,31 @@ float4x4 bv_texels(BV_TEXTURE_IN uint row_a, uint row_b, float u, uint4 bones, i
 //#if lbs
 // Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
 // s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
-// and its rotation, from the quaternion q as blended (not normalised), is
-//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
-// so that the weighted sum of R over the influences applied to a direction is formed at once.
+// and its rotation, from the quaternion q = (v, q.w) as blended (not normalised), is
+//   R l = l + k (q.w t + v × t),  t = v × l,  k = 2 / |q|²,
+// so that, with Σ w = 1, the point is x + Σ (g - w) l + Σ g k (q.w t + v × t) + Σ w m (g = w s,
+// l = x - p): weighted sums over the influences of per-influence vectors, one product each.
 float4 bv_lbs_k(float4x4 q4)
 {
-    float4x4 tq = transpose(q4);
-    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+    return 2.0 / float4(dot(q4[0], q4[0]), dot(q4[1], q4[1]), dot(q4[2], q4[2]), dot(q4[3], q4[3]));
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
-// are formed four influences at a time (columns of the matrices: one component of every influence):
-//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
-float3 bv_lbs_point(float4x4 q4, float4x4 m4, float4x4 p4, float4 k, float4 w, float3 x)
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above (v: rows v_i = q_i.xyz).
+float3 bv_lbs_point(float4x4 q4, float4x3 v, float4x4 m4, float4x4 p4, float4 k, float4 w, float3 x)
 {
-    float4 x4 = x.xyzz;  // l4's w is not read
-    float4x4 l4 = float4x4(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
-    float4x4 tq = transpose(q4);
-    float4x4 tl = transpose(l4);
-    float4 g = w * transpose(m4)[3];  // w_i s_i
+    float4x3 l = float4x3(x - p4[0].xyz, x - p4[1].xyz, x - p4[2].xyz, x - p4[3].xyz);
+    float4x3 t = float4x3(cross(v[0], l[0]), cross(v[1], l[1]), cross(v[2], l[2]), cross(v[3], l[3]));
+    float4x3 vt = float4x3(cross(v[0], t[0]), cross(v[1], t[1]), cross(v[2], t[2]), cross(v[3], t[3]));
+    float4 g = w * mul(m4, float4(0.0, 0.0, 0.0, 1.0));  // w_i s_i
     float4 gk = g * k;
-    float4 b = gk * tq[3];
-    float4 ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
-    float4 bx = b * tq[0], by = b * tq[1], bz = b * tq[2];  // Σ b_i (q_i.xyz × l_i) below
-    float3 ql_cross = float3(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
-                      - float3(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
-    return (mul(g * (k * tq[3] * tq[3] - 1.0), l4) + mul(w, p4) + mul(w, m4) + mul(gk * ql, q4)).xyz + ql_cross;
+    return x + mul(g - w, l) + mul(gk * mul(q4, float4(0.0, 0.0, 0.0, 1.0)), t) + mul(gk, vt) + mul(w, m4).xyz;
 }
 
-// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
-float3 bv_lbs_direction(float4x4 q4, float4 wk, float c, float3 a, float3 d)
+// Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
+// Σ w R d = c d + a × d + Σ w k v (v · d) with c = Σ w c_i and a = Σ w k q.w v.
+float3 bv_lbs_direction(float4x3 v, float4 wk, float c, float3 a, float3 d)
 {
-    return c * d + cross(a, d) + mul(wk * mul(q4, d.xyzz * float4(1.0, 1.0, 1.0, 0.0)), q4).xyz;
+    return c * d + cross(a, d) + mul(wk * mul(v, d), v);
 }
 
 void bv_lbs(float4x4 q4, float4x4 m4, float4x4 p4, float4 w, float3 position, float3 normal, float3 tangent,
@@ -215,13 +208,15 @@ void bv_lbs(float4x4 q4, float4x4 m4, float4x4 p4, float4 w, float3 position, fl
     out_tangent = normalize(bv_rotate(q, tangent));
 #else
     float4 k = bv_lbs_k(q4);
-    float4 qw = transpose(q4)[3];
+    float4 qw = mul(q4, float4(0.0, 0.0, 0.0, 1.0));  // q_i.w
+    float4x3 v = (float4x3)q4;
     float4 wk = w * k;
-    float c = dot(w, k * qw * qw - 1.0);
-    float3 a = mul(wk * qw, q4).xyz;
-    out_position = bv_lbs_point(q4, m4, p4, k, w, position);
-    out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
-    out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+    float4 b = wk * qw;
+    float c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
+    float3 a = mul(b, v);
+    out_position = bv_lbs_point(q4, v, m4, p4, k, w, position);
+    out_normal = normalize(bv_lbs_direction(v, wk, c, a, normal));
+    out_tangent = normalize(bv_lbs_direction(v, wk, c, a, tangent));
 #endif
 }
 //#endif
@@ -455,7 +450,7 @@ void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent
                      q4, pq4);
     float4x4 p4 = bv_pivots(BV_TEXTURE bones);
     bv_lbs(q4, m4, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
-    out_previous_position = bv_lbs_point(pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
+    out_previous_position = bv_lbs_point(pq4, (float4x3)pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
 //#endif
 //#if matrix
     float4x4 r0, r1, r2, s0, s1, s2;

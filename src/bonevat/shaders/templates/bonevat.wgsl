@@ -88,8 +88,9 @@ fn bv_frame(clip: i32, t: f32, do_loop: bool) -> BvFrame {
     let f = select(c.y, local * c.z, do_loop || t < BV_DURATION[clip]);
     let a = min(floor(f), c.y);
     let u = min(f - a, 1.0);
-    let b = select(select(c.y, 0.0, do_loop), a + 1.0, a < c.y);
-    return BvFrame(i32(c.x + a), i32(c.x + b), u);
+    let row = c.x + a;
+    // the next frame, or the first / last
+    return BvFrame(i32(row), i32(select(select(row, c.x, do_loop), row + 1.0, a < c.y)), u);
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -150,46 +151,40 @@ fn bv_texels(fr: BvFrame, bones: vec4<i32>, k: i32, none: vec4<f32>) -> mat4x4<f
 
 const BV_ZERO = vec4<f32>(0.0, 0.0, 0.0, 0.0);
 const BV_UNIT = vec4<f32>(0.0, 0.0, 0.0, 1.0);
-const BV_XYZ = vec4<f32>(1.0, 1.0, 1.0, 0.0);
 
 // The four influences are skinned together: column i of each matrix below is influence i's texel,
 // and a sum over the influences weighted by a vec4 is one matrix-vector product.
 //#if lbs
 // Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
 // s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
-// and its rotation, from the quaternion q as blended (not normalised), is
-//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
-// so that the weighted sum of R over the influences applied to a direction is formed at once.
+// and its rotation, from the quaternion q = (v, q.w) as blended (not normalised), is
+//   R l = l + k (q.w t + v × t),  t = v × l,  k = 2 / |q|²,
+// so that, with Σ w = 1, the point is x + Σ (g - w) l + Σ g k (q.w t + v × t) + Σ w m (g = w s,
+// l = x - p): weighted sums over the influences of per-influence vectors, one product each.
 fn bv_lbs_k(q4: mat4x4<f32>) -> vec4<f32> {
-    let tq = transpose(q4);
-    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+    return 2.0 / vec4<f32>(dot(q4[0], q4[0]), dot(q4[1], q4[1]), dot(q4[2], q4[2]), dot(q4[3], q4[3]));
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
-// are formed four influences at a time (rows of the transposed matrices: one component of every
-// influence):
-//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
-fn bv_lbs_point(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, k: vec4<f32>, w: vec4<f32>,
+// The rotations' vector parts v_i = q_i.xyz, column i influence i's.
+fn bv_lbs_v(q4: mat4x4<f32>) -> mat4x3<f32> {
+    return mat4x3<f32>(q4[0].xyz, q4[1].xyz, q4[2].xyz, q4[3].xyz);
+}
+
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above.
+fn bv_lbs_point(q4: mat4x4<f32>, v: mat4x3<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, k: vec4<f32>, w: vec4<f32>,
                 x: vec3<f32>) -> vec3<f32> {
-    let x4 = x.xyzz;  // l4's w is not read
-    let l4 = mat4x4<f32>(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
-    let tq = transpose(q4);
-    let tl = transpose(l4);
-    let g = w * transpose(m4)[3];  // w_i s_i
+    let l = mat4x3<f32>(x - p4[0].xyz, x - p4[1].xyz, x - p4[2].xyz, x - p4[3].xyz);
+    let t = mat4x3<f32>(cross(v[0], l[0]), cross(v[1], l[1]), cross(v[2], l[2]), cross(v[3], l[3]));
+    let vt = mat4x3<f32>(cross(v[0], t[0]), cross(v[1], t[1]), cross(v[2], t[2]), cross(v[3], t[3]));
+    let g = w * (BV_UNIT * m4);  // w_i s_i
     let gk = g * k;
-    let b = gk * tq[3];
-    let ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
-    let bx = b * tq[0];  // Σ b_i (q_i.xyz × l_i) below
-    let by = b * tq[1];
-    let bz = b * tq[2];
-    let ql_cross = vec3<f32>(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
-                   - vec3<f32>(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
-    return (l4 * (g * (k * tq[3] * tq[3] - 1.0)) + p4 * w + m4 * w + q4 * (gk * ql)).xyz + ql_cross;
+    return x + l * (g - w) + t * (gk * (BV_UNIT * q4)) + vt * gk + (m4 * w).xyz;
 }
 
-// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
-fn bv_lbs_direction(q4: mat4x4<f32>, wk: vec4<f32>, c: f32, a: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
-    return c * d + cross(a, d) + (q4 * (wk * ((d.xyzz * BV_XYZ) * q4))).xyz;
+// Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
+// Σ w R d = c d + a × d + Σ w k v (v · d) with c = Σ w c_i and a = Σ w k q.w v.
+fn bv_lbs_direction(v: mat4x3<f32>, wk: vec4<f32>, c: f32, a: vec3<f32>, d: vec3<f32>) -> vec3<f32> {
+    return c * d + cross(a, d) + v * (wk * (d * v));
 }
 
 fn bv_lbs(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>, position: vec3<f32>,
@@ -200,12 +195,14 @@ fn bv_lbs(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>, posit
                          normalize(bv_rotate(q, normal)), normalize(bv_rotate(q, tangent)));
     }
     let k = bv_lbs_k(q4);
-    let qw = transpose(q4)[3];
+    let qw = BV_UNIT * q4;  // q_i.w
+    let v = bv_lbs_v(q4);
     let wk = w * k;
-    let c = dot(w, k * qw * qw - 1.0);
-    let a = (q4 * (wk * qw)).xyz;
-    return BvSkinned(bv_lbs_point(q4, m4, p4, k, w, position), normalize(bv_lbs_direction(q4, wk, c, a, normal)),
-                     normalize(bv_lbs_direction(q4, wk, c, a, tangent)));
+    let b = wk * qw;
+    let c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
+    let a = v * b;
+    return BvSkinned(bv_lbs_point(q4, v, m4, p4, k, w, position), normalize(bv_lbs_direction(v, wk, c, a, normal)),
+                     normalize(bv_lbs_direction(v, wk, c, a, tangent)));
 }
 //#endif
 //#if matrix
@@ -421,7 +418,7 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
     let q4 = bv_texels_motion(fr, pf, bones, 1, BV_UNIT);
     let p4 = bv_pivots(bones);
     let s = bv_lbs(q4.now, m4.now, p4, weights, position, normal, tangent);
-    let pp = bv_lbs_point(q4.prev, m4.prev, p4, bv_lbs_k(q4.prev), weights, position);
+    let pp = bv_lbs_point(q4.prev, bv_lbs_v(q4.prev), m4.prev, p4, bv_lbs_k(q4.prev), weights, position);
 //#endif
 //#if matrix
     let r0 = bv_texels_motion(fr, pf, bones, 0, BV_ZERO);
