@@ -12,6 +12,7 @@ uniform bool bv_multimesh = true;
 uniform vec4 bv_playback = vec4(0.0, 0.0, 1.0, 1.0);
 
 #define BV_ROW_ORIGIN_TOP 1  // Godot's EXR import keeps the first scanline as texel row 0
+#define BV_MAT4X3 0  // Godot's shading language has mat2, mat3 and mat4 only
 @LIBRARY@
 
 void vertex() {

@@ -152,26 +152,49 @@ mat4 bv_texels(int row_a, int row_b, float u, ivec4 bones, int k, vec4 none) {
 // and its rotation, from the quaternion q = (v, q.w) as blended (not normalised), is
 //   R l = l + k (q.w t + v × t),  t = v × l,  k = 2 / |q|²,
 // so that, with Σ w = 1, the point is x + Σ (g - w) l + Σ g k (q.w t + v × t) + Σ w m (g = w s,
-// l = x - p): a weighted sum over the influences of per-influence vectors, one matrix-vector product
-// each.
+// l = x - p): sums over the influences of one vector each, weighted, one matrix-vector product each.
+//
+// Such vectors are held side by side in a mat4x3 (column i: influence i's). Godot's shading language
+// has square matrices only: its profile defines BV_MAT4X3 0, and a mat4 holds them, its columns' w
+// never read (the .xyz below are no-ops in a mat4x3), a direction d multiplying it as (d, 0).
+#ifndef BV_MAT4X3
+#define BV_MAT4X3 1
+#endif
+#if BV_MAT4X3
+#define bv_mat4x3 mat4x3
+#define bv_column(v) (v)
+#define bv_xyz4(m) mat4x3(m)
+#define bv_direction(d) (d)
+#else
+#define bv_mat4x3 mat4
+#define bv_column(v) (v).xyzz
+#define bv_xyz4(m) (m)
+#define bv_direction(d) vec4(d, 0.0)
+#endif
+
 vec4 bv_lbs_k(mat4 q4) {
     return 2.0 / vec4(dot(q4[0], q4[0]), dot(q4[1], q4[1]), dot(q4[2], q4[2]), dot(q4[3], q4[3]));
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above (v: columns v_i = q_i.xyz).
-vec3 bv_lbs_point(mat4 q4, mat4x3 v, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
-    mat4x3 l = mat4x3(x - p4[0].xyz, x - p4[1].xyz, x - p4[2].xyz, x - p4[3].xyz);
-    mat4x3 t = mat4x3(cross(v[0], l[0]), cross(v[1], l[1]), cross(v[2], l[2]), cross(v[3], l[3]));
-    mat4x3 vt = mat4x3(cross(v[0], t[0]), cross(v[1], t[1]), cross(v[2], t[2]), cross(v[3], t[3]));
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above.
+vec3 bv_lbs_point(mat4 q4, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
+    bv_mat4x3 v = bv_xyz4(q4);  // v_i
+    bv_mat4x3 l = bv_mat4x3(bv_column(x - p4[0].xyz), bv_column(x - p4[1].xyz), bv_column(x - p4[2].xyz),
+                            bv_column(x - p4[3].xyz));
+    bv_mat4x3 t = bv_mat4x3(bv_column(cross(v[0].xyz, l[0].xyz)), bv_column(cross(v[1].xyz, l[1].xyz)),
+                            bv_column(cross(v[2].xyz, l[2].xyz)), bv_column(cross(v[3].xyz, l[3].xyz)));
+    bv_mat4x3 vt = bv_mat4x3(bv_column(cross(v[0].xyz, t[0].xyz)), bv_column(cross(v[1].xyz, t[1].xyz)),
+                             bv_column(cross(v[2].xyz, t[2].xyz)), bv_column(cross(v[3].xyz, t[3].xyz)));
     vec4 g = w * (vec4(0.0, 0.0, 0.0, 1.0) * m4);  // w_i s_i
     vec4 gk = g * k;
-    return x + l * (g - w) + t * (gk * (vec4(0.0, 0.0, 0.0, 1.0) * q4)) + vt * gk + (m4 * w).xyz;
+    vec4 b = gk * (vec4(0.0, 0.0, 0.0, 1.0) * q4);  // g_i k_i q_i.w
+    return x + (l * (g - w)).xyz + (t * b).xyz + (vt * gk).xyz + (m4 * w).xyz;
 }
 
 // Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
 // Σ w R d = c d + a × d + Σ w k v (v · d) with c = Σ w c_i and a = Σ w k q.w v.
-vec3 bv_lbs_direction(mat4x3 v, vec4 wk, float c, vec3 a, vec3 d) {
-    return c * d + cross(a, d) + v * (wk * (d * v));
+vec3 bv_lbs_direction(bv_mat4x3 v, vec4 wk, float c, vec3 a, vec3 d) {
+    return c * d + cross(a, d) + (v * (wk * (bv_direction(d) * v))).xyz;
 }
 
 void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 tangent,
@@ -184,12 +207,12 @@ void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 
 #else
     vec4 k = bv_lbs_k(q4);
     vec4 qw = vec4(0.0, 0.0, 0.0, 1.0) * q4;  // q_i.w
-    mat4x3 v = mat4x3(q4);
+    bv_mat4x3 v = bv_xyz4(q4);
     vec4 wk = w * k;
     vec4 b = wk * qw;
     float c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
-    vec3 a = v * b;
-    out_position = bv_lbs_point(q4, v, m4, p4, k, w, position);
+    vec3 a = (v * b).xyz;
+    out_position = bv_lbs_point(q4, m4, p4, k, w, position);
     out_normal = normalize(bv_lbs_direction(v, wk, c, a, normal));
     out_tangent = normalize(bv_lbs_direction(v, wk, c, a, tangent));
 #endif
@@ -407,8 +430,7 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     bv_texels_motion(row_a, row_b, u, prev_a, prev_b, prev_u, bones, 1, vec4(0.0, 0.0, 0.0, 1.0), q4, pq4);
     mat4 p4 = bv_pivots(bones);
     bv_lbs(q4, m4, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
-    out_previous_position = bv_lbs_point(pq4, mat4x3(pq4[0].xyz, pq4[1].xyz, pq4[2].xyz, pq4[3].xyz), pm4, p4,
-                                         bv_lbs_k(pq4), weights, position);
+    out_previous_position = bv_lbs_point(pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
 //#endif
 //#if matrix
     mat4 r0, r1, r2, s0, s1, s2;

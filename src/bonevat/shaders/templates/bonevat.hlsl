@@ -180,15 +180,17 @@ float4 bv_lbs_k(float4x4 q4)
     return 2.0 / float4(dot(q4[0], q4[0]), dot(q4[1], q4[1]), dot(q4[2], q4[2]), dot(q4[3], q4[3]));
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above (v: rows v_i = q_i.xyz).
-float3 bv_lbs_point(float4x4 q4, float4x3 v, float4x4 m4, float4x4 p4, float4 k, float4 w, float3 x)
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above.
+float3 bv_lbs_point(float4x4 q4, float4x4 m4, float4x4 p4, float4 k, float4 w, float3 x)
 {
+    float4x3 v = (float4x3)q4;  // rows v_i
     float4x3 l = float4x3(x - p4[0].xyz, x - p4[1].xyz, x - p4[2].xyz, x - p4[3].xyz);
     float4x3 t = float4x3(cross(v[0], l[0]), cross(v[1], l[1]), cross(v[2], l[2]), cross(v[3], l[3]));
     float4x3 vt = float4x3(cross(v[0], t[0]), cross(v[1], t[1]), cross(v[2], t[2]), cross(v[3], t[3]));
     float4 g = w * mul(m4, float4(0.0, 0.0, 0.0, 1.0));  // w_i s_i
     float4 gk = g * k;
-    return x + mul(g - w, l) + mul(gk * mul(q4, float4(0.0, 0.0, 0.0, 1.0)), t) + mul(gk, vt) + mul(w, m4).xyz;
+    float4 b = gk * mul(q4, float4(0.0, 0.0, 0.0, 1.0));  // g_i k_i q_i.w
+    return x + mul(g - w, l) + mul(b, t) + mul(gk, vt) + mul(w, m4).xyz;
 }
 
 // Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
@@ -214,7 +216,7 @@ void bv_lbs(float4x4 q4, float4x4 m4, float4x4 p4, float4 w, float3 position, fl
     float4 b = wk * qw;
     float c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
     float3 a = mul(b, v);
-    out_position = bv_lbs_point(q4, v, m4, p4, k, w, position);
+    out_position = bv_lbs_point(q4, m4, p4, k, w, position);
     out_normal = normalize(bv_lbs_direction(v, wk, c, a, normal));
     out_tangent = normalize(bv_lbs_direction(v, wk, c, a, tangent));
 #endif
@@ -450,7 +452,7 @@ void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent
                      q4, pq4);
     float4x4 p4 = bv_pivots(BV_TEXTURE bones);
     bv_lbs(q4, m4, p4, weights, position, normal, tangent, out_position, out_normal, out_tangent);
-    out_previous_position = bv_lbs_point(pq4, (float4x3)pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
+    out_previous_position = bv_lbs_point(pq4, pm4, p4, bv_lbs_k(pq4), weights, position);
 //#endif
 //#if matrix
     float4x4 r0, r1, r2, s0, s1, s2;

@@ -171,14 +171,16 @@ fn bv_lbs_v(q4: mat4x4<f32>) -> mat4x3<f32> {
 }
 
 // Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above.
-fn bv_lbs_point(q4: mat4x4<f32>, v: mat4x3<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, k: vec4<f32>, w: vec4<f32>,
+fn bv_lbs_point(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, k: vec4<f32>, w: vec4<f32>,
                 x: vec3<f32>) -> vec3<f32> {
+    let v = bv_lbs_v(q4);
     let l = mat4x3<f32>(x - p4[0].xyz, x - p4[1].xyz, x - p4[2].xyz, x - p4[3].xyz);
     let t = mat4x3<f32>(cross(v[0], l[0]), cross(v[1], l[1]), cross(v[2], l[2]), cross(v[3], l[3]));
     let vt = mat4x3<f32>(cross(v[0], t[0]), cross(v[1], t[1]), cross(v[2], t[2]), cross(v[3], t[3]));
     let g = w * (BV_UNIT * m4);  // w_i s_i
     let gk = g * k;
-    return x + l * (g - w) + t * (gk * (BV_UNIT * q4)) + vt * gk + (m4 * w).xyz;
+    let b = gk * (BV_UNIT * q4);  // g_i k_i q_i.w
+    return x + l * (g - w) + t * b + vt * gk + (m4 * w).xyz;
 }
 
 // Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
@@ -201,7 +203,7 @@ fn bv_lbs(q4: mat4x4<f32>, m4: mat4x4<f32>, p4: mat4x4<f32>, w: vec4<f32>, posit
     let b = wk * qw;
     let c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
     let a = v * b;
-    return BvSkinned(bv_lbs_point(q4, v, m4, p4, k, w, position), normalize(bv_lbs_direction(v, wk, c, a, normal)),
+    return BvSkinned(bv_lbs_point(q4, m4, p4, k, w, position), normalize(bv_lbs_direction(v, wk, c, a, normal)),
                      normalize(bv_lbs_direction(v, wk, c, a, tangent)));
 }
 //#endif
@@ -418,7 +420,7 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
     let q4 = bv_texels_motion(fr, pf, bones, 1, BV_UNIT);
     let p4 = bv_pivots(bones);
     let s = bv_lbs(q4.now, m4.now, p4, weights, position, normal, tangent);
-    let pp = bv_lbs_point(q4.prev, bv_lbs_v(q4.prev), m4.prev, p4, bv_lbs_k(q4.prev), weights, position);
+    let pp = bv_lbs_point(q4.prev, m4.prev, p4, bv_lbs_k(q4.prev), weights, position);
 //#endif
 //#if matrix
     let r0 = bv_texels_motion(fr, pf, bones, 0, BV_ZERO);
