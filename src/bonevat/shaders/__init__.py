@@ -104,7 +104,7 @@ def specialize(language: str, meta: dict) -> str:
                         c["first_row"],
                         c["frames"] - 1,
                         c["rate"] if _plays(c) else 0.0,
-                        c["loop_period"] if _plays(c) else 1.0,
+                        c["loop_period"] * c["rate"] if _plays(c) else 1.0,
                     )
                 )
             )

@@ -81,17 +81,19 @@ mat4 bv_pivots(ivec4 bones) {
 }
 //#endif
 
-// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
-// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+// Per clip: (first row, last frame, rate, span: frames per loop, period × rate), the tables above in
+// one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
+// holds its first frame.
 const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
 // Frame numbers are exact in float (< 2^24).
 void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out float u) {
     vec4 c = BV_CLIP[clip];
-    float local = loop ? mod(t, c.w) : clamp(t, 0.0, BV_DURATION[clip]);  // mod: t - c.w floor(t / c.w)
+    // the frame number: mod(t, period) × rate, as mod(t × rate, span) (mod: x - c.w floor(x / c.w))
+    float f = loop ? mod(t * c.z, c.w) : clamp(t, 0.0, BV_DURATION[clip]) * c.z;
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
-    float f = (loop || t < BV_DURATION[clip]) ? local * c.z : c.y;
+    f = (loop || t < BV_DURATION[clip]) ? f : c.y;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
     float row = c.x + a;

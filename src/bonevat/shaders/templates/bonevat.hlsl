@@ -53,8 +53,9 @@ static const float BV_RATE[@CLIPS@] = {@RATE@};
 static const float BV_DURATION[@CLIPS@] = {@DURATION@};
 static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 
-// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
-// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+// Per clip: (first row, last frame, rate, span: frames per loop, period × rate), the tables above in
+// one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
+// holds its first frame.
 static const float4 BV_CLIP[@CLIPS@] = {@CLIP_TABLE@};
 
 // Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
@@ -98,10 +99,11 @@ float4x4 bv_pivots(BV_TEXTURE_IN uint4 bones)
 void bv_frame(int clip, float t, bool do_loop, out uint row_a, out uint row_b, out float u)
 {
     float4 c = BV_CLIP[clip];
-    float local = fmod(t, c.w);  // t - c.w trunc(t / c.w), exact; + c.w below 0: t mod c.w
-    local = do_loop ? (local < 0.0 ? local + c.w : local) : clamp(t, 0.0, BV_DURATION[clip]);
+    // the frame number: mod(t, period) × rate, as mod(t × rate, span)
+    float f = fmod(t * c.z, c.w);  // x - c.w trunc(x / c.w), exact; + c.w below 0: x mod c.w
+    f = do_loop ? (f < 0.0 ? f + c.w : f) : clamp(t, 0.0, BV_DURATION[clip]) * c.z;
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
-    float f = (do_loop || t < BV_DURATION[clip]) ? local * c.z : c.y;
+    f = (do_loop || t < BV_DURATION[clip]) ? f : c.y;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
     float row = c.x + a;

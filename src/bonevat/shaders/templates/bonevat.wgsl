@@ -47,8 +47,9 @@ fn bv_row_origin(xy: vec2<i32>) -> vec2<i32> {
     return vec2<i32>(xy.x, BV_TEXTURE_ROWS - 1 - xy.y);
 }
 
-// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
-// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+// Per clip: (first row, last frame, rate, span: frames per loop, period × rate), the tables above in
+// one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
+// holds its first frame.
 const BV_CLIP = array<vec4<f32>, @CLIPS@>(@CLIP_TABLE@);
 
 // Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
@@ -83,9 +84,11 @@ fn bv_pivots(bones: vec4<i32>) -> mat4x4<f32> {
 // Frame numbers are exact in f32 (< 2^24).
 fn bv_frame(clip: i32, t: f32, do_loop: bool) -> BvFrame {
     let c = BV_CLIP[clip];
-    let local = select(clamp(t, 0.0, BV_DURATION[clip]), t - c.w * floor(t / c.w), do_loop);
+    // the frame number: mod(t, period) × rate, as mod(t × rate, span)
+    let x = t * c.z;
+    let local = select(clamp(t, 0.0, BV_DURATION[clip]) * c.z, x - c.w * floor(x / c.w), do_loop);
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
-    let f = select(c.y, local * c.z, do_loop || t < BV_DURATION[clip]);
+    let f = select(c.y, local, do_loop || t < BV_DURATION[clip]);
     let a = min(floor(f), c.y);
     let u = min(f - a, 1.0);
     let row = c.x + a;
