@@ -81,22 +81,24 @@ mat4 bv_pivots(ivec4 bones) {
 }
 //#endif
 
-// Per clip: (first row, last frame, rate, period), the tables above in one; a clip of one frame, or
-// with no period to loop over, has rate 0 and period 1 here, so that it holds its first frame.
+// Per clip: (first row, last frame, rate, span: frames per loop, period × rate), the tables above in
+// one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
+// holds its first frame.
 const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
 // Frame numbers are exact in float (< 2^24).
 void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out float u) {
     vec4 c = BV_CLIP[clip];
-    float local = loop ? mod(t, c.w) : clamp(t, 0.0, BV_DURATION[clip]);  // mod: t - c.w floor(t / c.w)
+    // the frame number: mod(t, period) × rate, as mod(t × rate, span) (mod: x - c.w floor(x / c.w))
+    float f = loop ? mod(t * c.z, c.w) : clamp(t, 0.0, BV_DURATION[clip]) * c.z;
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
-    float f = (loop || t < BV_DURATION[clip]) ? local * c.z : c.y;
+    f = (loop || t < BV_DURATION[clip]) ? f : c.y;
     float a = min(floor(f), c.y);
     u = min(f - a, 1.0);
-    float b = loop ? mod(a + 1.0, c.y + 1.0) : min(a + 1.0, c.y);  // the next frame, or the first / last
-    row_a = int(c.x + a);
-    row_b = int(c.x + b);
+    float row = c.x + a;
+    row_a = int(row);
+    row_b = int(mix(loop ? c.x : row, row + 1.0, a < c.y));  // the next frame, or the first / last
 }
 
 // Per-instance playback: the clip's local time from the scene time, computed on the GPU.
@@ -154,36 +156,52 @@ mat4 bv_texels(int row_a, int row_b, float u, ivec4 bones, int k, vec4 none) {
 //#if lbs
 // Linear blend skinning, as bonevat.decode.skin_lbs. Bone i moves a point x to
 // s R (x - p) + p + m (m: motion D(p) - p, s: uniform scale; q4, m4 and p4 hold q, (m, s), (p, 0)),
-// and its rotation, from the quaternion q as blended (not normalised), is
-//   R x = c x + k q.w (q.xyz × x) + k q.xyz (q.xyz · x),  k = 2 / |q|²,  c = k q.w² - 1,
-// so that the weighted sum of R over the influences applied to a direction is formed at once.
+// and its rotation, from the quaternion q = (v, q.w) as blended (not normalised), is
+//   R l = l + k (q.w t + v × t),  t = v × l,  k = 2 / |q|²,
+// so that, with Σ w = 1, the point is x + Σ (g - w) l + Σ g k (q.w t + v × t) + Σ w m (g = w s,
+// l = x - p): sums over the influences of one vector each, weighted, one matrix-vector product each.
+//
+// Such vectors are held side by side in a mat4x3 (column i: influence i's). Godot's shading language
+// has square matrices only: its profile defines BV_MAT4X3 0, and a mat4 holds them, its columns' w
+// never read (the .xyz below are no-ops in a mat4x3), a direction d multiplying it as (d, 0).
+#ifndef BV_MAT4X3
+#define BV_MAT4X3 1
+#endif
+#if BV_MAT4X3
+#define bv_mat4x3 mat4x3
+#define bv_column(v) (v)
+#define bv_xyz4(m) mat4x3(m)
+#define bv_direction(d) (d)
+#else
+#define bv_mat4x3 mat4
+#define bv_column(v) (v).xyzz
+#define bv_xyz4(m) (m)
+#define bv_direction(d) vec4(d, 0.0)
+#endif
+
 vec4 bv_lbs_k(mat4 q4) {
-    mat4 tq = transpose(q4);
-    return 2.0 / (tq[0] * tq[0] + tq[1] * tq[1] + tq[2] * tq[2] + tq[3] * tq[3]);
+    return 2.0 / vec4(dot(q4[0], q4[0]), dot(q4[1], q4[1]), dot(q4[2], q4[2]), dot(q4[3], q4[3]));
 }
 
-// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i). With g = w s, l_i = x - p_i and R as above, the terms
-// are formed four influences at a time (rows of the transposed matrices: one component of every
-// influence):
-//   Σ g_i R_i l_i = Σ g_i c_i l_i + Σ b_i (q_i.xyz × l_i) + Σ g_i k_i q_i.xyz (q_i.xyz · l_i),  b = g k q.w.
+// Σ_i w_i (s_i R_i (x - p_i) + p_i + m_i), as above.
 vec3 bv_lbs_point(mat4 q4, mat4 m4, mat4 p4, vec4 k, vec4 w, vec3 x) {
-    vec4 x4 = x.xyzz;  // l4's w is not read
-    mat4 l4 = mat4(x4 - p4[0], x4 - p4[1], x4 - p4[2], x4 - p4[3]);
-    mat4 tq = transpose(q4);
-    mat4 tl = transpose(l4);
-    vec4 g = w * transpose(m4)[3];  // w_i s_i
+    bv_mat4x3 v = bv_xyz4(q4);  // v_i
+    bv_mat4x3 l = bv_mat4x3(bv_column(x - p4[0].xyz), bv_column(x - p4[1].xyz), bv_column(x - p4[2].xyz),
+                            bv_column(x - p4[3].xyz));
+    bv_mat4x3 t = bv_mat4x3(bv_column(cross(v[0].xyz, l[0].xyz)), bv_column(cross(v[1].xyz, l[1].xyz)),
+                            bv_column(cross(v[2].xyz, l[2].xyz)), bv_column(cross(v[3].xyz, l[3].xyz)));
+    bv_mat4x3 vt = bv_mat4x3(bv_column(cross(v[0].xyz, t[0].xyz)), bv_column(cross(v[1].xyz, t[1].xyz)),
+                             bv_column(cross(v[2].xyz, t[2].xyz)), bv_column(cross(v[3].xyz, t[3].xyz)));
+    vec4 g = w * (vec4(0.0, 0.0, 0.0, 1.0) * m4);  // w_i s_i
     vec4 gk = g * k;
-    vec4 b = gk * tq[3];
-    vec4 ql = tq[0] * tl[0] + tq[1] * tl[1] + tq[2] * tl[2];  // q_i.xyz · l_i
-    vec4 bx = b * tq[0], by = b * tq[1], bz = b * tq[2];  // Σ b_i (q_i.xyz × l_i) below
-    vec3 ql_cross = vec3(dot(by, tl[2]), dot(bz, tl[0]), dot(bx, tl[1]))
-                    - vec3(dot(bz, tl[1]), dot(bx, tl[2]), dot(by, tl[0]));
-    return (l4 * (g * (k * tq[3] * tq[3] - 1.0)) + p4 * w + m4 * w + q4 * (gk * ql)).xyz + ql_cross;
+    vec4 b = gk * (vec4(0.0, 0.0, 0.0, 1.0) * q4);  // g_i k_i q_i.w
+    return x + (l * (g - w)).xyz + (t * b).xyz + (vt * gk).xyz + (m4 * w).xyz;
 }
 
-// Σ_i w_i R_i d for a direction d, with wk = w k, c = Σ_i w_i c_i and a = Σ_i w_i k_i q_i.w q_i.xyz.
-vec3 bv_lbs_direction(mat4 q4, vec4 wk, float c, vec3 a, vec3 d) {
-    return c * d + cross(a, d) + (q4 * (wk * ((d.xyzz * vec4(1.0, 1.0, 1.0, 0.0)) * q4))).xyz;
+// Σ_i w_i R_i d for a direction d: R d = c d + k q.w (v × d) + k v (v · d), c = k q.w² - 1, so
+// Σ w R d = c d + a × d + Σ w k v (v · d) with c = Σ w c_i and a = Σ w k q.w v.
+vec3 bv_lbs_direction(bv_mat4x3 v, vec4 wk, float c, vec3 a, vec3 d) {
+    return c * d + cross(a, d) + (v * (wk * (bv_direction(d) * v))).xyz;
 }
 
 void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 tangent,
@@ -195,13 +213,15 @@ void bv_lbs(mat4 q4, mat4 m4, mat4 p4, vec4 w, vec3 position, vec3 normal, vec3 
     out_tangent = normalize(bv_rotate(q, tangent));
 #else
     vec4 k = bv_lbs_k(q4);
-    vec4 qw = transpose(q4)[3];
+    vec4 qw = vec4(0.0, 0.0, 0.0, 1.0) * q4;  // q_i.w
+    bv_mat4x3 v = bv_xyz4(q4);
     vec4 wk = w * k;
-    float c = dot(w, k * qw * qw - 1.0);
-    vec3 a = (q4 * (wk * qw)).xyz;
+    vec4 b = wk * qw;
+    float c = dot(b, qw) - 1.0;  // Σ w (k q.w² - 1), Σ w = 1
+    vec3 a = (v * b).xyz;
     out_position = bv_lbs_point(q4, m4, p4, k, w, position);
-    out_normal = normalize(bv_lbs_direction(q4, wk, c, a, normal));
-    out_tangent = normalize(bv_lbs_direction(q4, wk, c, a, tangent));
+    out_normal = normalize(bv_lbs_direction(v, wk, c, a, normal));
+    out_tangent = normalize(bv_lbs_direction(v, wk, c, a, tangent));
 #endif
 }
 //#endif
