@@ -32,6 +32,11 @@ RULES = (
         "",
         "the profile defines the row origin once, above the library",
     ),
+    (
+        r"mix\((loop \? c\.x : row), (row \+ 1\.0), (a < c\.y)\)",
+        r"(\3 ? \2 : (\1))",
+        "Godot's mix has no (float, float, bool) form (GLSL's select); its ternary is the same choice",
+    ),
 )
 
 
