@@ -15,8 +15,7 @@ decoded weights non-increasing (strongest first, what the influence LOD keeps). 
 8-bit one, or with ``steps`` > 1 (the compact7 layout's two low bits of w0, steps = 4) a grid of
 1 / (255 · steps): the low bits move e / 1020 from w1 to w0, so w0 + w1 stays on the 8-bit grid and
 a two-influence vertex's one free weight gets the finer grid. The largest-remainder rounding is one
-of the candidates and wins ties, so no vertex's worst error over the poses it measures grows (for
-a long clip some of its poses: see :func:`choose_roundings`).
+of the candidates and wins ties, so no vertex's worst error over the poses grows.
 """
 
 from __future__ import annotations
@@ -119,21 +118,11 @@ def stored_counts(counts: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np
 
 
 #: Past this many poses the candidates are first measured on this many of them, evenly spread, and
-#: only each vertex's FINALISTS best there (largest remainder's always among them) on the measured
-#: poses: a long clip on a dense mesh otherwise spends most of its bake here (33 candidates of
-#: compact7's finer w0 × every frame: 22 of a 27 s bake for 34,158 vertices × 1,047 frames).
+#: only each vertex's FINALISTS best there (largest remainder's always among them) on every pose:
+#: a long clip on a dense mesh otherwise spends most of its bake here (33 candidates of compact7's
+#: finer w0 × every frame: 22 of a 27 s bake for 34,158 vertices × 1,047 frames).
 SCREEN_POSES = 64
 FINALISTS = 4
-#: The poses the finalists are measured on: every pose up to this many, else this many evenly spread
-#: (each vertex-pose costs ~0.4 µs; 1,047 poses of 27,848 vertices took 11 of that bake's 19 s).
-MEASURED_POSES = 256
-
-
-def _spread(deltas: np.ndarray, count: int) -> np.ndarray:
-    """At most ``count`` of the poses, evenly spread from the first to the last."""
-    if len(deltas) <= count:
-        return deltas
-    return deltas[np.unique(np.linspace(0, len(deltas) - 1, count).round().astype(np.int64))]
 
 
 def choose_roundings(
@@ -151,16 +140,16 @@ def choose_roundings(
     deltas : (F, B, 4, 4) the poses the bake samples; steps : w0's grid steps per 8-bit step.
 
     With more than SCREEN_POSES poses the choice is among each vertex's FINALISTS candidates best on
-    SCREEN_POSES of them, evenly spread, measured again on the measured poses (every pose up to
-    MEASURED_POSES, else that many evenly spread): the largest-remainder rounding is always a
-    finalist, so no vertex's worst error over the measured poses grows; a candidate better overall
-    but not on the screened poses can be missed. verify measures the result at every frame."""
+    SCREEN_POSES of them, evenly spread, measured again on every pose: the largest-remainder rounding
+    is always a finalist, so no vertex's worst error over the poses grows; a candidate better on every
+    pose but not on the screened ones can be missed."""
     counts, valid = candidate_roundings(weights, bits, steps)
     out = counts[:, 0].copy()
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):
-        screen = _spread(deltas, SCREEN_POSES) if len(deltas) > SCREEN_POSES else None
-        measured = _spread(deltas, MEASURED_POSES)
+        screen = None
+        if len(deltas) > SCREEN_POSES:
+            screen = deltas[np.unique(np.linspace(0, len(deltas) - 1, SCREEN_POSES).round().astype(np.int64))]
         # only the valid candidates are measured, vertices grouped by how many they have, each
         # vertex's in their order (candidate 0 first, so the first minimum is still largest
         # remainder's on ties)
@@ -176,7 +165,7 @@ def choose_roundings(
                 rank = np.argsort(err[:, 1:], axis=1, kind="stable")[:, : FINALISTS - 1] + 1
                 keep = np.sort(np.concatenate([np.zeros((len(g), 1), np.int64), rank], axis=1), axis=1)
                 cand = np.take_along_axis(cand, keep[:, :, None], axis=1)
-            err = rounding_errors(positions[g], bones[g], weights[g], cand, measured, bits, budget, steps)
+            err = rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, budget, steps)
             best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless one is strictly better
             out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
     return stored_counts(out, bits, steps)
