@@ -223,3 +223,24 @@ def test_an_unexpected_exception_is_one_line_and_exit_70(tmp_path, capsys, monke
     assert code == 70
     assert err.count("\n") == 1 and "internal error (KeyError: 'a bug' at test_cli.py:" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_command_runs_with_one_blas_thread_unless_the_environment_sets_them(monkeypatch):
+    """bonevat's products are small: a command limits BLAS to one thread for its run (restored
+    after it), and leaves the threads to a user who sets them through the environment."""
+    from threadpoolctl import threadpool_info
+
+    from bonevat import cli as cli_module
+
+    def blas():
+        return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+
+    before = blas()
+    for var in cli_module.BLAS_THREAD_VARIABLES:
+        monkeypatch.delenv(var, raising=False)
+    with cli_module._blas_threads():
+        assert blas() and all(n == 1 for n in blas())
+    assert blas() == before
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    with cli_module._blas_threads():
+        assert blas() == before

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import traceback
@@ -567,6 +568,22 @@ def view_cmd(folder, port, three):
     click.echo("bonevat view: stopped")
 
 
+#: Environment variables through which a user sets the BLAS threads: then bonevat leaves them be.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _blas_threads():
+    """One BLAS thread for a command, unless the environment sets the threads. bonevat's products
+    are small and skinny (blocks of vertices × a few bones): measured on verify of a 34,158-vertex,
+    1,047-frame character (2 cores), two OpenBLAS threads were 5% faster than one on an idle
+    machine at twice the CPU time, and 1.8× slower than one beside other work, where they spin."""
+    if any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return contextlib.nullcontext()
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: exit 0 on success, 2 on bad input or usage with one line on stderr.
 
@@ -576,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
     status is 70 (``BONEVAT_DEBUG=1`` shows the traceback).
     """
     try:
-        with np.errstate(all="ignore"), warnings.catch_warnings():
+        with np.errstate(all="ignore"), warnings.catch_warnings(), _blas_threads():
             warnings.simplefilter("ignore", RuntimeWarning)
             # without standalone mode click returns a command's Exit code instead of raising it
             code = cli.main(args=argv, prog_name="bonevat", standalone_mode=False)
