@@ -226,13 +226,13 @@ def test_soldier_verify_meets_the_budget_on_every_mesh_with_8_bit_weights(soldie
 
 
 def test_screening_long_clips_keeps_never_losing_on_every_pose():
-    """More poses than SCREEN_POSES: the candidates are screened on some of them and the finalists
+    """More poses than SCREEN_AFTER: the candidates are screened on some of them and the finalists
     measured on all, so the pick is still at most largest remainder's worst error over every pose,
     and still beats it on many vertices."""
     from bonevat.encode import optweights
 
     rng = np.random.default_rng(12)
-    v, bones_count, frames = 1500, 6, 3 * optweights.SCREEN_POSES
+    v, bones_count, frames = 1000, 6, optweights.SCREEN_AFTER + optweights.SCREEN_POSES
     w = -np.sort(-rng.dirichlet(np.ones(4) * 0.6, size=v), axis=1)
     b = np.stack([rng.permutation(bones_count)[:4] for _ in range(v)])
     pos = rng.normal(size=(v, 3))

@@ -117,12 +117,15 @@ def stored_counts(counts: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np
     return out.astype(WEIGHT_DTYPES[bits]), low.astype(np.uint8)
 
 
-#: Past this many poses the candidates are first measured on this many of them, evenly spread, and
-#: only each vertex's FINALISTS best there (largest remainder's always among them) on every pose:
+#: Past SCREEN_AFTER poses the candidates are first measured on SCREEN_POSES of them, evenly spread,
+#: and only each vertex's FINALISTS best there (largest remainder's always among them) on every pose:
 #: a long clip on a dense mesh otherwise spends most of its bake here (33 candidates of compact7's
 #: finer w0 × every frame: 22 of a 27 s bake for 34,158 vertices × 1,047 frames).
 SCREEN_POSES = 64
 FINALISTS = 4
+#: Screening pays once the poses are several times those it measures (at 66 poses it doubled the
+#: chooser's time: 64 screened + 66 measured).
+SCREEN_AFTER = 4 * SCREEN_POSES
 
 
 def choose_roundings(
@@ -139,7 +142,7 @@ def choose_roundings(
     weights' UNORM dtype and (V,) w0's low bits (:func:`stored_counts`; zero with ``steps`` 1).
     deltas : (F, B, 4, 4) the poses the bake samples; steps : w0's grid steps per 8-bit step.
 
-    With more than SCREEN_POSES poses the choice is among each vertex's FINALISTS candidates best on
+    With more than SCREEN_AFTER poses the choice is among each vertex's FINALISTS candidates best on
     SCREEN_POSES of them, evenly spread, measured again on every pose: the largest-remainder rounding
     is always a finalist, so no vertex's worst error over the poses grows; a candidate better on every
     pose but not on the screened ones can be missed."""
@@ -148,7 +151,7 @@ def choose_roundings(
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):
         screen = None
-        if len(deltas) > SCREEN_POSES:
+        if len(deltas) > SCREEN_AFTER:
             screen = deltas[np.unique(np.linspace(0, len(deltas) - 1, SCREEN_POSES).round().astype(np.int64))]
         # only the valid candidates are measured, vertices grouped by how many they have, each
         # vertex's in their order (candidate 0 first, so the first minimum is still largest
