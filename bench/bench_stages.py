@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from _baseline import DEFAULT_BASELINE, checkout, interleaved, medians, resolve
+from _docs import write_sections
 from _harness import machine_info, markdown_table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -204,10 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps(results))
     print(text)
     if args.write:
-        old = args.write.read_text() if args.write.exists() else ""
-        head, _, tail = old.partition(SECTION)
-        rest = tail[tail.find("\n## ", 1) :] if "\n## " in tail else ""
-        args.write.write_text((head.rstrip() + "\n\n" if head.strip() else "") + text + rest)
+        write_sections(args.write, text)
         log(f"wrote {args.write}")
     return 0
 

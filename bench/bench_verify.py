@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _docs import write_sections
 
 from bonevat.anim.transforms import compose_trs
 from bonevat.decode import FAST_SKINNERS, SKINNERS, SPEC_SKINNERS, skin_matrices
@@ -220,11 +221,7 @@ def side_by_side(against: str, rounds: int, write: Path | None, quick: bool) -> 
     (work / "side_by_side.json").write_text(json.dumps(results, indent=1))
     print(text)
     if write:
-        old = write.read_text() if write.exists() else ""
-        head, _, rest = old.partition(SIDE_SECTION)
-        tail = rest[rest.find("\n## ") + 1 :] if "\n## " in rest else ""
-        head = head.rstrip()
-        write.write_text((head + "\n\n" if head else "") + text + ("\n" + tail if tail else ""))
+        write_sections(write, text)
     return text
 
 
@@ -291,11 +288,7 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
-        old = args.write.read_text() if args.write.exists() else ""
-        head, _, rest = old.partition(SECTION)
-        tail = rest[rest.find("\n## ") + 1 :] if "\n## " in rest else ""  # the sections after it stay
-        head = head.rstrip()
-        args.write.write_text((head + "\n\n" if head else "") + text + ("\n" + tail if tail else ""))
+        write_sections(args.write, text)  # the sections after it stay
 
 
 if __name__ == "__main__":

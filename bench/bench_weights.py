@@ -40,6 +40,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _docs import write_sections
 
 REPO = Path(__file__).resolve().parents[1]
 ASSET_DIR = REPO / "tests" / "assets"
@@ -400,14 +401,6 @@ def document(timing: dict, accuracy_rows: list[dict], sources: dict[str, list[di
     return "\n".join(lines) + "\n"
 
 
-def write_section(path: Path, text: str) -> None:
-    """Replace this bench's section (up to the next ``## ``) in ``path``, or append it at the end."""
-    old = path.read_text(encoding="utf-8") if path.exists() else ""
-    head, found, tail = old.partition(SECTION)
-    rest = tail[tail.find("\n## ", 1) :] if found and "\n## " in tail[1:] else ""
-    path.write_text(head.rstrip() + "\n\n" + text + rest, encoding="utf-8")
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--worker":
@@ -446,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
     text = document(timing, acc, src_rows, command)
     print(text)
     if args.write:
-        write_section(args.write, text)
+        write_sections(args.write, text)
         print(f"wrote {args.write}", file=sys.stderr)
     return 0
 
