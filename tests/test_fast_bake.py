@@ -111,6 +111,18 @@ REFERENCE = {"lbs": ref_lbs, "matrix": ref_matrix, "dqs": ref_dqs}
 # A rig that reaches every branch
 
 
+def _bind_strip(b, joints, world) -> None:
+    """A strip mesh with one vertex per joint, bound to that joint alone, skinned to ``joints`` at
+    their rest world matrices."""
+    n = len(joints)
+    jw = np.zeros((n, 4), int)
+    jw[:, 0] = np.arange(n)
+    w = np.zeros((n, 4))
+    w[:, 0] = 1.0
+    b.node("strip", mesh=b.mesh("strip", [strip_mesh(b, jw, w)]), skin=0)
+    b.skin(joints, np.linalg.inv(np.array([world[j] for j in joints])))
+
+
 @pytest.fixture(scope="module")
 def awkward(tmp_path_factory):
     b = GltfBuilder()
@@ -132,13 +144,7 @@ def awkward(tmp_path_factory):
     j4 = joint("j4", j1, [0.5, 0, 0], sc=[-1.0, 1.0, 1.0])  # mirrored
     j5 = joint("j5", j4, [0, 0.5, 0])
     joints = [j0, j1, j2, j3, j4, j5]
-    n = len(joints)
-    jw = np.zeros((n, 4), int)
-    jw[:, 0] = np.arange(n)
-    w = np.zeros((n, 4))
-    w[:, 0] = 1.0
-    b.node("strip", mesh=b.mesh("strip", [strip_mesh(b, jw, w)]), skin=0)
-    b.skin(joints, np.linalg.inv(np.array([world[j] for j in joints])))
+    _bind_strip(b, joints, world)
 
     t3, t4 = np.array([0.0, 0.5, 1.0]), np.array([0.0, 0.3, 0.6, 1.0])
     z, x = [0, 0, 1], [1, 0, 0]
@@ -322,13 +328,7 @@ def _rigid_rig(factory, rest_rotation: bool):
     j5 = joint("hand_r", j3, [-0.5, 0, 0], rot(x, 0.1), 0.8)
     j6 = joint("finger", j4, [0.1, 0, 0])  # hand_r has no child: this level gathers
     joints = [j3, j0, j5, j1, j6, j2, j4]  # not the hierarchy's order
-    n = len(joints)
-    jw = np.zeros((n, 4), int)
-    jw[:, 0] = np.arange(n)
-    w = np.zeros((n, 4))
-    w[:, 0] = 1.0
-    b.node("strip", mesh=b.mesh("strip", [strip_mesh(b, jw, w)]), skin=0)
-    b.skin(joints, np.linalg.inv(np.array([world[j] for j in joints])))
+    _bind_strip(b, joints, world)
 
     t3, t4 = np.array([0.0, 0.5, 1.0]), np.array([0.0, 0.3, 0.6, 1.0])
     q_flip = np.stack([axis_angle(x, 0.2), -axis_angle(x, 1.1), axis_angle(x, 0.4), axis_angle(x, 2.9)])

@@ -184,7 +184,6 @@ def linear_clip_errors(
     these positions (D_p applied exactly) rather than of a float32 decode.
     """
     v = len(vs.positions)
-    m = len(mesh_offsets) - 1
     nb = len(pivots)
     names = list(stored)
     fit = np.zeros(v)
@@ -227,16 +226,23 @@ def linear_clip_errors(
     if v and len(deltas):
         ends = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
         gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max())
-    lo = {p: np.full((m, 3), np.inf) for p in names}
-    hi = {p: np.full((m, 3), -np.inf) for p in names}
-    for p in names:
+    return _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod)
+
+
+def _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod) -> dict[str, ClipError]:
+    """Each precision's ClipError from the per-vertex figures: drift, vlo, vhi {precision: (V,) or
+    (V, 3)}, the per-mesh bounds taken over each mesh's vertices (mesh_offsets (M + 1,))."""
+    m = len(mesh_offsets) - 1
+    lo = {p: np.full((m, 3), np.inf) for p in drift}
+    hi = {p: np.full((m, 3), -np.inf) for p in drift}
+    for p in drift:
         for k in range(m):
             a, b = mesh_offsets[k], mesh_offsets[k + 1]
             if b > a:
                 lo[p][k] = vlo[p][a:b].min(axis=0)
                 hi[p][k] = vhi[p][a:b].max(axis=0)
-    lod = {k: _lod_per_vertex(fit, sel, lod[k]) for k, (sel, _, _) in lods.items()}
-    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, lod) for p in names}
+    per_vertex = {k: _lod_per_vertex(fit, sel, lod[k]) for k, (sel, _, _) in lods.items()}
+    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, per_vertex) for p in drift}
 
 
 def clip_errors_per_vertex(
@@ -264,7 +270,6 @@ def clip_errors_per_vertex(
     """
     v = len(vs.positions)
     chunk = frames_per_chunk(v, budget)
-    m = len(mesh_offsets) - 1
     skin = SKINNERS[mode]
     fit = np.zeros(v)
     drift = {p: np.zeros(v) for p in stored}
@@ -298,16 +303,7 @@ def clip_errors_per_vertex(
             first = exact[0]
         last = exact[-1]
     gap = float(np.linalg.norm(last - first, axis=1).max()) if v else 0.0
-    lo = {p: np.full((m, 3), np.inf) for p in stored}
-    hi = {p: np.full((m, 3), -np.inf) for p in stored}
-    for p in stored:
-        for k in range(m):
-            a, b = mesh_offsets[k], mesh_offsets[k + 1]
-            if b > a:
-                lo[p][k] = vlo[p][a:b].min(axis=0)
-                hi[p][k] = vhi[p][a:b].max(axis=0)
-    lod = {k: _lod_per_vertex(fit, sel, lod[k]) for k, (sel, _, _) in lods.items()}
-    return {p: ClipError(fit, drift[p], lo[p], hi[p], gap, lod) for p in stored}
+    return _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod)
 
 
 def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
