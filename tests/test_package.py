@@ -57,3 +57,27 @@ def _get(meta, dotted):
             return None
         node = node.get(part.removesuffix("[]"))
     return node
+
+
+def test_every_data_file_of_the_package_is_in_its_package_data():
+    """An installed (not editable) bonevat carries only what package-data names: every file under
+    src/bonevat that is not Python must match one of its patterns (a missing engine template once
+    made `pip install . && bonevat demo` fail on a fresh machine)."""
+    import fnmatch
+    import tomllib
+
+    patterns = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    patterns = patterns["bonevat"]
+    package = ROOT / "src" / "bonevat"
+    data = [
+        p.relative_to(package).as_posix()
+        for p in package.rglob("*")
+        if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts
+    ]
+    assert data, "the package has data files; the check has something to check"
+    missing = [
+        f
+        for f in data
+        if not any(fnmatch.fnmatch(f, pat) and f.count("/") == pat.count("/") for pat in patterns)
+    ]
+    assert missing == [], f"not in [tool.setuptools.package-data]: {missing}"
