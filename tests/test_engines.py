@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pytest
 from conftest import asset
+from rigs import axis_angle, strip_mesh
 from engine_import import godot, unity, unreal
 from test_shaders import NORMAL_ABS, POSITION_REL, _gpu
 
@@ -18,7 +19,9 @@ from bonevat.bake import BakeOptions, bake
 from bonevat.cli import main
 from bonevat.decode import evaluate
 from bonevat.engines import engine_names
+from bonevat.engines.unreal import LEGACY_SUFFIX, legacy_importer_colors
 from bonevat.io.bake_reader import _read_glb, read_bake
+from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.output import write_bake
 
 MODES = ("lbs", "matrix", "dqs")
@@ -97,46 +100,151 @@ def _largest(err: np.ndarray) -> float:
     return float(err.max()) if np.all(np.isfinite(err)) else float("inf")
 
 
-def _unreal_glb(folder):
-    return _read_glb(folder / "shaders" / "unreal" / f"{read_bake(folder).meta['name']}.glb")
+def _legacy_copy(folder):
+    """The meshes of the profile's copy of the GLB for the legacy glTF Importer."""
+    name = read_bake(folder).meta["name"]
+    return _read_glb(folder / "shaders" / "unreal" / f"{name}{LEGACY_SUFFIX}.glb")
 
 
+#: the two importer generations as the profile serves them: (importer, Unreal version, which GLB)
+UNREAL_IMPORTS = {
+    "interchange 5.8": ("interchange", "5.8", "own"),
+    "legacy 4.27": ("legacy", "4.27", "legacy copy"),
+    "legacy 5.0": ("legacy", "5.0", "legacy copy"),
+}
+
+
+def _unreal_import(folder, which: str, glb: str | None = None, **settings):
+    """The bake in ``folder`` through Unreal import ``which`` (a key of UNREAL_IMPORTS), fed the GLB
+    the profile names for it, or ``glb`` ("own", "legacy copy") to feed the other one."""
+    importer, version, profile_glb = UNREAL_IMPORTS[which]
+    files = read_bake(folder)
+    meshes = _legacy_copy(folder) if (glb or profile_glb) == "legacy copy" else None
+    return unreal.import_bake(files, importer, version, glb_meshes=meshes, **settings)
+
+
+@pytest.mark.parametrize("which", ["interchange 5.8", "legacy 4.27"])
 @pytest.mark.parametrize("mode", MODES)
-def test_unreal_custom_node_on_unreals_import_matches_the_decoder(cesium, mode):
+def test_unreal_custom_node_on_either_importer_matches_the_decoder(cesium, mode, which):
+    """The profile on both importer generations: Interchange fed the bake's own GLB, the legacy
+    plugin fed the legacy copy; the Custom node's result within the shaders' 1e-5 of the diagonal
+    and the normals within 1e-4 (the vertex colours arrive as the bake's bytes exactly, so no
+    colour loss enters the bound)."""
     _gpu()
     files = read_bake(cesium[mode])
-    imported = unreal.import_bake(files, glb_meshes=_unreal_glb(cesium[mode]))
+    imported = _unreal_import(cesium[mode], which)
     pos, nrm = _worst(files, _compile("unreal", cesium[mode]), imported, outputs=2)
     assert pos <= POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
 
 
-def test_unreal_needs_its_own_glb_and_an_hdr_texture(cesium):
-    """The bake's own GLB through Unreal's sRGB colour build merges weights (183 of 256 bytes stay
-    distinct): the positions move by far more than the bound, which is why the profile writes a
-    pre-linearised copy. An 8-bit texture (VectorDisplacementmap) destroys the transforms, and so do
-    lightmap UVs generated into channel 1."""
+def test_unreal_fails_on_the_wrong_glb_an_8_bit_texture_or_lightmap_uvs(cesium):
+    """Each importer fed the other's GLB merges weight bytes (183 of 256 stay distinct) and moves
+    the skin by far more than the bound: Interchange decodes the legacy copy's pre-linearised
+    colours a second time, the legacy plugin sRGB-encodes the bake's own bytes. An 8-bit texture
+    (VectorDisplacementmap) destroys the transforms, and so do lightmap UVs generated into UV
+    channel 1."""
     _gpu()
     files = read_bake(cesium["lbs"])
     code = _compile("unreal", cesium["lbs"])
-    plain, _ = _worst(files, code, unreal.import_bake(files), outputs=2, normals=False)
-    assert plain > 100 * POSITION_REL, plain
-    eight_bit = unreal.import_bake(files, _unreal_glb(cesium["lbs"]), compression="VectorDisplacementmap")
+    for which, wrong in (("interchange 5.8", "legacy copy"), ("legacy 4.27", "own"), ("legacy 5.0", "own")):
+        imported = _unreal_import(cesium["lbs"], which, glb=wrong)
+        pos, _ = _worst(files, code, imported, outputs=2, normals=False)
+        assert pos > 100 * POSITION_REL, (which, wrong, pos)
+    eight_bit = _unreal_import(cesium["lbs"], "interchange 5.8", compression="VectorDisplacementmap")
     assert _worst(files, code, eight_bit, outputs=2, normals=False)[0] > 0.01
-    lightmap = unreal.import_bake(files, _unreal_glb(cesium["lbs"]), generate_lightmap_uvs=True)
+    lightmap = _unreal_import(cesium["lbs"], "interchange 5.8", generate_lightmap_uvs=True)
     assert _worst(files, code, lightmap, outputs=2, normals=False)[0] > 0.01
 
 
-def test_unreals_colour_build_returns_every_prelinearised_byte():
-    """Every UNORM8 weight survives the pre-linearised copy: the sRGB encode of the UNORM16 value
-    lands 0.023 of a byte from the intended byte at most (far inside the 0.5 - 0.28 margin that
-    Unreal's table converter leaves), and the alpha index is untouched."""
-    from bonevat.engines.unreal import prelinearized_colors
+def _nudged(x: np.ndarray, ulps: int) -> np.ndarray:
+    """Positive float32 values moved by ``ulps`` units in the last place (their bits are monotonic)."""
+    return (np.asarray(x, np.float32).view(np.int32) + np.int32(ulps)).view(np.float32)
 
+
+def test_unreals_colour_build_returns_every_byte_on_both_importers():
+    """All 256 UNORM8 bytes, through each importer as its source computes (tests/engine_import/
+    unreal.py): Interchange's SRGBToLinear then Unreal 5's table converter returns every byte of
+    the bake's own GLB; the legacy copy's UNORM16 values come back as their bytes through Unreal
+    4's floor(255.999 · sRGB) and Unreal 5's table alike; the alpha is kept everywhere. Each
+    value lies more than 1024 float32 ulps inside its bucket (moved by ±1024 ulps it gives the
+    same byte), so a compiler's powf differing by an ulp or two cannot change a byte. The other
+    GLB merges bytes on each importer."""
     b = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 4, axis=1)
-    got = unreal._vertex_color(prelinearized_colors(b))
-    assert np.array_equal(np.round(got * 255.0), b.astype(np.float32))
-    plain = unreal._vertex_color(b)
-    assert len(np.unique(np.round(plain[:, 0] * 255.0))) < 256  # the bake's own bytes collide
+    want = b.astype(np.int64)
+    legacy = legacy_importer_colors(b)
+    assert legacy.dtype == np.uint16 and np.array_equal(legacy[:, 3], b[:, 3].astype(np.uint16) * 257)
+    for importer, version, colors in (
+        ("interchange", "5.8", b),
+        ("legacy", "4.27", legacy),
+        ("legacy", "5.0", legacy),
+    ):
+        assert np.array_equal(unreal.vertex_color_bytes(colors, importer, version), want), (importer, version)
+    linear = unreal.srgb_to_linear_ue(b[1:255, 0] / np.float32(255.0))  # 0 and 255 sit at the ends
+    legacy_in = legacy[1:255, 0].astype(np.float32) / np.float32(65535.0)
+    for ulps in (-1024, 1024):
+        assert np.array_equal(unreal.to_fcolor_srgb_ue5(_nudged(linear, ulps)), want[1:255, 0]), ulps
+        assert np.array_equal(unreal.to_fcolor_srgb_ue5(_nudged(legacy_in, ulps)), want[1:255, 0]), ulps
+        assert np.array_equal(unreal.to_fcolor_srgb_ue4(_nudged(legacy_in, ulps)), want[1:255, 0]), ulps
+    for importer, version, colors in (("interchange", "5.8", legacy), ("legacy", "5.0", b), ("legacy", "4.27", b)):
+        got = unreal.vertex_color_bytes(colors, importer, version)
+        assert len(np.unique(got[:, 0])) < 256, (importer, version)
+
+
+def _wide_rig(bones: int = 130) -> bytes:
+    """A chain of ``bones`` joints (> 128: the wide11 layout), two vertices per joint, each bound
+    to four consecutive joints with weights 0.4, 0.3, 0.2, 0.1, so the third and fourth bones —
+    the ones wide11 keeps in TEXCOORD_2 — carry weight. Its clip bends every joint about z."""
+    b = GltfBuilder()
+    nodes, parent = [], None
+    for i in range(bones):
+        parent = b.node(f"j{i}", parent, translation=[0, 0 if i == 0 else 0.01, 0])
+        nodes.append(parent)
+    j = np.repeat(np.arange(bones), 2)
+    joints = np.stack([j, j + 1, j + 2, j + 3], 1) % bones
+    weights = np.tile([0.4, 0.3, 0.2, 0.1], (len(j), 1))
+    pos = np.stack([np.tile([0.05, -0.05], bones), j * 0.01, np.zeros(len(j))], 1)
+    mesh = b.mesh("strip", [strip_mesh(b, joints, weights, pos)])
+    b.node("strip", mesh=mesh, skin=0)
+    bind = np.repeat(np.eye(4)[None], bones, 0)
+    bind[:, 1, 3] = np.arange(bones) * 0.01
+    b.skin(nodes, np.linalg.inv(bind))
+    t = np.array([0.0, 1.0])
+    b.animation("bend", [(n, "rotation", "LINEAR", t, axis_angle([0, 0, 1], [0.0, 0.05])) for n in nodes])
+    return b.glb()
+
+
+def test_unreal_holds_a_wide_skeleton_where_interchange_reads_texcoord_2(tmp_path, capsys):
+    """A 130-bone bake (wide11: the third and fourth bones in TEXCOORD_2) gets the Unreal profile by
+    default, its Custom node wired to UV channel 2, and no legacy copy (that importer reads
+    TEXCOORD_0 and TEXCOORD_1 only), with a note. Through Interchange 5.8 it matches the decoder
+    within the shaders' 1e-5 of the diagonal; through 5.5, which drops TEXCOORD_2, the same node
+    is far off — which is why ``--engine unreal:5.5`` refuses it in one line, before anything is
+    written."""
+    _gpu()
+    src = tmp_path / "wide.glb"
+    src.write_bytes(_wide_rig())
+    out = tmp_path / "wide"
+    assert main(["bake", str(src), "-o", str(out), "--mode", "lbs"]) == 0
+    assert "no Unreal Engine copy of the GLB for its legacy importer" in capsys.readouterr().err
+    files = read_bake(out)
+    assert files.meta["meshes"]["influences"]["layout"] == "wide11"
+    entry = {e["name"]: e for e in files.meta["engines"]}["unreal"]
+    assert entry["importer"] == "interchange" and not any(LEGACY_SUFFIX in f for f in entry["files"])
+    body = (out / "shaders" / "unreal" / "BonevatSkin.custom.hlsl").read_text()
+    assert "UV2       Texture Coordinate, Coordinate Index 2" in body
+    code = _compile("unreal", out)
+    pos, _ = _worst(files, code, unreal.import_bake(files, "interchange", "5.8"), outputs=2, normals=False)
+    assert pos <= POSITION_REL, pos
+    dropped, _ = _worst(files, code, unreal.import_bake(files, "interchange", "5.5"), outputs=2, normals=False)
+    assert dropped > 100 * POSITION_REL, dropped
+    refused = tmp_path / "refused"
+    for spec in ("unreal:5.5", "unreal:legacy"):
+        assert main(["bake", str(src), "-o", str(refused), "--engine", spec]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "TEXCOORD_2" in err[0] and "unreal:5.6" in err[0], err
+        assert not refused.exists()
+    assert main(["bake", str(src), "-o", str(refused), "--engine", "unreal:5.6"]) == 0
+    assert {e["name"]: e for e in read_bake(refused).meta["engines"]}["unreal"]["version"] == "5.6"
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -218,8 +326,9 @@ def test_godot_mesh_compression_keeps_the_indices_and_costs_one_position_step(ce
 
 def test_every_engines_import_keeps_w0s_low_bits(cesium):
     """w0's two low bits (bit 7 of the alpha byte, bit 10 of TEXCOORD_1.x) survive every profile's
-    import: what each engine's vertex shader reads (Unreal: sRGB colour build of its pre-linearised
-    copy, A as (int)(A · 255 + 0.5), half-float UVs; Unity: b / 255, float UVs with v flipped, which
+    import: what each engine's vertex shader reads (Unreal: Interchange on the bake's own GLB, the
+    legacy importer on its pre-linearised copy with Unreal 4's and Unreal 5's colour builds, A as
+    floor(A · 255.999) or (int)(A · 255 + 0.5), half-float UVs; Unity: b / 255, float UVs with v flipped, which
     its shader undoes; Godot: RGBA8 truncation, and UV2 compressed to 16 bits within 0.0625)
     decodes, by the decoder's arithmetic, to the bake's own bones and low bits exactly, and its
     weights to the bake's within two float32 ulps (a byte / 255 formed in float64 and then rounded to
@@ -235,7 +344,7 @@ def test_every_engines_import_keeps_w0s_low_bits(cesium):
     low = (color[:, 3].astype(np.int64) >> 7) + 2 * (uv1[:, 0].astype(np.int64) >> 10)
     assert set(np.unique(low)) == {0, 1, 2, 3}
     imports = {
-        "unreal": (unreal.import_bake(files, glb_meshes=_unreal_glb(cesium["lbs"])), False),
+        **{f"unreal {which}": (_unreal_import(cesium["lbs"], which), False) for which in UNREAL_IMPORTS},
         "unity": (unity.import_bake(files), True),
         "godot": (godot.import_bake(files), False),
         "godot, compressed": (godot.import_bake(files, compression=True), False),
@@ -279,7 +388,8 @@ def test_every_profile_is_recorded_with_the_conventions_its_shader_uses(cesium):
         assert f"#define BV_ROW_ORIGIN_TOP {int(top)}" in text, name
         flipped = by_name[name]["uv_v"] == "flipped"
         assert (f"#define BV_UV_FLIP_V {int(flipped)}" in text) or (not flipped and name == "godot"), name
-    assert by_name["unreal"]["files"][-1].endswith("CesiumMan.glb")
+    assert by_name["unreal"]["files"][-1] == f"shaders/unreal/CesiumMan{LEGACY_SUFFIX}.glb"
+    assert by_name["unreal"]["importer"] == "interchange+legacy" and "version" not in by_name["unreal"]
     assert by_name["three"]["files"] == ["shaders/bonevat.glsl", "shaders/bonevat_three.js"]
 
 
@@ -292,6 +402,15 @@ def test_bake_refuses_in_one_line_what_a_named_engine_cannot_hold(tmp_path, caps
     assert not out.exists()
     assert main([*args, "--engine", "nosuch"]) == 2
     assert "unknown engine 'nosuch'" in capsys.readouterr().err
+    for spec, says in (
+        ("unreal:9.9", "Unreal version '9.9' is not one bonevat knows"),
+        ("unity:2022", "Unity takes no version"),
+        ("unreal,unreal:5.4", "engine 'unreal' named twice"),
+    ):
+        assert main(["bake", str(asset("CesiumMan")), "-o", str(out), "--engine", spec]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0] and "CesiumMan.glb" in err[0], (spec, err)
+        assert not out.exists()
     assert main([*args, "--engine", "unity,three"]) == 0  # these keep 16-bit colours
     notes = capsys.readouterr().err
     assert "Unity import:" in notes and "Unreal" not in notes
@@ -310,9 +429,11 @@ def test_a_default_bake_leaves_out_the_engines_that_cannot_hold_it(tmp_path, cap
     meta = json.loads((tmp_path / "b" / "bonevat.json").read_text())
     refused = {e["name"] for e in meta["engines"] if e.get("refused")}
     assert refused == {"unreal", "godot"}
-    # a skeleton over 128 bones needs TEXCOORD_2, which Unreal's glTF reader drops
+    # a skeleton over 128 bones needs TEXCOORD_2, which Unreal's glTF import reads from 5.6 on
     with pytest.raises(InputError, match="TEXCOORD_2"):
-        check_engines(("unreal",), "wide11", 8, "lbs", "big.glb")
+        check_engines(("unreal:5.5",), "wide11", 8, "lbs", "big.glb")
+    codes = [n.code for n in check_engines(("unreal",), "wide11", 8, "lbs", "big.glb")]
+    assert "engine-copy-skipped" in codes  # no legacy copy: that importer drops TEXCOORD_2
     notes = check_engines(("godot", "unity"), "wide11", 8, "lbs", "big.glb")
     assert notes and all(n.code == "engine-import" and not n.loss for n in notes)
     with pytest.raises(InputError, match="no engine profile"):

@@ -115,10 +115,12 @@ def bake_options(f):
                 "--engine",
                 "engines",
                 multiple=True,
-                metavar="NAME[,NAME]",
+                metavar="NAME[:VERSION][,NAME]",
                 help="Engines the bake is for: unreal, unity, godot, three, wgpu. Each must be able to hold "
                 "the bake, and gets its shaders in shaders/<engine>/ and its import settings printed. "
-                "Default: every engine that can hold it.",
+                "Unreal takes the version whose glTF importer the bake is for (unreal:5.4, unreal:4.27, "
+                "unreal:interchange, unreal:legacy; docs/engines/unreal.md); plain unreal serves both "
+                "importers. Default: every engine that can hold it.",
             ),
         ]
     ):

@@ -1,4 +1,4 @@
-// bonevat @VERSION@: body of the Custom material expression that skins bake "@NAME@" in Unreal Engine 5.
+// bonevat @VERSION@: body of the Custom material expression that skins bake "@NAME@" in Unreal Engine.
 // Paste it into a Custom node's Code; Include File Paths: the folder's Bonevat.ush under a virtual
 // shader path (e.g. /Project/Bonevat/Bonevat.ush; docs/engines/unreal.md shows the mapping).
 // Output Type: CMOT Float 3 (the World Position Offset before Transform Vector Local → World).
@@ -7,7 +7,7 @@
 //   Normal    Pre-Skinned Local Normal             (float3)
 //   Color     Vertex Color, RGBA                   (float4: w0, w1, w2, i0)
 //   UV1       Texture Coordinate, Coordinate Index 1 (float2: packed indices)
-//   UV2       Texture Coordinate, Coordinate Index 2 (float2; constant (0, 0) for ≤ 128 bones)
+//   UV2       @UV2@
 //   Playback  PerInstanceCustomData 0..3, appended  (float4: clip, start, speed, loop)
 //   Time      Time                                  (float; the previous frame's in the velocity pass)
 //   bv_bones  Texture Object of the bone texture (Compression Settings: @COMPRESSION@, sRGB off,
