@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 from conftest import asset
-from rigs import axis_angle, strip_mesh
 from engine_import import godot, unity, unreal
+from rigs import axis_angle, strip_mesh
 from test_shaders import NORMAL_ABS, POSITION_REL, _gpu
 
 from bonevat.bake import BakeOptions, bake
@@ -166,7 +166,7 @@ def test_unreals_colour_build_returns_every_byte_on_both_importers():
     unreal.py): Interchange's SRGBToLinear then Unreal 5's table converter returns every byte of
     the bake's own GLB; the legacy copy's UNORM16 values come back as their bytes through Unreal
     4's floor(255.999 · sRGB) and Unreal 5's table alike; the alpha is kept everywhere. Each
-    value lies more than 1024 float32 ulps inside its bucket (moved by ±1024 ulps it gives the
+    value lies more than 16384 float32 ulps inside its bucket (moved by ±16384 ulps it gives the
     same byte), so a compiler's powf differing by an ulp or two cannot change a byte. The other
     GLB merges bytes on each importer."""
     b = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 4, axis=1)
@@ -181,11 +181,12 @@ def test_unreals_colour_build_returns_every_byte_on_both_importers():
         assert np.array_equal(unreal.vertex_color_bytes(colors, importer, version), want), (importer, version)
     linear = unreal.srgb_to_linear_ue(b[1:255, 0] / np.float32(255.0))  # 0 and 255 sit at the ends
     legacy_in = legacy[1:255, 0].astype(np.float32) / np.float32(65535.0)
-    for ulps in (-1024, 1024):
+    for ulps in (-16384, 16384):
         assert np.array_equal(unreal.to_fcolor_srgb_ue5(_nudged(linear, ulps)), want[1:255, 0]), ulps
         assert np.array_equal(unreal.to_fcolor_srgb_ue5(_nudged(legacy_in, ulps)), want[1:255, 0]), ulps
         assert np.array_equal(unreal.to_fcolor_srgb_ue4(_nudged(legacy_in, ulps)), want[1:255, 0]), ulps
-    for importer, version, colors in (("interchange", "5.8", legacy), ("legacy", "5.0", b), ("legacy", "4.27", b)):
+    wrong = (("interchange", "5.8", legacy), ("legacy", "5.0", b), ("legacy", "4.27", b))
+    for importer, version, colors in wrong:
         got = unreal.vertex_color_bytes(colors, importer, version)
         assert len(np.unique(got[:, 0])) < 256, (importer, version)
 
@@ -235,7 +236,8 @@ def test_unreal_holds_a_wide_skeleton_where_interchange_reads_texcoord_2(tmp_pat
     code = _compile("unreal", out)
     pos, _ = _worst(files, code, unreal.import_bake(files, "interchange", "5.8"), outputs=2, normals=False)
     assert pos <= POSITION_REL, pos
-    dropped, _ = _worst(files, code, unreal.import_bake(files, "interchange", "5.5"), outputs=2, normals=False)
+    five_five = unreal.import_bake(files, "interchange", "5.5")
+    dropped, _ = _worst(files, code, five_five, outputs=2, normals=False)
     assert dropped > 100 * POSITION_REL, dropped
     refused = tmp_path / "refused"
     for spec in ("unreal:5.5", "unreal:legacy"):
@@ -328,8 +330,8 @@ def test_every_engines_import_keeps_w0s_low_bits(cesium):
     """w0's two low bits (bit 7 of the alpha byte, bit 10 of TEXCOORD_1.x) survive every profile's
     import: what each engine's vertex shader reads (Unreal: Interchange on the bake's own GLB, the
     legacy importer on its pre-linearised copy with Unreal 4's and Unreal 5's colour builds, A as
-    floor(A · 255.999) or (int)(A · 255 + 0.5), half-float UVs; Unity: b / 255, float UVs with v flipped, which
-    its shader undoes; Godot: RGBA8 truncation, and UV2 compressed to 16 bits within 0.0625)
+    floor(A · 255.999) or (int)(A · 255 + 0.5), half-float UVs; Unity: b / 255, float UVs with v
+    flipped, which its shader undoes; Godot: RGBA8 truncation, and UV2 compressed to 16 bits within 0.0625)
     decodes, by the decoder's arithmetic, to the bake's own bones and low bits exactly, and its
     weights to the bake's within two float32 ulps (a byte / 255 formed in float64 and then rounded to
     float32 may differ from the float32 quotient by one ulp, summed into w3 once more). The bake

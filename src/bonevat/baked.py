@@ -35,7 +35,7 @@ class BakeOptions:
     rebind: bool = False
     weight_bits: int = 8
     #: engine profiles to write (``bonevat.engines``): None = every engine that can hold the bake;
-    #: a tuple = these, each of which must hold it
+    #: a tuple = these (``name`` or ``name:version``, e.g. ``unreal:5.4``), each of which must hold it
     engines: tuple[str, ...] | None = None
     #: auto | keep | extract (``bonevat.rootmotion``): auto extracts when some clip travels
     root_motion: str = "auto"

@@ -50,6 +50,7 @@ F32 = np.float32
 
 # stb_image_resize's public-domain fp32 → sRGB8 table, as Unreal's Color.cpp carries it for
 # stbir__linear_to_srgb_uchar_fast (each entry: bias >> 9 in the high 16 bits, scale in the low)
+# fmt: off
 _STB_FP32_TO_SRGB8 = np.array(
     [
         0x0073000D, 0x007A000D, 0x0080000D, 0x0087000D, 0x008D000D, 0x0094000D, 0x009A000D, 0x00A1000D,
@@ -65,9 +66,10 @@ _STB_FP32_TO_SRGB8 = np.array(
         0x31D105B0, 0x34A80555, 0x37520507, 0x39D504C5, 0x3C37048B, 0x3E7C0458, 0x40A8042A, 0x42BD0401,
         0x44C20798, 0x488E071E, 0x4C1C06B6, 0x4F76065D, 0x52A50610, 0x55AC05CC, 0x5892058F, 0x5B590559,
         0x5E0C0A23, 0x631C0980, 0x67DB08F6, 0x6C55087F, 0x70940818, 0x74A007BD, 0x787D076C, 0x7C330723,
-    ],  # fmt: skip
+    ],
     np.uint64,
 )
+# fmt: on
 _MIN_BITS = np.uint64((127 - 13) << 23)  # 2^-13, the table's lowest input
 _ALMOST_ONE = np.uint32(0x3F7FFFFF)  # 1 − ulp, its highest
 
@@ -87,9 +89,8 @@ def reads_texcoord2(importer: str, version: str) -> bool:
 def srgb_to_linear_ue(c: np.ndarray) -> np.ndarray:
     """UE::Geometry::LinearColors::SRGBToLinear on one channel, in float32 as the source computes it."""
     c = np.asarray(c, F32)
-    return np.where(c <= F32(0.04045), c / F32(12.92), np.power((c + F32(0.055)) / F32(1.055), F32(2.4))).astype(
-        F32
-    )
+    curve = np.power((c + F32(0.055)) / F32(1.055), F32(2.4))
+    return np.where(c <= F32(0.04045), c / F32(12.92), curve).astype(F32)
 
 
 def to_fcolor_srgb_ue5(x: np.ndarray) -> np.ndarray:

@@ -142,7 +142,8 @@ def resolve_engines(names, path) -> dict[str, Engine]:
             raise InputError(path, f"engine '{name}' named twice ({chosen[name][0]}, {spec})", "name it once")
         if version:
             if engine.versioned is None:
-                raise InputError(path, f"--engine {spec}: {engine.title} takes no version", f"name it as {name}")
+                problem = f"--engine {spec}: {engine.title} takes no version"
+                raise InputError(path, problem, f"name it as {name}")
             try:
                 engine = engine.versioned(version)
             except ValueError as exc:
@@ -174,7 +175,9 @@ def check_engines(names, layout: str, weight_bits: int, mode: str, path) -> list
         engines = _registry()
         skipped = [(e, e.refusal(layout, weight_bits)) for e in engines.values()]
         notes = [
-            BakeWarning("engine-skipped", f"no {e.title} shaders: {why}", loss=False) for e, why in skipped if why
+            BakeWarning("engine-skipped", f"no {e.title} shaders: {why}", loss=False)
+            for e, why in skipped
+            if why
         ]
         return notes + _copy_notes([e for e, why in skipped if not why], layout)
     engines = resolve_engines(names, path)
