@@ -116,7 +116,7 @@ _INTERCHANGE_MESH = (
 )
 _LEGACY_MESH = (
     "shaders/unreal/<name>.legacy-importer.glb through the legacy glTF Importer plugin (Unreal 4.26, "
-    "4.27, 5.0, or Interchange.FeatureFlags.Import.GLTF 0 where the plugin exists): its COLOR_0 is "
+    "4.27, 5.0): its COLOR_0 is "
     "pre-linearised for the build's sRGB encode; the bake's own GLB would lose weight bytes there"
 )
 
