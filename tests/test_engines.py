@@ -421,6 +421,24 @@ def test_bake_refuses_in_one_line_what_a_named_engine_cannot_hold(tmp_path, caps
     assert not (out / "shaders" / "unreal").exists()
 
 
+def test_a_named_unreal_version_writes_what_its_importer_needs(tmp_path, capsys):
+    """``--engine unreal:4.27`` (the legacy importer) writes the legacy copy and says to import it;
+    ``unreal:5.4`` (Interchange) writes no copy and says to import the bake's own GLB; each records
+    its importer and version in engines[]."""
+    for spec, importer, copy, says in (
+        ("unreal:4.27", "legacy", True, "legacy-importer.glb through the legacy glTF Importer"),
+        ("unreal:5.4", "interchange", False, "the bake's own <name>.glb through Interchange"),
+    ):
+        out = tmp_path / spec.replace(":", "-")
+        assert main(["bake", str(asset("CesiumMan")), "-o", str(out), "--engine", spec]) == 0
+        notes = capsys.readouterr().err
+        assert says in notes and ("Interchange (Unreal 5" in notes) == (not copy), (spec, notes)
+        (entry,) = json.loads((out / "bonevat.json").read_text())["engines"]
+        assert (entry["name"], entry["importer"], entry["version"]) == ("unreal", importer, spec[7:])
+        assert any(LEGACY_SUFFIX in f for f in entry["files"]) == copy, entry["files"]
+        assert (out / "shaders" / "unreal" / f"CesiumMan{LEGACY_SUFFIX}.glb").exists() == copy
+
+
 def test_a_default_bake_leaves_out_the_engines_that_cannot_hold_it(tmp_path, capsys):
     from bonevat.engines import check_engines
     from bonevat.errors import InputError
