@@ -35,8 +35,10 @@ CUSTOM_NODE = "BonevatSkin.custom.hlsl"
 COMPRESSION = {"half": "HDR (RGBA16F)", "float": "HDR F32 (RGBA32F)"}
 LEGACY_SUFFIX = ".legacy-importer"
 
-#: Unreal versions bonevat knows → (the importer its glTF import uses by default, whether that
-#: import reads TEXCOORD_2); ``interchange`` is the current Unreal 5, ``legacy`` the plugin
+#: Unreal versions bonevat knows → (how its glTF import treats COLOR_0: ``interchange`` decodes it
+#: from sRGB, ``legacy`` copies it; whether it reads TEXCOORD_2). ``interchange`` alone is the
+#: current Unreal 5, ``legacy`` the glTF Importer plugin; 5.1 is not listed (its source was not
+#: found), 5.3 and 5.7 follow the versions either side (docs/engines/unreal.md)
 VERSIONS = {
     "4.26": ("legacy", False),
     "4.27": ("legacy", False),
