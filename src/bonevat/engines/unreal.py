@@ -116,6 +116,10 @@ _INTERCHANGE_MESH = (
     "the bake's own <name>.glb through Interchange (Unreal 5's glTF import, which decodes COLOR_0 from "
     "sRGB so that the static-mesh build's sRGB encode returns the stored weight bytes)"
 )
+_NORMALS_RULE = (
+    "Interchange's Recompute Normals (Common Meshes, Build) off: its generic pipeline recomputes "
+    "them by default, and the skinned normal would start from the recomputed ones"
+)
 _LEGACY_MESH = (
     "shaders/unreal/<name>.legacy-importer.glb through the legacy glTF Importer plugin (Unreal 4.26, "
     "4.27, 5.0): its COLOR_0 is "
@@ -131,7 +135,7 @@ ENGINE = Engine(
     uv_storage="half float (exact for integers up to 2048), or float with Use Full Precision UVs",
     second_index_set="UV channel 2 (Interchange, Unreal 5.6 and later)",
     texture_format=COMPRESSION,
-    import_rules=(_TEXTURE_RULE, _INTERCHANGE_MESH, _LEGACY_MESH, _LIGHTMAP_RULE),
+    import_rules=(_TEXTURE_RULE, _INTERCHANGE_MESH, _NORMALS_RULE, _LEGACY_MESH, _LIGHTMAP_RULE),
     files=files,
     mesh_copy=_LEGACY_COPY,
     importer="interchange",
@@ -152,7 +156,7 @@ def profile(version: str) -> Engine:
             version=version,
             second_index_set="UV channel 2" if reads_texcoord2 else None,
             second_index_hint="" if reads_texcoord2 else "Unreal 5.6 and later read it (--engine unreal:5.6)",
-            import_rules=(_TEXTURE_RULE, _INTERCHANGE_MESH, _LIGHTMAP_RULE),
+            import_rules=(_TEXTURE_RULE, _INTERCHANGE_MESH, _NORMALS_RULE, _LIGHTMAP_RULE),
             mesh_copy=None,
         )
     return dataclasses.replace(
