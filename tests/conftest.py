@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+# every bake a test writes is validated against the published schema (tests/bake_schema.py)
+from bake_schema import no_schema_violation, validate_every_bake  # noqa: F401
+
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "tests" / "assets"
 ASSET_NAMES = ["RiggedSimple", "CesiumMan", "Soldier", "RobotExpressive"]

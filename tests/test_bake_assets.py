@@ -56,7 +56,7 @@ def test_every_written_glb_passes_the_khronos_validator(baked_assets):
 def test_metadata_describes_the_files(baked_assets, name):
     result, out = baked_assets[name]
     meta = json.loads((out / "bonevat.json").read_text())
-    assert meta["schema"] == "bonevat/1"
+    assert meta["schema"] == "bonevat/2"
     image = read_exr(out / meta["texture"]["file"])
     assert image.shape == (meta["texture"]["height"], meta["texture"]["width"], 4)
     assert image.dtype == (np.float16 if meta["texture"]["format"] == "RGBA16F" else np.float32)

@@ -12,7 +12,7 @@ from bonevat.decode import BoneTexture, ClipRows
 from bonevat.encode.texture import TextureLayout
 from bonevat.errors import InputError
 from bonevat.io.exr import read_exr
-from bonevat.io.metadata import SCHEMA
+from bonevat.io.metadata import schema_problem, upgrade
 from bonevat.output import METADATA_FILE
 
 
@@ -116,18 +116,31 @@ def _read_glb(path: Path) -> list[tuple[str, list[EncodedVertices]]]:
     return out
 
 
-def read_bake(folder: str | Path) -> BakeFiles:
-    """Load a bake written by ``bonevat bake``. Raises InputError naming what is missing or wrong."""
+def read_metadata(folder: str | Path) -> dict:
+    """``folder``'s bonevat.json as :data:`bonevat.io.metadata.SCHEMA` (an older schema upgraded).
+    Raises InputError, one line naming the file, for a missing or unreadable file or a schema this
+    bonevat does not read (a newer one, or none)."""
     folder = Path(folder)
     meta_path = folder / METADATA_FILE
     if not meta_path.exists():
         raise InputError(folder, f"is not a bake folder (no {METADATA_FILE})")
     try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(meta_path, f"is not valid JSON ({exc})") from None
-    if meta.get("schema") != SCHEMA:
-        raise InputError(meta_path, f"has schema {meta.get('schema')!r}; this bonevat reads {SCHEMA}")
+    problem = schema_problem(meta)
+    if problem:
+        raise InputError(meta_path, problem)
+    try:
+        return upgrade(meta)
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise InputError(meta_path, f"is incomplete for its schema {meta['schema']} ({exc!r})") from None
+
+
+def read_bake(folder: str | Path) -> BakeFiles:
+    """Load a bake written by ``bonevat bake``. Raises InputError naming what is missing or wrong."""
+    folder = Path(folder)
+    meta = read_metadata(folder)
     tex = meta["texture"]
     lay = tex["layout"]
     image = read_exr(folder / tex["file"])

@@ -1,7 +1,9 @@
-"""``bonevat.json``: the versioned entry point of a bake. The schema is documented in docs/metadata.md."""
+"""``bonevat.json``: the versioned entry point of a bake. The schema is documented in docs/metadata.md
+and published as a JSON Schema (draft 2020-12) in ``bonevat/schema/`` (:func:`schema_document`)."""
 
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -9,7 +11,9 @@ import numpy as np
 from bonevat import __version__
 from bonevat.encode.layout import FIRST_FRAME_ROW, INFLUENCE_LAYOUTS, TEXEL_LAYOUTS
 
-SCHEMA = "bonevat/1"
+SCHEMA = "bonevat/2"
+#: The JSON Schema of :data:`SCHEMA`, a file of the package.
+SCHEMA_FILE = "schema/bonevat-2.schema.json"
 TEXTURE_FORMATS = {"half": "RGBA16F", "float": "RGBA32F"}
 
 
@@ -189,3 +193,55 @@ def sampling_meta(result, clip) -> dict:
         "reason": g.reason,
         **out,
     }
+
+
+# --- reading: the schemas this bonevat reads, and the upgrade of each older one ---
+
+
+def _from_1(meta: dict) -> dict:
+    """bonevat/1 → bonevat/2. /2 makes required what /1 bakes wrote only once bonevat had it: the
+    keys are filled with the values every /1 bake without them was made with (one texture row per
+    frame, no w0 low bits, root motion kept in the bones)."""
+    meta = copy.deepcopy(meta)
+    lay = meta["texture"]["layout"]
+    lay.setdefault("slots", lay["block_width"] // lay["texels_per_bone"])
+    lay.setdefault("slots_per_row", lay["slots"])
+    lay.setdefault("rows_per_frame", 1)
+    meta["meshes"]["influences"].setdefault("w0_low_bits", 0)
+    meta.setdefault("root_motion", {"mode": "keep", "bone": None, "slot": None})
+    meta["schema"] = "bonevat/2"
+    return meta
+
+
+#: schema → the function that carries a file of it one version on; :data:`SCHEMA` needs none.
+UPGRADES = {"bonevat/1": _from_1}
+READABLE = (*UPGRADES, SCHEMA)
+
+
+def schema_problem(meta) -> str | None:
+    """Why a parsed bonevat.json is not one this bonevat reads (its ``schema``), or None."""
+    if not isinstance(meta, dict):
+        return f"holds a JSON {type(meta).__name__}, not a bonevat.json object"
+    if "schema" not in meta:
+        return f"has no 'schema' key; this bonevat reads {' and '.join(READABLE)}"
+    found = meta["schema"]
+    if found not in READABLE:
+        shown = json.dumps(found)
+        if len(shown) > 60:
+            shown = shown[:57] + "..."
+        return f"has schema {shown}; this bonevat reads {' and '.join(READABLE)}"
+    return None
+
+
+def upgrade(meta: dict) -> dict:
+    """``meta`` (of a schema in :data:`READABLE`) as :data:`SCHEMA`; the argument is not changed."""
+    while meta["schema"] != SCHEMA:
+        meta = UPGRADES[meta["schema"]](meta)
+    return meta
+
+
+def schema_document() -> dict:
+    """The JSON Schema of :data:`SCHEMA` as shipped in the package (validate with ``jsonschema``)."""
+    from importlib.resources import files
+
+    return json.loads(files("bonevat").joinpath(SCHEMA_FILE).read_text(encoding="utf-8"))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from bonevat.errors import InputError
@@ -12,11 +11,11 @@ from bonevat.web import find_three, web_dir
 def view_routes(folder: str | Path, three: str | Path | None = None) -> dict[str, Path]:
     """URL prefix → folder for the viewer of the bake in ``folder``. Raises InputError naming what
     is missing (the bake, or three.js)."""
+    from bonevat.io.bake_reader import read_metadata
+    from bonevat.output import source_path
+
     folder = Path(folder)
-    meta_path = folder / "bonevat.json"
-    if not meta_path.exists():
-        raise InputError(folder, "is not a bake folder (no bonevat.json)")
-    meta = json.loads(meta_path.read_text())
+    meta = read_metadata(folder)
     three_dir = Path(three) if three else find_three()
     if three_dir is None or not (three_dir / "build" / "three.module.js").exists():
         raise InputError(
@@ -30,7 +29,7 @@ def view_routes(folder: str | Path, three: str | Path | None = None) -> dict[str
         "/bonevat-three/": web_dir() / "bonevat-three",
         "/bake/": folder,
     }
-    source = Path(meta.get("source", {}).get("path", ""))
+    source = source_path(folder, meta["source"])
     if source.name and source.exists():
         routes["/source/"] = source.parent
     return routes

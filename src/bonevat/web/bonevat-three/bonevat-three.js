@@ -371,6 +371,24 @@ export class BonevatCrowd extends Group {
   }
 }
 
+/** The schemas of bonevat.json this module reads: bonevat/2 and the bonevat/1 it extends. */
+export const SCHEMAS = ["bonevat/1", "bonevat/2"];
+
+/**
+ * Throw one line naming `where` unless `meta` is a bonevat.json of a schema in SCHEMAS. A bonevat/1
+ * bake reads as bonevat/2: every key this module uses means the same in both (bonevat/2 made
+ * required what later bonevat/1 bakes already wrote).
+ */
+export function checkSchema(meta, where = "bonevat.json") {
+  const found = meta !== null && typeof meta === "object" && !Array.isArray(meta) ? meta.schema : undefined;
+  if (!SCHEMAS.includes(found)) {
+    let shown = found === undefined ? "none" : JSON.stringify(found) ?? String(found);
+    if (shown.length > 60) shown = `${shown.slice(0, 57)}...`;
+    throw new Error(`bonevat: ${where} has schema ${shown}; this module reads ${SCHEMAS.join(" and ")}`);
+  }
+  return meta;
+}
+
 /**
  * Load a bake folder written by `bonevat bake`: bonevat.json, the bone texture (HalfFloatType or
  * FloatType as the bake's precision says, nearest, no mipmaps), the bake's GLSL and the encoded GLB.
@@ -387,9 +405,7 @@ export async function loadBake(url, { interpolate = true, rowOriginTop = "auto",
     return response.text();
   };
   const meta = JSON.parse(await text("bonevat.json"));
-  if (meta.schema !== "bonevat/1") {
-    throw new Error(`bonevat: ${joinUrl(url, "bonevat.json")} has schema ${JSON.stringify(meta.schema)}; this module reads bonevat/1`);
-  }
+  checkSchema(meta, joinUrl(url, "bonevat.json"));
   if (!meta.shaders?.glsl) {
     throw new Error(`bonevat: bake "${meta.name}" (mode ${meta.mode}) ships no GLSL; vertex-VAT bakes are not played by this module`);
   }
