@@ -181,8 +181,8 @@ def test_a_bonevat1_bake_evaluates_like_a_bonevat2_bake_of_the_same_source(small
     want = evaluate(new, new.clip_index(clip["name"]), t)[0]
     rest = evaluate(new, 0, 0.0)[0]
     diag = old.meta["accuracy"]["diagonal"]
-    bound = sum(m["accuracy"]["texture_drift"] + m["accuracy"]["transform_fit_error"] for m in (old.meta, new.meta))
-    bound += 1e-6 * diag
+    acc = [m["accuracy"] for m in (old.meta, new.meta)]
+    bound = sum(a["texture_drift"] + a["transform_fit_error"] for a in acc) + 1e-6 * diag
     assert float(np.abs(got - want).max()) <= bound
     assert float(np.abs(want - rest).max()) > 10 * bound  # the frame is a pose, not the rest
 
@@ -227,9 +227,9 @@ def test_every_command_refuses_an_unknown_schema_in_one_line(tmp_path, capsys, s
         ["preview", str(folder), "-o", str(tmp_path / "p.png")],
         ["view", str(folder), "--port", "0"],
     ]
+    want = f"{folder / 'bonevat.json'}: has schema {shown}; this bonevat reads bonevat/1 and bonevat/2"
     for args in commands:
-        line = _refused(args, capsys)
-        assert f"{folder / 'bonevat.json'}: has schema {shown}; this bonevat reads bonevat/1 and bonevat/2" in line
+        assert want in _refused(args, capsys)
     assert not (tmp_path / "p.npy").exists() and not (tmp_path / "p.png").exists()
 
 
@@ -290,7 +290,8 @@ def test_jsonschema_is_only_needed_by_the_tests():
         "import sys; from bonevat.io.bake_reader import read_bake; read_bake(sys.argv[1]);"
         " print('jsonschema' in sys.modules)"
     )
-    out = subprocess.run([sys.executable, "-c", code, str(FIXTURE)], capture_output=True, text=True, check=True)
+    cmd = [sys.executable, "-c", code, str(FIXTURE)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
 
