@@ -10,7 +10,18 @@ Steps, as the sources do them:
   (ConvertUVsFloatToFloatInterleavedJob, run for each UV set by VertexBufferTexCoords), stored as
   Float32; COLOR_0 UNORM8 → float b / 255 (ConvertColorsRgbaUInt8ToRGBAFloatJob), kept linear.
 - UnityGLTF (KhronosGroup/UnityGLTF, ImporterMeshes.cs) in a project whose colour space is Gamma
-  converts COLOR_0 with Color.gamma (linear → sRGB of R, G, B): the destructive case simulated here.
+  converts COLOR_0 with Color.gamma (linear → sRGB of R, G, B): a destructive case simulated here.
+- Player Settings > Other Settings > Optimization > Vertex Compression
+  (PlayerSettings.vertexChannelCompressionMask; Unity Manual 6000.0-6000.3, "Configure vertex
+  compression") stores the chosen channels of a mesh as FP16 instead of FP32, but only for a mesh
+  with Read/Write disabled, not skinned, with Mesh Compression Off, not eligible for dynamic
+  batching, on a platform with FP16 vertex data. glTFast's meshes are readable (glTFast 6.14,
+  MeshGenerator.CreateMeshResultAsync: ``new Mesh``, never UploadMeshData(true)), so it does not
+  apply to them as glTFast makes them; a bake's mesh saved or re-imported as a non-readable asset
+  gets it. The default ("Mixed") compresses every channel but Position and TexCoord1. glTFast puts
+  TEXCOORD_n in TexCoord{n} (VertexBufferTexCoords.AddDescriptors) and COLOR_0 in Color as
+  Float32 (VertexBufferColors.AddDescriptors). Simulated as float32 → float16 round to nearest:
+  the second destructive case (the weights in COLOR and the normals).
 """
 
 from __future__ import annotations
@@ -23,7 +34,32 @@ MIRROR = np.array([-1.0, 1.0, 1.0], np.float32)
 TANGENT_MIRROR = np.array([1.0, 1.0, -1.0, 1.0], np.float32)
 
 
-def import_bake(files, gamma_colour_space_unitygltf: bool = False) -> Imported:
+#: Unity's vertex channels (VertexChannelCompressionFlags) that the default Vertex Compression
+#: ("Mixed") stores as FP16: every channel but Position and TexCoord1.
+DEFAULT_VERTEX_COMPRESSION = frozenset(
+    {"Normal", "Tangent", "Color", *(f"TexCoord{i}" for i in range(8) if i != 1)}
+)
+#: the Unity channel of each array of :class:`engine_import.Vertices` glTFast fills
+CHANNELS = {
+    "position": "Position",
+    "normal": "Normal",
+    "tangent": "Tangent",
+    "color": "Color",
+    "uv1": "TexCoord1",
+    "uv2": "TexCoord2",
+}
+
+
+def vertex_compression_channels(vertex_compression) -> frozenset[str]:
+    """``True``: the default mask; a set of Unity channel names; ``False`` / None: none."""
+    if vertex_compression is True:
+        return DEFAULT_VERTEX_COMPRESSION
+    return frozenset(vertex_compression or ())
+
+
+def import_bake(files, gamma_colour_space_unitygltf: bool = False, vertex_compression=False) -> Imported:
+    """``vertex_compression``: the Player's Vertex Compression on a non-readable copy of the mesh,
+    ``True`` for Unity's default channels or a set of channel names (:data:`CHANNELS`' values)."""
     verts, _ = stored_vertices(files)
     tex = np.ascontiguousarray(texture_as_stored(files)[::-1])
     flip = np.array([0.0, 1.0], np.float32)
@@ -40,6 +76,12 @@ def import_bake(files, gamma_colour_space_unitygltf: bool = False) -> Imported:
         uv1=flip - verts.uv1 * np.array([-1.0, 1.0], np.float32),
         uv2=flip - verts.uv2 * np.array([-1.0, 1.0], np.float32),
     )
+    fp16 = vertex_compression_channels(vertex_compression)
+    if fp16:
+        v = v.replace(
+            **{k: getattr(v, k).astype(np.float16) for k, channel in CHANNELS.items() if channel in fp16}
+        )
+        steps.append(f"Vertex Compression: {', '.join(sorted(fp16 & set(CHANNELS.values())))} as FP16")
     return Imported(tex, v, lambda p: np.asarray(p) * MIRROR, steps)
 
 
