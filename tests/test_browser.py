@@ -184,6 +184,26 @@ def test_two_bakes_in_one_page_keep_their_own_programs(browser, site, tmp_path):
         _check(folder, run, got)
 
 
+def test_a_bonevat1_bake_still_plays(browser, site, tmp_path):
+    """tests/fixtures/bonevat1 (a bake written by bonevat/1 code, its own GLSL beside it): today's
+    bonevat-three loads it and skins it like the decoder, within the same bound."""
+    import shutil
+
+    _, root = site
+    folder = root / "bonevat1"
+    if not folder.exists():
+        shutil.copytree(ROOT / "tests" / "fixtures" / "bonevat1" / "RiggedSimple", folder)
+    assert json.loads((folder / "bonevat.json").read_text())["schema"] == "bonevat/1"
+    run = {
+        "id": "bonevat1",
+        "url": "/bakes/bonevat1/",
+        "interpolate": True,
+        "cases": _cases(read_bake(folder).meta),
+    }
+    result = _run(site, [run], tmp_path, "bonevat1")
+    _check(folder, run, result["runs"][0])
+
+
 @pytest.mark.parametrize("name", ["CesiumMan", "Soldier"])
 def test_webgpu_runs_the_emitted_wgsl_like_eval(browser, site, tmp_path, name):
     """The bake's shaders/bonevat.wgsl in Chromium's WebGPU (SwiftShader's Vulkan here), every mode,
