@@ -302,3 +302,15 @@ def test_under_ci_the_check_of_every_bake_is_on():
     import bonevat.output as output
 
     assert output._write_files.__name__ == "checked"
+
+
+def test_batch_rebakes_an_output_of_another_schema(tmp_path, monkeypatch, jsonschema_installed):
+    """The batch's build hash holds the schema: an output written under another schema (an older
+    bonevat of the same version number) is baked again, not reported up to date."""
+    import bonevat.batch as batch
+
+    item = batch.Item("rs", (str(asset("RiggedSimple")),), str(tmp_path / "rs"), {"precision": "half"})
+    assert batch.run_item(item).status == "baked"
+    assert batch.run_item(item).status == "up to date"
+    monkeypatch.setattr(batch, "SCHEMA", "bonevat/1")
+    assert batch.run_item(item).status == "baked"

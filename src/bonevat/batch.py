@@ -32,6 +32,7 @@ from pathlib import Path
 
 from bonevat import __version__
 from bonevat.errors import InputError
+from bonevat.io.metadata import SCHEMA
 
 OPTION_KEYS = {"mode", "fps", "clips", "precision", "max_size", "rebind", "weight_bits"}
 
@@ -44,8 +45,8 @@ class Item:
     options: dict = field(default_factory=dict)
 
     def build_hash(self) -> str:
-        """Content hash of everything the bake depends on."""
-        h = hashlib.sha256(f"bonevat {__version__}\n".encode())
+        """Content hash of everything the bake depends on (an output of another schema is stale)."""
+        h = hashlib.sha256(f"bonevat {__version__} {SCHEMA}\n".encode())
         h.update(json.dumps(self.options, sort_keys=True).encode())
         for src in self.sources:
             h.update(hashlib.sha256(Path(src).read_bytes()).digest())
