@@ -14,30 +14,10 @@ from pathlib import Path
 
 from bonevat.errors import InputError
 
-#: The add-on's module name inside the zip that :func:`write_addon_zip` writes.
-ZIP_MODULE = "bonevat_addon"
-
 
 def addon_folder() -> Path:
     """The folder of the add-on package (``bonevat.blender_addon``), without importing it."""
     return Path(__file__).resolve().parent / "blender_addon"
-
-
-def write_addon_zip(path: str | Path) -> Path:
-    """Write the add-on as an installable zip (``bonevat_addon/__init__.py``), atomically."""
-    import os
-    import zipfile
-
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.write(addon_folder() / "__init__.py", f"{ZIP_MODULE}/__init__.py")
-        tmp.replace(path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise InputError(path, f"cannot be written ({exc.strerror or exc})") from None
-    return path
 
 
 def _armature(context):

@@ -13,6 +13,7 @@ import click
 import numpy as np
 
 from bonevat import __version__
+from bonevat.blender_extension import DEFAULT_PYTHON, PLATFORM_TAGS
 from bonevat.errors import BonevatError, one_line
 
 
@@ -183,20 +184,33 @@ def inspect_cmd(source):
     "zip_path",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Write the add-on as a zip for Edit > Preferences > Add-ons > Install from Disk.",
+    help="Write the add-on as a Blender 4.2+ extension that carries bonevat and its dependencies as "
+    "wheels, for Edit > Preferences > Get Extensions > Install from Disk.",
 )
-def blender_addon_cmd(zip_path):
-    """Print where bonevat's Blender add-on (File > Export > bonevat) lives, or write it as a zip."""
-    from bonevat.blender_export import addon_folder, write_addon_zip
+@click.option(
+    "--platform",
+    "platforms",
+    multiple=True,
+    type=click.Choice(sorted(PLATFORM_TAGS)),
+    help="Blender platform the extension's wheels are for; repeat for several (default: this machine's).",
+)
+@click.option(
+    "--python-version",
+    default=DEFAULT_PYTHON,
+    show_default=True,
+    help="The Python of the Blender it is for (3.11: Blender 4.2 to 5.0).",
+)
+def blender_addon_cmd(zip_path, platforms, python_version):
+    """Print where bonevat's Blender add-on (File > Export > bonevat) lives, or write it as an
+    extension zip (its wheels come from the package index through pip)."""
+    from bonevat.blender_export import addon_folder
 
     if zip_path is None:
         click.echo(addon_folder())
         return
-    write_addon_zip(zip_path)
-    click.echo(
-        f"wrote {zip_path}: install it in Blender (Edit > Preferences > Add-ons > Install from Disk); "
-        "bonevat must be importable by Blender's Python"
-    )
+    from bonevat.blender_extension import write_extension
+
+    click.echo(write_extension(zip_path, platforms=platforms, python_version=python_version).text)
 
 
 @cli.command("verify")

@@ -4,11 +4,14 @@ Bakes the active armature (or the armature of the active mesh) with every mesh i
 chosen actions, with the options of ``bonevat bake``, into a folder, then verifies the bake and
 shows the figures in Blender (the operator's report and the bonevat tab of the 3D view's sidebar).
 
-The add-on runs inside Blender, and bonevat must be importable by Blender's Python (``pip
-install bonevat`` into it, or Blender as the ``bpy`` module in bonevat's environment). Install
-it with Edit > Preferences > Add-ons > Install from Disk on the zip that ``bonevat blender-addon
---zip bonevat_addon.zip`` writes, or enable ``bonevat.blender_addon`` where bonevat is importable.
-The baking itself is :func:`bonevat.blender_export.export_armature`.
+The add-on runs inside Blender and imports bonevat only when it exports. ``bonevat blender-addon
+--zip bonevat_addon.zip`` writes it as a Blender extension (4.2+) that carries bonevat and its
+dependencies as wheels (see :mod:`bonevat.blender_extension`): install that with Edit >
+Preferences > Get Extensions > Install from Disk. Where bonevat is importable already (Blender as
+the ``bpy`` module in bonevat's environment), enable ``bonevat.blender_addon`` itself. This file
+imports nothing of bonevat at load, so it registers in any Blender, and where bonevat cannot be
+imported the operator says so in one line, with the fix. The baking itself is
+:func:`bonevat.blender_export.export_armature`.
 """
 
 bl_info = {
@@ -26,6 +29,31 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 #: The scene property holding the last export's verify figures (a JSON string).
 RESULT_PROPERTY = "bonevat_last_export"
+
+
+def blender_platform() -> str:
+    """This machine's platform as Blender's extensions name it (``linux-x64``, ``macos-arm64``...)."""
+    import platform
+
+    system = platform.system().lower().replace("darwin", "macos")
+    machine = platform.machine().lower()
+    machine = {"x86_64": "x64", "amd64": "x64", "aarch64": "arm64"}.get(machine, machine)
+    return f"{system}-{machine}"
+
+
+def bonevat_missing(exc: ImportError) -> str:
+    """One line for an export where bonevat (or a module it needs) cannot be imported: what is
+    missing, and the command that writes the extension for this Blender."""
+    import sys
+
+    python = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    reason = " ".join(str(exc).split())[:200] or exc.__class__.__name__
+    return (
+        f"bonevat: cannot import bonevat in Blender {bpy.app.version_string}'s Python {python} ({reason}); "
+        f"write the extension with 'bonevat blender-addon --zip bonevat_addon.zip --platform "
+        f"{blender_platform()} --python-version {python}' and install it with Edit > Preferences > "
+        "Get Extensions > Install from Disk"
+    )
 
 
 class BONEVAT_OT_export(bpy.types.Operator):
@@ -75,8 +103,12 @@ class BONEVAT_OT_export(bpy.types.Operator):
     def execute(self, context):
         import json
 
-        from bonevat.blender_export import export_armature
-        from bonevat.errors import BonevatError
+        try:
+            from bonevat.blender_export import export_armature
+            from bonevat.errors import BonevatError
+        except ImportError as exc:
+            self.report({"ERROR"}, bonevat_missing(exc))
+            return {"CANCELLED"}
 
         try:
             summary = export_armature(

@@ -1,0 +1,325 @@
+"""bonevat's Blender add-on packaged as a Blender extension (Blender 4.2+), with bonevat inside.
+
+A stock Blender's Python has numpy and nothing of bonevat's, so the add-on alone cannot bake. An
+extension zip holds ``blender_manifest.toml``, the add-on's ``__init__.py`` and, under ``wheels/``,
+the wheels its ``wheels`` list names; Blender extracts those into its extensions' own
+site-packages on install and puts that folder on ``sys.path`` (Blender 5.0:
+``addon_utils._extension_sync_wheels``). The zip carries bonevat's own wheel (built from its source
+tree, or repacked from the installed distribution) and the wheels of what the add-on's export path
+imports — :data:`BUNDLED` and their dependencies, for each chosen platform and Blender's Python
+version, fetched with ``pip`` from the package index — but never numpy, which is Blender's own.
+
+Blender reads the platforms a wheel serves from its file name and the Python versions from its
+``cp311`` / ``abi3`` / ``py3`` tag (``bl_pkg/cli/blender_ext.py``,
+``blender_platforms_from_wheel_platform`` and ``python_versions_from_wheel``), and refuses to
+install an extension whose wheels need another Python than its own.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+from bonevat.errors import InputError
+
+#: The extension's id: Blender enables it as ``bl_ext.<repository>.bonevat``.
+EXTENSION_ID = "bonevat"
+#: The first Blender with extensions; Blender 4.2 to 5.0 bundle Python 3.11.
+BLENDER_VERSION_MIN = "4.2.0"
+DEFAULT_PYTHON = "3.11"
+#: bonevat's requirements that baking, writing and verifying a bake import; click and threadpoolctl
+#: serve only the command line and batch bakes, and numpy is Blender's own.
+BUNDLED = ("pygltflib", "openexr", "tqdm")
+#: Never bundled: Blender ships it, and a second copy ahead of Blender's on sys.path would shadow it.
+BLENDER_OWN = ("numpy",)
+#: Blender's platform names → the wheel platform tag pip is asked for. Blender 4.2+ needs glibc
+#: 2.28 on Linux and macOS 11.2 on Mac; pip also accepts wheels tagged for older systems.
+PLATFORM_TAGS = {
+    "linux-x64": "manylinux_2_28_x86_64",
+    "linux-arm64": "manylinux_2_28_aarch64",
+    "macos-x64": "macosx_11_0_x86_64",
+    "macos-arm64": "macosx_11_0_arm64",
+    "windows-x64": "win_amd64",
+    "windows-arm64": "win_arm64",
+}
+#: How long one pip call may take (resolving against the index, or downloading).
+PIP_TIMEOUT_S = 600
+
+
+def this_platform() -> str:
+    """This machine's platform as Blender names it (``linux-x64``, ``macos-arm64``, ...); the
+    add-on's ``blender_platform`` says the same inside Blender."""
+    system = platform.system().lower().replace("darwin", "macos")
+    machine = platform.machine().lower()
+    machine = {"x86_64": "x64", "amd64": "x64", "aarch64": "arm64"}.get(machine, machine)
+    return f"{system}-{machine}"
+
+
+@dataclass(frozen=True)
+class Extension:
+    """What :func:`write_extension` wrote."""
+
+    path: Path
+    platforms: tuple[str, ...]
+    python_version: str
+    wheels: tuple[str, ...]
+
+    @property
+    def text(self) -> str:
+        size = self.path.stat().st_size / 2**20
+        return (
+            f"wrote {self.path}: the bonevat extension for Blender {BLENDER_VERSION_MIN[:3]}+ on "
+            f"{', '.join(self.platforms)} (Python {self.python_version}; {len(self.wheels)} wheels, "
+            f"{size:.1f} MiB); install it with Edit > Preferences > Get Extensions > Install from Disk"
+        )
+
+
+def _pip(args: list[str], what: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "pip", "--disable-pip-version-check", *args]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=PIP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        raise InputError(what, f"pip took over {PIP_TIMEOUT_S} s") from None
+    if proc.returncode != 0:
+        lines = [ln.strip() for ln in proc.stderr.splitlines() if ln.strip()]
+        errors = [ln for ln in lines if ln.startswith("ERROR:")] or lines or ["no output"]
+        if "No module named pip" in proc.stderr:
+            raise InputError(what, "pip is not installed", f"{sys.executable} -m ensurepip")
+        raise InputError(what, f"pip failed: {errors[-1]}", "the wheels come from the package index")
+    return proc
+
+
+def _requirements() -> list[str]:
+    """bonevat's own requirement lines for :data:`BUNDLED` (the versions it is tested with)."""
+    wanted = set(BUNDLED)
+    out = []
+    for line in metadata.requires("bonevat") or []:
+        if "extra ==" in line:
+            continue
+        name = re.split(r"[\s<>=!~;\[(]", line, maxsplit=1)[0]
+        if _canonical(name) in wanted:
+            out.append(line)
+    if len(out) != len(wanted):
+        raise InputError("bonevat", f"its metadata lacks requirements for {sorted(wanted)}")
+    return out
+
+
+def _canonical(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _resolve(requirements: list[str], blender_platform: str, python_version: str, work: Path) -> list[str]:
+    """The ``name==version`` pins of ``requirements`` and every dependency for one platform,
+    as pip resolves them (nothing downloaded but metadata), without :data:`BLENDER_OWN`."""
+    report = work / f"resolve-{blender_platform}.json"
+    _pip(
+        [
+            "install",
+            "--dry-run",
+            "--ignore-installed",
+            "--quiet",
+            "--report",
+            str(report),
+            "--target",
+            str(work / "target"),
+            *_target_options(blender_platform, python_version),
+            *requirements,
+        ],
+        f"wheels for {blender_platform} (Python {python_version})",
+    )
+    installs = json.loads(report.read_text())["install"]
+    own = {_canonical(n) for n in BLENDER_OWN}
+    return [
+        f"{item['metadata']['name']}=={item['metadata']['version']}"
+        for item in installs
+        if _canonical(item["metadata"]["name"]) not in own
+    ]
+
+
+def _target_options(blender_platform: str, python_version: str) -> list[str]:
+    return [
+        "--only-binary=:all:",
+        "--platform",
+        PLATFORM_TAGS[blender_platform],
+        "--python-version",
+        python_version,
+        "--implementation",
+        "cp",
+    ]
+
+
+def _download(pins: list[str], blender_platform: str, python_version: str, dest: Path) -> list[Path]:
+    """Download the wheels of ``pins`` for one platform into ``dest`` (kept ones are reused)."""
+    proc = _pip(
+        [
+            "download",
+            "--no-deps",
+            "--dest",
+            str(dest),
+            *_target_options(blender_platform, python_version),
+            *pins,
+        ],
+        f"wheels for {blender_platform} (Python {python_version})",
+    )
+    # pip names each file it saved or found already there
+    names = re.findall(r"(?:Saved|File was already downloaded) (\S+\.whl)", proc.stdout)
+    wheels = sorted({dest / Path(n).name for n in names})
+    got = {_canonical(w.name.split("-")[0]) for w in wheels}
+    missing = [p for p in pins if _canonical(p.split("==")[0]) not in got]
+    if missing:
+        raise InputError(f"wheels for {blender_platform}", f"pip saved none for {', '.join(missing)}")
+    return wheels
+
+
+def _source_tree() -> Path | None:
+    """bonevat's source checkout when it runs from one (an editable install), else None."""
+    root = Path(__file__).resolve().parents[2]
+    pyproject = root / "pyproject.toml"
+    if not (pyproject.is_file() and (root / "src" / "bonevat" / "__init__.py").is_file()):
+        return None
+    import tomllib
+
+    name = tomllib.loads(pyproject.read_text()).get("project", {}).get("name")
+    return root if name == "bonevat" else None
+
+
+def build_bonevat_wheel(dest: Path) -> Path:
+    """bonevat's own wheel, into ``dest``: built by pip from a copy of the source tree (so no
+    build folder lands in the checkout), or repacked from the installed distribution."""
+    root = _source_tree()
+    if root is None:
+        return repack_installed(metadata.distribution("bonevat"), dest)
+    with tempfile.TemporaryDirectory(prefix="bonevat-wheel-") as tmp:
+        copy = Path(tmp) / "bonevat"
+        ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+        shutil.copytree(root / "src", copy / "src", ignore=ignore)
+        for name in ("pyproject.toml", "README.md", "LICENSE"):
+            if (root / name).is_file():
+                shutil.copy2(root / name, copy / name)
+        before = set(dest.glob("bonevat-*.whl"))
+        _pip(["wheel", "--no-deps", "--quiet", "--wheel-dir", str(dest), str(copy)], "bonevat's wheel")
+    built = sorted(set(dest.glob("bonevat-*.whl")) - before) or sorted(dest.glob("bonevat-*.whl"))
+    return built[-1]
+
+
+#: Files an installer adds to a dist-info folder; a wheel never holds them.
+_INSTALLER_FILES = ("INSTALLER", "REQUESTED", "direct_url.json", "RECORD")
+
+
+def repack_installed(dist: metadata.Distribution, dest: Path) -> Path:
+    """A wheel of an installed (non-editable) pure-Python distribution: its files as RECORD
+    lists them, without compiled caches, scripts or installer files, with a fresh RECORD."""
+    name, version = dist.metadata["Name"], dist.version
+    info = f"{name}-{version}.dist-info"
+    files = [
+        f
+        for f in dist.files or []
+        if not f.parts[0] == ".."
+        and "__pycache__" not in f.parts
+        and not (f.parts[0] == info and f.name in _INSTALLER_FILES)
+    ]
+    if not any(f.parts[0] == name for f in files) or not any(f.parts[:2] == (info, "WHEEL") for f in files):
+        raise InputError(
+            f"{name} {version}",
+            "is installed without its files (an editable install outside its source tree)",
+            "reinstall it with pip install from a wheel or its source folder",
+        )
+    path = dest / f"{name}-{version}-py3-none-any.whl"
+    record = []
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in files:
+            data = Path(dist.locate_file(f)).read_bytes()
+            z.writestr(f.as_posix(), data)
+            digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+            record.append(f"{f.as_posix()},sha256={digest},{len(data)}")
+        record.append(f"{info}/RECORD,,")
+        z.writestr(f"{info}/RECORD", "\n".join(record) + "\n")
+    return path
+
+
+def manifest_text(platforms: tuple[str, ...], wheels: tuple[str, ...]) -> str:
+    """``blender_manifest.toml`` (schema 1.0.0) for the extension."""
+    import bonevat
+
+    def strings(items) -> str:
+        return "[\n" + "".join(f"  {json.dumps(s)},\n" for s in items) + "]"
+
+    return "\n".join(
+        [
+            'schema_version = "1.0.0"',
+            f'id = "{EXTENSION_ID}"',
+            f"version = {json.dumps(bonevat.__version__)}",
+            'name = "bonevat (bone VAT)"',
+            'tagline = "Bake an armature into a bone animation texture and verify it"',
+            'maintainer = "bonevat"',
+            'type = "add-on"',
+            'tags = ["Animation", "Import-Export"]',
+            f'blender_version_min = "{BLENDER_VERSION_MIN}"',
+            'license = ["SPDX:MIT"]',
+            f"platforms = {strings(platforms)}",
+            f"wheels = {strings(f'./wheels/{w}' for w in wheels)}",
+            "",
+            "[permissions]",
+            'files = "Write the bake (texture, GLB, bonevat.json) to the chosen folder"',
+            "",
+        ]
+    )
+
+
+def write_extension(
+    path: str | Path,
+    *,
+    platforms: tuple[str, ...] | list[str] = (),
+    python_version: str = DEFAULT_PYTHON,
+    cache: str | Path | None = None,
+) -> Extension:
+    """Write the extension zip at ``path`` (atomically) for ``platforms`` (Blender's names;
+    empty: this machine's) and Blender's ``python_version``. ``cache`` keeps downloaded wheels
+    between calls (default: a temporary folder)."""
+    path = Path(path)
+    platforms = tuple(dict.fromkeys(platforms or (this_platform(),)))
+    unknown = [p for p in platforms if p not in PLATFORM_TAGS]
+    if unknown:
+        raise InputError(
+            "--platform", f"unknown platform {unknown[0]!r}", f"one of {', '.join(PLATFORM_TAGS)}"
+        )
+    if not re.fullmatch(r"3\.\d{1,2}", python_version):
+        raise InputError("--python-version", f"{python_version!r} is not a Python 3 version such as 3.11")
+    from bonevat.blender_export import addon_folder
+
+    with tempfile.TemporaryDirectory(prefix="bonevat-extension-") as tmp:
+        work = Path(tmp)
+        dest = Path(cache) if cache is not None else work / "wheels"
+        dest.mkdir(parents=True, exist_ok=True)
+        own = build_bonevat_wheel(work)
+        wheels = {own.name: own}
+        requirements = _requirements()
+        for p in platforms:
+            for wheel in _download(_resolve(requirements, p, python_version, work), p, python_version, dest):
+                wheels[wheel.name] = wheel
+        names = tuple(sorted(wheels))
+        tmp_zip = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("blender_manifest.toml", manifest_text(platforms, names))
+                z.write(addon_folder() / "__init__.py", "__init__.py")
+                for name in names:
+                    # wheels are zips already: stored, not compressed again
+                    z.write(wheels[name], f"wheels/{name}", compress_type=zipfile.ZIP_STORED)
+            tmp_zip.replace(path)
+        except OSError as exc:
+            tmp_zip.unlink(missing_ok=True)
+            raise InputError(path, f"cannot be written ({exc.strerror or exc})") from None
+    return Extension(path, platforms, python_version, names)
