@@ -1,18 +1,39 @@
-"""The Blender add-on, headless through bpy: enabled, File > Export > bonevat registered, the
-operator run on a scene (a glTF character imported by Blender), and the bake it writes verifies."""
+"""The Blender add-on, headless through bpy.
+
+In bonevat's environment: enabled as ``bonevat.blender_addon``, File > Export > bonevat registered,
+the operator run on a scene (a glTF character imported by Blender), and the bake it writes verifies.
+
+In a stock Blender: a bpy whose Python sees Blender's own modules (bpy, numpy and what bpy's wheel
+requires, as Blender's bundled Python has them) and nothing else — no bonevat, no pygltflib, no
+OpenEXR — installs the extension ``bonevat blender-addon --zip`` writes with Blender's own
+operator (``extensions.package_install_files``), enables it, exports CesiumMan, and the bake
+verifies here; without the extension the operator's error is one line with the fix.
+"""
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import os
+import re
+import shutil
 import subprocess
 import sys
 import textwrap
+import tomllib
 import zipfile
+from importlib import metadata
+from pathlib import Path
 
-from conftest import ASSETS, need_tool
+import numpy as np
+import pytest
+from conftest import ASSETS, IN_CI, need_tool
 
+from bonevat.blender_extension import BLENDER_OWN, BUNDLED, EXTENSION_ID, repack_installed, this_platform
 from bonevat.cli import main
+from bonevat.errors import InputError
 from bonevat.reference.blender import blender_available
+from bonevat.reference.blender_worker import IMPORT_OPTIONS
 
 RUN_ADDON = textwrap.dedent(
     """
@@ -35,6 +56,11 @@ RUN_ADDON = textwrap.dedent(
 )
 
 
+def _result(stdout: str) -> dict:
+    line = next(ln for ln in stdout.splitlines() if ln.startswith("RESULT "))
+    return json.loads(line[len("RESULT ") :])
+
+
 def test_addon_exports_a_bake_that_verifies(tmp_path, capsys):
     need_tool(blender_available(), "Blender's Python module (bpy)")
     out = tmp_path / "bake"
@@ -45,8 +71,7 @@ def test_addon_exports_a_bake_that_verifies(tmp_path, capsys):
         timeout=300,
         check=True,
     )
-    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT "))
-    got = json.loads(line[len("RESULT ") :])
+    got = _result(proc.stdout)
     assert got["enabled"] and "menu_func" in got["menu"]
     assert got["result"] == ["FINISHED"]
     assert got["active"] == got["mesh"]  # the selection is given back
@@ -59,12 +84,261 @@ def test_addon_exports_a_bake_that_verifies(tmp_path, capsys):
     assert abs(figures["max_rel_error"] - summary["max_rel_error"]) <= 1e-12
 
 
-def test_addon_zip_holds_the_addon(tmp_path, capsys):
-    path = tmp_path / "bonevat_addon.zip"
-    assert main(["blender-addon", "--zip", str(path)]) == 0
-    with zipfile.ZipFile(path) as z:
-        assert z.namelist() == ["bonevat_addon/__init__.py"]
-        text = z.read("bonevat_addon/__init__.py").decode()
-    assert "bl_info" in text and "TOPBAR_MT_file_export" in text
+def test_addon_folder_is_printed(capsys):
     assert main(["blender-addon"]) == 0
     assert capsys.readouterr().out.strip().endswith("blender_addon")
+
+
+# --- a stock Blender: the extension ---------------------------------------------------------------
+
+
+def _canonical(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _distribution_closure(name: str) -> dict[str, metadata.Distribution]:
+    """``name``'s installed distribution and everything it requires (extras left out)."""
+    seen: dict[str, metadata.Distribution] = {}
+    todo = [name]
+    while todo:
+        key = _canonical(todo.pop())
+        if key in seen:
+            continue
+        try:
+            dist = metadata.distribution(key)
+        except metadata.PackageNotFoundError:
+            continue
+        seen[key] = dist
+        todo += [
+            re.split(r"[\s<>=!~;\[(]", r, maxsplit=1)[0] for r in dist.requires or [] if "extra ==" not in r
+        ]
+    return seen
+
+
+@pytest.fixture(scope="module")
+def stock_site(tmp_path_factory) -> Path:
+    """A site-packages folder holding what a stock Blender's Python has: bpy and what its wheel
+    requires (numpy among them), linked from this environment, and nothing else; bonevat's
+    editable install (a .pth file in the real site-packages) is not in it."""
+    need_tool(blender_available(), "Blender's Python module (bpy)")
+    site = tmp_path_factory.mktemp("stock-site")
+    dists = _distribution_closure("bpy")
+    assert "numpy" in dists and "bonevat" not in dists
+    for dist in dists.values():
+        for top in {f.parts[0] for f in dist.files or [] if f.parts[0] not in ("..", "__pycache__")}:
+            src = Path(dist.locate_file(top))
+            if src.exists() and not (site / top).exists():
+                (site / top).symlink_to(src)
+    return site
+
+
+def _run_stock(site: Path, user: Path, script: str, *args: str) -> subprocess.CompletedProcess:
+    """``script`` in an isolated Python (``-I -S``: no site-packages, no .pth files, no PYTHON*
+    variables) whose path is the standard library and ``site``; Blender's user folders in ``user``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "BLENDER_"))}
+    env["BLENDER_USER_RESOURCES"] = str(user)
+    code = f"import sys; sys.path.append({str(site)!r})\n" + script
+    return subprocess.run(
+        [sys.executable, "-I", "-S", "-c", code, *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        cwd=user.parent,
+    )
+
+
+STOCK_PRELUDE = textwrap.dedent(
+    """
+    import importlib.util, json, sys
+    absent = [m for m in ("bonevat", "pygltflib", "OpenEXR", "tqdm", "click") if importlib.util.find_spec(m)]
+    assert not absent, f"not a stock Blender: {absent} importable"
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    """
+)
+
+STOCK_INSTALL = STOCK_PRELUDE + textwrap.dedent(
+    """
+    zip_path, src, out, import_options = sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.argv[4])
+    installed = bpy.ops.extensions.package_install_files(
+        filepath=zip_path, repo="user_default", enable_on_install=True
+    )
+    addons = [a.module for a in bpy.context.preferences.addons]
+    import bonevat, numpy
+    menu = [f.__module__ for f in bpy.types.TOPBAR_MT_file_export._dyn_ui_initialize()]
+    bpy.ops.import_scene.gltf(filepath=src, **import_options)
+    mesh = next(o for o in bpy.data.objects if o.type == "MESH")
+    bpy.context.view_layer.objects.active = mesh
+    result = bpy.ops.export_scene.bonevat(directory=out, fps=24.0, mode="dqs")
+    print("RESULT " + json.dumps({
+        "installed": sorted(installed), "addons": addons, "menu": menu, "result": sorted(result),
+        "bonevat": bonevat.__file__, "numpy": numpy.__file__,
+        "extensions": bpy.utils.user_resource("EXTENSIONS"),
+        "summary": json.loads(bpy.context.scene["bonevat_last_export"]),
+    }))
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def extension_zip(tmp_path_factory) -> Path:
+    """The extension for this machine, as ``bonevat blender-addon --zip`` writes it (bonevat's
+    wheel built from this checkout; the others from the package index, which CI reaches)."""
+    from bonevat.blender_extension import write_extension
+
+    folder = tmp_path_factory.mktemp("extension")
+    try:
+        return write_extension(folder / "bonevat_addon.zip", cache=folder / "wheels").path
+    except InputError as exc:
+        if "pip failed" in str(exc) and not IN_CI:
+            pytest.skip(f"the package index is out of reach ({exc})")
+        raise
+
+
+def test_extension_zip_is_a_valid_blender_extension(extension_zip):
+    """The manifest names every bundled wheel and nothing else, bonevat's among them, no numpy;
+    Blender's own validator (bl_pkg's ``blender_ext.py validate``) accepts the zip."""
+    with zipfile.ZipFile(extension_zip) as z:
+        names = z.namelist()
+        manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
+        addon = z.read("__init__.py").decode()
+    assert manifest["id"] == EXTENSION_ID and manifest["type"] == "add-on"
+    assert manifest["platforms"] == [this_platform()]
+    wheels = sorted(n for n in names if n.startswith("wheels/"))
+    assert sorted(w.removeprefix("./") for w in manifest["wheels"]) == wheels
+    dists = {_canonical(Path(w).name.split("-")[0]) for w in wheels}
+    assert {"bonevat", *BUNDLED} <= dists
+    assert not dists & {_canonical(n) for n in BLENDER_OWN}
+    assert "TOPBAR_MT_file_export" in addon and "import bonevat" not in addon.split("def ", 1)[0]
+    spec = importlib.util.find_spec("bpy")
+    need_tool(spec is not None, "Blender's Python module (bpy)")
+    (validator,) = Path(spec.origin).parent.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py")
+    proc = subprocess.run(
+        [sys.executable, str(validator), "validate", str(extension_zip)], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_extension_in_a_stock_blender_exports_a_bake_that_verifies(
+    extension_zip, stock_site, tmp_path, capsys
+):
+    """Installed with Blender's Install from Disk operator into a Blender that has no bonevat,
+    the extension enables, File > Export > bonevat exports CesiumMan, and here the bake reads
+    and verifies within the default budgets (``bonevat verify`` exit 0). bonevat and OpenEXR come
+    from the extensions' own site-packages, numpy stays Blender's own. The texture equals, bit for
+    bit, the one this checkout bakes from the glTF the add-on exported (same options): the wheel
+    installed in Blender is this bonevat."""
+    from bonevat.bake import BakeOptions, bake
+    from bonevat.io.bake_reader import read_bake
+
+    out, user = tmp_path / "bake", tmp_path / "blender-user"
+    proc = _run_stock(
+        stock_site,
+        user,
+        STOCK_INSTALL,
+        str(extension_zip),
+        str(ASSETS / "CesiumMan.glb"),
+        str(out),
+        json.dumps(IMPORT_OPTIONS),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    got = _result(proc.stdout)
+    module = f"bl_ext.user_default.{EXTENSION_ID}"
+    assert got["installed"] == ["FINISHED"] and module in got["addons"] and module in got["menu"]
+    site_packages = Path(got["extensions"]) / ".local"
+    assert Path(got["bonevat"]).is_relative_to(site_packages)
+    assert Path(got["numpy"]).is_relative_to(stock_site)
+    assert got["result"] == ["FINISHED"]
+    summary = got["summary"]
+    assert summary["passed"] and summary["clips"] == ["Anim_0"]
+
+    files = read_bake(out)
+    assert files.meta["mode"] == "dqs" and files.meta["fps"] == 24.0
+    assert main(["verify", str(out), "--no-midpoints", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert abs(figures["max_rel_error"] - summary["max_rel_error"]) <= 1e-12
+    src = out / files.meta["source"]["path"]
+    here = bake(src, BakeOptions(mode="dqs", fps=24.0, name=src.stem))
+    assert np.array_equal(here.image, files.texture.image.astype(here.image.dtype))
+
+
+STOCK_MISSING = STOCK_PRELUDE + textwrap.dedent(
+    """
+    import addon_utils
+    addons, out = sys.argv[1], sys.argv[2]
+    sys.path.append(addons)
+    module = addon_utils.enable("bonevat_addon", default_set=True, handle_error=None)
+    try:
+        bpy.ops.export_scene.bonevat(directory=out)
+        message = None
+    except RuntimeError as exc:
+        message = str(exc)
+    print("RESULT " + json.dumps({"enabled": module is not None, "message": message}))
+    """
+)
+
+
+def test_addon_without_bonevat_says_so_in_one_line(stock_site, tmp_path):
+    """The add-on alone (its file, no wheels) in a stock Blender: it enables, and the export's
+    error is one line naming what is missing and the command that writes the extension for this
+    platform and Python; no traceback, nothing written."""
+    from bonevat.blender_export import addon_folder
+
+    addons, out = tmp_path / "addons", tmp_path / "bake"
+    (addons / "bonevat_addon").mkdir(parents=True)
+    shutil.copy(addon_folder() / "__init__.py", addons / "bonevat_addon" / "__init__.py")
+    proc = _run_stock(stock_site, tmp_path / "blender-user", STOCK_MISSING, str(addons), str(out))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    got = _result(proc.stdout)
+    assert got["enabled"]
+    message = got["message"]
+    assert message is not None and "\n" not in message.strip()
+    python = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    assert "No module named 'bonevat'" in message
+    assert f"bonevat blender-addon --zip bonevat_addon.zip --platform {this_platform()}" in message
+    assert f"--python-version {python}" in message and "Install from Disk" in message
+    assert not out.exists()
+
+
+def test_installed_bonevat_repacks_into_the_same_wheel(extension_zip, tmp_path):
+    """Where bonevat is installed from a wheel (no source tree), the extension's bonevat wheel is
+    repacked from the installed files: the same members with the same bytes as the wheel pip
+    built, and a RECORD whose hashes match them."""
+    import base64
+    import hashlib
+
+    with zipfile.ZipFile(extension_zip) as z:
+        (name,) = [n for n in z.namelist() if n.startswith("wheels/bonevat-")]
+        built_path = tmp_path / Path(name).name  # pip reads the tags from the wheel's name
+        built_path.write_bytes(z.read(name))
+    target = tmp_path / "site"
+    pip = [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", "--no-compile"]
+    subprocess.run(
+        [*pip, "--target", str(target), str(built_path)],
+        check=True,
+        capture_output=True,
+    )
+    (info,) = target.glob("bonevat-*.dist-info")
+    (tmp_path / "out").mkdir()
+    repacked = repack_installed(metadata.PathDistribution(info), tmp_path / "out")
+    assert repacked.name == Path(name).name
+    with zipfile.ZipFile(built_path) as a, zipfile.ZipFile(repacked) as b:
+        record = f"{info.name}/RECORD"
+        built = {n: a.read(n) for n in a.namelist() if n != record}
+        again = {n: b.read(n) for n in b.namelist() if n != record}
+        assert again == built
+        for line in b.read(record).decode().splitlines():
+            path, digest, _size = line.split(",")
+            if path != record:
+                want = base64.urlsafe_b64encode(hashlib.sha256(again[path]).digest()).rstrip(b"=").decode()
+                assert digest == f"sha256={want}"
+
+
+def test_blender_addon_refuses_a_bad_python_version(tmp_path, capsys):
+    path = tmp_path / "bonevat_addon.zip"
+    assert main(["blender-addon", "--zip", str(path), "--python-version", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--python-version" in err and not path.exists()

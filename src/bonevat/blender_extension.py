@@ -28,9 +28,11 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from urllib.parse import unquote, urlsplit
 
 from bonevat.errors import InputError
 
@@ -120,9 +122,11 @@ def _canonical(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def _resolve(requirements: list[str], blender_platform: str, python_version: str, work: Path) -> list[str]:
-    """The ``name==version`` pins of ``requirements`` and every dependency for one platform,
-    as pip resolves them (nothing downloaded but metadata), without :data:`BLENDER_OWN`."""
+def _resolve(
+    requirements: list[str], blender_platform: str, python_version: str, work: Path
+) -> dict[str, str]:
+    """``{name==version: wheel file name}`` for ``requirements`` and every dependency on one
+    platform, as pip resolves them (nothing downloaded but metadata), without :data:`BLENDER_OWN`."""
     report = work / f"resolve-{blender_platform}.json"
     _pip(
         [
@@ -133,19 +137,20 @@ def _resolve(requirements: list[str], blender_platform: str, python_version: str
             "--report",
             str(report),
             "--target",
-            str(work / "target"),
+            str(work / f"target-{blender_platform}"),
             *_target_options(blender_platform, python_version),
             *requirements,
         ],
         f"wheels for {blender_platform} (Python {python_version})",
     )
-    installs = json.loads(report.read_text())["install"]
     own = {_canonical(n) for n in BLENDER_OWN}
-    return [
-        f"{item['metadata']['name']}=={item['metadata']['version']}"
-        for item in installs
+    return {
+        f"{item['metadata']['name']}=={item['metadata']['version']}": unquote(
+            urlsplit(item["download_info"]["url"]).path.rsplit("/", 1)[-1]
+        )
+        for item in json.loads(report.read_text())["install"]
         if _canonical(item["metadata"]["name"]) not in own
-    ]
+    }
 
 
 def _target_options(blender_platform: str, python_version: str) -> list[str]:
@@ -160,27 +165,18 @@ def _target_options(blender_platform: str, python_version: str) -> list[str]:
     ]
 
 
-def _download(pins: list[str], blender_platform: str, python_version: str, dest: Path) -> list[Path]:
-    """Download the wheels of ``pins`` for one platform into ``dest`` (kept ones are reused)."""
-    proc = _pip(
-        [
-            "download",
-            "--no-deps",
-            "--dest",
-            str(dest),
-            *_target_options(blender_platform, python_version),
-            *pins,
-        ],
-        f"wheels for {blender_platform} (Python {python_version})",
-    )
-    # pip names each file it saved or found already there
-    names = re.findall(r"(?:Saved|File was already downloaded) (\S+\.whl)", proc.stdout)
-    wheels = sorted({dest / Path(n).name for n in names})
-    got = {_canonical(w.name.split("-")[0]) for w in wheels}
-    missing = [p for p in pins if _canonical(p.split("==")[0]) not in got]
+def _download(pins: dict[str, str], blender_platform: str, python_version: str, dest: Path) -> list[Path]:
+    """The wheels of ``pins`` (``{name==version: file name}``) for one platform in ``dest``;
+    pip downloads those not there already."""
+    missing = [pin for pin, name in pins.items() if not (dest / name).is_file()]
+    what = f"wheels for {blender_platform} (Python {python_version})"
     if missing:
-        raise InputError(f"wheels for {blender_platform}", f"pip saved none for {', '.join(missing)}")
-    return wheels
+        options = _target_options(blender_platform, python_version)
+        _pip(["download", "--no-deps", "--quiet", "--dest", str(dest), *options, *missing], what)
+    absent = [name for name in pins.values() if not (dest / name).is_file()]
+    if absent:
+        raise InputError(what, f"pip did not save {', '.join(absent)}")
+    return [dest / name for name in pins.values()]
 
 
 def _source_tree() -> Path | None:
@@ -303,12 +299,14 @@ def write_extension(
         work = Path(tmp)
         dest = Path(cache) if cache is not None else work / "wheels"
         dest.mkdir(parents=True, exist_ok=True)
-        own = build_bonevat_wheel(work)
-        wheels = {own.name: own}
         requirements = _requirements()
-        for p in platforms:
-            for wheel in _download(_resolve(requirements, p, python_version, work), p, python_version, dest):
-                wheels[wheel.name] = wheel
+        # building bonevat's wheel and asking the index run side by side (both mostly wait)
+        with ThreadPoolExecutor(max_workers=1 + len(platforms)) as pool:
+            own = pool.submit(build_bonevat_wheel, work)
+            resolved = [pool.submit(_resolve, requirements, p, python_version, work) for p in platforms]
+            wheels = {w.name: w for w in [own.result()]}
+            for p, pins in zip(platforms, resolved, strict=True):
+                wheels.update((w.name, w) for w in _download(pins.result(), p, python_version, dest))
         names = tuple(sorted(wheels))
         tmp_zip = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
