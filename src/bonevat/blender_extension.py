@@ -88,7 +88,10 @@ class Extension:
         )
 
 
-def _pip(args: list[str], what: str) -> subprocess.CompletedProcess:
+def _pip(
+    args: list[str], what: str, fix: str = "is the package index reachable?"
+) -> subprocess.CompletedProcess:
+    """Run this Python's pip; a failure is an InputError naming ``what`` and pip's last error."""
     cmd = [sys.executable, "-m", "pip", "--disable-pip-version-check", *args]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=PIP_TIMEOUT_S)
@@ -99,8 +102,11 @@ def _pip(args: list[str], what: str) -> subprocess.CompletedProcess:
         errors = [ln for ln in lines if ln.startswith("ERROR:")] or lines or ["no output"]
         if "No module named pip" in proc.stderr:
             raise InputError(what, "pip is not installed", f"{sys.executable} -m ensurepip")
-        raise InputError(what, f"pip failed: {errors[-1]}", "the wheels come from the package index")
+        raise InputError(what, f"pip failed: {errors[-1]}", fix)
     return proc
+
+
+_PLATFORM_FIX = "is the package index reachable, and are --platform and --python-version Blender's?"
 
 
 def _requirements() -> list[str]:
@@ -142,6 +148,7 @@ def _resolve(
             *requirements,
         ],
         f"wheels for {blender_platform} (Python {python_version})",
+        _PLATFORM_FIX,
     )
     own = {_canonical(n) for n in BLENDER_OWN}
     return {
@@ -172,7 +179,9 @@ def _download(pins: dict[str, str], blender_platform: str, python_version: str, 
     what = f"wheels for {blender_platform} (Python {python_version})"
     if missing:
         options = _target_options(blender_platform, python_version)
-        _pip(["download", "--no-deps", "--quiet", "--dest", str(dest), *options, *missing], what)
+        _pip(
+            ["download", "--no-deps", "--quiet", "--dest", str(dest), *options, *missing], what, _PLATFORM_FIX
+        )
     absent = [name for name in pins.values() if not (dest / name).is_file()]
     if absent:
         raise InputError(what, f"pip did not save {', '.join(absent)}")

@@ -198,7 +198,7 @@ def inspect_cmd(source):
     "--python-version",
     default=DEFAULT_PYTHON,
     show_default=True,
-    help="The Python of the Blender it is for (3.11: Blender 4.2 to 5.0).",
+    help="The Python of the Blender it is for (3.11: Blender 4.2 to 5.0; 3.13: Blender 5.1).",
 )
 def blender_addon_cmd(zip_path, platforms, python_version):
     """Print where bonevat's Blender add-on (File > Export > bonevat) lives, or write it as an
