@@ -267,15 +267,23 @@ def test_extension_in_a_stock_blender_exports_a_bake_that_verifies(
 STOCK_MISSING = STOCK_PRELUDE + textwrap.dedent(
     """
     import addon_utils
-    addons, out = sys.argv[1], sys.argv[2]
+    addons, src, bonevat_src, out, import_options = sys.argv[1:5] + [json.loads(sys.argv[5])]
     sys.path.append(addons)
     module = addon_utils.enable("bonevat_addon", default_set=True, handle_error=None)
-    try:
-        bpy.ops.export_scene.bonevat(directory=out)
-        message = None
-    except RuntimeError as exc:
-        message = str(exc)
-    print("RESULT " + json.dumps({"enabled": module is not None, "message": message}))
+
+    def export():
+        try:
+            bpy.ops.export_scene.bonevat(directory=out)
+        except RuntimeError as exc:
+            return str(exc)
+
+    no_bonevat = export()
+    # bonevat itself importable, but not what it imports when it bakes (pygltflib, OpenEXR)
+    sys.path.append(bonevat_src)
+    bpy.ops.import_scene.gltf(filepath=src, **import_options)
+    bpy.context.view_layer.objects.active = next(o for o in bpy.data.objects if o.type == "MESH")
+    no_dependencies = export()
+    print("RESULT " + json.dumps({"enabled": module is not None, "messages": [no_bonevat, no_dependencies]}))
     """
 )
 
@@ -283,23 +291,32 @@ STOCK_MISSING = STOCK_PRELUDE + textwrap.dedent(
 def test_addon_without_bonevat_says_so_in_one_line(stock_site, tmp_path):
     """The add-on alone (its file, no wheels) in a stock Blender: it enables, and the export's
     error is one line naming what is missing and the command that writes the extension for this
-    platform and Python; no traceback, nothing written."""
+    platform and Python; the same where bonevat is importable but a module it bakes with is not.
+    No traceback, nothing written."""
     from bonevat.blender_export import addon_folder
 
     addons, out = tmp_path / "addons", tmp_path / "bake"
     (addons / "bonevat_addon").mkdir(parents=True)
     shutil.copy(addon_folder() / "__init__.py", addons / "bonevat_addon" / "__init__.py")
-    proc = _run_stock(stock_site, tmp_path / "blender-user", STOCK_MISSING, str(addons), str(out))
+    bonevat_src = addon_folder().parents[1]
+    args = [
+        str(addons),
+        str(ASSETS / "CesiumMan.glb"),
+        str(bonevat_src),
+        str(out),
+        json.dumps(IMPORT_OPTIONS),
+    ]
+    proc = _run_stock(stock_site, tmp_path / "blender-user", STOCK_MISSING, *args)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Traceback" not in proc.stdout + proc.stderr
     got = _result(proc.stdout)
     assert got["enabled"]
-    message = got["message"]
-    assert message is not None and "\n" not in message.strip()
     python = f"{sys.version_info[0]}.{sys.version_info[1]}"
-    assert "No module named 'bonevat'" in message
-    assert f"bonevat blender-addon --zip bonevat_addon.zip --platform {this_platform()}" in message
-    assert f"--python-version {python}" in message and "Install from Disk" in message
+    for message, missing in zip(got["messages"], ("bonevat", "pygltflib"), strict=True):
+        assert message is not None and "\n" not in message.strip()
+        assert f"No module named '{missing}'" in message
+        assert f"bonevat blender-addon --zip bonevat_addon.zip --platform {this_platform()}" in message
+        assert f"--python-version {python}" in message and "Install from Disk" in message
     assert not out.exists()
 
 

@@ -42,14 +42,14 @@ def blender_platform() -> str:
 
 
 def bonevat_missing(exc: ImportError) -> str:
-    """One line for an export where bonevat (or a module it needs) cannot be imported: what is
-    missing, and the command that writes the extension for this Blender."""
+    """One line for an export where bonevat, or a module it imports, cannot be imported: what is
+    missing, and the command that writes the extension (bonevat with its wheels) for this Blender."""
     import sys
 
     python = f"{sys.version_info[0]}.{sys.version_info[1]}"
     reason = " ".join(str(exc).split())[:200] or exc.__class__.__name__
     return (
-        f"bonevat: cannot import bonevat in Blender {bpy.app.version_string}'s Python {python} ({reason}); "
+        f"bonevat cannot run in Blender {bpy.app.version_string}'s Python {python} ({reason}); "
         f"write the extension with 'bonevat blender-addon --zip bonevat_addon.zip --platform "
         f"{blender_platform()} --python-version {python}' and install it with Edit > Preferences > "
         "Get Extensions > Install from Disk"
@@ -124,6 +124,9 @@ class BONEVAT_OT_export(bpy.types.Operator):
             )
         except BonevatError as exc:
             self.report({"ERROR"}, f"bonevat: {exc}")
+            return {"CANCELLED"}
+        except ImportError as exc:  # bonevat is there, a module it imports when baking is not
+            self.report({"ERROR"}, bonevat_missing(exc))
             return {"CANCELLED"}
         context.scene[RESULT_PROPERTY] = json.dumps(summary)
         self.report({"INFO"}, summary["text"])
