@@ -19,6 +19,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import textwrap
 import tomllib
 import zipfile
@@ -188,8 +189,10 @@ def extension_zip(tmp_path_factory) -> Path:
     from bonevat.blender_extension import write_extension
 
     folder = tmp_path_factory.mktemp("extension")
+    # downloaded wheels are kept between test sessions (their names carry their versions)
+    cache = Path(tempfile.gettempdir()) / "bonevat-test-extension-wheels"
     try:
-        return write_extension(folder / "bonevat_addon.zip", cache=folder / "wheels").path
+        return write_extension(folder / "bonevat_addon.zip", cache=cache).path
     except InputError as exc:
         if "pip failed" in str(exc) and not IN_CI:
             pytest.skip(f"the package index is out of reach ({exc})")
