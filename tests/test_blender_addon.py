@@ -12,6 +12,8 @@ verifies here; without the extension the operator's error is one line with the f
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import importlib.util
 import json
 import os
@@ -30,7 +32,14 @@ import numpy as np
 import pytest
 from conftest import ASSETS, IN_CI, need_tool
 
-from bonevat.blender_extension import BLENDER_OWN, BUNDLED, EXTENSION_ID, repack_installed, this_platform
+from bonevat.blender_extension import (
+    BLENDER_OWN,
+    BUNDLED,
+    EXTENSION_ID,
+    labelled_wheel,
+    repack_installed,
+    this_platform,
+)
 from bonevat.cli import main
 from bonevat.errors import InputError
 from bonevat.reference.blender import blender_available
@@ -172,11 +181,18 @@ STOCK_INSTALL = STOCK_PRELUDE + textwrap.dedent(
     mesh = next(o for o in bpy.data.objects if o.type == "MESH")
     bpy.context.view_layer.objects.active = mesh
     result = bpy.ops.export_scene.bonevat(directory=out, fps=24.0, mode="dqs")
+    summary = json.loads(bpy.context.scene["bonevat_last_export"])
+    # the same extension rebuilt from changed bonevat code (one module more), installed over it
+    import os
+    bpy.ops.extensions.package_install_files(
+        filepath=sys.argv[5], repo="user_default", enable_on_install=True
+    )
+    rebuilt = os.path.join(os.path.dirname(bonevat.__file__), "_rebuilt.py")
     print("RESULT " + json.dumps({
         "installed": sorted(installed), "addons": addons, "menu": menu, "result": sorted(result),
         "bonevat": bonevat.__file__, "numpy": numpy.__file__,
-        "extensions": bpy.utils.user_resource("EXTENSIONS"),
-        "summary": json.loads(bpy.context.scene["bonevat_last_export"]),
+        "extensions": bpy.utils.user_resource("EXTENSIONS"), "summary": summary,
+        "rebuilt": os.path.isfile(rebuilt),
     }))
     """
 )
@@ -231,11 +247,13 @@ def test_extension_in_a_stock_blender_exports_a_bake_that_verifies(
     and verifies within the default budgets (``bonevat verify`` exit 0). bonevat and OpenEXR come
     from the extensions' own site-packages, numpy stays Blender's own. The texture equals, bit for
     bit, the one this checkout bakes from the glTF the add-on exported (same options): the wheel
-    installed in Blender is this bonevat."""
+    installed in Blender is this bonevat. The extension rebuilt from changed code and installed
+    over it brings the changed code (the version label of its bonevat wheel is new)."""
     from bonevat.bake import BakeOptions, bake
     from bonevat.io.bake_reader import read_bake
 
     out, user = tmp_path / "bake", tmp_path / "blender-user"
+    rebuilt = _rebuilt_extension(extension_zip, tmp_path)
     proc = _run_stock(
         stock_site,
         user,
@@ -244,6 +262,7 @@ def test_extension_in_a_stock_blender_exports_a_bake_that_verifies(
         str(ASSETS / "CesiumMan.glb"),
         str(out),
         json.dumps(IMPORT_OPTIONS),
+        str(rebuilt),
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Traceback" not in proc.stdout + proc.stderr
@@ -262,6 +281,7 @@ def test_extension_in_a_stock_blender_exports_a_bake_that_verifies(
     assert main(["verify", str(out), "--no-midpoints", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out)
     assert abs(figures["max_rel_error"] - summary["max_rel_error"]) <= 1e-12
+    assert got["rebuilt"]
     src = out / files.meta["source"]["path"]
     here = bake(src, BakeOptions(mode="dqs", fps=24.0, name=src.stem))
     assert np.array_equal(here.image, files.texture.image.astype(here.image.dtype))
@@ -323,38 +343,79 @@ def test_addon_without_bonevat_says_so_in_one_line(stock_site, tmp_path):
     assert not out.exists()
 
 
-def test_installed_bonevat_repacks_into_the_same_wheel(extension_zip, tmp_path):
-    """Where bonevat is installed from a wheel (no source tree), the extension's bonevat wheel is
-    repacked from the installed files: the same members with the same bytes as the wheel pip
-    built, and a RECORD whose hashes match them."""
-    import base64
-    import hashlib
-
+def _bonevat_wheel(extension_zip: Path, folder: Path) -> Path:
     with zipfile.ZipFile(extension_zip) as z:
         (name,) = [n for n in z.namelist() if n.startswith("wheels/bonevat-")]
-        built_path = tmp_path / Path(name).name  # pip reads the tags from the wheel's name
-        built_path.write_bytes(z.read(name))
+        path = folder / Path(name).name  # pip reads the tags from the wheel's name
+        path.write_bytes(z.read(name))
+    return path
+
+
+def _members(wheel: Path) -> dict[str, bytes]:
+    with zipfile.ZipFile(wheel) as z:
+        return {n: z.read(n) for n in z.namelist()}
+
+
+def _rebuilt_extension(extension_zip: Path, folder: Path) -> Path:
+    """The extension with bonevat's wheel rebuilt from changed code (one module added), its
+    version unchanged: what a rebuild after editing bonevat writes."""
+    (folder / "rebuilt").mkdir()
+    old = _bonevat_wheel(extension_zip, folder)
+    new = labelled_wheel(
+        dict(_members(old), **{"bonevat/_rebuilt.py": b"REBUILT = True\n"}), folder / "rebuilt"
+    )
+    path = folder / "rebuilt.zip"
+    with zipfile.ZipFile(extension_zip) as z, zipfile.ZipFile(path, "w") as out:
+        for name in z.namelist():
+            if name == f"wheels/{old.name}":
+                out.writestr(f"wheels/{new.name}", new.read_bytes())
+            elif name == "blender_manifest.toml":
+                out.writestr(name, z.read(name).decode().replace(old.name, new.name))
+            else:
+                out.writestr(name, z.read(name))
+    return path
+
+
+def test_installed_bonevat_repacks_into_the_same_wheel(extension_zip, tmp_path):
+    """Where bonevat is installed from a wheel (no source tree), the extension's bonevat wheel is
+    repacked from the installed files: the same name (version and content label) and members with
+    the same bytes as the wheel built from the source tree, and a RECORD whose hashes match."""
+    built = _bonevat_wheel(extension_zip, tmp_path)
     target = tmp_path / "site"
     pip = [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", "--no-compile"]
-    subprocess.run(
-        [*pip, "--target", str(target), str(built_path)],
-        check=True,
-        capture_output=True,
-    )
+    subprocess.run([*pip, "--target", str(target), str(built)], check=True, capture_output=True)
     (info,) = target.glob("bonevat-*.dist-info")
     (tmp_path / "out").mkdir()
     repacked = repack_installed(metadata.PathDistribution(info), tmp_path / "out")
-    assert repacked.name == Path(name).name
-    with zipfile.ZipFile(built_path) as a, zipfile.ZipFile(repacked) as b:
-        record = f"{info.name}/RECORD"
-        built = {n: a.read(n) for n in a.namelist() if n != record}
-        again = {n: b.read(n) for n in b.namelist() if n != record}
-        assert again == built
-        for line in b.read(record).decode().splitlines():
-            path, digest, _size = line.split(",")
-            if path != record:
-                want = base64.urlsafe_b64encode(hashlib.sha256(again[path]).digest()).rstrip(b"=").decode()
-                assert digest == f"sha256={want}"
+    assert repacked.name == built.name
+    record = f"{info.name}/RECORD"
+    again = _members(repacked)
+    assert {n: d for n, d in again.items() if n != record} == {
+        n: d for n, d in _members(built).items() if n != record
+    }
+    for line in again[record].decode().splitlines():
+        path, digest, _size = line.split(",")
+        if path != record:
+            want = base64.urlsafe_b64encode(hashlib.sha256(again[path]).digest()).rstrip(b"=").decode()
+            assert digest == f"sha256={want}"
+
+
+def test_bonevat_wheel_version_follows_its_code(extension_zip, tmp_path):
+    """The bundled wheel's version carries a label of its code (Blender re-extracts a wheel only
+    when its name-version is new): the same files give the same wheel name, one changed byte in
+    one module a different one, and METADATA states the version the name has."""
+    built = _bonevat_wheel(extension_zip, tmp_path)
+    members = _members(built)
+    version = built.name.split("-")[1]
+    assert re.fullmatch(r"\d+\.\d+\.\d+\+[0-9a-f]{12}", version)
+    (info,) = {n.split("/")[0] for n in members if n.split("/")[0].endswith(".dist-info")}
+    assert f"\nVersion: {version}\n".encode() in members[f"{info}/METADATA"]
+    (tmp_path / "same").mkdir()
+    (tmp_path / "changed").mkdir()
+    assert labelled_wheel(members, tmp_path / "same").name == built.name
+    changed = dict(members, **{"bonevat/decode.py": members["bonevat/decode.py"] + b"\n"})
+    other = labelled_wheel(changed, tmp_path / "changed")
+    assert other.name != built.name and other.name.split("+")[0] == built.name.split("+")[0]
 
 
 def test_blender_addon_refuses_a_bad_python_version(tmp_path, capsys):

@@ -202,21 +202,23 @@ def _source_tree() -> Path | None:
 
 def build_bonevat_wheel(dest: Path) -> Path:
     """bonevat's own wheel, into ``dest``: built by pip from a copy of the source tree (so no
-    build folder lands in the checkout), or repacked from the installed distribution."""
+    build folder lands in the checkout), or repacked from the installed distribution; either
+    way with the content label of :func:`labelled_wheel`."""
     root = _source_tree()
     if root is None:
         return repack_installed(metadata.distribution("bonevat"), dest)
     with tempfile.TemporaryDirectory(prefix="bonevat-wheel-") as tmp:
-        copy = Path(tmp) / "bonevat"
+        copy, built = Path(tmp) / "bonevat", Path(tmp) / "built"
         ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
         shutil.copytree(root / "src", copy / "src", ignore=ignore)
         for name in ("pyproject.toml", "README.md", "LICENSE"):
             if (root / name).is_file():
                 shutil.copy2(root / name, copy / name)
-        before = set(dest.glob("bonevat-*.whl"))
-        _pip(["wheel", "--no-deps", "--quiet", "--wheel-dir", str(dest), str(copy)], "bonevat's wheel")
-    built = sorted(set(dest.glob("bonevat-*.whl")) - before) or sorted(dest.glob("bonevat-*.whl"))
-    return built[-1]
+        _pip(["wheel", "--no-deps", "--quiet", "--wheel-dir", str(built), str(copy)], "bonevat's wheel")
+        (wheel,) = built.glob("bonevat-*.whl")
+        with zipfile.ZipFile(wheel) as z:
+            members = {n: z.read(n) for n in z.namelist() if not n.endswith("/")}
+    return labelled_wheel(members, dest)
 
 
 #: Files an installer adds to a dist-info folder; a wheel never holds them.
@@ -225,7 +227,7 @@ _INSTALLER_FILES = ("INSTALLER", "REQUESTED", "direct_url.json", "RECORD")
 
 def repack_installed(dist: metadata.Distribution, dest: Path) -> Path:
     """A wheel of an installed (non-editable) pure-Python distribution: its files as RECORD
-    lists them, without compiled caches, scripts or installer files, with a fresh RECORD."""
+    lists them, without compiled caches, scripts or installer files (:func:`labelled_wheel`)."""
     name, version = dist.metadata["Name"], dist.version
     info = f"{name}-{version}.dist-info"
     files = [
@@ -241,16 +243,47 @@ def repack_installed(dist: metadata.Distribution, dest: Path) -> Path:
             "is installed without its files (an editable install outside its source tree)",
             "reinstall it with pip install from a wheel or its source folder",
         )
-    path = dest / f"{name}-{version}-py3-none-any.whl"
+    return labelled_wheel({f.as_posix(): Path(dist.locate_file(f)).read_bytes() for f in files}, dest)
+
+
+def content_label(members: dict[str, bytes]) -> str:
+    """12 hex digits of SHA-256 over a wheel's package files (names and bytes, not its dist-info)."""
+    digest = hashlib.sha256()
+    for path in sorted(m for m in members if ".dist-info/" not in m):
+        digest.update(path.encode() + b"\0" + hashlib.sha256(members[path]).digest())
+    return digest.hexdigest()[:12]
+
+
+def labelled_wheel(members: dict[str, bytes], dest: Path) -> Path:
+    """Write the wheel of ``members`` (one pure-Python distribution) into ``dest`` with its
+    version's local label set to :func:`content_label`, and a fresh RECORD.
+
+    Blender extracts a bundled wheel only when no wheel of that name and version is extracted
+    already (Blender 5.0, ``_bpy_internal/extensions/wheel_manager.py`` ``apply_action``), so an
+    extension rebuilt from changed bonevat code with an unchanged version would keep running the
+    old code; with the label, changed code is a new version and the same code the same one."""
+    (info,) = {m.split("/", 1)[0] for m in members if m.split("/", 1)[0].endswith(".dist-info")}
+    name, version = info.removesuffix(".dist-info").rsplit("-", 1)
+    labelled = f"{version.split('+')[0]}+{content_label(members)}"
+    new_info = f"{name}-{labelled}.dist-info"
+    path = dest / f"{name}-{labelled}-py3-none-any.whl"
     record = []
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        for f in files:
-            data = Path(dist.locate_file(f)).read_bytes()
-            z.writestr(f.as_posix(), data)
+        for member, data in sorted(members.items()):
+            top, _, rest = member.partition("/")
+            if top == info:
+                if rest == "RECORD":
+                    continue
+                if rest == "METADATA":
+                    data = re.sub(
+                        rb"^Version: .*$", f"Version: {labelled}".encode(), data, count=1, flags=re.M
+                    )
+                member = f"{new_info}/{rest}"
+            z.writestr(member, data)
             digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
-            record.append(f"{f.as_posix()},sha256={digest},{len(data)}")
-        record.append(f"{info}/RECORD,,")
-        z.writestr(f"{info}/RECORD", "\n".join(record) + "\n")
+            record.append(f"{member},sha256={digest},{len(data)}")
+        record.append(f"{new_info}/RECORD,,")
+        z.writestr(f"{new_info}/RECORD", "\n".join(record) + "\n")
     return path
 
 
