@@ -8,6 +8,7 @@ site-packages on install and puts that folder on ``sys.path`` (Blender 5.0:
 tree, or repacked from the installed distribution) and the wheels of what the add-on's export path
 imports — :data:`BUNDLED` and their dependencies, for each chosen platform and Blender's Python
 version, fetched with ``pip`` from the package index — but never numpy, which is Blender's own.
+bonevat's wheel has a label of its code in its version (:func:`labelled_wheel` says why).
 
 Blender reads the platforms a wheel serves from its file name and the Python versions from its
 ``cp311`` / ``abi3`` / ``py3`` tag (``bl_pkg/cli/blender_ext.py``,
