@@ -418,8 +418,16 @@ def test_bonevat_wheel_version_follows_its_code(extension_zip, tmp_path):
     assert other.name != built.name and other.name.split("+")[0] == built.name.split("+")[0]
 
 
-def test_blender_addon_refuses_a_bad_python_version(tmp_path, capsys):
+def test_blender_addon_refuses_an_unknown_platform_or_python(tmp_path, capsys):
+    """Bad --platform / --python-version: one line on stderr naming the option, exit 2, no zip;
+    the command's default Python is the module's."""
+    from bonevat.blender_extension import DEFAULT_PYTHON
+    from bonevat.cli import blender_addon_cmd
+
     path = tmp_path / "bonevat_addon.zip"
-    assert main(["blender-addon", "--zip", str(path), "--python-version", "3"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "--python-version" in err and not path.exists()
+    for bad in (["--python-version", "3"], ["--platform", "linux-ppc64le"]):
+        assert main(["blender-addon", "--zip", str(path), *bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and bad[0] in err and bad[1] in err and not path.exists()
+    (option,) = [p for p in blender_addon_cmd.params if p.name == "python_version"]
+    assert option.default == DEFAULT_PYTHON

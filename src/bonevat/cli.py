@@ -13,7 +13,6 @@ import click
 import numpy as np
 
 from bonevat import __version__
-from bonevat.blender_extension import DEFAULT_PYTHON, PLATFORM_TAGS
 from bonevat.errors import BonevatError, one_line
 
 
@@ -191,12 +190,13 @@ def inspect_cmd(source):
     "--platform",
     "platforms",
     multiple=True,
-    type=click.Choice(sorted(PLATFORM_TAGS)),
-    help="Blender platform the extension's wheels are for; repeat for several (default: this machine's).",
+    metavar="PLATFORM",
+    help="Blender platform the extension's wheels are for (linux-x64, linux-arm64, macos-x64, "
+    "macos-arm64, windows-x64, windows-arm64); repeat for several (default: this machine's).",
 )
 @click.option(
     "--python-version",
-    default=DEFAULT_PYTHON,
+    default="3.11",
     show_default=True,
     help="The Python of the Blender it is for (3.11: Blender 4.2 to 5.0; 3.13: Blender 5.1).",
 )
