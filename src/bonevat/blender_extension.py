@@ -175,14 +175,16 @@ def _target_options(blender_platform: str, python_version: str) -> list[str]:
 
 def _download(pins: dict[str, str], blender_platform: str, python_version: str, dest: Path) -> list[Path]:
     """The wheels of ``pins`` (``{name==version: file name}``) for one platform in ``dest``;
-    pip downloads those not there already."""
+    pip downloads those not there already into a private folder, and each whole file is then
+    moved in (so a cache shared by two builds never holds half a wheel)."""
     missing = [pin for pin, name in pins.items() if not (dest / name).is_file()]
     what = f"wheels for {blender_platform} (Python {python_version})"
     if missing:
         options = _target_options(blender_platform, python_version)
-        _pip(
-            ["download", "--no-deps", "--quiet", "--dest", str(dest), *options, *missing], what, _PLATFORM_FIX
-        )
+        with tempfile.TemporaryDirectory(prefix=".download-", dir=dest) as tmp:
+            _pip(["download", "--no-deps", "--quiet", "--dest", tmp, *options, *missing], what, _PLATFORM_FIX)
+            for wheel in Path(tmp).glob("*.whl"):
+                os.replace(wheel, dest / wheel.name)
     absent = [name for name in pins.values() if not (dest / name).is_file()]
     if absent:
         raise InputError(what, f"pip did not save {', '.join(absent)}")
