@@ -185,20 +185,34 @@ def inspect_cmd(source):
     "zip_path",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Write the add-on as a zip for Edit > Preferences > Add-ons > Install from Disk.",
+    help="Write the add-on as a Blender 4.2+ extension that carries bonevat and its dependencies as "
+    "wheels, for Edit > Preferences > Get Extensions > Install from Disk.",
 )
-def blender_addon_cmd(zip_path):
-    """Print where bonevat's Blender add-on (File > Export > bonevat) lives, or write it as a zip."""
-    from bonevat.blender_export import addon_folder, write_addon_zip
+@click.option(
+    "--platform",
+    "platforms",
+    multiple=True,
+    metavar="PLATFORM",
+    help="Blender platform the extension's wheels are for (linux-x64, linux-arm64, macos-x64, "
+    "macos-arm64, windows-x64, windows-arm64); repeat for several (default: this machine's).",
+)
+@click.option(
+    "--python-version",
+    default="3.11",
+    show_default=True,
+    help="The Python of the Blender it is for (3.11: Blender 4.2 to 5.0; 3.13: Blender 5.1).",
+)
+def blender_addon_cmd(zip_path, platforms, python_version):
+    """Print where bonevat's Blender add-on (File > Export > bonevat) lives, or write it as an
+    extension zip (its wheels come from the package index through pip)."""
+    from bonevat.blender_export import addon_folder
 
     if zip_path is None:
         click.echo(addon_folder())
         return
-    write_addon_zip(zip_path)
-    click.echo(
-        f"wrote {zip_path}: install it in Blender (Edit > Preferences > Add-ons > Install from Disk); "
-        "bonevat must be importable by Blender's Python"
-    )
+    from bonevat.blender_extension import write_extension
+
+    click.echo(write_extension(zip_path, platforms=platforms, python_version=python_version).text)
 
 
 @cli.command("verify")
