@@ -10,6 +10,7 @@ so each shader is given a few drawn frames). All shaders of a call share one bro
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import re
@@ -122,35 +123,95 @@ def run_godot(
     with tempfile.TemporaryDirectory(prefix="bonevat-godot-") as tmp:
         src = Path(tmp) / "sources.json"
         src.write_text(json.dumps(list(sources)))
-        with StaticServer({"/": HERE, "/godot/": export}) as server:
-            cmd = [
-                shutil.which("node") or "node",
-                str(HERE / "compile.mjs"),
-                "--chromium",
-                chromium_path() or "chromium",
-                "--url",
-                server.url + "host.html",
-                "--shaders",
-                str(src),
-                "--timeout",
-                str(int(timeout_s * 1000)),
-                "--frames",
-                str(frames),
-                "--min-ms",
-                str(min_ms),
-            ]
-            env = {**os.environ, "BONEVAT_NODE_ROOT": str(node_root)}
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s + 90, env=env)
-    out = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if proc.returncode != 0 or not out:
-        raise RuntimeError(f"godot run failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    data = json.loads(out[-1])
+        args = ["--shaders", str(src), "--frames", str(frames), "--min-ms", str(min_ms)]
+        data = _node("compile.mjs", "host.html", args, {"/godot/": export}, node_root, timeout_s)
     if data["errors"] or len(data["results"]) != len(sources):
         raise RuntimeError(f"godot run failed: {data['errors'][:5]}")
     version = next((m.group(0) for m in (VERSION_LINE.search(b["text"]) for b in data["boot"]) if m), "")
     shaders = [Compiled(r["lines"], r.get("loaded"), r["ms"]) for r in data["results"]]
     return GodotRun(
         version.removeprefix("Godot Engine v"), data["boot"], shaders, data["ms"], data["boot_ms"]
+    )
+
+
+def _node(
+    script: str, page: str, args: list[str], routes: dict[str, Path], node_root: Path, timeout_s: float
+) -> dict:
+    """Serve tests/godot (at /) and ``routes`` on 127.0.0.1, run tests/godot/``script`` on ``page``
+    in headless Chromium, and return the JSON line it printed."""
+    with StaticServer({"/": HERE, **routes}) as server:
+        cmd = [
+            shutil.which("node") or "node",
+            str(HERE / script),
+            "--chromium",
+            chromium_path() or "chromium",
+            "--url",
+            server.url + page,
+            "--timeout",
+            str(int(timeout_s * 1000)),
+            *args,
+        ]
+        env = {**os.environ, "BONEVAT_NODE_ROOT": str(node_root)}
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s + 90, env=env)
+    out = [line for line in proc.stdout.splitlines() if line.startswith("{")]
+    if proc.returncode != 0 or not out:
+        raise RuntimeError(f"godot run failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    return json.loads(out[-1])
+
+
+@dataclass
+class ProjectRun:
+    """What a project of the test's own printed in the Web export (:func:`run_project`)."""
+
+    version: str
+    lines: list[dict]  # {stream: "log" | "error", text}
+    done: bool
+    ms: int
+    page_errors: list[str]  # the page's (an abort of the engine among them)
+
+    def records(self) -> dict[str, dict[str, bytes]]:
+        """The project's "BV|<label>|<key>|<part>|<parts>|<base64>" lines: {label: {key: bytes}}."""
+        parts: dict[tuple[str, str], dict[int, str]] = {}
+        counts: dict[tuple[str, str], int] = {}
+        for line in self.lines:
+            fields = line["text"].split("|", 5)
+            if fields[0] != "BV" or len(fields) != 6:
+                continue
+            key = (fields[1], fields[2])
+            parts.setdefault(key, {})[int(fields[3])] = fields[5]
+            counts[key] = int(fields[4])
+        out: dict[str, dict[str, bytes]] = {}
+        for (label, name), chunks in parts.items():
+            if len(chunks) != counts[(label, name)]:
+                raise RuntimeError(f"{label}/{name}: {len(chunks)} of {counts[(label, name)]} parts")
+            text = "".join(chunks[i] for i in range(len(chunks)))
+            out.setdefault(label, {})[name] = base64.b64decode(text)
+        return out
+
+    @property
+    def errors(self) -> list[str]:
+        """Godot's error stream (its SCRIPT ERROR, SHADER ERROR and ERROR lines with their at:)."""
+        return [line["text"] for line in self.lines if line["stream"] == "error" and line["text"].strip()]
+
+
+def run_project(files: dict[str, bytes], *, timeout_s: float = 150, root: Path | None = None) -> ProjectRun:
+    """Pack ``files`` ({res:// path: bytes}; a project.godot and its main scene among them) with
+    tests/godot/pck.py, start the Web export on that pack (tests/godot/run.html) and wait until the
+    project prints ``BV|done``, the engine exits or aborts, or the time runs out."""
+    from godot.pck import write_pack
+
+    root = root or REPO
+    export = export_dir(root)
+    node_root = playwright_root(root)
+    if export is None or node_root is None:
+        raise RuntimeError(f"npm playwright-core and {PACKAGE} are not installed (npm ci)")
+    with tempfile.TemporaryDirectory(prefix="bonevat-godot-pack-") as tmp:
+        write_pack(Path(tmp) / "bonevat.pck", files)
+        routes = {"/godot/": export, "/pack/": Path(tmp)}
+        data = _node("run.mjs", "run.html?pack=/pack/bonevat.pck", [], routes, node_root, timeout_s)
+    version = next((m.group(0) for m in (VERSION_LINE.search(b["text"]) for b in data["lines"]) if m), "")
+    return ProjectRun(
+        version.removeprefix("Godot Engine v"), data["lines"], data["done"], data["ms"], data["errors"]
     )
 
 

@@ -6,35 +6,16 @@
 //   node compile.mjs --chromium /usr/bin/chromium --url http://127.0.0.1:PORT/host.html
 //        --shaders sources.json [--timeout 120000] [--frames 3] [--min-ms 150]
 //
-// sources.json holds a JSON list of shader sources. playwright-core is resolved from
-// $BONEVAT_NODE_ROOT (a folder with node_modules), else the cwd.
-import { createRequire } from "node:module";
+// sources.json holds a JSON list of shader sources. The browser: ./chromium.mjs.
 import fs from "node:fs";
-import path from "node:path";
+import { launch, options } from "./chromium.mjs";
 
-const args = process.argv.slice(2);
-const opt = { timeout: 120000, frames: 3, "min-ms": 150 };
-for (let i = 0; i < args.length; i++) opt[args[i].replace(/^--/, "")] = args[++i];
-const require = createRequire(path.join(process.env.BONEVAT_NODE_ROOT || process.cwd(), "package.json"));
-const { chromium } = require("playwright-core");
-
-const FLAGS = [
-  "--headless=new",
-  "--no-sandbox",
-  "--use-angle=swiftshader",
-  "--enable-unsafe-swiftshader",
-  "--disable-background-networking",
-  "--disable-component-update",
-  "--disable-sync",
-  "--no-first-run",
-  "--autoplay-policy=no-user-gesture-required",
-];
-
+const opt = options({ timeout: 120000, frames: 3, "min-ms": 150 });
 const sources = JSON.parse(fs.readFileSync(opt.shaders, "utf8"));
 const timeout = Number(opt.timeout);
 const t0 = Date.now();
 const out = { boot: [], results: [], errors: [], notes: [], ms: 0 };
-const browser = await chromium.launch({ executablePath: opt.chromium, headless: true, args: FLAGS, timeout: 60000 });
+const browser = await launch(opt.chromium);
 try {
   const page = await browser.newPage({ viewport: { width: 320, height: 320 } });
   page.on("pageerror", (e) => out.errors.push(String(e?.stack ?? e)));
