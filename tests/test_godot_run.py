@@ -32,6 +32,7 @@ the pixel of slack absorbs the rasteriser's edge rules).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -41,7 +42,7 @@ from conftest import ROOT, asset, need_tool
 from test_shaders import POSITION_REL
 
 from bonevat.bake import BakeOptions, bake
-from bonevat.decode import evaluate
+from bonevat.decode import BoneTexture, evaluate
 from bonevat.io.bake_reader import read_bake
 from bonevat.io.exr import read_exr
 from bonevat.output import write_bake
@@ -157,14 +158,15 @@ def _job(folders: dict[str, Path]) -> tuple[dict, dict]:
                     "format": image_format,
                 },
                 "probe": {"time": PROBE_TIME, "width": width, "height": height, "lut": lut, "custom": custom},
-                "silhouette": {
-                    "width": SILHOUETTE,
-                    "height": SILHOUETTE,
-                    "custom": [[0.0, 0.0, 0.0, 1.0]],  # speed 0: clip time 0 whatever TIME is
-                    **frame,
-                },
             }
         )
+        if label == LABELS[0]:  # one silhouette: the shader as it ships compiles its lit variant once
+            bakes[-1]["silhouette"] = {
+                "width": SILHOUETTE,
+                "height": SILHOUETTE,
+                "custom": [[0.0, 0.0, 0.0, 1.0]],  # speed 0: clip time 0 whatever TIME is
+                **frame,
+            }
         plan[label] = {"folder": folder, "times": times, "frame": frame}
         plan[label] |= {"texels": texels, "format": image_format}
     files = {
@@ -237,8 +239,9 @@ def _correspondence(files, records) -> np.ndarray:
     return match
 
 
-def _errors(files, records, plan, key: str = "probe") -> list[float]:
-    """The largest position error over the mesh, relative to its diagonal, per sample."""
+def _errors(files, records, plan, key: str = "probe", texture=None) -> list[float]:
+    """The largest position error over the mesh, relative to its diagonal, per sample, against the
+    decoder on the bake's texture (or on ``texture``, an (H, W, 4) image in its place)."""
     from godot.probe import decode
 
     info = json.loads(records["info"])
@@ -247,6 +250,9 @@ def _errors(files, records, plan, key: str = "probe") -> list[float]:
     got = decode(image, info["vertices"], len(plan["times"]))
     match = _correspondence(files, records)
     diagonal = files.meta["meshes"]["items"][0]["diagonal"]
+    if texture is not None:
+        tex = files.texture
+        files = dataclasses.replace(files, texture=BoneTexture(texture, tex.layout, tex.clips))
     worst = []
     for s, (t, loop) in enumerate(plan["times"]):
         want, _ = evaluate(files, 0, t, loop=loop)
@@ -336,14 +342,41 @@ def test_texture_godot_holds(godot, label):
     assert records["texture"] == plan["texels"].tobytes()
 
 
+def _subnormals(files) -> int:
+    """Channels of a half bake's texels that are half subnormals (Godot's EXR loader stores them as
+    zero)."""
+    image = read_exr(files.folder / files.meta["texture"]["file"])
+    if image.dtype != np.float16:
+        return 0
+    bits = image.view(np.uint16)
+    return int((((bits & 0x7C00) == 0) & ((bits & 0x03FF) != 0)).sum())
+
+
 @pytest.mark.parametrize("label", LABELS)
-def test_skinned_positions_match_the_decoder(godot, label, record_property):
+def test_skinned_positions_match_the_decoder(godot, label, request, record_property):
     """The bake's bonevat.gdshader in Godot, on a MultiMesh with INSTANCE_CUSTOM playback, against
-    ``bonevat.decode.evaluate`` at the clip time the shader computes, within 1e-5 of the diagonal."""
+    ``bonevat.decode.evaluate`` on the bake as written, at the clip time the shader computes, within
+    1e-5 of the diagonal. A half bake with subnormal texels is expected to miss (strictly: once the
+    encoder leaves none, the mark goes and the test must pass): Godot's EXR loader zeroes them."""
     files, records, plan = _record(godot, label)
+    subnormals = _subnormals(files)
+    if subnormals:
+        reason = f"{subnormals} half-subnormal texels, which Godot's EXR loader stores as zero"
+        request.node.add_marker(pytest.mark.xfail(strict=True, reason=reason))
     worst = _errors(files, records, plan)
     record_property("godot_position_error", max(worst))
-    print(f"{label}: worst position error per sample {[f'{w:.2e}' for w in worst]}")
+    print(f"{label}: {subnormals} subnormal texels; worst error per sample {[f'{w:.2e}' for w in worst]}")
+    assert max(worst) <= POSITION_REL, worst
+
+
+@pytest.mark.parametrize("label", LABELS)
+def test_skinned_positions_match_the_decoder_on_godots_texels(godot, label):
+    """The same readback against the decoder reading the texture Godot holds (the bake's with half
+    subnormals zeroed): within 1e-5 for every bake, so the zeroing is the whole of the half bakes'
+    miss above."""
+    files, records, plan = _record(godot, label)
+    worst = _errors(files, records, plan, texture=plan["texels"].astype(files.texture.image.dtype))
+    print(f"{label} on Godot's texels: {[f'{w:.2e}' for w in worst]}")
     assert max(worst) <= POSITION_REL, worst
 
 
@@ -355,3 +388,52 @@ def test_multimesh_without_instance_colours_breaks_the_skin(godot):
     worst = _errors(files, records, plan, "probe-without-colors")
     print(f"without use_colors: {[f'{w:.2e}' for w in worst]}")
     assert max(worst) > 100 * POSITION_REL, worst
+
+
+def _coverage(points: np.ndarray, triangles: np.ndarray, size: int) -> np.ndarray:
+    """(size, size) bool: pixel centres inside any triangle (either winding), points in pixels."""
+    mask = np.zeros((size, size), bool)
+    for a, b, c in points[triangles]:
+        lo = np.maximum(np.floor(np.minimum(np.minimum(a, b), c)).astype(int), 0)
+        hi = np.minimum(np.ceil(np.maximum(np.maximum(a, b), c)).astype(int), size - 1)
+        if (hi < lo).any():
+            continue
+        ys, xs = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] + 0.5
+        e = [(q[0] - p[0]) * (ys - p[1]) - (q[1] - p[1]) * (xs - p[0]) for p, q in ((a, b), (b, c), (c, a))]
+        inside = ((e[0] >= 0) & (e[1] >= 0) & (e[2] >= 0)) | ((e[0] <= 0) & (e[1] <= 0) & (e[2] <= 0))
+        mask[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] |= inside
+    return mask
+
+
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """The mask dilated by one pixel (8-neighbourhood)."""
+    out = mask.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            out |= np.roll(np.roll(mask, dy, axis=0), dx, axis=1)
+    return out
+
+
+def test_shipped_shader_draws_the_decoders_silhouette(godot):
+    """The bake's bonevat.gdshader unmodified (lit, TIME-driven; speed 0 holds clip time 0) on the
+    GLB's triangles through GLTFDocument, an orthographic view from +z: every pixel inside the
+    decoder's silhouette by more than one pixel is drawn, every pixel outside by more than one is
+    not, and it is not empty."""
+    files, records, plan = _record(godot, LABELS[0])
+    width, height, image_format = json.loads(records["readback"])["silhouette"]
+    assert image_format == FORMAT_RGBA8 and width == height == SILHOUETTE
+    alpha = np.frombuffer(records["silhouette"], np.uint8).reshape(height, width, 4)[..., 3]
+    drawn = alpha > 0  # a camera's render comes back top-down (the probe's POSITION does not)
+    want, _ = evaluate(files, 0, 0.0)
+    (prim,) = files.meshes[0][1]
+    frame = plan["frame"]
+    half = frame["size"] / 2
+    px = (want[:, 0] - (frame["center"][0] - half)) / frame["size"] * width
+    py = ((frame["center"][1] + half) - want[:, 1]) / frame["size"] * height
+    expected = _coverage(np.stack([px, py], axis=1), prim.indices.reshape(-1, 3), width)
+    inner = ~_grow(~expected)
+    outer = _grow(expected)
+    print(f"silhouette: {drawn.sum()} pixels drawn, {expected.sum()} expected")
+    assert expected.sum() > 500
+    assert drawn[inner].all(), f"{(~drawn[inner]).sum()} pixels well inside are not drawn"
+    assert not drawn[~outer].any(), f"{drawn[~outer].sum()} pixels well outside are drawn"

@@ -14,12 +14,24 @@ extends Node
 ## import setting docs/engines/godot.md asks for.
 const FORCE_DISABLE_MESH_COMPRESSION := 64
 const CHUNK := 16384
+## frames drawn before the viewports are read (the first compiles the shaders)
+const FRAMES := 2
 
 
 func _ready() -> void:
 	var job: Dictionary = JSON.parse_string(FileAccess.get_file_as_string("res://job.json"))
+	# Every bake's viewports are set up first and drawn in the same frames: the shaders compile once
+	# each, and the frames are waited for once.
+	var runs: Array[Dictionary] = []
 	for bake: Dictionary in job["bakes"]:
-		await _run(bake)
+		runs.append(_setup(bake))
+	var t0 := Time.get_ticks_msec()
+	for i in range(FRAMES):
+		await RenderingServer.frame_post_draw
+	print("BV|frames|%d" % (Time.get_ticks_msec() - t0))
+	for run in runs:
+		if not run.is_empty():
+			_read(run)
 	print("BV|bakes-done")
 	# Last, as it may end the run: Godot's own EXR loader on the first bake's texture.
 	var first: Dictionary = job["bakes"][0]
@@ -41,19 +53,20 @@ func _fail(label: String, why: String) -> void:
 	print("BV|%s|error|0|1|%s" % [label, Marshalls.utf8_to_base64(why)])
 
 
-func _run(bake: Dictionary) -> void:
+## Load one bake and set up its viewports; {} when something failed (reported).
+func _setup(bake: Dictionary) -> Dictionary:
 	var label: String = bake["label"]
 	var doc := GLTFDocument.new()
 	var state := GLTFState.new()
 	var err := doc.append_from_file("res://" + bake["glb"], state, FORCE_DISABLE_MESH_COMPRESSION)
 	if err != OK:
 		_fail(label, "GLTFDocument.append_from_file: error %d" % err)
-		return
+		return {}
 	var scene := doc.generate_scene(state)
 	var found := scene.find_children("*", "MeshInstance3D", true, false)
 	if found.size() != 1:
 		_fail(label, "generate_scene gave %d MeshInstance3D nodes" % found.size())
-		return
+		return {}
 	var mesh: ArrayMesh = (found[0] as MeshInstance3D).mesh
 	var arrays := mesh.surface_get_arrays(0)
 	var fmt := mesh.surface_get_format(0)
@@ -106,34 +119,37 @@ func _run(bake: Dictionary) -> void:
 	var plain_view: SubViewport = null
 	if bake.get("probe_without_colors", false):
 		plain_view = _viewport(probe["width"], probe["height"], points, probe_material, probe["custom"], false)
+	var run := {"label": label, "probe": probe_view, "plain": plain_view, "scene": scene}
 	# The bake's shader as it ships, on the GLB's own triangles: a silhouette.
-	var look: Dictionary = bake["silhouette"]
-	var look_view := _viewport(look["width"], look["height"], mesh, _material(bake["shader"], bones), look["custom"])
-	var camera := Camera3D.new()
-	camera.projection = Camera3D.PROJECTION_ORTHOGONAL
-	camera.size = look["size"]
-	camera.near = 0.05
-	camera.far = 100.0
-	camera.position = Vector3(look["center"][0], look["center"][1], look["center"][2] + 10.0)
-	look_view.add_child(camera)
-	camera.current = true
+	if bake.has("silhouette"):
+		var look: Dictionary = bake["silhouette"]
+		var look_view := _viewport(
+			look["width"], look["height"], mesh, _material(bake["shader"], bones), look["custom"]
+		)
+		var camera := Camera3D.new()
+		camera.projection = Camera3D.PROJECTION_ORTHOGONAL
+		camera.size = look["size"]
+		camera.near = 0.05
+		camera.far = 100.0
+		camera.position = Vector3(look["center"][0], look["center"][1], look["center"][2] + 10.0)
+		look_view.add_child(camera)
+		camera.current = true
+		run["silhouette"] = look_view
+	return run
 
-	for i in range(3):
-		await RenderingServer.frame_post_draw
-	var pixels := probe_view.get_texture().get_image()
-	var sil := look_view.get_texture().get_image()
-	print("BV|%s|readback|0|1|%s" % [label, Marshalls.utf8_to_base64(JSON.stringify({
-		"probe": [pixels.get_width(), pixels.get_height(), pixels.get_format()],
-		"silhouette": [sil.get_width(), sil.get_height(), sil.get_format()],
-	}))])
+
+func _read(run: Dictionary) -> void:
+	var label: String = run["label"]
+	var pixels: Image = run["probe"].get_texture().get_image()
+	var shape := {"probe": [pixels.get_width(), pixels.get_height(), pixels.get_format()]}
 	_emit(label, "probe", pixels.get_data())
-	if plain_view != null:
-		_emit(label, "probe-without-colors", plain_view.get_texture().get_image().get_data())
-		plain_view.queue_free()
-	_emit(label, "silhouette", sil.get_data())
-	probe_view.queue_free()
-	look_view.queue_free()
-	scene.free()
+	if run["plain"] != null:
+		_emit(label, "probe-without-colors", run["plain"].get_texture().get_image().get_data())
+	if run.has("silhouette"):
+		var sil: Image = run["silhouette"].get_texture().get_image()
+		shape["silhouette"] = [sil.get_width(), sil.get_height(), sil.get_format()]
+		_emit(label, "silhouette", sil.get_data())
+	print("BV|%s|readback|0|1|%s" % [label, Marshalls.utf8_to_base64(JSON.stringify(shape))])
 
 
 func _material(path: String, bones: Texture2D) -> ShaderMaterial:
@@ -157,7 +173,7 @@ func _viewport(
 	view.own_world_3d = true
 	view.transparent_bg = true
 	view.msaa_3d = Viewport.MSAA_DISABLED
-	view.render_target_update_mode = SubViewport.UPDATE_ALWAYS
+	view.render_target_update_mode = SubViewport.UPDATE_ONCE
 	var multimesh := MultiMesh.new()
 	multimesh.transform_format = MultiMesh.TRANSFORM_3D
 	multimesh.use_custom_data = true
