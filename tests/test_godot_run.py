@@ -14,12 +14,14 @@ matrix and dqs, half and float, the project
   bits written to RGBA8 pixels, TIME replaced by a uniform) on the mesh's vertices as points, and the
   shader as it ships on the GLB's triangles (a silhouette); and reads both viewports back.
 
-Vertex order: Godot's runtime glTF import (modules/gltf/gltf_document.cpp, ``_parse_meshes``, 4.6)
-drops vertices no index uses, swaps each triangle's winding, and rebuilds the surface through
-``SurfaceTool::create_from_triangle_arrays`` + ``index()``: vertices come in the order the triangle
-list first uses them, identical ones merged. The test never assumes an order: each of Godot's
-vertices is matched to the GLB's by its rest position, COLOR_0 bytes and TEXCOORD_1 (UV2) bits —
-everything the skinning reads — and every vertex the GLB's triangles use must be among Godot's.
+Vertex order: Godot's runtime glTF import (modules/gltf/gltf_document.cpp ``_parse_meshes``, 4.6)
+keeps only the vertices some index uses, in the GLB's order, swaps each triangle's winding, and
+passes the surface through ``SurfaceTool::create_from_triangle_arrays`` + ``index()``, which returns
+at once for an indexed surface ("already indexed", scene/resources/surface_tool.cpp): nothing is
+merged or reordered at run time (the editor's import reorders, ``ImporterMesh::optimize_indices``;
+not exercised here). The test does not rely on that: each of Godot's vertices is matched to the GLB's
+by its rest position, COLOR_0 bytes and TEXCOORD_1 (UV2) bits — everything the skinning reads — and
+every vertex the GLB's triangles use must be among Godot's.
 
 Bounds: the probe returns the skinned float32 position bit for bit, so it meets the decoder within
 the shaders' 1e-5 of the mesh's diagonal (tests/test_shaders.py: the same float32 arithmetic in
