@@ -109,14 +109,15 @@ def _silhouette_frame(positions: np.ndarray) -> dict:
 def loader_texels(exr: Path) -> tuple[np.ndarray, int]:
     """The image Godot 4.6's EXR loader makes of a bake's texture, and its Image format: rows in
     scanline order; float channels as RGBAF; half channels as RGBAH, each value read as float and
-    written back with ``Math::make_half_float``, which stores a subnormal half as zero
-    (modules/tinyexr/image_loader_tinyexr.cpp, core/math/math_funcs.h) — the sign bit kept."""
+    written back with ``Math::make_half_float`` (modules/tinyexr/image_loader_tinyexr.cpp,
+    core/math/math_funcs.h), whose branch for exponents ≤ −15 is ``hf = 0; //denormals do not work
+    for 3D, convert to zero``: every half subnormal, and −0, becomes +0 (0x0000)."""
     image = read_exr(exr)
     if image.dtype == np.float32:
         return np.ascontiguousarray(image), FORMAT_RGBAF
     bits = image.view(np.uint16)
-    subnormal = (bits & 0x7C00) == 0
-    return np.where(subnormal, bits & 0x8000, bits).astype(np.uint16).view(np.float16), FORMAT_RGBAH
+    flushed = np.where((bits & 0x7C00) == 0, np.uint16(0), bits).astype(np.uint16)
+    return flushed.view(np.float16), FORMAT_RGBAH
 
 
 def _job(folders: dict[str, Path]) -> tuple[dict, dict]:
@@ -337,7 +338,8 @@ def test_glb_through_gltfdocument(godot, label, record_property):
 
 @pytest.mark.parametrize("label", LABELS)
 def test_texture_godot_holds(godot, label):
-    """The bone texture Godot holds is the bake's EXR as Godot's EXR loader would make it."""
+    """The bone texture Godot holds (``Image.create_from_data`` of :func:`loader_texels`, the EXR
+    loader being unusable here) keeps its format and every byte."""
     _, records, plan = _record(godot, label)
     info = json.loads(records["info"])
     assert info["image_format"] == plan["format"], info
