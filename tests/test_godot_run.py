@@ -6,9 +6,12 @@ matrix and dqs, half and float, the project
 - loads the bake's GLB with ``GLTFDocument.append_from_file`` + ``generate_scene`` (flag 64,
   GLTF_IMPORT_FORCE_DISABLE_MESH_COMPRESSION: the "Force Disable Compression" docs/engines/godot.md
   asks for) and prints the vertex arrays Godot holds;
-- loads the bone texture with ``Image.load_exr_from_buffer`` (the tinyexr module is compiled into this
-  build: its loader, ``ImageLoaderTinyEXR``, is in index.wasm; only the EXR *saver* is left out of
-  export templates) and prints the image's bytes;
+- makes the bone texture with ``Image.create_from_data`` from the bytes Godot's EXR loader would make
+  (:func:`loader_texels`: RGBAF, or RGBAH with half subnormals zeroed) and prints them back. The
+  tinyexr module *is* compiled into this build (``ImageLoaderTinyEXR`` is in index.wasm), but
+  ``Image.load_exr_from_buffer`` aborts the engine here ("thread constructor failed": the decoder
+  starts a thread, which this single-threaded Emscripten build cannot); the project tries it last,
+  after the bakes, and :func:`test_godots_exr_loader_in_this_build` holds that state;
 - draws MultiMeshes with the bake's bonevat.gdshader, INSTANCE_CUSTOM = (clip, start, speed, loop)
   per instance: the probe variant (tests/godot/probe.py: the same shader with the skinned position's
   bits written to RGBA8 pixels, TIME replaced by a uniform) on the mesh's vertices as points, and the
