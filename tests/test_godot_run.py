@@ -82,24 +82,36 @@ script = ExtResource("1")
 CLASS_CACHE = b"list = []\n"
 
 
-def _samples(duration: float) -> list[tuple[float, bool]]:
+#: an extra playback on the first bake whose start is not a half float: the shader plays it at the
+#: start Godot's half rounding gives, which the test shows
+OFF_GRID_TIME = 0.5
+
+
+def _samples(duration: float, off_grid: bool) -> list[tuple[float, bool]]:
     """(clip time, loop): the start, inside, past the end looping and clamped (as test_engines),
     each time moved to the nearest multiple of SPEED / 128 so that its start, T − t / SPEED, is a
-    half float (see :func:`_playback`)."""
+    half float (see :func:`_playback`); and, if asked, OFF_GRID_TIME, which is not."""
     step = SPEED / 128
     times = (0.0, 0.37 * duration, 1.3 * duration + 0.01, 1.3 * duration + 0.01)
-    return [(round(t / step) * step, loop) for t, loop in zip(times, (True, True, True, False), strict=True)]
+    out = [(round(t / step) * step, loop) for t, loop in zip(times, (True, True, True, False), strict=True)]
+    return [*out, (OFF_GRID_TIME, True)] if off_grid else out
+
+
+def godot_half(value: float) -> float:
+    """``Math::make_half_float`` (core/math/math_funcs.h) for a positive normal value: the float32's
+    mantissa cut to 10 bits (``mantissa >> 13``), not rounded."""
+    bits = np.array([value], np.float32).view(np.uint32)[0]
+    return float(np.array([bits & ~np.uint32(0x1FFF)], np.uint32).view(np.float32)[0])
 
 
 def _playback(t: float, loop: bool) -> tuple[list[float], float]:
     """INSTANCE_CUSTOM (clip 0, start, speed, loop) for clip time t, and the clip time the shader
     computes from it. The Compatibility renderer keeps a MultiMesh's custom data as half floats
-    (scene.glsl: ``unpackHalf2x16(instance_color_custom_data)``), so start and speed are chosen
-    exact in half (asserted) and the shader's (T − start) · speed is then exact in float32."""
+    (scene.glsl: ``unpackHalf2x16(instance_color_custom_data)``), made by :func:`godot_half`; the
+    shader's (T − start) · speed is then exact in float32 on those halves."""
     start = PROBE_TIME - t / SPEED
-    assert float(np.float16(start)) == start and float(np.float16(SPEED)) == SPEED, (start, SPEED)
     f = np.float32
-    effective = float(f(f(f(PROBE_TIME) - f(start)) * f(SPEED)))
+    effective = float(f(f(f(PROBE_TIME) - f(godot_half(start))) * f(godot_half(SPEED))))
     return [0.0, start, SPEED, 1.0 if loop else 0.0], effective
 
 
@@ -135,7 +147,7 @@ def _job(folders: dict[str, Path]) -> tuple[dict, dict]:
         shader = (folder / "shaders" / "godot" / "bonevat.gdshader").read_text()
         duration = data.meta["clips"][0]["duration"]
         custom, times = [], []
-        for t, loop in _samples(duration):
+        for t, loop in _samples(duration, off_grid=label == LABELS[0]):
             play, effective = _playback(t, loop)
             custom += [play] * 4  # one instance per word of the position
             times.append((effective, loop))
@@ -385,6 +397,18 @@ def test_skinned_positions_match_the_decoder_on_godots_texels(godot, label):
     worst = _errors(files, records, plan, texture=plan["texels"].astype(files.texture.image.dtype))
     print(f"{label} on Godot's texels: {[f'{w:.2e}' for w in worst]}")
     assert max(worst) <= POSITION_REL, worst
+
+
+def test_instance_custom_is_half_precision(godot):
+    """The off-grid playback (start 9.6 s, not a half float) matched the decoder above at the clip
+    time of Godot's half start; at the clip time its float32 start gives, the same pixels are far
+    outside the bound: the Compatibility renderer's INSTANCE_CUSTOM holds halves."""
+    files, records, plan = _record(godot, LABELS[0])
+    assert plan["times"][-1][0] != OFF_GRID_TIME  # the half start moved it
+    unrounded = dict(plan, times=[*plan["times"][:-1], (OFF_GRID_TIME, True)])
+    worst = _errors(files, records, unrounded)
+    print(f"off-grid start: {worst[-1]:.2e} at t = {OFF_GRID_TIME}, Godot plays t = {plan['times'][-1][0]}")
+    assert worst[-1] > 100 * POSITION_REL, worst
 
 
 def test_multimesh_without_instance_colours_breaks_the_skin(godot):
