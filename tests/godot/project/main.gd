@@ -6,9 +6,12 @@ extends Node
 ##   info      JSON: the mesh's surface format, counts, the image's format and size
 ##   position, color, uv2, custom0   the mesh arrays Godot holds after its glTF import
 ##   texture   the image's bytes as Godot holds them
-##   probe     the probe viewport's RGBA8 pixels: skinned positions, 24 bits per pixel
-##   silhouette  the alpha of the unmodified shader's draw of the GLB's triangles
-## then "BV|bakes-done", "BV|exr-attempt", "BV|exr-result|..." and "BV|done".
+##   probe     the probe viewport's RGBA8 pixels: skinned positions, 24 bits per pixel (the probe
+##             draws a points copy of the arrays above, uploaded again without compression)
+##   probe-without-colors   the same with the MultiMesh's use_colors off (one bake)
+##   silhouette  RGBA8 pixels of the unmodified shader drawing the GLB's own mesh (one bake)
+##   readback  JSON: the read images' sizes and formats
+## then "BV|frames|<ms>", "BV|bakes-done", "BV|exr-attempt", "BV|exr-result|..." and "BV|done".
 
 ## GLTFDocument's GLTF_IMPORT_FORCE_DISABLE_MESH_COMPRESSION: the "Force Disable Compression"
 ## import setting docs/engines/godot.md asks for.
@@ -72,7 +75,7 @@ func _setup(bake: Dictionary) -> Dictionary:
 	var fmt := mesh.surface_get_format(0)
 
 	# Image.load_exr_from_buffer ends this build (see _ready): the texels arrive as the bytes of the
-	# image Godot's EXR loader makes (RGBAH or RGBAF, half subnormals flushed), through create_from_data.
+	# image Godot's EXR loader makes (RGBAH or RGBAF, half subnormals zeroed), via create_from_data.
 	var texels: Dictionary = bake["texels"]
 	var image := Image.create_from_data(
 		texels["width"], texels["height"], false, texels["format"],
