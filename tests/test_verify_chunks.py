@@ -208,12 +208,13 @@ def test_midpoints_are_reported_against_the_character_diagonal_too(tmp_path, cap
     diagonal the bake records): the same errors over another length, in --json and the text."""
     import json
 
-    from bonevat.cli import main
+    from bonevat.cli import _blas_threads, main
     from bonevat.io.bake_reader import read_bake
 
     out = _bake(tmp_path, "blob", blob_rig(200, seconds=1.0))
     scene = read_bake(out).meta["accuracy"]["diagonal"]
-    report = verify(out)
+    with _blas_threads():  # as the command runs it: another BLAS thread count sums in another order
+        report = verify(out)
     d = report.to_dict()
     assert d["scene_diagonal"] == scene
     mids = []
