@@ -192,30 +192,6 @@ def test_unity_motion_vector_entry_gives_the_previous_frames_vertex(cesium, mode
             assert _largest(err) <= POSITION_REL, (t, loop, _largest(err))
 
 
-@pytest.mark.parametrize("mode", MODES)
-def test_godot_shader_on_godots_import_matches_the_decoder(cesium, mode):
-    _gpu()
-    files = read_bake(cesium[mode])
-    pos, nrm = _worst(files, _compile("godot", cesium[mode]), godot.import_bake(files))
-    assert pos <= POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
-
-
-def test_godot_mesh_compression_keeps_the_indices_and_costs_one_position_step(cesium):
-    """Godot's default mesh compression: UV2 in 16 bits (the indices come back within 0.0625 and the
-    shader rounds them), positions in 16-bit fractions of each surface's box, so a vertex moves by
-    less than box / 65535 before skinning, which the bones' rotation keeps and their scale s
-    stretches: the skinned error stays within s · 1/65535 of the diagonal, plus the GPU's 1e-5."""
-    _gpu()
-    files = read_bake(cesium["lbs"])
-    code = _compile("godot", cesium["lbs"])
-    assert np.abs(files.meshes[0][1][0].uv1).max() > 1.0  # the scaled packing is the one taken
-    scale = float(np.abs(files.texture.image[..., 3]).max())  # lbs: texel 0's w is the bone's scale
-    pos, _ = _worst(files, code, godot.import_bake(files, compression=True), normals=False)
-    assert pos <= max(scale, 1.0) / 65535.0 + POSITION_REL, pos
-    destroyed, _ = _worst(files, code, godot.import_bake(files, hdr_as_srgb=True), normals=False)
-    assert destroyed > 0.01, destroyed
-
-
 def test_every_engines_import_keeps_w0s_low_bits(cesium):
     """w0's two low bits (bit 7 of the alpha byte, bit 10 of TEXCOORD_1.x) survive every profile's
     import: what each engine's vertex shader reads (Unreal: sRGB colour build of its pre-linearised
@@ -241,7 +217,7 @@ def test_every_engines_import_keeps_w0s_low_bits(cesium):
         "godot, compressed": (godot.import_bake(files, compression=True), False),
     }
     for name, (imported, flipped) in imports.items():
-        v = imported.vertices
+        v = imported.in_source_order()  # Godot reorders vertices on import
         read_uv1 = v.uv1.copy()
         if flipped:  # Unity's shader undoes the import's v flip: uv1.y = 1 − uv1.y
             read_uv1[:, 1] = np.float32(1.0) - read_uv1[:, 1]
@@ -250,15 +226,6 @@ def test_every_engines_import_keeps_w0s_low_bits(cesium):
         moved = got_w[:, 0] - v.color[:, 0]
         assert np.array_equal(np.rint(moved / W0_LOW_STEP).astype(np.int64), low), name
         assert np.allclose(got_w, want_w, rtol=0, atol=2 * np.finfo(np.float32).eps), name
-
-
-def test_godot_rule_set_translates_the_whole_emitted_shader(cesium):
-    """Every rule of the .gdshader → GLSL rule set applies to the emitted shader, and nothing that
-    only Godot's language has is left for glslang to see."""
-    text = (cesium["lbs"] / "shaders" / "godot" / "bonevat.gdshader").read_text()
-    glsl, hits = godot.to_glsl(text)
-    assert all(hits), list(zip([r[2] for r in godot.RULES], hits, strict=True))
-    assert not [token for token in godot.GODOT_ONLY if token in glsl]
 
 
 def test_every_profile_is_recorded_with_the_conventions_its_shader_uses(cesium):

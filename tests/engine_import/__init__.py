@@ -49,6 +49,10 @@ class Imported:
     def directions_to_gltf(self, d):
         return (self.direction_to_gltf or self.to_gltf)(d)
 
+    def in_source_order(self) -> Vertices:
+        """The vertices in the bake's order (an engine that reorders them overrides this)."""
+        return self.vertices
+
 
 def stored_vertices(files: BakeFiles, glb_colors: np.ndarray | None = None) -> tuple[Vertices, np.ndarray]:
     """The GLB's vertices as stored (colours as their integers), and the integer COLOR_0 (V, 4)."""

@@ -1,77 +1,383 @@
 """Godot 4's import of a bake, and the rule set that turns its emitted .gdshader into GLSL 4.50 for
 lavapipe (Godot itself compiles the shader in tests/test_godot_compile.py; it runs here).
 
-Import steps, as Godot's source does them:
-- Texture: the tinyexr loader (modules/tinyexr/image_loader_tinyexr.cpp) writes scanline y to image
-  row y, half EXRs as RGBAH, float as RGBAF; Compress > Mode Lossless stores float images as they are
-  (editor/import/resource_importer_texture.cpp, _save_ctex). "HDR as sRGB" makes the loader apply
-  Color::to_linear to every texel: the destructive case simulated here.
-- GLTFDocument (modules/gltf/gltf_document.cpp, _parse_meshes): positions, normals, tangents as
-  stored (Godot's axes are glTF's), TEXCOORD_1 → UV2, TEXCOORD_2 → CUSTOM0, COLOR_0 b / 255 with no
-  colour-space change; the surface is built with ARRAY_FLAG_COMPRESS_ATTRIBUTES unless the scene
-  import sets meshes/force_disable_compression.
-- RenderingServer::_surface_set_data (servers/rendering_server.cpp): COLOR always RGBA8 as
-  uint8_t(CLAMP(c * 255.0, 0, 255)) (truncation). Compressed: when any UV / UV2 lies outside 0..1,
-  uv_scale = 2 · max|v| per axis and each component is stored as
-  uint16(CLAMP((v / scale + 0.5) · 65535, 0, 65535)), which the vertex shader decodes as
-  (e / 65535 − 0.5) · scale; positions are stored as 16-bit fractions of the surface's AABB, decoded
-  as e / 65535 · size + position (the truncation is simulated; normals are left uncompressed here,
-  so the compressed case compares positions).
+Each step follows Godot's current source (4.x master as stored for these tests; the functions named
+are also those of 4.6 unless a version is given):
+
+- Texture, modules/tinyexr/image_loader_tinyexr.cpp ``ImageLoaderTinyEXR::load_image``: scanline y
+  is image row y; a half EXR is read as float32 (``requested_pixel_types = FLOAT``) and every
+  channel written back with ``Math::make_half_float`` (core/math/math_funcs.h), which truncates the
+  mantissa and stores +0 for every exponent at or below -15: half subnormals become zero
+  (:func:`make_half_float`). A float EXR is copied as float32 (RGBAF). Compress > Lossless keeps
+  either as it is (editor/import/resource_importer_texture.cpp). "HDR as sRGB" makes the loader
+  apply ``Color::to_linear`` first: the destructive case simulated here.
+- modules/gltf/gltf_document.cpp ``GLTFDocument::_parse_meshes``, per primitive (one Godot surface):
+  vertices no index refers to are dropped, the winding is swapped (k + 1 ↔ k + 2); TEXCOORD_0 → UV,
+  TEXCOORD_1 → UV2, TEXCOORD_2 → CUSTOM0 (RG float), COLOR_0 → Color b / 255. The surface is
+  compressed (ARRAY_FLAG_COMPRESS_ATTRIBUTES) unless meshes/force_disable_compression is on, the
+  primitive has no NORMAL (or no POSITION, or morph targets, or JOINTS), every z is zero within
+  CMP_EPSILON (a flat mesh), or some tangent is not perpendicular to its normal (|t·n| > 1e-4).
+  ``SurfaceTool::create_from_triangle_arrays`` + ``index()`` then rebuild the vertex array in the
+  order the (swapped) triangles first use each vertex, identical vertices fused.
+- scene/resources/3d/importer_mesh.cpp, called by the scene importer
+  (editor/import/3d/resource_importer_scene.cpp): ``generate_lods`` when LOD generation is on (the
+  default), then ``optimize_indices`` always (Godot 4.4 and later: triangles reordered for the
+  vertex cache, then vertices reordered by first use, coarse LODs first). Vertex order is therefore
+  Godot's, not the GLB's: :attr:`GodotImported.source` says which GLB vertex each Godot vertex
+  holds. The cache-optimised triangle order (meshoptimizer) is not reproduced; a seeded shuffle of
+  the triangles stands in for it, which is all a comparison by correspondence needs.
+  ``generate_lods`` first merges vertices (:func:`lod_merge`): same position, UV and UV2 within
+  CMP_EPSILON2, normals within the merge angle, same tangent sign, and, from Godot 4.5 on, colours
+  equal within CMP_EPSILON; CUSTOM0 is not compared. A LOD's indices name the first vertex of each
+  merged set, so at LOD > 0 a vertex takes that vertex's CUSTOM0.
+- servers/rendering/rendering_server.cpp ``RenderingServer::_surface_set_data``: COLOR as RGBA8,
+  uint8_t(CLAMP(c · 255, 0, 255)) (truncation). Normals and tangents are always 16-bit octahedral:
+  uncompressed, ``Vector3::octahedron_encode`` (normal) and ``octahedron_tangent_encode`` (tangent,
+  the binormal sign folded into y), each stored as uint16(CLAMP(v · 65535, 0, 65535)); the scene
+  shader (scene_forward_clustered.glsl) decodes with ``oct_to_vec3(e · 2 − 1)``
+  (:func:`stored_normals`, :func:`stored_tangents`). Compressed, the normal and tangent become an
+  axis-angle of the tangent frame (``_get_axis_angle``), which is not simulated: the compressed
+  import's normals are NaN here, so only its positions can be compared. Compressed UVs: when any UV
+  or UV2 of the surface leaves [0, 1] (negative values included), uv_scale = 2 · max|v| per
+  channel and axis, for UV and UV2 alike, and each component is stored as
+  uint16(CLAMP((v / scale + 0.5) · 65535)), decoded as (e / 65535 − 0.5) · scale; otherwise as
+  uint16(v · 65535), decoded e / 65535. Compressed positions: 16-bit fractions of the surface's
+  AABB, decoded as e / 65535 · size + position.
 """
 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine_import import Imported, srgb_to_linear, stored_vertices, texture_as_stored
+from engine_import import Imported, Vertices, srgb_to_linear, texture_as_stored
+
+#: core/math/math_defs.h
+CMP_EPSILON = 1e-5
+CMP_EPSILON2 = CMP_EPSILON * CMP_EPSILON
+#: the scene importer's default lods/normal_merge_angle (degrees), resource_importer_scene.cpp
+NORMAL_MERGE_ANGLE = 20.0
+F = np.float32
+
+
+# --- the EXR loader ---------------------------------------------------------------------------
+
+
+def make_half_float(values) -> np.ndarray:
+    """``Math::make_half_float`` on float32 values, bit for bit: float16 bits (uint16)."""
+    x = np.ascontiguousarray(values, np.float32).view(np.uint32)
+    sign = (x >> 31).astype(np.uint32)
+    mantissa = x & np.uint32((1 << 23) - 1)
+    exponent = x & np.uint32(0xFF << 23)
+    big = exponent >= np.uint32(0x47800000)
+    nan = big & (mantissa != 0) & (exponent == np.uint32(0xFF << 23))
+    inf_bits = (sign << 15) | np.uint32(0x1F << 10) | np.where(nan, np.uint32((1 << 23) - 1) >> 13, 0)
+    with np.errstate(over="ignore"):
+        normal = (sign << 15) | ((exponent - np.uint32(0x38000000)) >> 13) | (mantissa >> 13)
+    tiny = exponent <= np.uint32(0x38000000)  # "denormals do not work for 3D, convert to zero"
+    return np.where(big, inf_bits, np.where(tiny, np.uint32(0), normal)).astype(np.uint16)
+
+
+def load_exr(texture: np.ndarray) -> np.ndarray:
+    """The bone texture as Godot's tinyexr loader leaves it (RGBAH or RGBAF)."""
+    if texture.dtype != np.float16:
+        return texture.astype(np.float32)
+    return make_half_float(texture.astype(np.float32)).view(np.float16)
+
+
+# --- octahedral normals and tangents ----------------------------------------------------------
+
+
+def octahedron_encode(v: np.ndarray) -> np.ndarray:
+    """``Vector3::octahedron_encode`` in float32: (N, 3) → (N, 2) in [0, 1]."""
+    v = np.asarray(v, F)
+    n = v / (np.abs(v[:, 0]) + np.abs(v[:, 1]) + np.abs(v[:, 2]))[:, None]
+    sx = np.where(n[:, 0] >= 0, F(1), F(-1))
+    sy = np.where(n[:, 1] >= 0, F(1), F(-1))
+    upper = n[:, 2] >= 0
+    ox = np.where(upper, n[:, 0], (F(1) - np.abs(n[:, 1])) * sx)
+    oy = np.where(upper, n[:, 1], (F(1) - np.abs(n[:, 0])) * sy)
+    return np.stack([ox * F(0.5) + F(0.5), oy * F(0.5) + F(0.5)], axis=1).astype(F)
+
+
+def octahedron_tangent_encode(t: np.ndarray, sign: np.ndarray) -> np.ndarray:
+    """``Vector3::octahedron_tangent_encode``: the binormal sign folded into y."""
+    res = octahedron_encode(t)
+    y = np.maximum(res[:, 1], F(1.0) / F(32767.0)) * F(0.5) + F(0.5)
+    res[:, 1] = np.where(np.asarray(sign) >= 0, y, F(1) - y)
+    return res
+
+
+def unorm16(v: np.ndarray) -> np.ndarray:
+    """(uint16_t)CLAMP(v · 65535, 0, 65535): truncation, as _surface_set_data stores it."""
+    return np.clip(np.asarray(v, F) * F(65535), 0, 65535).astype(np.uint16)
+
+
+def oct_to_vec3(e: np.ndarray) -> np.ndarray:
+    """The scene shader's ``oct_to_vec3`` (e in [-1, 1]²), float32."""
+    e = np.asarray(e, F)
+    v = np.stack([e[:, 0], e[:, 1], F(1) - np.abs(e[:, 0]) - np.abs(e[:, 1])], axis=1)
+    t = np.maximum(-v[:, 2], F(0))
+    v[:, :2] += t[:, None] * -np.sign(v[:, :2])
+    return (v / np.linalg.norm(v, axis=1, keepdims=True).astype(F)).astype(F)
+
+
+def stored_normals(n: np.ndarray) -> np.ndarray:
+    """Normals as the vertex shader reads them from an uncompressed surface."""
+    e = unorm16(octahedron_encode(n)).astype(F) / F(65535)
+    return oct_to_vec3(e * F(2) - F(1))
+
+
+def stored_tangents(t: np.ndarray) -> np.ndarray:
+    """(V, 4) tangents (xyz, binormal sign) as the vertex shader reads them, uncompressed."""
+    q = unorm16(octahedron_tangent_encode(t[:, :3], t[:, 3]))
+    q[:, 0] = np.where((q[:, 0] == 0) & (q[:, 1] == 65535), 65535, q[:, 0])  # _surface_set_data's fix-up
+    s = q.astype(F) / F(65535) * F(2) - F(1)
+    xyz = oct_to_vec3(np.stack([s[:, 0], np.abs(s[:, 1]) * F(2) - F(1)], axis=1))
+    return np.concatenate([xyz, np.sign(s[:, 1:2])], axis=1).astype(F)
+
+
+#: Largest distance between a unit normal and Godot's 16-bit octahedral copy of it. Each stored
+#: coordinate is truncated by less than 1/65535, i.e. 2/65535 in oct_to_vec3's [-1, 1] space, so
+#: the 2-vector moves by under 2·√2/65535; on each face v = (e, 1 − |e.x| − |e.y|) has Jacobian
+#: norm √3 and |v| ≥ 1/√3, so normalize(v) has Lipschitz constant ≤ √3 · √3 = 3.
+OCTAHEDRAL_BOUND = 3.0 * 2.0 * np.sqrt(2.0) / 65535.0
+
+
+# --- UVs and positions under compression ------------------------------------------------------
+
+
+def uv_scale(uv: np.ndarray, uv2: np.ndarray) -> np.ndarray:
+    """_surface_set_data's uv_scale (4,) of one surface: zero when every UV and UV2 lies in [0, 1],
+    else 2·max|v| per axis of each set (both sets scaled, whichever left the range)."""
+    lo = np.minimum(np.minimum(uv.min(0), 0), np.minimum(uv2.min(0), 0))
+    hi = np.maximum(np.maximum(uv.max(0), 0), np.maximum(uv2.max(0), 0))
+    if lo.min() >= 0.0 and hi.max() <= 1.0:
+        return np.zeros(4, F)
+    m1 = np.maximum(np.abs(np.maximum(uv.max(0), 0)), np.abs(np.minimum(uv.min(0), 0)))
+    m2 = np.maximum(np.abs(np.maximum(uv2.max(0), 0)), np.abs(np.minimum(uv2.min(0), 0)))
+    return (np.concatenate([m1, m2]) * 2.0).astype(F)
 
 
 def _quantize_uv(v: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """One UV set through Godot's 16-bit packing and the vertex shader's decode (float32)."""
-    v = v.astype(np.float64)
+    """One UV set through the 16-bit packing and the shader's decode (float32)."""
+    v = np.asarray(v, F)
+    if not scale.any():
+        return (unorm16(v).astype(F) / F(65535)).astype(F)
     with np.errstate(divide="ignore", invalid="ignore"):
-        e = np.floor(np.clip(np.nan_to_num((v / scale + 0.5) * 65535.0), 0.0, 65535.0))
-    return ((e / np.float32(65535.0) - np.float32(0.5)) * scale).astype(np.float32)
+        e = np.nan_to_num(v / scale + F(0.5), nan=0.0, posinf=1.0, neginf=0.0)
+    return ((unorm16(e).astype(F) / F(65535) - F(0.5)) * scale).astype(F)
 
 
-def _quantize_positions(p: np.ndarray, sizes: list[int]) -> np.ndarray:
-    out = np.empty_like(p)
-    first = 0
-    for count in sizes:  # each surface (primitive) has its own AABB
-        q = p[first : first + count].astype(np.float64)
-        lo, size = q.min(0), q.max(0) - q.min(0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            e = np.floor(np.clip(np.nan_to_num((q - lo) / size * 65535.0), 0.0, 65535.0))
-        out[first : first + count] = e / 65535.0 * size + lo
-        first += count
-    return out.astype(np.float32)
+def _quantize_positions(p: np.ndarray) -> np.ndarray:
+    """One surface's positions as 16-bit fractions of its AABB and the shader's decode."""
+    p = np.asarray(p, F)
+    lo = p.min(0)
+    size = np.maximum(p.max(0) - lo, F(1e-5))  # r_aabb.size.max(SMALL_VEC3)
+    return (unorm16((p - lo) / size).astype(F) / F(65535) * size + lo).astype(F)
 
 
-def import_bake(files, compression: bool = False, hdr_as_srgb: bool = False) -> Imported:
-    verts, color_int = stored_vertices(files)
-    tex = texture_as_stored(files)
-    steps = ["texture rows in scanline order, Lossless"]
+# --- the scene import -------------------------------------------------------------------------
+
+
+@dataclass
+class Surface:
+    """One Godot surface: its slice of the imported vertex arrays, whether it is compressed and
+    why not, its uv_scale, and its triangles (Godot vertex indices)."""
+
+    start: int
+    count: int
+    compressed: bool
+    why_uncompressed: str
+    uv_scale: np.ndarray
+    triangles: np.ndarray
+
+
+@dataclass
+class GodotImported(Imported):
+    #: (G,) the bake's vertex (meshes and primitives in bake order) each Godot vertex holds
+    source: np.ndarray = None
+    #: (V,) the Godot vertex each of the bake's vertices became
+    godot_of: np.ndarray = None
+    surfaces: list[Surface] = field(default_factory=list)
+    #: (G, 2) UV (TEXCOORD_0) as the shader reads it
+    uv0: np.ndarray = None
+    #: the surface arrays as the importer holds them before _surface_set_data stores them (Godot
+    #: order): what generate_lods compares; raw_uv0 likewise
+    raw: Vertices = None
+    raw_uv0: np.ndarray = None
+
+    def in_source_order(self) -> Vertices:
+        """The imported vertices gathered back into the bake's order (through the correspondence)."""
+        v = self.vertices
+        return Vertices(**{k: a[self.godot_of] for k, a in v.__dict__.items()})
+
+
+def _texcoord0(files) -> list[np.ndarray]:
+    """Every primitive's TEXCOORD_0 from the bake's GLB (bonevat always writes one)."""
+    import pygltflib
+
+    from bonevat.io.gltf_accessors import read_accessor
+
+    g = pygltflib.GLTF2().load(str(files.folder / f"{files.meta['name']}.glb"))
+    blob = g.binary_blob()
+
+    def view(i):
+        bv = g.bufferViews[i]
+        start = bv.byteOffset or 0
+        return blob[start : start + bv.byteLength], bv.byteStride
+
+    return [
+        read_accessor(g, p.attributes.TEXCOORD_0, view).astype(F)
+        for node in g.nodes
+        if node.mesh is not None
+        for p in g.meshes[node.mesh].primitives
+    ]
+
+
+def _first_use_order(triangles: np.ndarray) -> np.ndarray:
+    """Vertices in the order the index list first names them (SurfaceTool::index,
+    meshopt_optimizeVertexFetchRemap)."""
+    flat = triangles.reshape(-1)
+    _, first = np.unique(flat, return_index=True)
+    return flat[np.sort(first)]
+
+
+def import_bake(
+    files,
+    compression: bool = False,
+    hdr_as_srgb: bool = False,
+    reorder: bool = True,
+    seed: int = 0,
+) -> GodotImported:
+    """The bake as Godot holds it after import (see the module docstring). compression: the default
+    mesh compression (Force Disable Compression off); reorder: the scene importer's vertex
+    reordering (always done by Godot 4.4+; off only to look at one step alone)."""
+    tex = load_exr(texture_as_stored(files))
+    steps = ["EXR: tinyexr loader, half channels through make_half_float (subnormals → 0)"]
     if hdr_as_srgb:
         rgb = srgb_to_linear(np.clip(tex[..., :3].astype(np.float64), 0.0, None))
         tex = np.concatenate([rgb.astype(tex.dtype), tex[..., 3:]], axis=-1)
         steps.append("HDR as sRGB: Color::to_linear on every texel")
-    # COLOR_0: b / 255.0 (double) → Color (float) → uint8 truncation → the GPU's b' / 255
-    stored = np.floor(np.clip((color_int / 255.0).astype(np.float32) * 255.0, 0.0, 255.0))
-    v = verts.replace(color=stored.astype(np.float32) / np.float32(255.0))
+    rng = np.random.default_rng(seed)
+    uv0s = _texcoord0(files)
+    cols = {k: [] for k in ("position", "normal", "tangent", "color", "uv1", "uv2", "uv0")}
+    raw = {k: [] for k in cols}
+    source, surfaces, first, start = [], [], 0, 0
+    prims = [p for _, ps in files.meshes for p in ps]
+    for p, uv0 in zip(prims, uv0s, strict=True):
+        v = len(p.positions)
+        tris = (np.arange(v) if p.indices is None else p.indices).reshape(-1, 3)[:, [0, 2, 1]]
+        if reorder:
+            tris = tris[rng.permutation(len(tris))]  # stands in for meshopt's vertex-cache order
+        order = _first_use_order(tris)
+        inverse = np.full(v, -1, np.int64)
+        inverse[order] = np.arange(len(order))
+        normals = p.normals if p.normals is not None else None
+        tangents = p.tangents
+        why = _why_uncompressed(p, compression)
+        s = Surface(start, len(order), not why, why, np.zeros(4, F), inverse[tris])
+        pos = p.positions[order].astype(F)
+        uv1 = p.uv1[order].astype(F)
+        uv2 = (p.uv2 if p.uv2 is not None else np.zeros((v, 2), F))[order].astype(F)
+        u0 = uv0[order]
+        # COLOR_0: b / 255.0 (double) → Color (float) → uint8 truncation → the GPU's b' / 255
+        stored = np.floor(np.clip((p.color[order] / 255.0).astype(F) * 255.0, 0.0, 255.0))
+        color = stored.astype(F) / F(255.0)
+        nrm = normals[order].astype(F) if normals is not None else np.zeros((len(order), 3), F)
+        tan = tangents[order].astype(F) if tangents is not None else np.zeros((len(order), 4), F)
+        for k, a in zip(raw, (pos, nrm, tan, color, uv1, uv2, u0), strict=True):
+            raw[k].append(a)
+        if s.compressed:
+            s.uv_scale = uv_scale(u0, uv1)
+            u0, uv1 = _quantize_uv(u0, s.uv_scale[:2]), _quantize_uv(uv1, s.uv_scale[2:])
+            pos = _quantize_positions(pos)
+            nrm = np.full((len(order), 3), np.nan, F)  # axis-angle frame: not simulated
+            tan = np.full((len(order), 4), np.nan, F)
+        else:
+            nrm = stored_normals(nrm) if normals is not None else nrm
+            tan = stored_tangents(tan) if tangents is not None else tan
+        for k, a in zip(cols, (pos, nrm, tan, color, uv1, uv2, u0), strict=True):
+            cols[k].append(a)
+        source.append(first + order)
+        surfaces.append(s)
+        first += v
+        start += len(order)
+    arrays = {k: np.concatenate(a).astype(F) for k, a in cols.items()}
+    uv0 = arrays.pop("uv0")
+    raw_arrays = {k: np.concatenate(a).astype(F) for k, a in raw.items()}
+    raw_uv0 = raw_arrays.pop("uv0")
+    src = np.concatenate(source)
+    godot_of = np.full(first, -1, np.int64)
+    godot_of[src] = np.arange(len(src))
     if compression:
-        uv2_max = np.abs(v.uv1).max(0)
-        if (uv2_max > 1.0).any():
-            v = v.replace(uv1=_quantize_uv(v.uv1, 2.0 * uv2_max))
-        sizes = [len(p.positions) for _, prims in files.meshes for p in prims]
-        v = v.replace(position=_quantize_positions(v.position, sizes))
-        steps.append("mesh compression: UV2 16-bit with uv_scale, positions 16-bit in each AABB")
-    return Imported(tex, v, lambda p: np.asarray(p), steps)
+        steps.append("mesh compression per surface: uv_scale from UV and UV2, positions 16-bit in each AABB")
+    steps.append("normals and tangents 16-bit octahedral (uncompressed surfaces)")
+    if reorder:
+        steps.append("vertices in Godot's order (SurfaceTool::index, ImporterMesh::optimize_indices)")
+    return GodotImported(
+        tex,
+        Vertices(**arrays),
+        lambda q: np.asarray(q),
+        steps,
+        source=src,
+        godot_of=godot_of,
+        surfaces=surfaces,
+        uv0=uv0,
+        raw=Vertices(**raw_arrays),
+        raw_uv0=raw_uv0,
+    )
+
+
+def _why_uncompressed(p, compression: bool) -> str:
+    """'' when _parse_meshes keeps ARRAY_FLAG_COMPRESS_ATTRIBUTES for this primitive, else why not."""
+    if not compression:
+        return "meshes/force_disable_compression"
+    if p.normals is None:
+        return "no NORMAL"
+    if np.all(np.abs(p.positions[:, 2]) < CMP_EPSILON):
+        return "flat in z (is_mesh_2d)"
+    if p.tangents is not None:
+        dot = np.abs(np.einsum("ij,ij->i", p.tangents[:, :3].astype(F), p.normals.astype(F)))
+        if np.any(dot > 1e-4):
+            return "a tangent not perpendicular to its normal (|t·n| > 1e-4)"
+    return ""
+
+
+def lod_merge(imported: GodotImported, colors_compared: bool = True, angle: float = NORMAL_MERGE_ANGLE):
+    """(G,) for every Godot vertex the vertex a generated LOD's indices use instead of it:
+    ``ImporterMesh::generate_lods``' merge (exact position, UV and UV2 within CMP_EPSILON2, normals
+    within ``angle``, the same tangent sign, colours equal within CMP_EPSILON from Godot 4.5 on;
+    CUSTOM0 never), each merged set represented by its first vertex. Compares the arrays as the
+    importer holds them (:attr:`GodotImported.raw`)."""
+    r = imported.raw
+    rep = np.arange(len(r.position))
+    threshold = np.cos(np.deg2rad(angle))
+    for s in imported.surfaces:
+        groups: dict[bytes, list[int]] = {}
+        for g in range(s.start, s.start + s.count):
+            key = r.position[g].tobytes()
+            for k in groups.get(key, []):
+                same = (
+                    np.sum((imported.raw_uv0[g] - imported.raw_uv0[k]) ** 2) < CMP_EPSILON2
+                    and np.sum((r.uv1[g] - r.uv1[k]) ** 2) < CMP_EPSILON2
+                    and float(r.normal[k] @ r.normal[g]) > threshold
+                    and (r.tangent[g, 3] < 0) == (r.tangent[k, 3] < 0)
+                    and (not colors_compared or bool(np.all(np.abs(r.color[g] - r.color[k]) < CMP_EPSILON)))
+                )
+                if same:
+                    rep[g] = k
+                    break
+            else:
+                groups.setdefault(key, []).append(g)
+    return rep
 
 
 #: .gdshader → GLSL 4.50 compute source: (pattern, replacement, why). Every rule must match the
-#: emitted shader (tests/test_engines.py checks), so a change to the shader that outdates a rule fails.
+#: emitted shader (tests/test_engines_godot.py checks), so a change to the shader that outdates a
+#: rule fails.
 RULES = (
     (r"^shader_type spatial;\n", "", "GLSL has no shader type declaration"),
     (

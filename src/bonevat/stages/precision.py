@@ -2,7 +2,9 @@
 
 ``--precision auto`` measures float16 and float32 in one pass over the frames (the exact and fitted
 skins are shared, :func:`bonevat.accuracy.clip_errors`) and keeps float16 where the drift it adds
-is within tolerance for every mesh; ``half`` and ``float`` measure only themselves.
+is within tolerance for every mesh; ``half`` and ``float`` measure only themselves. The float16
+candidate is the texture as written, subnormals already rounded away (:mod:`bonevat.encode.halfs`),
+so what is measured is what every engine loads.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 
 from bonevat.accuracy import ClipError, clip_errors
 from bonevat.baked import HALF_MAX, BakeOptions
+from bonevat.encode.halfs import to_half
 from bonevat.encode.layout import FIRST_FRAME_ROW, PIVOT_ROW
 from bonevat.encode.texture import TextureLayout
 from bonevat.errors import BakeWarning, InputError
@@ -150,7 +153,8 @@ def root_drift_over(image, layout: TextureLayout, poses: Poses, skins: Skins, to
 
 
 def _round_to(image: np.ndarray, precision: str) -> np.ndarray:
-    return image.astype(np.float16 if precision == "half" else np.float32)
+    """The texture as stored: float32, or float16 with no subnormals (:mod:`bonevat.encode.halfs`)."""
+    return to_half(image) if precision == "half" else image.astype(np.float32)
 
 
 def _gather(image: np.ndarray, layout: TextureLayout, rows: np.ndarray) -> np.ndarray:

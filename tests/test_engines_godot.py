@@ -1,0 +1,342 @@
+"""The Godot profile on Godot's own loaders: the import simulated step by step as Godot's current
+source does it (tests/engine_import/godot.py cites each step), the emitted .gdshader run on
+lavapipe on that data, and the result compared with the decoder by vertex correspondence (Godot
+reorders vertices on import), within the shaders' 1e-5 of the diagonal.
+
+Half bakes are exact on Godot's EXR loader because the encoder writes no half subnormals
+(bonevat.encode.halfs): the loader would flush them to zero. Normals pass through Godot's 16-bit
+octahedral storage on every surface, which costs up to ``godot.OCTAHEDRAL_BOUND``."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import asset
+from engine_import import godot
+from test_engines import _compile, _largest, _run
+from test_shaders import NORMAL_ABS, POSITION_REL, _gpu
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import evaluate
+from bonevat.encode.halfs import HALF_MIN_NORMAL, subnormal_count, to_half
+from bonevat.io.bake_reader import EncodedVertices, read_bake
+from bonevat.output import write_bake
+
+MODES = ("lbs", "matrix", "dqs")
+PRECISIONS = ("half", "float")
+#: a half texel component moves by at most this when the encoder rounds it out of the subnormals
+FLUSH_STEP = 2.0**-15
+HALF_DQS = BakeOptions(mode="dqs", precision="half")
+
+
+@pytest.fixture(scope="module")
+def bakes(tmp_path_factory):
+    """{(mode, precision): folder} of CesiumMan."""
+    root = tmp_path_factory.mktemp("godot-bakes")
+    out = {}
+    for m in MODES:
+        for p in PRECISIONS:
+            out[m, p] = write_bake(
+                bake(asset("CesiumMan"), BakeOptions(mode=m, precision=p)), root / f"{m}-{p}"
+            )
+    return out
+
+
+def _diagonals(files) -> np.ndarray:
+    return np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in files.meta["meshes"]["items"]])
+
+
+def _cases(files):
+    """Every clip at its start, inside, and past the end looping and clamped."""
+    for ci, clip in enumerate(files.meta["clips"]):
+        d = clip["duration"]
+        for t, loop in ((0.0, True), (0.37 * d, True), (1.3 * d + 0.01, True), (1.3 * d + 0.01, False)):
+            yield ci, t, loop
+
+
+def _worst_godot(files, code, imported, normals_from=None, lod=None) -> tuple[float, float]:
+    """Largest position error (relative to each mesh's diagonal) and normal error of Godot's
+    vertices against the decoder, each Godot vertex compared with the bake vertex it holds
+    (``imported.source``), not by index. normals_from: the bake whose normals the decoder skins (by
+    default ``files``). lod: (G,) the vertex a LOD's indices draw in place of each vertex."""
+    diag = _diagonals(files)[imported.source]
+    ref = normals_from or files
+    worst_p = worst_n = 0.0
+    for ci, t, loop in _cases(files):
+        got = _run(code, imported, ci, t, loop, 3)
+        pos, nrm = got[0][:, :3], got[1][:, :3]
+        if lod is not None:
+            pos, nrm = pos[lod], nrm[lod]
+        want_p, _ = evaluate(files, ci, t, loop=loop)
+        _, want_n = evaluate(ref, ci, t, loop=loop, normals=True)
+        want_p, want_n = want_p[imported.source], want_n[imported.source]
+        worst_p = max(worst_p, _largest(np.linalg.norm(pos - want_p, axis=1) / diag))
+        has = np.linalg.norm(want_n, axis=1) > 0.5
+        if np.all(np.isfinite(nrm[has])):
+            worst_n = max(worst_n, _largest(np.abs(nrm[has] - want_n[has])))
+        else:
+            worst_n = float("nan")
+    return worst_p, worst_n
+
+
+def _with_normals(files, imported):
+    """``files`` with every primitive's normals replaced by the ones Godot's shader reads."""
+    nrm = imported.in_source_order().normal
+    meshes, first = [], 0
+    for name, prims in files.meshes:
+        out = []
+        for p in prims:
+            n = len(p.positions)
+            out.append(dataclasses.replace(p, normals=nrm[first : first + n]))
+            first += n
+        meshes.append((name, out))
+    return dataclasses.replace(files, meshes=meshes)
+
+
+# --- the encoder: no half subnormals ---------------------------------------------------------
+
+
+def test_half_texels_round_out_of_the_subnormals_to_the_nearer_neighbour():
+    """Every value below 2**-14 in magnitude becomes 0 or ±2**-14, whichever is nearer (within
+    2**-15); every other value is float16's own rounding."""
+    rng = np.random.default_rng(3)
+    tiny = rng.uniform(-HALF_MIN_NORMAL, HALF_MIN_NORMAL, 4000)
+    usual = rng.normal(0.0, 2.0, 4000)
+    values = np.concatenate([tiny, usual, [0.5 * HALF_MIN_NORMAL, -0.49 * HALF_MIN_NORMAL, 0.0]])
+    got = to_half(values)
+    assert subnormal_count(got) == 0
+    g = got.astype(np.float64)
+    small = np.abs(values) < HALF_MIN_NORMAL
+    assert set(np.unique(np.abs(g[small]))) <= {0.0, HALF_MIN_NORMAL}
+    assert np.abs(g[small] - values[small]).max() <= FLUSH_STEP
+    nearer = np.where(np.abs(values[small]) >= 0.5 * HALF_MIN_NORMAL, HALF_MIN_NORMAL, 0.0)
+    assert np.array_equal(np.abs(g[small]), nearer)
+    assert np.array_equal(got[~small], values[~small].astype(np.float16))
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_half_bakes_hold_no_subnormal_and_their_drift_figures_measure_the_rounding(
+    tmp_path, mode, monkeypatch
+):
+    """CesiumMan and RiggedSimple baked in half (forced) hold no subnormal texel. The precision
+    stage measures the written texture: with the rounding its drift figure moves from what it
+    would be without by no more than the rounding can move a vertex (2**-15 per component: at most
+    3·√3·2**-15 for a translation and a rotation's three small components, times the largest
+    vertex distance, bounded by twice the scene diagonal), and stays within the texture-drift
+    budget wherever it was."""
+    import bonevat.stages.precision as stage
+
+    for name in ("CesiumMan", "RiggedSimple"):
+        new = bake(asset(name), BakeOptions(mode=mode, precision="half"))
+        with monkeypatch.context() as m:
+            m.setattr(stage, "_round_to", lambda im, p: im.astype(np.float16 if p == "half" else np.float32))
+            old = bake(asset(name), BakeOptions(mode=mode, precision="half"))
+        assert subnormal_count(new.image) == 0, name
+        assert subnormal_count(old.image) > 0, name  # the assets do reach the subnormals
+        moved = np.abs(new.image.astype(np.float64) - old.image.astype(np.float64))
+        assert moved.max() <= FLUSH_STEP, name
+        bound = 3 * np.sqrt(3) * FLUSH_STEP * 2 * max(new.scene_diagonal, 1.0)
+        assert abs(new.texture_drift - old.texture_drift) <= bound, name
+        budget = new.options.tolerances.texture_drift_rel * new.scene_diagonal
+        assert (new.texture_drift <= budget) == (old.texture_drift <= budget), name
+
+
+def test_default_bakes_of_the_test_assets_hold_no_subnormal(baked_assets):
+    """The four shared assets as ``bonevat bake`` writes them (the precision auto chooses): no
+    texel of a half texture is a subnormal, and the written EXR says the same."""
+    from bonevat.io.exr import read_exr
+
+    halves = 0
+    for name, (result, folder) in baked_assets.items():
+        if result.precision == "half":
+            halves += 1
+            assert subnormal_count(result.image) == 0, name
+            assert subnormal_count(read_exr(folder / f"{result.name}.exr")) == 0, name
+    assert halves, "no default bake is half: this test would check nothing"
+
+
+# --- the loader: make_half_float --------------------------------------------------------------
+
+
+def test_godots_exr_loader_keeps_every_normal_half_and_zeroes_the_subnormals():
+    """make_half_float on every float16 value read as float32: normal numbers, zeros and
+    infinities come back bit for bit, NaN stays NaN, each subnormal becomes +0."""
+    bits = np.arange(65536, dtype=np.uint32).astype(np.uint16)
+    halves = bits.view(np.float16)
+    got = godot.make_half_float(halves.astype(np.float32))
+    exp = (bits >> 10) & 0x1F
+    sub = (exp == 0) & ((bits & 0x3FF) != 0)
+    nan = (exp == 31) & ((bits & 0x3FF) != 0)
+    keep = ~sub & ~nan & ~((exp == 0) & (bits & 0x8000 != 0))  # -0 becomes +0 too
+    assert np.array_equal(got[keep], bits[keep])
+    assert np.all(got[sub] == 0)
+    assert np.all(np.isnan(got[nan].view(np.float16)))
+
+
+def test_without_the_encoders_rounding_godot_moves_a_half_bake(tmp_path, monkeypatch):
+    """The pre-fix encoding (float16's own subnormals kept) through Godot's loader: the flushed
+    texels move CesiumMan's dqs skin by more than the shaders' bound (measured 3.8e-5; lbs 1.4e-5,
+    Soldier dqs 2.0e-3); the bake as written now is within it."""
+    _gpu()
+    import bonevat.stages.precision as stage
+
+    with monkeypatch.context() as m:
+        m.setattr(stage, "_round_to", lambda im, p: im.astype(np.float16 if p == "half" else np.float32))
+        old = read_bake(write_bake(bake(asset("CesiumMan"), HALF_DQS), tmp_path / "old"))
+    assert subnormal_count(old.texture.image.astype(np.float16)) > 0
+    code = _compile("godot", old.folder)
+    flushed, _ = _worst_godot(old, code, godot.import_bake(old))
+    assert flushed > POSITION_REL, flushed
+    new = read_bake(write_bake(bake(asset("CesiumMan"), HALF_DQS), tmp_path / "new"))
+    assert _worst_godot(new, code, godot.import_bake(new))[0] <= POSITION_REL
+
+
+# --- parity -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("mode", MODES)
+def test_godot_shader_on_godots_import_matches_the_decoder(bakes, mode, precision):
+    """Positions within 1e-5 of the diagonal, compared by correspondence. Normals: Godot's
+    octahedral copies lie within OCTAHEDRAL_BOUND of the bake's, and the shader skins them as the
+    decoder skins the same copies, within the shaders' normal bound."""
+    _gpu()
+    files = read_bake(bakes[mode, precision])
+    imported = godot.import_bake(files)
+    stored = imported.in_source_order().normal
+    glb = np.concatenate([p.normals for _, ps in files.meshes for p in ps])
+    assert np.linalg.norm(stored - glb, axis=1).max() <= godot.OCTAHEDRAL_BOUND
+    code = _compile("godot", bakes[mode, precision])
+    pos, nrm = _worst_godot(files, code, imported, normals_from=_with_normals(files, imported))
+    assert pos <= POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
+
+
+def test_octahedral_normals_exceed_the_exact_bound_but_keep_the_derived_one(bakes):
+    """Against the decoder on the bake's own normals, Godot's skinned normals differ by more than
+    float32 rounding (the octahedral step is visible) and by less than the octahedral bound
+    widened by the blend's renormalisation (2×: lbs blends rotated normals and normalises; the
+    blend of CesiumMan's influences keeps at least half its length) plus the shaders' bound."""
+    _gpu()
+    files = read_bake(bakes["lbs", "float"])
+    _, nrm = _worst_godot(files, _compile("godot", bakes["lbs", "float"]), godot.import_bake(files))
+    assert 1e-5 < nrm <= 2 * godot.OCTAHEDRAL_BOUND + NORMAL_ABS, nrm
+
+
+def test_comparing_by_index_after_godots_reordering_fails(bakes):
+    """Godot's vertex order is not the GLB's: the same import compared by index is far off, so a
+    probe must match vertices (by attributes, see docs/engines/godot.md) before comparing."""
+    _gpu()
+    files = read_bake(bakes["lbs", "float"])
+    imported = godot.import_bake(files)
+    assert not np.array_equal(imported.source, np.arange(len(imported.source)))
+    got = _run(_compile("godot", bakes["lbs", "float"]), imported, 0, 0.3, True, 3)[0][:, :3]
+    want, _ = evaluate(files, 0, 0.3)
+    assert _largest(np.linalg.norm(got - want, axis=1) / _diagonals(files)) > 0.01
+
+
+def test_matching_by_skin_attributes_recovers_the_correspondence(bakes):
+    """The probe's matching (docs/engines/godot.md): each Godot vertex keyed by its position,
+    TEXCOORD_1, TEXCOORD_2 and colour bytes as read back from the uncompressed mesh; every key
+    names GLB vertices that skin alike, so any of them gives the expected position."""
+    files = read_bake(bakes["matrix", "float"])
+    imported = godot.import_bake(files)
+    prims = [p for _, ps in files.meshes for p in ps]
+    glb = np.concatenate([p.positions for p in prims])
+    uv1 = np.concatenate([p.uv1 for p in prims])
+    color = np.concatenate([p.color for p in prims]).astype(np.float32) / 255.0
+    keys = {}
+    for i, k in enumerate(np.hstack([glb, uv1, color]).astype(np.float32)):
+        keys.setdefault(k.tobytes(), i)
+    v = imported.vertices
+    godot_keys = np.hstack([v.position, v.uv1, v.color]).astype(np.float32)
+    matched = np.array([keys[k.tobytes()] for k in godot_keys])
+    want, _ = evaluate(files, 0, 0.4)
+    assert np.array_equal(want[matched], want[imported.source])
+
+
+# --- compression ------------------------------------------------------------------------------
+
+
+def test_mesh_compression_keeps_the_indices_and_costs_one_position_step(bakes):
+    """Godot's default compression on each surface: UV2 in 16 bits with the surface's uv_scale (the
+    indices come back within 0.0625 and the shader rounds them), positions in 16-bit fractions of
+    the surface's box, so a vertex moves by less than box / 65535 before skinning, which the bones'
+    rotation keeps and their scale s stretches: within s / 65535 of the diagonal plus the GPU's
+    1e-5. TEXCOORD_0, inside [0, 1], shares the scaling UV2 forces (2·max|uv|) and comes back
+    within one 16-bit step of it."""
+    _gpu()
+    files = read_bake(bakes["lbs", "half"])
+    imported = godot.import_bake(files, compression=True)
+    glb_uv0 = np.concatenate(godot._texcoord0(files))
+    for s in imported.surfaces:
+        assert s.compressed and np.all(s.uv_scale[2:] > 2.0)  # UV2 leaves [0, 1]: scaled
+        assert np.all(s.uv_scale[:2] > 0.0) and np.all(s.uv_scale[:2] <= 2.0)  # so is UV
+    step = imported.surfaces[0].uv_scale[:2] / 65535.0
+    assert np.all(np.abs(imported.uv0 - glb_uv0[imported.source]) <= step + 1e-7)
+    scale = float(np.abs(files.texture.image[..., 3]).max())  # lbs: texel 0's w is the bone's scale
+    pos, _ = _worst_godot(files, _compile("godot", bakes["lbs", "half"]), imported)
+    assert pos <= max(scale, 1.0) / 65535.0 + POSITION_REL, pos
+    destroyed = godot.import_bake(files, hdr_as_srgb=True)
+    assert _worst_godot(files, _compile("godot", bakes["lbs", "half"]), destroyed)[0] > 0.01
+
+
+def test_uv_scale_is_per_surface_shared_by_uv_and_uv2_and_counts_negative_values():
+    inside = np.array([[0.0, 0.25], [1.0, 0.5]], np.float32)
+    assert not godot.uv_scale(inside, inside).any()
+    negative = np.array([[-0.5, 0.25], [0.75, 0.5]], np.float32)
+    s = godot.uv_scale(negative, inside)  # only UV leaves [0, 1]: both sets are scaled
+    assert np.allclose(s, [1.5, 1.0, 2.0, 1.0])
+    got = godot._quantize_uv(negative, s[:2])
+    assert np.abs(got - negative).max() <= 1.5 / 65535.0
+    big = np.array([[3.0, 0.0], [-7.0, 2.0]], np.float32)
+    assert np.allclose(godot.uv_scale(inside, big), [2.0, 1.0, 14.0, 4.0])
+
+
+def test_compression_switches_itself_off_where_godot_does():
+    """_parse_meshes keeps a surface uncompressed when it has no NORMAL, when it is flat in z, or
+    when a tangent is not perpendicular to its normal (|t·n| > 1e-4)."""
+    n = 4
+    pos = np.array([[0, 0, 0.5], [1, 0, 0.5], [0, 1, 0.5], [1, 1, 0.2]], np.float32)
+    nrm = np.tile(np.array([0, 0, 1], np.float32), (n, 1))
+    tan = np.tile(np.array([1, 0, 0, 1], np.float32), (n, 1))
+    base = EncodedVertices(pos, nrm, tan, np.zeros((n, 4), np.uint8), np.zeros((n, 2), np.float32), None)
+    assert godot._why_uncompressed(base, True) == ""
+    assert godot._why_uncompressed(base, False) == "meshes/force_disable_compression"
+    assert "NORMAL" in godot._why_uncompressed(dataclasses.replace(base, normals=None), True)
+    flat = pos.copy()
+    flat[:, 2] = 0.0
+    assert "flat" in godot._why_uncompressed(dataclasses.replace(base, positions=flat), True)
+    leaning = tan.copy()
+    leaning[0, :3] = [1.0, 0.0, 2e-4]
+    assert "perpendicular" in godot._why_uncompressed(dataclasses.replace(base, tangents=leaning), True)
+    leaning[0, :3] = [1.0, 0.0, 5e-5]
+    assert godot._why_uncompressed(dataclasses.replace(base, tangents=leaning), True) == ""
+
+
+def test_octahedral_storage_error_stays_within_its_derived_bound():
+    """Unit vectors all over the sphere (both hemispheres, the folds, the poles) through
+    _surface_set_data's 16-bit octahedral storage and the shader's decode; tangents keep their
+    binormal sign."""
+    rng = np.random.default_rng(7)
+    v = rng.normal(size=(20000, 3)).astype(np.float32)
+    v = np.vstack([v, np.eye(3), -np.eye(3), [[1, 1, 0], [-1, 0, -1e-7]]]).astype(np.float32)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    err = np.linalg.norm(godot.stored_normals(v) - v, axis=1)
+    assert err.max() <= godot.OCTAHEDRAL_BOUND
+    assert err.max() > 0.25 * godot.OCTAHEDRAL_BOUND  # the bound is not loose by orders
+    sign = np.where(rng.random(len(v)) < 0.5, -1.0, 1.0).astype(np.float32)
+    t = godot.stored_tangents(np.hstack([v, sign[:, None]]))
+    assert np.array_equal(t[:, 3], sign)
+    # y is raised to at least 1/32767 before the sign fold: one more half step of error there
+    assert np.linalg.norm(t[:, :3] - v, axis=1).max() <= godot.OCTAHEDRAL_BOUND + 3.0 / 32767.0
+
+
+def test_godot_rule_set_translates_the_whole_emitted_shader(bakes):
+    """Every rule of the .gdshader → GLSL rule set applies to the emitted shader, and nothing that
+    only Godot's language has is left for glslang to see."""
+    text = (bakes["lbs", "half"] / "shaders" / "godot" / "bonevat.gdshader").read_text()
+    glsl, hits = godot.to_glsl(text)
+    assert all(hits), list(zip([r[2] for r in godot.RULES], hits, strict=True))
+    assert not [token for token in godot.GODOT_ONLY if token in glsl]
