@@ -340,3 +340,92 @@ def test_godot_rule_set_translates_the_whole_emitted_shader(bakes):
     glsl, hits = godot.to_glsl(text)
     assert all(hits), list(zip([r[2] for r in godot.RULES], hits, strict=True))
     assert not [token for token in godot.GODOT_ONLY if token in glsl]
+
+
+# --- LOD generation's vertex merge ------------------------------------------------------------
+
+
+def _coincident_rig() -> bytes:
+    """A 130-joint chain (a wide11 bake) skinning one quad whose corner D is split into two
+    coincident vertices, D and D', alike in position, normal, UV, weights and i0, i1, and different
+    in i2, i3 (TEXCOORD_2): bones 12, 13 for D, 120, 125 for D'. The clip bends every joint."""
+    from rigs import axis_angle
+
+    from bonevat.io.gltf_builder import GltfBuilder
+
+    b, nodes, parent = GltfBuilder(), [], None
+    for i in range(130):
+        parent = b.node(f"j{i}", parent, translation=[0, 0 if i == 0 else 0.01, 0])
+        nodes.append(parent)
+    pos = np.array([[0, 0, 0.1], [0.1, 0, 0.1], [0.1, 0.1, 0.1], [0, 0.1, 0.1], [0, 0.1, 0.1]], float)
+    joints = np.array([[0, 1, 2, 3]] * 3 + [[10, 11, 12, 13], [10, 11, 120, 125]])
+    weights = np.tile(np.array([102, 77, 51, 25]) / 255.0, (5, 1))  # exact in UNORM8
+    attrs = {
+        "POSITION": b.accessor(pos, bounds=True),
+        "NORMAL": b.accessor(np.tile([0.0, 0.0, 1.0], (5, 1))),
+        "TEXCOORD_0": b.accessor(np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 1]], float)),
+        "JOINTS_0": b.accessor(joints, np.uint16),
+        "WEIGHTS_0": b.accessor(weights),
+    }
+    indices = b.accessor(np.array([0, 1, 3, 1, 2, 4]), np.uint32)
+    mesh = b.mesh("quad", [{"attributes": attrs, "indices": indices, "mode": 4}])
+    b.node("quad", mesh=mesh, skin=0)
+    bind = np.repeat(np.eye(4)[None], 130, 0)
+    bind[:, 1, 3] = np.arange(130) * 0.01
+    b.skin(nodes, np.linalg.inv(bind))
+    t = np.array([0.0, 1.0])
+    b.animation("bend", [(n, "rotation", "LINEAR", t, axis_angle([0, 0, 1], [0.0, 0.5])) for n in nodes])
+    return b.glb()
+
+
+def test_lod_merge_would_swap_bones_of_coincident_wide11_vertices_unless_the_bake_tags_them(
+    tmp_path, monkeypatch
+):
+    """Godot's LOD merge (4.5+: position, UV, UV2, normal, tangent sign and colour compared, not
+    CUSTOM0) on a wide11 bake whose coincident D and D' differ only in TEXCOORD_2: without the
+    encoder's alpha tag D' is merged into D, and a LOD draws D' with D's bones, far off; with it
+    the colours differ, nothing is merged that skins differently, and every LOD vertex is exact.
+    A merge that ignores colour (Godot 4.4 and older) still fuses them: the documented reason to
+    switch LOD generation off there."""
+    _gpu()
+    import bonevat.stages.skins as skins
+
+    src = tmp_path / "coincident.glb"
+    src.write_bytes(_coincident_rig())
+    with monkeypatch.context() as m:
+        m.setattr(skins, "tag_coincident", lambda *a: 0)
+        plain = read_bake(write_bake(bake(src, BakeOptions(precision="float")), tmp_path / "plain"))
+    tagged = read_bake(write_bake(bake(src, BakeOptions(precision="float")), tmp_path / "tagged"))
+    assert plain.meta["meshes"]["influences"]["layout"] == "wide11"
+    p, t = plain.meshes[0][1][0], tagged.meshes[0][1][0]
+    assert np.array_equal(p.color[3], p.color[4]) and np.array_equal(p.uv1[3], p.uv1[4])
+    assert not np.array_equal(p.uv2[3], p.uv2[4])  # D and D' differ only in TEXCOORD_2
+    assert t.color[3, 3] != t.color[4, 3] and np.array_equal(t.color[:, :3], p.color[:, :3])
+    code = _compile("godot", tagged.folder)
+    for files, hazard in ((plain, True), (tagged, False)):
+        imported = godot.import_bake(files)
+        rep = godot.lod_merge(imported)
+        assert np.any(rep != np.arange(len(rep))) == hazard
+        lod, _ = _worst_godot(files, code, imported, lod=rep)
+        assert (lod > 0.01) if hazard else (lod <= POSITION_REL), lod
+        assert _worst_godot(files, code, imported)[0] <= POSITION_REL  # LOD 0 is exact either way
+    old_rule = godot.lod_merge(godot.import_bake(tagged), colors_compared=False)
+    assert np.any(old_rule != np.arange(len(old_rule)))
+
+
+def test_tagging_leaves_every_other_vertex_and_every_decoded_skin_alone():
+    """Alpha is 255 except at positions shared by different TEXCOORD_2 pairs, where each pair gets
+    its own value; the decoder reads no alpha in wide11, so bones and weights are unchanged."""
+    from bonevat.decode import unpack_influences
+    from bonevat.encode.lodsafe import tag_coincident
+
+    pos = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0]], np.float32)
+    uv2 = np.array([[5, 6], [7, 8], [5, 6], [9, 9], [9, 9], [1, 2]], np.float32)
+    color = np.full((6, 4), 255, np.uint8)
+    color[:, :3] = [100, 80, 50]
+    uv1 = np.zeros((6, 2), np.float32)
+    before = unpack_influences(color, uv1, uv2, "wide11")
+    assert tag_coincident(pos, color, uv2) == 1
+    assert color[:, 3].tolist() == [255, 254, 255, 255, 255, 255]
+    after = unpack_influences(color, uv1, uv2, "wide11")
+    assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))

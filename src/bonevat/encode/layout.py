@@ -146,7 +146,7 @@ INFLUENCE_LAYOUTS: dict[str, InfluenceLayout] = {
             AttributeChannel("COLOR_0", 0, "unorm8", "w0"),
             AttributeChannel("COLOR_0", 1, "unorm8", "w1"),
             AttributeChannel("COLOR_0", 2, "unorm8", "w2"),
-            AttributeChannel("COLOR_0", 3, "unorm8", "1 (unused)"),
+            AttributeChannel("COLOR_0", 3, "unorm8", "255 − k: k-th TEXCOORD_2 at one position (unread)"),
             AttributeChannel("TEXCOORD_1", 0, "float", "i0"),
             AttributeChannel("TEXCOORD_1", 1, "float", "i1"),
             AttributeChannel("TEXCOORD_2", 0, "float", "i2"),

@@ -14,6 +14,7 @@ from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
 from bonevat.baked import EncodedMesh, EncodedPrimitive
 from bonevat.decode import skin_matrices, unpack_influences
 from bonevat.encode.layout import InfluenceLayout
+from bonevat.encode.lodsafe import tag_coincident
 from bonevat.encode.optweights import choose_roundings
 from bonevat.encode.skin import InfluenceStats, encode_skin, merge_stats, strongest_influences
 from bonevat.rig import Character
@@ -66,6 +67,8 @@ def encode_meshes(character: Character, layout: InfluenceLayout, bits: int = 8, 
             if deltas is not None and bits == 8:
                 q, low = choose_roundings(bp.positions, b, w, deltas, bits, steps=layout.w0_steps)
             attrs = encode_skin(b, w, layout, bits, q, low)
+            if layout.name == "wide11" and bits == 8:  # keep LOD merges from fusing them
+                tag_coincident(bp.positions, attrs["COLOR_0"], attrs["TEXCOORD_2"])
             db, dw = unpack_influences(
                 attrs["COLOR_0"], attrs["TEXCOORD_1"], attrs.get("TEXCOORD_2"), layout.name
             )
