@@ -1,8 +1,8 @@
 """Godot 4's import of a bake, and the rule set that turns its emitted .gdshader into GLSL 4.50 for
 lavapipe (Godot itself compiles the shader in tests/test_godot_compile.py; it runs here).
 
-Each step follows Godot's current source (4.x master as stored for these tests; the functions named
-are also those of 4.6 unless a version is given):
+Each step follows Godot's current source (4.x master, the copy stored for these checks; where older
+4.x versions differ the version is named; the 4.6 tag itself was not read separately):
 
 - Texture, modules/tinyexr/image_loader_tinyexr.cpp ``ImageLoaderTinyEXR::load_image``: scanline y
   is image row y; a half EXR is read as float32 (``requested_pixel_types = FLOAT``) and every

@@ -2,8 +2,9 @@
 
 A bone texture is read by engines that do not all keep float16 subnormals (magnitudes below
 2**-14). Godot's EXR loader is one: it reads every half channel as float32 and writes it back with
-``Math::make_half_float`` (core/math/math_funcs.h, Godot 4.x master and 4.6), whose branch for
-exponents at or below -15 stores zero ("denormals do not work for 3D"). A bake that held such a
+``Math::make_half_float`` (core/math/math_funcs.h; the same branch in every version read, from
+Godot 3 to current 4.x master), whose branch for exponents at or below -15 stores zero
+("denormals do not work for 3D"). A bake that held such a
 texel would be skinned differently by that engine than by bonevat's own decoder.
 
 So the encoder never writes one: every value whose magnitude is below the smallest normal half,
