@@ -265,7 +265,8 @@ def test_mesh_compression_keeps_the_indices_and_costs_one_position_step(bakes):
     the surface's box, so a vertex moves by less than box / 65535 before skinning, which the bones'
     rotation keeps and their scale s stretches: within s / 65535 of the diagonal plus the GPU's
     1e-5. TEXCOORD_0, inside [0, 1], shares the scaling UV2 forces (2·max|uv|) and comes back
-    within one 16-bit step of it."""
+    within one 16-bit step of it. Normals arrive through the axis-angle frame within
+    COMPRESSED_NORMAL_BOUND and are skinned as the decoder skins the same normals."""
     _gpu()
     files = read_bake(bakes["lbs", "half"])
     imported = godot.import_bake(files, compression=True)
@@ -275,11 +276,15 @@ def test_mesh_compression_keeps_the_indices_and_costs_one_position_step(bakes):
         assert np.all(s.uv_scale[:2] > 0.0) and np.all(s.uv_scale[:2] <= 2.0)  # so is UV
     step = imported.surfaces[0].uv_scale[:2] / 65535.0
     assert np.all(np.abs(imported.uv0 - glb_uv0[imported.source]) <= step + 1e-7)
+    glb_n = np.concatenate([p.normals for _, ps in files.meshes for p in ps])
+    err = np.linalg.norm(imported.in_source_order().normal - glb_n, axis=1)
+    assert err.max() <= godot.COMPRESSED_NORMAL_BOUND, err.max()
     scale = float(np.abs(files.texture.image[..., 3]).max())  # lbs: texel 0's w is the bone's scale
-    pos, _ = _worst_godot(files, _compile("godot", bakes["lbs", "half"]), imported)
-    assert pos <= max(scale, 1.0) / 65535.0 + POSITION_REL, pos
+    code = _compile("godot", bakes["lbs", "half"])
+    pos, nrm = _worst_godot(files, code, imported, normals_from=_with_normals(files, imported))
+    assert pos <= max(scale, 1.0) / 65535.0 + POSITION_REL and nrm <= NORMAL_ABS, (pos, nrm)
     destroyed = godot.import_bake(files, hdr_as_srgb=True)
-    assert _worst_godot(files, _compile("godot", bakes["lbs", "half"]), destroyed)[0] > 0.01
+    assert _worst_godot(files, code, destroyed)[0] > 0.01
 
 
 def test_uv_scale_is_per_surface_shared_by_uv_and_uv2_and_counts_negative_values():
@@ -331,6 +336,23 @@ def test_octahedral_storage_error_stays_within_its_derived_bound():
     assert np.array_equal(t[:, 3], sign)
     # y is raised to at least 1/32767 before the sign fold: one more half step of error there
     assert np.linalg.norm(t[:, :3] - v, axis=1).max() <= godot.OCTAHEDRAL_BOUND + 3.0 / 32767.0
+
+
+def test_compressed_frames_stay_within_their_derived_bound():
+    """Random tangent frames through the compressed surface's axis-angle storage (axis 16-bit
+    octahedral, angle 16 bits with the binormal sign folded in) and the shader's
+    axis_angle_to_tbn: normals and tangents within COMPRESSED_NORMAL_BOUND, signs kept."""
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(20000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    t = np.cross(n, rng.normal(size=(20000, 3)))
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    sign = np.where(rng.random(20000) < 0.5, -1.0, 1.0)
+    got_n, got_t = godot.stored_frames_compressed(n.astype(np.float32), np.hstack([t, sign[:, None]]))
+    err = np.linalg.norm(got_n - n, axis=1).max()
+    assert 0.25 * godot.COMPRESSED_NORMAL_BOUND < err <= godot.COMPRESSED_NORMAL_BOUND, err
+    assert np.linalg.norm(got_t[:, :3] - t, axis=1).max() <= godot.COMPRESSED_NORMAL_BOUND
+    assert np.array_equal(got_t[:, 3], sign.astype(np.float32))
 
 
 def test_godot_rule_set_translates_the_whole_emitted_shader(bakes):

@@ -36,8 +36,9 @@ Each step follows Godot's current source (4.x master, the copy stored for these 
   the binormal sign folded into y), each stored as uint16(CLAMP(v · 65535, 0, 65535)); the scene
   shader (scene_forward_clustered.glsl) decodes with ``oct_to_vec3(e · 2 − 1)``
   (:func:`stored_normals`, :func:`stored_tangents`). Compressed, the normal and tangent become an
-  axis-angle of the tangent frame (``_get_axis_angle``), which is not simulated: the compressed
-  import's normals are NaN here, so only its positions can be compared. Compressed UVs: when any UV
+  axis-angle of the tangent frame (``_get_axis_angle``; the axis octahedral, the angle 16 bits in
+  position.w) that the shader turns back with ``axis_angle_to_tbn``
+  (:func:`stored_frames_compressed`). Compressed UVs: when any UV
   or UV2 of the surface leaves [0, 1] (negative values included), uv_scale = 2 · max|v| per
   channel and axis, for UV and UV2 alike, and each component is stored as
   uint16(CLAMP((v / scale + 0.5) · 65535)), decoded as (e / 65535 − 0.5) · scale; otherwise as
@@ -139,11 +140,68 @@ def stored_tangents(t: np.ndarray) -> np.ndarray:
     return np.concatenate([xyz, np.sign(s[:, 1:2])], axis=1).astype(F)
 
 
+def arbitrary_tangents(n: np.ndarray) -> np.ndarray:
+    """_surface_set_data's tangent for a surface that has none: (n.z, −n.x, n.y) × n̂, w = 1. (The
+    glTF importer generates MikkTSpace tangents where TEXCOORD_0 exists; a normal's storage error
+    below holds for any tangent perpendicular to it, so this one stands in.)"""
+    n = np.asarray(n, F)
+    t = np.cross(np.stack([n[:, 2], -n[:, 0], n[:, 1]], axis=1), n / np.linalg.norm(n, axis=1, keepdims=True))
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    return np.hstack([t, np.ones((len(n), 1))]).astype(F)
+
+
+def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(V, 3, 3) rows of the rotation by ``angle`` about ``axis``: the scene shader's
+    ``axis_angle_to_tbn`` (rows tangent, binormal, normal)."""
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    omc = (1 - c) * axis
+    sa = s * axis
+    t = omc[:, 0:1] * axis + np.hstack([c, -sa[:, 2:3], sa[:, 1:2]])
+    b = omc[:, 1:2] * axis + np.hstack([sa[:, 2:3], c, -sa[:, 0:1]])
+    n = omc[:, 2:3] * axis + np.hstack([-sa[:, 1:2], sa[:, 0:1], c])
+    return np.stack([t, b, n], axis=1).astype(F)
+
+
+def stored_frames_compressed(n: np.ndarray, t4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normals (V, 3) and tangents (V, 4) as the vertex shader reads them from a compressed
+    surface: ``_get_axis_angle`` turns the frame (rows tangent, normal × tangent, normal) into an
+    axis, stored 16-bit octahedral in the normal's slot, and an angle folded with the binormal sign
+    into position.w, 16 bits (CLAMP'd to [0.500008, 1] or [0, 0.49999]); the shader rebuilds the
+    frame with ``axis_angle_to_tbn``. The axis-angle is computed in float64 (scipy), Godot's
+    ``Basis::get_axis_angle`` in float32: a difference near 1e-7, far under the 16-bit steps."""
+    from scipy.spatial.transform import Rotation
+
+    n = np.asarray(n, np.float64)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    t = np.asarray(t4[:, :3], np.float64)
+    t = t / np.linalg.norm(t, axis=1, keepdims=True)
+    b = np.cross(n, t)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    rotvec = Rotation.from_matrix(np.stack([t, b, n], axis=1)).as_rotvec()
+    angle = np.linalg.norm(rotvec, axis=1)
+    axis = np.where(angle[:, None] > 0, rotvec / np.maximum(angle, 1e-300)[:, None], [0.0, 1.0, 0.0])
+    r = np.where(
+        np.asarray(t4[:, 3]) < 0,
+        np.clip((1.0 - angle / np.pi) * 0.5, 0.0, 0.49999),
+        np.clip(angle / np.pi * 0.5 + 0.5, 0.500008, 1.0),
+    )
+    a = oct_to_vec3(unorm16(octahedron_encode(axis)).astype(F) / F(65535) * F(2) - F(1))
+    e = unorm16(r).astype(F) / F(65535)
+    sign = np.where(e > 0.5, F(1), F(-1))
+    frame = _rodrigues(a, np.abs(e * F(2) - F(1)) * F(np.pi))
+    return frame[:, 2], np.hstack([frame[:, 0], sign[:, None]]).astype(F)
+
+
 #: Largest distance between a unit normal and Godot's 16-bit octahedral copy of it. Each stored
 #: coordinate is truncated by less than 1/65535, i.e. 2/65535 in oct_to_vec3's [-1, 1] space, so
 #: the 2-vector moves by under 2·√2/65535; on each face v = (e, 1 − |e.x| − |e.y|) has Jacobian
 #: norm √3 and |v| ≥ 1/√3, so normalize(v) has Lipschitz constant ≤ √3 · √3 = 3.
 OCTAHEDRAL_BOUND = 3.0 * 2.0 * np.sqrt(2.0) / 65535.0
+#: The same for a compressed surface's axis-angle frame: the axis is an octahedral unit vector
+#: (within OCTAHEDRAL_BOUND), and a rotated vector moves by at most twice the axis' error (at an
+#: angle of π); the angle's 16 bits span 2π, truncated by under one step (the clamps near 0 move it
+#: less, 5e-5 rad), which moves the normal by as much.
+COMPRESSED_NORMAL_BOUND = 2.0 * OCTAHEDRAL_BOUND + 2.0 * np.pi / 65535.0
 
 
 # --- UVs and positions under compression ------------------------------------------------------
@@ -294,8 +352,7 @@ def import_bake(
             s.uv_scale = uv_scale(u0, uv1)
             u0, uv1 = _quantize_uv(u0, s.uv_scale[:2]), _quantize_uv(uv1, s.uv_scale[2:])
             pos = _quantize_positions(pos)
-            nrm = np.full((len(order), 3), np.nan, F)  # axis-angle frame: not simulated
-            tan = np.full((len(order), 4), np.nan, F)
+            nrm, tan = stored_frames_compressed(nrm, tan if tangents is not None else arbitrary_tangents(nrm))
         else:
             nrm = stored_normals(nrm) if normals is not None else nrm
             tan = stored_tangents(tan) if tangents is not None else tan

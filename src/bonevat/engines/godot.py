@@ -77,8 +77,8 @@ ENGINE = Engine(
     import_rules=(
         "the GLB with Meshes > Light Baking other than Static Lightmaps (it unwraps a new UV2 over the "
         "packed bone indices); Force Disable Compression keeps the positions exact (the default "
-        "compression moves them by up to 1/65535 of each surface's box); normals arrive 16-bit "
-        "octahedral either way (within 1.3e-4)",
+        "compression moves them by up to 1/65535 of each surface's box and normals by up to 3.5e-4); "
+        "normals arrive 16-bit octahedral either way (within 1.3e-4)",
         "Meshes > Generate LODs off on Godot 4.4 and older (its LOD merge ignores vertex colours, "
         "which hold the weights, and may give a LOD vertex another vertex's bones); from 4.5 it "
         "compares colours and may stay on",
