@@ -403,7 +403,7 @@ def _coincident_rig() -> bytes:
 def test_lod_merge_would_swap_bones_of_coincident_wide11_vertices_unless_the_bake_tags_them(
     tmp_path, monkeypatch
 ):
-    """Godot's LOD merge (4.5+: position, UV, UV2, normal, tangent sign and colour compared, not
+    """Godot's LOD merge (current master: position, UV, UV2, normal, tangent sign and colour, not
     CUSTOM0) on a wide11 bake whose coincident D and D' differ only in TEXCOORD_2: without the
     encoder's alpha tag D' is merged into D, and a LOD draws D' with D's bones, far off; with it
     the colours differ, nothing is merged that skins differently, and every LOD vertex is exact.

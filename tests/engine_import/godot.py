@@ -27,9 +27,10 @@ Each step follows Godot's current source (4.x master, the copy stored for these 
   holds. The cache-optimised triangle order (meshoptimizer) is not reproduced; a seeded shuffle of
   the triangles stands in for it, which is all a comparison by correspondence needs.
   ``generate_lods`` first merges vertices (:func:`lod_merge`): same position, UV and UV2 within
-  CMP_EPSILON2, normals within the merge angle, same tangent sign, and, from Godot 4.5 on, colours
-  equal within CMP_EPSILON; CUSTOM0 is not compared. A LOD's indices name the first vertex of each
-  merged set, so at LOD > 0 a vertex takes that vertex's CUSTOM0.
+  CMP_EPSILON2, normals within the merge angle, same tangent sign, and, in current master (not in
+  the 4.4-era copy read), colours equal within CMP_EPSILON; CUSTOM0 is not compared. A LOD's
+  indices name the first vertex of each merged set, so at LOD > 0 a vertex takes that vertex's
+  CUSTOM0.
 - servers/rendering/rendering_server.cpp ``RenderingServer::_surface_set_data``: COLOR as RGBA8,
   uint8_t(CLAMP(c · 255, 0, 255)) (truncation). Normals and tangents are always 16-bit octahedral:
   uncompressed, ``Vector3::octahedron_encode`` (normal) and ``octahedron_tangent_encode`` (tangent,
@@ -406,7 +407,7 @@ def _why_uncompressed(p, compression: bool) -> str:
 def lod_merge(imported: GodotImported, colors_compared: bool = True, angle: float = NORMAL_MERGE_ANGLE):
     """(G,) for every Godot vertex the vertex a generated LOD's indices use instead of it:
     ``ImporterMesh::generate_lods``' merge (exact position, UV and UV2 within CMP_EPSILON2, normals
-    within ``angle``, the same tangent sign, colours equal within CMP_EPSILON from Godot 4.5 on;
+    within ``angle``, the same tangent sign, colours equal within CMP_EPSILON in current master;
     CUSTOM0 never), each merged set represented by its first vertex. Compares the arrays as the
     importer holds them (:attr:`GodotImported.raw`)."""
     r = imported.raw

@@ -3,9 +3,9 @@
 An engine that simplifies meshes into LODs first merges vertices that sit at the same place and
 look alike, and a LOD's triangles then use one of them for all. Godot's scene importer does this
 (``ImporterMesh::generate_lods``, scene/resources/3d/importer_mesh.cpp, on by default): it merges
-vertices with the same position, UV and UV2, close normals, the same tangent sign and, from Godot
-4.5 on, the same vertex colour, but never compares CUSTOM0, where a wide11 bake keeps i2 and i3
-(TEXCOORD_2). Two coincident vertices that differ only there would swap bones at LOD > 0.
+vertices with the same position, UV and UV2, close normals, the same tangent sign and, in the
+current source (not 4.4's), the same vertex colour, but never compares CUSTOM0, where a wide11
+bake keeps i2 and i3 (TEXCOORD_2). Two coincident vertices that differ only there would swap bones at LOD > 0.
 
 COLOR_0's alpha byte carries nothing in the wide11 layout (no shader or decoder reads it), so the
 encoder spends it on this: among the vertices of a primitive that share one exact position, each

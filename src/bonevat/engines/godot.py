@@ -12,8 +12,9 @@ vertices are reordered (``SurfaceTool::index``, ``ImporterMesh::optimize_indices
 against the decoder matches vertices by attributes; the default mesh compression decides per
 surface: UV and UV2 in 16 bits scaled by 2·max|v| when either leaves [0, 1] (the packed integers
 come back within 0.0625, which the shader's rounding absorbs), positions in 16-bit fractions of the
-surface's box; LOD generation merges coincident vertices by position, UVs, normal and (Godot 4.5+)
-colour, never CUSTOM0, which a wide11 bake's alpha tag (:mod:`bonevat.encode.lodsafe`) answers.
+surface's box; LOD generation merges coincident vertices by position, UVs, normal and (current
+master, not 4.4) colour, never CUSTOM0, which a wide11 bake's alpha tag
+(:mod:`bonevat.encode.lodsafe`) answers.
 """
 
 from __future__ import annotations
@@ -80,8 +81,8 @@ ENGINE = Engine(
         "compression moves them by up to 1/65535 of each surface's box and normals by up to 3.5e-4); "
         "normals arrive 16-bit octahedral either way (within 1.3e-4)",
         "Meshes > Generate LODs off on Godot 4.4 and older (its LOD merge ignores vertex colours, "
-        "which hold the weights, and may give a LOD vertex another vertex's bones); from 4.5 it "
-        "compares colours and may stay on",
+        "which hold the weights, and may give a LOD vertex another vertex's bones); where it "
+        "compares colours (current master) it may stay on",
         "the bone texture with Compress > Mode Lossless, Mipmaps off, Detect 3D > Compress To "
         "Disabled (else the first 3D material using it re-imports it VRAM Compressed, BC6H), "
         "HDR as sRGB off",
