@@ -235,7 +235,9 @@ def local_levels(scene: Scene, clip: Clip | None, times: np.ndarray, plan: PoseP
                 lvl[...] = rest
                 lvl[:3, :, rows] = matrices
                 if len(rest) == 4:  # an animated node's matrix is affine exactly
-                    lvl[3, :, rows] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
+                    # lvl[3] first: ``lvl[3, :, rows]`` would put the rows' axis in front (numpy
+                    # moves the axes of advanced indices a slice separates to the front)
+                    lvl[3][:, rows] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
         out.append(lvl)
     return out
 

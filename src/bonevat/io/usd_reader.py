@@ -160,21 +160,23 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
         )
     cache = UsdSkel.Cache()
     notes: list[str] = []
-    chosen = None
+    found = []
     for prim in roots:
         root = UsdSkel.Root(prim)
         cache.Populate(root, Usd.TraverseInstanceProxies())
         for binding in cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies()):
             targets = [q for q in binding.GetSkinningTargets() if q.HasJointInfluences()]
-            if not targets:
-                continue
-            if chosen is None:
-                chosen = (prim, binding.GetSkeleton(), targets)
-            else:
-                notes.append(
-                    f"Skeleton {binding.GetSkeleton().GetPath()} and its meshes are not baked "
-                    "(bonevat bakes one skeleton per source)"
-                )
+            if targets:
+                found.append((prim, binding.GetSkeleton(), targets))
+    # The Skeleton that skins the most points is the character; the others (Blender writes a
+    # one-joint Skeleton beside each mesh whose shape keys it exports) are named in the notes.
+    chosen = max(found, key=lambda f: sum(_point_count(pxr, q.GetPrim()) for q in f[2]), default=None)
+    for other in found:
+        if other is not chosen:
+            notes.append(
+                f"Skeleton {other[1].GetPath()} and its meshes are not baked "
+                "(bonevat bakes one skeleton per source)"
+            )
     if chosen is None:
         # No bound mesh: a Skeleton under a SkelRoot is an animation-only source (its clips join
         # another source's skeleton); a lone source is refused when the character is built.
@@ -193,6 +195,13 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
     if not ok:
         raise InputError(path, f"Skeleton {skeleton.GetPath()} has an invalid joint hierarchy ({why})")
     return SkelBinding(prim, skeleton, query, targets, cache, notes)
+
+
+def _point_count(pxr, prim) -> int:
+    """How many points a skinned prim has (0 for one without points)."""
+    attr = pxr.UsdGeom.PointBased(prim).GetPointsAttr() if prim.IsA(pxr.UsdGeom.PointBased) else None
+    value = attr.Get(pxr.Usd.TimeCode.EarliestTime()) if attr else None
+    return 0 if value is None else len(value)
 
 
 def _finite(a: np.ndarray, what: str, path: Path, limit: float = MAX_COORDINATE) -> np.ndarray:
@@ -253,10 +262,10 @@ def _read_usd(path: Path) -> Scene:
     if binds_attr is None or len(binds_attr) != len(order):
         got = 0 if binds_attr is None else len(binds_attr)
         raise InputError(path, f"Skeleton {skel_path} has {got} bindTransforms for {len(order)} joints")
-    binds = _finite(_gfs(binds_attr), f"Skeleton {skel_path} bindTransforms", path)
+    binds = _joint_matrices(binds_attr, f"Skeleton {skel_path} bindTransforms", order, path)
     rest_attr = skeleton.GetRestTransformsAttr().Get()
     if rest_attr is not None and len(rest_attr) == len(order):
-        rest = _finite(_gfs(rest_attr), f"Skeleton {skel_path} restTransforms", path)
+        rest = _joint_matrices(rest_attr, f"Skeleton {skel_path} restTransforms", order, path)
     else:
         if rest_attr is not None and len(rest_attr):
             raise InputError(
@@ -273,12 +282,11 @@ def _read_usd(path: Path) -> Scene:
         if abs(np.linalg.det(b[:3, :3])) <= 1e-12 * max(float(np.abs(b[:3, :3]).max()), 1e-300) ** 3:
             raise InputError(path, f"Skeleton {skel_path} bind transform of joint '{order[j]}' is singular")
 
-    xf = UsdGeom.XformCache(Usd.TimeCode.Default())
-    skel_world = _finite(
-        _gf(xf.GetLocalToWorldTransform(skeleton.GetPrim())), "the Skeleton's transform", path
-    )
+    skel_world = _finite(skeleton_world(pxr, skeleton.GetPrim()), "the Skeleton's transform", path)
     if _time_varying_xform(pxr, skeleton.GetPrim()):
-        notes.append(f"Skeleton {skel_path} has an animated transform; its default value is baked")
+        notes.append(
+            f"Skeleton {skel_path} has an animated transform; its value at its first time sample is baked"
+        )
 
     names = _joint_names(order)
     nodes = [_node(skeleton.GetPrim().GetName(), -1, skel_world)]
@@ -380,6 +388,40 @@ def _read_usd(path: Path) -> Scene:
             "skeleton": str(skel_path),
         },
     )
+
+
+def skeleton_world(pxr, prim) -> np.ndarray:
+    """The Skeleton prim's local-to-world transform (4, 4), column vectors, as baked: at the
+    earliest time code, where an xformOp's time samples win over its default (exporters such as
+    Blender's write a SkelRoot's transform as time samples alone, which the default time misses)."""
+    cache = pxr.UsdGeom.XformCache(pxr.Usd.TimeCode.EarliestTime())
+    return _gf(cache.GetLocalToWorldTransform(prim))
+
+
+#: A joint's bind or rest transform must be affine (UsdSkel skins with ``TransformAffine``, which
+#: ignores the last column of a row-vector GfMatrix4d): the homogeneous part within this of
+#: (0, 0, 0, 1), relative to the matrix's largest entry, as for a glTF node matrix
+#: (:data:`bonevat.io.gltf_reader.AFFINE_TOLERANCE`). Exporters that store float32 matrices as
+#: doubles leave it a float32 ulp away (Blender 5.0: 1.00000012); it is set to (0, 0, 0, 1).
+AFFINE_TOLERANCE = 1e-6
+
+
+def _joint_matrices(values, what: str, order: list[str], path: Path) -> np.ndarray:
+    """bindTransforms / restTransforms as (N, 4, 4) column-vector matrices, each affine exactly.
+    Raises InputError naming the first joint whose matrix is not affine."""
+    m = _finite(_gfs(values), what, path)
+    scale = np.maximum(np.abs(m).max(axis=(1, 2)), 1.0)
+    off = np.abs(m[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1)
+    bad = np.flatnonzero(off > AFFINE_TOLERANCE * scale)
+    if len(bad):
+        j = int(bad[0])
+        raise InputError(
+            path,
+            f"{what} of joint '{order[j]}' is not affine (its homogeneous part is "
+            f"{np.round(m[j, 3], 6).tolist()}, UsdSkel requires (0, 0, 0, 1))",
+        )
+    m[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return m
 
 
 def _node(name: str, parent: int, matrix: np.ndarray) -> Node:

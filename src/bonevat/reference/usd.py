@@ -5,7 +5,9 @@
 UsdSkel's AnimMapper, concatenated down the topology, times the inverse bind transforms) and skins
 every baked mesh with ``SkinningQuery.ComputeSkinnedPoints`` (its geomBindTransform, its own
 ``skel:joints`` order, its influences), then takes the skeleton-space result to the world by the
-Skeleton's local-to-world transform, as ``UsdSkelBakeSkinning`` does. bonevat's own reading of the
+Skeleton's local-to-world transform at the same time code, as ``UsdSkelBakeSkinning`` does
+(bonevat bakes one transform of the Skeleton, its first time sample's: a Skeleton whose
+transform moves differs, and verify says so). bonevat's own reading of the
 stage enters only to name the meshes and to map USD points onto the render vertices that
 face-varying primvars split them into (:func:`bonevat.io.usd_reader.mesh_vertices`).
 
@@ -63,7 +65,6 @@ def _positions(source: Path, scene, requests) -> dict[str, np.ndarray]:
     meshes = [sq for sq in binding.skinning if sq.GetPrim().IsA(UsdGeom.Mesh)]
     points = {sq.GetPrim().GetName(): mesh_vertices(pxr, sq, source).point for sq in meshes}
     tcps = float(stage.GetTimeCodesPerSecond())
-    skel_world = _gf(UsdGeom.XformCache(Usd.TimeCode.Default()).GetLocalToWorldTransform(skel_prim))
     out: dict[str, list[np.ndarray]] = {sq.GetPrim().GetName(): [] for sq in meshes}
     stage.SetEditTarget(stage.GetSessionLayer())
     rel = UsdSkel.BindingAPI.Apply(skel_prim).GetAnimationSourceRel()
@@ -83,6 +84,8 @@ def _positions(source: Path, scene, requests) -> dict[str, np.ndarray]:
         }
         for t in times:
             code = Usd.TimeCode((anims[name].start + float(t)) * tcps)
+            # the Skeleton's own transform at that time, as UsdSkelBakeSkinning takes it
+            skel_world = _gf(UsdGeom.XformCache(code).GetLocalToWorldTransform(skel_prim))
             xforms = query.ComputeSkinningTransforms(code)
             if xforms is None:
                 raise UsdReferenceError(f"{source}: UsdSkel cannot pose the Skeleton with '{name}'")
