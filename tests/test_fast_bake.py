@@ -401,3 +401,29 @@ def test_sampled_rigid_deltas_are_read_only_and_their_parts_go_with_them_alone(
     # takes the rigid path
     scene, character = awkward
     assert all(rigid_parts(sample_deltas(character, c, _times(c))) is None for c in scene.clips)
+
+
+def test_a_level_stored_with_its_last_row_poses_some_of_its_nodes(tmp_path_factory):
+    """A level of the hierarchy holding a matrix affine only to a tolerance keeps every last row;
+    its animated nodes' last rows are set to (0, 0, 0, 1) whether one or four of its
+    five nodes are animated (Blender's USD rest transforms carry such float32 noise)."""
+    b = GltfBuilder()
+    root = b.node("root", translation=[0, 0, 0])
+    world = {root: np.eye(4)}
+    kids = []
+    for k in range(5):
+        m = compose_trs(np.array([k - 2.0, 1.0, 0.0]), axis_angle([0, 0, 1], 0.1 * k), np.ones(3))
+        if k == 2:
+            m[3, 1] = 1e-8  # affine only to a tolerance
+        kids.append(b.node(f"kid{k}", root, matrix=m.T))
+        world[kids[-1]] = m
+    _bind_strip(b, kids, world)
+    t = np.array([0.0, 1.0])
+    spin = axis_angle([1, 0, 0], [0.0, 0.8])
+    for count in (1, 4):
+        b.animation(f"some{count}", [(kids[k], "rotation", "LINEAR", t, spin) for k in range(count)])
+    scene = _read(tmp_path_factory, b, "lastrow")
+    character = build_character(scene)
+    for clip in scene.clips:
+        times = np.linspace(0.0, 1.0, 5)
+        _close(sample_deltas(character, clip, times), ref_deltas(character, clip, times), clip.name)
