@@ -20,10 +20,11 @@ What each comparison may differ by:
   exporter converted: Blender's armature deformation and the exporter's float32 samples, again
   float32 rounding (BLENDER_TOLERANCE) of the bounding box.
 
-Frames are sampled on the stages' time codes (Blender writes one sample per frame): between two
-samples USD interpolates a ``half3`` scale in half precision (``Usd_Lerp`` returns the value's own
-type; pxr/usd/usd/interpolators.h), so UsdSkel's own pose there is off by up to 2**-11 of a
-scaled bone's reach, more than float32 rounding.
+Between two time samples USD interpolates a ``half3`` scale (Blender writes its scales so) in half
+precision (``Usd_Lerp`` computes in the value's own type; pxr/usd/usd/interpolators.h), so
+UsdSkel's own pose there is off by up to 2**-11 of a scaled bone's reach, more than float32
+rounding: the reference compares the times where USD's scales are the file's interpolated exactly
+(every time of an animation whose scales stay 1), and the authored rig, whose bones scale, shows it.
 """
 
 from __future__ import annotations
@@ -145,16 +146,17 @@ WRITE_USD = textwrap.dedent(
     """
 )
 
-#: stage → bake options. Frames on the stages' time codes (24 per second, see the docstring):
-#: every other one keeps the long clips quick. RiggedSimple bends its bones far enough apart that
-#: 8-bit weights alone reach the p99 budget (as its glTF does), so it bakes 16-bit weights; the
-#: authored rig's non-uniformly scaled bone needs matrices (translation + quaternion cannot hold it).
+#: stage → bake options. Frames on the stages' time codes (24 per second), every other one for the
+#: long clips, keep them quick; the authored rig takes the bake's own rate. RiggedSimple bends its
+#: bones far enough apart that 8-bit weights alone reach the p99 budget (as its glTF does), so it
+#: bakes 16-bit weights; the authored rig's non-uniformly scaled bone needs matrices (translation +
+#: quaternion cannot hold it).
 CASES = {
     "RiggedSimple.usda": {"weight_bits": 16, "fps": 12.0},
     "CesiumMan.usdc": {"fps": 24.0},
     "RobotExpressive.usda": {"fps": 12.0},
     "Soldier.usdc": {"fps": 12.0},
-    "layouts.usdc": {"mode": "matrix", "fps": 24.0},
+    "layouts.usdc": {"mode": "matrix"},
 }
 
 
@@ -173,6 +175,13 @@ def test_blender_usd_bakes_and_verifies_against_usdskel(stages, tmp_path, file):
     folder = write_bake(bake(src, BakeOptions(**CASES[file])), tmp_path / "bake")
     report = verify(folder, midpoints=False, reference="usd")
     assert report.usd["times"] == sum(c.frames for c in report.clips) > 0
+    if file == "layouts.usdc":  # its bones scale: UsdSkel is compared on its time samples at least
+        (clip,) = report.clips
+        codes = np.arange(clip.frames) * 24.0 / clip.rate
+        on_samples = int(np.count_nonzero(np.abs(codes - np.round(codes)) < 1e-9))
+        assert on_samples <= report.usd["times_compared"] < report.usd["times"], (clip.rate, report.usd)
+    else:
+        assert report.usd["times_compared"] == report.usd["times"]
     assert report.usd["max_rel_error"] <= BLENDER_TOLERANCE, report.usd
     assert report.passed, report.overall()
 

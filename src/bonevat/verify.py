@@ -890,7 +890,13 @@ def report_text(report: VerifyReport) -> str:
         u = report.usd
         lines.append(
             f"  reference vs UsdSkel: max {u['max_rel_error']:.2e} of the diagonal (tolerance "
-            f"{u['tolerance']:.0e}) over {u['times']} sampled frames"
+            f"{u['tolerance']:.0e}) over {u['times_compared']} of {u['times']} sampled frames"
+            + (
+                " (the others fall between time samples of half-precision scales, which USD "
+                "interpolates in half precision)"
+                if u["times_compared"] < u["times"]
+                else ""
+            )
         )
     if report.crossfade is not None:
         from bonevat.verify_crossfade import crossfade_text

@@ -45,6 +45,14 @@ def usd_positions(source: str | Path, requests: list[tuple[str, list[float]]]) -
     world positions of every baked mesh, by mesh name: (T_total, V, 3) float64 in request order,
     V the mesh's render vertices in bonevat's order. Clip names are those bonevat's reader gives
     the SkelAnimations. Raises :class:`UsdReferenceError` (InputError for an unreadable file)."""
+    return usd_reference(source, requests)[0]
+
+
+def usd_reference(
+    source: str | Path, requests: list[tuple[str, list[float]]]
+) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
+    """:func:`usd_positions`, and for each request (T,) bool: the times where UsdSkel's pose is
+    one to compare with to float32 rounding (see :func:`_exact_scales`)."""
     from bonevat.io.usd_reader import read_usd, usd_diagnostics
 
     source = Path(source)
@@ -53,7 +61,34 @@ def usd_positions(source: str | Path, requests: list[tuple[str, list[float]]]) -
         return _positions(source, scene, requests)
 
 
-def _positions(source: Path, scene, requests) -> dict[str, np.ndarray]:
+#: A scale USD interpolates is its file's values interpolated in float64 to this, relative to
+#: max(1, |scale|): float32 rounding with room. A ``half3`` scale between two time samples that
+#: differ (or hold a value other than 1) misses it by up to a float16 step, 2**-11 relative:
+#: ``Usd_Lerp`` computes in the value's own type (pxr/usd/usd/interpolators.h, v24.08).
+SCALE_EXACT = 1e-6
+
+
+def _exact_scales(attr, codes: np.ndarray) -> np.ndarray:
+    """(T,) bool: whether USD's value of the SkelAnimation's ``scales`` at each time code is its
+    bracketing time samples interpolated exactly (to :data:`SCALE_EXACT`): always on a sample,
+    and before the first or after the last (held); between samples where USD's rounding allows."""
+    samples = np.array(attr.GetTimeSamples(), dtype=np.float64)
+    ok = np.ones(len(codes), dtype=bool)
+    for i, code in enumerate(codes):
+        k = int(np.searchsorted(samples, code))
+        if len(samples) < 2 or k == 0 or k == len(samples):
+            continue
+        lo, hi = samples[k - 1], samples[k]
+        if min(code - lo, hi - code) <= 1e-9 * max(1.0, abs(code)):
+            continue
+        a, b = (np.array(attr.Get(c), dtype=np.float64) for c in (lo, hi))
+        want = a + (code - lo) / (hi - lo) * (b - a)
+        got = np.array(attr.Get(code), dtype=np.float64)
+        ok[i] = np.abs(got - want).max(initial=0.0) <= SCALE_EXACT * max(1.0, np.abs(want).max(initial=0.0))
+    return ok
+
+
+def _positions(source: Path, scene, requests) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
     from bonevat.io.usd_reader import _gf, find_binding, mesh_vertices, open_stage
 
     pxr, stage = open_stage(source)
@@ -68,10 +103,14 @@ def _positions(source: Path, scene, requests) -> dict[str, np.ndarray]:
     out: dict[str, list[np.ndarray]] = {sq.GetPrim().GetName(): [] for sq in meshes}
     stage.SetEditTarget(stage.GetSessionLayer())
     rel = UsdSkel.BindingAPI.Apply(skel_prim).GetAnimationSourceRel()
+    exact: list[np.ndarray] = []
     for name, times in requests:
         if name not in anims:
             raise UsdReferenceError(f"{source} has no SkelAnimation named '{name}'")
         rel.SetTargets([by_clip_prim[name]])
+        scales = UsdSkel.Animation(stage.GetPrimAtPath(by_clip_prim[name])).GetScalesAttr()
+        codes = (anims[name].start + np.asarray(times, dtype=np.float64)) * tcps
+        exact.append(_exact_scales(scales, codes))
         cache = UsdSkel.Cache()
         root = UsdSkel.Root(binding.skel_root)
         cache.Populate(root, Usd.TraverseInstanceProxies())
@@ -102,7 +141,7 @@ def _positions(source: Path, scene, requests) -> dict[str, np.ndarray]:
                 world = p @ skel_world[:3, :3].T + skel_world[:3, 3]
                 out[mesh_name].append(world[points[mesh_name]])
     stage.SetEditTarget(stage.GetRootLayer())
-    return {k: np.stack(v) if v else np.zeros((0, len(points[k]), 3)) for k, v in out.items()}
+    return {k: np.stack(v) if v else np.zeros((0, len(points[k]), 3)) for k, v in out.items()}, exact
 
 
 def _animation_prims(pxr, stage, binding, names: list[str]) -> dict:
@@ -136,22 +175,25 @@ def against_usd(src: Path, spec_frames, meshes, tolerance: float) -> dict:
 
     own = {c.name for c in read_usd(src).clips}
     spec_frames = [f for f in spec_frames if f[0].name in own]  # clips of other sources: not UsdSkel's
-    got = usd_positions(src, [(clip.name, [float(t) for t in times]) for clip, times, _ in spec_frames])
-    offset, clips, worst, total = 0, [], 0.0, 0
-    for clip, times, refs in spec_frames:
+    requests = [(clip.name, [float(t) for t in times]) for clip, times, _ in spec_frames]
+    got, comparable = usd_reference(src, requests)
+    offset, clips, worst, total, compared = 0, [], 0.0, 0, 0
+    for (clip, times, refs), same in zip(spec_frames, comparable, strict=True):
         rows = []
         for mv, ref in zip(meshes, refs, strict=True):
             if mv.name not in got:
                 continue  # a mesh of another source
-            err = np.linalg.norm(got[mv.name][offset : offset + len(times)] - ref, axis=-1)
+            err = np.linalg.norm(got[mv.name][offset : offset + len(times)] - ref, axis=-1)[same]
             rel = float(err.max()) / max(mv.diagonal, 1e-30) if err.size else 0.0
             rows.append({"name": mv.name, "max_rel_error": rel})
             worst = max(worst, rel)
         offset += len(times)
         total += len(times)
+        compared += int(same.sum())
         clips.append(
             {
                 "name": clip.name,
+                "times_compared": int(same.sum()),
                 "times": len(times),
                 "max_rel_error": max((r["max_rel_error"] for r in rows), default=0.0),
                 "meshes": rows,
@@ -161,6 +203,7 @@ def against_usd(src: Path, spec_frames, meshes, tolerance: float) -> dict:
         "max_rel_error": worst,
         "tolerance": tolerance,
         "pass": worst <= tolerance,
+        "times_compared": compared,
         "times": total,
         "clips": clips,
     }
