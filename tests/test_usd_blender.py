@@ -190,6 +190,7 @@ def test_blender_usd_bakes_and_verifies_against_usdskel(stages, tmp_path, file):
 #: ((x, y, z) → (x, −z, y)); Soldier's export turns it back and writes centimetres.
 AXES = {
     "CesiumMan.usdc": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),
+    "RobotExpressive.usda": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),
     "Soldier.usdc": 100.0 * np.eye(3),
 }
 
@@ -198,7 +199,8 @@ AXES = {
 def test_usdskel_poses_blenders_stage_as_the_gltf_it_came_from(stages, file):
     """The stage's axes, units and its SkelRoot's transform (time samples only, in Blender's
     files) are read as UsdSkel reads them, and UsdSkel's pose is the original's: bounding boxes at
-    the glTF's own times (Blender's frame k is glTF time k / 24, its code k)."""
+    the glTF's own times (Blender's frame k is glTF time k / 24, its code k), every mesh of the
+    glTF in them: RobotExpressive's meshes parented to bones are rigid parts of the USD bake."""
     from bonevat.io.gltf_reader import read_gltf
 
     src = stages / file
@@ -210,7 +212,7 @@ def test_usdskel_poses_blenders_stage_as_the_gltf_it_came_from(stages, file):
     posed = usd_positions(src, [(usd_clip.name, list(times - usd_clip.start))])
     ours = np.concatenate(list(posed.values()), axis=1)
     theirs = np.concatenate(
-        [spec_positions(gltf, i, clip, times) for i, n in enumerate(gltf.nodes) if n.skin is not None], 1
+        [spec_positions(gltf, i, clip, times) for i, n in enumerate(gltf.nodes) if n.mesh is not None], 1
     )
     theirs = theirs @ AXES[file].T
     diag = float(np.linalg.norm(theirs[0].max(axis=0) - theirs[0].min(axis=0)))
@@ -219,7 +221,7 @@ def test_usdskel_poses_blenders_stage_as_the_gltf_it_came_from(stages, file):
         assert gap <= BLENDER_TOLERANCE, (file, box.__name__, gap)
     record = scene.source_info
     assert record["time_codes_per_second"] == 24.0
-    expect = {"CesiumMan.usdc": ("Z", 1.0), "Soldier.usdc": ("Y", 0.01)}[file]
+    expect = ("Y", 0.01) if file == "Soldier.usdc" else ("Z", 1.0)
     assert (record["up_axis"], record["meters_per_unit"]) == pytest.approx(expect)
 
 
@@ -333,3 +335,37 @@ def test_the_skeleton_skinning_most_points_is_baked(tmp_path):
     scene = read_usd(src)
     assert scene.source_info["skeleton"] == "/Character/Skel"
     assert any(n.startswith("Skeleton /Blink/Skel and its meshes are not baked") for n in scene.notes)
+
+
+def test_meshes_parented_to_bones_are_rigid_parts(stages):
+    """RobotExpressive's meshes parented to bones come out of Blender's exporter unskinned,
+    moved by xformOp time samples (or skinned by a one-joint Skeleton of their own where they
+    carry shape keys): each is a rigid part, so the USD bake holds every mesh the glTF has."""
+    from bonevat.io.gltf_reader import read_gltf
+    from bonevat.rig import build_character
+
+    scene = read_usd(stages / "RobotExpressive.usda")
+    gltf = read_gltf(asset("RobotExpressive"))
+    character = build_character(scene)
+    rigid = [m for m in character.meshes if m.rigid]
+    glb_rigid = [n for n in gltf.nodes if n.mesh is not None and n.skin is None]
+    assert len(character.meshes) == sum(n.mesh is not None for n in gltf.nodes)
+    assert len(rigid) == len(glb_rigid)
+    assert sum("has blend shapes, which are not baked" in n for n in scene.notes) == 3
+    assert not any("not baked (bonevat bakes one skeleton" in n for n in scene.notes)
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(stages / "RobotExpressive.usda"))
+
+    def moves(prim):  # any transform above the mesh with samples that vary
+        while not prim.IsPseudoRoot():
+            if UsdGeom.Xformable(prim) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying():
+                return True
+            prim = prim.GetParent()
+        return False
+
+    keyed = {scene.nodes[c.node].name for c in scene.clips[0].channels}
+    by_name = {p.GetName(): p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)}
+    moving = [m.name for m in rigid if moves(by_name[m.name])]
+    assert len(moving) > len(rigid) // 2
+    assert all(name in keyed for name in moving)  # each joint of a part is named after its mesh

@@ -892,8 +892,8 @@ def report_text(report: VerifyReport) -> str:
             f"  reference vs UsdSkel: max {u['max_rel_error']:.2e} of the diagonal (tolerance "
             f"{u['tolerance']:.0e}) over {u['times_compared']} of {u['times']} sampled frames"
             + (
-                " (the others fall between time samples of half-precision scales, which USD "
-                "interpolates in half precision)"
+                " (the others fall between time samples where USD interpolates half-precision "
+                "scales in half precision, or a rigid part's xformOps one by one)"
                 if u["times_compared"] < u["times"]
                 else ""
             )

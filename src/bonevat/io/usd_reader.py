@@ -36,12 +36,12 @@ from __future__ import annotations
 import hashlib
 import re
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bonevat.anim.transforms import decompose_trs, normal_matrix
+from bonevat.anim.transforms import compose_trs, decompose_trs, normal_matrix
 from bonevat.errors import InputError
 from bonevat.model import Channel, Clip, Mesh, Node, Primitive, Scene, Skin
 
@@ -147,6 +147,8 @@ class SkelBinding:
     skinning: list  # UsdSkel.SkinningQuery of each baked mesh
     cache: object
     notes: list[str]
+    #: (SkelRoot prim, Skeleton, SkinningQuery list) of every other Skeleton that skins a mesh
+    others: list = field(default_factory=list)
 
 
 def find_binding(pxr, stage, path: Path) -> SkelBinding:
@@ -169,14 +171,10 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
             if targets:
                 found.append((prim, binding.GetSkeleton(), targets))
     # The Skeleton that skins the most points is the character; the others (Blender writes a
-    # one-joint Skeleton beside each mesh whose shape keys it exports) are named in the notes.
+    # one-joint Skeleton beside each mesh whose shape keys it exports) are the reader's to place
+    # (bonevat.io.usd_rigid) or to name in the notes.
     chosen = max(found, key=lambda f: sum(_point_count(pxr, q.GetPrim()) for q in f[2]), default=None)
-    for other in found:
-        if other is not chosen:
-            notes.append(
-                f"Skeleton {other[1].GetPath()} and its meshes are not baked "
-                "(bonevat bakes one skeleton per source)"
-            )
+    others = [f for f in found if f is not chosen]
     if chosen is None:
         # No bound mesh: a Skeleton under a SkelRoot is an animation-only source (its clips join
         # another source's skeleton); a lone source is refused when the character is built.
@@ -194,7 +192,7 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
     ok, why = query.GetTopology().Validate()
     if not ok:
         raise InputError(path, f"Skeleton {skeleton.GetPath()} has an invalid joint hierarchy ({why})")
-    return SkelBinding(prim, skeleton, query, targets, cache, notes)
+    return SkelBinding(prim, skeleton, query, targets, cache, notes, others)
 
 
 def _point_count(pxr, prim) -> int:
@@ -360,15 +358,24 @@ def _read_usd(path: Path) -> Scene:
             )
         )
         roots.append(len(nodes) - 1)
-    bound = {str(sq.GetPrim().GetPath()) for sq in binding.skinning}
+    rigid = _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path, notes) if meshes else {}
+    placed = {sq.GetPrim().GetPath() for sq in binding.skinning} | set(rigid)
+    placed |= {sq.GetPrim().GetPath() for _root, _skel, targets in binding.others for sq in targets}
     for prim in Usd.PrimRange(binding.skel_root):
-        if prim.IsA(UsdGeom.Mesh) and str(prim.GetPath()) not in bound:
+        if prim.IsA(UsdGeom.Mesh) and prim.GetPath() not in placed:
             notes.append(f"mesh {prim.GetPath()} is not skinned by {skel_path}; not baked")
+    for root, skel, _targets in binding.others:
+        if root != binding.skel_root:
+            notes.append(
+                f"Skeleton {skel.GetPath()} and its meshes are not baked "
+                "(bonevat bakes one skeleton per source)"
+            )
 
     tcps = float(stage.GetTimeCodesPerSecond())
     if not (np.isfinite(tcps) and tcps > 0):
         raise InputError(path, f"timeCodesPerSecond is {tcps}, not a positive number")
     clips = _read_clips(pxr, stage, binding, order, tcps, path, notes)
+    _rigid_clip(pxr, binding, clips, rigid, skel_world, tcps, path, notes)
     raw = path.read_bytes()
     return Scene(
         path=str(path),
@@ -424,6 +431,83 @@ def _joint_matrices(values, what: str, order: list[str], path: Path) -> np.ndarr
     return m
 
 
+def _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path: Path, notes) -> dict:
+    """Add each rigid part (:mod:`bonevat.io.usd_rigid`) to the scene: a joint node below the
+    Skeleton's node at the part's rest transform (``L2W(anchor) · C`` at the earliest time,
+    relative to the Skeleton), appended to the skin, and the mesh node below it. Returns
+    {prim path: (the part, its joint node, its time codes)}."""
+    from bonevat.io.usd_rigid import part_transforms, rigid_parts, time_codes
+
+    out = {}
+    taken = {n.name for n in nodes}
+    to_skel = np.linalg.inv(skel_world)
+    parts, part_notes = rigid_parts(pxr, binding)
+    notes.extend(part_notes)
+    for part in parts:
+        prim = part.prim
+        where = f"mesh {prim.GetPath()}"
+        rest = to_skel @ _finite(part_transforms(pxr, part, [])[0], f"{where} transform", path)
+        if abs(np.linalg.det(rest[:3, :3])) <= 1e-12 * max(float(np.abs(rest[:3, :3]).max()), 1e-300) ** 3:
+            notes.append(f"{where} is not skinned by the character and its transform is singular; not baked")
+            continue
+        mv = mesh_vertices(pxr, None, path, prim=prim)
+        name = prim.GetName() if prim.GetName() not in taken else str(prim.GetPath())
+        taken.add(name)
+        joint = len(nodes)
+        nodes.append(_node(name, 0, rest))
+        nodes[0].children.append(joint)
+        skin.joints = np.append(skin.joints, joint)
+        skin.inverse_binds = np.concatenate([skin.inverse_binds, np.linalg.inv(rest)[None]])
+        meshes.append(Mesh(prim.GetName(), [_primitive(mv.positions, mv.normals, mv.uv0, None, None, mv)]))
+        eye = np.eye(4)
+        nodes.append(Node(prim.GetName(), joint, eye, np.zeros(3), np.array([0.0, 0, 0, 1]), np.ones(3)))
+        nodes[-1].mesh = len(meshes) - 1
+        nodes[joint].children.append(len(nodes) - 1)
+        out[prim.GetPath()] = (part, joint, time_codes(pxr, part.anchor))
+    if out:
+        notes.append(f"{len(out)} meshes the Skeleton does not skin move rigidly; baked as rigid parts")
+    return out
+
+
+def _primitive(positions, normals, uv0, joints, weights, mv: MeshVertices) -> Primitive:
+    return Primitive(
+        positions=positions,
+        normals=normals,
+        uv0=uv0,
+        joints=joints,
+        weights=weights,
+        indices=mv.indices,
+        dropped_attributes=mv.dropped,
+    )
+
+
+def _rigid_clip(pxr, binding, clips, rigid: dict, skel_world, tcps: float, path: Path, notes) -> None:
+    """Keys of every moving rigid part, in the clip of the Skeleton's bound SkelAnimation (their
+    time samples play on the stage's time line with it); other clips hold them at rest."""
+    from bonevat.io.usd_rigid import part_transforms
+
+    moving = {p: v for p, v in rigid.items() if len(v[2]) > 1}
+    if not moving:
+        return
+    bound = binding.skel_query.GetAnimQuery()
+    first = bound.GetPrim() if bound else None
+    if first is None or not clips or clips[0].name not in (first.GetName(), str(first.GetPath())):
+        notes.append(f"{len(moving)} rigid parts move, but no SkelAnimation is bound: they stay at rest")
+        return
+    to_skel = np.linalg.inv(skel_world)
+    for prim_path, (part, joint, codes) in moving.items():
+        local = to_skel[None] @ _finite(
+            part_transforms(pxr, part, codes), f"mesh {prim_path} transform", path
+        )
+        trs = [decompose_trs(m) for m in local]
+        again = np.stack([compose_trs(*v) for v in trs])
+        if np.abs(again - local).max() > 1e-6 * max(1.0, float(np.abs(local).max())):
+            notes.append(f"mesh {prim_path} moves with shear, which its keys (T, R, S) do not hold")
+        times = np.asarray(codes, dtype=np.float64) / tcps
+        for k, name in enumerate(("translation", "rotation", "scale")):
+            clips[0].channels.append(Channel(joint, name, "LINEAR", times, np.stack([v[k] for v in trs])))
+
+
 def _node(name: str, parent: int, matrix: np.ndarray) -> Node:
     t, r, s = decompose_trs(matrix)
     return Node(name, parent, matrix, t, r, s)
@@ -474,10 +558,11 @@ def _primvar(pxr, prim, name: str, count_points: int, count_corners: int, width:
     return a, interp
 
 
-def mesh_vertices(pxr, sq, path: Path) -> MeshVertices:
-    """The render vertices of the mesh of SkinningQuery ``sq``, with its influences per vertex."""
+def mesh_vertices(pxr, sq, path: Path, prim=None) -> MeshVertices:
+    """The render vertices of the mesh of SkinningQuery ``sq``, with its influences per vertex
+    (or of the unskinned Mesh ``prim`` where ``sq`` is None: every vertex on index 0, weight 1)."""
     UsdGeom, Usd = pxr.UsdGeom, pxr.Usd
-    prim = sq.GetPrim()
+    prim = sq.GetPrim() if sq is not None else prim
     mesh = UsdGeom.Mesh(prim)
     where = f"mesh {prim.GetPath()}"
     pts = mesh.GetPointsAttr().Get(Usd.TimeCode.Default())
@@ -570,6 +655,11 @@ def mesh_vertices(pxr, sq, path: Path) -> MeshVertices:
     if np.any(counts < 3):
         dropped.append(f"{int(np.count_nonzero(counts < 3))} faces of fewer than 3 points")
 
+    if sq is None:
+        one = np.ones((len(point), 1))
+        return MeshVertices(
+            points[point], nrm, uv0, np.zeros((len(point), 1), np.int64), one, indices, point, dropped
+        )
     influences = sq.ComputeVaryingJointInfluences(len(points), Usd.TimeCode.Default())
     if not influences:
         raise InputError(path, f"{where} jointIndices / jointWeights do not match its {len(points)} points")

@@ -50,9 +50,9 @@ def usd_positions(source: str | Path, requests: list[tuple[str, list[float]]]) -
 
 def usd_reference(
     source: str | Path, requests: list[tuple[str, list[float]]]
-) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
-    """:func:`usd_positions`, and for each request (T,) bool: the times where UsdSkel's pose is
-    one to compare with to float32 rounding (see :func:`_exact_scales`)."""
+) -> tuple[dict[str, np.ndarray], dict[str, list[np.ndarray]]]:
+    """:func:`usd_positions`, and by mesh name, for each request, (T,) bool: the times where USD's
+    pose is one to compare with to float32 rounding (see :func:`_exact_scales`, :func:`_on_samples`)."""
     from bonevat.io.usd_reader import read_usd, usd_diagnostics
 
     source = Path(source)
@@ -88,8 +88,39 @@ def _exact_scales(attr, codes: np.ndarray) -> np.ndarray:
     return ok
 
 
-def _positions(source: Path, scene, requests) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
+def _placed(pxr, part, skinning, code: float) -> np.ndarray:
+    """(P, 3) the rigid part's points in the world at ``code``: by its own local-to-world
+    transform, or skinned by UsdSkel with its still Skeleton and taken to the world by that one's."""
+    from bonevat.io.usd_reader import _gf
+
+    Usd, UsdGeom = pxr.Usd, pxr.UsdGeom
+    pts = UsdGeom.Mesh(part.prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime())
+    time = Usd.TimeCode(float(code))
+    world = _gf(UsdGeom.XformCache(time).GetLocalToWorldTransform(part.anchor))
+    if skinning is not None:
+        query, sq = skinning
+        xforms = query.ComputeSkinningTransforms(time)
+        if xforms is None or not sq.ComputeSkinnedPoints(xforms, pts, time):
+            raise UsdReferenceError(f"UsdSkel could not skin {part.prim.GetPath()}")
+    p = np.array(pts, dtype=np.float64).reshape(-1, 3)
+    return p @ world[:3, :3].T + world[:3, 3]
+
+
+def _on_samples(samples: list[float], codes: np.ndarray) -> np.ndarray:
+    """(T,) bool: the codes at a time sample (or all, for fewer than two samples). Between two,
+    USD interpolates each xformOp on its own (Euler angles linearly, for Blender's rotateXYZ),
+    which bonevat's keys of the composed transform do not follow."""
+    if len(samples) < 2:
+        return np.ones(len(codes), dtype=bool)
+    s = np.asarray(samples, dtype=np.float64)
+    k = np.clip(np.searchsorted(s, codes), 1, len(s) - 1)
+    near = np.minimum(np.abs(codes - s[k - 1]), np.abs(s[k] - codes))
+    return (near <= 1e-9 * np.maximum(1.0, np.abs(codes))) | (codes <= s[0]) | (codes >= s[-1])
+
+
+def _positions(source: Path, scene, requests) -> tuple[dict[str, np.ndarray], dict[str, list[np.ndarray]]]:
     from bonevat.io.usd_reader import _gf, find_binding, mesh_vertices, open_stage
+    from bonevat.io.usd_rigid import rigid_parts, time_codes
 
     pxr, stage = open_stage(source)
     Usd, UsdGeom, UsdSkel = pxr.Usd, pxr.UsdGeom, pxr.UsdSkel
@@ -101,16 +132,36 @@ def _positions(source: Path, scene, requests) -> tuple[dict[str, np.ndarray], li
     points = {sq.GetPrim().GetName(): mesh_vertices(pxr, sq, source).point for sq in meshes}
     tcps = float(stage.GetTimeCodesPerSecond())
     out: dict[str, list[np.ndarray]] = {sq.GetPrim().GetName(): [] for sq in meshes}
+    # rigid parts (bonevat.io.usd_rigid): USD places an unskinned mesh by its local-to-world
+    # transform, and UsdSkel skins one its still Skeleton binds, taken to the world by that one's
+    baked = {m.name for m in scene.meshes}
+    rigid = [p for p in rigid_parts(pxr, binding)[0] if p.prim.GetName() in baked]
+    rigid = [p for p in rigid if p.prim.GetName() not in out]
+    for part in rigid:
+        points[part.prim.GetName()] = mesh_vertices(pxr, None, source, prim=part.prim).point
+        out[part.prim.GetName()] = []
+    still = {
+        sq.GetPrim().GetPath(): (binding.cache.GetSkelQuery(skel), sq)
+        for _root, skel, targets in binding.others
+        for sq in targets
+    }
     stage.SetEditTarget(stage.GetSessionLayer())
     rel = UsdSkel.BindingAPI.Apply(skel_prim).GetAnimationSourceRel()
-    exact: list[np.ndarray] = []
+    exact: dict[str, list[np.ndarray]] = {k: [] for k in out}
     for name, times in requests:
         if name not in anims:
             raise UsdReferenceError(f"{source} has no SkelAnimation named '{name}'")
         rel.SetTargets([by_clip_prim[name]])
         scales = UsdSkel.Animation(stage.GetPrimAtPath(by_clip_prim[name])).GetScalesAttr()
         codes = (anims[name].start + np.asarray(times, dtype=np.float64)) * tcps
-        exact.append(_exact_scales(scales, codes))
+        skinned_exact = _exact_scales(scales, codes)
+        for sq in meshes:
+            exact[sq.GetPrim().GetName()].append(skinned_exact)
+        for part in rigid:
+            key = part.prim.GetName()
+            exact[key].append(_on_samples(time_codes(pxr, part.anchor), codes))
+            for code in codes:
+                out[key].append(_placed(pxr, part, still.get(part.prim.GetPath()), code)[points[key]])
         cache = UsdSkel.Cache()
         root = UsdSkel.Root(binding.skel_root)
         cache.Populate(root, Usd.TraverseInstanceProxies())
@@ -178,12 +229,15 @@ def against_usd(src: Path, spec_frames, meshes, tolerance: float) -> dict:
     requests = [(clip.name, [float(t) for t in times]) for clip, times, _ in spec_frames]
     got, comparable = usd_reference(src, requests)
     offset, clips, worst, total, compared = 0, [], 0.0, 0, 0
-    for (clip, times, refs), same in zip(spec_frames, comparable, strict=True):
+    for r, (clip, times, refs) in enumerate(spec_frames):
         rows = []
+        same = np.zeros(len(times), dtype=bool)
         for mv, ref in zip(meshes, refs, strict=True):
             if mv.name not in got:
                 continue  # a mesh of another source
-            err = np.linalg.norm(got[mv.name][offset : offset + len(times)] - ref, axis=-1)[same]
+            here = comparable[mv.name][r]
+            same |= here
+            err = np.linalg.norm(got[mv.name][offset : offset + len(times)] - ref, axis=-1)[here]
             rel = float(err.max()) / max(mv.diagonal, 1e-30) if err.size else 0.0
             rows.append({"name": mv.name, "max_rel_error": rel})
             worst = max(worst, rel)
