@@ -369,3 +369,27 @@ def test_meshes_parented_to_bones_are_rigid_parts(stages):
     moving = [m.name for m in rigid if moves(by_name[m.name])]
     assert len(moving) > len(rigid) // 2
     assert all(name in keyed for name in moving)  # each joint of a part is named after its mesh
+
+
+def test_a_mesh_beside_the_skeleton_bakes_rigidly_or_is_named(tmp_path):
+    """Under the SkelRoot, an unskinned mesh placed by its own transform is a rigid part at that
+    transform; one with no points is named in the notes and does not stop the bake."""
+    from pxr import Gf, Usd, UsdGeom, Vt
+
+    src = author_usdskel(asset("RiggedSimple"), tmp_path / "rig.usda")
+    stage = Usd.Stage.Open(str(src))
+    UsdGeom.Mesh.Define(stage, "/Character/Empty")
+    UsdGeom.Xform.Define(stage, "/Character/Prop").AddTranslateOp().Set(Gf.Vec3d(1, 2, 3))
+    prop = UsdGeom.Mesh.Define(stage, "/Character/Prop/Cube")
+    prop.CreatePointsAttr(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(1, 0, 0), Gf.Vec3f(0, 1, 0)]))
+    prop.CreateFaceVertexCountsAttr([3])
+    prop.CreateFaceVertexIndicesAttr([0, 1, 2])
+    stage.GetRootLayer().Save()
+    scene = read_usd(src)
+    assert any("/Character/Empty" in n and "not baked" in n for n in scene.notes)
+    from bonevat.rig import build_character
+
+    (cube,) = [m for m in build_character(scene).meshes if m.rigid]
+    assert scene.nodes[cube.node].name == "Cube"
+    at = spec_positions(scene, cube.node, scene.clips[0], np.array([scene.clips[0].start]))
+    np.testing.assert_allclose(at[0], [[1, 2, 3], [2, 2, 3], [1, 3, 3]], atol=1e-12)

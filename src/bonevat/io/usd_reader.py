@@ -25,7 +25,9 @@ The model this becomes, so that bonevat's glTF-spec evaluation is UsdSkel's skin
 Face-varying normals and texture coordinates split points into render vertices as a glTF exporter
 would; :func:`mesh_vertices` says which point each vertex comes from (the USD reference uses it).
 A Skeleton under a SkelRoot that skins no mesh makes an animation-only source: its clips join
-another source's skeleton (:mod:`bonevat.combine`).
+another source's skeleton (:mod:`bonevat.combine`). Meshes under the SkelRoot that move rigidly
+without the Skeleton (Blender's bone-parented objects) are rigid parts (:mod:`bonevat.io.usd_rigid`):
+each a joint of its own, appended to the skin after the Skeleton's, keyed in the bound clip.
 ``metersPerUnit``, ``upAxis`` and ``timeCodesPerSecond`` are recorded in ``Scene.source_info``;
 positions stay in the stage's units and axes. What is not baked (blend shapes, other skeletons,
 meshes outside a binding, animated skeleton transforms) is named in the scene's notes.
@@ -450,7 +452,13 @@ def _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path: Path, note
         if abs(np.linalg.det(rest[:3, :3])) <= 1e-12 * max(float(np.abs(rest[:3, :3]).max()), 1e-300) ** 3:
             notes.append(f"{where} is not skinned by the character and its transform is singular; not baked")
             continue
-        mv = mesh_vertices(pxr, None, path, prim=prim)
+        try:
+            mv = mesh_vertices(pxr, None, path, prim=prim)
+        except InputError as exc:  # a mesh outside the binding never stops the bake
+            notes.append(
+                f"{where} is not skinned by the character and not readable ({exc.problem}); not baked"
+            )
+            continue
         name = prim.GetName() if prim.GetName() not in taken else str(prim.GetPath())
         taken.add(name)
         joint = len(nodes)
