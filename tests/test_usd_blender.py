@@ -4,7 +4,7 @@ One Blender run (a subprocess, as the FBX tests run theirs) imports the reposito
 characters with bonevat's Blender import options and writes each with ``bpy.ops.wm.usd_export``
 (armatures and animation on): RiggedSimple and RobotExpressive as text, CesiumMan as crate,
 Soldier turned Y up and scaled to centimetres by the exporter, and a rig authored in bpy with two
-root bones, a bone with no keys, an armature object moved, turned and scaled, uniformly and
+root bones, a bone with no keys, an armature object turned, scaled and moving, uniformly and
 non-uniformly scaled bones, exported with matrix xformOps. Rigs authored with ``pxr`` cover what
 Blender never writes: restTransforms missing, restTransforms equal to the bind transforms, a
 one-joint Skeleton ahead of the character's, and matrices that are not affine.
@@ -73,7 +73,7 @@ WRITE_USD = textwrap.dedent(
         bpy.ops.import_scene.gltf(filepath=f"{assets}/{name}.glb", **IMPORT_OPTIONS)
         assert "FINISHED" in bpy.ops.wm.usd_export(filepath=f"{out}/{file}", **EXPORT, **options)
 
-    # Two root bones, a bone with no keys, a moved, turned and scaled armature object, a bone
+    # Two root bones, a bone with no keys, a moving, turned and scaled armature object, a bone
     # scaled uniformly with a child below it and a leaf scaled non-uniformly.
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -141,6 +141,9 @@ WRITE_USD = textwrap.dedent(
         pose["arm"].keyframe_insert("rotation_euler", frame=frame)
         pose["hand"].scale = (sx, 1.0, 1.0 / sx)
         pose["hand"].keyframe_insert("scale", frame=frame)
+        rig.location, rig.rotation_euler = (0.3 + x, -0.2, 0.1 + 0.5 * x), (0.0, 0.0, 0.4 + angle)
+        rig.keyframe_insert("location", frame=frame)  # the armature object moves too
+        rig.keyframe_insert("rotation_euler", frame=frame)
     assert "FINISHED" in bpy.ops.wm.usd_export(filepath=f"{out}/layouts.usdc", **EXPORT,
                                                xform_op_mode="MAT")
     """
@@ -176,6 +179,7 @@ def test_blender_usd_bakes_and_verifies_against_usdskel(stages, tmp_path, file):
     report = verify(folder, midpoints=False, reference="usd")
     assert report.usd["times"] == sum(c.frames for c in report.clips) > 0
     if file == "layouts.usdc":  # its bones scale: UsdSkel is compared on its time samples at least
+        assert 0 in {c.node for c in read_usd(src).clips[0].channels}  # the Skeleton prim moves
         (clip,) = report.clips
         codes = np.arange(clip.frames) * 24.0 / clip.rate
         on_samples = int(np.count_nonzero(np.abs(codes - np.round(codes)) < 1e-9))

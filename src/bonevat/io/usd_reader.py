@@ -29,8 +29,9 @@ another source's skeleton (:mod:`bonevat.combine`). Meshes under the SkelRoot th
 without the Skeleton (Blender's bone-parented objects) are rigid parts (:mod:`bonevat.io.usd_rigid`):
 each a joint of its own, appended to the skin after the Skeleton's, keyed in the bound clip.
 ``metersPerUnit``, ``upAxis`` and ``timeCodesPerSecond`` are recorded in ``Scene.source_info``;
-positions stay in the stage's units and axes. What is not baked (blend shapes, other skeletons,
-meshes outside a binding, animated skeleton transforms) is named in the scene's notes.
+positions stay in the stage's units and axes. A Skeleton prim whose transform moves over the
+time line is keyed (node 0) in the bound clip as rigid parts are. What is not baked (blend shapes,
+other skeletons, meshes outside a binding) is named in the scene's notes.
 """
 
 from __future__ import annotations
@@ -283,10 +284,6 @@ def _read_usd(path: Path) -> Scene:
             raise InputError(path, f"Skeleton {skel_path} bind transform of joint '{order[j]}' is singular")
 
     skel_world = _finite(skeleton_world(pxr, skeleton.GetPrim()), "the Skeleton's transform", path)
-    if _time_varying_xform(pxr, skeleton.GetPrim()):
-        notes.append(
-            f"Skeleton {skel_path} has an animated transform; its value at its first time sample is baked"
-        )
 
     names = _joint_names(order)
     nodes = [_node(skeleton.GetPrim().GetName(), -1, skel_world)]
@@ -360,7 +357,7 @@ def _read_usd(path: Path) -> Scene:
             )
         )
         roots.append(len(nodes) - 1)
-    rigid = _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path, notes) if meshes else {}
+    rigid = _rigid_parts(pxr, binding, nodes, meshes, skin, roots, path, notes) if meshes else {}
     placed = {sq.GetPrim().GetPath() for sq in binding.skinning} | set(rigid)
     placed |= {sq.GetPrim().GetPath() for _root, _skel, targets in binding.others for sq in targets}
     for prim in Usd.PrimRange(binding.skel_root):
@@ -377,7 +374,7 @@ def _read_usd(path: Path) -> Scene:
     if not (np.isfinite(tcps) and tcps > 0):
         raise InputError(path, f"timeCodesPerSecond is {tcps}, not a positive number")
     clips = _read_clips(pxr, stage, binding, order, tcps, path, notes)
-    _rigid_clip(pxr, binding, clips, rigid, skel_world, tcps, path, notes)
+    _moving_transforms(pxr, binding, clips, rigid, tcps, path, notes)
     raw = path.read_bytes()
     return Scene(
         path=str(path),
@@ -433,22 +430,20 @@ def _joint_matrices(values, what: str, order: list[str], path: Path) -> np.ndarr
     return m
 
 
-def _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path: Path, notes) -> dict:
-    """Add each rigid part (:mod:`bonevat.io.usd_rigid`) to the scene: a joint node below the
-    Skeleton's node at the part's rest transform (``L2W(anchor) · C`` at the earliest time,
-    relative to the Skeleton), appended to the skin, and the mesh node below it. Returns
-    {prim path: (the part, its joint node, its time codes)}."""
-    from bonevat.io.usd_rigid import part_transforms, rigid_parts, time_codes
+def _rigid_parts(pxr, binding, nodes, meshes, skin, roots, path: Path, notes) -> dict:
+    """Add each rigid part (:mod:`bonevat.io.usd_rigid`) to the scene: a root joint node at the
+    part's rest transform (``L2W(anchor) · C`` at the earliest time), appended to the skin, and
+    the mesh node below it. Returns {prim path: (the part, its joint node)}."""
+    from bonevat.io.usd_rigid import part_transforms, rigid_parts
 
     out = {}
     taken = {n.name for n in nodes}
-    to_skel = np.linalg.inv(skel_world)
     parts, part_notes = rigid_parts(pxr, binding)
     notes.extend(part_notes)
     for part in parts:
         prim = part.prim
         where = f"mesh {prim.GetPath()}"
-        rest = to_skel @ _finite(part_transforms(pxr, part, [])[0], f"{where} transform", path)
+        rest = _finite(part_transforms(pxr, part, [])[0], f"{where} transform", path)
         if abs(np.linalg.det(rest[:3, :3])) <= 1e-12 * max(float(np.abs(rest[:3, :3]).max()), 1e-300) ** 3:
             notes.append(f"{where} is not skinned by the character and its transform is singular; not baked")
             continue
@@ -462,8 +457,8 @@ def _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path: Path, note
         name = prim.GetName() if prim.GetName() not in taken else str(prim.GetPath())
         taken.add(name)
         joint = len(nodes)
-        nodes.append(_node(name, 0, rest))
-        nodes[0].children.append(joint)
+        nodes.append(_node(name, -1, rest))
+        roots.append(joint)
         skin.joints = np.append(skin.joints, joint)
         skin.inverse_binds = np.concatenate([skin.inverse_binds, np.linalg.inv(rest)[None]])
         meshes.append(Mesh(prim.GetName(), [_primitive(mv.positions, mv.normals, mv.uv0, None, None, mv)]))
@@ -471,7 +466,7 @@ def _rigid_parts(pxr, binding, skel_world, nodes, meshes, skin, path: Path, note
         nodes.append(Node(prim.GetName(), joint, eye, np.zeros(3), np.array([0.0, 0, 0, 1]), np.ones(3)))
         nodes[-1].mesh = len(meshes) - 1
         nodes[joint].children.append(len(nodes) - 1)
-        out[prim.GetPath()] = (part, joint, time_codes(pxr, part.anchor))
+        out[prim.GetPath()] = (part, joint)
     if out:
         notes.append(f"{len(out)} meshes the Skeleton does not skin move rigidly; baked as rigid parts")
     return out
@@ -489,28 +484,36 @@ def _primitive(positions, normals, uv0, joints, weights, mv: MeshVertices) -> Pr
     )
 
 
-def _rigid_clip(pxr, binding, clips, rigid: dict, skel_world, tcps: float, path: Path, notes) -> None:
-    """Keys of every moving rigid part, in the clip of the Skeleton's bound SkelAnimation (their
-    time samples play on the stage's time line with it); other clips hold them at rest."""
-    from bonevat.io.usd_rigid import part_transforms
+def _moving_transforms(pxr, binding, clips, rigid: dict, tcps: float, path: Path, notes) -> None:
+    """Keys of every transform that moves over the stage's time line, the Skeleton prim's
+    (node 0) and each rigid part's, at their time samples, in the clip of the Skeleton's bound
+    SkelAnimation (they play with it); other clips hold them at rest."""
+    from bonevat.io.usd_rigid import RigidPart, part_transforms, time_codes
 
-    moving = {p: v for p, v in rigid.items() if len(v[2]) > 1}
+    skel = binding.skeleton.GetPrim()
+    moving = [(RigidPart(skel, skel, np.eye(4)), 0, str(skel.GetPath()))]
+    moving += [(part, joint, str(p)) for p, (part, joint) in rigid.items()]
+    moving = [
+        (part, joint, where, codes)
+        for part, joint, where in moving
+        if len(codes := time_codes(pxr, part.anchor)) > 1
+    ]
     if not moving:
         return
     bound = binding.skel_query.GetAnimQuery()
     first = bound.GetPrim() if bound else None
     if first is None or not clips or clips[0].name not in (first.GetName(), str(first.GetPath())):
-        notes.append(f"{len(moving)} rigid parts move, but no SkelAnimation is bound: they stay at rest")
-        return
-    to_skel = np.linalg.inv(skel_world)
-    for prim_path, (part, joint, codes) in moving.items():
-        local = to_skel[None] @ _finite(
-            part_transforms(pxr, part, codes), f"mesh {prim_path} transform", path
+        notes.append(
+            f"{len(moving)} transforms move over time (the Skeleton's or rigid parts'), but no "
+            "SkelAnimation is bound to key them in: their first time samples are baked"
         )
+        return
+    for part, joint, where, codes in moving:
+        local = _finite(part_transforms(pxr, part, codes), f"the transform of {where}", path)
         trs = [decompose_trs(m) for m in local]
         again = np.stack([compose_trs(*v) for v in trs])
         if np.abs(again - local).max() > 1e-6 * max(1.0, float(np.abs(local).max())):
-            notes.append(f"mesh {prim_path} moves with shear, which its keys (T, R, S) do not hold")
+            notes.append(f"{where} moves with shear, which its keys (T, R, S) do not hold")
         times = np.asarray(codes, dtype=np.float64) / tcps
         for k, name in enumerate(("translation", "rotation", "scale")):
             clips[0].channels.append(Channel(joint, name, "LINEAR", times, np.stack([v[k] for v in trs])))
@@ -519,15 +522,6 @@ def _rigid_clip(pxr, binding, clips, rigid: dict, skel_world, tcps: float, path:
 def _node(name: str, parent: int, matrix: np.ndarray) -> Node:
     t, r, s = decompose_trs(matrix)
     return Node(name, parent, matrix, t, r, s)
-
-
-def _time_varying_xform(pxr, prim) -> bool:
-    while prim and not prim.IsPseudoRoot():
-        x = pxr.UsdGeom.Xformable(prim)
-        if x and x.TransformMightBeTimeVarying():
-            return True
-        prim = prim.GetParent()
-    return False
 
 
 @dataclass

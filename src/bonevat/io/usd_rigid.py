@@ -9,9 +9,9 @@ same for every point, taken to the world by that Skeleton's local-to-world trans
 
 Either is a *rigid part*: its points move as ``L2W(anchor, t) · C · p``, the anchor the mesh itself
 (``C`` identity) or its Skeleton (``C`` the still skinning transform times the geomBindTransform).
-bonevat bakes it as a bone of its own whose local transform, relative to the character's Skeleton
-prim, is ``L2W(anchor, t) · C`` at each time sample (keys in the clip of the bound SkelAnimation,
-interpolated as bonevat interpolates any clip), the mesh bound to it with weight 1. Blend shapes
+bonevat bakes it as a root bone of its own whose transform is ``L2W(anchor, t) · C`` at each time
+sample (keys in the clip of the bound SkelAnimation, interpolated as bonevat interpolates any
+clip), the mesh bound to it with weight 1. Blend shapes
 are not baked (the notes say so).
 """
 

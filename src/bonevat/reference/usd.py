@@ -154,7 +154,8 @@ def _positions(source: Path, scene, requests) -> tuple[dict[str, np.ndarray], di
         rel.SetTargets([by_clip_prim[name]])
         scales = UsdSkel.Animation(stage.GetPrimAtPath(by_clip_prim[name])).GetScalesAttr()
         codes = (anims[name].start + np.asarray(times, dtype=np.float64)) * tcps
-        skinned_exact = _exact_scales(scales, codes)
+        # between the Skeleton's own time samples USD interpolates its xformOps one by one
+        skinned_exact = _exact_scales(scales, codes) & _on_samples(time_codes(pxr, skel_prim), codes)
         for sq in meshes:
             exact[sq.GetPrim().GetName()].append(skinned_exact)
         for part in rigid:
