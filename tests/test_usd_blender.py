@@ -278,6 +278,18 @@ def test_authored_rest_transforms_missing_or_equal_to_binds_verify(tmp_path, nam
     assert report.passed, report.overall()
 
 
+def test_without_rest_transforms_a_sparse_animation_bakes_but_usdskel_cannot_pose_it(tmp_path, capsys):
+    """bonevat holds the joint no animation drives at the bind pose (and says so); UsdSkel poses
+    nothing there, so ``verify --reference usd`` says why in one line and exits 2."""
+    src = _edited(tmp_path, "sparse.usda", _no_rest, unanimated_joint=-1)
+    out = tmp_path / "bake"
+    assert main(["bake", str(src), "-o", str(out), "--fps", "12", "--weight-bits", "16"]) == 0
+    assert "has no restTransforms" in capsys.readouterr().err
+    assert main(["verify", str(out), "--reference", "usd", "--no-midpoints"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no restTransforms and the animation is sparse" in err[0], err
+
+
 def _zero_rest(skel, binds, rests):
     from pxr import Gf
 

@@ -178,8 +178,11 @@ def _positions(source: Path, scene, requests) -> tuple[dict[str, np.ndarray], di
             # the Skeleton's own transform at that time, as UsdSkelBakeSkinning takes it
             skel_world = _gf(UsdGeom.XformCache(code).GetLocalToWorldTransform(skel_prim))
             xforms = query.ComputeSkinningTransforms(code)
-            if xforms is None:
-                raise UsdReferenceError(f"{source}: UsdSkel cannot pose the Skeleton with '{name}'")
+            if xforms is None or len(xforms) != len(query.GetJointOrder()):
+                # UsdSkel fills the joints an animation leaves out from restTransforms only
+                # (skeletonQuery.cpp, _ComputeJointLocalTransforms): it poses nothing without them
+                why = "" if query.HasRestPose() else " (it has no restTransforms and the animation is sparse)"
+                raise UsdReferenceError(f"{source}: UsdSkel cannot pose the Skeleton with '{name}'{why}")
             for mesh_name, sq in skinning.items():
                 if mesh_name not in out:
                     continue
