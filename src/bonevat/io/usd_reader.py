@@ -25,10 +25,13 @@ The model this becomes, so that bonevat's glTF-spec evaluation is UsdSkel's skin
 Face-varying normals and texture coordinates split points into render vertices as a glTF exporter
 would; :func:`mesh_vertices` says which point each vertex comes from (the USD reference uses it).
 A Skeleton under a SkelRoot that skins no mesh makes an animation-only source: its clips join
-another source's skeleton (:mod:`bonevat.combine`).
+another source's skeleton (:mod:`bonevat.combine`). Meshes under the SkelRoot that move rigidly
+without the Skeleton (Blender's bone-parented objects) are rigid parts (:mod:`bonevat.io.usd_rigid`):
+each a joint of its own, appended to the skin after the Skeleton's, keyed in the bound clip.
 ``metersPerUnit``, ``upAxis`` and ``timeCodesPerSecond`` are recorded in ``Scene.source_info``;
-positions stay in the stage's units and axes. What is not baked (blend shapes, other skeletons,
-meshes outside a binding, animated skeleton transforms) is named in the scene's notes.
+positions stay in the stage's units and axes. A Skeleton prim whose transform moves over the
+time line is keyed (node 0) in the bound clip as rigid parts are. What is not baked (blend shapes,
+other skeletons, meshes outside a binding) is named in the scene's notes.
 """
 
 from __future__ import annotations
@@ -36,12 +39,12 @@ from __future__ import annotations
 import hashlib
 import re
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bonevat.anim.transforms import decompose_trs, normal_matrix
+from bonevat.anim.transforms import compose_trs, decompose_trs, normal_matrix
 from bonevat.errors import InputError
 from bonevat.model import Channel, Clip, Mesh, Node, Primitive, Scene, Skin
 
@@ -147,6 +150,8 @@ class SkelBinding:
     skinning: list  # UsdSkel.SkinningQuery of each baked mesh
     cache: object
     notes: list[str]
+    #: (SkelRoot prim, Skeleton, SkinningQuery list) of every other Skeleton that skins a mesh
+    others: list = field(default_factory=list)
 
 
 def find_binding(pxr, stage, path: Path) -> SkelBinding:
@@ -160,21 +165,19 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
         )
     cache = UsdSkel.Cache()
     notes: list[str] = []
-    chosen = None
+    found = []
     for prim in roots:
         root = UsdSkel.Root(prim)
         cache.Populate(root, Usd.TraverseInstanceProxies())
         for binding in cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies()):
             targets = [q for q in binding.GetSkinningTargets() if q.HasJointInfluences()]
-            if not targets:
-                continue
-            if chosen is None:
-                chosen = (prim, binding.GetSkeleton(), targets)
-            else:
-                notes.append(
-                    f"Skeleton {binding.GetSkeleton().GetPath()} and its meshes are not baked "
-                    "(bonevat bakes one skeleton per source)"
-                )
+            if targets:
+                found.append((prim, binding.GetSkeleton(), targets))
+    # The Skeleton that skins the most points is the character; the others (Blender writes a
+    # one-joint Skeleton beside each mesh whose shape keys it exports) are the reader's to place
+    # (bonevat.io.usd_rigid) or to name in the notes.
+    chosen = max(found, key=lambda f: sum(_point_count(pxr, q.GetPrim()) for q in f[2]), default=None)
+    others = [f for f in found if f is not chosen]
     if chosen is None:
         # No bound mesh: a Skeleton under a SkelRoot is an animation-only source (its clips join
         # another source's skeleton); a lone source is refused when the character is built.
@@ -192,7 +195,14 @@ def find_binding(pxr, stage, path: Path) -> SkelBinding:
     ok, why = query.GetTopology().Validate()
     if not ok:
         raise InputError(path, f"Skeleton {skeleton.GetPath()} has an invalid joint hierarchy ({why})")
-    return SkelBinding(prim, skeleton, query, targets, cache, notes)
+    return SkelBinding(prim, skeleton, query, targets, cache, notes, others)
+
+
+def _point_count(pxr, prim) -> int:
+    """How many points a skinned prim has (0 for one without points)."""
+    attr = pxr.UsdGeom.PointBased(prim).GetPointsAttr() if prim.IsA(pxr.UsdGeom.PointBased) else None
+    value = attr.Get(pxr.Usd.TimeCode.EarliestTime()) if attr else None
+    return 0 if value is None else len(value)
 
 
 def _finite(a: np.ndarray, what: str, path: Path, limit: float = MAX_COORDINATE) -> np.ndarray:
@@ -253,10 +263,10 @@ def _read_usd(path: Path) -> Scene:
     if binds_attr is None or len(binds_attr) != len(order):
         got = 0 if binds_attr is None else len(binds_attr)
         raise InputError(path, f"Skeleton {skel_path} has {got} bindTransforms for {len(order)} joints")
-    binds = _finite(_gfs(binds_attr), f"Skeleton {skel_path} bindTransforms", path)
+    binds = _joint_matrices(binds_attr, f"Skeleton {skel_path} bindTransforms", order, path)
     rest_attr = skeleton.GetRestTransformsAttr().Get()
     if rest_attr is not None and len(rest_attr) == len(order):
-        rest = _finite(_gfs(rest_attr), f"Skeleton {skel_path} restTransforms", path)
+        rest = _joint_matrices(rest_attr, f"Skeleton {skel_path} restTransforms", order, path)
     else:
         if rest_attr is not None and len(rest_attr):
             raise InputError(
@@ -273,12 +283,7 @@ def _read_usd(path: Path) -> Scene:
         if abs(np.linalg.det(b[:3, :3])) <= 1e-12 * max(float(np.abs(b[:3, :3]).max()), 1e-300) ** 3:
             raise InputError(path, f"Skeleton {skel_path} bind transform of joint '{order[j]}' is singular")
 
-    xf = UsdGeom.XformCache(Usd.TimeCode.Default())
-    skel_world = _finite(
-        _gf(xf.GetLocalToWorldTransform(skeleton.GetPrim())), "the Skeleton's transform", path
-    )
-    if _time_varying_xform(pxr, skeleton.GetPrim()):
-        notes.append(f"Skeleton {skel_path} has an animated transform; its default value is baked")
+    skel_world = _finite(skeleton_world(pxr, skeleton.GetPrim()), "the Skeleton's transform", path)
 
     names = _joint_names(order)
     nodes = [_node(skeleton.GetPrim().GetName(), -1, skel_world)]
@@ -352,15 +357,24 @@ def _read_usd(path: Path) -> Scene:
             )
         )
         roots.append(len(nodes) - 1)
-    bound = {str(sq.GetPrim().GetPath()) for sq in binding.skinning}
+    rigid = _rigid_parts(pxr, binding, nodes, meshes, skin, roots, path, notes) if meshes else {}
+    placed = {sq.GetPrim().GetPath() for sq in binding.skinning} | set(rigid)
+    placed |= {sq.GetPrim().GetPath() for _root, _skel, targets in binding.others for sq in targets}
     for prim in Usd.PrimRange(binding.skel_root):
-        if prim.IsA(UsdGeom.Mesh) and str(prim.GetPath()) not in bound:
+        if prim.IsA(UsdGeom.Mesh) and prim.GetPath() not in placed:
             notes.append(f"mesh {prim.GetPath()} is not skinned by {skel_path}; not baked")
+    for root, skel, _targets in binding.others:
+        if root != binding.skel_root:
+            notes.append(
+                f"Skeleton {skel.GetPath()} and its meshes are not baked "
+                "(bonevat bakes one skeleton per source)"
+            )
 
     tcps = float(stage.GetTimeCodesPerSecond())
     if not (np.isfinite(tcps) and tcps > 0):
         raise InputError(path, f"timeCodesPerSecond is {tcps}, not a positive number")
     clips = _read_clips(pxr, stage, binding, order, tcps, path, notes)
+    _moving_transforms(pxr, binding, clips, rigid, tcps, path, notes)
     raw = path.read_bytes()
     return Scene(
         path=str(path),
@@ -382,18 +396,132 @@ def _read_usd(path: Path) -> Scene:
     )
 
 
+def skeleton_world(pxr, prim) -> np.ndarray:
+    """The Skeleton prim's local-to-world transform (4, 4), column vectors, as baked: at the
+    earliest time code, where an xformOp's time samples win over its default (exporters such as
+    Blender's write a SkelRoot's transform as time samples alone, which the default time misses)."""
+    cache = pxr.UsdGeom.XformCache(pxr.Usd.TimeCode.EarliestTime())
+    return _gf(cache.GetLocalToWorldTransform(prim))
+
+
+#: A joint's bind or rest transform must be affine (UsdSkel skins with ``TransformAffine``, which
+#: ignores the last column of a row-vector GfMatrix4d): the homogeneous part within this of
+#: (0, 0, 0, 1), relative to the matrix's largest entry, as for a glTF node matrix
+#: (:data:`bonevat.io.gltf_reader.AFFINE_TOLERANCE`). Exporters that store float32 matrices as
+#: doubles leave it a float32 ulp away (Blender 5.0: 1.00000012); it is set to (0, 0, 0, 1).
+AFFINE_TOLERANCE = 1e-6
+
+
+def _joint_matrices(values, what: str, order: list[str], path: Path) -> np.ndarray:
+    """bindTransforms / restTransforms as (N, 4, 4) column-vector matrices, each affine exactly.
+    Raises InputError naming the first joint whose matrix is not affine."""
+    m = _finite(_gfs(values), what, path)
+    scale = np.maximum(np.abs(m).max(axis=(1, 2)), 1.0)
+    off = np.abs(m[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1)
+    bad = np.flatnonzero(off > AFFINE_TOLERANCE * scale)
+    if len(bad):
+        j = int(bad[0])
+        raise InputError(
+            path,
+            f"{what} of joint '{order[j]}' is not affine (its homogeneous part is "
+            f"{np.round(m[j, 3], 6).tolist()}, UsdSkel requires (0, 0, 0, 1))",
+        )
+    m[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return m
+
+
+def _rigid_parts(pxr, binding, nodes, meshes, skin, roots, path: Path, notes) -> dict:
+    """Add each rigid part (:mod:`bonevat.io.usd_rigid`) to the scene: a root joint node at the
+    part's rest transform (``L2W(anchor) · C`` at the earliest time), appended to the skin, and
+    the mesh node below it. Returns {prim path: (the part, its joint node)}."""
+    from bonevat.io.usd_rigid import part_transforms, rigid_parts
+
+    out = {}
+    taken = {n.name for n in nodes}
+    parts, part_notes = rigid_parts(pxr, binding)
+    notes.extend(part_notes)
+    for part in parts:
+        prim = part.prim
+        where = f"mesh {prim.GetPath()}"
+        rest = _finite(part_transforms(pxr, part, [])[0], f"{where} transform", path)
+        if abs(np.linalg.det(rest[:3, :3])) <= 1e-12 * max(float(np.abs(rest[:3, :3]).max()), 1e-300) ** 3:
+            notes.append(f"{where} is not skinned by the character and its transform is singular; not baked")
+            continue
+        try:
+            mv = mesh_vertices(pxr, None, path, prim=prim)
+        except InputError as exc:  # a mesh outside the binding never stops the bake
+            notes.append(
+                f"{where} is not skinned by the character and not readable ({exc.problem}); not baked"
+            )
+            continue
+        name = prim.GetName() if prim.GetName() not in taken else str(prim.GetPath())
+        taken.add(name)
+        joint = len(nodes)
+        nodes.append(_node(name, -1, rest))
+        roots.append(joint)
+        skin.joints = np.append(skin.joints, joint)
+        skin.inverse_binds = np.concatenate([skin.inverse_binds, np.linalg.inv(rest)[None]])
+        meshes.append(Mesh(prim.GetName(), [_primitive(mv.positions, mv.normals, mv.uv0, None, None, mv)]))
+        eye = np.eye(4)
+        nodes.append(Node(prim.GetName(), joint, eye, np.zeros(3), np.array([0.0, 0, 0, 1]), np.ones(3)))
+        nodes[-1].mesh = len(meshes) - 1
+        nodes[joint].children.append(len(nodes) - 1)
+        out[prim.GetPath()] = (part, joint)
+    if out:
+        notes.append(f"{len(out)} meshes the Skeleton does not skin move rigidly; baked as rigid parts")
+    return out
+
+
+def _primitive(positions, normals, uv0, joints, weights, mv: MeshVertices) -> Primitive:
+    return Primitive(
+        positions=positions,
+        normals=normals,
+        uv0=uv0,
+        joints=joints,
+        weights=weights,
+        indices=mv.indices,
+        dropped_attributes=mv.dropped,
+    )
+
+
+def _moving_transforms(pxr, binding, clips, rigid: dict, tcps: float, path: Path, notes) -> None:
+    """Keys of every transform that moves over the stage's time line, the Skeleton prim's
+    (node 0) and each rigid part's, at their time samples, in the clip of the Skeleton's bound
+    SkelAnimation (they play with it); other clips hold them at rest."""
+    from bonevat.io.usd_rigid import RigidPart, part_transforms, time_codes
+
+    skel = binding.skeleton.GetPrim()
+    moving = [(RigidPart(skel, skel, np.eye(4)), 0, str(skel.GetPath()))]
+    moving += [(part, joint, str(p)) for p, (part, joint) in rigid.items()]
+    moving = [
+        (part, joint, where, codes)
+        for part, joint, where in moving
+        if len(codes := time_codes(pxr, part.anchor)) > 1
+    ]
+    if not moving:
+        return
+    bound = binding.skel_query.GetAnimQuery()
+    first = bound.GetPrim() if bound else None
+    if first is None or not clips or clips[0].name not in (first.GetName(), str(first.GetPath())):
+        notes.append(
+            f"{len(moving)} transforms move over time (the Skeleton's or rigid parts'), but no "
+            "SkelAnimation is bound to key them in: their first time samples are baked"
+        )
+        return
+    for part, joint, where, codes in moving:
+        local = _finite(part_transforms(pxr, part, codes), f"the transform of {where}", path)
+        trs = [decompose_trs(m) for m in local]
+        again = np.stack([compose_trs(*v) for v in trs])
+        if np.abs(again - local).max() > 1e-6 * max(1.0, float(np.abs(local).max())):
+            notes.append(f"{where} moves with shear, which its keys (T, R, S) do not hold")
+        times = np.asarray(codes, dtype=np.float64) / tcps
+        for k, name in enumerate(("translation", "rotation", "scale")):
+            clips[0].channels.append(Channel(joint, name, "LINEAR", times, np.stack([v[k] for v in trs])))
+
+
 def _node(name: str, parent: int, matrix: np.ndarray) -> Node:
     t, r, s = decompose_trs(matrix)
     return Node(name, parent, matrix, t, r, s)
-
-
-def _time_varying_xform(pxr, prim) -> bool:
-    while prim and not prim.IsPseudoRoot():
-        x = pxr.UsdGeom.Xformable(prim)
-        if x and x.TransformMightBeTimeVarying():
-            return True
-        prim = prim.GetParent()
-    return False
 
 
 @dataclass
@@ -432,10 +560,11 @@ def _primvar(pxr, prim, name: str, count_points: int, count_corners: int, width:
     return a, interp
 
 
-def mesh_vertices(pxr, sq, path: Path) -> MeshVertices:
-    """The render vertices of the mesh of SkinningQuery ``sq``, with its influences per vertex."""
+def mesh_vertices(pxr, sq, path: Path, prim=None) -> MeshVertices:
+    """The render vertices of the mesh of SkinningQuery ``sq``, with its influences per vertex
+    (or of the unskinned Mesh ``prim`` where ``sq`` is None: every vertex on index 0, weight 1)."""
     UsdGeom, Usd = pxr.UsdGeom, pxr.Usd
-    prim = sq.GetPrim()
+    prim = sq.GetPrim() if sq is not None else prim
     mesh = UsdGeom.Mesh(prim)
     where = f"mesh {prim.GetPath()}"
     pts = mesh.GetPointsAttr().Get(Usd.TimeCode.Default())
@@ -528,6 +657,11 @@ def mesh_vertices(pxr, sq, path: Path) -> MeshVertices:
     if np.any(counts < 3):
         dropped.append(f"{int(np.count_nonzero(counts < 3))} faces of fewer than 3 points")
 
+    if sq is None:
+        one = np.ones((len(point), 1))
+        return MeshVertices(
+            points[point], nrm, uv0, np.zeros((len(point), 1), np.int64), one, indices, point, dropped
+        )
     influences = sq.ComputeVaryingJointInfluences(len(points), Usd.TimeCode.Default())
     if not influences:
         raise InputError(path, f"{where} jointIndices / jointWeights do not match its {len(points)} points")
