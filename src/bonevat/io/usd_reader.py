@@ -117,16 +117,23 @@ def _check_layers(pxr, path: Path) -> None:
             todo.append(str(target))
 
 
-def open_stage(path: str | Path):
-    """(pxr, Usd.Stage) of ``path``. Raises InputError naming the file."""
-    path = Path(path)
+def check_source(path: Path):
+    """pxr, once ``path`` is known to be a USD file that exists. Raises InputError."""
     if path.suffix.lower() not in SUFFIXES:
         raise InputError(
             path, f"unsupported file type '{path.suffix}'", "USD files end in .usd/.usda/.usdc/.usdz"
         )
     if not path.is_file():
         raise InputError(path, "does not exist" if not path.exists() else "is not a file")
-    pxr = _pxr(path)
+    return _pxr(path)
+
+
+def open_stage(path: str | Path):
+    """(pxr, Usd.Stage) of ``path``. Raises InputError naming the file."""
+    from bonevat.io.usd_open import check_composed
+
+    path = Path(path)
+    pxr = check_source(path)
     _check_layers(pxr, path)
     try:
         stage = pxr.Usd.Stage.Open(str(path))
@@ -134,6 +141,7 @@ def open_stage(path: str | Path):
         raise InputError(path, f"is not a readable USD file ({_usd_message(exc)})") from None
     if stage is None:
         raise InputError(path, "is not a readable USD file")
+    check_composed(stage, path)
     return pxr, stage
 
 
@@ -228,7 +236,17 @@ def usd_diagnostics(path: Path):
 
 def read_usd(path: str | Path) -> Scene:
     """Read ``path`` into a Scene. Raises InputError naming the file for anything unbakeable.
-    USD's own warnings about the stage become notes of the scene."""
+    USD's own warnings about the stage become notes of the scene. The file is read in a confined
+    worker process (:mod:`bonevat.io.usd_open`), which runs :func:`read_usd_here`."""
+    from bonevat.io.usd_open import contained_call
+
+    path = Path(path)
+    check_source(path)
+    return contained_call(path, "bonevat.io.usd_reader:read_usd_here")
+
+
+def read_usd_here(path: str | Path) -> Scene:
+    """:func:`read_usd` in this process (the USD worker's side)."""
     path = Path(path)
     with usd_diagnostics(path) as diagnostics:
         scene = _read_usd(path)

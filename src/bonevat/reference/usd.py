@@ -42,13 +42,32 @@ def usd_positions(source: str | Path, requests: list[tuple[str, list[float]]]) -
     """For each (clip_name, times) with times in seconds from the clip's start, UsdSkel's skinned
     world positions of every baked mesh, by mesh name: (T_total, V, 3) float64 in request order,
     V the mesh's render vertices in bonevat's order. Clip names are those bonevat's reader gives
-    the SkelAnimations. Raises :class:`UsdReferenceError` (InputError for an unreadable file)."""
-    from bonevat.io.usd_reader import read_usd, usd_diagnostics
+    the SkelAnimations. Raises :class:`UsdReferenceError` (InputError for an unreadable file).
+    UsdSkel runs in the confined USD worker (:mod:`bonevat.io.usd_open`)."""
+    from bonevat.io.usd_open import contained_call
+    from bonevat.io.usd_reader import check_source
 
     source = Path(source)
-    scene = read_usd(source)
+    check_source(source)
+    requests = [[name, [float(t) for t in times]] for name, times in requests]
+    got = contained_call(source, "bonevat.reference.usd:usd_positions_here", requests)
+    if isinstance(got, str):
+        raise UsdReferenceError(got)
+    return got
+
+
+def usd_positions_here(source: str | Path, requests) -> dict[str, np.ndarray] | str:
+    """:func:`usd_positions` in this process (the USD worker's side); a UsdReferenceError's text
+    instead of the positions."""
+    from bonevat.io.usd_reader import read_usd_here, usd_diagnostics
+
+    source = Path(source)
+    scene = read_usd_here(source)
     with usd_diagnostics(source):
-        return _positions(source, scene, requests)
+        try:
+            return _positions(source, scene, requests)
+        except UsdReferenceError as exc:
+            return str(exc)
 
 
 def _positions(source: Path, scene, requests) -> dict[str, np.ndarray]:
