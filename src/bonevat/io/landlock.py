@@ -28,6 +28,7 @@ RULE_PATH_BENEATH = 1
 PR_SET_NO_NEW_PRIVS = 38
 
 ACCESS_FS_READ_FILE = 1 << 2
+ACCESS_FS_READ_DIR = 1 << 3
 #: Every filesystem right of each ABI version (index = version - 1).
 _FS_BY_ABI = [(1 << 13) - 1, (1 << 14) - 1, (1 << 15) - 1, (1 << 15) - 1, (1 << 16) - 1]
 _NET_ALL = 0b11  # LANDLOCK_ACCESS_NET_BIND_TCP | CONNECT_TCP, ABI 4
@@ -82,10 +83,11 @@ def _check(result: int, what: str) -> int:
     return result
 
 
-def restrict_to_files(files: list[str], beneath: list[str] = ()) -> int:
+def restrict_to_files(files: list[str], beneath: list[str] = (), listable: list[str] = ()) -> int:
     """Confine this thread (and what it starts) to reading ``files`` (regular files) and the
-    files below each folder of ``beneath``; nothing else is readable, nothing writable. Returns
-    the ABI version used. Raises :class:`LandlockError`."""
+    files below each folder of ``beneath``, and to listing the folders of ``listable`` (not
+    their files); nothing else is readable, nothing writable. Returns the ABI version used.
+    Raises :class:`LandlockError`."""
     abi = abi_version()
     if abi < 1:
         raise LandlockError(0, "Landlock is not available on this kernel")
@@ -98,10 +100,12 @@ def restrict_to_files(files: list[str], beneath: list[str] = ()) -> int:
         "create_ruleset",
     )
     try:
-        for path in [*files, *beneath]:
+        rights = [(p, ACCESS_FS_READ_FILE) for p in [*files, *beneath]]
+        rights += [(p, ACCESS_FS_READ_DIR) for p in listable]
+        for path, access in rights:
             fd = os.open(path, os.O_PATH | os.O_CLOEXEC)
             try:
-                rule = _PathBeneathAttr(ACCESS_FS_READ_FILE, fd)
+                rule = _PathBeneathAttr(access, fd)
                 _check(
                     libc.syscall(
                         SYS_ADD_RULE,

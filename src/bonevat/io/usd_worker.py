@@ -78,18 +78,18 @@ def _warm_up(pxr) -> None:
     del pxr.UsdUtils.CoalescingDiagnosticDelegate().TakeUncoalescedDiagnostics()[:]
 
 
-def bonevat_code() -> list[str]:
-    """bonevat's own Python files (.py, .pyc), which a reading function may import late. None
-    has a USD suffix, so USD can open none of them as a layer."""
+def bonevat_code() -> tuple[list[str], list[str]]:
+    """bonevat's own Python files (.py, .pyc) and their folders (Python lists a package's folder
+    to import from it), which a reading function may import late. None has a USD suffix, so USD
+    can open none of them as a layer."""
     import bonevat
 
     root = os.path.dirname(os.path.realpath(bonevat.__file__))
-    return [
-        os.path.join(where, name)
-        for where, _, names in os.walk(root)
-        for name in names
-        if name.endswith((".py", ".pyc"))
-    ]
+    files, folders = [], []
+    for where, _, names in os.walk(root):
+        folders.append(where)
+        files += [os.path.join(where, n) for n in names if n.endswith((".py", ".pyc"))]
+    return files, folders
 
 
 def confine(source: str) -> None:
@@ -104,10 +104,11 @@ def confine(source: str) -> None:
     files = layer_files(folder, suffixes)
     if landlock.thread_count() != 1:
         raise RuntimeError("the USD worker must be confined while it has one thread")
+    code, packages = bonevat_code()
     if files is None:
-        landlock.restrict_to_files(bonevat_code(), beneath=[folder])
+        landlock.restrict_to_files(code, beneath=[folder], listable=packages)
     else:
-        landlock.restrict_to_files(files + bonevat_code())
+        landlock.restrict_to_files(files + code, listable=packages)
 
 
 def _reply(kind: str, *rest) -> tuple:
@@ -123,7 +124,8 @@ def serve(request: dict) -> tuple:
 
     module_name, _, function_name = request["call"].partition(":")
     function = getattr(importlib.import_module(module_name), function_name)
-    importlib.import_module("bonevat.io.usd_open")
+    for name in ("bonevat.io.usd_open", "bonevat.io.usd_reader"):
+        importlib.import_module(name)
     source = request["source"]
     # one thread until confined: threads started before it would keep every right
     Work.SetConcurrencyLimit(1)
