@@ -92,7 +92,12 @@ def load_reply(data: bytes) -> tuple:
 
 
 def _worker_env() -> dict[str, str]:
+    import bonevat
+
     env = dict(os.environ)
+    # the worker imports this bonevat, whatever the working directory
+    here = str(Path(bonevat.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
     # one thread until the worker is confined: numpy's BLAS would start its pool on import
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env[name] = "1"
@@ -115,7 +120,7 @@ def contained_call(path: str | Path, call: str, *args, limit: float | None = Non
     request = {"source": str(path), "call": call, "args": list(args), "contain": containment()}
     try:
         proc = subprocess.run(
-            [sys.executable, "-m", WORKER],
+            [sys.executable, "-P", "-m", WORKER],  # -P: nothing imported from the working directory
             input=json.dumps(request).encode(),
             capture_output=True,
             timeout=limit,

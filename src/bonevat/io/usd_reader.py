@@ -113,7 +113,8 @@ def _check_layers(pxr, path: Path) -> None:
                     path, f"composes the layer '{dep}' from outside its folder, which bonevat does not read"
                 )
             if not target.is_file():
-                raise InputError(path, f"composes the layer '{dep}', which does not exist")
+                what = "is not a regular file" if target.exists() else "does not exist"
+                raise InputError(path, f"composes the layer '{dep}', which {what}")
             todo.append(str(target))
 
 

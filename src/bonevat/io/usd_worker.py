@@ -165,7 +165,7 @@ def usd_problem(exc: BaseException) -> str:
     """One line for an exception USD raised (a Tf.ErrorException's text is a list of C++ sites
     with the reason quoted; its bytes need not be UTF-8)."""
     if isinstance(exc, UnicodeError):
-        return "its text is not UTF-8 where USD reads names"
+        return "is not a readable USD file (USD's error about it holds bytes that are not UTF-8)"
     found = re.findall(r": '([^']*)'", str(exc))
     text = found[0] if found else (str(exc).strip().splitlines() or ["unreadable"])[0]
     return f"is not a readable USD file ({text})"
