@@ -118,15 +118,19 @@ def _check_layers(pxr, path: Path) -> None:
             todo.append(str(target))
 
 
-def check_source(path: Path):
-    """pxr, once ``path`` is known to be a USD file that exists. Raises InputError."""
+def check_source(path: Path) -> None:
+    """Refuse ``path`` unless it is a USD file that exists and usd-core is installed (without
+    importing it: the stage is read in the USD worker). Raises InputError."""
+    import importlib.util
+
     if path.suffix.lower() not in SUFFIXES:
         raise InputError(
             path, f"unsupported file type '{path.suffix}'", "USD files end in .usd/.usda/.usdc/.usdz"
         )
     if not path.is_file():
         raise InputError(path, "does not exist" if not path.exists() else "is not a file")
-    return _pxr(path)
+    if importlib.util.find_spec("pxr") is None:
+        raise InputError(path, "reading USD needs Pixar's usd-core", INSTALL_HINT)
 
 
 def open_stage(path: str | Path):
@@ -134,7 +138,8 @@ def open_stage(path: str | Path):
     from bonevat.io.usd_open import check_composed
 
     path = Path(path)
-    pxr = check_source(path)
+    check_source(path)
+    pxr = _pxr(path)
     _check_layers(pxr, path)
     try:
         stage = pxr.Usd.Stage.Open(str(path))
