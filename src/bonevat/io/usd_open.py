@@ -136,9 +136,12 @@ def contained_call(path: str | Path, call: str, *args, limit: float | None = Non
             name = signal.Signals(-proc.returncode).name
         except ValueError:
             name = f"signal {-proc.returncode}"
-        raise InputError(
-            path, f"USD crashed reading it ({name}): the file is damaged or nests prims too deeply"
-        )
+        why = {
+            "SIGKILL": "killed: out of memory?",
+            "SIGSEGV": "the file is damaged or nests prims too deeply",
+            "SIGBUS": "the file is damaged or changed while it was read",
+        }.get(name, "the file is damaged")
+        raise InputError(path, f"USD crashed reading it ({name}): {why}")
     try:
         reply = load_reply(proc.stdout)
     except Exception:
