@@ -38,6 +38,9 @@ from pathlib import Path
 from bonevat.errors import InputError, one_line
 
 WORKER = "bonevat.io.usd_worker"
+#: The suffixes of usd-core's file formats (``Sdf.FileFormat.FindAllFileFormatExtensions``); a
+#: worker that reports others (a format plugin) is not answered from the cache.
+LAYER_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 #: Seconds one read may take (``BONEVAT_USD_TIMEOUT`` overrides it).
 TIMEOUT = 600.0
 #: ``BONEVAT_USD_CONTAIN=none`` runs the worker without Landlock even where the kernel has it.
@@ -111,13 +114,44 @@ def _last_line(stderr: bytes) -> str:
     return one_line(lines[-1])[:200] if lines else ""
 
 
+#: The last few successful replies, by request and the state of every file the worker could
+#: read (:func:`_fingerprint`): a bake and its verify read a source once in one process.
+_REPLIES: dict[tuple, bytes] = {}
+_CACHE_SIZE = 8
+
+
+def _fingerprint(path: Path) -> tuple | None:
+    """(name, size, mtime, inode) of every USD layer below ``path``'s folder: under Landlock
+    every file the worker could read (bonevat's own code aside). None past the walk's limit."""
+    from bonevat.io.usd_worker import layer_files
+
+    files = layer_files(os.path.dirname(os.path.realpath(path)), LAYER_SUFFIXES)
+    if files is None:
+        return None
+    state = []
+    for f in sorted(files):
+        try:
+            st = os.stat(f, follow_symlinks=False)
+        except OSError:
+            return None
+        state.append((f, st.st_size, st.st_mtime_ns, st.st_ino))
+    return tuple(state)
+
+
 def contained_call(path: str | Path, call: str, *args, limit: float | None = None):
     """``function(path, *args)`` of ``call`` (``"module:function"``) run in the USD worker; its
     result. ``args`` must be JSON values. Raises InputError naming ``path`` for anything the file
-    causes (USD's errors, a crash, the time limit)."""
+    causes (USD's errors, a crash, the time limit). A request made before, on the same files
+    under Landlock, is answered from a copy of the earlier reply."""
     path = Path(path)
     limit = timeout() if limit is None else limit
     request = {"source": str(path), "call": call, "args": list(args), "contain": containment()}
+    key = None
+    if request["contain"] == "landlock":
+        state = _fingerprint(path)
+        key = None if state is None else (json.dumps(request), str(Path.cwd()), state)
+    if key in _REPLIES:
+        return load_reply(_REPLIES[key])[1]
     try:
         proc = subprocess.run(
             [sys.executable, "-P", "-m", WORKER],  # -P: nothing imported from the working directory
@@ -149,6 +183,10 @@ def contained_call(path: str | Path, call: str, *args, limit: float | None = Non
         raise InputError(path, f"USD stopped while reading it ({why})") from None
     kind = reply[0]
     if kind == "ok":
+        if key is not None and tuple(reply[2]) == LAYER_SUFFIXES:
+            _REPLIES[key] = proc.stdout
+            while len(_REPLIES) > _CACHE_SIZE:
+                _REPLIES.pop(next(iter(_REPLIES)))
         return reply[1]
     if kind == "input":
         raise InputError(path, reply[1], reply[2])

@@ -14,7 +14,7 @@ FIFOs and device nodes alike), and nothing can be written. It then calls ``funct
 numpy arrays and bonevat's model classes), and writes one pickled reply on the stdout it was
 started with::
 
-    ("ok", result) | ("input", problem, fix) | ("usd", problem) | ("bug", text, traceback)
+    ("ok", result, layer suffixes) | ("input", problem, fix) | ("usd", problem) | ("bug", text, traceback)
 
 Anything USD or Python prints while it runs goes to stderr, which the caller keeps to itself. A
 crash or a hang ends the process without a reply; the caller turns that into one line.
@@ -92,6 +92,11 @@ def bonevat_code() -> tuple[list[str], list[str]]:
     return files, folders
 
 
+def layer_suffixes(pxr) -> tuple[str, ...]:
+    """The suffixes (lower case, with the dot) of every file format USD has, in order."""
+    return tuple(sorted(f".{e.lower()}" for e in pxr.Sdf.FileFormat.FindAllFileFormatExtensions()))
+
+
 def confine(source: str) -> None:
     """Confine this process to reading the USD layers of ``source``'s folder (Landlock), and
     bonevat's own code."""
@@ -100,8 +105,7 @@ def confine(source: str) -> None:
     from bonevat.io import landlock
 
     folder = os.path.dirname(os.path.realpath(source))
-    suffixes = tuple(f".{e.lower()}" for e in pxr.Sdf.FileFormat.FindAllFileFormatExtensions())
-    files = layer_files(folder, suffixes)
+    files = layer_files(folder, layer_suffixes(pxr))
     if landlock.thread_count() != 1:
         raise RuntimeError("the USD worker must be confined while it has one thread")
     code, packages = bonevat_code()
@@ -140,7 +144,7 @@ def serve(request: dict) -> tuple:
         failed = failed_opens(watch.TakeUncoalescedDiagnostics())
         if failed:
             return _reply("input", f"USD could not open an asset it names: {failed[0]}", None)
-        return _reply("ok", result)
+        return _reply("ok", result, layer_suffixes(pxr))
     except InputError as exc:
         return _reply("input", exc.problem, exc.fix)
     except (Tf.ErrorException, UnicodeError) as exc:
