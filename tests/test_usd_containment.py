@@ -369,3 +369,25 @@ def test_the_reply_admits_only_model_classes_and_arrays():
     assert back.name == "s" and np.array_equal(back.inverse_binds, skin.inverse_binds)
     with pytest.raises(pickle.UnpicklingError, match=r"posix\.system"):
         load_reply(pickle.dumps(("ok", os.system)))
+
+
+def test_a_repeated_read_is_answered_again_only_while_the_layers_are_unchanged(
+    contained, tmp_path, monkeypatch
+):
+    """A second read of the same files is a copy of the first reply (no worker starts); once a
+    layer below the folder changes, the worker reads it anew."""
+    import subprocess
+
+    from bonevat.io.usd_reader import read_usd
+
+    box = box_rig(tmp_path / "box.usda")
+    root = _layer(tmp_path / "rig.usda", ["./box.usda"])
+    first = read_usd(root)
+    real_run = subprocess.run
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail("a worker started"))
+    again = read_usd(root)
+    assert again is not first and again.clips[0].name == first.clips[0].name == "Bend"
+    monkeypatch.setattr(subprocess, "run", real_run)
+    box.write_text(box.read_text().replace('def SkelAnimation "Bend"', 'def SkelAnimation "Twist"'))
+    box.write_text(box.read_text().replace("</Rig/Bend>", "</Rig/Twist>"))
+    assert read_usd(root).clips[0].name == "Twist"

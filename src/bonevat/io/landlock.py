@@ -85,8 +85,8 @@ def _check(result: int, what: str) -> int:
 
 def restrict_to_files(files: list[str], beneath: list[str] = (), listable: list[str] = ()) -> int:
     """Confine this thread (and what it starts) to reading ``files`` (regular files) and the
-    files below each folder of ``beneath``, and to listing the folders of ``listable`` (not
-    their files); nothing else is readable, nothing writable. Returns the ABI version used.
+    files below each folder of ``beneath``, and to listing the folders of ``listable`` and the
+    folders below them; nothing else is readable, nothing writable. Returns the ABI version used.
     Raises :class:`LandlockError`."""
     abi = abi_version()
     if abi < 1:
@@ -101,7 +101,7 @@ def restrict_to_files(files: list[str], beneath: list[str] = (), listable: list[
     )
     try:
         rights = [(p, ACCESS_FS_READ_FILE) for p in [*files, *beneath]]
-        rights += [(p, ACCESS_FS_READ_DIR) for p in listable]
+        rights += [(p, ACCESS_FS_READ_DIR) for p in listable]  # and the folders below each
         for path, access in rights:
             fd = os.open(path, os.O_PATH | os.O_CLOEXEC)
             try:

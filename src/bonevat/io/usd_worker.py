@@ -78,18 +78,26 @@ def _warm_up(pxr) -> None:
     del pxr.UsdUtils.CoalescingDiagnosticDelegate().TakeUncoalescedDiagnostics()[:]
 
 
-def bonevat_code() -> tuple[list[str], list[str]]:
-    """bonevat's own Python files (.py, .pyc) and their folders (Python lists a package's folder
-    to import from it), which a reading function may import late. None has a USD suffix, so USD
-    can open none of them as a layer."""
+#: Modules a reading function might import late from the standard library: imported before
+#: the worker is confined, since the standard library's folder holds site-packages (and so USD's
+#: own layers) and is not made readable.
+STDLIB_PRELOAD = ("importlib.util", "hashlib", "json", "math", "copy", "dataclasses", "struct", "zlib")
+
+
+def code_folders(suffixes: tuple[str, ...]) -> list[str]:
+    """The package folders of bonevat and numpy, which the worker may go on reading (a reading
+    function may import from them late; Python lists a package's folder to import from it).
+    Raises RuntimeError if one holds a file with a USD suffix, which USD could then open."""
+    import numpy
+
     import bonevat
 
-    root = os.path.dirname(os.path.realpath(bonevat.__file__))
-    files, folders = [], []
-    for where, _, names in os.walk(root):
-        folders.append(where)
-        files += [os.path.join(where, n) for n in names if n.endswith((".py", ".pyc"))]
-    return files, folders
+    roots = [os.path.dirname(os.path.realpath(m.__file__)) for m in (bonevat, numpy)]
+    for root in roots:
+        found = layer_files(root, suffixes)
+        if found is None or found:
+            raise RuntimeError(f"{root} holds USD layers; the USD worker cannot be confined")
+    return roots
 
 
 def layer_suffixes(pxr) -> tuple[str, ...]:
@@ -99,20 +107,23 @@ def layer_suffixes(pxr) -> tuple[str, ...]:
 
 def confine(source: str) -> None:
     """Confine this process to reading the USD layers of ``source``'s folder (Landlock), and
-    bonevat's own code."""
+    the packages of :func:`code_folders`."""
     import pxr
 
     from bonevat.io import landlock
 
     folder = os.path.dirname(os.path.realpath(source))
-    files = layer_files(folder, layer_suffixes(pxr))
+    suffixes = layer_suffixes(pxr)
+    files = layer_files(folder, suffixes)
+    code = code_folders(suffixes)
+    for name in STDLIB_PRELOAD:
+        importlib.import_module(name)
     if landlock.thread_count() != 1:
         raise RuntimeError("the USD worker must be confined while it has one thread")
-    code, packages = bonevat_code()
     if files is None:
-        landlock.restrict_to_files(code, beneath=[folder], listable=packages)
+        landlock.restrict_to_files([], beneath=[folder, *code], listable=code)
     else:
-        landlock.restrict_to_files(files + code, listable=packages)
+        landlock.restrict_to_files(files, beneath=code, listable=code)
 
 
 def _reply(kind: str, *rest) -> tuple:
