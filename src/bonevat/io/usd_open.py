@@ -4,22 +4,27 @@
 ``function(source, *args)``) in :mod:`bonevat.io.usd_worker` and returns its result, which the
 function builds from plain data (numpy arrays, bonevat's model classes) while the stage is open,
 so that no USD object and no lazily read value outlives the worker.
+:func:`bonevat.io.usd_reader.read_usd` and :func:`bonevat.reference.usd.usd_positions` read
+through it; ``contained_call(path, "bonevat.io.usd_reader:read_usd_here")`` is one read.
 
 What that guarantees:
 
 * **Containment** (``containment() == "landlock"``: Linux with Landlock, 5.13 and later): the
   worker's kernel lets it open for reading only the regular files below the source's folder
-  whose suffix is a USD format's, and write nothing. Every asset USD would open outside the
-  folder (an absolute sublayer in a .usdz, a symlink, a search-path lookup from the working
-  directory, a value clip) fails to open, and the failure refuses the file
-  (:func:`check_composed`, :func:`refuse_failed_opens`). A FIFO or device node is never
-  readable, so it cannot block the read. Without Landlock (``"none"``: other systems, older
-  kernels) the same worker runs with only bonevat's own walk of the layer dependencies
-  (:func:`bonevat.io.usd_reader._check_layers`): routes it does not know are not refused.
+  whose suffix is a USD format's, and the packages of bonevat and numpy (which hold none), and
+  write nothing. Every asset USD would open elsewhere (an absolute sublayer in a .usdz, a
+  symlink, a search-path lookup from the working directory, a value clip) fails to open, and the
+  failure refuses the file (:func:`check_composed`,
+  :func:`bonevat.io.usd_worker.failed_opens`). A FIFO or device node is never readable, so it
+  cannot block the read. Without Landlock (``"none"``: other systems, older kernels,
+  ``BONEVAT_USD_CONTAIN=none``) the same worker runs with only bonevat's own walk of the layer
+  dependencies (:func:`bonevat.io.usd_reader._check_layers`): routes it does not follow (those
+  above) are not refused, and may read outside the folder.
 * **Crashes and hangs**: a worker killed by a signal (deep nesting overflows USD's stack), one
   past the time limit (:data:`TIMEOUT`, ``BONEVAT_USD_TIMEOUT``) and every exception USD raises
-  become one :class:`~bonevat.errors.InputError` naming the file. USD's own diagnostics go to the
-  worker's stderr, which is kept from the terminal (its last line may end the error's text).
+  become one :class:`~bonevat.errors.InputError` naming the file; nothing is written. USD's own
+  diagnostics go to the worker's stderr, which is never printed (its last line may end the
+  error's text when the worker gave no reply).
 * **The reply**: unpickled with only bonevat's model classes and numpy arrays allowed, so a worker
   subverted by a hostile file cannot run code in this process through it.
 """

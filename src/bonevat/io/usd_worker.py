@@ -4,20 +4,22 @@ It reads one JSON request on stdin::
 
     {"source": "<the USD file>", "call": "<module>:<function>", "args": [...], "contain": "landlock"}
 
-imports Pixar's USD and the function's module, and, with ``"contain": "landlock"``, confines
-itself with Linux Landlock (:mod:`bonevat.io.landlock`) to reading the USD layers of the
-source's folder (every regular file below it whose suffix is a USD file format's) before the
-source is opened: from then on the kernel refuses any other open, whatever path USD resolves
-(sublayers, references, payloads, package-internal layers, value clips, search paths, symlinks,
-FIFOs and device nodes alike), and nothing can be written. It then calls ``function(source,
-*args)``, which must read everything it needs while the stage is open (the result is plain data:
-numpy arrays and bonevat's model classes), and writes one pickled reply on the stdout it was
-started with::
+imports Pixar's USD and the function's module, limits USD to one thread, loads what USD loads on
+first use, and, with ``"contain": "landlock"``, confines itself with Linux Landlock
+(:mod:`bonevat.io.landlock`) before the source is opened, to reading the USD layers of the
+source's folder (every regular file below it whose suffix is a USD file format's) and the
+packages of bonevat and numpy: from then on the kernel refuses any other open, whatever path USD
+resolves (sublayers, references, payloads, package-internal layers, value clips, search paths,
+symlinks, FIFOs and device nodes alike), and nothing can be written. USD's threads start only
+after that, and inherit it. It then calls ``function(source, *args)``, which must read
+everything it needs while the stage is open (the result is plain data: numpy arrays and
+bonevat's model classes), and writes one pickled reply on the stdout it was started with::
 
     ("ok", result, layer suffixes) | ("input", problem, fix) | ("usd", problem) | ("bug", text, traceback)
 
-Anything USD or Python prints while it runs goes to stderr, which the caller keeps to itself. A
-crash or a hang ends the process without a reply; the caller turns that into one line.
+An asset USD reports it could not open (:func:`failed_opens`) makes an "input" reply. Anything
+USD or Python prints while it runs goes to stderr, which the caller keeps to itself. A crash or a
+hang ends the process without a reply; the caller turns that into one line.
 
 ``"contain": "none"`` runs the same without Landlock (where the kernel has none).
 """
