@@ -12,13 +12,14 @@ clips). For each, ``bonevat bake`` runs as a fresh child process (``run_measured
 CPU time of that child alone), once reading through the worker (``read_usd``, as shipped) and
 once with ``read_usd`` replaced by ``read_usd_here`` (the same reading in the bake's process,
 unconfined), the order alternating round by round; then, in this process with USD already
-imported, one read each way. Medians over the rounds; the ratio is worker / in-process.
+imported, one read each way. Medians over the rounds; the ratios are worker / in-process.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -51,15 +52,18 @@ def inputs(folder: Path) -> dict[str, Path]:
 
 
 def bake_round(path: Path, how: str, out: Path) -> tuple[float, float]:
-    code, wall, _, cpu = run_measured([sys.executable, "-c", SHIM, how, str(path), str(out)])
+    cmd = [sys.executable, "-c", SHIM, how, str(path), str(out)]
+    code, wall, _, cpu = run_measured(cmd, stdout=subprocess.DEVNULL)
     if code != 0:
         raise SystemExit(f"bake of {path} ({how}) exited {code}")
     return wall, cpu
 
 
 def read_once(path: Path, how: str) -> float:
+    from bonevat.io import usd_open
     from bonevat.io.usd_reader import read_usd, read_usd_here
 
+    usd_open._REPLIES.clear()  # a fresh worker every time, not the kept reply
     start = time.perf_counter()
     (read_usd if how == "worker" else read_usd_here)(path)
     return time.perf_counter() - start
@@ -90,7 +94,7 @@ def main() -> None:
                     name,
                     f"{med['worker'][0]:.2f} s ({med['worker'][1]:.2f} s CPU)",
                     f"{med['in-process'][0]:.2f} s ({med['in-process'][1]:.2f} s CPU)",
-                    f"{med['worker'][0] / med['in-process'][0]:.2f}×",
+                    f"{med['worker'][0] / med['in-process'][0]:.2f}× ({med['worker'][1] / med['in-process'][1]:.2f}× CPU)",
                     f"{rd['worker'] * 1e3:.0f} ms",
                     f"{rd['in-process'] * 1e3:.0f} ms",
                 ]

@@ -35,6 +35,7 @@ from bonevat.cli import main
 
 need_tool(importlib.util.find_spec("pxr") is not None, "Pixar's usd-core (pxr)")
 import pxr.Sdf  # noqa: E402
+import pxr.Tf  # noqa: E402
 import pxr.Usd  # noqa: E402
 import pxr.Vt  # noqa: E402
 
@@ -391,3 +392,24 @@ def test_a_repeated_read_is_answered_again_only_while_the_layers_are_unchanged(
     box.write_text(box.read_text().replace('def SkelAnimation "Bend"', 'def SkelAnimation "Twist"'))
     box.write_text(box.read_text().replace("</Rig/Bend>", "</Rig/Twist>"))
     assert read_usd(root).clips[0].name == "Twist"
+
+
+def test_what_usd_prints_itself_never_reaches_the_terminal(contained, tmp_path, capfd, monkeypatch):
+    """USD writes some text straight to the process's stdout or stderr, past any diagnostic
+    delegate (its debug output, ``posix_madvise`` failures): in the worker that lands in a pipe
+    bonevat keeps. With ``TF_DEBUG=SDF_LAYER`` a plain USD open prints; the bake prints only its
+    one line."""
+    folder = tmp_path / "src"
+    folder.mkdir()
+    source = damaged_crate(folder)
+    capfd.readouterr()
+    pxr.Tf.Debug.SetDebugSymbolsByName("SDF_LAYER", True)
+    try:
+        pxr.Sdf.Layer.OpenAsAnonymous(str(source))
+    finally:
+        pxr.Tf.Debug.SetDebugSymbolsByName("SDF_LAYER", False)
+    assert capfd.readouterr().out.strip(), "USD printed nothing itself; the case proves nothing"
+    monkeypatch.setenv("TF_DEBUG", "SDF_LAYER")
+    code = main(["bake", str(source), "-o", str(tmp_path / "bake")])
+    out, err = capfd.readouterr()
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, (out, err)
