@@ -89,12 +89,13 @@ def main() -> None:
                     read[how].append(read_once(path, how))
             med = {h: [statistics.median(x[i] for x in bake[h]) for i in (0, 1)] for h in hows}
             rd = {h: statistics.median(read[h]) for h in hows}
+            w, n = med["worker"], med["in-process"]
             rows.append(
                 [
                     name,
                     f"{med['worker'][0]:.2f} s ({med['worker'][1]:.2f} s CPU)",
                     f"{med['in-process'][0]:.2f} s ({med['in-process'][1]:.2f} s CPU)",
-                    f"{med['worker'][0] / med['in-process'][0]:.2f}× ({med['worker'][1] / med['in-process'][1]:.2f}× CPU)",
+                    f"{w[0] / n[0]:.2f}× ({w[1] / n[1]:.2f}× CPU)",
                     f"{rd['worker'] * 1e3:.0f} ms",
                     f"{rd['in-process'] * 1e3:.0f} ms",
                 ]
