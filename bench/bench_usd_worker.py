@@ -18,6 +18,7 @@ imported, one read each way. Medians over the rounds; the ratios are worker / in
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -78,6 +79,7 @@ def main() -> None:
 
     hows = ("worker", "in-process")
     rows = []
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bonevat-usdbench-") as tmp:
         for name, path in inputs(Path(tmp)).items():
             bake = {h: [] for h in hows}
@@ -111,8 +113,9 @@ def main() -> None:
             f"round by round; medians of {args.rounds} rounds (wall time, and the child's CPU time). "
             "The read columns are one read in a process with USD already imported: the worker's "
             "figure is its start (Python, numpy, USD imported anew, plugins loaded, Landlock rules "
-            "added) plus the read. Inputs authored by tests/usd_rigs.py. On a shared machine "
-            "compare within a row.",
+            "added) plus the read. Inputs authored by tests/usd_rigs.py. Load average (1 min) "
+            f"{load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end: on a shared machine "
+            "compare within a row, and the CPU times over the wall times.",
             "",
             *machine_info(),
             "",
