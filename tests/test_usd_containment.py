@@ -347,14 +347,14 @@ def test_a_hang_ends_at_the_time_limit(tmp_path, capsys, monkeypatch):
     through a bracketed name blocks USD; the worker is ended at ``BONEVAT_USD_TIMEOUT``."""
     need_tool(sys.platform.startswith("linux"), "Linux (FIFOs)")
     monkeypatch.setenv("BONEVAT_USD_CONTAIN", "none")
-    monkeypatch.setenv("BONEVAT_USD_TIMEOUT", "8")
+    monkeypatch.setenv("BONEVAT_USD_TIMEOUT", "5")
     folder = tmp_path / "src"
     folder.mkdir()
     _box(folder)
     os.mkfifo(folder / "pipe.usda")
     source = _layer(folder / "a[b].usda", ["./box.usda", "./pipe.usda"])
-    line = _bake_refused(source, tmp_path / "bake", capsys, limit=8 + PROMPT)
-    assert "did not finish reading it within 8 s" in line, line
+    line = _bake_refused(source, tmp_path / "bake", capsys, limit=5 + PROMPT)
+    assert "did not finish reading it within 5 s" in line, line
 
 
 def test_the_reply_admits_only_model_classes_and_arrays():
@@ -413,3 +413,52 @@ def test_what_usd_prints_itself_never_reaches_the_terminal(contained, tmp_path, 
     code = main(["bake", str(source), "-o", str(tmp_path / "bake")])
     out, err = capfd.readouterr()
     assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, (out, err)
+
+
+LANDLOCK_PROBE = """
+import errno, json, os, sys
+from bonevat.io import landlock
+given, other, link, fifo, new = sys.argv[1:]
+landlock.restrict_to_files([given])
+out = {}
+for name, path, flags in [("given", given, os.O_RDONLY), ("other", other, os.O_RDONLY),
+                          ("link", link, os.O_RDONLY), ("fifo", fifo, os.O_RDONLY),
+                          ("write", given, os.O_WRONLY), ("create", new, os.O_WRONLY | os.O_CREAT)]:
+    try:
+        os.close(os.open(path, flags))
+        out[name] = "opened"
+    except OSError as exc:
+        out[name] = errno.errorcode[exc.errno]
+print(json.dumps(out))
+"""
+
+
+def test_landlock_lets_the_process_open_only_the_given_files(contained, tmp_path):
+    """:func:`bonevat.io.landlock.restrict_to_files` alone, in a child process: the given file
+    opens for reading (also through a symlink), its sibling does not, a FIFO beside it is refused
+    at once instead of blocking, and nothing opens for writing or is created."""
+    import json
+    import subprocess
+
+    given, other = tmp_path / "given.usda", tmp_path / "other.usda"
+    given.write_text("#usda 1.0\n")
+    other.write_text("#usda 1.0\n")
+    (tmp_path / "link.usda").symlink_to(given)
+    os.mkfifo(tmp_path / "pipe.usda")
+    names = ["given.usda", "other.usda", "link.usda", "pipe.usda", "new.usda"]
+    proc = subprocess.run(
+        [sys.executable, "-c", LANDLOCK_PROBE, *(str(tmp_path / n) for n in names)],
+        capture_output=True,
+        text=True,
+        timeout=PROMPT,
+        check=True,
+    )
+    assert json.loads(proc.stdout) == {
+        "given": "opened",
+        "other": "EACCES",
+        "link": "opened",
+        "fifo": "EACCES",
+        "write": "EACCES",
+        "create": "EACCES",
+    }
+    assert not (tmp_path / "new.usda").exists()
