@@ -9,8 +9,8 @@ touch the canary (the route is real, and the watch sees it); ``bonevat bake`` mu
 with one line naming the file, write nothing, and the canary must see no open at all.
 
 The crash and hang cases (deep nesting, bytes that are not UTF-8, a damaged crate read lazily, a
-FIFO among the layers, a layer missing from a .usdz) must each end in one line and exit 2 within
-a time limit, with nothing written.
+FIFO or a device node among the layers, a layer missing from a .usdz) must each end in one line
+and exit 2 within a time limit, with nothing written.
 
 Under CI=true these run on the Landlock path (:func:`bonevat.io.usd_open.containment`); a
 kernel without it fails the tests there instead of skipping them.
@@ -317,6 +317,19 @@ def fifo_sublayer(folder: Path) -> Path:
     return _layer(folder / "a[b].usda", ["./box.usda", "./pipe.usda"])
 
 
+def device_sublayer(folder: Path) -> Path:
+    """A sublayer that is a character device node (/dev/zero's numbers), named from a layer with
+    a bracketed name: reading it would never end. Making the node needs CAP_MKNOD."""
+    import stat
+
+    _box(folder)
+    try:
+        os.mknod(folder / "zero.usda", 0o600 | stat.S_IFCHR, os.makedev(1, 5))
+    except PermissionError:
+        pytest.skip("making a device node needs CAP_MKNOD")
+    return _layer(folder / "a[b].usda", ["./box.usda", "./zero.usda"])
+
+
 def usdz_missing_layer(folder: Path) -> Path:
     """A .usdz whose root layer sublayers a layer the package lacks."""
     box = _box(folder)
@@ -329,6 +342,7 @@ BROKEN = {
     "name_not_utf8": (name_not_utf8, r"not a readable USD file"),
     "damaged_crate": (damaged_crate, r"not a readable USD file \(.*out-of-bounds"),
     "fifo_sublayer": (fifo_sublayer, r"does not compose: Could not load sublayer @.*pipe\.usda@"),
+    "device_sublayer": (device_sublayer, r"does not compose: Could not load sublayer @.*zero\.usda@"),
     "usdz_missing_layer": (usdz_missing_layer, r"does not compose: Could not load sublayer @.*gone\.usda"),
 }
 
