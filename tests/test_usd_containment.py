@@ -476,3 +476,27 @@ def test_landlock_lets_the_process_open_only_the_given_files(contained, tmp_path
         "create": "EACCES",
     }
     assert not (tmp_path / "new.usda").exists()
+
+
+def _same(x, y) -> bool:
+    import dataclasses
+
+    if dataclasses.is_dataclass(x):
+        fields = dataclasses.fields(x)
+        return type(x) is type(y) and all(_same(getattr(x, f.name), getattr(y, f.name)) for f in fields)
+    if isinstance(x, np.ndarray):
+        return isinstance(y, np.ndarray) and x.dtype == y.dtype and np.array_equal(x, y)
+    if isinstance(x, (list, tuple)):
+        return type(x) is type(y) and len(x) == len(y) and all(map(_same, x, y))
+    if isinstance(x, dict):
+        return x.keys() == y.keys() and all(_same(x[k], y[k]) for k in x)
+    return type(x) is type(y) and x == y
+
+
+def test_the_worker_hands_back_the_scene_read_in_process_bit_for_bit(contained, tmp_path):
+    """The confined worker changes where the file is read, not what is read: its Scene is the
+    in-process reading's, every array of the same dtype and bits."""
+    from bonevat.io.usd_reader import read_usd, read_usd_here
+
+    source = box_rig(tmp_path / "box.usda")
+    assert _same(read_usd(source), read_usd_here(source))
