@@ -116,19 +116,32 @@ def _check_layers(pxr, path: Path) -> None:
                     path, f"composes the layer '{dep}' from outside its folder, which bonevat does not read"
                 )
             if not target.is_file():
-                raise InputError(path, f"composes the layer '{dep}', which does not exist")
+                what = "is not a regular file" if target.exists() else "does not exist"
+                raise InputError(path, f"composes the layer '{dep}', which {what}")
             todo.append(str(target))
 
 
-def open_stage(path: str | Path):
-    """(pxr, Usd.Stage) of ``path``. Raises InputError naming the file."""
-    path = Path(path)
+def check_source(path: Path) -> None:
+    """Refuse ``path`` unless it is a USD file that exists and usd-core is installed (without
+    importing it: the stage is read in the USD worker). Raises InputError."""
+    import importlib.util
+
     if path.suffix.lower() not in SUFFIXES:
         raise InputError(
             path, f"unsupported file type '{path.suffix}'", "USD files end in .usd/.usda/.usdc/.usdz"
         )
     if not path.is_file():
         raise InputError(path, "does not exist" if not path.exists() else "is not a file")
+    if importlib.util.find_spec("pxr") is None:
+        raise InputError(path, "reading USD needs Pixar's usd-core", INSTALL_HINT)
+
+
+def open_stage(path: str | Path):
+    """(pxr, Usd.Stage) of ``path``. Raises InputError naming the file."""
+    from bonevat.io.usd_open import check_composed
+
+    path = Path(path)
+    check_source(path)
     pxr = _pxr(path)
     _check_layers(pxr, path)
     try:
@@ -137,6 +150,7 @@ def open_stage(path: str | Path):
         raise InputError(path, f"is not a readable USD file ({_usd_message(exc)})") from None
     if stage is None:
         raise InputError(path, "is not a readable USD file")
+    check_composed(stage, path)
     return pxr, stage
 
 
@@ -238,7 +252,17 @@ def usd_diagnostics(path: Path):
 
 def read_usd(path: str | Path) -> Scene:
     """Read ``path`` into a Scene. Raises InputError naming the file for anything unbakeable.
-    USD's own warnings about the stage become notes of the scene."""
+    USD's own warnings about the stage become notes of the scene. The file is read in a confined
+    worker process (:mod:`bonevat.io.usd_open`), which runs :func:`read_usd_here`."""
+    from bonevat.io.usd_open import contained_call
+
+    path = Path(path)
+    check_source(path)
+    return contained_call(path, "bonevat.io.usd_reader:read_usd_here")
+
+
+def read_usd_here(path: str | Path) -> Scene:
+    """:func:`read_usd` in this process (the USD worker's side)."""
     path = Path(path)
     with usd_diagnostics(path) as diagnostics:
         scene = _read_usd(path)
