@@ -49,7 +49,11 @@ def _compile(engine: str, folder) -> bytes | str:
     return compile_glsl(godot.kernel((shaders / "bonevat.gdshader").read_text()))
 
 
-def _run(code, imported, clip: int, t: float, loop: bool, outputs: int, dt: float = 0.0) -> list[np.ndarray]:
+def _run(
+    code, imported, clip: int, t: float, loop: bool, outputs: int, dt: float = 0.0, start=START, time=None
+) -> list[np.ndarray]:
+    """The engine's shader on lavapipe, its playback (clip, start, SPEED, loop) at engine time
+    ``time`` (by default start + t / SPEED)."""
     from bonevat.gpu.compute import run_compute
 
     v = imported.vertices
@@ -62,8 +66,9 @@ def _run(code, imported, clip: int, t: float, loop: bool, outputs: int, dt: floa
         v.color,
         np.hstack([v.uv1, v.uv2]),
     ]
-    time = START + t / SPEED
-    uniform = np.array([time, count, dt, 0, clip, START, SPEED, float(loop)], np.float32).tobytes()
+    time = start + t / SPEED if time is None else time
+    playback = imported.playback(clip, start, SPEED, loop)  # as the engine delivers it
+    uniform = np.concatenate([np.array([time, count, dt, 0], np.float32), playback]).tobytes()
     return run_compute(
         code,
         "main",

@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 from conftest import asset
 from engine_import import godot
-from test_engines import _compile, _largest, _run
+from test_engines import SPEED, _compile, _largest, _run
 from test_shaders import NORMAL_ABS, POSITION_REL, _gpu
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import evaluate
 from bonevat.encode.halfs import HALF_MIN_NORMAL, subnormal_count, to_half
+from bonevat.engines.godot import SPEED_REL_BOUND, START_BOUND, playback_color
 from bonevat.io.bake_reader import EncodedVertices, read_bake
 from bonevat.output import write_bake
 
@@ -362,6 +363,96 @@ def test_godot_rule_set_translates_the_whole_emitted_shader(bakes):
     glsl, hits = godot.to_glsl(text)
     assert all(hits), list(zip([r[2] for r in godot.RULES], hits, strict=True))
     assert not [token for token in godot.GODOT_ONLY if token in glsl]
+
+
+# --- playback through INSTANCE_CUSTOM's half floats -------------------------------------------
+
+
+def _shader_clip_time(time: float, play: np.ndarray) -> float:
+    """The template's clip time in float32 on INSTANCE_CUSTOM as delivered:
+    ((TIME − coarse) − remainder) · speed."""
+    f = np.float32
+    return float(f(f(f(time) - play[1]) - play[2]) * play[3])
+
+
+def _old_clip_time(time: float, start: float, speed: float) -> float:
+    """The clip time of the former layout (clip, start, speed, loop) on the same half floats."""
+    f = np.float32
+    h = godot.instance_custom([0.0, start, speed, 1.0])
+    return float(f(f(time) - h[1]) * h[2])
+
+
+def test_packed_playback_keeps_start_within_its_bound_at_every_time_to_the_rollover():
+    """Every start in [−4096, 4096) s (a grid of 2⁻⁷ s plus random float64 values) comes back
+    from Godot's half custom data within START_BOUND = 2 · (2⁻¹¹ + 2⁻²⁴) s: the remainder in
+    [0, 2) keeps 11 significant bits after the truncation, the coarse part is exact (checked
+    bit for bit: make_half_float leaves it alone); beyond, to 32768 s, within |start| · 2⁻²¹ +
+    START_BOUND. clip · 2 + loop comes back exactly for every clip below 1024. The former layout
+    (start in one half) loses up to 2 s near the 3600 s rollover."""
+    rng = np.random.default_rng(7)
+    starts = np.concatenate([np.arange(-4096.0, 4096.0, 2.0**-7), rng.uniform(-4096, 4096, 20000)])
+    packed = np.array([playback_color(3, s, 1.0, True) for s in starts])
+    got = np.array([godot.instance_custom(p) for p in packed])
+    assert np.array_equal(got[:, 1], packed[:, 1].astype(np.float32))  # the coarse part is exact
+    err = np.abs(got[:, 1].astype(np.float64) + got[:, 2] - starts)
+    assert err.max() <= START_BOUND, err.max()
+    assert err.max() > START_BOUND / 4  # the bound is the truncation's, not slack
+    far = rng.uniform(4096, 32767, 5000) * rng.choice([-1, 1], 5000)
+    got_far = np.array([godot.instance_custom(playback_color(0, s, 1.0, False)) for s in far])
+    err_far = np.abs(got_far[:, 1].astype(np.float64) + got_far[:, 2] - far)
+    assert np.all(err_far <= np.abs(far) * 2.0**-21 + START_BOUND), (err_far / np.abs(far)).max()
+    clips = np.arange(1024)
+    for loop in (False, True):
+        r = np.array([godot.instance_custom(playback_color(int(c), 0.0, 1.0, loop))[0] for c in clips])
+        decoded = np.rint(r).astype(np.int64)
+        assert np.array_equal(decoded >> 1, clips) and np.all((decoded & 1) == int(loop))
+    near_rollover = np.arange(3000.0, 3600.0, 0.01)
+    old = np.abs(godot.instance_custom(np.stack([near_rollover] * 4, 1))[:, 0] - near_rollover)
+    assert old.max() > 1.9, old.max()
+
+
+def test_speed_is_kept_to_one_part_in_1024():
+    """The speed channel stays a single half: Godot's truncation keeps it within SPEED_REL_BOUND of
+    the speed given (a clip time (TIME − start) · speed off by at most that fraction of itself),
+    exactly where the speed has at most 11 significant bits."""
+    rng = np.random.default_rng(3)
+    speeds = rng.uniform(0.01, 8.0, 20000)
+    got = np.array([godot.instance_custom(playback_color(0, 0.0, s, True))[3] for s in speeds])
+    rel = np.abs(got - speeds) / speeds
+    assert rel.max() < SPEED_REL_BOUND and rel.max() > SPEED_REL_BOUND / 2, rel.max()
+    for exact in (1.0, 1.25, 0.5, 2.0, 1.0 + 2.0**-10):
+        assert godot.instance_custom(playback_color(0, 0.0, exact, True))[3] == exact
+
+
+@pytest.mark.parametrize("start", [3000.123, 3599.377])
+def test_late_start_plays_on_lavapipe_within_the_bound_where_the_old_layout_missed(bakes, start):
+    """The emitted shader on INSTANCE_CUSTOM as Godot delivers it (halves), at engine times just
+    after starts near the 3600 s rollover: the skinned positions match the decoder within 1e-5 of the
+    diagonal at the clip time the shader computes, and that clip time lies within
+    SPEED · START_BOUND + 2⁻²² · t of the exact (TIME − start) · SPEED (two float32 roundings of t);
+    the former layout, on the same halves, would have played a clip time far outside it and
+    positions far outside 1e-5."""
+    _gpu()
+    files = read_bake(bakes["lbs", "float"])
+    imported = godot.import_bake(files)
+    code = _compile("godot", bakes["lbs", "float"])
+    diag = _diagonals(files)[imported.source]
+    d = files.meta["clips"][0]["duration"]
+    for t, loop in ((0.37 * d, True), (1.3 * d + 0.01, True), (1.3 * d + 0.01, False)):
+        time = float(np.float32(start + t / SPEED))
+        exact = (time - start) * SPEED
+        play = imported.playback(0, start, SPEED, loop)
+        shader_t = _shader_clip_time(time, play)
+        assert abs(shader_t - exact) <= SPEED * START_BOUND + 2.0**-22 * exact, (shader_t, exact)
+        old_t = _old_clip_time(time, start, SPEED)
+        assert abs(old_t - exact) > 50 * (SPEED * START_BOUND), (old_t, exact)
+        pos = _run(code, imported, 0, t, loop, 3, start=start, time=time)[0][:, :3]
+        for clip_time, within in ((shader_t, True), (old_t, False)):
+            want, _ = evaluate(files, 0, clip_time, loop=loop)
+            err = _largest(np.linalg.norm(pos - want[imported.source], axis=1) / diag)
+            assert (err <= POSITION_REL) == within, (start, t, loop, clip_time, err)
+            if not within:
+                assert err > 100 * POSITION_REL, err
 
 
 # --- LOD generation's vertex merge ------------------------------------------------------------

@@ -49,6 +49,11 @@ class Imported:
     def directions_to_gltf(self, d):
         return (self.direction_to_gltf or self.to_gltf)(d)
 
+    def playback(self, clip: int, start: float, speed: float, loop: bool) -> np.ndarray:
+        """The per-instance playback as the engine's shader receives it (float32): by default the
+        four values as given (clip, start, speed, loop)."""
+        return np.array([clip, start, speed, float(loop)], np.float32)
+
     def in_source_order(self) -> Vertices:
         """The vertices in the bake's order (an engine that reorders them overrides this)."""
         return self.vertices

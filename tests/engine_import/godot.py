@@ -45,6 +45,13 @@ Each step follows Godot's current source (4.x master, the copy stored for these 
   uint16(CLAMP((v / scale + 0.5) · 65535)), decoded as (e / 65535 − 0.5) · scale; otherwise as
   uint16(v · 65535), decoded e / 65535. Compressed positions: 16-bit fractions of the surface's
   AABB, decoded as e / 65535 · size + position.
+- Playback, ``INSTANCE_CUSTOM``: the Compatibility renderer keeps a MultiMesh's custom data as
+  half floats, each channel of the Color through ``Math::make_half_float``
+  (drivers/gles3/storage/mesh_storage.cpp ``MeshStorage::multimesh_instance_set_custom_data`` and
+  ``multimesh_set_buffer``), unpacked by scene.glsl with ``unpackHalf2x16``
+  (:func:`instance_custom`); Forward+ and Mobile keep the float32 Color
+  (servers/rendering/renderer_rd/storage_rd/mesh_storage.cpp; scene_forward_clustered.glsl reads
+  ``transforms.data[offset]``), which the half path bounds from below.
 """
 
 from __future__ import annotations
@@ -80,6 +87,12 @@ def make_half_float(values) -> np.ndarray:
         normal = (sign << 15) | ((exponent - np.uint32(0x38000000)) >> 13) | (mantissa >> 13)
     tiny = exponent <= np.uint32(0x38000000)  # "denormals do not work for 3D, convert to zero"
     return np.where(big, inf_bits, np.where(tiny, np.uint32(0), normal)).astype(np.uint16)
+
+
+def instance_custom(color) -> np.ndarray:
+    """A MultiMesh instance's custom data as the Compatibility renderer's vertex shader reads it:
+    the Color's float32 channels, each through make_half_float, unpacked to float32."""
+    return make_half_float(np.asarray(color, np.float32)).view(np.float16).astype(np.float32)
 
 
 def load_exr(texture: np.ndarray) -> np.ndarray:
@@ -267,6 +280,13 @@ class GodotImported(Imported):
     #: order): what generate_lods compares; raw_uv0 likewise
     raw: Vertices = None
     raw_uv0: np.ndarray = None
+
+    def playback(self, clip: int, start: float, speed: float, loop: bool) -> np.ndarray:
+        """INSTANCE_CUSTOM as Godot delivers it: the profile's packing (the docs' GDScript
+        ``bonevat_playback``), then each channel through the Compatibility renderer's half floats."""
+        from bonevat.engines.godot import playback_color
+
+        return instance_custom(playback_color(clip, start, speed, loop))
 
     def in_source_order(self) -> Vertices:
         """The imported vertices gathered back into the bake's order (through the correspondence)."""
@@ -468,7 +488,7 @@ def kernel(gdshader: str) -> str:
     return f"""#version 450
 #extension GL_EXT_samplerless_texture_functions : require
 layout(local_size_x = 64) in;
-// params: (time, count); playback: INSTANCE_CUSTOM
+// params: (time, count); playback: INSTANCE_CUSTOM as Godot delivers it (GodotImported.playback)
 layout(set = 0, binding = 0) uniform Params {{ vec4 params; vec4 playback; }};
 layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_pos[]; }};
 layout(set = 0, binding = 3, std430) readonly buffer B1 {{ vec4 in_nrm[]; }};

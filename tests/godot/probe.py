@@ -14,7 +14,7 @@ ALBEDO with an approximate ``srgb_to_linear`` (a cubic), multiplies by the expos
 comes back up to 6.8 steps off (55 of 256 bytes change). :func:`byte_albedo` solves those two
 formulas for the albedo that lands on the centre of each byte, and the probe takes its albedo from
 that table. ``TIME`` becomes the uniform ``bv_probe_time`` (docs/engines/godot.md's probe), so the
-clip time is the shader's own ``bv_clip_time(bv_probe_time, start, speed)`` of each instance's
+clip time is the shader's own ``bv_clip_time(bv_probe_time - coarse, remainder, speed)`` of each instance's
 ``INSTANCE_CUSTOM``.
 """
 
@@ -66,7 +66,7 @@ def probe_shader(code: str) -> str:
     """The bake's .gdshader with the probe added (each anchor must be there exactly once)."""
     head = "shader_type spatial;\n"
     code = _once(code, head, head + "render_mode unshaded, fog_disabled;\n")
-    code = _once(code, "bv_clip_time(TIME, ", "bv_clip_time(bv_probe_time, ")
+    code = _once(code, "bv_clip_time(TIME - ", "bv_clip_time(bv_probe_time - ")
     code = _once(code, "\nvoid vertex() {\n", UNIFORMS + "void vertex() {\n")
     code = _once(code, "    TANGENT = bv_t;\n", "    TANGENT = bv_t;\n" + WRITE)
     assert "void fragment()" not in code, "the bake's shader has a fragment() of its own"

@@ -15,10 +15,18 @@ come back within 0.0625, which the shader's rounding absorbs), positions in 16-b
 surface's box; LOD generation merges coincident vertices by position, UVs, normal and (current
 master, not 4.4) colour, never CUSTOM0, which a wide11 bake's alpha tag
 (:mod:`bonevat.encode.lodsafe`) answers.
+
+Playback (:func:`playback_color`): the Compatibility renderer stores a MultiMesh's custom data as
+half floats (``Math::make_half_float``, truncating; unpacked with ``unpackHalf2x16``), Forward+ and
+Mobile as float32. One layout serves both: (clip · 2 + loop, start's coarse part, its remainder,
+speed). The coarse part is a multiple of a power-of-two step (2 s below 4096 s) with at most 11
+significant bits, exact in half; the remainder lies in [0, step) and loses under step · 2⁻¹¹ to the
+truncation, so start is kept within :data:`START_BOUND` below 4096 s, at any TIME.
 """
 
 from __future__ import annotations
 
+import math
 import re
 
 from bonevat.engines import Engine
@@ -26,6 +34,16 @@ from bonevat.engines.templates_text import render
 from bonevat.shaders import specialize
 
 SHADER = "bonevat.gdshader"
+
+#: the coarse start's step below 4096 s (2048 steps: a half float holds every integer up to 2048)
+START_STEP = 2.0
+#: how far the start the shader sees lies from the one given, for |start| < 4096 s, on every
+#: renderer: the remainder (< 2 s) truncated to a half keeps 11 significant bits (< 2 · 2⁻¹¹), after
+#: its float32 rounding in Color (< 2 · 2⁻²⁴)
+START_BOUND = START_STEP * (2.0**-11 + 2.0**-24)
+#: the speed the Compatibility renderer plays is the half truncation of the one given: within this
+#: fraction of it (exact where the speed has at most 11 significant bits: 1, 1.25, 0.5, …)
+SPEED_REL_BOUND = 2.0**-10
 
 #: GLSL library → Godot shading language: (pattern, replacement, why), applied in order.
 RULES = (
@@ -53,6 +71,21 @@ def to_godot(glsl_library: str) -> str:
     for pattern, replacement, _ in RULES:
         text = re.sub(pattern, replacement, text)
     return text
+
+
+def playback_color(clip: int, start: float, speed: float, loop: bool) -> tuple[float, float, float, float]:
+    """The four values of ``INSTANCE_CUSTOM`` (or ``bv_playback``) for an instance playing ``clip``
+    from ``start`` (seconds of the shader's TIME) at ``speed``: what docs/engines/godot.md's
+    GDScript ``bonevat_playback`` computes, in the same double arithmetic. The step doubles per
+    binade past 4096 s so the coarse part keeps 11 significant bits (start then within
+    |start| · 2⁻²¹); |start| must stay below 32768 s and clip below 1024."""
+    if not 0 <= clip < 1024 or not abs(start) < 32768.0:
+        raise ValueError(f"playback: clip {clip} must lie in [0, 1024) and |start| {start} below 32768 s")
+    step = START_STEP
+    while abs(start) >= step * 2048.0:
+        step *= 2.0
+    coarse = math.floor(start / step) * step
+    return float(clip * 2 + int(loop)), coarse, start - coarse, float(speed)
 
 
 def files(meta: dict) -> dict[str, str]:
