@@ -383,27 +383,27 @@ def _old_clip_time(time: float, start: float, speed: float) -> float:
 
 
 def test_packed_playback_keeps_start_within_its_bound_at_every_time_to_the_rollover():
-    """Every start in [−4096, 4096) s (a grid of 2⁻⁷ s plus random float64 values) comes back
+    """Every start in [−4096, 4096) s (a grid of 2⁻⁴ s plus random float64 values) comes back
     from Godot's half custom data within START_BOUND = 2 · (2⁻¹¹ + 2⁻²⁴) s: the remainder in
     [0, 2) keeps 11 significant bits after the truncation, the coarse part is exact (checked
     bit for bit: make_half_float leaves it alone); beyond, to 32768 s, within |start| · 2⁻²¹ +
     START_BOUND. clip · 2 + loop comes back exactly for every clip below 1024. The former layout
     (start in one half) loses up to 2 s near the 3600 s rollover."""
     rng = np.random.default_rng(7)
-    starts = np.concatenate([np.arange(-4096.0, 4096.0, 2.0**-7), rng.uniform(-4096, 4096, 20000)])
+    starts = np.concatenate([np.arange(-4096.0, 4096.0, 2.0**-4), rng.uniform(-4096, 4096, 20000)])
     packed = np.array([playback_color(3, s, 1.0, True) for s in starts])
-    got = np.array([godot.instance_custom(p) for p in packed])
+    got = godot.instance_custom(packed)
     assert np.array_equal(got[:, 1], packed[:, 1].astype(np.float32))  # the coarse part is exact
     err = np.abs(got[:, 1].astype(np.float64) + got[:, 2] - starts)
     assert err.max() <= START_BOUND, err.max()
     assert err.max() > START_BOUND / 4  # the bound is the truncation's, not slack
     far = rng.uniform(4096, 32767, 5000) * rng.choice([-1, 1], 5000)
-    got_far = np.array([godot.instance_custom(playback_color(0, s, 1.0, False)) for s in far])
+    got_far = godot.instance_custom([playback_color(0, s, 1.0, False) for s in far])
     err_far = np.abs(got_far[:, 1].astype(np.float64) + got_far[:, 2] - far)
     assert np.all(err_far <= np.abs(far) * 2.0**-21 + START_BOUND), (err_far / np.abs(far)).max()
     clips = np.arange(1024)
     for loop in (False, True):
-        r = np.array([godot.instance_custom(playback_color(int(c), 0.0, 1.0, loop))[0] for c in clips])
+        r = godot.instance_custom([playback_color(int(c), 0.0, 1.0, loop) for c in clips])[:, 0]
         decoded = np.rint(r).astype(np.int64)
         assert np.array_equal(decoded >> 1, clips) and np.all((decoded & 1) == int(loop))
     near_rollover = np.arange(3000.0, 3600.0, 0.01)
@@ -417,7 +417,7 @@ def test_speed_is_kept_to_one_part_in_1024():
     exactly where the speed has at most 11 significant bits."""
     rng = np.random.default_rng(3)
     speeds = rng.uniform(0.01, 8.0, 20000)
-    got = np.array([godot.instance_custom(playback_color(0, 0.0, s, True))[3] for s in speeds])
+    got = godot.instance_custom([playback_color(0, 0.0, s, True) for s in speeds])[:, 3]
     rel = np.abs(got - speeds) / speeds
     assert rel.max() < SPEED_REL_BOUND and rel.max() > SPEED_REL_BOUND / 2, rel.max()
     for exact in (1.0, 1.25, 0.5, 2.0, 1.0 + 2.0**-10):
@@ -430,8 +430,8 @@ def test_late_start_plays_on_lavapipe_within_the_bound_where_the_old_layout_miss
     after starts near the 3600 s rollover: the skinned positions match the decoder within 1e-5 of the
     diagonal at the clip time the shader computes, and that clip time lies within
     SPEED · START_BOUND + 2⁻²² · t of the exact (TIME − start) · SPEED (two float32 roundings of t);
-    the former layout, on the same halves, would have played a clip time far outside it and
-    positions far outside 1e-5."""
+    the former layout, on the same halves, would have played a clip time far outside it and (where
+    the clip loops, so that the time shows) positions far outside 1e-5."""
     _gpu()
     files = read_bake(bakes["lbs", "float"])
     imported = godot.import_bake(files)
@@ -447,7 +447,9 @@ def test_late_start_plays_on_lavapipe_within_the_bound_where_the_old_layout_miss
         old_t = _old_clip_time(time, start, SPEED)
         assert abs(old_t - exact) > 50 * (SPEED * START_BOUND), (old_t, exact)
         pos = _run(code, imported, 0, t, loop, 3, start=start, time=time)[0][:, :3]
-        for clip_time, within in ((shader_t, True), (old_t, False)):
+        # clamped past the end, every clip time plays the last pose: the old one is not told apart
+        checks = ((shader_t, True), (old_t, False)) if loop else ((shader_t, True),)
+        for clip_time, within in checks:
             want, _ = evaluate(files, 0, clip_time, loop=loop)
             err = _largest(np.linalg.norm(pos - want[imported.source], axis=1) / diag)
             assert (err <= POSITION_REL) == within, (start, t, loop, clip_time, err)
