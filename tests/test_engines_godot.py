@@ -368,20 +368,6 @@ def test_godot_rule_set_translates_the_whole_emitted_shader(bakes):
 # --- playback through INSTANCE_CUSTOM's half floats -------------------------------------------
 
 
-def _shader_clip_time(time: float, play: np.ndarray) -> float:
-    """The template's clip time in float32 on INSTANCE_CUSTOM as delivered:
-    ((TIME − coarse) − remainder) · speed."""
-    f = np.float32
-    return float(f(f(f(time) - play[1]) - play[2]) * play[3])
-
-
-def _old_clip_time(time: float, start: float, speed: float) -> float:
-    """The clip time of the former layout (clip, start, speed, loop) on the same half floats."""
-    f = np.float32
-    h = godot.instance_custom([0.0, start, speed, 1.0])
-    return float(f(f(time) - h[1]) * h[2])
-
-
 def test_packed_playback_keeps_start_within_its_bound_at_every_time_to_the_rollover():
     """Every start in [−4096, 4096) s (a grid of 2⁻⁴ s plus random float64 values) comes back
     from Godot's half custom data within START_BOUND = 2 · (2⁻¹¹ + 2⁻²⁴) s: the remainder in
@@ -442,9 +428,9 @@ def test_late_start_plays_on_lavapipe_within_the_bound_where_the_old_layout_miss
         time = float(np.float32(start + t / SPEED))
         exact = (time - start) * SPEED
         play = imported.playback(0, start, SPEED, loop)
-        shader_t = _shader_clip_time(time, play)
+        shader_t = godot.shader_clip_time(time, play)
         assert abs(shader_t - exact) <= SPEED * START_BOUND + 2.0**-22 * exact, (shader_t, exact)
-        old_t = _old_clip_time(time, start, SPEED)
+        old_t = godot.former_clip_time(time, start, SPEED)
         assert abs(old_t - exact) > 50 * (SPEED * START_BOUND), (old_t, exact)
         pos = _run(code, imported, 0, t, loop, 3, start=start, time=time)[0][:, :3]
         # clamped past the end, every clip time plays the last pose: the old one is not told apart

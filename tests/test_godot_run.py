@@ -12,8 +12,10 @@ matrix and dqs, half and float, the project
   ``Image.load_exr_from_buffer`` aborts the engine here ("thread constructor failed": the decoder
   starts a thread, which this single-threaded Emscripten build cannot); the project tries it last,
   after the bakes, and :func:`test_godots_exr_loader_in_this_build` holds that state;
-- draws MultiMeshes with the bake's bonevat.gdshader, INSTANCE_CUSTOM = (clip, start, speed, loop)
-  per instance: the probe variant (tests/godot/probe.py: the same shader with the skinned position's
+- draws MultiMeshes with the bake's bonevat.gdshader, INSTANCE_CUSTOM per instance packed by the
+  docs' GDScript ``bonevat_playback`` (kept verbatim in main.gd) from (clip, start, speed, loop),
+  every start near TIME = 3010 s, where a start in one half float would be cut to a multiple of 2 s:
+  the probe variant (tests/godot/probe.py: the same shader with the skinned position's
   bits written to RGBA8 pixels, TIME replaced by a uniform) on the mesh's vertices as points, and the
   shader as it ships on the GLB's triangles (a silhouette); and reads both viewports back.
 
@@ -29,7 +31,10 @@ every vertex the GLB's triangles use must be among Godot's.
 Bounds: the probe returns the skinned float32 position bit for bit, so it meets the decoder within
 the shaders' 1e-5 of the mesh's diagonal (tests/test_shaders.py: the same float32 arithmetic in
 another order, a few ulps of the largest coordinate), at the clip time the shader itself computes
-from INSTANCE_CUSTOM in float32 ((T − start) · speed, both rounded as the GPU rounds them). The
+from INSTANCE_CUSTOM as the Compatibility renderer delivers it (each channel a half float,
+``Math::make_half_float``): ((T − coarse) − remainder) · speed in float32
+(``engine_import.godot.shader_clip_time``); that clip time lies within the profile's bound of the
+exact (T − start) · speed. The
 silhouette: every pixel whose centre lies inside the decoder's triangles by more than one pixel is
 covered and every pixel more than one pixel outside is clear (the positions agree to ~1e-6 pixel;
 the pixel of slack absorbs the rasteriser's edge rules).
@@ -47,6 +52,7 @@ from conftest import ROOT, asset, need_tool
 from test_shaders import POSITION_REL
 
 from bonevat.bake import BakeOptions, bake
+from bonevat.engines.godot import START_BOUND, playback_color
 from bonevat.decode import BoneTexture, evaluate
 from bonevat.io.bake_reader import read_bake
 from bonevat.io.exr import read_exr
@@ -56,8 +62,9 @@ PROJECT = Path(__file__).resolve().parent / "godot" / "project"
 MODES = ("lbs", "matrix", "dqs")
 PRECISIONS = ("float", "half")
 LABELS = [f"{mode}-{precision}" for mode in MODES for precision in PRECISIONS]
-#: the probe's TIME, and every instance's speed: start = T − t / speed
-PROBE_TIME, SPEED = 10.0, 1.25
+#: the probe's TIME (near the 3600 s rollover: a half float there has steps of 2 s), and every
+#: instance's speed: start = T − t / speed
+PROBE_TIME, SPEED = 3010.0, 1.25
 SILHOUETTE = 128  # pixels, square
 #: Godot's Image formats (core/io/image.h, enum Format)
 FORMAT_RGBA8, FORMAT_RGBAF, FORMAT_RGBAH = 5, 11, 15
@@ -82,37 +89,30 @@ script = ExtResource("1")
 CLASS_CACHE = b"list = []\n"
 
 
-#: an extra playback on the first bake whose start is not a half float: the shader plays it at the
-#: start Godot's half rounding gives, which the test shows
-OFF_GRID_TIME = 0.5
+#: an extra playback on the first bake, started at LATE_START: (T − LATE_START) · SPEED of clip time.
+#: A half float holds 3000.123 as 3000 (the former layout would play 0.154 s of clip time early)
+LATE_START = 3000.123
 
 
-def _samples(duration: float, off_grid: bool) -> list[tuple[float, bool]]:
-    """(clip time, loop): the start, inside, past the end looping and clamped (as test_engines),
-    each time moved to the nearest multiple of SPEED / 128 so that its start, T − t / SPEED, is a
-    half float (see :func:`_playback`); and, if asked, OFF_GRID_TIME, which is not."""
-    step = SPEED / 128
+def _samples(duration: float, late: bool) -> list[tuple[float, bool]]:
+    """(clip time, loop): the start, inside, past the end looping and clamped (as test_engines);
+    and, if asked, the clip time of a start at LATE_START, looping."""
     times = (0.0, 0.37 * duration, 1.3 * duration + 0.01, 1.3 * duration + 0.01)
-    out = [(round(t / step) * step, loop) for t, loop in zip(times, (True, True, True, False), strict=True)]
-    return [*out, (OFF_GRID_TIME, True)] if off_grid else out
-
-
-def godot_half(value: float) -> float:
-    """``Math::make_half_float`` (core/math/math_funcs.h) for a positive normal value: the float32's
-    mantissa cut to 10 bits (``mantissa >> 13``), not rounded."""
-    bits = np.array([value], np.float32).view(np.uint32)[0]
-    return float(np.array([bits & ~np.uint32(0x1FFF)], np.uint32).view(np.float32)[0])
+    out = list(zip(times, (True, True, True, False), strict=True))
+    return [*out, ((PROBE_TIME - LATE_START) * SPEED, True)] if late else out
 
 
 def _playback(t: float, loop: bool) -> tuple[list[float], float]:
-    """INSTANCE_CUSTOM (clip 0, start, speed, loop) for clip time t, and the clip time the shader
-    computes from it. The Compatibility renderer keeps a MultiMesh's custom data as half floats
-    (scene.glsl: ``unpackHalf2x16(instance_color_custom_data)``), made by :func:`godot_half`; the
-    shader's (T − start) · speed is then exact in float32 on those halves."""
+    """The playback (clip 0, start, speed, loop) for clip time t that main.gd packs with
+    ``bonevat_playback``, and the clip time the shader computes from it: the profile's packing
+    (:func:`bonevat.engines.godot.playback_color`, the helper's arithmetic), each channel through
+    the Compatibility renderer's half floats (scene.glsl: ``unpackHalf2x16`` of custom data made
+    by ``Math::make_half_float``), then the template's float32 arithmetic."""
+    from engine_import import godot as godot_import
+
     start = PROBE_TIME - t / SPEED
-    f = np.float32
-    effective = float(f(f(f(PROBE_TIME) - f(godot_half(start))) * f(godot_half(SPEED))))
-    return [0.0, start, SPEED, 1.0 if loop else 0.0], effective
+    delivered = godot_import.instance_custom(playback_color(0, start, SPEED, loop))
+    return [0.0, start, SPEED, 1.0 if loop else 0.0], godot_import.shader_clip_time(PROBE_TIME, delivered)
 
 
 def _silhouette_frame(positions: np.ndarray) -> dict:
@@ -147,7 +147,7 @@ def _job(folders: dict[str, Path]) -> tuple[dict, dict]:
         shader = (folder / "shaders" / "godot" / "bonevat.gdshader").read_text()
         duration = data.meta["clips"][0]["duration"]
         custom, times = [], []
-        for t, loop in _samples(duration, off_grid=label == LABELS[0]):
+        for t, loop in _samples(duration, late=label == LABELS[0]):
             play, effective = _playback(t, loop)
             custom += [play] * 4  # one instance per word of the position
             times.append((effective, loop))
@@ -399,16 +399,35 @@ def test_skinned_positions_match_the_decoder_on_godots_texels(godot, label):
     assert max(worst) <= POSITION_REL, worst
 
 
-def test_instance_custom_is_half_precision(godot):
-    """The off-grid playback (start 9.6 s, not a half float) matched the decoder above at the clip
-    time of Godot's half start; at the clip time its float32 start gives, the same pixels are far
-    outside the bound: the Compatibility renderer's INSTANCE_CUSTOM holds halves."""
+def test_late_start_plays_within_the_bound_where_one_half_start_missed(godot):
+    """The playback started at LATE_START = 3000.123 s, drawn at TIME = 3010 s: Godot's pixels match
+    the decoder within 1e-5 of the diagonal at the clip time the packed playback gives, and that
+    clip time lies within SPEED · START_BOUND + 2⁻²² · t (the start's bound, two float32 roundings of
+    t) of the exact (T − LATE_START) · SPEED. The former layout (start in one half float: 3000 s)
+    would have played a clip time 0.154 s off, where the same pixels are far outside 1e-5."""
+    from engine_import import godot as godot_import
+
     files, records, plan = _record(godot, LABELS[0])
-    assert plan["times"][-1][0] != OFF_GRID_TIME  # the half start moved it
-    unrounded = dict(plan, times=[*plan["times"][:-1], (OFF_GRID_TIME, True)])
-    worst = _errors(files, records, unrounded)
-    print(f"off-grid start: {worst[-1]:.2e} at t = {OFF_GRID_TIME}, Godot plays t = {plan['times'][-1][0]}")
-    assert worst[-1] > 100 * POSITION_REL, worst
+    exact = (PROBE_TIME - LATE_START) * SPEED
+    played, loop = plan["times"][-1]
+    assert abs(played - exact) <= SPEED * START_BOUND + 2.0**-22 * exact, (played, exact)
+    worst = _errors(files, records, plan)
+    assert worst[-1] <= POSITION_REL, worst
+    former = godot_import.former_clip_time(PROBE_TIME, LATE_START, SPEED)
+    assert abs(former - exact) > 100 * SPEED * START_BOUND, (former, exact)
+    missed = _errors(files, records, dict(plan, times=[*plan["times"][:-1], (former, loop)]))
+    print(f"late start: {worst[-1]:.2e} at t = {played} (exact {exact}); former layout t = {former}: {missed[-1]:.2e}")
+    assert missed[-1] > 100 * POSITION_REL, missed
+
+
+def test_the_docs_playback_helper_is_the_one_the_project_runs():
+    """docs/engines/godot.md's GDScript ``bonevat_playback`` is main.gd's, character for character,
+    so the helper the real-Godot tests run is the one users copy."""
+    main = (PROJECT / "main.gd").read_text()
+    start = main.index("## The INSTANCE_CUSTOM (or bv_playback) value")
+    helper = main[start : main.index("# end bonevat_playback")]
+    docs = (ROOT / "docs" / "engines" / "godot.md").read_text()
+    assert f"```gdscript\n{helper}```" in docs
 
 
 def test_multimesh_without_instance_colours_breaks_the_skin(godot):

@@ -95,6 +95,22 @@ def instance_custom(color) -> np.ndarray:
     return make_half_float(np.asarray(color, np.float32)).view(np.float16).astype(np.float32)
 
 
+def shader_clip_time(time: float, play) -> float:
+    """The template's clip time in float32 on INSTANCE_CUSTOM as delivered (:func:`instance_custom`
+    of the profile's packing): ((TIME − coarse) − remainder) · speed, each step rounded as the GPU
+    rounds it."""
+    f = np.float32
+    return float(f(f(f(time) - f(play[1])) - f(play[2])) * f(play[3]))
+
+
+def former_clip_time(time: float, start: float, speed: float) -> float:
+    """The clip time the former layout (clip, start, speed, loop), start in one channel, gave on the
+    same half floats: (TIME − half(start)) · half(speed)."""
+    f = np.float32
+    h = instance_custom([0.0, start, speed, 1.0])
+    return float(f(f(time) - h[1]) * h[2])
+
+
 def load_exr(texture: np.ndarray) -> np.ndarray:
     """The bone texture as Godot's tinyexr loader leaves it (RGBAH or RGBAF)."""
     if texture.dtype != np.float16:

@@ -165,7 +165,7 @@ func _material(path: String, bones: Texture2D) -> ShaderMaterial:
 
 
 ## A SubViewport of its own world with a MultiMesh of `mesh`, one instance per entry of `custom`
-## (the INSTANCE_CUSTOM playback (clip, start, speed, loop)), identity transforms, drawn with
+## (the playback (clip, start, speed, loop), packed by bonevat_playback), identity transforms, drawn with
 ## `material`; instance colours white unless `colors` is false. A camera is added (the probe
 ## writes POSITION itself; culling needs one).
 func _viewport(
@@ -189,7 +189,7 @@ func _viewport(
 	for i in range(custom.size()):
 		multimesh.set_instance_transform(i, Transform3D.IDENTITY)
 		var c: Array = custom[i]
-		multimesh.set_instance_custom_data(i, Color(c[0], c[1], c[2], c[3]))
+		multimesh.set_instance_custom_data(i, bonevat_playback(int(c[0]), c[1], c[2], c[3] > 0.5))
 		if colors:
 			multimesh.set_instance_color(i, Color(1, 1, 1, 1))
 	var node := MultiMeshInstance3D.new()
@@ -203,3 +203,19 @@ func _viewport(
 	camera.current = true
 	add_child(view)
 	return view
+
+
+# bonevat_playback: docs/engines/godot.md's helper, verbatim (tests/test_godot_run.py checks)
+## The INSTANCE_CUSTOM (or bv_playback) value for an instance playing `clip` from `start`
+## (seconds of the shader's TIME) at `speed`: (clip * 2 + loop, start's coarse part, its
+## remainder, speed). The coarse part is a multiple of `step` with at most 11 significant bits,
+## exact in the half floats the Compatibility renderer stores; the remainder, in [0, step),
+## keeps 11 bits of its own: start within 1 ms for |start| < 4096 s.
+func bonevat_playback(clip: int, start: float, speed: float, loop: bool) -> Color:
+	assert(clip >= 0 and clip < 1024 and absf(start) < 32768.0)
+	var step := 2.0
+	while absf(start) >= step * 2048.0:
+		step *= 2.0
+	var coarse := floorf(start / step) * step
+	return Color(clip * 2 + int(loop), coarse, start - coarse, speed)
+# end bonevat_playback
