@@ -52,8 +52,8 @@ from conftest import ROOT, asset, need_tool
 from test_shaders import POSITION_REL
 
 from bonevat.bake import BakeOptions, bake
-from bonevat.engines.godot import START_BOUND, playback_color
 from bonevat.decode import BoneTexture, evaluate
+from bonevat.engines.godot import START_BOUND, playback_color
 from bonevat.io.bake_reader import read_bake
 from bonevat.io.exr import read_exr
 from bonevat.output import write_bake
@@ -416,7 +416,8 @@ def test_late_start_plays_within_the_bound_where_one_half_start_missed(godot):
     former = godot_import.former_clip_time(PROBE_TIME, LATE_START, SPEED)
     assert abs(former - exact) > 100 * SPEED * START_BOUND, (former, exact)
     missed = _errors(files, records, dict(plan, times=[*plan["times"][:-1], (former, loop)]))
-    print(f"late start: {worst[-1]:.2e} at t = {played} (exact {exact}); former layout t = {former}: {missed[-1]:.2e}")
+    print(f"late start: {worst[-1]:.2e} at t = {played} (exact {exact})")
+    print(f"former layout: t = {former}, {missed[-1]:.2e}")
     assert missed[-1] > 100 * POSITION_REL, missed
 
 
