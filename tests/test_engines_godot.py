@@ -373,7 +373,8 @@ def test_packed_playback_keeps_start_within_its_bound_at_every_time_to_the_rollo
     from Godot's half custom data within START_BOUND = 2 · (2⁻¹¹ + 2⁻²⁴) s: the remainder in
     [0, 2) keeps 11 significant bits after the truncation, the coarse part is exact (checked
     bit for bit: make_half_float leaves it alone); beyond, to 32768 s, within |start| · 2⁻²¹ +
-    START_BOUND. clip · 2 + loop comes back exactly for every clip below 1024. The former layout
+    START_BOUND. clip · 2 + loop comes back exactly for every clip below 1024 (clips and starts outside
+    the layout are refused). The former layout
     (start in one half) loses up to 2 s near the 3600 s rollover."""
     rng = np.random.default_rng(7)
     starts = np.concatenate([np.arange(-4096.0, 4096.0, 2.0**-4), rng.uniform(-4096, 4096, 20000)])
@@ -392,6 +393,9 @@ def test_packed_playback_keeps_start_within_its_bound_at_every_time_to_the_rollo
         r = godot.instance_custom([playback_color(int(c), 0.0, 1.0, loop) for c in clips])[:, 0]
         decoded = np.rint(r).astype(np.int64)
         assert np.array_equal(decoded >> 1, clips) and np.all((decoded & 1) == int(loop))
+    for clip, start in ((1024, 0.0), (-1, 0.0), (0, 32768.0), (0, -40000.0)):
+        with pytest.raises(ValueError, match="playback"):
+            playback_color(clip, start, 1.0, True)
     near_rollover = np.arange(3000.0, 3600.0, 0.01)
     old = np.abs(godot.instance_custom(np.stack([near_rollover] * 4, 1))[:, 0] - near_rollover)
     assert old.max() > 1.9, old.max()
