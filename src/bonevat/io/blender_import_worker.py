@@ -12,7 +12,13 @@ animation sampled at every frame, skins, no morph targets, Y up. ``evaluate`` im
 way and writes, for every sample, each mesh object's vertices as Blender's armature deformation
 places them, in the exporter's glTF world frame (Blender (x, y, z) → glTF (x, z, −y)): one
 (S, V, 3) float64 array per object name. A time is ``seconds · fps`` frames, the exporter's own
-mapping. On failure it exits non-zero with one line on stderr.
+mapping. On failure it exits non-zero, its reason one stderr line that starts with
+:data:`bonevat.io.blender_reader.REASON_MARK` (whatever else Blender prints, tracebacks included,
+the reader keeps to itself). A Python error inside Blender's importer or exporter is reported by
+the stage it stopped in and the importer's file and line, never by Python's own message.
+
+A .blend is opened with its scripts off (``use_scripts=False``): no registered text block runs and
+no Python driver expression is evaluated (Blender's simple-expression drivers are not Python).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 import traceback
 
@@ -42,10 +49,50 @@ GLTF_EXPORT = {
 }
 
 
+REASON_MARK = "bonevat-worker-reason: "  # as bonevat.io.blender_reader.REASON_MARK
+#: What the worker is doing, named in the reason when Blender's Python raises inside it.
+_stage = ["starting Blender"]
+
+
 def _fail(message: str) -> None:
-    sys.stderr.write(f"\n{message}\n")
+    text = " ".join(message.split())[:300]
+    sys.stderr.write(f"\n{REASON_MARK}{text}\n")
     sys.stderr.flush()
     sys.exit(1)
+
+
+def _stage_is(what: str) -> None:
+    _stage[0] = what
+
+
+def _where(tb) -> str:
+    """The innermost frame of ``tb`` in Blender's own scripts (its importers, exporters, bpy) as
+    "file.py:line"; else the innermost frame's."""
+    frames = traceback.extract_tb(tb)
+    inside = [f for f in frames if f"{os.sep}scripts{os.sep}" in f.filename] or frames
+    return f"{os.path.basename(inside[-1].filename)}:{inside[-1].lineno}" if inside else "?"
+
+
+def _operator_problem(exc: RuntimeError) -> str:
+    """What a Blender operator's RuntimeError says, in one line: where its Python stopped when it
+    carries a traceback (Python's message never), else its last line."""
+    text = str(exc).strip()
+    frames = re.findall(r'File "([^"]+)", line (\d+)', text)
+    if "Traceback" in text and frames:
+        inside = [f for f in frames if f"{os.sep}scripts{os.sep}" in f[0]] or frames
+        return f"its Python stopped at {os.path.basename(inside[-1][0])}:{inside[-1][1]}"
+    lines = text.splitlines()
+    return lines[-1][:160] if lines else "no message"
+
+
+def _reason(exc: BaseException) -> str:
+    """One line for a Python error raised inside Blender while doing the current stage."""
+    where = _where(exc.__traceback__)
+    if isinstance(exc, MemoryError):
+        return f"{_stage[0]}: ran out of memory ({where}); the file declares more data than it holds"
+    if isinstance(exc, RecursionError):
+        return f"{_stage[0]}: nested too deeply for Blender ({where})"
+    return f"{_stage[0]}: Blender stopped at {where} (the file is damaged or Blender cannot handle it)"
 
 
 def _fbx_settings(path: str) -> dict:
@@ -53,10 +100,11 @@ def _fbx_settings(path: str) -> dict:
     from io_scene_fbx import import_fbx, parse_fbx
     from io_scene_fbx.fbx_utils import RIGHT_HAND_AXES
 
+    _stage_is("reading the FBX")
     try:
         root, version = parse_fbx.parse(path)
-    except Exception as exc:
-        _fail(f"not an FBX file Blender can read ({exc.__class__.__name__}: {str(exc)[:120]})")
+    except OSError as exc:  # the parser's own complaints (a bad header, a block cut short)
+        _fail(f"not an FBX file Blender can read ({str(exc)[:160]})")
     if version < 7100:
         _fail(f"FBX version {version} is older than Blender's importer reads (7100)")
     settings = import_fbx.elem_find_first(root, b"GlobalSettings")
@@ -90,10 +138,11 @@ def _load(source: str) -> dict:
         # plain, zstd-compressed (Blender's default since 3.0) or gzip-compressed (older files)
         if not head.startswith((b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")):
             _fail("not a .blend file (neither a BLENDER header nor a compressed one)")
+        _stage_is("opening the .blend")
         try:
             bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
         except RuntimeError as exc:
-            _fail(f"Blender cannot open it ({str(exc).strip().splitlines()[-1][:160]})")
+            _fail(f"Blender cannot open it ({_operator_problem(exc)})")
         folder = os.path.dirname(os.path.abspath(source))
         for lib in bpy.data.libraries:
             path = os.path.abspath(bpy.path.abspath(lib.filepath))
@@ -105,14 +154,16 @@ def _load(source: str) -> dict:
     else:
         info.update(_fbx_settings(source))
         bpy.ops.wm.read_factory_settings(use_empty=True)
+        _stage_is("Blender's FBX importer")
         try:
             result = bpy.ops.import_scene.fbx(filepath=source, **FBX_IMPORT)
         except RuntimeError as exc:
-            _fail(f"Blender's FBX importer refused it ({str(exc).strip().splitlines()[-1][:160]})")
+            _fail(f"Blender's FBX importer refused it ({_operator_problem(exc)})")
         if "FINISHED" not in result:
             _fail(f"Blender's FBX importer did not import it ({sorted(result)})")
         info["format"] = "fbx"
         info["meters_per_unit"] = info["unit_scale_cm"] / 100.0
+    _stage_is("reading the scene Blender imported")
     _rename_actions()
     scene = bpy.context.scene
     info["blender"] = bpy.app.version_string
@@ -195,10 +246,11 @@ def convert(request: dict) -> None:
 
     info = _load(request["source"])
     info["images_dropped"] = _outside_images(request["source"])
+    _stage_is("Blender's glTF exporter")
     try:
         result = bpy.ops.export_scene.gltf(filepath=request["output"], **GLTF_EXPORT)
     except RuntimeError as exc:
-        _fail(f"Blender's glTF exporter failed ({str(exc).strip().splitlines()[-1][:160]})")
+        _fail(f"Blender's glTF exporter failed ({_operator_problem(exc)})")
     if "FINISHED" not in result or not os.path.isfile(request["output"]):
         _fail(f"Blender's glTF exporter wrote nothing ({sorted(result)})")
     with open(request["meta"], "w") as f:
@@ -238,6 +290,7 @@ def evaluate(request: dict) -> None:
     import numpy as np
 
     info = _load(request["source"])
+    _stage_is("Blender's armature deformation")
     scene = bpy.context.scene
     fps = info["fps"]
     meshes = [o for o in scene.objects if o.type == "MESH"]
@@ -283,8 +336,8 @@ def main() -> None:
     except SystemExit:
         raise
     except BaseException as exc:
-        traceback.print_exc(file=sys.stderr)
-        _fail(f"Blender failed: {exc.__class__.__name__}: {str(exc)[:200]}")
+        traceback.print_exc(file=sys.stderr)  # for BONEVAT_DEBUG=1; the reader never shows it
+        _fail(_reason(exc))
 
 
 if __name__ == "__main__":

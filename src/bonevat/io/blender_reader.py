@@ -8,13 +8,19 @@ did: the file's unit scale and axes, the units and axes of the baked positions, 
 and frame rate. Why through the glTF exporter rather than reading armature, actions and vertex
 groups directly is in docs/sources.md.
 
-``bpy`` is never imported here; the subprocess runner is :mod:`bonevat.reference.blender`'s.
+``bpy`` is never imported here. A file Blender cannot read, one that crashes Blender or one it
+does not finish within the time limit is refused with one line (:func:`run_import_worker`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+import os
+import signal
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -24,36 +30,105 @@ from bonevat.model import Scene
 SUFFIXES = (".fbx", ".blend")
 INSTALL_HINT = "pip install 'bonevat[blender]'"
 WORKER = "bonevat.io.blender_import_worker"
-#: Seconds Blender may take to import and export one source.
+#: Seconds Blender may take to import and export one source (``BONEVAT_BLENDER_TIMEOUT`` sets it):
+#: past it the worker and everything it started are killed and the file is refused.
 TIMEOUT = 600.0
+TIMEOUT_VARIABLE = "BONEVAT_BLENDER_TIMEOUT"
+#: The line prefix by which the worker states why it refused a file (its other output is Blender's).
+REASON_MARK = "bonevat-worker-reason: "
 #: Blender's conversions of the last few sources read in this process, by (path, SHA-256): a
 #: bake and its verify, or verify and its Blender reference, convert a file once.
 _CONVERTED: dict[tuple[str, str], tuple[bytes, dict]] = {}
 _CACHE_SIZE = 4
 
 
-def _worker_problem(exc: Exception, source: Path) -> str:
-    """The worker's one-line reason out of a BlenderError's text."""
-    text = str(exc)
-    marker = f"{source}: "
-    return text.split(marker, 1)[1] if marker in text else text
+def time_limit(timeout: float | None = None) -> float:
+    """``timeout``, else ``BONEVAT_BLENDER_TIMEOUT``, else :data:`TIMEOUT` (seconds)."""
+    if timeout is not None:
+        return float(timeout)
+    text = os.environ.get(TIMEOUT_VARIABLE, "").strip()
+    try:
+        value = float(text) if text else TIMEOUT
+    except ValueError:
+        value = TIMEOUT
+    return value if value > 0 and math.isfinite(value) else TIMEOUT
 
 
-def run_import_worker(path: Path, request: dict, timeout: float = TIMEOUT) -> dict:
+def worker_reason(stderr: str, returncode: int) -> str:
+    """One line saying why the worker failed: its own stated reason, else how it ended (a
+    signal, an exit status). Blender's other output (tracebacks, its own diagnostics) is never
+    part of it."""
+    reasons = [ln[len(REASON_MARK) :] for ln in stderr.splitlines() if ln.startswith(REASON_MARK)]
+    if reasons:
+        return reasons[-1].strip()
+    if returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            name = f"signal {-returncode}"
+        return f"Blender crashed ({name}) while reading it"
+    return f"Blender stopped while reading it (exit status {returncode}, no reason given)"
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        proc.kill()
+
+
+def run_import_worker(path: Path, request: dict, timeout: float | None = None) -> dict:
     """Run the Blender import worker on ``request`` (``source`` filled in); its .npz arrays, if
-    any. Raises InputError naming ``path`` when Blender is missing or refuses the file."""
-    from bonevat.reference.blender import BlenderError, _run_worker, blender_available
+    any. Raises InputError naming ``path`` when Blender is missing, refuses the file, crashes or
+    runs past the time limit.
+
+    The worker runs in its own session (a hang kills it and anything it started) with its
+    temporary folder inside ours, so that a crash leaves nothing behind; its stderr (Blender's
+    tracebacks and messages) is captured and shown only with ``BONEVAT_DEBUG=1``."""
+    from bonevat.reference.blender import blender_available
 
     if not blender_available():
         raise InputError(path, "reading FBX and .blend files needs Blender's Python module", INSTALL_HINT)
+    limit = time_limit(timeout)
     source = path.resolve()
-    try:
-        return _run_worker({**request, "source": str(source)}, timeout, module=WORKER)
-    except BlenderError as exc:
-        raise InputError(path, _worker_problem(exc, source)) from None
+    with tempfile.TemporaryDirectory(prefix="bonevat-blender-tmp-") as tmp:
+        env = {**os.environ, "TMPDIR": tmp, "TEMP": tmp, "TMP": tmp}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", WORKER],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            env=env,
+            start_new_session=True,
+        )
+        try:
+            _, err = proc.communicate(json.dumps({**request, "source": str(source)}).encode(), limit)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            proc.communicate()
+            raise InputError(
+                path,
+                f"Blender did not finish reading it within {limit:g} s",
+                f"{TIMEOUT_VARIABLE} sets the limit in seconds",
+            ) from None
+        finally:
+            if proc.poll() is None:
+                _kill_group(proc)
+                proc.wait()
+        stderr = err.decode("utf-8", "replace")
+        if os.environ.get("BONEVAT_DEBUG"):
+            sys.stderr.write(stderr)
+        if proc.returncode != 0:
+            raise InputError(path, worker_reason(stderr, proc.returncode))
+    if not str(request["output"]).endswith(".npz"):
+        return {}
+    import numpy as np
+
+    with np.load(request["output"]) as data:
+        return {k: data[k] for k in data.files}
 
 
-def read_blender_source(path: str | Path, timeout: float = TIMEOUT) -> Scene:
+def read_blender_source(path: str | Path, timeout: float | None = None) -> Scene:
     """Read ``path`` (.fbx or .blend) into a Scene through Blender. Raises InputError."""
     from bonevat.io.gltf_reader import read_gltf
 
