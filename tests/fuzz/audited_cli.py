@@ -17,7 +17,7 @@ class OutsideRead(BaseException):
 def _allowed() -> list[str]:
     paths = [p for p in os.environ.get("BONEVAT_FUZZ_ALLOW", "").split(os.pathsep) if p]
     paths += [p for p in sys.path if p and os.path.isdir(p)]
-    paths += [sys.prefix, sys.base_prefix, "/dev/null"]
+    paths += [sys.prefix, sys.base_prefix, "/dev/null", f"/proc/{os.getpid()}"]  # threadpoolctl reads maps
     return [os.path.realpath(p).rstrip("/") for p in paths]
 
 
@@ -42,7 +42,10 @@ def _hook(event, args):
         return
     if isinstance(mode, str) and mode and not any(c in mode for c in "r+"):
         return
-    real = os.path.realpath(os.path.abspath(os.fsdecode(path)))
+    name = os.fsdecode(path)
+    real = os.path.realpath(os.path.abspath(name))
+    if not os.path.isabs(name) and not os.path.lexists(real):
+        return  # relative to a dir_fd (shutil.rmtree), not to the working directory
     if any(real == a or real.startswith(a + "/") for a in ALLOWED):
         return
     _busy = True

@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 import bonevat
+from fuzz import os_watch
+from fuzz.file_mutant import FileMutant
 from fuzz.mutate import CANARY_MARKER, CANARY_NAME, ENTRY_STEM, Mutant, materialize, parse_glb
 
 BONEVAT_DIR = Path(bonevat.__file__).resolve().parent
@@ -416,8 +418,10 @@ def _clean_error(outcome: Outcome, what: str, exc: bonevat.BonevatError, entry: 
         outcome.fail("message", f"{what}: {problem}: {text[:300]!r}")
 
 
-def prepare(source: Mutant | Path, root: Path) -> tuple[Path, Outcome]:
+def prepare(source: Mutant | FileMutant | Path, root: Path) -> tuple[Path, Outcome]:
     """Lay out a run's folder (src/, outside/canary.bin) for a mutant or an existing case file."""
+    if isinstance(source, FileMutant):
+        return source.materialize(root), Outcome(source.seed, source.base, "", list(source.mutations))
     if isinstance(source, Mutant):
         return materialize(source, root), Outcome(source.seed, source.base, "", list(source.mutations))
     source = Path(source)
@@ -524,17 +528,33 @@ def run_cli(
 ) -> Outcome:
     """Run ``bonevat bake`` on ``mutant`` in a subprocess (under the audit hook of
     ``audited_cli.py``) and check the command's contract: exit 0 or 2; on 2, one line on stderr
-    naming the file and no output; on 0, only warning/note lines and finite outputs."""
+    naming the file and no output; on 0, only warning/note lines and finite outputs.
+
+    The command's TMPDIR is a folder of the run that must be empty afterwards (nothing written
+    anywhere, a crashed Blender's leftovers included). While it runs, ``outside/`` is watched with
+    inotify: a file opened there by any process, C++ and Blender included, is an outside read. A
+    :class:`FileMutant` runs with ``outside/`` as the working directory (a lookup relative to it
+    reaches a canary) and with Blender's time limit under the oracle's own."""
     entry, outcome = prepare(mutant, root)
     outcome.mode = "cli"
     out = root / "out" / "bake"
     audit_log = root / "audit.log"
+    tmp = root / "tmp"
+    tmp.mkdir()
     cmd = command or [sys.executable, str(AUDITED_CLI)]
     env = {**os.environ, "BONEVAT_FUZZ_AUDIT": str(audit_log), "BONEVAT_FUZZ_ALLOW": str(root / "src")}
-    env["BONEVAT_FUZZ_ALLOW"] += os.pathsep + str(root / "out")
+    env["BONEVAT_FUZZ_ALLOW"] += os.pathsep + str(root / "out") + os.pathsep + str(tmp)
+    env.update(TMPDIR=str(tmp), TEMP=str(tmp), TMP=str(tmp))
     env.pop("PYTHONWARNINGS", None)
+    cwd = root
+    if isinstance(mutant, FileMutant):
+        cwd = root / "outside"
+        env["BONEVAT_BLENDER_TIMEOUT"] = f"{max(1.0, timeout - 10):g}"
+    watch = os_watch.OpenWatch(root / "outside") if os_watch.available() else None
     t0 = time.perf_counter()
     try:
+        if watch:
+            watch.__enter__()
         proc = subprocess.run(
             [*cmd, "bake", str(entry), "-o", str(out)],
             capture_output=True,
@@ -542,15 +562,24 @@ def run_cli(
             errors="replace",
             timeout=timeout,
             env=env,
-            cwd=root,
+            cwd=cwd,
             preexec_fn=_limit_memory(memory),
         )
     except subprocess.TimeoutExpired:
         outcome.fail("timeout", f"bonevat bake ran past {timeout:g} s")
         outcome.seconds = time.perf_counter() - t0
         audit_log.unlink(missing_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
         return outcome
+    finally:
+        if watch:
+            watch.__exit__(None, None, None)
     outcome.seconds = time.perf_counter() - t0
+    for name in watch.opened() if watch else ():
+        outcome.fail("outside-read", f"a process opened outside/{name} (seen by inotify)", "os")
+    for p in sorted(tmp.iterdir()):
+        outcome.fail("partial-output", f"left in TMPDIR: {p.name}")
+    shutil.rmtree(tmp, ignore_errors=True)
     err = proc.stderr
     if audit_log.exists():
         for line in audit_log.read_text().splitlines():

@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from fuzz.file_mutant import FileMutant
 from fuzz.mutate import Mutant, make_mutant, materialize
 from fuzz.oracle import DEFAULT_MEMORY, DEFAULT_TIMEOUT, Outcome, cleanup, prepare, run_api, run_cli
 
@@ -42,15 +43,27 @@ class Task:
     verify: bool = False
     #: a file to run as it is instead of a drawn mutant (the regression cases)
     case: str = ""
+    #: which mutator draws it: "gltf" (fuzz.mutate), "fbx" (fuzz.fbx_mutate), "usd" (fuzz.usd_mutate)
+    family: str = "gltf"
 
-    def source(self) -> Mutant | Path:
-        return Path(self.case) if self.case else make_mutant(self.seed, self.bases)
+    def source(self) -> Mutant | FileMutant | Path:
+        if self.case:
+            return Path(self.case)
+        if self.family == "fbx":
+            from fuzz.fbx_mutate import make_fbx_mutant
+
+            return make_fbx_mutant(self.seed, self.bases)
+        if self.family == "usd":
+            from fuzz.usd_mutate import make_usd_mutant
+
+            return make_usd_mutant(self.seed, self.bases)
+        return make_mutant(self.seed, self.bases)
 
 
 def run_task(task: Task, timeout: float = DEFAULT_TIMEOUT, memory: int = DEFAULT_MEMORY) -> Outcome:
     """Run one task in this process (a worker's body)."""
     source = task.source()
-    if isinstance(source, Mutant):
+    if isinstance(source, Mutant | FileMutant):
         timeout *= SLOW_BASES.get(source.base, 1.0)
     root = Path(tempfile.mkdtemp(prefix=f"bvfuzz-{task.seed}-"))
     try:
@@ -117,7 +130,7 @@ def _lost(task: Task, kind: str, detail: str) -> Outcome:
         o = Outcome(task.seed, "?", task.mode, [])
         o.fail("harness", f"cannot draw the mutant: {type(exc).__name__}: {exc}")
         return o
-    if isinstance(m, Mutant):
+    if isinstance(m, Mutant | FileMutant):
         o = Outcome(task.seed, m.base, task.mode, list(m.mutations))
     else:
         o = Outcome(-1, m.name, task.mode, [f"case {m.name}"])
@@ -184,11 +197,17 @@ def run_tasks(
 def save_mutant(task: Task, outcome: Outcome, folder: Path) -> Path:
     """Write the failing mutant of ``task`` (regenerated from its seed) with a description into
     ``folder/seed-<seed>-<mode>/``: src/ holds the source, outside/ the canary it must not reach."""
-    dest = folder / f"seed-{task.seed}-{task.mode}"
+    dest = (
+        folder / f"seed-{task.seed}-{task.mode}"
+        if task.family == "gltf"
+        else folder / f"{task.family}-seed-{task.seed}"
+    )
     if dest.exists():
         shutil.rmtree(dest)
     source = task.source()
-    if isinstance(source, Mutant):
+    if isinstance(source, FileMutant):
+        entry = source.materialize(dest)
+    elif isinstance(source, Mutant):
         entry = materialize(source, dest)
     else:
         entry, _ = prepare(source, dest)

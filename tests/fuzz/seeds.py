@@ -50,6 +50,7 @@ WRITE_BLENDER = textwrap.dedent(
                                  object_types={"ARMATURE", "MESH"})
     load(fbx_names.split(",")[0])
     bpy.ops.wm.save_as_mainfile(filepath=f"{out}/{fbx_names.split(',')[0]}.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=f"{out}/{fbx_names.split(',')[0]}-plain.blend", compress=False)
     for name in usd_names.split(","):
         load(name)
         for ext in ("usda", "usdc", "usdz"):

@@ -52,6 +52,7 @@ GLTF_EXPORT = {
 REASON_MARK = "bonevat-worker-reason: "  # as bonevat.io.blender_reader.REASON_MARK
 #: What the worker is doing, named in the reason when Blender's Python raises inside it.
 _stage = ["starting Blender"]
+_source = [""]
 
 
 def _fail(message: str) -> None:
@@ -81,7 +82,11 @@ def _operator_problem(exc: RuntimeError) -> str:
     if "Traceback" in text and frames:
         inside = [f for f in frames if f"{os.sep}scripts{os.sep}" in f[0]] or frames
         return f"its Python stopped at {os.path.basename(inside[-1][0])}:{inside[-1][1]}"
-    lines = text.splitlines()
+    lines = (
+        text.replace(_source[0], os.path.basename(_source[0])).splitlines()
+        if _source[0]
+        else text.splitlines()
+    )
     return lines[-1][:160] if lines else "no message"
 
 
@@ -105,6 +110,8 @@ def _fbx_settings(path: str) -> dict:
         root, version = parse_fbx.parse(path)
     except OSError as exc:  # the parser's own complaints (a bad header, a block cut short)
         _fail(f"not an FBX file Blender can read ({str(exc)[:160]})")
+    except Exception as exc:  # a struct, zlib or assertion error on damaged bytes
+        _fail(f"not an FBX file Blender can read (its parser stopped at {_where(exc.__traceback__)})")
     if version < 7100:
         _fail(f"FBX version {version} is older than Blender's importer reads (7100)")
     settings = import_fbx.elem_find_first(root, b"GlobalSettings")
@@ -129,6 +136,7 @@ def _load(source: str) -> dict:
     """Import ``source`` into an empty scene; returns what is recorded about it."""
     import bpy
 
+    _source[0] = source
     if not os.path.isfile(source):
         _fail(f"{source} does not exist")
     info: dict = {}
@@ -225,6 +233,25 @@ def _fcurves(action):
         yield from getattr(action, "fcurves", [])
 
 
+def _check_frame_ranges() -> None:
+    """Refuse an action whose keys span more frames than bonevat would sample (the rule of
+    :func:`bonevat.sample.frame_grid`) before the glTF exporter samples every one of them: a key
+    at frame 1e15 would keep it busy for ever."""
+    import bpy
+
+    from bonevat.sample import KEYED_FRAMES_FACTOR, MAX_CLIP_FRAMES
+
+    for action in bpy.data.actions:
+        first, last = (float(x) for x in action.frame_range)
+        keys = max((len(fc.keyframe_points) for fc in _fcurves(action)), default=0)
+        limit = max(MAX_CLIP_FRAMES, KEYED_FRAMES_FACTOR * keys)
+        if not (math.isfinite(first) and math.isfinite(last) and last - first < limit):
+            _fail(
+                f"action '{action.name}' runs from frame {first:.6g} to {last:.6g}, more than the "
+                f"{limit:,} frames allowed for {keys} keys per channel (check its key times)"
+            )
+
+
 def _outside_images(source: str) -> list[str]:
     """Drop images that are not packed and lie outside the source's folder (never read them)."""
     import bpy
@@ -245,6 +272,7 @@ def convert(request: dict) -> None:
     import bpy
 
     info = _load(request["source"])
+    _check_frame_ranges()
     info["images_dropped"] = _outside_images(request["source"])
     _stage_is("Blender's glTF exporter")
     try:
