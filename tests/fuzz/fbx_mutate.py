@@ -306,7 +306,7 @@ def m_deep(rng, fbx, extra):
 def m_prop_type(rng, fbx, extra):
     n = rng.choice([x for x in fbx.walk() if x.props])
     i = rng.randrange(len(n.props))
-    code, v = n.props[i]
+    code = n.props[i][0]
     new = rng.choice([b"I", b"D", b"S", b"R", b"L"])
     n.props[i] = [new, {b"I": 7, b"D": 0.5, b"S": b"text", b"R": b"\x00\x01", b"L": 42}[new]]
     return f"{n.name.decode()} property {i}: {code.decode()} → {new.decode()}"
@@ -328,7 +328,7 @@ HOSTILE_PATHS = [
 ]
 
 
-@mutation(2.0)
+@mutation(5.0)
 def m_texture_path(rng, fbx, extra):
     holders = [n for n in fbx.walk() if n.name in (b"Video", b"Texture")]
     if not holders:
@@ -374,6 +374,16 @@ def m_key_times(rng, fbx, extra):
         values[:] = values[0] if len(values) else 0
     n.props[i][1] = fbx_tree.Array.of(values, code, n.props[i][1].encoding)
     return f"KeyTime {how}"
+
+
+def _copy(fbx: fbx_tree.Fbx) -> fbx_tree.Fbx:
+    """A deep copy that does not recurse (a mutant nests nodes 20,000 deep)."""
+    made: dict[int, fbx_tree.Node] = {}
+    for n in fbx.walk():
+        made[id(n)] = fbx_tree.Node(n.name, [list(p) for p in n.props], [], n.block)
+    for n in fbx.walk():
+        made[id(n)].children = [made[id(c)] for c in n.children]
+    return fbx_tree.Fbx(fbx.version, [made[id(n)] for n in fbx.nodes], fbx.footer)
 
 
 # --- byte-level mutations of the written file ---------------------------------------------------
@@ -467,7 +477,7 @@ def make_fbx_mutant(seed: int, bases: tuple[str, ...] | None = None) -> FileMuta
         op = rng.getrandbits(32)
 
     def render(subs: dict[str, str], fbx=fbx, op=op) -> bytes:
-        tree = copy.deepcopy(fbx)
+        tree = _copy(fbx)
         for n in tree.walk():
             for p in n.props:
                 if p[0] == b"S":

@@ -51,9 +51,11 @@ class Node:
     block: bool = False
 
     def walk(self):
-        yield self
-        for c in self.children:
-            yield from c.walk()
+        stack = [self]
+        while stack:  # iterative: a mutant nests nodes deeper than Python recurses
+            n = stack.pop()
+            yield n
+            stack.extend(reversed(n.children))
 
     def find(self, name: bytes) -> list[Node]:
         return [n for n in self.walk() if n.name == name]
@@ -144,17 +146,22 @@ def write(fbx: Fbx) -> bytes:
     fmt, size = _head(fbx.version)
     out = bytearray(MAGIC + struct.pack("<I", fbx.version))
 
-    def emit(node: Node) -> None:
-        start = len(out)
-        props = _props(node)
-        out.extend(b"\0" * size)
-        out.extend(node.name)
-        out.extend(props)
-        if node.children or node.block:
-            for c in node.children:
-                emit(c)
-            out.extend(b"\0" * size)
-        struct.pack_into(fmt, out, start, len(out), len(node.props), len(props), len(node.name))
+    def emit(top: Node) -> None:
+        stack: list[tuple[Node, int, int]] = [(top, -1, 0)]  # (node, start, props length)
+        while stack:
+            node, start, plen = stack.pop()
+            if start < 0:  # first visit: header, name, properties, then the children
+                start = len(out)
+                props = _props(node)
+                out.extend(b"\0" * size)
+                out.extend(node.name)
+                out.extend(props)
+                stack.append((node, start, len(props)))
+                stack.extend((c, -1, 0) for c in reversed(node.children))
+                continue
+            if node.children or node.block:
+                out.extend(b"\0" * size)
+            struct.pack_into(fmt, out, start, len(out), len(node.props), plen, len(node.name))
 
     for n in fbx.nodes:
         emit(n)
