@@ -1,72 +1,53 @@
 """Which files of a folder any process opened, seen by the kernel (inotify), not by Python.
 
 USD and Blender read files from C and C++, where Python's audit hook sees nothing. The oracle
-watches ``outside/`` (the canaries and the command's working directory) with inotify while the
-command runs: every file opened there, by bonevat or by any process it started, is an outside
-read. Linux only; :func:`available` says whether it works here.
+watches ``outside/`` (the canaries and the command's working directory) with inotify
+(``inotify_simple``, the test extra the USD containment tests use too) while the command runs:
+every file opened there, by bonevat or by any process it started, is an outside read.
+:func:`available` says whether it works here (Linux, inotify_simple installed).
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
-import struct
-
-IN_ACCESS = 0x001
-IN_OPEN = 0x020
-IN_ISDIR = 0x40000000
-IN_NONBLOCK = 0o4000
-IN_CLOEXEC = 0o2000000
-_EVENT = struct.Struct("iIII")
+import sys
 
 try:
-    _libc = ctypes.CDLL(None, use_errno=True)
-    _libc.inotify_init1.argtypes = [ctypes.c_int]
-    _libc.inotify_add_watch.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_uint32]
-except (OSError, AttributeError):
-    _libc = None
+    import inotify_simple
+except ImportError:  # not Linux, or the test extra is not installed
+    inotify_simple = None
 
 
 def available() -> bool:
-    return _libc is not None and hasattr(_libc, "inotify_init1")
+    return inotify_simple is not None and sys.platform.startswith("linux")
 
 
 class OpenWatch:
-    """``with OpenWatch(folder) as w: ...`` then ``w.opened()``: names of files opened in it."""
+    """``with OpenWatch(folder) as w: ...`` then ``w.opened()``: names of files opened in it
+    (directories listed there do not count: a listing reads no file's bytes)."""
 
     def __init__(self, folder: os.PathLike | str):
-        self.folder = os.fsencode(folder)
-        self.fd = -1
-        self._names: list[str] = []
+        self.folder = os.fspath(folder)
+        self._inotify = None
+        self._names: set[str] = set()
 
     def __enter__(self) -> OpenWatch:
-        if not available():
-            raise OSError("inotify is not available")
-        self.fd = _libc.inotify_init1(IN_NONBLOCK | IN_CLOEXEC)
-        if self.fd < 0 or _libc.inotify_add_watch(self.fd, self.folder, IN_OPEN | IN_ACCESS) < 0:
-            raise OSError(ctypes.get_errno(), "inotify_add_watch failed")
+        flags = inotify_simple.flags
+        self._inotify = inotify_simple.INotify(nonblocking=True)
+        self._inotify.add_watch(self.folder, flags.OPEN | flags.ACCESS)
         return self
 
     def _drain(self) -> None:
-        while True:
-            try:
-                buf = os.read(self.fd, 65536)
-            except BlockingIOError:
-                return
-            pos = 0
-            while pos + _EVENT.size <= len(buf):
-                _wd, mask, _cookie, length = _EVENT.unpack_from(buf, pos)
-                name = buf[pos + _EVENT.size : pos + _EVENT.size + length].rstrip(b"\0")
-                pos += _EVENT.size + length
-                if not mask & IN_ISDIR and name:
-                    self._names.append(os.fsdecode(name))
+        for event in self._inotify.read(timeout=0):
+            if event.name and not event.mask & inotify_simple.flags.ISDIR:
+                self._names.add(event.name)
 
     def opened(self) -> list[str]:
-        if self.fd >= 0:
+        if self._inotify is not None:
             self._drain()
-        return sorted(set(self._names))
+        return sorted(self._names)
 
     def __exit__(self, *exc) -> None:
         self._drain()
-        os.close(self.fd)
-        self.fd = -1
+        self._inotify.close()
+        self._inotify = None

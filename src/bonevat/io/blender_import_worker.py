@@ -162,6 +162,7 @@ def _load(source: str) -> dict:
     else:
         info.update(_fbx_settings(source))
         bpy.ops.wm.read_factory_settings(use_empty=True)
+        _contain_image_loading(os.path.dirname(os.path.abspath(source)))
         _stage_is("Blender's FBX importer")
         try:
             result = bpy.ops.import_scene.fbx(filepath=source, **FBX_IMPORT)
@@ -252,12 +253,57 @@ def _check_frame_ranges() -> None:
             )
 
 
+#: Images (by pointer: the importer renames them) the FBX importer asked for that lie outside the
+#: source's folder; their files were never opened.
+_refused_images: set[int] = set()
+
+
+def _inside(folder: str, path: str) -> bool:
+    real = os.path.realpath(path)
+    return os.path.commonpath([folder, real]) == folder
+
+
+def _contain_image_loading(folder: str) -> None:
+    """Make the FBX importer's image loading (``bpy_extras.image_utils.load_image``) open only
+    regular files inside ``folder``: its candidates (the path as written, joined to the folder,
+    the bare file name in the folder) are resolved (symlinks followed, nothing opened) and the
+    first inside the folder is loaded; when none is, the image is a 1×1 placeholder and its file
+    is never opened. Left alone, the importer opens ``../elsewhere/texture.png`` relative to
+    the FBX (Blender 5.0, io_scene_fbx ``blen_read_texture_image``)."""
+    import bpy
+    from bpy_extras import image_utils
+
+    folder = os.path.realpath(folder)
+    original = image_utils.load_image
+
+    def load_image(imagepath, dirname="", place_holder=False, recursive=False, *args, **kwargs):
+        candidates = [imagepath]
+        if dirname:
+            candidates += [
+                os.path.join(dirname, imagepath),
+                os.path.join(dirname, os.path.basename(imagepath)),
+            ]
+        for c in candidates:
+            if os.path.isabs(c) and _inside(folder, c) and os.path.isfile(os.path.realpath(c)):
+                return original(os.path.realpath(c), "", place_holder, False, *args, **kwargs)
+        image = bpy.data.images.new(os.path.basename(imagepath) or "image", 1, 1)
+        _refused_images.add(image.as_pointer())
+        return image
+
+    image_utils.load_image = load_image
+
+
 def _outside_images(source: str) -> list[str]:
-    """Drop images that are not packed and lie outside the source's folder (never read them)."""
+    """Drop images that are not packed and lie outside the source's folder (never read them),
+    and the placeholders of images refused while importing."""
     import bpy
 
     folder = os.path.dirname(os.path.abspath(source))
     dropped = []
+    for img in list(bpy.data.images):
+        if img.as_pointer() in _refused_images and img.packed_file is None:  # unless the FBX embeds it
+            dropped.append(img.name)
+            bpy.data.images.remove(img)
     for img in list(bpy.data.images):
         if img.packed_file is not None or img.source not in ("FILE", "SEQUENCE", "TILED"):
             continue
