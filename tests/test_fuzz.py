@@ -11,6 +11,7 @@ A failing mutant is saved under ``build/fuzz-failures/seed-<seed>-<mode>/`` with
 from __future__ import annotations
 
 import copy
+import importlib.util
 import shutil
 import sys
 import time
@@ -18,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import need_tool
+from fuzz import os_watch
 from fuzz.mutate import (
     CANARY_MARKER,
     CANARY_NAME,
@@ -41,6 +44,12 @@ FAILURES = ROOT / "build" / "fuzz-failures"
 API_MUTANTS = 160
 CLI_MUTANTS = 16
 JOBS = 2
+#: The USD and FBX slices, through the command (bench/bench_fuzz_files.py runs the long campaigns):
+#: about 3 s a USD mutant and 5 s an FBX one (a Blender start) on a busy 2-core machine.
+USD_MUTANTS = 40
+FBX_MUTANTS = 15
+#: Seconds a USD or FBX mutant may take before it is a hang (Blender's own limit is 10 s less).
+FILE_TIMEOUT = 60.0
 
 
 def _base(name: str = "chain3") -> Mutant:
@@ -254,12 +263,13 @@ def _report(results) -> str:
     return "\n".join(lines)
 
 
-def _run(tasks):
+def _run(tasks, timeout: float | None = None):
     if FAILURES.exists():
-        for old in FAILURES.glob("seed-*"):
-            if any(old.name.endswith(f"-{t.mode}") and old.name.startswith(f"seed-{t.seed}-") for t in tasks):
+        for old in FAILURES.glob("*seed-*"):
+            if any(old.name in (f"seed-{t.seed}-{t.mode}", f"{t.family}-seed-{t.seed}") for t in tasks):
                 shutil.rmtree(old)
-    return run_and_collect(tasks, jobs=JOBS, save_to=FAILURES)
+    extra = {} if timeout is None else {"timeout": timeout}
+    return run_and_collect(tasks, jobs=JOBS, save_to=FAILURES, **extra)
 
 
 def test_mutants_bake_or_fail_cleanly():
@@ -276,3 +286,37 @@ def test_mutants_through_the_command():
     tasks = [Task(100_000 + seed, "cli", SMALL_BASES) for seed in range(CLI_MUTANTS)]
     results = _run(tasks)
     assert not any(o.failures for _, o, _ in results), _report(results)
+
+
+def test_fbx_and_blend_mutants_through_the_command():
+    """Mutants of Blender-written FBX and .blend files (tests/fuzz/fbx_mutate.py): each bakes or
+    is refused with one line; no crash, hang, traceback, outside open (inotify) or leftover."""
+    from bonevat.reference.blender import blender_available
+
+    need_tool(blender_available(), "Blender's Python module (bpy)")
+    need_tool(os_watch.available(), "inotify_simple (test extra)")
+    tasks = [Task(seed, "cli", family="fbx") for seed in range(FBX_MUTANTS)]
+    results = _run(tasks, FILE_TIMEOUT)
+    assert len(results) == len(tasks)
+    assert not any(o.failures for _, o, _ in results), _report(results)
+    assert {"baked", "clean"} <= {o.status for _, o, _ in results}
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 24: on this branch 9 of these 40 USD mutants escape (Blender's USD export fails at "
+    "anim/pose.py, USD's posix_madvise line printed raw, files opened outside the folder; see "
+    "docs/reliability.md); the USD reading and containment fixes land in other branches: remove this "
+    "mark when they merge (strict: it fails once every mutant passes)",
+)
+def test_usd_mutants_through_the_command():
+    """Mutants of UsdSkel rigs, Blender-exported and pxr-authored (tests/fuzz/usd_mutate.py),
+    hostile asset paths among them: each bakes or is refused with one line, and no process opens
+    a file in the canary folder (inotify: USD reads from C++)."""
+    need_tool(importlib.util.find_spec("pxr") is not None, "Pixar's usd-core (pxr)")
+    need_tool(os_watch.available(), "inotify_simple (test extra)")
+    tasks = [Task(seed, "cli", family="usd") for seed in range(USD_MUTANTS)]
+    results = _run(tasks, FILE_TIMEOUT)
+    assert len(results) == len(tasks)
+    assert not any(o.failures for _, o, _ in results), _report(results)
+    assert {"baked", "clean"} <= {o.status for _, o, _ in results}
