@@ -23,7 +23,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "bench"))
 
+from _docs import write_sections  # noqa: E402
 from fuzz.mutate import BASES, SMALL_BASES  # noqa: E402
 from fuzz.runner import Task, cpu_jobs, run_and_collect  # noqa: E402
 
@@ -127,8 +129,7 @@ def main() -> None:
     seconds = time.perf_counter() - t0
     results.sort(key=lambda r: r[0].seed)
     text = document(results, seconds, args, command)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_sections(args.out, text)  # other benches' sections (bench_fuzz_files.py) stay
     print(text)
 
 

@@ -32,7 +32,7 @@ def blender_source_positions(
     requests: list[tuple[str, list[float]]],
     *,
     match_tolerance: float = MATCH_TOLERANCE,
-    timeout: float = 600.0,
+    timeout: float | None = None,
 ) -> dict[str, np.ndarray]:
     """As :func:`bonevat.reference.blender.blender_positions`, for an .fbx or .blend ``source``:
     per (clip_name, times from the clip's start), Blender's deformed positions of every baked mesh
