@@ -58,9 +58,16 @@ def _fbx_with(seed: Path, edit) -> bytes:
     return fbx_tree.write(tree)
 
 
+#: The worker's address space in the huge-count case (GiB): above Blender's own (about 1.3 GiB
+#: measured), below what the declared array needs.
+MEMORY_GB = 2
+
+
 def _huge_count(tree):
     (verts,) = [n for n in tree.find(b"Vertices") if n.props][:1]
-    verts.props[0][1].length = 2**32 - 1  # the compressed data holds far fewer
+    # 1.5 GiB of doubles declared, a few hundred held: Blender's parser sizes its zlib buffer by the
+    # declaration, which the worker's limit refuses (without it: 1.5 GiB taken, then a size mismatch)
+    verts.props[0][1].length = (3 << 29) // 8
 
 
 def _far_keys(tree):
@@ -76,7 +83,7 @@ def _cases(seeds: Path) -> dict[str, tuple[str, bytes, str]]:
     rng = np.random.default_rng(7)
     return {
         "truncated": ("cut.fbx", data[: len(data) * 2 // 5], "not an FBX file Blender can read"),
-        "huge array count": ("count.fbx", _fbx_with(fbx, _huge_count), "not an FBX file Blender can read"),
+        "huge array count": ("count.fbx", _fbx_with(fbx, _huge_count), "reading the FBX: ran out of memory"),
         "keys 1e8 years apart": ("keys.fbx", _fbx_with(fbx, _far_keys), "frames allowed"),
         "garbage .blend": ("junk.blend", b"BLENDER-v500" + rng.bytes(4096), "Blender cannot open it"),
     }
@@ -86,7 +93,8 @@ CASES = ("truncated", "huge array count", "keys 1e8 years apart", "garbage .blen
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_a_damaged_file_ends_in_one_line_exit_2_and_nothing_written(seeds, tmp_path, case):
+def test_a_damaged_file_ends_in_one_line_exit_2_and_nothing_written(seeds, tmp_path, monkeypatch, case):
+    monkeypatch.setenv(blender_reader.MEMORY_VARIABLE, str(MEMORY_GB))
     name, data, expected = _cases(seeds)[case]
     source = tmp_path / name
     source.write_bytes(data)

@@ -110,6 +110,8 @@ def _fbx_settings(path: str) -> dict:
         root, version = parse_fbx.parse(path)
     except OSError as exc:  # the parser's own complaints (a bad header, a block cut short)
         _fail(f"not an FBX file Blender can read ({str(exc)[:160]})")
+    except MemoryError:
+        raise  # stated as such by main()
     except Exception as exc:  # a struct, zlib or assertion error on damaged bytes
         _fail(f"not an FBX file Blender can read (its parser stopped at {_where(exc.__traceback__)})")
     if version < 7100:
@@ -400,11 +402,25 @@ def evaluate(request: dict) -> None:
     )
 
 
+def _limit_memory(limit: int | None) -> None:
+    """Lower this process's address-space limit to ``limit`` bytes (never raise it)."""
+    import resource
+
+    if not limit:
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY or soft > limit:
+        resource.setrlimit(
+            resource.RLIMIT_AS, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard)
+        )
+
+
 def main() -> None:
     try:
         request = json.loads(sys.stdin.read())
     except ValueError as exc:
         _fail(f"the request on stdin is not JSON ({exc})")
+    _limit_memory(request.get("memory"))
     try:
         {"convert": convert, "evaluate": evaluate}[request["task"]](request)
     except SystemExit:

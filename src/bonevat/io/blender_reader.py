@@ -34,6 +34,10 @@ WORKER = "bonevat.io.blender_import_worker"
 #: past it the worker and everything it started are killed and the file is refused.
 TIMEOUT = 600.0
 TIMEOUT_VARIABLE = "BONEVAT_BLENDER_TIMEOUT"
+#: Address space the worker may use, in GiB (``BONEVAT_BLENDER_MEMORY_GB`` sets it); by default
+#: three quarters of the machine's memory, so that a file declaring more than it holds (a zlib
+#: stream that inflates to tens of GiB) fails in Blender as a MemoryError, not in the OOM killer.
+MEMORY_VARIABLE = "BONEVAT_BLENDER_MEMORY_GB"
 #: The line prefix by which the worker states why it refused a file (its other output is Blender's).
 REASON_MARK = "bonevat-worker-reason: "
 #: Blender's conversions of the last few sources read in this process, by (path, SHA-256): a
@@ -52,6 +56,21 @@ def time_limit(timeout: float | None = None) -> float:
     except ValueError:
         value = TIMEOUT
     return value if value > 0 and math.isfinite(value) else TIMEOUT
+
+
+def memory_limit() -> int | None:
+    """Bytes of address space for the worker (see :data:`MEMORY_VARIABLE`); None: no limit."""
+    text = os.environ.get(MEMORY_VARIABLE, "").strip()
+    try:
+        gib = float(text) if text else None
+    except ValueError:
+        gib = None
+    if gib is not None and gib > 0 and math.isfinite(gib):
+        return int(gib * (1 << 30))
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") * 3 // 4
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def worker_reason(stderr: str, returncode: int) -> str:
@@ -102,7 +121,9 @@ def run_import_worker(path: Path, request: dict, timeout: float | None = None) -
             start_new_session=True,
         )
         try:
-            _, err = proc.communicate(json.dumps({**request, "source": str(source)}).encode(), limit)
+            _, err = proc.communicate(
+                json.dumps({**request, "source": str(source), "memory": memory_limit()}).encode(), limit
+            )
         except subprocess.TimeoutExpired:
             _kill_group(proc)
             proc.communicate()
