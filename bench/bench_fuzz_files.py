@@ -8,7 +8,7 @@ tests/fuzz/seeds.py) runs through the ``bonevat bake`` command (tests/fuzz/oracl
 it must exit 0 with valid outputs or exit 2 with one stderr line naming the file and nothing
 written; anything else (another exit status, a traceback, a signal, a run past the limit, a file
 opened in the canary folder, seen by inotify, or anything left in TMPDIR) is an escape. USD and FBX
-mutants are interleaved (four USD to one FBX), so a run cut short still samples both; each outcome
+mutants are interleaved (``--usd-per-fbx``, four to one), so a run cut short still samples both; each outcome
 is appended to the log as it finishes, and the report is written from the log, with the commit
 the mutants ran on. Up to three mutants of each escape class are saved under build/fuzz-escapes/.
 """
@@ -38,12 +38,12 @@ USD_SEED, FBX_SEED = 1_000_000, 2_000_000
 HEADING = "## USD and FBX mutation campaigns"
 
 
-def tasks_for(usd: int, fbx: int, seed: int) -> list[Task]:
+def tasks_for(usd: int, fbx: int, seed: int, usd_per_fbx: int = 4) -> list[Task]:
     u = [Task(USD_SEED + seed + k, "cli", family="usd") for k in range(usd)]
     f = [Task(FBX_SEED + seed + k, "cli", family="fbx") for k in range(fbx)]
     out = []
     while u or f:
-        out += [u.pop(0) for _ in range(min(4, len(u)))]
+        out += [u.pop(0) for _ in range(min(usd_per_fbx, len(u)))]
         if f:
             out.append(f.pop(0))
     return out
@@ -144,6 +144,7 @@ def main() -> None:
     ap.add_argument("--fbx", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0, help="offset of the first seed of each family")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--usd-per-fbx", type=int, default=4, help="USD mutants run between two FBX ones")
     ap.add_argument("--timeout", type=float, default=90.0, help="seconds per mutant before it is a hang")
     ap.add_argument("--log", type=Path, default=ROOT / "build" / "fuzz-files.jsonl")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "reliability.md")
@@ -154,7 +155,7 @@ def main() -> None:
     command = " ".join(["python", "bench/bench_fuzz_files.py", *map(shlex.quote, argv)])
     if not args.report_only:
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        tasks = tasks_for(args.usd, args.fbx, args.seed)
+        tasks = tasks_for(args.usd, args.fbx, args.seed, args.usd_per_fbx)
         done = set()
         if args.log.exists():
             done = {(r["family"], r["seed"]) for r in map(json.loads, args.log.read_text().splitlines())}
