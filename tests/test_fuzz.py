@@ -228,12 +228,26 @@ FAKE_COMMANDS = {
         {"exception", "exit-status"},
     ),
     "absurd allocation": ("bytearray(16 << 30)", {"memory", "exit-status"}),
+    # a read the audit hook cannot see (another process, as USD's C++ or Blender would): inotify does
+    "outside read by another process": (
+        "import pathlib, subprocess, sys; "
+        "subprocess.run(['cat', str(pathlib.Path(sys.argv[-3]).parents[1] / 'outside' / 'canary.bin')], "
+        "capture_output=True); print('bonevat: error: mutant.glb: bad', file=sys.stderr); sys.exit(2)",
+        {"outside-read"},
+    ),
+    "temporary folder left": (
+        "import sys, tempfile; tempfile.mkdtemp(); "
+        "print('bonevat: error: mutant.glb: bad', file=sys.stderr); sys.exit(2)",
+        {"partial-output"},
+    ),
 }
 
 
 @pytest.mark.parametrize("fake", sorted(FAKE_COMMANDS))
 def test_the_command_oracle_flags_a_planted_defect(tmp_path, fake):
     code, kinds = FAKE_COMMANDS[fake]
+    if fake == "outside read by another process":
+        need_tool(os_watch.available(), "inotify_simple (test extra)")
     outcome = run_cli(_base(), tmp_path, command=[sys.executable, "-c", code])
     assert kinds <= _kinds(outcome), outcome.describe()
 
