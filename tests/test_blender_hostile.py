@@ -132,13 +132,20 @@ def test_fbx_textures_outside_the_folder_are_never_opened(seeds, tmp_path):
         assert "image 'Image_0' is outside the source's folder" in json.dumps(meta), path
 
 
-WRITE_SCRIPTED = textwrap.dedent(
+#: One Blender run writes the .blend cases: a file with a registered text block and a Python
+#: driver expression, each of which makes a folder when it runs; a library in outside/; a file in
+#: src/ linking an object from it (relative path //../outside/lib.blend).
+WRITE_BLENDS = textwrap.dedent(
     """
     import sys, bpy
     from bonevat.reference.blender_worker import IMPORT_OPTIONS
-    asset, out, marker = sys.argv[1:4]
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=asset, **IMPORT_OPTIONS)
+    asset, folder, marker = sys.argv[1:4]
+
+    def load():
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.import_scene.gltf(filepath=asset, **IMPORT_OPTIONS)
+
+    load()
     text = bpy.data.texts.new("boot.py")
     text.write(f"import os\\nos.makedirs({marker + '-text'!r}, exist_ok=True)\\n")
     text.use_module = True  # a registered text block: runs when the file loads with scripts on
@@ -146,7 +153,15 @@ WRITE_SCRIPTED = textwrap.dedent(
     fc = arm.pose.bones[0].driver_add("location", 0)
     fc.driver.type = "SCRIPTED"
     fc.driver.expression = f"__import__('os').makedirs({marker + '-driver'!r}, exist_ok=True) or 0"
-    bpy.ops.wm.save_as_mainfile(filepath=out)
+    bpy.ops.wm.save_as_mainfile(filepath=f"{folder}/scripted.blend")
+    load()
+    bpy.ops.wm.save_as_mainfile(filepath=f"{folder}/outside/lib.blend")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with bpy.data.libraries.load(f"{folder}/outside/lib.blend", link=True, relative=True) as (have, want):
+        want.objects = list(have.objects)
+    for obj in want.objects:
+        bpy.context.scene.collection.objects.link(obj)
+    bpy.ops.wm.save_as_mainfile(filepath=f"{folder}/src/linking.blend", relative_remap=True)
     """
 )
 
@@ -159,27 +174,47 @@ OPEN_WITH_SCRIPTS = textwrap.dedent(
 )
 
 
-def test_a_blends_scripts_and_python_drivers_never_run(tmp_path):
-    """A .blend with a registered text block and a Python driver expression, each of which makes
-    a folder when it runs. Opened with scripts allowed, both run (the control: the file's code is
-    live); baked by bonevat, neither does, and the bake succeeds."""
+@pytest.fixture(scope="module")
+def blends(tmp_path_factory):
     _need_blender()
-    marker = tmp_path / "ran"
-    source = tmp_path / "scripted.blend"
-    run = dict(check=True, capture_output=True, timeout=300)
+    folder = tmp_path_factory.mktemp("blends")
+    (folder / "outside").mkdir()
+    (folder / "src").mkdir()
+    marker = folder / "ran"
     subprocess.run(
-        [sys.executable, "-c", WRITE_SCRIPTED, str(ASSETS / "RiggedSimple.glb"), str(source), str(marker)],
-        **run,
+        [sys.executable, "-c", WRITE_BLENDS, str(ASSETS / "RiggedSimple.glb"), str(folder), str(marker)],
+        check=True,
+        capture_output=True,
+        timeout=300,
     )
-    for made in tmp_path.glob("ran-*"):  # the writing process may have evaluated the driver itself
+    for made in folder.glob("ran-*"):  # the writing process may have evaluated the driver itself
         made.rmdir()
-    subprocess.run([sys.executable, "-c", OPEN_WITH_SCRIPTS, str(source)], **run)
-    assert sorted(p.name for p in tmp_path.glob("ran-*")) == ["ran-driver", "ran-text"]
-    for made in tmp_path.glob("ran-*"):
+    return folder
+
+
+def test_a_blends_scripts_and_python_drivers_never_run(blends, tmp_path):
+    """Opened with scripts allowed, the file's text block and driver both run (the control: its
+    code is live); baked by bonevat, neither does, and the bake succeeds."""
+    source = blends / "scripted.blend"
+    subprocess.run([sys.executable, "-c", OPEN_WITH_SCRIPTS, str(source)], check=True, capture_output=True)
+    assert sorted(p.name for p in blends.glob("ran-*")) == ["ran-driver", "ran-text"]
+    for made in blends.glob("ran-*"):
         made.rmdir()
     outcome = run_cli(source, tmp_path / "run", timeout=LIMIT)
     assert outcome.status == "baked", outcome.describe()
-    assert not list(tmp_path.glob("ran-*"))
+    assert not list(blends.glob("ran-*"))
+
+
+def test_a_library_linked_from_outside_is_refused_before_blender_reads_it(blends, tmp_path):
+    """Blender reads a .blend's linked libraries while it opens the file: bonevat finds the
+    library paths in the file's Library blocks first and refuses, and inotify sees no open of the
+    library beside the folder."""
+    files = {"mutant.blend": (blends / "src" / "linking.blend").read_bytes()}
+    outside = {"lib.blend": (blends / "outside" / "lib.blend").read_bytes()}
+    mutant = FileMutant(0, "linking.blend", "mutant.blend", files, outside, "fbx", ["links ../outside"])
+    outcome = run_cli(mutant, tmp_path / "run", timeout=LIMIT)
+    assert outcome.status == "clean", outcome.describe()
+    assert "links the library '//../outside/lib.blend' from outside its folder" in outcome.message
 
 
 # --- a worker that crashes or hangs (no Blender needed) -----------------------------------------

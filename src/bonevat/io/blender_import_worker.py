@@ -27,6 +27,7 @@ import json
 import math
 import os
 import re
+import struct
 import sys
 import traceback
 
@@ -148,6 +149,11 @@ def _load(source: str) -> dict:
         # plain, zstd-compressed (Blender's default since 3.0) or gzip-compressed (older files)
         if not head.startswith((b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")):
             _fail("not a .blend file (neither a BLENDER header nor a compressed one)")
+        _stage_is("reading the .blend's libraries")
+        folder = os.path.realpath(os.path.dirname(os.path.abspath(source)))
+        outside = _library_outside(source, folder, set())
+        if outside:
+            _fail(f"links the library '{outside}' from outside its folder, which bonevat does not read")
         _stage_is("opening the .blend")
         try:
             bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
@@ -190,6 +196,71 @@ def _load(source: str) -> dict:
         for a in armatures
     ]
     return info
+
+
+#: A block of a .blend larger than this is not read for its library paths (a damaged length).
+_MAX_BLOCK = 1 << 28
+_PATHLIKE = re.compile(rb"[^\x00-\x1f]{2,1023}(?=\x00)")
+
+
+def _blend_blocks(path: str):
+    """(code, data) of every block of the .blend at ``path``, plain, gzip or zstd compressed, as
+    Blender's own ``_blendfile_header`` reads the headers (Blender 5.0 scripts/modules); stops at
+    ENDB or at the first block it cannot follow (opening the file then says what is wrong)."""
+    import gzip
+
+    import _blendfile_header as bh
+
+    with open(path, "rb") as raw:
+        head = raw.read(4)
+        raw.seek(0)
+        if head[:2] == b"\x1f\x8b":
+            stream = gzip.open(raw, "rb")
+        elif head == b"\x28\xb5\x2f\xfd":
+            import zstandard
+
+            stream = zstandard.open(raw, "rb")
+        else:
+            stream = raw
+        try:
+            header = bh.BlendFileHeader(stream)
+            layout = header.create_block_header_struct()
+            while True:
+                block = bh.BlockHeader(stream, layout)
+                if block.code == b"ENDB" or not 0 <= block.size <= _MAX_BLOCK:
+                    return
+                data = stream.read(block.size)
+                if len(data) != block.size:
+                    return
+                yield block.code, data
+        except (bh.BlendHeaderError, ValueError, OSError, EOFError, struct.error):
+            return
+
+
+def _library_outside(path: str, folder: str, seen: set[str]) -> str | None:
+    """The first library path of the .blend at ``path`` (or of the libraries it links, followed
+    inside ``folder``) that leads outside ``folder``, found before Blender opens anything: Blender
+    reads every linked library, indirect ones included, while it opens a file. A Library block's
+    paths are its NUL-terminated strings holding a separator; ``//`` means the linking file's
+    folder."""
+    seen.add(os.path.realpath(path))
+    here = os.path.dirname(os.path.abspath(path))
+    for code, data in _blend_blocks(path):
+        if code != b"LI":
+            continue
+        for match in _PATHLIKE.finditer(data):
+            text = match.group().decode("utf-8", "replace")
+            if "/" not in text and "\\" not in text:
+                continue
+            rel = text[2:] if text.startswith("//") else text
+            target = os.path.realpath(os.path.join(here, rel.replace("\\", "/")))
+            if os.path.commonpath([folder, target]) != folder:
+                return text
+            if target not in seen and os.path.isfile(target):
+                found = _library_outside(target, folder, seen)
+                if found:
+                    return found
+    return None
 
 
 def _rename_actions() -> None:
