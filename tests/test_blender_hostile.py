@@ -9,7 +9,8 @@ a .blend runs. The command runs as a user runs it, under the fuzz oracle (tests/
 The files with damage in them are derived, without Blender, from the FBX and .blend seeds Blender
 writes once for the fuzz campaigns (tests/fuzz/seeds.py): each Blender start costs seconds, so the
 cases are few, one per way of failing. A crash and a hang cannot be had from Blender on demand, so
-they are a stand-in worker (the same subprocess path, the same reader) that crashes or hangs.
+they are also a stand-in worker (the same subprocess path, the same reader) that crashes or
+hangs; one .blend found by the campaign crashes Blender 5.0.1 itself.
 """
 
 from __future__ import annotations
@@ -77,11 +78,26 @@ def _far_keys(tree):
         n.props[0][1] = fbx_tree.Array.of(times, b"l")
 
 
+def _bad_struct_index(blend: bytes) -> bytes:
+    """The first object block's SDNA struct index (a .blend 5.0 block header: code, SDNA index,
+    old address, length, count) set to 2**31 - 1, past Blender's struct catalogue."""
+    assert blend.startswith(b"BLENDER17-01v"), "a .blend with Blender 5.0's large block headers"
+    at = blend.find(b"OB\0\0", 24)
+    return blend[: at + 4] + (2**31 - 1).to_bytes(4, "little") + blend[at + 8 :]
+
+
 def _cases(seeds: Path) -> dict[str, tuple[str, bytes, str]]:
     fbx = seeds / "RiggedSimple.fbx"
     data = fbx.read_bytes()
     rng = np.random.default_rng(7)
+    blend = (seeds / "RiggedSimple-plain.blend").read_bytes()
     return {
+        # Blender 5.0.1 dereferences the index unchecked and dies with SIGSEGV (fuzz seed 511)
+        "Blender crashes": (
+            "crash.blend",
+            _bad_struct_index(blend),
+            "Blender crashed (SIGSEGV) while reading it",
+        ),
         "truncated": ("cut.fbx", data[: len(data) * 2 // 5], "not an FBX file Blender can read"),
         "huge array count": ("count.fbx", _fbx_with(fbx, _huge_count), "reading the FBX: ran out of memory"),
         "keys 1e8 years apart": ("keys.fbx", _fbx_with(fbx, _far_keys), "frames allowed"),
@@ -89,7 +105,7 @@ def _cases(seeds: Path) -> dict[str, tuple[str, bytes, str]]:
     }
 
 
-CASES = ("truncated", "huge array count", "keys 1e8 years apart", "garbage .blend")
+CASES = ("truncated", "huge array count", "keys 1e8 years apart", "garbage .blend", "Blender crashes")
 
 
 @pytest.mark.parametrize("case", CASES)

@@ -27,7 +27,6 @@ import json
 import math
 import os
 import re
-import struct
 import sys
 import traceback
 
@@ -233,7 +232,7 @@ def _blend_blocks(path: str):
                 if len(data) != block.size:
                     return
                 yield block.code, data
-        except (bh.BlendHeaderError, ValueError, OSError, EOFError, struct.error):
+        except Exception:  # damaged (a zstd or header error): opening the file says what is wrong
             return
 
 
