@@ -8,9 +8,10 @@ a .blend runs. The command runs as a user runs it, under the fuzz oracle (tests/
 
 The files with damage in them are derived, without Blender, from the FBX and .blend seeds Blender
 writes once for the fuzz campaigns (tests/fuzz/seeds.py): each Blender start costs seconds, so the
-cases are few, one per way of failing. A crash and a hang cannot be had from Blender on demand, so
-they are also a stand-in worker (the same subprocess path, the same reader) that crashes or
-hangs; one .blend found by the campaign crashes Blender 5.0.1 itself.
+cases are few, one per way of failing; one of them, found by the campaign, crashes Blender 5.0.1
+itself. A hang cannot be had from Blender on demand, and a crash only from a file some Blender
+version happens to crash on, so both are also a stand-in worker (the same subprocess path, the
+same reader) that hangs or crashes.
 """
 
 from __future__ import annotations
