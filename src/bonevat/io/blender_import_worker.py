@@ -30,6 +30,8 @@ import re
 import sys
 import traceback
 
+from bonevat.io.blender_reader import REASON_MARK
+
 #: Blender's FBX importer options: the file's own axes and unit scale, its own key times (no frame
 #: offset), no image search outside the file's folder (what bonevat reads stays in it).
 FBX_IMPORT = {"use_image_search": False, "use_anim": True, "ignore_leaf_bones": False, "anim_offset": 0.0}
@@ -49,7 +51,6 @@ GLTF_EXPORT = {
 }
 
 
-REASON_MARK = "bonevat-worker-reason: "  # as bonevat.io.blender_reader.REASON_MARK
 #: What the worker is doing, named in the reason when Blender's Python raises inside it.
 _stage = ["starting Blender"]
 _source = [""]
