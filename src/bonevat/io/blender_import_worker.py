@@ -27,6 +27,7 @@ import json
 import math
 import os
 import re
+import signal
 import sys
 import traceback
 
@@ -492,6 +493,8 @@ def main() -> None:
     except ValueError as exc:
         _fail(f"the request on stdin is not JSON ({exc})")
     _limit_memory(request.get("memory"))
+    if request.get("limit"):  # ends itself should bonevat die before killing it (SIGALRM's default)
+        signal.alarm(math.ceil(float(request["limit"])) + 10)
     try:
         {"convert": convert, "evaluate": evaluate}[request["task"]](request)
     except SystemExit:

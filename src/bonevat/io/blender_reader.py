@@ -122,7 +122,10 @@ def run_import_worker(path: Path, request: dict, timeout: float | None = None) -
         )
         try:
             _, err = proc.communicate(
-                json.dumps({**request, "source": str(source), "memory": memory_limit()}).encode(), limit
+                json.dumps(
+                    {**request, "source": str(source), "memory": memory_limit(), "limit": limit}
+                ).encode(),
+                limit,
             )
         except subprocess.TimeoutExpired:
             _kill_group(proc)
