@@ -21,6 +21,7 @@ import json
 import os
 import platform
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -86,6 +87,14 @@ def _escape_class(rec: dict) -> str:
         return "USD's posix_madvise message printed raw (2 lines)"
     if f["kind"] == "outside-read":
         return f"outside read ({'inotify' if f['key'].endswith(' os') else 'audit hook'})"
+    if f["kind"] == "exit-status":  # named by the exception the command's last-resort handler caught
+        caught = next((g["key"] for g in rec["failures"] if g["kind"] == "exception"), None)
+        if caught:
+            return f"exit 70: {caught.removeprefix('exception ')}"
+        status = f["detail"].split(":")[0].removeprefix("exit status ")
+        if status.lstrip("-").isdigit() and int(status) < 0:
+            return f"killed by {signal.Signals(-int(status)).name}"
+        return f["detail"][:60]
     return f["key"]
 
 
@@ -133,7 +142,8 @@ def report(records: list[dict], command: str, jobs: int) -> str:
             ex = next((r for r in items if r["saved"]), items[0])
             what = "; ".join(ex["mutations"])[:140].replace("|", "\\|").replace("\n", "\\n")
             example = f"seed {ex['seed']} ({ex['base']}): {what}"
-            lines.append(f"| {len(items)} | `{key[:120]}` | {example} | `{ex['saved']}` |")
+            where = f"`{ex['saved']}`" if ex["saved"] else "regenerate it from its seed"
+            lines.append(f"| {len(items)} | `{key[:120]}` | {example} | {where} |")
         lines.append("")
     return "\n".join(lines)
 
