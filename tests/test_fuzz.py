@@ -316,13 +316,6 @@ def test_fbx_and_blend_mutants_through_the_command():
     assert {"baked", "clean"} <= {o.status for _, o, _ in results}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 24: on this branch 9 of these 40 USD mutants escape (Blender's USD export fails at "
-    "anim/pose.py, USD's posix_madvise line printed raw, files opened outside the folder; see "
-    "docs/reliability.md); the USD reading and containment fixes land in other branches: remove this "
-    "mark when they merge (strict: it fails once every mutant passes)",
-)
 def test_usd_mutants_through_the_command():
     """Mutants of UsdSkel rigs, Blender-exported and pxr-authored (tests/fuzz/usd_mutate.py),
     hostile asset paths among them: each bakes or is refused with one line, and no process opens
