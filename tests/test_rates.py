@@ -150,7 +150,8 @@ def test_key_rate_of_even_uneven_and_float32_keys():
     assert key_rate(_clip([t24, t24[::4]])) == pytest.approx(24.0, rel=1e-12)
     # float32 key times (what a glTF file stores): off the grid by an ulp, still on it
     assert key_rate(_clip([(t24 + 30.0).astype(np.float32).astype(float)])) == pytest.approx(24.0, rel=1e-5)
-    assert key_rate(_clip([[0.0, 0.1, 0.25]])) is None
+    assert key_rate(_clip([[0.0, 0.1, 0.25]])) == 20  # on a 20/s grid, one key missing
+    assert key_rate(_clip([[0.0, 0.3, 0.37, 1.0]])) is None  # only a 100/s grid holds them
     assert key_rate(_clip([[0.5]])) is None and key_rate(_clip([[0.0, 1e4]])) is None
 
 

@@ -1,15 +1,18 @@
 """Sampling clips into per-frame delta transforms D_j(t) = G_j(t) · IBM_j.
 
-Frames are spaced evenly from a clip's first keyframe to its last: ``frames = round(duration ·
-fps) + 1``, so the first frame is the first pose and the last frame the last pose, exactly. The
-effective rate ``(frames - 1) / duration`` is stored per clip; it differs from the requested fps by
-less than half a frame over the clip. Looping playback wraps from the last frame to the first, so a
+Frames are spaced evenly from a clip's first keyframe to its last: ``frames = round(span · fps) +
+1``, so the first frame is the first pose and the last frame the last pose. The span is exact
+(:func:`bonevat.keyrate.clip_span`: a whole number of key intervals on the keys' rational grid, else
+the rational nearest the end times' float32 values), and so is the effective rate ``(frames − 1) /
+span``, stored per clip; it differs from the requested fps by less than half a frame over the clip,
+and is the requested rate itself when that is a multiple of the key rate. Looping playback wraps from the last frame to the first, so a
 clip whose last pose repeats its first loops seamlessly without an extra wrap row.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
@@ -23,16 +26,27 @@ from bonevat.anim.pose import (
 )
 from bonevat.anim.rigid import NotRigid, clip_is_rigid, remember, rigid_plan, rigid_pose
 from bonevat.errors import InputError
+from bonevat.keyrate import clip_span
 from bonevat.model import Clip
 from bonevat.rig import Character
 
 
 @dataclass(frozen=True)
 class FrameGrid:
-    """Where a clip is sampled. times : (F,) float64 seconds, clip-absolute; rate : frames per second."""
+    """Where a clip is sampled. times : (F,) float64 seconds, clip-absolute; exact : frames per
+    second, exact (0 for a single pose); rate : the same as the nearest float."""
 
     times: np.ndarray
-    rate: float
+    exact: Fraction
+
+    @property
+    def rate(self) -> float:
+        return float(self.exact)
+
+    @property
+    def span(self) -> Fraction:
+        """Seconds from the first frame to the last, exact."""
+        return (self.count - 1) / self.exact if self.exact else Fraction(0)
 
     @property
     def count(self) -> int:
@@ -55,8 +69,9 @@ def frame_grid(clip: Clip, fps: float) -> FrameGrid:
     """
     duration = clip.duration
     if duration <= 0.0:
-        return FrameGrid(np.array([clip.start]), 0.0)
-    wanted = duration * fps
+        return FrameGrid(np.array([clip.start]), Fraction(0))
+    span = clip_span(clip)
+    wanted = float(span) * fps
     keys = max((len(c.times) for c in clip.channels), default=0)
     limit = max(MAX_CLIP_FRAMES, KEYED_FRAMES_FACTOR * keys)
     if not wanted < limit:
@@ -67,8 +82,11 @@ def frame_grid(clip: Clip, fps: float) -> FrameGrid:
             "check its key times, or bake it at a lower --fps",
         )
     intervals = max(1, round(wanted))
-    times = clip.start + duration * np.arange(intervals + 1) / intervals
-    return FrameGrid(times, intervals / duration)
+    # k · span / N in float64 from exact integers: the frame times of the exact rate
+    k = np.arange(intervals + 1, dtype=np.float64)
+    times = clip.start + k * span.numerator / (intervals * span.denominator)
+    times[-1] = clip.end  # the last pose itself (the span is the keys' to float32 resolution)
+    return FrameGrid(np.minimum(times, clip.end), Fraction(intervals) / span)
 
 
 #: sample_deltas poses a rig without shear as rotations, translations and scales (bonevat.anim.rigid)

@@ -78,6 +78,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "first_row": c.first_row,
                 "frames": c.frames,
                 "rate": c.rate,
+                **rate_fraction(c),
                 "duration": c.duration,
                 "source_start": c.start,
                 "closed": c.closed,
@@ -178,6 +179,17 @@ def _lod_error(result, i: int) -> dict:
     return {"lod_error": lods[i]} if lods and lods[i] else {}
 
 
+def _fraction(rate) -> list[int] | None:
+    return None if rate is None else [rate.numerator, rate.denominator]
+
+
+def rate_fraction(clip) -> dict:
+    """{"rate_fraction": [numerator, denominator]}: the clip's frame rate exactly (``rate`` is its
+    nearest double), when the bake chose its grid."""
+    g = clip.grid
+    return {} if g is None else {"rate_fraction": _fraction(g.grid.exact)}
+
+
 def sampling_meta(result, clip) -> dict:
     """How the clip's rate was chosen (:class:`bonevat.stages.grids.ClipGrid`) and what it costs."""
     g = clip.grid
@@ -186,7 +198,8 @@ def sampling_meta(result, clip) -> dict:
         return out
     return {
         "how": g.how,
-        "base_rate": g.base_rate,
+        "base_rate": None if g.base_rate is None else float(g.base_rate),
+        "base_rate_fraction": _fraction(g.base_rate),
         "multiple": g.multiple,
         "capped": g.capped,
         "midpoint": g.midpoint,

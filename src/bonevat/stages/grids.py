@@ -5,17 +5,22 @@ rig's hierarchy does not move on the straight line between two samples and becau
 misses leaves a corner the blend cuts. So the default rate of a clip is chosen where that error is
 measured:
 
-* the **base rate** is the source's key rate when its keys are evenly spaced (one key per frame of
-  a DCC's 24, 25, 30 or 60 fps timeline: frames on the keys never miss a corner), else
+* the **base rate** is the source's key rate, exact, when its keys lie on an even grid (one key
+  per frame of a DCC's 24, 25, 30, 37.5 or 30000/1001 fps timeline, found by
+  :func:`bonevat.keyrate.key_grid`: frames on the keys never miss a corner), else
   :data:`UNEVEN_BASE_RATE`;
 * the **multiple** is the smallest whose midpoint error fits the interpolation budget for every
   mesh (``Tolerances.interpolation_rel`` on the largest vertex, ``interpolation_p99_rel`` on the
   99th percentile, each relative to the mesh's diagonal), found by measuring at 1, then where the
   error's fall with the square of the frame interval says it fits, then one more at a time; it is
-  capped at :data:`MAX_RATE` and at the frames a clip may have
-  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported; where the
-  chosen frames do not fit ``--max-size`` the largest multiples step down until they do
-  (:func:`fit_texture`), reported the same way.
+  capped at :data:`MAX_CLIP_RATE` and at the frames a clip may have
+  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported;
+* the **frame budget** of the character is what :data:`MAX_RATE` gives every clip (each clip's
+  frames at 240/s, or at its key rate where that is faster): a fast clip may take the frames its
+  slow neighbours leave unused, up to :data:`MAX_CLIP_RATE`, but the texture never holds more frames
+  than a 240/s cap on every clip would write; over it, the fastest clips step down until it holds
+  (:func:`fit_budget`), reported as capped. Where the chosen frames do not fit ``--max-size`` the
+  largest multiples step down until they do (:func:`fit_texture`), reported the same way.
 
 Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
 rate blends a jump away, so they would only buy frames for nothing; verify still reports them.
@@ -33,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
@@ -41,6 +47,7 @@ from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
 from bonevat.decode import blend, bone_affines
 from bonevat.encode.bones import ENCODERS
+from bonevat.keyrate import KEY_GRID_SLACK, key_grid
 from bonevat.model import Clip
 from bonevat.rig import Character
 from bonevat.sample import (
@@ -53,13 +60,12 @@ from bonevat.sample import (
 )
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
-UNEVEN_BASE_RATE = 30.0
-#: At most this many frames per second (a source keyed faster keeps its key rate): four times a
-#: 60 Hz display's, ten frames per key of a 24 fps source.
-MAX_RATE = 240.0
-#: Key times within this fraction of a key interval of the even grid count as on it (float32 key
-#: times of a 35 s clip at 60 fps are off by up to 4e-6 s, 2.4e-4 of an interval).
-KEY_GRID_SLACK = 1.0e-3
+UNEVEN_BASE_RATE = Fraction(30)
+#: The frame budget: the frames of every clip at this many per second (a source keyed faster
+#: keeps its key rate), four times a 60 Hz display's, ten frames per key of a 24 fps source.
+MAX_RATE = Fraction(240)
+#: A clip may use up to this many frames per second of the budget its slower neighbours leave.
+MAX_CLIP_RATE = Fraction(960)
 #: Midpoint errors are computed for this many vertex × frame × coordinate values at a time.
 CHUNK_VALUES = 1 << 22
 
@@ -90,23 +96,11 @@ def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
     return [ClipGrid(frame_grid(c, fps), "forced", reason=f"--fps {fps:g}") for c in clips]
 
 
-def key_rate(clip: Clip) -> float | None:
-    """Keys per second when every key of every channel lies on one even grid from the clip's start,
-    else None: keys off the grid, or fewer than three distinct key times (two keys span one
-    interval, which says nothing of a rate: a clip keyed at 0 s and 1e4 s is not a 1e-4/s source)."""
-    times = np.unique(np.concatenate([c.times for c in clip.channels] or [np.zeros(0)]))
-    if len(times) < 3:
-        return None
-    span = float(times[-1] - times[0])
-    step = float(np.min(np.diff(times)))
-    if not (span > 0 and step > 0):
-        return None
-    intervals = round(span / step)
-    step = span / intervals
-    k = (times - times[0]) / step
-    if np.max(np.abs(k - np.round(k))) > KEY_GRID_SLACK:
-        return None
-    return 1.0 / step
+def key_rate(clip: Clip) -> Fraction | None:
+    """Keys per second, exact, when every key of every channel lies on one even grid from the
+    clip's start (:func:`bonevat.keyrate.key_grid`), else None."""
+    grid = key_grid(clip)
+    return None if grid is None else grid.rate
 
 
 def measured_grids(
@@ -117,7 +111,48 @@ def measured_grids(
     meshes = len(character.meshes)
     sizes = (diagonals(probe, rest_deltas(character), meshes), mesh_offsets(probe, meshes))
     names = [m.name for m in character.meshes]
-    return [_choose(options, character, clip, probe, sizes, names) for clip in clips]
+    grids = [_choose(options, character, clip, probe, sizes, names) for clip in clips]
+    fitted = fit_budget(grids, clips)
+    tol = options.tolerances
+    for i, (g, f) in enumerate(zip(grids, fitted, strict=True)):
+        if f is not g:  # lowered: measure what the budget's rate leaves between frames
+            per_mesh = midpoint_error(options.mode, character, clips[i], f.grid.rate, probe, sizes, names)
+            worst = max(
+                per_mesh,
+                key=lambda r: max(r["max"] / tol.interpolation_rel, r["p99"] / tol.interpolation_p99_rel),
+                default={"max": 0.0, "p99": 0.0, "mesh": ""},
+            )
+            fit = f"midpoint max {worst['max']:.2e}, p99 {worst['p99']:.2e} of '{worst['mesh']}'"
+            fitted[i] = ClipGrid(f.grid, f.how, f.base_rate, f.multiple, True, worst, f"{f.reason}: {fit}")
+    return fitted
+
+
+def frame_budget(clips: list[Clip], base_rates: list[Fraction | None]) -> int:
+    """The frames :data:`MAX_RATE` gives every clip (at its key rate where that is faster)."""
+    return sum(
+        frame_grid(c, float(max(MAX_RATE, b or 0))).count if c.duration > 0 else 1
+        for c, b in zip(clips, base_rates, strict=True)
+    )
+
+
+def fit_budget(grids: list[ClipGrid], clips: list[Clip]) -> list[ClipGrid]:
+    """The chosen grids, or, over the frame budget (:func:`frame_budget`), the fastest clips'
+    multiples lowered one step at a time until it holds; each lowered clip's reason says so."""
+    budget = frame_budget(clips, [g.base_rate if g.how == "keys" else None for g in grids])
+    out = list(grids)
+    total = sum(g.grid.count for g in out)
+    while total > budget:
+        lowerable = [k for k in range(len(out)) if out[k].multiple > 1]
+        if not lowerable:
+            break
+        i = max(lowerable, key=lambda k: out[k].grid.rate)
+        g = out[i]
+        m = g.multiple - 1
+        grid = frame_grid(clips[i], float(g.base_rate * m))
+        total += grid.count - g.grid.count
+        why = f"capped at ×{m} ({grid.rate:g} fps) by the frame budget ({budget:,} frames: {MAX_RATE}/s per clip)"
+        out[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, f"{why}, ×{grids[i].multiple} chosen")
+    return out
 
 
 def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
@@ -126,8 +161,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     how = "keys" if keys is not None else "uneven"
     if clip.duration <= 0.0:
         return ClipGrid(frame_grid(clip, base), how, base, 1, False, None, "a single pose")
-    # a float32 key rate of 24.0000006/s still gets ten frames per key under 240 fps
-    cap = max(1, min(math.floor(MAX_RATE / base * (1 + 1e-6)), _frame_cap(clip, base)))
+    cap = max(1, min(math.floor(max(MAX_CLIP_RATE, base) / base), _frame_cap(clip, base)))
     tol = options.tolerances
     limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
     tried: dict[int, tuple[float, dict]] = {}
@@ -135,7 +169,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     def over(m: int) -> float:
         """How far over budget the worst mesh's midpoints are at multiple m (≤ 1: within)."""
         if m not in tried:
-            per_mesh = midpoint_error(options.mode, character, clip, base * m, probe, sizes, names)
+            per_mesh = midpoint_error(options.mode, character, clip, float(base * m), probe, sizes, names)
             ratio, worst = max(
                 ((max(f["max"] / limits[0], f["p99"] / limits[1]), f) for f in per_mesh),
                 key=lambda rf: rf[0],
@@ -154,8 +188,8 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
             m -= 1
     capped = over(m) > 1.0
     figures = tried[m][1]
-    grid = frame_grid(clip, base * m)
-    what = f"keys at {base:g}/s" if keys is not None else f"no even key rate, base {base:g}/s"
+    grid = frame_grid(clip, float(base * m))
+    what = f"keys at {rate_text(base)}/s" if keys is not None else f"no even key rate, base {rate_text(base)}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     if capped:
         reason = f"{what}, capped at ×{m} ({grid.rate:g} fps): {fit}, over budget"
@@ -179,18 +213,25 @@ def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid
         if g.multiple <= 1:
             return grids
         m = g.multiple - 1
-        grid = frame_grid(clips[i], g.base_rate * m)
+        grid = frame_grid(clips[i], float(g.base_rate * m))
         reason = f"×{m} ({grid.rate:g} fps) to fit the texture (--max-size), chosen ×{g.multiple}"
         grids[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, reason)
     return grids
 
 
-def _frame_cap(clip: Clip, base: float) -> int:
+def rate_text(rate: Fraction) -> str:
+    """A rate in words: ``24``, ``37.5 (75/2)``, ``29.97 (30000/1001)``."""
+    if rate.denominator == 1:
+        return str(rate.numerator)
+    return f"{float(rate):.4g} ({rate.numerator}/{rate.denominator})"
+
+
+def _frame_cap(clip: Clip, base: Fraction) -> int:
     """The largest multiple of ``base`` whose grid :func:`bonevat.sample.frame_grid` still allows
     for ``clip`` (at least 1: the base rate's own grid is checked, and refused, there)."""
     keys = max((len(c.times) for c in clip.channels), default=0)
     limit = max(MAX_CLIP_FRAMES, KEYED_FRAMES_FACTOR * keys)
-    return max(1, math.floor((limit - 1) / max(clip.duration * base, 1e-300)))
+    return max(1, math.floor((limit - 1) / max(clip.duration * float(base), 1e-300)))
 
 
 def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, probe: VertexSet, sizes, names):

@@ -27,7 +27,7 @@ def baked_clips(inputs, grids, skins, poses, measured, tol) -> list[BakedClip]:
                 row,
                 frames,
                 grid.grid.rate,
-                clip.duration,
+                float(grid.grid.span) if frames > 1 else clip.duration,
                 clip.start,
                 closed,
                 err.bounds_min.min(axis=0),
