@@ -84,10 +84,15 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 class ClipRows:
     """Where a clip's frames sit and how it plays.
 
-    first_row : texture row of frame 0; frames : count; rate : frames per second
+    first_row : texture row of frame 0; frames : count; rate : frames per second (of the last
+        section where the clip has sections)
     duration : seconds from the first frame to the last
     period : seconds of one loop: the duration when the last pose repeats the first (a closed
         clip), else one frame longer, the extra interval blending the last frame into the first
+    sections : None for evenly spaced frames, else ((K, F, m), ...): from key interval K on (key
+        intervals of 1 / key_rate seconds from the clip's start) frame F is on key K and each key
+        interval holds m frame intervals; K and F increase from (0, 0)
+    key_rate : keys per second of the sections' key intervals (0 without sections)
     """
 
     first_row: int
@@ -95,6 +100,17 @@ class ClipRows:
     rate: float
     duration: float
     period: float
+    sections: tuple | None = None
+    key_rate: float = 0.0
+
+
+def _section_frame(clip: ClipRows, local):
+    """Clip-local seconds (within one period) → frame number, through the clip's sections."""
+    x = local * clip.key_rate
+    f = np.zeros(np.shape(x))
+    for k, first, m in clip.sections:  # the last section starting at or before x wins
+        f = np.where(x >= k, first + (x - k) * m, f)
+    return f
 
 
 def frame_position(clip: ClipRows, t, loop: bool):
@@ -109,13 +125,26 @@ def frame_position(clip: ClipRows, t, loop: bool):
         return zero, zero, np.zeros(t.shape)
     last = clip.frames - 1
     local = np.mod(t, clip.period) if loop else np.clip(t, 0.0, clip.duration)
-    f = local * clip.rate
+    f = local * clip.rate if clip.sections is None else _section_frame(clip, local)
     if not loop:  # held at the end: the last frame itself, not duration × rate rounded below it
         f = np.where(t < clip.duration, f, float(last))
     a = np.minimum(np.floor(f), last).astype(np.int64)
     u = np.minimum(f - a, 1.0)
     b = np.where(a < last, a + 1, 0 if loop else last)
     return a, b, u
+
+
+def frame_times(clip: ClipRows) -> np.ndarray:
+    """(frames,) seconds from the clip's start of each stored frame."""
+    if clip.frames < 2 or clip.rate <= 0.0:
+        return np.zeros(1)
+    if clip.sections is None:
+        return np.arange(clip.frames) / clip.rate
+    f = np.arange(clip.frames, dtype=np.float64)
+    x = np.zeros(clip.frames)
+    for k, first, m in clip.sections:
+        x = np.where(f >= first, k + (f - first) / m, x)
+    return x / clip.key_rate
 
 
 class BoneTexture:

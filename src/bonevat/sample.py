@@ -5,8 +5,9 @@ Frames are spaced evenly from a clip's first keyframe to its last: ``frames = ro
 (:func:`bonevat.keyrate.clip_span`: a whole number of key intervals on the keys' rational grid, else
 the rational nearest the end times' float32 values), and so is the effective rate ``(frames − 1) /
 span``, stored per clip; it differs from the requested fps by less than half a frame over the clip,
-and is the requested rate itself when that is a multiple of the key rate. Looping playback wraps from the last frame to the first, so a
-clip whose last pose repeats its first loops seamlessly without an extra wrap row.
+and is the requested rate itself when that is a multiple of the key rate. Looping playback wraps
+from the last frame to the first, so a clip whose last pose repeats its first loops seamlessly
+without an extra wrap row.
 """
 
 from __future__ import annotations
@@ -34,23 +35,64 @@ from bonevat.rig import Character
 @dataclass(frozen=True)
 class FrameGrid:
     """Where a clip is sampled. times : (F,) float64 seconds, clip-absolute; exact : frames per
-    second, exact (0 for a single pose); rate : the same as the nearest float."""
+    second, exact (0 for a single pose; of the last section where there are sections); rate : the
+    same as the nearest float; sections : None (evenly spaced frames) or ((K, F, m), ...) as
+    :class:`bonevat.decode.ClipRows` holds them, key intervals of 1 / key_rate seconds."""
 
     times: np.ndarray
     exact: Fraction
+    sections: tuple | None = None
+    key_rate: Fraction | None = None
 
     @property
     def rate(self) -> float:
         return float(self.exact)
 
     @property
-    def span(self) -> Fraction:
-        """Seconds from the first frame to the last, exact."""
-        return (self.count - 1) / self.exact if self.exact else Fraction(0)
-
-    @property
     def count(self) -> int:
         return len(self.times)
+
+    @property
+    def sectioned(self) -> bool:
+        """Frames in more than one section (else evenly spaced)."""
+        return self.sections is not None and len(self.sections) > 1
+
+    def frame_at_key(self, keys: np.ndarray) -> np.ndarray:
+        """The frame on each key interval boundary ``keys`` (a grid made by :func:`sectioned_grid`)."""
+        keys = np.asarray(keys)
+        out = np.zeros(keys.shape, dtype=np.int64)
+        for k, first, m in self.sections:
+            out = np.where(keys >= k, first + (keys - k) * m, out)
+        return out
+
+    @property
+    def span(self) -> Fraction:
+        """Seconds from the first frame to the last, exact."""
+        if self.sections is not None:
+            k, first, m = self.sections[-1]
+            return (k + Fraction(self.count - 1 - first, m)) / self.key_rate
+        return (self.count - 1) / self.exact if self.exact else Fraction(0)
+
+
+def sectioned_grid(
+    clip: Clip, key_rate: Fraction, intervals: int, multiples: list[tuple[int, int]]
+) -> FrameGrid:
+    """Frames on the key grid of ``clip`` (``intervals`` key intervals at ``key_rate``), key
+    interval K on holding m frame intervals each for every (K, m) of ``multiples`` (K increasing
+    from 0). One section is the even grid of ``key_rate · m`` itself."""
+    sections, first = [], 0
+    bounds = [k for k, _ in multiples[1:]] + [intervals]
+    for (k, m), end in zip(multiples, bounds, strict=True):
+        sections.append((int(k), first, int(m)))
+        first += (end - k) * m
+    x = np.concatenate(
+        [k + np.arange((end - k) * m) / m for (k, _, m), end in zip(sections, bounds, strict=True)]
+        + [[intervals]]
+    )
+    span = intervals / key_rate
+    times = np.minimum(clip.start + x * float(span) / intervals, clip.end)
+    times[-1] = clip.end
+    return FrameGrid(times, key_rate * sections[-1][2], tuple(sections), key_rate)
 
 
 #: A clip may be sampled into at most this many frames, or ``KEYED_FRAMES_FACTOR`` times its

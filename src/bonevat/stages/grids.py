@@ -37,7 +37,7 @@ the later stages and by ``bonevat verify``, which reports the whole chain at the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction
 
 import numpy as np
@@ -58,6 +58,7 @@ from bonevat.sample import (
     rest_deltas,
     sample_deltas,
 )
+from bonevat.stages.sections import choose_sections
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
 UNEVEN_BASE_RATE = Fraction(30)
@@ -89,6 +90,8 @@ class ClipGrid:
     capped: bool = False
     midpoint: dict | None = field(default=None)
     reason: str = ""
+    #: the even grid a sectioned one replaces (bakes that extract root motion keep even frames)
+    uniform: ClipGrid | None = None
 
 
 def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
@@ -150,7 +153,9 @@ def fit_budget(grids: list[ClipGrid], clips: list[Clip]) -> list[ClipGrid]:
         m = g.multiple - 1
         grid = frame_grid(clips[i], float(g.base_rate * m))
         total += grid.count - g.grid.count
-        why = f"capped at ×{m} ({grid.rate:g} fps) by the frame budget ({budget:,} frames: {MAX_RATE}/s per clip)"
+        why = (
+            f"capped at ×{m} ({grid.rate:g} fps) by the frame budget ({budget:,} frames, {MAX_RATE}/s a clip)"
+        )
         out[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, f"{why}, ×{grids[i].multiple} chosen")
     return out
 
@@ -189,7 +194,17 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     capped = over(m) > 1.0
     figures = tried[m][1]
     grid = frame_grid(clip, float(base * m))
-    what = f"keys at {rate_text(base)}/s" if keys is not None else f"no even key rate, base {rate_text(base)}/s"
+    sectioned = None
+    if (
+        keys is not None
+        and not capped
+        and m > 1
+        and options.mode != "vertex"
+        and options.root_motion != "extract"
+    ):
+        sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
+    named = rate_text(base)
+    what = f"keys at {named}/s" if keys is not None else f"no even key rate, base {named}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     if capped:
         reason = f"{what}, capped at ×{m} ({grid.rate:g} fps): {fit}, over budget"
@@ -197,7 +212,47 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
         reason = f"{what}, ×1: {fit}"
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
-    return ClipGrid(grid, how, base, m, capped, figures, reason)
+    even = ClipGrid(grid, how, base, m, capped, figures, reason)
+    return even if sectioned is None else replace(sectioned, uniform=even)
+
+
+def _worst(per_mesh, limits) -> tuple[float, dict]:
+    return max(
+        ((max(f["max"] / limits[0], f["p99"] / limits[1]), f) for f in per_mesh),
+        key=lambda rf: rf[0],
+        default=(0.0, {"max": 0.0, "p99": 0.0, "mesh": ""}),
+    )
+
+
+def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipGrid | None:
+    """The clip in sections (:mod:`bonevat.stages.sections`) where they save frames over the even
+    multiple m, within budget; else None."""
+    found: dict[int, dict] = {}
+
+    def measure(grid):
+        ratio, worst = _worst(
+            midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits
+        )
+        found[id(grid)] = worst
+        return ratio
+
+    def blocks(grid, starts):
+        return block_shares(options.mode, character, clip, grid, starts, probe, sizes, limits)
+
+    grid = choose_sections(clip, m, blocks, measure)
+    if grid is None:
+        return None
+    figures = found[id(grid)]
+    base = grid.key_rate
+    runs = ", ".join(f"×{mm} from key {k}" for k, _, mm in grid.sections)
+    even = frame_grid(clip, float(base * m)).count
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    reason = (
+        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): "
+        f"{grid.count} frames where ×{m} evenly takes {even}; {fit}"
+    )
+    top = max(mm for _, _, mm in grid.sections)
+    return ClipGrid(grid, "sections", base, top, False, figures, reason)
 
 
 def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid]:
@@ -234,14 +289,12 @@ def _frame_cap(clip: Clip, base: Fraction) -> int:
     return max(1, math.floor((limit - 1) / max(clip.duration * float(base), 1e-300)))
 
 
-def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, probe: VertexSet, sizes, names):
+def midpoint_error(mode: str, character: Character, clip: Clip, fps, probe: VertexSet, sizes, names):
     """[{"mesh", "max", "p99"}] per mesh: the interpolation error halfway between the frames of
-    ``clip`` at ``fps``, per vertex its worst over the midpoints, relative to the mesh's diagonal.
-    sizes : (diagonals (M,), offsets (M + 1,))."""
-    grid = frame_grid(clip, fps)
-    n = grid.count - 1
-    times = clip.start + clip.duration * np.arange(2 * n + 1) / max(2 * n, 1)  # midpoints at odd indices
-    worst = _worst_per_vertex(mode, character, clip, times, probe)
+    ``clip`` at ``fps`` (or on a :class:`~bonevat.sample.FrameGrid`), per vertex its worst over the
+    midpoints, relative to the mesh's diagonal. sizes : (diagonals (M,), offsets (M + 1,))."""
+    grid = fps if isinstance(fps, FrameGrid) else frame_grid(clip, fps)
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe)
     diag, offsets = sizes
     out = []
     for k, name in enumerate(names):
@@ -251,16 +304,44 @@ def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, prob
     return out
 
 
-def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet):
+def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> np.ndarray:
+    """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
+    of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
+    groups = grid.frame_at_key(np.asarray(starts))
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, groups)  # (V, G)
+    diag, offsets = sizes
+    share = np.zeros(len(starts))
+    for k in range(len(diag)):
+        rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
+        if len(rel):
+            share = np.maximum(share, rel.max(axis=0) / limits[0])
+            share = np.maximum(share, np.percentile(rel, 99, axis=0) / limits[1])
+    return share
+
+
+def midpoint_times(grid: FrameGrid) -> np.ndarray:
+    """(2F − 1,) the grid's frames at even indices, the midpoints between them at odd ones."""
+    t = grid.times
+    out = np.empty(max(2 * len(t) - 1, 1))
+    out[0::2] = t
+    out[1::2] = 0.5 * (t[:-1] + t[1:])
+    return out
+
+
+def _worst_per_vertex(
+    mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet, groups=None
+):
     """(V,) each vertex's largest interpolation error over the midpoints of ``times`` (frames at
-    even indices, midpoints at odd)."""
+    even indices, midpoints at odd); (V, G) its largest over each run of frame intervals from
+    ``groups`` (G first intervals) when given (bone modes)."""
     v = len(probe.positions)
+    shape = (v,) if groups is None else (v, len(groups))
     if len(times) < 3 or not v:
-        return np.zeros(v)
+        return np.zeros(shape)
     sk = character.skeleton
     keep = ~step_intervals(clip, times[0::2])
     if not keep.any():
-        return np.zeros(v)
+        return np.zeros(shape)
     deltas = sample_deltas(character, clip, times)
     a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     if mode == "vertex":
@@ -270,9 +351,14 @@ def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.nda
         blended = blend(mode, texels[a][keep], texels[b][keep], 0.5)[..., 0, :3]
         return np.linalg.norm(blended - texels[mid][keep][..., 0, :3], axis=-1).max(axis=0)
     texels, _ = ENCODERS[mode](deltas, sk.pivots)
-    blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
-    exact = mode_affines(mode, texels[mid][keep], sk.pivots)
-    return linear_skin_norms(probe, blended - exact)
+    if groups is None:
+        blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
+        exact = mode_affines(mode, texels[mid][keep], sk.pivots)
+        return linear_skin_norms(probe, blended - exact)
+    diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
+    diff -= mode_affines(mode, texels[mid], sk.pivots)
+    diff[~keep] = 0.0
+    return linear_skin_norms(probe, diff, groups)
 
 
 def step_intervals(clip: Clip, frames: np.ndarray) -> np.ndarray:
@@ -311,8 +397,9 @@ def mode_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarra
     return out
 
 
-def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
-    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4).
+def linear_skin_norms(vs: VertexSet, delta: np.ndarray, groups=None) -> np.ndarray:
+    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4);
+    (V, G) the largest over each run of frames from ``groups`` (G first frames) when given.
 
     Linear blend skinning is linear in the bones' transforms, so the difference of two skins is the
     skin of the transforms' difference: one product of each vertex's weights ⊗ (x, y, z, 1) row
@@ -323,7 +410,7 @@ def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
     v = len(vs.positions)
     stacked = np.ascontiguousarray(delta.transpose(1, 3, 0, 2).reshape(b * 4, f * 3))  # (4B, 3F)
     homo = np.concatenate([vs.positions, np.ones((v, 1))], axis=1)
-    out = np.zeros(v)
+    out = np.zeros(v if groups is None else (v, len(groups)))
     block = max(1, CHUNK_VALUES // max(f * 3 + b * 4, 1))
     for v0 in range(0, v, block):
         sl = slice(v0, v0 + block)
@@ -332,5 +419,6 @@ def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
         idx = np.arange(n)[:, None]
         np.add.at(rows, (idx, vs.bones[sl]), vs.weights[sl][..., None] * homo[sl][:, None, :])
         moved = (rows.reshape(n, b * 4) @ stacked).reshape(n, f, 3)
-        out[sl] = np.sqrt(np.einsum("vfi,vfi->vf", moved, moved)).max(axis=1)
+        norms = np.sqrt(np.einsum("vfi,vfi->vf", moved, moved))
+        out[sl] = norms.max(axis=1) if groups is None else np.maximum.reduceat(norms, groups, axis=1)
     return out

@@ -1,0 +1,102 @@
+"""Frames placed where a clip's motion needs them: a few sections of even frames on the key grid.
+
+An even grid must be fine enough for the clip's fastest instant: a punch whose fist whips round in
+two key intervals gets thirty frames per key for the whole clip. A clip on a key grid may instead
+hold up to :data:`MAX_SECTIONS` sections, each a run of whole key intervals with its own frames per
+key (``(K, F, m)``: from key interval K on, frame F on key K, m frame intervals per key). A shader
+finds its section among the clip's few constants (no texel fetched) and its frame as on an even
+grid; :class:`bonevat.decode.ClipRows` is the specification.
+
+The sections are chosen from the even multiple m the rate search found within budget
+(:mod:`bonevat.stages.grids`): each block of key intervals is measured at m, and since the
+interpolation error falls as the square of the frame interval, a block whose share of the budget
+is r needs about ⌈m·√r⌉ frames per key; the sections that cover those needs with the fewest
+frames are found by dynamic programming, and the sectioned grid is measured as the even one was
+(every midpoint, max and p99 of every mesh). Where it is over budget the sections holding the
+worst blocks gain frames, measured again, at most :data:`REFINE_STEPS` times; the even grid stays
+where sections would not save frames or do not get within budget.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bonevat.keyrate import key_grid
+from bonevat.model import Clip
+from bonevat.sample import FrameGrid, sectioned_grid
+
+#: At most this many sections per clip (constants a shader loops over).
+MAX_SECTIONS = 8
+#: Sections are runs of whole blocks; a clip has at most this many blocks of key intervals.
+MAX_BLOCKS = 256
+#: Measure-and-raise rounds before the even grid is kept.
+REFINE_STEPS = 4
+#: Sections are kept only when they save at least this share of the even grid's frames.
+MIN_SAVING = 0.1
+
+
+def best_sections(need: np.ndarray, widths: np.ndarray, limit: int = MAX_SECTIONS) -> list[tuple[int, int]]:
+    """[(first block, multiple)]: at most ``limit`` runs of blocks covering every block, each run at
+    the largest ``need`` among its blocks, with the fewest frames Σ width · multiple."""
+    n = len(need)
+    cum = np.concatenate([[0], np.cumsum(widths)])
+    inf = float("inf")
+    cost = np.full((limit + 1, n + 1), inf)
+    back = np.zeros((limit + 1, n + 1), dtype=np.int64)
+    cost[0, 0] = 0.0
+    for i in range(1, n + 1):
+        # runs (j, i]: their largest need, for every j < i at once
+        run_max = np.maximum.accumulate(need[:i][::-1])[::-1]
+        run = (cum[i] - cum[:i]) * run_max
+        for s in range(1, limit + 1):
+            total = cost[s - 1, :i] + run
+            j = int(np.argmin(total))
+            cost[s, i], back[s, i] = total[j], j
+    s = int(np.argmin(cost[:, n]))
+    out, i = [], n
+    while i > 0:
+        j = int(back[s, i])
+        out.append((j, int(need[j:i].max())))
+        i, s = j, s - 1
+    return out[::-1]
+
+
+def block_starts(intervals: int) -> np.ndarray:
+    """First key interval of each block: whole key intervals, at most :data:`MAX_BLOCKS` blocks."""
+    size = max(1, math.ceil(intervals / MAX_BLOCKS))
+    return np.arange(0, intervals, size)
+
+
+def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> FrameGrid | None:
+    """A sectioned grid within budget with fewer frames than the even grid at ``multiple``, else
+    None. measure_blocks(grid, starts) → (blocks,) share of the budget per block of key intervals
+    from ``starts`` (the worst of max and p99 over its midpoints, per mesh); measure(grid) → share
+    of the budget of the whole grid (≤ 1: within)."""
+    kg = key_grid(clip)
+    if kg is None or multiple < 2 or kg.intervals < 2:
+        return None
+    starts = block_starts(kg.intervals)
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    even = sectioned_grid(clip, kg.rate, kg.intervals, [(0, multiple)])
+    share = measure_blocks(even, starts)
+    need = np.clip(np.ceil(multiple * np.sqrt(np.maximum(share, 0.0))), 1, multiple).astype(np.int64)
+    for _ in range(REFINE_STEPS):
+        runs = best_sections(need, widths)
+        ends = [r[0] for r in runs[1:]] + [len(need)]
+        frames = int(sum(widths[j:k].sum() * m for (j, m), k in zip(runs, ends, strict=True)))
+        if frames + 1 > (1 - MIN_SAVING) * even.count:
+            return None
+        grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
+        if measure(grid) <= 1.0:
+            return grid
+        # raise the blocks over their share, as the square law says, and at least by one
+        share = measure_blocks(grid, starts)
+        at = np.repeat([m for _, m in runs], np.diff([j for j, _ in runs] + [len(need)]))
+        raise_to = np.ceil(at * np.sqrt(np.maximum(share, 1e-30)))
+        over = share > 1.0
+        if not over.any():  # within per block, over as a whole (the p99 of every block's worst)
+            over = share >= np.sort(share)[-max(1, len(share) // 10)]
+        need = np.where(over, np.minimum(np.maximum(raise_to, at + 1), multiple), need).astype(np.int64)
+    return None
