@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from fractions import Fraction
 from functools import partial
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from bonevat.decode import (
     blend,
     blend_components,
     frame_position,
+    frame_times,
     keep_influences,
     skin_matrices,
     skin_matrices_linear,
@@ -51,7 +53,7 @@ from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.output import source_path
-from bonevat.sample import frame_grid, sample_deltas
+from bonevat.sample import frame_grid, sample_deltas, sectioned_grid
 from bonevat.streaming import SampleStats
 from bonevat.verify_blocks import ChunkErrors, MeshBlocks, angle_deg, chain_errors, distance, tables
 
@@ -480,6 +482,18 @@ def _mesh_vertices(files: BakeFiles, character, influences: int = 4) -> list[Mes
     return out
 
 
+def _grid(clip, rows, cm: dict):
+    """The frames the bake sampled ``clip`` at, from its metadata: even at its rate, or in the
+    sections it lists (:func:`bonevat.sample.sectioned_grid`)."""
+    sec = cm.get("sections")
+    if sec is None:
+        return frame_grid(clip, rows.rate) if rows.rate > 0 else frame_grid(clip, 1.0)
+    k, first, m = rows.sections[-1]
+    intervals = k + (rows.frames - 1 - first) // m
+    key_rate = Fraction(*sec["key_rate_fraction"])
+    return sectioned_grid(clip, key_rate, intervals, [(k, m) for k, _, m in rows.sections])
+
+
 def verify(
     folder: str | Path,
     source: str | Path | None = None,
@@ -548,7 +562,7 @@ def verify(
             raise InputError(src, f"has no clip '{cm['name']}' any more")
         rows = tex.clips[ci]
         # texels of the frames, unrounded, re-encoded from the rig exactly as the bake did
-        grid = frame_grid(clip, rows.rate) if rows.rate > 0 else frame_grid(clip, 1.0)
+        grid = _grid(clip, rows, cm)
         if grid.count != rows.frames:
             raise InputError(
                 folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"
@@ -557,10 +571,8 @@ def verify(
         roots = _RootMotion(meta, ci, character, frame_deltas) if extracted else None
         frame_texels64, _ = encode(roots.in_place if roots else frame_deltas, pivots64)
         frame_texels32 = np.stack([tex.frame_texels(ci, f) for f in range(rows.frames)])
-        t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
-        t_mid = (
-            (np.arange(rows.frames - 1) + 0.5) / rows.rate if midpoints and rows.frames > 1 else np.zeros(0)
-        )
+        t_frames = frame_times(rows)
+        t_mid = 0.5 * (t_frames[:-1] + t_frames[1:]) if midpoints and rows.frames > 1 else np.zeros(0)
         results: dict[str, list[_MeshStream]] = {}
         for label, times in (("frames", t_frames), ("midpoints", t_mid)):
             if not len(times):

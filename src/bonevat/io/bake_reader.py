@@ -50,10 +50,15 @@ class BakeFiles:
 
 
 def clip_rows(meta: dict) -> list[ClipRows]:
-    return [
-        ClipRows(c["first_row"], c["frames"], c["rate"], c["duration"], c["loop_period"])
-        for c in meta["clips"]
-    ]
+    out = []
+    for c in meta["clips"]:
+        sec = c.get("sections")
+        runs = None if sec is None else tuple(tuple(int(x) for x in r) for r in sec["runs"])
+        key_rate = 0.0 if sec is None else float(sec["key_rate"])
+        out.append(
+            ClipRows(c["first_row"], c["frames"], c["rate"], c["duration"], c["loop_period"], runs, key_rate)
+        )
+    return out
 
 
 def _triangles(prim, get) -> np.ndarray | None:

@@ -185,9 +185,17 @@ def _fraction(rate) -> list[int] | None:
 
 def rate_fraction(clip) -> dict:
     """{"rate_fraction": [numerator, denominator]}: the clip's frame rate exactly (``rate`` is its
-    nearest double), when the bake chose its grid."""
+    nearest double), when the bake chose its grid; and for frames in sections, {"sections":
+    {"key_rate", "key_rate_fraction", "runs": [[K, F, m], ...]}} (:class:`bonevat.decode.ClipRows`)."""
     g = clip.grid
-    return {} if g is None else {"rate_fraction": _fraction(g.grid.exact)}
+    if g is None:
+        return {}
+    out = {"rate_fraction": _fraction(g.grid.exact)}
+    if g.grid.sectioned:
+        kr = g.grid.key_rate
+        runs = [[int(k), int(f), int(m)] for k, f, m in g.grid.sections]
+        out["sections"] = {"key_rate": float(kr), "key_rate_fraction": _fraction(kr), "runs": runs}
+    return out
 
 
 def sampling_meta(result, clip) -> dict:

@@ -1,7 +1,8 @@
 """Skinning shaders: one template per language, specialised for a bake.
 
 A template holds every mode and index layout; ``//#if NAME`` … ``//#endif`` lines keep the block
-when NAME is the bake's mode or influence layout, and ``@KEY@`` placeholders take the texture
+when NAME is the bake's mode or influence layout (or a feature: ``pivot``, ``root-extract``,
+``sections``), ``//#if !NAME`` when it is not, and ``@KEY@`` placeholders take the texture
 layout and the clip table. Frame interpolation stays a switch of the language itself
 (``BV_INTERPOLATE``), so users can turn it off without re-baking.
 """
@@ -37,7 +38,9 @@ def _keep(lines: list[str], active: set[str]) -> list[str]:
     out, keep = [], True
     for line in lines:
         tag = line.strip()
-        if tag.startswith("//#if "):
+        if tag.startswith("//#if !"):  # kept when NAME is not active
+            keep = tag[7:].strip() not in active
+        elif tag.startswith("//#if "):
             keep = tag[6:].strip() in active
         elif tag == "//#endif":
             keep = True
@@ -103,8 +106,8 @@ def specialize(language: str, meta: dict) -> str:
                     for x in (
                         c["first_row"],
                         c["frames"] - 1,
-                        c["rate"] if _plays(c) else 0.0,
-                        c["loop_period"] * c["rate"] if _plays(c) else 1.0,
+                        _clock(c) if _plays(c) else 0.0,
+                        c["loop_period"] * _clock(c) if _plays(c) else 1.0,
                     )
                 )
             )
@@ -112,8 +115,11 @@ def specialize(language: str, meta: dict) -> str:
         ),
         **_pivot_values(language, meta, layout),
         **_root_values(meta),
+        **_section_values(language, clips),
     }
     active = {meta["mode"], meta["meshes"]["influences"]["layout"]}
+    if any("sections" in c for c in clips):
+        active.add("sections")
     if TEXEL_LAYOUTS[meta["mode"]].pivot:
         active.add("pivot")
     if (meta.get("root_motion") or {}).get("mode") == "extract":
@@ -122,6 +128,28 @@ def specialize(language: str, meta: dict) -> str:
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)
     return text
+
+
+def _clock(clip: dict) -> float:
+    """What the clip table's third entry multiplies time by: frames per second, or, for frames in
+    sections, key intervals per second (the sections then give the frame)."""
+    return clip["sections"]["key_rate"] if "sections" in clip else clip["rate"]
+
+
+def _section_values(language: str, clips: list[dict]) -> dict[str, str]:
+    """``SECTION_COUNT``, ``SECTIONS`` (K, F, m, 0) of every clip's sections in turn (a clip of even
+    frames: (0, 0, 1, 0)) and ``SECTION_RANGE``: each clip's (first, count) in that table."""
+    rows, ranges = [], []
+    for c in clips:
+        runs = c["sections"]["runs"] if "sections" in c else [[0, 0, 1]]
+        ranges.append((len(rows), len(runs)))
+        rows += [(*r, 0) for r in runs]
+    ivec2 = {"wgsl": "vec2<i32>({}, {})", "glsl": "ivec2({}, {})", "hlsl": "int2({}, {})"}[language]
+    return {
+        "SECTION_COUNT": str(len(rows)),
+        "SECTIONS": ", ".join(_VEC4[language].format(", ".join(_float(x) for x in r)) for r in rows),
+        "SECTION_RANGE": ", ".join(ivec2.format(*r) for r in ranges),
+    }
 
 
 def _plays(clip: dict) -> bool:

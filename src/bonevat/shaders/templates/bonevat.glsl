@@ -85,6 +85,26 @@ mat4 bv_pivots(ivec4 bones) {
 // one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
 // holds its first frame.
 const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
+//#if sections
+
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): (K, F, m, 0), from key
+// interval K on frame F is on key K and each key interval holds m frames; each clip's run of them
+// (first, count). A clip of even frames has one, (0, 0, 1, 0), and counts frames as its key units.
+const int BV_SECTION_COUNT = @SECTION_COUNT@;
+const vec4 BV_SECTION[BV_SECTION_COUNT] = vec4[BV_SECTION_COUNT](@SECTIONS@);
+const ivec2 BV_SECTION_RANGE[BV_CLIPS] = ivec2[BV_CLIPS](@SECTION_RANGE@);
+
+// Key-interval time x → frame number: the last of the clip's sections starting at or before x.
+float bv_section_frame(int clip, float x) {
+    ivec2 r = BV_SECTION_RANGE[clip];
+    float f = x;
+    for (int i = r.x; i < r.x + r.y; ++i) {
+        vec4 s = BV_SECTION[i];
+        f = x >= s.x ? s.y + (x - s.x) * s.z : f;
+    }
+    return f;
+}
+//#endif
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
 // Frame numbers are exact in float (< 2^24).
@@ -92,6 +112,9 @@ void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out fl
     vec4 c = BV_CLIP[clip];
     // the frame number: mod(t, period) × rate, as mod(t × rate, span) (mod: x - c.w floor(x / c.w))
     float f = loop ? mod(t * c.z, c.w) : clamp(t, 0.0, BV_DURATION[clip]) * c.z;
+//#if sections
+    f = bv_section_frame(clip, f);  // c.z counted key intervals
+//#endif
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
     f = (loop || t < BV_DURATION[clip]) ? f : c.y;
     float a = min(floor(f), c.y);

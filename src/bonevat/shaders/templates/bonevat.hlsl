@@ -57,6 +57,27 @@ static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 // one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
 // holds its first frame.
 static const float4 BV_CLIP[@CLIPS@] = {@CLIP_TABLE@};
+//#if sections
+
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): (K, F, m, 0), from key
+// interval K on frame F is on key K and each key interval holds m frames; each clip's run of them
+// (first, count). A clip of even frames has one, (0, 0, 1, 0), and counts frames as its key units.
+static const float4 BV_SECTION[@SECTION_COUNT@] = {@SECTIONS@};
+static const int2 BV_SECTION_RANGE[@CLIPS@] = {@SECTION_RANGE@};
+
+// Key-interval time x → frame number: the last of the clip's sections starting at or before x.
+float bv_section_frame(int clip, float x)
+{
+    int2 r = BV_SECTION_RANGE[clip];
+    float f = x;
+    for (int i = r.x; i < r.x + r.y; ++i)
+    {
+        float4 s = BV_SECTION[i];
+        f = x >= s.x ? s.y + (x - s.x) * s.z : f;
+    }
+    return f;
+}
+//#endif
 
 // Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
 // texels never straddle two lines).
@@ -102,6 +123,9 @@ void bv_frame(int clip, float t, bool do_loop, out uint row_a, out uint row_b, o
     // the frame number: mod(t, period) × rate, as mod(t × rate, span)
     float f = fmod(t * c.z, c.w);  // x - c.w trunc(x / c.w), exact; + c.w below 0: x mod c.w
     f = do_loop ? (f < 0.0 ? f + c.w : f) : clamp(t, 0.0, BV_DURATION[clip]) * c.z;
+//#if sections
+    f = bv_section_frame(clip, f);  // c.z counted key intervals
+//#endif
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
     f = (do_loop || t < BV_DURATION[clip]) ? f : c.y;
     float a = min(floor(f), c.y);

@@ -51,6 +51,25 @@ fn bv_row_origin(xy: vec2<i32>) -> vec2<i32> {
 // one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
 // holds its first frame.
 const BV_CLIP = array<vec4<f32>, @CLIPS@>(@CLIP_TABLE@);
+//#if sections
+
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): (K, F, m, 0), from key
+// interval K on frame F is on key K and each key interval holds m frames; each clip's run of them
+// (first, count). A clip of even frames has one, (0, 0, 1, 0), and counts frames as its key units.
+const BV_SECTION = array<vec4<f32>, @SECTION_COUNT@>(@SECTIONS@);
+const BV_SECTION_RANGE = array<vec2<i32>, @CLIPS@>(@SECTION_RANGE@);
+
+// Key-interval time x → frame number: the last of the clip's sections starting at or before x.
+fn bv_section_frame(clip: i32, x: f32) -> f32 {
+    let r = BV_SECTION_RANGE[clip];
+    var f = x;
+    for (var i = r.x; i < r.x + r.y; i++) {
+        let s = BV_SECTION[i];
+        f = select(f, s.y + (x - s.x) * s.z, x >= s.x);
+    }
+    return f;
+}
+//#endif
 
 // Texel k of a bone in a row: the slot's first texel's address, then k to the right (a slot's
 // texels never straddle two lines).
@@ -86,7 +105,13 @@ fn bv_frame(clip: i32, t: f32, do_loop: bool) -> BvFrame {
     let c = BV_CLIP[clip];
     // the frame number: mod(t, period) × rate, as mod(t × rate, span)
     let x = t * c.z;
+//#if !sections
     let local = select(clamp(t, 0.0, BV_DURATION[clip]) * c.z, x - c.w * floor(x / c.w), do_loop);
+//#endif
+//#if sections
+    // c.z counts key intervals: the sections give the frame
+    let local = bv_section_frame(clip, select(clamp(t, 0.0, BV_DURATION[clip]) * c.z, x - c.w * floor(x / c.w), do_loop));
+//#endif
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
     let f = select(c.y, local, do_loop || t < BV_DURATION[clip]);
     let a = min(floor(f), c.y);
