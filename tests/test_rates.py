@@ -206,8 +206,12 @@ def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
     meta = json.loads((out / "bonevat.json").read_text())
     (clip,) = meta["clips"]
     s = clip["sampling"]
-    assert meta["fps"] is None and s["how"] == "keys" and s["base_rate"] == pytest.approx(24.0, rel=1e-5)
-    assert clip["rate"] == pytest.approx(s["base_rate"] * s["multiple"], rel=1e-5)
+    assert meta["fps"] is None and s["how"] == "sections" and s["base_rate"] == 24.0
+    assert s["base_rate_fraction"] == [24, 1] and clip["sections"]["key_rate_fraction"] == [24, 1]
+    runs = clip["sections"]["runs"]
+    # the rate written is the last section's, exactly; the largest section's multiple is the multiple
+    assert clip["rate"] == 24.0 * runs[-1][2] and s["multiple"] == max(m for _, _, m in runs)
+    assert clip["rate_fraction"] == [24 * runs[-1][2], 1]
     assert (
         s["midpoint"]["p99"] <= DEFAULT.interpolation_p99_rel
         and s["midpoint"]["max"] <= DEFAULT.interpolation_rel
@@ -215,7 +219,7 @@ def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
     assert s["bytes"] == clip["frames"] * meta["texture"]["layout"]["slots"] * 2 * 4 * (
         2 if meta["precision"] == "half" else 4
     )
-    assert f"×{s['multiple']}" in text and "rate: keys at 24/s" in text
+    assert f"×{s['multiple']}" in text and "rate: keys at 24/s" in text and "sections" in text
     report = verify(out, midpoints=False)
     assert report.to_dict()["clips"][0]["sampling"] == s
     assert f"{clip['frames']} frames at" in report_text(report) and s["reason"] in report_text(report)

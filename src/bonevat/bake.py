@@ -64,15 +64,25 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     else:
         grids = forced_grids(inputs.clips, options.fps)
     plan(options, character, sum(g.grid.count for g in grids))  # too large: refused before sampling
-    sampled = sample(character, inputs.clips, grids)
-    # 8-bit weights are rounded for the sampled poses (the vertex mode skins without them)
-    poses_for_weights = np.concatenate(sampled) if options.mode != "vertex" else None
-    skins = encode_skins(character, inputs.influences, options.weight_bits, poses_for_weights)
-    poses = extract_root_motion(options, character, sampled, skins)
+    skins, poses = _sampled(options, inputs, grids)
+    if poses.root is not None and any(g.grid.sectioned for g in grids):
+        # the root curve's ramp runs on even frames: clips in sections go back to their even grid
+        grids = [g.uniform if g.grid.sectioned else g for g in grids]
+        skins, poses = _sampled(options, inputs, grids)
     texels = encode_texels(options, character, poses)
     measured = choose_precision(options, character.skeleton, skins, poses, texels, inputs.path)
     warnings = bake_warnings(inputs, grids, skins, poses, texels, measured, options)
     return bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
+
+
+def _sampled(options: BakeOptions, inputs, grids):
+    """The skins of the clips sampled on their grids (8-bit weights rounded for the sampled poses;
+    the vertex mode skins without them) and the poses with root motion extracted or kept."""
+    character = inputs.character
+    sampled = sample(character, inputs.clips, grids)
+    poses_for_weights = np.concatenate(sampled) if options.mode != "vertex" else None
+    skins = encode_skins(character, inputs.influences, options.weight_bits, poses_for_weights)
+    return skins, extract_root_motion(options, character, sampled, skins)
 
 
 @dataclass(frozen=True)

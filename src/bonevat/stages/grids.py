@@ -145,7 +145,8 @@ def fit_budget(grids: list[ClipGrid], clips: list[Clip]) -> list[ClipGrid]:
     out = list(grids)
     total = sum(g.grid.count for g in out)
     while total > budget:
-        lowerable = [k for k in range(len(out)) if out[k].multiple > 1]
+        # clips in sections have their frames where their motion needs them already
+        lowerable = [k for k in range(len(out)) if out[k].multiple > 1 and not out[k].grid.sectioned]
         if not lowerable:
             break
         i = max(lowerable, key=lambda k: out[k].grid.rate)
@@ -275,10 +276,10 @@ def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid
 
 
 def rate_text(rate: Fraction) -> str:
-    """A rate in words: ``24``, ``37.5 (75/2)``, ``29.97 (30000/1001)``."""
+    """A rate in words: ``24``, ``75/2 = 37.5``, ``30000/1001 = 29.97``."""
     if rate.denominator == 1:
         return str(rate.numerator)
-    return f"{float(rate):.4g} ({rate.numerator}/{rate.denominator})"
+    return f"{rate.numerator}/{rate.denominator} = {float(rate):.6g}"
 
 
 def _frame_cap(clip: Clip, base: Fraction) -> int:
