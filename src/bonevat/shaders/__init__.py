@@ -136,19 +136,28 @@ def _clock(clip: dict) -> float:
     return clip["sections"]["key_rate"] if "sections" in clip else clip["rate"]
 
 
+#: Sections a shader's table holds per clip (bonevat.stages.sections.MAX_SECTIONS)
+SECTION_SLOTS = 8
+#: Key of the table's unused sections: past any clip's key intervals
+SECTION_PAST = 1.0e30
+
+
 def _section_values(language: str, clips: list[dict]) -> dict[str, str]:
-    """``SECTION_COUNT``, ``SECTIONS`` (K, F, m, 0) of every clip's sections in turn (a clip of even
-    frames: (0, 0, 1, 0)) and ``SECTION_RANGE``: each clip's (first, count) in that table."""
-    rows, ranges = [], []
+    """``SECTION_KEYS``: per clip two vec4 of its sections' first key intervals K (unused slots
+    :data:`SECTION_PAST`), and ``SECTIONS``: per clip :data:`SECTION_SLOTS` rows (K, F, m, 0) (a clip
+    of even frames: one, (0, 0, 1, 0))."""
+    keys, rows = [], []
     for c in clips:
         runs = c["sections"]["runs"] if "sections" in c else [[0, 0, 1]]
-        ranges.append((len(rows), len(runs)))
-        rows += [(*r, 0) for r in runs]
-    ivec2 = {"wgsl": "vec2<i32>({}, {})", "glsl": "ivec2({}, {})", "hlsl": "int2({}, {})"}[language]
+        if len(runs) > SECTION_SLOTS:
+            raise ValueError(f"clip '{c['name']}' has {len(runs)} sections, more than {SECTION_SLOTS}")
+        k = [r[0] for r in runs] + [SECTION_PAST] * (SECTION_SLOTS - len(runs))
+        keys += [k[:4], k[4:]]
+        rows += [(*r, 0) for r in runs] + [(SECTION_PAST, 0, 0, 0)] * (SECTION_SLOTS - len(runs))
+    vec = lambda r: _VEC4[language].format(", ".join(_float(x) for x in r))  # noqa: E731
     return {
-        "SECTION_COUNT": str(len(rows)),
-        "SECTIONS": ", ".join(_VEC4[language].format(", ".join(_float(x) for x in r)) for r in rows),
-        "SECTION_RANGE": ", ".join(ivec2.format(*r) for r in ranges),
+        "SECTION_KEYS": ", ".join(vec(k) for k in keys),
+        "SECTIONS": ", ".join(vec(r) for r in rows),
     }
 
 

@@ -87,22 +87,19 @@ mat4 bv_pivots(ivec4 bones) {
 const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
 //#if sections
 
-// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): (K, F, m, 0), from key
-// interval K on frame F is on key K and each key interval holds m frames; each clip's run of them
-// (first, count). A clip of even frames has one, (0, 0, 1, 0), and counts frames as its key units.
-const int BV_SECTION_COUNT = @SECTION_COUNT@;
-const vec4 BV_SECTION[BV_SECTION_COUNT] = vec4[BV_SECTION_COUNT](@SECTIONS@);
-const ivec2 BV_SECTION_RANGE[BV_CLIPS] = ivec2[BV_CLIPS](@SECTION_RANGE@);
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): per clip 8 rows (K, F, m, 0),
+// from key interval K on frame F is on key K and each key interval holds m frames, and their K in two
+// vec4 (1e30 for unused rows). A clip of even frames has one row, (0, 0, 1, 0), and counts frames as
+// its key intervals.
+const vec4 BV_SECTION_KEY[2 * BV_CLIPS] = vec4[2 * BV_CLIPS](@SECTION_KEYS@);
+const vec4 BV_SECTION[8 * BV_CLIPS] = vec4[8 * BV_CLIPS](@SECTIONS@);
 
-// Key-interval time x → frame number: the last of the clip's sections starting at or before x.
+// Key-interval time x (≥ 0) → frame number: the last of the clip's sections starting at or before x.
 float bv_section_frame(int clip, float x) {
-    ivec2 r = BV_SECTION_RANGE[clip];
-    float f = x;
-    for (int i = r.x; i < r.x + r.y; ++i) {
-        vec4 s = BV_SECTION[i];
-        f = x >= s.x ? s.y + (x - s.x) * s.z : f;
-    }
-    return f;
+    vec4 one = vec4(1.0);
+    float starts = dot(step(BV_SECTION_KEY[2 * clip], vec4(x)), one) + dot(step(BV_SECTION_KEY[2 * clip + 1], vec4(x)), one);
+    vec4 s = BV_SECTION[8 * clip + int(starts) - 1];
+    return s.y + (x - s.x) * s.z;
 }
 //#endif
 

@@ -59,23 +59,20 @@ static const float BV_PERIOD[@CLIPS@] = {@PERIOD@};
 static const float4 BV_CLIP[@CLIPS@] = {@CLIP_TABLE@};
 //#if sections
 
-// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): (K, F, m, 0), from key
-// interval K on frame F is on key K and each key interval holds m frames; each clip's run of them
-// (first, count). A clip of even frames has one, (0, 0, 1, 0), and counts frames as its key units.
-static const float4 BV_SECTION[@SECTION_COUNT@] = {@SECTIONS@};
-static const int2 BV_SECTION_RANGE[@CLIPS@] = {@SECTION_RANGE@};
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): per clip 8 rows (K, F, m, 0),
+// from key interval K on frame F is on key K and each key interval holds m frames, and their K in two
+// vec4 (1e30 for unused rows). A clip of even frames has one row, (0, 0, 1, 0), and counts frames as
+// its key intervals.
+static const float4 BV_SECTION_KEY[2 * @CLIPS@] = {@SECTION_KEYS@};
+static const float4 BV_SECTION[8 * @CLIPS@] = {@SECTIONS@};
 
-// Key-interval time x → frame number: the last of the clip's sections starting at or before x.
+// Key-interval time x (≥ 0) → frame number: the last of the clip's sections starting at or before x.
 float bv_section_frame(int clip, float x)
 {
-    int2 r = BV_SECTION_RANGE[clip];
-    float f = x;
-    for (int i = r.x; i < r.x + r.y; ++i)
-    {
-        float4 s = BV_SECTION[i];
-        f = x >= s.x ? s.y + (x - s.x) * s.z : f;
-    }
-    return f;
+    float4 one = float4(1.0, 1.0, 1.0, 1.0);
+    float starts = dot(step(BV_SECTION_KEY[2 * clip], x.xxxx), one) + dot(step(BV_SECTION_KEY[2 * clip + 1], x.xxxx), one);
+    float4 s = BV_SECTION[8 * clip + (int)starts - 1];
+    return s.y + (x - s.x) * s.z;
 }
 //#endif
 

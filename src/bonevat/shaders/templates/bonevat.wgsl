@@ -53,21 +53,19 @@ fn bv_row_origin(xy: vec2<i32>) -> vec2<i32> {
 const BV_CLIP = array<vec4<f32>, @CLIPS@>(@CLIP_TABLE@);
 //#if sections
 
-// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): (K, F, m, 0), from key
-// interval K on frame F is on key K and each key interval holds m frames; each clip's run of them
-// (first, count). A clip of even frames has one, (0, 0, 1, 0), and counts frames as its key units.
-const BV_SECTION = array<vec4<f32>, @SECTION_COUNT@>(@SECTIONS@);
-const BV_SECTION_RANGE = array<vec2<i32>, @CLIPS@>(@SECTION_RANGE@);
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): per clip 8 rows (K, F, m, 0),
+// from key interval K on frame F is on key K and each key interval holds m frames, and their K in two
+// vec4 (1e30 for unused rows). A clip of even frames has one row, (0, 0, 1, 0), and counts frames as
+// its key intervals.
+const BV_SECTION_KEY = array<vec4<f32>, 2 * @CLIPS@>(@SECTION_KEYS@);
+const BV_SECTION = array<vec4<f32>, 8 * @CLIPS@>(@SECTIONS@);
 
-// Key-interval time x → frame number: the last of the clip's sections starting at or before x.
+// Key-interval time x (≥ 0) → frame number: the last of the clip's sections starting at or before x.
 fn bv_section_frame(clip: i32, x: f32) -> f32 {
-    let r = BV_SECTION_RANGE[clip];
-    var f = x;
-    for (var i = r.x; i < r.x + r.y; i++) {
-        let s = BV_SECTION[i];
-        f = select(f, s.y + (x - s.x) * s.z, x >= s.x);
-    }
-    return f;
+    let one = vec4<f32>(1.0);
+    let starts = dot(step(BV_SECTION_KEY[2 * clip], vec4<f32>(x)), one) + dot(step(BV_SECTION_KEY[2 * clip + 1], vec4<f32>(x)), one);
+    let s = BV_SECTION[8 * clip + i32(starts) - 1];
+    return s.y + (x - s.x) * s.z;
 }
 //#endif
 
