@@ -535,7 +535,11 @@ def shader_stats_cmd(write_to):
         root_metas = {
             m: build_metadata(bake(src, o), {"texture": "", "meshes": ""}) for m, o in extract.items()
         }
+    from bonevat.shaders.stats import even_frames, sections_stats, sections_table
+
+    sectioned, metas = metas, {m: even_frames(meta) for m, meta in metas.items()}
     table = stats_table(shader_stats(metas) + crossfade_stats(metas))
+    table += "\n\n" + sections_table(sections_stats(sectioned))
     table += "\n\n" + lod_table(lod_stats(metas))
     table += "\n\n" + root_table(root_stats(root_metas))
     from bonevat.shaders.stats import motion_stats, motion_table

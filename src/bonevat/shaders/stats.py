@@ -94,6 +94,39 @@ def _row(shader: str, language: str, interpolate: bool, fetches: int, instructio
     }
 
 
+def even_frames(meta: dict) -> dict:
+    """The bake's metadata with every clip's frames even (no ``sections``): the shader as a bake
+    without clips in sections specialises it."""
+    out = dict(meta)
+    out["clips"] = [{k: v for k, v in c.items() if k != "sections"} for c in meta["clips"]]
+    return out
+
+
+def sections_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
+    """Rows "bonevat MODE, frames in sections": the vertex stage of bakes with clips in sections
+    (bonevat.json clips[].sections; the shader finds a clip's section among its constants),
+    GLSL and HLSL, measured as :func:`shader_stats` does."""
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        if not any("sections" in c for c in meta["clips"]):
+            raise ValueError(f"the {mode} bake has no clip in sections to measure")
+        for interpolate in (True, False):
+            for language, build in (("GLSL", _glsl), ("HLSL", _hlsl)):
+                fetches, instructions = _measure(build(meta, interpolate))
+                rows.append(
+                    _row(f"bonevat {mode}, frames in sections", language, interpolate, fetches, instructions)
+                )
+    return rows
+
+
+def sections_table(rows: list[dict]) -> str:
+    return (
+        "Frames in sections (`clips[].sections`, docs/frame-rates.md: bakes whose clips hold runs of key "
+        "intervals with their own frames per key; the rows above are the same bakes with even frames):"
+        "\n\n" + stats_table(rows)
+    )
+
+
 def shader_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
     """Rows of the cost table: {shader, language, interpolation, fetches, instructions}."""
     rows = []
