@@ -57,3 +57,21 @@ def chain_rig(bones: int = 3, length: float = 1.0, clip: bool = True, ibm: bool 
         t = np.array([0.0, 1.0])
         b.animation("bend", [(n, "rotation", "LINEAR", t, axis_angle([0, 0, 1], [0.0, 0.5])) for n in nodes])
     return b, nodes
+
+
+def turning_rig_glb(clips: dict, length: float = 2.0, interpolation: str = "LINEAR") -> bytes:
+    """Joint j0 at the origin turning about z, its child j1 a ``length`` up holding one vertex at its
+    origin (a second vertex at j0's never moves, so the mesh's diagonal is ``length``); one clip
+    per entry of ``clips``: name → (key times, angles in radians)."""
+    b = GltfBuilder()
+    j0 = b.node("j0", None)
+    j1 = b.node("j1", j0, translation=[0, length, 0])
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, length, 0.0]])
+    mesh = b.mesh("strip", [strip_mesh(b, [[0, 0, 0, 0], [1, 0, 0, 0]], [[1.0, 0, 0, 0]] * 2, pos)])
+    b.node("strip", mesh=mesh, skin=0)
+    bind = np.repeat(np.eye(4)[None], 2, 0)
+    bind[1, 1, 3] = length
+    b.skin([j0, j1], np.linalg.inv(bind))
+    for name, (t, angle) in clips.items():
+        b.animation(name, [(j0, "rotation", interpolation, np.asarray(t), axis_angle([0, 0, 1], angle))])
+    return b.glb()

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+from fractions import Fraction
 
 import numpy as np
 import pytest
-from conftest import asset
-from rigs import axis_angle, strip_mesh
+from conftest import ROOT, asset
+from rigs import axis_angle, strip_mesh, turning_rig_glb
 
 from bonevat.accuracy import VertexSet
 from bonevat.anim.transforms import quat_to_matrix
@@ -25,6 +27,7 @@ from bonevat.cli import main
 from bonevat.decode import SPEC_SKINNERS
 from bonevat.encode.bones import ENCODERS
 from bonevat.io.gltf_builder import GltfBuilder
+from bonevat.keyrate import KeyGrid
 from bonevat.model import Channel, Clip
 from bonevat.output import write_bake
 from bonevat.stages.grids import (
@@ -39,6 +42,7 @@ from bonevat.verify import report_text, verify
 
 KEYS_PER_SECOND = 24
 LENGTH = 2.0
+sys.path.insert(0, str(ROOT / "bench"))
 
 
 def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, interpolation="LINEAR"):
@@ -261,3 +265,139 @@ def test_chosen_rates_are_lowered_to_fit_the_texture(tmp_path):
     assert not fits(options, character, KEYS_PER_SECOND * (fitted.grid.multiple + 1) + 1)
     (warning,) = [w for w in small.warnings if w.code == "frame-rate-cap"]
     assert "--max-size" in warning.message
+
+
+# --- exact key rates (bonevat.keyrate) ---
+
+
+def _float32(t) -> np.ndarray:
+    return np.asarray(t, dtype=np.float64).astype(np.float32).astype(np.float64)
+
+
+def test_key_rates_are_found_as_exact_rationals():
+    """Keys on a DCC's grid, stored as float32 (half an ulp each), some with ±25 µs of jitter (under
+    KEY_GRID_SLACK = 1e-3 of a 26.7 ms interval): the rate is the rational the grid was made with."""
+    from heldout import key_times
+
+    from bonevat.keyrate import grid_of_times
+
+    assert grid_of_times(key_times()) == KeyGrid(Fraction(75, 2), 1308)  # the held-out character's keys
+    assert grid_of_times(_float32(np.arange(49) / 24 + 30)) == KeyGrid(Fraction(24), 48)
+    assert grid_of_times(_float32(np.arange(601) * 1001 / 30000)) == KeyGrid(Fraction(30000, 1001), 600)
+    assert grid_of_times(_float32(np.arange(301) * 1001 / 24000 + 5)) == KeyGrid(Fraction(24000, 1001), 300)
+    # keys on a coarser grid's points only: the period that divides every gap
+    assert grid_of_times(_float32([0.0, 0.4, 0.7, 1.2])) == KeyGrid(Fraction(10), 12)
+    # jitter of 5e-3 of an interval is off every grid; so are keys only a 100/s grid holds
+    rng = np.random.default_rng(1)
+    t = np.arange(200) / 30 + rng.uniform(-5e-3, 5e-3, 200) / 30
+    assert grid_of_times(t) is None and grid_of_times(_float32([0.0, 0.3, 0.37, 1.0])) is None
+
+
+def test_the_simplest_rational_between_two_rates():
+    from bonevat.keyrate import preferred_rate, simplest_between
+
+    assert simplest_between(Fraction(37499, 1000), Fraction(37501, 1000)) == Fraction(75, 2)
+    assert simplest_between(Fraction(3, 10), Fraction(1, 3)) == Fraction(1, 3)
+    # 29.97 and 30000/1001 both fit a short clip's rates: NTSC is the one named
+    assert preferred_rate(29.9699, 29.9701) == Fraction(30000, 1001)
+    assert preferred_rate(23.99, 24.01) == 24
+
+
+def test_rates_and_durations_in_the_metadata_are_exact(tmp_path):
+    """Keys at 37.5/s with float32 jitter: bonevat.json's rate is the rational (75/2 times the
+    multiple), its float exactly that, and duration × rate a whole number of frame intervals."""
+    rng = np.random.default_rng(2)
+    t = np.arange(76) / 37.5
+    t[1:-1] += rng.uniform(-2e-5, 2e-5, 74)
+    glb = turning_rig_glb({"turn": (_float32(t), 3.0 * t)})
+    (tmp_path / "r.glb").write_bytes(glb)
+    out = write_bake(bake(tmp_path / "r.glb", BakeOptions(mode="lbs")), tmp_path / "b")
+    (clip,) = json.loads((out / "bonevat.json").read_text())["clips"]
+    num, den = clip["rate_fraction"]
+    assert Fraction(num, den) % Fraction(75, 2) == 0 and clip["rate"] == num / den
+    assert clip["sampling"]["base_rate_fraction"] == [75, 2] and clip["sampling"]["base_rate"] == 37.5
+    assert clip["duration"] == 2.0 and (clip["frames"] - 1) == clip["duration"] * clip["rate"]
+
+
+# --- frames in sections (bonevat.stages.sections) ---
+
+
+def test_sections_address_frames_as_the_spec_says():
+    """ClipRows with sections (K, F, m): a stored frame's time is at that frame (a + u = its index:
+    frame a with u = 0, or, a float64 rounding below, the one before with u = 1, the same pose), a
+    time halfway between two frames at a + 0.5, and the open clip's wrap interval is one frame of the
+    last section."""
+    from bonevat.decode import ClipRows, frame_position, frame_times
+
+    sections = ((0, 0, 2), (3, 6, 5), (5, 16, 1))  # 2 per key, then 5, then 1; 7 key intervals
+    key_rate, frames = 10.0, 16 + 2 + 1
+    rows = ClipRows(1, frames, key_rate * 1, 0.7, 0.7 + 0.1, sections, key_rate)
+    t = frame_times(rows)
+    assert np.allclose(t[[0, 6, 16, 18]], [0.0, 0.3, 0.5, 0.7], rtol=0, atol=1e-15)
+    a, b, u = frame_position(rows, t, loop=False)
+    assert np.allclose(a + u, np.arange(frames), rtol=0, atol=1e-12)
+    a, b, u = frame_position(rows, 0.5 * (t[:-1] + t[1:]), loop=True)
+    assert np.array_equal(a, np.arange(frames - 1)) and np.array_equal(b, a + 1)
+    assert np.allclose(u, 0.5, atol=1e-12)
+    a, b, u = frame_position(rows, 0.75, loop=True)  # in the wrap interval: last frame into the first
+    assert (int(a), int(b)) == (frames - 1, 0) and float(u) == pytest.approx(0.5)
+
+
+def test_best_sections_are_the_fewest_frames():
+    """The dynamic programme against every partition of a few blocks into at most 3 runs."""
+    from itertools import combinations
+
+    from bonevat.stages.sections import best_sections
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        need = rng.integers(1, 9, 7)
+        widths = rng.integers(1, 4, 7)
+        runs = best_sections(need, widths, limit=3)
+
+        def cost(cuts, need=need, widths=widths):
+            ends = zip((0, *cuts), (*cuts, 7), strict=True)
+            return sum(widths[a:b].sum() * need[a:b].max() for a, b in ends)
+
+        best = min(cost(c) for k in range(3) for c in combinations(range(1, 7), k))
+        starts = [j for j, _ in runs]
+        assert len(runs) <= 3 and starts[0] == 0 and cost(starts[1:]) == best
+        assert all(m == need[j:k].max() for (j, m), k in zip(runs, [*starts[1:], 7], strict=True))
+
+
+def _burst(omega_slow=0.3, omega_fast=8.0, fast=(20, 24), seconds=2.0):
+    """Key times at 24/s and angles: ω_slow rad/s except key intervals [fast) at ω_fast."""
+    t = np.arange(round(seconds * KEYS_PER_SECOND) + 1) / KEYS_PER_SECOND
+    speed = np.full(len(t) - 1, omega_slow)
+    speed[fast[0] : fast[1]] = omega_fast
+    return t, np.concatenate([[0.0], np.cumsum(speed / KEYS_PER_SECOND)])
+
+
+def test_a_burst_of_fast_turning_gets_its_frames_in_a_section(tmp_path):
+    """Four key intervals at 8 rad/s in a clip at 0.3 rad/s: the fast intervals get at least the
+    frames per key the chord formula asks for (_expected_multiple), the rest far fewer than an even
+    grid at that multiple would give them, and verify's midpoints (the whole chain, measured again)
+    stay within its budget."""
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    result = bake(tmp_path / "b.glb", BakeOptions(mode="lbs"))
+    (clip,) = result.clips
+    g = clip.grid
+    m_fast = _expected_multiple(8.0)
+    even = KEYS_PER_SECOND * 2 * m_fast + 1
+    assert g.how == "sections" and g.grid.sectioned and clip.frames < even / 2
+    per_key = {k: m for k, _, m in g.grid.sections}
+    starts = sorted(per_key)
+    at = lambda key: per_key[max(s for s in starts if s <= key)]  # noqa: E731
+    assert all(at(k) >= m_fast for k in range(20, 24)) and at(0) < m_fast
+    assert not any(w.code == "frame-rate-cap" for w in result.warnings)
+    report = verify(write_bake(result, tmp_path / "out")).to_dict()
+    assert report["midpoints"]["max_rel_error"] <= 2e-3 and report["midpoints"]["p99_rel_error"] <= 5e-4
+    meta = json.loads((tmp_path / "out" / "bonevat.json").read_text())
+    assert [tuple(r) for r in meta["clips"][0]["sections"]["runs"]] == list(g.grid.sections)
+
+
+def test_extracting_root_motion_keeps_even_frames(tmp_path):
+    """The root curve's ramp runs on even frames: a sectioned clip goes back to its even grid."""
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    (clip,) = bake(tmp_path / "b.glb", BakeOptions(mode="lbs", root_motion="extract")).clips
+    assert not clip.grid.grid.sectioned and clip.frames == KEYS_PER_SECOND * 2 * clip.grid.multiple + 1
