@@ -341,3 +341,20 @@ def test_shader_pivots_are_the_texture_pivot_row(bakes, tmp_path):
     diag = files.meta["meshes"]["items"][0]["diagonal"]
     for pos in out:
         assert np.linalg.norm(pos[:, :3] - want_p, axis=1).max() / diag <= POSITION_REL
+
+
+@pytest.mark.parametrize("mode", ["lbs", "matrix"])
+def test_shaders_find_frames_in_sections(tmp_path, mode):
+    """A clip whose frames are in sections (a burst of fast turning, bonevat.stages.sections): every
+    language on lavapipe against the decoder's ClipRows.sections at times in each section, past the
+    end (looping wraps, clamping holds) and in the wrap interval."""
+    _gpu()
+    from rigs import turning_rig_glb
+
+    t = np.arange(49) / 24
+    speed = np.where((np.arange(48) >= 20) & (np.arange(48) < 24), 8.0, 0.3)
+    angle = np.concatenate([[0.0], np.cumsum(speed / 24)])
+    (tmp_path / "burst.glb").write_bytes(turning_rig_glb({"burst": (t, angle)}))
+    files = read_bake(write_bake(bake(tmp_path / "burst.glb", BakeOptions(mode=mode)), tmp_path / "b"))
+    assert len(files.meta["clips"][0]["sections"]["runs"]) > 1
+    _check_on_gpu(files, True, times=(0.0, 0.3, 0.43, 0.45, 0.47, 0.52, 0.8, 0.999, 1.3))
