@@ -135,8 +135,9 @@ def document(before: dict, after: dict) -> str:
         "- **Sections**: where the motion needs many frames in a few key intervals only (a punch, a "
         "crack), a clip holds up to 8 runs of whole key intervals, each with its own frames per key, "
         "chosen by dynamic programming from each block's measured share of the budget and measured "
-        "again as a whole. The shaders find the run among the clip's constants (a loop of at most 8 "
-        "compares and one multiply-add, no texel fetched; docs/shader-stats.md).",
+        "again as a whole. The shaders find the run among the clip's constants (two vector steps, one "
+        "table row, one multiply-add; no texel fetched; docs/shader-stats.md). A bake that extracts "
+        "root motion keeps even frames.",
         "- **Frame budget**: no bake holds more frames than 240/s on every clip would (each clip's frames "
         "at 240/s, or at its key rate where that is faster); a clip may take up to 960/s of what its "
         "neighbours leave.",

@@ -22,6 +22,10 @@ measured:
   (:func:`fit_budget`), reported as capped. Where the chosen frames do not fit ``--max-size`` the
   largest multiples step down until they do (:func:`fit_texture`), reported the same way.
 
+Where the motion needs many frames in a few key intervals only, the clip's frames go in sections
+(:mod:`bonevat.stages.sections`): runs of whole key intervals with their own multiples, kept where
+they save frames and measure within the same budget (not for bakes that extract root motion).
+
 Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
 rate blends a jump away, so they would only buy frames for nothing; verify still reports them.
 
@@ -75,7 +79,8 @@ CHUNK_VALUES = 1 << 22
 class ClipGrid:
     """Where one clip is sampled and why at that rate.
 
-    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate) or "uneven" (no
+    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate), "sections" (runs
+    of key intervals at their own multiples: ``grid.sections``; multiple is the largest) or "uneven" (no
     even key rate, see :func:`key_rate`: a multiple of :data:`UNEVEN_BASE_RATE`); base_rate : the rate the
     multiple multiplies (the key rate for "keys"); multiple : the grid's frames per base interval;
     capped : the midpoint budget asked for more than the cap allows; midpoint : {"max", "p99"} of
