@@ -250,7 +250,7 @@ def test_chosen_rates_are_lowered_to_fit_the_texture(tmp_path):
     clip is marked capped and the bake warns, naming --max-size."""
     path = _turning_rig(tmp_path, {"turn": 7.0})
     full = bake(path, BakeOptions(mode="lbs"))
-    small = bake(path, BakeOptions(mode="lbs", max_size=16))
+    small = bake(path, BakeOptions(mode="lbs", max_size=20))
     (chosen,), (fitted,) = full.clips, small.clips
     assert chosen.grid.multiple == _expected_multiple(7.0) and not chosen.grid.capped
     assert fitted.grid.capped and fitted.grid.multiple < chosen.grid.multiple
@@ -260,7 +260,7 @@ def test_chosen_rates_are_lowered_to_fit_the_texture(tmp_path):
     from bonevat.stages.texels import fits
 
     character = combine([path])
-    options = BakeOptions(mode="lbs", max_size=16)
+    options = BakeOptions(mode="lbs", max_size=20)
     assert fits(options, character, fitted.frames)
     assert not fits(options, character, KEYS_PER_SECOND * (fitted.grid.multiple + 1) + 1)
     (warning,) = [w for w in small.warnings if w.code == "frame-rate-cap"]
@@ -401,3 +401,17 @@ def test_extracting_root_motion_keeps_even_frames(tmp_path):
     (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
     (clip,) = bake(tmp_path / "b.glb", BakeOptions(mode="lbs", root_motion="extract")).clips
     assert not clip.grid.grid.sectioned and clip.frames == KEYS_PER_SECOND * 2 * clip.grid.multiple + 1
+
+
+def test_sections_are_lowered_to_fit_the_texture(tmp_path):
+    """Under --max-size the sections lose a frame per key each, step by step, until the frames fit."""
+    from bonevat.combine import combine
+    from bonevat.stages.texels import fits
+
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    full = bake(tmp_path / "b.glb", BakeOptions(mode="lbs")).clips[0]
+    small = bake(tmp_path / "b.glb", BakeOptions(mode="lbs", max_size=20))
+    (fitted,) = small.clips
+    assert full.grid.how == "sections" and fitted.frames < full.frames and fitted.grid.capped
+    assert fits(BakeOptions(mode="lbs", max_size=20), combine([tmp_path / "b.glb"]), fitted.frames)
+    assert "to fit the texture" in fitted.grid.reason

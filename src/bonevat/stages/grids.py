@@ -61,6 +61,7 @@ from bonevat.sample import (
     frame_grid,
     rest_deltas,
     sample_deltas,
+    sectioned_grid,
 )
 from bonevat.stages.sections import choose_sections
 
@@ -274,9 +275,15 @@ def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid
         if g.multiple <= 1:
             return grids
         m = g.multiple - 1
-        grid = frame_grid(clips[i], float(g.base_rate * m))
-        reason = f"×{m} ({grid.rate:g} fps) to fit the texture (--max-size), chosen ×{g.multiple}"
-        grids[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, reason)
+        if g.grid.sectioned:  # every run one frame per key fewer (at least one)
+            runs = [(k, max(1, mm - 1)) for k, _, mm in g.grid.sections]
+            grid = sectioned_grid(clips[i], g.grid.key_rate, key_grid(clips[i]).intervals, runs)
+            reason = f"sections at one frame per key fewer to fit the texture (--max-size), largest ×{m}"
+        else:
+            grid = frame_grid(clips[i], float(g.base_rate * m))
+            reason = f"×{m} ({grid.rate:g} fps) to fit the texture (--max-size), chosen ×{g.multiple}"
+        how = g.how if grid.sectioned or g.how != "sections" else "keys"
+        grids[i] = ClipGrid(grid, how, g.base_rate, m, True, None, reason)
     return grids
 
 
