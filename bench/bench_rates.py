@@ -157,7 +157,7 @@ def document(before: dict, after: dict) -> str:
     ]
     head = ["asset", "bake", "frames", "texture bytes", "precision", "bake s", "clips over budget"]
     rows = []
-    for name in after["assets"]:
+    for name in [n for n in NAMES if n in after["assets"]]:
         for label, run in (("before", before), ("after", after)):
             c = run["assets"].get(name)
             if c is None:
@@ -184,7 +184,7 @@ def document(before: dict, after: dict) -> str:
     ]
     head = ["asset", "clip", "bake", "frames", "fps", "mid max", "mid p99", "within", "bytes", "why"]
     rows = []
-    for name in after["assets"]:
+    for name in [n for n in NAMES if n in after["assets"]]:
         for i, ca in enumerate(after["assets"][name]["clips"]):
             for label, run in (("before", before), ("after", after)):
                 a = run["assets"].get(name)
@@ -222,10 +222,11 @@ def main() -> None:
         if args.generic_pose:
             bonevat.sample.RIGID_MIN_BONE_FRAMES = 1 << 62
         source, _ = source_state()
+        data = {"source": source, "machine": machine_info(), "assets": {}}
         with tempfile.TemporaryDirectory() as tmp:
-            assets = {n: measure(n, Path(tmp)) for n in args.assets.split(",")}
-        data = {"source": source, "machine": machine_info(), "assets": assets}
-        args.json.write_text(json.dumps(data, indent=1))
+            for n in args.assets.split(","):  # written after each asset: a long run keeps what it measured
+                data["assets"][n] = measure(n, Path(tmp))
+                args.json.write_text(json.dumps(data, indent=1))
     if args.before and args.after:
         text = document(json.loads(args.before.read_text()), json.loads(args.after.read_text()))
         print(text)
