@@ -9,9 +9,10 @@ import pygltflib
 import pytest
 from conftest import ASSET_NAMES, validate_gltf
 
-from bonevat.decode import BoneTexture, ClipRows, skin_lbs, unpack_influences
+from bonevat.decode import BoneTexture, frame_times, skin_lbs, unpack_influences
 from bonevat.encode.skin import strongest_influences
 from bonevat.encode.texture import TextureLayout
+from bonevat.io.bake_reader import clip_rows
 from bonevat.io.exr import read_exr
 from bonevat.io.gltf_accessors import read_accessor
 from bonevat.io.gltf_reader import read_gltf
@@ -96,10 +97,7 @@ def test_decoder_reproduces_the_rig_at_sampled_frames(baked_assets, name):
     tex = BoneTexture(
         read_exr(out / meta["texture"]["file"]).astype(np.float32),
         TextureLayout(meta["mode"], len(meta["bones"]), lay["rows"], lay["height"], lay["blocks"]),
-        [
-            ClipRows(c["first_row"], c["frames"], c["rate"], c["duration"], c["loop_period"])
-            for c in meta["clips"]
-        ],
+        clip_rows(meta),
     )
     _, meshes = _glb_arrays(out / f"{result.name}.glb")
     ch = result.character
@@ -108,7 +106,8 @@ def test_decoder_reproduces_the_rig_at_sampled_frames(baked_assets, name):
     for ci, clip_meta in enumerate(meta["clips"]):
         clip = next(c for c in scene.clips if c.name == clip_meta["name"])
         frames = np.unique(np.linspace(0, clip_meta["frames"] - 1, 4).astype(int))
-        times = clip.start + frames / clip_meta["rate"] if clip_meta["rate"] else np.array([clip.start])
+        # where the frames are: even at the clip's rate, or in its sections (clips[].sections)
+        times = clip.start + frame_times(tex.clips[ci])[frames]
         deltas = sample_deltas(ch, clip, times)
         for fi, f in enumerate(frames):
             texels = tex.frame_texels(ci, int(f))

@@ -29,7 +29,7 @@ from bonevat.reference.blender import blender_available
 need_tool(blender_available(), "Blender's Python module (bpy)")
 
 from bonevat.bake import bake  # noqa: E402
-from bonevat.decode import evaluate  # noqa: E402
+from bonevat.decode import evaluate, frame_times  # noqa: E402
 from bonevat.io.bake_reader import read_bake  # noqa: E402
 from bonevat.io.blender_reader import read_blender_source  # noqa: E402
 from bonevat.output import write_bake  # noqa: E402
@@ -111,7 +111,7 @@ def test_fbx_reading_matches_blender_at_its_frames_and_the_bake_meets_the_budget
     clip = scene.clips[0]
     fps = scene.source_info["fps"]
     blender_times = list(np.arange(0, round(clip.duration * fps) + 1) / fps)
-    baked_times = list(np.arange(files.meta["clips"][0]["frames"]) / files.meta["clips"][0]["rate"])
+    baked_times = list(frame_times(files.texture.clips[0]))  # even, or in sections
     got = blender_source_positions(src, [(clip.name, blender_times + baked_times)])
     ((name, theirs),) = got.items()
     node = next(i for i, n in enumerate(scene.nodes) if n.name == name)

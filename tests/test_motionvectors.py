@@ -13,7 +13,7 @@ from conftest import asset
 from test_shaders import LANGUAGES, MODES, NORMAL_ABS, POSITION_REL, _expected_tangents, _gpu, _inputs
 
 from bonevat.bake import BakeOptions, bake
-from bonevat.decode import evaluate, evaluate_motion, frame_position
+from bonevat.decode import evaluate, evaluate_motion, frame_position, frame_times
 from bonevat.io.bake_reader import read_bake
 from bonevat.output import write_bake
 from bonevat.shaders.compute import WORKGROUP, glsl_motion_kernel, hlsl_motion_kernel, wgsl_motion_kernel
@@ -239,7 +239,7 @@ def test_verify_reports_the_velocity_error_against_the_rig(motion_bakes):
     (mv,) = _mesh_vertices(files, character)
     clip = character.scene.clips[0]
     rows = files.texture.clips[0]
-    times = np.arange(rows.frames) / rows.rate
+    times = frame_times(rows)  # even, or in sections
     prev_times = np.clip(times - VELOCITY_DT, 0.0, clip.duration)
     rig = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, sample_deltas(character, clip, times))
     rig_prev = skin_matrices(

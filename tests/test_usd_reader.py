@@ -26,7 +26,7 @@ need_tool(importlib.util.find_spec("pxr") is not None, "Pixar's usd-core (pxr)")
 from usd_rigs import author_usdskel  # noqa: E402
 
 from bonevat.bake import BakeOptions, bake  # noqa: E402
-from bonevat.decode import evaluate, evaluate_root_motion  # noqa: E402
+from bonevat.decode import evaluate, evaluate_root_motion, frame_times  # noqa: E402
 from bonevat.io.bake_reader import read_bake  # noqa: E402
 from bonevat.io.usd_reader import read_usd  # noqa: E402
 from bonevat.output import write_bake  # noqa: E402
@@ -64,7 +64,7 @@ def test_bake_meets_the_budgets_against_usdskel_skinning(usd_bakes, key):
     files = read_bake(folder)
     assert [c["name"] for c in files.meta["clips"]] == ["Walk", "Reverse"]
     for ci, clip in enumerate(files.meta["clips"]):
-        times = list(np.arange(clip["frames"]) / clip["rate"])
+        times = list(frame_times(files.texture.clips[ci]))  # even, or in sections
         (ref,) = usd_positions(src, [(clip["name"], times)]).values()
         diag = float(np.linalg.norm(ref[0].max(axis=0) - ref[0].min(axis=0)))
         err = (
@@ -170,7 +170,7 @@ def test_quads_face_varying_primvars_left_handed_and_rigid_binding(tmp_path):
     folder = write_bake(bake(src), tmp_path / "bake")
     files = read_bake(folder)
     clip = files.meta["clips"][0]
-    times = list(np.arange(clip["frames"]) / clip["rate"])
+    times = list(frame_times(files.texture.clips[0]))  # even, or in sections
     ref = usd_positions(src, [(clip["name"], times)])
     # the box's root travels, so the bake extracts it (--root-motion auto): add it back as engines do
     assert files.meta["root_motion"]["mode"] == "extract"
