@@ -176,6 +176,11 @@ def document(before: dict, after: dict) -> str:
             )
     lines += [markdown_table(head, rows, right={2, 3, 5}), ""]
     lines += [
+        "Over budget after: only intervals in which a STEP key jumps (the demo's blinking eyes in "
+        "'sway', its head snapping in 'nod'): no rate blends a jump away, so those intervals do not "
+        "choose frames (`bonevat.stages.grids.step_intervals`) and the bake does not warn; verify "
+        "still measures them. The demo creature bakes without an over-budget warning.",
+        "",
         "Bake times: one run of `bake()` each (reading included, writing and verify not) on a machine "
         "shared with other work: the rate stage's cost in rough, not a speed claim.",
         "",
