@@ -415,3 +415,23 @@ def test_sections_are_lowered_to_fit_the_texture(tmp_path):
     assert full.grid.how == "sections" and fitted.frames < full.frames and fitted.grid.capped
     assert fits(BakeOptions(mode="lbs", max_size=20), combine([tmp_path / "b.glb"]), fitted.frames)
     assert "to fit the texture" in fitted.grid.reason
+
+
+def test_the_demo_creature_bakes_without_an_over_budget_warning(tmp_path):
+    """`bonevat demo`'s creature: its lunge ('strike', Hermite keys on a 10/s grid) needs the most
+    frames per key at its fastest; in sections it gets them there, fewer elsewhere, every clip's
+    midpoints within the interpolation budget and the frames within the 240/s frame budget."""
+    from bonevat.demo import creature_glb
+    from bonevat.stages.grids import frame_budget
+
+    (tmp_path / "c.glb").write_bytes(creature_glb())
+    result = bake(tmp_path / "c.glb")
+    assert not any(w.code == "frame-rate-cap" for w in result.warnings)
+    strike = next(c for c in result.clips if c.name == "strike")
+    assert strike.grid.how == "sections" and strike.grid.base_rate == 10
+    for c in result.clips:
+        assert c.grid.midpoint["max"] <= DEFAULT.interpolation_rel
+        assert c.grid.midpoint["p99"] <= DEFAULT.interpolation_p99_rel
+    clips = list(result.character.scene.clips)
+    bases = [c.grid.base_rate for c in result.clips]
+    assert sum(c.frames for c in result.clips) <= frame_budget(clips, bases)
