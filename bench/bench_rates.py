@@ -144,6 +144,10 @@ def document(before: dict, after: dict) -> str:
         "",
         "## Before",
         "",
+        "Run with `--generic-pose` (every rig posed node by node: this source's rigid fast path gives "
+        "wrong bone deltas on branching rigs such as the held-out character's once bones × frames "
+        "reach 4,096).",
+        "",
         *before["machine"],
         f"- source: {before['source']}",
         "",
