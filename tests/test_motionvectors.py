@@ -32,19 +32,29 @@ def motion_bakes(tmp_path_factory):
 
 
 def motion_cases(rows) -> list[tuple[str, float, float, bool]]:
-    """(label, t, dt, loop) in frame units of the clip, every fraction ≥ 0.1 frame away from a frame
-    so that float32 time arithmetic cannot move a sample to the neighbouring frame."""
-    r = rows.rate if rows.rate > 0 else 30.0  # a one-frame clip (Soldier's TPose) shows its pose at any time
-    k = max(int(0.37 * (rows.frames - 1)), 1)
+    """(label, t, dt, loop) placed at fractions of the clip's frame intervals (each its own length
+    where frames are in sections), every fraction ≥ 0.1 interval away from a frame so that float32
+    time arithmetic cannot move a sample to the neighbouring frame."""
+    if rows.frames < 2:  # a one-frame clip (Soldier's TPose) shows its pose at any time
+        ft, wrap = np.arange(2) / 30.0, 1 / 30.0
+    else:  # frame times: even, or in sections (each interval's own length)
+        ft, wrap = frame_times(rows), 1.0 / rows.rate  # the loop's wrap interval: one last-rate frame
+
+    def at(k, f):  # f of the way from frame k to k + 1
+        return ft[k] + f * (ft[k + 1] - ft[k])
+
+    h = np.diff(ft)
+    k = min(max(int(0.37 * (len(ft) - 1)), 2), len(ft) - 2) if len(ft) > 3 else len(ft) - 2
+    last = h[-1]
     return [
-        ("same interval", (k + 0.7) / r, 0.4 / r, True),
-        ("two intervals", (k + 0.2) / r, 0.5 / r, True),
-        ("several frames back", (k + 0.6) / r, 2.3 / r, True),
-        ("loop wrap below 0", 0.2 / r, 0.5 / r, True),
-        ("clamped below 0", 0.2 / r, 0.5 / r, False),
-        ("loop wrap past the period", rows.period + 0.1 / r, 0.3 / r, True),
-        ("clamped past the end", rows.duration + 0.3 / r, 0.5 / r, False),
-        ("clamped past the end, same frame", rows.duration + 0.6 / r, 0.2 / r, False),
+        ("same interval", at(k, 0.7), 0.4 * h[k], True),
+        ("two intervals", at(k, 0.2), 0.2 * h[k] + 0.5 * h[max(k - 1, 0)], True),
+        ("several frames back", at(k, 0.6), at(k, 0.6) - at(max(k - 2, 0), 0.3) + 2.0 * h[0] * (k < 2), True),
+        ("loop wrap below 0", at(0, 0.2), 0.2 * h[0] + 0.5 * wrap, True),
+        ("clamped below 0", at(0, 0.2), 0.2 * h[0] + 0.5 * wrap, False),
+        ("loop wrap past the period", rows.period + 0.1 * h[0], 0.1 * h[0] + 0.2 * wrap, True),
+        ("clamped past the end", rows.duration + 0.3 * last, 0.8 * last, False),
+        ("clamped past the end, same frame", rows.duration + 0.6 * last, 0.2 * last, False),
     ]
 
 
