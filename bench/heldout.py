@@ -19,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from bonevat.io.gltf_builder import GltfBuilder  # noqa: E402
+from bonevat.io.gltf_builder import GltfBuilder
 
 VERTICES = 34_158
 BONES = 18
