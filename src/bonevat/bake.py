@@ -24,6 +24,7 @@ from bonevat.baked import (
     EncodedPrimitive,
     vertex_vat_bytes,
 )
+from bonevat.lod.levels import with_mesh_lods
 from bonevat.rig import Character
 from bonevat.stages.grids import fit_texture, forced_grids, measured_grids
 from bonevat.stages.inputs import read_inputs
@@ -72,7 +73,8 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     texels = encode_texels(options, character, poses)
     measured = choose_precision(options, character.skeleton, skins, poses, texels, inputs.path)
     warnings = bake_warnings(inputs, grids, skins, poses, texels, measured, options)
-    return bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
+    result = bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
+    return with_mesh_lods(result, options.lods, options.lod_lock)
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,11 @@ class BakeOptions:
     root_motion: str = "auto"
     progress: bool = False
     tolerances: Tolerances = DEFAULT
+    #: generated mesh LODs (:mod:`bonevat.lod`): triangle fractions of LOD 0, strictly decreasing,
+    #: each in (0, 1); () = none
+    lods: tuple[float, ...] = ()
+    #: which vertices the LOD simplifier keeps in place: all | bones | seams | none
+    lod_lock: str = "all"
 
 
 @dataclass
@@ -125,6 +130,8 @@ class BakeResult:
     root_bone: int | None = None
     #: per mesh, the influence LODs' errors (:func:`bonevat.accuracy.lod_errors`)
     lod_error: list[dict] = field(default_factory=list)
+    #: mesh LOD levels 1, 2, ... (:class:`bonevat.lod.levels.LodLevel`); empty without LODs
+    mesh_lods: list = field(default_factory=list)
 
     @property
     def texture_bytes(self) -> int:

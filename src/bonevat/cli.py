@@ -28,11 +28,24 @@ def cli() -> None:
 
 
 def _bake_options(
-    fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=(), root_motion="auto"
+    fps,
+    clips,
+    precision,
+    max_size,
+    name,
+    mode,
+    weight_bits=8,
+    rebind=False,
+    engines=(),
+    root_motion="auto",
+    lods=(),
+    lod_lock="all",
 ):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
+        lods=lods,
+        lod_lock=lod_lock,
         root_motion=root_motion,
         engines=tuple(dict.fromkeys(e.strip() for e in ",".join(engines).split(",") if e.strip())) or None,
         rebind=rebind,
@@ -122,10 +135,40 @@ def bake_options(f):
                 "unreal:interchange, unreal:legacy; docs/engines/unreal.md); plain unreal serves both "
                 "importers. Default: every engine that can hold it.",
             ),
+            click.option(
+                "--lods",
+                default=None,
+                callback=lambda ctx, param, value: _parse_lods(value),
+                metavar="F1,F2,...",
+                help="Generate mesh LODs at these triangle fractions of LOD 0 (strictly decreasing, each "
+                "in (0, 1)), written as <name>_LOD<k>.glb and skinned by the same bone texture "
+                "(docs/lods.md).",
+            ),
+            click.option(
+                "--lod-lock",
+                type=click.Choice(["all", "bones", "seams", "none"]),
+                default="all",
+                show_default=True,
+                help="Vertices the LOD simplifier keeps in place: attribute seams and bone boundaries "
+                "(all), one of them, or none (smaller LODs, seams and joints less faithful).",
+            ),
         ]
     ):
         f = deco(f)
     return f
+
+
+def _parse_lods(value: str | None) -> tuple[float, ...]:
+    """``--lods 0.5,0.2,0.05`` → (0.5, 0.2, 0.05); the bake checks range and order."""
+    if value is None:
+        return ()
+    out = []
+    for part in value.split(","):
+        try:
+            out.append(float(part))
+        except ValueError:
+            raise click.BadParameter(f"'{part.strip()}' is not a number (give e.g. 0.5,0.2,0.05)") from None
+    return tuple(out)
 
 
 def _run_bake(source, output, include_source=False, **opts):

@@ -52,6 +52,7 @@ def write_bake(
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / METADATA_FILE).exists())):
         raise InputError(out, "exists and is not a bonevat output folder", "choose another -o")
     files = {"texture": f"{result.name}.exr", "meshes": f"{result.name}.glb"}
+    files.update({f"lod{lv.level}": lv.file(result.name) for lv in result.mesh_lods})
     meta = build_metadata(result, files)
     check_finite(result, meta)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -78,6 +79,8 @@ def _write_files(result, meta: dict, files: dict, folder: Path, include_source: 
     extras = {"bonevat": {"schema": meta["schema"], "metadata": METADATA_FILE}}
     materials = result.character.scene.materials
     (folder / files["meshes"]).write_bytes(encode_glb(result.meshes, materials, extras=extras))
+    for lv in result.mesh_lods:  # the same items and encoding, fewer vertices: the one texture skins them
+        (folder / files[f"lod{lv.level}"]).write_bytes(encode_glb(lv.meshes, materials, extras=extras))
 
     def write_mesh(path: Path, colors) -> None:  # an engine's own copy of the GLB (bonevat.engines)
         path.write_bytes(encode_glb(recolored(result.meshes, colors), materials, extras=extras))

@@ -57,6 +57,7 @@ def bake_summary(result, out_dir) -> str:
     else:
         compare = f"{vat / max(result.texture_bytes, 1):.0f}× the texture"
     lines.append(f"  vertex VAT  would need {_bytes(vat)} for these meshes and frames ({compare})")
+    lines += mesh_lod_lines(result)
     lines += ["  " + s for s in influence_lines(result.influence_stats)]
     diag = max(result.scene_diagonal, 1e-30)
     lines.append(
@@ -66,6 +67,34 @@ def bake_summary(result, out_dir) -> str:
     )
     lines.append(f"  warnings    {sum(w.loss for w in result.warnings)}")
     return "\n".join(lines)
+
+
+def mesh_lod_lines(result) -> list[str]:
+    """Per mesh LOD: its size, how far the simplifier got, and what vertex VAT would need for it
+    against the one bone texture every LOD shares."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return []
+    from bonevat.lod.levels import vertex_vat_per_level
+
+    vat = vertex_vat_per_level(result)
+    lines = [f"  mesh LODs   {len(levels)} beside LOD 0, every one skinned by the one bone texture"]
+    for lv, v in zip(levels, vat[1:], strict=True):
+        tris = sum(m.triangles for m in lv.items)
+        tris0 = sum(m.lod0_triangles for m in lv.items)
+        asked = f"asked {lv.requested:g}" if lv.requested is not None else "authored"
+        lines.append(
+            f"    LOD{lv.level} {asked:<11} {tris:>7,} triangles ({tris / max(tris0, 1):.3f} of LOD 0), "
+            f"{lv.vertices:,} vertices, {_bytes(sum(m.vertex_attribute_bytes for m in lv.items))} of skin "
+            f"attributes; vertex VAT would need {_bytes(v)} for it"
+        )
+    total = sum(vat)
+    ratio = total / max(result.texture_bytes, 1)
+    lines.append(
+        f"    vertex VAT would need {_bytes(total)} for LOD 0 and its {len(levels)} LODs; bone VAT "
+        f"needs the one texture, {_bytes(result.texture_bytes)} ({ratio:.0f}× less)"
+    )
+    return lines
 
 
 def skeleton_tree(names: list[str], parents: np.ndarray) -> list[str]:

@@ -123,10 +123,12 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                         for c in result.clips
                     ],
                     **_lod_error(result, i),
+                    **_mesh_lods(result, i),
                 }
                 for i, m in enumerate(result.meshes)
             ],
         },
+        **mesh_lods_meta(result, files),
         "memory": {
             "texture_bytes": result.texture_bytes,
             "vertex_attribute_bytes": result.vertex_attribute_bytes,
@@ -176,6 +178,48 @@ def _lod_error(result, i: int) -> dict:
     """{"lod_error": …} of mesh ``i`` where the bake measured it (not for the vertex mode)."""
     lods = getattr(result, "lod_error", None)
     return {"lod_error": lods[i]} if lods and lods[i] else {}
+
+
+# --- mesh LODs (bonevat.lod) ---
+
+
+def mesh_lods_meta(result, files: dict) -> dict:
+    """{"mesh_lods": {"levels": [...]}} of a bake with mesh LODs; {} without (the key is absent)."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return {}
+    return {
+        "mesh_lods": {
+            "levels": [
+                {
+                    "level": lv.level,
+                    "file": files[f"lod{lv.level}"],
+                    "requested": lv.requested,
+                    "source": lv.source,
+                }
+                for lv in levels
+            ]
+        }
+    }
+
+
+def _mesh_lods(result, i: int) -> dict:
+    """{"lods": [...]} of mesh item ``i``: each level's size and how far it got."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return {}
+    return {
+        "lods": [
+            {
+                "level": lv.level,
+                "vertices": lv.items[i].mesh.vertex_count,
+                "triangles": lv.items[i].triangles,
+                "reached": lv.items[i].reached,
+                "vertex_attribute_bytes": lv.items[i].vertex_attribute_bytes,
+            }
+            for lv in levels
+        ]
+    }
 
 
 def sampling_meta(result, clip) -> dict:

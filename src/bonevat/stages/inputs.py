@@ -45,6 +45,16 @@ def check_options(source: str | Path, options: BakeOptions) -> None:
         raise InputError(source, f"unknown root motion '{options.root_motion}'", "use auto, keep or extract")
     if options.weight_bits not in (8, 16):
         raise InputError(source, f"weights are stored in 8 or 16 bits, not {options.weight_bits}")
+    if options.lods:
+        from bonevat.lod.levels import LOCK_CHOICES, check_fractions
+
+        check_fractions(source, options.lods)
+        if options.mode == "vertex":
+            raise InputError(source, "--lods needs a bone mode (lbs, matrix or dqs), not --mode vertex")
+        if options.lod_lock not in LOCK_CHOICES:
+            raise InputError(
+                source, f"unknown --lod-lock '{options.lod_lock}'", f"use {', '.join(LOCK_CHOICES)}"
+            )
 
 
 def read_inputs(sources: Sequence[str | Path], options: BakeOptions) -> Inputs:
