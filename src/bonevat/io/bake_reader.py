@@ -154,3 +154,19 @@ def read_bake(folder: str | Path) -> BakeFiles:
     texture = BoneTexture(image.astype(np.float32), layout, clip_rows(meta))
     meshes = _read_glb(folder / meta["meshes"]["file"])
     return BakeFiles(folder, meta, texture, meshes)
+
+
+def lod_files(files: BakeFiles, level: int) -> BakeFiles:
+    """``files`` with the meshes of mesh LOD ``level`` (``mesh_lods.levels``) in place of LOD 0's:
+    the same texture and metadata, so :func:`bonevat.decode.evaluate` skins that LOD. Level 0 is
+    ``files`` itself."""
+    if level == 0:
+        return files
+    levels = {lv["level"]: lv for lv in files.meta.get("mesh_lods", {}).get("levels", [])}
+    if level not in levels:
+        raise InputError(
+            files.folder / METADATA_FILE,
+            f"has no mesh LOD {level}",
+            f"levels are: {', '.join(map(str, [0, *levels]))}",
+        )
+    return BakeFiles(files.folder, files.meta, files.texture, _read_glb(files.folder / levels[level]["file"]))

@@ -1,0 +1,336 @@
+"""Mesh LODs on the one bone texture (bonevat.lod): the meshoptimizer call, generated LODs of the
+real assets, what they keep in place, the files and metadata they are written as, and bad input.
+
+Every LOD vertex is a LOD-0 vertex copied, never recomputed, so the checks of skin and vertex data
+are exact equalities (tolerance 0): any difference is a vertex the LOD did not take from LOD 0.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import asset, validate_gltf
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.cli import main
+from bonevat.decode import evaluate, unpack_influences
+from bonevat.io.bake_reader import lod_files, read_bake
+from bonevat.lod.generate import Locks, generate, locked, shared_positions, weld
+from bonevat.lod.simplify import MAX_ATTRIBUTES, simplify_with_attributes
+from bonevat.output import write_bake
+
+FRACTIONS = (0.5, 0.2, 0.05)
+GOLDEN = Path(__file__).parent / "golden" / "bake_without_lods.json"
+
+
+# --- the ctypes call -------------------------------------------------------------------------
+
+
+def grid(n: int, height=None):
+    """An n×n vertex grid over [-1, 1]² (z = height(x, y)), two triangles per cell."""
+    u, v = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n))
+    z = np.zeros_like(u) if height is None else height(u, v)
+    pos = np.stack([u.ravel(), v.ravel(), z.ravel()], axis=1)
+    tris = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            a = i * n + j
+            tris += [a, a + n, a + 1, a + 1, a + n, a + n + 1]
+    return pos, np.array(tris, np.uint32)
+
+
+def test_a_flat_grid_simplifies_to_its_two_corner_triangles():
+    """Known result: a planar square's every collapse costs nothing, so with no error allowed
+    (1e-6 of the extents) meshoptimizer reaches the 2-triangle target exactly, on the 4 corners,
+    with a resulting error of 0."""
+    pos, idx = grid(11)
+    none = np.zeros((len(pos), 1))
+    r = simplify_with_attributes(idx, pos, none, np.zeros(1), None, 6, target_error=1e-6)
+    assert len(r.indices) == 6
+    assert sorted(set(r.indices.tolist())) == [0, 10, 110, 120]
+    assert r.error == 0.0
+
+
+def test_the_error_limit_reaches_the_library_as_a_float():
+    """On a curved grid (z = (x² + y²)/2) the limit decides how far it goes: 1e-4 of the extents
+    stops before any collapse that bends the surface, 1.0 lets it reach the 2-triangle target.
+    A limit passed as anything but a C float would not separate the two."""
+    pos, idx = grid(20, lambda u, v: 0.5 * (u * u + v * v))
+    none = np.zeros((len(pos), 1))
+    tight = simplify_with_attributes(idx, pos, none, np.zeros(1), None, 6, target_error=1e-4)
+    loose = simplify_with_attributes(idx, pos, none, np.zeros(1), None, 6, target_error=1.0)
+    assert len(tight.indices) > len(idx) // 2 and tight.error <= 1e-4
+    assert len(loose.indices) == 6 and loose.error > 1e-4
+
+
+def test_a_locked_vertex_stays_and_attributes_hold_collapses_back():
+    pos, idx = grid(11)
+    none = np.zeros((len(pos), 1))
+    lock = np.zeros(len(pos), bool)
+    lock[60] = True  # the centre
+    r = simplify_with_attributes(idx, pos, none, np.zeros(1), lock, 6, target_error=1e-6)
+    assert 60 in r.indices and len(r.indices) > 6
+    # an attribute that varies across the flat grid makes collapses cost: it stops short
+    ramp = (pos[:, :1] ** 2) * 10
+    r = simplify_with_attributes(idx, pos, ramp, np.ones(1), None, 6, target_error=1e-3)
+    assert len(r.indices) > 6
+
+
+def test_the_package_function_cannot_pass_the_float_and_ours_refuses_what_c_would_not_check():
+    """The PyPI binding (meshoptimizer 0.2.30a0) declares no argtypes for
+    meshopt_simplifyWithAttributes, so ctypes cannot pass its float target_error: the reason
+    bonevat declares the signature itself. Ours checks what the C code only asserts."""
+    import meshoptimizer
+
+    pos, idx = grid(4)
+    with pytest.raises(ctypes.ArgumentError):
+        meshoptimizer.simplify_with_attributes(
+            np.zeros_like(idx), idx, pos.astype(np.float32), np.zeros((len(pos), 1), np.float32),
+            np.zeros(1, np.float32), target_index_count=6, target_error=0.01,
+        )  # fmt: skip
+    many = MAX_ATTRIBUTES + 1
+    with pytest.raises(ValueError, match="attributes"):
+        simplify_with_attributes(idx, pos, np.zeros((len(pos), many)), np.ones(many), None, 6)
+    with pytest.raises(ValueError, match="out of range"):
+        simplify_with_attributes(idx + 100, pos, np.zeros((len(pos), 1)), np.ones(1), None, 6)
+
+
+# --- generated LODs of the real assets ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cesium(tmp_path_factory):
+    """CesiumMan baked by the CLI with --lods 0.5,0.2,0.05 (every lock on)."""
+    out = tmp_path_factory.mktemp("lods") / "cesium"
+    assert main(["bake", str(asset("CesiumMan")), "-o", str(out), "--lods", "0.5,0.2,0.05"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def soldier():
+    """Soldier (49 bones: the skin vectors are projected to fit 32 attributes), one clip."""
+    return bake(asset("Soldier"), BakeOptions(clips=("Walk",), lods=FRACTIONS, lod_lock="none"))
+
+
+def test_the_lod_files_and_metadata_follow_the_contract(cesium):
+    meta = json.loads((cesium / "bonevat.json").read_text())
+    levels = meta["mesh_lods"]["levels"]
+    assert [(lv["level"], lv["file"], lv["requested"], lv["source"]) for lv in levels] == [
+        (k, f"CesiumMan_LOD{k}.glb", f, "generated") for k, f in enumerate(FRACTIONS, 1)
+    ]
+    files = read_bake(cesium)
+    (item,) = meta["meshes"]["items"]
+    lod0_tris = sum(len(p.indices) // 3 for _, prims in files.meshes for p in prims)
+    for lv, entry in zip(levels, item["lods"], strict=True):
+        lod = lod_files(files, lv["level"])
+        assert [n for n, _ in lod.meshes] == [n for n, _ in files.meshes]
+        (prim,) = lod.meshes[0][1]
+        assert entry["level"] == lv["level"]
+        assert entry["vertices"] == len(prim.positions)
+        assert entry["triangles"] == len(prim.indices) // 3
+        assert entry["reached"] == pytest.approx(entry["triangles"] / lod0_tris, rel=1e-12)
+        assert entry["vertex_attribute_bytes"] == prim.color.nbytes + prim.uv1.nbytes
+        assert entry["vertices"] < item["vertices"]
+    # no second texture: the folder holds one EXR
+    assert sorted(p.name for p in cesium.glob("*.exr")) == ["CesiumMan.exr"]
+
+
+def test_a_lod_glb_has_the_main_glb_structure_in_pygltflib_and_the_validator(cesium):
+    import pygltflib
+
+    main_glb = pygltflib.GLTF2().load(str(cesium / "CesiumMan.glb"))
+    names = []
+    for k in range(1, len(FRACTIONS) + 1):
+        path = cesium / f"CesiumMan_LOD{k}.glb"
+        names.append(path)
+        lod = pygltflib.GLTF2().load(str(path))
+        assert [n.name for n in lod.nodes] == [n.name for n in main_glb.nodes]
+        assert [m.name for m in lod.meshes] == [m.name for m in main_glb.meshes]
+        assert lod.materials == main_glb.materials and lod.asset.extras == main_glb.asset.extras
+        for pm, pl in zip(main_glb.meshes[0].primitives, lod.meshes[0].primitives, strict=True):
+            assert _present(pm.attributes) == _present(pl.attributes)
+            for key in ("COLOR_0", "TEXCOORD_1"):
+                am, al = (
+                    main_glb.accessors[getattr(pm.attributes, key)],
+                    lod.accessors[getattr(pl.attributes, key)],
+                )
+                assert (am.componentType, am.type, am.normalized) == (
+                    al.componentType,
+                    al.type,
+                    al.normalized,
+                )
+    reports = validate_gltf(*names)
+    for rep in reports:
+        assert rep["errors"] == 0, rep["messages"]
+
+
+def _present(attributes) -> set[str]:
+    return {k for k, v in vars(attributes).items() if v is not None}
+
+
+def _rows(prim) -> np.ndarray:
+    """One byte row per vertex: everything the GLB stores for it."""
+    parts = [prim.positions, prim.normals, prim.color, prim.uv1]
+    return np.concatenate([np.ascontiguousarray(a).reshape(len(a), -1).view(np.uint8) for a in parts], axis=1)
+
+
+def test_every_lod_vertex_is_a_lod0_vertex_and_skins_exactly_as_it(cesium):
+    """Read back from the files alone: each LOD vertex's stored data (position, normal, COLOR_0,
+    TEXCOORD_1) is some LOD-0 vertex's byte for byte, so its decoded bones and weights are that
+    vertex's, and bonevat.decode skins it to the same point at every sampled time."""
+    files = read_bake(cesium)
+    (lod0,) = files.meshes[0][1]
+    rows0 = {bytes(r): i for i, r in enumerate(_rows(lod0))}
+    layout = files.meta["meshes"]["influences"]["layout"]
+    b0, w0 = unpack_influences(lod0.color, lod0.uv1, lod0.uv2, layout)
+    clip = files.meta["clips"][0]
+    times = [0.0, clip["duration"] / 3, clip["duration"] * 0.77]
+    skinned0 = [evaluate(files, 0, t)[0] for t in times]
+    for level in range(1, len(FRACTIONS) + 1):
+        lod = lod_files(files, level)
+        (prim,) = lod.meshes[0][1]
+        source = np.array([rows0.get(bytes(r), -1) for r in _rows(prim)])
+        assert np.all(source >= 0), f"LOD{level}: {int((source < 0).sum())} vertices are not LOD-0 vertices"
+        b, w = unpack_influences(prim.color, prim.uv1, prim.uv2, layout)
+        np.testing.assert_array_equal(b, b0[source])
+        np.testing.assert_array_equal(w, w0[source])
+        for t, want in zip(times, skinned0, strict=True):
+            np.testing.assert_array_equal(evaluate(lod, 0, t)[0], want[source])
+
+
+def test_the_requested_fractions_are_reached_where_nothing_is_locked(soldier):
+    """Soldier's body with --lod-lock none: every level reaches its target, round(fraction ×
+    triangles). meshoptimizer 0.23 (simplifier.cpp, performEdgeCollapses) stops once the triangles
+    its collapses removed reach the goal, and one edge collapse removes the two triangles beside
+    the edge: the count lands on the target or one below."""
+    body = soldier.meshes[0].name
+    for lv in soldier.mesh_lods:
+        item = next(m for m in lv.items if m.mesh.name == body)
+        assert item.target_triangles == round(lv.requested * item.lod0_triangles)
+        assert item.target_triangles - 1 <= item.triangles <= item.target_triangles
+    assert not [w for w in soldier.warnings if w.code == "lod-unreached"]
+
+
+def test_every_item_keeps_its_skin_in_the_projected_case(soldier):
+    """49 bones: the simplifier saw the weights projected; the written skin is still LOD 0's."""
+    for lv in soldier.mesh_lods:
+        for mesh, item in zip(soldier.meshes, lv.items, strict=True):
+            for p0, pl in zip(mesh.primitives, item.primitives, strict=True):
+                for key, values in p0.attributes.items():
+                    np.testing.assert_array_equal(pl.primitive.attributes[key], values[pl.source_vertices])
+                np.testing.assert_array_equal(pl.primitive.positions, p0.positions[pl.source_vertices])
+
+
+def test_an_unreached_fraction_warns_with_the_figure_reached(cesium, capsys):
+    """CesiumMan with every lock on cannot go below ~0.43 of its triangles: the bake says so in a
+    warning naming the figure, the same one bonevat.json records."""
+    meta = json.loads((cesium / "bonevat.json").read_text())
+    got = {w["message"] for w in meta["warnings"] if w["message"].startswith("mesh 'Cesium_Man' LOD")}
+    for entry, fraction in zip(meta["meshes"]["items"][0]["lods"], FRACTIONS, strict=True):
+        unreached = entry["triangles"] > round(fraction * 4672)
+        said = [m for m in got if m.startswith(f"mesh 'Cesium_Man' LOD{entry['level']}:")]
+        assert bool(said) == unreached
+        if said:
+            assert f"reached {entry['reached']:.3f}" in said[0] and f"not the {fraction} asked" in said[0]
+    assert any(e["reached"] > 0.2 for e in meta["meshes"]["items"][0]["lods"])  # the case is exercised
+
+
+# --- what the simplifier keeps in place --------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cesium_result():
+    return bake(asset("CesiumMan"), BakeOptions())
+
+
+def _lock_kept(result, locks: Locks, fraction=0.2):
+    """(vertices the locks name, how many of them a LOD at ``fraction`` lost)."""
+    mesh, bound = result.meshes[0], result.character.meshes[0].primitives
+    p, bp = mesh.primitives[0], bound[0]
+    welded = weld(p)[p.indices]
+    named = np.flatnonzero(locked(p, bp, welded, Locks(), shared_positions(result.meshes)))
+    (lod,) = generate(result.meshes, [bound], fraction, locks)
+    kept = set(lod.primitives[0].source_vertices.tolist())
+    return named, sum(int(v) not in kept for v in named)
+
+
+def test_seams_and_bone_boundaries_stay_where_they_are(cesium_result):
+    """Every vertex on a UV/normal seam or on an edge across which the strongest bone changes is in
+    the LOD; with the locks off the same LOD loses some of them (so the check can fail)."""
+    named, lost = _lock_kept(cesium_result, Locks())
+    assert len(named) > 100 and lost == 0
+    _, lost_unlocked = _lock_kept(cesium_result, Locks(seams=False, bone_boundaries=False))
+    assert lost_unlocked > 0
+
+
+def test_a_bone_boundary_is_an_edge_between_two_strongest_bones(cesium_result):
+    """The bone lock alone names exactly the ends of the edges whose two vertices have different
+    strongest bones (recounted here from the rig's weights)."""
+    p, bp = cesium_result.meshes[0].primitives[0], cesium_result.character.meshes[0].primitives[0]
+    welded = weld(p)[p.indices]
+    lock = locked(p, bp, welded, Locks(seams=False), set())
+    major = bp.bones[np.arange(len(bp.bones)), bp.weights.argmax(axis=1)]
+    want = set()
+    for a, b, c in welded.reshape(-1, 3):
+        for x, y in ((a, b), (b, c), (c, a)):
+            if major[x] != major[y]:
+                want |= {int(x), int(y)}
+    assert set(np.flatnonzero(lock).tolist()) == want and want
+
+
+# --- bad input and the bake without LODs -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "lods, says",
+    [
+        ("1.2", "fraction 1.2 (LOD1) is outside (0, 1)"),
+        ("0.5,0", "fraction 0.0 (LOD2) is outside (0, 1)"),
+        ("1", "fraction 1.0 (LOD1) is outside (0, 1)"),
+        ("nan", "fraction nan (LOD1) is outside (0, 1)"),
+        ("0.2,0.5", "must decrease: LOD2 (0.5) is not below LOD1 (0.2)"),
+        ("0.5,0.5", "must decrease: LOD2 (0.5) is not below LOD1 (0.5)"),
+        ("0.5,half", "'half' is not a number"),
+    ],
+)
+def test_bad_lods_are_one_line_exit_2_and_nothing_written(tmp_path, capsys, lods, says):
+    out = tmp_path / "out"
+    assert main(["bake", str(asset("RiggedSimple")), "-o", str(out), "--lods", lods]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err and "Traceback" not in err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_bake_without_lods_is_byte_identical_to_the_bake_before_lods(tmp_path):
+    """tests/golden/bake_without_lods.json holds what bonevat wrote for CesiumMan before mesh LODs
+    existed (main at 1b19074): the SHA-256 of the GLB and EXR and the whole bonevat.json (source
+    paths as file names). A bake without --lods must write exactly that. (A change that alters every
+    bake on purpose regenerates it with pytest --regen-golden.)"""
+    out = tmp_path / "out"
+    assert main(["bake", str(asset("CesiumMan")), "-o", str(out)]) == 0
+    meta = json.loads((out / "bonevat.json").read_text())
+    for rec in [meta["source"], *meta["sources"]]:
+        rec["path"] = rec["file"]
+    got = {
+        "sha256": {
+            n: hashlib.sha256((out / n).read_bytes()).hexdigest() for n in ("CesiumMan.glb", "CesiumMan.exr")
+        },
+        "bonevat.json": meta,
+    }
+    golden = json.loads(GOLDEN.read_text())
+    assert got["sha256"] == golden["sha256"]
+    assert got["bonevat.json"] == golden["bonevat.json"]
+    assert sorted(p.name for p in out.glob("*.glb")) == ["CesiumMan.glb"]
+
+
+def test_write_bake_of_a_result_without_lods_adds_no_lod_file_or_key(tmp_path, cesium_result):
+    """The API path: a BakeResult without levels writes no LOD file and no LOD key."""
+    out = write_bake(cesium_result, tmp_path / "api")
+    meta = json.loads((out / "bonevat.json").read_text())
+    assert "mesh_lods" not in meta and "lods" not in meta["meshes"]["items"][0]
+    assert not list(out.glob("*_LOD*.glb"))
