@@ -21,6 +21,7 @@ from bonevat.cli import main
 from bonevat.decode import evaluate, unpack_influences
 from bonevat.io.bake_reader import lod_files, read_bake
 from bonevat.lod.generate import Locks, generate, locked, shared_positions, weld
+from bonevat.lod.levels import LOCK_CHOICES
 from bonevat.lod.simplify import MAX_ATTRIBUTES, simplify_with_attributes
 from bonevat.output import write_bake
 
@@ -266,6 +267,22 @@ def test_seams_and_bone_boundaries_stay_where_they_are(cesium_result):
     assert len(named) > 100 and lost == 0
     _, lost_unlocked = _lock_kept(cesium_result, Locks(seams=False, bone_boundaries=False))
     assert lost_unlocked > 0
+
+
+def test_soft_locks_hold_while_the_target_allows_then_give_way(cesium_result):
+    """--lod-lock soft: at 0.5 the locks alone reach the target, so the LOD is the strict one
+    (the same triangles); at 0.2, where the strict locks stop near 0.43 of the triangles, the
+    boundaries give way and the target is reached (the count on it or one below, as above)."""
+    bound = [cesium_result.character.meshes[0].primitives]
+    (strict,) = generate(cesium_result.meshes, bound, 0.5, LOCK_CHOICES["all"])
+    (soft,) = generate(cesium_result.meshes, bound, 0.5, LOCK_CHOICES["soft"])
+    assert strict.triangles <= strict.target_triangles
+    np.testing.assert_array_equal(soft.primitives[0].source_vertices, strict.primitives[0].source_vertices)
+    np.testing.assert_array_equal(soft.mesh.primitives[0].indices, strict.mesh.primitives[0].indices)
+    (strict,) = generate(cesium_result.meshes, bound, 0.2, LOCK_CHOICES["all"])
+    (soft,) = generate(cesium_result.meshes, bound, 0.2, LOCK_CHOICES["soft"])
+    assert strict.triangles > strict.target_triangles
+    assert soft.target_triangles - 1 <= soft.triangles <= soft.target_triangles
 
 
 def test_a_bone_boundary_is_an_edge_between_two_strongest_bones(cesium_result):

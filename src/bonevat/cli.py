@@ -146,11 +146,12 @@ def bake_options(f):
             ),
             click.option(
                 "--lod-lock",
-                type=click.Choice(["all", "bones", "seams", "none"]),
+                type=click.Choice(["all", "bones", "seams", "none", "soft"]),
                 default="all",
                 show_default=True,
                 help="Vertices the LOD simplifier keeps in place: attribute seams and bone boundaries "
-                "(all), one of them, or none (smaller LODs, seams and joints less faithful).",
+                "(all), one of them, none (smaller LODs, seams and joints less faithful), or soft (all "
+                "while the fraction allows, then bone boundaries, then seams give way).",
             ),
         ]
     ):

@@ -82,14 +82,20 @@ def triangle_count(p: EncodedPrimitive) -> int:
     return max(n - 2, 0) if p.mode in (5, 6) else 0
 
 
-def generate(meshes: list[EncodedMesh], bound, fraction: float, locks: Locks = Locks()) -> list[MeshLod]:
+def generate(
+    meshes: list[EncodedMesh], bound, fraction: float, locks: Locks | tuple[Locks, ...] = Locks()
+) -> list[MeshLod]:
     """Every mesh at ``fraction`` of its triangles. bound : per mesh the list of the rig's bound
-    primitives (:class:`bonevat.rig.BoundPrimitive`, bones and weights), parallel to ``meshes``."""
+    primitives (:class:`bonevat.rig.BoundPrimitive`, bones and weights), parallel to ``meshes``.
+    locks : what stays in place, or a sequence of them tried in turn while a primitive is above
+    its target (each pass simplifies the last one's result, so what the earlier locks kept goes
+    last)."""
+    stages = (locks,) if isinstance(locks, Locks) else tuple(locks)
     shared = shared_positions(meshes)
     out = []
     for mesh, bprims in zip(meshes, bound, strict=True):
         prims = [
-            simplify_primitive(p, bp, fraction, locks, shared)
+            simplify_primitive(p, bp, fraction, stages, shared)
             for p, bp in zip(mesh.primitives, bprims, strict=True)
         ]
         out.append(
@@ -104,7 +110,9 @@ def generate(meshes: list[EncodedMesh], bound, fraction: float, locks: Locks = L
     return out
 
 
-def simplify_primitive(p: EncodedPrimitive, bp, fraction: float, locks: Locks, shared) -> PrimitiveLod:
+def simplify_primitive(
+    p: EncodedPrimitive, bp, fraction: float, stages: tuple[Locks, ...], shared
+) -> PrimitiveLod:
     """``p`` at ``fraction`` of its triangles (a primitive that is not a triangle list: unchanged)."""
     if p.mode != TRIANGLES:
         return PrimitiveLod(p, np.arange(len(p.positions)), triangle_count(p))
@@ -113,11 +121,14 @@ def simplify_primitive(p: EncodedPrimitive, bp, fraction: float, locks: Locks, s
     if tris == 0:
         return PrimitiveLod(p, np.arange(len(p.positions)), 0)
     target = max(1, round(fraction * tris))
-    welded = weld(p)[indices]
+    current = weld(p)[indices]
     attrs, weights = attributes(p, bp)
-    lock = locked(p, bp, welded, locks, shared)
-    result = simplify_with_attributes(welded, p.positions, attrs, weights, lock, 3 * target)
-    return compact(p, result.indices, target)
+    for locks in stages:
+        lock = locked(p, bp, current, locks, shared)
+        current = simplify_with_attributes(current, p.positions, attrs, weights, lock, 3 * target).indices
+        if len(current) <= 3 * target:
+            break
+    return compact(p, current, target)
 
 
 def compact(p: EncodedPrimitive, indices: np.ndarray, target: int) -> PrimitiveLod:

@@ -20,6 +20,8 @@ LOCK_CHOICES = {
     "bones": Locks(seams=False, bone_boundaries=True),
     "seams": Locks(seams=True, bone_boundaries=False),
     "none": Locks(seams=False, bone_boundaries=False),
+    # every lock while the target allows, then seams only, then none: boundaries collapse last
+    "soft": (Locks(), Locks(seams=True, bone_boundaries=False), Locks(seams=False, bone_boundaries=False)),
 }
 
 
@@ -61,7 +63,7 @@ def check_fractions(path, fractions) -> None:
             )
 
 
-def generated_levels(meshes, bound, fractions, locks: Locks) -> list[LodLevel]:
+def generated_levels(meshes, bound, fractions, locks) -> list[LodLevel]:
     return [
         LodLevel(k, float(f), "generated", generate(meshes, bound, f, locks))
         for k, f in enumerate(fractions, 1)
@@ -81,7 +83,7 @@ def unreached_warnings(levels: list[LodLevel], lock_name: str) -> list[BakeWarni
                         "lod-unreached",
                         f"mesh '{m.mesh.name}' LOD{lv.level}: the simplifier reached {m.reached:.3f} of its "
                         f"{m.lod0_triangles:,} triangles ({m.triangles:,}), not the {lv.requested} asked "
-                        f"(it keeps {LOCK_TEXT[lock_name]} in place; --lod-lock none frees them)",
+                        f"({STOP_REASON[lock_name]})",
                         float(m.reached - lv.requested),
                         {"mesh": m.mesh.name, "level": lv.level, "reached": m.reached},
                     )
@@ -89,11 +91,13 @@ def unreached_warnings(levels: list[LodLevel], lock_name: str) -> list[BakeWarni
     return out
 
 
-LOCK_TEXT = {
-    "all": "attribute seams and bone boundaries",
-    "bones": "bone boundaries",
-    "seams": "attribute seams",
-    "none": "only what its topology rules require",
+#: why a generated LOD stopped above its target, by ``--lod-lock``
+STOP_REASON = {
+    "all": "it keeps attribute seams and bone boundaries in place; --lod-lock soft lets them go last",
+    "bones": "it keeps bone boundaries in place; --lod-lock soft lets them go last",
+    "seams": "it keeps attribute seams in place; --lod-lock soft lets them go last",
+    "none": "nothing locked: meshoptimizer collapses seams and borders only along themselves",
+    "soft": "every lock released: meshoptimizer collapses seams and borders only along themselves",
 }
 
 
