@@ -20,6 +20,7 @@ from bonevat.bake import BakeOptions, bake
 from bonevat.cli import main
 from bonevat.decode import evaluate, unpack_influences
 from bonevat.io.bake_reader import lod_files, read_bake
+from bonevat.lod.authored import lod_name
 from bonevat.lod.generate import Locks, generate, locked, shared_positions, weld
 from bonevat.lod.levels import LOCK_CHOICES
 from bonevat.lod.simplify import MAX_ATTRIBUTES, simplify_with_attributes
@@ -351,3 +352,165 @@ def test_write_bake_of_a_result_without_lods_adds_no_lod_file_or_key(tmp_path, c
     meta = json.loads((out / "bonevat.json").read_text())
     assert "mesh_lods" not in meta and "lods" not in meta["meshes"]["items"][0]
     assert not list(out.glob("*_LOD*.glb"))
+
+
+# --- authored LODs -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name, want",
+    [
+        ("Body", ("Body", 0)),
+        ("Body_LOD1", ("Body", 1)),
+        ("Body_lod2", ("Body", 2)),
+        ("Body_LOD_3", ("Body", 3)),
+        ("Body.LOD1", ("Body", 1)),
+        ("Body-LOD1", ("Body", 1)),
+        ("LOD1_Body", ("Body", 1)),
+        ("LOD_2_Body", ("Body", 2)),
+        ("lod1_Body", ("Body", 1)),
+        ("Body_LOD0", ("Body", 0)),
+        ("BodyLOD1", ("BodyLOD1", 0)),  # no separator: not a marker
+        ("LODGE_roof", ("LODGE_roof", 0)),
+        ("Body_LOD", ("Body_LOD", 0)),
+    ],
+)
+def test_lod_names(name, want):
+    assert lod_name(name) == want
+
+
+def _grid_primitive(b, rows: int, cols: int, height: float, extra_joint: int | None = None) -> dict:
+    """A cols × rows grid in the x–y plane over y ∈ [0, height], each vertex weighted between the
+    chain joints below and above it (weights linear in y). Rows of a coarser grid (rows − 1 dividing
+    the finer one's) are rows of the finer one: the same positions and weights."""
+    y = np.linspace(0.0, height, rows)
+    x = np.linspace(-0.2, 0.2, cols)
+    xx, yy = np.meshgrid(x, y)
+    pos = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], 1)
+    lower = np.minimum(np.floor(pos[:, 1]), 1).astype(int)
+    frac = np.clip(pos[:, 1] - lower, 0, 1)
+    joints = np.zeros((len(pos), 4), int)
+    weights = np.zeros((len(pos), 4))
+    joints[:, 0], joints[:, 1] = lower, lower + 1
+    weights[:, 0], weights[:, 1] = 1 - frac, frac
+    if extra_joint is not None:
+        joints[:, 2] = extra_joint
+        weights[:, :3] = [0.45, 0.45, 0.1]
+    tris = []
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            a = r * cols + c
+            tris += [a, a + 1, a + cols, a + 1, a + cols + 1, a + cols]
+    return {
+        "attributes": {
+            "POSITION": b.accessor(pos, bounds=True),
+            "JOINTS_0": b.accessor(joints, np.uint16),
+            "WEIGHTS_0": b.accessor(weights),
+        },
+        "indices": b.accessor(np.array(tris), np.uint32),
+    }
+
+
+def authored_rig(tmp_path, lods, how="names", skin_of_lod=0):
+    """A 3-joint chain bending about z with a grid 'Body' (17 rows) skinned to it, and authored
+    LODs with ``lods`` rows each, named ``Body_LOD<k>`` (how="names") or listed by the body's
+    MSFT_lod outside the scene (how="msft"). skin_of_lod : 0 (the body's), 1 (a second skin of the
+    same joints), 2 (a skin with a joint the body's does not have), None (no skin, below no joint)."""
+    from rigs import axis_angle
+
+    from bonevat.io.gltf_builder import GltfBuilder
+
+    b = GltfBuilder()
+    joints = [b.node("j0"), None, None]
+    joints[1] = b.node("j1", joints[0], translation=[0, 1, 0])
+    joints[2] = b.node("j2", joints[1], translation=[0, 1, 0])
+    spare = b.node("spare", joints[0], translation=[1, 0, 0])
+    body = b.node("Body", mesh=b.mesh("Body", [_grid_primitive(b, 17, 5, 2.0)]), skin=0)
+    bind = np.repeat(np.eye(4)[None], 4, 0)
+    bind[1, 1, 3], bind[2, 1, 3], bind[3, 0, 3] = 1, 2, 1
+    b.skin(joints, np.linalg.inv(bind[:3]))
+    if skin_of_lod == 1:
+        b.skin(joints, np.linalg.inv(bind[:3]), name="again")
+    if skin_of_lod == 2:
+        b.skin([*joints, spare], np.linalg.inv(bind), name="wider")
+    lod_nodes = []
+    for k, rows in enumerate(lods, 1):
+        prim = _grid_primitive(b, rows, 3, 2.0, extra_joint=3 if skin_of_lod == 2 else None)
+        name = f"Body_LOD{k}" if how == "names" else f"Body low {k}"
+        skin = {} if skin_of_lod is None else {"skin": min(skin_of_lod, 1)}
+        node = b.node(name, mesh=b.mesh(name, [prim]), **skin)
+        lod_nodes.append(node)
+    if how == "msft":
+        b.doc["nodes"][body]["extensions"] = {"MSFT_lod": {"ids": lod_nodes}}
+        b.doc["extensionsUsed"] = ["MSFT_lod"]
+        for n in lod_nodes:  # outside the scene, as the extension intends
+            b.doc["scenes"][0]["nodes"].remove(n)
+    t = np.array([0.0, 1.0])
+    b.animation("bend", [(n, "rotation", "LINEAR", t, axis_angle([0, 0, 1], [0.0, 0.6])) for n in joints])
+    path = tmp_path / f"authored_{how}.glb"
+    path.write_bytes(b.glb())
+    return path
+
+
+@pytest.mark.parametrize("how", ["names", "msft"])
+def test_authored_lods_are_baked_beside_lod0_on_the_one_texture(tmp_path, how):
+    """Body (17 rows × 5 columns) with authored LODs of 9 and 5 rows × 3 columns: every row and
+    column of a LOD lies on the body's grid with the body's weights, so each LOD vertex must decode
+    and skin exactly as the body's vertex at the same position (the same encoded data: tolerance 0),
+    at every time. The LOD GLBs hold one item named as LOD 0's; no LOD mesh is in LOD 0."""
+    src = authored_rig(tmp_path, [9, 5], how)
+    out = tmp_path / "out"
+    assert main(["bake", str(src), "-o", str(out)]) == 0
+    meta = json.loads((out / "bonevat.json").read_text())
+    assert [(lv["level"], lv["requested"], lv["source"]) for lv in meta["mesh_lods"]["levels"]] == [
+        (1, None, "authored"),
+        (2, None, "authored"),
+    ]
+    (item,) = meta["meshes"]["items"]
+    assert item["name"] == "Body" and item["vertices"] == 17 * 5
+    assert [(e["vertices"], e["triangles"]) for e in item["lods"]] == [(9 * 3, 8 * 2 * 2), (5 * 3, 4 * 2 * 2)]
+    assert [e["reached"] for e in item["lods"]] == [32 / 128, 16 / 128]
+    files = read_bake(out)
+    (body,) = files.meshes[0][1]
+    where = {tuple(p): i for i, p in enumerate(body.positions.tolist())}
+    for level in (1, 2):
+        lod = lod_files(files, level)
+        assert [n for n, _ in lod.meshes] == ["Body"]
+        (prim,) = lod.meshes[0][1]
+        source = np.array([where[tuple(p)] for p in prim.positions.tolist()])
+        for t in (0.0, 0.4, 0.9):
+            np.testing.assert_array_equal(evaluate(lod, 0, t)[0], evaluate(files, 0, t)[0][source])
+
+
+@pytest.mark.parametrize(
+    "kwargs, says",
+    [
+        (
+            {"skin_of_lod": 2},
+            "authored LOD1 'Body_LOD1' is bound to bones the skeleton does not have: 'spare'",
+        ),
+        (
+            {"skin_of_lod": 1},
+            "authored LOD1 'Body_LOD1' has another skin (skin 1) than its LOD 0 'Body' (skin 0)",
+        ),
+        (
+            {"skin_of_lod": None},
+            "authored LOD 'Body_LOD1' is not bound to the skeleton (neither skinned nor below a joint)",
+        ),
+        ({"skin_of_lod": None, "how": "msft"}, "authored LOD 'Body low 1' is not bound to the skeleton"),
+    ],
+)
+def test_an_authored_lod_bound_otherwise_is_one_line_exit_2(tmp_path, capsys, kwargs, says):
+    src = authored_rig(tmp_path, [9], **kwargs)
+    out = tmp_path / "out"
+    assert main(["bake", str(src), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err, err
+    assert not out.exists()
+
+
+def test_authored_lods_and_lods_together_are_refused(tmp_path, capsys):
+    src = authored_rig(tmp_path, [9])
+    assert main(["bake", str(src), "-o", str(tmp_path / "out"), "--lods", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds authored mesh LODs (names); --lods would replace them" in err

@@ -118,6 +118,7 @@ class Scene:
     notes : things the reader ignored, for the warnings of the bake
     source_info : what the reader records about a non-glTF source's conventions (format, units,
         up axis, time codes), written into bonevat.json's source record
+    lod_nodes : glTF ``MSFT_lod``: node index → the node indices of its lower LODs, LOD 1 first
     """
 
     path: str
@@ -130,3 +131,4 @@ class Scene:
     materials: Any = None
     notes: list[str] = field(default_factory=list)
     source_info: dict[str, Any] = field(default_factory=dict)
+    lod_nodes: dict[int, list[int]] = field(default_factory=dict)

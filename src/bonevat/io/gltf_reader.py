@@ -130,6 +130,9 @@ def _read_gltf(path: Path) -> Scene:
                                  "which is not a root node")  # fmt: skip
     else:
         roots = [i for i, n in enumerate(nodes) if n.parent < 0]
+    lod_nodes = _msft_lod(doc, nodes, path)
+    # an MSFT_lod level outside the scene (as the extension intends) is bound like a root of it
+    roots += [i for ids in lod_nodes.values() for i in ids if nodes[i].parent < 0 and i not in roots]
 
     images = [res.image(i) for i in range(len(doc.get("images") or []))]
     for m in meshes:
@@ -147,7 +150,25 @@ def _read_gltf(path: Path) -> Scene:
         roots=roots,
         materials=GltfMaterials(gltf, images),
         notes=notes,
+        lod_nodes=lod_nodes,
     )
+
+
+def _msft_lod(doc: dict, nodes: list[Node], path: Path) -> dict[int, list[int]]:
+    """Node index → its ``MSFT_lod`` ``ids`` (the lower LOD nodes, LOD 1 first), checked."""
+    out: dict[int, list[int]] = {}
+    for i, n in enumerate(doc.get("nodes") or []):
+        ext = (n.get("extensions") or {}).get("MSFT_lod")
+        if ext is None:
+            continue
+        ids = ext.get("ids") if isinstance(ext, dict) else None
+        what = label("node", i, nodes[i].name)
+        if not isinstance(ids, list) or not all(isinstance(j, int) and 0 <= j < len(nodes) for j in ids):
+            raise InputError(path, f"{what}: MSFT_lod ids {str(ids)[:80]} are not node indices")
+        if i in ids or len(set(ids)) != len(ids):
+            raise InputError(path, f"{what}: MSFT_lod ids {ids} repeat a node")
+        out[i] = list(ids)
+    return out
 
 
 def _check_affine(m: np.ndarray, what: str, path: Path, invertible: bool) -> None:

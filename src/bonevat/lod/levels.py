@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from bonevat.baked import vertex_vat_bytes
 from bonevat.errors import BakeWarning, InputError
-from bonevat.lod.generate import Locks, MeshLod, generate
+from bonevat.lod.generate import Locks, MeshLod, generate, triangle_count
 
 #: ``--lod-lock`` choices: which vertices the simplifier keeps in place
 LOCK_CHOICES = {
@@ -109,6 +109,32 @@ def with_mesh_lods(result, fractions, lock_name: str = "all"):
     levels = generated_levels(result.meshes, bound, fractions, LOCK_CHOICES[lock_name])
     warnings = [*result.warnings, *unreached_warnings(levels, lock_name)]
     return dataclasses.replace(result, mesh_lods=levels, warnings=warnings)
+
+
+def with_authored_lods(result, authored, poses_for_weights):
+    """``result`` with the source's authored levels, each mesh encoded as LOD 0's are (same
+    layout, weight bits, rounding for the same sampled poses) and named as its LOD-0 item. An item
+    without an authored mesh at a level keeps its mesh of the level above."""
+    from bonevat.stages.skins import encode_meshes
+
+    character = result.character
+    previous = []
+    for m in result.meshes:
+        tris = sum(triangle_count(p) for p in m.primitives)
+        previous.append(MeshLod(m, [], tris, tris, tris))
+    levels = []
+    for k, level in enumerate(authored.levels, 1):
+        order = sorted(level)
+        bound = dataclasses.replace(character, meshes=[level[i] for i in order])
+        encoded, _, _ = encode_meshes(bound, result.influences, result.options.weight_bits, poses_for_weights)
+        items = list(previous)
+        for i, mesh in zip(order, encoded, strict=True):
+            mesh = dataclasses.replace(mesh, name=result.meshes[i].name)
+            tris = sum(triangle_count(p) for p in mesh.primitives)
+            items[i] = MeshLod(mesh, [], tris, previous[i].lod0_triangles, tris)
+        levels.append(LodLevel(k, None, "authored", items))
+        previous = items
+    return dataclasses.replace(result, mesh_lods=levels)
 
 
 def vertex_vat_per_level(result) -> list[int]:

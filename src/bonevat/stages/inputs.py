@@ -11,6 +11,7 @@ from bonevat.combine import combine
 from bonevat.encode.layout import IMPLEMENTED_MODES, InfluenceLayout, influence_layout_for
 from bonevat.engines import check_engines
 from bonevat.errors import BakeWarning, InputError
+from bonevat.lod.authored import AuthoredLods, split_authored
 from bonevat.model import Clip
 from bonevat.rig import Character
 from bonevat.rootmotion import ROOT_MOTION_MODES
@@ -25,6 +26,8 @@ class Inputs:
     clips: list[Clip]
     influences: InfluenceLayout
     warnings: list[BakeWarning]
+    #: the source's authored mesh LODs (:mod:`bonevat.lod.authored`), taken out of ``character``
+    authored: AuthoredLods | None = None
 
     @property
     def path(self):
@@ -64,6 +67,14 @@ def read_inputs(sources: Sequence[str | Path], options: BakeOptions) -> Inputs:
     check_options(sources[0], options)
     character = combine(sources, rebind=options.rebind, tol=options.tolerances)
     path = character.scene.path
+    character, authored = split_authored(character, single_source=len(sources) == 1)
+    if authored is not None and options.lods:
+        raise InputError(
+            path, f"holds authored mesh LODs ({' and '.join(authored.how)}); --lods would replace them",
+            "bake without --lods to take them, or remove them from the source",
+        )  # fmt: skip
+    if authored is not None and options.mode == "vertex":
+        raise InputError(path, "holds authored mesh LODs, which need a bone mode (lbs, matrix or dqs)")
     warnings = list(character.warnings)
     clips = select_clips(character, options.clips)
     try:
@@ -71,7 +82,7 @@ def read_inputs(sources: Sequence[str | Path], options: BakeOptions) -> Inputs:
     except ValueError as exc:
         raise InputError(path, str(exc)) from None
     warnings += check_engines(options.engines, influences.name, options.weight_bits, options.mode, path)
-    return Inputs(character, clips, influences, warnings)
+    return Inputs(character, clips, influences, warnings, authored)
 
 
 def select_clips(character: Character, names: tuple[str, ...] | None) -> list[Clip]:
