@@ -193,7 +193,7 @@ def mesh_lods_meta(result, files: dict) -> dict:
             "levels": [
                 {
                     "level": lv.level,
-                    "file": files[f"lod{lv.level}"],
+                    "file": files.get(f"lod{lv.level}", lv.file(result.name)),
                     "requested": lv.requested,
                     "source": lv.source,
                 }
