@@ -514,3 +514,38 @@ def test_authored_lods_and_lods_together_are_refused(tmp_path, capsys):
     assert main(["bake", str(src), "-o", str(tmp_path / "out"), "--lods", "0.5"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "holds authored mesh LODs (names); --lods would replace them" in err
+
+
+def test_the_bakes_own_shader_skins_the_lod_glbs_with_the_one_texture_on_lavapipe(cesium):
+    """A real consumer: the bake's WGSL kernel (bonevat.shaders.compute; its GLSL and HLSL twins
+    are held to it in test_shaders), run by wgpu on lavapipe, skins every LOD GLB's vertices (all
+    levels in one dispatch) with the bake's one texture, and agrees with bonevat.decode on each LOD
+    within test_shaders' POSITION_REL (float32 arithmetic in another order: a few ulps of the
+    largest coordinate)."""
+    from test_shaders import POSITION_REL, WORKGROUP, _compile, _gpu, _inputs
+
+    from bonevat.gpu.compute import run_compute
+
+    _gpu()
+    files = read_bake(cesium)
+    meta = files.meta
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    diag = meta["meshes"]["items"][0]["diagonal"]
+    t = 0.37 * meta["clips"][0]["duration"]
+    lods = [lod_files(files, level) for level in range(1, len(FRACTIONS) + 1)]
+    per_level = [_inputs(lod) for lod in lods]
+    inputs = [np.concatenate(cols) for cols in zip(*per_level, strict=True)]
+    count = len(inputs[0])
+    pos, _, _ = run_compute(
+        _compile("wgsl", meta, True),
+        "main",
+        storage_in=inputs,
+        storage_out=[((count, 4), np.float32)] * 3,
+        uniform=np.array([t, 0, 1.0, count], np.float32).tobytes(),
+        texture=image,
+        workgroups=-(-count // WORKGROUP),
+    )
+    want = np.concatenate([evaluate(lod, 0, t)[0] for lod in lods])
+    rel = np.linalg.norm(pos[:, :3] - want, axis=1) / diag
+    assert count == sum(len(lod.meshes[0][1][0].positions) for lod in lods)
+    assert rel.max() <= POSITION_REL, rel.max()
