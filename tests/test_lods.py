@@ -549,3 +549,21 @@ def test_the_bakes_own_shader_skins_the_lod_glbs_with_the_one_texture_on_lavapip
     rel = np.linalg.norm(pos[:, :3] - want, axis=1) / diag
     assert count == sum(len(lod.meshes[0][1][0].positions) for lod in lods)
     assert rel.max() <= POSITION_REL, rel.max()
+
+
+def test_a_batch_manifest_takes_lods_and_reports_bad_ones(tmp_path):
+    from bonevat.batch import read_manifest, run_item
+
+    manifest = tmp_path / "bake.toml"
+    manifest.write_text(
+        f'[[skeleton]]\nname = "good"\nsources = ["{asset("RiggedSimple")}"]\nlods = [0.5]\n'
+        f'[[skeleton]]\nname = "bad"\nsources = ["{asset("RiggedSimple")}"]\nlods = [0.5, 0.7]\n'
+    )
+    good, bad = read_manifest(manifest)
+    assert run_item(good).status == "baked"
+    meta = json.loads((Path(good.output) / "bonevat.json").read_text())
+    assert [lv["file"] for lv in meta["mesh_lods"]["levels"]] == ["good_LOD1.glb"]
+    assert (Path(good.output) / "good_LOD1.glb").exists()
+    outcome = run_item(bad)
+    assert outcome.status == "failed" and "LOD2 (0.7) is not below LOD1 (0.5)" in outcome.message
+    assert not Path(bad.output).exists()

@@ -34,7 +34,7 @@ from bonevat import __version__
 from bonevat.errors import InputError
 from bonevat.io.metadata import SCHEMA
 
-OPTION_KEYS = {"mode", "fps", "clips", "precision", "max_size", "rebind", "weight_bits"}
+OPTION_KEYS = {"mode", "fps", "clips", "precision", "max_size", "rebind", "weight_bits", "lods", "lod_lock"}
 
 
 @dataclass(frozen=True)
@@ -125,6 +125,9 @@ def run_item(item: Item) -> Outcome:
         opts = dict(item.options)
         if "clips" in opts:
             opts["clips"] = tuple(opts["clips"])
+        if "lods" in opts:  # a TOML array of fractions, or one number
+            lods = opts["lods"]
+            opts["lods"] = tuple(lods) if isinstance(lods, list) else (lods,)
         result = bake(list(item.sources), BakeOptions(name=item.name, **opts))
         out = write_bake(result, item.output, build_hash=digest)
         meta = json.loads((out / METADATA_FILE).read_text())
