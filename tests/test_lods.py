@@ -102,6 +102,24 @@ def test_the_package_function_cannot_pass_the_float_and_ours_refuses_what_c_woul
         simplify_with_attributes(idx + 100, pos, np.zeros((len(pos), 1)), np.ones(1), None, 6)
 
 
+def test_a_closed_part_the_simplifier_would_empty_keeps_its_triangles():
+    """meshoptimizer collapses a tetrahedron asked for one triangle to nothing (0 indices); an
+    empty primitive is not valid glTF, so the LOD keeps the part as it was."""
+    from types import SimpleNamespace
+
+    from bonevat.baked import EncodedMesh, EncodedPrimitive
+
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+    idx = np.array([0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3], np.uint32)
+    none = np.zeros((4, 1))
+    assert len(simplify_with_attributes(idx, pos, none, np.zeros(1), None, 3).indices) == 0
+    skin = {"COLOR_0": np.zeros((4, 4), np.uint8), "TEXCOORD_1": np.zeros((4, 2), np.float32)}
+    prim = EncodedPrimitive(pos, None, None, None, skin, idx, None, 4)
+    bound = SimpleNamespace(bones=np.zeros((4, 1), np.int64), weights=np.ones((4, 1)))
+    (lod,) = generate([EncodedMesh("tetra", True, [prim])], [[bound]], 0.25)
+    assert lod.triangles == 4 and lod.mesh.vertex_count == 4
+
+
 # --- generated LODs of the real assets ---------------------------------------------------------
 
 

@@ -125,7 +125,10 @@ def simplify_primitive(
     attrs, weights = attributes(p, bp)
     for locks in stages:
         lock = locked(p, bp, current, locks, shared)
-        current = simplify_with_attributes(current, p.positions, attrs, weights, lock, 3 * target).indices
+        fewer = simplify_with_attributes(current, p.positions, attrs, weights, lock, 3 * target).indices
+        if len(fewer) == 0:  # nothing left would be an empty primitive, which glTF does not allow
+            break
+        current = fewer
         if len(current) <= 3 * target:
             break
     return compact(p, current, target)
