@@ -498,6 +498,8 @@ def test_authored_lods_are_baked_beside_lod0_on_the_one_texture(tmp_path, how):
         source = np.array([where[tuple(p)] for p in prim.positions.tolist()])
         for t in (0.0, 0.4, 0.9):
             np.testing.assert_array_equal(evaluate(lod, 0, t)[0], evaluate(files, 0, t)[0][source])
+    # verify rebuilds the source's LOD 0 (the LODs taken out as the bake took them) and passes
+    assert main(["verify", str(out)]) == 0
 
 
 @pytest.mark.parametrize(

@@ -50,6 +50,7 @@ from bonevat.encode.bones import ENCODERS
 from bonevat.encode.skin import strongest_influences
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
+from bonevat.lod.authored import split_authored
 from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
@@ -521,6 +522,7 @@ def verify(
             raise InputError(path, what, "re-bake, or pass --source")
     src = paths[0]
     character = combine(paths, rebind=meta.get("rebind", False))
+    character, _ = split_authored(character, single_source=len(paths) == 1)  # LOD 0, as baked
     encode = ENCODERS[mode] if mode != "vertex" else rig_vertices(character).encoder()
     scene = character.scene
     if character.skeleton.names != [b["name"] for b in meta["bones"]]:

@@ -16,6 +16,7 @@ from bonevat.anim.transforms import normal_matrix
 from bonevat.combine import combine
 from bonevat.decode import evaluate
 from bonevat.io.bake_reader import read_bake
+from bonevat.lod.authored import split_authored
 from bonevat.output import source_path
 from bonevat.render.preview import (
     PreviewOptions,
@@ -56,6 +57,7 @@ def reference_crowd(folder, options: PreviewOptions, source: str | Path | None =
     if source is not None:
         paths[0] = Path(source)
     character = combine(paths, rebind=meta.get("rebind", False))
+    character, _ = split_authored(character, single_source=len(paths) == 1)  # LOD 0, as baked
     offsets, playback = crowd(meta, options.count, options.seed)
     clips = {c.name: c for c in character.scene.clips}
     diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
