@@ -471,7 +471,7 @@ def authored_rig(tmp_path, lods, how="names", skin_of_lod=0):
 
 
 @pytest.mark.parametrize("how", ["names", "msft"])
-def test_authored_lods_are_baked_beside_lod0_on_the_one_texture(tmp_path, how):
+def test_authored_lods_are_baked_beside_lod0_on_the_one_texture(tmp_path, capsys, how):
     """Body (17 rows × 5 columns) with authored LODs of 9 and 5 rows × 3 columns: every row and
     column of a LOD lies on the body's grid with the body's weights, so each LOD vertex must decode
     and skin exactly as the body's vertex at the same position (the same encoded data: tolerance 0),
@@ -500,6 +500,13 @@ def test_authored_lods_are_baked_beside_lod0_on_the_one_texture(tmp_path, how):
             np.testing.assert_array_equal(evaluate(lod, 0, t)[0], evaluate(files, 0, t)[0][source])
     # verify rebuilds the source's LOD 0 (the LODs taken out as the bake took them) and passes
     assert main(["verify", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["inspect", str(src)]) == 0
+    text = capsys.readouterr().out
+    assert (
+        "meshes: 1, 85 vertices" in text
+        and f"mesh LODs: 2 authored ({'MSFT_lod' if how == 'msft' else 'names'})" in text
+    )
 
 
 @pytest.mark.parametrize(

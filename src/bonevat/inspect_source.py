@@ -8,6 +8,7 @@ from pathlib import Path
 from bonevat.encode.skin import InfluenceStats, influence_warnings, merge_stats, strongest_influences
 from bonevat.errors import BakeWarning
 from bonevat.io.sources import read_source
+from bonevat.lod.authored import AuthoredLods, split_authored
 from bonevat.report import influence_lines, skeleton_tree
 from bonevat.rig import Character, build_character
 from bonevat.tolerances import DEFAULT
@@ -18,11 +19,13 @@ class Inspection:
     character: Character
     stats: InfluenceStats
     warnings: list[BakeWarning]
+    #: the authored mesh LODs the bake takes out of LOD 0 (:mod:`bonevat.lod.authored`), or None
+    lods: AuthoredLods | None = None
 
 
 def inspect_file(path: str | Path) -> Inspection:
     """Read ``path`` and gather what ``bonevat inspect`` prints."""
-    character = build_character(read_source(path))
+    character, lods = split_authored(build_character(read_source(path)), single_source=True)
     stats = merge_stats(
         [
             (strongest_influences(bp.bones, bp.weights)[2], mesh.rigid)
@@ -30,7 +33,8 @@ def inspect_file(path: str | Path) -> Inspection:
             for bp in mesh.primitives
         ]
     )
-    return Inspection(character, stats, list(character.warnings) + influence_warnings(stats, DEFAULT))
+    warnings = list(character.warnings) + influence_warnings(stats, DEFAULT)
+    return Inspection(character, stats, warnings, lods)
 
 
 def inspection_text(ins: Inspection) -> str:
@@ -51,6 +55,11 @@ def inspection_text(ins: Inspection) -> str:
             f"  {m.name:<20} {m.vertex_count:>7,} vertices  {len(m.primitives)} primitives"
             f"{'  rigid' if m.rigid else ''}"
         )
+    if ins.lods is not None:
+        lines.append(f"mesh LODs: {len(ins.lods.levels)} authored ({' and '.join(ins.lods.how)})")
+        for k, level in enumerate(ins.lods.levels, 1):
+            names = ", ".join(f"{ch.meshes[i].name} ← {m.name}" for i, m in sorted(level.items()))
+            lines.append(f"  LOD{k}: {names}")
     lines += influence_lines(ins.stats)
     lines.append(f"warnings: {len(ins.warnings)}")
     lines += [f"  {w.message}" for w in ins.warnings]
