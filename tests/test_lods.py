@@ -20,6 +20,7 @@ from bonevat.bake import BakeOptions, bake
 from bonevat.cli import main
 from bonevat.decode import evaluate, unpack_influences
 from bonevat.io.bake_reader import lod_files, read_bake
+from bonevat.io.gltf_container import load_document
 from bonevat.lod.authored import lod_name
 from bonevat.lod.generate import Locks, generate, locked, shared_positions, weld
 from bonevat.lod.levels import LOCK_CHOICES
@@ -623,3 +624,26 @@ def test_a_batch_manifest_takes_lods_and_reports_bad_ones(tmp_path):
     outcome = run_item(bad)
     assert outcome.status == "failed" and "LOD2 (0.7) is not below LOD1 (0.5)" in outcome.message
     assert not Path(bad.output).exists()
+
+
+@pytest.mark.parametrize(
+    "extension, says",
+    [
+        ({"ids": [99]}, "MSFT_lod ids [99] are not node indices"),
+        ({"ids": "1"}, "MSFT_lod ids 1 are not node indices"),
+        ({"ids": [5, 5]}, "MSFT_lod ids [5, 5] repeat a node"),
+        ([1], "MSFT_lod ids None are not node indices"),
+    ],
+)
+def test_a_malformed_msft_lod_is_one_line_exit_2(tmp_path, capsys, extension, says):
+    src = authored_rig(tmp_path, [9], "msft")
+    doc, blob, _ = load_document(src)
+    body = next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "Body")
+    doc["nodes"][body]["extensions"] = {"MSFT_lod": extension}
+    bad = tmp_path / "bad.gltf"
+    (tmp_path / "bad.bin").write_bytes(blob)
+    doc["buffers"][0]["uri"] = "bad.bin"
+    bad.write_text(json.dumps(doc))
+    assert main(["bake", str(bad), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err, err

@@ -158,7 +158,8 @@ def _msft_lod(doc: dict, nodes: list[Node], path: Path) -> dict[int, list[int]]:
     """Node index → its ``MSFT_lod`` ``ids`` (the lower LOD nodes, LOD 1 first), checked."""
     out: dict[int, list[int]] = {}
     for i, n in enumerate(doc.get("nodes") or []):
-        ext = (n.get("extensions") or {}).get("MSFT_lod")
+        exts = n.get("extensions") if isinstance(n, dict) else None
+        ext = exts.get("MSFT_lod") if isinstance(exts, dict) else None
         if ext is None:
             continue
         ids = ext.get("ids") if isinstance(ext, dict) else None
