@@ -1,0 +1,1 @@
+"""Mesh levels of detail: simplified meshes skinned by the one bone texture, and their measured error."""
