@@ -1,1 +1,3 @@
-"""Mesh levels of detail: simplified meshes skinned by the one bone texture, and their measured error."""
+"""Mesh LODs on the one bone texture: generated (:mod:`bonevat.lod.generate`, through
+:mod:`bonevat.lod.simplify`) or authored in the source (:mod:`bonevat.lod.authored`), gathered
+into levels (:mod:`bonevat.lod.levels`) that bonevat.output writes as ``<name>_LOD<k>.glb``."""
