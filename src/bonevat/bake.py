@@ -25,6 +25,7 @@ from bonevat.baked import (
     vertex_vat_bytes,
 )
 from bonevat.lod.levels import with_authored_lods, with_mesh_lods
+from bonevat.lod.switch import with_lod_errors
 from bonevat.rig import Character
 from bonevat.stages.grids import fit_texture, forced_grids, measured_grids
 from bonevat.stages.inputs import read_inputs
@@ -75,8 +76,10 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     warnings = bake_warnings(inputs, grids, skins, poses, texels, measured, options)
     result = bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
     if inputs.authored is not None:
-        return with_authored_lods(result, inputs.authored, poses_for_weights)
-    return with_mesh_lods(result, options.lods, options.lod_lock)
+        result = with_authored_lods(result, inputs.authored, poses_for_weights)
+    else:
+        result = with_mesh_lods(result, options.lods, options.lod_lock)
+    return with_lod_errors(result)
 
 
 @dataclass(frozen=True)

@@ -132,6 +132,10 @@ class BakeResult:
     lod_error: list[dict] = field(default_factory=list)
     #: mesh LOD levels 1, 2, ... (:class:`bonevat.lod.levels.LodLevel`); empty without LODs
     mesh_lods: list = field(default_factory=list)
+    #: per mesh, the mesh LODs' table (:func:`bonevat.lod.switch.measure`) and ``mesh_lods.switch``
+    #: (:func:`bonevat.lod.switch.switch_rows`); empty / None without LODs
+    mesh_lod_error: list = field(default_factory=list)
+    mesh_lod_switch: dict | None = None
 
     @property
     def texture_bytes(self) -> int:

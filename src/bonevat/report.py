@@ -58,6 +58,10 @@ def bake_summary(result, out_dir) -> str:
         compare = f"{vat / max(result.texture_bytes, 1):.0f}× the texture"
     lines.append(f"  vertex VAT  would need {_bytes(vat)} for these meshes and frames ({compare})")
     lines += mesh_lod_lines(result)
+    if getattr(result, "mesh_lod_switch", None):
+        from bonevat.lod.switch import switch_lines
+
+        lines += switch_lines(result.mesh_lod_switch)
     lines += ["  " + s for s in influence_lines(result.influence_stats)]
     diag = max(result.scene_diagonal, 1e-30)
     lines.append(

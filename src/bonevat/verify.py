@@ -173,6 +173,9 @@ class VerifyReport:
     influences: int = 4
     #: the character's (scene) rest-pose diagonal as the bake recorded it, scene units
     scene_diagonal: float | None = None
+    #: the mesh LODs measured anew from their files (:func:`bonevat.verify_lods.lod_report`), or
+    #: None for a bake without mesh LODs
+    mesh_lods: dict | None = None
 
     def overall(self, which: str = "frames") -> dict:
         parts = [c.combined(which) for c in self.clips]
@@ -194,6 +197,7 @@ class VerifyReport:
         o = self.overall()
         ok = o["max_rel_error"] <= self.tolerance and o["p99_rel_error"] <= self.tolerance * P99_SHARE
         ok = ok and (self.usd is None or self.usd["pass"])
+        ok = ok and (self.mesh_lods is None or self.mesh_lods["pass"])
         return ok and (self.blender is None or self.blender["pass"])
 
     def to_dict(self) -> dict:
@@ -219,6 +223,7 @@ class VerifyReport:
             "blender": self.blender,
             "usd": self.usd,
             **({"crossfade": self.crossfade} if self.crossfade is not None else {}),
+            **({"mesh_lods": self.mesh_lods} if self.mesh_lods is not None else {}),
             "clips": [
                 {
                     "name": c.name,
@@ -661,6 +666,9 @@ def verify(
         if mode == "vertex":
             raise InputError("--crossfade", "a vertex-VAT bake has no bones to cross-fade")
         report.crossfade = crossfade_figures(files, character, meshes, by_name)
+    from bonevat.verify_lods import lod_report
+
+    report.mesh_lods = lod_report(files)
     return report
 
 
@@ -902,6 +910,10 @@ def report_text(report: VerifyReport) -> str:
         from bonevat.verify_crossfade import crossfade_text
 
         lines.extend(crossfade_text(report.crossfade))
+    if report.mesh_lods is not None:
+        from bonevat.verify_lods import lod_text
+
+        lines.extend(lod_text(report.mesh_lods))
     v = d["velocity"]
     if "velocity_max_rel" in v:
         lines.append(

@@ -198,7 +198,8 @@ def mesh_lods_meta(result, files: dict) -> dict:
                     "source": lv.source,
                 }
                 for lv in levels
-            ]
+            ],
+            **({"switch": result.mesh_lod_switch} if getattr(result, "mesh_lod_switch", None) else {}),
         }
     }
 
@@ -216,10 +217,18 @@ def _mesh_lods(result, i: int) -> dict:
                 "triangles": lv.items[i].triangles,
                 "reached": lv.items[i].reached,
                 "vertex_attribute_bytes": lv.items[i].vertex_attribute_bytes,
+                **_mesh_lod_error(result, i, lv.level),
             }
             for lv in levels
         ]
     }
+
+
+def _mesh_lod_error(result, i: int, level: int) -> dict:
+    """{"error": {"max", "p99"}} of item ``i`` at mesh LOD ``level`` with 4 influences, where the
+    bake measured it (:mod:`bonevat.lod.switch`)."""
+    table = (getattr(result, "mesh_lod_error", None) or [None] * (i + 1))[i]
+    return {"error": dict(table[level][4])} if table else {}
 
 
 def sampling_meta(result, clip) -> dict:

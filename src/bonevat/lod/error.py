@@ -105,7 +105,11 @@ def _triangle2(px, py, pz, a, b, c):
     nn = nx * nx + ny * ny + nz * nz
     inside = nn > 0
     if inside:  # the three sign tests of the projection against n
-        for qx, qy, qz, rx, ry, rz in ((ax, ay, az, bx, by, bz), (bx, by, bz, cx, cy, cz), (cx, cy, cz, ax, ay, az)):
+        for qx, qy, qz, rx, ry, rz in (
+            (ax, ay, az, bx, by, bz),
+            (bx, by, bz, cx, cy, cz),
+            (cx, cy, cz, ax, ay, az),
+        ):
             ex, ey, ez = rx - qx, ry - qy, rz - qz
             wx, wy, wz = px - qx, py - qy, pz - qz
             sx, sy, sz = ey * wz - ez * wy, ez * wx - ex * wz, ex * wy - ey * wx
@@ -181,7 +185,9 @@ def _grid_nearest(p, a, b, c, origin, h, dims, starts, items, best):
             # every cell outside shells 0..r lies beyond the faces of their cube
             gap = np.inf
             for k in range(3):
-                gap = min(gap, q[k] - (origin[k] + (cell[k] - r) * h), origin[k] + (cell[k] + r + 1) * h - q[k])
+                gap = min(
+                    gap, q[k] - (origin[k] + (cell[k] - r) * h), origin[k] + (cell[k] + r + 1) * h - q[k]
+                )
             if low <= gap * gap:
                 break
         best[i] = np.sqrt(low)
@@ -221,7 +227,9 @@ class Surface:
         p = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
         best = np.full(len(p), np.inf)
         if len(p):
-            _grid_nearest(p, self.a, self.b, self.c, self.origin, self.h, self.dims, self.starts, self.items, best)
+            _grid_nearest(
+                p, self.a, self.b, self.c, self.origin, self.h, self.dims, self.starts, self.items, best
+            )
         return best
 
 
@@ -314,20 +322,25 @@ def frame_texels(texture, frames: list[tuple[int, int]]) -> np.ndarray:
     return np.stack([texture.frame_texels(ci, f) for ci, f in frames])
 
 
-def surface_error(ref: np.ndarray, ref_triangles, lod: np.ndarray, lod_triangles) -> np.ndarray:
+def surface_error(
+    ref: np.ndarray, ref_triangles, lod: np.ndarray, lod_triangles, ref_surfaces: list | None = None
+) -> np.ndarray:
     """Each sample's worst distance over the frames between two animated surfaces, scene units.
 
-    ref : (F, V0, 3) LOD 0's skinned vertices; lod : (F, Vk, 3) LOD k's; triangles into each.
+    ref : (F, V0, 3) LOD 0's skinned vertices; lod : (F, Vk, 3) LOD k's; triangles into each;
+    ref_surfaces : LOD 0's :class:`Surface` at each frame, when already built.
     Returns (Sk + V0,): LOD k's surface samples (:func:`surface_samples`) to LOD 0's surface, then
     LOD 0's vertices to LOD k's surface (inf for those when LOD k has no triangle: nothing is
     drawn there)."""
     samples = surface_samples(lod_triangles, lod.shape[1])
     ref_triangles = np.asarray(ref_triangles).reshape(-1, 3)
     lod_triangles = np.asarray(lod_triangles).reshape(-1, 3)
+    if ref_surfaces is None:
+        ref_surfaces = [Surface(r, ref_triangles) for r in ref]
     to_ref = np.zeros(len(samples[0]))
     to_lod = np.zeros(ref.shape[1]) if len(lod_triangles) else np.full(ref.shape[1], np.inf)
     for f in range(len(ref)):
-        np.maximum(to_ref, Surface(ref[f], ref_triangles).distance(at_samples(lod[f], samples)), out=to_ref)
+        np.maximum(to_ref, ref_surfaces[f].distance(at_samples(lod[f], samples)), out=to_ref)
         if len(lod_triangles):
             np.maximum(to_lod, Surface(lod[f], lod_triangles).distance(ref[f]), out=to_lod)
     return np.concatenate([to_ref, to_lod])
@@ -352,6 +365,7 @@ def item_errors(
     if not len(ref_mesh.triangles):
         return None
     ref = ref_mesh.skinned(mode, texels, pivots, 4)
+    surfaces = [Surface(r, ref_mesh.triangles) for r in ref]
     out = []
     for k, mesh in enumerate(levels):
         row = {}
@@ -360,6 +374,7 @@ def item_errors(
                 row[m] = {"max": 0.0, "p99": 0.0}
                 continue
             pos = mesh.skinned(mode, texels, pivots, m)
-            row[m] = figures(surface_error(ref, ref_mesh.triangles, pos, mesh.triangles), diagonal)
+            worst = surface_error(ref, ref_mesh.triangles, pos, mesh.triangles, surfaces)
+            row[m] = figures(worst, diagonal)
         out.append(row)
     return out

@@ -10,6 +10,7 @@ e is the largest over its items of (relative error × the item's diagonal).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -98,6 +99,16 @@ def measure_result(result, lod_meshes: list[list]) -> tuple[list, dict]:
         result_texture(result), result.layout.mode, result.influences.name, levels, result.diagonals
     )
     return errors, switch_rows(errors, result.diagonals)
+
+
+def with_lod_errors(result):
+    """``result`` with its mesh LODs' table and switch rows (:func:`measure_result`); unchanged
+    without mesh LODs."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return result
+    errors, switch = measure_result(result, [lv.meshes for lv in levels])
+    return dataclasses.replace(result, mesh_lod_error=errors, mesh_lod_switch=switch)
 
 
 def switch_lines(switch: dict, levels: int | None = None) -> list[str]:
