@@ -21,10 +21,14 @@ diagonal. Both figures are lower bounds of the two-sided Hausdorff distance betw
 surfaces (its exact value would need every point of the triangles, not these samples); LOD 0's
 vertex density makes the second direction's samples as fine as the mesh itself.
 
-Nearest points on a triangle mesh are exact (:class:`Surface`): scipy's cKDTree over the
-triangles' centroids proposes candidates, a bound (a triangle lies within its circumscribing
-ball about the centroid) says which triangles could still be nearer, and every candidate's
-distance is computed exactly in numpy (:func:`point_triangle_distance`).
+Nearest points on a triangle mesh are exact (:class:`Surface`): a uniform grid over the triangles
+proposes candidates cell shell by cell shell, a bound says when no farther cell can hold a nearer
+point, and every candidate's distance is exact (:func:`point_triangle_distance`, the numpy
+specification of the numba kernel the search runs).
+
+Cost: per item, every (level, influence count) pair skins its vertices at the measured frames and
+queries (samples of LOD k + vertices of LOD 0) points per frame, each visiting a few grid cells
+near the surface: linear in clips × FRAMES_PER_CLIP × (levels × 3) × vertices.
 """
 
 from __future__ import annotations
