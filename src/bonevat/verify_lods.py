@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from bonevat.io.bake_reader import BakeFiles, lod_files
-from bonevat.lod.error import INFLUENCES
+from bonevat.lod.error import FRAMES_PER_CLIP, INFLUENCES
 from bonevat.lod.switch import FOV_DEGREES, PIXELS, RESOLUTION, measure, switch_lines, switch_rows
 from bonevat.tolerances import FLOAT_EPS
 
@@ -59,13 +59,16 @@ def lod_report(files: BakeFiles) -> dict | None:
         return {"pass": False, "problems": problems, "switch": None, "items": []}
     recorded = lods.get("switch") or {}
     diagonals = [i["diagonal"] for i in items]
-    errors = measure(files.texture, meta["mode"], meta["meshes"]["influences"]["layout"], levels, diagonals)
+    per_clip = recorded.get("frames_per_clip", FRAMES_PER_CLIP)  # the frames the bake measured
+    layout = meta["meshes"]["influences"]["layout"]
+    errors = measure(files.texture, meta["mode"], layout, levels, diagonals, per_clip)
     switch = switch_rows(
         errors,
         diagonals,
         recorded.get("resolution", RESOLUTION),
         recorded.get("fov_degrees", FOV_DEGREES),
         recorded.get("pixels", PIXELS),
+        per_clip,
     )
     out_items = []
     for item, table in zip(items, errors, strict=True):

@@ -16,7 +16,14 @@ import math
 import numpy as np
 
 from bonevat.decode import BoneTexture, ClipRows
-from bonevat.lod.error import INFLUENCES, frame_texels, item_errors, lod_mesh, measured_frames
+from bonevat.lod.error import (
+    FRAMES_PER_CLIP,
+    INFLUENCES,
+    frame_texels,
+    item_errors,
+    lod_mesh,
+    measured_frames,
+)
 
 #: The reference screen of ``mesh_lods.switch``: a 1080-pixel-high viewport, a 60° vertical field of
 #: view, one pixel of budget. A consumer with others rescales the distances (see switch_rows).
@@ -53,11 +60,13 @@ def switch_rows(
     resolution: float = RESOLUTION,
     fov_degrees: float = FOV_DEGREES,
     pixels: float = PIXELS,
+    frames_per_clip: int = FRAMES_PER_CLIP,
 ) -> dict:
     """``mesh_lods.switch``: for every level k and influence count m, the largest relative error
     over the items ("error", each item's max over its diagonal) and the distance beyond which the
     combination covers at most ``pixels`` (the largest absolute error over the items × P / pixels).
-    Items without a measure (no triangle) do not count. Another screen rescales a distance by
+    Items without a measure (no triangle) do not count. ``frames_per_clip`` records what the errors
+    were measured at (:func:`bonevat.lod.error.measured_frames`), so verify measures the same frames. Another screen rescales a distance by
     (H' / H) · (tan(fov / 2) / tan(fov' / 2)) · (pixels / pixels')."""
     scale = projection_scale(resolution, fov_degrees)
     measured = [(e, float(d)) for e, d in zip(errors, diagonals, strict=True) if e]
@@ -68,7 +77,13 @@ def switch_rows(
             rel = max(e[k][m]["max"] for e, _ in measured)
             absolute = max(e[k][m]["max"] * d for e, d in measured)
             rows.append({"level": k, "influences": m, "error": rel, "distance": absolute * scale / pixels})
-    return {"resolution": resolution, "fov_degrees": fov_degrees, "pixels": pixels, "rows": rows}
+    return {
+        "resolution": resolution,
+        "fov_degrees": fov_degrees,
+        "pixels": pixels,
+        "frames_per_clip": frames_per_clip,
+        "rows": rows,
+    }
 
 
 def record(meta: dict, errors: list[list[dict[int, dict]] | None], switch: dict) -> None:
