@@ -207,7 +207,10 @@ def test_an_unbroken_lod_passes_verify(cesium_lod):
 def test_a_moved_vertex_in_a_lod_fails_verify_naming_it(cesium_lod, tmp_path):
     """One LOD-1 vertex moved by a tenth of the diagonal off the body (+z, the side it faces): the
     LOD's max error grows past the recorded one (itself about 1e-2) and verify fails, the problem
-    naming the mesh, the level and the figure measured against the one recorded."""
+    naming the mesh, the level and the figure measured against the one recorded. The figure is the
+    tenth: the vertex was LOD 0's farthest along +z, so its nearest LOD-0 point is where it was,
+    and CesiumMan's bones are rigid (transform fit 2e-7), keeping the offset's length; float32
+    decoding of coordinates of the diagonal's size adds ~1e-7 of it, well inside rel 1e-3."""
     _, folder = cesium_lod
     diag = json.loads((folder / "bonevat.json").read_text())["meshes"]["items"][0]["diagonal"]
 
@@ -222,6 +225,7 @@ def test_a_moved_vertex_in_a_lod_fails_verify_naming_it(cesium_lod, tmp_path):
     assert "mesh 'Cesium_Man'" in line and "CesiumMan_LOD1.glb" in line
     got = report.mesh_lods["items"][0]["lods"][0]["error"]["max"]
     assert got > report.mesh_lods["items"][0]["lods"][0]["recorded"]["max"] + LOD_AGREEMENT
+    assert got == pytest.approx(0.1, rel=1e-3)
 
 
 def test_a_vertex_bound_to_a_wrong_bone_fails_verify(cesium_lod, tmp_path):

@@ -100,8 +100,12 @@ def _file(lods: dict, k: int) -> str:
 
 def _where(item, table, k) -> str:
     """What the other influence counts of the same LOD measure, for the problem's line."""
-    others = ", ".join(f"{m}: {table[k][m]['max']:.2e}" for m in INFLUENCES if m != 4)
-    return f" (with {others} influences)"
+    others = ", ".join(f"{_influences(m)}: {table[k][m]['max']:.2e}" for m in INFLUENCES if m != 4)
+    return f" ({others})"
+
+
+def _influences(m: int) -> str:
+    return f"{m} influence{'s' if m > 1 else ''}"
 
 
 def _switch_problems(recorded: dict, switch: dict) -> list[str]:
@@ -116,7 +120,7 @@ def _switch_problems(recorded: dict, switch: dict) -> list[str]:
             out.append(f"mesh_lods.switch names LOD {r['level']}, which the bake's files do not hold")
         elif mine["error"] > r["error"] + LOD_AGREEMENT:
             out.append(
-                f"LOD {r['level']} with {r['influences']} influences: error {mine['error']:.3e} measured, "
+                f"LOD {r['level']} with {_influences(r['influences'])}: error {mine['error']:.3e} measured, "
                 f"the switch row records {r['error']:.3e}: its distance {r['distance']:.3g} is short of "
                 f"the {mine['distance']:.3g} the files need"
             )
