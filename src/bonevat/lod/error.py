@@ -154,13 +154,15 @@ def _grid_cells(lo, hi, dims):
 
 
 @kernel
-def _grid_nearest(p, a, b, c, origin, h, dims, starts, items, best):
+def _grid_nearest(p, a, b, c, lo, hi, origin, h, dims, starts, items, best):
     """best[i] = distance from p[i] to the nearest triangle, searching the grid's cells in shells of
     growing Chebyshev radius r about the cell of p[i] clamped into the grid's box (see
-    :class:`Surface` for why the search may stop)."""
+    :class:`Surface` for why the search may stop). A triangle whose bounding box (lo, hi) is already
+    no nearer than the best distance found is skipped: the box holds the triangle."""
+    q = np.empty(3)
+    cell = np.empty(3, np.int64)
     for i in range(len(p)):
-        q = np.empty(3)
-        cell = np.empty(3, np.int64)
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
         for k in range(3):
             v = min(max(p[i, k], origin[k]), origin[k] + h * dims[k])
             q[k] = v
@@ -185,7 +187,12 @@ def _grid_nearest(p, a, b, c, origin, h, dims, starts, items, best):
                         at = x + dims[0] * (y + dims[1] * z)
                         for j in range(starts[at], starts[at + 1]):
                             t = items[j]
-                            low = min(low, _triangle2(p[i, 0], p[i, 1], p[i, 2], a[t], b[t], c[t]))
+                            ex = max(lo[t, 0] - px, 0.0, px - hi[t, 0])
+                            ey = max(lo[t, 1] - py, 0.0, py - hi[t, 1])
+                            ez = max(lo[t, 2] - pz, 0.0, pz - hi[t, 2])
+                            if ex * ex + ey * ey + ez * ez >= low:
+                                continue
+                            low = min(low, _triangle2(px, py, pz, a[t], b[t], c[t]))
             # every cell outside shells 0..r lies beyond the faces of their cube
             gap = np.inf
             for k in range(3):
@@ -216,8 +223,8 @@ class Surface:
         if not len(t):
             raise ValueError("a surface needs at least one triangle")
         self.a, self.b, self.c = (np.ascontiguousarray(v[t[:, j]]) for j in range(3))
-        lo = np.minimum(np.minimum(self.a, self.b), self.c)
-        hi = np.maximum(np.maximum(self.a, self.b), self.c)
+        self.lo = lo = np.minimum(np.minimum(self.a, self.b), self.c)
+        self.hi = hi = np.maximum(np.maximum(self.a, self.b), self.c)
         self.origin = lo.min(axis=0)
         extent = float((hi.max(axis=0) - self.origin).max())
         size = float(np.median((hi - lo).max(axis=1)))
@@ -232,7 +239,18 @@ class Surface:
         best = np.full(len(p), np.inf)
         if len(p):
             _grid_nearest(
-                p, self.a, self.b, self.c, self.origin, self.h, self.dims, self.starts, self.items, best
+                p,
+                self.a,
+                self.b,
+                self.c,
+                self.lo,
+                self.hi,
+                self.origin,
+                self.h,
+                self.dims,
+                self.starts,
+                self.items,
+                best,
             )
         return best
 
