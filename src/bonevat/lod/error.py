@@ -33,6 +33,9 @@ near the surface: linear in clips × FRAMES_PER_CLIP × (levels × 3) × vertice
 
 from __future__ import annotations
 
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +47,8 @@ from bonevat.jit import kernel
 INFLUENCES = (4, 2, 1)
 #: Frames measured per clip (see :func:`measured_frames`).
 FRAMES_PER_CLIP = 6
+#: Points per thread below which :meth:`Surface.distance` does not split its work.
+THREAD_POINTS = 4096
 #: Most cells of a :class:`Surface`'s grid along an axis: at most 96³ cells (7 MiB of offsets).
 GRID_CELLS = 96
 
@@ -234,24 +239,30 @@ class Surface:
         self.starts, self.items = _grid_cells(cell(lo), cell(hi), self.dims)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
-        """(P,) distance from each point (P, 3) to its nearest point of the surface."""
+        """(P,) distance from each point (P, 3) to its nearest point of the surface; the points are
+        split among threads (the kernel runs without the GIL), each writing its own slice."""
         p = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
         best = np.full(len(p), np.inf)
-        if len(p):
-            _grid_nearest(
-                p,
-                self.a,
-                self.b,
-                self.c,
-                self.lo,
-                self.hi,
-                self.origin,
-                self.h,
-                self.dims,
-                self.starts,
-                self.items,
-                best,
-            )
+        args = (
+            self.a,
+            self.b,
+            self.c,
+            self.lo,
+            self.hi,
+            self.origin,
+            self.h,
+            self.dims,
+            self.starts,
+            self.items,
+        )
+        parts = min(os.cpu_count() or 1, max(1, len(p) // THREAD_POINTS))
+        bounds = np.linspace(0, len(p), parts + 1).astype(int)
+        slices = [slice(s, e) for s, e in itertools.pairwise(bounds) if e > s]
+        if len(slices) == 1:
+            _grid_nearest(p, *args, best)
+        elif slices:
+            with ThreadPoolExecutor(len(slices)) as pool:
+                list(pool.map(lambda s: _grid_nearest(p[s], *args, best[s]), slices))
         return best
 
 
