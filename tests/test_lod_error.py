@@ -251,3 +251,21 @@ def test_a_vertex_bound_to_a_wrong_bone_fails_verify(cesium_lod, tmp_path):
     assert any("LOD 1 with 4 influences: max" in p for p in section["problems"])
     got = section["items"][0]["lods"][0]
     assert got["error"]["max"] > got["recorded"]["max"] + 100 * FLOAT_EPS
+
+
+def test_the_bake_report_and_verify_print_the_table(cesium_lod, tmp_path):
+    """The bake's terminal summary and verify's (text and HTML) show the mesh LOD × influences
+    table with the recorded LOD-1 figure and its switch distance."""
+    pytest.importorskip("matplotlib")
+    from bonevat.report import bake_summary
+    from bonevat.verify import report_text
+    from bonevat.verify_report import write_report
+
+    result, folder = cesium_lod
+    row = next(r for r in result.mesh_lod_switch["rows"] if (r["level"], r["influences"]) == (1, 4))
+    cell = f"{row['error']:.2e} @ {row['distance']:.3g}"
+    assert "mesh LOD × influences" in bake_summary(result, folder) and cell in bake_summary(result, folder)
+    report = verify(folder, midpoints=False)
+    assert cell in report_text(report) and "hold for the LOD files" in report_text(report)
+    page = write_report(report, tmp_path / "report").read_text()
+    assert "<h2>Mesh LODs</h2>" in page and cell in page

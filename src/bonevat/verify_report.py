@@ -95,6 +95,42 @@ def _render(plt, report: VerifyReport, triangles: dict[str, np.ndarray], out: Pa
     return "worst_frame.png", clip.name
 
 
+def _mesh_lods_html(section: dict | None) -> str:
+    """The mesh LOD × influences table measured anew from the LOD files, and any broken LOD."""
+    if section is None:
+        return ""
+    from bonevat.lod.error import INFLUENCES
+
+    out = ["<h2>Mesh LODs</h2>"]
+    sw = section["switch"]
+    if sw is not None:
+        out.append(
+            f"<p>Error of each mesh LOD with each influence count against LOD 0 with 4 (largest over the "
+            f"meshes, of each mesh's diagonal) and the distance beyond which it covers at most "
+            f"{sw['pixels']:g} px at {sw['resolution']} px, {sw['fov_degrees']:g}° vertical"
+            " field of view.</p>"
+        )
+        head = "".join(f"<th>{m} influences</th>" for m in INFLUENCES)
+        rows = []
+        for k in sorted({r["level"] for r in sw["rows"]}):
+            cells = {r["influences"]: r for r in sw["rows"] if r["level"] == k}
+            rows.append(
+                f"<tr><td>LOD {k}</td>"
+                + "".join(
+                    f"<td>{cells[m]['error']:.2e} @ {cells[m]['distance']:.3g}</td>"
+                    if m in cells
+                    else "<td>-</td>"
+                    for m in INFLUENCES
+                )
+                + "</tr>"
+            )
+        out.append(f"<table><tr><th>level</th>{head}</tr>{''.join(rows)}</table>")
+    problems = "".join(f"<li>{html.escape(p)}</li>" for p in section["problems"])
+    verdict = "PASS" if section["pass"] else "FAIL"
+    out.append(f'<p class="{verdict}">{verdict}</p>' + (f"<ul>{problems}</ul>" if problems else ""))
+    return "\n".join(out)
+
+
 def write_report(report: VerifyReport, out_dir: str | Path, triangles: dict | None = None) -> Path:
     """Write index.html and its PNGs into ``out_dir``; returns the HTML path."""
     plt = _plt()
@@ -154,6 +190,7 @@ Tolerance: max ≤ {report.tolerance:.1e}, p99 ≤ {d["p99_tolerance"]:.1e}.</p>
 <table><tr><th>clip</th><th>mesh</th><th>max</th><th>p99</th><th>mean</th><th>normal max °</th>
 <th>midpoint max</th><th>midpoint max (character)</th>{"".join(f"<th>{s}</th>" for s in SOURCES)}</tr>
 {"".join(rows)}</table>
+{_mesh_lods_html(report.mesh_lods)}
 <h2>Error per frame</h2><img src="{frames_png}" alt="error per frame">
 <h2>Error histogram</h2><img src="{hist_png}" alt="error histogram">
 <h2>Worst frame ({html.escape(render_clip)})</h2><img src="{render_png}" alt="mesh coloured by error">
