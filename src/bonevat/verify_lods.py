@@ -111,7 +111,7 @@ def _influences(m: int) -> str:
 def _switch_problems(recorded: dict, switch: dict) -> list[str]:
     """Switch rows whose error measured anew exceeds the recorded one."""
     if not recorded.get("rows"):
-        return ["bonevat.json records no mesh_lods.switch rows"]
+        return ["bonevat.json records no mesh_lods.switch rows"] if switch["rows"] else []
     got = {(r["level"], r["influences"]): r for r in switch["rows"]}
     out = []
     for r in recorded["rows"]:

@@ -17,9 +17,9 @@ stated subset of the bake's frames (:func:`measured_frames`), in both directions
 
 Each sample keeps its worst distance over the frames; an item's figure is the largest of them and
 their 99th percentile (LOD k's samples and LOD 0's vertices pooled), relative to the item's
-diagonal. Both figures are lower bounds of the two-sided Hausdorff distance between the animated
-surfaces (its exact value would need every point of the triangles, not these samples); LOD 0's
-vertex density makes the second direction's samples as fine as the mesh itself.
+diagonal. The largest is a lower bound of the two-sided Hausdorff distance between the animated
+surfaces at those frames (its exact value would need every point of the triangles, not these
+samples); LOD 0's vertices make the second direction's samples as fine as the mesh itself.
 
 Nearest points on a triangle mesh are exact (:class:`Surface`): a uniform grid over the triangles
 proposes candidates cell shell by cell shell, a bound says when no farther cell can hold a nearer

@@ -66,8 +66,9 @@ def switch_rows(
     over the items ("error", each item's max over its diagonal) and the distance beyond which the
     combination covers at most ``pixels`` (the largest absolute error over the items × P / pixels).
     Items without a measure (no triangle) do not count. ``frames_per_clip`` records what the errors
-    were measured at (:func:`bonevat.lod.error.measured_frames`), so verify measures the same frames. Another screen rescales a distance by
-    (H' / H) · (tan(fov / 2) / tan(fov' / 2)) · (pixels / pixels')."""
+    were measured at (:func:`bonevat.lod.error.measured_frames`), so verify measures the same
+    frames. Another screen rescales a distance by (H' / H) · (tan(fov / 2) / tan(fov' / 2)) ·
+    (pixels / pixels')."""
     scale = projection_scale(resolution, fov_degrees)
     measured = [(e, float(d)) for e, d in zip(errors, diagonals, strict=True) if e]
     levels = max((len(e) for e, _ in measured), default=0)
@@ -84,18 +85,6 @@ def switch_rows(
         "frames_per_clip": frames_per_clip,
         "rows": rows,
     }
-
-
-def record(meta: dict, errors: list[list[dict[int, dict]] | None], switch: dict) -> None:
-    """Write the figures into a bonevat.json dict that already holds ``mesh_lods`` and each item's
-    ``lods`` (the LOD entries, level ≥ 1): ``items[i].lods[j].error`` = {"max", "p99"} of that
-    level with 4 influences, and ``mesh_lods.switch``."""
-    for item, table in zip(meta["meshes"]["items"], errors, strict=True):
-        if not table:
-            continue
-        for entry in item.get("lods", []):
-            entry["error"] = dict(table[entry["level"]][4])
-    meta["mesh_lods"]["switch"] = switch
 
 
 def result_texture(result) -> BoneTexture:
