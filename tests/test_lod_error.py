@@ -63,10 +63,15 @@ def test_a_point_beside_a_triangle_is_as_far_as_its_edge_or_vertex():
     np.testing.assert_allclose(grid, want, rtol=0, atol=F64)
 
 
-def test_the_grid_search_finds_the_nearest_of_every_triangle():
+@pytest.mark.parametrize("thread_points", [4096, 16])
+def test_the_grid_search_finds_the_nearest_of_every_triangle(monkeypatch, thread_points):
     """Against the brute force minimum over every triangle (the numpy specification), on a soup of
     large and small random triangles and points inside and far outside their box: the grid's stop
-    rule never misses a nearer triangle (equal to float64 round-off)."""
+    rule never misses a nearer triangle (equal to float64 round-off), in one thread or split among
+    several (16 points each)."""
+    import bonevat.lod.error as error
+
+    monkeypatch.setattr(error, "THREAD_POINTS", thread_points)
     rng = np.random.default_rng(3)
     v = np.concatenate([rng.normal(size=(300, 3)), rng.normal(size=(30, 3)) * 4])
     t = np.concatenate([rng.integers(0, 300, (600, 3)), rng.integers(0, 330, (20, 3))])
@@ -94,6 +99,34 @@ def test_a_dropped_part_is_caught_from_lod0_and_only_from_lod0():
     lod0_side = worst[samples:]
     np.testing.assert_allclose(lod0_side[len(v1) :].max(), 3.0, rtol=0, atol=F64)
     assert lod0_side[: len(v1)].max() <= F64
+
+
+def test_the_measured_frames_are_a_stated_subset_of_each_clip():
+    """FRAMES_PER_CLIP frames of each clip, spaced evenly from its first to its last (rounded to the
+    nearest sampled frame); a clip with fewer frames gives all of them."""
+    from bonevat.decode import ClipRows
+    from bonevat.lod.error import FRAMES_PER_CLIP, measured_frames
+
+    clips = [
+        ClipRows(1, 145, 30.0, 4.8, 4.8),
+        ClipRows(146, 1, 0.0, 0.0, 0.0),
+        ClipRows(147, 4, 30.0, 0.1, 0.1),
+    ]
+    got = measured_frames(clips)
+    assert FRAMES_PER_CLIP == 6
+    assert got == [
+        (0, 0),
+        (0, 29),
+        (0, 58),
+        (0, 86),
+        (0, 115),
+        (0, 144),
+        (1, 0),
+        (2, 0),
+        (2, 1),
+        (2, 2),
+        (2, 3),
+    ]
 
 
 # --- the switch distance ---------------------------------------------------------------------------
