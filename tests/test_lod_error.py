@@ -223,11 +223,17 @@ def _plant(folder, tmp_path, change) -> object:
     return out
 
 
-def test_an_unbroken_lod_passes_verify(cesium_lod):
+@pytest.fixture(scope="module")
+def unbroken(cesium_lod):
+    """verify's report of the bake as written (sampled frames only)."""
+    return verify(cesium_lod[1], midpoints=False)
+
+
+def test_an_unbroken_lod_passes_verify(cesium_lod, unbroken):
     """The files as baked: verify measures the same table (the same bytes through the same float32
     decoder: within LOD_AGREEMENT) and passes."""
     _, folder = cesium_lod
-    report = verify(folder, midpoints=False)
+    report = unbroken
     assert report.mesh_lods["pass"] and report.mesh_lods["problems"] == []
     assert report.passed
     meta = json.loads((folder / "bonevat.json").read_text())
@@ -286,19 +292,18 @@ def test_a_vertex_bound_to_a_wrong_bone_fails_verify(cesium_lod, tmp_path):
     assert got["error"]["max"] > got["recorded"]["max"] + 100 * FLOAT_EPS
 
 
-def test_the_bake_report_and_verify_print_the_table(cesium_lod, tmp_path):
-    """The bake's terminal summary and verify's (text and HTML) show the mesh LOD × influences
-    table with the recorded LOD-1 figure and its switch distance."""
-    pytest.importorskip("matplotlib")
+def test_the_bake_report_and_verify_print_the_table(cesium_lod, unbroken):
+    """The bake's terminal summary and verify's (text, and the HTML report's section) show the mesh
+    LOD × influences table with the recorded LOD-1 figure and its switch distance."""
     from bonevat.report import bake_summary
     from bonevat.verify import report_text
-    from bonevat.verify_report import write_report
+    from bonevat.verify_report import _mesh_lods_html
 
     result, folder = cesium_lod
     row = next(r for r in result.mesh_lod_switch["rows"] if (r["level"], r["influences"]) == (1, 4))
     cell = f"{row['error']:.2e} @ {row['distance']:.3g}"
     assert "mesh LOD × influences" in bake_summary(result, folder) and cell in bake_summary(result, folder)
-    report = verify(folder, midpoints=False)
+    report = unbroken
     assert cell in report_text(report) and "hold for the LOD files" in report_text(report)
-    page = write_report(report, tmp_path / "report").read_text()
-    assert "<h2>Mesh LODs</h2>" in page and cell in page
+    page = _mesh_lods_html(report.mesh_lods)
+    assert "<h2>Mesh LODs</h2>" in page and cell in page and "PASS" in page
