@@ -307,3 +307,17 @@ def test_the_bake_report_and_verify_print_the_table(cesium_lod, unbroken):
     assert cell in report_text(report) and "hold for the LOD files" in report_text(report)
     page = _mesh_lods_html(report.mesh_lods)
     assert "<h2>Mesh LODs</h2>" in page and cell in page and "PASS" in page
+
+
+def test_a_lod_with_a_vertex_off_the_numbers_is_a_problem_not_a_crash(cesium_lod, tmp_path):
+    """A LOD-1 position set to NaN: verify names the file and the mesh instead of measuring."""
+    _, folder = cesium_lod
+
+    def spoil(a):
+        a["POSITION"][0, 0] = np.nan
+
+    section = lod_report(read_bake(_plant(folder, tmp_path, spoil)))
+    assert not section["pass"]
+    assert section["problems"] == [
+        "LOD 1 (CesiumMan_LOD1.glb) mesh 'Cesium_Man': positions that are not finite"
+    ]

@@ -11,8 +11,9 @@ no farther from LOD 0 than the recorded errors. So a LOD is broken, and verify f
   error) exceeds the recorded one by more than :data:`LOD_AGREEMENT`; a moved vertex, a vertex
   bound to another bone, a dropped part do, as soon as they move the surface farther than the
   recorded figure;
-* a LOD file does not hold LOD 0's items (their names, in order), or binds a vertex to a bone the
-  texture does not hold, or a figure is missing from the metadata.
+* a LOD file does not hold LOD 0's items (their names, in order), binds a vertex to a bone the
+  texture does not hold, has positions that are not finite or triangles naming vertices it lacks,
+  or a figure is missing from the metadata.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def lod_report(files: BakeFiles) -> dict | None:
                 f"LOD {lv['level']} ({lv['file']}) holds meshes {[n for n, _ in meshes]}, not LOD 0's {names}"
             )
             continue
-        problems += _bone_problems(files, lv, meshes)
+        problems += _bone_problems(files, lv, meshes) + _geometry_problems(lv, meshes)
         levels.append([prims for _, prims in meshes])
     if problems:
         return {"pass": False, "problems": problems, "switch": None, "items": []}
@@ -145,6 +146,23 @@ def _bone_problems(files: BakeFiles, lv: dict, meshes) -> list[str]:
                     f"LOD {lv['level']} ({lv['file']}) mesh '{name}': {len(bad)} vertices bound to bones "
                     f"beyond the skeleton's {bones} (first: vertex {int(bad[0])})"
                 )
+    return out
+
+
+def _geometry_problems(lv: dict, meshes) -> list[str]:
+    """Positions that are not finite, triangles that name vertices the primitive lacks."""
+    out = []
+    for name, prims in meshes:
+        for p in prims:
+            where = f"LOD {lv['level']} ({lv['file']}) mesh '{name}'"
+            if not np.isfinite(p.positions).all():
+                out.append(f"{where}: positions that are not finite")
+            if (
+                p.indices is not None
+                and len(p.indices)
+                and (p.indices.min() < 0 or p.indices.max() >= len(p.positions))
+            ):
+                out.append(f"{where}: triangles name vertex {int(p.indices.max())} of {len(p.positions)}")
     return out
 
 
