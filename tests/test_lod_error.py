@@ -261,6 +261,10 @@ def test_a_moved_vertex_in_a_lod_fails_verify_naming_it(cesium_lod, tmp_path):
     report = verify(_plant(folder, tmp_path, move), midpoints=False)
     assert not report.passed and not report.mesh_lods["pass"]
     line = next(p for p in report.mesh_lods["problems"] if "LOD 1 with 4 influences: max" in p)
+    from bonevat.verify import report_text
+
+    assert "broken LOD: " + line in report_text(report)
+    assert report_text(report).endswith("mesh LODs broken (above)")
     assert "mesh 'Cesium_Man'" in line and "CesiumMan_LOD1.glb" in line
     got = report.mesh_lods["items"][0]["lods"][0]["error"]["max"]
     assert got > report.mesh_lods["items"][0]["lods"][0]["recorded"]["max"] + LOD_AGREEMENT

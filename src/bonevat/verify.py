@@ -928,5 +928,10 @@ def report_text(report: VerifyReport) -> str:
         f"{verdict}: max {d['max_rel_error']:.2e} (tolerance {report.tolerance:.1e}), p99 "
         f"{d['p99_rel_error']:.2e} (tolerance {report.tolerance * P99_SHARE:.1e}) of the mesh diagonal "
         "at the sampled frames"
+        + (
+            "; mesh LODs broken (above)"
+            if report.mesh_lods is not None and not report.mesh_lods["pass"]
+            else ""
+        )
     )
     return "\n".join(lines)
