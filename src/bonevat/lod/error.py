@@ -217,9 +217,11 @@ class Surface:
     overlaps it. A point's nearest surface point q lies in some cell, which lists q's triangle; the
     search visits the cells in shells of Chebyshev radius r = 0, 1, 2, ... about the cell of p'
     (the point clamped into the grid's box, no farther from any point of the box than p is), and
-    every cell beyond shell r lies at least r × h from p'. So once the nearest distance found is at
-    most r × h, no unvisited cell can hold a nearer point. Each candidate's distance is exact
-    (:func:`point_triangle_distance`, as a numba kernel).
+    every cell beyond shell r lies outside the cube of shells 0..r, at least as far from p' as that
+    cube's nearest face. So once the nearest distance found is at most that, no unvisited cell can
+    hold a nearer point. A listed triangle whose bounding box is no nearer than the best distance
+    found is skipped; each other candidate's distance is exact (:func:`point_triangle_distance`, as
+    a numba kernel, tested against it).
     """
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
