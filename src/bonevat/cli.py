@@ -560,7 +560,7 @@ EXIT_INTERNAL = 70
     "--three",
     type=click.Path(file_okay=False),
     default=None,
-    help="The three.js npm package folder (default: node_modules/three here or above, or $BONEVAT_THREE).",
+    help="A three.js npm package folder to serve instead of the copy bonevat ships (or $BONEVAT_THREE).",
 )
 def view_cmd(folder, port, three):
     """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three); Ctrl-C stops."""

@@ -1,6 +1,7 @@
 """The web side of bonevat: the three.js package (``bonevat-three/``), the viewer page
-(``view/``) and the small local HTTP server that serves them with a bake. Nothing here is imported
-by ``import bonevat``; none of it needs a browser to be imported."""
+(``view/``), the part of three.js the viewer imports (``three/``) and the small local HTTP server
+that serves them with a bake. Nothing here is imported by ``import bonevat``; none of it needs a
+browser to be imported."""
 
 from __future__ import annotations
 
@@ -20,22 +21,19 @@ def three_module_text() -> str:
     return resources.files("bonevat.web").joinpath(THREE_MODULE).read_text()
 
 
-def find_three(start: Path | None = None) -> Path | None:
-    """The three.js npm package (a folder with build/three.module.js): ``$BONEVAT_THREE``, else
-    ``node_modules/three`` in the current folder, the repository this package sits in, or above."""
+#: The part of three.js the viewer imports, shipped in the package (tools/vendor_three.py copies it,
+#: at the version package-lock.json pins, with three.js's MIT LICENSE): the npm package's layout.
+PACKAGED_THREE = "three"
+
+
+def three_has_build(folder: Path) -> bool:
+    return (folder / "build" / "three.module.js").exists()
+
+
+def find_three() -> Path:
+    """The three.js folder the viewer serves (``build/three.module.js``, ``examples/jsm/``):
+    ``$BONEVAT_THREE`` when set, else the copy shipped in the package."""
     import os
 
     env = os.environ.get("BONEVAT_THREE")
-    if env:
-        p = Path(env)
-        return p if (p / "build" / "three.module.js").exists() else None
-    seen = set()
-    for base in [start or Path.cwd(), Path(__file__).resolve()]:
-        for folder in [base, *base.parents]:
-            if folder in seen:
-                continue
-            seen.add(folder)
-            p = folder / "node_modules" / "three"
-            if (p / "build" / "three.module.js").exists():
-                return p
-    return None
+    return Path(env) if env else web_dir() / PACKAGED_THREE

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bonevat.errors import InputError
-from bonevat.web import find_three, web_dir
+from bonevat.web import find_three, three_has_build, web_dir
 
 
 def view_routes(folder: str | Path, three: str | Path | None = None) -> dict[str, Path]:
@@ -17,11 +17,12 @@ def view_routes(folder: str | Path, three: str | Path | None = None) -> dict[str
     folder = Path(folder)
     meta = read_metadata(folder)
     three_dir = Path(three) if three else find_three()
-    if three_dir is None or not (three_dir / "build" / "three.module.js").exists():
+    if not three_has_build(three_dir):
         raise InputError(
-            Path(three) if three else Path("node_modules/three"),
-            "three.js not found",
-            "npm install three (in this folder or the repository), or pass --three DIR / set BONEVAT_THREE",
+            three_dir,
+            "three.js not found (no build/three.module.js)",
+            "pass --three an npm three folder (npm install three), or leave --three and BONEVAT_THREE "
+            "unset for the copy bonevat ships",
         )
     routes = {
         "/": web_dir() / "view",
