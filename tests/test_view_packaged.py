@@ -1,16 +1,19 @@
 """`bonevat view` after `pip install` alone: the package ships the part of three.js the viewer
 imports (src/bonevat/web/three, copied by tools/vendor_three.py at the version package-lock.json
 pins, with three.js's MIT LICENSE), a wheel built from this tree carries it, and the viewer page
-loads from that wheel's copy in Chromium with no node_modules in reach of the server."""
+loads from that wheel's copy in Chromium with no node_modules in reach of the server. And
+`bonevat demo` ends with the command that shows what it baked, which serves that bake."""
 
 from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import socket
 import subprocess
 import sys
+import urllib.request
 import zipfile
 
 import pytest
@@ -154,3 +157,44 @@ def test_a_wheel_carries_three_and_its_viewer_loads_from_it(tmp_path):
     assert "error" not in result, result
     assert result["count"] == 4 and result["frames"] == 1
     assert isinstance(result["compareError"], float) and result["compareError"] < 1e-3, result
+
+
+def test_demo_ends_with_the_command_that_shows_the_bake(tmp_path):
+    """The demo's last line (after its warnings on stderr) is a shell command; run as printed
+    (from the same folder, a path with a space quoted), it serves the viewer page, the bake's own
+    bonevat.json and three.js."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "bonevat.cli", "demo", "-o", "my demo"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    last = proc.stdout.strip().splitlines()[-1]
+    assert last.startswith("see it: "), last
+    argv = shlex.split(last.removeprefix("see it: ").split("  (")[0])
+    assert argv == ["bonevat", "view", "my demo"], argv
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    view = subprocess.Popen(
+        [sys.executable, "-m", "bonevat.cli", *argv[1:], "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    try:
+        line = view.stdout.readline()
+        assert line.startswith(f"bonevat view: http://127.0.0.1:{port}/"), line + view.stderr.read()
+        url = f"http://127.0.0.1:{port}/"
+        page = urllib.request.urlopen(url, timeout=30).read().decode()
+        meta = urllib.request.urlopen(url + "bake/bonevat.json", timeout=30).read()
+        three = urllib.request.urlopen(url + "three/build/three.module.js", timeout=30).read()
+    finally:
+        view.terminate()
+        view.wait(timeout=10)
+    assert "<title>bonevat view</title>" in page
+    assert meta == (tmp_path / "my demo" / "bonevat.json").read_bytes()
+    assert three == (PACKAGED / "build" / "three.module.js").read_bytes()

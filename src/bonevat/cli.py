@@ -168,6 +168,14 @@ def demo_cmd(output, **opts):
         src = Path(tmp) / "creature.glb"
         src.write_bytes(creature_glb())
         _run_bake(src, output, include_source=True, **opts)
+    click.echo(demo_next_step(output))
+
+
+def demo_next_step(output) -> str:
+    """The demo's last line: the command, ready to paste into a shell, that shows the bake."""
+    import shlex
+
+    return f"see it: bonevat view {shlex.quote(str(output))}  (a browser viewer on http://127.0.0.1:8000/)"
 
 
 @cli.command("inspect")
