@@ -468,7 +468,15 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     metavar="A:B:START:LENGTH",
     help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade):
+@click.option(
+    "--lod",
+    default="0",
+    show_default=True,
+    metavar="K|auto",
+    help="Mesh LOD every instance draws (0: the bake's GLB; K: its <name>_LOD<K>.glb), or auto: each "
+    "instance's from its distance to the camera and the bake's switch distances (mesh_lods.switch).",
+)
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, lod):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -489,7 +497,10 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         fps=fps,
         seed=seed,
         fade=_parse_fade(fade),
+        lod=_parse_lod(lod),
     )
+    if compare and options.lod != 0:
+        raise click.BadParameter("--lod does not combine with --compare", param_hint="--lod")
     if compare and fade:
         raise click.BadParameter("--fade does not combine with --compare", param_hint="--fade")
     if compare:
@@ -513,6 +524,18 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         images = render(folder, options, progress=bar.update)
     save(images, output, fps)
     click.echo(f"wrote {output}: {count} instances, {frames} frame(s) of {width}×{height}")
+
+
+def _parse_lod(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        level = int(text)
+    except ValueError:
+        level = -1
+    if level < 0:
+        raise click.BadParameter(f"{text!r} is not a LOD level (0, 1, ...) or auto", param_hint="--lod")
+    return level
 
 
 @cli.command("batch")

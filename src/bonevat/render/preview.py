@@ -17,6 +17,7 @@ import numpy as np
 from bonevat.encode.layout import BONE_MODES
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
+from bonevat.render import lods
 from bonevat.shaders import specialize
 
 COLOR_FORMAT = "rgba8unorm-srgb"
@@ -37,6 +38,13 @@ class PreviewOptions:
     seed: int = 0
     #: (clip A, clip B, fade start, fade length): every instance plays A, then fades into B
     fade: tuple[str, str, float, float] | None = None
+    #: mesh LOD every instance draws (0: the bake's GLB), or "auto": each instance's level picked
+    #: from its distance to the camera and the bake's switch distances (bonevat.render.lods)
+    lod: int | str = 0
+
+
+#: The preview camera's vertical field of view, degrees.
+FOV_DEGREES = 40.0
 
 
 def preview_wgsl(meta: dict) -> str:
@@ -69,10 +77,17 @@ def crowd(meta: dict, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
 
 
 def look_at_crowd(
-    meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float = 40.0, enclose: bool = False
+    meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float = FOV_DEGREES, enclose: bool = False
 ) -> np.ndarray:
     """(4, 4) view-projection (row-major, column vectors) framing every instance's clip bounds
     (``enclose``: the whole bounding sphere inside the view, for a crowd spread in depth)."""
+    return crowd_camera(meta, offsets, aspect, fov_deg, enclose)[1]
+
+
+def crowd_camera(
+    meta: dict, offsets: np.ndarray, aspect: float, fov_deg: float = FOV_DEGREES, enclose: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """(eye (3,), view-projection) of :func:`look_at_crowd`."""
     lo = np.min([c["bounds"]["min"] for c in meta["clips"]], axis=0) + offsets[:, :3].min(axis=0)
     hi = np.max([c["bounds"]["max"] for c in meta["clips"]], axis=0) + offsets[:, :3].max(axis=0)
     center = (lo + hi) / 2
@@ -96,7 +111,7 @@ def look_at_crowd(
     proj[0, 0], proj[1, 1] = t / aspect, t
     proj[2, 2], proj[2, 3] = far / (near - far), near * far / (near - far)  # depth in [0, 1]
     proj[3, 2] = -1.0
-    return proj @ view
+    return eye, proj @ view
 
 
 def mesh_buffers(files: BakeFiles) -> dict[str, np.ndarray]:
@@ -138,8 +153,8 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     meta = files.meta
     if meta["mode"] not in BONE_MODES:
         raise InputError(folder, f"mode '{meta['mode']}' has no preview", "preview a bone-VAT bake")
+    lods.check_level(files, options.lod)
     _, device = device_and_adapter()
-    mesh = mesh_buffers(files)
     offsets, playback = crowd(meta, options.count, options.seed)
     instances = (
         [offsets, playback] if options.fade is None else [offsets, *fade_crowd(meta, playback, options.fade)]
@@ -149,9 +164,20 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     def buffer(array, use):
         return device.create_buffer_with_data(data=np.ascontiguousarray(array).tobytes(), usage=use)
 
-    vbufs = [buffer(mesh[name], usage.VERTEX) for name, _ in VERTEX_LAYOUT]
-    ibuf = buffer(mesh["indices"], usage.INDEX)
-    inst = buffer(np.concatenate(instances, axis=1), usage.VERTEX)
+    # the instances in level order, one instanced draw per mesh LOD (bonevat.render.lods)
+    eye, _ = crowd_camera(meta, offsets, options.width / options.height)
+    levels = lods.instance_levels(meta, offsets, eye, options.lod, options.height, FOV_DEGREES)
+    order, runs = lods.draw_runs(levels)
+    meshes = {level: mesh_buffers(lods.lod_files(files, level)) for level, _, _ in runs}
+    mesh = meshes[runs[0][0]]
+    geometry = {
+        level: (
+            [buffer(m[name], usage.VERTEX) for name, _ in VERTEX_LAYOUT],
+            buffer(m["indices"], usage.INDEX),
+        )
+        for level, m in meshes.items()
+    }
+    inst = buffer(np.concatenate(instances, axis=1)[order], usage.VERTEX)
     image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
     fmt = "rgba16float" if image.dtype == np.float16 else "rgba32float"
     tex = device.create_texture(
@@ -208,11 +234,13 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
         def draw(rp):
             rp.set_pipeline(pipeline)
             rp.set_bind_group(0, group)
-            for i, vb in enumerate(vbufs):
-                rp.set_vertex_buffer(i, vb)
-            rp.set_vertex_buffer(len(vbufs), inst)
-            rp.set_index_buffer(ibuf, "uint32")
-            rp.draw_indexed(len(mesh["indices"]), options.count)
+            for level, first, count in runs:
+                vbufs, ibuf = geometry[level]
+                for i, vb in enumerate(vbufs):
+                    rp.set_vertex_buffer(i, vb)
+                rp.set_vertex_buffer(len(vbufs), inst)
+                rp.set_index_buffer(ibuf, "uint32")
+                rp.draw_indexed(len(meshes[level]["indices"]), count, 0, 0, first)
 
         frames.append(target.render(draw))
         if progress:
