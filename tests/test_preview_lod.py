@@ -93,7 +93,8 @@ def test_probe_vertices_of_a_lod_match_the_decoder_on_its_glb(lod_demo):
 def test_switch_distances_rescale_to_the_preview_view():
     """d' = d · (H'/H) · tan(φ/2) / tan(φ'/2) (the metadata's contract): half the pixels tall,
     half the distance; a wider view, nearer by the tangents' ratio; only the full-influence rows."""
-    from bonevat.render.lods import pick_levels, switch_distances
+    from bonevat.engines.lod_switch import view_distances as switch_distances
+    from bonevat.render.lods import pick_levels
 
     rows = [
         {"level": 1, "influences": 4, "distance": 10.0},

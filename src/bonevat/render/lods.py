@@ -10,10 +10,10 @@ switch distance, where its screen error is within the bake's pixel budget.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
+from bonevat.engines.lod_switch import switch_rows, view_distances
 from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, _read_glb
 from bonevat.output import METADATA_FILE
@@ -69,28 +69,6 @@ def lod_files(files: BakeFiles, level: int) -> BakeFiles:
     return dataclasses.replace(files, meshes=meshes)
 
 
-def switch_rows(meta: dict) -> list[dict]:
-    """The ``mesh_lods.switch`` rows of the largest influence count (the preview skins with every
-    influence the bake holds), one per level >= 1."""
-    switch = (meta.get("mesh_lods") or {}).get("switch") or {}
-    rows = [r for r in switch.get("rows", []) if int(r["level"]) >= 1]
-    if not rows:
-        return []
-    most = max(int(r["influences"]) for r in rows)
-    return sorted((r for r in rows if int(r["influences"]) == most), key=lambda r: r["level"])
-
-
-def switch_distances(meta: dict, height: int, fov_degrees: float) -> dict[int, float]:
-    """Level → switch distance for a view ``height`` pixels tall with vertical field of view
-    ``fov_degrees``, rescaled from the metadata's figures (its resolution H, field of view φ):
-    d' = d · (height / H) · tan(φ / 2) / tan(fov / 2), the same pixel budget."""
-    switch = meta["mesh_lods"]["switch"]
-    scale = (height / switch["resolution"]) * (
-        math.tan(math.radians(switch["fov_degrees"]) / 2) / math.tan(math.radians(fov_degrees) / 2)
-    )
-    return {int(r["level"]): float(r["distance"]) * scale for r in switch_rows(meta)}
-
-
 def pick_levels(distance: np.ndarray, switch: dict[int, float]) -> np.ndarray:
     """(N,) level per instance: the coarsest level whose switch distance the instance is at or
     beyond, else 0."""
@@ -111,7 +89,7 @@ def instance_levels(
     hi = np.max([c["bounds"]["max"] for c in meta["clips"]], axis=0)
     centres = offsets[:, :3].astype(np.float64) + (lo + hi) / 2
     distance = np.linalg.norm(centres - eye, axis=1)
-    return pick_levels(distance, switch_distances(meta, height, fov_degrees))
+    return pick_levels(distance, view_distances(meta, height, fov_degrees))
 
 
 def draw_runs(levels: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
