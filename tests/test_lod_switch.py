@@ -161,3 +161,19 @@ def test_godot_visibility_ranges_draw_one_level_within_budget(height, fov, pixel
             assert x - radius >= d[level] * (1 - 1e-12), (x, level)
         if margin == 0 and radius == 0:
             assert level == _want(d, np.array([x]))[0], (x, level)
+
+
+def test_the_godot_profile_ships_the_lod_helper_only_with_mesh_lods(tmp_path):
+    """A bake with mesh LODs gets shaders/godot/bonevat_lods.gd (run in Godot by
+    tests/test_godot_lods.py), listed in its engines[] entry; a bake without keeps today's files."""
+    import json
+
+    from bonevat.cli import main
+
+    for lods, want in ((["--lods", "0.5"], True), ([], False)):
+        out = tmp_path / f"demo{len(lods)}"
+        assert main(["demo", "-o", str(out), *lods]) == 0
+        meta = json.loads((out / "bonevat.json").read_text())
+        godot = next(e for e in meta["engines"] if e["name"] == "godot")
+        assert ("shaders/godot/bonevat_lods.gd" in godot["files"]) is want
+        assert (out / "shaders" / "godot" / "bonevat_lods.gd").exists() is want

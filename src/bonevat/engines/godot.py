@@ -28,12 +28,15 @@ from __future__ import annotations
 
 import math
 import re
+from importlib import resources
 
 from bonevat.engines import Engine
 from bonevat.engines.templates_text import render
 from bonevat.shaders import specialize
 
 SHADER = "bonevat.gdshader"
+#: written for a bake with mesh LODs: bonevat.json's switch distances as visibility ranges
+LODS_SCRIPT = "bonevat_lods.gd"
 
 #: the coarse start's step below 4096 s (2048 steps: a half float holds every integer up to 2048)
 START_STEP = 2.0
@@ -91,11 +94,19 @@ def playback_color(clip: int, start: float, speed: float, loop: bool) -> tuple[f
 def files(meta: dict) -> dict[str, str]:
     wide = meta["meshes"]["influences"]["layout"] == "wide11"
     library = to_godot(specialize("glsl", meta))
-    return {
+    out = {
         SHADER: render(
             "godot_spatial.gdshader", meta, library, UV2_WIDE="CUSTOM0.xy" if wide else "vec2(0.0)"
         )
     }
+    if meta.get("mesh_lods"):
+        out[LODS_SCRIPT] = lods_script()
+    return out
+
+
+def lods_script() -> str:
+    """The GDScript helper that sets each LOD node's visibility range from bonevat.json."""
+    return resources.files("bonevat.engines").joinpath("templates", "godot_lods.gd").read_text()
 
 
 ENGINE = Engine(
