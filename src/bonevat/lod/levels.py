@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from bonevat.baked import vertex_vat_bytes
 from bonevat.errors import BakeWarning, InputError
-from bonevat.lod.generate import Locks, MeshLod, generate
+from bonevat.lod.generate import Locks, MeshLod, generate, triangle_count
 
 #: ``--lod-lock`` choices: which vertices the simplifier keeps in place
 LOCK_CHOICES = {
@@ -20,6 +20,8 @@ LOCK_CHOICES = {
     "bones": Locks(seams=False, bone_boundaries=True),
     "seams": Locks(seams=True, bone_boundaries=False),
     "none": Locks(seams=False, bone_boundaries=False),
+    # every lock while the target allows, then seams only, then none: boundaries collapse last
+    "soft": (Locks(), Locks(seams=True, bone_boundaries=False), Locks(seams=False, bone_boundaries=False)),
 }
 
 
@@ -61,7 +63,7 @@ def check_fractions(path, fractions) -> None:
             )
 
 
-def generated_levels(meshes, bound, fractions, locks: Locks) -> list[LodLevel]:
+def generated_levels(meshes, bound, fractions, locks) -> list[LodLevel]:
     return [
         LodLevel(k, float(f), "generated", generate(meshes, bound, f, locks))
         for k, f in enumerate(fractions, 1)
@@ -81,7 +83,7 @@ def unreached_warnings(levels: list[LodLevel], lock_name: str) -> list[BakeWarni
                         "lod-unreached",
                         f"mesh '{m.mesh.name}' LOD{lv.level}: the simplifier reached {m.reached:.3f} of its "
                         f"{m.lod0_triangles:,} triangles ({m.triangles:,}), not the {lv.requested} asked "
-                        f"(it keeps {LOCK_TEXT[lock_name]} in place; --lod-lock none frees them)",
+                        f"({STOP_REASON[lock_name]})",
                         float(m.reached - lv.requested),
                         {"mesh": m.mesh.name, "level": lv.level, "reached": m.reached},
                     )
@@ -89,11 +91,13 @@ def unreached_warnings(levels: list[LodLevel], lock_name: str) -> list[BakeWarni
     return out
 
 
-LOCK_TEXT = {
-    "all": "attribute seams and bone boundaries",
-    "bones": "bone boundaries",
-    "seams": "attribute seams",
-    "none": "only what its topology rules require",
+#: why a generated LOD stopped above its target, by ``--lod-lock``
+STOP_REASON = {
+    "all": "it keeps attribute seams and bone boundaries in place; --lod-lock soft lets them go last",
+    "bones": "it keeps bone boundaries in place; --lod-lock soft lets them go last",
+    "seams": "it keeps attribute seams in place; --lod-lock soft lets them go last",
+    "none": "nothing locked: meshoptimizer collapses seams and borders only along themselves",
+    "soft": "every lock released: meshoptimizer collapses seams and borders only along themselves",
 }
 
 
@@ -105,6 +109,32 @@ def with_mesh_lods(result, fractions, lock_name: str = "all"):
     levels = generated_levels(result.meshes, bound, fractions, LOCK_CHOICES[lock_name])
     warnings = [*result.warnings, *unreached_warnings(levels, lock_name)]
     return dataclasses.replace(result, mesh_lods=levels, warnings=warnings)
+
+
+def with_authored_lods(result, authored, poses_for_weights):
+    """``result`` with the source's authored levels, each mesh encoded as LOD 0's are (same
+    layout, weight bits, rounding for the same sampled poses) and named as its LOD-0 item. An item
+    without an authored mesh at a level keeps its mesh of the level above."""
+    from bonevat.stages.skins import encode_meshes
+
+    character = result.character
+    previous = []
+    for m in result.meshes:
+        tris = sum(triangle_count(p) for p in m.primitives)
+        previous.append(MeshLod(m, [], tris, tris, tris))
+    levels = []
+    for k, level in enumerate(authored.levels, 1):
+        order = sorted(level)
+        bound = dataclasses.replace(character, meshes=[level[i] for i in order])
+        encoded, _, _ = encode_meshes(bound, result.influences, result.options.weight_bits, poses_for_weights)
+        items = list(previous)
+        for i, mesh in zip(order, encoded, strict=True):
+            mesh = dataclasses.replace(mesh, name=result.meshes[i].name)
+            tris = sum(triangle_count(p) for p in mesh.primitives)
+            items[i] = MeshLod(mesh, [], tris, previous[i].lod0_triangles, tris)
+        levels.append(LodLevel(k, None, "authored", items))
+        previous = items
+    return dataclasses.replace(result, mesh_lods=levels)
 
 
 def vertex_vat_per_level(result) -> list[int]:
