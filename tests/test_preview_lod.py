@@ -176,8 +176,8 @@ def test_auto_draws_each_instance_at_its_level(lod_demo, tmp_path):
 
 
 def test_preview_cli_lod_flag(lod_demo, tmp_path, capsys):
-    """--lod K renders; a level the bake lacks, auto without switch distances, a bad value, and
-    --lod with --compare: one line, exit 2."""
+    """--lod K and --lod auto render; a level the bake lacks, auto without switch distances, a
+    bad value, and --lod with --compare: one line, exit 2."""
     _gpu()
     from PIL import Image
 
@@ -185,14 +185,21 @@ def test_preview_cli_lod_flag(lod_demo, tmp_path, capsys):
     args = ["preview", str(lod_demo), "-o", str(out), "--count", "4", "--size", "96x64"]
     assert main([*args, "--lod", "1"]) == 0 and Image.open(out).size == (96, 64)
     capsys.readouterr()
-    for bad, says in [
-        ("3", "has no mesh LOD 3 (its levels are 0, 1, 2)"),
-        ("auto", "has no mesh LOD switch distances"),
-        ("-1", "is not a LOD level"),
-        ("x", "is not a LOD level"),
+    # a bake whose metadata lost its switch distances (one from before they were measured)
+    unmeasured = tmp_path / "unmeasured"
+    shutil.copytree(lod_demo, unmeasured)
+    meta = json.loads((unmeasured / "bonevat.json").read_text())
+    meta["mesh_lods"].pop("switch", None)
+    (unmeasured / "bonevat.json").write_text(json.dumps(meta))
+    for folder, bad, says in [
+        (lod_demo, "3", "has no mesh LOD 3 (its levels are 0, 1, 2)"),
+        (unmeasured, "auto", "has no mesh LOD switch distances"),
+        (lod_demo, "-1", "is not a LOD level"),
+        (lod_demo, "x", "is not a LOD level"),
     ]:
-        assert main([*args, "--lod", bad]) == 2, bad
+        assert main(["preview", str(folder), *args[2:], "--lod", bad]) == 2, bad
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and says in err[0], err
+    assert main([*args, "--lod", "auto"]) == 0  # the bake's own switch distances
     assert main([*args, "--lod", "1", "--compare"]) == 2
     assert "--lod does not combine with --compare" in capsys.readouterr().err
