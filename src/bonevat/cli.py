@@ -212,6 +212,14 @@ def demo_cmd(output, **opts):
         src = Path(tmp) / "creature.glb"
         src.write_bytes(creature_glb())
         _run_bake(src, output, include_source=True, **opts)
+    click.echo(demo_next_step(output))
+
+
+def demo_next_step(output) -> str:
+    """The demo's last line: the command, ready to paste into a shell, that shows the bake."""
+    import shlex
+
+    return f"see it: bonevat view {shlex.quote(str(output))}  (a browser viewer on http://127.0.0.1:8000/)"
 
 
 @cli.command("inspect")
@@ -461,7 +469,15 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     metavar="A:B:START:LENGTH",
     help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade):
+@click.option(
+    "--lod",
+    default="0",
+    show_default=True,
+    metavar="K|auto",
+    help="Mesh LOD every instance draws (0: the bake's GLB; K: its <name>_LOD<K>.glb), or auto: each "
+    "instance's from its distance to the camera and the bake's switch distances (mesh_lods.switch).",
+)
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, lod):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -482,7 +498,10 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         fps=fps,
         seed=seed,
         fade=_parse_fade(fade),
+        lod=_parse_lod(lod),
     )
+    if compare and options.lod != 0:
+        raise click.BadParameter("--lod does not combine with --compare", param_hint="--lod")
     if compare and fade:
         raise click.BadParameter("--fade does not combine with --compare", param_hint="--fade")
     if compare:
@@ -506,6 +525,18 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         images = render(folder, options, progress=bar.update)
     save(images, output, fps)
     click.echo(f"wrote {output}: {count} instances, {frames} frame(s) of {width}×{height}")
+
+
+def _parse_lod(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        level = int(text)
+    except ValueError:
+        level = -1
+    if level < 0:
+        raise click.BadParameter(f"{text!r} is not a LOD level (0, 1, ...) or auto", param_hint="--lod")
+    return level
 
 
 @cli.command("batch")
@@ -604,7 +635,7 @@ EXIT_INTERNAL = 70
     "--three",
     type=click.Path(file_okay=False),
     default=None,
-    help="The three.js npm package folder (default: node_modules/three here or above, or $BONEVAT_THREE).",
+    help="A three.js npm package folder to serve instead of the copy bonevat ships (or $BONEVAT_THREE).",
 )
 def view_cmd(folder, port, three):
     """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three); Ctrl-C stops."""
