@@ -45,7 +45,7 @@ class BakeOptions:
     #: each in (0, 1); () = none
     lods: tuple[float, ...] = ()
     #: which vertices the LOD simplifier keeps in place: all | bones | seams | none
-    lod_lock: str = "all"
+    lod_lock: str = "soft"
 
 
 @dataclass

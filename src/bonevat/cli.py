@@ -39,7 +39,7 @@ def _bake_options(
     engines=(),
     root_motion="auto",
     lods=(),
-    lod_lock="all",
+    lod_lock="soft",
 ):
     from bonevat.bake import BakeOptions
 
@@ -147,7 +147,7 @@ def bake_options(f):
             click.option(
                 "--lod-lock",
                 type=click.Choice(["all", "bones", "seams", "none", "soft"]),
-                default="all",
+                default="soft",
                 show_default=True,
                 help="Vertices the LOD simplifier keeps in place: attribute seams and bone boundaries "
                 "(all), one of them, none (smaller LODs, seams and joints less faithful), or soft (all "

@@ -101,7 +101,7 @@ STOP_REASON = {
 }
 
 
-def with_mesh_lods(result, fractions, lock_name: str = "all"):
+def with_mesh_lods(result, fractions, lock_name: str = "soft"):
     """``result`` with generated LOD levels at ``fractions`` (and their unreached warnings)."""
     if not fractions:
         return result
