@@ -1,0 +1,481 @@
+// bonevat-three LOD crowds: many instances drawn by mesh LOD × influence count, culled and
+// switched per spatial cell, all against the bake's one bone texture.
+//
+//   import { loadBake } from "bonevat-three";
+//   import { loadLods, LodCrowd } from "bonevat-three/lod";
+//   const bake = await loadBake("bakes/soldier/");
+//   const crowd = new LodCrowd(bake, await loadLods(bake), 100000);
+//   crowd.setMatrixAt(i, matrix); crowd.setPlayback(i, { clip: "Run" }); crowd.setColorAt(i, color);
+//   scene.add(crowd);
+//   // each frame, before renderer.render():
+//   crowd.update(camera, renderer.getDrawingBufferSize(v).y);
+//
+// Design. Instances are sorted once by the grid cell they stand in, so a cell is a contiguous
+// range of slots in one float texture holding every instance's affine rows, playback and tint.
+// Each bucket (one row of `mesh_lods.switch`: a mesh level and an influence count) is one draw
+// per primitive: the level's geometry instanced over a per-instance attribute holding the slots
+// it draws. Per frame the crowd visits cells only: a cell is culled by its box against the
+// frustum and given the cheapest bucket whose switch distance its nearest point is beyond. Only
+// when a cell changes bucket are the two buckets' slot lists rewritten, one copy per cell (the
+// cell's slots are a range), and uploaded. The per-frame CPU work grows with the cell count, not
+// with the instances; the draw count is buckets × primitives whatever the crowd's size.
+
+import {
+  Box3,
+  DataTexture,
+  FloatType,
+  Frustum,
+  Group,
+  InstancedBufferAttribute,
+  InstancedBufferGeometry,
+  Matrix4,
+  Mesh,
+  MeshBasicMaterial,
+  NearestFilter,
+  NoBlending,
+  OrthographicCamera,
+  Points,
+  RGBAFormat,
+  Scene,
+  Sphere,
+  Vector3,
+  WebGLRenderTarget,
+} from "three";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+
+// Instance texels: affine rows 0..2, playback (clip, start, speed, loop), tint (r, g, b, unused).
+const TEXELS = 5;
+const PER_ROW = 256;
+
+function joinUrl(base, file) {
+  return base.endsWith("/") ? base + file : base + "/" + file;
+}
+
+/**
+ * The switch table of a bake's metadata as [{ level, influences, distance, error }], with the figures
+ * it was computed for; a bake without `mesh_lods.switch` has one row, LOD 0 with 4 influences.
+ */
+export function switchTable(meta) {
+  const sw = meta.mesh_lods?.switch;
+  if (!sw?.rows?.length) return { resolution: 1080, fov_degrees: 60, pixels: 1, rows: [{ level: 0, influences: 4, distance: 0, error: 0 }] };
+  const rows = sw.rows.map((r) => ({ level: r.level, influences: r.influences, distance: r.distance, error: r.error }));
+  if (!rows.some((r) => r.level === 0 && r.influences === 4)) rows.unshift({ level: 0, influences: 4, distance: 0, error: 0 });
+  return { resolution: sw.resolution, fov_degrees: sw.fov_degrees, pixels: sw.pixels, rows };
+}
+
+/**
+ * The bake's mesh levels: [{ level, file, parts: [{ name, item, geometry, material }] }], level 0
+ * the bake's own GLB, then every `mesh_lods.levels` file (the contract: the same nodes, items and
+ * materials, fewer vertices). Materials are the files' own, unpatched.
+ */
+export async function loadLods(bake, { manager } = {}) {
+  const files = [{ level: 0, file: bake.meta.meshes.file }, ...(bake.meta.mesh_lods?.levels ?? [])];
+  const loader = new GLTFLoader(manager);
+  const levels = await Promise.all(
+    files.map(async ({ level, file }) => {
+      const gltf = await loader.loadAsync(joinUrl(bake.url, file));
+      const parts = [];
+      const items = bake.meta.meshes.items;
+      let k = 0;
+      for (const node of gltf.parser.json.nodes ?? []) {
+        if (node.mesh === undefined) continue;
+        const object = await gltf.parser.getDependency("mesh", node.mesh);
+        const prims = object.isMesh ? [object] : object.children.filter((c) => c.isMesh);
+        const item = items[k++];
+        for (const prim of prims) parts.push({ name: item?.name ?? node.name, item, geometry: prim.geometry, material: prim.material });
+      }
+      const lod0 = bake.parts.length;
+      if (parts.length !== lod0) throw new Error(`bonevat: ${file} has ${parts.length} primitives, the bake ${lod0}`);
+      return { level, file, parts, vertices: parts.reduce((n, p) => n + p.geometry.attributes.position.count, 0) };
+    }),
+  );
+  return levels.sort((a, b) => a.level - b.level);
+}
+
+/** The GLSL names this module gives the bake's attributes (bonevat-three's ATTRIBUTES). */
+const RENAME = { color: "bv_color", uv1: "bv_uv1", uv2: "bv_uv2" };
+
+/**
+ * A view of the bake that skins with `influences` and reads each instance's affine rows, playback
+ * and tint from the crowd's texture, slot from the `bv_instance` attribute: bake.patchMaterial
+ * through it makes a material for one bucket.
+ */
+function bucketBake(bake, influences, instances) {
+  const view = Object.create(bake);
+  view.cacheKey = `${bake.cacheKey}:lodcrowd:${influences}`;
+  view.uniforms = { ...bake.uniforms, bv_instances: instances };
+  view.parsVertex = () =>
+    [
+      `#define BV_INFLUENCES ${influences}`,
+      bake.parsVertex(),
+      "uniform highp sampler2D bv_instances;",
+      "attribute float bv_instance;",
+      "varying vec3 bv_tint;",
+      `vec4 bv_instance_texel(int slot, int k) { return texelFetch(bv_instances, ivec2((slot % ${PER_ROW}) * ${TEXELS} + k, slot / ${PER_ROW}), 0); }`,
+      "",
+    ].join("\n");
+  view.skinVertex = () =>
+    [
+      "int bv_slot = int(bv_instance + 0.5);",
+      "vec4 bv_row0 = bv_instance_texel(bv_slot, 0);",
+      "vec4 bv_row1 = bv_instance_texel(bv_slot, 1);",
+      "vec4 bv_row2 = bv_instance_texel(bv_slot, 2);",
+      "vec4 bv_inst_playback = bv_instance_texel(bv_slot, 3);",
+      "bv_tint = bv_instance_texel(bv_slot, 4).rgb;",
+      bake.skinVertex().replaceAll("bv_playback", "bv_inst_playback"),
+      "{",
+      "  mat3 bv_linear = transpose(mat3(bv_row0.xyz, bv_row1.xyz, bv_row2.xyz));",
+      "  bv_position = bv_linear * bv_position + vec3(bv_row0.w, bv_row1.w, bv_row2.w);",
+      "  bv_normal = bv_linear * bv_normal;", // rotation and uniform scale: the normal's direction is kept
+      "  bv_tangent = bv_linear * bv_tangent;",
+      "}",
+    ].join("\n");
+  return view;
+}
+
+/** Patch `material` for a bucket: skinning as `view` says, the instance tint on the diffuse colour. */
+function bucketMaterial(view, material) {
+  view.patchMaterial(material);
+  const skin = material.onBeforeCompile;
+  material.onBeforeCompile = (shader, renderer) => {
+    skin.call(material, shader, renderer);
+    if (shader.fragmentShader.includes("#include <color_fragment>")) {
+      shader.fragmentShader = shader.fragmentShader
+        .replace("#include <common>", "#include <common>\nvarying vec3 bv_tint;")
+        .replace("#include <color_fragment>", "#include <color_fragment>\ndiffuseColor.rgb *= bv_tint;");
+    }
+  };
+  return material;
+}
+
+/**
+ * A crowd of `count` instances drawn by cells and LOD buckets (see the design note above).
+ *
+ * options: cellSize (scene units; default: about `cells` cells over the crowd's ground extent),
+ * cells (default 400), pixels (the screen-error budget, default the switch table's), material
+ * (a function (part, level, influences) → material to patch; default the GLB's own, cloned).
+ */
+export class LodCrowd extends Group {
+  constructor(bake, levels, count, { cellSize, cells = 400, pixels, material } = {}) {
+    super();
+    this.bake = bake;
+    this.levels = levels;
+    this.count = count;
+    this.name = `bonevat-lod:${bake.meta.name}`;
+    this.table = switchTable(bake.meta);
+    this.pixels = pixels ?? this.table.pixels ?? 1;
+    this.cellSize = cellSize;
+    this.targetCells = cells;
+    // per instance, as set (input order): translation+linear rows, playback, tint
+    this.input = new Float32Array(count * TEXELS * 4);
+    const identity = new Matrix4();
+    for (let i = 0; i < count; i++) {
+      this.#writeMatrix(this.input, i, identity);
+      this.input.set([0, 0, 1, 1, 1, 1, 1, 1], i * TEXELS * 4 + 12);
+    }
+    const rows = Math.max(1, Math.ceil(count / PER_ROW));
+    this.texture = new DataTexture(new Float32Array(PER_ROW * TEXELS * rows * 4), PER_ROW * TEXELS, rows, RGBAFormat, FloatType);
+    this.texture.minFilter = this.texture.magFilter = NearestFilter;
+    this.texture.generateMipmaps = false;
+    this.instancesUniform = { value: this.texture };
+    // the bounding sphere of every clip's bounds, in the mesh's space (bonevat.json items[].bounds)
+    const box = new Box3();
+    for (const item of bake.meta.meshes.items) for (const b of item.bounds ?? []) box.expandByPoint(new Vector3(...b.min)).expandByPoint(new Vector3(...b.max));
+    if (box.isEmpty()) for (const p of bake.parts) box.union(p.geometry.boundingBox ?? new Box3().setFromBufferAttribute(p.geometry.attributes.position));
+    this.sphere = box.getBoundingSphere(new Sphere());
+    // buckets: one per switch row whose level is loaded
+    const byLevel = new Map(levels.map((l) => [l.level, l]));
+    this.buckets = this.table.rows
+      .filter((r) => byLevel.has(r.level))
+      .map((row) => {
+        const level = byLevel.get(row.level);
+        const slots = new InstancedBufferAttribute(new Float32Array(Math.max(1, count)), 1);
+        slots.setUsage(35048); // DYNAMIC_DRAW
+        const view = bucketBake(bake, row.influences, this.instancesUniform);
+        const meshes = level.parts.map((part) => {
+          const geometry = new InstancedBufferGeometry();
+          for (const [name, attribute] of Object.entries(part.geometry.attributes)) geometry.setAttribute(RENAME[name] ?? name, attribute);
+          geometry.setIndex(part.geometry.index);
+          geometry.setAttribute("bv_instance", slots);
+          geometry.instanceCount = 0;
+          const chosen = material ? material(part, row.level, row.influences) : part.material.clone();
+          const mesh = new Mesh(geometry, bucketMaterial(view, chosen));
+          mesh.name = `${part.name}:LOD${row.level}:${row.influences}`;
+          mesh.frustumCulled = false; // the crowd culls by cell
+          mesh.visible = false;
+          this.add(mesh);
+          return mesh;
+        });
+        return { ...row, cost: level.vertices * (1 + row.influences), vertices: level.vertices, slots, meshes, count: 0, view };
+      });
+    this.order = null; // instance → slot, once built
+    this.cellList = [];
+    this.dirty = true;
+    this._frustum = new Frustum();
+    this._m = new Matrix4();
+    this._v = new Vector3();
+  }
+
+  #writeMatrix(array, i, m) {
+    const e = m.elements;
+    const o = i * TEXELS * 4;
+    for (let r = 0; r < 3; r++) array.set([e[r], e[4 + r], e[8 + r], e[12 + r]], o + 4 * r);
+  }
+
+  #slotOffset(i) {
+    return (this.order ? this.order[i] : i) * TEXELS * 4;
+  }
+
+  /** Instance i's transform (rotation, uniform scale, translation). Moving instances after the first update re-sorts the cells. */
+  setMatrixAt(i, matrix) {
+    this.#writeMatrix(this.input, i, matrix);
+    this.dirty = true;
+  }
+
+  /** Instance i plays `clip` (name or index) from scene time `start`, at `speed`, looping or clamped. */
+  setPlayback(i, { clip = 0, start = 0, speed = 1, loop = true } = {}) {
+    const v = [this.bake.clipIndex(clip), start, speed, loop ? 1 : 0];
+    this.input.set(v, i * TEXELS * 4 + 12);
+    if (this.order) {
+      this.texture.image.data.set(v, this.#slotOffset(i) + 12);
+      this.texture.needsUpdate = true;
+    }
+  }
+
+  /** Instance i's tint (a THREE.Color), multiplied into the material's diffuse colour. */
+  setColorAt(i, color) {
+    const v = [color.r, color.g, color.b, 1];
+    this.input.set(v, i * TEXELS * 4 + 16);
+    if (this.order) {
+      this.texture.image.data.set(v, this.#slotOffset(i) + 16);
+      this.texture.needsUpdate = true;
+    }
+  }
+
+  /** Sort the instances into cells: each cell a contiguous range of texture slots, its bounds. */
+  build() {
+    const n = this.count;
+    const stride = TEXELS * 4;
+    const pos = (i, k) => this.input[i * stride + 4 * k + 3];
+    const min = [Infinity, Infinity, Infinity];
+    const max = [-Infinity, -Infinity, -Infinity];
+    for (let i = 0; i < n; i++) {
+      for (let k = 0; k < 3; k++) {
+        min[k] = Math.min(min[k], pos(i, k));
+        max[k] = Math.max(max[k], pos(i, k));
+      }
+    }
+    const ground = Math.max(1e-6, (max[0] - min[0]) * (max[2] - min[2]));
+    const size = this.cellSize ?? Math.max(this.sphere.radius * 2, Math.sqrt(ground / this.targetCells));
+    this.cellSizeUsed = size;
+    const dims = [0, 1, 2].map((k) => Math.floor((max[k] - min[k]) / size) + 1);
+    const keyOf = new Int32Array(n);
+    for (let i = 0; i < n; i++) {
+      const c = [0, 1, 2].map((k) => Math.min(dims[k] - 1, Math.floor((pos(i, k) - min[k]) / size)));
+      keyOf[i] = (c[1] * dims[2] + c[2]) * dims[0] + c[0];
+    }
+    const sorted = Array.from({ length: n }, (_, i) => i).sort((a, b) => keyOf[a] - keyOf[b] || a - b);
+    this.order = new Int32Array(n);
+    const data = this.texture.image.data;
+    this.cellList = [];
+    const center = this.sphere.center;
+    const c = new Vector3();
+    for (let s = 0; s < n; s++) {
+      const i = sorted[s];
+      this.order[i] = s;
+      data.set(this.input.subarray(i * stride, (i + 1) * stride), s * stride);
+      let cell = this.cellList[this.cellList.length - 1];
+      if (!cell || cell.key !== keyOf[i]) {
+        cell = { key: keyOf[i], start: s, count: 0, box: new Box3(), scale: 0, bucket: -1 };
+        this.cellList.push(cell);
+      }
+      cell.count++;
+      // the instance's transform of the bounds sphere: centre M·c, radius r·(largest axis scale)
+      const o = i * stride;
+      const row = (r) => this.input.subarray(o + 4 * r, o + 4 * r + 4);
+      const [r0, r1, r2] = [row(0), row(1), row(2)];
+      c.set(
+        r0[0] * center.x + r0[1] * center.y + r0[2] * center.z + r0[3],
+        r1[0] * center.x + r1[1] * center.y + r1[2] * center.z + r1[3],
+        r2[0] * center.x + r2[1] * center.y + r2[2] * center.z + r2[3],
+      );
+      const scale = Math.sqrt(Math.max(...[0, 1, 2].map((k) => r0[k] * r0[k] + r1[k] * r1[k] + r2[k] * r2[k])));
+      const r = this.sphere.radius * scale;
+      cell.box.expandByPoint(this._v.set(c.x - r, c.y - r, c.z - r)).expandByPoint(this._v.set(c.x + r, c.y + r, c.z + r));
+      cell.scale = Math.max(cell.scale, scale);
+    }
+    this.texture.needsUpdate = true;
+    this.identity = Float32Array.from({ length: n }, (_, s) => s);
+    for (const b of this.buckets) b.count = -1; // force a rewrite
+    this.dirty = false;
+  }
+
+  /** Per-cell switch distance factor for a camera: d' = d · (H'/H) · (tan(fov/2) / tan(fov'/2)) · (pixels / pixels'). */
+  switchScale(camera, height) {
+    const t = this.table;
+    const fov = (deg) => Math.tan((deg * Math.PI) / 360);
+    const theirs = camera.isPerspectiveCamera ? fov(camera.fov) / (camera.zoom || 1) : fov(t.fov_degrees);
+    return (height / t.resolution) * (fov(t.fov_degrees) / theirs) * (t.pixels / this.pixels);
+  }
+
+  /**
+   * Cull and switch every cell for `camera` and a viewport `height` pixels high; rewrite the slot
+   * lists of the buckets whose cells changed. Returns the frame's figures: { cells, visibleCells,
+   * instances, skinnedVertices, buckets: [{ level, influences, instances }], rewritten }.
+   */
+  update(camera, height) {
+    if (this.dirty || !this.order) this.build();
+    this.updateMatrixWorld();
+    camera.updateMatrixWorld();
+    this._m.multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse).multiply(this.matrixWorld);
+    this._frustum.setFromProjectionMatrix(this._m);
+    const eye = this._v.setFromMatrixPosition(camera.matrixWorld).applyMatrix4(this._m.copy(this.matrixWorld).invert());
+    const scale = this.switchScale(camera, height);
+    const changed = new Set();
+    for (const cell of this.cellList) {
+      let choice = -1;
+      if (this._frustum.intersectsBox(cell.box)) {
+        const d = cell.box.distanceToPoint(eye);
+        let best = Infinity;
+        this.buckets.forEach((b, k) => {
+          if (b.distance * scale * cell.scale <= d && b.cost < best) [best, choice] = [b.cost, k];
+        });
+        if (choice < 0) choice = 0; // nothing eligible (a table without LOD 0 × 4): the first row
+      }
+      cell.distance = choice < 0 ? null : cell.box.distanceToPoint(eye);
+      if (choice !== cell.bucket) {
+        if (cell.bucket >= 0) changed.add(cell.bucket);
+        if (choice >= 0) changed.add(choice);
+        cell.bucket = choice;
+      }
+    }
+    this.buckets.forEach((b, k) => b.count < 0 && changed.add(k));
+    for (const k of changed) this.#rewrite(k);
+    let instances = 0;
+    let skinned = 0;
+    for (const b of this.buckets) {
+      instances += b.count;
+      skinned += b.count * b.vertices;
+    }
+    const visibleCells = this.cellList.reduce((n, c) => n + (c.bucket >= 0 ? 1 : 0), 0);
+    return {
+      cells: this.cellList.length,
+      visibleCells,
+      instances,
+      skinnedVertices: skinned,
+      rewritten: changed.size,
+      buckets: this.buckets.map((b) => ({ level: b.level, influences: b.influences, instances: b.count })),
+    };
+  }
+
+  #rewrite(k) {
+    const b = this.buckets[k];
+    const array = b.slots.array;
+    let o = 0;
+    for (const cell of this.cellList) {
+      if (cell.bucket !== k) continue;
+      array.set(this.identity.subarray(cell.start, cell.start + cell.count), o);
+      o += cell.count;
+    }
+    b.count = o;
+    b.slots.clearUpdateRanges();
+    b.slots.addUpdateRange(0, Math.max(1, o));
+    b.slots.needsUpdate = true;
+    for (const m of b.meshes) {
+      m.geometry.instanceCount = o;
+      m.visible = o > 0;
+    }
+  }
+
+  /** The texture slot of instance i (after the first update or build()). */
+  slotOf(i) {
+    if (!this.order) this.build();
+    return this.order[i];
+  }
+
+  /** The cells as built: [{ start, count, min, max, scale, bucket, distance }] (bucket -1: culled). */
+  cellStates() {
+    return this.cellList.map((c) => ({
+      start: c.start,
+      count: c.count,
+      min: c.box.min.toArray(),
+      max: c.box.max.toArray(),
+      scale: c.scale,
+      bucket: c.bucket,
+      level: c.bucket >= 0 ? this.buckets[c.bucket].level : null,
+      influences: c.bucket >= 0 ? this.buckets[c.bucket].influences : null,
+      distance: c.distance,
+    }));
+  }
+
+  dispose() {
+    for (const b of this.buckets) for (const m of b.meshes) m.material.dispose();
+    this.texture.dispose();
+  }
+}
+
+const CAPTURE_WIDTH = 1024;
+
+/**
+ * Read back what the GPU draws for instance `i` of `crowd` in the bucket of `level` and `influences`:
+ * each primitive's skinned world-space positions (the crowd's transform aside), through the bucket's
+ * own material path (instance texture, slot attribute, its BV_INFLUENCES), at scene time `time`.
+ * Returns [{ name, count, positions: Float32Array(count × 3) }].
+ */
+export function readLodPositions(renderer, crowd, i, level, influences, time) {
+  const bucket = crowd.buckets.find((b) => b.level === level && b.influences === influences);
+  if (!bucket) throw new Error(`bonevat: the crowd has no bucket LOD ${level} × ${influences}`);
+  const slot = crowd.slotOf(i);
+  const scene = new Scene();
+  const camera = new OrthographicCamera();
+  const previous = [renderer.getRenderTarget(), crowd.bake.time];
+  crowd.bake.time = time;
+  const out = [];
+  for (const mesh of bucket.meshes) {
+    const count = mesh.geometry.attributes.position.count;
+    const rows = Math.ceil(count / CAPTURE_WIDTH);
+    const geometry = new InstancedBufferGeometry();
+    for (const [name, attr] of Object.entries(mesh.geometry.attributes)) geometry.setAttribute(name, attr);
+    geometry.setAttribute("bv_instance", new InstancedBufferAttribute(new Float32Array([slot]), 1));
+    geometry.instanceCount = 1;
+    const material = bucketMaterial(bucket.view, new MeshBasicMaterial());
+    const skin = material.onBeforeCompile;
+    material.onBeforeCompile = (shader, r) => {
+      skin.call(material, shader, r);
+      const vs = shader.vertexShader;
+      const end = vs.lastIndexOf("}");
+      shader.vertexShader =
+        vs.slice(0, end).replace("void main() {", "flat out vec3 bv_capture;\nvoid main() {") +
+        `  bv_capture = transformed;
+  vec2 bv_px = vec2(float(gl_VertexID % ${CAPTURE_WIDTH}), float(gl_VertexID / ${CAPTURE_WIDTH})) + 0.5;
+  gl_Position = vec4(bv_px / vec2(${CAPTURE_WIDTH}.0, ${rows}.0) * 2.0 - 1.0, 0.0, 1.0);
+  gl_PointSize = 1.0;
+}
+`;
+      const fs = shader.fragmentShader;
+      const fend = fs.lastIndexOf("}");
+      shader.fragmentShader = fs.slice(0, fend).replace("void main() {", "flat in vec3 bv_capture;\nvoid main() {") + "  gl_FragColor = vec4(bv_capture, 1.0);\n}\n";
+    };
+    const key = material.customProgramCacheKey;
+    material.customProgramCacheKey = () => `${key.call(material)}|lodcapture:${rows}`;
+    Object.assign(material, { depthTest: false, depthWrite: false, blending: NoBlending });
+    const points = new Points(geometry, material);
+    points.frustumCulled = false;
+    scene.add(points);
+    const target = new WebGLRenderTarget(CAPTURE_WIDTH, rows, { type: FloatType, format: RGBAFormat, minFilter: NearestFilter, magFilter: NearestFilter, depthBuffer: false });
+    renderer.setRenderTarget(target);
+    renderer.clear();
+    renderer.render(scene, camera);
+    const pixels = new Float32Array(4 * CAPTURE_WIDTH * rows);
+    renderer.readRenderTargetPixels(target, 0, 0, CAPTURE_WIDTH, rows, pixels);
+    scene.remove(points);
+    const positions = new Float32Array(count * 3);
+    for (let v = 0; v < count; v++) positions.set(pixels.subarray(4 * v, 4 * v + 3), 3 * v);
+    out.push({ name: mesh.name, count, positions });
+    target.dispose();
+    material.dispose();
+  }
+  renderer.setRenderTarget(previous[0]);
+  crowd.bake.time = previous[1];
+  return out;
+}

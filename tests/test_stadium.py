@@ -1,0 +1,184 @@
+"""bonevat-three's LOD crowd (bonevat-lod.js) in headless Chromium: 2,000 Soldiers, some in front of
+the camera, some behind it. Each instance's cell picks the bucket (mesh level × influences) the
+metadata's switch rows imply for the cell's nearest point, rescaled to the camera's viewport height
+and field of view (the mesh-LOD contract's formula, computed here independently); cells outside
+the frustum draw nothing (three.js's own count of drawn triangles and calls matches the expected
+buckets exactly, and turning the camera round swaps the groups); and an instance drawn through each
+bucket's material path (instance texture, slot attribute, BV_INFLUENCES) reads back the positions
+the decoder computes on that level's GLB with that many influences, placed by its matrix."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import ROOT, asset, need_tool
+from lod_stand_in import write_lods
+
+from bonevat.bake import bake
+from bonevat.decode import evaluate
+from bonevat.io.bake_reader import BakeFiles, _read_glb, read_bake
+from bonevat.output import write_bake
+
+#: The browser's GPU and the decoder do the same float32 arithmetic in another order: a few float32
+#: ulps of the largest local coordinate (tests/test_browser.py's figure) ...
+POSITION_REL = 1e-5
+#: ... plus the instance affine, float32 in the shader, float64 here: 4 ulps of the largest world
+#: coordinate (three products and a sum, each rounded once).
+AFFINE_ULPS = 4
+COUNT, FRONT = 2000, 1600
+CELL = 1.0
+HEIGHT, FOV = 540, 45.0
+TIME, START, SPEED = 0.5, -0.37, 1.3
+
+
+@pytest.fixture(scope="module")
+def stadium(tmp_path_factory):
+    from bonevat.web import web_dir
+    from bonevat.web.browser import browser_available
+    from bonevat.web.server import StaticServer
+
+    ok, why = browser_available(ROOT)
+    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
+    root = tmp_path_factory.mktemp("stadium")
+    folder = write_bake(bake(asset("Soldier")), root / "soldier")
+    write_lods(folder)
+    job = _job()
+    (root / "job.json").write_text(json.dumps(job))
+    routes = {
+        "/pages/": ROOT / "tests" / "browser",
+        "/three/": ROOT / "node_modules" / "three",
+        "/bonevat-three/": web_dir() / "bonevat-three",
+        "/bakes/": root,
+    }
+    from bonevat.web.browser import run_page
+
+    with StaticServer(routes) as server:
+        out = run_page(f"{server.url}pages/stadium.html?job=/bakes/job.json", root=ROOT, timeout_s=240)
+    assert not out["errors"], out["errors"]
+    assert "error" not in out["result"], out["result"]["error"]
+    return folder, job, out["result"]
+
+
+def _transforms():
+    """Instance matrices (row-major 4×4): FRONT ahead of a camera at y = 1 looking down -z, the rest
+    behind it, turned about y and uniformly scaled by 0.8..1.2."""
+    rng = np.random.default_rng(20)
+    out = []
+    for i in range(COUNT):
+        z = -rng.uniform(6, 45) if i < FRONT else rng.uniform(6, 45)
+        x = rng.uniform(-1.5, 1.5)
+        a, s = rng.uniform(0, 2 * math.pi), rng.uniform(0.8, 1.2)
+        c, si = math.cos(a), math.sin(a)
+        out.append(np.array([[c * s, 0, si * s, x], [0, s, 0, 0], [-si * s, 0, c * s, z], [0, 0, 0, 1]]))
+    return out
+
+
+def _job():
+    mats = _transforms()
+    far = int(np.argmin([m[2, 3] for m in mats[:FRONT]]))
+    return {
+        "url": "/bakes/soldier/",
+        "cellSize": CELL,
+        "matrices": [m.T.ravel().tolist() for m in mats],  # three.js: column-major
+        "playback": {str(far): {"clip": "Run", "start": START, "speed": SPEED}},
+        "cameras": [
+            {"position": [0, 1, 0], "target": [0, 1, -10], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT},
+            {"position": [0, 1, 0], "target": [0, 1, 10], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT},
+        ],
+        "readback": {"instance": far, "time": TIME},
+        "far": far,
+    }
+
+
+def _sphere(meta):
+    """three.js's Box3.getBoundingSphere of every clip's bounds: centre, half the box's diagonal."""
+    lo = np.min([b["min"] for i in meta["meshes"]["items"] for b in i["bounds"]], axis=0)
+    hi = np.max([b["max"] for i in meta["meshes"]["items"] for b in i["bounds"]], axis=0)
+    return (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
+
+
+def _expected(meta, vertices, eye, visible):
+    """Per instance, the (level, influences) its cell must pick, or None where it must be culled."""
+    mats = _transforms()
+    centre, radius = _sphere(meta)
+    pos = np.array([m[:3, 3] for m in mats])
+    lo = pos.min(axis=0)
+    keys = [tuple(k) for k in np.floor((pos - lo) / CELL).astype(int)]
+    sw = meta["mesh_lods"]["switch"]
+    tan = lambda deg: math.tan(math.radians(deg) / 2)  # noqa: E731
+    factor = (HEIGHT / sw["resolution"]) * (tan(sw["fov_degrees"]) / tan(FOV)) * (sw["pixels"] / 1.0)
+    cells: dict = {}
+    for i, m in enumerate(mats):
+        s = float(np.linalg.norm(m[:3, 0]))
+        c = m[:3, :3] @ centre + m[:3, 3]
+        cell = cells.setdefault(keys[i], {"lo": np.full(3, np.inf), "hi": np.full(3, -np.inf), "scale": 0.0})
+        cell["lo"] = np.minimum(cell["lo"], c - radius * s)
+        cell["hi"] = np.maximum(cell["hi"], c + radius * s)
+        cell["scale"] = max(cell["scale"], s)
+    out = []
+    for i in range(COUNT):
+        if not visible(i):
+            out.append(None)
+            continue
+        cell = cells[keys[i]]
+        d = float(np.linalg.norm(np.maximum(0, np.maximum(cell["lo"] - eye, eye - cell["hi"]))))
+        rows = [r for r in sw["rows"] if r["distance"] * factor * cell["scale"] <= d]
+        best = min(rows, key=lambda r: vertices[r["level"]] * (1 + r["influences"]))
+        out.append((best["level"], best["influences"]))
+    return out
+
+
+def _levels(folder, meta):
+    files = [meta["meshes"]["file"], *[lv["file"] for lv in meta["mesh_lods"]["levels"]]]
+    return [_read_glb(folder / f) for f in files]
+
+
+def test_cells_pick_the_switch_rows_and_culled_cells_draw_nothing(stadium):
+    folder, job, result = stadium
+    meta = json.loads((folder / "bonevat.json").read_text())
+    levels = _levels(folder, meta)
+    vertices = [sum(len(p.positions) for _, prims in lv for p in prims) for lv in levels]
+    triangles = [sum(len(p.indices) // 3 for _, prims in lv for p in prims) for lv in levels]
+    parts = sum(len(prims) for _, prims in levels[0])
+    eye = np.array([0.0, 1.0, 0.0])
+    for cam, visible in zip(result["cameras"], (lambda i: i < FRONT, lambda i: i >= FRONT)):
+        want = _expected(meta, vertices, eye, visible)
+        got = [None if g is None else tuple(g) for g in cam["levels"]]
+        assert len({w for w in want if w}) >= 3, "the placement must span at least three buckets"
+        wrong = [(i, g, w) for i, (g, w) in enumerate(zip(got, want)) if g != w]
+        assert not wrong, f"{len(wrong)} instances in the wrong bucket, e.g. {wrong[:5]}"
+        drawn = [w for w in want if w]
+        assert cam["triangles"] == sum(triangles[lv] for lv, _ in drawn)
+        assert cam["calls"] == parts * len(set(drawn))
+        assert cam["stats"]["instances"] == len(drawn)
+        assert cam["stats"]["skinnedVertices"] == sum(vertices[lv] for lv, _ in drawn)
+        assert cam["points"] == 0 and cam["lines"] == 0
+
+
+def test_a_lod_instance_reads_back_the_decoder_on_its_lod_glb(stadium):
+    folder, job, result = stadium
+    base = read_bake(folder)
+    meta = base.meta
+    m = _transforms()[job["far"]]
+    clip = [c["name"] for c in meta["clips"]].index("Run")
+    t = (TIME - START) * SPEED
+    files = [meta["meshes"]["file"], *[lv["file"] for lv in meta["mesh_lods"]["levels"]]]
+    assert {r["level"] for r in result["readback"]} == set(range(len(files)))
+    assert result["cameras"][0]["levels"][job["far"]][0] >= 1, "the far instance is drawn at a LOD"
+    for r in result["readback"]:
+        lod = BakeFiles(folder, meta, base.texture, _read_glb(folder / files[r["level"]]))
+        local, _ = evaluate(lod, clip, t, loop=True, influences=r["influences"])
+        want = local.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+        got = np.concatenate(
+            [np.frombuffer(base64.b64decode(p["positions"]), np.float32).reshape(-1, 3) for p in r["parts"]]
+        )
+        assert got.shape == want.shape
+        tol = POSITION_REL * float(np.abs(local).max()) * 1.2 + AFFINE_ULPS * float(
+            np.spacing(np.float32(np.abs(want).max()))
+        )
+        err = float(np.abs(got - want).max())
+        assert err <= tol, f"LOD {r['level']} × {r['influences']}: {err:.3g} > {tol:.3g}"
