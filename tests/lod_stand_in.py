@@ -20,6 +20,8 @@ import numpy as np
 from bonevat.io.gltf_accessors import COMPONENT_DTYPES, TYPE_WIDTHS
 
 RESOLUTION, FOV_DEGREES, PIXELS = 1080, 60.0, 1.0
+GEOMETRY = ("POSITION", "NORMAL", "TANGENT", "TEXCOORD_0")
+SKIN = ("TEXCOORD_1", "TEXCOORD_2", "COLOR_0")
 
 
 def _read(g, blob: bytes, index: int) -> np.ndarray:
@@ -101,12 +103,12 @@ def write_lods(folder: Path, fractions=(0.5, 0.2, 0.05)) -> dict:
                 kept, err = _simplify(idx, pos, fraction)
                 worst = max(worst, err)
                 used, remap = np.unique(kept, return_inverse=True)
-                for name in ("POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1", "TEXCOORD_2", "COLOR_0"):
+                for name in (*GEOMETRY, *SKIN):
                     a = getattr(p.attributes, name, None)
                     if a is None:
                         continue
                     data = _read(g, orig, a)[used]
-                    nbytes += data.nbytes if name not in ("POSITION", "NORMAL", "TANGENT", "TEXCOORD_0") else 0
+                    nbytes += data.nbytes if name in SKIN else 0
                     setattr(p.attributes, name, _append(g, blob, a, data, 34962))
                 p.indices = _append(g, blob, p.indices, remap.astype(np.uint32).reshape(-1, 1), 34963)
                 verts += len(used)
@@ -139,7 +141,8 @@ def _triangle_count(meta: dict, folder: Path, item: int) -> int:
 
     key = str(folder)
     if key not in _TRIS:
-        _TRIS[key] = [sum(len(p.indices) // 3 for p in prims) for _, prims in _read_glb(folder / meta["meshes"]["file"])]
+        meshes = _read_glb(folder / meta["meshes"]["file"])
+        _TRIS[key] = [sum(len(p.indices) // 3 for p in prims) for _, prims in meshes]
     return _TRIS[key][item]
 
 
@@ -150,10 +153,14 @@ def _switch(meta: dict, geometric: dict[int, float]) -> dict:
     diag = max(i["diagonal"] for i in meta["meshes"]["items"])
     scale = (RESOLUTION / 2) / math.tan(math.radians(FOV_DEGREES) / 2) / PIXELS
     rows = []
+    items = meta["meshes"]["items"]
+
+    def infl_error(m: int) -> float:
+        return max(i.get("lod_error", {}).get(str(m), {}).get("max", 0.0) for i in items)
+
     for level in [0, *geometric]:
         for m in (4, 2, 1):
-            infl = max((i.get("lod_error", {}).get(str(m), {}).get("max", 0.0) for i in meta["meshes"]["items"]))
-            infl -= max((i.get("lod_error", {}).get("4", {}).get("max", 0.0) for i in meta["meshes"]["items"]))
+            infl = infl_error(m) - infl_error(4)
             error = geometric.get(level, 0.0) + max(0.0, infl)
             rows.append({"level": level, "influences": m, "error": error, "distance": error * diag * scale})
     return {"resolution": RESOLUTION, "fov_degrees": FOV_DEGREES, "pixels": PIXELS, "rows": rows}

@@ -33,6 +33,7 @@ COUNT, FRONT = 2000, 1600
 CELL = 1.0
 HEIGHT, FOV = 540, 45.0
 TIME, START, SPEED = 0.5, -0.37, 1.3
+CAMERA = {"position": [0, 1, 0], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT}
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +86,7 @@ def _job():
         "cellSize": CELL,
         "matrices": [m.T.ravel().tolist() for m in mats],  # three.js: column-major
         "playback": {str(far): {"clip": "Run", "start": START, "speed": SPEED}},
-        "cameras": [
-            {"position": [0, 1, 0], "target": [0, 1, -10], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT},
-            {"position": [0, 1, 0], "target": [0, 1, 10], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT},
-        ],
+        "cameras": [{**CAMERA, "target": [0, 1, z]} for z in (-10, 10)],
         "readback": {"instance": far, "time": TIME},
         "far": far,
     }
@@ -138,18 +136,18 @@ def _levels(folder, meta):
 
 
 def test_cells_pick_the_switch_rows_and_culled_cells_draw_nothing(stadium):
-    folder, job, result = stadium
+    folder, _job, result = stadium
     meta = json.loads((folder / "bonevat.json").read_text())
     levels = _levels(folder, meta)
     vertices = [sum(len(p.positions) for _, prims in lv for p in prims) for lv in levels]
     triangles = [sum(len(p.indices) // 3 for _, prims in lv for p in prims) for lv in levels]
     parts = sum(len(prims) for _, prims in levels[0])
     eye = np.array([0.0, 1.0, 0.0])
-    for cam, visible in zip(result["cameras"], (lambda i: i < FRONT, lambda i: i >= FRONT)):
+    for cam, visible in zip(result["cameras"], (lambda i: i < FRONT, lambda i: i >= FRONT), strict=True):
         want = _expected(meta, vertices, eye, visible)
         got = [None if g is None else tuple(g) for g in cam["levels"]]
         assert len({w for w in want if w}) >= 3, "the placement must span at least three buckets"
-        wrong = [(i, g, w) for i, (g, w) in enumerate(zip(got, want)) if g != w]
+        wrong = [(i, g, w) for i, (g, w) in enumerate(zip(got, want, strict=True)) if g != w]
         assert not wrong, f"{len(wrong)} instances in the wrong bucket, e.g. {wrong[:5]}"
         drawn = [w for w in want if w]
         assert cam["triangles"] == sum(triangles[lv] for lv, _ in drawn)
