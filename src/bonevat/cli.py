@@ -562,7 +562,14 @@ EXIT_INTERNAL = 70
     default=None,
     help="The three.js npm package folder (default: node_modules/three here or above, or $BONEVAT_THREE).",
 )
-def view_cmd(folder, port, three):
+@click.option(
+    "--stadium",
+    type=click.IntRange(1, 1_000_000),
+    default=None,
+    metavar="N",
+    help="Seat N instances in a stadium bowl, drawn by mesh LOD and culled per cell (bonevat-three/lod).",
+)
+def view_cmd(folder, port, three, stadium):
     """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three); Ctrl-C stops."""
     from bonevat.web.server import StaticServer
     from bonevat.web.view import view_routes
@@ -574,7 +581,8 @@ def view_cmd(folder, port, three):
         raise click.BadParameter(
             f"cannot listen on 127.0.0.1:{port} ({exc.strerror})", param_hint="--port"
         ) from None
-    click.echo(f"bonevat view: {server.url} (Ctrl-C to stop)")
+    url = server.url if stadium is None else f"{server.url}stadium.html?count={stadium}"
+    click.echo(f"bonevat view: {url} (Ctrl-C to stop)")
     try:
         server.serve_forever()
     except KeyboardInterrupt:

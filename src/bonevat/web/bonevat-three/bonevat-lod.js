@@ -387,6 +387,14 @@ export class LodCrowd extends Group {
     }
   }
 
+  /** Compile every bucket's programs now (renderer.compile skips hidden meshes), not when a bucket first draws. */
+  compile(renderer, scene, camera) {
+    const shown = this.buckets.flatMap((b) => b.meshes.map((m) => [m, m.visible]));
+    for (const [m] of shown) m.visible = true;
+    renderer.compile(scene, camera);
+    for (const [m, visible] of shown) m.visible = visible;
+  }
+
   /** The texture slot of instance i (after the first update or build()). */
   slotOf(i) {
     if (!this.order) this.build();

@@ -1,0 +1,181 @@
+"""The stadium benchmark: N spectators in the viewer's bowl, drawn by bonevat-three's LodCrowd (cells
+culled and switched by mesh LOD × influences) against the same crowd at LOD 0 as one InstancedMesh
+per primitive, on one camera path in the stands, in headless Chromium, in one run.
+
+    python bench/bench_stadium.py [--asset Soldier] [--counts 10000,50000,100000] [--frames 24]
+                                  [--write docs/benchmarks.md] [--screenshot docs/images/stadium.png]
+
+Headless Chromium draws WebGL2 through SwiftShader, on the CPU: frame ms are CPU figures (vertex
+and fragment shading included), not a GPU's. JS CPU ms is what the page's thread spends per frame
+in crowd.update() and renderer.render(). Until the bake writes mesh LODs (`--lods`), the LOD GLBs
+and switch rows come from tests/lod_stand_in.py (meshoptimizer's plain simplify).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+from _docs import write_sections
+
+from bonevat.bake import bake
+from bonevat.output import write_bake
+from bonevat.web import find_three, web_dir
+from bonevat.web.browser import browser_available, run_page
+from bonevat.web.server import StaticServer
+
+ROOT = Path(__file__).resolve().parents[1]
+SECTION = "## Browser: a stadium — LodCrowd cells and mesh LODs against LOD 0 as one InstancedMesh"
+
+
+def lod_bake(asset: str, folder: Path) -> Path:
+    """``asset`` baked with mesh LODs into ``folder``."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from lod_stand_in import write_lods
+
+    out = write_bake(bake(ROOT / "tests" / "assets" / f"{asset}.glb"), folder)
+    write_lods(out)
+    return out
+
+
+def _routes(folder: Path, page_root: Path) -> dict:
+    return {
+        "/": page_root,
+        "/three/": find_three(ROOT),
+        "/bonevat-three/": web_dir() / "bonevat-three",
+        "/view/": web_dir() / "view",
+        "/bake/": folder,
+    }
+
+
+def measure(asset: str, counts: str, frames: int, base_frames: int) -> dict:
+    ok, why = browser_available(ROOT)
+    if not ok:
+        raise SystemExit(f"bench_stadium: {why}")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = lod_bake(asset, Path(tmp) / asset.lower())
+        with StaticServer(_routes(folder, ROOT / "bench" / "browser")) as server:
+            url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}"
+            out = run_page(url, root=ROOT, timeout_s=3000)
+    _check(out)
+    result = out["result"]
+    if "error" in result:
+        raise SystemExit(f"bench_stadium: {result['error']}")
+    return result
+
+
+def screenshot(asset: str, count: int, path: Path) -> dict:
+    """The viewer's `--stadium` page after a few frames, as a PNG."""
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = lod_bake(asset, Path(tmp) / asset.lower())
+        with StaticServer(_routes(folder, web_dir() / "view")) as server:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            out = run_page(
+                f"{server.url}stadium.html?count={count}&frames=3&time=1.3",
+                root=ROOT,
+                timeout_s=1200,
+                screenshot=path,
+                size=(1280, 720),
+            )
+    _check(out)
+    return out["result"]
+
+
+def _check(out: dict) -> None:
+    # GLTFLoader aborts a request three.js's cache answers (the same GLB asked twice): not a failure
+    errors = [e for e in out["errors"] if "ERR_ABORTED" not in e]
+    if errors or "error" in (out["result"] or {}):
+        raise SystemExit(f"bench_stadium: {errors or out['result']['error']}")
+
+
+def document(result: dict, args) -> str:
+    levels = ", ".join(f"LOD {lv['level']} {lv['vertices']:,}" for lv in result["levels"])
+    sw = result["switch"] or {}
+    lines = [
+        SECTION,
+        "",
+        f"`python bench/bench_stadium.py --asset {args.asset} --counts {args.counts} --frames {args.frames} "
+        f"--write docs/benchmarks.md` in headless Chromium ({result['renderer']}) on {platform.machine()} "
+        f"with {os.cpu_count() or 1} CPU cores, one run; {result['asset']} "
+        f"(vertices per character: {levels}; "
+        "LOD GLBs and switch rows from `tests/lod_stand_in.py`, meshoptimizer's plain simplify, until the "
+        f"bake writes its own), switch rows for {sw.get('resolution')} px, {sw.get('fov_degrees')}°, "
+        f"{sw.get('pixels')} px, rescaled to the bench's 640×360 at 60°. The camera path: {args.frames} "
+        f"frames along the top row ({result['path']['row'] + 1}) of the "
+        f"{min(_counts(args.counts)):,}-seat bowl, "
+        "looking across the pitch; the larger bowls add rows outside it, so there the camera is in the "
+        f"stands. Medians over the path (the LOD-0 crowd: {args.base_frames} frames of it, its figures "
+        "do not depend on the camera: three.js culls the one InstancedMesh as a whole). "
+        "**SwiftShader rasterises on the CPU: frame ms are CPU figures**, shading included; JS CPU ms is "
+        "the page's own thread (`crowd.update()` + `renderer.render()`).",
+        "",
+        "| N | contender | JS CPU ms (median) | JS CPU ms (max) | draw calls | "
+        "skinned vertices / frame | vs LOD 0 | cells drawn |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    by_n: dict[int, dict] = {}
+    for r in result["rows"]:
+        by_n.setdefault(r["n"], {})[r["contender"]] = r
+    for n, pair in by_n.items():
+        base = next(r for name, r in pair.items() if name.startswith("LOD 0"))
+        for name, r in pair.items():
+            ratio = f"1/{base['skinned'] / r['skinned']:.0f}" if r is not base and r["skinned"] else "1"
+            cells = f"{r['visible_cells']}/{r['cells']}" if "cells" in r else "–"
+            lines.append(
+                f"| {n:,} | {name} | {r['cpu_ms']:.2f} | {r['cpu_max_ms']:.2f} | "
+                f"{r['calls']:.0f} | {r['skinned']:,.0f} | {ratio} | {cells} |"
+            )
+    lod = [r for r in result["rows"] if "cells" in r]
+    lines += [
+        "",
+        "Instances per bucket on the path's middle frame is not kept; on its last frame, at "
+        + "; ".join(
+            f"{r['n']:,}: "
+            + ", ".join(
+                f"LOD {b['level']}×{b['influences']} {b['instances']:,}"
+                for b in r["buckets"]
+                if b["instances"]
+            )
+            for r in lod
+        )
+        + ".",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _counts(text: str) -> list[int]:
+    return [int(x) for x in text.split(",")]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--asset", default="Soldier")
+    ap.add_argument("--counts", default="10000,50000,100000")
+    ap.add_argument("--frames", type=int, default=24)
+    ap.add_argument("--base-frames", type=int, default=3)
+    ap.add_argument("--write", type=Path)
+    ap.add_argument("--json", type=Path, help="also write the raw figures here")
+    ap.add_argument(
+        "--screenshot", type=Path, help="write the viewer's --stadium page as a PNG here, then stop"
+    )
+    ap.add_argument("--screenshot-count", type=int, default=100000)
+    args = ap.parse_args()
+    if args.screenshot:
+        print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot)))
+        return
+    result = measure(args.asset, args.counts, args.frames, args.base_frames)
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1))
+    text = document(result, args)
+    print(text)
+    if args.write:
+        write_sections(args.write, text)
+
+
+if __name__ == "__main__":
+    main()

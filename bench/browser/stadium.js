@@ -1,0 +1,109 @@
+// The stadium benchmark: N spectators seated in the viewer's bowl (view/stadium_layout.js), drawn
+// (a) by LodCrowd: cells culled and switched by mesh LOD × influences, (b) at LOD 0 as one
+// InstancedMesh per primitive (bonevat-three's BonevatCrowd), on the same camera path: a seat in
+// the stands of the smallest bowl, turning along the row while looking across the pitch.
+// Per frame: JS CPU ms (crowd.update + renderer.render, the page's thread), draw calls (three.js's
+// count), skinned vertices submitted (instances drawn × their level's vertices). Frames go back to
+// back without waiting for the GL: SwiftShader (on the CPU) would take minutes per frame here, and
+// the page's thread does not wait for it. The programs are compiled before the path starts.
+// Query: ?counts=10000,50000,100000&frames=24&baseFrames=3&warmup=2
+import * as THREE from "three";
+import { loadBake } from "bonevat-three";
+import { loadLods, LodCrowd } from "bonevat-three/lod";
+import { seatCrowd, seats } from "/view/stadium_layout.js";
+
+const query = new URLSearchParams(location.search);
+const counts = (query.get("counts") ?? "10000,50000,100000").split(",").map(Number);
+const frames = Number(query.get("frames") ?? 24);
+const baseFrames = Number(query.get("baseFrames") ?? 3);
+const warmup = Number(query.get("warmup") ?? 2);
+const W = 640;
+const H = 360;
+
+function median(a) {
+  const s = [...a].sort((x, y) => x - y);
+  return s.length % 2 ? s[(s.length - 1) >> 1] : (s[s.length / 2 - 1] + s[s.length / 2]) / 2;
+}
+
+async function main() {
+  const bake = await loadBake("/bake/");
+  const levels = await loadLods(bake);
+  const renderer = new THREE.WebGLRenderer({ antialias: false });
+  renderer.setPixelRatio(1);
+  renderer.setSize(W, H);
+  document.body.appendChild(renderer.domElement);
+  const gl = renderer.getContext();
+  // the path: on the top row of the smallest bowl (its seats are every bowl's first seats)
+  const small = seats(bake.meta, Math.min(...counts));
+  const rowR = small.rows - 1;
+  const camera = new THREE.PerspectiveCamera(60, W / H, small.height * 0.1, small.a * 20);
+  const place = (f, n) => {
+    const phi = Math.PI * (0.9 + (0.35 * f) / Math.max(1, n - 1));
+    const a = small.a + rowR * small.row;
+    const b = small.b + rowR * small.row;
+    camera.position.set(a * Math.cos(phi), rowR * small.rise + small.height * 0.9, b * Math.sin(phi));
+    camera.lookAt(0.3 * a * Math.cos(phi + 0.6), 0, 0.3 * b * Math.sin(phi + 0.6));
+  };
+  const rows = [];
+  const run = (scene, n, update) => {
+    const cpu = [];
+    const calls = [];
+    const skinned = [];
+    for (let f = 0; f < warmup + n; f++) {
+      place(Math.max(0, f - warmup), n);
+      const t0 = performance.now();
+      bake.time = f / 30;
+      const verts = update();
+      renderer.render(scene, camera);
+      const t1 = performance.now();
+      if (f >= warmup) {
+        cpu.push(t1 - t0);
+        calls.push(renderer.info.render.calls);
+        skinned.push(verts);
+      }
+    }
+    return { cpu_ms: median(cpu), cpu_max_ms: Math.max(...cpu), calls: median(calls), skinned: median(skinned), frames: n, cpu_all: cpu };
+  };
+  const vertices0 = levels[0].vertices;
+  for (const n of counts) {
+    const scene = new THREE.Scene();
+    scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
+    const crowd = new LodCrowd(bake, levels, n);
+    seatCrowd(crowd, bake, n);
+    scene.add(crowd);
+    place(0, frames);
+    crowd.compile(renderer, scene, camera);
+    let last = null;
+    const a = run(scene, frames, () => {
+      last = crowd.update(camera, H);
+      return last.skinnedVertices;
+    });
+    rows.push({ n, contender: "LodCrowd (cells, mesh LOD × influences)", ...a, cells: last.cells, visible_cells: last.visibleCells, buckets: last.buckets });
+    scene.remove(crowd);
+    crowd.dispose();
+    renderer.renderLists.dispose();
+    const scene0 = new THREE.Scene();
+    scene0.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
+    const flat = bake.createCrowd(n, { castShadow: false, receiveShadow: false });
+    seatCrowd(flat, bake, n);
+    scene0.add(flat);
+    renderer.compile(scene0, camera);
+    const b = run(scene0, baseFrames, () => vertices0 * n);
+    rows.push({ n, contender: "LOD 0, one InstancedMesh", ...b });
+    scene0.remove(flat);
+    flat.dispose();
+    renderer.renderLists.dispose();
+  }
+  const info = gl.getExtension("WEBGL_debug_renderer_info");
+  const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
+  return {
+    rows,
+    renderer: name,
+    asset: bake.meta.name,
+    levels: levels.map((l) => ({ level: l.level, vertices: l.vertices })),
+    switch: bake.meta.mesh_lods?.switch ?? null,
+    path: { row: rowR, bowlRows: small.rows },
+  };
+}
+
+window.__bonevat = main().catch((e) => ({ error: String(e.stack ?? e) }));

@@ -1,0 +1,111 @@
+// A stadium bowl for a bake's character: `count` seats in elliptical rows around a pitch, each row
+// a step higher and further out, everyone facing the pitch; clips, phases, speeds and tints drawn
+// from a seeded generator, so a layout is the same on every run (the viewer, the benchmark).
+import * as THREE from "three";
+
+export function mulberry32(seed) {
+  return () => {
+    seed |= 0;
+    seed = (seed + 0x6d2b79f5) | 0;
+    let t = Math.imul(seed ^ (seed >>> 15), 1 | seed);
+    t = (t + Math.imul(t ^ (t >>> 7), 61 | t)) ^ t;
+    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
+  };
+}
+
+/** The character's standing height and the bowl's measures, from every clip's bounds. */
+export function bowlMeasures(meta) {
+  const box = new THREE.Box3();
+  for (const item of meta.meshes.items) for (const b of item.bounds ?? []) box.expandByPoint(new THREE.Vector3(...b.min)).expandByPoint(new THREE.Vector3(...b.max));
+  const h = box.isEmpty() ? (meta.accuracy?.diagonal ?? 1) : box.max.y - box.min.y;
+  return { height: h, seat: 0.6 * h, row: 0.9 * h, rise: 0.35 * h, a: 110 * h, b: 75 * h };
+}
+
+/**
+ * Seats: [{ position: Vector3, angle (about y, facing the pitch), row }], inner rows first.
+ * The pitch is the ellipse x²/a² + z²/b² = 1; row r's ellipse is r·row further out, r·rise higher.
+ */
+export function seats(meta, count) {
+  const m = bowlMeasures(meta);
+  const out = [];
+  for (let r = 0; out.length < count; r++) {
+    const a = m.a + r * m.row;
+    const b = m.b + r * m.row;
+    const perimeter = Math.PI * (3 * (a + b) - Math.sqrt((3 * a + b) * (a + 3 * b))); // Ramanujan
+    const n = Math.floor(perimeter / m.seat);
+    for (let k = 0; k < n && out.length < count; k++) {
+      const phi = ((k + 0.5 * (r % 2)) / n) * 2 * Math.PI;
+      const position = new THREE.Vector3(a * Math.cos(phi), r * m.rise, b * Math.sin(phi));
+      out.push({ position, angle: Math.atan2(-position.x, -position.z), row: r });
+    }
+  }
+  return { seats: out, rows: out.length ? out[out.length - 1].row + 1 : 0, ...m };
+}
+
+/** Playback and tint per seat: mostly idling, some cheering on the move; home and away colours. */
+export function spectators(bake, count, seed = 7) {
+  const rand = mulberry32(seed);
+  const names = bake.clips.map((c) => c.name);
+  const pick = (want) => names.findIndex((n) => n.toLowerCase().includes(want));
+  const idle = Math.max(0, pick("idle"));
+  const others = bake.clips.map((c, i) => i).filter((i) => i !== idle && (bake.clips[i].period || bake.clips[i].duration) > 0);
+  const home = new THREE.Color(0xc8102e);
+  const away = new THREE.Color(0x1d4ed8);
+  const out = [];
+  const color = new THREE.Color();
+  for (let i = 0; i < count; i++) {
+    const clip = others.length && rand() < 0.3 ? others[Math.floor(rand() * others.length)] : idle;
+    const period = bake.clips[clip].period || bake.clips[clip].duration || 1;
+    const tint = color.copy(rand() < 0.55 ? home : away).lerp(new THREE.Color(1, 1, 1), 0.35 * rand()).clone();
+    out.push({ clip, start: -rand() * period, speed: 0.8 + 0.4 * rand(), tint });
+  }
+  return out;
+}
+
+/** Place a crowd (LodCrowd or BonevatCrowd) in the bowl: matrices, playback, tints where it takes them. */
+export function seatCrowd(crowd, bake, count, seed = 7) {
+  const bowl = seats(bake.meta, count);
+  const who = spectators(bake, count, seed);
+  const m = new THREE.Matrix4();
+  const q = new THREE.Quaternion();
+  const up = new THREE.Vector3(0, 1, 0);
+  const one = new THREE.Vector3(1, 1, 1);
+  for (let i = 0; i < count; i++) {
+    const s = bowl.seats[i];
+    crowd.setMatrixAt(i, m.compose(s.position, q.setFromAxisAngle(up, s.angle), one));
+    crowd.setPlayback(i, { clip: who[i].clip, start: who[i].start, speed: who[i].speed });
+    if (crowd.setColorAt) crowd.setColorAt(i, who[i].tint);
+  }
+  return bowl;
+}
+
+/** The bowl's ground: the pitch and the stands' slope under the seats. */
+export function bowlScenery(bowl) {
+  const group = new THREE.Group();
+  const pitch = new THREE.Mesh(new THREE.CircleGeometry(1, 96), new THREE.MeshStandardMaterial({ color: 0x3f7d3a, roughness: 1 }));
+  pitch.rotation.x = -Math.PI / 2;
+  pitch.scale.set(bowl.a - bowl.row, bowl.b - bowl.row, 1);
+  group.add(pitch);
+  // the stands: a band from the pitch's edge row up to the last row, the rows' ellipses at its rims
+  const depth = bowl.rows * bowl.row;
+  const top = bowl.rows * bowl.rise;
+  const low = -0.5 * bowl.rise;
+  const seg = 192;
+  const vertices = [];
+  const index = [];
+  for (let k = 0; k <= seg; k++) {
+    const phi = (k / seg) * 2 * Math.PI;
+    const [c, s] = [Math.cos(phi), Math.sin(phi)];
+    const lift = -0.02 * bowl.height;
+    vertices.push((bowl.a - 0.5 * bowl.row) * c, low + lift, (bowl.b - 0.5 * bowl.row) * s);
+    vertices.push((bowl.a + depth - 0.5 * bowl.row) * c, top + low + lift, (bowl.b + depth - 0.5 * bowl.row) * s);
+    if (k < seg) index.push(2 * k, 2 * k + 1, 2 * k + 2, 2 * k + 1, 2 * k + 3, 2 * k + 2);
+  }
+  const geometry = new THREE.BufferGeometry();
+  geometry.setAttribute("position", new THREE.Float32BufferAttribute(vertices, 3));
+  geometry.setIndex(index);
+  geometry.computeVertexNormals();
+  const stands = new THREE.Mesh(geometry, new THREE.MeshStandardMaterial({ color: 0x55585e, roughness: 0.9, side: THREE.DoubleSide }));
+  group.add(stands);
+  return group;
+}
