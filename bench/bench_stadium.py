@@ -23,8 +23,6 @@ from pathlib import Path
 
 from _docs import write_sections
 
-from bonevat.bake import bake
-from bonevat.output import write_bake
 from bonevat.web import find_three, web_dir
 from bonevat.web.browser import browser_available, run_page
 from bonevat.web.server import StaticServer
@@ -33,14 +31,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SECTION = "## Browser: a stadium — LodCrowd cells and mesh LODs against LOD 0 as one InstancedMesh"
 
 
-def lod_bake(asset: str, folder: Path) -> Path:
-    """``asset`` baked with mesh LODs into ``folder``."""
+def lod_bake(asset: str, folder: Path, reuse: Path | None = None) -> Path:
+    """``asset`` baked with mesh LODs and their measured switch rows into ``folder`` (tests/lod_bake.py),
+    or the LOD bake ``reuse`` as it is."""
+    if reuse is not None:
+        return reuse
     sys.path.insert(0, str(ROOT / "tests"))
-    from lod_stand_in import write_lods
+    from lod_bake import lod_bake as bake_with_lods
 
-    out = write_bake(bake(ROOT / "tests" / "assets" / f"{asset}.glb"), folder)
-    write_lods(out)
-    return out
+    return bake_with_lods(ROOT / "tests" / "assets" / f"{asset}.glb", folder)
 
 
 def _routes(folder: Path, page_root: Path) -> dict:
@@ -53,12 +52,12 @@ def _routes(folder: Path, page_root: Path) -> dict:
     }
 
 
-def measure(asset: str, counts: str, frames: int, base_frames: int) -> dict:
+def measure(asset: str, counts: str, frames: int, base_frames: int, reuse: Path | None = None) -> dict:
     ok, why = browser_available(ROOT)
     if not ok:
         raise SystemExit(f"bench_stadium: {why}")
     with tempfile.TemporaryDirectory() as tmp:
-        folder = lod_bake(asset, Path(tmp) / asset.lower())
+        folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
         with StaticServer(_routes(folder, ROOT / "bench" / "browser")) as server:
             url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}"
             out = run_page(url, root=ROOT, timeout_s=3000)
@@ -69,14 +68,14 @@ def measure(asset: str, counts: str, frames: int, base_frames: int) -> dict:
     return result
 
 
-def screenshot(asset: str, count: int, path: Path) -> dict:
-    """The viewer's `--stadium` page after a few frames, as a PNG."""
+def screenshot(asset: str, count: int, path: Path, reuse: Path | None = None) -> dict:
+    """The viewer's `--stadium` page after a frame, as a PNG."""
     with tempfile.TemporaryDirectory() as tmp:
-        folder = lod_bake(asset, Path(tmp) / asset.lower())
+        folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
         with StaticServer(_routes(folder, web_dir() / "view")) as server:
             path.parent.mkdir(parents=True, exist_ok=True)
             out = run_page(
-                f"{server.url}stadium.html?count={count}&frames=3&time=1.3",
+                f"{server.url}stadium.html?count={count}&frames=1&time=1.3",
                 root=ROOT,
                 timeout_s=1200,
                 screenshot=path,
@@ -164,11 +163,15 @@ def main() -> None:
         "--screenshot", type=Path, help="write the viewer's --stadium page as a PNG here, then stop"
     )
     ap.add_argument("--screenshot-count", type=int, default=100000)
+    ap.add_argument("--bake", type=Path, help="a LOD bake folder to use as it is (default: bake the asset)")
+    ap.add_argument("--keep", type=Path, help="copy the LOD bake here for a later --bake")
     args = ap.parse_args()
     if args.screenshot:
-        print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot)))
+        print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake)))
         return
-    result = measure(args.asset, args.counts, args.frames, args.base_frames)
+    if args.keep and not args.bake:
+        args.bake = lod_bake(args.asset, args.keep)
+    result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake)
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
     text = document(result, args)

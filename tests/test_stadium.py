@@ -16,12 +16,10 @@ import math
 import numpy as np
 import pytest
 from conftest import ROOT, asset, need_tool
-from lod_stand_in import write_lods
+from lod_bake import lod_bake
 
-from bonevat.bake import bake
 from bonevat.decode import evaluate
 from bonevat.io.bake_reader import BakeFiles, _read_glb, read_bake
-from bonevat.output import write_bake
 
 #: The browser's GPU and the decoder do the same float32 arithmetic in another order: a few float32
 #: ulps of the largest local coordinate (tests/test_browser.py's figure) ...
@@ -33,6 +31,14 @@ COUNT, FRONT = 2000, 1600
 CELL = 1.0
 HEIGHT, FOV = 540, 45.0
 TIME, START, SPEED = 0.5, -0.37, 1.3
+#: Switch rows planted in bonevat.json (the contract's 1080 px, 60°, 1 px screen): every level with
+#: 4, 2 and 1 influences, distances spread over the placement's so that many buckets are chosen;
+#: the test is of the consumer following rows, whatever the bake measured.
+PLANTED = [
+    {"level": k, "influences": m, "error": 0.0, "distance": float(d)}
+    for k, base in enumerate((0, 6, 12, 20))
+    for m, d in ((4, base), (2, base + 4), (1, base + 8))
+]
 CAMERA = {"position": [0, 1, 0], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT}
 
 
@@ -45,8 +51,7 @@ def stadium(tmp_path_factory):
     ok, why = browser_available(ROOT)
     need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
     root = tmp_path_factory.mktemp("stadium")
-    folder = write_bake(bake(asset("Soldier")), root / "soldier")
-    write_lods(folder)
+    folder = lod_bake(asset("Soldier"), root / "soldier", rows=PLANTED)
     job = _job()
     (root / "job.json").write_text(json.dumps(job))
     routes = {
@@ -59,7 +64,8 @@ def stadium(tmp_path_factory):
 
     with StaticServer(routes) as server:
         out = run_page(f"{server.url}pages/stadium.html?job=/bakes/job.json", root=ROOT, timeout_s=240)
-    assert not out["errors"], out["errors"]
+    # GLTFLoader aborts a request three.js's cache answers (the same GLB asked twice): not a failure
+    assert not [e for e in out["errors"] if "ERR_ABORTED" not in e], out["errors"]
     assert "error" not in out["result"], out["result"]["error"]
     return folder, job, out["result"]
 

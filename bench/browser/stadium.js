@@ -17,6 +17,8 @@ const counts = (query.get("counts") ?? "10000,50000,100000").split(",").map(Numb
 const frames = Number(query.get("frames") ?? 24);
 const baseFrames = Number(query.get("baseFrames") ?? 3);
 const warmup = Number(query.get("warmup") ?? 2);
+const discard = query.get("discard") === "1"; // GL_RASTERIZER_DISCARD: the same calls, nothing drawn
+const sync = query.get("sync") === "1"; // wait for the GL after every frame (frame ms)
 const W = 640;
 const H = 360;
 
@@ -33,6 +35,8 @@ async function main() {
   renderer.setSize(W, H);
   document.body.appendChild(renderer.domElement);
   const gl = renderer.getContext();
+  const pixel = new Uint8Array(4);
+  if (discard) gl.enable(gl.RASTERIZER_DISCARD); // three.js never sets this state
   // the path: on the top row of the smallest bowl (its seats are every bowl's first seats)
   const small = seats(bake.meta, Math.min(...counts));
   const rowR = small.rows - 1;
@@ -47,6 +51,8 @@ async function main() {
   const rows = [];
   const run = (scene, n, update) => {
     const cpu = [];
+    const updates = [];
+    const frameMs = [];
     const calls = [];
     const skinned = [];
     for (let f = 0; f < warmup + n; f++) {
@@ -54,17 +60,33 @@ async function main() {
       const t0 = performance.now();
       bake.time = f / 30;
       const verts = update();
+      const tu = performance.now();
       renderer.render(scene, camera);
       const t1 = performance.now();
+      if (sync) gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
+      const t2 = performance.now();
       if (f >= warmup) {
         cpu.push(t1 - t0);
+        updates.push(tu - t0);
+        frameMs.push(t2 - t0);
         calls.push(renderer.info.render.calls);
         skinned.push(verts);
       }
     }
-    return { cpu_ms: median(cpu), cpu_max_ms: Math.max(...cpu), calls: median(calls), skinned: median(skinned), frames: n, cpu_all: cpu };
+    return {
+      cpu_ms: median(cpu),
+      cpu_max_ms: Math.max(...cpu),
+      update_ms: median(updates),
+      frame_ms: sync ? median(frameMs) : null,
+      calls: median(calls),
+      skinned: median(skinned),
+      frames: n,
+      cpu_all: cpu,
+    };
   };
   const vertices0 = levels[0].vertices;
+  // every LodCrowd first, then the LOD-0 crowds: SwiftShader is still drawing what the page
+  // submitted when the next measure starts, and the LOD-0 frames are the heaviest by far
   for (const n of counts) {
     const scene = new THREE.Scene();
     scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
@@ -74,21 +96,29 @@ async function main() {
     place(0, frames);
     crowd.compile(renderer, scene, camera);
     let last = null;
+    let rewritten = 0;
     const a = run(scene, frames, () => {
       last = crowd.update(camera, H);
+      rewritten += last.rewritten;
       return last.skinnedVertices;
     });
-    rows.push({ n, contender: "LodCrowd (cells, mesh LOD × influences)", ...a, cells: last.cells, visible_cells: last.visibleCells, buckets: last.buckets });
+    const row = { n, contender: "LodCrowd (cells, mesh LOD × influences)", ...a, cells: last.cells, visible_cells: last.visibleCells };
+    rows.push({ ...row, rewritten_per_frame: rewritten / (warmup + frames), cell_size: crowd.cellSizeUsed, buckets: last.buckets });
     scene.remove(crowd);
     crowd.dispose();
     renderer.renderLists.dispose();
+  }
+  for (const n of counts) {
     const scene0 = new THREE.Scene();
     scene0.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
     const flat = bake.createCrowd(n, { castShadow: false, receiveShadow: false });
     seatCrowd(flat, bake, n);
     scene0.add(flat);
     renderer.compile(scene0, camera);
-    const b = run(scene0, baseFrames, () => vertices0 * n);
+    const b = run(scene0, baseFrames, () => {
+      flat.updateMatrixWorld();
+      return vertices0 * n;
+    });
     rows.push({ n, contender: "LOD 0, one InstancedMesh", ...b });
     scene0.remove(flat);
     flat.dispose();

@@ -1,0 +1,34 @@
+"""A bake with mesh LODs for the stadium tests and bench: the bake's own ``--lods`` (meshoptimizer's
+simplifyWithAttributes, bonevat.lod), and ``mesh_lods.switch`` either measured (bonevat.lod.switch,
+what the bake writes; minutes on a small machine) or planted (given rows, for a test of the
+consumer that must not depend on the measured figures).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from bonevat.bake import bake
+from bonevat.baked import BakeOptions
+from bonevat.output import write_bake
+
+FRACTIONS = (0.5, 0.2, 0.05)
+
+
+def lod_bake(source: Path, folder: Path, rows: list[dict] | None = None) -> Path:
+    """``source`` baked with mesh LODs at FRACTIONS (soft locks) into ``folder``. Switch rows:
+    ``rows`` when given (planted, for the contract's reference screen), else those the bake wrote,
+    else measured as the bake measures them."""
+    result = bake(source, BakeOptions(lods=FRACTIONS, lod_lock="soft"))
+    out = write_bake(result, folder)
+    meta = json.loads((out / "bonevat.json").read_text())
+    if rows is not None:
+        meta["mesh_lods"]["switch"] = {"resolution": 1080, "fov_degrees": 60.0, "pixels": 1.0, "rows": rows}
+    elif "switch" not in meta["mesh_lods"]:
+        from bonevat.lod.switch import measure_result, record
+
+        errors, switch = measure_result(result, [lv.meshes for lv in result.mesh_lods])
+        record(meta, errors, switch)
+    (out / "bonevat.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return out
