@@ -99,52 +99,57 @@ def document(result: dict, args) -> str:
         SECTION,
         "",
         f"`python bench/bench_stadium.py --asset {args.asset} --counts {args.counts} --frames {args.frames} "
-        f"--write docs/benchmarks.md` in headless Chromium ({result['renderer']}) on {platform.machine()} "
-        f"with {os.cpu_count() or 1} CPU cores, one run; {result['asset']} "
-        f"(vertices per character: {levels}; "
-        "LOD GLBs and switch rows from `tests/lod_stand_in.py`, meshoptimizer's plain simplify, until the "
-        f"bake writes its own), switch rows for {sw.get('resolution')} px, {sw.get('fov_degrees')}°, "
-        f"{sw.get('pixels')} px, rescaled to the bench's 640×360 at 60°. The camera path: {args.frames} "
-        f"frames along the top row ({result['path']['row'] + 1}) of the "
-        f"{min(_counts(args.counts)):,}-seat bowl, "
-        "looking across the pitch; the larger bowls add rows outside it, so there the camera is in the "
-        f"stands. Medians over the path (the LOD-0 crowd: {args.base_frames} frames of it, its figures "
-        "do not depend on the camera: three.js culls the one InstancedMesh as a whole). "
-        "**SwiftShader rasterises on the CPU: frame ms are CPU figures**, shading included; JS CPU ms is "
-        "the page's own thread (`crowd.update()` + `renderer.render()`).",
+        f"--base-frames {args.base_frames} --write docs/benchmarks.md` in headless Chromium "
+        f"({result['renderer']}) on {platform.machine()} with {os.cpu_count() or 1} CPU cores (shared with "
+        f"other work while it ran), one run. {result['asset']} baked with `--lods 0.5,0.2,0.05 --lod-lock "
+        f"soft`, vertices per character {levels}; the switch rows measured as the bake measures them "
+        f"(`bonevat.lod.switch`, for {sw.get('resolution')} px, {sw.get('fov_degrees')}°, {sw.get('pixels')} "
+        "px), rescaled by the crowd to the bench's 640×360 at 60°. The seats are `bonevat view --stadium`'s "
+        f"bowl. The camera path: {args.frames} frames along the top row ({result['path']['row'] + 1}) of the "
+        f"{min(_counts(args.counts)):,}-seat bowl, turning along it and looking across the pitch; the larger "
+        "bowls add rows outside it, so there the camera sits in the stands. Medians over the path after 2 "
+        f"frames of warm-up (the LOD-0 crowd: {args.base_frames} frames; its figures do not depend on the "
+        "camera, three.js culls its one InstancedMesh as a whole).",
         "",
-        "| N | contender | JS CPU ms (median) | JS CPU ms (max) | draw calls | "
-        "skinned vertices / frame | vs LOD 0 | cells drawn |",
-        "|---:|---|---:|---:|---:|---:|---:|---:|",
+        "JS CPU ms is the page's own thread per frame: `crowd.update()` (cells culled and switched, slot "
+        "lists of the buckets that changed rewritten) and `renderer.render()`. The frames go back to back "
+        "without waiting for the GL: SwiftShader, which draws WebGL2 on the CPU here, takes minutes per "
+        "frame for these vertex counts (the frame ms of such a run would be a CPU figure, not a GPU's, and "
+        "is not reported). Chromium's GPU process draws behind the page meanwhile, on the same 2 cores, "
+        "and a buffer upload can wait for it: the render part of the LodCrowd's JS figure includes that "
+        "wait, which a GPU that keeps up does not impose; the update part is pure JavaScript.",
+        "",
+        "| N | contender | JS CPU ms (median) | of which update | JS CPU ms (max) | draw calls | "
+        "skinned vertices / frame | vs LOD 0 | cells drawn | buckets rewritten / frame |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     by_n: dict[int, dict] = {}
     for r in result["rows"]:
         by_n.setdefault(r["n"], {})[r["contender"]] = r
-    for n, pair in by_n.items():
+    for n, pair in sorted(by_n.items()):
         base = next(r for name, r in pair.items() if name.startswith("LOD 0"))
-        for name, r in pair.items():
+        for name, r in sorted(pair.items(), key=lambda kv: kv[0].startswith("LOD 0")):
             ratio = f"1/{base['skinned'] / r['skinned']:.0f}" if r is not base and r["skinned"] else "1"
             cells = f"{r['visible_cells']}/{r['cells']}" if "cells" in r else "–"
+            rewritten = f"{r['rewritten_per_frame']:.1f}" if "cells" in r else "–"
             lines.append(
-                f"| {n:,} | {name} | {r['cpu_ms']:.2f} | {r['cpu_max_ms']:.2f} | "
-                f"{r['calls']:.0f} | {r['skinned']:,.0f} | {ratio} | {cells} |"
+                f"| {n:,} | {name} | {r['cpu_ms']:.2f} | {r['update_ms']:.2f} | {r['cpu_max_ms']:.2f} | "
+                f"{r['calls']:.0f} | {r['skinned']:,.0f} | {ratio} | {cells} | {rewritten} |"
             )
     lod = [r for r in result["rows"] if "cells" in r]
     lines += [
         "",
-        "Instances per bucket on the path's middle frame is not kept; on its last frame, at "
+        "Instances per bucket on the path's last frame: "
         + "; ".join(
-            f"{r['n']:,}: "
-            + ", ".join(
-                f"LOD {b['level']}×{b['influences']} {b['instances']:,}"
-                for b in r["buckets"]
-                if b["instances"]
-            )
-            for r in lod
+            f"{r['n']:,}: " + ", ".join(_bucket(b) for b in r["buckets"] if b["instances"]) for r in lod
         )
         + ".",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _bucket(b: dict) -> str:
+    return f"LOD {b['level']}×{b['influences']} {b['instances']:,}"
 
 
 def _counts(text: str) -> list[int]:
@@ -159,6 +164,7 @@ def main() -> None:
     ap.add_argument("--base-frames", type=int, default=3)
     ap.add_argument("--write", type=Path)
     ap.add_argument("--json", type=Path, help="also write the raw figures here")
+    ap.add_argument("--from-json", type=Path, help="document the figures of an earlier --json run")
     ap.add_argument(
         "--screenshot", type=Path, help="write the viewer's --stadium page as a PNG here, then stop"
     )
@@ -169,9 +175,12 @@ def main() -> None:
     if args.screenshot:
         print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake)))
         return
-    if args.keep and not args.bake:
-        args.bake = lod_bake(args.asset, args.keep)
-    result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake)
+    if args.from_json:
+        result = json.loads(args.from_json.read_text())
+    else:
+        if args.keep and not args.bake:
+            args.bake = lod_bake(args.asset, args.keep)
+        result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake)
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
     text = document(result, args)
