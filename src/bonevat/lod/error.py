@@ -17,18 +17,25 @@ stated subset of the bake's frames (:func:`measured_frames`), in both directions
 
 Each sample keeps its worst distance over the frames; an item's figure is the largest of them and
 their 99th percentile (LOD k's samples and LOD 0's vertices pooled), relative to the item's
-diagonal. Both figures are lower bounds of the two-sided Hausdorff distance between the animated
-surfaces (its exact value would need every point of the triangles, not these samples); LOD 0's
-vertex density makes the second direction's samples as fine as the mesh itself.
+diagonal. The largest is a lower bound of the two-sided Hausdorff distance between the animated
+surfaces at those frames (its exact value would need every point of the triangles, not these
+samples); LOD 0's vertices make the second direction's samples as fine as the mesh itself.
 
-Nearest points on a triangle mesh are exact (:class:`Surface`): scipy's cKDTree over the
-triangles' centroids proposes candidates, a bound (a triangle lies within its circumscribing
-ball about the centroid) says which triangles could still be nearer, and every candidate's
-distance is computed exactly in numpy (:func:`point_triangle_distance`).
+Nearest points on a triangle mesh are exact (:class:`Surface`): a uniform grid over the triangles
+proposes candidates cell shell by cell shell, a bound says when no farther cell can hold a nearer
+point, and every candidate's distance is exact (:func:`point_triangle_distance`, the numpy
+specification of the numba kernel the search runs).
+
+Cost: per item, every (level, influence count) pair skins its vertices at the measured frames and
+queries (samples of LOD k + vertices of LOD 0) points per frame, each visiting a few grid cells
+near the surface: linear in clips × FRAMES_PER_CLIP × (levels × 3) × vertices.
 """
 
 from __future__ import annotations
 
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +47,8 @@ from bonevat.jit import kernel
 INFLUENCES = (4, 2, 1)
 #: Frames measured per clip (see :func:`measured_frames`).
 FRAMES_PER_CLIP = 6
+#: Points per thread below which :meth:`Surface.distance` does not split its work.
+THREAD_POINTS = 4096
 #: Most cells of a :class:`Surface`'s grid along an axis: at most 96³ cells (7 MiB of offsets).
 GRID_CELLS = 96
 
@@ -105,7 +114,11 @@ def _triangle2(px, py, pz, a, b, c):
     nn = nx * nx + ny * ny + nz * nz
     inside = nn > 0
     if inside:  # the three sign tests of the projection against n
-        for qx, qy, qz, rx, ry, rz in ((ax, ay, az, bx, by, bz), (bx, by, bz, cx, cy, cz), (cx, cy, cz, ax, ay, az)):
+        for qx, qy, qz, rx, ry, rz in (
+            (ax, ay, az, bx, by, bz),
+            (bx, by, bz, cx, cy, cz),
+            (cx, cy, cz, ax, ay, az),
+        ):
             ex, ey, ez = rx - qx, ry - qy, rz - qz
             wx, wy, wz = px - qx, py - qy, pz - qz
             sx, sy, sz = ey * wz - ez * wy, ez * wx - ex * wz, ex * wy - ey * wx
@@ -146,13 +159,15 @@ def _grid_cells(lo, hi, dims):
 
 
 @kernel
-def _grid_nearest(p, a, b, c, origin, h, dims, starts, items, best):
+def _grid_nearest(p, a, b, c, lo, hi, origin, h, dims, starts, items, best):
     """best[i] = distance from p[i] to the nearest triangle, searching the grid's cells in shells of
     growing Chebyshev radius r about the cell of p[i] clamped into the grid's box (see
-    :class:`Surface` for why the search may stop)."""
+    :class:`Surface` for why the search may stop). A triangle whose bounding box (lo, hi) is already
+    no nearer than the best distance found is skipped: the box holds the triangle."""
+    q = np.empty(3)
+    cell = np.empty(3, np.int64)
     for i in range(len(p)):
-        q = np.empty(3)
-        cell = np.empty(3, np.int64)
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
         for k in range(3):
             v = min(max(p[i, k], origin[k]), origin[k] + h * dims[k])
             q[k] = v
@@ -177,11 +192,18 @@ def _grid_nearest(p, a, b, c, origin, h, dims, starts, items, best):
                         at = x + dims[0] * (y + dims[1] * z)
                         for j in range(starts[at], starts[at + 1]):
                             t = items[j]
-                            low = min(low, _triangle2(p[i, 0], p[i, 1], p[i, 2], a[t], b[t], c[t]))
+                            ex = max(lo[t, 0] - px, 0.0, px - hi[t, 0])
+                            ey = max(lo[t, 1] - py, 0.0, py - hi[t, 1])
+                            ez = max(lo[t, 2] - pz, 0.0, pz - hi[t, 2])
+                            if ex * ex + ey * ey + ez * ez >= low:
+                                continue
+                            low = min(low, _triangle2(px, py, pz, a[t], b[t], c[t]))
             # every cell outside shells 0..r lies beyond the faces of their cube
             gap = np.inf
             for k in range(3):
-                gap = min(gap, q[k] - (origin[k] + (cell[k] - r) * h), origin[k] + (cell[k] + r + 1) * h - q[k])
+                gap = min(
+                    gap, q[k] - (origin[k] + (cell[k] - r) * h), origin[k] + (cell[k] + r + 1) * h - q[k]
+                )
             if low <= gap * gap:
                 break
         best[i] = np.sqrt(low)
@@ -206,8 +228,8 @@ class Surface:
         if not len(t):
             raise ValueError("a surface needs at least one triangle")
         self.a, self.b, self.c = (np.ascontiguousarray(v[t[:, j]]) for j in range(3))
-        lo = np.minimum(np.minimum(self.a, self.b), self.c)
-        hi = np.maximum(np.maximum(self.a, self.b), self.c)
+        self.lo = lo = np.minimum(np.minimum(self.a, self.b), self.c)
+        self.hi = hi = np.maximum(np.maximum(self.a, self.b), self.c)
         self.origin = lo.min(axis=0)
         extent = float((hi.max(axis=0) - self.origin).max())
         size = float(np.median((hi - lo).max(axis=1)))
@@ -217,11 +239,30 @@ class Surface:
         self.starts, self.items = _grid_cells(cell(lo), cell(hi), self.dims)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
-        """(P,) distance from each point (P, 3) to its nearest point of the surface."""
+        """(P,) distance from each point (P, 3) to its nearest point of the surface; the points are
+        split among threads (the kernel runs without the GIL), each writing its own slice."""
         p = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
         best = np.full(len(p), np.inf)
-        if len(p):
-            _grid_nearest(p, self.a, self.b, self.c, self.origin, self.h, self.dims, self.starts, self.items, best)
+        args = (
+            self.a,
+            self.b,
+            self.c,
+            self.lo,
+            self.hi,
+            self.origin,
+            self.h,
+            self.dims,
+            self.starts,
+            self.items,
+        )
+        parts = min(os.cpu_count() or 1, max(1, len(p) // THREAD_POINTS))
+        bounds = np.linspace(0, len(p), parts + 1).astype(int)
+        slices = [slice(s, e) for s, e in itertools.pairwise(bounds) if e > s]
+        if len(slices) == 1:
+            _grid_nearest(p, *args, best)
+        elif slices:
+            with ThreadPoolExecutor(len(slices)) as pool:
+                list(pool.map(lambda s: _grid_nearest(p[s], *args, best[s]), slices))
         return best
 
 
@@ -314,20 +355,25 @@ def frame_texels(texture, frames: list[tuple[int, int]]) -> np.ndarray:
     return np.stack([texture.frame_texels(ci, f) for ci, f in frames])
 
 
-def surface_error(ref: np.ndarray, ref_triangles, lod: np.ndarray, lod_triangles) -> np.ndarray:
+def surface_error(
+    ref: np.ndarray, ref_triangles, lod: np.ndarray, lod_triangles, ref_surfaces: list | None = None
+) -> np.ndarray:
     """Each sample's worst distance over the frames between two animated surfaces, scene units.
 
-    ref : (F, V0, 3) LOD 0's skinned vertices; lod : (F, Vk, 3) LOD k's; triangles into each.
+    ref : (F, V0, 3) LOD 0's skinned vertices; lod : (F, Vk, 3) LOD k's; triangles into each;
+    ref_surfaces : LOD 0's :class:`Surface` at each frame, when already built.
     Returns (Sk + V0,): LOD k's surface samples (:func:`surface_samples`) to LOD 0's surface, then
     LOD 0's vertices to LOD k's surface (inf for those when LOD k has no triangle: nothing is
     drawn there)."""
     samples = surface_samples(lod_triangles, lod.shape[1])
     ref_triangles = np.asarray(ref_triangles).reshape(-1, 3)
     lod_triangles = np.asarray(lod_triangles).reshape(-1, 3)
+    if ref_surfaces is None:
+        ref_surfaces = [Surface(r, ref_triangles) for r in ref]
     to_ref = np.zeros(len(samples[0]))
     to_lod = np.zeros(ref.shape[1]) if len(lod_triangles) else np.full(ref.shape[1], np.inf)
     for f in range(len(ref)):
-        np.maximum(to_ref, Surface(ref[f], ref_triangles).distance(at_samples(lod[f], samples)), out=to_ref)
+        np.maximum(to_ref, ref_surfaces[f].distance(at_samples(lod[f], samples)), out=to_ref)
         if len(lod_triangles):
             np.maximum(to_lod, Surface(lod[f], lod_triangles).distance(ref[f]), out=to_lod)
     return np.concatenate([to_ref, to_lod])
@@ -352,6 +398,7 @@ def item_errors(
     if not len(ref_mesh.triangles):
         return None
     ref = ref_mesh.skinned(mode, texels, pivots, 4)
+    surfaces = [Surface(r, ref_mesh.triangles) for r in ref]
     out = []
     for k, mesh in enumerate(levels):
         row = {}
@@ -360,6 +407,7 @@ def item_errors(
                 row[m] = {"max": 0.0, "p99": 0.0}
                 continue
             pos = mesh.skinned(mode, texels, pivots, m)
-            row[m] = figures(surface_error(ref, ref_mesh.triangles, pos, mesh.triangles), diagonal)
+            worst = surface_error(ref, ref_mesh.triangles, pos, mesh.triangles, surfaces)
+            row[m] = figures(worst, diagonal)
         out.append(row)
     return out

@@ -10,12 +10,20 @@ e is the largest over its items of (relative error × the item's diagonal).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from bonevat.decode import BoneTexture, ClipRows
-from bonevat.lod.error import INFLUENCES, frame_texels, item_errors, lod_mesh, measured_frames
+from bonevat.lod.error import (
+    FRAMES_PER_CLIP,
+    INFLUENCES,
+    frame_texels,
+    item_errors,
+    lod_mesh,
+    measured_frames,
+)
 
 #: The reference screen of ``mesh_lods.switch``: a 1080-pixel-high viewport, a 60° vertical field of
 #: view, one pixel of budget. A consumer with others rescales the distances (see switch_rows).
@@ -52,12 +60,15 @@ def switch_rows(
     resolution: float = RESOLUTION,
     fov_degrees: float = FOV_DEGREES,
     pixels: float = PIXELS,
+    frames_per_clip: int = FRAMES_PER_CLIP,
 ) -> dict:
     """``mesh_lods.switch``: for every level k and influence count m, the largest relative error
     over the items ("error", each item's max over its diagonal) and the distance beyond which the
     combination covers at most ``pixels`` (the largest absolute error over the items × P / pixels).
-    Items without a measure (no triangle) do not count. Another screen rescales a distance by
-    (H' / H) · (tan(fov / 2) / tan(fov' / 2)) · (pixels / pixels')."""
+    Items without a measure (no triangle) do not count. ``frames_per_clip`` records what the errors
+    were measured at (:func:`bonevat.lod.error.measured_frames`), so verify measures the same
+    frames. Another screen rescales a distance by (H' / H) · (tan(fov / 2) / tan(fov' / 2)) ·
+    (pixels / pixels')."""
     scale = projection_scale(resolution, fov_degrees)
     measured = [(e, float(d)) for e, d in zip(errors, diagonals, strict=True) if e]
     levels = max((len(e) for e, _ in measured), default=0)
@@ -67,19 +78,13 @@ def switch_rows(
             rel = max(e[k][m]["max"] for e, _ in measured)
             absolute = max(e[k][m]["max"] * d for e, d in measured)
             rows.append({"level": k, "influences": m, "error": rel, "distance": absolute * scale / pixels})
-    return {"resolution": resolution, "fov_degrees": fov_degrees, "pixels": pixels, "rows": rows}
-
-
-def record(meta: dict, errors: list[list[dict[int, dict]] | None], switch: dict) -> None:
-    """Write the figures into a bonevat.json dict that already holds ``mesh_lods`` and each item's
-    ``lods`` (the LOD entries, level ≥ 1): ``items[i].lods[j].error`` = {"max", "p99"} of that
-    level with 4 influences, and ``mesh_lods.switch``."""
-    for item, table in zip(meta["meshes"]["items"], errors, strict=True):
-        if not table:
-            continue
-        for entry in item.get("lods", []):
-            entry["error"] = dict(table[entry["level"]][4])
-    meta["mesh_lods"]["switch"] = switch
+    return {
+        "resolution": resolution,
+        "fov_degrees": fov_degrees,
+        "pixels": pixels,
+        "frames_per_clip": frames_per_clip,
+        "rows": rows,
+    }
 
 
 def result_texture(result) -> BoneTexture:
@@ -98,6 +103,16 @@ def measure_result(result, lod_meshes: list[list]) -> tuple[list, dict]:
         result_texture(result), result.layout.mode, result.influences.name, levels, result.diagonals
     )
     return errors, switch_rows(errors, result.diagonals)
+
+
+def with_lod_errors(result):
+    """``result`` with its mesh LODs' table and switch rows (:func:`measure_result`); unchanged
+    without mesh LODs."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return result
+    errors, switch = measure_result(result, [lv.meshes for lv in levels])
+    return dataclasses.replace(result, mesh_lod_error=errors, mesh_lod_switch=switch)
 
 
 def switch_lines(switch: dict, levels: int | None = None) -> list[str]:
