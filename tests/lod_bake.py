@@ -1,7 +1,7 @@
 """A bake with mesh LODs for the stadium tests and bench: the bake's own ``--lods`` (meshoptimizer's
 simplifyWithAttributes, bonevat.lod), and ``mesh_lods.switch`` either measured (bonevat.lod.switch,
 what the bake writes; minutes on a small machine) or planted (given rows, for a test of the
-consumer that must not depend on the measured figures).
+consumer that must not depend on the measured figures; the bake's measurement is then skipped).
 """
 
 from __future__ import annotations
@@ -20,7 +20,14 @@ def lod_bake(source: Path, folder: Path, rows: list[dict] | None = None) -> Path
     """``source`` baked with mesh LODs at FRACTIONS (soft locks) into ``folder``. Switch rows:
     ``rows`` when given (planted, for the contract's reference screen), else those the bake wrote,
     else measured as the bake measures them."""
-    result = bake(source, BakeOptions(lods=FRACTIONS, lod_lock="soft"))
+    options = BakeOptions(lods=FRACTIONS, lod_lock="soft")
+    if rows is None:
+        result = bake(source, options)
+    else:  # the planted rows replace the bake's measurement (minutes here): skip it
+        from unittest import mock
+
+        with mock.patch("bonevat.bake.with_lod_errors", lambda r: r):
+            result = bake(source, options)
     out = write_bake(result, folder)
     meta = json.loads((out / "bonevat.json").read_text())
     if rows is not None:
