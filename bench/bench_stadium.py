@@ -28,6 +28,7 @@ from bonevat.web.browser import browser_available, run_page
 from bonevat.web.server import StaticServer
 
 ROOT = Path(__file__).resolve().parents[1]
+LODS = (0.5, 0.2, 0.05, 0.02)
 SECTION = "## Browser: a stadium — LodCrowd cells and mesh LODs against LOD 0 as one InstancedMesh"
 
 
@@ -39,7 +40,7 @@ def lod_bake(asset: str, folder: Path, reuse: Path | None = None) -> Path:
     sys.path.insert(0, str(ROOT / "tests"))
     from lod_bake import lod_bake as bake_with_lods
 
-    return bake_with_lods(ROOT / "tests" / "assets" / f"{asset}.glb", folder)
+    return bake_with_lods(ROOT / "tests" / "assets" / f"{asset}.glb", folder, fractions=LODS)
 
 
 def _routes(folder: Path, page_root: Path) -> dict:
@@ -101,8 +102,9 @@ def document(result: dict, args) -> str:
         f"`python bench/bench_stadium.py --asset {args.asset} --counts {args.counts} --frames {args.frames} "
         f"--base-frames {args.base_frames} --write docs/benchmarks.md` in headless Chromium "
         f"({result['renderer']}) on {platform.machine()} with {os.cpu_count() or 1} CPU cores (shared with "
-        f"other work while it ran), one run. {result['asset']} baked with `--lods 0.5,0.2,0.05 --lod-lock "
-        f"soft`, vertices per character {levels}; the switch rows measured as the bake measures them "
+        f"other work while it ran), one run. {result['asset']} baked with "
+        f"`--lods {','.join(map(str, LODS))} --lod-lock soft`, vertices per character {levels}; "
+        "the switch rows measured as the bake measures them "
         f"(`bonevat.lod.switch`, for {sw.get('resolution')} px, {sw.get('fov_degrees')}°, {sw.get('pixels')} "
         "px), rescaled by the crowd to the bench's 640×360 at 60°. The seats are `bonevat view --stadium`'s "
         f"bowl. The camera path: {args.frames} frames along the top row ({result['path']['row'] + 1}) of the "

@@ -16,11 +16,11 @@ from bonevat.output import write_bake
 FRACTIONS = (0.5, 0.2, 0.05)
 
 
-def lod_bake(source: Path, folder: Path, rows: list[dict] | None = None) -> Path:
-    """``source`` baked with mesh LODs at FRACTIONS (soft locks) into ``folder``. Switch rows:
+def lod_bake(source: Path, folder: Path, rows: list[dict] | None = None, fractions=FRACTIONS) -> Path:
+    """``source`` baked with mesh LODs at ``fractions`` (soft locks) into ``folder``. Switch rows:
     ``rows`` when given (planted, for the contract's reference screen), else those the bake wrote,
     else measured as the bake measures them."""
-    options = BakeOptions(lods=FRACTIONS, lod_lock="soft")
+    options = BakeOptions(lods=tuple(fractions), lod_lock="soft")
     if rows is None:
         result = bake(source, options)
     else:  # the planted rows replace the bake's measurement (minutes here): skip it

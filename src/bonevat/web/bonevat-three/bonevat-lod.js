@@ -152,11 +152,11 @@ function bucketMaterial(view, material) {
  * A crowd of `count` instances drawn by cells and LOD buckets (see the design note above).
  *
  * options: cellSize (scene units; default: about `cells` cells over the crowd's ground extent),
- * cells (default 400), pixels (the screen-error budget, default the switch table's), material
+ * cells (default 1000), pixels (the screen-error budget, default the switch table's), material
  * (a function (part, level, influences) → material to patch; default the GLB's own, cloned).
  */
 export class LodCrowd extends Group {
-  constructor(bake, levels, count, { cellSize, cells = 400, pixels, material } = {}) {
+  constructor(bake, levels, count, { cellSize, cells = 1000, pixels, material } = {}) {
     super();
     this.bake = bake;
     this.levels = levels;
@@ -208,6 +208,16 @@ export class LodCrowd extends Group {
         });
         return { ...row, cost: level.vertices * (1 + row.influences), vertices: level.vertices, slots, meshes, count: 0, view };
       });
+    // the choice as a step function of distance: past thresholds[j] (a row's switch distance, in
+    // the table's units) the cheapest eligible bucket is best[j] (ties: the first row)
+    this.thresholds = [...new Set(this.buckets.map((b) => b.distance))].sort((x, y) => x - y);
+    this.best = this.thresholds.map((t) => {
+      let choice = -1;
+      this.buckets.forEach((b, k) => {
+        if (b.distance <= t && (choice < 0 || b.cost < this.buckets[choice].cost)) choice = k;
+      });
+      return choice;
+    });
     this.order = null; // instance → slot, once built
     this.cellList = [];
     this.dirty = true;
@@ -332,17 +342,16 @@ export class LodCrowd extends Group {
     const eye = this._v.setFromMatrixPosition(camera.matrixWorld).applyMatrix4(this._m.copy(this.matrixWorld).invert());
     const scale = this.switchScale(camera, height);
     const changed = new Set();
+    const { thresholds, best } = this;
     for (const cell of this.cellList) {
       let choice = -1;
+      cell.distance = null;
       if (this._frustum.intersectsBox(cell.box)) {
-        const d = cell.box.distanceToPoint(eye);
-        let best = Infinity;
-        this.buckets.forEach((b, k) => {
-          if (b.distance * scale * cell.scale <= d && b.cost < best) [best, choice] = [b.cost, k];
-        });
-        if (choice < 0) choice = 0; // nothing eligible (a table without LOD 0 × 4): the first row
+        // a row is eligible where distance · scale · cell.scale <= d: compare in the table's units
+        const d = (cell.distance = cell.box.distanceToPoint(eye)) / (scale * cell.scale);
+        choice = 0; // nothing eligible (a table without LOD 0 × 4 at 0): the first row
+        for (let j = 0; j < thresholds.length && thresholds[j] <= d; j++) choice = best[j];
       }
-      cell.distance = choice < 0 ? null : cell.box.distanceToPoint(eye);
       if (choice !== cell.bucket) {
         if (cell.bucket >= 0) changed.add(cell.bucket);
         if (choice >= 0) changed.add(choice);
