@@ -167,7 +167,7 @@ def _verdict(lod: list[dict], by_n: dict) -> str:
         f"flat from {small['cells']} to {big['cells']} cells); the whole JS frame, "
         f"{small['cpu_ms']:.1f} and {big['cpu_ms']:.1f} ms, is "
         f"{'within' if big['cpu_ms'] <= 1 else 'over'} 1 ms here, its render part waiting on SwiftShader "
-        f"(frames where no bucket is rewritten take about {min(big['cpu_all']):.1f} ms). Skinned vertices at "
+        f"(the path's fastest frame: {min(big['cpu_all']):.1f} ms). Skinned vertices at "
         f"{big['n']:,}: 1/{ratio:.1f} of LOD 0's ({'met' if ratio >= 20 else 'not met'}: ≤ 1/20)."
     )
 
