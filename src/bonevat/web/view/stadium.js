@@ -35,9 +35,11 @@ async function main() {
   const outer = bowl.a + bowl.rows * bowl.row;
   const camera = new THREE.PerspectiveCamera(50, innerWidth / innerHeight, bowl.height * 0.1, outer * 10);
   const controls = new OrbitControls(camera, renderer.domElement);
-  // from a seat high in the stands on the short side, looking across the pitch
-  camera.position.set(-outer * 0.92, bowl.rows * bowl.rise * 0.85 + bowl.height * 4, outer * 0.05);
-  controls.target.set(bowl.a * 0.2, 0, 0);
+  // just above the back of the stands on a long side, looking along the curve of the rows
+  const depth = bowl.rows * bowl.row;
+  const onBowl = (phi, out, y) => new THREE.Vector3((bowl.a + out) * Math.cos(phi), y, (bowl.b + out) * Math.sin(phi));
+  camera.position.copy(onBowl(-Math.PI / 2, depth + 4 * bowl.height, bowl.rows * bowl.rise + 5 * bowl.height));
+  controls.target.copy(onBowl(-Math.PI / 2 + 0.45, 0.5 * depth, 0));
   controls.update();
 
   const levelsText = levels.map((l) => `LOD${l.level} ${l.vertices.toLocaleString("en")} v`).join(" · ");
