@@ -1,6 +1,6 @@
 """A bake with mesh LODs for the stadium tests and bench: the bake's own ``--lods`` (meshoptimizer's
-simplifyWithAttributes, bonevat.lod), and ``mesh_lods.switch`` either measured (bonevat.lod.switch,
-what the bake writes; minutes on a small machine) or planted (given rows, for a test of the
+simplifyWithAttributes, bonevat.lod), and ``mesh_lods.switch`` either as the bake measured it
+(bonevat.lod.switch; minutes on a small machine) or planted (given rows, for a test of the
 consumer that must not depend on the measured figures; the bake's measurement is then skipped).
 """
 
@@ -18,8 +18,8 @@ FRACTIONS = (0.5, 0.2, 0.05)
 
 def lod_bake(source: Path, folder: Path, rows: list[dict] | None = None, fractions=FRACTIONS) -> Path:
     """``source`` baked with mesh LODs at ``fractions`` (soft locks) into ``folder``. Switch rows:
-    ``rows`` when given (planted, for the contract's reference screen), else those the bake wrote,
-    else measured as the bake measures them."""
+    ``rows`` when given (planted, for the contract's reference screen), else those the bake
+    measured and wrote."""
     options = BakeOptions(lods=tuple(fractions), lod_lock="soft")
     if rows is None:
         result = bake(source, options)
@@ -33,9 +33,6 @@ def lod_bake(source: Path, folder: Path, rows: list[dict] | None = None, fractio
     if rows is not None:
         meta["mesh_lods"]["switch"] = {"resolution": 1080, "fov_degrees": 60.0, "pixels": 1.0, "rows": rows}
     elif "switch" not in meta["mesh_lods"]:
-        from bonevat.lod.switch import measure_result, record
-
-        errors, switch = measure_result(result, [lv.meshes for lv in result.mesh_lods])
-        record(meta, errors, switch)
+        raise RuntimeError(f"{out}: the bake wrote no mesh_lods.switch")
     (out / "bonevat.json").write_text(json.dumps(meta, indent=2) + "\n")
     return out
