@@ -454,13 +454,15 @@ def rigid_pose(
         prod, twice = work[:16].reshape(4, 4, *shape), work[16:19]
         q, r, t, s = store[0:4], store[4:13].reshape(3, 3, *shape), store[13:16], None
         bones_here = rp.bones[d]
+        # whether q and r are already the outputs of this level's bones (then nothing is copied)
+        q_in_place = r_in_place = False
         if bones_here is not None and bones_here[2] and frames == count and isinstance(bones_here[0], slice):
             # the level is these bones in order: its rotations are their deltas' (an inverse bind
             # without rotation or scale), composed straight into the outputs
             if rp.q_ibm is None:
-                q = q_out[:, bones_here[0]]
+                q, q_in_place = q_out[:, bones_here[0]], True
                 if not scaled and rp.m_ibm is None:
-                    r = comp[:3, :3, bones_here[0]]
+                    r, r_in_place = comp[:3, :3, bones_here[0]], True
         if prev is None:
             q[...] = q_l
             t[...] = t_l
@@ -530,9 +532,9 @@ def rigid_pose(
             re = np.abs(np.einsum("ikn...,kjn...->ijn...", br, e))
             residual[idx] = re.reshape(9, *re.shape[2:]).max(axis=0) / sigma
         comp[:3, 3, idx] = moved
-        if lin is not r:
+        if not (r_in_place and lin is r):
             comp[:3, :3, idx] = lin
-        if dq is not q:
+        if not (q_in_place and dq is q):
             q_out[:, idx] = dq
         if scaled:
             s_out[idx] = ds
