@@ -104,7 +104,7 @@ def clip_errors(
     :func:`bonevat.decode.skin_dqs_linear`).
     """
     if mode in ("lbs", "matrix"):
-        return linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
+        return compiled_linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode)
     return clip_errors_per_vertex(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
 
 
@@ -222,6 +222,59 @@ def linear_clip_errors(
                 e = dk @ cols[:, :width]
                 e += xk @ cols[:, width : 2 * width]
                 lod[k][at] = np.maximum(lod[k][at], _norm_max(e.reshape(len(inside), 3, fc)))
+    gap = 0.0
+    if v and len(deltas):
+        ends = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
+        gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max())
+    return _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod)
+
+
+#: Frames whose per-bone matrices :func:`compiled_linear_clip_errors` forms at once (kinds × 12 ×
+#: bones float64 each: 18 MiB for 4 kinds of 128 bones).
+COMPILED_CHUNK_FRAMES = 1024
+
+
+def compiled_linear_clip_errors(
+    vs: VertexSet,
+    deltas: np.ndarray,
+    texels: np.ndarray,
+    pivots: np.ndarray,
+    stored: dict[str, tuple[np.ndarray, np.ndarray]],
+    mesh_offsets: np.ndarray,
+    mode: str = "lbs",
+) -> dict[str, ClipError]:
+    """:func:`linear_clip_errors` with its vertex × frame products and reductions done by a compiled
+    kernel (:func:`bonevat.kernels.skin.linear_clip_pass`) in float64: the same per-bone matrices
+    D, D_fit − D and D_p − D_fit, applied to each vertex's own four influences rather than by dense
+    float32 products of weight rows. Equal to :func:`linear_clip_errors` within that function's
+    float32 rounding (tests/test_kernels.py)."""
+    from bonevat.kernels.skin import linear_clip_pass
+
+    v = len(vs.positions)
+    nb = len(pivots)
+    names = list(stored)
+    fit = np.zeros(v)
+    drift = {p: np.zeros(v) for p in names}
+    vlo = {p: np.full((v, 3), np.inf) for p in names}
+    vhi = {p: np.full((v, 3), -np.inf) for p in names}
+    lods = lod_inputs(vs, mode)
+    lod = {k: np.zeros(len(sel)) for k, (sel, _, _) in lods.items()}
+    for f0 in range(0, len(deltas), COMPILED_CHUNK_FRAMES):
+        sl = slice(f0, f0 + COMPILED_CHUNK_FRAMES)
+        exact = np.moveaxis(deltas[sl, :nb, :3, :], (2, 3), (0, 1))
+        fitted = affine_components(mode, texels[sl], pivots)
+        mats = [exact, fitted - exact]
+        for p in names:
+            texels_p, pivots_p = stored[p]
+            mats.append(affine_components(mode, texels_p[sl], pivots_p[:nb]) - fitted)
+        f, d, lo, hi, lk = linear_clip_pass(vs.positions, vs.bones, vs.weights, mats, lods)
+        np.maximum(fit, f, out=fit)
+        for i, p in enumerate(names):
+            np.maximum(drift[p], d[i], out=drift[p])
+            np.minimum(vlo[p], lo[i], out=vlo[p])
+            np.maximum(vhi[p], hi[i], out=vhi[p])
+        for k in lod:
+            np.maximum(lod[k], lk[k], out=lod[k])
     gap = 0.0
     if v and len(deltas):
         ends = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])

@@ -24,6 +24,7 @@ import numpy as np
 
 from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
 from bonevat.encode.skin import WEIGHT_DTYPES, quantize_weights
+from bonevat.kernels import skin as skin_kernels
 
 #: Vertex-frames the chooser measures at once: a quarter of the accuracy pass's budget, as fast
 #: (28,000 vertices × 66 poses × 7 candidates: 0.91 against 0.97 s of CPU, its chunks in cache)
@@ -168,12 +169,14 @@ def choose_roundings(
             g = sel[many == n]
             cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
             if screen is not None and n > FINALISTS:
-                err = rounding_errors(positions[g], bones[g], weights[g], cand, screen, bits, budget, steps)
+                err = skin_kernels.rounding_errors(
+                    positions[g], bones[g], weights[g], cand, screen, bits, steps
+                )
                 # candidate 0 and the best others, kept in their order (ties still go to the first)
                 rank = np.argsort(err[:, 1:], axis=1, kind="stable")[:, : FINALISTS - 1] + 1
                 keep = np.sort(np.concatenate([np.zeros((len(g), 1), np.int64), rank], axis=1), axis=1)
                 cand = np.take_along_axis(cand, keep[:, :, None], axis=1)
-            err = rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, budget, steps)
+            err = skin_kernels.rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, steps)
             best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless one is strictly better
             out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
     return stored_counts(out, bits, steps)

@@ -1,0 +1,262 @@
+"""Compiled skinners of the bake's measurements: the rate search's midpoint error, the accuracy pass's
+errors of the linear modes, and the weights chooser's rounding errors.
+
+Each function here computes what one numpy function computes, the numpy function being the
+specification it is tested against (tests/test_kernels.py):
+
+* :func:`linear_skin_norms` — :func:`bonevat.stages.grids.linear_skin_norms`;
+* :func:`linear_clip_pass` — the vertex × frame part of :func:`bonevat.accuracy.linear_clip_errors`;
+* :func:`rounding_errors` — :func:`bonevat.encode.optweights.rounding_errors`.
+
+Every skin is a sum over a vertex's four influences of w · M · (x, y, z, 1), M a bone's 3×4 matrix at
+a frame. The kernels keep the per-bone matrices component-major, frames last, (B, ..., 3, 4, F), so
+that the innermost loop runs over consecutive frames of one bone and compiles to vector
+instructions; the numpy versions instead multiply dense rows of weights by all bones' matrices (BLAS
+products mostly of zeros) and reduce the results in further passes. All arithmetic is float64.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonevat.jit import kernel
+
+#: Frames a kernel works through at once: the per-bone matrices of a chunk stay in cache while
+#: every vertex reads them (B × 12 × FRAMES_PER_PASS values, 0.75 MiB of float64 for 128 bones);
+#: longer runs of frames measured no faster.
+FRAMES_PER_PASS = 64
+
+
+def _frames_last(mats: np.ndarray) -> np.ndarray:
+    """(F, B, 3, 4) per-frame bone matrices → (B, 3, 4, F) contiguous float64."""
+    return np.ascontiguousarray(np.asarray(mats, dtype=np.float64).transpose(1, 2, 3, 0))
+
+
+@kernel
+def _skin_norms_max(positions, bones, weights, order, table, out):  # pragma: no cover - compiled
+    """out[v] = max(out[v], max over f of |Σ_i w_i table[b_i, :, :, f] (x_v, 1)|²) for the vertices
+    v in ``order``; table (B, 3, 4, F)."""
+    frames = table.shape[3]
+    acc = np.empty((3, frames))
+    for j in range(order.shape[0]):
+        v = order[j]
+        acc[:] = 0.0
+        x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+        for i in range(bones.shape[1]):
+            w = weights[v, i]
+            if w == 0.0:
+                continue
+            b = bones[v, i]
+            wx, wy, wz = w * x, w * y, w * z
+            for c in range(3):
+                m = table[b, c]
+                a = acc[c]
+                for f in range(frames):
+                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w
+        best = out[v]
+        for f in range(frames):
+            n = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]
+            if n > best:
+                best = n
+        out[v] = best
+
+
+def linear_skin_norms(positions, bones, weights, delta: np.ndarray) -> np.ndarray:
+    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4):
+    :func:`bonevat.stages.grids.linear_skin_norms` of the same vertex set."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    bones = np.ascontiguousarray(bones, dtype=np.int64)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    out = np.zeros(len(positions))
+    order = np.lexsort(bones.T[::-1])  # vertices sharing bones in a row: their matrices stay in cache
+    for f0 in range(0, len(delta), FRAMES_PER_PASS):
+        table = _frames_last(delta[f0 : f0 + FRAMES_PER_PASS, :, :3])
+        _skin_norms_max(positions, bones, weights, order, table, out)
+    return np.sqrt(out)
+
+
+@kernel
+def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  # pragma: no cover
+    """One chunk of frames of the accuracy pass, in float32 as its specification's products are.
+    table (B, K, 3, 4, F) float32: kind 0 the exact deltas D, 1 the fit's difference D_fit − D, 2 + p
+    precision p's D_p − D_fit. Per vertex v (in ``order``) over the frames: fit[v] the largest
+    |y_1|², drift[p, v] of |y_{2+p}|², vlo / vhi[p, v] the bounds of (y_0 + y_1) + y_{2+p}, with
+    y_k = Σ_i w_i table[b_i, k] (x_v, 1)."""
+    kinds, frames = table.shape[1], table.shape[4]
+    acc = np.empty((kinds, 3, frames), np.float32)
+    for j in range(order.shape[0]):
+        v = order[j]
+        acc[:] = 0.0
+        x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+        for i in range(bones.shape[1]):
+            w = weights[v, i]
+            if w == 0.0:
+                continue
+            b = bones[v, i]
+            wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
+            for k in range(kinds):
+                for c in range(3):
+                    m = table[b, k, c]
+                    a = acc[k, c]
+                    for f in range(frames):
+                        a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+        best = fit[v]
+        for f in range(frames):
+            n = np.float64(acc[1, 0, f]) ** 2 + np.float64(acc[1, 1, f]) ** 2 + np.float64(acc[1, 2, f]) ** 2
+            if n > best:
+                best = n
+        fit[v] = best
+        for p in range(kinds - 2):
+            k = 2 + p
+            best = drift[p, v]
+            for f in range(frames):
+                n = (
+                    np.float64(acc[k, 0, f]) ** 2
+                    + np.float64(acc[k, 1, f]) ** 2
+                    + np.float64(acc[k, 2, f]) ** 2
+                )
+                if n > best:
+                    best = n
+            drift[p, v] = best
+            for c in range(3):
+                lo, hi = vlo[p, v, c], vhi[p, v, c]
+                for f in range(frames):
+                    g = np.float64((acc[0, c, f] + acc[1, c, f]) + acc[k, c, f])
+                    if g < lo:
+                        lo = g
+                    if g > hi:
+                        hi = g
+                vlo[p, v, c], vhi[p, v, c] = lo, hi
+
+
+@kernel
+def _lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out):  # pragma: no cover
+    """out[s] = max(out[s], max over f of |Σ_i (wk_i − w_i) D_{b_i} x + Σ_i wk_i (D_fit − D)_{bk_i} x|²)
+    for the vertices sel[s], the k kept influences (bk, wk) (the first k of the vertex's) renormalised:
+    the k-influence fitted skin less the exact one, in float32. table as in :func:`_clip_pass`."""
+    frames = table.shape[4]
+    kept = lod_bones.shape[1]
+    acc = np.empty((3, frames), np.float32)
+    for s in range(sel.shape[0]):
+        v = sel[s]
+        acc[:] = 0.0
+        x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+        for i in range(bones.shape[1]):
+            # (X_k − X) D: the kept influences' weight change, the dropped ones' whole weight
+            w = (lod_weights[s, i] if i < kept else 0.0) - weights[v, i]
+            if w == 0.0:
+                continue
+            b = bones[v, i]
+            wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
+            for c in range(3):
+                m = table[b, 0, c]
+                a = acc[c]
+                for f in range(frames):
+                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+        for i in range(kept):
+            w = lod_weights[s, i]
+            if w == 0.0:
+                continue
+            b = lod_bones[s, i]
+            wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
+            for c in range(3):
+                m = table[b, 1, c]
+                a = acc[c]
+                for f in range(frames):
+                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+        best = out[s]
+        for f in range(frames):
+            n = np.float64(acc[0, f]) ** 2 + np.float64(acc[1, f]) ** 2 + np.float64(acc[2, f]) ** 2
+            if n > best:
+                best = n
+        out[s] = best
+
+
+def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: dict, budget_frames: int = 0):
+    """The vertex × frame part of :func:`bonevat.accuracy.linear_clip_errors` over every frame of
+    ``mats``: [D, D_fit − D, D_p − D_fit for each precision p], each (3, 4, F, B) component-major.
+    lods : {k: (vertices (S,), bones (S, k), weights (S, k))} (:func:`bonevat.accuracy.lod_inputs`).
+
+    → fit (V,), drift (P, V), vlo (P, V, 3), vhi (P, V, 3) and {k: (S,)}: each vertex's largest fit
+    error and drift over the frames, the bounds of what each precision decodes, each LOD's largest
+    error (distances, not squares)."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    bones = np.ascontiguousarray(bones, dtype=np.int64)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    v, kinds, frames = len(positions), len(mats), mats[0].shape[2]
+    fit = np.zeros(v)
+    drift = np.zeros((kinds - 2, v))
+    vlo = np.full((kinds - 2, v, 3), np.inf)
+    vhi = np.full((kinds - 2, v, 3), -np.inf)
+    lod_out = {k: np.zeros(len(sel)) for k, (sel, _, _) in lods.items()}
+    lod_in = {
+        k: (
+            np.asarray(sel, np.int64),
+            np.ascontiguousarray(bk, np.int64),
+            np.ascontiguousarray(wk, np.float64),
+        )
+        for k, (sel, bk, wk) in lods.items()
+    }
+    step = max(1, min(FRAMES_PER_PASS, budget_frames or FRAMES_PER_PASS))
+    order = np.lexsort(bones.T[::-1])  # vertices sharing bones in a row: their matrices stay in cache
+    for f0 in range(0, frames, step):
+        sl = slice(f0, f0 + step)
+        table = np.empty((mats[0].shape[3], kinds, 3, 4, len(range(*sl.indices(frames)))), np.float32)
+        for k, m in enumerate(mats):
+            table[:, k] = m[:, :, sl].transpose(3, 0, 1, 2)
+        _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi)
+        for k, (sel, bk, wk) in lod_in.items():
+            if len(sel):
+                _lod_pass(positions, bones, weights, sel, bk, wk, table, lod_out[k])
+    return np.sqrt(fit), np.sqrt(drift), vlo, vhi, {k: np.sqrt(e) for k, e in lod_out.items()}
+
+
+@kernel
+def _rounding_pass(positions, bones, s, order, table, worst):  # pragma: no cover - compiled
+    """worst[v, c] = max(worst[v, c], max over f of |Σ_{k<3} s[v, c, k] (D_{b_k} − D_{b_3})(f) x_v|²)
+    for the vertices v in ``order``; table (B, 3, 4, F)."""
+    cands = s.shape[1]
+    frames = table.shape[3]
+    pts = np.empty((4, 3, frames))
+    for j in range(order.shape[0]):
+        v = order[j]
+        x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+        for i in range(4):
+            b = bones[v, i]
+            for c in range(3):
+                m = table[b, c]
+                p = pts[i, c]
+                for f in range(frames):
+                    p[f] = ((m[0, f] * x + m[1, f] * y) + m[2, f] * z) + m[3, f]
+        for i in range(3):
+            for c in range(3):
+                p, q = pts[i, c], pts[3, c]
+                for f in range(frames):
+                    p[f] -= q[f]
+        for k in range(cands):
+            s0, s1, s2 = s[v, k, 0], s[v, k, 1], s[v, k, 2]
+            best = worst[v, k]
+            for f in range(frames):
+                e0 = (s0 * pts[0, 0, f] + s1 * pts[1, 0, f]) + s2 * pts[2, 0, f]
+                e1 = (s0 * pts[0, 1, f] + s1 * pts[1, 1, f]) + s2 * pts[2, 1, f]
+                e2 = (s0 * pts[0, 2, f] + s1 * pts[1, 2, f]) + s2 * pts[2, 2, f]
+                n = (e0 * e0 + e1 * e1) + e2 * e2
+                if n > best:
+                    best = n
+            worst[v, k] = best
+
+
+def rounding_errors(positions, bones, weights, counts, deltas, bits: int = 8, steps: int = 1) -> np.ndarray:
+    """Each candidate rounding's worst distance over the frames from the exact-weight skin, (V, C):
+    :func:`bonevat.encode.optweights.rounding_errors` (its arguments, less the chunking budget)."""
+    v, c = counts.shape[:2]
+    s = np.ascontiguousarray((counts / float(steps * (2**bits - 1)) - weights[:, None, :])[..., :3])
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    bones = np.ascontiguousarray(bones, dtype=np.int64)
+    worst = np.zeros((v, c))
+    order = np.lexsort(bones.T[::-1])
+    for f0 in range(0, len(deltas), FRAMES_PER_PASS):
+        _rounding_pass(
+            positions, bones, s, order, _frames_last(deltas[f0 : f0 + FRAMES_PER_PASS, :, :3]), worst
+        )
+    return np.sqrt(worst)
