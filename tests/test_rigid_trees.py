@@ -108,12 +108,17 @@ def test_the_heldout_character_is_posed_alike_on_every_path(tmp_path, monkeypatc
     _agree(character, clip, np.linspace(clip.start, clip.end, 300), monkeypatch, "heldout")
 
 
-def _random_tree(rng, tmp_path, k: int):
+#: half turns about x, y or z: rest rotations whose float32 inverse binds are σ · P exactly
+HALF_TURNS = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
+
+
+def random_tree(rng, tmp_path, k: int, rest: str | None = None):
     """A seeded random branching rig: up to 24 joints of depth ≤ MAX_DEPTH − 1 under an armature,
     each with a LINEAR rotation, some with translation and (uniform) scale keys, the bones listed in
-    hierarchy (breadth-first) order, creation order or shuffled."""
+    hierarchy (breadth-first) order, creation order or shuffled. rest: the joints' rest rotations,
+    "none", "turns" (half turns) or "any" (random; chosen at random when None)."""
     b = GltfBuilder()
-    rotated = bool(rng.integers(2))
+    rest = rest or ("none", "turns", "any")[int(rng.integers(3))]
     scaled = bool(rng.integers(2))
     count = int(rng.integers(2, 25))
     armature = b.node("armature", translation=rng.uniform(-0.2, 0.2, 3))
@@ -132,7 +137,10 @@ def _random_tree(rng, tmp_path, k: int):
         candidates = [c for c in candidates if depth[c] < MAX_DEPTH - 1]
         parent = candidates[int(rng.integers(len(candidates)))] if rng.random() < 0.6 else candidates[-1]
         t = rng.uniform(-0.3, 0.3, 3)
-        r = axis_angle(rng.normal(size=3), rng.uniform(-1, 1)) if rotated else np.array([0, 0, 0, 1.0])
+        if rest == "any":
+            r = axis_angle(rng.normal(size=3), rng.uniform(-1, 1))
+        else:
+            r = HALF_TURNS[int(rng.integers(4))] if rest == "turns" else HALF_TURNS[3]
         s = float(rng.uniform(0.7, 1.4)) if scaled and rng.random() < 0.3 else 1.0
         node = b.node(f"j{j}", parent, translation=t, rotation=r, scale=[s, s, s])
         world[node] = world[parent] @ compose_trs(t, r, np.full(3, s))
@@ -171,7 +179,7 @@ def _random_tree(rng, tmp_path, k: int):
 def test_random_branching_trees_are_posed_alike_on_every_path(tmp_path, monkeypatch, seed):
     rng = np.random.default_rng(1000 + seed)
     for k in range(12):
-        scene, character = _random_tree(rng, tmp_path, k)
+        scene, character = random_tree(rng, tmp_path, k)
         clip = scene.clips[0]
         times = np.linspace(clip.start - 0.1, clip.end + 0.1, 37)
         _agree(character, clip, times, monkeypatch, f"seed {seed} tree {k}")

@@ -111,6 +111,9 @@ class RigidPlan:
     t_ibm: np.ndarray  # (3, B, 1) each inverse bind's translation
     m_ibm: np.ndarray | None  # (3, 3, B, 1) the linear parts where some E is not negligible, else None
     e_ibm: np.ndarray | None  # (3, 3, B, 1) E = M − σ P, with m_ibm
+    #: (parent of each node in ``order`` as its position there, −1 for a root; each bone's node's
+    #: position): the hierarchy as the compiled composition walks it (bonevat.kernels.pose)
+    kernel_links: tuple[np.ndarray, np.ndarray]
 
 
 def _runs(index: np.ndarray):
@@ -201,6 +204,10 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         else:
             bones.append(None)
     unit = np.all(s[:, 0] == 1.0)
+    parent_slots = np.concatenate(
+        [np.full(len(plan.levels[0]), -1, np.int64)]
+        + [offsets[d - 1] + np.asarray(plan.parents[d], np.int64) for d in range(1, len(plan.levels))]
+    )
     return RigidPlan(
         order=np.array(order, dtype=np.int64),
         offsets=offsets,
@@ -218,6 +225,7 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         t_ibm=ibm[:, :3, 3].T[:, :, None].copy(),
         m_ibm=None if exact.all() else np.moveaxis(m, 0, -1)[..., None].copy(),
         e_ibm=None if exact.all() else np.moveaxis(e, 0, -1)[..., None].copy(),
+        kernel_links=(parent_slots, np.array(at, dtype=np.int64)),
     )
 
 
@@ -430,7 +438,22 @@ def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, prod: np.ndarray
 def rigid_pose(
     scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
 ) -> RigidPose:
-    """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms."""
+    """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms: by the
+    compiled composition (:mod:`bonevat.kernels.pose`, equal bit for bit) where the inverse binds
+    are σ · P exactly, else level by level (:func:`rigid_pose_levels`)."""
+    if rp.m_ibm is not None:
+        return rigid_pose_levels(scene, clip, times, plan, rp, bones)
+    from bonevat.kernels.pose import compose
+
+    lt, lq, ls = _locals(clip, times, rp)
+    comp, q, s = compose(rp, lt, lq, ls, bones, len(times))
+    return RigidPose(q, s, None, comp)
+
+
+def rigid_pose_levels(
+    scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
+) -> RigidPose:
+    """:func:`rigid_pose` in numpy, a level of the hierarchy at a time (its specification)."""
     count = len(times)
     lt, lq, ls = _locals(clip, times, rp)
     comp = np.empty((4, 4, bones, count))

@@ -1,0 +1,70 @@
+"""The compiled rigid composition (bonevat.kernels.pose) against the numpy level-by-level one.
+
+The kernel performs the numpy path's float64 operations in the same order, without fused
+multiply-adds, so the two agree bit for bit: deltas, rotations and scales, on the held-out-sized
+character (bench/heldout.py), the bench library's binary tree, and seeded random branching trees
+with identity and half-turn rest rotations (inverse binds σ · P exactly, with and without a
+rotation P), uniform scales at rest and keyed. Rigs whose inverse binds depart from σ · P keep the
+numpy path, which is checked too.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_rigid_trees import random_tree
+
+from bonevat.anim.pose import pose_plan
+from bonevat.anim.rigid import rigid_plan, rigid_pose, rigid_pose_levels
+from bonevat.io.gltf_reader import read_gltf
+from bonevat.rig import build_character
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_bake import LibrarySpec, library_glb
+from heldout import heldout_glb
+
+
+def _equal(scene, character, times, what: str):
+    sk = character.skeleton
+    plan = pose_plan(scene, sk.nodes)
+    rp = rigid_plan(scene, plan, sk.nodes, sk.inverse_binds)
+    assert rp is not None, what
+    for clip in scene.clips:
+        got = rigid_pose(scene, clip, times(clip), plan, rp, sk.count)
+        want = rigid_pose_levels(scene, clip, times(clip), plan, rp, sk.count)
+        for name in ("comp", "q", "s", "residual"):
+            a, b = getattr(got, name), getattr(want, name)
+            if b is None:
+                assert a is None, f"{what} {name}"
+            else:
+                np.testing.assert_array_equal(a, b, err_msg=f"{what}: {clip.name} {name}")
+    return rp
+
+
+def _grid(count):
+    return lambda clip: np.linspace(clip.start - 0.05, clip.end + 0.05, count)
+
+
+@pytest.mark.parametrize("which", ["heldout", "library"])
+def test_built_characters_compose_bit_for_bit(tmp_path, which):
+    path = tmp_path / f"{which}.glb"
+    data = heldout_glb() if which == "heldout" else library_glb(LibrarySpec(63, 2, 40, 60))
+    path.write_bytes(data)
+    scene = read_gltf(path)
+    rp = _equal(scene, build_character(scene), _grid(150), which)
+    assert rp.m_ibm is None  # the kernel's case
+
+
+def test_random_trees_compose_bit_for_bit(tmp_path):
+    rng = np.random.default_rng(77)
+    seen = set()
+    for k in range(18):
+        scene, character = random_tree(rng, tmp_path, k, ("none", "turns", "any")[k % 3])
+        rp = _equal(scene, character, _grid(70), f"tree {k}")
+        seen.add((rp.m_ibm is None, rp.q_ibm is None, rp.rest_s is None))
+    # every case met: no rest rotation, half turns (P a rotation, σ P exact), any (the numpy path)
+    assert {(True, True), (True, False), (False, False)} <= {c[:2] for c in seen}
+    assert {True, False} <= {c[2] for c in seen}
