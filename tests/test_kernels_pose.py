@@ -68,3 +68,34 @@ def test_random_trees_compose_bit_for_bit(tmp_path):
     # every case met: no rest rotation, half turns (P a rotation, σ P exact), any (the numpy path)
     assert {(True, True), (True, False), (False, False)} <= {c[:2] for c in seen}
     assert {True, False} <= {c[2] for c in seen}
+
+
+def test_compiled_slerp_and_lbs_texels_equal_the_numpy_passes(tmp_path):
+    """The LINEAR rotations of the locals (bonevat.kernels.pose.slerp_into against
+    bonevat.anim.rigid._slerp_into) and lbs texels of rigid poses (bonevat.kernels.texels against
+    bonevat.encode.bones._lbs_rigid): bit for bit, on the heldout character (keys in opposite
+    hemispheres across its noisy keys) and random trees."""
+    from bonevat.anim.rigid import _locals
+    from bonevat.encode.bones import _lbs_rigid, _lbs_rigid_compiled
+
+    path = tmp_path / "heldout.glb"
+    path.write_bytes(heldout_glb())
+    scene = read_gltf(path)
+    rigs = [(scene, build_character(scene))]
+    rng = np.random.default_rng(5)
+    rigs += [random_tree(rng, tmp_path, k, "turns") for k in range(6)]
+    for scene, character in rigs:
+        sk = character.skeleton
+        plan = pose_plan(scene, sk.nodes)
+        rp = rigid_plan(scene, plan, sk.nodes, sk.inverse_binds)
+        for clip in scene.clips:
+            t = np.linspace(clip.start - 0.05, clip.end + 0.05, 333)
+            for got, want in zip(_locals(clip, t, rp, compiled=True), _locals(clip, t, rp), strict=True):
+                assert (got is None) == (want is None)
+                if want is not None:
+                    np.testing.assert_array_equal(got, want)
+            pose = rigid_pose(scene, clip, t, plan, rp, sk.count)
+            texels, fit = _lbs_rigid_compiled(pose, sk.pivots)
+            want_texels, want_fit = _lbs_rigid(pose, sk.pivots)
+            np.testing.assert_array_equal(texels, want_texels)
+            np.testing.assert_array_equal(fit.residual, want_fit.residual)

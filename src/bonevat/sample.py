@@ -94,7 +94,7 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     rigid = None
     if sk.count * len(times) >= RIGID_MIN_BONE_FRAMES:
         rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
-    if rigid is not None and clip_is_rigid(clip, rigid.slot):
+    if rigid is not None and _clip_is_rigid(plan, clip, rigid.slot):
         try:
             pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count)
         except NotRigid:
@@ -128,6 +128,18 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
         if len(d) == 3:
             out[:, bones, 3] = (0.0, 0.0, 0.0, 1.0)
     return out
+
+
+def _clip_is_rigid(plan, clip: Clip, slot: dict) -> bool:
+    """:func:`~bonevat.anim.rigid.clip_is_rigid`, found once per clip and kept with the plan (the rate
+    search samples a clip several times; a clip is not changed once read)."""
+    key = ("rigid-clip", id(clip))
+    hit = plan.cache.get(key)
+    if hit is not None and hit[0] is clip:
+        return hit[1]
+    found = clip_is_rigid(clip, slot)
+    plan.cache[key] = (clip, found)
+    return found
 
 
 #: sample_deltas multiplies the world matrices of consecutive levels' bones by their inverse

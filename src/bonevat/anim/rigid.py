@@ -254,9 +254,10 @@ def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
     return True
 
 
-def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
+def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, compiled: bool = False):
     """Local (translation (3, N, T|1), rotation (4, N, T|1), scale (N, T|1) or None) of the plan's
-    nodes in ``rp.order``, the unanimated components at rest."""
+    nodes in ``rp.order``, the unanimated components at rest. compiled: LINEAR rotations by
+    :func:`bonevat.kernels.pose.slerp_into` (equal bit for bit) rather than :func:`_slerp_into`."""
     t, q, s = rp.rest_t, rp.rest_q, rp.rest_s
     channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
     if not channels:
@@ -279,7 +280,12 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
             full[path] = arr
         slots = _runs(np.array([rp.slot[channels[c].node] for c in members]))
         if path == "rotation" and first.interpolation == "LINEAR" and len(first.times) > 1:
-            if isinstance(slots, slice):
+            if compiled:
+                from bonevat.kernels.pose import slerp_into
+
+                where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
+                slerp_into(full[path], where, values, first.times, times)
+            elif isinstance(slots, slice):
                 _slerp_into(full[path][:, slots], values, first.times, times)
             else:  # a fancy index would write into a copy
                 out = np.empty((4, len(members), count))
@@ -445,7 +451,7 @@ def rigid_pose(
         return rigid_pose_levels(scene, clip, times, plan, rp, bones)
     from bonevat.kernels.pose import compose
 
-    lt, lq, ls = _locals(clip, times, rp)
+    lt, lq, ls = _locals(clip, times, rp, compiled=True)
     comp, q, s = compose(rp, lt, lq, ls, bones, len(times))
     return RigidPose(q, s, None, comp)
 

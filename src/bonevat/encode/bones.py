@@ -147,7 +147,7 @@ def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     """
     pose = rigid_parts(deltas)
     if pose is not None:
-        return _lbs_rigid(pose, pivots)
+        return _lbs_rigid_compiled(pose, pivots)
     frames, bones = deltas.shape[:2]
     texels = np.empty((frames, bones, 2, 4))
     q = np.empty((4, frames, bones))
@@ -289,6 +289,18 @@ def _lbs_rigid(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray, FitRepo
     _continuous_bf(pose.q, parts[4:], tmp)
     residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
     return _texels_bf(parts), FitReport(residual, np.zeros((frames, bones), dtype=bool))
+
+
+def _lbs_rigid_compiled(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
+    """:func:`_lbs_rigid` by the compiled kernel :func:`bonevat.kernels.texels.lbs_texels` (equal bit
+    for bit)."""
+    from bonevat.kernels.texels import lbs_texels
+
+    bones, frames = pose.comp.shape[2:]
+    residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
+    return lbs_texels(pose.comp, pose.q, pose.s, pivots), FitReport(
+        residual, np.zeros((frames, bones), dtype=bool)
+    )
 
 
 def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:

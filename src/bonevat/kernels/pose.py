@@ -19,7 +19,7 @@ from bonevat.jit import kernel
 FRAME_BLOCK = 64
 
 
-@kernel
+@kernel(inline="always")
 def _rotation(x, y, z, w):
     """R(x, y, z, w) row by row, rounded as :func:`bonevat.anim.rigid._qmatrix_into` rounds it."""
     tx, ty, tz = x + x, y + y, z + z
@@ -39,7 +39,7 @@ def _rotation(x, y, z, w):
     )
 
 
-@kernel
+@kernel(inline="always")
 def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
     """a ⊗ b, each component summed as :func:`bonevat.anim.rigid._qmul_into` sums it."""
     return (
@@ -68,6 +68,7 @@ def _compose(
         for n in range(n_nodes):
             p = parent[n]
             wn = w[n]
+            wp = w[max(p, 0)]  # the parent's (unused for a root)
             for k in range(nf):
                 f = f0 + k
                 ft, fq, fs = min(f, lt.shape[2] - 1), min(f, lq.shape[2] - 1), min(f, ls.shape[1] - 1)
@@ -78,7 +79,6 @@ def _compose(
                     t0, t1, t2 = v0, v1, v2
                     s = ls[n, fs] if has_scale else 1.0
                 else:
-                    wp = w[p]
                     q0, q1, q2, q3 = _qmul(wp[0, k], wp[1, k], wp[2, k], wp[3, k], b0, b1, b2, b3)
                     # R_parent t_local (_matvec_into's order), scaled by the parent, then moved
                     t0 = (wp[7, k] * v0 + wp[8, k] * v1) + wp[9, k] * v2
@@ -91,15 +91,18 @@ def _compose(
                     else:
                         s = 1.0
                     t0, t1, t2 = t0 + wp[4, k], t1 + wp[5, k], t2 + wp[6, k]
-                r = _rotation(q0, q1, q2, q3)
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(q0, q1, q2, q3)
                 wn[0, k], wn[1, k], wn[2, k], wn[3, k] = q0, q1, q2, q3
                 wn[4, k], wn[5, k], wn[6, k] = t0, t1, t2
-                for i in range(9):
-                    wn[7 + i, k] = r[i]
+                wn[7, k], wn[8, k], wn[9, k], wn[10, k], wn[11, k] = r0, r1, r2, r3, r4
+                wn[12, k], wn[13, k], wn[14, k], wn[15, k] = r5, r6, r7, r8
                 wn[16, k] = s
         for bone in range(bone_slot.shape[0]):
             wn = w[bone_slot[bone]]
             i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
+            c0, c1, c2 = q_ibm[0, bone], q_ibm[1, bone], q_ibm[2, bone]
+            c3 = q_ibm[3, bone]
+            sb = sigma[bone]
             for k in range(nf):
                 f = f0 + k
                 m0 = (wn[7, k] * i0 + wn[8, k] * i1) + wn[9, k] * i2
@@ -110,33 +113,40 @@ def _compose(
                 comp[0, 3, bone, f] = m0 + wn[4, k]
                 comp[1, 3, bone, f] = m1 + wn[5, k]
                 comp[2, 3, bone, f] = m2 + wn[6, k]
-                a0, a1, a2, a3 = wn[0, k], wn[1, k], wn[2, k], wn[3, k]
                 if has_q_ibm:
-                    d = _qmul(a0, a1, a2, a3, q_ibm[0, bone], q_ibm[1, bone], q_ibm[2, bone], q_ibm[3, bone])
-                    r = _rotation(d[0], d[1], d[2], d[3])
+                    d0, d1, d2, d3 = _qmul(wn[0, k], wn[1, k], wn[2, k], wn[3, k], c0, c1, c2, c3)
+                    r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(d0, d1, d2, d3)
                 else:
-                    d = (a0, a1, a2, a3)
-                    r = (
-                        wn[7, k],
-                        wn[8, k],
-                        wn[9, k],
-                        wn[10, k],
-                        wn[11, k],
-                        wn[12, k],
-                        wn[13, k],
-                        wn[14, k],
-                        wn[15, k],
-                    )
-                for i in range(4):
-                    q_out[i, bone, f] = d[i]
+                    d0, d1, d2, d3 = wn[0, k], wn[1, k], wn[2, k], wn[3, k]
+                    r0, r1, r2, r3, r4 = wn[7, k], wn[8, k], wn[9, k], wn[10, k], wn[11, k]
+                    r5, r6, r7, r8 = wn[12, k], wn[13, k], wn[14, k], wn[15, k]
+                q_out[0, bone, f] = d0
+                q_out[1, bone, f] = d1
+                q_out[2, bone, f] = d2
+                q_out[3, bone, f] = d3
                 if scaled:
-                    ds = wn[16, k] * sigma[bone] if has_scale else sigma[bone]
+                    ds = wn[16, k] * sb if has_scale else sb
                     s_out[bone, f] = ds
-                    for i in range(9):
-                        comp[i // 3, i % 3, bone, f] = r[i] * ds
-                else:
-                    for i in range(9):
-                        comp[i // 3, i % 3, bone, f] = r[i]
+                    r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
+                        r0 * ds,
+                        r1 * ds,
+                        r2 * ds,
+                        r3 * ds,
+                        r4 * ds,
+                        r5 * ds,
+                        r6 * ds,
+                        r7 * ds,
+                        r8 * ds,
+                    )
+                comp[0, 0, bone, f] = r0
+                comp[0, 1, bone, f] = r1
+                comp[0, 2, bone, f] = r2
+                comp[1, 0, bone, f] = r3
+                comp[1, 1, bone, f] = r4
+                comp[1, 2, bone, f] = r5
+                comp[2, 0, bone, f] = r6
+                comp[2, 1, bone, f] = r7
+                comp[2, 2, bone, f] = r8
 
 
 def compose(rp, lt, lq, ls, bones: int, count: int):
@@ -168,3 +178,50 @@ def compose(rp, lt, lq, ls, bones: int, count: int):
         s_out,
     )
     return comp, q_out, (s_out if scaled else np.broadcast_to(1.0, (bones, count)))
+
+
+@kernel
+def _slerp(per, near, k, u, slots, out):  # pragma: no cover - compiled
+    """out[:, slots[c], f] = the slerp of channel c at frame f, from its key interval k[f] at
+    fraction u[f]: per (10, C, K − 1) each interval's q0 (4), q1 on q0's side (4), arc θ and 1 / sin θ,
+    near (C, K − 1) where sin θ < 1e-9 (then the lerp). Rounded as
+    :func:`bonevat.anim.rigid._slerp_into` rounds it."""
+    for c in range(per.shape[1]):
+        s = slots[c]
+        for f in range(k.shape[0]):
+            i = k[f]
+            uf = u[f]
+            if near[c, i]:
+                a, b = 1.0 - uf, uf
+            else:
+                theta, inv = per[8, c, i], per[9, c, i]
+                a = np.sin(theta * (1.0 - uf)) * inv
+                b = np.sin(theta * uf) * inv
+            x0 = per[0, c, i] * a + per[4, c, i] * b
+            x1 = per[1, c, i] * a + per[5, c, i] * b
+            x2 = per[2, c, i] * a + per[6, c, i] * b
+            x3 = per[3, c, i] * a + per[7, c, i] * b
+            g = np.sqrt(((x0 * x0 + x1 * x1) + x2 * x2) + x3 * x3)
+            if g == 0.0:
+                g = 1.0
+            g = 1.0 / g
+            out[0, s, f], out[1, s, f], out[2, s, f], out[3, s, f] = x0 * g, x1 * g, x2 * g, x3 * g
+
+
+def slerp_into(out: np.ndarray, slots: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.ndarray):
+    """out[:, slots] (4, C, T) = the LINEAR rotation channels ``values`` (C, K, 4) keyed at ``times``
+    at t (T,): :func:`bonevat.anim.rigid._slerp_into` (the same arcs per key interval, the same
+    roundings per frame), written in place through ``slots`` (C,) positions in out's axis 1."""
+    from bonevat.anim.curves import _segments
+
+    k, u, _ = _segments(times, t)
+    v = np.moveaxis(values, -1, 0)  # (4, C, K)
+    q0, q1 = v[:, :, :-1], v[:, :, 1:]
+    d = ((q0[0] * q1[0] + q0[1] * q1[1]) + q0[2] * q1[2]) + q0[3] * q1[3]
+    q1 = np.where(d < 0.0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    per = np.empty((10, values.shape[0], len(times) - 1))
+    per[:4], per[4:8], per[8], per[9] = q0, q1, theta, 1.0 / np.where(near, 1.0, sin_theta)
+    _slerp(per, near, np.ascontiguousarray(k, np.int64), np.ascontiguousarray(u, np.float64), slots, out)
