@@ -27,6 +27,12 @@ from bench_bake import LibrarySpec, library_glb
 from heldout import heldout_glb
 
 
+@pytest.fixture(autouse=True)
+def compiled(monkeypatch):
+    """rigid_pose takes the compiled composition whatever the size (bonevat.jit.use_kernels)."""
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+
+
 def _equal(scene, character, times, what: str):
     sk = character.skeleton
     plan = pose_plan(scene, sk.nodes)

@@ -98,7 +98,10 @@ def _agree(character, clip, times, monkeypatch, what: str) -> None:
     )
 
 
-def test_the_heldout_character_is_posed_alike_on_every_path(tmp_path, monkeypatch):
+@pytest.mark.parametrize("kernels", ["0", "1"])
+def test_the_heldout_character_is_posed_alike_on_every_path(tmp_path, monkeypatch, kernels):
+    """With the rigid path's numpy composition and its compiled one (bonevat.kernels.pose)."""
+    monkeypatch.setenv("BONEVAT_KERNELS", kernels)
     path = tmp_path / "heldout.glb"
     path.write_bytes(heldout_glb())
     scene = read_gltf(path)
@@ -177,6 +180,9 @@ def random_tree(rng, tmp_path, k: int, rest: str | None = None):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_random_branching_trees_are_posed_alike_on_every_path(tmp_path, monkeypatch, seed):
+    """With the compiled composition where it applies (tests/test_kernels_pose.py holds it to the
+    numpy composition bit for bit)."""
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
     rng = np.random.default_rng(1000 + seed)
     for k in range(12):
         scene, character = random_tree(rng, tmp_path, k)

@@ -32,6 +32,7 @@ from bonevat.decode import (
     vertex_blocks,
     weight_rows,
 )
+from bonevat.jit import use_kernels
 
 #: Vertex-frames skinned at once when measuring (bake and verify): a chunk of frames holds at most
 #: this many vertices × frames (one frame at least). The skinning temporaries (each vertex's 4
@@ -104,7 +105,9 @@ def clip_errors(
     :func:`bonevat.decode.skin_dqs_linear`).
     """
     if mode in ("lbs", "matrix"):
-        return compiled_linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode)
+        if use_kernels(len(vs.positions) * len(deltas)):
+            return compiled_linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode)
+        return linear_clip_errors(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
     return clip_errors_per_vertex(vs, deltas, texels, pivots, stored, mesh_offsets, mode, budget)
 
 

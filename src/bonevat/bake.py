@@ -24,6 +24,7 @@ from bonevat.baked import (
     EncodedPrimitive,
     vertex_vat_bytes,
 )
+from bonevat.jit import kernels_for
 from bonevat.rig import Character
 from bonevat.stages.grids import fit_texture, forced_grids, measured_grids
 from bonevat.stages.inputs import read_inputs
@@ -57,6 +58,19 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     options = options or BakeOptions()
     sources = [source] if isinstance(source, str | Path) else list(source)
     inputs = read_inputs(sources, options)
+    with kernels_for(_work(inputs)):
+        return _bake(options, inputs)
+
+
+def _work(inputs) -> int:
+    """The bake's size as :func:`bonevat.jit.kernels_for` weighs it: vertices × the frames its clips
+    would have at 30 fps, the smallest rate the bake chooses."""
+    vertices = sum(m.vertex_count for m in inputs.character.meshes)
+    frames = sum(round(c.duration * 30.0) + 1 for c in inputs.clips)
+    return vertices * frames
+
+
+def _bake(options: BakeOptions, inputs) -> BakeResult:
     character = inputs.character
     if options.fps is None:
         grids = measured_grids(options, character, inputs.clips, rig_influences(character))

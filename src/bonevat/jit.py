@@ -1,16 +1,116 @@
-"""How bonevat compiles its numba kernels: one decorator, so every kernel is cached and built alike.
+"""How bonevat compiles its numba kernels, where it caches them, and when it uses them.
 
 The numpy code elsewhere in the package is the specification; each kernel built with :func:`kernel`
-is an equivalent of one numpy function, tested against it.
+(in :mod:`bonevat.kernels`) is an equivalent of one numpy function, tested against it.
+
+**When.** Compiled kernels pay only where the work is large: numba takes about 0.5 s of CPU to
+import and 0.05–0.2 s per kernel to load from its cache (seconds per kernel to compile the first
+time), while a small bake (CesiumMan: 3,273 vertices × 61 frames) spends well under a second in the
+numpy paths altogether. So each caller asks :func:`use_kernels` with its own work (vertex-frames
+or bone-frames), and :func:`bonevat.bake.bake` decides once for a whole bake from its size
+(:func:`kernels_for`); ``BONEVAT_KERNELS=1`` or ``0`` forces either path. The choice is made at
+the call, explicitly: no implementation is swapped into a registry.
+
+**Cache.** Every kernel is compiled with ``cache=True``. numba 0.68.1 (numba/core/caching.py,
+``FunctionCache._locator_classes``) writes the machine code to the first of: ``NUMBA_CACHE_DIR``
+when set (``UserProvidedCacheLocator``); the ``__pycache__`` folder beside the kernel's module,
+i.e. ``site-packages/bonevat/kernels/__pycache__/*.nbi`` (index) and ``*.nbc`` (code), when
+writable (``InTreeCacheLocator``); else the user's cache folder, ``~/.cache/numba`` on Linux
+(``UserWideCacheLocator``).
+
+**Stale caches.** numba detects them itself, per module (numba/core/caching.py, ``IndexDataCacheFile``):
+an index written by another numba version is ignored (``_load_index`` compares ``numba.__version__``);
+an index whose source stamp is not the module file's — a SHA-256 of its contents
+(``_SourceFileBackedLocatorMixin.get_source_stamp``, ``_hash_source_file``) — is ignored, so any
+edit of a kernel's module recompiles every kernel in it; and each entry is keyed by the argument
+types, the target machine (``codegen.magic_tuple()``: triple, CPU name and features, so a cache
+copied to another CPU is not used) and a hash of the function's bytecode (``_index_key``). What it
+does not see is a change in *another* module that a kernel reads at compile time, so a kernel here
+calls only kernels and reads only constants of its own module, and receives everything else as
+arguments.
+
+**Warm-up.** ``python -m bonevat.jit`` compiles (or loads) every kernel by baking the embedded
+demo creature with the kernels forced on, so a fresh install can pay the compilation once, at
+install time, rather than in its first large bake.
 """
 
 from __future__ import annotations
 
-import functools
+import contextlib
+import contextvars
+import os
 
-import numba
+#: numba's options for every kernel: cached on disk (a later process loads it instead of
+#: compiling), free of the GIL (callers may run kernels in threads), and IEEE-exact (no fastmath:
+#: no reassociation and no fused multiply-adds, so a kernel that performs the numpy path's
+#: operations in its order gives its bits)
+OPTIONS = {"cache": True, "nogil": True, "fastmath": False}
 
-#: every compiled kernel: cached on disk (a later process loads it instead of compiling), free of the
-#: GIL (callers may run kernels in threads), and IEEE-exact (no fastmath: kernels match the numpy
-#: specification to a bound derived from the same float operations)
-kernel = functools.partial(numba.njit, cache=True, nogil=True, fastmath=False)
+#: Work (vertex-frames for a skinner, bone-frames for a pose) from which a call outside a bake uses
+#: the compiled kernels, and a bake whose estimate (vertices × frames) reaches it uses them
+#: throughout: about the work whose numpy cost exceeds numba's import and cache loading.
+MIN_WORK = 2_000_000
+
+_DECIDED: contextvars.ContextVar[bool | None] = contextvars.ContextVar("bonevat_kernels", default=None)
+
+
+def kernel(fn=None, **options):
+    """numba.njit with :data:`OPTIONS` (and any of numba's ``options``), as a decorator. numba is
+    imported here, when a kernel module is first imported, not with bonevat."""
+    import numba
+
+    if fn is None:
+        return lambda f: numba.njit(**OPTIONS, **options)(f)
+    return numba.njit(**OPTIONS, **options)(fn)
+
+
+def forced() -> bool | None:
+    """True or False where ``BONEVAT_KERNELS`` is 1 or 0, else None."""
+    value = os.environ.get("BONEVAT_KERNELS", "").strip()
+    return {"1": True, "0": False}.get(value)
+
+
+def use_kernels(work: int) -> bool:
+    """Whether a call of ``work`` vertex-frames or bone-frames takes its compiled kernel: as
+    ``BONEVAT_KERNELS`` forces, else as the enclosing :func:`kernels_for` decided, else when
+    ``work`` reaches :data:`MIN_WORK`."""
+    f = forced()
+    if f is not None:
+        return f
+    decided = _DECIDED.get()
+    return decided if decided is not None else work >= MIN_WORK
+
+
+@contextlib.contextmanager
+def kernels_for(work: int):
+    """Within this block every :func:`use_kernels` answers as for ``work`` (a bake's estimate), so
+    one bake takes one path throughout."""
+    token = _DECIDED.set(use_kernels(work))
+    try:
+        yield
+    finally:
+        _DECIDED.reset(token)
+
+
+def warm_up() -> None:
+    """Compile, or load from the cache, every kernel a bake uses: bake the demo creature in each
+    mode with the kernels forced on."""
+    import tempfile
+    from pathlib import Path
+
+    from bonevat.bake import BakeOptions, bake
+    from bonevat.demo import creature_glb
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "creature.glb"
+        path.write_bytes(creature_glb())
+        token = _DECIDED.set(True)
+        try:
+            for mode in ("lbs", "dqs", "matrix"):
+                bake(path, BakeOptions(mode=mode))
+        finally:
+            _DECIDED.reset(token)
+
+
+if __name__ == "__main__":
+    warm_up()

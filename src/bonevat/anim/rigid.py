@@ -29,6 +29,7 @@ import numpy as np
 
 from bonevat.anim.curves import _evaluate_group, _segments, channel_groups
 from bonevat.anim.transforms import compose_trs, matrix_to_quat
+from bonevat.jit import use_kernels
 from bonevat.model import Clip, Scene
 
 #: A node's rest matrix counts as its TRS composed when they agree to this many ulps of
@@ -446,8 +447,9 @@ def rigid_pose(
 ) -> RigidPose:
     """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms: by the
     compiled composition (:mod:`bonevat.kernels.pose`, equal bit for bit) where the inverse binds
-    are σ · P exactly, else level by level (:func:`rigid_pose_levels`)."""
-    if rp.m_ibm is not None:
+    are σ · P exactly and the kernels are wanted (:func:`bonevat.jit.use_kernels`), else level by
+    level (:func:`rigid_pose_levels`)."""
+    if rp.m_ibm is not None or not use_kernels(bones * len(times)):
         return rigid_pose_levels(scene, clip, times, plan, rp, bones)
     from bonevat.kernels.pose import compose
 

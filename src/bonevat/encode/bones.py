@@ -14,6 +14,7 @@ from bonevat.anim.transforms import (
     inverse_transpose,
     rotation_to_quat,
 )
+from bonevat.jit import use_kernels
 from bonevat.tolerances import SINGULAR_TOLERANCE
 
 
@@ -147,7 +148,9 @@ def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     """
     pose = rigid_parts(deltas)
     if pose is not None:
-        return _lbs_rigid_compiled(pose, pivots)
+        if use_kernels(deltas.shape[0] * deltas.shape[1]):
+            return _lbs_rigid_compiled(pose, pivots)
+        return _lbs_rigid(pose, pivots)
     frames, bones = deltas.shape[:2]
     texels = np.empty((frames, bones, 2, 4))
     q = np.empty((4, frames, bones))

@@ -24,7 +24,7 @@ import numpy as np
 
 from bonevat.accuracy import VERTEX_FRAME_BUDGET, frames_per_chunk
 from bonevat.encode.skin import WEIGHT_DTYPES, quantize_weights
-from bonevat.kernels import skin as skin_kernels
+from bonevat.jit import use_kernels
 
 #: Vertex-frames the chooser measures at once: a quarter of the accuracy pass's budget, as fast
 #: (28,000 vertices × 66 poses × 7 candidates: 0.91 against 0.97 s of CPU, its chunks in cache)
@@ -154,6 +154,13 @@ def choose_roundings(
     pose but not on the screened ones can be missed."""
     counts, valid = candidate_roundings(weights, bits, steps)
     out = counts[:, 0].copy()
+    measure = rounding_errors
+    if use_kernels(len(weights) * len(deltas)):
+        from bonevat.kernels.skin import rounding_errors as compiled
+
+        def measure(p, b, w, c, d, bits, budget, steps):
+            return compiled(p, b, w, c, d, bits, steps)
+
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):
         screen = None
@@ -169,14 +176,12 @@ def choose_roundings(
             g = sel[many == n]
             cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
             if screen is not None and n > FINALISTS:
-                err = skin_kernels.rounding_errors(
-                    positions[g], bones[g], weights[g], cand, screen, bits, steps
-                )
+                err = measure(positions[g], bones[g], weights[g], cand, screen, bits, budget, steps)
                 # candidate 0 and the best others, kept in their order (ties still go to the first)
                 rank = np.argsort(err[:, 1:], axis=1, kind="stable")[:, : FINALISTS - 1] + 1
                 keep = np.sort(np.concatenate([np.zeros((len(g), 1), np.int64), rank], axis=1), axis=1)
                 cand = np.take_along_axis(cand, keep[:, :, None], axis=1)
-            err = skin_kernels.rounding_errors(positions[g], bones[g], weights[g], cand, deltas, bits, steps)
+            err = measure(positions[g], bones[g], weights[g], cand, deltas, bits, budget, steps)
             best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless one is strictly better
             out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
     return stored_counts(out, bits, steps)

@@ -41,7 +41,7 @@ from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
 from bonevat.decode import blend, bone_affines
 from bonevat.encode.bones import ENCODERS
-from bonevat.kernels import skin as skin_kernels
+from bonevat.jit import use_kernels
 from bonevat.model import Clip
 from bonevat.rig import Character
 from bonevat.sample import (
@@ -232,7 +232,11 @@ def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.nda
     texels, _ = ENCODERS[mode](deltas, sk.pivots)
     blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
     exact = mode_affines(mode, texels[mid][keep], sk.pivots)
-    return skin_kernels.linear_skin_norms(probe.positions, probe.bones, probe.weights, blended - exact)
+    if use_kernels(v * len(blended)):
+        from bonevat.kernels.skin import linear_skin_norms as compiled
+
+        return compiled(probe.positions, probe.bones, probe.weights, blended - exact)
+    return linear_skin_norms(probe, blended - exact)
 
 
 def step_intervals(clip: Clip, frames: np.ndarray) -> np.ndarray:

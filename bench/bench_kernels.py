@@ -1,0 +1,241 @@
+"""The compiled kernels (bonevat.kernels) against the commit before them, side by side in one run.
+
+Run from the repository root::
+
+    python bench/bench_kernels.py                              # prints the Markdown section
+    python bench/bench_kernels.py --write docs/benchmarks.md   # ... and replaces it there
+    python bench/bench_kernels.py --quick                      # a smoke run (small inputs, 1 round)
+
+Measured in child processes that import either the baseline commit's ``src/`` (``--against``,
+default 4f82ed1, where issue 23 started) or the working tree's, alternating round by round
+(bench/_baseline.py), every child with one BLAS thread (OMP/OPENBLAS/MKL_NUM_THREADS=1):
+
+* sampling + ``lbs`` encoding of bench_bake.py's library, every clip at 30 fps (``sample_deltas``
+  and ``encode_lbs`` timed per clip, wall and process CPU time);
+* the default bake (``bonevat.bake.bake(path)``: rates chosen per clip, precision auto) of the
+  library and of bench/heldout.py's character, wall and CPU time and the process's peak resident
+  memory;
+* a fresh install's first ``bonevat bake`` of CesiumMan: the command in a new process with an
+  empty numba cache (``NUMBA_CACHE_DIR`` a new folder), compilation included.
+
+The working tree's children share one numba cache folder, filled before the rounds (``python -m
+bonevat.jit`` and one unmeasured bake of each input), so the rounds measure a warm cache; the fresh
+install is measured apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _baseline import checkout, interleaved, medians, resolve
+from _docs import write_sections
+from _harness import machine_info, markdown_table, run_measured
+
+REPO = Path(__file__).resolve().parents[1]
+BASELINE = "4f82ed1"
+SECTION = "## Compiled kernels: sampling, encoding and the default bake against 4f82ed1"
+THREADS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def worker(kind: str, path: str) -> dict:
+    """One measurement in this process (see the module's docstring)."""
+    import pygltflib  # noqa: F401  (imported before any clock starts, in either version)
+
+    clock, cpu = time.perf_counter, time.process_time
+    if kind == "stages":
+        from bonevat.encode.bones import ENCODERS
+        from bonevat.io.gltf_reader import read_gltf
+        from bonevat.rig import build_character
+        from bonevat.sample import frame_grid, sample_deltas
+
+        scene = read_gltf(path)
+        character = build_character(scene)
+        pivots = character.skeleton.pivots
+        out = {"s": 0.0, "cpu_s": 0.0, "bone_frames": 0}
+        for clip in scene.clips:
+            times = frame_grid(clip, 30.0).times
+            t0, c0 = clock(), cpu()
+            deltas = sample_deltas(character, clip, times)
+            ENCODERS["lbs"](deltas, pivots)
+            out["s"] += clock() - t0
+            out["cpu_s"] += cpu() - c0
+            out["bone_frames"] += deltas.shape[0] * deltas.shape[1]
+        return out
+    from bonevat.bake import bake
+
+    t0, c0 = clock(), cpu()
+    result = bake(path)
+    out = {"s": clock() - t0, "cpu_s": cpu() - c0}
+    out["bone_frames"] = result.character.skeleton.count * sum(c.frames for c in result.clips)
+    out["frames"] = sum(c.frames for c in result.clips)
+    out["peak_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def _first_bake(src: Path, asset: Path, out: Path) -> dict:
+    """`bonevat bake asset` in a fresh process with an empty numba cache."""
+    with tempfile.TemporaryDirectory(prefix="bonevat-numba-") as cache:
+        env = {**os.environ, **THREADS, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(src)}
+        cmd = [sys.executable, "-m", "bonevat.cli", "bake", str(asset), "-o", str(out)]
+        rc, wall, peak, cpu_s = run_measured(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        if rc != 0:
+            raise RuntimeError(f"{' '.join(cmd)} exited {rc}")
+    return {"s": wall, "cpu_s": cpu_s, "peak_mib": peak}
+
+
+def _m(x: float) -> str:
+    return f"{x / 1e6:.2f} M"
+
+
+def _s(x: float) -> str:
+    return f"{x:.3f}" if x < 10 else f"{x:.1f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--worker", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
+    ap.add_argument("--against", default=BASELINE, help=f"the baseline commit (default {BASELINE})")
+    ap.add_argument("--rounds", type=int, default=None, help="rounds per measurement (default 3)")
+    ap.add_argument("--bake-rounds", type=int, default=None, help="rounds of the bakes (default --rounds)")
+    ap.add_argument("--quick", action="store_true", help="a small library and character, 1 round")
+    ap.add_argument("--json", type=Path, help="also write every round's figures to this JSON file")
+    ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
+    args = ap.parse_args(argv)
+    if args.worker:
+        print(json.dumps(worker(*args.worker)))
+        return 0
+    os.environ.update(THREADS)
+    rounds = args.rounds or (1 if args.quick else 3)
+    bake_rounds = args.bake_rounds or rounds
+    from bench_bake import FULL, QUICK, LibrarySpec, library_glb
+    from heldout import heldout_glb
+
+    spec = LibrarySpec(**(QUICK if args.quick else FULL))
+    before = f"before ({resolve(args.against)[:7]})"
+    srcs = {before: checkout(args.against), "now": REPO / "src"}
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    script = Path(__file__).resolve()
+    results: dict[str, dict[str, list[dict]]] = {}
+    load = [os.getloadavg()[0]]
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="bonevat-kernels-") as tmp:
+        tmp = Path(tmp)
+        lib, held = tmp / "library.glb", tmp / "heldout.glb"
+        lib.write_bytes(library_glb(spec))
+        held.write_bytes(heldout_glb())
+        os.environ["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")  # the working tree's warm cache
+        env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+        subprocess.run([sys.executable, "-m", "bonevat.jit"], env=env, check=True, cwd=REPO)
+        jobs = [("library: sample + encode_lbs", "stages", lib), ("library: default bake", "bake", lib)]
+        if not args.quick:
+            jobs.append(("heldout: default bake", "bake", held))
+        for label, kind, path in jobs:
+            n = rounds if kind == "stages" else bake_rounds
+            log(f"{label}: warming, then {n} rounds × 2 sources ...")
+            subprocess.run(
+                [sys.executable, str(script), "--worker", kind, str(path)],
+                env=env,
+                check=True,
+                cwd=REPO,
+                capture_output=True,
+            )
+            results[label] = interleaved(srcs, script, [kind, str(path)], n)
+            load.append(os.getloadavg()[0])
+        log("CesiumMan: first bake of a fresh install ...")
+        asset = REPO / "tests" / "assets" / "CesiumMan.glb"
+        first = {
+            label: [_first_bake(src, asset, tmp / f"cm{i}") for i in range(bake_rounds)]
+            for label, src in srcs.items()
+        }
+        load.append(os.getloadavg()[0])
+    total = time.perf_counter() - started
+    if args.json:
+        args.json.write_text(json.dumps({"results": results, "first": first}, indent=1))
+
+    head = ["measurement", "", f"{before} wall s", "now wall s", "speed-up", f"{before} CPU s", "now CPU s"]
+    head += [
+        "CPU speed-up",
+        "now bone-frames/s (wall)",
+        "now bone-frames/s (CPU)",
+        "before peak MiB",
+        "now peak MiB",
+    ]
+    rows = []
+    for label, runs in results.items():
+        b, n = medians(runs[before]), medians(runs["now"])
+        bf = n["bone_frames"]
+        rows.append(
+            [
+                label,
+                f"{bf:,.0f} bone-frames",
+                _s(b["s"]),
+                _s(n["s"]),
+                f"{b['s'] / n['s']:.1f}×",
+                _s(b["cpu_s"]),
+                _s(n["cpu_s"]),
+                f"{b['cpu_s'] / n['cpu_s']:.1f}×",
+                _m(bf / n["s"]),
+                _m(bf / n["cpu_s"]),
+                f"{b['peak_mib']:.0f}" if "peak_mib" in b else "",
+                f"{n['peak_mib']:.0f}" if "peak_mib" in n else "",
+            ]
+        )
+    fb, fn = medians(first[before]), medians(first["now"])
+    rows.append(
+        [
+            "CesiumMan: `bonevat bake`, fresh process, empty numba cache",
+            "",
+            _s(fb["s"]),
+            _s(fn["s"]),
+            f"{fb['s'] / fn['s']:.1f}×",
+            _s(fb["cpu_s"]),
+            _s(fn["cpu_s"]),
+            f"{fb['cpu_s'] / fn['cpu_s']:.1f}×",
+            "",
+            "",
+            f"{fb['peak_mib']:.0f}",
+            f"{fn['peak_mib']:.0f}",
+        ]
+    )
+    cmd = "python bench/bench_kernels.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
+    frames = {label: medians(runs["now"]).get("frames") for label, runs in results.items()}
+    lines = [
+        SECTION,
+        "",
+        f"`{cmd}` ({total / 60:.1f} minutes). Child processes importing {before.split()[-1].strip('()')} "
+        "(where issue 23 started) or the working tree, alternating round by round "
+        f"(`bench/_baseline.py`), one BLAS thread each; medians of {rounds} round{'s' * (rounds != 1)} "
+        f"(the bakes and the fresh install: {bake_rounds}), "
+        "wall time beside process CPU time (user + system of the measuring process, which other work "
+        "on a shared machine inflates far less). The library is bench_bake.py's "
+        f"({spec.bones} bones, {spec.clips} clips of {spec.frames + 1} frames at 30 fps); its default "
+        f"bake chooses rates per clip ({frames.get('library: default bake') or 0:,.0f} frames). The "
+        "held-out-sized character is bench/heldout.py's (34,158 vertices, 18 bones, 1,309 LINEAR keys "
+        f"over 34.88 s; {frames.get('heldout: default bake') or 0:,.0f} frames by the default bake). "
+        "Peak memory is the measuring process's peak resident set (ru_maxrss), imports included. The "
+        "working tree's rounds load the kernels from a warm numba cache; the last row is a new "
+        "process with an empty one (compilation included).",
+        "",
+        *machine_info(),
+        f"- load average (1 min) before and after each measurement: {', '.join(f'{x:.1f}' for x in load)}",
+        "",
+        markdown_table(head, rows, right=set(range(2, len(head)))),
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        write_sections(args.write, text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
