@@ -11,7 +11,8 @@ default 4f82ed1, where issue 23 started) or the working tree's, alternating roun
 (bench/_baseline.py), every child with one BLAS thread (OMP/OPENBLAS/MKL_NUM_THREADS=1):
 
 * sampling + ``lbs`` encoding of bench_bake.py's library, every clip at 30 fps (``sample_deltas``
-  and ``encode_lbs`` timed per clip, wall and process CPU time);
+  and ``encode_lbs`` timed per clip, wall and process CPU time, on the path a bake of the library
+  takes, after one untimed clip that pays the imports and the kernels' loading);
 * the default bake (``bonevat.bake.bake(path)``: rates chosen per clip, precision auto) of the
   library and of bench/heldout.py's character, wall and CPU time and the process's peak resident
   memory;
@@ -26,6 +27,7 @@ install is measured apart.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -51,23 +53,23 @@ def worker(kind: str, path: str) -> dict:
 
     clock, cpu = time.perf_counter, time.process_time
     if kind == "stages":
-        from bonevat.encode.bones import ENCODERS
         from bonevat.io.gltf_reader import read_gltf
         from bonevat.rig import build_character
-        from bonevat.sample import frame_grid, sample_deltas
 
         scene = read_gltf(path)
         character = build_character(scene)
         pivots = character.skeleton.pivots
         out = {"s": 0.0, "cpu_s": 0.0, "bone_frames": 0}
-        for clip in scene.clips:
-            times = frame_grid(clip, 30.0).times
-            t0, c0 = clock(), cpu()
-            deltas = sample_deltas(character, clip, times)
-            ENCODERS["lbs"](deltas, pivots)
-            out["s"] += clock() - t0
-            out["cpu_s"] += cpu() - c0
-            out["bone_frames"] += deltas.shape[0] * deltas.shape[1]
+        try:  # the path a bake of this input takes (bonevat.bake._work), where the version decides
+            from bonevat.jit import kernels_for
+
+            vertices = sum(m.vertex_count for m in character.meshes)
+            frames = sum(round(c.duration * 30.0) + 1 for c in scene.clips)
+            decided = kernels_for(vertices * frames)
+        except ImportError:
+            decided = contextlib.nullcontext()
+        with decided:
+            _stages(scene, character, pivots, out)
         return out
     from bonevat.bake import bake
 
@@ -78,6 +80,24 @@ def worker(kind: str, path: str) -> dict:
     out["frames"] = sum(c.frames for c in result.clips)
     out["peak_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return out
+
+
+def _stages(scene, character, pivots, out: dict) -> None:
+    from bonevat.encode.bones import ENCODERS
+    from bonevat.sample import frame_grid, sample_deltas
+
+    clock, cpu = time.perf_counter, time.process_time
+    # one clip first, untimed, in either version: imports (numba's among them) and the kernels'
+    # loading from the cache are a bake's fixed cost, which the bake rows below include
+    ENCODERS["lbs"](sample_deltas(character, scene.clips[0], frame_grid(scene.clips[0], 30.0).times), pivots)
+    for clip in scene.clips:
+        times = frame_grid(clip, 30.0).times
+        t0, c0 = clock(), cpu()
+        deltas = sample_deltas(character, clip, times)
+        ENCODERS["lbs"](deltas, pivots)
+        out["s"] += clock() - t0
+        out["cpu_s"] += cpu() - c0
+        out["bone_frames"] += deltas.shape[0] * deltas.shape[1]
 
 
 def _first_bake(src: Path, asset: Path, out: Path) -> dict:
