@@ -29,6 +29,7 @@ import numpy as np
 
 from bonevat.anim.curves import _evaluate_group, _segments, channel_groups
 from bonevat.anim.transforms import compose_trs, matrix_to_quat
+from bonevat.jit import use_kernels
 from bonevat.model import Clip, Scene
 
 #: A node's rest matrix counts as its TRS composed when they agree to this many ulps of
@@ -111,6 +112,9 @@ class RigidPlan:
     t_ibm: np.ndarray  # (3, B, 1) each inverse bind's translation
     m_ibm: np.ndarray | None  # (3, 3, B, 1) the linear parts where some E is not negligible, else None
     e_ibm: np.ndarray | None  # (3, 3, B, 1) E = M − σ P, with m_ibm
+    #: (parent of each node in ``order`` as its position there, −1 for a root; each bone's node's
+    #: position): the hierarchy as the compiled composition walks it (bonevat.kernels.pose)
+    kernel_links: tuple[np.ndarray, np.ndarray]
 
 
 def _runs(index: np.ndarray):
@@ -201,6 +205,10 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         else:
             bones.append(None)
     unit = np.all(s[:, 0] == 1.0)
+    parent_slots = np.concatenate(
+        [np.full(len(plan.levels[0]), -1, np.int64)]
+        + [offsets[d - 1] + np.asarray(plan.parents[d], np.int64) for d in range(1, len(plan.levels))]
+    )
     return RigidPlan(
         order=np.array(order, dtype=np.int64),
         offsets=offsets,
@@ -218,6 +226,7 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         t_ibm=ibm[:, :3, 3].T[:, :, None].copy(),
         m_ibm=None if exact.all() else np.moveaxis(m, 0, -1)[..., None].copy(),
         e_ibm=None if exact.all() else np.moveaxis(e, 0, -1)[..., None].copy(),
+        kernel_links=(parent_slots, np.array(at, dtype=np.int64)),
     )
 
 
@@ -246,9 +255,10 @@ def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
     return True
 
 
-def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
+def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, compiled: bool = False):
     """Local (translation (3, N, T|1), rotation (4, N, T|1), scale (N, T|1) or None) of the plan's
-    nodes in ``rp.order``, the unanimated components at rest."""
+    nodes in ``rp.order``, the unanimated components at rest. compiled: LINEAR rotations by
+    :func:`bonevat.kernels.pose.slerp_into` (equal bit for bit) rather than :func:`_slerp_into`."""
     t, q, s = rp.rest_t, rp.rest_q, rp.rest_s
     channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
     if not channels:
@@ -271,7 +281,12 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
             full[path] = arr
         slots = _runs(np.array([rp.slot[channels[c].node] for c in members]))
         if path == "rotation" and first.interpolation == "LINEAR" and len(first.times) > 1:
-            if isinstance(slots, slice):
+            if compiled:
+                from bonevat.kernels.pose import slerp_into
+
+                where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
+                slerp_into(full[path], where, values, first.times, times)
+            elif isinstance(slots, slice):
                 _slerp_into(full[path][:, slots], values, first.times, times)
             else:  # a fancy index would write into a copy
                 out = np.empty((4, len(members), count))
@@ -430,7 +445,23 @@ def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, prod: np.ndarray
 def rigid_pose(
     scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
 ) -> RigidPose:
-    """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms."""
+    """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms: by the
+    compiled composition (:mod:`bonevat.kernels.pose`, equal bit for bit) where the inverse binds
+    are σ · P exactly and the kernels are wanted (:func:`bonevat.jit.use_kernels`), else level by
+    level (:func:`rigid_pose_levels`)."""
+    if rp.m_ibm is not None or not use_kernels(bones * len(times)):
+        return rigid_pose_levels(scene, clip, times, plan, rp, bones)
+    from bonevat.kernels.pose import compose
+
+    lt, lq, ls = _locals(clip, times, rp, compiled=True)
+    comp, q, s = compose(rp, lt, lq, ls, bones, len(times))
+    return RigidPose(q, s, None, comp)
+
+
+def rigid_pose_levels(
+    scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
+) -> RigidPose:
+    """:func:`rigid_pose` in numpy, a level of the hierarchy at a time (its specification)."""
     count = len(times)
     lt, lq, ls = _locals(clip, times, rp)
     comp = np.empty((4, 4, bones, count))
@@ -454,13 +485,15 @@ def rigid_pose(
         prod, twice = work[:16].reshape(4, 4, *shape), work[16:19]
         q, r, t, s = store[0:4], store[4:13].reshape(3, 3, *shape), store[13:16], None
         bones_here = rp.bones[d]
+        # whether q and r are already the outputs of this level's bones (then nothing is copied)
+        q_in_place = r_in_place = False
         if bones_here is not None and bones_here[2] and frames == count and isinstance(bones_here[0], slice):
             # the level is these bones in order: its rotations are their deltas' (an inverse bind
             # without rotation or scale), composed straight into the outputs
             if rp.q_ibm is None:
-                q = q_out[:, bones_here[0]]
+                q, q_in_place = q_out[:, bones_here[0]], True
                 if not scaled and rp.m_ibm is None:
-                    r = comp[:3, :3, bones_here[0]]
+                    r, r_in_place = comp[:3, :3, bones_here[0]], True
         if prev is None:
             q[...] = q_l
             t[...] = t_l
@@ -530,9 +563,9 @@ def rigid_pose(
             re = np.abs(np.einsum("ikn...,kjn...->ijn...", br, e))
             residual[idx] = re.reshape(9, *re.shape[2:]).max(axis=0) / sigma
         comp[:3, 3, idx] = moved
-        if lin is not r:
+        if not (r_in_place and lin is r):
             comp[:3, :3, idx] = lin
-        if dq is not q:
+        if not (q_in_place and dq is q):
             q_out[:, idx] = dq
         if scaled:
             s_out[idx] = ds
