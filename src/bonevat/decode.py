@@ -1270,3 +1270,6 @@ def skin_matrices_linear(
             nm = normal_mats.reshape((-1, *normal_mats.shape[-3:])).astype(dt)
             _blend_linear(blocks, [_affine_table(np.moveaxis(nm, (-2, -1), (0, 1)))], 3, [nrm])
     return pos.reshape(shape), (None if nrm is None else nrm.reshape(shape))
+
+
+from bonevat.sockets import bone_delta, bone_transform  # noqa: E402, F401  (sockets: a bone's transform)

@@ -21,6 +21,20 @@ def _vec(a) -> list[float]:
     return [float(x) for x in np.asarray(a)]
 
 
+def _rows(m) -> list[list[float]]:
+    return [[float(x) for x in row] for row in np.asarray(m)]
+
+
+def socket_meta(names) -> dict:
+    """``sockets``: the bones a prop may follow (every bone of the texture: weighted or not, each
+    has its animated transform) and how their transform is formed from the bake."""
+    return {
+        "bones": list(names),
+        "transform": "G(t) = D(t) · bones[i].bind, D(t) bone i's skinning transform at clip time t",
+        "shader": "bv_bone_transform",
+    }
+
+
 def build_metadata(result, files: dict[str, str]) -> dict:
     """The metadata dict of a :class:`bonevat.bake.BakeResult`; ``files`` names the written files."""
     sk = result.character.skeleton
@@ -69,9 +83,10 @@ def build_metadata(result, files: dict[str, str]) -> dict:
         },
         "root_motion": root_motion_meta(result),
         "bones": [
-            {"name": n, "parent": int(p), "pivot": _vec(pv)}
-            for n, p, pv in zip(sk.names, sk.parents, sk.pivots, strict=True)
+            {"name": n, "parent": int(p), "pivot": _vec(pv), "bind": _rows(b)}
+            for n, p, pv, b in zip(sk.names, sk.parents, sk.pivots, sk.bind_matrices, strict=True)
         ],
+        "sockets": socket_meta(sk.names),
         "clips": [
             {
                 "name": c.name,
