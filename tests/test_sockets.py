@@ -49,7 +49,8 @@ def baked(tmp_path_factory):
     root = tmp_path_factory.mktemp("sockets")
     out = {}
     for name, mode, precision in CASES:
-        result = bake(asset(name), BakeOptions(mode=mode, precision=precision, fps=30.0))
+        clips = {"clips": ("Run", "Walk")} if name == "Soldier" else {}
+        result = bake(asset(name), BakeOptions(mode=mode, precision=precision, fps=30.0, **clips))
         out[name, mode, precision] = (
             result.character,
             read_bake(write_bake(result, root / f"{name}-{mode}")),
@@ -212,3 +213,95 @@ def test_bone_transform_broadcasts_and_names_bones(baked):
         bone_transform(files, "nope", 0, 0.0)
     with pytest.raises(IndexError):
         bone_transform(files, len(names), 0, 0.0)
+
+
+def _gpu():
+    from conftest import need_tool
+
+    from bonevat.gpu.compute import gpu_available
+    from bonevat.gpu.spirv import glslang_available
+
+    ok, why = gpu_available()
+    need_tool(ok, f"a wgpu adapter (Mesa lavapipe: apt install mesa-vulkan-drivers): {why}")
+    ok, why = glslang_available()
+    need_tool(ok, f"glslangValidator (apt install glslang-tools): {why}")
+
+
+#: bv_bone_transform against bone_transform, both float32: the same texels blended the same way, then
+#: a few dozen operations in another order (and fused multiply-adds) on the GPU: a few ulps of the
+#: largest value, the origin within 1e-5 of the character's diagonal as the skinned positions are
+#: (tests/test_shaders.py), the linear part within 1e-5 of its largest column norm.
+GPU_REL = 1e-5
+
+
+def _off_frames(rows, times: np.ndarray, loop: bool) -> np.ndarray:
+    """Which times (float32) sit at least a tenth of a frame from a frame boundary, or are held at
+    a clip end (clamped)."""
+    from bonevat.decode import frame_position
+
+    _, _, u = frame_position(rows, times.astype(np.float64), loop)
+    held = ~loop & ((times <= 0.0) | (times >= rows.duration))
+    return held | ((u > 0.1) & (u < 0.9))
+
+
+#: interpolation on for every case; off (one frame fetched) for CesiumMan's float bakes
+GPU_CASES = [(c, True) for c in CASES] + [
+    (c, False) for c in CASES if c[0] == "CesiumMan" and c[2] == "float"
+]
+
+
+@pytest.mark.parametrize(
+    ("case", "interpolate"), GPU_CASES, ids=["-".join(c) + ("" if i else "-nointerp") for c, i in GPU_CASES]
+)
+def test_bv_bone_transform_matches_bone_transform_on_lavapipe(baked, case, interpolate):
+    """Every bone of every clip at frames, midpoints, past the end (looping and clamped) and before
+    the start, in WGSL, GLSL and HLSL, through the compute harness on lavapipe (one frame fetched:
+    times a tenth of a frame or more from a frame boundary, where the float32 and float64 frame
+    numbers could fall either side of an integer)."""
+    _gpu()
+    from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders.compute import WORKGROUP, bone_transform_kernel
+
+    _, files = baked[case]
+    meta = files.meta
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    diag = meta["accuracy"]["diagonal"]
+    nb = len(meta["bones"])
+    queries = []
+    for loop in (True, False):
+        for ci, clip in enumerate(meta["clips"]):
+            rate = clip["rate"] or 1.0
+            frames = np.array([0.0, 0.5, 2.5, 0.37 * clip["frames"] + 0.3, 1.3 * clip["frames"] + 0.4])
+            times = np.append(frames / rate, -0.2 - 0.3 / rate).astype(np.float32)
+            if not interpolate:
+                times = times[_off_frames(files.texture.clips[ci], times, loop)]
+            queries += [(b, ci, t, loop) for t in times for b in range(nb)]
+    query = np.array(queries, np.float32)
+    bones, clips, loops = (query[:, k].astype(np.int64) for k in (0, 1, 3))
+    want = np.empty((len(query), 4, 4), np.float32)
+    for loop in (0, 1):
+        at = loops == loop
+        t = query[at, 2].astype(np.float64)
+        want[at] = bone_transform(files, bones[at], clips[at], t, loop=bool(loop), interpolate=interpolate)
+    col = np.linalg.norm(want[:, :3, :3], axis=-2).max(axis=-1)
+    codes = {
+        "wgsl": bone_transform_kernel("wgsl", meta, interpolate),
+        "glsl": compile_glsl(bone_transform_kernel("glsl", meta, interpolate)),
+        "hlsl": compile_hlsl(bone_transform_kernel("hlsl", meta, interpolate), "main"),
+    }
+    for language, code in codes.items():
+        (out,) = run_compute(
+            code,
+            "main",
+            storage_in=[query],
+            storage_out=[((len(query) * 4, 4), np.float32)],
+            uniform=np.array([len(query), 0, 0, 0], np.float32).tobytes(),
+            texture=image,
+            workgroups=-(-len(query) // WORKGROUP),
+        )
+        got = out.reshape(len(query), 4, 4).transpose(0, 2, 1)  # columns → matrix
+        lin, origin = _errors(got, want)
+        assert (lin / col).max() <= GPU_REL, (language, float((lin / col).max()))
+        assert origin.max() / diag <= GPU_REL, (language, float(origin.max() / diag))
+        assert np.array_equal(got[:, 3], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(query), 4))), language

@@ -34,6 +34,8 @@ from bonevat.engines.templates_text import render
 from bonevat.shaders import specialize
 
 SHADER = "bonevat.gdshader"
+#: the prop shader of sockets (a bake whose metadata holds the bones' bind matrices)
+SOCKET_SHADER = "bonevat_socket.gdshader"
 
 #: the coarse start's step below 4096 s (2048 steps: a half float holds every integer up to 2048)
 START_STEP = 2.0
@@ -91,11 +93,14 @@ def playback_color(clip: int, start: float, speed: float, loop: bool) -> tuple[f
 def files(meta: dict) -> dict[str, str]:
     wide = meta["meshes"]["influences"]["layout"] == "wide11"
     library = to_godot(specialize("glsl", meta))
-    return {
+    out = {
         SHADER: render(
             "godot_spatial.gdshader", meta, library, UV2_WIDE="CUSTOM0.xy" if wide else "vec2(0.0)"
         )
     }
+    if "bv_bone_transform" in library:
+        out[SOCKET_SHADER] = render("godot_socket.gdshader", meta, library)
+    return out
 
 
 ENGINE = Engine(

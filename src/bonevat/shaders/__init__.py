@@ -112,12 +112,15 @@ def specialize(language: str, meta: dict) -> str:
         ),
         **_pivot_values(language, meta, layout),
         **_root_values(meta),
+        **_socket_values(language, meta),
     }
     active = {meta["mode"], meta["meshes"]["influences"]["layout"]}
     if TEXEL_LAYOUTS[meta["mode"]].pivot:
         active.add("pivot")
     if (meta.get("root_motion") or {}).get("mode") == "extract":
         active.add("root-extract")
+    if _socket_values(language, meta):
+        active |= {"sockets", f"sockets-{meta['mode']}"}
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)
@@ -153,6 +156,27 @@ def _root_values(meta: dict) -> dict[str, str]:
         "ROOT_SLOT": str(rm["slot"]),
         **{f"ROOT_{k}": ", ".join(_float(d[i]) for d in disp) for i, k in enumerate(("DX", "DZ", "DYAW"))},
     }
+
+
+#: How each language writes a 4×4 constant from its 16 values (GLSL and WGSL fill columns, HLSL rows).
+_MAT4 = {"wgsl": "mat4x4<f32>({})", "glsl": "mat4({})", "hlsl": "float4x4({})"}
+
+
+def _socket_values(language: str, meta: dict) -> dict[str, str]:
+    """Placeholders of the templates' sockets section: ``BONES`` and ``BINDS``, every bone's bind
+    matrix [L | o] (bonevat.json bones[i].bind) as L's columns then (o, 1) — a GLSL or WGSL matrix's
+    columns, an HLSL one's rows (its table is the transpose) — or nothing for a bake written before
+    bonevat stored bind matrices (its shaders then have no bv_bone_transform)."""
+    bones = meta["bones"]
+    if not bones or not all("bind" in b for b in bones):
+        return {}
+    mats = []
+    for b in bones:
+        m = b["bind"]
+        cols = [[m[r][c] for r in range(3)] + [0.0] for c in range(3)] + [[m[r][3] for r in range(3)] + [1.0]]
+        values = [x for col in cols for x in col]
+        mats.append(_MAT4[language].format(", ".join(_float(x) for x in values)))
+    return {"BONES": str(len(bones)), "BINDS": ", ".join(mats)}
 
 
 THREE_JS = "bonevat_three.js"

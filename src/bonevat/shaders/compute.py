@@ -324,3 +324,73 @@ void main(uint3 id : SV_DispatchThreadID)
 }}
 """
     return decl + "\n" + specialize("hlsl", meta) + main
+
+
+# --- sockets ---
+#: Socket kernels (bv_bone_transform): binding 0 uniform ``(count, 0, 0, 0)`` as four floats, 1 the
+#: bone texture, 2 the queries ``(bone, clip, t, loop)`` one vec4 per invocation (loop 1 or 0), 3 the
+#: output: G's four columns per query (vec4 each, G[4 i + j] column j of query i).
+
+
+def bone_transform_kernel(language: str, meta: dict, interpolate: bool = True) -> str:
+    """Source of a compute kernel writing ``bv_bone_transform(bone, clip, t, loop)`` for every query."""
+    if language == "wgsl":
+        lib = _wgsl_library(meta, interpolate, 4)
+        return f"""struct Params {{ count: f32, pad0: f32, pad1: f32, pad2: f32 }}
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var bv_bones: texture_2d<f32>;
+@group(0) @binding(2) var<storage, read> in_query: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> out_g: array<vec4<f32>>;
+{lib}
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let i = gid.x;
+    if (i >= u32(params.count)) {{
+        return;
+    }}
+    let q = in_query[i];
+    let g = bv_bone_transform(i32(q.x), i32(q.y), q.z, q.w > 0.5);
+    for (var j = 0u; j < 4u; j++) {{
+        out_g[4u * i + j] = g[j];
+    }}
+}}
+"""
+    flag = int(interpolate)
+    if language == "glsl":
+        return f"""#version 450
+#extension GL_EXT_samplerless_texture_functions : require
+layout(local_size_x = {WORKGROUP}) in;
+layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
+layout(set = 0, binding = 1) uniform texture2D bv_bones;
+layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_query[]; }};
+layout(set = 0, binding = 3, std430) buffer O0 {{ vec4 out_g[]; }};
+#define BV_INTERPOLATE {flag}
+{specialize("glsl", meta)}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= uint(params.x)) return;
+    vec4 q = in_query[i];
+    mat4 g = bv_bone_transform(int(q.x), int(q.y), q.z, q.w > 0.5);
+    for (uint j = 0u; j < 4u; ++j) out_g[4u * i + j] = g[j];
+}}
+"""
+    if language == "hlsl":  # rows of the HLSL result are G's rows: its columns are written
+        return f"""cbuffer Params : register(b0) {{ float4 params; }};
+Texture2D<float4> bv_bones : register(t1);
+StructuredBuffer<float4> in_query : register(t2);
+RWStructuredBuffer<float4> out_g : register(u3);
+#define BV_INTERPOLATE {flag}
+{specialize("hlsl", meta)}
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint)params.x)
+        return;
+    float4 q = in_query[i];
+    float4x4 g = transpose(bv_bone_transform((uint)q.x, (int)q.y, q.z, q.w > 0.5));
+    for (uint j = 0; j < 4; ++j)
+        out_g[4 * i + j] = g[j];
+}}
+"""
+    raise ValueError(f"unknown shader language {language!r}")

@@ -52,4 +52,19 @@ void BonevatSkinMotion_float(UnityTexture2D Bones, float3 Position, float3 Norma
     SkinnedNormal *= BV_UNITY_MIRROR;
     SkinnedTangent *= BV_UNITY_TANGENT_MIRROR;
 }
+
+#ifdef BV_SOCKETS
+// Shader Graph entry for a prop that follows a bone (sockets, docs/shaders.md): the bone's transform
+// at Time as a Unity object-space matrix, bone space → the character's object space (the glTF mirror
+// applied on both sides: S G S, S = diag(-1, 1, 1)). Bone: its index in bonevat.json's bones;
+// Playback and Time as BonevatSkin_float's. A prop vertex x is drawn at mul(Transform, float4(x, 1)).
+void BonevatBoneTransform_float(UnityTexture2D Bones, float Bone, float4 Playback, float Time,
+                                out float4x4 Transform)
+{
+    float4x4 g = bv_bone_transform(Bones.tex, (uint)(Bone + 0.5), (int)(Playback.x + 0.5),
+                                   bv_clip_time(Time, Playback.y, Playback.z), Playback.w > 0.5);
+    float4x4 mirror = float4x4(-1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    Transform = mul(mirror, mul(g, mirror));
+}
+#endif
 #endif

@@ -461,3 +461,54 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
     out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
 }
+
+// --- sockets ---
+//#if sockets
+// Sockets: a bone's animated transform, for a prop drawn beside the crowd that follows a hand.
+// BV_BIND: each bone's bind matrix [L | o] (bone → mesh space at rest, bonevat.json bones[i].bind),
+// its columns L0, L1, L2 and (o, 1).
+#define BV_SOCKETS 1  // this library has bv_bone_transform
+const mat4 BV_BIND[@BONES@] = mat4[@BONES@](@BINDS@);
+
+// Bone `bone`'s transform at clip-local time t, bone space → model space: G = D · bind, D the
+// transform the bone skins with (frames found and blended as bv_skin does), as
+// bonevat.decode.bone_transform computes it. A prop vertex x authored in the bone's space is drawn
+// at (G * vec4(x, 1.0)).xyz; with the prop's offset O (bone space), at G * O * vec4(x, 1.0).
+mat4 bv_bone_transform(int bone, int clip, float t, bool loop) {
+    int row_a, row_b;
+    float u;
+    bv_frame(clip, t, loop, row_a, row_b, u);
+    mat4 binds[@BONES@] = BV_BIND;  // one copy of the table, indexed once (as bv_pivots does)
+    mat4 b = binds[bone];
+//#endif
+//#if sockets-lbs
+    // D x = s R (x - p) + p + m: G's columns s R L_j, its origin p + m + s R (o - p)
+    vec4 m = bv_texel(row_a, row_b, u, bone, 0);
+    vec4 q = bv_texel(row_a, row_b, u, bone, 1);
+    q *= inversesqrt(dot(q, q));
+    vec3 p = BV_PIVOT[bone].xyz;
+    return mat4(vec4(m.w * bv_rotate(q, b[0].xyz), 0.0), vec4(m.w * bv_rotate(q, b[1].xyz), 0.0),
+                vec4(m.w * bv_rotate(q, b[2].xyz), 0.0), vec4(p + m.xyz + m.w * bv_rotate(q, b[3].xyz - p), 1.0));
+//#endif
+//#if sockets-matrix
+    // D x = A (x - p) + p + m, the rows [A | m] stored: G's columns A L_j, its origin p + m + A (o - p)
+    mat4 rows = mat4(bv_texel(row_a, row_b, u, bone, 0), bv_texel(row_a, row_b, u, bone, 1),
+                     bv_texel(row_a, row_b, u, bone, 2), vec4(0.0, 0.0, 0.0, 1.0));
+    vec3 p = BV_PIVOT[bone].xyz;
+    mat4 g = transpose(rows) * mat4(b[0], b[1], b[2], vec4(b[3].xyz - p, 1.0));
+    g[3].xyz += p;
+    return g;
+//#endif
+//#if sockets-dqs
+    // the dual quaternion normalised by its real part's norm: G's columns R L_j, its origin D(o)
+    vec4 r = bv_texel(row_a, row_b, u, bone, 0);
+    vec4 d = bv_texel(row_a, row_b, u, bone, 1);
+    float inv = inversesqrt(dot(r, r));
+    r *= inv;
+    d *= inv;
+    return mat4(vec4(bv_rotate(r, b[0].xyz), 0.0), vec4(bv_rotate(r, b[1].xyz), 0.0),
+                vec4(bv_rotate(r, b[2].xyz), 0.0), vec4(bv_dqs_point(r, d, b[3].xyz), 1.0));
+//#endif
+//#if sockets
+}
+//#endif

@@ -484,3 +484,59 @@ void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent
     out_tangent = normalize(bv_rotate(br, tangent));
 //#endif
 }
+
+// --- sockets ---
+//#if sockets
+// Sockets: a bone's animated transform, for a prop drawn beside the crowd that follows a hand.
+// BV_BIND: each bone's bind matrix [L | o] (bone → mesh space at rest, bonevat.json bones[i].bind),
+// transposed: its rows are L's columns L0, L1, L2 and (o, 1).
+#define BV_SOCKETS 1  // this library has bv_bone_transform
+static const float4x4 BV_BIND[@BONES@] = {@BINDS@};
+
+// Bone `bone`'s transform at clip-local time t, bone space → model space: G = D · bind, D the
+// transform the bone skins with (frames found and blended as bv_skin does), as
+// bonevat.decode.bone_transform computes it; row i of the result is G's row i. A prop vertex x
+// authored in the bone's space is drawn at mul(G, float4(x, 1.0)).xyz; with the prop's offset O
+// (bone space), at mul(mul(G, O), float4(x, 1.0)).
+float4x4 bv_bone_transform(BV_TEXTURE_IN uint bone, int clip, float t, bool do_loop)
+{
+    uint row_a, row_b;
+    float u;
+    bv_frame(clip, t, do_loop, row_a, row_b, u);
+    float4x4 binds[@BONES@] = BV_BIND;  // one copy of the table, indexed once (as bv_pivots does)
+    float4x4 b = binds[bone];
+//#endif
+//#if sockets-lbs
+    // D x = s R (x - p) + p + m: G's columns s R L_j, its origin p + m + s R (o - p)
+    float4 m = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0);
+    float4 q = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1);
+    q *= rsqrt(dot(q, q));
+    float3 p = BV_PIVOT[bone].xyz;
+    return transpose(float4x4(float4(m.w * bv_rotate(q, b[0].xyz), 0.0), float4(m.w * bv_rotate(q, b[1].xyz), 0.0),
+                              float4(m.w * bv_rotate(q, b[2].xyz), 0.0),
+                              float4(p + m.xyz + m.w * bv_rotate(q, b[3].xyz - p), 1.0)));
+//#endif
+//#if sockets-matrix
+    // D x = A (x - p) + p + m, the rows [A | m] stored: G's columns A L_j, its origin p + m + A (o - p)
+    float4x4 rows = float4x4(bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0), bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1),
+                             bv_texel(BV_TEXTURE row_a, row_b, u, bone, 2), float4(0.0, 0.0, 0.0, 1.0));
+    float3 p = BV_PIVOT[bone].xyz;
+    float4x4 g = mul(rows, transpose(float4x4(b[0], b[1], b[2], float4(b[3].xyz - p, 1.0))));
+    g[0].w += p.x;
+    g[1].w += p.y;
+    g[2].w += p.z;
+    return g;
+//#endif
+//#if sockets-dqs
+    // the dual quaternion normalised by its real part's norm: G's columns R L_j, its origin D(o)
+    float4 r = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 0);
+    float4 d = bv_texel(BV_TEXTURE row_a, row_b, u, bone, 1);
+    float inv = rsqrt(dot(r, r));
+    r *= inv;
+    d *= inv;
+    return transpose(float4x4(float4(bv_rotate(r, b[0].xyz), 0.0), float4(bv_rotate(r, b[1].xyz), 0.0),
+                              float4(bv_rotate(r, b[2].xyz), 0.0), float4(bv_dqs_point(r, d, b[3].xyz), 1.0)));
+//#endif
+//#if sockets
+}
+//#endif

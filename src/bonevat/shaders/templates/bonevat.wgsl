@@ -448,3 +448,49 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
 //#endif
     return BvSkinnedMotion(s.position, pp, s.normal, s.tangent);
 }
+
+// --- sockets ---
+//#if sockets
+// Sockets: a bone's animated transform, for a prop drawn beside the crowd that follows a hand.
+// BV_BIND: each bone's bind matrix [L | o] (bone → mesh space at rest, bonevat.json bones[i].bind),
+// its columns L0, L1, L2 and (o, 1).
+const BV_BIND = array<mat4x4<f32>, @BONES@>(@BINDS@);
+
+// Bone `bone`'s transform at clip-local time t, bone space → model space: G = D · bind, D the
+// transform the bone skins with (frames found and blended as bv_skin does), as
+// bonevat.decode.bone_transform computes it. A prop vertex x authored in the bone's space is drawn
+// at (G * vec4(x, 1.0)).xyz; with the prop's offset O (bone space), at G * O * vec4(x, 1.0).
+fn bv_bone_transform(bone: i32, clip: i32, t: f32, do_loop: bool) -> mat4x4<f32> {
+    let fr = bv_frame(clip, t, do_loop);
+    var binds = BV_BIND;  // one copy of the table, indexed once
+    let b = binds[bone];
+//#endif
+//#if sockets-lbs
+    // D x = s R (x - p) + p + m: G's columns s R L_j, its origin p + m + s R (o - p)
+    let m = bv_texel(fr, bone, 0);
+    let q = normalize(bv_texel(fr, bone, 1));
+    let p = BV_PIVOT[bone].xyz;
+    return mat4x4<f32>(vec4<f32>(m.w * bv_rotate(q, b[0].xyz), 0.0), vec4<f32>(m.w * bv_rotate(q, b[1].xyz), 0.0),
+                       vec4<f32>(m.w * bv_rotate(q, b[2].xyz), 0.0),
+                       vec4<f32>(p + m.xyz + m.w * bv_rotate(q, b[3].xyz - p), 1.0));
+//#endif
+//#if sockets-matrix
+    // D x = A (x - p) + p + m, the rows [A | m] stored: G's columns A L_j, its origin p + m + A (o - p)
+    let rows = mat4x4<f32>(bv_texel(fr, bone, 0), bv_texel(fr, bone, 1), bv_texel(fr, bone, 2),
+                           vec4<f32>(0.0, 0.0, 0.0, 1.0));
+    let p = BV_PIVOT[bone].xyz;
+    var g = transpose(rows) * mat4x4<f32>(b[0], b[1], b[2], vec4<f32>(b[3].xyz - p, 1.0));
+    g[3] = vec4<f32>(g[3].xyz + p, 1.0);
+    return g;
+//#endif
+//#if sockets-dqs
+    // the dual quaternion normalised by its real part's norm: G's columns R L_j, its origin D(o)
+    let r = bv_texel(fr, bone, 0);
+    let inv = inverseSqrt(dot(r, r));
+    let dq = BvDual(r * inv, bv_texel(fr, bone, 1) * inv);
+    return mat4x4<f32>(vec4<f32>(bv_rotate(dq.real, b[0].xyz), 0.0), vec4<f32>(bv_rotate(dq.real, b[1].xyz), 0.0),
+                       vec4<f32>(bv_rotate(dq.real, b[2].xyz), 0.0), vec4<f32>(bv_dqs_point(dq, b[3].xyz), 1.0));
+//#endif
+//#if sockets
+}
+//#endif
