@@ -244,9 +244,13 @@ def _off_frames(rows, times: np.ndarray, loop: bool) -> np.ndarray:
     return held | ((u > 0.1) & (u < 0.9))
 
 
-#: interpolation on for every case; off (one frame fetched) for CesiumMan's float bakes
-GPU_CASES = [(c, True) for c in CASES] + [
-    (c, False) for c in CASES if c[0] == "CesiumMan" and c[2] == "float"
+#: CesiumMan's float bakes in every mode, its half lbs bake (a float16 texture), and one frame fetched
+#: (interpolation off) for lbs. Soldier is left out, and the rest kept to these, for CI time: lavapipe
+#: takes minutes to compile Soldier's 49-bone constant bind table indexed at run time (the rig tests
+#: above cover Soldier on the CPU).
+GPU_CASES = [(("CesiumMan", m, "float"), True) for m in MODES] + [
+    (("CesiumMan", "lbs", "half"), True),
+    (("CesiumMan", "lbs", "float"), False),
 ]
 
 
