@@ -37,6 +37,8 @@ from bonevat.shaders import specialize
 SHADER = "bonevat.gdshader"
 #: written for a bake with mesh LODs: bonevat.json's switch distances as visibility ranges
 LODS_SCRIPT = "bonevat_lods.gd"
+#: the prop shader of sockets (a bake whose metadata holds the bones' bind matrices)
+SOCKET_SHADER = "bonevat_socket.gdshader"
 
 #: the coarse start's step below 4096 s (2048 steps: a half float holds every integer up to 2048)
 START_STEP = 2.0
@@ -101,6 +103,8 @@ def files(meta: dict) -> dict[str, str]:
     }
     if meta.get("mesh_lods"):
         out[LODS_SCRIPT] = lods_script()
+    if "bv_bone_transform" in library:
+        out[SOCKET_SHADER] = render("godot_socket.gdshader", meta, library)
     return out
 
 
