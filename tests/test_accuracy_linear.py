@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from test_fastdecode import _dqs_bound
 
+import bonevat.decode.spec  # noqa: F401
 from bonevat import accuracy, decode
 from bonevat.accuracy import VertexSet, clip_errors_per_vertex, linear_clip_errors, lod_inputs, vertex_blocks
 from bonevat.anim.transforms import compose_trs
@@ -122,7 +123,7 @@ def test_vertex_blocks_cover_every_vertex_once():
 
 
 def test_dqs_measurement_equals_the_specifications_per_vertex_one(monkeypatch):
-    monkeypatch.setattr(decode, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
+    monkeypatch.setattr(decode.spec, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
     args = _rig("dqs")
     vs, deltas, texels, _pivots, stored, _offsets = args
     new = clip_errors_per_vertex(*args, mode="dqs")

@@ -413,7 +413,7 @@ def test_bonevat_wheel_version_follows_its_code(extension_zip, tmp_path):
     (tmp_path / "same").mkdir()
     (tmp_path / "changed").mkdir()
     assert labelled_wheel(members, tmp_path / "same").name == built.name
-    changed = dict(members, **{"bonevat/decode.py": members["bonevat/decode.py"] + b"\n"})
+    changed = dict(members, **{"bonevat/decode/spec.py": members["bonevat/decode/spec.py"] + b"\n"})
     other = labelled_wheel(changed, tmp_path / "changed")
     assert other.name != built.name and other.name.split("+")[0] == built.name.split("+")[0]
 
