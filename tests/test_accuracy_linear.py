@@ -25,11 +25,10 @@ import numpy as np
 import pytest
 from test_fastdecode import _dqs_bound
 
-import bonevat.decode.spec  # noqa: F401
-from bonevat import accuracy, decode
+from bonevat import accuracy
 from bonevat.accuracy import VertexSet, clip_errors_per_vertex, linear_clip_errors, lod_inputs, vertex_blocks
 from bonevat.anim.transforms import compose_trs
-from bonevat.decode import bone_affines, skin_dqs, skin_lbs, skin_matrices, skin_matrix
+from bonevat.decode import bone_affines, linear, skin_dqs, skin_lbs, skin_matrices, skin_matrix
 from bonevat.encode.bones import encode_dqs, encode_lbs, encode_matrix
 
 EPS32 = float(np.finfo(np.float32).eps)
@@ -123,7 +122,7 @@ def test_vertex_blocks_cover_every_vertex_once():
 
 
 def test_dqs_measurement_equals_the_specifications_per_vertex_one(monkeypatch):
-    monkeypatch.setattr(decode.spec, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
+    monkeypatch.setattr(linear, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
     args = _rig("dqs")
     vs, deltas, texels, _pivots, stored, _offsets = args
     new = clip_errors_per_vertex(*args, mode="dqs")

@@ -40,9 +40,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import bonevat.decode.spec  # noqa: F401
 from bonevat import decode
-from bonevat.decode import FAST_SKINNERS, SKINNERS, SPEC_SKINNERS
+from bonevat.decode import FAST_SKINNERS, SKINNERS, SPEC_SKINNERS, linear
 
 TEXELS = {"lbs": 2, "matrix": 3, "dqs": 2}
 
@@ -116,7 +115,7 @@ def _scale(mode, pos, b, w, texels, pivots):
 def test_linear_skinners_equal_the_specification_within_the_rounding_bound(
     mode, dtype, lead, influences, monkeypatch
 ):
-    monkeypatch.setattr(decode.spec, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
+    monkeypatch.setattr(linear, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
     pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)
     eps = float(np.finfo(dtype).eps)
     scale, rot = _scale(mode, pos, b, w, texels, pivots)
@@ -161,7 +160,7 @@ def test_rigs_whose_vertices_share_few_bones_go_to_the_gathers(mode):
 
 def test_linear_skinners_bound_has_teeth(monkeypatch):
     """One bone's translation moved by 1000× the bound's scale in float32 is caught."""
-    monkeypatch.setattr(decode.spec, "LINEAR_DENSITY_LIMIT", np.inf)
+    monkeypatch.setattr(linear, "LINEAR_DENSITY_LIMIT", np.inf)
     pos, _nrm, b, w, texels, pivots = _rig("lbs", np.float32, (3,))
     eps = float(np.finfo(np.float32).eps)
     scale, _ = _scale("lbs", pos, b, w, texels, pivots)
@@ -239,7 +238,7 @@ def _assert_dqs_within_bound(pos, nrm, b, w, texels):
 @pytest.mark.parametrize("lead", [(), (19,), (2, 5), (0,)])
 @pytest.mark.parametrize("influences", [4, 1])
 def test_linear_dqs_equals_the_specification_within_the_rounding_bound(dtype, lead, influences, monkeypatch):
-    monkeypatch.setattr(decode.spec, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
+    monkeypatch.setattr(linear, "LINEAR_DENSITY_LIMIT", np.inf)  # the products, whatever the rig
     pos, nrm, b, w, texels, _ = _rig("dqs", dtype, lead, influences=influences)
     if not np.prod(lead):
         got = decode.skin_dqs_linear(pos, nrm, b, w, texels)
@@ -301,7 +300,7 @@ def test_linear_dqs_takes_the_specifications_signs():
 
 def test_linear_dqs_bound_has_teeth(monkeypatch):
     """One bone's dual part moved by 1000× the bound's largest value is caught."""
-    monkeypatch.setattr(decode.spec, "LINEAR_DENSITY_LIMIT", np.inf)
+    monkeypatch.setattr(linear, "LINEAR_DENSITY_LIMIT", np.inf)
     pos, nrm, b, w, texels, _ = _rig("dqs", np.float32, (3,))
     pb, _ = _dqs_bound(pos, nrm, b, w, texels)
     moved = texels.copy()
