@@ -1,8 +1,8 @@
 """The fast skinners compute what the specification's do: the gathers bit for bit, the linear
-skinners (what SKINNERS calls for lbs and matrix) within a derived float rounding bound.
+skinners (bonevat.decode.linear) within a derived float rounding bound.
 
-decode.py's skin_lbs, skin_matrix and skin_dqs are the executable specification; skin_*_fast (what
-SKINNERS, hence evaluate and verify, call) rearrange the same float operations in memory only:
+bonevat.decode.spec's skin_lbs, skin_matrix and skin_dqs are the executable specification;
+skin_*_fast (bonevat.decode.gathers) rearrange the same float operations in memory only:
 gathers per component, vertex blocks, frames FAST_FRAMES at a time. Same operations in the same
 order on the same dtype give the same bits, so the comparisons are exact (np.array_equal), with no
 tolerance, in float32 (the GPU's arithmetic) and float64 (verify's encoding-only states).
@@ -20,7 +20,7 @@ differ by at most 2 · 20 · eps · Σ_k w_k S_k < 64 eps Σ_k w_k S_k (eps the 
 normalising divides that by the blend's length. These bounds are far below the GPU parity budget
 (1e-5 of the diagonal, tests/test_shaders*.py), which the linear skinners meet unchanged.
 
-skin_dqs_linear (what SKINNERS calls for dqs) takes the specification's antipodality signs bit for
+skin_dqs_linear takes the specification's antipodality signs bit for
 bit (the same dot product r_k · r_first, in the same order and dtype, per frame of each (first
 bone, bone) pair) and blends Σ_k s_k w_k (r_k, d_k) in a BLAS product, then applies the blend
 through 2 / |r|² instead of normalising first. The bound (_dqs_bound): each blended component is
@@ -41,7 +41,7 @@ import numpy as np
 import pytest
 
 from bonevat import decode
-from bonevat.decode import FAST_SKINNERS, SKINNERS, SPEC_SKINNERS, linear
+from bonevat.decode import FAST_SKINNERS, LINEAR_SKINNERS, SPEC_SKINNERS, linear
 
 TEXELS = {"lbs": 2, "matrix": 3, "dqs": 2}
 
@@ -84,9 +84,10 @@ def test_dqs_antipodal_influences_take_the_same_sign_fix():
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
-def test_skinners_used_by_evaluate_and_verify():
-    assert SKINNERS["lbs"] is decode.skin_lbs_linear and SPEC_SKINNERS["lbs"] is decode.skin_lbs
-    assert SKINNERS["matrix"] is decode.skin_matrix_linear and SKINNERS["dqs"] is decode.skin_dqs_linear
+def test_linear_skinners_by_mode():
+    assert LINEAR_SKINNERS["lbs"] is decode.skin_lbs_linear and SPEC_SKINNERS["lbs"] is decode.skin_lbs
+    assert LINEAR_SKINNERS["matrix"] is decode.skin_matrix_linear
+    assert LINEAR_SKINNERS["dqs"] is decode.skin_dqs_linear
 
 
 def _scale(mode, pos, b, w, texels, pivots):
@@ -121,7 +122,7 @@ def test_linear_skinners_equal_the_specification_within_the_rounding_bound(
     scale, rot = _scale(mode, pos, b, w, texels, pivots)
     for normals in (nrm, None):
         want = SPEC_SKINNERS[mode](pos, normals, b, w, texels, pivots)
-        got = SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        got = LINEAR_SKINNERS[mode](pos, normals, b, w, texels, pivots)
         assert got[0].dtype == want[0].dtype and got[0].shape == want[0].shape == (*lead, len(pos), 3)
         err = np.abs(got[0].astype(np.float64) - want[0]).max(axis=-1)
         assert np.all(err <= 64 * eps * scale)
@@ -151,10 +152,10 @@ def _unnormalised_normals(mode, normals, b, w, texels):
 @pytest.mark.parametrize("mode", ["lbs", "dqs"])
 def test_rigs_whose_vertices_share_few_bones_go_to_the_gathers(mode):
     """Influences drawn at random from 23 bones: the blocks' products would cost more than the
-    gathers, so SKINNERS hands the call to them (bit for bit the specification's numbers)."""
+    gathers, so the linear skinners hand the call to them (bit for bit the specification's numbers)."""
     pos, nrm, b, w, texels, pivots = _rig(mode, np.float32, (3,))
     want = SPEC_SKINNERS[mode](pos, nrm, b, w, texels, pivots)
-    got = SKINNERS[mode](pos, nrm, b, w, texels, pivots)
+    got = LINEAR_SKINNERS[mode](pos, nrm, b, w, texels, pivots)
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
@@ -167,7 +168,7 @@ def test_linear_skinners_bound_has_teeth(monkeypatch):
     moved = texels.copy()
     moved[..., 5, 0, 0] += np.float32(1000 * 64 * eps * scale.max())
     want, _ = SPEC_SKINNERS["lbs"](pos, None, b, w, texels, pivots)
-    got, _ = SKINNERS["lbs"](pos, None, b, w, moved, pivots)
+    got, _ = LINEAR_SKINNERS["lbs"](pos, None, b, w, moved, pivots)
     err = np.abs(got.astype(np.float64) - want).max(axis=-1)
     assert not np.all(err <= 64 * eps * scale)
 

@@ -11,6 +11,7 @@ import pytest
 from rigs import axis_angle
 
 from bonevat.bake import BakeOptions, bake
+from bonevat.io.bake_reader import read_bake
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.output import write_bake
 from bonevat.verify import verify
@@ -136,7 +137,8 @@ BLOCK_DEG = float(np.degrees(np.sqrt(2 * 64 * np.finfo(np.float64).eps)))
 def test_block_path_gives_the_figures_of_the_whole_mesh_path(tmp_path, monkeypatch):
     """verify's lbs and matrix figures, measured a block of vertices at a time, against the
     whole-mesh states of _chain: two meshes with normals, weights that the top-4 step renormalises,
-    frames (with the velocity pair) and midpoints."""
+    frames (with the velocity pair) and midpoints; and an lbs bake with its root's motion extracted
+    (S4, S5 and its normals moved by the curves in both paths)."""
     import bonevat.verify as verify_module
     from bonevat.verify_blocks import MeshBlocks
 
@@ -145,10 +147,13 @@ def test_block_path_gives_the_figures_of_the_whole_mesh_path(tmp_path, monkeypat
             super().__init__(mv, normals)
             self.linear = False
 
-    for mode in ("lbs", "matrix"):
+    for mode, root in (("lbs", "keep"), ("matrix", "keep"), ("lbs", "extract")):
         src = tmp_path / "blob.glb"
         src.write_bytes(blob_rig(300, seconds=1.0))
-        out = write_bake(bake(src, BakeOptions(mode=mode, fps=30)), tmp_path / mode)
+        out = write_bake(
+            bake(src, BakeOptions(mode=mode, fps=30, root_motion=root)), tmp_path / f"{mode}-{root}"
+        )
+        assert (read_bake(out).meta.get("root_motion") or {}).get("mode", "keep") == root
         blocks = verify(out)
         with monkeypatch.context() as m:
             m.setattr(verify_module, "MeshBlocks", WholeMesh)

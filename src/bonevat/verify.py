@@ -556,7 +556,7 @@ def verify(
         frame_deltas = sample_deltas(character, clip, grid.times)
         roots = _RootMotion(meta, ci, character, frame_deltas) if extracted else None
         frame_texels64, _ = encode(roots.in_place if roots else frame_deltas, pivots64)
-        frame_texels32 = np.stack([tex.frame_texels(ci, f) for f in range(rows.frames)])
+        frame_texels32 = tex.frames_texels(ci, np.arange(rows.frames))
         t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
         t_mid = (
             (np.arange(rows.frames - 1) + 0.5) / rows.rate if midpoints and rows.frames > 1 else np.zeros(0)
@@ -594,8 +594,15 @@ def verify(
                             pu[:, None, None, None].astype(np.float32),
                         ),
                     )
-                fused = linear and not roots and not keep_ref
+                fused = linear and not keep_ref
                 tabs = None
+                curves = None
+                if fused and roots:  # the root motion at t (rig and decoded) and the decoded at t − dt
+                    curves = (
+                        roots.rig_curve(a, b, u),
+                        roots.decoded_curve(tex, frame_texels32, tt),
+                        roots.decoded_curve(tex, frame_texels32, tp) if label == "frames" else None,
+                    )
                 if fused and any(blocks[mi].linear for mi in range(len(meshes))):
                     tabs = tables(
                         mode,
@@ -610,7 +617,9 @@ def verify(
                     )
                 for mi, mv in enumerate(meshes):
                     if tabs is not None and blocks[mi].linear:
-                        out = chain_errors(blocks[mi], tabs, VELOCITY_DT if label == "frames" else None)
+                        out = chain_errors(
+                            blocks[mi], tabs, VELOCITY_DT if label == "frames" else None, curves
+                        )
                     else:
                         move = move_prev = None
                         if roots:  # the in-place skins moved by the root motion, as an engine does
@@ -678,6 +687,25 @@ class _RootMotion:
         root = sk.names.index(meta["root_motion"]["bone"])
         self.params = root_params(frame_deltas[:, root], sk.pivots[root])
         self.in_place = in_place(frame_deltas, self.params)
+
+    def rig_curve(self, a, b, u) -> np.ndarray:
+        """(T, 3) the rig's root motion (x, z, yaw) between frames a and b at fractions u, as
+        :meth:`add_back` moves the float64 states by it."""
+        return self.params[a] + (self.params[b] - self.params[a]) * u[:, None]
+
+    def decoded_curve(self, tex, frame_texels32: np.ndarray, tt: np.ndarray) -> np.ndarray:
+        """(T, 3) float64: :func:`bonevat.decode.root_motion` (loop=False) at each time of tt, the
+        same float32 operations on every time at once, from the clip's frames' texels (F, B, T, 4)."""
+        from bonevat.decode import root_ramp_phase
+
+        rows = tex.clips[self.clip]
+        a, b, u, phase = root_ramp_phase(rows, tt, loop=False)
+        dt = frame_texels32.dtype
+        ea = frame_texels32[a, self.slot, 0, :3]
+        eb = frame_texels32[b, self.slot, 0, :3]
+        e = ea + (eb - ea) * np.asarray(u, dtype=dt)[:, None]
+        ramp = np.asarray(phase, dtype=dt)[:, None] * np.asarray(self.disp, dtype=dt)
+        return (e + ramp).astype(np.float64)
 
     def add_back(self, tex, tt, a, b, u, s4, s5, n5):
         from bonevat.decode import root_apply, root_motion

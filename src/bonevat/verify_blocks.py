@@ -8,14 +8,14 @@ product of the block's weight rows with the per-bone matrices of the chunk's tim
 (:func:`bonevat.decode.weight_rows`). Here a block goes through all six states, its distances and
 its velocity pair while those products are still in cache, and only its (T, n) figures leave it:
 the (T, V, 3) states of a whole mesh are never formed, which is most of what verify's time and
-memory went to.
+memory went to. The float32 state S5 is the compiled decoder's (:mod:`bonevat.decode.compiled`,
+what ``SKINNERS`` calls): the same kernel on the same tables, so it is the decoder's result bit for
+bit.
 
 The products are laid out coordinate-major, (3, T, n): the tables' columns (coordinate then time,
 the order :func:`bonevat.decode._affine_table` gives) times a block's transposed weight rows, so a
-distance between two states runs over three contiguous (T, n) planes. The float32 state S5 is the
-float32 linear skinner's product itself (its blocks, its weight rows, its operand order), so it is
-the decoder's result bit for bit; the float64 states differ from the whole-mesh products only in
-the order of float64 sums.
+distance between two states runs over three contiguous (T, n) planes. The float64 states differ
+from the whole-mesh products only in the order of float64 sums.
 """
 
 from __future__ import annotations
@@ -28,10 +28,10 @@ from bonevat.decode import (
     LINEAR_DENSITY_LIMIT,
     _affine_table,
     affine_components,
-    rotation_components,
     vertex_blocks,
     weight_rows,
 )
+from bonevat.decode.compiled import blend_tables, linear_tables
 
 
 def squared_distance(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -102,7 +102,8 @@ class _Block:
     src: _Rows  # the source's weights, float64 (normals: for the rig's normals)
     top: _Rows | None  # the strongest 4, renormalised; None when they are the source's own
     q64: _Rows  # the decoded weights, float64
-    q32: _Rows  # the decoded weights on the float32 attributes (normals: the decoded normals)
+    #: the decoder's inputs: float32 positions, normals (or None), bones (int64), float32 weights
+    gpu: tuple
 
 
 class MeshBlocks:
@@ -141,13 +142,11 @@ class MeshBlocks:
                     if same
                     else _Rows.of(p64, None, mv.top_bones[rows], mv.top_weights[rows], np.float64),
                     _Rows.of(p64, None, q_bones, w64[rows], np.float64),
-                    _Rows.of(
-                        p32,
-                        None if n32 is None else n32[rows],
-                        q_bones,
-                        mv.weights32[rows],
-                        np.float32,
-                        decoder=True,
+                    (
+                        np.ascontiguousarray(p32, dtype=np.float32),
+                        None if n32 is None else np.ascontiguousarray(n32[rows], dtype=np.float32),
+                        np.ascontiguousarray(q_bones, dtype=np.int64),
+                        np.ascontiguousarray(mv.weights32[rows], dtype=np.float32),
                     ),
                 )
             )
@@ -158,17 +157,17 @@ class MeshBlocks:
 @dataclass
 class Tables:
     """A chunk's per-bone matrices as (B, C, 3T) tables: the rig's deltas, the texels at t and the
-    interpolated texels (float64), the float32 decode of the interpolated stored texels and its
-    normal part, the rig's normal matrices, and the previous time's rig and decode (velocity)."""
+    interpolated texels (float64), the rig's normal matrices, and the previous time's rig; and the
+    compiled decoder's tables (:func:`bonevat.decode.compiled.linear_tables`) of the interpolated
+    stored texels and of the previous time's (velocity)."""
 
     deltas: np.ndarray
     texels: np.ndarray
     interp: np.ndarray
-    gpu: np.ndarray
-    gpu_normals: np.ndarray
+    gpu: tuple
     cof: np.ndarray | None
     prev_deltas: np.ndarray | None
-    prev_gpu: np.ndarray | None
+    prev_gpu: tuple | None
 
 
 def _components(m: np.ndarray) -> np.ndarray:
@@ -178,21 +177,16 @@ def _components(m: np.ndarray) -> np.ndarray:
 
 def tables(mode, deltas, texels_t, interp64, interp32, pivots64, pivots32, cof=None, prev=None) -> Tables:
     """The chunk's tables (see :class:`Tables`); prev = (rig deltas, float32 interpolated texels)
-    at t − dt, or None. The float32 decode is the linear skinner's, in float32."""
-    gpu = affine_components(mode, interp32, pivots32, dtype=np.float32)
-    if mode == "lbs":  # normals turn by the rotation alone
-        gpu_n = rotation_components(np.moveaxis(interp32[:, : len(pivots32), 1, :], -1, 0))
-    else:
-        gpu_n = gpu[:, :3]
+    at t − dt, or None. The float32 decode is the compiled decoder's, in float32."""
+    nb = len(pivots32)
     return Tables(
         _affine_table(_components(deltas[..., :3, :])),
         _affine_table(affine_components(mode, texels_t, pivots64)),
         _affine_table(affine_components(mode, interp64, pivots64)),
-        _affine_table(gpu),
-        _affine_table(gpu_n),
+        linear_tables(mode, interp32[:, :nb], pivots32, normals=cof is not None),
         None if cof is None else _affine_table(_components(cof)),
         None if prev is None else _affine_table(_components(prev[0][..., :3, :])),
-        None if prev is None else _affine_table(affine_components(mode, prev[1], pivots32, dtype=np.float32)),
+        None if prev is None else linear_tables(mode, prev[1][:, :nb], pivots32, normals=False),
     )
 
 
@@ -231,10 +225,31 @@ class ChunkErrors:
         return out
 
 
-def chain_errors(mesh: MeshBlocks, tabs: Tables, velocity_dt: float | None = None) -> ChunkErrors:
+def _moved(curve: np.ndarray | None, planes: np.ndarray, translate: bool = True) -> np.ndarray:
+    """(3, T, n) float64 planes moved by the root motion (x, z, yaw) of each time, curve (T, 3), with
+    :func:`bonevat.decode.root_apply`'s operations (None: unmoved)."""
+    if curve is None:
+        return planes
+    c = np.array([np.cos(m) for m in curve[:, 2]])[:, None]  # each time's, as root_apply takes it
+    s = np.array([np.sin(m) for m in curve[:, 2]])[:, None]
+    px, py, pz = planes
+    out = np.stack([c * px + s * pz, py, -s * px + c * pz])
+    if translate:
+        out[0] += curve[:, :1]
+        out[2] += curve[:, 1:2]
+    return out
+
+
+def chain_errors(
+    mesh: MeshBlocks, tabs: Tables, velocity_dt: float | None = None, curves=None
+) -> ChunkErrors:
     """The chain of :func:`bonevat.verify._chain` for lbs and matrix and the distances verify
     takes of it, a block at a time; velocity_dt (with the tables' previous time): the velocity
-    error |(S5 − S5(t − dt)) − (S0 − S0(t − dt))| / dt as well."""
+    error |(S5 − S5(t − dt)) − (S0 − S0(t − dt))| / dt as well. curves: a bake's extracted root
+    motion, (T, 3) each: the rig's at t, which moves S4, the decoded one at t, which moves S5 and
+    its normals, and the decoded one at t − dt (or None), which moves S5 there, as
+    :meth:`bonevat.verify._RootMotion.add_back` moves the whole-mesh states."""
+    rig_curve, gpu_curve, prev_curve = curves if curves is not None else (None, None, None)
     t = tabs.deltas.shape[-1] // 3
     v = mesh.vertices
     err = np.empty((t, v))
@@ -250,23 +265,25 @@ def chain_errors(mesh: MeshBlocks, tabs: Tables, velocity_dt: float | None = Non
         (s0,) = blk.src.apply(tabs.deltas)
         (s1,) = (s0,) if blk.top is None else blk.top.apply(tabs.deltas)
         s2, s3, s4 = blk.q64.apply(tabs.deltas, tabs.texels, tabs.interp)
-        (s5_32,) = blk.q32.apply(tabs.gpu)
-        gpu[..., at] = s5_32
-        s5 = gpu[..., at].astype(np.float64)
+        pos32, nrm32, bones, w32 = blk.gpu
+        if bones.size and (bones.min() < 0 or bones.max() >= tabs.gpu[0].shape[0]):
+            raise IndexError(f"bone indices must lie in [0, {tabs.gpu[0].shape[0]})")
+        s5_32, n5 = blend_tables(pos32, nrm32 if normals else None, bones, w32, *tabs.gpu)  # (T, n, 3)
+        s5 = _moved(gpu_curve, s5_32.transpose(2, 0, 1).astype(np.float64))
+        gpu[..., at] = s5
+        s4 = _moved(rig_curve, s4)
         states = (s0, s1, s2, s3, s4, s5)
         for k in range(5):  # the largest distance is the root of the largest square
             step_max[k] = max(step_max[k], float(squared_distance(states[k + 1], states[k], 0).max()) ** 0.5)
         err[:, at] = distance(s5, s0, axis=0)
         if normals:
-            (n5,) = blk.q32.apply(tabs.gpu_normals, normals=True)
-            n5 = np.ascontiguousarray(n5)
-            n5 /= np.maximum(np.sqrt(n5[0] * n5[0] + n5[1] * n5[1] + n5[2] * n5[2]), np.float32(1e-30))
             (nref,) = blk.src.apply(tabs.cof, normals=True)
-            nerr[:, at] = angle_deg(n5.astype(np.float64), nref, axis=0)
+            n5 = _moved(gpu_curve, n5.transpose(2, 0, 1).astype(np.float64), translate=False)
+            nerr[:, at] = angle_deg(n5, nref, axis=0)
         if verr is not None:
             (s0p,) = blk.src.apply(tabs.prev_deltas)
-            (s5p,) = blk.q32.apply(tabs.prev_gpu)
-            moved = s5 - np.ascontiguousarray(s5p, dtype=np.float64)
+            s5p = blend_tables(pos32, None, bones, w32, *tabs.prev_gpu)[0]
+            moved = s5 - _moved(prev_curve, s5p.transpose(2, 0, 1).astype(np.float64))
             verr[:, at] = distance(moved, s0 - s0p, axis=0) / velocity_dt
     order = mesh.order
     return ChunkErrors(err, [float(s) for s in step_max], gpu, nerr, verr, order=order)

@@ -21,6 +21,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from bonevat.decode import spec
+from bonevat.decode.compiled import COMPILED_SKINNERS
 from bonevat.decode.gathers import (
     FAST_SKINNERS,
     skin_dqs_fast,
@@ -72,10 +73,15 @@ from bonevat.decode.spec import (
 
 #: The implementations by name: each maps a mode to a skinner with :func:`skin_lbs`' signature.
 IMPLEMENTATIONS: Mapping[str, Mapping] = MappingProxyType(
-    {"spec": SPEC_SKINNERS, "gathers": FAST_SKINNERS, "linear": LINEAR_SKINNERS}
+    {
+        "spec": SPEC_SKINNERS,
+        "gathers": FAST_SKINNERS,
+        "linear": LINEAR_SKINNERS,
+        "compiled": COMPILED_SKINNERS,
+    }
 )
 #: The implementation used where a caller names none.
-DEFAULT_IMPLEMENTATION = "linear"
+DEFAULT_IMPLEMENTATION = "compiled"
 
 
 def skinners(name: str = DEFAULT_IMPLEMENTATION) -> Mapping:
@@ -108,6 +114,7 @@ evaluate_root_motion = _with_default(spec.evaluate_root_motion)
 evaluate_motion = _with_default(spec.evaluate_motion)
 
 __all__ = [
+    "COMPILED_SKINNERS",
     "DEFAULT_IMPLEMENTATION",
     "FAST_SKINNERS",
     "IMPLEMENTATIONS",

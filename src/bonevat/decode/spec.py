@@ -154,6 +154,15 @@ class BoneTexture:
     def frame_texels(self, clip: int, frame: int) -> np.ndarray:
         return self.row_texels(self.clips[clip].first_row + frame)
 
+    def frames_texels(self, clip: int, frames) -> np.ndarray:
+        """(N, B, T, 4) texels of every bone in each of the clip's frames ``frames`` (N,): one
+        :meth:`frame_texels` per frame, addressed at once."""
+        rows = self.clips[clip].first_row + np.asarray(frames, dtype=np.int64)
+        bones = np.arange(self.layout.bones)
+        ks = np.arange(self.layout.texels_per_bone)
+        x, y = self.layout.address(rows[:, None, None], bones[None, :, None], ks[None, None, :])
+        return self.image[y, x]
+
     def pose(self, clip: int, t: float, loop: bool = True, interpolate: bool = True) -> np.ndarray:
         """(B, T, 4) texels of every bone at time t, blended between frames like the shader."""
         a, b, u = frame_position(self.clips[clip], t, loop)

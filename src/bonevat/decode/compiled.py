@@ -1,0 +1,216 @@
+"""Compiled skinners: numba kernels (:func:`bonevat.jit.kernel`) equal to the specification's skinners
+within float rounding, in the texels' dtype (float32 texels: float32 arithmetic, as on a GPU).
+
+lbs and matrix: every bone's 3×4 matrix [A | c] is formed once per frame in numpy as
+:func:`bonevat.decode.spec.affine_components` forms it (A = s R(q / |q|) or the stored rows, c = p +
+(D(p) − p) − A p; B × F work), and the kernel blends each vertex's influences' matrices, M = Σ_k w_k
+[A_k | c_k] left to right, then applies M once: v' = M (v, 1), n' = N n (N the blended rotations for
+lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it. That
+is the specification's expression in another order; tests/test_compiled_decode.py states the bound.
+
+dqs: the kernel follows :func:`bonevat.decode.spec.skin_dqs` operation by operation (antipodality
+sign against the first influence, the blend left to right, division by the real part's norm, the
+rotation v + w t + q⃗ × t with t = 2 q⃗ × v and the translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)), every
+constant in the texels' dtype.
+
+The kernels take the vertices in the outer loop and the frames in the inner one, so each vertex's
+bones and weights are read once per call; they run on one thread (measured on two cores beside other
+work: see docs/benchmarks.md, "Compiled decoder").
+"""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+
+import numpy as np
+
+from bonevat.decode.spec import affine_components, rotation_components, skin_vertex
+from bonevat.jit import kernel
+
+
+@kernel
+def _linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny):
+    """pos_out[f, v] = (Σ_k w_k mats[b_k, :, f]) (v, 1); with normals, nrm_out[f, v] the
+    normalised (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats
+    (B, 9, F). Frames are the tables' innermost, contiguous axis: the blends over them vectorise."""
+    frames = mats.shape[2]
+    influences = bones.shape[1]
+    with_normals = nrm_out.shape[0] > 0
+    zero = tiny - tiny
+    one = tiny / tiny
+    acc = np.empty((12, frames), mats.dtype)
+    nacc = np.empty((9, frames), mats.dtype)
+    for v in range(positions.shape[0]):
+        acc[:] = zero
+        for k in range(influences):
+            w = weights[v, k]
+            a = mats[bones[v, k]]
+            for j in range(12):
+                for f in range(frames):
+                    acc[j, f] += w * a[j, f]
+        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+        for f in range(frames):
+            pos_out[f, v, 0] = acc[0, f] * px + acc[1, f] * py + acc[2, f] * pz + acc[3, f]
+            pos_out[f, v, 1] = acc[4, f] * px + acc[5, f] * py + acc[6, f] * pz + acc[7, f]
+            pos_out[f, v, 2] = acc[8, f] * px + acc[9, f] * py + acc[10, f] * pz + acc[11, f]
+        if with_normals:
+            nacc[:] = zero
+            for k in range(influences):
+                w = weights[v, k]
+                a = nmats[bones[v, k]]
+                for j in range(9):
+                    for f in range(frames):
+                        nacc[j, f] += w * a[j, f]
+            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+            for f in range(frames):
+                x = nacc[0, f] * nx + nacc[1, f] * ny + nacc[2, f] * nz
+                y = nacc[3, f] * nx + nacc[4, f] * ny + nacc[5, f] * nz
+                z = nacc[6, f] * nx + nacc[7, f] * ny + nacc[8, f] * nz
+                inv = one / max(np.sqrt(x * x + y * y + z * z), tiny)
+                nrm_out[f, v, 0] = x * inv
+                nrm_out[f, v, 1] = y * inv
+                nrm_out[f, v, 2] = z * inv
+
+
+@kernel
+def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
+    """skin_dqs per vertex and frame: dq (B, 8, F) real xyzw, dual xyzw by frame; two = 2 in their
+    dtype. Frames are the innermost, contiguous axis."""
+    frames = dq.shape[2]
+    influences = bones.shape[1]
+    with_normals = nrm_out.shape[0] > 0
+    zero = two - two
+    one = two / two
+    acc = np.empty((8, frames), dq.dtype)
+    for v in range(positions.shape[0]):
+        acc[:] = zero
+        first = dq[bones[v, 0]]
+        for k in range(influences):
+            q = dq[bones[v, k]]
+            wk = weights[v, k]
+            for f in range(frames):
+                dot = (
+                    q[0, f] * first[0, f]
+                    + q[1, f] * first[1, f]
+                    + q[2, f] * first[2, f]
+                    + q[3, f] * first[3, f]
+                )
+                w = wk * (-one if dot < zero else one)
+                for c in range(8):
+                    acc[c, f] += w * q[c, f]
+        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+        for f in range(frames):
+            rx, ry, rz, rw = acc[0, f], acc[1, f], acc[2, f], acc[3, f]
+            dx, dy, dz, dw = acc[4, f], acc[5, f], acc[6, f], acc[7, f]
+            inv = one / np.sqrt(rx * rx + ry * ry + rz * rz + rw * rw)
+            rx, ry, rz, rw = rx * inv, ry * inv, rz * inv, rw * inv
+            dx, dy, dz, dw = dx * inv, dy * inv, dz * inv, dw * inv
+            # translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)
+            tx = two * (rw * dx - dw * rx + (ry * dz - rz * dy))
+            ty = two * (rw * dy - dw * ry + (rz * dx - rx * dz))
+            tz = two * (rw * dz - dw * rz + (rx * dy - ry * dx))
+            # rotation: t = 2 (r⃗ × v), v + r_w t + r⃗ × t
+            ax = two * (ry * pz - rz * py)
+            ay = two * (rz * px - rx * pz)
+            az = two * (rx * py - ry * px)
+            pos_out[f, v, 0] = px + rw * ax + (ry * az - rz * ay) + tx
+            pos_out[f, v, 1] = py + rw * ay + (rz * ax - rx * az) + ty
+            pos_out[f, v, 2] = pz + rw * az + (rx * ay - ry * ax) + tz
+            if with_normals:
+                nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+                ax = two * (ry * nz - rz * ny)
+                ay = two * (rz * nx - rx * nz)
+                az = two * (rx * ny - ry * nx)
+                nrm_out[f, v, 0] = nx + rw * ax + (ry * az - rz * ay)
+                nrm_out[f, v, 1] = ny + rw * ay + (rz * ax - rx * az)
+                nrm_out[f, v, 2] = nz + rw * az + (rx * ay - ry * ax)
+
+
+def _inputs(positions, normals, bones, weights, texels, limit: int):
+    """The kernels' operands: texels flattened to (F, B, T, 4), vertices in the texels' dtype, bones
+    int64 checked against ``limit`` (the kernels do not check indices)."""
+    dt = texels.dtype
+    tx = texels.reshape((-1, *texels.shape[-3:]))
+    b = np.ascontiguousarray(bones, dtype=np.int64)
+    if b.size and (b.min() < 0 or b.max() >= limit):
+        raise IndexError(f"bone indices must lie in [0, {limit})")
+    pos = np.ascontiguousarray(positions, dtype=dt)
+    w = np.ascontiguousarray(weights, dtype=dt)
+    nrm_in = np.zeros((0, 3), dt) if normals is None else np.ascontiguousarray(normals, dtype=dt)
+    return tx, pos, nrm_in, b, w
+
+
+def linear_tables(mode: str, texels: np.ndarray, pivots: np.ndarray, normals: bool = True):
+    """The linear kernel's per-bone tables of texels (F, B, T, 4) (B no more than the pivots'): rows
+    of [A | c] (B, 12, F) and, with normals, the normals' matrices (B, 9, F) (lbs: R(q / |q|);
+    matrix: A), in the texels' dtype, as the specification's affine_components and
+    rotation_components form them."""
+    dt = texels.dtype
+    f, b = texels.shape[0], texels.shape[1]
+    comps = affine_components(mode, texels, pivots[:b], dtype=dt)  # (3, 4, F, B)
+    mats = np.ascontiguousarray(comps.transpose(3, 0, 1, 2)).reshape(b, 12, f)
+    if not normals:
+        return mats, np.zeros((b, 9, f), dt)
+    lin = rotation_components(np.moveaxis(texels[:, :, 1, :], -1, 0)) if mode == "lbs" else comps[:, :3]
+    return mats, np.ascontiguousarray(lin.transpose(3, 0, 1, 2)).reshape(b, 9, f)
+
+
+def blend_tables(positions, normals, bones, weights, mats, nmats):
+    """Positions (F, V, 3) and normals (F, V, 3) or None of vertices (V, 3) in the tables' dtype,
+    bones (V, K) int64 within the tables' bones (unchecked), weights (V, K), skinned by
+    :func:`linear_tables`' tables, as the compiled lbs and matrix skinners compute them."""
+    dt = mats.dtype
+    f = mats.shape[2]
+    pos_out = np.empty((f, len(positions), 3), dt)
+    nrm_out = np.empty((f if normals is not None else 0, len(positions), 3), dt)
+    nrm_in = np.zeros((0, 3), dt) if normals is None else normals
+    if f and len(positions):
+        _linear_kernel(positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30))
+    return pos_out, (None if normals is None else nrm_out)
+
+
+def _linear(mode: str):
+    def skin(positions, normals, bones, weights, texels, pivots):
+        piv = np.asarray(pivots)
+        limit = min(texels.shape[-3], len(piv))
+        tx, pos, nrm_in, b, w = _inputs(positions, normals, bones, weights, texels, limit)
+        mats, nmats = linear_tables(mode, tx[:, :limit], piv, normals is not None)
+        pos_out, nrm_out = blend_tables(pos, None if normals is None else nrm_in, b, w, mats, nmats)
+        shape = (*texels.shape[:-3], len(positions), 3)
+        return pos_out.reshape(shape), (None if nrm_out is None else nrm_out.reshape(shape))
+
+    skin.__name__ = f"skin_{mode}_compiled"
+    skin.__doc__ = (
+        f":func:`bonevat.decode.spec.skin_{mode}` compiled (see the module's head): the same result within"
+        " float rounding."
+    )
+    return skin
+
+
+skin_lbs_compiled = _linear("lbs")
+skin_matrix_compiled = _linear("matrix")
+
+
+def skin_dqs_compiled(positions, normals, bones, weights, texels, pivots=None):
+    """:func:`bonevat.decode.spec.skin_dqs` compiled (see the module's head): the same operations
+    in the same order, within float rounding of it."""
+    tx, pos, nrm_in, b, w = _inputs(positions, normals, bones, weights, texels, texels.shape[-3])
+    dt = tx.dtype
+    pos_out = np.empty((len(tx), len(pos), 3), dt)
+    nrm_out = np.empty((len(tx) if normals is not None else 0, len(pos), 3), dt)
+    if len(tx) and len(pos):
+        dq = np.ascontiguousarray(tx[:, :, :2, :].transpose(1, 2, 3, 0)).reshape(tx.shape[1], 8, len(tx))
+        _dqs_kernel(pos, nrm_in, b, w, dq, pos_out, nrm_out, dt.type(2.0))
+    shape = (*texels.shape[:-3], len(positions), 3)
+    return pos_out.reshape(shape), (None if normals is None else nrm_out.reshape(shape))
+
+
+#: The compiled skinners by mode (vertex VAT needs no arithmetic: the specification's).
+COMPILED_SKINNERS = MappingProxyType(
+    {
+        "lbs": skin_lbs_compiled,
+        "matrix": skin_matrix_compiled,
+        "dqs": skin_dqs_compiled,
+        "vertex": skin_vertex,
+    }
+)

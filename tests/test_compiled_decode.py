@@ -1,0 +1,120 @@
+"""The compiled skinners (bonevat.decode.compiled, numba) compute what the specification's do.
+
+lbs and matrix: the kernel blends each vertex's per-bone [A | c] (formed in the texels' dtype as
+the specification's affine_components forms them) left to right, then applies the blend once:
+M = Σ_k w_k [A_k | c_k], v' = M (v, 1). The linear skinners evaluate the same expression in another
+order, and the bound derived for them holds here by the same argument (tests/test_fastdecode.py's
+docstring): every intermediate of influence k is bounded by S_k = ‖A_k‖ (‖v‖ + ‖p_k‖) + ‖p_k‖ +
+‖D(p_k) − p_k‖ (a blended entry by Σ_k w_k of its bounds), each result rounds at most ~20 times in
+sequence (4 products and sums per blended entry, 3 products and 3 sums to apply it, the affine
+translation's 3 products and 3 sums), so the kernel and the specification, each within 20 eps
+Σ_k w_k S_k of the exact value, differ by less than 64 eps Σ_k w_k S_k. Normals: the blended
+rotations applied to a unit n are off by at most 64 eps Σ_k w_k ‖R_k‖, and normalising (here by
+one reciprocal and three products: one rounding more than the specification's division) divides
+that by the blend's length, so 2 · 64 eps Σ_k w_k ‖R_k‖ / length bounds the normals' difference.
+
+dqs: the kernel performs the specification's operations in its order and dtype (the sign's dot
+product x x0 + y y0 + z z0 + w w0 left to right, as np.sum over 4 components adds them; the blend
+left to right over the influences; 1 / √|r|² times each part; v + r_w t + r⃗ × t with t = 2 r⃗ × v;
+2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)), with no fused multiply-add (bonevat.jit compiles without fastmath), so
+its result is the specification's bit for bit and the comparison is exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_fastdecode import _rig, _scale, _unnormalised_normals
+
+from bonevat import decode
+from bonevat.decode import SPEC_SKINNERS
+from bonevat.decode.compiled import COMPILED_SKINNERS
+
+
+@pytest.mark.parametrize("mode", ["lbs", "matrix"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("lead", [(), (19,), (2, 5), (0,)])
+@pytest.mark.parametrize("influences", [4, 1])
+def test_compiled_linear_modes_equal_the_specification_within_the_rounding_bound(
+    mode, dtype, lead, influences
+):
+    pos, nrm, b, w, texels, pivots = _rig(mode, dtype, lead, influences=influences)
+    eps = float(np.finfo(dtype).eps)
+    scale, rot = _scale(mode, pos, b, w, texels, pivots)
+    for normals in (nrm, None):
+        want = SPEC_SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        got = COMPILED_SKINNERS[mode](pos, normals, b, w, texels, pivots)
+        assert got[0].dtype == want[0].dtype and got[0].shape == want[0].shape == (*lead, len(pos), 3)
+        err = np.abs(got[0].astype(np.float64) - want[0]).max(axis=-1)
+        assert np.all(err <= 64 * eps * scale)
+        if normals is None:
+            assert got[1] is None and want[1] is None
+            continue
+        assert got[1].shape == want[1].shape and got[1].dtype == want[1].dtype
+        length = np.linalg.norm(_unnormalised_normals(mode, normals, b, w, texels), axis=-1)
+        nerr = np.abs(got[1].astype(np.float64) - want[1]).max(axis=-1)
+        assert np.all(nerr <= 2 * 64 * eps * rot / np.maximum(length, 1e-30))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("lead", [(), (19,), (2, 5), (0,)])
+@pytest.mark.parametrize("influences", [4, 2, 1])
+def test_compiled_dqs_equals_the_specification_bit_for_bit(dtype, lead, influences):
+    pos, nrm, b, w, texels, pivots = _rig("dqs", dtype, lead, influences=influences)
+    texels[..., ::3, :, :] *= -1.0  # some influences antipodal to the first: the sign fix acts
+    for normals in (nrm, None):
+        want = SPEC_SKINNERS["dqs"](pos, normals, b, w, texels, pivots)
+        got = COMPILED_SKINNERS["dqs"](pos, normals, b, w, texels, pivots)
+        assert got[0].dtype == want[0].dtype and got[0].shape == want[0].shape == (*lead, len(pos), 3)
+        assert np.array_equal(got[0], want[0])
+        assert (got[1] is None and want[1] is None) or np.array_equal(got[1], want[1])
+
+
+def test_compiled_bound_has_teeth():
+    """One bone's translation moved by 1000× the bound's scale in float32 is caught, and a dqs
+    texel moved by one float32 step is seen by the exact comparison."""
+    pos, _nrm, b, w, texels, pivots = _rig("lbs", np.float32, (3,))
+    eps = float(np.finfo(np.float32).eps)
+    scale, _ = _scale("lbs", pos, b, w, texels, pivots)
+    moved = texels.copy()
+    moved[..., 5, 0, 0] += np.float32(1000 * 64 * eps * scale.max())
+    want, _ = SPEC_SKINNERS["lbs"](pos, None, b, w, texels, pivots)
+    got, _ = COMPILED_SKINNERS["lbs"](pos, None, b, w, moved, pivots)
+    assert not np.all(np.abs(got.astype(np.float64) - want).max(axis=-1) <= 64 * eps * scale)
+    pos, _nrm, b, w, texels, pivots = _rig("dqs", np.float32, (3,))
+    want, _ = SPEC_SKINNERS["dqs"](pos, None, b, w, texels, pivots)
+    texels[1, 5, 1, 0] = np.nextafter(texels[1, 5, 1, 0], np.float32(np.inf))
+    got, _ = COMPILED_SKINNERS["dqs"](pos, None, b, w, texels, pivots)
+    assert not np.array_equal(got, want)
+
+
+def test_compiled_skinners_refuse_out_of_range_bones_and_allow_slots_past_the_pivots():
+    """Bone indices are checked before the kernels run (they do not check them); a texture's slots
+    past the rig's bones (root motion) are never read."""
+    for mode in ("lbs", "matrix", "dqs"):
+        pos, nrm, b, w, texels, pivots = _rig(mode, np.float32, (4,))
+        bad = b.copy()
+        bad[7, 2] = texels.shape[-3]
+        with pytest.raises(IndexError):
+            COMPILED_SKINNERS[mode](pos, nrm, bad, w, texels, pivots)
+        bad[7, 2] = -1
+        with pytest.raises(IndexError):
+            COMPILED_SKINNERS[mode](pos, nrm, bad, w, texels, pivots)
+        b %= 20
+        want = SPEC_SKINNERS[mode](pos, nrm, b, w, texels, pivots[:20])
+        got = COMPILED_SKINNERS[mode](pos, nrm, b, w, texels, pivots[:20])
+        assert np.abs(got[0] - want[0]).max() < 1e-4
+
+
+def test_the_default_implementation_is_chosen_by_name():
+    """SKINNERS (what evaluate, verify and the accuracy pass call) is the compiled one, chosen by
+    name in bonevat.decode; every implementation is reachable by its name and none is writable."""
+    assert decode.DEFAULT_IMPLEMENTATION == "compiled" and decode.SKINNERS is COMPILED_SKINNERS
+    assert decode.skinners("spec") is SPEC_SKINNERS and decode.skinners("linear") is decode.LINEAR_SKINNERS
+    assert set(decode.IMPLEMENTATIONS) == {"spec", "gathers", "linear", "compiled"}
+    for impl in decode.IMPLEMENTATIONS.values():
+        assert set(impl) == {"lbs", "matrix", "dqs", "vertex"}
+        with pytest.raises(TypeError):
+            impl["lbs"] = None
+    with pytest.raises(ValueError):
+        decode.skinners("fastest")
