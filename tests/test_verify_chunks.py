@@ -126,26 +126,24 @@ def test_one_time_per_chunk_gives_the_figures_of_one_chunk_for_all(tmp_path):
                 np.testing.assert_allclose(getattr(ms, k), getattr(mw, k), rtol=0, atol=PRODUCT_POS)
 
 
-#: The block path (bonevat.verify_blocks) and the whole-mesh path compute S5 by the same float32
-#: products (bit for bit) and the float64 states in another order of their 16-term sums: within
+#: The compiled chain (bonevat.verify_kernel) and the whole-mesh path compute S5 by the same
+#: compiled decoder (bit for bit) and the float64 states in another order of their 16-term sums: within
 #: 2 · 32 float64 ulps of 4 scene units of each other. Normal angles come from arccos of a cosine
 #: within a few ulps of itself, which near 0° moves the angle by up to √(2 · 64 eps64) rad.
 BLOCK_POS = 64 * float(np.finfo(np.float64).eps) * 4.0
 BLOCK_DEG = float(np.degrees(np.sqrt(2 * 64 * np.finfo(np.float64).eps)))
 
 
-def test_block_path_gives_the_figures_of_the_whole_mesh_path(tmp_path, monkeypatch):
-    """verify's lbs and matrix figures, measured a block of vertices at a time, against the
-    whole-mesh states of _chain: two meshes with normals, weights that the top-4 step renormalises,
+def test_compiled_chain_gives_the_figures_of_the_whole_mesh_path(tmp_path, monkeypatch):
+    """verify's lbs and matrix figures, measured by the compiled chain, against the whole-mesh
+    states of _chain: two meshes with normals, weights that the top-4 step renormalises,
     frames (with the velocity pair) and midpoints; and an lbs bake with its root's motion extracted
     (S4, S5 and its normals moved by the curves in both paths)."""
     import bonevat.verify as verify_module
-    from bonevat.verify_blocks import MeshBlocks
+    from bonevat.verify_kernel import MeshChain
 
-    class WholeMesh(MeshBlocks):
-        def __init__(self, mv, normals):
-            super().__init__(mv, normals)
-            self.linear = False
+    class WholeMesh(MeshChain):
+        linear = False
 
     for mode, root in (("lbs", "keep"), ("matrix", "keep"), ("lbs", "extract")):
         src = tmp_path / "blob.glb"
@@ -154,18 +152,18 @@ def test_block_path_gives_the_figures_of_the_whole_mesh_path(tmp_path, monkeypat
             bake(src, BakeOptions(mode=mode, fps=30, root_motion=root)), tmp_path / f"{mode}-{root}"
         )
         assert (read_bake(out).meta.get("root_motion") or {}).get("mode", "keep") == root
-        blocks = verify(out)
+        chain = verify(out)
         with monkeypatch.context() as m:
-            m.setattr(verify_module, "MeshBlocks", WholeMesh)
+            m.setattr(verify_module, "MeshChain", WholeMesh)
             whole = verify(out)
-        a, b = blocks.to_dict(), whole.to_dict()
+        a, b = chain.to_dict(), whole.to_dict()
         assert a["max_rel_error"] > 1e6 * BLOCK_POS  # figures far above the bound: the test has teeth
         flat_a, flat_b = _floats(a), _floats(b)
         assert flat_a.keys() == flat_b.keys()
         for key, x in flat_a.items():
             tol = BLOCK_DEG if "deg" in key else 2 * BLOCK_POS * 60.0 if "velocity" in key else BLOCK_POS
             assert abs(x - flat_b[key]) <= tol * (1 + 2 * 21 * abs(x) if "mean" in key else 1), (mode, key)
-        for cs, cw in zip(blocks.clips, whole.clips, strict=True):
+        for cs, cw in zip(chain.clips, whole.clips, strict=True):
             for ms, mw in zip(cs.meshes, cw.meshes, strict=True):
                 where = [[(w["vertex"], w["time"]) for w in m.worst] for m in (ms, mw)]
                 assert where[0] == where[1]

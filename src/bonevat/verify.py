@@ -53,7 +53,8 @@ from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas
 from bonevat.streaming import SampleStats
-from bonevat.verify_blocks import ChunkErrors, MeshBlocks, angle_deg, chain_errors, distance, tables
+from bonevat.verify_blocks import ChunkErrors, angle_deg, distance
+from bonevat.verify_kernel import MeshChain, chain_errors, chain_tables
 
 #: Vertex-times measured at once (the largest mesh's vertices × times per chunk). lbs and matrix
 #: measure a chunk a block of vertices at a time (verify_blocks), holding its (T, V) figures and
@@ -61,6 +62,10 @@ from bonevat.verify_blocks import ChunkErrors, MeshBlocks, angle_deg, chain_erro
 #: states, the decoded and previous positions, their differences), ~400 bytes per vertex-time, so a
 #: chunk works in ~200–250 MiB whatever the clip length (docs/memory-scaling.md).
 VERIFY_BUDGET = 1 << 19
+#: The compiled chain of lbs and matrix bakes (verify_kernel) holds ~50 bytes per vertex-time (the
+#: error, normal and velocity figures and the decoded positions), so it measures this many times
+#: more vertex-times per chunk in the same memory.
+CHAIN_BUDGET_SCALE = 4
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -532,9 +537,10 @@ def verify(
     pivots32 = tex.pivots if mode == "vertex" else tex.pivots[: character.skeleton.count]  # no root slot
     pivots64 = pivots32.astype(np.float64)
     has_normals = [mv.normals64 is not None and bool(np.any(mv.normals64)) for mv in meshes]
-    linear = mode in ("lbs", "matrix")  # measured a block of vertices at a time (verify_blocks)
-    blocks = [MeshBlocks(mv, has_normals[mi]) for mi, mv in enumerate(meshes)] if linear else []
-    chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget)
+    linear = mode in ("lbs", "matrix")  # measured by the compiled chain (verify_kernel)
+    blocks = [MeshChain(mv, has_normals[mi]) for mi, mv in enumerate(meshes)] if linear else []
+    scale = CHAIN_BUDGET_SCALE if linear and reference == "spec" else 1  # the chain holds no states
+    chunk = frames_per_chunk(max((len(mv.positions64) for mv in meshes), default=1), budget * scale)
     scene_diag = (meta.get("accuracy") or {}).get("diagonal")
     report = VerifyReport(
         str(folder), str(src), tolerance, mode=mode, influences=influences, scene_diagonal=scene_diag
@@ -604,7 +610,7 @@ def verify(
                         roots.decoded_curve(tex, frame_texels32, tp) if label == "frames" else None,
                     )
                 if fused and any(blocks[mi].linear for mi in range(len(meshes))):
-                    tabs = tables(
+                    tabs = chain_tables(
                         mode,
                         deltas,
                         texels_t,
