@@ -9,9 +9,9 @@ distance, the normals' angle and the velocity error, so no (T, V, 3) state is ev
 hold the chunk's times as their innermost axis, so every loop over the times vectorises.
 
 S5 and its normals are the compiled decoder's operations on the compiled decoder's tables
-(:func:`bonevat.decode.compiled.linear_tables`), every influence included, in the same order: the
-decoder's result bit for bit. The float64 states skip influences of zero weight (they add an exact
-zero) and blend before applying; they differ from the whole-mesh products (BLAS, another order of
+(:func:`bonevat.decode.compiled.linear_tables`) in the same order: the decoder's result bit for bit.
+The float64 states, like the decoder, skip influences of zero weight (they add an exact zero) and
+blend before applying; they differ from the whole-mesh products (BLAS, another order of
 the same float64 sums) within float64 rounding (tests/test_verify_chunks.py).
 """
 
@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonevat.decode import affine_components
-from bonevat.decode.compiled import linear_tables
+from bonevat.decode import affine_components, root_apply
+from bonevat.decode.compiled import blend_tables, linear_tables
 from bonevat.jit import kernel
 from bonevat.verify_blocks import ChunkErrors
 
@@ -49,11 +49,14 @@ def _apply(acc, x, y, z, out):
 
 @kernel
 def _decode(tab, bones, weights, v, x, y, z, acc, out):
-    """out (3, T) float64 ← the compiled decoder's float32 position of vertex v (every influence,
-    left to right, then the blend applied), as bonevat.decode.compiled's _linear_kernel computes it."""
+    """out (3, T) float64 ← the compiled decoder's float32 position of vertex v (the influences of
+    nonzero weight left to right, then the blend applied), as bonevat.decode.compiled's
+    _linear_kernel computes it."""
     acc[:] = 0.0
     for k in range(bones.shape[1]):
         w = weights[v, k]
+        if w == 0.0:
+            continue
         a = tab[bones[v, k]]
         for j in range(12):
             for t in range(acc.shape[1]):
@@ -111,7 +114,6 @@ def chain_kernel(
     err,
     nerr,
     verr,
-    positions,
     step_sq,
 ):
     """verify's figures of every vertex v at the chunk's T times: err[t, v] = |S5 − S0|, nerr[t, v]
@@ -160,14 +162,13 @@ def chain_kernel(
             dy = states[5, 1, t] - states[0, 1, t]
             dz = states[5, 2, t] - states[0, 2, t]
             err[t, v] = np.sqrt(dx * dx + dy * dy + dz * dz)
-            positions[t, v, 0] = states[5, 0, t]
-            positions[t, v, 1] = states[5, 1, t]
-            positions[t, v, 2] = states[5, 2, t]
         if normals:
             nx, ny, nz = nrm32[v, 0], nrm32[v, 1], nrm32[v, 2]
             acc32[:] = 0.0
             for k in range(q_bones.shape[1]):
                 w = q_w32[v, k]
+                if w == 0.0:
+                    continue
                 a = gpu_n[q_bones[v, k]]
                 for j in range(9):
                     for t in range(times):
@@ -294,7 +295,6 @@ def chain_errors(
     err = np.empty((t, v))
     nerr = np.empty((t, v) if normals else (0, 0))
     verr = np.empty((t, v) if velocity else (0, 0))
-    positions = np.empty((t, v, 3))
     step_sq = np.zeros((v, 5))
     rig, dec, dec_prev = curves if curves is not None else (None, None, None)
     chain_kernel(
@@ -303,7 +303,25 @@ def chain_errors(
         deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu,
         _curve(rig, t), _curve(dec, t), _curve(dec_prev, t),
         mesh.same_top, normals, velocity, curves is not None, float(velocity_dt or 1.0),
-        err, nerr, verr, positions, step_sq,
+        err, nerr, verr, step_sq,
     )  # fmt: skip
     steps = [float(m) ** 0.5 for m in step_sq.max(axis=0)] if v else [0.0] * 5
-    return ChunkErrors(err, steps, positions, nerr if normals else None, verr if velocity else None)
+    out = _Errors(err, steps, None, nerr if normals else None, verr if velocity else None)
+    out.decode = (mesh, gpu, dec)
+    return out
+
+
+class _Errors(ChunkErrors):
+    """:class:`ChunkErrors` whose decoded positions are decoded when asked (verify reads them at one
+    time per chunk at most): the compiled decoder at that time, moved by the decoded root curve."""
+
+    decode: tuple
+
+    def positions(self, k: int) -> np.ndarray:
+        mesh, gpu, curve = self.decode
+        mats = np.ascontiguousarray(gpu[..., k : k + 1])
+        s5, _ = blend_tables(
+            mesh.pos32, None, mesh.q_bones, mesh.q_w32, mats, np.zeros((len(mats), 9, 1), mats.dtype)
+        )
+        p = s5[0].astype(np.float64)
+        return (p if curve is None else root_apply(curve[k], p)).astype(np.float32)

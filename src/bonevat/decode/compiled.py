@@ -5,8 +5,9 @@ lbs and matrix: every bone's 3×4 matrix [A | c] is formed once per frame in num
 :func:`bonevat.decode.spec.affine_components` forms it (A = s R(q / |q|) or the stored rows, c = p +
 (D(p) − p) − A p; B × F work), and the kernel blends each vertex's influences' matrices, M = Σ_k w_k
 [A_k | c_k] left to right, then applies M once: v' = M (v, 1), n' = N n (N the blended rotations for
-lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it. That
-is the specification's expression in another order; tests/test_compiled_decode.py states the bound.
+lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it.
+Influences of zero weight are skipped: their terms are exact zeros (for finite texels). That is the
+specification's expression in another order; tests/test_compiled_decode.py states the bound.
 
 dqs: the kernel follows :func:`bonevat.decode.spec.skin_dqs` operation by operation (antipodality
 sign against the first influence, the blend left to right, division by the real part's norm, the
@@ -44,6 +45,8 @@ def _linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm
         acc[:] = zero
         for k in range(influences):
             w = weights[v, k]
+            if w == zero:  # adds an exact zero
+                continue
             a = mats[bones[v, k]]
             for j in range(12):
                 for f in range(frames):
@@ -57,6 +60,8 @@ def _linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm
             nacc[:] = zero
             for k in range(influences):
                 w = weights[v, k]
+                if w == zero:
+                    continue
                 a = nmats[bones[v, k]]
                 for j in range(9):
                     for f in range(frames):
