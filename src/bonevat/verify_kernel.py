@@ -6,7 +6,10 @@ weights, all float64; S5 the float32 decoder) are linear in per-bone 3×4 matric
 kernel blends each state's matrices over the vertex's influences, applies the blend to the vertex,
 and reduces the states at once to verify's figures: the error |S5 − S0|, each step's largest
 distance, the normals' angle and the velocity error, so no (T, V, 3) state is ever stored. Tables
-hold the chunk's times as their innermost axis, so every loop over the times vectorises.
+hold the chunk's times as their innermost axis, so every loop over the times vectorises. One
+thread: a parallel version (numba prange over blocks of 1,024 vertices) measured no faster on this
+machine's 2 cores beside other work (a heldout-sized chunk, 61 times × 34,158 vertices: 0.77–1.40 s
+against 0.91–1.09 s wall, load average 11).
 
 S5 and its normals are the compiled decoder's operations on the compiled decoder's tables
 (:func:`bonevat.decode.compiled.linear_tables`) in the same order: the decoder's result bit for bit.
@@ -83,7 +86,9 @@ def _move(curve, p, translate):
 
 
 @kernel
-def chain_kernel(
+def _chain_range(
+    first,
+    last,
     pos64,
     nrm64,
     src_bones,
@@ -116,11 +121,7 @@ def chain_kernel(
     verr,
     step_sq,
 ):
-    """verify's figures of every vertex v at the chunk's T times: err[t, v] = |S5 − S0|, nerr[t, v]
-    the angle in degrees between the decoded and the rig's normals (``normals``), verr[t, v] the
-    velocity error (``velocity``), positions[t, v] the decoded positions, step_sq[v, k] the largest
-    |S(k+1) − S(k)|² over the times. Tables (B, 12, T) float64 (cof (B, 9, T)), gpu / prev_gpu the
-    decoder's (B, 12, T) float32 and gpu_n (B, 9, T); curves (4, T) (``roots``)."""
+    """:func:`chain_kernel` for the vertices first..last."""
     times = deltas.shape[2]
     acc = np.empty((12, times))
     acc32 = np.empty((12, times), np.float32)
@@ -130,7 +131,7 @@ def chain_kernel(
     nref = np.empty((3, times))
     tiny32 = np.float32(1e-30)
     one32 = np.float32(1.0)
-    for v in range(pos64.shape[0]):
+    for v in range(first, last):
         x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
         _blend64(deltas, src_bones, src_w, v, acc)
         _apply(acc, x, y, z, states[0])
@@ -206,6 +207,82 @@ def chain_kernel(
                 dy = (states[5, 1, t] - prev[1, 1, t]) - (states[0, 1, t] - prev[0, 1, t])
                 dz = (states[5, 2, t] - prev[1, 2, t]) - (states[0, 2, t] - prev[0, 2, t])
                 verr[t, v] = np.sqrt(dx * dx + dy * dy + dz * dz) / dt
+
+
+@kernel
+def chain_kernel(
+    pos64,
+    nrm64,
+    src_bones,
+    src_w,
+    top_bones,
+    top_w,
+    q_bones,
+    q_w64,
+    pos32,
+    nrm32,
+    q_w32,
+    deltas,
+    texels,
+    interp,
+    cof,
+    prev_deltas,
+    gpu,
+    gpu_n,
+    prev_gpu,
+    rig_curve,
+    gpu_curve,
+    prev_curve,
+    same_top,
+    normals,
+    velocity,
+    roots,
+    dt,
+    err,
+    nerr,
+    verr,
+    step_sq,
+):
+    """verify's figures of every vertex v at the chunk's T times: err[t, v] = |S5 − S0|, nerr[t, v]
+    the angle in degrees between the decoded and the rig's normals (``normals``), verr[t, v] the
+    velocity error (``velocity``), step_sq[v, k] the largest
+    |S(k+1) − S(k)|² over the times. Tables (B, 12, T) float64 (cof (B, 9, T)), gpu / prev_gpu the
+    decoder's (B, 12, T) float32 and gpu_n (B, 9, T); curves (4, T) (``roots``)."""
+    _chain_range(
+        0,
+        pos64.shape[0],
+        pos64,
+        nrm64,
+        src_bones,
+        src_w,
+        top_bones,
+        top_w,
+        q_bones,
+        q_w64,
+        pos32,
+        nrm32,
+        q_w32,
+        deltas,
+        texels,
+        interp,
+        cof,
+        prev_deltas,
+        gpu,
+        gpu_n,
+        prev_gpu,
+        rig_curve,
+        gpu_curve,
+        prev_curve,
+        same_top,
+        normals,
+        velocity,
+        roots,
+        dt,
+        err,
+        nerr,
+        verr,
+        step_sq,
+    )
 
 
 def _time_inner(components: np.ndarray) -> np.ndarray:
