@@ -7,7 +7,7 @@ and, against the commit before a change, the decoder, the bake's accuracy pass a
 All skin the same random vertices (4 influences each) over the same frames of a 64-bone rig, side
 by side in one run; medians of the repeats. Decoder: float32 texels, the shaders' arithmetic, as the
 specification's skin_lbs / skin_matrix / skin_dqs compute it, as their fast gathers (the same numbers
-bit for bit) do, and as SKINNERS (what evaluate, verify and the bake's accuracy pass call: the linear
+bit for bit) do, and as SKINNERS (what evaluate, verify and the bake's accuracy pass call: the compiled
 skinners, equal to the specification within a derived float rounding bound) does. Reference: float64
 4×4 matrices blended per vertex (what verify compares to).
 """
@@ -28,6 +28,11 @@ from _docs import write_sections
 
 from bonevat.anim.transforms import compose_trs
 from bonevat.decode import FAST_SKINNERS, SKINNERS, SPEC_SKINNERS, skin_matrices
+
+try:  # the linear skinners, where the version measured names them apart
+    from bonevat.decode import LINEAR_SKINNERS
+except ImportError:  # pragma: no cover - an older bonevat
+    LINEAR_SKINNERS = SKINNERS
 from bonevat.encode.bones import encode_dqs, encode_lbs, encode_matrix
 
 SECTION = "## Decoder and reference throughput (verify)"
@@ -62,8 +67,8 @@ def run(vertices: int, frames: int, bones: int, repeat: int, layout: str = "rand
     paths = []
     for mode in ENCODERS:
         kinds = [("specification", SPEC_SKINNERS), ("fast gathers", FAST_SKINNERS)]
-        if SKINNERS[mode] is not FAST_SKINNERS[mode]:
-            kinds.append(("SKINNERS: linear", SKINNERS))
+        kinds.append(("linear", LINEAR_SKINNERS))
+        kinds.append(("SKINNERS: compiled", SKINNERS))
         for kind, skinners in kinds:
             label = f"decoder {mode}, {kind} (float32, positions + normals)"
             fn = skinners[mode]
@@ -255,9 +260,10 @@ def main() -> None:
         f"{platform.machine()}, {os.cpu_count()} logical cores, load average {os.getloadavg()[0]:.1f} "
         "at the start (the machine is shared: compare paths within a table, as ratios).",
         "",
-        "The specification is decode.py's skin_lbs / skin_matrix / skin_dqs; fast gathers are skin_*_fast, "
-        "the same numbers bit for bit; SKINNERS (what evaluate, verify and the bake's accuracy pass call) "
-        "is skin_lbs_linear / skin_matrix_linear (per-bone matrices blended by BLAS products) and "
+        "The specification is bonevat.decode.spec's skin_lbs / skin_matrix / skin_dqs; fast gathers are "
+        "skin_*_fast, the same numbers bit for bit; SKINNERS (what evaluate, verify and the bake's accuracy "
+        "pass call) is the compiled skinners (bonevat.decode.compiled, tests/test_compiled_decode.py); "
+        "linear is skin_lbs_linear / skin_matrix_linear (per-bone matrices blended by BLAS products) and "
         "skin_dqs_linear (per-bone dual quaternions, sign-flipped per frame for each vertex's first bone, "
         "blended by BLAS products, then normalised and applied per vertex), each equal to the "
         "specification within a derived float32 bound (tests/test_fastdecode.py); rigs whose vertices "

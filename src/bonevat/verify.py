@@ -56,15 +56,14 @@ from bonevat.streaming import SampleStats
 from bonevat.verify_blocks import ChunkErrors, angle_deg, distance
 from bonevat.verify_kernel import MeshChain, chain_errors, chain_tables
 
-#: Vertex-times measured at once (the largest mesh's vertices × times per chunk). lbs and matrix
-#: measure a chunk a block of vertices at a time (verify_blocks), holding its (T, V) figures and
-#: decoded positions; dqs and vertex bakes hold a dozen or more float64 (T, V, 3) arrays (the
-#: states, the decoded and previous positions, their differences), ~400 bytes per vertex-time, so a
-#: chunk works in ~200–250 MiB whatever the clip length (docs/memory-scaling.md).
+#: Vertex-times measured at once (the largest mesh's vertices × times per chunk) where whole-mesh
+#: states are formed (dqs and vertex bakes, references kept for Blender or USD): a dozen or more
+#: float64 (T, V, 3) arrays (the states, the decoded and previous positions, their differences),
+#: ~400 bytes per vertex-time, so a chunk works in ~200–250 MiB whatever the clip length
+#: (docs/memory-scaling.md).
 VERIFY_BUDGET = 1 << 19
-#: The compiled chain of lbs and matrix bakes (verify_kernel) holds ~50 bytes per vertex-time (the
-#: error, normal and velocity figures and the decoded positions), so it measures this many times
-#: more vertex-times per chunk in the same memory.
+#: lbs and matrix bakes are measured by the compiled chain (verify_kernel), which holds ~24 bytes
+#: per vertex-time (the error, normal and velocity figures): this many times VERIFY_BUDGET per chunk.
 CHAIN_BUDGET_SCALE = 4
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")

@@ -14,9 +14,11 @@ sign against the first influence, the blend left to right, division by the real 
 rotation v + w t + q⃗ × t with t = 2 q⃗ × v and the translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)), every
 constant in the texels' dtype.
 
-The kernels take the vertices in the outer loop and the frames in the inner one, so each vertex's
-bones and weights are read once per call; they run on one thread (measured on two cores beside other
-work: see docs/benchmarks.md, "Compiled decoder").
+The kernels take the vertices in the outer loop and the frames in the inner one (the tables' innermost,
+contiguous axis, so the blends vectorise over frames), reading each vertex's bones and weights once
+per call. They run on one thread: verify's chain kernel, built the same way, measured no faster with
+numba's prange on this machine's 2 shared cores (:mod:`bonevat.verify_kernel`); the figures are in
+docs/benchmarks.md ("Compiled decoder and verify against the commit before").
 """
 
 from __future__ import annotations

@@ -1,15 +1,15 @@
 """Fast gathers: the specification's skinners rearranged in memory, the same numbers bit for bit.
 
 The skinners of :mod:`bonevat.decode.spec` are the specification, written for clarity. Those here
-compute the same numbers, bit for bit (tests/test_fastdecode.py), 2–4× faster (docs/benchmarks.md),
-for the same arguments: the same operations in the same order on the same dtype, rearranged only in
-memory. Each bone's per-frame values are gathered once per (vertex, influence) from a table of the
-bones' rows, every component is a contiguous (frames, influences, vertices) array, vectors are
-handled component by component (no small trailing axes, no np.stack), and the vertices go in blocks
-whose arrays stay in the CPU's cache. What is exact to rearrange: a gather commutes with elementwise
-arithmetic (pivot + D(p) − p is formed per bone, then gathered), and a sum over the influences is
-the left to right sum w0·m0 + w1·m1 + w2·m2 + w3·m3 that np.sum over that axis and the shaders' loop
-do.
+compute the same numbers, bit for bit (tests/test_fastdecode.py), faster (bench/bench_verify.py
+measures them), for the same arguments: the same operations in the same order on the same dtype,
+rearranged only in memory. Each bone's per-frame values are gathered once per (vertex, influence)
+from a table of the bones' rows, every component is a contiguous (frames, influences, vertices)
+array, vectors are handled component by component (no small trailing axes, no np.stack), and the
+vertices go in blocks whose arrays stay in the CPU's cache. What is exact to rearrange: a gather
+commutes with elementwise arithmetic (pivot + D(p) − p is formed per bone, then gathered), and a sum
+over the influences is the left to right sum w0·m0 + w1·m1 + w2·m2 + w3·m3 that np.sum over that
+axis and the shaders' loop do.
 """
 
 from __future__ import annotations
