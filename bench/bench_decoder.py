@@ -13,9 +13,9 @@ for both); medians of the rounds, wall time and the process's CPU time beside it
   evaluations (vertices × 4 × frames) per second; the first call (compiling or loading the kernels)
   is not timed.
 - verify: ``bonevat verify`` on bench/heldout.py's character (34,158 vertices, 18 bones, one 34.88 s
-  clip) baked once by the working tree at ``--fps 75`` (twice its key rate; the matrix sampling path,
-  see --rigid-bug), each source verifying the same bake in a fresh process: wall, CPU and peak
-  resident memory of that process (ru_maxrss).
+  clip) baked once by the working tree at ``--fps 75`` (twice its key rate; with the matrix sampling
+  path, as the rigid path poses this character wrongly on these commits), each source verifying the
+  same bake in a fresh process: wall, CPU and peak resident memory of that process (ru_maxrss).
 """
 
 from __future__ import annotations
