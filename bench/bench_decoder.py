@@ -41,6 +41,10 @@ SECTION = "## Compiled decoder and verify against the commit before (side by sid
 ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
+def _lower_first(text: str) -> str:
+    return text[:1].lower() + text[1:]
+
+
 def _decoder(vertices: int, frames: int, bones: int, repeat: int) -> dict:
     import numpy as np
 
@@ -207,12 +211,13 @@ def main() -> None:
         ],
         vrows,
     )
+    how = _lower_first(__doc__.split("\n", 4)[4].strip())
     text = "\n".join(
         [
             SECTION,
             "",
             f"`python bench/bench_decoder.py --against {a.against} --write docs/benchmarks.md` "
-            f"({(time.time() - started) / 60:.1f} minutes): {__doc__.split(chr(10), 4)[4].strip()}",
+            f"({(time.time() - started) / 60:.1f} minutes): {how}",
             "",
             *machine_info(),
             f"- load average (1 min) at the start {load0:.1f}, at the end {load1:.1f} (the machine's 2 cores "
