@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-# bonevat.decode re-exports bone_transform from here: its functions are imported where used, so
-# either module may be imported first.
+# bonevat.decode re-exports bone_transform from here: the decoder specification (bonevat.decode.spec)
+# is imported where used, so either module may be imported first.
 
 
 def bind_matrices(meta: dict) -> np.ndarray:
@@ -55,7 +55,7 @@ def bone_index(meta: dict, bone) -> np.ndarray:
 def _texels(texture, bone, clip, t, loop: bool, interpolate: bool) -> np.ndarray:
     """(N, T, 4) texels of bone[i] in clip[i] at t[i] (1-D int, int, float arrays), blended
     between frames as :meth:`bonevat.decode.BoneTexture.pose` blends them."""
-    from bonevat.decode import blend, frame_position
+    from bonevat.decode.spec import blend, frame_position
 
     lay = texture.layout
     ks = np.arange(lay.texels_per_bone)
@@ -79,7 +79,7 @@ def _texels(texture, bone, clip, t, loop: bool, interpolate: bool) -> np.ndarray
 def _delta_parts(mode: str, tx: np.ndarray, pivots: np.ndarray):
     """(A (N, 3, 3), c (N, 3), about-pivot motion m (N, 3) or None) of blended texels (N, T, 4):
     D(x) = A x + c, c = p + m − A p in the pivot modes."""
-    from bonevat.decode import _cross, rotation_components
+    from bonevat.decode.spec import _cross, rotation_components
 
     if mode == "lbs":
         q = tx[:, 1, :]

@@ -114,8 +114,6 @@ evaluate_root_motion = _with_default(spec.evaluate_root_motion)
 evaluate_motion = _with_default(spec.evaluate_motion)
 
 __all__ = [
-    "bone_delta",
-    "bone_transform",
     "COMPILED_SKINNERS",
     "DEFAULT_IMPLEMENTATION",
     "FAST_SKINNERS",
@@ -135,6 +133,8 @@ __all__ = [
     "blend_components",
     "blend_poses",
     "bone_affines",
+    "bone_delta",
+    "bone_transform",
     "dqs_blocks",
     "evaluate",
     "evaluate_blend",
