@@ -335,9 +335,11 @@ def test_addon_without_bonevat_says_so_in_one_line(stock_site, tmp_path):
     got = _result(proc.stdout)
     assert got["enabled"]
     python = f"{sys.version_info[0]}.{sys.version_info[1]}"
-    for message, missing in zip(got["messages"], ("bonevat", "pygltflib"), strict=True):
+    from bonevat.blender_extension import BUNDLED
+
+    for message, missing in zip(got["messages"], (("bonevat",), BUNDLED), strict=True):
         assert message is not None and "\n" not in message.strip()
-        assert f"No module named '{missing}'" in message
+        assert any(f"No module named '{m}'" in message for m in missing), message
         assert f"bonevat blender-addon --zip bonevat_addon.zip --platform {this_platform()}" in message
         assert f"--python-version {python}" in message and "Install from Disk" in message
     assert not out.exists()

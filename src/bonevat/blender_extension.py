@@ -42,9 +42,10 @@ EXTENSION_ID = "bonevat"
 #: The first Blender with extensions; Blender 4.2 to 5.0 bundle Python 3.11.
 BLENDER_VERSION_MIN = "4.2.0"
 DEFAULT_PYTHON = "3.11"
-#: bonevat's requirements that baking, writing and verifying a bake import; click and threadpoolctl
-#: serve only the command line and batch bakes, and numpy is Blender's own.
-BUNDLED = ("pygltflib", "openexr", "tqdm")
+#: bonevat's requirements that baking, writing and verifying a bake import (numba and llvmlite: the
+#: compiled kernels, which the decoder and the LOD measurement import); click and threadpoolctl serve
+#: only the command line and batch bakes, and numpy is Blender's own.
+BUNDLED = ("pygltflib", "openexr", "tqdm", "numba", "llvmlite")
 #: Never bundled: Blender ships it, and a second copy ahead of Blender's on sys.path would shadow it.
 BLENDER_OWN = ("numpy",)
 #: Blender's platform names → the wheel platform tag pip is asked for. Blender 4.2+ needs glibc

@@ -18,6 +18,9 @@ def _allowed() -> list[str]:
     paths = [p for p in os.environ.get("BONEVAT_FUZZ_ALLOW", "").split(os.pathsep) if p]
     paths += [p for p in sys.path if p and os.path.isdir(p)]
     paths += [sys.prefix, sys.base_prefix, "/dev/null", f"/proc/{os.getpid()}"]  # threadpoolctl reads maps
+    # numba, imported with bonevat's compiled kernels, reads the CPU's features and its own cache
+    paths += ["/proc/cpuinfo", "/sys/devices/system/cpu", os.path.expanduser("~/.cache/numba")]
+    paths += [os.environ.get("NUMBA_CACHE_DIR", "")] if os.environ.get("NUMBA_CACHE_DIR") else []
     return [os.path.realpath(p).rstrip("/") for p in paths]
 
 

@@ -149,6 +149,8 @@ class Watch:
         self.allowed += [os.path.realpath(p) for p in sys.path if p and os.path.isdir(p)]
         self.allowed += [os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, BONEVAT_DIR)]
         self.allowed += ["/dev/null"]
+        # numba, imported with bonevat's compiled kernels, reads the CPU's features and its own cache
+        self.allowed += ["/proc/cpuinfo", "/sys/devices/system/cpu", os.path.expanduser("~/.cache/numba")]
         self.raise_on_read = raise_on_read
         self.reads: list[tuple[str, str]] = []
 

@@ -174,8 +174,11 @@ def _socket_values(language: str, meta: dict) -> dict[str, str]:
     for b in bones:
         m = b["bind"]
         cols = [[m[r][c] for r in range(3)] + [0.0] for c in range(3)] + [[m[r][3] for r in range(3)] + [1.0]]
-        values = [x for col in cols for x in col]
-        mats.append(_MAT4[language].format(", ".join(_float(x) for x in values)))
+        if language == "glsl":  # column vectors: Godot's shading language has no 16-scalar mat4
+            text = ", ".join(f"vec4({', '.join(_float(x) for x in col)})" for col in cols)
+        else:
+            text = ", ".join(_float(x) for col in cols for x in col)
+        mats.append(_MAT4[language].format(text))
     return {"BONES": str(len(bones)), "BINDS": ", ".join(mats)}
 
 
