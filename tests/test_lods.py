@@ -348,6 +348,11 @@ def test_bad_lods_are_one_line_exit_2_and_nothing_written(tmp_path, capsys, lods
 #: of these reductions (ε = 2.2e-16). The GLB and EXR hold rounded values (uint8 weights, float16
 #: texels) and are compared byte for byte.
 FIGURE_REL = 1e-9
+#: The influence-LOD figures (``lod_error``) are measured by skinning in float32, as the shaders do,
+#: and the decoder implementation the accuracy pass takes (compiled or BLAS, as the bake's size and
+#: bonevat.jit decide) sums in its own order: within float32 rounding of each other, 64 ulps
+#: relative (2^-24 each), not float64's.
+FLOAT32_FIGURE_REL = 64 * 2.0**-24
 
 
 def _differences(got, want, where="") -> list[str]:
@@ -365,7 +370,8 @@ def _differences(got, want, where="") -> list[str]:
             for d in _differences(g, w, f"{where}[{i}]")
         ]
     if isinstance(want, float) and isinstance(got, float):
-        return [] if abs(got - want) <= FIGURE_REL * abs(want) else [f"{where}: {got!r}, not {want!r}"]
+        rel = FLOAT32_FIGURE_REL if ".lod_error." in where else FIGURE_REL
+        return [] if abs(got - want) <= rel * abs(want) else [f"{where}: {got!r}, not {want!r}"]
     return [] if (type(got), got) == (type(want), want) else [f"{where}: {got!r}, not {want!r}"]
 
 
@@ -374,7 +380,8 @@ def test_a_bake_without_lods_is_byte_identical_to_the_bake_before_lods(tmp_path,
     existed (main at 1b19074): the SHA-256 of the GLB and EXR and the whole bonevat.json (source
     paths as file names). A bake without --lods must write the same GLB and EXR bytes and the same
     bonevat.json (on the machine the golden was made on, byte for byte; elsewhere its figures
-    within FIGURE_REL). A change that alters every bake on purpose regenerates the golden with
+    within FIGURE_REL, the float32-measured influence-LOD figures within FLOAT32_FIGURE_REL).
+    A change that alters every bake on purpose regenerates the golden with
     ``pytest --regen-golden``."""
     out = tmp_path / "out"
     assert main(["bake", str(asset("CesiumMan")), "-o", str(out)]) == 0
