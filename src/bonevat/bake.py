@@ -24,6 +24,9 @@ from bonevat.baked import (
     EncodedPrimitive,
     vertex_vat_bytes,
 )
+from bonevat.jit import kernels_for
+from bonevat.lod.levels import with_authored_lods, with_mesh_lods
+from bonevat.lod.switch import with_lod_errors
 from bonevat.rig import Character
 from bonevat.stages.grids import fit_texture, forced_grids, measured_grids
 from bonevat.stages.inputs import read_inputs
@@ -57,6 +60,19 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     options = options or BakeOptions()
     sources = [source] if isinstance(source, str | Path) else list(source)
     inputs = read_inputs(sources, options)
+    with kernels_for(_work(inputs)):
+        return _bake(options, inputs)
+
+
+def _work(inputs) -> int:
+    """The bake's size as :func:`bonevat.jit.kernels_for` weighs it: vertices × the frames its clips
+    would have at 30 fps, the smallest rate the bake chooses."""
+    vertices = sum(m.vertex_count for m in inputs.character.meshes)
+    frames = sum(round(c.duration * 30.0) + 1 for c in inputs.clips)
+    return vertices * frames
+
+
+def _bake(options: BakeOptions, inputs) -> BakeResult:
     character = inputs.character
     if options.fps is None:
         grids = measured_grids(options, character, inputs.clips, rig_influences(character))
@@ -64,25 +80,31 @@ def bake(source: str | Path | Sequence[str | Path], options: BakeOptions | None 
     else:
         grids = forced_grids(inputs.clips, options.fps)
     plan(options, character, sum(g.grid.count for g in grids))  # too large: refused before sampling
-    skins, poses = _sampled(options, inputs, grids)
+    skins, poses, poses_for_weights = _sampled(options, inputs, grids)
     if poses.root is not None and any(g.grid.sectioned for g in grids):
         # the root curve's ramp runs on even frames: clips in sections go back to their even grid
         grids = [g.uniform if g.grid.sectioned else g for g in grids]
-        skins, poses = _sampled(options, inputs, grids)
+        skins, poses, poses_for_weights = _sampled(options, inputs, grids)
     texels = encode_texels(options, character, poses)
     measured = choose_precision(options, character.skeleton, skins, poses, texels, inputs.path)
     warnings = bake_warnings(inputs, grids, skins, poses, texels, measured, options)
-    return bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
+    result = bake_result(options, inputs, grids, skins, poses, texels, measured, warnings)
+    if inputs.authored is not None:
+        result = with_authored_lods(result, inputs.authored, poses_for_weights)
+    else:
+        result = with_mesh_lods(result, options.lods, options.lod_lock)
+    return with_lod_errors(result)
 
 
 def _sampled(options: BakeOptions, inputs, grids):
     """The skins of the clips sampled on their grids (8-bit weights rounded for the sampled poses;
-    the vertex mode skins without them) and the poses with root motion extracted or kept."""
+    the vertex mode skins without them), the poses with root motion extracted or kept, and the
+    sampled poses the weights were rounded for (None in the vertex mode)."""
     character = inputs.character
     sampled = sample(character, inputs.clips, grids)
     poses_for_weights = np.concatenate(sampled) if options.mode != "vertex" else None
     skins = encode_skins(character, inputs.influences, options.weight_bits, poses_for_weights)
-    return skins, extract_root_motion(options, character, sampled, skins)
+    return skins, extract_root_motion(options, character, sampled, skins), poses_for_weights
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,11 @@ class BakeOptions:
     root_motion: str = "auto"
     progress: bool = False
     tolerances: Tolerances = DEFAULT
+    #: generated mesh LODs (:mod:`bonevat.lod`): triangle fractions of LOD 0, strictly decreasing,
+    #: each in (0, 1); () = none
+    lods: tuple[float, ...] = ()
+    #: which vertices the LOD simplifier keeps in place: all | bones | seams | none
+    lod_lock: str = "soft"
 
 
 @dataclass
@@ -125,6 +130,12 @@ class BakeResult:
     root_bone: int | None = None
     #: per mesh, the influence LODs' errors (:func:`bonevat.accuracy.lod_errors`)
     lod_error: list[dict] = field(default_factory=list)
+    #: mesh LOD levels 1, 2, ... (:class:`bonevat.lod.levels.LodLevel`); empty without LODs
+    mesh_lods: list = field(default_factory=list)
+    #: per mesh, the mesh LODs' table (:func:`bonevat.lod.switch.measure`) and ``mesh_lods.switch``
+    #: (:func:`bonevat.lod.switch.switch_rows`); empty / None without LODs
+    mesh_lod_error: list = field(default_factory=list)
+    mesh_lod_switch: dict | None = None
 
     @property
     def texture_bytes(self) -> int:

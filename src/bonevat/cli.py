@@ -28,11 +28,24 @@ def cli() -> None:
 
 
 def _bake_options(
-    fps, clips, precision, max_size, name, mode, weight_bits=8, rebind=False, engines=(), root_motion="auto"
+    fps,
+    clips,
+    precision,
+    max_size,
+    name,
+    mode,
+    weight_bits=8,
+    rebind=False,
+    engines=(),
+    root_motion="auto",
+    lods=(),
+    lod_lock="soft",
 ):
     from bonevat.bake import BakeOptions
 
     return BakeOptions(
+        lods=lods,
+        lod_lock=lod_lock,
         root_motion=root_motion,
         engines=tuple(dict.fromkeys(e.strip() for e in ",".join(engines).split(",") if e.strip())) or None,
         rebind=rebind,
@@ -122,10 +135,41 @@ def bake_options(f):
                 "unreal:interchange, unreal:legacy; docs/engines/unreal.md); plain unreal serves both "
                 "importers. Default: every engine that can hold it.",
             ),
+            click.option(
+                "--lods",
+                default=None,
+                callback=lambda ctx, param, value: _parse_lods(value),
+                metavar="F1,F2,...",
+                help="Generate mesh LODs at these triangle fractions of LOD 0 (strictly decreasing, each "
+                "in (0, 1)), written as <name>_LOD<k>.glb and skinned by the same bone texture "
+                "(docs/lods.md).",
+            ),
+            click.option(
+                "--lod-lock",
+                type=click.Choice(["all", "bones", "seams", "none", "soft"]),
+                default="soft",
+                show_default=True,
+                help="Vertices the LOD simplifier keeps in place: attribute seams and bone boundaries "
+                "(all), one of them, none (smaller LODs, seams and joints less faithful), or soft (all "
+                "while the fraction allows, then bone boundaries, then seams give way).",
+            ),
         ]
     ):
         f = deco(f)
     return f
+
+
+def _parse_lods(value: str | None) -> tuple[float, ...]:
+    """``--lods 0.5,0.2,0.05`` → (0.5, 0.2, 0.05); the bake checks range and order."""
+    if value is None:
+        return ()
+    out = []
+    for part in value.split(","):
+        try:
+            out.append(float(part))
+        except ValueError:
+            raise click.BadParameter(f"'{part.strip()}' is not a number (give e.g. 0.5,0.2,0.05)") from None
+    return tuple(out)
 
 
 def _run_bake(source, output, include_source=False, **opts):
@@ -168,6 +212,14 @@ def demo_cmd(output, **opts):
         src = Path(tmp) / "creature.glb"
         src.write_bytes(creature_glb())
         _run_bake(src, output, include_source=True, **opts)
+    click.echo(demo_next_step(output))
+
+
+def demo_next_step(output) -> str:
+    """The demo's last line: the command, ready to paste into a shell, that shows the bake."""
+    import shlex
+
+    return f"see it: bonevat view {shlex.quote(str(output))}  (a browser viewer on http://127.0.0.1:8000/)"
 
 
 @cli.command("inspect")
@@ -417,7 +469,15 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     metavar="A:B:START:LENGTH",
     help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade):
+@click.option(
+    "--lod",
+    default="0",
+    show_default=True,
+    metavar="K|auto",
+    help="Mesh LOD every instance draws (0: the bake's GLB; K: its <name>_LOD<K>.glb), or auto: each "
+    "instance's from its distance to the camera and the bake's switch distances (mesh_lods.switch).",
+)
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, lod):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -438,7 +498,10 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         fps=fps,
         seed=seed,
         fade=_parse_fade(fade),
+        lod=_parse_lod(lod),
     )
+    if compare and options.lod != 0:
+        raise click.BadParameter("--lod does not combine with --compare", param_hint="--lod")
     if compare and fade:
         raise click.BadParameter("--fade does not combine with --compare", param_hint="--fade")
     if compare:
@@ -462,6 +525,18 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         images = render(folder, options, progress=bar.update)
     save(images, output, fps)
     click.echo(f"wrote {output}: {count} instances, {frames} frame(s) of {width}×{height}")
+
+
+def _parse_lod(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        level = int(text)
+    except ValueError:
+        level = -1
+    if level < 0:
+        raise click.BadParameter(f"{text!r} is not a LOD level (0, 1, ...) or auto", param_hint="--lod")
+    return level
 
 
 @cli.command("batch")
@@ -564,9 +639,16 @@ EXIT_INTERNAL = 70
     "--three",
     type=click.Path(file_okay=False),
     default=None,
-    help="The three.js npm package folder (default: node_modules/three here or above, or $BONEVAT_THREE).",
+    help="A three.js npm package folder to serve instead of the copy bonevat ships (or $BONEVAT_THREE).",
 )
-def view_cmd(folder, port, three):
+@click.option(
+    "--stadium",
+    type=click.IntRange(1, 1_000_000),
+    default=None,
+    metavar="N",
+    help="Seat N instances in a stadium bowl, drawn by mesh LOD and culled per cell (bonevat-three/lod).",
+)
+def view_cmd(folder, port, three, stadium):
     """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three); Ctrl-C stops."""
     from bonevat.web.server import StaticServer
     from bonevat.web.view import view_routes
@@ -578,7 +660,8 @@ def view_cmd(folder, port, three):
         raise click.BadParameter(
             f"cannot listen on 127.0.0.1:{port} ({exc.strerror})", param_hint="--port"
         ) from None
-    click.echo(f"bonevat view: {server.url} (Ctrl-C to stop)")
+    url = server.url if stadium is None else f"{server.url}stadium.html?count={stadium}"
+    click.echo(f"bonevat view: {url} (Ctrl-C to stop)")
     try:
         server.serve_forever()
     except KeyboardInterrupt:

@@ -14,6 +14,7 @@ from bonevat.anim.transforms import (
     inverse_transpose,
     rotation_to_quat,
 )
+from bonevat.jit import use_kernels
 from bonevat.tolerances import SINGULAR_TOLERANCE
 
 
@@ -147,6 +148,8 @@ def encode_lbs(deltas: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, FitR
     """
     pose = rigid_parts(deltas)
     if pose is not None:
+        if use_kernels(deltas.shape[0] * deltas.shape[1]):
+            return _lbs_rigid_compiled(pose, pivots)
         return _lbs_rigid(pose, pivots)
     frames, bones = deltas.shape[:2]
     texels = np.empty((frames, bones, 2, 4))
@@ -289,6 +292,18 @@ def _lbs_rigid(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray, FitRepo
     _continuous_bf(pose.q, parts[4:], tmp)
     residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
     return _texels_bf(parts), FitReport(residual, np.zeros((frames, bones), dtype=bool))
+
+
+def _lbs_rigid_compiled(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray, FitReport]:
+    """:func:`_lbs_rigid` by the compiled kernel :func:`bonevat.kernels.texels.lbs_texels` (equal bit
+    for bit)."""
+    from bonevat.kernels.texels import lbs_texels
+
+    bones, frames = pose.comp.shape[2:]
+    residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
+    return lbs_texels(pose.comp, pose.q, pose.s, pivots), FitReport(
+        residual, np.zeros((frames, bones), dtype=bool)
+    )
 
 
 def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:

@@ -21,6 +21,20 @@ def _vec(a) -> list[float]:
     return [float(x) for x in np.asarray(a)]
 
 
+def _rows(m) -> list[list[float]]:
+    return [[float(x) for x in row] for row in np.asarray(m)]
+
+
+def socket_meta(names) -> dict:
+    """``sockets``: the bones a prop may follow (every bone of the texture: weighted or not, each
+    has its animated transform) and how their transform is formed from the bake."""
+    return {
+        "bones": list(names),
+        "transform": "G(t) = D(t) · bones[i].bind, D(t) bone i's skinning transform at clip time t",
+        "shader": "bv_bone_transform",
+    }
+
+
 def build_metadata(result, files: dict[str, str]) -> dict:
     """The metadata dict of a :class:`bonevat.bake.BakeResult`; ``files`` names the written files."""
     sk = result.character.skeleton
@@ -69,9 +83,10 @@ def build_metadata(result, files: dict[str, str]) -> dict:
         },
         "root_motion": root_motion_meta(result),
         "bones": [
-            {"name": n, "parent": int(p), "pivot": _vec(pv)}
-            for n, p, pv in zip(sk.names, sk.parents, sk.pivots, strict=True)
+            {"name": n, "parent": int(p), "pivot": _vec(pv), "bind": _rows(b)}
+            for n, p, pv, b in zip(sk.names, sk.parents, sk.pivots, sk.bind_matrices, strict=True)
         ],
+        "sockets": socket_meta(sk.names),
         "clips": [
             {
                 "name": c.name,
@@ -124,10 +139,12 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                         for c in result.clips
                     ],
                     **_lod_error(result, i),
+                    **_mesh_lods(result, i),
                 }
                 for i, m in enumerate(result.meshes)
             ],
         },
+        **mesh_lods_meta(result, files),
         "memory": {
             "texture_bytes": result.texture_bytes,
             "vertex_attribute_bytes": result.vertex_attribute_bytes,
@@ -196,6 +213,57 @@ def rate_fraction(clip) -> dict:
         runs = [[int(k), int(f), int(m)] for k, f, m in g.grid.sections]
         out["sections"] = {"key_rate": float(kr), "key_rate_fraction": _fraction(kr), "runs": runs}
     return out
+
+
+# --- mesh LODs (bonevat.lod) ---
+
+
+def mesh_lods_meta(result, files: dict) -> dict:
+    """{"mesh_lods": {"levels": [...]}} of a bake with mesh LODs; {} without (the key is absent)."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return {}
+    return {
+        "mesh_lods": {
+            "levels": [
+                {
+                    "level": lv.level,
+                    "file": files.get(f"lod{lv.level}", lv.file(result.name)),
+                    "requested": lv.requested,
+                    "source": lv.source,
+                }
+                for lv in levels
+            ],
+            **({"switch": result.mesh_lod_switch} if getattr(result, "mesh_lod_switch", None) else {}),
+        }
+    }
+
+
+def _mesh_lods(result, i: int) -> dict:
+    """{"lods": [...]} of mesh item ``i``: each level's size and how far it got."""
+    levels = getattr(result, "mesh_lods", None)
+    if not levels:
+        return {}
+    return {
+        "lods": [
+            {
+                "level": lv.level,
+                "vertices": lv.items[i].mesh.vertex_count,
+                "triangles": lv.items[i].triangles,
+                "reached": lv.items[i].reached,
+                "vertex_attribute_bytes": lv.items[i].vertex_attribute_bytes,
+                **_mesh_lod_error(result, i, lv.level),
+            }
+            for lv in levels
+        ]
+    }
+
+
+def _mesh_lod_error(result, i: int, level: int) -> dict:
+    """{"error": {"max", "p99"}} of item ``i`` at mesh LOD ``level`` with 4 influences, where the
+    bake measured it (:mod:`bonevat.lod.switch`)."""
+    table = (getattr(result, "mesh_lod_error", None) or [None] * (i + 1))[i]
+    return {"error": dict(table[level][4])} if table else {}
 
 
 def sampling_meta(result, clip) -> dict:

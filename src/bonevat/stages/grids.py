@@ -51,6 +51,7 @@ from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
 from bonevat.decode import blend, bone_affines
 from bonevat.encode.bones import ENCODERS
+from bonevat.jit import use_kernels
 from bonevat.keyrate import KEY_GRID_SLACK, key_grid
 from bonevat.model import Clip
 from bonevat.rig import Character
@@ -366,11 +367,15 @@ def _worst_per_vertex(
     texels, _ = ENCODERS[mode](deltas, sk.pivots)
     if groups is None:
         blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
-        exact = mode_affines(mode, texels[mid][keep], sk.pivots)
-        return linear_skin_norms(probe, blended - exact)
-    diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
-    diff -= mode_affines(mode, texels[mid], sk.pivots)
-    diff[~keep] = 0.0
+        diff = blended - mode_affines(mode, texels[mid][keep], sk.pivots)
+    else:
+        diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
+        diff -= mode_affines(mode, texels[mid], sk.pivots)
+        diff[~keep] = 0.0
+    if use_kernels(v * len(diff)):
+        from bonevat.kernels.skin import linear_skin_norms as compiled
+
+        return compiled(probe.positions, probe.bones, probe.weights, diff, groups)
     return linear_skin_norms(probe, diff, groups)
 
 
