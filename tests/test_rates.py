@@ -435,3 +435,59 @@ def test_the_demo_creature_bakes_without_an_over_budget_warning(tmp_path):
     clips = list(result.character.scene.clips)
     bases = [c.grid.base_rate for c in result.clips]
     assert sum(c.frames for c in result.clips) <= frame_budget(clips, bases)
+
+
+def test_a_step_jump_is_held_by_a_frame_pair_on_its_key():
+    """A STEP key on the key grid, a hair after its grid time (within the grid's tolerance, as a
+    float32 key time may be): the frame before it is sampled below both times (the pose before the
+    jump), the next at the later (the pose after), both addressed at the key; a section starts
+    there, one frame after the run before ends, and nothing blends across the pair. A jump on the
+    last key gets its pair too. The run the jump falls in keeps its frames per key either side."""
+    from bonevat.anim.curves import evaluate
+    from bonevat.decode import ClipRows, frame_position, frame_times
+    from bonevat.sample import sectioned_grid
+
+    times = np.array([0.0, 0.5 + 2e-5, 1.0, 1.5])  # 2 keys/s; the jump at 0.5 s is 2e-5 s late
+    values = np.array([[1.0] * 3, [2.0] * 3, [2.0] * 3, [3.0] * 3])
+    step = Channel(0, "scale", "STEP", times, values)
+    turn = Channel(
+        0, "rotation", "LINEAR", np.array([0.0, 1.5]), np.array([[0, 0, 0, 1.0], [0, 0, 0.5, 0.75**0.5]])
+    )
+    clip = Clip("c", [step, turn], 0.0, 1.5)
+    grid = sectioned_grid(clip, Fraction(2), 3, [(0, 4)])
+    # 12 frame intervals and one frame more at each jump (0.5 s and the last key; 1.0 s holds still)
+    assert grid.count == 3 * 4 + 1 + 2 and grid.held == (4, 13)
+    assert grid.sections == ((0, 0, 4), (1, 5, 4), (3, 14, 4))
+    for i in grid.held:
+        before, at = evaluate(step, grid.times[i : i + 2])
+        assert grid.times[i] < grid.times[i + 1] and before.tolist() != at.tolist()
+    assert evaluate(step, grid.times[4:6]).tolist() == [[1.0] * 3, [2.0] * 3]
+    assert grid.times[5] == times[1] and grid.times[4] < 0.5
+    rows = ClipRows(1, grid.count, 8.0, 1.5, 1.5 + 0.125, grid.sections, 2.0)
+    t = frame_times(rows)
+    assert t[4] == t[5] == 0.5 and t[13] == t[14] == 1.5
+    # no time blends a held pair: just before a jump the frames before it, at it the pose after it
+    a, b, u = frame_position(rows, np.linspace(0, 1.5, 1201), loop=False)
+    for i in grid.held:
+        assert not np.any((a == i) & (b == i + 1) & (u > 0))
+    a, b, u = frame_position(rows, np.array([np.nextafter(0.5, 0), 0.5]), loop=False)
+    assert a.tolist() == [3, 5] and u[0] == pytest.approx(1.0) and u[1] == 0.0
+
+
+def test_the_demo_creature_s_step_jumps_are_held_and_every_clip_verifies_within_budget(tmp_path):
+    """The demo creature's STEP keys (sway's blinking eyes, nod snapping its head between poses): a
+    frame pair holds each jump (sway: its blinks at 0.9 and 1.05 s on its 40/s grid; nod: every key),
+    so verify, halfway between every two frames that time plays between, finds each clip within its
+    budget (max 2e-3, p99 5e-4 of each mesh's diagonal): no blend crosses a blink or a snap. Without
+    the pairs, sway's midpoints across the blinks were half a blink off, 0.1 of the eye's diagonal,
+    and over p99 where the blink intervals reach 1% of the midpoints."""
+    from bonevat.demo import creature_glb
+
+    (tmp_path / "c.glb").write_bytes(creature_glb())
+    result = bake(tmp_path / "c.glb")
+    held = {c.name: c.grid.grid.held for c in result.clips}
+    assert len(held["sway"]) == 2 and len(held["nod"]) == 3 and held["strike"] == ()
+    report = verify(write_bake(result, tmp_path / "out")).to_dict()
+    for c in report["clips"]:
+        assert c["midpoints"]["max_rel_error"] <= 2e-3, c["name"]
+        assert c["midpoints"]["p99_rel_error"] <= 5e-4, c["name"]

@@ -27,7 +27,7 @@ from bonevat.anim.pose import (
 )
 from bonevat.anim.rigid import NotRigid, clip_is_rigid, remember, rigid_plan, rigid_pose
 from bonevat.errors import InputError
-from bonevat.keyrate import clip_span
+from bonevat.keyrate import KEY_GRID_SLACK, clip_span, half_ulp32
 from bonevat.model import Clip
 from bonevat.rig import Character
 
@@ -37,12 +37,15 @@ class FrameGrid:
     """Where a clip is sampled. times : (F,) float64 seconds, clip-absolute; exact : frames per
     second, exact (0 for a single pose; of the last section where there are sections); rate : the
     same as the nearest float; sections : None (evenly spaced frames) or ((K, F, m), ...) as
-    :class:`bonevat.decode.ClipRows` holds them, key intervals of 1 / key_rate seconds."""
+    :class:`bonevat.decode.ClipRows` holds them, key intervals of 1 / key_rate seconds; held : the
+    frames i of the grid's STEP jumps (:func:`step_jumps`): frame i holds the pose just before the
+    jump, frame i + 1 the pose at it, both on the same key, so that no blend crosses the jump."""
 
     times: np.ndarray
     exact: Fraction
     sections: tuple | None = None
     key_rate: Fraction | None = None
+    held: tuple = ()
 
     @property
     def rate(self) -> float:
@@ -74,25 +77,81 @@ class FrameGrid:
         return (self.count - 1) / self.exact if self.exact else Fraction(0)
 
 
+#: At most this many sections per clip (constants a shader looks up; bonevat.stages.sections).
+MAX_SECTIONS = 8
+
+
+def step_jumps(clip: Clip, key_rate: Fraction, intervals: int) -> dict[int, tuple[float, float]]:
+    """{K: (before, at)} for each key K (0 < K ≤ intervals) of the clip's key grid at which a STEP
+    channel changes its value, the key's time within the key grid's own tolerance (a thousandth of a
+    key interval and the float32 rounding of the key and the clip's start): ``before`` samples the
+    pose just before the jump (below both the grid's time of K and the key's), ``at`` the pose at
+    it (the later of the two)."""
+    span = float(intervals / key_rate)
+    out: dict[int, tuple[float, float]] = {}
+    for ch in clip.channels:
+        if ch.interpolation != "STEP" or len(ch.times) < 2:
+            continue
+        changes = np.any(ch.values[1:] != ch.values[:-1], axis=tuple(range(1, ch.values.ndim)))
+        for t in np.asarray(ch.times[1:][changes], dtype=np.float64):
+            x = (t - clip.start) * intervals / span
+            k = round(x)
+            slack = KEY_GRID_SLACK + float(half_ulp32(t) + half_ulp32(clip.start)) * intervals / span
+            if not 0 < k <= intervals or abs(x - k) > slack:
+                continue
+            grid_t = clip.start + k * span / intervals if k < intervals else clip.end
+            lo, hi = out.get(k, (grid_t, grid_t))
+            out[k] = (min(lo, t), max(hi, t))
+    return {k: (float(np.nextafter(lo, -np.inf)), hi) for k, (lo, hi) in sorted(out.items())}
+
+
 def sectioned_grid(
-    clip: Clip, key_rate: Fraction, intervals: int, multiples: list[tuple[int, int]]
+    clip: Clip, key_rate: Fraction, intervals: int, multiples: list[tuple[int, int]], jumps: bool = True
 ) -> FrameGrid:
     """Frames on the key grid of ``clip`` (``intervals`` key intervals at ``key_rate``), key
     interval K on holding m frame intervals each for every (K, m) of ``multiples`` (K increasing
-    from 0). One section is the even grid of ``key_rate · m`` itself."""
-    sections, first = [], 0
-    bounds = [k for k, _ in multiples[1:]] + [intervals]
-    for (k, m), end in zip(multiples, bounds, strict=True):
-        sections.append((int(k), first, int(m)))
+    from 0). One section is the even grid of ``key_rate · m`` itself.
+
+    jumps : at each STEP jump on the key grid (:func:`step_jumps`) a section starts (the run there
+    split where none did), one frame later than the run before ends: that frame holds the pose
+    just before the jump, sampled there (``FrameGrid.held``). A jump on the last key gets a section
+    of its own past the last interval. Where the sections would then be more than
+    :data:`MAX_SECTIONS`, the grid has no jump frames."""
+    found = step_jumps(clip, key_rate, intervals) if jumps else {}
+    # a section on the last key is a jump's there (a grid's own sections given back)
+    runs = [(int(k), int(m)) for k, m in multiples if k < intervals or k == 0]
+    if found:
+        starts = {k for k, _ in runs}
+        for k in found:
+            if k < intervals and k not in starts:
+                m = [mm for kk, mm in runs if kk < k][-1]
+                runs.append((k, m))
+        runs.sort()
+        if len(runs) + (intervals in found) > MAX_SECTIONS:
+            found, runs = {}, [(int(k), int(m)) for k, m in multiples if k < intervals or k == 0]
+    sections, first, xs, before, at = [], 0, [], {}, {}
+    bounds = [k for k, _ in runs[1:]] + [intervals]
+    for (k, m), end in zip(runs, bounds, strict=True):
+        if k in found:
+            xs.append([k])
+            before[first], at[first + 1] = found[k]
+            first += 1
+        sections.append((k, first, m))
+        xs.append(k + np.arange((end - k) * m) / m)
         first += (end - k) * m
-    x = np.concatenate(
-        [k + np.arange((end - k) * m) / m for (k, _, m), end in zip(sections, bounds, strict=True)]
-        + [[intervals]]
-    )
+    if intervals in found:
+        xs.append([intervals])
+        before[first], at[first + 1] = found[intervals]
+        first += 1
+        sections.append((intervals, first, runs[-1][1]))
+    x = np.concatenate([*xs, [intervals]])
     span = intervals / key_rate
     times = np.minimum(clip.start + x * float(span) / intervals, clip.end)
     times[-1] = clip.end
-    return FrameGrid(times, key_rate * sections[-1][2], tuple(sections), key_rate)
+    for i, t in (before | at).items():
+        times[i] = t
+    held = tuple(sorted(before))
+    return FrameGrid(times, key_rate * sections[-1][2], tuple(sections), key_rate, held)
 
 
 #: A clip may be sampled into at most this many frames, or ``KEYED_FRAMES_FACTOR`` times its

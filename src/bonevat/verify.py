@@ -584,9 +584,13 @@ def verify(
         frame_texels64, _ = encode(roots.in_place if roots else frame_deltas, pivots64)
         frame_texels32 = tex.frames_texels(ci, np.arange(rows.frames))
         t_frames = frame_times(rows)
-        t_mid = 0.5 * (t_frames[:-1] + t_frames[1:]) if midpoints and rows.frames > 1 else np.zeros(0)
+        # the frames are measured where the bake sampled them: a STEP jump's held frame just before it
+        t_sampled = np.clip(grid.times - clip.start, 0.0, clip.duration) if grid.held else t_frames
+        intervals = np.ones(max(rows.frames - 1, 0), dtype=bool)
+        intervals[list(grid.held)] = False  # a held jump's pair: no time plays between them
+        t_mid = 0.5 * (t_frames[:-1] + t_frames[1:])[intervals] if midpoints else np.zeros(0)
         results: dict[str, list[_MeshStream]] = {}
-        for label, times in (("frames", t_frames), ("midpoints", t_mid)):
+        for label, times in (("frames", t_sampled), ("midpoints", t_mid)):
             if not len(times):
                 continue
             keep_ref = label == "frames" and reference in ("blender", "usd")
@@ -681,7 +685,7 @@ def verify(
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports, rows.rate, cm.get("sampling")))
         if reference in ("blender", "usd"):
-            spec_frames.append((clip, t_frames, [np.concatenate(r.reference) for r in results["frames"]]))
+            spec_frames.append((clip, t_sampled, [np.concatenate(r.reference) for r in results["frames"]]))
     if reference == "blender":
         report.blender = _against_blender(src, spec_frames, meshes)
     if reference == "usd":

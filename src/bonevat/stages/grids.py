@@ -221,7 +221,24 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
     even = ClipGrid(grid, how, base, m, capped, figures, reason)
+    sections_allowed = options.mode != "vertex" and options.root_motion != "extract"
+    if sectioned is None and keys is not None and sections_allowed:
+        sectioned = _held(options, character, clip, probe, sizes, names, even, limits)
     return even if sectioned is None else replace(sectioned, uniform=even)
+
+
+def _held(options, character, clip, probe, sizes, names, even: ClipGrid, limits) -> ClipGrid | None:
+    """The even grid of ``even`` with its STEP jumps held by frame pairs (a section starting at each,
+    :func:`bonevat.sample.sectioned_grid`), measured again; None where the clip has none."""
+    kg = key_grid(clip)
+    grid = sectioned_grid(clip, kg.rate, kg.intervals, [(0, even.multiple)])
+    if not grid.held:
+        return None
+    ratio, figures = _worst(midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits)
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    reason = f"{even.reason}; {len(grid.held)} STEP jumps held by a frame each: {fit}"
+    capped = even.capped or ratio > 1.0
+    return ClipGrid(grid, "sections", even.base_rate, even.multiple, capped, figures, reason)
 
 
 def _worst(per_mesh, limits) -> tuple[float, dict]:
@@ -308,7 +325,7 @@ def midpoint_error(mode: str, character: Character, clip: Clip, fps, probe: Vert
     ``clip`` at ``fps`` (or on a :class:`~bonevat.sample.FrameGrid`), per vertex its worst over the
     midpoints, relative to the mesh's diagonal. sizes : (diagonals (M,), offsets (M + 1,))."""
     grid = fps if isinstance(fps, FrameGrid) else frame_grid(clip, fps)
-    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe)
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, held=grid.held)
     diag, offsets = sizes
     out = []
     for k, name in enumerate(names):
@@ -322,7 +339,7 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
     """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
     of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
     groups = grid.frame_at_key(np.asarray(starts))
-    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, groups)  # (V, G)
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, groups, grid.held)  # (V, G)
     diag, offsets = sizes
     share = np.zeros(len(starts))
     for k in range(len(diag)):
@@ -343,17 +360,18 @@ def midpoint_times(grid: FrameGrid) -> np.ndarray:
 
 
 def _worst_per_vertex(
-    mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet, groups=None
+    mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet, groups=None, held=()
 ):
     """(V,) each vertex's largest interpolation error over the midpoints of ``times`` (frames at
     even indices, midpoints at odd); (V, G) its largest over each run of frame intervals from
-    ``groups`` (G first intervals) when given (bone modes)."""
+    ``groups`` (G first intervals) when given (bone modes). held : the frame pairs holding STEP
+    jumps (:attr:`bonevat.sample.FrameGrid.held`)."""
     v = len(probe.positions)
     shape = (v,) if groups is None else (v, len(groups))
     if len(times) < 3 or not v:
         return np.zeros(shape)
     sk = character.skeleton
-    keep = ~step_intervals(clip, times[0::2])
+    keep = ~step_intervals(clip, times[0::2], held)
     if not keep.any():
         return np.zeros(shape)
     deltas = sample_deltas(character, clip, times)
@@ -379,21 +397,27 @@ def _worst_per_vertex(
     return linear_skin_norms(probe, diff, groups)
 
 
-def step_intervals(clip: Clip, frames: np.ndarray) -> np.ndarray:
+def step_intervals(clip: Clip, frames: np.ndarray, held=()) -> np.ndarray:
     """(F − 1,) True for the frame intervals in which a STEP channel jumps: its value changes at a
     key time inside the interval, or within a thousandth of an interval of either end. No rate
     blends a jump away (the midpoint stays half the jump off), so these intervals do not choose
-    the rate; verify still measures them."""
+    the rate; verify still measures them. Where a frame pair holds the jump (``held``: the first
+    frame of each pair, :func:`bonevat.sample.sectioned_grid`), only the pair's own interval, which
+    nothing plays, is left out: its neighbours blend no jump."""
     out = np.zeros(max(len(frames) - 1, 0), dtype=bool)
     if not len(out):
         return out
-    slack = KEY_GRID_SLACK * float(np.min(np.diff(frames)))
+    pairs = np.zeros(len(out), dtype=bool)
+    pairs[list(held)] = True
+    spacing = np.diff(frames)[~pairs]
+    slack = KEY_GRID_SLACK * float(np.min(spacing)) if len(spacing) else 0.0
     for ch in clip.channels:
         if ch.interpolation != "STEP" or len(ch.times) < 2:
             continue
         changes = np.any(ch.values[1:] != ch.values[:-1], axis=tuple(range(1, ch.values.ndim)))
         for t in ch.times[1:][changes]:
-            out |= (frames[:-1] <= t + slack) & (frames[1:] >= t - slack)
+            near = (frames[:-1] <= t + slack) & (frames[1:] >= t - slack)
+            out |= near & pairs if (near & pairs).any() else near
     return out
 
 

@@ -25,10 +25,8 @@ import numpy as np
 
 from bonevat.keyrate import key_grid
 from bonevat.model import Clip
-from bonevat.sample import FrameGrid, sectioned_grid
+from bonevat.sample import MAX_SECTIONS, FrameGrid, sectioned_grid
 
-#: At most this many sections per clip (constants a shader loops over).
-MAX_SECTIONS = 8
 #: Sections are runs of whole blocks; a clip has at most this many blocks of key intervals.
 MAX_BLOCKS = 256
 #: Measure-and-raise rounds before the even grid is kept.
@@ -82,11 +80,12 @@ def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> Frame
     even = sectioned_grid(clip, kg.rate, kg.intervals, [(0, multiple)])
     share = measure_blocks(even, starts)
     need = np.clip(np.ceil(multiple * np.sqrt(np.maximum(share, 0.0))), 1, multiple).astype(np.int64)
+    jumps = len(even.held)  # each STEP jump held by a frame pair takes a section of its own
     for _ in range(REFINE_STEPS):
-        runs = best_sections(need, widths)
+        runs = best_sections(need, widths, max(1, MAX_SECTIONS - jumps))
         ends = [r[0] for r in runs[1:]] + [len(need)]
         frames = int(sum(widths[j:k].sum() * m for (j, m), k in zip(runs, ends, strict=True)))
-        if frames + 1 > (1 - MIN_SAVING) * even.count:
+        if frames + jumps + 1 > (1 - MIN_SAVING) * even.count:
             return None
         grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
         if measure(grid) <= 1.0:
