@@ -39,12 +39,21 @@ function boneTexel(bake, row, bone, k) {
   return bake.texture.type === HalfFloatType ? v.map((h) => DataUtils.fromHalfFloat(h)) : v;
 }
 
+// Frames in sections (bonevat.decode.ClipRows.sections): the last section [K, F, m] starting at or
+// before the key-interval time x gives the frame F + (x − K) · m.
+function sectionFrame(clip, local) {
+  const x = local * clip.keyRate;
+  let s = clip.sections[0];
+  for (const r of clip.sections) if (x >= r[0]) s = r;
+  return s[1] + (x - s[0]) * s[2];
+}
+
 // bonevat.decode.frame_position: clip-local time → (frame a, frame b, fraction u).
 function framePosition(clip, t, loop) {
   if (clip.frames < 2 || clip.period <= 0) return [0, 0, 0];
   const last = clip.frames - 1;
   const local = loop ? t - clip.period * Math.floor(t / clip.period) : Math.min(Math.max(t, 0), clip.duration);
-  const f = !loop && t >= clip.duration ? last : local * clip.rate;
+  const f = !loop && t >= clip.duration ? last : clip.sections ? sectionFrame(clip, local) : local * clip.rate;
   const a = Math.min(Math.floor(f), last);
   return [a, a < last ? a + 1 : loop ? 0 : last, Math.min(f - a, 1)];
 }

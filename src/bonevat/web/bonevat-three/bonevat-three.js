@@ -60,7 +60,11 @@ export const EXR_LOADER_ROW_ORIGIN_TOP = false;
 
 const patched = new WeakMap(); // material → the cache key of the bake it skins with (clones are not)
 
-/** The clip table of a bake's metadata: [{ name, index, frames, rate, duration, period, closed }]. */
+/**
+ * The clip table of a bake's metadata: [{ name, index, frames, rate, duration, period, closed,
+ * sections, keyRate }]; sections: the clip's [[K, F, m], ...] (bonevat.json clips[].sections.runs) or
+ * null for evenly spaced frames, keyRate: their key intervals per second.
+ */
 export function clipTable(meta) {
   return meta.clips.map((c, index) => ({
     name: c.name,
@@ -70,6 +74,8 @@ export function clipTable(meta) {
     duration: c.duration,
     period: c.loop_period,
     closed: c.closed,
+    sections: c.sections ? c.sections.runs : null,
+    keyRate: c.sections ? c.sections.key_rate : 0,
   }));
 }
 
