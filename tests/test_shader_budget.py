@@ -22,10 +22,13 @@ from bonevat.shaders.stats import even_frames
 BUDGET = {"lbs": (200, 16), "dqs": (180, None), "matrix": (230, None)}
 #: HLSL may differ from GLSL by this fraction of the GLSL count
 HLSL_SPREAD = 0.05
-#: What finding a clip's section may add to a vertex stage: two step-and-dot pairs over the
-#: sections' first keys, an index, one table row, one multiply-add (with the copies of the constant
-#: tables glslang makes to index them), and no texel fetch
-SECTION_INSTRUCTIONS = 32
+#: What finding a clip's section may add to a vertex stage with up to 8 sections a clip (the demo's
+#: strike has 8), counted per SPIR-V instruction: the clip's keys as one matrix (the copy glslang
+#: makes of a constant table to index it, its store, access chain and load: 4; its two columns: 2),
+#: x splatted (1), two steps, their sum and one dot (4), the count as an int and the row's index
+#: (3), the row (copy, store, access chain, load: 4), its two values (2) and one multiply-add (1):
+#: 21, and no texel fetch
+SECTION_INSTRUCTIONS = 21
 
 
 @pytest.fixture(scope="module")

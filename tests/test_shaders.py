@@ -358,3 +358,20 @@ def test_shaders_find_frames_in_sections(tmp_path, mode):
     files = read_bake(write_bake(bake(tmp_path / "burst.glb", BakeOptions(mode=mode)), tmp_path / "b"))
     assert len(files.meta["clips"][0]["sections"]["runs"]) > 1
     _check_on_gpu(files, True, times=(0.0, 0.3, 0.43, 0.45, 0.47, 0.52, 0.8, 0.999, 1.3))
+
+
+def test_shaders_hold_the_demo_creature_s_step_jumps(tmp_path):
+    """The demo creature's STEP jumps held by frame pairs (sway's blinks at 0.9 and 1.05 s, nod's
+    snaps at 0.5, 1.0 and 1.5 s; bonevat.sample.sectioned_grid): every language on lavapipe against
+    the decoder just before, at and just after each jump (fractions of each clip's duration), and
+    past the end. A shader blending across a pair would show half the jump there."""
+    _gpu()
+    from bonevat.demo import creature_glb
+
+    (tmp_path / "c.glb").write_bytes(creature_glb())
+    files = read_bake(write_bake(bake(tmp_path / "c.glb"), tmp_path / "b"))
+    assert "sections" in files.meta["clips"][0] and "sections" in files.meta["clips"][2]
+    sway = (0.9 / 2.0, 1.05 / 2.0)
+    nod = (1 / 3, 2 / 3, 1.0)
+    times = sorted({f + d for f in (*sway, *nod) for d in (-1e-4, 0.0, 1e-4)} | {0.2, 1.3})
+    _check_on_gpu(files, True, times=tuple(times))

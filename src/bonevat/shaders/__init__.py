@@ -139,28 +139,66 @@ def _clock(clip: dict) -> float:
     return clip["sections"]["key_rate"] if "sections" in clip else clip["rate"]
 
 
-#: Sections a shader's table holds per clip (bonevat.stages.sections.MAX_SECTIONS)
-SECTION_SLOTS = 8
-#: Key of the table's unused sections: past any clip's key intervals
+#: Key of a shader's unused sections: past any clip's key intervals
 SECTION_PAST = 1.0e30
+#: How each language declares the sections' keys (one or two vec4 per clip) and counts those at or
+#: before x: the row of the clip's section (its first section, at key 0, has no key).
+_SECTION_KEYS = {
+    "glsl": (
+        ("const vec4 BV_SECTION_KEY[BV_CLIPS] = vec4[BV_CLIPS]({keys});", "{}"),
+        ("const mat4 BV_SECTION_KEY[BV_CLIPS] = mat4[BV_CLIPS]({keys});", "mat4({}, vec4(0.0), vec4(0.0))"),
+        "float n = dot(step(BV_SECTION_KEY[clip], vec4(x)), vec4(1.0));",
+        "mat4 k = BV_SECTION_KEY[clip];\n"
+        "    float n = dot(step(k[0], vec4(x)) + step(k[1], vec4(x)), vec4(1.0));",
+    ),
+    "hlsl": (
+        ("static const float4 BV_SECTION_KEY[{clips}] = {{{keys}}};", "{}"),
+        ("static const float2x4 BV_SECTION_KEY[{clips}] = {{{keys}}};", "float2x4({})"),
+        "float n = dot(step(BV_SECTION_KEY[clip], x.xxxx), float4(1.0, 1.0, 1.0, 1.0));",
+        "float2x4 k = BV_SECTION_KEY[clip];\n"
+        "    float n = dot(step(k[0], x.xxxx) + step(k[1], x.xxxx), float4(1.0, 1.0, 1.0, 1.0));",
+    ),
+    "wgsl": (
+        ("const BV_SECTION_KEY = array<vec4<f32>, {clips}>({keys});", "{}"),
+        ("const BV_SECTION_KEY = array<mat2x4<f32>, {clips}>({keys});", "mat2x4<f32>({})"),
+        "let n = dot(step(BV_SECTION_KEY[clip], vec4<f32>(x)), vec4<f32>(1.0));",
+        "let k = BV_SECTION_KEY[clip];\n"
+        "    let n = dot(step(k[0], vec4<f32>(x)) + step(k[1], vec4<f32>(x)), vec4<f32>(1.0));",
+    ),
+}
+#: How each language writes a vec2 constant.
+_VEC2 = {"wgsl": "vec2<f32>({})", "glsl": "vec2({})", "hlsl": "float2({})"}
 
 
 def _section_values(language: str, clips: list[dict]) -> dict[str, str]:
-    """``SECTION_KEYS``: per clip two vec4 of its sections' first key intervals K (unused slots
-    :data:`SECTION_PAST`), and ``SECTIONS``: per clip :data:`SECTION_SLOTS` rows (K, F, m, 0) (a clip
-    of even frames: one, (0, 0, 1, 0))."""
+    """The templates' sections placeholders: ``SECTION_ROWS`` rows per clip, 5 where every clip
+    has at most 5 sections, else 8 (bonevat.stages.sections.MAX_SECTIONS); ``SECTIONS``: each
+    section's row (F − K·m, m), the frame at key-interval time x being (F − K·m) + x·m (a clip of
+    even frames: one row, (0, 1)); ``SECTION_KEY_DECL``: the sections' first keys K after the
+    first section's, one vec4 per clip (5 rows) or two (8, in one matrix: one table lookup),
+    unused ones :data:`SECTION_PAST`; ``SECTION_ROW``: ``n``, the count of those at or before x,
+    the row's index in the clip."""
+    runs = [c["sections"]["runs"] if "sections" in c else [[0, 0, 1]] for c in clips]
+    most = max((len(r) for r in runs), default=1)
+    rows_per_clip = 5 if most <= 5 else 8
+    if most > 8:
+        raise ValueError(f"a clip has {most} sections, more than 8")
+    vectors = 1 if rows_per_clip == 5 else 2
     keys, rows = [], []
-    for c in clips:
-        runs = c["sections"]["runs"] if "sections" in c else [[0, 0, 1]]
-        if len(runs) > SECTION_SLOTS:
-            raise ValueError(f"clip '{c['name']}' has {len(runs)} sections, more than {SECTION_SLOTS}")
-        k = [r[0] for r in runs] + [SECTION_PAST] * (SECTION_SLOTS - len(runs))
-        keys += [k[:4], k[4:]]
-        rows += [(*r, 0) for r in runs] + [(SECTION_PAST, 0, 0, 0)] * (SECTION_SLOTS - len(runs))
-    vec = lambda r: _VEC4[language].format(", ".join(_float(x) for x in r))  # noqa: E731
+    for r in runs:
+        keys += [k for k, _, _ in r[1:]] + [SECTION_PAST] * (4 * vectors - len(r) + 1)
+        rows += [(f - k * m, m) for k, f, m in r] + [(0, 0)] * (rows_per_clip - len(r))
+    vec4 = [
+        _VEC4[language].format(", ".join(_float(x) for x in keys[i : i + 4])) for i in range(0, len(keys), 4)
+    ]
+    one, two, count_one, count_two = _SECTION_KEYS[language]
+    decl, per_clip = one if vectors == 1 else two
+    clip_keys = [per_clip.format(", ".join(vec4[i : i + vectors])) for i in range(0, len(vec4), vectors)]
     return {
-        "SECTION_KEYS": ", ".join(vec(k) for k in keys),
-        "SECTIONS": ", ".join(vec(r) for r in rows),
+        "SECTION_ROWS": str(rows_per_clip),
+        "SECTION_KEY_DECL": decl.format(clips=len(clips), keys=", ".join(clip_keys)),
+        "SECTION_ROW": count_one if vectors == 1 else count_two,
+        "SECTIONS": ", ".join(_VEC2[language].format(", ".join(_float(x) for x in r)) for r in rows),
     }
 
 

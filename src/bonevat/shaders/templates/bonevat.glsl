@@ -87,19 +87,19 @@ mat4 bv_pivots(ivec4 bones) {
 const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
 //#if sections
 
-// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): per clip 8 rows (K, F, m, 0),
-// from key interval K on frame F is on key K and each key interval holds m frames, and their K in two
-// vec4 (1e30 for unused rows). A clip of even frames has one row, (0, 0, 1, 0), and counts frames as
-// its key intervals.
-const vec4 BV_SECTION_KEY[2 * BV_CLIPS] = vec4[2 * BV_CLIPS](@SECTION_KEYS@);
-const vec4 BV_SECTION[8 * BV_CLIPS] = vec4[8 * BV_CLIPS](@SECTIONS@);
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): from key interval K on,
+// frame F is on key K and each key interval holds m frames, so the frame at key-interval time x is
+// (F − K·m) + x·m. Per clip @SECTION_ROWS@ rows (F − K·m, m), and the first keys K of its sections
+// after the first in BV_SECTION_KEY (1e30 for unused rows): the row is the count of those at or
+// before x. A clip of even frames has one row, (0, 1), and counts frames as its key intervals.
+@SECTION_KEY_DECL@
+const vec2 BV_SECTION[@SECTION_ROWS@ * BV_CLIPS] = vec2[@SECTION_ROWS@ * BV_CLIPS](@SECTIONS@);
 
 // Key-interval time x (≥ 0) → frame number: the last of the clip's sections starting at or before x.
 float bv_section_frame(int clip, float x) {
-    vec4 one = vec4(1.0);
-    float starts = dot(step(BV_SECTION_KEY[2 * clip], vec4(x)), one) + dot(step(BV_SECTION_KEY[2 * clip + 1], vec4(x)), one);
-    vec4 s = BV_SECTION[8 * clip + int(starts) - 1];
-    return s.y + (x - s.x) * s.z;
+    @SECTION_ROW@
+    vec2 s = BV_SECTION[@SECTION_ROWS@ * clip + int(n)];
+    return s.x + x * s.y;
 }
 //#endif
 

@@ -53,19 +53,19 @@ fn bv_row_origin(xy: vec2<i32>) -> vec2<i32> {
 const BV_CLIP = array<vec4<f32>, @CLIPS@>(@CLIP_TABLE@);
 //#if sections
 
-// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): per clip 8 rows (K, F, m, 0),
-// from key interval K on frame F is on key K and each key interval holds m frames, and their K in two
-// vec4 (1e30 for unused rows). A clip of even frames has one row, (0, 0, 1, 0), and counts frames as
-// its key intervals.
-const BV_SECTION_KEY = array<vec4<f32>, 2 * @CLIPS@>(@SECTION_KEYS@);
-const BV_SECTION = array<vec4<f32>, 8 * @CLIPS@>(@SECTIONS@);
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): from key interval K on,
+// frame F is on key K and each key interval holds m frames, so the frame at key-interval time x is
+// (F − K·m) + x·m. Per clip @SECTION_ROWS@ rows (F − K·m, m), and the first keys K of its sections
+// after the first in BV_SECTION_KEY (1e30 for unused rows): the row is the count of those at or
+// before x. A clip of even frames has one row, (0, 1), and counts frames as its key intervals.
+@SECTION_KEY_DECL@
+const BV_SECTION = array<vec2<f32>, @SECTION_ROWS@ * @CLIPS@>(@SECTIONS@);
 
 // Key-interval time x (≥ 0) → frame number: the last of the clip's sections starting at or before x.
 fn bv_section_frame(clip: i32, x: f32) -> f32 {
-    let one = vec4<f32>(1.0);
-    let starts = dot(step(BV_SECTION_KEY[2 * clip], vec4<f32>(x)), one) + dot(step(BV_SECTION_KEY[2 * clip + 1], vec4<f32>(x)), one);
-    let s = BV_SECTION[8 * clip + i32(starts) - 1];
-    return s.y + (x - s.x) * s.z;
+    @SECTION_ROW@
+    let s = BV_SECTION[@SECTION_ROWS@ * clip + i32(n)];
+    return s.x + x * s.y;
 }
 //#endif
 
