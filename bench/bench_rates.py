@@ -105,6 +105,21 @@ def measure(name: str, tmp: Path) -> dict:
     return out
 
 
+def cap_frames(names: list[str]) -> dict[str, int]:
+    """Per asset the frames a 240/s cap on every clip writes (:func:`bonevat.stages.grids.frame_budget`
+    of its clips at their key rates)."""
+    from bonevat.baked import BakeOptions
+    from bonevat.stages.grids import frame_budget, key_rate
+    from bonevat.stages.inputs import read_inputs
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            clips = read_inputs([_source(name, Path(tmp))], BakeOptions()).clips
+            out[name] = frame_budget(clips, [key_rate(c) for c in clips])
+    return out
+
+
 def _within(c: dict) -> str:
     ok = c["mid_max"] <= BUDGET[0] and c["mid_p99"] <= BUDGET[1]
     return "yes" if ok else "**no**"
@@ -135,9 +150,13 @@ def document(before: dict, after: dict) -> str:
         "- **Sections**: where the motion needs many frames in a few key intervals only (a punch, a "
         "crack), a clip holds up to 8 runs of whole key intervals, each with its own frames per key, "
         "chosen by dynamic programming from each block's measured share of the budget and measured "
-        "again as a whole. The shaders find the run among the clip's constants (two vector steps, one "
-        "table row, one multiply-add; no texel fetched; docs/shader-stats.md). A bake that extracts "
-        "root motion keeps even frames.",
+        "again as a whole. The shaders find the run among the clip's constants (the run starts at or "
+        "before the time counted in one or two vec4, one table row, one multiply-add; no texel "
+        "fetched; docs/shader-stats.md). A bake that extracts root motion keeps even frames.",
+        "- **STEP jumps held by a frame pair**: at a key where a STEP channel changes its value (on the "
+        "key grid), a run starts one frame after the previous run ends; that frame holds the pose just "
+        "before the jump, so no blend crosses it (a clip with more jumps than runs left keeps blending "
+        "across them, and those intervals do not choose its frames).",
         "- **Frame budget**: no bake holds more frames than 240/s on every clip would (each clip's frames "
         "at 240/s, or at its key rate where that is faster); a clip may take up to 960/s of what its "
         "neighbours leave.",
@@ -159,8 +178,18 @@ def document(before: dict, after: dict) -> str:
         "## Per asset",
         "",
     ]
-    head = ["asset", "bake", "frames", "texture bytes", "precision", "bake s", "clips over budget"]
+    head = [
+        "asset",
+        "bake",
+        "frames",
+        "240/s cap",
+        "texture bytes",
+        "precision",
+        "bake s",
+        "clips over budget",
+    ]
     rows = []
+    caps = cap_frames([n for n in NAMES if n in after["assets"]])
     for name in [n for n in NAMES if n in after["assets"]]:
         for label, run in (("before", before), ("after", after)):
             c = run["assets"].get(name)
@@ -172,6 +201,7 @@ def document(before: dict, after: dict) -> str:
                     name,
                     label,
                     f"{c['frames']:,}",
+                    f"{caps[name]:,}" + ("" if c["frames"] <= caps[name] else " (**over**)"),
                     f"{c['texture_bytes']:,}",
                     c["precision"],
                     f"{c['bake_s']:.1f}",
@@ -180,10 +210,9 @@ def document(before: dict, after: dict) -> str:
             )
     lines += [markdown_table(head, rows, right={2, 3, 5}), ""]
     lines += [
-        "Over budget after: only intervals in which a STEP key jumps (the demo's blinking eyes in "
-        "'sway', its head snapping in 'nod'): no rate blends a jump away, so those intervals do not "
-        "choose frames (`bonevat.stages.grids.step_intervals`) and the bake does not warn; verify "
-        "still measures them. The demo creature bakes without an over-budget warning.",
+        "240/s cap: the frames a cap of 240/s on every clip writes (each clip's frames at 240/s, or at "
+        "its key rate where that is faster: `bonevat.stages.grids.frame_budget`), the texture no bake "
+        "may exceed.",
         "",
         "Bake times: one run of `bake()` each (reading included, writing and verify not) on a machine "
         "shared with other work: the rate stage's cost in rough, not a speed claim.",
