@@ -33,8 +33,9 @@ def motion_bakes(tmp_path_factory):
 
 def motion_cases(rows) -> list[tuple[str, float, float, bool]]:
     """(label, t, dt, loop) placed at fractions of the clip's frame intervals (each its own length
-    where frames are in sections), every fraction ≥ 0.1 interval away from a frame so that float32
-    time arithmetic cannot move a sample to the neighbouring frame."""
+    where frames are in sections; a STEP jump's held pair, two frames at one time, is no interval),
+    every fraction ≥ 0.1 interval away from a frame so that float32 time arithmetic cannot move a
+    sample to the neighbouring frame."""
     if rows.frames < 2:  # a one-frame clip (Soldier's TPose) shows its pose at any time
         ft, wrap = np.arange(2) / 30.0, 1 / 30.0
     else:  # frame times: even, or in sections (each interval's own length)
@@ -45,7 +46,9 @@ def motion_cases(rows) -> list[tuple[str, float, float, bool]]:
 
     h = np.diff(ft)
     k = min(max(int(0.37 * (len(ft) - 1)), 2), len(ft) - 2) if len(ft) > 3 else len(ft) - 2
-    last = h[-1]
+    played = np.flatnonzero(h > 0)  # a STEP jump's held pair of frames shares one time: no interval
+    k = int(played[np.argmin(np.abs(played - k))])
+    last = h[played[-1]]
     return [
         ("same interval", at(k, 0.7), 0.4 * h[k], True),
         ("two intervals", at(k, 0.2), 0.2 * h[k] + 0.5 * h[max(k - 1, 0)], True),
