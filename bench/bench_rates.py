@@ -208,7 +208,7 @@ def document(before: dict, after: dict) -> str:
                     ", ".join(over) or "none",
                 ]
             )
-    lines += [markdown_table(head, rows, right={2, 3, 5}), ""]
+    lines += [markdown_table(head, rows, right={2, 3, 4, 6}), ""]
     lines += [
         "240/s cap: the frames a cap of 240/s on every clip writes (each clip's frames at 240/s, or at "
         "its key rate where that is faster: `bonevat.stages.grids.frame_budget`), the texture no bake "
