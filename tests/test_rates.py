@@ -45,8 +45,11 @@ LENGTH = 2.0
 sys.path.insert(0, str(ROOT / "bench"))
 
 
-def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, interpolation="LINEAR"):
-    """The two-joint rig above with one clip per entry of ``speeds`` (clip name → ω, rad/s)."""
+def _turning_rig(
+    tmp_path, speeds: dict[str, float], seconds: float = 1.0, interpolation="LINEAR", blink: bool = False
+):
+    """The two-joint rig above with one clip per entry of ``speeds`` (clip name → ω, rad/s); blink:
+    j1 also scales by STEP keys, jumping once, at half the clip."""
     b = GltfBuilder()
     j0 = b.node("j0", None)
     j1 = b.node("j1", j0, translation=[0, LENGTH, 0])
@@ -60,7 +63,11 @@ def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, inter
     b.skin([j0, j1], np.linalg.inv(bind))
     t = np.arange(round(seconds * KEYS_PER_SECOND) + 1) / KEYS_PER_SECOND
     for name, omega in speeds.items():
-        b.animation(name, [(j0, "rotation", interpolation, t, axis_angle([0, 0, 1], omega * t))])
+        channels = [(j0, "rotation", interpolation, t, axis_angle([0, 0, 1], omega * t))]
+        if blink:
+            half = np.array([0.0, seconds / 2, seconds])
+            channels.append((j1, "scale", "STEP", half, np.array([[1.0] * 3, [0.5] * 3, [0.5] * 3])))
+        b.animation(name, channels)
     path = tmp_path / "turning.glb"
     path.write_bytes(b.glb())
     return path
@@ -491,3 +498,18 @@ def test_the_demo_creature_s_step_jumps_are_held_and_every_clip_verifies_within_
     for c in report["clips"]:
         assert c["midpoints"]["max_rel_error"] <= 2e-3, c["name"]
         assert c["midpoints"]["p99_rel_error"] <= 5e-4, c["name"]
+
+
+def test_a_clip_with_a_held_step_jump_is_lowered_to_the_frame_budget(tmp_path):
+    """A clip turning too fast for the 240/s frame budget, with one STEP jump held by a frame pair
+    (even frames otherwise): the budget lowers its multiple as it lowers an even clip's, the jump
+    stays held, and the frames fit the budget."""
+    from bonevat.stages.grids import frame_budget
+
+    path = _turning_rig(tmp_path, {"spin": 60.0}, blink=True)
+    result = bake(path, BakeOptions(mode="lbs"))
+    (clip,) = result.clips
+    assert clip.grid.capped and len(clip.grid.grid.held) == 1
+    assert len({m for _, _, m in clip.grid.grid.sections}) == 1
+    clips = list(result.character.scene.clips)
+    assert clip.frames <= frame_budget(clips, [clip.grid.base_rate])

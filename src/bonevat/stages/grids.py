@@ -153,19 +153,27 @@ def fit_budget(grids: list[ClipGrid], clips: list[Clip]) -> list[ClipGrid]:
     total = sum(g.grid.count for g in out)
     while total > budget:
         # clips in sections have their frames where their motion needs them already
-        lowerable = [k for k in range(len(out)) if out[k].multiple > 1 and not out[k].grid.sectioned]
+        lowerable = [k for k in range(len(out)) if out[k].multiple > 1 and _even(out[k].grid)]
         if not lowerable:
             break
         i = max(lowerable, key=lambda k: out[k].grid.rate)
         g = out[i]
         m = g.multiple - 1
-        grid = frame_grid(clips[i], float(g.base_rate * m))
+        if g.grid.sectioned:  # even frames with STEP jumps held: the same, a frame per key fewer
+            grid = sectioned_grid(clips[i], g.grid.key_rate, key_grid(clips[i]).intervals, [(0, m)])
+        else:
+            grid = frame_grid(clips[i], float(g.base_rate * m))
         total += grid.count - g.grid.count
         why = (
             f"capped at ×{m} ({grid.rate:g} fps) by the frame budget ({budget:,} frames, {MAX_RATE}/s a clip)"
         )
         out[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, f"{why}, ×{grids[i].multiple} chosen")
     return out
+
+
+def _even(grid: FrameGrid) -> bool:
+    """Evenly spaced frames (a STEP jump's held pair aside): one multiple in every section."""
+    return not grid.sectioned or len({m for _, _, m in grid.sections}) == 1
 
 
 def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
