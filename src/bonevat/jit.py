@@ -41,10 +41,13 @@ import contextvars
 import os
 
 #: numba's options for every kernel: cached on disk (a later process loads it instead of
-#: compiling), free of the GIL (callers may run kernels in threads), and IEEE-exact (no fastmath:
+#: compiling), free of the GIL (callers may run kernels in threads), IEEE-exact (no fastmath:
 #: no reassociation and no fused multiply-adds, so a kernel that performs the numpy path's
-#: operations in its order gives its bits)
-OPTIONS = {"cache": True, "nogil": True, "fastmath": False}
+#: operations in its order gives its bits), and numpy's error model: a division by zero gives
+#: IEEE's inf or nan, as the numpy specification's does, instead of raising — numba's default
+#: ("python") tests every divisor, which keeps a loop holding a division from vectorising (the dqs
+#: decoder measured 2.5× faster with this model alone)
+OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
 #: Work (vertex-frames for a skinner, bone-frames for a pose) from which a call outside a bake uses
 #: the compiled kernels, and a bake whose estimate (vertices × frames) reaches it uses them
@@ -54,14 +57,54 @@ MIN_WORK = 2_000_000
 _DECIDED: contextvars.ContextVar[bool | None] = contextvars.ContextVar("bonevat_kernels", default=None)
 
 
-def kernel(fn=None, **options):
-    """numba.njit with :data:`OPTIONS` (and any of numba's ``options``), as a decorator. numba is
-    imported here, when a kernel module is first imported, not with bonevat."""
-    import numba
+class LazyKernel:
+    """A kernel whose numba dispatcher is made on its first call, so that importing a module of
+    kernels does not import numba (about 0.8 s): a bake below :data:`MIN_WORK` never imports it.
+    Calling it calls the dispatcher; :attr:`dispatcher` makes and returns it."""
 
+    def __init__(self, fn, options: dict):
+        self.py_func = fn
+        self.options = options
+        self._dispatcher = None
+        self.__name__ = fn.__name__
+        self.__qualname__ = fn.__qualname__
+        self.__doc__ = fn.__doc__
+        self.__module__ = fn.__module__
+
+    @property
+    def dispatcher(self):
+        if self._dispatcher is None:
+            # a kernel calling another compiles against its dispatcher: numba resolves the callee from
+            # the module's globals when it compiles the caller (at its first call, after this), so
+            # every lazy kernel of the module gets its dispatcher now (made, not compiled) and the
+            # module's names are rebound to them (calling either does the same)
+            names = self.py_func.__globals__
+            for name, value in list(names.items()):
+                if isinstance(value, LazyKernel):
+                    value._make()
+                    names[name] = value._dispatcher
+            self._make()
+        return self._dispatcher
+
+    def _make(self) -> None:
+        if self._dispatcher is None:
+            import numba
+
+            self._dispatcher = numba.njit(**OPTIONS, **self.options)(self.py_func)
+
+    def __call__(self, *args):
+        return self.dispatcher(*args)
+
+    def __repr__(self) -> str:
+        return f"<bonevat kernel {self.__module__}.{self.__qualname__}>"
+
+
+def kernel(fn=None, **options):
+    """numba.njit with :data:`OPTIONS` (and any of numba's ``options``), as a decorator: a
+    :class:`LazyKernel`, so numba is imported at a kernel's first call, not with its module."""
     if fn is None:
-        return lambda f: numba.njit(**OPTIONS, **options)(f)
-    return numba.njit(**OPTIONS, **options)(fn)
+        return lambda f: LazyKernel(f, options)
+    return LazyKernel(fn, options)
 
 
 def forced() -> bool | None:

@@ -80,15 +80,50 @@ def _linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm
 
 
 @kernel
+def _dqs_rows(acc, px, py, pz, nx, ny, nz, two, rows, count):
+    """rows[:count] (3 or 6, F) ← the position (and, count 6, the normal) skinned by the blended
+    dual quaternions acc (8, F), as :func:`bonevat.decode.spec.skin_dqs` computes them."""
+    one = two / two
+    for f in range(acc.shape[1]):
+        rx, ry, rz, rw = acc[0, f], acc[1, f], acc[2, f], acc[3, f]
+        dx, dy, dz, dw = acc[4, f], acc[5, f], acc[6, f], acc[7, f]
+        inv = one / np.sqrt(rx * rx + ry * ry + rz * rz + rw * rw)
+        rx, ry, rz, rw = rx * inv, ry * inv, rz * inv, rw * inv
+        dx, dy, dz, dw = dx * inv, dy * inv, dz * inv, dw * inv
+        # translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)
+        tx = two * (rw * dx - dw * rx + (ry * dz - rz * dy))
+        ty = two * (rw * dy - dw * ry + (rz * dx - rx * dz))
+        tz = two * (rw * dz - dw * rz + (rx * dy - ry * dx))
+        # rotation: t = 2 (r⃗ × v), v + r_w t + r⃗ × t
+        ax = two * (ry * pz - rz * py)
+        ay = two * (rz * px - rx * pz)
+        az = two * (rx * py - ry * px)
+        rows[0, f] = px + rw * ax + (ry * az - rz * ay) + tx
+        rows[1, f] = py + rw * ay + (rz * ax - rx * az) + ty
+        rows[2, f] = pz + rw * az + (rx * ay - ry * ax) + tz
+        if count == 6:
+            ax = two * (ry * nz - rz * ny)
+            ay = two * (rz * nx - rx * nz)
+            az = two * (rx * ny - ry * nx)
+            rows[3, f] = nx + rw * ax + (ry * az - rz * ay)
+            rows[4, f] = ny + rw * ay + (rz * ax - rx * az)
+            rows[5, f] = nz + rw * az + (rx * ay - ry * ax)
+
+
+@kernel
 def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
     """skin_dqs per vertex and frame: dq (B, 8, F) real xyzw, dual xyzw by frame; two = 2 in their
-    dtype. Frames are the innermost, contiguous axis."""
+    dtype. Frames are the innermost, contiguous axis, and every loop over them is free of branches
+    and writes contiguous rows (the signed weights, the blend, the skinned rows), so each vectorises;
+    the rows are copied into the (F, V, 3) outputs at the end."""
     frames = dq.shape[2]
     influences = bones.shape[1]
     with_normals = nrm_out.shape[0] > 0
     zero = two - two
     one = two / two
     acc = np.empty((8, frames), dq.dtype)
+    signed = np.empty(frames, dq.dtype)
+    rows = np.empty((6, frames), dq.dtype)
     for v in range(positions.shape[0]):
         acc[:] = zero
         first = dq[bones[v, 0]]
@@ -102,35 +137,24 @@ def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
                     + q[2, f] * first[2, f]
                     + q[3, f] * first[3, f]
                 )
-                w = wk * (-one if dot < zero else one)
-                for c in range(8):
-                    acc[c, f] += w * q[c, f]
+                signed[f] = wk * (-one if dot < zero else one)
+            for c in range(8):
+                for f in range(frames):
+                    acc[c, f] += signed[f] * q[c, f]
         px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+        if with_normals:
+            _dqs_rows(acc, px, py, pz, normals[v, 0], normals[v, 1], normals[v, 2], two, rows, 6)
+        else:
+            _dqs_rows(acc, px, py, pz, zero, zero, zero, two, rows, 3)
         for f in range(frames):
-            rx, ry, rz, rw = acc[0, f], acc[1, f], acc[2, f], acc[3, f]
-            dx, dy, dz, dw = acc[4, f], acc[5, f], acc[6, f], acc[7, f]
-            inv = one / np.sqrt(rx * rx + ry * ry + rz * rz + rw * rw)
-            rx, ry, rz, rw = rx * inv, ry * inv, rz * inv, rw * inv
-            dx, dy, dz, dw = dx * inv, dy * inv, dz * inv, dw * inv
-            # translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)
-            tx = two * (rw * dx - dw * rx + (ry * dz - rz * dy))
-            ty = two * (rw * dy - dw * ry + (rz * dx - rx * dz))
-            tz = two * (rw * dz - dw * rz + (rx * dy - ry * dx))
-            # rotation: t = 2 (r⃗ × v), v + r_w t + r⃗ × t
-            ax = two * (ry * pz - rz * py)
-            ay = two * (rz * px - rx * pz)
-            az = two * (rx * py - ry * px)
-            pos_out[f, v, 0] = px + rw * ax + (ry * az - rz * ay) + tx
-            pos_out[f, v, 1] = py + rw * ay + (rz * ax - rx * az) + ty
-            pos_out[f, v, 2] = pz + rw * az + (rx * ay - ry * ax) + tz
-            if with_normals:
-                nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-                ax = two * (ry * nz - rz * ny)
-                ay = two * (rz * nx - rx * nz)
-                az = two * (rx * ny - ry * nx)
-                nrm_out[f, v, 0] = nx + rw * ax + (ry * az - rz * ay)
-                nrm_out[f, v, 1] = ny + rw * ay + (rz * ax - rx * az)
-                nrm_out[f, v, 2] = nz + rw * az + (rx * ay - ry * ax)
+            pos_out[f, v, 0] = rows[0, f]
+            pos_out[f, v, 1] = rows[1, f]
+            pos_out[f, v, 2] = rows[2, f]
+        if with_normals:
+            for f in range(frames):
+                nrm_out[f, v, 0] = rows[3, f]
+                nrm_out[f, v, 1] = rows[4, f]
+                nrm_out[f, v, 2] = rows[5, f]
 
 
 def _inputs(positions, normals, bones, weights, texels, limit: int):
