@@ -125,6 +125,7 @@ def _chain_range(
     times = deltas.shape[2]
     acc = np.empty((12, times))
     acc32 = np.empty((12, times), np.float32)
+    acc9 = np.empty((9, times))
     states = np.empty((6, 3, times))
     prev = np.empty((2, 3, times))
     n5 = np.empty((3, times))
@@ -184,11 +185,11 @@ def _chain_range(
                 n5[2, t] = az * inv
             if roots:
                 _move(gpu_curve, n5, False)
-            _blend64(cof, src_bones, src_w, v, acc[:9])
+            _blend64(cof, src_bones, src_w, v, acc9)
             mx, my, mz = nrm64[v, 0], nrm64[v, 1], nrm64[v, 2]
             for i in range(3):
                 for t in range(times):
-                    nref[i, t] = acc[3 * i, t] * mx + acc[3 * i + 1, t] * my + acc[3 * i + 2, t] * mz
+                    nref[i, t] = acc9[3 * i, t] * mx + acc9[3 * i + 1, t] * my + acc9[3 * i + 2, t] * mz
             for t in range(times):
                 ax, ay, az = n5[0, t], n5[1, t], n5[2, t]
                 bx, by, bz = nref[0, t], nref[1, t], nref[2, t]

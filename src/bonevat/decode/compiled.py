@@ -32,82 +32,138 @@ from bonevat.jit import kernel
 
 
 @kernel
+def _nonzero(bones, weights, v, nzb, nzw):
+    """The vertex v's influences of nonzero weight, left to right, into nzb and nzw; their count.
+    An influence of zero weight adds an exact zero to a blend (for finite texels): it is skipped."""
+    n = 0
+    for k in range(bones.shape[1]):
+        w = weights[v, k]
+        if w != w - w:
+            nzb[n] = bones[v, k]
+            nzw[n] = w
+            n += 1
+    return n
+
+
+@kernel
+def _blend_rows(tab, nzb, nzw, n, acc):
+    """acc (R, F) ← Σ_k nzw[k] tab[nzb[k]] for k < n, left to right from zeros. Four or two
+    influences per pass over acc (acc + w₀a₀ + w₁a₁ + … in that order: the sums of one at a time,
+    with a quarter or half of the loads and stores of acc)."""
+    zero = acc.dtype.type(0)
+    acc[:] = zero
+    k = 0
+    while k + 3 < n:
+        a0, a1, a2, a3 = tab[nzb[k]], tab[nzb[k + 1]], tab[nzb[k + 2]], tab[nzb[k + 3]]
+        w0, w1, w2, w3 = nzw[k], nzw[k + 1], nzw[k + 2], nzw[k + 3]
+        for j in range(acc.shape[0]):
+            for f in range(acc.shape[1]):
+                acc[j, f] = (((acc[j, f] + w0 * a0[j, f]) + w1 * a1[j, f]) + w2 * a2[j, f]) + w3 * a3[j, f]
+        k += 4
+    while k + 1 < n:
+        a0, a1 = tab[nzb[k]], tab[nzb[k + 1]]
+        w0, w1 = nzw[k], nzw[k + 1]
+        for j in range(acc.shape[0]):
+            for f in range(acc.shape[1]):
+                acc[j, f] = (acc[j, f] + w0 * a0[j, f]) + w1 * a1[j, f]
+        k += 2
+    if k < n:
+        a0 = tab[nzb[k]]
+        w0 = nzw[k]
+        for j in range(acc.shape[0]):
+            for f in range(acc.shape[1]):
+                acc[j, f] += w0 * a0[j, f]
+
+
+@kernel
 def _linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny):
     """pos_out[f, v] = (Σ_k w_k mats[b_k, :, f]) (v, 1); with normals, nrm_out[f, v] the
     normalised (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats
-    (B, 9, F). Frames are the tables' innermost, contiguous axis: the blends over them vectorise."""
+    (B, 9, F). Frames are the tables' innermost, contiguous axis, and every loop over them writes
+    contiguous rows (copied into the (F, V, 3) outputs after), so each vectorises."""
     frames = mats.shape[2]
     influences = bones.shape[1]
     with_normals = nrm_out.shape[0] > 0
-    zero = tiny - tiny
     one = tiny / tiny
     acc = np.empty((12, frames), mats.dtype)
     nacc = np.empty((9, frames), mats.dtype)
+    rows = np.empty((3, frames), mats.dtype)
+    nzb = np.empty(influences, np.int64)
+    nzw = np.empty(influences, mats.dtype)
     for v in range(positions.shape[0]):
-        acc[:] = zero
-        for k in range(influences):
-            w = weights[v, k]
-            if w == zero:  # adds an exact zero
-                continue
-            a = mats[bones[v, k]]
-            for j in range(12):
-                for f in range(frames):
-                    acc[j, f] += w * a[j, f]
+        n = _nonzero(bones, weights, v, nzb, nzw)
+        _blend_rows(mats, nzb, nzw, n, acc)
         px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
         for f in range(frames):
-            pos_out[f, v, 0] = acc[0, f] * px + acc[1, f] * py + acc[2, f] * pz + acc[3, f]
-            pos_out[f, v, 1] = acc[4, f] * px + acc[5, f] * py + acc[6, f] * pz + acc[7, f]
-            pos_out[f, v, 2] = acc[8, f] * px + acc[9, f] * py + acc[10, f] * pz + acc[11, f]
+            rows[0, f] = acc[0, f] * px + acc[1, f] * py + acc[2, f] * pz + acc[3, f]
+            rows[1, f] = acc[4, f] * px + acc[5, f] * py + acc[6, f] * pz + acc[7, f]
+            rows[2, f] = acc[8, f] * px + acc[9, f] * py + acc[10, f] * pz + acc[11, f]
+        for f in range(frames):
+            pos_out[f, v, 0] = rows[0, f]
+            pos_out[f, v, 1] = rows[1, f]
+            pos_out[f, v, 2] = rows[2, f]
         if with_normals:
-            nacc[:] = zero
-            for k in range(influences):
-                w = weights[v, k]
-                if w == zero:
-                    continue
-                a = nmats[bones[v, k]]
-                for j in range(9):
-                    for f in range(frames):
-                        nacc[j, f] += w * a[j, f]
+            _blend_rows(nmats, nzb, nzw, n, nacc)
             nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
             for f in range(frames):
                 x = nacc[0, f] * nx + nacc[1, f] * ny + nacc[2, f] * nz
                 y = nacc[3, f] * nx + nacc[4, f] * ny + nacc[5, f] * nz
                 z = nacc[6, f] * nx + nacc[7, f] * ny + nacc[8, f] * nz
-                inv = one / max(np.sqrt(x * x + y * y + z * z), tiny)
-                nrm_out[f, v, 0] = x * inv
-                nrm_out[f, v, 1] = y * inv
-                nrm_out[f, v, 2] = z * inv
+                length = np.sqrt(x * x + y * y + z * z)
+                inv = one / (tiny if tiny > length else length)  # max(length, tiny), as a select
+                rows[0, f] = x * inv
+                rows[1, f] = y * inv
+                rows[2, f] = z * inv
+            for f in range(frames):
+                nrm_out[f, v, 0] = rows[0, f]
+                nrm_out[f, v, 1] = rows[1, f]
+                nrm_out[f, v, 2] = rows[2, f]
+
+
+@kernel
+def _rotate(rx, ry, rz, rw, two, x, y, z):
+    """The point (x, y, z) rotated by the unit quaternion r as skin_dqs rotates it: t = 2 (r⃗ × v),
+    v + r_w t + r⃗ × t."""
+    ax = two * (ry * z - rz * y)
+    ay = two * (rz * x - rx * z)
+    az = two * (rx * y - ry * x)
+    return (
+        x + rw * ax + (ry * az - rz * ay),
+        y + rw * ay + (rz * ax - rx * az),
+        z + rw * az + (rx * ay - ry * ax),
+    )
 
 
 @kernel
 def _dqs_rows(acc, px, py, pz, nx, ny, nz, two, rows, count):
     """rows[:count] (3 or 6, F) ← the position (and, count 6, the normal) skinned by the blended
-    dual quaternions acc (8, F), as :func:`bonevat.decode.spec.skin_dqs` computes them."""
+    dual quaternions acc (8, F), as :func:`bonevat.decode.spec.skin_dqs` computes them (one loop
+    for either count: no branch in a loop)."""
     one = two / two
-    for f in range(acc.shape[1]):
-        rx, ry, rz, rw = acc[0, f], acc[1, f], acc[2, f], acc[3, f]
-        dx, dy, dz, dw = acc[4, f], acc[5, f], acc[6, f], acc[7, f]
-        inv = one / np.sqrt(rx * rx + ry * ry + rz * rz + rw * rw)
-        rx, ry, rz, rw = rx * inv, ry * inv, rz * inv, rw * inv
-        dx, dy, dz, dw = dx * inv, dy * inv, dz * inv, dw * inv
-        # translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)
-        tx = two * (rw * dx - dw * rx + (ry * dz - rz * dy))
-        ty = two * (rw * dy - dw * ry + (rz * dx - rx * dz))
-        tz = two * (rw * dz - dw * rz + (rx * dy - ry * dx))
-        # rotation: t = 2 (r⃗ × v), v + r_w t + r⃗ × t
-        ax = two * (ry * pz - rz * py)
-        ay = two * (rz * px - rx * pz)
-        az = two * (rx * py - ry * px)
-        rows[0, f] = px + rw * ax + (ry * az - rz * ay) + tx
-        rows[1, f] = py + rw * ay + (rz * ax - rx * az) + ty
-        rows[2, f] = pz + rw * az + (rx * ay - ry * ax) + tz
-        if count == 6:
-            ax = two * (ry * nz - rz * ny)
-            ay = two * (rz * nx - rx * nz)
-            az = two * (rx * ny - ry * nx)
-            rows[3, f] = nx + rw * ax + (ry * az - rz * ay)
-            rows[4, f] = ny + rw * ay + (rz * ax - rx * az)
-            rows[5, f] = nz + rw * az + (rx * ay - ry * ax)
+    if count == 6:
+        for f in range(acc.shape[1]):
+            inv = one / np.sqrt(
+                acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f] + acc[3, f] * acc[3, f]
+            )
+            rx, ry, rz, rw = acc[0, f] * inv, acc[1, f] * inv, acc[2, f] * inv, acc[3, f] * inv
+            dx, dy, dz, dw = acc[4, f] * inv, acc[5, f] * inv, acc[6, f] * inv, acc[7, f] * inv
+            x, y, z = _rotate(rx, ry, rz, rw, two, px, py, pz)
+            # plus the translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗)
+            rows[0, f] = x + two * (rw * dx - dw * rx + (ry * dz - rz * dy))
+            rows[1, f] = y + two * (rw * dy - dw * ry + (rz * dx - rx * dz))
+            rows[2, f] = z + two * (rw * dz - dw * rz + (rx * dy - ry * dx))
+            rows[3, f], rows[4, f], rows[5, f] = _rotate(rx, ry, rz, rw, two, nx, ny, nz)
+    else:
+        for f in range(acc.shape[1]):
+            inv = one / np.sqrt(
+                acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f] + acc[3, f] * acc[3, f]
+            )
+            rx, ry, rz, rw = acc[0, f] * inv, acc[1, f] * inv, acc[2, f] * inv, acc[3, f] * inv
+            dx, dy, dz, dw = acc[4, f] * inv, acc[5, f] * inv, acc[6, f] * inv, acc[7, f] * inv
+            x, y, z = _rotate(rx, ry, rz, rw, two, px, py, pz)
+            rows[0, f] = x + two * (rw * dx - dw * rx + (ry * dz - rz * dy))
+            rows[1, f] = y + two * (rw * dy - dw * ry + (rz * dx - rx * dz))
+            rows[2, f] = z + two * (rw * dz - dw * rz + (rx * dy - ry * dx))
 
 
 @kernel
@@ -122,10 +178,9 @@ def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
     zero = two - two
     one = two / two
     acc = np.empty((8, frames), dq.dtype)
-    signed = np.empty(frames, dq.dtype)
+    signed = np.empty((influences, frames), dq.dtype)
     rows = np.empty((6, frames), dq.dtype)
     for v in range(positions.shape[0]):
-        acc[:] = zero
         first = dq[bones[v, 0]]
         for k in range(influences):
             q = dq[bones[v, k]]
@@ -137,10 +192,25 @@ def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
                     + q[2, f] * first[2, f]
                     + q[3, f] * first[3, f]
                 )
-                signed[f] = wk * (-one if dot < zero else one)
+                signed[k, f] = wk * (-one if dot < zero else one)
+        # the blend left to right, four or two influences per pass over acc (the same sums)
+        acc[:] = zero
+        k = 0
+        while k + 3 < influences:
+            q0, q1, q2, q3 = dq[bones[v, k]], dq[bones[v, k + 1]], dq[bones[v, k + 2]], dq[bones[v, k + 3]]
+            s0, s1, s2, s3 = signed[k], signed[k + 1], signed[k + 2], signed[k + 3]
             for c in range(8):
                 for f in range(frames):
-                    acc[c, f] += signed[f] * q[c, f]
+                    acc[c, f] = (((acc[c, f] + s0[f] * q0[c, f]) + s1[f] * q1[c, f]) + s2[f] * q2[c, f]) + s3[
+                        f
+                    ] * q3[c, f]
+            k += 4
+        while k < influences:
+            q0, s0 = dq[bones[v, k]], signed[k]
+            for c in range(8):
+                for f in range(frames):
+                    acc[c, f] += s0[f] * q0[c, f]
+            k += 1
         px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
         if with_normals:
             _dqs_rows(acc, px, py, pz, normals[v, 0], normals[v, 1], normals[v, 2], two, rows, 6)
