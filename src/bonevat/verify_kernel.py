@@ -29,17 +29,44 @@ from bonevat.verify_blocks import ChunkErrors
 
 
 @kernel
-def _blend64(tab, bones, weights, v, acc):
-    """acc (R, T) ← Σ_k w_k tab[b_k] over the vertex v's influences of nonzero weight."""
-    acc[:] = 0.0
+def _nonzero(bones, weights, v, nzb, nzw):
+    """The vertex v's influences of nonzero weight, left to right, into nzb and nzw; their count
+    (an influence of zero weight adds an exact zero to a blend: it is skipped)."""
+    n = 0
     for k in range(bones.shape[1]):
         w = weights[v, k]
-        if w == 0.0:
-            continue
-        a = tab[bones[v, k]]
+        if w != w - w:
+            nzb[n] = bones[v, k]
+            nzw[n] = w
+            n += 1
+    return n
+
+
+@kernel
+def _blend(tab, nzb, nzw, n, acc):
+    """acc (R, T) ← Σ_k nzw[k] tab[nzb[k]] over k < n, left to right from zeros, four or two
+    influences per pass over acc (acc + w₀a₀ + w₁a₁ + … in that order: the sums of one at a time)."""
+    acc[:] = acc.dtype.type(0)
+    k = 0
+    while k + 3 < n:
+        a0, a1, a2, a3 = tab[nzb[k]], tab[nzb[k + 1]], tab[nzb[k + 2]], tab[nzb[k + 3]]
+        w0, w1, w2, w3 = nzw[k], nzw[k + 1], nzw[k + 2], nzw[k + 3]
         for j in range(acc.shape[0]):
             for t in range(acc.shape[1]):
-                acc[j, t] += w * a[j, t]
+                acc[j, t] = (((acc[j, t] + w0 * a0[j, t]) + w1 * a1[j, t]) + w2 * a2[j, t]) + w3 * a3[j, t]
+        k += 4
+    while k + 1 < n:
+        a0, a1 = tab[nzb[k]], tab[nzb[k + 1]]
+        w0, w1 = nzw[k], nzw[k + 1]
+        for j in range(acc.shape[0]):
+            for t in range(acc.shape[1]):
+                acc[j, t] = (acc[j, t] + w0 * a0[j, t]) + w1 * a1[j, t]
+        k += 2
+    if k < n:
+        a0, w0 = tab[nzb[k]], nzw[k]
+        for j in range(acc.shape[0]):
+            for t in range(acc.shape[1]):
+                acc[j, t] += w0 * a0[j, t]
 
 
 @kernel
@@ -51,19 +78,11 @@ def _apply(acc, x, y, z, out):
 
 
 @kernel
-def _decode(tab, bones, weights, v, x, y, z, acc, out):
-    """out (3, T) float64 ← the compiled decoder's float32 position of vertex v (the influences of
-    nonzero weight left to right, then the blend applied), as bonevat.decode.compiled's
-    _linear_kernel computes it."""
-    acc[:] = 0.0
-    for k in range(bones.shape[1]):
-        w = weights[v, k]
-        if w == 0.0:
-            continue
-        a = tab[bones[v, k]]
-        for j in range(12):
-            for t in range(acc.shape[1]):
-                acc[j, t] += w * a[j, t]
+def _decode(tab, nzb, nzw, n, x, y, z, acc, out):
+    """out (3, T) float64 ← the compiled decoder's float32 position of a vertex at (x, y, z) with
+    the influences nzb, nzw (nonzero, left to right), as bonevat.decode.compiled's _linear_kernel
+    computes it: the same blend (_blend's sums), then the blend applied."""
+    _blend(tab, nzb, nzw, n, acc)
     for t in range(acc.shape[1]):
         out[0, t] = acc[0, t] * x + acc[1, t] * y + acc[2, t] * z + acc[3, t]
         out[1, t] = acc[4, t] * x + acc[5, t] * y + acc[6, t] * z + acc[7, t]
@@ -126,28 +145,41 @@ def _chain_range(
     acc = np.empty((12, times))
     acc32 = np.empty((12, times), np.float32)
     acc9 = np.empty((9, times))
+    acc32n = np.empty((9, times), np.float32)
     states = np.empty((6, 3, times))
     prev = np.empty((2, 3, times))
     n5 = np.empty((3, times))
     nref = np.empty((3, times))
     tiny32 = np.float32(1e-30)
     one32 = np.float32(1.0)
+    src_b = np.empty(src_bones.shape[1], np.int64)
+    src_nw = np.empty(src_bones.shape[1])
+    top_b = np.empty(top_bones.shape[1], np.int64)
+    top_nw = np.empty(top_bones.shape[1])
+    q_b = np.empty(q_bones.shape[1], np.int64)
+    q_nw64 = np.empty(q_bones.shape[1])
+    q_b32 = np.empty(q_bones.shape[1], np.int64)
+    q_nw32 = np.empty(q_bones.shape[1], np.float32)
     for v in range(first, last):
         x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
-        _blend64(deltas, src_bones, src_w, v, acc)
+        ns = _nonzero(src_bones, src_w, v, src_b, src_nw)
+        nq = _nonzero(q_bones, q_w64, v, q_b, q_nw64)
+        nq32 = _nonzero(q_bones, q_w32, v, q_b32, q_nw32)
+        _blend(deltas, src_b, src_nw, ns, acc)
         _apply(acc, x, y, z, states[0])
         if same_top:
             states[1, :, :] = states[0]
         else:
-            _blend64(deltas, top_bones, top_w, v, acc)
+            nt = _nonzero(top_bones, top_w, v, top_b, top_nw)
+            _blend(deltas, top_b, top_nw, nt, acc)
             _apply(acc, x, y, z, states[1])
-        _blend64(deltas, q_bones, q_w64, v, acc)
+        _blend(deltas, q_b, q_nw64, nq, acc)
         _apply(acc, x, y, z, states[2])
-        _blend64(texels, q_bones, q_w64, v, acc)
+        _blend(texels, q_b, q_nw64, nq, acc)
         _apply(acc, x, y, z, states[3])
-        _blend64(interp, q_bones, q_w64, v, acc)
+        _blend(interp, q_b, q_nw64, nq, acc)
         _apply(acc, x, y, z, states[4])
-        _decode(gpu, q_bones, q_w32, v, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, states[5])
+        _decode(gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, states[5])
         if roots:
             _move(rig_curve, states[4], True)
             _move(gpu_curve, states[5], True)
@@ -166,26 +198,18 @@ def _chain_range(
             err[t, v] = np.sqrt(dx * dx + dy * dy + dz * dz)
         if normals:
             nx, ny, nz = nrm32[v, 0], nrm32[v, 1], nrm32[v, 2]
-            acc32[:] = 0.0
-            for k in range(q_bones.shape[1]):
-                w = q_w32[v, k]
-                if w == 0.0:
-                    continue
-                a = gpu_n[q_bones[v, k]]
-                for j in range(9):
-                    for t in range(times):
-                        acc32[j, t] += w * a[j, t]
+            _blend(gpu_n, q_b32, q_nw32, nq32, acc32n)
             for t in range(times):
-                ax = acc32[0, t] * nx + acc32[1, t] * ny + acc32[2, t] * nz
-                ay = acc32[3, t] * nx + acc32[4, t] * ny + acc32[5, t] * nz
-                az = acc32[6, t] * nx + acc32[7, t] * ny + acc32[8, t] * nz
+                ax = acc32n[0, t] * nx + acc32n[1, t] * ny + acc32n[2, t] * nz
+                ay = acc32n[3, t] * nx + acc32n[4, t] * ny + acc32n[5, t] * nz
+                az = acc32n[6, t] * nx + acc32n[7, t] * ny + acc32n[8, t] * nz
                 inv = one32 / max(np.sqrt(ax * ax + ay * ay + az * az), tiny32)
                 n5[0, t] = ax * inv
                 n5[1, t] = ay * inv
                 n5[2, t] = az * inv
             if roots:
                 _move(gpu_curve, n5, False)
-            _blend64(cof, src_bones, src_w, v, acc9)
+            _blend(cof, src_b, src_nw, ns, acc9)
             mx, my, mz = nrm64[v, 0], nrm64[v, 1], nrm64[v, 2]
             for i in range(3):
                 for t in range(times):
@@ -198,9 +222,9 @@ def _chain_range(
                 cosine = min(max((ax * bx + ay * by + az * bz) / (na * nb), -1.0), 1.0)
                 nerr[t, v] = np.degrees(np.arccos(cosine))
         if velocity:
-            _blend64(prev_deltas, src_bones, src_w, v, acc)
+            _blend(prev_deltas, src_b, src_nw, ns, acc)
             _apply(acc, x, y, z, prev[0])
-            _decode(prev_gpu, q_bones, q_w32, v, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, prev[1])
+            _decode(prev_gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, prev[1])
             if roots:
                 _move(prev_curve, prev[1], True)
             for t in range(times):
