@@ -15,7 +15,9 @@ for both); medians of the rounds, wall time and the process's CPU time beside it
 - verify: ``bonevat verify`` on bench/heldout.py's character (34,158 vertices, 18 bones, one 34.88 s
   clip) baked once by the working tree at ``--fps 75`` (twice its key rate; with the matrix sampling
   path, as the rigid path poses this character wrongly on these commits), each source verifying the
-  same bake in a fresh process: wall, CPU and peak resident memory of that process (ru_maxrss).
+  same bake in a fresh process: wall, CPU and peak resident memory of that process (ru_maxrss),
+  after one unmeasured verify by the working tree that fills the run's numba cache (a folder of its
+  own, NUMBA_CACHE_DIR), so the rounds load the kernels rather than compile them.
 """
 
 from __future__ import annotations
@@ -147,6 +149,9 @@ def main() -> None:
         print(json.dumps(worker(a.worker)))
         return
     os.environ.update(ONE_THREAD)
+    # one numba cache for the run's children, filled by their first calls (which are not timed)
+    cache = tempfile.TemporaryDirectory(prefix="bonevat-numba-")
+    os.environ["NUMBA_CACHE_DIR"] = cache.name
     started = time.time()
     load0 = os.getloadavg()[0]
     srcs = _baseline.sources(a.against)
@@ -158,6 +163,7 @@ def main() -> None:
     }
     with tempfile.TemporaryDirectory() as tmp:
         out = _bake_heldout(Path(tmp))
+        _verify(srcs[labels[-1]], out)  # unmeasured: the working tree's kernels compiled into the cache
         ver: dict[str, list[dict]] = {label: [] for label in labels}
         for r in range(a.verify_rounds):
             for label in labels if r % 2 == 0 else labels[::-1]:

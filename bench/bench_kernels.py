@@ -14,7 +14,8 @@ default 4f82ed1, where issue 23 started) or the working tree's, alternating roun
   and ``encode_lbs`` timed per clip, wall and process CPU time, on the path a bake of the library
   takes, after one untimed clip that pays the imports and the kernels' loading);
 * the default bake (``bonevat.bake.bake(path)``: rates chosen per clip, precision auto) of the
-  library and of bench/heldout.py's character, wall and CPU time and the process's peak resident
+  library and of bench/heldout.py's character, and that character baked at 75 fps (twice its key
+  rate, as bench_decoder.py's verify bakes it), wall and CPU time and the process's peak resident
   memory;
 * a fresh install's first ``bonevat bake`` of CesiumMan: the command in a new process with an
   empty numba cache (``NUMBA_CACHE_DIR`` a new folder), compilation included.
@@ -71,10 +72,11 @@ def worker(kind: str, path: str) -> dict:
         with decided:
             _stages(scene, character, pivots, out)
         return out
-    from bonevat.bake import bake
+    from bonevat.bake import BakeOptions, bake
 
+    fps = float(kind.partition("@")[2] or 0) or None  # "bake@75": every clip at 75 fps
     t0, c0 = clock(), cpu()
-    result = bake(path)
+    result = bake(path) if fps is None else bake(path, BakeOptions(fps=fps))
     out = {"s": clock() - t0, "cpu_s": cpu() - c0}
     out["bone_frames"] = result.character.skeleton.count * sum(c.frames for c in result.clips)
     out["frames"] = sum(c.frames for c in result.clips)
@@ -157,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [("library: sample + encode_lbs", "stages", lib), ("library: default bake", "bake", lib)]
         if not args.quick:
             jobs.append(("heldout: default bake", "bake", held))
+            jobs.append(("heldout: bake at 75 fps (twice its key rate)", "bake@75", held))
         for label, kind, path in jobs:
             n = rounds if kind == "stages" else bake_rounds
             log(f"{label}: warming, then {n} rounds × 2 sources ...")
@@ -239,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         f"({spec.bones} bones, {spec.clips} clips of {spec.frames + 1} frames at 30 fps); its default "
         f"bake chooses rates per clip ({frames.get('library: default bake') or 0:,.0f} frames). The "
         "held-out-sized character is bench/heldout.py's (34,158 vertices, 18 bones, 1,309 LINEAR keys "
-        f"over 34.88 s; {frames.get('heldout: default bake') or 0:,.0f} frames by the default bake). "
+        f"over 34.88 s; {frames.get('heldout: default bake') or 0:,.0f} frames by the default bake, "
+        f"{frames.get('heldout: bake at 75 fps (twice its key rate)') or 0:,.0f} at 75 fps). "
         "Peak memory is the measuring process's peak resident set (ru_maxrss), imports included. The "
         "working tree's rounds load the kernels from a warm numba cache; the last row is a new "
         "process with an empty one (compilation included).",

@@ -55,8 +55,10 @@ def _compose(
     parent, lt, lq, ls, has_scale, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, scaled, comp, q_out, s_out
 ):
     """parent (N,) each node's position in the plan order (−1 for a root; parents come first);
-    lt (3, N, Tt), lq (4, N, Tq), ls (N, Ts) local translations, unit rotations and uniform scales
-    (each T the frame count or 1); bone_slot (B,) each bone's node; q_ibm (4, B), sigma (B,),
+    lt (3, N, F), lq (4, N, F), ls (N, F) local translations, unit rotations and uniform scales
+    (contiguous, every frame: :func:`compose` broadcasts a constant one; then each loop over frames
+    reads and writes along its rows, without a branch); bone_slot (B,) each bone's node; q_ibm (4, B),
+    sigma (B,),
     t_ibm (3, B) the inverse binds' rotations, mean singular values and translations.
     → comp (4, 4, B, F), q_out (4, B, F), s_out (B, F) (written where ``scaled``)."""
     n_nodes = parent.shape[0]
@@ -69,16 +71,22 @@ def _compose(
             p = parent[n]
             wn = w[n]
             wp = w[max(p, 0)]  # the parent's (unused for a root)
-            for k in range(nf):
-                f = f0 + k
-                ft, fq, fs = min(f, lt.shape[2] - 1), min(f, lq.shape[2] - 1), min(f, ls.shape[1] - 1)
-                b0, b1, b2, b3 = lq[0, n, fq], lq[1, n, fq], lq[2, n, fq], lq[3, n, fq]
-                v0, v1, v2 = lt[0, n, ft], lt[1, n, ft], lt[2, n, ft]
-                if p < 0:
-                    q0, q1, q2, q3 = b0, b1, b2, b3
-                    t0, t1, t2 = v0, v1, v2
-                    s = ls[n, fs] if has_scale else 1.0
-                else:
+            if p < 0:
+                for k in range(nf):
+                    f = f0 + k
+                    wn[0, k], wn[1, k], wn[2, k], wn[3, k] = (
+                        lq[0, n, f],
+                        lq[1, n, f],
+                        lq[2, n, f],
+                        lq[3, n, f],
+                    )
+                    wn[4, k], wn[5, k], wn[6, k] = lt[0, n, f], lt[1, n, f], lt[2, n, f]
+                    wn[16, k] = ls[n, f] if has_scale else 1.0
+            else:
+                for k in range(nf):
+                    f = f0 + k
+                    b0, b1, b2, b3 = lq[0, n, f], lq[1, n, f], lq[2, n, f], lq[3, n, f]
+                    v0, v1, v2 = lt[0, n, f], lt[1, n, f], lt[2, n, f]
                     q0, q1, q2, q3 = _qmul(wp[0, k], wp[1, k], wp[2, k], wp[3, k], b0, b1, b2, b3)
                     # R_parent t_local (_matvec_into's order), scaled by the parent, then moved
                     t0 = (wp[7, k] * v0 + wp[8, k] * v1) + wp[9, k] * v2
@@ -87,16 +95,16 @@ def _compose(
                     if has_scale:
                         gs = wp[16, k]
                         t0, t1, t2 = t0 * gs, t1 * gs, t2 * gs
-                        s = gs * ls[n, fs]
+                        s = gs * ls[n, f]
                     else:
                         s = 1.0
-                    t0, t1, t2 = t0 + wp[4, k], t1 + wp[5, k], t2 + wp[6, k]
-                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(q0, q1, q2, q3)
-                wn[0, k], wn[1, k], wn[2, k], wn[3, k] = q0, q1, q2, q3
-                wn[4, k], wn[5, k], wn[6, k] = t0, t1, t2
+                    wn[0, k], wn[1, k], wn[2, k], wn[3, k] = q0, q1, q2, q3
+                    wn[4, k], wn[5, k], wn[6, k] = t0 + wp[4, k], t1 + wp[5, k], t2 + wp[6, k]
+                    wn[16, k] = s
+            for k in range(nf):
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(wn[0, k], wn[1, k], wn[2, k], wn[3, k])
                 wn[7, k], wn[8, k], wn[9, k], wn[10, k], wn[11, k] = r0, r1, r2, r3, r4
                 wn[12, k], wn[13, k], wn[14, k], wn[15, k] = r5, r6, r7, r8
-                wn[16, k] = s
         for bone in range(bone_slot.shape[0]):
             wn = w[bone_slot[bone]]
             i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
@@ -161,11 +169,15 @@ def compose(rp, lt, lq, ls, bones: int, count: int):
     s_out = np.empty((bones, count)) if scaled else np.empty((0, 0))
     has_q = rp.q_ibm is not None
     q_ibm = rp.q_ibm[:, :, 0] if has_q else np.zeros((4, 1))
+
+    def frames(a):  # a (…, T) with T the frame count or 1 → (…, count), contiguous
+        return np.ascontiguousarray(np.broadcast_to(a, (*a.shape[:-1], count)))
+
     _compose(
         parent,
-        lt,
-        lq,
-        ls if ls is not None else np.ones((1, 1)),
+        frames(lt),
+        frames(lq),
+        frames(ls) if ls is not None else np.ones((1, 1)),
         ls is not None,
         bone_slot,
         np.ascontiguousarray(q_ibm),
