@@ -3,10 +3,12 @@
 The numpy code elsewhere in the package is the specification; each kernel built with :func:`kernel`
 (in :mod:`bonevat.kernels`) is an equivalent of one numpy function, tested against it.
 
-**When.** Compiled kernels pay only where the work is large: numba takes about 0.5 s of CPU to
+**When.** Compiled kernels pay only where the work is large: numba takes about 0.5–0.8 s of CPU to
 import and 0.05–0.2 s per kernel to load from its cache (seconds per kernel to compile the first
 time), while a small bake (CesiumMan: 3,273 vertices × 61 frames) spends well under a second in the
-numpy paths altogether. So each caller asks :func:`use_kernels` with its own work (vertex-frames
+numpy paths altogether. :func:`kernel` therefore makes a :class:`LazyKernel`: importing a module of
+kernels does not import numba, its first call does, so a bake that stays on the numpy paths never
+imports it (tests/test_jit.py). So each caller asks :func:`use_kernels` with its own work (vertex-frames
 or bone-frames), and :func:`bonevat.bake.bake` decides once for a whole bake from its size
 (:func:`kernels_for`); ``BONEVAT_KERNELS=1`` or ``0`` forces either path. The choice is made at
 the call, explicitly: no implementation is swapped into a registry.
@@ -27,7 +29,10 @@ types, the target machine (``codegen.magic_tuple()``: triple, CPU name and featu
 copied to another CPU is not used) and a hash of the function's bytecode (``_index_key``). What it
 does not see is a change in *another* module that a kernel reads at compile time, so a kernel here
 calls only kernels and reads only constants of its own module, and receives everything else as
-arguments.
+arguments. Nor does the key hold the compile options (:data:`OPTIONS`, read from this module): a
+change of them must come with a change of every kernel module's source (as this one's
+``error_model`` came with changes to each module that divides), or a cache built under the old
+options keeps being loaded.
 
 **Warm-up.** ``python -m bonevat.jit`` compiles (or loads) every kernel by baking the embedded
 demo creature with the kernels forced on, so a fresh install can pay the compilation once, at

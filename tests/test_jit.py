@@ -1,0 +1,68 @@
+"""bonevat.jit: numba stays unimported until a kernel runs, and kernels divide as numpy divides.
+
+Importing a module of kernels makes only :class:`bonevat.jit.LazyKernel` objects, so a bake below
+``MIN_WORK`` (CesiumMan) never imports numba (about 0.8 s of a first bake). Kernels compile with
+numba's "numpy" error model: a division by zero gives IEEE's inf or nan, as the numpy specification
+does, rather than raising ZeroDivisionError; the dqs decoder of zero texels (a zero quaternion, so
+1 / √0) is then the specification's, nan for nan, bit for bit.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from bonevat.decode import SPEC_SKINNERS
+from bonevat.decode.compiled import COMPILED_SKINNERS
+
+ASSETS = Path(__file__).parent / "assets"
+
+
+def _fresh(code: str) -> str:
+    env = {**os.environ, "BONEVAT_KERNELS": ""}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_importing_the_kernels_and_a_small_bake_leave_numba_unimported(tmp_path):
+    code = (
+        "import sys\n"
+        "import bonevat.bake, bonevat.decode, bonevat.verify, bonevat.verify_kernel\n"
+        "import bonevat.kernels.pose, bonevat.kernels.skin, bonevat.kernels.texels\n"
+        "from bonevat.bake import bake\n"
+        "imported = 'numba' in sys.modules\n"
+        f"bake({str(ASSETS / 'CesiumMan.glb')!r})\n"
+        "print(imported, 'numba' in sys.modules)\n"
+    )
+    assert _fresh(code) == "False False"
+
+
+def test_a_kernel_imports_numba_at_its_first_call():
+    code = (
+        "import sys, numpy as np\n"
+        "from bonevat.decode.compiled import skin_dqs_compiled\n"
+        "before = 'numba' in sys.modules\n"
+        "t = np.zeros((1, 2, 2, 4), np.float32); t[..., 0, 3] = 1\n"
+        "skin_dqs_compiled(np.ones((3, 3), np.float32), None, np.zeros((3, 1), int), np.ones((3, 1)), t)\n"
+        "print(before, 'numba' in sys.modules)\n"
+    )
+    assert _fresh(code) == "False True"
+
+
+def test_a_division_by_zero_in_a_kernel_gives_what_numpy_gives():
+    rng = np.random.default_rng(3)
+    pos = rng.normal(size=(5, 3)).astype(np.float32)
+    nrm = pos / np.linalg.norm(pos, axis=1, keepdims=True)
+    bones = np.zeros((5, 2), np.int64)
+    weights = np.full((5, 2), 0.5, np.float32)
+    texels = np.zeros((3, 1, 2, 4), np.float32)  # a zero quaternion at every frame
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = SPEC_SKINNERS["dqs"](pos, nrm, bones, weights, texels, None)
+    got = COMPILED_SKINNERS["dqs"](pos, nrm, bones, weights, texels, None)
+    assert not np.isfinite(want[0]).any()
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
