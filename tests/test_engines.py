@@ -364,7 +364,12 @@ def test_every_profile_is_recorded_with_the_conventions_its_shader_uses(cesium):
         assert (f"#define BV_UV_FLIP_V {int(flipped)}" in text) or (not flipped and name == "godot"), name
     assert by_name["unreal"]["files"][-1] == f"shaders/unreal/CesiumMan{LEGACY_SUFFIX}.glb"
     assert by_name["unreal"]["importer"] == "interchange+legacy" and "version" not in by_name["unreal"]
-    assert by_name["three"]["files"] == ["shaders/bonevat.glsl", "shaders/bonevat_three.js"]
+    assert by_name["three"]["files"] == [
+        "shaders/bonevat.glsl",
+        "shaders/bonevat_three.js",
+        "shaders/bonevat-sockets.js",
+        "shaders/bonevat-lod.js",
+    ]
 
 
 def test_bake_refuses_in_one_line_what_a_named_engine_cannot_hold(tmp_path, capsys):

@@ -21,7 +21,7 @@ THREE = Engine(
     texture_format=FLOAT_TEXTURE,
     import_rules=(),
     files=lambda meta: {},
-    shared=("bonevat.glsl", "bonevat_three.js"),
+    shared=("bonevat.glsl", "bonevat_three.js", "bonevat-sockets.js", "bonevat-lod.js"),
 )
 
 WGPU = Engine(

@@ -183,6 +183,9 @@ def _socket_values(language: str, meta: dict) -> dict[str, str]:
 
 
 THREE_JS = "bonevat_three.js"
+#: bonevat-three's modules written beside THREE_JS under their own names: bonevat_three.js imports
+#: ./bonevat-sockets.js (crowd.attach, boneMatrixAt), and bonevat-lod.js (LodCrowd) imports it too.
+THREE_COMPANIONS = ("bonevat-sockets.js", "bonevat-lod.js")
 
 
 def three_js(meta: dict) -> str:
@@ -207,4 +210,8 @@ def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
         out[language] = name
     (folder / THREE_JS).write_text(three_js(meta))
     out["threejs"] = THREE_JS
+    from bonevat.web import three_companion_text
+
+    for name in THREE_COMPANIONS:
+        (folder / name).write_text(three_companion_text(name))
     return out

@@ -21,6 +21,11 @@ def three_module_text() -> str:
     return resources.files("bonevat.web").joinpath(THREE_MODULE).read_text()
 
 
+def three_companion_text(name: str) -> str:
+    """A module of bonevat-three by file name (``bonevat-sockets.js``, ``bonevat-lod.js``), as shipped."""
+    return resources.files("bonevat.web").joinpath("bonevat-three", name).read_text()
+
+
 #: The part of three.js the viewer imports, shipped in the package (tools/vendor_three.py copies it,
 #: at the version package-lock.json pins, with three.js's MIT LICENSE): the npm package's layout.
 PACKAGED_THREE = "three"

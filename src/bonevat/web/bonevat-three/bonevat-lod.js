@@ -19,6 +19,10 @@
 // when a cell changes bucket are the two buckets' slot lists rewritten, one copy per cell (the
 // cell's slots are a range), and uploaded. The per-frame CPU work grows with the cell count, not
 // with the instances; the draw count is buckets × primitives whatever the crowd's size.
+//
+// Props (crowd.attach(propMesh, bone, offset, { instances })) follow a bone of the instances that
+// hold them: per bucket one more draw per prop, its slot list the holders among the bucket's cells
+// (each cell's holders a contiguous run of the prop's sorted slots), rewritten with the bucket's.
 
 import {
   Box3,
@@ -42,6 +46,7 @@ import {
   WebGLRenderTarget,
 } from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { boneIndex, boneMatrixAt, patchSocketMaterial } from "./bonevat-sockets.js";
 
 // Instance texels: affine rows 0..2, playback (clip, start, speed, loop), tint (r, g, b, unused).
 const TEXELS = 5;
@@ -92,6 +97,27 @@ export async function loadLods(bake, { manager } = {}) {
   return levels.sort((a, b) => a.level - b.level);
 }
 
+/** GLSL: the crowd's instance texture and an instance's texel k, by slot (the bv_instance attribute). */
+const INSTANCE_PARS = [
+  "uniform highp sampler2D bv_instances;",
+  "attribute float bv_instance;",
+  `vec4 bv_instance_texel(int slot, int k) { return texelFetch(bv_instances, ivec2((slot % ${PER_ROW}) * ${TEXELS} + k, slot / ${PER_ROW}), 0); }`,
+].join("\n");
+
+/** Socket hooks (bonevat-sockets.js's patchSocketMaterial) that read a prop holder's playback and affine rows from the instance texture. */
+function propHooks(instances) {
+  return {
+    key: "lodcrowd",
+    pars: INSTANCE_PARS,
+    main: [
+      "int bv_slot = int(bv_instance + 0.5);",
+      "vec4 bv_socket_playback = bv_instance_texel(bv_slot, 3);",
+      "mat4 bv_socket_place = transpose(mat4(bv_instance_texel(bv_slot, 0), bv_instance_texel(bv_slot, 1), bv_instance_texel(bv_slot, 2), vec4(0.0, 0.0, 0.0, 1.0)));",
+    ].join("\n"),
+    uniforms: { bv_instances: instances },
+  };
+}
+
 /** The GLSL names this module gives the bake's attributes (bonevat-three's ATTRIBUTES). */
 const RENAME = { color: "bv_color", uv1: "bv_uv1", uv2: "bv_uv2" };
 
@@ -108,10 +134,8 @@ function bucketBake(bake, influences, instances) {
     [
       `#define BV_INFLUENCES ${influences}`,
       bake.parsVertex(),
-      "uniform highp sampler2D bv_instances;",
-      "attribute float bv_instance;",
+      INSTANCE_PARS,
       "varying vec3 bv_tint;",
-      `vec4 bv_instance_texel(int slot, int k) { return texelFetch(bv_instances, ivec2((slot % ${PER_ROW}) * ${TEXELS} + k, slot / ${PER_ROW}), 0); }`,
       "",
     ].join("\n");
   view.skinVertex = () =>
@@ -220,6 +244,7 @@ export class LodCrowd extends Group {
     });
     this.order = null; // instance → slot, once built
     this.cellList = [];
+    this.props = [];
     this.dirty = true;
     this._frustum = new Frustum();
     this._m = new Matrix4();
@@ -250,6 +275,82 @@ export class LodCrowd extends Group {
       this.texture.image.data.set(v, this.#slotOffset(i) + 12);
       this.texture.needsUpdate = true;
     }
+  }
+
+  /** Instance i's playback as set: { clip, start, speed, loop }. */
+  getPlayback(i) {
+    const [clip, start, speed, loop] = this.input.subarray(i * TEXELS * 4 + 12, i * TEXELS * 4 + 16);
+    return { clip, start, speed, loop: loop > 0.5 };
+  }
+
+  /** Instance i's transform as set (a Matrix4). */
+  getMatrixAt(i, matrix = new Matrix4()) {
+    const r = this.input.subarray(i * TEXELS * 4, i * TEXELS * 4 + 12);
+    return matrix.set(...r, 0, 0, 0, 1);
+  }
+
+  /** Instance i's `bone` at scene time `time` (default the bake's clock), in the crowd's space, times `offset`. */
+  boneMatrixAt(i, bone, time = this.bake.time, offset = null, target = undefined) {
+    return boneMatrixAt(this, i, bone, time, offset, target);
+  }
+
+  /**
+   * Put `propMesh` (its geometry and material) in the `bone` (name or index, bonevat.json's
+   * sockets.bones) of the instances listed in `instances` (default every instance), placed by
+   * `offset` (a Matrix4 in the bone's space), following each holder's playback on the GPU (the
+   * bake's bv_bone_transform). Drawn with the crowd: one draw per bucket holding a visible holder.
+   * Returns the prop: { name, bone, instances, material, meshes (one per bucket), patch(material) }
+   * (`patch` makes another material draw this prop's path, for a read-back).
+   */
+  attach(propMesh, bone, offset = new Matrix4(), { instances } = {}) {
+    const index = boneIndex(this.bake, bone);
+    const holders = Int32Array.from(instances ?? { length: this.count }, (x, k) => (instances ? x : k));
+    for (const i of holders) if (!(i >= 0 && i < this.count)) throw new Error(`bonevat: attach: no instance ${i} in a crowd of ${this.count}`);
+    const uniforms = { bv_socket_bone: { value: index }, bv_socket_offset: { value: offset.clone() } };
+    const hooks = propHooks(this.instancesUniform);
+    const patch = (material) => {
+      material.userData.bvSocket = uniforms;
+      return patchSocketMaterial(this.bake, material, hooks);
+    };
+    const material = patch(propMesh.material.clone());
+    const name = `${propMesh.name || "prop"}@${this.bake.meta.bones[index].name}`;
+    const prop = { name, bone: index, instances: holders, uniforms, material, patch, slots: null, cells: null, drawn: this.buckets.map(() => 0) };
+    prop.meshes = this.buckets.map((b) => {
+      const geometry = new InstancedBufferGeometry();
+      for (const [key, attribute] of Object.entries(propMesh.geometry.attributes)) geometry.setAttribute(key, attribute);
+      geometry.setIndex(propMesh.geometry.index);
+      const list = new InstancedBufferAttribute(new Float32Array(Math.max(1, holders.length)), 1);
+      list.setUsage(35048); // DYNAMIC_DRAW
+      geometry.setAttribute("bv_instance", list);
+      geometry.instanceCount = 0;
+      const mesh = new Mesh(geometry, material);
+      mesh.name = `${name}:LOD${b.level}:${b.influences}`;
+      mesh.frustumCulled = false;
+      mesh.visible = false;
+      this.add(mesh);
+      return mesh;
+    });
+    this.props.push(prop);
+    if (this.order) {
+      this.#propCells(prop);
+      for (const b of this.buckets) b.count = -1; // rewrite every bucket's lists on the next update
+    }
+    return prop;
+  }
+
+  // A prop's holders as sorted slots, and per cell the run of them that stands in it.
+  #propCells(prop) {
+    const slots = Float32Array.from(prop.instances, (i) => this.order[i]).sort();
+    prop.slots = slots;
+    prop.cells = new Int32Array(2 * this.cellList.length);
+    let j = 0;
+    this.cellList.forEach((cell, c) => {
+      while (j < slots.length && slots[j] < cell.start) j++;
+      const first = j;
+      while (j < slots.length && slots[j] < cell.start + cell.count) j++;
+      prop.cells[2 * c] = first;
+      prop.cells[2 * c + 1] = j - first;
+    });
   }
 
   /** Instance i's tint (a THREE.Color), multiplied into the material's diffuse colour. */
@@ -317,6 +418,7 @@ export class LodCrowd extends Group {
     this.texture.needsUpdate = true;
     this.identity = Float32Array.from({ length: n }, (_, s) => s);
     for (const b of this.buckets) b.count = -1; // force a rewrite
+    for (const prop of this.props) this.#propCells(prop);
     this.dirty = false;
   }
 
@@ -374,6 +476,7 @@ export class LodCrowd extends Group {
       skinnedVertices: skinned,
       rewritten: changed.size,
       buckets: this.buckets.map((b) => ({ level: b.level, influences: b.influences, instances: b.count })),
+      props: this.props.map((p) => ({ name: p.name, instances: p.drawn.reduce((n, x) => n + x, 0) })),
     };
   }
 
@@ -393,6 +496,23 @@ export class LodCrowd extends Group {
     for (const m of b.meshes) {
       m.geometry.instanceCount = o;
       m.visible = o > 0;
+    }
+    for (const prop of this.props) {
+      const mesh = prop.meshes[k];
+      const list = mesh.geometry.attributes.bv_instance;
+      let n = 0;
+      this.cellList.forEach((cell, c) => {
+        if (cell.bucket !== k || !prop.cells[2 * c + 1]) return;
+        const first = prop.cells[2 * c];
+        list.array.set(prop.slots.subarray(first, first + prop.cells[2 * c + 1]), n);
+        n += prop.cells[2 * c + 1];
+      });
+      list.clearUpdateRanges();
+      list.addUpdateRange(0, Math.max(1, n));
+      list.needsUpdate = true;
+      mesh.geometry.instanceCount = n;
+      mesh.visible = n > 0;
+      prop.drawn[k] = n;
     }
   }
 
@@ -427,6 +547,8 @@ export class LodCrowd extends Group {
 
   dispose() {
     for (const b of this.buckets) for (const m of b.meshes) m.material.dispose();
+    for (const p of this.props) for (const m of p.meshes) m.geometry.dispose();
+    for (const p of this.props) p.material.dispose();
     this.texture.dispose();
   }
 }

@@ -1,9 +1,10 @@
 // bonevat-three sockets: props that follow a bone of every crowd instance, on the GPU, and the bone's
-// matrix on the CPU for gameplay (docs/shaders.md, "Sockets").
+// matrix on the CPU for gameplay (docs/shaders.md, "Sockets"). The crowds and the bake call these as
+// methods (bonevat-three.js and bonevat-lod.js import this module; it imports only three.js):
 //
-//   import { attach, boneMatrixAt } from "bonevat-three/sockets";
-//   const swords = attach(crowd, swordMesh, "hand_r", offset);   // an InstancedMesh: scene.add(swords)
-//   const m = boneMatrixAt(crowd, 7, "hand_r", crowd.bake.time);  // world matrix of instance 7's hand
+//   const swords = crowd.attach(swordMesh, "hand_r", offset);   // drawn with the crowd (its child)
+//   const m = crowd.boneMatrixAt(7, "hand_r", bake.time);       // instance 7's hand, crowd space
+//   const h = bake.boneMatrixAt({ clip: "Run", start: 0, speed: 1, matrix }, "hand_r", bake.time);
 //
 // The GPU side runs the bake's own GLSL (bv_bone_transform, shaders/bonevat.glsl); the CPU side reads
 // the same texels from the loaded texture and blends them as bonevat.decode.bone_transform does.
@@ -104,30 +105,55 @@ export function boneTransform(bake, bone, clip, t, loop = true, target = new Mat
 }
 
 /**
- * World matrix of `bone` of crowd instance `instance` at scene time `time` (the crowd's clock,
- * `bake.time`), for gameplay: the instance's matrix times the bone's transform at that instance's
- * playback (clip, start, speed, loop). Times `offset` (bone space) when given.
+ * Matrix of `bone` of one instance at scene time `time`: the instance's `matrix` (a Matrix4, default
+ * identity) times the bone's transform at its playback `{ clip, start = 0, speed = 1, loop = true }`
+ * (clip time (time − start) · speed, as the shaders' bv_clip_time), times `offset` (bone space)
+ * when given. `bake.boneMatrixAt(instance, bone, time)` calls this.
+ */
+export function instanceBoneMatrix(bake, instance, bone, time, offset = null, target = new Matrix4()) {
+  const { clip = 0, start = 0, speed = 1, loop = true, matrix = null } = instance;
+  const c = typeof clip === "number" ? Math.round(clip) : clip;
+  boneTransform(bake, bone, c, (time - start) * speed, loop, target);
+  if (offset) target.multiply(offset);
+  return matrix ? target.premultiply(matrix) : target;
+}
+
+/**
+ * Matrix of `bone` of crowd instance `instance` at scene time `time` (the crowd's clock,
+ * `bake.time`), in the crowd's space, for gameplay: the instance's matrix times the bone's
+ * transform at that instance's playback (clip, start, speed, loop), times `offset` (bone space)
+ * when given. Any crowd with getPlayback(i) and getMatrixAt(i) (BonevatCrowd, LodCrowd);
+ * `crowd.boneMatrixAt(instance, bone, time)` calls this.
  */
 export function boneMatrixAt(crowd, instance, bone, time, offset = null, target = new Matrix4()) {
-  const play = crowd.getPlayback(instance);
-  boneTransform(crowd.bake, bone, Math.round(play.clip), (time - play.start) * play.speed, play.loop, target);
-  if (offset) target.multiply(offset);
-  return target.premultiply(crowd.getMatrixAt(instance));
+  const play = { ...crowd.getPlayback(instance), matrix: crowd.getMatrixAt(instance) };
+  return instanceBoneMatrix(crowd.bake, play, bone, time, offset, target);
 }
 
 /** The GLSL of a prop's vertex stage: bv_bone_transform of the instance's playback, times the offset. */
-function socketVertex() {
+function socketVertex(hooks) {
   return [
-    "mat4 bv_socket = bv_bone_transform(bv_socket_bone, int(bv_playback.x + 0.5),",
-    "    bv_clip_time(bv_time, bv_playback.y, bv_playback.z), bv_playback.w > 0.5) * bv_socket_offset;",
+    hooks.main,
+    "mat4 bv_socket = bv_socket_place * bv_bone_transform(bv_socket_bone, int(bv_socket_playback.x + 0.5),",
+    "    bv_clip_time(bv_time, bv_socket_playback.y, bv_socket_playback.z), bv_socket_playback.w > 0.5) * bv_socket_offset;",
   ].join("\n");
 }
+
+// Where a prop's instance finds its playback and placement: by default the per-instance bv_playback
+// attribute, placed by three.js's instanceMatrix (an InstancedMesh beside a BonevatCrowd).
+const ATTRIBUTE_HOOKS = {
+  key: "attribute",
+  pars: "attribute vec4 bv_playback;",
+  main: "vec4 bv_socket_playback = bv_playback;\nmat4 bv_socket_place = mat4(1.0);",
+  uniforms: {},
+};
 
 /**
  * Draw `propMesh` (its geometry and material) once per instance of `crowd`, following `bone` (name
  * or index) with `offset` (a Matrix4 in the bone's space): an InstancedMesh sharing the crowd's
  * instance matrices and playback, its material patched to run bv_bone_transform on the GPU. Add it
- * to the scene beside the crowd; it draws as many instances as the crowd.
+ * to the crowd (`crowd.attach` does: it then moves with the crowd); it draws as many instances as
+ * the crowd.
  */
 export function attach(crowd, propMesh, bone, offset = new Matrix4()) {
   const bake = crowd.bake;
@@ -149,13 +175,19 @@ export function attach(crowd, propMesh, bone, offset = new Matrix4()) {
   return prop;
 }
 
-/** Patch a three.js material to draw a prop following a bone (see attach). Returns the material. */
-export function patchSocketMaterial(bake, material) {
+/**
+ * Patch a three.js material to draw a prop following a bone (see attach). Returns the material.
+ * `hooks` (optional) says where an instance's playback and placement come from: `{ key, pars, main,
+ * uniforms }`, GLSL declarations and main()'s first statements defining `vec4 bv_socket_playback`
+ * (clip, start, speed, loop) and `mat4 bv_socket_place` (applied after the bone's transform), the
+ * uniforms they read, and a key telling the programs apart (LodCrowd reads its instance texture).
+ */
+export function patchSocketMaterial(bake, material, hooks = ATTRIBUTE_HOOKS) {
   const previous = material.onBeforeCompile;
   const previousKey = material.customProgramCacheKey;
   material.onBeforeCompile = (shader, renderer) => {
     previous.call(material, shader, renderer);
-    Object.assign(shader.uniforms, bake.uniforms, material.userData.bvSocket);
+    Object.assign(shader.uniforms, bake.uniforms, hooks.uniforms, material.userData.bvSocket);
     const pars = [
       "#define BONEVAT_SOCKET 1",
       `#define BV_INTERPOLATE ${bake.interpolate ? 1 : 0}`,
@@ -164,13 +196,13 @@ export function patchSocketMaterial(bake, material) {
       "uniform float bv_time;",
       "uniform int bv_socket_bone;",
       "uniform mat4 bv_socket_offset;",
-      "attribute vec4 bv_playback;",
+      hooks.pars,
       bake.glsl,
       "",
     ].join("\n");
     const steps = [
       ["#include <common>", "#include <common>\n" + pars],
-      ["void main() {", "void main() {\n" + socketVertex()],
+      ["void main() {", "void main() {\n" + socketVertex(hooks)],
       ["#include <beginnormal_vertex>", "vec3 objectNormal = mat3(bv_socket) * vec3(normal);\n#ifdef USE_TANGENT\nvec3 objectTangent = mat3(bv_socket) * vec3(tangent.xyz);\n#endif"],
       ["#include <begin_vertex>", "vec3 transformed = (bv_socket * vec4(position, 1.0)).xyz;"],
     ];
@@ -182,7 +214,7 @@ export function patchSocketMaterial(bake, material) {
     }
     shader.vertexShader = vs;
   };
-  material.customProgramCacheKey = () => `${previousKey.call(material)}|bonevat-socket:${bake.cacheKey}`;
+  material.customProgramCacheKey = () => `${previousKey.call(material)}|bonevat-socket:${hooks.key}:${bake.cacheKey}`;
   material.vertexColors = false;
   material.needsUpdate = true;
   return material;

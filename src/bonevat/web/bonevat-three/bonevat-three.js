@@ -41,6 +41,7 @@ import {
 } from "three";
 import { EXRLoader } from "three/addons/loaders/EXRLoader.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { attach as attachProp, boneMatrixAt as crowdBoneMatrix, instanceBoneMatrix } from "./bonevat-sockets.js";
 
 export const VERSION = "0.1.0";
 
@@ -285,6 +286,16 @@ export class BonevatBake {
     return this.patchMaterial(new MeshDistanceMaterial(parameters));
   }
 
+  /**
+   * The matrix of `bone` (name or index) of one instance at scene time `time`, on the CPU, for
+   * gameplay: `instance` is its playback `{ clip, start, speed, loop }` (crowd.getPlayback's form)
+   * and optionally its `matrix`; times `offset` (bone space) when given. As
+   * bonevat.decode.bone_transform, from the loaded texture's texels (bonevat-sockets.js).
+   */
+  boneMatrixAt(instance, bone, time = this.time, offset = null, target = undefined) {
+    return instanceBoneMatrix(this, instance, bone, time, offset, target);
+  }
+
   /** A crowd of `count` instances (capacity instances allocated). See BonevatCrowd. */
   createCrowd(count = 1, options = {}) {
     return new BonevatCrowd(this, count, options);
@@ -359,6 +370,23 @@ export class BonevatCrowd extends Group {
   getMatrixAt(i, matrix = new Matrix4()) {
     this.meshes[0].getMatrixAt(i, matrix);
     return matrix;
+  }
+
+  /**
+   * Draw `propMesh` (its geometry and material, cloned) in every instance's `bone` (name or index,
+   * bonevat.json's sockets.bones), placed by `offset` (a Matrix4 in the bone's space): one
+   * InstancedMesh sharing this crowd's instance matrices and playback, its material running the
+   * bake's bv_bone_transform. It is added to the crowd (it moves with it) and returned.
+   */
+  attach(propMesh, bone, offset = undefined) {
+    const prop = attachProp(this, propMesh, bone, offset);
+    this.add(prop);
+    return prop;
+  }
+
+  /** Instance i's `bone` at scene time `time` (default the bake's clock), in the crowd's space, times `offset`. */
+  boneMatrixAt(i, bone, time = this.bake.time, offset = null, target = undefined) {
+    return crowdBoneMatrix(this, i, bone, time, offset, target);
   }
 
   dispose() {
