@@ -1,7 +1,10 @@
 """bonevat-three's sockets in headless Chromium (SwiftShader's WebGL2): the prop vertices the GPU
 moves through the socket material (the bake's bv_bone_transform), and the CPU matrices of
-``boneTransform`` and ``boneMatrixAt`` (a crowd instance's world matrix of a bone), against
-``bonevat.decode.bone_transform``; ``attach`` shares the crowd's instance matrices and playback.
+``boneTransform``, ``crowd.boneMatrixAt`` and ``bake.boneMatrixAt`` (an instance's matrix of a
+bone), against ``bonevat.decode.bone_transform``; ``crowd.attach`` adds to the crowd a prop sharing
+its instance matrices and playback. One bake is played through the modules its folder ships
+(``shaders/bonevat_three.js`` and the ``bonevat-sockets.js`` and ``bonevat-lod.js`` beside it),
+its LodCrowd's ``boneMatrixAt`` included.
 
 Tolerance: the GPU and the decoder do the same float32 arithmetic in another order, within 1e-5 of
 the diagonal as for skinned positions (tests/test_browser.py); the CPU module computes in float64
@@ -77,6 +80,7 @@ def test_props_follow_the_bone_on_the_gpu_and_the_cpu_matrices_are_the_decoders(
                 "offset": _offset().T.reshape(-1).tolist(),
                 "instances": instances,
                 "time": 1.7,
+                "shipped": mode == "dqs",
             }
         )
         files[mode] = f
@@ -104,10 +108,14 @@ def test_props_follow_the_bone_on_the_gpu_and_the_cpu_matrices_are_the_decoders(
             m = np.array(p["matrix"]).reshape(4, 4).T
             t = (run["time"] - p["start"]) * np.float32(p["speed"])
             want = m @ bone_transform(f, run["bone"], 0, t, loop=p["loop"]).astype(np.float64) @ offset
-            world = np.array(got["world"][i]).reshape(4, 4).T
-            assert (
-                np.abs(world[:3, :3] - want[:3, :3]).max() <= REL * np.linalg.norm(want[:3, :3], axis=0).max()
-            ), i
-            assert np.linalg.norm(world[:3, 3] - want[:3, 3]) / diag <= REL, (run["id"], i)
+            ways = ["world", "worldBake"] + (["lodWorld"] if run["shipped"] else [])
+            for way in ways:
+                world = np.array(got[way][i]).reshape(4, 4).T
+                scale = np.linalg.norm(want[:3, :3], axis=0).max()
+                assert np.abs(world[:3, :3] - want[:3, :3]).max() <= REL * scale, (run["id"], way, i)
+                assert np.linalg.norm(world[:3, 3] - want[:3, 3]) / diag <= REL, (run["id"], way, i)
         assert got["shared"] and got["propCount"] == len(run["instances"]), got
+        assert got["packaged"] == (not run["shipped"]), (run["id"], "which modules ran")
+        if run["shipped"]:
+            assert got["lodWorld"] is not None
     print(json.dumps({"runs": len(runs)}))

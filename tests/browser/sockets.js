@@ -1,10 +1,12 @@
 // Sockets in the browser: the prop vertices bonevat-three's socket material puts on the GPU
 // (patchSocketMaterial, the bake's bv_bone_transform; one point per vertex and case into a float
-// render target), and the CPU matrices of boneTransform and boneMatrixAt, for the test to compare
-// with bonevat.decode.bone_transform.
+// render target), and the CPU matrices of boneTransform, crowd.boneMatrixAt and bake.boneMatrixAt,
+// for the test to compare with bonevat.decode.bone_transform. A run marked `shipped` imports the
+// modules the bake folder carries (shaders/bonevat_three.js, bonevat-sockets.js, bonevat-lod.js)
+// instead of the package's.
 import * as THREE from "three";
-import { loadBake } from "bonevat-three";
-import { attach, boneMatrixAt, boneTransform, patchSocketMaterial } from "bonevat-three/sockets";
+import * as packaged from "bonevat-three";
+import * as packagedSockets from "bonevat-three/sockets";
 
 function toBase64(floats) {
   const bytes = new Uint8Array(floats.buffer, floats.byteOffset, floats.byteLength);
@@ -44,7 +46,11 @@ function capture(material, points, cases) {
 }
 
 async function runOne(renderer, run) {
-  const bake = await loadBake(run.url, { interpolate: run.interpolate });
+  const [three, sockets, lod] = run.shipped
+    ? await Promise.all(["bonevat_three.js", "bonevat-sockets.js", "bonevat-lod.js"].map((f) => import(`${run.url}shaders/${f}`)))
+    : [packaged, packagedSockets, null];
+  const { boneTransform, patchSocketMaterial } = sockets;
+  const bake = await three.loadBake(run.url, { interpolate: run.interpolate });
   const offset = new THREE.Matrix4().fromArray(run.offset);
   const n = run.points.length;
   // GPU: one instance per case, its playback (clip, start -t, speed 1, loop) at time 0
@@ -81,11 +87,24 @@ async function runOne(renderer, run) {
     crowd.setPlayback(i, { clip: p.clip, start: p.start, speed: p.speed, loop: p.loop });
     crowd.setMatrixAt(i, new THREE.Matrix4().fromArray(p.matrix));
   });
-  const world = run.instances.map((_, i) => boneMatrixAt(crowd, i, run.bone, run.time, offset).elements);
-  const prop = attach(crowd, new THREE.Mesh(new THREE.BoxGeometry(0.1, 0.1, 0.1), new THREE.MeshStandardMaterial()), run.bone, offset);
-  const shared = prop.instanceMatrix === crowd.meshes[0].instanceMatrix && prop.geometry.attributes.bv_playback === crowd.playback;
+  const world = run.instances.map((_, i) => crowd.boneMatrixAt(i, run.bone, run.time, offset).elements);
+  const worldBake = run.instances.map((p) =>
+    bake.boneMatrixAt({ ...p, matrix: new THREE.Matrix4().fromArray(p.matrix) }, run.bone, run.time, offset).elements,
+  );
+  const prop = crowd.attach(new THREE.Mesh(new THREE.BoxGeometry(0.1, 0.1, 0.1), new THREE.MeshStandardMaterial()), run.bone, offset);
+  const shared = prop.parent === crowd && prop.instanceMatrix === crowd.meshes[0].instanceMatrix && prop.geometry.attributes.bv_playback === crowd.playback;
+  let lodWorld = null;
+  if (lod) {
+    // the bake folder's LOD crowd (its bonevat-lod.js and the bonevat-sockets.js beside it)
+    const lodCrowd = new lod.LodCrowd(bake, await lod.loadLods(bake), run.instances.length);
+    run.instances.forEach((p, i) => {
+      lodCrowd.setPlayback(i, { clip: p.clip, start: p.start, speed: p.speed, loop: p.loop });
+      lodCrowd.setMatrixAt(i, new THREE.Matrix4().fromArray(p.matrix));
+    });
+    lodWorld = run.instances.map((_, i) => lodCrowd.boneMatrixAt(i, run.bone, run.time, offset).elements);
+  }
   target.dispose();
-  return { id: run.id, gpu: toBase64(gpu), cpu, world, shared, propCount: prop.count };
+  return { id: run.id, gpu: toBase64(gpu), cpu, world, worldBake, lodWorld, shared, propCount: prop.count, packaged: three === packaged && sockets === packagedSockets };
 }
 
 async function run() {
