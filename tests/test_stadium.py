@@ -5,7 +5,11 @@ and field of view (the mesh-LOD contract's formula, computed here independently)
 the frustum draw nothing (three.js's own count of drawn triangles and calls matches the expected
 buckets exactly, and turning the camera round swaps the groups); and an instance drawn through each
 bucket's material path (instance texture, slot attribute, BV_INFLUENCES) reads back the positions
-the decoder computes on that level's GLB with that many influences, placed by its matrix."""
+the decoder computes on that level's GLB with that many influences, placed by its matrix. A prop
+attached to the right hand of every fifth instance draws once per bucket holding a visible holder
+(three.js's counts again), and its vertices, read back through the prop's socket path, are each
+holder's matrix times ``bonevat.decode.bone_transform`` of the hand at the holder's own clip, phase
+and speed, times the offset."""
 
 from __future__ import annotations
 
@@ -40,6 +44,13 @@ PLANTED = [
     for m, d in ((4, base), (2, base + 4), (1, base + 8))
 ]
 CAMERA = {"position": [0, 1, 0], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT}
+#: The prop: a tetrahedron (4 vertices, 4 triangles) on the right hand of every fifth instance.
+PROP_POINTS = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, -0.3]]
+PROP_TRIANGLES = [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]]
+HAND = "mixamorig:RightHand"
+HOLDERS = range(0, COUNT, 5)
+#: A second holder's playback (clip, phase, speed other than the far instance's).
+OTHER, OTHER_PLAY = 10, {"clip": "Walk", "start": 0.21, "speed": 0.7}
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +63,7 @@ def stadium(tmp_path_factory):
     need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
     root = tmp_path_factory.mktemp("stadium")
     folder = lod_bake(asset("Soldier"), root / "soldier", rows=PLANTED)
-    job = _job()
+    job = _job(json.loads((folder / "bonevat.json").read_text()))
     (root / "job.json").write_text(json.dumps(job))
     routes = {
         "/pages/": ROOT / "tests" / "browser",
@@ -84,14 +95,32 @@ def _transforms():
     return out
 
 
-def _job():
+def _prop_offset(meta) -> np.ndarray:
+    """Bone space → the prop's: turned, moved, and scaled so the prop is a tenth of a unit in the
+    model (the bind matrices of Soldier's bones scale by about 1e-3)."""
+    bind = np.array(meta["bones"][[b["name"] for b in meta["bones"]].index(HAND)]["bind"])
+    k = 1.0 / float(np.linalg.norm(bind[:3, 0]))
+    c, si = np.cos(0.4), np.sin(0.4)
+    return np.array([[c * k, -si * k, 0, 3.0], [si * k, c * k, 0, -2.0], [0, 0, k, 10.0], [0, 0, 0, 1]])
+
+
+def _job(meta):
     mats = _transforms()
-    far = int(np.argmin([m[2, 3] for m in mats[:FRONT]]))
+    far = int(np.argmin([m[2, 3] for m in mats[:FRONT - 1 : 5]])) * 5
+    assert HAND in meta["sockets"]["bones"]
     return {
         "url": "/bakes/soldier/",
         "cellSize": CELL,
         "matrices": [m.T.ravel().tolist() for m in mats],  # three.js: column-major
-        "playback": {str(far): {"clip": "Run", "start": START, "speed": SPEED}},
+        "playback": {str(far): {"clip": "Run", "start": START, "speed": SPEED}, str(OTHER): OTHER_PLAY},
+        "prop": {
+            "bone": HAND,
+            "points": PROP_POINTS,
+            "triangles": PROP_TRIANGLES,
+            "offset": _prop_offset(meta).T.ravel().tolist(),
+            "instances": list(HOLDERS),
+            "readback": [far, OTHER, FRONT + 5],
+        },
         "cameras": [{**CAMERA, "target": [0, 1, z]} for z in (-10, 10)],
         "readback": {"instance": far, "time": TIME},
         "far": far,
@@ -156,9 +185,12 @@ def test_cells_pick_the_switch_rows_and_culled_cells_draw_nothing(stadium):
         wrong = [(i, g, w) for i, (g, w) in enumerate(zip(got, want, strict=True)) if g != w]
         assert not wrong, f"{len(wrong)} instances in the wrong bucket, e.g. {wrong[:5]}"
         drawn = [w for w in want if w]
-        assert cam["triangles"] == sum(triangles[lv] for lv, _ in drawn)
-        assert cam["calls"] == parts * len(set(drawn))
+        held = [w for i, w in enumerate(want) if w and i in HOLDERS]
+        props = len(PROP_TRIANGLES) * len(held)
+        assert cam["triangles"] == sum(triangles[lv] for lv, _ in drawn) + props
+        assert cam["calls"] == parts * len(set(drawn)) + len(set(held))
         assert cam["stats"]["instances"] == len(drawn)
+        assert cam["stats"]["props"][0]["instances"] == len(held)
         assert cam["stats"]["skinnedVertices"] == sum(vertices[lv] for lv, _ in drawn)
         assert cam["points"] == 0 and cam["lines"] == 0
 
@@ -186,3 +218,29 @@ def test_a_lod_instance_reads_back_the_decoder_on_its_lod_glb(stadium):
         )
         err = float(np.abs(got - want).max())
         assert err <= tol, f"LOD {r['level']} × {r['influences']}: {err:.3g} > {tol:.3g}"
+
+
+def test_a_prop_follows_its_holders_hand_through_its_socket_path(stadium):
+    from bonevat.decode import bone_transform
+
+    folder, job, result = stadium
+    files = read_bake(folder)
+    meta = files.meta
+    mats = _transforms()
+    offset = _prop_offset(meta)
+    pts = np.c_[np.array(PROP_POINTS), np.ones(len(PROP_POINTS))]
+    holders = job["prop"]["readback"]
+    got = np.frombuffer(base64.b64decode(result["props"]["positions"]), np.float32).reshape(len(holders), -1, 3)
+    clips = [c["name"] for c in meta["clips"]]
+    diag = meta["accuracy"]["diagonal"]
+    assert result["props"]["drawMeshes"] == len(result["buckets"]), "one prop mesh per bucket"
+    for k, i in enumerate(holders):
+        play = job["playback"].get(str(i), {"clip": clips[0], "start": 0.0, "speed": 1.0})
+        t = (np.float32(TIME) - np.float32(play["start"])) * np.float32(play["speed"])
+        g = bone_transform(files, HAND, clips.index(play["clip"]), float(t), loop=True).astype(np.float64)
+        want = (mats[i] @ g @ offset @ pts.T).T[:, :3]
+        tol = POSITION_REL * diag + AFFINE_ULPS * float(np.spacing(np.float32(np.abs(want).max())))
+        err = float(np.abs(got[k] - want).max())
+        assert err <= tol, f"holder {i}: {err:.3g} > {tol:.3g}"
+        # the prop is where the hand is, not at the character's origin: a wrong instance or time shows
+        assert np.linalg.norm(want[0] - mats[i][:3, 3]) > 0.05 * diag
