@@ -106,7 +106,7 @@ def _prop_offset(meta) -> np.ndarray:
 
 def _job(meta):
     mats = _transforms()
-    far = int(np.argmin([m[2, 3] for m in mats[:FRONT - 1 : 5]])) * 5
+    far = int(np.argmin([m[2, 3] for m in mats[: FRONT - 1 : 5]])) * 5
     assert HAND in meta["sockets"]["bones"]
     return {
         "url": "/bakes/soldier/",
@@ -230,7 +230,9 @@ def test_a_prop_follows_its_holders_hand_through_its_socket_path(stadium):
     offset = _prop_offset(meta)
     pts = np.c_[np.array(PROP_POINTS), np.ones(len(PROP_POINTS))]
     holders = job["prop"]["readback"]
-    got = np.frombuffer(base64.b64decode(result["props"]["positions"]), np.float32).reshape(len(holders), -1, 3)
+    got = np.frombuffer(base64.b64decode(result["props"]["positions"]), np.float32).reshape(
+        len(holders), -1, 3
+    )
     clips = [c["name"] for c in meta["clips"]]
     diag = meta["accuracy"]["diagonal"]
     assert result["props"]["drawMeshes"] == len(result["buckets"]), "one prop mesh per bucket"
