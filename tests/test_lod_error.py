@@ -325,3 +325,57 @@ def test_a_lod_with_a_vertex_off_the_numbers_is_a_problem_not_a_crash(cesium_lod
     assert section["problems"] == [
         "LOD 1 (CesiumMan_LOD1.glb) mesh 'Cesium_Man': positions that are not finite"
     ]
+
+
+def _record(folder, section) -> None:
+    """Write what ``section`` (lod_report) measured into the bake's bonevat.json, as a bake that
+    measured these files itself would: every item's lods[].error and the switch rows."""
+    path = folder / "bonevat.json"
+    meta = json.loads(path.read_text())
+    for item, got in zip(meta["meshes"]["items"], section["items"], strict=True):
+        for entry, row in zip(item["lods"], got["lods"], strict=True):
+            entry["error"] = row["error"]
+    meta["mesh_lods"]["switch"] = section["switch"]
+    path.write_text(json.dumps(meta))
+
+
+def test_a_switch_distance_short_of_its_error_fails_verify(cesium_lod, tmp_path):
+    """The recorded errors as baked, LOD 1 × 4's switch distance halved in bonevat.json: the files'
+    error is what the bake recorded (no agreement check fires), but at the halved distance it covers
+    twice the recorded pixel budget, beyond the row's ceiling (distance × pixels / P scene units);
+    the line says so with both distances. Halving is ~1e4 times the measures' float32 slack."""
+    _, folder = cesium_lod
+    out = tmp_path / "short"
+    shutil.copytree(folder, out)
+    meta = json.loads((out / "bonevat.json").read_text())
+    row = next(r for r in meta["mesh_lods"]["switch"]["rows"] if (r["level"], r["influences"]) == (1, 4))
+    need = row["distance"]
+    row["distance"] /= 2
+    (out / "bonevat.json").write_text(json.dumps(meta))
+    section = lod_report(read_bake(out))
+    assert not section["pass"]
+    assert len(section["problems"]) == 1, section["problems"]
+    line = section["problems"][0]
+    assert line.startswith("LOD 1 with 4 influences: the files' error") and f"need {need:.3g})" in line
+
+
+def test_a_lod_as_far_off_as_the_character_fails_verify_even_when_recorded(cesium_lod, tmp_path):
+    """One LOD-1 vertex moved two diagonals away, and bonevat.json rewritten with the figures measured
+    from that file (as a bake that simplified badly and measured itself would record them): every
+    recorded-against-measured check passes, but LOD 1's error is past the mesh's own diagonal, the
+    table's absolute ceiling, and verify fails on it (for 4, 2 and 1 influences: the vertex is off
+    whatever skins it)."""
+    _, folder = cesium_lod
+    diag = json.loads((folder / "bonevat.json").read_text())["meshes"]["items"][0]["diagonal"]
+
+    def fling(a):
+        a["POSITION"][0, 2] += np.float32(2 * diag)
+
+    out = _plant(folder, tmp_path, fling)
+    _record(out, lod_report(read_bake(out)))
+    section = lod_report(read_bake(out))
+    assert not section["pass"]
+    assert [p.split(":")[0] for p in section["problems"]] == [
+        f"LOD 1 with {m}" for m in ("4 influences", "2 influences", "1 influence")
+    ]
+    assert all("as large as the largest mesh's diagonal" in p for p in section["problems"])

@@ -11,6 +11,14 @@ no farther from LOD 0 than the recorded errors. So a LOD is broken, and verify f
   error) exceeds the recorded one by more than :data:`LOD_AGREEMENT`; a moved vertex, a vertex
   bound to another bone, a dropped part do, as soon as they move the surface farther than the
   recorded figure;
+* a switch row's promise fails for the files: the error measured from them, at the row's recorded
+  distance, covers more than the recorded pixel budget (the row's ceiling, recorded distance ×
+  pixels / P scene units: the distance is shorter than the files need), whatever the recorded
+  errors say — a distance edited or left stale beside its error is caught here;
+* a combination's error measured from the files reaches the largest item's diagonal (the
+  table's absolute ceiling): its switch distance would lie where that whole mesh covers at most the
+  pixel budget, so the row promises nothing a dot does not — a LOD that broken is not a LOD of the
+  character, even when bonevat.json records its figures faithfully;
 * a LOD file does not hold LOD 0's items (their names, in order), binds a vertex to a bone the
   texture does not hold, has positions that are not finite or triangles naming vertices it lacks,
   or a figure is missing from the metadata.
@@ -22,7 +30,15 @@ import numpy as np
 
 from bonevat.io.bake_reader import BakeFiles, lod_files
 from bonevat.lod.error import FRAMES_PER_CLIP, INFLUENCES
-from bonevat.lod.switch import FOV_DEGREES, PIXELS, RESOLUTION, measure, switch_lines, switch_rows
+from bonevat.lod.switch import (
+    FOV_DEGREES,
+    PIXELS,
+    RESOLUTION,
+    measure,
+    projection_scale,
+    switch_lines,
+    switch_rows,
+)
 from bonevat.tolerances import FLOAT_EPS
 
 #: How far a figure measured by verify may exceed the recorded one, relative to the item's
@@ -91,7 +107,7 @@ def lod_report(files: BakeFiles) -> dict | None:
                         f"{entry['error'][stat]:.3e}{_where(item, table, k)}"
                     )
         out_items.append({"name": item["name"], "lods": rows})
-    problems += _switch_problems(recorded, switch)
+    problems += _switch_problems(recorded, switch, diagonals)
     return {"pass": not problems, "problems": problems, "switch": switch, "items": out_items}
 
 
@@ -109,21 +125,43 @@ def _influences(m: int) -> str:
     return f"{m} influence{'s' if m > 1 else ''}"
 
 
-def _switch_problems(recorded: dict, switch: dict) -> list[str]:
-    """Switch rows whose error measured anew exceeds the recorded one."""
+def _switch_problems(recorded: dict, switch: dict, diagonals) -> list[str]:
+    """Switch rows whose error measured anew exceeds the recorded one, whose recorded distance is
+    short of the one the files need (the row's pixel-budget ceiling), or whose error reaches the
+    largest item's diagonal (the table's absolute ceiling)."""
     if not recorded.get("rows"):
         return ["bonevat.json records no mesh_lods.switch rows"] if switch["rows"] else []
     got = {(r["level"], r["influences"]): r for r in switch["rows"]}
+    # scene units → switch distance: P / pixels, the screen the rows were recorded for (switch_rows)
+    per_unit = projection_scale(switch["resolution"], switch["fov_degrees"]) / switch["pixels"]
+    largest = max(diagonals, default=0.0)
+    slack = LOD_AGREEMENT * largest * per_unit  # the measures' float32 agreement, as a distance
     out = []
     for r in recorded["rows"]:
         mine = got.get((r["level"], r["influences"]))
+        name = f"LOD {r['level']} with {_influences(r['influences'])}"
         if mine is None:
             out.append(f"mesh_lods.switch names LOD {r['level']}, which the bake's files do not hold")
-        elif mine["error"] > r["error"] + LOD_AGREEMENT:
+            continue
+        if mine["error"] > r["error"] + LOD_AGREEMENT:
             out.append(
-                f"LOD {r['level']} with {_influences(r['influences'])}: error {mine['error']:.3e} measured, "
+                f"{name}: error {mine['error']:.3e} measured, "
                 f"the switch row records {r['error']:.3e}: its distance {r['distance']:.3g} is short of "
                 f"the {mine['distance']:.3g} the files need"
+            )
+        elif mine["distance"] > r["distance"] + slack:
+            ceiling = r["distance"] / per_unit
+            out.append(
+                f"{name}: the files' error {mine['distance'] / per_unit:.3e} scene units exceeds the "
+                f"{ceiling:.3e} its switch distance {r['distance']:.3g} allows for {switch['pixels']:g} px "
+                f"at {switch['resolution']} px, {switch['fov_degrees']:g}° "
+                f"(the files need {mine['distance']:.3g})"
+            )
+        if largest > 0 and mine["distance"] >= largest * per_unit:
+            out.append(
+                f"{name}: error {mine['distance'] / per_unit:.3e} scene units, as large as the largest "
+                f"mesh's diagonal {largest:.3e}: at its switch distance {mine['distance']:.3g} that mesh "
+                f"covers at most {switch['pixels']:g} px, so the level is no LOD of the character"
             )
     return out
 

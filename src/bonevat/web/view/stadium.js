@@ -1,11 +1,13 @@
 // bonevat view --stadium N: N instances of the bake seated in a stadium bowl, drawn by bonevat-three's
 // LodCrowd (cells culled and switched by mesh LOD × influences from the bake's switch distances).
-// Query: ?count=N&frames=N (headless: render N frames, then report)&time=T&seed=S
+// Props: a flag in the right hand of a fraction of the spectators (LodCrowd.attach: the bake's
+// bv_bone_transform per holder, one draw per LOD bucket).
+// Query: ?count=N&frames=N (headless: render N frames, then report)&time=T&seed=S&props=F (0: none)
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { loadBake } from "bonevat-three";
 import { loadLods, LodCrowd } from "bonevat-three/lod";
-import { bowlScenery, seatCrowd } from "./stadium_layout.js";
+import { bowlScenery, flagMesh, handBone, propHolders, propOffset, seatCrowd } from "./stadium_layout.js";
 
 const query = new URLSearchParams(location.search);
 const $ = (id) => document.getElementById(id);
@@ -17,6 +19,9 @@ async function main() {
   const levels = await loadLods(bake);
   const crowd = new LodCrowd(bake, levels, count);
   const bowl = seatCrowd(crowd, bake, count, Number(query.get("seed") ?? 7));
+  const hand = handBone(meta);
+  const fraction = Number(query.get("props") ?? 0.15);
+  const flags = hand && fraction > 0 ? crowd.attach(flagMesh(bowl.height), hand, propOffset(meta, hand), { instances: propHolders(count, fraction) }) : null;
   $("title").textContent = `bonevat stadium · ${meta.name} × ${count.toLocaleString("en")}`;
 
   const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
@@ -67,7 +72,9 @@ async function main() {
       ...used,
       `skinned vertices/frame ${(stats.skinnedVertices / 1e6).toFixed(2)} M (LOD 0 for all: ${((levels[0].vertices * count) / 1e6).toFixed(1)} M)`,
       `CPU ${(cpuTimes.reduce((s, x) => s + x, 0) / cpuTimes.length).toFixed(2)} ms/frame (update + render)`,
-      "props in hands: not yet (needs bone sockets)",
+      flags
+        ? `flags in ${hand}: ${flags.instances.length.toLocaleString("en")} holders, ${stats.props[0].instances.toLocaleString("en")} drawn`
+        : `props in hands: none (${hand ? "props=0" : "no hand bone in sockets.bones"})`,
     ].join("\n");
   }
   addEventListener("resize", () => {

@@ -109,3 +109,48 @@ export function bowlScenery(bowl) {
   group.add(stands);
   return group;
 }
+
+/** The hand a spectator holds a prop in: a right hand among the metadata's sockets.bones, else a left one, else null. */
+export function handBone(meta) {
+  const bones = meta.sockets?.bones ?? [];
+  const hand = (side) => bones.find((b) => new RegExp(`(${side}.?hand|hand.?${side[0]}\\b|hand.?${side})$`, "i").test(b));
+  return hand("right") ?? hand("left") ?? bones.find((b) => /hand$/i.test(b)) ?? null;
+}
+
+/**
+ * A flag on a stick, `h` tall (the character's height): the stick along +y from the hand, the cloth at
+ * its top. One geometry, one material: one prop type, drawn once per LOD bucket by LodCrowd.attach.
+ */
+export function flagMesh(h, color = 0xf5c400) {
+  const stick = new THREE.CylinderGeometry(0.012 * h, 0.012 * h, 0.6 * h, 6).translate(0, 0.2 * h, 0);
+  const cloth = new THREE.BoxGeometry(0.004 * h, 0.18 * h, 0.28 * h).translate(0, 0.41 * h, 0.14 * h);
+  const parts = [stick, cloth].map((g) => g.toNonIndexed());
+  const geometry = new THREE.BufferGeometry();
+  for (const name of ["position", "normal"]) {
+    const arrays = parts.map((g) => g.attributes[name].array);
+    const all = new Float32Array(arrays.reduce((n, a) => n + a.length, 0));
+    arrays.reduce((o, a) => (all.set(a, o), o + a.length), 0);
+    geometry.setAttribute(name, new THREE.BufferAttribute(all, 3));
+  }
+  const mesh = new THREE.Mesh(geometry, new THREE.MeshStandardMaterial({ color, roughness: 0.7, side: THREE.DoubleSide }));
+  mesh.name = "flag";
+  return mesh;
+}
+
+/**
+ * Bone space → the flag's: bone space scaled to scene units (a bind matrix may scale, e.g. an
+ * armature at 1/100), the stick along the bone's +y (the fingers' direction in the common rigs).
+ */
+export function propOffset(meta, bone) {
+  const bind = meta.bones.find((b) => b.name === bone).bind;
+  const s = 1 / Math.hypot(bind[0][0], bind[1][0], bind[2][0]);
+  return new THREE.Matrix4().makeScale(s, s, s);
+}
+
+/** Every instance that holds a prop: a `fraction` of them, drawn by a seeded generator. */
+export function propHolders(count, fraction, seed = 11) {
+  const rand = mulberry32(seed);
+  const out = [];
+  for (let i = 0; i < count; i++) if (rand() < fraction) out.push(i);
+  return out;
+}
