@@ -46,7 +46,7 @@ def lod_bake(asset: str, folder: Path, reuse: Path | None = None) -> Path:
 def _routes(folder: Path, page_root: Path) -> dict:
     return {
         "/": page_root,
-        "/three/": find_three(ROOT),
+        "/three/": find_three(),
         "/bonevat-three/": web_dir() / "bonevat-three",
         "/view/": web_dir() / "view",
         "/bake/": folder,

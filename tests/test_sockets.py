@@ -245,27 +245,32 @@ def _off_frames(rows, times: np.ndarray, loop: bool) -> np.ndarray:
 
 
 #: CesiumMan's float bakes in every mode, its half lbs bake (a float16 texture), and one frame fetched
-#: (interpolation off) for lbs. Soldier is left out, and the rest kept to these, for CI time: lavapipe
-#: takes minutes to compile Soldier's 49-bone constant bind table indexed at run time (the rig tests
-#: above cover Soldier on the CPU).
-GPU_CASES = [(("CesiumMan", m, "float"), True) for m in MODES] + [
-    (("CesiumMan", "lbs", "half"), True),
-    (("CesiumMan", "lbs", "float"), False),
+#: (interpolation off) for lbs, through the library as shipped (its constant bind table); Soldier's
+#: lbs bake (49 bones) through the library without the table, the kernel reading the bind matrices
+#: from a storage buffer (bind_table=False): lavapipe takes minutes to compile a 49-bone constant
+#: table of mat4 indexed at run time, seconds for the buffer. The rest kept to these for CI time.
+GPU_CASES = [(("CesiumMan", m, "float"), True, True) for m in MODES] + [
+    (("CesiumMan", "lbs", "half"), True, True),
+    (("CesiumMan", "lbs", "float"), False, True),
+    (("Soldier", "lbs", "float"), True, False),
 ]
 
 
 @pytest.mark.parametrize(
-    ("case", "interpolate"), GPU_CASES, ids=["-".join(c) + ("" if i else "-nointerp") for c, i in GPU_CASES]
+    ("case", "interpolate", "table"),
+    GPU_CASES,
+    ids=["-".join(c) + ("" if i else "-nointerp") + ("" if b else "-bindbuffer") for c, i, b in GPU_CASES],
 )
-def test_bv_bone_transform_matches_bone_transform_on_lavapipe(baked, case, interpolate):
+def test_bv_bone_transform_matches_bone_transform_on_lavapipe(baked, case, interpolate, table):
     """Every bone of every clip at frames, midpoints, past the end (looping and clamped) and before
     the start, in WGSL, GLSL and HLSL, through the compute harness on lavapipe (one frame fetched:
     times a tenth of a frame or more from a frame boundary, where the float32 and float64 frame
-    numbers could fall either side of an integer)."""
+    numbers could fall either side of an integer). ``table`` False: the bind matrices come from a
+    storage buffer (bonevat.shaders.compute.bind_columns) instead of the library's constant table."""
     _gpu()
     from bonevat.gpu.compute import run_compute
     from bonevat.gpu.spirv import compile_glsl, compile_hlsl
-    from bonevat.shaders.compute import WORKGROUP, bone_transform_kernel
+    from bonevat.shaders.compute import WORKGROUP, bind_columns, bone_transform_kernel
 
     _, files = baked[case]
     meta = files.meta
@@ -290,15 +295,16 @@ def test_bv_bone_transform_matches_bone_transform_on_lavapipe(baked, case, inter
         want[at] = bone_transform(files, bones[at], clips[at], t, loop=bool(loop), interpolate=interpolate)
     col = np.linalg.norm(want[:, :3, :3], axis=-2).max(axis=-1)
     codes = {
-        "wgsl": bone_transform_kernel("wgsl", meta, interpolate),
-        "glsl": compile_glsl(bone_transform_kernel("glsl", meta, interpolate)),
-        "hlsl": compile_hlsl(bone_transform_kernel("hlsl", meta, interpolate), "main"),
+        "wgsl": bone_transform_kernel("wgsl", meta, interpolate, table),
+        "glsl": compile_glsl(bone_transform_kernel("glsl", meta, interpolate, table)),
+        "hlsl": compile_hlsl(bone_transform_kernel("hlsl", meta, interpolate, table), "main"),
     }
+    extra = [] if table else [bind_columns(meta)]
     for language, code in codes.items():
         (out,) = run_compute(
             code,
             "main",
-            storage_in=[query],
+            storage_in=[query, *extra],
             storage_out=[((len(query) * 4, 4), np.float32)],
             uniform=np.array([len(query), 0, 0, 0], np.float32).tobytes(),
             texture=image,

@@ -69,8 +69,10 @@ def address_code(language: str, layout: TextureLayout, k_outside: bool = True) -
     return "\n    ".join(lines)
 
 
-def specialize(language: str, meta: dict) -> str:
-    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json)."""
+def specialize(language: str, meta: dict, bind_table: bool = True) -> str:
+    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json).
+    ``bind_table=False`` leaves out the sockets' constant table of bind matrices and its ``bv_bind``:
+    the host declares ``bv_bind(bone)`` itself, reading the matrices from a buffer or a texture."""
     if language not in LANGUAGES:
         raise ValueError(f"unknown shader language {language!r}")
     src, _, profile = LANGUAGES[language]
@@ -120,7 +122,7 @@ def specialize(language: str, meta: dict) -> str:
     if (meta.get("root_motion") or {}).get("mode") == "extract":
         active.add("root-extract")
     if _socket_values(language, meta):
-        active |= {"sockets", f"sockets-{meta['mode']}"}
+        active |= {"sockets", f"sockets-{meta['mode']}"} | ({"sockets-table"} if bind_table else set())
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)

@@ -8,6 +8,8 @@ an array of vec4), 7..9 the outputs (position, normal, tangent, vec4 each).
 
 from __future__ import annotations
 
+import numpy as np
+
 from bonevat.shaders import specialize
 
 INPUTS = ("in_pos", "in_nrm", "in_tan", "in_col", "in_uv")
@@ -69,9 +71,11 @@ def _hlsl_bindings(uniform: str, defines: dict, outputs=OUTPUTS) -> str:
     )
 
 
-def _wgsl_library(meta: dict, interpolate: bool, influences: int, row_origin_top: bool = True) -> str:
+def _wgsl_library(
+    meta: dict, interpolate: bool, influences: int, row_origin_top: bool = True, bind_table: bool = True
+) -> str:
     """The bake's WGSL library with its switches (WGSL constants, not defines) set."""
-    lib = specialize("wgsl", meta)
+    lib = specialize("wgsl", meta, bind_table)
     if not row_origin_top:  # the texture as an engine that stores images bottom-up holds it
         lib = lib.replace("const BV_ROW_ORIGIN_TOP: bool = true;", "const BV_ROW_ORIGIN_TOP: bool = false;")
     if not interpolate:
@@ -332,16 +336,37 @@ void main(uint3 id : SV_DispatchThreadID)
 #: output: G's four columns per query (vec4 each, G[4 i + j] column j of query i).
 
 
-def bone_transform_kernel(language: str, meta: dict, interpolate: bool = True) -> str:
-    """Source of a compute kernel writing ``bv_bone_transform(bone, clip, t, loop)`` for every query."""
+def bind_columns(meta: dict) -> np.ndarray:
+    """Every bone's bind matrix (bonevat.json bones[].bind) as four float32 columns, bone after
+    bone: the buffer a kernel of ``bone_transform_kernel(..., bind_table=False)`` reads."""
+    return np.array([np.array(b["bind"], np.float64).T for b in meta["bones"]], np.float32).reshape(-1, 4)
+
+
+def bone_transform_kernel(
+    language: str, meta: dict, interpolate: bool = True, bind_table: bool = True
+) -> str:
+    """Source of a compute kernel writing ``bv_bone_transform(bone, clip, t, loop)`` for every query.
+    ``bind_table=False``: the library without its constant bind table, the kernel's ``bv_bind``
+    reading the matrices from a storage buffer (binding 3, :func:`bind_columns`; the output at 4)."""
+    out = 3 if bind_table else 4
     if language == "wgsl":
-        lib = _wgsl_library(meta, interpolate, 4)
+        lib = _wgsl_library(meta, interpolate, 4, bind_table=bind_table)
+        binds = (
+            ""
+            if bind_table
+            else """@group(0) @binding(3) var<storage, read> in_bind: array<vec4<f32>>;
+fn bv_bind(bone: i32) -> mat4x4<f32> {
+    let k = 4 * bone;
+    return mat4x4<f32>(in_bind[k], in_bind[k + 1], in_bind[k + 2], in_bind[k + 3]);
+}
+"""
+        )
         return f"""struct Params {{ count: f32, pad0: f32, pad1: f32, pad2: f32 }}
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var bv_bones: texture_2d<f32>;
 @group(0) @binding(2) var<storage, read> in_query: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> out_g: array<vec4<f32>>;
-{lib}
+@group(0) @binding({out}) var<storage, read_write> out_g: array<vec4<f32>>;
+{binds}{lib}
 @compute @workgroup_size({WORKGROUP})
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
     let i = gid.x;
@@ -357,15 +382,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
 """
     flag = int(interpolate)
     if language == "glsl":
+        binds = (
+            ""
+            if bind_table
+            else """layout(set = 0, binding = 3, std430) readonly buffer B1 { vec4 in_bind[]; };
+mat4 bv_bind(int bone) {
+    return mat4(in_bind[4 * bone], in_bind[4 * bone + 1], in_bind[4 * bone + 2], in_bind[4 * bone + 3]);
+}
+"""
+        )
         return f"""#version 450
 #extension GL_EXT_samplerless_texture_functions : require
 layout(local_size_x = {WORKGROUP}) in;
 layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
 layout(set = 0, binding = 1) uniform texture2D bv_bones;
 layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_query[]; }};
-layout(set = 0, binding = 3, std430) buffer O0 {{ vec4 out_g[]; }};
+layout(set = 0, binding = {out}, std430) buffer O0 {{ vec4 out_g[]; }};
 #define BV_INTERPOLATE {flag}
-{specialize("glsl", meta)}
+{binds}{specialize("glsl", meta, bind_table)}
 void main() {{
     uint i = gl_GlobalInvocationID.x;
     if (i >= uint(params.x)) return;
@@ -375,12 +409,24 @@ void main() {{
 }}
 """
     if language == "hlsl":  # rows of the HLSL result are G's rows: its columns are written
+        # the buffer holds the bind's columns, and the library's HLSL table holds them as its rows
+        # (BV_BIND is "transposed"): float4x4(a, b, c, d) takes them as rows, as the table does
+        binds = (
+            ""
+            if bind_table
+            else """StructuredBuffer<float4> in_bind : register(t3);
+float4x4 bv_bind(uint bone)
+{
+    return float4x4(in_bind[4 * bone], in_bind[4 * bone + 1], in_bind[4 * bone + 2], in_bind[4 * bone + 3]);
+}
+"""
+        )
         return f"""cbuffer Params : register(b0) {{ float4 params; }};
 Texture2D<float4> bv_bones : register(t1);
 StructuredBuffer<float4> in_query : register(t2);
-RWStructuredBuffer<float4> out_g : register(u3);
+RWStructuredBuffer<float4> out_g : register(u{out});
 #define BV_INTERPOLATE {flag}
-{specialize("hlsl", meta)}
+{binds}{specialize("hlsl", meta, bind_table)}
 [numthreads({WORKGROUP}, 1, 1)]
 void main(uint3 id : SV_DispatchThreadID)
 {{

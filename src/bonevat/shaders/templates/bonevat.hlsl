@@ -490,8 +490,21 @@ void bv_skin_motion(BV_TEXTURE_IN float3 position, float3 normal, float3 tangent
 // Sockets: a bone's animated transform, for a prop drawn beside the crowd that follows a hand.
 // BV_BIND: each bone's bind matrix [L | o] (bone → mesh space at rest, bonevat.json bones[i].bind),
 // transposed: its rows are L's columns L0, L1, L2 and (o, 1).
+// bv_bind(bone) returns it. A host that holds the table in a buffer or a texture instead (a table
+// of many bones as a constant compiles slowly on some drivers) asks for the library without it
+// (bonevat.shaders.specialize(..., bind_table=False)) and declares its own bv_bind before it.
 #define BV_SOCKETS 1  // this library has bv_bone_transform
+//#endif
+//#if sockets-table
 static const float4x4 BV_BIND[@BONES@] = {@BINDS@};
+
+float4x4 bv_bind(uint bone)
+{
+    float4x4 binds[@BONES@] = BV_BIND;  // one copy of the table, indexed once (as bv_pivots does)
+    return binds[bone];
+}
+//#endif
+//#if sockets
 
 // Bone `bone`'s transform at clip-local time t, bone space → model space: G = D · bind, D the
 // transform the bone skins with (frames found and blended as bv_skin does), as
@@ -503,8 +516,7 @@ float4x4 bv_bone_transform(BV_TEXTURE_IN uint bone, int clip, float t, bool do_l
     uint row_a, row_b;
     float u;
     bv_frame(clip, t, do_loop, row_a, row_b, u);
-    float4x4 binds[@BONES@] = BV_BIND;  // one copy of the table, indexed once (as bv_pivots does)
-    float4x4 b = binds[bone];
+    float4x4 b = bv_bind(bone);
 //#endif
 //#if sockets-lbs
     // D x = s R (x - p) + p + m: G's columns s R L_j, its origin p + m + s R (o - p)

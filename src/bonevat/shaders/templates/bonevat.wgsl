@@ -453,8 +453,20 @@ fn bv_skin_motion(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, co
 //#if sockets
 // Sockets: a bone's animated transform, for a prop drawn beside the crowd that follows a hand.
 // BV_BIND: each bone's bind matrix [L | o] (bone → mesh space at rest, bonevat.json bones[i].bind),
-// its columns L0, L1, L2 and (o, 1).
+// its columns L0, L1, L2 and (o, 1); bv_bind(bone) returns it. A host that holds the table in a
+// buffer or a texture instead (a table of many bones as a constant compiles slowly on some
+// drivers) asks for the library without it (bonevat.shaders.specialize(..., bind_table=False)) and
+// declares its own bv_bind.
+//#endif
+//#if sockets-table
 const BV_BIND = array<mat4x4<f32>, @BONES@>(@BINDS@);
+
+fn bv_bind(bone: i32) -> mat4x4<f32> {
+    var binds = BV_BIND;  // one copy of the table, indexed once
+    return binds[bone];
+}
+//#endif
+//#if sockets
 
 // Bone `bone`'s transform at clip-local time t, bone space → model space: G = D · bind, D the
 // transform the bone skins with (frames found and blended as bv_skin does), as
@@ -462,8 +474,7 @@ const BV_BIND = array<mat4x4<f32>, @BONES@>(@BINDS@);
 // at (G * vec4(x, 1.0)).xyz; with the prop's offset O (bone space), at G * O * vec4(x, 1.0).
 fn bv_bone_transform(bone: i32, clip: i32, t: f32, do_loop: bool) -> mat4x4<f32> {
     let fr = bv_frame(clip, t, do_loop);
-    var binds = BV_BIND;  // one copy of the table, indexed once
-    let b = binds[bone];
+    let b = bv_bind(bone);
 //#endif
 //#if sockets-lbs
     // D x = s R (x - p) + p + m: G's columns s R L_j, its origin p + m + s R (o - p)
