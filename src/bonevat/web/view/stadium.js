@@ -21,7 +21,7 @@ async function main() {
   const bowl = seatCrowd(crowd, bake, count, Number(query.get("seed") ?? 7));
   const hand = handBone(meta);
   const fraction = Number(query.get("props") ?? 0.15);
-  const flags = hand && fraction > 0 ? crowd.attach(flagMesh(bowl.height), hand, propOffset(meta, hand), { instances: propHolders(count, fraction) }) : null;
+  const flags = hand && fraction > 0 ? crowd.attach(flagMesh(bowl.height), hand, propOffset(bake, hand), { instances: propHolders(count, fraction) }) : null;
   $("title").textContent = `bonevat stadium · ${meta.name} × ${count.toLocaleString("en")}`;
 
   const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });

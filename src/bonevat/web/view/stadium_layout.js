@@ -122,8 +122,8 @@ export function handBone(meta) {
  * its top. One geometry, one material: one prop type, drawn once per LOD bucket by LodCrowd.attach.
  */
 export function flagMesh(h, color = 0xf5c400) {
-  const stick = new THREE.CylinderGeometry(0.012 * h, 0.012 * h, 0.6 * h, 6).translate(0, 0.2 * h, 0);
-  const cloth = new THREE.BoxGeometry(0.004 * h, 0.18 * h, 0.28 * h).translate(0, 0.41 * h, 0.14 * h);
+  const stick = new THREE.CylinderGeometry(0.012 * h, 0.012 * h, 0.9 * h, 6).translate(0, 0.35 * h, 0);
+  const cloth = new THREE.BoxGeometry(0.004 * h, 0.2 * h, 0.3 * h).translate(0, 0.7 * h, 0.15 * h);
   const parts = [stick, cloth].map((g) => g.toNonIndexed());
   const geometry = new THREE.BufferGeometry();
   for (const name of ["position", "normal"]) {
@@ -138,13 +138,15 @@ export function flagMesh(h, color = 0xf5c400) {
 }
 
 /**
- * Bone space → the flag's: bone space scaled to scene units (a bind matrix may scale, e.g. an
- * armature at 1/100), the stick along the bone's +y (the fingers' direction in the common rigs).
+ * Bone space → the flag's: the inverse of the hand's rotation and scale at the start of the crowd's
+ * first idle clip (bake.boneMatrixAt), so a spectator at rest holds the flag upright in scene units
+ * (a bind matrix may scale, e.g. an armature at 1/100); the flag then turns with the hand.
  */
-export function propOffset(meta, bone) {
-  const bind = meta.bones.find((b) => b.name === bone).bind;
-  const s = 1 / Math.hypot(bind[0][0], bind[1][0], bind[2][0]);
-  return new THREE.Matrix4().makeScale(s, s, s);
+export function propOffset(bake, bone) {
+  const idle = Math.max(0, bake.clips.findIndex((c) => c.name.toLowerCase().includes("idle")));
+  const g = bake.boneMatrixAt({ clip: idle }, bone, 0);
+  const s = 1 / new THREE.Vector3().setFromMatrixColumn(g, 0).length(); // G's linear part is s⁻¹ R
+  return new THREE.Matrix4().extractRotation(g).transpose().multiply(new THREE.Matrix4().makeScale(s, s, s)); // s Rᵀ
 }
 
 /** Every instance that holds a prop: a `fraction` of them, drawn by a seeded generator. */
