@@ -53,14 +53,16 @@ def _routes(folder: Path, page_root: Path) -> dict:
     }
 
 
-def measure(asset: str, counts: str, frames: int, base_frames: int, reuse: Path | None = None) -> dict:
+def measure(
+    asset: str, counts: str, frames: int, base_frames: int, reuse: Path | None = None, extra: str = ""
+) -> dict:
     ok, why = browser_available(ROOT)
     if not ok:
         raise SystemExit(f"bench_stadium: {why}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
         with StaticServer(_routes(folder, ROOT / "bench" / "browser")) as server:
-            url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}"
+            url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}{extra}"
             out = run_page(url, root=ROOT, timeout_s=3000)
         meta = json.loads((folder / "bonevat.json").read_text())
     _check(out)
@@ -195,6 +197,14 @@ def main() -> None:
     ap.add_argument("--screenshot-count", type=int, default=100000)
     ap.add_argument("--bake", type=Path, help="a LOD bake folder to use as it is (default: bake the asset)")
     ap.add_argument("--keep", type=Path, help="copy the LOD bake here for a later --bake")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="time every WebGL call of render() per method (rows' gl_ms; slows the frame: not for the table)",
+    )
+    ap.add_argument(
+        "--discard", action="store_true", help="GL_RASTERIZER_DISCARD: the same calls, nothing drawn"
+    )
     args = ap.parse_args()
     if args.screenshot:
         print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake)))
@@ -204,9 +214,17 @@ def main() -> None:
     else:
         if args.keep and not args.bake:
             args.bake = lod_bake(args.asset, args.keep)
-        result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake)
+        extra = ("&profile=1" if args.profile else "") + ("&discard=1" if args.discard else "")
+        result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake, extra)
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
+    if args.profile:  # the split of the JS frame, not the table (the wrappers cost time themselves)
+        for r in result["rows"]:
+            top = sorted(r["gl_ms"].items(), key=lambda kv: -kv[1]["ms"])[:8]
+            calls = ", ".join(f"{k} {v['ms']:.2f}" for k, v in top)
+            head = f"{r['n']:,} {r['contender']}: frame {r['cpu_ms']:.2f} ms, update {r['update_ms']:.2f}"
+            print(f"{head}; {calls}")
+        return
     text = document(result, args)
     print(text)
     if args.write:

@@ -7,6 +7,8 @@
 // back without waiting for the GL: SwiftShader (on the CPU) would take minutes per frame here, and
 // the page's thread does not wait for it. The programs are compiled before the path starts.
 // Query: ?counts=10000,50000,100000&frames=24&baseFrames=3&warmup=2
+//        &profile=1 (time every WebGL call of render(), summed per method and frame: where the
+//        render part of the JS frame goes) &discard=1 (GL_RASTERIZER_DISCARD) &sync=1
 import * as THREE from "three";
 import { loadBake } from "bonevat-three";
 import { loadLods, LodCrowd } from "bonevat-three/lod";
@@ -37,6 +39,23 @@ async function main() {
   const gl = renderer.getContext();
   const pixel = new Uint8Array(4);
   if (discard) gl.enable(gl.RASTERIZER_DISCARD); // three.js never sets this state
+  // profile: every method of the context wrapped to add its time to glMs[name] (three.js calls
+  // them through the context object, so the wrappers see every call it makes)
+  const glMs = {};
+  if (query.get("profile") === "1") {
+    const proto = Object.getPrototypeOf(gl);
+    for (const name of Object.getOwnPropertyNames(proto)) {
+      const desc = Object.getOwnPropertyDescriptor(proto, name);
+      if (typeof desc.value !== "function" || name === "constructor") continue;
+      const fn = desc.value;
+      gl[name] = function (...args) {
+        const t = performance.now();
+        const r = fn.apply(gl, args);
+        glMs[name] = (glMs[name] ?? 0) + performance.now() - t;
+        return r;
+      };
+    }
+  }
   // the path: on the top row of the smallest bowl (its seats are every bowl's first seats)
   const small = seats(bake.meta, Math.min(...counts));
   const rowR = small.rows - 1;
@@ -55,14 +74,17 @@ async function main() {
     const frameMs = [];
     const calls = [];
     const skinned = [];
+    const perMethod = {};
     for (let f = 0; f < warmup + n; f++) {
       place(Math.max(0, f - warmup), n);
       const t0 = performance.now();
       bake.time = f / 30;
       const verts = update();
       const tu = performance.now();
+      for (const k in glMs) delete glMs[k];
       renderer.render(scene, camera);
       const t1 = performance.now();
+      if (f >= warmup) for (const [k, v] of Object.entries(glMs)) (perMethod[k] ??= []).push(v);
       if (sync) gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
       const t2 = performance.now();
       if (f >= warmup) {
@@ -82,6 +104,8 @@ async function main() {
       skinned: median(skinned),
       frames: n,
       cpu_all: cpu,
+      // per GL method, its median ms per frame over the frames that called it, and in how many
+      gl_ms: Object.fromEntries(Object.entries(perMethod).map(([k, v]) => [k, { ms: median(v), frames: v.length }])),
     };
   };
   const vertices0 = levels[0].vertices;
@@ -108,7 +132,7 @@ async function main() {
     crowd.dispose();
     renderer.renderLists.dispose();
   }
-  for (const n of counts) {
+  for (const n of baseFrames > 0 ? counts : []) {
     const scene0 = new THREE.Scene();
     scene0.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
     const flat = bake.createCrowd(n, { castShadow: false, receiveShadow: false });
