@@ -67,6 +67,7 @@ def measure(
         meta = json.loads((folder / "bonevat.json").read_text())
     _check(out)
     result = out["result"]
+    result["load"] = os.getloadavg()[0]
     result["lods"] = [lv["requested"] for lv in meta.get("mesh_lods", {}).get("levels", [])]
     return result
 
@@ -155,6 +156,38 @@ def document(result: dict, args) -> str:
     return "\n".join(lines) + "\n"
 
 
+def document_profile(result: dict, args) -> str:
+    """The --profile section: per N, the JS frame's median and its parts (crowd.update(); inside
+    render(), three.js's own JavaScript and the WebGL calls, each call timed by a wrapper)."""
+    drawing = "rasterizer discard (the same calls, nothing drawn)" if args.discard else "SwiftShader drawing"
+    lines = [
+        f"## Browser: where the stadium's JS frame goes ({drawing})",
+        "",
+        f"`python bench/bench_stadium.py --counts {args.counts} --frames {args.frames} --base-frames 0 "
+        f"--profile{' --discard' if args.discard else ''} --write docs/benchmarks.md`, the LodCrowd path "
+        f"of the table above, one run, in headless Chromium ({result['renderer']}) on "
+        f"{os.cpu_count() or 1} CPU cores shared with other work. Every method of the WebGL context is "
+        "wrapped and timed (the wrappers add their own cost: these frames are not the table's). Medians "
+        "per frame over the path after 2 frames of warm-up; the parts' medians need not add up to the "
+        "frame's: a frame is also slow outside the timed parts when the page's thread waits for a core "
+        f"(the load average was {result['load']:.1f} on {os.cpu_count() or 1} cores at the end of the run).",
+        "",
+        "| N | JS frame ms | crowd.update() | render(): three.js JS | render(): WebGL calls | "
+        "slowest call (its median, frames calling it) |",
+        "|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in result["rows"]:
+        gl = r["gl_ms"]
+        calls = {k: v for k, v in gl.items() if not k.startswith("(")}
+        name, top = max(calls.items(), key=lambda kv: kv[1]["ms"] * kv[1]["frames"])
+        lines.append(
+            f"| {r['n']:,} | {r['cpu_ms']:.2f} | {r['update_ms']:.2f} | "
+            f"{gl['(render outside GL calls)']['ms']:.2f} | {gl['(all GL calls)']['ms']:.2f} | "
+            f"{name} {top['ms']:.2f} ({top['frames']}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _verdict(lod: list[dict], by_n: dict) -> str:
     """The figures against the targets: JS CPU ≤ 1 ms median at the largest N and flat over N; skinned
     vertices at the largest N ≤ 1/20 of LOD 0's."""
@@ -219,11 +252,10 @@ def main() -> None:
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
     if args.profile:  # the split of the JS frame, not the table (the wrappers cost time themselves)
-        for r in result["rows"]:
-            top = sorted(r["gl_ms"].items(), key=lambda kv: -kv[1]["ms"])[:8]
-            calls = ", ".join(f"{k} {v['ms']:.2f}" for k, v in top)
-            head = f"{r['n']:,} {r['contender']}: frame {r['cpu_ms']:.2f} ms, update {r['update_ms']:.2f}"
-            print(f"{head}; {calls}")
+        text = document_profile(result, args)
+        print(text)
+        if args.write:
+            write_sections(args.write, text)
         return
     text = document(result, args)
     print(text)

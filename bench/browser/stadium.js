@@ -84,7 +84,11 @@ async function main() {
       for (const k in glMs) delete glMs[k];
       renderer.render(scene, camera);
       const t1 = performance.now();
-      if (f >= warmup) for (const [k, v] of Object.entries(glMs)) (perMethod[k] ??= []).push(v);
+      if (f >= warmup) {
+        for (const [k, v] of Object.entries(glMs)) (perMethod[k] ??= []).push(v);
+        (perMethod["(all GL calls)"] ??= []).push(Object.values(glMs).reduce((a, b) => a + b, 0));
+        (perMethod["(render outside GL calls)"] ??= []).push(t1 - tu - Object.values(glMs).reduce((a, b) => a + b, 0));
+      }
       if (sync) gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
       const t2 = performance.now();
       if (f >= warmup) {
@@ -105,7 +109,7 @@ async function main() {
       frames: n,
       cpu_all: cpu,
       // per GL method, its median ms per frame over the frames that called it, and in how many
-      gl_ms: Object.fromEntries(Object.entries(perMethod).map(([k, v]) => [k, { ms: median(v), frames: v.length }])),
+      gl_ms: Object.fromEntries(Object.entries(perMethod).map(([k, v]) => [k, { ms: median(v), max: Math.max(...v), frames: v.length }])),
     };
   };
   const vertices0 = levels[0].vertices;
