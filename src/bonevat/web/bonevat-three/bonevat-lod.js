@@ -103,6 +103,7 @@ const RENAME = { color: "bv_color", uv1: "bv_uv1", uv2: "bv_uv2" };
 function bucketBake(bake, influences, instances) {
   const view = Object.create(bake);
   view.cacheKey = `${bake.cacheKey}:lodcrowd:${influences}`;
+  view.fades = false; // the LOD crowd's instances draw bv_skin (no per-instance fade attributes)
   view.uniforms = { ...bake.uniforms, bv_instances: instances };
   view.parsVertex = () =>
     [

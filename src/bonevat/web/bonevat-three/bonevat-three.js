@@ -15,6 +15,7 @@
 import {
   Box3,
   BufferGeometry,
+  DataTexture,
   DataUtils,
   FloatType,
   Group,
@@ -41,6 +42,9 @@ import {
 } from "three";
 import { EXRLoader } from "three/addons/loaders/EXRLoader.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { PosePass, sameSkeleton, skinPoseGlsl } from "./bonevat-pose.js";
+
+export { jointSkeleton, PosePass, sameSkeleton, skeletonTexture, TEXELS_PER_BONE } from "./bonevat-pose.js";
 
 export const VERSION = "0.1.0";
 
@@ -53,12 +57,24 @@ export const ATTRIBUTES = { color: "bv_color", uv1: "bv_uv1", uv2: "bv_uv2" };
 // A mesh without the attribute plays clip 0 from time 0 at speed 1, looping.
 export const DEFAULT_PLAYBACK = Object.freeze([0, 0, 1, 1]);
 
+// Per-instance cross-fade, two vec4s: bv_fade = the incoming clip's (clip, start, speed, loop);
+// bv_fade_w = (fade start, 1 / duration, held weight, code), the weight clamp(held + (time - start)
+// / duration, 0, 1); code -1: no fade (bv_skin), -2: mesh-space fade (bv_skin_blend), a slot ≥ 0:
+// joint-space fade, skinned from that slot's pose row (bv_skin_pose).
+export const DEFAULT_FADE = Object.freeze([0, 0, 1, 1]);
+export const NO_FADE = Object.freeze([0, 0, 0, -1]);
+const MESH_FADE = -2;
+
 // three.js's EXRLoader stores the EXR's scanlines bottom-up (texel row 0 = the last scanline,
 // examples/jsm/loaders/EXRLoader.js: outLineOffset = (height - 1 - line) * outLineWidth);
 // bonevat's texture rows count from the first scanline, so the shaders flip (BV_ROW_ORIGIN_TOP 0).
 export const EXR_LOADER_ROW_ORIGIN_TOP = false;
 
 const patched = new WeakMap(); // material → the cache key of the bake it skins with (clones are not)
+
+// What bv_pose holds before a bake's first joint-space fade: one texel, never read (no slot taken).
+const EMPTY_POSE = new DataTexture(new Float32Array(4), 1, 1, RGBAFormat, FloatType);
+EMPTY_POSE.needsUpdate = true;
 
 /** The clip table of a bake's metadata: [{ name, index, frames, rate, duration, period, closed }]. */
 export function clipTable(meta) {
@@ -161,7 +177,10 @@ export class BonevatBake {
     this.interpolate = interpolate;
     this.rowOriginTop = rowOriginTop;
     this.clips = clipTable(meta);
-    this.uniforms = { bv_bones: { value: texture }, bv_time: { value: 0 } };
+    this.uniforms = { bv_bones: { value: texture }, bv_time: { value: 0 }, bv_pose: { value: EMPTY_POSE } };
+    // whether patched materials carry cross-fades (bv_skin_blend, bv_skin_pose) beside bv_skin
+    this.fades = true;
+    this._poses = null;
     this.wide = meta.meshes.influences.layout === "wide11";
     // three.js caches programs by onBeforeCompile's source text, the same for every bake: the key
     // tells bakes (their GLSL: clip table, layout) and options apart.
@@ -189,8 +208,17 @@ export class BonevatBake {
     throw new Error(`bonevat: bake "${this.meta.name}" has no clip ${JSON.stringify(clip)}; clips are: ${names}`);
   }
 
+  /** The pose pass of joint-space fades (made on first use; throws for a bake without bones[].bind). */
+  get poses() {
+    this._poses ??= new PosePass(this);
+    return this._poses;
+  }
+
   /** GLSL spliced after three.js's <common> chunk: declarations and the bake's library. */
   parsVertex() {
+    const fades = this.fades
+      ? ["attribute vec4 bv_fade;", "attribute vec4 bv_fade_w;", skinPoseGlsl(this.meta.mode)]
+      : [];
     return [
       "#define BONEVAT 1",
       `#define BV_INTERPOLATE ${this.interpolate ? 1 : 0}`,
@@ -202,12 +230,33 @@ export class BonevatBake {
       "attribute vec2 bv_uv1;",
       this.wide ? "attribute vec2 bv_uv2;" : "",
       this.glsl,
+      ...fades,
       "",
     ].join("\n");
   }
 
   /** GLSL run first in main(): skin position, normal and tangent once. */
   skinVertex() {
+    const skin = [
+      "  bv_skin(position, normal, bv_tangent_in, bv_color, bv_uv1, bv_uv2_in, int(bv_playback.x + 0.5),",
+      "          bv_clip_time(bv_time, bv_playback.y, bv_playback.z), bv_playback.w > 0.5,",
+      "          bv_position, bv_normal, bv_tangent);",
+    ];
+    const fade = [
+      "  int bv_code = int(floor(bv_fade_w.w + 0.5));",
+      "  if (bv_code >= 0) {",
+      "    bv_skin_pose(bv_code, position, normal, bv_tangent_in, bv_color, bv_uv1, bv_uv2_in,",
+      "                 bv_position, bv_normal, bv_tangent);",
+      "  } else if (bv_code == -2) {",
+      "    float bv_w = clamp(bv_fade_w.z + (bv_time - bv_fade_w.x) * bv_fade_w.y, 0.0, 1.0);",
+      "    bv_skin_blend(position, normal, bv_tangent_in, bv_color, bv_uv1, bv_uv2_in, int(bv_playback.x + 0.5),",
+      "                  bv_clip_time(bv_time, bv_playback.y, bv_playback.z), int(bv_fade.x + 0.5),",
+      "                  bv_clip_time(bv_time, bv_fade.y, bv_fade.z), bv_w, bv_playback.w > 0.5,",
+      "                  bv_position, bv_normal, bv_tangent);",
+      "  } else {",
+      ...skin.map((l) => "  " + l),
+      "  }",
+    ];
     return [
       "vec3 bv_position, bv_normal, bv_tangent;",
       "{",
@@ -217,9 +266,7 @@ export class BonevatBake {
       "  vec3 bv_tangent_in = vec3(1.0, 0.0, 0.0);",
       "#endif",
       `  vec2 bv_uv2_in = ${this.wide ? "bv_uv2" : "vec2(0.0)"};`,
-      "  bv_skin(position, normal, bv_tangent_in, bv_color, bv_uv1, bv_uv2_in, int(bv_playback.x + 0.5),",
-      "          bv_clip_time(bv_time, bv_playback.y, bv_playback.z), bv_playback.w > 0.5,",
-      "          bv_position, bv_normal, bv_tangent);",
+      ...(this.fades ? fade : skin),
       "}",
     ].join("\n");
   }
@@ -262,7 +309,12 @@ export class BonevatBake {
     }
     patched.set(material, this.cacheKey);
     material.vertexColors = false; // COLOR_0 holds skin weights, not a colour
-    material.defaultAttributeValues = { ...(material.defaultAttributeValues ?? {}), bv_playback: [...DEFAULT_PLAYBACK] };
+    material.defaultAttributeValues = {
+      ...(material.defaultAttributeValues ?? {}),
+      bv_playback: [...DEFAULT_PLAYBACK],
+      bv_fade: [...DEFAULT_FADE],
+      bv_fade_w: [...NO_FADE],
+    };
     const previous = material.onBeforeCompile;
     const previousKey = material.customProgramCacheKey;
     material.onBeforeCompile = (shader, renderer) => {
@@ -305,11 +357,20 @@ export class BonevatCrowd extends Group {
     const data = new Float32Array(4 * this.capacity);
     for (let i = 0; i < this.capacity; i++) data.set(DEFAULT_PLAYBACK, 4 * i);
     this.playback = new InstancedBufferAttribute(data, 4);
+    this.fade = new InstancedBufferAttribute(new Float32Array(4 * this.capacity), 4);
+    this.fadeWeight = new InstancedBufferAttribute(new Float32Array(4 * this.capacity), 4);
+    for (let i = 0; i < this.capacity; i++) {
+      this.fade.array.set(DEFAULT_FADE, 4 * i);
+      this.fadeWeight.array.set(NO_FADE, 4 * i);
+    }
+    this.fades = new Map(); // instance → { to, end, slot, space }
     this.meshes = bake.parts.map((part, k) => {
       const geometry = prepareGeometry(part.geometry, null);
       geometry.boundingBox = part.geometry.boundingBox;
       geometry.boundingSphere = part.geometry.boundingSphere;
       geometry.setAttribute("bv_playback", this.playback);
+      geometry.setAttribute("bv_fade", this.fade);
+      geometry.setAttribute("bv_fade_w", this.fadeWeight);
       const chosen = typeof material === "function" ? material(part, k) : material;
       const mat = chosen ? bake.patchMaterial(chosen) : part.material;
       const mesh = new InstancedMesh(geometry, mat, this.capacity);
@@ -337,10 +398,128 @@ export class BonevatCrowd extends Group {
     }
   }
 
-  /** Instance i plays `clip` (name or index) from scene time `start`, at `speed`, looping or clamped. */
+  /**
+   * Instance i plays `clip` (name or index) from scene time `start`, at `speed`, looping or clamped.
+   * A fade of the instance in progress is dropped.
+   */
   setPlayback(i, { clip = 0, start = 0, speed = 1, loop = true } = {}) {
     this.playback.setXYZW(i, this.bake.clipIndex(clip), start, speed, loop ? 1 : 0);
     this.playback.needsUpdate = true;
+    this._endFade(i);
+  }
+
+  /**
+   * Cross-fade instance i from the clip it plays to `to` over `duration` seconds of scene time,
+   * beginning at scene time `at` (default: bake.time). The incoming clip plays from scene time
+   * `start` (default: `at`, its first frame as the fade begins) at `speed`, looping or clamped.
+   *
+   * space "joint" (default): each joint's parent-relative rotation is slerped and its translation
+   * and scale lerped, the hierarchy composed, as an animation system blends — drawn by the bake's
+   * pose pass, which crowd.update(renderer) runs each frame while some instance fades. space
+   * "mesh": each bone's mesh-space pose is blended in the vertex shader (bv_skin_blend), no pass.
+   * When the fade ends (crowd.update at or past at + duration) the instance plays `to` alone.
+   * A fade in progress on the instance ends first (the instance then plays its incoming clip).
+   * `bake`: the bake `to` names a clip of, when not this crowd's (refused: one pass reads one bone
+   * texture; a skeleton of other bones or parents is refused as such).
+   */
+  crossFade(i, { to, duration, start, speed = 1, loop = true, space = "joint", at, bake } = {}) {
+    if (!(Number.isFinite(duration) && duration > 0)) {
+      throw new Error(`bonevat: crossFade duration must be a number of seconds > 0, not ${JSON.stringify(duration)}`);
+    }
+    const begin = at ?? this.bake.time;
+    this._fade(i, { to, start: start ?? begin, speed, loop, space, bake }, begin, 1 / duration, 0, begin + duration);
+  }
+
+  /**
+   * Hold instance i blended from the clip it plays into `to` at `weight` (0: the clip it plays, 1:
+   * `to`) until setPlayback, crossFade or endFade; options as crossFade (`start` default 0).
+   */
+  holdBlend(i, { to, weight, start = 0, speed = 1, loop = true, space = "joint", bake } = {}) {
+    if (!(typeof weight === "number" && weight >= 0 && weight <= 1)) {
+      throw new Error(`bonevat: a blend weight is a number in [0, 1], not ${JSON.stringify(weight)}`);
+    }
+    this._fade(i, { to, start, speed, loop, space, bake }, 0, 0, weight, Infinity);
+  }
+
+  _fade(i, { to, start, speed, loop, space, bake }, at, rate, held, end) {
+    if (!Number.isInteger(i) || i < 0 || i >= this.capacity) {
+      throw new Error(`bonevat: instance ${i} is not in this crowd (capacity ${this.capacity})`);
+    }
+    if (space !== "joint" && space !== "mesh") {
+      throw new Error(`bonevat: a fade's space is "joint" or "mesh", not ${JSON.stringify(space)}`);
+    }
+    if (bake && bake !== this.bake) {
+      if (!sameSkeleton(this.bake.meta, bake.meta)) {
+        throw new Error(
+          `bonevat: cannot fade bake "${this.bake.meta.name}" into bake "${bake.meta.name}": their skeletons differ (bone names or parents)`,
+        );
+      }
+      throw new Error(
+        `bonevat: clip ${JSON.stringify(to)} is in bake "${bake.meta.name}", not in this crowd's "${this.bake.meta.name}": bake both clips into one bake (bonevat combine) to fade between them`,
+      );
+    }
+    if (!Number.isFinite(start) || !Number.isFinite(speed)) {
+      throw new Error(`bonevat: a fade's start and speed are finite numbers (${start}, ${speed})`);
+    }
+    const clip = this.bake.clipIndex(to);
+    if (this.fades.has(i)) this.endFade(i); // the instance plays the previous fade's incoming clip
+    const from = [0, 1, 2, 3].map((k) => this.playback.array[4 * i + k]);
+    const incoming = [clip, start, speed, loop ? 1 : 0];
+    if (space === "mesh" && from[3] !== incoming[3]) {
+      throw new Error("bonevat: a mesh-space fade plays both clips looping or both clamped (bv_skin_blend takes one loop flag)");
+    }
+    const slot = space === "joint" ? this.bake.poses.acquire({ crowd: this, instance: i }) : MESH_FADE;
+    if (slot >= 0) this.bake.poses.write(slot, from, incoming, at, rate, held);
+    this.fade.setXYZW(i, ...incoming);
+    this.fadeWeight.setXYZW(i, at, rate, held, slot);
+    this.fade.needsUpdate = true;
+    this.fadeWeight.needsUpdate = true;
+    this.fades.set(i, { to: incoming, end, slot, space });
+  }
+
+  /** End instance i's fade now: it plays the incoming clip alone (nothing when it does not fade). */
+  endFade(i) {
+    const fade = this.fades.get(i);
+    if (!fade) return;
+    const [clip, start, speed, loop] = fade.to;
+    this.playback.setXYZW(i, clip, start, speed, loop);
+    this.playback.needsUpdate = true;
+    this._endFade(i);
+  }
+
+  _endFade(i) {
+    const fade = this.fades.get(i);
+    if (!fade) return;
+    if (fade.slot >= 0) this.bake.poses.release(fade.slot);
+    this.fades.delete(i);
+    this.fade.setXYZW(i, ...DEFAULT_FADE);
+    this.fadeWeight.setXYZW(i, ...NO_FADE);
+    this.fade.needsUpdate = true;
+    this.fadeWeight.needsUpdate = true;
+  }
+
+  /** The fade of instance i: { clip, start, speed, loop, end, space }, or null. */
+  getFade(i) {
+    const f = this.fades.get(i);
+    if (!f) return null;
+    return { clip: f.to[0], start: f.to[1], speed: f.to[2], loop: f.to[3] > 0.5, end: f.end, space: f.space };
+  }
+
+  /**
+   * Call once a frame before renderer.render, after setting bake.time: ends the fades that are
+   * over (their instances play the incoming clip) and, while some instance fades in joint space,
+   * draws the bake's pose pass. Returns the number of instances still fading.
+   */
+  update(renderer) {
+    const time = this.bake.time;
+    for (const [i, fade] of this.fades) if (time >= fade.end) this.endFade(i);
+    if (renderer && this._poses()) this.bake.poses.render(renderer);
+    return this.fades.size;
+  }
+
+  _poses() {
+    for (const fade of this.fades.values()) if (fade.slot >= 0) return true;
+    return false;
   }
 
   getPlayback(i) {
@@ -362,6 +541,7 @@ export class BonevatCrowd extends Group {
   }
 
   dispose() {
+    for (const i of [...this.fades.keys()]) this._endFade(i);
     for (const m of this.meshes) {
       m.geometry.dispose();
       m.customDepthMaterial.dispose();
@@ -501,23 +681,76 @@ function captureMaterial(material, rows, cases) {
  * for this bake (`makeMaterial`, default MeshBasicMaterial) as one point per vertex into a float
  * render target. Returns [{ name, count, positions: Float32Array(cases × count × 3) }] in
  * `bonevat eval`'s vertex order; compare with `bonevat eval OUT --clip C --time t`.
+ *
+ * A case with `to` is a blend held at weight `w` from clip `clip` at t into clip `to` at `tTo`
+ * (`loopTo`, default `loop`), in `space` "joint" (through the bake's pose pass) or "mesh".
  */
 export function readSkinnedPositions(renderer, bake, cases, makeMaterial = () => new MeshBasicMaterial()) {
+  const previousTime = bake.time;
+  bake.time = 0; // each case's start is -t: clip time = (0 - start) * 1 = t
+  const playback = new Float32Array(4 * cases.length);
+  const fade = new Float32Array(4 * cases.length);
+  const fadeWeight = new Float32Array(4 * cases.length);
+  const slots = [];
+  try {
+    cases.forEach((c, i) => {
+      const from = [bake.clipIndex(c.clip ?? 0), -(c.t ?? 0), 1, c.loop === false ? 0 : 1];
+      playback.set(from, 4 * i);
+      fade.set(DEFAULT_FADE, 4 * i);
+      fadeWeight.set(NO_FADE, 4 * i);
+      if (c.to === undefined) return;
+      const w = c.w;
+      if (!(typeof w === "number" && w >= 0 && w <= 1)) {
+        throw new Error(`bonevat: a blend weight is a number in [0, 1], not ${JSON.stringify(w)}`);
+      }
+      const loopTo = c.loopTo ?? c.loop;
+      const incoming = [bake.clipIndex(c.to), -(c.tTo ?? 0), 1, loopTo === false ? 0 : 1];
+      let code = MESH_FADE;
+      if ((c.space ?? "joint") === "joint") {
+        code = bake.poses.acquire({ readback: i });
+        slots.push(code);
+        bake.poses.write(code, from, incoming, 0, 0, w);
+      }
+      fade.set(incoming, 4 * i);
+      fadeWeight.set([0, 0, w, code], 4 * i);
+    });
+    if (slots.length) bake.poses.render(renderer);
+    return capturePositions(renderer, bake, { playback, fade, fadeWeight, count: cases.length }, makeMaterial);
+  } finally {
+    for (const slot of slots) bake.poses.release(slot);
+    bake.time = previousTime;
+  }
+}
+
+/**
+ * The skinned object-space positions of a crowd's first `count` instances (default crowd.count) at
+ * the bake's current time, after crowd.update(renderer): fades, held blends and plain playback as
+ * the crowd draws them. Returns readSkinnedPositions' parts (instance-major).
+ */
+export function readCrowdPositions(renderer, crowd, count = crowd.count, makeMaterial = () => new MeshBasicMaterial()) {
+  crowd.update(renderer);
+  const slice = (a) => a.array.slice(0, 4 * count);
+  const attributes = { playback: slice(crowd.playback), fade: slice(crowd.fade), fadeWeight: slice(crowd.fadeWeight), count };
+  return capturePositions(renderer, crowd.bake, attributes, makeMaterial);
+}
+
+// One point per vertex per instance of every part into a float target, the instances' per-instance
+// attributes as given; the positions read back.
+function capturePositions(renderer, bake, { playback, fade, fadeWeight, count: instances }, makeMaterial) {
   const scene = new Scene();
   const camera = new OrthographicCamera();
   const out = [];
   const previousTarget = renderer.getRenderTarget();
-  const previousTime = bake.time;
   for (const part of bake.parts) {
     const count = part.geometry.attributes.position.count;
     const rows = Math.ceil(count / CAPTURE_WIDTH);
     const geometry = new InstancedBufferGeometry();
     for (const [name, attr] of Object.entries(part.geometry.attributes)) geometry.setAttribute(name, attr);
-    const playback = new Float32Array(4 * cases.length);
-    cases.forEach((c, i) => playback.set([bake.clipIndex(c.clip ?? 0), -(c.t ?? 0), 1, c.loop === false ? 0 : 1], 4 * i));
     geometry.setAttribute("bv_playback", new InstancedBufferAttribute(playback, 4));
-    geometry.instanceCount = cases.length;
-    const material = captureMaterial(bake.patchMaterial(makeMaterial()), rows, cases.length);
+    geometry.setAttribute("bv_fade", new InstancedBufferAttribute(fade, 4));
+    geometry.setAttribute("bv_fade_w", new InstancedBufferAttribute(fadeWeight, 4));
+    geometry.instanceCount = instances;
+    const material = captureMaterial(bake.patchMaterial(makeMaterial()), rows, instances);
     if (material.isMeshDistanceMaterial) {
       // three.js binds a distance material's light in its shadow pass only: give it one here
       renderer.properties.get(material).light = new PointLight();
@@ -525,22 +758,21 @@ export function readSkinnedPositions(renderer, bake, cases, makeMaterial = () =>
     const points = new Points(geometry, material);
     points.frustumCulled = false;
     scene.add(points);
-    const target = new WebGLRenderTarget(CAPTURE_WIDTH, rows * cases.length, {
+    const target = new WebGLRenderTarget(CAPTURE_WIDTH, rows * instances, {
       type: FloatType,
       format: RGBAFormat,
       minFilter: NearestFilter,
       magFilter: NearestFilter,
       depthBuffer: false,
     });
-    bake.time = 0; // each case's start is -t: clip time = (0 - start) * 1 = t
     renderer.setRenderTarget(target);
     renderer.clear();
     renderer.render(scene, camera);
-    const pixels = new Float32Array(4 * CAPTURE_WIDTH * rows * cases.length);
-    renderer.readRenderTargetPixels(target, 0, 0, CAPTURE_WIDTH, rows * cases.length, pixels);
+    const pixels = new Float32Array(4 * CAPTURE_WIDTH * rows * instances);
+    renderer.readRenderTargetPixels(target, 0, 0, CAPTURE_WIDTH, rows * instances, pixels);
     scene.remove(points);
-    const positions = new Float32Array(cases.length * count * 3);
-    for (let c = 0; c < cases.length; c++) {
+    const positions = new Float32Array(instances * count * 3);
+    for (let c = 0; c < instances; c++) {
       for (let v = 0; v < count; v++) {
         const src = 4 * (c * rows * CAPTURE_WIDTH + v);
         positions.set(pixels.subarray(src, src + 3), 3 * (c * count + v));
@@ -552,6 +784,5 @@ export function readSkinnedPositions(renderer, bake, cases, makeMaterial = () =>
     material.dispose();
   }
   renderer.setRenderTarget(previousTarget);
-  bake.time = previousTime;
   return out;
 }

@@ -1,0 +1,310 @@
+"""bonevat-three's cross-fades in headless Chromium (SwiftShader's WebGL2): the pose pass
+(bv_pose_fragment into a float32 render target) and the vertex shader that reads its row
+(bv_skin_pose), read back one texel per vertex, against the joint-space blend computed on the CPU
+from the same bake; the mesh-space fade (bv_skin_blend) against the decoder's `evaluate_blend`; a
+crowd's timed `crossFade` before, during and after the fade; and the one clear error bad fades throw.
+
+The CPU reference (`joint_reference`) is the contract's formulas (JOINT_CONTRACT.md) in float64:
+each bone's delta D decoded as one influence of weight 1, G = D · bind, L = G_parent⁻¹ · G, the
+rotation slerped on the short arc, translation and per-axis scale lerped, the hierarchy composed,
+D' = G' · bind⁻¹ written in the bake's encoding and skinned by `bonevat.decode.evaluate`.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+
+import numpy as np
+import pytest
+from conftest import ROOT, asset, need_tool
+from scipy.spatial.transform import Rotation, Slerp
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import evaluate, evaluate_blend
+from bonevat.io.bake_reader import read_bake
+from bonevat.output import write_bake
+
+#: The GPU and the reference agree within float32 rounding, not bit for bit: the pass composes up
+#: to depth + 1 float32 affine products and an inverse per level (SwiftShader's arithmetic, a few
+#: ulps each), then skins as bv_skin does (tests/test_browser.py's bound, 1e-5 of the diagonal),
+#: where the reference works in float64. Float32's step is 6e-8 of the largest coordinate; 1e-5
+#: of the diagonal leaves ~100 such steps for the chain, the issue's bound for the pass.
+POSITION_REL = 1e-5
+WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+MODES = ("lbs", "dqs", "matrix")
+DRIVER_NOTES = ("GPU stall due to ReadPixels",)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from bonevat.web.browser import browser_available
+
+    ok, why = browser_available(ROOT)
+    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    from bonevat.web import web_dir
+    from bonevat.web.server import StaticServer
+
+    root = tmp_path_factory.mktemp("fade-bakes")
+    routes = {
+        "/pages/": ROOT / "tests" / "browser",
+        "/three/": ROOT / "node_modules" / "three",
+        "/bonevat-three/": web_dir() / "bonevat-three",
+        "/bakes/": root,
+    }
+    with StaticServer(routes) as server:
+        yield server, root
+
+
+def _bake(root, name, mode):
+    folder = root / f"{name}-{mode}"
+    if not folder.exists():
+        write_bake(bake(asset(name), BakeOptions(mode=mode)), folder)
+    return folder
+
+
+# --- the CPU reference: the contract's joint-space blend in float64 ---
+
+
+def _deltas(files, clip, t, loop):
+    """(B, 4, 4) float64 delta of every bone at clip time t, decoded as one influence of weight 1."""
+    tex = files.texture
+    texels = tex.pose(clip, t, loop=loop).astype(np.float64)
+    bones = len(files.meta["bones"])
+    p = np.asarray(tex.pivots[:bones], np.float64)
+    d = np.tile(np.eye(4), (bones, 1, 1))
+    mode = tex.layout.mode
+    if mode == "lbs":
+        q = texels[:bones, 1]
+        a = texels[:bones, 0, 3, None, None] * Rotation.from_quat(q).as_matrix()
+        d[:, :3, :3] = a
+        d[:, :3, 3] = p + texels[:bones, 0, :3] - np.einsum("bij,bj->bi", a, p)
+    elif mode == "matrix":
+        a = texels[:bones, :, :3]
+        d[:, :3, :3] = a
+        d[:, :3, 3] = p + texels[:bones, :, 3] - np.einsum("bij,bj->bi", a, p)
+    else:
+        r, du = texels[:bones, 0], texels[:bones, 1]
+        n = np.linalg.norm(r, axis=-1, keepdims=True)
+        r, du = r / n, du / n
+        d[:, :3, :3] = Rotation.from_quat(r).as_matrix()
+        rv, rw, dv, dw = r[:, :3], r[:, 3:], du[:, :3], du[:, 3:]
+        d[:, :3, 3] = 2.0 * (rw * dv - dw * rv + np.cross(rv, dv))
+    return d
+
+
+def _trs(m):
+    s = np.linalg.norm(m[:3, :3], axis=0)
+    return m[:3, 3], Rotation.from_matrix(m[:3, :3] / s), s
+
+
+def joint_reference(files, clip_a, t_a, loop_a, clip_b, t_b, loop_b, w):
+    """(B, T, 4) float64 texels of the joint-space blend, in the bake's encoding."""
+    meta = files.meta
+    parents = [b["parent"] for b in meta["bones"]]
+    bind = np.array([b["bind"] for b in meta["bones"]], np.float64)
+    world = [_deltas(files, c, t, lp) @ bind for c, t, lp in ((clip_a, t_a, loop_a), (clip_b, t_b, loop_b))]
+    blended: dict[int, np.ndarray] = {}
+
+    def pose(j):
+        if j not in blended:
+            p = parents[j]
+            locs = [g[j] if p < 0 else np.linalg.inv(g[p]) @ g[j] for g in world]
+            (ta, ra, sa), (tb, rb, sb) = _trs(locs[0]), _trs(locs[1])
+            rot = Slerp([0.0, 1.0], Rotation.concatenate([ra, rb]))([w])[0]  # the short arc
+            m = np.eye(4)
+            m[:3, :3] = rot.as_matrix() * ((1 - w) * sa + w * sb)
+            m[:3, 3] = (1 - w) * ta + w * tb
+            blended[j] = m if p < 0 else pose(p) @ m
+        return blended[j]
+
+    tex = files.texture
+    texels = tex.pose(clip_a, t_a, loop=loop_a).astype(np.float64)  # slots past the bones kept
+    p = np.asarray(tex.pivots, np.float64)
+    for j in range(len(parents)):
+        d = pose(j) @ np.linalg.inv(bind[j])
+        a, c = d[:3, :3], d[:3, 3]
+        if tex.layout.mode == "lbs":
+            s = np.cbrt(np.linalg.det(a))
+            texels[j, 0] = [*(a @ p[j] + c - p[j]), s]
+            texels[j, 1] = Rotation.from_matrix(a / s).as_quat()
+        elif tex.layout.mode == "matrix":
+            texels[j, :, :3] = a
+            texels[j, :, 3] = a @ p[j] + c - p[j]
+        else:
+            r = Rotation.from_matrix(a).as_quat()
+            texels[j, 0] = r
+            texels[j, 1] = 0.5 * np.array([*(c * r[3] + np.cross(c, r[:3])), -np.dot(c, r[:3])])
+    return texels
+
+
+def test_reference_gives_each_clip_at_the_ends_and_departs_from_mesh_space_between(tmp_path):
+    """The reference is a blend of the clips (w = 0: A's pose, w = 1: B's, within float64
+    rounding) and not the mesh-space blend (which it leaves by far more than the bound midway),
+    so agreeing with it says something."""
+    files = read_bake(write_bake(bake(asset("Soldier"), BakeOptions(mode="lbs")), tmp_path / "soldier"))
+    a, b = files.clip_index("Idle"), files.clip_index("Run")
+    diag = max(m["diagonal"] for m in files.meta["meshes"]["items"])
+    for w, (clip, t) in ((0.0, (a, 0.4)), (1.0, (b, 0.3))):
+        texels = joint_reference(files, a, 0.4, True, b, 0.3, True, w)
+        got, _ = evaluate(files, a, 0.4, texels=texels)
+        want, _ = evaluate(files, clip, t)
+        assert np.abs(got - want).max() / diag < 1e-6, w
+    mid, _ = evaluate(files, a, 0.4, texels=joint_reference(files, a, 0.4, True, b, 0.3, True, 0.5))
+    mesh, _ = evaluate_blend(files, a, 0.4, b, 0.3, 0.5)
+    assert np.abs(mid - mesh).max() / diag > 100 * POSITION_REL
+
+
+# --- the browser ---
+
+
+def _pairs(meta):
+    names = [c["name"] for c in meta["clips"]]
+    wanted = [("Idle", "Run"), ("Walk", "Run")]
+    pairs = [p for p in wanted if p[0] in names and p[1] in names]
+    return pairs or [(names[0], names[-1])]  # one clip: the clip faded into itself at another time
+
+
+def _fade_cases(meta):
+    """Per pair and weight: both clips inside their loop, both past the end looping (a wrap), and
+    both past the end clamped (held on the last frame); one mesh-space case per pair."""
+    dur = {c["name"]: c["duration"] for c in meta["clips"]}
+    cases = []
+    for a, b in _pairs(meta):
+        for w in WEIGHTS:
+            cases.append({"clip": a, "t": 0.37 * dur[a], "to": b, "tTo": 0.61 * dur[b], "w": w, "loop": True})
+            cases.append(
+                {"clip": a, "t": 1.3 * dur[a] + 0.01, "to": b, "tTo": 1.7 * dur[b] + 0.02, "w": w, "loop": True}
+            )
+            cases.append(
+                {"clip": a, "t": 1.3 * dur[a] + 0.01, "to": b, "tTo": 0.5 * dur[b], "w": w, "loop": False}
+            )
+        cases.append(
+            {"clip": a, "t": 0.37 * dur[a], "to": b, "tTo": 0.61 * dur[b], "w": 0.5, "loop": True, "space": "mesh"}
+        )
+    return cases
+
+
+def _positions(result_run, n):
+    return np.concatenate(
+        [
+            np.frombuffer(base64.b64decode(p["positions"]), np.float32).reshape(n, p["count"], 3)
+            for p in result_run["parts"]
+        ],
+        axis=1,
+    )
+
+
+def _diag(meta):
+    return np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
+
+
+def _rel(got, want, diag):
+    return float((np.linalg.norm(got - want, axis=1) / diag).max())
+
+
+def _run(site, runs, name):
+    from bonevat.web.browser import run_page
+
+    server, root = site
+    (root / f"{name}.json").write_text(json.dumps({"runs": runs}))
+    out = run_page(f"{server.url}pages/fade.html?job=/bakes/{name}.json", root=ROOT, timeout_s=240)
+    assert not out["errors"] or all("ERR_ABORTED" in e for e in out["errors"]), out["errors"]
+    noisy = [
+        c
+        for c in out["console"]
+        if c["type"] in ("error", "warning") and not any(n in c["text"] for n in DRIVER_NOTES)
+    ]
+    assert not noisy, noisy
+    assert "error" not in out["result"], out["result"]["error"]
+    return out["result"]
+
+
+@pytest.mark.parametrize("name", ["CesiumMan", "Soldier"])
+def test_joint_space_pose_pass_matches_the_reference(browser, site, name):
+    """Every bone mode, every weight of WEIGHTS, looping (inside and wrapped) and clamped: the
+    pass's pose row skinned by bv_skin_pose against the joint-space reference, and w = 0 / 1
+    against each clip's own pose (`evaluate`); the mesh-space case against `evaluate_blend`."""
+    _, root = site
+    runs, files = [], {}
+    for mode in MODES:
+        folder = _bake(root, name, mode)
+        files[mode] = read_bake(folder)
+        runs.append({"id": mode, "url": f"/bakes/{folder.name}/", "cases": _fade_cases(files[mode].meta)})
+    result = _run(site, runs, f"fade-{name}")
+    worst = {}
+    for run, got in zip(runs, result["runs"], strict=True):
+        f = files[run["id"]]
+        diag = _diag(f.meta)
+        pos = _positions(got, len(run["cases"]))
+        assert got["slotsLeft"] == 0, got
+        worst[run["id"]] = 0.0
+        for k, c in enumerate(run["cases"]):
+            a, b, loop = f.clip_index(c["clip"]), f.clip_index(c["to"]), c["loop"]
+            if c.get("space") == "mesh":
+                want, _ = evaluate_blend(f, a, c["t"], b, c["tTo"], c["w"], loop=loop)
+            else:
+                texels = joint_reference(f, a, c["t"], loop, b, c["tTo"], loop, c["w"])
+                want, _ = evaluate(f, a, c["t"], loop=loop, texels=texels)
+                if c["w"] in (0.0, 1.0):  # the clips' own poses at the ends
+                    own, _ = evaluate(f, *((a, c["t"]) if c["w"] == 0 else (b, c["tTo"])), loop=loop)
+                    assert _rel(pos[k], own, diag) <= POSITION_REL, (run["id"], c)
+            rel = _rel(pos[k], want, diag)
+            assert rel <= POSITION_REL, (run["id"], c, rel)
+            worst[run["id"]] = max(worst[run["id"]], rel)
+    print(json.dumps({"renderer": result["renderer"], "max_rel": worst}))
+
+
+def test_crossfade_schedules_runs_and_ends_the_fade(browser, site):
+    """A Soldier instance walking crossFades to Run at scene time 2 over 2 s: at time 1 it walks,
+    at 3 (w = ½ exactly) it is the joint-space blend of Walk at 3 s and Run at 1 s, at 4.5 the
+    fade is over: it plays Run from time 2 alone, its slot freed, and no pass runs."""
+    _, root = site
+    folder = _bake(root, "Soldier", "lbs")
+    f = read_bake(folder)
+    timed = {
+        "from": {"clip": "Walk", "start": 0, "speed": 1, "loop": True},
+        "at": 2.0,
+        "fade": {"to": "Run", "duration": 2.0},
+        "times": [1.0, 3.0, 4.5],
+    }
+    result = _run(site, [{"id": "timed", "url": f"/bakes/{folder.name}/", "timed": timed}], "fade-timed")
+    steps = result["runs"][0]["timed"]
+    diag = _diag(f.meta)
+    walk, run = f.clip_index("Walk"), f.clip_index("Run")
+    want = [
+        evaluate(f, walk, 1.0)[0],
+        evaluate(f, walk, 3.0, texels=joint_reference(f, walk, 3.0, True, run, 1.0, True, 0.5))[0],
+        evaluate(f, run, 2.5)[0],
+    ]
+    for step, expected in zip(steps, want, strict=True):
+        assert _rel(_positions(step, 1)[0], expected, diag) <= POSITION_REL, step["time"]
+    assert [s["fading"] for s in steps] == [True, True, False]
+    assert [s["slots"] for s in steps] == [1, 1, 0]
+    assert steps[2]["playback"] == {"clip": run, "start": 2.0, "speed": 1.0, "loop": True}
+    assert steps[1]["playback"]["clip"] == walk
+
+
+def test_bad_fades_throw_one_clear_error(browser, site):
+    """A weight outside [0, 1], a fade into a bake of another skeleton, into another bake of the
+    same skeleton, an unknown clip, a zero duration, an unknown space, and a joint-space fade of a
+    bake without bones[].bind: each one Error naming the problem, no slot left taken; the
+    mesh-space fade of that bake still runs."""
+    _, root = site
+    soldier = _bake(root, "Soldier", "lbs")
+    cesium = _bake(root, "CesiumMan", "lbs")
+    run = {"id": "bad", "url": f"/bakes/{soldier.name}/", "bad": {"other": f"/bakes/{cesium.name}/"}}
+    bad = _run(site, [run], "fade-bad")["runs"][0]["bad"]
+    assert "[0, 1]" in bad["weight_above"] and "[0, 1]" in bad["weight_below"] and "[0, 1]" in bad["weight_nan"]
+    assert "duration" in bad["duration_zero"]
+    assert "NoSuchClip" in bad["unknown_clip"]
+    assert "skeletons differ" in bad["other_skeleton"]
+    assert "bonevat combine" in bad["same_skeleton_other_bake"]
+    assert "space" in bad["space"]
+    assert "bones[].bind" in bad["no_bind"] and "bake it again" in bad["no_bind"]
+    assert bad["no_bind_mesh"] is None
+    assert bad["slots_after_errors"] == 0
