@@ -1,5 +1,7 @@
-"""``bonevat verify --crossfade``: the bake's cross-fade (per-bone blend of two clips' mesh-space
-poses, :func:`bonevat.decode.pose_blend`) against the rig cross-faded joint by joint.
+"""``bonevat verify --crossfade``: the bake's cross-fades against the rig cross-faded joint by joint:
+the mesh-space one (per-bone blend of two clips' mesh-space poses, :func:`bonevat.decode.pose_blend`)
+and the joint-space one (every bone's parent-relative transform derived from the poses, blended and
+composed, :func:`bonevat.decode.joint_pose_blend`), side by side.
 
 The reference blends every joint's LOCAL transform between the two clips' poses (slerp of the
 rotation along the short arc, lerp of translation and scale), composes the hierarchy and skins
@@ -9,6 +11,9 @@ blends them bone by bone. Where a parent's rotation differs between the clips, t
 blended mesh-space transform departs from the composed one; that departure, plus every error of
 the bake itself, is what these figures measure. The ends (w = 0 and w = 1: each clip alone, the
 figures ``bonevat verify`` reports) stand beside them, so the blend's own share can be read off.
+The joint-space fade blends as the reference does, so what remains of its figure is the bake's own
+error (its ends) carried through the blend, plus whatever the rig animates between two bones (an
+animated non-joint node folds into the child's local and blends as one).
 """
 
 from __future__ import annotations
@@ -18,7 +23,15 @@ import numpy as np
 from bonevat.anim.curves import evaluate
 from bonevat.anim.pose import topological_order
 from bonevat.anim.transforms import compose_trs, slerp
-from bonevat.decode import SKINNERS, blend_poses, skin_matrices
+from bonevat.decode import (
+    SKINNERS,
+    blend_poses,
+    joint_blend_texels,
+    joint_skeleton,
+    joint_texels,
+    skin_dqs,
+    skin_matrices,
+)
 
 #: Cross-fade weights measured, and phases of both clips (the same fraction of each duration, as
 #: a synchronised transition plays them).
@@ -97,6 +110,10 @@ def crossfade_figures(files, character, meshes, clips: dict, weights=WEIGHTS, ph
     f = np.arange(phases) / phases
     # with one clip, it fades into itself half a period later
     todo = [(a, b, 0.0) for i, a in enumerate(names) for b in names[i + 1 :]] or [(n, n, 0.5) for n in names]
+    try:  # the joint-space fade (bv_pose_pass) needs the skeleton's bind matrices and parents
+        skeleton = joint_skeleton(files.meta)
+    except ValueError:
+        skeleton = None
     pairs = []
     for na, nb, offset in todo:
         ca, cb = names.index(na), names.index(nb)
@@ -110,45 +127,100 @@ def crossfade_figures(files, character, meshes, clips: dict, weights=WEIGHTS, ph
             "weights": {},
             "meshes": [{"name": mv.name} for mv in meshes],
         }
-        ends = []
+        if skeleton is not None:
+            row["joint"] = {}
+        ends: dict[str, list] = {}
         for w in (0.0, *weights, 1.0):
             deltas = blended_deltas(character, clips[na], ta, clips[nb], tb, w)
-            texels = blend_poses(mode, poses_a, poses_b, w)
-            rels = []
+            spaces = {"mesh": blend_poses(mode, poses_a, poses_b, w)}
+            if skeleton is not None:
+                spaces["joint"] = joint_blend_texels(mode, skeleton, poses_a, poses_b, pivots32, w)
+            rels = {space: [] for space in spaces}
+            if mode == "dqs" and skeleton is not None:  # the rig's blend, skinned by dual quaternions
+                rig_dq = joint_texels("dqs", deltas[..., : len(skeleton.parents), :3, :], pivots32)
+                rels["dqs_skin"] = []
             for mv, mrow in zip(meshes, row["meshes"], strict=True):
                 ref = skin_matrices(mv.positions64, mv.src_bones, mv.src_weights, deltas)
-                got, _ = SKINNERS[mode](mv.positions32, None, mv.bones, mv.weights32, texels, pivots32)
-                rel = np.linalg.norm(got.astype(np.float64) - ref, axis=-1) / max(mv.diagonal, 1e-30)
-                rels.append(rel.ravel())
+                refs = {space: ref for space in spaces}
+                if "dqs_skin" in rels:
+                    refs["dqs_skin"] = skin_dqs(mv.positions64, None, mv.src_bones, mv.src_weights, rig_dq)[0]
+                for space, want in refs.items():
+                    texels = spaces.get(space, spaces.get("joint"))
+                    got, _ = SKINNERS[mode](mv.positions32, None, mv.bones, mv.weights32, texels, pivots32)
+                    rel = np.linalg.norm(got.astype(np.float64) - want, axis=-1) / max(mv.diagonal, 1e-30)
+                    rels[space].append(rel.ravel())
+                    if w in weights:
+                        key = f"{w:g}" if space == "mesh" else f"joint {w:g}"
+                        mrow[key] = _rel_figures(rel)
+            for space, parts in rels.items():
+                rel = np.concatenate(parts)
+                key = {"mesh": "weights", "joint": "joint", "dqs_skin": "joint_dqs_skin"}[space]
                 if w in weights:
-                    mrow[f"{w:g}"] = _rel_figures(rel)
-            rel = np.concatenate(rels)
-            if w in weights:
-                row["weights"][f"{w:g}"] = _rel_figures(rel)
-            else:
-                ends.append(rel)
-        row["ends"] = _rel_figures(np.concatenate(ends))
+                    row.setdefault(key, {})[f"{w:g}"] = _rel_figures(rel)
+                else:
+                    ends.setdefault(key, []).append(rel)
+        row["ends"] = _rel_figures(np.concatenate(ends.pop("weights")))
+        for key, parts in ends.items():
+            row[f"{key}_ends"] = _rel_figures(np.concatenate(parts))
         pairs.append(row)
-    return {"weights": list(weights), "phases": phases, "mode": mode, "pairs": pairs}
+    return {
+        "weights": list(weights),
+        "phases": phases,
+        "mode": mode,
+        "joint": skeleton is not None,
+        "pairs": pairs,
+    }
+
+
+def crossfade_report(folder, weights=WEIGHTS, phases: int = PHASES) -> dict:
+    """:func:`crossfade_figures` of the bake in ``folder`` against its recorded source(s), without
+    the rest of ``bonevat verify`` (which checks the sources' hashes first)."""
+    from bonevat.combine import combine
+    from bonevat.io.bake_reader import read_bake
+    from bonevat.lod.authored import split_authored
+    from bonevat.output import source_path
+    from bonevat.verify import _mesh_vertices
+
+    files = read_bake(folder)
+    meta = files.meta
+    recorded = meta.get("sources") or [meta["source"]]
+    paths = [source_path(folder, r) for r in recorded]
+    character = combine(paths, rebind=meta.get("rebind", False))
+    character, _ = split_authored(character, single_source=len(paths) == 1)
+    meshes = _mesh_vertices(files, character, 4)
+    clips = {c.name: c for c in character.scene.clips}
+    return crossfade_figures(files, character, meshes, clips, weights, phases)
 
 
 def crossfade_text(figures: dict) -> list[str]:
-    """Lines of the verify table: per pair, max / p99 at each weight beside the ends."""
+    """Lines of the verify table: per pair, max / p99 at each weight beside the ends, the
+    mesh-space fade (bv_skin_blend) and, below it, the joint-space one (bv_pose_pass)."""
     ws = [f"{w:g}" for w in figures["weights"]]
+    joint = figures.get("joint")
     lines = [
-        f"  cross-fades ({figures['mode']} per-bone blend vs the rig blended joint by joint, "
-        f"{figures['phases']} phases; max / p99 of the diagonal):"
+        f"  cross-fades ({figures['mode']}, vs the rig blended joint by joint, {figures['phases']} phases; "
+        "max / p99 of the diagonal; mesh: per-bone blend"
+        + (", joint: joint-space blend" if joint else "; joint-space blend: not in this bake (bake it again)")
+        + "):"
     ]
-    for p in figures["pairs"]:
-        cells = "  ".join(
-            f"w={w} {p['weights'][w]['max_rel_error']:.2e} / {p['weights'][w]['p99_rel_error']:.2e}"
-            for w in ws
+
+    def cells(p, key):
+        return "  ".join(
+            f"w={w} {p[key][w]['max_rel_error']:.2e} / {p[key][w]['p99_rel_error']:.2e}" for w in ws
         )
+
+    for p in figures["pairs"]:
         e = p["ends"]
         lines.append(
-            f"    {p['a'][:12]:>12} → {p['b'][:12]:<12} {cells}  ends {e['max_rel_error']:.2e} / "
-            f"{e['p99_rel_error']:.2e}"
+            f"    {p['a'][:12]:>12} → {p['b'][:12]:<12} mesh  {cells(p, 'weights')}  ends "
+            f"{e['max_rel_error']:.2e} / {e['p99_rel_error']:.2e}"
         )
+        if joint:
+            e = p["joint_ends"]
+            lines.append(
+                f"    {'':>12}   {'':<12} joint {cells(p, 'joint')}  ends "
+                f"{e['max_rel_error']:.2e} / {e['p99_rel_error']:.2e}"
+            )
     if not figures["pairs"]:
         lines.append("    (no clips: nothing to cross-fade)")
     return lines

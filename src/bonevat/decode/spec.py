@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import NamedTuple
 
 import numpy as np
 
@@ -468,12 +469,27 @@ def evaluate_blend(
     interpolate: bool = True,
     normals: bool = False,
     skinners: Mapping = SPEC_SKINNERS,
+    space: str = "mesh",
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Skinned positions (and normals) of every encoded vertex cross-faded from clip_a at t_a to
-    clip_b at t_b by w, as :func:`evaluate` (bone modes only: the vertex baseline has no bones)."""
+    clip_b at t_b by w, as :func:`evaluate` (bone modes only: the vertex baseline has no bones).
+
+    space : "mesh" blends each bone's mesh-space texels (:func:`pose_blend`, ``bv_skin_blend``);
+    "joint" blends every joint's local transform and composes the hierarchy
+    (:func:`joint_pose_blend`, ``bv_pose_pass`` then ``bv_skin_pose``)."""
     if files.texture.layout.mode not in ("lbs", "matrix", "dqs"):
         raise ValueError("cross-fades need a bone mode (lbs, matrix, dqs)")
-    texels = pose_blend(files.texture, clip_a, t_a, clip_b, t_b, w, loop=loop, interpolate=interpolate)
+    if not 0.0 <= float(w) <= 1.0:
+        raise ValueError(f"a cross-fade's weight must lie in [0, 1], not {float(w):g}")
+    if space == "joint":
+        skeleton = joint_skeleton(files.meta)
+        texels = joint_pose_blend(
+            files.texture, skeleton, clip_a, t_a, clip_b, t_b, w, loop=loop, interpolate=interpolate
+        )
+    elif space == "mesh":
+        texels = pose_blend(files.texture, clip_a, t_a, clip_b, t_b, w, loop=loop, interpolate=interpolate)
+    else:
+        raise ValueError(f"a cross-fade's space is 'mesh' or 'joint', not {space!r}")
     return evaluate(
         files,
         clip_a,
@@ -484,6 +500,291 @@ def evaluate_blend(
         texels=texels,
         skinners=skinners,
     )
+
+
+# --- jointfade ---
+# A cross-fade blended in joint space, as a rig's animation graph blends two states. The bake
+# stores mesh-space deltas D only; each bone's world G = D · bind (bind = bones[].bind) determines
+# its parent-relative transform L = G_parent⁻¹ · G (a root's L is its G), which is blended:
+# rotation slerped on the short arc, the remaining stretch S (L's linear part = R(q) · S; a
+# uniform scale for lbs and dqs) and the translation lerped. The blended locals compose down the
+# hierarchy again, G = L_root · … · L_parent · L, and D = G · bind⁻¹ is written back in the bake's
+# own encoding. No texels beyond today's: the skeleton (parents, bind, bind⁻¹) comes from
+# bonevat.json. At w = 0 the locals compose back to A's worlds, so the pose is A's within float
+# rounding (B's at w = 1).
+
+
+class JointSkeleton(NamedTuple):
+    """What a joint-space blend needs of a bake's skeleton (:func:`joint_skeleton`).
+
+    parents (B,) int64, −1 for a root; depth (B,) int64, a root's 0; bind, inverse_bind
+    (B, 4, 4) float64 (bone → mesh space at the bind pose, and its inverse); names (B,) str.
+    """
+
+    parents: np.ndarray
+    bind: np.ndarray
+    inverse_bind: np.ndarray
+    depth: np.ndarray
+    names: tuple
+
+
+def joint_skeleton(meta: Mapping) -> JointSkeleton:
+    """The skeleton of a bake (its bonevat.json, parsed) for :func:`joint_pose_blend`. Raises
+    ValueError for a vertex-mode bake (no bones) and for a bake that stores no bind matrices or
+    parents (bones[].bind, bones[].parent: made before bonevat stored them; bake it again)."""
+    name = meta.get("name", "?")
+    if meta.get("mode") == "vertex":
+        raise ValueError(f"bake '{name}' is a vertex-VAT bake: it has no bones to cross-fade in joint space")
+    bones = meta.get("bones") or []
+    if not bones or not all("bind" in b and "parent" in b for b in bones):
+        raise ValueError(
+            f"bake '{name}' stores no bind matrices and parents (bones[].bind, bones[].parent), which a "
+            "joint-space cross-fade needs: bake it again"
+        )
+    parents = np.array([int(b["parent"]) for b in bones], dtype=np.int64)
+    count = len(parents)
+    if parents.min() < -1 or parents.max() >= count:
+        raise ValueError(f"bake '{name}': bones[].parent must lie in [-1, {count})")
+    depth = np.full(count, -1, dtype=np.int64)
+    for b in range(count):
+        chain = [b]
+        while depth[chain[-1]] < 0 and parents[chain[-1]] >= 0:
+            chain.append(int(parents[chain[-1]]))
+            if len(chain) > count:
+                raise ValueError(f"bake '{name}': bones[].parent forms a cycle through '{bones[b]['name']}'")
+        base = depth[chain[-1]] if depth[chain[-1]] >= 0 else 0
+        for k, j in enumerate(reversed(chain)):
+            if depth[j] < 0:
+                depth[j] = base + k
+    bind = np.array([b["bind"] for b in bones], dtype=np.float64)
+    return JointSkeleton(parents, bind, np.linalg.inv(bind), depth, tuple(b["name"] for b in bones))
+
+
+def require_same_skeleton(a: JointSkeleton, b: JointSkeleton, where: str = "") -> None:
+    """Raise ValueError unless two skeletons name the same bones with the same parents: a joint-space
+    fade composes one hierarchy, so both clips must pose it."""
+    if a.names != b.names or not np.array_equal(a.parents, b.parents):
+        differ = next((i for i, (na, nb) in enumerate(zip(a.names, b.names, strict=False)) if na != nb), None)
+        if differ is None and len(a.names) == len(b.names):
+            differ = int(np.flatnonzero(a.parents != b.parents)[0])
+        detail = (
+            f"bone {differ} is '{a.names[differ]}' (parent {a.parents[differ]}) and "
+            f"'{b.names[differ]}' (parent {b.parents[differ]})"
+            if differ is not None and differ < min(len(a.names), len(b.names))
+            else f"{len(a.names)} and {len(b.names)} bones"
+        )
+        raise ValueError(f"{where}{': ' if where else ''}the two clips' skeletons differ ({detail})")
+
+
+def pose_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """(..., B, 3, 4) [A | c] of the texels (..., B, T, 4) as one influence of weight 1 reads them,
+    in the texels' dtype: lbs s R(q / |q|) about the pivot, matrix the rows about the pivot, dqs the
+    rigid motion of the dual quaternion divided by its real part's norm."""
+    dt = texels.dtype
+    p = np.asarray(pivots, dtype=dt)[: texels.shape[-3]]
+    out = np.empty((*texels.shape[:-2], 3, 4), dt)
+    if mode == "dqs":
+        real, dual = texels[..., 0, :], texels[..., 1, :]
+        inv = 1.0 / np.sqrt(np.sum(real * real, axis=-1, keepdims=True))
+        real, dual = real * inv, dual * inv
+        rv, rw, dv, dw = real[..., :3], real[..., 3:4], dual[..., :3], dual[..., 3:4]
+        out[..., :3] = np.moveaxis(rotation_components(np.moveaxis(real, -1, 0)), (0, 1), (-2, -1))
+        out[..., 3] = 2.0 * (rw * dv - dw * rv + _cross(rv, dv))
+        return out
+    if mode == "lbs":
+        a = np.moveaxis(rotation_components(np.moveaxis(texels[..., 1, :], -1, 0)), (0, 1), (-2, -1))
+        out[..., :3] = a * texels[..., 0, 3][..., None, None]
+        moved = texels[..., 0, :3]
+    elif mode == "matrix":
+        out[..., :3] = texels[..., :3, :3]
+        moved = texels[..., :3, 3]
+    else:
+        raise ValueError(f"the {mode} mode has no bones to cross-fade")
+    out[..., 3] = p + moved - np.einsum("...ij,...j->...i", out[..., :3], p)
+    return out
+
+
+def affine_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The 3×4 affine a ∘ b of stacks (..., 3, 4): [A_a A_b | A_a c_b + c_a]."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    out[..., :3] = a[..., :3] @ b[..., :3]
+    out[..., 3] = np.einsum("...ij,...j->...i", a[..., :3], b[..., 3]) + a[..., 3]
+    return out
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """The inverse of 3×4 affines (..., 3, 4), the 3×3 part by its cofactors (rows of the inverse:
+    cross products of the columns over the determinant), as a shader inverts it."""
+    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]
+    rows = np.stack([_cross(c1, c2), _cross(c2, c0), _cross(c0, c1)], axis=-2)
+    det = np.sum(c0 * rows[..., 0, :], axis=-1)
+    out = np.empty_like(m)
+    out[..., :3] = rows / det[..., None, None]
+    out[..., 3] = -np.einsum("...ij,...j->...i", out[..., :3], m[..., 3])
+    return out
+
+
+def quat_from_rotation(r: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) xyzw of rotation matrices (..., 3, 3) (Shepperd's method: the
+    largest of w, x, y, z first, then the others from it, so no small square root divides)."""
+    m00, m01, m02 = r[..., 0, 0], r[..., 0, 1], r[..., 0, 2]
+    m10, m11, m12 = r[..., 1, 0], r[..., 1, 1], r[..., 1, 2]
+    m20, m21, m22 = r[..., 2, 0], r[..., 2, 1], r[..., 2, 2]
+    one = r.dtype.type(1.0)
+    tr = m00 + m11 + m22
+    cases = [
+        (np.sqrt(np.maximum(one + tr, 0)), (m21 - m12, m02 - m20, m10 - m01), 3),
+        (np.sqrt(np.maximum(one + m00 - m11 - m22, 0)), (m01 + m10, m02 + m20, m21 - m12), 0),
+        (np.sqrt(np.maximum(one + m11 - m00 - m22, 0)), (m01 + m10, m12 + m21, m02 - m20), 1),
+        (np.sqrt(np.maximum(one + m22 - m00 - m11, 0)), (m02 + m20, m12 + m21, m10 - m01), 2),
+    ]
+    # the components each case computes: the big one (index k) as root / 2, the others as pair / (2 root)
+    order = {3: (0, 1, 2), 0: (1, 2, 3), 1: (0, 2, 3), 2: (0, 1, 3)}
+    pick = np.where(tr > 0, 0, np.where((m00 >= m11) & (m00 >= m22), 1, np.where(m11 >= m22, 2, 3)))
+    q = np.zeros((*tr.shape, 4), r.dtype)
+    for n, (root, pair, k) in enumerate(cases):
+        sel = pick == n
+        half = r.dtype.type(0.5)
+        safe = np.where(sel, root, one)
+        q[..., k] = np.where(sel, half * root, q[..., k])
+        for comp, value in zip(order[k], pair, strict=True):
+            q[..., comp] = np.where(sel, value * half / safe, q[..., comp])
+    return _unit(q)
+
+
+def split_rotation(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A 3×3 linear part (..., 3, 3) as R(q) · S: q (..., 4) the rotation of its column-normalised
+    matrix (exact for rotation × per-axis scale, a TRS local), S = R(q)ᵀ · M the rest (that scale;
+    a uniform one for lbs and dqs), so R(q) · S recomposes M within rounding whatever M is."""
+    cols = m / np.linalg.norm(m, axis=-2, keepdims=True)
+    q = quat_from_rotation(cols)
+    r = np.moveaxis(rotation_components(np.moveaxis(q, -1, 0)), (0, 1), (-2, -1))
+    return q, np.swapaxes(r, -1, -2) @ m
+
+
+def quat_slerp(a: np.ndarray, b: np.ndarray, w) -> np.ndarray:
+    """Slerp of unit quaternions (..., 4) on the short arc: b is sign-aligned to a; the angle is
+    2·atan2(|a − b|, |a + b|) (accurate at small angles, where acos is not in float32); a plain
+    lerp where the arc's sine vanishes; normalised."""
+    dt = a.dtype
+    w = dt.type(w)
+    b = np.where(np.sum(a * b, axis=-1, keepdims=True) < 0, -b, b)
+    # the angle between a and b on the 4-sphere (half the rotation angle between them)
+    angle = dt.type(2.0) * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
+    s = np.sin(angle)
+    tiny = s < dt.type(1e-6)
+    safe = np.where(tiny, dt.type(1.0), s)
+    ka = np.where(tiny, dt.type(1.0) - w, np.sin((dt.type(1.0) - w) * angle) / safe)
+    kb = np.where(tiny, w, np.sin(w * angle) / safe)
+    return _unit(ka[..., None] * a + kb[..., None] * b)
+
+
+def joint_texels(mode: str, deltas: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """Deltas D (..., B, 3, 4) in the mode's texels (..., B, T, 4), as the bake encodes them: lbs
+    (D(p) − p, s), q with s the RMS column length and q ≥ 0 in w; dqs the real part q (w ≥ 0) and
+    the dual ½ (t, 0) ⊗ q; matrix the rows [A | D(p) − p]."""
+    dt = deltas.dtype
+    a, c = deltas[..., :3], deltas[..., 3]
+    p = np.asarray(pivots, dtype=dt)[: deltas.shape[-3]]
+    if mode == "matrix":
+        out = np.empty((*deltas.shape[:-2], 3, 4), dt)
+        out[..., :3] = a
+        out[..., 3] = np.einsum("...ij,...j->...i", a, p) + c - p
+        return out
+    s = np.sqrt(np.sum(a * a, axis=(-2, -1)) / dt.type(3.0))
+    q = quat_from_rotation(a / s[..., None, None])
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    out = np.empty((*deltas.shape[:-2], 2, 4), dt)
+    if mode == "lbs":
+        out[..., 0, :3] = np.einsum("...ij,...j->...i", a, p) + c - p
+        out[..., 0, 3] = s
+        out[..., 1, :] = q
+    elif mode == "dqs":
+        out[..., 0, :] = q
+        tq = np.concatenate([c * dt.type(0.5), np.zeros((*c.shape[:-1], 1), dt)], axis=-1)
+        out[..., 1, :] = quat_product(tq, q)
+    else:
+        raise ValueError(f"the {mode} mode has no bones to cross-fade")
+    return out
+
+
+def quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of quaternions (..., 4) xyzw."""
+    av, aw, bv, bw = a[..., :3], a[..., 3:4], b[..., :3], b[..., 3:4]
+    return np.concatenate(
+        [aw * bv + bw * av + _cross(av, bv), aw * bw - np.sum(av * bv, -1, keepdims=True)], -1
+    )
+
+
+def blend_locals(skeleton: JointSkeleton, worlds_a: np.ndarray, worlds_b: np.ndarray, w) -> np.ndarray:
+    """Worlds G (..., B, 3, 4) of two poses → the worlds of their joint-space blend by w: every
+    bone's L = G_parent⁻¹ · G split as [R(q) S | t], q slerped, S and t lerped, composed again
+    from the roots down (:data:`JointSkeleton.depth` orders it)."""
+    dt = worlds_a.dtype
+    w = dt.type(w)
+    parents = skeleton.parents
+    has = parents >= 0
+    locals_ = []
+    for g in (worlds_a, worlds_b):
+        loc = g.copy()
+        loc[..., has, :, :] = affine_product(affine_inverse(g[..., parents[has], :, :]), g[..., has, :, :])
+        locals_.append(loc)
+    (qa, sa), (qb, sb) = split_rotation(locals_[0][..., :3]), split_rotation(locals_[1][..., :3])
+    q = quat_slerp(qa, qb, w)
+    blended = np.empty_like(worlds_a)
+    r = np.moveaxis(rotation_components(np.moveaxis(q, -1, 0)), (0, 1), (-2, -1))
+    blended[..., :3] = r @ (sa + (sb - sa) * w)
+    ta, tb = locals_[0][..., 3], locals_[1][..., 3]
+    blended[..., 3] = ta + (tb - ta) * w
+    out = blended.copy()
+    for d in range(1, int(skeleton.depth.max(initial=0)) + 1):
+        at = np.flatnonzero(skeleton.depth == d)
+        out[..., at, :, :] = affine_product(out[..., parents[at], :, :], blended[..., at, :, :])
+    return out
+
+
+def joint_blend_texels(
+    mode: str, skeleton: JointSkeleton, a: np.ndarray, b: np.ndarray, pivots: np.ndarray, w
+) -> np.ndarray:
+    """:func:`blend_poses` in joint space: two poses' texels (..., B, T, 4) → the texels of their
+    joint-space blend by w, in the texels' dtype (see :func:`joint_pose_blend`)."""
+    if not 0.0 <= float(w) <= 1.0:
+        raise ValueError(f"a cross-fade's weight must lie in [0, 1], not {float(w):g}")
+    if mode not in ("lbs", "matrix", "dqs"):
+        raise ValueError("cross-fades need a bone mode (lbs, matrix, dqs)")
+    count = len(skeleton.parents)
+    if a.shape[-3] not in (count, count + 1) or len(pivots) < count:  # + 1: the root-motion slot
+        raise ValueError(f"the skeleton has {count} bones, the bone texture {a.shape[-3]} slots")
+    dt = a.dtype
+    bind = skeleton.bind[:, :3].astype(dt)
+    inverse = skeleton.inverse_bind[:, :3].astype(dt)
+    worlds = [affine_product(pose_affines(mode, x[..., :count, :, :], pivots), bind) for x in (a, b)]
+    deltas = affine_product(blend_locals(skeleton, *worlds, w), inverse)
+    # slots past the bones (the root-motion curve) are no joints: they blend as the mesh-space fade does
+    out = blend_poses(mode, a, b, w)
+    out[..., :count, :, :] = joint_texels(mode, deltas, pivots)
+    return out
+
+
+def joint_pose_blend(
+    texture: BoneTexture,
+    skeleton: JointSkeleton,
+    clip_a: int,
+    t_a: float,
+    clip_b: int,
+    t_b: float,
+    w: float,
+    loop: bool = True,
+    interpolate: bool = True,
+) -> np.ndarray:
+    """(B, T, 4) texels of every bone cross-faded in joint space from clip_a at t_a (w = 0) to
+    clip_b at t_b (w = 1), as ``bv_pose_pass`` writes a fading instance's pose row: each pose as
+    :meth:`BoneTexture.pose`, its deltas read as one influence reads them (:func:`pose_affines`),
+    worlds G = D · bind, locals blended and composed (:func:`blend_locals`), D = G · bind⁻¹ in the
+    bake's encoding (:func:`joint_texels`). ``skeleton`` : :func:`joint_skeleton` of the bake."""
+    a = texture.pose(clip_a, t_a, loop=loop, interpolate=interpolate)
+    b = texture.pose(clip_b, t_b, loop=loop, interpolate=interpolate)
+    return joint_blend_texels(texture.layout.mode, skeleton, a, b, texture.pivots, w)
 
 
 # --- rootmotion ---

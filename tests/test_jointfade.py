@@ -1,0 +1,177 @@
+"""Cross-fades blended in joint space (issue 22): the decoder's joint_pose_blend is the
+specification — every bone's parent-relative transform, derived from the two clips' decoded
+poses, blended (rotation slerp, stretch and translation lerp) and composed down the hierarchy —
+and verify measures it against the rig blended joint by joint (bonevat.verify_crossfade)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from conftest import asset
+
+from bonevat.bake import BakeOptions, bake
+from bonevat.decode import (
+    BoneTexture,
+    evaluate,
+    evaluate_blend,
+    joint_pose_blend,
+    joint_skeleton,
+    pose_affines,
+    require_same_skeleton,
+)
+from bonevat.io.bake_reader import read_bake
+from bonevat.output import write_bake
+from bonevat.verify_crossfade import crossfade_report
+
+MODES = ("lbs", "matrix", "dqs")
+#: float64: the locals compose back to the worlds they came from up to float64 rounding of a few
+#: products per level of a ≤ 12-deep hierarchy (~1e-15 each, coordinates ≤ 1 scaled by the bind):
+#: far below any encoding step.
+EXACT64 = 1e-12
+#: float32, relative to the diagonal: each of the 2·depth + 3 affine products and inverses of the
+#: walk (worlds, locals, their recomposition, bind⁻¹, the re-encoding) rounds by a few ulps of the
+#: largest coordinate (≤ the diagonal): 4 ulps × (2·10 + 3) for Soldier's depth 10, ~1.1e-5.
+ENDS32 = 4 * np.finfo(np.float32).eps * (2 * 10 + 3)
+#: The frame budget of issue 22: max ≤ 2e-3, p99 ≤ 5e-4 of the diagonal.
+BUDGET_MAX, BUDGET_P99 = 2e-3, 5e-4
+
+
+@pytest.fixture(scope="module")
+def bakes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("jointfade-bakes")
+    out = {
+        ("CesiumMan", m): write_bake(bake(asset("CesiumMan"), BakeOptions(mode=m)), root / m) for m in MODES
+    }
+    out["Soldier", "lbs"] = write_bake(bake(asset("Soldier"), BakeOptions(mode="lbs")), root / "soldier")
+    return out
+
+
+def _diag(meta) -> np.ndarray:
+    return np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
+
+
+@pytest.mark.parametrize("key", [("CesiumMan", m) for m in MODES] + [("Soldier", "lbs")])
+def test_joint_blend_ends_are_each_clips_own_pose(bakes, key):
+    """w = 0 gives clip A's decoded pose, w = 1 clip B's: in float64 the deltas agree to float64
+    rounding (the derived locals compose back to the worlds exactly); in float32 the skinned
+    positions agree with ``evaluate`` of each clip within float32 rounding of the walk, looping
+    and clamped, inside and past the clips' ends. In between the pose is neither end."""
+    files = read_bake(bakes[key])
+    skeleton = joint_skeleton(files.meta)
+    tex = files.texture
+    ca, cb = 0, len(files.meta["clips"]) - 1
+    da, db = (files.meta["clips"][c]["duration"] for c in (ca, cb))
+    t64 = BoneTexture(tex.image.astype(np.float64), tex.layout, tex.clips)
+    diag = _diag(files.meta)
+    for ta, tb, loop in (
+        (0.37 * da, 0.81 * db, True),
+        (1.3 * da + 0.01, 2.6 * db, True),
+        (1.3 * da, 0.5 * db, False),
+    ):
+        for w, (clip, t) in ((0.0, (ca, ta)), (1.0, (cb, tb))):
+            got = joint_pose_blend(t64, skeleton, ca, ta, cb, tb, w, loop=loop)
+            want = t64.pose(clip, t, loop=loop)
+            mode = tex.layout.mode
+            gap = np.abs(pose_affines(mode, got, t64.pivots) - pose_affines(mode, want, t64.pivots)).max()
+            assert gap <= EXACT64, (key, w, gap)
+            pos, _ = evaluate_blend(files, ca, ta, cb, tb, w, loop=loop, space="joint")
+            end, _ = evaluate(files, clip, t, loop=loop)
+            rel = np.linalg.norm(pos - end, axis=1) / diag
+            assert rel.max() <= ENDS32, (key, w, rel.max())
+        half, _ = evaluate_blend(files, ca, ta, cb, tb, 0.5, loop=loop, space="joint")
+        a, _ = evaluate(files, ca, ta, loop=loop)
+        assert (np.linalg.norm(half - a, axis=1) / diag).max() > 1e-3
+
+
+def _bent_chain(tmp_path, theta: float):
+    """Three joints along +y; clip 'rest' holds them still, clip 'bent' turns the root by θ about z
+    and the middle joint by −θ/2 about x: the child's mesh-space motion is a composition."""
+    from rigs import axis_angle, chain_rig
+
+    b, nodes = chain_rig(3, clip=False)
+    t = np.array([0.0, 1.0])
+    b.animation("rest", [(nodes[0], "rotation", "LINEAR", t, axis_angle([0, 0, 1], [0.0, 0.0]))])
+    b.animation(
+        "bent",
+        [
+            (nodes[0], "rotation", "LINEAR", t, axis_angle([0, 0, 1], [theta, theta])),
+            (nodes[1], "rotation", "LINEAR", t, axis_angle([1, 0, 0], [-theta / 2, -theta / 2])),
+        ],
+    )
+    path = tmp_path / "bent_chain.glb"
+    path.write_bytes(b.glb())
+    return path
+
+
+#: --precision float: the chain's figures are a few float32 ulps of coordinates ≤ 2.
+CHAIN_ABS = 1e-5
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_joint_blend_matches_the_rig_on_a_bent_chain(tmp_path, mode):
+    """The rig's fade slerps each joint's local rotation and composes; the joint-space blend does
+    the same from the decoded poses, so on a float bake of a chain it meets the rig to float32
+    rounding at every weight, in every mode (matrix too: its locals are rotations, which the
+    column-normalised split recovers exactly), where the mesh-space blend departs by percent."""
+    from bonevat.verify import report_text, verify
+
+    out = write_bake(
+        bake(_bent_chain(tmp_path, 1.0), BakeOptions(mode=mode, precision="float")), tmp_path / "b"
+    )
+    report = verify(out, crossfade=True)
+    (pair,) = report.crossfade["pairs"]
+    for w in ("0.25", "0.5", "0.75"):
+        assert pair["joint"][w]["max_rel_error"] <= CHAIN_ABS, (w, pair["joint"])
+    assert pair["joint_ends"]["max_rel_error"] <= CHAIN_ABS
+    if mode != "dqs":  # dqs's screw blend of the child happens to be nearly right here too
+        assert pair["weights"]["0.5"]["max_rel_error"] > 1e-2
+    assert " joint " in report_text(report)
+
+
+def test_joint_fade_meets_the_frame_budget_on_soldier(bakes):
+    """Soldier (lbs), Idle→Run and Run→Walk (bake order) at w ∈ {¼, ½, ¾}, against the rig blended
+    joint by joint: within issue 22's frame budget (max ≤ 2e-3, p99 ≤ 5e-4 of the diagonal); the
+    mesh-space fade of the same poses misses it by far (the reference tells them apart)."""
+    figures = crossfade_report(bakes["Soldier", "lbs"], phases=4)
+    pairs = {(p["a"], p["b"]): p for p in figures["pairs"]}
+    for key in (("Idle", "Run"), ("Run", "Walk")):
+        p = pairs[key]
+        for w, f in p["joint"].items():
+            assert f["max_rel_error"] <= BUDGET_MAX and f["p99_rel_error"] <= BUDGET_P99, (key, w, f)
+            assert p["weights"][w]["max_rel_error"] > 10 * BUDGET_MAX, (key, w)
+
+
+def test_joint_fade_refuses_bad_input(bakes):
+    """A weight outside [0, 1], a bake without bones[].bind, a vertex bake, two skeletons that
+    differ, an unknown space: one ValueError naming the problem, no pose."""
+    files = read_bake(bakes["CesiumMan", "lbs"])
+    skeleton = joint_skeleton(files.meta)
+    for w in (-0.1, 1.5):
+        with pytest.raises(ValueError, match=r"weight must lie in \[0, 1\]"):
+            joint_pose_blend(files.texture, skeleton, 0, 0.1, 0, 0.2, w)
+        with pytest.raises(ValueError, match=r"weight must lie in \[0, 1\]"):
+            evaluate_blend(files, 0, 0.1, 0, 0.2, w, space="joint")
+    old = copy.deepcopy(files.meta)
+    for b in old["bones"]:
+        del b["bind"]
+    with pytest.raises(ValueError, match="bake it again"):
+        joint_skeleton(old)
+    with pytest.raises(ValueError, match="vertex-VAT"):
+        joint_skeleton({**files.meta, "mode": "vertex"})
+    other = copy.deepcopy(files.meta)
+    other["bones"][3]["name"] = "elsewhere"
+    with pytest.raises(ValueError, match="skeletons differ"):
+        require_same_skeleton(skeleton, joint_skeleton(other))
+    other = copy.deepcopy(files.meta)
+    other["bones"][3]["parent"] = 0
+    with pytest.raises(ValueError, match="skeletons differ"):
+        require_same_skeleton(skeleton, joint_skeleton(other))
+    require_same_skeleton(skeleton, joint_skeleton(files.meta))
+    longer = copy.deepcopy(files.meta)
+    longer["bones"] += copy.deepcopy(longer["bones"][-2:])
+    with pytest.raises(ValueError, match="the skeleton has 21 bones, the bone texture 19 slots"):
+        joint_pose_blend(files.texture, joint_skeleton(longer), 0, 0.1, 0, 0.2, 0.5)
+    with pytest.raises(ValueError, match="'mesh' or 'joint'"):
+        evaluate_blend(files, 0, 0.1, 0, 0.2, 0.5, space="world")
