@@ -1,14 +1,9 @@
 """bonevat-three's cross-fades in headless Chromium (SwiftShader's WebGL2): the pose pass
 (bv_pose_fragment into a float32 render target) and the vertex shader that reads its row
-(bv_skin_pose), read back one texel per vertex, against the joint-space blend computed on the CPU
-from the same bake; the mesh-space fade (bv_skin_blend) against the decoder's `evaluate_blend`; a
-crowd's timed `crossFade` before, during and after the fade; and the one clear error bad fades throw.
-
-The CPU reference (`joint_reference`) is the contract's formulas (JOINT_CONTRACT.md) in float64:
-each bone's delta D decoded as one influence of weight 1, G = D · bind, L = G_parent⁻¹ · G, the
-rotation slerped on the short arc, translation and per-axis scale lerped, the hierarchy composed,
-D' = G' · bind⁻¹ written in the bake's encoding and skinned by `bonevat.decode.evaluate`.
-"""
+(bv_skin_pose), read back one texel per vertex, against the decoder's joint-space blend
+(`evaluate_blend(..., space="joint")`); the mesh-space fade (bv_skin_blend) against its mesh-space
+blend; a crowd's timed `crossFade` before, during and after the fade; and the one clear error bad
+fades throw."""
 
 from __future__ import annotations
 
@@ -18,22 +13,24 @@ import json
 import numpy as np
 import pytest
 from conftest import ROOT, asset, need_tool
-from scipy.spatial.transform import Rotation, Slerp
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import evaluate, evaluate_blend
 from bonevat.io.bake_reader import read_bake
 from bonevat.output import write_bake
 
-#: The GPU and the reference agree within float32 rounding, not bit for bit: the pass composes up
-#: to depth + 1 float32 affine products and an inverse per level (SwiftShader's arithmetic, a few
-#: ulps each), then skins as bv_skin does (tests/test_browser.py's bound, 1e-5 of the diagonal),
-#: where the reference works in float64. Float32's step is 6e-8 of the largest coordinate; 1e-5
-#: of the diagonal leaves ~100 such steps for the chain, the issue's bound for the pass.
+#: The GPU and the decoder agree within float32 rounding, not bit for bit: the pass composes up to
+#: depth + 1 float32 affine products and an inverse per level (SwiftShader's arithmetic, a few ulps
+#: each, in another order than numpy's), then skins as bv_skin does (tests/test_browser.py's
+#: bound). Float32's step is 6e-8 of the largest coordinate; 1e-5 of the diagonal (the issue's
+#: bound for the pass) leaves ~100 such steps for the chain.
 POSITION_REL = 1e-5
 WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 MODES = ("lbs", "dqs", "matrix")
 DRIVER_NOTES = ("GPU stall due to ReadPixels",)
+#: At w = 0 and 1 the pose is the clip's own to the same bound: the locals compose back to the
+#: clip's worlds within float32 rounding, in matrix mode too (its float16 rows are no exact
+#: rotation times scale, but R(q)ᵀ M keeps the rest of M in the stretch).
 
 
 @pytest.fixture(scope="module")
@@ -67,96 +64,8 @@ def _bake(root, name, mode):
     return folder
 
 
-# --- the CPU reference: the contract's joint-space blend in float64 ---
-
-
-def _deltas(files, clip, t, loop):
-    """(B, 4, 4) float64 delta of every bone at clip time t, decoded as one influence of weight 1."""
-    tex = files.texture
-    texels = tex.pose(clip, t, loop=loop).astype(np.float64)
-    bones = len(files.meta["bones"])
-    p = np.asarray(tex.pivots[:bones], np.float64)
-    d = np.tile(np.eye(4), (bones, 1, 1))
-    mode = tex.layout.mode
-    if mode == "lbs":
-        q = texels[:bones, 1]
-        a = texels[:bones, 0, 3, None, None] * Rotation.from_quat(q).as_matrix()
-        d[:, :3, :3] = a
-        d[:, :3, 3] = p + texels[:bones, 0, :3] - np.einsum("bij,bj->bi", a, p)
-    elif mode == "matrix":
-        a = texels[:bones, :, :3]
-        d[:, :3, :3] = a
-        d[:, :3, 3] = p + texels[:bones, :, 3] - np.einsum("bij,bj->bi", a, p)
-    else:
-        r, du = texels[:bones, 0], texels[:bones, 1]
-        n = np.linalg.norm(r, axis=-1, keepdims=True)
-        r, du = r / n, du / n
-        d[:, :3, :3] = Rotation.from_quat(r).as_matrix()
-        rv, rw, dv, dw = r[:, :3], r[:, 3:], du[:, :3], du[:, 3:]
-        d[:, :3, 3] = 2.0 * (rw * dv - dw * rv + np.cross(rv, dv))
-    return d
-
-
-def _trs(m):
-    s = np.linalg.norm(m[:3, :3], axis=0)
-    return m[:3, 3], Rotation.from_matrix(m[:3, :3] / s), s
-
-
-def joint_reference(files, clip_a, t_a, loop_a, clip_b, t_b, loop_b, w):
-    """(B, T, 4) float64 texels of the joint-space blend, in the bake's encoding."""
-    meta = files.meta
-    parents = [b["parent"] for b in meta["bones"]]
-    bind = np.array([b["bind"] for b in meta["bones"]], np.float64)
-    world = [_deltas(files, c, t, lp) @ bind for c, t, lp in ((clip_a, t_a, loop_a), (clip_b, t_b, loop_b))]
-    blended: dict[int, np.ndarray] = {}
-
-    def pose(j):
-        if j not in blended:
-            p = parents[j]
-            locs = [g[j] if p < 0 else np.linalg.inv(g[p]) @ g[j] for g in world]
-            (ta, ra, sa), (tb, rb, sb) = _trs(locs[0]), _trs(locs[1])
-            rot = Slerp([0.0, 1.0], Rotation.concatenate([ra, rb]))([w])[0]  # the short arc
-            m = np.eye(4)
-            m[:3, :3] = rot.as_matrix() * ((1 - w) * sa + w * sb)
-            m[:3, 3] = (1 - w) * ta + w * tb
-            blended[j] = m if p < 0 else pose(p) @ m
-        return blended[j]
-
-    tex = files.texture
-    texels = tex.pose(clip_a, t_a, loop=loop_a).astype(np.float64)  # slots past the bones kept
-    p = np.asarray(tex.pivots, np.float64)
-    for j in range(len(parents)):
-        d = pose(j) @ np.linalg.inv(bind[j])
-        a, c = d[:3, :3], d[:3, 3]
-        if tex.layout.mode == "lbs":
-            s = np.cbrt(np.linalg.det(a))
-            texels[j, 0] = [*(a @ p[j] + c - p[j]), s]
-            texels[j, 1] = Rotation.from_matrix(a / s).as_quat()
-        elif tex.layout.mode == "matrix":
-            texels[j, :, :3] = a
-            texels[j, :, 3] = a @ p[j] + c - p[j]
-        else:
-            r = Rotation.from_matrix(a).as_quat()
-            texels[j, 0] = r
-            texels[j, 1] = 0.5 * np.array([*(c * r[3] + np.cross(c, r[:3])), -np.dot(c, r[:3])])
-    return texels
-
-
-def test_reference_gives_each_clip_at_the_ends_and_departs_from_mesh_space_between(tmp_path):
-    """The reference is a blend of the clips (w = 0: A's pose, w = 1: B's, within float64
-    rounding) and not the mesh-space blend (which it leaves by far more than the bound midway),
-    so agreeing with it says something."""
-    files = read_bake(write_bake(bake(asset("Soldier"), BakeOptions(mode="lbs")), tmp_path / "soldier"))
-    a, b = files.clip_index("Idle"), files.clip_index("Run")
-    diag = max(m["diagonal"] for m in files.meta["meshes"]["items"])
-    for w, (clip, t) in ((0.0, (a, 0.4)), (1.0, (b, 0.3))):
-        texels = joint_reference(files, a, 0.4, True, b, 0.3, True, w)
-        got, _ = evaluate(files, a, 0.4, texels=texels)
-        want, _ = evaluate(files, clip, t)
-        assert np.abs(got - want).max() / diag < 1e-6, w
-    mid, _ = evaluate(files, a, 0.4, texels=joint_reference(files, a, 0.4, True, b, 0.3, True, 0.5))
-    mesh, _ = evaluate_blend(files, a, 0.4, b, 0.3, 0.5)
-    assert np.abs(mid - mesh).max() / diag > 100 * POSITION_REL
+def _joint(f, a, t_a, b, t_b, w, loop=True):
+    return evaluate_blend(f, a, t_a, b, t_b, w, loop=loop, space="joint")[0]
 
 
 # --- the browser ---
@@ -248,11 +157,13 @@ def test_joint_space_pose_pass_matches_the_reference(browser, site, name):
             if c.get("space") == "mesh":
                 want, _ = evaluate_blend(f, a, c["t"], b, c["tTo"], c["w"], loop=loop)
             else:
-                texels = joint_reference(f, a, c["t"], loop, b, c["tTo"], loop, c["w"])
-                want, _ = evaluate(f, a, c["t"], loop=loop, texels=texels)
+                want = _joint(f, a, c["t"], b, c["tTo"], c["w"], loop=loop)
                 if c["w"] in (0.0, 1.0):  # the clips' own poses at the ends
                     own, _ = evaluate(f, *((a, c["t"]) if c["w"] == 0 else (b, c["tTo"])), loop=loop)
                     assert _rel(pos[k], own, diag) <= POSITION_REL, (run["id"], c)
+                elif name == "Soldier" and c["w"] == 0.5:  # the check tells joint from mesh space
+                    mesh, _ = evaluate_blend(f, a, c["t"], b, c["tTo"], c["w"], loop=loop)
+                    assert _rel(pos[k], mesh, diag) > 100 * POSITION_REL, (run["id"], c)
             rel = _rel(pos[k], want, diag)
             assert rel <= POSITION_REL, (run["id"], c, rel)
             worst[run["id"]] = max(worst[run["id"]], rel)
@@ -278,7 +189,7 @@ def test_crossfade_schedules_runs_and_ends_the_fade(browser, site):
     walk, run = f.clip_index("Walk"), f.clip_index("Run")
     want = [
         evaluate(f, walk, 1.0)[0],
-        evaluate(f, walk, 3.0, texels=joint_reference(f, walk, 3.0, True, run, 1.0, True, 0.5))[0],
+        _joint(f, walk, 3.0, run, 1.0, 0.5),
         evaluate(f, run, 2.5)[0],
     ]
     for step, expected in zip(steps, want, strict=True):

@@ -157,10 +157,10 @@ vec4 bv_mat3_quat(mat3 m) {
     if (tr > 0.0) {
         float s = 2.0 * sqrt(tr + 1.0);
         q = vec4(m[1][2] - m[2][1], m[2][0] - m[0][2], m[0][1] - m[1][0], 0.25 * s * s) / s;
-    } else if (m00 > m11 && m00 > m22) {
+    } else if (m00 >= m11 && m00 >= m22) {
         float s = 2.0 * sqrt(1.0 + m00 - m11 - m22);
         q = vec4(0.25 * s * s, m[1][0] + m[0][1], m[2][0] + m[0][2], m[1][2] - m[2][1]) / s;
-    } else if (m11 > m22) {
+    } else if (m11 >= m22) {
         float s = 2.0 * sqrt(1.0 + m11 - m00 - m22);
         q = vec4(m[1][0] + m[0][1], 0.25 * s * s, m[2][1] + m[1][2], m[2][0] - m[0][2]) / s;
     } else {
@@ -204,12 +204,13 @@ mat4 bv_delta(int clip, float t, bool loop, int bone) {
 #endif
 }
 
-// A parent-relative transform as (translation, rotation, scale per axis): its linear part's
-// columns' lengths are the scale, the normalised columns the rotation.
-void bv_trs(mat4 l, out vec3 t, out vec4 q, out vec3 s) {
-    mat3 a = mat3(l);
-    s = vec3(length(a[0]), length(a[1]), length(a[2]));
-    q = bv_mat3_quat(mat3(a[0] / s.x, a[1] / s.y, a[2] / s.z));
+// A parent-relative transform as [R(q) S | t] (bonevat.decode.split_rotation): q the rotation of
+// its linear part M with normalised columns, S = R(q)ᵀ M the rest (the per-axis scale of a TRS
+// local; a uniform one in lbs and dqs), so that R(q) S gives M back within rounding.
+void bv_trs(mat4 l, out vec3 t, out vec4 q, out mat3 s) {
+    mat3 m = mat3(l);
+    q = bv_mat3_quat(mat3(normalize(m[0]), normalize(m[1]), normalize(m[2])));
+    s = transpose(bv_quat_mat3(q)) * m;
     t = l[3].xyz;
 }
 
@@ -228,7 +229,8 @@ float bv_sin(float x) {
 // from the chord and its complement (2 atan(|a - b|, |a + b|)), exact near 0 where acos of the dot
 // product loses float32's digits; below 1e-6 the slerp is the lerp.
 mat4 bv_blend_local(mat4 la, mat4 lb, float w) {
-    vec3 ta, tb, sa, sb;
+    vec3 ta, tb;
+    mat3 sa, sb;
     vec4 qa, qb;
     bv_trs(la, ta, qa, sa);
     bv_trs(lb, tb, qb, sb);
@@ -236,9 +238,8 @@ mat4 bv_blend_local(mat4 la, mat4 lb, float w) {
     float th = 2.0 * atan(length(qa - qb), length(qa + qb));
     vec4 q = th < 1e-6 ? mix(qa, qb, w) : bv_sin((1.0 - w) * th) * qa + bv_sin(w * th) * qb;
     q = normalize(q);
-    mat3 r = bv_quat_mat3(q);
-    vec3 s = mix(sa, sb, w);
-    return bv_affine(mat3(r[0] * s.x, r[1] * s.y, r[2] * s.z), mix(ta, tb, w));
+    mat3 s = mat3(mix(sa[0], sb[0], w), mix(sa[1], sb[1], w), mix(sa[2], sb[2], w));
+    return bv_affine(bv_quat_mat3(q) * s, mix(ta, tb, w));
 }
 
 // The bone's blended delta: L = G_parent⁻¹ G of both clips (G = D bind), blended per joint, composed
@@ -265,15 +266,19 @@ mat4 bv_joint_delta(int bone, int clip_a, float t_a, bool loop_a, int clip_b, fl
     return g * bv_table_matrix(bone, 4);
 }
 
-// Texel k of a delta in the bake's encoding (bone pivot p for lbs and matrix).
+// Texel k of a delta in the bake's encoding, as bonevat.decode.joint_texels: lbs (D(p) - p, s) and
+// q, s the RMS length of the linear part's columns; dqs q and ½ (t, 0) q; q with w ≥ 0; matrix the
+// rows [A | D(p) - p].
 vec4 bv_encode(mat4 d, int bone, int k) {
     mat3 a = mat3(d);
 #if BV_POSE_MODE == 0
-    float s = pow(determinant(a), 1.0 / 3.0);
+    float s = sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0);
     vec3 p = bv_pivots(ivec4(bone))[0].xyz;
-    return k == 0 ? vec4(a * p + d[3].xyz - p, s) : bv_mat3_quat(a / s);
+    vec4 q = bv_mat3_quat(a / s);
+    return k == 0 ? vec4(a * p + d[3].xyz - p, s) : (q.w < 0.0 ? -q : q);
 #elif BV_POSE_MODE == 1
-    vec4 r = bv_mat3_quat(a);
+    vec4 r = bv_mat3_quat(a / sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0));
+    r = r.w < 0.0 ? -r : r;
     vec3 t = d[3].xyz;
     // dual part: ½ (t, 0) r
     vec4 dual = 0.5 * vec4(t * r.w + cross(t, r.xyz), -dot(t, r.xyz));
