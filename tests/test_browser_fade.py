@@ -86,15 +86,13 @@ def _fade_cases(meta):
     for a, b in _pairs(meta):
         for w in WEIGHTS:
             cases.append({"clip": a, "t": 0.37 * dur[a], "to": b, "tTo": 0.61 * dur[b], "w": w, "loop": True})
-            cases.append(
-                {"clip": a, "t": 1.3 * dur[a] + 0.01, "to": b, "tTo": 1.7 * dur[b] + 0.02, "w": w, "loop": True}
-            )
+            wrap = {"t": 1.3 * dur[a] + 0.01, "tTo": 1.7 * dur[b] + 0.02}
+            cases.append({"clip": a, **wrap, "to": b, "w": w, "loop": True})
             cases.append(
                 {"clip": a, "t": 1.3 * dur[a] + 0.01, "to": b, "tTo": 0.5 * dur[b], "w": w, "loop": False}
             )
-        cases.append(
-            {"clip": a, "t": 0.37 * dur[a], "to": b, "tTo": 0.61 * dur[b], "w": 0.5, "loop": True, "space": "mesh"}
-        )
+        inside = {"t": 0.37 * dur[a], "tTo": 0.61 * dur[b]}
+        cases.append({"clip": a, **inside, "to": b, "w": 0.5, "loop": True, "space": "mesh"})
     return cases
 
 
@@ -117,6 +115,7 @@ def _rel(got, want, diag):
 
 
 def _run(site, runs, name):
+    """Run the fade page on ``runs``; its result, after checking the console is clean."""
     from bonevat.web.browser import run_page
 
     server, root = site
@@ -133,25 +132,53 @@ def _run(site, runs, name):
     return out["result"]
 
 
-@pytest.mark.parametrize("name", ["CesiumMan", "Soldier"])
-def test_joint_space_pose_pass_matches_the_reference(browser, site, name):
-    """Every bone mode, every weight of WEIGHTS, looping (inside and wrapped) and clamped: the
-    pass's pose row skinned by bv_skin_pose against the joint-space reference, and w = 0 / 1
-    against each clip's own pose (`evaluate`); the mesh-space case against `evaluate_blend`."""
+TIMED = {
+    "from": {"clip": "Walk", "start": 0, "speed": 1, "loop": True},
+    "at": 2.0,
+    "fade": {"to": "Run", "duration": 2.0},
+    "times": [1.0, 3.0, 4.5],
+}
+
+
+@pytest.fixture(scope="module")
+def page(browser, site):
+    """One page for every test of this file (one browser start): the parity runs of CesiumMan in
+    every bone mode and of Soldier (deeper, two clip pairs) in lbs and dqs — matrix on Soldier
+    passes too (4.4e-6 when measured) but costs 20 s of CI —, the timed fade and the bad inputs."""
     _, root = site
     runs, files = [], {}
-    for mode in MODES:
-        folder = _bake(root, name, mode)
-        files[mode] = read_bake(folder)
-        runs.append({"id": mode, "url": f"/bakes/{folder.name}/", "cases": _fade_cases(files[mode].meta)})
-    result = _run(site, runs, f"fade-{name}")
+    for name in ("CesiumMan", "Soldier"):
+        for mode in MODES if name == "CesiumMan" else ("lbs", "dqs"):
+            folder = _bake(root, name, mode)
+            files[(name, mode)] = read_bake(folder)
+            cases = _fade_cases(files[(name, mode)].meta)
+            runs.append({"id": f"{name}-{mode}", "url": f"/bakes/{folder.name}/", "cases": cases})
+    soldier, cesium = (f"/bakes/{_bake(root, n, 'lbs').name}/" for n in ("Soldier", "CesiumMan"))
+    runs.append({"id": "timed", "url": soldier, "timed": TIMED})
+    runs.append({"id": "bad", "url": soldier, "bad": {"other": cesium}})
+    result = _run(site, runs, "fade")
+    got = {r["id"]: r for r in result["runs"]}
+    assert [r["id"] for r in result["runs"]] == [r["id"] for r in runs]
+    return {"runs": runs, "got": got, "files": files, "renderer": result["renderer"]}
+
+
+@pytest.mark.parametrize("name", ["CesiumMan", "Soldier"])
+def test_joint_space_pose_pass_matches_the_decoder(page, name):
+    """The bone modes of the page, every weight of WEIGHTS, looping (inside and wrapped) and clamped: the
+    pass's pose row skinned by bv_skin_pose against the decoder's joint-space blend, and w = 0 / 1
+    against each clip's own pose (`evaluate`); the mesh-space case against the mesh-space blend.
+    Soldier's joint-space poses at w = ½ are far (> 100× the bound) from the mesh-space ones: the
+    comparison tells the two apart."""
     worst = {}
-    for run, got in zip(runs, result["runs"], strict=True):
-        f = files[run["id"]]
+    for run in page["runs"]:
+        if not run["id"].startswith(f"{name}-"):
+            continue
+        got, mode = page["got"][run["id"]], run["id"].split("-")[1]
+        f = page["files"][(name, mode)]
         diag = _diag(f.meta)
         pos = _positions(got, len(run["cases"]))
         assert got["slotsLeft"] == 0, got
-        worst[run["id"]] = 0.0
+        worst[mode] = 0.0
         for k, c in enumerate(run["cases"]):
             a, b, loop = f.clip_index(c["clip"]), f.clip_index(c["to"]), c["loop"]
             if c.get("space") == "mesh":
@@ -161,37 +188,25 @@ def test_joint_space_pose_pass_matches_the_reference(browser, site, name):
                 if c["w"] in (0.0, 1.0):  # the clips' own poses at the ends
                     own, _ = evaluate(f, *((a, c["t"]) if c["w"] == 0 else (b, c["tTo"])), loop=loop)
                     assert _rel(pos[k], own, diag) <= POSITION_REL, (run["id"], c)
-                elif name == "Soldier" and c["w"] == 0.5:  # the check tells joint from mesh space
+                elif name == "Soldier" and c["w"] == 0.5:
                     mesh, _ = evaluate_blend(f, a, c["t"], b, c["tTo"], c["w"], loop=loop)
                     assert _rel(pos[k], mesh, diag) > 100 * POSITION_REL, (run["id"], c)
             rel = _rel(pos[k], want, diag)
             assert rel <= POSITION_REL, (run["id"], c, rel)
-            worst[run["id"]] = max(worst[run["id"]], rel)
-    print(json.dumps({"renderer": result["renderer"], "max_rel": worst}))
+            worst[mode] = max(worst[mode], rel)
+    assert set(worst) == (set(MODES) if name == "CesiumMan" else {"lbs", "dqs"})
+    print(json.dumps({"renderer": page["renderer"], "max_rel": worst}))
 
 
-def test_crossfade_schedules_runs_and_ends_the_fade(browser, site):
+def test_crossfade_schedules_runs_and_ends_the_fade(page):
     """A Soldier instance walking crossFades to Run at scene time 2 over 2 s: at time 1 it walks,
     at 3 (w = ½ exactly) it is the joint-space blend of Walk at 3 s and Run at 1 s, at 4.5 the
     fade is over: it plays Run from time 2 alone, its slot freed, and no pass runs."""
-    _, root = site
-    folder = _bake(root, "Soldier", "lbs")
-    f = read_bake(folder)
-    timed = {
-        "from": {"clip": "Walk", "start": 0, "speed": 1, "loop": True},
-        "at": 2.0,
-        "fade": {"to": "Run", "duration": 2.0},
-        "times": [1.0, 3.0, 4.5],
-    }
-    result = _run(site, [{"id": "timed", "url": f"/bakes/{folder.name}/", "timed": timed}], "fade-timed")
-    steps = result["runs"][0]["timed"]
+    steps = page["got"]["timed"]["timed"]
+    f = page["files"][("Soldier", "lbs")]
     diag = _diag(f.meta)
     walk, run = f.clip_index("Walk"), f.clip_index("Run")
-    want = [
-        evaluate(f, walk, 1.0)[0],
-        _joint(f, walk, 3.0, run, 1.0, 0.5),
-        evaluate(f, run, 2.5)[0],
-    ]
+    want = [evaluate(f, walk, 1.0)[0], _joint(f, walk, 3.0, run, 1.0, 0.5), evaluate(f, run, 2.5)[0]]
     for step, expected in zip(steps, want, strict=True):
         assert _rel(_positions(step, 1)[0], expected, diag) <= POSITION_REL, step["time"]
     assert [s["fading"] for s in steps] == [True, True, False]
@@ -200,17 +215,13 @@ def test_crossfade_schedules_runs_and_ends_the_fade(browser, site):
     assert steps[1]["playback"]["clip"] == walk
 
 
-def test_bad_fades_throw_one_clear_error(browser, site):
+def test_bad_fades_throw_one_clear_error(page):
     """A weight outside [0, 1], a fade into a bake of another skeleton, into another bake of the
     same skeleton, an unknown clip, a zero duration, an unknown space, and a joint-space fade of a
     bake without bones[].bind: each one Error naming the problem, no slot left taken; the
     mesh-space fade of that bake still runs."""
-    _, root = site
-    soldier = _bake(root, "Soldier", "lbs")
-    cesium = _bake(root, "CesiumMan", "lbs")
-    run = {"id": "bad", "url": f"/bakes/{soldier.name}/", "bad": {"other": f"/bakes/{cesium.name}/"}}
-    bad = _run(site, [run], "fade-bad")["runs"][0]["bad"]
-    assert "[0, 1]" in bad["weight_above"] and "[0, 1]" in bad["weight_below"] and "[0, 1]" in bad["weight_nan"]
+    bad = page["got"]["bad"]["bad"]
+    assert all("[0, 1]" in bad[k] for k in ("weight_above", "weight_below", "weight_nan"))
     assert "duration" in bad["duration_zero"]
     assert "NoSuchClip" in bad["unknown_clip"]
     assert "skeletons differ" in bad["other_skeleton"]

@@ -80,12 +80,14 @@ async function run() {
     return loaded.get(key);
   };
   for (const run of job.runs) {
+    const t0 = performance.now();
     const bake = await load(run.url, run.interpolate ?? true);
-    const result = { id: run.id };
+    const result = { id: run.id, loadMs: performance.now() - t0 };
     if (run.cases) result.parts = parts(readSkinnedPositions(renderer, bake, run.cases));
     if (run.timed) result.timed = timedFade(renderer, bake, run.timed);
     if (run.bad) result.bad = badInputs(bake, await load(run.bad.other));
     result.slotsLeft = bake.poses.used;
+    result.ms = performance.now() - t0;
     out.runs.push(result);
   }
   renderer.dispose();

@@ -685,7 +685,7 @@ function captureMaterial(material, rows, cases) {
  * A case with `to` is a blend held at weight `w` from clip `clip` at t into clip `to` at `tTo`
  * (`loopTo`, default `loop`), in `space` "joint" (through the bake's pose pass) or "mesh".
  */
-export function readSkinnedPositions(renderer, bake, cases, makeMaterial = () => new MeshBasicMaterial()) {
+export function readSkinnedPositions(renderer, bake, cases, makeMaterial = basicMaterial) {
   const previousTime = bake.time;
   bake.time = 0; // each case's start is -t: clip time = (0 - start) * 1 = t
   const playback = new Float32Array(4 * cases.length);
@@ -727,11 +727,27 @@ export function readSkinnedPositions(renderer, bake, cases, makeMaterial = () =>
  * the bake's current time, after crowd.update(renderer): fades, held blends and plain playback as
  * the crowd draws them. Returns readSkinnedPositions' parts (instance-major).
  */
-export function readCrowdPositions(renderer, crowd, count = crowd.count, makeMaterial = () => new MeshBasicMaterial()) {
+export function readCrowdPositions(renderer, crowd, count = crowd.count, makeMaterial = basicMaterial) {
   crowd.update(renderer);
   const slice = (a) => a.array.slice(0, 4 * count);
   const attributes = { playback: slice(crowd.playback), fade: slice(crowd.fade), fadeWeight: slice(crowd.fadeWeight), count };
   return capturePositions(renderer, crowd.bake, attributes, makeMaterial);
+}
+
+const basicMaterial = () => new MeshBasicMaterial();
+
+// The capture materials of a bake, per material maker and shape: kept, so that repeated readbacks
+// of one shape reuse their programs (three.js drops a program with its last material).
+const captureMaterials = new WeakMap(); // bake → Map(maker → Map(key → material))
+
+function captureMaterialFor(bake, makeMaterial, rows, instances) {
+  if (!captureMaterials.has(bake)) captureMaterials.set(bake, new Map());
+  const byMaker = captureMaterials.get(bake);
+  if (!byMaker.has(makeMaterial)) byMaker.set(makeMaterial, new Map());
+  const cache = byMaker.get(makeMaterial);
+  const key = `${rows}:${instances}`;
+  if (!cache.has(key)) cache.set(key, captureMaterial(bake.patchMaterial(makeMaterial()), rows, instances));
+  return cache.get(key);
 }
 
 // One point per vertex per instance of every part into a float target, the instances' per-instance
@@ -750,7 +766,7 @@ function capturePositions(renderer, bake, { playback, fade, fadeWeight, count: i
     geometry.setAttribute("bv_fade", new InstancedBufferAttribute(fade, 4));
     geometry.setAttribute("bv_fade_w", new InstancedBufferAttribute(fadeWeight, 4));
     geometry.instanceCount = instances;
-    const material = captureMaterial(bake.patchMaterial(makeMaterial()), rows, instances);
+    const material = captureMaterialFor(bake, makeMaterial, rows, instances);
     if (material.isMeshDistanceMaterial) {
       // three.js binds a distance material's light in its shadow pass only: give it one here
       renderer.properties.get(material).light = new PointLight();
@@ -781,7 +797,6 @@ function capturePositions(renderer, bake, { playback, fade, fadeWeight, count: i
     out.push({ name: part.name, count, positions });
     target.dispose();
     geometry.dispose();
-    material.dispose();
   }
   renderer.setRenderTarget(previousTarget);
   return out;
