@@ -168,7 +168,7 @@ function clipBounds(item) {
  * by every material patched for it.
  */
 export class BonevatBake {
-  constructor({ url, meta, texture, glsl, parts, interpolate = true, rowOriginTop }) {
+  constructor({ url, meta, texture, glsl, parts, interpolate = true, rowOriginTop, fades = true }) {
     this.url = url;
     this.meta = meta;
     this.texture = texture;
@@ -179,12 +179,12 @@ export class BonevatBake {
     this.clips = clipTable(meta);
     this.uniforms = { bv_bones: { value: texture }, bv_time: { value: 0 }, bv_pose: { value: EMPTY_POSE } };
     // whether patched materials carry cross-fades (bv_skin_blend, bv_skin_pose) beside bv_skin
-    this.fades = true;
+    this.fades = fades;
     this._poses = null;
     this.wide = meta.meshes.influences.layout === "wide11";
     // three.js caches programs by onBeforeCompile's source text, the same for every bake: the key
     // tells bakes (their GLSL: clip table, layout) and options apart.
-    this.cacheKey = `bonevat:${hashText(glsl)}:${interpolate ? 1 : 0}:${rowOriginTop ? 1 : 0}`;
+    this.cacheKey = `bonevat:${hashText(glsl)}:${interpolate ? 1 : 0}:${rowOriginTop ? 1 : 0}:${fades ? 1 : 0}`;
   }
 
   /** Scene time in seconds; every instance's clip time is (time - start) * speed. */
@@ -574,10 +574,12 @@ export function checkSchema(meta, where = "bonevat.json") {
  * FloatType as the bake's precision says, nearest, no mipmaps), the bake's GLSL and the encoded GLB.
  *
  * options: interpolate (default true: blend neighbouring frames), rowOriginTop ("auto": read from
- * the texture's pivot row, else EXRLoader's bottom-up order), manager (a THREE.LoadingManager),
- * fetch (a fetch function, default globalThis.fetch).
+ * the texture's pivot row, else EXRLoader's bottom-up order), fades (default true: materials carry
+ * crossFade's mesh- and joint-space paths beside bv_skin; false: bv_skin alone, crossFade's
+ * instances draw unfaded), manager (a THREE.LoadingManager), fetch (a fetch function, default
+ * globalThis.fetch).
  */
-export async function loadBake(url, { interpolate = true, rowOriginTop = "auto", manager, fetch: get } = {}) {
+export async function loadBake(url, { interpolate = true, rowOriginTop = "auto", fades = true, manager, fetch: get } = {}) {
   const doFetch = get ?? globalThis.fetch.bind(globalThis);
   const text = async (file) => {
     const response = await doFetch(joinUrl(url, file));
@@ -626,7 +628,7 @@ export async function loadBake(url, { interpolate = true, rowOriginTop = "auto",
       parts.push({ name: item.name, item, geometry: prepareGeometry(prim.geometry, bounds), material });
     }
   }
-  const bake = new BonevatBake({ url, meta, texture, glsl, parts, interpolate, rowOriginTop: top });
+  const bake = new BonevatBake({ url, meta, texture, glsl, parts, interpolate, rowOriginTop: top, fades });
   for (const part of parts) bake.patchMaterial(part.material);
   return bake;
 }
