@@ -62,7 +62,7 @@ async function main() {
       crowd.setPlayback(i, { clip: from, start: -((i * 0.618) % 1) * period, speed: 1 });
     }
     // every tenth instance mid-fade: a 20 s fade begun 10 s ago, so w stays near ½ while measured
-    if (space !== "none") {
+    if (space === "mesh" || space === "joint") {
       for (let k = 0; k < faders; k++) {
         const i = Math.floor((k * count) / faders);
         crowd.crossFade(i, { to, duration: 20, at: -10, start: -10 + (k % 7) * 0.1, space });

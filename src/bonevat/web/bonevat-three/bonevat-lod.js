@@ -103,12 +103,11 @@ const RENAME = { color: "bv_color", uv1: "bv_uv1", uv2: "bv_uv2" };
 function bucketBake(bake, influences, instances) {
   const view = Object.create(bake);
   view.cacheKey = `${bake.cacheKey}:lodcrowd:${influences}`;
-  view.fades = false; // the LOD crowd's instances draw bv_skin (no per-instance fade attributes)
   view.uniforms = { ...bake.uniforms, bv_instances: instances };
   view.parsVertex = () =>
     [
       `#define BV_INFLUENCES ${influences}`,
-      bake.parsVertex(),
+      bake.parsVertex(false), // bv_skin alone: a LOD crowd's instances do not fade
       "uniform highp sampler2D bv_instances;",
       "attribute float bv_instance;",
       "varying vec3 bv_tint;",
@@ -123,7 +122,7 @@ function bucketBake(bake, influences, instances) {
       "vec4 bv_row2 = bv_instance_texel(bv_slot, 2);",
       "vec4 bv_inst_playback = bv_instance_texel(bv_slot, 3);",
       "bv_tint = bv_instance_texel(bv_slot, 4).rgb;",
-      bake.skinVertex().replaceAll("bv_playback", "bv_inst_playback"),
+      bake.skinVertex(false).replaceAll("bv_playback", "bv_inst_playback"),
       "{",
       "  mat3 bv_linear = transpose(mat3(bv_row0.xyz, bv_row1.xyz, bv_row2.xyz));",
       "  bv_position = bv_linear * bv_position + vec3(bv_row0.w, bv_row1.w, bv_row2.w);",
