@@ -795,8 +795,9 @@ mat4 bv_blend_local(mat4 la, mat4 lb, float w) {
 // from the bone up to the root (bones × depth), times bind⁻¹.
 mat4 bv_joint_delta(int bone, int clip_a, float t_a, bool loop_a, int clip_b, float t_b, bool loop_b, float w) {
     int b = bone;
-    mat4 ga = bv_delta(clip_a, t_a, loop_a, b) * bv_table_matrix(b, 1);
-    mat4 gb = bv_delta(clip_b, t_b, loop_b, b) * bv_table_matrix(b, 1);
+    mat4 bind = bv_table_matrix(b, 1);
+    mat4 ga = bv_delta(clip_a, t_a, loop_a, b) * bind;
+    mat4 gb = bv_delta(clip_b, t_b, loop_b, b) * bind;
     mat4 g = mat4(1.0);
     for (int i = 0; i <= BV_POSE_MAX_DEPTH; ++i) {
         int p = int(texelFetch(bv_skeleton, ivec2(b, 0), 0).x);
@@ -1022,6 +1023,9 @@ export class PosePass {
     if (!rows) return false;
     const time = this.bake.time;
     if (!this.dirty && this.renderedTime === time && this.renderedBy === renderer) return false;
+    if (!renderer.extensions.has("EXT_color_buffer_float")) {
+      throw new Error("bonevat: joint-space fades draw into a float32 target: this WebGL2 context has no EXT_color_buffer_float (use space: \"mesh\")");
+    }
     this.dirty = false;
     this.renderedTime = time;
     this.renderedBy = renderer;
