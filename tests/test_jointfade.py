@@ -175,3 +175,89 @@ def test_joint_fade_refuses_bad_input(bakes):
         joint_pose_blend(files.texture, joint_skeleton(longer), 0, 0.1, 0, 0.2, 0.5)
     with pytest.raises(ValueError, match="'mesh' or 'joint'"):
         evaluate_blend(files, 0, 0.1, 0, 0.2, 0.5, space="world")
+
+
+#: w ∈ {0, ¼, ½, ¾, 1}, each inside both clips, past their ends looping, and past A's end clamped.
+GPU_WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _fades(files, ca, cb):
+    """(t_a, t_b, loop, w) of every slot of the parity dispatch."""
+    da, db = (files.meta["clips"][c]["duration"] for c in (ca, cb))
+    times = (
+        (0.37 * da, 0.81 * db, True),
+        (1.3 * da + 0.01, 2.6 * db + 0.01, True),
+        (1.3 * da + 0.01, 0.5 * db, False),
+    )
+    return [(ta, tb, loop, w) for ta, tb, loop in times for w in GPU_WEIGHTS]
+
+
+def _pose_rows(language, files, ca, cb, fades):
+    """The pose pass of ``language`` on the driver: every fade one slot, one dispatch."""
+    from bonevat.decode import skeleton_table
+    from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_hlsl
+    from bonevat.shaders.compute import pose_pass_shader
+
+    meta = files.meta
+    code = pose_pass_shader(language, meta)
+    if language == "hlsl":
+        code = compile_hlsl(code, "bv_pose_pass")
+    table = skeleton_table(joint_skeleton(meta)).reshape(-1, 4)
+    slots = np.array([[[ca, ta, cb, tb], [w, float(loop), 0, 0]] for ta, tb, loop, w in fades], np.float32)
+    joints, texels = len(meta["bones"]), files.texture.layout.texels_per_bone
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    (rows,) = run_compute(
+        code,
+        "bv_pose_pass",
+        storage_in=[table, slots.reshape(-1, 4)],
+        storage_out=[((len(fades) * joints * texels, 4), np.float32)],
+        texture=image,
+        workgroups=-(-len(fades) * joints // 64),
+    )
+    return rows, image
+
+
+@pytest.mark.parametrize("language", ("wgsl", "hlsl"))
+@pytest.mark.parametrize("key", [("CesiumMan", m) for m in MODES] + [("Soldier", "lbs")])
+def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, language):
+    """bv_pose_pass (WGSL, HLSL through SPIR-V) then bv_skin_pose (WGSL) against
+    evaluate_blend(space="joint") at w ∈ {0, ¼, ½, ¾, 1}, inside the clips, past their ends looping
+    and clamped: within 1e-5 of the diagonal (test_shaders' POSITION_REL: a few float32 ulps of the
+    coordinates; the pass's ~40 float32 operations per level carry ~1e-7 relative each, ≤ 10
+    levels deep). At w = 0 and 1 also against the decoder's own clip (evaluate)."""
+    from test_shaders import NORMAL_ABS, POSITION_REL, _gpu, _inputs
+
+    from bonevat.gpu.compute import run_compute
+    from bonevat.shaders.compute import wgsl_pose_kernel
+
+    _gpu()
+    files = read_bake(bakes[key])
+    ca, cb = 0, len(files.meta["clips"]) - 1
+    fades = _fades(files, ca, cb)
+    inputs = _inputs(files)
+    count = len(inputs[0])
+    diag = _diag(files.meta)
+    has_normal = np.linalg.norm(inputs[1][:, :3], axis=1) > 0.5
+    skin = wgsl_pose_kernel(files.meta)
+    rows, image = _pose_rows(language, files, ca, cb, fades)
+    slots = len(fades)
+    out = run_compute(
+        skin,
+        "main",
+        storage_in=[*inputs, rows],
+        storage_out=[((slots, count, 4), np.float32)] * 3,
+        uniform=np.array([slots, 0, 0, count], np.float32).tobytes(),
+        texture=image,
+        workgroups=-(-slots * count // 64),
+    )
+    for slot, (ta, tb, loop, w) in enumerate(fades):
+        pos, nrm = out[0][slot], out[1][slot]
+        want_p, want_n = evaluate_blend(files, ca, ta, cb, tb, w, loop=loop, normals=True, space="joint")
+        where = f"{language} {key} t_a={ta:.3f} t_b={tb:.3f} w={w} loop={loop}"
+        rel = np.linalg.norm(pos[:, :3] - want_p, axis=1) / diag
+        assert rel.max() <= POSITION_REL, (where, rel.max())
+        assert np.abs(nrm[has_normal, :3] - want_n[has_normal]).max() <= NORMAL_ABS, where
+        if w in (0.0, 1.0):
+            end, _ = evaluate(files, ca if w == 0 else cb, ta if w == 0 else tb, loop=loop)
+            assert (np.linalg.norm(pos[:, :3] - end, axis=1) / diag).max() <= POSITION_REL, where

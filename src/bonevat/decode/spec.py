@@ -560,6 +560,18 @@ def joint_skeleton(meta: Mapping) -> JointSkeleton:
     return JointSkeleton(parents, bind, np.linalg.inv(bind), depth, tuple(b["name"] for b in bones))
 
 
+def skeleton_table(skeleton: JointSkeleton) -> np.ndarray:
+    """(7, B, 4) float32 texels the pose pass reads (a texture of width B, or a buffer row after
+    row): row 0 (parent index, depth, 0, 0), rows 1–3 bind's rows, rows 4–6 bind⁻¹'s rows."""
+    count = len(skeleton.parents)
+    out = np.zeros((7, count, 4), np.float32)
+    out[0, :, 0] = skeleton.parents
+    out[0, :, 1] = skeleton.depth
+    out[1:4] = np.moveaxis(skeleton.bind[:, :3, :], 1, 0)
+    out[4:7] = np.moveaxis(skeleton.inverse_bind[:, :3, :], 1, 0)
+    return out
+
+
 def require_same_skeleton(a: JointSkeleton, b: JointSkeleton, where: str = "") -> None:
     """Raise ValueError unless two skeletons name the same bones with the same parents: a joint-space
     fade composes one hierarchy, so both clips must pose it."""

@@ -69,10 +69,19 @@ def address_code(language: str, layout: TextureLayout, k_outside: bool = True) -
     return "\n    ".join(lines)
 
 
-def specialize(language: str, meta: dict) -> str:
-    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json)."""
+#: The joint-space fade's two shaders (``specialize(..., joint=...)``): "pass" the library with the
+#: pose pass (``bv_pose_pass``, its bindings declared), "draw" the library with ``bv_skin_pose``.
+JOINT_PARTS = ("pass", "draw")
+
+
+def specialize(language: str, meta: dict, joint: str | None = None) -> str:
+    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json); with
+    ``joint`` (one of :data:`JOINT_PARTS`) also the joint-space cross-fade's part (a bake without
+    bones[].bind and parent has none: ValueError)."""
     if language not in LANGUAGES:
         raise ValueError(f"unknown shader language {language!r}")
+    if joint is not None and joint not in JOINT_PARTS:
+        raise ValueError(f"joint must be one of {JOINT_PARTS}, not {joint!r}")
     src, _, profile = LANGUAGES[language]
     lay = meta["texture"]["layout"]
     layout = TextureLayout.from_dict(meta["mode"], lay)
@@ -121,6 +130,12 @@ def specialize(language: str, meta: dict) -> str:
         active.add("root-extract")
     if _socket_values(language, meta):
         active |= {"sockets", f"sockets-{meta['mode']}"}
+    if joint is not None:
+        from bonevat.decode.spec import joint_skeleton
+
+        joint_skeleton(meta)  # raises for a bake without what the pass reads
+        values["JOINTS"] = str(len(meta["bones"]))
+        active |= {"joint", f"joint-{joint}", f"joint-{joint}-{meta['mode']}"}
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)

@@ -198,6 +198,56 @@ def hlsl_blend_kernel(meta: dict, interpolate: bool = True, row_origin_top: bool
     )
 
 
+# --- jointfade ---
+# The joint-space fade in two dispatches: ``bv_pose_pass`` (the bake's library with its pass part,
+# bindings 1 bone texture, 2 skeleton table, 3 fades, 4 pose rows: :func:`pose_pass_shader`), then a
+# skinning kernel whose vertices read the pose rows through ``bv_skin_pose``: inputs 2..6 as above,
+# 7 the pose rows (read-only), outputs 8..10 (every vertex of slot 0, then of slot 1, …); the uniform
+# (slots, 0, 0, count).
+POSE_INPUTS = (*INPUTS, "bv_pose")
+
+
+def pose_pass_shader(language: str, meta: dict) -> str:
+    """The pose pass of ``language`` ("wgsl" or "hlsl") for a bake: the library with its pass
+    part (``bv_pose_pass``, its bindings declared); HLSL: a compute shader, entry ``bv_pose_pass``."""
+    return specialize(language, meta, joint="pass")
+
+
+def wgsl_pose_kernel(meta: dict) -> str:
+    lib = specialize("wgsl", meta, joint="draw")
+    decl = "\n".join(
+        [
+            "struct Params { slots: f32, pad0: f32, pad1: f32, count: f32 }",
+            "@group(0) @binding(0) var<uniform> params: Params;",
+            "@group(0) @binding(1) var bv_bones: texture_2d<f32>;",
+        ]
+        + [
+            f"@group(0) @binding({2 + i}) var<storage, read> {n}: array<vec4<f32>>;"
+            for i, n in enumerate(POSE_INPUTS)
+        ]
+        + [
+            f"@group(0) @binding({2 + len(POSE_INPUTS) + i}) var<storage, read_write> {n}: array<vec4<f32>>;"
+            for i, n in enumerate(OUTPUTS)
+        ]
+    )
+    main = f"""
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let o = gid.x;  // vertex i of slot o / count
+    if (o >= u32(params.count * params.slots)) {{
+        return;
+    }}
+    let i = o % u32(params.count);
+    let s = bv_skin_pose(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+                         i32(o / u32(params.count)));
+    out_pos[o] = vec4<f32>(s.position, 1.0);
+    out_nrm[o] = vec4<f32>(s.normal, 0.0);
+    out_tan[o] = vec4<f32>(s.tangent, in_tan[i].w);
+}}
+"""
+    return decl + "\n" + lib + main
+
+
 # --- rootmotion ---
 #: Root-motion kernels: binding 0 uniform ``(clip, loop, count, 0)`` as four floats, 1 the bone
 #: texture, 2 the times (one per invocation, in x of a vec4), 3 the output (x, z, yaw, 0) per time:

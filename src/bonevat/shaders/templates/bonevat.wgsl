@@ -494,3 +494,246 @@ fn bv_bone_transform(bone: i32, clip: i32, t: f32, do_loop: bool) -> mat4x4<f32>
 //#if sockets
 }
 //#endif
+
+// --- jointfade ---
+//#if joint
+// Joint-space cross-fades (docs/shaders.md, "Joint-space cross-fades"): a pose pass blends each
+// fading instance's joints in their parents' space and composes the hierarchy into a pose row, one
+// per fading slot, BV_JOINTS × BV_TEXELS_PER_BONE texels in the bake's own encoding (bone b's
+// texel k at b * BV_TEXELS_PER_BONE + k of row `slot`); bv_skin_pose reads a slot's row.
+const BV_JOINTS: i32 = @JOINTS@;
+const BV_POSE_STRIDE: i32 = @JOINTS@ * @TEXELS_PER_BONE@;  // texels of one pose row
+//#endif
+//#if joint-draw
+// The host declares the pose rows, written by bv_pose_pass (a storage buffer, row after row):
+//   @group(0) @binding(N) var<storage, read> bv_pose: array<vec4<f32>>;
+fn bv_pose_texels(slot: i32, bones: vec4<i32>, k: i32, none: vec4<f32>) -> mat4x4<f32> {
+    var m = mat4x4<f32>(none, none, none, none);
+    for (var i = 0; i < BV_INFLUENCES; i++) {
+        m[i] = bv_pose[slot * BV_POSE_STRIDE + bones[i] * BV_TEXELS_PER_BONE + k];
+    }
+    return m;
+}
+
+// Skin one vertex of a fading instance with its slot's pose row: bv_skin after the fetch, one texel
+// per influence and texel (no frame interpolation: the pass did it).
+fn bv_skin_pose(position: vec3<f32>, normal: vec3<f32>, tangent: vec3<f32>, color: vec4<f32>,
+                uv1: vec2<f32>, uv2: vec2<f32>, slot: i32) -> BvSkinned {
+    let bones = bv_bones_of(color, uv1, uv2);
+    let weights = bv_weights_of(color, uv1);
+//#endif
+//#if joint-draw-lbs
+    let m4 = bv_pose_texels(slot, bones, 0, BV_ZERO);
+    let q4 = bv_pose_texels(slot, bones, 1, BV_UNIT);
+    return bv_lbs(q4, m4, bv_pivots(bones), weights, position, normal, tangent);
+//#endif
+//#if joint-draw-matrix
+    let r0 = bv_pose_texels(slot, bones, 0, BV_ZERO);
+    let r1 = bv_pose_texels(slot, bones, 1, BV_ZERO);
+    let r2 = bv_pose_texels(slot, bones, 2, BV_ZERO);
+    return bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent);
+//#endif
+//#if joint-draw-dqs
+    let dq = bv_dqs_blend(bv_pose_texels(slot, bones, 0, BV_UNIT), bv_pose_texels(slot, bones, 1, BV_ZERO), weights);
+    return bv_dqs(dq, position, normal, tangent);
+//#endif
+//#if joint-draw
+}
+//#endif
+//#if joint-pass
+// The pose pass, as bonevat.decode.joint_pose_blend: one invocation per (slot, bone). Bindings:
+//   1 bv_bones      the bone texture
+//   2 bv_skeleton   the skeleton table, BV_JOINTS texels per row: row 0 (parent, depth, 0, 0),
+//                   rows 1-3 bind's rows, rows 4-6 bind⁻¹'s rows (bonevat.decode.skeleton_table)
+//   3 bv_fades      two texels per slot: (clip_a, t_a, clip_b, t_b), (w, loop, 0, 0)
+//   4 bv_pose_out   the pose rows written (BV_POSE_STRIDE texels per slot)
+// Dispatch ceil(slots * BV_JOINTS / 64) workgroups.
+@group(0) @binding(1) var bv_bones: texture_2d<f32>;
+@group(0) @binding(2) var<storage, read> bv_skeleton: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bv_fades: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> bv_pose_out: array<vec4<f32>>;
+
+// Row r of the skeleton table at bone b.
+fn bv_skeleton_row(r: i32, b: i32) -> vec4<f32> {
+    return bv_skeleton[r * BV_JOINTS + b];
+}
+
+// An affine transform (last row 0 0 0 1) from its three rows.
+fn bv_affine_rows(r0: vec4<f32>, r1: vec4<f32>, r2: vec4<f32>) -> mat4x4<f32> {
+    return transpose(mat4x4<f32>(r0, r1, r2, vec4<f32>(0.0, 0.0, 0.0, 1.0)));
+}
+
+// R(q / |q|) of a quaternion of any length.
+fn bv_rotation(q: vec4<f32>) -> mat3x3<f32> {
+    let k = 2.0 / dot(q, q);
+    let x = q.x; let y = q.y; let z = q.z; let w = q.w;
+    return mat3x3<f32>(
+        vec3<f32>(1.0 - k * (y * y + z * z), k * (x * y + w * z), k * (x * z - w * y)),
+        vec3<f32>(k * (x * y - w * z), 1.0 - k * (x * x + z * z), k * (y * z + w * x)),
+        vec3<f32>(k * (x * z + w * y), k * (y * z - w * x), 1.0 - k * (x * x + y * y)));
+}
+
+fn bv_affine(a: mat3x3<f32>, c: vec3<f32>) -> mat4x4<f32> {
+    return mat4x4<f32>(vec4<f32>(a[0], 0.0), vec4<f32>(a[1], 0.0), vec4<f32>(a[2], 0.0), vec4<f32>(c, 1.0));
+}
+
+fn bv_linear(m: mat4x4<f32>) -> mat3x3<f32> {
+    return mat3x3<f32>(m[0].xyz, m[1].xyz, m[2].xyz);
+}
+
+// The inverse of an affine transform: the linear part's by its cofactors.
+fn bv_affine_inverse(m: mat4x4<f32>) -> mat4x4<f32> {
+    let c0 = m[0].xyz; let c1 = m[1].xyz; let c2 = m[2].xyz;
+    let r0 = cross(c1, c2); let r1 = cross(c2, c0); let r2 = cross(c0, c1);
+    let inv = 1.0 / dot(c0, r0);
+    let a = transpose(mat3x3<f32>(r0 * inv, r1 * inv, r2 * inv));
+    return bv_affine(a, -(a * m[3].xyz));
+}
+
+// The unit quaternion of a rotation matrix (Shepperd: the largest component first).
+fn bv_quat_of(r: mat3x3<f32>) -> vec4<f32> {
+    let m00 = r[0].x; let m11 = r[1].y; let m22 = r[2].z;
+    let m01 = r[1].x; let m10 = r[0].y; let m02 = r[2].x; let m20 = r[0].z; let m12 = r[2].y; let m21 = r[1].z;
+    let tr = m00 + m11 + m22;
+    var q: vec4<f32>;
+    if (tr > 0.0) {
+        let s = sqrt(max(1.0 + tr, 0.0));
+        q = vec4<f32>((m21 - m12) * 0.5 / s, (m02 - m20) * 0.5 / s, (m10 - m01) * 0.5 / s, 0.5 * s);
+    } else if (m00 >= m11 && m00 >= m22) {
+        let s = sqrt(max(1.0 + m00 - m11 - m22, 0.0));
+        q = vec4<f32>(0.5 * s, (m01 + m10) * 0.5 / s, (m02 + m20) * 0.5 / s, (m21 - m12) * 0.5 / s);
+    } else if (m11 >= m22) {
+        let s = sqrt(max(1.0 + m11 - m00 - m22, 0.0));
+        q = vec4<f32>((m01 + m10) * 0.5 / s, 0.5 * s, (m12 + m21) * 0.5 / s, (m02 - m20) * 0.5 / s);
+    } else {
+        let s = sqrt(max(1.0 + m22 - m00 - m11, 0.0));
+        q = vec4<f32>((m02 + m20) * 0.5 / s, (m12 + m21) * 0.5 / s, 0.5 * s, (m10 - m01) * 0.5 / s);
+    }
+    return normalize(q);
+}
+
+// Slerp on the short arc; the angle from atan2 (accurate where acos is not), a lerp where it vanishes.
+fn bv_slerp(a: vec4<f32>, b_in: vec4<f32>, w: f32) -> vec4<f32> {
+    let b = select(b_in, -b_in, dot(a, b_in) < 0.0);
+    let angle = 2.0 * atan2(length(a - b), length(a + b));
+    let s = sin(angle);
+    var ka = 1.0 - w;
+    var kb = w;
+    if (s >= 1e-6) {
+        ka = sin((1.0 - w) * angle) / s;
+        kb = sin(w * angle) / s;
+    }
+    return normalize(ka * a + kb * b);
+}
+
+struct BvSplit {
+    q: vec4<f32>,
+    s: mat3x3<f32>,
+}
+
+// A linear part as R(q) · S: q of its column-normalised matrix, S = R(q)ᵀ M.
+fn bv_split(m: mat3x3<f32>) -> BvSplit {
+    let q = bv_quat_of(mat3x3<f32>(normalize(m[0]), normalize(m[1]), normalize(m[2])));
+    return BvSplit(q, transpose(bv_rotation(q)) * m);
+}
+
+// The joint-space blend of two parent-relative transforms.
+fn bv_blend_local(la: mat4x4<f32>, lb: mat4x4<f32>, w: f32) -> mat4x4<f32> {
+    let sa = bv_split(bv_linear(la));
+    let sb = bv_split(bv_linear(lb));
+    let s = mat3x3<f32>(mix(sa.s[0], sb.s[0], w), mix(sa.s[1], sb.s[1], w), mix(sa.s[2], sb.s[2], w));
+    return bv_affine(bv_rotation(bv_slerp(sa.q, sb.q, w)) * s, mix(la[3].xyz, lb[3].xyz, w));
+}
+
+// Bone b's world G = D · bind at frame fr, D read as one influence of weight 1 reads it.
+fn bv_pose_world(fr: BvFrame, b: i32) -> mat4x4<f32> {
+    let bind = bv_affine_rows(bv_skeleton_row(1, b), bv_skeleton_row(2, b), bv_skeleton_row(3, b));
+//#endif
+//#if joint-pass-lbs
+    let m = bv_texel(fr, b, 0);
+    let a = bv_rotation(bv_texel(fr, b, 1)) * m.w;
+    let p = BV_PIVOT[b].xyz;
+    let d = bv_affine(a, p + m.xyz - a * p);
+//#endif
+//#if joint-pass-matrix
+    let d0 = bv_texel(fr, b, 0);
+    let d1 = bv_texel(fr, b, 1);
+    let d2 = bv_texel(fr, b, 2);
+    let a = transpose(mat3x3<f32>(d0.xyz, d1.xyz, d2.xyz));
+    let p = BV_PIVOT[b].xyz;
+    let d = bv_affine(a, p + vec3<f32>(d0.w, d1.w, d2.w) - a * p);
+//#endif
+//#if joint-pass-dqs
+    let r = bv_texel(fr, b, 0);
+    let inv = inverseSqrt(dot(r, r));
+    let dq = BvDual(r * inv, bv_texel(fr, b, 1) * inv);
+    let d = bv_affine(bv_rotation(dq.real), bv_dqs_point(dq, vec3<f32>(0.0)));
+//#endif
+//#if joint-pass
+    return d * bind;
+}
+
+// The texels of bone b in a fade's pose: the locals of b and its ancestors blended, composed, and
+// D = G · bind⁻¹ in the bake's encoding, as bonevat.decode.joint_texels writes it.
+fn bv_pose_bone(fa: BvFrame, fb: BvFrame, w: f32, bone: i32) -> mat4x4<f32> {
+    var ga = bv_pose_world(fa, bone);
+    var gb = bv_pose_world(fb, bone);
+    var g = mat4x4<f32>(vec4<f32>(1.0, 0.0, 0.0, 0.0), vec4<f32>(0.0, 1.0, 0.0, 0.0), vec4<f32>(0.0, 0.0, 1.0, 0.0),
+                        vec4<f32>(0.0, 0.0, 0.0, 1.0));
+    var j = bone;
+    for (var step = 0; step <= BV_JOINTS; step++) {  // bounded: a bone has fewer ancestors than bones
+        let parent = i32(bv_skeleton_row(0, j).x);
+        if (parent < 0) {
+            g = bv_blend_local(ga, gb, w) * g;
+            break;
+        }
+        let pa = bv_pose_world(fa, parent);
+        let pb = bv_pose_world(fb, parent);
+        g = bv_blend_local(bv_affine_inverse(pa) * ga, bv_affine_inverse(pb) * gb, w) * g;
+        ga = pa;
+        gb = pb;
+        j = parent;
+    }
+    let d = g * bv_affine_rows(bv_skeleton_row(4, bone), bv_skeleton_row(5, bone), bv_skeleton_row(6, bone));
+    let a = bv_linear(d);
+//#endif
+//#if joint-pass-matrix
+    let p = BV_PIVOT[bone].xyz;
+    let moved = a * p + d[3].xyz - p;
+    let rows = transpose(d);
+    return mat4x4<f32>(vec4<f32>(rows[0].xyz, moved.x), vec4<f32>(rows[1].xyz, moved.y),
+                       vec4<f32>(rows[2].xyz, moved.z), BV_ZERO);
+//#endif
+//#if joint-pass-lbs
+    let s = sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0);
+    var q = bv_quat_of(a * (1.0 / s));
+    q = select(q, -q, q.w < 0.0);
+    let p = BV_PIVOT[bone].xyz;
+    return mat4x4<f32>(vec4<f32>(a * p + d[3].xyz - p, s), q, BV_ZERO, BV_ZERO);
+//#endif
+//#if joint-pass-dqs
+    let s = sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0);
+    var q = bv_quat_of(a * (1.0 / s));
+    q = select(q, -q, q.w < 0.0);
+    let t = 0.5 * d[3].xyz;  // the dual part ½ (t, 0) ⊗ q
+    return mat4x4<f32>(q, vec4<f32>(q.w * t + cross(t, q.xyz), -dot(t, q.xyz)), BV_ZERO, BV_ZERO);
+//#endif
+//#if joint-pass
+}
+
+@compute @workgroup_size(64)
+fn bv_pose_pass(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let slot = i32(gid.x) / BV_JOINTS;
+    let bone = i32(gid.x) % BV_JOINTS;
+    if (slot >= i32(arrayLength(&bv_fades)) / 2) {
+        return;
+    }
+    let f0 = bv_fades[2 * slot];
+    let f1 = bv_fades[2 * slot + 1];
+    let do_loop = f1.y > 0.5;
+    let texels = bv_pose_bone(bv_frame(i32(f0.x), f0.y, do_loop), bv_frame(i32(f0.z), f0.w, do_loop), f1.x, bone);
+    for (var k = 0; k < BV_TEXELS_PER_BONE; k++) {
+        bv_pose_out[slot * BV_POSE_STRIDE + bone * BV_TEXELS_PER_BONE + k] = texels[k];
+    }
+}
+//#endif
