@@ -40,6 +40,14 @@
 #define BV_TEXTURE
 #endif
 
+//#if joint-pass
+// The pose pass's bindings (bv_pose_pass, at the end of this file).
+Texture2D<float4> bv_bones : register(t1);
+StructuredBuffer<float4> bv_skeleton : register(t2);
+StructuredBuffer<float4> bv_fades : register(t3);
+RWStructuredBuffer<float4> bv_pose_out : register(u4);
+//#endif
+
 static const int BV_HEIGHT = @HEIGHT@;
 static const int BV_BLOCK_WIDTH = @BLOCK_WIDTH@;
 static const int BV_TEXELS_PER_BONE = @TEXELS_PER_BONE@;
@@ -538,5 +546,266 @@ float4x4 bv_bone_transform(BV_TEXTURE_IN uint bone, int clip, float t, bool do_l
                               float4(bv_rotate(r, b[2].xyz), 0.0), float4(bv_dqs_point(r, d, b[3].xyz), 1.0)));
 //#endif
 //#if sockets
+}
+//#endif
+
+// --- jointfade ---
+//#if joint
+// Joint-space cross-fades (docs/shaders.md, "Joint-space cross-fades"): a pose pass blends each
+// fading instance's joints in their parents' space and composes the hierarchy into a pose row, one
+// per fading slot, BV_JOINTS × BV_TEXELS_PER_BONE texels in the bake's own encoding (bone b's
+// texel k at b * BV_TEXELS_PER_BONE + k of row `slot`); bv_skin_pose reads a slot's row.
+static const int BV_JOINTS = @JOINTS@;
+static const int BV_POSE_STRIDE = @JOINTS@ * @TEXELS_PER_BONE@;  // texels of one pose row
+//#endif
+//#if joint-draw
+// Declare the pose rows (written by bv_pose_pass, row after row) before including this file:
+//   StructuredBuffer<float4> bv_pose;
+float4x4 bv_pose_texels(uint slot, uint4 bones, int k, float4 none)
+{
+    float4x4 m = float4x4(none, none, none, none);
+    [unroll] for (int i = 0; i < BV_INFLUENCES; ++i)
+        m[i] = bv_pose[slot * BV_POSE_STRIDE + bones[i] * BV_TEXELS_PER_BONE + k];
+    return m;
+}
+
+// Skin one vertex of a fading instance with its slot's pose row: bv_skin after the fetch, one texel
+// per influence and texel (no frame interpolation: the pass did it).
+void bv_skin_pose(float3 position, float3 normal, float3 tangent, float4 color, float2 uv1, float2 uv2, uint slot,
+                  out float3 out_position, out float3 out_normal, out float3 out_tangent)
+{
+    uint4 bones;
+    float4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+//#endif
+//#if joint-draw-lbs
+    float4x4 m4 = bv_pose_texels(slot, bones, 0, 0.0);
+    float4x4 q4 = bv_pose_texels(slot, bones, 1, float4(0.0, 0.0, 0.0, 1.0));
+    bv_lbs(q4, m4, bv_pivots(BV_TEXTURE bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
+//#endif
+//#if joint-draw-matrix
+    float4x4 r0 = bv_pose_texels(slot, bones, 0, 0.0);
+    float4x4 r1 = bv_pose_texels(slot, bones, 1, 0.0);
+    float4x4 r2 = bv_pose_texels(slot, bones, 2, 0.0);
+    bv_matrix(r0, r1, r2, bv_pivots(BV_TEXTURE bones), weights, position, normal, tangent, out_position,
+              out_normal, out_tangent);
+//#endif
+//#if joint-draw-dqs
+    float4 br, bd;
+    bv_dqs_blend(bv_pose_texels(slot, bones, 0, float4(0.0, 0.0, 0.0, 1.0)), bv_pose_texels(slot, bones, 1, 0.0),
+                 weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
+//#endif
+//#if joint-draw
+}
+//#endif
+//#if joint-pass
+// The pose pass, as bonevat.decode.joint_pose_blend: one thread per (slot, bone); dispatch
+// ceil(slots * BV_JOINTS / 64) groups. Bindings (declared at the top of this file):
+//   t1 bv_bones, t2 bv_skeleton (the skeleton table, BV_JOINTS texels per row: row 0 (parent,
+//   depth, 0, 0), rows 1-3 bind's rows, rows 4-6 bind⁻¹'s rows), t3 bv_fades (two texels per slot:
+//   (clip_a, t_a, clip_b, t_b), (w, loop, 0, 0)), u4 bv_pose_out (BV_POSE_STRIDE texels per slot).
+// Affine transforms are float3x4: rows (A row i, c_i), x' = A x + c.
+float4 bv_skeleton_row(int r, int b)
+{
+    return bv_skeleton[r * BV_JOINTS + b];
+}
+
+float3x4 bv_affine(float3x3 a, float3 c)
+{
+    return float3x4(float4(a[0], c.x), float4(a[1], c.y), float4(a[2], c.z));
+}
+
+float3x3 bv_linear(float3x4 m)
+{
+    return (float3x3)m;
+}
+
+float3 bv_offset(float3x4 m)
+{
+    return float3(m[0].w, m[1].w, m[2].w);
+}
+
+float3x4 bv_compose(float3x4 a, float3x4 b)
+{
+    return bv_affine(mul(bv_linear(a), bv_linear(b)), mul(bv_linear(a), bv_offset(b)) + bv_offset(a));
+}
+
+// R(q / |q|) of a quaternion of any length.
+float3x3 bv_rotation(float4 q)
+{
+    float k = 2.0 / dot(q, q);
+    float x = q.x, y = q.y, z = q.z, w = q.w;
+    return float3x3(1.0 - k * (y * y + z * z), k * (x * y - w * z), k * (x * z + w * y),
+                    k * (x * y + w * z), 1.0 - k * (x * x + z * z), k * (y * z - w * x),
+                    k * (x * z - w * y), k * (y * z + w * x), 1.0 - k * (x * x + y * y));
+}
+
+// The inverse of an affine transform: the linear part's by its cofactors.
+float3x4 bv_affine_inverse(float3x4 m)
+{
+    float3x3 a = transpose(bv_linear(m));  // rows: the columns c0, c1, c2
+    float3 r0 = cross(a[1], a[2]), r1 = cross(a[2], a[0]), r2 = cross(a[0], a[1]);
+    float inv = 1.0 / dot(a[0], r0);
+    float3x3 ai = float3x3(r0 * inv, r1 * inv, r2 * inv);
+    return bv_affine(ai, -mul(ai, bv_offset(m)));
+}
+
+// The unit quaternion of a rotation matrix (Shepperd: the largest component first).
+float4 bv_quat_of(float3x3 r)
+{
+    float m00 = r[0][0], m01 = r[0][1], m02 = r[0][2];
+    float m10 = r[1][0], m11 = r[1][1], m12 = r[1][2];
+    float m20 = r[2][0], m21 = r[2][1], m22 = r[2][2];
+    float tr = m00 + m11 + m22;
+    float4 q;
+    if (tr > 0.0) {
+        float s = sqrt(max(1.0 + tr, 0.0));
+        q = float4((m21 - m12) * 0.5 / s, (m02 - m20) * 0.5 / s, (m10 - m01) * 0.5 / s, 0.5 * s);
+    } else if (m00 >= m11 && m00 >= m22) {
+        float s = sqrt(max(1.0 + m00 - m11 - m22, 0.0));
+        q = float4(0.5 * s, (m01 + m10) * 0.5 / s, (m02 + m20) * 0.5 / s, (m21 - m12) * 0.5 / s);
+    } else if (m11 >= m22) {
+        float s = sqrt(max(1.0 + m11 - m00 - m22, 0.0));
+        q = float4((m01 + m10) * 0.5 / s, 0.5 * s, (m12 + m21) * 0.5 / s, (m02 - m20) * 0.5 / s);
+    } else {
+        float s = sqrt(max(1.0 + m22 - m00 - m11, 0.0));
+        q = float4((m02 + m20) * 0.5 / s, (m12 + m21) * 0.5 / s, 0.5 * s, (m10 - m01) * 0.5 / s);
+    }
+    return normalize(q);
+}
+
+// Slerp on the short arc; the angle from atan2 (accurate where acos is not), a lerp where it vanishes.
+float4 bv_slerp(float4 a, float4 b, float w)
+{
+    b = dot(a, b) < 0.0 ? -b : b;
+    float angle = 2.0 * atan2(length(a - b), length(a + b));
+    float s = sin(angle);
+    float ka = 1.0 - w, kb = w;
+    if (s >= 1e-6) {
+        ka = sin((1.0 - w) * angle) / s;
+        kb = sin(w * angle) / s;
+    }
+    return normalize(ka * a + kb * b);
+}
+
+// A linear part as R(q) · S: q of its column-normalised matrix, S = R(q)ᵀ M.
+void bv_split(float3x3 m, out float4 q, out float3x3 s)
+{
+    float3x3 c = transpose(m);  // rows: m's columns
+    q = bv_quat_of(transpose(float3x3(normalize(c[0]), normalize(c[1]), normalize(c[2]))));
+    s = mul(transpose(bv_rotation(q)), m);
+}
+
+// The joint-space blend of two parent-relative transforms.
+float3x4 bv_blend_local(float3x4 la, float3x4 lb, float w)
+{
+    float4 qa, qb;
+    float3x3 sa, sb;
+    bv_split(bv_linear(la), qa, sa);
+    bv_split(bv_linear(lb), qb, sb);
+    float3x3 s = float3x3(lerp(sa[0], sb[0], w), lerp(sa[1], sb[1], w), lerp(sa[2], sb[2], w));
+    return bv_affine(mul(bv_rotation(bv_slerp(qa, qb, w)), s), lerp(bv_offset(la), bv_offset(lb), w));
+}
+
+// Bone b's world G = D · bind at frame (row_a, row_b, u), D read as one influence of weight 1 reads it
+// (the pivot from the texture's pivot row: one fetch, where indexing the constant table copies it).
+float3x4 bv_pose_world(uint row_a, uint row_b, float u, int b)
+{
+    float3x4 bind = float3x4(bv_skeleton_row(1, b), bv_skeleton_row(2, b), bv_skeleton_row(3, b));
+//#endif
+//#if joint-pass-lbs
+    float4 m = bv_texel(row_a, row_b, u, b, 0);
+    float3x3 a = bv_rotation(bv_texel(row_a, row_b, u, b, 1)) * m.w;
+    float3 p = bv_fetch(BV_PIVOT_ROW, b, 0).xyz;
+    float3x4 d = bv_affine(a, p + m.xyz - mul(a, p));
+//#endif
+//#if joint-pass-matrix
+    float3x4 rows = float3x4(bv_texel(row_a, row_b, u, b, 0), bv_texel(row_a, row_b, u, b, 1),
+                             bv_texel(row_a, row_b, u, b, 2));
+    float3x3 a = bv_linear(rows);
+    float3 p = bv_fetch(BV_PIVOT_ROW, b, 0).xyz;
+    float3x4 d = bv_affine(a, p + bv_offset(rows) - mul(a, p));
+//#endif
+//#if joint-pass-dqs
+    float4 r = bv_texel(row_a, row_b, u, b, 0);
+    float inv = rsqrt(dot(r, r));
+    float4 br = r * inv, bd = bv_texel(row_a, row_b, u, b, 1) * inv;
+    float3x4 d = bv_affine(bv_rotation(br), bv_dqs_point(br, bd, float3(0.0, 0.0, 0.0)));
+//#endif
+//#if joint-pass
+    return bv_compose(d, bind);
+}
+
+// The texels of bone b in a fade's pose (rows 0.. of the result): the locals of b and its
+// ancestors blended, composed, and D = G · bind⁻¹ in the bake's encoding, as
+// bonevat.decode.joint_texels writes it.
+float4x4 bv_pose_bone(uint fa_a, uint fa_b, float fa_u, uint fb_a, uint fb_b, float fb_u, float w, int bone)
+{
+    float3x4 ga = bv_pose_world(fa_a, fa_b, fa_u, bone);
+    float3x4 gb = bv_pose_world(fb_a, fb_b, fb_u, bone);
+    float3x4 g = float3x4(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+    int j = bone;
+    for (int step = 0; step <= BV_JOINTS; ++step) {  // bounded: a bone has fewer ancestors than bones
+        int parent = (int)bv_skeleton_row(0, j).x;
+        if (parent < 0) {
+            g = bv_compose(bv_blend_local(ga, gb, w), g);
+            break;
+        }
+        float3x4 pa = bv_pose_world(fa_a, fa_b, fa_u, parent);
+        float3x4 pb = bv_pose_world(fb_a, fb_b, fb_u, parent);
+        g = bv_compose(bv_blend_local(bv_compose(bv_affine_inverse(pa), ga), bv_compose(bv_affine_inverse(pb), gb), w),
+                       g);
+        ga = pa;
+        gb = pb;
+        j = parent;
+    }
+    float3x4 d = bv_compose(g, float3x4(bv_skeleton_row(4, bone), bv_skeleton_row(5, bone), bv_skeleton_row(6, bone)));
+    float3x3 a = bv_linear(d);
+//#endif
+//#if joint-pass-matrix
+    float3 p = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+    float3 moved = mul(a, p) + bv_offset(d) - p;
+    return float4x4(float4(a[0], moved.x), float4(a[1], moved.y), float4(a[2], moved.z), 0.0, 0.0, 0.0, 0.0);
+//#endif
+//#if joint-pass-lbs
+    float s = sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0);
+    float4 q = bv_quat_of(a * (1.0 / s));
+    q = q.w < 0.0 ? -q : q;
+    float3 p = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
+    return float4x4(float4(mul(a, p) + bv_offset(d) - p, s), q, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+//#endif
+//#if joint-pass-dqs
+    float s = sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0);
+    float4 q = bv_quat_of(a * (1.0 / s));
+    q = q.w < 0.0 ? -q : q;
+    float3 t = 0.5 * bv_offset(d);  // the dual part ½ (t, 0) ⊗ q
+    return float4x4(q, float4(q.w * t + cross(t, q.xyz), -dot(t, q.xyz)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+//#endif
+//#if joint-pass
+}
+
+[numthreads(64, 1, 1)]
+void bv_pose_pass(uint3 id : SV_DispatchThreadID)
+{
+    int slot = (int)id.x / BV_JOINTS;
+    int bone = (int)id.x % BV_JOINTS;
+    uint fades, stride;
+    bv_fades.GetDimensions(fades, stride);
+    if (slot >= (int)(fades / 2))
+        return;
+    float4 f0 = bv_fades[2 * slot];
+    float4 f1 = bv_fades[2 * slot + 1];
+    bool do_loop = f1.y > 0.5;
+    uint aa, ab, ba, bb;
+    float au, bu;
+    bv_frame((int)f0.x, f0.y, do_loop, aa, ab, au);
+    bv_frame((int)f0.z, f0.w, do_loop, ba, bb, bu);
+    float4x4 texels = bv_pose_bone(aa, ab, au, ba, bb, bu, f1.x, bone);
+    for (int k = 0; k < BV_TEXELS_PER_BONE; ++k)
+        bv_pose_out[slot * BV_POSE_STRIDE + bone * BV_TEXELS_PER_BONE + k] = texels[k];
 }
 //#endif

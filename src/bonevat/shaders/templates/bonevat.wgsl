@@ -645,14 +645,15 @@ fn bv_blend_local(la: mat4x4<f32>, lb: mat4x4<f32>, w: f32) -> mat4x4<f32> {
     return bv_affine(bv_rotation(bv_slerp(sa.q, sb.q, w)) * s, mix(la[3].xyz, lb[3].xyz, w));
 }
 
-// Bone b's world G = D · bind at frame fr, D read as one influence of weight 1 reads it.
+// Bone b's world G = D · bind at frame fr, D read as one influence of weight 1 reads it (the pivot
+// from the texture's pivot row: one fetch, where indexing the constant table may copy it).
 fn bv_pose_world(fr: BvFrame, b: i32) -> mat4x4<f32> {
     let bind = bv_affine_rows(bv_skeleton_row(1, b), bv_skeleton_row(2, b), bv_skeleton_row(3, b));
 //#endif
 //#if joint-pass-lbs
     let m = bv_texel(fr, b, 0);
     let a = bv_rotation(bv_texel(fr, b, 1)) * m.w;
-    let p = BV_PIVOT[b].xyz;
+    let p = bv_fetch(BV_PIVOT_ROW, b, 0).xyz;
     let d = bv_affine(a, p + m.xyz - a * p);
 //#endif
 //#if joint-pass-matrix
@@ -660,7 +661,7 @@ fn bv_pose_world(fr: BvFrame, b: i32) -> mat4x4<f32> {
     let d1 = bv_texel(fr, b, 1);
     let d2 = bv_texel(fr, b, 2);
     let a = transpose(mat3x3<f32>(d0.xyz, d1.xyz, d2.xyz));
-    let p = BV_PIVOT[b].xyz;
+    let p = bv_fetch(BV_PIVOT_ROW, b, 0).xyz;
     let d = bv_affine(a, p + vec3<f32>(d0.w, d1.w, d2.w) - a * p);
 //#endif
 //#if joint-pass-dqs
@@ -698,7 +699,7 @@ fn bv_pose_bone(fa: BvFrame, fb: BvFrame, w: f32, bone: i32) -> mat4x4<f32> {
     let a = bv_linear(d);
 //#endif
 //#if joint-pass-matrix
-    let p = BV_PIVOT[bone].xyz;
+    let p = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
     let moved = a * p + d[3].xyz - p;
     let rows = transpose(d);
     return mat4x4<f32>(vec4<f32>(rows[0].xyz, moved.x), vec4<f32>(rows[1].xyz, moved.y),
@@ -708,7 +709,7 @@ fn bv_pose_bone(fa: BvFrame, fb: BvFrame, w: f32, bone: i32) -> mat4x4<f32> {
     let s = sqrt((dot(a[0], a[0]) + dot(a[1], a[1]) + dot(a[2], a[2])) / 3.0);
     var q = bv_quat_of(a * (1.0 / s));
     q = select(q, -q, q.w < 0.0);
-    let p = BV_PIVOT[bone].xyz;
+    let p = bv_fetch(BV_PIVOT_ROW, bone, 0).xyz;
     return mat4x4<f32>(vec4<f32>(a * p + d[3].xyz - p, s), q, BV_ZERO, BV_ZERO);
 //#endif
 //#if joint-pass-dqs
