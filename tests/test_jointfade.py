@@ -218,10 +218,14 @@ def _pose_rows(language, files, ca, cb, fades):
     return rows, image
 
 
-@pytest.mark.parametrize("language", ("wgsl", "hlsl"))
-@pytest.mark.parametrize("key", [("CesiumMan", m) for m in MODES] + [("Soldier", "lbs")])
+@pytest.mark.parametrize(
+    "key, language",
+    [(("CesiumMan", m), lang) for m in MODES for lang in ("wgsl", "glsl", "hlsl")]
+    + [(("Soldier", "lbs"), "wgsl")],
+)
 def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, language):
-    """bv_pose_pass (WGSL, HLSL through SPIR-V) then bv_skin_pose (WGSL) against
+    """bv_pose_pass (WGSL; HLSL through SPIR-V) then bv_skin_pose (WGSL, GLSL, HLSL; GLSL reads the
+    WGSL pass's rows, as a texture: its own pass, bv_pose_fragment, is bonevat-three's) against
     evaluate_blend(space="joint") at w ∈ {0, ¼, ½, ¾, 1}, inside the clips, past their ends looping
     and clamped: within 1e-5 of the diagonal (test_shaders' POSITION_REL: a few float32 ulps of the
     coordinates; the pass's ~40 float32 operations per level carry ~1e-7 relative each, ≤ 10
@@ -229,7 +233,8 @@ def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, langu
     from test_shaders import NORMAL_ABS, POSITION_REL, _gpu, _inputs
 
     from bonevat.gpu.compute import run_compute
-    from bonevat.shaders.compute import wgsl_pose_kernel
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders.compute import glsl_pose_kernel, hlsl_pose_kernel, wgsl_pose_kernel
 
     _gpu()
     files = read_bake(bakes[key])
@@ -239,16 +244,23 @@ def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, langu
     count = len(inputs[0])
     diag = _diag(files.meta)
     has_normal = np.linalg.norm(inputs[1][:, :3], axis=1) > 0.5
-    skin = wgsl_pose_kernel(files.meta)
-    rows, image = _pose_rows(language, files, ca, cb, fades)
+    rows, image = _pose_rows("wgsl" if language == "glsl" else language, files, ca, cb, fades)
     slots = len(fades)
+    storage, texture = [*inputs, rows], image
+    if language == "wgsl":
+        skin = wgsl_pose_kernel(files.meta)
+    elif language == "hlsl":
+        skin = compile_hlsl(hlsl_pose_kernel(files.meta), "main")
+    else:  # the rows as the kernel's one texture, which bv_skin_pose reads as bv_pose
+        skin = compile_glsl(glsl_pose_kernel(files.meta))
+        storage, texture = inputs, rows.reshape(slots, -1, 4)
     out = run_compute(
         skin,
         "main",
-        storage_in=[*inputs, rows],
+        storage_in=storage,
         storage_out=[((slots, count, 4), np.float32)] * 3,
         uniform=np.array([slots, 0, 0, count], np.float32).tobytes(),
-        texture=image,
+        texture=texture,
         workgroups=-(-slots * count // 64),
     )
     for slot, (ta, tb, loop, w) in enumerate(fades):

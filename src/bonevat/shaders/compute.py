@@ -248,6 +248,60 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
     return decl + "\n" + lib + main
 
 
+def glsl_pose_kernel(meta: dict) -> str:
+    """bv_skin_pose in GLSL 4.50: the pose rows are the kernel's texture (binding 1, width
+    BV_JOINTS × texels per bone, one row per slot), read as ``bv_pose``; the skin reads no other texel."""
+    decl = _glsl_bindings("vec4 params;", {"bv_pose": "bv_bones"})
+    main = """
+void main() {
+    uint o = gl_GlobalInvocationID.x;
+    uint count = uint(params.w);
+    if (o >= count * uint(params.x)) return;
+    uint i = o % count;
+    vec3 p, n, t;
+    bv_skin_pose(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+                 int(o / count), p, n, t);
+    out_pos[o] = vec4(p, 1.0);
+    out_nrm[o] = vec4(n, 0.0);
+    out_tan[o] = vec4(t, in_tan[i].w);
+}
+"""
+    return decl + "\n" + specialize("glsl", meta, joint="draw") + main
+
+
+def hlsl_pose_kernel(meta: dict) -> str:
+    """bv_skin_pose in HLSL: the pose rows a StructuredBuffer at t7, outputs u8..u10 (as WGSL's)."""
+    decl = "\n".join(
+        [
+            "cbuffer Params : register(b0) { float4 params; };",
+            "Texture2D<float4> bv_bones : register(t1);",
+        ]
+        + [f"StructuredBuffer<float4> {n} : register(t{2 + i});" for i, n in enumerate(POSE_INPUTS)]
+        + [
+            f"RWStructuredBuffer<float4> {n} : register(u{2 + len(POSE_INPUTS) + i});"
+            for i, n in enumerate(OUTPUTS)
+        ]
+    )
+    main = f"""
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint o = id.x;
+    uint count = (uint)params.w;
+    if (o >= count * (uint)params.x)
+        return;
+    uint i = o % count;
+    float3 p, n, t;
+    bv_skin_pose(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw, o / count,
+                 p, n, t);
+    out_pos[o] = float4(p, 1.0);
+    out_nrm[o] = float4(n, 0.0);
+    out_tan[o] = float4(t, in_tan[i].w);
+}}
+"""
+    return decl + "\n" + specialize("hlsl", meta, joint="draw") + main
+
+
 # --- rootmotion ---
 #: Root-motion kernels: binding 0 uniform ``(clip, loop, count, 0)`` as four floats, 1 the bone
 #: texture, 2 the times (one per invocation, in x of a vec4), 3 the output (x, z, yaw, 0) per time:

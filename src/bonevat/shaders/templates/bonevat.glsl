@@ -512,3 +512,53 @@ mat4 bv_bone_transform(int bone, int clip, float t, bool loop) {
 //#if sockets
 }
 //#endif
+
+// --- jointfade ---
+//#if joint
+// Joint-space cross-fades (docs/shaders.md, "Joint-space cross-fades"): a pose pass blends each
+// fading instance's joints in their parents' space and composes the hierarchy into a pose row, one
+// per fading slot, BV_JOINTS × BV_TEXELS_PER_BONE texels in the bake's own encoding (bone b's
+// texel k at x = b * BV_TEXELS_PER_BONE + k, y = slot); bv_skin_pose reads a slot's row.
+const int BV_JOINTS = @JOINTS@;
+//#endif
+//#if joint-draw
+// Declare the pose rows' texture (rgba32f, written by the pose pass; read with texelFetch) before
+// this file: uniform highp sampler2D bv_pose;
+mat4 bv_pose_texels(int slot, ivec4 bones, int k, vec4 none) {
+    mat4 m = mat4(none, none, none, none);
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) m[i] = texelFetch(bv_pose, ivec2(bones[i] * BV_TEXELS_PER_BONE + k, slot), 0);
+    return m;
+}
+
+// Skin one vertex of a fading instance with its slot's pose row: bv_skin after the fetch, one texel
+// per influence and texel (no frame interpolation: the pass did it).
+void bv_skin_pose(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2, int slot,
+                  out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    ivec4 bones;
+    vec4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+//#endif
+//#if joint-draw-lbs
+    mat4 m4 = bv_pose_texels(slot, bones, 0, vec4(0.0));
+    mat4 q4 = bv_pose_texels(slot, bones, 1, vec4(0.0, 0.0, 0.0, 1.0));
+    bv_lbs(q4, m4, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
+//#endif
+//#if joint-draw-matrix
+    mat4 r0 = bv_pose_texels(slot, bones, 0, vec4(0.0));
+    mat4 r1 = bv_pose_texels(slot, bones, 1, vec4(0.0));
+    mat4 r2 = bv_pose_texels(slot, bones, 2, vec4(0.0));
+    bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+              out_tangent);
+//#endif
+//#if joint-draw-dqs
+    vec4 br, bd;
+    bv_dqs_blend(bv_pose_texels(slot, bones, 0, vec4(0.0, 0.0, 0.0, 1.0)), bv_pose_texels(slot, bones, 1, vec4(0.0)),
+                 weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
+//#endif
+//#if joint-draw
+}
+//#endif
