@@ -273,3 +273,105 @@ def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, langu
         if w in (0.0, 1.0):
             end, _ = evaluate(files, ca if w == 0 else cb, ta if w == 0 else tb, loop=loop)
             assert (np.linalg.norm(pos[:, :3] - end, axis=1) / diag).max() <= POSITION_REL, where
+
+
+POSE_PROBE = """
+@group(0) @binding(3) var<storage, read> p_pos: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> p_nrm: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> p_col: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> p_uv: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> p_inst: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> p_out: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= arrayLength(&p_pos)) {
+        return;
+    }
+    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
+    p_out[i] = vec4<f32>(preview_pose_world(v, 0).position, 1.0);
+}
+"""
+
+
+def test_preview_fades_in_joint_space(bakes, tmp_path):
+    """``bonevat preview --fade Idle:Run:0.2:0.3``: joint space by default on a bake with bind
+    matrices. One instance mid-fade: the preview's fade parameters (fade_slots), the bake's pass and
+    the preview's own vs_pose skinning (preview_pose_world) against evaluate_blend(space="joint")
+    with the weight ramp, within 1e-5 of the diagonal; before and after the fade no instance is
+    mid-fade (the pass does not run; vs_fade draws A or B). The command renders joint and mesh."""
+    from test_shaders import POSITION_REL, _gpu
+
+    from bonevat.cli import main
+    from bonevat.gpu.compute import run_compute
+    from bonevat.render.preview import crowd, fade_crowd, fade_slots, fade_space, mesh_buffers, preview_wgsl
+
+    _gpu()
+    folder = bakes["Soldier", "lbs"]
+    files = read_bake(folder)
+    meta = files.meta
+    assert fade_space(meta, None) == "joint"
+    m = mesh_buffers(files)
+    offsets, playback = crowd(meta, 9, seed=0)
+    playback, fade = fade_crowd(meta, playback, ("Idle", "Run", 0.2, 0.3))
+    k = 5
+    count = len(m["position"])
+    pad = np.zeros((count, 1), np.float32)
+    inputs = [
+        np.hstack([m["position"], pad + 1]),
+        np.hstack([m["normal"], pad]),
+        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
+        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
+        np.stack([offsets[k], playback[k]]),
+    ]
+    diag = max(item["diagonal"] for item in meta["meshes"]["items"])
+    start, speed = float(playback[k, 1]), float(playback[k, 2])
+    assert not fade_slots(playback, fade, 0.1)[1].any() and not fade_slots(playback, fade, 0.6)[1].any()
+    from bonevat.decode import skeleton_table
+    from bonevat.shaders.compute import pose_pass_shader
+
+    image = files.texture.image.astype(np.float32)
+    table = skeleton_table(joint_skeleton(meta)).reshape(-1, 4)
+    for scene_time, w in ((0.35, 0.5), (0.44, 0.8)):
+        slots, fading = fade_slots(playback, fade, scene_time)
+        assert fading.all()
+        (rows,) = run_compute(
+            pose_pass_shader("wgsl", meta),
+            "bv_pose_pass",
+            storage_in=[table, slots[k]],
+            storage_out=[((len(meta["bones"]) * 2, 4), np.float32)],
+            texture=image,
+            workgroups=1,
+        )
+        (got,) = run_compute(
+            preview_wgsl(meta, joint=True) + POSE_PROBE,
+            "probe",
+            storage_in=[rows, *inputs],
+            storage_out=[((count, 4), np.float32)],
+            uniform=np.zeros(24, np.float32).tobytes(),
+            texture=image,
+            workgroups=-(-count // 64),
+        )
+        t = (scene_time - start) * speed
+        want, _ = evaluate_blend(
+            files, files.clip_index("Idle"), t, files.clip_index("Run"), t, w, space="joint"
+        )
+        assert np.abs(got[:, :3] - (want + offsets[k, :3])).max() / diag <= POSITION_REL, scene_time
+    args = [
+        "preview",
+        str(folder),
+        "--count",
+        "4",
+        "--size",
+        "96x64",
+        "--time",
+        "0.35",
+        "--fade",
+        "Idle:Run:0.2:0.3",
+    ]
+    joint, mesh = tmp_path / "joint.png", tmp_path / "mesh.png"
+    assert main([*args, "-o", str(joint)]) == 0
+    assert main([*args, "-o", str(mesh), "--fade-space", "mesh"]) == 0
+    assert joint.read_bytes() != mesh.read_bytes()
+    assert main([*args, "-o", str(mesh), "--fade-space", "world"]) == 2

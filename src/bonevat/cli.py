@@ -470,6 +470,13 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
 )
 @click.option(
+    "--fade-space",
+    type=click.Choice(["joint", "mesh"]),
+    default=None,
+    help="The fade's blend: joint (the pose pass: every joint's local transform blended, the "
+    "hierarchy composed; the default where the bake stores bones[].bind) or mesh (bv_skin_blend).",
+)
+@click.option(
     "--lod",
     default="0",
     show_default=True,
@@ -477,7 +484,7 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     help="Mesh LOD every instance draws (0: the bake's GLB; K: its <name>_LOD<K>.glb), or auto: each "
     "instance's from its distance to the camera and the bake's switch distances (mesh_lods.switch).",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, lod):
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, fade_space, lod):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -498,6 +505,7 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         fps=fps,
         seed=seed,
         fade=_parse_fade(fade),
+        fade_space=fade_space,
         lod=_parse_lod(lod),
     )
     if compare and options.lod != 0:

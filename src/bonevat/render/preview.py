@@ -38,6 +38,9 @@ class PreviewOptions:
     seed: int = 0
     #: (clip A, clip B, fade start, fade length): every instance plays A, then fades into B
     fade: tuple[str, str, float, float] | None = None
+    #: the fade's blend: "joint" (the pose pass, bv_skin_pose), "mesh" (bv_skin_blend), or None:
+    #: joint where the bake has the skeleton it needs (bones[].bind, parent), else mesh
+    fade_space: str | None = None
     #: mesh LOD every instance draws (0: the bake's GLB), or "auto": each instance's level picked
     #: from its distance to the camera and the bake's switch distances (bonevat.render.lods)
     lod: int | str = 0
@@ -47,12 +50,15 @@ class PreviewOptions:
 FOV_DEGREES = 40.0
 
 
-def preview_wgsl(meta: dict) -> str:
-    """The preview module: the bake's WGSL library followed by the preview's own stages."""
+def preview_wgsl(meta: dict, joint: bool = False) -> str:
+    """The preview module: the bake's WGSL library followed by the preview's own stages; ``joint``:
+    the library with bv_skin_pose and the preview's vs_pose stage (the pose rows at binding 2)."""
     own = resources.files("bonevat.render").joinpath("preview.wgsl").read_text()
     if walks(meta):
         own += "\n" + resources.files("bonevat.render").joinpath("preview_root.wgsl").read_text()
-    return specialize("wgsl", meta) + "\n" + own
+    if joint:
+        own += "\n" + resources.files("bonevat.render").joinpath("preview_pose.wgsl").read_text()
+    return specialize("wgsl", meta, joint="draw" if joint else None) + "\n" + own
 
 
 def crowd(meta: dict, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -221,6 +227,11 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     if options.fade is None and walks(meta):
         entry = "vs_walk"
     pipeline = lit_pipeline(device, module, layout, buffers, entry)
+    pose = None
+    if options.fade is not None and fade_space(meta, options.fade_space) == "joint":
+        pose = PosePass(device, meta, files.texture.layout.texels_per_bone, tex, ubuf, buffers, len(offsets))
+        fades = instances[2][order]
+        sorted_playback = instances[1][order]
     target = Target(device, options.width, options.height)
     framed = offsets
     if entry == "vs_walk":  # frame where the walkers are at the first and the last frame
@@ -231,9 +242,15 @@ def render(folder: str | Path, options: PreviewOptions = PreviewOptions(), progr
     for k in range(options.frames):
         device.queue.write_buffer(ubuf, 0, view_uniform(view_proj, options.time + k / options.fps))
 
-        def draw(rp):
-            rp.set_pipeline(pipeline)
-            rp.set_bind_group(0, group)
+        use, use_group = pipeline, group
+        if pose is not None:
+            scene_time = options.time + k / options.fps
+            if pose.run(sorted_playback, fades, scene_time):  # only while the instances fade
+                use, use_group = pose.pipeline, pose.group
+
+        def draw(rp, use=use, use_group=use_group):
+            rp.set_pipeline(use)
+            rp.set_bind_group(0, use_group)
             for level, first, count in runs:
                 vbufs, ibuf = geometry[level]
                 for i, vb in enumerate(vbufs):
@@ -381,6 +398,129 @@ def fade_crowd(meta: dict, playback: np.ndarray, fade: tuple[str, str, float, fl
     out[:, 2] = fade[2]
     out[:, 3] = fade[3]
     return playback, out
+
+
+def fade_space(meta: dict, asked: str | None) -> str:
+    """The blend a --fade uses: ``asked`` ("joint" or "mesh"), or joint where the bake has the
+    skeleton the pose pass needs (bones[].bind and parent), else mesh. Raises InputError when joint
+    is asked of a bake without it."""
+    from bonevat.decode import joint_skeleton
+
+    if asked not in (None, "joint", "mesh"):
+        raise InputError("--fade-space", f"unknown space '{asked}'", "use joint or mesh")
+    if asked == "mesh":
+        return "mesh"
+    try:
+        joint_skeleton(meta)
+    except ValueError as exc:
+        if asked == "joint":
+            raise InputError("--fade-space", str(exc)) from None
+        return "mesh"
+    return "joint"
+
+
+def fade_slots(playback: np.ndarray, fade: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pose pass's fade parameters (N, 2, 4) float32 of every instance at scene time t —
+    (clip A, its clip time, clip B, its clip time), (w, loop, 0, 0), the weight ramping as vs_fade
+    ramps it — and which instances are mid-fade (0 < w < 1), (N,) bool."""
+    w = np.clip((t - fade[:, 2]) / np.maximum(fade[:, 3], 1e-6), 0.0, 1.0)
+    slots = np.zeros((len(playback), 2, 4), np.float32)
+    slots[:, 0, 0] = playback[:, 0]
+    slots[:, 0, 1] = (t - playback[:, 1]) * playback[:, 2]
+    slots[:, 0, 2] = fade[:, 0]
+    slots[:, 0, 3] = (t - fade[:, 1]) * playback[:, 2]
+    slots[:, 1, 0] = w
+    slots[:, 1, 1] = playback[:, 3]
+    return slots, (w > 0.0) & (w < 1.0)
+
+
+class PosePass:
+    """The joint-space fade of the preview: bv_pose_pass (the bake's WGSL pass, bindings 1-4) for
+    the fading instances, slot = instance index in the drawn order, then the vs_pose pipeline that
+    reads the rows (bindings 0 view, 1 bone texture, 2 pose rows)."""
+
+    def __init__(self, device, meta: dict, texels_per_bone: int, tex, ubuf, buffers, count: int):
+        import wgpu
+
+        from bonevat.decode import joint_skeleton, skeleton_table
+
+        self.device, self.count, self.joints = device, count, len(meta["bones"])
+        usage = wgpu.BufferUsage
+        table = skeleton_table(joint_skeleton(meta))
+        self.table = device.create_buffer_with_data(data=table.tobytes(), usage=usage.STORAGE)
+        self.fades = device.create_buffer(size=count * 32, usage=usage.STORAGE | usage.COPY_DST)
+        rows = device.create_buffer(size=count * self.joints * texels_per_bone * 16, usage=usage.STORAGE)
+        compute = wgpu.ShaderStage.COMPUTE
+        storage = [
+            (2, "read-only-storage", self.table),
+            (3, "read-only-storage", self.fades),
+            (4, "storage", rows),
+        ]
+        pass_layout = device.create_bind_group_layout(
+            entries=[
+                {"binding": 1, "visibility": compute, "texture": {"sample_type": "unfilterable-float"}},
+                *({"binding": b, "visibility": compute, "buffer": {"type": t}} for b, t, _ in storage),
+            ]
+        )
+        self.pass_group = device.create_bind_group(
+            layout=pass_layout,
+            entries=[
+                {"binding": 1, "resource": tex.create_view()},
+                *(
+                    {"binding": b, "resource": {"buffer": buf, "offset": 0, "size": buf.size}}
+                    for b, _, buf in storage
+                ),
+            ],
+        )
+        self.compute = device.create_compute_pipeline(
+            layout=device.create_pipeline_layout(bind_group_layouts=[pass_layout]),
+            compute={
+                "module": device.create_shader_module(code=specialize("wgsl", meta, joint="pass")),
+                "entry_point": "bv_pose_pass",
+            },
+        )
+        visible = wgpu.ShaderStage.VERTEX | wgpu.ShaderStage.FRAGMENT
+        layout = device.create_bind_group_layout(
+            entries=[
+                {"binding": 0, "visibility": visible, "buffer": {"type": "uniform"}},
+                {
+                    "binding": 1,
+                    "visibility": wgpu.ShaderStage.VERTEX,
+                    "texture": {"sample_type": "unfilterable-float", "view_dimension": "2d"},
+                },
+                {
+                    "binding": 2,
+                    "visibility": wgpu.ShaderStage.VERTEX,
+                    "buffer": {"type": "read-only-storage"},
+                },
+            ]
+        )
+        self.group = device.create_bind_group(
+            layout=layout,
+            entries=[
+                {"binding": 0, "resource": {"buffer": ubuf, "offset": 0, "size": 96}},
+                {"binding": 1, "resource": tex.create_view()},
+                {"binding": 2, "resource": {"buffer": rows, "offset": 0, "size": rows.size}},
+            ],
+        )
+        module = device.create_shader_module(code=preview_wgsl(meta, joint=True))
+        self.pipeline = lit_pipeline(device, module, layout, buffers, "vs_pose")
+
+    def run(self, playback: np.ndarray, fade: np.ndarray, t: float) -> bool:
+        """Write every instance's fade at scene time t and dispatch the pass; False (and nothing
+        dispatched) when no instance is mid-fade, the draw then being vs_fade's bv_skin of A or B."""
+        slots, fading = fade_slots(playback, fade, t)
+        if not fading.any():
+            return False
+        self.device.queue.write_buffer(self.fades, 0, slots.tobytes())
+        encoder = self.device.create_command_encoder()
+        cp = encoder.begin_compute_pass()
+        cp.set_pipeline(self.compute)
+        cp.set_bind_group(0, self.pass_group)
+        cp.dispatch_workgroups(-(-self.count * self.joints // 64))
+        cp.end()
+        self.device.queue.submit([encoder.finish()])
+        return True
 
 
 def fade_vertex_buffers(buffers: list[dict]) -> list[dict]:
