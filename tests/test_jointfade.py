@@ -375,3 +375,62 @@ def test_preview_fades_in_joint_space(bakes, tmp_path):
     assert main([*args, "-o", str(mesh), "--fade-space", "mesh"]) == 0
     assert joint.read_bytes() != mesh.read_bytes()
     assert main([*args, "-o", str(mesh), "--fade-space", "world"]) == 2
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_skin_pose_compiles_in_vertex_stages(bakes, tmp_path, mode):
+    """bv_skin_pose where engines call it: a GLSL ES 3.00 vertex stage (WebGL2, the pose rows a
+    sampler2D), a GLSL 4.50 one, an HLSL vertex shader (the rows a StructuredBuffer) and a WGSL one
+    (a read-only storage buffer); the HLSL pass compiles as a compute shader."""
+    import shutil
+    import subprocess
+
+    from test_shaders import _gpu
+
+    from bonevat.gpu.compute import compile_wgsl
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders import specialize
+
+    _gpu()
+    meta = read_bake(bakes["CesiumMan", mode]).meta
+    call = "bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, 3, p, n, t);"
+    names = ["vec3 position", "vec3 normal", "vec4 tangent", "vec4 color", "vec2 uv1", "vec2 uv2"]
+    body = f"void main() {{\n    vec3 p, n, t;\n    {call}\n    gl_Position = vec4(p + 0.0 * n, 1.0);\n}}\n"
+    glsl = specialize("glsl", meta, joint="draw")
+    es = "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
+    es += "uniform highp sampler2D bv_pose;\n" + glsl + "\n".join(f"in {n};" for n in names) + "\n" + body
+    path = tmp_path / "pose_es300.vert"
+    path.write_text(es)
+    proc = subprocess.run([shutil.which("glslangValidator"), str(path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    vulkan = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+    vulkan += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+    vulkan += "layout(set = 0, binding = 2) uniform texture2D bv_pose;\n" + glsl
+    vulkan += "\n".join(f"layout(location = {i}) in {n};" for i, n in enumerate(names)) + "\n" + body
+    compile_glsl(vulkan, stage="vert")
+    hlsl = "Texture2D<float4> bv_bones : register(t1);\nStructuredBuffer<float4> bv_pose : register(t2);\n"
+    hlsl += specialize("hlsl", meta, joint="draw")
+    hlsl += """
+float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
+            float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2) : SV_Position
+{
+    float3 p, n, t;
+    bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, 3, p, n, t);
+    return float4(p + 0.0 * n, 1.0);
+}
+"""
+    compile_hlsl(hlsl, "main", stage="vert")
+    compile_hlsl(specialize("hlsl", meta, joint="pass"), "bv_pose_pass")
+    wgsl = "@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n"
+    wgsl += "@group(0) @binding(2) var<storage, read> bv_pose: array<vec4<f32>>;\n" + specialize(
+        "wgsl", meta, joint="draw"
+    )
+    wgsl += """
+@vertex
+fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) tangent: vec4<f32>,
+      @location(3) color: vec4<f32>, @location(4) uv1: vec2<f32>, @location(5) uv2: vec2<f32>)
+      -> @builtin(position) vec4<f32> {
+    return vec4<f32>(bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, 3).position, 1.0);
+}
+"""
+    compile_wgsl(wgsl)
