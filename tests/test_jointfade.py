@@ -434,3 +434,31 @@ fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @locatio
 }
 """
     compile_wgsl(wgsl)
+
+
+def test_shader_stats_count_the_pose_reads_and_the_pass(bakes):
+    """bv_skin_pose fetches one texel per influence and texel (4 × texels_per_bone, GLSL; HLSL reads
+    a StructuredBuffer: no texel fetch); the pass's compiled code fetches, per world G decoded,
+    texels_per_bone × frames texels plus the pivot (lbs, matrix), for the bone's two worlds and the
+    ancestor loop's two, plus the final pivot; docs/shader-stats.md holds the rows."""
+    from conftest import ROOT
+    from test_shaders import _gpu
+
+    from bonevat.shaders.stats import joint_stats
+
+    _gpu()
+    metas = {m: read_bake(bakes["CesiumMan", m]).meta for m in MODES}
+    rows = joint_stats(metas)
+    committed = (ROOT / "docs" / "shader-stats.md").read_text()
+    assert len(rows) == 12
+    for r in rows:
+        mode = r["shader"].split()[1]
+        texels = {"lbs": 2, "matrix": 3, "dqs": 2}[mode]
+        pivot = 0 if mode == "dqs" else 1
+        if "bv_skin_pose" in r["shader"]:
+            assert r["fetches"] == (4 * texels if r["language"] == "GLSL" else 0), r
+        else:
+            world = texels * (2 if r["interpolation"] else 1) + pivot
+            assert r["fetches"] == 4 * world + pivot, r
+        yes = "yes" if r["interpolation"] else "no"
+        assert f"| {r['shader']} | {r['language']} | {yes} | {r['fetches']} |" in committed, r

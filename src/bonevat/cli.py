@@ -625,6 +625,13 @@ def shader_stats_cmd(write_to):
 
     table += "\n\nMotion vectors (bv_skin_motion: the vertex at t and at t − dt):\n\n"
     table += motion_table(motion_stats(metas))
+    from bonevat.shaders.stats import joint_stats
+
+    table += (
+        "\n\nJoint-space cross-fades (bv_skin_pose: a fading instance's vertex; bv_pose_pass: one bone of "
+    )
+    table += "one fading slot, its ancestor loop counted once):\n\n"
+    table += stats_table(joint_stats(metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")

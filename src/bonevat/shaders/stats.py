@@ -412,3 +412,61 @@ def motion_table(rows: list[dict]) -> str:
             f"{r['fetches_shared']} | {r['fetches_two']} | {r['instructions']} |"
         )
     return "\n".join(lines)
+
+
+# --- jointfade ---
+
+GLSL_POSE_MAIN = GLSL_MAIN.replace(
+    """    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, int(play.w),
+            bv_clip_time(play.x, play.y, play.z), true, p, n, t);""",
+    "    bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, int(play.w), p, n, t);",
+)
+HLSL_POSE_MAIN = HLSL_MAIN.replace(
+    """    bv_skin(position, normal, tangent.xyz, color, uv1, uv2, (int)play.w,
+            bv_clip_time(play.x, play.y, play.z), true, p, n, t);""",
+    "    bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, (uint)play.w, p, n, t);",
+)
+
+
+def joint_stats(meta_by_mode: dict[str, dict]) -> list[dict]:
+    """Rows of the cost table for the joint-space fade: ``bv_skin_pose`` (the vertex stage of a
+    fading instance, GLSL and HLSL; it reads the pose row, no frame interpolation) and the pose pass
+    ``bv_pose_pass`` (HLSL compute, one invocation = one bone of one slot, as compiled: the bone's
+    and its parent's worlds in both clips before the ancestor loop, the loop body once — a bone at
+    depth d runs it d times, see docs/shader-stats.md)."""
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+
+    if "bv_skin_pose(" not in GLSL_POSE_MAIN or "bv_skin_pose(" not in HLSL_POSE_MAIN:
+        raise AssertionError("the joint-fade stats' vertex stages no longer call bv_skin_pose")
+    rows = []
+    for mode, meta in meta_by_mode.items():
+        head = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+        head += "#extension GL_EXT_control_flow_attributes : require\n#define BV_UNROLL [[unroll]]\n"
+        head += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+        head += "layout(set = 0, binding = 2) uniform texture2D bv_pose;\n"
+        glsl = compile_glsl(head + specialize("glsl", meta, joint="draw") + GLSL_POSE_MAIN, stage="vert")
+        head = (
+            "Texture2D<float4> bv_bones : register(t1);\nStructuredBuffer<float4> bv_pose : register(t2);\n"
+        )
+        hlsl = compile_hlsl(
+            head + specialize("hlsl", meta, joint="draw") + HLSL_POSE_MAIN, "main", stage="vert"
+        )
+        for language, spirv, name in (
+            ("GLSL", glsl, "bv_skin_pose"),
+            ("HLSL", hlsl, "bv_skin_pose (pose row: StructuredBuffer loads, not fetches)"),
+        ):
+            fetches, instructions = _measure(spirv)
+            rows.append(_row(f"bonevat {mode} {name}", language, False, fetches, instructions))
+        for interpolate in (True, False):
+            text = f"#define BV_INTERPOLATE {int(interpolate)}\n" + specialize("hlsl", meta, joint="pass")
+            fetches, instructions = _measure(compile_hlsl(text, "bv_pose_pass"))
+            rows.append(
+                _row(
+                    f"bonevat {mode} bv_pose_pass (per invocation, loop body once)",
+                    "HLSL",
+                    interpolate,
+                    fetches,
+                    instructions,
+                )
+            )
+    return rows
