@@ -36,7 +36,8 @@ def stored_local_deltas(character, tex, clip_index, clip, t, precision, needed):
     needed node's local TRS sampled at the bake's frames, rounded, interpolated between frames."""
     rows = tex.clips[clip_index]
     frames = np.arange(rows.frames)
-    times = clip.start + np.minimum(frames / rows.rate, clip.duration)
+    seconds = frames / rows.rate if rows.rate > 0 else np.zeros(rows.frames)  # a one-frame clip: rate 0
+    times = clip.start + np.minimum(seconds, clip.duration)
     trs = _local_trs(character.scene, clip, times, needed)
     store = np.float16 if precision == "half" else np.float32
     trs = {i: tuple(np.asarray(c, dtype=store).astype(np.float64) for c in v) for i, v in trs.items()}
