@@ -175,3 +175,290 @@ def test_joint_fade_refuses_bad_input(bakes):
         joint_pose_blend(files.texture, joint_skeleton(longer), 0, 0.1, 0, 0.2, 0.5)
     with pytest.raises(ValueError, match="'mesh' or 'joint'"):
         evaluate_blend(files, 0, 0.1, 0, 0.2, 0.5, space="world")
+
+
+#: w ∈ {0, ¼, ½, ¾, 1}, each inside both clips, past their ends looping, and past A's end clamped.
+GPU_WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _fades(files, ca, cb):
+    """(t_a, t_b, loop, w) of every slot of the parity dispatch."""
+    da, db = (files.meta["clips"][c]["duration"] for c in (ca, cb))
+    times = (
+        (0.37 * da, 0.81 * db, True),
+        (1.3 * da + 0.01, 2.6 * db + 0.01, True),
+        (1.3 * da + 0.01, 0.5 * db, False),
+    )
+    return [(ta, tb, loop, w) for ta, tb, loop in times for w in GPU_WEIGHTS]
+
+
+def _pose_rows(language, files, ca, cb, fades):
+    """The pose pass of ``language`` on the driver: every fade one slot, one dispatch."""
+    from bonevat.decode import skeleton_table
+    from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_hlsl
+    from bonevat.shaders.compute import pose_pass_shader
+
+    meta = files.meta
+    code = pose_pass_shader(language, meta)
+    if language == "hlsl":
+        code = compile_hlsl(code, "bv_pose_pass")
+    table = skeleton_table(joint_skeleton(meta)).reshape(-1, 4)
+    slots = np.array([[[ca, ta, cb, tb], [w, float(loop), 0, 0]] for ta, tb, loop, w in fades], np.float32)
+    joints, texels = len(meta["bones"]), files.texture.layout.texels_per_bone
+    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    (rows,) = run_compute(
+        code,
+        "bv_pose_pass",
+        storage_in=[table, slots.reshape(-1, 4)],
+        storage_out=[((len(fades) * joints * texels, 4), np.float32)],
+        texture=image,
+        workgroups=-(-len(fades) * joints // 64),
+    )
+    return rows, image
+
+
+@pytest.mark.parametrize(
+    "key, language",
+    [(("CesiumMan", m), lang) for m in MODES for lang in ("wgsl", "glsl", "hlsl")]
+    + [(("Soldier", "lbs"), "wgsl")],
+)
+def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, language):
+    """bv_pose_pass (WGSL; HLSL through SPIR-V) then bv_skin_pose (WGSL, GLSL, HLSL; GLSL reads the
+    WGSL pass's rows, as a texture: its own pass, bv_pose_fragment, is bonevat-three's) against
+    evaluate_blend(space="joint") at w ∈ {0, ¼, ½, ¾, 1}, inside the clips, past their ends looping
+    and clamped: within 1e-5 of the diagonal (test_shaders' POSITION_REL: a few float32 ulps of the
+    coordinates; the pass's ~40 float32 operations per level carry ~1e-7 relative each, ≤ 10
+    levels deep). At w = 0 and 1 also against the decoder's own clip (evaluate)."""
+    from test_shaders import NORMAL_ABS, POSITION_REL, _gpu, _inputs
+
+    from bonevat.gpu.compute import run_compute
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders.compute import glsl_pose_kernel, hlsl_pose_kernel, wgsl_pose_kernel
+
+    _gpu()
+    files = read_bake(bakes[key])
+    ca, cb = 0, len(files.meta["clips"]) - 1
+    fades = _fades(files, ca, cb)
+    inputs = _inputs(files)
+    count = len(inputs[0])
+    diag = _diag(files.meta)
+    has_normal = np.linalg.norm(inputs[1][:, :3], axis=1) > 0.5
+    rows, image = _pose_rows("wgsl" if language == "glsl" else language, files, ca, cb, fades)
+    slots = len(fades)
+    storage, texture = [*inputs, rows], image
+    if language == "wgsl":
+        skin = wgsl_pose_kernel(files.meta)
+    elif language == "hlsl":
+        skin = compile_hlsl(hlsl_pose_kernel(files.meta), "main")
+    else:  # the rows as the kernel's one texture, which bv_skin_pose reads as bv_pose
+        skin = compile_glsl(glsl_pose_kernel(files.meta))
+        storage, texture = inputs, rows.reshape(slots, -1, 4)
+    out = run_compute(
+        skin,
+        "main",
+        storage_in=storage,
+        storage_out=[((slots, count, 4), np.float32)] * 3,
+        uniform=np.array([slots, 0, 0, count], np.float32).tobytes(),
+        texture=texture,
+        workgroups=-(-slots * count // 64),
+    )
+    for slot, (ta, tb, loop, w) in enumerate(fades):
+        pos, nrm = out[0][slot], out[1][slot]
+        want_p, want_n = evaluate_blend(files, ca, ta, cb, tb, w, loop=loop, normals=True, space="joint")
+        where = f"{language} {key} t_a={ta:.3f} t_b={tb:.3f} w={w} loop={loop}"
+        rel = np.linalg.norm(pos[:, :3] - want_p, axis=1) / diag
+        assert rel.max() <= POSITION_REL, (where, rel.max())
+        assert np.abs(nrm[has_normal, :3] - want_n[has_normal]).max() <= NORMAL_ABS, where
+        if w in (0.0, 1.0):
+            end, _ = evaluate(files, ca if w == 0 else cb, ta if w == 0 else tb, loop=loop)
+            assert (np.linalg.norm(pos[:, :3] - end, axis=1) / diag).max() <= POSITION_REL, where
+
+
+POSE_PROBE = """
+@group(0) @binding(3) var<storage, read> p_pos: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> p_nrm: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> p_col: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> p_uv: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> p_inst: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> p_out: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= arrayLength(&p_pos)) {
+        return;
+    }
+    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
+    p_out[i] = vec4<f32>(preview_pose_world(v, 0).position, 1.0);
+}
+"""
+
+
+def test_preview_fades_in_joint_space(bakes, tmp_path):
+    """``bonevat preview --fade Idle:Run:0.2:0.3``: joint space by default on a bake with bind
+    matrices. One instance mid-fade: the preview's fade parameters (fade_slots), the bake's pass and
+    the preview's own vs_pose skinning (preview_pose_world) against evaluate_blend(space="joint")
+    with the weight ramp, within 1e-5 of the diagonal; before and after the fade no instance is
+    mid-fade (the pass does not run; vs_fade draws A or B). The command renders joint and mesh."""
+    from test_shaders import POSITION_REL, _gpu
+
+    from bonevat.cli import main
+    from bonevat.gpu.compute import run_compute
+    from bonevat.render.preview import crowd, fade_crowd, fade_slots, fade_space, mesh_buffers, preview_wgsl
+
+    _gpu()
+    folder = bakes["Soldier", "lbs"]
+    files = read_bake(folder)
+    meta = files.meta
+    assert fade_space(meta, None) == "joint"
+    m = mesh_buffers(files)
+    offsets, playback = crowd(meta, 9, seed=0)
+    playback, fade = fade_crowd(meta, playback, ("Idle", "Run", 0.2, 0.3))
+    k = 5
+    count = len(m["position"])
+    pad = np.zeros((count, 1), np.float32)
+    inputs = [
+        np.hstack([m["position"], pad + 1]),
+        np.hstack([m["normal"], pad]),
+        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
+        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
+        np.stack([offsets[k], playback[k]]),
+    ]
+    diag = max(item["diagonal"] for item in meta["meshes"]["items"])
+    start, speed = float(playback[k, 1]), float(playback[k, 2])
+    assert not fade_slots(playback, fade, 0.1)[1].any() and not fade_slots(playback, fade, 0.6)[1].any()
+    from bonevat.decode import skeleton_table
+    from bonevat.shaders.compute import pose_pass_shader
+
+    image = files.texture.image.astype(np.float32)
+    table = skeleton_table(joint_skeleton(meta)).reshape(-1, 4)
+    for scene_time, w in ((0.35, 0.5), (0.44, 0.8)):
+        slots, fading = fade_slots(playback, fade, scene_time)
+        assert fading.all()
+        (rows,) = run_compute(
+            pose_pass_shader("wgsl", meta),
+            "bv_pose_pass",
+            storage_in=[table, slots[k]],
+            storage_out=[((len(meta["bones"]) * 2, 4), np.float32)],
+            texture=image,
+            workgroups=1,
+        )
+        (got,) = run_compute(
+            preview_wgsl(meta, joint=True) + POSE_PROBE,
+            "probe",
+            storage_in=[rows, *inputs],
+            storage_out=[((count, 4), np.float32)],
+            uniform=np.zeros(24, np.float32).tobytes(),
+            texture=image,
+            workgroups=-(-count // 64),
+        )
+        t = (scene_time - start) * speed
+        want, _ = evaluate_blend(
+            files, files.clip_index("Idle"), t, files.clip_index("Run"), t, w, space="joint"
+        )
+        assert np.abs(got[:, :3] - (want + offsets[k, :3])).max() / diag <= POSITION_REL, scene_time
+    args = [
+        "preview",
+        str(folder),
+        "--count",
+        "4",
+        "--size",
+        "96x64",
+        "--time",
+        "0.35",
+        "--fade",
+        "Idle:Run:0.2:0.3",
+    ]
+    joint, mesh = tmp_path / "joint.png", tmp_path / "mesh.png"
+    assert main([*args, "-o", str(joint)]) == 0
+    assert main([*args, "-o", str(mesh), "--fade-space", "mesh"]) == 0
+    assert joint.read_bytes() != mesh.read_bytes()
+    assert main([*args, "-o", str(mesh), "--fade-space", "world"]) == 2
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_skin_pose_compiles_in_vertex_stages(bakes, tmp_path, mode):
+    """bv_skin_pose where engines call it: a GLSL ES 3.00 vertex stage (WebGL2, the pose rows a
+    sampler2D), a GLSL 4.50 one, an HLSL vertex shader (the rows a StructuredBuffer) and a WGSL one
+    (a read-only storage buffer); the HLSL pass compiles as a compute shader."""
+    import shutil
+    import subprocess
+
+    from test_shaders import _gpu
+
+    from bonevat.gpu.compute import compile_wgsl
+    from bonevat.gpu.spirv import compile_glsl, compile_hlsl
+    from bonevat.shaders import specialize
+
+    _gpu()
+    meta = read_bake(bakes["CesiumMan", mode]).meta
+    call = "bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, 3, p, n, t);"
+    names = ["vec3 position", "vec3 normal", "vec4 tangent", "vec4 color", "vec2 uv1", "vec2 uv2"]
+    body = f"void main() {{\n    vec3 p, n, t;\n    {call}\n    gl_Position = vec4(p + 0.0 * n, 1.0);\n}}\n"
+    glsl = specialize("glsl", meta, joint="draw")
+    es = "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
+    es += "uniform highp sampler2D bv_pose;\n" + glsl + "\n".join(f"in {n};" for n in names) + "\n" + body
+    path = tmp_path / "pose_es300.vert"
+    path.write_text(es)
+    proc = subprocess.run([shutil.which("glslangValidator"), str(path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    vulkan = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
+    vulkan += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
+    vulkan += "layout(set = 0, binding = 2) uniform texture2D bv_pose;\n" + glsl
+    vulkan += "\n".join(f"layout(location = {i}) in {n};" for i, n in enumerate(names)) + "\n" + body
+    compile_glsl(vulkan, stage="vert")
+    hlsl = "Texture2D<float4> bv_bones : register(t1);\nStructuredBuffer<float4> bv_pose : register(t2);\n"
+    hlsl += specialize("hlsl", meta, joint="draw")
+    hlsl += """
+float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
+            float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2) : SV_Position
+{
+    float3 p, n, t;
+    bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, 3, p, n, t);
+    return float4(p + 0.0 * n, 1.0);
+}
+"""
+    compile_hlsl(hlsl, "main", stage="vert")
+    compile_hlsl(specialize("hlsl", meta, joint="pass"), "bv_pose_pass")
+    wgsl = "@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n"
+    wgsl += "@group(0) @binding(2) var<storage, read> bv_pose: array<vec4<f32>>;\n" + specialize(
+        "wgsl", meta, joint="draw"
+    )
+    wgsl += """
+@vertex
+fn vs(@location(0) position: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) tangent: vec4<f32>,
+      @location(3) color: vec4<f32>, @location(4) uv1: vec2<f32>, @location(5) uv2: vec2<f32>)
+      -> @builtin(position) vec4<f32> {
+    return vec4<f32>(bv_skin_pose(position, normal, tangent.xyz, color, uv1, uv2, 3).position, 1.0);
+}
+"""
+    compile_wgsl(wgsl)
+
+
+def test_shader_stats_count_the_pose_reads_and_the_pass(bakes):
+    """bv_skin_pose fetches one texel per influence and texel (4 × texels_per_bone, GLSL; HLSL reads
+    a StructuredBuffer: no texel fetch); the pass's compiled code fetches, per world G decoded,
+    texels_per_bone × frames texels plus the pivot (lbs, matrix), for the bone's two worlds and the
+    ancestor loop's two, plus the final pivot; docs/shader-stats.md holds the rows."""
+    from conftest import ROOT
+    from test_shaders import _gpu
+
+    from bonevat.shaders.stats import joint_stats
+
+    _gpu()
+    metas = {m: read_bake(bakes["CesiumMan", m]).meta for m in MODES}
+    rows = joint_stats(metas)
+    committed = (ROOT / "docs" / "shader-stats.md").read_text()
+    assert len(rows) == 12
+    for r in rows:
+        mode = r["shader"].split()[1]
+        texels = {"lbs": 2, "matrix": 3, "dqs": 2}[mode]
+        pivot = 0 if mode == "dqs" else 1
+        if "bv_skin_pose" in r["shader"]:
+            assert r["fetches"] == (4 * texels if r["language"] == "GLSL" else 0), r
+        else:
+            world = texels * (2 if r["interpolation"] else 1) + pivot
+            assert r["fetches"] == 4 * world + pivot, r
+        yes = "yes" if r["interpolation"] else "no"
+        assert f"| {r['shader']} | {r['language']} | {yes} | {r['fetches']} |" in committed, r
