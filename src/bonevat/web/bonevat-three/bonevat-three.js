@@ -220,8 +220,14 @@ export class BonevatBake {
    * cross-fades' attributes and bv_skin_pose when `fades`.
    */
   parsVertex(fades = this.fades) {
+    // the library's bv_skin_pose where the bake's GLSL has it, else this module's (the same skinning)
+    const own = this.glsl.includes("void bv_skin_pose(");
     const fadePars = fades
-      ? ["attribute vec4 bv_fade;", "attribute vec4 bv_fade_w;", skinPoseGlsl(this.meta.mode)]
+      ? [
+          "attribute vec4 bv_fade;",
+          "attribute vec4 bv_fade_w;",
+          own ? "" : skinPoseGlsl(this.meta.mode),
+        ]
       : [];
     return [
       "#define BONEVAT 1",
@@ -229,6 +235,7 @@ export class BonevatBake {
       `#define BV_ROW_ORIGIN_TOP ${this.rowOriginTop ? 1 : 0}`,
       "uniform highp sampler2D bv_bones;",
       "uniform float bv_time;",
+      fades ? "uniform highp sampler2D bv_pose;" : "",
       "attribute vec4 bv_playback;",
       "attribute vec4 bv_color;",
       "attribute vec2 bv_uv1;",
@@ -252,7 +259,7 @@ export class BonevatBake {
     const fade = [
       "  int bv_code = int(floor(bv_fade_w.w + 0.5));",
       "  if (bv_code >= 0) {",
-      "    bv_skin_pose(bv_code, position, normal, bv_tangent_in, bv_color, bv_uv1, bv_uv2_in,",
+      "    bv_skin_pose(position, normal, bv_tangent_in, bv_color, bv_uv1, bv_uv2_in, bv_code,",
       "                 bv_position, bv_normal, bv_tangent);",
       "  } else if (bv_code == -2) {",
       "    float bv_w = clamp(bv_fade_w.z + (bv_time - bv_fade_w.x) * bv_fade_w.y, 0.0, 1.0);",
@@ -870,8 +877,8 @@ void main() {
 `;
 
 /**
- * GLSL for a fading instance's vertex shader, after the bake's library: skin from the slot's pose
- * row (bv_pose, the pass's target) with the same per-influence skinning as bv_skin.
+ * GLSL for a fading instance's vertex shader, after the bake's library (bv_pose declared before it):
+ * skin from the slot's pose row (the pass's target) with the same per-influence skinning as bv_skin.
  */
 export function skinPoseGlsl(mode) {
   const fetch = (k, none) => `bv_pose_texels(slot, bones, ${k}, ${none})`;
@@ -887,8 +894,6 @@ export function skinPoseGlsl(mode) {
     out_tangent = normalize(bv_rotate(br, tangent));`,
   }[mode];
   return /* glsl */ `
-uniform highp sampler2D bv_pose;
-
 // Texel k of the four influences' bones in a slot's pose row (column i: influence i's).
 mat4 bv_pose_texels(int slot, ivec4 bones, int k, vec4 none) {
     mat4 m = mat4(none, none, none, none);
@@ -898,8 +903,9 @@ mat4 bv_pose_texels(int slot, ivec4 bones, int k, vec4 none) {
     return m;
 }
 
-// Skin one vertex from the pose row of slot \`slot\` (a joint-space cross-fade, blended by the pose pass).
-void bv_skin_pose(int slot, vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2,
+// Skin one vertex from the pose row of slot \`slot\` (a joint-space cross-fade, blended by the pose pass),
+// as the library's own bv_skin_pose (a bake's bonevat.glsl specialised with its joint-draw part).
+void bv_skin_pose(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2, int slot,
                   out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
     ivec4 bones;
     vec4 weights;
