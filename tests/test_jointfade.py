@@ -397,20 +397,28 @@ def test_skin_pose_compiles_in_vertex_stages(bakes, tmp_path, mode):
     names = ["vec3 position", "vec3 normal", "vec4 tangent", "vec4 color", "vec2 uv1", "vec2 uv2"]
     body = f"void main() {{\n    vec3 p, n, t;\n    {call}\n    gl_Position = vec4(p + 0.0 * n, 1.0);\n}}\n"
     glsl = specialize("glsl", meta, joint="draw")
-    es = "#version 300 es\nprecision highp float;\nprecision highp int;\nuniform highp sampler2D bv_bones;\n"
-    es += "uniform highp sampler2D bv_pose;\n" + glsl + "\n".join(f"in {n};" for n in names) + "\n" + body
-    path = tmp_path / "pose_es300.vert"
-    path.write_text(es)
-    proc = subprocess.run([shutil.which("glslangValidator"), str(path)], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    # the shipped bonevat.glsl carries it too, behind BV_JOINT_POSE
+    shipped = "#define BV_JOINT_POSE 1\n" + specialize("glsl", meta)
+    assert "bv_skin_pose" in shipped
+    for lib in (glsl, shipped):
+        es = "#version 300 es\nprecision highp float;\nprecision highp int;\n"
+        es += (
+            "uniform highp sampler2D bv_bones;\nuniform highp sampler2D bv_pose;\n"
+            + lib
+            + "\n".join(f"in {n};" for n in names)
+            + "\n"
+            + body
+        )
+        path = tmp_path / "pose_es300.vert"
+        path.write_text(es)
+        proc = subprocess.run([shutil.which("glslangValidator"), str(path)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
     vulkan = "#version 450\n#extension GL_EXT_samplerless_texture_functions : require\n"
     vulkan += "layout(set = 0, binding = 1) uniform texture2D bv_bones;\n"
     vulkan += "layout(set = 0, binding = 2) uniform texture2D bv_pose;\n" + glsl
     vulkan += "\n".join(f"layout(location = {i}) in {n};" for i, n in enumerate(names)) + "\n" + body
     compile_glsl(vulkan, stage="vert")
-    hlsl = "Texture2D<float4> bv_bones : register(t1);\nStructuredBuffer<float4> bv_pose : register(t2);\n"
-    hlsl += specialize("hlsl", meta, joint="draw")
-    hlsl += """
+    main = """
 float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent : TANGENT,
             float4 color : COLOR0, float2 uv1 : TEXCOORD1, float2 uv2 : TEXCOORD2) : SV_Position
 {
@@ -419,7 +427,12 @@ float4 main(float3 position : POSITION, float3 normal : NORMAL, float4 tangent :
     return float4(p + 0.0 * n, 1.0);
 }
 """
-    compile_hlsl(hlsl, "main", stage="vert")
+    head = "Texture2D<float4> bv_bones : register(t1);\nStructuredBuffer<float4> bv_pose : register(t2);\n"
+    for lib in (
+        specialize("hlsl", meta, joint="draw"),
+        "#define BV_JOINT_POSE 1\n" + specialize("hlsl", meta),
+    ):
+        compile_hlsl(head + lib + main, "main", stage="vert")
     compile_hlsl(specialize("hlsl", meta, joint="pass"), "bv_pose_pass")
     wgsl = "@group(0) @binding(1) var bv_bones: texture_2d<f32>;\n"
     wgsl += "@group(0) @binding(2) var<storage, read> bv_pose: array<vec4<f32>>;\n" + specialize(

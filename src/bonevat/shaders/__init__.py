@@ -136,6 +136,11 @@ def specialize(language: str, meta: dict, joint: str | None = None) -> str:
         joint_skeleton(meta)  # raises for a bake without what the pass reads
         values["JOINTS"] = str(len(meta["bones"]))
         active |= {"joint", f"joint-{joint}", f"joint-{joint}-{meta['mode']}"}
+    elif language in ("glsl", "hlsl") and _socket_values(language, meta):
+        # a bake with bind matrices: the shipped GLSL and HLSL carry bv_skin_pose behind
+        # BV_JOINT_POSE (0 unless the host defines it), so a host opts in without another file
+        values["JOINTS"] = str(len(meta["bones"]))
+        active |= {"joint", "joint-draw", f"joint-draw-{meta['mode']}", "joint-guard"}
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)

@@ -521,6 +521,14 @@ mat4 bv_bone_transform(int bone, int clip, float t, bool loop) {
 // texel k at x = b * BV_TEXELS_PER_BONE + k, y = slot); bv_skin_pose reads a slot's row.
 const int BV_JOINTS = @JOINTS@;
 //#endif
+//#if joint-guard
+// bv_skin_pose is compiled only with BV_JOINT_POSE 1 (define it, and declare bv_pose, before
+// this file): hosts that do not fade in joint space need not declare the pose rows.
+#ifndef BV_JOINT_POSE
+#define BV_JOINT_POSE 0
+#endif
+#if BV_JOINT_POSE
+//#endif
 //#if joint-draw
 // Declare the pose rows' texture (rgba32f, written by the pose pass; read with texelFetch) before
 // this file: uniform highp sampler2D bv_pose;
@@ -561,4 +569,7 @@ void bv_skin_pose(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1
 //#endif
 //#if joint-draw
 }
+//#endif
+//#if joint-guard
+#endif
 //#endif

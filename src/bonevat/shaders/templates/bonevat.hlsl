@@ -558,6 +558,14 @@ float4x4 bv_bone_transform(BV_TEXTURE_IN uint bone, int clip, float t, bool do_l
 static const int BV_JOINTS = @JOINTS@;
 static const int BV_POSE_STRIDE = @JOINTS@ * @TEXELS_PER_BONE@;  // texels of one pose row
 //#endif
+//#if joint-guard
+// bv_skin_pose is compiled only with BV_JOINT_POSE 1 (define it, and declare bv_pose, before
+// this file): hosts that do not fade in joint space need not declare the pose rows.
+#ifndef BV_JOINT_POSE
+#define BV_JOINT_POSE 0
+#endif
+#if BV_JOINT_POSE
+//#endif
 //#if joint-draw
 // Declare the pose rows (written by bv_pose_pass, row after row) before including this file:
 //   StructuredBuffer<float4> bv_pose;
@@ -601,6 +609,9 @@ void bv_skin_pose(float3 position, float3 normal, float3 tangent, float4 color, 
 //#endif
 //#if joint-draw
 }
+//#endif
+//#if joint-guard
+#endif
 //#endif
 //#if joint-pass
 // The pose pass, as bonevat.decode.joint_pose_blend: one thread per (slot, bone); dispatch
