@@ -475,3 +475,43 @@ def test_shader_stats_count_the_pose_reads_and_the_pass(bakes):
             assert r["fetches"] == 4 * world + pivot, r
         yes = "yes" if r["interpolation"] else "no"
         assert f"| {r['shader']} | {r['language']} | {yes} | {r['fetches']} |" in committed, r
+
+
+def test_eval_blend_space_joint_writes_the_joint_space_fade(bakes, tmp_path, capsys):
+    """``bonevat eval --blend B:tb:w --blend-space joint`` writes evaluate_blend(space="joint"); a
+    bake without bones[].bind asked for it exits 2 with one line naming the bake."""
+    import json
+    import shutil
+
+    from bonevat.cli import main
+
+    folder = bakes["CesiumMan", "lbs"]
+    files = read_bake(folder)
+    out = tmp_path / "joint.npy"
+    args = [
+        "eval",
+        str(folder),
+        "--clip",
+        "Anim_0",
+        "--time",
+        "0.4",
+        "--blend",
+        "Anim_0:1.1:0.25",
+        "-o",
+        str(out),
+    ]
+    assert main([*args, "--blend-space", "joint"]) == 0
+    want, _ = evaluate_blend(files, 0, 0.4, 0, 1.1, 0.25, space="joint")
+    assert np.array_equal(np.load(out), want)
+    old = tmp_path / "old"
+    shutil.copytree(folder, old)
+    meta = json.loads((old / "bonevat.json").read_text())
+    for b in meta["bones"]:
+        del b["bind"]
+    (old / "bonevat.json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    args[1] = str(old)
+    assert main([*args, "--blend-space", "joint"]) == 2
+    err = capsys.readouterr().err
+    assert "bake it again" in err and "Traceback" not in err
+    assert main(args) == 0  # the mesh-space fade needs no bind matrices

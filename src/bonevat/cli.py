@@ -398,6 +398,14 @@ def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
     help="Cross-fade to CLIP at TIME by weight W (0: --clip, 1: CLIP), as bv_skin_blend does.",
 )
 @click.option(
+    "--blend-space",
+    type=click.Choice(["mesh", "joint"]),
+    default="mesh",
+    show_default=True,
+    help="With --blend: mesh (bv_skin_blend, per bone) or joint (bv_pose_pass + bv_skin_pose: every "
+    "joint's local transform blended, the hierarchy composed).",
+)
+@click.option(
     "--root-motion",
     "add_root",
     is_flag=True,
@@ -411,7 +419,7 @@ def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
     help="Also the positions at TIME − DT, the previous frame's time (motion vectors; looping wraps, "
     "--clamp clamps): the last 3 columns.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_root, dt):
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, blend_space, add_root, dt):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
@@ -428,7 +436,12 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
             raise click.BadParameter("a vertex-VAT bake has no bones to cross-fade", param_hint="--blend")
         if add_root:
             raise click.BadParameter("a cross-fade has no single root motion", param_hint="--root-motion")
-        pos, nrm = evaluate_blend(files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, **opts)
+        try:
+            pos, nrm = evaluate_blend(
+                files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, space=blend_space, **opts
+            )
+        except ValueError as exc:  # the joint-space fade's refusals (a bake without bones[].bind, …)
+            raise click.BadParameter(f"{folder}: {exc}", param_hint="--blend-space") from None
     else:
         pos, nrm = (evaluate_root_motion if add_root else evaluate)(files, files.clip_index(clip), t, **opts)
     out = np.concatenate([pos, nrm], axis=1) if normals else pos
