@@ -220,7 +220,8 @@ export class BonevatBake {
    * cross-fades' attributes and bv_skin_pose when `fades`.
    */
   parsVertex(fades = this.fades) {
-    // the library's bv_skin_pose where the bake's GLSL has it, else this module's (the same skinning)
+    // the library's bv_skin_pose where the bake's GLSL has it (compiled in with BV_JOINT_POSE 1),
+    // else this module's (the same skinning), for bakes from before the library had it
     const own = this.glsl.includes("void bv_skin_pose(");
     const fadePars = fades
       ? [
@@ -235,7 +236,7 @@ export class BonevatBake {
       `#define BV_ROW_ORIGIN_TOP ${this.rowOriginTop ? 1 : 0}`,
       "uniform highp sampler2D bv_bones;",
       "uniform float bv_time;",
-      fades ? "uniform highp sampler2D bv_pose;" : "",
+      fades ? "#define BV_JOINT_POSE 1\nuniform highp sampler2D bv_pose;" : "",
       "attribute vec4 bv_playback;",
       "attribute vec4 bv_color;",
       "attribute vec2 bv_uv1;",
