@@ -64,3 +64,27 @@ def baked_assets(tmp_path_factory):
         result = bake(asset(name))
         out[name] = (result, write_bake(result, root / name.lower()))
     return out
+
+
+_VARIANTS: dict = {}
+
+
+@pytest.fixture(scope="session")
+def baked_variant(tmp_path_factory):
+    """bake(name, mode, precision) → the bake folder, each variant baked once per session (the
+    browser tests of several engines read the same bakes)."""
+    from bonevat.bake import BakeOptions, bake
+    from bonevat.output import write_bake
+
+    root = tmp_path_factory.mktemp("variants")
+
+    def get(name: str, mode: str, precision: str) -> Path:
+        key = (name, mode, precision)
+        if key not in _VARIANTS:
+            folder = root / f"{name}-{mode}-{precision}"
+            write_bake(bake(asset(name), BakeOptions(mode=mode, precision=precision)), folder)
+            _VARIANTS[key] = folder
+        return _VARIANTS[key]
+
+    get.root = root
+    return get

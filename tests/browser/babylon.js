@@ -7,7 +7,13 @@ import { FreeCamera } from "@babylonjs/core/Cameras/freeCamera.js";
 import { Vector3 } from "@babylonjs/core/Maths/math.vector.js";
 import { PBRMaterial } from "@babylonjs/core/Materials/PBR/pbrMaterial.js";
 import { StandardMaterial } from "@babylonjs/core/Materials/standardMaterial.js";
-import { loadBake, readSkinnedPositions } from "bonevat-babylon";
+import { DirectionalLight } from "@babylonjs/core/Lights/directionalLight.js";
+import { ShadowGenerator } from "@babylonjs/core/Lights/Shadows/shadowGenerator.js";
+import "@babylonjs/core/Lights/Shadows/shadowGeneratorSceneComponent.js";
+import { Ray } from "@babylonjs/core/Culling/ray.js";
+import { Matrix } from "@babylonjs/core/Maths/math.vector.js";
+import { ExrLoaderGlobalConfiguration } from "@babylonjs/core/Materials/Textures/Loaders/EXR/exrLoader.configuration.js";
+import { loadBake, loadBonevat, readSkinnedPositions } from "bonevat-babylon";
 
 function toBase64(floats) {
   const bytes = new Uint8Array(floats.buffer, floats.byteOffset, floats.byteLength);
@@ -24,6 +30,7 @@ const MATERIALS = {
 };
 
 async function run() {
+  const started = performance.now();
   const job = await (await fetch(new URLSearchParams(location.search).get("job"))).json();
   const engine = new Engine(document.getElementById("c"), false, { preserveDrawingBuffer: false });
   const scene = new Scene(engine);
@@ -42,8 +49,69 @@ async function run() {
       materials: bake.parts.map((p) => p.material?.getClassName() ?? null),
     });
   }
+  if (job.crowds) out.crowds = await crowdScene(engine, job.crowds);
+  // where the EXR loader's fflate came from (the test blocks every other origin), and that it ran
+  out.fflate = { url: ExrLoaderGlobalConfiguration.FFLATEUrl, loaded: typeof globalThis.fflate?.unzlibSync === "function" };
+  out.seconds = (performance.now() - started) / 1000;
   engine.dispose();
   return out;
+}
+
+async function sum(texture) {
+  const pixels = await texture.readPixels();
+  let total = 0;
+  for (let i = 0; i < pixels.length; i++) total += pixels[i] * ((i % 97) + 1);
+  return total;
+}
+
+// Two bakes' crowds in one scene (the first with its source PBR materials, the second with a
+// StandardMaterial), a directional light's ShadowGenerator casting both: the shadow map at two
+// scene times (the depth pass skins: it changes), twice at one time (it is deterministic),
+// picking by the per-clip bounds, and the thin instances' culling box.
+async function crowdScene(engine, crowds) {
+  const scene = new Scene(engine);
+  const camera = new FreeCamera("camera", new Vector3(0, 1, -8), scene);
+  camera.setTarget(Vector3.Zero());
+  const light = new DirectionalLight("sun", new Vector3(-0.3, -1, 0.4), scene);
+  light.position = new Vector3(3, 10, -4);
+  const shadows = new ShadowGenerator(256, light);
+  const out = [];
+  const loaded = [];
+  for (const [k, c] of crowds.entries()) {
+    const material = c.material === "standard" ? () => new StandardMaterial(`standard ${k}`, scene) : undefined;
+    const crowd = await loadBonevat(scene, c.url, { count: 3, material });
+    for (let i = 0; i < 3; i++) {
+      crowd.setMatrixAt(i, Matrix.Translation(3 * i, 0, 4 * k));
+      crowd.setPlayback(i, { clip: c.clip, start: -0.1 * i });
+    }
+    crowd.castShadows(shadows);
+    loaded.push(crowd);
+  }
+  await scene.whenReadyAsync();
+  const render = async (t) => {
+    for (const crowd of loaded) crowd.time = t;
+    scene.render();
+    return await sum(shadows.getShadowMap());
+  };
+  const a = await render(0.2);
+  const b = await render(0.7);
+  const a2 = await render(0.2);
+  for (const [k, crowd] of loaded.entries()) {
+    // a ray straight down through instance 1's place hits instance 1
+    const ray = new Ray(new Vector3(3, 50, 4 * k), new Vector3(0, -1, 0), 100);
+    const pick = crowd.pickInstance(ray);
+    const miss = crowd.pickInstance(new Ray(new Vector3(1.5, 50, 4 * k + 100), new Vector3(0, -1, 0), 100));
+    const info = crowd.meshes[0].getBoundingInfo().boundingBox;
+    out.push({
+      pick: pick?.index ?? null,
+      miss,
+      boxMin: info.minimumWorld.asArray(),
+      boxMax: info.maximumWorld.asArray(),
+      materials: crowd.meshes.map((m) => m.material.getClassName()),
+      plugins: crowd.meshes.map((m) => Boolean(m.material.pluginManager?.getPlugin("Bonevat"))),
+    });
+  }
+  return { shadowSums: [a, b, a2], crowds: out };
 }
 
 window.__bonevat = run();

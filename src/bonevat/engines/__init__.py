@@ -120,7 +120,7 @@ class Engine:
 def _registry() -> dict[str, Engine]:
     from bonevat.engines import godot, unity, unreal, web
 
-    return {e.name: e for e in (unreal.ENGINE, unity.ENGINE, godot.ENGINE, web.THREE, web.WGPU)}
+    return {e.name: e for e in (unreal.ENGINE, unity.ENGINE, godot.ENGINE, web.THREE, web.BABYLON, web.WGPU)}
 
 
 def engine_names() -> tuple[str, ...]:

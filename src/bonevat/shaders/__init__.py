@@ -194,9 +194,15 @@ def three_js(meta: dict) -> str:
     return three_module_text()
 
 
+BABYLON_JS = "bonevat_babylon.js"
+#: fflate's browser build, beside bonevat_babylon.js: Babylon's EXR loader needs it for the ZIP
+#: compression bonevat writes and would otherwise fetch it from a CDN.
+FFLATE_JS = "fflate.js"
+
+
 def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
-    """Write every language's shader and the three.js module into ``folder``; returns
-    {language: file name}."""
+    """Write every language's shader and the three.js and Babylon.js modules into ``folder``;
+    returns {language: file name}."""
     out: dict[str, str] = {}
     if meta["mode"] not in BONE_MODES:
         return out  # the vertex-VAT baseline ships no skinning shaders
@@ -207,4 +213,9 @@ def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
         out[language] = name
     (folder / THREE_JS).write_text(three_js(meta))
     out["threejs"] = THREE_JS
+    from bonevat.web import babylon_module_text, fflate_text
+
+    (folder / BABYLON_JS).write_text(babylon_module_text())
+    (folder / FFLATE_JS).write_text(fflate_text())
+    out["babylon"] = BABYLON_JS
     return out

@@ -1,4 +1,5 @@
-"""The web side of bonevat: the three.js package (``bonevat-three/``), the viewer page
+"""The web side of bonevat: the three.js package (``bonevat-three/``), the Babylon.js package
+(``bonevat-babylon/``), the viewer page
 (``view/``), the part of three.js the viewer imports (``three/``) and the small local HTTP server
 that serves them with a bake. Nothing here is imported by ``import bonevat``; none of it needs a
 browser to be imported."""
@@ -19,6 +20,21 @@ def web_dir() -> Path:
 
 def three_module_text() -> str:
     return resources.files("bonevat.web").joinpath(THREE_MODULE).read_text()
+
+
+#: The Babylon.js ES module and the fflate build its EXR loading needs, as shipped in the package and
+#: copied into every bake's shaders/ (tools/vendor_fflate.py copies fflate at the version
+#: package-lock.json pins, with its MIT licence).
+BABYLON_MODULE = "bonevat-babylon/bonevat-babylon.js"
+FFLATE = "bonevat-babylon/fflate.js"
+
+
+def babylon_module_text() -> str:
+    return resources.files("bonevat.web").joinpath(BABYLON_MODULE).read_text()
+
+
+def fflate_text() -> str:
+    return resources.files("bonevat.web").joinpath(FFLATE).read_text()
 
 
 #: The part of three.js the viewer imports, shipped in the package (tools/vendor_three.py copies it,

@@ -58,9 +58,11 @@ def run_page(
     size: tuple[int, int] = (960, 540),
     flags: tuple[str, ...] = (),
     root: Path | None = None,
+    offline: bool = False,
 ) -> dict:
     """Open ``url``, wait for ``window.__bonevat`` and return {result, console, errors}; optionally
-    a screenshot then, and a second one ``screenshot2[1]`` ms later."""
+    a screenshot then, and a second one ``screenshot2[1]`` ms later. ``offline``: requests to any
+    other origin than ``url``'s are aborted and listed in errors ("blocked request: ...")."""
     node_root = playwright_root(root)
     if node_root is None:
         raise RuntimeError("npm playwright-core is not installed (npm ci)")
@@ -84,6 +86,8 @@ def run_page(
         cmd += ["--screenshot2", str(screenshot2[0]), "--wait2", str(screenshot2[1])]
     for f in flags:
         cmd += ["--arg", f]
+    if offline:
+        cmd += ["--offline", "1"]
     env = {**os.environ, "BONEVAT_NODE_ROOT": str(node_root)}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s + 90, env=env)
     lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]

@@ -4,7 +4,10 @@
 //
 //   node run_page.mjs --chromium /usr/bin/chromium --url http://127.0.0.1:8000/page.html
 //        [--timeout 120000] [--screenshot out.png] [--screenshot2 later.png --wait2 MS]
-//        [--width 960 --height 540] [--arg --flag ...]
+//        [--width 960 --height 540] [--arg --flag ...] [--offline 1]
+//
+// --offline 1: every request to another origin than the page's is aborted and reported in errors
+// ("blocked request: URL"), so a page that needs the network fails.
 //
 // playwright-core is resolved from $BONEVAT_NODE_ROOT (a folder with node_modules), else the cwd.
 import { createRequire } from "node:module";
@@ -40,6 +43,15 @@ const browser = await chromium.launch({
 const out = { result: null, console: [], errors: [] };
 try {
   const page = await browser.newPage({ viewport: { width: Number(opt.width), height: Number(opt.height) } });
+  if (opt.offline) {
+    const origin = new URL(opt.url).origin;
+    await page.route("**/*", (route) => {
+      const url = route.request().url();
+      if (url.startsWith(origin + "/") || url.startsWith("data:") || url.startsWith("blob:")) return route.continue();
+      out.errors.push(`blocked request: ${url}`);
+      return route.abort("blockedbyclient");
+    });
+  }
   page.on("console", (m) => out.console.push({ type: m.type(), text: m.text(), url: m.location()?.url ?? "" }));
   page.on("pageerror", (e) => out.errors.push(String(e?.stack ?? e)));
   page.on("requestfailed", (r) => out.errors.push(`request failed: ${r.url()} ${r.failure()?.errorText ?? ""}`));

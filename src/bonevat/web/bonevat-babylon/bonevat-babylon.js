@@ -150,7 +150,13 @@ function loadExr(scene, url, precision) {
 export class BonevatMaterialPlugin extends MaterialPluginBase {
   constructor(material, bake, { capture = null } = {}) {
     // added to the material's plugins once the bake is known: the manager reads getCustomCode then
-    super(material, PLUGIN_NAME, 50, { BONEVAT: false, BV_BAKE_ID: 0, BV_CAPTURE: false }, false);
+    super(material, PLUGIN_NAME, 50, {
+      BONEVAT: false,
+      BV_BAKE_ID: 0,
+      BV_CAPTURE: false,
+      BV_CAPTURE_ROWS: 0,
+      BV_CAPTURE_CASES: 0,
+    }, false);
     this.bake = bake;
     this.capture = capture; // { width, rows, cases }: readSkinnedPositions's point draw
     this.doNotSerialize = true;
@@ -177,6 +183,9 @@ export class BonevatMaterialPlugin extends MaterialPluginBase {
     // the bake's id tells apart programs that differ only in the library spliced in.
     defines.BV_BAKE_ID = this.bake.id;
     defines.BV_CAPTURE = this.capture !== null;
+    // the capture's layout as defines too: one compiled effect per layout
+    defines.BV_CAPTURE_ROWS = this.capture?.rows ?? 0;
+    defines.BV_CAPTURE_CASES = this.capture?.cases ?? 0;
   }
 
   getAttributes(attributes) {
@@ -205,7 +214,7 @@ export class BonevatMaterialPlugin extends MaterialPluginBase {
         CUSTOM_VERTEX_DEFINITIONS: this.bake.vertexDefinitions() + (this.capture ? "flat out vec3 bv_captured;\n" : ""),
         CUSTOM_VERTEX_UPDATE_POSITION: this.bake.skinVertex(),
       };
-      if (this.capture) code.CUSTOM_VERTEX_MAIN_END = captureVertex(this.capture);
+      if (this.capture) code.CUSTOM_VERTEX_MAIN_END = captureVertex();
       return code;
     }
     if (shaderType === "fragment" && this.capture) {
@@ -493,15 +502,16 @@ export class BonevatCrowd {
       mesh.receiveShadows = receiveShadows;
       mesh.hasVertexAlpha = false;
       mesh.useVertexColors = false;
+      if (part.box) {
+        // before the first thin-instance refresh, which takes its corners from these bounds (and
+        // from the bind pose's when rawBoundingInfo is unset): Mesh.thinInstanceRefreshBoundingInfo
+        mesh.rawBoundingInfo = new BoundingInfo(part.box.min, part.box.max);
+        mesh.setBoundingInfo(new BoundingInfo(part.box.min, part.box.max));
+      }
       mesh.thinInstanceSetBuffer("matrix", this.matrices, 16, false);
       mesh.thinInstanceSetBuffer("bv_playback", this.playback, 4, false);
       mesh.thinInstanceSetBuffer("bv_fade", this.fade, 4, false);
       mesh.thinInstanceCount = count;
-      if (part.box) {
-        const info = new BoundingInfo(part.box.min, part.box.max);
-        mesh.setBoundingInfo(info);
-        mesh.rawBoundingInfo = new BoundingInfo(part.box.min, part.box.max);
-      }
       mesh.thinInstanceRefreshBoundingInfo(false);
       return mesh;
     });
@@ -642,12 +652,13 @@ const CAPTURE_LAYER = 0x10000000;
 
 // readSkinnedPositions's vertex code: the skinned object-space position (positionUpdated, after
 // bonevat) of vertex v of case c drawn as one point at texel (v mod W, c * rows + v div W).
-function captureVertex({ width, rows, cases }) {
+function captureVertex() {
+  const W = CAPTURE_WIDTH;
   return [
     "#ifdef BV_CAPTURE",
     "bv_captured = positionUpdated;",
-    `vec2 bv_px = vec2(float(gl_VertexID % ${width}), float(gl_InstanceID * ${rows} + gl_VertexID / ${width})) + 0.5;`,
-    `gl_Position = vec4(bv_px / vec2(${width}.0, ${rows * cases}.0) * 2.0 - 1.0, 0.0, 1.0);`,
+    `vec2 bv_px = vec2(float(gl_VertexID % ${W}), float(gl_InstanceID * BV_CAPTURE_ROWS + gl_VertexID / ${W})) + 0.5;`,
+    `gl_Position = vec4(bv_px / vec2(${W}.0, float(BV_CAPTURE_ROWS * BV_CAPTURE_CASES)) * 2.0 - 1.0, 0.0, 1.0);`,
     "gl_PointSize = 1.0;",
     "#endif",
   ].join("\n");
