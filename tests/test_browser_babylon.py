@@ -58,10 +58,28 @@ def _cases(meta):
         ]
     last = clips[-1]
     for c, w in zip(clips[:2], (0.3, 0.75), strict=False):
-        out.append({"clip": c["name"], "t": 0.41 * c["duration"], "loop": True, "from": last["name"], "tFrom": 0.8 * last["duration"], "w": w})
+        out.append(
+            {
+                "clip": c["name"],
+                "t": 0.41 * c["duration"],
+                "loop": True,
+                "from": last["name"],
+                "tFrom": 0.8 * last["duration"],
+                "w": w,
+            }
+        )
     if len(clips) == 1:
         c = clips[0]
-        out.append({"clip": c["name"], "t": 0.61 * c["duration"], "loop": True, "from": c["name"], "tFrom": 0.2 * c["duration"], "w": 0.75})
+        out.append(
+            {
+                "clip": c["name"],
+                "t": 0.61 * c["duration"],
+                "loop": True,
+                "from": c["name"],
+                "tFrom": 0.2 * c["duration"],
+                "w": 0.75,
+            }
+        )
     return out
 
 
@@ -82,14 +100,24 @@ def page(baked_variant):
         cases = _cases(read_bake(folder).meta)
         for interpolate in (True, False):
             rid = f"{name}-{mode}-{precision}-{'interp' if interpolate else 'nointerp'}"
-            runs.append({"id": rid, "url": f"/bakes/{folder.name}/", "interpolate": interpolate, "cases": cases})
+            runs.append(
+                {"id": rid, "url": f"/bakes/{folder.name}/", "interpolate": interpolate, "cases": cases}
+            )
             by_id[rid] = folder
     # the same bake through PBRMaterial and StandardMaterial made by the page, not the glTF's
     for material in ("pbr", "standard"):
         folder = folders[("Soldier", "lbs", "half")]
         rid = f"Soldier-lbs-half-{material}"
         cases = _cases(read_bake(folder).meta)
-        runs.append({"id": rid, "url": f"/bakes/{folder.name}/", "interpolate": True, "cases": cases, "material": material})
+        runs.append(
+            {
+                "id": rid,
+                "url": f"/bakes/{folder.name}/",
+                "interpolate": True,
+                "cases": cases,
+                "material": material,
+            }
+        )
         by_id[rid] = folder
     crowds = [
         {"url": f"/bakes/{folders[('CesiumMan', 'lbs', 'half')].name}/", "clip": "Anim_0"},
@@ -105,11 +133,20 @@ def page(baked_variant):
     }
     with StaticServer(routes) as server:
         out = run_page(
-            f"{server.url}pages/babylon.html?job=/bakes/babylon-job.json", root=ROOT, timeout_s=300, offline=True
+            f"{server.url}pages/babylon.html?job=/bakes/babylon-job.json",
+            root=ROOT,
+            timeout_s=300,
+            offline=True,
         )
     result = out["result"] or {}
     print(json.dumps({"page_seconds": result.get("seconds")}))
-    return {"result": result, "runs": runs, "folders": by_id, "console": out["console"], "errors": out["errors"]}
+    return {
+        "result": result,
+        "runs": runs,
+        "folders": by_id,
+        "console": out["console"],
+        "errors": out["errors"],
+    }
 
 
 def _worst(folder, run, got):
@@ -119,7 +156,9 @@ def _worst(folder, run, got):
     diag = np.concatenate([np.full(m["vertices"], m["diagonal"]) for m in meta["meshes"]["items"]])
     pos = np.concatenate(
         [
-            np.frombuffer(base64.b64decode(p["positions"]), np.float32).reshape(len(run["cases"]), p["count"], 3)
+            np.frombuffer(base64.b64decode(p["positions"]), np.float32).reshape(
+                len(run["cases"]), p["count"], 3
+            )
             for p in got["parts"]
         ],
         axis=1,
@@ -156,13 +195,19 @@ def test_the_page_loads_offline_with_no_console_error_or_warning(page):
     bonevat printed an error or a warning."""
     assert not page["errors"], page["errors"]
     noisy = [
-        c for c in page["console"] if c["type"] in ("error", "warning") and not any(n in c["text"] for n in DRIVER_NOTES)
+        c
+        for c in page["console"]
+        if c["type"] in ("error", "warning") and not any(n in c["text"] for n in DRIVER_NOTES)
     ]
     assert not noisy, noisy
     result = page["result"]
     assert "error" not in result, result.get("error")
     fflate = result["fflate"]
-    assert fflate["loaded"] and fflate["url"].startswith("http://127.0.0.1") and fflate["url"].endswith("/shaders/fflate.js")
+    assert (
+        fflate["loaded"]
+        and fflate["url"].startswith("http://127.0.0.1")
+        and fflate["url"].endswith("/shaders/fflate.js")
+    )
     assert result["version"] == 2  # Babylon's WebGL2 engine
 
 
@@ -221,3 +266,62 @@ def test_crowds_cast_moving_shadows_and_pick_by_their_clip_bounds(page):
         want_max = [6 - lo[0], hi[1], 4 * k + hi[2]]
         np.testing.assert_allclose(crowd["boxMin"], want_min, atol=1e-5)
         np.testing.assert_allclose(crowd["boxMax"], want_max, atol=1e-5)
+
+
+def test_the_documented_babylon_page_works_as_written(baked_variant, tmp_path):
+    """docs/engines/babylon.md's page, as written, served over HTTP beside a Soldier bake (lbs,
+    half: what `bonevat bake Soldier.glb` writes by default) and npm's @babylonjs packages, every
+    other origin blocked: no console error or warning, and a crowd that moves."""
+    import re
+
+    from PIL import Image
+
+    from bonevat.web.browser import browser_available, run_page
+    from bonevat.web.server import StaticServer
+
+    ok, why = browser_available(ROOT)
+    need_tool(ok, f"headless chromium + npm playwright-core: {why}")
+    doc = (ROOT / "docs" / "engines" / "babylon.md").read_text()
+    page = re.search(r"```html\n(.*?)```", doc, flags=re.S).group(1)
+    # the page's render loop starts once the crowd is loaded: answer after its sixth frame
+    probe = (
+        "<script>window.__bonevat = new Promise((ok) => { const poll = () => "
+        "(window.bvFrames ?? 0) >= 6 ? ok({ frames: window.bvFrames }) : setTimeout(poll, 100); poll(); });</script>"
+    )
+    # SwiftShader draws on the CPU: a frame every 400 ms leaves the page time to answer the driver
+    throttle = (
+        "<script>const bvRaf = window.requestAnimationFrame.bind(window); window.bvFrames = 0; "
+        "window.requestAnimationFrame = (cb) => setTimeout(() => bvRaf((t) => { window.bvFrames++; cb(t); }), 400);"
+        "</script>"
+    )
+    page = page.replace("<head>", "<head>\n" + throttle).replace("</body>", probe + "\n</body>")
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text(page)
+    routes = {
+        "/": site,
+        "/bakes/soldier/": baked_variant("Soldier", "lbs", "half"),
+        "/node_modules/@babylonjs/": ROOT / "node_modules" / "@babylonjs",
+    }
+    with StaticServer(routes) as server:
+        out = run_page(
+            server.url,
+            screenshot=tmp_path / "a.png",
+            screenshot2=(tmp_path / "b.png", 1500),
+            size=(480, 270),
+            root=ROOT,
+            offline=True,
+        )
+    assert not out["errors"], out["errors"]
+    noisy = [
+        c
+        for c in out["console"]
+        if c["type"] in ("error", "warning")
+        and "favicon.ico" not in c["url"]
+        and not any(n in c["text"] for n in DRIVER_NOTES)
+    ]
+    assert not noisy, noisy
+    a = np.asarray(Image.open(tmp_path / "a.png").convert("RGB"), dtype=np.float32)
+    b = np.asarray(Image.open(tmp_path / "b.png").convert("RGB"), dtype=np.float32)
+    assert a.std() > 10, "the page drew nothing"
+    assert (np.abs(a - b).max(axis=2) > 32).mean() > 0.001, "the crowd did not move"

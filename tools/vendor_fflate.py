@@ -23,7 +23,9 @@ TARGET = ROOT / "src" / "bonevat" / "web" / "bonevat-babylon" / "fflate.js"
 def vendored_text(source: Path = SOURCE) -> str:
     version = json.loads((source / "package.json").read_text())["version"]
     licence = (source / "LICENSE").read_text().strip()
-    header = "\n".join(["/*", f" * fflate {version} (npm fflate, umd/index.js), shipped with bonevat-babylon.", " *"])
+    header = "\n".join(
+        ["/*", f" * fflate {version} (npm fflate, umd/index.js), shipped with bonevat-babylon.", " *"]
+    )
     header += "\n" + "\n".join(f" * {line}".rstrip() for line in licence.splitlines()) + "\n */\n"
     return header + (source / "umd" / "index.js").read_text()
 
@@ -38,7 +40,10 @@ def main(argv: list[str] | None = None) -> int:
     text = vendored_text()
     if args.check:
         if not TARGET.exists() or TARGET.read_text() != text:
-            print(f"{TARGET}: differs from node_modules/fflate; run python tools/vendor_fflate.py", file=sys.stderr)
+            print(
+                f"{TARGET}: differs from node_modules/fflate; run python tools/vendor_fflate.py",
+                file=sys.stderr,
+            )
             return 1
         return 0
     TARGET.write_text(text)
