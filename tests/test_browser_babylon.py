@@ -286,12 +286,14 @@ def test_the_documented_babylon_page_works_as_written(baked_variant, tmp_path):
     # the page's render loop starts once the crowd is loaded: answer after its sixth frame
     probe = (
         "<script>window.__bonevat = new Promise((ok) => { const poll = () => "
-        "(window.bvFrames ?? 0) >= 6 ? ok({ frames: window.bvFrames }) : setTimeout(poll, 100); poll(); });</script>"
+        "(window.bvFrames ?? 0) >= 6 ? ok({ frames: window.bvFrames }) : setTimeout(poll, 100); "
+        "poll(); });</script>"
     )
     # SwiftShader draws on the CPU: a frame every 400 ms leaves the page time to answer the driver
     throttle = (
         "<script>const bvRaf = window.requestAnimationFrame.bind(window); window.bvFrames = 0; "
-        "window.requestAnimationFrame = (cb) => setTimeout(() => bvRaf((t) => { window.bvFrames++; cb(t); }), 400);"
+        "window.requestAnimationFrame = (cb) => "
+        "setTimeout(() => bvRaf((t) => { window.bvFrames++; cb(t); }), 400);"
         "</script>"
     )
     page = page.replace("<head>", "<head>\n" + throttle).replace("</body>", probe + "\n</body>")
