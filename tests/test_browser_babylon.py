@@ -327,3 +327,27 @@ def test_the_documented_babylon_page_works_as_written(baked_variant, tmp_path):
     b = np.asarray(Image.open(tmp_path / "b.png").convert("RGB"), dtype=np.float32)
     assert a.std() > 10, "the page drew nothing"
     assert (np.abs(a - b).max(axis=2) > 32).mean() > 0.001, "the crowd did not move"
+
+
+def test_every_bake_ships_the_module_and_the_pinned_fflate(baked_variant):
+    """A bake's shaders/ holds bonevat-babylon as shipped and fflate.js, the packaged copy of npm
+    fflate at the version package-lock.json pins (tools/vendor_fflate.py --check), which is the
+    version Babylon's EXR loader asks its CDN for by default (fflate@0.8.2)."""
+    import subprocess
+    import sys
+
+    from bonevat.web import babylon_module_text, fflate_text
+
+    folder = baked_variant("CesiumMan", "lbs", "half")
+    meta = read_bake(folder).meta
+    shaders = folder / meta["shaders"]["folder"]
+    assert (shaders / meta["shaders"]["babylon"]).read_text() == babylon_module_text()
+    assert (shaders / "fflate.js").read_text() == fflate_text()
+    lock = json.loads((ROOT / "package-lock.json").read_text())
+    assert lock["packages"]["node_modules/fflate"]["version"] == "0.8.2"
+    if (ROOT / "node_modules" / "fflate").exists():
+        check = [sys.executable, str(ROOT / "tools" / "vendor_fflate.py"), "--check"]
+        assert subprocess.run(check, capture_output=True, text=True).returncode == 0
+    babylon = next(e for e in meta["engines"] if e["name"] == "babylon")
+    assert babylon["files"] == ["shaders/bonevat.glsl", "shaders/bonevat_babylon.js", "shaders/fflate.js"]
+    assert babylon["row_origin"] == "bottom"
