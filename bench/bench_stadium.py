@@ -46,25 +46,28 @@ def lod_bake(asset: str, folder: Path, reuse: Path | None = None) -> Path:
 def _routes(folder: Path, page_root: Path) -> dict:
     return {
         "/": page_root,
-        "/three/": find_three(ROOT),
+        "/three/": find_three(),
         "/bonevat-three/": web_dir() / "bonevat-three",
         "/view/": web_dir() / "view",
         "/bake/": folder,
     }
 
 
-def measure(asset: str, counts: str, frames: int, base_frames: int, reuse: Path | None = None) -> dict:
+def measure(
+    asset: str, counts: str, frames: int, base_frames: int, reuse: Path | None = None, extra: str = ""
+) -> dict:
     ok, why = browser_available(ROOT)
     if not ok:
         raise SystemExit(f"bench_stadium: {why}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
         with StaticServer(_routes(folder, ROOT / "bench" / "browser")) as server:
-            url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}"
+            url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}{extra}"
             out = run_page(url, root=ROOT, timeout_s=3000)
         meta = json.loads((folder / "bonevat.json").read_text())
     _check(out)
     result = out["result"]
+    result["load"] = os.getloadavg()[0]
     result["lods"] = [lv["requested"] for lv in meta.get("mesh_lods", {}).get("levels", [])]
     return result
 
@@ -153,6 +156,38 @@ def document(result: dict, args) -> str:
     return "\n".join(lines) + "\n"
 
 
+def document_profile(result: dict, args) -> str:
+    """The --profile section: per N, the JS frame's median and its parts (crowd.update(); inside
+    render(), three.js's own JavaScript and the WebGL calls, each call timed by a wrapper)."""
+    drawing = "rasterizer discard (the same calls, nothing drawn)" if args.discard else "SwiftShader drawing"
+    lines = [
+        f"## Browser: where the stadium's JS frame goes ({drawing})",
+        "",
+        f"`python bench/bench_stadium.py --counts {args.counts} --frames {args.frames} --base-frames 0 "
+        f"--profile{' --discard' if args.discard else ''} --write docs/benchmarks.md`, the LodCrowd path "
+        f"of the table above, one run, in headless Chromium ({result['renderer']}) on "
+        f"{os.cpu_count() or 1} CPU cores shared with other work. Every method of the WebGL context is "
+        "wrapped and timed (the wrappers add their own cost: these frames are not the table's). Medians "
+        "per frame over the path after 2 frames of warm-up; the parts' medians need not add up to the "
+        "frame's: a frame is also slow outside the timed parts when the page's thread waits for a core "
+        f"(the load average was {result['load']:.1f} on {os.cpu_count() or 1} cores at the end of the run).",
+        "",
+        "| N | JS frame ms | crowd.update() | render(): three.js JS | render(): WebGL calls | "
+        "slowest call (its median, frames calling it) |",
+        "|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in result["rows"]:
+        gl = r["gl_ms"]
+        calls = {k: v for k, v in gl.items() if not k.startswith("(")}
+        name, top = max(calls.items(), key=lambda kv: kv[1]["ms"] * kv[1]["frames"])
+        lines.append(
+            f"| {r['n']:,} | {r['cpu_ms']:.2f} | {r['update_ms']:.2f} | "
+            f"{gl['(render outside GL calls)']['ms']:.2f} | {gl['(all GL calls)']['ms']:.2f} | "
+            f"{name} {top['ms']:.2f} ({top['frames']}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _verdict(lod: list[dict], by_n: dict) -> str:
     """The figures against the targets: JS CPU ≤ 1 ms median at the largest N and flat over N; skinned
     vertices at the largest N ≤ 1/20 of LOD 0's."""
@@ -195,6 +230,14 @@ def main() -> None:
     ap.add_argument("--screenshot-count", type=int, default=100000)
     ap.add_argument("--bake", type=Path, help="a LOD bake folder to use as it is (default: bake the asset)")
     ap.add_argument("--keep", type=Path, help="copy the LOD bake here for a later --bake")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="time every WebGL call of render() per method (rows' gl_ms; slows the frame: not for the table)",
+    )
+    ap.add_argument(
+        "--discard", action="store_true", help="GL_RASTERIZER_DISCARD: the same calls, nothing drawn"
+    )
     args = ap.parse_args()
     if args.screenshot:
         print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake)))
@@ -204,9 +247,16 @@ def main() -> None:
     else:
         if args.keep and not args.bake:
             args.bake = lod_bake(args.asset, args.keep)
-        result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake)
+        extra = ("&profile=1" if args.profile else "") + ("&discard=1" if args.discard else "")
+        result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake, extra)
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
+    if args.profile:  # the split of the JS frame, not the table (the wrappers cost time themselves)
+        text = document_profile(result, args)
+        print(text)
+        if args.write:
+            write_sections(args.write, text)
+        return
     text = document(result, args)
     print(text)
     if args.write:

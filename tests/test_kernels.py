@@ -87,6 +87,26 @@ def test_rate_search_norms_match_the_numpy_skin(rig):
     assert np.all(np.abs(got - want) <= bound), f"{np.max(np.abs(got - want) / bound):.3g}× the bound"
 
 
+def test_rate_search_norms_by_section_match_the_numpy_skin(rig):
+    """The sections' search (per run of frame intervals, groups): the largest per vertex over each run,
+    the same sums as above, so within the same bound per run; the kernel's run boundaries follow
+    np.maximum.reduceat's (a run from each start up to the next, the last to the end)."""
+    character, deltas, vs = rig
+    pivots = character.skeleton.pivots
+    texels, _ = ENCODERS["lbs"](deltas, pivots)
+    a, b = mode_affines("lbs", texels[:-1], pivots), mode_affines("lbs", texels[1:], pivots)
+    delta = 0.5 * (a + b) - mode_affines("lbs", texels[:-1], pivots)
+    groups = np.array([0, 3, 4, 40, len(delta) - 1])  # runs across a kernel pass and of one interval
+    want = spec_skin_norms(vs, delta, groups)
+    got = kernels.linear_skin_norms(vs.positions, vs.bones, vs.weights, delta, groups)
+    assert got.shape == want.shape == (len(vs.positions), len(groups))
+    terms = _terms(vs, delta)
+    per_run = np.maximum.reduceat(terms, groups, axis=1)
+    bound = np.sqrt(3) * 2 * gamma(18, U64) * per_run + 8 * U64 * want
+    assert np.all(want.max(axis=0) > 0)
+    assert np.all(np.abs(got - want) <= bound), f"{np.max(np.abs(got - want) / bound):.3g}× the bound"
+
+
 @pytest.mark.parametrize("steps", [1, 4])
 def test_weight_rounding_errors_match_the_numpy_chooser(rig, steps):
     """Each influence's point D_k x is a sum of 4 products, the candidate's error Σ_k s_k (P_k − P_3)

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+from fractions import Fraction
 
 import numpy as np
 import pytest
-from conftest import asset
-from rigs import axis_angle, strip_mesh
+from conftest import ROOT, asset
+from rigs import axis_angle, strip_mesh, turning_rig_glb
 
 from bonevat.accuracy import VertexSet
 from bonevat.anim.transforms import quat_to_matrix
@@ -25,6 +27,7 @@ from bonevat.cli import main
 from bonevat.decode import SPEC_SKINNERS
 from bonevat.encode.bones import ENCODERS
 from bonevat.io.gltf_builder import GltfBuilder
+from bonevat.keyrate import KeyGrid
 from bonevat.model import Channel, Clip
 from bonevat.output import write_bake
 from bonevat.stages.grids import (
@@ -39,10 +42,14 @@ from bonevat.verify import report_text, verify
 
 KEYS_PER_SECOND = 24
 LENGTH = 2.0
+sys.path.insert(0, str(ROOT / "bench"))
 
 
-def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, interpolation="LINEAR"):
-    """The two-joint rig above with one clip per entry of ``speeds`` (clip name → ω, rad/s)."""
+def _turning_rig(
+    tmp_path, speeds: dict[str, float], seconds: float = 1.0, interpolation="LINEAR", blink: bool = False
+):
+    """The two-joint rig above with one clip per entry of ``speeds`` (clip name → ω, rad/s); blink:
+    j1 also scales by STEP keys, jumping once, at half the clip."""
     b = GltfBuilder()
     j0 = b.node("j0", None)
     j1 = b.node("j1", j0, translation=[0, LENGTH, 0])
@@ -56,7 +63,11 @@ def _turning_rig(tmp_path, speeds: dict[str, float], seconds: float = 1.0, inter
     b.skin([j0, j1], np.linalg.inv(bind))
     t = np.arange(round(seconds * KEYS_PER_SECOND) + 1) / KEYS_PER_SECOND
     for name, omega in speeds.items():
-        b.animation(name, [(j0, "rotation", interpolation, t, axis_angle([0, 0, 1], omega * t))])
+        channels = [(j0, "rotation", interpolation, t, axis_angle([0, 0, 1], omega * t))]
+        if blink:
+            half = np.array([0.0, seconds / 2, seconds])
+            channels.append((j1, "scale", "STEP", half, np.array([[1.0] * 3, [0.5] * 3, [0.5] * 3])))
+        b.animation(name, channels)
     path = tmp_path / "turning.glb"
     path.write_bytes(b.glb())
     return path
@@ -150,7 +161,8 @@ def test_key_rate_of_even_uneven_and_float32_keys():
     assert key_rate(_clip([t24, t24[::4]])) == pytest.approx(24.0, rel=1e-12)
     # float32 key times (what a glTF file stores): off the grid by an ulp, still on it
     assert key_rate(_clip([(t24 + 30.0).astype(np.float32).astype(float)])) == pytest.approx(24.0, rel=1e-5)
-    assert key_rate(_clip([[0.0, 0.1, 0.25]])) is None
+    assert key_rate(_clip([[0.0, 0.1, 0.25]])) == 20  # on a 20/s grid, one key missing
+    assert key_rate(_clip([[0.0, 0.3, 0.37, 1.0]])) is None  # only a 100/s grid holds them
     assert key_rate(_clip([[0.5]])) is None and key_rate(_clip([[0.0, 1e4]])) is None
 
 
@@ -205,8 +217,12 @@ def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
     meta = json.loads((out / "bonevat.json").read_text())
     (clip,) = meta["clips"]
     s = clip["sampling"]
-    assert meta["fps"] is None and s["how"] == "keys" and s["base_rate"] == pytest.approx(24.0, rel=1e-5)
-    assert clip["rate"] == pytest.approx(s["base_rate"] * s["multiple"], rel=1e-5)
+    assert meta["fps"] is None and s["how"] == "sections" and s["base_rate"] == 24.0
+    assert s["base_rate_fraction"] == [24, 1] and clip["sections"]["key_rate_fraction"] == [24, 1]
+    runs = clip["sections"]["runs"]
+    # the rate written is the last section's, exactly; the largest section's multiple is the multiple
+    assert clip["rate"] == 24.0 * runs[-1][2] and s["multiple"] == max(m for _, _, m in runs)
+    assert clip["rate_fraction"] == [24 * runs[-1][2], 1]
     assert (
         s["midpoint"]["p99"] <= DEFAULT.interpolation_p99_rel
         and s["midpoint"]["max"] <= DEFAULT.interpolation_rel
@@ -214,7 +230,7 @@ def test_rates_reach_the_metadata_and_the_summary(tmp_path, capsys):
     assert s["bytes"] == clip["frames"] * meta["texture"]["layout"]["slots"] * 2 * 4 * (
         2 if meta["precision"] == "half" else 4
     )
-    assert f"×{s['multiple']}" in text and "rate: keys at 24/s" in text
+    assert f"×{s['multiple']}" in text and "rate: keys at 24/s" in text and "sections" in text
     report = verify(out, midpoints=False)
     assert report.to_dict()["clips"][0]["sampling"] == s
     assert f"{clip['frames']} frames at" in report_text(report) and s["reason"] in report_text(report)
@@ -241,7 +257,7 @@ def test_chosen_rates_are_lowered_to_fit_the_texture(tmp_path):
     clip is marked capped and the bake warns, naming --max-size."""
     path = _turning_rig(tmp_path, {"turn": 7.0})
     full = bake(path, BakeOptions(mode="lbs"))
-    small = bake(path, BakeOptions(mode="lbs", max_size=16))
+    small = bake(path, BakeOptions(mode="lbs", max_size=20))
     (chosen,), (fitted,) = full.clips, small.clips
     assert chosen.grid.multiple == _expected_multiple(7.0) and not chosen.grid.capped
     assert fitted.grid.capped and fitted.grid.multiple < chosen.grid.multiple
@@ -251,8 +267,249 @@ def test_chosen_rates_are_lowered_to_fit_the_texture(tmp_path):
     from bonevat.stages.texels import fits
 
     character = combine([path])
-    options = BakeOptions(mode="lbs", max_size=16)
+    options = BakeOptions(mode="lbs", max_size=20)
     assert fits(options, character, fitted.frames)
     assert not fits(options, character, KEYS_PER_SECOND * (fitted.grid.multiple + 1) + 1)
     (warning,) = [w for w in small.warnings if w.code == "frame-rate-cap"]
     assert "--max-size" in warning.message
+
+
+# --- exact key rates (bonevat.keyrate) ---
+
+
+def _float32(t) -> np.ndarray:
+    return np.asarray(t, dtype=np.float64).astype(np.float32).astype(np.float64)
+
+
+def test_key_rates_are_found_as_exact_rationals():
+    """Keys on a DCC's grid, stored as float32 (half an ulp each), some with ±25 µs of jitter (under
+    KEY_GRID_SLACK = 1e-3 of a 26.7 ms interval): the rate is the rational the grid was made with."""
+    from heldout import key_times
+
+    from bonevat.keyrate import grid_of_times
+
+    assert grid_of_times(key_times()) == KeyGrid(Fraction(75, 2), 1308)  # the held-out character's keys
+    assert grid_of_times(_float32(np.arange(49) / 24 + 30)) == KeyGrid(Fraction(24), 48)
+    assert grid_of_times(_float32(np.arange(601) * 1001 / 30000)) == KeyGrid(Fraction(30000, 1001), 600)
+    assert grid_of_times(_float32(np.arange(301) * 1001 / 24000 + 5)) == KeyGrid(Fraction(24000, 1001), 300)
+    # keys on a coarser grid's points only: the period that divides every gap
+    assert grid_of_times(_float32([0.0, 0.4, 0.7, 1.2])) == KeyGrid(Fraction(10), 12)
+    # jitter of 5e-3 of an interval is off every grid; so are keys only a 100/s grid holds
+    rng = np.random.default_rng(1)
+    t = np.arange(200) / 30 + rng.uniform(-5e-3, 5e-3, 200) / 30
+    assert grid_of_times(t) is None and grid_of_times(_float32([0.0, 0.3, 0.37, 1.0])) is None
+
+
+def test_the_simplest_rational_between_two_rates():
+    from bonevat.keyrate import preferred_rate, simplest_between
+
+    assert simplest_between(Fraction(37499, 1000), Fraction(37501, 1000)) == Fraction(75, 2)
+    assert simplest_between(Fraction(3, 10), Fraction(1, 3)) == Fraction(1, 3)
+    # 29.97 and 30000/1001 both fit a short clip's rates: NTSC is the one named
+    assert preferred_rate(29.9699, 29.9701) == Fraction(30000, 1001)
+    assert preferred_rate(23.99, 24.01) == 24
+
+
+def test_rates_and_durations_in_the_metadata_are_exact(tmp_path):
+    """Keys at 37.5/s with float32 jitter: bonevat.json's rate is the rational (75/2 times the
+    multiple), its float exactly that, and duration × rate a whole number of frame intervals."""
+    rng = np.random.default_rng(2)
+    t = np.arange(76) / 37.5
+    t[1:-1] += rng.uniform(-2e-5, 2e-5, 74)
+    glb = turning_rig_glb({"turn": (_float32(t), 3.0 * t)})
+    (tmp_path / "r.glb").write_bytes(glb)
+    out = write_bake(bake(tmp_path / "r.glb", BakeOptions(mode="lbs")), tmp_path / "b")
+    (clip,) = json.loads((out / "bonevat.json").read_text())["clips"]
+    num, den = clip["rate_fraction"]
+    assert Fraction(num, den) % Fraction(75, 2) == 0 and clip["rate"] == num / den
+    assert clip["sampling"]["base_rate_fraction"] == [75, 2] and clip["sampling"]["base_rate"] == 37.5
+    assert clip["duration"] == 2.0 and (clip["frames"] - 1) == clip["duration"] * clip["rate"]
+
+
+# --- frames in sections (bonevat.stages.sections) ---
+
+
+def test_sections_address_frames_as_the_spec_says():
+    """ClipRows with sections (K, F, m): a stored frame's time is at that frame (a + u = its index:
+    frame a with u = 0, or, a float64 rounding below, the one before with u = 1, the same pose), a
+    time halfway between two frames at a + 0.5, and the open clip's wrap interval is one frame of the
+    last section."""
+    from bonevat.decode import ClipRows, frame_position, frame_times
+
+    sections = ((0, 0, 2), (3, 6, 5), (5, 16, 1))  # 2 per key, then 5, then 1; 7 key intervals
+    key_rate, frames = 10.0, 16 + 2 + 1
+    rows = ClipRows(1, frames, key_rate * 1, 0.7, 0.7 + 0.1, sections, key_rate)
+    t = frame_times(rows)
+    assert np.allclose(t[[0, 6, 16, 18]], [0.0, 0.3, 0.5, 0.7], rtol=0, atol=1e-15)
+    a, b, u = frame_position(rows, t, loop=False)
+    assert np.allclose(a + u, np.arange(frames), rtol=0, atol=1e-12)
+    a, b, u = frame_position(rows, 0.5 * (t[:-1] + t[1:]), loop=True)
+    assert np.array_equal(a, np.arange(frames - 1)) and np.array_equal(b, a + 1)
+    assert np.allclose(u, 0.5, atol=1e-12)
+    a, b, u = frame_position(rows, 0.75, loop=True)  # in the wrap interval: last frame into the first
+    assert (int(a), int(b)) == (frames - 1, 0) and float(u) == pytest.approx(0.5)
+
+
+def test_best_sections_are_the_fewest_frames():
+    """The dynamic programme against every partition of a few blocks into at most 3 runs."""
+    from itertools import combinations
+
+    from bonevat.stages.sections import best_sections
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        need = rng.integers(1, 9, 7)
+        widths = rng.integers(1, 4, 7)
+        runs = best_sections(need, widths, limit=3)
+
+        def cost(cuts, need=need, widths=widths):
+            ends = zip((0, *cuts), (*cuts, 7), strict=True)
+            return sum(widths[a:b].sum() * need[a:b].max() for a, b in ends)
+
+        best = min(cost(c) for k in range(3) for c in combinations(range(1, 7), k))
+        starts = [j for j, _ in runs]
+        assert len(runs) <= 3 and starts[0] == 0 and cost(starts[1:]) == best
+        assert all(m == need[j:k].max() for (j, m), k in zip(runs, [*starts[1:], 7], strict=True))
+
+
+def _burst(omega_slow=0.3, omega_fast=8.0, fast=(20, 24), seconds=2.0):
+    """Key times at 24/s and angles: ω_slow rad/s except key intervals [fast) at ω_fast."""
+    t = np.arange(round(seconds * KEYS_PER_SECOND) + 1) / KEYS_PER_SECOND
+    speed = np.full(len(t) - 1, omega_slow)
+    speed[fast[0] : fast[1]] = omega_fast
+    return t, np.concatenate([[0.0], np.cumsum(speed / KEYS_PER_SECOND)])
+
+
+def test_a_burst_of_fast_turning_gets_its_frames_in_a_section(tmp_path):
+    """Four key intervals at 8 rad/s in a clip at 0.3 rad/s: the fast intervals get at least the
+    frames per key the chord formula asks for (_expected_multiple), the rest far fewer than an even
+    grid at that multiple would give them, and verify's midpoints (the whole chain, measured again)
+    stay within its budget."""
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    result = bake(tmp_path / "b.glb", BakeOptions(mode="lbs"))
+    (clip,) = result.clips
+    g = clip.grid
+    m_fast = _expected_multiple(8.0)
+    even = KEYS_PER_SECOND * 2 * m_fast + 1
+    assert g.how == "sections" and g.grid.sectioned and clip.frames < even / 2
+    per_key = {k: m for k, _, m in g.grid.sections}
+    starts = sorted(per_key)
+    at = lambda key: per_key[max(s for s in starts if s <= key)]  # noqa: E731
+    assert all(at(k) >= m_fast for k in range(20, 24)) and at(0) < m_fast
+    assert not any(w.code == "frame-rate-cap" for w in result.warnings)
+    report = verify(write_bake(result, tmp_path / "out")).to_dict()
+    assert report["midpoints"]["max_rel_error"] <= 2e-3 and report["midpoints"]["p99_rel_error"] <= 5e-4
+    meta = json.loads((tmp_path / "out" / "bonevat.json").read_text())
+    assert [tuple(r) for r in meta["clips"][0]["sections"]["runs"]] == list(g.grid.sections)
+
+
+def test_extracting_root_motion_keeps_even_frames(tmp_path):
+    """The root curve's ramp runs on even frames: a sectioned clip goes back to its even grid."""
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    (clip,) = bake(tmp_path / "b.glb", BakeOptions(mode="lbs", root_motion="extract")).clips
+    assert not clip.grid.grid.sectioned and clip.frames == KEYS_PER_SECOND * 2 * clip.grid.multiple + 1
+
+
+def test_sections_are_lowered_to_fit_the_texture(tmp_path):
+    """Under --max-size the sections lose a frame per key each, step by step, until the frames fit."""
+    from bonevat.combine import combine
+    from bonevat.stages.texels import fits
+
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    full = bake(tmp_path / "b.glb", BakeOptions(mode="lbs")).clips[0]
+    small = bake(tmp_path / "b.glb", BakeOptions(mode="lbs", max_size=20))
+    (fitted,) = small.clips
+    assert full.grid.how == "sections" and fitted.frames < full.frames and fitted.grid.capped
+    assert fits(BakeOptions(mode="lbs", max_size=20), combine([tmp_path / "b.glb"]), fitted.frames)
+    assert "to fit the texture" in fitted.grid.reason
+
+
+def test_the_demo_creature_bakes_without_an_over_budget_warning(tmp_path):
+    """`bonevat demo`'s creature: its lunge ('strike', Hermite keys on a 10/s grid) needs the most
+    frames per key at its fastest; in sections it gets them there, fewer elsewhere, every clip's
+    midpoints within the interpolation budget and the frames within the 240/s frame budget."""
+    from bonevat.demo import creature_glb
+    from bonevat.stages.grids import frame_budget
+
+    (tmp_path / "c.glb").write_bytes(creature_glb())
+    result = bake(tmp_path / "c.glb")
+    assert not any(w.code == "frame-rate-cap" for w in result.warnings)
+    strike = next(c for c in result.clips if c.name == "strike")
+    assert strike.grid.how == "sections" and strike.grid.base_rate == 10
+    for c in result.clips:
+        assert c.grid.midpoint["max"] <= DEFAULT.interpolation_rel
+        assert c.grid.midpoint["p99"] <= DEFAULT.interpolation_p99_rel
+    clips = list(result.character.scene.clips)
+    bases = [c.grid.base_rate for c in result.clips]
+    assert sum(c.frames for c in result.clips) <= frame_budget(clips, bases)
+
+
+def test_a_step_jump_is_held_by_a_frame_pair_on_its_key():
+    """A STEP key on the key grid, a hair after its grid time (within the grid's tolerance, as a
+    float32 key time may be): the frame before it is sampled below both times (the pose before the
+    jump), the next at the later (the pose after), both addressed at the key; a section starts
+    there, one frame after the run before ends, and nothing blends across the pair. A jump on the
+    last key gets its pair too. The run the jump falls in keeps its frames per key either side."""
+    from bonevat.anim.curves import evaluate
+    from bonevat.decode import ClipRows, frame_position, frame_times
+    from bonevat.sample import sectioned_grid
+
+    times = np.array([0.0, 0.5 + 2e-5, 1.0, 1.5])  # 2 keys/s; the jump at 0.5 s is 2e-5 s late
+    values = np.array([[1.0] * 3, [2.0] * 3, [2.0] * 3, [3.0] * 3])
+    step = Channel(0, "scale", "STEP", times, values)
+    turn = Channel(
+        0, "rotation", "LINEAR", np.array([0.0, 1.5]), np.array([[0, 0, 0, 1.0], [0, 0, 0.5, 0.75**0.5]])
+    )
+    clip = Clip("c", [step, turn], 0.0, 1.5)
+    grid = sectioned_grid(clip, Fraction(2), 3, [(0, 4)])
+    # 12 frame intervals and one frame more at each jump (0.5 s and the last key; 1.0 s holds still)
+    assert grid.count == 3 * 4 + 1 + 2 and grid.held == (4, 13)
+    assert grid.sections == ((0, 0, 4), (1, 5, 4), (3, 14, 4))
+    for i in grid.held:
+        before, at = evaluate(step, grid.times[i : i + 2])
+        assert grid.times[i] < grid.times[i + 1] and before.tolist() != at.tolist()
+    assert evaluate(step, grid.times[4:6]).tolist() == [[1.0] * 3, [2.0] * 3]
+    assert grid.times[5] == times[1] and grid.times[4] < 0.5
+    rows = ClipRows(1, grid.count, 8.0, 1.5, 1.5 + 0.125, grid.sections, 2.0)
+    t = frame_times(rows)
+    assert t[4] == t[5] == 0.5 and t[13] == t[14] == 1.5
+    # no time blends a held pair: just before a jump the frames before it, at it the pose after it
+    a, b, u = frame_position(rows, np.linspace(0, 1.5, 1201), loop=False)
+    for i in grid.held:
+        assert not np.any((a == i) & (b == i + 1) & (u > 0))
+    a, b, u = frame_position(rows, np.array([np.nextafter(0.5, 0), 0.5]), loop=False)
+    assert a.tolist() == [3, 5] and u[0] == pytest.approx(1.0) and u[1] == 0.0
+
+
+def test_the_demo_creature_s_step_jumps_are_held_and_every_clip_verifies_within_budget(tmp_path):
+    """The demo creature's STEP keys (sway's blinking eyes, nod snapping its head between poses): a
+    frame pair holds each jump (sway: its blinks at 0.9 and 1.05 s on its 40/s grid; nod: every key),
+    so verify, halfway between every two frames that time plays between, finds each clip within its
+    budget (max 2e-3, p99 5e-4 of each mesh's diagonal): no blend crosses a blink or a snap. Without
+    the pairs, sway's midpoints across the blinks were half a blink off, 0.1 of the eye's diagonal,
+    and over p99 where the blink intervals reach 1% of the midpoints."""
+    from bonevat.demo import creature_glb
+
+    (tmp_path / "c.glb").write_bytes(creature_glb())
+    result = bake(tmp_path / "c.glb")
+    held = {c.name: c.grid.grid.held for c in result.clips}
+    assert len(held["sway"]) == 2 and len(held["nod"]) == 3 and held["strike"] == ()
+    report = verify(write_bake(result, tmp_path / "out")).to_dict()
+    for c in report["clips"]:
+        assert c["midpoints"]["max_rel_error"] <= 2e-3, c["name"]
+        assert c["midpoints"]["p99_rel_error"] <= 5e-4, c["name"]
+
+
+def test_a_clip_with_a_held_step_jump_is_lowered_to_the_frame_budget(tmp_path):
+    """A clip turning too fast for the 240/s frame budget, with one STEP jump held by a frame pair
+    (even frames otherwise): the budget lowers its multiple as it lowers an even clip's, the jump
+    stays held, and the frames fit the budget."""
+    from bonevat.stages.grids import frame_budget
+
+    path = _turning_rig(tmp_path, {"spin": 60.0}, blink=True)
+    result = bake(path, BakeOptions(mode="lbs"))
+    (clip,) = result.clips
+    assert clip.grid.capped and len(clip.grid.grid.held) == 1
+    assert len({m for _, _, m in clip.grid.grid.sections}) == 1
+    clips = list(result.character.scene.clips)
+    assert clip.frames <= frame_budget(clips, [clip.grid.base_rate])

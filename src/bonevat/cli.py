@@ -398,6 +398,14 @@ def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
     help="Cross-fade to CLIP at TIME by weight W (0: --clip, 1: CLIP), as bv_skin_blend does.",
 )
 @click.option(
+    "--blend-space",
+    type=click.Choice(["mesh", "joint"]),
+    default="mesh",
+    show_default=True,
+    help="With --blend: mesh (bv_skin_blend, per bone) or joint (bv_pose_pass + bv_skin_pose: every "
+    "joint's local transform blended, the hierarchy composed).",
+)
+@click.option(
     "--root-motion",
     "add_root",
     is_flag=True,
@@ -411,7 +419,7 @@ def _parse_fade(text: str | None) -> tuple[str, str, float, float] | None:
     help="Also the positions at TIME − DT, the previous frame's time (motion vectors; looping wraps, "
     "--clamp clamps): the last 3 columns.",
 )
-def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_root, dt):
+def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, blend_space, add_root, dt):
     """Write the skinned vertices the shaders produce for FOLDER's CLIP at TIME (the decoder)."""
     import numpy as np
 
@@ -428,7 +436,12 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
             raise click.BadParameter("a vertex-VAT bake has no bones to cross-fade", param_hint="--blend")
         if add_root:
             raise click.BadParameter("a cross-fade has no single root motion", param_hint="--root-motion")
-        pos, nrm = evaluate_blend(files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, **opts)
+        try:
+            pos, nrm = evaluate_blend(
+                files, files.clip_index(clip), t, files.clip_index(clip_b), t_b, w, space=blend_space, **opts
+            )
+        except ValueError as exc:  # the joint-space fade's refusals (a bake without bones[].bind, …)
+            raise click.BadParameter(f"{folder}: {exc}", param_hint="--blend-space") from None
     else:
         pos, nrm = (evaluate_root_motion if add_root else evaluate)(files, files.clip_index(clip), t, **opts)
     out = np.concatenate([pos, nrm], axis=1) if normals else pos
@@ -470,6 +483,13 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     help="Every instance plays clip A, then cross-fades into B from scene time START over LENGTH s.",
 )
 @click.option(
+    "--fade-space",
+    type=click.Choice(["joint", "mesh"]),
+    default=None,
+    help="The fade's blend: joint (the pose pass: every joint's local transform blended, the "
+    "hierarchy composed; the default where the bake stores bones[].bind) or mesh (bv_skin_blend).",
+)
+@click.option(
     "--lod",
     default="0",
     show_default=True,
@@ -477,7 +497,7 @@ def eval_cmd(folder, clip, t, output, normals, clamp, interpolate, blend, add_ro
     help="Mesh LOD every instance draws (0: the bake's GLB; K: its <name>_LOD<K>.glb), or auto: each "
     "instance's from its distance to the camera and the bake's switch distances (mesh_lods.switch).",
 )
-def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, lod):
+def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade, fade_space, lod):
     """Render a crowd of FOLDER's bake headless through wgpu, each instance with its own playback."""
     import sys
 
@@ -498,6 +518,7 @@ def preview_cmd(folder, output, count, t, frames, fps, size, seed, compare, fade
         fps=fps,
         seed=seed,
         fade=_parse_fade(fade),
+        fade_space=fade_space,
         lod=_parse_lod(lod),
     )
     if compare and options.lod != 0:
@@ -610,13 +631,24 @@ def shader_stats_cmd(write_to):
         root_metas = {
             m: build_metadata(bake(src, o), {"texture": "", "meshes": ""}) for m, o in extract.items()
         }
+    from bonevat.shaders.stats import even_frames, sections_stats, sections_table
+
+    sectioned, metas = metas, {m: even_frames(meta) for m, meta in metas.items()}
     table = stats_table(shader_stats(metas) + crossfade_stats(metas))
+    table += "\n\n" + sections_table(sections_stats(sectioned))
     table += "\n\n" + lod_table(lod_stats(metas))
     table += "\n\n" + root_table(root_stats(root_metas))
     from bonevat.shaders.stats import motion_stats, motion_table
 
     table += "\n\nMotion vectors (bv_skin_motion: the vertex at t and at t − dt):\n\n"
     table += motion_table(motion_stats(metas))
+    from bonevat.shaders.stats import joint_stats
+
+    table += (
+        "\n\nJoint-space cross-fades (bv_skin_pose: a fading instance's vertex; bv_pose_pass: one bone of "
+    )
+    table += "one fading slot, its ancestor loop counted once):\n\n"
+    table += stats_table(joint_stats(metas))
     click.echo(table)
     if write_to:
         Path(write_to).write_text(table + "\n")
@@ -644,10 +676,21 @@ EXIT_INTERNAL = 70
     metavar="N",
     help="Seat N instances in a stadium bowl, drawn by mesh LOD and culled per cell (bonevat-three/lod).",
 )
-def view_cmd(folder, port, three, stadium):
-    """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three); Ctrl-C stops."""
+@click.option(
+    "--engine",
+    type=click.Choice(["three", "babylon"]),
+    default="three",
+    show_default=True,
+    help="The engine drawing the crowd: three.js (bonevat-three) or Babylon.js (bonevat-babylon).",
+)
+def view_cmd(folder, port, three, stadium, engine):
+    """Serve a browser viewer of FOLDER's bake on 127.0.0.1 (three.js, bonevat-three; or Babylon.js,
+    bonevat-babylon); Ctrl-C stops."""
     from bonevat.web.server import StaticServer
-    from bonevat.web.view import view_routes
+    from bonevat.web.view import ENGINE_PAGES, view_routes
+
+    if stadium is not None and engine != "three":
+        raise click.BadParameter("the stadium is drawn by three.js only", param_hint="--stadium")
 
     routes = view_routes(folder, three)
     try:
@@ -656,7 +699,9 @@ def view_cmd(folder, port, three, stadium):
         raise click.BadParameter(
             f"cannot listen on 127.0.0.1:{port} ({exc.strerror})", param_hint="--port"
         ) from None
-    url = server.url if stadium is None else f"{server.url}stadium.html?count={stadium}"
+    url = (
+        server.url + ENGINE_PAGES[engine] if stadium is None else f"{server.url}stadium.html?count={stadium}"
+    )
     click.echo(f"bonevat view: {url} (Ctrl-C to stop)")
     try:
         server.serve_forever()

@@ -3,10 +3,12 @@
 The numpy code elsewhere in the package is the specification; each kernel built with :func:`kernel`
 (in :mod:`bonevat.kernels`) is an equivalent of one numpy function, tested against it.
 
-**When.** Compiled kernels pay only where the work is large: numba takes about 0.5 s of CPU to
+**When.** Compiled kernels pay only where the work is large: numba takes about 0.5–0.8 s of CPU to
 import and 0.05–0.2 s per kernel to load from its cache (seconds per kernel to compile the first
 time), while a small bake (CesiumMan: 3,273 vertices × 61 frames) spends well under a second in the
-numpy paths altogether. So each caller asks :func:`use_kernels` with its own work (vertex-frames
+numpy paths altogether. :func:`kernel` therefore makes a :class:`LazyKernel`: importing a module of
+kernels does not import numba, its first call does, so a bake that stays on the numpy paths never
+imports it (tests/test_jit.py). So each caller asks :func:`use_kernels` with its own work (vertex-frames
 or bone-frames), and :func:`bonevat.bake.bake` decides once for a whole bake from its size
 (:func:`kernels_for`); ``BONEVAT_KERNELS=1`` or ``0`` forces either path. The choice is made at
 the call, explicitly: no implementation is swapped into a registry.
@@ -27,7 +29,10 @@ types, the target machine (``codegen.magic_tuple()``: triple, CPU name and featu
 copied to another CPU is not used) and a hash of the function's bytecode (``_index_key``). What it
 does not see is a change in *another* module that a kernel reads at compile time, so a kernel here
 calls only kernels and reads only constants of its own module, and receives everything else as
-arguments.
+arguments. Nor does the key hold the compile options (:data:`OPTIONS`, read from this module): a
+change of them must come with a change of every kernel module's source (as this one's
+``error_model`` came with changes to each module that divides), or a cache built under the old
+options keeps being loaded.
 
 **Warm-up.** ``python -m bonevat.jit`` compiles (or loads) every kernel by baking the embedded
 demo creature with the kernels forced on, so a fresh install can pay the compilation once, at
@@ -41,10 +46,13 @@ import contextvars
 import os
 
 #: numba's options for every kernel: cached on disk (a later process loads it instead of
-#: compiling), free of the GIL (callers may run kernels in threads), and IEEE-exact (no fastmath:
+#: compiling), free of the GIL (callers may run kernels in threads), IEEE-exact (no fastmath:
 #: no reassociation and no fused multiply-adds, so a kernel that performs the numpy path's
-#: operations in its order gives its bits)
-OPTIONS = {"cache": True, "nogil": True, "fastmath": False}
+#: operations in its order gives its bits), and numpy's error model: a division by zero gives
+#: IEEE's inf or nan, as the numpy specification's does, instead of raising — numba's default
+#: ("python") tests every divisor, which keeps a loop holding a division from vectorising (the dqs
+#: decoder measured 2.5× faster with this model alone)
+OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
 #: Work (vertex-frames for a skinner, bone-frames for a pose) from which a call outside a bake uses
 #: the compiled kernels, and a bake whose estimate (vertices × frames) reaches it uses them
@@ -54,14 +62,54 @@ MIN_WORK = 2_000_000
 _DECIDED: contextvars.ContextVar[bool | None] = contextvars.ContextVar("bonevat_kernels", default=None)
 
 
-def kernel(fn=None, **options):
-    """numba.njit with :data:`OPTIONS` (and any of numba's ``options``), as a decorator. numba is
-    imported here, when a kernel module is first imported, not with bonevat."""
-    import numba
+class LazyKernel:
+    """A kernel whose numba dispatcher is made on its first call, so that importing a module of
+    kernels does not import numba (about 0.8 s): a bake below :data:`MIN_WORK` never imports it.
+    Calling it calls the dispatcher; :attr:`dispatcher` makes and returns it."""
 
+    def __init__(self, fn, options: dict):
+        self.py_func = fn
+        self.options = options
+        self._dispatcher = None
+        self.__name__ = fn.__name__
+        self.__qualname__ = fn.__qualname__
+        self.__doc__ = fn.__doc__
+        self.__module__ = fn.__module__
+
+    @property
+    def dispatcher(self):
+        if self._dispatcher is None:
+            # a kernel calling another compiles against its dispatcher: numba resolves the callee from
+            # the module's globals when it compiles the caller (at its first call, after this), so
+            # every lazy kernel of the module gets its dispatcher now (made, not compiled) and the
+            # module's names are rebound to them (calling either does the same)
+            names = self.py_func.__globals__
+            for name, value in list(names.items()):
+                if isinstance(value, LazyKernel):
+                    value._make()
+                    names[name] = value._dispatcher
+            self._make()
+        return self._dispatcher
+
+    def _make(self) -> None:
+        if self._dispatcher is None:
+            import numba
+
+            self._dispatcher = numba.njit(**OPTIONS, **self.options)(self.py_func)
+
+    def __call__(self, *args):
+        return self.dispatcher(*args)
+
+    def __repr__(self) -> str:
+        return f"<bonevat kernel {self.__module__}.{self.__qualname__}>"
+
+
+def kernel(fn=None, **options):
+    """numba.njit with :data:`OPTIONS` (and any of numba's ``options``), as a decorator: a
+    :class:`LazyKernel`, so numba is imported at a kernel's first call, not with its module."""
     if fn is None:
-        return lambda f: numba.njit(**OPTIONS, **options)(f)
-    return numba.njit(**OPTIONS, **options)(fn)
+        return lambda f: LazyKernel(f, options)
+    return LazyKernel(fn, options)
 
 
 def forced() -> bool | None:

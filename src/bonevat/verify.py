@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from fractions import Fraction
 from functools import partial
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from bonevat.decode import (
     blend,
     blend_components,
     frame_position,
+    frame_times,
     keep_influences,
     skin_matrices,
     skin_matrices_linear,
@@ -52,7 +54,7 @@ from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.lod.authored import split_authored
 from bonevat.output import source_path
-from bonevat.sample import frame_grid, sample_deltas
+from bonevat.sample import frame_grid, sample_deltas, sectioned_grid
 from bonevat.streaming import SampleStats
 from bonevat.verify_blocks import ChunkErrors, angle_deg, distance
 from bonevat.verify_kernel import MeshChain, chain_errors, chain_tables
@@ -490,6 +492,18 @@ def _mesh_vertices(files: BakeFiles, character, influences: int = 4) -> list[Mes
     return out
 
 
+def _grid(clip, rows, cm: dict):
+    """The frames the bake sampled ``clip`` at, from its metadata: even at its rate, or in the
+    sections it lists (:func:`bonevat.sample.sectioned_grid`)."""
+    sec = cm.get("sections")
+    if sec is None:
+        return frame_grid(clip, rows.rate) if rows.rate > 0 else frame_grid(clip, 1.0)
+    k, first, m = rows.sections[-1]
+    intervals = k + (rows.frames - 1 - first) // m
+    key_rate = Fraction(*sec["key_rate_fraction"])
+    return sectioned_grid(clip, key_rate, intervals, [(k, m) for k, _, m in rows.sections])
+
+
 def verify(
     folder: str | Path,
     source: str | Path | None = None,
@@ -560,7 +574,7 @@ def verify(
             raise InputError(src, f"has no clip '{cm['name']}' any more")
         rows = tex.clips[ci]
         # texels of the frames, unrounded, re-encoded from the rig exactly as the bake did
-        grid = frame_grid(clip, rows.rate) if rows.rate > 0 else frame_grid(clip, 1.0)
+        grid = _grid(clip, rows, cm)
         if grid.count != rows.frames:
             raise InputError(
                 folder, f"clip '{clip.name}' has {rows.frames} frames; the source gives {grid.count}"
@@ -569,12 +583,14 @@ def verify(
         roots = _RootMotion(meta, ci, character, frame_deltas) if extracted else None
         frame_texels64, _ = encode(roots.in_place if roots else frame_deltas, pivots64)
         frame_texels32 = tex.frames_texels(ci, np.arange(rows.frames))
-        t_frames = np.arange(rows.frames) / rows.rate if rows.rate > 0 else np.zeros(1)
-        t_mid = (
-            (np.arange(rows.frames - 1) + 0.5) / rows.rate if midpoints and rows.frames > 1 else np.zeros(0)
-        )
+        t_frames = frame_times(rows)
+        # the frames are measured where the bake sampled them: a STEP jump's held frame just before it
+        t_sampled = np.clip(grid.times - clip.start, 0.0, clip.duration) if grid.held else t_frames
+        intervals = np.ones(max(rows.frames - 1, 0), dtype=bool)
+        intervals[list(grid.held)] = False  # a held jump's pair: no time plays between them
+        t_mid = 0.5 * (t_frames[:-1] + t_frames[1:])[intervals] if midpoints else np.zeros(0)
         results: dict[str, list[_MeshStream]] = {}
-        for label, times in (("frames", t_frames), ("midpoints", t_mid)):
+        for label, times in (("frames", t_sampled), ("midpoints", t_mid)):
             if not len(times):
                 continue
             keep_ref = label == "frames" and reference in ("blender", "usd")
@@ -669,7 +685,7 @@ def verify(
             )
         report.clips.append(ClipReport(cm["name"], rows.frames, mesh_reports, rows.rate, cm.get("sampling")))
         if reference in ("blender", "usd"):
-            spec_frames.append((clip, t_frames, [np.concatenate(r.reference) for r in results["frames"]]))
+            spec_frames.append((clip, t_sampled, [np.concatenate(r.reference) for r in results["frames"]]))
     if reference == "blender":
         report.blender = _against_blender(src, spec_frames, meshes)
     if reference == "usd":

@@ -93,6 +93,7 @@ def build_metadata(result, files: dict[str, str]) -> dict:
                 "first_row": c.first_row,
                 "frames": c.frames,
                 "rate": c.rate,
+                **rate_fraction(c),
                 "duration": c.duration,
                 "source_start": c.start,
                 "closed": c.closed,
@@ -195,6 +196,25 @@ def _lod_error(result, i: int) -> dict:
     return {"lod_error": lods[i]} if lods and lods[i] else {}
 
 
+def _fraction(rate) -> list[int] | None:
+    return None if rate is None else [rate.numerator, rate.denominator]
+
+
+def rate_fraction(clip) -> dict:
+    """{"rate_fraction": [numerator, denominator]}: the clip's frame rate exactly (``rate`` is its
+    nearest double), when the bake chose its grid; and for frames in sections, {"sections":
+    {"key_rate", "key_rate_fraction", "runs": [[K, F, m], ...]}} (:class:`bonevat.decode.ClipRows`)."""
+    g = clip.grid
+    if g is None:
+        return {}
+    out = {"rate_fraction": _fraction(g.grid.exact)}
+    if g.grid.sectioned:
+        kr = g.grid.key_rate
+        runs = [[int(k), int(f), int(m)] for k, f, m in g.grid.sections]
+        out["sections"] = {"key_rate": float(kr), "key_rate_fraction": _fraction(kr), "runs": runs}
+    return out
+
+
 # --- mesh LODs (bonevat.lod) ---
 
 
@@ -254,7 +274,8 @@ def sampling_meta(result, clip) -> dict:
         return out
     return {
         "how": g.how,
-        "base_rate": g.base_rate,
+        "base_rate": None if g.base_rate is None else float(g.base_rate),
+        "base_rate_fraction": _fraction(g.base_rate),
         "multiple": g.multiple,
         "capped": g.capped,
         "midpoint": g.midpoint,

@@ -33,9 +33,10 @@ def _frames_last(mats: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def _skin_norms_max(positions, bones, weights, order, table, out):  # pragma: no cover - compiled
-    """out[v] = max(out[v], max over f of |Σ_i w_i table[b_i, :, :, f] (x_v, 1)|²) for the vertices
-    v in ``order``; table (B, 3, 4, F)."""
+def _skin_norms_max(positions, bones, weights, order, table, group, out):  # pragma: no cover - compiled
+    """out[v, group[f]] = max(out[v, group[f]], |Σ_i w_i table[b_i, :, :, f] (x_v, 1)|²) over the
+    frames f of ``table`` (B, 3, 4, F), for the vertices v in ``order``; group (F,) each frame's
+    column of ``out`` (V, G)."""
     frames = table.shape[3]
     acc = np.empty((3, frames))
     for j in range(order.shape[0]):
@@ -53,26 +54,34 @@ def _skin_norms_max(positions, bones, weights, order, table, out):  # pragma: no
                 a = acc[c]
                 for f in range(frames):
                     a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w
-        best = out[v]
+        row = out[v]
         for f in range(frames):
             n = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]
-            if n > best:
-                best = n
-        out[v] = best
+            g = group[f]
+            if g >= 0 and n > row[g]:
+                row[g] = n
 
 
-def linear_skin_norms(positions, bones, weights, delta: np.ndarray) -> np.ndarray:
-    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4):
-    :func:`bonevat.stages.grids.linear_skin_norms` of the same vertex set."""
+def linear_skin_norms(positions, bones, weights, delta: np.ndarray, groups=None) -> np.ndarray:
+    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4);
+    (V, G) the largest over each run of frames from ``groups`` (G first frames, increasing; frames
+    before the first are left out) when given: :func:`bonevat.stages.grids.linear_skin_norms` of the
+    same vertex set."""
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     bones = np.ascontiguousarray(bones, dtype=np.int64)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
-    out = np.zeros(len(positions))
+    if groups is None:
+        group = np.zeros(len(delta), dtype=np.int64)
+        out = np.zeros((len(positions), 1))
+    else:
+        group = np.searchsorted(np.asarray(groups), np.arange(len(delta)), side="right") - 1
+        out = np.zeros((len(positions), len(groups)))
     order = np.lexsort(bones.T[::-1])  # vertices sharing bones in a row: their matrices stay in cache
     for f0 in range(0, len(delta), FRAMES_PER_PASS):
         table = _frames_last(delta[f0 : f0 + FRAMES_PER_PASS, :, :3])
-        _skin_norms_max(positions, bones, weights, order, table, out)
-    return np.sqrt(out)
+        _skin_norms_max(positions, bones, weights, order, table, group[f0 : f0 + FRAMES_PER_PASS], out)
+    out = np.sqrt(out)
+    return out[:, 0] if groups is None else out
 
 
 @kernel

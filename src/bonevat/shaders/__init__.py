@@ -1,7 +1,8 @@
 """Skinning shaders: one template per language, specialised for a bake.
 
 A template holds every mode and index layout; ``//#if NAME`` … ``//#endif`` lines keep the block
-when NAME is the bake's mode or influence layout, and ``@KEY@`` placeholders take the texture
+when NAME is the bake's mode or influence layout (or a feature: ``pivot``, ``root-extract``,
+``sections``), ``//#if !NAME`` when it is not, and ``@KEY@`` placeholders take the texture
 layout and the clip table. Frame interpolation stays a switch of the language itself
 (``BV_INTERPOLATE``), so users can turn it off without re-baking.
 """
@@ -37,7 +38,9 @@ def _keep(lines: list[str], active: set[str]) -> list[str]:
     out, keep = [], True
     for line in lines:
         tag = line.strip()
-        if tag.startswith("//#if "):
+        if tag.startswith("//#if !"):  # kept when NAME is not active
+            keep = tag[7:].strip() not in active
+        elif tag.startswith("//#if "):
             keep = tag[6:].strip() in active
         elif tag == "//#endif":
             keep = True
@@ -69,10 +72,21 @@ def address_code(language: str, layout: TextureLayout, k_outside: bool = True) -
     return "\n    ".join(lines)
 
 
-def specialize(language: str, meta: dict) -> str:
-    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json)."""
+#: The joint-space fade's two shaders (``specialize(..., joint=...)``): "pass" the library with the
+#: pose pass (``bv_pose_pass``, its bindings declared), "draw" the library with ``bv_skin_pose``.
+JOINT_PARTS = ("pass", "draw")
+
+
+def specialize(language: str, meta: dict, bind_table: bool = True, joint: str | None = None) -> str:
+    """The shader source of ``language`` for the bake described by ``meta`` (bonevat.json).
+    ``bind_table=False`` leaves out the sockets' constant table of bind matrices and its ``bv_bind``:
+    the host declares ``bv_bind(bone)`` itself, reading the matrices from a buffer or a texture.
+    With ``joint`` (one of :data:`JOINT_PARTS`) also the joint-space cross-fade's part (a bake
+    without bones[].bind and parent has none: ValueError)."""
     if language not in LANGUAGES:
         raise ValueError(f"unknown shader language {language!r}")
+    if joint is not None and joint not in JOINT_PARTS:
+        raise ValueError(f"joint must be one of {JOINT_PARTS}, not {joint!r}")
     src, _, profile = LANGUAGES[language]
     lay = meta["texture"]["layout"]
     layout = TextureLayout.from_dict(meta["mode"], lay)
@@ -103,8 +117,8 @@ def specialize(language: str, meta: dict) -> str:
                     for x in (
                         c["first_row"],
                         c["frames"] - 1,
-                        c["rate"] if _plays(c) else 0.0,
-                        c["loop_period"] * c["rate"] if _plays(c) else 1.0,
+                        _clock(c) if _plays(c) else 0.0,
+                        c["loop_period"] * _clock(c) if _plays(c) else 1.0,
                     )
                 )
             )
@@ -112,19 +126,102 @@ def specialize(language: str, meta: dict) -> str:
         ),
         **_pivot_values(language, meta, layout),
         **_root_values(meta),
+        **_section_values(language, clips),
         **_socket_values(language, meta),
     }
     active = {meta["mode"], meta["meshes"]["influences"]["layout"]}
+    if any("sections" in c for c in clips):
+        active.add("sections")
     if TEXEL_LAYOUTS[meta["mode"]].pivot:
         active.add("pivot")
     if (meta.get("root_motion") or {}).get("mode") == "extract":
         active.add("root-extract")
     if _socket_values(language, meta):
-        active |= {"sockets", f"sockets-{meta['mode']}"}
+        active |= {"sockets", f"sockets-{meta['mode']}"} | ({"sockets-table"} if bind_table else set())
+    if joint is not None:
+        from bonevat.decode.spec import joint_skeleton
+
+        joint_skeleton(meta)  # raises for a bake without what the pass reads
+        values["JOINTS"] = str(len(meta["bones"]))
+        active |= {"joint", f"joint-{joint}", f"joint-{joint}-{meta['mode']}"}
+    elif language in ("glsl", "hlsl") and _socket_values(language, meta):
+        # a bake with bind matrices: the shipped GLSL and HLSL carry bv_skin_pose behind
+        # BV_JOINT_POSE (0 unless the host defines it), so a host opts in without another file
+        values["JOINTS"] = str(len(meta["bones"]))
+        active |= {"joint", "joint-draw", f"joint-draw-{meta['mode']}", "joint-guard"}
     text = "\n".join(_keep(template(src).splitlines(), active)) + "\n"
     for key, value in values.items():
         text = text.replace(f"@{key}@", value)
     return text
+
+
+def _clock(clip: dict) -> float:
+    """What the clip table's third entry multiplies time by: frames per second, or, for frames in
+    sections, key intervals per second (the sections then give the frame)."""
+    return clip["sections"]["key_rate"] if "sections" in clip else clip["rate"]
+
+
+#: Key of a shader's unused sections: past any clip's key intervals
+SECTION_PAST = 1.0e30
+#: How each language declares the sections' keys (one or two vec4 per clip) and counts those at or
+#: before x: the row of the clip's section (its first section, at key 0, has no key).
+_SECTION_KEYS = {
+    "glsl": (
+        ("const vec4 BV_SECTION_KEY[BV_CLIPS] = vec4[BV_CLIPS]({keys});", "{}"),
+        ("const mat4 BV_SECTION_KEY[BV_CLIPS] = mat4[BV_CLIPS]({keys});", "mat4({}, vec4(0.0), vec4(0.0))"),
+        "float n = dot(step(BV_SECTION_KEY[clip], vec4(x)), vec4(1.0));",
+        "mat4 k = BV_SECTION_KEY[clip];\n"
+        "    float n = dot(step(k[0], vec4(x)) + step(k[1], vec4(x)), vec4(1.0));",
+    ),
+    "hlsl": (
+        ("static const float4 BV_SECTION_KEY[{clips}] = {{{keys}}};", "{}"),
+        ("static const float2x4 BV_SECTION_KEY[{clips}] = {{{keys}}};", "float2x4({})"),
+        "float n = dot(step(BV_SECTION_KEY[clip], x.xxxx), float4(1.0, 1.0, 1.0, 1.0));",
+        "float2x4 k = BV_SECTION_KEY[clip];\n"
+        "    float n = dot(step(k[0], x.xxxx) + step(k[1], x.xxxx), float4(1.0, 1.0, 1.0, 1.0));",
+    ),
+    "wgsl": (
+        ("const BV_SECTION_KEY = array<vec4<f32>, {clips}>({keys});", "{}"),
+        ("const BV_SECTION_KEY = array<mat2x4<f32>, {clips}>({keys});", "mat2x4<f32>({})"),
+        "let n = dot(step(BV_SECTION_KEY[clip], vec4<f32>(x)), vec4<f32>(1.0));",
+        "let k = BV_SECTION_KEY[clip];\n"
+        "    let n = dot(step(k[0], vec4<f32>(x)) + step(k[1], vec4<f32>(x)), vec4<f32>(1.0));",
+    ),
+}
+#: How each language writes a vec2 constant.
+_VEC2 = {"wgsl": "vec2<f32>({})", "glsl": "vec2({})", "hlsl": "float2({})"}
+
+
+def _section_values(language: str, clips: list[dict]) -> dict[str, str]:
+    """The templates' sections placeholders: ``SECTION_ROWS`` rows per clip, 5 where every clip
+    has at most 5 sections, else 8 (bonevat.stages.sections.MAX_SECTIONS); ``SECTIONS``: each
+    section's row (F − K·m, m), the frame at key-interval time x being (F − K·m) + x·m (a clip of
+    even frames: one row, (0, 1)); ``SECTION_KEY_DECL``: the sections' first keys K after the
+    first section's, one vec4 per clip (5 rows) or two (8, in one matrix: one table lookup),
+    unused ones :data:`SECTION_PAST`; ``SECTION_ROW``: ``n``, the count of those at or before x,
+    the row's index in the clip."""
+    runs = [c["sections"]["runs"] if "sections" in c else [[0, 0, 1]] for c in clips]
+    most = max((len(r) for r in runs), default=1)
+    rows_per_clip = 5 if most <= 5 else 8
+    if most > 8:
+        raise ValueError(f"a clip has {most} sections, more than 8")
+    vectors = 1 if rows_per_clip == 5 else 2
+    keys, rows = [], []
+    for r in runs:
+        keys += [k for k, _, _ in r[1:]] + [SECTION_PAST] * (4 * vectors - len(r) + 1)
+        rows += [(f - k * m, m) for k, f, m in r] + [(0, 0)] * (rows_per_clip - len(r))
+    vec4 = [
+        _VEC4[language].format(", ".join(_float(x) for x in keys[i : i + 4])) for i in range(0, len(keys), 4)
+    ]
+    one, two, count_one, count_two = _SECTION_KEYS[language]
+    decl, per_clip = one if vectors == 1 else two
+    clip_keys = [per_clip.format(", ".join(vec4[i : i + vectors])) for i in range(0, len(vec4), vectors)]
+    return {
+        "SECTION_ROWS": str(rows_per_clip),
+        "SECTION_KEY_DECL": decl.format(clips=len(clips), keys=", ".join(clip_keys)),
+        "SECTION_ROW": count_one if vectors == 1 else count_two,
+        "SECTIONS": ", ".join(_VEC2[language].format(", ".join(_float(x) for x in r)) for r in rows),
+    }
 
 
 def _plays(clip: dict) -> bool:
@@ -183,6 +280,9 @@ def _socket_values(language: str, meta: dict) -> dict[str, str]:
 
 
 THREE_JS = "bonevat_three.js"
+#: bonevat-three's modules written beside THREE_JS under their own names: bonevat_three.js imports
+#: ./bonevat-sockets.js (crowd.attach, boneMatrixAt), and bonevat-lod.js (LodCrowd) imports it too.
+THREE_COMPANIONS = ("bonevat-sockets.js", "bonevat-lod.js")
 
 
 def three_js(meta: dict) -> str:
@@ -194,9 +294,15 @@ def three_js(meta: dict) -> str:
     return three_module_text()
 
 
+BABYLON_JS = "bonevat_babylon.js"
+#: fflate's browser build, beside bonevat_babylon.js: Babylon's EXR loader needs it for the ZIP
+#: compression bonevat writes and would otherwise fetch it from a CDN.
+FFLATE_JS = "fflate.js"
+
+
 def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
-    """Write every language's shader and the three.js module into ``folder``; returns
-    {language: file name}."""
+    """Write every language's shader and the three.js and Babylon.js modules into ``folder``;
+    returns {language: file name}."""
     out: dict[str, str] = {}
     if meta["mode"] not in BONE_MODES:
         return out  # the vertex-VAT baseline ships no skinning shaders
@@ -207,4 +313,11 @@ def emit_shaders(meta: dict, folder: str | Path) -> dict[str, str]:
         out[language] = name
     (folder / THREE_JS).write_text(three_js(meta))
     out["threejs"] = THREE_JS
+    from bonevat.web import babylon_module_text, fflate_text, three_companion_text
+
+    for name in THREE_COMPANIONS:
+        (folder / name).write_text(three_companion_text(name))
+    (folder / BABYLON_JS).write_text(babylon_module_text())
+    (folder / FFLATE_JS).write_text(fflate_text())
+    out["babylon"] = BABYLON_JS
     return out

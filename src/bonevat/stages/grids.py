@@ -5,17 +5,26 @@ rig's hierarchy does not move on the straight line between two samples and becau
 misses leaves a corner the blend cuts. So the default rate of a clip is chosen where that error is
 measured:
 
-* the **base rate** is the source's key rate when its keys are evenly spaced (one key per frame of
-  a DCC's 24, 25, 30 or 60 fps timeline: frames on the keys never miss a corner), else
+* the **base rate** is the source's key rate, exact, when its keys lie on an even grid (one key
+  per frame of a DCC's 24, 25, 30, 37.5 or 30000/1001 fps timeline, found by
+  :func:`bonevat.keyrate.key_grid`: frames on the keys never miss a corner), else
   :data:`UNEVEN_BASE_RATE`;
 * the **multiple** is the smallest whose midpoint error fits the interpolation budget for every
   mesh (``Tolerances.interpolation_rel`` on the largest vertex, ``interpolation_p99_rel`` on the
   99th percentile, each relative to the mesh's diagonal), found by measuring at 1, then where the
   error's fall with the square of the frame interval says it fits, then one more at a time; it is
-  capped at :data:`MAX_RATE` and at the frames a clip may have
-  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported; where the
-  chosen frames do not fit ``--max-size`` the largest multiples step down until they do
-  (:func:`fit_texture`), reported the same way.
+  capped at :data:`MAX_CLIP_RATE` and at the frames a clip may have
+  (:data:`bonevat.sample.MAX_CLIP_FRAMES`), and a clip whose cap binds is reported;
+* the **frame budget** of the character is what :data:`MAX_RATE` gives every clip (each clip's
+  frames at 240/s, or at its key rate where that is faster): a fast clip may take the frames its
+  slow neighbours leave unused, up to :data:`MAX_CLIP_RATE`, but the texture never holds more frames
+  than a 240/s cap on every clip would write; over it, the fastest clips step down until it holds
+  (:func:`fit_budget`), reported as capped. Where the chosen frames do not fit ``--max-size`` the
+  largest multiples step down until they do (:func:`fit_texture`), reported the same way.
+
+Where the motion needs many frames in a few key intervals only, the clip's frames go in sections
+(:mod:`bonevat.stages.sections`): runs of whole key intervals with their own multiples, kept where
+they save frames and measure within the same budget (not for bakes that extract root motion).
 
 Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
 rate blends a jump away, so they would only buy frames for nothing; verify still reports them.
@@ -32,7 +41,8 @@ the later stages and by ``bonevat verify``, which reports the whole chain at the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from fractions import Fraction
 
 import numpy as np
 
@@ -42,6 +52,7 @@ from bonevat.baked import BakeOptions
 from bonevat.decode import blend, bone_affines
 from bonevat.encode.bones import ENCODERS
 from bonevat.jit import use_kernels
+from bonevat.keyrate import KEY_GRID_SLACK, key_grid
 from bonevat.model import Clip
 from bonevat.rig import Character
 from bonevat.sample import (
@@ -51,16 +62,17 @@ from bonevat.sample import (
     frame_grid,
     rest_deltas,
     sample_deltas,
+    sectioned_grid,
 )
+from bonevat.stages.sections import choose_sections
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
-UNEVEN_BASE_RATE = 30.0
-#: At most this many frames per second (a source keyed faster keeps its key rate): four times a
-#: 60 Hz display's, ten frames per key of a 24 fps source.
-MAX_RATE = 240.0
-#: Key times within this fraction of a key interval of the even grid count as on it (float32 key
-#: times of a 35 s clip at 60 fps are off by up to 4e-6 s, 2.4e-4 of an interval).
-KEY_GRID_SLACK = 1.0e-3
+UNEVEN_BASE_RATE = Fraction(30)
+#: The frame budget: the frames of every clip at this many per second (a source keyed faster
+#: keeps its key rate), four times a 60 Hz display's, ten frames per key of a 24 fps source.
+MAX_RATE = Fraction(240)
+#: A clip may use up to this many frames per second of the budget its slower neighbours leave.
+MAX_CLIP_RATE = Fraction(960)
 #: Midpoint errors are computed for this many vertex × frame × coordinate values at a time.
 CHUNK_VALUES = 1 << 22
 
@@ -69,7 +81,8 @@ CHUNK_VALUES = 1 << 22
 class ClipGrid:
     """Where one clip is sampled and why at that rate.
 
-    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate) or "uneven" (no
+    how : "forced" (``--fps``), "keys" (a multiple of the source's even key rate), "sections" (runs
+    of key intervals at their own multiples: ``grid.sections``; multiple is the largest) or "uneven" (no
     even key rate, see :func:`key_rate`: a multiple of :data:`UNEVEN_BASE_RATE`); base_rate : the rate the
     multiple multiplies (the key rate for "keys"); multiple : the grid's frames per base interval;
     capped : the midpoint budget asked for more than the cap allows; midpoint : {"max", "p99"} of
@@ -84,6 +97,8 @@ class ClipGrid:
     capped: bool = False
     midpoint: dict | None = field(default=None)
     reason: str = ""
+    #: the even grid a sectioned one replaces (bakes that extract root motion keep even frames)
+    uniform: ClipGrid | None = None
 
 
 def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
@@ -91,23 +106,11 @@ def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
     return [ClipGrid(frame_grid(c, fps), "forced", reason=f"--fps {fps:g}") for c in clips]
 
 
-def key_rate(clip: Clip) -> float | None:
-    """Keys per second when every key of every channel lies on one even grid from the clip's start,
-    else None: keys off the grid, or fewer than three distinct key times (two keys span one
-    interval, which says nothing of a rate: a clip keyed at 0 s and 1e4 s is not a 1e-4/s source)."""
-    times = np.unique(np.concatenate([c.times for c in clip.channels] or [np.zeros(0)]))
-    if len(times) < 3:
-        return None
-    span = float(times[-1] - times[0])
-    step = float(np.min(np.diff(times)))
-    if not (span > 0 and step > 0):
-        return None
-    intervals = round(span / step)
-    step = span / intervals
-    k = (times - times[0]) / step
-    if np.max(np.abs(k - np.round(k))) > KEY_GRID_SLACK:
-        return None
-    return 1.0 / step
+def key_rate(clip: Clip) -> Fraction | None:
+    """Keys per second, exact, when every key of every channel lies on one even grid from the
+    clip's start (:func:`bonevat.keyrate.key_grid`), else None."""
+    grid = key_grid(clip)
+    return None if grid is None else grid.rate
 
 
 def measured_grids(
@@ -118,7 +121,59 @@ def measured_grids(
     meshes = len(character.meshes)
     sizes = (diagonals(probe, rest_deltas(character), meshes), mesh_offsets(probe, meshes))
     names = [m.name for m in character.meshes]
-    return [_choose(options, character, clip, probe, sizes, names) for clip in clips]
+    grids = [_choose(options, character, clip, probe, sizes, names) for clip in clips]
+    fitted = fit_budget(grids, clips)
+    tol = options.tolerances
+    for i, (g, f) in enumerate(zip(grids, fitted, strict=True)):
+        if f is not g:  # lowered: measure what the budget's rate leaves between frames
+            per_mesh = midpoint_error(options.mode, character, clips[i], f.grid.rate, probe, sizes, names)
+            worst = max(
+                per_mesh,
+                key=lambda r: max(r["max"] / tol.interpolation_rel, r["p99"] / tol.interpolation_p99_rel),
+                default={"max": 0.0, "p99": 0.0, "mesh": ""},
+            )
+            fit = f"midpoint max {worst['max']:.2e}, p99 {worst['p99']:.2e} of '{worst['mesh']}'"
+            fitted[i] = ClipGrid(f.grid, f.how, f.base_rate, f.multiple, True, worst, f"{f.reason}: {fit}")
+    return fitted
+
+
+def frame_budget(clips: list[Clip], base_rates: list[Fraction | None]) -> int:
+    """The frames :data:`MAX_RATE` gives every clip (at its key rate where that is faster)."""
+    return sum(
+        frame_grid(c, float(max(MAX_RATE, b or 0))).count if c.duration > 0 else 1
+        for c, b in zip(clips, base_rates, strict=True)
+    )
+
+
+def fit_budget(grids: list[ClipGrid], clips: list[Clip]) -> list[ClipGrid]:
+    """The chosen grids, or, over the frame budget (:func:`frame_budget`), the fastest clips'
+    multiples lowered one step at a time until it holds; each lowered clip's reason says so."""
+    budget = frame_budget(clips, [g.base_rate if g.how == "keys" else None for g in grids])
+    out = list(grids)
+    total = sum(g.grid.count for g in out)
+    while total > budget:
+        # clips in sections have their frames where their motion needs them already
+        lowerable = [k for k in range(len(out)) if out[k].multiple > 1 and _even(out[k].grid)]
+        if not lowerable:
+            break
+        i = max(lowerable, key=lambda k: out[k].grid.rate)
+        g = out[i]
+        m = g.multiple - 1
+        if g.grid.sectioned:  # even frames with STEP jumps held: the same, a frame per key fewer
+            grid = sectioned_grid(clips[i], g.grid.key_rate, key_grid(clips[i]).intervals, [(0, m)])
+        else:
+            grid = frame_grid(clips[i], float(g.base_rate * m))
+        total += grid.count - g.grid.count
+        why = (
+            f"capped at ×{m} ({grid.rate:g} fps) by the frame budget ({budget:,} frames, {MAX_RATE}/s a clip)"
+        )
+        out[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, f"{why}, ×{grids[i].multiple} chosen")
+    return out
+
+
+def _even(grid: FrameGrid) -> bool:
+    """Evenly spaced frames (a STEP jump's held pair aside): one multiple in every section."""
+    return not grid.sectioned or len({m for _, _, m in grid.sections}) == 1
 
 
 def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
@@ -127,8 +182,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     how = "keys" if keys is not None else "uneven"
     if clip.duration <= 0.0:
         return ClipGrid(frame_grid(clip, base), how, base, 1, False, None, "a single pose")
-    # a float32 key rate of 24.0000006/s still gets ten frames per key under 240 fps
-    cap = max(1, min(math.floor(MAX_RATE / base * (1 + 1e-6)), _frame_cap(clip, base)))
+    cap = max(1, min(math.floor(max(MAX_CLIP_RATE, base) / base), _frame_cap(clip, base)))
     tol = options.tolerances
     limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
     tried: dict[int, tuple[float, dict]] = {}
@@ -136,7 +190,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     def over(m: int) -> float:
         """How far over budget the worst mesh's midpoints are at multiple m (≤ 1: within)."""
         if m not in tried:
-            per_mesh = midpoint_error(options.mode, character, clip, base * m, probe, sizes, names)
+            per_mesh = midpoint_error(options.mode, character, clip, float(base * m), probe, sizes, names)
             ratio, worst = max(
                 ((max(f["max"] / limits[0], f["p99"] / limits[1]), f) for f in per_mesh),
                 key=lambda rf: rf[0],
@@ -155,8 +209,18 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
             m -= 1
     capped = over(m) > 1.0
     figures = tried[m][1]
-    grid = frame_grid(clip, base * m)
-    what = f"keys at {base:g}/s" if keys is not None else f"no even key rate, base {base:g}/s"
+    grid = frame_grid(clip, float(base * m))
+    sectioned = None
+    if (
+        keys is not None
+        and not capped
+        and m > 1
+        and options.mode != "vertex"
+        and options.root_motion != "extract"
+    ):
+        sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
+    named = rate_text(base)
+    what = f"keys at {named}/s" if keys is not None else f"no even key rate, base {named}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     if capped:
         reason = f"{what}, capped at ×{m} ({grid.rate:g} fps): {fit}, over budget"
@@ -164,7 +228,64 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
         reason = f"{what}, ×1: {fit}"
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
-    return ClipGrid(grid, how, base, m, capped, figures, reason)
+    even = ClipGrid(grid, how, base, m, capped, figures, reason)
+    sections_allowed = options.mode != "vertex" and options.root_motion != "extract"
+    if sectioned is None and keys is not None and sections_allowed:
+        sectioned = _held(options, character, clip, probe, sizes, names, even, limits)
+    return even if sectioned is None else replace(sectioned, uniform=even)
+
+
+def _held(options, character, clip, probe, sizes, names, even: ClipGrid, limits) -> ClipGrid | None:
+    """The even grid of ``even`` with its STEP jumps held by frame pairs (a section starting at each,
+    :func:`bonevat.sample.sectioned_grid`), measured again; None where the clip has none."""
+    kg = key_grid(clip)
+    grid = sectioned_grid(clip, kg.rate, kg.intervals, [(0, even.multiple)])
+    if not grid.held:
+        return None
+    ratio, figures = _worst(midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits)
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    reason = f"{even.reason}; {len(grid.held)} STEP jumps held by a frame each: {fit}"
+    capped = even.capped or ratio > 1.0
+    return ClipGrid(grid, "sections", even.base_rate, even.multiple, capped, figures, reason)
+
+
+def _worst(per_mesh, limits) -> tuple[float, dict]:
+    return max(
+        ((max(f["max"] / limits[0], f["p99"] / limits[1]), f) for f in per_mesh),
+        key=lambda rf: rf[0],
+        default=(0.0, {"max": 0.0, "p99": 0.0, "mesh": ""}),
+    )
+
+
+def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipGrid | None:
+    """The clip in sections (:mod:`bonevat.stages.sections`) where they save frames over the even
+    multiple m, within budget; else None."""
+    found: dict[int, dict] = {}
+
+    def measure(grid):
+        ratio, worst = _worst(
+            midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits
+        )
+        found[id(grid)] = worst
+        return ratio
+
+    def blocks(grid, starts):
+        return block_shares(options.mode, character, clip, grid, starts, probe, sizes, limits)
+
+    grid = choose_sections(clip, m, blocks, measure)
+    if grid is None:
+        return None
+    figures = found[id(grid)]
+    base = grid.key_rate
+    runs = ", ".join(f"×{mm} from key {k}" for k, _, mm in grid.sections)
+    even = frame_grid(clip, float(base * m)).count
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    reason = (
+        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): "
+        f"{grid.count} frames where ×{m} evenly takes {even}; {fit}"
+    )
+    top = max(mm for _, _, mm in grid.sections)
+    return ClipGrid(grid, "sections", base, top, False, figures, reason)
 
 
 def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid]:
@@ -180,28 +301,39 @@ def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid
         if g.multiple <= 1:
             return grids
         m = g.multiple - 1
-        grid = frame_grid(clips[i], g.base_rate * m)
-        reason = f"×{m} ({grid.rate:g} fps) to fit the texture (--max-size), chosen ×{g.multiple}"
-        grids[i] = ClipGrid(grid, g.how, g.base_rate, m, True, None, reason)
+        if g.grid.sectioned:  # every run one frame per key fewer (at least one)
+            runs = [(k, max(1, mm - 1)) for k, _, mm in g.grid.sections]
+            grid = sectioned_grid(clips[i], g.grid.key_rate, key_grid(clips[i]).intervals, runs)
+            reason = f"sections at one frame per key fewer to fit the texture (--max-size), largest ×{m}"
+        else:
+            grid = frame_grid(clips[i], float(g.base_rate * m))
+            reason = f"×{m} ({grid.rate:g} fps) to fit the texture (--max-size), chosen ×{g.multiple}"
+        how = g.how if grid.sectioned or g.how != "sections" else "keys"
+        grids[i] = ClipGrid(grid, how, g.base_rate, m, True, None, reason)
     return grids
 
 
-def _frame_cap(clip: Clip, base: float) -> int:
+def rate_text(rate: Fraction) -> str:
+    """A rate in words: ``24``, ``75/2 = 37.5``, ``30000/1001 = 29.97``."""
+    if rate.denominator == 1:
+        return str(rate.numerator)
+    return f"{rate.numerator}/{rate.denominator} = {float(rate):.6g}"
+
+
+def _frame_cap(clip: Clip, base: Fraction) -> int:
     """The largest multiple of ``base`` whose grid :func:`bonevat.sample.frame_grid` still allows
     for ``clip`` (at least 1: the base rate's own grid is checked, and refused, there)."""
     keys = max((len(c.times) for c in clip.channels), default=0)
     limit = max(MAX_CLIP_FRAMES, KEYED_FRAMES_FACTOR * keys)
-    return max(1, math.floor((limit - 1) / max(clip.duration * base, 1e-300)))
+    return max(1, math.floor((limit - 1) / max(clip.duration * float(base), 1e-300)))
 
 
-def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, probe: VertexSet, sizes, names):
+def midpoint_error(mode: str, character: Character, clip: Clip, fps, probe: VertexSet, sizes, names):
     """[{"mesh", "max", "p99"}] per mesh: the interpolation error halfway between the frames of
-    ``clip`` at ``fps``, per vertex its worst over the midpoints, relative to the mesh's diagonal.
-    sizes : (diagonals (M,), offsets (M + 1,))."""
-    grid = frame_grid(clip, fps)
-    n = grid.count - 1
-    times = clip.start + clip.duration * np.arange(2 * n + 1) / max(2 * n, 1)  # midpoints at odd indices
-    worst = _worst_per_vertex(mode, character, clip, times, probe)
+    ``clip`` at ``fps`` (or on a :class:`~bonevat.sample.FrameGrid`), per vertex its worst over the
+    midpoints, relative to the mesh's diagonal. sizes : (diagonals (M,), offsets (M + 1,))."""
+    grid = fps if isinstance(fps, FrameGrid) else frame_grid(clip, fps)
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, held=grid.held)
     diag, offsets = sizes
     out = []
     for k, name in enumerate(names):
@@ -211,16 +343,45 @@ def midpoint_error(mode: str, character: Character, clip: Clip, fps: float, prob
     return out
 
 
-def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet):
+def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> np.ndarray:
+    """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
+    of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
+    groups = grid.frame_at_key(np.asarray(starts))
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, groups, grid.held)  # (V, G)
+    diag, offsets = sizes
+    share = np.zeros(len(starts))
+    for k in range(len(diag)):
+        rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
+        if len(rel):
+            share = np.maximum(share, rel.max(axis=0) / limits[0])
+            share = np.maximum(share, np.percentile(rel, 99, axis=0) / limits[1])
+    return share
+
+
+def midpoint_times(grid: FrameGrid) -> np.ndarray:
+    """(2F − 1,) the grid's frames at even indices, the midpoints between them at odd ones."""
+    t = grid.times
+    out = np.empty(max(2 * len(t) - 1, 1))
+    out[0::2] = t
+    out[1::2] = 0.5 * (t[:-1] + t[1:])
+    return out
+
+
+def _worst_per_vertex(
+    mode: str, character: Character, clip: Clip, times: np.ndarray, probe: VertexSet, groups=None, held=()
+):
     """(V,) each vertex's largest interpolation error over the midpoints of ``times`` (frames at
-    even indices, midpoints at odd)."""
+    even indices, midpoints at odd); (V, G) its largest over each run of frame intervals from
+    ``groups`` (G first intervals) when given (bone modes). held : the frame pairs holding STEP
+    jumps (:attr:`bonevat.sample.FrameGrid.held`)."""
     v = len(probe.positions)
+    shape = (v,) if groups is None else (v, len(groups))
     if len(times) < 3 or not v:
-        return np.zeros(v)
+        return np.zeros(shape)
     sk = character.skeleton
-    keep = ~step_intervals(clip, times[0::2])
+    keep = ~step_intervals(clip, times[0::2], held)
     if not keep.any():
-        return np.zeros(v)
+        return np.zeros(shape)
     deltas = sample_deltas(character, clip, times)
     a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     if mode == "vertex":
@@ -230,30 +391,41 @@ def _worst_per_vertex(mode: str, character: Character, clip: Clip, times: np.nda
         blended = blend(mode, texels[a][keep], texels[b][keep], 0.5)[..., 0, :3]
         return np.linalg.norm(blended - texels[mid][keep][..., 0, :3], axis=-1).max(axis=0)
     texels, _ = ENCODERS[mode](deltas, sk.pivots)
-    blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
-    exact = mode_affines(mode, texels[mid][keep], sk.pivots)
-    if use_kernels(v * len(blended)):
+    if groups is None:
+        blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
+        diff = blended - mode_affines(mode, texels[mid][keep], sk.pivots)
+    else:
+        diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
+        diff -= mode_affines(mode, texels[mid], sk.pivots)
+        diff[~keep] = 0.0
+    if use_kernels(v * len(diff)):
         from bonevat.kernels.skin import linear_skin_norms as compiled
 
-        return compiled(probe.positions, probe.bones, probe.weights, blended - exact)
-    return linear_skin_norms(probe, blended - exact)
+        return compiled(probe.positions, probe.bones, probe.weights, diff, groups)
+    return linear_skin_norms(probe, diff, groups)
 
 
-def step_intervals(clip: Clip, frames: np.ndarray) -> np.ndarray:
+def step_intervals(clip: Clip, frames: np.ndarray, held=()) -> np.ndarray:
     """(F − 1,) True for the frame intervals in which a STEP channel jumps: its value changes at a
     key time inside the interval, or within a thousandth of an interval of either end. No rate
     blends a jump away (the midpoint stays half the jump off), so these intervals do not choose
-    the rate; verify still measures them."""
+    the rate; verify still measures them. Where a frame pair holds the jump (``held``: the first
+    frame of each pair, :func:`bonevat.sample.sectioned_grid`), only the pair's own interval, which
+    nothing plays, is left out: its neighbours blend no jump."""
     out = np.zeros(max(len(frames) - 1, 0), dtype=bool)
     if not len(out):
         return out
-    slack = KEY_GRID_SLACK * float(np.min(np.diff(frames)))
+    pairs = np.zeros(len(out), dtype=bool)
+    pairs[list(held)] = True
+    spacing = np.diff(frames)[~pairs]
+    slack = KEY_GRID_SLACK * float(np.min(spacing)) if len(spacing) else 0.0
     for ch in clip.channels:
         if ch.interpolation != "STEP" or len(ch.times) < 2:
             continue
         changes = np.any(ch.values[1:] != ch.values[:-1], axis=tuple(range(1, ch.values.ndim)))
         for t in ch.times[1:][changes]:
-            out |= (frames[:-1] <= t + slack) & (frames[1:] >= t - slack)
+            near = (frames[:-1] <= t + slack) & (frames[1:] >= t - slack)
+            out |= near & pairs if (near & pairs).any() else near
     return out
 
 
@@ -275,8 +447,9 @@ def mode_affines(mode: str, texels: np.ndarray, pivots: np.ndarray) -> np.ndarra
     return out
 
 
-def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
-    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4).
+def linear_skin_norms(vs: VertexSet, delta: np.ndarray, groups=None) -> np.ndarray:
+    """(V,) the largest |Σ_i w_i ΔM_{b_i}(f) (x, 1)| over the frames f of ``delta`` (F, B, 3, 4);
+    (V, G) the largest over each run of frames from ``groups`` (G first frames) when given.
 
     Linear blend skinning is linear in the bones' transforms, so the difference of two skins is the
     skin of the transforms' difference: one product of each vertex's weights ⊗ (x, y, z, 1) row
@@ -287,7 +460,7 @@ def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
     v = len(vs.positions)
     stacked = np.ascontiguousarray(delta.transpose(1, 3, 0, 2).reshape(b * 4, f * 3))  # (4B, 3F)
     homo = np.concatenate([vs.positions, np.ones((v, 1))], axis=1)
-    out = np.zeros(v)
+    out = np.zeros(v if groups is None else (v, len(groups)))
     block = max(1, CHUNK_VALUES // max(f * 3 + b * 4, 1))
     for v0 in range(0, v, block):
         sl = slice(v0, v0 + block)
@@ -296,5 +469,6 @@ def linear_skin_norms(vs: VertexSet, delta: np.ndarray) -> np.ndarray:
         idx = np.arange(n)[:, None]
         np.add.at(rows, (idx, vs.bones[sl]), vs.weights[sl][..., None] * homo[sl][:, None, :])
         moved = (rows.reshape(n, b * 4) @ stacked).reshape(n, f, 3)
-        out[sl] = np.sqrt(np.einsum("vfi,vfi->vf", moved, moved)).max(axis=1)
+        norms = np.sqrt(np.einsum("vfi,vfi->vf", moved, moved))
+        out[sl] = norms.max(axis=1) if groups is None else np.maximum.reduceat(norms, groups, axis=1)
     return out

@@ -5,7 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from bonevat.errors import InputError
-from bonevat.web import find_three, three_has_build, web_dir
+from bonevat.web import PACKAGED_BABYLON, find_three, three_has_build, web_dir
+
+#: The page ``bonevat view --engine E`` opens, per engine.
+ENGINE_PAGES = {"three": "", "babylon": "babylon.html"}
 
 
 def view_routes(folder: str | Path, three: str | Path | None = None) -> dict[str, Path]:
@@ -28,6 +31,9 @@ def view_routes(folder: str | Path, three: str | Path | None = None) -> dict[str
         "/": web_dir() / "view",
         "/three/": three_dir,
         "/bonevat-three/": web_dir() / "bonevat-three",
+        # `--engine babylon`'s page (view/babylon.html): Babylon.js as bonevat ships it, bonevat-babylon
+        "/babylon/": web_dir() / PACKAGED_BABYLON,
+        "/bonevat-babylon/": web_dir() / "bonevat-babylon",
         "/bake/": folder,
     }
     source = source_path(folder, meta["source"])

@@ -85,6 +85,23 @@ mat4 bv_pivots(ivec4 bones) {
 // one; a clip of one frame, or with no period to loop over, has rate 0 and span 1 here, so that it
 // holds its first frame.
 const vec4 BV_CLIP[BV_CLIPS] = vec4[BV_CLIPS](@CLIP_TABLE@);
+//#if sections
+
+// Frames in sections (bonevat.json clips[].sections, docs/frame-rates.md): from key interval K on,
+// frame F is on key K and each key interval holds m frames, so the frame at key-interval time x is
+// (F − K·m) + x·m. Per clip @SECTION_ROWS@ rows (F − K·m, m), and the first keys K of its sections
+// after the first in BV_SECTION_KEY (1e30 for unused rows): the row is the count of those at or
+// before x. A clip of even frames has one row, (0, 1), and counts frames as its key intervals.
+@SECTION_KEY_DECL@
+const vec2 BV_SECTION[@SECTION_ROWS@ * BV_CLIPS] = vec2[@SECTION_ROWS@ * BV_CLIPS](@SECTIONS@);
+
+// Key-interval time x (≥ 0) → frame number: the last of the clip's sections starting at or before x.
+float bv_section_frame(int clip, float x) {
+    @SECTION_ROW@
+    vec2 s = BV_SECTION[@SECTION_ROWS@ * clip + int(n)];
+    return s.x + x * s.y;
+}
+//#endif
 
 // Clip-local time t (seconds) → texture rows of the two frames around it and the blend fraction.
 // Frame numbers are exact in float (< 2^24).
@@ -92,6 +109,9 @@ void bv_frame(int clip, float t, bool loop, out int row_a, out int row_b, out fl
     vec4 c = BV_CLIP[clip];
     // the frame number: mod(t, period) × rate, as mod(t × rate, span) (mod: x - c.w floor(x / c.w))
     float f = loop ? mod(t * c.z, c.w) : clamp(t, 0.0, BV_DURATION[clip]) * c.z;
+//#if sections
+    f = bv_section_frame(clip, f);  // c.z counted key intervals
+//#endif
     // held at the end: the last frame itself, not duration × rate rounded a hair below it
     f = (loop || t < BV_DURATION[clip]) ? f : c.y;
     float a = min(floor(f), c.y);
@@ -467,8 +487,20 @@ void bv_skin_motion(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 u
 // Sockets: a bone's animated transform, for a prop drawn beside the crowd that follows a hand.
 // BV_BIND: each bone's bind matrix [L | o] (bone → mesh space at rest, bonevat.json bones[i].bind),
 // its columns L0, L1, L2 and (o, 1).
+// bv_bind(bone) returns it. A host that holds the table in a buffer or a texture instead (a table
+// of many bones as a constant compiles slowly on some drivers) asks for the library without it
+// (bonevat.shaders.specialize(..., bind_table=False)) and declares its own bv_bind before it.
 #define BV_SOCKETS 1  // this library has bv_bone_transform
+//#endif
+//#if sockets-table
 const mat4 BV_BIND[@BONES@] = mat4[@BONES@](@BINDS@);
+
+mat4 bv_bind(int bone) {
+    mat4 binds[@BONES@] = BV_BIND;  // one copy of the table, indexed once (as bv_pivots does)
+    return binds[bone];
+}
+//#endif
+//#if sockets
 
 // Bone `bone`'s transform at clip-local time t, bone space → model space: G = D · bind, D the
 // transform the bone skins with (frames found and blended as bv_skin does), as
@@ -478,8 +510,7 @@ mat4 bv_bone_transform(int bone, int clip, float t, bool loop) {
     int row_a, row_b;
     float u;
     bv_frame(clip, t, loop, row_a, row_b, u);
-    mat4 binds[@BONES@] = BV_BIND;  // one copy of the table, indexed once (as bv_pivots does)
-    mat4 b = binds[bone];
+    mat4 b = bv_bind(bone);
 //#endif
 //#if sockets-lbs
     // D x = s R (x - p) + p + m: G's columns s R L_j, its origin p + m + s R (o - p)
@@ -511,4 +542,65 @@ mat4 bv_bone_transform(int bone, int clip, float t, bool loop) {
 //#endif
 //#if sockets
 }
+//#endif
+
+// --- jointfade ---
+//#if joint
+// Joint-space cross-fades (docs/shaders.md, "Joint-space cross-fades"): a pose pass blends each
+// fading instance's joints in their parents' space and composes the hierarchy into a pose row, one
+// per fading slot, BV_JOINTS × BV_TEXELS_PER_BONE texels in the bake's own encoding (bone b's
+// texel k at x = b * BV_TEXELS_PER_BONE + k, y = slot); bv_skin_pose reads a slot's row.
+const int BV_JOINTS = @JOINTS@;
+//#endif
+//#if joint-guard
+// bv_skin_pose is compiled only with BV_JOINT_POSE 1 (define it, and declare bv_pose, before
+// this file): hosts that do not fade in joint space need not declare the pose rows.
+#ifndef BV_JOINT_POSE
+#define BV_JOINT_POSE 0
+#endif
+#if BV_JOINT_POSE
+//#endif
+//#if joint-draw
+// Declare the pose rows' texture (rgba32f, written by the pose pass; read with texelFetch) before
+// this file: uniform highp sampler2D bv_pose;
+mat4 bv_pose_texels(int slot, ivec4 bones, int k, vec4 none) {
+    mat4 m = mat4(none, none, none, none);
+    BV_UNROLL for (int i = 0; i < BV_INFLUENCES; ++i) m[i] = texelFetch(bv_pose, ivec2(bones[i] * BV_TEXELS_PER_BONE + k, slot), 0);
+    return m;
+}
+
+// Skin one vertex of a fading instance with its slot's pose row: bv_skin after the fetch, one texel
+// per influence and texel (no frame interpolation: the pass did it).
+void bv_skin_pose(vec3 position, vec3 normal, vec3 tangent, vec4 color, vec2 uv1, vec2 uv2, int slot,
+                  out vec3 out_position, out vec3 out_normal, out vec3 out_tangent) {
+    ivec4 bones;
+    vec4 weights;
+    bv_influences(color, uv1, uv2, bones, weights);
+//#endif
+//#if joint-draw-lbs
+    mat4 m4 = bv_pose_texels(slot, bones, 0, vec4(0.0));
+    mat4 q4 = bv_pose_texels(slot, bones, 1, vec4(0.0, 0.0, 0.0, 1.0));
+    bv_lbs(q4, m4, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+           out_tangent);
+//#endif
+//#if joint-draw-matrix
+    mat4 r0 = bv_pose_texels(slot, bones, 0, vec4(0.0));
+    mat4 r1 = bv_pose_texels(slot, bones, 1, vec4(0.0));
+    mat4 r2 = bv_pose_texels(slot, bones, 2, vec4(0.0));
+    bv_matrix(r0, r1, r2, bv_pivots(bones), weights, position, normal, tangent, out_position, out_normal,
+              out_tangent);
+//#endif
+//#if joint-draw-dqs
+    vec4 br, bd;
+    bv_dqs_blend(bv_pose_texels(slot, bones, 0, vec4(0.0, 0.0, 0.0, 1.0)), bv_pose_texels(slot, bones, 1, vec4(0.0)),
+                 weights, br, bd);
+    out_position = bv_dqs_point(br, bd, position);
+    out_normal = normalize(bv_rotate(br, normal));
+    out_tangent = normalize(bv_rotate(br, tangent));
+//#endif
+//#if joint-draw
+}
+//#endif
+//#if joint-guard
+#endif
 //#endif

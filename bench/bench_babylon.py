@@ -1,0 +1,330 @@
+"""bonevat-babylon against Babylon.js's own baked vertex animation (BakedVertexAnimationManager, its
+texture baked in the browser by VertexAnimationBaker from the skinned mesh Babylon's glTF loader
+made), same character and clips, in headless Chromium, in one run:
+
+- texture bytes of both (Babylon's at the bake's own frame rates, so both hold the same frames);
+- error against the rig at the frames and halfway between them: bonevat's as `bonevat verify
+  --json` reports it, Babylon's measured by reading its skinned positions back from the GPU
+  (tests/browser/babylon_vat.js) against the rig's own positions (the glTF spec in float64);
+- JS CPU ms per frame (median) and draw calls for N instances (bench/browser/babylon_bench.js).
+
+    python bench/bench_babylon.py [--assets CesiumMan,Soldier] [--counts 1000,5000] [--frames 10]
+                                  [--write docs/benchmarks.md] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from urllib.parse import quote
+
+import numpy as np
+from _docs import write_sections
+
+from bonevat.web import web_dir
+from bonevat.web.browser import browser_available, browser_note, run_page
+from bonevat.web.server import StaticServer
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+from babylon_readback import Rig, babylon_clips, read_babylon  # noqa: E402
+
+SECTION = "## Browser: bonevat-babylon against Babylon's own BakedVertexAnimationManager"
+
+
+def bake_asset(asset: str, folder: Path) -> Path:
+    from bonevat.bake import bake
+    from bonevat.output import write_bake
+
+    out = write_bake(bake(ROOT / "tests" / "assets" / f"{asset}.glb"), folder)
+    # what loadBake points Babylon's EXR loader at for ZIP decompression (never the network)
+    fflate = out / "shaders" / "fflate.js"
+    if not fflate.exists():
+        shutil.copyfile(ROOT / "node_modules" / "fflate" / "umd" / "index.js", fflate)
+    return out
+
+
+def verify_figures(folder: Path) -> dict:
+    """Per mesh: max and p99 relative error at the frames and at the midpoints, as verify says."""
+    cmd = [sys.executable, "-m", "bonevat.cli", "verify", str(folder), "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    report = json.loads(proc.stdout)
+    out: dict[str, dict] = {}
+    for clip in report["clips"]:
+        for m in clip["meshes"]:
+            f = out.setdefault(m["name"], {"max": 0.0, "p99": 0.0, "mid_max": 0.0, "mid_p99": 0.0})
+            f["max"] = max(f["max"], m["max_rel_error"])
+            f["p99"] = max(f["p99"], m["p99_rel_error"])
+            if m.get("midpoints"):
+                f["mid_max"] = max(f["mid_max"], m["midpoints"]["max_rel_error"])
+                f["mid_p99"] = max(f["mid_p99"], m["midpoints"]["p99_rel_error"])
+    return {"meshes": out, "texture": report_texture(folder)}
+
+
+def report_texture(folder: Path) -> dict:
+    meta = json.loads((folder / "bonevat.json").read_text())
+    t = meta["texture"]
+    return {"bytes": t["bytes"], "width": t["width"], "height": t["height"], "format": t["format"]}
+
+
+def babylon_errors(glb: Path, meta: dict, half: bool) -> dict:
+    """Babylon's VAT at every frame of every clip (a quarter past it: the manager floors to it) and
+    halfway to the next, read back, against the rig at the frame's time and at the halfway time."""
+    clips = babylon_clips(meta)
+    cases, truth = [], []
+    for i, c in enumerate(clips):
+        for k in range(c["frames"]):
+            cases.append((i, (k + 0.25) / c["rate"] if c["rate"] else 0.0))
+            truth.append((i, k / c["rate"] if c["rate"] else 0.0, "frame"))
+            if k + 1 < c["frames"]:
+                cases.append((i, (k + 0.5) / c["rate"]))
+                truth.append((i, (k + 0.5) / c["rate"], "mid"))
+    rb = read_babylon(glb, clips, cases, half=half, timeout_s=1500)
+    rig = Rig(glb, rb.meshes)
+    diag = {m["name"]: m["diagonal"] for m in meta["meshes"]["items"]}
+    errors: dict[str, dict[str, list[np.ndarray]]] = {}
+    for clip in range(len(clips)):
+        idx = [j for j, t in enumerate(truth) if t[0] == clip]
+        ref = rig.positions(clip, np.array([truth[j][1] for j in idx]))
+        for m, mesh in enumerate(rb.meshes):
+            d = diag.get(mesh["name"]) or rig.diagonals()[m]
+            for row, j in enumerate(idx):
+                e = np.linalg.norm(rb.positions[j][m] - ref[m][row], axis=1) / d
+                errors.setdefault(mesh["name"], {}).setdefault(truth[j][2], []).append(e)
+    figures = {}
+    for name, kinds in errors.items():
+        fr, mid = np.concatenate(kinds["frame"]), np.concatenate(kinds.get("mid", [np.zeros(1)]))
+        figures[name] = {
+            "max": float(fr.max()),
+            "p99": float(np.percentile(fr, 99)),
+            "mid_max": float(mid.max()),
+            "mid_p99": float(np.percentile(mid, 99)),
+        }
+    noisy = [
+        c["text"] for c in rb.console if c["type"] in ("error", "warning") and not browser_note(c["text"])
+    ]
+    return {
+        "meshes": figures,
+        "texture": {"bytes": rb.bytes, "width": rb.width, "height": rb.height, "bones": rb.bones},
+        "console": noisy,
+    }
+
+
+def cpu_figures(glb: Path, folder: Path, meta: dict, counts: str, frames: int) -> dict:
+    routes = {
+        "/": ROOT / "bench" / "browser",
+        "/tests/": ROOT / "tests" / "browser",
+        "/babylon/": web_dir() / "babylon",
+        "/bonevat-babylon/": web_dir() / "bonevat-babylon",
+        "/asset/": glb.parent,
+        "/bake/": folder,
+    }
+    clips = quote(json.dumps(babylon_clips(meta)))
+    with StaticServer(routes) as server:
+        url = f"{server.url}babylon_bench.html?glb=/asset/{glb.name}&bake=/bake/&clips={clips}"
+        out = run_page(f"{url}&counts={counts}&frames={frames}", root=ROOT, timeout_s=3000)
+    result = out["result"] or {}
+    if out["errors"] or "error" in result:
+        raise SystemExit(f"bench_babylon: {out['errors'] or result['error']}")
+    return result
+
+
+def measure(assets: list[str], counts: str, frames: int, cpu_assets: list[str]) -> dict:
+    ok, why = browser_available(ROOT)
+    if not ok:
+        raise SystemExit(f"bench_babylon: {why}")
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for asset in assets:
+            folder = bake_asset(asset, Path(tmp) / asset.lower())
+            meta = json.loads((folder / "bonevat.json").read_text())
+            glb = ROOT / "tests" / "assets" / f"{asset}.glb"
+            r = {
+                "bonevat": verify_figures(folder),
+                "babylon_float": babylon_errors(glb, meta, half=False),
+                "babylon_half": babylon_errors(glb, meta, half=True),
+                "clips": [
+                    {"name": c["name"], "frames": c["frames"], "rate": c["rate"]} for c in meta["clips"]
+                ],
+                "bones": len(meta["bones"]),
+                "precision": meta["precision"],
+            }
+            if asset in cpu_assets:
+                r["cpu"] = cpu_figures(glb, folder, meta, counts, frames)
+            results[asset] = r
+    return results
+
+
+def _cpu_args(results: dict, args) -> str:
+    timed = [a for a, r in results.items() if "cpu" in r]
+    if not timed:
+        return "--cpu-assets none "
+    return f"--cpu-assets {','.join(timed)} --counts {args.counts} --frames {args.frames} "
+
+
+def _e(x: float) -> str:
+    return f"{x:.1e}"
+
+
+def _figures(f: dict) -> str:
+    return " | ".join(_e(f[k]) for k in ("max", "p99", "mid_max", "mid_p99"))
+
+
+def document(results: dict, args) -> str:
+    renderer = next((r["cpu"]["renderer"] for r in results.values() if "cpu" in r), "SwiftShader")
+    lines = [
+        SECTION,
+        "",
+        f"`python bench/bench_babylon.py --assets {args.assets} {_cpu_args(results, args)}"
+        f"--write docs/benchmarks.md` in headless Chromium "
+        f"({renderer}) on {platform.machine()} with "
+        f"{os.cpu_count() or 1} CPU cores (shared with other work while it ran), one run, Babylon.js "
+        f"{_babylon_version()}. Each character baked by `bonevat bake` with its defaults (lbs, "
+        "precision auto, each clip at its own rate). Babylon's texture is baked in the page by its own "
+        "`VertexAnimationBaker.bakeVertexDataSync` from the mesh its glTF loader made, frame k of a clip "
+        "at k / rate s with the bake's own rates and frame counts (so both textures hold the same frames); "
+        "its sampling loop drives the glTF clip's AnimationGroup (`goToFrame`), since "
+        "`scene.beginAnimation(skeleton)` moves animations held by bones, which the glTF loader does not "
+        "make.",
+        "",
+        "Error is relative to each mesh's diagonal, over every vertex at every frame (max, p99) and at "
+        "every midpoint between frames. bonevat's figures are `bonevat verify --json`'s (the decoder's "
+        "result, which tests/test_browser*.py hold the GPUs to within 1e-5 of the diagonal). Babylon's "
+        "are measured: its shader's skinned world positions read back from a float render target "
+        "(tests/browser/babylon_vat.js; tests/test_babylon_vat.py holds that readback to the rig within "
+        "float32 rounding), against the rig's own positions (the glTF spec in float64, "
+        "`bonevat.reference.blender.spec_positions`). Babylon shows frame floor(t · rate) at time t (no "
+        "interpolation), so halfway between frames it shows the frame before.",
+        "",
+        "| character | texture | texels / bone / frame | bytes | max at frames | p99 at frames "
+        "| max halfway | p99 halfway |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for asset, r in results.items():
+        names = list(r["bonevat"]["meshes"])
+        for name in names:
+            b = r["bonevat"]["meshes"][name]
+            t = r["bonevat"]["texture"]
+            label = f"{asset} / {name}" if len(names) > 1 else asset
+            lines.append(
+                f"| {label} | bonevat {r['precision']} ({t['format']}, {t['width']}×{t['height']}) | 2 | "
+                f"{t['bytes']:,} | {_figures(b)} |"
+            )
+            for kind, fmt in (("babylon_float", "RGBA32F"), ("babylon_half", "RGBA16F")):
+                k = r[kind]["meshes"].get(name)
+                t = r[kind]["texture"]
+                if k is None:
+                    continue
+                lines.append(
+                    f"| {label} | Babylon VAT {kind.split('_')[1]} ({fmt}, {t['width']}×{t['height']}) | 4 | "
+                    f"{t['bytes']:,} | {_figures(k)} |"
+                )
+    lines += [
+        "",
+        "Babylon's width is (bones + 1) × 4 texels: a 4×4 matrix per bone and one more (the baker stores "
+        "`skeleton.getTransformMatrices`, which ends with an identity). bonevat's is 2 texels per bone "
+        "(translation + quaternion with a uniform scale) plus one pivot row.",
+        "",
+    ]
+    cpu = [(a, r["cpu"]) for a, r in results.items() if "cpu" in r]
+    if cpu:
+        lines += [
+            "JS CPU ms is the page's thread in `scene.render()` plus advancing the clock (bonevat: "
+            "`crowd.time`; Babylon: `manager.time`), per frame, the median over "
+            f"{args.frames} frames after 3 of warm-up; after each frame (untimed) a 1-pixel `readPixels` "
+            "waits for SwiftShader to finish drawing, so no frame's figure is a wait on the previous one. "
+            "Instances on a grid, every one in view, thin instances on both sides (one draw call per mesh "
+            "part), glTF PBR materials on both.",
+            "",
+            "| character | N | contender | JS CPU ms (median) | min | max | draw calls |",
+            "|---|---:|---|---:|---:|---:|---:|",
+        ]
+        for asset, c in cpu:
+            for row in c["rows"]:
+                lines.append(
+                    f"| {asset} | {row['n']:,} | {row['contender']} | {row['cpu_ms']:.2f} | "
+                    f"{row['cpu_min_ms']:.2f} | {row['cpu_max_ms']:.2f} | {row['calls']:.0f} |"
+                )
+        lines.append("")
+    else:
+        lines += [
+            "JS CPU ms per frame and draw calls (`--cpu-assets Soldier --counts 1000,5000`) are not in this "
+            "run: on SwiftShader (which draws WebGL2 on the CPU, here 2 cores shared with other work) the "
+            "page timing 1,000 and 5,000 Soldiers did not finish in the 50 minutes it was given. "
+            "Both contenders draw one thin-"
+            "instanced mesh per part by design; a 100-instance CesiumMan try of the page counted 1 draw "
+            "call for each.",
+            "",
+        ]
+    lines.append(_verdict(results))
+    return "\n".join(lines) + "\n"
+
+
+def _verdict(results: dict) -> str:
+    parts = []
+    for asset, r in results.items():
+        bv = r["bonevat"]["texture"]["bytes"]
+        bf, bh = r["babylon_float"]["texture"]["bytes"], r["babylon_half"]["texture"]["bytes"]
+        worst = {k: max(m[k] for m in r["bonevat"]["meshes"].values()) for k in ("max", "mid_max")}
+        theirs = {k: max(m[k] for m in r["babylon_float"]["meshes"].values()) for k in ("max", "mid_max")}
+        s = (
+            f"{asset}: bonevat's texture is {bv / bf:.2f}× the bytes of Babylon's float one and "
+            f"{bv / bh:.2f}× "
+            f"its half one; at the frames bonevat's largest error is {_ratio(worst['max'], theirs['max'])} "
+            f"Babylon's float ({_e(worst['max'])} against {_e(theirs['max'])}); halfway between frames it is "
+            f"{_ratio(worst['mid_max'], theirs['mid_max'])} Babylon's ({_e(worst['mid_max'])} against "
+            f"{_e(theirs['mid_max'])})"
+        )
+        if "cpu" in r:
+            rows = r["cpu"]["rows"]
+            for n in sorted({x["n"] for x in rows}):
+                a = next(x for x in rows if x["n"] == n and x["contender"].startswith("bonevat"))
+                b = next(x for x in rows if x["n"] == n and not x["contender"].startswith("bonevat"))
+                s += f"; at {n:,} JS CPU {a['cpu_ms']:.2f} ms against {b['cpu_ms']:.2f} ms"
+        parts.append(s + ".")
+    return "Against the expectations: " + " ".join(parts)
+
+
+def _ratio(ours: float, theirs: float) -> str:
+    """ "3.0× larger than" / "1/40 of" — which way the figure goes, said."""
+    return f"{ours / theirs:.1f}× that of" if ours >= theirs else f"1/{theirs / ours:.0f} of"
+
+
+def _babylon_version() -> str:
+    meta = json.loads((web_dir() / "babylon" / "package.json").read_text())
+    return ", ".join(f"{k} {v}" for k, v in meta["bundles"].items())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--assets", default="CesiumMan,Soldier")
+    ap.add_argument("--cpu-assets", default=None, help="characters timed for CPU (default: all)")
+    ap.add_argument("--counts", default="1000,5000")
+    ap.add_argument("--frames", type=int, default=10)
+    ap.add_argument("--write", type=Path)
+    ap.add_argument("--json", type=Path, help="also write the raw figures here")
+    ap.add_argument("--from-json", type=Path, help="document the figures of an earlier --json run")
+    args = ap.parse_args()
+    assets = args.assets.split(",")
+    if args.from_json:
+        results = json.loads(args.from_json.read_text())
+    else:
+        cpu_assets = args.cpu_assets.split(",") if args.cpu_assets else assets
+        results = measure(assets, args.counts, args.frames, cpu_assets)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+    text = document(results, args)
+    print(text)
+    if args.write:
+        write_sections(args.write, text)
+
+
+if __name__ == "__main__":
+    main()
