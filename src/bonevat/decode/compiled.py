@@ -19,8 +19,9 @@ contiguous axis, so the blends vectorise over frames), reading each vertex's bon
 per call: its influences of nonzero weight are gathered once and blended four (or two) per pass over
 the accumulator, the same sums in the same order as one at a time, and each skinned row is written
 contiguously before it is copied into the (F, V, 3) outputs. No loop over frames holds a branch or
-a checked division (bonevat.jit compiles with numpy's error model), so each vectorises. They run on one thread: verify's chain kernel, built the same way, measured no faster with
-numba's prange on this machine's 2 shared cores (:mod:`bonevat.verify_kernel`); the figures are in
+a checked division (bonevat.jit compiles with numpy's error model), so each vectorises. They run
+on one thread: verify's chain kernel, built the same way, measured no faster with numba's prange
+on this machine's 2 shared cores (:mod:`bonevat.verify_kernel`); the figures are in
 docs/benchmarks.md ("Compiled decoder and verify against the commit before").
 """
 
