@@ -311,8 +311,16 @@ def output_failures(out: Path) -> list[Failure]:
         if bad:
             fails.append(Failure("nonfinite", f"{glb.name}: " + "; ".join(bad[:5]), "meshes.glb"))
     shaders = (out / "shaders").rglob("*") if (out / "shaders").is_dir() else ()
+    verbatim = shipped_modules()
     for shader in (f for f in shaders if f.is_file() and f.suffix != ".glb"):
-        hit = NONFINITE_WORD.search(shader.read_text(errors="replace"))
+        text = shader.read_text(errors="replace")
+        if shader.parent == out / "shaders" and shader.name in verbatim:
+            # The JS modules are bonevat's own code, copied as shipped: they hold no number of the
+            # bake (their own Infinity is JavaScript's), so the check is that they are the package's.
+            if text != verbatim[shader.name]:
+                fails.append(Failure("partial-output", f"{shader.name} differs from the module shipped"))
+            continue
+        hit = NONFINITE_WORD.search(text)
         if hit:
             fails.append(Failure("nonfinite", f"{shader.name}: {hit.group()!r}", f"shaders/{shader.suffix}"))
     for f in out.rglob("*"):
@@ -321,6 +329,15 @@ def output_failures(out: Path) -> list[Failure]:
     if not meta:
         fails.append(Failure("partial-output", "bonevat.json unreadable"))
     return fails
+
+
+def shipped_modules() -> dict[str, str]:
+    """{file name: text} of the JS modules every bake copies into shaders/ unchanged."""
+    from bonevat.shaders import BABYLON_JS, FFLATE_JS, THREE_COMPANIONS, THREE_JS
+    from bonevat.web import babylon_module_text, fflate_text, three_companion_text, three_module_text
+
+    texts = {THREE_JS: three_module_text(), BABYLON_JS: babylon_module_text(), FFLATE_JS: fflate_text()}
+    return texts | {name: three_companion_text(name) for name in THREE_COMPANIONS}
 
 
 def leftovers(root: Path, out: Path, baked: bool) -> list[str]:
