@@ -195,10 +195,11 @@ def test_demo_needs_no_files(tmp_path, capsys):
     meta = json.loads((tmp_path / "demo" / "bonevat.json").read_text())
     assert len(meta["clips"]) >= 2
     assert {"sway", "strike", "nod"} <= {c["name"] for c in meta["clips"]}
-    # the built-in creature bakes without loss but one: its small eyes, riding the head through the
-    # fast CUBICSPLINE strike, stay over the between-frames budget at the 240 fps cap, and say so
-    warnings = [line for line in err.splitlines() if line.startswith("warning")]
-    assert len(warnings) == 1 and warnings[0].startswith("warning: clip 'strike'") and "capped" in warnings[0]
+    # the built-in creature, the first thing a new user bakes, bakes within every budget: its small
+    # eyes riding the head through the fast CUBICSPLINE strike get the frames they need (per-clip
+    # sections, docs/frame-rates.md), so nothing warns
+    warnings = [line for line in err.splitlines() if "warning" in line]
+    assert warnings == [], warnings
 
 
 def test_console_script_has_no_traceback_on_bad_input(tmp_path):
