@@ -114,7 +114,7 @@ def test_props_follow_the_bone_on_the_gpu_and_the_cpu_matrices_are_the_decoders(
                 scale = np.linalg.norm(want[:3, :3], axis=0).max()
                 assert np.abs(world[:3, :3] - want[:3, :3]).max() <= REL * scale, (run["id"], way, i)
                 assert np.linalg.norm(world[:3, 3] - want[:3, 3]) / diag <= REL, (run["id"], way, i)
-        assert got["shared"] and got["propCount"] == len(run["instances"]), got
+        assert got["sharesCrowd"] and got["propCount"] == len(run["instances"]), got
         assert got["packaged"] == (not run["shipped"]), (run["id"], "which modules ran")
         if run["shipped"]:
             assert got["lodWorld"] is not None

@@ -92,7 +92,7 @@ async function runOne(renderer, run) {
     bake.boneMatrixAt({ ...p, matrix: new THREE.Matrix4().fromArray(p.matrix) }, run.bone, run.time, offset).elements,
   );
   const prop = crowd.attach(new THREE.Mesh(new THREE.BoxGeometry(0.1, 0.1, 0.1), new THREE.MeshStandardMaterial()), run.bone, offset);
-  const shared = prop.parent === crowd && prop.instanceMatrix === crowd.meshes[0].instanceMatrix && prop.geometry.attributes.bv_playback === crowd.playback;
+  const sharesCrowd = prop.parent === crowd && prop.instanceMatrix === crowd.meshes[0].instanceMatrix && prop.geometry.attributes.bv_playback === crowd.playback;
   let lodWorld = null;
   if (lod) {
     // the bake folder's LOD crowd (its bonevat-lod.js and the bonevat-sockets.js beside it)
@@ -104,7 +104,7 @@ async function runOne(renderer, run) {
     lodWorld = run.instances.map((_, i) => lodCrowd.boneMatrixAt(i, run.bone, run.time, offset).elements);
   }
   target.dispose();
-  return { id: run.id, gpu: toBase64(gpu), cpu, world, worldBake, lodWorld, shared, propCount: prop.count, packaged: three === packaged && sockets === packagedSockets };
+  return { id: run.id, gpu: toBase64(gpu), cpu, world, worldBake, lodWorld, sharesCrowd, propCount: prop.count, packaged: three === packaged && sockets === packagedSockets };
 }
 
 async function run() {
