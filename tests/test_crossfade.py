@@ -11,6 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import asset
+from preview_probe import bake_texture, probe_inputs, probe_wgsl, run_probe
 from test_shaders import NORMAL_ABS, POSITION_REL, WORKGROUP, _gpu, _inputs
 
 from bonevat.bake import BakeOptions, bake
@@ -336,24 +337,7 @@ def test_shader_stats_count_both_poses_fetches(bakes):
         assert line in committed
 
 
-FADE_PROBE = """
-@group(0) @binding(2) var<storage, read> p_pos: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> p_nrm: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> p_col: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> p_uv: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read> p_inst: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read_write> p_out: array<vec4<f32>>;
-
-@compute @workgroup_size(64)
-fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= arrayLength(&p_pos)) {
-        return;
-    }
-    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
-    p_out[i] = vec4<f32>(preview_fade_world(v, p_inst[2], view.params.x).position, 1.0);
-}
-"""
+FADE_PROBE = probe_wgsl("preview_fade_world(v, p_inst[2], view.params.x)")
 
 
 def test_preview_fades_instances_from_idle_to_run(bakes, tmp_path):
@@ -362,7 +346,6 @@ def test_preview_fades_instances_from_idle_to_run(bakes, tmp_path):
     and the command renders it."""
     _gpu()
     from bonevat.cli import main
-    from bonevat.gpu.compute import run_compute
     from bonevat.render.preview import crowd, fade_crowd, mesh_buffers, preview_wgsl
 
     folder = bakes["Soldier", "lbs"]
@@ -372,33 +355,16 @@ def test_preview_fades_instances_from_idle_to_run(bakes, tmp_path):
     offsets, playback = crowd(meta, 9, seed=0)
     playback, fade = fade_crowd(meta, playback, ("Idle", "Run", 0.2, 0.3))
     k = 5
-    count = len(m["position"])
-    pad = np.zeros((count, 1), np.float32)
-    inputs = [
-        np.hstack([m["position"], pad + 1]),
-        np.hstack([m["normal"], pad]),
-        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
-        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
-        np.stack([offsets[k], playback[k], fade[k]]),
-    ]
-    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
+    inputs = probe_inputs(m, [offsets[k], playback[k], fade[k]])
     diag = max(item["diagonal"] for item in meta["meshes"]["items"])
     start, speed = float(playback[k, 1]), float(playback[k, 2])
     for scene_time, w in ((0.1, 0.0), (0.35, 0.5), (0.44, 0.8), (0.9, 1.0)):
-        uniform = np.zeros(24, np.float32)
-        uniform[20] = scene_time
-        (got,) = run_compute(
-            preview_wgsl(meta) + FADE_PROBE,
-            "probe",
-            storage_in=inputs,
-            storage_out=[((count, 4), np.float32)],
-            uniform=uniform.tobytes(),
-            texture=image,
-            workgroups=-(-count // 64),
+        got = run_probe(
+            preview_wgsl(meta) + FADE_PROBE, inputs, scene_time=scene_time, texture=bake_texture(files)
         )
         t = (scene_time - start) * speed
         want, _ = evaluate_blend(files, files.clip_index("Idle"), t, files.clip_index("Run"), t, w)
-        assert np.abs(got[:, :3] - (want + offsets[k, :3])).max() / diag <= POSITION_REL, scene_time
+        assert np.abs(got - (want + offsets[k, :3])).max() / diag <= POSITION_REL, scene_time
     out = tmp_path / "fade.png"
     args = ["preview", str(folder), "-o", str(out), "--count", "4", "--size", "96x64", "--time", "0.35"]
     assert main([*args, "--fade", "Idle:Run:0.2:0.3"]) == 0 and out.stat().st_size > 0

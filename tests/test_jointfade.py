@@ -10,6 +10,7 @@ import copy
 import numpy as np
 import pytest
 from conftest import asset
+from preview_probe import probe_inputs, probe_wgsl, run_probe
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import (
@@ -275,24 +276,7 @@ def test_pose_pass_and_skin_pose_match_the_decoder_on_lavapipe(bakes, key, langu
             assert (np.linalg.norm(pos[:, :3] - end, axis=1) / diag).max() <= POSITION_REL, where
 
 
-POSE_PROBE = """
-@group(0) @binding(3) var<storage, read> p_pos: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> p_nrm: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> p_col: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read> p_uv: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read> p_inst: array<vec4<f32>>;
-@group(0) @binding(8) var<storage, read_write> p_out: array<vec4<f32>>;
-
-@compute @workgroup_size(64)
-fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= arrayLength(&p_pos)) {
-        return;
-    }
-    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
-    p_out[i] = vec4<f32>(preview_pose_world(v, 0).position, 1.0);
-}
-"""
+POSE_PROBE = probe_wgsl("preview_pose_world(v, 0)", first_binding=3)
 
 
 def test_preview_fades_in_joint_space(bakes, tmp_path):
@@ -316,15 +300,7 @@ def test_preview_fades_in_joint_space(bakes, tmp_path):
     offsets, playback = crowd(meta, 9, seed=0)
     playback, fade = fade_crowd(meta, playback, ("Idle", "Run", 0.2, 0.3))
     k = 5
-    count = len(m["position"])
-    pad = np.zeros((count, 1), np.float32)
-    inputs = [
-        np.hstack([m["position"], pad + 1]),
-        np.hstack([m["normal"], pad]),
-        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
-        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
-        np.stack([offsets[k], playback[k]]),
-    ]
+    inputs = probe_inputs(m, [offsets[k], playback[k]])
     diag = max(item["diagonal"] for item in meta["meshes"]["items"])
     start, speed = float(playback[k, 1]), float(playback[k, 2])
     assert not fade_slots(playback, fade, 0.1)[1].any() and not fade_slots(playback, fade, 0.6)[1].any()
@@ -344,20 +320,12 @@ def test_preview_fades_in_joint_space(bakes, tmp_path):
             texture=image,
             workgroups=1,
         )
-        (got,) = run_compute(
-            preview_wgsl(meta, joint=True) + POSE_PROBE,
-            "probe",
-            storage_in=[rows, *inputs],
-            storage_out=[((count, 4), np.float32)],
-            uniform=np.zeros(24, np.float32).tobytes(),
-            texture=image,
-            workgroups=-(-count // 64),
-        )
+        got = run_probe(preview_wgsl(meta, joint=True) + POSE_PROBE, inputs, texture=image, before=[rows])
         t = (scene_time - start) * speed
         want, _ = evaluate_blend(
             files, files.clip_index("Idle"), t, files.clip_index("Run"), t, w, space="joint"
         )
-        assert np.abs(got[:, :3] - (want + offsets[k, :3])).max() / diag <= POSITION_REL, scene_time
+        assert np.abs(got - (want + offsets[k, :3])).max() / diag <= POSITION_REL, scene_time
     args = [
         "preview",
         str(folder),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ROOT, need_tool
+from preview_probe import bake_texture, probe_inputs, probe_wgsl, run_probe
 
 from bonevat.cli import main
 from bonevat.decode import evaluate
@@ -53,30 +54,12 @@ def test_preview_matches_the_golden_image(demo, tmp_path, request):
     assert (np.abs(frame.astype(int) - frame[0, 0].astype(int)).max(axis=2) > EDGE_STEP).mean() > 0.02
 
 
-PROBE = """
-@group(0) @binding(2) var<storage, read> p_pos: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> p_nrm: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> p_col: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> p_uv: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read> p_inst: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read_write> p_out: array<vec4<f32>>;
-
-@compute @workgroup_size(64)
-fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= arrayLength(&p_pos)) {
-        return;
-    }
-    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
-    p_out[i] = vec4<f32>(preview_world(v, view.params.x).position, 1.0);
-}
-"""
+PROBE = probe_wgsl("preview_world(v, view.params.x)")
 
 
 def test_probe_instance_vertices_match_the_decoder(demo):
     """The preview's own vertex function, for one instance, against the decoder plus its offset."""
     _gpu()
-    from bonevat.gpu.compute import run_compute
     from bonevat.render.preview import crowd, mesh_buffers, preview_wgsl
 
     files = read_bake(demo)
@@ -84,33 +67,14 @@ def test_probe_instance_vertices_match_the_decoder(demo):
     m = mesh_buffers(files)
     offsets, playback = crowd(meta, 9, seed=0)
     k, scene_time = 7, 1.3
-    count = len(m["position"])
-    pad = np.zeros((count, 1), np.float32)
-    inputs = [
-        np.hstack([m["position"], pad + 1]),
-        np.hstack([m["normal"], pad]),
-        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
-        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
-        np.stack([offsets[k], playback[k]]),
-    ]
-    uniform = np.zeros(24, np.float32)
-    uniform[20] = scene_time
-    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
-    (got,) = run_compute(
-        preview_wgsl(meta) + PROBE,
-        "probe",
-        storage_in=inputs,
-        storage_out=[((count, 4), np.float32)],
-        uniform=uniform.tobytes(),
-        texture=image,
-        workgroups=-(-count // 64),
-    )
+    inputs = probe_inputs(m, [offsets[k], playback[k]])
+    got = run_probe(preview_wgsl(meta) + PROBE, inputs, scene_time=scene_time, texture=bake_texture(files))
     clip, start, speed = int(playback[k, 0]), float(playback[k, 1]), float(playback[k, 2])
     want, _ = evaluate(files, clip, (scene_time - start) * speed, loop=True)
     want = want + offsets[k, :3]
     diag = max(item["diagonal"] for item in meta["meshes"]["items"])
     # float32 on both sides, the same arithmetic: as for the shaders against the decoder
-    assert np.abs(got[:, :3] - want).max() / diag <= 1e-5
+    assert np.abs(got - want).max() / diag <= 1e-5
 
 
 def test_preview_cli_writes_png_and_gif(demo, tmp_path):

@@ -13,6 +13,7 @@ import shutil
 
 import numpy as np
 import pytest
+from preview_probe import bake_texture, probe_inputs, run_probe
 from test_preview import PROBE, _gpu
 
 from bonevat.cli import main
@@ -49,7 +50,6 @@ def test_probe_vertices_of_a_lod_match_the_decoder_on_its_glb(lod_demo):
     it) against the decoder skinning the same GLB with the one bone texture: float32 on both sides,
     the same arithmetic, within 1e-5 of the diagonal as for LOD 0 (tests/test_preview.py)."""
     _gpu()
-    from bonevat.gpu.compute import run_compute
     from bonevat.render.lods import lod_files
     from bonevat.render.preview import crowd, mesh_buffers, preview_wgsl
 
@@ -63,31 +63,13 @@ def test_probe_vertices_of_a_lod_match_the_decoder_on_its_glb(lod_demo):
     assert count < len(mesh_buffers(files)["position"])
     offsets, playback = crowd(meta, 9, seed=0)
     k, scene_time = 4, 0.9
-    pad = np.zeros((count, 1), np.float32)
-    inputs = [
-        np.hstack([m["position"], pad + 1]),
-        np.hstack([m["normal"], pad]),
-        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
-        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
-        np.stack([offsets[k], playback[k]]),
-    ]
-    uniform = np.zeros(24, np.float32)
-    uniform[20] = scene_time
-    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
-    (got,) = run_compute(
-        preview_wgsl(meta) + PROBE,
-        "probe",
-        storage_in=inputs,
-        storage_out=[((count, 4), np.float32)],
-        uniform=uniform.tobytes(),
-        texture=image,
-        workgroups=-(-count // 64),
-    )
+    inputs = probe_inputs(m, [offsets[k], playback[k]])
+    got = run_probe(preview_wgsl(meta) + PROBE, inputs, scene_time=scene_time, texture=bake_texture(files))
     clip, start, speed = int(playback[k, 0]), float(playback[k, 1]), float(playback[k, 2])
     want, _ = evaluate(lod, clip, (scene_time - start) * speed, loop=True)
     want = want + offsets[k, :3]
     diag = max(item["diagonal"] for item in meta["meshes"]["items"])
-    assert np.abs(got[:, :3] - want).max() / diag <= 1e-5
+    assert np.abs(got - want).max() / diag <= 1e-5
 
 
 def test_switch_distances_rescale_to_the_preview_view():

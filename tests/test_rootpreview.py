@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 from conftest import ROOT
+from preview_probe import bake_texture, probe_inputs, probe_wgsl, run_probe
 from test_preview import _gpu
 from test_rootmotion import _root_tolerance, walker_rig
 
@@ -70,55 +71,16 @@ def test_shader_stats_measure_bv_root_motion(walkers):
 
 # --- preview: walkers move across the ground --------------------------------------------------------
 
-WALK_PROBE = """
-@group(0) @binding(2) var<storage, read> p_pos: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> p_nrm: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> p_col: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> p_uv: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read> p_inst: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read_write> p_out: array<vec4<f32>>;
-
-@compute @workgroup_size(64)
-fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= arrayLength(&p_pos)) {
-        return;
-    }
-    let v = VertexIn(p_pos[i].xyz, p_nrm[i].xyz, p_col[i], p_uv[i].xy, p_uv[i].zw, p_inst[0], p_inst[1]);
-    p_out[i] = vec4<f32>(preview_walk_world(v, view.params.x).position, 1.0);
-}
-"""
+WALK_PROBE = probe_wgsl("preview_walk_world(v, view.params.x)")
 
 
 def _probe(files, offset, playback, scene_time):
     """The preview's vs_walk vertex function for one instance at one scene time, on lavapipe."""
-    from bonevat.gpu.compute import run_compute
     from bonevat.render.preview import mesh_buffers, preview_wgsl
 
-    meta = files.meta
-    m = mesh_buffers(files)
-    count = len(m["position"])
-    pad = np.zeros((count, 1), np.float32)
-    inputs = [
-        np.hstack([m["position"], pad + 1]),
-        np.hstack([m["normal"], pad]),
-        m["color"].astype(np.float32) / np.float32(np.iinfo(m["color"].dtype).max),
-        np.hstack([m["uv1"], m["uv2"]]).astype(np.float32),
-        np.stack([offset, playback]),
-    ]
-    uniform = np.zeros(24, np.float32)
-    uniform[20] = scene_time
-    image = files.texture.image.astype(np.float16 if meta["precision"] == "half" else np.float32)
-    (got,) = run_compute(
-        preview_wgsl(meta) + WALK_PROBE,
-        "probe",
-        storage_in=inputs,
-        storage_out=[((count, 4), np.float32)],
-        uniform=uniform.tobytes(),
-        texture=image,
-        workgroups=-(-count // 64),
-    )
-    return got[:, :3]
+    inputs = probe_inputs(mesh_buffers(files), [offset, playback])
+    wgsl = preview_wgsl(files.meta) + WALK_PROBE
+    return run_probe(wgsl, inputs, scene_time=scene_time, texture=bake_texture(files))
 
 
 @pytest.mark.parametrize("name", ["extract", "turn"])
