@@ -1,4 +1,5 @@
-"""Shared fixtures: the shared assets, the glTF validator, and the CI rule for missing tools."""
+"""Shared fixtures: the shared assets, the glTF validator, the browser tests' server, and the CI
+rule for missing tools."""
 
 from __future__ import annotations
 
@@ -88,3 +89,30 @@ def baked_variant(tmp_path_factory):
 
     get.root = root
     return get
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Chromium driven by playwright-core (a failure under CI=true when missing)."""
+    from bonevat.web.browser import browser_available
+
+    ok, why = browser_available(ROOT)
+    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """The test pages, three.js and bonevat-three served on 127.0.0.1, and a folder served as
+    /bakes/ that the module's tests bake into: (server, folder)."""
+    from bonevat.web import web_dir
+    from bonevat.web.server import StaticServer
+
+    root = tmp_path_factory.mktemp("browser-bakes")
+    routes = {
+        "/pages/": ROOT / "tests" / "browser",
+        "/three/": ROOT / "node_modules" / "three",
+        "/bonevat-three/": web_dir() / "bonevat-three",
+        "/bakes/": root,
+    }
+    with StaticServer(routes) as server:
+        yield server, root

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT, asset, need_tool
+from conftest import ROOT, asset
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import evaluate
@@ -26,31 +26,6 @@ POSITION_REL = 1e-5
 #: Console lines that come from the browser's GL driver, not from bonevat or three.js: the
 #: readback this test does stalls SwiftShader's pipeline, which ANGLE reports once.
 DRIVER_NOTES = ("GPU stall due to ReadPixels",)
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from bonevat.web.browser import browser_available
-
-    ok, why = browser_available(ROOT)
-    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
-
-
-@pytest.fixture(scope="module")
-def site(tmp_path_factory):
-    """The bakes, the test pages, three.js and bonevat-three served on 127.0.0.1."""
-    from bonevat.web import web_dir
-    from bonevat.web.server import StaticServer
-
-    root = tmp_path_factory.mktemp("browser-bakes")
-    routes = {
-        "/pages/": ROOT / "tests" / "browser",
-        "/three/": ROOT / "node_modules" / "three",
-        "/bonevat-three/": web_dir() / "bonevat-three",
-        "/bakes/": root,
-    }
-    with StaticServer(routes) as server:
-        yield server, root
 
 
 _BAKED: dict = {}

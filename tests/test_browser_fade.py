@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT, asset, need_tool
+from conftest import ROOT, asset
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import evaluate, evaluate_blend
@@ -31,30 +31,6 @@ DRIVER_NOTES = ("GPU stall due to ReadPixels",)
 #: At w = 0 and 1 the pose is the clip's own to the same bound: the locals compose back to the
 #: clip's worlds within float32 rounding, in matrix mode too (its float16 rows are no exact
 #: rotation times scale, but R(q)ᵀ M keeps the rest of M in the stretch).
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from bonevat.web.browser import browser_available
-
-    ok, why = browser_available(ROOT)
-    need_tool(ok, f"headless chromium + npm playwright-core (bash tools/install_browser.sh; npm ci): {why}")
-
-
-@pytest.fixture(scope="module")
-def site(tmp_path_factory):
-    from bonevat.web import web_dir
-    from bonevat.web.server import StaticServer
-
-    root = tmp_path_factory.mktemp("fade-bakes")
-    routes = {
-        "/pages/": ROOT / "tests" / "browser",
-        "/three/": ROOT / "node_modules" / "three",
-        "/bonevat-three/": web_dir() / "bonevat-three",
-        "/bakes/": root,
-    }
-    with StaticServer(routes) as server:
-        yield server, root
 
 
 def _bake(root, name, mode):

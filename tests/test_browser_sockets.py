@@ -18,7 +18,7 @@ import json
 
 import numpy as np
 from conftest import asset
-from test_browser import _run, browser, site  # noqa: F401  (the fixtures and the page runner)
+from test_browser import _run
 
 from bonevat.bake import BakeOptions, bake
 from bonevat.decode import bone_transform
@@ -34,7 +34,7 @@ def _offset() -> np.ndarray:
     return np.array([[c, -s, 0, 0.05], [s, c, 0, -0.02], [0, 0, 1, 0.1], [0, 0, 0, 1]])
 
 
-def test_props_follow_the_bone_on_the_gpu_and_the_cpu_matrices_are_the_decoders(browser, site, tmp_path):  # noqa: F811
+def test_props_follow_the_bone_on_the_gpu_and_the_cpu_matrices_are_the_decoders(browser, site, tmp_path):
     _, root = site
     runs, files = [], {}
     rng = np.random.default_rng(3)
