@@ -90,6 +90,73 @@ def _defines(interpolate: bool, influences: int, row_origin_top: bool | None = N
     return {**out, "BV_INFLUENCES": influences}
 
 
+def _query_library(
+    language: str, meta: dict, interpolate: bool, bind_table: bool = True, binds: str = ""
+) -> str:
+    """The bake's library of ``language`` with its interpolation switch, after ``binds`` (source that
+    replaces the constant bind table when ``bind_table`` is false)."""
+    if language == "wgsl":
+        return binds + _wgsl_library(meta, interpolate, 4, bind_table=bind_table)
+    return f"#define BV_INTERPOLATE {int(interpolate)}\n{binds}{specialize(language, meta, bind_table)}"
+
+
+def _per_query_kernel(
+    language: str, library: str, *, fields: tuple, query: str, out: str, body: dict, out_binding: int = 3
+) -> str:
+    """A compute kernel running ``body[language]`` once per query ``i`` below the uniform's count.
+
+    Binding 0 is the uniform, four floats (named ``fields`` in WGSL; ``params`` elsewhere, where
+    ``fields.index("count")`` picks its component), 1 the bone texture, 2 the queries ``query[]`` and
+    ``out_binding`` the results ``out[]``, a vec4 each.
+    """
+    count = "xyzw"[fields.index("count")]
+    if language == "wgsl":
+        members = ", ".join(f"{name}: f32" for name in fields)
+        return f"""struct Params {{ {members} }}
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var bv_bones: texture_2d<f32>;
+@group(0) @binding(2) var<storage, read> {query}: array<vec4<f32>>;
+@group(0) @binding({out_binding}) var<storage, read_write> {out}: array<vec4<f32>>;
+{library}
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let i = gid.x;
+    if (i >= u32(params.count)) {{
+        return;
+    }}
+{body[language]}}}
+"""
+    if language == "glsl":
+        return f"""#version 450
+#extension GL_EXT_samplerless_texture_functions : require
+layout(local_size_x = {WORKGROUP}) in;
+layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
+layout(set = 0, binding = 1) uniform texture2D bv_bones;
+layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 {query}[]; }};
+layout(set = 0, binding = {out_binding}, std430) buffer O0 {{ vec4 {out}[]; }};
+{library}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= uint(params.{count})) return;
+{body[language]}}}
+"""
+    if language == "hlsl":
+        return f"""cbuffer Params : register(b0) {{ float4 params; }};
+Texture2D<float4> bv_bones : register(t1);
+StructuredBuffer<float4> {query} : register(t2);
+RWStructuredBuffer<float4> {out} : register(u{out_binding});
+{library}
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint)params.{count})
+        return;
+{body[language]}}}
+"""
+    raise ValueError(f"unknown shader language {language!r}")
+
+
 def wgsl_kernel(
     meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
 ) -> str:
@@ -311,60 +378,26 @@ void main(uint3 id : SV_DispatchThreadID)
 #: texture, 2 the times (one per invocation, in x of a vec4), 3 the output (x, z, yaw, 0) per time:
 #: ``bv_root_motion`` of a bake made with ``--root-motion extract``.
 
+_ROOT_MOTION = {
+    "wgsl": "    let t = in_time[i].x;\n"
+    "    out_root[i] = vec4<f32>(bv_root_motion(i32(params.clip), t, params.do_loop > 0.5), 0.0);\n",
+    "glsl": "    out_root[i] = vec4(bv_root_motion(int(params.x), in_time[i].x, params.y > 0.5), 0.0);\n",
+    "hlsl": "    out_root[i] = float4(bv_root_motion((int)params.x, in_time[i].x, params.y > 0.5), 0.0);\n",
+}
+
 
 def root_motion_kernel(language: str, meta: dict, interpolate: bool = True) -> str:
     """Source of a compute kernel writing ``bv_root_motion(clip, times[i], loop)`` for every i."""
-    flag = int(interpolate)
-    if language == "wgsl":
-        lib = _wgsl_library(meta, interpolate, 4)
-        return f"""struct Params {{ clip: f32, do_loop: f32, count: f32, pad: f32 }}
-@group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var bv_bones: texture_2d<f32>;
-@group(0) @binding(2) var<storage, read> in_time: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> out_root: array<vec4<f32>>;
-{lib}
-@compute @workgroup_size({WORKGROUP})
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
-    let i = gid.x;
-    if (i >= u32(params.count)) {{
-        return;
-    }}
-    out_root[i] = vec4<f32>(bv_root_motion(i32(params.clip), in_time[i].x, params.do_loop > 0.5), 0.0);
-}}
-"""
-    if language == "glsl":
-        return f"""#version 450
-#extension GL_EXT_samplerless_texture_functions : require
-layout(local_size_x = {WORKGROUP}) in;
-layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
-layout(set = 0, binding = 1) uniform texture2D bv_bones;
-layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_time[]; }};
-layout(set = 0, binding = 3, std430) buffer O0 {{ vec4 out_root[]; }};
-#define BV_INTERPOLATE {flag}
-{specialize("glsl", meta)}
-void main() {{
-    uint i = gl_GlobalInvocationID.x;
-    if (i >= uint(params.z)) return;
-    out_root[i] = vec4(bv_root_motion(int(params.x), in_time[i].x, params.y > 0.5), 0.0);
-}}
-"""
-    if language == "hlsl":
-        return f"""cbuffer Params : register(b0) {{ float4 params; }};
-Texture2D<float4> bv_bones : register(t1);
-StructuredBuffer<float4> in_time : register(t2);
-RWStructuredBuffer<float4> out_root : register(u3);
-#define BV_INTERPOLATE {flag}
-{specialize("hlsl", meta)}
-[numthreads({WORKGROUP}, 1, 1)]
-void main(uint3 id : SV_DispatchThreadID)
-{{
-    uint i = id.x;
-    if (i >= (uint)params.z)
-        return;
-    out_root[i] = float4(bv_root_motion((int)params.x, in_time[i].x, params.y > 0.5), 0.0);
-}}
-"""
-    raise ValueError(f"unknown shader language {language!r}")
+    if language not in _ROOT_MOTION:
+        raise ValueError(f"unknown shader language {language!r}")
+    return _per_query_kernel(
+        language,
+        _query_library(language, meta, interpolate),
+        fields=("clip", "do_loop", "count", "pad"),
+        query="in_time",
+        out="out_root",
+        body=_ROOT_MOTION,
+    )
 
 
 # --- motionvectors ---
@@ -446,101 +479,63 @@ def bind_columns(meta: dict) -> np.ndarray:
     return np.array([np.array(b["bind"], np.float64).T for b in meta["bones"]], np.float32).reshape(-1, 4)
 
 
+#: bv_bone_transform per query, each language: G's four columns (HLSL's result holds G's rows, so
+#: its transpose is written; the buffer of binds holds their columns, which HLSL's float4x4(a, b, c, d)
+#: takes as rows, as the library's "transposed" BV_BIND table holds them).
+_BONE_TRANSFORM = {
+    "wgsl": """    let q = in_query[i];
+    let g = bv_bone_transform(i32(q.x), i32(q.y), q.z, q.w > 0.5);
+    for (var j = 0u; j < 4u; j++) {
+        out_g[4u * i + j] = g[j];
+    }
+""",
+    "glsl": """    vec4 q = in_query[i];
+    mat4 g = bv_bone_transform(int(q.x), int(q.y), q.z, q.w > 0.5);
+    for (uint j = 0u; j < 4u; ++j) out_g[4u * i + j] = g[j];
+""",
+    "hlsl": """    float4 q = in_query[i];
+    float4x4 g = transpose(bv_bone_transform((uint)q.x, (int)q.y, q.z, q.w > 0.5));
+    for (uint j = 0; j < 4; ++j)
+        out_g[4 * i + j] = g[j];
+""",
+}
+#: The bind matrices from a storage buffer at binding 3 (``bind_table=False``), each language.
+_BIND_BUFFER = {
+    "wgsl": """@group(0) @binding(3) var<storage, read> in_bind: array<vec4<f32>>;
+fn bv_bind(bone: i32) -> mat4x4<f32> {
+    let k = 4 * bone;
+    return mat4x4<f32>(in_bind[k], in_bind[k + 1], in_bind[k + 2], in_bind[k + 3]);
+}
+""",
+    "glsl": """layout(set = 0, binding = 3, std430) readonly buffer B1 { vec4 in_bind[]; };
+mat4 bv_bind(int bone) {
+    return mat4(in_bind[4 * bone], in_bind[4 * bone + 1], in_bind[4 * bone + 2], in_bind[4 * bone + 3]);
+}
+""",
+    "hlsl": """StructuredBuffer<float4> in_bind : register(t3);
+float4x4 bv_bind(uint bone)
+{
+    return float4x4(in_bind[4 * bone], in_bind[4 * bone + 1], in_bind[4 * bone + 2], in_bind[4 * bone + 3]);
+}
+""",
+}
+
+
 def bone_transform_kernel(
     language: str, meta: dict, interpolate: bool = True, bind_table: bool = True
 ) -> str:
     """Source of a compute kernel writing ``bv_bone_transform(bone, clip, t, loop)`` for every query.
     ``bind_table=False``: the library without its constant bind table, the kernel's ``bv_bind``
     reading the matrices from a storage buffer (binding 3, :func:`bind_columns`; the output at 4)."""
-    out = 3 if bind_table else 4
-    if language == "wgsl":
-        lib = _wgsl_library(meta, interpolate, 4, bind_table=bind_table)
-        binds = (
-            ""
-            if bind_table
-            else """@group(0) @binding(3) var<storage, read> in_bind: array<vec4<f32>>;
-fn bv_bind(bone: i32) -> mat4x4<f32> {
-    let k = 4 * bone;
-    return mat4x4<f32>(in_bind[k], in_bind[k + 1], in_bind[k + 2], in_bind[k + 3]);
-}
-"""
-        )
-        return f"""struct Params {{ count: f32, pad0: f32, pad1: f32, pad2: f32 }}
-@group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var bv_bones: texture_2d<f32>;
-@group(0) @binding(2) var<storage, read> in_query: array<vec4<f32>>;
-@group(0) @binding({out}) var<storage, read_write> out_g: array<vec4<f32>>;
-{binds}{lib}
-@compute @workgroup_size({WORKGROUP})
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
-    let i = gid.x;
-    if (i >= u32(params.count)) {{
-        return;
-    }}
-    let q = in_query[i];
-    let g = bv_bone_transform(i32(q.x), i32(q.y), q.z, q.w > 0.5);
-    for (var j = 0u; j < 4u; j++) {{
-        out_g[4u * i + j] = g[j];
-    }}
-}}
-"""
-    flag = int(interpolate)
-    if language == "glsl":
-        binds = (
-            ""
-            if bind_table
-            else """layout(set = 0, binding = 3, std430) readonly buffer B1 { vec4 in_bind[]; };
-mat4 bv_bind(int bone) {
-    return mat4(in_bind[4 * bone], in_bind[4 * bone + 1], in_bind[4 * bone + 2], in_bind[4 * bone + 3]);
-}
-"""
-        )
-        return f"""#version 450
-#extension GL_EXT_samplerless_texture_functions : require
-layout(local_size_x = {WORKGROUP}) in;
-layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
-layout(set = 0, binding = 1) uniform texture2D bv_bones;
-layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 in_query[]; }};
-layout(set = 0, binding = {out}, std430) buffer O0 {{ vec4 out_g[]; }};
-#define BV_INTERPOLATE {flag}
-{binds}{specialize("glsl", meta, bind_table)}
-void main() {{
-    uint i = gl_GlobalInvocationID.x;
-    if (i >= uint(params.x)) return;
-    vec4 q = in_query[i];
-    mat4 g = bv_bone_transform(int(q.x), int(q.y), q.z, q.w > 0.5);
-    for (uint j = 0u; j < 4u; ++j) out_g[4u * i + j] = g[j];
-}}
-"""
-    if language == "hlsl":  # rows of the HLSL result are G's rows: its columns are written
-        # the buffer holds the bind's columns, and the library's HLSL table holds them as its rows
-        # (BV_BIND is "transposed"): float4x4(a, b, c, d) takes them as rows, as the table does
-        binds = (
-            ""
-            if bind_table
-            else """StructuredBuffer<float4> in_bind : register(t3);
-float4x4 bv_bind(uint bone)
-{
-    return float4x4(in_bind[4 * bone], in_bind[4 * bone + 1], in_bind[4 * bone + 2], in_bind[4 * bone + 3]);
-}
-"""
-        )
-        return f"""cbuffer Params : register(b0) {{ float4 params; }};
-Texture2D<float4> bv_bones : register(t1);
-StructuredBuffer<float4> in_query : register(t2);
-RWStructuredBuffer<float4> out_g : register(u{out});
-#define BV_INTERPOLATE {flag}
-{binds}{specialize("hlsl", meta, bind_table)}
-[numthreads({WORKGROUP}, 1, 1)]
-void main(uint3 id : SV_DispatchThreadID)
-{{
-    uint i = id.x;
-    if (i >= (uint)params.x)
-        return;
-    float4 q = in_query[i];
-    float4x4 g = transpose(bv_bone_transform((uint)q.x, (int)q.y, q.z, q.w > 0.5));
-    for (uint j = 0; j < 4; ++j)
-        out_g[4 * i + j] = g[j];
-}}
-"""
-    raise ValueError(f"unknown shader language {language!r}")
+    if language not in _BONE_TRANSFORM:
+        raise ValueError(f"unknown shader language {language!r}")
+    binds = "" if bind_table else _BIND_BUFFER[language]
+    return _per_query_kernel(
+        language,
+        _query_library(language, meta, interpolate, bind_table, binds),
+        fields=("count", "pad0", "pad1", "pad2"),
+        query="in_query",
+        out="out_g",
+        body=_BONE_TRANSFORM,
+        out_binding=3 if bind_table else 4,
+    )
