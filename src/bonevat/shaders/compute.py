@@ -15,6 +15,8 @@ from bonevat.shaders import specialize
 INPUTS = ("in_pos", "in_nrm", "in_tan", "in_col", "in_uv")
 OUTPUTS = ("out_pos", "out_nrm", "out_tan")
 WORKGROUP = 64
+#: The vertex inputs a kernel passes to the library's skinning functions, for vertex ``i``.
+_VERTEX = "in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw"
 
 
 def _wgsl_bindings(params: str, outputs=OUTPUTS) -> str:
@@ -90,6 +92,39 @@ def _defines(interpolate: bool, influences: int, row_origin_top: bool | None = N
     return {**out, "BV_INFLUENCES": influences}
 
 
+def _entry(language: str, count: str, body: str) -> str:
+    """The compute entry ``main`` of ``language``: invocation ``i`` runs ``body`` (statements, each
+    line indented four spaces) when ``i`` is below the uniform's ``count`` member."""
+    if language == "wgsl":
+        return f"""
+@compute @workgroup_size({WORKGROUP})
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
+    let i = gid.x;
+    if (i >= u32({count})) {{
+        return;
+    }}
+{body}}}
+"""
+    if language == "glsl":
+        return f"""
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= uint({count})) return;
+{body}}}
+"""
+    if language == "hlsl":
+        return f"""
+[numthreads({WORKGROUP}, 1, 1)]
+void main(uint3 id : SV_DispatchThreadID)
+{{
+    uint i = id.x;
+    if (i >= (uint){count})
+        return;
+{body}}}
+"""
+    raise ValueError(f"unknown shader language {language!r}")
+
+
 def _query_library(
     language: str, meta: dict, interpolate: bool, bind_table: bool = True, binds: str = ""
 ) -> str:
@@ -117,15 +152,7 @@ def _per_query_kernel(
 @group(0) @binding(1) var bv_bones: texture_2d<f32>;
 @group(0) @binding(2) var<storage, read> {query}: array<vec4<f32>>;
 @group(0) @binding({out_binding}) var<storage, read_write> {out}: array<vec4<f32>>;
-{library}
-@compute @workgroup_size({WORKGROUP})
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
-    let i = gid.x;
-    if (i >= u32(params.count)) {{
-        return;
-    }}
-{body[language]}}}
-"""
+{library}{_entry(language, "params.count", body[language])}"""
     if language == "glsl":
         return f"""#version 450
 #extension GL_EXT_samplerless_texture_functions : require
@@ -134,26 +161,13 @@ layout(set = 0, binding = 0) uniform Params {{ vec4 params; }};
 layout(set = 0, binding = 1) uniform texture2D bv_bones;
 layout(set = 0, binding = 2, std430) readonly buffer B0 {{ vec4 {query}[]; }};
 layout(set = 0, binding = {out_binding}, std430) buffer O0 {{ vec4 {out}[]; }};
-{library}
-void main() {{
-    uint i = gl_GlobalInvocationID.x;
-    if (i >= uint(params.{count})) return;
-{body[language]}}}
-"""
+{library}{_entry(language, f"params.{count}", body[language])}"""
     if language == "hlsl":
         return f"""cbuffer Params : register(b0) {{ float4 params; }};
 Texture2D<float4> bv_bones : register(t1);
 StructuredBuffer<float4> {query} : register(t2);
 RWStructuredBuffer<float4> {out} : register(u{out_binding});
-{library}
-[numthreads({WORKGROUP}, 1, 1)]
-void main(uint3 id : SV_DispatchThreadID)
-{{
-    uint i = id.x;
-    if (i >= (uint)params.{count})
-        return;
-{body[language]}}}
-"""
+{library}{_entry(language, f"params.{count}", body[language])}"""
     raise ValueError(f"unknown shader language {language!r}")
 
 
@@ -162,20 +176,16 @@ def wgsl_kernel(
 ) -> str:
     lib = _wgsl_library(meta, interpolate, influences, row_origin_top)
     decl = _wgsl_bindings("time: f32, clip: f32, do_loop: f32, count: f32")
-    main = f"""
-@compute @workgroup_size({WORKGROUP})
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
-    let i = gid.x;
-    if (i >= u32(params.count)) {{
-        return;
-    }}
-    let s = bv_skin(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+    main = _entry(
+        "wgsl",
+        "params.count",
+        f"""    let s = bv_skin({_VERTEX},
                     i32(params.clip), params.time, params.do_loop > 0.5);
     out_pos[i] = vec4<f32>(s.position, 1.0);
     out_nrm[i] = vec4<f32>(s.normal, 0.0);
     out_tan[i] = vec4<f32>(s.tangent, in_tan[i].w);
-}}
-"""
+""",
+    )
     return decl + "\n" + lib + main
 
 
@@ -183,18 +193,17 @@ def glsl_kernel(
     meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
 ) -> str:
     decl = _glsl_bindings("vec4 params;", _defines(interpolate, influences, row_origin_top))
-    main = """
-void main() {
-    uint i = gl_GlobalInvocationID.x;
-    if (i >= uint(params.w)) return;
-    vec3 p, n, t;
+    main = _entry(
+        "glsl",
+        "params.w",
+        """    vec3 p, n, t;
     bv_skin(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
             int(params.y), params.x, params.z > 0.5, p, n, t);
     out_pos[i] = vec4(p, 1.0);
     out_nrm[i] = vec4(n, 0.0);
     out_tan[i] = vec4(t, in_tan[i].w);
-}
-"""
+""",
+    )
     return decl + "\n" + specialize("glsl", meta) + main
 
 
@@ -202,21 +211,17 @@ def hlsl_kernel(
     meta: dict, interpolate: bool = True, row_origin_top: bool = True, influences: int = 4
 ) -> str:
     decl = _hlsl_bindings("float4 params;", _defines(interpolate, influences, row_origin_top))
-    main = f"""
-[numthreads({WORKGROUP}, 1, 1)]
-void main(uint3 id : SV_DispatchThreadID)
-{{
-    uint i = id.x;
-    if (i >= (uint)params.w)
-        return;
-    float3 p, n, t;
+    main = _entry(
+        "hlsl",
+        "params.w",
+        """    float3 p, n, t;
     bv_skin(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
             (int)params.y, params.x, params.z > 0.5, p, n, t);
     out_pos[i] = float4(p, 1.0);
     out_nrm[i] = float4(n, 0.0);
     out_tan[i] = float4(t, in_tan[i].w);
-}}
-"""
+""",
+    )
     return decl + "\n" + specialize("hlsl", meta) + main
 
 
@@ -410,60 +415,51 @@ MOTION_OUTPUTS = ("out_pos", "out_prev", "out_nrm", "out_tan")
 def wgsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
     lib = _wgsl_library(meta, interpolate, influences)
     decl = _wgsl_bindings("time: f32, clip: f32, do_loop: f32, count: f32, dt: vec4<f32>", MOTION_OUTPUTS)
-    main = f"""
-@compute @workgroup_size({WORKGROUP})
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
-    let i = gid.x;
-    if (i >= u32(params.count)) {{
-        return;
-    }}
-    let s = bv_skin_motion(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
+    main = _entry(
+        "wgsl",
+        "params.count",
+        f"""    let s = bv_skin_motion({_VERTEX},
                            i32(params.clip), params.time, params.dt.x, params.do_loop > 0.5);
     out_pos[i] = vec4<f32>(s.position, 1.0);
     out_prev[i] = vec4<f32>(s.previous_position, 1.0);
     out_nrm[i] = vec4<f32>(s.normal, 0.0);
     out_tan[i] = vec4<f32>(s.tangent, in_tan[i].w);
-}}
-"""
+""",
+    )
     return decl + "\n" + lib + main
 
 
 def glsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
     decl = _glsl_bindings("vec4 params; vec4 motion;", _defines(interpolate, influences), MOTION_OUTPUTS)
-    main = """
-void main() {
-    uint i = gl_GlobalInvocationID.x;
-    if (i >= uint(params.w)) return;
-    vec3 p, pp, n, t;
+    main = _entry(
+        "glsl",
+        "params.w",
+        """    vec3 p, pp, n, t;
     bv_skin_motion(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
                    int(params.y), params.x, motion.x, params.z > 0.5, p, pp, n, t);
     out_pos[i] = vec4(p, 1.0);
     out_prev[i] = vec4(pp, 1.0);
     out_nrm[i] = vec4(n, 0.0);
     out_tan[i] = vec4(t, in_tan[i].w);
-}
-"""
+""",
+    )
     return decl + "\n" + specialize("glsl", meta) + main
 
 
 def hlsl_motion_kernel(meta: dict, interpolate: bool = True, influences: int = 4) -> str:
     decl = _hlsl_bindings("float4 params; float4 motion;", _defines(interpolate, influences), MOTION_OUTPUTS)
-    main = f"""
-[numthreads({WORKGROUP}, 1, 1)]
-void main(uint3 id : SV_DispatchThreadID)
-{{
-    uint i = id.x;
-    if (i >= (uint)params.w)
-        return;
-    float3 p, pp, n, t;
+    main = _entry(
+        "hlsl",
+        "params.w",
+        """    float3 p, pp, n, t;
     bv_skin_motion(in_pos[i].xyz, in_nrm[i].xyz, in_tan[i].xyz, in_col[i], in_uv[i].xy, in_uv[i].zw,
                    (int)params.y, params.x, motion.x, params.z > 0.5, p, pp, n, t);
     out_pos[i] = float4(p, 1.0);
     out_prev[i] = float4(pp, 1.0);
     out_nrm[i] = float4(n, 0.0);
     out_tan[i] = float4(t, in_tan[i].w);
-}}
-"""
+""",
+    )
     return decl + "\n" + specialize("hlsl", meta) + main
 
 
