@@ -1,7 +1,9 @@
 // Read back the skinned positions the browser's GPU computes through bonevat-babylon's material
 // plugin (readSkinnedPositions: one point per vertex into a float render target) for the job's
-// bakes, materials and cases, on Babylon's WebGL2 engine; the test compares them with the decoder.
+// bakes, materials and cases, on Babylon's WebGL2 engine, then (job.webgpu) on its WebGPUEngine in
+// the same page; the tests compare them with the decoder.
 import { Engine } from "@babylonjs/core/Engines/engine.js";
+import { WebGPUEngine } from "@babylonjs/core/Engines/webgpuEngine.js";
 import { Scene } from "@babylonjs/core/scene.js";
 import { FreeCamera } from "@babylonjs/core/Cameras/freeCamera.js";
 import { Vector3 } from "@babylonjs/core/Maths/math.vector.js";
@@ -29,31 +31,62 @@ const MATERIALS = {
   standard: (scene) => new StandardMaterial("standard", scene),
 };
 
-async function run() {
-  const started = performance.now();
-  const job = await (await fetch(new URLSearchParams(location.search).get("job"))).json();
-  const engine = new Engine(document.getElementById("c"), false, { preserveDrawingBuffer: false });
+// Every run of `runs` on `engine`: [{ id, parts: [{ count, positions (base64 float32) }], bakeId, materials }]
+async function readRuns(engine, runs) {
   const scene = new Scene(engine);
   scene.activeCamera = new FreeCamera("camera", new Vector3(0, 0, -5), scene);
-  const out = { runs: [], renderer: engine.getGlInfo().renderer, version: engine.webGLVersion };
+  const out = [];
   const loaded = new Map();
-  for (const run of job.runs) {
+  for (const run of runs) {
     const key = `${run.url}|${run.interpolate}`;
     if (!loaded.has(key)) loaded.set(key, await loadBake(scene, run.url, { interpolate: run.interpolate }));
     const bake = loaded.get(key);
     const parts = await readSkinnedPositions(bake, run.cases, MATERIALS[run.material ?? "source"]);
-    out.runs.push({
+    out.push({
       id: run.id,
       parts: parts.map((p) => ({ count: p.count, positions: toBase64(p.positions) })),
       bakeId: bake.id,
       materials: bake.parts.map((p) => p.material?.getClassName() ?? null),
     });
   }
+  scene.dispose();
+  return out;
+}
+
+// The job's WebGPU runs on Babylon's WebGPUEngine (a canvas of its own): { runs, adapter, lost } or { error }.
+async function webgpuRuns(runs) {
+  const started = performance.now();
+  const canvas = document.createElement("canvas");
+  canvas.width = canvas.height = 64;
+  document.body.appendChild(canvas);
+  const engine = new WebGPUEngine(canvas, { antialias: false });
+  let lost = null;
+  try {
+    await engine.initAsync();
+    engine._device.lost.then((info) => (lost = `${info.reason}: ${info.message}`));
+    const out = { runs: await readRuns(engine, runs), adapter: engine.getRenderingCanvas() && engine._adapterInfo?.architecture, name: engine.name };
+    out.seconds = (performance.now() - started) / 1000;
+    out.lost = lost;
+    return out;
+  } catch (e) {
+    return { error: String(e?.stack ?? e), lost };
+  } finally {
+    engine.dispose();
+  }
+}
+
+async function run() {
+  const started = performance.now();
+  const job = await (await fetch(new URLSearchParams(location.search).get("job"))).json();
+  const engine = new Engine(document.getElementById("c"), false, { preserveDrawingBuffer: false });
+  const out = { runs: [], renderer: engine.getGlInfo().renderer, version: engine.webGLVersion };
+  out.runs = await readRuns(engine, job.runs);
   if (job.crowds) out.crowds = await crowdScene(engine, job.crowds);
   // where the EXR loader's fflate came from (the test blocks every other origin), and that it ran
   out.fflate = { url: ExrLoaderGlobalConfiguration.FFLATEUrl, loaded: typeof globalThis.fflate?.unzlibSync === "function" };
   out.seconds = (performance.now() - started) / 1000;
   engine.dispose();
+  if (job.webgpu) out.webgpu = await webgpuRuns(job.webgpu);
   return out;
 }
 

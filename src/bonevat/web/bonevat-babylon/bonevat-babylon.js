@@ -8,8 +8,9 @@
 //   scene.onBeforeRenderObservable.add(() => { crowd.time = performance.now() / 1000; });
 //
 // The skinning math is not in this file: it is the bake's own GLSL library (shaders/bonevat.glsl,
-// specialised by `bonevat bake`), fetched at load time and injected into the source materials
-// through a MaterialPluginBase. This module only carries it across: attribute names, the row
+// specialised by `bonevat bake`) on Babylon's WebGL engines and its WGSL library
+// (shaders/bonevat.wgsl) on Babylon's WebGPUEngine, fetched at load time and injected into the
+// source materials through a MaterialPluginBase. This module only carries it across: attribute names, the row
 // origin of Babylon's EXR loader, Babylon's shader preprocessor, thin instances, shadows, bounds.
 
 import { Camera } from "@babylonjs/core/Cameras/camera.js";
@@ -63,6 +64,10 @@ const BABYLON_DEFAULT_FFLATE = /^https?:\/\/unpkg\.com\/fflate/;
 
 const PLUGIN_NAME = "Bonevat";
 
+// Babylon's ShaderLanguage enum (@babylonjs/core 9.37.1, Materials/shaderLanguage.js).
+const GLSL = 0;
+const WGSL = 1;
+
 /** The clip table of a bake's metadata: [{ name, index, frames, rate, duration, period, closed }]. */
 export function clipTable(meta) {
   return meta.clips.map((c, index) => ({
@@ -108,6 +113,25 @@ let nextBakeId = 1;
  */
 export function forBabylonPreprocessor(glsl) {
   return glsl.replace(/^(\s*)#if\s+([A-Za-z_]\w*)\s*(\/\/.*)?$/gm, "$1#if $2 != 0");
+}
+
+/**
+ * The bake's WGSL library as Babylon's WGSL shader processor must see it: its line comments
+ * dropped (the processor matches `uniform NAME: TYPE;`, `varying ...` and `var NAME: texture_...;`
+ * anywhere in a line, @babylonjs/core 9.37.1 Engines/Processors/shaderCodeNode.js `process`, so
+ * prose must not reach it) and its two switches set as consts, as the library declares them.
+ */
+export function wgslForBabylon(wgsl, { interpolate = true, rowOriginTop = false } = {}) {
+  let code = wgsl.replace(/\/\/.*$/gm, "");
+  for (const [name, value] of [
+    ["BV_INTERPOLATE", interpolate],
+    ["BV_ROW_ORIGIN_TOP", rowOriginTop],
+  ]) {
+    const decl = new RegExp(`^(\\s*const\\s+${name}\\s*:\\s*bool\\s*=\\s*)(true|false)\\s*;`, "m");
+    if (!decl.test(code)) throw new Error(`bonevat: the bake's WGSL declares no ${name}`);
+    code = code.replace(decl, `$1${value};`);
+  }
+  return code;
 }
 
 // Serialises EXR loads: Babylon's EXR loader reads its output type (half or float) from a global.
@@ -170,7 +194,8 @@ export class BonevatMaterialPlugin extends MaterialPluginBase {
   }
 
   isCompatible(shaderLanguage) {
-    return shaderLanguage === 0; // ShaderLanguage.GLSL (WGSL: see docs/engines/babylon.md)
+    // WGSL when the bake ships its WGSL library (the WebGPUEngine compiles materials from WGSL)
+    return shaderLanguage === GLSL || (shaderLanguage === WGSL && this.bake.wgsl !== null);
   }
 
   isReadyForSubMesh() {
@@ -208,7 +233,8 @@ export class BonevatMaterialPlugin extends MaterialPluginBase {
     effect.setFloat("bv_time", this.bake.time);
   }
 
-  getCustomCode(shaderType) {
+  getCustomCode(shaderType, shaderLanguage = GLSL) {
+    if (shaderLanguage === WGSL) return this._customCodeWgsl(shaderType);
     if (shaderType === "vertex") {
       const code = {
         CUSTOM_VERTEX_DEFINITIONS: this.bake.vertexDefinitions() + (this.capture ? "flat out vec3 bv_captured;\n" : ""),
@@ -225,6 +251,25 @@ export class BonevatMaterialPlugin extends MaterialPluginBase {
     }
     return null;
   }
+
+  _customCodeWgsl(shaderType) {
+    if (shaderType === "vertex") {
+      const code = {
+        CUSTOM_VERTEX_DEFINITIONS:
+          this.bake.vertexDefinitionsWgsl() + (this.capture ? "flat varying bv_captured: vec3f;\n" : ""),
+        CUSTOM_VERTEX_UPDATE_POSITION: this.bake.skinVertexWgsl(),
+      };
+      if (this.capture) code.CUSTOM_VERTEX_MAIN_END = captureVertexWgsl();
+      return code;
+    }
+    if (shaderType === "fragment" && this.capture) {
+      return {
+        CUSTOM_FRAGMENT_DEFINITIONS: "flat varying bv_captured: vec3f;",
+        CUSTOM_FRAGMENT_MAIN_END: "fragmentOutputs.color = vec4f(fragmentInputs.bv_captured, 1.0);",
+      };
+    }
+    return null;
+  }
 }
 
 /**
@@ -233,12 +278,13 @@ export class BonevatMaterialPlugin extends MaterialPluginBase {
  * table, and the scene time every patched material reads.
  */
 export class BonevatBake {
-  constructor({ scene, url, meta, texture, glsl, parts, interpolate = true, rowOriginTop = false }) {
+  constructor({ scene, url, meta, texture, glsl, wgsl = null, parts, interpolate = true, rowOriginTop = false }) {
     this.scene = scene;
     this.url = url;
     this.meta = meta;
     this.texture = texture;
     this.glsl = glsl;
+    this.wgsl = wgsl; // the bake's WGSL library, loaded when the scene's engine is a WebGPUEngine
     this.parts = parts; // [{ name, item, mesh (not in the scene), material }]
     this.interpolate = interpolate;
     this.rowOriginTop = rowOriginTop;
@@ -315,6 +361,73 @@ export class BonevatBake {
       "#endif",
       "#ifdef TANGENT",
       "  tangentUpdated.xyz = bv_t;",
+      "#endif",
+      "}",
+      "#endif",
+    ].join("\n");
+  }
+
+  /**
+   * WGSL at CUSTOM_VERTEX_DEFINITIONS: the bone texture (bound with no sampler: the library reads
+   * it with textureLoad), the scene time (Babylon's left-over uniform buffer, `uniforms.bv_time`),
+   * the vertex inputs (`vertexInputs.bv_*`) and the bake's library.
+   */
+  vertexDefinitionsWgsl() {
+    return [
+      "#ifdef BONEVAT",
+      "var bv_bones: texture_2d<f32>;",
+      "uniform bv_time: f32;",
+      "attribute bv_color: vec4f;",
+      "attribute bv_uv1: vec2f;",
+      this.wide ? "attribute bv_uv2: vec2f;" : "",
+      "attribute bv_playback: vec4f;",
+      "attribute bv_fade: vec4f;",
+      wgslForBabylon(this.wgsl, { interpolate: this.interpolate, rowOriginTop: this.rowOriginTop }),
+      "#endif",
+      "",
+    ].join("\n");
+  }
+
+  /** WGSL at CUSTOM_VERTEX_UPDATE_POSITION: what skinVertex does, through the library's BvSkinned. */
+  skinVertexWgsl() {
+    return [
+      "#ifdef BONEVAT",
+      "{",
+      "#ifdef NORMAL",
+      "  let bv_normal_in = normalUpdated;",
+      "#else",
+      "  let bv_normal_in = vec3f(0.0, 1.0, 0.0);",
+      "#endif",
+      "#ifdef TANGENT",
+      "  let bv_tangent_in = tangentUpdated.xyz;",
+      "#else",
+      "  let bv_tangent_in = vec3f(1.0, 0.0, 0.0);",
+      "#endif",
+      `  let bv_uv2_in = ${this.wide ? "vertexInputs.bv_uv2" : "vec2f(0.0)"};`,
+      "  let bv_pb = vertexInputs.bv_playback;",
+      "  let bv_fd = vertexInputs.bv_fade;",
+      "  let bv_clip = i32(bv_pb.x + 0.5);",
+      "  let bv_t_clip = bv_clip_time(uniforms.bv_time, bv_pb.y, bv_pb.z);",
+      "  let bv_loop = bv_pb.w > 0.5;",
+      "  var bv_w = 1.0;",
+      "  if (bv_fd.w > 0.0) {",
+      "    bv_w = clamp((uniforms.bv_time - bv_pb.y) / bv_fd.w, 0.0, 1.0);",
+      "  }",
+      "  var bv_s: BvSkinned;",
+      "  if (bv_w < 1.0) {",
+      "    bv_s = bv_skin_blend(positionUpdated, bv_normal_in, bv_tangent_in, vertexInputs.bv_color, vertexInputs.bv_uv1,",
+      "                         bv_uv2_in, i32(bv_fd.x + 0.5), bv_clip_time(uniforms.bv_time, bv_fd.y, bv_fd.z), bv_clip,",
+      "                         bv_t_clip, bv_w, bv_loop);",
+      "  } else {",
+      "    bv_s = bv_skin(positionUpdated, bv_normal_in, bv_tangent_in, vertexInputs.bv_color, vertexInputs.bv_uv1,",
+      "                   bv_uv2_in, bv_clip, bv_t_clip, bv_loop);",
+      "  }",
+      "  positionUpdated = bv_s.position;",
+      "#ifdef NORMAL",
+      "  normalUpdated = bv_s.normal;",
+      "#endif",
+      "#ifdef TANGENT",
+      "  tangentUpdated = vec4f(bv_s.tangent, tangentUpdated.w);",
       "#endif",
       "}",
       "#endif",
@@ -409,8 +522,14 @@ export async function loadBake(scene, url, { interpolate = true, fetch: get } = 
   if (BABYLON_DEFAULT_FFLATE.test(ExrLoaderGlobalConfiguration.FFLATEUrl)) {
     ExrLoaderGlobalConfiguration.FFLATEUrl = absoluteUrl(joinUrl(url, `${meta.shaders.folder}/${FFLATE_FILE}`));
   }
-  const [glsl, texture, container] = await Promise.all([
+  // Babylon's WebGPUEngine compiles the built-in materials from WGSL (material.shaderLanguage)
+  const webgpu = Boolean(scene.getEngine().isWebGPU);
+  if (webgpu && !meta.shaders.wgsl) {
+    throw new Error(`bonevat: bake "${meta.name}" ships no WGSL; Babylon's WebGPUEngine needs shaders/bonevat.wgsl`);
+  }
+  const [glsl, wgsl, texture, container] = await Promise.all([
     text(`${meta.shaders.folder}/${meta.shaders.glsl}`),
+    webgpu ? text(`${meta.shaders.folder}/${meta.shaders.wgsl}`) : null,
     loadExr(scene, absoluteUrl(joinUrl(url, meta.texture.file)), meta.precision),
     LoadAssetContainerAsync(absoluteUrl(joinUrl(url, meta.meshes.file)), scene, { pluginExtension: ".glb" }),
   ]);
@@ -450,6 +569,7 @@ export async function loadBake(scene, url, { interpolate = true, fetch: get } = 
     meta,
     texture,
     glsl,
+    wgsl,
     parts,
     interpolate,
     rowOriginTop: EXR_LOADER_ROW_ORIGIN_TOP,
@@ -660,6 +780,24 @@ function captureVertex() {
     `vec2 bv_px = vec2(float(gl_VertexID % ${W}), float(gl_InstanceID * BV_CAPTURE_ROWS + gl_VertexID / ${W})) + 0.5;`,
     `gl_Position = vec4(bv_px / vec2(${W}.0, float(BV_CAPTURE_ROWS * BV_CAPTURE_CASES)) * 2.0 - 1.0, 0.0, 1.0);`,
     "gl_PointSize = 1.0;",
+    "#endif",
+  ].join("\n");
+}
+
+// The same in WGSL: Babylon's vertex main ends by scaling position.y by internals.yFactor_ (the
+// render target's orientation, webgpuShaderProcessorsWGSL.pure.js finalizeShaders), as it does for
+// its own shaders, so the point lands on the texel WebGL's would; WebGPU draws points 1 pixel wide.
+function captureVertexWgsl() {
+  const W = CAPTURE_WIDTH;
+  return [
+    "#ifdef BV_CAPTURE",
+    "vertexOutputs.bv_captured = positionUpdated;",
+    "{",
+    "  let bv_v = i32(vertexInputs.vertexIndex);",
+    "  let bv_i = i32(vertexInputs.instanceIndex);",
+    `  let bv_px = vec2f(f32(bv_v % ${W}), f32(bv_i * BV_CAPTURE_ROWS + bv_v / ${W})) + 0.5;`,
+    `  vertexOutputs.position = vec4f(bv_px / vec2f(${W}.0, f32(BV_CAPTURE_ROWS * BV_CAPTURE_CASES)) * 2.0 - 1.0, 0.0, 1.0);`,
+    "}",
     "#endif",
   ].join("\n");
 }
