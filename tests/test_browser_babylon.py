@@ -37,6 +37,18 @@ VARIANTS = [("CesiumMan", m, p) for m in ("lbs", "matrix", "dqs") for p in ("hal
     ("Soldier", "matrix", "float"),
     ("Soldier", "dqs", "half"),
 ]
+#: On Babylon's WebGPUEngine (the same page, after the WebGL2 runs): every mode of both characters,
+#: both precisions (a float bake's rgba32float texture takes Babylon's unfilterable-float binding,
+#: a half one the filterable one) and interpolation on and off among them, every case of _cases —
+#: six runs, not VARIANTS × 2: each run compiles Babylon's WGSL PBR shader, seconds on SwiftShader.
+WEBGPU_VARIANTS = [
+    ("CesiumMan", "lbs", "half", True),
+    ("CesiumMan", "matrix", "float", False),
+    ("CesiumMan", "dqs", "float", True),
+    ("Soldier", "lbs", "half", False),
+    ("Soldier", "matrix", "float", True),
+    ("Soldier", "dqs", "half", True),
+]
 #: Console lines of the browser's GL driver, not of bonevat or Babylon (see bonevat.web.browser).
 DRIVER_NOTES = ("GPU stall due to ReadPixels", "GL Driver Message (OpenGL, Performance")
 
@@ -87,7 +99,7 @@ def _cases(meta):
 def page(baked_variant):
     """Bake, serve, run the page once; {"result", "runs", "folders", "console", "errors"}."""
     from bonevat.web import web_dir
-    from bonevat.web.browser import browser_available, run_page
+    from bonevat.web.browser import WEBGPU_FLAGS, browser_available, run_page
     from bonevat.web.server import StaticServer
 
     ok, why = browser_available(ROOT)
@@ -123,8 +135,18 @@ def page(baked_variant):
         {"url": f"/bakes/{folders[('CesiumMan', 'lbs', 'half')].name}/", "clip": "Anim_0"},
         {"url": f"/bakes/{folders[('Soldier', 'lbs', 'half')].name}/", "clip": "Run", "material": "standard"},
     ]
+    webgpu = []
+    for name, mode, precision, interpolate in WEBGPU_VARIANTS:
+        folder = folders[(name, mode, precision)]
+        rid = f"webgpu-{name}-{mode}-{precision}-{'interp' if interpolate else 'nointerp'}"
+        cases = _cases(read_bake(folder).meta)
+        webgpu.append(
+            {"id": rid, "url": f"/bakes/{folder.name}/", "interpolate": interpolate, "cases": cases}
+        )
+        by_id[rid] = folder
     root = baked_variant.root
-    (root / "babylon-job.json").write_text(json.dumps({"runs": runs, "crowds": crowds}))
+    job = {"runs": runs, "crowds": crowds, "webgpu": {"runs": webgpu, "crowds": crowds}}
+    (root / "babylon-job.json").write_text(json.dumps(job))
     routes = {
         "/pages/": ROOT / "tests" / "browser",
         "/babylon/": babylon,
@@ -135,14 +157,17 @@ def page(baked_variant):
         out = run_page(
             f"{server.url}pages/babylon.html?job=/bakes/babylon-job.json",
             root=ROOT,
-            timeout_s=300,
+            timeout_s=420,
             offline=True,
+            flags=WEBGPU_FLAGS,
         )
     result = out["result"] or {}
-    print(json.dumps({"page_seconds": result.get("seconds")}))
+    gpu = result.get("webgpu") or {}
+    print(json.dumps({"page_seconds": result.get("seconds"), "webgpu_seconds": gpu.get("seconds")}))
     return {
         "result": result,
         "runs": runs,
+        "webgpu": webgpu,
         "folders": by_id,
         "console": out["console"],
         "errors": out["errors"],
@@ -250,11 +275,15 @@ def test_crowds_cast_moving_shadows_and_pick_by_their_clip_bounds(page):
     left-handed)."""
     result = page["result"]
     assert "error" not in result, result.get("error")
-    a, b, a2 = result["crowds"]["shadowSums"]
+    _check_crowds(page, result["crowds"])
+
+
+def _check_crowds(page, crowds):
+    a, b, a2 = crowds["shadowSums"]
     assert a != b, "the shadow map did not change with the animation"
     assert a == a2, "the shadow map is not a function of the scene time"
     bakes = [page["folders"]["CesiumMan-lbs-half-interp"], page["folders"]["Soldier-lbs-half-interp"]]
-    for k, (crowd, folder) in enumerate(zip(result["crowds"]["crowds"], bakes, strict=True)):
+    for k, (crowd, folder) in enumerate(zip(crowds["crowds"], bakes, strict=True)):
         assert all(crowd["plugins"])
         want_class = "PBRMaterial" if k == 0 else "StandardMaterial"
         assert crowd["materials"] == [want_class] * len(crowd["materials"])
@@ -266,6 +295,42 @@ def test_crowds_cast_moving_shadows_and_pick_by_their_clip_bounds(page):
         want_max = [6 - lo[0], hi[1], 4 * k + hi[2]]
         np.testing.assert_allclose(crowd["boxMin"], want_min, atol=1e-5)
         np.testing.assert_allclose(crowd["boxMax"], want_max, atol=1e-5)
+
+
+def _webgpu(page):
+    gpu = page["result"].get("webgpu")
+    assert gpu is not None, page["result"].get("error")
+    assert "error" not in gpu, gpu["error"]
+    assert gpu["name"] == "WebGPU" and gpu["lost"] is None, gpu
+    return gpu
+
+
+def test_webgpu_engine_positions_match_eval(page):
+    """Babylon's WebGPUEngine, in the same page after the WebGL2 runs: the glTF's PBRMaterials
+    compiled from Babylon's WGSL (shaderLanguage 1) and patched with the bake's own bonevat.wgsl,
+    every WEBGPU_VARIANTS run, every case (start, inside, past the end looping and clamped, mid
+    cross-fade), read back through a point draw into a float render target: within POSITION_REL
+    of the diagonal, the WebGL2 bound (same float32 arithmetic in another order; see the module
+    docstring). The interpolation switch is taken: inside a clip the interpolating and the
+    frame-holding decoders differ by far more than POSITION_REL, so a run with the wrong switch
+    fails here."""
+    gpu = _webgpu(page)
+    got = {r["id"]: r for r in gpu["runs"]}
+    worst = {}
+    for run in page["webgpu"]:
+        g = got[run["id"]]
+        assert g["materials"] == ["PBRMaterial"] * len(g["materials"]), g["materials"]
+        assert g["languages"] == [1] * len(g["languages"]), g["languages"]
+        worst[run["id"]] = _worst(page["folders"][run["id"]], run, g)
+    print(json.dumps({"adapter": gpu["adapter"], "webgpu_max_rel": worst}))
+
+
+def test_webgpu_crowds_cast_moving_shadows_and_pick_by_their_clip_bounds(page):
+    """The crowd scene of the WebGL2 test above, on the WebGPUEngine: two bakes (PBR and
+    StandardMaterial in WGSL), a ShadowGenerator whose depth pass (Babylon's ShadowDepthWrapper,
+    WGSL) runs the plugin's skinning, so the shadow map changes with the scene time and repeats
+    at a repeated time; picking and the culling box as on WebGL2."""
+    _check_crowds(page, _webgpu(page)["crowds"])
 
 
 def test_the_documented_babylon_page_works_as_written(baked_variant, tmp_path):

@@ -47,14 +47,17 @@ async function readRuns(engine, runs) {
       parts: parts.map((p) => ({ count: p.count, positions: toBase64(p.positions) })),
       bakeId: bake.id,
       materials: bake.parts.map((p) => p.material?.getClassName() ?? null),
+      // Babylon's ShaderLanguage of the materials the plugin patched: 0 GLSL, 1 WGSL
+      languages: bake.parts.map((p) => p.material?.shaderLanguage ?? null),
     });
   }
   scene.dispose();
   return out;
 }
 
-// The job's WebGPU runs on Babylon's WebGPUEngine (a canvas of its own): { runs, adapter, lost } or { error }.
-async function webgpuRuns(runs) {
+// The job's WebGPU runs and crowd scene on Babylon's WebGPUEngine (a canvas of its own):
+// { runs, crowds, adapter, name, seconds, lost } or { error }.
+async function webgpuRuns(runs, crowds) {
   const started = performance.now();
   const canvas = document.createElement("canvas");
   canvas.width = canvas.height = 64;
@@ -64,7 +67,8 @@ async function webgpuRuns(runs) {
   try {
     await engine.initAsync();
     engine._device.lost.then((info) => (lost = `${info.reason}: ${info.message}`));
-    const out = { runs: await readRuns(engine, runs), adapter: engine.getRenderingCanvas() && engine._adapterInfo?.architecture, name: engine.name };
+    const out = { runs: await readRuns(engine, runs), adapter: engine._adapterInfo?.architecture, name: engine.name };
+    if (crowds) out.crowds = await crowdScene(engine, crowds);
     out.seconds = (performance.now() - started) / 1000;
     out.lost = lost;
     return out;
@@ -86,7 +90,7 @@ async function run() {
   out.fflate = { url: ExrLoaderGlobalConfiguration.FFLATEUrl, loaded: typeof globalThis.fflate?.unzlibSync === "function" };
   out.seconds = (performance.now() - started) / 1000;
   engine.dispose();
-  if (job.webgpu) out.webgpu = await webgpuRuns(job.webgpu);
+  if (job.webgpu) out.webgpu = await webgpuRuns(job.webgpu.runs, job.webgpu.crowds);
   return out;
 }
 
