@@ -313,12 +313,16 @@ def test_webgpu_engine_positions_match_eval(page):
     of the diagonal, the WebGL2 bound (same float32 arithmetic in another order; see the module
     docstring). The interpolation switch is taken: inside a clip the interpolating and the
     frame-holding decoders differ by far more than POSITION_REL, so a run with the wrong switch
-    fails here."""
+    fails here. CesiumMan's clip is baked in rate sections (bonevat.json clips[].sections: uneven
+    frame spacing), so its runs also prove the WGSL's section lookup; the module's clip table
+    carries the same sections as bonevat.json."""
     gpu = _webgpu(page)
     got = {r["id"]: r for r in gpu["runs"]}
     worst = {}
     for run in page["webgpu"]:
         g = got[run["id"]]
+        clips = read_bake(page["folders"][run["id"]]).meta["clips"]
+        assert g["sections"] == [c["sections"]["runs"] if c.get("sections") else None for c in clips]
         assert g["materials"] == ["PBRMaterial"] * len(g["materials"]), g["materials"]
         assert g["languages"] == [1] * len(g["languages"]), g["languages"]
         worst[run["id"]] = _worst(page["folders"][run["id"]], run, g)
@@ -414,5 +418,10 @@ def test_every_bake_ships_the_module_and_the_pinned_fflate(baked_variant):
         check = [sys.executable, str(ROOT / "tools" / "vendor_fflate.py"), "--check"]
         assert subprocess.run(check, capture_output=True, text=True).returncode == 0
     babylon = next(e for e in meta["engines"] if e["name"] == "babylon")
-    assert babylon["files"] == ["shaders/bonevat.glsl", "shaders/bonevat_babylon.js", "shaders/fflate.js"]
+    assert babylon["files"] == [
+        "shaders/bonevat.glsl",
+        "shaders/bonevat.wgsl",
+        "shaders/bonevat_babylon.js",
+        "shaders/fflate.js",
+    ]
     assert babylon["row_origin"] == "bottom"

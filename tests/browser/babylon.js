@@ -38,6 +38,7 @@ async function readRuns(engine, runs) {
   const out = [];
   const loaded = new Map();
   for (const run of runs) {
+    const began = performance.now();
     const key = `${run.url}|${run.interpolate}`;
     if (!loaded.has(key)) loaded.set(key, await loadBake(scene, run.url, { interpolate: run.interpolate }));
     const bake = loaded.get(key);
@@ -49,6 +50,8 @@ async function readRuns(engine, runs) {
       materials: bake.parts.map((p) => p.material?.getClassName() ?? null),
       // Babylon's ShaderLanguage of the materials the plugin patched: 0 GLSL, 1 WGSL
       languages: bake.parts.map((p) => p.material?.shaderLanguage ?? null),
+      sections: bake.clips.map((c) => c.sections),
+      seconds: (performance.now() - began) / 1000,
     });
   }
   scene.dispose();
@@ -68,7 +71,9 @@ async function webgpuRuns(runs, crowds) {
     await engine.initAsync();
     engine._device.lost.then((info) => (lost = `${info.reason}: ${info.message}`));
     const out = { runs: await readRuns(engine, runs), adapter: engine._adapterInfo?.architecture, name: engine.name };
+    const began = performance.now();
     if (crowds) out.crowds = await crowdScene(engine, crowds);
+    out.crowdSeconds = (performance.now() - began) / 1000;
     out.seconds = (performance.now() - started) / 1000;
     out.lost = lost;
     return out;

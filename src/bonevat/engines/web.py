@@ -24,9 +24,10 @@ THREE = Engine(
     shared=("bonevat.glsl", "bonevat_three.js", "bonevat-sockets.js", "bonevat-lod.js"),
 )
 
-#: bonevat-babylon splices ``bonevat.glsl`` into Babylon's materials with the row origin at the bottom
-#: (Babylon's EXR loader, like three.js's, writes scanline y to row H − 1 − y) and ships fflate for
-#: the EXR's ZIP decompression (docs/engines/babylon.md).
+#: bonevat-babylon splices ``bonevat.glsl`` (on Babylon's WebGPUEngine, ``bonevat.wgsl``) into
+#: Babylon's materials with the row origin at the bottom (Babylon's EXR loader, like three.js's,
+#: writes scanline y to row H − 1 − y) and ships fflate for the EXR's ZIP decompression
+#: (docs/engines/babylon.md).
 BABYLON = Engine(
     name="babylon",
     title="Babylon.js",
@@ -41,7 +42,7 @@ BABYLON = Engine(
     },
     import_rules=(),
     files=lambda meta: {},
-    shared=("bonevat.glsl", "bonevat_babylon.js", "fflate.js"),
+    shared=("bonevat.glsl", "bonevat.wgsl", "bonevat_babylon.js", "fflate.js"),
 )
 
 WGPU = Engine(

@@ -68,7 +68,13 @@ const PLUGIN_NAME = "Bonevat";
 const GLSL = 0;
 const WGSL = 1;
 
-/** The clip table of a bake's metadata: [{ name, index, frames, rate, duration, period, closed }]. */
+/**
+ * The clip table of a bake's metadata: [{ name, index, frames, rate, duration, period, closed,
+ * sections, keyRate }], as bonevat-three's; sections: the clip's [[K, F, m], ...]
+ * (bonevat.json clips[].sections.runs) or null for evenly spaced frames, keyRate: their key
+ * intervals per second. Playback needs neither: the bake's shaders carry the sections
+ * (BV_SECTION_KEY, BV_SECTION) and map clip time to frames through them.
+ */
 export function clipTable(meta) {
   return meta.clips.map((c, index) => ({
     name: c.name,
@@ -78,6 +84,8 @@ export function clipTable(meta) {
     duration: c.duration,
     period: c.loop_period,
     closed: c.closed,
+    sections: c.sections ? c.sections.runs : null,
+    keyRate: c.sections ? c.sections.key_rate : 0,
   }));
 }
 
