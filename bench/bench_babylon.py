@@ -8,8 +8,12 @@ made), same character and clips, in headless Chromium, in one run:
   (tests/browser/babylon_vat.js) against the rig's own positions (the glTF spec in float64);
 - JS CPU ms per frame (median) and draw calls for N instances (bench/browser/babylon_bench.js).
 
-    python bench/bench_babylon.py [--assets CesiumMan,Soldier] [--counts 1000,5000] [--frames 10]
-                                  [--write docs/benchmarks.md] [--json out.json]
+    python bench/bench_babylon.py [--assets CesiumMan,Soldier] [--cpu-assets Soldier] [--counts 1000,5000]
+                                  [--frames 10] [--write docs/benchmarks.md] [--json out.json] [--profile]
+
+The frames of the CPU part go back to back without waiting for the GL (SwiftShader draws WebGL2 on
+the CPU in headless Chromium, seconds per frame for thousands of characters): JS CPU ms is the
+page's thread, not SwiftShader's drawing.
 """
 
 from __future__ import annotations
@@ -117,7 +121,7 @@ def babylon_errors(glb: Path, meta: dict, half: bool) -> dict:
     }
 
 
-def cpu_figures(glb: Path, folder: Path, meta: dict, counts: str, frames: int) -> dict:
+def cpu_figures(glb: Path, folder: Path, meta: dict, counts: str, frames: int, extra: str = "") -> dict:
     routes = {
         "/": ROOT / "bench" / "browser",
         "/tests/": ROOT / "tests" / "browser",
@@ -129,14 +133,14 @@ def cpu_figures(glb: Path, folder: Path, meta: dict, counts: str, frames: int) -
     clips = quote(json.dumps(babylon_clips(meta)))
     with StaticServer(routes) as server:
         url = f"{server.url}babylon_bench.html?glb=/asset/{glb.name}&bake=/bake/&clips={clips}"
-        out = run_page(f"{url}&counts={counts}&frames={frames}", root=ROOT, timeout_s=3000)
+        out = run_page(f"{url}&counts={counts}&frames={frames}{extra}", root=ROOT, timeout_s=3000)
     result = out["result"] or {}
     if out["errors"] or "error" in result:
         raise SystemExit(f"bench_babylon: {out['errors'] or result['error']}")
     return result
 
 
-def measure(assets: list[str], counts: str, frames: int, cpu_assets: list[str]) -> dict:
+def measure(assets: list[str], counts: str, frames: int, cpu_assets: list[str], extra: str = "") -> dict:
     ok, why = browser_available(ROOT)
     if not ok:
         raise SystemExit(f"bench_babylon: {why}")
@@ -157,7 +161,7 @@ def measure(assets: list[str], counts: str, frames: int, cpu_assets: list[str]) 
                 "precision": meta["precision"],
             }
             if asset in cpu_assets:
-                r["cpu"] = cpu_figures(glb, folder, meta, counts, frames)
+                r["cpu"] = cpu_figures(glb, folder, meta, counts, frames, extra)
             results[asset] = r
     return results
 
@@ -236,31 +240,39 @@ def document(results: dict, args) -> str:
     cpu = [(a, r["cpu"]) for a, r in results.items() if "cpu" in r]
     if cpu:
         lines += [
-            "JS CPU ms is the page's thread in `scene.render()` plus advancing the clock (bonevat: "
-            "`crowd.time`; Babylon: `manager.time`), per frame, the median over "
-            f"{args.frames} frames after 3 of warm-up; after each frame (untimed) a 1-pixel `readPixels` "
-            "waits for SwiftShader to finish drawing, so no frame's figure is a wait on the previous one. "
-            "Instances on a grid, every one in view, thin instances on both sides (one draw call per mesh "
-            "part), glTF PBR materials on both.",
+            "JS CPU ms is the page's own thread per frame: the clock advanced (bonevat: `crowd.time`; "
+            "Babylon: `manager.time`) and `scene.render()`, the median over "
+            f"{args.frames} frames after 3 of warm-up. Every instance plays its own clip and phase (clip i "
+            "mod the clips that move, its start spread over the clip), skinned by the GPU every frame on "
+            "both sides; thin instances on both (one draw call per mesh part), glTF PBR materials on both, "
+            "instances on a grid, every one in view, 640×360. Both contenders are set up, each on its own "
+            "engine and canvas, then their frames interleave (frame f of one, then of the other), back to "
+            "back, without waiting for the GL, as bench_stadium.py's do: SwiftShader, which draws WebGL2 on "
+            "the CPU here, takes seconds per frame for these vertex counts (and compiles each pipeline at "
+            "its first draw), so frame ms would be a CPU figure of SwiftShader's, not a GPU's, and are not "
+            "reported; the page's thread does not wait for it, and what SwiftShader is still drawing "
+            "shares the cores with both contenders alike. Draw calls: Babylon's `SceneInstrumentation` "
+            "counter, and after the slash the page's own count of the context's draw calls in "
+            "`scene.render()`. Setup: page time from a new engine to the crowd ready (the glTF loaded, "
+            "bonevat's bake fetched or Babylon's texture baked in the page, the instances set, the programs "
+            "compiled, its uploads done).",
             "",
-            "| character | N | contender | JS CPU ms (median) | min | max | draw calls |",
-            "|---|---:|---|---:|---:|---:|---:|",
+            "| character | N | contender | JS CPU ms (median) | of which clock | min | max | draw calls "
+            "| setup s |",
+            "|---|---:|---|---:|---:|---:|---:|---:|---:|",
         ]
         for asset, c in cpu:
             for row in c["rows"]:
                 lines.append(
                     f"| {asset} | {row['n']:,} | {row['contender']} | {row['cpu_ms']:.2f} | "
-                    f"{row['cpu_min_ms']:.2f} | {row['cpu_max_ms']:.2f} | {row['calls']:.0f} |"
+                    f"{row['advance_ms']:.2f} | {row['cpu_min_ms']:.2f} | {row['cpu_max_ms']:.2f} | "
+                    f"{row['calls']:.0f} / {row['gl_draws']:.0f} | {row['setup_ms'] / 1000:.1f} |"
                 )
         lines.append("")
     else:
         lines += [
             "JS CPU ms per frame and draw calls (`--cpu-assets Soldier --counts 1000,5000`) are not in this "
-            "run: on SwiftShader (which draws WebGL2 on the CPU, here 2 cores shared with other work) the "
-            "page timing 1,000 and 5,000 Soldiers did not finish in the 50 minutes it was given. "
-            "Both contenders draw one thin-"
-            "instanced mesh per part by design; a 100-instance CesiumMan try of the page counted 1 draw "
-            "call for each.",
+            "run.",
             "",
         ]
     lines.append(_verdict(results))
@@ -287,7 +299,11 @@ def _verdict(results: dict) -> str:
             for n in sorted({x["n"] for x in rows}):
                 a = next(x for x in rows if x["n"] == n and x["contender"].startswith("bonevat"))
                 b = next(x for x in rows if x["n"] == n and not x["contender"].startswith("bonevat"))
-                s += f"; at {n:,} JS CPU {a['cpu_ms']:.2f} ms against {b['cpu_ms']:.2f} ms"
+                s += (
+                    f"; at {n:,} instances bonevat's JS CPU per frame is {a['cpu_ms']:.2f} ms against "
+                    f"{b['cpu_ms']:.2f} ms ({a['cpu_ms'] / b['cpu_ms']:.2f}×), {a['calls']:.0f} draw calls "
+                    f"against {b['calls']:.0f}"
+                )
         parts.append(s + ".")
     return "Against the expectations: " + " ".join(parts)
 
@@ -311,13 +327,18 @@ def main() -> None:
     ap.add_argument("--write", type=Path)
     ap.add_argument("--json", type=Path, help="also write the raw figures here")
     ap.add_argument("--from-json", type=Path, help="document the figures of an earlier --json run")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="time every WebGL call of a frame per method (rows' gl_ms, in --json; slows the frame)",
+    )
     args = ap.parse_args()
     assets = args.assets.split(",")
     if args.from_json:
         results = json.loads(args.from_json.read_text())
     else:
         cpu_assets = args.cpu_assets.split(",") if args.cpu_assets else assets
-        results = measure(assets, args.counts, args.frames, cpu_assets)
+        results = measure(assets, args.counts, args.frames, cpu_assets, "&profile=1" if args.profile else "")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     text = document(results, args)
