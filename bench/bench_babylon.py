@@ -9,7 +9,8 @@ made), same character and clips, in headless Chromium, in one run:
 - JS CPU ms per frame (median) and draw calls for N instances (bench/browser/babylon_bench.js).
 
     python bench/bench_babylon.py [--assets CesiumMan,Soldier] [--cpu-assets Soldier] [--counts 1000,5000]
-                                  [--frames 10] [--write docs/benchmarks.md] [--json out.json] [--profile]
+                                  [--draw-counts 100] [--frames 60] [--warmup 10]
+                                  [--write docs/benchmarks.md] [--json out.json] [--profile]
 
 The frames of the CPU part go back to back without waiting for the GL (SwiftShader draws WebGL2 on
 the CPU in headless Chromium, seconds per frame for thousands of characters): JS CPU ms is the
@@ -170,7 +171,11 @@ def _cpu_args(results: dict, args) -> str:
     timed = [a for a, r in results.items() if "cpu" in r]
     if not timed:
         return "--cpu-assets none "
-    return f"--cpu-assets {','.join(timed)} --counts {args.counts} --frames {args.frames} "
+    draw = f"--draw-counts {args.draw_counts} " if args.draw_counts is not None else ""
+    return (
+        f"--cpu-assets {','.join(timed)} --counts {args.counts} {draw}--frames {args.frames} "
+        f"--warmup {args.warmup} "
+    )
 
 
 def _e(x: float) -> str:
@@ -241,30 +246,39 @@ def document(results: dict, args) -> str:
     if cpu:
         lines += [
             "JS CPU ms is the page's own thread per frame: the clock advanced (bonevat: `crowd.time`; "
-            "Babylon: `manager.time`) and `scene.render()`, the median over "
-            f"{args.frames} frames after 3 of warm-up. Every instance plays its own clip and phase (clip i "
-            "mod the clips that move, its start spread over the clip), skinned by the GPU every frame on "
-            "both sides; thin instances on both (one draw call per mesh part), glTF PBR materials on both, "
-            "instances on a grid, every one in view, 640×360. Both contenders are set up, each on its own "
-            "engine and canvas, then their frames interleave (frame f of one, then of the other), back to "
-            "back, without waiting for the GL, as bench_stadium.py's do: SwiftShader, which draws WebGL2 on "
-            "the CPU here, takes seconds per frame for these vertex counts (and compiles each pipeline at "
-            "its first draw), so frame ms would be a CPU figure of SwiftShader's, not a GPU's, and are not "
-            "reported; the page's thread does not wait for it, and what SwiftShader is still drawing "
-            "shares the cores with both contenders alike. Draw calls: Babylon's `SceneInstrumentation` "
-            "counter, and after the slash the page's own count of the context's draw calls in "
-            "`scene.render()`. Setup: page time from a new engine to the crowd ready (the glTF loaded, "
-            "bonevat's bake fetched or Babylon's texture baked in the page, the instances set, the programs "
-            "compiled, its uploads done).",
+            f"Babylon: `manager.time`) and `scene.render()`, the median over {args.frames} frames after "
+            f"{args.warmup} of warm-up. Every instance plays its own clip and phase (clip i mod the clips "
+            "that move, its start spread over the clip), skinned by the GPU every frame on both sides; thin"
+            " instances on both (one draw call per mesh part), glTF PBR materials on both, instances on a "
+            "grid, every one in view, 640×360. Both contenders are set up, each on its own engine and "
+            "canvas, then their frames interleave (frame f of one, then of the other), back to back, "
+            "without waiting for the GL, as bench_stadium.py's do: SwiftShader, which draws WebGL2 on the "
+            "CPU here, takes seconds per frame for these vertex counts (and compiles each pipeline at its "
+            "first draw), so frame ms would be a CPU figure of SwiftShader's, not a GPU's, and are not "
+            "reported; the page's thread does not wait for it, and what SwiftShader is still drawing shares"
+            " the cores with both contenders alike. Even so, at thousands of characters SwiftShader falls "
+            "so far behind that the page waits for Chromium's GPU process at its next call that needs an "
+            "answer (the next crowd's setup): a run sending the draws of 1,000 and 5,000 CesiumMan had not "
+            "finished after 9 minutes, its page's thread idle (1 s of CPU in 8 minutes) while the GPU "
+            "process drew; the previous page, a `readPixels` after every frame, did not finish 1,000 and "
+            "5,000 Soldiers in 50 minutes. So at the counts marked *not sent* the context's draw calls are "
+            "counted and dropped (the page's thread does all the rest of its frame: culling, uniform and "
+            "state updates, the program bound, the instance buffers bound); at the counts marked *sent* the"
+            " frames are drawn by SwiftShader, a check that dropping the draw calls leaves the page's "
+            "figure as it was. Draw calls: Babylon's `SceneInstrumentation` counter, and after the slash "
+            "the page's own count of the context's draw calls in `scene.render()`. Setup: page time from a "
+            "new engine to the crowd ready (the glTF loaded, bonevat's bake fetched or Babylon's texture "
+            "baked in the page, the instances set, the programs compiled, its uploads done).",
             "",
-            "| character | N | contender | JS CPU ms (median) | of which clock | min | max | draw calls "
-            "| setup s |",
-            "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+            "| character | N | contender | draws | JS CPU ms (median) | of which clock | min | max "
+            "| draw calls | setup s |",
+            "|---|---:|---|---|---:|---:|---:|---:|---:|---:|",
         ]
         for asset, c in cpu:
-            for row in c["rows"]:
+            for row in sorted(c["rows"], key=lambda r: r["n"]):
                 lines.append(
-                    f"| {asset} | {row['n']:,} | {row['contender']} | {row['cpu_ms']:.2f} | "
+                    f"| {asset} | {row['n']:,} | {row['contender']} | "
+                    f"{'sent' if row.get('draws_sent', True) else 'not sent'} | {row['cpu_ms']:.2f} | "
                     f"{row['advance_ms']:.2f} | {row['cpu_min_ms']:.2f} | {row['cpu_max_ms']:.2f} | "
                     f"{row['calls']:.0f} / {row['gl_draws']:.0f} | {row['setup_ms'] / 1000:.1f} |"
                 )
@@ -323,10 +337,17 @@ def main() -> None:
     ap.add_argument("--assets", default="CesiumMan,Soldier")
     ap.add_argument("--cpu-assets", default=None, help="characters timed for CPU (default: all)")
     ap.add_argument("--counts", default="1000,5000")
-    ap.add_argument("--frames", type=int, default=10)
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--warmup", type=int, default=10, help="frames before the timed ones (the JIT warms up)")
     ap.add_argument("--write", type=Path)
     ap.add_argument("--json", type=Path, help="also write the raw figures here")
     ap.add_argument("--from-json", type=Path, help="document the figures of an earlier --json run")
+    ap.add_argument(
+        "--draw-counts",
+        default=None,
+        help="the counts whose frames are sent to the GL (default: all); at the others draw calls are "
+        "counted and not sent, so SwiftShader (on the CPU) draws nothing",
+    )
     ap.add_argument(
         "--profile",
         action="store_true",
@@ -338,7 +359,12 @@ def main() -> None:
         results = json.loads(args.from_json.read_text())
     else:
         cpu_assets = args.cpu_assets.split(",") if args.cpu_assets else assets
-        results = measure(assets, args.counts, args.frames, cpu_assets, "&profile=1" if args.profile else "")
+        extra = (
+            f"&warmup={args.warmup}"
+            + ("&profile=1" if args.profile else "")
+            + (f"&draw={args.draw_counts}" if args.draw_counts is not None else "")
+        )
+        results = measure(assets, args.counts, args.frames, cpu_assets, extra)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     text = document(results, args)

@@ -9,9 +9,11 @@
 // (WebGL2 on the CPU here) takes seconds to draw one frame of thousands of characters, the page's
 // thread does not wait for it unless a call asks the GL for an answer (profile=1 names such calls),
 // and what it is still drawing shares the cores with both contenders alike.
+// With draw=N1,N2 only the frames of those counts are sent to the GL: at the others the context's
+// draw* calls are counted and dropped (the page's thread does all the rest of its frame).
 // Draw calls: Babylon's SceneInstrumentation and, beside it, the page's own count of the
 // context's draw* calls during scene.render().
-// Query: ?glb=URL&bake=URL&clips=[...]&counts=1000,5000&frames=10&warmup=3
+// Query: ?glb=URL&bake=URL&clips=[...]&counts=1000,5000&frames=10&warmup=3&draw=100
 //        &discard=1 (GL_RASTERIZER_DISCARD: the same calls, nothing rasterized) &sync=1 (wait for the
 //        GL after every frame, untimed: frame_ms) &profile=1 (every WebGL call of a frame timed)
 import { BakedVertexAnimationManager } from "@babylonjs/core/BakedVertexAnimation/bakedVertexAnimationManager.js";
@@ -52,11 +54,14 @@ function stage(scene, n, spacing, height) {
 const discard = query.get("discard") === "1";
 const sync = query.get("sync") === "1";
 const profile = query.get("profile") === "1";
+// the counts whose frames are sent to the GL (default: all); at the others the context's draw
+// calls are counted and not sent: SwiftShader shades nothing, the page does the rest of its frame
+const sentCounts = query.has("draw") ? query.get("draw").split(",").filter(Boolean).map(Number) : counts;
 const DRAWS = ["drawArrays", "drawElements", "drawArraysInstanced", "drawElementsInstanced", "drawRangeElements"];
 
 // The context's methods wrapped on the context object (Babylon calls them through it): draw* calls
 // counted; with profile, every call's time summed per method into glMs.
-function instrument(gl) {
+function instrument(gl, send) {
   const counter = { draws: 0, glMs: {} };
   const proto = Object.getPrototypeOf(gl);
   for (const name of Object.getOwnPropertyNames(proto)) {
@@ -68,14 +73,14 @@ function instrument(gl) {
       gl[name] = function (...args) {
         if (draw) counter.draws++;
         const t = performance.now();
-        const r = fn.apply(gl, args);
+        const r = draw && !send ? undefined : fn.apply(gl, args);
         counter.glMs[name] = (counter.glMs[name] ?? 0) + performance.now() - t;
         return r;
       };
     } else if (draw) {
       gl[name] = function (...args) {
         counter.draws++;
-        return fn.apply(gl, args);
+        return send ? fn.apply(gl, args) : undefined;
       };
     }
   }
@@ -88,7 +93,8 @@ async function timeFrames(contenders) {
   const pixel = new Uint8Array(4);
   for (const c of contenders) {
     c.gl = c.scene.getEngine()._gl;
-    c.counter = instrument(c.gl);
+    c.sent = sentCounts.includes(c.n);
+    c.counter = instrument(c.gl, c.sent);
     c.instrumentation = new SceneInstrumentation(c.scene);
     c.instrumentation.captureFrameTime = false;
     await c.scene.whenReadyAsync();
@@ -142,6 +148,7 @@ async function timeFrames(contenders) {
       calls: median(c.calls),
       gl_draws: median(c.draws),
       frames,
+      draws_sent: c.sent,
       cpu_all: c.cpu,
       setup_ms: c.setup_ms,
       gl_ms: Object.fromEntries(
