@@ -263,9 +263,9 @@ def document(results: dict, args) -> str:
             "process drew; the previous page, a `readPixels` after every frame, did not finish 1,000 and "
             "5,000 Soldiers in 50 minutes. So at the counts marked *not sent* the context's draw calls are "
             "counted and dropped (the page's thread does all the rest of its frame: culling, uniform and "
-            "state updates, the program bound, the instance buffers bound); at the counts marked *sent* the"
-            " frames are drawn by SwiftShader, a check that dropping the draw calls leaves the page's "
-            "figure as it was. Draw calls: Babylon's `SceneInstrumentation` counter, and after the slash "
+            "state updates, the program bound, the instance buffers bound)."
+            + _sent_note(cpu)
+            + " Draw calls: Babylon's `SceneInstrumentation` counter, and after the slash "
             "the page's own count of the context's draw calls in `scene.render()`. Setup: page time from a "
             "new engine to the crowd ready (the glTF loaded, bonevat's bake fetched or Babylon's texture "
             "baked in the page, the instances set, the programs compiled, its uploads done).",
@@ -291,6 +291,16 @@ def document(results: dict, args) -> str:
         ]
     lines.append(_verdict(results))
     return "\n".join(lines) + "\n"
+
+
+def _sent_note(cpu: list) -> str:
+    sent = sorted({row["n"] for _, c in cpu for row in c["rows"] if row.get("draws_sent", True)})
+    if not sent:
+        return ""
+    return (
+        f" At {', '.join(f'{n:,}' for n in sent)} (*sent*) the frames are drawn by SwiftShader: a check "
+        "that dropping the draw calls leaves the page's figure as it was."
+    )
 
 
 def _verdict(results: dict) -> str:

@@ -220,6 +220,11 @@ async function babylonSetup(canvas, n) {
 }
 
 async function main() {
+  // asked first: an answer from the GL waits for whatever SwiftShader is still drawing
+  const probe = document.createElement("canvas").getContext("webgl2");
+  const info = probe.getExtension("WEBGL_debug_renderer_info");
+  const renderer = info ? probe.getParameter(info.UNMASKED_RENDERER_WEBGL) : probe.getParameter(probe.RENDERER);
+  probe.getExtension("WEBGL_lose_context")?.loseContext();
   const rows = [];
   for (const n of counts) {
     const contenders = [];
@@ -233,9 +238,7 @@ async function main() {
     rows.push(...(await timeFrames(contenders)));
     for (const c of document.querySelectorAll("canvas")) c.remove();
   }
-  const gl = document.createElement("canvas").getContext("webgl2");
-  const info = gl.getExtension("WEBGL_debug_renderer_info");
-  return { rows, renderer: info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER) };
+  return { rows, renderer };
 }
 
 window.__bonevat = main().catch((e) => ({ error: String(e.stack ?? e) }));
