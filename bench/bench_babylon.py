@@ -355,8 +355,8 @@ def main() -> None:
     ap.add_argument(
         "--draw-counts",
         default=None,
-        help="the counts whose frames are sent to the GL (default: all); at the others draw calls are "
-        "counted and not sent, so SwiftShader (on the CPU) draws nothing",
+        help="the counts whose frames are sent to the GL (default: all; none: no count); at the others "
+        "draw calls are counted and not sent, so SwiftShader (on the CPU) draws nothing",
     )
     ap.add_argument(
         "--profile",
@@ -372,7 +372,7 @@ def main() -> None:
         extra = (
             f"&warmup={args.warmup}"
             + ("&profile=1" if args.profile else "")
-            + (f"&draw={args.draw_counts}" if args.draw_counts is not None else "")
+            + (f"&draw={args.draw_counts.replace('none', '')}" if args.draw_counts is not None else "")
         )
         results = measure(assets, args.counts, args.frames, cpu_assets, extra)
     if args.json:
