@@ -138,6 +138,7 @@ def cpu_figures(glb: Path, folder: Path, meta: dict, counts: str, frames: int, e
     result = out["result"] or {}
     if out["errors"] or "error" in result:
         raise SystemExit(f"bench_babylon: {out['errors'] or result['error']}")
+    result["load"] = os.getloadavg()[0]
     return result
 
 
@@ -265,6 +266,9 @@ def document(results: dict, args) -> str:
             "counted and dropped (the page's thread does all the rest of its frame: culling, uniform and "
             "state updates, the program bound, the instance buffers bound)."
             + _sent_note(cpu)
+            + _load_note(cpu)
+            + " `performance.now()` steps 0.1 ms in this page (it is not cross-origin isolated), so a "
+            "frame's figure is a multiple of 0.1 ms and the medians are of such steps."
             + " Draw calls: Babylon's `SceneInstrumentation` counter, and after the slash "
             "the page's own count of the context's draw calls in `scene.render()`. Setup: page time from a "
             "new engine to the crowd ready (the glTF loaded, bonevat's bake fetched or Babylon's texture "
@@ -291,6 +295,17 @@ def document(results: dict, args) -> str:
         ]
     lines.append(_verdict(results))
     return "\n".join(lines) + "\n"
+
+
+def _load_note(cpu: list) -> str:
+    loads = [c["load"] for _, c in cpu if "load" in c]
+    if not loads:
+        return ""
+    return (
+        f" The load average was {max(loads):.1f} on {os.cpu_count() or 1} cores when the CPU part ended "
+        "(other work on the machine): a frame's figure includes the time the page's thread waited for "
+        "a core, so read the medians, not the maxima."
+    )
 
 
 def _sent_note(cpu: list) -> str:
