@@ -76,12 +76,10 @@ def test_random_trees_compose_bit_for_bit(tmp_path):
     assert {True, False} <= {c[2] for c in seen}
 
 
-def test_compiled_slerp_and_lbs_texels_equal_the_numpy_passes(tmp_path):
-    """The LINEAR rotations of the locals (bonevat.kernels.pose.slerp_into against
-    bonevat.anim.rigid._slerp_into) and lbs texels of rigid poses (bonevat.kernels.texels against
-    bonevat.encode.bones._lbs_rigid): bit for bit, on the heldout character (keys in opposite
-    hemispheres across its noisy keys) and random trees."""
-    from bonevat.anim.rigid import _locals
+def test_compiled_lbs_texels_equal_the_numpy_passes(tmp_path):
+    """lbs texels of rigid poses (bonevat.kernels.texels against bonevat.encode.bones._lbs_rigid):
+    bit for bit, on the heldout character (keys in opposite hemispheres across its noisy keys, so
+    the signs flip) and random trees."""
     from bonevat.encode.bones import _lbs_rigid, _lbs_rigid_compiled
 
     path = tmp_path / "heldout.glb"
@@ -96,12 +94,36 @@ def test_compiled_slerp_and_lbs_texels_equal_the_numpy_passes(tmp_path):
         rp = rigid_plan(scene, plan, sk.nodes, sk.inverse_binds)
         for clip in scene.clips:
             t = np.linspace(clip.start - 0.05, clip.end + 0.05, 333)
-            for got, want in zip(_locals(clip, t, rp, compiled=True), _locals(clip, t, rp), strict=True):
-                assert (got is None) == (want is None)
-                if want is not None:
-                    np.testing.assert_array_equal(got, want)
             pose = rigid_pose(scene, clip, t, plan, rp, sk.count)
             texels, fit = _lbs_rigid_compiled(pose, sk.pivots)
             want_texels, want_fit = _lbs_rigid(pose, sk.pivots)
             np.testing.assert_array_equal(texels, want_texels)
             np.testing.assert_array_equal(fit.residual, want_fit.residual)
+
+
+def test_channels_the_kernel_does_not_interpolate_compose_bit_for_bit(tmp_path):
+    """Channels the compiled pose reads as evaluated by numpy (bonevat.anim.rigid.kernel_locals):
+    STEP rotations and translations, CUBICSPLINE translations, single keys and keyed scales, beside
+    the LINEAR channels it interpolates itself, on the same nodes' other components: bit for bit
+    against the numpy level-by-level pose (the same operations in the same order)."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(11)
+    for k in range(6):
+        scene, character = random_tree(rng, tmp_path, k, "turns")
+        for clip in scene.clips:
+            changed = []
+            for i, ch in enumerate(clip.channels):
+                kind = (i + k) % 4
+                if kind == 1:
+                    ch = replace(ch, interpolation="STEP")
+                elif kind == 2 and ch.path == "translation":
+                    tangents = rng.normal(size=ch.values.shape)
+                    ch = replace(
+                        ch, interpolation="CUBICSPLINE", values=np.stack([tangents, ch.values, -tangents], 1)
+                    )
+                elif kind == 3:
+                    ch = replace(ch, times=ch.times[:1], values=ch.values[:1])
+                changed.append(ch)
+            clip.channels[:] = changed
+        _equal(scene, character, _grid(50), f"tree {k} with STEP, CUBICSPLINE and single keys")

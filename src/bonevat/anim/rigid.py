@@ -115,6 +115,10 @@ class RigidPlan:
     #: (parent of each node in ``order`` as its position there, −1 for a root; each bone's node's
     #: position): the hierarchy as the compiled composition walks it (bonevat.kernels.pose)
     kernel_links: tuple[np.ndarray, np.ndarray]
+    #: rest_t (3, N), rest_q (4, N), rest_s (N,) (ones when None), contiguous, for the kernel
+    kernel_rest: tuple[np.ndarray, np.ndarray, np.ndarray]
+    #: q_ibm (4, B) (zeros (4, 1) when None), sigma (B,), t_ibm (3, B), contiguous, for the kernel
+    kernel_ibm: tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _runs(index: np.ndarray):
@@ -205,6 +209,7 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         else:
             bones.append(None)
     unit = np.all(s[:, 0] == 1.0)
+    rest_q = normalize(r.T)
     parent_slots = np.concatenate(
         [np.full(len(plan.levels[0]), -1, np.int64)]
         + [offsets[d - 1] + np.asarray(plan.parents[d], np.int64) for d in range(1, len(plan.levels))]
@@ -213,7 +218,7 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         order=np.array(order, dtype=np.int64),
         offsets=offsets,
         rest_t=t.T[:, :, None].copy(),
-        rest_q=normalize(r.T)[:, :, None].copy(),
+        rest_q=rest_q[:, :, None].copy(),
         rest_s=None if unit else s[:, :1].copy(),
         slot=slot,
         bones=bones,
@@ -227,6 +232,12 @@ def _make_rigid_plan(scene: Scene, plan, bone_nodes, ibm: np.ndarray) -> RigidPl
         m_ibm=None if exact.all() else np.moveaxis(m, 0, -1)[..., None].copy(),
         e_ibm=None if exact.all() else np.moveaxis(e, 0, -1)[..., None].copy(),
         kernel_links=(parent_slots, np.array(at, dtype=np.int64)),
+        kernel_rest=(np.ascontiguousarray(t.T), np.ascontiguousarray(rest_q), np.ascontiguousarray(s[:, 0])),
+        kernel_ibm=(
+            np.zeros((4, 1)) if identity else np.ascontiguousarray(q_p.T),
+            np.ascontiguousarray(sigma),
+            np.ascontiguousarray(ibm[:, :3, 3].T),
+        ),
     )
 
 
@@ -255,10 +266,9 @@ def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
     return True
 
 
-def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, compiled: bool = False):
+def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan):
     """Local (translation (3, N, T|1), rotation (4, N, T|1), scale (N, T|1) or None) of the plan's
-    nodes in ``rp.order``, the unanimated components at rest. compiled: LINEAR rotations by
-    :func:`bonevat.kernels.pose.slerp_into` (equal bit for bit) rather than :func:`_slerp_into`."""
+    nodes in ``rp.order``, the unanimated components at rest."""
     t, q, s = rp.rest_t, rp.rest_q, rp.rest_s
     channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
     if not channels:
@@ -281,36 +291,139 @@ def _locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, compiled: bool 
             full[path] = arr
         slots = _runs(np.array([rp.slot[channels[c].node] for c in members]))
         if path == "rotation" and first.interpolation == "LINEAR" and len(first.times) > 1:
-            if compiled:
-                from bonevat.kernels.pose import slerp_into
-
-                where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
-                slerp_into(full[path], where, values, first.times, times)
-            elif isinstance(slots, slice):
+            if isinstance(slots, slice):
                 _slerp_into(full[path][:, slots], values, first.times, times)
             else:  # a fancy index would write into a copy
                 out = np.empty((4, len(members), count))
                 _slerp_into(out, values, first.times, times)
                 full[path][:, slots] = out
             continue
-        values = _evaluate_group(first.interpolation, path == "rotation", first.times, values, times)
-        if path == "rotation" and np.any(np.all(values == 0.0, axis=1)):
-            raise NotRigid("a cubic rotation passes through zero length")
-        if path == "rotation":
-            if first.interpolation == "STEP" or len(first.times) == 1:
-                values = normalize(np.moveaxis(values, 1, 0))  # slerp and cubic come normalised
-                full[path][:, slots] = values
-            else:
-                full[path][:, slots] = np.moveaxis(values, 1, 0)
-        elif path == "scale":
-            full[path][slots] = values[:, 0]
-        else:
-            full[path][:, slots] = np.moveaxis(values, 1, 0)
+        _evaluate_into(full[path], slots, first, values, times)
     t = full.get("translation", t)
     q = full.get("rotation", q)
     if "scale" in full:
         s = None if np.all(full["scale"] == 1.0) else full["scale"]
     return t, q, s
+
+
+def _evaluate_into(full: np.ndarray, slots, first, values: np.ndarray, times: np.ndarray) -> None:
+    """full[slots] (component-major (C, N, T), or (N, T) for scale) = the group of channels like
+    ``first`` with ``values`` at ``times`` by :func:`~bonevat.anim.curves._evaluate_group`,
+    rotations normalised; NotRigid where a cubic rotation passes through zero length."""
+    path = first.path
+    values = _evaluate_group(first.interpolation, path == "rotation", first.times, values, times)
+    if path == "rotation" and np.any(np.all(values == 0.0, axis=1)):
+        raise NotRigid("a cubic rotation passes through zero length")
+    if path == "rotation":
+        if first.interpolation == "STEP" or len(first.times) == 1:
+            values = normalize(np.moveaxis(values, 1, 0))  # slerp and cubic come normalised
+            full[:, slots] = values
+        else:
+            full[:, slots] = np.moveaxis(values, 1, 0)
+    elif path == "scale":
+        full[slots] = values[:, 0]
+    else:
+        full[:, slots] = np.moveaxis(values, 1, 0)
+
+
+def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan) -> dict:
+    """A clip's locals as the compiled pose (:func:`bonevat.kernels.pose.compose_clip`) reads them:
+    LINEAR rotation and translation channels as their keys (each key interval's arc taken once, as
+    :func:`_slerp_into` takes it) and key intervals per frame, to be interpolated in the kernel; every
+    other channel evaluated here as :func:`_locals` evaluates it; each node told where its
+    components come from (its rest, the evaluated arrays, or a LINEAR channel)."""
+    n, count = len(rp.order), len(times)
+    t_src, q_src, s_src = (np.full(n, -1, np.int64) for _ in range(3))
+    full: dict[str, np.ndarray] = {}
+    lerps, slerps, seg_k, seg_u = [], [], [], []
+    channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
+    for members, values in channel_groups(channels):
+        first = channels[members[0]]
+        path = first.path
+        where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
+        if first.interpolation == "LINEAR" and len(first.times) > 1 and path != "scale":
+            k, u, _ = _segments(first.times, times)
+            g = len(seg_k)
+            seg_k.append(k)
+            seg_u.append(u)
+            if path == "rotation":
+                at = sum(len(v) for v, _ in slerps)
+                q_src[where] = at + np.arange(len(members))
+                slerps.append((values, g))
+            else:
+                at = sum(len(v) for v, _ in lerps)
+                t_src[where] = at + np.arange(len(members))
+                lerps.append((values, g))
+            continue
+        if path not in full:
+            full[path] = (
+                np.empty((n, count))
+                if path == "scale"
+                else np.empty((3 if path == "translation" else 4, n, count))
+            )
+        _evaluate_into(full[path], where, first, values, times)
+        {"translation": t_src, "rotation": q_src, "scale": s_src}[path][where] = -2
+    has_scale = rp.rest_s is not None
+    if "scale" in full:
+        animated = s_src == -2
+        has_scale = has_scale or not np.all(full["scale"][animated] == 1.0)
+    return {
+        "t_src": t_src,
+        "q_src": q_src,
+        "s_src": s_src,
+        "lt": full.get("translation", np.empty((3, 1, 1))),
+        "lq": full.get("rotation", np.empty((4, 1, 1))),
+        "ls": full.get("scale", np.empty((1, 1))),
+        "has_scale": has_scale,
+        "lerp_v": _stack_keys([v for v, _ in lerps], 3),
+        "lerp_grp": _group_of(lerps),
+        **dict(zip(("slerp_per", "slerp_near"), _arcs([v for v, _ in slerps]), strict=True)),
+        "slerp_grp": _group_of(slerps),
+        "seg_k": np.array(seg_k, dtype=np.int64).reshape(len(seg_k), count),
+        "seg_u": np.array(seg_u, dtype=np.float64).reshape(len(seg_u), count),
+    }
+
+
+def _group_of(items: list) -> np.ndarray:
+    """(C,) the segment group of each channel of ``items`` [(values (C_i, K, W), group)]."""
+    if not items:
+        return np.zeros(0, dtype=np.int64)
+    return np.concatenate([np.full(len(v), g, np.int64) for v, g in items])
+
+
+def _stack_keys(values: list[np.ndarray], width: int) -> np.ndarray:
+    """Groups' keys (C_i, K_i, W) stacked into (C, max K, W) (shorter groups padded)."""
+    if not values:
+        return np.empty((0, 2, width))
+    if len(values) == 1:
+        return np.ascontiguousarray(values[0], dtype=np.float64)
+    out = np.zeros((sum(len(v) for v in values), max(v.shape[1] for v in values), width))
+    at = 0
+    for v in values:
+        out[at : at + len(v), : v.shape[1]] = v
+        at += len(v)
+    return out
+
+
+def _arcs(values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation keys (C_i, K_i, 4) per group → per (C, max K − 1, 10) each key interval's q0 (4), q1 on
+    q0's side (4), arc θ and 1 / sin θ, and near (C, max K − 1) where sin θ < 1e-9, rounded as
+    :func:`_slerp_into` rounds them."""
+    keys = _stack_keys(values, 4)
+    q0, q1 = keys[:, :-1], keys[:, 1:]
+    d = ((q0[..., 0] * q1[..., 0] + q0[..., 1] * q1[..., 1]) + q0[..., 2] * q1[..., 2]) + q0[..., 3] * q1[
+        ..., 3
+    ]
+    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    per = np.empty((*d.shape, 10))
+    per[..., :4] = q0
+    np.copyto(per[..., 4:8], q1)
+    np.negative(q1, out=per[..., 4:8], where=(d < 0.0)[..., None])
+    per[..., 8] = theta
+    per[..., 9] = 1.0 / np.where(near, 1.0, sin_theta)
+    return per, near
 
 
 def _slerp_into(out: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.ndarray) -> None:
@@ -451,10 +564,9 @@ def rigid_pose(
     level (:func:`rigid_pose_levels`)."""
     if rp.m_ibm is not None or not use_kernels(bones * len(times)):
         return rigid_pose_levels(scene, clip, times, plan, rp, bones)
-    from bonevat.kernels.pose import compose
+    from bonevat.kernels.pose import compose_clip
 
-    lt, lq, ls = _locals(clip, times, rp, compiled=True)
-    comp, q, s = compose(rp, lt, lq, ls, bones, len(times))
+    comp, q, s = compose_clip(rp, kernel_locals(clip, times, rp), bones, len(times))
     return RigidPose(q, s, None, comp)
 
 

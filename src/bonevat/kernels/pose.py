@@ -1,11 +1,14 @@
-"""A compiled composition of rigid poses down the hierarchy: :func:`bonevat.anim.rigid.rigid_pose`'s
-level-by-level numpy passes as one loop over frames and nodes.
+"""A compiled rigid pose of a clip, from its keys to the deltas: :func:`bonevat.anim.rigid.rigid_pose`'s
+numpy passes (LINEAR channels interpolated, the hierarchy composed level by level, the inverse binds
+applied) as one loop over frames and, within a frame, over the nodes in hierarchy order, so a node's
+parent is in cache and nothing but the outputs is written per frame.
 
 The kernel performs, for every node and frame, the very float64 operations the numpy path performs
-on whole levels (the same products, sums in the same order, no fused multiply-adds: numba compiles
-without fastmath), so its deltas, rotations and scales equal the numpy path's bit for bit
-(tests/test_kernels_pose.py). It covers rigs whose inverse binds are σ · P exactly (RigidPlan.m_ibm is
-None); the others keep the numpy path, which also measures the inverse binds' departure.
+on whole levels (the same products, sums in the same order, the same libm sine, no fused
+multiply-adds: numba compiles without fastmath), so its deltas, rotations and scales equal the numpy
+path's bit for bit (tests/test_kernels_pose.py). It covers rigs whose inverse binds are σ · P
+exactly (RigidPlan.m_ibm is None); the others keep the numpy path, which also measures the inverse
+binds' departure.
 """
 
 from __future__ import annotations
@@ -14,9 +17,9 @@ import numpy as np
 
 from bonevat.jit import kernel
 
-#: Frames composed together: each node's world transforms for a block of frames stay in cache,
-#: and the outputs are written along frames (their last axis).
-FRAME_BLOCK = 64
+#: Frames posed together: their world transforms (17 floats per node and frame) stay in cache
+#: while the outputs are written, each bone's along frames (the outputs' last axis).
+FRAME_BLOCK = 8
 
 
 @kernel(inline="always")
@@ -51,189 +54,286 @@ def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
 
 
 @kernel
-def _compose(
-    parent, lt, lq, ls, has_scale, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, scaled, comp, q_out, s_out
-):
-    """parent (N,) each node's position in the plan order (−1 for a root; parents come first);
-    lt (3, N, F), lq (4, N, F), ls (N, F) local translations, unit rotations and uniform scales
-    (contiguous, every frame: :func:`compose` broadcasts a constant one; then each loop over frames
-    reads and writes along its rows, without a branch); bone_slot (B,) each bone's node; q_ibm (4, B),
-    sigma (B,),
-    t_ibm (3, B) the inverse binds' rotations, mean singular values and translations.
-    → comp (4, 4, B, F), q_out (4, B, F), s_out (B, F) (written where ``scaled``)."""
+def _pose(
+    parent,
+    rest_t,
+    rest_q,
+    rest_s,
+    t_src,
+    q_src,
+    s_src,
+    lt,
+    lq,
+    ls,
+    has_scale,
+    lerp_v,
+    lerp_grp,
+    slerp_per,
+    slerp_near,
+    slerp_grp,
+    seg_k,
+    seg_u,
+    bone_slot,
+    q_ibm,
+    has_q_ibm,
+    sigma,
+    t_ibm,
+    scaled,
+    comp,
+    q_out,
+    s_out,
+):  # pragma: no cover - compiled
+    """Every bone's delta at every frame, from the clip's keys: each node's local (translation,
+    rotation, scale) interpolated, composed down the hierarchy, times the inverse bind.
+
+    parent (N,) each node's position in the plan order (−1 for a root; parents come first);
+    rest_t (3, N), rest_q (4, N), rest_s (N,) the rest components; t_src, q_src (N,) where each
+    node's local comes from: −1 its rest, −2 the arrays lt (3, N, F) / lq (4, N, F) (channels numpy
+    evaluated), c ≥ 0 the LINEAR channel c: a lerp of lerp_v (C, K, 3) or a slerp of slerp_per
+    (C, K − 1, 10) (each key interval's q0, q1 on q0's side, arc θ and 1 / sin θ; slerp_near where
+    sin θ < 1e-9), at the key interval seg_k[g, f] and fraction seg_u[g, f] of the channel's group g
+    (lerp_grp, slerp_grp (C,)); s_src (N,) −1 rest, −2 ls (N, F) (used where ``has_scale``);
+    bone_slot (B,) each bone's node; q_ibm (4, B), sigma (B,), t_ibm (3, B) the inverse binds'
+    rotations, mean singular values and translations.
+    → comp (4, 4, B, F) rows 0-2, q_out (4, B, F), s_out (B, F) (written where ``scaled``).
+
+    Rounded as the numpy specification rounds (:func:`bonevat.anim.rigid._slerp_into`,
+    :func:`bonevat.anim.curves._evaluate_group`'s lerp, :func:`bonevat.anim.rigid.rigid_pose_levels`)."""
     n_nodes = parent.shape[0]
     frames = comp.shape[3]
     block = FRAME_BLOCK
-    w = np.empty((n_nodes, 17, block))  # per node and frame: q (4), t (3), R (9), s
+    w = np.empty((block, n_nodes, 17))  # per frame of the block and node: q (4), t (3), R (9), s
     for f0 in range(0, frames, block):
         nf = min(block, frames - f0)
-        for n in range(n_nodes):
-            p = parent[n]
-            wn = w[n]
-            wp = w[max(p, 0)]  # the parent's (unused for a root)
-            if p < 0:
-                for k in range(nf):
-                    f = f0 + k
-                    wn[0, k], wn[1, k], wn[2, k], wn[3, k] = (
-                        lq[0, n, f],
-                        lq[1, n, f],
-                        lq[2, n, f],
-                        lq[3, n, f],
-                    )
-                    wn[4, k], wn[5, k], wn[6, k] = lt[0, n, f], lt[1, n, f], lt[2, n, f]
-                    wn[16, k] = ls[n, f] if has_scale else 1.0
+        for k in range(nf):
+            _frame(
+                f0 + k,
+                k,
+                w,
+                parent,
+                rest_t,
+                rest_q,
+                rest_s,
+                t_src,
+                q_src,
+                s_src,
+                lt,
+                lq,
+                ls,
+                has_scale,
+                lerp_v,
+                lerp_grp,
+                slerp_per,
+                slerp_near,
+                slerp_grp,
+                seg_k,
+                seg_u,
+            )
+        _bones(f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out)
+
+
+@kernel(inline="always")
+def _frame(
+    f,
+    k,
+    w,
+    parent,
+    rest_t,
+    rest_q,
+    rest_s,
+    t_src,
+    q_src,
+    s_src,
+    lt,
+    lq,
+    ls,
+    has_scale,
+    lerp_v,
+    lerp_grp,
+    slerp_per,
+    slerp_near,
+    slerp_grp,
+    seg_k,
+    seg_u,
+):  # pragma: no cover - compiled
+    """w[k] (N, 17) = every node's world q, t, R and s at frame f (see :func:`_pose`); no array views
+    in the loop (each would count references)."""
+    n_nodes = parent.shape[0]
+    for n in range(n_nodes):
+        # the local rotation
+        src = q_src[n]
+        if src == -1:
+            b0, b1, b2, b3 = rest_q[0, n], rest_q[1, n], rest_q[2, n], rest_q[3, n]
+        elif src == -2:
+            b0, b1, b2, b3 = lq[0, n, f], lq[1, n, f], lq[2, n, f], lq[3, n, f]
+        else:
+            g = slerp_grp[src]
+            i = seg_k[g, f]
+            uf = seg_u[g, f]
+            if slerp_near[src, i]:
+                a, b = 1.0 - uf, uf
             else:
-                for k in range(nf):
-                    f = f0 + k
-                    b0, b1, b2, b3 = lq[0, n, f], lq[1, n, f], lq[2, n, f], lq[3, n, f]
-                    v0, v1, v2 = lt[0, n, f], lt[1, n, f], lt[2, n, f]
-                    q0, q1, q2, q3 = _qmul(wp[0, k], wp[1, k], wp[2, k], wp[3, k], b0, b1, b2, b3)
-                    # R_parent t_local (_matvec_into's order), scaled by the parent, then moved
-                    t0 = (wp[7, k] * v0 + wp[8, k] * v1) + wp[9, k] * v2
-                    t1 = (wp[10, k] * v0 + wp[11, k] * v1) + wp[12, k] * v2
-                    t2 = (wp[13, k] * v0 + wp[14, k] * v1) + wp[15, k] * v2
-                    if has_scale:
-                        gs = wp[16, k]
-                        t0, t1, t2 = t0 * gs, t1 * gs, t2 * gs
-                        s = gs * ls[n, f]
-                    else:
-                        s = 1.0
-                    wn[0, k], wn[1, k], wn[2, k], wn[3, k] = q0, q1, q2, q3
-                    wn[4, k], wn[5, k], wn[6, k] = t0 + wp[4, k], t1 + wp[5, k], t2 + wp[6, k]
-                    wn[16, k] = s
-            for k in range(nf):
-                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(wn[0, k], wn[1, k], wn[2, k], wn[3, k])
-                wn[7, k], wn[8, k], wn[9, k], wn[10, k], wn[11, k] = r0, r1, r2, r3, r4
-                wn[12, k], wn[13, k], wn[14, k], wn[15, k] = r5, r6, r7, r8
-        for bone in range(bone_slot.shape[0]):
-            wn = w[bone_slot[bone]]
+                a = np.sin(slerp_per[src, i, 8] * (1.0 - uf)) * slerp_per[src, i, 9]
+                b = np.sin(slerp_per[src, i, 8] * uf) * slerp_per[src, i, 9]
+            x0 = slerp_per[src, i, 0] * a + slerp_per[src, i, 4] * b
+            x1 = slerp_per[src, i, 1] * a + slerp_per[src, i, 5] * b
+            x2 = slerp_per[src, i, 2] * a + slerp_per[src, i, 6] * b
+            x3 = slerp_per[src, i, 3] * a + slerp_per[src, i, 7] * b
+            nrm = np.sqrt(((x0 * x0 + x1 * x1) + x2 * x2) + x3 * x3)
+            if nrm == 0.0:
+                nrm = 1.0
+            nrm = 1.0 / nrm
+            b0, b1, b2, b3 = x0 * nrm, x1 * nrm, x2 * nrm, x3 * nrm
+        # the local translation
+        src = t_src[n]
+        if src == -1:
+            v0, v1, v2 = rest_t[0, n], rest_t[1, n], rest_t[2, n]
+        elif src == -2:
+            v0, v1, v2 = lt[0, n, f], lt[1, n, f], lt[2, n, f]
+        else:
+            g = lerp_grp[src]
+            i = seg_k[g, f]
+            uf = seg_u[g, f]
+            v0 = lerp_v[src, i, 0] + (lerp_v[src, i + 1, 0] - lerp_v[src, i, 0]) * uf
+            v1 = lerp_v[src, i, 1] + (lerp_v[src, i + 1, 1] - lerp_v[src, i, 1]) * uf
+            v2 = lerp_v[src, i, 2] + (lerp_v[src, i + 1, 2] - lerp_v[src, i, 2]) * uf
+        ls_n = 1.0
+        if has_scale:
+            ls_n = rest_s[n] if s_src[n] == -1 else ls[n, f]
+        p = parent[n]
+        if p < 0:
+            q0, q1, q2, q3 = b0, b1, b2, b3
+            t0, t1, t2 = v0, v1, v2
+            s = ls_n
+        else:
+            q0, q1, q2, q3 = _qmul(w[k, p, 0], w[k, p, 1], w[k, p, 2], w[k, p, 3], b0, b1, b2, b3)
+            # R_parent t_local (_matvec_into's order), scaled by the parent, then moved
+            t0 = (w[k, p, 7] * v0 + w[k, p, 8] * v1) + w[k, p, 9] * v2
+            t1 = (w[k, p, 10] * v0 + w[k, p, 11] * v1) + w[k, p, 12] * v2
+            t2 = (w[k, p, 13] * v0 + w[k, p, 14] * v1) + w[k, p, 15] * v2
+            if has_scale:
+                gs = w[k, p, 16]
+                t0, t1, t2 = t0 * gs, t1 * gs, t2 * gs
+                s = gs * ls_n
+            else:
+                s = 1.0
+            t0, t1, t2 = t0 + w[k, p, 4], t1 + w[k, p, 5], t2 + w[k, p, 6]
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(q0, q1, q2, q3)
+        w[k, n, 0], w[k, n, 1], w[k, n, 2], w[k, n, 3] = q0, q1, q2, q3
+        w[k, n, 4], w[k, n, 5], w[k, n, 6] = t0, t1, t2
+        w[k, n, 7], w[k, n, 8], w[k, n, 9], w[k, n, 10], w[k, n, 11] = r0, r1, r2, r3, r4
+        w[k, n, 12], w[k, n, 13], w[k, n, 14], w[k, n, 15], w[k, n, 16] = r5, r6, r7, r8, s
+
+
+@kernel(inline="always")
+def _bones(
+    f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out
+):  # pragma: no cover - compiled
+    """The outputs of frames f0 … f0 + nf − 1 from their world transforms w (block, N, 17), bone by
+    bone, each output written along frames (see :func:`_pose`)."""
+    for bone in range(bone_slot.shape[0]):
+        slot = bone_slot[bone]
+        for k in range(nf):
+            f = f0 + k
             i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
-            c0, c1, c2 = q_ibm[0, bone], q_ibm[1, bone], q_ibm[2, bone]
-            c3 = q_ibm[3, bone]
-            sb = sigma[bone]
-            for k in range(nf):
-                f = f0 + k
-                m0 = (wn[7, k] * i0 + wn[8, k] * i1) + wn[9, k] * i2
-                m1 = (wn[10, k] * i0 + wn[11, k] * i1) + wn[12, k] * i2
-                m2 = (wn[13, k] * i0 + wn[14, k] * i1) + wn[15, k] * i2
-                if has_scale:
-                    m0, m1, m2 = m0 * wn[16, k], m1 * wn[16, k], m2 * wn[16, k]
-                comp[0, 3, bone, f] = m0 + wn[4, k]
-                comp[1, 3, bone, f] = m1 + wn[5, k]
-                comp[2, 3, bone, f] = m2 + wn[6, k]
-                if has_q_ibm:
-                    d0, d1, d2, d3 = _qmul(wn[0, k], wn[1, k], wn[2, k], wn[3, k], c0, c1, c2, c3)
-                    r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(d0, d1, d2, d3)
-                else:
-                    d0, d1, d2, d3 = wn[0, k], wn[1, k], wn[2, k], wn[3, k]
-                    r0, r1, r2, r3, r4 = wn[7, k], wn[8, k], wn[9, k], wn[10, k], wn[11, k]
-                    r5, r6, r7, r8 = wn[12, k], wn[13, k], wn[14, k], wn[15, k]
-                q_out[0, bone, f] = d0
-                q_out[1, bone, f] = d1
-                q_out[2, bone, f] = d2
-                q_out[3, bone, f] = d3
-                if scaled:
-                    ds = wn[16, k] * sb if has_scale else sb
-                    s_out[bone, f] = ds
-                    r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
-                        r0 * ds,
-                        r1 * ds,
-                        r2 * ds,
-                        r3 * ds,
-                        r4 * ds,
-                        r5 * ds,
-                        r6 * ds,
-                        r7 * ds,
-                        r8 * ds,
-                    )
-                comp[0, 0, bone, f] = r0
-                comp[0, 1, bone, f] = r1
-                comp[0, 2, bone, f] = r2
-                comp[1, 0, bone, f] = r3
-                comp[1, 1, bone, f] = r4
-                comp[1, 2, bone, f] = r5
-                comp[2, 0, bone, f] = r6
-                comp[2, 1, bone, f] = r7
-                comp[2, 2, bone, f] = r8
+            m0 = (w[k, slot, 7] * i0 + w[k, slot, 8] * i1) + w[k, slot, 9] * i2
+            m1 = (w[k, slot, 10] * i0 + w[k, slot, 11] * i1) + w[k, slot, 12] * i2
+            m2 = (w[k, slot, 13] * i0 + w[k, slot, 14] * i1) + w[k, slot, 15] * i2
+            if has_scale:
+                m0, m1, m2 = m0 * w[k, slot, 16], m1 * w[k, slot, 16], m2 * w[k, slot, 16]
+            comp[0, 3, bone, f] = m0 + w[k, slot, 4]
+            comp[1, 3, bone, f] = m1 + w[k, slot, 5]
+            comp[2, 3, bone, f] = m2 + w[k, slot, 6]
+            if has_q_ibm:
+                d0, d1, d2, d3 = _qmul(
+                    w[k, slot, 0],
+                    w[k, slot, 1],
+                    w[k, slot, 2],
+                    w[k, slot, 3],
+                    q_ibm[0, bone],
+                    q_ibm[1, bone],
+                    q_ibm[2, bone],
+                    q_ibm[3, bone],
+                )
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(d0, d1, d2, d3)
+            else:
+                d0, d1, d2, d3 = w[k, slot, 0], w[k, slot, 1], w[k, slot, 2], w[k, slot, 3]
+                r0, r1, r2, r3, r4 = (
+                    w[k, slot, 7],
+                    w[k, slot, 8],
+                    w[k, slot, 9],
+                    w[k, slot, 10],
+                    w[k, slot, 11],
+                )
+                r5, r6, r7, r8 = w[k, slot, 12], w[k, slot, 13], w[k, slot, 14], w[k, slot, 15]
+            q_out[0, bone, f] = d0
+            q_out[1, bone, f] = d1
+            q_out[2, bone, f] = d2
+            q_out[3, bone, f] = d3
+            if scaled:
+                ds = w[k, slot, 16] * sigma[bone] if has_scale else sigma[bone]
+                s_out[bone, f] = ds
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
+                    r0 * ds,
+                    r1 * ds,
+                    r2 * ds,
+                    r3 * ds,
+                    r4 * ds,
+                    r5 * ds,
+                    r6 * ds,
+                    r7 * ds,
+                    r8 * ds,
+                )
+            comp[0, 0, bone, f] = r0
+            comp[0, 1, bone, f] = r1
+            comp[0, 2, bone, f] = r2
+            comp[1, 0, bone, f] = r3
+            comp[1, 1, bone, f] = r4
+            comp[1, 2, bone, f] = r5
+            comp[2, 0, bone, f] = r6
+            comp[2, 1, bone, f] = r7
+            comp[2, 2, bone, f] = r8
 
 
-def compose(rp, lt, lq, ls, bones: int, count: int):
-    """(comp (4, 4, B, F), q (4, B, F), s (B, F) or None-scaled broadcast) of the plan ``rp``
-    (a :class:`bonevat.anim.rigid.RigidPlan` with m_ibm None) from its nodes' locals (as
-    :func:`bonevat.anim.rigid._locals` gives them)."""
+def compose_clip(rp, inputs: dict, bones: int, count: int):
+    """(comp (4, 4, B, F), q (4, B, F), s (B, F) or a broadcast 1) of the plan ``rp`` (a
+    :class:`bonevat.anim.rigid.RigidPlan` with m_ibm None) at ``count`` frames, from a clip's
+    locals as :func:`bonevat.anim.rigid.kernel_locals` prepares them."""
     parent, bone_slot = rp.kernel_links
     comp = np.empty((4, 4, bones, count))
     comp[3] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
     q_out = np.empty((4, bones, count))
-    scaled = ls is not None or rp.rest_s is not None or bool(np.any(rp.sigma != 1.0))
+    has_scale = inputs["has_scale"]
+    scaled = has_scale or bool(np.any(rp.sigma != 1.0))
     s_out = np.empty((bones, count)) if scaled else np.empty((0, 0))
     has_q = rp.q_ibm is not None
-    q_ibm = rp.q_ibm[:, :, 0] if has_q else np.zeros((4, 1))
-
-    def frames(a):  # a (…, T) with T the frame count or 1 → (…, count), contiguous
-        return np.ascontiguousarray(np.broadcast_to(a, (*a.shape[:-1], count)))
-
-    _compose(
+    _pose(
         parent,
-        frames(lt),
-        frames(lq),
-        frames(ls) if ls is not None else np.ones((1, 1)),
-        ls is not None,
+        rp.kernel_rest[0],
+        rp.kernel_rest[1],
+        rp.kernel_rest[2],
+        inputs["t_src"],
+        inputs["q_src"],
+        inputs["s_src"],
+        inputs["lt"],
+        inputs["lq"],
+        inputs["ls"],
+        has_scale,
+        inputs["lerp_v"],
+        inputs["lerp_grp"],
+        inputs["slerp_per"],
+        inputs["slerp_near"],
+        inputs["slerp_grp"],
+        inputs["seg_k"],
+        inputs["seg_u"],
         bone_slot,
-        np.ascontiguousarray(q_ibm),
+        rp.kernel_ibm[0],
         has_q,
-        np.ascontiguousarray(rp.sigma[:, 0]),
-        np.ascontiguousarray(rp.t_ibm[:, :, 0]),
+        rp.kernel_ibm[1],
+        rp.kernel_ibm[2],
         scaled,
         comp,
         q_out,
         s_out,
     )
     return comp, q_out, (s_out if scaled else np.broadcast_to(1.0, (bones, count)))
-
-
-@kernel
-def _slerp(per, near, k, u, slots, out):  # pragma: no cover - compiled
-    """out[:, slots[c], f] = the slerp of channel c at frame f, from its key interval k[f] at
-    fraction u[f]: per (10, C, K − 1) each interval's q0 (4), q1 on q0's side (4), arc θ and 1 / sin θ,
-    near (C, K − 1) where sin θ < 1e-9 (then the lerp). Rounded as
-    :func:`bonevat.anim.rigid._slerp_into` rounds it."""
-    for c in range(per.shape[1]):
-        s = slots[c]
-        for f in range(k.shape[0]):
-            i = k[f]
-            uf = u[f]
-            if near[c, i]:
-                a, b = 1.0 - uf, uf
-            else:
-                theta, inv = per[8, c, i], per[9, c, i]
-                a = np.sin(theta * (1.0 - uf)) * inv
-                b = np.sin(theta * uf) * inv
-            x0 = per[0, c, i] * a + per[4, c, i] * b
-            x1 = per[1, c, i] * a + per[5, c, i] * b
-            x2 = per[2, c, i] * a + per[6, c, i] * b
-            x3 = per[3, c, i] * a + per[7, c, i] * b
-            g = np.sqrt(((x0 * x0 + x1 * x1) + x2 * x2) + x3 * x3)
-            if g == 0.0:
-                g = 1.0
-            g = 1.0 / g
-            out[0, s, f], out[1, s, f], out[2, s, f], out[3, s, f] = x0 * g, x1 * g, x2 * g, x3 * g
-
-
-def slerp_into(out: np.ndarray, slots: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.ndarray):
-    """out[:, slots] (4, C, T) = the LINEAR rotation channels ``values`` (C, K, 4) keyed at ``times``
-    at t (T,): :func:`bonevat.anim.rigid._slerp_into` (the same arcs per key interval, the same
-    roundings per frame), written in place through ``slots`` (C,) positions in out's axis 1."""
-    from bonevat.anim.curves import _segments
-
-    k, u, _ = _segments(times, t)
-    v = np.moveaxis(values, -1, 0)  # (4, C, K)
-    q0, q1 = v[:, :, :-1], v[:, :, 1:]
-    d = ((q0[0] * q1[0] + q0[1] * q1[1]) + q0[2] * q1[2]) + q0[3] * q1[3]
-    q1 = np.where(d < 0.0, -q1, q1)
-    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    near = sin_theta < 1e-9
-    per = np.empty((10, values.shape[0], len(times) - 1))
-    per[:4], per[4:8], per[8], per[9] = q0, q1, theta, 1.0 / np.where(near, 1.0, sin_theta)
-    _slerp(per, near, np.ascontiguousarray(k, np.int64), np.ascontiguousarray(u, np.float64), slots, out)
