@@ -5,6 +5,7 @@ Run from the repository root::
     python bench/bench_kernels.py                              # prints the Markdown section
     python bench/bench_kernels.py --write docs/benchmarks.md   # ... and replaces it there
     python bench/bench_kernels.py --quick                      # a smoke run (small inputs, 1 round)
+    python bench/bench_kernels.py --only sample --write docs/benchmarks.md   # one row, rerun alone
 
 Measured in child processes that import either the baseline commit's ``src/`` (``--against``,
 default 4f82ed1, where issue 23 started) or the working tree's, alternating round by round
@@ -19,6 +20,10 @@ default 4f82ed1, where issue 23 started) or the working tree's, alternating roun
   memory;
 * a fresh install's first ``bonevat bake`` of CesiumMan: the command in a new process with an
   empty numba cache (``NUMBA_CACHE_DIR`` a new folder), compilation included.
+
+``--only sample`` measures the first of these alone and, with ``--write``, replaces that row of the
+section's table where the document has it, keeping the other rows, with a note under the table that
+names the command which reran it.
 
 The working tree's children share one numba cache folder, filled before the rounds (``python -m
 bonevat.jit`` and one unmeasured bake of each input), so the rounds measure a warm cache; the fresh
@@ -113,6 +118,32 @@ def _first_bake(src: Path, asset: Path, out: Path) -> dict:
     return {"s": wall, "cpu_s": cpu_s, "peak_mib": peak}
 
 
+#: how the note under the table that names a rerun of one row begins
+ONLY_NOTE = "The row 'library: sample + encode_lbs' was rerun alone by"
+
+
+def _replace_rows(path: Path, rows: list[list[str]], note: str) -> None:
+    """In the section of ``path``, each table row whose label is one of ``rows``' replaced by it, and
+    the note under the table (:data:`ONLY_NOTE`) replaced by ``note``; the section written whole
+    where the document has none."""
+    from _docs import split_sections
+
+    text = path.read_text(encoding="utf-8")
+    body = dict(split_sections(text)[1]).get(SECTION)
+    if body is None:
+        raise SystemExit(f"{path} has no section '{SECTION}' to replace a row of: run without --only")
+    fresh = {r[0]: "| " + " | ".join(r) + " |" for r in rows}
+    lines = []
+    for line in body.splitlines():
+        label = line.split("|")[1].strip() if line.startswith("| ") else None
+        if line.startswith(ONLY_NOTE):
+            continue
+        lines.append(fresh.get(label, line))
+    at = max(i for i, line in enumerate(lines) if line.startswith("| ")) + 1
+    lines[at:at] = ["", note]
+    write_sections(path, "\n".join(lines) + "\n")
+
+
 def _m(x: float) -> str:
     return f"{x / 1e6:.2f} M"
 
@@ -130,6 +161,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a small library and character, 1 round")
     ap.add_argument("--json", type=Path, help="also write every round's figures to this JSON file")
     ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
+    ap.add_argument(
+        "--only",
+        choices=["sample"],
+        help="measure only the library's sample + encode_lbs row (with --write: replace that row alone)",
+    )
     args = ap.parse_args(argv)
     if args.worker:
         print(json.dumps(worker(*args.worker)))
@@ -157,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
         subprocess.run([sys.executable, "-m", "bonevat.jit"], env=env, check=True, cwd=REPO)
         jobs = [("library: sample + encode_lbs", "stages", lib), ("library: default bake", "bake", lib)]
-        if not args.quick:
+        if args.only:
+            jobs = jobs[:1]
+        elif not args.quick:
             jobs.append(("heldout: default bake", "bake", held))
             jobs.append(("heldout: bake at 75 fps (twice its key rate)", "bake@75", held))
         for label, kind, path in jobs:
@@ -172,13 +210,15 @@ def main(argv: list[str] | None = None) -> int:
             )
             results[label] = interleaved(srcs, script, [kind, str(path)], n)
             load.append(os.getloadavg()[0])
-        log("CesiumMan: first bake of a fresh install ...")
-        asset = REPO / "tests" / "assets" / "CesiumMan.glb"
-        first = {
-            label: [_first_bake(src, asset, tmp / f"cm{i}") for i in range(bake_rounds)]
-            for label, src in srcs.items()
-        }
-        load.append(os.getloadavg()[0])
+        first = None
+        if not args.only:
+            log("CesiumMan: first bake of a fresh install ...")
+            asset = REPO / "tests" / "assets" / "CesiumMan.glb"
+            first = {
+                label: [_first_bake(src, asset, tmp / f"cm{i}") for i in range(bake_rounds)]
+                for label, src in srcs.items()
+            }
+            load.append(os.getloadavg()[0])
     total = time.perf_counter() - started
     if args.json:
         args.json.write_text(json.dumps({"results": results, "first": first}, indent=1))
@@ -211,6 +251,18 @@ def main(argv: list[str] | None = None) -> int:
                 f"{n['peak_mib']:.0f}" if "peak_mib" in n else "",
             ]
         )
+    cmd = "python bench/bench_kernels.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
+    if args.only:
+        loads = ", ".join(f"{x:.1f}" for x in load)
+        note = (
+            f"{ONLY_NOTE} `{cmd}` ({total / 60:.1f} minutes, load average {loads} before and after): "
+            f"medians of {rounds} round{'s' * (rounds != 1)}; the other rows are the run above's."
+        )
+        text = "\n".join([markdown_table(head, rows, right=set(range(2, len(head)))), "", note])
+        print(text)
+        if args.write:
+            _replace_rows(args.write, rows, note)
+        return 0
     fb, fn = medians(first[before]), medians(first["now"])
     rows.append(
         [
@@ -228,7 +280,6 @@ def main(argv: list[str] | None = None) -> int:
             f"{fn['peak_mib']:.0f}",
         ]
     )
-    cmd = "python bench/bench_kernels.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
     frames = {label: medians(runs["now"]).get("frames") for label, runs in results.items()}
     lines = [
         SECTION,

@@ -73,22 +73,14 @@ def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]
     """The groups :func:`evaluate_channels` evaluates together: [(indices into ``channels``, their
     values stacked (C, K, W) or (C, K, 3, W))], channels of one group sharing an interpolation, a
     path and their key times."""
-    # channels first sorted by what is cheap to compare, then by their key times, compared all at
-    # once where many share a count of keys
+    # channels keyed by what they share, their key times by their bytes: equal bytes are equal
+    # times; equal times of other bytes (0.0 and -0.0) at most split a group, which evaluates the same
     buckets: dict[tuple, list[int]] = {}
     for i, ch in enumerate(channels):
-        buckets.setdefault((ch.interpolation, ch.path, ch.values.shape[1:], len(ch.times)), []).append(i)
-    groups: list[list[int]] = []
-    for members in buckets.values():
-        times = np.stack([channels[i].times for i in members])
-        while len(members):
-            same = np.flatnonzero(np.all(times == times[0], axis=1))
-            groups.append([members[i] for i in same])
-            if len(same) == len(members):
-                break
-            rest = np.ones(len(members), dtype=bool)
-            rest[same] = False
-            members, times = [m for m, r in zip(members, rest, strict=True) if r], times[rest]
+        times = ch.times
+        key = (ch.interpolation, ch.path, ch.values.shape[1:], len(times), times.dtype.str, times.tobytes())
+        buckets.setdefault(key, []).append(i)
+    groups = list(buckets.values())
     groups.sort(key=lambda g: g[0])
     return [(members, np.stack([channels[i].values for i in members])) for members in groups]
 

@@ -328,10 +328,10 @@ def _evaluate_into(full: np.ndarray, slots, first, values: np.ndarray, times: np
 
 def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan) -> dict:
     """A clip's locals as the compiled pose (:func:`bonevat.kernels.pose.compose_clip`) reads them:
-    LINEAR rotation and translation channels as their keys (each key interval's arc taken once, as
-    :func:`_slerp_into` takes it) and key intervals per frame, to be interpolated in the kernel; every
-    other channel evaluated here as :func:`_locals` evaluates it; each node told where its
-    components come from (its rest, the evaluated arrays, or a LINEAR channel)."""
+    LINEAR rotation and translation channels as their keys and each frame's key interval, to be
+    interpolated in the kernel; every other channel evaluated here as :func:`_locals` evaluates it;
+    each node told where its components come from (its rest, the evaluated arrays, or a LINEAR
+    channel)."""
     n, count = len(rp.order), len(times)
     t_src, q_src, s_src = (np.full(n, -1, np.int64) for _ in range(3))
     full: dict[str, np.ndarray] = {}
@@ -377,7 +377,7 @@ def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan) -> dict:
         "has_scale": has_scale,
         "lerp_v": _stack_keys([v for v, _ in lerps], 3),
         "lerp_grp": _group_of(lerps),
-        **dict(zip(("slerp_per", "slerp_near"), _arcs([v for v, _ in slerps]), strict=True)),
+        "slerp_keys": _stack_keys([v for v, _ in slerps], 4),
         "slerp_grp": _group_of(slerps),
         "seg_k": np.array(seg_k, dtype=np.int64).reshape(len(seg_k), count),
         "seg_u": np.array(seg_u, dtype=np.float64).reshape(len(seg_u), count),
@@ -403,27 +403,6 @@ def _stack_keys(values: list[np.ndarray], width: int) -> np.ndarray:
         out[at : at + len(v), : v.shape[1]] = v
         at += len(v)
     return out
-
-
-def _arcs(values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation keys (C_i, K_i, 4) per group → per (C, max K − 1, 10) each key interval's q0 (4), q1 on
-    q0's side (4), arc θ and 1 / sin θ, and near (C, max K − 1) where sin θ < 1e-9, rounded as
-    :func:`_slerp_into` rounds them."""
-    keys = _stack_keys(values, 4)
-    q0, q1 = keys[:, :-1], keys[:, 1:]
-    d = ((q0[..., 0] * q1[..., 0] + q0[..., 1] * q1[..., 1]) + q0[..., 2] * q1[..., 2]) + q0[..., 3] * q1[
-        ..., 3
-    ]
-    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    near = sin_theta < 1e-9
-    per = np.empty((*d.shape, 10))
-    per[..., :4] = q0
-    np.copyto(per[..., 4:8], q1)
-    np.negative(q1, out=per[..., 4:8], where=(d < 0.0)[..., None])
-    per[..., 8] = theta
-    per[..., 9] = 1.0 / np.where(near, 1.0, sin_theta)
-    return per, near
 
 
 def _slerp_into(out: np.ndarray, values: np.ndarray, times: np.ndarray, t: np.ndarray) -> None:

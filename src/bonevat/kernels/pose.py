@@ -68,8 +68,7 @@ def _pose(
     has_scale,
     lerp_v,
     lerp_grp,
-    slerp_per,
-    slerp_near,
+    slerp_keys,
     slerp_grp,
     seg_k,
     seg_u,
@@ -89,18 +88,18 @@ def _pose(
     parent (N,) each node's position in the plan order (−1 for a root; parents come first);
     rest_t (3, N), rest_q (4, N), rest_s (N,) the rest components; t_src, q_src (N,) where each
     node's local comes from: −1 its rest, −2 the arrays lt (3, N, F) / lq (4, N, F) (channels numpy
-    evaluated), c ≥ 0 the LINEAR channel c: a lerp of lerp_v (C, K, 3) or a slerp of slerp_per
-    (C, K − 1, 10) (each key interval's q0, q1 on q0's side, arc θ and 1 / sin θ; slerp_near where
-    sin θ < 1e-9), at the key interval seg_k[g, f] and fraction seg_u[g, f] of the channel's group g
-    (lerp_grp, slerp_grp (C,)); s_src (N,) −1 rest, −2 ls (N, F) (used where ``has_scale``);
+    evaluated), c ≥ 0 the LINEAR channel c: a lerp of lerp_v (C, K, 3) or a slerp of slerp_keys
+    (C, K, 4) (by :func:`_arcs`), at the key interval seg_k[g, f] and fraction seg_u[g, f] of the
+    channel's group g (lerp_grp, slerp_grp (C,)); s_src (N,) −1 rest, −2 ls (N, F) (used where ``has_scale``);
     bone_slot (B,) each bone's node; q_ibm (4, B), sigma (B,), t_ibm (3, B) the inverse binds'
     rotations, mean singular values and translations.
-    → comp (4, 4, B, F) rows 0-2, q_out (4, B, F), s_out (B, F) (written where ``scaled``).
+    → comp (4, 4, B, F), q_out (4, B, F), s_out (B, F) (written where ``scaled``).
 
     Rounded as the numpy specification rounds (:func:`bonevat.anim.rigid._slerp_into`,
     :func:`bonevat.anim.curves._evaluate_group`'s lerp, :func:`bonevat.anim.rigid.rigid_pose_levels`)."""
     n_nodes = parent.shape[0]
     frames = comp.shape[3]
+    slerp_per, slerp_near = _arcs(slerp_keys)
     block = FRAME_BLOCK
     w = np.empty((block, n_nodes, 17))  # per frame of the block and node: q (4), t (3), R (9), s
     for f0 in range(0, frames, block):
@@ -130,6 +129,32 @@ def _pose(
                 seg_u,
             )
         _bones(f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out)
+
+
+@kernel
+def _arcs(keys):  # pragma: no cover - compiled
+    """Rotation keys (C, K, 4) → per (C, K − 1, 10): each key interval's q0 (4), q1 on q0's side (4),
+    arc θ and 1 / sin θ; near (C, K − 1) where sin θ < 1e-9 (then a lerp). Rounded as
+    :func:`bonevat.anim.rigid._slerp_into` rounds them."""
+    chans, intervals = keys.shape[0], max(keys.shape[1] - 1, 0)
+    per = np.empty((chans, intervals, 10))
+    near = np.empty((chans, intervals), dtype=np.bool_)
+    for c in range(chans):
+        for i in range(intervals):
+            a0, a1, a2, a3 = keys[c, i, 0], keys[c, i, 1], keys[c, i, 2], keys[c, i, 3]
+            b0, b1, b2, b3 = keys[c, i + 1, 0], keys[c, i + 1, 1], keys[c, i + 1, 2], keys[c, i + 1, 3]
+            d = ((a0 * b0 + a1 * b1) + a2 * b2) + a3 * b3
+            if d < 0.0:
+                b0, b1, b2, b3 = -b0, -b1, -b2, -b3
+            theta = np.arccos(min(max(abs(d), -1.0), 1.0))
+            sin_theta = np.sin(theta)
+            close = sin_theta < 1e-9
+            per[c, i, 0], per[c, i, 1], per[c, i, 2], per[c, i, 3] = a0, a1, a2, a3
+            per[c, i, 4], per[c, i, 5], per[c, i, 6], per[c, i, 7] = b0, b1, b2, b3
+            per[c, i, 8] = theta
+            per[c, i, 9] = 1.0 / (1.0 if close else sin_theta)
+            near[c, i] = close
+    return per, near
 
 
 @kernel(inline="always")
@@ -293,6 +318,10 @@ def _bones(
             comp[2, 0, bone, f] = r6
             comp[2, 1, bone, f] = r7
             comp[2, 2, bone, f] = r8
+            comp[3, 0, bone, f] = 0.0
+            comp[3, 1, bone, f] = 0.0
+            comp[3, 2, bone, f] = 0.0
+            comp[3, 3, bone, f] = 1.0
 
 
 def compose_clip(rp, inputs: dict, bones: int, count: int):
@@ -301,7 +330,6 @@ def compose_clip(rp, inputs: dict, bones: int, count: int):
     locals as :func:`bonevat.anim.rigid.kernel_locals` prepares them."""
     parent, bone_slot = rp.kernel_links
     comp = np.empty((4, 4, bones, count))
-    comp[3] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
     q_out = np.empty((4, bones, count))
     has_scale = inputs["has_scale"]
     scaled = has_scale or bool(np.any(rp.sigma != 1.0))
@@ -321,8 +349,7 @@ def compose_clip(rp, inputs: dict, bones: int, count: int):
         has_scale,
         inputs["lerp_v"],
         inputs["lerp_grp"],
-        inputs["slerp_per"],
-        inputs["slerp_near"],
+        inputs["slerp_keys"],
         inputs["slerp_grp"],
         inputs["seg_k"],
         inputs["seg_u"],
