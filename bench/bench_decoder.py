@@ -17,7 +17,9 @@ for both); medians of the rounds, wall time and the process's CPU time beside it
   path, as the rigid path poses this character wrongly on these commits), each source verifying the
   same bake in a fresh process: wall, CPU and peak resident memory of that process (ru_maxrss),
   after one unmeasured verify by the working tree that fills the run's numba cache (a folder of its
-  own, NUMBA_CACHE_DIR), so the rounds load the kernels rather than compile them.
+  own, NUMBA_CACHE_DIR), so the rounds load the kernels rather than compile them. ``--verify-against``
+  measures verify against another commit than the decoder's ``--against`` (a later one whose verify
+  runs in minutes rather than a quarter of an hour); the verify table names the commit it ran.
 """
 
 from __future__ import annotations
@@ -138,6 +140,7 @@ def main() -> None:
     ap.add_argument("--against", default="4f82ed1")
     ap.add_argument("--rounds", type=int, default=3, help="rounds of the decoder measurement")
     ap.add_argument("--verify-rounds", type=int, default=2)
+    ap.add_argument("--verify-against", help="the commit verify is measured against (default: --against)")
     ap.add_argument("--repeat", type=int, default=5, help="timed calls per decoder measurement")
     ap.add_argument("--vertices", type=int, default=20000)
     ap.add_argument("--frames", type=int, default=64)
@@ -161,13 +164,17 @@ def main() -> None:
         k: _baseline.medians(v)
         for k, v in _baseline.interleaved(srcs, Path(__file__), args, a.rounds).items()
     }
+    vsrcs = _baseline.sources(a.verify_against or a.against)
+    vlabels = list(vsrcs)
     with tempfile.TemporaryDirectory() as tmp:
         out = _bake_heldout(Path(tmp))
-        _verify(srcs[labels[-1]], out)  # unmeasured: the working tree's kernels compiled into the cache
-        ver: dict[str, list[dict]] = {label: [] for label in labels}
+        # unmeasured: the working tree's kernels (and a --verify-against commit's) compiled into the cache
+        for label in vlabels if a.verify_against else vlabels[-1:]:
+            _verify(vsrcs[label], out)
+        ver: dict[str, list[dict]] = {label: [] for label in vlabels}
         for r in range(a.verify_rounds):
-            for label in labels if r % 2 == 0 else labels[::-1]:
-                ver[label].append(_verify(srcs[label], out))
+            for label in vlabels if r % 2 == 0 else vlabels[::-1]:
+                ver[label].append(_verify(vsrcs[label], out))
     load1 = os.getloadavg()[0]
     before, now = labels
     rows = []
@@ -191,7 +198,7 @@ def main() -> None:
         rows,
     )
     vrows = []
-    for label in labels:
+    for label in vlabels:
         runs = ver[label]
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
         vrows.append(
@@ -222,7 +229,10 @@ def main() -> None:
         [
             SECTION,
             "",
-            f"`python bench/bench_decoder.py --against {a.against} --write docs/benchmarks.md` "
+            f"`python bench/bench_decoder.py --against {a.against}"
+            + (f" --verify-against {a.verify_against}" if a.verify_against else "")
+            + (f" --verify-rounds {a.verify_rounds}" if a.verify_rounds != 2 else "")
+            + " --write docs/benchmarks.md` "
             f"({(time.time() - started) / 60:.1f} minutes): {how}",
             "",
             *machine_info(),

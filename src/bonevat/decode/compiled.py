@@ -16,13 +16,14 @@ constant in the texels' dtype.
 
 The kernels take the vertices in the outer loop and the frames in the inner one (the tables' innermost,
 contiguous axis, so the blends vectorise over frames), reading each vertex's bones and weights once
-per call: its influences of nonzero weight are gathered once and blended four (or two) per pass over
-the accumulator, the same sums in the same order as one at a time, and each skinned row is written
-contiguously before it is copied into the (F, V, 3) outputs. No loop over frames holds a branch or
-a checked division (bonevat.jit compiles with numpy's error model), so each vectorises. They run
-on one thread: verify's chain kernel, built the same way, measured no faster with numba's prange
-on this machine's 2 shared cores (:mod:`bonevat.verify_kernel`); the figures are in
-docs/benchmarks.md ("Compiled decoder and verify against the commit before").
+per call: its influences of nonzero weight are gathered once, and (lbs and matrix,
+:func:`bonevat.kernels.linear.linear_kernel`, whose blends verify's chain shares) each frame's blended
+entries are formed and applied in one pass, the same sums in the same order as one influence at a
+time; each skinned row is written contiguously before it is copied into the (F, V, 3) outputs. No
+loop over frames holds a branch or a checked division (bonevat.jit compiles with numpy's error
+model), so each vectorises. They run on one thread: verify's chain kernel, built the same way,
+measured no faster with numba's prange on this machine's 2 shared cores (:mod:`bonevat.verify_kernel`);
+the figures are in docs/benchmarks.md ("Compiled decoder and verify against the commit before").
 """
 
 from __future__ import annotations
@@ -33,95 +34,7 @@ import numpy as np
 
 from bonevat.decode.spec import affine_components, rotation_components, skin_vertex
 from bonevat.jit import kernel
-
-
-@kernel
-def _nonzero(bones, weights, v, nzb, nzw):
-    """The vertex v's influences of nonzero weight, left to right, into nzb and nzw; their count.
-    An influence of zero weight adds an exact zero to a blend (for finite texels): it is skipped."""
-    n = 0
-    for k in range(bones.shape[1]):
-        w = weights[v, k]
-        if w != w - w:
-            nzb[n] = bones[v, k]
-            nzw[n] = w
-            n += 1
-    return n
-
-
-@kernel
-def _blend_rows(tab, nzb, nzw, n, acc):
-    """acc (R, F) ← Σ_k nzw[k] tab[nzb[k]] for k < n, left to right from zeros. Four or two
-    influences per pass over acc (acc + w₀a₀ + w₁a₁ + … in that order: the sums of one at a time,
-    with a quarter or half of the loads and stores of acc)."""
-    zero = acc.dtype.type(0)
-    acc[:] = zero
-    k = 0
-    while k + 3 < n:
-        a0, a1, a2, a3 = tab[nzb[k]], tab[nzb[k + 1]], tab[nzb[k + 2]], tab[nzb[k + 3]]
-        w0, w1, w2, w3 = nzw[k], nzw[k + 1], nzw[k + 2], nzw[k + 3]
-        for j in range(acc.shape[0]):
-            for f in range(acc.shape[1]):
-                acc[j, f] = (((acc[j, f] + w0 * a0[j, f]) + w1 * a1[j, f]) + w2 * a2[j, f]) + w3 * a3[j, f]
-        k += 4
-    while k + 1 < n:
-        a0, a1 = tab[nzb[k]], tab[nzb[k + 1]]
-        w0, w1 = nzw[k], nzw[k + 1]
-        for j in range(acc.shape[0]):
-            for f in range(acc.shape[1]):
-                acc[j, f] = (acc[j, f] + w0 * a0[j, f]) + w1 * a1[j, f]
-        k += 2
-    if k < n:
-        a0 = tab[nzb[k]]
-        w0 = nzw[k]
-        for j in range(acc.shape[0]):
-            for f in range(acc.shape[1]):
-                acc[j, f] += w0 * a0[j, f]
-
-
-@kernel
-def _linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny):
-    """pos_out[f, v] = (Σ_k w_k mats[b_k, :, f]) (v, 1); with normals, nrm_out[f, v] the
-    normalised (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats
-    (B, 9, F). Frames are the tables' innermost, contiguous axis, and every loop over them writes
-    contiguous rows (copied into the (F, V, 3) outputs after), so each vectorises."""
-    frames = mats.shape[2]
-    influences = bones.shape[1]
-    with_normals = nrm_out.shape[0] > 0
-    one = tiny / tiny
-    acc = np.empty((12, frames), mats.dtype)
-    nacc = np.empty((9, frames), mats.dtype)
-    rows = np.empty((3, frames), mats.dtype)
-    nzb = np.empty(influences, np.int64)
-    nzw = np.empty(influences, mats.dtype)
-    for v in range(positions.shape[0]):
-        n = _nonzero(bones, weights, v, nzb, nzw)
-        _blend_rows(mats, nzb, nzw, n, acc)
-        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
-        for f in range(frames):
-            rows[0, f] = acc[0, f] * px + acc[1, f] * py + acc[2, f] * pz + acc[3, f]
-            rows[1, f] = acc[4, f] * px + acc[5, f] * py + acc[6, f] * pz + acc[7, f]
-            rows[2, f] = acc[8, f] * px + acc[9, f] * py + acc[10, f] * pz + acc[11, f]
-        for f in range(frames):
-            pos_out[f, v, 0] = rows[0, f]
-            pos_out[f, v, 1] = rows[1, f]
-            pos_out[f, v, 2] = rows[2, f]
-        if with_normals:
-            _blend_rows(nmats, nzb, nzw, n, nacc)
-            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-            for f in range(frames):
-                x = nacc[0, f] * nx + nacc[1, f] * ny + nacc[2, f] * nz
-                y = nacc[3, f] * nx + nacc[4, f] * ny + nacc[5, f] * nz
-                z = nacc[6, f] * nx + nacc[7, f] * ny + nacc[8, f] * nz
-                length = np.sqrt(x * x + y * y + z * z)
-                inv = one / (tiny if tiny > length else length)  # max(length, tiny), as a select
-                rows[0, f] = x * inv
-                rows[1, f] = y * inv
-                rows[2, f] = z * inv
-            for f in range(frames):
-                nrm_out[f, v, 0] = rows[0, f]
-                nrm_out[f, v, 1] = rows[1, f]
-                nrm_out[f, v, 2] = rows[2, f]
+from bonevat.kernels.linear import linear_kernel
 
 
 @kernel
@@ -270,7 +183,7 @@ def blend_tables(positions, normals, bones, weights, mats, nmats):
     nrm_out = np.empty((f if normals is not None else 0, len(positions), 3), dt)
     nrm_in = np.zeros((0, 3), dt) if normals is None else normals
     if f and len(positions):
-        _linear_kernel(positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30))
+        linear_kernel(positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30))
     return pos_out, (None if normals is None else nrm_out)
 
 

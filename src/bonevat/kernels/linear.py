@@ -1,0 +1,441 @@
+"""The blends of per-bone matrices that the compiled lbs and matrix decoder
+(:mod:`bonevat.decode.compiled`) and verify's chain (:mod:`bonevat.verify_kernel`) share.
+
+A vertex's influences of nonzero weight are gathered once (:func:`nonzero`); an influence of zero
+weight adds an exact zero to a blend (for finite tables), so it is skipped. Tables are (B, R, T):
+a bone's R rows of a 3×4 matrix [A | c] (R = 12) or of a 3×3 matrix (R = 9) with the times (or
+frames) as the innermost, contiguous axis, so every loop over the times vectorises.
+
+Every blend here is M = Σ_k w_k M_k summed left to right from zero, ((0 + w₀M₀) + w₁M₁) + …, in
+the tables' dtype and with no fused multiply-add (:data:`bonevat.jit.OPTIONS`), then applied once,
+M (x, y, z, 1) or M (x, y, z), as row · point summed left to right. :func:`skin_point` and
+:func:`skin_vector` evaluate a blend and its application in one pass over the times, holding the
+blended entries in registers, for 1 to 4 influences (the shaders' count), and through
+:func:`blend_rows` and an accumulator otherwise: the same operations in the same order either way,
+so the same bits (tests/test_linear_kernels.py).
+
+Kernels here call only kernels of this module (see :mod:`bonevat.jit`, "Stale caches"); the decoder's
+and verify's kernels therefore live here too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonevat.jit import kernel
+
+
+@kernel
+def nonzero(bones, weights, v, nzb, nzw):
+    """The vertex v's influences of nonzero weight, left to right, into nzb and nzw; their count."""
+    n = 0
+    for k in range(bones.shape[1]):
+        w = weights[v, k]
+        if w != w - w:
+            nzb[n] = bones[v, k]
+            nzw[n] = w
+            n += 1
+    return n
+
+
+@kernel
+def blend_rows(tab, nzb, nzw, n, acc):
+    """acc (R, T) ← Σ_k nzw[k] tab[nzb[k]] over k < n, left to right from zeros, four or two
+    influences per pass over acc (acc + w₀a₀ + w₁a₁ + … in that order: the sums of one at a time)."""
+    acc[:] = acc.dtype.type(0)
+    k = 0
+    while k + 3 < n:
+        a0, a1, a2, a3 = tab[nzb[k]], tab[nzb[k + 1]], tab[nzb[k + 2]], tab[nzb[k + 3]]
+        w0, w1, w2, w3 = nzw[k], nzw[k + 1], nzw[k + 2], nzw[k + 3]
+        for j in range(acc.shape[0]):
+            for t in range(acc.shape[1]):
+                acc[j, t] = (((acc[j, t] + w0 * a0[j, t]) + w1 * a1[j, t]) + w2 * a2[j, t]) + w3 * a3[j, t]
+        k += 4
+    while k + 1 < n:
+        a0, a1 = tab[nzb[k]], tab[nzb[k + 1]]
+        w0, w1 = nzw[k], nzw[k + 1]
+        for j in range(acc.shape[0]):
+            for t in range(acc.shape[1]):
+                acc[j, t] = (acc[j, t] + w0 * a0[j, t]) + w1 * a1[j, t]
+        k += 2
+    if k < n:
+        a0, w0 = tab[nzb[k]], nzw[k]
+        for j in range(acc.shape[0]):
+            for t in range(acc.shape[1]):
+                acc[j, t] += w0 * a0[j, t]
+
+
+@kernel
+def _e4(a0, a1, a2, a3, w0, w1, w2, w3, r, t, zero):
+    return (((zero + w0 * a0[r, t]) + w1 * a1[r, t]) + w2 * a2[r, t]) + w3 * a3[r, t]
+
+
+@kernel
+def _e3(a0, a1, a2, w0, w1, w2, r, t, zero):
+    return ((zero + w0 * a0[r, t]) + w1 * a1[r, t]) + w2 * a2[r, t]
+
+
+@kernel
+def _e2(a0, a1, w0, w1, r, t, zero):
+    return (zero + w0 * a0[r, t]) + w1 * a1[r, t]
+
+
+@kernel
+def skin_point(tab, nzb, nzw, n, x, y, z, acc, out):
+    """out (3, T) ← (Σ_k nzw[k] tab[nzb[k]]) (x, y, z, 1) over k < n, tab (B, 12, T): each row's
+    blend left to right from zero, then row · (x, y, z) + c. acc (12, T) is scratch for n > 4."""
+    zero = nzw.dtype.type(0)
+    if n == 4:
+        a0, a1, a2, a3 = tab[nzb[0]], tab[nzb[1]], tab[nzb[2]], tab[nzb[3]]
+        w0, w1, w2, w3 = nzw[0], nzw[1], nzw[2], nzw[3]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    _e4(a0, a1, a2, a3, w0, w1, w2, w3, r, t, zero) * x
+                    + _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 1, t, zero) * y
+                    + _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 2, t, zero) * z
+                    + _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 3, t, zero)
+                )
+    elif n == 3:
+        a0, a1, a2 = tab[nzb[0]], tab[nzb[1]], tab[nzb[2]]
+        w0, w1, w2 = nzw[0], nzw[1], nzw[2]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    _e3(a0, a1, a2, w0, w1, w2, r, t, zero) * x
+                    + _e3(a0, a1, a2, w0, w1, w2, r + 1, t, zero) * y
+                    + _e3(a0, a1, a2, w0, w1, w2, r + 2, t, zero) * z
+                    + _e3(a0, a1, a2, w0, w1, w2, r + 3, t, zero)
+                )
+    elif n == 2:
+        a0, a1, w0, w1 = tab[nzb[0]], tab[nzb[1]], nzw[0], nzw[1]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    _e2(a0, a1, w0, w1, r, t, zero) * x
+                    + _e2(a0, a1, w0, w1, r + 1, t, zero) * y
+                    + _e2(a0, a1, w0, w1, r + 2, t, zero) * z
+                    + _e2(a0, a1, w0, w1, r + 3, t, zero)
+                )
+    elif n == 1:
+        a0, w0 = tab[nzb[0]], nzw[0]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    (zero + w0 * a0[r, t]) * x
+                    + (zero + w0 * a0[r + 1, t]) * y
+                    + (zero + w0 * a0[r + 2, t]) * z
+                    + (zero + w0 * a0[r + 3, t])
+                )
+    else:
+        blend_rows(tab, nzb, nzw, n, acc)
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                out[i, t] = acc[r, t] * x + acc[r + 1, t] * y + acc[r + 2, t] * z + acc[r + 3, t]
+
+
+@kernel
+def skin_vector(tab, nzb, nzw, n, x, y, z, acc, out):
+    """out (3, T) ← (Σ_k nzw[k] tab[nzb[k]]) (x, y, z) over k < n, tab (B, 9, T): each row's blend
+    left to right from zero, then row · (x, y, z). acc (9, T) is scratch for n > 4."""
+    zero = nzw.dtype.type(0)
+    if n == 4:
+        a0, a1, a2, a3 = tab[nzb[0]], tab[nzb[1]], tab[nzb[2]], tab[nzb[3]]
+        w0, w1, w2, w3 = nzw[0], nzw[1], nzw[2], nzw[3]
+        for i in range(3):
+            r = 3 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    _e4(a0, a1, a2, a3, w0, w1, w2, w3, r, t, zero) * x
+                    + _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 1, t, zero) * y
+                    + _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 2, t, zero) * z
+                )
+    elif n == 3:
+        a0, a1, a2 = tab[nzb[0]], tab[nzb[1]], tab[nzb[2]]
+        w0, w1, w2 = nzw[0], nzw[1], nzw[2]
+        for i in range(3):
+            r = 3 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    _e3(a0, a1, a2, w0, w1, w2, r, t, zero) * x
+                    + _e3(a0, a1, a2, w0, w1, w2, r + 1, t, zero) * y
+                    + _e3(a0, a1, a2, w0, w1, w2, r + 2, t, zero) * z
+                )
+    elif n == 2:
+        a0, a1, w0, w1 = tab[nzb[0]], tab[nzb[1]], nzw[0], nzw[1]
+        for i in range(3):
+            r = 3 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    _e2(a0, a1, w0, w1, r, t, zero) * x
+                    + _e2(a0, a1, w0, w1, r + 1, t, zero) * y
+                    + _e2(a0, a1, w0, w1, r + 2, t, zero) * z
+                )
+    elif n == 1:
+        a0, w0 = tab[nzb[0]], nzw[0]
+        for i in range(3):
+            r = 3 * i
+            for t in range(out.shape[1]):
+                out[i, t] = (
+                    (zero + w0 * a0[r, t]) * x
+                    + (zero + w0 * a0[r + 1, t]) * y
+                    + (zero + w0 * a0[r + 2, t]) * z
+                )
+    else:
+        blend_rows(tab, nzb, nzw, n, acc)
+        for i in range(3):
+            r = 3 * i
+            for t in range(out.shape[1]):
+                out[i, t] = acc[r, t] * x + acc[r + 1, t] * y + acc[r + 2, t] * z
+
+
+@kernel
+def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny):
+    """The compiled lbs and matrix decoder (:mod:`bonevat.decode.compiled`): pos_out[f, v] =
+    (Σ_k w_k mats[b_k, :, f]) (v, 1); with normals, nrm_out[f, v] the normalised
+    (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats (B, 9, F). Each
+    vertex's rows are skinned contiguously (:func:`skin_point`, :func:`skin_vector`) and copied
+    into the (F, V, 3) outputs."""
+    frames = mats.shape[2]
+    influences = bones.shape[1]
+    with_normals = nrm_out.shape[0] > 0
+    one = tiny / tiny
+    acc = np.empty((12, frames), mats.dtype)
+    nacc = np.empty((9, frames), mats.dtype)
+    rows = np.empty((3, frames), mats.dtype)
+    nzb = np.empty(influences, np.int64)
+    nzw = np.empty(influences, mats.dtype)
+    for v in range(positions.shape[0]):
+        n = nonzero(bones, weights, v, nzb, nzw)
+        skin_point(mats, nzb, nzw, n, positions[v, 0], positions[v, 1], positions[v, 2], acc, rows)
+        for f in range(frames):
+            pos_out[f, v, 0] = rows[0, f]
+            pos_out[f, v, 1] = rows[1, f]
+            pos_out[f, v, 2] = rows[2, f]
+        if with_normals:
+            skin_vector(nmats, nzb, nzw, n, normals[v, 0], normals[v, 1], normals[v, 2], nacc, rows)
+            for f in range(frames):
+                x, y, z = rows[0, f], rows[1, f], rows[2, f]
+                length = np.sqrt(x * x + y * y + z * z)
+                inv = one / (tiny if tiny > length else length)  # max(length, tiny), as a select
+                rows[0, f] = x * inv
+                rows[1, f] = y * inv
+                rows[2, f] = z * inv
+            for f in range(frames):
+                nrm_out[f, v, 0] = rows[0, f]
+                nrm_out[f, v, 1] = rows[1, f]
+                nrm_out[f, v, 2] = rows[2, f]
+
+
+@kernel
+def _move(curve, p, translate):
+    """p (3, T) ← p moved by each time's root motion, curve (4, T) rows cos yaw, sin yaw, x, z, with
+    bonevat.decode.root_apply's operations."""
+    for t in range(p.shape[1]):
+        c, s = curve[0, t], curve[1, t]
+        px, py, pz = p[0, t], p[1, t], p[2, t]
+        p[0, t] = c * px + s * pz
+        p[2, t] = -s * px + c * pz
+        if translate:
+            p[0, t] += curve[2, t]
+            p[2, t] += curve[3, t]
+        p[1, t] = py
+
+
+@kernel
+def chain_range(
+    first,
+    last,
+    pos64,
+    nrm64,
+    src_bones,
+    src_w,
+    top_bones,
+    top_w,
+    q_bones,
+    q_w64,
+    pos32,
+    nrm32,
+    q_w32,
+    deltas,
+    texels,
+    interp,
+    cof,
+    prev_deltas,
+    gpu,
+    gpu_n,
+    prev_gpu,
+    rig_curve,
+    gpu_curve,
+    prev_curve,
+    same_top,
+    normals,
+    velocity,
+    roots,
+    dt,
+    err,
+    nerr,
+    verr,
+    step_sq,
+):
+    """:func:`chain_kernel` for the vertices first..last."""
+    times = deltas.shape[2]
+    acc = np.empty((12, times))
+    acc32 = np.empty((12, times), np.float32)
+    acc9 = np.empty((9, times))
+    acc32n = np.empty((9, times), np.float32)
+    states = np.empty((6, 3, times))
+    prev = np.empty((2, 3, times))
+    n5 = np.empty((3, times))
+    nref = np.empty((3, times))
+    n32 = np.empty((3, times), np.float32)
+    tiny32 = np.float32(1e-30)
+    one32 = np.float32(1.0)
+    src_b = np.empty(src_bones.shape[1], np.int64)
+    src_nw = np.empty(src_bones.shape[1])
+    top_b = np.empty(top_bones.shape[1], np.int64)
+    top_nw = np.empty(top_bones.shape[1])
+    q_b = np.empty(q_bones.shape[1], np.int64)
+    q_nw64 = np.empty(q_bones.shape[1])
+    q_b32 = np.empty(q_bones.shape[1], np.int64)
+    q_nw32 = np.empty(q_bones.shape[1], np.float32)
+    for v in range(first, last):
+        x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
+        ns = nonzero(src_bones, src_w, v, src_b, src_nw)
+        nq = nonzero(q_bones, q_w64, v, q_b, q_nw64)
+        nq32 = nonzero(q_bones, q_w32, v, q_b32, q_nw32)
+        skin_point(deltas, src_b, src_nw, ns, x, y, z, acc, states[0])
+        if same_top:
+            states[1, :, :] = states[0]
+        else:
+            nt = nonzero(top_bones, top_w, v, top_b, top_nw)
+            skin_point(deltas, top_b, top_nw, nt, x, y, z, acc, states[1])
+        skin_point(deltas, q_b, q_nw64, nq, x, y, z, acc, states[2])
+        skin_point(texels, q_b, q_nw64, nq, x, y, z, acc, states[3])
+        skin_point(interp, q_b, q_nw64, nq, x, y, z, acc, states[4])
+        skin_point(gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, states[5])
+        if roots:
+            _move(rig_curve, states[4], True)
+            _move(gpu_curve, states[5], True)
+        for k in range(5):
+            best = step_sq[v, k]
+            for t in range(times):
+                dx = states[k + 1, 0, t] - states[k, 0, t]
+                dy = states[k + 1, 1, t] - states[k, 1, t]
+                dz = states[k + 1, 2, t] - states[k, 2, t]
+                best = max(best, dx * dx + dy * dy + dz * dz)
+            step_sq[v, k] = best
+        for t in range(times):
+            dx = states[5, 0, t] - states[0, 0, t]
+            dy = states[5, 1, t] - states[0, 1, t]
+            dz = states[5, 2, t] - states[0, 2, t]
+            err[t, v] = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if normals:
+            skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
+            for t in range(times):
+                ax, ay, az = n32[0, t], n32[1, t], n32[2, t]
+                inv = one32 / max(np.sqrt(ax * ax + ay * ay + az * az), tiny32)
+                n5[0, t] = ax * inv
+                n5[1, t] = ay * inv
+                n5[2, t] = az * inv
+            if roots:
+                _move(gpu_curve, n5, False)
+            skin_vector(cof, src_b, src_nw, ns, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], acc9, nref)
+            for t in range(times):
+                ax, ay, az = n5[0, t], n5[1, t], n5[2, t]
+                bx, by, bz = nref[0, t], nref[1, t], nref[2, t]
+                na = max(np.sqrt(ax * ax + ay * ay + az * az), 1e-30)
+                nb = max(np.sqrt(bx * bx + by * by + bz * bz), 1e-30)
+                cosine = min(max((ax * bx + ay * by + az * bz) / (na * nb), -1.0), 1.0)
+                nerr[t, v] = np.degrees(np.arccos(cosine))
+        if velocity:
+            skin_point(prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev[0])
+            skin_point(prev_gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, prev[1])
+            if roots:
+                _move(prev_curve, prev[1], True)
+            for t in range(times):
+                dx = (states[5, 0, t] - prev[1, 0, t]) - (states[0, 0, t] - prev[0, 0, t])
+                dy = (states[5, 1, t] - prev[1, 1, t]) - (states[0, 1, t] - prev[0, 1, t])
+                dz = (states[5, 2, t] - prev[1, 2, t]) - (states[0, 2, t] - prev[0, 2, t])
+                verr[t, v] = np.sqrt(dx * dx + dy * dy + dz * dz) / dt
+
+
+@kernel
+def chain_kernel(
+    pos64,
+    nrm64,
+    src_bones,
+    src_w,
+    top_bones,
+    top_w,
+    q_bones,
+    q_w64,
+    pos32,
+    nrm32,
+    q_w32,
+    deltas,
+    texels,
+    interp,
+    cof,
+    prev_deltas,
+    gpu,
+    gpu_n,
+    prev_gpu,
+    rig_curve,
+    gpu_curve,
+    prev_curve,
+    same_top,
+    normals,
+    velocity,
+    roots,
+    dt,
+    err,
+    nerr,
+    verr,
+    step_sq,
+):
+    """verify's chain (:mod:`bonevat.verify_kernel`): the figures of every vertex v at the chunk's T
+    times: err[t, v] = |S5 − S0|, nerr[t, v] the angle in degrees between the decoded and the rig's
+    normals (``normals``), verr[t, v] the velocity error (``velocity``), step_sq[v, k] the largest
+    |S(k+1) − S(k)|² over the times. Tables (B, 12, T) float64 (cof (B, 9, T)), gpu / prev_gpu the
+    decoder's (B, 12, T) float32 and gpu_n (B, 9, T); curves (4, T) (``roots``)."""
+    chain_range(
+        0,
+        pos64.shape[0],
+        pos64,
+        nrm64,
+        src_bones,
+        src_w,
+        top_bones,
+        top_w,
+        q_bones,
+        q_w64,
+        pos32,
+        nrm32,
+        q_w32,
+        deltas,
+        texels,
+        interp,
+        cof,
+        prev_deltas,
+        gpu,
+        gpu_n,
+        prev_gpu,
+        rig_curve,
+        gpu_curve,
+        prev_curve,
+        same_top,
+        normals,
+        velocity,
+        roots,
+        dt,
+        err,
+        nerr,
+        verr,
+        step_sq,
+    )
