@@ -72,7 +72,7 @@ def measure(
     return result
 
 
-def screenshot(asset: str, count: int, path: Path, reuse: Path | None = None) -> dict:
+def screenshot(asset: str, count: int, path: Path, reuse: Path | None = None, timeout_s: float = 1200) -> dict:
     """The viewer's `--stadium` page after a frame, as a PNG."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
@@ -81,7 +81,7 @@ def screenshot(asset: str, count: int, path: Path, reuse: Path | None = None) ->
             out = run_page(
                 f"{server.url}stadium.html?count={count}&frames=1&time=1.3",
                 root=ROOT,
-                timeout_s=1200,
+                timeout_s=timeout_s,
                 screenshot=path,
                 size=(1280, 720),
             )
@@ -228,6 +228,9 @@ def main() -> None:
         "--screenshot", type=Path, help="write the viewer's --stadium page as a PNG here, then stop"
     )
     ap.add_argument("--screenshot-count", type=int, default=100000)
+    ap.add_argument(
+        "--screenshot-timeout", type=float, default=3600, help="seconds the one frame may take (SwiftShader)"
+    )
     ap.add_argument("--bake", type=Path, help="a LOD bake folder to use as it is (default: bake the asset)")
     ap.add_argument("--keep", type=Path, help="copy the LOD bake here for a later --bake")
     ap.add_argument(
@@ -239,14 +242,14 @@ def main() -> None:
         "--discard", action="store_true", help="GL_RASTERIZER_DISCARD: the same calls, nothing drawn"
     )
     args = ap.parse_args()
+    if args.keep and not args.bake:
+        args.bake = lod_bake(args.asset, args.keep)
     if args.screenshot:
-        print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake)))
+        print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake, args.screenshot_timeout)))
         return
     if args.from_json:
         result = json.loads(args.from_json.read_text())
     else:
-        if args.keep and not args.bake:
-            args.bake = lod_bake(args.asset, args.keep)
         extra = ("&profile=1" if args.profile else "") + ("&discard=1" if args.discard else "")
         result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake, extra)
     if args.json:

@@ -44,6 +44,10 @@ PLANTED = [
     for m, d in ((4, base), (2, base + 4), (1, base + 8))
 ]
 CAMERA = {"position": [0, 1, 0], "fov": FOV, "near": 0.05, "far": 200, "height": HEIGHT}
+#: The cameras, in turn (eye z, target z, which instances they see): ahead; turned round (every list
+#: emptied, the others filled); 2.5 units back, ahead again (the same cells, farther: some change
+#: bucket, the rest stay); then the first again (cells leave lists that keep others: entries move).
+VIEWS = [(0.0, -10.0, "front"), (0.0, 10.0, "back"), (2.5, -10.0, "front"), (0.0, -10.0, "front")]
 #: The prop: a tetrahedron (4 vertices, 4 triangles) on the right hand of every fifth instance.
 PROP_POINTS = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, -0.3]]
 PROP_TRIANGLES = [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]]
@@ -121,7 +125,7 @@ def _job(meta):
             "instances": list(HOLDERS),
             "readback": [far, OTHER, FRONT + 5],
         },
-        "cameras": [{**CAMERA, "target": [0, 1, z]} for z in (-10, 10)],
+        "cameras": [{**CAMERA, "position": [0, 1, eye], "target": [0, 1, z]} for eye, z, _ in VIEWS],
         "readback": {"instance": far, "time": TIME},
         "far": far,
     }
@@ -171,15 +175,21 @@ def _levels(folder, meta):
 
 
 def test_cells_pick_the_switch_rows_and_culled_cells_draw_nothing(stadium):
+    """Per camera of VIEWS in turn: each instance's bucket, three.js's counts, and what each draw's
+    GL buffer holds (read back with getBufferSubData): every drawn instance exactly once, in its
+    bucket's draw, the prop's draws its holders among them; so the slot lists' incremental changes
+    and their partial uploads leave what a full rewrite would."""
     folder, _job, result = stadium
     meta = json.loads((folder / "bonevat.json").read_text())
     levels = _levels(folder, meta)
     vertices = [sum(len(p.positions) for _, prims in lv for p in prims) for lv in levels]
     triangles = [sum(len(p.indices) // 3 for _, prims in lv for p in prims) for lv in levels]
     parts = sum(len(prims) for _, prims in levels[0])
-    eye = np.array([0.0, 1.0, 0.0])
-    for cam, visible in zip(result["cameras"], (lambda i: i < FRONT, lambda i: i >= FRONT), strict=True):
-        want = _expected(meta, vertices, eye, visible)
+    buckets = [tuple(b) for b in result["buckets"]]
+    sides = {"front": lambda i: i < FRONT, "back": lambda i: i >= FRONT}
+    for cam, (eye_z, _, side) in zip(result["cameras"], VIEWS, strict=True):
+        eye = np.array([0.0, 1.0, eye_z])
+        want = _expected(meta, vertices, eye, sides[side])
         got = [None if g is None else tuple(g) for g in cam["levels"]]
         assert len({w for w in want if w}) >= 3, "the placement must span at least three buckets"
         wrong = [(i, g, w) for i, (g, w) in enumerate(zip(got, want, strict=True)) if g != w]
@@ -193,6 +203,13 @@ def test_cells_pick_the_switch_rows_and_culled_cells_draw_nothing(stadium):
         assert cam["stats"]["props"][0]["instances"] == len(held)
         assert cam["stats"]["skinnedVertices"] == sum(vertices[lv] for lv, _ in drawn)
         assert cam["points"] == 0 and cam["lines"] == 0
+        for k, b in enumerate(buckets):
+            members = sorted(i for i, w in enumerate(want) if w == b)
+            assert sorted(cam["lists"][k]) == members, f"bucket {b}: its draw's instances"
+            holders = sorted(i for i in members if i in HOLDERS)
+            assert sorted(cam["propLists"][k]) == holders, f"bucket {b}: the prop draw's holders"
+    moved = result["cameras"][3]["stats"]
+    assert 0 < moved["uploaded"] < moved["instances"], "the last camera changes some cells, not all"
 
 
 def test_a_lod_instance_reads_back_the_decoder_on_its_lod_glb(stadium):

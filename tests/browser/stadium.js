@@ -66,6 +66,14 @@ async function run() {
   const job = await (await fetch(new URLSearchParams(location.search).get("job"))).json();
   const renderer = new THREE.WebGLRenderer({ antialias: false });
   renderer.setSize(64, 64);
+  // each array three.js creates a GL buffer from (bufferData), and that buffer
+  const gl = renderer.getContext();
+  const buffers = new Map();
+  const bufferData = gl.bufferData.bind(gl);
+  gl.bufferData = (target, data, ...rest) => {
+    if (target === gl.ARRAY_BUFFER && ArrayBuffer.isView(data)) buffers.set(data, gl.getParameter(gl.ARRAY_BUFFER_BINDING));
+    return bufferData(target, data, ...rest);
+  };
   const bake = await loadBake(job.url);
   const crowd = new LodCrowd(bake, await loadLods(bake), job.matrices.length, { cellSize: job.cellSize });
   const m = new THREE.Matrix4();
@@ -95,8 +103,24 @@ async function run() {
       for (let s = cell.start; s < cell.start + cell.count; s++) chosen[s] = [b.level, b.influences];
     }
     const levels = Array.from({ length: crowd.count }, (_, i) => chosen[crowd.slotOf(i)]);
+    // what each draw instances: the first instanceCount entries of its slot attribute, as instances
+    const instanceOf = new Int32Array(crowd.count);
+    for (let i = 0; i < crowd.count; i++) instanceOf[crowd.slotOf(i)] = i;
+    // read from the GL buffer the draw reads (not the attribute's array): the uploads are checked too
+    const drawn = (mesh) => {
+      const n = mesh.geometry.instanceCount;
+      const got = new Float32Array(n);
+      if (n) {
+        gl.bindBuffer(gl.ARRAY_BUFFER, buffers.get(mesh.geometry.attributes.bv_instance.array));
+        gl.getBufferSubData(gl.ARRAY_BUFFER, 0, got);
+        gl.bindBuffer(gl.ARRAY_BUFFER, null);
+      }
+      return Array.from(got, (s) => instanceOf[s]);
+    };
+    const lists = crowd.buckets.map((b) => drawn(b.meshes[0]));
+    const propLists = prop.meshes.map(drawn);
     const { calls, triangles, points, lines } = renderer.info.render;
-    out.cameras.push({ levels, stats, calls, triangles, points, lines, cellSize: crowd.cellSizeUsed });
+    out.cameras.push({ levels, lists, propLists, stats, calls, triangles, points, lines, cellSize: crowd.cellSizeUsed });
   }
   const r = job.readback;
   for (const [level, influences] of out.buckets) {

@@ -15,14 +15,19 @@
 // Each bucket (one row of `mesh_lods.switch`: a mesh level and an influence count) is one draw
 // per primitive: the level's geometry instanced over a per-instance attribute holding the slots
 // it draws. Per frame the crowd visits cells only: a cell is culled by its box against the
-// frustum and given the cheapest bucket whose switch distance its nearest point is beyond. Only
-// when a cell changes bucket are the two buckets' slot lists rewritten, one copy per cell (the
-// cell's slots are a range), and uploaded. The per-frame CPU work grows with the cell count, not
-// with the instances; the draw count is buckets × primitives whatever the crowd's size.
+// frustum and given the cheapest bucket whose switch distance its nearest point is beyond. A
+// bucket's slot list (a SlotList: in no particular order, allocated at the crowd's size once)
+// changes only where a cell leaves or joins it: a cell joining appends its slots, a cell leaving
+// fills its entries from the list's tail, and only those entries are uploaded (bufferSubData of
+// the changed ranges, never a reallocation). The per-frame CPU work grows with the cell count and
+// the cells that change, not with the instances; the draw count is buckets × primitives whatever
+// the crowd's size. crowd.compile() also uploads every buffer and the instance texture and binds
+// every draw's attributes once (a draw of no instances), so no frame of a walk through the crowd
+// pays a first upload.
 //
 // Props (crowd.attach(propMesh, bone, offset, { instances })) follow a bone of the instances that
 // hold them: per bucket one more draw per prop, its slot list the holders among the bucket's cells
-// (each cell's holders a contiguous run of the prop's sorted slots), rewritten with the bucket's.
+// (each cell's holders a contiguous run of the prop's sorted slots), changed with the bucket's.
 
 import {
   Box3,
@@ -51,6 +56,97 @@ import { boneIndex, boneMatrixAt, patchSocketMaterial } from "./bonevat-sockets.
 // Instance texels: affine rows 0..2, playback (clip, start, speed, loop), tint (r, g, b, unused).
 const TEXELS = 5;
 const PER_ROW = 256;
+
+/**
+ * The slots one draw instances, as an InstancedBufferAttribute of fixed capacity whose first
+ * `length` entries are drawn. Entries are ids' values (an id: an instance's slot, or a prop holder's
+ * index); `pos` (shared by every list over the same ids: an id is in one list at a time) is each
+ * id's entry, -1 in none. add() appends a run of ids, remove() fills their entries from the tail;
+ * flush() hands three.js the changed entries as update ranges.
+ */
+class SlotList {
+  constructor(capacity, pos, values) {
+    this.attribute = new InstancedBufferAttribute(new Float32Array(Math.max(1, capacity)), 1);
+    this.attribute.setUsage(35048); // DYNAMIC_DRAW
+    this.ids = new Int32Array(Math.max(1, capacity));
+    this.pos = pos;
+    this.values = values; // id → the slot drawn (null: the id is the slot)
+    this.length = 0;
+    this.changed = []; // entries written since the last flush (appends as [start, count] pairs)
+    this.uploaded = 0;
+  }
+
+  /** Append ids first .. first + n - 1. */
+  add(first, n) {
+    const { ids, pos, values } = this;
+    const array = this.attribute.array;
+    const start = this.length;
+    for (let k = 0; k < n; k++) {
+      const id = first + k;
+      ids[start + k] = id;
+      array[start + k] = values ? values[id] : id;
+      pos[id] = start + k;
+    }
+    this.length += n;
+    if (n) this.changed.push(start, n);
+  }
+
+  /** Remove ids first .. first + n - 1: each entry takes the tail's. */
+  remove(first, n) {
+    const { ids, pos } = this;
+    const array = this.attribute.array;
+    for (let id = first; id < first + n; id++) {
+      const p = pos[id];
+      const last = --this.length;
+      if (p !== last) {
+        const moved = ids[last];
+        ids[p] = moved;
+        array[p] = array[last];
+        pos[moved] = p;
+        this.changed.push(p, 1);
+      }
+      pos[id] = -1;
+    }
+  }
+
+  clear() {
+    for (let k = 0; k < this.length; k++) this.pos[this.ids[k]] = -1;
+    this.length = 0;
+    this.changed.length = 0;
+  }
+
+  /** The entries written since the last flush, within the list, as three.js update ranges. Returns how many. */
+  flush() {
+    const c = this.changed;
+    const a = this.attribute;
+    let n = 0;
+    let start = -1;
+    let end = -1;
+    // pairs in the order written: merge those that touch, clip to the list's length
+    for (let k = 0; k < c.length; k += 2) {
+      const s = c[k];
+      const e = Math.min(s + c[k + 1], this.length);
+      if (e <= s) continue;
+      if (s >= start && s <= end) end = Math.max(end, e);
+      else {
+        if (end > start) {
+          a.addUpdateRange(start, end - start);
+          n += end - start;
+        }
+        start = s;
+        end = e;
+      }
+    }
+    if (end > start) {
+      a.addUpdateRange(start, end - start);
+      n += end - start;
+    }
+    c.length = 0;
+    if (n) a.needsUpdate = true;
+    this.uploaded += n;
+    return n;
+  }
+}
 
 function joinUrl(base, file) {
   return base.endsWith("/") ? base + file : base + "/" + file;
@@ -207,14 +303,15 @@ export class LodCrowd extends Group {
     for (const item of bake.meta.meshes.items) for (const b of item.bounds ?? []) box.expandByPoint(new Vector3(...b.min)).expandByPoint(new Vector3(...b.max));
     if (box.isEmpty()) for (const p of bake.parts) box.union(p.geometry.boundingBox ?? new Box3().setFromBufferAttribute(p.geometry.attributes.position));
     this.sphere = box.getBoundingSphere(new Sphere());
+    this.slotPos = new Int32Array(Math.max(1, count)).fill(-1); // each slot's entry in its bucket's list
     // buckets: one per switch row whose level is loaded
     const byLevel = new Map(levels.map((l) => [l.level, l]));
     this.buckets = this.table.rows
       .filter((r) => byLevel.has(r.level))
       .map((row) => {
         const level = byLevel.get(row.level);
-        const slots = new InstancedBufferAttribute(new Float32Array(Math.max(1, count)), 1);
-        slots.setUsage(35048); // DYNAMIC_DRAW
+        const list = new SlotList(count, this.slotPos, null);
+        const slots = list.attribute;
         const view = bucketBake(bake, row.influences, this.instancesUniform);
         const meshes = level.parts.map((part) => {
           const geometry = new InstancedBufferGeometry();
@@ -230,7 +327,7 @@ export class LodCrowd extends Group {
           this.add(mesh);
           return mesh;
         });
-        return { ...row, cost: level.vertices * (1 + row.influences), vertices: level.vertices, slots, meshes, count: 0, view };
+        return { ...row, cost: level.vertices * (1 + row.influences), vertices: level.vertices, list, slots, meshes, count: 0, view };
       });
     // the choice as a step function of distance: past thresholds[j] (a row's switch distance, in
     // the table's units) the cheapest eligible bucket is best[j] (ties: the first row)
@@ -246,6 +343,8 @@ export class LodCrowd extends Group {
     this.cellList = [];
     this.props = [];
     this.dirty = true;
+    this.refill = false;
+    this._changed = new Set();
     this._frustum = new Frustum();
     this._m = new Matrix4();
     this._v = new Vector3();
@@ -315,13 +414,13 @@ export class LodCrowd extends Group {
     const material = patch(propMesh.material.clone());
     const name = `${propMesh.name || "prop"}@${this.bake.meta.bones[index].name}`;
     const prop = { name, bone: index, instances: holders, uniforms, material, patch, slots: null, cells: null, drawn: this.buckets.map(() => 0) };
-    prop.meshes = this.buckets.map((b) => {
+    prop.pos = new Int32Array(Math.max(1, holders.length)).fill(-1);
+    prop.lists = this.buckets.map(() => new SlotList(holders.length, prop.pos, null));
+    prop.meshes = this.buckets.map((b, k) => {
       const geometry = new InstancedBufferGeometry();
       for (const [key, attribute] of Object.entries(propMesh.geometry.attributes)) geometry.setAttribute(key, attribute);
       geometry.setIndex(propMesh.geometry.index);
-      const list = new InstancedBufferAttribute(new Float32Array(Math.max(1, holders.length)), 1);
-      list.setUsage(35048); // DYNAMIC_DRAW
-      geometry.setAttribute("bv_instance", list);
+      geometry.setAttribute("bv_instance", prop.lists[k].attribute);
       geometry.instanceCount = 0;
       const mesh = new Mesh(geometry, material);
       mesh.name = `${name}:LOD${b.level}:${b.influences}`;
@@ -333,7 +432,7 @@ export class LodCrowd extends Group {
     this.props.push(prop);
     if (this.order) {
       this.#propCells(prop);
-      for (const b of this.buckets) b.count = -1; // rewrite every bucket's lists on the next update
+      this.refill = true; // the new prop's lists from every drawn cell on the next update
     }
     return prop;
   }
@@ -342,6 +441,10 @@ export class LodCrowd extends Group {
   #propCells(prop) {
     const slots = Float32Array.from(prop.instances, (i) => this.order[i]).sort();
     prop.slots = slots;
+    for (const list of prop.lists) {
+      list.clear();
+      list.values = slots;
+    }
     prop.cells = new Int32Array(2 * this.cellList.length);
     let j = 0;
     this.cellList.forEach((cell, c) => {
@@ -416,8 +519,8 @@ export class LodCrowd extends Group {
       cell.scale = Math.max(cell.scale, scale);
     }
     this.texture.needsUpdate = true;
-    this.identity = Float32Array.from({ length: n }, (_, s) => s);
-    for (const b of this.buckets) b.count = -1; // force a rewrite
+    for (const b of this.buckets) b.list.clear(); // every cell starts culled (bucket -1)
+    this.refill = true; // every bucket's count and visibility from its (empty) lists on the next update
     for (const prop of this.props) this.#propCells(prop);
     this.dirty = false;
   }
@@ -443,9 +546,13 @@ export class LodCrowd extends Group {
     this._frustum.setFromProjectionMatrix(this._m);
     const eye = this._v.setFromMatrixPosition(camera.matrixWorld).applyMatrix4(this._m.copy(this.matrixWorld).invert());
     const scale = this.switchScale(camera, height);
-    const changed = new Set();
+    const changed = this._changed;
+    changed.clear();
+    if (this.refill) this.#refill(changed);
     const { thresholds, best } = this;
-    for (const cell of this.cellList) {
+    const cells = this.cellList;
+    for (let c = 0; c < cells.length; c++) {
+      const cell = cells[c];
       let choice = -1;
       cell.distance = null;
       if (this._frustum.intersectsBox(cell.box)) {
@@ -455,13 +562,19 @@ export class LodCrowd extends Group {
         for (let j = 0; j < thresholds.length && thresholds[j] <= d; j++) choice = best[j];
       }
       if (choice !== cell.bucket) {
-        if (cell.bucket >= 0) changed.add(cell.bucket);
-        if (choice >= 0) changed.add(choice);
+        if (cell.bucket >= 0) {
+          changed.add(cell.bucket);
+          this.#move(c, cell, cell.bucket, false);
+        }
+        if (choice >= 0) {
+          changed.add(choice);
+          this.#move(c, cell, choice, true);
+        }
         cell.bucket = choice;
       }
     }
-    this.buckets.forEach((b, k) => b.count < 0 && changed.add(k));
-    for (const k of changed) this.#rewrite(k);
+    let uploaded = 0;
+    for (const k of changed) uploaded += this.#flush(k);
     let instances = 0;
     let skinned = 0;
     for (const b of this.buckets) {
@@ -475,53 +588,72 @@ export class LodCrowd extends Group {
       instances,
       skinnedVertices: skinned,
       rewritten: changed.size,
+      uploaded, // slot-list entries uploaded (4 bytes each)
       buckets: this.buckets.map((b) => ({ level: b.level, influences: b.influences, instances: b.count })),
       props: this.props.map((p) => ({ name: p.name, instances: p.drawn.reduce((n, x) => n + x, 0) })),
     };
   }
 
-  #rewrite(k) {
-    const b = this.buckets[k];
-    const array = b.slots.array;
-    let o = 0;
-    for (const cell of this.cellList) {
-      if (cell.bucket !== k) continue;
-      array.set(this.identity.subarray(cell.start, cell.start + cell.count), o);
-      o += cell.count;
-    }
-    b.count = o;
-    b.slots.clearUpdateRanges();
-    b.slots.addUpdateRange(0, Math.max(1, o));
-    b.slots.needsUpdate = true;
-    for (const m of b.meshes) {
-      m.geometry.instanceCount = o;
-      m.visible = o > 0;
-    }
+  // Cell c (index into cellList) joins (add) or leaves bucket k's list and its props' lists.
+  #move(c, cell, k, add) {
+    const list = this.buckets[k].list;
+    if (add) list.add(cell.start, cell.count);
+    else list.remove(cell.start, cell.count);
     for (const prop of this.props) {
-      const mesh = prop.meshes[k];
-      const list = mesh.geometry.attributes.bv_instance;
-      let n = 0;
-      this.cellList.forEach((cell, c) => {
-        if (cell.bucket !== k || !prop.cells[2 * c + 1]) return;
-        const first = prop.cells[2 * c];
-        list.array.set(prop.slots.subarray(first, first + prop.cells[2 * c + 1]), n);
-        n += prop.cells[2 * c + 1];
-      });
-      list.clearUpdateRanges();
-      list.addUpdateRange(0, Math.max(1, n));
-      list.needsUpdate = true;
-      mesh.geometry.instanceCount = n;
-      mesh.visible = n > 0;
-      prop.drawn[k] = n;
+      const n = prop.cells[2 * c + 1];
+      if (!n) continue;
+      if (add) prop.lists[k].add(prop.cells[2 * c], n);
+      else prop.lists[k].remove(prop.cells[2 * c], n);
     }
   }
 
-  /** Compile every bucket's programs now (renderer.compile skips hidden meshes), not when a bucket first draws. */
+  // Every list emptied and refilled from the cells' current buckets (a prop attached after the first update).
+  #refill(changed) {
+    for (const b of this.buckets) b.list.clear();
+    for (const prop of this.props) for (const list of prop.lists) list.clear();
+    this.cellList.forEach((cell, c) => cell.bucket >= 0 && this.#move(c, cell, cell.bucket, true));
+    this.buckets.forEach((_, k) => changed.add(k));
+    this.refill = false;
+  }
+
+  // Bucket k's lists changed this frame: their instance counts, visibility and update ranges.
+  #flush(k) {
+    const b = this.buckets[k];
+    let uploaded = b.list.flush();
+    b.count = b.list.length;
+    for (const m of b.meshes) {
+      m.geometry.instanceCount = b.count;
+      m.visible = b.count > 0;
+    }
+    for (const prop of this.props) {
+      const list = prop.lists[k];
+      uploaded += list.flush();
+      const mesh = prop.meshes[k];
+      mesh.geometry.instanceCount = list.length;
+      mesh.visible = list.length > 0;
+      prop.drawn[k] = list.length;
+    }
+    return uploaded;
+  }
+
+  /**
+   * Compile every bucket's programs now (renderer.compile skips hidden meshes), not when a bucket
+   * first draws; then draw `scene` once with every crowd mesh shown at no instances, which makes
+   * three.js upload each geometry's buffers (the slot lists at their full size), the instance
+   * texture and the bone texture, and bind each draw's attributes, drawing none of the crowd: the
+   * frames after it upload only the slot-list entries that change.
+   */
   compile(renderer, scene, camera) {
-    const shown = this.buckets.flatMap((b) => b.meshes.map((m) => [m, m.visible]));
-    for (const [m] of shown) m.visible = true;
+    if (this.dirty || !this.order) this.build();
+    const meshes = [...this.buckets.flatMap((b) => b.meshes), ...this.props.flatMap((p) => p.meshes)];
+    const saved = meshes.map((m) => [m.visible, m.geometry.instanceCount]);
+    for (const m of meshes) m.visible = true;
     renderer.compile(scene, camera);
-    for (const [m, visible] of shown) m.visible = visible;
+    for (const m of meshes) m.geometry.instanceCount = 0;
+    renderer.render(scene, camera);
+    meshes.forEach((m, k) => {
+      [m.visible, m.geometry.instanceCount] = saved[k];
+    });
   }
 
   /** The texture slot of instance i (after the first update or build()). */
