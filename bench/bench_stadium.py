@@ -72,7 +72,9 @@ def measure(
     return result
 
 
-def screenshot(asset: str, count: int, path: Path, reuse: Path | None = None, timeout_s: float = 1200) -> dict:
+def screenshot(
+    asset: str, count: int, path: Path, reuse: Path | None = None, timeout_s: float = 1200
+) -> dict:
     """The viewer's `--stadium` page after a frame, as a PNG."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
@@ -245,7 +247,13 @@ def main() -> None:
     if args.keep and not args.bake:
         args.bake = lod_bake(args.asset, args.keep)
     if args.screenshot:
-        print(json.dumps(screenshot(args.asset, args.screenshot_count, args.screenshot, args.bake, args.screenshot_timeout)))
+        print(
+            json.dumps(
+                screenshot(
+                    args.asset, args.screenshot_count, args.screenshot, args.bake, args.screenshot_timeout
+                )
+            )
+        )
         return
     if args.from_json:
         result = json.loads(args.from_json.read_text())
