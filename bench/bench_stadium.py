@@ -14,11 +14,14 @@ and switch rows come from tests/lod_stand_in.py (meshoptimizer's plain simplify)
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import os
 import platform
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 from _docs import write_sections
@@ -63,13 +66,95 @@ def measure(
         folder = lod_bake(asset, Path(tmp) / asset.lower(), reuse)
         with StaticServer(_routes(folder, ROOT / "bench" / "browser")) as server:
             url = f"{server.url}stadium.html?counts={counts}&frames={frames}&baseFrames={base_frames}{extra}"
-            out = run_page(url, root=ROOT, timeout_s=3000)
+            with ThreadClock() as clock:
+                out = run_page(url, root=ROOT, timeout_s=3000)
         meta = json.loads((folder / "bonevat.json").read_text())
     _check(out)
     result = out["result"]
+    for row in result["rows"]:
+        # the page's thread's CPU time over the measured frames, per frame
+        cpu = clock.cpu_ms(*row["window"])
+        row["thread_cpu_ms"] = cpu / row["frames"] if cpu is not None else None
     result["load"] = os.getloadavg()[0]
     result["lods"] = [lv["requested"] for lv in meta.get("mesh_lods", {}).get("levels", [])]
     return result
+
+
+class ThreadClock:
+    """Samples, every few ms while it is entered, the CPU time (ns, /proc/PID/task/PID/schedstat:
+    time on a core, not time waiting for one or blocked) of the main thread of every Chromium
+    renderer process descended from this one: the thread a page's JavaScript, three.js and its
+    WebGL calls run on. cpu_ms(t0, t1) is the busiest renderer's CPU time between two wall-clock
+    times (epoch ms); the page pauses around its measured frames, so the thread idles at both ends."""
+
+    def __init__(self, period_s: float = 0.005):
+        self.period_s = period_s
+        self.samples: dict[int, list[tuple[float, int]]] = {}
+        self._stop = threading.Event()
+
+    def __enter__(self):
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    @staticmethod
+    def _renderers() -> list[int]:
+        me, out, parents = os.getpid(), [], {}
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                parents[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+                if b"--type=renderer" in Path(f"/proc/{entry}/cmdline").read_bytes():
+                    out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                continue
+
+        def mine(pid: int) -> bool:
+            for _ in range(16):
+                pid = parents.get(pid, 0)
+                if pid == me:
+                    return True
+                if pid <= 1:
+                    return False
+            return False
+
+        return [pid for pid in out if mine(pid)]
+
+    def _run(self) -> None:
+        pids: list[int] = []
+        last_scan = 0.0
+        while not self._stop.is_set():
+            now = time.time()
+            if now - last_scan > 1.0:
+                pids, last_scan = self._renderers(), now
+            for pid in pids:
+                try:
+                    ns = int(Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[0])
+                except (OSError, ValueError):
+                    continue
+                self.samples.setdefault(pid, []).append((time.time() * 1000, ns))
+            time.sleep(self.period_s)
+
+    def cpu_ms(self, t0: float, t1: float) -> float | None:
+        def at(series: list[tuple[float, int]], t: float) -> float | None:
+            k = bisect.bisect_left(series, (t, -1))
+            if k == 0 or k == len(series):
+                return None
+            (ta, a), (tb, b) = series[k - 1], series[k]
+            return a + (b - a) * (t - ta) / max(1e-9, tb - ta)
+
+        best = None
+        for series in self.samples.values():
+            a, b = at(series, t0), at(series, t1)
+            if a is not None and b is not None and (best is None or b - a > best):
+                best = b - a
+        return None if best is None else best / 1e6
 
 
 def screenshot(
@@ -98,14 +183,45 @@ def _check(out: dict) -> None:
         raise SystemExit(f"bench_stadium: {errors or out['result']['error']}")
 
 
+def _variant(args) -> tuple[str, str, str]:
+    """(heading suffix, the command line's extra options, a sentence) for a run other than the
+    default: another canvas size, rasterizer discard, each frame waited for."""
+    parts, options = [], []
+    if args.viewport != "640x360":
+        parts.append(f"a {args.viewport.replace('x', '×')} canvas")
+        options.append(f"--viewport {args.viewport}")
+    if args.discard:
+        parts.append("rasterizer discard")
+        options.append("--discard")
+    if args.sync:
+        parts.append("each frame waited for")
+        options.append("--sync")
+    if not parts:
+        return "", "", ""
+    sentence = (
+        f"This run: {', '.join(parts)} (the crowd still chooses its LODs for 360 px high, so cells, "
+        "buckets and skinned vertices are the default run's"
+        + (
+            "; after each frame the page reads a pixel back, outside the JS figure, so every frame "
+            "starts with Chromium's GPU process idle and no call of it waits for earlier frames"
+            if args.sync
+            else ""
+        )
+        + ")."
+    )
+    return f" ({', '.join(parts)})", " " + " ".join(options), sentence
+
+
 def document(result: dict, args) -> str:
     levels = ", ".join(f"LOD {lv['level']} {lv['vertices']:,}" for lv in result["levels"])
     sw = result["switch"] or {}
+    suffix, options, sentence = _variant(args)
+    sync = bool(args.sync)
     lines = [
-        SECTION,
+        SECTION + suffix,
         "",
         f"`python bench/bench_stadium.py --asset {args.asset} --counts {args.counts} --frames {args.frames} "
-        f"--base-frames {args.base_frames} --write docs/benchmarks.md` in headless Chromium "
+        f"--base-frames {args.base_frames}{options} --write docs/benchmarks.md` in headless Chromium "
         f"({result['renderer']}) on {platform.machine()} with {os.cpu_count() or 1} CPU cores (shared with "
         f"other work while it ran), one run. {result['asset']} baked with "
         f"`--lods {','.join(map(str, result.get('lods', LODS)))} --lod-lock soft`, "
@@ -117,32 +233,55 @@ def document(result: dict, args) -> str:
         f"{min(_counts(args.counts)):,}-seat bowl, turning along it and looking across the pitch; the larger "
         "bowls add rows outside it, so there the camera sits in the stands. Medians over the path after 2 "
         f"frames of warm-up (the LOD-0 crowd: {args.base_frames} frames; its figures do not depend on the "
-        "camera, three.js culls its one InstancedMesh as a whole).",
+        "camera, three.js culls its one InstancedMesh as a whole). " + sentence,
         "",
-        "JS CPU ms is the page's own thread per frame: `crowd.update()` (cells culled and switched, slot "
-        "lists of the buckets that changed rewritten) and `renderer.render()`. The frames go back to back "
-        "without waiting for the GL: SwiftShader, which draws WebGL2 on the CPU here, takes minutes per "
-        "frame for these vertex counts (the frame ms of such a run would be a CPU figure, not a GPU's, and "
-        "is not reported). Chromium's GPU process draws behind the page meanwhile, on the same 2 cores, "
-        "and a buffer upload can wait for it: the render part of the LodCrowd's JS figure includes that "
-        "wait, which a GPU that keeps up does not impose; the update part is pure JavaScript.",
+        "Page thread CPU ms: the CPU time of the page's thread (the renderer's main thread, where the "
+        "page's JavaScript, three.js and the WebGL calls' client side run) over the measured frames, "
+        "divided by their count, read by the bench from Linux's /proc schedstat (time on a core: neither "
+        "the time the thread waits for a core nor the time it is blocked waiting for Chromium's GPU "
+        "process); the page pauses 300 ms before and after the measured frames so that the thread is idle "
+        "at both ends. "
+        "JS CPU ms is the same frames' wall time on that thread (`performance.now()`): `crowd.update()` "
+        "(cells culled and switched, the slot-list entries of the cells that changed bucket moved) and "
+        "`renderer.render()`. Slot entries uploaded: the 4-byte entries of the buckets' slot lists sent "
+        "to the GL per frame (bufferSubData of the changed ranges; every buffer was created by "
+        "`crowd.compile()` before the path). "
+        + (
+            "Frame ms: the JS frame and then the wait for SwiftShader to finish drawing it (a CPU "
+            "figure, SwiftShader's, not a GPU's). "
+            if sync
+            else "The frames go back to back without waiting for the GL: SwiftShader, which draws WebGL2 "
+            "on the CPU here, takes minutes per frame for these vertex counts; Chromium's GPU process draws "
+            "behind the page meanwhile, on the same cores, and a call that needs its command or transfer "
+            "buffer space waits for it. "
+        )
+        + "The cores are shared with other work, so a frame's wall time also holds time the page's "
+        "thread waited for a core.",
         "",
-        "| N | contender | JS CPU ms (median) | of which update | JS CPU ms (max) | draw calls | "
-        "skinned vertices / frame | vs LOD 0 | cells drawn | buckets rewritten / frame |",
-        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| N | contender | page thread CPU ms / frame (mean) | JS CPU ms (median) | of which update | "
+        "JS CPU ms (max) | draw calls | "
+        "skinned vertices / frame | vs LOD 0 | cells drawn | buckets rewritten / frame | "
+        "slot entries uploaded / frame |" + (" frame ms, GL waited (median) |" if sync else ""),
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if sync else ""),
     ]
     by_n: dict[int, dict] = {}
     for r in result["rows"]:
         by_n.setdefault(r["n"], {})[r["contender"]] = r
+    vertices0 = result["levels"][0]["vertices"]
     for n, pair in sorted(by_n.items()):
-        base = next(r for name, r in pair.items() if name.startswith("LOD 0"))
+        # without LOD-0 frames (--base-frames 0): its skinned vertices, every instance at LOD 0
+        base = next((r for name, r in pair.items() if name.startswith("LOD 0")), {"skinned": vertices0 * n})
         for name, r in sorted(pair.items(), key=lambda kv: kv[0].startswith("LOD 0")):
             ratio = f"1/{base['skinned'] / r['skinned']:.0f}" if r is not base and r["skinned"] else "1"
             cells = f"{r['visible_cells']}/{r['cells']}" if "cells" in r else "–"
             rewritten = f"{r['rewritten_per_frame']:.1f}" if "cells" in r else "–"
+            entries = f"{r['uploaded_per_frame']:,.0f}" if "cells" in r else "–"
+            frame = f" {r['frame_ms']:,.0f} |" if sync else ""
             lines.append(
-                f"| {n:,} | {name} | {r['cpu_ms']:.2f} | {r['update_ms']:.2f} | {r['cpu_max_ms']:.2f} | "
-                f"{r['calls']:.0f} | {r['skinned']:,.0f} | {ratio} | {cells} | {rewritten} |"
+                f"| {n:,} | {name} | {_ms(r.get('thread_cpu_ms'))} | {r['cpu_ms']:.2f} | "
+                f"{r['update_ms']:.2f} | {r['cpu_max_ms']:.2f} | "
+                f"{r['calls']:.0f} | {r['skinned']:,.0f} | {ratio} | {cells} | {rewritten} | {entries} |"
+                + frame
             )
     lod = [r for r in result["rows"] if "cells" in r]
     lines += [
@@ -153,7 +292,7 @@ def document(result: dict, args) -> str:
         )
         + ".",
         "",
-        _verdict(lod, by_n),
+        _verdict(lod, by_n, vertices0, sync),
     ]
     return "\n".join(lines) + "\n"
 
@@ -190,23 +329,34 @@ def document_profile(result: dict, args) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _verdict(lod: list[dict], by_n: dict) -> str:
-    """The figures against the targets: JS CPU ≤ 1 ms median at the largest N and flat over N; skinned
+def _verdict(lod: list[dict], by_n: dict, vertices0: int, sync: bool) -> str:
+    """The figures against the targets: JS CPU ≤ 1 ms per frame at the largest N and flat over N
+    (here: the largest N's figure at most 1.5 times the smallest's, or within 0.2 ms of it), read
+    on the page thread's CPU time where the run has it, else on the JS frame's wall time; skinned
     vertices at the largest N ≤ 1/20 of LOD 0's."""
     big = max(lod, key=lambda r: r["n"])
     small = min(lod, key=lambda r: r["n"])
-    base = next(r for name, r in by_n[big["n"]].items() if name.startswith("LOD 0"))
-    ratio = base["skinned"] / big["skinned"]
+    base = next((r for name, r in by_n[big["n"]].items() if name.startswith("LOD 0")), None)
+    ratio = (base["skinned"] if base else vertices0 * big["n"]) / big["skinned"]
+    on_cpu = small.get("thread_cpu_ms") is not None and big.get("thread_cpu_ms") is not None
+    key = "thread_cpu_ms" if on_cpu else "cpu_ms"
+    a, b = small[key], big[key]
+    flat = b <= 1.5 * a or b - a <= 0.2
+    figure = "the page thread's CPU time per frame" if on_cpu else "the JS frame's wall time (median)"
+    idle = ", every frame starting with the GL idle" if sync else ""
     return (
-        f"Against the targets: `crowd.update()` takes {small['update_ms']:.2f} ms at {small['n']:,} and "
-        f"{big['update_ms']:.2f} ms at {big['n']:,} "
-        f"({'met' if big['update_ms'] <= 1 else 'not met'}: ≤ 1 ms, "
-        f"flat from {small['cells']} to {big['cells']} cells); the whole JS frame, "
-        f"{small['cpu_ms']:.1f} and {big['cpu_ms']:.1f} ms, is "
-        f"{'within' if big['cpu_ms'] <= 1 else 'over'} 1 ms here, its render part waiting on SwiftShader "
-        f"(the path's fastest frame: {min(big['cpu_all']):.1f} ms). Skinned vertices at "
-        f"{big['n']:,}: 1/{ratio:.1f} of LOD 0's ({'met' if ratio >= 20 else 'not met'}: ≤ 1/20)."
+        f"Against the targets, read on {figure}{idle}: {a:.2f} ms at {small['n']:,} and {b:.2f} ms at "
+        f"{big['n']:,} (≤ 1 ms at {big['n']:,}: **{'met' if b <= 1 else 'not met'}**; flat from "
+        f"{small['n']:,} to {big['n']:,}: **{'met' if flat else 'not met'}**); the JS frame's wall time, "
+        f"median, {small['cpu_ms']:.2f} and {big['cpu_ms']:.2f} ms (the path's fastest frame at "
+        f"{big['n']:,}: {min(big['cpu_all']):.2f} ms), of which `crowd.update()` {small['update_ms']:.2f} "
+        f"and {big['update_ms']:.2f} ms ({small['cells']} and {big['cells']} cells). Skinned vertices at "
+        f"{big['n']:,}: 1/{ratio:.1f} of LOD 0's (**{'met' if ratio >= 20 else 'not met'}**: ≤ 1/20)."
     )
+
+
+def _ms(x: float | None) -> str:
+    return "–" if x is None else f"{x:.2f}"
 
 
 def _bucket(b: dict) -> str:
@@ -243,6 +393,12 @@ def main() -> None:
     ap.add_argument(
         "--discard", action="store_true", help="GL_RASTERIZER_DISCARD: the same calls, nothing drawn"
     )
+    ap.add_argument(
+        "--viewport", default="640x360", help="the canvas, WxH (the crowd's LODs are chosen for 360 px high)"
+    )
+    ap.add_argument(
+        "--sync", action="store_true", help="wait for the GL after each frame (outside the JS figure)"
+    )
     args = ap.parse_args()
     if args.keep and not args.bake:
         args.bake = lod_bake(args.asset, args.keep)
@@ -258,7 +414,13 @@ def main() -> None:
     if args.from_json:
         result = json.loads(args.from_json.read_text())
     else:
-        extra = ("&profile=1" if args.profile else "") + ("&discard=1" if args.discard else "")
+        width, height = (int(x) for x in args.viewport.split("x"))
+        extra = (
+            ("&profile=1" if args.profile else "")
+            + ("&discard=1" if args.discard else "")
+            + ("&sync=1" if args.sync else "")
+            + f"&width={width}&height={height}"
+        )
         result = measure(args.asset, args.counts, args.frames, args.base_frames, args.bake, extra)
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))

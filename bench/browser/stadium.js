@@ -8,7 +8,9 @@
 // the page's thread does not wait for it. The programs are compiled before the path starts.
 // Query: ?counts=10000,50000,100000&frames=24&baseFrames=3&warmup=2
 //        &profile=1 (time every WebGL call of render(), summed per method and frame: where the
-//        render part of the JS frame goes) &discard=1 (GL_RASTERIZER_DISCARD) &sync=1
+//        render part of the JS frame goes) &discard=1 (GL_RASTERIZER_DISCARD) &sync=1 (wait for
+//        the GL after each frame, outside the JS figure: each frame starts with the GPU process
+//        idle) &width=640&height=360 (the canvas; the crowd still chooses LODs for 360 px high)
 import * as THREE from "three";
 import { loadBake } from "bonevat-three";
 import { loadLods, LodCrowd } from "bonevat-three/lod";
@@ -22,7 +24,9 @@ const warmup = Number(query.get("warmup") ?? 2);
 const discard = query.get("discard") === "1"; // GL_RASTERIZER_DISCARD: the same calls, nothing drawn
 const sync = query.get("sync") === "1"; // wait for the GL after every frame (frame ms)
 const W = 640;
-const H = 360;
+const H = 360; // the height the crowd's LOD choice is made for, whatever the canvas
+const canvasW = Number(query.get("width") ?? W);
+const canvasH = Number(query.get("height") ?? H);
 
 function median(a) {
   const s = [...a].sort((x, y) => x - y);
@@ -34,7 +38,7 @@ async function main() {
   const levels = await loadLods(bake);
   const renderer = new THREE.WebGLRenderer({ antialias: false });
   renderer.setPixelRatio(1);
-  renderer.setSize(W, H);
+  renderer.setSize(canvasW, canvasH);
   document.body.appendChild(renderer.domElement);
   const gl = renderer.getContext();
   const pixel = new Uint8Array(4);
@@ -68,18 +72,28 @@ async function main() {
     camera.lookAt(0.3 * a * Math.cos(phi + 0.6), 0, 0.3 * b * Math.sin(phi + 0.6));
   };
   const rows = [];
-  const run = (scene, n, update) => {
+  // the measured frames go between two pauses of the page's thread, their wall-clock bounds
+  // (epoch ms) returned: the bench reads the thread's CPU time (/proc schedstat) across them
+  const pause = (ms) => new Promise((r) => setTimeout(r, ms));
+  const epoch = () => performance.timeOrigin + performance.now();
+  const run = async (scene, n, update) => {
     const cpu = [];
     const updates = [];
     const frameMs = [];
     const calls = [];
     const skinned = [];
+    const uploaded = [];
     const perMethod = {};
+    let window0 = 0;
     for (let f = 0; f < warmup + n; f++) {
+      if (f === warmup) {
+        await pause(300);
+        window0 = epoch();
+      }
       place(Math.max(0, f - warmup), n);
       const t0 = performance.now();
       bake.time = f / 30;
-      const verts = update();
+      const [verts, entries] = update();
       const tu = performance.now();
       for (const k in glMs) delete glMs[k];
       renderer.render(scene, camera);
@@ -97,15 +111,21 @@ async function main() {
         frameMs.push(t2 - t0);
         calls.push(renderer.info.render.calls);
         skinned.push(verts);
+        uploaded.push(entries);
       }
     }
+    const window1 = epoch();
+    await pause(300);
     return {
+      window: [window0, window1],
       cpu_ms: median(cpu),
       cpu_max_ms: Math.max(...cpu),
       update_ms: median(updates),
       frame_ms: sync ? median(frameMs) : null,
       calls: median(calls),
       skinned: median(skinned),
+      uploaded_per_frame: uploaded.reduce((x, y) => x + y, 0) / n,
+      frame_all: sync ? frameMs : null,
       frames: n,
       cpu_all: cpu,
       // per GL method, its median ms per frame over the frames that called it, and in how many
@@ -114,8 +134,10 @@ async function main() {
   };
   const vertices0 = levels[0].vertices;
   // every LodCrowd first, then the LOD-0 crowds: SwiftShader is still drawing what the page
-  // submitted when the next measure starts, and the LOD-0 frames are the heaviest by far
-  for (const n of counts) {
+  // submitted when the next measure starts, and the LOD-0 frames are the heaviest by far. Every
+  // LodCrowd is built, compiled and uploaded (crowd.compile) before the first path: a compile or a
+  // large upload between two paths would wait for SwiftShader to draw every frame before it.
+  const crowds = counts.map((n) => {
     const scene = new THREE.Scene();
     scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
     const crowd = new LodCrowd(bake, levels, n);
@@ -123,19 +145,24 @@ async function main() {
     scene.add(crowd);
     place(0, frames);
     crowd.compile(renderer, scene, camera);
+    return { n, scene, crowd };
+  });
+  for (const { n, scene, crowd } of crowds) {
     let last = null;
     let rewritten = 0;
-    const a = run(scene, frames, () => {
+    const a = await run(scene, frames, () => {
       last = crowd.update(camera, H);
       rewritten += last.rewritten;
-      return last.skinnedVertices;
+      return [last.skinnedVertices, last.uploaded];
     });
     const row = { n, contender: "LodCrowd (cells, mesh LOD × influences)", ...a, cells: last.cells, visible_cells: last.visibleCells };
     rows.push({ ...row, rewritten_per_frame: rewritten / (warmup + frames), cell_size: crowd.cellSizeUsed, buckets: last.buckets });
+  }
+  for (const { scene, crowd } of crowds) {
     scene.remove(crowd);
     crowd.dispose();
-    renderer.renderLists.dispose();
   }
+  renderer.renderLists.dispose();
   for (const n of baseFrames > 0 ? counts : []) {
     const scene0 = new THREE.Scene();
     scene0.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
@@ -143,9 +170,9 @@ async function main() {
     seatCrowd(flat, bake, n);
     scene0.add(flat);
     renderer.compile(scene0, camera);
-    const b = run(scene0, baseFrames, () => {
+    const b = await run(scene0, baseFrames, () => {
       flat.updateMatrixWorld();
-      return vertices0 * n;
+      return [vertices0 * n, 0];
     });
     rows.push({ n, contender: "LOD 0, one InstancedMesh", ...b });
     scene0.remove(flat);
@@ -161,6 +188,9 @@ async function main() {
     levels: levels.map((l) => ({ level: l.level, vertices: l.vertices })),
     switch: bake.meta.mesh_lods?.switch ?? null,
     path: { row: rowR, bowlRows: small.rows },
+    canvas: [canvasW, canvasH],
+    sync,
+    discard,
   };
 }
 
