@@ -173,7 +173,24 @@ def screenshot(
                 size=(1280, 720),
             )
     _check(out)
+    _shrink(path)
     return out["result"]
+
+
+def _shrink(path: Path, limit: int = 300 * 1024) -> None:
+    """The PNG at ``path`` kept under ``limit`` bytes for the README: as it is when small enough, else
+    quantised to 256 colours (Pillow's median cut), else also halved in size."""
+    from PIL import Image
+
+    if path.stat().st_size <= limit:
+        return
+    image = Image.open(path).convert("RGB")
+    for scale in (1, 0.75, 0.5):
+        size = (round(image.width * scale), round(image.height * scale))
+        small = image if scale == 1 else image.resize(size, Image.Resampling.LANCZOS)
+        small.quantize(256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+        if path.stat().st_size <= limit:
+            return
 
 
 def _check(out: dict) -> None:
