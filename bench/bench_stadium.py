@@ -250,7 +250,9 @@ def document(result: dict, args) -> str:
         f"{min(_counts(args.counts)):,}-seat bowl, turning along it and looking across the pitch; the larger "
         "bowls add rows outside it, so there the camera sits in the stands. Medians over the path after 2 "
         f"frames of warm-up (the LOD-0 crowd: {args.base_frames} frames; its figures do not depend on the "
-        "camera, three.js culls its one InstancedMesh as a whole). " + sentence,
+        "camera, three.js culls its one InstancedMesh as a whole); the smallest crowd's path is run once "
+        "unmeasured before (V8 compiles the code the frames run), and every crowd is built, compiled and "
+        "uploaded before the first path. " + sentence,
         "",
         "Page thread CPU ms: the CPU time of the page's thread (the renderer's main thread, where the "
         "page's JavaScript, three.js and the WebGL calls' client side run) over the measured frames, "

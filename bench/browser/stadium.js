@@ -147,14 +147,32 @@ async function main() {
     crowd.compile(renderer, scene, camera);
     return { n, scene, crowd };
   });
-  for (const { n, scene, crowd } of crowds) {
+  // the LOD-0 crowds too: programs compiled, instance buffers uploaded by a draw of no instances
+  const flats = (baseFrames > 0 ? counts : []).map((n) => {
+    const scene0 = new THREE.Scene();
+    scene0.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
+    const flat = bake.createCrowd(n, { castShadow: false, receiveShadow: false });
+    seatCrowd(flat, bake, n);
+    scene0.add(flat);
+    renderer.compile(scene0, camera);
+    const shown = [];
+    flat.traverse((m) => m.isInstancedMesh && shown.push([m, m.count]));
+    for (const [m] of shown) m.count = 0;
+    renderer.render(scene0, camera);
+    for (const [m, k] of shown) m.count = k;
+    return { n, scene0, flat };
+  });
+  for (const [k, { n, scene, crowd }] of crowds.entries()) {
     let last = null;
     let rewritten = 0;
-    const a = await run(scene, frames, () => {
+    const frame = () => {
       last = crowd.update(camera, H);
       rewritten += last.rewritten;
       return [last.skinnedVertices, last.uploaded];
-    });
+    };
+    if (k === 0) await run(scene, frames, frame); // once unmeasured: V8 compiles the code the frames run
+    rewritten = 0;
+    const a = await run(scene, frames, frame);
     const row = { n, contender: "LodCrowd (cells, mesh LOD × influences)", ...a, cells: last.cells, visible_cells: last.visibleCells };
     rows.push({ ...row, rewritten_per_frame: rewritten / (warmup + frames), cell_size: crowd.cellSizeUsed, buckets: last.buckets });
   }
@@ -163,13 +181,7 @@ async function main() {
     crowd.dispose();
   }
   renderer.renderLists.dispose();
-  for (const n of baseFrames > 0 ? counts : []) {
-    const scene0 = new THREE.Scene();
-    scene0.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2));
-    const flat = bake.createCrowd(n, { castShadow: false, receiveShadow: false });
-    seatCrowd(flat, bake, n);
-    scene0.add(flat);
-    renderer.compile(scene0, camera);
+  for (const { n, scene0, flat } of flats) {
     const b = await run(scene0, baseFrames, () => {
       flat.updateMatrixWorld();
       return [vertices0 * n, 0];
@@ -177,8 +189,8 @@ async function main() {
     rows.push({ n, contender: "LOD 0, one InstancedMesh", ...b });
     scene0.remove(flat);
     flat.dispose();
-    renderer.renderLists.dispose();
   }
+  renderer.renderLists.dispose();
   const info = gl.getExtension("WEBGL_debug_renderer_info");
   const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
   return {
