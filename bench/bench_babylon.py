@@ -274,19 +274,31 @@ def document(results: dict, args) -> str:
             "new engine to the crowd ready (the glTF loaded, bonevat's bake fetched or Babylon's texture "
             "baked in the page, the instances set, the programs compiled, its uploads done).",
             "",
-            "| character | N | contender | draws | JS CPU ms (median) | of which clock | min | max "
-            "| draw calls | setup s |",
-            "|---|---:|---|---|---:|---:|---:|---:|---:|---:|",
+            "| character | N | contender | draws | JS CPU ms (median) | of which clock | min | p25 | p75 "
+            "| max | draw calls | setup s |",
+            "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for asset, c in cpu:
             for row in sorted(c["rows"], key=lambda r: r["n"]):
                 lines.append(
                     f"| {asset} | {row['n']:,} | {row['contender']} | "
                     f"{'sent' if row.get('draws_sent', True) else 'not sent'} | {row['cpu_ms']:.2f} | "
-                    f"{row['advance_ms']:.2f} | {row['cpu_min_ms']:.2f} | {row['cpu_max_ms']:.2f} | "
+                    f"{row['advance_ms']:.2f} | {row['cpu_min_ms']:.2f} | {_quartiles(row)} | "
+                    f"{row['cpu_max_ms']:.2f} | "
                     f"{row['calls']:.0f} / {row['gl_draws']:.0f} | {row['setup_ms'] / 1000:.1f} |"
                 )
-        lines.append("")
+        lines += [
+            "",
+            "Where Babylon's frame differs: it also updates the glTF skeleton, which its VAT shader does "
+            "not read but its material needs (the VAT vertex code is sized by NUM_BONE_INFLUENCERS, which "
+            "`PrepareDefinesForBones` sets only for a mesh with a skeleton, @babylonjs/core 9.37.1 "
+            "Materials/materialHelper.functions.js). Every frame `Skeleton.prepare` (Bones/skeleton.js) "
+            "copies each bone's pose from the glTF node it is linked to, which marks the skeleton dirty, "
+            "recomputes the bone matrices and uploads them (`RawTexture.update`, a `texImage2D`). "
+            "bonevat's parts carry no skeleton (the bake's GLB has the skin in vertex attributes): its "
+            "frame sets one uniform per material (`bv_time`) and binds the bone texture.",
+            "",
+        ]
     else:
         lines += [
             "JS CPU ms per frame and draw calls (`--cpu-assets Soldier --counts 1000,5000`) are not in this "
@@ -295,6 +307,14 @@ def document(results: dict, args) -> str:
         ]
     lines.append(_verdict(results))
     return "\n".join(lines) + "\n"
+
+
+def _quartiles(row: dict) -> str:
+    frames = row.get("cpu_all")
+    if not frames:
+        return "– | –"
+    q = np.percentile(frames, [25, 75])
+    return f"{q[0]:.2f} | {q[1]:.2f}"
 
 
 def _load_note(cpu: list) -> str:
@@ -313,8 +333,10 @@ def _sent_note(cpu: list) -> str:
     if not sent:
         return ""
     return (
-        f" At {', '.join(f'{n:,}' for n in sent)} (*sent*) the frames are drawn by SwiftShader: a check "
-        "that dropping the draw calls leaves the page's figure as it was."
+        f" At {', '.join(f'{n:,}' for n in sent)} (*sent*) the frames are drawn by SwiftShader, to "
+        "compare with the rows that drop them: neither contender uploads or computes anything per "
+        "instance in a frame (thin instances, the clock one uniform), so N alone should not move the "
+        "page's figure."
     )
 
 
