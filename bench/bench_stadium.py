@@ -73,8 +73,9 @@ def measure(
     result = out["result"]
     for row in result["rows"]:
         # the page's thread's CPU time over the measured frames, per frame
-        cpu = clock.cpu_ms(*row["window"])
-        row["thread_cpu_ms"] = cpu / row["frames"] if cpu is not None else None
+        split = clock.split_ms(*row["window"])
+        for key in ("cpu", "wait", "blocked"):
+            row[f"thread_{key}_ms"] = split[key] / row["frames"] if split else None
     result["load"] = os.getloadavg()[0]
     result["lods"] = [lv["requested"] for lv in meta.get("mesh_lods", {}).get("levels", [])]
     return result
@@ -84,8 +85,8 @@ class ThreadClock:
     """Samples, every few ms while it is entered, the CPU time (ns, /proc/PID/task/PID/schedstat:
     time on a core, not time waiting for one or blocked) of the main thread of every Chromium
     renderer process descended from this one: the thread a page's JavaScript, three.js and its
-    WebGL calls run on. cpu_ms(t0, t1) is the busiest renderer's CPU time between two wall-clock
-    times (epoch ms); the page pauses around its measured frames, so the thread idles at both ends."""
+    WebGL calls run on, and its run-queue wait. split_ms(t0, t1) splits the wall time between two
+    epoch-ms times; the page pauses around its measured frames, so the thread idles at both ends."""
 
     def __init__(self, period_s: float = 0.005):
         self.period_s = period_s
@@ -135,26 +136,33 @@ class ThreadClock:
                 pids, last_scan = self._renderers(), now
             for pid in pids:
                 try:
-                    ns = int(Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[0])
+                    run, wait = Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[:2]
                 except (OSError, ValueError):
                     continue
-                self.samples.setdefault(pid, []).append((time.time() * 1000, ns))
+                self.samples.setdefault(pid, []).append((time.time() * 1000, int(run), int(wait)))
             time.sleep(self.period_s)
 
-    def cpu_ms(self, t0: float, t1: float) -> float | None:
-        def at(series: list[tuple[float, int]], t: float) -> float | None:
-            k = bisect.bisect_left(series, (t, -1))
+    def split_ms(self, t0: float, t1: float) -> dict | None:
+        """Between two wall-clock times (epoch ms), the busiest renderer main thread's time: on a core
+        (cpu), runnable but waiting for one (wait: schedstat's run-queue time), and the rest of the
+        wall time (blocked: asleep, e.g. waiting for Chromium's GPU process), in ms."""
+
+        def at(series: list, t: float, field: int) -> float | None:
+            k = bisect.bisect_left(series, (t,))
             if k == 0 or k == len(series):
                 return None
-            (ta, a), (tb, b) = series[k - 1], series[k]
-            return a + (b - a) * (t - ta) / max(1e-9, tb - ta)
+            a, b = series[k - 1], series[k]
+            return a[field] + (b[field] - a[field]) * (t - a[0]) / max(1e-9, b[0] - a[0])
 
         best = None
         for series in self.samples.values():
-            a, b = at(series, t0), at(series, t1)
-            if a is not None and b is not None and (best is None or b - a > best):
-                best = b - a
-        return None if best is None else best / 1e6
+            ends = [(at(series, t0, f), at(series, t1, f)) for f in (1, 2)]
+            if any(x is None for pair in ends for x in pair):
+                continue
+            cpu, wait = ((b - a) / 1e6 for a, b in ends)
+            if best is None or cpu > best["cpu"]:
+                best = {"cpu": cpu, "wait": wait, "blocked": max(0.0, (t1 - t0) - cpu - wait)}
+        return best
 
 
 def screenshot(
@@ -259,8 +267,12 @@ def document(result: dict, args) -> str:
         "divided by their count, read by the bench from Linux's /proc schedstat (time on a core: neither "
         "the time the thread waits for a core nor the time it is blocked waiting for Chromium's GPU "
         "process); the page pauses 300 ms before and after the measured frames so that the thread is idle "
-        "at both ends. "
-        "JS CPU ms is the same frames' wall time on that thread (`performance.now()`): `crowd.update()` "
+        "at both ends. Beside it, per frame, the same thread's time runnable but waiting for a core "
+        "(schedstat's run-queue time: the other work on the machine) and the rest of the frames' wall "
+        "time, blocked (asleep: waiting for Chromium's GPU process to take commands or data"
+        + (", and for each frame to be drawn" if sync else "")
+        + "). "
+        "JS frame wall ms is the same frames' wall time on that thread (`performance.now()`): `crowd.update()` "
         "(cells culled and switched, the slot-list entries of the cells that changed bucket moved) and "
         "`renderer.render()`. Slot entries uploaded: the 4-byte entries of the buckets' slot lists sent "
         "to the GL per frame (bufferSubData of the changed ranges; every buffer was created by "
@@ -277,11 +289,11 @@ def document(result: dict, args) -> str:
         + "The cores are shared with other work, so a frame's wall time also holds time the page's "
         "thread waited for a core.",
         "",
-        "| N | contender | page thread CPU ms / frame (mean) | JS CPU ms (median) | of which update | "
-        "JS CPU ms (max) | draw calls | "
+        "| N | contender | page thread CPU ms / frame (mean) | waiting for a core | blocked | "
+        "JS CPU ms (median) | of which update | JS CPU ms (max) | draw calls | "
         "skinned vertices / frame | vs LOD 0 | cells drawn | buckets rewritten / frame | "
         "slot entries uploaded / frame |" + (" frame ms, GL waited (median) |" if sync else ""),
-        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if sync else ""),
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if sync else ""),
     ]
     by_n: dict[int, dict] = {}
     for r in result["rows"]:
@@ -297,7 +309,8 @@ def document(result: dict, args) -> str:
             entries = f"{r['uploaded_per_frame']:,.0f}" if "cells" in r else "–"
             frame = f" {r['frame_ms']:,.0f} |" if sync else ""
             lines.append(
-                f"| {n:,} | {name} | {_ms(r.get('thread_cpu_ms'))} | {r['cpu_ms']:.2f} | "
+                f"| {n:,} | {name} | {_ms(r.get('thread_cpu_ms'))} | {_ms(r.get('thread_wait_ms'))} | "
+                f"{_ms(r.get('thread_blocked_ms'))} | {r['cpu_ms']:.2f} | "
                 f"{r['update_ms']:.2f} | {r['cpu_max_ms']:.2f} | "
                 f"{r['calls']:.0f} | {r['skinned']:,.0f} | {ratio} | {cells} | {rewritten} | {entries} |"
                 + frame
