@@ -272,7 +272,8 @@ def document(result: dict, args) -> str:
         "time, blocked (asleep: waiting for Chromium's GPU process to take commands or data"
         + (", and for each frame to be drawn" if sync else "")
         + "). "
-        "JS frame wall ms is the same frames' wall time on that thread (`performance.now()`): `crowd.update()` "
+        "JS frame wall ms is the same frames' wall time on that thread (`performance.now()`): "
+        "`crowd.update()` "
         "(cells culled and switched, the slot-list entries of the cells that changed bucket moved) and "
         "`renderer.render()`. Slot entries uploaded: the 4-byte entries of the buckets' slot lists sent "
         "to the GL per frame (bufferSubData of the changed ranges; every buffer was created by "
@@ -290,7 +291,7 @@ def document(result: dict, args) -> str:
         "thread waited for a core.",
         "",
         "| N | contender | page thread CPU ms / frame (mean) | waiting for a core | blocked | "
-        "JS CPU ms (median) | of which update | JS CPU ms (max) | draw calls | "
+        "JS frame wall ms (median) | of which update | JS frame wall ms (max) | draw calls | "
         "skinned vertices / frame | vs LOD 0 | cells drawn | buckets rewritten / frame | "
         "slot entries uploaded / frame |" + (" frame ms, GL waited (median) |" if sync else ""),
         "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if sync else ""),
