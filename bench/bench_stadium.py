@@ -346,16 +346,16 @@ def document_profile(result: dict, args) -> str:
         "frame's: a frame is also slow outside the timed parts when the page's thread waits for a core "
         f"(the load average was {result['load']:.1f} on {os.cpu_count() or 1} cores at the end of the run).",
         "",
-        "| N | JS frame ms | crowd.update() | render(): three.js JS | render(): WebGL calls | "
-        "slowest call (its median, frames calling it) |",
-        "|---:|---:|---:|---:|---:|---|",
+        "| N | page thread CPU ms / frame (mean) | JS frame ms | crowd.update() | render(): three.js JS | "
+        "render(): WebGL calls | slowest call (its median, frames calling it) |",
+        "|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in result["rows"]:
         gl = r["gl_ms"]
         calls = {k: v for k, v in gl.items() if not k.startswith("(")}
         name, top = max(calls.items(), key=lambda kv: kv[1]["ms"] * kv[1]["frames"])
         lines.append(
-            f"| {r['n']:,} | {r['cpu_ms']:.2f} | {r['update_ms']:.2f} | "
+            f"| {r['n']:,} | {_ms(r.get('thread_cpu_ms'))} | {r['cpu_ms']:.2f} | {r['update_ms']:.2f} | "
             f"{gl['(render outside GL calls)']['ms']:.2f} | {gl['(all GL calls)']['ms']:.2f} | "
             f"{name} {top['ms']:.2f} ({top['frames']}) |"
         )
