@@ -344,7 +344,8 @@ def document_profile(result: dict, args) -> str:
         "wrapped and timed (the wrappers add their own cost: these frames are not the table's). Medians "
         "per frame over the path after 2 frames of warm-up; the parts' medians need not add up to the "
         "frame's: a frame is also slow outside the timed parts when the page's thread waits for a core "
-        f"(the load average was {result['load']:.1f} on {os.cpu_count() or 1} cores at the end of the run).",
+        f"(the load average was {result['load']:.1f} on {os.cpu_count() or 1} cores at the end of the run). "
+        "Page thread CPU ms: as in the table above, the wrappers' cost included.",
         "",
         "| N | page thread CPU ms / frame (mean) | JS frame ms | crowd.update() | render(): three.js JS | "
         "render(): WebGL calls | slowest call (its median, frames calling it) |",
