@@ -1,12 +1,15 @@
-"""bonevat-babylon in a real browser: headless Chromium (Debian's package, SwiftShader's WebGL2)
-driving Babylon.js 9 (npm @babylonjs/core, @babylonjs/loaders) through npm playwright-core.
+"""bonevat-babylon in a real browser: headless Chromium (Debian's package, SwiftShader's WebGL2
+and, with bonevat.web.browser.WEBGPU_FLAGS, SwiftShader's WebGPU) driving Babylon.js 9 (npm
+@babylonjs/core, @babylonjs/loaders) through npm playwright-core.
 
-One page, one browser launch for the whole module: it loads every bake through Babylon's own
-glTF and EXR loaders with every request to another origin blocked (a bake must play offline:
-Babylon would fetch fflate from a CDN for the EXR's ZIP compression), reads back the skinned
-positions the GPU computes through the shipped module's material plugin (one point per vertex
-into a float render target), and builds one scene with two bakes' crowds, a shadow generator and
-picking. The tests below each check one part of that page's answer.
+One page, one browser launch for the whole module and both of Babylon's engines: it loads every
+bake through Babylon's own glTF and EXR loaders with every request to another origin blocked (a
+bake must play offline: Babylon would fetch fflate from a CDN for the EXR's ZIP compression),
+reads back the skinned positions the GPU computes through the shipped module's material plugin
+(one point per vertex into a float render target), and builds one scene with two bakes' crowds, a
+shadow generator and picking — on the WebGL2 Engine (the bake's GLSL), then on the WebGPUEngine
+(the bake's WGSL) for WEBGPU_VARIANTS and the same crowd scene. The tests below each check one
+part of that page's answer.
 
 Tolerance: the GPU and the decoder do the same float32 arithmetic (texel fetches of the same
 half or float values, the same interpolation, nlerp and skinning sums) in another order and with
@@ -217,7 +220,7 @@ def _runs(page, prefix):
 def test_the_page_loads_offline_with_no_console_error_or_warning(page):
     """Nothing but the local server was asked for (Babylon's default fflate CDN would be blocked
     and reported), fflate came from the bake's own shaders/ folder, and neither Babylon nor
-    bonevat printed an error or a warning."""
+    bonevat printed an error or a warning on either engine."""
     assert not page["errors"], page["errors"]
     noisy = [
         c
