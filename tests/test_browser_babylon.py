@@ -1,5 +1,5 @@
 """bonevat-babylon in a real browser: headless Chromium (Debian's package, SwiftShader's WebGL2
-and, with bonevat.web.browser.WEBGPU_FLAGS, SwiftShader's WebGPU) driving Babylon.js 9 (npm
+and, with bonevat.web.browser.WEBGPU_CANVAS_FLAGS, SwiftShader's WebGPU) driving Babylon.js 9 (npm
 @babylonjs/core, @babylonjs/loaders) through npm playwright-core.
 
 One page, one browser launch for the whole module and both of Babylon's engines: it loads every
@@ -102,7 +102,7 @@ def _cases(meta):
 def page(baked_variant):
     """Bake, serve, run the page once; {"result", "runs", "folders", "console", "errors"}."""
     from bonevat.web import web_dir
-    from bonevat.web.browser import WEBGPU_FLAGS, browser_available, run_page
+    from bonevat.web.browser import WEBGPU_CANVAS_FLAGS, browser_available, run_page
     from bonevat.web.server import StaticServer
 
     ok, why = browser_available(ROOT)
@@ -162,7 +162,7 @@ def page(baked_variant):
             root=ROOT,
             timeout_s=420,
             offline=True,
-            flags=WEBGPU_FLAGS,
+            flags=WEBGPU_CANVAS_FLAGS,
         )
     result = out["result"] or {}
     gpu = result.get("webgpu") or {}

@@ -12,12 +12,14 @@ from pathlib import Path
 from bonevat.web import web_dir
 
 #: Extra flags for WebGPU in headless Chromium on a CPU-only machine (SwiftShader's Vulkan).
-#: ``--use-vulkan=swiftshader``: the browser's own Vulkan (compositing, the canvas's shared images)
-#: on SwiftShader as WebGPU's adapter is. Left to the system's Vulkan loader (Chromium's default,
-#: here Mesa's lavapipe), the first frame a WebGPU canvas presents loses the device ("A valid
-#: external Instance reference no longer exists."), with or without Babylon; a compute-only page
-#: never presents and never sees it. See docs/engines/babylon.md, "WebGPU".
-WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan", "--use-vulkan=swiftshader")
+WEBGPU_FLAGS = ("--enable-unsafe-webgpu", "--enable-features=Vulkan")
+#: ... for a page that draws WebGPU into a canvas (Babylon's WebGPUEngine): ``--use-vulkan=swiftshader``
+#: puts the browser's own Vulkan (compositing, the canvas's shared images) on SwiftShader, as
+#: WebGPU's adapter is. Left to the system's Vulkan loader (Chromium's default, here Mesa's
+#: lavapipe), the first frame a WebGPU canvas presents loses the device ("A valid external Instance
+#: reference no longer exists."), with or without Babylon; a compute-only page (WEBGPU_FLAGS) never
+#: presents and never sees it. See docs/engines/babylon.md, "WebGPU".
+WEBGPU_CANVAS_FLAGS = (*WEBGPU_FLAGS, "--use-vulkan=swiftshader")
 #: Console lines Chromium itself prints, not a page: navigator.gpu without an adapter (headless
 #: Chromium without WEBGPU_FLAGS) answers requestAdapter() with null and warns once per call.
 BROWSER_NOTES = ("No available adapters.",)
