@@ -275,10 +275,14 @@ def test_crowds_cast_moving_shadows_and_pick_by_their_clip_bounds(page):
     skinning) and is the same when a time is drawn again; a ray down through instance 1 picks
     instance 1, one beside the crowd picks none; the thin instances' culling box is the per-clip
     bounds of bonevat.json placed at each instance (x mirrored: glTF is right-handed, the scene
-    left-handed)."""
+    left-handed). After the first frame, the playback and matrix buffers the GL draws every part
+    from hold, exactly, what setPlayback and setMatrixAt wrote instance by instance (the crowd
+    uploads them once, before the frame: a missed upload leaves the defaults there)."""
     result = page["result"]
     assert "error" not in result, result.get("error")
     _check_crowds(page, result["crowds"])
+    uploaded = result["crowds"]["uploaded"]
+    assert len(uploaded) == 2 and all(len(parts) > 0 and all(parts) for parts in uploaded), uploaded
 
 
 def _check_crowds(page, crowds):

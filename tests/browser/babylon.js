@@ -106,10 +106,22 @@ async function sum(texture) {
   return total;
 }
 
+// What the GL holds of a thin-instance buffer (WebGL2 only: WebGPU has no synchronous readback),
+// read through Babylon's own binding so its state cache stays true.
+function glBuffer(engine, vertexBuffer, length) {
+  const gl = engine._gl;
+  const data = new Float32Array(length);
+  engine.bindArrayBuffer(vertexBuffer.getBuffer());
+  gl.getBufferSubData(gl.ARRAY_BUFFER, 0, data);
+  engine.bindArrayBuffer(null);
+  return data;
+}
+
 // Two bakes' crowds in one scene (the first with its source PBR materials, the second with a
 // StandardMaterial), a directional light's ShadowGenerator casting both: the shadow map at two
 // scene times (the depth pass skins: it changes), twice at one time (it is deterministic),
-// picking by the per-clip bounds, and the thin instances' culling box.
+// picking by the per-clip bounds, and the thin instances' culling box. On WebGL2, the playback and
+// matrix buffers the GL draws from after the first frame, against the crowd's own arrays.
 async function crowdScene(engine, crowds) {
   const scene = new Scene(engine);
   const camera = new FreeCamera("camera", new Vector3(0, 1, -8), scene);
@@ -136,6 +148,17 @@ async function crowdScene(engine, crowds) {
     return await sum(shadows.getShadowMap());
   };
   const a = await render(0.2);
+  const uploaded = engine._gl
+    ? loaded.map((crowd) =>
+        crowd.meshes.map((m) => {
+          const n = crowd.count;
+          const playback = glBuffer(engine, m.getVertexBuffer("bv_playback"), 4 * n);
+          const matrices = glBuffer(engine, m.getVertexBuffer("world0"), 16 * n);
+          const same = (x, y) => x.every((v, j) => v === y[j]);
+          return same(playback, crowd.playback.subarray(0, 4 * n)) && same(matrices, crowd.matrices.subarray(0, 16 * n));
+        }),
+      )
+    : null;
   const b = await render(0.7);
   const a2 = await render(0.2);
   for (const [k, crowd] of loaded.entries()) {
@@ -153,7 +176,7 @@ async function crowdScene(engine, crowds) {
       plugins: crowd.meshes.map((m) => Boolean(m.material.pluginManager?.getPlugin("Bonevat"))),
     });
   }
-  return { shadowSums: [a, b, a2], crowds: out };
+  return { shadowSums: [a, b, a2], crowds: out, uploaded };
 }
 
 window.__bonevat = run();

@@ -619,6 +619,10 @@ export class BonevatCrowd {
       this.fade.set(DEFAULT_FADE, 4 * i);
     }
     this._count = count;
+    // instance buffers changed since the last frame: uploaded once, whole, before the scene's
+    // render targets and cameras draw (setting N instances one by one costs N writes, not N uploads)
+    this._dirty = new Set();
+    this._flusher = scene.onBeforeRenderTargetsRenderObservable.add(() => this.flush());
     this.meshes = bake.parts.map((part, k) => {
       const mesh = new Mesh(part.mesh.name, scene, { parent: this.root, source: part.mesh });
       mesh.setParent(this.root);
@@ -682,10 +686,7 @@ export class BonevatCrowd {
       this.fade.set(DEFAULT_FADE, 4 * i);
     }
     this.playback.set([this.bake.clipIndex(clip), start, speed, loop ? 1 : 0], 4 * i);
-    for (const m of this.meshes) {
-      m.thinInstanceBufferUpdated("bv_playback");
-      m.thinInstanceBufferUpdated("bv_fade");
-    }
+    this._dirty.add("bv_playback").add("bv_fade");
   }
 
   getPlayback(i) {
@@ -699,10 +700,21 @@ export class BonevatCrowd {
     this._checkIndex(i);
     const stored = this.handedness ? this.handedness.multiply(matrix).multiply(this.handedness) : matrix;
     stored.copyToArray(this.matrices, 16 * i);
+    this._dirty.add("matrix");
+  }
+
+  /**
+   * Upload the instance buffers changed by setPlayback / setMatrixAt and, after a matrix changed,
+   * refresh the parts' bounds. The crowd calls it before every frame; call it yourself to read
+   * the bounds (or run Babylon's own picking) before the next frame.
+   */
+  flush() {
+    if (this._dirty.size === 0) return;
     for (const m of this.meshes) {
-      m.thinInstanceBufferUpdated("matrix");
-      m.thinInstanceRefreshBoundingInfo(false);
+      for (const kind of this._dirty) m.thinInstanceBufferUpdated(kind);
+      if (this._dirty.has("matrix")) m.thinInstanceRefreshBoundingInfo(false);
     }
+    this._dirty.clear();
   }
 
   getMatrixAt(i, result = new Matrix()) {
@@ -748,6 +760,7 @@ export class BonevatCrowd {
   }
 
   dispose() {
+    this.bake.scene.onBeforeRenderTargetsRenderObservable.remove(this._flusher);
     for (const m of this.meshes) m.dispose(false, false);
     this.root.dispose();
   }
