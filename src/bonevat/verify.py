@@ -326,17 +326,21 @@ class _MeshStream:
             self.verr.add(out.verr)
         for s, d in zip(SOURCES, out.step_max, strict=True):
             self.steps[s] = max(self.steps[s], d)
-        frame_max = err.max(axis=1)
+        if out.reduced is not None:
+            frame_max, vertex_max, vertex_arg = out.reduced
+        else:
+            frame_max = err.max(axis=1)
+            vertex_max = out.in_vertex_order(err.max(axis=0))
+            vertex_arg = out.in_vertex_order(np.argmax(err, axis=0))
         self.per_frame.append(frame_max)
         k = int(np.argmax(frame_max))
         if frame_max[k] > self.worst:  # strictly: the first time with the largest error, as argmax
             self.worst, self.worst_index = float(frame_max[k]), first + k
             self.errors_at_worst = out.in_vertex_order(err[k])
             self.positions_at_worst = out.positions(k)
-        vertex_max = out.in_vertex_order(err.max(axis=0))
         later = vertex_max > self.per_vertex
         self.per_vertex[later] = vertex_max[later]
-        self.vertex_time[later] = first + out.in_vertex_order(np.argmax(err, axis=0))[later]
+        self.vertex_time[later] = first + vertex_arg[later]
         if self.reference is not None:
             self.reference.append(out.ref)
 

@@ -49,6 +49,10 @@ class ChunkErrors:
     verr: np.ndarray | None
     ref: np.ndarray | None = None
     order: np.ndarray | None = None
+    #: err's largest value at each time (over the vertices), and each vertex's largest and the first
+    #: time it occurs, as err.max(axis=1), err.max(axis=0) and err.argmax(axis=0) give them, where
+    #: the kernel that measured err reduced it as it went (columns in vertex order); else None
+    reduced: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def in_vertex_order(self, values: np.ndarray) -> np.ndarray:
         """(V,) values of the columns → the same in vertex order."""

@@ -119,6 +119,9 @@ def chain_errors(
     nerr = np.empty((t, v) if normals else (0, 0))
     verr = np.empty((t, v) if velocity else (0, 0))
     step_sq = np.zeros((v, 5))
+    frame_max = np.full(t, -np.inf)
+    vertex_max = np.empty(v)
+    vertex_arg = np.empty(v, np.int64)
     rig, dec, dec_prev = curves if curves is not None else (None, None, None)
     chain_kernel(
         mesh.pos64, mesh.nrm64, mesh.src_bones, mesh.src_w, mesh.top_bones, mesh.top_w,
@@ -126,10 +129,12 @@ def chain_errors(
         deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu,
         _curve(rig, t), _curve(dec, t), _curve(dec_prev, t),
         mesh.same_top, normals, velocity, curves is not None, float(velocity_dt or 1.0),
-        err, nerr, verr, step_sq,
+        err, nerr, verr, step_sq, frame_max, vertex_max, vertex_arg,
     )  # fmt: skip
     steps = [float(m) ** 0.5 for m in step_sq.max(axis=0)] if v else [0.0] * 5
     out = _Errors(err, steps, None, nerr if normals else None, verr if velocity else None)
+    if v:
+        out.reduced = (frame_max, vertex_max, vertex_arg)
     out.decode = (mesh, gpu, dec)
     return out
 

@@ -182,8 +182,16 @@ def blend_tables(positions, normals, bones, weights, mats, nmats):
     pos_out = np.empty((f, len(positions), 3), dt)
     nrm_out = np.empty((f if normals is not None else 0, len(positions), 3), dt)
     nrm_in = np.zeros((0, 3), dt) if normals is None else normals
+    b = len(mats)
+    # the normals' matrices equal to the positions' 3×3 parts (a matrix bake's, an lbs bake's of unit
+    # scales): the positions' blend holds theirs, bit for bit
+    shared = normals is not None and np.array_equal(
+        nmats, mats.reshape(b, 3, 4, f)[:, :, :3].reshape(b, 9, f)
+    )
     if f and len(positions):
-        linear_kernel(positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30))
+        linear_kernel(
+            positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30), shared
+        )
     return pos_out, (None if normals is None else nrm_out)
 
 

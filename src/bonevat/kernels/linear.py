@@ -195,7 +195,54 @@ def skin_vector(tab, nzb, nzw, n, x, y, z, acc, out):
 
 
 @kernel
-def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny):
+def skin_point_normal(tab, nzb, nzw, n, x, y, z, nx, ny, nz, acc, out, nout):
+    """:func:`skin_point` into out (3, T) and, from the same blended entries, nout (3, T) ← the
+    blend's 3×3 part applied to the normal (nx, ny, nz): row · n, the result :func:`skin_vector`
+    gives for a table of those parts (each entry the same blend, so the same bits)."""
+    zero = nzw.dtype.type(0)
+    if n == 4:
+        a0, a1, a2, a3 = tab[nzb[0]], tab[nzb[1]], tab[nzb[2]], tab[nzb[3]]
+        w0, w1, w2, w3 = nzw[0], nzw[1], nzw[2], nzw[3]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                m0 = _e4(a0, a1, a2, a3, w0, w1, w2, w3, r, t, zero)
+                m1 = _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 1, t, zero)
+                m2 = _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 2, t, zero)
+                out[i, t] = m0 * x + m1 * y + m2 * z + _e4(a0, a1, a2, a3, w0, w1, w2, w3, r + 3, t, zero)
+                nout[i, t] = m0 * nx + m1 * ny + m2 * nz
+    elif n == 3:
+        a0, a1, a2 = tab[nzb[0]], tab[nzb[1]], tab[nzb[2]]
+        w0, w1, w2 = nzw[0], nzw[1], nzw[2]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                m0 = _e3(a0, a1, a2, w0, w1, w2, r, t, zero)
+                m1 = _e3(a0, a1, a2, w0, w1, w2, r + 1, t, zero)
+                m2 = _e3(a0, a1, a2, w0, w1, w2, r + 2, t, zero)
+                out[i, t] = m0 * x + m1 * y + m2 * z + _e3(a0, a1, a2, w0, w1, w2, r + 3, t, zero)
+                nout[i, t] = m0 * nx + m1 * ny + m2 * nz
+    elif n == 2:
+        a0, a1, w0, w1 = tab[nzb[0]], tab[nzb[1]], nzw[0], nzw[1]
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                m0 = _e2(a0, a1, w0, w1, r, t, zero)
+                m1 = _e2(a0, a1, w0, w1, r + 1, t, zero)
+                m2 = _e2(a0, a1, w0, w1, r + 2, t, zero)
+                out[i, t] = m0 * x + m1 * y + m2 * z + _e2(a0, a1, w0, w1, r + 3, t, zero)
+                nout[i, t] = m0 * nx + m1 * ny + m2 * nz
+    else:
+        blend_rows(tab, nzb, nzw, n, acc)
+        for i in range(3):
+            r = 4 * i
+            for t in range(out.shape[1]):
+                out[i, t] = acc[r, t] * x + acc[r + 1, t] * y + acc[r + 2, t] * z + acc[r + 3, t]
+                nout[i, t] = acc[r, t] * nx + acc[r + 1, t] * ny + acc[r + 2, t] * nz
+
+
+@kernel
+def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny, shared):
     """The compiled lbs and matrix decoder (:mod:`bonevat.decode.compiled`): pos_out[f, v] =
     (Σ_k w_k mats[b_k, :, f]) (v, 1); with normals, nrm_out[f, v] the normalised
     (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats (B, 9, F). Each
@@ -208,19 +255,26 @@ def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_
     acc = np.empty((12, frames), mats.dtype)
     nacc = np.empty((9, frames), mats.dtype)
     rows = np.empty((3, frames), mats.dtype)
+    nrows = np.empty((3, frames), mats.dtype)
     nzb = np.empty(influences, np.int64)
     nzw = np.empty(influences, mats.dtype)
     for v in range(positions.shape[0]):
         n = nonzero(bones, weights, v, nzb, nzw)
-        skin_point(mats, nzb, nzw, n, positions[v, 0], positions[v, 1], positions[v, 2], acc, rows)
+        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+        if with_normals and shared:
+            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+            skin_point_normal(mats, nzb, nzw, n, px, py, pz, nx, ny, nz, acc, rows, nrows)
+        else:
+            skin_point(mats, nzb, nzw, n, px, py, pz, acc, rows)
         for f in range(frames):
             pos_out[f, v, 0] = rows[0, f]
             pos_out[f, v, 1] = rows[1, f]
             pos_out[f, v, 2] = rows[2, f]
         if with_normals:
-            skin_vector(nmats, nzb, nzw, n, normals[v, 0], normals[v, 1], normals[v, 2], nacc, rows)
+            if not shared:
+                skin_vector(nmats, nzb, nzw, n, normals[v, 0], normals[v, 1], normals[v, 2], nacc, nrows)
             for f in range(frames):
-                x, y, z = rows[0, f], rows[1, f], rows[2, f]
+                x, y, z = nrows[0, f], nrows[1, f], nrows[2, f]
                 length = np.sqrt(x * x + y * y + z * z)
                 inv = one / (tiny if tiny > length else length)  # max(length, tiny), as a select
                 rows[0, f] = x * inv
@@ -282,6 +336,9 @@ def chain_range(
     nerr,
     verr,
     step_sq,
+    frame_max,
+    vertex_max,
+    vertex_arg,
 ):
     """:func:`chain_kernel` for the vertices first..last."""
     times = deltas.shape[2]
@@ -330,11 +387,20 @@ def chain_range(
                 dz = states[k + 1, 2, t] - states[k, 2, t]
                 best = max(best, dx * dx + dy * dy + dz * dz)
             step_sq[v, k] = best
+        best, first_best = -np.inf, 0
         for t in range(times):
             dx = states[5, 0, t] - states[0, 0, t]
             dy = states[5, 1, t] - states[0, 1, t]
             dz = states[5, 2, t] - states[0, 2, t]
-            err[t, v] = np.sqrt(dx * dx + dy * dy + dz * dz)
+            e = np.sqrt(dx * dx + dy * dy + dz * dz)
+            err[t, v] = e
+            # numpy's max and argmax: a NaN wins and stays, else the first of the largest
+            if e > best or (e != e and best == best):
+                best, first_best = e, t
+            if e > frame_max[t] or e != e:
+                frame_max[t] = e
+        vertex_max[v] = best
+        vertex_arg[v] = first_best
         if normals:
             skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
             for t in range(times):
@@ -398,12 +464,17 @@ def chain_kernel(
     nerr,
     verr,
     step_sq,
+    frame_max,
+    vertex_max,
+    vertex_arg,
 ):
     """verify's chain (:mod:`bonevat.verify_kernel`): the figures of every vertex v at the chunk's T
     times: err[t, v] = |S5 − S0|, nerr[t, v] the angle in degrees between the decoded and the rig's
     normals (``normals``), verr[t, v] the velocity error (``velocity``), step_sq[v, k] the largest
-    |S(k+1) − S(k)|² over the times. Tables (B, 12, T) float64 (cof (B, 9, T)), gpu / prev_gpu the
-    decoder's (B, 12, T) float32 and gpu_n (B, 9, T); curves (4, T) (``roots``)."""
+    |S(k+1) − S(k)|² over the times; and err's reductions as numpy's max and argmax give them:
+    frame_max[t] (from −inf) over the vertices, vertex_max[v] and vertex_arg[v] over the times.
+    Tables (B, 12, T) float64 (cof (B, 9, T)), gpu / prev_gpu the decoder's (B, 12, T) float32 and
+    gpu_n (B, 9, T); curves (4, T) (``roots``)."""
     chain_range(
         0,
         pos64.shape[0],
@@ -438,4 +509,7 @@ def chain_kernel(
         nerr,
         verr,
         step_sq,
+        frame_max,
+        vertex_max,
+        vertex_arg,
     )
