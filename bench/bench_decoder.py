@@ -16,10 +16,11 @@ for both); medians of the rounds, wall time and the process's CPU time beside it
   clip) baked once by the working tree at ``--fps 75`` (twice its key rate; with the matrix sampling
   path, as the rigid path poses this character wrongly on these commits), each source verifying the
   same bake in a fresh process: wall, CPU and peak resident memory of that process (ru_maxrss),
-  after one unmeasured verify by the working tree that fills the run's numba cache (a folder of its
-  own, NUMBA_CACHE_DIR), so the rounds load the kernels rather than compile them. ``--verify-against``
-  measures verify against another commit than the decoder's ``--against`` (a later one whose verify
-  runs in minutes rather than a quarter of an hour); the verify table names the commit it ran.
+  after one unmeasured verify by the working tree (and one by a ``--verify-against`` commit) that
+  fills the run's numba cache (a folder of its own, NUMBA_CACHE_DIR), so the rounds load the kernels
+  rather than compile them. ``--verify-against`` measures verify against another commit than the
+  decoder's ``--against`` (a later one whose verify runs in minutes rather than a quarter of an
+  hour); the verify table names the commit it ran.
 """
 
 from __future__ import annotations
