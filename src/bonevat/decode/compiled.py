@@ -6,8 +6,11 @@ lbs and matrix: every bone's 3×4 matrix [A | c] is formed once per frame in num
 (D(p) − p) − A p; B × F work), and the kernel blends each vertex's influences' matrices, M = Σ_k w_k
 [A_k | c_k] left to right, then applies M once: v' = M (v, 1), n' = N n (N the blended rotations for
 lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it.
-Influences of zero weight are skipped: their terms are exact zeros (for finite texels). That is the
-specification's expression in another order; tests/test_compiled_decode.py states the bound.
+Where N's tables are bit for bit A's (every matrix bake; an lbs bake whose scales are all exactly 1,
+checked per call) the normals take the positions' blended A, formed once, the same bits as a blend
+of their own. Influences of zero weight are skipped: their terms are exact zeros (for finite
+texels). That is the specification's expression in another order; tests/test_compiled_decode.py
+states the bound.
 
 dqs: the kernel follows :func:`bonevat.decode.spec.skin_dqs` operation by operation (antipodality
 sign against the first influence, the blend left to right, division by the real part's norm, the
