@@ -6,8 +6,11 @@ lbs and matrix: every bone's 3×4 matrix [A | c] is formed once per frame in num
 (D(p) − p) − A p; B × F work), and the kernel blends each vertex's influences' matrices, M = Σ_k w_k
 [A_k | c_k] left to right, then applies M once: v' = M (v, 1), n' = N n (N the blended rotations for
 lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it.
-Influences of zero weight are skipped: their terms are exact zeros (for finite texels). That is the
-specification's expression in another order; tests/test_compiled_decode.py states the bound.
+Where N's tables are bit for bit A's (every matrix bake; an lbs bake whose scales are all exactly 1,
+checked per call) the normals take the positions' blended A, formed once, the same bits as a blend
+of their own. Influences of zero weight are skipped: their terms are exact zeros (for finite
+texels). That is the specification's expression in another order; tests/test_compiled_decode.py
+states the bound.
 
 dqs: the kernel follows :func:`bonevat.decode.spec.skin_dqs` operation by operation (antipodality
 sign against the first influence, the blend left to right, division by the real part's norm, the
@@ -182,8 +185,16 @@ def blend_tables(positions, normals, bones, weights, mats, nmats):
     pos_out = np.empty((f, len(positions), 3), dt)
     nrm_out = np.empty((f if normals is not None else 0, len(positions), 3), dt)
     nrm_in = np.zeros((0, 3), dt) if normals is None else normals
+    b = len(mats)
+    # the normals' matrices equal to the positions' 3×3 parts (a matrix bake's, an lbs bake's of unit
+    # scales): the positions' blend holds theirs, bit for bit
+    shared = normals is not None and np.array_equal(
+        nmats, mats.reshape(b, 3, 4, f)[:, :, :3].reshape(b, 9, f)
+    )
     if f and len(positions):
-        linear_kernel(positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30))
+        linear_kernel(
+            positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30), shared
+        )
     return pos_out, (None if normals is None else nrm_out)
 
 
