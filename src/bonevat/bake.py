@@ -34,6 +34,7 @@ from bonevat.stages.poses import extract_root_motion, sample
 from bonevat.stages.precision import choose_precision
 from bonevat.stages.report import bake_warnings
 from bonevat.stages.result import bake_result
+from bonevat.stages.rootplan import extracts_for_certain
 from bonevat.stages.skins import encode_skins, rig_influences
 from bonevat.stages.texels import encode_texels, fits, plan
 
@@ -75,7 +76,9 @@ def _work(inputs) -> int:
 def _bake(options: BakeOptions, inputs) -> BakeResult:
     character = inputs.character
     if options.fps is None:
-        grids = measured_grids(options, character, inputs.clips, rig_influences(character))
+        probe = rig_influences(character)
+        sections = not extracts_for_certain(options, character, inputs.clips, probe)
+        grids = measured_grids(options, character, inputs.clips, probe, sections)
         grids = fit_texture(grids, inputs.clips, lambda frames: fits(options, character, frames))
     else:
         grids = forced_grids(inputs.clips, options.fps)
@@ -83,6 +86,7 @@ def _bake(options: BakeOptions, inputs) -> BakeResult:
     skins, poses, poses_for_weights = _sampled(options, inputs, grids)
     if poses.root is not None and any(g.grid.sectioned for g in grids):
         # the root curve's ramp runs on even frames: clips in sections go back to their even grid
+        # (where bonevat.stages.rootplan could not tell before sampling that the bake extracts)
         grids = [g.uniform if g.grid.sectioned else g for g in grids]
         skins, poses, poses_for_weights = _sampled(options, inputs, grids)
     texels = encode_texels(options, character, poses)

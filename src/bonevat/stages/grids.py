@@ -75,6 +75,13 @@ MAX_RATE = Fraction(240)
 MAX_CLIP_RATE = Fraction(960)
 #: Midpoint errors are computed for this many vertex × frame × coordinate values at a time.
 CHUNK_VALUES = 1 << 22
+#: The rate search measures a multiple's every vertex only where it may be within budget: first the
+#: vertices worst at the first multiple measured, this share of each mesh's (at least
+#: MIN_SUSPECTS), which settle most multiples below the chosen one (:func:`proven_over`).
+SUSPECT_SHARE = 0.03
+MIN_SUSPECTS = 64
+#: Relative margin of a proof by suspects over the limits (float64 rounding, see proven_over).
+PROOF_SLACK = 1.0e-9
 
 
 @dataclass(frozen=True)
@@ -114,14 +121,19 @@ def key_rate(clip: Clip) -> Fraction | None:
 
 
 def measured_grids(
-    options: BakeOptions, character: Character, clips: list[Clip], probe: VertexSet
+    options: BakeOptions, character: Character, clips: list[Clip], probe: VertexSet, sections: bool = True
 ) -> list[ClipGrid]:
     """Each clip's grid at the smallest multiple of its base rate whose midpoint error is within
-    budget (see the module's docstring). probe : every vertex with its rig weights."""
+    budget (see the module's docstring). probe : every vertex with its rig weights; sections : False
+    where the bake is known to extract root motion (:mod:`bonevat.stages.rootplan`): even grids only,
+    as under ``--root-motion extract``."""
     meshes = len(character.meshes)
     sizes = (diagonals(probe, rest_deltas(character), meshes), mesh_offsets(probe, meshes))
     names = [m.name for m in character.meshes]
-    grids = [_choose(options, character, clip, probe, sizes, names) for clip in clips]
+    try:
+        grids = [_choose(options, character, clip, probe, sizes, names, sections) for clip in clips]
+    finally:
+        forget_diffs()
     fitted = fit_budget(grids, clips)
     tol = options.tolerances
     for i, (g, f) in enumerate(zip(grids, fitted, strict=True)):
@@ -176,7 +188,7 @@ def _even(grid: FrameGrid) -> bool:
     return not grid.sectioned or len({m for _, _, m in grid.sections}) == 1
 
 
-def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
+def _choose(options, character, clip, probe, sizes, names, sections: bool = True) -> ClipGrid:
     keys = key_rate(clip)
     base = keys if keys is not None else UNEVEN_BASE_RATE
     how = "keys" if keys is not None else "uneven"
@@ -185,18 +197,26 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     cap = max(1, min(math.floor(max(MAX_CLIP_RATE, base) / base), _frame_cap(clip, base)))
     tol = options.tolerances
     limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
-    tried: dict[int, tuple[float, dict]] = {}
+    tried: dict[int, tuple[float, dict | None]] = {}
+    suspects: list[np.ndarray] = []  # the vertices worst at the first multiple measured
 
-    def over(m: int) -> float:
-        """How far over budget the worst mesh's midpoints are at multiple m (≤ 1: within)."""
-        if m not in tried:
-            per_mesh = midpoint_error(options.mode, character, clip, float(base * m), probe, sizes, names)
-            ratio, worst = max(
-                ((max(f["max"] / limits[0], f["p99"] / limits[1]), f) for f in per_mesh),
-                key=lambda rf: rf[0],
-                default=(0.0, {"max": 0.0, "p99": 0.0, "mesh": ""}),
-            )
-            tried[m] = (ratio, worst)
+    def over(m: int, exact: bool = False) -> float:
+        """How far over budget the worst mesh's midpoints are at multiple m (≤ 1: within); inf
+        where the suspects alone prove it over (:func:`proven_over`), unless ``exact``."""
+        if m in tried and (tried[m][1] is not None or not exact):
+            return tried[m][0]
+        fps = float(base * m)
+        if (
+            suspects
+            and not exact
+            and proven_over(options.mode, character, clip, fps, probe, sizes, limits, suspects[0])
+        ):
+            tried[m] = (math.inf, None)
+            return math.inf
+        per_mesh, rel = _midpoint_error(options.mode, character, clip, fps, probe, sizes, names)
+        if not suspects:
+            suspects.append(suspect_vertices(rel, sizes[1]))
+        tried[m] = _worst(per_mesh, limits)
         return tried[m][0]
 
     m = 1
@@ -207,7 +227,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
             m += 1
         while m > 2 and m - 1 not in tried and over(m - 1) <= 1.0:  # the aim overshot
             m -= 1
-    capped = over(m) > 1.0
+    capped = over(m, exact=True) > 1.0
     figures = tried[m][1]
     grid = frame_grid(clip, float(base * m))
     sectioned = None
@@ -217,6 +237,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
         and m > 1
         and options.mode != "vertex"
         and options.root_motion != "extract"
+        and sections
     ):
         sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
     named = rate_text(base)
@@ -229,7 +250,7 @@ def _choose(options, character, clip, probe, sizes, names) -> ClipGrid:
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
     even = ClipGrid(grid, how, base, m, capped, figures, reason)
-    sections_allowed = options.mode != "vertex" and options.root_motion != "extract"
+    sections_allowed = options.mode != "vertex" and options.root_motion != "extract" and sections
     if sectioned is None and keys is not None and sections_allowed:
         sectioned = _held(options, character, clip, probe, sizes, names, even, limits)
     return even if sectioned is None else replace(sectioned, uniform=even)
@@ -332,15 +353,64 @@ def midpoint_error(mode: str, character: Character, clip: Clip, fps, probe: Vert
     """[{"mesh", "max", "p99"}] per mesh: the interpolation error halfway between the frames of
     ``clip`` at ``fps`` (or on a :class:`~bonevat.sample.FrameGrid`), per vertex its worst over the
     midpoints, relative to the mesh's diagonal. sizes : (diagonals (M,), offsets (M + 1,))."""
+    return _midpoint_error(mode, character, clip, fps, probe, sizes, names)[0]
+
+
+def _midpoint_error(mode, character, clip, fps, probe, sizes, names):
+    """:func:`midpoint_error` and (V,) each vertex's worst relative to its mesh's diagonal."""
     grid = fps if isinstance(fps, FrameGrid) else frame_grid(clip, fps)
     worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, held=grid.held)
     diag, offsets = sizes
-    out = []
+    out, rels = [], []
     for k, name in enumerate(names):
         rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
+        rels.append(rel)
         if len(rel):
             out.append({"mesh": name, "max": float(rel.max()), "p99": float(np.percentile(rel, 99))})
-    return out
+    return out, np.concatenate(rels) if rels else np.zeros(0)
+
+
+def suspect_vertices(rel: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Sorted indices of each mesh's :data:`SUSPECT_SHARE` (at least :data:`MIN_SUSPECTS`) vertices
+    largest in ``rel`` (V,), offsets (M + 1,) each mesh's first vertex."""
+    out = []
+    for k in range(len(offsets) - 1):
+        a, b = int(offsets[k]), int(offsets[k + 1])
+        n = b - a
+        take = min(n, max(MIN_SUSPECTS, math.ceil(SUSPECT_SHARE * n)))
+        if take:
+            out.append(a + np.argpartition(rel[a:b], n - take)[n - take :])
+    return np.sort(np.concatenate(out)) if out else np.zeros(0, dtype=np.int64)
+
+
+def proven_over(mode, character, clip, fps, probe: VertexSet, sizes, limits, suspects) -> bool:
+    """True when the vertices ``suspects`` alone prove the midpoint error at ``fps`` over budget for
+    some mesh: one of them over the max's limit, or more of them over the p99's limit than the
+    percentile leaves above it. A vertex's error depends on its own influences only, so the
+    suspects' errors are those a measure of every vertex finds (to the float64 rounding of another
+    product where the vertex count moves a product between paths: :data:`PROOF_SLACK` covers it),
+    and the max and p99 of every vertex are at least as large; False says nothing."""
+    sub = VertexSet(
+        probe.positions[suspects],
+        probe.bones[suspects],
+        probe.weights[suspects],
+        probe.mesh_of_vertex[suspects],
+    )
+    worst = _worst_per_vertex(mode, character, clip, midpoint_times(frame_grid(clip, fps)), sub)
+    diag, offsets = sizes
+    mesh = np.searchsorted(offsets, suspects, side="right") - 1
+    for k in range(len(diag)):
+        n = int(offsets[k + 1] - offsets[k])
+        rel = worst[mesh == k] / max(float(diag[k]), 1e-30)
+        if not n or not len(rel):
+            continue
+        if rel.max() > limits[0] * (1.0 + PROOF_SLACK):
+            return True
+        # np.percentile(·, 99) interpolates from the sorted value at floor(0.99 (n − 1)) up: it is
+        # over the limit when every value from there on is
+        if np.count_nonzero(rel > limits[1] * (1.0 + PROOF_SLACK)) >= n - math.floor(0.99 * (n - 1)):
+            return True
+    return False
 
 
 def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> np.ndarray:
@@ -382,27 +452,57 @@ def _worst_per_vertex(
     keep = ~step_intervals(clip, times[0::2], held)
     if not keep.any():
         return np.zeros(shape)
-    deltas = sample_deltas(character, clip, times)
     a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     if mode == "vertex":
         from bonevat.bake import rig_vertices
 
+        deltas = sample_deltas(character, clip, times)
         texels, _ = rig_vertices(character).encoder()(deltas, sk.pivots)
         blended = blend(mode, texels[a][keep], texels[b][keep], 0.5)[..., 0, :3]
         return np.linalg.norm(blended - texels[mid][keep][..., 0, :3], axis=-1).max(axis=0)
-    texels, _ = ENCODERS[mode](deltas, sk.pivots)
-    if groups is None:
+    diff = _interval_diffs(mode, character, clip, times, keep, groups is None)
+    if use_kernels(v * len(diff)):
+        from bonevat.kernels.skin import linear_skin_norms as compiled
+
+        return compiled(probe.positions, probe.bones, probe.weights, diff, groups)
+    return linear_skin_norms(probe, diff, groups)
+
+
+#: The last few (clip, mode, times, kept intervals only, per-bone differences) the midpoint measure
+#: formed: the rate search measures one grid's midpoints more than once (a multiple for the rate,
+#: then its blocks for sections; a sectioned grid as a whole, then its blocks), and forming them
+#: (sampling the hierarchy, encoding, decoding) costs more than skinning them.
+_DIFFS: list[tuple] = []
+DIFFS_KEPT = 2
+
+
+def _interval_diffs(mode, character, clip, times, keep, kept_only: bool) -> np.ndarray:
+    """(I, B, 3, 4) at each frame interval's midpoint the mode's blend of the two frames' transforms
+    less its transform of the rig's pose there; only the ``keep`` intervals when ``kept_only``, else
+    every interval with the others zero. Remembered for the next calls on the same times."""
+    kept_only = kept_only and not keep.all()  # the same differences either way
+    key = (mode, times.tobytes(), keep.tobytes(), kept_only)
+    for entry in _DIFFS:
+        if entry[0] is clip and entry[1] == key:
+            return entry[2]
+    sk = character.skeleton
+    texels, _ = ENCODERS[mode](sample_deltas(character, clip, times), sk.pivots)
+    a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
+    if kept_only:
         blended = mode_affines(mode, blend(mode, texels[a][keep], texels[b][keep], 0.5), sk.pivots)
         diff = blended - mode_affines(mode, texels[mid][keep], sk.pivots)
     else:
         diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
         diff -= mode_affines(mode, texels[mid], sk.pivots)
         diff[~keep] = 0.0
-    if use_kernels(v * len(diff)):
-        from bonevat.kernels.skin import linear_skin_norms as compiled
+    _DIFFS.insert(0, (clip, key, diff))
+    del _DIFFS[DIFFS_KEPT:]
+    return diff
 
-        return compiled(probe.positions, probe.bones, probe.weights, diff, groups)
-    return linear_skin_norms(probe, diff, groups)
+
+def forget_diffs() -> None:
+    """Drop the remembered differences (:func:`measured_grids` does when it is done)."""
+    _DIFFS.clear()
 
 
 def step_intervals(clip: Clip, frames: np.ndarray, held=()) -> np.ndarray:
