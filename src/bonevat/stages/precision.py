@@ -19,6 +19,7 @@ from bonevat.encode.halfs import to_half
 from bonevat.encode.layout import FIRST_FRAME_ROW, PIVOT_ROW
 from bonevat.encode.texture import TextureLayout
 from bonevat.errors import BakeWarning, InputError
+from bonevat.jit import use_kernels
 from bonevat.rootmotion import residual_drift
 from bonevat.stages.poses import Poses
 from bonevat.stages.skins import Skins
@@ -58,11 +59,13 @@ def candidates(options: BakeOptions, image: np.ndarray, path) -> list[str]:
 
 
 def measure_candidates(
-    options: BakeOptions, sk, skins: Skins, poses: Poses, texels: Texels, path
+    options: BakeOptions, sk, skins: Skins, poses: Poses, texels: Texels, path, only=None
 ) -> dict[str, tuple[np.ndarray, list[ClipError]]]:
-    """{precision: (stored image, per-clip errors)} for every candidate, in one pass over the frames."""
+    """{precision: (stored image, per-clip errors)} for every candidate (those of ``only`` when
+    given), in one pass over the frames."""
     layout = texels.layout
-    images = {p: _round_to(texels.image, p) for p in candidates(options, texels.image, path)}
+    wanted = candidates(options, texels.image, path) if only is None else only
+    images = {p: _round_to(texels.image, p) for p in wanted}
     px, py = layout.address(PIVOT_ROW, np.arange(min(sk.count, layout.bones)))
     errors: dict[str, list[ClipError]] = {p: [] for p in images}
     row = FIRST_FRAME_ROW
@@ -78,10 +81,15 @@ def measure_candidates(
 
 def choose_precision(options: BakeOptions, sk, skins: Skins, poses: Poses, texels: Texels, path) -> Measured:
     """Measure the candidates and keep the first whose drift is within tolerance (auto), or the
-    forced one with a warning of how far it moves vertices."""
+    forced one with a warning of how far it moves vertices. On the compiled path the next candidate
+    is measured only where the first is over (there each precision's figures are its own: measured
+    apart or in one pass they are the same, tests/test_bake_shortcuts.py)."""
     tol = options.tolerances
-    measured = measure_candidates(options, sk, skins, poses, texels, path)
-    order = list(measured)
+    order = candidates(options, texels.image, path)
+    # the compiled pass measures each precision on its own (numpy's float32 products of all of them
+    # at once round the shared figures by the products' width: one pass there, as before)
+    apart = use_kernels(len(skins.vertices.positions) * max((len(d) for d in poses.deltas), default=0))
+    measured = measure_candidates(options, sk, skins, poses, texels, path, order[:1] if apart else None)
     precision = order[0]
     over = drift_over(measured[precision][1], skins, tol)
     if poses.root is not None and not over:
@@ -91,6 +99,8 @@ def choose_precision(options: BakeOptions, sk, skins: Skins, poses: Poses, texel
         message = f"float16 would move {over}; baked as float32"
         warnings.append(BakeWarning("precision-auto", message, 1.0, loss=False))
         precision, over = "float", ""
+        if precision not in measured:
+            measured.update(measure_candidates(options, sk, skins, poses, texels, path, [precision]))
     image, errors = measured[precision]
     if options.precision == "auto" and "half" not in order:
         warnings.append(

@@ -1,0 +1,198 @@
+"""The default bake's shortcuts change no byte of what it writes.
+
+* :mod:`bonevat.stages.rootplan` knows before sampling that ``--root-motion auto`` extracts (no
+  sections searched, no second sampling): it says so only where the bake's own decision, made
+  after sampling with the rounded weights, agrees;
+* the rate search settles a multiple over budget on its worst vertices
+  (:func:`bonevat.stages.grids.proven_over`) and forms one grid's midpoint differences once
+  (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with neither is the same bake;
+* ``--precision auto`` on the compiled path measures float32 only where float16 is over (each
+  precision's figures are the same measured apart as in one pass there).
+
+Equalities here are exact (array_equal): each shortcut either computes the same float64 values
+by the same operations or decides what the full measure decides, so no tolerance applies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rigs import axis_angle, chain_rig, strip_mesh, turning_rig_glb
+
+from bonevat.accuracy import diagonals, mesh_offsets
+from bonevat.bake import BakeOptions, bake
+from bonevat.io.gltf_builder import GltfBuilder
+from bonevat.rootmotion import TRAVEL_REL
+from bonevat.sample import frame_grid, rest_deltas
+from bonevat.stages import grids as grid_stage
+from bonevat.stages.grids import _midpoint_error, proven_over, suspect_vertices
+from bonevat.stages.inputs import read_inputs
+from bonevat.stages.poses import extract_root_motion, root_motion_bone, sample
+from bonevat.stages.precision import measure_candidates
+from bonevat.stages.rootplan import extracts_for_certain
+from bonevat.stages.skins import encode_skins, rig_influences
+from bonevat.stages.texels import encode_texels
+
+
+def _walker(tmp_path, travel: float, name: str = "walk.glb"):
+    """chain_rig's 3-joint chain whose root moves ``travel`` along +x over one second while j1
+    bends: the chain's rest diagonal is about 2."""
+    b, nodes = chain_rig(3, clip=False)
+    t = np.linspace(0.0, 1.0, 25)
+    b.animation(
+        "walk",
+        [
+            (nodes[0], "translation", "LINEAR", t, np.stack([travel * t, 0 * t, 0 * t], 1)),
+            (nodes[1], "rotation", "LINEAR", t, axis_angle([0, 0, 1], 1.5 * np.sin(6 * t))),
+        ],
+    )
+    path = tmp_path / name
+    path.write_bytes(b.glb())
+    return path
+
+
+def _decision_after_sampling(path, options):
+    inputs = read_inputs([path], options)
+    grids = grid_stage.measured_grids(
+        options, inputs.character, inputs.clips, rig_influences(inputs.character)
+    )
+    sampled = sample(inputs.character, inputs.clips, grids)
+    skins = encode_skins(inputs.character, inputs.influences, 8, np.concatenate(sampled))
+    return root_motion_bone(options, inputs.character.skeleton, sampled, skins.scene_diagonal)
+
+
+@pytest.mark.parametrize("travel", [0.0, 0.5, 3.0])
+def test_root_extraction_known_before_sampling_agrees_with_the_bake(tmp_path, travel):
+    path = _walker(tmp_path, travel)
+    inputs = read_inputs([path], BakeOptions())
+    probe = rig_influences(inputs.character)
+    certain = extracts_for_certain(BakeOptions(), inputs.character, inputs.clips, probe)
+    after = _decision_after_sampling(path, BakeOptions())
+    assert certain == (travel > 0.0)  # 0.5 and 3 are far over 1% of a diagonal of about 2
+    if certain:
+        assert after is not None
+    assert extracts_for_certain(BakeOptions(root_motion="extract"), inputs.character, inputs.clips, probe)
+    assert not extracts_for_certain(BakeOptions(root_motion="keep"), inputs.character, inputs.clips, probe)
+
+
+def test_a_travel_at_the_threshold_is_left_to_the_bake(tmp_path):
+    """Ending within the rounding bound of 1% of the diagonal: not certain, and the bake decides as it
+    always did (after sampling)."""
+    path = _walker(tmp_path, 1.0)
+    inputs = read_inputs([path], BakeOptions())
+    probe = rig_influences(inputs.character)
+    rest = rest_deltas(inputs.character)
+    diag = float(diagonals(probe, rest, 1)[0])
+    path = _walker(tmp_path, TRAVEL_REL * diag, "edge.glb")
+    inputs = read_inputs([path], BakeOptions())
+    assert not extracts_for_certain(BakeOptions(), inputs.character, inputs.clips, probe)
+
+
+def _fan(tmp_path, omega: float):
+    """A two-joint rig whose 400 vertices lie along j0 and j1 (some blended): j0 turns at ω (1 + 2t)
+    rad/s with keys at 24/s, so j1's pivot leaves the chord between frames and the lowest multiples
+    are over budget."""
+    b = GltfBuilder()
+    j0 = b.node("j0", None)
+    j1 = b.node("j1", j0, translation=[0, 1.0, 0])
+    n = 400
+    s = np.linspace(0.0, 2.0, n)
+    pos = np.stack([0.05 * np.sin(7 * s), s, 0.05 * np.cos(5 * s)], 1)
+    joints = np.zeros((n, 4), int)
+    joints[:, 1] = 1
+    w1 = np.clip(s - 0.5, 0.0, 1.0)
+    weights = np.zeros((n, 4))
+    weights[:, 0], weights[:, 1] = 1.0 - w1, w1
+    strong = w1 > 0.5  # strongest first
+    joints[strong] = [1, 0, 0, 0]
+    weights[strong, 0], weights[strong, 1] = w1[strong], 1.0 - w1[strong]
+    mesh = b.mesh("fan", [strip_mesh(b, joints, weights, pos)])
+    b.node("fan", mesh=mesh, skin=0)
+    bind = np.repeat(np.eye(4)[None], 2, 0)
+    bind[1, 1, 3] = 1.0
+    b.skin([j0, j1], np.linalg.inv(bind))
+    t = np.arange(25) / 24
+    b.animation("turn", [(j0, "rotation", "LINEAR", t, axis_angle([0, 0, 1], omega * t * (1 + t)))])
+    path = tmp_path / "fan.glb"
+    path.write_bytes(b.glb())
+    return path
+
+
+def test_a_proof_by_suspects_agrees_with_every_vertex(tmp_path):
+    """At every multiple, proven_over says over only where the measure of every vertex is over, and
+    it settles the multiples far over budget."""
+    path = _fan(tmp_path, 6.0)
+    options = BakeOptions()
+    inputs = read_inputs([path], options)
+    ch, (clip,) = inputs.character, inputs.clips
+    probe = rig_influences(ch)
+    sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
+    tol = options.tolerances
+    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    _, rel = _midpoint_error("lbs", ch, clip, 24.0, probe, sizes, ["fan"])
+    suspects = suspect_vertices(rel, sizes[1])
+    assert len(suspects) == 64  # MIN_SUSPECTS of 400 vertices
+    proofs = []
+    for m in range(1, 13):
+        full, _ = _midpoint_error("lbs", ch, clip, 24.0 * m, probe, sizes, ["fan"])
+        over = max(full[0]["max"] / limits[0], full[0]["p99"] / limits[1]) > 1.0
+        proof = proven_over("lbs", ch, clip, 24.0 * m, probe, sizes, limits, suspects)
+        assert over or not proof
+        proofs.append((over, proof))
+    assert (True, True) in proofs and (False, False) in proofs
+    assert frame_grid(clip, 24.0).count == 25
+
+
+def _same_bake(a, b):
+    assert np.array_equal(a.image, b.image) and a.precision == b.precision
+    assert [(c.name, c.frames, c.grid.reason, c.grid.midpoint) for c in a.clips] == [
+        (c.name, c.frames, c.grid.reason, c.grid.midpoint) for c in b.clips
+    ]
+    for ma, mb in zip(a.meshes, b.meshes, strict=True):
+        for pa, pb in zip(ma.primitives, mb.primitives, strict=True):
+            assert pa.attributes.keys() == pb.attributes.keys()
+            assert all(np.array_equal(pa.attributes[k], pb.attributes[k]) for k in pa.attributes)
+
+
+@pytest.mark.parametrize("which", ["fan", "burst", "walk"])
+def test_the_shortcuts_bake_the_same_as_the_full_measures(tmp_path, monkeypatch, which):
+    if which == "fan":
+        path = _fan(tmp_path, 6.0)
+    elif which == "walk":
+        path = _walker(tmp_path, 3.0)
+    else:  # a sectioned clip: a multiple and its blocks, a sectioned grid and its blocks
+        t = np.arange(49) / 24
+        speed = np.full(48, 0.3)
+        speed[20:24] = 8.0
+        angles = np.concatenate([[0.0], np.cumsum(speed / 24)])
+        path = tmp_path / "burst.glb"
+        path.write_bytes(turning_rig_glb({"burst": (t, angles)}))
+    fast = bake(path)
+    monkeypatch.setattr(grid_stage, "DIFFS_KEPT", 0)
+    monkeypatch.setattr(grid_stage, "proven_over", lambda *a: False)
+    monkeypatch.setattr("bonevat.bake.extracts_for_certain", lambda *a: False)
+    _same_bake(fast, bake(path))
+
+
+def test_each_precision_measured_apart_is_the_one_pass_figure(tmp_path, monkeypatch):
+    """On the compiled path, which the bake takes where it measures precisions apart."""
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+    path = _fan(tmp_path, 2.0)
+    options = BakeOptions(fps=48.0)
+    inputs = read_inputs([path], options)
+    grids = grid_stage.forced_grids(inputs.clips, 48.0)
+    sampled = sample(inputs.character, inputs.clips, grids)
+    skins = encode_skins(inputs.character, inputs.influences, 8, np.concatenate(sampled))
+    poses = extract_root_motion(options, inputs.character, sampled, skins)
+    texels = encode_texels(options, inputs.character, poses)
+    sk = inputs.character.skeleton
+    both = measure_candidates(options, sk, skins, poses, texels, path)
+    assert list(both) == ["half", "float"]
+    for p in both:
+        (alone,) = measure_candidates(options, sk, skins, poses, texels, path, [p]).values()
+        assert np.array_equal(alone[0], both[p][0])
+        for ea, eb in zip(alone[1], both[p][1], strict=True):
+            for f in ("fit", "stored", "bounds_min", "bounds_max"):
+                assert np.array_equal(getattr(ea, f), getattr(eb, f))
+            assert ea.loop_gap == eb.loop_gap and ea.lod.keys() == eb.lod.keys()
+            assert all(np.array_equal(ea.lod[k], eb.lod[k]) for k in ea.lod)
