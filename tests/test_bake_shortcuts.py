@@ -196,3 +196,32 @@ def test_each_precision_measured_apart_is_the_one_pass_figure(tmp_path, monkeypa
                 assert np.array_equal(getattr(ea, f), getattr(eb, f))
             assert ea.loop_gap == eb.loop_gap and ea.lod.keys() == eb.lod.keys()
             assert all(np.array_equal(ea.lod[k], eb.lod[k]) for k in ea.lod)
+
+
+def test_bounded_midpoint_figures_are_every_vertex_s(tmp_path, monkeypatch):
+    """On the compiled path, the max and p99 measured on the vertices whose bound may reach them are
+    those of every vertex, bit for bit, and the bounds settle some multiples (the fan's errors grow
+    along it, so the tip's vertices decide)."""
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+    monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
+    monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
+    path = _fan(tmp_path, 6.0)
+    inputs = read_inputs([path], BakeOptions())
+    ch, (clip,) = inputs.character, inputs.clips
+    probe = rig_influences(ch)
+    sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
+    settled = 0
+    for m in (1, 2, 3, 5, 8):
+        grid = frame_grid(clip, 24.0 * m)
+        times = grid_stage.midpoint_times(grid)
+        full = grid_stage._worst_per_vertex("lbs", ch, clip, times, probe)
+        bounded = grid_stage._worst_by_bounds("lbs", ch, clip, times, probe, (), sizes[1])
+        if bounded is not None:
+            settled += 1
+            assert np.all(bounded >= full)  # measured where it decides, an upper bound elsewhere
+            assert bounded.max() == full.max()
+            assert np.percentile(bounded, 99) == np.percentile(full, 99)
+        (figures,), _ = _midpoint_error("lbs", ch, clip, 24.0 * m, probe, sizes, ["fan"])
+        rel = full / sizes[0][0]
+        assert figures["max"] == float(rel.max()) and figures["p99"] == float(np.percentile(rel, 99))
+    assert settled

@@ -82,6 +82,11 @@ SUSPECT_SHARE = 0.03
 MIN_SUSPECTS = 64
 #: Relative margin of a proof by suspects over the limits (float64 rounding, see proven_over).
 PROOF_SLACK = 1.0e-9
+#: A mesh's midpoint max and p99 are measured on the vertices whose bound may reach them, first
+#: this share of each mesh, then the next, before every vertex (:func:`_worst_by_bounds`), in
+#: characters of at least this many vertices.
+BOUNDED_SHARES = (0.06, 0.25)
+BOUNDED_MIN_VERTICES = 4096
 
 
 @dataclass(frozen=True)
@@ -359,8 +364,13 @@ def midpoint_error(mode: str, character: Character, clip: Clip, fps, probe: Vert
 def _midpoint_error(mode, character, clip, fps, probe, sizes, names):
     """:func:`midpoint_error` and (V,) each vertex's worst relative to its mesh's diagonal."""
     grid = fps if isinstance(fps, FrameGrid) else frame_grid(clip, fps)
-    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, held=grid.held)
     diag, offsets = sizes
+    times = midpoint_times(grid)
+    worst = None
+    if mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
+        worst = _worst_by_bounds(mode, character, clip, times, probe, grid.held, offsets)
+    if worst is None:
+        worst = _worst_per_vertex(mode, character, clip, times, probe, held=grid.held)
     out, rels = [], []
     for k, name in enumerate(names):
         rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
@@ -368,6 +378,65 @@ def _midpoint_error(mode, character, clip, fps, probe, sizes, names):
         if len(rel):
             out.append({"mesh": name, "max": float(rel.max()), "p99": float(np.percentile(rel, 99))})
     return out, np.concatenate(rels) if rels else np.zeros(0)
+
+
+def _worst_by_bounds(mode, character, clip, times, probe: VertexSet, held, offsets) -> np.ndarray | None:
+    """(V,) per vertex its worst midpoint error where it decides a mesh's max or p99, elsewhere an
+    upper bound below those, or None where the bounds do not settle it (then every vertex is
+    measured). Compiled path only: there a vertex's measure is its own, whichever vertices share the
+    call, so the values that decide are the ones a measure of every vertex finds, bit for bit.
+
+    Bound: at a midpoint f, |Σ_i w_i ΔM_i(f) (x, 1)| ≤ Σ_i w_i (‖ΔA_i(f)‖_F |x − p_i| + |ΔM_i(f) (p_i, 1)|),
+    ΔA_i the 3×3 part and p_i bone i's pivot; over the midpoints, U = Σ_i w_i (α_i |x − p_i| + β_i)
+    with α_i, β_i each term's largest. Per mesh of n vertices, np.percentile(·, 99) reads only the
+    c = n − floor(0.99 (n − 1)) largest values: the vertices with the largest U are measured
+    (:data:`BOUNDED_SHARES` of the mesh in turn), and where every other vertex's U lies below the c-th
+    largest measured error, those c values are the mesh's c largest."""
+    v = len(probe.positions)
+    keep = ~step_intervals(clip, times[0::2], held)
+    if len(times) < 3 or not keep.any():
+        return None
+    diff = _interval_diffs(mode, character, clip, times, keep, True)
+    if not use_kernels(v * len(diff)):
+        return None
+    from bonevat.kernels.skin import linear_skin_norms as compiled
+
+    pivots = character.skeleton.pivots
+    alpha = np.sqrt(np.einsum("fbij,fbij->fb", diff[..., :3], diff[..., :3])).max(axis=0)  # (B,)
+    at_pivot = np.einsum("fbij,bj->fbi", diff[..., :3], pivots) + diff[..., 3]
+    beta = np.sqrt(np.einsum("fbi,fbi->fb", at_pivot, at_pivot)).max(axis=0)  # (B,)
+    reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
+    bound = np.einsum("vk,vk->v", probe.weights, alpha[probe.bones] * reach + beta[probe.bones])
+    bound *= 1.0 + PROOF_SLACK
+    for share in BOUNDED_SHARES:
+        chosen, needs = [], []
+        for k in range(len(offsets) - 1):
+            a, b = int(offsets[k]), int(offsets[k + 1])
+            n = b - a
+            if not n:
+                continue
+            c = n - math.floor(0.99 * (n - 1))
+            take = min(n, max(2 * c, MIN_SUSPECTS, math.ceil(share * n)))
+            top = a + np.argpartition(bound[a:b], n - take)[n - take :]
+            chosen.append(top)
+            needs.append((a, b, c, top))
+        sel = np.sort(np.concatenate(chosen))
+        measured = compiled(probe.positions[sel], probe.bones[sel], probe.weights[sel], diff)
+        worst = bound.copy()
+        worst[sel] = measured
+        settled = True
+        for a, b, c, top in needs:
+            if len(top) == b - a:
+                continue
+            inside = np.zeros(b - a, dtype=bool)
+            inside[top - a] = True
+            cth = np.partition(worst[top], len(top) - c)[len(top) - c]  # the c-th largest measured
+            if not bound[a:b][~inside].max() < cth:
+                settled = False
+                break
+        if settled:
+            return worst
+    return None
 
 
 def suspect_vertices(rel: np.ndarray, offsets: np.ndarray) -> np.ndarray:
