@@ -5,6 +5,7 @@ Run from the repository root::
     python bench/bench_kernels.py                              # prints the Markdown section
     python bench/bench_kernels.py --write docs/benchmarks.md   # ... and replaces it there
     python bench/bench_kernels.py --quick                      # a smoke run (small inputs, 1 round)
+    python bench/bench_kernels.py --bakes --write docs/benchmarks.md  # the default bakes alone
 
 Measured in child processes that import either the baseline commit's ``src/`` (``--against``,
 default 4f82ed1, where issue 23 started) or the working tree's, alternating round by round
@@ -45,6 +46,8 @@ from _harness import machine_info, markdown_table, run_measured
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = "4f82ed1"
 SECTION = "## Compiled kernels: sampling, encoding and the default bake against 4f82ed1"
+#: what ``--bakes`` (the default bakes alone) writes, beside SECTION
+BAKES_SECTION = "## The default bake against 4f82ed1"
 THREADS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -128,6 +131,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=None, help="rounds per measurement (default 3)")
     ap.add_argument("--bake-rounds", type=int, default=None, help="rounds of the bakes (default --rounds)")
     ap.add_argument("--quick", action="store_true", help="a small library and character, 1 round")
+    ap.add_argument(
+        "--bakes",
+        action="store_true",
+        help=f"only the default bakes (library, held-out, held-out at 75 fps), written as '{BAKES_SECTION}'",
+    )
     ap.add_argument("--json", type=Path, help="also write every round's figures to this JSON file")
     ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
     args = ap.parse_args(argv)
@@ -157,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
         subprocess.run([sys.executable, "-m", "bonevat.jit"], env=env, check=True, cwd=REPO)
         jobs = [("library: sample + encode_lbs", "stages", lib), ("library: default bake", "bake", lib)]
+        jobs = jobs[1:] if args.bakes else jobs
         if not args.quick:
             jobs.append(("heldout: default bake", "bake", held))
             jobs.append(("heldout: bake at 75 fps (twice its key rate)", "bake@75", held))
@@ -172,13 +181,15 @@ def main(argv: list[str] | None = None) -> int:
             )
             results[label] = interleaved(srcs, script, [kind, str(path)], n)
             load.append(os.getloadavg()[0])
-        log("CesiumMan: first bake of a fresh install ...")
-        asset = REPO / "tests" / "assets" / "CesiumMan.glb"
-        first = {
-            label: [_first_bake(src, asset, tmp / f"cm{i}") for i in range(bake_rounds)]
-            for label, src in srcs.items()
-        }
-        load.append(os.getloadavg()[0])
+        first = {}
+        if not args.bakes:
+            log("CesiumMan: first bake of a fresh install ...")
+            asset = REPO / "tests" / "assets" / "CesiumMan.glb"
+            first = {
+                label: [_first_bake(src, asset, tmp / f"cm{i}") for i in range(bake_rounds)]
+                for label, src in srcs.items()
+            }
+            load.append(os.getloadavg()[0])
     total = time.perf_counter() - started
     if args.json:
         args.json.write_text(json.dumps({"results": results, "first": first}, indent=1))
@@ -211,27 +222,28 @@ def main(argv: list[str] | None = None) -> int:
                 f"{n['peak_mib']:.0f}" if "peak_mib" in n else "",
             ]
         )
-    fb, fn = medians(first[before]), medians(first["now"])
-    rows.append(
-        [
-            "CesiumMan: `bonevat bake`, fresh process, empty numba cache",
-            "",
-            _s(fb["s"]),
-            _s(fn["s"]),
-            f"{fb['s'] / fn['s']:.1f}×",
-            _s(fb["cpu_s"]),
-            _s(fn["cpu_s"]),
-            f"{fb['cpu_s'] / fn['cpu_s']:.1f}×",
-            "",
-            "",
-            f"{fb['peak_mib']:.0f}",
-            f"{fn['peak_mib']:.0f}",
-        ]
-    )
+    if first:
+        fb, fn = medians(first[before]), medians(first["now"])
+        rows.append(
+            [
+                "CesiumMan: `bonevat bake`, fresh process, empty numba cache",
+                "",
+                _s(fb["s"]),
+                _s(fn["s"]),
+                f"{fb['s'] / fn['s']:.1f}×",
+                _s(fb["cpu_s"]),
+                _s(fn["cpu_s"]),
+                f"{fb['cpu_s'] / fn['cpu_s']:.1f}×",
+                "",
+                "",
+                f"{fb['peak_mib']:.0f}",
+                f"{fn['peak_mib']:.0f}",
+            ]
+        )
     cmd = "python bench/bench_kernels.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
     frames = {label: medians(runs["now"]).get("frames") for label, runs in results.items()}
     lines = [
-        SECTION,
+        BAKES_SECTION if args.bakes else SECTION,
         "",
         f"`{cmd}` ({total / 60:.1f} minutes). Child processes importing {before.split()[-1].strip('()')} "
         "(where issue 23 started) or the working tree, alternating round by round "
@@ -245,8 +257,10 @@ def main(argv: list[str] | None = None) -> int:
         f"over 34.88 s; {frames.get('heldout: default bake') or 0:,.0f} frames by the default bake, "
         f"{frames.get('heldout: bake at 75 fps (twice its key rate)') or 0:,.0f} at 75 fps). "
         "Peak memory is the measuring process's peak resident set (ru_maxrss), imports included. The "
-        "working tree's rounds load the kernels from a warm numba cache; the last row is a new "
-        "process with an empty one (compilation included).",
+        "working tree's rounds load the kernels from a warm numba cache"
+        + (
+            "." if args.bakes else "; the last row is a new process with an empty one (compilation included)."
+        ),
         "",
         *machine_info(),
         f"- load average (1 min) before and after each measurement: {', '.join(f'{x:.1f}' for x in load)}",
