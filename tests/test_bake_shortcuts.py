@@ -225,3 +225,19 @@ def test_bounded_midpoint_figures_are_every_vertex_s(tmp_path, monkeypatch):
         rel = full / sizes[0][0]
         assert figures["max"] == float(rel.max()) and figures["p99"] == float(np.percentile(rel, 99))
     assert settled
+
+
+@pytest.mark.parametrize("steps", [1, 4])
+def test_candidate_roundings_in_blocks_are_the_whole_set_s(monkeypatch, steps):
+    """Each vertex's candidates are its own: formed a block at a time they are the same."""
+    from bonevat.encode import optweights
+
+    rng = np.random.default_rng(5)
+    w = rng.random((1000, 4)) ** 3
+    w[::7, 2:] = 0.0
+    w = -np.sort(-w, axis=1)
+    w /= w.sum(axis=1, keepdims=True)
+    whole = optweights.block_candidates(w, 8, steps)
+    monkeypatch.setattr(optweights, "CANDIDATE_BLOCK", 96)
+    blocks = optweights.candidate_roundings(w, 8, steps)
+    assert all(np.array_equal(a, b) and a.dtype == b.dtype for a, b in zip(whole, blocks, strict=True))

@@ -35,7 +35,27 @@ CHOOSER_BUDGET = VERTEX_FRAME_BUDGET // 4
 _CHOICES = np.array([[(c >> k) & 1 for k in range(2)] for c in range(4)], dtype=np.int64)
 
 
+#: Vertices whose candidates :func:`candidate_roundings` forms at once: each vertex's are its own,
+#: and the temporaries of a block (about 4 KiB a vertex with compact7's 33 candidates) stay a few
+#: tens of MiB where the whole of a 34,158-vertex mesh's took 146 MiB beside the result's 36.
+CANDIDATE_BLOCK = 4096
+
+
 def candidate_roundings(weights: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`block_candidates` of ``weights`` a block of :data:`CANDIDATE_BLOCK` vertices at a time."""
+    if len(weights) <= CANDIDATE_BLOCK:
+        return block_candidates(weights, bits, steps)
+    first, ok = block_candidates(weights[:CANDIDATE_BLOCK], bits, steps)
+    counts = np.empty((len(weights), *first.shape[1:]), first.dtype)
+    valid = np.empty((len(weights), *ok.shape[1:]), ok.dtype)
+    counts[:CANDIDATE_BLOCK], valid[:CANDIDATE_BLOCK] = first, ok
+    for v0 in range(CANDIDATE_BLOCK, len(weights), CANDIDATE_BLOCK):
+        sl = slice(v0, v0 + CANDIDATE_BLOCK)
+        counts[sl], valid[sl] = block_candidates(weights[sl], bits, steps)
+    return counts, valid
+
+
+def block_candidates(weights: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(V, 4) strongest-first weights summing to 1 → counts (V, C, 4) int64 and valid (V, C) bool.
 
     Counts are in units of 1 / T, T = steps · (2**bits − 1): the 8-bit grid's counts are multiples
