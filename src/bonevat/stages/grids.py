@@ -136,9 +136,13 @@ def measured_grids(
     sizes = (diagonals(probe, rest_deltas(character), meshes), mesh_offsets(probe, meshes))
     names = [m.name for m in character.meshes]
     try:
-        grids = [_choose(options, character, clip, probe, sizes, names, sections) for clip in clips]
+        return _measured(options, character, clips, probe, sizes, names, sections)
     finally:
         forget_diffs()
+
+
+def _measured(options, character, clips, probe, sizes, names, sections) -> list[ClipGrid]:
+    grids = [_choose(options, character, clip, probe, sizes, names, sections) for clip in clips]
     fitted = fit_budget(grids, clips)
     tol = options.tolerances
     for i, (g, f) in enumerate(zip(grids, fitted, strict=True)):
