@@ -229,7 +229,8 @@ def test_bounded_midpoint_figures_are_every_vertex_s(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("steps", [1, 4])
 def test_candidate_roundings_in_blocks_are_the_whole_set_s(monkeypatch, steps):
-    """Each vertex's candidates are its own: formed a block at a time they are the same."""
+    """Each vertex's candidates are its own: formed a block at a time they are the same integers,
+    the counts stored as int16 (exact: every count lies within ±3 · 1,020)."""
     from bonevat.encode import optweights
 
     rng = np.random.default_rng(5)
@@ -240,4 +241,44 @@ def test_candidate_roundings_in_blocks_are_the_whole_set_s(monkeypatch, steps):
     whole = optweights.block_candidates(w, 8, steps)
     monkeypatch.setattr(optweights, "CANDIDATE_BLOCK", 96)
     blocks = optweights.candidate_roundings(w, 8, steps)
-    assert all(np.array_equal(a, b) and a.dtype == b.dtype for a, b in zip(whole, blocks, strict=True))
+    assert np.array_equal(whole[0], blocks[0]) and blocks[0].dtype == optweights.COUNT_DTYPE
+    assert np.array_equal(whole[1], blocks[1]) and whole[1].dtype == blocks[1].dtype
+
+
+def test_compiled_chooser_in_blocks_is_the_whole_set_s(monkeypatch):
+    """The compiled chooser measures each vertex on its own: a block of vertices at a time it keeps
+    the same roundings (bit for bit: no float is formed differently)."""
+    from bonevat.encode import optweights
+
+    rng = np.random.default_rng(6)
+    v = 700
+    w = rng.random((v, 4)) ** 3
+    w = -np.sort(-w, axis=1)
+    w /= w.sum(axis=1, keepdims=True)
+    pos = rng.normal(size=(v, 3))
+    bones = rng.integers(0, 6, (v, 4))
+    deltas = np.repeat(np.eye(4)[None, None], 40, 0).repeat(6, 1)
+    deltas[:, :, :3, :] += rng.normal(0, 0.2, (40, 6, 3, 4))
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+    whole = optweights.choose_roundings(pos, bones, w, deltas, 8, steps=4)
+    monkeypatch.setattr(optweights, "CANDIDATE_BLOCK", 64)
+    blocks = optweights.choose_roundings(pos, bones, w, deltas, 8, steps=4)
+    assert all(np.array_equal(a, b) for a, b in zip(whole, blocks, strict=True))
+
+
+def test_skin_in_blocks_is_skin_matrices_s(monkeypatch):
+    """Skinning a block of vertices at a time gives skin_matrices' values bit for bit (each vertex's
+    blend is its own), with and without leading frame axes."""
+    from bonevat import accuracy
+    from bonevat.decode import skin_matrices
+
+    rng = np.random.default_rng(7)
+    v = 500
+    pos = rng.normal(size=(v, 3))
+    bones = rng.integers(0, 5, (v, 4))
+    w = rng.random((v, 4))
+    w /= w.sum(axis=1, keepdims=True)
+    mats = rng.normal(size=(2, 5, 4, 4))
+    monkeypatch.setattr(accuracy, "SKIN_BLOCK", 64)
+    for m in (mats, mats[0]):
+        assert np.array_equal(accuracy.skin_in_blocks(pos, bones, w, m), skin_matrices(pos, bones, w, m))

@@ -79,6 +79,23 @@ class ClipError:
     lod: dict[int, np.ndarray] = field(default_factory=dict)
 
 
+#: Vertices :func:`skin_in_blocks` skins at once: the gathered influence matrices of a block take
+#: 1.5 KiB a vertex and frame, 50 MiB for a 34,158-vertex mesh's whole.
+SKIN_BLOCK = 4096
+
+
+def skin_in_blocks(positions, bones, weights, mats: np.ndarray) -> np.ndarray:
+    """:func:`bonevat.decode.skin_matrices` (the same values: each vertex's are its own) a block of
+    :data:`SKIN_BLOCK` vertices at a time. mats : (..., B, 4, 4) → (..., V, 3)."""
+    if len(positions) <= SKIN_BLOCK:
+        return skin_matrices(positions, bones, weights, mats)
+    out = np.empty((*mats.shape[:-3], len(positions), 3))
+    for v0 in range(0, len(positions), SKIN_BLOCK):
+        sl = slice(v0, v0 + SKIN_BLOCK)
+        out[..., sl, :] = skin_matrices(positions[sl], bones[sl], weights[sl], mats)
+    return out
+
+
 def clip_errors(
     vs: VertexSet,
     deltas: np.ndarray,
@@ -227,7 +244,7 @@ def linear_clip_errors(
                 lod[k][at] = np.maximum(lod[k][at], _norm_max(e.reshape(len(inside), 3, fc)))
     gap = 0.0
     if v and len(deltas):
-        ends = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
+        ends = skin_in_blocks(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
         gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max())
     return _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod)
 
@@ -280,7 +297,7 @@ def compiled_linear_clip_errors(
             np.maximum(lod[k], lk[k], out=lod[k])
     gap = 0.0
     if v and len(deltas):
-        ends = skin_matrices(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
+        ends = skin_in_blocks(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
         gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max())
     return _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod)
 
@@ -376,7 +393,7 @@ def diagonals(vs: VertexSet, rest_deltas: np.ndarray, mesh_count: int) -> np.nda
     rest_deltas : (B, 4, 4) deltas of the rest pose. Measured after skinning because the deltas
     may scale (a rig whose inverse bind matrices undo a 0.01 root scale, say).
     """
-    world = skin_matrices(vs.positions, vs.bones, vs.weights, rest_deltas)
+    world = skin_in_blocks(vs.positions, vs.bones, vs.weights, rest_deltas)
     out = np.zeros(mesh_count)
     for m in range(mesh_count):
         p = world[vs.mesh_of_vertex == m]

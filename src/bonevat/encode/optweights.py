@@ -40,13 +40,20 @@ _CHOICES = np.array([[(c >> k) & 1 for k in range(2)] for c in range(4)], dtype=
 #: tens of MiB where the whole of a 34,158-vertex mesh's took 146 MiB beside the result's 36.
 CANDIDATE_BLOCK = 4096
 
+#: How :func:`candidate_roundings` stores the counts: they lie within ±3·steps·(2**bits − 1) (w1
+#: takes the rest of the others' rounding, at most 3,060 below zero with compact7's steps of 4), and
+#: int16 holds them exactly in a quarter of int64's memory (9 against 36 MiB for 34,158 vertices).
+COUNT_DTYPE = np.int16
+
 
 def candidate_roundings(weights: np.ndarray, bits: int = 8, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`block_candidates` of ``weights`` a block of :data:`CANDIDATE_BLOCK` vertices at a time."""
+    """:func:`block_candidates` of ``weights`` a block of :data:`CANDIDATE_BLOCK` vertices at a time,
+    the counts stored as :data:`COUNT_DTYPE` (the same integers)."""
     if len(weights) <= CANDIDATE_BLOCK:
-        return block_candidates(weights, bits, steps)
+        counts, valid = block_candidates(weights, bits, steps)
+        return counts.astype(COUNT_DTYPE), valid
     first, ok = block_candidates(weights[:CANDIDATE_BLOCK], bits, steps)
-    counts = np.empty((len(weights), *first.shape[1:]), first.dtype)
+    counts = np.empty((len(weights), *first.shape[1:]), COUNT_DTYPE)
     valid = np.empty((len(weights), *ok.shape[1:]), ok.dtype)
     counts[:CANDIDATE_BLOCK], valid[:CANDIDATE_BLOCK] = first, ok
     for v0 in range(CANDIDATE_BLOCK, len(weights), CANDIDATE_BLOCK):
@@ -179,7 +186,15 @@ def choose_roundings(
         from bonevat.kernels.skin import rounding_errors as compiled
 
         def measure(p, b, w, c, d, bits, budget, steps):
-            return compiled(p, b, w, c, d, bits, steps)
+            # a block of vertices at a time: the kernel measures each vertex on its own, and a
+            # block's (V, C, 3) float64 offsets stay small where a whole mesh's took 27 MiB
+            if len(p) <= CANDIDATE_BLOCK:
+                return compiled(p, b, w, c, d, bits, steps)
+            out = np.empty(c.shape[:2])
+            for v0 in range(0, len(p), CANDIDATE_BLOCK):
+                sl = slice(v0, v0 + CANDIDATE_BLOCK)
+                out[sl] = compiled(p[sl], b[sl], w[sl], c[sl], d, bits, steps)
+            return out
 
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):

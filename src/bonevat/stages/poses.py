@@ -11,9 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.accuracy import VertexSet
+from bonevat.accuracy import VertexSet, skin_in_blocks
 from bonevat.baked import BakeOptions
-from bonevat.decode import skin_matrices
 from bonevat.rig import Character
 from bonevat.rootmotion import RootCurve, in_place, root_bone, root_curve, root_params, travels
 from bonevat.sample import sample_deltas
@@ -71,7 +70,7 @@ def _extract(deltas, root: int, pivots, vs: VertexSet, gap_tolerance: float):
     the exact skins of the first and last in-place frames)."""
     params = root_params(deltas[:, root], pivots[root])
     moved = in_place(deltas, params)
-    ends = skin_matrices(vs.positions, vs.bones, vs.weights, moved[[0, -1]])
+    ends = skin_in_blocks(vs.positions, vs.bones, vs.weights, moved[[0, -1]])
     gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max()) if len(vs.positions) else 0.0
     closed = len(deltas) > 1 and gap <= gap_tolerance
     return moved, root_curve(params, closed)

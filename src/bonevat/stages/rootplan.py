@@ -27,9 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonevat.accuracy import VertexSet
+from bonevat.accuracy import VertexSet, skin_in_blocks
 from bonevat.baked import BakeOptions
-from bonevat.decode import skin_matrices
 from bonevat.rig import Character
 from bonevat.rootmotion import TRAVEL_REL, TRAVEL_YAW, root_bone, root_params
 from bonevat.sample import rest_deltas, sample_deltas
@@ -67,7 +66,7 @@ def extracts_for_certain(options: BakeOptions, character: Character, clips, prob
 def _largest_diagonal(probe: VertexSet, rest: np.ndarray, bits: int) -> float:
     """An upper bound on the rest pose's diagonal as any rounding of the probe's weights to ``bits``
     within one step skins it."""
-    world = skin_matrices(probe.positions, probe.bones, probe.weights, rest)
+    world = skin_in_blocks(probe.positions, probe.bones, probe.weights, rest)
     diagonal = float(np.linalg.norm(world.max(0) - world.min(0)))
     homo = np.concatenate([probe.positions, np.ones((len(probe.positions), 1))], axis=1)
     moved = np.einsum("vkij,vj->vki", rest[probe.bones][..., :3, :], homo)  # (V, 4, 3): R_i x

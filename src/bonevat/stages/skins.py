@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
+from bonevat.accuracy import VertexSet, diagonals, mesh_offsets, skin_in_blocks
 from bonevat.baked import EncodedMesh, EncodedPrimitive
-from bonevat.decode import skin_matrices, unpack_influences
+from bonevat.decode import unpack_influences
 from bonevat.encode.layout import InfluenceLayout
 from bonevat.encode.lodsafe import tag_coincident
 from bonevat.encode.optweights import choose_roundings
@@ -47,7 +47,7 @@ def encode_skins(character: Character, layout: InfluenceLayout, bits: int, poses
     largest remainder, as the vertex mode, which skins without weights, does)."""
     meshes, vs, stats = encode_meshes(character, layout, bits, poses)
     rest = rest_deltas(character)
-    rest_world = skin_matrices(vs.positions, vs.bones, vs.weights, rest)
+    rest_world = skin_in_blocks(vs.positions, vs.bones, vs.weights, rest)
     diag = diagonals(vs, rest, len(meshes))
     scene_diag = float(np.linalg.norm(rest_world.max(0) - rest_world.min(0)))
     return Skins(meshes, vs, stats, diag, scene_diag, mesh_offsets(vs, len(meshes)), rest_world)
