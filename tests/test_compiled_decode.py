@@ -118,3 +118,22 @@ def test_the_default_implementation_is_chosen_by_name():
             impl["lbs"] = None
     with pytest.raises(ValueError):
         decode.skinners("fastest")
+
+
+@pytest.mark.parametrize("mode", ["lbs", "matrix"])
+def test_normals_from_the_positions_blend_are_the_bits_of_their_own_table(mode):
+    """Where the normals' matrices are the positions' 3×3 parts (every matrix bake; an lbs bake whose
+    scales are all exactly 1, where A = 1 · R holds R's bits) the skinner blends them once, with the
+    positions' rows: the same products and sums in the same order as a blend of their own table
+    (linear_tables' rotations, blended apart with shared=False), so the same bits."""
+    from bonevat.decode.compiled import blend_tables, linear_tables
+
+    pos, nrm, b, w, texels, pivots = _rig(mode, np.float32, (7,))
+    if mode == "lbs":
+        texels[..., 0, 3] = 1  # unit scales
+    got_pos, got_nrm = COMPILED_SKINNERS[mode](pos, nrm, b, w, texels, pivots)
+    mats, nmats = linear_tables(mode, texels, pivots, True)
+    assert np.array_equal(nmats, mats.reshape(len(mats), 3, 4, -1)[:, :, :3].reshape(nmats.shape))
+    bones = b.astype(np.int64)
+    want_pos, want_nrm = blend_tables(pos, nrm, bones, w, mats, nmats, shared=False)
+    assert np.array_equal(got_pos, want_pos) and np.array_equal(got_nrm, want_nrm)

@@ -176,10 +176,11 @@ def linear_tables(mode: str, texels: np.ndarray, pivots: np.ndarray, normals: bo
     return mats, np.ascontiguousarray(lin.transpose(3, 0, 1, 2)).reshape(b, 9, f)
 
 
-def blend_tables(positions, normals, bones, weights, mats, nmats):
+def blend_tables(positions, normals, bones, weights, mats, nmats, shared=None):
     """Positions (F, V, 3) and normals (F, V, 3) or None of vertices (V, 3) in the tables' dtype,
     bones (V, K) int64 within the tables' bones (unchecked), weights (V, K), skinned by
-    :func:`linear_tables`' tables, as the compiled lbs and matrix skinners compute them."""
+    :func:`linear_tables`' tables, as the compiled lbs and matrix skinners compute them. ``shared``
+    True says nmats equal mats' 3×3 parts (nmats is then not read); None compares them."""
     dt = mats.dtype
     f = mats.shape[2]
     pos_out = np.empty((f, len(positions), 3), dt)
@@ -188,9 +189,10 @@ def blend_tables(positions, normals, bones, weights, mats, nmats):
     b = len(mats)
     # the normals' matrices equal to the positions' 3×3 parts (a matrix bake's, an lbs bake's of unit
     # scales): the positions' blend holds theirs, bit for bit
-    shared = normals is not None and np.array_equal(
-        nmats, mats.reshape(b, 3, 4, f)[:, :, :3].reshape(b, 9, f)
-    )
+    if shared is None:
+        shared = normals is not None and np.array_equal(
+            nmats, mats.reshape(b, 3, 4, f)[:, :, :3].reshape(b, 9, f)
+        )
     if f and len(positions):
         linear_kernel(
             positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30), shared
@@ -203,8 +205,12 @@ def _linear(mode: str):
         piv = np.asarray(pivots)
         limit = min(texels.shape[-3], len(piv))
         tx, pos, nrm_in, b, w = _inputs(positions, normals, bones, weights, texels, limit)
-        mats, nmats = linear_tables(mode, tx[:, :limit], piv, normals is not None)
-        pos_out, nrm_out = blend_tables(pos, None if normals is None else nrm_in, b, w, mats, nmats)
+        tab = tx[:, :limit]
+        # the normals' matrices are the positions' 3×3 parts A in a matrix bake, and in an lbs bake
+        # whose scales are all exactly 1 (A = 1 · R, R's bits): their blend is then the positions'
+        shared = normals is not None and (mode == "matrix" or bool(np.all(tab[:, :, 0, 3] == 1)))
+        mats, nmats = linear_tables(mode, tab, piv, normals is not None and not shared)
+        pos_out, nrm_out = blend_tables(pos, None if normals is None else nrm_in, b, w, mats, nmats, shared)
         shape = (*texels.shape[:-3], len(positions), 3)
         return pos_out.reshape(shape), (None if nrm_out is None else nrm_out.reshape(shape))
 

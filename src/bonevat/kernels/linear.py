@@ -245,7 +245,8 @@ def skin_point_normal(tab, nzb, nzw, n, x, y, z, nx, ny, nz, acc, out, nout):
 def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_out, tiny, shared):
     """The compiled lbs and matrix decoder (:mod:`bonevat.decode.compiled`): pos_out[f, v] =
     (Σ_k w_k mats[b_k, :, f]) (v, 1); with normals, nrm_out[f, v] the normalised
-    (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats (B, 9, F). Each
+    (Σ_k w_k nmats[b_k, :, f]) n. mats (B, 12, F): rows of [A | c] by frame; nmats (B, 9, F), unread
+    where ``shared`` (the normals take the blend of mats' 3×3 parts, which equal nmats). Each
     vertex's rows are skinned contiguously (:func:`skin_point`, :func:`skin_vector`) and copied
     into the (F, V, 3) outputs."""
     frames = mats.shape[2]
@@ -256,6 +257,7 @@ def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_
     nacc = np.empty((9, frames), mats.dtype)
     rows = np.empty((3, frames), mats.dtype)
     nrows = np.empty((3, frames), mats.dtype)
+    inv = np.empty(frames, mats.dtype)
     nzb = np.empty(influences, np.int64)
     nzw = np.empty(influences, mats.dtype)
     for v in range(positions.shape[0]):
@@ -266,24 +268,27 @@ def linear_kernel(positions, normals, bones, weights, mats, nmats, pos_out, nrm_
             skin_point_normal(mats, nzb, nzw, n, px, py, pz, nx, ny, nz, acc, rows, nrows)
         else:
             skin_point(mats, nzb, nzw, n, px, py, pz, acc, rows)
-        for f in range(frames):
-            pos_out[f, v, 0] = rows[0, f]
-            pos_out[f, v, 1] = rows[1, f]
-            pos_out[f, v, 2] = rows[2, f]
         if with_normals:
             if not shared:
                 skin_vector(nmats, nzb, nzw, n, normals[v, 0], normals[v, 1], normals[v, 2], nacc, nrows)
             for f in range(frames):
                 x, y, z = nrows[0, f], nrows[1, f], nrows[2, f]
                 length = np.sqrt(x * x + y * y + z * z)
-                inv = one / (tiny if tiny > length else length)  # max(length, tiny), as a select
-                rows[0, f] = x * inv
-                rows[1, f] = y * inv
-                rows[2, f] = z * inv
+                inv[f] = one / (tiny if tiny > length else length)  # max(length, tiny), as a select
+            # one pass over the frames writes both outputs, the normal scaled on the way
             for f in range(frames):
-                nrm_out[f, v, 0] = rows[0, f]
-                nrm_out[f, v, 1] = rows[1, f]
-                nrm_out[f, v, 2] = rows[2, f]
+                pos_out[f, v, 0] = rows[0, f]
+                pos_out[f, v, 1] = rows[1, f]
+                pos_out[f, v, 2] = rows[2, f]
+                s = inv[f]
+                nrm_out[f, v, 0] = nrows[0, f] * s
+                nrm_out[f, v, 1] = nrows[1, f] * s
+                nrm_out[f, v, 2] = nrows[2, f] * s
+        else:
+            for f in range(frames):
+                pos_out[f, v, 0] = rows[0, f]
+                pos_out[f, v, 1] = rows[1, f]
+                pos_out[f, v, 2] = rows[2, f]
 
 
 @kernel
