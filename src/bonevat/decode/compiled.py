@@ -161,6 +161,17 @@ def _inputs(positions, normals, bones, weights, texels, limit: int):
     return tx, pos, nrm_in, b, w
 
 
+def _outputs(frames: int, vertices: int, normals: bool, dtype):
+    """The skinners' (F, V, 3) outputs, positions and normals ((0, V, 3) without normals). With
+    normals both are halves of one allocation: the fresh memory a call returns costs about a
+    quarter of the kernel's time, and one block measured 20–30 % faster than two (bench/,
+    docs/benchmarks.md); the normals then hold the positions' memory while either lives."""
+    if not normals:
+        return np.empty((frames, vertices, 3), dtype), np.empty((0, vertices, 3), dtype)
+    both = np.empty((2, frames, vertices, 3), dtype)
+    return both[0], both[1]
+
+
 def linear_tables(mode: str, texels: np.ndarray, pivots: np.ndarray, normals: bool = True):
     """The linear kernel's per-bone tables of texels (F, B, T, 4) (B no more than the pivots'): rows
     of [A | c] (B, 12, F) and, with normals, the normals' matrices (B, 9, F) (lbs: R(q / |q|);
@@ -183,8 +194,7 @@ def blend_tables(positions, normals, bones, weights, mats, nmats, shared=None):
     True says nmats equal mats' 3×3 parts (nmats is then not read); None compares them."""
     dt = mats.dtype
     f = mats.shape[2]
-    pos_out = np.empty((f, len(positions), 3), dt)
-    nrm_out = np.empty((f if normals is not None else 0, len(positions), 3), dt)
+    pos_out, nrm_out = _outputs(f, len(positions), normals is not None, dt)
     nrm_in = np.zeros((0, 3), dt) if normals is None else normals
     b = len(mats)
     # the normals' matrices equal to the positions' 3×3 parts (a matrix bake's, an lbs bake's of unit
@@ -231,8 +241,7 @@ def skin_dqs_compiled(positions, normals, bones, weights, texels, pivots=None):
     in the same order, within float rounding of it."""
     tx, pos, nrm_in, b, w = _inputs(positions, normals, bones, weights, texels, texels.shape[-3])
     dt = tx.dtype
-    pos_out = np.empty((len(tx), len(pos), 3), dt)
-    nrm_out = np.empty((len(tx) if normals is not None else 0, len(pos), 3), dt)
+    pos_out, nrm_out = _outputs(len(tx), len(pos), normals is not None, dt)
     if len(tx) and len(pos):
         dq = np.ascontiguousarray(tx[:, :, :2, :].transpose(1, 2, 3, 0)).reshape(tx.shape[1], 8, len(tx))
         _dqs_kernel(pos, nrm_in, b, w, dq, pos_out, nrm_out, dt.type(2.0))
