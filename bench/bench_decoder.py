@@ -21,6 +21,9 @@ for both); medians of the rounds, wall time and the process's CPU time beside it
   rather than compile them. ``--verify-against`` measures verify against another commit than the
   decoder's ``--against`` (a later one whose verify runs in minutes rather than a quarter of an
   hour); the verify table names the commit it ran.
+
+``--decoder-only`` measures the decoder alone and writes its own section (DECODER_SECTION), leaving
+the section of the decoder and verify as it is.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from _docs import write_sections  # noqa: E402
 from _harness import machine_info, markdown_table  # noqa: E402
 
 SECTION = "## Compiled decoder and verify against the commit before (side by side)"
+DECODER_SECTION = "## Compiled decoder alone against a commit (side by side)"
 ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -146,6 +150,7 @@ def main() -> None:
     ap.add_argument("--vertices", type=int, default=20000)
     ap.add_argument("--frames", type=int, default=64)
     ap.add_argument("--bones", type=int, default=64)
+    ap.add_argument("--decoder-only", action="store_true", help="the decoder alone, into DECODER_SECTION")
     ap.add_argument("--write", type=Path)
     ap.add_argument("--worker", nargs=argparse.REMAINDER)
     a = ap.parse_args()
@@ -165,17 +170,18 @@ def main() -> None:
         k: _baseline.medians(v)
         for k, v in _baseline.interleaved(srcs, Path(__file__), args, a.rounds).items()
     }
-    vsrcs = _baseline.sources(a.verify_against or a.against)
+    vsrcs = {} if a.decoder_only else _baseline.sources(a.verify_against or a.against)
     vlabels = list(vsrcs)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = _bake_heldout(Path(tmp))
-        # unmeasured: the working tree's kernels (and a --verify-against commit's) compiled into the cache
-        for label in vlabels if a.verify_against else vlabels[-1:]:
-            _verify(vsrcs[label], out)
-        ver: dict[str, list[dict]] = {label: [] for label in vlabels}
-        for r in range(a.verify_rounds):
-            for label in vlabels if r % 2 == 0 else vlabels[::-1]:
-                ver[label].append(_verify(vsrcs[label], out))
+    ver: dict[str, list[dict]] = {label: [] for label in vlabels}
+    if vlabels:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = _bake_heldout(Path(tmp))
+            # unmeasured: the working tree's kernels (and a --verify-against commit's) compiled into the cache
+            for label in vlabels if a.verify_against else vlabels[-1:]:
+                _verify(vsrcs[label], out)
+            for r in range(a.verify_rounds):
+                for label in vlabels if r % 2 == 0 else vlabels[::-1]:
+                    ver[label].append(_verify(vsrcs[label], out))
     load1 = os.getloadavg()[0]
     before, now = labels
     rows = []
@@ -226,26 +232,28 @@ def main() -> None:
         vrows,
     )
     how = _lower_first(__doc__.split("\n", 4)[4].strip())
+    if a.decoder_only:
+        how = _lower_first(__doc__.split("\n", 4)[4].split("\n- verify:")[0].strip())
     text = "\n".join(
         [
-            SECTION,
+            DECODER_SECTION if a.decoder_only else SECTION,
             "",
             f"`python bench/bench_decoder.py --against {a.against}"
+            + (" --decoder-only" if a.decoder_only else "")
             + (f" --verify-against {a.verify_against}" if a.verify_against else "")
-            + (f" --verify-rounds {a.verify_rounds}" if a.verify_rounds != 2 else "")
+            + (f" --verify-rounds {a.verify_rounds}" if a.verify_rounds != 2 and not a.decoder_only else "")
             + " --write docs/benchmarks.md` "
             f"({(time.time() - started) / 60:.1f} minutes): {how}",
             "",
             *machine_info(),
             f"- load average (1 min) at the start {load0:.1f}, at the end {load1:.1f} (the machine's 2 cores "
             "are shared with other work: the CPU columns move far less with it than the wall columns)",
-            f"- decoder: medians of {a.rounds} rounds of {a.repeat} calls each; verify: medians of "
-            f"{a.verify_rounds} rounds",
+            f"- decoder: medians of {a.rounds} rounds of {a.repeat} calls each"
+            + ("" if a.decoder_only else f"; verify: medians of {a.verify_rounds} rounds"),
             "",
             dec_table,
             "",
-            ver_table,
-            "",
+            *([] if a.decoder_only else [ver_table, ""]),
         ]
     )
     print(text)
