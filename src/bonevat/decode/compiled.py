@@ -136,15 +136,19 @@ def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
             _dqs_rows(acc, px, py, pz, normals[v, 0], normals[v, 1], normals[v, 2], two, rows, 6)
         else:
             _dqs_rows(acc, px, py, pz, zero, zero, zero, two, rows, 3)
-        for f in range(frames):
-            pos_out[f, v, 0] = rows[0, f]
-            pos_out[f, v, 1] = rows[1, f]
-            pos_out[f, v, 2] = rows[2, f]
         if with_normals:
             for f in range(frames):
+                pos_out[f, v, 0] = rows[0, f]
+                pos_out[f, v, 1] = rows[1, f]
+                pos_out[f, v, 2] = rows[2, f]
                 nrm_out[f, v, 0] = rows[3, f]
                 nrm_out[f, v, 1] = rows[4, f]
                 nrm_out[f, v, 2] = rows[5, f]
+        else:
+            for f in range(frames):
+                pos_out[f, v, 0] = rows[0, f]
+                pos_out[f, v, 1] = rows[1, f]
+                pos_out[f, v, 2] = rows[2, f]
 
 
 def _inputs(positions, normals, bones, weights, texels, limit: int):
