@@ -167,10 +167,10 @@ def _inputs(positions, normals, bones, weights, texels, limit: int):
 
 def _outputs(frames: int, vertices: int, normals: bool, dtype):
     """The skinners' (F, V, 3) outputs, positions and normals ((0, V, 3) without normals). With
-    normals both are halves of one allocation, which the first touches of fresh memory cost less
-    than two (with the shared blend of normals, docs/benchmarks.md "Compiled decoder alone against
-    a commit": 1.4× of the CPU rate before); the normals then hold the positions' memory while
-    either lives."""
+    normals both are halves of one allocation: the first touches of a call's fresh output memory
+    are a large part of its time, and cost less in one allocation than in two (docs/benchmarks.md,
+    "Compiled decoder alone against a commit", measures it with the fused output pass and the
+    shared normals' blend). The normals then hold the positions' memory while either lives."""
     if not normals:
         return np.empty((frames, vertices, 3), dtype), np.empty((0, vertices, 3), dtype)
     both = np.empty((2, frames, vertices, 3), dtype)
