@@ -240,6 +240,7 @@ def main() -> None:
             "",
             f"`python bench/bench_decoder.py --against {a.against}"
             + (" --decoder-only" if a.decoder_only else "")
+            + (f" --rounds {a.rounds}" if a.rounds != 3 else "")
             + (f" --verify-against {a.verify_against}" if a.verify_against else "")
             + (f" --verify-rounds {a.verify_rounds}" if a.verify_rounds != 2 and not a.decoder_only else "")
             + " --write docs/benchmarks.md` "
