@@ -136,15 +136,19 @@ def _dqs_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, two):
             _dqs_rows(acc, px, py, pz, normals[v, 0], normals[v, 1], normals[v, 2], two, rows, 6)
         else:
             _dqs_rows(acc, px, py, pz, zero, zero, zero, two, rows, 3)
-        for f in range(frames):
-            pos_out[f, v, 0] = rows[0, f]
-            pos_out[f, v, 1] = rows[1, f]
-            pos_out[f, v, 2] = rows[2, f]
         if with_normals:
             for f in range(frames):
+                pos_out[f, v, 0] = rows[0, f]
+                pos_out[f, v, 1] = rows[1, f]
+                pos_out[f, v, 2] = rows[2, f]
                 nrm_out[f, v, 0] = rows[3, f]
                 nrm_out[f, v, 1] = rows[4, f]
                 nrm_out[f, v, 2] = rows[5, f]
+        else:
+            for f in range(frames):
+                pos_out[f, v, 0] = rows[0, f]
+                pos_out[f, v, 1] = rows[1, f]
+                pos_out[f, v, 2] = rows[2, f]
 
 
 def _inputs(positions, normals, bones, weights, texels, limit: int):
@@ -159,6 +163,18 @@ def _inputs(positions, normals, bones, weights, texels, limit: int):
     w = np.ascontiguousarray(weights, dtype=dt)
     nrm_in = np.zeros((0, 3), dt) if normals is None else np.ascontiguousarray(normals, dtype=dt)
     return tx, pos, nrm_in, b, w
+
+
+def _outputs(frames: int, vertices: int, normals: bool, dtype):
+    """The skinners' (F, V, 3) outputs, positions and normals ((0, V, 3) without normals). With
+    normals both are halves of one allocation: the first touches of a call's fresh output memory
+    are a large part of its time, and cost less in one allocation than in two (docs/benchmarks.md,
+    "Compiled decoder alone against a commit", measures it with the fused output pass and the
+    shared normals' blend). The normals then hold the positions' memory while either lives."""
+    if not normals:
+        return np.empty((frames, vertices, 3), dtype), np.empty((0, vertices, 3), dtype)
+    both = np.empty((2, frames, vertices, 3), dtype)
+    return both[0], both[1]
 
 
 def linear_tables(mode: str, texels: np.ndarray, pivots: np.ndarray, normals: bool = True):
@@ -176,21 +192,22 @@ def linear_tables(mode: str, texels: np.ndarray, pivots: np.ndarray, normals: bo
     return mats, np.ascontiguousarray(lin.transpose(3, 0, 1, 2)).reshape(b, 9, f)
 
 
-def blend_tables(positions, normals, bones, weights, mats, nmats):
+def blend_tables(positions, normals, bones, weights, mats, nmats, shared=None):
     """Positions (F, V, 3) and normals (F, V, 3) or None of vertices (V, 3) in the tables' dtype,
     bones (V, K) int64 within the tables' bones (unchecked), weights (V, K), skinned by
-    :func:`linear_tables`' tables, as the compiled lbs and matrix skinners compute them."""
+    :func:`linear_tables`' tables, as the compiled lbs and matrix skinners compute them. ``shared``
+    True says nmats equal mats' 3×3 parts (nmats is then not read); None compares them."""
     dt = mats.dtype
     f = mats.shape[2]
-    pos_out = np.empty((f, len(positions), 3), dt)
-    nrm_out = np.empty((f if normals is not None else 0, len(positions), 3), dt)
+    pos_out, nrm_out = _outputs(f, len(positions), normals is not None, dt)
     nrm_in = np.zeros((0, 3), dt) if normals is None else normals
     b = len(mats)
     # the normals' matrices equal to the positions' 3×3 parts (a matrix bake's, an lbs bake's of unit
     # scales): the positions' blend holds theirs, bit for bit
-    shared = normals is not None and np.array_equal(
-        nmats, mats.reshape(b, 3, 4, f)[:, :, :3].reshape(b, 9, f)
-    )
+    if shared is None:
+        shared = normals is not None and np.array_equal(
+            nmats, mats.reshape(b, 3, 4, f)[:, :, :3].reshape(b, 9, f)
+        )
     if f and len(positions):
         linear_kernel(
             positions, nrm_in, bones, weights, mats, nmats, pos_out, nrm_out, dt.type(1e-30), shared
@@ -203,8 +220,12 @@ def _linear(mode: str):
         piv = np.asarray(pivots)
         limit = min(texels.shape[-3], len(piv))
         tx, pos, nrm_in, b, w = _inputs(positions, normals, bones, weights, texels, limit)
-        mats, nmats = linear_tables(mode, tx[:, :limit], piv, normals is not None)
-        pos_out, nrm_out = blend_tables(pos, None if normals is None else nrm_in, b, w, mats, nmats)
+        tab = tx[:, :limit]
+        # the normals' matrices are the positions' 3×3 parts A in a matrix bake, and in an lbs bake
+        # whose scales are all exactly 1 (A = 1 · R, R's bits): their blend is then the positions'
+        shared = normals is not None and (mode == "matrix" or bool(np.all(tab[:, :, 0, 3] == 1)))
+        mats, nmats = linear_tables(mode, tab, piv, normals is not None and not shared)
+        pos_out, nrm_out = blend_tables(pos, None if normals is None else nrm_in, b, w, mats, nmats, shared)
         shape = (*texels.shape[:-3], len(positions), 3)
         return pos_out.reshape(shape), (None if nrm_out is None else nrm_out.reshape(shape))
 
@@ -225,8 +246,7 @@ def skin_dqs_compiled(positions, normals, bones, weights, texels, pivots=None):
     in the same order, within float rounding of it."""
     tx, pos, nrm_in, b, w = _inputs(positions, normals, bones, weights, texels, texels.shape[-3])
     dt = tx.dtype
-    pos_out = np.empty((len(tx), len(pos), 3), dt)
-    nrm_out = np.empty((len(tx) if normals is not None else 0, len(pos), 3), dt)
+    pos_out, nrm_out = _outputs(len(tx), len(pos), normals is not None, dt)
     if len(tx) and len(pos):
         dq = np.ascontiguousarray(tx[:, :, :2, :].transpose(1, 2, 3, 0)).reshape(tx.shape[1], 8, len(tx))
         _dqs_kernel(pos, nrm_in, b, w, dq, pos_out, nrm_out, dt.type(2.0))
