@@ -223,7 +223,7 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
             tried[m] = (math.inf, None)
             return math.inf
         per_mesh, rel = _midpoint_error(options.mode, character, clip, fps, probe, sizes, names)
-        if not suspects:
+        if not suspects and options.mode != "vertex":  # a vertex bake measures every vertex at once
             suspects.append(suspect_vertices(rel, sizes[1]))
         tried[m] = _worst(per_mesh, limits)
         return tried[m][0]
