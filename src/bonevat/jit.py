@@ -146,13 +146,16 @@ def kernels_for(work: int):
 
 
 def warm_up() -> None:
-    """Compile, or load from the cache, every kernel a bake uses: bake the demo creature in each
-    mode with the kernels forced on."""
+    """Compile, or load from the cache, every kernel a bake and verify use: bake the demo creature
+    in each mode with the kernels forced on, and verify each bake. `.ci/run` calls it before the
+    suite, so no test's time limit includes numba compiling its kernels."""
     import tempfile
     from pathlib import Path
 
     from bonevat.bake import BakeOptions, bake
     from bonevat.demo import creature_glb
+    from bonevat.output import write_bake
+    from bonevat.verify import verify
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "creature.glb"
@@ -160,7 +163,9 @@ def warm_up() -> None:
         token = _DECIDED.set(True)
         try:
             for mode in ("lbs", "dqs", "matrix"):
-                bake(path, BakeOptions(mode=mode))
+                folder = Path(tmp) / mode
+                write_bake(bake(path, BakeOptions(mode=mode)), folder)
+                verify(folder, path)
         finally:
             _DECIDED.reset(token)
 
