@@ -1,11 +1,13 @@
 """verify's compiled chain (bonevat.verify_kernel, bonevat.kernels.linear.chain_kernel) takes
 shortcuts that change no figure: states provably equal to another are blended once and their step
-is not measured, position states are blended without the leading zero (state_point), and the
-tables' times are padded to whole vector steps. Each is turned off here and the report compared.
+is not measured, position states are blended without the leading zero (state_point), the
+tables' times are padded to whole vector steps, and several chunks are measured in one kernel call
+(bonevat.verify.CHAIN_GROUP_TIMES). Each is turned off here and the report compared.
 
 Equalities are exact: a shared state is the same operations on the same values; state_point's
 blends differ from skin_point's in the sign of a zero only, which no figure sees (they read the
-states through differences, squared); padded columns are never read.
+states through differences, squared); padded columns are never read; a group's chunks are sampled
+and tabled alone and each time's column is blended alone, so grouping changes no operand.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 import pytest
 from rigs import axis_angle, strip_mesh
 
+import bonevat.verify as verify_module
 import bonevat.verify_kernel as verify_kernel
 from bonevat.bake import BakeOptions, bake
 from bonevat.io.bake_reader import read_bake
@@ -75,17 +78,24 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
     """Every figure of the report and the arrays behind it, with each shortcut off and with all on:
     equal. The bake exercises every shortcut (S1 and S2 shared on the single-influence vertices,
     S1 blended apart on the six-influence ones, with and without root curves) and the figures are
-    far from zero."""
+    far from zero. The budget makes chunks of 4 times (46 frames: 12 chunks), measured 3 to a
+    kernel call (the last group shorter) against one per call."""
     src = tmp_path / "mixed.glb"
     src.write_bytes(_mixed_rig())
     out = write_bake(bake(src, BakeOptions(mode=mode, fps=30, root_motion=root)), tmp_path / f"{mode}-{root}")
     assert (read_bake(out).meta.get("root_motion") or {}).get("mode", "keep") == root
-    on = verify(out)
+    budget = 4 * 240 // verify_module.CHAIN_BUDGET_SCALE  # 240 vertices: 4 times per chunk
+    monkeypatch.setattr(verify_module, "CHAIN_GROUP_TIMES", 10)
+    on = verify(out, budget=budget)
     assert on.to_dict()["max_rel_error"] > 1e-4 and on.to_dict()["sources"]["influences"] > 1e-4
-    for name, value in (("SHARED", False), ("WIDTH_STEP", 1)):
+    for module, name, value in (
+        (verify_kernel, "SHARED", False),
+        (verify_kernel, "WIDTH_STEP", 1),
+        (verify_module, "CHAIN_GROUP_TIMES", 1),
+    ):
         with monkeypatch.context() as m:
-            m.setattr(verify_kernel, name, value)
-            off = verify(out)
+            m.setattr(module, name, value)
+            off = verify(out, budget=budget)
         assert off.to_dict() == on.to_dict(), name
         for a, b in zip(_arrays(off), _arrays(on), strict=True):
             for x, y in zip(a, b, strict=True):

@@ -57,7 +57,7 @@ from bonevat.output import source_path
 from bonevat.sample import frame_grid, sample_deltas, sectioned_grid
 from bonevat.streaming import SampleStats
 from bonevat.verify_blocks import ChunkErrors, angle_deg, distance
-from bonevat.verify_kernel import MeshChain, chain_errors, chain_tables
+from bonevat.verify_kernel import MeshChain, chain_errors, chain_tables, join
 
 #: Vertex-times measured at once (the largest mesh's vertices × times per chunk) where whole-mesh
 #: states are formed (dqs and vertex bakes, references kept for Blender or USD): a dozen or more
@@ -68,6 +68,12 @@ VERIFY_BUDGET = 1 << 19
 #: lbs and matrix bakes are measured by the compiled chain (verify_kernel), which holds ~24 bytes
 #: per vertex-time (the error, normal and velocity figures): this many times VERIFY_BUDGET per chunk.
 CHAIN_BUDGET_SCALE = 4
+#: The chain's kernel measures chunks (each sampled and tabled alone, so with its own bits) together
+#: up to this many times per call: a vertex's fixed work per call (gathering its influences, ~25
+#: loops' set-up, about 2 µs) is then spread over more times. The errors of a group are held at once
+#: (err and verr, 16 bytes per vertex-time); every figure is the same as chunk by chunk
+#: (tests/test_verify_kernel.py). 1: one chunk per call.
+CHAIN_GROUP_TIMES = 240
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -496,6 +502,20 @@ def _mesh_vertices(files: BakeFiles, character, influences: int = 4) -> list[Mes
     return out
 
 
+def _chain_group(pending: list, blocks: list[MeshChain], streams: list, frames: bool, roots: bool) -> None:
+    """The compiled chain's meshes over pending chunks [(first time, tables, root curves)], in one
+    kernel call per mesh (:func:`bonevat.verify_kernel.join`), each chunk's figures added to the
+    mesh's stream in time order as if measured alone."""
+    group = join([p[1] for p in pending])
+    curves = [p[2] for p in pending] if roots else None
+    for mi, block in enumerate(blocks):
+        if not block.linear:
+            continue
+        outs = chain_errors(block, group, VELOCITY_DT if frames else None, curves)
+        for (t0, _, _), out in zip(pending, outs, strict=True):
+            streams[mi].add(t0, out)
+
+
 def _grid(clip, rows, cm: dict):
     """The frames the bake sampled ``clip`` at, from its metadata: even at its rate, or in the
     sections it lists (:func:`bonevat.sample.sectioned_grid`)."""
@@ -602,6 +622,7 @@ def verify(
                 _MeshStream(times, len(mv.positions64), mv.diagonal, has_normals[mi], keep_ref)
                 for mi, mv in enumerate(meshes)
             ]
+            pending: list = []  # chunks whose chain is measured together (_chain_group)
             for t0 in range(0, len(times), chunk):
                 tt = times[t0 : t0 + chunk]
                 deltas = sample_deltas(character, clip, clip.start + np.minimum(tt, clip.duration))
@@ -627,7 +648,6 @@ def verify(
                         ),
                     )
                 fused = linear and not keep_ref
-                tabs = None
                 curves = None
                 if fused and roots:  # the root motion at t (rig and decoded) and the decoded at t − dt
                     curves = (
@@ -636,36 +656,42 @@ def verify(
                         roots.decoded_curve(tex, frame_texels32, tp) if label == "frames" else None,
                     )
                 if fused and any(blocks[mi].linear for mi in range(len(meshes))):
-                    tabs = chain_tables(
-                        mode,
-                        deltas,
-                        texels_t,
-                        interp64,
-                        interp32,
-                        pivots64,
-                        pivots32,
-                        cof,
-                        (prev_args[0], prev_args[2]) if label == "frames" else None,
+                    pending.append(
+                        (
+                            t0,
+                            chain_tables(
+                                mode,
+                                deltas,
+                                texels_t,
+                                interp64,
+                                interp32,
+                                pivots64,
+                                pivots32,
+                                cof,
+                                (prev_args[0], prev_args[2]) if label == "frames" else None,
+                            ),
+                            curves,
+                        )
                     )
+                    if sum(p[1].times for p in pending) >= CHAIN_GROUP_TIMES or t0 + chunk >= len(times):
+                        _chain_group(pending, blocks, streams, label == "frames", roots is not None)
+                        pending = []
                 for mi, mv in enumerate(meshes):
-                    if tabs is not None and blocks[mi].linear:
-                        out = chain_errors(
-                            blocks[mi], tabs, VELOCITY_DT if label == "frames" else None, curves
-                        )
-                    else:
-                        move = move_prev = None
-                        if roots:  # the in-place skins moved by the root motion, as an engine does
-                            move = partial(roots.add_back, tex, tt, a, b, u)
-                            move_prev = partial(roots.add_back, tex, tp, pa, pb, pu)
-                        out = _whole_mesh(
-                            mode,
-                            mv,
-                            (deltas, texels_t, interp64, interp32, pivots64, pivots32),
-                            cof if has_normals[mi] else None,
-                            prev_args if label == "frames" else None,
-                            move,
-                            move_prev,
-                        )
+                    if fused and blocks[mi].linear:
+                        continue
+                    move = move_prev = None
+                    if roots:  # the in-place skins moved by the root motion, as an engine does
+                        move = partial(roots.add_back, tex, tt, a, b, u)
+                        move_prev = partial(roots.add_back, tex, tp, pa, pb, pu)
+                    out = _whole_mesh(
+                        mode,
+                        mv,
+                        (deltas, texels_t, interp64, interp32, pivots64, pivots32),
+                        cof if has_normals[mi] else None,
+                        prev_args if label == "frames" else None,
+                        move,
+                        move_prev,
+                    )
                     streams[mi].add(t0, out)
             results[label] = streams
         mesh_reports = []

@@ -53,10 +53,23 @@ SHARED = True
 
 
 class Tables(NamedTuple):
-    """A chunk's tables (:func:`chain_tables`) and its count of times (the tables are wider)."""
+    """A chunk's tables (:func:`chain_tables`) and its count of times."""
 
     arrays: tuple
     times: int
+
+
+class Group(NamedTuple):
+    """Chunks' tables joined along the times (:func:`join`), padded to a multiple of
+    :data:`WIDTH_STEP`: arrays as :func:`chain_kernel` takes them, and each chunk's first time
+    (``segments``, then the total)."""
+
+    arrays: tuple
+    segments: np.ndarray
+
+    @property
+    def times(self) -> int:
+        return int(self.segments[-1])
 
 
 def _time_inner(components: np.ndarray) -> np.ndarray:
@@ -119,8 +132,8 @@ def chain_tables(
     mode, deltas, texels_t, interp64, interp32, pivots64, pivots32, cof=None, prev=None
 ) -> Tables:
     """The kernel's tables of a chunk (see :func:`chain_kernel`); prev = (rig deltas, float32
-    interpolated texels) at t − dt, or None. The float32 ones are the compiled decoder's. Each
-    table's times are padded with zeros to a multiple of :data:`WIDTH_STEP`."""
+    interpolated texels) at t − dt, or None. The float32 ones are the compiled decoder's. The
+    kernel reads them joined (:func:`join`)."""
     nb = len(pivots32)
     gpu, gpu_n = linear_tables(mode, interp32[:, :nb], pivots32, normals=cof is not None)
     t = len(deltas)
@@ -136,7 +149,20 @@ def chain_tables(
         if prev is None
         else linear_tables(mode, prev[1][:, :nb], pivots32, False)[0],
     )
-    return Tables(tuple(_padded(a, _width(t)) for a in tables), t)
+    return Tables(tables, t)
+
+
+def join(chunks: list[Tables]) -> Group:
+    """Chunks' tables (:func:`chain_tables`, one after the other in time) as one group, each table
+    the chunks' concatenated along the times and padded with zeros to a multiple of
+    :data:`WIDTH_STEP` (every column is its chunk's: a blend reads its own time alone)."""
+    segments = np.cumsum([0] + [c.times for c in chunks])
+    width = _width(int(segments[-1]))
+    arrays = tuple(
+        _padded(np.concatenate([c.arrays[i] for c in chunks], axis=-1), width)
+        for i in range(len(chunks[0].arrays))
+    )
+    return Group(arrays, segments)
 
 
 def _width(times: int) -> int:
@@ -151,14 +177,19 @@ def _padded(a: np.ndarray, width: int) -> np.ndarray:
 
 
 def chain_errors(
-    mesh: MeshChain, tables: Tables, velocity_dt: float | None = None, curves=None
-) -> ChunkErrors:
-    """verify's figures of one mesh over a chunk (see :class:`bonevat.verify_blocks.ChunkErrors`):
-    tables from :func:`chain_tables`, velocity_dt with its previous time's tables, curves (rig at t,
-    decoded at t, decoded at t − dt or None) of an extracted root motion, each (T, 3)."""
-    deltas, _, _, cof, prev_deltas, gpu, _, _ = tables.arrays
+    mesh: MeshChain, group: Group, velocity_dt: float | None = None, curves: list | None = None
+) -> list[ChunkErrors]:
+    """verify's figures of one mesh over each chunk of a group (see
+    :class:`bonevat.verify_blocks.ChunkErrors`), in one call of the kernel: tables from
+    :func:`join`, velocity_dt with its previous time's tables, curves per chunk (rig at t, decoded
+    at t, decoded at t − dt or None) of an extracted root motion, each (T, 3), or None.
+
+    Each chunk's ChunkErrors holds its own rows of the errors, its own reductions and the group's
+    step maxima (a maximum over the group is the maximum over its chunks')."""
+    deltas, _, _, cof, prev_deltas, gpu, _, _ = group.arrays
     mesh.check(min(deltas.shape[0], gpu.shape[0]))
-    width, v, t = deltas.shape[2], mesh.vertices, tables.times
+    width, v, t = deltas.shape[2], mesh.vertices, group.times
+    segments = group.segments
     normals = mesh.normals and len(cof) > 0
     velocity = bool(velocity_dt) and len(prev_deltas) > 0
     err = np.empty((t, v))
@@ -166,22 +197,30 @@ def chain_errors(
     verr = np.empty((t, v) if velocity else (0, 0))
     step_sq = np.zeros((v, 5))
     frame_max = np.full(t, -np.inf)
-    vertex_max = np.empty(v)
-    vertex_arg = np.empty(v, np.int64)
-    rig, dec, dec_prev = curves if curves is not None else (None, None, None)
+    vertex_max = np.empty((len(segments) - 1, v))
+    vertex_arg = np.empty((len(segments) - 1, v), np.int64)
+    joined = None
+    if curves is not None:
+        joined = [
+            None if c[0] is None else np.concatenate(c) for c in zip(*curves, strict=True)
+        ]  # (rig, decoded, decoded at t − dt), each (T, 3) over the group
+    rig, dec, dec_prev = joined if joined is not None else (None, None, None)
     chain_kernel(
         mesh.arrays,
-        tables.arrays,
+        group.arrays,
         tuple(_padded(_curve(c, t), width) for c in (rig, dec, dec_prev)),
-        (t, normals, velocity, curves is not None, float(velocity_dt or 1.0), SHARED),
+        (t, normals, velocity, curves is not None, float(velocity_dt or 1.0), SHARED, segments),
         (err, nerr, verr, step_sq, frame_max, vertex_max, vertex_arg),
     )
     steps = [float(m) ** 0.5 for m in step_sq.max(axis=0)] if v else [0.0] * 5
-    out = _Errors(err, steps, None, nerr if normals else None, verr if velocity else None)
-    if v:
-        out.reduced = (frame_max, vertex_max, vertex_arg)
-    out.decode = (mesh, gpu, dec)
-    return out
+    outs = []
+    for s, (a, b) in enumerate(zip(segments[:-1], segments[1:], strict=True)):
+        out = _Errors(err[a:b], steps, None, nerr[a:b] if normals else None, verr[a:b] if velocity else None)
+        if v:
+            out.reduced = (frame_max[a:b], vertex_max[s], vertex_arg[s])
+        out.decode = (mesh, gpu, None if dec is None else dec[a:b], int(a))
+        outs.append(out)
+    return outs
 
 
 class _Errors(ChunkErrors):
@@ -191,8 +230,8 @@ class _Errors(ChunkErrors):
     decode: tuple
 
     def positions(self, k: int) -> np.ndarray:
-        mesh, gpu, curve = self.decode
-        mats = np.ascontiguousarray(gpu[..., k : k + 1])
+        mesh, gpu, curve, first = self.decode
+        mats = np.ascontiguousarray(gpu[..., first + k : first + k + 1])
         s5, _ = blend_tables(
             mesh.pos32, None, mesh.q_bones, mesh.q_w32, mats, np.zeros((len(mats), 9, 1), mats.dtype)
         )

@@ -399,15 +399,16 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     times: err[t, v] = |S5 − S0|, nerr[t, v] the angle in degrees between the decoded and the rig's
     normals (``normals``), verr[t, v] the velocity error (``velocity``), step_sq[v, k] the largest
     |S(k+1) − S(k)|² over the times (from its value on entry, not NaN); and err's reductions as
-    numpy's max and argmax give them: frame_max[t] (from −inf) over the vertices, vertex_max[v] and
-    vertex_arg[v] over the times.
+    numpy's max and argmax give them: frame_max[t] (from −inf) over the vertices, vertex_max[s, v]
+    and vertex_arg[s, v] over the times of segment s (segments[s] ≤ t < segments[s + 1], the
+    argmax counted from the segment's first time: verify measures several chunks in one call).
 
     mesh = (pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32);
     tables = (deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu), (B, 12, W) float64
     (cof (B, 9, W)), gpu / prev_gpu the decoder's (B, 12, W) float32 and gpu_n (B, 9, W), W ≥ T
     (columns past T are blended and never read, so W may round T up to what the loops vectorise
     over); curves = (rig, gpu, prev) root curves (4, W) (``roots``); flags = (T, normals, velocity,
-    roots, dt, shared); outputs = (err, nerr, verr, step_sq, frame_max, vertex_max,
+    roots, dt, shared, segments); outputs = (err, nerr, verr, step_sq, frame_max, vertex_max,
     vertex_arg).
 
     ``shared``: a state that is provably another's is not blended again (S1 is S0 where the vertex's
@@ -420,7 +421,7 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32 = mesh
     deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu = tables
     rig_curve, gpu_curve, prev_curve = curves
-    times, normals, velocity, roots, dt, shared = flags
+    times, normals, velocity, roots, dt, shared, segments = flags
     err, nerr, verr, step_sq, frame_max, vertex_max, vertex_arg = outputs
     width = deltas.shape[2]
     acc = np.empty((12, width))
@@ -475,15 +476,16 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
         for t in range(times):
             if e[t] > frame_max[t] or e[t] != e[t]:
                 frame_max[t] = e[t]
-        # numpy's max and argmax: a NaN wins and stays, else the first of the largest
-        best, first_best = -np.inf, 0
-        for t in range(times):
-            et = e[t]
-            err[t, v] = et
-            if et > best or (et != et and best == best):
-                best, first_best = et, t
-        vertex_max[v] = best
-        vertex_arg[v] = first_best
+        # numpy's max and argmax over each segment: a NaN wins and stays, else the first of the largest
+        for s in range(len(segments) - 1):
+            best, first_best = -np.inf, 0
+            for t in range(segments[s], segments[s + 1]):
+                et = e[t]
+                err[t, v] = et
+                if et > best or (et != et and best == best):
+                    best, first_best = et, t - segments[s]
+            vertex_max[s, v] = best
+            vertex_arg[s, v] = first_best
         if normals:
             skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
             for t in range(width):
