@@ -36,6 +36,7 @@ the same float64 sums) within float64 rounding (tests/test_verify_chunks.py).
 
 from __future__ import annotations
 
+from itertools import pairwise
 from typing import NamedTuple
 
 import numpy as np
@@ -214,7 +215,7 @@ def chain_errors(
     )
     steps = [float(m) ** 0.5 for m in step_sq.max(axis=0)] if v else [0.0] * 5
     outs = []
-    for s, (a, b) in enumerate(zip(segments[:-1], segments[1:], strict=True)):
+    for s, (a, b) in enumerate(pairwise(segments)):
         out = _Errors(err[a:b], steps, None, nerr[a:b] if normals else None, verr[a:b] if velocity else None)
         if v:
             out.reduced = (frame_max[a:b], vertex_max[s], vertex_arg[s])
