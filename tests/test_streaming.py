@@ -51,6 +51,23 @@ def test_chunked_figures_equal_numpy_over_all_samples(kind):
         assert math.isclose(s.mean(scaled=True), (x / diag).mean(), rel_tol=MEAN_REL)
 
 
+def test_without_means_the_other_figures_are_the_same():
+    """means=False (verify's velocity errors, whose mean no report reads) skips the sums only: the
+    maxima and percentiles equal a SampleStats with means over the same chunks, and mean() refuses
+    rather than answer from no sums."""
+    rng = np.random.default_rng(3)
+    x = rng.lognormal(0.0, 2.0, 20_000)
+    both, bare = SampleStats(len(x), divisor=1.7), SampleStats(len(x), divisor=1.7, means=False)
+    for c in _chunks(x, rng):
+        both.add(c)
+        bare.add(c)
+    for scaled in (False, True):
+        assert bare.maximum(scaled) == both.maximum(scaled) == (x / 1.7 if scaled else x).max()
+        assert bare.percentile(scaled) == both.percentile(scaled) == np.percentile(x / 1.7 if scaled else x, 99)
+    with pytest.raises(ValueError):
+        bare.mean()
+
+
 def test_it_keeps_about_the_largest_percent():
     rng = np.random.default_rng(1)
     n = 100_000

@@ -45,9 +45,11 @@ class SampleStats:
     divisor : the same figures are also given for the samples divided by it (errors relative to a
     mesh's diagonal), computed as numpy computes them over ``values / divisor``: the division is
     monotonic, so the maximum and the percentile's neighbours are those of the samples, divided.
+
+    means : False where no mean is read: the chunks are then not summed (:meth:`mean` refuses).
     """
 
-    def __init__(self, count: int, q: float = 99.0, divisor: float = 1.0):
+    def __init__(self, count: int, q: float = 99.0, divisor: float = 1.0, means: bool = True):
         if count < 1:
             raise ValueError("SampleStats needs at least one sample")
         self.count = count
@@ -57,6 +59,8 @@ class SampleStats:
         self.max = -math.inf
         self.nan = False
         self.divisor = divisor
+        self.means = means
+        self._scaled = np.empty(0)  # room for a chunk divided by the divisor, kept between chunks
         self._sums: list[float] = []
         self._scaled_sums: list[float] = []
         self._kept = np.empty(0)  # the candidates for the largest `keep`, in _kept[:_count]
@@ -76,9 +80,16 @@ class SampleStats:
         self.seen += flat.size
         if self.seen > self.count:
             raise ValueError(f"more than the {self.count} samples announced")
-        self._sums.append(float(np.sum(flat)))
-        if self.divisor != 1.0:
-            self._scaled_sums.append(float(np.sum(flat / self.divisor)))
+        if self.means:
+            self._sums.append(float(np.sum(flat)))
+            if self.divisor != 1.0:
+                if len(self._scaled) < flat.size:
+                    self._scaled = np.empty(flat.size)
+                scaled = self._scaled[: flat.size]
+                np.divide(flat, self.divisor, out=scaled)  # flat / divisor, into memory kept
+                self._scaled_sums.append(float(np.sum(scaled)))
+                if self.seen == self.count:  # the last chunk: no more room needed
+                    self._scaled = np.empty(0)
         high = float(flat.max()) if maximum is None else float(maximum)
         if math.isnan(high):
             self.nan = True
@@ -103,6 +114,8 @@ class SampleStats:
     def mean(self, scaled: bool = False) -> float:
         """Mean of the samples (scaled: of the samples divided by ``divisor``)."""
         self._check()
+        if not self.means:
+            raise ValueError("this SampleStats keeps no sums (means=False)")
         sums = self._scaled_sums if scaled and self.divisor != 1.0 else self._sums
         return math.fsum(sums) / self.count
 

@@ -69,11 +69,12 @@ VERIFY_BUDGET = 1 << 19
 #: per vertex-time (the error, normal and velocity figures): this many times VERIFY_BUDGET per chunk.
 CHAIN_BUDGET_SCALE = 4
 #: The chain's kernel measures chunks (each sampled and tabled alone, so with its own bits) together
-#: up to this many times per call: a vertex's fixed work per call (gathering its influences, ~25
-#: loops' set-up, about 2 µs) is then spread over more times. The errors of a group are held at once
-#: (err and verr, 16 bytes per vertex-time); every figure is the same as chunk by chunk
-#: (tests/test_verify_kernel.py). 1: one chunk per call.
-CHAIN_GROUP_TIMES = 240
+#: up to this many times per call: a vertex's fixed work per call (gathering its influences, the
+#: set-up of ~25 loops over the times: about 2 µs) is spread over more times. A group's errors are
+#: held at once (err and verr, 16 bytes per vertex-time: 2 of the held-out character's 61-time
+#: chunks, +14 MiB of peak; 4 chunks measured a little faster again and +83 MiB). Every figure is
+#: the same as chunk by chunk (tests/test_verify_kernel.py); 1: one chunk per call.
+CHAIN_GROUP_TIMES = 120
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -328,7 +329,9 @@ class _MeshStream:
             self.nerr.add(out.nerr)
         if out.verr is not None:
             if self.verr is None:
-                self.verr = SampleStats(len(self.times) * len(self.per_vertex), divisor=max(self.diag, 1e-30))
+                self.verr = SampleStats(  # its max and p99 are reported, not its mean
+                    len(self.times) * len(self.per_vertex), divisor=max(self.diag, 1e-30), means=False
+                )
             self.verr.add(out.verr)
         for s, d in zip(SOURCES, out.step_max, strict=True):
             self.steps[s] = max(self.steps[s], d)
@@ -693,6 +696,8 @@ def verify(
                         move_prev,
                     )
                     streams[mi].add(t0, out)
+            for block in blocks:
+                block.release()
             results[label] = streams
         mesh_reports = []
         for mi, mv in enumerate(meshes):

@@ -114,6 +114,7 @@ class MeshChain:
         self.top_bones, self.top_w = c(mv.top_bones, np.int64), c(mv.top_weights, np.float64)
         self.q_bones = c(mv.bones, np.int64)
         self.q_w64, self.q_w32 = c(mv.weights32, np.float64), c(mv.weights32, np.float32)
+        self._buffers: dict[str, np.ndarray] = {}
 
     @property
     def arrays(self) -> tuple:
@@ -122,6 +123,20 @@ class MeshChain:
             self.pos64, self.nrm64, self.src_bones, self.src_w, self.top_bones, self.top_w,
             self.q_bones, self.q_w64, self.pos32, self.nrm32, self.q_w32,
         )  # fmt: skip
+
+    def buffer(self, name: str, shape: tuple) -> np.ndarray:
+        """A float64 array of ``shape`` kept for the next call of the same name: the (T, V) figures
+        of a group are read (and what stays copied) before the next group is measured, and reusing
+        their memory spares the system a fresh mapping, and its page faults, per group."""
+        size = int(np.prod(shape))
+        held = self._buffers.get(name)
+        if held is None or held.size < size:
+            held = self._buffers[name] = np.empty(size)
+        return held[:size].reshape(shape)
+
+    def release(self) -> None:
+        """Drop the arrays :meth:`buffer` keeps (a clip's frames or midpoints are done)."""
+        self._buffers.clear()
 
     def check(self, bones: int) -> None:
         for b in (self.src_bones, self.top_bones, self.q_bones):
@@ -193,9 +208,9 @@ def chain_errors(
     segments = group.segments
     normals = mesh.normals and len(cof) > 0
     velocity = bool(velocity_dt) and len(prev_deltas) > 0
-    err = np.empty((t, v))
-    nerr = np.empty((t, v) if normals else (0, 0))
-    verr = np.empty((t, v) if velocity else (0, 0))
+    err = mesh.buffer("err", (t, v))
+    nerr = mesh.buffer("nerr", (t, v) if normals else (0, 0))
+    verr = mesh.buffer("verr", (t, v) if velocity else (0, 0))
     step_sq = np.zeros((v, 5))
     frame_max = np.full(t, -np.inf)
     vertex_max = np.empty((len(segments) - 1, v))
