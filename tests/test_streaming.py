@@ -62,8 +62,9 @@ def test_without_means_the_other_figures_are_the_same():
         both.add(c)
         bare.add(c)
     for scaled in (False, True):
-        assert bare.maximum(scaled) == both.maximum(scaled) == (x / 1.7 if scaled else x).max()
-        assert bare.percentile(scaled) == both.percentile(scaled) == np.percentile(x / 1.7 if scaled else x, 99)
+        y = x / 1.7 if scaled else x
+        assert bare.maximum(scaled) == both.maximum(scaled) == y.max()
+        assert bare.percentile(scaled) == both.percentile(scaled) == np.percentile(y, 99)
     with pytest.raises(ValueError):
         bare.mean()
 
