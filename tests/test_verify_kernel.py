@@ -2,7 +2,7 @@
 shortcuts that change no figure: states provably equal to another are blended once and their step
 is not measured, position states are blended without the leading zero (state_point), the
 tables' times are padded to whole vector steps, and several chunks are measured in one kernel call
-(bonevat.verify.CHAIN_GROUP_TIMES). Each is turned off here and the report compared.
+(bonevat.verify.CHAIN_GROUP_CHUNKS). Each is turned off here and the report compared.
 
 Equalities are exact: a shared state is the same operations on the same values; state_point's
 blends differ from skin_point's in the sign of a zero only, which no figure sees (they read the
@@ -78,20 +78,20 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
     """Every figure of the report and the arrays behind it, with each shortcut off and with all on:
     equal. The bake exercises every shortcut (S1 and S2 shared on the single-influence vertices,
     S1 blended apart on the six-influence ones, with and without root curves) and the figures are
-    far from zero. The budget makes chunks of 4 times (46 frames: 12 chunks), measured 3 to a
-    kernel call (the last group shorter) against one per call."""
+    far from zero. The budget makes chunks of 4 times (46 frames and 45 midpoints: 12 chunks each,
+    the last shorter), measured 3 to a kernel call against one per call."""
     src = tmp_path / "mixed.glb"
     src.write_bytes(_mixed_rig())
     out = write_bake(bake(src, BakeOptions(mode=mode, fps=30, root_motion=root)), tmp_path / f"{mode}-{root}")
     assert (read_bake(out).meta.get("root_motion") or {}).get("mode", "keep") == root
     budget = 4 * 240 // verify_module.CHAIN_BUDGET_SCALE  # 240 vertices: 4 times per chunk
-    monkeypatch.setattr(verify_module, "CHAIN_GROUP_TIMES", 10)
+    monkeypatch.setattr(verify_module, "CHAIN_GROUP_CHUNKS", 3)
     on = verify(out, budget=budget)
     assert on.to_dict()["max_rel_error"] > 1e-4 and on.to_dict()["sources"]["influences"] > 1e-4
     for module, name, value in (
         (verify_kernel, "SHARED", False),
         (verify_kernel, "WIDTH_STEP", 1),
-        (verify_module, "CHAIN_GROUP_TIMES", 1),
+        (verify_module, "CHAIN_GROUP_CHUNKS", 1),
     ):
         with monkeypatch.context() as m:
             m.setattr(module, name, value)

@@ -68,13 +68,13 @@ VERIFY_BUDGET = 1 << 19
 #: lbs and matrix bakes are measured by the compiled chain (verify_kernel), which holds ~24 bytes
 #: per vertex-time (the error, normal and velocity figures): this many times VERIFY_BUDGET per chunk.
 CHAIN_BUDGET_SCALE = 4
-#: The chain's kernel measures chunks (each sampled and tabled alone, so with its own bits) together
-#: up to this many times per call: a vertex's fixed work per call (gathering its influences, the
-#: set-up of ~25 loops over the times: about 2 µs) is spread over more times. A group's errors are
-#: held at once (err and verr, 16 bytes per vertex-time: 2 of the held-out character's 61-time
-#: chunks, +14 MiB of peak; 4 chunks measured a little faster again and +83 MiB). Every figure is
-#: the same as chunk by chunk (tests/test_verify_kernel.py); 1: one chunk per call.
-CHAIN_GROUP_TIMES = 120
+#: The chain's kernel measures this many chunks (each sampled and tabled alone, so with its own bits)
+#: in one call: a vertex's fixed work per call (gathering its influences, the set-up of ~25 loops
+#: over the times: about 2 µs) is spread over more times. A group's errors are held at once (err
+#: and verr, 16 bytes per vertex-time: for the held-out character, 2 chunks of 61 times, +14 MiB of
+#: peak; 4 chunks measured a little faster again, +83 MiB). Every figure is the same as chunk by
+#: chunk (tests/test_verify_kernel.py); 1: one chunk per call.
+CHAIN_GROUP_CHUNKS = 2
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -676,7 +676,7 @@ def verify(
                             curves,
                         )
                     )
-                    if sum(p[1].times for p in pending) >= CHAIN_GROUP_TIMES or t0 + chunk >= len(times):
+                    if len(pending) >= CHAIN_GROUP_CHUNKS or t0 + chunk >= len(times):
                         _chain_group(pending, blocks, streams, label == "frames", roots is not None)
                         pending = []
                 for mi, mv in enumerate(meshes):

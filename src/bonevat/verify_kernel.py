@@ -15,7 +15,16 @@ decoded weights equal them too (a lone influence of weight 1, the common case) h
 kernel blends such a state once and skips its step, whose distances are zero (see
 :func:`bonevat.kernels.linear.chain_kernel`, ``shared``). S3 and S4 never coincide bit for bit in
 practice (at a frame the interpolation still rounds, and an extracted root motion moves S4 alone),
-so both are blended. One thread: a parallel version (numba prange over blocks of 1,024 vertices)
+so both are blended.
+
+Chunks in groups: verify samples and tables each chunk of times alone (:func:`chain_tables`) and
+measures :data:`bonevat.verify.CHAIN_GROUP_CHUNKS` of them in one call (:func:`join`,
+:func:`chain_errors`), whose per-vertex fixed work (the influences gathered, each time loop set up)
+is then spread over more times; each chunk's figures come back as its own
+:class:`~bonevat.verify_blocks.ChunkErrors` (its rows of the errors, its own maxima and argmaxes), so
+verify reduces them chunk by chunk as before and every figure keeps its bits.
+
+One thread: a parallel version (numba prange over blocks of 1,024 vertices)
 measured no faster on this machine's 2 cores beside other work (a heldout-sized chunk, 61 times ×
 34,158 vertices: 0.77–1.40 s against 0.91–1.09 s wall, load average 11), nor did two later ones on
 verify of the whole character at 75 fps (``bench/bench_decoder.py --verify-only --against e1babf4``
