@@ -125,3 +125,53 @@ def test_state_point_is_skin_point_but_for_the_sign_of_zero(dtype):
             skin_point(tab, nzb, nzw, n, *point, acc, want)
             np.testing.assert_array_equal(got, want, err_msg=f"{n} influences, weight 1: {ones}")
             assert np.abs(want[:, 9:]).max() > 0.1
+
+
+def test_a_group_gives_each_chunk_its_own_figures():
+    """chain_errors over three chunks joined (7, 5 and 9 times: padded once, to 32) against each
+    chunk measured alone: each chunk's error and velocity rows, its per-time maxima, its per-vertex
+    maxima and their times (counted from the chunk's start), and its decoded positions at every
+    time, equal; the group's step maxima are the largest of the chunks'. Random tables and a
+    mixed skin (1 to 4 influences), so every figure differs between chunks."""
+    from types import SimpleNamespace
+
+    from bonevat.verify_kernel import MeshChain, Tables, join
+    from bonevat.verify_kernel import chain_errors as measure
+
+    rng = np.random.default_rng(4)
+    v, b = 50, 6
+    bones = np.stack([rng.permutation(b)[:4] for _ in range(v)])
+    weights = rng.dirichlet(np.ones(4), size=v) * (np.arange(4) < rng.integers(1, 5, size=(v, 1)))
+    weights /= weights.sum(1, keepdims=True)
+    pos = rng.normal(size=(v, 3))
+    mv = SimpleNamespace(
+        positions64=pos, positions32=pos.astype(np.float32), normals64=None, normals32=None,
+        src_bones=bones, src_weights=weights, top_bones=bones, top_weights=weights,
+        bones=bones, weights32=weights.astype(np.float32),
+    )  # fmt: skip
+
+    def tables(t):
+        f64 = [rng.normal(size=(b, 12, t)) for _ in range(4)]
+        f32 = [rng.normal(size=(b, 12, t)).astype(np.float32) for _ in range(2)]
+        zeros = (np.zeros((0, 9, t)), np.zeros((0, 9, t), np.float32))
+        return Tables((f64[0], f64[1], f64[2], zeros[0], f64[3], f32[0], zeros[1], f32[1]), t)
+
+    def copied(out):
+        return (
+            out.err.copy(), out.verr.copy(), [r.copy() for r in out.reduced], list(out.step_max),
+            [out.positions(k) for k in range(len(out.err))],
+        )  # fmt: skip
+
+    chunks = [tables(t) for t in (7, 5, 9)]
+    mesh = MeshChain(mv, normals=False)
+    alone = [copied(measure(mesh, join([c]), 0.01)[0]) for c in chunks]
+    group = [copied(out) for out in measure(mesh, join(chunks), 0.01)]
+    for (err, verr, red, _, pos_a), (gerr, gverr, gred, _, pos_g) in zip(alone, group, strict=True):
+        np.testing.assert_array_equal(gerr, err)
+        np.testing.assert_array_equal(gverr, verr)
+        for x, y in zip(gred, red, strict=True):
+            np.testing.assert_array_equal(x, y)
+        for x, y in zip(pos_g, pos_a, strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert group[0][3] == [max(s) for s in zip(*(a[3] for a in alone), strict=True)]
+    assert len({a[2][2].tobytes() for a in alone}) == 3  # the chunks' worst times differ
