@@ -1,11 +1,13 @@
 """verify's compiled chain (bonevat.verify_kernel, bonevat.kernels.linear.chain_kernel) takes
 shortcuts that change no figure: states provably equal to another are blended once and their step
-is not measured, position states are blended without the leading zero (state_point), and the
-tables' times are padded to whole vector steps. Each is turned off here and the report compared.
+is not measured, position states are blended without the leading zero (state_point), the
+tables' times are padded to whole vector steps, and several chunks are measured in one kernel call
+(bonevat.verify.CHAIN_GROUP_CHUNKS). Each is turned off here and the report compared.
 
 Equalities are exact: a shared state is the same operations on the same values; state_point's
 blends differ from skin_point's in the sign of a zero only, which no figure sees (they read the
-states through differences, squared); padded columns are never read.
+states through differences, squared); padded columns are never read; a group's chunks are sampled
+and tabled alone and each time's column is blended alone, so grouping changes no operand.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 import pytest
 from rigs import axis_angle, strip_mesh
 
+import bonevat.verify as verify_module
 import bonevat.verify_kernel as verify_kernel
 from bonevat.bake import BakeOptions, bake
 from bonevat.io.bake_reader import read_bake
@@ -75,17 +78,24 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
     """Every figure of the report and the arrays behind it, with each shortcut off and with all on:
     equal. The bake exercises every shortcut (S1 and S2 shared on the single-influence vertices,
     S1 blended apart on the six-influence ones, with and without root curves) and the figures are
-    far from zero."""
+    far from zero. The budget makes chunks of 4 times (46 frames and 45 midpoints: 12 chunks each,
+    the last shorter), measured 3 to a kernel call against one per call."""
     src = tmp_path / "mixed.glb"
     src.write_bytes(_mixed_rig())
     out = write_bake(bake(src, BakeOptions(mode=mode, fps=30, root_motion=root)), tmp_path / f"{mode}-{root}")
     assert (read_bake(out).meta.get("root_motion") or {}).get("mode", "keep") == root
-    on = verify(out)
+    budget = 4 * 240 // verify_module.CHAIN_BUDGET_SCALE  # 240 vertices: 4 times per chunk
+    monkeypatch.setattr(verify_module, "CHAIN_GROUP_CHUNKS", 3)
+    on = verify(out, budget=budget)
     assert on.to_dict()["max_rel_error"] > 1e-4 and on.to_dict()["sources"]["influences"] > 1e-4
-    for name, value in (("SHARED", False), ("WIDTH_STEP", 1)):
+    for module, name, value in (
+        (verify_kernel, "SHARED", False),
+        (verify_kernel, "WIDTH_STEP", 1),
+        (verify_module, "CHAIN_GROUP_CHUNKS", 1),
+    ):
         with monkeypatch.context() as m:
-            m.setattr(verify_kernel, name, value)
-            off = verify(out)
+            m.setattr(module, name, value)
+            off = verify(out, budget=budget)
         assert off.to_dict() == on.to_dict(), name
         for a, b in zip(_arrays(off), _arrays(on), strict=True):
             for x, y in zip(a, b, strict=True):
@@ -115,3 +125,53 @@ def test_state_point_is_skin_point_but_for_the_sign_of_zero(dtype):
             skin_point(tab, nzb, nzw, n, *point, acc, want)
             np.testing.assert_array_equal(got, want, err_msg=f"{n} influences, weight 1: {ones}")
             assert np.abs(want[:, 9:]).max() > 0.1
+
+
+def test_a_group_gives_each_chunk_its_own_figures():
+    """chain_errors over three chunks joined (7, 5 and 9 times: padded once, to 32) against each
+    chunk measured alone: each chunk's error and velocity rows, its per-time maxima, its per-vertex
+    maxima and their times (counted from the chunk's start), and its decoded positions at every
+    time, equal; the group's step maxima are the largest of the chunks'. Random tables and a
+    mixed skin (1 to 4 influences), so every figure differs between chunks."""
+    from types import SimpleNamespace
+
+    from bonevat.verify_kernel import MeshChain, Tables, join
+    from bonevat.verify_kernel import chain_errors as measure
+
+    rng = np.random.default_rng(4)
+    v, b = 50, 6
+    bones = np.stack([rng.permutation(b)[:4] for _ in range(v)])
+    weights = rng.dirichlet(np.ones(4), size=v) * (np.arange(4) < rng.integers(1, 5, size=(v, 1)))
+    weights /= weights.sum(1, keepdims=True)
+    pos = rng.normal(size=(v, 3))
+    mv = SimpleNamespace(
+        positions64=pos, positions32=pos.astype(np.float32), normals64=None, normals32=None,
+        src_bones=bones, src_weights=weights, top_bones=bones, top_weights=weights,
+        bones=bones, weights32=weights.astype(np.float32),
+    )  # fmt: skip
+
+    def tables(t):
+        f64 = [rng.normal(size=(b, 12, t)) for _ in range(4)]
+        f32 = [rng.normal(size=(b, 12, t)).astype(np.float32) for _ in range(2)]
+        zeros = (np.zeros((0, 9, t)), np.zeros((0, 9, t), np.float32))
+        return Tables((f64[0], f64[1], f64[2], zeros[0], f64[3], f32[0], zeros[1], f32[1]), t)
+
+    def copied(out):
+        return (
+            out.err.copy(), out.verr.copy(), [r.copy() for r in out.reduced], list(out.step_max),
+            [out.positions(k) for k in range(len(out.err))],
+        )  # fmt: skip
+
+    chunks = [tables(t) for t in (7, 5, 9)]
+    mesh = MeshChain(mv, normals=False)
+    alone = [copied(measure(mesh, join([c]), 0.01)[0]) for c in chunks]
+    group = [copied(out) for out in measure(mesh, join(chunks), 0.01)]
+    for (err, verr, red, _, pos_a), (gerr, gverr, gred, _, pos_g) in zip(alone, group, strict=True):
+        np.testing.assert_array_equal(gerr, err)
+        np.testing.assert_array_equal(gverr, verr)
+        for x, y in zip(gred, red, strict=True):
+            np.testing.assert_array_equal(x, y)
+        for x, y in zip(pos_g, pos_a, strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert group[0][3] == [max(s) for s in zip(*(a[3] for a in alone), strict=True)]
+    assert len({a[2][2].tobytes() for a in alone}) == 3  # the chunks' worst times differ

@@ -15,7 +15,16 @@ decoded weights equal them too (a lone influence of weight 1, the common case) h
 kernel blends such a state once and skips its step, whose distances are zero (see
 :func:`bonevat.kernels.linear.chain_kernel`, ``shared``). S3 and S4 never coincide bit for bit in
 practice (at a frame the interpolation still rounds, and an extracted root motion moves S4 alone),
-so both are blended. One thread: a parallel version (numba prange over blocks of 1,024 vertices)
+so both are blended.
+
+Chunks in groups: verify samples and tables each chunk of times alone (:func:`chain_tables`) and
+measures :data:`bonevat.verify.CHAIN_GROUP_CHUNKS` of them in one call (:func:`join`,
+:func:`chain_errors`), whose per-vertex fixed work (the influences gathered, each time loop set up)
+is then spread over more times; each chunk's figures come back as its own
+:class:`~bonevat.verify_blocks.ChunkErrors` (its rows of the errors, its own maxima and argmaxes), so
+verify reduces them chunk by chunk as before and every figure keeps its bits.
+
+One thread: a parallel version (numba prange over blocks of 1,024 vertices)
 measured no faster on this machine's 2 cores beside other work (a heldout-sized chunk, 61 times ×
 34,158 vertices: 0.77–1.40 s against 0.91–1.09 s wall, load average 11), nor did two later ones on
 verify of the whole character at 75 fps (``bench/bench_decoder.py --verify-only --against e1babf4``
@@ -36,6 +45,7 @@ the same float64 sums) within float64 rounding (tests/test_verify_chunks.py).
 
 from __future__ import annotations
 
+from itertools import pairwise
 from typing import NamedTuple
 
 import numpy as np
@@ -53,10 +63,23 @@ SHARED = True
 
 
 class Tables(NamedTuple):
-    """A chunk's tables (:func:`chain_tables`) and its count of times (the tables are wider)."""
+    """A chunk's tables (:func:`chain_tables`) and its count of times."""
 
     arrays: tuple
     times: int
+
+
+class Group(NamedTuple):
+    """Chunks' tables joined along the times (:func:`join`), padded to a multiple of
+    :data:`WIDTH_STEP`: arrays as :func:`chain_kernel` takes them, and each chunk's first time
+    (``segments``, then the total)."""
+
+    arrays: tuple
+    segments: np.ndarray
+
+    @property
+    def times(self) -> int:
+        return int(self.segments[-1])
 
 
 def _time_inner(components: np.ndarray) -> np.ndarray:
@@ -100,6 +123,7 @@ class MeshChain:
         self.top_bones, self.top_w = c(mv.top_bones, np.int64), c(mv.top_weights, np.float64)
         self.q_bones = c(mv.bones, np.int64)
         self.q_w64, self.q_w32 = c(mv.weights32, np.float64), c(mv.weights32, np.float32)
+        self._buffers: dict[str, np.ndarray] = {}
 
     @property
     def arrays(self) -> tuple:
@@ -108,6 +132,20 @@ class MeshChain:
             self.pos64, self.nrm64, self.src_bones, self.src_w, self.top_bones, self.top_w,
             self.q_bones, self.q_w64, self.pos32, self.nrm32, self.q_w32,
         )  # fmt: skip
+
+    def buffer(self, name: str, shape: tuple) -> np.ndarray:
+        """A float64 array of ``shape`` kept for the next call of the same name: the (T, V) figures
+        of a group are read (and what stays copied) before the next group is measured, and reusing
+        their memory spares the system a fresh mapping, and its page faults, per group."""
+        size = int(np.prod(shape))
+        held = self._buffers.get(name)
+        if held is None or held.size < size:
+            held = self._buffers[name] = np.empty(size)
+        return held[:size].reshape(shape)
+
+    def release(self) -> None:
+        """Drop the arrays :meth:`buffer` keeps (a clip's frames or midpoints are done)."""
+        self._buffers.clear()
 
     def check(self, bones: int) -> None:
         for b in (self.src_bones, self.top_bones, self.q_bones):
@@ -119,8 +157,8 @@ def chain_tables(
     mode, deltas, texels_t, interp64, interp32, pivots64, pivots32, cof=None, prev=None
 ) -> Tables:
     """The kernel's tables of a chunk (see :func:`chain_kernel`); prev = (rig deltas, float32
-    interpolated texels) at t − dt, or None. The float32 ones are the compiled decoder's. Each
-    table's times are padded with zeros to a multiple of :data:`WIDTH_STEP`."""
+    interpolated texels) at t − dt, or None. The float32 ones are the compiled decoder's. The
+    kernel reads them joined (:func:`join`)."""
     nb = len(pivots32)
     gpu, gpu_n = linear_tables(mode, interp32[:, :nb], pivots32, normals=cof is not None)
     t = len(deltas)
@@ -136,7 +174,20 @@ def chain_tables(
         if prev is None
         else linear_tables(mode, prev[1][:, :nb], pivots32, False)[0],
     )
-    return Tables(tuple(_padded(a, _width(t)) for a in tables), t)
+    return Tables(tables, t)
+
+
+def join(chunks: list[Tables]) -> Group:
+    """Chunks' tables (:func:`chain_tables`, one after the other in time) as one group, each table
+    the chunks' concatenated along the times and padded with zeros to a multiple of
+    :data:`WIDTH_STEP` (every column is its chunk's: a blend reads its own time alone)."""
+    segments = np.cumsum([0] + [c.times for c in chunks])
+    width = _width(int(segments[-1]))
+    arrays = tuple(
+        _padded(np.concatenate([c.arrays[i] for c in chunks], axis=-1), width)
+        for i in range(len(chunks[0].arrays))
+    )
+    return Group(arrays, segments)
 
 
 def _width(times: int) -> int:
@@ -151,37 +202,50 @@ def _padded(a: np.ndarray, width: int) -> np.ndarray:
 
 
 def chain_errors(
-    mesh: MeshChain, tables: Tables, velocity_dt: float | None = None, curves=None
-) -> ChunkErrors:
-    """verify's figures of one mesh over a chunk (see :class:`bonevat.verify_blocks.ChunkErrors`):
-    tables from :func:`chain_tables`, velocity_dt with its previous time's tables, curves (rig at t,
-    decoded at t, decoded at t − dt or None) of an extracted root motion, each (T, 3)."""
-    deltas, _, _, cof, prev_deltas, gpu, _, _ = tables.arrays
+    mesh: MeshChain, group: Group, velocity_dt: float | None = None, curves: list | None = None
+) -> list[ChunkErrors]:
+    """verify's figures of one mesh over each chunk of a group (see
+    :class:`bonevat.verify_blocks.ChunkErrors`), in one call of the kernel: tables from
+    :func:`join`, velocity_dt with its previous time's tables, curves per chunk (rig at t, decoded
+    at t, decoded at t − dt or None) of an extracted root motion, each (T, 3), or None.
+
+    Each chunk's ChunkErrors holds its own rows of the errors, its own reductions and the group's
+    step maxima (a maximum over the group is the maximum over its chunks')."""
+    deltas, _, _, cof, prev_deltas, gpu, _, _ = group.arrays
     mesh.check(min(deltas.shape[0], gpu.shape[0]))
-    width, v, t = deltas.shape[2], mesh.vertices, tables.times
+    width, v, t = deltas.shape[2], mesh.vertices, group.times
+    segments = group.segments
     normals = mesh.normals and len(cof) > 0
     velocity = bool(velocity_dt) and len(prev_deltas) > 0
-    err = np.empty((t, v))
-    nerr = np.empty((t, v) if normals else (0, 0))
-    verr = np.empty((t, v) if velocity else (0, 0))
+    err = mesh.buffer("err", (t, v))
+    nerr = mesh.buffer("nerr", (t, v) if normals else (0, 0))
+    verr = mesh.buffer("verr", (t, v) if velocity else (0, 0))
     step_sq = np.zeros((v, 5))
     frame_max = np.full(t, -np.inf)
-    vertex_max = np.empty(v)
-    vertex_arg = np.empty(v, np.int64)
-    rig, dec, dec_prev = curves if curves is not None else (None, None, None)
+    vertex_max = np.empty((len(segments) - 1, v))
+    vertex_arg = np.empty((len(segments) - 1, v), np.int64)
+    joined = None
+    if curves is not None:
+        joined = [
+            None if c[0] is None else np.concatenate(c) for c in zip(*curves, strict=True)
+        ]  # (rig, decoded, decoded at t − dt), each (T, 3) over the group
+    rig, dec, dec_prev = joined if joined is not None else (None, None, None)
     chain_kernel(
         mesh.arrays,
-        tables.arrays,
+        group.arrays,
         tuple(_padded(_curve(c, t), width) for c in (rig, dec, dec_prev)),
-        (t, normals, velocity, curves is not None, float(velocity_dt or 1.0), SHARED),
+        (t, normals, velocity, curves is not None, float(velocity_dt or 1.0), SHARED, segments),
         (err, nerr, verr, step_sq, frame_max, vertex_max, vertex_arg),
     )
     steps = [float(m) ** 0.5 for m in step_sq.max(axis=0)] if v else [0.0] * 5
-    out = _Errors(err, steps, None, nerr if normals else None, verr if velocity else None)
-    if v:
-        out.reduced = (frame_max, vertex_max, vertex_arg)
-    out.decode = (mesh, gpu, dec)
-    return out
+    outs = []
+    for s, (a, b) in enumerate(pairwise(segments)):
+        out = _Errors(err[a:b], steps, None, nerr[a:b] if normals else None, verr[a:b] if velocity else None)
+        if v:
+            out.reduced = (frame_max[a:b], vertex_max[s], vertex_arg[s])
+        out.decode = (mesh, gpu, None if dec is None else dec[a:b], int(a))
+        outs.append(out)
+    return outs
 
 
 class _Errors(ChunkErrors):
@@ -191,8 +255,8 @@ class _Errors(ChunkErrors):
     decode: tuple
 
     def positions(self, k: int) -> np.ndarray:
-        mesh, gpu, curve = self.decode
-        mats = np.ascontiguousarray(gpu[..., k : k + 1])
+        mesh, gpu, curve, first = self.decode
+        mats = np.ascontiguousarray(gpu[..., first + k : first + k + 1])
         s5, _ = blend_tables(
             mesh.pos32, None, mesh.q_bones, mesh.q_w32, mats, np.zeros((len(mats), 9, 1), mats.dtype)
         )
