@@ -22,9 +22,14 @@ default 4f82ed1, where issue 23 started) or the working tree's, alternating roun
 * a fresh install's first ``bonevat bake`` of CesiumMan: the command in a new process with an
   empty numba cache (``NUMBA_CACHE_DIR`` a new folder), compilation included.
 
-``--only sample`` measures the first of these alone and, with ``--write``, replaces that row of the
-section's table where the document has it, keeping the other rows, with a note under the table that
-names the command which reran it.
+The first is measured twice: sampled by ``sample_pose`` where the version has it (a rig without
+shear's pose as its parts, the deltas' matrices left out: what the encoders read) and by
+``sample_deltas`` (the matrices formed, as a bake samples: its weights chooser and accuracy pass read
+them).
+
+``--only sample`` measures these two alone and, with ``--write``, replaces those rows of the
+section's table where the document has them, keeping the other rows, with a note under the table
+that names the command which reran them.
 
 The working tree's children share one numba cache folder, filled before the rounds (``python -m
 bonevat.jit`` and one unmeasured bake of each input), so the rounds measure a warm cache; the fresh
@@ -61,7 +66,7 @@ def worker(kind: str, path: str) -> dict:
     import pygltflib  # noqa: F401  (imported before any clock starts, in either version)
 
     clock, cpu = time.perf_counter, time.process_time
-    if kind == "stages":
+    if kind in ("stages", "stages-deltas"):
         from bonevat.io.gltf_reader import read_gltf
         from bonevat.rig import build_character
 
@@ -78,7 +83,7 @@ def worker(kind: str, path: str) -> dict:
         except ImportError:
             decided = contextlib.nullcontext()
         with decided:
-            _stages(scene, character, pivots, out)
+            _stages(scene, character, pivots, out, matrices=kind == "stages-deltas")
         return out
     from bonevat.bake import BakeOptions, bake
 
@@ -92,22 +97,26 @@ def worker(kind: str, path: str) -> dict:
     return out
 
 
-def _stages(scene, character, pivots, out: dict) -> None:
+def _stages(scene, character, pivots, out: dict, matrices: bool) -> None:
+    """Every clip sampled and lbs-encoded: by ``sample_pose`` (the deltas' matrices left out where
+    the rig allows) where the version has it and not ``matrices``, else by ``sample_deltas``."""
+    from bonevat import sample as sampling
     from bonevat.encode.bones import ENCODERS
-    from bonevat.sample import frame_grid, sample_deltas
+    from bonevat.sample import frame_grid
 
+    sample = sampling.sample_deltas if matrices else getattr(sampling, "sample_pose", sampling.sample_deltas)
     clock, cpu = time.perf_counter, time.process_time
     # one clip first, untimed, in either version: imports (numba's among them) and the kernels'
     # loading from the cache are a bake's fixed cost, which the bake rows below include
-    ENCODERS["lbs"](sample_deltas(character, scene.clips[0], frame_grid(scene.clips[0], 30.0).times), pivots)
+    ENCODERS["lbs"](sample(character, scene.clips[0], frame_grid(scene.clips[0], 30.0).times), pivots)
     for clip in scene.clips:
         times = frame_grid(clip, 30.0).times
         t0, c0 = clock(), cpu()
-        deltas = sample_deltas(character, clip, times)
+        deltas = sample(character, clip, times)
         ENCODERS["lbs"](deltas, pivots)
         out["s"] += clock() - t0
         out["cpu_s"] += cpu() - c0
-        out["bone_frames"] += deltas.shape[0] * deltas.shape[1]
+        out["bone_frames"] += deltas.shape[0] * deltas.shape[1]  # (F, B, 4, 4), a RigidPose's too
 
 
 def _first_bake(src: Path, asset: Path, out: Path) -> dict:
@@ -121,8 +130,14 @@ def _first_bake(src: Path, asset: Path, out: Path) -> dict:
     return {"s": wall, "cpu_s": cpu_s, "peak_mib": peak}
 
 
-#: how the note under the table that names a rerun of one row begins
-ONLY_NOTE = "The row 'library: sample + encode_lbs' was rerun alone by"
+#: the rows of sampling + encoding: as an encoder takes the poses (``sample_pose``, the deltas'
+#: matrices left out), and as a bake samples them (``sample_deltas``, matrices formed)
+SAMPLE_ROW = "library: sample + encode_lbs"
+SAMPLE_DELTAS_ROW = "library: sample_deltas (matrices) + encode_lbs"
+#: how the note under the table that names a rerun of the sampling rows begins
+ONLY_NOTE = "The rows 'library: sample …' were rerun alone by"
+#: the note's earlier wording, replaced too
+ONLY_NOTES = (ONLY_NOTE, "The row 'library: sample + encode_lbs' was rerun alone by")
 
 
 def _replace_rows(path: Path, rows: list[list[str]], note: str) -> None:
@@ -136,12 +151,19 @@ def _replace_rows(path: Path, rows: list[list[str]], note: str) -> None:
     if body is None:
         raise SystemExit(f"{path} has no section '{SECTION}' to replace a row of: run without --only")
     fresh = {r[0]: "| " + " | ".join(r) + " |" for r in rows}
-    lines = []
+    lines, placed = [], set()
     for line in body.splitlines():
         label = line.split("|")[1].strip() if line.startswith("| ") else None
-        if line.startswith(ONLY_NOTE):
+        if line.startswith(ONLY_NOTES):
             continue
-        lines.append(fresh.get(label, line))
+        if label in fresh:  # the rows measured, in their order, where the first of them was
+            if not placed:
+                lines += [fresh[r[0]] for r in rows]
+            placed.add(label)
+            continue
+        lines.append(line)
+    if not placed:
+        raise SystemExit(f"{path}'s section '{SECTION}' has no row '{rows[0][0]}' to replace")
     at = max(i for i, line in enumerate(lines) if line.startswith("| ")) + 1
     lines[at:at] = ["", note]
     write_sections(path, "\n".join(lines) + "\n")
@@ -172,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--only",
         choices=["sample"],
-        help="measure only the library's sample + encode_lbs row (with --write: replace that row alone)",
+        help="measure only the library's sample + encode_lbs rows (with --write: replace those rows alone)",
     )
     args = ap.parse_args(argv)
     if args.worker:
@@ -200,9 +222,13 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")  # the working tree's warm cache
         env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
         subprocess.run([sys.executable, "-m", "bonevat.jit"], env=env, check=True, cwd=REPO)
-        jobs = [("library: sample + encode_lbs", "stages", lib), ("library: default bake", "bake", lib)]
+        jobs = [
+            (SAMPLE_ROW, "stages", lib),
+            (SAMPLE_DELTAS_ROW, "stages-deltas", lib),
+            ("library: default bake", "bake", lib),
+        ]
         if args.only:
-            jobs = jobs[:1]
+            jobs = jobs[:2]
         else:
             jobs = jobs[1:] if args.bakes else jobs
         if not args.quick and not args.only:
@@ -264,9 +290,16 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python bench/bench_kernels.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
     if args.only:
         loads = ", ".join(f"{x:.1f}" for x in load)
+        # the note names what each row measures, as the table's own text does not
+        what = (
+            f"'{SAMPLE_ROW}' samples by `bonevat.sample.sample_pose` where the version has it (the "
+            "deltas' matrices left out, formed at their first use) and `sample_deltas` where it does "
+            f"not; '{SAMPLE_DELTAS_ROW}' by `sample_deltas` in both (the matrices formed: what a bake, "
+            "whose weights chooser and accuracy pass read them, samples)."
+        )
         note = (
             f"{ONLY_NOTE} `{cmd}` ({total / 60:.1f} minutes, load average {loads} before and after): "
-            f"medians of {rounds} round{'s' * (rounds != 1)}; the other rows are the run above's."
+            f"medians of {rounds} round{'s' * (rounds != 1)}; the other rows are the run above's. {what}"
         )
         text = "\n".join([markdown_table(head, rows, right=set(range(2, len(head)))), "", note])
         print(text)

@@ -18,7 +18,7 @@ import pytest
 from test_rigid_trees import random_tree
 
 from bonevat.anim.pose import pose_plan
-from bonevat.anim.rigid import rigid_plan, rigid_pose, rigid_pose_levels
+from bonevat.anim.rigid import RigidPose, rigid_plan, rigid_pose, rigid_pose_levels
 from bonevat.io.gltf_reader import read_gltf
 from bonevat.rig import build_character
 
@@ -47,6 +47,12 @@ def _equal(scene, character, times, what: str):
                 assert a is None, f"{what} {name}"
             else:
                 np.testing.assert_array_equal(a, b, err_msg=f"{what}: {clip.name} {name}")
+        if rp.m_ibm is None:  # the kernel's case: its parts without matrices, and those formed later
+            parts = rigid_pose(scene, clip, times(clip), plan, rp, sk.count, matrices=False)
+            assert not parts.matrices and parts.parts is not None
+            for name, b in (("t", want.comp[:3, 3]), ("q", want.q), ("s", want.s), ("comp", want.comp)):
+                a = np.broadcast_to(getattr(parts, name), b.shape)
+                np.testing.assert_array_equal(a, b, err_msg=f"{what}: {clip.name} {name} from parts")
     return rp
 
 
@@ -79,7 +85,9 @@ def test_random_trees_compose_bit_for_bit(tmp_path):
 def test_compiled_lbs_texels_equal_the_numpy_passes(tmp_path):
     """lbs texels of rigid poses (bonevat.kernels.texels against bonevat.encode.bones._lbs_rigid):
     bit for bit, on the heldout character (keys in opposite hemispheres across its noisy keys, so
-    the signs flip) and random trees."""
+    the signs flip) and random trees; read from the deltas' matrices, from the parts (t, q, s) in
+    component-major arrays and from the frame-major parts a pose composed without matrices holds
+    (each matrix element formed in the kernel as the pose kernel forms it)."""
     from bonevat.encode.bones import _lbs_rigid, _lbs_rigid_compiled
 
     path = tmp_path / "heldout.glb"
@@ -95,10 +103,14 @@ def test_compiled_lbs_texels_equal_the_numpy_passes(tmp_path):
         for clip in scene.clips:
             t = np.linspace(clip.start - 0.05, clip.end + 0.05, 333)
             pose = rigid_pose(scene, clip, t, plan, rp, sk.count)
-            texels, fit = _lbs_rigid_compiled(pose, sk.pivots)
             want_texels, want_fit = _lbs_rigid(pose, sk.pivots)
-            np.testing.assert_array_equal(texels, want_texels)
-            np.testing.assert_array_equal(fit.residual, want_fit.residual)
+            # from the matrices, from the parts beside them, and from frame-major parts alone
+            parts = rigid_pose(scene, clip, t, plan, rp, sk.count, matrices=False)
+            for given in (pose, RigidPose(pose.q, pose.s, None, None, pose.t), parts):
+                texels, fit = _lbs_rigid_compiled(given, sk.pivots)
+                np.testing.assert_array_equal(texels, want_texels)
+                np.testing.assert_array_equal(fit.residual, want_fit.residual)
+            assert not parts.matrices  # the texels did not need them
 
 
 def test_channels_the_kernel_does_not_interpolate_compose_bit_for_bit(tmp_path):
@@ -147,3 +159,32 @@ def test_frames_on_the_keys_compose_bit_for_bit(tmp_path):
 
     for k, (scene, character) in enumerate(rigs):
         _equal(scene, character, on_keys, f"rig {k} on its keys")
+
+
+def test_a_pose_sampled_without_matrices_encodes_as_its_deltas(tmp_path):
+    """bonevat.sample.sample_pose (the compiled pose without its matrices) against sample_deltas:
+    every encoder that reads rigid parts (lbs, matrix, dqs) writes the same texels and fit from
+    either, bit for bit (the matrices formed at first use round as the pose kernel rounds them), on
+    the bench library's tree and a random tree with half-turn rest rotations and keyed scales."""
+    from bonevat.encode.bones import ENCODERS
+    from bonevat.sample import RIGID_MIN_BONE_FRAMES, sample_deltas, sample_pose
+
+    path = tmp_path / "library.glb"
+    path.write_bytes(library_glb(LibrarySpec(31, 2, 30, 60)))
+    scene = read_gltf(path)
+    rigs = [(scene, build_character(scene))]
+    rigs.append(random_tree(np.random.default_rng(2), tmp_path, 1, "turns"))
+    for scene, character in rigs:
+        pivots = character.skeleton.pivots
+        frames = -(-RIGID_MIN_BONE_FRAMES // character.skeleton.count)  # posed as rigid parts from here
+        for clip in scene.clips:
+            t = np.linspace(clip.start, clip.end, frames)
+            for mode in ("lbs", "matrix", "dqs"):
+                pose = sample_pose(character, clip, t)
+                assert isinstance(pose, RigidPose) and not pose.matrices
+                got, got_fit = ENCODERS[mode](pose, pivots)
+                want, want_fit = ENCODERS[mode](sample_deltas(character, clip, t), pivots)
+                np.testing.assert_array_equal(got, want, err_msg=f"{clip.name} {mode}")
+                np.testing.assert_array_equal(got_fit.residual, want_fit.residual)
+                np.testing.assert_array_equal(got_fit.mirrored, want_fit.mirrored)
+            np.testing.assert_array_equal(pose.deltas(), sample_deltas(character, clip, t))

@@ -25,7 +25,7 @@ from bonevat.anim.pose import (
     to_components,
     world_levels,
 )
-from bonevat.anim.rigid import NotRigid, clip_is_rigid, remember, rigid_plan, rigid_pose
+from bonevat.anim.rigid import NotRigid, RigidPose, clip_is_rigid, rigid_plan, rigid_pose
 from bonevat.errors import InputError
 from bonevat.keyrate import KEY_GRID_SLACK, clip_span, half_ulp32
 from bonevat.model import Clip
@@ -207,6 +207,19 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
     scales instead; its deltas are then a read-only view of component-major (4, 4, B, F) storage
     that carries its rotations and scales to the encoders (:func:`~bonevat.anim.rigid.rigid_parts`).
     """
+    pose = _sample(character, clip, times, True)
+    return pose.deltas() if isinstance(pose, RigidPose) else pose
+
+
+def sample_pose(character: Character, clip: Clip, times: np.ndarray) -> np.ndarray | RigidPose:
+    """:func:`sample_deltas` for a caller that may not need the deltas' matrices: a rig without
+    shear's pose as its parts (a :class:`~bonevat.anim.rigid.RigidPose`, which the encoders take in
+    place of the deltas and whose ``deltas()`` gives them), composed by the compiled kernels without
+    its matrices (formed at their first use); other rigs' deltas as sample_deltas gives them."""
+    return _sample(character, clip, times, False)
+
+
+def _sample(character: Character, clip: Clip, times: np.ndarray, matrices: bool):
     sk = character.skeleton
     times = np.asarray(times, dtype=np.float64)
     plan = pose_plan(character.scene, sk.nodes)
@@ -215,13 +228,11 @@ def sample_deltas(character: Character, clip: Clip, times: np.ndarray) -> np.nda
         rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
     if rigid is not None and _clip_is_rigid(plan, clip, rigid.slot):
         try:
-            pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count)
+            pose = rigid_pose(character.scene, clip, times, plan, rigid, sk.count, matrices)
         except NotRigid:
             pose = None
         if pose is not None:
-            deltas = pose.comp.transpose(3, 2, 0, 1)  # (F, B, 4, 4)
-            remember(deltas, pose)
-            return deltas
+            return pose
     world = world_levels(local_levels(character.scene, clip, times, plan), plan)
     count = len(times)
     out = np.empty((count, sk.count, 4, 4))

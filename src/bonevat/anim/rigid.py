@@ -81,18 +81,65 @@ def normalize(q: np.ndarray) -> np.ndarray:
     return q / np.where(n > 0.0, n, 1.0)
 
 
-@dataclass(frozen=True)
 class RigidPose:
     """The rigid parts of the deltas of every bone at T frames, component-major (bones, frames):
 
     q (4, B, T) unit xyzw, the polar factor of each delta's linear part (any sign); s (B, T) its mean
     singular value; residual (B, T) max abs element of A − s·R relative to s, or None where every
-    inverse bind is exactly σ · P (then 0 to rounding); comp (4, 4, B, T) the deltas themselves."""
+    inverse bind is exactly σ · P (then 0 to rounding); t (3, B, T) the deltas' translations; comp
+    (4, 4, B, T) the deltas themselves.
 
-    q: np.ndarray
-    s: np.ndarray
-    residual: np.ndarray | None
-    comp: np.ndarray
+    A pose composed without its matrices (``comp`` None, residual None: each linear part is then
+    R(q) · s exactly) forms them at the first use of :attr:`comp`, rounded as
+    :func:`rigid_pose_levels` rounds them."""
+
+    __slots__ = ("__weakref__", "_comp", "parts", "q", "residual", "s", "t")
+
+    def __init__(self, q, s, residual, comp, t=None, parts=None):
+        if comp is None and (t is None or residual is not None):
+            raise ValueError("a pose without matrices needs its translations and no residual")
+        self.q, self.s, self.residual, self._comp = q, s, residual, comp
+        self.t = comp[:3, 3] if t is None else t
+        #: (F, B, 8) frame-major storage that t, s and q are views of (translation, scale,
+        #: rotation: bonevat.kernels.pose), or None
+        self.parts = parts
+
+    @property
+    def comp(self) -> np.ndarray:
+        if self._comp is None:
+            bones, frames = self.q.shape[1:]
+            comp = np.empty((4, 4, bones, frames))
+            twice, prod = np.empty((3, bones, frames)), np.empty((4, 3, bones, frames))
+            _qmatrix_into(self.q, comp[:3, :3], twice, prod)
+            if not _is_one(self.s):
+                comp[:3, :3] *= self.s
+            comp[:3, 3] = self.t
+            comp[3] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
+            self._comp = comp
+        return self._comp
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        """The deltas' shape (F, B, 4, 4)."""
+        bones, frames = self.q.shape[1:]
+        return (frames, bones, 4, 4)
+
+    @property
+    def matrices(self) -> bool:
+        """Whether the deltas' matrices are formed already."""
+        return self._comp is not None
+
+    def deltas(self) -> np.ndarray:
+        """(F, B, 4, 4) the deltas, a read-only view of :attr:`comp` that carries this pose to the
+        encoders (:func:`rigid_parts`)."""
+        deltas = self.comp.transpose(3, 2, 0, 1)
+        remember(deltas, self)
+        return deltas
+
+
+def _is_one(s: np.ndarray) -> bool:
+    """Whether ``s`` is the broadcast 1 of an unscaled pose."""
+    return s.ndim == 0 or (s.strides == (0,) * s.ndim and s.ravel()[:1].tolist() == [1.0])
 
 
 @dataclass(frozen=True)
@@ -541,18 +588,25 @@ def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, prod: np.ndarray
 
 
 def rigid_pose(
-    scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
+    scene: Scene,
+    clip: Clip | None,
+    times: np.ndarray,
+    plan,
+    rp: RigidPlan,
+    bones: int,
+    matrices: bool = True,
 ) -> RigidPose:
     """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms: by the
     compiled composition (:mod:`bonevat.kernels.pose`, equal bit for bit) where the inverse binds
     are σ · P exactly and the kernels are wanted (:func:`bonevat.jit.use_kernels`), else level by
-    level (:func:`rigid_pose_levels`)."""
+    level (:func:`rigid_pose_levels`). matrices : False lets the compiled composition leave the
+    matrices out (formed at their first use, :attr:`RigidPose.comp`)."""
     if rp.m_ibm is not None or not use_kernels(bones * len(times)):
         return rigid_pose_levels(scene, clip, times, plan, rp, bones)
     from bonevat.kernels.pose import compose_clip
 
-    comp, q, s = compose_clip(rp, kernel_locals(clip, times, rp), bones, len(times))
-    return RigidPose(q, s, None, comp)
+    comp, t, q, s, parts = compose_clip(rp, kernel_locals(clip, times, rp), bones, len(times), matrices)
+    return RigidPose(q, s, None, comp, t, parts)
 
 
 def rigid_pose_levels(
@@ -687,6 +741,8 @@ def remember(deltas: np.ndarray, pose: RigidPose) -> None:
 
 def rigid_parts(deltas) -> RigidPose | None:
     """The :class:`RigidPose` that ``deltas`` (the very array :func:`remember` was given) came with,
-    or None."""
+    ``deltas`` itself where it is a RigidPose (:func:`bonevat.sample.sample_pose`), or None."""
+    if isinstance(deltas, RigidPose):
+        return deltas
     hit = _POSES.get(id(deltas))
     return hit[1] if hit is not None and hit[0]() is deltas else None

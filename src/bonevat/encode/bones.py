@@ -299,21 +299,18 @@ def _lbs_rigid_compiled(pose: RigidPose, pivots: np.ndarray) -> tuple[np.ndarray
     for bit)."""
     from bonevat.kernels.texels import lbs_texels
 
-    bones, frames = pose.comp.shape[2:]
+    bones, frames = pose.q.shape[1:]
     residual = np.zeros((frames, bones)) if pose.residual is None else pose.residual.T.copy()
-    return lbs_texels(pose.comp, pose.q, pose.s, pivots), FitReport(
-        residual, np.zeros((frames, bones), dtype=bool)
-    )
+    return lbs_texels(pose, pivots), FitReport(residual, np.zeros((frames, bones), dtype=bool))
 
 
 def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:
-    c = pose.comp
-    bones, frames = c.shape[2:]
+    bones, frames = pose.q.shape[1:]
     parts = scratch((8, bones, frames), 1, "texels")[0]
     tmp = scratch((bones, frames), 1, "texel-tmp")[0]
     real = _continuous_bf(pose.q, parts[:4], tmp)
     x, y, z, w = real
-    tx, ty, tz = c[:3, 3]
+    tx, ty, tz = pose.t
     # ½ (t, 0) ⊗ real, each sum in the order of _dual_components
     for o, terms in (
         (parts[4], ((tx, w, 1), (ty, z, 1), (tz, y, -1))),
@@ -333,7 +330,7 @@ def _dqs_rigid(pose: RigidPose) -> tuple[np.ndarray, FitReport]:
         residual = np.zeros((frames, bones))  # A is R itself
     else:
         # A − R: the scale and whatever of the inverse binds no s·R holds
-        diff = np.abs(c[:3, :3] - qmatrix(pose.q))
+        diff = np.abs(pose.comp[:3, :3] - qmatrix(pose.q))
         residual = diff.reshape(9, bones, frames).max(axis=0)
         if pose.residual is not None:
             np.maximum(residual, pose.residual, out=residual)

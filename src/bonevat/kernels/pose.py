@@ -80,9 +80,11 @@ def _pose(
     sigma,
     t_ibm,
     scaled,
+    matrices,
     comp,
     q_out,
     s_out,
+    parts,
 ):  # pragma: no cover - compiled
     """Every bone's delta at every frame, from the clip's keys: each node's local (translation,
     rotation, scale) interpolated, composed down the hierarchy, times the inverse bind.
@@ -95,12 +97,15 @@ def _pose(
     channel's group g (lerp_grp, slerp_grp (C,)); s_src (N,) −1 rest, −2 ls (N, F) (used where ``has_scale``);
     bone_slot (B,) each bone's node; q_ibm (4, B), sigma (B,), t_ibm (3, B) the inverse binds'
     rotations, mean singular values and translations.
-    → comp (4, 4, B, F), q_out (4, B, F), s_out (B, F) (written where ``scaled``).
+    → where ``matrices``: comp (4, 4, B, F), q_out (4, B, F), s_out (B, F) (written where ``scaled``);
+    else parts (F, B, 8) alone, each bone-frame's translation, scale and rotation (each delta's
+    linear part is R(q) · s exactly, so its matrix can be formed later from these:
+    :attr:`bonevat.anim.rigid.RigidPose.comp`).
 
     Rounded as the numpy specification rounds (:func:`bonevat.anim.rigid._slerp_into`,
     :func:`bonevat.anim.curves._evaluate_group`'s lerp, :func:`bonevat.anim.rigid.rigid_pose_levels`)."""
     n_nodes = parent.shape[0]
-    frames = comp.shape[3]
+    frames = q_out.shape[2] if matrices else parts.shape[0]
     slerp_per, slerp_near = _arcs(slerp_keys)
     block = FRAME_BLOCK
     w = np.empty((block, n_nodes, 17))  # per frame of the block and node: q (4), t (3), R (9), s
@@ -130,7 +135,12 @@ def _pose(
                 seg_k,
                 seg_u,
             )
-        _bones(f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out)
+        if matrices:
+            _bones(
+                f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out
+            )
+        else:
+            _bone_parts(f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, parts)
 
 
 @kernel
@@ -331,16 +341,66 @@ def _bones(
             comp[3, 3, bone, f] = 1.0
 
 
-def compose_clip(rp, inputs: dict, bones: int, count: int):
-    """(comp (4, 4, B, F), q (4, B, F), s (B, F) or a broadcast 1) of the plan ``rp`` (a
-    :class:`bonevat.anim.rigid.RigidPlan` with m_ibm None) at ``count`` frames, from a clip's
-    locals as :func:`bonevat.anim.rigid.kernel_locals` prepares them."""
+@kernel(inline="always")
+def _bone_parts(
+    f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, parts
+):  # pragma: no cover - compiled
+    """:func:`_bones` without the matrices: frames f0 … f0 + nf − 1 into parts (F, B, 8) (each bone-frame's
+    translation, scale (1 where not ``scaled``), rotation), frame by frame, each frame's bones in
+    order (one run of 64-byte records), the same values rounded as :func:`_bones` rounds them."""
+    for k in range(nf):
+        f = f0 + k
+        for bone in range(bone_slot.shape[0]):
+            slot = bone_slot[bone]
+            i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
+            m0 = (w[k, slot, 7] * i0 + w[k, slot, 8] * i1) + w[k, slot, 9] * i2
+            m1 = (w[k, slot, 10] * i0 + w[k, slot, 11] * i1) + w[k, slot, 12] * i2
+            m2 = (w[k, slot, 13] * i0 + w[k, slot, 14] * i1) + w[k, slot, 15] * i2
+            if has_scale:
+                m0, m1, m2 = m0 * w[k, slot, 16], m1 * w[k, slot, 16], m2 * w[k, slot, 16]
+            parts[f, bone, 0] = m0 + w[k, slot, 4]
+            parts[f, bone, 1] = m1 + w[k, slot, 5]
+            parts[f, bone, 2] = m2 + w[k, slot, 6]
+            ds = 1.0
+            if scaled:
+                ds = w[k, slot, 16] * sigma[bone] if has_scale else sigma[bone]
+            parts[f, bone, 3] = ds
+            if has_q_ibm:
+                d0, d1, d2, d3 = _qmul(
+                    w[k, slot, 0],
+                    w[k, slot, 1],
+                    w[k, slot, 2],
+                    w[k, slot, 3],
+                    q_ibm[0, bone],
+                    q_ibm[1, bone],
+                    q_ibm[2, bone],
+                    q_ibm[3, bone],
+                )
+            else:
+                d0, d1, d2, d3 = w[k, slot, 0], w[k, slot, 1], w[k, slot, 2], w[k, slot, 3]
+            parts[f, bone, 4] = d0
+            parts[f, bone, 5] = d1
+            parts[f, bone, 6] = d2
+            parts[f, bone, 7] = d3
+
+
+def compose_clip(rp, inputs: dict, bones: int, count: int, matrices: bool = True):
+    """(comp (4, 4, B, F) or None, t (3, B, F), q (4, B, F), s (B, F) or a broadcast 1, parts (F, B, 8)
+    or None) of the plan ``rp`` (a :class:`bonevat.anim.rigid.RigidPlan` with m_ibm None) at
+    ``count`` frames, from a clip's locals as :func:`bonevat.anim.rigid.kernel_locals` prepares
+    them. matrices : False leaves the deltas' matrices out (comp None): t, q and s are then views of
+    one frame-major array, parts (s ones where the pose is unscaled); else parts is None."""
     parent, bone_slot = rp.kernel_links
-    comp = np.empty((4, 4, bones, count))
-    q_out = np.empty((4, bones, count))
     has_scale = inputs["has_scale"]
     scaled = has_scale or bool(np.any(rp.sigma != 1.0))
-    s_out = np.empty((bones, count)) if scaled else np.empty((0, 0))
+    if matrices:
+        comp = np.empty((4, 4, bones, count))
+        q_out = np.empty((4, bones, count))
+        s_out = np.empty((bones, count)) if scaled else np.empty((0, 0))
+        parts = np.empty((0, 0, 8))
+    else:
+        comp, q_out, s_out = np.empty((4, 4, 0, 0)), np.empty((4, 0, 0)), np.empty((0, 0))
+        parts = np.empty((count, bones, 8))
     has_q = rp.q_ibm is not None
     _pose(
         parent,
@@ -366,8 +426,13 @@ def compose_clip(rp, inputs: dict, bones: int, count: int):
         rp.kernel_ibm[1],
         rp.kernel_ibm[2],
         scaled,
+        matrices,
         comp,
         q_out,
         s_out,
+        parts,
     )
-    return comp, q_out, (s_out if scaled else np.broadcast_to(1.0, (bones, count)))
+    if not matrices:
+        view = parts.transpose(2, 1, 0)  # (8, B, F)
+        return None, view[:3], view[4:], view[3], parts
+    return comp, comp[:3, 3], q_out, (s_out if scaled else np.broadcast_to(1.0, (bones, count))), None
