@@ -25,7 +25,7 @@ from bonevat.anim.pose import (
     to_components,
     world_levels,
 )
-from bonevat.anim.rigid import NotRigid, RigidPose, clip_is_rigid, rigid_plan, rigid_pose
+from bonevat.anim.rigid import NotRigid, RigidPose, clip_groups, clip_is_rigid, rigid_plan, rigid_pose
 from bonevat.errors import InputError
 from bonevat.keyrate import KEY_GRID_SLACK, clip_span, half_ulp32
 from bonevat.model import Clip
@@ -261,15 +261,9 @@ def _sample(character: Character, clip: Clip, times: np.ndarray, matrices: bool)
 
 
 def _clip_is_rigid(plan, clip: Clip, slot: dict) -> bool:
-    """:func:`~bonevat.anim.rigid.clip_is_rigid`, found once per clip and kept with the plan (the rate
-    search samples a clip several times; a clip is not changed once read)."""
-    key = ("rigid-clip", id(clip))
-    hit = plan.cache.get(key)
-    if hit is not None and hit[0] is clip:
-        return hit[1]
-    found = clip_is_rigid(clip, slot)
-    plan.cache[key] = (clip, found)
-    return found
+    """:func:`~bonevat.anim.rigid.clip_is_rigid` of the clip's channel groups as kept with the plan
+    (:func:`~bonevat.anim.rigid.clip_groups`, which the rigid pose reads too)."""
+    return clip_is_rigid(clip, slot, clip_groups(plan, clip, slot))
 
 
 #: sample_deltas multiplies the world matrices of consecutive levels' bones by their inverse

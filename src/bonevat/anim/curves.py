@@ -75,24 +75,27 @@ def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]
     path and their key times."""
     # channels keyed by what they share, their key times by their bytes: equal bytes are equal
     # times; equal times of other bytes (0.0 and -0.0) at most split a group, which evaluates the same.
-    # A times array that several channels share (one accessor, as exporters write a clip) is read once.
-    times_keys: dict[int, tuple] = {}
-    buckets: dict[tuple, list[int]] = {}
+    # Channels are first bucketed by their times array's identity (one accessor that several
+    # channels share, as exporters write a clip), and each array's bytes read once.
+    by_array: dict[tuple, list[int]] = {}
     for i, ch in enumerate(channels):
-        times = ch.times
-        tk = times_keys.get(id(times))
-        if tk is None:
-            tk = times_keys[id(times)] = (len(times), times.dtype.str, times.tobytes())
-        buckets.setdefault((ch.interpolation, ch.path, ch.values.shape[1:], tk), []).append(i)
-    groups = list(buckets.values())
-    groups.sort(key=lambda g: g[0])
+        by_array.setdefault((ch.interpolation, ch.path, ch.values.shape[1:], id(ch.times)), []).append(i)
+    buckets: dict[tuple, list[int]] = {}
+    for (interp, path, shape, _), members in by_array.items():
+        times = channels[members[0]].times
+        key = (interp, path, shape, len(times), times.dtype.str, times.tobytes())
+        if key in buckets:
+            buckets[key] = sorted(buckets[key] + members)
+        else:
+            buckets[key] = members
+    groups = sorted(buckets.values(), key=lambda g: g[0])
     return [(members, _stacked([channels[i].values for i in members])) for members in groups]
 
 
 def _stacked(values: list[np.ndarray]) -> np.ndarray:
     """np.stack(values), as one concatenation where they have one shape (half np.stack's time)."""
     shape = values[0].shape
-    if not shape or any(v.shape != shape for v in values):
+    if not shape or len({v.shape for v in values}) > 1:
         return np.stack(values)
     return np.concatenate(values).reshape(len(values), *shape)
 

@@ -292,30 +292,46 @@ class NotRigid(Exception):
     """Raised by :func:`rigid_pose` for a pose the matrix path must take after all."""
 
 
-def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
+def clip_channels(clip: Clip | None, slot: dict) -> tuple[list, list]:
+    """(the channels of ``clip`` on the plan's nodes, their :func:`~bonevat.anim.curves.channel_groups`)."""
+    channels = [] if clip is None else [c for c in clip.channels if c.node in slot]
+    return channels, channel_groups(channels)
+
+
+def clip_groups(plan, clip: Clip | None, slot: dict) -> tuple[list, list]:
+    """:func:`clip_channels`, found once per clip and kept with the plan (the rate search samples a
+    clip several times; a clip is not changed once read, and one whose channels were replaced since
+    is grouped again)."""
+    if clip is None:
+        return [], []
+    key, ids = ("rigid-groups", id(clip)), tuple(map(id, clip.channels))
+    hit = plan.cache.get(key)
+    if hit is not None and hit[0] is clip and hit[1] == ids:
+        return hit[2]
+    found = clip_channels(clip, slot)
+    plan.cache[key] = (clip, ids, found)
+    return found
+
+
+def clip_is_rigid(clip: Clip | None, slot: dict, found: tuple | None = None) -> bool:
     """Whether ``clip`` keeps the plan's nodes rigid: every scale channel uniform and positive (LINEAR
     and STEP keys that are: what lies between keys is then too), and no rotation key of zero length
-    (which the matrix path poses as no rotation, and no quaternion product can). The keys of all
-    rotation channels, and of all scale channels, are tested together (one numpy pass per path,
-    not one per channel)."""
+    (which the matrix path poses as no rotation, and no quaternion product can). The keys are
+    tested a group of channels at a time (:func:`clip_channels`, or ``found``, what it gave), each
+    group's keys stacked (one numpy pass per group, not one per channel)."""
     if clip is None:
         return True
-    rotations, scales = [], []
-    for ch in clip.channels:
-        if ch.node not in slot:
-            continue
-        if ch.path == "rotation":
-            rotations.append(ch.values.reshape(-1, ch.values.shape[-1]))  # cubic: tangents too
-        elif ch.path == "scale":
-            if ch.interpolation == "CUBICSPLINE":
+    channels, groups = clip_channels(clip, slot) if found is None else found
+    for members, values in groups:
+        first = channels[members[0]]
+        if first.path == "rotation":  # (C, K, 4), cubic (C, K, 3, 4): tangents too
+            if np.any(np.all(values == 0.0, axis=-1)):
                 return False
-            scales.append(ch.values)
-    if rotations and np.any(np.all(np.concatenate(rotations) == 0.0, axis=-1)):
-        return False
-    if scales:
-        v = np.concatenate(scales)
-        if not (np.all(v[:, 0] > 0.0) and np.all(v == v[:, :1])):
-            return False
+        elif first.path == "scale":
+            if first.interpolation == "CUBICSPLINE":
+                return False
+            if not (np.all(values[..., 0] > 0.0) and np.all(values == values[..., :1])):
+                return False
     return True
 
 
@@ -379,18 +395,18 @@ def _evaluate_into(full: np.ndarray, slots, first, values: np.ndarray, times: np
         full[:, slots] = np.moveaxis(values, 1, 0)
 
 
-def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan) -> dict:
+def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, found: tuple | None = None) -> dict:
     """A clip's locals as the compiled pose (:func:`bonevat.kernels.pose.compose_clip`) reads them:
     LINEAR rotation and translation channels as their keys and each frame's key interval, to be
     interpolated in the kernel; every other channel evaluated here as :func:`_locals` evaluates it;
     each node told where its components come from (its rest, the evaluated arrays, or a LINEAR
-    channel)."""
+    channel). found : the clip's :func:`clip_channels`, if known."""
     n, count = len(rp.order), len(times)
     t_src, q_src, s_src = (np.full(n, -1, np.int64) for _ in range(3))
     full: dict[str, np.ndarray] = {}
     lerps, slerps, seg_k, seg_u = [], [], [], []
-    channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
-    for members, values in channel_groups(channels):
+    channels, groups = clip_channels(clip, rp.slot) if found is None else found
+    for members, values in groups:
         first = channels[members[0]]
         path = first.path
         where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
@@ -605,7 +621,8 @@ def rigid_pose(
         return rigid_pose_levels(scene, clip, times, plan, rp, bones)
     from bonevat.kernels.pose import compose_clip
 
-    comp, t, q, s, parts = compose_clip(rp, kernel_locals(clip, times, rp), bones, len(times), matrices)
+    inputs = kernel_locals(clip, times, rp, clip_groups(plan, clip, rp.slot))
+    comp, t, q, s, parts = compose_clip(rp, inputs, bones, len(times), matrices)
     return RigidPose(q, s, None, comp, t, parts)
 
 

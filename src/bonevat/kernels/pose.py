@@ -109,13 +109,16 @@ def _pose(
     slerp_per, slerp_near = _arcs(slerp_keys)
     block = FRAME_BLOCK
     w = np.empty((block, n_nodes, 17))  # per frame of the block and node: q (4), t (3), R (9), s
+    loc = np.empty((block, n_nodes, 4))  # per frame of the block and node: its slerped local rotation
     for f0 in range(0, frames, block):
         nf = min(block, frames - f0)
+        _slerps(f0, nf, loc, q_src, slerp_per, slerp_near, slerp_grp, seg_k, seg_u)
         for k in range(nf):
             _frame(
                 f0 + k,
                 k,
                 w,
+                loc,
                 parent,
                 rest_t,
                 rest_q,
@@ -129,9 +132,6 @@ def _pose(
                 has_scale,
                 lerp_v,
                 lerp_grp,
-                slerp_per,
-                slerp_near,
-                slerp_grp,
                 seg_k,
                 seg_u,
             )
@@ -171,40 +171,17 @@ def _arcs(keys):  # pragma: no cover - compiled
 
 
 @kernel(inline="always")
-def _frame(
-    f,
-    k,
-    w,
-    parent,
-    rest_t,
-    rest_q,
-    rest_s,
-    t_src,
-    q_src,
-    s_src,
-    lt,
-    lq,
-    ls,
-    has_scale,
-    lerp_v,
-    lerp_grp,
-    slerp_per,
-    slerp_near,
-    slerp_grp,
-    seg_k,
-    seg_u,
-):  # pragma: no cover - compiled
-    """w[k] (N, 17) = every node's world q, t, R and s at frame f (see :func:`_pose`); no array views
-    in the loop (each would count references)."""
-    n_nodes = parent.shape[0]
-    for n in range(n_nodes):
-        # the local rotation
+def _slerps(f0, nf, loc, q_src, slerp_per, slerp_near, slerp_grp, seg_k, seg_u):  # pragma: no cover
+    """loc[k, n] (block, N, 4) = the local rotation of every node n whose rotation is a LINEAR channel
+    at frame f0 + k of the block, for the block's nf frames: each frame's slerp apart from the
+    hierarchy, so that the frames' sines and square roots overlap (rounded as :func:`_frame` would
+    round them in place)."""
+    for n in range(q_src.shape[0]):
         src = q_src[n]
-        if src == -1:
-            b0, b1, b2, b3 = rest_q[0, n], rest_q[1, n], rest_q[2, n], rest_q[3, n]
-        elif src == -2:
-            b0, b1, b2, b3 = lq[0, n, f], lq[1, n, f], lq[2, n, f], lq[3, n, f]
-        else:
+        if src < 0:
+            continue
+        for k in range(nf):
+            f = f0 + k
             g = slerp_grp[src]
             i = seg_k[g, f]
             uf = seg_u[g, f]
@@ -225,7 +202,45 @@ def _frame(
             if nrm == 0.0:
                 nrm = 1.0
             nrm = 1.0 / nrm
-            b0, b1, b2, b3 = x0 * nrm, x1 * nrm, x2 * nrm, x3 * nrm
+            loc[k, n, 0], loc[k, n, 1] = x0 * nrm, x1 * nrm
+            loc[k, n, 2], loc[k, n, 3] = x2 * nrm, x3 * nrm
+
+
+@kernel(inline="always")
+def _frame(
+    f,
+    k,
+    w,
+    loc,
+    parent,
+    rest_t,
+    rest_q,
+    rest_s,
+    t_src,
+    q_src,
+    s_src,
+    lt,
+    lq,
+    ls,
+    has_scale,
+    lerp_v,
+    lerp_grp,
+    seg_k,
+    seg_u,
+):  # pragma: no cover - compiled
+    """w[k] (N, 17) = every node's world q, t, R and s at frame f (see :func:`_pose`), the slerped
+    local rotations read from loc[k] (:func:`_slerps`); no array views in the loop (each would
+    count references)."""
+    n_nodes = parent.shape[0]
+    for n in range(n_nodes):
+        # the local rotation
+        src = q_src[n]
+        if src == -1:
+            b0, b1, b2, b3 = rest_q[0, n], rest_q[1, n], rest_q[2, n], rest_q[3, n]
+        elif src == -2:
+            b0, b1, b2, b3 = lq[0, n, f], lq[1, n, f], lq[2, n, f], lq[3, n, f]
+        else:
+            b0, b1, b2, b3 = loc[k, n, 0], loc[k, n, 1], loc[k, n, 2], loc[k, n, 3]
         # the local translation
         src = t_src[n]
         if src == -1:
