@@ -427,3 +427,35 @@ def test_a_level_stored_with_its_last_row_poses_some_of_its_nodes(tmp_path_facto
     for clip in scene.clips:
         times = np.linspace(0.0, 1.0, 5)
         _close(sample_deltas(character, clip, times), ref_deltas(character, clip, times), clip.name)
+
+
+def test_channel_groups_are_the_channels_sharing_interpolation_path_shape_and_key_times():
+    """bonevat.anim.curves.channel_groups (channels gathered by their times array's identity first,
+    then by shape, then merged where times bytes are equal) against the definition: one group per
+    (interpolation, path, values' shape past the keys, key times' bytes), members in channel order,
+    groups in the order of their first channel, values stacked. Seeded channels sharing times
+    arrays, holding equal times in distinct arrays, and mixing LINEAR and CUBICSPLINE shapes."""
+    from bonevat.anim.curves import channel_groups
+    from bonevat.model import Channel
+
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        shared = [np.arange(k, dtype=np.float64) for k in (2, 3, 3)]
+        channels = []
+        for node in range(int(rng.integers(1, 12))):
+            times = shared[int(rng.integers(0, 3))]
+            if rng.random() < 0.3:
+                times = times.copy()  # equal times, another array
+            interp = ["LINEAR", "STEP", "CUBICSPLINE"][int(rng.integers(0, 3))]
+            path = ["rotation", "translation"][int(rng.integers(0, 2))]
+            width = 4 if path == "rotation" else 3
+            shape = (len(times), 3, width) if interp == "CUBICSPLINE" else (len(times), width)
+            channels.append(Channel(node, path, interp, times, rng.normal(size=shape)))
+        want: dict[tuple, list[int]] = {}
+        for i, ch in enumerate(channels):
+            key = (ch.interpolation, ch.path, ch.values.shape[1:], ch.times.tobytes())
+            want.setdefault(key, []).append(i)
+        got = channel_groups(channels)
+        assert [m for m, _ in got] == list(want.values())
+        for members, values in got:
+            np.testing.assert_array_equal(values, np.stack([channels[i].values for i in members]))

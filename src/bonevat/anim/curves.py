@@ -75,19 +75,30 @@ def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]
     path and their key times."""
     # channels keyed by what they share, their key times by their bytes: equal bytes are equal
     # times; equal times of other bytes (0.0 and -0.0) at most split a group, which evaluates the same.
-    # Channels are first bucketed by their times array's identity (one accessor that several
-    # channels share, as exporters write a clip), and each array's bytes read once.
-    by_array: dict[tuple, list[int]] = {}
-    for i, ch in enumerate(channels):
-        by_array.setdefault((ch.interpolation, ch.path, ch.values.shape[1:], id(ch.times)), []).append(i)
+    # Channels are first gathered by their times array's identity (one accessor that several
+    # channels share, as exporters write a clip), then by their values' shape, and each times
+    # array's bytes are read once.
+    keys = [(ch.interpolation, ch.path, id(ch.times)) for ch in channels]
+    firsts = dict.fromkeys(keys)  # in the order of their first channel
+    if len(firsts) == 1:
+        runs = [list(range(len(channels)))]
+    else:
+        runs = [[i for i, k in enumerate(keys) if k == key] for key in firsts]
     buckets: dict[tuple, list[int]] = {}
-    for (interp, path, shape, _), members in by_array.items():
-        times = channels[members[0]].times
-        key = (interp, path, shape, len(times), times.dtype.str, times.tobytes())
-        if key in buckets:
-            buckets[key] = sorted(buckets[key] + members)
+    for run in runs:
+        shapes = [channels[i].values.shape[1:] for i in run]
+        if len(set(shapes)) == 1:
+            parts = [(shapes[0], run)]
         else:
-            buckets[key] = members
+            by_shape: dict[tuple, list[int]] = {}
+            for i, shape in zip(run, shapes, strict=True):
+                by_shape.setdefault(shape, []).append(i)
+            parts = list(by_shape.items())
+        first = channels[run[0]]
+        times = first.times
+        for shape, members in parts:
+            key = (first.interpolation, first.path, shape, len(times), times.dtype.str, times.tobytes())
+            buckets[key] = sorted(buckets[key] + members) if key in buckets else members
     groups = sorted(buckets.values(), key=lambda g: g[0])
     return [(members, _stacked([channels[i].values for i in members])) for members in groups]
 
@@ -95,7 +106,7 @@ def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]
 def _stacked(values: list[np.ndarray]) -> np.ndarray:
     """np.stack(values), as one concatenation where they have one shape (half np.stack's time)."""
     shape = values[0].shape
-    if not shape or len({v.shape for v in values}) > 1:
+    if not shape or any(v.shape != shape for v in values):
         return np.stack(values)
     return np.concatenate(values).reshape(len(values), *shape)
 
