@@ -30,6 +30,7 @@ STAGES = [
     "bonevat.bake:measured_grids",
     "bonevat.stages.grids:_interval_diffs",
     "bonevat.stages.grids:sample_deltas",
+    "bonevat.stages.grids:sample_pose",
     "bonevat.stages.grids:proven_over",
     "bonevat.stages.grids:_sections",
     "bonevat.bake:_sampled",

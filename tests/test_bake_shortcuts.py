@@ -8,6 +8,8 @@
   (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with neither is the same bake;
 * on the compiled path the linear modes' midpoint differences are formed by a kernel
   (:data:`bonevat.stages.grids.COMPILED_DIFFS`); the same bake with numpy forming them;
+* an lbs bake's rate search samples its midpoint poses without their matrices
+  (:data:`bonevat.stages.grids.POSES_WITHOUT_MATRICES`); the same bake sampling the deltas;
 * :func:`bonevat.keyrate.key_grid` finds each clip's key grid once per bake
   (:func:`bonevat.keyrate.remembered_key_grids`);
 * :func:`bonevat.io.gltf_channels.bulk_channels` reads and checks every animation channel at once
@@ -203,6 +205,33 @@ def test_compiled_midpoint_differences_bake_the_same(tmp_path, monkeypatch, whic
     fast = bake(path, options)
     monkeypatch.setattr(grid_stage, "COMPILED_DIFFS", False)
     _same_bake(fast, bake(path, options))
+
+
+@pytest.mark.parametrize("which", ["fan", "burst", "walk"])
+def test_midpoint_poses_without_matrices_bake_the_same(tmp_path, monkeypatch, which):
+    """The kernels forced on (the compiled pose is the one that leaves matrices out), and rigid
+    poses taken at any size (these rigs are below bonevat.sample.RIGID_MIN_BONE_FRAMES); the rate
+    search is checked to have sampled poses without them."""
+    from bonevat.anim.rigid import RigidPose
+    from bonevat.sample import sample_pose
+
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+    monkeypatch.setattr("bonevat.sample.RIGID_MIN_BONE_FRAMES", 0)
+    path = {"fan": lambda: _fan(tmp_path, 6.0), "burst": lambda: _burst(tmp_path)}.get(
+        which, lambda: _walker(tmp_path, 3.0)
+    )()
+    without = []
+
+    def counted(*args):
+        pose = sample_pose(*args)
+        without.append(isinstance(pose, RigidPose) and not pose.matrices)
+        return pose
+
+    monkeypatch.setattr(grid_stage, "sample_pose", counted)
+    fast = bake(path, BakeOptions(mode="lbs"))
+    assert any(without)
+    monkeypatch.setattr(grid_stage, "POSES_WITHOUT_MATRICES", False)
+    _same_bake(fast, bake(path, BakeOptions(mode="lbs")))
 
 
 def test_each_precision_measured_apart_is_the_one_pass_figure(tmp_path, monkeypatch):

@@ -64,6 +64,7 @@ from bonevat.sample import (
     frame_grid,
     rest_deltas,
     sample_deltas,
+    sample_pose,
     sectioned_grid,
 )
 from bonevat.stages.sections import choose_sections
@@ -549,6 +550,9 @@ def _worst_per_vertex(
 #: (sampling the hierarchy, encoding, decoding) costs more than skinning them.
 _DIFFS: list[tuple] = []
 DIFFS_KEPT = 2
+#: An lbs bake's midpoint poses are sampled without their matrices (:func:`bonevat.sample.sample_pose`:
+#: the encoder reads rotations, translations and scales alone, the same texels either way).
+POSES_WITHOUT_MATRICES = True
 #: The linear modes' differences are formed by :func:`bonevat.kernels.midpoints.interval_diffs` on the
 #: compiled path (the same float64 operations as the numpy below, bone by bone).
 COMPILED_DIFFS = True
@@ -564,7 +568,9 @@ def _interval_diffs(mode, character, clip, times, keep, kept_only: bool) -> np.n
         if entry[0] is clip and entry[1] == key:
             return entry[2]
     sk = character.skeleton
-    texels, _ = ENCODERS[mode](sample_deltas(character, clip, times), sk.pivots)
+    # only the texels are read: an lbs bake's poses are sampled without their matrices
+    sample = sample_pose if mode == "lbs" and POSES_WITHOUT_MATRICES else sample_deltas
+    texels, _ = ENCODERS[mode](sample(character, clip, times), sk.pivots)
     a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     linear = mode in LINEAR_MODES and texels.dtype == np.float64
     if COMPILED_DIFFS and linear and use_kernels(len(keep) * sk.count):
