@@ -100,13 +100,14 @@ def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]
             key = (first.interpolation, first.path, shape, len(times), times.dtype.str, times.tobytes())
             buckets[key] = sorted(buckets[key] + members) if key in buckets else members
     groups = sorted(buckets.values(), key=lambda g: g[0])
+    # a group's values share their shape (its key times' count, then the shape it was keyed by)
     return [(members, _stacked([channels[i].values for i in members])) for members in groups]
 
 
 def _stacked(values: list[np.ndarray]) -> np.ndarray:
-    """np.stack(values), as one concatenation where they have one shape (half np.stack's time)."""
+    """np.stack(values) of arrays of one shape, as one concatenation (half np.stack's time)."""
     shape = values[0].shape
-    if not shape or any(v.shape != shape for v in values):
+    if not shape:
         return np.stack(values)
     return np.concatenate(values).reshape(len(values), *shape)
 
