@@ -166,6 +166,8 @@ def _replace_rows(path: Path, rows: list[list[str]], note: str) -> None:
         raise SystemExit(f"{path}'s section '{SECTION}' has no row '{rows[0][0]}' to replace")
     at = max(i for i, line in enumerate(lines) if line.startswith("| ")) + 1
     lines[at:at] = ["", note]
+    # the blank line under a note taken out goes with it
+    lines = [line for i, line in enumerate(lines) if line or i == 0 or lines[i - 1]]
     write_sections(path, "\n".join(lines) + "\n")
 
 
