@@ -11,7 +11,8 @@ here down the hierarchy as quaternions, translations and scales:
 and the delta's rotation is ``q_w ⊗ q(P)``, its mean singular value ``s_w · σ``: in exact arithmetic
 the polar factor and scale that the encoders take from D's matrix (polar(s R M) = R · polar(M)), so
 ``lbs`` and ``dqs`` texels need no polar decomposition and no matrix → quaternion conversion. The
-matrices are still produced, for every other user of the deltas; both agree with the matrix path
+matrices are still produced for every other user of the deltas (by the compiled composition only
+when asked, else at their first use: :class:`RigidPose`); both agree with the matrix path
 (:func:`bonevat.anim.pose.local_levels` / :func:`~bonevat.anim.pose.world_levels`) to float64
 rounding. Rigs outside these conditions take the matrix path.
 
