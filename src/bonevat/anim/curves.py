@@ -75,24 +75,39 @@ def channel_groups(channels: list[Channel]) -> list[tuple[list[int], np.ndarray]
     path and their key times."""
     # channels keyed by what they share, their key times by their bytes: equal bytes are equal
     # times; equal times of other bytes (0.0 and -0.0) at most split a group, which evaluates the same.
-    # A times array that several channels share (one accessor, as exporters write a clip) is read once.
-    times_keys: dict[int, tuple] = {}
+    # Channels are first gathered by their times array's identity (one accessor that several
+    # channels share, as exporters write a clip), then by their values' shape, and each times
+    # array's bytes are read once.
+    keys = [(ch.interpolation, ch.path, id(ch.times)) for ch in channels]
+    firsts = dict.fromkeys(keys)  # in the order of their first channel
+    if len(firsts) == 1:
+        runs = [list(range(len(channels)))]
+    else:
+        runs = [[i for i, k in enumerate(keys) if k == key] for key in firsts]
     buckets: dict[tuple, list[int]] = {}
-    for i, ch in enumerate(channels):
-        times = ch.times
-        tk = times_keys.get(id(times))
-        if tk is None:
-            tk = times_keys[id(times)] = (len(times), times.dtype.str, times.tobytes())
-        buckets.setdefault((ch.interpolation, ch.path, ch.values.shape[1:], tk), []).append(i)
-    groups = list(buckets.values())
-    groups.sort(key=lambda g: g[0])
+    for run in runs:
+        shapes = [channels[i].values.shape[1:] for i in run]
+        if len(set(shapes)) == 1:
+            parts = [(shapes[0], run)]
+        else:
+            by_shape: dict[tuple, list[int]] = {}
+            for i, shape in zip(run, shapes, strict=True):
+                by_shape.setdefault(shape, []).append(i)
+            parts = list(by_shape.items())
+        first = channels[run[0]]
+        times = first.times
+        for shape, members in parts:
+            key = (first.interpolation, first.path, shape, len(times), times.dtype.str, times.tobytes())
+            buckets[key] = sorted(buckets[key] + members) if key in buckets else members
+    groups = sorted(buckets.values(), key=lambda g: g[0])
+    # a group's values share their shape (its key times' count, then the shape it was keyed by)
     return [(members, _stacked([channels[i].values for i in members])) for members in groups]
 
 
 def _stacked(values: list[np.ndarray]) -> np.ndarray:
-    """np.stack(values), as one concatenation where they have one shape (half np.stack's time)."""
+    """np.stack(values) of arrays of one shape, as one concatenation (half np.stack's time)."""
     shape = values[0].shape
-    if not shape or any(v.shape != shape for v in values):
+    if not shape:
         return np.stack(values)
     return np.concatenate(values).reshape(len(values), *shape)
 

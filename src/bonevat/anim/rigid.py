@@ -11,7 +11,8 @@ here down the hierarchy as quaternions, translations and scales:
 and the delta's rotation is ``q_w ⊗ q(P)``, its mean singular value ``s_w · σ``: in exact arithmetic
 the polar factor and scale that the encoders take from D's matrix (polar(s R M) = R · polar(M)), so
 ``lbs`` and ``dqs`` texels need no polar decomposition and no matrix → quaternion conversion. The
-matrices are still produced, for every other user of the deltas; both agree with the matrix path
+matrices are still produced for every other user of the deltas (by the compiled composition only
+when asked, else at their first use: :class:`RigidPose`); both agree with the matrix path
 (:func:`bonevat.anim.pose.local_levels` / :func:`~bonevat.anim.pose.world_levels`) to float64
 rounding. Rigs outside these conditions take the matrix path.
 
@@ -81,18 +82,65 @@ def normalize(q: np.ndarray) -> np.ndarray:
     return q / np.where(n > 0.0, n, 1.0)
 
 
-@dataclass(frozen=True)
 class RigidPose:
     """The rigid parts of the deltas of every bone at T frames, component-major (bones, frames):
 
     q (4, B, T) unit xyzw, the polar factor of each delta's linear part (any sign); s (B, T) its mean
     singular value; residual (B, T) max abs element of A − s·R relative to s, or None where every
-    inverse bind is exactly σ · P (then 0 to rounding); comp (4, 4, B, T) the deltas themselves."""
+    inverse bind is exactly σ · P (then 0 to rounding); t (3, B, T) the deltas' translations; comp
+    (4, 4, B, T) the deltas themselves.
 
-    q: np.ndarray
-    s: np.ndarray
-    residual: np.ndarray | None
-    comp: np.ndarray
+    A pose composed without its matrices (``comp`` None, residual None: each linear part is then
+    R(q) · s exactly) forms them at the first use of :attr:`comp`, rounded as
+    :func:`rigid_pose_levels` rounds them."""
+
+    __slots__ = ("__weakref__", "_comp", "parts", "q", "residual", "s", "t")
+
+    def __init__(self, q, s, residual, comp, t=None, parts=None):
+        if comp is None and (t is None or residual is not None):
+            raise ValueError("a pose without matrices needs its translations and no residual")
+        self.q, self.s, self.residual, self._comp = q, s, residual, comp
+        self.t = comp[:3, 3] if t is None else t
+        #: (F, B, 8) frame-major storage that t, s and q are views of (translation, scale,
+        #: rotation: bonevat.kernels.pose), or None
+        self.parts = parts
+
+    @property
+    def comp(self) -> np.ndarray:
+        if self._comp is None:
+            bones, frames = self.q.shape[1:]
+            comp = np.empty((4, 4, bones, frames))
+            twice, prod = np.empty((3, bones, frames)), np.empty((4, 3, bones, frames))
+            _qmatrix_into(self.q, comp[:3, :3], twice, prod)
+            if not _is_one(self.s):
+                comp[:3, :3] *= self.s
+            comp[:3, 3] = self.t
+            comp[3] = np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
+            self._comp = comp
+        return self._comp
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        """The deltas' shape (F, B, 4, 4)."""
+        bones, frames = self.q.shape[1:]
+        return (frames, bones, 4, 4)
+
+    @property
+    def matrices(self) -> bool:
+        """Whether the deltas' matrices are formed already."""
+        return self._comp is not None
+
+    def deltas(self) -> np.ndarray:
+        """(F, B, 4, 4) the deltas, a read-only view of :attr:`comp` that carries this pose to the
+        encoders (:func:`rigid_parts`)."""
+        deltas = self.comp.transpose(3, 2, 0, 1)
+        remember(deltas, self)
+        return deltas
+
+
+def _is_one(s: np.ndarray) -> bool:
+    """Whether ``s`` is the broadcast 1 of an unscaled pose."""
+    return s.ndim == 0 or (s.strides == (0,) * s.ndim and s.ravel()[:1].tolist() == [1.0])
 
 
 @dataclass(frozen=True)
@@ -245,30 +293,46 @@ class NotRigid(Exception):
     """Raised by :func:`rigid_pose` for a pose the matrix path must take after all."""
 
 
-def clip_is_rigid(clip: Clip | None, slot: dict) -> bool:
+def clip_channels(clip: Clip | None, slot: dict) -> tuple[list, list]:
+    """(the channels of ``clip`` on the plan's nodes, their :func:`~bonevat.anim.curves.channel_groups`)."""
+    channels = [] if clip is None else [c for c in clip.channels if c.node in slot]
+    return channels, channel_groups(channels)
+
+
+def clip_groups(plan, clip: Clip | None, slot: dict) -> tuple[list, list]:
+    """:func:`clip_channels`, found once per clip and kept with the plan (the rate search samples a
+    clip several times; a clip is not changed once read, and one whose channels were replaced since
+    is grouped again)."""
+    if clip is None:
+        return [], []
+    key, ids = ("rigid-groups", id(clip)), tuple(map(id, clip.channels))
+    hit = plan.cache.get(key)
+    if hit is not None and hit[0] is clip and hit[1] == ids:
+        return hit[2]
+    found = clip_channels(clip, slot)
+    plan.cache[key] = (clip, ids, found)
+    return found
+
+
+def clip_is_rigid(clip: Clip | None, slot: dict, found: tuple | None = None) -> bool:
     """Whether ``clip`` keeps the plan's nodes rigid: every scale channel uniform and positive (LINEAR
     and STEP keys that are: what lies between keys is then too), and no rotation key of zero length
-    (which the matrix path poses as no rotation, and no quaternion product can). The keys of all
-    rotation channels, and of all scale channels, are tested together (one numpy pass per path,
-    not one per channel)."""
+    (which the matrix path poses as no rotation, and no quaternion product can). The keys are
+    tested a group of channels at a time (:func:`clip_channels`, or ``found``, what it gave), each
+    group's keys stacked (one numpy pass per group, not one per channel)."""
     if clip is None:
         return True
-    rotations, scales = [], []
-    for ch in clip.channels:
-        if ch.node not in slot:
-            continue
-        if ch.path == "rotation":
-            rotations.append(ch.values.reshape(-1, ch.values.shape[-1]))  # cubic: tangents too
-        elif ch.path == "scale":
-            if ch.interpolation == "CUBICSPLINE":
+    channels, groups = clip_channels(clip, slot) if found is None else found
+    for members, values in groups:
+        first = channels[members[0]]
+        if first.path == "rotation":  # (C, K, 4), cubic (C, K, 3, 4): tangents too
+            if np.any(np.all(values == 0.0, axis=-1)):
                 return False
-            scales.append(ch.values)
-    if rotations and np.any(np.all(np.concatenate(rotations) == 0.0, axis=-1)):
-        return False
-    if scales:
-        v = np.concatenate(scales)
-        if not (np.all(v[:, 0] > 0.0) and np.all(v == v[:, :1])):
-            return False
+        elif first.path == "scale":
+            if first.interpolation == "CUBICSPLINE":
+                return False
+            if not (np.all(values[..., 0] > 0.0) and np.all(values == values[..., :1])):
+                return False
     return True
 
 
@@ -332,18 +396,18 @@ def _evaluate_into(full: np.ndarray, slots, first, values: np.ndarray, times: np
         full[:, slots] = np.moveaxis(values, 1, 0)
 
 
-def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan) -> dict:
+def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, found: tuple | None = None) -> dict:
     """A clip's locals as the compiled pose (:func:`bonevat.kernels.pose.compose_clip`) reads them:
     LINEAR rotation and translation channels as their keys and each frame's key interval, to be
     interpolated in the kernel; every other channel evaluated here as :func:`_locals` evaluates it;
     each node told where its components come from (its rest, the evaluated arrays, or a LINEAR
-    channel)."""
+    channel). found : the clip's :func:`clip_channels`, if known."""
     n, count = len(rp.order), len(times)
     t_src, q_src, s_src = (np.full(n, -1, np.int64) for _ in range(3))
     full: dict[str, np.ndarray] = {}
     lerps, slerps, seg_k, seg_u = [], [], [], []
-    channels = [] if clip is None else [c for c in clip.channels if c.node in rp.slot]
-    for members, values in channel_groups(channels):
+    channels, groups = clip_channels(clip, rp.slot) if found is None else found
+    for members, values in groups:
         first = channels[members[0]]
         path = first.path
         where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
@@ -541,18 +605,26 @@ def _matvec_into(m: np.ndarray, v: np.ndarray, out: np.ndarray, prod: np.ndarray
 
 
 def rigid_pose(
-    scene: Scene, clip: Clip | None, times: np.ndarray, plan, rp: RigidPlan, bones: int
+    scene: Scene,
+    clip: Clip | None,
+    times: np.ndarray,
+    plan,
+    rp: RigidPlan,
+    bones: int,
+    matrices: bool = True,
 ) -> RigidPose:
     """The deltas of the skeleton's ``bones`` bones at ``times`` composed as rigid transforms: by the
     compiled composition (:mod:`bonevat.kernels.pose`, equal bit for bit) where the inverse binds
     are σ · P exactly and the kernels are wanted (:func:`bonevat.jit.use_kernels`), else level by
-    level (:func:`rigid_pose_levels`)."""
+    level (:func:`rigid_pose_levels`). matrices : False lets the compiled composition leave the
+    matrices out (formed at their first use, :attr:`RigidPose.comp`)."""
     if rp.m_ibm is not None or not use_kernels(bones * len(times)):
         return rigid_pose_levels(scene, clip, times, plan, rp, bones)
     from bonevat.kernels.pose import compose_clip
 
-    comp, q, s = compose_clip(rp, kernel_locals(clip, times, rp), bones, len(times))
-    return RigidPose(q, s, None, comp)
+    inputs = kernel_locals(clip, times, rp, clip_groups(plan, clip, rp.slot))
+    comp, t, q, s, parts = compose_clip(rp, inputs, bones, len(times), matrices)
+    return RigidPose(q, s, None, comp, t, parts)
 
 
 def rigid_pose_levels(
@@ -687,6 +759,8 @@ def remember(deltas: np.ndarray, pose: RigidPose) -> None:
 
 def rigid_parts(deltas) -> RigidPose | None:
     """The :class:`RigidPose` that ``deltas`` (the very array :func:`remember` was given) came with,
-    or None."""
+    ``deltas`` itself where it is a RigidPose (:func:`bonevat.sample.sample_pose`), or None."""
+    if isinstance(deltas, RigidPose):
+        return deltas
     hit = _POSES.get(id(deltas))
     return hit[1] if hit is not None and hit[0]() is deltas else None
