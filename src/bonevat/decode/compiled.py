@@ -71,6 +71,14 @@ def _rotate(rx, ry, rz, rw, x, y, z):
     )
 
 
+#: Vertices per block of the tiled kernels: each vertex of a block is skinned at a tile's frames into
+#: a row of its own of the block's scratch (:func:`_dqs_tile`, :func:`_linear_tile`), and the block's
+#: rows are then written into the (F, V, 3) outputs a few frames at a time (:func:`_write_block`).
+_BLOCK = 64
+
+#: Frames per pass of :func:`_write_block` over a block's vertices.
+_GROUP = 4
+
 #: The most bones for which :func:`_dqs_pairs` indexes every (first, other) pair in a table of B²
 #: entries; a larger rig's vertices compute their signs each (the same bits, a little slower).
 _PAIR_BONES = 512
@@ -147,11 +155,12 @@ def _dqs_tile(
     nz,
     one,
     rows,
+    j,
     quat,
     count,
     normals,
 ):
-    """rows (6 × _TILE: x, y, z and, with ``normals``, the normal's x, y, z, each _TILE long) ← the
+    """rows[j] (6 × _TILE: x, y, z and, with ``normals``, the normal's x, y, z, each _TILE long) ← the
     vertex skinned at the tile's first ``count`` frames by four influences, q0…q3 the rows of their
     bones' tiles in tab (8 × _TILE each: real xyzw, dual xyzw), signs[g1…g3] the antipodality signs
     of influences 1…3 (the first's is +1, its dot product a sum of squares), as
@@ -180,48 +189,60 @@ def _dqs_tile(
     for f in range(count):
         rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
         x, y, z = _rotate(rx, ry, rz, rw, px, py, pz)
-        rows[f] = x + quat[4 * _TILE + f]
-        rows[_TILE + f] = y + quat[5 * _TILE + f]
-        rows[2 * _TILE + f] = z + quat[6 * _TILE + f]
+        rows[j, f] = x + quat[4 * _TILE + f]
+        rows[j, _TILE + f] = y + quat[5 * _TILE + f]
+        rows[j, 2 * _TILE + f] = z + quat[6 * _TILE + f]
         if normals:
             x, y, z = _rotate(rx, ry, rz, rw, nx, ny, nz)
-            rows[3 * _TILE + f] = x
-            rows[4 * _TILE + f] = y
-            rows[5 * _TILE + f] = z
+            rows[j, 3 * _TILE + f] = x
+            rows[j, 4 * _TILE + f] = y
+            rows[j, 5 * _TILE + f] = z
 
 
 @kernel
-def _write_rows(rows, t0, count, v, pos_out, nrm_out, normals):
-    """Frames t0… of the vertex v in the (F, V, 3) outputs ← rows (:func:`_dqs_tile`'s)."""
+def _write_row(rows, j, f, t, v, pos_out, nrm_out, normals):
+    """The frame t of the vertex v in the (F, V, 3) outputs ← column f of rows[j]."""
+    pos_out[t, v, 0] = rows[j, f]
+    pos_out[t, v, 1] = rows[j, _TILE + f]
+    pos_out[t, v, 2] = rows[j, 2 * _TILE + f]
     if normals:
-        for f in range(count):
-            pos_out[t0 + f, v, 0] = rows[f]
-            pos_out[t0 + f, v, 1] = rows[_TILE + f]
-            pos_out[t0 + f, v, 2] = rows[2 * _TILE + f]
-            nrm_out[t0 + f, v, 0] = rows[3 * _TILE + f]
-            nrm_out[t0 + f, v, 1] = rows[4 * _TILE + f]
-            nrm_out[t0 + f, v, 2] = rows[5 * _TILE + f]
-    else:
-        for f in range(count):
-            pos_out[t0 + f, v, 0] = rows[f]
-            pos_out[t0 + f, v, 1] = rows[_TILE + f]
-            pos_out[t0 + f, v, 2] = rows[2 * _TILE + f]
+        nrm_out[t, v, 0] = rows[j, 3 * _TILE + f]
+        nrm_out[t, v, 1] = rows[j, 4 * _TILE + f]
+        nrm_out[t, v, 2] = rows[j, 5 * _TILE + f]
+
+
+@kernel
+def _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, normals):
+    """Frames t0… t0 + count of the vertices v0… v0 + nb in the (F, V, 3) outputs ← rows (nb rows of
+    :func:`_dqs_tile`'s or :func:`_linear_tile`'s), _GROUP frames at a time across the block: each
+    pass writes _GROUP runs of nb consecutive vertices, where a vertex at a time writes 2 × count
+    rows _TILE frames apart (measured 10–15% faster for the whole dqs decoder, 64 vertices by 4
+    frames; a pass of 8 or 16 frames, or blocks of 16 or 256 vertices, measured slower)."""
+    whole = count - count % _GROUP
+    for g in range(0, whole, _GROUP):
+        for j in range(nb):
+            for f in range(g, g + _GROUP):
+                _write_row(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out, normals)
+    for j in range(nb):
+        for f in range(whole, count):
+            _write_row(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out, normals)
 
 
 @kernel
 def _dqs4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, one):
     """skin_dqs per vertex and frame for four influences per vertex (:func:`_tiled` table of dual
-    quaternions (tiles · B, 8 · _TILE); one = 1 in its dtype): each vertex's rows are skinned a tile at a time
-    (:func:`_dqs_tile`, reading the table by rows, not slices: a slice per bone and vertex costs
-    reference counts, a quarter of the loop's time) and copied into the (F, V, 3) outputs. The signs
-    come from :func:`_dqs_pairs` (up to _PAIR_BONES bones), else each vertex's own."""
+    quaternions (tiles · B, 8 · _TILE); one = 1 in its dtype): a tile at a time, each block of
+    _BLOCK vertices skinned into rows (:func:`_dqs_tile`, reading the table by rows, not slices: a
+    slice per bone and vertex costs reference counts, a quarter of the loop's time) and written into
+    the (F, V, 3) outputs (:func:`_write_block`). The signs come from :func:`_dqs_pairs` (up to
+    _PAIR_BONES bones), else each vertex's own."""
     frames = pos_out.shape[0]
     tiles = (frames + _TILE - 1) // _TILE
     per_tile = table.shape[0] // tiles
     with_normals = nrm_out.shape[0] > 0
     by_pair = per_tile <= _PAIR_BONES
     zero = one - one
-    rows = np.empty(6 * _TILE, table.dtype)
+    rows = np.empty((_BLOCK, 6 * _TILE), table.dtype)
     quat = np.empty(7 * _TILE, table.dtype)
     own = np.empty((3, _TILE), table.dtype)
     ids = np.zeros((0, 3), np.int64)
@@ -230,51 +251,56 @@ def _dqs4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, on
     if by_pair:
         ids, signs = _dqs_pairs(bones, table, tiles, one)
         pairs = signs.shape[0] // tiles
-    for v in range(positions.shape[0]):
-        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
-        nx, ny, nz = zero, zero, zero
-        if with_normals:
-            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
-        for tile in range(tiles):
-            t0 = tile * _TILE
-            count = min(_TILE, frames - t0)
-            q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
-            q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
-            if by_pair:
-                g1, g2, g3 = tile * pairs + ids[v, 0], tile * pairs + ids[v, 1], tile * pairs + ids[v, 2]
-            else:
-                _sign_row(table, q1, q0, own, 0, count, one)
-                _sign_row(table, q2, q0, own, 1, count, one)
-                _sign_row(table, q3, q0, own, 2, count, one)
-                g1, g2, g3 = 0, 1, 2
-            _dqs_tile(
-                table,
-                q0,
-                q1,
-                q2,
-                q3,
-                w0,
-                w1,
-                w2,
-                w3,
-                signs,
-                g1,
-                g2,
-                g3,
-                px,
-                py,
-                pz,
-                nx,
-                ny,
-                nz,
-                one,
-                rows,
-                quat,
-                count,
-                with_normals,
-            )
-            _write_rows(rows, t0, count, v, pos_out, nrm_out, with_normals)
+    vertices = positions.shape[0]
+    for tile in range(tiles):
+        t0 = tile * _TILE
+        count = min(_TILE, frames - t0)
+        for v0 in range(0, vertices, _BLOCK):
+            nb = min(_BLOCK, vertices - v0)
+            for j in range(nb):
+                v = v0 + j
+                px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+                nx, ny, nz = zero, zero, zero
+                if with_normals:
+                    nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+                w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
+                q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
+                q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
+                if by_pair:
+                    g1, g2, g3 = tile * pairs + ids[v, 0], tile * pairs + ids[v, 1], tile * pairs + ids[v, 2]
+                else:
+                    _sign_row(table, q1, q0, own, 0, count, one)
+                    _sign_row(table, q2, q0, own, 1, count, one)
+                    _sign_row(table, q3, q0, own, 2, count, one)
+                    g1, g2, g3 = 0, 1, 2
+                _dqs_tile(
+                    table,
+                    q0,
+                    q1,
+                    q2,
+                    q3,
+                    w0,
+                    w1,
+                    w2,
+                    w3,
+                    signs,
+                    g1,
+                    g2,
+                    g3,
+                    px,
+                    py,
+                    pz,
+                    nx,
+                    ny,
+                    nz,
+                    one,
+                    rows,
+                    j,
+                    quat,
+                    count,
+                    with_normals,
+                )
+            _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, with_normals)
 
 
 @kernel
@@ -376,74 +402,99 @@ def _dqs_any_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, tw
 
 
 @kernel
-def _entry4(tab, r0, r1, r2, r3, w0, w1, w2, w3, j, f, zero):
-    """Entry j of the blend of the table's rows r0…r3 at the frame f, left to right from zero."""
+def _entry4(tab, r0, r1, r2, r3, w0, w1, w2, w3, j, f):
+    """Entry j of the blend of the table's rows r0…r3 at the frame f, left to right from the first
+    product (not from zero as dqs's blend: one addition fewer, and the same value but for the sign
+    of an exact zero, which the rounding bound of lbs and matrix leaves free)."""
     i = j * _TILE + f
-    return (((zero + w0 * tab[r0, i]) + w1 * tab[r1, i]) + w2 * tab[r2, i]) + w3 * tab[r3, i]
+    return ((w0 * tab[r0, i] + w1 * tab[r1, i]) + w2 * tab[r2, i]) + w3 * tab[r3, i]
 
 
 @kernel
-def _linear_tile(tab, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, tiny, rows, count, normals):
-    """rows (6 × _TILE, as :func:`_dqs_tile`'s) ← the vertex skinned at the tile's first ``count``
+def _linear_tile(tab, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, tiny, rows, j, count, normals):
+    """rows[j] (6 × _TILE, as :func:`_dqs_tile`'s) ← the vertex skinned at the tile's first ``count``
     frames by the blend M of four influences' [A | c], q0…q3 the rows of their bones' tiles in tab
     (12 × _TILE each), a row of M at a time: M (p, 1) and, with ``normals``, the blend's A applied
     to n and normalised, max(|A n|, tiny) as a select; the operations, in their order, of
     :func:`bonevat.kernels.linear.skin_point_normal` and of linear_kernel's normalisation."""
-    zero = tiny - tiny
     one = tiny / tiny
     for i in range(3):
         r = 4 * i
         if normals:
             for f in range(count):
-                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f, zero)
-                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f, zero)
-                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f, zero)
-                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f, zero)
-                rows[i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
-                rows[(3 + i) * _TILE + f] = m0 * nx + m1 * ny + m2 * nz
+                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f)
+                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f)
+                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f)
+                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f)
+                rows[j, i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
+                rows[j, (3 + i) * _TILE + f] = m0 * nx + m1 * ny + m2 * nz
         else:
             for f in range(count):
-                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f, zero)
-                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f, zero)
-                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f, zero)
-                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f, zero)
-                rows[i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
+                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f)
+                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f)
+                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f)
+                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f)
+                rows[j, i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
     if normals:
         for f in range(count):
-            x, y, z = rows[3 * _TILE + f], rows[4 * _TILE + f], rows[5 * _TILE + f]
+            x, y, z = rows[j, 3 * _TILE + f], rows[j, 4 * _TILE + f], rows[j, 5 * _TILE + f]
             length = np.sqrt(x * x + y * y + z * z)
             inv = one / (tiny if tiny > length else length)
-            rows[3 * _TILE + f] = x * inv
-            rows[4 * _TILE + f] = y * inv
-            rows[5 * _TILE + f] = z * inv
+            rows[j, 3 * _TILE + f] = x * inv
+            rows[j, 4 * _TILE + f] = y * inv
+            rows[j, 5 * _TILE + f] = z * inv
 
 
 @kernel
 def _linear4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, tiny):
     """The lbs and matrix decoder for four influences per vertex whose normals take the positions'
-    blend: :func:`_tiled` rows of [A | c] (tiles · B, 12 · _TILE), a tile at a time per vertex
-    (:func:`_linear_tile`), copied into the (F, V, 3) outputs; tiny = 1e-30 in their dtype."""
+    blend: :func:`_tiled` rows of [A | c] (tiles · B, 12 · _TILE), a tile at a time, each block of
+    _BLOCK vertices skinned into rows (:func:`_linear_tile`) and written into the (F, V, 3) outputs
+    (:func:`_write_block`); tiny = 1e-30 in their dtype."""
     frames = pos_out.shape[0]
     tiles = (frames + _TILE - 1) // _TILE
     per_tile = table.shape[0] // tiles
     with_normals = nrm_out.shape[0] > 0
     zero = tiny - tiny
-    rows = np.empty(6 * _TILE, table.dtype)
-    for v in range(positions.shape[0]):
-        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
-        nx, ny, nz = zero, zero, zero
-        if with_normals:
-            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
-        for tile in range(tiles):
-            t0 = tile * _TILE
-            count = min(_TILE, frames - t0)
-            q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
-            q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
-            _linear_tile(
-                table, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, tiny, rows, count, with_normals
-            )
-            _write_rows(rows, t0, count, v, pos_out, nrm_out, with_normals)
+    rows = np.empty((_BLOCK, 6 * _TILE), table.dtype)
+    vertices = positions.shape[0]
+    for tile in range(tiles):
+        t0 = tile * _TILE
+        count = min(_TILE, frames - t0)
+        for v0 in range(0, vertices, _BLOCK):
+            nb = min(_BLOCK, vertices - v0)
+            for j in range(nb):
+                v = v0 + j
+                px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+                nx, ny, nz = zero, zero, zero
+                if with_normals:
+                    nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+                w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
+                q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
+                q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
+                _linear_tile(
+                    table,
+                    q0,
+                    q1,
+                    q2,
+                    q3,
+                    w0,
+                    w1,
+                    w2,
+                    w3,
+                    px,
+                    py,
+                    pz,
+                    nx,
+                    ny,
+                    nz,
+                    tiny,
+                    rows,
+                    j,
+                    count,
+                    with_normals,
+                )
+            _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, with_normals)
 
 
 def _tiled(table):
