@@ -4,12 +4,13 @@ within float rounding, in the texels' dtype (float32 texels: float32 arithmetic,
 lbs and matrix: every bone's 3×4 matrix [A | c] is formed once per frame in numpy as
 :func:`bonevat.decode.spec.affine_components` forms it (A = s R(q / |q|) or the stored rows, c = p +
 (D(p) − p) − A p; B × F work), and the kernel blends each vertex's influences' matrices, M = Σ_k w_k
-[A_k | c_k] left to right, then applies M once: v' = M (v, 1), n' = N n (N the blended rotations for
-lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it.
-Where N's tables are bit for bit A's (every matrix bake; an lbs bake whose scales are all exactly 1,
-checked per call) the normals take the positions' blended A, formed once, the same bits as a blend
-of their own. Influences of zero weight add exact zeros (for finite texels): linear_kernel skips
-them, the tiled kernels below add them. That is the specification's expression in another order;
+[A_k | c_k] left to right (from the first product, where dqs's blend starts from zero as np.sum does:
+the same value but for the sign of an exact zero), then applies M once: v' = M (v, 1), n' = N n (N the
+blended rotations for lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs`
+normalises it. Where N's tables are bit for bit A's (every matrix bake; an lbs bake whose scales are
+all exactly 1, checked per call) the normals take the positions' blended A, formed once, the same bits
+as a blend of their own. Influences of zero weight add exact zeros (for finite texels): linear_kernel
+skips them, the tiled kernels below add them. That is the specification's expression in another order;
 tests/test_compiled_decode.py states the bound.
 
 dqs: the kernel follows :func:`bonevat.decode.spec.skin_dqs` operation by operation (antipodality
@@ -18,18 +19,20 @@ rotation v + w t + q⃗ × t with t = 2 q⃗ × v and the translation 2 (r_w d�
 constant in the texels' dtype.
 
 The kernels take the vertices in the outer loop and the frames in the inner one (the tables' innermost,
-contiguous axis, so the blends vectorise over frames), reading each vertex's bones and weights once
-per call; each skinned row is written contiguously before it is copied into the (F, V, 3) outputs. No
-loop over frames holds a branch or a checked division (bonevat.jit compiles with numpy's error
-model), so each vectorises.
+contiguous axis, so the blends vectorise over frames). Each vertex's skinned rows go contiguously
+into a scratch of _BLOCK vertices, which is then written into the (F, V, 3) outputs _GROUP frames at
+a time across the block (:func:`_write_block`): the outputs' rows of one frame are far apart, and
+visiting fewer of them at a time measured faster than a vertex's whole run of frames. No loop over
+frames holds a branch, a choice of normals or a checked division (bonevat.jit compiles with numpy's
+error model), so each vectorises.
 
 Up to four influences (the shaders' count; fewer are filled to four with the first's bone at weight
 zero, exact zeros in every blend) the kernels read a table tiled by _TILE frames, a row per tile and
 bone (:func:`_tiled`), by row index: rows at constant offsets keep LLVM's runtime alias checks within
 its limit (one per bone, not per entry), and no vertex makes array slices, whose reference counts
-cost a quarter of a loop's time. dqs then runs one loop over a tile's frames for the whole of
-skin_dqs (signed weights, blend, normalisation, the rotation built once for position and normal),
-its antipodality signs computed once per pair of bones (:func:`_dqs_pairs`); lbs and matrix blend
+cost a quarter of a loop's time. dqs then runs three loops over a tile's frames (:func:`_dqs_tile`:
+signed weights, blend, normalisation and translation; the position's rotation; the normal's), its
+antipodality signs computed once per pair of bones (:func:`_dqs_pairs`); lbs and matrix blend
 and apply a row of M at a time (:func:`_linear_tile`), with normals only where they take the
 positions' blend. Otherwise (more influences; an lbs bake's own normal matrices)
 :func:`bonevat.kernels.linear.linear_kernel` (whose blends verify's chain shares: its influences of
@@ -164,10 +167,11 @@ def _dqs_tile(
     vertex skinned at the tile's first ``count`` frames by four influences, q0…q3 the rows of their
     bones' tiles in tab (8 × _TILE each: real xyzw, dual xyzw), signs[g1…g3] the antipodality signs
     of influences 1…3 (the first's is +1, its dot product a sum of squares), as
-    :func:`bonevat.decode.spec.skin_dqs` computes it, in two loops over the frames: the signed
+    :func:`bonevat.decode.spec.skin_dqs` computes it, in three loops over the frames: the signed
     weights (w · ±1, exactly ±w), the blend, 1 / √|r|² times each part and the translation 2 (r_w d⃗
-    − d_w r⃗ + r⃗ × d⃗) into quat (7 × _TILE: r, the translation), then the rotation of the position
-    and the normal (two loops of half the body measured a little faster than one)."""
+    − d_w r⃗ + r⃗ × d⃗) into quat (7 × _TILE: r, the translation); the rotation of the position; with
+    ``normals``, the normal's (a loop holding the choice of normals measured about 15% slower for the
+    whole decoder; splitting the first loop in two, slower)."""
     zero = one - one
     for f in range(count):
         s1, s2, s3 = w1 * signs[g1, f], w2 * signs[g2, f], w3 * signs[g3, f]
@@ -192,7 +196,9 @@ def _dqs_tile(
         rows[j, f] = x + quat[4 * _TILE + f]
         rows[j, _TILE + f] = y + quat[5 * _TILE + f]
         rows[j, 2 * _TILE + f] = z + quat[6 * _TILE + f]
-        if normals:
+    if normals:
+        for f in range(count):
+            rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
             x, y, z = _rotate(rx, ry, rz, rw, nx, ny, nz)
             rows[j, 3 * _TILE + f] = x
             rows[j, 4 * _TILE + f] = y
@@ -200,15 +206,20 @@ def _dqs_tile(
 
 
 @kernel
-def _write_row(rows, j, f, t, v, pos_out, nrm_out, normals):
-    """The frame t of the vertex v in the (F, V, 3) outputs ← column f of rows[j]."""
+def _write_position(rows, j, f, t, v, pos_out):
+    """The frame t of the vertex v in the (F, V, 3) positions ← column f of rows[j]."""
     pos_out[t, v, 0] = rows[j, f]
     pos_out[t, v, 1] = rows[j, _TILE + f]
     pos_out[t, v, 2] = rows[j, 2 * _TILE + f]
-    if normals:
-        nrm_out[t, v, 0] = rows[j, 3 * _TILE + f]
-        nrm_out[t, v, 1] = rows[j, 4 * _TILE + f]
-        nrm_out[t, v, 2] = rows[j, 5 * _TILE + f]
+
+
+@kernel
+def _write_both(rows, j, f, t, v, pos_out, nrm_out):
+    """The frame t of the vertex v in the (F, V, 3) positions and normals ← column f of rows[j]."""
+    _write_position(rows, j, f, t, v, pos_out)
+    nrm_out[t, v, 0] = rows[j, 3 * _TILE + f]
+    nrm_out[t, v, 1] = rows[j, 4 * _TILE + f]
+    nrm_out[t, v, 2] = rows[j, 5 * _TILE + f]
 
 
 @kernel
@@ -217,15 +228,25 @@ def _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, normals):
     :func:`_dqs_tile`'s or :func:`_linear_tile`'s), _GROUP frames at a time across the block: each
     pass writes _GROUP runs of nb consecutive vertices, where a vertex at a time writes 2 × count
     rows _TILE frames apart (measured 10–15% faster for the whole dqs decoder, 64 vertices by 4
-    frames; a pass of 8 or 16 frames, or blocks of 16 or 256 vertices, measured slower)."""
+    frames; a pass of 8 or 16 frames, or blocks of 16 or 256 vertices, measured slower). No loop
+    holds the choice of normals (a loop holding it measured slower)."""
     whole = count - count % _GROUP
-    for g in range(0, whole, _GROUP):
+    if normals:
+        for g in range(0, whole, _GROUP):
+            for j in range(nb):
+                for f in range(g, g + _GROUP):
+                    _write_both(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out)
         for j in range(nb):
-            for f in range(g, g + _GROUP):
-                _write_row(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out, normals)
-    for j in range(nb):
-        for f in range(whole, count):
-            _write_row(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out, normals)
+            for f in range(whole, count):
+                _write_both(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out)
+    else:
+        for g in range(0, whole, _GROUP):
+            for j in range(nb):
+                for f in range(g, g + _GROUP):
+                    _write_position(rows, j, f, t0 + f, v0 + j, pos_out)
+        for j in range(nb):
+            for f in range(whole, count):
+                _write_position(rows, j, f, t0 + f, v0 + j, pos_out)
 
 
 @kernel
