@@ -11,7 +11,9 @@ for both); medians of the rounds, wall time and the process's CPU time beside it
   frame in one call, float32 texels of a float bake and of a half bake (rounded to float16, read as
   float32 as a GPU reads them), positions + normals and positions alone. Rates are vertex-influence
   evaluations (vertices × 4 × frames) per second; the first call (compiling or loading the kernels)
-  is not timed.
+  is not timed. Minor page faults per timed call (ru_minflt, median) say whether a call's outputs
+  (30.7 MB with normals) came as fresh pages, which a one-off caller pays for, or as memory that
+  the allocator kept from the previous call's, as a caller decoding chunk after chunk gets it.
 - verify: ``bonevat verify`` on bench/heldout.py's character (34,158 vertices, 18 bones, one 34.88 s
   clip) baked once by the working tree at ``--fps 75`` (twice its key rate; with the matrix sampling
   path, as the rigid path poses this character wrongly on these commits), each source verifying the
@@ -34,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -82,16 +85,19 @@ def _decoder(vertices: int, frames: int, bones: int, repeat: int) -> dict:
             for what, normals in (("positions + normals", nrm), ("positions", None)):
                 fn = SKINNERS[mode]
                 fn(pos, normals, b, w, tx, p32)  # first call: imports, compiling or loading kernels
-                walls, cpus = [], []
+                walls, cpus, faults = [], [], []
                 for _ in range(repeat):
+                    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
                     c0, t0 = time.process_time(), time.perf_counter()
                     fn(pos, normals, b, w, tx, p32)
                     walls.append(time.perf_counter() - t0)
                     cpus.append(time.process_time() - c0)
+                    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
                 n = vertices * 4 * frames
                 key = f"{mode}|{precision}|{what}"
                 out[key + "|wall"] = n / statistics.median(walls)
                 out[key + "|cpu"] = n / statistics.median(cpus)
+                out[key + "|faults"] = statistics.median(faults)
     return out
 
 
@@ -220,10 +226,20 @@ def main() -> None:
                 f"{n_c / 1e6:.1f} M/s",
                 f"{n_w / b_w:.1f}×",
                 f"{n_c / b_c:.1f}×",
+                f"{dec[before][key[:-4] + 'faults']:.0f} / {dec[now][key[:-4] + 'faults']:.0f}",
             ]
         )
     dec_table = markdown_table(
-        ["decoder (SKINNERS)", f"{before} wall", "now wall", f"{before} CPU", "now CPU", "wall ×", "CPU ×"],
+        [
+            "decoder (SKINNERS)",
+            f"{before} wall",
+            "now wall",
+            f"{before} CPU",
+            "now CPU",
+            "wall ×",
+            "CPU ×",
+            "minor faults per call (before / now)",
+        ],
         rows,
     )
     vrows = []

@@ -77,7 +77,7 @@ def _rotate(rx, ry, rz, rw, x, y, z):
 #: Vertices per block of the tiled kernels: each vertex of a block is skinned at a tile's frames into
 #: a row of its own of the block's scratch (:func:`_dqs_tile`, :func:`_linear_tile`), and the block's
 #: rows are then written into the (F, V, 3) outputs a few frames at a time (:func:`_write_block`).
-_BLOCK = 64
+_BLOCK = 128
 
 #: Frames per pass of :func:`_write_block` over a block's vertices.
 _GROUP = 4
@@ -227,9 +227,10 @@ def _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, normals):
     """Frames t0… t0 + count of the vertices v0… v0 + nb in the (F, V, 3) outputs ← rows (nb rows of
     :func:`_dqs_tile`'s or :func:`_linear_tile`'s), _GROUP frames at a time across the block: each
     pass writes _GROUP runs of nb consecutive vertices, where a vertex at a time writes 2 × count
-    rows _TILE frames apart (measured 10–15% faster for the whole dqs decoder, 64 vertices by 4
-    frames; a pass of 8 or 16 frames, or blocks of 16 or 256 vertices, measured slower). No loop
-    holds the choice of normals (a loop holding it measured slower)."""
+    rows _TILE frames apart (measured 10–15% faster for the whole dqs decoder, 25–35% for lbs and
+    matrix, with 64 vertices by 4 frames; 128 vertices measured a few per cent faster still, passes
+    of 2, 8 or 16 frames and blocks of 16, 32 or 256 vertices no faster). No loop holds the choice
+    of normals (a loop holding it measured slower)."""
     whole = count - count % _GROUP
     if normals:
         for g in range(0, whole, _GROUP):
