@@ -168,9 +168,13 @@ def test_tiled_linear_kernel_is_the_shared_blends_bits(mode, lead, influences):
     """Up to four influences, normals from the positions' blend (or none): the skinner reads a table
     tiled by 64 frames by rows (bonevat.decode.compiled._linear4_kernel), fewer influences filled to
     four at weight zero. It performs bonevat.kernels.linear's operations in their order (each entry's
-    blend left to right from zero, row · (p, 1), the normal's length as a select), and a zero weight
-    adds an exact zero where that kernel skips the influence: the same bits as linear_kernel
-    (through blend_tables), 150 frames being two whole tiles and a part."""
+    blend left to right, row · (p, 1), the normal's length as a select), but for its blends' start
+    from the first product where that kernel starts from zero (0 + x is x but for x = −0: only an
+    entry whose every product is a zero can differ, in its sign: a vertex whose weights are all zero,
+    which one influence at weight zero here gives), and a zero weight adds an exact zero where that
+    kernel skips the influence: the same values as linear_kernel (through blend_tables), and the
+    same bits wherever a weight is nonzero; 150 frames being two whole tiles and a part, 3,001
+    vertices 23 blocks of 128 and a part."""
     from bonevat.decode.compiled import blend_tables, linear_tables
 
     pos, nrm, b, w, texels, pivots = _rig(mode, np.float32, lead, influences=influences)
@@ -184,3 +188,9 @@ def test_tiled_linear_kernel_is_the_shared_blends_bits(mode, lead, influences):
         want_pos, want_nrm = blend_tables(pos, normals, bones, w, mats, nmats, shared=True)
         assert np.array_equal(got_pos, want_pos)
         assert (got_nrm is None and want_nrm is None) or np.array_equal(got_nrm, want_nrm)
+        # bits, zeros' signs included, wherever a weight is nonzero
+        some = np.any(w != 0, axis=1)
+        assert np.array_equal(got_pos[..., some, :].view(np.uint32), want_pos[..., some, :].view(np.uint32))
+        assert got_nrm is None or np.array_equal(
+            got_nrm[..., some, :].view(np.uint32), want_nrm[..., some, :].view(np.uint32)
+        )

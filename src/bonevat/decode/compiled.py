@@ -168,10 +168,11 @@ def _dqs_tile(
     bones' tiles in tab (8 × _TILE each: real xyzw, dual xyzw), signs[g1…g3] the antipodality signs
     of influences 1…3 (the first's is +1, its dot product a sum of squares), as
     :func:`bonevat.decode.spec.skin_dqs` computes it, in three loops over the frames: the signed
-    weights (w · ±1, exactly ±w), the blend, 1 / √|r|² times each part and the translation 2 (r_w d⃗
-    − d_w r⃗ + r⃗ × d⃗) into quat (7 × _TILE: r, the translation); the rotation of the position; with
-    ``normals``, the normal's (a loop holding the choice of normals measured about 15% slower for the
-    whole decoder; splitting the first loop in two, slower)."""
+    weights (w · ±1, exactly ±w), the blend and 1 / √|r|² times each part into quat (8 × _TILE: r,
+    d); the translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗) and the rotation of the position; with
+    ``normals``, the normal's rotation (a loop holding the choice of normals measured about 15%
+    slower for the whole decoder, the translation in the first loop 3–5% slower, and splitting the
+    first loop in two slower)."""
     zero = one - one
     for f in range(count):
         s1, s2, s3 = w1 * signs[g1, f], w2 * signs[g2, f], w3 * signs[g3, f]
@@ -185,17 +186,18 @@ def _dqs_tile(
         dy = _blend4(tab, q0, q1, q2, q3, w0, s1, s2, s3, 5, f, zero) * inv
         dz = _blend4(tab, q0, q1, q2, q3, w0, s1, s2, s3, 6, f, zero) * inv
         dw = _blend4(tab, q0, q1, q2, q3, w0, s1, s2, s3, 7, f, zero) * inv
+        quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f] = rx, ry, rz, rw
+        quat[4 * _TILE + f], quat[5 * _TILE + f], quat[6 * _TILE + f], quat[7 * _TILE + f] = dx, dy, dz, dw
+    for f in range(count):
+        rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
+        dx, dy, dz, dw = quat[4 * _TILE + f], quat[5 * _TILE + f], quat[6 * _TILE + f], quat[7 * _TILE + f]
         tx = rw * dx - dw * rx + (ry * dz - rz * dy)
         ty = rw * dy - dw * ry + (rz * dx - rx * dz)
         tz = rw * dz - dw * rz + (rx * dy - ry * dx)
-        quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f] = rx, ry, rz, rw
-        quat[4 * _TILE + f], quat[5 * _TILE + f], quat[6 * _TILE + f] = tx + tx, ty + ty, tz + tz
-    for f in range(count):
-        rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
         x, y, z = _rotate(rx, ry, rz, rw, px, py, pz)
-        rows[j, f] = x + quat[4 * _TILE + f]
-        rows[j, _TILE + f] = y + quat[5 * _TILE + f]
-        rows[j, 2 * _TILE + f] = z + quat[6 * _TILE + f]
+        rows[j, f] = x + (tx + tx)
+        rows[j, _TILE + f] = y + (ty + ty)
+        rows[j, 2 * _TILE + f] = z + (tz + tz)
     if normals:
         for f in range(count):
             rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
@@ -265,7 +267,7 @@ def _dqs4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, on
     by_pair = per_tile <= _PAIR_BONES
     zero = one - one
     rows = np.empty((_BLOCK, 6 * _TILE), table.dtype)
-    quat = np.empty(7 * _TILE, table.dtype)
+    quat = np.empty(8 * _TILE, table.dtype)
     own = np.empty((3, _TILE), table.dtype)
     ids = np.zeros((0, 3), np.int64)
     pairs = 0
