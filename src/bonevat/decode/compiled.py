@@ -440,7 +440,8 @@ def _linear_tile(tab, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, ti
     frames by the blend M of four influences' [A | c], q0…q3 the rows of their bones' tiles in tab
     (12 × _TILE each), a row of M at a time: M (p, 1) and, with ``normals``, the blend's A applied
     to n and normalised, max(|A n|, tiny) as a select; the operations, in their order, of
-    :func:`bonevat.kernels.linear.skin_point_normal` and of linear_kernel's normalisation."""
+    :func:`bonevat.kernels.linear.skin_point_normal` and of linear_kernel's normalisation, but for
+    each entry's blend starting from its first product (:func:`_entry4`)."""
     one = tiny / tiny
     for i in range(3):
         r = 4 * i
