@@ -4,12 +4,13 @@ within float rounding, in the texels' dtype (float32 texels: float32 arithmetic,
 lbs and matrix: every bone's 3×4 matrix [A | c] is formed once per frame in numpy as
 :func:`bonevat.decode.spec.affine_components` forms it (A = s R(q / |q|) or the stored rows, c = p +
 (D(p) − p) − A p; B × F work), and the kernel blends each vertex's influences' matrices, M = Σ_k w_k
-[A_k | c_k] left to right, then applies M once: v' = M (v, 1), n' = N n (N the blended rotations for
-lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs` normalises it.
-Where N's tables are bit for bit A's (every matrix bake; an lbs bake whose scales are all exactly 1,
-checked per call) the normals take the positions' blended A, formed once, the same bits as a blend
-of their own. Influences of zero weight add exact zeros (for finite texels): linear_kernel skips
-them, the tiled kernels below add them. That is the specification's expression in another order;
+[A_k | c_k] left to right (from the first product, where dqs's blend starts from zero as np.sum does:
+the same value but for the sign of an exact zero), then applies M once: v' = M (v, 1), n' = N n (N the
+blended rotations for lbs, the blended A for matrix) normalised as :func:`bonevat.decode.spec.skin_lbs`
+normalises it. Where N's tables are bit for bit A's (every matrix bake; an lbs bake whose scales are
+all exactly 1, checked per call) the normals take the positions' blended A, formed once, the same bits
+as a blend of their own. Influences of zero weight add exact zeros (for finite texels): linear_kernel
+skips them, the tiled kernels below add them. That is the specification's expression in another order;
 tests/test_compiled_decode.py states the bound.
 
 dqs: the kernel follows :func:`bonevat.decode.spec.skin_dqs` operation by operation (antipodality
@@ -18,18 +19,20 @@ rotation v + w t + q⃗ × t with t = 2 q⃗ × v and the translation 2 (r_w d�
 constant in the texels' dtype.
 
 The kernels take the vertices in the outer loop and the frames in the inner one (the tables' innermost,
-contiguous axis, so the blends vectorise over frames), reading each vertex's bones and weights once
-per call; each skinned row is written contiguously before it is copied into the (F, V, 3) outputs. No
-loop over frames holds a branch or a checked division (bonevat.jit compiles with numpy's error
-model), so each vectorises.
+contiguous axis, so the blends vectorise over frames). Each vertex's skinned rows go contiguously
+into a scratch of _BLOCK vertices, which is then written into the (F, V, 3) outputs _GROUP frames at
+a time across the block (:func:`_write_block`): the outputs' rows of one frame are far apart, and
+visiting fewer of them at a time measured faster than a vertex's whole run of frames. No loop over
+frames holds a branch, a choice of normals or a checked division (bonevat.jit compiles with numpy's
+error model), so each vectorises.
 
 Up to four influences (the shaders' count; fewer are filled to four with the first's bone at weight
 zero, exact zeros in every blend) the kernels read a table tiled by _TILE frames, a row per tile and
 bone (:func:`_tiled`), by row index: rows at constant offsets keep LLVM's runtime alias checks within
 its limit (one per bone, not per entry), and no vertex makes array slices, whose reference counts
-cost a quarter of a loop's time. dqs then runs one loop over a tile's frames for the whole of
-skin_dqs (signed weights, blend, normalisation, the rotation built once for position and normal),
-its antipodality signs computed once per pair of bones (:func:`_dqs_pairs`); lbs and matrix blend
+cost a quarter of a loop's time. dqs then runs three loops over a tile's frames (:func:`_dqs_tile`:
+signed weights, blend, normalisation and translation; the position's rotation; the normal's), its
+antipodality signs computed once per pair of bones (:func:`_dqs_pairs`); lbs and matrix blend
 and apply a row of M at a time (:func:`_linear_tile`), with normals only where they take the
 positions' blend. Otherwise (more influences; an lbs bake's own normal matrices)
 :func:`bonevat.kernels.linear.linear_kernel` (whose blends verify's chain shares: its influences of
@@ -70,6 +73,14 @@ def _rotate(rx, ry, rz, rw, x, y, z):
         z + rw * az + (rx * ay - ry * ax),
     )
 
+
+#: Vertices per block of the tiled kernels: each vertex of a block is skinned at a tile's frames into
+#: a row of its own of the block's scratch (:func:`_dqs_tile`, :func:`_linear_tile`), and the block's
+#: rows are then written into the (F, V, 3) outputs a few frames at a time (:func:`_write_block`).
+_BLOCK = 128
+
+#: Frames per pass of :func:`_write_block` over a block's vertices.
+_GROUP = 4
 
 #: The most bones for which :func:`_dqs_pairs` indexes every (first, other) pair in a table of B²
 #: entries; a larger rig's vertices compute their signs each (the same bits, a little slower).
@@ -147,18 +158,21 @@ def _dqs_tile(
     nz,
     one,
     rows,
+    j,
     quat,
     count,
     normals,
 ):
-    """rows (6 × _TILE: x, y, z and, with ``normals``, the normal's x, y, z, each _TILE long) ← the
+    """rows[j] (6 × _TILE: x, y, z and, with ``normals``, the normal's x, y, z, each _TILE long) ← the
     vertex skinned at the tile's first ``count`` frames by four influences, q0…q3 the rows of their
     bones' tiles in tab (8 × _TILE each: real xyzw, dual xyzw), signs[g1…g3] the antipodality signs
     of influences 1…3 (the first's is +1, its dot product a sum of squares), as
-    :func:`bonevat.decode.spec.skin_dqs` computes it, in two loops over the frames: the signed
-    weights (w · ±1, exactly ±w), the blend, 1 / √|r|² times each part and the translation 2 (r_w d⃗
-    − d_w r⃗ + r⃗ × d⃗) into quat (7 × _TILE: r, the translation), then the rotation of the position
-    and the normal (two loops of half the body measured a little faster than one)."""
+    :func:`bonevat.decode.spec.skin_dqs` computes it, in three loops over the frames: the signed
+    weights (w · ±1, exactly ±w), the blend and 1 / √|r|² times each part into quat (8 × _TILE: r,
+    d); the translation 2 (r_w d⃗ − d_w r⃗ + r⃗ × d⃗) and the rotation of the position; with
+    ``normals``, the normal's rotation (a loop holding the choice of normals measured about 15%
+    slower for the whole decoder, the translation in the first loop 3–5% slower, and splitting the
+    first loop in two slower)."""
     zero = one - one
     for f in range(count):
         s1, s2, s3 = w1 * signs[g1, f], w2 * signs[g2, f], w3 * signs[g3, f]
@@ -172,57 +186,88 @@ def _dqs_tile(
         dy = _blend4(tab, q0, q1, q2, q3, w0, s1, s2, s3, 5, f, zero) * inv
         dz = _blend4(tab, q0, q1, q2, q3, w0, s1, s2, s3, 6, f, zero) * inv
         dw = _blend4(tab, q0, q1, q2, q3, w0, s1, s2, s3, 7, f, zero) * inv
+        quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f] = rx, ry, rz, rw
+        quat[4 * _TILE + f], quat[5 * _TILE + f], quat[6 * _TILE + f], quat[7 * _TILE + f] = dx, dy, dz, dw
+    for f in range(count):
+        rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
+        dx, dy, dz, dw = quat[4 * _TILE + f], quat[5 * _TILE + f], quat[6 * _TILE + f], quat[7 * _TILE + f]
         tx = rw * dx - dw * rx + (ry * dz - rz * dy)
         ty = rw * dy - dw * ry + (rz * dx - rx * dz)
         tz = rw * dz - dw * rz + (rx * dy - ry * dx)
-        quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f] = rx, ry, rz, rw
-        quat[4 * _TILE + f], quat[5 * _TILE + f], quat[6 * _TILE + f] = tx + tx, ty + ty, tz + tz
-    for f in range(count):
-        rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
         x, y, z = _rotate(rx, ry, rz, rw, px, py, pz)
-        rows[f] = x + quat[4 * _TILE + f]
-        rows[_TILE + f] = y + quat[5 * _TILE + f]
-        rows[2 * _TILE + f] = z + quat[6 * _TILE + f]
-        if normals:
+        rows[j, f] = x + (tx + tx)
+        rows[j, _TILE + f] = y + (ty + ty)
+        rows[j, 2 * _TILE + f] = z + (tz + tz)
+    if normals:
+        for f in range(count):
+            rx, ry, rz, rw = quat[f], quat[_TILE + f], quat[2 * _TILE + f], quat[3 * _TILE + f]
             x, y, z = _rotate(rx, ry, rz, rw, nx, ny, nz)
-            rows[3 * _TILE + f] = x
-            rows[4 * _TILE + f] = y
-            rows[5 * _TILE + f] = z
+            rows[j, 3 * _TILE + f] = x
+            rows[j, 4 * _TILE + f] = y
+            rows[j, 5 * _TILE + f] = z
 
 
 @kernel
-def _write_rows(rows, t0, count, v, pos_out, nrm_out, normals):
-    """Frames t0… of the vertex v in the (F, V, 3) outputs ← rows (:func:`_dqs_tile`'s)."""
+def _write_position(rows, j, f, t, v, pos_out):
+    """The frame t of the vertex v in the (F, V, 3) positions ← column f of rows[j]."""
+    pos_out[t, v, 0] = rows[j, f]
+    pos_out[t, v, 1] = rows[j, _TILE + f]
+    pos_out[t, v, 2] = rows[j, 2 * _TILE + f]
+
+
+@kernel
+def _write_both(rows, j, f, t, v, pos_out, nrm_out):
+    """The frame t of the vertex v in the (F, V, 3) positions and normals ← column f of rows[j]."""
+    _write_position(rows, j, f, t, v, pos_out)
+    nrm_out[t, v, 0] = rows[j, 3 * _TILE + f]
+    nrm_out[t, v, 1] = rows[j, 4 * _TILE + f]
+    nrm_out[t, v, 2] = rows[j, 5 * _TILE + f]
+
+
+@kernel
+def _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, normals):
+    """Frames t0… t0 + count of the vertices v0… v0 + nb in the (F, V, 3) outputs ← rows (nb rows of
+    :func:`_dqs_tile`'s or :func:`_linear_tile`'s), _GROUP frames at a time across the block: each
+    pass writes _GROUP runs of nb consecutive vertices, where a vertex at a time writes 2 × count
+    rows _TILE frames apart (measured 10–15% faster for the whole dqs decoder, 25–35% for lbs and
+    matrix, with 64 vertices by 4 frames; 128 vertices measured a few per cent faster still, passes
+    of 2, 8 or 16 frames and blocks of 16, 32 or 256 vertices no faster). No loop holds the choice
+    of normals (a loop holding it measured slower)."""
+    whole = count - count % _GROUP
     if normals:
-        for f in range(count):
-            pos_out[t0 + f, v, 0] = rows[f]
-            pos_out[t0 + f, v, 1] = rows[_TILE + f]
-            pos_out[t0 + f, v, 2] = rows[2 * _TILE + f]
-            nrm_out[t0 + f, v, 0] = rows[3 * _TILE + f]
-            nrm_out[t0 + f, v, 1] = rows[4 * _TILE + f]
-            nrm_out[t0 + f, v, 2] = rows[5 * _TILE + f]
+        for g in range(0, whole, _GROUP):
+            for j in range(nb):
+                for f in range(g, g + _GROUP):
+                    _write_both(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out)
+        for j in range(nb):
+            for f in range(whole, count):
+                _write_both(rows, j, f, t0 + f, v0 + j, pos_out, nrm_out)
     else:
-        for f in range(count):
-            pos_out[t0 + f, v, 0] = rows[f]
-            pos_out[t0 + f, v, 1] = rows[_TILE + f]
-            pos_out[t0 + f, v, 2] = rows[2 * _TILE + f]
+        for g in range(0, whole, _GROUP):
+            for j in range(nb):
+                for f in range(g, g + _GROUP):
+                    _write_position(rows, j, f, t0 + f, v0 + j, pos_out)
+        for j in range(nb):
+            for f in range(whole, count):
+                _write_position(rows, j, f, t0 + f, v0 + j, pos_out)
 
 
 @kernel
 def _dqs4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, one):
     """skin_dqs per vertex and frame for four influences per vertex (:func:`_tiled` table of dual
-    quaternions (tiles · B, 8 · _TILE); one = 1 in its dtype): each vertex's rows are skinned a tile at a time
-    (:func:`_dqs_tile`, reading the table by rows, not slices: a slice per bone and vertex costs
-    reference counts, a quarter of the loop's time) and copied into the (F, V, 3) outputs. The signs
-    come from :func:`_dqs_pairs` (up to _PAIR_BONES bones), else each vertex's own."""
+    quaternions (tiles · B, 8 · _TILE); one = 1 in its dtype): a tile at a time, each block of
+    _BLOCK vertices skinned into rows (:func:`_dqs_tile`, reading the table by rows, not slices: a
+    slice per bone and vertex costs reference counts, a quarter of the loop's time) and written into
+    the (F, V, 3) outputs (:func:`_write_block`). The signs come from :func:`_dqs_pairs` (up to
+    _PAIR_BONES bones), else each vertex's own."""
     frames = pos_out.shape[0]
     tiles = (frames + _TILE - 1) // _TILE
     per_tile = table.shape[0] // tiles
     with_normals = nrm_out.shape[0] > 0
     by_pair = per_tile <= _PAIR_BONES
     zero = one - one
-    rows = np.empty(6 * _TILE, table.dtype)
-    quat = np.empty(7 * _TILE, table.dtype)
+    rows = np.empty((_BLOCK, 6 * _TILE), table.dtype)
+    quat = np.empty(8 * _TILE, table.dtype)
     own = np.empty((3, _TILE), table.dtype)
     ids = np.zeros((0, 3), np.int64)
     pairs = 0
@@ -230,51 +275,56 @@ def _dqs4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, on
     if by_pair:
         ids, signs = _dqs_pairs(bones, table, tiles, one)
         pairs = signs.shape[0] // tiles
-    for v in range(positions.shape[0]):
-        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
-        nx, ny, nz = zero, zero, zero
-        if with_normals:
-            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
-        for tile in range(tiles):
-            t0 = tile * _TILE
-            count = min(_TILE, frames - t0)
-            q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
-            q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
-            if by_pair:
-                g1, g2, g3 = tile * pairs + ids[v, 0], tile * pairs + ids[v, 1], tile * pairs + ids[v, 2]
-            else:
-                _sign_row(table, q1, q0, own, 0, count, one)
-                _sign_row(table, q2, q0, own, 1, count, one)
-                _sign_row(table, q3, q0, own, 2, count, one)
-                g1, g2, g3 = 0, 1, 2
-            _dqs_tile(
-                table,
-                q0,
-                q1,
-                q2,
-                q3,
-                w0,
-                w1,
-                w2,
-                w3,
-                signs,
-                g1,
-                g2,
-                g3,
-                px,
-                py,
-                pz,
-                nx,
-                ny,
-                nz,
-                one,
-                rows,
-                quat,
-                count,
-                with_normals,
-            )
-            _write_rows(rows, t0, count, v, pos_out, nrm_out, with_normals)
+    vertices = positions.shape[0]
+    for tile in range(tiles):
+        t0 = tile * _TILE
+        count = min(_TILE, frames - t0)
+        for v0 in range(0, vertices, _BLOCK):
+            nb = min(_BLOCK, vertices - v0)
+            for j in range(nb):
+                v = v0 + j
+                px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+                nx, ny, nz = zero, zero, zero
+                if with_normals:
+                    nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+                w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
+                q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
+                q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
+                if by_pair:
+                    g1, g2, g3 = tile * pairs + ids[v, 0], tile * pairs + ids[v, 1], tile * pairs + ids[v, 2]
+                else:
+                    _sign_row(table, q1, q0, own, 0, count, one)
+                    _sign_row(table, q2, q0, own, 1, count, one)
+                    _sign_row(table, q3, q0, own, 2, count, one)
+                    g1, g2, g3 = 0, 1, 2
+                _dqs_tile(
+                    table,
+                    q0,
+                    q1,
+                    q2,
+                    q3,
+                    w0,
+                    w1,
+                    w2,
+                    w3,
+                    signs,
+                    g1,
+                    g2,
+                    g3,
+                    px,
+                    py,
+                    pz,
+                    nx,
+                    ny,
+                    nz,
+                    one,
+                    rows,
+                    j,
+                    quat,
+                    count,
+                    with_normals,
+                )
+            _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, with_normals)
 
 
 @kernel
@@ -376,74 +426,100 @@ def _dqs_any_kernel(positions, normals, bones, weights, dq, pos_out, nrm_out, tw
 
 
 @kernel
-def _entry4(tab, r0, r1, r2, r3, w0, w1, w2, w3, j, f, zero):
-    """Entry j of the blend of the table's rows r0…r3 at the frame f, left to right from zero."""
+def _entry4(tab, r0, r1, r2, r3, w0, w1, w2, w3, j, f):
+    """Entry j of the blend of the table's rows r0…r3 at the frame f, left to right from the first
+    product (not from zero as dqs's blend: one addition fewer, and the same value but for the sign
+    of an exact zero, which the rounding bound of lbs and matrix leaves free)."""
     i = j * _TILE + f
-    return (((zero + w0 * tab[r0, i]) + w1 * tab[r1, i]) + w2 * tab[r2, i]) + w3 * tab[r3, i]
+    return ((w0 * tab[r0, i] + w1 * tab[r1, i]) + w2 * tab[r2, i]) + w3 * tab[r3, i]
 
 
 @kernel
-def _linear_tile(tab, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, tiny, rows, count, normals):
-    """rows (6 × _TILE, as :func:`_dqs_tile`'s) ← the vertex skinned at the tile's first ``count``
+def _linear_tile(tab, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, tiny, rows, j, count, normals):
+    """rows[j] (6 × _TILE, as :func:`_dqs_tile`'s) ← the vertex skinned at the tile's first ``count``
     frames by the blend M of four influences' [A | c], q0…q3 the rows of their bones' tiles in tab
     (12 × _TILE each), a row of M at a time: M (p, 1) and, with ``normals``, the blend's A applied
     to n and normalised, max(|A n|, tiny) as a select; the operations, in their order, of
-    :func:`bonevat.kernels.linear.skin_point_normal` and of linear_kernel's normalisation."""
-    zero = tiny - tiny
+    :func:`bonevat.kernels.linear.skin_point_normal` and of linear_kernel's normalisation, but for
+    each entry's blend starting from its first product (:func:`_entry4`)."""
     one = tiny / tiny
     for i in range(3):
         r = 4 * i
         if normals:
             for f in range(count):
-                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f, zero)
-                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f, zero)
-                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f, zero)
-                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f, zero)
-                rows[i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
-                rows[(3 + i) * _TILE + f] = m0 * nx + m1 * ny + m2 * nz
+                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f)
+                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f)
+                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f)
+                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f)
+                rows[j, i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
+                rows[j, (3 + i) * _TILE + f] = m0 * nx + m1 * ny + m2 * nz
         else:
             for f in range(count):
-                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f, zero)
-                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f, zero)
-                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f, zero)
-                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f, zero)
-                rows[i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
+                m0 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r, f)
+                m1 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 1, f)
+                m2 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 2, f)
+                m3 = _entry4(tab, q0, q1, q2, q3, w0, w1, w2, w3, r + 3, f)
+                rows[j, i * _TILE + f] = m0 * px + m1 * py + m2 * pz + m3
     if normals:
         for f in range(count):
-            x, y, z = rows[3 * _TILE + f], rows[4 * _TILE + f], rows[5 * _TILE + f]
+            x, y, z = rows[j, 3 * _TILE + f], rows[j, 4 * _TILE + f], rows[j, 5 * _TILE + f]
             length = np.sqrt(x * x + y * y + z * z)
             inv = one / (tiny if tiny > length else length)
-            rows[3 * _TILE + f] = x * inv
-            rows[4 * _TILE + f] = y * inv
-            rows[5 * _TILE + f] = z * inv
+            rows[j, 3 * _TILE + f] = x * inv
+            rows[j, 4 * _TILE + f] = y * inv
+            rows[j, 5 * _TILE + f] = z * inv
 
 
 @kernel
 def _linear4_kernel(positions, normals, bones, weights, table, pos_out, nrm_out, tiny):
     """The lbs and matrix decoder for four influences per vertex whose normals take the positions'
-    blend: :func:`_tiled` rows of [A | c] (tiles · B, 12 · _TILE), a tile at a time per vertex
-    (:func:`_linear_tile`), copied into the (F, V, 3) outputs; tiny = 1e-30 in their dtype."""
+    blend: :func:`_tiled` rows of [A | c] (tiles · B, 12 · _TILE), a tile at a time, each block of
+    _BLOCK vertices skinned into rows (:func:`_linear_tile`) and written into the (F, V, 3) outputs
+    (:func:`_write_block`); tiny = 1e-30 in their dtype."""
     frames = pos_out.shape[0]
     tiles = (frames + _TILE - 1) // _TILE
     per_tile = table.shape[0] // tiles
     with_normals = nrm_out.shape[0] > 0
     zero = tiny - tiny
-    rows = np.empty(6 * _TILE, table.dtype)
-    for v in range(positions.shape[0]):
-        px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
-        nx, ny, nz = zero, zero, zero
-        if with_normals:
-            nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-        w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
-        for tile in range(tiles):
-            t0 = tile * _TILE
-            count = min(_TILE, frames - t0)
-            q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
-            q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
-            _linear_tile(
-                table, q0, q1, q2, q3, w0, w1, w2, w3, px, py, pz, nx, ny, nz, tiny, rows, count, with_normals
-            )
-            _write_rows(rows, t0, count, v, pos_out, nrm_out, with_normals)
+    rows = np.empty((_BLOCK, 6 * _TILE), table.dtype)
+    vertices = positions.shape[0]
+    for tile in range(tiles):
+        t0 = tile * _TILE
+        count = min(_TILE, frames - t0)
+        for v0 in range(0, vertices, _BLOCK):
+            nb = min(_BLOCK, vertices - v0)
+            for j in range(nb):
+                v = v0 + j
+                px, py, pz = positions[v, 0], positions[v, 1], positions[v, 2]
+                nx, ny, nz = zero, zero, zero
+                if with_normals:
+                    nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+                w0, w1, w2, w3 = weights[v, 0], weights[v, 1], weights[v, 2], weights[v, 3]
+                q0, q1 = tile * per_tile + bones[v, 0], tile * per_tile + bones[v, 1]
+                q2, q3 = tile * per_tile + bones[v, 2], tile * per_tile + bones[v, 3]
+                _linear_tile(
+                    table,
+                    q0,
+                    q1,
+                    q2,
+                    q3,
+                    w0,
+                    w1,
+                    w2,
+                    w3,
+                    px,
+                    py,
+                    pz,
+                    nx,
+                    ny,
+                    nz,
+                    tiny,
+                    rows,
+                    j,
+                    count,
+                    with_normals,
+                )
+            _write_block(rows, t0, count, v0, nb, pos_out, nrm_out, with_normals)
 
 
 def _tiled(table):
