@@ -8,6 +8,9 @@
   (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with neither is the same bake;
 * on the compiled path the linear modes' midpoint differences are formed by a kernel
   (:data:`bonevat.stages.grids.COMPILED_DIFFS`); the same bake with numpy forming them;
+* the rate search forms each frame interval's midpoint difference once per clip, where its grids
+  share the interval's three times (:mod:`bonevat.stages.intervals`); forming every grid whole is
+  the same bake, in every mode and on either path;
 * :func:`bonevat.keyrate.key_grid` finds each clip's key grid once per bake
   (:func:`bonevat.keyrate.remembered_key_grids`);
 * :func:`bonevat.io.gltf_channels.bulk_channels` reads and checks every animation channel at once
@@ -22,6 +25,8 @@ by the same operations or decides what the full measure decides, so no tolerance
 from __future__ import annotations
 
 import contextlib
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +38,7 @@ from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.rootmotion import TRAVEL_REL
 from bonevat.sample import frame_grid, rest_deltas
 from bonevat.stages import grids as grid_stage
+from bonevat.stages import intervals
 from bonevat.stages.grids import _midpoint_error, proven_over, suspect_vertices
 from bonevat.stages.inputs import read_inputs
 from bonevat.stages.poses import extract_root_motion, root_motion_bone, sample
@@ -40,6 +46,9 @@ from bonevat.stages.precision import measure_candidates
 from bonevat.stages.rootplan import extracts_for_certain
 from bonevat.stages.skins import encode_skins, rig_influences
 from bonevat.stages.texels import encode_texels
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_bake import LibrarySpec, library_glb  # noqa: E402
 
 
 def _walker(tmp_path, travel: float, name: str = "walk.glb"):
@@ -202,6 +211,36 @@ def test_compiled_midpoint_differences_bake_the_same(tmp_path, monkeypatch, whic
     options = BakeOptions(mode=mode)
     fast = bake(path, options)
     monkeypatch.setattr(grid_stage, "COMPILED_DIFFS", False)
+    _same_bake(fast, bake(path, options))
+
+
+@pytest.mark.parametrize("kernels", ["0", "1"])
+@pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
+def test_intervals_formed_once_bake_the_same(tmp_path, monkeypatch, mode, kernels):
+    """bench_bake.py's library in small (63 bones, enough for the rigid poser at the search's grids;
+    2 clips of 8 key intervals, one in sections but in dqs): most of the intervals the search asks for are
+    found formed, and the bake is the one that forms every grid whole, with the kernels on and off."""
+    monkeypatch.setenv("BONEVAT_KERNELS", kernels)
+    path = tmp_path / "library.glb"
+    path.write_bytes(library_glb(LibrarySpec(63, 2, 120, 200)))
+    formed, asked = [], []
+    real_add, real_diffs = intervals.IntervalStore._add, intervals.IntervalStore.diffs
+
+    def add(self, keys, diff):
+        formed.append(len(keys))
+        return real_add(self, keys, diff)
+
+    def diffs(self, times, form, paths):
+        asked.append((len(times) - 1) // 2)
+        return real_diffs(self, times, form, paths)
+
+    monkeypatch.setattr(intervals.IntervalStore, "_add", add)
+    monkeypatch.setattr(intervals.IntervalStore, "diffs", diffs)
+    options = BakeOptions(mode=mode)
+    fast = bake(path, options)
+    assert any(c.grid.how == "sections" for c in fast.clips) == (mode != "dqs")
+    assert sum(formed) < 0.8 * sum(asked)
+    monkeypatch.setattr(intervals, "SHARED", False)
     _same_bake(fast, bake(path, options))
 
 

@@ -47,6 +47,7 @@ from fractions import Fraction
 import numpy as np
 
 from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
+from bonevat.anim.rigid import rigid_parts
 from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
 from bonevat.decode import blend, bone_affines
@@ -60,12 +61,14 @@ from bonevat.rig import Character
 from bonevat.sample import (
     KEYED_FRAMES_FACTOR,
     MAX_CLIP_FRAMES,
+    RIGID_MIN_BONE_FRAMES,
     FrameGrid,
     frame_grid,
     rest_deltas,
     sample_deltas,
     sectioned_grid,
 )
+from bonevat.stages import intervals
 from bonevat.stages.sections import choose_sections
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
@@ -557,14 +560,41 @@ COMPILED_DIFFS = True
 def _interval_diffs(mode, character, clip, times, keep, kept_only: bool) -> np.ndarray:
     """(I, B, 3, 4) at each frame interval's midpoint the mode's blend of the two frames' transforms
     less its transform of the rig's pose there; only the ``keep`` intervals when ``kept_only``, else
-    every interval with the others zero. Remembered for the next calls on the same times."""
+    every interval with the others zero. Remembered for the next calls on the same times, and each
+    interval's for the clip's next grids (:mod:`bonevat.stages.intervals`)."""
     kept_only = kept_only and not keep.all()  # the same differences either way
     key = (mode, times.tobytes(), keep.tobytes(), kept_only)
     for entry in _DIFFS:
         if entry[0] is clip and entry[1] == key:
             return entry[2]
+    if intervals.SHARED:
+        table = _store(clip, mode).diffs(
+            times,
+            lambda t: _formed_every(mode, character, clip, t),
+            lambda n: _sampling_paths(character.skeleton.count, n),
+        )  # (B, 3, 4, I)
+        if kept_only:
+            diff = np.ascontiguousarray(table[..., keep]).transpose(3, 0, 1, 2)
+        elif keep.all():
+            diff = table.transpose(3, 0, 1, 2)
+        else:
+            table = table.copy()
+            table[..., ~keep] = 0.0
+            diff = table.transpose(3, 0, 1, 2)
+    else:
+        diff = _formed(mode, character, clip, times, keep, kept_only)[0]
+    _DIFFS.insert(0, (clip, key, diff))
+    del _DIFFS[DIFFS_KEPT:]
+    return diff
+
+
+def _formed(mode, character, clip, times, keep, kept_only: bool) -> tuple[np.ndarray, bool]:
+    """:func:`_interval_diffs` formed from a sampling of ``times``, and whether the rigid poser posed
+    them."""
     sk = character.skeleton
-    texels, _ = ENCODERS[mode](sample_deltas(character, clip, times), sk.pivots)
+    deltas = sample_deltas(character, clip, times)
+    rigid = rigid_parts(deltas) is not None
+    texels, _ = ENCODERS[mode](deltas, sk.pivots)
     a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     linear = mode in LINEAR_MODES and texels.dtype == np.float64
     if COMPILED_DIFFS and linear and use_kernels(len(keep) * sk.count):
@@ -576,14 +606,37 @@ def _interval_diffs(mode, character, clip, times, keep, kept_only: bool) -> np.n
         diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
         diff -= mode_affines(mode, texels[mid], sk.pivots)
         diff[~keep] = 0.0
-    _DIFFS.insert(0, (clip, key, diff))
-    del _DIFFS[DIFFS_KEPT:]
-    return diff
+    return diff, rigid
+
+
+def _formed_every(mode, character, clip, times) -> tuple[np.ndarray, bool]:
+    """(B, 3, 4, I) every interval's difference of ``times``, frames last, and whether the rigid
+    poser posed them."""
+    keep = np.ones((len(times) - 1) // 2, dtype=bool)
+    diff, rigid = _formed(mode, character, clip, times, keep, False)
+    return np.ascontiguousarray(diff.transpose(1, 2, 3, 0)), rigid
+
+
+def _sampling_paths(bones: int, n: int) -> tuple[bool, bool, bool]:
+    """The choices a sampling of n times and the forming of its differences make by their size: the
+    rigid poser, the compiled poser and encoders, the compiled differences."""
+    return (bones * n >= RIGID_MIN_BONE_FRAMES, use_kernels(bones * n), use_kernels(bones * ((n - 1) // 2)))
+
+
+#: The interval store of the clip measured last (:mod:`bonevat.stages.intervals`).
+_STORE: list = []
+
+
+def _store(clip, mode: str):
+    if not _STORE or _STORE[0].clip is not clip or _STORE[0].mode != mode:
+        _STORE[:] = [intervals.IntervalStore(clip, mode)]
+    return _STORE[0]
 
 
 def forget_diffs() -> None:
     """Drop the remembered differences (:func:`measured_grids` does when it is done)."""
     _DIFFS.clear()
+    _STORE.clear()
 
 
 def step_intervals(clip: Clip, frames: np.ndarray, held=()) -> np.ndarray:

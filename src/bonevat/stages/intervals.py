@@ -1,0 +1,137 @@
+"""The rate search's midpoint differences, each frame interval's formed once per clip.
+
+The rate search measures several grids of one clip (:mod:`bonevat.stages.grids`): a multiple of the
+key rate, the next one down, that multiple again as a single section (whose times are computed
+another way and so differ from the even grid's in the last bits at some frames, not at most), and
+sectioned grids that keep many of their sections from one refinement to the next. Many of their
+frame intervals are the same three times, bit for bit (on bench_bake.py's library, 59 % of the
+intervals the search forms are distinct). An interval's difference — the mode's blend of its two
+frames' transforms less its midpoint's transform — is a function of those three times alone:
+
+* the hierarchy is posed time by time: a time's pose does not depend on the other times sampled in
+  the same call, provided the call takes the same paths as the whole grid's would. The paths chosen
+  by a call's size (the rigid poser from :data:`bonevat.sample.RIGID_MIN_BONE_FRAMES` bone-frames,
+  the compiled kernels by :func:`bonevat.jit.use_kernels`) are kept by padding a call to the whole
+  grid's side of every threshold; a clip the rigid poser does not take (a matrix rig, a cubic
+  rotation through zero at some time) shares nothing, so the matrix poser's grouping plays no part;
+* the encoders make each bone's quaternion signs continuous along the times of one call, each flip
+  decided by two neighbouring times alone. A run of consecutive intervals is sampled as the grid's
+  own run of times, so within it the flips are the grid's and the run's quaternions are the grid's
+  or all negated; a difference is even in them (a blend of negated quaternions is the negated blend,
+  exactly, and every rotation entry is a product of two components), so it is the grid's bit for bit.
+
+:data:`SHARED` off forms every grid's differences whole, as before (tests/test_bake_shortcuts.py
+compares the two bakes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Form each frame interval's difference once per clip (off: every grid whole).
+SHARED = True
+
+
+class IntervalStore:
+    """One clip's differences by their intervals' three times: ``diffs(times, form, paths)``."""
+
+    def __init__(self, clip, mode: str):
+        self.clip, self.mode = clip, mode
+        self.index: dict[bytes, int] = {}
+        self.table: np.ndarray | None = None  # (B, 3, 4, capacity): frames last, as the skin reads
+        self.used = 0
+        self.shared = True  # False once a call did not take the rigid poser
+
+    def diffs(self, times: np.ndarray, form, paths) -> np.ndarray:
+        """(B, 3, 4, I): every interval's difference of ``times`` (frames at even indices, midpoints
+        at odd), frames last. form(times) → (the same of those times, whether the rigid poser posed
+        them); paths(n) → the choices a call of n times makes by its size."""
+        intervals = (len(times) - 1) // 2
+        if not self.shared:
+            return form(times)[0]
+        keys = _keys(times)
+        at = np.fromiter((self.index.get(k, -1) for k in keys), dtype=np.int64, count=intervals)
+        missing = np.flatnonzero(at < 0)
+        if len(missing) == intervals or not len(missing):
+            if not len(missing):
+                return self.table[..., at]
+            diff, rigid = form(times)
+            if rigid:
+                self._add(keys, diff)
+            else:
+                self.shared = False
+            return diff
+        sub, slots = _runs(times, missing)
+        sub = _padded(sub, len(times), paths)
+        if sub is None:
+            diff, rigid = form(times)
+            if rigid:
+                self._add(keys, diff)
+            else:
+                self.shared = False
+            return diff
+        diff, rigid = form(sub)
+        if not rigid:  # a time the rigid poser refuses: the whole grid takes the matrix poser
+            self.shared = False
+            return form(times)[0]
+        self._add([keys[i] for i in missing], diff[..., slots])
+        at = np.fromiter((self.index[k] for k in keys), dtype=np.int64, count=intervals)
+        return self.table[..., at]
+
+    def _add(self, keys: list[bytes], diff: np.ndarray) -> None:
+        n = len(keys)
+        if self.table is None:
+            self.table = np.empty((*diff.shape[:-1], max(n, 64)))
+        if self.used + n > self.table.shape[-1]:
+            grown = np.empty((*self.table.shape[:-1], max(2 * self.table.shape[-1], self.used + n)))
+            grown[..., : self.used] = self.table[..., : self.used]
+            self.table = grown
+        self.table[..., self.used : self.used + n] = diff
+        for j, k in enumerate(keys):
+            self.index.setdefault(k, self.used + j)
+        self.used += n
+
+
+def _keys(times: np.ndarray) -> list[bytes]:
+    """Each interval's (start, midpoint, end) times as bytes."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    triples = np.lib.stride_tricks.as_strided(t, ((len(t) - 1) // 2, 3), (16, 8))
+    return np.ascontiguousarray(triples).view("V24").ravel().tolist()
+
+
+def _runs(times: np.ndarray, missing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The times of the runs of consecutive ``missing`` intervals, each run the grid's own times, one
+    more time between two runs (the next run's first: an interval of no use, which keeps frames at
+    even indices), and where each missing interval is among the result's intervals."""
+    breaks = np.flatnonzero(np.diff(missing) > 1)
+    firsts = np.concatenate([missing[:1], missing[breaks + 1]])
+    lasts = np.concatenate([missing[breaks], missing[-1:]])
+    pieces, slots, at = [], [], 0
+    for first, last in zip(firsts, lasts, strict=True):
+        if pieces:
+            pieces.append(times[2 * first : 2 * first + 1])
+            at += 1
+        pieces.append(times[2 * first : 2 * last + 3])
+        slots.append(np.arange(at, at + last - first + 1))
+        at += last - first + 1
+    return np.concatenate(pieces), np.concatenate(slots)
+
+
+def _padded(sub: np.ndarray, whole: int, paths) -> np.ndarray | None:
+    """``sub`` with its last time repeated until a call of it takes the paths a call of ``whole``
+    times takes (each threshold is crossed once, upwards), or None where that is ``whole`` or more."""
+    want = paths(whole)
+    n = len(sub)
+    if paths(n) == want:
+        return sub
+    lo, hi = n, whole  # paths(hi) == want: the smallest such count, each choice monotone in n
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if paths(mid) == want:
+            hi = mid
+        else:
+            lo = mid
+    if hi + (hi - n) % 2 >= whole:
+        return None
+    hi += (hi - n) % 2  # whole intervals: frames stay at even indices
+    return np.concatenate([sub, np.full(hi - n, sub[-1])])
