@@ -4,7 +4,9 @@
   sections searched, no second sampling): it says so only where the bake's own decision, made
   after sampling with the rounded weights, agrees;
 * the rate search settles a multiple over budget on its worst vertices
-  (:func:`bonevat.stages.grids.proven_over`) and forms one grid's midpoint differences once
+  (:func:`bonevat.stages.grids.proven_over`), first at the key intervals where they are worst
+  (:func:`bonevat.stages.grids.witness_over`), measures a sectioned grid's blocks on the vertices
+  their bounds leave (:data:`bonevat.stages.grids.BOUNDED_BLOCKS`), and forms one grid's midpoint differences once
   (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with neither is the same bake;
 * on the compiled path the linear modes' midpoint differences are formed by a kernel
   (:data:`bonevat.stages.grids.COMPILED_DIFFS`); the same bake with numpy forming them;
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +39,7 @@ from bonevat.accuracy import diagonals, mesh_offsets
 from bonevat.bake import BakeOptions, bake
 from bonevat.io.gltf_builder import GltfBuilder
 from bonevat.rootmotion import TRAVEL_REL
-from bonevat.sample import frame_grid, rest_deltas
+from bonevat.sample import frame_grid, rest_deltas, sectioned_grid
 from bonevat.stages import grids as grid_stage
 from bonevat.stages import intervals
 from bonevat.stages.grids import _midpoint_error, proven_over, suspect_vertices
@@ -44,11 +47,12 @@ from bonevat.stages.inputs import read_inputs
 from bonevat.stages.poses import extract_root_motion, root_motion_bone, sample
 from bonevat.stages.precision import measure_candidates
 from bonevat.stages.rootplan import extracts_for_certain
+from bonevat.stages.sections import block_starts
 from bonevat.stages.skins import encode_skins, rig_influences
 from bonevat.stages.texels import encode_texels
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_bake import LibrarySpec, library_glb  # noqa: E402
+from bench_bake import LibrarySpec, library_glb
 
 
 def _walker(tmp_path, travel: float, name: str = "walk.glb"):
@@ -186,6 +190,9 @@ def test_the_shortcuts_bake_the_same_as_the_full_measures(tmp_path, monkeypatch,
     fast = bake(path, options)
     monkeypatch.setattr(grid_stage, "DIFFS_KEPT", 0)
     monkeypatch.setattr(grid_stage, "proven_over", lambda *a: False)
+    monkeypatch.setattr(grid_stage, "WITNESS_KEYS", 0)
+    monkeypatch.setattr(grid_stage, "BOUNDED_BLOCKS", False)
+    monkeypatch.setattr(intervals, "SHARED", False)
     monkeypatch.setattr("bonevat.bake.extracts_for_certain", lambda *a: False)
     monkeypatch.setattr("bonevat.bake.remembered_key_grids", contextlib.nullcontext)
     monkeypatch.setattr("bonevat.io.gltf_reader.bulk_channels", lambda *a: None)
@@ -216,32 +223,116 @@ def test_compiled_midpoint_differences_bake_the_same(tmp_path, monkeypatch, whic
 
 @pytest.mark.parametrize("kernels", ["0", "1"])
 @pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
-def test_intervals_formed_once_bake_the_same(tmp_path, monkeypatch, mode, kernels):
+def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, mode, kernels):
     """bench_bake.py's library in small (63 bones, enough for the rigid poser at the search's grids;
-    2 clips of 8 key intervals, one in sections but in dqs): most of the intervals the search asks for are
-    found formed, and the bake is the one that forms every grid whole, with the kernels on and off."""
+    2 clips of 8 key intervals, one in sections but in dqs), the bounds used from its 200 vertices (8 suspects at least):
+    most of the intervals the search asks for are found formed, multiples are refuted at two key
+    intervals, blocks are measured on the vertices their bounds leave (compiled path), and the bake
+    is the one that forms every grid whole, refutes on every interval and measures every vertex of
+    every block, with the kernels on and off."""
     monkeypatch.setenv("BONEVAT_KERNELS", kernels)
+    monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
+    monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
     path = tmp_path / "library.glb"
     path.write_bytes(library_glb(LibrarySpec(63, 2, 120, 200)))
-    formed, asked = [], []
+    formed, asked, refuted, settled = [], [], [], []
     real_add, real_diffs = intervals.IntervalStore._add, intervals.IntervalStore.diffs
+    real_witness, real_blocks = grid_stage.witness_over, grid_stage._blocks_by_bounds
 
     def add(self, keys, diff):
         formed.append(len(keys))
         return real_add(self, keys, diff)
 
-    def diffs(self, times, form, paths):
+    def diffs(self, times, *args):
         asked.append((len(times) - 1) // 2)
-        return real_diffs(self, times, form, paths)
+        return real_diffs(self, times, *args)
+
+    def witness(*args):
+        refuted.append(real_witness(*args))
+        return refuted[-1]
+
+    def blocks(*args):
+        settled.append(real_blocks(*args) is not None)
+        return real_blocks(*args)
 
     monkeypatch.setattr(intervals.IntervalStore, "_add", add)
     monkeypatch.setattr(intervals.IntervalStore, "diffs", diffs)
+    monkeypatch.setattr(grid_stage, "witness_over", witness)
+    monkeypatch.setattr(grid_stage, "_blocks_by_bounds", blocks)
     options = BakeOptions(mode=mode)
     fast = bake(path, options)
     assert any(c.grid.how == "sections" for c in fast.clips) == (mode != "dqs")
     assert sum(formed) < 0.8 * sum(asked)
+    assert any(refuted)
+    assert any(settled) == (kernels == "1")
     monkeypatch.setattr(intervals, "SHARED", False)
+    monkeypatch.setattr(grid_stage, "WITNESS_KEYS", 0)
+    monkeypatch.setattr(grid_stage, "BOUNDED_BLOCKS", False)
     _same_bake(fast, bake(path, options))
+
+
+def test_a_witness_agrees_with_every_vertex(tmp_path):
+    """At every multiple, witness_over (two key intervals of the fan's 24) says over only where the
+    measure of every vertex is over, and it settles the multiples far over budget."""
+    path = _fan(tmp_path, 6.0)
+    options = BakeOptions()
+    inputs = read_inputs([path], options)
+    ch, (clip,) = inputs.character, inputs.clips
+    probe = rig_influences(ch)
+    sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
+    tol = options.tolerances
+    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    _, rel = _midpoint_error("lbs", ch, clip, 24.0, probe, sizes, ["fan"])
+    suspects = suspect_vertices(rel, sizes[1])
+    proofs = []
+    for m in range(1, 13):
+        full, _ = _midpoint_error("lbs", ch, clip, 24.0 * m, probe, sizes, ["fan"])
+        over = max(full[0]["max"] / limits[0], full[0]["p99"] / limits[1]) > 1.0
+        for measured in (1, max(1, m - 1)):
+            multiples = (Fraction(24), measured, m)
+            proof = grid_stage.witness_over("lbs", ch, clip, multiples, probe, sizes, limits, suspects)
+            assert over or not proof
+            proofs.append((over, proof))
+    assert (True, True) in proofs and (False, False) in proofs
+
+
+@pytest.mark.parametrize("runs", [[(0, 2)], [(0, 5)], [(0, 2), (8, 6), (16, 3)]])
+def test_bounded_block_shares_are_every_vertex_s(tmp_path, monkeypatch, runs):
+    """On the compiled path, the fan's block shares measured on the vertices whose bounds may decide
+    each block are every vertex's, bit for bit, and the bounds leave some vertices unmeasured."""
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+    monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
+    monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
+    path = _fan(tmp_path, 6.0)
+    options = BakeOptions()
+    inputs = read_inputs([path], options)
+    ch, (clip,) = inputs.character, inputs.clips
+    probe = rig_influences(ch)
+    sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
+    tol = options.tolerances
+    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    grid = sectioned_grid(clip, Fraction(24), 24, runs)
+    starts = block_starts(24)
+    bounded = grid_stage._blocks_by_bounds(
+        "lbs",
+        ch,
+        clip,
+        grid_stage.midpoint_times(grid),
+        probe,
+        grid.frame_at_key(starts),
+        grid.held,
+        sizes[1],
+    )
+    assert bounded is not None
+    full = grid_stage._worst_per_vertex(
+        "lbs", ch, clip, grid_stage.midpoint_times(grid), probe, grid.frame_at_key(starts), grid.held
+    )
+    assert np.all(bounded >= full) and np.any(bounded > full)  # an upper bound where not measured
+    shares = grid_stage.block_shares("lbs", ch, clip, grid, starts, probe, sizes, limits)
+    monkeypatch.setattr(grid_stage, "BOUNDED_BLOCKS", False)
+    assert np.array_equal(
+        shares, grid_stage.block_shares("lbs", ch, clip, grid, starts, probe, sizes, limits)
+    )
 
 
 def test_each_precision_measured_apart_is_the_one_pass_figure(tmp_path, monkeypatch):

@@ -221,6 +221,13 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         if m in tried and (tried[m][1] is not None or not exact):
             return tried[m][0]
         fps = float(base * m)
+        if suspects and not exact and keys is not None and WITNESS_KEYS:
+            measured = max(k for k, v in tried.items() if v[1] is not None)
+            if witness_over(
+                options.mode, character, clip, (base, measured, m), probe, sizes, limits, suspects[0]
+            ):
+                tried[m] = (math.inf, None)
+                return math.inf
         if (
             suspects
             and not exact
@@ -475,8 +482,92 @@ def proven_over(mode, character, clip, fps, probe: VertexSet, sizes, limits, sus
         probe.mesh_of_vertex[suspects],
     )
     worst = _worst_per_vertex(mode, character, clip, midpoint_times(frame_grid(clip, fps)), sub)
+    mesh = np.searchsorted(sizes[1], suspects, side="right") - 1
+    return _proves_over(worst, mesh, sizes, limits)
+
+
+#: A multiple is first refuted on the suspects at this many key intervals, those where they are worst
+#: at the largest multiple measured (:func:`witness_over`); 0: at every interval (:func:`proven_over`).
+WITNESS_KEYS = 2
+
+
+def witness_over(mode, character, clip, multiples, probe: VertexSet, sizes, limits, suspects) -> bool:
+    """True when the suspects prove the midpoint error at multiple m of the key rate over budget, as
+    :func:`proven_over` does, from the frame intervals of :data:`WITNESS_KEYS` key intervals alone:
+    those where the suspects are worst at the multiple ``measured``. multiples : (key rate,
+    measured, m). The intervals are sampled as a run of the grid's own times, so their differences
+    are the grid's (:mod:`bonevat.stages.intervals`; to float64 rounding where the run's size takes
+    another path than the whole grid's, which :data:`PROOF_SLACK` covers), and a vertex's worst over
+    some intervals is at most its worst over all; False says nothing."""
+    base, measured, m = multiples
+    kg = key_grid(clip)
+    grid, seen = frame_grid(clip, float(base * m)), frame_grid(clip, float(base * measured))
+    if grid.count != kg.intervals * m + 1 or seen.count != kg.intervals * measured + 1:
+        return False
+    sub = VertexSet(
+        probe.positions[suspects],
+        probe.bones[suspects],
+        probe.weights[suspects],
+        probe.mesh_of_vertex[suspects],
+    )
+    starts = np.arange(0, kg.intervals * measured, measured)
+    at_keys = _worst_per_vertex(mode, character, clip, midpoint_times(seen), sub, starts)  # (S, K)
     diag, offsets = sizes
     mesh = np.searchsorted(offsets, suspects, side="right") - 1
+    score = np.zeros(kg.intervals)
+    for k in range(len(diag)):
+        rel = at_keys[mesh == k] / max(float(diag[k]), 1e-30)
+        if not len(rel):
+            continue
+        score = np.maximum(score, rel.max(axis=0) / limits[0])
+        n = int(offsets[k + 1] - offsets[k])
+        c = n - math.floor(0.99 * (n - 1))
+        if c <= len(rel):
+            score = np.maximum(score, np.sort(rel, axis=0)[len(rel) - c] / limits[1])
+    chosen = np.sort(np.argsort(-score, kind="stable")[:WITNESS_KEYS])
+    times = midpoint_times(grid)
+    keep = ~step_intervals(clip, times[0::2], grid.held)
+    worst = np.zeros(len(suspects))
+    first = 0
+    while first < len(chosen):  # runs of adjacent key intervals
+        last = first
+        while last + 1 < len(chosen) and chosen[last + 1] == chosen[last] + 1:
+            last += 1
+        i0, i1 = int(chosen[first]) * m, (int(chosen[last]) + 1) * m  # the grid's intervals [i0, i1)
+        first = last + 1
+        if keep[i0:i1].any():
+            diff = _run_diffs(mode, character, clip, times[2 * i0 : 2 * i1 + 1], keep[i0:i1], len(times))
+            np.maximum(worst, _skin_norms(sub, diff), out=worst)
+    return _proves_over(worst, mesh, sizes, limits)
+
+
+def _run_diffs(mode, character, clip, times, keep, whole: int) -> np.ndarray:
+    """(I, B, 3, 4) the ``keep`` intervals' differences of ``times``, a run of a grid of ``whole``
+    times, formed as the grid's (and kept for it: :mod:`bonevat.stages.intervals`)."""
+    if not intervals.SHARED:
+        return _formed(mode, character, clip, times, keep, True)[0]
+    table = _store(clip, mode).diffs(
+        times,
+        lambda t: _formed_every(mode, character, clip, t),
+        lambda n: _sampling_paths(character.skeleton.count, n),
+        whole,
+    )
+    return np.ascontiguousarray(table[..., keep]).transpose(3, 0, 1, 2)
+
+
+def _skin_norms(vs: VertexSet, diff: np.ndarray) -> np.ndarray:
+    """(V,) each vertex's largest skinned difference over the intervals of ``diff``."""
+    if use_kernels(len(vs.positions) * len(diff)):
+        from bonevat.kernels.skin import linear_skin_norms as compiled
+
+        return compiled(vs.positions, vs.bones, vs.weights, diff)
+    return linear_skin_norms(vs, diff)
+
+
+def _proves_over(worst: np.ndarray, mesh: np.ndarray, sizes, limits) -> bool:
+    """Whether the suspects' worst errors ``worst`` (of the vertices of meshes ``mesh``) put some mesh
+    over budget: one over the max's limit, or more over the p99's than the percentile leaves above it."""
+    diag, offsets = sizes
     for k in range(len(diag)):
         n = int(offsets[k + 1] - offsets[k])
         rel = worst[mesh == k] / max(float(diag[k]), 1e-30)
@@ -495,8 +586,13 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
     """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
     of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
     groups = grid.frame_at_key(np.asarray(starts))
-    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, groups, grid.held)  # (V, G)
     diag, offsets = sizes
+    times = midpoint_times(grid)
+    worst = None
+    if BOUNDED_BLOCKS and mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
+        worst = _blocks_by_bounds(mode, character, clip, times, probe, groups, grid.held, offsets)
+    if worst is None:
+        worst = _worst_per_vertex(mode, character, clip, times, probe, groups, grid.held)  # (V, G)
     share = np.zeros(len(starts))
     for k in range(len(diag)):
         rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
@@ -504,6 +600,74 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
             share = np.maximum(share, rel.max(axis=0) / limits[0])
             share = np.maximum(share, np.percentile(rel, 99, axis=0) / limits[1])
     return share
+
+
+#: :func:`block_shares` measures each block's max and p99 on the vertices whose bound may reach them,
+#: as :func:`_worst_by_bounds` measures a grid's (off: every vertex).
+BOUNDED_BLOCKS = True
+#: ... and measures every vertex at once where the bounds leave more than this share of them to measure.
+BLOCKS_MEASURED_SHARE = 0.6
+
+
+def _blocks_by_bounds(
+    mode, character, clip, times, probe: VertexSet, groups, held, offsets
+) -> np.ndarray | None:
+    """(V, G) per vertex its worst midpoint error over each run of frame intervals from ``groups``
+    where it decides a mesh's max or p99 in that run, elsewhere an upper bound below those; or None
+    where the bounds do not settle it. :func:`_worst_by_bounds`' bound and argument, per run: the
+    bound's per-bone terms are the run's largest, the vertices with the largest bounds in any run are
+    measured in every run at once, and a run is settled for a mesh where every vertex not measured
+    has a bound below the c-th largest error measured there."""
+    v = len(probe.positions)
+    keep = ~step_intervals(clip, times[0::2], held)
+    if len(times) < 3 or not keep.any():
+        return None
+    diff = _interval_diffs(mode, character, clip, times, keep, False)  # (I, B, 3, 4), zero where left out
+    if not use_kernels(v * len(diff)):
+        return None
+    from bonevat.kernels.midpoints import bone_bounds
+    from bonevat.kernels.skin import linear_skin_norms as compiled
+
+    pivots = character.skeleton.pivots
+    ends = [*groups[1:], len(diff)]
+    alpha, beta = np.zeros((len(groups), len(pivots))), np.zeros((len(groups), len(pivots)))
+    for g, (f0, f1) in enumerate(zip(groups, ends, strict=True)):
+        if f1 > f0:
+            alpha[g], beta[g] = bone_bounds(diff[f0:f1], pivots)
+    reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
+    bound = np.einsum("vk,gvk->vg", probe.weights, alpha[:, probe.bones] * reach + beta[:, probe.bones])
+    bound *= 1.0 + PROOF_SLACK
+    wanted = np.zeros(v, dtype=bool)
+    meshes = []
+    for k in range(len(offsets) - 1):
+        lo, hi = int(offsets[k]), int(offsets[k + 1])
+        n = hi - lo
+        if n:
+            c = n - math.floor(0.99 * (n - 1))
+            take = min(n, max(2 * c, MIN_SUSPECTS, math.ceil(BOUNDED_SHARES[0] * n)))
+            wanted[lo + np.argpartition(bound[lo:hi], n - take, axis=0)[n - take :].ravel()] = True
+            meshes.append((lo, hi, c))
+    worst = bound.copy()
+    done = np.zeros(v, dtype=bool)
+    for _ in range(2):  # the first measure, then every vertex whose bound reaches a c-th largest there
+        sel = np.flatnonzero(wanted & ~done)
+        if wanted.sum() > BLOCKS_MEASURED_SHARE * v:
+            return None
+        if len(sel):
+            worst[sel] = compiled(probe.positions[sel], probe.bones[sel], probe.weights[sel], diff, groups)
+            done[sel] = True
+        more = np.zeros(v, dtype=bool)
+        for lo, hi, c in meshes:
+            inside = done[lo:hi]
+            if inside.all():
+                continue
+            got = worst[lo:hi][inside]  # (measured, G)
+            cth = np.partition(got, len(got) - c, axis=0)[len(got) - c] if len(got) >= c else 0.0 * got[0]
+            more[lo:hi] = ~inside & np.any(bound[lo:hi] >= cth, axis=1)
+        if not more.any():
+            return worst
+        wanted |= more
+    return None
 
 
 def midpoint_times(grid: FrameGrid) -> np.ndarray:

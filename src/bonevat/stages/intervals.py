@@ -42,41 +42,33 @@ class IntervalStore:
         self.used = 0
         self.shared = True  # False once a call did not take the rigid poser
 
-    def diffs(self, times: np.ndarray, form, paths) -> np.ndarray:
+    def diffs(self, times: np.ndarray, form, paths, whole: int | None = None) -> np.ndarray:
         """(B, 3, 4, I): every interval's difference of ``times`` (frames at even indices, midpoints
         at odd), frames last. form(times) → (the same of those times, whether the rigid poser posed
-        them); paths(n) → the choices a call of n times makes by its size."""
+        them); paths(n) → the choices a call of n times makes by its size; whole : the times of the
+        grid these are a run of (default: these)."""
         intervals = (len(times) - 1) // 2
+        whole = len(times) if whole is None else whole
         if not self.shared:
-            return form(times)[0]
+            return _formed(times, form, paths, whole)[0]
         keys = _keys(times)
         at = np.fromiter((self.index.get(k, -1) for k in keys), dtype=np.int64, count=intervals)
         missing = np.flatnonzero(at < 0)
-        if len(missing) == intervals or not len(missing):
-            if not len(missing):
-                return self.table[..., at]
-            diff, rigid = form(times)
-            if rigid:
-                self._add(keys, diff)
-            else:
-                self.shared = False
-            return diff
-        sub, slots = _runs(times, missing)
-        sub = _padded(sub, len(times), paths)
-        if sub is None:
-            diff, rigid = form(times)
-            if rigid:
-                self._add(keys, diff)
-            else:
-                self.shared = False
-            return diff
-        diff, rigid = form(sub)
+        if not len(missing):
+            return np.take(self.table, at, axis=3)
+        sub, slots = (times, None) if len(missing) == intervals else _runs(times, missing)
+        if len(sub) > whole and paths(len(sub)) != paths(whole):
+            sub, slots = times, None  # runs apart would take more times than the grid: its own call
+        diff, rigid = _formed(sub, form, paths, whole)
         if not rigid:  # a time the rigid poser refuses: the whole grid takes the matrix poser
             self.shared = False
-            return form(times)[0]
+            return diff if slots is None else _formed(times, form, paths, whole)[0]
+        if slots is None:
+            self._add(keys, diff)
+            return np.ascontiguousarray(diff)
         self._add([keys[i] for i in missing], diff[..., slots])
         at = np.fromiter((self.index[k] for k in keys), dtype=np.int64, count=intervals)
-        return self.table[..., at]
+        return np.take(self.table, at, axis=3)
 
     def _add(self, keys: list[bytes], diff: np.ndarray) -> None:
         n = len(keys)
@@ -117,21 +109,20 @@ def _runs(times: np.ndarray, missing: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.concatenate(pieces), np.concatenate(slots)
 
 
-def _padded(sub: np.ndarray, whole: int, paths) -> np.ndarray | None:
-    """``sub`` with its last time repeated until a call of it takes the paths a call of ``whole``
-    times takes (each threshold is crossed once, upwards), or None where that is ``whole`` or more."""
+def _formed(sub: np.ndarray, form, paths, whole: int):
+    """form(sub) on ``sub`` with its last time repeated until a call of it takes the paths a call of
+    ``whole`` times takes (each threshold is crossed once, upwards), the repeats' intervals dropped."""
     want = paths(whole)
     n = len(sub)
     if paths(n) == want:
-        return sub
-    lo, hi = n, whole  # paths(hi) == want: the smallest such count, each choice monotone in n
+        return form(sub)
+    lo, hi = n, max(whole, n)  # paths(hi) == want: the smallest such count, each choice monotone in n
     while hi - lo > 1:
         mid = (lo + hi) // 2
         if paths(mid) == want:
             hi = mid
         else:
             lo = mid
-    if hi + (hi - n) % 2 >= whole:
-        return None
     hi += (hi - n) % 2  # whole intervals: frames stay at even indices
-    return np.concatenate([sub, np.full(hi - n, sub[-1])])
+    diff, rigid = form(np.concatenate([sub, np.full(hi - n, sub[-1])]))
+    return diff[..., : (n - 1) // 2], rigid
