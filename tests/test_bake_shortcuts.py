@@ -6,8 +6,8 @@
 * the rate search settles a multiple over budget on its worst vertices
   (:func:`bonevat.stages.grids.proven_over`), first at the key intervals where they are worst
   (:func:`bonevat.stages.grids.witness_over`), measures a sectioned grid's blocks on the vertices
-  their bounds leave (:data:`bonevat.stages.grids.BOUNDED_BLOCKS`), and forms one grid's midpoint differences once
-  (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with neither is the same bake;
+  their bounds leave (:data:`bonevat.stages.grids.BOUNDED_BLOCKS`), and forms one grid's midpoint
+  differences once (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with none of these is the same;
 * on the compiled path the linear modes' midpoint differences are formed by a kernel
   (:data:`bonevat.stages.grids.COMPILED_DIFFS`); the same bake with numpy forming them;
 * the rate search forms each frame interval's midpoint difference once per clip, where its grids
@@ -225,11 +225,11 @@ def test_compiled_midpoint_differences_bake_the_same(tmp_path, monkeypatch, whic
 @pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
 def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, mode, kernels):
     """bench_bake.py's library in small (63 bones, enough for the rigid poser at the search's grids;
-    2 clips of 8 key intervals, one in sections but in dqs), the bounds used from its 200 vertices (8 suspects at least):
-    most of the intervals the search asks for are found formed, multiples are refuted at two key
-    intervals, blocks are measured on the vertices their bounds leave (compiled path), and the bake
-    is the one that forms every grid whole, refutes on every interval and measures every vertex of
-    every block, with the kernels on and off."""
+    2 clips of 8 key intervals, one in sections but in dqs), the bounds used from its 200 vertices
+    (8 suspects at least): most of the intervals the search asks for are found formed, multiples are
+    refuted at two key intervals, blocks are measured on the vertices their bounds leave (compiled
+    path), and the bake is the one that forms every grid whole, refutes on every interval and
+    measures every vertex of every block, with the kernels on and off."""
     monkeypatch.setenv("BONEVAT_KERNELS", kernels)
     monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
     monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
