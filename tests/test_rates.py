@@ -372,6 +372,39 @@ def test_best_sections_are_the_fewest_frames():
         assert all(m == need[j:k].max() for (j, m), k in zip(runs, [*starts[1:], 7], strict=True))
 
 
+def test_best_sections_choose_as_the_loop_over_run_counts():
+    """Among partitions of equal frames, the one the dynamic programme written count by count picks
+    (numpy's first smallest per count of runs): the row-wise programme decides each tie the same."""
+    from bonevat.stages.sections import best_sections
+
+    def by_counts(need, widths, limit):
+        n = len(need)
+        cum = np.concatenate([[0], np.cumsum(widths)])
+        cost = np.full((limit + 1, n + 1), np.inf)
+        back = np.zeros((limit + 1, n + 1), dtype=np.int64)
+        cost[0, 0] = 0.0
+        for i in range(1, n + 1):
+            run = (cum[i] - cum[:i]) * np.maximum.accumulate(need[:i][::-1])[::-1]
+            for s in range(1, limit + 1):
+                total = cost[s - 1, :i] + run
+                j = int(np.argmin(total))
+                cost[s, i], back[s, i] = total[j], j
+        s, out, i = int(np.argmin(cost[:, n])), [], n
+        while i > 0:
+            j = int(back[s, i])
+            out.append((j, int(need[j:i].max())))
+            i, s = j, s - 1
+        return out[::-1]
+
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n = int(rng.integers(1, 30))
+        need = rng.integers(1, int(rng.integers(2, 12)), n)  # few distinct needs: many ties
+        widths = rng.integers(1, 4, n) if trial % 2 else np.ones(n, dtype=np.int64)
+        limit = int(rng.integers(1, 9))
+        assert best_sections(need, widths, limit) == by_counts(need, widths, limit)
+
+
 def _burst(omega_slow=0.3, omega_fast=8.0, fast=(20, 24), seconds=2.0):
     """Key times at 24/s and angles: ω_slow rad/s except key intervals [fast) at ω_fast."""
     t = np.arange(round(seconds * KEYS_PER_SECOND) + 1) / KEYS_PER_SECOND

@@ -48,10 +48,10 @@ def best_sections(need: np.ndarray, widths: np.ndarray, limit: int = MAX_SECTION
         # runs (j, i]: their largest need, for every j < i at once
         run_max = np.maximum.accumulate(need[:i][::-1])[::-1]
         run = (cum[i] - cum[:i]) * run_max
-        for s in range(1, limit + 1):
-            total = cost[s - 1, :i] + run
-            j = int(np.argmin(total))
-            cost[s, i], back[s, i] = total[j], j
+        # every count of runs at once: s runs to i from s − 1 runs to some j < i (columns before i)
+        total = cost[:limit, :i] + run
+        j = np.argmin(total, axis=1)  # the first smallest, as per row
+        cost[1:, i], back[1:, i] = total[np.arange(limit), j], j
     s = int(np.argmin(cost[:, n]))
     out, i = [], n
     while i > 0:
