@@ -271,6 +271,27 @@ def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, 
     _same_bake(fast, bake(path, options))
 
 
+def test_a_store_past_its_memory_bakes_the_same(tmp_path, monkeypatch):
+    """A clip whose differences pass STORE_BYTES (here a few intervals' worth) forms its next grids
+    whole: the same bake."""
+    monkeypatch.setattr(intervals, "STORE_BYTES", 1 << 16)
+    path = tmp_path / "library.glb"
+    path.write_bytes(library_glb(LibrarySpec(63, 2, 120, 200)))
+    full = []
+    real = intervals.IntervalStore.diffs
+
+    def diffs(self, *args):
+        out = real(self, *args)
+        full.append(self.shared)
+        return out
+
+    monkeypatch.setattr(intervals.IntervalStore, "diffs", diffs)
+    fast = bake(path, BakeOptions())
+    assert not all(full)
+    monkeypatch.setattr(intervals, "SHARED", False)
+    _same_bake(fast, bake(path, BakeOptions()))
+
+
 def test_a_witness_agrees_with_every_vertex(tmp_path):
     """At every multiple, witness_over (two key intervals of the fan's 24) says over only where the
     measure of every vertex is over, and it settles the multiples far over budget."""

@@ -30,6 +30,8 @@ import numpy as np
 
 #: Form each frame interval's difference once per clip (off: every grid whole).
 SHARED = True
+#: The most memory one clip's differences take (a clip past it forms its next grids whole).
+STORE_BYTES = 1 << 28
 
 
 class IntervalStore:
@@ -56,6 +58,9 @@ class IntervalStore:
         missing = np.flatnonzero(at < 0)
         if not len(missing):
             return np.take(self.table, at, axis=3)
+        if self.table is not None and (self.used + len(missing)) * self.table[..., 0].nbytes > STORE_BYTES:
+            self.shared = False  # a clip's grids past the memory kept for them: each formed whole
+            return _formed(times, form, paths, whole)[0]
         sub, slots = (times, None) if len(missing) == intervals else _runs(times, missing)
         if len(sub) > whole and paths(len(sub)) != paths(whole):
             sub, slots = times, None  # runs apart would take more times than the grid: its own call
