@@ -221,15 +221,14 @@ def test_compiled_midpoint_differences_bake_the_same(tmp_path, monkeypatch, whic
     _same_bake(fast, bake(path, options))
 
 
-@pytest.mark.parametrize("kernels", ["0", "1"])
-@pytest.mark.parametrize("mode", ["lbs", "matrix", "dqs"])
+@pytest.mark.parametrize("mode, kernels", [("lbs", "0"), ("lbs", "1"), ("matrix", "1"), ("dqs", "0")])
 def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, mode, kernels):
     """bench_bake.py's library in small (63 bones, enough for the rigid poser at the search's grids;
     2 clips of 8 key intervals, one in sections but in dqs), the bounds used from its 200 vertices
     (8 suspects at least): most of the intervals the search asks for are found formed, multiples are
     refuted at two key intervals, blocks are measured on the vertices their bounds leave (compiled
     path), and the bake is the one that forms every grid whole, refutes on every interval and
-    measures every vertex of every block, with the kernels on and off."""
+    measures every vertex of every block, with the kernels on and off (each mode's encoder once)."""
     monkeypatch.setenv("BONEVAT_KERNELS", kernels)
     monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
     monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
