@@ -26,6 +26,13 @@ Where the motion needs many frames in a few key intervals only, the clip's frame
 (:mod:`bonevat.stages.sections`): runs of whole key intervals with their own multiples, kept where
 they save frames and measure within the same budget (not for bakes that extract root motion).
 
+The search measures as little as decides: a multiple over budget is refuted on the vertices worst at
+the first multiple measured, at the two key intervals where they are worst (:func:`witness_over`),
+then at every interval (:func:`proven_over`); max and p99 are measured on the vertices whose bounds
+may reach them (:func:`_worst_by_bounds`; per block, :func:`_blocks_by_bounds`); and a frame interval
+another grid of the clip had is formed once (:mod:`bonevat.stages.intervals`). Each decides what the
+measure of every vertex at every interval decides (tests/test_bake_shortcuts.py).
+
 Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
 rate blends a jump away, so they would only buy frames for nothing; verify still reports them.
 
@@ -47,6 +54,7 @@ from fractions import Fraction
 import numpy as np
 
 from bonevat.accuracy import VertexSet, diagonals, mesh_offsets
+from bonevat.anim.rigid import RigidPose, rigid_parts
 from bonevat.anim.transforms import quat_to_matrix
 from bonevat.baked import BakeOptions
 from bonevat.decode import blend, bone_affines
@@ -60,6 +68,7 @@ from bonevat.rig import Character
 from bonevat.sample import (
     KEYED_FRAMES_FACTOR,
     MAX_CLIP_FRAMES,
+    RIGID_MIN_BONE_FRAMES,
     FrameGrid,
     frame_grid,
     rest_deltas,
@@ -67,6 +76,7 @@ from bonevat.sample import (
     sample_pose,
     sectioned_grid,
 )
+from bonevat.stages import intervals
 from bonevat.stages.sections import choose_sections
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
@@ -219,6 +229,13 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         if m in tried and (tried[m][1] is not None or not exact):
             return tried[m][0]
         fps = float(base * m)
+        if suspects and not exact and keys is not None and WITNESS_KEYS:
+            measured = max(k for k, v in tried.items() if v[1] is not None)
+            if witness_over(
+                options.mode, character, clip, (base, measured, m), probe, sizes, limits, suspects[0]
+            ):
+                tried[m] = (math.inf, None)
+                return math.inf
         if (
             suspects
             and not exact
@@ -473,8 +490,92 @@ def proven_over(mode, character, clip, fps, probe: VertexSet, sizes, limits, sus
         probe.mesh_of_vertex[suspects],
     )
     worst = _worst_per_vertex(mode, character, clip, midpoint_times(frame_grid(clip, fps)), sub)
+    mesh = np.searchsorted(sizes[1], suspects, side="right") - 1
+    return _proves_over(worst, mesh, sizes, limits)
+
+
+#: A multiple is first refuted on the suspects at this many key intervals, those where they are worst
+#: at the largest multiple measured (:func:`witness_over`); 0: at every interval (:func:`proven_over`).
+WITNESS_KEYS = 2
+
+
+def witness_over(mode, character, clip, multiples, probe: VertexSet, sizes, limits, suspects) -> bool:
+    """True when the suspects prove the midpoint error at multiple m of the key rate over budget, as
+    :func:`proven_over` does, from the frame intervals of :data:`WITNESS_KEYS` key intervals alone:
+    those where the suspects are worst at the multiple ``measured``. multiples : (key rate,
+    measured, m). The intervals are sampled as a run of the grid's own times, so their differences
+    are the grid's (:mod:`bonevat.stages.intervals`; to float64 rounding where the run's size takes
+    another path than the whole grid's, which :data:`PROOF_SLACK` covers), and a vertex's worst over
+    some intervals is at most its worst over all; False says nothing."""
+    base, measured, m = multiples
+    kg = key_grid(clip)
+    grid, seen = frame_grid(clip, float(base * m)), frame_grid(clip, float(base * measured))
+    if grid.count != kg.intervals * m + 1 or seen.count != kg.intervals * measured + 1:
+        return False
+    sub = VertexSet(
+        probe.positions[suspects],
+        probe.bones[suspects],
+        probe.weights[suspects],
+        probe.mesh_of_vertex[suspects],
+    )
+    starts = np.arange(0, kg.intervals * measured, measured)
+    at_keys = _worst_per_vertex(mode, character, clip, midpoint_times(seen), sub, starts)  # (S, K)
     diag, offsets = sizes
     mesh = np.searchsorted(offsets, suspects, side="right") - 1
+    score = np.zeros(kg.intervals)
+    for k in range(len(diag)):
+        rel = at_keys[mesh == k] / max(float(diag[k]), 1e-30)
+        if not len(rel):
+            continue
+        score = np.maximum(score, rel.max(axis=0) / limits[0])
+        n = int(offsets[k + 1] - offsets[k])
+        c = n - math.floor(0.99 * (n - 1))
+        if c <= len(rel):
+            score = np.maximum(score, np.sort(rel, axis=0)[len(rel) - c] / limits[1])
+    chosen = np.sort(np.argsort(-score, kind="stable")[:WITNESS_KEYS])
+    times = midpoint_times(grid)
+    keep = ~step_intervals(clip, times[0::2], grid.held)
+    worst = np.zeros(len(suspects))
+    first = 0
+    while first < len(chosen):  # runs of adjacent key intervals
+        last = first
+        while last + 1 < len(chosen) and chosen[last + 1] == chosen[last] + 1:
+            last += 1
+        i0, i1 = int(chosen[first]) * m, (int(chosen[last]) + 1) * m  # the grid's intervals [i0, i1)
+        first = last + 1
+        if keep[i0:i1].any():
+            diff = _run_diffs(mode, character, clip, times[2 * i0 : 2 * i1 + 1], keep[i0:i1], len(times))
+            np.maximum(worst, _skin_norms(sub, diff), out=worst)
+    return _proves_over(worst, mesh, sizes, limits)
+
+
+def _run_diffs(mode, character, clip, times, keep, whole: int) -> np.ndarray:
+    """(I, B, 3, 4) the ``keep`` intervals' differences of ``times``, a run of a grid of ``whole``
+    times, formed as the grid's (and kept for it: :mod:`bonevat.stages.intervals`)."""
+    if not intervals.SHARED:
+        return _formed(mode, character, clip, times, keep, True)[0]
+    table = _store(clip, mode).diffs(
+        times,
+        lambda t: _formed_every(mode, character, clip, t),
+        lambda n: _sampling_paths(character.skeleton.count, n),
+        whole,
+    )
+    return np.ascontiguousarray(table[..., keep]).transpose(3, 0, 1, 2)
+
+
+def _skin_norms(vs: VertexSet, diff: np.ndarray) -> np.ndarray:
+    """(V,) each vertex's largest skinned difference over the intervals of ``diff``."""
+    if use_kernels(len(vs.positions) * len(diff)):
+        from bonevat.kernels.skin import linear_skin_norms as compiled
+
+        return compiled(vs.positions, vs.bones, vs.weights, diff)
+    return linear_skin_norms(vs, diff)
+
+
+def _proves_over(worst: np.ndarray, mesh: np.ndarray, sizes, limits) -> bool:
+    """Whether the suspects' worst errors ``worst`` (of the vertices of meshes ``mesh``) put some mesh
+    over budget: one over the max's limit, or more over the p99's than the percentile leaves above it."""
+    diag, offsets = sizes
     for k in range(len(diag)):
         n = int(offsets[k + 1] - offsets[k])
         rel = worst[mesh == k] / max(float(diag[k]), 1e-30)
@@ -493,8 +594,13 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
     """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
     of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
     groups = grid.frame_at_key(np.asarray(starts))
-    worst = _worst_per_vertex(mode, character, clip, midpoint_times(grid), probe, groups, grid.held)  # (V, G)
     diag, offsets = sizes
+    times = midpoint_times(grid)
+    worst = None
+    if BOUNDED_BLOCKS and mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
+        worst = _blocks_by_bounds(mode, character, clip, times, probe, groups, grid.held, offsets)
+    if worst is None:
+        worst = _worst_per_vertex(mode, character, clip, times, probe, groups, grid.held)  # (V, G)
     share = np.zeros(len(starts))
     for k in range(len(diag)):
         rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
@@ -502,6 +608,74 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
             share = np.maximum(share, rel.max(axis=0) / limits[0])
             share = np.maximum(share, np.percentile(rel, 99, axis=0) / limits[1])
     return share
+
+
+#: :func:`block_shares` measures each block's max and p99 on the vertices whose bound may reach them,
+#: as :func:`_worst_by_bounds` measures a grid's (off: every vertex).
+BOUNDED_BLOCKS = True
+#: ... and measures every vertex at once where the bounds leave more than this share of them to measure.
+BLOCKS_MEASURED_SHARE = 0.6
+
+
+def _blocks_by_bounds(
+    mode, character, clip, times, probe: VertexSet, groups, held, offsets
+) -> np.ndarray | None:
+    """(V, G) per vertex its worst midpoint error over each run of frame intervals from ``groups``
+    where it decides a mesh's max or p99 in that run, elsewhere an upper bound below those; or None
+    where the bounds do not settle it. :func:`_worst_by_bounds`' bound and argument, per run: the
+    bound's per-bone terms are the run's largest, the vertices with the largest bounds in any run are
+    measured in every run at once, and a run is settled for a mesh where every vertex not measured
+    has a bound below the c-th largest error measured there."""
+    v = len(probe.positions)
+    keep = ~step_intervals(clip, times[0::2], held)
+    if len(times) < 3 or not keep.any():
+        return None
+    diff = _interval_diffs(mode, character, clip, times, keep, False)  # (I, B, 3, 4), zero where left out
+    if not use_kernels(v * len(diff)):
+        return None
+    from bonevat.kernels.midpoints import bone_bounds
+    from bonevat.kernels.skin import linear_skin_norms as compiled
+
+    pivots = character.skeleton.pivots
+    ends = [*groups[1:], len(diff)]
+    alpha, beta = np.zeros((len(groups), len(pivots))), np.zeros((len(groups), len(pivots)))
+    for g, (f0, f1) in enumerate(zip(groups, ends, strict=True)):
+        if f1 > f0:
+            alpha[g], beta[g] = bone_bounds(diff[f0:f1], pivots)
+    reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
+    bound = np.einsum("vk,gvk->vg", probe.weights, alpha[:, probe.bones] * reach + beta[:, probe.bones])
+    bound *= 1.0 + PROOF_SLACK
+    wanted = np.zeros(v, dtype=bool)
+    meshes = []
+    for k in range(len(offsets) - 1):
+        lo, hi = int(offsets[k]), int(offsets[k + 1])
+        n = hi - lo
+        if n:
+            c = n - math.floor(0.99 * (n - 1))
+            take = min(n, max(2 * c, MIN_SUSPECTS, math.ceil(BOUNDED_SHARES[0] * n)))
+            wanted[lo + np.argpartition(bound[lo:hi], n - take, axis=0)[n - take :].ravel()] = True
+            meshes.append((lo, hi, c))
+    worst = bound.copy()
+    done = np.zeros(v, dtype=bool)
+    for _ in range(2):  # the first measure, then every vertex whose bound reaches a c-th largest there
+        sel = np.flatnonzero(wanted & ~done)
+        if wanted.sum() > BLOCKS_MEASURED_SHARE * v:
+            return None
+        if len(sel):
+            worst[sel] = compiled(probe.positions[sel], probe.bones[sel], probe.weights[sel], diff, groups)
+            done[sel] = True
+        more = np.zeros(v, dtype=bool)
+        for lo, hi, c in meshes:
+            inside = done[lo:hi]
+            if inside.all():
+                continue
+            got = worst[lo:hi][inside]  # (measured, G)
+            cth = np.partition(got, len(got) - c, axis=0)[len(got) - c] if len(got) >= c else 0.0 * got[0]
+            more[lo:hi] = ~inside & np.any(bound[lo:hi] >= cth, axis=1)
+        if not more.any():
+            return worst
+        wanted |= more
+    return None
 
 
 def midpoint_times(grid: FrameGrid) -> np.ndarray:
@@ -561,16 +735,43 @@ COMPILED_DIFFS = True
 def _interval_diffs(mode, character, clip, times, keep, kept_only: bool) -> np.ndarray:
     """(I, B, 3, 4) at each frame interval's midpoint the mode's blend of the two frames' transforms
     less its transform of the rig's pose there; only the ``keep`` intervals when ``kept_only``, else
-    every interval with the others zero. Remembered for the next calls on the same times."""
+    every interval with the others zero. Remembered for the next calls on the same times, and each
+    interval's for the clip's next grids (:mod:`bonevat.stages.intervals`)."""
     kept_only = kept_only and not keep.all()  # the same differences either way
     key = (mode, times.tobytes(), keep.tobytes(), kept_only)
     for entry in _DIFFS:
         if entry[0] is clip and entry[1] == key:
             return entry[2]
+    if intervals.SHARED:
+        table = _store(clip, mode).diffs(
+            times,
+            lambda t: _formed_every(mode, character, clip, t),
+            lambda n: _sampling_paths(character.skeleton.count, n),
+        )  # (B, 3, 4, I)
+        if kept_only:
+            diff = np.ascontiguousarray(table[..., keep]).transpose(3, 0, 1, 2)
+        elif keep.all():
+            diff = table.transpose(3, 0, 1, 2)
+        else:
+            table = table.copy()
+            table[..., ~keep] = 0.0
+            diff = table.transpose(3, 0, 1, 2)
+    else:
+        diff = _formed(mode, character, clip, times, keep, kept_only)[0]
+    _DIFFS.insert(0, (clip, key, diff))
+    del _DIFFS[DIFFS_KEPT:]
+    return diff
+
+
+def _formed(mode, character, clip, times, keep, kept_only: bool) -> tuple[np.ndarray, bool]:
+    """:func:`_interval_diffs` formed from a sampling of ``times``, and whether the rigid poser posed
+    them."""
     sk = character.skeleton
     # only the texels are read: an lbs bake's poses are sampled without their matrices
     sample = sample_pose if mode == "lbs" and POSES_WITHOUT_MATRICES else sample_deltas
-    texels, _ = ENCODERS[mode](sample(character, clip, times), sk.pivots)
+    pose = sample(character, clip, times)
+    rigid = isinstance(pose, RigidPose) or rigid_parts(pose) is not None
+    texels, _ = ENCODERS[mode](pose, sk.pivots)
     a, b, mid = slice(0, -1, 2), slice(2, None, 2), slice(1, None, 2)
     linear = mode in LINEAR_MODES and texels.dtype == np.float64
     if COMPILED_DIFFS and linear and use_kernels(len(keep) * sk.count):
@@ -582,14 +783,37 @@ def _interval_diffs(mode, character, clip, times, keep, kept_only: bool) -> np.n
         diff = mode_affines(mode, blend(mode, texels[a], texels[b], 0.5), sk.pivots)
         diff -= mode_affines(mode, texels[mid], sk.pivots)
         diff[~keep] = 0.0
-    _DIFFS.insert(0, (clip, key, diff))
-    del _DIFFS[DIFFS_KEPT:]
-    return diff
+    return diff, rigid
+
+
+def _formed_every(mode, character, clip, times) -> tuple[np.ndarray, bool]:
+    """(B, 3, 4, I) every interval's difference of ``times``, frames last, and whether the rigid
+    poser posed them."""
+    keep = np.ones((len(times) - 1) // 2, dtype=bool)
+    diff, rigid = _formed(mode, character, clip, times, keep, False)
+    return np.ascontiguousarray(diff.transpose(1, 2, 3, 0)), rigid
+
+
+def _sampling_paths(bones: int, n: int) -> tuple[bool, bool, bool]:
+    """The choices a sampling of n times and the forming of its differences make by their size: the
+    rigid poser, the compiled poser and encoders, the compiled differences."""
+    return (bones * n >= RIGID_MIN_BONE_FRAMES, use_kernels(bones * n), use_kernels(bones * ((n - 1) // 2)))
+
+
+#: The interval store of the clip measured last (:mod:`bonevat.stages.intervals`).
+_STORE: list = []
+
+
+def _store(clip, mode: str):
+    if not _STORE or _STORE[0].clip is not clip or _STORE[0].mode != mode:
+        _STORE[:] = [intervals.IntervalStore(clip, mode)]
+    return _STORE[0]
 
 
 def forget_diffs() -> None:
     """Drop the remembered differences (:func:`measured_grids` does when it is done)."""
     _DIFFS.clear()
+    _STORE.clear()
 
 
 def step_intervals(clip: Clip, frames: np.ndarray, held=()) -> np.ndarray:
