@@ -87,7 +87,8 @@ def test_compiled_lbs_texels_equal_the_numpy_passes(tmp_path):
     bit for bit, on the heldout character (keys in opposite hemispheres across its noisy keys, so
     the signs flip) and random trees; read from the deltas' matrices, from the parts (t, q, s) in
     component-major arrays and from the frame-major parts a pose composed without matrices holds
-    (each matrix element formed in the kernel as the pose kernel forms it)."""
+    (each matrix element formed in the kernel as the pose kernel forms it); the trees with any rest
+    rotation have a residual, so their texels come from the matrices."""
     from bonevat.encode.bones import _lbs_rigid, _lbs_rigid_compiled
 
     path = tmp_path / "heldout.glb"
@@ -95,7 +96,8 @@ def test_compiled_lbs_texels_equal_the_numpy_passes(tmp_path):
     scene = read_gltf(path)
     rigs = [(scene, build_character(scene))]
     rng = np.random.default_rng(5)
-    rigs += [random_tree(rng, tmp_path, k, "turns") for k in range(6)]
+    rigs += [random_tree(rng, tmp_path, k, ("turns", "any")[k % 2]) for k in range(6)]
+    residual = []
     for scene, character in rigs:
         sk = character.skeleton
         plan = pose_plan(scene, sk.nodes)
@@ -106,11 +108,16 @@ def test_compiled_lbs_texels_equal_the_numpy_passes(tmp_path):
             want_texels, want_fit = _lbs_rigid(pose, sk.pivots)
             # from the matrices, from the parts beside them, and from frame-major parts alone
             parts = rigid_pose(scene, clip, t, plan, rp, sk.count, matrices=False)
-            for given in (pose, RigidPose(pose.q, pose.s, None, None, pose.t), parts):
+            poses = [pose, parts]
+            if pose.residual is None:  # its parts alone say all (else its matrices are not R(q) s)
+                poses.append(RigidPose(pose.q, pose.s, None, None, pose.t))
+            for given in poses:
                 texels, fit = _lbs_rigid_compiled(given, sk.pivots)
                 np.testing.assert_array_equal(texels, want_texels)
                 np.testing.assert_array_equal(fit.residual, want_fit.residual)
-            assert not parts.matrices  # the texels did not need them
+            assert pose.residual is not None or not parts.matrices  # the texels did not need them
+            residual.append(pose.residual is not None)
+    assert any(residual) and not all(residual)  # each of the matrices' kernel and the parts' ran
 
 
 def test_channels_the_kernel_does_not_interpolate_compose_bit_for_bit(tmp_path):

@@ -15,6 +15,28 @@ from bonevat.jit import kernel
 from bonevat.kernels.pose import _rotation
 
 
+@kernel(inline="always")
+def _moved(a0, a1, a2, t, p0, p1, p2, p):
+    """One coordinate of D(p) − p: the matrix row (a0, a1, a2 | t) applied to the pivot (p0, p1, p2),
+    summed left to right, minus the pivot's coordinate p (:func:`bonevat.encode.bones._lbs_rigid`'s
+    rounding)."""
+    return (((a0 * p0 + a1 * p1) + a2 * p2) + t) - p
+
+
+@kernel(inline="always")
+def _continuous(x, y, z, w, px, py, pz, pw, first, prev_sign, flips):
+    """The sign that makes the quaternion (x, y, z, w) w ≥ 0 and then continuous with the frame
+    before (px, py, pz, pw, itself so signed by prev_sign; ignored at the ``first`` frame), as
+    :func:`bonevat.encode.bones._continuous_bf` chooses it → (sign, its w ≥ 0 part, the flips so
+    far)."""
+    sign = -1.0 if w < 0.0 else 1.0
+    if not first:
+        dot = ((((x * px + y * py) + z * pz) + w * pw) * sign) * prev_sign
+        if dot < 0.0:
+            flips ^= 1
+    return (-sign if flips else sign), sign, flips
+
+
 @kernel
 def _lbs_texels(comp, q, s, pivots, out):  # pragma: no cover - compiled
     """out (F, B, 2, 4): texel 0 (D(p) − p, s), texel 1 the quaternion made w ≥ 0 and then sign-continuous
@@ -27,34 +49,38 @@ def _lbs_texels(comp, q, s, pivots, out):  # pragma: no cover - compiled
         prev_sign = 1.0
         for f in range(frames):
             for i in range(3):
-                o = comp[i, 0, b, f] * p0
-                o += comp[i, 1, b, f] * p1
-                o += comp[i, 2, b, f] * p2
-                o += comp[i, 3, b, f]
-                out[f, b, 0, i] = o - pivots[b, i]
+                row = (comp[i, 0, b, f], comp[i, 1, b, f], comp[i, 2, b, f], comp[i, 3, b, f])
+                out[f, b, 0, i] = _moved(row[0], row[1], row[2], row[3], p0, p1, p2, pivots[b, i])
             out[f, b, 0, 3] = s[b, f]
-            sign = -1.0 if q[3, b, f] < 0.0 else 1.0
-            if f > 0:
-                dot = q[0, b, f] * q[0, b, f - 1]
-                dot += q[1, b, f] * q[1, b, f - 1]
-                dot += q[2, b, f] * q[2, b, f - 1]
-                dot += q[3, b, f] * q[3, b, f - 1]
-                dot *= sign
-                dot *= prev_sign
-                if dot < 0.0:
-                    flips ^= 1
-            prev_sign = sign
-            if flips:
-                sign *= -1.0
+            g = max(f - 1, 0)
+            sign, prev_sign, flips = _continuous(
+                q[0, b, f], q[1, b, f], q[2, b, f], q[3, b, f],
+                q[0, b, g], q[1, b, g], q[2, b, g], q[3, b, g],
+                f == 0, prev_sign, flips,
+            )  # fmt: skip
             for i in range(4):
                 out[f, b, 1, i] = q[i, b, f] * sign
 
 
+@kernel(inline="always")
+def _texel_pair(x, y, z, w, ds, t0, t1, t2, p0, p1, p2, sign, out, f, b):
+    """out[f, b] of a pose given by its parts: its matrix elements R(q)_ij · s formed here
+    (:func:`bonevat.kernels.pose._bones`' rounding; times a scale of 1 is exact, so an unscaled
+    pose's matrices are R(q) itself), the quaternion times ``sign``."""
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(x, y, z, w)
+    out[f, b, 0, 0] = _moved(r0 * ds, r1 * ds, r2 * ds, t0, p0, p1, p2, p0)
+    out[f, b, 0, 1] = _moved(r3 * ds, r4 * ds, r5 * ds, t1, p0, p1, p2, p1)
+    out[f, b, 0, 2] = _moved(r6 * ds, r7 * ds, r8 * ds, t2, p0, p1, p2, p2)
+    out[f, b, 0, 3] = ds
+    out[f, b, 1, 0] = x * sign
+    out[f, b, 1, 1] = y * sign
+    out[f, b, 1, 2] = z * sign
+    out[f, b, 1, 3] = w * sign
+
+
 @kernel
 def _lbs_texels_parts(t, q, s, pivots, out):  # pragma: no cover - compiled
-    """:func:`_lbs_texels` of a pose given as t (3, B, F), q (4, B, F), s (B, F), its matrices'
-    elements R(q)_ij · s formed here (:func:`bonevat.kernels.pose._bones`' rounding; times a scale
-    of 1 is exact, so an unscaled pose's matrices are R(q) itself)."""
+    """:func:`_lbs_texels` of a pose given as t (3, B, F), q (4, B, F), s (B, F) (:func:`_texel_pair`)."""
     bones, frames = q.shape[1], q.shape[2]
     for b in range(bones):
         p0, p1, p2 = pivots[b, 0], pivots[b, 1], pivots[b, 2]
@@ -62,41 +88,11 @@ def _lbs_texels_parts(t, q, s, pivots, out):  # pragma: no cover - compiled
         prev_sign = 1.0
         for f in range(frames):
             x, y, z, w = q[0, b, f], q[1, b, f], q[2, b, f], q[3, b, f]
-            ds = s[b, f]
-            r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(x, y, z, w)
-            o = (r0 * ds) * p0
-            o += (r1 * ds) * p1
-            o += (r2 * ds) * p2
-            o += t[0, b, f]
-            out[f, b, 0, 0] = o - p0
-            o = (r3 * ds) * p0
-            o += (r4 * ds) * p1
-            o += (r5 * ds) * p2
-            o += t[1, b, f]
-            out[f, b, 0, 1] = o - p1
-            o = (r6 * ds) * p0
-            o += (r7 * ds) * p1
-            o += (r8 * ds) * p2
-            o += t[2, b, f]
-            out[f, b, 0, 2] = o - p2
-            out[f, b, 0, 3] = ds
-            sign = -1.0 if w < 0.0 else 1.0
-            if f > 0:
-                dot = x * q[0, b, f - 1]
-                dot += y * q[1, b, f - 1]
-                dot += z * q[2, b, f - 1]
-                dot += w * q[3, b, f - 1]
-                dot *= sign
-                dot *= prev_sign
-                if dot < 0.0:
-                    flips ^= 1
-            prev_sign = sign
-            if flips:
-                sign *= -1.0
-            out[f, b, 1, 0] = x * sign
-            out[f, b, 1, 1] = y * sign
-            out[f, b, 1, 2] = z * sign
-            out[f, b, 1, 3] = w * sign
+            g = max(f - 1, 0)
+            sign, prev_sign, flips = _continuous(
+                x, y, z, w, q[0, b, g], q[1, b, g], q[2, b, g], q[3, b, g], f == 0, prev_sign, flips
+            )
+            _texel_pair(x, y, z, w, s[b, f], t[0, b, f], t[1, b, f], t[2, b, f], p0, p1, p2, sign, out, f, b)
 
 
 @kernel
@@ -106,45 +102,19 @@ def _lbs_texels_frames(parts, pivots, out, prev_sign, flips):  # pragma: no cove
     each frame's bones as one run; prev_sign, flips (B,) scratch (each bone's sign state)."""
     frames, bones = parts.shape[0], parts.shape[1]
     for f in range(frames):
+        g = max(f - 1, 0)
         for b in range(bones):
-            p0, p1, p2 = pivots[b, 0], pivots[b, 1], pivots[b, 2]
             x, y, z, w = parts[f, b, 4], parts[f, b, 5], parts[f, b, 6], parts[f, b, 7]
+            sign, prev_sign[b], flips[b] = _continuous(
+                x, y, z, w,
+                parts[g, b, 4], parts[g, b, 5], parts[g, b, 6], parts[g, b, 7],
+                f == 0, prev_sign[b], flips[b] if f > 0 else 0,
+            )  # fmt: skip
             ds = parts[f, b, 3]
-            r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(x, y, z, w)
-            o = (r0 * ds) * p0
-            o += (r1 * ds) * p1
-            o += (r2 * ds) * p2
-            o += parts[f, b, 0]
-            out[f, b, 0, 0] = o - p0
-            o = (r3 * ds) * p0
-            o += (r4 * ds) * p1
-            o += (r5 * ds) * p2
-            o += parts[f, b, 1]
-            out[f, b, 0, 1] = o - p1
-            o = (r6 * ds) * p0
-            o += (r7 * ds) * p1
-            o += (r8 * ds) * p2
-            o += parts[f, b, 2]
-            out[f, b, 0, 2] = o - p2
-            out[f, b, 0, 3] = ds
-            sign = -1.0 if w < 0.0 else 1.0
-            flip = 0
-            if f > 0:
-                dot = x * parts[f - 1, b, 4]
-                dot += y * parts[f - 1, b, 5]
-                dot += z * parts[f - 1, b, 6]
-                dot += w * parts[f - 1, b, 7]
-                dot *= sign
-                dot *= prev_sign[b]
-                flip = flips[b] ^ (1 if dot < 0.0 else 0)
-            flips[b] = flip
-            prev_sign[b] = sign
-            if flip:
-                sign *= -1.0
-            out[f, b, 1, 0] = x * sign
-            out[f, b, 1, 1] = y * sign
-            out[f, b, 1, 2] = z * sign
-            out[f, b, 1, 3] = w * sign
+            p0, p1, p2 = pivots[b, 0], pivots[b, 1], pivots[b, 2]
+            _texel_pair(
+                x, y, z, w, ds, parts[f, b, 0], parts[f, b, 1], parts[f, b, 2], p0, p1, p2, sign, out, f, b
+            )
 
 
 def lbs_texels(pose, pivots: np.ndarray) -> np.ndarray:
