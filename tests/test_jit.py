@@ -91,3 +91,36 @@ def test_a_kernel_imported_from_another_module_compiles_after_its_importers_firs
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "(6.0, 5.0)"
+
+
+def test_a_cached_kernel_loads_without_numbas_context_refresh(tmp_path):
+    """A kernel's first call loads its cached machine code (bonevat.jit.load_cached) with no refresh
+    of numba's contexts: the refresh's imports (numba.np.polynomial) stay out, the overload counts as
+    a cache hit, and the result is the one numba's own load gives (FAST_LOAD False), bit for bit: the
+    same machine code, loaded either way. The kernel allocates its result (numba's runtime, which the
+    loaded code calls into)."""
+    (tmp_path / "cached_kernels.py").write_text(
+        "import numpy as np\nfrom bonevat.jit import kernel\n\n"
+        "@kernel\ndef roots(x):\n"
+        "    out = np.empty(len(x))\n"
+        "    for i in range(len(x)):\n"
+        "        out[i] = np.sqrt(x[i]) / 3.0\n"
+        "    return out\n"
+    )
+    code = (
+        f"import sys\nsys.path.insert(0, {str(tmp_path)!r})\n"
+        "import numpy as np\nimport bonevat.jit as jit\n"
+        "jit.FAST_LOAD = {fast}\n"
+        "from cached_kernels import roots\n"
+        "out = roots(np.linspace(0.0, 7.0, 11))\n"
+        "hits = sum(roots.dispatcher.stats.cache_hits.values())\n"
+        "refreshed = 'numba.np.polynomial.polynomial_core' in sys.modules\n"
+        "print(out.tobytes().hex(), hits, refreshed)\n"
+    )
+    compiled = _fresh(code.replace("{fast}", "False")).split()  # compiled and cached
+    numba_load = _fresh(code.replace("{fast}", "False")).split()
+    fast_load = _fresh(code.replace("{fast}", "True")).split()
+    assert compiled[0] == numba_load[0] == fast_load[0]
+    assert compiled[1:] == ["0", "True"]
+    assert numba_load[1:] == ["1", "True"]
+    assert fast_load[1:] == ["1", "False"]

@@ -59,6 +59,10 @@ OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "nump
 #: throughout: about the work whose numpy cost exceeds numba's import and cache loading.
 MIN_WORK = 2_000_000
 
+#: A kernel's first call loads its cached machine code with :func:`load_cached` (False: numba's own
+#: load, which first refreshes its typing and target contexts; tests).
+FAST_LOAD = True
+
 _DECIDED: contextvars.ContextVar[bool | None] = contextvars.ContextVar("bonevat_kernels", default=None)
 
 
@@ -71,6 +75,7 @@ class LazyKernel:
         self.py_func = fn
         self.options = options
         self._dispatcher = None
+        self._loaded = False  # whether the first call tried load_cached
         self.__name__ = fn.__name__
         self.__qualname__ = fn.__qualname__
         self.__doc__ = fn.__doc__
@@ -103,10 +108,47 @@ class LazyKernel:
             self._dispatcher = numba.njit(**OPTIONS, **self.options)(self.py_func)
 
     def __call__(self, *args):
-        return self.dispatcher(*args)
+        dispatcher = self.dispatcher
+        if not self._loaded:
+            self._loaded = True
+            if FAST_LOAD:
+                load_cached(dispatcher, args)
+        return dispatcher(*args)
 
     def __repr__(self) -> str:
         return f"<bonevat kernel {self.__module__}.{self.__qualname__}>"
+
+
+def load_cached(dispatcher, args) -> bool:
+    """Load ``dispatcher``'s machine code for ``args`` from numba's cache without numba's context
+    refresh; False where the cache has none (numba's own call then compiles it, refresh and all).
+
+    numba 0.68.1 (numba/core/dispatcher.py, ``Dispatcher.compile``) loads a cached overload through
+    ``Cache.load_overload`` (numba/core/caching.py), which first calls ``target_context.refresh()``:
+    ``CPUContext.load_additional_registries`` (numba/core/cpu.py) imports and installs every
+    implementation numba has (numba.np.linalg's import of scipy.linalg.cython_blas among them) and
+    the typing context reloads its registries — 1.5–1.9 s of CPU, most of a verify's fixed cost,
+    for typing and lowering that loaded machine code never does. The loaded code needs the NRT's
+    symbols alone (``rtsys.initialize``); the rest is numba's own ``_load_overload`` (index key,
+    rebuild, ``reload_init``) and what ``Dispatcher.compile`` does with a hit. A compile (a cache
+    miss, or a later call with other argument types) refreshes the contexts itself
+    (``CompilerBase.__init__``, numba/core/compiler.py)."""
+    from numba.core import compiler_lock
+    from numba.core.runtime import nrt
+
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    if sig in dispatcher.overloads:
+        return True
+    ctx = dispatcher.targetctx
+    with compiler_lock.global_compiler_lock:
+        nrt.rtsys.initialize(ctx)  # the one part of the refresh the loaded code calls into
+        cres = dispatcher._cache._load_overload(sig, ctx)
+        if cres is None or cres.objectmode:
+            return False
+        ctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+        dispatcher.add_overload(cres)
+        dispatcher._cache_hits[sig] += 1
+    return True
 
 
 def kernel(fn=None, **options):
