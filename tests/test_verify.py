@@ -208,3 +208,20 @@ def test_sixteen_bit_weights_bring_soldier_within_the_budget(tmp_path):
     assert report.passed, report.to_dict()
     assert report.overall()["sources"]["weights"] < 1e-5
     assert validate_gltf(out / "Soldier.glb")[0]["errors"] == 0
+
+
+def test_verify_of_an_lbs_bake_does_not_import_the_baking_modules(tmp_path):
+    """``bonevat verify`` of an lbs bake reads the bake and the rig: the bake's pipeline
+    (bonevat.bake and its stages, the mesh LOD generator) is imported by vertex bakes alone."""
+    import subprocess
+    import sys
+
+    folder = write_bake(bake(asset("CesiumMan")), tmp_path / "cesium")
+    code = (
+        "import sys\nfrom bonevat.cli import main\n"
+        f"status = main(['verify', {str(folder)!r}, '--json'])\n"
+        "print(sorted(m for m in sys.modules if m in ('bonevat.bake', 'bonevat.stages.grids', "
+        "'bonevat.lod.generate')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"

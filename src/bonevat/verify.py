@@ -34,7 +34,6 @@ import numpy as np
 
 from bonevat.accuracy import frames_per_chunk
 from bonevat.anim.transforms import inverse_transpose
-from bonevat.bake import rig_vertices
 from bonevat.combine import combine
 from bonevat.decode import (
     SKINNERS,
@@ -573,7 +572,12 @@ def verify(
     src = paths[0]
     character = combine(paths, rebind=meta.get("rebind", False))
     character, _ = split_authored(character, single_source=len(paths) == 1)  # LOD 0, as baked
-    encode = ENCODERS[mode] if mode != "vertex" else rig_vertices(character).encoder()
+    if mode == "vertex":
+        from bonevat.bake import rig_vertices  # the bake's modules, needed by vertex bakes alone
+
+        encode = rig_vertices(character).encoder()
+    else:
+        encode = ENCODERS[mode]
     scene = character.scene
     if character.skeleton.names != [b["name"] for b in meta["bones"]]:
         raise InputError(src, "has a different skeleton than the bake")
