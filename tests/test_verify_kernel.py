@@ -1,13 +1,15 @@
 """verify's compiled chain (bonevat.verify_kernel, bonevat.kernels.linear.chain_kernel) takes
 shortcuts that change no figure: states provably equal to another are blended once and their step
 is not measured, position states are blended without the leading zero (state_point), the
-tables' times are padded to whole vector steps, and several chunks are measured in one kernel call
-(bonevat.verify.CHAIN_GROUP_CHUNKS). Each is turned off here and the report compared.
+tables' times are padded to whole vector steps, several chunks are measured in one kernel call
+(bonevat.verify.CHAIN_GROUP_CHUNKS), and the rig is posed for several chunks' times at once
+(bonevat.verify.SAMPLE_BLOCK_TIMES). Each is turned off here and the report compared.
 
 Equalities are exact: a shared state is the same operations on the same values; state_point's
 blends differ from skin_point's in the sign of a zero only, which no figure sees (they read the
 states through differences, squared); padded columns are never read; a group's chunks are sampled
-and tabled alone and each time's column is blended alone, so grouping changes no operand.
+and tabled alone and each time's column is blended alone, so grouping changes no operand; the rig's
+hierarchy path poses each time with operations of that time alone.
 """
 
 from __future__ import annotations
@@ -73,13 +75,16 @@ def _arrays(report) -> list:
     ]
 
 
-@pytest.mark.parametrize(("mode", "root"), [("lbs", "keep"), ("matrix", "keep"), ("lbs", "extract")])
+@pytest.mark.parametrize(
+    ("mode", "root"), [("lbs", "keep"), ("matrix", "keep"), ("lbs", "extract"), ("dqs", "keep")]
+)
 def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
     """Every figure of the report and the arrays behind it, with each shortcut off and with all on:
     equal. The bake exercises every shortcut (S1 and S2 shared on the single-influence vertices,
     S1 blended apart on the six-influence ones, with and without root curves) and the figures are
     far from zero. The budget makes chunks of 4 times (46 frames and 45 midpoints: 12 chunks each,
-    the last shorter), measured 3 to a kernel call against one per call."""
+    the last shorter), measured 3 to a kernel call against one per call; the rig's deltas are posed
+    for all 46 times at once (SAMPLE_BLOCK_TIMES) against chunk by chunk and 8 times at a time."""
     src = tmp_path / "mixed.glb"
     src.write_bytes(_mixed_rig())
     out = write_bake(bake(src, BakeOptions(mode=mode, fps=30, root_motion=root)), tmp_path / f"{mode}-{root}")
@@ -92,6 +97,8 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
         (verify_kernel, "SHARED", False),
         (verify_kernel, "WIDTH_STEP", 1),
         (verify_module, "CHAIN_GROUP_CHUNKS", 1),
+        (verify_module, "SAMPLE_BLOCK_TIMES", 0),
+        (verify_module, "SAMPLE_BLOCK_TIMES", 8),
     ):
         with monkeypatch.context() as m:
             m.setattr(module, name, value)

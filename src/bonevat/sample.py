@@ -219,12 +219,20 @@ def sample_pose(character: Character, clip: Clip, times: np.ndarray) -> np.ndarr
     return _sample(character, clip, times, False)
 
 
-def _sample(character: Character, clip: Clip, times: np.ndarray, matrices: bool):
+def sample_hierarchy(character: Character, clip: Clip, times: np.ndarray) -> np.ndarray:
+    """:func:`sample_deltas`' hierarchy path (the one it takes below :data:`RIGID_MIN_BONE_FRAMES`)
+    whatever the count of bone-frames: each time's deltas are the same whichever other times are
+    posed with it (every operation is per time), so a caller may pose many times at once in place
+    of several calls that would each have taken this path."""
+    return _sample(character, clip, times, True, rigid_ok=False)
+
+
+def _sample(character: Character, clip: Clip, times: np.ndarray, matrices: bool, rigid_ok: bool = True):
     sk = character.skeleton
     times = np.asarray(times, dtype=np.float64)
     plan = pose_plan(character.scene, sk.nodes)
     rigid = None
-    if sk.count * len(times) >= RIGID_MIN_BONE_FRAMES:
+    if rigid_ok and sk.count * len(times) >= RIGID_MIN_BONE_FRAMES:
         rigid = rigid_plan(character.scene, plan, sk.nodes, sk.inverse_binds)
     if rigid is not None and _clip_is_rigid(plan, clip, rigid.slot):
         try:

@@ -53,7 +53,7 @@ from bonevat.errors import InputError
 from bonevat.io.bake_reader import BakeFiles, read_bake
 from bonevat.lod.authored import split_authored
 from bonevat.output import source_path
-from bonevat.sample import frame_grid, sample_deltas, sectioned_grid
+from bonevat.sample import RIGID_MIN_BONE_FRAMES, frame_grid, sample_deltas, sample_hierarchy, sectioned_grid
 from bonevat.streaming import SampleStats
 from bonevat.verify_blocks import ChunkErrors, angle_deg, distance
 from bonevat.verify_kernel import MeshChain, chain_errors, chain_tables, join
@@ -74,6 +74,12 @@ CHAIN_BUDGET_SCALE = 4
 #: peak; 4 chunks measured a little faster again, +83 MiB). Every figure is the same as chunk by
 #: chunk (tests/test_verify_kernel.py); 1: one chunk per call.
 CHAIN_GROUP_CHUNKS = 2
+
+#: The rig's deltas of chunks that :func:`~bonevat.sample.sample_deltas` poses by the hierarchy (fewer
+#: than RIGID_MIN_BONE_FRAMES bone-frames a chunk) are posed this many times at once
+#: (:class:`_ChunkDeltas`): the same values (each time's are its own), in fewer numpy calls. 0: chunk by
+#: chunk (tests).
+SAMPLE_BLOCK_TIMES = 2048
 
 SOURCES = ("influences", "weights", "transform_fit", "interpolation", "precision")
 #: Default pass threshold on the largest error, relative to each mesh's diagonal. The p99 must meet
@@ -293,6 +299,29 @@ def _reference_normals(normals: np.ndarray, bones, weights, cof: np.ndarray) -> 
     """Normals skinned by the blend of the influences' ``cof`` (see :func:`_normal_matrices`): (T, V, 3)."""
     m = np.sum(weights[:, :, None, None] * cof[:, bones], axis=-3)  # (T, V, 3, 3)
     return np.einsum("tvij,vj->tvi", m, normals)
+
+
+class _ChunkDeltas:
+    """sample_deltas(character, clip, times[t0 : t0 + chunk]) for each chunk's t0, in order: where
+    each chunk would be posed by the hierarchy, a block of chunks is posed at once
+    (:func:`~bonevat.sample.sample_hierarchy`, :data:`SAMPLE_BLOCK_TIMES`) and sliced."""
+
+    def __init__(self, character, clip, times: np.ndarray, chunk: int):
+        self.character, self.clip, self.times, self.chunk = character, clip, times, chunk
+        per_chunk = character.skeleton.count * min(chunk, len(times))
+        self.block = 0
+        if SAMPLE_BLOCK_TIMES and per_chunk < RIGID_MIN_BONE_FRAMES:
+            self.block = chunk * max(1, SAMPLE_BLOCK_TIMES // chunk)
+        self._start, self._deltas = -1, None
+
+    def __call__(self, t0: int) -> np.ndarray:
+        if not self.block:
+            return sample_deltas(self.character, self.clip, self.times[t0 : t0 + self.chunk])
+        start = t0 - t0 % self.block
+        if start != self._start:
+            self._start = start
+            self._deltas = sample_hierarchy(self.character, self.clip, self.times[start : start + self.block])
+        return self._deltas[t0 - start : t0 - start + self.chunk]
 
 
 class _MeshStream:
@@ -630,9 +659,13 @@ def verify(
                 for mi, mv in enumerate(meshes)
             ]
             pending: list = []  # chunks whose chain is measured together (_chain_group)
+            rig_at = _ChunkDeltas(character, clip, clip.start + np.minimum(times, clip.duration), chunk)
+            rig_before = _ChunkDeltas(  # at t − dt (clamped to the clip, as verify plays)
+                character, clip, clip.start + np.clip(times - VELOCITY_DT, 0.0, clip.duration), chunk
+            )
             for t0 in range(0, len(times), chunk):
                 tt = times[t0 : t0 + chunk]
-                deltas = sample_deltas(character, clip, clip.start + np.minimum(tt, clip.duration))
+                deltas = rig_at(t0)
                 texels_t, _ = encode(deltas, pivots64)
                 a, b, u = frame_position(rows, tt, loop=False)
                 interp64 = blend(mode, frame_texels64[a], frame_texels64[b], u[:, None, None, None])
@@ -642,7 +675,7 @@ def verify(
                 cof = _normal_matrices(deltas) if any(has_normals) else None
                 if label == "frames":  # the bake and the rig at t − dt (clamped to the clip, as verify plays)
                     tp = np.clip(tt - VELOCITY_DT, 0.0, clip.duration)
-                    deltas_p = sample_deltas(character, clip, clip.start + tp)
+                    deltas_p = rig_before(t0)
                     pa, pb, pu = frame_position(rows, tp, loop=False)
                     prev_args = (
                         deltas_p,
