@@ -127,10 +127,12 @@ def load_cached(dispatcher, args) -> bool:
     ``Cache.load_overload`` (numba/core/caching.py), which first calls ``target_context.refresh()``:
     ``CPUContext.load_additional_registries`` (numba/core/cpu.py) imports and installs every
     implementation numba has (numba.np.linalg's import of scipy.linalg.cython_blas among them) and
-    the typing context reloads its registries — 1.5–1.9 s of CPU, most of a verify's fixed cost,
-    for typing and lowering that loaded machine code never does. The loaded code needs the NRT's
-    symbols alone (``rtsys.initialize``); the rest is numba's own ``_load_overload`` (index key,
-    rebuild, ``reload_init``) and what ``Dispatcher.compile`` does with a hit. A compile (a cache
+    the typing context reloads its registries, for typing and lowering that loaded machine code
+    never does: a cached kernel's first call measured 0.54–0.60 s of CPU through numba's load
+    against 0.10 s through this one (process time, after numba's import; load average ~3). The
+    loaded code needs the NRT's symbols alone (``rtsys.initialize``); the rest is numba's own
+    ``_load_overload`` (index key, rebuild, ``reload_init``) and what ``Dispatcher.compile`` does
+    with a hit. A compile (a cache
     miss, or a later call with other argument types) refreshes the contexts itself
     (``CompilerBase.__init__``, numba/core/compiler.py)."""
     from numba.core import compiler_lock
