@@ -132,9 +132,8 @@ def load_cached(dispatcher, args) -> bool:
     against 0.10 s through this one (process time, after numba's import; load average ~3). The
     loaded code needs the NRT's symbols alone (``rtsys.initialize``); the rest is numba's own
     ``_load_overload`` (index key, rebuild, ``reload_init``) and what ``Dispatcher.compile`` does
-    with a hit. A compile (a cache
-    miss, or a later call with other argument types) refreshes the contexts itself
-    (``CompilerBase.__init__``, numba/core/compiler.py)."""
+    with a hit. A compile (a cache miss, or a later call with other argument types) refreshes the
+    contexts itself (``CompilerBase.__init__``, numba/core/compiler.py)."""
     from numba.core import compiler_lock
     from numba.core.runtime import nrt
 
