@@ -138,10 +138,10 @@ def load_cached(dispatcher, args) -> bool:
     from numba.core.runtime import nrt
 
     sig = tuple(dispatcher.typeof_pyval(a) for a in args)
-    if sig in dispatcher.overloads:
-        return True
     ctx = dispatcher.targetctx
-    with compiler_lock.global_compiler_lock:
+    with compiler_lock.global_compiler_lock:  # another thread's first call may be loading it too
+        if sig in dispatcher.overloads:
+            return True
         nrt.rtsys.initialize(ctx)  # the one part of the refresh the loaded code calls into
         cres = dispatcher._cache._load_overload(sig, ctx)
         if cres is None or cres.objectmode:
