@@ -137,13 +137,16 @@ def load_cached(dispatcher, args) -> bool:
     from numba.core import compiler_lock
     from numba.core.runtime import nrt
 
+    cache = getattr(dispatcher, "_cache", None)
+    if not (hasattr(cache, "_load_overload") and hasattr(dispatcher, "_cache_hits")):
+        return False  # a numba without these (checked against 0.68.1): numba's own load
     sig = tuple(dispatcher.typeof_pyval(a) for a in args)
     ctx = dispatcher.targetctx
     with compiler_lock.global_compiler_lock:  # another thread's first call may be loading it too
         if sig in dispatcher.overloads:
             return True
         nrt.rtsys.initialize(ctx)  # the one part of the refresh the loaded code calls into
-        cres = dispatcher._cache._load_overload(sig, ctx)
+        cres = cache._load_overload(sig, ctx)
         if cres is None or cres.objectmode:
             return False
         ctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
