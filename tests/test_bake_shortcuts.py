@@ -141,17 +141,22 @@ def _fan(tmp_path, omega: float):
     return path
 
 
-def test_a_proof_by_suspects_agrees_with_every_vertex(tmp_path):
-    """At every multiple, proven_over says over only where the measure of every vertex is over, and
-    it settles the multiples far over budget."""
-    path = _fan(tmp_path, 6.0)
+def _fan_search(tmp_path):
+    """The fan's character and clip as the rate search sees them: (character, clip, its influences,
+    (diagonals, offsets), the interpolation limits (max, p99))."""
     options = BakeOptions()
-    inputs = read_inputs([path], options)
+    inputs = read_inputs([_fan(tmp_path, 6.0)], options)
     ch, (clip,) = inputs.character, inputs.clips
     probe = rig_influences(ch)
     sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
     tol = options.tolerances
-    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    return ch, clip, probe, sizes, (tol.interpolation_rel, tol.interpolation_p99_rel)
+
+
+def test_a_proof_by_suspects_agrees_with_every_vertex(tmp_path):
+    """At every multiple, proven_over says over only where the measure of every vertex is over, and
+    it settles the multiples far over budget."""
+    ch, clip, probe, sizes, limits = _fan_search(tmp_path)
     _, rel = _midpoint_error("lbs", ch, clip, 24.0, probe, sizes, ["fan"])
     suspects = suspect_vertices(rel, sizes[1])
     assert len(suspects) == 64  # MIN_SUSPECTS of 400 vertices
@@ -323,14 +328,7 @@ def test_a_store_past_its_memory_bakes_the_same(tmp_path, monkeypatch):
 def test_a_witness_agrees_with_every_vertex(tmp_path):
     """At every multiple, witness_over (two key intervals of the fan's 24) says over only where the
     measure of every vertex is over, and it settles the multiples far over budget."""
-    path = _fan(tmp_path, 6.0)
-    options = BakeOptions()
-    inputs = read_inputs([path], options)
-    ch, (clip,) = inputs.character, inputs.clips
-    probe = rig_influences(ch)
-    sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
-    tol = options.tolerances
-    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    ch, clip, probe, sizes, limits = _fan_search(tmp_path)
     _, rel = _midpoint_error("lbs", ch, clip, 24.0, probe, sizes, ["fan"])
     suspects = suspect_vertices(rel, sizes[1])
     proofs = []
@@ -352,14 +350,7 @@ def test_bounded_block_shares_are_every_vertex_s(tmp_path, monkeypatch, runs):
     monkeypatch.setenv("BONEVAT_KERNELS", "1")
     monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
     monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
-    path = _fan(tmp_path, 6.0)
-    options = BakeOptions()
-    inputs = read_inputs([path], options)
-    ch, (clip,) = inputs.character, inputs.clips
-    probe = rig_influences(ch)
-    sizes = (diagonals(probe, rest_deltas(ch), 1), mesh_offsets(probe, 1))
-    tol = options.tolerances
-    limits = (tol.interpolation_rel, tol.interpolation_p99_rel)
+    ch, clip, probe, sizes, limits = _fan_search(tmp_path)
     grid = sectioned_grid(clip, Fraction(24), 24, runs)
     starts = block_starts(24)
     bounded = grid_stage._blocks_by_bounds(
