@@ -5,7 +5,8 @@ Run from the repository root::
     python bench/bench_kernels.py                              # prints the Markdown section
     python bench/bench_kernels.py --write docs/benchmarks.md   # ... and replaces it there
     python bench/bench_kernels.py --quick                      # a smoke run (small inputs, 1 round)
-    python bench/bench_kernels.py --only sample --write docs/benchmarks.md   # one row, rerun alone
+    python bench/bench_kernels.py --only sample --write docs/benchmarks.md   # two rows, rerun alone
+    python bench/bench_kernels.py --only fresh --write docs/benchmarks.md    # the fresh install's row
     python bench/bench_kernels.py --bakes --write docs/benchmarks.md  # the default bakes alone
 
 Measured in child processes that import either the baseline commit's ``src/`` (``--against``,
@@ -29,7 +30,7 @@ them).
 
 ``--only sample`` measures these two alone and, with ``--write``, replaces those rows of the
 section's table where the document has them, keeping the other rows, with a note under the table
-that names the command which reran them.
+that names the command which reran them; ``--only fresh`` does the same for the fresh install's row.
 
 The working tree's children share one numba cache folder, filled before the rounds (``python -m
 bonevat.jit`` and one unmeasured bake of each input), so the rounds measure a warm cache; the fresh
@@ -138,12 +139,14 @@ SAMPLE_DELTAS_ROW = "library: sample_deltas (matrices) + encode_lbs"
 ONLY_NOTE = "The rows 'library: sample …' were rerun alone by"
 #: the note's earlier wording, replaced too
 ONLY_NOTES = (ONLY_NOTE, "The row 'library: sample + encode_lbs' was rerun alone by")
+FRESH_ROW = "CesiumMan: `bonevat bake`, fresh process, empty numba cache"
+#: how the note under the table that names a rerun of the fresh-install row begins
+FRESH_NOTE = f"The row '{FRESH_ROW}' was rerun alone by"
 
 
-def _replace_rows(path: Path, rows: list[list[str]], note: str) -> None:
+def _replace_rows(path: Path, rows: list[list[str]], note: str, earlier: tuple[str, ...]) -> None:
     """In the section of ``path``, each table row whose label is one of ``rows``' replaced by it, and
-    the note under the table (:data:`ONLY_NOTE`) replaced by ``note``; the section written whole
-    where the document has none."""
+    the note under the table that begins as one of ``earlier`` replaced by ``note``."""
     from _docs import split_sections
 
     text = path.read_text(encoding="utf-8")
@@ -154,7 +157,7 @@ def _replace_rows(path: Path, rows: list[list[str]], note: str) -> None:
     lines, placed = [], set()
     for line in body.splitlines():
         label = line.split("|")[1].strip() if line.startswith("| ") else None
-        if line.startswith(ONLY_NOTES):
+        if line.startswith(earlier):
             continue
         if label in fresh:  # the rows measured, in their order, where the first of them was
             if not placed:
@@ -195,8 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write", type=Path, help="replace this section in a Markdown file (docs/benchmarks.md)")
     ap.add_argument(
         "--only",
-        choices=["sample"],
-        help="measure only the library's sample + encode_lbs rows (with --write: replace those rows alone)",
+        choices=["sample", "fresh"],
+        help="measure only the library's sample + encode_lbs rows, or only CesiumMan's first bake of a "
+        "fresh install (with --write: replace those rows alone)",
     )
     args = ap.parse_args(argv)
     if args.worker:
@@ -230,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
             ("library: default bake", "bake", lib),
         ]
         if args.only:
-            jobs = jobs[:2]
+            jobs = jobs[:2] if args.only == "sample" else []
         else:
             jobs = jobs[1:] if args.bakes else jobs
         if not args.quick and not args.only:
@@ -249,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
             results[label] = interleaved(srcs, script, [kind, str(path)], n)
             load.append(os.getloadavg()[0])
         first = {}
-        if not args.only and not args.bakes:
+        if (not args.only and not args.bakes) or args.only == "fresh":
             log("CesiumMan: first bake of a fresh install ...")
             asset = REPO / "tests" / "assets" / "CesiumMan.glb"
             first = {
@@ -290,29 +294,11 @@ def main(argv: list[str] | None = None) -> int:
             ]
         )
     cmd = "python bench/bench_kernels.py" + "".join(" " + a for a in (sys.argv[1:] if argv is None else argv))
-    if args.only:
-        loads = ", ".join(f"{x:.1f}" for x in load)
-        # the note names what each row measures, as the table's own text does not
-        what = (
-            f"'{SAMPLE_ROW}' samples by `bonevat.sample.sample_pose` where the version has it (the "
-            "deltas' matrices left out, formed at their first use) and `sample_deltas` where it does "
-            f"not; '{SAMPLE_DELTAS_ROW}' by `sample_deltas` in both (the matrices formed: what a bake, "
-            "whose weights chooser and accuracy pass read them, samples)."
-        )
-        note = (
-            f"{ONLY_NOTE} `{cmd}` ({total / 60:.1f} minutes, load average {loads} before and after): "
-            f"medians of {rounds} round{'s' * (rounds != 1)}; the other rows are the run above's. {what}"
-        )
-        text = "\n".join([markdown_table(head, rows, right=set(range(2, len(head)))), "", note])
-        print(text)
-        if args.write:
-            _replace_rows(args.write, rows, note)
-        return 0
     if first:
         fb, fn = medians(first[before]), medians(first["now"])
         rows.append(
             [
-                "CesiumMan: `bonevat bake`, fresh process, empty numba cache",
+                FRESH_ROW,
                 "",
                 _s(fb["s"]),
                 _s(fn["s"]),
@@ -326,6 +312,28 @@ def main(argv: list[str] | None = None) -> int:
                 f"{fn['peak_mib']:.0f}",
             ]
         )
+    if args.only:
+        loads = ", ".join(f"{x:.1f}" for x in load)
+        # the note names what each row measures, as the table's own text does not
+        what = (
+            f"'{SAMPLE_ROW}' samples by `bonevat.sample.sample_pose` where the version has it (the "
+            "deltas' matrices left out, formed at their first use) and `sample_deltas` where it does "
+            f"not; '{SAMPLE_DELTAS_ROW}' by `sample_deltas` in both (the matrices formed: what a bake, "
+            "whose weights chooser and accuracy pass read them, samples)."
+        )
+        if args.only == "fresh":
+            what = "A new process with an empty numba cache (a folder of its own) bakes CesiumMan."
+        opening, earlier = (ONLY_NOTE, ONLY_NOTES) if args.only == "sample" else (FRESH_NOTE, (FRESH_NOTE,))
+        n = rounds if args.only == "sample" else bake_rounds
+        note = (
+            f"{opening} `{cmd}` ({total / 60:.1f} minutes, load average {loads} before and after): "
+            f"medians of {n} round{'s' * (n != 1)}; the other rows are the run above's. {what}"
+        )
+        text = "\n".join([markdown_table(head, rows, right=set(range(2, len(head)))), "", note])
+        print(text)
+        if args.write:
+            _replace_rows(args.write, rows, note, earlier)
+        return 0
     frames = {label: medians(runs["now"]).get("frames") for label, runs in results.items()}
     lines = [
         BAKES_SECTION if args.bakes else SECTION,
