@@ -272,9 +272,9 @@ def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, 
     real_add, real_diffs = intervals.IntervalStore._add, intervals.IntervalStore.diffs
     real_witness, real_blocks = grid_stage.witness_over, grid_stage._blocks_by_bounds
 
-    def add(self, keys, diff):
+    def add(self, keys, *args):
         formed.append(len(keys))
-        return real_add(self, keys, diff)
+        return real_add(self, keys, *args)
 
     def diffs(self, times, *args):
         asked.append((len(times) - 1) // 2)

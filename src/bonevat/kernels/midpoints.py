@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonevat.jit import kernel
+from bonevat.jit import kernel, use_kernels
 
 #: the modes whose skin is linear in per-bone 3×4 matrices (the dqs measure has its own decode)
 LINEAR_MODES = ("lbs", "matrix")
@@ -94,23 +94,25 @@ def interval_diffs(mode: str, texels: np.ndarray, pivots: np.ndarray, keep: np.n
 
 
 @kernel
-def _bone_bounds(table, pivots, alpha, beta):  # pragma: no cover - compiled
-    """alpha[b], beta[b] = the largest over the frames f of table (B, 3, 4, F) of ‖A_b(f)‖_F and of
-    |A_b(f) p_b + c_b(f)|, [A | c] the frame's 3×4 matrix, p_b the bone's pivot."""
-    for b in range(table.shape[0]):
-        px, py, pz = pivots[b, 0], pivots[b, 1], pivots[b, 2]
-        a2, b2 = 0.0, 0.0
-        for f in range(table.shape[3]):
-            fro, at = 0.0, 0.0
-            for i in range(3):
-                r0, r1, r2 = table[b, i, 0, f], table[b, i, 1, f], table[b, i, 2, f]
-                fro += r0 * r0 + r1 * r1 + r2 * r2
-                y = r0 * px + r1 * py + r2 * pz + table[b, i, 3, f]
-                at += y * y
-            a2 = max(a2, fro)
-            b2 = max(b2, at)
-        alpha[b] = np.sqrt(a2)
-        beta[b] = np.sqrt(b2)
+def _bone_bounds(table, pivots, firsts, ends, alpha, beta):  # pragma: no cover - compiled
+    """alpha[g, b], beta[g, b] = the largest over the frames firsts[g] ≤ f < ends[g] of table
+    (B, 3, 4, F) of ‖A_b(f)‖_F and of |A_b(f) p_b + c_b(f)|, [A | c] the frame's 3×4 matrix, p_b
+    the bone's pivot (0 over no frames)."""
+    for g in range(firsts.shape[0]):
+        for b in range(table.shape[0]):
+            px, py, pz = pivots[b, 0], pivots[b, 1], pivots[b, 2]
+            a2, b2 = 0.0, 0.0
+            for f in range(firsts[g], ends[g]):
+                fro, at = 0.0, 0.0
+                for i in range(3):
+                    r0, r1, r2 = table[b, i, 0, f], table[b, i, 1, f], table[b, i, 2, f]
+                    fro += r0 * r0 + r1 * r1 + r2 * r2
+                    y = r0 * px + r1 * py + r2 * pz + table[b, i, 3, f]
+                    at += y * y
+                a2 = max(a2, fro)
+                b2 = max(b2, at)
+            alpha[g, b] = np.sqrt(a2)
+            beta[g, b] = np.sqrt(b2)
 
 
 def bone_bounds(diff: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +120,36 @@ def bone_bounds(diff: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, np.nd
     its frames, and the largest length of its motion of the bone's pivot: the α and β of
     :func:`bonevat.stages.grids._worst_by_bounds` (which scales its bound by a relative slack that
     covers the rounding of another order of these sums)."""
+    alpha, beta = run_bounds(diff, pivots, np.zeros(1, dtype=np.int64))
+    return alpha[0], beta[0]
+
+
+def run_bounds(diff: np.ndarray, pivots: np.ndarray, firsts) -> tuple[np.ndarray, np.ndarray]:
+    """(G, B), (G, B): :func:`bone_bounds` of each run of frames of ``diff`` from ``firsts`` (G first
+    frames, increasing: a run up to the next, the last to the end; zero for a run of no frames), in
+    one call: the per-block bounds of :func:`bonevat.stages.grids._blocks_by_bounds`."""
     pivots = np.ascontiguousarray(pivots, dtype=np.float64)
-    alpha, beta = np.empty(len(pivots)), np.empty(len(pivots))
-    _bone_bounds(diff.transpose(1, 2, 3, 0), pivots, alpha, beta)
+    firsts = np.asarray(firsts, dtype=np.int64)
+    ends = np.append(firsts[1:], len(diff)).astype(np.int64)
+    alpha, beta = np.empty((len(firsts), len(pivots))), np.empty((len(firsts), len(pivots)))
+    _bone_bounds(diff.transpose(1, 2, 3, 0), pivots, firsts, ends, alpha, beta)
     return alpha, beta
+
+
+@kernel
+def _gather_columns(src, cols, where, out):  # pragma: no cover - compiled
+    for r in range(src.shape[0]):
+        for j in range(cols.shape[0]):
+            out[r, where[j]] = src[r, cols[j]]
+
+
+def gather_columns(src: np.ndarray, cols: np.ndarray, where: np.ndarray, out: np.ndarray) -> None:
+    """out[:, where[j]] = src[:, cols[j]] for each j: the interval store's gather of one chunk's
+    columns (:class:`bonevat.stages.intervals.IntervalStore`), rows (B · 3 · 4) of float64; numpy's
+    fancy indexing where the kernels are off."""
+    if use_kernels(src.shape[0] * len(cols)):
+        _gather_columns(
+            src, np.ascontiguousarray(cols, dtype=np.int64), np.ascontiguousarray(where, dtype=np.int64), out
+        )
+    else:
+        out[:, where] = src[:, cols]

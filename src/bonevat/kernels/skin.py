@@ -33,34 +33,41 @@ def _frames_last(mats: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def _skin_norms_max(positions, bones, weights, order, table, f0, f1, group, out):  # pragma: no cover
+def _skin_norms_max(positions, bones, weights, order, table, step, group, out):  # pragma: no cover
     """out[v, group[f]] = max(out[v, group[f]], |Σ_i w_i table[b_i, :, :, f] (x_v, 1)|²) over the
-    frames f0 ≤ f < f1 of ``table`` (B, 3, 4, F), for the vertices v in ``order``; group (F,) each
-    frame's column of ``out`` (V, G)."""
-    frames = f1 - f0
-    acc = np.empty((3, frames))
-    for j in range(order.shape[0]):
-        v = order[j]
-        acc[:] = 0.0
-        x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
-        for i in range(bones.shape[1]):
-            w = weights[v, i]
-            if w == 0.0:
-                continue
-            b = bones[v, i]
-            wx, wy, wz = w * x, w * y, w * z
-            for c in range(3):
-                m = table[b, c]
-                a = acc[c]
-                for f in range(frames):
-                    g = f0 + f
-                    a[f] += ((m[0, g] * wx + m[1, g] * wy) + m[2, g] * wz) + m[3, g] * w
-        row = out[v]
-        for f in range(frames):
-            n = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]
-            g = group[f0 + f]
-            if g >= 0 and n > row[g]:
-                row[g] = n
+    frames f of ``table`` (B, 3, 4, F), ``step`` frames at a time, for the vertices v in ``order``;
+    group (F,) each frame's column of ``out`` (V, G), −1: left out. Each frame's sums are formed
+    in one order whatever the step (so the step does not change a bit); the inner loop reads one
+    matrix entry's row of consecutive frames, sliced once per influence, which LLVM vectorises."""
+    frames = table.shape[3]
+    acc = np.empty((3, min(step, frames)))
+    for f0 in range(0, frames, step):
+        f1 = min(frames, f0 + step)
+        n = f1 - f0
+        for j in range(order.shape[0]):
+            v = order[j]
+            acc[:] = 0.0
+            x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+            for i in range(bones.shape[1]):
+                w = weights[v, i]
+                if w == 0.0:
+                    continue
+                b = bones[v, i]
+                wx, wy, wz = w * x, w * y, w * z
+                for c in range(3):
+                    r0 = table[b, c, 0, f0:f1]
+                    r1 = table[b, c, 1, f0:f1]
+                    r2 = table[b, c, 2, f0:f1]
+                    r3 = table[b, c, 3, f0:f1]
+                    a = acc[c]
+                    for f in range(n):
+                        a[f] += ((r0[f] * wx + r1[f] * wy) + r2[f] * wz) + r3[f] * w
+            row = out[v]
+            for f in range(n):
+                s = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]
+                g = group[f0 + f]
+                if g >= 0 and s > row[g]:
+                    row[g] = s
 
 
 def linear_skin_norms(positions, bones, weights, delta: np.ndarray, groups=None) -> np.ndarray:
@@ -81,9 +88,8 @@ def linear_skin_norms(positions, bones, weights, delta: np.ndarray, groups=None)
     table = delta[:, :, :3].transpose(1, 2, 3, 0)  # frames last: a view where delta is one
     if table.dtype != np.float64 or not table.flags.c_contiguous:  # (the rate search's differences are)
         table = _frames_last(delta[:, :, :3])
-    for f0 in range(0, len(delta), FRAMES_PER_PASS):
-        f1 = min(len(delta), f0 + FRAMES_PER_PASS)
-        _skin_norms_max(positions, bones, weights, order, table, f0, f1, group, out)
+    if len(delta):
+        _skin_norms_max(positions, bones, weights, order, table, FRAMES_PER_PASS, group, out)
     out = np.sqrt(out)
     return out[:, 0] if groups is None else out
 

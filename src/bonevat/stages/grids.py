@@ -633,15 +633,11 @@ def _blocks_by_bounds(
     diff = _interval_diffs(mode, character, clip, times, keep, False)  # (I, B, 3, 4), zero where left out
     if not use_kernels(v * len(diff)):
         return None
-    from bonevat.kernels.midpoints import bone_bounds
+    from bonevat.kernels.midpoints import run_bounds
     from bonevat.kernels.skin import linear_skin_norms as compiled
 
     pivots = character.skeleton.pivots
-    ends = [*groups[1:], len(diff)]
-    alpha, beta = np.zeros((len(groups), len(pivots))), np.zeros((len(groups), len(pivots)))
-    for g, (f0, f1) in enumerate(zip(groups, ends, strict=True)):
-        if f1 > f0:
-            alpha[g], beta[g] = bone_bounds(diff[f0:f1], pivots)
+    alpha, beta = run_bounds(diff, pivots, groups)  # (G, B) each
     reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
     bound = np.einsum("vk,gvk->vg", probe.weights, alpha[:, probe.bones] * reach + beta[:, probe.bones])
     bound *= 1.0 + PROOF_SLACK

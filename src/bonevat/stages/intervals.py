@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bonevat.kernels.midpoints import gather_columns
+
 #: Form each frame interval's difference once per clip (off: every grid whole).
 SHARED = True
 #: The most memory one clip's differences take (a clip past it forms its next grids whole).
@@ -35,13 +37,19 @@ STORE_BYTES = 1 << 28
 
 
 class IntervalStore:
-    """One clip's differences by their intervals' three times: ``diffs(times, form, paths)``."""
+    """One clip's differences by their intervals' three times: ``diffs(times, form, paths)``.
+
+    Each formed call's (B, 3, 4, n) array is kept as it came (a chunk, not copied into one table); a
+    grid's intervals are gathered from the chunks that hold them, or returned as the chunk itself
+    where one call formed exactly them."""
 
     def __init__(self, clip, mode: str):
         self.clip, self.mode = clip, mode
-        self.index: dict[bytes, int] = {}
-        self.table: np.ndarray | None = None  # (B, 3, 4, capacity): frames last, as the skin reads
-        self.used = 0
+        self.index: dict[bytes, int] = {}  # an interval's slot: the chunks' columns numbered in turn
+        self.chunks: list[np.ndarray] = []  # (B, 3, 4, n) each: frames last, as the skin reads
+        self.firsts: list[int] = []  # each chunk's first slot
+        self.used = 0  # intervals stored (the memory cap counts them)
+        self.slots = 0  # columns of every chunk
         self.shared = True  # False once a call did not take the rigid poser
 
     def diffs(self, times: np.ndarray, form, paths, whole: int | None = None) -> np.ndarray:
@@ -57,8 +65,9 @@ class IntervalStore:
         at = np.fromiter((self.index.get(k, -1) for k in keys), dtype=np.int64, count=intervals)
         missing = np.flatnonzero(at < 0)
         if not len(missing):
-            return np.take(self.table, at, axis=3)
-        if self.table is not None and (self.used + len(missing)) * self.table[..., 0].nbytes > STORE_BYTES:
+            return self._gather(at)
+        per_interval = self.chunks[0][..., 0].nbytes if self.chunks else 0
+        if (self.used + len(missing)) * per_interval > STORE_BYTES:
             self.shared = False  # a clip's grids past the memory kept for them: each formed whole
             return _formed(times, form, paths, whole)[0]
         sub, slots = (times, None) if len(missing) == intervals else _runs(times, missing)
@@ -68,25 +77,40 @@ class IntervalStore:
         if not rigid:  # a time the rigid poser refuses: the whole grid takes the matrix poser
             self.shared = False
             return diff if slots is None else _formed(times, form, paths, whole)[0]
+        diff = np.ascontiguousarray(diff)
         if slots is None:
-            self._add(keys, diff)
-            return np.ascontiguousarray(diff)
-        self._add([keys[i] for i in missing], diff[..., slots])
+            self._add(keys, diff, np.arange(intervals))
+            return diff
+        self._add([keys[i] for i in missing], diff, slots)
         at = np.fromiter((self.index[k] for k in keys), dtype=np.int64, count=intervals)
-        return np.take(self.table, at, axis=3)
+        return self._gather(at)
 
-    def _add(self, keys: list[bytes], diff: np.ndarray) -> None:
-        n = len(keys)
-        if self.table is None:
-            self.table = np.empty((*diff.shape[:-1], max(n, 64)))
-        if self.used + n > self.table.shape[-1]:
-            grown = np.empty((*self.table.shape[:-1], max(2 * self.table.shape[-1], self.used + n)))
-            grown[..., : self.used] = self.table[..., : self.used]
-            self.table = grown
-        self.table[..., self.used : self.used + n] = diff
-        for j, k in enumerate(keys):
-            self.index.setdefault(k, self.used + j)
-        self.used += n
+    def _add(self, keys: list[bytes], diff: np.ndarray, columns: np.ndarray) -> None:
+        """Keep ``diff`` (B, 3, 4, n) as a chunk; keys[j] is its column columns[j]."""
+        first = self.slots
+        self.chunks.append(diff)
+        self.firsts.append(first)
+        for k, c in zip(keys, columns.tolist(), strict=True):
+            self.index.setdefault(k, first + c)
+        self.slots += diff.shape[-1]
+        self.used += len(keys)
+
+    def _gather(self, at: np.ndarray) -> np.ndarray:
+        """(B, 3, 4, len(at)) the columns of slots ``at``: a chunk itself where ``at`` is all of it."""
+        chunk = np.searchsorted(self.firsts, at, side="right") - 1
+        one = int(chunk[0])
+        whole = self.chunks[one]
+        if (chunk == one).all() and len(at) == whole.shape[-1]:
+            cols = at - self.firsts[one]
+            if (cols == np.arange(len(at))).all():
+                return whole
+        out = np.empty((*whole.shape[:-1], len(at)))
+        rows = out.reshape(-1, len(at))
+        for k in np.unique(chunk).tolist():
+            where = np.flatnonzero(chunk == k)
+            src = self.chunks[k]
+            gather_columns(src.reshape(-1, src.shape[-1]), at[where] - self.firsts[k], where, rows)
+        return out
 
 
 def _keys(times: np.ndarray) -> list[bytes]:
