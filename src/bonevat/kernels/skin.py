@@ -95,6 +95,68 @@ def linear_skin_norms(positions, bones, weights, delta: np.ndarray, groups=None)
 
 
 @kernel
+def _skin_norms_runs(
+    positions, bones, weights, order, table, firsts, ends, want, step, out
+):  # pragma: no cover
+    """out[v, g] = max(out[v, g], |Σ_i w_i table[b_i, :, :, f] (x_v, 1)|²) over the frames
+    firsts[g] ≤ f < ends[g] of ``table`` (B, 3, 4, F), for the vertices v in ``order`` and the runs g
+    with want[v, g]: :func:`_skin_norms_max`'s sums, frame by frame in the same order, run by run
+    (each run's matrices stay in cache while its vertices read them)."""
+    acc = np.empty((3, step))
+    for g in range(firsts.shape[0]):
+        for f0 in range(firsts[g], ends[g], step):
+            f1 = min(ends[g], f0 + step)
+            n = f1 - f0
+            for j in range(order.shape[0]):
+                v = order[j]
+                if not want[v, g]:
+                    continue
+                acc[:] = 0.0
+                x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+                for i in range(bones.shape[1]):
+                    w = weights[v, i]
+                    if w == 0.0:
+                        continue
+                    b = bones[v, i]
+                    wx, wy, wz = w * x, w * y, w * z
+                    for c in range(3):
+                        r0 = table[b, c, 0, f0:f1]
+                        r1 = table[b, c, 1, f0:f1]
+                        r2 = table[b, c, 2, f0:f1]
+                        r3 = table[b, c, 3, f0:f1]
+                        a = acc[c]
+                        for f in range(n):
+                            a[f] += ((r0[f] * wx + r1[f] * wy) + r2[f] * wz) + r3[f] * w
+                best = out[v, g]
+                for f in range(n):
+                    s = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]
+                    if s > best:
+                        best = s
+                out[v, g] = best
+
+
+def skin_norms_by_run(positions, bones, weights, delta: np.ndarray, groups, want: np.ndarray) -> np.ndarray:
+    """(V, G) :func:`linear_skin_norms` ``(…, delta, groups)`` where ``want`` (V, G) bool, zero
+    elsewhere: each vertex measured over the runs of frames asked of it alone, every value the one
+    the whole measure finds, bit for bit (the same sums per frame; a maximum does not depend on the
+    frames beside it)."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    bones = np.ascontiguousarray(bones, dtype=np.int64)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    firsts = np.asarray(groups, dtype=np.int64)
+    ends = np.append(firsts[1:], len(delta)).astype(np.int64)
+    out = np.zeros((len(positions), len(firsts)))
+    order = np.lexsort(bones.T[::-1])
+    table = delta[:, :, :3].transpose(1, 2, 3, 0)
+    if table.dtype != np.float64 or not table.flags.c_contiguous:
+        table = _frames_last(delta[:, :, :3])
+    if len(delta):
+        want = np.ascontiguousarray(want, dtype=np.bool_)
+        _skin_norms_runs(positions, bones, weights, order, table, firsts, ends, want, FRAMES_PER_PASS, out)
+    return np.sqrt(out)
+
+
+@kernel
 def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  # pragma: no cover
     """One chunk of frames of the accuracy pass, in float32 as its specification's products are.
     table (B, K, 3, 4, F) float32: kind 0 the exact deltas D, 1 the fit's difference D_fit − D, 2 + p

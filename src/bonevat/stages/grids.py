@@ -613,19 +613,24 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
 #: :func:`block_shares` measures each block's max and p99 on the vertices whose bound may reach them,
 #: as :func:`_worst_by_bounds` measures a grid's (off: every vertex).
 BOUNDED_BLOCKS = True
-#: ... and measures every vertex at once where the bounds leave more than this share of them to measure.
+#: ... and measures every vertex at once where the bounds leave more than this share of the
+#: (vertex, block) pairs to measure.
 BLOCKS_MEASURED_SHARE = 0.6
+#: ... each vertex in the blocks where its bound may reach the block's figures alone (off: in every
+#: block, once it is measured in one).
+BLOCKS_APART = True
 
 
 def _blocks_by_bounds(
     mode, character, clip, times, probe: VertexSet, groups, held, offsets
 ) -> np.ndarray | None:
     """(V, G) per vertex its worst midpoint error over each run of frame intervals from ``groups``
-    where it decides a mesh's max or p99 in that run, elsewhere an upper bound below those; or None
-    where the bounds do not settle it. :func:`_worst_by_bounds`' bound and argument, per run: the
-    bound's per-bone terms are the run's largest, the vertices with the largest bounds in any run are
-    measured in every run at once, and a run is settled for a mesh where every vertex not measured
-    has a bound below the c-th largest error measured there."""
+    where it may decide a mesh's max or p99 in that run, elsewhere an upper bound below those; or
+    None where the bounds leave too much to measure. :func:`_worst_by_bounds`' bound and argument,
+    run by run: the bound's per-bone terms are the run's largest, the vertices with the largest
+    bounds in a run are measured there, and a run is settled for a mesh where every vertex not
+    measured there has a bound below the c-th largest error measured there (so the run's c largest
+    errors, all that its max and p99 read, are measured ones; the other values do not matter)."""
     v = len(probe.positions)
     keep = ~step_intervals(clip, times[0::2], held)
     if len(times) < 3 or not keep.any():
@@ -634,14 +639,16 @@ def _blocks_by_bounds(
     if not use_kernels(v * len(diff)):
         return None
     from bonevat.kernels.midpoints import run_bounds
-    from bonevat.kernels.skin import linear_skin_norms as compiled
+    from bonevat.kernels.skin import linear_skin_norms, skin_norms_by_run
 
     pivots = character.skeleton.pivots
     alpha, beta = run_bounds(diff, pivots, groups)  # (G, B) each
     reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
     bound = np.einsum("vk,gvk->vg", probe.weights, alpha[:, probe.bones] * reach + beta[:, probe.bones])
     bound *= 1.0 + PROOF_SLACK
-    wanted = np.zeros(v, dtype=bool)
+    g = len(groups)
+    wanted = np.zeros((v, g), dtype=bool)
+    columns = np.arange(g)
     meshes = []
     for k in range(len(offsets) - 1):
         lo, hi = int(offsets[k]), int(offsets[k + 1])
@@ -649,29 +656,36 @@ def _blocks_by_bounds(
         if n:
             c = n - math.floor(0.99 * (n - 1))
             take = min(n, max(2 * c, MIN_SUSPECTS, math.ceil(BOUNDED_SHARES[0] * n)))
-            wanted[lo + np.argpartition(bound[lo:hi], n - take, axis=0)[n - take :].ravel()] = True
+            top = np.argpartition(bound[lo:hi], n - take, axis=0)[n - take :]  # (take, G)
+            wanted[lo + top, columns] = True
             meshes.append((lo, hi, c))
+    if not BLOCKS_APART:
+        wanted[:] = wanted.any(axis=1, keepdims=True)
     worst = bound.copy()
-    done = np.zeros(v, dtype=bool)
-    for _ in range(2):  # the first measure, then every vertex whose bound reaches a c-th largest there
-        sel = np.flatnonzero(wanted & ~done)
-        if wanted.sum() > BLOCKS_MEASURED_SHARE * v:
+    done = np.zeros((v, g), dtype=bool)
+    while True:  # measure, then every pair whose bound reaches a c-th largest measured there
+        todo = wanted & ~done
+        if wanted.sum() > BLOCKS_MEASURED_SHARE * v * g:
             return None
-        if len(sel):
-            worst[sel] = compiled(probe.positions[sel], probe.bones[sel], probe.weights[sel], diff, groups)
-            done[sel] = True
-        more = np.zeros(v, dtype=bool)
+        rows = np.flatnonzero(todo.any(axis=1))
+        if len(rows):
+            sub = todo[rows]
+            args = (probe.positions[rows], probe.bones[rows], probe.weights[rows], diff, groups)
+            got = skin_norms_by_run(*args, sub) if BLOCKS_APART else linear_skin_norms(*args)
+            worst[rows] = np.where(sub, got, worst[rows])
+            done |= todo
+        more = np.zeros((v, g), dtype=bool)
         for lo, hi, c in meshes:
             inside = done[lo:hi]
             if inside.all():
                 continue
-            got = worst[lo:hi][inside]  # (measured, G)
-            cth = np.partition(got, len(got) - c, axis=0)[len(got) - c] if len(got) >= c else 0.0 * got[0]
-            more[lo:hi] = ~inside & np.any(bound[lo:hi] >= cth, axis=1)
+            got = np.where(inside, worst[lo:hi], -np.inf)  # every run has at least c measured
+            n = hi - lo
+            cth = np.partition(got, n - c, axis=0)[n - c]  # (G,) the c-th largest measured
+            more[lo:hi] = ~inside & (bound[lo:hi] >= cth)
         if not more.any():
             return worst
         wanted |= more
-    return None
 
 
 def midpoint_times(grid: FrameGrid) -> np.ndarray:
