@@ -8,6 +8,10 @@
   (:func:`bonevat.stages.grids.witness_over`), measures a sectioned grid's blocks on the vertices
   their bounds leave (:data:`bonevat.stages.grids.BOUNDED_BLOCKS`), and forms one grid's midpoint
   differences once (:data:`bonevat.stages.grids.DIFFS_KEPT`); a bake with none of these is the same;
+  a block's vertices are measured in the blocks their bounds may decide alone
+  (:data:`bonevat.stages.grids.BLOCKS_APART`) and a grid's larger share of vertices does not measure
+  the smaller share's again (:data:`bonevat.stages.grids.REMEASURE_SHARES`): the same shares and
+  the same per-vertex figures;
 * on the compiled path the linear modes' midpoint differences are formed by a kernel
   (:data:`bonevat.stages.grids.COMPILED_DIFFS`); the same bake with numpy forming them;
 * an lbs bake's rate search samples its midpoint poses without their matrices
@@ -369,6 +373,10 @@ def test_bounded_block_shares_are_every_vertex_s(tmp_path, monkeypatch, runs):
     )
     assert np.all(bounded >= full) and np.any(bounded > full)  # an upper bound where not measured
     shares = grid_stage.block_shares("lbs", ch, clip, grid, starts, probe, sizes, limits)
+    monkeypatch.setattr(grid_stage, "BLOCKS_APART", False)  # a vertex measured in every block
+    assert np.array_equal(
+        shares, grid_stage.block_shares("lbs", ch, clip, grid, starts, probe, sizes, limits)
+    )
     monkeypatch.setattr(grid_stage, "BOUNDED_BLOCKS", False)
     assert np.array_equal(
         shares, grid_stage.block_shares("lbs", ch, clip, grid, starts, probe, sizes, limits)
@@ -417,6 +425,11 @@ def test_bounded_midpoint_figures_are_every_vertex_s(tmp_path, monkeypatch):
         times = grid_stage.midpoint_times(grid)
         full = grid_stage._worst_per_vertex("lbs", ch, clip, times, probe)
         bounded = grid_stage._worst_by_bounds("lbs", ch, clip, times, probe, (), sizes[1])
+        monkeypatch.setattr(grid_stage, "REMEASURE_SHARES", True)
+        again = grid_stage._worst_by_bounds("lbs", ch, clip, times, probe, (), sizes[1])
+        monkeypatch.setattr(grid_stage, "REMEASURE_SHARES", False)
+        assert (again is None) == (bounded is None)  # the whole array (the suspects read it)
+        assert again is None or np.array_equal(again, bounded)
         if bounded is not None:
             settled += 1
             assert np.all(bounded >= full)  # measured where it decides, an upper bound elsewhere

@@ -107,6 +107,24 @@ def test_rate_search_norms_by_section_match_the_numpy_skin(rig):
     assert np.all(np.abs(got - want) <= bound), f"{np.max(np.abs(got - want) / bound):.3g}× the bound"
 
 
+def test_rate_search_norms_run_by_run_are_the_whole_measure_s(rig):
+    """skin_norms_by_run (each vertex over the runs asked of it alone: the sections' block shares) is
+    linear_skin_norms by run, bit for bit where asked (the same sums per frame, maxima taken over the
+    same frames), zero elsewhere; runs across a kernel pass, of one frame and of none."""
+    character, deltas, vs = rig
+    pivots = character.skeleton.pivots
+    texels, _ = ENCODERS["lbs"](deltas, pivots)
+    a, b = mode_affines("lbs", texels[:-1], pivots), mode_affines("lbs", texels[1:], pivots)
+    delta = 0.5 * (a + b) - mode_affines("lbs", texels[:-1], pivots)
+    groups = np.array([2, 3, 4, 4, 40, len(delta) - 1])  # frames before the first are left out
+    want = np.random.default_rng(5).random((len(vs.positions), len(groups))) < 0.3
+    want[0] = True
+    whole = kernels.linear_skin_norms(vs.positions, vs.bones, vs.weights, delta, groups)
+    got = kernels.skin_norms_by_run(vs.positions, vs.bones, vs.weights, delta, groups, want)
+    assert np.array_equal(got[want], whole[want]) and not got[~want].any()
+    assert got[want].any() and not whole[:, 2].any()  # measured, and the run of no frames zero
+
+
 @pytest.mark.parametrize("steps", [1, 4])
 def test_weight_rounding_errors_match_the_numpy_chooser(rig, steps):
     """Each influence's point D_k x is a sum of 4 products, the candidate's error Σ_k s_k (P_k − P_3)

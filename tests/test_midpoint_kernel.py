@@ -112,3 +112,42 @@ def test_bone_bounds_are_the_numpy_norms_to_rounding():
     frames_last = np.ascontiguousarray(diff.transpose(1, 2, 3, 0)).transpose(3, 0, 1, 2)
     again = bone_bounds(frames_last, pivots)
     assert np.array_equal(again[0], alpha) and np.array_equal(again[1], beta)
+
+
+def test_bounds_of_runs_are_each_run_s_bounds():
+    """run_bounds (every block of a sectioned grid in one call) is bone_bounds of each run's frames,
+    bit for bit (the same sums, the maxima over the same frames in the same order); a run of no
+    frames bounds nothing (zeros)."""
+    from bonevat.kernels.midpoints import bone_bounds, run_bounds
+
+    rng = np.random.default_rng(12)
+    diff = rng.normal(size=(41, 5, 3, 4))
+    pivots = rng.normal(size=(5, 3))
+    firsts = np.array([0, 3, 3, 17, 40])
+    alpha, beta = run_bounds(diff, pivots, firsts)
+    for g, (f0, f1) in enumerate(zip(firsts, [*firsts[1:], len(diff)], strict=True)):
+        want = bone_bounds(diff[f0:f1], pivots) if f1 > f0 else (np.zeros(5), np.zeros(5))
+        assert np.array_equal(alpha[g], want[0]) and np.array_equal(beta[g], want[1])
+
+
+@pytest.mark.parametrize("kernels", ["0", "1"])
+def test_gathered_columns_are_numpy_s(monkeypatch, kernels):
+    """The interval store's gather, a run of consecutive columns at a time on the compiled path,
+    puts each column where numpy's fancy indexing does (runs broken by a jump in either index,
+    repeats, reversals)."""
+    from bonevat.kernels.midpoints import gather_columns
+
+    monkeypatch.setenv("BONEVAT_KERNELS", kernels)
+    rng = np.random.default_rng(13)
+    src = rng.normal(size=(24, 50))
+    cases = [
+        (np.arange(10, 30), np.arange(20)),
+        (np.r_[0:5, 9:20, 20, 3:1:-1], np.arange(19)),
+        (np.arange(12), np.r_[0:6, 7:13]),
+        (rng.integers(0, 50, 17), rng.permutation(17)),
+    ]
+    for cols, where in cases:
+        out, want = np.full((24, where.max() + 1), np.nan), np.full((24, where.max() + 1), np.nan)
+        gather_columns(src, cols, where, out)
+        want[:, where] = src[:, cols]
+        assert np.array_equal(out, want, equal_nan=True)

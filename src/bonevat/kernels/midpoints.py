@@ -137,19 +137,26 @@ def run_bounds(diff: np.ndarray, pivots: np.ndarray, firsts) -> tuple[np.ndarray
 
 
 @kernel
-def _gather_columns(src, cols, where, out):  # pragma: no cover - compiled
+def _gather_columns(src, cols, where, lengths, out):  # pragma: no cover - compiled
+    """out[:, where[k] : where[k] + lengths[k]] = src[:, cols[k] : cols[k] + lengths[k]] per run k."""
     for r in range(src.shape[0]):
-        for j in range(cols.shape[0]):
-            out[r, where[j]] = src[r, cols[j]]
+        s = src[r]
+        o = out[r]
+        for k in range(cols.shape[0]):
+            c, w = cols[k], where[k]
+            for j in range(lengths[k]):
+                o[w + j] = s[c + j]
 
 
 def gather_columns(src: np.ndarray, cols: np.ndarray, where: np.ndarray, out: np.ndarray) -> None:
     """out[:, where[j]] = src[:, cols[j]] for each j: the interval store's gather of one chunk's
-    columns (:class:`bonevat.stages.intervals.IntervalStore`), rows (B · 3 · 4) of float64; numpy's
-    fancy indexing where the kernels are off."""
-    if use_kernels(src.shape[0] * len(cols)):
-        _gather_columns(
-            src, np.ascontiguousarray(cols, dtype=np.int64), np.ascontiguousarray(where, dtype=np.int64), out
-        )
-    else:
+    columns (:class:`bonevat.stages.intervals.IntervalStore`), rows (B · 3 · 4) of float64, copied
+    a run of consecutive columns at a time; numpy's fancy indexing where the kernels are off."""
+    if not use_kernels(src.shape[0] * len(cols)):
         out[:, where] = src[:, cols]
+        return
+    cols, where = np.asarray(cols, dtype=np.int64), np.asarray(where, dtype=np.int64)
+    starts = np.flatnonzero((np.diff(cols) != 1) | (np.diff(where) != 1)) + 1
+    firsts = np.concatenate([[0], starts])
+    lengths = np.diff(np.append(firsts, len(cols)))
+    _gather_columns(src, cols[firsts], where[firsts], lengths, out)

@@ -405,6 +405,11 @@ def _midpoint_error(mode, character, clip, fps, probe, sizes, names):
     return out, np.concatenate(rels) if rels else np.zeros(0)
 
 
+#: :func:`_worst_by_bounds` measures at a larger share only the vertices the smaller one did not
+#: (True: all again; a vertex's measure is its own, so the values are the same).
+REMEASURE_SHARES = False
+
+
 def _worst_by_bounds(mode, character, clip, times, probe: VertexSet, held, offsets) -> np.ndarray | None:
     """(V,) per vertex its worst midpoint error where it decides a mesh's max or p99, elsewhere an
     upper bound below those, or None where the bounds do not settle it (then every vertex is
@@ -432,6 +437,8 @@ def _worst_by_bounds(mode, character, clip, times, probe: VertexSet, held, offse
     reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
     bound = np.einsum("vk,vk->v", probe.weights, alpha[probe.bones] * reach + beta[probe.bones])
     bound *= 1.0 + PROOF_SLACK
+    measured = np.empty(v)
+    done = np.zeros(v, dtype=bool)  # measured at an earlier share: the same values again
     for share in BOUNDED_SHARES:
         chosen, needs = [], []
         for k in range(len(offsets) - 1):
@@ -445,9 +452,12 @@ def _worst_by_bounds(mode, character, clip, times, probe: VertexSet, held, offse
             chosen.append(top)
             needs.append((a, b, c, top))
         sel = np.sort(np.concatenate(chosen))
-        measured = compiled(probe.positions[sel], probe.bones[sel], probe.weights[sel], diff)
+        new = sel if REMEASURE_SHARES else sel[~done[sel]]
+        if len(new):
+            measured[new] = compiled(probe.positions[new], probe.bones[new], probe.weights[new], diff)
+            done[new] = True
         worst = bound.copy()
-        worst[sel] = measured
+        worst[sel] = measured[sel]
         settled = True
         for a, b, c, top in needs:
             if len(top) == b - a:
