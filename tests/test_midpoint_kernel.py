@@ -151,3 +151,22 @@ def test_gathered_columns_are_numpy_s(monkeypatch, kernels):
         gather_columns(src, cols, where, out)
         want[:, where] = src[:, cols]
         assert np.array_equal(out, want, equal_nan=True)
+
+
+def test_vertex_bounds_are_numpy_s_to_rounding():
+    """vertex_bounds against the einsum form it replaced: both sum four non-negative terms
+    w · (α · r + β) (three roundings in each term, three in the sum, in some order), so each is
+    within γ_6 of the exact sum and the two within 2 γ_6 of either; the rate search's 1e-9 slack
+    (grids.PROOF_SLACK) is far above."""
+    from bonevat.kernels.midpoints import vertex_bounds
+
+    u = 2.0**-53
+    gamma6 = 6 * u / (1 - 6 * u)
+    rng = np.random.default_rng(14)
+    v, g, b = 300, 7, 11
+    weights, bones = rng.random((v, 4)), rng.integers(0, b, (v, 4))
+    reach, alpha, beta = rng.random((v, 4)) * 3, rng.random((g, b)), rng.random((g, b)) * 1e-3
+    got = vertex_bounds(weights, bones, reach, alpha, beta)
+    want = np.einsum("vk,gvk->vg", weights, alpha[:, bones] * reach + beta[:, bones])
+    assert got.shape == (v, g)
+    assert np.all(np.abs(got - want) <= 2 * gamma6 * want)

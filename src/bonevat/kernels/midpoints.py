@@ -137,6 +137,34 @@ def run_bounds(diff: np.ndarray, pivots: np.ndarray, firsts) -> tuple[np.ndarray
 
 
 @kernel
+def _vertex_bounds(weights, bones, reach, alpha, beta, out):  # pragma: no cover - compiled
+    for v in range(weights.shape[0]):
+        for g in range(alpha.shape[0]):
+            u = 0.0
+            for k in range(weights.shape[1]):
+                b = bones[v, k]
+                u += weights[v, k] * (alpha[g, b] * reach[v, k] + beta[g, b])
+            out[v, g] = u
+
+
+def vertex_bounds(weights, bones, reach, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """(V, G) Σ_k w_vk (α_g,b_vk · reach_vk + β_g,b_vk): each vertex's bound over each run of
+    frames from :func:`run_bounds`' (G, B) terms, ``reach`` (V, K) each influence's distance from its
+    bone's pivot (:func:`bonevat.stages.grids._blocks_by_bounds`; summed in influence order, one
+    rounding per operation, which its relative slack covers)."""
+    out = np.empty((len(weights), len(alpha)))
+    _vertex_bounds(
+        np.ascontiguousarray(weights, dtype=np.float64),
+        np.ascontiguousarray(bones, dtype=np.int64),
+        np.ascontiguousarray(reach, dtype=np.float64),
+        np.ascontiguousarray(alpha),
+        np.ascontiguousarray(beta),
+        out,
+    )
+    return out
+
+
+@kernel
 def _gather_columns(src, cols, where, lengths, out):  # pragma: no cover - compiled
     """out[:, where[k] : where[k] + lengths[k]] = src[:, cols[k] : cols[k] + lengths[k]] per run k."""
     for r in range(src.shape[0]):

@@ -648,13 +648,13 @@ def _blocks_by_bounds(
     diff = _interval_diffs(mode, character, clip, times, keep, False)  # (I, B, 3, 4), zero where left out
     if not use_kernels(v * len(diff)):
         return None
-    from bonevat.kernels.midpoints import run_bounds
+    from bonevat.kernels.midpoints import run_bounds, vertex_bounds
     from bonevat.kernels.skin import linear_skin_norms, skin_norms_by_run
 
     pivots = character.skeleton.pivots
     alpha, beta = run_bounds(diff, pivots, groups)  # (G, B) each
     reach = np.linalg.norm(probe.positions[:, None, :] - pivots[probe.bones], axis=-1)  # (V, 4)
-    bound = np.einsum("vk,gvk->vg", probe.weights, alpha[:, probe.bones] * reach + beta[:, probe.bones])
+    bound = vertex_bounds(probe.weights, probe.bones, reach, alpha, beta)  # (V, G)
     bound *= 1.0 + PROOF_SLACK
     g = len(groups)
     wanted = np.zeros((v, g), dtype=bool)
