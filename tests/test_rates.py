@@ -372,10 +372,14 @@ def test_best_sections_are_the_fewest_frames():
         assert all(m == need[j:k].max() for (j, m), k in zip(runs, [*starts[1:], 7], strict=True))
 
 
-def test_best_sections_choose_as_the_loop_over_run_counts():
+@pytest.mark.parametrize("kernels", ["0", "1"])
+def test_best_sections_choose_as_the_loop_over_run_counts(monkeypatch, kernels):
     """Among partitions of equal frames, the one the dynamic programme written count by count picks
-    (numpy's first smallest per count of runs): the row-wise programme decides each tie the same."""
+    (numpy's first smallest per count of runs): the row-wise programme decides each tie the same,
+    and so does the compiled one (bonevat.kernels.sections, taken where the kernels are)."""
     from bonevat.stages.sections import best_sections
+
+    monkeypatch.setenv("BONEVAT_KERNELS", kernels)
 
     def by_counts(need, widths, limit):
         n = len(need)

@@ -23,6 +23,8 @@ import math
 
 import numpy as np
 
+from bonevat.jit import use_kernels
+from bonevat.kernels.sections import programme
 from bonevat.keyrate import key_grid
 from bonevat.model import Clip
 from bonevat.sample import MAX_SECTIONS, FrameGrid, sectioned_grid
@@ -39,6 +41,10 @@ def best_sections(need: np.ndarray, widths: np.ndarray, limit: int = MAX_SECTION
     """[(first block, multiple)]: at most ``limit`` runs of blocks covering every block, each run at
     the largest ``need`` among its blocks, with the fewest frames Σ width · multiple."""
     n = len(need)
+    # compiled where the bake's kernels are (a few microseconds against a millisecond of numpy steps)
+    if use_kernels(0) and np.issubdtype(np.asarray(need).dtype, np.integer):
+        cost, back = programme(need, widths, limit)  # the same choices, compiled
+        return _runs(cost, back, need)
     cum = np.concatenate([[0], np.cumsum(widths)])
     inf = float("inf")
     cost = np.full((limit + 1, n + 1), inf)
@@ -52,6 +58,12 @@ def best_sections(need: np.ndarray, widths: np.ndarray, limit: int = MAX_SECTION
         total = cost[:limit, :i] + run
         j = np.argmin(total, axis=1)  # the first smallest, as per row
         cost[1:, i], back[1:, i] = total[np.arange(limit), j], j
+    return _runs(cost, back, need)
+
+
+def _runs(cost: np.ndarray, back: np.ndarray, need: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of :func:`best_sections`' programme: the fewest frames over every count of runs."""
+    n = cost.shape[1] - 1
     s = int(np.argmin(cost[:, n]))
     out, i = [], n
     while i > 0:
