@@ -11,7 +11,8 @@
   a block's vertices are measured in the blocks their bounds may decide alone
   (:data:`bonevat.stages.grids.BLOCKS_APART`) and a grid's larger share of vertices does not measure
   the smaller share's again (:data:`bonevat.stages.grids.REMEASURE_SHARES`): the same shares and
-  the same per-vertex figures;
+  the same per-vertex figures; a witness's runs of intervals are asked of the store in one call
+  (:data:`bonevat.stages.grids.JOINED_RUNS`);
 * on the compiled path the linear modes' midpoint differences are formed by a kernel
   (:data:`bonevat.stages.grids.COMPILED_DIFFS`); the same bake with numpy forming them;
 * an lbs bake's rate search samples its midpoint poses without their matrices
@@ -302,6 +303,10 @@ def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, 
     assert sum(formed) < 0.8 * sum(asked)
     assert any(refuted)
     assert any(settled) == (kernels == "1")
+    monkeypatch.setattr(grid_stage, "JOINED_RUNS", False)  # a witness's runs asked one by one
+    monkeypatch.setattr(grid_stage, "BLOCKS_APART", False)
+    monkeypatch.setattr(grid_stage, "REMEASURE_SHARES", True)
+    _same_bake(fast, bake(path, options))
     monkeypatch.setattr(intervals, "SHARED", False)
     monkeypatch.setattr(grid_stage, "WITNESS_KEYS", 0)
     monkeypatch.setattr(grid_stage, "BOUNDED_BLOCKS", False)

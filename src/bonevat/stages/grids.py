@@ -546,6 +546,7 @@ def witness_over(mode, character, clip, multiples, probe: VertexSet, sizes, limi
     times = midpoint_times(grid)
     keep = ~step_intervals(clip, times[0::2], grid.held)
     worst = np.zeros(len(suspects))
+    runs = []
     first = 0
     while first < len(chosen):  # runs of adjacent key intervals
         last = first
@@ -554,9 +555,42 @@ def witness_over(mode, character, clip, multiples, probe: VertexSet, sizes, limi
         i0, i1 = int(chosen[first]) * m, (int(chosen[last]) + 1) * m  # the grid's intervals [i0, i1)
         first = last + 1
         if keep[i0:i1].any():
+            runs.append((i0, i1))
+    if runs and intervals.SHARED and JOINED_RUNS:
+        diff = _joined_run_diffs(mode, character, clip, times, keep, runs)
+        np.maximum(worst, _skin_norms(sub, diff), out=worst)
+    else:
+        for i0, i1 in runs:
             diff = _run_diffs(mode, character, clip, times[2 * i0 : 2 * i1 + 1], keep[i0:i1], len(times))
             np.maximum(worst, _skin_norms(sub, diff), out=worst)
     return _proves_over(worst, mesh, sizes, limits)
+
+
+#: :func:`witness_over` asks the interval store for its runs of intervals in one call, so that they
+#: are sampled in one (off: a call per run; a vertex's worst over all runs is the same maximum).
+JOINED_RUNS = True
+
+
+def _joined_run_diffs(mode, character, clip, times, keep, runs) -> np.ndarray:
+    """(I, B, 3, 4) the ``keep`` intervals' differences of the grid intervals ``runs`` [(i0, i1)] of
+    ``times``, asked of the store as one call: the runs' own times, each next run's first time once
+    more between them (an interval of no use, dropped, as :func:`bonevat.stages.intervals._runs`
+    joins the runs it samples), each run formed as the grid's."""
+    pieces, columns, at = [], [], 0
+    for i0, i1 in runs:
+        if pieces:
+            pieces.append(times[2 * i0 : 2 * i0 + 1])
+            at += 1
+        pieces.append(times[2 * i0 : 2 * i1 + 1])
+        columns.append(at + np.flatnonzero(keep[i0:i1]))
+        at += i1 - i0
+    table = _store(clip, mode).diffs(
+        np.concatenate(pieces),
+        lambda t: _formed_every(mode, character, clip, t),
+        lambda n: _sampling_paths(character.skeleton.count, n),
+        len(times),
+    )
+    return np.ascontiguousarray(table[..., np.concatenate(columns)]).transpose(3, 0, 1, 2)
 
 
 def _run_diffs(mode, character, clip, times, keep, whole: int) -> np.ndarray:
