@@ -32,6 +32,30 @@ def _frames_last(mats: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(mats, dtype=np.float64).transpose(1, 2, 3, 0))
 
 
+@kernel(inline="always")
+def _skin_frames(positions, bones, weights, v, table, f0, f1, acc):  # pragma: no cover - compiled
+    """acc[c, f − f0] = Σ_i w_i table[b_i, c, :, f] · (x_v, 1) for f0 ≤ f < f1: vertex v's skinned
+    difference, influence by influence in order; each matrix entry's row of frames is sliced once
+    per influence, so the loop over frames reads consecutive values (and vectorises)."""
+    n = f1 - f0
+    acc[:] = 0.0
+    x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+    for i in range(bones.shape[1]):
+        w = weights[v, i]
+        if w == 0.0:
+            continue
+        b = bones[v, i]
+        wx, wy, wz = w * x, w * y, w * z
+        for c in range(3):
+            r0 = table[b, c, 0, f0:f1]
+            r1 = table[b, c, 1, f0:f1]
+            r2 = table[b, c, 2, f0:f1]
+            r3 = table[b, c, 3, f0:f1]
+            a = acc[c]
+            for f in range(n):
+                a[f] += ((r0[f] * wx + r1[f] * wy) + r2[f] * wz) + r3[f] * w
+
+
 @kernel
 def _skin_norms_max(positions, bones, weights, order, table, step, group, out):  # pragma: no cover
     """out[v, group[f]] = max(out[v, group[f]], |Σ_i w_i table[b_i, :, :, f] (x_v, 1)|²) over the
@@ -46,22 +70,7 @@ def _skin_norms_max(positions, bones, weights, order, table, step, group, out): 
         n = f1 - f0
         for j in range(order.shape[0]):
             v = order[j]
-            acc[:] = 0.0
-            x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
-            for i in range(bones.shape[1]):
-                w = weights[v, i]
-                if w == 0.0:
-                    continue
-                b = bones[v, i]
-                wx, wy, wz = w * x, w * y, w * z
-                for c in range(3):
-                    r0 = table[b, c, 0, f0:f1]
-                    r1 = table[b, c, 1, f0:f1]
-                    r2 = table[b, c, 2, f0:f1]
-                    r3 = table[b, c, 3, f0:f1]
-                    a = acc[c]
-                    for f in range(n):
-                        a[f] += ((r0[f] * wx + r1[f] * wy) + r2[f] * wz) + r3[f] * w
+            _skin_frames(positions, bones, weights, v, table, f0, f1, acc)
             row = out[v]
             for f in range(n):
                 s = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]
@@ -111,22 +120,7 @@ def _skin_norms_runs(
                 v = order[j]
                 if not want[v, g]:
                     continue
-                acc[:] = 0.0
-                x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
-                for i in range(bones.shape[1]):
-                    w = weights[v, i]
-                    if w == 0.0:
-                        continue
-                    b = bones[v, i]
-                    wx, wy, wz = w * x, w * y, w * z
-                    for c in range(3):
-                        r0 = table[b, c, 0, f0:f1]
-                        r1 = table[b, c, 1, f0:f1]
-                        r2 = table[b, c, 2, f0:f1]
-                        r3 = table[b, c, 3, f0:f1]
-                        a = acc[c]
-                        for f in range(n):
-                            a[f] += ((r0[f] * wx + r1[f] * wy) + r2[f] * wz) + r3[f] * w
+                _skin_frames(positions, bones, weights, v, table, f0, f1, acc)
                 best = out[v, g]
                 for f in range(n):
                     s = acc[0, f] * acc[0, f] + acc[1, f] * acc[1, f] + acc[2, f] * acc[2, f]

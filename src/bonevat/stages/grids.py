@@ -29,8 +29,9 @@ they save frames and measure within the same budget (not for bakes that extract 
 The search measures as little as decides: a multiple over budget is refuted on the vertices worst at
 the first multiple measured, at the two key intervals where they are worst (:func:`witness_over`),
 then at every interval (:func:`proven_over`); max and p99 are measured on the vertices whose bounds
-may reach them (:func:`_worst_by_bounds`; per block, :func:`_blocks_by_bounds`); and a frame interval
-another grid of the clip had is formed once (:mod:`bonevat.stages.intervals`). Each decides what the
+may reach them (:func:`_worst_by_bounds`; per block, :func:`_blocks_by_bounds`, each vertex in the
+blocks it may decide alone); and a frame interval another grid of the clip had is formed once
+(:mod:`bonevat.stages.intervals`). Each decides what the
 measure of every vertex at every interval decides (tests/test_bake_shortcuts.py).
 
 Intervals in which a STEP channel jumps are left out of the measure (:func:`step_intervals`): no
