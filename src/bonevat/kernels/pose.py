@@ -1,14 +1,15 @@
 """A compiled rigid pose of a clip, from its keys to the deltas: :func:`bonevat.anim.rigid.rigid_pose`'s
 numpy passes (LINEAR channels interpolated, the hierarchy composed level by level, the inverse binds
-applied) as one loop over frames and, within a frame, over the nodes in hierarchy order, so a node's
-parent is in cache and nothing but the outputs is written per frame.
+applied) as one loop over blocks of frames and, within a block, over the nodes in hierarchy order,
+each node's work a loop over the block's frames (vectorised by LLVM where no sine is taken), so a
+node's parent is in cache and nothing but the outputs is written per block.
 
 The kernel performs, for every node and frame, the very float64 operations the numpy path performs
 on whole levels (the same products, sums in the same order, the same libm sine, no fused
-multiply-adds: numba compiles without fastmath), so its deltas, rotations and scales equal the numpy
-path's bit for bit (tests/test_kernels_pose.py). It covers rigs whose inverse binds are σ · P
-exactly (RigidPlan.m_ibm is None); the others keep the numpy path, which also measures the inverse
-binds' departure.
+multiply-adds: numba compiles without fastmath; vector lanes round as scalars do), so its deltas,
+rotations and scales equal the numpy path's bit for bit (tests/test_kernels_pose.py). It covers rigs
+whose inverse binds are σ · P exactly (RigidPlan.m_ibm is None); the others keep the numpy path,
+which also measures the inverse binds' departure.
 """
 
 from __future__ import annotations
@@ -17,11 +18,31 @@ import numpy as np
 
 from bonevat.jit import kernel
 
-#: Frames posed together: their world transforms (17 floats per node and frame: 278 KiB for a
-#: 128-node rig, within a core's L2 cache) stay in cache while the outputs are written, each bone's
-#: along frames (the outputs' last axis) in runs of this many (bench library, 128 bones: 16 took
-#: about 8% less time than 8, whose runs of 64 bytes straddle two cache lines of each output row).
-FRAME_BLOCK = 16
+#: Frames posed together. A block's world transforms are laid out frames innermost, (nodes, 17, block),
+#: so that each node's composition, rotation matrix and slerp normalisation are loops over the block's
+#: frames, whose lanes LLVM vectorises (independent lanes: the same IEEE operations, the same bits); the
+#: sines stay libm's, one frame at a time. 64 frames amortise the vectorised loops' run-time overlap
+#: checks of a node's row against its parent's (bench library, 128 bones: 16 and 32 measured no faster
+#: than the frame-by-frame kernel before; 1.1 MiB of world transforms for a 129-node rig).
+FRAME_BLOCK = 64
+
+#: LLVM's cost budget for a vectorised loop's run-time overlap checks (its option
+#: ``-vectorize-memory-check-threshold``, 128 by default in LLVM 22, llvmlite 0.50's): a node's
+#: composition reads 21 rows and writes 8, more pairs than the default allows, so LLVM would keep it
+#: scalar ("too many memory checks needed" in its loop-vectorize remarks). Set, process-wide, before
+#: the pose kernel compiles; it changes which loops are vectorised, never an operation's rounding.
+MEMORY_CHECK_BUDGET = 100_000
+_budget_set = False
+
+
+def _allow_overlap_checks() -> None:
+    """Raise LLVM's overlap-check budget (:data:`MEMORY_CHECK_BUDGET`) once per process."""
+    global _budget_set
+    if not _budget_set:
+        import llvmlite.binding as llvm
+
+        llvm.set_option("bonevat", f"-vectorize-memory-check-threshold={MEMORY_CHECK_BUDGET}")
+        _budget_set = True
 
 
 @kernel(inline="always")
@@ -102,39 +123,26 @@ def _pose(
     linear part is R(q) · s exactly, so its matrix can be formed later from these:
     :attr:`bonevat.anim.rigid.RigidPose.comp`).
 
+    Each block of :data:`FRAME_BLOCK` frames is posed node by node in hierarchy order: the node's
+    locals along the block's frames (:func:`_locals_block`), then its world transform from its
+    parent's (:func:`_compose_block`), then every bone's outputs (:func:`_bones`, :func:`_bone_parts`).
     Rounded as the numpy specification rounds (:func:`bonevat.anim.rigid._slerp_into`,
     :func:`bonevat.anim.curves._evaluate_group`'s lerp, :func:`bonevat.anim.rigid.rigid_pose_levels`)."""
     n_nodes = parent.shape[0]
     frames = q_out.shape[2] if matrices else parts.shape[0]
     slerp_per, slerp_near = _arcs(slerp_keys)
     block = FRAME_BLOCK
-    w = np.empty((block, n_nodes, 17))  # per frame of the block and node: q (4), t (3), R (9), s
-    loc = np.empty((block, n_nodes, 4))  # per frame of the block and node: its slerped local rotation
+    w = np.empty((n_nodes, 17, block))  # per node: q (4), t (3), R (9), s, each along the block's frames
+    loc = np.empty((8, block))  # a node's local rotation (4), translation (3) and scale along the frames
+    arc = np.empty((10, block))  # a slerp's weights a, b and its key interval's q0, q1 along the frames
     for f0 in range(0, frames, block):
         nf = min(block, frames - f0)
-        _slerps(f0, nf, loc, q_src, slerp_per, slerp_near, slerp_grp, seg_k, seg_u)
-        for k in range(nf):
-            _frame(
-                f0 + k,
-                k,
-                w,
-                loc,
-                parent,
-                rest_t,
-                rest_q,
-                rest_s,
-                t_src,
-                q_src,
-                s_src,
-                lt,
-                lq,
-                ls,
-                has_scale,
-                lerp_v,
-                lerp_grp,
-                seg_k,
-                seg_u,
-            )
+        for n in range(n_nodes):
+            _locals_block(
+                n, f0, nf, loc, arc, rest_t, rest_q, rest_s, t_src, q_src, s_src, lt, lq, ls, has_scale,
+                lerp_v, lerp_grp, slerp_per, slerp_near, slerp_grp, seg_k, seg_u,
+            )  # fmt: skip
+            _compose_block(n, nf, parent[n], w, loc, has_scale)
         if matrices:
             _bones(
                 f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out
@@ -171,48 +179,12 @@ def _arcs(keys):  # pragma: no cover - compiled
 
 
 @kernel(inline="always")
-def _slerps(f0, nf, loc, q_src, slerp_per, slerp_near, slerp_grp, seg_k, seg_u):  # pragma: no cover
-    """loc[k, n] (block, N, 4) = the local rotation of every node n whose rotation is a LINEAR channel
-    at frame f0 + k of the block, for the block's nf frames: each frame's slerp apart from the
-    hierarchy, so that the frames' sines and square roots overlap (rounded as :func:`_frame` would
-    round them in place)."""
-    for n in range(q_src.shape[0]):
-        src = q_src[n]
-        if src < 0:
-            continue
-        for k in range(nf):
-            f = f0 + k
-            g = slerp_grp[src]
-            i = seg_k[g, f]
-            uf = seg_u[g, f]
-            if slerp_near[src, i]:
-                a, b = 1.0 - uf, uf
-            elif uf == 0.0:  # on key i: θ (1 − 0) is θ, sin(θ · 0) is 0, exactly, so no sine is taken
-                a, b = slerp_per[src, i, 10] * slerp_per[src, i, 9], 0.0 * slerp_per[src, i, 9]
-            elif uf == 1.0:  # on key i + 1, likewise
-                a, b = 0.0 * slerp_per[src, i, 9], slerp_per[src, i, 10] * slerp_per[src, i, 9]
-            else:
-                a = np.sin(slerp_per[src, i, 8] * (1.0 - uf)) * slerp_per[src, i, 9]
-                b = np.sin(slerp_per[src, i, 8] * uf) * slerp_per[src, i, 9]
-            x0 = slerp_per[src, i, 0] * a + slerp_per[src, i, 4] * b
-            x1 = slerp_per[src, i, 1] * a + slerp_per[src, i, 5] * b
-            x2 = slerp_per[src, i, 2] * a + slerp_per[src, i, 6] * b
-            x3 = slerp_per[src, i, 3] * a + slerp_per[src, i, 7] * b
-            nrm = np.sqrt(((x0 * x0 + x1 * x1) + x2 * x2) + x3 * x3)
-            if nrm == 0.0:
-                nrm = 1.0
-            nrm = 1.0 / nrm
-            loc[k, n, 0], loc[k, n, 1] = x0 * nrm, x1 * nrm
-            loc[k, n, 2], loc[k, n, 3] = x2 * nrm, x3 * nrm
-
-
-@kernel(inline="always")
-def _frame(
-    f,
-    k,
-    w,
+def _locals_block(
+    n,
+    f0,
+    nf,
     loc,
-    parent,
+    arc,
     rest_t,
     rest_q,
     rest_s,
@@ -225,135 +197,166 @@ def _frame(
     has_scale,
     lerp_v,
     lerp_grp,
+    slerp_per,
+    slerp_near,
+    slerp_grp,
     seg_k,
     seg_u,
 ):  # pragma: no cover - compiled
-    """w[k] (N, 17) = every node's world q, t, R and s at frame f (see :func:`_pose`), the slerped
-    local rotations read from loc[k] (:func:`_slerps`); no array views in the loop (each would
-    count references)."""
-    n_nodes = parent.shape[0]
-    for n in range(n_nodes):
-        # the local rotation
-        src = q_src[n]
-        if src == -1:
-            b0, b1, b2, b3 = rest_q[0, n], rest_q[1, n], rest_q[2, n], rest_q[3, n]
-        elif src == -2:
-            b0, b1, b2, b3 = lq[0, n, f], lq[1, n, f], lq[2, n, f], lq[3, n, f]
-        else:
-            b0, b1, b2, b3 = loc[k, n, 0], loc[k, n, 1], loc[k, n, 2], loc[k, n, 3]
-        # the local translation
-        src = t_src[n]
-        if src == -1:
-            v0, v1, v2 = rest_t[0, n], rest_t[1, n], rest_t[2, n]
-        elif src == -2:
-            v0, v1, v2 = lt[0, n, f], lt[1, n, f], lt[2, n, f]
-        else:
-            g = lerp_grp[src]
+    """loc (8, block) = node n's local rotation, translation and scale at frames f0 … f0 + nf − 1."""
+    src = q_src[n]
+    if src == -1:
+        for j in range(4):
+            v = rest_q[j, n]
+            for k in range(nf):
+                loc[j, k] = v
+    elif src == -2:
+        for j in range(4):
+            for k in range(nf):
+                loc[j, k] = lq[j, n, f0 + k]
+    else:
+        g = slerp_grp[src]
+        for k in range(nf):
+            f = f0 + k
             i = seg_k[g, f]
             uf = seg_u[g, f]
-            v0 = lerp_v[src, i, 0] + (lerp_v[src, i + 1, 0] - lerp_v[src, i, 0]) * uf
-            v1 = lerp_v[src, i, 1] + (lerp_v[src, i + 1, 1] - lerp_v[src, i, 1]) * uf
-            v2 = lerp_v[src, i, 2] + (lerp_v[src, i + 1, 2] - lerp_v[src, i, 2]) * uf
-        ls_n = 1.0
-        if has_scale:
-            ls_n = rest_s[n] if s_src[n] == -1 else ls[n, f]
-        p = parent[n]
-        if p < 0:
-            q0, q1, q2, q3 = b0, b1, b2, b3
-            t0, t1, t2 = v0, v1, v2
-            s = ls_n
-        else:
-            q0, q1, q2, q3 = _qmul(w[k, p, 0], w[k, p, 1], w[k, p, 2], w[k, p, 3], b0, b1, b2, b3)
-            # R_parent t_local (_matvec_into's order), scaled by the parent, then moved
-            t0 = (w[k, p, 7] * v0 + w[k, p, 8] * v1) + w[k, p, 9] * v2
-            t1 = (w[k, p, 10] * v0 + w[k, p, 11] * v1) + w[k, p, 12] * v2
-            t2 = (w[k, p, 13] * v0 + w[k, p, 14] * v1) + w[k, p, 15] * v2
-            if has_scale:
-                gs = w[k, p, 16]
-                t0, t1, t2 = t0 * gs, t1 * gs, t2 * gs
-                s = gs * ls_n
+            if slerp_near[src, i]:
+                a, b = 1.0 - uf, uf
+            elif uf == 0.0:  # on key i: θ (1 − 0) is θ, sin(θ · 0) is 0, exactly, so no sine is taken
+                a, b = slerp_per[src, i, 10] * slerp_per[src, i, 9], 0.0 * slerp_per[src, i, 9]
+            elif uf == 1.0:  # on key i + 1, likewise
+                a, b = 0.0 * slerp_per[src, i, 9], slerp_per[src, i, 10] * slerp_per[src, i, 9]
             else:
-                s = 1.0
-            t0, t1, t2 = t0 + w[k, p, 4], t1 + w[k, p, 5], t2 + w[k, p, 6]
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(q0, q1, q2, q3)
-        w[k, n, 0], w[k, n, 1], w[k, n, 2], w[k, n, 3] = q0, q1, q2, q3
-        w[k, n, 4], w[k, n, 5], w[k, n, 6] = t0, t1, t2
-        w[k, n, 7], w[k, n, 8], w[k, n, 9], w[k, n, 10], w[k, n, 11] = r0, r1, r2, r3, r4
-        w[k, n, 12], w[k, n, 13], w[k, n, 14], w[k, n, 15], w[k, n, 16] = r5, r6, r7, r8, s
+                a = np.sin(slerp_per[src, i, 8] * (1.0 - uf)) * slerp_per[src, i, 9]
+                b = np.sin(slerp_per[src, i, 8] * uf) * slerp_per[src, i, 9]
+            arc[0, k], arc[1, k] = a, b
+            for j in range(8):
+                arc[2 + j, k] = slerp_per[src, i, j]
+        for k in range(nf):
+            x0 = arc[2, k] * arc[0, k] + arc[6, k] * arc[1, k]
+            x1 = arc[3, k] * arc[0, k] + arc[7, k] * arc[1, k]
+            x2 = arc[4, k] * arc[0, k] + arc[8, k] * arc[1, k]
+            x3 = arc[5, k] * arc[0, k] + arc[9, k] * arc[1, k]
+            nrm = np.sqrt(((x0 * x0 + x1 * x1) + x2 * x2) + x3 * x3)
+            nrm = 1.0 / (1.0 if nrm == 0.0 else nrm)
+            loc[0, k], loc[1, k], loc[2, k], loc[3, k] = x0 * nrm, x1 * nrm, x2 * nrm, x3 * nrm
+    src = t_src[n]
+    if src == -1:
+        for j in range(3):
+            v = rest_t[j, n]
+            for k in range(nf):
+                loc[4 + j, k] = v
+    elif src == -2:
+        for j in range(3):
+            for k in range(nf):
+                loc[4 + j, k] = lt[j, n, f0 + k]
+    else:
+        g = lerp_grp[src]
+        for k in range(nf):
+            f = f0 + k
+            i = seg_k[g, f]
+            uf = seg_u[g, f]
+            for j in range(3):
+                loc[4 + j, k] = lerp_v[src, i, j] + (lerp_v[src, i + 1, j] - lerp_v[src, i, j]) * uf
+    if has_scale:
+        if s_src[n] == -1:
+            v = rest_s[n]
+            for k in range(nf):
+                loc[7, k] = v
+        else:
+            for k in range(nf):
+                loc[7, k] = ls[n, f0 + k]
+
+
+@kernel(inline="always")
+def _compose_block(n, nf, p, w, loc, has_scale):  # pragma: no cover - compiled
+    """w[n] (17, block) = node n's world q, t, R, s from its locals loc and its parent p's w[p]."""
+    if p < 0:
+        for k in range(nf):
+            w[n, 0, k], w[n, 1, k], w[n, 2, k], w[n, 3, k] = loc[0, k], loc[1, k], loc[2, k], loc[3, k]
+            w[n, 4, k], w[n, 5, k], w[n, 6, k] = loc[4, k], loc[5, k], loc[6, k]
+            w[n, 16, k] = loc[7, k] if has_scale else 1.0
+    elif has_scale:
+        for k in range(nf):
+            q0, q1, q2, q3 = _qmul(
+                w[p, 0, k], w[p, 1, k], w[p, 2, k], w[p, 3, k], loc[0, k], loc[1, k], loc[2, k], loc[3, k]
+            )
+            v0, v1, v2 = loc[4, k], loc[5, k], loc[6, k]
+            gs = w[p, 16, k]
+            t0 = ((w[p, 7, k] * v0 + w[p, 8, k] * v1) + w[p, 9, k] * v2) * gs + w[p, 4, k]
+            t1 = ((w[p, 10, k] * v0 + w[p, 11, k] * v1) + w[p, 12, k] * v2) * gs + w[p, 5, k]
+            t2 = ((w[p, 13, k] * v0 + w[p, 14, k] * v1) + w[p, 15, k] * v2) * gs + w[p, 6, k]
+            w[n, 0, k], w[n, 1, k], w[n, 2, k], w[n, 3, k] = q0, q1, q2, q3
+            w[n, 4, k], w[n, 5, k], w[n, 6, k] = t0, t1, t2
+            w[n, 16, k] = gs * loc[7, k]
+    else:
+        for k in range(nf):
+            q0, q1, q2, q3 = _qmul(
+                w[p, 0, k], w[p, 1, k], w[p, 2, k], w[p, 3, k], loc[0, k], loc[1, k], loc[2, k], loc[3, k]
+            )
+            v0, v1, v2 = loc[4, k], loc[5, k], loc[6, k]
+            t0 = ((w[p, 7, k] * v0 + w[p, 8, k] * v1) + w[p, 9, k] * v2) + w[p, 4, k]
+            t1 = ((w[p, 10, k] * v0 + w[p, 11, k] * v1) + w[p, 12, k] * v2) + w[p, 5, k]
+            t2 = ((w[p, 13, k] * v0 + w[p, 14, k] * v1) + w[p, 15, k] * v2) + w[p, 6, k]
+            w[n, 0, k], w[n, 1, k], w[n, 2, k], w[n, 3, k] = q0, q1, q2, q3
+            w[n, 4, k], w[n, 5, k], w[n, 6, k] = t0, t1, t2
+            w[n, 16, k] = 1.0
+    for k in range(nf):
+        r = _rotation(w[n, 0, k], w[n, 1, k], w[n, 2, k], w[n, 3, k])
+        w[n, 7, k], w[n, 8, k], w[n, 9, k], w[n, 10, k], w[n, 11, k] = r[0], r[1], r[2], r[3], r[4]
+        w[n, 12, k], w[n, 13, k], w[n, 14, k], w[n, 15, k] = r[5], r[6], r[7], r[8]
 
 
 @kernel(inline="always")
 def _bones(
     f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, comp, q_out, s_out
 ):  # pragma: no cover - compiled
-    """The outputs of frames f0 … f0 + nf − 1 from their world transforms w (block, N, 17), bone by
+    """The outputs of frames f0 … f0 + nf − 1 from their world transforms w (N, 17, block), bone by
     bone, each output written along frames (see :func:`_pose`)."""
     for bone in range(bone_slot.shape[0]):
         slot = bone_slot[bone]
+        i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
         for k in range(nf):
             f = f0 + k
-            i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
-            m0 = (w[k, slot, 7] * i0 + w[k, slot, 8] * i1) + w[k, slot, 9] * i2
-            m1 = (w[k, slot, 10] * i0 + w[k, slot, 11] * i1) + w[k, slot, 12] * i2
-            m2 = (w[k, slot, 13] * i0 + w[k, slot, 14] * i1) + w[k, slot, 15] * i2
+            m0 = (w[slot, 7, k] * i0 + w[slot, 8, k] * i1) + w[slot, 9, k] * i2
+            m1 = (w[slot, 10, k] * i0 + w[slot, 11, k] * i1) + w[slot, 12, k] * i2
+            m2 = (w[slot, 13, k] * i0 + w[slot, 14, k] * i1) + w[slot, 15, k] * i2
             if has_scale:
-                m0, m1, m2 = m0 * w[k, slot, 16], m1 * w[k, slot, 16], m2 * w[k, slot, 16]
-            comp[0, 3, bone, f] = m0 + w[k, slot, 4]
-            comp[1, 3, bone, f] = m1 + w[k, slot, 5]
-            comp[2, 3, bone, f] = m2 + w[k, slot, 6]
-            if has_q_ibm:
-                d0, d1, d2, d3 = _qmul(
-                    w[k, slot, 0],
-                    w[k, slot, 1],
-                    w[k, slot, 2],
-                    w[k, slot, 3],
-                    q_ibm[0, bone],
-                    q_ibm[1, bone],
-                    q_ibm[2, bone],
-                    q_ibm[3, bone],
-                )
-                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _rotation(d0, d1, d2, d3)
-            else:
-                d0, d1, d2, d3 = w[k, slot, 0], w[k, slot, 1], w[k, slot, 2], w[k, slot, 3]
-                r0, r1, r2, r3, r4 = (
-                    w[k, slot, 7],
-                    w[k, slot, 8],
-                    w[k, slot, 9],
-                    w[k, slot, 10],
-                    w[k, slot, 11],
-                )
-                r5, r6, r7, r8 = w[k, slot, 12], w[k, slot, 13], w[k, slot, 14], w[k, slot, 15]
-            q_out[0, bone, f] = d0
-            q_out[1, bone, f] = d1
-            q_out[2, bone, f] = d2
-            q_out[3, bone, f] = d3
-            if scaled:
-                ds = w[k, slot, 16] * sigma[bone] if has_scale else sigma[bone]
-                s_out[bone, f] = ds
-                r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
-                    r0 * ds,
-                    r1 * ds,
-                    r2 * ds,
-                    r3 * ds,
-                    r4 * ds,
-                    r5 * ds,
-                    r6 * ds,
-                    r7 * ds,
-                    r8 * ds,
-                )
-            comp[0, 0, bone, f] = r0
-            comp[0, 1, bone, f] = r1
-            comp[0, 2, bone, f] = r2
-            comp[1, 0, bone, f] = r3
-            comp[1, 1, bone, f] = r4
-            comp[1, 2, bone, f] = r5
-            comp[2, 0, bone, f] = r6
-            comp[2, 1, bone, f] = r7
-            comp[2, 2, bone, f] = r8
+                gs = w[slot, 16, k]
+                m0, m1, m2 = m0 * gs, m1 * gs, m2 * gs
+            comp[0, 3, bone, f] = m0 + w[slot, 4, k]
+            comp[1, 3, bone, f] = m1 + w[slot, 5, k]
+            comp[2, 3, bone, f] = m2 + w[slot, 6, k]
             comp[3, 0, bone, f] = 0.0
             comp[3, 1, bone, f] = 0.0
             comp[3, 2, bone, f] = 0.0
             comp[3, 3, bone, f] = 1.0
+        if has_q_ibm:
+            b0, b1, b2, b3 = q_ibm[0, bone], q_ibm[1, bone], q_ibm[2, bone], q_ibm[3, bone]
+            for k in range(nf):
+                f = f0 + k
+                d0, d1, d2, d3 = _qmul(
+                    w[slot, 0, k], w[slot, 1, k], w[slot, 2, k], w[slot, 3, k], b0, b1, b2, b3
+                )
+                q_out[0, bone, f], q_out[1, bone, f], q_out[2, bone, f], q_out[3, bone, f] = d0, d1, d2, d3
+                r = _rotation(d0, d1, d2, d3)
+                for j in range(9):
+                    comp[j // 3, j % 3, bone, f] = r[j]
+        else:
+            for k in range(nf):
+                f = f0 + k
+                for j in range(4):
+                    q_out[j, bone, f] = w[slot, j, k]
+                for j in range(9):
+                    comp[j // 3, j % 3, bone, f] = w[slot, 7 + j, k]
+        if scaled:
+            sg = sigma[bone]
+            for k in range(nf):
+                f = f0 + k
+                ds = w[slot, 16, k] * sg if has_scale else sg
+                s_out[bone, f] = ds
+                for j in range(9):
+                    comp[j // 3, j % 3, bone, f] = comp[j // 3, j % 3, bone, f] * ds
 
 
 @kernel(inline="always")
@@ -361,38 +364,34 @@ def _bone_parts(
     f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, parts
 ):  # pragma: no cover - compiled
     """:func:`_bones` without the matrices: frames f0 … f0 + nf − 1 into parts (F, B, 8) (each bone-frame's
-    translation, scale (1 where not ``scaled``), rotation), frame by frame, each frame's bones in
-    order (one run of 64-byte records), the same values rounded as :func:`_bones` rounds them."""
-    for k in range(nf):
-        f = f0 + k
-        for bone in range(bone_slot.shape[0]):
-            slot = bone_slot[bone]
-            i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
-            m0 = (w[k, slot, 7] * i0 + w[k, slot, 8] * i1) + w[k, slot, 9] * i2
-            m1 = (w[k, slot, 10] * i0 + w[k, slot, 11] * i1) + w[k, slot, 12] * i2
-            m2 = (w[k, slot, 13] * i0 + w[k, slot, 14] * i1) + w[k, slot, 15] * i2
+    translation, scale (1 where not ``scaled``), rotation), the same values rounded as :func:`_bones`
+    rounds them."""
+    for bone in range(bone_slot.shape[0]):
+        slot = bone_slot[bone]
+        i0, i1, i2 = t_ibm[0, bone], t_ibm[1, bone], t_ibm[2, bone]
+        sg = sigma[bone]
+        b0, b1, b2, b3 = q_ibm[0, bone], q_ibm[1, bone], q_ibm[2, bone], q_ibm[3, bone]
+        for k in range(nf):
+            f = f0 + k
+            m0 = (w[slot, 7, k] * i0 + w[slot, 8, k] * i1) + w[slot, 9, k] * i2
+            m1 = (w[slot, 10, k] * i0 + w[slot, 11, k] * i1) + w[slot, 12, k] * i2
+            m2 = (w[slot, 13, k] * i0 + w[slot, 14, k] * i1) + w[slot, 15, k] * i2
             if has_scale:
-                m0, m1, m2 = m0 * w[k, slot, 16], m1 * w[k, slot, 16], m2 * w[k, slot, 16]
-            parts[f, bone, 0] = m0 + w[k, slot, 4]
-            parts[f, bone, 1] = m1 + w[k, slot, 5]
-            parts[f, bone, 2] = m2 + w[k, slot, 6]
+                gs = w[slot, 16, k]
+                m0, m1, m2 = m0 * gs, m1 * gs, m2 * gs
+            parts[f, bone, 0] = m0 + w[slot, 4, k]
+            parts[f, bone, 1] = m1 + w[slot, 5, k]
+            parts[f, bone, 2] = m2 + w[slot, 6, k]
             ds = 1.0
             if scaled:
-                ds = w[k, slot, 16] * sigma[bone] if has_scale else sigma[bone]
+                ds = w[slot, 16, k] * sg if has_scale else sg
             parts[f, bone, 3] = ds
             if has_q_ibm:
                 d0, d1, d2, d3 = _qmul(
-                    w[k, slot, 0],
-                    w[k, slot, 1],
-                    w[k, slot, 2],
-                    w[k, slot, 3],
-                    q_ibm[0, bone],
-                    q_ibm[1, bone],
-                    q_ibm[2, bone],
-                    q_ibm[3, bone],
+                    w[slot, 0, k], w[slot, 1, k], w[slot, 2, k], w[slot, 3, k], b0, b1, b2, b3
                 )
             else:
-                d0, d1, d2, d3 = w[k, slot, 0], w[k, slot, 1], w[k, slot, 2], w[k, slot, 3]
+                d0, d1, d2, d3 = w[slot, 0, k], w[slot, 1, k], w[slot, 2, k], w[slot, 3, k]
             parts[f, bone, 4] = d0
             parts[f, bone, 5] = d1
             parts[f, bone, 6] = d2
@@ -417,6 +416,7 @@ def compose_clip(rp, inputs: dict, bones: int, count: int, matrices: bool = True
         comp, q_out, s_out = np.empty((4, 4, 0, 0)), np.empty((4, 0, 0)), np.empty((0, 0))
         parts = np.empty((count, bones, 8))
     has_q = rp.q_ibm is not None
+    _allow_overlap_checks()
     _pose(
         parent,
         rp.kernel_rest[0],
