@@ -195,3 +195,23 @@ def test_a_pose_sampled_without_matrices_encodes_as_its_deltas(tmp_path):
                 np.testing.assert_array_equal(got_fit.residual, want_fit.residual)
                 np.testing.assert_array_equal(got_fit.mirrored, want_fit.mirrored)
             np.testing.assert_array_equal(pose.deltas(), sample_deltas(character, clip, t))
+
+
+def test_frame_counts_around_the_block_compose_bit_for_bit(tmp_path):
+    """The compiled pose works in blocks of FRAME_BLOCK frames, each node's work a loop over the
+    block's frames (vectorised, with a scalar remainder): a single frame, one frame less and more
+    than a block, a block exactly and two blocks and a part, each bit for bit against the numpy pose
+    (matrices and parts), on the bench library's tree (depth 6) and random trees with and without
+    scales and rest rotations."""
+    from bonevat.kernels.pose import FRAME_BLOCK
+
+    path = tmp_path / "library.glb"
+    path.write_bytes(library_glb(LibrarySpec(63, 2, 30, 60)))
+    scene = read_gltf(path)
+    rigs = [(scene, build_character(scene))]
+    rng = np.random.default_rng(19)
+    rigs += [random_tree(rng, tmp_path, k, ("none", "turns")[k % 2]) for k in range(4)]
+    counts = (1, FRAME_BLOCK - 1, FRAME_BLOCK, FRAME_BLOCK + 1, 2 * FRAME_BLOCK + 3)
+    for k, (scene, character) in enumerate(rigs):
+        for count in counts:
+            _equal(scene, character, _grid(count), f"rig {k}, {count} frames")
