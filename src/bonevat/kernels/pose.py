@@ -14,6 +14,8 @@ which also measures the inverse binds' departure.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from bonevat.jit import kernel
@@ -29,20 +31,23 @@ FRAME_BLOCK = 64
 #: LLVM's cost budget for a vectorised loop's run-time overlap checks (its option
 #: ``-vectorize-memory-check-threshold``, 128 by default in LLVM 22, llvmlite 0.50's): a node's
 #: composition reads 21 rows and writes 8, more pairs than the default allows, so LLVM would keep it
-#: scalar ("too many memory checks needed" in its loop-vectorize remarks). Set, process-wide, before
-#: the pose kernel compiles; it changes which loops are vectorised, never an operation's rounding.
+#: scalar ("too many memory checks needed" in its loop-vectorize remarks). Raised while the pose kernel
+#: is called (where it compiles, on a cache miss) and put back after, so that no other kernel's code
+#: depends on which compiled first; it changes which loops are vectorised, never an operation's rounding.
 MEMORY_CHECK_BUDGET = 100_000
-_budget_set = False
+LLVM_MEMORY_CHECK_DEFAULT = 128
 
 
-def _allow_overlap_checks() -> None:
-    """Raise LLVM's overlap-check budget (:data:`MEMORY_CHECK_BUDGET`) once per process."""
-    global _budget_set
-    if not _budget_set:
-        import llvmlite.binding as llvm
+@contextmanager
+def _overlap_checks_allowed():
+    """LLVM's overlap-check budget at :data:`MEMORY_CHECK_BUDGET` within, its default after."""
+    import llvmlite.binding as llvm
 
-        llvm.set_option("bonevat", f"-vectorize-memory-check-threshold={MEMORY_CHECK_BUDGET}")
-        _budget_set = True
+    llvm.set_option("bonevat", f"-vectorize-memory-check-threshold={MEMORY_CHECK_BUDGET}")
+    try:
+        yield
+    finally:
+        llvm.set_option("bonevat", f"-vectorize-memory-check-threshold={LLVM_MEMORY_CHECK_DEFAULT}")
 
 
 @kernel(inline="always")
@@ -427,37 +432,37 @@ def compose_clip(rp, inputs: dict, bones: int, count: int, matrices: bool = True
         comp, q_out, s_out = np.empty((4, 4, 0, 0)), np.empty((4, 0, 0)), np.empty((0, 0))
         parts = np.empty((count, bones, 8))
     has_q = rp.q_ibm is not None
-    _allow_overlap_checks()
-    _pose(
-        parent,
-        rp.kernel_rest[0],
-        rp.kernel_rest[1],
-        rp.kernel_rest[2],
-        inputs["t_src"],
-        inputs["q_src"],
-        inputs["s_src"],
-        inputs["lt"],
-        inputs["lq"],
-        inputs["ls"],
-        has_scale,
-        inputs["lerp_v"],
-        inputs["lerp_grp"],
-        inputs["slerp_keys"],
-        inputs["slerp_grp"],
-        inputs["seg_k"],
-        inputs["seg_u"],
-        bone_slot,
-        rp.kernel_ibm[0],
-        has_q,
-        rp.kernel_ibm[1],
-        rp.kernel_ibm[2],
-        scaled,
-        matrices,
-        comp,
-        q_out,
-        s_out,
-        parts,
-    )
+    with _overlap_checks_allowed():
+        _pose(
+            parent,
+            rp.kernel_rest[0],
+            rp.kernel_rest[1],
+            rp.kernel_rest[2],
+            inputs["t_src"],
+            inputs["q_src"],
+            inputs["s_src"],
+            inputs["lt"],
+            inputs["lq"],
+            inputs["ls"],
+            has_scale,
+            inputs["lerp_v"],
+            inputs["lerp_grp"],
+            inputs["slerp_keys"],
+            inputs["slerp_grp"],
+            inputs["seg_k"],
+            inputs["seg_u"],
+            bone_slot,
+            rp.kernel_ibm[0],
+            has_q,
+            rp.kernel_ibm[1],
+            rp.kernel_ibm[2],
+            scaled,
+            matrices,
+            comp,
+            q_out,
+            s_out,
+            parts,
+        )
     if not matrices:
         view = parts.transpose(2, 1, 0)  # (8, B, F)
         return None, view[:3], view[4:], view[3], parts
