@@ -326,7 +326,8 @@ def clip_is_rigid(clip: Clip | None, slot: dict, found: tuple | None = None) -> 
     for members, values in groups:
         first = channels[members[0]]
         if first.path == "rotation":  # (C, K, 4), cubic (C, K, 3, 4): tangents too
-            if np.any(np.all(values == 0.0, axis=-1)):
+            zero = values == 0.0
+            if zero.any() and zero.all(axis=-1).any():  # the reduction along 4 only where it can be true
                 return False
         elif first.path == "scale":
             if first.interpolation == "CUBICSPLINE":
@@ -406,16 +407,19 @@ def kernel_locals(clip: Clip | None, times: np.ndarray, rp: RigidPlan, found: tu
     t_src, q_src, s_src = (np.full(n, -1, np.int64) for _ in range(3))
     full: dict[str, np.ndarray] = {}
     lerps, slerps, seg_k, seg_u = [], [], [], []
+    segment_of: dict[int, int] = {}  # id of a key-times array → its group's row of seg_k, seg_u
     channels, groups = clip_channels(clip, rp.slot) if found is None else found
     for members, values in groups:
         first = channels[members[0]]
         path = first.path
         where = np.array([rp.slot[channels[c].node] for c in members], dtype=np.int64)
         if first.interpolation == "LINEAR" and len(first.times) > 1 and path != "scale":
-            k, u, _ = _segments(first.times, times)
-            g = len(seg_k)
-            seg_k.append(k)
-            seg_u.append(u)
+            g = segment_of.get(id(first.times))
+            if g is None:  # groups keyed at the same times (one array: channel_groups) share their segments
+                k, u, _ = _segments(first.times, times)
+                g = segment_of[id(first.times)] = len(seg_k)
+                seg_k.append(k)
+                seg_u.append(u)
             if path == "rotation":
                 at = sum(len(v) for v, _ in slerps)
                 q_src[where] = at + np.arange(len(members))
