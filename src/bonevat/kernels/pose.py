@@ -31,22 +31,29 @@ FRAME_BLOCK = 64
 #: LLVM's cost budget for a vectorised loop's run-time overlap checks (its option
 #: ``-vectorize-memory-check-threshold``, 128 by default in LLVM 22, llvmlite 0.50's): a node's
 #: composition reads 21 rows and writes 8, more pairs than the default allows, so LLVM would keep it
-#: scalar ("too many memory checks needed" in its loop-vectorize remarks). Raised while the pose kernel
-#: is called (where it compiles, on a cache miss) and put back after, so that no other kernel's code
-#: depends on which compiled first; it changes which loops are vectorised, never an operation's rounding.
+#: scalar ("too many memory checks needed" in its loop-vectorize remarks). Raised for the pose kernel's
+#: first call in a process (where it compiles, on a cache miss, or loads) and put back after, so that
+#: no other kernel's code depends on which compiled first (setting it costs about 85 µs, too much for
+#: every clip); it changes which loops are vectorised, never an operation's rounding.
 MEMORY_CHECK_BUDGET = 100_000
 LLVM_MEMORY_CHECK_DEFAULT = 128
+_first_call = [True]
 
 
 @contextmanager
 def _overlap_checks_allowed():
-    """LLVM's overlap-check budget at :data:`MEMORY_CHECK_BUDGET` within, its default after."""
+    """LLVM's overlap-check budget at :data:`MEMORY_CHECK_BUDGET` within the pose kernel's first call,
+    its default after."""
+    if not _first_call[0]:
+        yield
+        return
     import llvmlite.binding as llvm
 
     llvm.set_option("bonevat", f"-vectorize-memory-check-threshold={MEMORY_CHECK_BUDGET}")
     try:
         yield
     finally:
+        _first_call[0] = False
         llvm.set_option("bonevat", f"-vectorize-memory-check-threshold={LLVM_MEMORY_CHECK_DEFAULT}")
 
 
