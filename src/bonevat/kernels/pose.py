@@ -146,14 +146,13 @@ def _pose(
     block = FRAME_BLOCK
     w = np.empty((n_nodes, 17, block))  # per node: q (4), t (3), R (9), s, each along the block's frames
     loc = np.empty((8, block))  # a node's local rotation (4), translation (3) and scale along the frames
-    arc = np.empty((11, block))  # a slerp's sines, its key interval's q0, q1 and 1 / sin θ along the frames
-    sines = np.empty(block, dtype=np.bool_)
+    arc = np.empty((10, block))  # a slerp's weights a, b and its key interval's q0, q1 along the frames
     for f0 in range(0, frames, block):
         nf = min(block, frames - f0)
         for n in range(n_nodes):
             _locals_block(
-                n, f0, nf, loc, arc, sines, rest_t, rest_q, rest_s, t_src, q_src, s_src, lt, lq, ls,
-                has_scale, lerp_v, lerp_grp, slerp_per, slerp_near, slerp_grp, seg_k, seg_u,
+                n, f0, nf, loc, arc, rest_t, rest_q, rest_s, t_src, q_src, s_src, lt, lq, ls, has_scale,
+                lerp_v, lerp_grp, slerp_per, slerp_near, slerp_grp, seg_k, seg_u,
             )  # fmt: skip
             _compose_block(n, nf, parent[n], w, loc, has_scale)
         if matrices:
@@ -198,7 +197,6 @@ def _locals_block(
     nf,
     loc,
     arc,
-    sines,
     rest_t,
     rest_q,
     rest_s,
@@ -217,9 +215,7 @@ def _locals_block(
     seg_k,
     seg_u,
 ):  # pragma: no cover - compiled
-    """loc (8, block) = node n's local rotation, translation and scale at frames f0 … f0 + nf − 1; a
-    slerp's weights in three loops (gathered, libm's sines, the vectorised products and normalisation),
-    each rounded as the numpy specification rounds it; arc (11, block), sines (block,) scratch."""
+    """loc (8, block) = node n's local rotation, translation and scale at frames f0 … f0 + nf − 1."""
     src = q_src[n]
     if src == -1:
         for j in range(4):
@@ -232,34 +228,27 @@ def _locals_block(
                 loc[j, k] = lq[j, n, f0 + k]
     else:
         g = slerp_grp[src]
-        # the key intervals' q0, q1 and 1 / sin θ, and each frame's two sine arguments
-        # (θ (1 − u), θ u), or its weights themselves where no sine is taken (sines[k] 0)
         for k in range(nf):
             f = f0 + k
             i = seg_k[g, f]
             uf = seg_u[g, f]
+            if slerp_near[src, i]:
+                a, b = 1.0 - uf, uf
+            elif uf == 0.0:  # on key i: θ (1 − 0) is θ, sin(θ · 0) is 0, exactly, so no sine is taken
+                a, b = slerp_per[src, i, 10] * slerp_per[src, i, 9], 0.0 * slerp_per[src, i, 9]
+            elif uf == 1.0:  # on key i + 1, likewise
+                a, b = 0.0 * slerp_per[src, i, 9], slerp_per[src, i, 10] * slerp_per[src, i, 9]
+            else:
+                a = np.sin(slerp_per[src, i, 8] * (1.0 - uf)) * slerp_per[src, i, 9]
+                b = np.sin(slerp_per[src, i, 8] * uf) * slerp_per[src, i, 9]
+            arc[0, k], arc[1, k] = a, b
             for j in range(8):
                 arc[2 + j, k] = slerp_per[src, i, j]
-            arc[10, k] = slerp_per[src, i, 9]
-            sines[k] = False
-            if slerp_near[src, i]:  # a lerp: its weights, times 1 (exact)
-                arc[0, k], arc[1, k], arc[10, k] = 1.0 - uf, uf, 1.0
-            elif uf == 0.0:  # on key i: θ (1 − 0) is θ, sin(θ · 0) is 0, exactly, so no sine is taken
-                arc[0, k], arc[1, k] = slerp_per[src, i, 10], 0.0
-            elif uf == 1.0:  # on key i + 1, likewise
-                arc[0, k], arc[1, k] = 0.0, slerp_per[src, i, 10]
-            else:
-                arc[0, k], arc[1, k] = slerp_per[src, i, 8] * (1.0 - uf), slerp_per[src, i, 8] * uf
-                sines[k] = True
-        for k in range(nf):  # libm's sines alone, one frame at a time
-            if sines[k]:
-                arc[0, k], arc[1, k] = np.sin(arc[0, k]), np.sin(arc[1, k])
         for k in range(nf):
-            a, b = arc[0, k] * arc[10, k], arc[1, k] * arc[10, k]
-            x0 = arc[2, k] * a + arc[6, k] * b
-            x1 = arc[3, k] * a + arc[7, k] * b
-            x2 = arc[4, k] * a + arc[8, k] * b
-            x3 = arc[5, k] * a + arc[9, k] * b
+            x0 = arc[2, k] * arc[0, k] + arc[6, k] * arc[1, k]
+            x1 = arc[3, k] * arc[0, k] + arc[7, k] * arc[1, k]
+            x2 = arc[4, k] * arc[0, k] + arc[8, k] * arc[1, k]
+            x3 = arc[5, k] * arc[0, k] + arc[9, k] * arc[1, k]
             nrm = np.sqrt(((x0 * x0 + x1 * x1) + x2 * x2) + x3 * x3)
             nrm = 1.0 / (1.0 if nrm == 0.0 else nrm)
             loc[0, k], loc[1, k], loc[2, k], loc[3, k] = x0 * nrm, x1 * nrm, x2 * nrm, x3 * nrm
