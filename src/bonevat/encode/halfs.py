@@ -35,12 +35,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from bonevat.jit import use_kernels
+
 #: The smallest positive normal float16: 2**-14.
 HALF_MIN_NORMAL = float(np.finfo(np.float16).smallest_normal)
 
 
 def to_half(values: np.ndarray) -> np.ndarray:
-    """``values`` as float16 with every would-be subnormal rounded to the nearer of 0 and ±2**-14."""
+    """``values`` as float16 with every would-be subnormal rounded to the nearer of 0 and ±2**-14.
+
+    A large array (:func:`bonevat.jit.use_kernels` of its size) is rounded by the compiled
+    :func:`bonevat.kernels.halfs.to_half_bits`, the same bits in one pass; the code below is its
+    specification."""
+    if np.size(values) and use_kernels(np.size(values)):
+        from bonevat.kernels.halfs import to_half_bits
+
+        half = to_half_bits(values)
+        if half is not None:
+            return half
     v = np.asarray(values, np.float64)
     half = v.astype(np.float16)
     tiny = np.abs(v) < HALF_MIN_NORMAL
