@@ -250,8 +250,14 @@ def linear_clip_errors(
 
 
 #: Frames whose per-bone matrices :func:`compiled_linear_clip_errors` forms at once (kinds × 12 ×
-#: bones float64 each: 18 MiB for 4 kinds of 128 bones).
+#: bones float64 each: 18 MiB for 4 kinds of 128 bones) where numpy forms them.
 COMPILED_CHUNK_FRAMES = 1024
+
+#: Whether :func:`compiled_linear_clip_errors` has each pass's float32 matrices formed by a kernel
+#: (:func:`bonevat.kernels.skin.clip_pass`: the same floats, one pass of the texels where numpy's
+#: :func:`bonevat.decode.affine_components` and the differences took a dozen over whole chunks);
+#: False forms them with numpy (tests/test_bake_shortcuts.py bakes the same either way).
+COMPILED_TABLES = True
 
 
 def compiled_linear_clip_errors(
@@ -268,10 +274,7 @@ def compiled_linear_clip_errors(
     D, D_fit − D and D_p − D_fit, applied to each vertex's own four influences rather than by dense
     float32 products of weight rows. Equal to :func:`linear_clip_errors` within that function's
     float32 rounding (tests/test_kernels.py)."""
-    from bonevat.kernels.skin import linear_clip_pass
-
     v = len(vs.positions)
-    nb = len(pivots)
     names = list(stored)
     fit = np.zeros(v)
     drift = {p: np.zeros(v) for p in names}
@@ -279,15 +282,7 @@ def compiled_linear_clip_errors(
     vhi = {p: np.full((v, 3), -np.inf) for p in names}
     lods = lod_inputs(vs, mode)
     lod = {k: np.zeros(len(sel)) for k, (sel, _, _) in lods.items()}
-    for f0 in range(0, len(deltas), COMPILED_CHUNK_FRAMES):
-        sl = slice(f0, f0 + COMPILED_CHUNK_FRAMES)
-        exact = np.moveaxis(deltas[sl, :nb, :3, :], (2, 3), (0, 1))
-        fitted = affine_components(mode, texels[sl], pivots)
-        mats = [exact, fitted - exact]
-        for p in names:
-            texels_p, pivots_p = stored[p]
-            mats.append(affine_components(mode, texels_p[sl], pivots_p[:nb]) - fitted)
-        f, d, lo, hi, lk = linear_clip_pass(vs.positions, vs.bones, vs.weights, mats, lods)
+    for f, d, lo, hi, lk in _compiled_passes(vs, deltas, texels, pivots, stored, mode, lods):
         np.maximum(fit, f, out=fit)
         for i, p in enumerate(names):
             np.maximum(drift[p], d[i], out=drift[p])
@@ -300,6 +295,29 @@ def compiled_linear_clip_errors(
         ends = skin_in_blocks(vs.positions, vs.bones, vs.weights, deltas[[0, -1]])
         gap = float(np.linalg.norm(ends[1] - ends[0], axis=1).max())
     return _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod)
+
+
+def _compiled_passes(vs: VertexSet, deltas, texels, pivots, stored: dict, mode: str, lods: dict):
+    """:func:`bonevat.kernels.skin.linear_clip_pass`' figures of the clip's frames: of the whole clip
+    at once where a kernel forms the matrices (:data:`COMPILED_TABLES`), else of each chunk of
+    :data:`COMPILED_CHUNK_FRAMES` frames whose matrices numpy forms."""
+    from bonevat.kernels.skin import clip_pass, linear_clip_pass
+
+    if COMPILED_TABLES:
+        if len(deltas):
+            yield clip_pass(
+                vs.positions, vs.bones, vs.weights, mode, deltas, texels, pivots, [*stored.values()], lods
+            )
+        return
+    nb = len(pivots)
+    for f0 in range(0, len(deltas), COMPILED_CHUNK_FRAMES):
+        sl = slice(f0, f0 + COMPILED_CHUNK_FRAMES)
+        exact = np.moveaxis(deltas[sl, :nb, :3, :], (2, 3), (0, 1))
+        fitted = affine_components(mode, texels[sl], pivots)
+        mats = [exact, fitted - exact]
+        for texels_p, pivots_p in stored.values():
+            mats.append(affine_components(mode, texels_p[sl], pivots_p[:nb]) - fitted)
+        yield linear_clip_pass(vs.positions, vs.bones, vs.weights, mats, lods)
 
 
 def _clip_result(fit, drift, vlo, vhi, mesh_offsets, gap, lods, lod) -> dict[str, ClipError]:

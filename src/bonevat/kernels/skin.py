@@ -193,10 +193,24 @@ def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: di
     → fit (V,), drift (P, V), vlo (P, V, 3), vhi (P, V, 3) and {k: (S,)}: each vertex's largest fit
     error and drift over the frames, the bounds of what each precision decodes, each LOD's largest
     error (distances, not squares)."""
+    kinds, frames = len(mats), mats[0].shape[2]
+
+    def tables(f0, n):
+        table = np.empty((mats[0].shape[3], kinds, 3, 4, n), np.float32)
+        for k, m in enumerate(mats):
+            table[:, k] = m[:, :, f0 : f0 + n].transpose(3, 0, 1, 2)
+        return table
+
+    return _passes(positions, bones, weights, kinds, frames, tables, lods, budget_frames)
+
+
+def _passes(positions, bones, weights, kinds: int, frames: int, tables, lods: dict, budget_frames: int = 0):
+    """:func:`_clip_pass` and :func:`_lod_pass` over ``frames`` frames a pass at a time, each pass's
+    (B, kinds, 3, 4, n) float32 table from ``tables(f0, n)`` → :func:`linear_clip_pass`' figures."""
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     bones = np.ascontiguousarray(bones, dtype=np.int64)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
-    v, kinds, frames = len(positions), len(mats), mats[0].shape[2]
+    v = len(positions)
     fit = np.zeros(v)
     drift = np.zeros((kinds - 2, v))
     vlo = np.full((kinds - 2, v, 3), np.inf)
@@ -213,15 +227,94 @@ def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: di
     step = max(1, min(FRAMES_PER_PASS, budget_frames or FRAMES_PER_PASS))
     order = np.lexsort(bones.T[::-1])  # vertices sharing bones in a row: their matrices stay in cache
     for f0 in range(0, frames, step):
-        sl = slice(f0, f0 + step)
-        table = np.empty((mats[0].shape[3], kinds, 3, 4, len(range(*sl.indices(frames)))), np.float32)
-        for k, m in enumerate(mats):
-            table[:, k] = m[:, :, sl].transpose(3, 0, 1, 2)
+        table = tables(f0, min(step, frames - f0))
         _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi)
         for k, (sel, bk, wk) in lod_in.items():
             if len(sel):
                 _lod_pass(positions, bones, weights, sel, bk, wk, table, lod_out[k])
     return np.sqrt(fit), np.sqrt(drift), vlo, vhi, {k: np.sqrt(e) for k, e in lod_out.items()}
+
+
+@kernel(inline="always")
+def _affine_into(lbs, tex, f, b, px, py, pz, out):  # pragma: no cover - compiled
+    """out (3, 4) float64: the 3×4 matrix [A | c] the mode's skinner applies for bone b at frame f of
+    ``tex`` (F, S, T, 4), pivot (px, py, pz): :func:`bonevat.decode.affine_components`' float64
+    operations in its order (the lbs quaternion's R(q / |q|) times s; c = (p + moved) − A p)."""
+    if lbs:
+        x, y, z, w = tex[f, b, 1, 0], tex[f, b, 1, 1], tex[f, b, 1, 2], tex[f, b, 1, 3]
+        r = 2.0 / (((x * x + y * y) + z * z) + w * w)
+        xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+        wx, wy, wz = w * x, w * y, w * z
+        s = tex[f, b, 0, 3]
+        out[0, 0] = (1.0 - r * (yy + zz)) * s
+        out[0, 1] = (r * (xy - wz)) * s
+        out[0, 2] = (r * (xz + wy)) * s
+        out[1, 0] = (r * (xy + wz)) * s
+        out[1, 1] = (1.0 - r * (xx + zz)) * s
+        out[1, 2] = (r * (yz - wx)) * s
+        out[2, 0] = (r * (xz - wy)) * s
+        out[2, 1] = (r * (yz + wx)) * s
+        out[2, 2] = (1.0 - r * (xx + yy)) * s
+        m0, m1, m2 = tex[f, b, 0, 0], tex[f, b, 0, 1], tex[f, b, 0, 2]
+    else:
+        for i in range(3):
+            for j in range(3):
+                out[i, j] = tex[f, b, i, j]
+        m0, m1, m2 = tex[f, b, 0, 3], tex[f, b, 1, 3], tex[f, b, 2, 3]
+    out[0, 3] = (px + m0) - ((out[0, 0] * px + out[0, 1] * py) + out[0, 2] * pz)
+    out[1, 3] = (py + m1) - ((out[1, 0] * px + out[1, 1] * py) + out[1, 2] * pz)
+    out[2, 3] = (pz + m2) - ((out[2, 0] * px + out[2, 1] * py) + out[2, 2] * pz)
+
+
+@kernel
+def _pass_table(lbs, deltas, texels, pivots, stored, stored_pivots, f0, table):  # pragma: no cover
+    """table (B, 2 + P, 3, 4, n) float32 of the frames f0 ≤ f < f0 + n, as :func:`linear_clip_pass`
+    receives it: kind 0 the exact deltas' rows D (deltas (F, ≥B, 4, 4)), 1 D_fit − D (the affines of
+    ``texels`` (F, ≥B, T, 4) with ``pivots`` (B, 3)), 2 + p D_p − D_fit (of stored (P, F, ≥B, T, 4)
+    with stored_pivots (P, B, 3)), each difference formed in float64 and rounded once to float32."""
+    bones, kinds, frames = table.shape[0], table.shape[1], table.shape[4]
+    fitted = np.empty((3, 4))
+    st = np.empty((3, 4))
+    for b in range(bones):
+        px, py, pz = pivots[b, 0], pivots[b, 1], pivots[b, 2]
+        for g in range(frames):
+            f = f0 + g
+            _affine_into(lbs, texels, f, b, px, py, pz, fitted)
+            for i in range(3):
+                for j in range(4):
+                    e = deltas[f, b, i, j]
+                    table[b, 0, i, j, g] = np.float32(e)
+                    table[b, 1, i, j, g] = np.float32(fitted[i, j] - e)
+            for p in range(kinds - 2):
+                sp = stored_pivots[p, b]
+                _affine_into(lbs, stored[p], f, b, sp[0], sp[1], sp[2], st)
+                for i in range(3):
+                    for j in range(4):
+                        table[b, 2 + p, i, j, g] = np.float32(st[i, j] - fitted[i, j])
+
+
+def clip_pass(positions, bones, weights, mode: str, deltas, texels, pivots, stored: list, lods: dict):
+    """:func:`linear_clip_pass` of a whole clip with each pass's table formed by :func:`_pass_table`
+    from the clip's deltas (F, B, 4, 4), fitted texels (F, S, T, 4) and pivots (B, 3), and each
+    precision's stored (texels, pivots) in ``stored``: the same float32 tables as the numpy
+    :func:`bonevat.decode.affine_components` and differences give, so the same figures."""
+    nb = len(pivots)
+    kinds = 2 + len(stored)
+    stored_tx = np.empty((len(stored), len(texels), nb, *texels.shape[2:]))
+    stored_pv = np.empty((len(stored), nb, 3))
+    for p, (tx, pv) in enumerate(stored):
+        stored_tx[p] = tx[:, :nb]
+        stored_pv[p] = pv[:nb]
+    deltas = np.ascontiguousarray(deltas, dtype=np.float64)
+    texels = np.ascontiguousarray(texels, dtype=np.float64)
+    pivots = np.ascontiguousarray(pivots, dtype=np.float64)
+
+    def tables(f0, n):
+        table = np.empty((nb, kinds, 3, 4, n), np.float32)
+        _pass_table(mode == "lbs", deltas, texels, pivots, stored_tx, stored_pv, f0, table)
+        return table
+
+    return _passes(positions, bones, weights, kinds, len(deltas), tables, lods)
 
 
 @kernel
