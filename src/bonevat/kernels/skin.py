@@ -275,10 +275,10 @@ def _pass_table(lbs, deltas, texels, pivots, stored, stored_pivots, f0, table): 
     bones, kinds, frames = table.shape[0], table.shape[1], table.shape[4]
     fitted = np.empty((3, 4))
     st = np.empty((3, 4))
-    for b in range(bones):
-        px, py, pz = pivots[b, 0], pivots[b, 1], pivots[b, 2]
-        for g in range(frames):
-            f = f0 + g
+    for g in range(frames):  # frame-major, as the deltas and texels lie
+        f = f0 + g
+        for b in range(bones):
+            px, py, pz = pivots[b, 0], pivots[b, 1], pivots[b, 2]
             _affine_into(lbs, texels, f, b, px, py, pz, fitted)
             for i in range(3):
                 for j in range(4):
