@@ -181,42 +181,42 @@ def choose_roundings(
     pose but not on the screened ones can be missed."""
     counts, valid = candidate_roundings(weights, bits, steps)
     out = counts[:, 0].copy()
-    measure = rounding_errors
-    if use_kernels(len(weights) * len(deltas)):
-        from bonevat.kernels.skin import rounding_errors as compiled
+    compiled = use_kernels(len(weights) * len(deltas))
 
-        def measure(p, b, w, c, d, bits, budget, steps):
-            # a block of vertices at a time: the kernel measures each vertex on its own, and a
-            # block's (V, C, 3) float64 offsets stay small where a whole mesh's took 27 MiB
-            if len(p) <= CANDIDATE_BLOCK:
-                return compiled(p, b, w, c, d, bits, steps)
-            out = np.empty(c.shape[:2])
-            for v0 in range(0, len(p), CANDIDATE_BLOCK):
-                sl = slice(v0, v0 + CANDIDATE_BLOCK)
-                out[sl] = compiled(p[sl], b[sl], w[sl], c[sl], d, bits, steps)
-            return out
+    def measure(groups: list, poses: np.ndarray) -> list[np.ndarray]:
+        """Each group's (G, n) errors over ``poses`` for its (G, n, 4) candidates."""
+        if compiled:  # every group in one pass over the poses (each chunk's matrices formed once)
+            from bonevat.kernels.skin import rounding_errors_of_groups
+
+            items = [(positions[g], bones[g], weights[g], cand) for g, cand in groups]
+            return rounding_errors_of_groups(items, poses, bits, steps, CANDIDATE_BLOCK)
+        return [
+            rounding_errors(positions[g], bones[g], weights[g], cand, poses, bits, budget, steps)
+            for g, cand in groups
+        ]
 
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):
-        screen = None
-        if len(deltas) > SCREEN_AFTER:
-            screen = deltas[np.unique(np.linspace(0, len(deltas) - 1, SCREEN_POSES).round().astype(np.int64))]
         # only the valid candidates are measured, vertices grouped by how many they have, each
         # vertex's in their order (candidate 0 first, so the first minimum is still largest
         # remainder's on ties)
         ok = valid[sel]
         order = np.argsort(~ok, axis=1, kind="stable")
         many = ok.sum(axis=1)
+        groups = []
         for n in np.unique(many):
             g = sel[many == n]
-            cand = np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)  # (G, n, 4)
-            if screen is not None and n > FINALISTS:
-                err = measure(positions[g], bones[g], weights[g], cand, screen, bits, budget, steps)
+            groups.append((g, np.take_along_axis(counts[g], order[many == n, :n, None], axis=1)))  # (G, n, 4)
+        screened = [i for i, (_, cand) in enumerate(groups) if cand.shape[1] > FINALISTS]
+        if len(deltas) > SCREEN_AFTER and screened:
+            screen = deltas[np.unique(np.linspace(0, len(deltas) - 1, SCREEN_POSES).round().astype(np.int64))]
+            for i, err in zip(screened, measure([groups[i] for i in screened], screen), strict=True):
+                g, cand = groups[i]
                 # candidate 0 and the best others, kept in their order (ties still go to the first)
                 rank = np.argsort(err[:, 1:], axis=1, kind="stable")[:, : FINALISTS - 1] + 1
                 keep = np.sort(np.concatenate([np.zeros((len(g), 1), np.int64), rank], axis=1), axis=1)
-                cand = np.take_along_axis(cand, keep[:, :, None], axis=1)
-            err = measure(positions[g], bones[g], weights[g], cand, deltas, bits, budget, steps)
+                groups[i] = (g, np.take_along_axis(cand, keep[:, :, None], axis=1))
+        for (g, cand), err in zip(groups, measure(groups, deltas), strict=True):
             best = np.argmin(err, axis=1)  # the first minimum: candidate 0 unless one is strictly better
             out[g] = np.take_along_axis(cand, best[:, None, None], axis=1)[:, 0]
     return stored_counts(out, bits, steps)

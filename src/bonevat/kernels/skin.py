@@ -366,3 +366,33 @@ def rounding_errors(positions, bones, weights, counts, deltas, bits: int = 8, st
             positions, bones, s, order, _frames_last(deltas[f0 : f0 + FRAMES_PER_PASS, :, :3]), worst
         )
     return np.sqrt(worst)
+
+
+#: Frames whose frames-last matrices :func:`rounding_errors_of_groups` forms at once, for every group
+#: to read (B × 12 × 1,024 float64: 12 MiB for 128 bones).
+GROUP_FRAMES = 16 * FRAMES_PER_PASS
+
+
+def rounding_errors_of_groups(items: list, deltas, bits: int, steps: int, block: int) -> list[np.ndarray]:
+    """:func:`rounding_errors` of each (positions, bones, weights, counts) in ``items`` over the same
+    ``deltas``, each item ``block`` vertices at a time: every chunk of frames is made frames-last
+    once for all of them (where one call per item made it again for each). The same figures: each
+    vertex's worst is the largest over the same per-frame values, in whichever order."""
+    worst = [np.zeros(c.shape[:2]) for _, _, _, c in items]
+    for g0 in range(0, len(deltas), GROUP_FRAMES):
+        tables = [
+            _frames_last(deltas[f0 : f0 + FRAMES_PER_PASS, :, :3])
+            for f0 in range(g0, min(len(deltas), g0 + GROUP_FRAMES), FRAMES_PER_PASS)
+        ]
+        for (positions, bones, weights, counts), out in zip(items, worst, strict=True):
+            for v0 in range(0, len(positions), block):
+                sl = slice(v0, v0 + block)
+                s = np.ascontiguousarray(
+                    (counts[sl] / float(steps * (2**bits - 1)) - weights[sl, None, :])[..., :3]
+                )
+                p = np.ascontiguousarray(positions[sl], dtype=np.float64)
+                b = np.ascontiguousarray(bones[sl], dtype=np.int64)
+                order = np.lexsort(b.T[::-1])
+                for table in tables:
+                    _rounding_pass(p, b, s, order, table, out[sl])
+    return [np.sqrt(w) for w in worst]
