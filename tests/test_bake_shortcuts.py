@@ -483,3 +483,46 @@ def test_skin_in_blocks_is_skin_matrices_s(monkeypatch):
     monkeypatch.setattr(accuracy, "SKIN_BLOCK", 64)
     for m in (mats, mats[0]):
         assert np.array_equal(accuracy.skin_in_blocks(pos, bones, w, m), skin_matrices(pos, bones, w, m))
+
+
+def _same_metadata(a, b):
+    """The two bakes' bonevat.json as written (every accuracy figure in it) and their bytes."""
+    from bonevat.io.metadata import build_metadata, dumps
+
+    files = {"texture": "x.exr", "meshes": "x.glb"}
+    _same_bake(a, b)
+    assert dumps(build_metadata(a, files)) == dumps(build_metadata(b, files))
+
+
+@pytest.mark.parametrize("mode, precision", [("lbs", "auto"), ("matrix", "auto"), ("lbs", "float")])
+def test_the_compiled_precision_stage_bakes_the_same(tmp_path, monkeypatch, mode, precision):
+    """The kernels forced on: the float16 rounding by its kernel (:mod:`bonevat.kernels.halfs`),
+    the accuracy pass's matrices formed by a kernel (:data:`bonevat.accuracy.COMPILED_TABLES`) and
+    the weights chooser's groups measured in one pass over the poses
+    (:data:`bonevat.encode.optweights.SHARED_POSES`, screened: 482 poses, more than SCREEN_AFTER)
+    bake what the numpy rounding, numpy's matrices and each group measured apart bake, figures and
+    all (bench_bake.py's library in small, at 60 fps; the poses made frames-last 128 at a time)."""
+    from bonevat import accuracy
+    from bonevat.encode import optweights
+    from bonevat.kernels import halfs
+    from bonevat.kernels import skin as skin_kernels
+
+    monkeypatch.setenv("BONEVAT_KERNELS", "1")
+    path = tmp_path / "library.glb"
+    path.write_bytes(library_glb(LibrarySpec(63, 2, 120, 200)))
+    options = BakeOptions(mode=mode, fps=60.0, precision=precision)
+    poses = []
+    real = skin_kernels.rounding_errors_of_groups
+
+    def shared(items, deltas, *args):
+        poses.append(len(deltas))
+        return real(items, deltas, *args)
+
+    monkeypatch.setattr(skin_kernels, "rounding_errors_of_groups", shared)
+    monkeypatch.setattr(skin_kernels, "GROUP_FRAMES", 2 * skin_kernels.FRAMES_PER_PASS)  # several
+    fast = bake(path, options)
+    assert optweights.SCREEN_POSES in poses and max(poses) > optweights.SCREEN_AFTER
+    monkeypatch.setattr(accuracy, "COMPILED_TABLES", False)
+    monkeypatch.setattr(optweights, "SHARED_POSES", False)
+    monkeypatch.setattr(halfs, "to_half_bits", lambda values: None)
+    _same_metadata(fast, bake(path, options))

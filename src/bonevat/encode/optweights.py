@@ -160,6 +160,12 @@ FINALISTS = 4
 #: chooser's time: 64 screened + 66 measured).
 SCREEN_AFTER = 4 * SCREEN_POSES
 
+#: Whether the compiled chooser measures every group of vertices (by their count of candidates) in
+#: one pass over the poses (:func:`bonevat.kernels.skin.rounding_errors_of_groups`: each chunk of
+#: poses is made frames-last once, not once per group); False measures each group apart. The same
+#: roundings (tests/test_bake_shortcuts.py).
+SHARED_POSES = True
+
 
 def choose_roundings(
     positions: np.ndarray,
@@ -185,15 +191,20 @@ def choose_roundings(
 
     def measure(groups: list, poses: np.ndarray) -> list[np.ndarray]:
         """Each group's (G, n) errors over ``poses`` for its (G, n, 4) candidates."""
-        if compiled:  # every group in one pass over the poses (each chunk's matrices formed once)
+        items = [(positions[g], bones[g], weights[g], cand) for g, cand in groups]
+        if compiled and SHARED_POSES:  # every group in one pass over the poses
             from bonevat.kernels.skin import rounding_errors_of_groups
 
-            items = [(positions[g], bones[g], weights[g], cand) for g, cand in groups]
             return rounding_errors_of_groups(items, poses, bits, steps, CANDIDATE_BLOCK)
-        return [
-            rounding_errors(positions[g], bones[g], weights[g], cand, poses, bits, budget, steps)
-            for g, cand in groups
-        ]
+        if compiled:  # each group apart, a block of vertices at a time
+            from bonevat.kernels.skin import rounding_errors as kernel
+
+            def apart(p, b, w, c):
+                cut = [slice(v0, v0 + CANDIDATE_BLOCK) for v0 in range(0, len(p), CANDIDATE_BLOCK)]
+                return np.concatenate([kernel(p[sl], b[sl], w[sl], c[sl], poses, bits, steps) for sl in cut])
+
+            return [apart(*item) for item in items]
+        return [rounding_errors(p, b, w, c, poses, bits, budget, steps) for p, b, w, c in items]
 
     sel = np.flatnonzero(valid[:, 1:].any(axis=1))  # the others have largest remainder's alone
     if len(deltas) and len(sel):
