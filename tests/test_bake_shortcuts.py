@@ -514,9 +514,9 @@ def test_the_compiled_precision_stage_bakes_the_same(tmp_path, monkeypatch, mode
     poses = []
     real = skin_kernels.rounding_errors_of_groups
 
-    def shared(items, deltas, *args):
-        poses.append(len(deltas))
-        return real(items, deltas, *args)
+    def shared(items, clips, *args):
+        poses.append(sum(len(c) for c in clips))
+        return real(items, clips, *args)
 
     monkeypatch.setattr(skin_kernels, "rounding_errors_of_groups", shared)
     monkeypatch.setattr(skin_kernels, "GROUP_FRAMES", 2 * skin_kernels.FRAMES_PER_PASS)  # several
@@ -526,3 +526,29 @@ def test_the_compiled_precision_stage_bakes_the_same(tmp_path, monkeypatch, mode
     monkeypatch.setattr(optweights, "SHARED_POSES", False)
     monkeypatch.setattr(halfs, "to_half_bits", lambda values: None)
     _same_metadata(fast, bake(path, options))
+
+
+@pytest.mark.parametrize("kernels", ["0", "1"])
+def test_the_chooser_over_clips_is_the_chooser_over_their_concatenation(monkeypatch, kernels):
+    """The bake hands the chooser its clips' poses as :class:`bonevat.encode.optweights.ClipFrames`
+    (no concatenated copy): the same roundings as over the concatenated array, on either path, with
+    the poses screened (300 poses in clips of 7 to 120, passes cut at each clip's end)."""
+    from bonevat.encode import optweights
+
+    monkeypatch.setenv("BONEVAT_KERNELS", kernels)
+    rng = np.random.default_rng(11)
+    v = 500
+    w = rng.random((v, 4)) ** 3
+    w = -np.sort(-w, axis=1)
+    w /= w.sum(axis=1, keepdims=True)
+    pos = rng.normal(size=(v, 3))
+    bones = rng.integers(0, 6, (v, 4))
+    deltas = np.repeat(np.eye(4)[None, None], 300, 0).repeat(6, 1)
+    deltas[:, :, :3, :] += rng.normal(0, 0.2, (300, 6, 3, 4))
+    cuts = [0, 7, 120, 181, 300]
+    clips = optweights.ClipFrames(np.split(deltas, cuts[1:-1]))
+    assert len(clips) == 300 and np.array_equal(np.asarray(clips), deltas)
+    for steps in (1, 4):
+        whole = optweights.choose_roundings(pos, bones, w, deltas, 8, steps=steps)
+        parts = optweights.choose_roundings(pos, bones, w, clips, 8, steps=steps)
+        assert all(np.array_equal(a, b) for a, b in zip(whole, parts, strict=True))

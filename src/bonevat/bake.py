@@ -24,6 +24,7 @@ from bonevat.baked import (
     EncodedPrimitive,
     vertex_vat_bytes,
 )
+from bonevat.encode.optweights import ClipFrames
 from bonevat.jit import kernels_for
 from bonevat.keyrate import remembered_key_grids
 from bonevat.lod.levels import with_authored_lods, with_mesh_lods
@@ -104,10 +105,11 @@ def _bake(options: BakeOptions, inputs) -> BakeResult:
 def _sampled(options: BakeOptions, inputs, grids):
     """The skins of the clips sampled on their grids (8-bit weights rounded for the sampled poses;
     the vertex mode skins without them), the poses with root motion extracted or kept, and the
-    sampled poses the weights were rounded for (None in the vertex mode)."""
+    sampled poses the weights were rounded for (None in the vertex mode; every clip's frames read
+    as one run, :class:`bonevat.encode.optweights.ClipFrames`, not copied into one array)."""
     character = inputs.character
     sampled = sample(character, inputs.clips, grids)
-    poses_for_weights = np.concatenate(sampled) if options.mode != "vertex" else None
+    poses_for_weights = ClipFrames(sampled) if options.mode != "vertex" else None
     skins = encode_skins(character, inputs.influences, options.weight_bits, poses_for_weights)
     return skins, extract_root_motion(options, character, sampled, skins), poses_for_weights
 

@@ -167,6 +167,29 @@ SCREEN_AFTER = 4 * SCREEN_POSES
 SHARED_POSES = True
 
 
+class ClipFrames:
+    """Every clip's sampled deltas, (F_c, B, 4, 4) each, read as one (ΣF_c, B, 4, 4) run of poses
+    without being copied into one array (a library's takes hundreds of MiB): what the chooser
+    measures over. ``len``, an index array (a copy of those frames) and ``np.asarray`` (the
+    concatenation, for the numpy path) read it as that array; :attr:`clips` are the parts."""
+
+    def __init__(self, clips):
+        self.clips = tuple(clips)
+        self.starts = np.cumsum([0, *(len(c) for c in self.clips)])
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def __getitem__(self, frames) -> np.ndarray:
+        frames = np.asarray(frames, np.int64)
+        which = np.searchsorted(self.starts, frames, side="right") - 1
+        return np.stack([self.clips[c][f - self.starts[c]] for c, f in zip(which, frames, strict=True)])
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = np.concatenate(self.clips)
+        return out if dtype is None else out.astype(dtype, copy=False)
+
+
 def choose_roundings(
     positions: np.ndarray,
     bones: np.ndarray,
@@ -188,6 +211,9 @@ def choose_roundings(
     counts, valid = candidate_roundings(weights, bits, steps)
     out = counts[:, 0].copy()
     compiled = use_kernels(len(weights) * len(deltas))
+    clips = deltas.clips if isinstance(deltas, ClipFrames) else [deltas]
+    if not compiled:
+        deltas = np.asarray(deltas)
 
     def measure(groups: list, poses: np.ndarray) -> list[np.ndarray]:
         """Each group's (G, n) errors over ``poses`` for its (G, n, 4) candidates."""
@@ -195,9 +221,12 @@ def choose_roundings(
         if compiled and SHARED_POSES:  # every group in one pass over the poses
             from bonevat.kernels.skin import rounding_errors_of_groups
 
-            return rounding_errors_of_groups(items, poses, bits, steps, CANDIDATE_BLOCK)
+            parts = clips if poses is deltas else [poses]  # the clips themselves, not their concatenation
+            return rounding_errors_of_groups(items, parts, bits, steps, CANDIDATE_BLOCK)
         if compiled:  # each group apart, a block of vertices at a time
             from bonevat.kernels.skin import rounding_errors as kernel
+
+            poses = np.asarray(poses)
 
             def apart(p, b, w, c):
                 cut = [slice(v0, v0 + CANDIDATE_BLOCK) for v0 in range(0, len(p), CANDIDATE_BLOCK)]

@@ -373,17 +373,16 @@ def rounding_errors(positions, bones, weights, counts, deltas, bits: int = 8, st
 GROUP_FRAMES = 16 * FRAMES_PER_PASS
 
 
-def rounding_errors_of_groups(items: list, deltas, bits: int, steps: int, block: int) -> list[np.ndarray]:
-    """:func:`rounding_errors` of each (positions, bones, weights, counts) in ``items`` over the same
-    ``deltas``, each item ``block`` vertices at a time: every chunk of frames is made frames-last
-    once for all of them (where one call per item made it again for each). The same figures: each
-    vertex's worst is the largest over the same per-frame values, in whichever order."""
+def rounding_errors_of_groups(
+    items: list, clips: list, bits: int, steps: int, block: int
+) -> list[np.ndarray]:
+    """:func:`rounding_errors` of each (positions, bones, weights, counts) in ``items`` over the frames
+    of every (F_c, B, 4, 4) deltas in ``clips`` (as over their concatenation), each item ``block``
+    vertices at a time: every chunk of frames is made frames-last once for all of them (where one call
+    per item made it again for each). The same figures: each vertex's worst is the largest of the
+    same per-frame values, in whichever order and chunks."""
     worst = [np.zeros(c.shape[:2]) for _, _, _, c in items]
-    for g0 in range(0, len(deltas), GROUP_FRAMES):
-        tables = [
-            _frames_last(deltas[f0 : f0 + FRAMES_PER_PASS, :, :3])
-            for f0 in range(g0, min(len(deltas), g0 + GROUP_FRAMES), FRAMES_PER_PASS)
-        ]
+    for tables in _frame_tables(clips):
         for (positions, bones, weights, counts), out in zip(items, worst, strict=True):
             for v0 in range(0, len(positions), block):
                 sl = slice(v0, v0 + block)
@@ -396,3 +395,18 @@ def rounding_errors_of_groups(items: list, deltas, bits: int, steps: int, block:
                 for table in tables:
                     _rounding_pass(p, b, s, order, table, out[sl])
     return [np.sqrt(w) for w in worst]
+
+
+def _frame_tables(clips: list):
+    """Lists of frames-last (B, 3, 4, ≤ FRAMES_PER_PASS) matrices of the clips' frames, in order, each
+    list about GROUP_FRAMES frames (a pass never spans two clips)."""
+    batch, frames = [], 0
+    for deltas in clips:
+        for f0 in range(0, len(deltas), FRAMES_PER_PASS):
+            batch.append(_frames_last(deltas[f0 : f0 + FRAMES_PER_PASS, :, :3]))
+            frames += batch[-1].shape[-1]
+            if frames >= GROUP_FRAMES:
+                yield batch
+                batch, frames = [], 0
+    if batch:
+        yield batch
