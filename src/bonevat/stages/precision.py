@@ -46,7 +46,8 @@ class Measured:
 def candidates(options: BakeOptions, image: np.ndarray, path) -> list[str]:
     """The precisions to measure, in order of preference; InputError when ``half`` is forced on
     values beyond float16's range."""
-    overflow = not np.all(np.abs(image) <= HALF_MAX)
+    # |v| ≤ HALF_MAX for all v, by two reductions and no (H, W, 4) temporary (a NaN fails either way)
+    overflow = not (image.size == 0 or (-image.min() <= HALF_MAX and image.max() <= HALF_MAX))
     if options.precision == "half" and overflow:
         raise InputError(
             path,
