@@ -464,20 +464,26 @@ def test_candidate_roundings_in_blocks_are_the_whole_set_s(monkeypatch, steps):
     assert np.array_equal(whole[1], blocks[1]) and whole[1].dtype == blocks[1].dtype
 
 
-def test_compiled_chooser_in_blocks_is_the_whole_set_s(monkeypatch):
-    """The compiled chooser measures each vertex on its own: a block of vertices at a time it keeps
-    the same roundings (bit for bit: no float is formed differently)."""
-    from bonevat.encode import optweights
-
-    rng = np.random.default_rng(6)
-    v = 700
+def _chooser_inputs(seed: int, v: int, frames: int):
+    """A weights chooser's inputs: ``v`` vertices of four sorted, normalised weights over 6 bones and
+    ``frames`` poses of those bones, each an identity plus noise."""
+    rng = np.random.default_rng(seed)
     w = rng.random((v, 4)) ** 3
     w = -np.sort(-w, axis=1)
     w /= w.sum(axis=1, keepdims=True)
     pos = rng.normal(size=(v, 3))
     bones = rng.integers(0, 6, (v, 4))
-    deltas = np.repeat(np.eye(4)[None, None], 40, 0).repeat(6, 1)
-    deltas[:, :, :3, :] += rng.normal(0, 0.2, (40, 6, 3, 4))
+    deltas = np.repeat(np.eye(4)[None, None], frames, 0).repeat(6, 1)
+    deltas[:, :, :3, :] += rng.normal(0, 0.2, (frames, 6, 3, 4))
+    return pos, bones, w, deltas
+
+
+def test_compiled_chooser_in_blocks_is_the_whole_set_s(monkeypatch):
+    """The compiled chooser measures each vertex on its own: a block of vertices at a time it keeps
+    the same roundings (bit for bit: no float is formed differently)."""
+    from bonevat.encode import optweights
+
+    pos, bones, w, deltas = _chooser_inputs(6, 700, 40)
     monkeypatch.setenv("BONEVAT_KERNELS", "1")
     whole = optweights.choose_roundings(pos, bones, w, deltas, 8, steps=4)
     monkeypatch.setattr(optweights, "CANDIDATE_BLOCK", 64)
@@ -554,15 +560,7 @@ def test_the_chooser_over_clips_is_the_chooser_over_their_concatenation(monkeypa
     from bonevat.encode import optweights
 
     monkeypatch.setenv("BONEVAT_KERNELS", kernels)
-    rng = np.random.default_rng(11)
-    v = 500
-    w = rng.random((v, 4)) ** 3
-    w = -np.sort(-w, axis=1)
-    w /= w.sum(axis=1, keepdims=True)
-    pos = rng.normal(size=(v, 3))
-    bones = rng.integers(0, 6, (v, 4))
-    deltas = np.repeat(np.eye(4)[None, None], 300, 0).repeat(6, 1)
-    deltas[:, :, :3, :] += rng.normal(0, 0.2, (300, 6, 3, 4))
+    pos, bones, w, deltas = _chooser_inputs(11, 500, 300)
     cuts = [0, 7, 120, 181, 300]
     clips = optweights.ClipFrames(np.split(deltas, cuts[1:-1]))
     assert len(clips) == 300 and np.array_equal(np.asarray(clips), deltas)
