@@ -394,6 +394,233 @@ def step_max(a, b, times, best, d):
 
 
 @kernel
+def _f4(tab, b0, b1, b2, b3, w0, w1, w2, w3, r, t, zero):
+    """:func:`_e4` on rows of tab (B, R, W) read by bone index (no per-bone view)."""
+    return (((zero + w0 * tab[b0, r, t]) + w1 * tab[b1, r, t]) + w2 * tab[b2, r, t]) + w3 * tab[b3, r, t]
+
+
+@kernel
+def _f3(tab, b0, b1, b2, w0, w1, w2, r, t, zero):
+    return ((zero + w0 * tab[b0, r, t]) + w1 * tab[b1, r, t]) + w2 * tab[b2, r, t]
+
+
+@kernel
+def _f2(tab, b0, b1, w0, w1, r, t, zero):
+    return (zero + w0 * tab[b0, r, t]) + w1 * tab[b1, r, t]
+
+
+@kernel
+def _g2(tab, b0, b1, w0, w1, r, t):
+    return w0 * tab[b0, r, t] + w1 * tab[b1, r, t]
+
+
+@kernel(inline="always")
+def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
+    """out[k] (3, W) ← the state :func:`_state` writes: :func:`state_point` where ``shared``, else
+    :func:`skin_point`, with the same operations in the same order (so the same bits), reading
+    tab's rows by bone index and writing out's k-th state in place. Numba builds an array view
+    (and counts its references) for each ``tab[b]`` or ``out[k]``; verify's chain blends about
+    seven states per vertex per call, and those views cost about 0.25 µs a state whatever the
+    count of times (measured on the held-out character: 2.0 µs of ~6 µs per vertex at 122 times)."""
+    width = out.shape[2]
+    zero = nzw.dtype.type(0)
+    if n == 1:
+        b0, w0 = nzb[0], nzw[0]
+        if shared and w0 == 1:
+            for i in range(3):
+                r = 4 * i
+                for t in range(width):
+                    out[k, i, t] = (
+                        tab[b0, r, t] * x + tab[b0, r + 1, t] * y + tab[b0, r + 2, t] * z + tab[b0, r + 3, t]
+                    )
+        elif shared:
+            for i in range(3):
+                r = 4 * i
+                for t in range(width):
+                    out[k, i, t] = (
+                        (w0 * tab[b0, r, t]) * x + (w0 * tab[b0, r + 1, t]) * y + (w0 * tab[b0, r + 2, t]) * z
+                    ) + w0 * tab[b0, r + 3, t]
+        else:
+            for i in range(3):
+                r = 4 * i
+                for t in range(width):
+                    out[k, i, t] = (
+                        (zero + w0 * tab[b0, r, t]) * x
+                        + (zero + w0 * tab[b0, r + 1, t]) * y
+                        + (zero + w0 * tab[b0, r + 2, t]) * z
+                        + (zero + w0 * tab[b0, r + 3, t])
+                    )
+    elif n == 2:
+        b0, b1, w0, w1 = nzb[0], nzb[1], nzw[0], nzw[1]
+        if shared:
+            for i in range(3):
+                r = 4 * i
+                for t in range(width):
+                    out[k, i, t] = (
+                        _g2(tab, b0, b1, w0, w1, r, t) * x
+                        + _g2(tab, b0, b1, w0, w1, r + 1, t) * y
+                        + _g2(tab, b0, b1, w0, w1, r + 2, t) * z
+                        + _g2(tab, b0, b1, w0, w1, r + 3, t)
+                    )
+        else:
+            for i in range(3):
+                r = 4 * i
+                for t in range(width):
+                    out[k, i, t] = (
+                        _f2(tab, b0, b1, w0, w1, r, t, zero) * x
+                        + _f2(tab, b0, b1, w0, w1, r + 1, t, zero) * y
+                        + _f2(tab, b0, b1, w0, w1, r + 2, t, zero) * z
+                        + _f2(tab, b0, b1, w0, w1, r + 3, t, zero)
+                    )
+    elif n == 3:
+        b0, b1, b2, w0, w1, w2 = nzb[0], nzb[1], nzb[2], nzw[0], nzw[1], nzw[2]
+        for i in range(3):
+            r = 4 * i
+            for t in range(width):
+                out[k, i, t] = (
+                    _f3(tab, b0, b1, b2, w0, w1, w2, r, t, zero) * x
+                    + _f3(tab, b0, b1, b2, w0, w1, w2, r + 1, t, zero) * y
+                    + _f3(tab, b0, b1, b2, w0, w1, w2, r + 2, t, zero) * z
+                    + _f3(tab, b0, b1, b2, w0, w1, w2, r + 3, t, zero)
+                )
+    elif n == 4:
+        b0, b1, b2, b3 = nzb[0], nzb[1], nzb[2], nzb[3]
+        w0, w1, w2, w3 = nzw[0], nzw[1], nzw[2], nzw[3]
+        for i in range(3):
+            r = 4 * i
+            for t in range(width):
+                out[k, i, t] = (
+                    _f4(tab, b0, b1, b2, b3, w0, w1, w2, w3, r, t, zero) * x
+                    + _f4(tab, b0, b1, b2, b3, w0, w1, w2, w3, r + 1, t, zero) * y
+                    + _f4(tab, b0, b1, b2, b3, w0, w1, w2, w3, r + 2, t, zero) * z
+                    + _f4(tab, b0, b1, b2, b3, w0, w1, w2, w3, r + 3, t, zero)
+                )
+    else:
+        blend_rows(tab, nzb, nzw, n, acc)
+        for i in range(3):
+            r = 4 * i
+            for t in range(width):
+                out[k, i, t] = acc[r, t] * x + acc[r + 1, t] * y + acc[r + 2, t] * z + acc[r + 3, t]
+
+
+@kernel(inline="always")
+def chain_step(states, ka, kb, times, best, d):
+    """:func:`step_max` of states[ka] and states[kb] (3, W), read by index (no views): the same
+    operations, so the same maximum."""
+    for t in range(states.shape[2]):
+        dx = states[ka, 0, t] - states[kb, 0, t]
+        dy = states[ka, 1, t] - states[kb, 1, t]
+        dz = states[ka, 2, t] - states[kb, 2, t]
+        d[t] = dx * dx + dy * dy + dz * dz
+    m0, m1, m2, m3 = best, best, best, best
+    t = 0
+    while t + 3 < times:
+        m0 = max(m0, d[t])
+        m1 = max(m1, d[t + 1])
+        m2 = max(m2, d[t + 2])
+        m3 = max(m3, d[t + 3])
+        t += 4
+    while t < times:
+        m0 = max(m0, d[t])
+        t += 1
+    return max(max(m0, m1), max(m2, m3))
+
+
+@kernel
+def _largest(d, times, best):
+    """max(best, d[t] over t < times) as :func:`step_max` reduces it (four running maxima)."""
+    m0, m1, m2, m3 = best, best, best, best
+    t = 0
+    while t + 3 < times:
+        m0 = max(m0, d[t])
+        m1 = max(m1, d[t + 1])
+        m2 = max(m2, d[t + 2])
+        m3 = max(m3, d[t + 3])
+        t += 4
+    while t < times:
+        m0 = max(m0, d[t])
+        t += 1
+    return max(max(m0, m1), max(m2, m3))
+
+
+@kernel
+def chain_steps(states, lower, times, d3, d4, d5, e, step_sq, v):
+    """The three steps every vertex measures and its error, in one pass over the W times of
+    states (6, 3, W): d3, d4, d5 ← |S3 − S[lower]|², |S4 − S3|², |S5 − S4|² (lower: the state S2
+    is, see :func:`chain_kernel`'s ``use``), e ← |S5 − S0|, each with :func:`step_max`'s
+    operations; then step_sq[v, 2 + j] ← max(step_sq[v, 2 + j], the j-th distances at t < times) as
+    step_max reduces them (its maxima hold whatever order the distances come in)."""
+    for t in range(states.shape[2]):
+        ax, ay, az = states[lower, 0, t], states[lower, 1, t], states[lower, 2, t]
+        bx, by, bz = states[3, 0, t], states[3, 1, t], states[3, 2, t]
+        cx, cy, cz = states[4, 0, t], states[4, 1, t], states[4, 2, t]
+        gx, gy, gz = states[5, 0, t], states[5, 1, t], states[5, 2, t]
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        d3[t] = dx * dx + dy * dy + dz * dz
+        dx, dy, dz = cx - bx, cy - by, cz - bz
+        d4[t] = dx * dx + dy * dy + dz * dz
+        dx, dy, dz = gx - cx, gy - cy, gz - cz
+        d5[t] = dx * dx + dy * dy + dz * dz
+        dx = gx - states[0, 0, t]
+        dy = gy - states[0, 1, t]
+        dz = gz - states[0, 2, t]
+        e[t] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    step_sq[v, 2] = _largest(d3, times, step_sq[v, 2])
+    step_sq[v, 3] = _largest(d4, times, step_sq[v, 3])
+    step_sq[v, 4] = _largest(d5, times, step_sq[v, 4])
+
+
+@kernel
+def segment_max(e, a, b):
+    """numpy's max and argmax of e[a:b] (argmax counted from a): a NaN wins (the first), else the
+    first of the largest. Where every value is finite (the sum of each e − e is then 0, else NaN) the
+    largest is found by four running maxima and then its first place by equality, loops that
+    vectorise; else by one scan as numpy reads it."""
+    m0, m1, m2, m3 = -np.inf, -np.inf, -np.inf, -np.inf
+    z0, z1, z2, z3 = 0.0, 0.0, 0.0, 0.0
+    t = a
+    while t + 3 < b:
+        m0 = max(m0, e[t])
+        m1 = max(m1, e[t + 1])
+        m2 = max(m2, e[t + 2])
+        m3 = max(m3, e[t + 3])
+        z0 += e[t] - e[t]
+        z1 += e[t + 1] - e[t + 1]
+        z2 += e[t + 2] - e[t + 2]
+        z3 += e[t + 3] - e[t + 3]
+        t += 4
+    while t < b:
+        m0 = max(m0, e[t])
+        z0 += e[t] - e[t]
+        t += 1
+    top = max(max(m0, m1), max(m2, m3))
+    if (z0 + z1) + (z2 + z3) == 0.0:
+        for t in range(a, b):
+            if e[t] == top:
+                return e[t], t - a
+    best, first_best = -np.inf, 0
+    for t in range(a, b):
+        et = e[t]
+        if et > best or (et != et and best == best):
+            best, first_best = et, t - a
+    return best, first_best
+
+
+@kernel(inline="always")
+def _move_state(curve, p, k, translate):
+    """:func:`_move` of p[k] (3, W), read and written by index."""
+    for t in range(p.shape[2]):
+        c, s = curve[0, t], curve[1, t]
+        px, py, pz = p[k, 0, t], p[k, 1, t], p[k, 2, t]
+        p[k, 0, t] = c * px + s * pz
+        p[k, 2, t] = -s * px + c * pz
+        if translate:
+            p[k, 0, t] += curve[2, t]
+            p[k, 2, t] += curve[3, t]
+        p[k, 1, t] = py
+
+
+@kernel
 def chain_kernel(mesh, tables, curves, flags, outputs):
     """verify's chain (:mod:`bonevat.verify_kernel`): the figures of every vertex v at the chunk's T
     times: err[t, v] = |S5 − S0|, nerr[t, v] the angle in degrees between the decoded and the rig's
@@ -435,6 +662,8 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     n32 = np.empty((3, width), np.float32)
     e = np.empty(width)
     d = np.empty(width)
+    d4 = np.empty(width)
+    d5 = np.empty(width)
     tiny32 = np.float32(1e-30)
     one32 = np.float32(1.0)
     src_b = np.empty(src_bones.shape[1], np.int64)
@@ -452,40 +681,31 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
         nt = nonzero(top_bones, top_w, v, top_b, top_nw)
         nq = nonzero(q_bones, q_w64, v, q_b, q_nw64)
         nq32 = nonzero(q_bones, q_w32, v, q_b32, q_nw32)
-        _state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states[0])
+        chain_state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states, 0)
         use[1] = 0 if shared and same_blend(src_b, src_nw, ns, top_b, top_nw, nt) else 1
         if use[1] == 1:
-            _state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states[1])
+            chain_state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states, 1)
         use[2] = use[1] if shared and same_blend(top_b, top_nw, nt, q_b, q_nw64, nq) else 2
         if use[2] == 2:
-            _state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states[2])
-        _state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states[3])
-        _state(shared, interp, q_b, q_nw64, nq, x, y, z, acc, states[4])
-        _state(shared, gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, states[5])
+            chain_state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states, 2)
+        chain_state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states, 3)
+        chain_state(shared, interp, q_b, q_nw64, nq, x, y, z, acc, states, 4)
+        chain_state(shared, gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, states, 5)
         if roots:
-            _move(rig_curve, states[4], True)
-            _move(gpu_curve, states[5], True)
-        for k in range(5):
+            _move_state(rig_curve, states, 4, True)
+            _move_state(gpu_curve, states, 5, True)
+        for k in range(2):  # influences and weights: measured where the states are not shared
             if use[k + 1] != use[k]:
-                step_sq[v, k] = step_max(states[use[k + 1]], states[use[k]], times, step_sq[v, k], d)
-        for t in range(width):
-            dx = states[5, 0, t] - states[0, 0, t]
-            dy = states[5, 1, t] - states[0, 1, t]
-            dz = states[5, 2, t] - states[0, 2, t]
-            e[t] = np.sqrt(dx * dx + dy * dy + dz * dz)
+                step_sq[v, k] = chain_step(states, use[k + 1], use[k], times, step_sq[v, k], d)
+        # transform_fit, interpolation and precision (S3..S5 are never shared) with the error, in one pass
+        chain_steps(states, use[2], times, d, d4, d5, e, step_sq, v)
         for t in range(times):
             if e[t] > frame_max[t] or e[t] != e[t]:
                 frame_max[t] = e[t]
-        # numpy's max and argmax over each segment: a NaN wins and stays, else the first of the largest
         for s in range(len(segments) - 1):
-            best, first_best = -np.inf, 0
             for t in range(segments[s], segments[s + 1]):
-                et = e[t]
-                err[t, v] = et
-                if et > best or (et != et and best == best):
-                    best, first_best = et, t - segments[s]
-            vertex_max[s, v] = best
-            vertex_arg[s, v] = first_best
+                err[t, v] = e[t]
+            vertex_max[s, v], vertex_arg[s, v] = segment_max(e, segments[s], segments[s + 1])
         if normals:
             skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
             for t in range(width):
@@ -505,11 +725,11 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 cosine = min(max((ax * bx + ay * by + az * bz) / (na * nb), -1.0), 1.0)
                 nerr[t, v] = np.degrees(np.arccos(cosine))
         if velocity:
-            _state(shared, prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev[0])
-            p32 = pos32[v]
-            _state(shared, prev_gpu, q_b32, q_nw32, nq32, p32[0], p32[1], p32[2], acc32, prev[1])
+            chain_state(shared, prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev, 0)
+            x32, y32, z32 = pos32[v, 0], pos32[v, 1], pos32[v, 2]
+            chain_state(shared, prev_gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, prev, 1)
             if roots:
-                _move(prev_curve, prev[1], True)
+                _move_state(prev_curve, prev, 1, True)
             for t in range(width):
                 dx = (states[5, 0, t] - prev[1, 0, t]) - (states[0, 0, t] - prev[0, 0, t])
                 dy = (states[5, 1, t] - prev[1, 1, t]) - (states[0, 1, t] - prev[0, 1, t])
