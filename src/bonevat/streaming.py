@@ -13,6 +13,9 @@ import math
 
 import numpy as np
 
+from bonevat.jit import use_kernels
+from bonevat.kernels.select import copy_above
+
 
 def percentile_rank(count: int, q: float) -> tuple[int, float]:
     """Where np.percentile(x, q) (method 'linear') reads a sorted sample of ``count`` values:
@@ -96,13 +99,13 @@ class SampleStats:
             return
         self.max = max(self.max, high)
         # a sample equal to the floor changes no order statistic among the largest `keep`
-        cand = flat[flat > self._floor] if self._floor > -math.inf else flat
-        end = self._count + len(cand)
-        if end > len(self._kept):
-            grown = np.empty(max(end, 2 * self.keep + 1, 2 * len(self._kept)))
-            grown[: self._count] = self._top
-            self._kept = grown
-        self._kept[self._count : end] = cand
+        if self._floor > -math.inf and use_kernels(flat.size):
+            end = self._copy_above(flat)
+        else:
+            cand = flat[flat > self._floor] if self._floor > -math.inf else flat
+            end = self._count + len(cand)
+            self._room(end)
+            self._kept[self._count : end] = cand
         self._count = end
         if end > 2 * self.keep:  # prune now and then: amortised linear time
             top = self._top
@@ -110,6 +113,26 @@ class SampleStats:
             self._kept[: self.keep] = top[end - self.keep :]
             self._count = self.keep
             self._floor = float(self._top.min())
+
+    def _room(self, end: int) -> None:
+        """Make _kept hold at least ``end`` samples (kept ones copied)."""
+        if end > len(self._kept):
+            grown = np.empty(max(end, 2 * self.keep + 1, 2 * len(self._kept)))
+            grown[: self._count] = self._top
+            self._kept = grown
+
+    def _copy_above(self, flat: np.ndarray) -> int:
+        """The samples of flat above the floor appended to _kept in their order, as
+        ``flat[flat > floor]`` (:func:`bonevat.kernels.select.copy_above`, one pass); the new count.
+        _kept grows as the numpy path grows it, when the candidates so far fill it."""
+        start, end = 0, self._count
+        self._room(end + 1)
+        while True:
+            start, end = copy_above(flat, self._floor, start, self._kept, end)
+            if start == len(flat):
+                return end
+            self._count = end
+            self._room(end + 1)
 
     def mean(self, scaled: bool = False) -> float:
         """Mean of the samples (scaled: of the samples divided by ``divisor``)."""

@@ -414,7 +414,7 @@ def _g2(tab, b0, b1, w0, w1, r, t):
     return w0 * tab[b0, r, t] + w1 * tab[b1, r, t]
 
 
-@kernel(inline="always")
+@kernel
 def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
     """out[k] (3, W) ← the state :func:`_state` writes: :func:`state_point` where ``shared``, else
     :func:`skin_point`, with the same operations in the same order (so the same bits), reading
@@ -503,7 +503,7 @@ def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
                 out[k, i, t] = acc[r, t] * x + acc[r + 1, t] * y + acc[r + 2, t] * z + acc[r + 3, t]
 
 
-@kernel(inline="always")
+@kernel
 def chain_step(states, ka, kb, times, best, d):
     """:func:`step_max` of states[ka] and states[kb] (3, W), read by index (no views): the same
     operations, so the same maximum."""
@@ -606,7 +606,7 @@ def segment_max(e, a, b):
     return best, first_best
 
 
-@kernel(inline="always")
+@kernel
 def _move_state(curve, p, k, translate):
     """:func:`_move` of p[k] (3, W), read and written by index."""
     for t in range(p.shape[2]):
