@@ -123,6 +123,9 @@ class MeshChain:
         self.top_bones, self.top_w = c(mv.top_bones, np.int64), c(mv.top_weights, np.float64)
         self.q_bones = c(mv.bones, np.int64)
         self.q_w64, self.q_w32 = c(mv.weights32, np.float64), c(mv.weights32, np.float32)
+        self.lists = influence_lists(
+            (self.src_bones, self.top_bones, self.q_bones), (self.src_w, self.top_w, self.q_w64)
+        )
         self._buffers: dict[str, np.ndarray] = {}
 
     @property
@@ -130,7 +133,7 @@ class MeshChain:
         """The vertices as :func:`chain_kernel` takes them."""
         return (
             self.pos64, self.nrm64, self.src_bones, self.src_w, self.top_bones, self.top_w,
-            self.q_bones, self.q_w64, self.pos32, self.nrm32, self.q_w32,
+            self.q_bones, self.q_w64, self.pos32, self.nrm32, self.q_w32, self.lists,
         )  # fmt: skip
 
     def buffer(self, name: str, shape: tuple) -> np.ndarray:
@@ -151,6 +154,51 @@ class MeshChain:
         for b in (self.src_bones, self.top_bones, self.q_bones):
             if b.size and (b.min() < 0 or b.max() >= bones):
                 raise IndexError(f"bone indices must lie in [0, {bones})")
+
+
+def _gathered(weights: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The columns of each row's influences of nonzero weight, left to right, then zeros ((V, width)
+    int8), and their counts (V,) int8: what :func:`bonevat.kernels.linear.nonzero` gathers, whose
+    test ``w != w − w`` is ``w != 0`` (true for NaN and ±inf too, false for ±0)."""
+    v, k = weights.shape
+    keep = weights != 0
+    cols = np.zeros((v, width), np.int8)
+    cols[:, :k] = np.argsort(~keep, axis=1, kind="stable")
+    counts = keep.sum(axis=1)
+    cols[np.arange(width)[None, :] >= counts[:, None]] = 0
+    return cols, counts.astype(np.int8)
+
+
+def influence_lists(bones: tuple, weights: tuple) -> tuple:
+    """The chain kernel's per-vertex influence lists (see :func:`bonevat.kernels.linear.chain_kernel`,
+    ``lists``), gathered once per mesh rather than per vertex in every call, for the source's, top-4
+    and decoded influences (bones and weights, each (V, K ≤ 127)): the columns of each vertex's
+    influences of nonzero weight (3, V, width) int8, their counts (3, V) int8, and where two lists
+    are the same bones with the same weights in the same order (``same_blend``: source and top 4,
+    top 4 and decoded), (2, V); a NaN weight is never the same as another (NaN ≠ NaN), as there.
+    A byte a column: the lists add about a tenth of the mesh's influence arrays to verify's memory."""
+    width = max(b.shape[1] for b in bones)
+    if width > 127:
+        raise ValueError(f"{width} influences per vertex: the chain's lists hold at most 127")
+    lists = [_gathered(w, width) for w in weights]
+
+    def gathered(i):  # bones and weights in list order, zeros past the count
+        cols, counts = lists[i]
+        past = np.arange(width)[None, :] >= counts[:, None]
+        k = bones[i].shape[1]
+        b = np.where(past, 0, np.take_along_axis(bones[i], np.minimum(cols, k - 1), 1))
+        w = np.where(past, 0, np.take_along_axis(weights[i], np.minimum(cols, k - 1), 1))
+        return counts, b, w
+
+    same = []
+    for i in range(2):
+        (na, ba, wa), (nb, bb, wb) = gathered(i), gathered(i + 1)
+        same.append((na == nb) & np.all(ba == bb, axis=1) & np.all(wa == wb, axis=1))
+    return (
+        np.ascontiguousarray(np.stack([c for c, _ in lists])),
+        np.ascontiguousarray(np.stack([n for _, n in lists])),
+        np.stack(same),
+    )
 
 
 def chain_tables(

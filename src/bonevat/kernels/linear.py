@@ -630,7 +630,11 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     and vertex_arg[s, v] over the times of segment s (segments[s] ≤ t < segments[s + 1], the
     argmax counted from the segment's first time: verify measures several chunks in one call).
 
-    mesh = (pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32);
+    mesh = (pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32,
+    lists), lists = (cols (3, V, K) int8, counts (3, V) int8, same (2, V)): the columns of each
+    vertex's influences of nonzero weight, as :func:`nonzero` gathers them, in the source's (0),
+    top-4 (1) and decoded (2) bones and weights (:func:`bonevat.verify_kernel.influence_lists`), and
+    whether :func:`same_blend` holds for source and top 4 (0), top 4 and decoded (1);
     tables = (deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu), (B, 12, W) float64
     (cof (B, 9, W)), gpu / prev_gpu the decoder's (B, 12, W) float32 and gpu_n (B, 9, W), W ≥ T
     (columns past T are blended and never read, so W may round T up to what the loops vectorise
@@ -645,7 +649,8 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     from a best that is not NaN); and the position states are blended by :func:`state_point`, which
     differs from :func:`skin_point` in the sign of a zero only. Without ``shared`` every state is
     blended by skin_point and every step measured: the same figures (tests/test_verify_kernel.py)."""
-    pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32 = mesh
+    pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32, lists = mesh
+    cols, counts, same = lists
     deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu = tables
     rig_curve, gpu_curve, prev_curve = curves
     times, normals, velocity, roots, dt, shared, segments = flags
@@ -677,15 +682,24 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     use = np.arange(6)  # the state each of S0..S5 is
     for v in range(pos64.shape[0]):
         x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
-        ns = nonzero(src_bones, src_w, v, src_b, src_nw)
-        nt = nonzero(top_bones, top_w, v, top_b, top_nw)
-        nq = nonzero(q_bones, q_w64, v, q_b, q_nw64)
-        nq32 = nonzero(q_bones, q_w32, v, q_b32, q_nw32)
+        # the influence lists nonzero gathers, gathered once per mesh (lists): copied, not called for
+        ns, nt, nq = counts[0, v], counts[1, v], counts[2, v]
+        nq32 = nq
+        for k in range(ns):
+            c = cols[0, v, k]
+            src_b[k], src_nw[k] = src_bones[v, c], src_w[v, c]
+        for k in range(nt):
+            c = cols[1, v, k]
+            top_b[k], top_nw[k] = top_bones[v, c], top_w[v, c]
+        for k in range(nq):
+            c = cols[2, v, k]
+            q_b[k], q_nw64[k] = q_bones[v, c], q_w64[v, c]
+            q_b32[k], q_nw32[k] = q_bones[v, c], q_w32[v, c]
         chain_state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states, 0)
-        use[1] = 0 if shared and same_blend(src_b, src_nw, ns, top_b, top_nw, nt) else 1
+        use[1] = 0 if shared and same[0, v] else 1
         if use[1] == 1:
             chain_state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states, 1)
-        use[2] = use[1] if shared and same_blend(top_b, top_nw, nt, q_b, q_nw64, nq) else 2
+        use[2] = use[1] if shared and same[1, v] else 2
         if use[2] == 2:
             chain_state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states, 2)
         chain_state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states, 3)
