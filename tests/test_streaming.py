@@ -90,3 +90,30 @@ def test_nan_propagates_and_counts_are_checked():
     assert math.isnan(s.percentile()) and math.isnan(s.maximum())
     with pytest.raises(ValueError):
         s.add(np.array([3.0]))
+
+
+@pytest.mark.parametrize("kind", ["uniform", "rising"])
+def test_the_compiled_candidate_copy_keeps_what_numpys_mask_keeps(kind, monkeypatch):
+    """SampleStats' candidates above the floor copied by the compiled kernel (forced on) against
+    numpy's ``flat[flat > floor]`` (forced off): the same kept samples in the same order after every
+    chunk, and the same percentile, max and mean. "rising" puts every sample of a chunk above the
+    floor, so the candidates overflow the room kept and the copy resumes after growing it."""
+    rng = np.random.default_rng(21)
+    n = 60_000
+    x = rng.random(n) if kind == "uniform" else np.sort(rng.random(n))
+    x[rng.integers(0, n, 40)] = 0.5  # ties at the floor's level
+    chunks = _chunks(x, rng)
+    runs = {}
+    for forced in ("0", "1"):
+        monkeypatch.setenv("BONEVAT_KERNELS", forced)
+        s = SampleStats(n, q=90.0)
+        tops = []
+        for c in chunks:
+            s.add(c)
+            tops.append(s._top.copy())
+        runs[forced] = (s, tops)
+    (a, ta), (b, tb) = runs["0"], runs["1"]
+    for u, v in zip(ta, tb, strict=True):
+        assert u.tobytes() == v.tobytes()
+    assert (a.percentile(), a.maximum(), a.mean()) == (b.percentile(), b.maximum(), b.mean())
+    assert a.percentile() == np.percentile(x, 90.0)

@@ -134,6 +134,101 @@ def test_state_point_is_skin_point_but_for_the_sign_of_zero(dtype):
             assert np.abs(want[:, 9:]).max() > 0.1
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_chain_state_is_state_point_and_skin_point_bit_for_bit(dtype):
+    """chain_state (the chain's states, read by bone index into a (K, 3, W) array) against
+    state_point (shared) and skin_point (not shared) into their own (3, W) arrays, for 1 to 6
+    influences, weights of 1 among them and signed zeros in the tables: the same operations in the
+    same order, so the same bits (compared as bytes, so a zero's sign counts)."""
+    from bonevat.kernels.linear import chain_state
+
+    rng = np.random.default_rng(11)
+    times, bones = 37, 8
+    tab = rng.normal(size=(bones, 12, times)).astype(dtype)
+    tab[:, :, :5] = -0.0
+    tab[:, :, 5:9] = 0.0
+    point = rng.normal(size=3).astype(dtype)
+    for n in range(1, 7):
+        for ones in (False, True):
+            nzb = rng.permutation(bones)[:6].astype(np.int64)
+            nzw = rng.uniform(0.05, 1.0, size=6).astype(dtype)
+            if ones:
+                nzw[0] = 1
+            acc = np.empty((12, times), dtype)
+            for shared, spec in ((True, state_point), (False, skin_point)):
+                want = np.empty((3, times), dtype)
+                spec(tab, nzb, nzw, n, *point, acc, want)
+                got = np.full((4, 3, times), np.nan)
+                chain_state(shared, tab, nzb, nzw, n, *point, acc, got, 2)
+                assert got[2].astype(dtype).tobytes() == want.tobytes(), (n, ones, shared)
+                assert np.isnan(got[[0, 1, 3]]).all()  # the other states untouched
+
+
+def test_influence_lists_are_what_nonzero_and_same_blend_gather():
+    """influence_lists (gathered once per mesh) against the kernels nonzero and same_blend called
+    per vertex (what the chain called before): the same bones and weights in the same order, the
+    same counts and the same sharing, on weights with zeros of both signs, NaN, ±inf, lone weights
+    of 1 and rows that repeat another set's."""
+    from bonevat.kernels.linear import nonzero, same_blend
+    from bonevat.verify_kernel import influence_lists
+
+    rng = np.random.default_rng(12)
+    v = 400
+    bones = [rng.integers(0, 9, (v, k)).astype(np.int64) for k in (8, 4, 4)]
+    values = [0.0, -0.0, 0.25, 0.5, 1.0, np.nan, np.inf, -np.inf, 0.3]
+    weights = [rng.choice(values, (v, k)) for k in (8, 4, 4)]
+    for i in (1, 2):  # a third of the rows repeat the set before (shared), some with their zeros elsewhere
+        rows = rng.random(v) < 0.3
+        bones[i][rows], weights[i][rows] = bones[i - 1][rows, :4], weights[i - 1][rows, :4]
+        lone = rng.random(v) < 0.2
+        weights[i - 1][lone] = 0.0
+        weights[i - 1][lone, 1] = 1.0
+        weights[i][lone] = 0.0
+        weights[i][lone, 1] = 1.0
+        bones[i][lone, 1] = bones[i - 1][lone, 1]
+    cols, counts, same = influence_lists(tuple(bones), tuple(weights))
+    assert cols.dtype == np.int8 and counts.dtype == np.int8
+    lists = []
+    for i in range(3):
+        nzb, nzw = np.empty(8, np.int64), np.empty(8)
+        got = []
+        for u in range(v):
+            n = nonzero(bones[i], weights[i], u, nzb, nzw)
+            assert counts[i, u] == n
+            c = cols[i, u, :n]
+            np.testing.assert_array_equal(bones[i][u, c], nzb[:n])
+            assert weights[i][u, c].tobytes() == nzw[:n].tobytes()
+            got.append((nzb[:n].copy(), nzw[:n].copy(), n))
+        lists.append(got)
+    for i in range(2):
+        want = [same_blend(*a, *b) for a, b in zip(lists[i], lists[i + 1], strict=True)]
+        np.testing.assert_array_equal(same[i], want)
+        assert 0 < same[i].sum() < v
+
+
+def test_segment_max_is_numpys_max_and_argmax():
+    """segment_max over a segment of e against numpy's max and argmax of that slice: ties (the first
+    wins), a NaN (the first NaN wins), +inf, segments of 0 to 9 values at every offset."""
+    from bonevat.kernels.linear import segment_max
+
+    rng = np.random.default_rng(13)
+    for trial in range(300):
+        e = rng.choice([0.0, 0.5, 1.0, 2.0, 2.0], 40) * rng.choice([1.0, 1.0, 3.0], 40)
+        if trial % 5 == 1:
+            e[rng.integers(0, 40, 2)] = np.nan
+        if trial % 5 == 2:
+            e[rng.integers(0, 40)] = np.inf
+        a = int(rng.integers(0, 30))
+        b = a + int(rng.integers(0, 10))
+        best, arg = segment_max(e, a, b)
+        if b == a:
+            assert (best, arg) == (-np.inf, 0)
+            continue
+        want = e[a:b]
+        assert np.array_equal(best, want.max(), equal_nan=True), trial
+        assert arg == int(np.argmax(want)), trial
+
+
 def test_a_group_gives_each_chunk_its_own_figures():
     """chain_errors over three chunks joined (7, 5 and 9 times: padded once, to 32) against each
     chunk measured alone: each chunk's error and velocity rows, its per-time maxima, its per-vertex

@@ -348,49 +348,17 @@ def state_point(tab, nzb, nzw, n, x, y, z, acc, out):
 
 
 @kernel
-def _state(shared, tab, nzb, nzw, n, x, y, z, acc, out):
-    """A state of verify's chain: :func:`state_point` where ``shared``, else :func:`skin_point`."""
-    if shared:
-        state_point(tab, nzb, nzw, n, x, y, z, acc, out)
-    else:
-        skin_point(tab, nzb, nzw, n, x, y, z, acc, out)
-
-
-@kernel
 def same_blend(nzb, nzw, n, mzb, mzw, m):
     """Whether two influence lists (from :func:`nonzero`) are the same bones with the same weights in
-    the same order: blends of one table by them are then the same operations on the same values."""
+    the same order: blends of one table by them are then the same operations on the same values.
+    (The chain reads this per vertex from :func:`bonevat.verify_kernel.influence_lists`, tested
+    against it.)"""
     if n != m:
         return False
     for k in range(n):
         if nzb[k] != mzb[k] or nzw[k] != mzw[k]:
             return False
     return True
-
-
-@kernel
-def step_max(a, b, times, best, d):
-    """max(best, |a[:, t] − b[:, t]|² over t < times), each max as numba's max(m, x) (x if x > m,
-    else m): from a best that is not NaN, a NaN distance never enters, so this is the largest of
-    best and the distances that are not NaN whatever order they are taken in; here four running
-    maxima over d (the distances, scratch (T,)), combined at the end, so the loops vectorise."""
-    for t in range(a.shape[1]):
-        dx = a[0, t] - b[0, t]
-        dy = a[1, t] - b[1, t]
-        dz = a[2, t] - b[2, t]
-        d[t] = dx * dx + dy * dy + dz * dz
-    m0, m1, m2, m3 = best, best, best, best
-    t = 0
-    while t + 3 < times:
-        m0 = max(m0, d[t])
-        m1 = max(m1, d[t + 1])
-        m2 = max(m2, d[t + 2])
-        m3 = max(m3, d[t + 3])
-        t += 4
-    while t < times:
-        m0 = max(m0, d[t])
-        t += 1
-    return max(max(m0, m1), max(m2, m3))
 
 
 @kernel
@@ -416,12 +384,12 @@ def _g2(tab, b0, b1, w0, w1, r, t):
 
 @kernel
 def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
-    """out[k] (3, W) ← the state :func:`_state` writes: :func:`state_point` where ``shared``, else
+    """out[k] (3, W) ← a state of verify's chain: :func:`state_point` where ``shared``, else
     :func:`skin_point`, with the same operations in the same order (so the same bits), reading
     tab's rows by bone index and writing out's k-th state in place. Numba builds an array view
-    (and counts its references) for each ``tab[b]`` or ``out[k]``; verify's chain blends about
-    seven states per vertex per call, and those views cost about 0.25 µs a state whatever the
-    count of times (measured on the held-out character: 2.0 µs of ~6 µs per vertex at 122 times)."""
+    (and counts its references) for each ``tab[b]`` or ``out[k]``; the chain blends five to eight
+    states per vertex per call, and those views measured about 0.25 µs a state whatever the count
+    of times (the held-out character: ~1.8 of ~6 µs per vertex at 122 times)."""
     width = out.shape[2]
     zero = nzw.dtype.type(0)
     if n == 1:
@@ -505,30 +473,22 @@ def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
 
 @kernel
 def chain_step(states, ka, kb, times, best, d):
-    """:func:`step_max` of states[ka] and states[kb] (3, W), read by index (no views): the same
-    operations, so the same maximum."""
+    """max(best, |states[ka, :, t] − states[kb, :, t]|² over t < times), each max as numba's max(m, x)
+    (x if x > m, else m): from a best that is not NaN, a NaN distance never enters, so this is the
+    largest of best and the distances that are not NaN whatever order they are taken in; the
+    distances into d (scratch (W,)), then reduced by :func:`_largest`, so both loops vectorise."""
     for t in range(states.shape[2]):
         dx = states[ka, 0, t] - states[kb, 0, t]
         dy = states[ka, 1, t] - states[kb, 1, t]
         dz = states[ka, 2, t] - states[kb, 2, t]
         d[t] = dx * dx + dy * dy + dz * dz
-    m0, m1, m2, m3 = best, best, best, best
-    t = 0
-    while t + 3 < times:
-        m0 = max(m0, d[t])
-        m1 = max(m1, d[t + 1])
-        m2 = max(m2, d[t + 2])
-        m3 = max(m3, d[t + 3])
-        t += 4
-    while t < times:
-        m0 = max(m0, d[t])
-        t += 1
-    return max(max(m0, m1), max(m2, m3))
+    return _largest(d, times, best)
 
 
 @kernel
 def _largest(d, times, best):
-    """max(best, d[t] over t < times) as :func:`step_max` reduces it (four running maxima)."""
+    """max(best, d[t] over t < times) by four running maxima (so the loop vectorises; see
+    :func:`chain_step`)."""
     m0, m1, m2, m3 = best, best, best, best
     t = 0
     while t + 3 < times:
@@ -547,9 +507,9 @@ def _largest(d, times, best):
 def chain_steps(states, lower, times, d3, d4, d5, e, step_sq, v):
     """The three steps every vertex measures and its error, in one pass over the W times of
     states (6, 3, W): d3, d4, d5 ← |S3 − S[lower]|², |S4 − S3|², |S5 − S4|² (lower: the state S2
-    is, see :func:`chain_kernel`'s ``use``), e ← |S5 − S0|, each with :func:`step_max`'s
+    is, see :func:`chain_kernel`'s ``use``), e ← |S5 − S0|, each with :func:`chain_step`'s
     operations; then step_sq[v, 2 + j] ← max(step_sq[v, 2 + j], the j-th distances at t < times) as
-    step_max reduces them (its maxima hold whatever order the distances come in)."""
+    chain_step reduces them (its maxima hold whatever order the distances come in)."""
     for t in range(states.shape[2]):
         ax, ay, az = states[lower, 0, t], states[lower, 1, t], states[lower, 2, t]
         bx, by, bz = states[3, 0, t], states[3, 1, t], states[3, 2, t]
