@@ -1,7 +1,7 @@
 """The compiled rounding of a float64 texture to float16 with no subnormals.
 
 :func:`to_half_bits` computes what :func:`bonevat.encode.halfs.to_half` computes (its numpy path is
-the specification, tests/test_kernels.py compares their bits), in one pass over the values instead
+the specification, tests/test_half_kernel.py compares their bits), in one pass over the values instead
 of numpy's float64 → float16 cast (a scalar loop in numpy, about 50 ns a value) and its masks.
 
 The rounding is done on the float64's bits: a value of magnitude at least 2**-14 keeps its sign,
