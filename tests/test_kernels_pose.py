@@ -215,3 +215,28 @@ def test_frame_counts_around_the_block_compose_bit_for_bit(tmp_path):
     for k, (scene, character) in enumerate(rigs):
         for count in counts:
             _equal(scene, character, _grid(count), f"rig {k}, {count} frames")
+
+
+def test_frames_mirrored_within_key_intervals_compose_bit_for_bit(tmp_path):
+    """A bake's frame grid (30 fps) over keys every 0.5 s puts 15 evenly spaced frames in each key
+    interval, most of them mirroring another's fraction exactly (1 − u and u swapped), whose slerp
+    weights the kernel reuses swapped in place of taking two sines (kernels.pose._mirrors): bit for
+    bit against the numpy pose, which takes every sine; on the bench library's tree and random
+    trees with half-turn rests, the grid checked to hold such frames so that the reuse is taken."""
+    from bonevat.anim.rigid import kernel_locals
+    from bonevat.kernels.pose import FRAME_BLOCK, _mirrors
+    from bonevat.sample import frame_grid
+
+    path = tmp_path / "library.glb"
+    path.write_bytes(library_glb(LibrarySpec(31, 2, 30, 60)))
+    scene = read_gltf(path)
+    rigs = [(scene, build_character(scene))]
+    rng = np.random.default_rng(5)
+    rigs += [random_tree(rng, tmp_path, k, "turns") for k in range(3)]
+    for k, (scene, character) in enumerate(rigs):
+        rp = _equal(scene, character, lambda clip: frame_grid(clip, 30.0).times, f"rig {k} at 30 fps")
+        if k == 0:
+            clip = scene.clips[0]
+            inputs = kernel_locals(clip, frame_grid(clip, 30.0).times, rp)
+            mirrored = _mirrors(inputs["seg_k"], inputs["seg_u"], FRAME_BLOCK) >= 0
+            assert mirrored.mean() > 0.3, "the grid should mirror most frames within their key intervals"

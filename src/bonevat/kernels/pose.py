@@ -144,6 +144,7 @@ def _pose(
     frames = q_out.shape[2] if matrices else parts.shape[0]
     slerp_per, slerp_near = _arcs(slerp_keys)
     block = FRAME_BLOCK
+    mirror = _mirrors(seg_k, seg_u, block)
     w = np.empty((n_nodes, 17, block))  # per node: q (4), t (3), R (9), s, each along the block's frames
     loc = np.empty((8, block))  # a node's local rotation (4), translation (3) and scale along the frames
     arc = np.empty((10, block))  # a slerp's weights a, b and its key interval's q0, q1 along the frames
@@ -152,7 +153,7 @@ def _pose(
         for n in range(n_nodes):
             _locals_block(
                 n, f0, nf, loc, arc, rest_t, rest_q, rest_s, t_src, q_src, s_src, lt, lq, ls, has_scale,
-                lerp_v, lerp_grp, slerp_per, slerp_near, slerp_grp, seg_k, seg_u,
+                lerp_v, lerp_grp, slerp_per, slerp_near, slerp_grp, seg_k, seg_u, mirror,
             )  # fmt: skip
             _compose_block(n, nf, parent[n], w, loc, has_scale)
         if matrices:
@@ -161,6 +162,30 @@ def _pose(
             )
         else:
             _bone_parts(f0, nf, w, bone_slot, q_ibm, has_q_ibm, sigma, t_ibm, has_scale, scaled, parts)
+
+
+@kernel
+def _mirrors(seg_k, seg_u, block):  # pragma: no cover - compiled
+    """(G, F) for each frame f of each segment group, the position within f's block of
+    :data:`FRAME_BLOCK` frames of an earlier frame f' of the block on the same key interval whose
+    fraction mirrors f's exactly (1 − u_f == u_f' and 1 − u_f' == u_f, as float64), else −1.
+
+    A slerp's weights at f are then those at f' swapped, bit for bit: sin(θ (1 − u_f)) is
+    sin(θ u_f') and sin(θ u_f) is sin(θ (1 − u_f')), the same sines of the same products, times the
+    same 1 / sin θ (a lerp's 1 − u and u, and the weights on a key, likewise). Frames spaced evenly
+    within a key interval mirror each other about its middle, so a block takes about half the sines."""
+    groups, frames = seg_k.shape
+    out = np.full((groups, frames), -1, dtype=np.int64)
+    for g in range(groups):
+        for f in range(frames):
+            f0 = f - f % block
+            i, uf = seg_k[g, f], seg_u[g, f]
+            for e in range(f - 1, f0 - 1, -1):
+                ue = seg_u[g, e]
+                if seg_k[g, e] == i and 1.0 - uf == ue and 1.0 - ue == uf:
+                    out[g, f] = e - f0
+                    break
+    return out
 
 
 @kernel
@@ -214,6 +239,7 @@ def _locals_block(
     slerp_grp,
     seg_k,
     seg_u,
+    mirror,
 ):  # pragma: no cover - compiled
     """loc (8, block) = node n's local rotation, translation and scale at frames f0 … f0 + nf − 1."""
     src = q_src[n]
@@ -232,7 +258,10 @@ def _locals_block(
             f = f0 + k
             i = seg_k[g, f]
             uf = seg_u[g, f]
-            if slerp_near[src, i]:
+            m = mirror[g, f]
+            if m >= 0:  # the weights of an earlier frame of the block, swapped (see _mirrors)
+                a, b = arc[1, m], arc[0, m]
+            elif slerp_near[src, i]:
                 a, b = 1.0 - uf, uf
             elif uf == 0.0:  # on key i: θ (1 − 0) is θ, sin(θ · 0) is 0, exactly, so no sine is taken
                 a, b = slerp_per[src, i, 10] * slerp_per[src, i, 9], 0.0 * slerp_per[src, i, 9]
