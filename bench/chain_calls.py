@@ -3,9 +3,11 @@
 ``python bench/chain_calls.py BAKE_FOLDER [--repeat N]`` runs ``bonevat verify`` on the folder in this
 process, keeps the arguments of the first :func:`bonevat.kernels.linear.chain_kernel` call, then calls
 the kernel again on them N times per variant: as verify called it, without the velocity figures,
-without the normal figures, and without both. It prints the median process (CPU) time of each
-variant and per vertex: where a call's time goes (the velocity states and their error, the normals)
-without a profiler's overhead, so a change to the kernel can be weighed before a whole verify bench.
+without the normal figures, without both, without the root motion's moves of the states, and with
+every state blended (``shared`` off). It prints the median process (CPU) time of each variant and
+per vertex: where a call's time goes (the velocity states and their error, the normals, a state's
+blend) without a profiler's overhead, so a change to the kernel can be weighed before a whole
+verify bench.
 The variants overwrite the call's outputs, which nothing reads afterwards; no figure is reported.
 """
 
@@ -59,13 +61,15 @@ def main() -> None:
         f"velocity {velocity}, roots {roots}"
     )
     variants = {
-        "as verify calls it": (normals, velocity),
-        "no velocity": (normals, False),
-        "no normals": (False, velocity),
-        "neither": (False, False),
+        "as verify calls it": (normals, velocity, roots, shared),
+        "no velocity": (normals, False, roots, shared),
+        "no normals": (False, velocity, roots, shared),
+        "neither": (False, False, roots, shared),
+        "no root moves": (normals, velocity, False, shared),
+        "every state blended": (normals, velocity, roots, False),
     }
-    for name, (n, vel) in variants.items():
-        fl = (times, n, vel, roots, dt, shared, segments)
+    for name, (n, vel, moved, share) in variants.items():
+        fl = (times, n, vel, moved, dt, share, segments)
         cpu = []
         for _ in range(a.repeat):
             t0 = time.process_time()
