@@ -335,11 +335,14 @@ def main(argv: list[str] | None = None) -> int:
             _replace_rows(args.write, rows, note, earlier)
         return 0
     frames = {label: medians(runs["now"]).get("frames") for label, runs in results.items()}
+    short = before.split()[-1].strip("()")
+    title = BAKES_SECTION if args.bakes else SECTION
+    started = short == resolve(BASELINE)[:7]
     lines = [
-        BAKES_SECTION if args.bakes else SECTION,
+        title if started else title.replace(BASELINE, short),
         "",
-        f"`{cmd}` ({total / 60:.1f} minutes). Child processes importing {before.split()[-1].strip('()')} "
-        "(where issue 23 started) or the working tree, alternating round by round "
+        f"`{cmd}` ({total / 60:.1f} minutes). Child processes importing {short} "
+        f"{'(where issue 23 started) ' if started else ''}or the working tree, alternating round by round "
         f"(`bench/_baseline.py`), one BLAS thread each; medians of {rounds} round{'s' * (rounds != 1)} "
         f"(the bakes and the fresh install: {bake_rounds}), "
         "wall time beside process CPU time (user + system of the measuring process, which other work "
