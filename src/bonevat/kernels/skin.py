@@ -150,6 +150,84 @@ def skin_norms_by_run(positions, bones, weights, delta: np.ndarray, groups, want
     return np.sqrt(out)
 
 
+@kernel(inline="always")
+def _square(a0, a1, a2, f):  # pragma: no cover - compiled
+    x, y, z = np.float64(a0[f]), np.float64(a1[f]), np.float64(a2[f])
+    return (x * x + y * y) + z * z
+
+
+@kernel(inline="always")
+def _largest_square(a0, a1, a2, frames, best):  # pragma: no cover - compiled
+    """max(best, max over f < frames of (x² + y²) + z²), (x, y, z) = (a0, a1, a2)[f] in float64: a
+    scan of the frames in four interleaved lanes, each a running maximum of its own frames (so four
+    independent chains where one scan waits on each comparison; LLVM vectorises no maximum of floats
+    without fast-math). The same value as one scan in frame order: a maximum does not depend on the
+    order, a NaN square is passed over by each lane's comparison as by the scan's, and the squares
+    are never −0, so equal values have equal bits."""
+    b0 = b1 = b2 = b3 = best
+    f = 0
+    while f + 4 <= frames:
+        q0, q1 = _square(a0, a1, a2, f), _square(a0, a1, a2, f + 1)
+        q2, q3 = _square(a0, a1, a2, f + 2), _square(a0, a1, a2, f + 3)
+        b0 = q0 if q0 > b0 else b0
+        b1 = q1 if q1 > b1 else b1
+        b2 = q2 if q2 > b2 else b2
+        b3 = q3 if q3 > b3 else b3
+        f += 4
+    while f < frames:
+        q0 = _square(a0, a1, a2, f)
+        b0 = q0 if q0 > b0 else b0
+        f += 1
+    b0 = b1 if b1 > b0 else b0
+    b0 = b2 if b2 > b0 else b0
+    return b3 if b3 > b0 else b0
+
+
+@kernel(inline="always")
+def _decoded_bounds(e, d, q, frames, lo, hi):  # pragma: no cover - compiled
+    """(min, max) of lo, hi and the float32 values (e[f] + d[f]) + q[f] over f < frames, as float64:
+    four interleaved lanes, as :func:`_largest_square`, in float32 (its widening keeps order and
+    bits; lo and hi are float32 values or ±inf). Equal values have equal bits except ±0, which a
+    lane scan could pick in another order than one scan in frame order: a zero bound is found again
+    by that one scan (the sums here are never −0: each sum starts from +0, and a zero sum of two
+    floats rounds to +0, but the rescan keeps this exact for any input)."""
+    l0 = l1 = l2 = l3 = np.float32(lo)
+    h0 = h1 = h2 = h3 = np.float32(hi)
+    f = 0
+    while f + 4 <= frames:
+        g0, g1 = (e[f] + d[f]) + q[f], (e[f + 1] + d[f + 1]) + q[f + 1]
+        g2, g3 = (e[f + 2] + d[f + 2]) + q[f + 2], (e[f + 3] + d[f + 3]) + q[f + 3]
+        l0 = g0 if g0 < l0 else l0
+        l1 = g1 if g1 < l1 else l1
+        l2 = g2 if g2 < l2 else l2
+        l3 = g3 if g3 < l3 else l3
+        h0 = g0 if g0 > h0 else h0
+        h1 = g1 if g1 > h1 else h1
+        h2 = g2 if g2 > h2 else h2
+        h3 = g3 if g3 > h3 else h3
+        f += 4
+    while f < frames:
+        g0 = (e[f] + d[f]) + q[f]
+        l0 = g0 if g0 < l0 else l0
+        h0 = g0 if g0 > h0 else h0
+        f += 1
+    l0 = l1 if l1 < l0 else l0
+    l0 = l2 if l2 < l0 else l0
+    l0 = l3 if l3 < l0 else l0
+    h0 = h1 if h1 > h0 else h0
+    h0 = h2 if h2 > h0 else h0
+    h0 = h3 if h3 > h0 else h0
+    if l0 != 0.0 and h0 != 0.0:
+        return np.float64(l0), np.float64(h0)
+    for f in range(frames):
+        g = np.float64((e[f] + d[f]) + q[f])
+        if g < lo:
+            lo = g
+        if g > hi:
+            hi = g
+    return lo, hi
+
+
 @kernel
 def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  # pragma: no cover
     """One chunk of frames of the accuracy pass, in float32 as its specification's products are.
@@ -175,33 +253,14 @@ def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  
                     a = acc[k, c]
                     for f in range(frames):
                         a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
-        best = fit[v]
-        for f in range(frames):
-            n = np.float64(acc[1, 0, f]) ** 2 + np.float64(acc[1, 1, f]) ** 2 + np.float64(acc[1, 2, f]) ** 2
-            if n > best:
-                best = n
-        fit[v] = best
+        fit[v] = _largest_square(acc[1, 0], acc[1, 1], acc[1, 2], frames, fit[v])
         for p in range(kinds - 2):
             k = 2 + p
-            best = drift[p, v]
-            for f in range(frames):
-                n = (
-                    np.float64(acc[k, 0, f]) ** 2
-                    + np.float64(acc[k, 1, f]) ** 2
-                    + np.float64(acc[k, 2, f]) ** 2
-                )
-                if n > best:
-                    best = n
-            drift[p, v] = best
+            drift[p, v] = _largest_square(acc[k, 0], acc[k, 1], acc[k, 2], frames, drift[p, v])
             for c in range(3):
-                lo, hi = vlo[p, v, c], vhi[p, v, c]
-                for f in range(frames):
-                    g = np.float64((acc[0, c, f] + acc[1, c, f]) + acc[k, c, f])
-                    if g < lo:
-                        lo = g
-                    if g > hi:
-                        hi = g
-                vlo[p, v, c], vhi[p, v, c] = lo, hi
+                vlo[p, v, c], vhi[p, v, c] = _decoded_bounds(
+                    acc[0, c], acc[1, c], acc[k, c], frames, vlo[p, v, c], vhi[p, v, c]
+                )
 
 
 @kernel
@@ -239,12 +298,7 @@ def _lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out
                 a = acc[c]
                 for f in range(frames):
                     a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
-        best = out[s]
-        for f in range(frames):
-            n = np.float64(acc[0, f]) ** 2 + np.float64(acc[1, f]) ** 2 + np.float64(acc[2, f]) ** 2
-            if n > best:
-                best = n
-        out[s] = best
+        out[s] = _largest_square(acc[0], acc[1], acc[2], frames, out[s])
 
 
 def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: dict, budget_frames: int = 0):
@@ -386,6 +440,7 @@ def _rounding_pass(positions, bones, s, order, table, worst):  # pragma: no cove
     cands = s.shape[1]
     frames = table.shape[3]
     pts = np.empty((4, 3, frames))
+    err = np.empty((3, frames))
     for j in range(order.shape[0]):
         v = order[j]
         x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
@@ -403,15 +458,11 @@ def _rounding_pass(positions, bones, s, order, table, worst):  # pragma: no cove
                     p[f] -= q[f]
         for k in range(cands):
             s0, s1, s2 = s[v, k, 0], s[v, k, 1], s[v, k, 2]
-            best = worst[v, k]
-            for f in range(frames):
-                e0 = (s0 * pts[0, 0, f] + s1 * pts[1, 0, f]) + s2 * pts[2, 0, f]
-                e1 = (s0 * pts[0, 1, f] + s1 * pts[1, 1, f]) + s2 * pts[2, 1, f]
-                e2 = (s0 * pts[0, 2, f] + s1 * pts[1, 2, f]) + s2 * pts[2, 2, f]
-                n = (e0 * e0 + e1 * e1) + e2 * e2
-                if n > best:
-                    best = n
-            worst[v, k] = best
+            for c in range(3):  # the error's coordinates over the frames (a loop LLVM vectorises)
+                p0, p1, p2, e = pts[0, c], pts[1, c], pts[2, c], err[c]
+                for f in range(frames):
+                    e[f] = (s0 * p0[f] + s1 * p1[f]) + s2 * p2[f]
+            worst[v, k] = _largest_square(err[0], err[1], err[2], frames, worst[v, k])
 
 
 def rounding_errors(positions, bones, weights, counts, deltas, bits: int = 8, steps: int = 1) -> np.ndarray:
