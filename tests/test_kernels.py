@@ -189,3 +189,103 @@ def test_accuracy_pass_matches_the_numpy_products(rig):
         bound = np.sqrt(3) * (8 * used + 30) * U32 * s_lod.max(axis=1) + 4 * U32 * lod_want
         assert lod_want.max() > 0
         assert np.all(np.abs(lod_got - lod_want) <= bound), f"LOD {k}"
+
+
+def _pass_inputs(kinds: int, frames: int, seed: int):
+    """A small random skin (some zero weights) and a float32 pass table (B, kinds, 3, 4, frames) with
+    one NaN entry, for the passes' bit-for-bit checks."""
+    rng = np.random.default_rng(seed)
+    v, b = 40, 5
+    positions = rng.normal(size=(v, 3))
+    bones = rng.integers(0, b, size=(v, 4))
+    weights = rng.dirichlet([3.0, 2.0, 1.0, 1.0], v)
+    weights[::3, 2:] = 0.0
+    table = rng.normal(size=(b, kinds, 3, 4, frames)).astype(np.float32)
+    table[2, min(1, kinds - 1), 0, 1, frames // 2] = np.nan
+    return positions, bones, weights, table
+
+
+def _float32_skin(positions, bones, weights, table, v, kind, frames, weight_of=None, bone_of=None):
+    """(3, frames) float32 Σ_i w_i table[b_i, kind] (x_v, 1) as numpy's float32 operations give it,
+    influence by influence in the kernels' order (((m0 wx + m1 wy) + m2 wz) + m3 w), zero weights
+    skipped."""
+    acc = np.zeros((3, frames), np.float32)
+    ws = weights[v] if weight_of is None else weight_of
+    bs = bones[v] if bone_of is None else bone_of
+    x, y, z = positions[v]
+    for w, b in zip(ws, bs, strict=True):
+        if w == 0.0:
+            continue
+        wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
+        m = table[b, kind]
+        acc += ((m[:, 0] * wx + m[:, 1] * wy) + m[:, 2] * wz) + m[:, 3] * w1
+    return acc
+
+
+def _largest(sq: np.ndarray, start: float) -> float:
+    """The frame scan's maximum: NaN squares passed over (np.fmax), from ``start``."""
+    return float(np.fmax.reduce(np.append(sq, start)))
+
+
+@pytest.mark.parametrize("frames", [23, 64])
+def test_accuracy_pass_figures_are_its_float32_frames_bit_for_bit(frames):
+    """:func:`kernels._clip_pass` and :func:`kernels._lod_pass` reduce each vertex's per-frame float32
+    skins to maxima and bounds in interleaved lanes: every figure must be exactly the largest (or
+    smallest) of the per-frame values that numpy's float32 operations give in the same order, NaN
+    frames passed over as a scan in frame order passes them, over a frame count that leaves a tail
+    (23) and a whole pass (64). Equality, not a bound: the same roundings either way."""
+    kinds = 4
+    positions, bones, weights, table = _pass_inputs(kinds, frames, 11)
+    v = len(positions)
+    order = np.lexsort(bones.T[::-1])
+    fit, drift = np.zeros(v), np.zeros((kinds - 2, v))
+    vlo, vhi = np.full((kinds - 2, v, 3), np.inf), np.full((kinds - 2, v, 3), -np.inf)
+    kernels._clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi)
+
+    def sq(a):
+        return (a[0].astype(np.float64) ** 2 + a[1].astype(np.float64) ** 2) + a[2].astype(np.float64) ** 2
+
+    for i in range(v):
+        y = [_float32_skin(positions, bones, weights, table, i, k, frames) for k in range(kinds)]
+        assert fit[i] == _largest(sq(y[1]), 0.0)
+        for p in range(kinds - 2):
+            assert drift[p, i] == _largest(sq(y[2 + p]), 0.0)
+            decoded = ((y[0] + y[1]) + y[2 + p]).astype(np.float64)
+            assert np.array_equal(vlo[p, i], np.fmin.reduce(decoded, axis=1))
+            assert np.array_equal(vhi[p, i], np.fmax.reduce(decoded, axis=1))
+    assert np.isfinite(fit).all() and fit.max() > 0
+    sel = np.flatnonzero(weights[:, 1:].any(axis=1))
+    lod_bones = np.ascontiguousarray(bones[sel, :1])
+    lod_weights = np.ones((len(sel), 1))
+    out = np.zeros(len(sel))
+    kernels._lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out)
+    for s, i in enumerate(sel):
+        change = np.append(lod_weights[s], np.zeros(3)) - weights[i]
+        y = _float32_skin(positions, bones, weights, table, i, 0, frames, change)
+        y += _float32_skin(positions, bones, weights, table, i, 1, frames, lod_weights[s], lod_bones[s])
+        assert out[s] == _largest(sq(y), 0.0)
+
+
+@pytest.mark.parametrize("frames", [23, 64])
+def test_chooser_rounding_pass_is_its_float64_frames_bit_for_bit(frames):
+    """:func:`kernels._rounding_pass`: each candidate's worst square over the frames must be exactly
+    the largest of the per-frame float64 values numpy's operations give in the kernel's order (points
+    ((m0 x + m1 y) + m2 z) + m3, their differences from the fourth influence's, the error
+    (s0 P0 + s1 P1) + s2 P2, its square (e0² + e1²) + e2²), NaN frames passed over."""
+    positions, bones, _, table32 = _pass_inputs(1, frames, 5)
+    table = np.ascontiguousarray(table32[:, 0].astype(np.float64))  # (B, 3, 4, F)
+    rng = np.random.default_rng(3)
+    s = rng.normal(size=(len(positions), 6, 3)) * 1e-3
+    worst = np.zeros((len(positions), 6))
+    kernels._rounding_pass(positions, bones, s, np.arange(len(positions)), table, worst)
+    for v in range(len(positions)):
+        x, y, z = positions[v]
+        pts = [
+            ((table[b, :, 0] * x + table[b, :, 1] * y) + table[b, :, 2] * z) + table[b, :, 3]
+            for b in bones[v]
+        ]
+        d = [pts[i] - pts[3] for i in range(3)]
+        for k in range(6):
+            e = (s[v, k, 0] * d[0] + s[v, k, 1] * d[1]) + s[v, k, 2] * d[2]
+            assert worst[v, k] == _largest((e[0] * e[0] + e[1] * e[1]) + e[2] * e[2], 0.0)
+    assert np.isnan(table).any() and worst.max() > 0
