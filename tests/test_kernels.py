@@ -192,7 +192,7 @@ def test_accuracy_pass_matches_the_numpy_products(rig):
 
 
 def _pass_inputs(kinds: int, frames: int, seed: int):
-    """A small random skin (some zero weights) and a float32 pass table (B, kinds, 3, 4, frames) with
+    """A small random skin (some zero weights) and a float32 pass table (B, 4, kinds, 3, frames) with
     one NaN entry, for the passes' bit-for-bit checks."""
     rng = np.random.default_rng(seed)
     v, b = 40, 5
@@ -200,8 +200,8 @@ def _pass_inputs(kinds: int, frames: int, seed: int):
     bones = rng.integers(0, b, size=(v, 4))
     weights = rng.dirichlet([3.0, 2.0, 1.0, 1.0], v)
     weights[::3, 2:] = 0.0
-    table = rng.normal(size=(b, kinds, 3, 4, frames)).astype(np.float32)
-    table[2, min(1, kinds - 1), 0, 1, frames // 2] = np.nan
+    table = rng.normal(size=(b, 4, kinds, 3, frames)).astype(np.float32)
+    table[2, 1, min(1, kinds - 1), 0, frames // 2] = np.nan
     return positions, bones, weights, table
 
 
@@ -217,8 +217,8 @@ def _float32_skin(positions, bones, weights, table, v, kind, frames, weight_of=N
         if w == 0.0:
             continue
         wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-        m = table[b, kind]
-        acc += ((m[:, 0] * wx + m[:, 1] * wy) + m[:, 2] * wz) + m[:, 3] * w1
+        m = table[b, :, kind]
+        acc += ((m[0] * wx + m[1] * wy) + m[2] * wz) + m[3] * w1
     return acc
 
 
@@ -273,7 +273,7 @@ def test_chooser_rounding_pass_is_its_float64_frames_bit_for_bit(frames):
     ((m0 x + m1 y) + m2 z) + m3, their differences from the fourth influence's, the error
     (s0 P0 + s1 P1) + s2 P2, its square (e0² + e1²) + e2²), NaN frames passed over."""
     positions, bones, _, table32 = _pass_inputs(1, frames, 5)
-    table = np.ascontiguousarray(table32[:, 0].astype(np.float64))  # (B, 3, 4, F)
+    table = np.ascontiguousarray(table32[:, :, 0].transpose(0, 2, 1, 3).astype(np.float64))  # (B, 3, 4, F)
     rng = np.random.default_rng(3)
     s = rng.normal(size=(len(positions), 6, 3)) * 1e-3
     worst = np.zeros((len(positions), 6))

@@ -231,15 +231,20 @@ def _decoded_bounds(e, d, q, frames, lo, hi):  # pragma: no cover - compiled
 @kernel
 def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  # pragma: no cover
     """One chunk of frames of the accuracy pass, in float32 as its specification's products are.
-    table (B, K, 3, 4, F) float32: kind 0 the exact deltas D, 1 the fit's difference D_fit − D, 2 + p
-    precision p's D_p − D_fit. Per vertex v (in ``order``) over the frames: fit[v] the largest
+    table (B, 4, K, 3, F) float32, [b, j, k, c, f] the entry (c, j) of bone b's matrix of kind k at
+    frame f: kind 0 the exact deltas D, 1 the fit's difference D_fit − D, 2 + p precision p's
+    D_p − D_fit (each matrix column's K × 3 × F values in one row, so that one influence's products
+    are one loop over them all). Per vertex v (in ``order``) over the frames: fit[v] the largest
     |y_1|², drift[p, v] of |y_{2+p}|², vlo / vhi[p, v] the bounds of (y_0 + y_1) + y_{2+p}, with
-    y_k = Σ_i w_i table[b_i, k] (x_v, 1)."""
-    kinds, frames = table.shape[1], table.shape[4]
-    acc = np.empty((kinds, 3, frames), np.float32)
+    y_k = Σ_i w_i table[b_i, :, k] (x_v, 1)."""
+    kinds, frames = table.shape[2], table.shape[4]
+    n = kinds * 3 * frames
+    rows = table.reshape(table.shape[0], 4, n)
+    flat = np.empty(n, np.float32)
+    acc = flat.reshape(kinds, 3, frames)
     for j in range(order.shape[0]):
         v = order[j]
-        acc[:] = 0.0
+        flat[:] = 0.0
         x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
         for i in range(bones.shape[1]):
             w = weights[v, i]
@@ -247,12 +252,9 @@ def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  
                 continue
             b = bones[v, i]
             wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-            for k in range(kinds):
-                for c in range(3):
-                    m = table[b, k, c]
-                    a = acc[k, c]
-                    for f in range(frames):
-                        a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+            m0, m1, m2, m3 = rows[b, 0], rows[b, 1], rows[b, 2], rows[b, 3]
+            for f in range(n):
+                flat[f] += ((m0[f] * wx + m1[f] * wy) + m2[f] * wz) + m3[f] * w1
         fit[v] = _largest_square(acc[1, 0], acc[1, 1], acc[1, 2], frames, fit[v])
         for p in range(kinds - 2):
             k = 2 + p
@@ -269,11 +271,14 @@ def _lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out
     for the vertices sel[s], the k kept influences (bk, wk) (the first k of the vertex's) renormalised:
     the k-influence fitted skin less the exact one, in float32. table as in :func:`_clip_pass`."""
     frames = table.shape[4]
+    n = 3 * frames
+    rows = table.reshape(table.shape[0], 4, table.shape[2] * n)  # kind k's values: [k n, (k + 1) n)
     kept = lod_bones.shape[1]
-    acc = np.empty((3, frames), np.float32)
+    flat = np.empty(n, np.float32)
+    acc = flat.reshape(3, frames)
     for s in range(sel.shape[0]):
         v = sel[s]
-        acc[:] = 0.0
+        flat[:] = 0.0
         x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
         for i in range(bones.shape[1]):
             # (X_k − X) D: the kept influences' weight change, the dropped ones' whole weight
@@ -282,22 +287,23 @@ def _lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out
                 continue
             b = bones[v, i]
             wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-            for c in range(3):
-                m = table[b, 0, c]
-                a = acc[c]
-                for f in range(frames):
-                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+            m0, m1, m2, m3 = rows[b, 0, :n], rows[b, 1, :n], rows[b, 2, :n], rows[b, 3, :n]
+            for f in range(n):
+                flat[f] += ((m0[f] * wx + m1[f] * wy) + m2[f] * wz) + m3[f] * w1
         for i in range(kept):
             w = lod_weights[s, i]
             if w == 0.0:
                 continue
             b = lod_bones[s, i]
             wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-            for c in range(3):
-                m = table[b, 1, c]
-                a = acc[c]
-                for f in range(frames):
-                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+            m0, m1, m2, m3 = (
+                rows[b, 0, n : 2 * n],
+                rows[b, 1, n : 2 * n],
+                rows[b, 2, n : 2 * n],
+                rows[b, 3, n : 2 * n],
+            )
+            for f in range(n):
+                flat[f] += ((m0[f] * wx + m1[f] * wy) + m2[f] * wz) + m3[f] * w1
         out[s] = _largest_square(acc[0], acc[1], acc[2], frames, out[s])
 
 
@@ -312,9 +318,9 @@ def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: di
     kinds, frames = len(mats), mats[0].shape[2]
 
     def tables(f0, n):
-        table = np.empty((mats[0].shape[3], kinds, 3, 4, n), np.float32)
+        table = np.empty((mats[0].shape[3], 4, kinds, 3, n), np.float32)
         for k, m in enumerate(mats):
-            table[:, k] = m[:, :, f0 : f0 + n].transpose(3, 0, 1, 2)
+            table[:, :, k] = m[:, :, f0 : f0 + n].transpose(3, 1, 0, 2)
         return table
 
     return _passes(positions, bones, weights, kinds, frames, tables, lods, budget_frames)
@@ -322,7 +328,7 @@ def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: di
 
 def _passes(positions, bones, weights, kinds: int, frames: int, tables, lods: dict, budget_frames: int = 0):
     """:func:`_clip_pass` and :func:`_lod_pass` over ``frames`` frames a pass at a time, each pass's
-    (B, kinds, 3, 4, n) float32 table from ``tables(f0, n)`` → :func:`linear_clip_pass`' figures."""
+    (B, 4, kinds, 3, n) float32 table from ``tables(f0, n)`` → :func:`linear_clip_pass`' figures."""
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     bones = np.ascontiguousarray(bones, dtype=np.int64)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
@@ -384,11 +390,11 @@ def _affine_into(lbs, tex, f, b, px, py, pz, out):  # pragma: no cover - compile
 
 @kernel
 def _pass_table(lbs, deltas, texels, pivots, stored, stored_pivots, f0, table):  # pragma: no cover
-    """table (B, 2 + P, 3, 4, n) float32 of the frames f0 ≤ f < f0 + n, as :func:`linear_clip_pass`
+    """table (B, 4, 2 + P, 3, n) float32 of the frames f0 ≤ f < f0 + n, as :func:`linear_clip_pass`
     receives it: kind 0 the exact deltas' rows D (deltas (F, ≥B, 4, 4)), 1 D_fit − D (the affines of
     ``texels`` (F, ≥B, T, 4) with ``pivots`` (B, 3)), 2 + p D_p − D_fit (of stored (P, F, ≥B, T, 4)
     with stored_pivots (P, B, 3)), each difference formed in float64 and rounded once to float32."""
-    bones, kinds, frames = table.shape[0], table.shape[1], table.shape[4]
+    bones, kinds, frames = table.shape[0], table.shape[2], table.shape[4]
     fitted = np.empty((3, 4))
     st = np.empty((3, 4))
     for g in range(frames):  # frame-major, as the deltas and texels lie
@@ -399,14 +405,14 @@ def _pass_table(lbs, deltas, texels, pivots, stored, stored_pivots, f0, table): 
             for i in range(3):
                 for j in range(4):
                     e = deltas[f, b, i, j]
-                    table[b, 0, i, j, g] = np.float32(e)
-                    table[b, 1, i, j, g] = np.float32(fitted[i, j] - e)
+                    table[b, j, 0, i, g] = np.float32(e)
+                    table[b, j, 1, i, g] = np.float32(fitted[i, j] - e)
             for p in range(kinds - 2):
                 sp = stored_pivots[p, b]
                 _affine_into(lbs, stored[p], f, b, sp[0], sp[1], sp[2], st)
                 for i in range(3):
                     for j in range(4):
-                        table[b, 2 + p, i, j, g] = np.float32(st[i, j] - fitted[i, j])
+                        table[b, j, 2 + p, i, g] = np.float32(st[i, j] - fitted[i, j])
 
 
 def clip_pass(positions, bones, weights, mode: str, deltas, texels, pivots, stored: list, lods: dict):
@@ -426,7 +432,7 @@ def clip_pass(positions, bones, weights, mode: str, deltas, texels, pivots, stor
     pivots = np.ascontiguousarray(pivots, dtype=np.float64)
 
     def tables(f0, n):
-        table = np.empty((nb, kinds, 3, 4, n), np.float32)
+        table = np.empty((nb, 4, kinds, 3, n), np.float32)
         _pass_table(mode == "lbs", deltas, texels, pivots, stored_tx, stored_pv, f0, table)
         return table
 
