@@ -150,18 +150,101 @@ def skin_norms_by_run(positions, bones, weights, delta: np.ndarray, groups, want
     return np.sqrt(out)
 
 
+@kernel(inline="always")
+def _square(a0, a1, a2, f):  # pragma: no cover - compiled
+    x, y, z = np.float64(a0[f]), np.float64(a1[f]), np.float64(a2[f])
+    return (x * x + y * y) + z * z
+
+
+@kernel(inline="always")
+def _largest_square(a0, a1, a2, frames, best):  # pragma: no cover - compiled
+    """max(best, max over f < frames of (x² + y²) + z²), (x, y, z) = (a0, a1, a2)[f] in float64: a
+    scan of the frames in four interleaved lanes, each a running maximum of its own frames (so four
+    independent chains where one scan waits on each comparison; LLVM vectorises no maximum of floats
+    without fast-math). The same value as one scan in frame order: a maximum does not depend on the
+    order, a NaN square is passed over by each lane's comparison as by the scan's, and the squares
+    are never −0, so equal values have equal bits."""
+    b0 = b1 = b2 = b3 = best
+    f = 0
+    while f + 4 <= frames:
+        q0, q1 = _square(a0, a1, a2, f), _square(a0, a1, a2, f + 1)
+        q2, q3 = _square(a0, a1, a2, f + 2), _square(a0, a1, a2, f + 3)
+        b0 = q0 if q0 > b0 else b0
+        b1 = q1 if q1 > b1 else b1
+        b2 = q2 if q2 > b2 else b2
+        b3 = q3 if q3 > b3 else b3
+        f += 4
+    while f < frames:
+        q0 = _square(a0, a1, a2, f)
+        b0 = q0 if q0 > b0 else b0
+        f += 1
+    b0 = b1 if b1 > b0 else b0
+    b0 = b2 if b2 > b0 else b0
+    return b3 if b3 > b0 else b0
+
+
+@kernel(inline="always")
+def _decoded_bounds(e, d, q, frames, lo, hi):  # pragma: no cover - compiled
+    """(min, max) of lo, hi and the float32 values (e[f] + d[f]) + q[f] over f < frames, as float64:
+    four interleaved lanes, as :func:`_largest_square`, in float32 (its widening keeps order and
+    bits; lo and hi are float32 values or ±inf). Equal values have equal bits except ±0, which a
+    lane scan could pick in another order than one scan in frame order: a zero bound is found again
+    by that one scan (the sums here are never −0: each sum starts from +0, and a zero sum of two
+    floats rounds to +0, but the rescan keeps this exact for any input)."""
+    l0 = l1 = l2 = l3 = np.float32(lo)
+    h0 = h1 = h2 = h3 = np.float32(hi)
+    f = 0
+    while f + 4 <= frames:
+        g0, g1 = (e[f] + d[f]) + q[f], (e[f + 1] + d[f + 1]) + q[f + 1]
+        g2, g3 = (e[f + 2] + d[f + 2]) + q[f + 2], (e[f + 3] + d[f + 3]) + q[f + 3]
+        l0 = g0 if g0 < l0 else l0
+        l1 = g1 if g1 < l1 else l1
+        l2 = g2 if g2 < l2 else l2
+        l3 = g3 if g3 < l3 else l3
+        h0 = g0 if g0 > h0 else h0
+        h1 = g1 if g1 > h1 else h1
+        h2 = g2 if g2 > h2 else h2
+        h3 = g3 if g3 > h3 else h3
+        f += 4
+    while f < frames:
+        g0 = (e[f] + d[f]) + q[f]
+        l0 = g0 if g0 < l0 else l0
+        h0 = g0 if g0 > h0 else h0
+        f += 1
+    l0 = l1 if l1 < l0 else l0
+    l0 = l2 if l2 < l0 else l0
+    l0 = l3 if l3 < l0 else l0
+    h0 = h1 if h1 > h0 else h0
+    h0 = h2 if h2 > h0 else h0
+    h0 = h3 if h3 > h0 else h0
+    if l0 != 0.0 and h0 != 0.0:
+        return np.float64(l0), np.float64(h0)
+    for f in range(frames):
+        g = np.float64((e[f] + d[f]) + q[f])
+        if g < lo:
+            lo = g
+        if g > hi:
+            hi = g
+    return lo, hi
+
+
 @kernel
 def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  # pragma: no cover
     """One chunk of frames of the accuracy pass, in float32 as its specification's products are.
-    table (B, K, 3, 4, F) float32: kind 0 the exact deltas D, 1 the fit's difference D_fit − D, 2 + p
-    precision p's D_p − D_fit. Per vertex v (in ``order``) over the frames: fit[v] the largest
+    table (B, 4, K, 3, F) float32, [b, j, k, c, f] the entry (c, j) of bone b's matrix of kind k at
+    frame f: kind 0 the exact deltas D, 1 the fit's difference D_fit − D, 2 + p precision p's
+    D_p − D_fit (each matrix column's K × 3 × F values in one row, so that one influence's products
+    are one loop over them all). Per vertex v (in ``order``) over the frames: fit[v] the largest
     |y_1|², drift[p, v] of |y_{2+p}|², vlo / vhi[p, v] the bounds of (y_0 + y_1) + y_{2+p}, with
-    y_k = Σ_i w_i table[b_i, k] (x_v, 1)."""
-    kinds, frames = table.shape[1], table.shape[4]
-    acc = np.empty((kinds, 3, frames), np.float32)
+    y_k = Σ_i w_i table[b_i, :, k] (x_v, 1)."""
+    kinds, frames = table.shape[2], table.shape[4]
+    n = kinds * 3 * frames
+    rows = table.reshape(table.shape[0], 4, n)
+    flat = np.empty(n, np.float32)
+    acc = flat.reshape(kinds, 3, frames)
     for j in range(order.shape[0]):
         v = order[j]
-        acc[:] = 0.0
+        flat[:] = 0.0
         x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
         for i in range(bones.shape[1]):
             w = weights[v, i]
@@ -169,39 +252,17 @@ def _clip_pass(positions, bones, weights, order, table, fit, drift, vlo, vhi):  
                 continue
             b = bones[v, i]
             wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-            for k in range(kinds):
-                for c in range(3):
-                    m = table[b, k, c]
-                    a = acc[k, c]
-                    for f in range(frames):
-                        a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
-        best = fit[v]
-        for f in range(frames):
-            n = np.float64(acc[1, 0, f]) ** 2 + np.float64(acc[1, 1, f]) ** 2 + np.float64(acc[1, 2, f]) ** 2
-            if n > best:
-                best = n
-        fit[v] = best
+            m0, m1, m2, m3 = rows[b, 0], rows[b, 1], rows[b, 2], rows[b, 3]
+            for f in range(n):
+                flat[f] += ((m0[f] * wx + m1[f] * wy) + m2[f] * wz) + m3[f] * w1
+        fit[v] = _largest_square(acc[1, 0], acc[1, 1], acc[1, 2], frames, fit[v])
         for p in range(kinds - 2):
             k = 2 + p
-            best = drift[p, v]
-            for f in range(frames):
-                n = (
-                    np.float64(acc[k, 0, f]) ** 2
-                    + np.float64(acc[k, 1, f]) ** 2
-                    + np.float64(acc[k, 2, f]) ** 2
-                )
-                if n > best:
-                    best = n
-            drift[p, v] = best
+            drift[p, v] = _largest_square(acc[k, 0], acc[k, 1], acc[k, 2], frames, drift[p, v])
             for c in range(3):
-                lo, hi = vlo[p, v, c], vhi[p, v, c]
-                for f in range(frames):
-                    g = np.float64((acc[0, c, f] + acc[1, c, f]) + acc[k, c, f])
-                    if g < lo:
-                        lo = g
-                    if g > hi:
-                        hi = g
-                vlo[p, v, c], vhi[p, v, c] = lo, hi
+                vlo[p, v, c], vhi[p, v, c] = _decoded_bounds(
+                    acc[0, c], acc[1, c], acc[k, c], frames, vlo[p, v, c], vhi[p, v, c]
+                )
 
 
 @kernel
@@ -210,11 +271,14 @@ def _lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out
     for the vertices sel[s], the k kept influences (bk, wk) (the first k of the vertex's) renormalised:
     the k-influence fitted skin less the exact one, in float32. table as in :func:`_clip_pass`."""
     frames = table.shape[4]
+    n = 3 * frames
+    rows = table.reshape(table.shape[0], 4, table.shape[2] * n)  # kind k's values: [k n, (k + 1) n)
     kept = lod_bones.shape[1]
-    acc = np.empty((3, frames), np.float32)
+    flat = np.empty(n, np.float32)
+    acc = flat.reshape(3, frames)
     for s in range(sel.shape[0]):
         v = sel[s]
-        acc[:] = 0.0
+        flat[:] = 0.0
         x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
         for i in range(bones.shape[1]):
             # (X_k − X) D: the kept influences' weight change, the dropped ones' whole weight
@@ -223,28 +287,24 @@ def _lod_pass(positions, bones, weights, sel, lod_bones, lod_weights, table, out
                 continue
             b = bones[v, i]
             wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-            for c in range(3):
-                m = table[b, 0, c]
-                a = acc[c]
-                for f in range(frames):
-                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
+            m0, m1, m2, m3 = rows[b, 0, :n], rows[b, 1, :n], rows[b, 2, :n], rows[b, 3, :n]
+            for f in range(n):
+                flat[f] += ((m0[f] * wx + m1[f] * wy) + m2[f] * wz) + m3[f] * w1
         for i in range(kept):
             w = lod_weights[s, i]
             if w == 0.0:
                 continue
             b = lod_bones[s, i]
             wx, wy, wz, w1 = np.float32(w * x), np.float32(w * y), np.float32(w * z), np.float32(w)
-            for c in range(3):
-                m = table[b, 1, c]
-                a = acc[c]
-                for f in range(frames):
-                    a[f] += ((m[0, f] * wx + m[1, f] * wy) + m[2, f] * wz) + m[3, f] * w1
-        best = out[s]
-        for f in range(frames):
-            n = np.float64(acc[0, f]) ** 2 + np.float64(acc[1, f]) ** 2 + np.float64(acc[2, f]) ** 2
-            if n > best:
-                best = n
-        out[s] = best
+            m0, m1, m2, m3 = (
+                rows[b, 0, n : 2 * n],
+                rows[b, 1, n : 2 * n],
+                rows[b, 2, n : 2 * n],
+                rows[b, 3, n : 2 * n],
+            )
+            for f in range(n):
+                flat[f] += ((m0[f] * wx + m1[f] * wy) + m2[f] * wz) + m3[f] * w1
+        out[s] = _largest_square(acc[0], acc[1], acc[2], frames, out[s])
 
 
 def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: dict, budget_frames: int = 0):
@@ -258,9 +318,9 @@ def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: di
     kinds, frames = len(mats), mats[0].shape[2]
 
     def tables(f0, n):
-        table = np.empty((mats[0].shape[3], kinds, 3, 4, n), np.float32)
+        table = np.empty((mats[0].shape[3], 4, kinds, 3, n), np.float32)
         for k, m in enumerate(mats):
-            table[:, k] = m[:, :, f0 : f0 + n].transpose(3, 0, 1, 2)
+            table[:, :, k] = m[:, :, f0 : f0 + n].transpose(3, 1, 0, 2)
         return table
 
     return _passes(positions, bones, weights, kinds, frames, tables, lods, budget_frames)
@@ -268,7 +328,7 @@ def linear_clip_pass(positions, bones, weights, mats: list[np.ndarray], lods: di
 
 def _passes(positions, bones, weights, kinds: int, frames: int, tables, lods: dict, budget_frames: int = 0):
     """:func:`_clip_pass` and :func:`_lod_pass` over ``frames`` frames a pass at a time, each pass's
-    (B, kinds, 3, 4, n) float32 table from ``tables(f0, n)`` → :func:`linear_clip_pass`' figures."""
+    (B, 4, kinds, 3, n) float32 table from ``tables(f0, n)`` → :func:`linear_clip_pass`' figures."""
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     bones = np.ascontiguousarray(bones, dtype=np.int64)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
@@ -330,11 +390,11 @@ def _affine_into(lbs, tex, f, b, px, py, pz, out):  # pragma: no cover - compile
 
 @kernel
 def _pass_table(lbs, deltas, texels, pivots, stored, stored_pivots, f0, table):  # pragma: no cover
-    """table (B, 2 + P, 3, 4, n) float32 of the frames f0 ≤ f < f0 + n, as :func:`linear_clip_pass`
+    """table (B, 4, 2 + P, 3, n) float32 of the frames f0 ≤ f < f0 + n, as :func:`linear_clip_pass`
     receives it: kind 0 the exact deltas' rows D (deltas (F, ≥B, 4, 4)), 1 D_fit − D (the affines of
     ``texels`` (F, ≥B, T, 4) with ``pivots`` (B, 3)), 2 + p D_p − D_fit (of stored (P, F, ≥B, T, 4)
     with stored_pivots (P, B, 3)), each difference formed in float64 and rounded once to float32."""
-    bones, kinds, frames = table.shape[0], table.shape[1], table.shape[4]
+    bones, kinds, frames = table.shape[0], table.shape[2], table.shape[4]
     fitted = np.empty((3, 4))
     st = np.empty((3, 4))
     for g in range(frames):  # frame-major, as the deltas and texels lie
@@ -345,14 +405,14 @@ def _pass_table(lbs, deltas, texels, pivots, stored, stored_pivots, f0, table): 
             for i in range(3):
                 for j in range(4):
                     e = deltas[f, b, i, j]
-                    table[b, 0, i, j, g] = np.float32(e)
-                    table[b, 1, i, j, g] = np.float32(fitted[i, j] - e)
+                    table[b, j, 0, i, g] = np.float32(e)
+                    table[b, j, 1, i, g] = np.float32(fitted[i, j] - e)
             for p in range(kinds - 2):
                 sp = stored_pivots[p, b]
                 _affine_into(lbs, stored[p], f, b, sp[0], sp[1], sp[2], st)
                 for i in range(3):
                     for j in range(4):
-                        table[b, 2 + p, i, j, g] = np.float32(st[i, j] - fitted[i, j])
+                        table[b, j, 2 + p, i, g] = np.float32(st[i, j] - fitted[i, j])
 
 
 def clip_pass(positions, bones, weights, mode: str, deltas, texels, pivots, stored: list, lods: dict):
@@ -372,7 +432,7 @@ def clip_pass(positions, bones, weights, mode: str, deltas, texels, pivots, stor
     pivots = np.ascontiguousarray(pivots, dtype=np.float64)
 
     def tables(f0, n):
-        table = np.empty((nb, kinds, 3, 4, n), np.float32)
+        table = np.empty((nb, 4, kinds, 3, n), np.float32)
         _pass_table(mode == "lbs", deltas, texels, pivots, stored_tx, stored_pv, f0, table)
         return table
 
@@ -386,6 +446,7 @@ def _rounding_pass(positions, bones, s, order, table, worst):  # pragma: no cove
     cands = s.shape[1]
     frames = table.shape[3]
     pts = np.empty((4, 3, frames))
+    err = np.empty((3, frames))
     for j in range(order.shape[0]):
         v = order[j]
         x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
@@ -403,15 +464,11 @@ def _rounding_pass(positions, bones, s, order, table, worst):  # pragma: no cove
                     p[f] -= q[f]
         for k in range(cands):
             s0, s1, s2 = s[v, k, 0], s[v, k, 1], s[v, k, 2]
-            best = worst[v, k]
-            for f in range(frames):
-                e0 = (s0 * pts[0, 0, f] + s1 * pts[1, 0, f]) + s2 * pts[2, 0, f]
-                e1 = (s0 * pts[0, 1, f] + s1 * pts[1, 1, f]) + s2 * pts[2, 1, f]
-                e2 = (s0 * pts[0, 2, f] + s1 * pts[1, 2, f]) + s2 * pts[2, 2, f]
-                n = (e0 * e0 + e1 * e1) + e2 * e2
-                if n > best:
-                    best = n
-            worst[v, k] = best
+            for c in range(3):  # the error's coordinates over the frames (a loop LLVM vectorises)
+                p0, p1, p2, e = pts[0, c], pts[1, c], pts[2, c], err[c]
+                for f in range(frames):
+                    e[f] = (s0 * p0[f] + s1 * p1[f]) + s2 * p2[f]
+            worst[v, k] = _largest_square(err[0], err[1], err[2], frames, worst[v, k])
 
 
 def rounding_errors(positions, bones, weights, counts, deltas, bits: int = 8, steps: int = 1) -> np.ndarray:
