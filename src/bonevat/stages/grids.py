@@ -49,6 +49,7 @@ the later stages and by ``bonevat verify``, which reports the whole chain at the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 
@@ -78,7 +79,7 @@ from bonevat.sample import (
     sectioned_grid,
 )
 from bonevat.stages import intervals
-from bonevat.stages.sections import choose_sections
+from bonevat.stages.sections import choose_sections, predicted_sections
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
 UNEVEN_BASE_RATE = Fraction(30)
@@ -124,8 +125,16 @@ class ClipGrid:
     capped: bool = False
     midpoint: dict | None = field(default=None)
     reason: str = ""
-    #: the even grid a sectioned one replaces (bakes that extract root motion keep even frames)
-    uniform: ClipGrid | None = None
+    #: the even grid a sectioned one replaces (bakes that extract root motion keep even frames), or
+    #: the search that finds it when first asked (:attr:`uniform`)
+    even: ClipGrid | Callable[[], ClipGrid] | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def uniform(self) -> ClipGrid | None:
+        """The even grid a sectioned one replaces, searched for where it was not needed before."""
+        if callable(self.even):
+            object.__setattr__(self, "even", self.even())
+        return self.even
 
 
 def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
@@ -251,6 +260,12 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         return tried[m][0]
 
     m = 1
+    allowed = options.mode != "vertex" and options.root_motion != "extract" and sections
+    if over(1) > 1.0 and keys is not None and allowed and PREDICTED_SECTIONS:
+        aim = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
+        found = _predicted(options, character, clip, probe, sizes, names, cap, aim, limits)
+        if found is not None:
+            return replace(found, even=lambda: _even_later(options, character, clip, probe, sizes, names))
     if over(1) > 1.0:
         # interpolation error falls as the square of the frame interval: aim there, then step
         m = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
@@ -269,6 +284,7 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         and options.mode != "vertex"
         and options.root_motion != "extract"
         and sections
+        and not PREDICTED_SECTIONS
     ):
         sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
     named = rate_text(base)
@@ -281,10 +297,9 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
     even = ClipGrid(grid, how, base, m, capped, figures, reason)
-    sections_allowed = options.mode != "vertex" and options.root_motion != "extract" and sections
-    if sectioned is None and keys is not None and sections_allowed:
+    if sectioned is None and keys is not None and allowed:
         sectioned = _held(options, character, clip, probe, sizes, names, even, limits)
-    return even if sectioned is None else replace(sectioned, uniform=even)
+    return even if sectioned is None else replace(sectioned, even=even)
 
 
 def _held(options, character, clip, probe, sizes, names, even: ClipGrid, limits) -> ClipGrid | None:
@@ -338,6 +353,58 @@ def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipG
     )
     top = max(mm for _, _, mm in grid.sections)
     return ClipGrid(grid, "sections", base, top, False, figures, reason)
+
+
+#: A clip over budget at one frame per key takes sections predicted from the key grid's own blocks
+#: (:func:`bonevat.stages.sections.predicted_sections`) where they save frames, without searching the
+#: even multiple first (off: the even multiple's ladder, then sections chosen from it).
+PREDICTED_SECTIONS = True
+
+
+def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) -> ClipGrid | None:
+    """The clip in sections predicted from its key grid (at most ``cap`` frames per key), measured
+    within budget, where they save frames over the even grid at ``aim`` (the square law's multiple
+    from one frame per key); else None."""
+    found: dict[int, dict] = {}
+
+    def measure(grid):
+        ratio, worst = _worst(
+            midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits
+        )
+        found[id(grid)] = worst
+        return ratio
+
+    def blocks(grid, starts):
+        return block_shares(options.mode, character, clip, grid, starts, probe, sizes, limits)
+
+    even = frame_grid(clip, float(clip_base(clip) * aim)).count
+    grid = predicted_sections(clip, cap, even, blocks, measure)
+    if grid is None:
+        return None
+    figures = found[id(grid)]
+    base = grid.key_rate
+    runs = ", ".join(f"×{mm} from key {k}" for k, _, mm in grid.sections)
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    reason = (
+        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): {grid.count} frames "
+        f"where ×{aim} evenly (the square law's aim from ×1) takes {even}; {fit}"
+    )
+    top = max(mm for _, _, mm in grid.sections)
+    return ClipGrid(grid, "sections", base, top, False, figures, reason)
+
+
+def clip_base(clip: Clip) -> Fraction:
+    """The rate a clip's multiples multiply: its key rate, else :data:`UNEVEN_BASE_RATE`."""
+    keys = key_rate(clip)
+    return keys if keys is not None else UNEVEN_BASE_RATE
+
+
+def _even_later(options, character, clip, probe, sizes, names) -> ClipGrid:
+    """The clip's even grid, searched when a bake first asks for it (its differences then dropped)."""
+    try:
+        return _choose(options, character, clip, probe, sizes, names, sections=False)
+    finally:
+        forget_diffs()
 
 
 def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid]:

@@ -88,26 +88,101 @@ def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> Frame
     if kg is None or multiple < 2 or kg.intervals < 2:
         return None
     starts = block_starts(kg.intervals)
-    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
     even = sectioned_grid(clip, kg.rate, kg.intervals, [(0, multiple)])
-    share = measure_blocks(even, starts)
-    need = np.clip(np.ceil(multiple * np.sqrt(np.maximum(share, 0.0))), 1, multiple).astype(np.int64)
-    jumps = len(even.held)  # each STEP jump held by a frame pair takes a section of its own
+    need = square_law(multiple, measure_blocks(even, starts), multiple)
+    return _refined(clip, starts, need, multiple, even.count, measure_blocks, measure)
+
+
+def predicted_sections(clip: Clip, ceiling: int, even_frames: int, measure_blocks, measure) -> FrameGrid | None:
+    """Sections predicted from the key grid itself (one frame per key), then measured: each block's
+    share r of the budget there asks for ⌈√r⌉ frames per key (the square law from a single frame per
+    key interval), at most ``ceiling``; the sections covering those needs with the fewest frames are
+    measured, raised where over (as :func:`choose_sections` raises), and, once within, their blocks
+    measured below their share lowered as the square law says and measured again (kept only within
+    budget). The grid within budget with at most (1 − MIN_SAVING) · ``even_frames`` frames, else
+    None. measure_blocks and measure as for :func:`choose_sections`."""
+    kg = key_grid(clip)
+    if kg is None or ceiling < 2 or kg.intervals < 2:
+        return None
+    starts = block_starts(kg.intervals)
+    keys = sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)])
+    share = measure_blocks(keys, starts)
+    # the whole grid's p99 reads every block's vertices at once: its share over the largest block's
+    # is a margin every block's need takes
+    share = share * max(1.0, measure(keys) / max(float(share.max()), 1e-30))
+    need = square_law(1, share, ceiling)
+    grid = _refined(clip, starts, need, ceiling, even_frames, measure_blocks, measure, True)
+    if grid is None or not TRIM:
+        return grid
+    # within budget: blocks measured below their share take the frames the square law gives them
+    at = _per_block(grid, starts, len(need))
+    lower = np.minimum(square_law(at, measure_blocks(grid, starts), ceiling), at)
+    if (lower == at).all():
+        return grid
+    trimmed = _sectioned(clip, starts, lower, len(grid.held))
+    if trimmed is None or trimmed.count >= grid.count or measure(trimmed) > 1.0:
+        return grid
+    return trimmed
+
+
+#: :func:`predicted_sections` lowers the blocks of its grid within budget as their measured shares
+#: say, measured again (off: the first grid within budget is kept).
+TRIM = True
+
+
+def square_law(at, share: np.ndarray, ceiling: int) -> np.ndarray:
+    """(blocks,) int64: frames per key ⌈at · √share⌉ in [1, ceiling], the interpolation error falling
+    as the square of the frame interval from ``at`` frames per key (a number or per block)."""
+    need = np.ceil(np.asarray(at) * np.sqrt(np.maximum(share, 0.0)))
+    return np.clip(need, 1, ceiling).astype(np.int64)
+
+
+def _per_block(grid: FrameGrid, starts: np.ndarray, blocks: int) -> np.ndarray:
+    """(blocks,) each block's frames per key in ``grid`` (sections start on block starts)."""
+    at = np.zeros(blocks, dtype=np.int64)
+    for k, _, m in grid.sections:
+        at[np.searchsorted(starts, k) :] = m
+    return at
+
+
+def _sectioned(clip: Clip, starts: np.ndarray, need: np.ndarray, jumps: int) -> FrameGrid | None:
+    """The fewest-frames sections covering ``need`` per block (:func:`best_sections`)."""
+    kg = key_grid(clip)
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    runs = best_sections(need, widths, max(1, MAX_SECTIONS - jumps))
+    return sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
+
+
+def _refined(
+    clip, starts, need, ceiling, even_frames, measure_blocks, measure, scaled: bool = False
+) -> FrameGrid | None:
+    """The sections of ``need`` per block, measured and raised until within budget (at most
+    :data:`REFINE_STEPS` times, each block at most ``ceiling``), while they hold at most
+    (1 − MIN_SAVING) · ``even_frames`` frames; else None. scaled : a grid within budget block by
+    block but over as a whole by a ratio raises the blocks whose shares that ratio puts over (else
+    the tenth of the blocks largest in share, by one frame per key)."""
+    kg = key_grid(clip)
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    jumps = len(sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)]).held)
     for _ in range(REFINE_STEPS):
         runs = best_sections(need, widths, max(1, MAX_SECTIONS - jumps))
         ends = [r[0] for r in runs[1:]] + [len(need)]
         frames = int(sum(widths[j:k].sum() * m for (j, m), k in zip(runs, ends, strict=True)))
-        if frames + jumps + 1 > (1 - MIN_SAVING) * even.count:
+        if frames + jumps + 1 > (1 - MIN_SAVING) * even_frames:
             return None
         grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
-        if measure(grid) <= 1.0:
+        ratio = measure(grid)
+        if ratio <= 1.0:
             return grid
         # raise the blocks over their share, as the square law says, and at least by one
         share = measure_blocks(grid, starts)
+        if scaled and not (share > 1.0).any():
+            # within per block, over as a whole by ``ratio``: each block's share taken that much larger
+            share = share * ratio
         at = np.repeat([m for _, m in runs], np.diff([j for j, _ in runs] + [len(need)]))
         raise_to = np.ceil(at * np.sqrt(np.maximum(share, 1e-30)))
         over = share > 1.0
         if not over.any():  # within per block, over as a whole (the p99 of every block's worst)
             over = share >= np.sort(share)[-max(1, len(share) // 10)]
-        need = np.where(over, np.minimum(np.maximum(raise_to, at + 1), multiple), need).astype(np.int64)
+        need = np.where(over, np.minimum(np.maximum(raise_to, at + 1), ceiling), need).astype(np.int64)
     return None
