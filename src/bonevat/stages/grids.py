@@ -261,8 +261,9 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
 
     m = 1
     allowed = options.mode != "vertex" and options.root_motion != "extract" and sections
-    if over(1) > 1.0 and keys is not None and allowed and PREDICTED_SECTIONS:
-        aim = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
+    predicted = over(1) > 1.0 and keys is not None and allowed and PREDICTED_SECTIONS
+    aim = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
+    if predicted:
         found = _predicted(options, character, clip, probe, sizes, names, cap, aim, limits)
         if found is not None:
             return replace(found, even=lambda: _even_later(options, character, clip, probe, sizes, names))
@@ -284,9 +285,11 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         and options.mode != "vertex"
         and options.root_motion != "extract"
         and sections
-        and not PREDICTED_SECTIONS
     ):
-        sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
+        if not predicted:
+            sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
+        elif m > aim:  # the even grid measured larger than the aim the prediction was held to
+            sectioned = _predicted(options, character, clip, probe, sizes, names, cap, m, limits, True)
     named = rate_text(base)
     what = f"keys at {named}/s" if keys is not None else f"no even key rate, base {named}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
@@ -361,10 +364,13 @@ def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipG
 PREDICTED_SECTIONS = True
 
 
-def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) -> ClipGrid | None:
+def _predicted(
+    options, character, clip, probe, sizes, names, cap, aim, limits, measured: bool = False
+) -> ClipGrid | None:
     """The clip in sections predicted from its key grid (at most ``cap`` frames per key), measured
     within budget, where they save frames over the even grid at ``aim`` (the square law's multiple
-    from one frame per key); else None."""
+    from one frame per key; ``measured``: the even multiple the search measured within budget);
+    else None."""
     found: dict[int, dict] = {}
 
     def measure(grid):
@@ -375,7 +381,7 @@ def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) 
         return ratio
 
     def blocks(grid, starts):
-        return block_shares(options.mode, character, clip, grid, starts, probe, sizes, limits)
+        return block_errors(options.mode, character, clip, grid, starts, probe, sizes, limits)
 
     even = frame_grid(clip, float(clip_base(clip) * aim)).count
     grid = predicted_sections(clip, cap, even, blocks, measure)
@@ -387,7 +393,8 @@ def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) 
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     reason = (
         f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): {grid.count} frames "
-        f"where ×{aim} evenly (the square law's aim from ×1) takes {even}; {fit}"
+        f"where ×{aim} evenly {'' if measured else '(the square law' + chr(39) + 's aim from ×1) '}"
+        f"takes {even}; {fit}"
     )
     top = max(mm for _, _, mm in grid.sections)
     return ClipGrid(grid, "sections", base, top, False, figures, reason)
@@ -705,6 +712,12 @@ def _proves_over(worst: np.ndarray, mesh: np.ndarray, sizes, limits) -> bool:
 def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> np.ndarray:
     """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
     of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
+    return block_errors(mode, character, clip, grid, starts, probe, sizes, limits).share
+
+
+def block_errors(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> BlockErrors:
+    """Each vertex's worst midpoint error per block of key intervals from ``starts`` (a grid of
+    sections), relative to its mesh's diagonal (:class:`BlockErrors`)."""
     groups = grid.frame_at_key(np.asarray(starts))
     diag, offsets = sizes
     times = midpoint_times(grid)
@@ -713,13 +726,56 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
         worst = _blocks_by_bounds(mode, character, clip, times, probe, groups, grid.held, offsets)
     if worst is None:
         worst = _worst_per_vertex(mode, character, clip, times, probe, groups, grid.held)  # (V, G)
-    share = np.zeros(len(starts))
+    rel = np.empty_like(worst)
     for k in range(len(diag)):
-        rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
-        if len(rel):
-            share = np.maximum(share, rel.max(axis=0) / limits[0])
-            share = np.maximum(share, np.percentile(rel, 99, axis=0) / limits[1])
-    return share
+        rel[offsets[k] : offsets[k + 1]] = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
+    return BlockErrors(rel, np.asarray(offsets), limits)
+
+
+@dataclass(frozen=True)
+class BlockErrors:
+    """rel : (V, G) each vertex's worst midpoint error in each block relative to its mesh's diagonal
+    (where a vertex cannot decide a block's max or p99, an upper bound: :func:`_blocks_by_bounds`);
+    offsets : (M + 1,) each mesh's first vertex; limits : (max, p99) of the budget."""
+
+    rel: np.ndarray
+    offsets: np.ndarray
+    limits: tuple
+
+    @property
+    def share(self) -> np.ndarray:
+        """(G,) per block the largest share of the budget (max or p99 of a mesh's vertices)."""
+        share = np.zeros(self.rel.shape[1])
+        for lo, hi in zip(self.offsets[:-1], self.offsets[1:], strict=True):
+            rel = self.rel[lo:hi]
+            if len(rel):
+                share = np.maximum(share, rel.max(axis=0) / self.limits[0])
+                share = np.maximum(share, np.percentile(rel, 99, axis=0) / self.limits[1])
+        return share
+
+    def scaled(self, factors: np.ndarray) -> tuple[float, np.ndarray]:
+        """The whole grid's share of the budget were each block's errors ``factors`` (G,) times
+        these (the square law: (frames per key measured / frames per key then)²), and the blocks
+        that decide it: the block of the worst vertex of a mesh over the max's limit, the blocks
+        of the vertices a p99 over its limit reads (each vertex's worst block)."""
+        rel = self.rel * factors
+        block = rel.argmax(axis=1)
+        worst = rel[np.arange(len(rel)), block]
+        ratio, deciding = 0.0, np.zeros(rel.shape[1], dtype=bool)
+        for lo, hi in zip(self.offsets[:-1], self.offsets[1:], strict=True):
+            n = int(hi - lo)
+            if not n:
+                continue
+            mesh = worst[lo:hi]
+            top = float(mesh.max())
+            p99 = float(np.percentile(mesh, 99))
+            ratio = max(ratio, top / self.limits[0], p99 / self.limits[1])
+            if top > self.limits[0]:
+                deciding[block[lo + int(mesh.argmax())]] = True
+            if p99 > self.limits[1]:
+                c = n - math.floor(0.99 * (n - 1))
+                deciding[block[lo + np.argpartition(mesh, n - c)[n - c :]]] = True
+        return ratio, deciding
 
 
 #: :func:`block_shares` measures each block's max and p99 on the vertices whose bound may reach them,

@@ -94,40 +94,67 @@ def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> Frame
 
 
 def predicted_sections(clip: Clip, ceiling: int, even_frames: int, measure_blocks, measure) -> FrameGrid | None:
-    """Sections predicted from the key grid itself (one frame per key), then measured: each block's
-    share r of the budget there asks for ⌈√r⌉ frames per key (the square law from a single frame per
-    key interval), at most ``ceiling``; the sections covering those needs with the fewest frames are
-    measured, raised where over (as :func:`choose_sections` raises), and, once within, their blocks
-    measured below their share lowered as the square law says and measured again (kept only within
-    budget). The grid within budget with at most (1 − MIN_SAVING) · ``even_frames`` frames, else
-    None. measure_blocks and measure as for :func:`choose_sections`."""
+    """Sections predicted from the key grid itself (one frame per key), then measured.
+
+    Each vertex's worst error in each block is measured at one frame per key; the square law
+    predicts it at any frames per key, so the whole grid's max and p99 of any sections are predicted
+    without sampling them (:func:`_predicted_runs`). The sections predicted within budget with the
+    fewest frames are measured; where they measure over, the prediction starts again from their
+    own blocks' errors, at most :data:`REFINE_STEPS` grids measured. The grid measured within
+    budget with at most (1 − MIN_SAVING) · ``even_frames`` frames, else None. measure_blocks(grid,
+    starts) → the errors per vertex and block (:class:`bonevat.stages.grids.BlockErrors`: ``share``
+    (blocks,), ``scaled(factors)`` → the whole grid's share and the blocks deciding it);
+    measure(grid) → the whole grid's share of the budget as measured (≤ 1: within), at most
+    ``ceiling`` frames per key."""
     kg = key_grid(clip)
     if kg is None or ceiling < 2 or kg.intervals < 2:
         return None
     starts = block_starts(kg.intervals)
-    keys = sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)])
-    share = measure_blocks(keys, starts)
-    # the whole grid's p99 reads every block's vertices at once: its share over the largest block's
-    # is a margin every block's need takes
-    share = share * max(1.0, measure(keys) / max(float(share.max()), 1e-30))
-    need = square_law(1, share, ceiling)
-    grid = _refined(clip, starts, need, ceiling, even_frames, measure_blocks, measure, True)
-    if grid is None or not TRIM:
-        return grid
-    # within budget: blocks measured below their share take the frames the square law gives them
-    at = _per_block(grid, starts, len(need))
-    lower = np.minimum(square_law(at, measure_blocks(grid, starts), ceiling), at)
-    if (lower == at).all():
-        return grid
-    trimmed = _sectioned(clip, starts, lower, len(grid.held))
-    if trimmed is None or trimmed.count >= grid.count or measure(trimmed) > 1.0:
-        return grid
-    return trimmed
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    grid = sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)])
+    jumps = len(grid.held)  # each STEP jump held by a frame pair takes a section of its own
+    limit = max(1, MAX_SECTIONS - jumps)
+    at = np.ones(len(starts), dtype=np.int64)
+    errors = measure_blocks(grid, starts)
+    need = square_law(at, errors.share, ceiling)
+    for _ in range(REFINE_STEPS):
+        runs = _predicted_runs(errors, at, need, widths, limit, ceiling)
+        per = _per_block(runs, len(need))
+        if int(widths @ per) + jumps + 1 > (1 - MIN_SAVING) * even_frames:
+            return None
+        grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
+        if measure(grid) <= 1.0:
+            return grid
+        at, errors = per, measure_blocks(grid, starts)
+        need = np.maximum(square_law(at, errors.share, ceiling), at)
+    return None
 
 
-#: :func:`predicted_sections` lowers the blocks of its grid within budget as their measured shares
-#: say, measured again (off: the first grid within budget is kept).
-TRIM = True
+#: The most raises :func:`_predicted_runs` predicts before a grid is measured.
+PREDICT_STEPS = 64
+
+
+def _predicted_runs(errors, at, need, widths, limit, ceiling) -> list[tuple[int, int]]:
+    """The sections (:func:`best_sections`) covering ``need`` per block, the blocks deciding the
+    predicted whole grid's excess raised a frame per key over their section's at a time until the
+    prediction is within budget (or no deciding block can rise under ``ceiling``). errors : the
+    blocks' errors measured at ``at`` frames per key, each predicted at m frames per key as
+    (at / m)² times that."""
+    for _ in range(PREDICT_STEPS):
+        runs = best_sections(need, widths, limit)
+        per = _per_block(runs, len(need))
+        ratio, deciding = errors.scaled((at / per) ** 2)
+        rise = deciding & (per < ceiling)
+        if ratio <= 1.0 or not rise.any():
+            return runs
+        need = np.where(rise, per + 1, need)
+    return runs
+
+
+def _per_block(runs: list[tuple[int, int]], blocks: int) -> np.ndarray:
+    """(blocks,) each block's frames per key under ``runs`` [(first block, multiple)]."""
+    firsts = [j for j, _ in runs] + [blocks]
+    return np.repeat([m for _, m in runs], np.diff(firsts)).astype(np.int64)
 
 
 def square_law(at, share: np.ndarray, ceiling: int) -> np.ndarray:
@@ -137,30 +164,10 @@ def square_law(at, share: np.ndarray, ceiling: int) -> np.ndarray:
     return np.clip(need, 1, ceiling).astype(np.int64)
 
 
-def _per_block(grid: FrameGrid, starts: np.ndarray, blocks: int) -> np.ndarray:
-    """(blocks,) each block's frames per key in ``grid`` (sections start on block starts)."""
-    at = np.zeros(blocks, dtype=np.int64)
-    for k, _, m in grid.sections:
-        at[np.searchsorted(starts, k) :] = m
-    return at
-
-
-def _sectioned(clip: Clip, starts: np.ndarray, need: np.ndarray, jumps: int) -> FrameGrid | None:
-    """The fewest-frames sections covering ``need`` per block (:func:`best_sections`)."""
-    kg = key_grid(clip)
-    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
-    runs = best_sections(need, widths, max(1, MAX_SECTIONS - jumps))
-    return sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
-
-
-def _refined(
-    clip, starts, need, ceiling, even_frames, measure_blocks, measure, scaled: bool = False
-) -> FrameGrid | None:
+def _refined(clip, starts, need, ceiling, even_frames, measure_blocks, measure) -> FrameGrid | None:
     """The sections of ``need`` per block, measured and raised until within budget (at most
     :data:`REFINE_STEPS` times, each block at most ``ceiling``), while they hold at most
-    (1 − MIN_SAVING) · ``even_frames`` frames; else None. scaled : a grid within budget block by
-    block but over as a whole by a ratio raises the blocks whose shares that ratio puts over (else
-    the tenth of the blocks largest in share, by one frame per key)."""
+    (1 − MIN_SAVING) · ``even_frames`` frames; else None."""
     kg = key_grid(clip)
     widths = np.diff(np.concatenate([starts, [kg.intervals]]))
     jumps = len(sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)]).held)
@@ -171,14 +178,10 @@ def _refined(
         if frames + jumps + 1 > (1 - MIN_SAVING) * even_frames:
             return None
         grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
-        ratio = measure(grid)
-        if ratio <= 1.0:
+        if measure(grid) <= 1.0:
             return grid
         # raise the blocks over their share, as the square law says, and at least by one
         share = measure_blocks(grid, starts)
-        if scaled and not (share > 1.0).any():
-            # within per block, over as a whole by ``ratio``: each block's share taken that much larger
-            share = share * ratio
         at = np.repeat([m for _, m in runs], np.diff([j for j, _ in runs] + [len(need)]))
         raise_to = np.ceil(at * np.sqrt(np.maximum(share, 1e-30)))
         over = share > 1.0
