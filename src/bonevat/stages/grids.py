@@ -381,7 +381,8 @@ def _predicted(
         return ratio
 
     def blocks(grid, starts):
-        return block_errors(options.mode, character, clip, grid, starts, probe, sizes, limits)
+        # every vertex measured: the prediction reads each vertex's error in every block
+        return block_errors(options.mode, character, clip, grid, starts, probe, sizes, limits, True)
 
     even = frame_grid(clip, float(clip_base(clip) * aim)).count
     grid = predicted_sections(clip, cap, even, blocks, measure)
@@ -715,14 +716,18 @@ def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
     return block_errors(mode, character, clip, grid, starts, probe, sizes, limits).share
 
 
-def block_errors(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> BlockErrors:
+def block_errors(
+    mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits, exact: bool = False
+) -> BlockErrors:
     """Each vertex's worst midpoint error per block of key intervals from ``starts`` (a grid of
-    sections), relative to its mesh's diagonal (:class:`BlockErrors`)."""
+    sections), relative to its mesh's diagonal (:class:`BlockErrors`); exact : every vertex measured
+    in every block (else bounds where they cannot decide the block's max or p99)."""
     groups = grid.frame_at_key(np.asarray(starts))
     diag, offsets = sizes
     times = midpoint_times(grid)
     worst = None
-    if BOUNDED_BLOCKS and mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
+    bounded = BOUNDED_BLOCKS and not exact
+    if bounded and mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
         worst = _blocks_by_bounds(mode, character, clip, times, probe, groups, grid.held, offsets)
     if worst is None:
         worst = _worst_per_vertex(mode, character, clip, times, probe, groups, grid.held)  # (V, G)
@@ -735,7 +740,8 @@ def block_errors(mode, character, clip, grid: FrameGrid, starts, probe, sizes, l
 @dataclass(frozen=True)
 class BlockErrors:
     """rel : (V, G) each vertex's worst midpoint error in each block relative to its mesh's diagonal
-    (where a vertex cannot decide a block's max or p99, an upper bound: :func:`_blocks_by_bounds`);
+    (measured, or where a vertex cannot decide a block's max or p99 an upper bound: see
+    :func:`block_errors`);
     offsets : (M + 1,) each mesh's first vertex; limits : (max, p99) of the budget."""
 
     rel: np.ndarray

@@ -93,7 +93,9 @@ def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> Frame
     return _refined(clip, starts, need, multiple, even.count, measure_blocks, measure)
 
 
-def predicted_sections(clip: Clip, ceiling: int, even_frames: int, measure_blocks, measure) -> FrameGrid | None:
+def predicted_sections(
+    clip: Clip, ceiling: int, even_frames: int, measure_blocks, measure
+) -> FrameGrid | None:
     """Sections predicted from the key grid itself (one frame per key), then measured.
 
     Each vertex's worst error in each block is measured at one frame per key; the square law
