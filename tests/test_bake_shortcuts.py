@@ -260,15 +260,21 @@ def test_midpoint_poses_without_matrices_bake_the_same(tmp_path, monkeypatch, wh
     _same_bake(fast, bake(path, BakeOptions(mode="lbs")))
 
 
-@pytest.mark.parametrize("mode, kernels", [("lbs", "0"), ("lbs", "1"), ("matrix", "1"), ("dqs", "0")])
-def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, mode, kernels):
+@pytest.mark.parametrize(
+    "mode, kernels, predicted",
+    [("lbs", "0", True), ("lbs", "1", True), ("matrix", "1", True), ("dqs", "0", True), ("lbs", "1", False)],
+)
+def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, mode, kernels, predicted):
     """bench_bake.py's library in small (63 bones, enough for the rigid poser at the search's grids;
-    2 clips of 8 key intervals, one in sections but in dqs), the bounds used from its 200 vertices
-    (8 suspects at least): most of the intervals the search asks for are found formed, multiples are
-    refuted at two key intervals, blocks are measured on the vertices their bounds leave (compiled
-    path), and the bake is the one that forms every grid whole, refutes on every interval and
-    measures every vertex of every block, with the kernels on and off (each mode's encoder once)."""
+    2 clips of 8 key intervals), the bounds used from its 200 vertices (8 suspects at least): most of
+    the intervals the search asks for are found formed, and the bake is the one that forms every
+    grid whole, refutes on every interval and measures every vertex of every block, with the kernels
+    on and off (each mode's encoder once). With sections predicted from the key grid (the default),
+    a clip at least is in sections; without (``predicted`` False: the even multiple searched first,
+    sections chosen from it), one clip is in sections, multiples are refuted at two key intervals
+    and blocks are measured on the vertices their bounds leave (compiled path)."""
     monkeypatch.setenv("BONEVAT_KERNELS", kernels)
+    monkeypatch.setattr(grid_stage, "PREDICTED_SECTIONS", predicted)
     monkeypatch.setattr(grid_stage, "BOUNDED_MIN_VERTICES", 0)
     monkeypatch.setattr(grid_stage, "MIN_SUSPECTS", 8)
     path = tmp_path / "library.glb"
@@ -299,10 +305,12 @@ def test_the_search_shortcuts_on_a_library_bake_the_same(tmp_path, monkeypatch, 
     monkeypatch.setattr(grid_stage, "_blocks_by_bounds", blocks)
     options = BakeOptions(mode=mode)
     fast = bake(path, options)
-    assert any(c.grid.how == "sections" for c in fast.clips) == (mode != "dqs")
+    in_sections = sum(c.grid.how == "sections" for c in fast.clips)
     assert sum(formed) < 0.8 * sum(asked)
-    assert any(refuted)
-    assert any(settled) == (kernels == "1")
+    if predicted:
+        assert in_sections >= 1
+    else:
+        assert in_sections == 1 and any(refuted) and any(settled) == (kernels == "1")
     monkeypatch.setattr(grid_stage, "JOINED_RUNS", False)  # a witness's runs asked one by one
     monkeypatch.setattr(grid_stage, "BLOCKS_APART", False)
     monkeypatch.setattr(grid_stage, "REMEASURE_SHARES", True)
