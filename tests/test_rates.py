@@ -550,3 +550,101 @@ def test_a_clip_with_a_held_step_jump_is_lowered_to_the_frame_budget(tmp_path):
     assert len({m for _, _, m in clip.grid.grid.sections}) == 1
     clips = list(result.character.scene.clips)
     assert clip.frames <= frame_budget(clips, [clip.grid.base_rate])
+
+
+def _search_inputs(path, mode: str = "lbs"):
+    """What the rate search reads of ``path``: options, character, clips, every vertex with its rig
+    weights, (diagonals, offsets) and mesh names."""
+    from bonevat.accuracy import diagonals, mesh_offsets
+    from bonevat.sample import rest_deltas
+    from bonevat.stages.inputs import read_inputs
+    from bonevat.stages.skins import rig_influences
+
+    options = BakeOptions(mode=mode)
+    inputs = read_inputs([path], options)
+    ch = inputs.character
+    probe = rig_influences(ch)
+    sizes = (diagonals(probe, rest_deltas(ch), len(ch.meshes)), mesh_offsets(probe, len(ch.meshes)))
+    return options, ch, inputs.clips, probe, sizes, [m.name for m in ch.meshes]
+
+
+LIMITS = (DEFAULT.interpolation_rel, DEFAULT.interpolation_p99_rel)
+
+
+def test_predicted_sections_are_measured_and_the_even_grid_is_searched_when_asked(tmp_path):
+    """The burst clip goes in sections predicted from its key grid: the midpoint figures it reports
+    are the chosen grid's as a measure of it finds them again, within budget. Its even grid, searched
+    only when a bake asks for it (one that extracts root motion after sampling), is the smallest even
+    multiple within budget (×(m − 1) measures over; m the chord formula's for the fast turn), and
+    the sections hold fewer frames than it."""
+    from bonevat.stages import grids
+
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    options, ch, clips, probe, sizes, names = _search_inputs(tmp_path / "b.glb")
+    (g,) = grids.measured_grids(options, ch, clips, probe)
+    assert g.how == "sections" and g.grid.sectioned and callable(g.even)
+    again = grids._worst(grids.midpoint_error("lbs", ch, clips[0], g.grid, probe, sizes, names), LIMITS)
+    assert again[1] == g.midpoint and again[0] <= 1.0
+    even = g.uniform
+    assert g.uniform is even and not even.grid.sectioned and not even.capped
+    m = even.multiple
+    assert m == _expected_multiple(8.0) > 1
+    below = grids.midpoint_error("lbs", ch, clips[0], float(even.base_rate * (m - 1)), probe, sizes, names)
+    assert grids._worst(below, LIMITS)[0] > 1.0
+    assert g.grid.count < even.grid.count
+
+
+def test_block_errors_predict_other_frames_by_the_square_law(tmp_path):
+    """Block errors measured on a grid predict the whole grid's share of the budget: at the grid's
+    own frames (factors 1) exactly the share the whole grid measures (each vertex's worst over the
+    blocks is its worst over the grid). At twice the frames per key the square law predicts a
+    quarter of the error; the chord's own law, 2 sin²(ωh/4) of the diagonal at frame interval h,
+    gives 1 / (4 cos²(ωh/8)): the measure at twice the frames is the prediction over cos²(ωh/8),
+    within the float32 key angles' few ulps (as test_the_multiple_is_the_smallest_within_budget)."""
+    from bonevat.keyrate import key_grid
+    from bonevat.sample import sectioned_grid
+    from bonevat.stages import grids
+    from bonevat.stages.sections import block_starts
+
+    omega, m = 4.0, 2
+    options, ch, clips, probe, sizes, names = _search_inputs(_turning_rig(tmp_path, {"turn": omega}))
+    (clip,) = clips
+    kg = key_grid(clip)
+    starts = block_starts(kg.intervals)
+    at_m = sectioned_grid(clip, kg.rate, kg.intervals, [(0, m)])
+    errors = grids.block_errors("lbs", ch, clip, at_m, starts, probe, sizes, LIMITS, True)
+    whole = grids._worst(grids.midpoint_error("lbs", ch, clip, at_m, probe, sizes, names), LIMITS)[0]
+    assert errors.scaled(np.ones(len(starts)))[0] == whole
+    twice = sectioned_grid(clip, kg.rate, kg.intervals, [(0, 2 * m)])
+    measured = grids._worst(grids.midpoint_error("lbs", ch, clip, twice, probe, sizes, names), LIMITS)[0]
+    h = 1.0 / (KEYS_PER_SECOND * m)
+    predicted = errors.scaled(np.full(len(starts), 0.25))[0] / math.cos(omega * h / 8) ** 2
+    assert measured == pytest.approx(predicted, rel=8 * FLOAT_EPS / (omega * h))
+
+
+def test_the_blocks_of_the_fast_turn_decide_and_get_the_frames_the_prediction_asks(tmp_path):
+    """The burst's errors at one frame per key: the blocks that decide the whole grid's excess are
+    among the fast turn's (key intervals 20 to 23: the still vertex, also read by the p99 of two,
+    decides nothing); the sections predicted from them give those
+    blocks the fewest frames per key the square law predicts within budget, ⌈√share⌉ (the rig's
+    one moving vertex is each block's max and p99), and the prediction of the sections is within."""
+    from bonevat.keyrate import key_grid
+    from bonevat.sample import MAX_SECTIONS, sectioned_grid
+    from bonevat.stages import grids
+    from bonevat.stages.sections import _per_block, _predicted_runs, block_starts
+
+    (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
+    options, ch, clips, probe, sizes, names = _search_inputs(tmp_path / "b.glb")
+    (clip,) = clips
+    kg = key_grid(clip)
+    starts = block_starts(kg.intervals)
+    keys = sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)])
+    errors = grids.block_errors("lbs", ch, clip, keys, starts, probe, sizes, LIMITS, True)
+    ones = np.ones(len(starts), dtype=np.int64)
+    ratio, deciding = errors.scaled(ones.astype(float))
+    assert ratio > 1.0 and deciding.any() and set(np.flatnonzero(deciding)) <= {20, 21, 22, 23}
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    runs = _predicted_runs(errors, ones, ones, widths, MAX_SECTIONS, 40)
+    per = _per_block(runs, len(starts))
+    assert (per[20:24] == math.ceil(math.sqrt(errors.share[20:24].max()))).all()
+    assert errors.scaled(1.0 / per**2)[0] <= 1.0 and per[0] < per[20]

@@ -763,7 +763,8 @@ class BlockErrors:
         """The whole grid's share of the budget were each block's errors ``factors`` (G,) times
         these (the square law: (frames per key measured / frames per key then)²), and the blocks
         that decide it: the block of the worst vertex of a mesh over the max's limit, the blocks
-        of the vertices a p99 over its limit reads (each vertex's worst block)."""
+        of the vertices over the p99's limit among those a p99 over it reads (each vertex's worst
+        block)."""
         rel = self.rel * factors
         block = rel.argmax(axis=1)
         worst = rel[np.arange(len(rel)), block]
@@ -780,7 +781,8 @@ class BlockErrors:
                 deciding[block[lo + int(mesh.argmax())]] = True
             if p99 > self.limits[1]:
                 c = n - math.floor(0.99 * (n - 1))
-                deciding[block[lo + np.argpartition(mesh, n - c)[n - c :]]] = True
+                top = lo + np.argpartition(mesh, n - c)[n - c :]
+                deciding[block[top[worst[top] > self.limits[1]]]] = True
         return ratio, deciding
 
 
