@@ -607,7 +607,7 @@ def test_block_errors_predict_other_frames_by_the_square_law(tmp_path):
     from bonevat.stages.sections import block_starts
 
     omega, m = 4.0, 2
-    options, ch, clips, probe, sizes, names = _search_inputs(_turning_rig(tmp_path, {"turn": omega}))
+    _options, ch, clips, probe, sizes, names = _search_inputs(_turning_rig(tmp_path, {"turn": omega}))
     (clip,) = clips
     kg = key_grid(clip)
     starts = block_starts(kg.intervals)
@@ -634,7 +634,7 @@ def test_the_blocks_of_the_fast_turn_decide_and_get_the_frames_the_prediction_as
     from bonevat.stages.sections import _per_block, _predicted_runs, block_starts
 
     (tmp_path / "b.glb").write_bytes(turning_rig_glb({"burst": _burst()}))
-    options, ch, clips, probe, sizes, names = _search_inputs(tmp_path / "b.glb")
+    _options, ch, clips, probe, sizes, _names = _search_inputs(tmp_path / "b.glb")
     (clip,) = clips
     kg = key_grid(clip)
     starts = block_starts(kg.intervals)
