@@ -33,6 +33,7 @@ STAGES = [
     "bonevat.stages.grids:sample_pose",
     "bonevat.stages.grids:proven_over",
     "bonevat.stages.grids:_sections",
+    "bonevat.stages.grids:_predicted",
     "bonevat.bake:_sampled",
     "bonevat.bake:encode_texels",
     "bonevat.bake:choose_precision",

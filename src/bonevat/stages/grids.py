@@ -24,7 +24,16 @@ measured:
 
 Where the motion needs many frames in a few key intervals only, the clip's frames go in sections
 (:mod:`bonevat.stages.sections`): runs of whole key intervals with their own multiples, kept where
-they save frames and measure within the same budget (not for bakes that extract root motion).
+they save frames and measure within the same budget (not for bakes that extract root motion). A
+clip on a key grid over budget at one frame per key goes to sections first: every vertex's error is
+measured per block of key intervals at one frame per key, the square law predicts the whole grid's
+max and p99 for any sections from those, and only the sections predicted within budget with the
+fewest frames are sampled and measured (:func:`bonevat.stages.sections.predicted_sections`; where
+they measure over, predicted again from their own blocks). The even multiple is then searched only
+where sections do not save frames over the square law's aim, and for a sectioned clip only when a
+bake asks for its even grid (:attr:`ClipGrid.uniform`); where the even multiple measured exceeds
+the aim, the predicted sections are held to the even grid measured instead.
+:data:`PREDICTED_SECTIONS` off: the even multiple first, then sections chosen from it.
 
 The search measures as little as decides: a multiple over budget is refuted on the vertices worst at
 the first multiple measured, at the two key intervals where they are worst (:func:`witness_over`),

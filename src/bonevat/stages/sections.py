@@ -15,6 +15,14 @@ frames are found by dynamic programming, and the sectioned grid is measured as t
 (every midpoint, max and p99 of every mesh). Where it is over budget the sections holding the
 worst blocks gain frames, measured again, at most :data:`REFINE_STEPS` times; the even grid stays
 where sections would not save frames or do not get within budget.
+
+The rate search's default (:func:`predicted_sections`) starts from the key grid itself instead,
+one frame per key, before any even multiple is searched: every vertex's error in every block is
+measured there, and the square law predicts each at any frames per key, so the whole grid's max
+and p99 of any sections (each vertex's worst over the blocks) are predicted without sampling them.
+The blocks that decide a predicted excess gain frames until the prediction is within budget; only
+then is a grid sampled and measured, and its measure decides. On bench_bake.py's library half of
+the clips' first predicted grid measures within budget and most of the rest the second.
 """
 
 from __future__ import annotations
