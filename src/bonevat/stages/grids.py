@@ -298,7 +298,7 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         if not predicted:
             sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
         elif m > aim:  # the even grid measured larger than the aim the prediction was held to
-            sectioned = _predicted(options, character, clip, probe, sizes, names, cap, m, limits, True)
+            sectioned = _predicted(options, character, clip, probe, sizes, names, cap, m, limits)
     named = rate_text(base)
     what = f"keys at {named}/s" if keys is not None else f"no even key rate, base {named}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
@@ -373,13 +373,11 @@ def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipG
 PREDICTED_SECTIONS = True
 
 
-def _predicted(
-    options, character, clip, probe, sizes, names, cap, aim, limits, measured: bool = False
-) -> ClipGrid | None:
+def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) -> ClipGrid | None:
     """The clip in sections predicted from its key grid (at most ``cap`` frames per key), measured
     within budget, where they save frames over the even grid at ``aim`` (the square law's multiple
-    from one frame per key; ``measured``: the even multiple the search measured within budget);
-    else None."""
+    from one frame per key, or the even multiple the search measured within budget); else None.
+    The reason names the even grid at ``aim`` by its frames alone."""
     found: dict[int, dict] = {}
 
     def measure(grid):
@@ -403,8 +401,7 @@ def _predicted(
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     reason = (
         f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): {grid.count} frames "
-        f"where ×{aim} evenly {'' if measured else '(the square law' + chr(39) + 's aim from ×1) '}"
-        f"takes {even}; {fit}"
+        f"where ×{aim} evenly takes {even}; {fit}"
     )
     top = max(mm for _, _, mm in grid.sections)
     return ClipGrid(grid, "sections", base, top, False, figures, reason)
