@@ -648,3 +648,22 @@ def test_the_blocks_of_the_fast_turn_decide_and_get_the_frames_the_prediction_as
     per = _per_block(runs, len(starts))
     assert (per[20:24] == math.ceil(math.sqrt(errors.share[20:24].max()))).all()
     assert errors.scaled(1.0 / per**2)[0] <= 1.0 and per[0] < per[20]
+
+
+def test_the_prediction_s_p99_is_numpy_s():
+    """grids.percentile99, the prediction's p99 of a mesh's vertices by one partition, is
+    np.percentile(·, 99) bit for bit (the same operations: numpy 1.26's linear method), on arrays of
+    every size from one value, with ties and zeros as still vertices give, and NaN."""
+    from bonevat.stages.grids import percentile99
+
+    rng = np.random.default_rng(7)
+    for trial in range(2000):
+        n = int(rng.integers(1, 400))
+        x = rng.random(n) * 10.0 ** rng.uniform(-8, 2)
+        if trial % 3 == 0:
+            x[rng.random(n) < 0.5] = 0.0
+        if trial % 7 == 0:
+            x = np.round(x, 1)
+        if trial % 97 == 0:
+            x[0] = np.nan
+        assert np.array_equal(percentile99(x), np.percentile(x, 99), equal_nan=True)

@@ -781,7 +781,7 @@ class BlockErrors:
                 continue
             mesh = worst[lo:hi]
             top = float(mesh.max())
-            p99 = float(np.percentile(mesh, 99))
+            p99 = float(percentile99(mesh))
             ratio = max(ratio, top / self.limits[0], p99 / self.limits[1])
             if top > self.limits[0]:
                 deciding[block[lo + int(mesh.argmax())]] = True
@@ -868,6 +868,24 @@ def _blocks_by_bounds(
         if not more.any():
             return worst
         wanted |= more
+
+
+def percentile99(values: np.ndarray) -> float:
+    """``np.percentile(values, 99)`` of a 1-D float64 array by one partition: numpy 1.26's linear
+    method (virtual index (n − 1) · 0.99, its two neighbours' lerp as numpy's ``_lerp`` takes it),
+    the same operations and so the same bits, a tenth of the time on a mesh's vertices; numpy's
+    own where a value is NaN."""
+    n = len(values)
+    if not n or np.isnan(values).any():
+        return float(np.percentile(values, 99))
+    at = (n - 1) * (99 / 100)
+    lo = math.floor(at)
+    hi = min(lo + 1, n - 1)
+    t = at - lo
+    part = np.partition(values, [lo, hi] if hi != lo else lo)
+    a, b = part[lo], part[hi]
+    step = b - a
+    return float(b - step * (1 - t) if t >= 0.5 else a + step * t)
 
 
 def midpoint_times(grid: FrameGrid) -> np.ndarray:
