@@ -24,7 +24,16 @@ measured:
 
 Where the motion needs many frames in a few key intervals only, the clip's frames go in sections
 (:mod:`bonevat.stages.sections`): runs of whole key intervals with their own multiples, kept where
-they save frames and measure within the same budget (not for bakes that extract root motion).
+they save frames and measure within the same budget (not for bakes that extract root motion). A
+clip on a key grid over budget at one frame per key goes to sections first: every vertex's error is
+measured per block of key intervals at one frame per key, the square law predicts the whole grid's
+max and p99 for any sections from those, and only the sections predicted within budget with the
+fewest frames are sampled and measured (:func:`bonevat.stages.sections.predicted_sections`; where
+they measure over, predicted again from their own blocks). The even multiple is then searched only
+where sections do not save frames over the square law's aim, and for a sectioned clip only when a
+bake asks for its even grid (:attr:`ClipGrid.uniform`); where the even multiple measured exceeds
+the aim, the predicted sections are held to the even grid measured instead.
+:data:`PREDICTED_SECTIONS` off: the even multiple first, then sections chosen from it.
 
 The search measures as little as decides: a multiple over budget is refuted on the vertices worst at
 the first multiple measured, at the two key intervals where they are worst (:func:`witness_over`),
@@ -49,6 +58,7 @@ the later stages and by ``bonevat verify``, which reports the whole chain at the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 
@@ -78,7 +88,7 @@ from bonevat.sample import (
     sectioned_grid,
 )
 from bonevat.stages import intervals
-from bonevat.stages.sections import choose_sections
+from bonevat.stages.sections import choose_sections, predicted_sections
 
 #: The base rate of a clip without an even key rate (:func:`key_rate`).
 UNEVEN_BASE_RATE = Fraction(30)
@@ -124,8 +134,16 @@ class ClipGrid:
     capped: bool = False
     midpoint: dict | None = field(default=None)
     reason: str = ""
-    #: the even grid a sectioned one replaces (bakes that extract root motion keep even frames)
-    uniform: ClipGrid | None = None
+    #: the even grid a sectioned one replaces (bakes that extract root motion keep even frames), or
+    #: the search that finds it when first asked (:attr:`uniform`)
+    even: ClipGrid | Callable[[], ClipGrid] | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def uniform(self) -> ClipGrid | None:
+        """The even grid a sectioned one replaces, searched for where it was not needed before."""
+        if callable(self.even):
+            object.__setattr__(self, "even", self.even())
+        return self.even
 
 
 def forced_grids(clips: list[Clip], fps: float) -> list[ClipGrid]:
@@ -251,6 +269,13 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         return tried[m][0]
 
     m = 1
+    allowed = options.mode != "vertex" and options.root_motion != "extract" and sections
+    predicted = over(1) > 1.0 and keys is not None and allowed and PREDICTED_SECTIONS
+    aim = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
+    if predicted:
+        found = _predicted(options, character, clip, probe, sizes, names, cap, aim, limits)
+        if found is not None:
+            return replace(found, even=lambda: _even_later(options, character, clip, probe, sizes, names))
     if over(1) > 1.0:
         # interpolation error falls as the square of the frame interval: aim there, then step
         m = min(cap, max(2, math.ceil(math.sqrt(over(1)))))
@@ -270,7 +295,10 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
         and options.root_motion != "extract"
         and sections
     ):
-        sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
+        if not predicted:
+            sectioned = _sections(options, character, clip, probe, sizes, names, m, limits)
+        elif m > aim:  # the even grid measured larger than the aim the prediction was held to
+            sectioned = _predicted(options, character, clip, probe, sizes, names, cap, m, limits)
     named = rate_text(base)
     what = f"keys at {named}/s" if keys is not None else f"no even key rate, base {named}/s"
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
@@ -281,10 +309,9 @@ def _choose(options, character, clip, probe, sizes, names, sections: bool = True
     else:
         reason = f"{what}, ×{m}: {fit}; ×{m - 1} is over budget"
     even = ClipGrid(grid, how, base, m, capped, figures, reason)
-    sections_allowed = options.mode != "vertex" and options.root_motion != "extract" and sections
-    if sectioned is None and keys is not None and sections_allowed:
+    if sectioned is None and keys is not None and allowed:
         sectioned = _held(options, character, clip, probe, sizes, names, even, limits)
-    return even if sectioned is None else replace(sectioned, uniform=even)
+    return even if sectioned is None else replace(sectioned, even=even)
 
 
 def _held(options, character, clip, probe, sizes, names, even: ClipGrid, limits) -> ClipGrid | None:
@@ -338,6 +365,60 @@ def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipG
     )
     top = max(mm for _, _, mm in grid.sections)
     return ClipGrid(grid, "sections", base, top, False, figures, reason)
+
+
+#: A clip over budget at one frame per key takes sections predicted from the key grid's own blocks
+#: (:func:`bonevat.stages.sections.predicted_sections`) where they save frames, without searching the
+#: even multiple first (off: the even multiple's ladder, then sections chosen from it).
+PREDICTED_SECTIONS = True
+
+
+def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) -> ClipGrid | None:
+    """The clip in sections predicted from its key grid (at most ``cap`` frames per key), measured
+    within budget, where they save frames over the even grid at ``aim`` (the square law's multiple
+    from one frame per key, or the even multiple the search measured within budget); else None.
+    The reason names the even grid at ``aim`` by its frames alone."""
+    found: dict[int, dict] = {}
+
+    def measure(grid):
+        ratio, worst = _worst(
+            midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits
+        )
+        found[id(grid)] = worst
+        return ratio
+
+    def blocks(grid, starts):
+        # every vertex measured: the prediction reads each vertex's error in every block
+        return block_errors(options.mode, character, clip, grid, starts, probe, sizes, limits, True)
+
+    even = frame_grid(clip, float(clip_base(clip) * aim)).count
+    grid = predicted_sections(clip, cap, even, blocks, measure)
+    if grid is None:
+        return None
+    figures = found[id(grid)]
+    base = grid.key_rate
+    runs = ", ".join(f"×{mm} from key {k}" for k, _, mm in grid.sections)
+    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
+    reason = (
+        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): {grid.count} frames "
+        f"where ×{aim} evenly takes {even}; {fit}"
+    )
+    top = max(mm for _, _, mm in grid.sections)
+    return ClipGrid(grid, "sections", base, top, False, figures, reason)
+
+
+def clip_base(clip: Clip) -> Fraction:
+    """The rate a clip's multiples multiply: its key rate, else :data:`UNEVEN_BASE_RATE`."""
+    keys = key_rate(clip)
+    return keys if keys is not None else UNEVEN_BASE_RATE
+
+
+def _even_later(options, character, clip, probe, sizes, names) -> ClipGrid:
+    """The clip's even grid, searched when a bake first asks for it (its differences then dropped)."""
+    try:
+        return _choose(options, character, clip, probe, sizes, names, sections=False)
+    finally:
+        forget_diffs()
 
 
 def fit_texture(grids: list[ClipGrid], clips: list[Clip], fits) -> list[ClipGrid]:
@@ -638,21 +719,77 @@ def _proves_over(worst: np.ndarray, mesh: np.ndarray, sizes, limits) -> bool:
 def block_shares(mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits) -> np.ndarray:
     """(blocks,) per block of key intervals from ``starts`` (a grid of sections), the largest share
     of the budget (max or p99 of a mesh's vertices, each its worst over the block's midpoints)."""
+    return block_errors(mode, character, clip, grid, starts, probe, sizes, limits).share
+
+
+def block_errors(
+    mode, character, clip, grid: FrameGrid, starts, probe, sizes, limits, exact: bool = False
+) -> BlockErrors:
+    """Each vertex's worst midpoint error per block of key intervals from ``starts`` (a grid of
+    sections), relative to its mesh's diagonal (:class:`BlockErrors`); exact : every vertex measured
+    in every block (else bounds where they cannot decide the block's max or p99)."""
     groups = grid.frame_at_key(np.asarray(starts))
     diag, offsets = sizes
     times = midpoint_times(grid)
     worst = None
-    if BOUNDED_BLOCKS and mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
+    bounded = BOUNDED_BLOCKS and not exact
+    if bounded and mode != "vertex" and len(probe.positions) >= BOUNDED_MIN_VERTICES:
         worst = _blocks_by_bounds(mode, character, clip, times, probe, groups, grid.held, offsets)
     if worst is None:
         worst = _worst_per_vertex(mode, character, clip, times, probe, groups, grid.held)  # (V, G)
-    share = np.zeros(len(starts))
+    rel = np.empty_like(worst)
     for k in range(len(diag)):
-        rel = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
-        if len(rel):
-            share = np.maximum(share, rel.max(axis=0) / limits[0])
-            share = np.maximum(share, np.percentile(rel, 99, axis=0) / limits[1])
-    return share
+        rel[offsets[k] : offsets[k + 1]] = worst[offsets[k] : offsets[k + 1]] / max(float(diag[k]), 1e-30)
+    return BlockErrors(rel, np.asarray(offsets), limits)
+
+
+@dataclass(frozen=True)
+class BlockErrors:
+    """rel : (V, G) each vertex's worst midpoint error in each block relative to its mesh's diagonal
+    (measured, or where a vertex cannot decide a block's max or p99 an upper bound: see
+    :func:`block_errors`);
+    offsets : (M + 1,) each mesh's first vertex; limits : (max, p99) of the budget."""
+
+    rel: np.ndarray
+    offsets: np.ndarray
+    limits: tuple
+
+    @property
+    def share(self) -> np.ndarray:
+        """(G,) per block the largest share of the budget (max or p99 of a mesh's vertices)."""
+        share = np.zeros(self.rel.shape[1])
+        for lo, hi in zip(self.offsets[:-1], self.offsets[1:], strict=True):
+            rel = self.rel[lo:hi]
+            if len(rel):
+                share = np.maximum(share, rel.max(axis=0) / self.limits[0])
+                share = np.maximum(share, np.percentile(rel, 99, axis=0) / self.limits[1])
+        return share
+
+    def scaled(self, factors: np.ndarray) -> tuple[float, np.ndarray]:
+        """The whole grid's share of the budget were each block's errors ``factors`` (G,) times
+        these (the square law: (frames per key measured / frames per key then)²), and the blocks
+        that decide it: the block of the worst vertex of a mesh over the max's limit, the blocks
+        of the vertices over the p99's limit among those a p99 over it reads (each vertex's worst
+        block)."""
+        rel = self.rel * factors
+        block = rel.argmax(axis=1)
+        worst = rel[np.arange(len(rel)), block]
+        ratio, deciding = 0.0, np.zeros(rel.shape[1], dtype=bool)
+        for lo, hi in zip(self.offsets[:-1], self.offsets[1:], strict=True):
+            n = int(hi - lo)
+            if not n:
+                continue
+            mesh = worst[lo:hi]
+            top = float(mesh.max())
+            p99 = float(percentile99(mesh))
+            ratio = max(ratio, top / self.limits[0], p99 / self.limits[1])
+            if top > self.limits[0]:
+                deciding[block[lo + int(mesh.argmax())]] = True
+            if p99 > self.limits[1]:
+                c = n - math.floor(0.99 * (n - 1))
+                top = lo + np.argpartition(mesh, n - c)[n - c :]
+                deciding[block[top[worst[top] > self.limits[1]]]] = True
+        return ratio, deciding
 
 
 #: :func:`block_shares` measures each block's max and p99 on the vertices whose bound may reach them,
@@ -731,6 +868,24 @@ def _blocks_by_bounds(
         if not more.any():
             return worst
         wanted |= more
+
+
+def percentile99(values: np.ndarray) -> float:
+    """``np.percentile(values, 99)`` of a 1-D float64 array by one partition: numpy 1.26's linear
+    method (virtual index (n − 1) · 0.99, its two neighbours' lerp as numpy's ``_lerp`` takes it),
+    the same operations and so the same bits, a tenth of the time on a mesh's vertices; numpy's
+    own where a value is NaN."""
+    n = len(values)
+    if not n or np.isnan(values).any():
+        return float(np.percentile(values, 99))
+    at = (n - 1) * (99 / 100)
+    lo = math.floor(at)
+    hi = min(lo + 1, n - 1)
+    t = at - lo
+    part = np.partition(values, [lo, hi] if hi != lo else lo)
+    a, b = part[lo], part[hi]
+    step = b - a
+    return float(b - step * (1 - t) if t >= 0.5 else a + step * t)
 
 
 def midpoint_times(grid: FrameGrid) -> np.ndarray:

@@ -15,6 +15,14 @@ frames are found by dynamic programming, and the sectioned grid is measured as t
 (every midpoint, max and p99 of every mesh). Where it is over budget the sections holding the
 worst blocks gain frames, measured again, at most :data:`REFINE_STEPS` times; the even grid stays
 where sections would not save frames or do not get within budget.
+
+The rate search's default (:func:`predicted_sections`) starts from the key grid itself instead,
+one frame per key, before any even multiple is searched: every vertex's error in every block is
+measured there, and the square law predicts each at any frames per key, so the whole grid's max
+and p99 of any sections (each vertex's worst over the blocks) are predicted without sampling them.
+The blocks that decide a predicted excess gain frames until the prediction is within budget; only
+then is a grid sampled and measured, and its measure decides. On bench_bake.py's library half of
+the clips' first predicted grid measures within budget and most of the rest the second.
 """
 
 from __future__ import annotations
@@ -88,16 +96,96 @@ def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> Frame
     if kg is None or multiple < 2 or kg.intervals < 2:
         return None
     starts = block_starts(kg.intervals)
-    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
     even = sectioned_grid(clip, kg.rate, kg.intervals, [(0, multiple)])
-    share = measure_blocks(even, starts)
-    need = np.clip(np.ceil(multiple * np.sqrt(np.maximum(share, 0.0))), 1, multiple).astype(np.int64)
-    jumps = len(even.held)  # each STEP jump held by a frame pair takes a section of its own
+    need = square_law(multiple, measure_blocks(even, starts), multiple)
+    return _refined(clip, starts, need, multiple, even.count, measure_blocks, measure)
+
+
+def predicted_sections(
+    clip: Clip, ceiling: int, even_frames: int, measure_blocks, measure
+) -> FrameGrid | None:
+    """Sections predicted from the key grid itself (one frame per key), then measured.
+
+    Each vertex's worst error in each block is measured at one frame per key; the square law
+    predicts it at any frames per key, so the whole grid's max and p99 of any sections are predicted
+    without sampling them (:func:`_predicted_runs`). The sections predicted within budget with the
+    fewest frames are measured; where they measure over, the prediction starts again from their
+    own blocks' errors, at most :data:`REFINE_STEPS` grids measured. The grid measured within
+    budget with at most (1 − MIN_SAVING) · ``even_frames`` frames, else None. measure_blocks(grid,
+    starts) → the errors per vertex and block (:class:`bonevat.stages.grids.BlockErrors`: ``share``
+    (blocks,), ``scaled(factors)`` → the whole grid's share and the blocks deciding it);
+    measure(grid) → the whole grid's share of the budget as measured (≤ 1: within), at most
+    ``ceiling`` frames per key."""
+    kg = key_grid(clip)
+    if kg is None or ceiling < 2 or kg.intervals < 2:
+        return None
+    starts = block_starts(kg.intervals)
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    grid = sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)])
+    jumps = len(grid.held)  # each STEP jump held by a frame pair takes a section of its own
+    limit = max(1, MAX_SECTIONS - jumps)
+    at = np.ones(len(starts), dtype=np.int64)
+    errors = measure_blocks(grid, starts)
+    need = square_law(at, errors.share, ceiling)
+    for _ in range(REFINE_STEPS):
+        runs = _predicted_runs(errors, at, need, widths, limit, ceiling)
+        per = _per_block(runs, len(need))
+        if int(widths @ per) + jumps + 1 > (1 - MIN_SAVING) * even_frames:
+            return None
+        grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
+        if measure(grid) <= 1.0:
+            return grid
+        at, errors = per, measure_blocks(grid, starts)
+        need = np.maximum(square_law(at, errors.share, ceiling), at)
+    return None
+
+
+#: The most raises :func:`_predicted_runs` predicts before a grid is measured.
+PREDICT_STEPS = 64
+
+
+def _predicted_runs(errors, at, need, widths, limit, ceiling) -> list[tuple[int, int]]:
+    """The sections (:func:`best_sections`) covering ``need`` per block, the blocks deciding the
+    predicted whole grid's excess raised a frame per key over their section's at a time until the
+    prediction is within budget (or no deciding block can rise under ``ceiling``). errors : the
+    blocks' errors measured at ``at`` frames per key, each predicted at m frames per key as
+    (at / m)² times that."""
+    for _ in range(PREDICT_STEPS):
+        runs = best_sections(need, widths, limit)
+        per = _per_block(runs, len(need))
+        ratio, deciding = errors.scaled((at / per) ** 2)
+        rise = deciding & (per < ceiling)
+        if ratio <= 1.0 or not rise.any():
+            return runs
+        need = np.where(rise, per + 1, need)
+    return runs
+
+
+def _per_block(runs: list[tuple[int, int]], blocks: int) -> np.ndarray:
+    """(blocks,) each block's frames per key under ``runs`` [(first block, multiple)]."""
+    firsts = [j for j, _ in runs] + [blocks]
+    return np.repeat([m for _, m in runs], np.diff(firsts)).astype(np.int64)
+
+
+def square_law(at, share: np.ndarray, ceiling: int) -> np.ndarray:
+    """(blocks,) int64: frames per key ⌈at · √share⌉ in [1, ceiling], the interpolation error falling
+    as the square of the frame interval from ``at`` frames per key (a number or per block)."""
+    need = np.ceil(np.asarray(at) * np.sqrt(np.maximum(share, 0.0)))
+    return np.clip(need, 1, ceiling).astype(np.int64)
+
+
+def _refined(clip, starts, need, ceiling, even_frames, measure_blocks, measure) -> FrameGrid | None:
+    """The sections of ``need`` per block, measured and raised until within budget (at most
+    :data:`REFINE_STEPS` times, each block at most ``ceiling``), while they hold at most
+    (1 − MIN_SAVING) · ``even_frames`` frames; else None."""
+    kg = key_grid(clip)
+    widths = np.diff(np.concatenate([starts, [kg.intervals]]))
+    jumps = len(sectioned_grid(clip, kg.rate, kg.intervals, [(0, 1)]).held)
     for _ in range(REFINE_STEPS):
         runs = best_sections(need, widths, max(1, MAX_SECTIONS - jumps))
         ends = [r[0] for r in runs[1:]] + [len(need)]
         frames = int(sum(widths[j:k].sum() * m for (j, m), k in zip(runs, ends, strict=True)))
-        if frames + jumps + 1 > (1 - MIN_SAVING) * even.count:
+        if frames + jumps + 1 > (1 - MIN_SAVING) * even_frames:
             return None
         grid = sectioned_grid(clip, kg.rate, kg.intervals, [(int(starts[j]), m) for j, m in runs])
         if measure(grid) <= 1.0:
@@ -109,5 +197,5 @@ def choose_sections(clip: Clip, multiple: int, measure_blocks, measure) -> Frame
         over = share > 1.0
         if not over.any():  # within per block, over as a whole (the p99 of every block's worst)
             over = share >= np.sort(share)[-max(1, len(share) // 10)]
-        need = np.where(over, np.minimum(np.maximum(raise_to, at + 1), multiple), need).astype(np.int64)
+        need = np.where(over, np.minimum(np.maximum(raise_to, at + 1), ceiling), need).astype(np.int64)
     return None
