@@ -4,7 +4,8 @@
 process, keeps the arguments of the first :func:`bonevat.kernels.linear.chain_kernel` call, then calls
 the kernel again on them N times per variant: as verify called it, without the velocity figures,
 without the normal figures, without both, without the root motion's moves of the states, and with
-every state blended (``shared`` off). It prints the median process (CPU) time of each variant and
+every state blended (``shared`` off), and with each vertex blended alone (no runs of vertices
+sharing their influence lists, :data:`bonevat.verify_kernel.SETS` off). It prints the median process (CPU) time of each variant and
 per vertex: where a call's time goes (the velocity states and their error, the normals, a state's
 blend) without a profiler's overhead, so a change to the kernel can be weighed before a whole
 verify bench.
@@ -22,6 +23,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import numpy as np
 
 import bonevat.verify_kernel as verify_kernel
 from bonevat.cli import main as cli_main
@@ -60,20 +63,24 @@ def main() -> None:
         f"{vertices:,} vertices, {times} times (width {tables[0].shape[2]}), normals {normals}, "
         f"velocity {velocity}, roots {roots}"
     )
+    *lists, runs = mesh[-1]
+    alone = (*mesh[:-1], (*lists, np.zeros_like(runs)))  # every vertex blended alone
+    print(f"runs: {int((runs == 1).sum()):,}, holding {int((runs > 0).sum()):,} vertices")
     variants = {
-        "as verify calls it": (normals, velocity, roots, shared),
-        "no velocity": (normals, False, roots, shared),
-        "no normals": (False, velocity, roots, shared),
-        "neither": (False, False, roots, shared),
-        "no root moves": (normals, velocity, False, shared),
-        "every state blended": (normals, velocity, roots, False),
+        "as verify calls it": (normals, velocity, roots, shared, mesh),
+        "no velocity": (normals, False, roots, shared, mesh),
+        "no normals": (False, velocity, roots, shared, mesh),
+        "neither": (False, False, roots, shared, mesh),
+        "no root moves": (normals, velocity, False, shared, mesh),
+        "every state blended": (normals, velocity, roots, False, mesh),
+        "each vertex alone": (normals, velocity, roots, shared, alone),
     }
-    for name, (n, vel, moved, share) in variants.items():
+    for name, (n, vel, moved, share, vertices_in) in variants.items():
         fl = (times, n, vel, moved, dt, share, segments)
         cpu = []
         for _ in range(a.repeat):
             t0 = time.process_time()
-            verify_kernel.chain_kernel(mesh, tables, curves, fl, outputs)
+            verify_kernel.chain_kernel(vertices_in, tables, curves, fl, outputs)
             cpu.append(time.process_time() - t0)
         med = statistics.median(cpu)
         print(f"{name:>20}: {med * 1e3:8.1f} ms CPU, {med / vertices * 1e6:6.2f} µs a vertex")

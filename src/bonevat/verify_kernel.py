@@ -60,6 +60,9 @@ from bonevat.verify_blocks import ChunkErrors
 WIDTH_STEP = 16
 #: States shared where provably equal (see :func:`chain_kernel`); False blends every state (tests).
 SHARED = True
+#: A run of consecutive vertices with the same influence lists is blended once (see
+#: :func:`influence_runs`); False blends every vertex's states alone (tests).
+SETS = True
 
 
 class Tables(NamedTuple):
@@ -123,9 +126,11 @@ class MeshChain:
         self.top_bones, self.top_w = c(mv.top_bones, np.int64), c(mv.top_weights, np.float64)
         self.q_bones = c(mv.bones, np.int64)
         self.q_w64, self.q_w32 = c(mv.weights32, np.float64), c(mv.weights32, np.float32)
-        self.lists = influence_lists(
-            (self.src_bones, self.top_bones, self.q_bones), (self.src_w, self.top_w, self.q_w64)
-        )
+        bones = (self.src_bones, self.top_bones, self.q_bones)
+        weights = (self.src_w, self.top_w, self.q_w64)
+        lists = influence_lists(bones, weights)
+        runs = influence_runs(lists, bones, weights) if SETS else np.zeros(self.vertices, np.int8)
+        self.lists = (*lists, runs)
         self._buffers: dict[str, np.ndarray] = {}
 
     @property
@@ -199,6 +204,35 @@ def influence_lists(bones: tuple, weights: tuple) -> tuple:
         np.ascontiguousarray(np.stack([n for _, n in lists])),
         np.stack(same),
     )
+
+
+def influence_runs(lists: tuple, bones: tuple, weights: tuple) -> np.ndarray:
+    """Runs of consecutive vertices whose three influence lists (:func:`influence_lists`: the
+    source's, top-4 and decoded bones and weights of nonzero weight, in list order) are the same,
+    bit for bit: (V,) int8, 0 for a vertex alone, 1 for a run's first vertex, 2 for the others of
+    its run. Every state of the chain is then the same blend of the same table rows, applied to
+    each vertex's own position (and normal), so :func:`chain_kernel` blends it once per run
+    (:func:`bonevat.kernels.linear.set_blend`) and applies it per vertex, with the operations and
+    bits of a blend per vertex. Weights are compared by their bits (a NaN weight is in a run only
+    with the same NaN), bones as integers; zeros of either sign are outside the lists."""
+    cols, counts, _ = lists
+    v = len(counts[0])
+    if v < 2:
+        return np.zeros(v, np.int8)
+    width = cols.shape[2]
+    again = np.ones(v - 1, bool)  # vertex v + 1 has the same lists as vertex v
+    for i in range(3):
+        again &= counts[i][1:] == counts[i][:-1]
+        past = np.arange(width)[None, :] >= counts[i][:, None]
+        c = np.minimum(cols[i], bones[i].shape[1] - 1)
+        b = np.where(past, 0, np.take_along_axis(bones[i], c, 1))
+        w = np.ascontiguousarray(np.take_along_axis(weights[i], c, 1), np.float64).view(np.int64)
+        w[past] = 0
+        again &= np.all(b[1:] == b[:-1], axis=1) & np.all(w[1:] == w[:-1], axis=1)
+    again = np.concatenate([[False], again])
+    runs = np.where(again, 2, 0).astype(np.int8)
+    runs[:-1][~again[:-1] & again[1:]] = 1
+    return runs
 
 
 def chain_tables(

@@ -581,6 +581,63 @@ def _move_state(curve, p, k, translate):
 
 
 @kernel
+def set_blend(shared, tab, nzb, nzw, n, out, s):
+    """out[s] (R, W) ← the blended rows of tab (B, R, W) that :func:`chain_state` (R = 12, with its
+    ``shared``) or :func:`skin_vector` (R = 9, shared False) forms for the influence list nzb, nzw
+    (n of them), each entry with the same operations in the same order, stored: a lone influence of
+    weight 1 (shared) its bone's rows copied, of another weight (shared) w₀a, two (shared) w₀a₀ +
+    w₁a₁, else ((0 + w₀a₀) + w₁a₁) + … left to right from zero (zeros for n = 0). Applied to a
+    vertex by :func:`set_point` or :func:`set_vector`: the state chain_state or skin_vector gives,
+    bit for bit, for every vertex of that list (verify blends a run of such vertices once)."""
+    rows, width = out.shape[1], out.shape[2]
+    zero = nzw.dtype.type(0)
+    if shared and n == 1 and nzw[0] == 1:
+        b0 = nzb[0]
+        for r in range(rows):
+            for t in range(width):
+                out[s, r, t] = tab[b0, r, t]
+    elif shared and n == 1:
+        b0, w0 = nzb[0], nzw[0]
+        for r in range(rows):
+            for t in range(width):
+                out[s, r, t] = w0 * tab[b0, r, t]
+    elif shared and n == 2:
+        b0, b1, w0, w1 = nzb[0], nzb[1], nzw[0], nzw[1]
+        for r in range(rows):
+            for t in range(width):
+                out[s, r, t] = w0 * tab[b0, r, t] + w1 * tab[b1, r, t]
+    else:
+        for r in range(rows):
+            for t in range(width):
+                out[s, r, t] = zero
+        for k in range(n):
+            b, w = nzb[k], nzw[k]
+            for r in range(rows):
+                for t in range(width):
+                    out[s, r, t] = out[s, r, t] + w * tab[b, r, t]
+
+
+@kernel
+def set_point(m, s, x, y, z, out, k):
+    """out[k] (3, W) ← the blended rows m[s] (12, W) (:func:`set_blend`) applied to (x, y, z, 1):
+    row · (x, y, z) + c summed left to right, as :func:`chain_state` applies its blend."""
+    for i in range(3):
+        r = 4 * i
+        for t in range(out.shape[2]):
+            out[k, i, t] = m[s, r, t] * x + m[s, r + 1, t] * y + m[s, r + 2, t] * z + m[s, r + 3, t]
+
+
+@kernel
+def set_vector(m, s, x, y, z, out):
+    """out (3, W) ← the blended rows m[s] (9, W) (:func:`set_blend`, shared False) applied to
+    (x, y, z), as :func:`skin_vector` applies its blend."""
+    for i in range(3):
+        r = 3 * i
+        for t in range(out.shape[1]):
+            out[i, t] = m[s, r, t] * x + m[s, r + 1, t] * y + m[s, r + 2, t] * z
+
+
+@kernel
 def chain_kernel(mesh, tables, curves, flags, outputs):
     """verify's chain (:mod:`bonevat.verify_kernel`): the figures of every vertex v at the chunk's T
     times: err[t, v] = |S5 − S0|, nerr[t, v] the angle in degrees between the decoded and the rig's
@@ -610,7 +667,7 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     differs from :func:`skin_point` in the sign of a zero only. Without ``shared`` every state is
     blended by skin_point and every step measured: the same figures (tests/test_verify_kernel.py)."""
     pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32, lists = mesh
-    cols, counts, same = lists
+    cols, counts, same, run = lists
     deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu = tables
     rig_curve, gpu_curve, prev_curve = curves
     times, normals, velocity, roots, dt, shared, segments = flags
@@ -640,31 +697,60 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     q_b32 = np.empty(q_bones.shape[1], np.int64)
     q_nw32 = np.empty(q_bones.shape[1], np.float32)
     use = np.arange(6)  # the state each of S0..S5 is
+    m64 = np.empty((6, 12, width))  # a run's blended rows (set_blend): S0..S4, then S0 at t − dt
+    m32 = np.empty((2, 12, width), np.float32)  # S5, then S5 at t − dt
+    mn64 = np.empty((1, 9, width))
+    mn32 = np.empty((1, 9, width), np.float32)
+    ns = nt = nq = nq32 = 0
     for v in range(pos64.shape[0]):
         x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
-        # the influence lists nonzero gathers, gathered once per mesh (lists): copied, not called for
-        ns, nt, nq = counts[0, v], counts[1, v], counts[2, v]
-        nq32 = nq
-        for k in range(ns):
-            c = cols[0, v, k]
-            src_b[k], src_nw[k] = src_bones[v, c], src_w[v, c]
-        for k in range(nt):
-            c = cols[1, v, k]
-            top_b[k], top_nw[k] = top_bones[v, c], top_w[v, c]
-        for k in range(nq):
-            c = cols[2, v, k]
-            q_b[k], q_nw64[k] = q_bones[v, c], q_w64[v, c]
-            q_b32[k], q_nw32[k] = q_bones[v, c], q_w32[v, c]
-        chain_state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states, 0)
-        use[1] = 0 if shared and same[0, v] else 1
-        if use[1] == 1:
-            chain_state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states, 1)
-        use[2] = use[1] if shared and same[1, v] else 2
-        if use[2] == 2:
-            chain_state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states, 2)
-        chain_state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states, 3)
-        chain_state(shared, interp, q_b, q_nw64, nq, x, y, z, acc, states, 4)
-        chain_state(shared, gpu, q_b32, q_nw32, nq32, pos32[v, 0], pos32[v, 1], pos32[v, 2], acc32, states, 5)
+        mode = run[v]  # 0: blended alone, 1: a run's first vertex (blends it), 2: in the run
+        if mode != 2:
+            # the influence lists nonzero gathers, gathered once per mesh (lists): copied, not called for
+            ns, nt, nq = counts[0, v], counts[1, v], counts[2, v]
+            nq32 = nq
+            for k in range(ns):
+                c = cols[0, v, k]
+                src_b[k], src_nw[k] = src_bones[v, c], src_w[v, c]
+            for k in range(nt):
+                c = cols[1, v, k]
+                top_b[k], top_nw[k] = top_bones[v, c], top_w[v, c]
+            for k in range(nq):
+                c = cols[2, v, k]
+                q_b[k], q_nw64[k] = q_bones[v, c], q_w64[v, c]
+                q_b32[k], q_nw32[k] = q_bones[v, c], q_w32[v, c]
+            use[1] = 0 if shared and same[0, v] else 1
+            use[2] = use[1] if shared and same[1, v] else 2
+        if mode == 1:
+            set_blend(shared, deltas, src_b, src_nw, ns, m64, 0)
+            if use[1] == 1:
+                set_blend(shared, deltas, top_b, top_nw, nt, m64, 1)
+            if use[2] == 2:
+                set_blend(shared, deltas, q_b, q_nw64, nq, m64, 2)
+            set_blend(shared, texels, q_b, q_nw64, nq, m64, 3)
+            set_blend(shared, interp, q_b, q_nw64, nq, m64, 4)
+            set_blend(shared, gpu, q_b32, q_nw32, nq32, m32, 0)
+            if velocity:
+                set_blend(shared, prev_deltas, src_b, src_nw, ns, m64, 5)
+                set_blend(shared, prev_gpu, q_b32, q_nw32, nq32, m32, 1)
+            if normals:
+                set_blend(False, gpu_n, q_b32, q_nw32, nq32, mn32, 0)
+                set_blend(False, cof, src_b, src_nw, ns, mn64, 0)
+        if mode == 0:
+            chain_state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states, 0)
+            if use[1] == 1:
+                chain_state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states, 1)
+            if use[2] == 2:
+                chain_state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states, 2)
+            chain_state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states, 3)
+            chain_state(shared, interp, q_b, q_nw64, nq, x, y, z, acc, states, 4)
+            x32, y32, z32 = pos32[v, 0], pos32[v, 1], pos32[v, 2]
+            chain_state(shared, gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, states, 5)
+        else:
+            for k in range(5):
+                if use[k] == k:
+                    set_point(m64, k, x, y, z, states, k)
+            set_point(m32, 0, pos32[v, 0], pos32[v, 1], pos32[v, 2], states, 5)
         if roots:
             _move_state(rig_curve, states, 4, True)
             _move_state(gpu_curve, states, 5, True)
@@ -681,7 +767,10 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 err[t, v] = e[t]
             vertex_max[s, v], vertex_arg[s, v] = segment_max(e, segments[s], segments[s + 1])
         if normals:
-            skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
+            if mode == 0:
+                skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
+            else:
+                set_vector(mn32, 0, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], n32)
             for t in range(width):
                 ax, ay, az = n32[0, t], n32[1, t], n32[2, t]
                 inv = one32 / max(np.sqrt(ax * ax + ay * ay + az * az), tiny32)
@@ -690,7 +779,10 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 n5[2, t] = az * inv
             if roots:
                 _move(gpu_curve, n5, False)
-            skin_vector(cof, src_b, src_nw, ns, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], acc9, nref)
+            if mode == 0:
+                skin_vector(cof, src_b, src_nw, ns, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], acc9, nref)
+            else:
+                set_vector(mn64, 0, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], nref)
             for t in range(times):
                 ax, ay, az = n5[0, t], n5[1, t], n5[2, t]
                 bx, by, bz = nref[0, t], nref[1, t], nref[2, t]
@@ -699,9 +791,13 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 cosine = min(max((ax * bx + ay * by + az * bz) / (na * nb), -1.0), 1.0)
                 nerr[t, v] = np.degrees(np.arccos(cosine))
         if velocity:
-            chain_state(shared, prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev, 0)
             x32, y32, z32 = pos32[v, 0], pos32[v, 1], pos32[v, 2]
-            chain_state(shared, prev_gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, prev, 1)
+            if mode == 0:
+                chain_state(shared, prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev, 0)
+                chain_state(shared, prev_gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, prev, 1)
+            else:
+                set_point(m64, 5, x, y, z, prev, 0)
+                set_point(m32, 1, x32, y32, z32, prev, 1)
             if roots:
                 _move_state(prev_curve, prev, 1, True)
             for t in range(width):
