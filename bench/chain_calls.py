@@ -3,12 +3,12 @@
 ``python bench/chain_calls.py BAKE_FOLDER [--repeat N]`` runs ``bonevat verify`` on the folder in this
 process, keeps the arguments of the first :func:`bonevat.kernels.linear.chain_kernel` call, then calls
 the kernel again on them N times per variant: as verify called it, without the velocity figures,
-without the normal figures, without both, without the root motion's moves of the states, and with
-every state blended (``shared`` off), and with each vertex blended alone (no runs of vertices
-sharing their influence lists, :data:`bonevat.verify_kernel.SETS` off). It prints the median process (CPU) time of each variant and
-per vertex: where a call's time goes (the velocity states and their error, the normals, a state's
-blend) without a profiler's overhead, so a change to the kernel can be weighed before a whole
-verify bench.
+without the normal figures, without both, without the root motion's moves of the states, with every
+state blended (``shared`` off), and with each vertex blended alone (no runs of vertices sharing
+their influence lists: :data:`bonevat.verify_kernel.SETS` off). It prints the median process (CPU)
+time of each variant and per vertex: where a call's time goes (the velocity states and their error,
+the normals, a state's blend) without a profiler's overhead, so a change to the kernel can be
+weighed before a whole verify bench.
 The variants overwrite the call's outputs, which nothing reads afterwards; no figure is reported.
 """
 
