@@ -31,7 +31,9 @@ from bonevat.verify import verify
 def _mixed_rig(vertices: int = 240, bones: int = 5) -> bytes:
     """A chain of ``bones`` joints along +y and one mesh with normals whose vertices have one
     influence of weight 1 (S0 = S1 = S2), two (top 4 = source, decoded weights rounded), or six
-    (the top 4 drop two: S1 ≠ S0), a third each; one clip of LINEAR rotations and a root that travels."""
+    (the top 4 drop two: S1 ≠ S0), a third each, in pairs of consecutive vertices with the same
+    influences (runs the chain blends once, verify_kernel.SETS); one clip of LINEAR rotations and a
+    root that travels."""
     rng = np.random.default_rng(5)
     b = GltfBuilder()
     nodes, parent = [], None
@@ -45,7 +47,10 @@ def _mixed_rig(vertices: int = 240, bones: int = 5) -> bytes:
     joints = np.zeros((vertices, 8), np.int64)
     weights = np.zeros((vertices, 8))
     for v in range(vertices):
-        n = (1, 2, 6)[v % 3]
+        if v % 2:
+            joints[v], weights[v] = joints[v - 1], weights[v - 1]
+            continue
+        n = (1, 2, 6)[v // 2 % 3]
         k = min(n, bones)
         joints[v, :k] = near[v, :k]
         weights[v, :k] = rng.dirichlet(np.ones(k)) if k > 1 else 1.0
@@ -82,7 +87,8 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
     """Every figure of the report and the arrays behind it, with each shortcut off and with all on:
     equal. The bake exercises every shortcut (S1 and S2 shared on the single-influence vertices,
     S1 blended apart on the six-influence ones, with and without root curves) and the figures are
-    far from zero. The budget makes chunks of 4 times (46 frames and 45 midpoints: 12 chunks each,
+    far from zero; the pairs of vertices with the same influences are runs the chain blends once
+    (SETS). The budget makes chunks of 4 times (46 frames and 45 midpoints: 12 chunks each,
     the last shorter), measured 3 to a kernel call against one per call; the rig's deltas are posed
     for all 46 times at once (SAMPLE_BLOCK_TIMES) against chunk by chunk and 8 times at a time."""
     src = tmp_path / "mixed.glb"
@@ -91,10 +97,14 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
     assert (read_bake(out).meta.get("root_motion") or {}).get("mode", "keep") == root
     budget = 4 * 240 // verify_module.CHAIN_BUDGET_SCALE  # 240 vertices: 4 times per chunk
     monkeypatch.setattr(verify_module, "CHAIN_GROUP_CHUNKS", 3)
+    runs, real = [], verify_kernel.influence_runs
+    monkeypatch.setattr(verify_kernel, "influence_runs", lambda *a: runs.append(real(*a)) or runs[-1])
     on = verify(out, budget=budget)
+    assert all(0.5 < (r > 0).mean() < 1 for r in runs) and len(runs) == (mode != "dqs")  # most pairs are runs
     assert on.to_dict()["max_rel_error"] > 1e-4 and on.to_dict()["sources"]["influences"] > 1e-4
     for module, name, value in (
         (verify_kernel, "SHARED", False),
+        (verify_kernel, "SETS", False),
         (verify_kernel, "WIDTH_STEP", 1),
         (verify_module, "CHAIN_GROUP_CHUNKS", 1),
         (verify_module, "SAMPLE_BLOCK_TIMES", 0),
@@ -277,3 +287,107 @@ def test_a_group_gives_each_chunk_its_own_figures():
             np.testing.assert_array_equal(x, y)
     assert group[0][3] == [max(s) for s in zip(*(a[3] for a in alone), strict=True)]
     assert len({a[2][2].tobytes() for a in alone}) == 3  # the chunks' worst times differ
+
+
+def _run_mesh(rng, bones: int):
+    """Vertices in runs that share their influence lists and neighbours that must not: (src bones,
+    src weights, top bones, top weights, decoded bones, decoded float32 weights) rows, and each
+    row's expected run mark (0 alone, 1 first of a run, 2 in it): a run is consecutive rows of one
+    list, and the list with a zero weight inside it is the list without (its gathered influences)."""
+    src = [
+        ([1, 0, 0, 0, 0, 0], [1.0, 0, 0, 0, 0, 0]),  # a lone weight of 1
+        ([2, 0, 0, 0, 0, 0], [0.75, 0, 0, 0, 0, 0]),  # a lone weight that is not 1
+        ([2, 4, 0, 0, 0, 0], [0.25, 0.75, 0, 0, 0, 0]),
+        ([2, 4, 0, 0, 0, 0], [0.5, 0.5, 0, 0, 0, 0]),  # the same bones, other weights
+        ([4, 2, 0, 0, 0, 0], [0.5, 0.5, 0, 0, 0, 0]),  # the same weights, the bones in another order
+        ([4, 3, 2, 0, 0, 0], [0.5, -0.0, 0.5, 0, 0, 0]),  # a zero weight inside the list: as (4, 2)
+        ([0, 1, 2, 3, 0, 0], [0.125, 0.25, 0.25, 0.375, 0, 0]),
+        ([0, 1, 2, 3, 4, 5], [0.1, 0.2, 0.1, 0.3, 0.2, 0.1]),  # six: the top 4 drop two
+        ([0, 1, 2, 0, 0, 0], [0.0, 0.0, 0.0, 0, 0, 0]),  # no influence of nonzero weight
+    ]
+    same_as = [0, 1, 2, 3, 4, 4, 6, 7, 8]
+    rows, labels = [], []
+    for length, kind in [
+        (3, 0),
+        (1, 1),
+        (2, 2),
+        (1, 3),
+        (4, 4),
+        (2, 5),
+        (1, 4),
+        (5, 6),
+        (3, 7),
+        (2, 8),
+        (1, 0),
+    ]:
+        b, w = (np.array(x) for x in src[kind])
+        top = np.argsort(-w, kind="stable")[:4]
+        tb, tw = b[top], w[top] / max(w[top].sum(), 1e-30)
+        qw = np.round(tw * 255) / 255  # decoded weights: 8-bit steps, as a bake's
+        rows += [(b % bones, w, tb % bones, tw, tb % bones, qw.astype(np.float32))] * length
+        labels += [same_as[kind]] * length
+    again = np.diff(labels, prepend=-1) == 0
+    marks = np.where(again, 2, np.where(np.append(again[1:], False), 1, 0))
+    return [np.array(c) for c in zip(*rows, strict=True)], marks
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_runs_of_shared_lists_give_each_vertex_its_own_bits(monkeypatch, shared):
+    """chain_errors with a run of vertices that share their influence lists blended once
+    (verify_kernel.SETS) against every vertex blended alone: every figure equal as bytes (err, the
+    normals' angles, the velocity error, the step maxima, the per-time and per-vertex maxima and
+    their times). Runs of 2 to 5 beside vertices alone; neighbours with the same bones but other
+    weights, the same weights on bones in another order (neither a run), a zero weight inside a
+    list (a run with the list that lacks it: the same blend), no influence of nonzero weight, six
+    influences (top 4 apart), a lone weight not 1; positions and normals differ within a run;
+    normals, velocity and root curves on; groups whose widths sit at every edge of WIDTH_STEP (1,
+    15, 16, 17, 31, 32 and 33 times, alone and joined). Equal bits follow from the same operations
+    on the same values in the same order: set_blend stores the entries chain_state keeps in
+    registers, and a float64 or float32 stored and read back is the same value."""
+    from types import SimpleNamespace
+
+    from bonevat.verify_kernel import MeshChain, Tables, influence_lists, influence_runs, join
+    from bonevat.verify_kernel import chain_errors as measure
+
+    monkeypatch.setattr(verify_kernel, "SHARED", shared)
+    rng = np.random.default_rng(21)
+    b = 6
+    (sb, sw, tb, tw, qb, qw), marks = _run_mesh(rng, b)
+    v = len(sb)
+    pos = rng.normal(size=(v, 3))
+    nrm = rng.normal(size=(v, 3))
+    mv = SimpleNamespace(
+        positions64=pos, positions32=pos.astype(np.float32), normals64=nrm, normals32=nrm.astype(np.float32),
+        src_bones=sb, src_weights=sw, top_bones=tb, top_weights=tw, bones=qb, weights32=qw,
+    )  # fmt: skip
+    bones = (sb, tb, qb)
+    weights = (sw, tw, qw.astype(np.float64))
+    np.testing.assert_array_equal(influence_runs(influence_lists(bones, weights), bones, weights), marks)
+
+    def tables(t):
+        f64 = [rng.normal(size=(b, 12, t)) for _ in range(4)]
+        f32 = [rng.normal(size=(b, 12, t)).astype(np.float32) for _ in range(2)]
+        cof, gpu_n = rng.normal(size=(b, 9, t)), rng.normal(size=(b, 9, t)).astype(np.float32)
+        return Tables((f64[0], f64[1], f64[2], cof, f64[3], f32[0], gpu_n, f32[1]), t)
+
+    def curves(t):
+        return [rng.normal(size=(t, 3)) * 0.1 for _ in range(3)]
+
+    def figures(sets, group, roots, joined=False):
+        monkeypatch.setattr(verify_kernel, "SETS", sets)
+        mesh = MeshChain(mv, normals=True)
+        assert (mesh.lists[3] > 0).any() == sets
+        if joined:  # every vertex in one run: wrong, and the figures must show it
+            mesh.lists = (*mesh.lists[:3], np.append(np.int8(1), np.full(v - 1, 2, np.int8)))
+        got = []
+        for out in measure(mesh, join(group), 0.01, roots):
+            got += [out.err, out.nerr, out.verr, np.array(out.step_max), *out.reduced]
+        return [np.ascontiguousarray(a).tobytes() for a in got]
+
+    for sizes in [(1,), (15,), (16,), (17,), (31,), (32,), (33,), (15, 1), (16, 17), (1, 31, 1)]:
+        group = [tables(t) for t in sizes]
+        for roots in (None, [curves(t) for t in sizes]):
+            on, off = figures(True, group, roots), figures(False, group, roots)
+            assert on == off, (sizes, roots is not None)
+            assert len(set(on[0][i : i + 8] for i in range(0, 8 * v, 8))) > v // 2  # vertices differ
+    assert figures(True, group, roots, joined=True)[:3] != on[:3]
