@@ -119,29 +119,41 @@ def test_shortcuts_off_give_the_same_report(tmp_path, monkeypatch, mode, root):
                 np.testing.assert_array_equal(x, y, err_msg=name)
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_state_point_is_skin_point_but_for_the_sign_of_zero(dtype):
-    """state_point against skin_point for 1 to 6 influences, weights of 1 among them, and tables
-    holding signed zeros: equal as numbers (array_equal counts −0 equal to +0), so every difference
-    of states, and its square, is the same."""
-    rng = np.random.default_rng(9)
+def _blend_cases(seed: int, dtype, rows: int = 12, counts=range(1, 7)):
+    """The blend tests' set-up: a table of 8 bones × rows × 37 times holding zeros of either sign
+    (the one place skin_point and state_point may differ) beside normal values, a point, and for
+    each count of influences, without and with a first weight of 1, (count, ones, bones, weights)."""
+    rng = np.random.default_rng(seed)
     times, bones = 37, 8
-    tab = rng.normal(size=(bones, 12, times)).astype(dtype)
-    tab[:, :, :5] = -0.0  # zeros of either sign: the one place the two may differ
+    tab = rng.normal(size=(bones, rows, times)).astype(dtype)
+    tab[:, :, :5] = -0.0
     tab[:, :, 5:9] = 0.0
     point = rng.normal(size=3).astype(dtype)
-    for n in range(1, 7):
+    cases = []
+    for n in counts:
         for ones in (False, True):
             nzb = rng.permutation(bones)[:6].astype(np.int64)
             nzw = rng.uniform(0.05, 1.0, size=6).astype(dtype)
             if ones:
                 nzw[0] = 1
-            got, want = np.empty((3, times), dtype), np.empty((3, times), dtype)
-            acc = np.empty((12, times), dtype)
-            state_point(tab, nzb, nzw, n, *point, acc, got)
-            skin_point(tab, nzb, nzw, n, *point, acc, want)
-            np.testing.assert_array_equal(got, want, err_msg=f"{n} influences, weight 1: {ones}")
-            assert np.abs(want[:, 9:]).max() > 0.1
+            cases.append((n, ones, nzb, nzw))
+    return tab, point, cases
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_state_point_is_skin_point_but_for_the_sign_of_zero(dtype):
+    """state_point against skin_point for 1 to 6 influences, weights of 1 among them, and tables
+    holding signed zeros: equal as numbers (array_equal counts −0 equal to +0), so every difference
+    of states, and its square, is the same."""
+    tab, point, cases = _blend_cases(9, dtype)
+    times = tab.shape[2]
+    for n, ones, nzb, nzw in cases:
+        got, want = np.empty((3, times), dtype), np.empty((3, times), dtype)
+        acc = np.empty((12, times), dtype)
+        state_point(tab, nzb, nzw, n, *point, acc, got)
+        skin_point(tab, nzb, nzw, n, *point, acc, want)
+        np.testing.assert_array_equal(got, want, err_msg=f"{n} influences, weight 1: {ones}")
+        assert np.abs(want[:, 9:]).max() > 0.1
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -152,26 +164,49 @@ def test_chain_state_is_state_point_and_skin_point_bit_for_bit(dtype):
     same order, so the same bits (compared as bytes, so a zero's sign counts)."""
     from bonevat.kernels.linear import chain_state
 
-    rng = np.random.default_rng(11)
-    times, bones = 37, 8
-    tab = rng.normal(size=(bones, 12, times)).astype(dtype)
-    tab[:, :, :5] = -0.0
-    tab[:, :, 5:9] = 0.0
-    point = rng.normal(size=3).astype(dtype)
-    for n in range(1, 7):
-        for ones in (False, True):
-            nzb = rng.permutation(bones)[:6].astype(np.int64)
-            nzw = rng.uniform(0.05, 1.0, size=6).astype(dtype)
-            if ones:
-                nzw[0] = 1
-            acc = np.empty((12, times), dtype)
-            for shared, spec in ((True, state_point), (False, skin_point)):
-                want = np.empty((3, times), dtype)
-                spec(tab, nzb, nzw, n, *point, acc, want)
-                got = np.full((4, 3, times), np.nan)
-                chain_state(shared, tab, nzb, nzw, n, *point, acc, got, 2)
-                assert got[2].astype(dtype).tobytes() == want.tobytes(), (n, ones, shared)
-                assert np.isnan(got[[0, 1, 3]]).all()  # the other states untouched
+    tab, point, cases = _blend_cases(11, dtype)
+    times = tab.shape[2]
+    for n, ones, nzb, nzw in cases:
+        acc = np.empty((12, times), dtype)
+        for shared, spec in ((True, state_point), (False, skin_point)):
+            want = np.empty((3, times), dtype)
+            spec(tab, nzb, nzw, n, *point, acc, want)
+            got = np.full((4, 3, times), np.nan)
+            chain_state(shared, tab, nzb, nzw, n, *point, acc, got, 2)
+            assert got[2].astype(dtype).tobytes() == want.tobytes(), (n, ones, shared)
+            assert np.isnan(got[[0, 1, 3]]).all()  # the other states untouched
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_a_stored_blend_applied_is_chain_state_and_skin_vector_bit_for_bit(dtype):
+    """set_blend (a blend formed once and stored, for a run of vertices) then set_point against
+    chain_state (shared and not), and set_blend (not shared) then set_vector against skin_vector
+    (the normals), for 0 to 6 influences, weights of 1 among them and signed zeros in the tables:
+    the same operations in the same order, a value stored and read back unchanged, so the same bits
+    (compared as bytes); the blend's other slots are untouched."""
+    from bonevat.kernels.linear import chain_state, set_blend, set_point, set_vector, skin_vector
+
+    tab, point, cases = _blend_cases(14, dtype, counts=range(7))
+    tab9, normal, _ = _blend_cases(15, dtype, rows=9, counts=())
+    times = tab.shape[2]
+    for n, ones, nzb, nzw in cases:
+        for shared in (True, False):
+            want = np.full((2, 3, times), np.nan)
+            chain_state(shared, tab, nzb, nzw, n, *point, np.empty((12, times), dtype), want, 1)
+            m = np.full((3, 12, times), np.nan, dtype)
+            set_blend(shared, tab, nzb, nzw, n, m, 1)
+            assert np.isnan(m[[0, 2]]).all()
+            got = np.full((2, 3, times), np.nan)
+            set_point(m, 1, *point, got, 1)
+            assert got[1].tobytes() == want[1].tobytes(), (n, ones, shared)
+        want = np.empty((3, times), dtype)
+        skin_vector(tab9, nzb, nzw, n, *normal, np.empty((9, times), dtype), want)
+        m9 = np.full((2, 9, times), np.nan, dtype)
+        set_blend(False, tab9, nzb, nzw, n, m9, 0)
+        got = np.empty((3, times), dtype)
+        set_vector(m9, 0, *normal, got)
+        assert got.tobytes() == want.tobytes(), (n, ones, "vector")
+        assert n == 0 or np.abs(want[:, 9:]).max() > 0.1
 
 
 def test_influence_lists_are_what_nonzero_and_same_blend_gather():
@@ -289,7 +324,7 @@ def test_a_group_gives_each_chunk_its_own_figures():
     assert len({a[2][2].tobytes() for a in alone}) == 3  # the chunks' worst times differ
 
 
-def _run_mesh(rng, bones: int):
+def _run_mesh(bones: int):
     """Vertices in runs that share their influence lists and neighbours that must not: (src bones,
     src weights, top bones, top weights, decoded bones, decoded float32 weights) rows, and each
     row's expected run mark (0 alone, 1 first of a run, 2 in it): a run is consecutive rows of one
@@ -352,7 +387,7 @@ def test_runs_of_shared_lists_give_each_vertex_its_own_bits(monkeypatch, shared)
     monkeypatch.setattr(verify_kernel, "SHARED", shared)
     rng = np.random.default_rng(21)
     b = 6
-    (sb, sw, tb, tw, qb, qw), marks = _run_mesh(rng, b)
+    (sb, sw, tb, tw, qb, qw), marks = _run_mesh(b)
     v = len(sb)
     pos = rng.normal(size=(v, 3))
     nrm = rng.normal(size=(v, 3))

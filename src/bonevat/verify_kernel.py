@@ -17,6 +17,12 @@ kernel blends such a state once and skips its step, whose distances are zero (se
 practice (at a frame the interpolation still rounds, and an extracted root motion moves S4 alone),
 so both are blended.
 
+Runs of vertices: consecutive vertices whose influence lists are the same bit for bit (a ring of a
+tube, the rest of a bone's vertices; the held-out character: 34,122 of 34,158 vertices in 486 runs)
+take the same blends of the same table rows, so the kernel blends each state once per run and
+applies it to each vertex's own position (:func:`influence_runs`, :data:`SETS`): the operations of a
+blend per vertex in their order, so every figure keeps its bits.
+
 Chunks in groups: verify samples and tables each chunk of times alone (:func:`chain_tables`) and
 measures :data:`bonevat.verify.CHAIN_GROUP_CHUNKS` of them in one call (:func:`join`,
 :func:`chain_errors`), whose per-vertex fixed work (the influences gathered, each time loop set up)

@@ -389,7 +389,9 @@ def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
     tab's rows by bone index and writing out's k-th state in place. Numba builds an array view
     (and counts its references) for each ``tab[b]`` or ``out[k]``; the chain blends five to eight
     states per vertex per call, and those views measured about 0.25 µs a state whatever the count
-    of times (the held-out character: ~1.8 of ~6 µs per vertex at 122 times)."""
+    of times (the held-out character: ~1.8 of ~6 µs per vertex at 122 times). The chain now forms
+    its states as a stored blend applied (:func:`set_blend`, :func:`set_point`), tested against
+    this fused form bit for bit (tests/test_verify_kernel.py)."""
     width = out.shape[2]
     zero = nzw.dtype.type(0)
     if n == 1:
@@ -648,10 +650,12 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     argmax counted from the segment's first time: verify measures several chunks in one call).
 
     mesh = (pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32,
-    lists), lists = (cols (3, V, K) int8, counts (3, V) int8, same (2, V)): the columns of each
-    vertex's influences of nonzero weight, as :func:`nonzero` gathers them, in the source's (0),
-    top-4 (1) and decoded (2) bones and weights (:func:`bonevat.verify_kernel.influence_lists`), and
-    whether :func:`same_blend` holds for source and top 4 (0), top 4 and decoded (1);
+    lists), lists = (cols (3, V, K) int8, counts (3, V) int8, same (2, V), run (V,) int8): the
+    columns of each vertex's influences of nonzero weight, as :func:`nonzero` gathers them, in the
+    source's (0), top-4 (1) and decoded (2) bones and weights
+    (:func:`bonevat.verify_kernel.influence_lists`), whether :func:`same_blend` holds for source and
+    top 4 (0), top 4 and decoded (1), and where a vertex has the same three lists as the vertex
+    before (run 2; :func:`bonevat.verify_kernel.influence_runs`);
     tables = (deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu), (B, 12, W) float64
     (cof (B, 9, W)), gpu / prev_gpu the decoder's (B, 12, W) float32 and gpu_n (B, 9, W), W ≥ T
     (columns past T are blended and never read, so W may round T up to what the loops vectorise
@@ -665,7 +669,13 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     measured (its distances are 0, or NaN where the state is not finite, and neither changes a max
     from a best that is not NaN); and the position states are blended by :func:`state_point`, which
     differs from :func:`skin_point` in the sign of a zero only. Without ``shared`` every state is
-    blended by skin_point and every step measured: the same figures (tests/test_verify_kernel.py)."""
+    blended by skin_point and every step measured: the same figures (tests/test_verify_kernel.py).
+
+    Each state's blend (the table rows its influences weigh, and chain_state's or skin_vector's
+    operations on them) is formed by :func:`set_blend`, stored, and applied to each vertex by
+    :func:`set_point` or :func:`set_vector`: the operations of chain_state and skin_vector in their
+    order, so their bits. A vertex marked run 2 uses the blends of the vertex before (its lists are
+    the same, bit for bit): blended once per run of such vertices, applied per vertex."""
     pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32, lists = mesh
     cols, counts, same, run = lists
     deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu = tables
@@ -673,10 +683,6 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     times, normals, velocity, roots, dt, shared, segments = flags
     err, nerr, verr, step_sq, frame_max, vertex_max, vertex_arg = outputs
     width = deltas.shape[2]
-    acc = np.empty((12, width))
-    acc32 = np.empty((12, width), np.float32)
-    acc9 = np.empty((9, width))
-    acc32n = np.empty((9, width), np.float32)
     states = np.empty((6, 3, width))
     prev = np.empty((2, 3, width))
     n5 = np.empty((3, width))
@@ -704,8 +710,8 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     ns = nt = nq = nq32 = 0
     for v in range(pos64.shape[0]):
         x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
-        mode = run[v]  # 0: blended alone, 1: a run's first vertex (blends it), 2: in the run
-        if mode != 2:
+        again = run[v] == 2  # 0: blended alone, 1: a run's first vertex (blends it), 2: in the run
+        if not again:
             # the influence lists nonzero gathers, gathered once per mesh (lists): copied, not called for
             ns, nt, nq = counts[0, v], counts[1, v], counts[2, v]
             nq32 = nq
@@ -721,7 +727,7 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 q_b32[k], q_nw32[k] = q_bones[v, c], q_w32[v, c]
             use[1] = 0 if shared and same[0, v] else 1
             use[2] = use[1] if shared and same[1, v] else 2
-        if mode == 1:
+        if not again:
             set_blend(shared, deltas, src_b, src_nw, ns, m64, 0)
             if use[1] == 1:
                 set_blend(shared, deltas, top_b, top_nw, nt, m64, 1)
@@ -736,21 +742,10 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
             if normals:
                 set_blend(False, gpu_n, q_b32, q_nw32, nq32, mn32, 0)
                 set_blend(False, cof, src_b, src_nw, ns, mn64, 0)
-        if mode == 0:
-            chain_state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states, 0)
-            if use[1] == 1:
-                chain_state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states, 1)
-            if use[2] == 2:
-                chain_state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states, 2)
-            chain_state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states, 3)
-            chain_state(shared, interp, q_b, q_nw64, nq, x, y, z, acc, states, 4)
-            x32, y32, z32 = pos32[v, 0], pos32[v, 1], pos32[v, 2]
-            chain_state(shared, gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, states, 5)
-        else:
-            for k in range(5):
-                if use[k] == k:
-                    set_point(m64, k, x, y, z, states, k)
-            set_point(m32, 0, pos32[v, 0], pos32[v, 1], pos32[v, 2], states, 5)
+        for k in range(5):
+            if use[k] == k:
+                set_point(m64, k, x, y, z, states, k)
+        set_point(m32, 0, pos32[v, 0], pos32[v, 1], pos32[v, 2], states, 5)
         if roots:
             _move_state(rig_curve, states, 4, True)
             _move_state(gpu_curve, states, 5, True)
@@ -767,10 +762,7 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 err[t, v] = e[t]
             vertex_max[s, v], vertex_arg[s, v] = segment_max(e, segments[s], segments[s + 1])
         if normals:
-            if mode == 0:
-                skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
-            else:
-                set_vector(mn32, 0, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], n32)
+            set_vector(mn32, 0, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], n32)
             for t in range(width):
                 ax, ay, az = n32[0, t], n32[1, t], n32[2, t]
                 inv = one32 / max(np.sqrt(ax * ax + ay * ay + az * az), tiny32)
@@ -779,10 +771,7 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 n5[2, t] = az * inv
             if roots:
                 _move(gpu_curve, n5, False)
-            if mode == 0:
-                skin_vector(cof, src_b, src_nw, ns, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], acc9, nref)
-            else:
-                set_vector(mn64, 0, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], nref)
+            set_vector(mn64, 0, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], nref)
             for t in range(times):
                 ax, ay, az = n5[0, t], n5[1, t], n5[2, t]
                 bx, by, bz = nref[0, t], nref[1, t], nref[2, t]
@@ -791,13 +780,8 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 cosine = min(max((ax * bx + ay * by + az * bz) / (na * nb), -1.0), 1.0)
                 nerr[t, v] = np.degrees(np.arccos(cosine))
         if velocity:
-            x32, y32, z32 = pos32[v, 0], pos32[v, 1], pos32[v, 2]
-            if mode == 0:
-                chain_state(shared, prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev, 0)
-                chain_state(shared, prev_gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, prev, 1)
-            else:
-                set_point(m64, 5, x, y, z, prev, 0)
-                set_point(m32, 1, x32, y32, z32, prev, 1)
+            set_point(m64, 5, x, y, z, prev, 0)
+            set_point(m32, 1, pos32[v, 0], pos32[v, 1], pos32[v, 2], prev, 1)
             if roots:
                 _move_state(prev_curve, prev, 1, True)
             for t in range(width):
