@@ -389,9 +389,9 @@ def chain_state(shared, tab, nzb, nzw, n, x, y, z, acc, out, k):
     tab's rows by bone index and writing out's k-th state in place. Numba builds an array view
     (and counts its references) for each ``tab[b]`` or ``out[k]``; the chain blends five to eight
     states per vertex per call, and those views measured about 0.25 µs a state whatever the count
-    of times (the held-out character: ~1.8 of ~6 µs per vertex at 122 times). The chain now forms
-    its states as a stored blend applied (:func:`set_blend`, :func:`set_point`), tested against
-    this fused form bit for bit (tests/test_verify_kernel.py)."""
+    of times (the held-out character: ~1.8 of ~6 µs per vertex at 122 times). The chain uses it for
+    a vertex alone; a run of vertices with the same lists takes a stored blend applied
+    (:func:`set_blend`, :func:`set_point`), tested against this form bit for bit."""
     width = out.shape[2]
     zero = nzw.dtype.type(0)
     if n == 1:
@@ -671,11 +671,12 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     differs from :func:`skin_point` in the sign of a zero only. Without ``shared`` every state is
     blended by skin_point and every step measured: the same figures (tests/test_verify_kernel.py).
 
-    Each state's blend (the table rows its influences weigh, and chain_state's or skin_vector's
-    operations on them) is formed by :func:`set_blend`, stored, and applied to each vertex by
-    :func:`set_point` or :func:`set_vector`: the operations of chain_state and skin_vector in their
-    order, so their bits. A vertex marked run 2 uses the blends of the vertex before (its lists are
-    the same, bit for bit): blended once per run of such vertices, applied per vertex."""
+    Runs (``run``): a vertex alone (run 0) is blended and applied in one pass (:func:`chain_state`,
+    :func:`skin_vector`). At a run's first vertex (run 1) each state's blend (the table rows its
+    influences weigh, with chain_state's or skin_vector's operations) is formed by
+    :func:`set_blend` and stored; it and every later vertex of the run (run 2, the same lists bit
+    for bit) apply it by :func:`set_point` or :func:`set_vector`: the operations of chain_state and
+    skin_vector in their order, so their bits, with the blend formed once per run."""
     pos64, nrm64, src_bones, src_w, top_bones, top_w, q_bones, q_w64, pos32, nrm32, q_w32, lists = mesh
     cols, counts, same, run = lists
     deltas, texels, interp, cof, prev_deltas, gpu, gpu_n, prev_gpu = tables
@@ -683,6 +684,10 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     times, normals, velocity, roots, dt, shared, segments = flags
     err, nerr, verr, step_sq, frame_max, vertex_max, vertex_arg = outputs
     width = deltas.shape[2]
+    acc = np.empty((12, width))
+    acc32 = np.empty((12, width), np.float32)
+    acc9 = np.empty((9, width))
+    acc32n = np.empty((9, width), np.float32)
     states = np.empty((6, 3, width))
     prev = np.empty((2, 3, width))
     n5 = np.empty((3, width))
@@ -707,11 +712,16 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
     m32 = np.empty((2, 12, width), np.float32)  # S5, then S5 at t − dt
     mn64 = np.empty((1, 9, width))
     mn32 = np.empty((1, 9, width), np.float32)
+    # slots and states by index values, not literals: each helper then compiles one signature per
+    # dtype rather than one per call site (less machine code for verify to load)
+    k0, k1, k2, k3, k4, k5 = use[0], use[1], use[2], use[3], use[4], use[5]
+    plain = shared and not shared  # False, as a bool value (skin_vector's blend for the normals)
     ns = nt = nq = nq32 = 0
     for v in range(pos64.shape[0]):
         x, y, z = pos64[v, 0], pos64[v, 1], pos64[v, 2]
-        again = run[v] == 2  # 0: blended alone, 1: a run's first vertex (blends it), 2: in the run
-        if not again:
+        x32, y32, z32 = pos32[v, 0], pos32[v, 1], pos32[v, 2]
+        mode = run[v]  # 0: blended alone, 1: a run's first vertex (blends it), 2: in the run
+        if mode != 2:
             # the influence lists nonzero gathers, gathered once per mesh (lists): copied, not called for
             ns, nt, nq = counts[0, v], counts[1, v], counts[2, v]
             nq32 = nq
@@ -727,25 +737,35 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 q_b32[k], q_nw32[k] = q_bones[v, c], q_w32[v, c]
             use[1] = 0 if shared and same[0, v] else 1
             use[2] = use[1] if shared and same[1, v] else 2
-        if not again:
-            set_blend(shared, deltas, src_b, src_nw, ns, m64, 0)
+        if mode == 1:
+            set_blend(shared, deltas, src_b, src_nw, ns, m64, k0)
             if use[1] == 1:
-                set_blend(shared, deltas, top_b, top_nw, nt, m64, 1)
+                set_blend(shared, deltas, top_b, top_nw, nt, m64, k1)
             if use[2] == 2:
-                set_blend(shared, deltas, q_b, q_nw64, nq, m64, 2)
-            set_blend(shared, texels, q_b, q_nw64, nq, m64, 3)
-            set_blend(shared, interp, q_b, q_nw64, nq, m64, 4)
-            set_blend(shared, gpu, q_b32, q_nw32, nq32, m32, 0)
+                set_blend(shared, deltas, q_b, q_nw64, nq, m64, k2)
+            set_blend(shared, texels, q_b, q_nw64, nq, m64, k3)
+            set_blend(shared, interp, q_b, q_nw64, nq, m64, k4)
+            set_blend(shared, gpu, q_b32, q_nw32, nq32, m32, k0)
             if velocity:
-                set_blend(shared, prev_deltas, src_b, src_nw, ns, m64, 5)
-                set_blend(shared, prev_gpu, q_b32, q_nw32, nq32, m32, 1)
+                set_blend(shared, prev_deltas, src_b, src_nw, ns, m64, k5)
+                set_blend(shared, prev_gpu, q_b32, q_nw32, nq32, m32, k1)
             if normals:
-                set_blend(False, gpu_n, q_b32, q_nw32, nq32, mn32, 0)
-                set_blend(False, cof, src_b, src_nw, ns, mn64, 0)
-        for k in range(5):
-            if use[k] == k:
-                set_point(m64, k, x, y, z, states, k)
-        set_point(m32, 0, pos32[v, 0], pos32[v, 1], pos32[v, 2], states, 5)
+                set_blend(plain, gpu_n, q_b32, q_nw32, nq32, mn32, k0)
+                set_blend(plain, cof, src_b, src_nw, ns, mn64, k0)
+        if mode == 0:
+            chain_state(shared, deltas, src_b, src_nw, ns, x, y, z, acc, states, k0)
+            if use[1] == 1:
+                chain_state(shared, deltas, top_b, top_nw, nt, x, y, z, acc, states, k1)
+            if use[2] == 2:
+                chain_state(shared, deltas, q_b, q_nw64, nq, x, y, z, acc, states, k2)
+            chain_state(shared, texels, q_b, q_nw64, nq, x, y, z, acc, states, k3)
+            chain_state(shared, interp, q_b, q_nw64, nq, x, y, z, acc, states, k4)
+            chain_state(shared, gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, states, k5)
+        else:
+            for k in range(5):
+                if use[k] == k:
+                    set_point(m64, use[k], x, y, z, states, use[k])
+            set_point(m32, k0, x32, y32, z32, states, k5)
         if roots:
             _move_state(rig_curve, states, 4, True)
             _move_state(gpu_curve, states, 5, True)
@@ -762,7 +782,10 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 err[t, v] = e[t]
             vertex_max[s, v], vertex_arg[s, v] = segment_max(e, segments[s], segments[s + 1])
         if normals:
-            set_vector(mn32, 0, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], n32)
+            if mode == 0:
+                skin_vector(gpu_n, q_b32, q_nw32, nq32, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], acc32n, n32)
+            else:
+                set_vector(mn32, k0, nrm32[v, 0], nrm32[v, 1], nrm32[v, 2], n32)
             for t in range(width):
                 ax, ay, az = n32[0, t], n32[1, t], n32[2, t]
                 inv = one32 / max(np.sqrt(ax * ax + ay * ay + az * az), tiny32)
@@ -771,7 +794,10 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 n5[2, t] = az * inv
             if roots:
                 _move(gpu_curve, n5, False)
-            set_vector(mn64, 0, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], nref)
+            if mode == 0:
+                skin_vector(cof, src_b, src_nw, ns, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], acc9, nref)
+            else:
+                set_vector(mn64, k0, nrm64[v, 0], nrm64[v, 1], nrm64[v, 2], nref)
             for t in range(times):
                 ax, ay, az = n5[0, t], n5[1, t], n5[2, t]
                 bx, by, bz = nref[0, t], nref[1, t], nref[2, t]
@@ -780,8 +806,12 @@ def chain_kernel(mesh, tables, curves, flags, outputs):
                 cosine = min(max((ax * bx + ay * by + az * bz) / (na * nb), -1.0), 1.0)
                 nerr[t, v] = np.degrees(np.arccos(cosine))
         if velocity:
-            set_point(m64, 5, x, y, z, prev, 0)
-            set_point(m32, 1, pos32[v, 0], pos32[v, 1], pos32[v, 2], prev, 1)
+            if mode == 0:
+                chain_state(shared, prev_deltas, src_b, src_nw, ns, x, y, z, acc, prev, k0)
+                chain_state(shared, prev_gpu, q_b32, q_nw32, nq32, x32, y32, z32, acc32, prev, k1)
+            else:
+                set_point(m64, k5, x, y, z, prev, k0)
+                set_point(m32, k1, x32, y32, z32, prev, k1)
             if roots:
                 _move_state(prev_curve, prev, 1, True)
             for t in range(width):
