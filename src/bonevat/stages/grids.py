@@ -339,6 +339,19 @@ def _worst(per_mesh, limits) -> tuple[float, dict]:
 def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipGrid | None:
     """The clip in sections (:mod:`bonevat.stages.sections`) where they save frames over the even
     multiple m, within budget; else None."""
+
+    def blocks(grid, starts):
+        return block_shares(options.mode, character, clip, grid, starts, probe, sizes, limits)
+
+    even = frame_grid(clip, float(clip_base(clip) * m)).count
+    choose = lambda measure: choose_sections(clip, m, blocks, measure)  # noqa: E731
+    return _sectioned(options, character, clip, probe, sizes, names, limits, m, even, choose)
+
+
+def _sectioned(options, character, clip, probe, sizes, names, limits, m, even, choose) -> ClipGrid | None:
+    """The clip in the sections ``choose(measure)`` finds (measure(grid) → the grid's share of the
+    budget, measured), its reason naming the even grid at multiple m of ``even`` frames; None where
+    it finds none."""
     found: dict[int, dict] = {}
 
     def measure(grid):
@@ -348,20 +361,16 @@ def _sections(options, character, clip, probe, sizes, names, m, limits) -> ClipG
         found[id(grid)] = worst
         return ratio
 
-    def blocks(grid, starts):
-        return block_shares(options.mode, character, clip, grid, starts, probe, sizes, limits)
-
-    grid = choose_sections(clip, m, blocks, measure)
+    grid = choose(measure)
     if grid is None:
         return None
     figures = found[id(grid)]
     base = grid.key_rate
     runs = ", ".join(f"×{mm} from key {k}" for k, _, mm in grid.sections)
-    even = frame_grid(clip, float(base * m)).count
     fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
     reason = (
-        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): "
-        f"{grid.count} frames where ×{m} evenly takes {even}; {fit}"
+        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): {grid.count} frames "
+        f"where ×{m} evenly takes {even}; {fit}"
     )
     top = max(mm for _, _, mm in grid.sections)
     return ClipGrid(grid, "sections", base, top, False, figures, reason)
@@ -378,33 +387,14 @@ def _predicted(options, character, clip, probe, sizes, names, cap, aim, limits) 
     within budget, where they save frames over the even grid at ``aim`` (the square law's multiple
     from one frame per key, or the even multiple the search measured within budget); else None.
     The reason names the even grid at ``aim`` by its frames alone."""
-    found: dict[int, dict] = {}
-
-    def measure(grid):
-        ratio, worst = _worst(
-            midpoint_error(options.mode, character, clip, grid, probe, sizes, names), limits
-        )
-        found[id(grid)] = worst
-        return ratio
 
     def blocks(grid, starts):
         # every vertex measured: the prediction reads each vertex's error in every block
         return block_errors(options.mode, character, clip, grid, starts, probe, sizes, limits, True)
 
     even = frame_grid(clip, float(clip_base(clip) * aim)).count
-    grid = predicted_sections(clip, cap, even, blocks, measure)
-    if grid is None:
-        return None
-    figures = found[id(grid)]
-    base = grid.key_rate
-    runs = ", ".join(f"×{mm} from key {k}" for k, _, mm in grid.sections)
-    fit = f"midpoint max {figures['max']:.2e}, p99 {figures['p99']:.2e} of '{figures['mesh']}'"
-    reason = (
-        f"keys at {rate_text(base)}/s, {len(grid.sections)} sections ({runs}): {grid.count} frames "
-        f"where ×{aim} evenly takes {even}; {fit}"
-    )
-    top = max(mm for _, _, mm in grid.sections)
-    return ClipGrid(grid, "sections", base, top, False, figures, reason)
+    choose = lambda measure: predicted_sections(clip, cap, even, blocks, measure)  # noqa: E731
+    return _sectioned(options, character, clip, probe, sizes, names, limits, aim, even, choose)
 
 
 def clip_base(clip: Clip) -> Fraction:
